@@ -1,0 +1,44 @@
+# vgt_sym: `make report` sets everything up and runs the paper's studies; `make test` tests.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+GEOMETRY ?= codegen/geometry.toml
+OUT ?= generated
+REPORT ?= out/report
+
+.PHONY: setup codegen check-generated check-derivation test bench lint report clean-cache
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test,plot,codegen,bench]'
+	touch $@
+
+# Derive the model with SymPy and write generated/ (atomically; a failed run keeps the old one).
+codegen: setup
+	PYTHONHASHSEED=0 $(PY) -m codegen --geometry $(GEOMETRY) --out $(OUT)
+
+# CI: regenerate and fail if the checked-in generated/ differs (stale or not reproducible).
+check-generated: codegen
+	@git diff --exit-code --stat -- generated/ && test -z "$$(git status --porcelain -- generated/)" \
+	  || { echo "generated/ is stale: run 'make codegen' and commit the result"; exit 1; }
+
+check-derivation: setup
+	$(VENV)/bin/vgt-sym check-derivation
+
+test: setup
+	$(PY) -m pytest
+
+bench: setup
+	$(PY) bench/run.py
+
+lint: setup
+	$(VENV)/bin/ruff check codegen src tests bench
+
+report: setup
+	$(VENV)/bin/vgt-sym report --out $(REPORT)
+
+clean-cache:
+	rm -rf $${VGT_SYM_CACHE:-$${XDG_CACHE_HOME:-$$HOME/.cache}/vgt_sym}

@@ -1,0 +1,31 @@
+"""vgt_sym: the compiled symbolic model of the 3-DoF VGT planar parallel manipulator.
+
+``vgt_sym.load()`` returns the read-only :class:`~vgt_sym.model.Model` built from
+``generated/`` (made by ``make codegen``). SymPy is not needed at run time.
+"""
+
+from .errors import (
+    GeneratedCodeError,
+    InfeasibleTaskError,
+    InvalidInputError,
+    NotAssembledError,
+    OutOfStrokesError,
+    SolverError,
+    VgtError,
+)
+from .model import Masked, Model, Params, load
+
+__all__ = [
+    "GeneratedCodeError",
+    "InfeasibleTaskError",
+    "InvalidInputError",
+    "Masked",
+    "Model",
+    "NotAssembledError",
+    "OutOfStrokesError",
+    "Params",
+    "SolverError",
+    "VgtError",
+    "load",
+]
+__version__ = "0.1.0"

@@ -1,0 +1,32 @@
+"""Errors of vgt_sym: each says what is wrong and how to fix it."""
+
+from __future__ import annotations
+
+
+class VgtError(Exception):
+    """Base class of every error vgt_sym raises on purpose."""
+
+
+class GeneratedCodeError(VgtError):
+    """generated/ is missing, damaged, or was made from another geometry (run `make codegen`)."""
+
+
+class InvalidInputError(VgtError, ValueError):
+    """An input array has the wrong shape or holds NaN/inf."""
+
+
+class NotAssembledError(VgtError, ValueError):
+    """Strokes with which a triangle of the mechanism cannot close, or a pose in the other
+    assembly mode."""
+
+
+class OutOfStrokesError(VgtError, ValueError):
+    """A pose whose inverse kinematics needs a stroke outside [s_min, s_max]."""
+
+
+class InfeasibleTaskError(VgtError, ValueError):
+    """A task point that no configuration inside the strokes reaches."""
+
+
+class SolverError(VgtError, RuntimeError):
+    """A numerical solver (IPOPT) did not succeed; the message says what it returned."""

@@ -1,0 +1,410 @@
+"""Desired task-space trajectories of the tool point O2 (paper section 3, Eqs. 25-26).
+
+The paper gives the forms of its two test trajectories but not their coefficients; the values used
+here are the project's, fixed in ``MODEL.md`` (section "Trajectories"):
+
+* Case 1 (paper Eq. 25): a closed curve of 6 s made of three pieces, each traversed with a cubic
+  time law that starts and ends at rest -- ``T1`` the straight line P0 -> P1 (0-2 s), ``T2`` the
+  straight line P1 -> P2 (2-4 s), ``T3`` the parabola ``y = K1 x^2 + K2 x + K3`` from P2 back to P0
+  (4-6 s), with P0 = (-50, 250) mm, P1 = (50, 250) mm, P2 = (0, 310) mm and
+  ``y = 310 mm - 0.024 mm^-1 x^2``.
+* Case 2 (paper Eq. 26): the figure eight ``x = a0 sin t``, ``y = b0 sin t cos t + c0`` for
+  ``t in [0, 2 pi]`` s, with a0 = b0 = 60 mm and c0 = 270 mm.
+
+Everything is in SI units (s, m, m/s, m/s^2), as ``MODEL.md`` requires. Velocities and
+accelerations of both cases are analytic (no numerical differentiation).
+
+A :class:`TaskTrajectory` holds the samples ``t`` (N,), ``p``, ``v``, ``a`` (N, 2) of one desired
+trajectory; its arrays are read-only copies. :func:`case1_eval` and :func:`case2_eval` evaluate
+the two cases at arbitrary times; :func:`case1` and :func:`case2` sample them on ``t = k dt``.
+:func:`from_callable` and :func:`from_arrays` build a trajectory from user data.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from numbers import Real
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "CASE1_BREAKS",
+    "CASE1_DURATION",
+    "CASE1_K1",
+    "CASE1_K2",
+    "CASE1_K3",
+    "CASE1_P0",
+    "CASE1_P1",
+    "CASE1_P2",
+    "CASE2_A0",
+    "CASE2_B0",
+    "CASE2_C0",
+    "CASE2_DURATION",
+    "CASES",
+    "TaskTrajectory",
+    "case1",
+    "case1_eval",
+    "case2",
+    "case2_eval",
+    "from_arrays",
+    "from_callable",
+]
+
+FloatArray = NDArray[np.float64]
+#: ``fn(t) -> (p, v, a)``: ``t`` of shape (N,), each result of shape (N, 2), SI units.
+TrajectoryFunction = Callable[[FloatArray], tuple[ArrayLike, ArrayLike, ArrayLike]]
+
+# --- Case 1 (paper Eq. 25; coefficients from MODEL.md), in metres and seconds ----------------
+CASE1_P0: tuple[float, float] = (-0.050, 0.250)
+CASE1_P1: tuple[float, float] = (0.050, 0.250)
+CASE1_P2: tuple[float, float] = (0.000, 0.310)
+#: Parabola of T3, ``y = K1 x^2 + K2 x + K3``: 0.024 mm^-1 = 24 m^-1, 310 mm = 0.310 m.
+CASE1_K1: float = -24.0
+CASE1_K2: float = 0.0
+CASE1_K3: float = 0.310
+#: Start times of T1, T2, T3 and the end time of T3 (s).
+CASE1_BREAKS: tuple[float, float, float, float] = (0.0, 2.0, 4.0, 6.0)
+CASE1_DURATION: float = CASE1_BREAKS[-1]
+
+# --- Case 2 (paper Eq. 26; coefficients from MODEL.md), in metres and seconds ----------------
+CASE2_A0: float = 0.060
+CASE2_B0: float = 0.060
+CASE2_C0: float = 0.270
+CASE2_DURATION: float = 2.0 * math.pi
+
+# Times closer than this to a piece boundary of case 1 are taken to be on it (s). It absorbs the
+# rounding of ``k * dt`` so that the boundary sample always gets the later piece's acceleration.
+_T_SNAP = 1e-9
+# Guard against accidental huge allocations (e.g. dt = 1e-12).
+_MAX_SAMPLES = 100_000_000
+
+
+def _frozen_float_array(name: str, value: ArrayLike) -> FloatArray:
+    """Return a read-only float64 copy of ``value``; reject non-numeric and non-finite data."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(
+            f"TaskTrajectory.{name} must hold real numbers, got an array of dtype {arr.dtype}"
+        )
+    arr = np.array(arr, dtype=np.float64, copy=True)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"TaskTrajectory.{name} contains NaN or infinite values")
+    arr.setflags(write=False)
+    return arr
+
+
+def _check_time(t: FloatArray, what: str = "TaskTrajectory.t") -> None:
+    if t.ndim != 1:
+        raise ValueError(f"{what} must be one-dimensional (N,), got shape {t.shape}")
+    if t.shape[0] < 2:
+        raise ValueError(f"{what} must have at least 2 samples, got {t.shape[0]}")
+    if not np.all(np.diff(t) > 0.0):
+        raise ValueError(f"{what} must be strictly increasing")
+
+
+@dataclass(frozen=True, eq=False)
+class TaskTrajectory:
+    """Samples of a desired tool-point trajectory in the task space (SI units).
+
+    Attributes:
+        t: times, shape (N,), s, strictly increasing, N >= 2.
+        p: positions ``(x, y)`` of the tool point O2 in the base frame, shape (N, 2), m.
+        v: velocities, shape (N, 2), m/s.
+        a: accelerations, shape (N, 2), m/s^2.
+        name: a label, e.g. ``"case1"``.
+
+    The arrays are copied on construction, converted to float64 and made read-only
+    (``setflags(write=False)``), so a trajectory cannot change after it is built and the caller's
+    arrays are left untouched. The instance is frozen; equality is identity (``eq=False``), since
+    element-wise array comparison has no single truth value.
+
+    See MODEL.md, section "Trajectories", and the paper's Eqs. 25-26.
+    """
+
+    t: FloatArray
+    p: FloatArray
+    v: FloatArray
+    a: FloatArray
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str):
+            raise TypeError(f"TaskTrajectory.name must be a str, got {type(self.name).__name__}")
+        t = _frozen_float_array("t", self.t)
+        _check_time(t)
+        n = t.shape[0]
+        object.__setattr__(self, "t", t)
+        for field in ("p", "v", "a"):
+            arr = _frozen_float_array(field, getattr(self, field))
+            if arr.shape != (n, 2):
+                raise ValueError(
+                    f"TaskTrajectory.{field} must have shape (N, 2) = ({n}, 2) to match t, "
+                    f"got {arr.shape}"
+                )
+            object.__setattr__(self, field, arr)
+
+    def __len__(self) -> int:
+        """Number of samples N."""
+        return int(self.t.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """``t[-1] - t[0]`` (s)."""
+        return float(self.t[-1] - self.t[0])
+
+
+def _check_step(dt: float, t_end: float) -> tuple[float, int]:
+    """Validate ``dt`` and ``t_end``; return ``(dt, N)`` with ``N = round(t_end / dt) + 1``."""
+    for label, value in (("dt", dt), ("t_end", t_end)):
+        if isinstance(value, bool) or not isinstance(value, Real):
+            raise TypeError(f"{label} must be a real number, got {type(value).__name__}")
+        if not math.isfinite(value) or value <= 0.0:
+            raise ValueError(f"{label} must be finite and > 0, got {value!r}")
+    dt, t_end = float(dt), float(t_end)
+    steps = round(t_end / dt)
+    if steps < 1:
+        raise ValueError(f"dt = {dt} s is too large for a duration of {t_end} s (need dt <= ~T)")
+    if steps + 1 > _MAX_SAMPLES:
+        raise ValueError(
+            f"dt = {dt} s over {t_end} s gives {steps + 1} samples, more than the limit "
+            f"{_MAX_SAMPLES}; use a larger dt"
+        )
+    return dt, steps + 1
+
+
+def _sample_times(dt: float, n: int) -> FloatArray:
+    return np.arange(n, dtype=np.float64) * dt
+
+
+def _cubic_rest_law(
+    tau: FloatArray, duration: float | FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``s = 3 tau^2 - 2 tau^3`` and its first two time derivatives, ``tau = (t - t0) / T``.
+
+    ``s(0) = 0``, ``s(1) = 1`` and ``ds/dt = 0`` at both ends: the piece starts and ends at rest.
+    """
+    s = tau * tau * (3.0 - 2.0 * tau)
+    sd = 6.0 * tau * (1.0 - tau) / duration
+    sdd = (6.0 - 12.0 * tau) / duration**2
+    return s, sd, sdd
+
+
+def case1_eval(t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Evaluate case 1 (paper Eq. 25) at times ``t`` (s), ``0 <= t <= 6``; analytic derivatives.
+
+    Pieces (coefficients from MODEL.md, section "Trajectories"), each with the cubic time law
+    ``s(tau) = 3 tau^2 - 2 tau^3``, ``tau = (t - t_start) / 2 s``, so that each piece starts and
+    ends at rest (its coordinates are cubics ``a t^3 + b t^2 + c t + d`` in ``t``, as in Eq. 25):
+
+    * ``T1``, ``0 <= t < 2``: ``p = P0 + (P1 - P0) s``;
+    * ``T2``, ``2 <= t < 4``: ``p = P1 + (P2 - P1) s``;
+    * ``T3``, ``4 <= t <= 6``: ``x = x_P2 + (x_P0 - x_P2) s`` (0 -> -50 mm) and
+      ``y = K1 x^2 + K2 x + K3`` with ``K1 = -24 m^-1`` (-0.024 mm^-1), ``K2 = 0``,
+      ``K3 = 0.310 m``; by the chain rule ``y' = (2 K1 x + K2) x'`` and
+      ``y'' = 2 K1 x'^2 + (2 K1 x + K2) x''``.
+
+    Position and velocity are continuous at the piece boundaries (the velocity is zero there);
+    the acceleration jumps. A time on a boundary (within 1e-9 s) belongs to the later piece, so
+    ``a(2 s)`` and ``a(4 s)`` are the start accelerations of T2 and T3.
+
+    Args:
+        t: times, any shape, s.
+
+    Returns:
+        ``(p, v, a)``, each of shape ``t.shape + (2,)``, in m, m/s, m/s^2.
+
+    Raises:
+        ValueError: if a time lies outside ``[0, 6]`` s or is not finite.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    shape = t.shape
+    t = t.ravel()
+    if not np.all(np.isfinite(t)):
+        raise ValueError("case1_eval: t contains NaN or infinite values")
+    t0, t1, t2, t3 = CASE1_BREAKS
+    if np.any(t < t0 - _T_SNAP) or np.any(t > t3 + _T_SNAP):
+        raise ValueError(f"case1_eval: t must lie in [{t0}, {t3}] s")
+    piece = np.where(t < t1 - _T_SNAP, 0, np.where(t < t2 - _T_SNAP, 1, 2))
+    starts = np.array(CASE1_BREAKS[:3])[piece]
+    durations = np.diff(np.array(CASE1_BREAKS))[piece]
+    tau = np.clip((t - starts) / durations, 0.0, 1.0)
+    s, sd, sdd = _cubic_rest_law(tau, durations)
+
+    corners = np.array([CASE1_P0, CASE1_P1, CASE1_P2, CASE1_P0], dtype=np.float64)
+    start_p = corners[piece]  # (M, 2)
+    delta = corners[piece + 1] - start_p
+    p = start_p + delta * s[:, None]
+    v = delta * sd[:, None]
+    a = delta * sdd[:, None]
+
+    # T3: x follows the cubic law, y is on the parabola (chain rule, analytic).
+    on_t3 = piece == 2
+    x, xd, xdd = p[on_t3, 0], v[on_t3, 0], a[on_t3, 0]
+    slope = 2.0 * CASE1_K1 * x + CASE1_K2
+    p[on_t3, 1] = (CASE1_K1 * x + CASE1_K2) * x + CASE1_K3
+    v[on_t3, 1] = slope * xd
+    a[on_t3, 1] = 2.0 * CASE1_K1 * xd * xd + slope * xdd
+    out_shape = shape + (2,)
+    return p.reshape(out_shape), v.reshape(out_shape), a.reshape(out_shape)
+
+
+def case2_eval(t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Evaluate case 2, the figure eight of paper Eq. 26, at times ``t`` (s); analytic derivatives.
+
+    ``x = a0 sin t``, ``y = b0 sin t cos t + c0 = (b0 / 2) sin 2t + c0`` with ``a0 = b0 = 0.060 m``
+    and ``c0 = 0.270 m`` (MODEL.md, section "Trajectories"); ``t`` is in seconds and the angular
+    rate is 1 rad/s. Hence ``v = (a0 cos t, b0 cos 2t)`` and ``a = (-a0 sin t, -2 b0 sin 2t)``.
+    The curve is 2 pi-periodic, so any finite ``t`` is accepted. Note that it does not start at
+    rest: ``v(0) = (a0, b0)``.
+
+    Args:
+        t: times, any shape, s.
+
+    Returns:
+        ``(p, v, a)``, each of shape ``t.shape + (2,)``, in m, m/s, m/s^2.
+
+    Raises:
+        ValueError: if a time is not finite.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    if not np.all(np.isfinite(t)):
+        raise ValueError("case2_eval: t contains NaN or infinite values")
+    st, ct = np.sin(t), np.cos(t)
+    s2t, c2t = np.sin(2.0 * t), np.cos(2.0 * t)
+    p = np.stack([CASE2_A0 * st, 0.5 * CASE2_B0 * s2t + CASE2_C0], axis=-1)
+    v = np.stack([CASE2_A0 * ct, CASE2_B0 * c2t], axis=-1)
+    a = np.stack([-CASE2_A0 * st, -2.0 * CASE2_B0 * s2t], axis=-1)
+    return p, v, a
+
+
+def from_callable(
+    fn: TrajectoryFunction,
+    t_end: float,
+    dt: float = 1e-3,
+    name: str = "custom",
+) -> TaskTrajectory:
+    """Sample ``fn`` on ``t = k dt``, ``k = 0 .. round(t_end / dt)``.
+
+    There are ``N = round(t_end / dt) + 1`` samples; when ``dt`` does not divide ``t_end`` the
+    last sample ``t[-1] = (N - 1) dt`` misses ``t_end`` by at most ``dt / 2`` (short or past).
+
+    Args:
+        fn: ``fn(t) -> (p, v, a)``, ``t`` of shape (N,), each result of shape (N, 2), SI units.
+        t_end: nominal end time (s), > 0.
+        dt: sample step (s), > 0.
+        name: label of the trajectory.
+
+    Raises:
+        TypeError: if ``fn`` is not callable or does not return three arrays.
+        ValueError: on a bad ``dt``/``t_end`` or results of the wrong shape.
+    """
+    if not callable(fn):
+        raise TypeError(f"fn must be callable as fn(t) -> (p, v, a), got {type(fn).__name__}")
+    dt, n = _check_step(dt, t_end)
+    t = _sample_times(dt, n)
+    out = fn(t)
+    if not isinstance(out, (tuple, list)) or len(out) != 3:
+        raise TypeError("fn(t) must return a tuple (p, v, a) of three (N, 2) arrays")
+    p, v, a = out
+    return TaskTrajectory(t=t, p=p, v=v, a=a, name=name)
+
+
+def from_arrays(
+    t: ArrayLike,
+    p: ArrayLike,
+    v: ArrayLike | None = None,
+    a: ArrayLike | None = None,
+    name: str = "custom",
+    *,
+    differentiate: bool = False,
+) -> TaskTrajectory:
+    """Build a trajectory from sampled arrays (SI units).
+
+    Velocities and accelerations are required. If either is missing, this raises
+    ``ValueError`` unless ``differentiate=True``; then each missing one is computed, without any
+    smoothing, with ``numpy.gradient`` (second-order central differences inside, second-order
+    one-sided differences at the two ends, ``edge_order=2``; non-uniform ``t`` is supported):
+    ``v = gradient(p, t)`` and ``a = gradient(v, t)``, using the given ``v`` when there is one.
+    Numerical differentiation amplifies noise in ``p`` (by about ``1 / dt`` for ``v`` and
+    ``1 / dt^2`` for ``a``), and ``a`` computed from ``p`` (two passes) is markedly less accurate
+    in the first and last two samples, so pass analytic ``v`` and ``a`` whenever they are known.
+
+    Args:
+        t: times (N,), s, strictly increasing.
+        p: positions (N, 2), m.
+        v: velocities (N, 2), m/s, or None.
+        a: accelerations (N, 2), m/s^2, or None.
+        name: label of the trajectory.
+        differentiate: allow computing missing ``v``/``a`` with ``numpy.gradient``.
+
+    Raises:
+        ValueError: if ``v``/``a`` is missing without ``differentiate=True``, or on bad shapes.
+    """
+    if v is not None and a is not None:
+        return TaskTrajectory(t=t, p=p, v=v, a=a, name=name)
+    missing = " and ".join(x for x, val in (("v", v), ("a", a)) if val is None)
+    if not differentiate:
+        raise ValueError(
+            f"from_arrays: {missing} not given. Velocities and accelerations are required; pass "
+            "them (analytic values are best), or pass differentiate=True to compute the missing "
+            "ones from p with numpy.gradient (no smoothing, amplifies noise)"
+        )
+    t_arr = _frozen_float_array("t", t)
+    _check_time(t_arr, "from_arrays: t")
+    if t_arr.shape[0] < 3:
+        raise ValueError("from_arrays: differentiate=True needs at least 3 samples")
+    p_arr = _frozen_float_array("p", p)
+    if p_arr.shape != (t_arr.shape[0], 2):
+        raise ValueError(
+            f"from_arrays: p must have shape (N, 2) = ({t_arr.shape[0]}, 2) to match t, "
+            f"got {p_arr.shape}"
+        )
+    if v is None:
+        v = np.gradient(p_arr, t_arr, axis=0, edge_order=2)
+    if a is None:
+        v_arr = np.asarray(v, dtype=np.float64)
+        if v_arr.shape != p_arr.shape:
+            raise ValueError(f"from_arrays: v must have shape {p_arr.shape}, got {v_arr.shape}")
+        a = np.gradient(v_arr, t_arr, axis=0, edge_order=2)
+    return TaskTrajectory(t=t_arr, p=p_arr, v=v, a=a, name=name)
+
+
+def case1(dt: float = 1e-3) -> TaskTrajectory:
+    """Case 1 of the paper (Eq. 25), the closed curve P0 -> P1 -> P2 -> P0 of 6 s, sampled.
+
+    Samples ``t = k dt``, ``k = 0 .. round(6 s / dt)`` (6001 samples at ``dt = 1 ms``), both ends
+    included; ``dt`` must divide 6 s so that the last sample is the end point at rest. See
+    :func:`case1_eval` for the pieces and MODEL.md, section "Trajectories", for the coefficients.
+
+    Raises:
+        ValueError: if ``dt`` is not > 0 or does not divide 6 s (relative tolerance 1e-9).
+    """
+    dt, n = _check_step(dt, CASE1_DURATION)
+    if abs((n - 1) * dt - CASE1_DURATION) > 1e-9 * CASE1_DURATION:
+        raise ValueError(
+            f"case1: dt = {dt} s must divide the duration {CASE1_DURATION} s, so that the last "
+            "sample is t = 6 s (the curve closes at rest there)"
+        )
+    return from_callable(case1_eval, CASE1_DURATION, dt, name="case1")
+
+
+def case2(dt: float = 1e-3) -> TaskTrajectory:
+    """Case 2 of the paper, the figure eight of Eq. 26 over ``t in [0, 2 pi]`` s, sampled.
+
+    Samples ``t = k dt``, ``k = 0 .. round(2 pi / dt)``: ``N = round(2 pi / dt) + 1`` (6284 at
+    ``dt = 1 ms``). Since ``dt`` does not divide ``2 pi`` in general, the last sample misses
+    ``2 pi`` by at most ``dt / 2``; at ``dt = 1 ms`` it is ``t = 6.283 s``, about 0.185 ms short
+    of ``2 pi``, so ``p[-1]`` differs from ``p[0]`` by about 16 um. See :func:`case2_eval` and
+    MODEL.md, section "Trajectories".
+
+    Raises:
+        ValueError: if ``dt`` is not > 0.
+    """
+    return from_callable(case2_eval, CASE2_DURATION, dt, name="case2")
+
+
+#: The paper's two test trajectories by name, each a function ``dt -> TaskTrajectory``.
+CASES: dict[str, Callable[..., TaskTrajectory]] = {"case1": case1, "case2": case2}
