@@ -27,14 +27,18 @@ from .geometry import Geometry
 from .to_casadi import operation_counts
 
 C_BASENAME = "vgt_model"
+MAP_CHUNK = 1024  # states per call of each generated <name>_map function
 FORMAT_VERSION = 1
 CODEGEN_DIR = Path(__file__).resolve().parent
+# The files whose content decides what generated/ holds (not numpy_forms.py, a reader of it).
+DERIVATION_SOURCES = ("geometry.py", "derive.py", "to_casadi.py", "build.py", "emit.py")
 
 
 def codegen_sha256() -> str:
     """Hash of the derivation's own source files: a change to them makes generated/ stale."""
     h = hashlib.sha256()
-    for p in sorted(CODEGEN_DIR.glob("*.py")):
+    for name in DERIVATION_SOURCES:
+        p = CODEGEN_DIR / name
         h.update(p.name.encode())
         h.update(p.read_bytes())
     return h.hexdigest()
@@ -59,7 +63,30 @@ def derivation_record(der: Derivation) -> dict:
     rates = {
         f"{'abc'[j]}_{names[i]}": sp.srepr(der.rates[i, j]) for i in range(4) for j in range(3)
     }
+    dyn = der.dyn
+
+    def mat(m: sp.MatrixBase) -> list[list[str]]:
+        return [[sp.srepr(m[i, j]) for j in range(m.cols)] for i in range(m.rows)]
+
+    # Every stage of the chain, symbolic in the parameters, for the SymPy-side evaluators
+    # (tests, the lambdify baseline of the benchmark) without re-deriving.
+    stages = {
+        "passive": {str(k): sp.srepr(v) for k, v in der.passive.items()},
+        "passive_order": ["beta", "alpha", "gamma", "theta"],
+        "passive_rates": mat(der.rates),
+        "passive_acc_bias": mat(der.acc_bias),
+        "pose": mat(der.pose),
+        "jacobian": mat(der.jacobian),
+        "mass_matrix": mat(dyn.mass_matrix),
+        "bias": mat(dyn.bias),
+        "placeholders": {
+            "passive_rates": "Jphi_ij = d(phi_i)/d(q_j)",
+            "phi_dot": "alpha_dot beta_dot gamma_dot theta_dot = Jphi qdot",
+            "phi_b": "alpha_b beta_b gamma_b theta_b = passive_acc_bias",
+        },
+    }
     return {
+        "stages": stages,
         "symbols": "s1 s2 s3 sdot1 sdot2 sdot3 alpha beta gamma theta alpha_dot beta_dot "
         "gamma_dot theta_dot b d",
         "passive_rates": rates,
@@ -88,6 +115,11 @@ def write_tree(
     cg = ca.CodeGenerator(f"{C_BASENAME}.c", {"with_header": True})
     for spec in specs:
         cg.add(spec.function)
+    for spec in specs:
+        # A C loop over MAP_CHUNK states per call: batches run without CasADi's per-element
+        # virtual-machine overhead (about 1.3x the throughput of a runtime map).
+        f = spec.function
+        cg.add(f.map(f"{f.name()}_map", "serial", MAP_CHUNK, [], []))
     cwd = os.getcwd()
     try:
         os.chdir(target)  # CasADi writes into the working directory
@@ -117,6 +149,7 @@ def write_tree(
                     for i in range(f.n_out())
                 ],
                 "serialized": ser,
+                "map": f"{f.name()}_map",
                 **operation_counts(f),
             }
         )
@@ -137,6 +170,7 @@ def write_tree(
         "c_source": f"{C_BASENAME}.c",
         "c_header": f"{C_BASENAME}.h",
         "c_sha256": hashlib.sha256(c_path.read_bytes()).hexdigest(),
+        "map_chunk": MAP_CHUNK,
         "functions": functions,
         "op_counts_note": "ops_tree: arithmetic operations if every output were written as an "
         "expression tree with no shared subexpressions; ops_cse: operations CasADi executes "

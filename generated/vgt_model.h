@@ -287,6 +287,276 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
 #define vgt_kinetic_energy_SZ_RES 1
 #define vgt_kinetic_energy_SZ_IW 0
 #define vgt_kinetic_energy_SZ_W 0
+int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_passive_map_checkout(void);
+void vgt_passive_map_release(int mem);
+void vgt_passive_map_incref(void);
+void vgt_passive_map_decref(void);
+casadi_int vgt_passive_map_n_in(void);
+casadi_int vgt_passive_map_n_out(void);
+casadi_real vgt_passive_map_default_in(casadi_int i);
+const char* vgt_passive_map_name_in(casadi_int i);
+const char* vgt_passive_map_name_out(casadi_int i);
+const casadi_int* vgt_passive_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_passive_map_sparsity_out(casadi_int i);
+int vgt_passive_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_passive_map_SZ_ARG 3
+#define vgt_passive_map_SZ_RES 3
+#define vgt_passive_map_SZ_IW 0
+#define vgt_passive_map_SZ_W 4102
+int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_closure_map_checkout(void);
+void vgt_closure_map_release(int mem);
+void vgt_closure_map_incref(void);
+void vgt_closure_map_decref(void);
+casadi_int vgt_closure_map_n_in(void);
+casadi_int vgt_closure_map_n_out(void);
+casadi_real vgt_closure_map_default_in(casadi_int i);
+const char* vgt_closure_map_name_in(casadi_int i);
+const char* vgt_closure_map_name_out(casadi_int i);
+const casadi_int* vgt_closure_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_closure_map_sparsity_out(casadi_int i);
+int vgt_closure_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_closure_map_SZ_ARG 3
+#define vgt_closure_map_SZ_RES 3
+#define vgt_closure_map_SZ_IW 0
+#define vgt_closure_map_SZ_W 2053
+int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_fk_map_checkout(void);
+void vgt_fk_map_release(int mem);
+void vgt_fk_map_incref(void);
+void vgt_fk_map_decref(void);
+casadi_int vgt_fk_map_n_in(void);
+casadi_int vgt_fk_map_n_out(void);
+casadi_real vgt_fk_map_default_in(casadi_int i);
+const char* vgt_fk_map_name_in(casadi_int i);
+const char* vgt_fk_map_name_out(casadi_int i);
+const casadi_int* vgt_fk_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_fk_map_sparsity_out(casadi_int i);
+int vgt_fk_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_fk_map_SZ_ARG 3
+#define vgt_fk_map_SZ_RES 3
+#define vgt_fk_map_SZ_IW 0
+#define vgt_fk_map_SZ_W 3081
+int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ik_map_checkout(void);
+void vgt_ik_map_release(int mem);
+void vgt_ik_map_incref(void);
+void vgt_ik_map_decref(void);
+casadi_int vgt_ik_map_n_in(void);
+casadi_int vgt_ik_map_n_out(void);
+casadi_real vgt_ik_map_default_in(casadi_int i);
+const char* vgt_ik_map_name_in(casadi_int i);
+const char* vgt_ik_map_name_out(casadi_int i);
+const casadi_int* vgt_ik_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_ik_map_sparsity_out(casadi_int i);
+int vgt_ik_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ik_map_SZ_ARG 3
+#define vgt_ik_map_SZ_RES 3
+#define vgt_ik_map_SZ_IW 0
+#define vgt_ik_map_SZ_W 3079
+int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ik_mode_map_checkout(void);
+void vgt_ik_mode_map_release(int mem);
+void vgt_ik_mode_map_incref(void);
+void vgt_ik_mode_map_decref(void);
+casadi_int vgt_ik_mode_map_n_in(void);
+casadi_int vgt_ik_mode_map_n_out(void);
+casadi_real vgt_ik_mode_map_default_in(casadi_int i);
+const char* vgt_ik_mode_map_name_in(casadi_int i);
+const char* vgt_ik_mode_map_name_out(casadi_int i);
+const casadi_int* vgt_ik_mode_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_ik_mode_map_sparsity_out(casadi_int i);
+int vgt_ik_mode_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ik_mode_map_SZ_ARG 3
+#define vgt_ik_mode_map_SZ_RES 3
+#define vgt_ik_mode_map_SZ_IW 0
+#define vgt_ik_mode_map_SZ_W 2055
+int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_loop_residual_map_checkout(void);
+void vgt_loop_residual_map_release(int mem);
+void vgt_loop_residual_map_incref(void);
+void vgt_loop_residual_map_decref(void);
+casadi_int vgt_loop_residual_map_n_in(void);
+casadi_int vgt_loop_residual_map_n_out(void);
+casadi_real vgt_loop_residual_map_default_in(casadi_int i);
+const char* vgt_loop_residual_map_name_in(casadi_int i);
+const char* vgt_loop_residual_map_name_out(casadi_int i);
+const casadi_int* vgt_loop_residual_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_loop_residual_map_sparsity_out(casadi_int i);
+int vgt_loop_residual_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_loop_residual_map_SZ_ARG 6
+#define vgt_loop_residual_map_SZ_RES 3
+#define vgt_loop_residual_map_SZ_IW 0
+#define vgt_loop_residual_map_SZ_W 4103
+int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_passive_rates_map_checkout(void);
+void vgt_passive_rates_map_release(int mem);
+void vgt_passive_rates_map_incref(void);
+void vgt_passive_rates_map_decref(void);
+casadi_int vgt_passive_rates_map_n_in(void);
+casadi_int vgt_passive_rates_map_n_out(void);
+casadi_real vgt_passive_rates_map_default_in(casadi_int i);
+const char* vgt_passive_rates_map_name_in(casadi_int i);
+const char* vgt_passive_rates_map_name_out(casadi_int i);
+const casadi_int* vgt_passive_rates_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_passive_rates_map_sparsity_out(casadi_int i);
+int vgt_passive_rates_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_passive_rates_map_SZ_ARG 3
+#define vgt_passive_rates_map_SZ_RES 3
+#define vgt_passive_rates_map_SZ_IW 0
+#define vgt_passive_rates_map_SZ_W 12304
+int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_passive_acc_bias_map_checkout(void);
+void vgt_passive_acc_bias_map_release(int mem);
+void vgt_passive_acc_bias_map_incref(void);
+void vgt_passive_acc_bias_map_decref(void);
+casadi_int vgt_passive_acc_bias_map_n_in(void);
+casadi_int vgt_passive_acc_bias_map_n_out(void);
+casadi_real vgt_passive_acc_bias_map_default_in(casadi_int i);
+const char* vgt_passive_acc_bias_map_name_in(casadi_int i);
+const char* vgt_passive_acc_bias_map_name_out(casadi_int i);
+const casadi_int* vgt_passive_acc_bias_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_passive_acc_bias_map_sparsity_out(casadi_int i);
+int vgt_passive_acc_bias_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_passive_acc_bias_map_SZ_ARG 6
+#define vgt_passive_acc_bias_map_SZ_RES 3
+#define vgt_passive_acc_bias_map_SZ_IW 0
+#define vgt_passive_acc_bias_map_SZ_W 4122
+int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_jacobian_map_checkout(void);
+void vgt_jacobian_map_release(int mem);
+void vgt_jacobian_map_incref(void);
+void vgt_jacobian_map_decref(void);
+casadi_int vgt_jacobian_map_n_in(void);
+casadi_int vgt_jacobian_map_n_out(void);
+casadi_real vgt_jacobian_map_default_in(casadi_int i);
+const char* vgt_jacobian_map_name_in(casadi_int i);
+const char* vgt_jacobian_map_name_out(casadi_int i);
+const casadi_int* vgt_jacobian_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_jacobian_map_sparsity_out(casadi_int i);
+int vgt_jacobian_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_jacobian_map_SZ_ARG 3
+#define vgt_jacobian_map_SZ_RES 3
+#define vgt_jacobian_map_SZ_IW 0
+#define vgt_jacobian_map_SZ_W 9236
+int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_jacobian_det_map_checkout(void);
+void vgt_jacobian_det_map_release(int mem);
+void vgt_jacobian_det_map_incref(void);
+void vgt_jacobian_det_map_decref(void);
+casadi_int vgt_jacobian_det_map_n_in(void);
+casadi_int vgt_jacobian_det_map_n_out(void);
+casadi_real vgt_jacobian_det_map_default_in(casadi_int i);
+const char* vgt_jacobian_det_map_name_in(casadi_int i);
+const char* vgt_jacobian_det_map_name_out(casadi_int i);
+const casadi_int* vgt_jacobian_det_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_jacobian_det_map_sparsity_out(casadi_int i);
+int vgt_jacobian_det_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_jacobian_det_map_SZ_ARG 3
+#define vgt_jacobian_det_map_SZ_RES 3
+#define vgt_jacobian_det_map_SZ_IW 0
+#define vgt_jacobian_det_map_SZ_W 1045
+int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_mass_matrix_map_checkout(void);
+void vgt_mass_matrix_map_release(int mem);
+void vgt_mass_matrix_map_incref(void);
+void vgt_mass_matrix_map_decref(void);
+casadi_int vgt_mass_matrix_map_n_in(void);
+casadi_int vgt_mass_matrix_map_n_out(void);
+casadi_real vgt_mass_matrix_map_default_in(casadi_int i);
+const char* vgt_mass_matrix_map_name_in(casadi_int i);
+const char* vgt_mass_matrix_map_name_out(casadi_int i);
+const casadi_int* vgt_mass_matrix_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_mass_matrix_map_sparsity_out(casadi_int i);
+int vgt_mass_matrix_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_mass_matrix_map_SZ_ARG 3
+#define vgt_mass_matrix_map_SZ_RES 3
+#define vgt_mass_matrix_map_SZ_IW 0
+#define vgt_mass_matrix_map_SZ_W 9261
+int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_bias_map_checkout(void);
+void vgt_bias_map_release(int mem);
+void vgt_bias_map_incref(void);
+void vgt_bias_map_decref(void);
+casadi_int vgt_bias_map_n_in(void);
+casadi_int vgt_bias_map_n_out(void);
+casadi_real vgt_bias_map_default_in(casadi_int i);
+const char* vgt_bias_map_name_in(casadi_int i);
+const char* vgt_bias_map_name_out(casadi_int i);
+const casadi_int* vgt_bias_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_bias_map_sparsity_out(casadi_int i);
+int vgt_bias_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_bias_map_SZ_ARG 6
+#define vgt_bias_map_SZ_RES 3
+#define vgt_bias_map_SZ_IW 0
+#define vgt_bias_map_SZ_W 3132
+int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_mc_map_checkout(void);
+void vgt_mc_map_release(int mem);
+void vgt_mc_map_incref(void);
+void vgt_mc_map_decref(void);
+casadi_int vgt_mc_map_n_in(void);
+casadi_int vgt_mc_map_n_out(void);
+casadi_real vgt_mc_map_default_in(casadi_int i);
+const char* vgt_mc_map_name_in(casadi_int i);
+const char* vgt_mc_map_name_out(casadi_int i);
+const casadi_int* vgt_mc_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_mc_map_sparsity_out(casadi_int i);
+int vgt_mc_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_mc_map_SZ_ARG 6
+#define vgt_mc_map_SZ_RES 6
+#define vgt_mc_map_SZ_IW 0
+#define vgt_mc_map_SZ_W 12364
+int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_forward_dynamics_map_checkout(void);
+void vgt_forward_dynamics_map_release(int mem);
+void vgt_forward_dynamics_map_incref(void);
+void vgt_forward_dynamics_map_decref(void);
+casadi_int vgt_forward_dynamics_map_n_in(void);
+casadi_int vgt_forward_dynamics_map_n_out(void);
+casadi_real vgt_forward_dynamics_map_default_in(casadi_int i);
+const char* vgt_forward_dynamics_map_name_in(casadi_int i);
+const char* vgt_forward_dynamics_map_name_out(casadi_int i);
+const casadi_int* vgt_forward_dynamics_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_forward_dynamics_map_sparsity_out(casadi_int i);
+int vgt_forward_dynamics_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_forward_dynamics_map_SZ_ARG 9
+#define vgt_forward_dynamics_map_SZ_RES 3
+#define vgt_forward_dynamics_map_SZ_IW 0
+#define vgt_forward_dynamics_map_SZ_W 3161
+int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_kinetic_energy_map_checkout(void);
+void vgt_kinetic_energy_map_release(int mem);
+void vgt_kinetic_energy_map_incref(void);
+void vgt_kinetic_energy_map_decref(void);
+casadi_int vgt_kinetic_energy_map_n_in(void);
+casadi_int vgt_kinetic_energy_map_n_out(void);
+casadi_real vgt_kinetic_energy_map_default_in(casadi_int i);
+const char* vgt_kinetic_energy_map_name_in(casadi_int i);
+const char* vgt_kinetic_energy_map_name_out(casadi_int i);
+const casadi_int* vgt_kinetic_energy_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_kinetic_energy_map_sparsity_out(casadi_int i);
+int vgt_kinetic_energy_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_kinetic_energy_map_SZ_ARG 6
+#define vgt_kinetic_energy_map_SZ_RES 3
+#define vgt_kinetic_energy_map_SZ_IW 0
+#define vgt_kinetic_energy_map_SZ_W 1075
 void vgt_model_casadi_version(int* major, int* minor, int* patch);
 int vgt_model_casadi_int_size(void);
 int vgt_model_casadi_real_size(void);

@@ -77,13 +77,19 @@ _warned = False
 
 
 def load_functions(
-    names: list[str], c_source: Path, serialized: dict[str, Path], prefer: str = "compiled"
+    names: list[str],
+    c_source: Path,
+    serialized: dict[str, Path],
+    prefer: str = "compiled",
+    extra_names: list[str] = (),
 ) -> tuple[dict[str, ca.Function], str]:
-    """Load every function by name, compiled if possible; returns (functions, backend)."""
+    """Load every function by name, compiled if possible; returns (functions, backend).
+
+    ``extra_names`` exist only in the compiled library (the generated C maps)."""
     global _warned
     lib = compile_library(c_source) if prefer == "compiled" else None
     if lib is not None:
-        return {n: ca.external(n, str(lib)) for n in names}, "compiled"
+        return {n: ca.external(n, str(lib)) for n in [*names, *extra_names]}, "compiled"
     if prefer == "compiled" and not _warned:
         warnings.warn(
             "vgt_sym: no C compiler found (set CC or install gcc); using the serialized CasADi "

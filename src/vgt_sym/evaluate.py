@@ -62,10 +62,11 @@ class BatchEvaluator:
     Outputs are ``(N, r)`` for vectors and ``(N, r, c)`` for matrices.
     """
 
-    def __init__(self, f: ca.Function, chunk: int = CHUNK):
+    def __init__(self, f: ca.Function, mapped: ca.Function | None = None, chunk: int = CHUNK):
+        """``mapped``: a generated C map of ``f`` over ``chunk`` states, if there is one."""
         self.function = f
         self.chunk = chunk
-        self._mapped = f.map(chunk)
+        self._mapped = mapped if mapped is not None else f.map(chunk)
         self._buf, self._trigger = self._mapped.buffer()
         self._in_rows = [f.sparsity_in(i).size1() for i in range(f.n_in())]
         self._out_shapes = [_out_shape(f.sparsity_out(i)) for i in range(f.n_out())]

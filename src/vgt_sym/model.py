@@ -80,10 +80,12 @@ def default_generated_dir() -> Path:
     return Path(__file__).resolve().parents[2] / "generated"
 
 
-def _as_rows(x, n: int, name: str) -> tuple[np.ndarray, bool]:
-    """(N, n) C-ordered float64 copy of x and whether x was a single state."""
+def _as_rows(x, n: int, name: str, check_finite: bool = True) -> tuple[np.ndarray, bool]:
+    """(N, n) C-ordered float64 array of x (no copy if x is one) and whether x was one state.
+
+    ``check_finite=False`` where a NaN input is caught anyway as a non-finite output."""
     try:
-        a = np.array(x, dtype=float, order="C", copy=True)
+        a = np.ascontiguousarray(x, dtype=float)
     except (TypeError, ValueError) as exc:
         raise InvalidInputError(f"{name} must be a numeric array of shape ({n},) or (N, {n})") \
             from exc
@@ -94,6 +96,8 @@ def _as_rows(x, n: int, name: str) -> tuple[np.ndarray, bool]:
         raise InvalidInputError(
             f"{name} has shape {np.shape(x)}; expected ({n},) or (N, {n}) in SI units"
         )
+    if not check_finite:
+        return a, single
     bad = ~np.isfinite(a).all(axis=1)
     if bad.any():
         rows = np.flatnonzero(bad)
@@ -167,7 +171,10 @@ class Model:
     def _batch(self, name: str) -> BatchEvaluator:
         cache = self._local.__dict__.setdefault("batch", {})
         if name not in cache:
-            cache[name] = BatchEvaluator(self.function(name))
+            mapped = self._functions.get(f"{name}_map")
+            chunk = int(self.manifest.get("map_chunk", 0)) if mapped is not None else 0
+            cache[name] = (BatchEvaluator(self.function(name), mapped, chunk) if mapped
+                           else BatchEvaluator(self.function(name)))
         return cache[name]
 
     def _single(self, name: str) -> FunctionBuffer:
@@ -217,13 +224,16 @@ class Model:
         why = "; ".join(parts) or "a singular configuration (beta = gamma or alpha = theta)"
         return f"q = {q_row.tolist()} m does not assemble: {why}"
 
-    def _finish(self, outs, a, single, on_invalid, what):
+    def _finish(self, outs, a, single, on_invalid, what, rows_for_diagnosis=()):
         """Check outputs for NaN/inf (non-assembling q) and raise or mask."""
-        first = outs[0]
-        bad = ~np.isfinite(first.reshape(first.shape[0], -1)).all(axis=1)
-        for o in outs[1:]:
-            bad |= ~np.isfinite(o.reshape(o.shape[0], -1)).all(axis=1)
+        # A row sum is NaN/inf exactly when the row holds one (no overflow at these magnitudes);
+        # summing first is several times cheaper than isfinite on every element.
+        total = sum(_ADD_REDUCE(o, axis=tuple(range(1, o.ndim))) if o.ndim > 1 else o
+                    for o in outs)
+        bad = ~np.isfinite(total)
         if bad.any():
+            for arg in rows_for_diagnosis:
+                _as_rows(arg, arg.shape[1], "input")  # a NaN input: say so
             if on_invalid == "mask" and not single:
                 for o in outs:
                     o[bad] = np.nan
@@ -257,7 +267,7 @@ class Model:
         rows, single = [], None
         n0 = None
         for arg, argname in args:
-            a, s = _as_rows(arg, 3, argname)
+            a, s = _as_rows(arg, 3, argname, check_finite=on_invalid == "raise")
             if n0 is not None and a.shape[0] != n0:
                 raise InvalidInputError(f"{argname} has {a.shape[0]} rows, but q has {n0}")
             n0 = a.shape[0]
@@ -266,7 +276,7 @@ class Model:
         if on_invalid not in ("raise", "mask"):
             raise InvalidInputError(f"on_invalid must be 'raise' or 'mask', not {on_invalid!r}")
         outs = self._eval(name, *rows, single=single)
-        res = self._finish(outs, rows[0], single, on_invalid, what)
+        res = self._finish(outs, rows[0], single, on_invalid, what, rows)
         res = [self._squeeze_scalar(r) for r in res]
         return res if len(res) > 1 else res[0]
 
@@ -420,10 +430,11 @@ def load(generated_dir: str | Path | None = None, backend: str = "compiled") -> 
         raise ValueError(f"backend must be 'compiled' or 'serialized', not {backend!r}")
     manifest = read_manifest(gdir)
     names = [f["name"] for f in manifest["functions"]]
+    maps = [f["map"] for f in manifest["functions"] if "map" in f]
     missing = sorted(set(Model.FUNCTIONS) - set(names))
     if missing:
         raise GeneratedCodeError(f"{gdir}: functions {missing} missing; rerun `make codegen`")
     serialized = {f["name"]: gdir / f["serialized"] for f in manifest["functions"]}
     functions, used = compiled.load_functions(names, gdir / manifest["c_source"], serialized,
-                                              prefer=backend)
+                                              prefer=backend, extra_names=maps)
     return Model(gdir, manifest, functions, used)

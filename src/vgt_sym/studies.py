@@ -1,8 +1,10 @@
 """Registration of the study subcommands of ``vgt-sym`` (workspace, resolve, run, report).
 
-Each entry is a function that adds one subparser; the studies themselves live in their modules.
+Each entry adds one subparser; the studies themselves live in their own modules.
 """
 
 from __future__ import annotations
 
-COMMANDS: list = []
+from . import report
+
+COMMANDS: list = [report.register]

@@ -1,0 +1,127 @@
+"""generated/: the three evaluators agree, stale or damaged code is refused, codegen is
+deterministic and atomic, bad geometry files are refused with a message naming key and rule."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vgt_sym
+from codegen.emit import replace_dir_atomically
+from codegen.geometry import GeometryError, load_geometry
+from codegen.numpy_forms import NumpyForms
+from tests.conftest import GEOMETRY, ROOT
+
+
+def test_compiled_serialized_and_sympy_forms_agree(model, states):
+    q, qd = states
+    serialized = vgt_sym.load(backend="serialized")
+    assert model.backend == "compiled" and serialized.backend == "serialized"
+    forms = NumpyForms(ROOT / "generated")
+    m_c, c_c = model.mc(q, qd)
+    m_s, c_s = serialized.mc(q, qd)
+    m_y, c_y = forms.mc(q, qd)
+    for a, b in ((m_c, m_s), (c_c, c_s), (m_c, m_y), (c_c, c_y)):
+        np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(model.jacobian(q), forms.jacobian(q), rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(model.passive(q), forms.passive(q), atol=1e-14)
+
+
+def test_model_is_read_only(model):
+    with pytest.raises(AttributeError, match="read-only"):
+        model.params = None
+    with pytest.raises(ValueError):
+        model.params.s_min[0] = 0.0
+    with pytest.raises(TypeError):
+        model.params.bodies["2"]["m"] = 1.0
+
+
+def _copy_tree(tmp_path: Path) -> Path:
+    """A copy of the repository's generated/ and its geometry file, laid out as in the repo."""
+    shutil.copytree(ROOT / "generated", tmp_path / "generated")
+    (tmp_path / "codegen").mkdir()
+    shutil.copy(GEOMETRY, tmp_path / "codegen" / "geometry.toml")
+    return tmp_path / "generated"
+
+
+def test_stale_manifest_is_refused(tmp_path):
+    gdir = _copy_tree(tmp_path)
+    vgt_sym.load(gdir)  # the copy is consistent
+    geo = tmp_path / "codegen" / "geometry.toml"
+    geo.write_text(geo.read_text().replace("b = 0.142", "b = 0.150"))
+    with pytest.raises(vgt_sym.GeneratedCodeError, match="stale.*make codegen"):
+        vgt_sym.load(gdir)
+
+
+def test_damaged_generated_code_is_refused(tmp_path):
+    gdir = _copy_tree(tmp_path)
+    c_file = gdir / "vgt_model.c"
+    c_file.write_text(c_file.read_text() + "\n/* edited */\n")
+    with pytest.raises(vgt_sym.GeneratedCodeError, match="does not match manifest"):
+        vgt_sym.load(gdir)
+    with pytest.raises(vgt_sym.GeneratedCodeError, match="make codegen"):
+        vgt_sym.load(tmp_path / "nowhere")
+
+
+BAD_GEOMETRIES = [
+    ("b = 0.142", "", r"missing key 'geometry.b'"),
+    ("d = 0.128", "d = -0.128", r"'geometry.d' = -0.128 must be > 0"),
+    ("s2_min = 0.210", "s2_min = 0.400", r"'geometry.s2_min' = 0.4 must be smaller"),
+    ("m = 0.300", 'm = "heavy"', r"'bodies.2.m' = 'heavy' must be a number"),
+    ("[bodies.8]", "[bodies.9]", r"unknown bodies \['9'\]"),
+    ("s3_min = 0.341", "s3_min = 0.90", r"s3_min' = 0.9 must be smaller"),
+    ("s3_max = 0.435", "s3_max = 1.5", r"cannot be assembled anywhere.*\|s3 - s2\| < 2b"),
+]
+
+
+@pytest.mark.parametrize(("old", "new", "message"), BAD_GEOMETRIES)
+def test_bad_geometry_is_refused(tmp_path, old, new, message):
+    text = GEOMETRY.read_text()
+    assert old in text
+    if "s3_max = 1.5" in new:  # strokes far beyond what the triangles can close
+        text = text.replace("s3_min = 0.341", "s3_min = 1.2")
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace(old, new, 1))
+    with pytest.raises(GeometryError, match=message):
+        load_geometry(bad)
+
+
+def test_codegen_refusal_and_failure_leave_generated_intact(tmp_path):
+    out = tmp_path / "gen"
+    out.mkdir()
+    (out / "keep.txt").write_text("previous")
+    bad = tmp_path / "bad.toml"
+    bad.write_text(GEOMETRY.read_text().replace("d = 0.128", "d = 0"))
+    proc = subprocess.run([sys.executable, "-m", "codegen", "--geometry", str(bad), "--out",
+                           str(out)], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "'geometry.d' = 0.0 must be > 0" in proc.stderr
+    assert (out / "keep.txt").read_text() == "previous"
+
+    def failing_writer(tmp: Path) -> None:
+        (tmp / "manifest.json").write_text("half")
+        raise KeyboardInterrupt  # as if interrupted halfway
+
+    with pytest.raises(KeyboardInterrupt):
+        replace_dir_atomically(out, failing_writer)
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
+    assert not list(tmp_path.glob(".gen.new-*"))  # the half-written directory is gone
+
+
+def test_codegen_is_deterministic_and_generated_is_current(tmp_path):
+    """A fresh `python -m codegen` reproduces the checked-in generated/ byte for byte."""
+    out = tmp_path / "gen"
+    proc = subprocess.run([sys.executable, "-m", "codegen", "--out", str(out)], cwd=ROOT,
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    committed = sorted(p.relative_to(ROOT / "generated") for p in (ROOT / "generated").rglob("*")
+                       if p.is_file())
+    fresh = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    assert committed == fresh
+    for rel in committed:
+        assert (out / rel).read_bytes() == (ROOT / "generated" / rel).read_bytes(), rel
