@@ -111,6 +111,8 @@ def build_functions(der: Derivation, values: dict[sp.Symbol, float]) -> list[Fun
     ik = conv_res.matrix(der.ik)
     ik_mode = conv_res.matrix(der.ik_mode)
 
+    steps = closed_loop_steps(ca.Function("mc", [q, qd], [mass, bias]))
+
     q_doc = "actuator lengths (s1, s2, s3) [m]"
     qd_doc = "actuator rates (sdot1, sdot2, sdot3) [m/s]"
 
@@ -165,4 +167,93 @@ def build_functions(der: Derivation, values: dict[sp.Symbol, float]) -> list[Fun
         fn("vgt_kinetic_energy", {"q": q, "qd": qd}, {"T": ke},
            "kinetic energy 0.5 qdot^T M qdot",
            [q_doc, qd_doc], ["[J]"]),
+        *steps,
     ]
+
+
+INTEGRATORS = ("euler", "semi_implicit", "rk4")
+
+
+def closed_loop_steps(mc: ca.Function) -> list[FunctionSpec]:
+    """One step of computed force control (Eqs. 20-21) and the plant M qdd + C = F + F_d
+    (MODEL.md; Eq. 24), for each integrator. The force is held over the step (zero-order hold).
+
+    Explicit Euler (the paper's "Euler"): q+ = q + dt qd, qd+ = qd + dt qdd.
+    Semi-implicit Euler: qd+ = qd + dt qdd, q+ = q + dt qd+.  RK4: classical, F held.
+    """
+    x = ca.SX.sym("x", 6)
+    ref = ca.SX.sym("ref", 9)
+    kp = ca.SX.sym("Kp", 3, 3)
+    kv = ca.SX.sym("Kv", 3, 3)
+    fd = ca.SX.sym("Fd", 3)
+    dt = ca.SX.sym("dt")
+    q, qd = x[:3], x[3:]
+    q_d, qd_d, qdd_d = ref[:3], ref[3:6], ref[6:]
+    mass, bias = mc(q, qd)
+    qdd_ref = qdd_d + ca.mtimes(kp, q_d - q) + ca.mtimes(kv, qd_d - qd)  # Eq. 21
+    force = ca.mtimes(mass, qdd_ref) + bias  # Eq. 20
+
+    qdd = ca.solve(mass, force + fd - bias)  # Eq. 24
+    nxt = {
+        "euler": ca.vertcat(q + dt * qd, qd + dt * qdd),
+        "semi_implicit": ca.vertcat(q + dt * (qd + dt * qdd), qd + dt * qdd),
+    }
+
+    # RK4 integrates the continuous-time closed loop: the control law is evaluated at every
+    # stage, against the reference at the stage time (quintic Hermite between the samples k and
+    # k+1, exact to O(dt^4) in acceleration), so the only error left is RK4's own.
+    ref_next = ca.SX.sym("ref_next", 9)
+    w = hermite_midpoint_weights()
+    ends = [ref[:3], dt * ref[3:6], dt**2 * ref[6:], ref_next[:3], dt * ref_next[3:6],
+            dt**2 * ref_next[6:]]
+    mid = [sum(float(w[r, c]) * ends[c] for c in range(6)) for r in range(3)]
+    ref_mid = ca.vertcat(mid[0], mid[1] / dt, mid[2] / dt**2)
+
+    def closed_loop(xs, r):
+        m_s, c_s = mc(xs[:3], xs[3:])
+        acc = r[6:] + ca.mtimes(kp, r[:3] - xs[:3]) + ca.mtimes(kv, r[3:6] - xs[3:])
+        return ca.vertcat(xs[3:], acc + ca.solve(m_s, fd))  # M qdd + C = M acc + C + F_d
+
+    k1 = closed_loop(x, ref)
+    k2 = closed_loop(x + dt / 2 * k1, ref_mid)
+    k3 = closed_loop(x + dt / 2 * k2, ref_mid)
+    k4 = closed_loop(x + dt * k3, ref_next)
+    nxt["rk4"] = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    docs = {"x": "state (q, qdot) [m, m/s]",
+            "ref": "reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]",
+            "ref_next": "reference at t_k + dt (RK4 only) [m, m/s, m/s^2]",
+            "Kp": "position gain matrix Kp [1/s^2]", "Kv": "velocity gain matrix Kv [1/s]",
+            "Fd": "disturbance force F_d added to F, held over the step [N]",
+            "dt": "time step [s]"}
+    specs = []
+    for name in INTEGRATORS:
+        ins = {"x": x, "ref": ref, **({"ref_next": ref_next} if name == "rk4" else {}),
+               "Kp": kp, "Kv": kv, "Fd": fd, "dt": dt}
+        f = ca.Function(f"vgt_cfc_step_{name}", list(ins.values()), [nxt[name], force],
+                        list(ins), ["x_next", "F"], OPTS)
+        held = "the force of t_k held over the step" if name != "rk4" else (
+            "the continuous closed loop (force re-evaluated at each stage)")
+        specs.append(FunctionSpec(
+            f, f"one step of computed force control and the plant, {name} integrator, {held} "
+            "(Eqs. 20-21, 24)",
+            {k: docs[k] for k in ins},
+            {"x_next": "state after dt [m, m/s]", "F": "actuator forces of Eq. 20 at t_k [N]"}))
+    return specs
+
+
+def hermite_midpoint_weights() -> sp.Matrix:
+    """Weights (3x6) of the quintic Hermite interpolant at the middle of a step: from
+    (p0, h v0, h^2 a0, p1, h v1, h^2 a1) to (p, h p', h^2 p'') at tau = 1/2 (derived in SymPy)."""
+    tau = sp.Symbol("tau")
+    coeff = sp.symbols("k0:6")
+    poly = sum(c * tau**i for i, c in enumerate(coeff))
+    ends = sp.symbols("p0 v0 a0 p1 v1 a1")
+    eqs = [poly.subs(tau, 0) - ends[0], sp.diff(poly, tau).subs(tau, 0) - ends[1],
+           sp.diff(poly, tau, 2).subs(tau, 0) - ends[2], poly.subs(tau, 1) - ends[3],
+           sp.diff(poly, tau).subs(tau, 1) - ends[4], sp.diff(poly, tau, 2).subs(tau, 1) - ends[5]]
+    sol = sp.solve(eqs, coeff, dict=True)[0]
+    p = poly.xreplace(sol)
+    rows = [p, sp.diff(p, tau), sp.diff(p, tau, 2)]
+    half = sp.Rational(1, 2)
+    return sp.Matrix(3, 6, lambda r, c: sp.diff(rows[r], ends[c]).subs(tau, half))

@@ -28,6 +28,7 @@ from .to_casadi import operation_counts
 
 C_BASENAME = "vgt_model"
 MAP_CHUNK = 1024  # states per call of each generated <name>_map function
+SIM_CHUNK = 500  # closed-loop steps per call of each generated vgt_cfc_step_<integrator>_acc
 FORMAT_VERSION = 1
 CODEGEN_DIR = Path(__file__).resolve().parent
 # The files whose content decides what generated/ holds (not numpy_forms.py, a reader of it).
@@ -117,9 +118,14 @@ def write_tree(
         cg.add(spec.function)
     for spec in specs:
         # A C loop over MAP_CHUNK states per call: batches run without CasADi's per-element
-        # virtual-machine overhead (about 1.3x the throughput of a runtime map).
+        # virtual-machine overhead (about 1.3x the throughput of a runtime map). Only for the
+        # functions of states (vector inputs), which the Model evaluates in batches.
         f = spec.function
-        cg.add(f.map(f"{f.name()}_map", "serial", MAP_CHUNK, [], []))
+        if all(f.sparsity_in(i).size2() == 1 for i in range(f.n_in())):
+            cg.add(f.map(f"{f.name()}_map", "serial", MAP_CHUNK, [], []))
+        elif f.name().startswith("vgt_cfc_step_"):
+            # SIM_CHUNK closed-loop steps in one C loop (the state carried from step to step).
+            cg.add(f.mapaccum(f"{f.name()}_acc", SIM_CHUNK))
     cwd = os.getcwd()
     try:
         os.chdir(target)  # CasADi writes into the working directory
@@ -149,7 +155,10 @@ def write_tree(
                     for i in range(f.n_out())
                 ],
                 "serialized": ser,
-                "map": f"{f.name()}_map",
+                **({"map": f"{f.name()}_map"} if all(
+                    f.sparsity_in(i).size2() == 1 for i in range(f.n_in())) else {}),
+                **({"accumulated": f"{f.name()}_acc"}
+                   if f.name().startswith("vgt_cfc_step_") else {}),
                 **operation_counts(f),
             }
         )
@@ -171,6 +180,7 @@ def write_tree(
         "c_header": f"{C_BASENAME}.h",
         "c_sha256": hashlib.sha256(c_path.read_bytes()).hexdigest(),
         "map_chunk": MAP_CHUNK,
+        "sim_chunk": SIM_CHUNK,
         "functions": functions,
         "op_counts_note": "ops_tree: arithmetic operations if every output were written as an "
         "expression tree with no shared subexpressions; ops_cse: operations CasADi executes "

@@ -287,6 +287,60 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
 #define vgt_kinetic_energy_SZ_RES 1
 #define vgt_kinetic_energy_SZ_IW 0
 #define vgt_kinetic_energy_SZ_W 0
+int vgt_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_cfc_step_euler_checkout(void);
+void vgt_cfc_step_euler_release(int mem);
+void vgt_cfc_step_euler_incref(void);
+void vgt_cfc_step_euler_decref(void);
+casadi_int vgt_cfc_step_euler_n_in(void);
+casadi_int vgt_cfc_step_euler_n_out(void);
+casadi_real vgt_cfc_step_euler_default_in(casadi_int i);
+const char* vgt_cfc_step_euler_name_in(casadi_int i);
+const char* vgt_cfc_step_euler_name_out(casadi_int i);
+const casadi_int* vgt_cfc_step_euler_sparsity_in(casadi_int i);
+const casadi_int* vgt_cfc_step_euler_sparsity_out(casadi_int i);
+int vgt_cfc_step_euler_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_cfc_step_euler_SZ_ARG 6
+#define vgt_cfc_step_euler_SZ_RES 2
+#define vgt_cfc_step_euler_SZ_IW 0
+#define vgt_cfc_step_euler_SZ_W 0
+int vgt_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_cfc_step_semi_implicit_checkout(void);
+void vgt_cfc_step_semi_implicit_release(int mem);
+void vgt_cfc_step_semi_implicit_incref(void);
+void vgt_cfc_step_semi_implicit_decref(void);
+casadi_int vgt_cfc_step_semi_implicit_n_in(void);
+casadi_int vgt_cfc_step_semi_implicit_n_out(void);
+casadi_real vgt_cfc_step_semi_implicit_default_in(casadi_int i);
+const char* vgt_cfc_step_semi_implicit_name_in(casadi_int i);
+const char* vgt_cfc_step_semi_implicit_name_out(casadi_int i);
+const casadi_int* vgt_cfc_step_semi_implicit_sparsity_in(casadi_int i);
+const casadi_int* vgt_cfc_step_semi_implicit_sparsity_out(casadi_int i);
+int vgt_cfc_step_semi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_cfc_step_semi_implicit_SZ_ARG 6
+#define vgt_cfc_step_semi_implicit_SZ_RES 2
+#define vgt_cfc_step_semi_implicit_SZ_IW 0
+#define vgt_cfc_step_semi_implicit_SZ_W 0
+int vgt_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_cfc_step_rk4_checkout(void);
+void vgt_cfc_step_rk4_release(int mem);
+void vgt_cfc_step_rk4_incref(void);
+void vgt_cfc_step_rk4_decref(void);
+casadi_int vgt_cfc_step_rk4_n_in(void);
+casadi_int vgt_cfc_step_rk4_n_out(void);
+casadi_real vgt_cfc_step_rk4_default_in(casadi_int i);
+const char* vgt_cfc_step_rk4_name_in(casadi_int i);
+const char* vgt_cfc_step_rk4_name_out(casadi_int i);
+const casadi_int* vgt_cfc_step_rk4_sparsity_in(casadi_int i);
+const casadi_int* vgt_cfc_step_rk4_sparsity_out(casadi_int i);
+int vgt_cfc_step_rk4_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_cfc_step_rk4_SZ_ARG 7
+#define vgt_cfc_step_rk4_SZ_RES 2
+#define vgt_cfc_step_rk4_SZ_IW 0
+#define vgt_cfc_step_rk4_SZ_W 0
 int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int vgt_passive_map_checkout(void);
 void vgt_passive_map_release(int mem);
@@ -557,6 +611,60 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 #define vgt_kinetic_energy_map_SZ_RES 3
 #define vgt_kinetic_energy_map_SZ_IW 0
 #define vgt_kinetic_energy_map_SZ_W 1075
+int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_cfc_step_euler_acc_checkout(void);
+void vgt_cfc_step_euler_acc_release(int mem);
+void vgt_cfc_step_euler_acc_incref(void);
+void vgt_cfc_step_euler_acc_decref(void);
+casadi_int vgt_cfc_step_euler_acc_n_in(void);
+casadi_int vgt_cfc_step_euler_acc_n_out(void);
+casadi_real vgt_cfc_step_euler_acc_default_in(casadi_int i);
+const char* vgt_cfc_step_euler_acc_name_in(casadi_int i);
+const char* vgt_cfc_step_euler_acc_name_out(casadi_int i);
+const casadi_int* vgt_cfc_step_euler_acc_sparsity_in(casadi_int i);
+const casadi_int* vgt_cfc_step_euler_acc_sparsity_out(casadi_int i);
+int vgt_cfc_step_euler_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_cfc_step_euler_acc_SZ_ARG 24
+#define vgt_cfc_step_euler_acc_SZ_RES 8
+#define vgt_cfc_step_euler_acc_SZ_IW 0
+#define vgt_cfc_step_euler_acc_SZ_W 2948
+int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_cfc_step_semi_implicit_acc_checkout(void);
+void vgt_cfc_step_semi_implicit_acc_release(int mem);
+void vgt_cfc_step_semi_implicit_acc_incref(void);
+void vgt_cfc_step_semi_implicit_acc_decref(void);
+casadi_int vgt_cfc_step_semi_implicit_acc_n_in(void);
+casadi_int vgt_cfc_step_semi_implicit_acc_n_out(void);
+casadi_real vgt_cfc_step_semi_implicit_acc_default_in(casadi_int i);
+const char* vgt_cfc_step_semi_implicit_acc_name_in(casadi_int i);
+const char* vgt_cfc_step_semi_implicit_acc_name_out(casadi_int i);
+const casadi_int* vgt_cfc_step_semi_implicit_acc_sparsity_in(casadi_int i);
+const casadi_int* vgt_cfc_step_semi_implicit_acc_sparsity_out(casadi_int i);
+int vgt_cfc_step_semi_implicit_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_cfc_step_semi_implicit_acc_SZ_ARG 24
+#define vgt_cfc_step_semi_implicit_acc_SZ_RES 8
+#define vgt_cfc_step_semi_implicit_acc_SZ_IW 0
+#define vgt_cfc_step_semi_implicit_acc_SZ_W 2949
+int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_cfc_step_rk4_acc_checkout(void);
+void vgt_cfc_step_rk4_acc_release(int mem);
+void vgt_cfc_step_rk4_acc_incref(void);
+void vgt_cfc_step_rk4_acc_decref(void);
+casadi_int vgt_cfc_step_rk4_acc_n_in(void);
+casadi_int vgt_cfc_step_rk4_acc_n_out(void);
+casadi_real vgt_cfc_step_rk4_acc_default_in(casadi_int i);
+const char* vgt_cfc_step_rk4_acc_name_in(casadi_int i);
+const char* vgt_cfc_step_rk4_acc_name_out(casadi_int i);
+const casadi_int* vgt_cfc_step_rk4_acc_sparsity_in(casadi_int i);
+const casadi_int* vgt_cfc_step_rk4_acc_sparsity_out(casadi_int i);
+int vgt_cfc_step_rk4_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_cfc_step_rk4_acc_SZ_ARG 28
+#define vgt_cfc_step_rk4_acc_SZ_RES 8
+#define vgt_cfc_step_rk4_acc_SZ_IW 0
+#define vgt_cfc_step_rk4_acc_SZ_W 3147
 void vgt_model_casadi_version(int* major, int* minor, int* patch);
 int vgt_model_casadi_int_size(void);
 int vgt_model_casadi_real_size(void);

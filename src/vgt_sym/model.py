@@ -430,7 +430,7 @@ def load(generated_dir: str | Path | None = None, backend: str = "compiled") -> 
         raise ValueError(f"backend must be 'compiled' or 'serialized', not {backend!r}")
     manifest = read_manifest(gdir)
     names = [f["name"] for f in manifest["functions"]]
-    maps = [f["map"] for f in manifest["functions"] if "map" in f]
+    maps = [f[k] for f in manifest["functions"] for k in ("map", "accumulated") if k in f]
     missing = sorted(set(Model.FUNCTIONS) - set(names))
     if missing:
         raise GeneratedCodeError(f"{gdir}: functions {missing} missing; rerun `make codegen`")

@@ -176,11 +176,12 @@ def boundary_strokes(model: Model, n: int = 400) -> dict[str, FloatArray]:
     """
     if n < 2:
         raise ValueError(f"n must be at least 2, not {n}")
-    t = np.linspace(0.0, 1.0, n)[:, None]
     out = {}
     for name, piece in PIECES.items():
         a, b = _vertex(model, piece.start), _vertex(model, piece.end)
-        out[name] = a + t * (b - a)  # only the free stroke differs between a and b
+        q = np.repeat(a[None, :], n, axis=0)
+        q[:, piece.free] = np.linspace(a[piece.free], b[piece.free], n)  # ends exact
+        out[name] = q
     return out
 
 
@@ -224,19 +225,53 @@ def area_mm2(model: Model, n: int = POLYGON_N) -> float:
     return _shoelace(reachable_polygon(model, n)) * 1e6
 
 
+def _segment_dist2(p: FloatArray, a: FloatArray, seg: FloatArray) -> FloatArray:
+    """Squared distances of points p (..., 2) to segments a + t seg, t in [0, 1] (broadcast)."""
+    px, py = p[..., 0] - a[..., 0], p[..., 1] - a[..., 1]
+    sx, sy = seg[..., 0], seg[..., 1]
+    seg2 = sx * sx + sy * sy
+    t = np.clip((px * sx + py * sy) / np.where(seg2 > 0, seg2, 1.0), 0.0, 1.0)
+    dx, dy = px - t * sx, py - t * sy
+    return dx * dx + dy * dy
+
+
+def _distance_index(model: Model, n: int, group: int = 80) -> tuple[FloatArray, ...]:
+    """The polygon's segments in groups of ``group``, with each group's chord and the largest
+    distance of the group's vertices from it (for the bound of :func:`boundary_distance`)."""
+    key = ("distance_index", n, group)
+    cache = _cache(model)
+    if key not in cache:
+        poly = reachable_polygon(model, n)
+        ngroups = -(-(len(poly) - 1) // group)
+        pad = np.concatenate([poly, np.repeat(poly[-1:], ngroups * group + 1 - len(poly), 0)])
+        fine_a = np.stack([pad[i * group:(i + 1) * group] for i in range(ngroups)])
+        fine_b = np.stack([pad[i * group + 1:(i + 1) * group + 1] for i in range(ngroups)])
+        chord_a, chord_b = pad[0:-1:group], pad[group::group]
+        dev = np.sqrt(_segment_dist2(fine_b, chord_a[:, None], (chord_b - chord_a)[:, None]))
+        cache[key] = (fine_a, fine_b - fine_a, chord_a, chord_b - chord_a, dev.max(axis=1))
+    return cache[key]
+
+
 def boundary_distance(model: Model, xy: ArrayLike, n: int = POLYGON_N) -> FloatArray:
-    """Unsigned distance [m] from each point (N, 2) to the boundary polygon (chunked)."""
+    """Unsigned distance [m] from each point (N, 2) to the boundary polygon.
+
+    Exact distance to :func:`reachable_polygon`, found through a coarse polygon (every
+    ``group``-th vertex) and a bound on how far the fine polygon strays from it.
+    """
     pts = np.atleast_2d(np.asarray(xy, dtype=float))
-    poly = reachable_polygon(model, n)
-    a, seg = poly[:-1], np.diff(poly, axis=0)
-    seg2 = np.einsum("ij,ij->i", seg, seg)
+    fine_a, fine_seg, chord_a, chord_seg, dev = _distance_index(model, n)
     out = np.empty(len(pts))
-    chunk = max(1, 2_000_000 // len(a))
+    chunk = max(1, 4_000_000 // len(chord_a))
     for i in range(0, len(pts), chunk):
-        p = pts[i:i + chunk, None, :]
-        t = np.clip(np.einsum("nkj,kj->nk", p - a, seg) / seg2, 0.0, 1.0)
-        diff = p - (a + t[..., None] * seg)
-        out[i:i + chunk] = np.sqrt(np.min(np.einsum("nkj,nkj->nk", diff, diff), axis=1))
+        p = pts[i:i + chunk]
+        dc = np.sqrt(_segment_dist2(p[:, None, :], chord_a, chord_seg))  # (m, groups)
+        j = np.argmin(dc, axis=1)  # the exact distance to the nearest group is an upper bound
+        upper = np.sqrt(_segment_dist2(p[:, None, :], fine_a[j], fine_seg[j]).min(axis=1))
+        pi, gi = np.nonzero(dc - dev <= upper[:, None] + 1e-15)
+        d2 = _segment_dist2(p[pi, None, :], fine_a[gi], fine_seg[gi]).min(axis=1)
+        best = np.full(len(p), np.inf)
+        np.minimum.at(best, pi, d2)
+        out[i:i + chunk] = np.sqrt(best)
     return out
 
 
@@ -510,8 +545,8 @@ def summary(model: Model) -> dict:
         "grid_theta_max_deg": float(np.degrees(th.max())),
         "area_mm2": area_mm2(model),
         "perimeter_mm": float(np.sum(np.hypot(*np.diff(poly, axis=0).T)) * 1e3),
-        "x_range_mm": (poly[:, 0].min() * 1e3, poly[:, 0].max() * 1e3),
-        "y_range_mm": (poly[:, 1].min() * 1e3, poly[:, 1].max() * 1e3),
+        "x_range_mm": (float(poly[:, 0].min() * 1e3), float(poly[:, 0].max() * 1e3)),
+        "y_range_mm": (float(poly[:, 1].min() * 1e3), float(poly[:, 1].max() * 1e3)),
         "piece_ends_mm": {k: (v * 1e3).tolist() for k, v in pieces.items()},
     }
 
@@ -590,3 +625,32 @@ def plot_workspace(model: Model, out_dir: str | Path, *, nx: int = 161, ny: int 
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def cmd_workspace(args) -> int:
+    """``vgt-sym workspace [--json] [--out DIR]``: the orientation range, area and figure."""
+    import json
+
+    from . import load
+
+    model = load(args.generated)
+    info = summary(model)
+    fig = plot_workspace(model, args.out)
+    info["figure"] = str(fig)
+    if args.json:
+        print(json.dumps(info, indent=1, default=lambda o: np.asarray(o).tolist()))
+    else:
+        print(f"orientation range of the top plate: [{info['theta_min_deg']:.2f}, "
+              f"{info['theta_max_deg']:.2f}] deg (paper: about [-30.3, 32.9] deg)")
+        print(f"  theta_min at q = {np.round(info['q_theta_min'], 6).tolist()} m, "
+              f"theta_max at q = {np.round(info['q_theta_max'], 6).tolist()} m")
+        print(f"reachable workspace area: {info['area_mm2']:.1f} mm^2")
+        print(f"figure: {fig}")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("workspace", help="reachable and orientation workspace (paper Fig. 2)")
+    p.add_argument("--json", action="store_true", help="print a JSON object")
+    p.add_argument("--out", default="out/workspace", help="directory of the figure")
+    p.set_defaults(func=cmd_workspace)
