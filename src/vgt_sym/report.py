@@ -29,7 +29,107 @@ def section_derivation(model, out_dir: Path, quiet: bool) -> str:
     )
 
 
-SECTIONS = [section_model, section_derivation]
+def section_workspace(model, out_dir: Path, quiet: bool) -> str:
+    from . import workspace
+
+    info = workspace.summary(model)
+    fig = workspace.plot_workspace(model, out_dir)
+    return (
+        "## Workspace (paper section 2.1, Fig. 2)\n\n"
+        f"Reachable workspace of the tool point: area {info['area_mm2']:.1f} mm^2, bounded by "
+        "the six curves R1-R6 (Eqs. 7-9, derived; the printed Eq. 7 is garbled: the correct "
+        "form is |O2 - A0|^2 = (s1^2 + s3^2)/2 - d^2).\n\n"
+        f"Orientation range of the top plate over the workspace, by optimization over the "
+        f"stroke box (IPOPT, multi-start; a 41^3 grid as a check): "
+        f"**[{info['theta_min_deg']:.2f} deg, {info['theta_max_deg']:.2f} deg]** "
+        f"(theta_min at q = {[round(v, 4) for v in info['q_theta_min']]} m, theta_max at "
+        f"q = {[round(v, 4) for v in info['q_theta_max']]} m; both at corners of the stroke "
+        "box). The paper reports about [-30.3 deg, 32.9 deg]: the lower end reproduces; the "
+        f"upper end is {32.9 - info['theta_max_deg']:.2f} deg lower here.\n\n"
+        f"![workspace]({fig.name})\n"
+    )
+
+
+def section_cases(model, out_dir: Path, quiet: bool) -> str:
+    from .cases import CONTROLLERS, PAPER, resolve_case, run_case
+    from .figures import plot_case
+
+    lines = [
+        "## Case studies (paper section 3): computed force control, fixed and GA gains\n",
+        "Trajectories, gains and disturbance as MODEL.md fixes them (the paper publishes "
+        "neither its trajectory coefficients nor its step): dt = 1 ms, disturbance uniform in "
+        "[-2, 2] N per component and step (seed 0), robot at rest at q_d(0). Errors: "
+        "task-space position error of the tool point, max and RMS over all samples, in mm. "
+        "`ga-oracle`: the GA's prediction knows this step's disturbance sample (as a "
+        "simulation study can); `ga-causal`: it does not.\n",
+        "| case | controller | plant integrator | max error [mm] | RMS error [mm] | "
+        "max abs F [N] | wall [s] | paper max [mm] | paper RMS [mm] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    results = {}
+    figures = []
+    for case in ("case1", "case2"):
+        resolved = resolve_case(model, case)
+        for integrator in ("euler", "semi_implicit"):
+            runs = []
+            for controller in CONTROLLERS:
+                if not quiet:
+                    print(f"report:   {case} {controller} {integrator}", flush=True)
+                run = run_case(model, case, controller, integrator, seed=0, resolved=resolved)
+                runs.append(run)
+                results[(case, controller, integrator)] = run.metrics
+                paper = PAPER[(case, "fixed" if controller == "fixed" else "ga")]
+                m = run.metrics
+                lines.append(
+                    f"| {case} | {controller} | {integrator} | {m['max_error_mm']:.5f} | "
+                    f"{m['rms_error_mm']:.5f} | {m['max_force_N']:.1f} | {m['wall_s']:.2f} | "
+                    f"{paper['max_error_mm']} | {paper['rms_error_mm']} |")
+            if integrator == "euler":
+                figures.append((case, plot_case(runs, out_dir, f"{case}_{integrator}")))
+    lines.append("")
+    lines.append(claims_table(results))
+    for case, paths in figures:
+        lines.append(f"\n### {case} (explicit Euler plant)\n")
+        fig_no = {"case1": (4, 5, 6), "case2": (7, 8, 9)}[case]
+        for (kind, path), no in zip(paths.items(), fig_no):
+            lines.append(f"Paper Fig. {no} ({kind}):\n\n![{case} {kind}]({path.name})\n")
+    return "\n".join(lines) + "\n"
+
+
+def claims_table(results: dict) -> str:
+    """The paper's qualitative claims, each checked against the numbers of this run."""
+    def m(case, ctrl, key, integ="euler"):
+        return results[(case, ctrl, integ)][key]
+
+    rows = []
+    for integ in ("euler", "semi_implicit"):
+        checks = [
+            ("case 1: GA max error below fixed (paper 0.0462 < 0.2173 mm)",
+             m("case1", "ga-oracle", "max_error_mm", integ) < m("case1", "fixed", "max_error_mm",
+                                                                integ)),
+            ("case 1: GA RMS below fixed (paper 0.009556 < 0.0896)",
+             m("case1", "ga-oracle", "rms_error_mm", integ) < m("case1", "fixed", "rms_error_mm",
+                                                                integ)),
+            ("case 2: GA RMS below fixed (paper 0.009 < 0.044582)",
+             m("case2", "ga-oracle", "rms_error_mm", integ) < m("case2", "fixed", "rms_error_mm",
+                                                                integ)),
+            ("case 2: GA max error above fixed, from the start (paper 0.22 > 0.0712 mm)",
+             m("case2", "ga-oracle", "max_error_mm", integ) > m("case2", "fixed", "max_error_mm",
+                                                                integ)),
+            ("case 1: fixed-gain max error within a factor 2 of the paper's 0.2173 mm",
+             0.5 < m("case1", "fixed", "max_error_mm", integ) / 0.2173 < 2),
+            ("case 2: fixed-gain max error within a factor 2 of the paper's 0.0712 mm",
+             0.5 < m("case2", "fixed", "max_error_mm", integ) / 0.0712 < 2),
+            ("causal GA (no disturbance knowledge) still beats fixed gains in RMS, both cases",
+             all(m(c, "ga-causal", "rms_error_mm", integ) < m(c, "fixed", "rms_error_mm", integ)
+                 for c in ("case1", "case2"))),
+        ]
+        rows += [f"| {text} | {integ} | {'yes' if ok else 'no'} |" for text, ok in checks]
+    return ("| claim of the paper (GA = ga-oracle) | plant integrator | reproduces here |\n"
+            "|---|---|---|\n" + "\n".join(rows) + "\n")
+
+
+SECTIONS = [section_model, section_derivation, section_workspace, section_cases]
 
 
 def write_report(model, out_dir: Path, quiet: bool = False) -> Path:

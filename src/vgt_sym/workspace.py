@@ -91,7 +91,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import SolverError
+from .errors import SolverError, VgtError
 from .model import Model
 
 __all__ = [
@@ -168,6 +168,25 @@ def _vertex(model: Model, v: tuple[str, str, str]) -> FloatArray:
 # --- reachable workspace -------------------------------------------------------------------
 
 
+class BoundaryStructureError(VgtError):
+    """The R1-R6 description of the boundary does not hold for this geometry."""
+
+
+def require_full_assembly(model: Model, n: int = 9) -> None:
+    """The six-edge boundary R1-R6 holds where the whole stroke box assembles (as for the
+    paper's geometry); elsewhere part of the border is the singular set, not a stroke limit."""
+    p = model.params
+    grid = np.stack(np.meshgrid(*[np.linspace(p.s_min[i], p.s_max[i], n) for i in range(3)],
+                                indexing="ij"), -1).reshape(-1, 3)
+    ok = model.assembles(grid)
+    if not ok.all():
+        raise BoundaryStructureError(
+            f"the boundary curves R1-R6 (Eqs. 7-9) assume that the whole stroke box assembles, "
+            f"but {100 * (1 - ok.mean()):.1f}% of it does not for this geometry (e.g. q = "
+            f"{grid[~ok][0].tolist()} m); the orientation range and map are still computed, "
+            f"and the area is then estimated from the orientation map's grid")
+
+
 def boundary_strokes(model: Model, n: int = 400) -> dict[str, FloatArray]:
     """Strokes q (n, 3) [m] along each box edge whose image is a boundary piece R1-R6.
 
@@ -176,6 +195,7 @@ def boundary_strokes(model: Model, n: int = 400) -> dict[str, FloatArray]:
     """
     if n < 2:
         raise ValueError(f"n must be at least 2, not {n}")
+    require_full_assembly(model)
     out = {}
     for name, piece in PIECES.items():
         a, b = _vertex(model, piece.start), _vertex(model, piece.end)
@@ -343,15 +363,22 @@ class OrientationRange(NamedTuple):
     q_max: FloatArray
 
 
+CLOSURE_MARGIN = 1e-9  # keep |cos| < 1: strictly assembled, away from the singular border
+
+
 def _theta_solver(model: Model, sign: float) -> ca.Function:
     q = ca.SX.sym("q", 3)
     theta = model.symbolic("vgt_fk")(q)[2]
     opts = {
         "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
         "ipopt.tol": 1e-12, "ipopt.bound_relax_factor": 0.0,
-        "ipopt.honor_original_bounds": "yes",
+        "ipopt.honor_original_bounds": "yes", "show_eval_warnings": False,
     }
-    return ca.nlpsol("vgt_theta_extreme", "ipopt", {"x": q, "f": sign * theta}, opts)
+    # The closure cosines keep the search where the mechanism assembles: for a geometry whose
+    # stroke box does not assemble everywhere, an extreme may lie on that border.
+    cosines = model.symbolic("vgt_closure")(q)
+    return ca.nlpsol("vgt_theta_extreme", "ipopt",
+                     {"x": q, "f": sign * theta, "g": cosines}, opts)
 
 
 def _kkt_box_ok(model: Model, q: FloatArray, sign: float, tol: float = 1e-9) -> bool:
@@ -383,6 +410,7 @@ def orientation_range(model: Model, n_starts: int = 3) -> OrientationRange:
     lo, hi = np.asarray(p.s_min, float), np.asarray(p.s_max, float)
     axes = [np.linspace(lo[i], hi[i], max(n_starts, 1) + 2)[1:-1] for i in range(3)]
     starts = np.array(list(itertools.product(*axes)))
+    starts = starts[model.assembles(starts)]
     verts = np.array(list(itertools.product(*zip(lo, hi, strict=True))))
     grid = np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], 21) for i in range(3)],
                                 indexing="ij"), -1).reshape(-1, 3)
@@ -391,14 +419,16 @@ def orientation_range(model: Model, n_starts: int = 3) -> OrientationRange:
         solver = _theta_solver(model, sign)
         cands = [verts, grid]
         for x0 in starts:
-            sol = solver(x0=x0, lbx=lo, ubx=hi)
+            sol = solver(x0=x0, lbx=lo, ubx=hi, lbg=-1 + CLOSURE_MARGIN, ubg=1 - CLOSURE_MARGIN)
             if solver.stats()["success"]:
                 cands.append(np.clip(np.asarray(sol["x"], float).ravel(), lo, hi)[None])
         cands = np.concatenate(cands)
+        cands = cands[model.assembles(cands)]
         vals = sign * model.fk(cands)[:, 2]
         k = int(np.argmin(vals))
         q = cands[k].copy()
-        if not _kkt_box_ok(model, q, sign):
+        on_closure_border = np.max(np.abs(model.closure(q))) > 1 - 1e-6
+        if not on_closure_border and not _kkt_box_ok(model, q, sign):
             raise SolverError(f"orientation extreme ({'min' if sign > 0 else 'max'}) at q = "
                               f"{q.tolist()} m fails the box KKT conditions")
         q.setflags(write=False)
@@ -478,7 +508,13 @@ def orientation_map(model: Model, nx: int = 121, ny: int = 121, ntheta: int = 24
     if min(nx, ny) < 2 or ntheta < 3:
         raise ValueError("need nx, ny >= 2 and ntheta >= 3")
     if xlim is None or ylim is None:
-        poly = reachable_polygon(model)
+        try:
+            poly = reachable_polygon(model)
+        except BoundaryStructureError:  # bounding box of a dense sampling instead, padded
+            p = model.params
+            q = np.random.default_rng(0).uniform(p.s_min, p.s_max, (200_000, 3))
+            poly = model.fk(q[model.assembles(q)])[:, :2]
+            poly = np.vstack([poly.min(axis=0) - 2e-3, poly.max(axis=0) + 2e-3])
         lo, hi = poly.min(axis=0), poly.max(axis=0)
         xlim = xlim if xlim is not None else (float(lo[0]), float(hi[0]))
         ylim = ylim if ylim is not None else (float(lo[1]), float(hi[1]))
@@ -531,7 +567,10 @@ def summary(model: Model) -> dict:
     """
     p = model.params
     rng = orientation_range(model)
-    poly = reachable_polygon(model)
+    try:
+        poly = reachable_polygon(model)
+    except BoundaryStructureError as exc:
+        return _summary_without_boundary(model, rng, str(exc))
     grid = np.stack(np.meshgrid(*[np.linspace(p.s_min[i], p.s_max[i], 41) for i in range(3)],
                                 indexing="ij"), -1).reshape(-1, 3)
     th = model.fk(grid)[:, 2]
@@ -548,6 +587,22 @@ def summary(model: Model) -> dict:
         "x_range_mm": (float(poly[:, 0].min() * 1e3), float(poly[:, 0].max() * 1e3)),
         "y_range_mm": (float(poly[:, 1].min() * 1e3), float(poly[:, 1].max() * 1e3)),
         "piece_ends_mm": {k: (v * 1e3).tolist() for k, v in pieces.items()},
+    }
+
+
+def _summary_without_boundary(model: Model, rng: OrientationRange, why: str) -> dict:
+    """Summary for a geometry without the R1-R6 structure: area from the reachable cells of a
+    fine orientation map (direct search), so it is an estimate to about the cell size."""
+    omap = orientation_map(model, 241, 241, 121)
+    cell = (omap.x[1] - omap.x[0]) * (omap.y[1] - omap.y[0])
+    return {
+        "theta_min_deg": float(np.degrees(rng.theta_min)),
+        "theta_max_deg": float(np.degrees(rng.theta_max)),
+        "q_theta_min": rng.q_min.tolist(),
+        "q_theta_max": rng.q_max.tolist(),
+        "area_mm2": float(omap.reachable.sum() * cell * 1e6),
+        "area_method": "grid estimate (241 x 241 cells)",
+        "boundary": why,
     }
 
 
@@ -569,12 +624,15 @@ def plot_workspace(model: Model, out_dir: str | Path, *, nx: int = 161, ny: int 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / filename
-    pieces = reachable_boundary(model, 300)
+    try:
+        pieces = reachable_boundary(model, 300)
+    except BoundaryStructureError:
+        pieces = {}
     omap = orientation_map(model, nx, ny, ntheta)
     rng = orientation_range(model)
     p = model.params
     q = np.random.default_rng(0).uniform(p.s_min, p.s_max, (4000, 3))
-    xy = model.fk(q)[:, :2] * 1e3
+    xy = model.fk(q[model.assembles(q)])[:, :2] * 1e3
     colors = plt.get_cmap("tab10").colors
 
     fig = plt.figure(figsize=(19, 7.5), layout="constrained")
@@ -589,7 +647,8 @@ def plot_workspace(model: Model, out_dir: str | Path, *, nx: int = 161, ny: int 
     ax1.set_aspect("equal")
     ax1.set_xlabel("x [mm]")
     ax1.set_ylabel("y [mm]")
-    ax1.set_title(f"Reachable workspace of O2 (Eqs. 7-9), area {area_mm2(model):.0f} mm$^2$")
+    ax1.set_title(f"Reachable workspace of O2 (Eqs. 7-9), area {summary(model)['area_mm2']:.0f}"
+                  " mm$^2$")
     ax1.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=1)
 
     ax2 = fig.add_subplot(1, 3, 2)

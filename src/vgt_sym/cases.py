@@ -1,0 +1,155 @@
+"""The paper's case studies (section 3): trajectory -> redundancy resolution -> closed loop.
+
+``run_case(model, "case1", "fixed")`` runs one case with one controller: the task trajectory of
+Eq. 25 or 26 (MODEL.md's coefficients), its redundancy resolution (Eq. 19, IPOPT), and the
+computed force control of Eqs. 20-21 on the plant ``M qdd + C = F + F_d`` with MODEL.md's
+disturbance (seeded), fixed gains or gains tuned at every step by the genetic algorithm.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import trajectories
+from .errors import InvalidInputError
+from .model import Model
+from .simulate import SimResult, disturbance, metrics, simulate
+
+CONTROLLERS = ("fixed", "ga-oracle", "ga-causal")
+# MODEL.md: fixed gains per case, chosen by the paper by trial and error.
+FIXED_GAINS = {
+    "case1": (np.diag([1e4, 1e4, 1e4]), np.diag([800.0, 800.0, 800.0])),
+    "case2": (np.diag([1e3, 1e3, 1e3]), np.diag([900.0, 900.0, 900.0])),
+}
+# The paper's reported numbers (section 3), shown beside ours; errors in mm.
+PAPER = {
+    ("case1", "fixed"): {"max_error_mm": 0.2173, "rms_error_mm": 0.0896},
+    ("case1", "ga"): {"max_error_mm": 0.0462, "rms_error_mm": 0.009556},
+    ("case2", "fixed"): {"max_error_mm": 0.0712, "rms_error_mm": 0.044582},
+    ("case2", "ga"): {"max_error_mm": 0.22, "rms_error_mm": 0.009},
+}
+
+
+@dataclass(frozen=True)
+class CaseRun:
+    """One case with one controller: the task, the joint reference, the run and its metrics."""
+
+    case: str
+    controller: str
+    integrator: str
+    seed: int
+    task: trajectories.TaskTrajectory
+    sim: SimResult
+    p_actual: np.ndarray  # (N, 2) tool point of the simulated robot [m]
+    error: np.ndarray  # (N,) task-space position error [m]
+    metrics: dict
+
+
+def resolve_case(model: Model, case: str, dt: float = 1e-3):
+    """The task trajectory of ``case`` and its redundancy resolution (joint reference)."""
+    from .redundancy import resolve_trajectory
+
+    if case not in trajectories.CASES:
+        raise InvalidInputError(f"case must be one of {sorted(trajectories.CASES)}, not {case!r}")
+    task = trajectories.CASES[case](dt)
+    return task, resolve_trajectory(model, task)
+
+
+def run_case(model: Model, case: str, controller: str = "fixed", integrator: str = "euler",
+             seed: int = 0, dt: float = 1e-3, resolved=None, progress=None) -> CaseRun:
+    """Run one case study. ``resolved``: a (task, resolution) pair to reuse across runs."""
+    if controller not in CONTROLLERS:
+        raise InvalidInputError(f"controller must be one of {CONTROLLERS}, not {controller!r}")
+    t0 = time.perf_counter()
+    task, res = resolved if resolved is not None else resolve_case(model, case, dt)
+    n = len(task.t)
+    fd = disturbance(n - 1, seed)
+    if controller == "fixed":
+        kp, kv = FIXED_GAINS[case]
+        sim = simulate(model, task.t, res.q, res.qd, res.qdd, kp, kv, integrator, fd=fd)
+    else:
+        from .ga import GAConfig, run_ga_cfc
+
+        config = GAConfig(fitness=controller.removeprefix("ga-"))
+        ref = np.concatenate([res.q, res.qd, res.qdd], axis=1)
+        x0 = np.r_[res.q[0], 0.0, 0.0, 0.0]  # MODEL.md: at rest at q_d(0)
+        ga = run_ga_cfc(model, ref, task.p, fd, x0, float(task.t[1] - task.t[0]), integrator,
+                        config=config, seed=seed, progress=progress)
+        sim = SimResult(t=task.t, q=ga.x[:, :3], qd=ga.x[:, 3:], F=ga.F[: n - 1], fd=fd,
+                        integrator=integrator, wall_s=ga.wall_s,
+                        extra={"Kp": ga.Kp, "Kv": ga.Kv, "fitness": ga.fitness})
+    p_actual = model.fk(sim.q)[:, :2]
+    err = np.linalg.norm(p_actual - task.p, axis=1)
+    m = metrics(model, sim, task.p)
+    m["wall_s"] = time.perf_counter() - t0
+    return CaseRun(case, controller, integrator, seed, task, sim, p_actual, err, m)
+
+
+def _progress_bar(quiet: bool, desc: str):
+    """A tqdm progress callback(k_done, n_total) for the GA, or None with --quiet."""
+    if quiet:
+        return None, lambda: None
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm is a dependency of the plot extra
+        return None, lambda: None
+    bar = tqdm(total=0, desc=desc, unit="step", leave=False)
+
+    def update(done: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+
+    return update, bar.close
+
+
+def cmd_run(args) -> int:
+    """``vgt-sym run case1|case2``: one case with one controller."""
+    import json
+    from pathlib import Path
+
+    from . import load
+
+    model = load(args.generated)
+    progress, close = _progress_bar(args.quiet or args.json or
+                                    not args.controller.startswith("ga"), f"{args.case} GA")
+    try:
+        run = run_case(model, args.case, args.controller, args.integrator, args.seed, args.dt,
+                       progress=progress)
+    finally:
+        close()
+    out = {"case": run.case, "controller": run.controller, "integrator": run.integrator,
+           "seed": run.seed, **run.metrics}
+    if args.out:
+        from .figures import plot_case
+
+        d = Path(args.out)
+        d.mkdir(parents=True, exist_ok=True)
+        np.savez(d / f"{run.case}_{run.controller}_{run.integrator}.npz", t=run.task.t,
+                 p_desired=run.task.p, p_actual=run.p_actual, error=run.error, q=run.sim.q,
+                 qd=run.sim.qd, F=run.sim.F, fd=run.sim.fd)
+        out["figures"] = {k: str(v) for k, v in
+                          plot_case([run], d, f"{run.case}_{run.controller}").items()}
+    if args.json:
+        print(json.dumps(out, indent=1))
+    elif not args.quiet:
+        print(f"{run.case}, {run.controller} gains, {run.integrator} plant, seed {run.seed}: "
+              f"max error {out['max_error_mm']:.5f} mm, RMS {out['rms_error_mm']:.5f} mm, "
+              f"max |F| {out['max_force_N']:.1f} N, {out['wall_s']:.2f} s")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="one case study with one controller (paper section 3)")
+    p.add_argument("case", choices=sorted(trajectories.CASES))
+    p.add_argument("--controller", choices=CONTROLLERS, default="fixed")
+    p.add_argument("--integrator", choices=("euler", "semi_implicit", "rk4"), default="euler")
+    p.add_argument("--seed", type=int, default=0, help="seed of the disturbance and the GA")
+    p.add_argument("--dt", type=float, default=1e-3, help="time step [s] (default 1 ms)")
+    p.add_argument("--out", default=None, help="directory for the run's NPZ and figures")
+    p.add_argument("--json", action="store_true", help="print a JSON object")
+    p.add_argument("--quiet", action="store_true", help="print nothing")
+    p.set_defaults(func=cmd_run)

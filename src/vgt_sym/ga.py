@@ -1,0 +1,549 @@
+"""Computed force control with the gains chosen by a genetic algorithm at every step.
+
+Paper section 2.3.3 and Appendix 2, with ``MODEL.md``'s settings: at every control step a GA
+searches all 18 elements of ``Kp`` and ``Kv`` (8 bits each: a 144-bit chromosome), population
+30, 30 generations, uniform crossover with probability 0.4, bit mutation with probability 0.05,
+stochastic universal sampling and elitism, with ``[Kp]_ij in [0, 10000]`` and
+``[Kv]_ij in [0, 300]``. The chosen gains drive the computed force law (paper Eqs. 20-21) for that
+step, and the plant ``M qdd + C = F + F_d`` (Eq. 24) advances one step.
+
+The paper does not say what the fitness ("the Euclidian norm of the trajectory error") is
+evaluated on; a controller can only *predict* the error its gains cause, so here:
+
+* **Fitness**: ``|fk(q_pred)[:2] - p_d(t_{k+H})|``, the task-space error of the tool point
+  predicted ``H`` steps ahead with the candidate gains held and the model of the plant (which is
+  the plant itself: the computed force law uses the exact ``M``, ``C``).
+* **Horizon H**: the first future position the gains affect. With explicit Euler (the paper's
+  integrator) ``q_{k+1} = q_k + dt qd_k`` does not depend on the gains, so ``H = 2``:
+  ``x_{k+1} = step(x_k, ref_k, K, Fd)``, ``x_{k+2} = step(x_{k+1}, ref_{k+1}, K, Fd)``. With
+  semi-implicit Euler and RK4 the gains act on ``q_{k+1}``, so ``H = 1``. A larger ``H`` may be
+  chosen (``GAConfig.horizon``); a smaller one is refused, since the fitness would then not
+  depend on the gains.
+* **Disturbance in the prediction** (``GAConfig.fitness``): ``"oracle"`` predicts with this
+  step's sample ``F_d,k`` (held over the horizon) -- which no real controller knows, but which is
+  the most favourable reading of the paper; ``"causal"`` predicts with ``F_d = 0``.
+* **End of the trajectory**: references and targets beyond the last sample are clamped to it
+  (``p_task[min(k + H, N - 1)]``, ``ref[min(k + j, N - 1)]``).
+
+Operators (all in C, ``csrc/ga_cfc.c``): the errors map to selection weights by linear ranking
+with selective pressure 2 (MATLAB GA toolbox ``ranking``: worst 0, best 2, ties share their mean
+weight), stochastic universal sampling (``sus``) selects as many parents as the population,
+shuffled, consecutive pairs are crossed with probability 0.4 (each bit swapped with probability
+1/2), every bit of every offspring flips with probability 0.05, and the best individual found
+so far at this step replaces the worst offspring, so the elite never gets worse. The initial
+population is random at every step (the paper computes gains "randomly in different domains
+without depending on the previous outcomes"); ``seed_from_previous=True`` puts the previous
+step's elite into it. Random numbers: xoshiro256** seeded with splitmix64 from ``seed``, so a
+run is reproducible bitwise; the caller draws the disturbance (so fixed-gain and GA runs can see
+the same one).
+
+For explicit Euler with ``H = 2`` (and semi-implicit Euler with ``H = 1``) the prediction has a
+closed form, because the computed force law with the exact model makes
+``qdd_k = qdd_d + Kp e + Kv edot + M(q_k)^-1 F_d,pred``: ``q_pred = q_k + a dt qd_k + dt^2 qdd_k``
+(``a = 2``, resp. ``1``), which needs ``M(q_k)`` once per step instead of ``H`` generated steps
+per candidate (``GAConfig.shortcut``, on by default; the general path gives the same fitness to
+round-off and is what every other case uses).
+
+Example::
+
+    import numpy as np, vgt_sym
+    from vgt_sym.ga import GAConfig, run_ga_cfc
+    model = vgt_sym.load()
+    fd = np.random.default_rng(0).uniform(-2, 2, size=(len(ref), 3))
+    res = run_ga_cfc(model, ref, p_task, fd, x0, dt=1e-3, config=GAConfig(fitness="causal"))
+"""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from . import compiled
+from .errors import InvalidInputError, NotAssembledError
+from .model import Model
+
+__all__ = [
+    "GAConfig",
+    "GAResult",
+    "StepResult",
+    "decode",
+    "library",
+    "min_horizon",
+    "optimize_step",
+    "pack_bits",
+    "predicted_fitness",
+    "random_u64",
+    "rank_weights",
+    "run_ga_cfc",
+    "sus",
+]
+
+CSRC = Path(__file__).resolve().parent / "csrc" / "ga_cfc.c"
+ABI_VERSION = 1
+N_GENES = 18
+MAX_BITS = 32
+MAX_WORDS = (N_GENES * MAX_BITS + 63) // 64
+INTEGRATORS = {"euler": 0, "semi_implicit": 1, "rk4": 2}
+Integrator = Literal["euler", "semi_implicit", "rk4"]
+FitnessInfo = Literal["oracle", "causal"]
+PROGRESS_CHUNK = 100  # steps per C call when a progress callback is given
+
+_ERRORS = {-1: "invalid GA configuration", -2: "out of memory",
+           -3: "the generated code has an unexpected interface (rerun `make codegen`)",
+           -4: "invalid arguments"}
+
+
+def min_horizon(integrator: str) -> int:
+    """The first future sample whose position the gains affect: 2 for explicit Euler, else 1."""
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator must be one of {sorted(INTEGRATORS)}, not {integrator!r}")
+    return 2 if integrator == "euler" else 1
+
+
+@dataclass(frozen=True)
+class GAConfig:
+    """Settings of the GA (defaults: paper Appendix 2 and ``MODEL.md``).
+
+    ``generations`` counts the offspring generations after the random initial population, so a
+    step evaluates ``population * (generations + 1)`` candidates (930 by default).
+    ``horizon=None`` is :func:`min_horizon` of the integrator. ``selective_pressure`` is that of
+    the linear ranking (1: uniform, 2: worst never selected). ``shortcut`` uses the closed-form
+    predictor where it is exact (explicit Euler with H = 2, semi-implicit Euler with H = 1).
+    """
+
+    bits: int = 8
+    population: int = 30
+    generations: int = 30
+    p_crossover: float = 0.4
+    p_mutation: float = 0.05
+    kp_bounds: tuple[float, float] = (0.0, 1e4)
+    kv_bounds: tuple[float, float] = (0.0, 300.0)
+    fitness: FitnessInfo = "oracle"
+    horizon: int | None = None
+    seed_from_previous: bool = False
+    selective_pressure: float = 2.0
+    shortcut: bool = True
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.bits <= MAX_BITS:
+            raise ValueError(f"bits must be in 1..{MAX_BITS}, not {self.bits}")
+        if self.population < 2:
+            raise ValueError(f"population must be >= 2, not {self.population}")
+        if self.generations < 0:
+            raise ValueError(f"generations must be >= 0, not {self.generations}")
+        for name in ("p_crossover", "p_mutation"):
+            p = getattr(self, name)
+            if not 0.0 <= p <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], not {p}")
+        for name in ("kp_bounds", "kv_bounds"):
+            lo, hi = getattr(self, name)
+            if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
+                raise ValueError(f"{name} must be finite (lo, hi) with lo <= hi, not {(lo, hi)}")
+        if self.fitness not in ("oracle", "causal"):
+            raise ValueError(f"fitness must be 'oracle' or 'causal', not {self.fitness!r}")
+        if self.horizon is not None and self.horizon < 1:
+            raise ValueError(f"horizon must be >= 1 or None, not {self.horizon}")
+        if not 1.0 <= self.selective_pressure <= 2.0:
+            raise ValueError(f"selective_pressure must be in [1, 2], not {self.selective_pressure}")
+
+    @property
+    def n_bits(self) -> int:
+        """Length of a chromosome: 18 genes of ``bits`` bits (144 by default)."""
+        return N_GENES * self.bits
+
+    def horizon_for(self, integrator: str) -> int:
+        """The horizon H used with ``integrator`` (refuses one the gains cannot affect)."""
+        h_min = min_horizon(integrator)
+        h = h_min if self.horizon is None else int(self.horizon)
+        if h < h_min:
+            raise ValueError(
+                f"horizon {h} with the {integrator} integrator: the position {h} step(s) ahead "
+                f"does not depend on the gains (the first one that does is {h_min} ahead)"
+            )
+        return h
+
+
+@dataclass(frozen=True)
+class GAResult:
+    """A closed-loop run: row k is the controller at sample k (``t = k dt``).
+
+    ``x[0]`` is the initial state and ``x[k + 1]`` the state after step k; ``F[k]``, ``Kp[k]``,
+    ``Kv[k]`` are the forces (Eq. 20) and gains applied at step k and ``fitness[k]`` the
+    predicted error [m] of the chosen gains. The last row's gains and force are computed (the
+    GA runs at every sample) but the state they would lead to, beyond the last sample, is not
+    returned.
+    """
+
+    x: np.ndarray
+    F: np.ndarray
+    Kp: np.ndarray
+    Kv: np.ndarray
+    fitness: np.ndarray
+    wall_s: float
+    dt: float
+    integrator: str
+    horizon: int
+    seed: int
+    config: GAConfig = field(repr=False)
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall-clock second (above 1: faster than real time)."""
+        return (len(self.x) - 1) * self.dt / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """The GA at one step (:func:`optimize_step`): the elite's gains and fitness [m], and the
+    elite's fitness after each generation (``generations + 1`` values, non-increasing)."""
+
+    Kp: np.ndarray
+    Kv: np.ndarray
+    fitness: float
+    trace: np.ndarray
+
+
+# --- the C library ------------------------------------------------------------------------------
+class _Config(ctypes.Structure):
+    _fields_ = [
+        ("bits", ctypes.c_int32),
+        ("population", ctypes.c_int32),
+        ("generations", ctypes.c_int32),
+        ("integrator", ctypes.c_int32),
+        ("horizon", ctypes.c_int32),
+        ("causal", ctypes.c_int32),
+        ("shortcut", ctypes.c_int32),
+        ("seed_from_previous", ctypes.c_int32),
+        ("p_crossover", ctypes.c_double),
+        ("p_mutation", ctypes.c_double),
+        ("kp_lo", ctypes.c_double),
+        ("kp_hi", ctypes.c_double),
+        ("kv_lo", ctypes.c_double),
+        ("kv_hi", ctypes.c_double),
+        ("selective_pressure", ctypes.c_double),
+    ]
+
+
+class _State(ctypes.Structure):
+    _fields_ = [
+        ("rng", ctypes.c_uint64 * 4),
+        ("prev_elite", ctypes.c_uint64 * MAX_WORDS),
+        ("has_prev", ctypes.c_int32),
+        ("pad_", ctypes.c_int32),
+    ]
+
+
+class _Problem(ctypes.Structure):
+    _fields_ = [
+        ("ref", ctypes.POINTER(ctypes.c_double)),
+        ("p_task", ctypes.POINTER(ctypes.c_double)),
+        ("fd", ctypes.POINTER(ctypes.c_double)),
+        ("n", ctypes.c_int64),
+        ("dt", ctypes.c_double),
+    ]
+
+
+_P = ctypes.POINTER
+_D = _P(ctypes.c_double)
+_I32 = _P(ctypes.c_int32)
+_U64 = _P(ctypes.c_uint64)
+_SIGNATURES = {
+    "ga_abi_version": ([], ctypes.c_int),
+    "ga_state_size": ([], ctypes.c_int),
+    "ga_config_size": ([], ctypes.c_int),
+    "ga_seed": ([_P(_State), ctypes.c_uint64], None),
+    "ga_random_u64": ([_P(_State), ctypes.c_int64, _U64], None),
+    "ga_decode": ([_P(_Config), _U64, _D, _D], ctypes.c_int),
+    "ga_rank_weights": ([_D, ctypes.c_int, ctypes.c_double, _D, _I32], ctypes.c_int),
+    "ga_sus": ([_D, ctypes.c_int, ctypes.c_int, ctypes.c_double, _I32], ctypes.c_int),
+    "ga_eval_gains": ([_P(_Config), _P(_Problem), _D, ctypes.c_int64, ctypes.c_int, _D, _D, _D],
+                      ctypes.c_int),
+    "ga_optimize": ([_P(_Config), _P(_Problem), _P(_State), _D, ctypes.c_int64, _D, _D, _D, _D],
+                    ctypes.c_int),
+    "ga_cfc_run": ([_P(_Config), _P(_Problem), _P(_State), ctypes.c_int64, ctypes.c_int64,
+                    _D, _D, _D, _D, _D], ctypes.c_int),
+    "vgt_model_casadi_int_size": ([], ctypes.c_int),
+    "vgt_model_casadi_real_size": ([], ctypes.c_int),
+}
+_libs: dict[str, ctypes.CDLL] = {}
+_libs_lock = threading.Lock()
+
+
+def library(model: Model) -> ctypes.CDLL:
+    """The shared library of ``model``'s generated C code plus ``csrc/ga_cfc.c`` (compiled once,
+    cached by content hash like the model's own library, loaded once per process).
+
+    It is a separate file from the one behind ``model.function``: both are loaded with
+    ``RTLD_LOCAL`` (ctypes' and CasADi's default), so each library's calls bind to its own
+    copy of the generated functions.
+    """
+    c_source = Path(model.generated_dir) / model.manifest["c_source"]
+    path = compiled.compile_library(c_source, extra_sources=(CSRC,))
+    if path is None:
+        raise RuntimeError("vgt_sym.ga needs a C compiler (set CC or install gcc)")
+    key = str(path)
+    with _libs_lock:
+        lib = _libs.get(key)
+        if lib is None:
+            lib = ctypes.CDLL(key)
+            for name, (args, res) in _SIGNATURES.items():
+                fn = getattr(lib, name)
+                fn.argtypes = args
+                fn.restype = res
+            if lib.ga_abi_version() != ABI_VERSION:
+                raise RuntimeError(f"{key}: GA ABI {lib.ga_abi_version()} is not {ABI_VERSION}")
+            if (lib.ga_state_size() != ctypes.sizeof(_State)
+                    or lib.ga_config_size() != ctypes.sizeof(_Config)):
+                raise RuntimeError(f"{key}: GA structures differ from ga.py's")
+            if lib.vgt_model_casadi_int_size() != 8 or lib.vgt_model_casadi_real_size() != 8:
+                raise RuntimeError(f"{c_source}: casadi_int/casadi_real are not 64-bit, as "
+                                   "csrc/ga_cfc.c assumes")
+            _libs[key] = lib
+    return lib
+
+
+def _check(rc: int, what: str) -> None:
+    if rc < 0:
+        raise ValueError(f"{what}: {_ERRORS.get(rc, f'error {rc}')}")
+
+
+def _ptr(a: np.ndarray, ctype=ctypes.c_double):
+    return a.ctypes.data_as(ctypes.POINTER(ctype))
+
+
+def _c_config(config: GAConfig, integrator: str, horizon: int) -> _Config:
+    return _Config(
+        bits=config.bits, population=config.population, generations=config.generations,
+        integrator=INTEGRATORS[integrator], horizon=horizon,
+        causal=int(config.fitness == "causal"), shortcut=int(config.shortcut),
+        seed_from_previous=int(config.seed_from_previous),
+        p_crossover=config.p_crossover, p_mutation=config.p_mutation,
+        kp_lo=config.kp_bounds[0], kp_hi=config.kp_bounds[1],
+        kv_lo=config.kv_bounds[0], kv_hi=config.kv_bounds[1],
+        selective_pressure=config.selective_pressure,
+    )
+
+
+def _rows(a, n: int, name: str, rows: int | None = None) -> np.ndarray:
+    out = np.ascontiguousarray(a, dtype=np.float64)
+    if out.ndim != 2 or out.shape[1] != n or (rows is not None and out.shape[0] != rows):
+        want = f"({rows if rows is not None else 'N'}, {n})"
+        raise InvalidInputError(f"{name} has shape {np.shape(a)}; expected {want}")
+    if not np.isfinite(out).all():
+        raise InvalidInputError(f"{name} holds NaN or inf")
+    return out
+
+
+class _Problemdata:
+    """The trajectory arrays and the C view of them (keeps the arrays alive)."""
+
+    def __init__(self, ref, p_task, fd, dt: float):
+        self.ref = _rows(ref, 9, "ref")
+        n = self.ref.shape[0]
+        if n < 1:
+            raise InvalidInputError("ref is empty")
+        self.p_task = _rows(p_task, 2, "p_task", n)
+        self.fd = _rows(fd, 3, "fd", n)
+        if not (np.isfinite(dt) and dt > 0):
+            raise InvalidInputError(f"dt must be a positive number of seconds, not {dt}")
+        self.n = n
+        self.dt = float(dt)
+        self.c = _Problem(_ptr(self.ref), _ptr(self.p_task), _ptr(self.fd), n, self.dt)
+
+
+def _state(lib: ctypes.CDLL, seed: int) -> _State:
+    """A generator state seeded from ``seed`` (any Python int, taken modulo 2^64)."""
+    st = _State()
+    lib.ga_seed(ctypes.byref(st), ctypes.c_uint64(int(seed) % 2**64))
+    return st
+
+
+def _any_library() -> ctypes.CDLL:
+    """A loaded GA library for the model-independent pieces (decode, ranking, SUS)."""
+    with _libs_lock:
+        if _libs:
+            return next(iter(_libs.values()))
+    from .model import load
+
+    return library(load())
+
+
+# --- model-independent pieces (the real C code, for tests and inspection) -----------------------
+def pack_bits(bits, config: GAConfig = GAConfig()) -> np.ndarray:
+    """The C chromosome (uint64 words, bit b in word b // 64 at position b % 64) of a 0/1
+    array of length ``config.n_bits`` (gene g = bits ``g*bits .. g*bits + bits - 1``, most
+    significant first)."""
+    b = np.asarray(bits)
+    if b.shape != (config.n_bits,) or not np.isin(b, (0, 1)).all():
+        raise ValueError(f"bits must be {config.n_bits} values of 0 or 1, got shape {b.shape}")
+    words = np.zeros(MAX_WORDS, dtype=np.uint64)
+    for i in np.flatnonzero(b):
+        words[i // 64] |= np.uint64(1) << np.uint64(i % 64)
+    return words
+
+
+def decode(bits, config: GAConfig = GAConfig()) -> tuple[np.ndarray, np.ndarray]:
+    """(Kp, Kv) of a chromosome (paper 2.3.3): genes 0-8 are ``Kp`` row-major, 9-17 ``Kv``;
+    a gene's integer ``v`` maps to ``lo + (hi - lo) v / (2^bits - 1)``, exact at both bounds."""
+    lib = _any_library()
+    words = pack_bits(bits, config)
+    kp, kv = np.empty(9), np.empty(9)
+    cfg = _c_config(config, "euler", 2)
+    _check(lib.ga_decode(ctypes.byref(cfg), _ptr(words, ctypes.c_uint64), _ptr(kp), _ptr(kv)),
+           "decode")
+    return kp.reshape(3, 3), kv.reshape(3, 3)
+
+
+def rank_weights(errors, selective_pressure: float = 2.0) -> np.ndarray:
+    """Selection weights of errors (smaller is better) by linear ranking: sorted from worst to
+    best, ``2 - SP + 2 (SP - 1) pos / (n - 1)``; equal errors share their mean weight."""
+    lib = _any_library()
+    e = np.ascontiguousarray(errors, dtype=np.float64)
+    if e.ndim != 1 or e.size < 1:
+        raise ValueError("errors must be a non-empty 1-D array")
+    w = np.empty_like(e)
+    order = np.empty(e.size, dtype=np.int32)
+    _check(lib.ga_rank_weights(_ptr(e), e.size, float(selective_pressure), _ptr(w),
+                               _ptr(order, ctypes.c_int32)), "rank_weights")
+    return w
+
+
+def sus(weights, n: int, rng_u: float) -> np.ndarray:
+    """Stochastic universal sampling: the indices (in individual order, unshuffled) that ``n``
+    equally spaced pointers ``(rng_u + i) * sum(w) / n`` hit on the cumulative weights."""
+    lib = _any_library()
+    w = np.ascontiguousarray(weights, dtype=np.float64)
+    if w.ndim != 1 or w.size < 1:
+        raise ValueError("weights must be a non-empty 1-D array")
+    out = np.empty(int(n), dtype=np.int32)
+    _check(lib.ga_sus(_ptr(w), w.size, int(n), float(rng_u), _ptr(out, ctypes.c_int32)), "sus")
+    return out.astype(np.intp)
+
+
+def random_u64(model: Model, seed: int, n: int) -> np.ndarray:
+    """The first ``n`` draws of the GA's generator seeded with ``seed`` (for tests)."""
+    lib = library(model)
+    st = _state(lib, seed)
+    out = np.empty(int(n), dtype=np.uint64)
+    lib.ga_random_u64(ctypes.byref(st), int(n), _ptr(out, ctypes.c_uint64))
+    return out
+
+
+# --- the GA on the model -------------------------------------------------------------------------
+def _state_vec(x, name: str = "x") -> np.ndarray:
+    a = np.ascontiguousarray(x, dtype=np.float64)
+    if a.shape != (6,) or not np.isfinite(a).all():
+        raise InvalidInputError(f"{name} must be a finite state (q, qd) of shape (6,)")
+    return a
+
+
+def predicted_fitness(model: Model, ref, p_task, fd, x, k: int, Kp, Kv, dt: float,
+                      integrator: Integrator = "euler",
+                      config: GAConfig = GAConfig()) -> np.ndarray:
+    """The GA's fitness [m] of gain sets ``Kp``, ``Kv`` ((3, 3) or (n, 3, 3)) at state ``x``
+    and step ``k``: the predicted task-space error at ``k + H`` (see the module docstring)."""
+    lib = library(model)
+    prob = _Problemdata(ref, p_task, fd, dt)
+    h = config.horizon_for(integrator)
+    cfg = _c_config(config, integrator, h)
+    kp = np.ascontiguousarray(np.reshape(Kp, (-1, 3, 3)), dtype=np.float64)
+    kv = np.ascontiguousarray(np.reshape(Kv, (-1, 3, 3)), dtype=np.float64)
+    if kp.shape != kv.shape:
+        raise InvalidInputError(f"Kp {kp.shape} and Kv {kv.shape} differ in shape")
+    xk = _state_vec(x)
+    if not 0 <= k < prob.n:
+        raise InvalidInputError(f"step k = {k} outside 0..{prob.n - 1}")
+    out = np.empty(kp.shape[0])
+    _check(lib.ga_eval_gains(ctypes.byref(cfg), ctypes.byref(prob.c), _ptr(xk), int(k),
+                             kp.shape[0], _ptr(kp), _ptr(kv), _ptr(out)), "predicted_fitness")
+    return out
+
+
+def optimize_step(model: Model, ref, p_task, fd, x, k: int, dt: float,
+                  integrator: Integrator = "euler", config: GAConfig = GAConfig(),
+                  seed: int = 0) -> StepResult:
+    """The GA of one control step at state ``x`` and step ``k`` (the debug entry point of
+    :func:`run_ga_cfc`'s inner loop), with the per-generation trace of the elite's fitness."""
+    lib = library(model)
+    prob = _Problemdata(ref, p_task, fd, dt)
+    h = config.horizon_for(integrator)
+    cfg = _c_config(config, integrator, h)
+    xk = _state_vec(x)
+    if not 0 <= k < prob.n:
+        raise InvalidInputError(f"step k = {k} outside 0..{prob.n - 1}")
+    st = _state(lib, seed)
+    kp, kv, best = np.empty(9), np.empty(9), np.empty(1)
+    trace = np.empty(config.generations + 1)
+    _check(lib.ga_optimize(ctypes.byref(cfg), ctypes.byref(prob.c), ctypes.byref(st), _ptr(xk),
+                           int(k), _ptr(kp), _ptr(kv), _ptr(best), _ptr(trace)), "optimize_step")
+    return StepResult(kp.reshape(3, 3), kv.reshape(3, 3), float(best[0]), trace)
+
+
+def run_ga_cfc(
+    model: Model,
+    ref,
+    p_task,
+    fd,
+    x0,
+    dt: float,
+    integrator: Integrator = "euler",
+    config: GAConfig = GAConfig(),
+    seed: int = 0,
+    progress: Callable[[int, int], object] | None = None,
+    chunk: int = PROGRESS_CHUNK,
+) -> GAResult:
+    """Closed-loop computed force control with GA-tuned gains at every step (paper 2.3.2-2.3.3).
+
+    ``ref`` (N, 9): desired joint ``(q_d, qd_d, qdd_d)`` at ``t_k = k dt``; ``p_task`` (N, 2):
+    desired tool positions [m]; ``fd`` (N, 3): the disturbance sample of each step [N] (draw it
+    with a seeded generator, MODEL.md: uniform in [-2, 2]); ``x0`` (6,): initial ``(q, qd)``.
+    At each step k the GA chooses the gains whose predicted error at ``k + H`` is smallest
+    (fitness ``"oracle"`` or ``"causal"``, see the module docstring), then the plant advances with
+    those gains and the real ``fd[k]`` through the generated step of ``integrator``
+    (``"euler"``: the paper's explicit Euler; ``"semi_implicit"``; ``"rk4"``).
+
+    The whole loop runs in C. ``progress(k_done, N)``, if given, is called after every ``chunk``
+    steps (the C loop runs chunk by chunk, carrying the generator's state, so the result is
+    bitwise that of one call); e.g. a tqdm bar: ``progress=lambda k, n: bar.update(k - bar.n)``.
+    Raises :class:`NotAssembledError` if the state stops being finite.
+    """
+    lib = library(model)
+    prob = _Problemdata(ref, p_task, fd, dt)
+    h = config.horizon_for(integrator)
+    cfg = _c_config(config, integrator, h)
+    n = prob.n
+    x = np.empty((n, 6))
+    x[0] = _state_vec(x0, "x0")
+    F = np.empty((n, 3))
+    Kp = np.empty((n, 3, 3))
+    Kv = np.empty((n, 3, 3))
+    fit = np.empty(n)
+    st = _state(lib, seed)
+    step = n if progress is None else max(1, int(chunk))
+    t0 = time.perf_counter()
+    k0 = 0
+    while k0 < n:
+        k1 = min(n, k0 + step)
+        rc = lib.ga_cfc_run(ctypes.byref(cfg), ctypes.byref(prob.c), ctypes.byref(st), k0, k1,
+                            _ptr(x), _ptr(F), _ptr(Kp), _ptr(Kv), _ptr(fit))
+        _check(rc, "run_ga_cfc")
+        if rc > 0:
+            raise NotAssembledError(
+                f"the closed loop diverged: the state after step {rc - 1} (t = {(rc - 1) * dt:g} "
+                f"s) is not finite: {x[rc].tolist() if rc < n else 'beyond the last sample'}"
+            )
+        k0 = k1
+        if progress is not None:
+            progress(k0, n)
+    wall = time.perf_counter() - t0
+    for a in (x, F, Kp, Kv, fit):
+        a.setflags(write=False)
+    return GAResult(x=x, F=F, Kp=Kp, Kv=Kv, fitness=fit, wall_s=wall, dt=prob.dt,
+                    integrator=integrator, horizon=h, seed=int(seed), config=config)

@@ -1,0 +1,803 @@
+"""Redundancy resolution of the VGT for a planar task (paper section 2.3.1, Eq. 19), with IPOPT.
+
+The task fixes the tool point ``(x, y)``; the orientation ``theta`` of the top plate is free.
+As in the paper (which uses MATLAB's ``fmincon``), the redundancy is resolved at position level
+by minimizing the joint-limit-avoidance cost of **Eq. 19**::
+
+    Phi(q) = (1/n) sum_i ((q_i - q_i*) / (q_iM - q_im))^2,   q* = (q_iM + q_im) / 2 (mid-stroke)
+
+subject to the stroke limits ``s_min <= q <= s_max`` (and MODEL.md's assembly mode).
+
+Formulation
+-----------
+The decision variable of point k is ``theta_k``: the closed-form inverse kinematics (Eqs. 1-6,
+``model.symbolic("vgt_ik")``) maps the pose ``(x_k, y_k, theta_k)`` to ``q_k``, so the task
+constraint ``fk(q)[:2] = p`` holds by construction (to round-off) and the only constraints
+left are the strokes ``s_min <= q(theta_k, p_k) <= s_max``. The problem is separable: the whole
+trajectory is one sparse NLP in N variables (diagonal Hessian, a 3 x 1 constraint block per
+point), solved by IPOPT through CasADi's ``nlpsol`` (``method="nlp"``, the default); or one
+compiled one-point solver is called point by point, warm started from the previous point
+(``method="pointwise"``). The one NLP is the faster (see bench/bench_redundancy.py).
+
+1. **Global basin** (Eq. 19 is not convex in theta). Each point's cost is evaluated on a grid
+   of theta over the whole orientation range of the stroke box (``workspace.orientation_range``,
+   step ``grid_step``, 1 deg by default); infeasible grid points (a stroke outside its limits,
+   or the other assembly mode) are discarded. IPOPT starts from the best feasible grid point,
+   with ``theta`` bounded by the infeasible grid points that bracket its feasible run (so it
+   stays in that run and in the right assembly mode). A point whose grid has several local
+   minima gets a one-point solve from each; the best is kept. A point with no feasible grid
+   point gets a 100 x finer grid near its least infeasible theta and then a one-point IPOPT
+   solve; if that finds nothing inside the strokes, :class:`~vgt_sym.errors.InfeasibleTaskError`
+   names the time and the point.
+2. **Polish and active set.** IPOPT's solution is refined by Newton's method on the optimality
+   condition ``g = dPhi/dtheta = 0`` (no stroke at a limit) or on ``s_i(theta, p) = limit`` (the
+   stroke that IPOPT put at its limit), to machine precision, and the KKT conditions are
+   verified at every point (stationarity and ``dg/dtheta > 0``, or the sign of the multiplier;
+   strokes inside their limits, exactly; the cost no worse than the best grid point).
+   A point that fails is retried alone; if it fails again, :class:`SolverError` says what IPOPT
+   returned. Nothing is clipped.
+3. **Rates by implicit differentiation** (paper: "Taking the first and second time derivatives
+   gives us the feasible qdot(t) and qddot(t)"). With ``z = (x, y, theta)`` and the residual
+   ``c(z) = g`` (free point) or ``c(z) = s_i - limit`` (active stroke), ``c(z(t)) = 0`` gives::
+
+       theta_dot  = -(c_p pdot) / c_theta
+       theta_ddot = -(c_p pddot + zdot^T c_zz zdot) / c_theta
+       qdot  = (dq/dz) zdot,   qddot = (dq/dz) zddot + zdot^T (d2q/dz2) zdot
+
+   built once per model with CasADi AD on the SX inverse kinematics (third derivatives of
+   ``Phi(q(theta, p))`` for a free point) and evaluated in compiled code over all points.
+
+The per-point functions are generated as C with CasADi and compiled once per model into the
+same cache as the model's own library (:mod:`vgt_sym.compiled`); without a C compiler CasADi's
+virtual machine evaluates them (slower, same results).
+
+Everything takes and returns NumPy arrays in SI units (m, rad, s); only the CLI prints mm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import tempfile
+import threading
+import time
+import weakref
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import compiled
+from .errors import InfeasibleTaskError, InvalidInputError, SolverError
+from .evaluate import BatchEvaluator
+from .model import Model
+
+__all__ = [
+    "GRID_STEP",
+    "Resolution",
+    "joint_limit_cost",
+    "register",
+    "resolve",
+    "resolve_trajectory",
+    "save",
+]
+
+FloatArray = NDArray[np.float64]
+Method = Literal["nlp", "pointwise"]
+
+GRID_STEP = math.radians(1.0)  #: default theta step of the global grid search [rad]
+IPOPT_TOL = 1e-10  #: IPOPT's ``tol`` (the result is then Newton-polished to round-off)
+POLISH_MAX_STEP = 1e-6  #: rad: a polish that moves theta more than this is not a polish
+KKT_TOL = 1e-12  #: |dPhi/dtheta| [1/rad] accepted as stationary after polishing
+LIMIT_TOL = 1e-13  #: m: |s_i - limit| accepted as "at the limit" after polishing
+COST_TOL = 1e-12  #: the refined cost may exceed the best grid cost by at most this
+_CHUNK = 1024  # rows per call of the generated C maps
+_NEWTON_STEPS = 3
+_SOLVER_CACHE = 4  # whole-trajectory NLP solvers kept per model (one per N)
+
+# Codes of ``Resolution.active``: 0 no stroke at a limit; -(i+1) s_i at s_min; +(i+1) at s_max.
+FREE = 0
+
+
+# --- Eq. 19 --------------------------------------------------------------------------------
+
+
+def joint_limit_cost(model: Model, q: ArrayLike) -> FloatArray | float:
+    """Joint-limit-avoidance cost Phi(q) of Eq. 19 for strokes q, (3,) or (N, 3) [m]."""
+    p = model.params
+    a = np.asarray(q, dtype=float)
+    r = (a - p.s_mid) / (p.s_max - p.s_min)
+    out = np.mean(r * r, axis=-1)
+    return float(out) if out.ndim == 0 else out
+
+
+def _stroke_margin(model: Model, q: FloatArray) -> FloatArray:
+    """Signed distance of each row of q to the nearest stroke limit [m] (< 0: outside)."""
+    p = model.params
+    return np.minimum(q - p.s_min, p.s_max - q).min(axis=-1)
+
+
+# --- the result ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Resolution:
+    """Resolved joint trajectory of a planar task (paper section 2.3.1, Eq. 19); SI units.
+
+    Attributes:
+        t: times (N,) [s].
+        p, v, a: the task position, velocity, acceleration (N, 2) [m, m/s, m/s^2].
+        theta, theta_d, theta_dd: the resolved plate orientation and its rates (N,)
+            [rad, rad/s, rad/s^2].
+        q, qd, qdd: strokes and their rates (N, 3) [m, m/s, m/s^2]; ``fk(q)[:, :2] == p`` to
+            round-off, ``qd``/``qdd`` by implicit differentiation (module docstring).
+        cost: Phi(q) of Eq. 19 (N,).
+        margin: distance of the nearest stroke to its nearest limit (N,) [m], >= 0.
+        active: (N,) int: 0 where no stroke is at a limit, ``-(i+1)`` where s_i is at s_min
+            and ``+(i+1)`` where it is at s_max (then theta follows ``s_i = limit``).
+        jumps: indices k where theta jumps between samples k and k+1 (the global minimizer
+            changed basin); the rates are not the derivative of q across such a jump.
+        method: ``"nlp"`` (one NLP for all points) or ``"pointwise"``.
+        stats: solver statistics: IPOPT status and iterations, points retried, timings [s].
+        wall_s: wall time of :func:`resolve` [s].
+    """
+
+    t: FloatArray
+    p: FloatArray
+    v: FloatArray
+    a: FloatArray
+    theta: FloatArray
+    theta_d: FloatArray
+    theta_dd: FloatArray
+    q: FloatArray
+    qd: FloatArray
+    qdd: FloatArray
+    cost: FloatArray
+    margin: FloatArray
+    active: NDArray[np.int8]
+    jumps: NDArray[np.int64]
+    method: str
+    stats: dict = field(repr=False)
+    wall_s: float
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def max_cost(self) -> float:
+        """Largest Eq. 19 cost along the trajectory."""
+        return float(self.cost.max())
+
+    @property
+    def min_margin(self) -> float:
+        """Smallest distance of any stroke to a limit along the trajectory [m]."""
+        return float(self.margin.min())
+
+    @property
+    def n_active(self) -> int:
+        """Number of samples with a stroke at a limit."""
+        return int(np.count_nonzero(self.active))
+
+    def summary(self) -> dict:
+        """Scalars for reports and the CLI's ``--json`` (mm where the key says so)."""
+        return {
+            "n_points": len(self),
+            "method": self.method,
+            "max_cost": self.max_cost,
+            "mean_cost": float(self.cost.mean()),
+            "min_margin_mm": self.min_margin * 1e3,
+            "n_active": self.n_active,
+            "active_strokes": sorted({int(abs(c)) for c in np.unique(self.active) if c}),
+            "theta_range_deg": [float(np.degrees(self.theta.min())),
+                                float(np.degrees(self.theta.max()))],
+            "n_jumps": int(len(self.jumps)),
+            "ipopt_status": self.stats.get("ipopt_status"),
+            "ipopt_iterations": self.stats.get("ipopt_iterations"),
+            "wall_s": self.wall_s,
+        }
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
+
+
+# --- per-model functions (built once, compiled, cached) -------------------------------------
+
+
+def _symbolic_functions(model: Model) -> list[ca.Function]:
+    """The one-point SX functions of the resolution, from the model's SX inverse kinematics."""
+    par = model.params
+    ik, mode = model.symbolic("vgt_ik"), model.symbolic("vgt_ik_mode")
+    th = ca.SX.sym("theta")
+    p = ca.SX.sym("p", 2)
+    z = ca.vertcat(p, th)
+    q = ik(z)
+    s = mode(z)
+    n = 3
+    scale = 1.0 / (par.s_max - par.s_min)
+    phi = ca.sumsqr((q - par.s_mid) * scale) / n  # Eq. 19
+    g = ca.jacobian(phi, th)
+    g_th = ca.jacobian(g, th)
+    dq = ca.jacobian(q, th)
+    margin = ca.mmin(ca.fmin(q - par.s_min, par.s_max - q))
+
+    # Grid evaluation: cost, signed stroke margin, smaller assembly-mode sign (pose as one row).
+    pose = ca.SX.sym("pose", 3)
+    grid = ca.Function("vgt_red_grid", [pose],
+                       [ca.substitute(ca.vertcat(phi, margin, ca.mmin(s)), z, pose)],
+                       ["pose"], ["out"])
+
+    # NLP pieces (one point): f, g, grad f, jac g, Hessian of the Lagrangian.
+    sig = ca.SX.sym("sigma")
+    lam = ca.SX.sym("lam", 3)
+    hess = ca.jacobian(ca.jacobian(sig * phi + ca.dot(lam, q), th), th)
+    fns = [
+        ca.Function("vgt_red_f", [th, p], [phi]),
+        ca.Function("vgt_red_g", [th, p], [q]),
+        ca.Function("vgt_red_gf", [th, p], [phi, g]),
+        ca.Function("vgt_red_jg", [th, p], [q, dq]),
+        ca.Function("vgt_red_h", [th, p, sig, lam], [hess]),
+    ]
+
+    # Verification: everything the KKT check needs.
+    ev = ca.Function("vgt_red_eval", [th, p], [q, s, phi, g, g_th, dq],
+                     ["theta", "p"], ["q", "mode", "phi", "g", "g_theta", "dq_dtheta"])
+
+    # Residual of the point's optimality condition: w = (1, 0, 0, 0) -> g = dPhi/dtheta;
+    # w = e_{i+1} -> s_i - target (a stroke at its limit).
+    w = ca.SX.sym("w", 4)
+    target = ca.SX.sym("target")
+    c = w[0] * g + ca.dot(w[1:], q) - target
+    c_fun = ca.Function("c", [th, p, w, target], [c, ca.jacobian(c, th)])
+    x = th
+    for _ in range(_NEWTON_STEPS):
+        cv, cd = c_fun(x, p, w, target)
+        x = x - cv / cd
+    cv, _ = c_fun(x, p, w, target)
+    newton = ca.Function("vgt_red_newton", [th, p, w, target], [x, cv],
+                         ["theta", "p", "w", "target"], ["theta", "residual"])
+
+    # Rates by implicit differentiation of c(z(t)) = 0 (module docstring).
+    pd = ca.SX.sym("pd", 2)
+    pdd = ca.SX.sym("pdd", 2)
+    cz = ca.jacobian(c, z)
+    thd = -ca.mtimes(cz[:, :2], pd) / cz[2]
+    zd = ca.vertcat(pd, thd)
+    v = ca.SX.sym("v", 3)
+    c2 = ca.substitute(ca.jtimes(ca.jtimes(c, z, v), z, v), v, zd)  # zd^T c_zz zd
+    thdd = -(ca.mtimes(cz[:, :2], pdd) + c2) / cz[2]
+    zdd = ca.vertcat(pdd, thdd)
+    jq = ca.jacobian(q, z)
+    q2 = ca.substitute(ca.jtimes(ca.jtimes(q, z, v), z, v), v, zd)  # zd^T q_zz zd
+    rates = ca.Function("vgt_red_rates", [th, p, pd, pdd, w],
+                        [q, ca.mtimes(jq, zd), ca.mtimes(jq, zdd) + q2, thd, thdd],
+                        ["theta", "p", "pd", "pdd", "w"],
+                        ["q", "qd", "qdd", "theta_d", "theta_dd"])
+    return [grid, *fns, ev, newton, rates]
+
+
+_BATCHED = ("vgt_red_grid", "vgt_red_eval", "vgt_red_newton", "vgt_red_rates")
+
+
+class _Resolver:
+    """The compiled functions and IPOPT solvers of one model (see :func:`_resolver`)."""
+
+    def __init__(self, model: Model):
+        self.model = model
+        self.lock = threading.Lock()
+        sx = {f.name(): f for f in _symbolic_functions(model)}
+        self.backend = "serialized"
+        funcs = sx
+        maps: dict[str, ca.Function] = {}
+        if model.backend == "compiled":
+            lib = self._compile(list(sx.values()))
+            if lib is not None:
+                funcs = {name: ca.external(name, str(lib)) for name in sx}
+                maps = {name: ca.external(f"{name}_map", str(lib)) for name in _BATCHED}
+                self.backend = "compiled"
+        self.f = funcs
+        self.batch = {name: BatchEvaluator(funcs[name], maps.get(name), _CHUNK)
+                      for name in _BATCHED}
+        self._solvers: OrderedDict[int, ca.Function] = OrderedDict()
+        from .workspace import orientation_range
+
+        rng = orientation_range(model)
+        self.theta_range = (float(rng.theta_min), float(rng.theta_max))
+
+    @staticmethod
+    def _compile(functions: list[ca.Function]) -> Path | None:
+        """Generate C for the functions (and chunked maps of the batched ones), compile it."""
+        cg = ca.CodeGenerator("vgt_redundancy.c", {"with_header": False})
+        for f in functions:
+            cg.add(f)
+            if f.name() in _BATCHED:
+                cg.add(f.map(f"{f.name()}_map", "serial", _CHUNK, [], []))
+        with tempfile.TemporaryDirectory() as tmp:
+            cg.generate(tmp + "/")
+            return compiled.compile_library(Path(tmp) / "vgt_redundancy.c")
+
+    def solver(self, n: int) -> ca.Function:
+        """IPOPT for the separable NLP of n points (cached; built in tens of ms)."""
+        if n in self._solvers:
+            self._solvers.move_to_end(n)
+            return self._solvers[n]
+        f = self.f
+        x = ca.MX.sym("theta", n)
+        pm = ca.MX.sym("p", 2 * n)
+        pr = ca.reshape(pm, 2, n)
+        fx = ca.sum2(f["vgt_red_f"].map(n)(x.T, pr))
+        gx = ca.vec(f["vgt_red_g"].map(n)(x.T, pr))
+        phi, grad = f["vgt_red_gf"].map(n)(x.T, pr)
+        q, dq = f["vgt_red_jg"].map(n)(x.T, pr)
+        rows = np.arange(3 * n)
+        jac_sp = ca.Sparsity.triplet(3 * n, n, rows.tolist(), (rows // 3).tolist())
+        lam_f = ca.MX.sym("lam_f")
+        lam_g = ca.MX.sym("lam_g", 3 * n)
+        h = f["vgt_red_h"].map(n)(x.T, pr, lam_f, ca.reshape(lam_g, 3, n))
+        opts = {
+            "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
+            "ipopt.tol": IPOPT_TOL, "ipopt.mu_init": 1e-4, "ipopt.max_iter": 200,
+            "ipopt.warm_start_init_point": "yes", "ipopt.bound_relax_factor": 0.0,
+            "ipopt.honor_original_bounds": "yes",
+            # Exact derivatives from the compiled one-point functions, assembled sparsely.
+            "grad_f": ca.Function("vgt_red_grad_f", [x, pm], [ca.sum2(phi), grad.T]),
+            "jac_g": ca.Function("vgt_red_jac_g", [x, pm], [ca.vec(q), ca.MX(jac_sp, ca.vec(dq))]),
+            "hess_lag": ca.Function("vgt_red_hess_l", [x, pm, lam_f, lam_g],
+                                    [ca.MX(ca.Sparsity.diag(n), h.T)]),
+            "calc_lam_p": False, "calc_lam_x": False, "no_nlp_grad": True,
+        }
+        s = ca.nlpsol(f"vgt_red_nlp{n}", "ipopt", {"x": x, "p": pm, "f": fx, "g": gx}, opts)
+        self._solvers[n] = s
+        while len(self._solvers) > _SOLVER_CACHE:
+            self._solvers.popitem(last=False)
+        return s
+
+    def grid(self, step: float) -> FloatArray:
+        lo, hi = self.theta_range
+        m = max(2, math.ceil((hi - lo) / step) + 1)
+        return np.linspace(lo, hi, m)
+
+
+_RESOLVERS: weakref.WeakKeyDictionary[Model, _Resolver] = weakref.WeakKeyDictionary()
+_RESOLVERS_LOCK = threading.Lock()
+
+
+def _resolver(model: Model) -> _Resolver:
+    """The per-model resolver (functions compiled on first use, then cached beside the model)."""
+    with _RESOLVERS_LOCK:
+        r = _RESOLVERS.get(model)
+        if r is None:
+            r = _Resolver(model)
+            _RESOLVERS[model] = r
+        return r
+
+
+# --- the steps ---------------------------------------------------------------------------
+
+
+def _check_inputs(t, p, v, a) -> tuple[FloatArray, ...]:
+    try:
+        t = np.ascontiguousarray(t, dtype=float)
+        arrs = [np.ascontiguousarray(x, dtype=float) for x in (p, v, a)]
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError("t, p, v, a must be numeric arrays") from exc
+    if t.ndim != 1 or t.shape[0] < 1:
+        raise InvalidInputError(f"t must have shape (N,), N >= 1; got {t.shape}")
+    n = t.shape[0]
+    for name, x in zip("pva", arrs):
+        if x.shape != (n, 2):
+            raise InvalidInputError(f"{name} has shape {x.shape}; expected (N, 2) = ({n}, 2), "
+                                    "in SI units")
+    for name, x in zip("tpva", (t, *arrs)):
+        if not np.isfinite(x).all():
+            raise InvalidInputError(f"{name} holds NaN or inf")
+    return (t, *arrs)
+
+
+@dataclass
+class _Grid:
+    """Result of the grid search: start, bounds and extra candidates of every point."""
+
+    theta0: FloatArray  # best feasible grid theta (N,)
+    cost0: FloatArray  # its cost (N,)
+    lbx: FloatArray  # bracketing infeasible grid thetas (N,)
+    ubx: FloatArray
+    extra: list[tuple[int, float, float, float]]  # (k, theta0, lbx, ubx) other local minima
+    n_fine: int  # points that needed the fine grid
+
+
+def _grid_eval(res: _Resolver, p: FloatArray, th: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Cost (inf where infeasible) and signed violation-free margin on (N, G) poses."""
+    n, g = p.shape[0], th.shape[-1]
+    pose = np.empty((n, g, 3))
+    pose[:, :, :2] = p[:, None, :]
+    pose[:, :, 2] = th
+    out = res.batch["vgt_red_grid"](pose.reshape(-1, 3))[0].reshape(n, g, 3)
+    cost, margin, mode = out[..., 0], out[..., 1], out[..., 2]
+    # Distance into the feasible set (< 0 outside); the other assembly mode counts as outside.
+    feas = np.where(mode > 0, margin, np.minimum(margin, -1.0))
+    cost = np.where(feas >= 0, cost, np.inf)
+    return cost, feas
+
+
+def _runs(cost: FloatArray, th: FloatArray, k0: NDArray, lo_pad: float, hi_pad: float):
+    """Bracket of the feasible run containing column k0 of each row (bounds for IPOPT)."""
+    n, g = cost.shape
+    idx = np.arange(g)
+    bad = ~np.isfinite(cost)
+    left = np.where(bad & (idx < k0[:, None]), idx, -1).max(axis=1)
+    right = np.where(bad & (idx > k0[:, None]), idx, g).min(axis=1)
+    lbx = np.where(left >= 0, th[np.clip(left, 0, g - 1)], lo_pad)
+    ubx = np.where(right < g, th[np.clip(right, 0, g - 1)], hi_pad)
+    return lbx, ubx
+
+
+def _local_minima(cost: FloatArray) -> NDArray[np.bool_]:
+    """Grid local minima of each row among the feasible (finite) entries."""
+    n = cost.shape[0]
+    pad = np.full((n, 1), np.inf)
+    c = np.hstack([pad, cost, pad])
+    mid = c[:, 1:-1]
+    return np.isfinite(mid) & (mid < c[:, :-2]) & (mid <= c[:, 2:])
+
+
+def _grid_search(res: _Resolver, t: FloatArray, p: FloatArray, step: float) -> _Grid:
+    th = res.grid(step)
+    h = th[1] - th[0]
+    cost, feas = _grid_eval(res, p, th)
+    k0 = np.argmin(cost, axis=1)
+    cost0 = cost[np.arange(len(p)), k0]
+    theta0 = th[k0].copy()
+    lbx, ubx = _runs(cost, th, k0, th[0] - h, th[-1] + h)
+    extra: list[tuple[int, float, float, float]] = []
+    loc = _local_minima(cost)
+    for k in np.flatnonzero(loc.sum(axis=1) > 1):
+        for j in np.flatnonzero(loc[k]):
+            if j != k0[k]:
+                lo, hi = _runs(cost[k : k + 1], th, np.array([j]), th[0] - h, th[-1] + h)
+                extra.append((int(k), float(th[j]), float(lo[0]), float(hi[0])))
+    none = np.flatnonzero(~np.isfinite(cost0))
+    for k in none:
+        # Feasible run narrower than the grid step, or none: a 100x finer grid there.
+        j = int(np.argmax(feas[k]))
+        fine = np.linspace(th[j] - h, th[j] + h, 201)
+        c, f = _grid_eval(res, p[k : k + 1], fine)
+        jf = int(np.argmin(c[0]))
+        if np.isfinite(c[0, jf]):
+            lo, hi = _runs(c, fine, np.array([jf]), fine[0], fine[-1])
+            theta0[k], cost0[k], lbx[k], ubx[k] = fine[jf], c[0, jf], lo[0], hi[0]
+        else:
+            jf = int(np.argmax(f[0]))
+            theta0[k], cost0[k], lbx[k], ubx[k] = fine[jf], np.inf, fine[0], fine[-1]
+    return _Grid(theta0, cost0, lbx, ubx, extra, len(none))
+
+
+def _solve_one(res: _Resolver, pk: FloatArray, x0: float, lbx: float, ubx: float,
+               lam_x0: float = 0.0, lam_g0: FloatArray | None = None):
+    """One-point IPOPT solve; returns (theta, lam_g (3,), status, iterations, success)."""
+    s = res.solver(1)
+    par = res.model.params
+    sol = s(x0=x0, p=pk, lbx=lbx, ubx=ubx, lbg=par.s_min, ubg=par.s_max,
+            lam_x0=lam_x0, lam_g0=np.zeros(3) if lam_g0 is None else lam_g0)
+    st = s.stats()
+    return (float(sol["x"]), np.asarray(sol["lam_g"]).ravel(), float(sol["lam_x"]),
+            st["return_status"], int(st["iter_count"]), bool(st["success"]))
+
+
+def _where(t: FloatArray, p: FloatArray, k: int) -> str:
+    return (f"task point {k} at t = {t[k]:.6g} s, (x, y) = ({p[k, 0] * 1e3:.6g}, "
+            f"{p[k, 1] * 1e3:.6g}) mm")
+
+
+def _raise_infeasible(res: _Resolver, t, p, k: int, n_bad: int, theta: float, status: str):
+    q = res.model.symbolic("vgt_ik")(np.r_[p[k], theta]).full().ravel()
+    par = res.model.params
+    over = np.maximum(par.s_min - q, q - par.s_max)
+    i = int(np.argmax(over))
+    more = f" ({n_bad} infeasible points in all)" if n_bad > 1 else ""
+    raise InfeasibleTaskError(
+        f"{_where(t, p, k)} is outside the workspace: no orientation theta puts every stroke "
+        f"inside [s_min, s_max] in MODEL.md's assembly mode (grid, finer grid and IPOPT: "
+        f"{status}); the least infeasible theta = {math.degrees(theta):.4g} deg still needs "
+        f"s{i + 1} = {q[i]:.6g} m, {over[i] * 1e3:.3g} mm outside "
+        f"[{par.s_min[i]}, {par.s_max[i]}] m{more}"
+    )
+
+
+def _polish(res: _Resolver, p: FloatArray, theta: FloatArray):
+    """Newton on the optimality condition; returns (theta, active, ok, eval outputs)."""
+    par = res.model.params
+    n = len(theta)
+    ev = res.batch["vgt_red_eval"]
+    nt = res.batch["vgt_red_newton"]
+    th_col = theta[:, None].copy()
+    q0 = ev(th_col, p)[0]
+    # 1) no stroke at a limit: g = dPhi/dtheta = 0.
+    w_free = np.zeros((n, 4))
+    w_free[:, 0] = 1.0
+    th_u, _ = nt(th_col, p, w_free, np.zeros((n, 1)))
+    q, mode, phi, g, g_th, dq = ev(th_u, p)
+    lo_ok = (q >= par.s_min).all(axis=1)
+    hi_ok = (q <= par.s_max).all(axis=1)
+    free = (lo_ok & hi_ok & (mode > 0).all(axis=1) & (np.abs(g[:, 0]) <= KKT_TOL)
+            & (g_th[:, 0] > 0) & (np.abs(th_u[:, 0] - theta) <= POLISH_MAX_STEP))
+    active = np.zeros(n, dtype=np.int8)
+    th_out = np.where(free, th_u[:, 0], theta)
+    # 2) the stroke nearest to a limit at IPOPT's solution is at that limit: s_i = limit.
+    rest = np.flatnonzero(~free)
+    ok = free.copy()
+    if len(rest):
+        qr = q0[rest]
+        d_lo, d_hi = qr - par.s_min, par.s_max - qr
+        dist = np.minimum(d_lo, d_hi)
+        i = np.argmin(dist, axis=1)
+        upper = d_hi[np.arange(len(rest)), i] < d_lo[np.arange(len(rest)), i]
+        target = np.where(upper, par.s_max[i], par.s_min[i])
+        w = np.zeros((len(rest), 4))
+        w[np.arange(len(rest)), i + 1] = 1.0
+        th_a, resid = nt(theta[rest][:, None].copy(), p[rest], w, target[:, None].copy())
+        qa, ma, _, ga, _, dqa = ev(th_a, p[rest])
+        ar = np.arange(len(rest))
+        qa[ar, i] = target  # |s_i - limit| <= LIMIT_TOL is checked next; this is round-off
+        others = np.ones_like(qa, dtype=bool)
+        others[ar, i] = False
+        inside = ((qa >= par.s_min) | ~others).all(axis=1) & ((qa <= par.s_max) | ~others).all(1)
+        # Multiplier sign: moving into the feasible side must not decrease Phi.
+        ratio = ga[:, 0] / dqa[ar, i]
+        sign_ok = np.where(upper, ratio <= 1e-9, ratio >= -1e-9)
+        good = (inside & sign_ok & (ma > 0).all(axis=1)
+                & (np.abs(resid[:, 0]) <= LIMIT_TOL)
+                & (np.abs(th_a[:, 0] - theta[rest]) <= POLISH_MAX_STEP))
+        th_out[rest] = np.where(good, th_a[:, 0], theta[rest])
+        active[rest] = np.where(good, np.where(upper, i + 1, -(i + 1)), 0)
+        ok[rest] = good
+    return th_out, active, ok
+
+
+def _finish_rates(res: _Resolver, theta, active, p, v, a):
+    """q, qd, qdd, theta_d, theta_dd by implicit differentiation (module docstring)."""
+    n = len(theta)
+    w = np.zeros((n, 4))
+    code = np.abs(active.astype(int))
+    w[np.arange(n), code] = 1.0  # code 0 -> stationarity, i+1 -> stroke i at its limit
+    q, qd, qdd, thd, thdd = res.batch["vgt_red_rates"](theta[:, None].copy(), p, v, a, w)
+    par = res.model.params
+    at = np.flatnonzero(active)
+    if len(at):  # exact limit values (the polish put them there to LIMIT_TOL)
+        i = np.abs(active[at]).astype(int) - 1
+        q[at, i] = np.where(active[at] > 0, par.s_max[i], par.s_min[i])
+    return q, qd, qdd, thd[:, 0], thdd[:, 0]
+
+
+def resolve(model: Model, t: ArrayLike, p: ArrayLike, v: ArrayLike, a: ArrayLike, *,
+            method: Method = "nlp", grid_step: float = GRID_STEP) -> Resolution:
+    """Resolve the redundancy of a planar task by minimizing Eq. 19 (paper section 2.3.1).
+
+    Args:
+        model: the loaded model.
+        t: times (N,) [s] (used to name points in errors and to detect jumps).
+        p, v, a: task position, velocity and acceleration of the tool point (N, 2)
+            [m, m/s, m/s^2].
+        method: ``"nlp"``: one sparse NLP with the N orientations (default, faster);
+            ``"pointwise"``: one compiled one-point IPOPT solver, called point by point and
+            warm started from the previous point.
+        grid_step: step of the global theta grid [rad].
+
+    Returns:
+        A :class:`Resolution` with ``q``, ``qd``, ``qdd`` (N, 3) and the rest.
+
+    Raises:
+        InvalidInputError: bad shapes or NaN/inf.
+        InfeasibleTaskError: a point no orientation reaches with the strokes inside their
+            limits (the message names the time and the point).
+        SolverError: IPOPT did not converge at a point (the message says what it returned).
+    """
+    t0 = time.perf_counter()
+    if method not in ("nlp", "pointwise"):
+        raise InvalidInputError(f"method must be 'nlp' or 'pointwise', not {method!r}")
+    if not (math.isfinite(grid_step) and 0 < grid_step <= math.radians(10)):
+        raise InvalidInputError(f"grid_step = {grid_step} rad must be in (0, 10 deg]")
+    t, p, v, a = _check_inputs(t, p, v, a)
+    res = _resolver(model)
+    timings = {"setup": time.perf_counter() - t0}
+    with res.lock:
+        return _resolve_locked(res, t, p, v, a, method, grid_step, t0, timings)
+
+
+def _resolve_locked(res, t, p, v, a, method, grid_step, t0, timings) -> Resolution:
+    par = res.model.params
+    n = len(t)
+    tic = time.perf_counter()
+    grid = _grid_search(res, t, p, grid_step)
+    timings["grid"] = time.perf_counter() - tic
+    stats: dict = {"backend": res.backend, "grid_points": len(res.grid(grid_step)),
+                   "fine_grid_points": grid.n_fine, "multi_start_points": len({
+                       e[0] for e in grid.extra})}
+
+    # Points with no feasible grid orientation: a one-point IPOPT solve decides.
+    bad = np.flatnonzero(~np.isfinite(grid.cost0))
+    infeasible = []
+    for k in bad:
+        th, _, _, status, _, success = _solve_one(res, p[k], grid.theta0[k], grid.lbx[k],
+                                                  grid.ubx[k])
+        q = res.model.symbolic("vgt_ik")(np.r_[p[k], th]).full().ravel()
+        mode = res.model.symbolic("vgt_ik_mode")(np.r_[p[k], th]).full().ravel()
+        if success and res.model.in_strokes(q, 0.0) and (mode > 0).all():
+            grid.theta0[k] = th
+            grid.cost0[k] = joint_limit_cost(res.model, q)
+        else:
+            infeasible.append((k, status))
+    if infeasible:
+        k, status = infeasible[0]
+        _raise_infeasible(res, t, p, k, len(infeasible), grid.theta0[k], status)
+
+    tic = time.perf_counter()
+    lbg, ubg = np.tile(par.s_min, n), np.tile(par.s_max, n)
+    if method == "nlp":
+        s = res.solver(n)
+        sol = s(x0=grid.theta0, p=p.ravel(), lbx=grid.lbx, ubx=grid.ubx, lbg=lbg, ubg=ubg)
+        st = s.stats()
+        theta = np.asarray(sol["x"]).ravel().copy()
+        stats.update(ipopt_status=st["return_status"], ipopt_iterations=int(st["iter_count"]),
+                     ipopt_success=bool(st["success"]))
+        statuses = {st["return_status"]: n}
+    else:
+        theta = np.empty(n)
+        iters, statuses = 0, {}
+        prev, lam_x, lam_g = None, 0.0, None
+        for k in range(n):
+            lo, hi = grid.lbx[k], grid.ubx[k]
+            warm = prev is not None and lo < prev < hi
+            x0 = prev if warm else grid.theta0[k]
+            th, lg, lx, status, it, _ = _solve_one(res, p[k], x0, lo, hi,
+                                                   lam_x if warm else 0.0,
+                                                   lam_g if warm else None)
+            theta[k], prev, lam_x, lam_g = th, th, lx, lg
+            iters += it
+            statuses[status] = statuses.get(status, 0) + 1
+        stats.update(ipopt_status=max(statuses, key=statuses.get), ipopt_iterations=iters,
+                     ipopt_success=set(statuses) <= {"Solve_Succeeded"})
+    stats["ipopt_statuses"] = statuses
+    timings["ipopt"] = time.perf_counter() - tic
+
+    tic = time.perf_counter()
+    theta, active, ok = _polish(res, p, theta)
+    cost = joint_limit_cost(res.model, res.batch["vgt_red_eval"](theta[:, None].copy(), p)[0])
+    ok &= cost <= grid.cost0 + COST_TOL  # the global basin of the grid search
+    # Extra grid local minima (several basins): solve each alone, keep the best.
+    for k, th0, lo, hi in grid.extra:
+        th, _, _, status, _, success = _solve_one(res, p[k], th0, lo, hi)
+        th_p, act_p, ok_p = _polish(res, p[k : k + 1], np.array([th]))
+        if ok_p[0]:
+            c = joint_limit_cost(res.model,
+                                 res.batch["vgt_red_eval"](th_p[:, None].copy(), p[k : k + 1])[0])
+            if c[0] < cost[k] or not ok[k]:
+                theta[k], active[k], cost[k], ok[k] = th_p[0], act_p[0], c[0], True
+    # Points that failed verification: retried alone from the grid start.
+    retried = np.flatnonzero(~ok)
+    for k in retried:
+        th, _, _, status, _, success = _solve_one(res, p[k], grid.theta0[k], grid.lbx[k],
+                                                  grid.ubx[k])
+        th_p, act_p, ok_p = _polish(res, p[k : k + 1], np.array([th]))
+        c = joint_limit_cost(res.model,
+                             res.batch["vgt_red_eval"](th_p[:, None].copy(), p[k : k + 1])[0])
+        if not (ok_p[0] and c[0] <= grid.cost0[k] + COST_TOL):
+            raise SolverError(
+                f"IPOPT did not solve {_where(t, p, k)}: the trajectory NLP returned "
+                f"{stats['ipopt_status']}, the one-point solve returned {status} (theta = "
+                f"{math.degrees(th):.6g} deg, cost {c[0]:.6g} against {grid.cost0[k]:.6g} at "
+                f"the best grid point); the KKT conditions do not hold after polishing"
+            )
+        theta[k], active[k], cost[k] = th_p[0], act_p[0], c[0]
+    stats["retried_points"] = len(retried)
+    timings["polish"] = time.perf_counter() - tic
+
+    tic = time.perf_counter()
+    q, qd, qdd, thd, thdd = _finish_rates(res, theta, active, p, v, a)
+    cost = joint_limit_cost(res.model, q)
+    margin = _stroke_margin(res.model, q)
+    if (margin < 0).any():  # cannot happen after the checks above; never clip
+        k = int(np.argmin(margin))
+        raise SolverError(f"{_where(t, p, k)}: stroke outside its limit by {-margin[k]:.3g} m")
+    jumps = np.zeros(0, dtype=np.int64)
+    if n > 1:
+        dth = np.abs(np.diff(theta))
+        expect = np.maximum(np.abs(thd[:-1]), np.abs(thd[1:])) * np.diff(t)
+        jumps = np.flatnonzero(dth > 10 * expect + 1e-6).astype(np.int64)
+    timings["rates"] = time.perf_counter() - tic
+    wall = time.perf_counter() - t0
+    timings["total"] = wall
+    stats["timings"] = timings
+    return Resolution(
+        t=_ro(t.copy()), p=_ro(p.copy()), v=_ro(v.copy()), a=_ro(a.copy()),
+        theta=_ro(theta), theta_d=_ro(thd), theta_dd=_ro(thdd),
+        q=_ro(q), qd=_ro(qd), qdd=_ro(qdd), cost=_ro(cost), margin=_ro(margin),
+        active=_ro(active), jumps=_ro(jumps), method=method, stats=stats, wall_s=wall,
+    )
+
+
+def resolve_trajectory(model: Model, traj, **kwargs) -> Resolution:
+    """:func:`resolve` of a :class:`~vgt_sym.trajectories.TaskTrajectory`."""
+    return resolve(model, traj.t, traj.p, traj.v, traj.a, **kwargs)
+
+
+# --- output and CLI ------------------------------------------------------------------------
+
+COLUMNS = ("t", "x", "y", "theta", "s1", "s2", "s3", "sd1", "sd2", "sd3", "sdd1", "sdd2", "sdd3")
+UNITS = ("s", "m", "m", "rad", "m", "m", "m", "m/s", "m/s", "m/s", "m/s^2", "m/s^2", "m/s^2")
+
+
+def save(resolution: Resolution, path: str | Path) -> Path:
+    """Write the joint trajectory as CSV (``.csv``) or NPZ (``.npz``), SI units.
+
+    Columns (CSV) or arrays (NPZ): ``t, x, y, theta, s1..s3, sd1..sd3, sdd1..sdd3`` in
+    s, m, m, rad, m, m/s, m/s^2. The CSV has one header line of names and a comment line of
+    units before it (``# units: ...``); the NPZ also holds ``active`` and ``cost``.
+    """
+    path = Path(path)
+    r = resolution
+    table = np.column_stack([r.t, r.p, r.theta, r.q, r.qd, r.qdd])
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
+        header = "units: " + ",".join(UNITS) + "\n" + ",".join(COLUMNS)
+        np.savetxt(path, table, delimiter=",", header=header, comments="# ", fmt="%.17g")
+        # The names line should not start with '#': rewrite it without the comment marker.
+        lines = path.read_text().splitlines(keepends=True)
+        lines[1] = lines[1].removeprefix("# ")
+        path.write_text("".join(lines))
+    elif suffix == ".npz":
+        np.savez(path, **{c: table[:, j] for j, c in enumerate(COLUMNS)},
+                 active=r.active, cost=r.cost)
+    else:
+        raise InvalidInputError(f"--out {path}: use a .csv or .npz file name")
+    return path
+
+
+def cmd_resolve(args: argparse.Namespace) -> int:
+    from . import load
+    from .trajectories import CASES
+
+    model = load(args.generated)
+    traj = CASES[args.case](args.dt)
+    r = resolve_trajectory(model, traj, method=args.method)
+    info = r.summary()
+    if args.out:
+        info["out"] = str(save(r, args.out))
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        print(f"resolve {args.case}: {len(r)} points at dt = {args.dt} s ({r.method}, "
+              f"IPOPT {info['ipopt_status']}, {info['ipopt_iterations']} iterations)")
+        print(f"  largest cost (Eq. 19)          {r.max_cost:.6g}")
+        print(f"  smallest distance to a limit   {r.min_margin * 1e3:.4f} mm")
+        print(f"  points with a stroke at limit  {r.n_active}")
+        print(f"  theta range                    {info['theta_range_deg'][0]:.3f} .. "
+              f"{info['theta_range_deg'][1]:.3f} deg")
+        print(f"  wall time                      {r.wall_s:.3f} s")
+        if args.out:
+            print(f"  wrote {info['out']}")
+    return 0
+
+
+def register(sub) -> None:
+    """Add ``vgt-sym resolve case1|case2 [--dt] [--json] [--out FILE]`` to ``sub``."""
+    p = sub.add_parser(
+        "resolve", help="redundancy resolution of a case trajectory (Eq. 19, IPOPT)",
+        description="Resolve the redundancy of case1 or case2 by minimizing Eq. 19 and print "
+                    "the largest cost, the smallest distance to a stroke limit and the wall "
+                    "time. --out writes the joint trajectory (.csv or .npz): columns t, x, y, "
+                    "theta, s1..s3, sd1..sd3, sdd1..sdd3 in SI units (s, m, rad, m/s, m/s^2).")
+    p.add_argument("case", choices=["case1", "case2"], help="the paper's test trajectory")
+    p.add_argument("--dt", type=float, default=1e-3, help="sample step [s] (default 0.001)")
+    p.add_argument("--json", action="store_true", help="print a JSON object instead")
+    p.add_argument("--out", default=None, help="write the joint trajectory (.csv or .npz)")
+    p.add_argument("--method", choices=["nlp", "pointwise"], default="nlp",
+                   help="one NLP for all points (default) or point by point")
+    p.set_defaults(func=cmd_resolve)
