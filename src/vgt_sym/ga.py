@@ -44,6 +44,10 @@ closed form, because the computed force law with the exact model makes
 per candidate (``GAConfig.shortcut``, on by default; the general path gives the same fitness to
 round-off and is what every other case uses).
 
+Cost (one core, explicit Euler, defaults): about 6 microseconds per generation and 0.19 ms per
+control step, so a 6 s run at ``dt = 1 ms`` takes about 1.2 s (5x faster than real time); RK4
+has no closed-form predictor and runs at about 0.8x real time.
+
 Example::
 
     import numpy as np, vgt_sym
@@ -58,6 +62,7 @@ from __future__ import annotations
 import ctypes
 import threading
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -76,6 +81,7 @@ __all__ = [
     "decode",
     "library",
     "min_horizon",
+    "n_words",
     "optimize_step",
     "pack_bits",
     "predicted_fitness",
@@ -83,6 +89,8 @@ __all__ = [
     "rank_weights",
     "run_ga_cfc",
     "sus",
+    "unpack_bits",
+    "vary",
 ]
 
 CSRC = Path(__file__).resolve().parent / "csrc" / "ga_cfc.c"
@@ -263,6 +271,7 @@ _SIGNATURES = {
     "ga_decode": ([_P(_Config), _U64, _D, _D], ctypes.c_int),
     "ga_rank_weights": ([_D, ctypes.c_int, ctypes.c_double, _D, _I32], ctypes.c_int),
     "ga_sus": ([_D, ctypes.c_int, ctypes.c_int, ctypes.c_double, _I32], ctypes.c_int),
+    "ga_vary": ([_P(_Config), _P(_State), ctypes.c_int, _U64], ctypes.c_int),
     "ga_eval_gains": ([_P(_Config), _P(_Problem), _D, ctypes.c_int64, ctypes.c_int, _D, _D, _D],
                       ctypes.c_int),
     "ga_optimize": ([_P(_Config), _P(_Problem), _P(_State), _D, ctypes.c_int64, _D, _D, _D, _D],
@@ -274,6 +283,8 @@ _SIGNATURES = {
 }
 _libs: dict[str, ctypes.CDLL] = {}
 _libs_lock = threading.Lock()
+# per Model: compile_library hashes the sources (~0.3 ms); a Model's generated code is fixed
+_model_libs: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def library(model: Model) -> ctypes.CDLL:
@@ -284,6 +295,9 @@ def library(model: Model) -> ctypes.CDLL:
     ``RTLD_LOCAL`` (ctypes' and CasADi's default), so each library's calls bind to its own
     copy of the generated functions.
     """
+    lib = _model_libs.get(model)
+    if lib is not None:
+        return lib
     c_source = Path(model.generated_dir) / model.manifest["c_source"]
     path = compiled.compile_library(c_source, extra_sources=(CSRC,))
     if path is None:
@@ -306,6 +320,7 @@ def library(model: Model) -> ctypes.CDLL:
                 raise RuntimeError(f"{c_source}: casadi_int/casadi_real are not 64-bit, as "
                                    "csrc/ga_cfc.c assumes")
             _libs[key] = lib
+        _model_libs[model] = lib
     return lib
 
 
@@ -350,7 +365,15 @@ class _Problemdata:
         if n < 1:
             raise InvalidInputError("ref is empty")
         self.p_task = _rows(p_task, 2, "p_task", n)
-        self.fd = _rows(fd, 3, "fd", n)
+        fd_rows = _rows(fd, 3, "fd")
+        if fd_rows.shape[0] == n - 1 and n > 1:
+            # one row per step, as vgt_sym.simulate takes: the last sample's GA (whose step is
+            # never applied) predicts with no disturbance
+            fd_rows = np.vstack([fd_rows, np.zeros((1, 3))])
+        if fd_rows.shape[0] != n:
+            raise InvalidInputError(f"fd has {fd_rows.shape[0]} rows; expected {n} (one per "
+                                    f"sample) or {n - 1} (one per step)")
+        self.fd = fd_rows
         if not (np.isfinite(dt) and dt > 0):
             raise InvalidInputError(f"dt must be a positive number of seconds, not {dt}")
         self.n = n
@@ -376,24 +399,55 @@ def _any_library() -> ctypes.CDLL:
 
 
 # --- model-independent pieces (the real C code, for tests and inspection) -----------------------
+def _positions(config: GAConfig) -> np.ndarray:
+    """Word position of each index of a bit string (gene-wise, most significant bit first)."""
+    nb = config.bits
+    i = np.arange(config.n_bits)
+    g, j = np.divmod(i, nb)
+    return g * nb + (nb - 1 - j)
+
+
+def n_words(config: GAConfig) -> int:
+    """uint64 words of one chromosome in the C code (3 for 144 bits)."""
+    return (config.n_bits + 63) // 64
+
+
 def pack_bits(bits, config: GAConfig = GAConfig()) -> np.ndarray:
-    """The C chromosome (uint64 words, bit b in word b // 64 at position b % 64) of a 0/1
-    array of length ``config.n_bits`` (gene g = bits ``g*bits .. g*bits + bits - 1``, most
-    significant first)."""
+    """The C chromosomes (uint64 words, shape (..., n_words)) of 0/1 bit strings of length
+    ``config.n_bits`` (shape (..., n_bits)).
+
+    A string lists gene g as ``bits[g*B : (g+1)*B]`` (``B = config.bits``), most significant
+    bit first. In the words gene g is the unsigned integer at positions ``g*B .. g*B + B - 1``
+    (position b = bit ``b % 64`` of word ``b // 64``), least significant bit lowest."""
     b = np.asarray(bits)
-    if b.shape != (config.n_bits,) or not np.isin(b, (0, 1)).all():
-        raise ValueError(f"bits must be {config.n_bits} values of 0 or 1, got shape {b.shape}")
-    words = np.zeros(MAX_WORDS, dtype=np.uint64)
-    for i in np.flatnonzero(b):
-        words[i // 64] |= np.uint64(1) << np.uint64(i % 64)
-    return words
+    if b.shape[-1:] != (config.n_bits,) or not np.isin(b, (0, 1)).all():
+        raise ValueError(f"bits must be rows of {config.n_bits} values of 0 or 1, got shape "
+                         f"{b.shape}")
+    w = n_words(config)
+    flat = b.reshape(-1, config.n_bits)
+    at = np.zeros((flat.shape[0], 64 * w), dtype=np.uint8)
+    at[:, _positions(config)] = flat
+    words = np.packbits(at, axis=1, bitorder="little").view("<u8").astype(np.uint64)
+    return words.reshape(*b.shape[:-1], w)
+
+
+def unpack_bits(words, config: GAConfig = GAConfig()) -> np.ndarray:
+    """The bit strings (..., n_bits) of C chromosomes (..., n_words): inverse of
+    :func:`pack_bits`."""
+    wd = np.ascontiguousarray(words, dtype="<u8")
+    w = n_words(config)
+    flat = wd.reshape(-1, w)
+    at = np.unpackbits(flat.view(np.uint8), axis=1, bitorder="little")
+    return at[:, _positions(config)].reshape(*wd.shape[:-1], config.n_bits)
 
 
 def decode(bits, config: GAConfig = GAConfig()) -> tuple[np.ndarray, np.ndarray]:
     """(Kp, Kv) of a chromosome (paper 2.3.3): genes 0-8 are ``Kp`` row-major, 9-17 ``Kv``;
     a gene's integer ``v`` maps to ``lo + (hi - lo) v / (2^bits - 1)``, exact at both bounds."""
     lib = _any_library()
-    words = pack_bits(bits, config)
+    words = np.ascontiguousarray(pack_bits(bits, config))
+    if words.ndim != 1:
+        raise ValueError("decode takes one chromosome")
     kp, kv = np.empty(9), np.empty(9)
     cfg = _c_config(config, "euler", 2)
     _check(lib.ga_decode(ctypes.byref(cfg), _ptr(words, ctypes.c_uint64), _ptr(kp), _ptr(kv)),
@@ -425,6 +479,19 @@ def sus(weights, n: int, rng_u: float) -> np.ndarray:
     out = np.empty(int(n), dtype=np.int32)
     _check(lib.ga_sus(_ptr(w), w.size, int(n), float(rng_u), _ptr(out, ctypes.c_int32)), "sus")
     return out.astype(np.intp)
+
+
+def vary(bits, config: GAConfig = GAConfig(), seed: int = 0) -> np.ndarray:
+    """One generation's variation operators on bit strings (n, n_bits), exactly as the GA runs
+    them: uniform crossover of the consecutive pairs (0, 1), (2, 3), ... with probability
+    ``p_crossover``, then bit mutation with probability ``p_mutation`` (for tests)."""
+    lib = _any_library()
+    words = np.ascontiguousarray(pack_bits(np.atleast_2d(bits), config))
+    st = _state(lib, seed)
+    cfg = _c_config(config, "euler", 2)
+    _check(lib.ga_vary(ctypes.byref(cfg), ctypes.byref(st), words.shape[0],
+                       _ptr(words, ctypes.c_uint64)), "vary")
+    return unpack_bits(words, config)
 
 
 def random_u64(model: Model, seed: int, n: int) -> np.ndarray:
@@ -503,7 +570,10 @@ def run_ga_cfc(
 
     ``ref`` (N, 9): desired joint ``(q_d, qd_d, qdd_d)`` at ``t_k = k dt``; ``p_task`` (N, 2):
     desired tool positions [m]; ``fd`` (N, 3): the disturbance sample of each step [N] (draw it
-    with a seeded generator, MODEL.md: uniform in [-2, 2]); ``x0`` (6,): initial ``(q, qd)``.
+    with a seeded generator, MODEL.md: uniform in [-2, 2], e.g.
+    :func:`vgt_sym.simulate.disturbance`; (N - 1, 3), one row per step as
+    :func:`vgt_sym.simulate.simulate` takes, is accepted too, the last sample's GA then predicting
+    with no disturbance); ``x0`` (6,): initial ``(q, qd)``.
     At each step k the GA chooses the gains whose predicted error at ``k + H`` is smallest
     (fitness ``"oracle"`` or ``"causal"``, see the module docstring), then the plant advances with
     those gains and the real ``fd[k]`` through the generated step of ``integrator``

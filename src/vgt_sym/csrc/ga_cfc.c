@@ -1,14 +1,18 @@
 /* ga_cfc.c -- computed force control with gains tuned by a genetic algorithm at every step.
  *
  * Paper section 2.3.3 and Appendix 2, with MODEL.md's settings: all 18 elements of Kp and Kv,
- * `bits` bits each (binary, most significant bit first), stochastic universal sampling on linear
- * ranking, uniform crossover of consecutive parents, bit mutation, elitism. The fitness of a
+ * `bits` bits each (unsigned binary), stochastic universal sampling on linear ranking, uniform
+ * crossover of consecutive parents, bit mutation, elitism. The fitness of a
  * candidate (Kp, Kv) is the Euclidean norm of the *predicted* task-space error of the tool point
  * at the first future sample the gains affect (see ga.py for the choice of horizon).
  *
  * The whole closed loop runs here, compiled into one shared library together with
  * generated/vgt_model.c (vgt_sym.compiled.compile_library(..., extra_sources=(this file,))), so
  * the model functions are plain C calls. ga.py drives it through ctypes.
+ *
+ * Why C: one step evaluates 930 candidates; a generation (30 fitness evaluations and the
+ * operators) costs about 6 us here against about 70 us for a vectorized NumPy GA, so the
+ * paper's GA at every 1 ms step runs several times faster than real time on one core.
  *
  * No global state: every buffer belongs to one call, so calls from several threads are safe.
  * All randomness comes from the caller's ga_state (xoshiro256**), so runs are reproducible and a
@@ -128,6 +132,19 @@ static uint32_t rng_below(uint64_t *s, uint32_t n) {
     return (uint32_t)(m >> 32);
 }
 
+/* CDF of Binomial(n, p), computed in log space (no underflow of (1 - p)^n for long
+ * chromosomes), normalized so that cdf[n] is exactly 1. */
+static void binomial_cdf(int n, double p, double *cdf) {
+    double acc = 0;
+    const double lp = log(p), lq = log1p(-p), ln = lgamma(n + 1.0);
+    for (int k = 0; k <= n; k++) {
+        acc += exp(ln - lgamma(k + 1.0) - lgamma(n - k + 1.0) + k * lp + (n - k) * lq);
+        cdf[k] = acc;
+    }
+    for (int k = 0; k < n; k++) cdf[k] /= acc;
+    cdf[n] = 1.0;
+}
+
 int ga_abi_version(void) { return GA_ABI_VERSION; }
 
 int ga_state_size(void) { return (int)sizeof(ga_state); }
@@ -165,21 +182,29 @@ static int check_config(const ga_config *c) {
 }
 
 /* --- decoding (paper 2.3.3: each gain element an 8-bit binary number between its bounds) ---
- * Bit b of a chromosome is bit (b % 64) of word b / 64. Gene g holds bits g*bits .. g*bits +
- * bits - 1, most significant first; its integer v in 0 .. 2^bits - 1 maps linearly onto
- * [lo, hi] as lo + (hi - lo) * v / (2^bits - 1), so all zeros give lo and all ones hi exactly.
+ * A chromosome is 18 * bits bits in uint64 words; position b is bit (b % 64) of word b / 64.
+ * Gene g is the unsigned integer v in positions g*bits .. g*bits + bits - 1, least significant
+ * bit at the lowest position (so decoding is one shift and mask, not a loop over bits; the
+ * operators treat every position alike, so the order is immaterial to the GA). ga.py's bit
+ * strings list each gene most significant bit first. v maps linearly onto [lo, hi] as
+ * lo + (hi - lo) v / (2^bits - 1): all zeros give lo and all ones hi, exactly.
  * Genes 0-8 are Kp[i][j] (g = 3 i + j), genes 9-17 Kv[i][j]; outputs are row-major 3x3. */
+static inline uint64_t gene_value(const uint64_t *w, int pos, int bits) {
+    const int i = pos >> 6, off = pos & 63;
+    uint64_t v = w[i] >> off;
+    if (off + bits > 64) v |= w[i + 1] << (64 - off);
+    return v & ((1ULL << bits) - 1ULL); /* bits <= 32 */
+}
+
 static void decode_words(const ga_config *c, const uint64_t *w, double *kp, double *kv) {
-    const uint64_t vmax = (1ULL << c->bits) - 1ULL; /* bits <= 32 */
-    int b = 0;
+    const uint64_t vmax = (1ULL << c->bits) - 1ULL;
+    const double inv = 1.0 / (double)vmax;
     for (int g = 0; g < GA_N_GENES; g++) {
-        uint64_t v = 0;
-        for (int j = 0; j < c->bits; j++, b++) v = (v << 1) | ((w[b >> 6] >> (b & 63)) & 1ULL);
+        const uint64_t v = gene_value(w, g * c->bits, c->bits);
         /* lo + (hi - lo) * 1 need not round to hi for every pair of bounds, so the two ends are
          * set explicitly; in between the map is monotone (rounding is monotone). */
         const double lo = g < 9 ? c->kp_lo : c->kv_lo, hi = g < 9 ? c->kp_hi : c->kv_hi;
-        const double t = (double)v / (double)vmax;
-        const double val = v == 0 ? lo : (v == vmax ? hi : lo + (hi - lo) * t);
+        const double val = v == 0 ? lo : (v == vmax ? hi : lo + (hi - lo) * ((double)v * inv));
         if (g < 9)
             kp[g] = val;
         else
@@ -202,27 +227,27 @@ int ga_decode(const ga_config *c, const uint64_t *words, double *kp, double *kv)
  * shrink by orders of magnitude along a run. Non-finite errors rank worst. */
 int ga_rank_weights(const double *err, int n, double sp, double *w, int32_t *order) {
     if (n < 1 || !(sp >= 1 && sp <= 2)) return GA_ERR_ARGS;
-    /* insertion sort of indices by error, descending (worst first); ties keep index order */
+    /* w first holds the sort keys (NaN -> +inf), then, group by group, the weights */
+    for (int i = 0; i < n; i++) w[i] = isnan(err[i]) ? INFINITY : err[i];
+    /* insertion sort of indices by key, descending (worst first); ties keep index order */
     for (int i = 0; i < n; i++) {
-        const double ei = isnan(err[i]) ? INFINITY : err[i];
+        const double ei = w[i];
         int j = i;
-        while (j > 0) {
-            const double ej = isnan(err[order[j - 1]]) ? INFINITY : err[order[j - 1]];
-            if (ej >= ei) break;
+        while (j > 0 && w[order[j - 1]] < ei) {
             order[j] = order[j - 1];
             j--;
         }
         order[j] = i;
     }
     if (n == 1) {
-        w[order[0]] = 1.0;
+        w[0] = 1.0;
         return GA_OK;
     }
     int a = 0;
     while (a < n) {
-        const double ea = isnan(err[order[a]]) ? INFINITY : err[order[a]];
+        const double ea = w[order[a]];
         int b = a + 1;
-        while (b < n && (isnan(err[order[b]]) ? INFINITY : err[order[b]]) == ea) b++;
+        while (b < n && w[order[b]] == ea) b++; /* keys of later groups are not yet written */
         /* positions a .. b-1 share the mean of their linear weights */
         const double pos = 0.5 * (double)(a + b - 1);
         const double wt = 2.0 - sp + 2.0 * (sp - 1.0) * pos / (double)(n - 1);
@@ -341,8 +366,7 @@ typedef struct {
     int slot[IN_COUNT];      /* argument index of each named input of the step function */
     int words;
     uint64_t last_mask;      /* valid bits of the last word */
-    uint32_t mut_threshold;  /* a bit mutates when a 32-bit uniform draw is below this */
-    int mut_always;          /* p_mutation == 1 (the threshold cannot express it) */
+    double *mut_cdf;         /* CDF of the number of flipped bits, n_bits + 1 values */
     int use_shortcut;
     /* prediction data of the current step */
     const double *xk;
@@ -375,31 +399,30 @@ static void ctx_free(ga_ctx *c) {
     free(c->w);
     free(c->idx);
     free(c->order);
+    free(c->mut_cdf);
 }
 
 static int ctx_init(ga_ctx *c, const ga_config *cfg, const ga_problem *prob) {
     memset(c, 0, sizeof *c);
     int rc = check_config(cfg);
     if (rc != GA_OK) return rc;
-    if (!prob || prob->n < 1 || !(prob->dt > 0) || !prob->ref || !prob->p_task || !prob->fd)
-        return GA_ERR_ARGS;
     c->cfg = cfg;
     c->prob = prob;
     c->words = n_words(cfg);
     const int used = GA_N_GENES * cfg->bits - 64 * (c->words - 1);
     c->last_mask = used == 64 ? ~0ULL : ((1ULL << used) - 1ULL);
-    /* P(u32 < thr) = thr / 2^32; a p that rounds to 2^32 means "always" */
-    const double thr = nearbyint(ldexp(cfg->p_mutation, 32));
-    c->mut_always = thr >= 4294967296.0;
-    c->mut_threshold = c->mut_always ? 0xFFFFFFFFu : (uint32_t)thr;
     c->use_shortcut = cfg->shortcut && shortcut_applies(cfg);
-    const step_api api = step_functions(cfg->integrator);
-    if ((rc = step_slots(&api, c->slot)) ||
-        (rc = fnbuf_init(&c->step, api.f, api.work)) ||
-        (rc = fnbuf_init(&c->fk, vgt_fk, vgt_fk_work)) ||
-        (rc = fnbuf_init(&c->mc, vgt_mc, vgt_mc_work))) {
-        ctx_free(c);
-        return rc;
+    if (prob) { /* prob == NULL: the genetic operators only (ga_vary) */
+        if (prob->n < 1 || !(prob->dt > 0) || !prob->ref || !prob->p_task || !prob->fd)
+            return GA_ERR_ARGS;
+        const step_api api = step_functions(cfg->integrator);
+        if ((rc = step_slots(&api, c->slot)) ||
+            (rc = fnbuf_init(&c->step, api.f, api.work)) ||
+            (rc = fnbuf_init(&c->fk, vgt_fk, vgt_fk_work)) ||
+            (rc = fnbuf_init(&c->mc, vgt_mc, vgt_mc_work))) {
+            ctx_free(c);
+            return rc;
+        }
     }
     const size_t n = (size_t)cfg->population;
     c->pop = calloc(n * (size_t)c->words, sizeof *c->pop);
@@ -409,10 +432,14 @@ static int ctx_init(ga_ctx *c, const ga_config *cfg, const ga_problem *prob) {
     c->w = calloc(n, sizeof *c->w);
     c->idx = calloc(n, sizeof *c->idx);
     c->order = calloc(n, sizeof *c->order);
-    if (!c->pop || !c->off || !c->err || !c->err_off || !c->w || !c->idx || !c->order) {
+    c->mut_cdf = calloc((size_t)GA_N_GENES * cfg->bits + 1, sizeof *c->mut_cdf);
+    if (!c->pop || !c->off || !c->err || !c->err_off || !c->w || !c->idx || !c->order ||
+        !c->mut_cdf) {
         ctx_free(c);
         return GA_ERR_ALLOC;
     }
+    if (cfg->p_mutation > 0 && cfg->p_mutation < 1)
+        binomial_cdf(GA_N_GENES * cfg->bits, cfg->p_mutation, c->mut_cdf);
     return GA_OK;
 }
 
@@ -562,22 +589,44 @@ static void crossover(ga_ctx *c, uint64_t *rng, uint64_t *a, uint64_t *b) {
     }
 }
 
-/* Bit mutation: each bit flips independently with probability p_mutation. Each 64-bit draw
- * gives two 32-bit uniforms; p is quantized to 2^-32 (0.05 -> 0.0500000000 within 1e-10). */
+/* Bit mutation: each bit flips independently with probability p_mutation. Drawn exactly so,
+ * but cheaply: the number of flips of an individual is Binomial(n_bits, p) (inverse CDF, one
+ * uniform) and, given it, the flipped positions are a uniformly random subset of that size.
+ * About 9 random numbers per individual at the defaults instead of one per bit (144). */
 static void mutate(ga_ctx *c, uint64_t *rng, uint64_t *w) {
+    const int nbits = GA_N_GENES * c->cfg->bits, W = c->words;
     if (c->cfg->p_mutation <= 0) return;
-    const int nbits = GA_N_GENES * c->cfg->bits;
-    uint64_t r = 0;
-    for (int b = 0; b < nbits; b++) {
-        uint32_t u;
-        if ((b & 1) == 0) {
-            r = rng_next(rng);
-            u = (uint32_t)(r >> 32);
-        } else {
-            u = (uint32_t)r;
-        }
-        if (c->mut_always || u < c->mut_threshold) w[b >> 6] ^= 1ULL << (b & 63);
+    uint64_t mask[GA_MAX_WORDS] = {0};
+    if (c->cfg->p_mutation >= 1) {
+        for (int i = 0; i < W; i++) w[i] ^= i == W - 1 ? c->last_mask : ~0ULL;
+        return;
     }
+    const double u = rng_uniform(rng);
+    int k = 0;
+    while (c->mut_cdf[k] <= u) k++; /* mut_cdf[nbits] == 1 > u ends it */
+    /* choose the smaller of the flipped and the kept sets by rejection, so that it never
+     * needs more than about 2 draws per chosen position */
+    const int pick = k <= nbits / 2 ? k : nbits - k;
+    for (int got = 0; got < pick;) {
+        const uint32_t b = rng_below(rng, (uint32_t)nbits);
+        const uint64_t bit = 1ULL << (b & 63);
+        if (mask[b >> 6] & bit) continue;
+        mask[b >> 6] |= bit;
+        got++;
+    }
+    if (pick != k)
+        for (int i = 0; i < W; i++) mask[i] ^= i == W - 1 ? c->last_mask : ~0ULL;
+    for (int i = 0; i < W; i++) w[i] ^= mask[i];
+}
+
+/* Crossover of the consecutive pairs (0, 1), (2, 3), ... each with probability p_crossover,
+ * then mutation of every individual (an odd last one is only mutated). */
+static void vary(ga_ctx *c, uint64_t *rng, uint64_t *pop, int n) {
+    const int W = c->words;
+    for (int i = 0; i + 1 < n; i += 2)
+        if (rng_uniform(rng) < c->cfg->p_crossover)
+            crossover(c, rng, pop + (size_t)i * W, pop + (size_t)(i + 1) * W);
+    for (int i = 0; i < n; i++) mutate(c, rng, pop + (size_t)i * W);
 }
 
 static int argmin(const double *v, int n) {
@@ -628,10 +677,7 @@ static void optimize_step(ga_ctx *c, ga_state *st, double *kp, double *kv, doubl
         }
         for (int i = 0; i < n; i++)
             memcpy(c->off + (size_t)i * W, c->pop + (size_t)c->idx[i] * W, W * sizeof *elite);
-        for (int i = 0; i + 1 < n; i += 2)
-            if (rng_uniform(rng) < cfg->p_crossover)
-                crossover(c, rng, c->off + (size_t)i * W, c->off + (size_t)(i + 1) * W);
-        for (int i = 0; i < n; i++) mutate(c, rng, c->off + (size_t)i * W);
+        vary(c, rng, c->off, n);
         for (int i = 0; i < n; i++) c->err_off[i] = fitness_words(c, c->off + (size_t)i * W);
         const int iw = argmax(c->err_off, n);
         memcpy(c->off + (size_t)iw * W, elite, W * sizeof *elite);
@@ -657,6 +703,17 @@ static void optimize_step(ga_ctx *c, ga_state *st, double *kp, double *kv, doubl
 }
 
 /* --- entry points -------------------------------------------------------------------------- */
+
+/* The variation operators of one generation on n chromosomes (n rows of n_words(cfg) words),
+ * in place: exactly the code the GA runs, exported to test the operators' statistics. */
+int ga_vary(const ga_config *cfg, ga_state *st, int n, uint64_t *words) {
+    ga_ctx c;
+    int rc = ctx_init(&c, cfg, NULL);
+    if (rc != GA_OK) return rc;
+    vary(&c, st->rng, words, n);
+    ctx_free(&c);
+    return GA_OK;
+}
 
 /* Fitness of n candidate gain sets (kp, kv: (n, 3, 3) row-major) at state xk and step k. */
 int ga_eval_gains(const ga_config *cfg, const ga_problem *prob, const double *xk, int64_t k,
