@@ -74,6 +74,8 @@ class BatchEvaluator:
         self._pad_out = [np.zeros((chunk, *s[::-1])) for s in self._out_shapes]
 
     def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        # CasADi reads the memory as is: it must be C-ordered float64 (no copy if it already is).
+        args = [np.ascontiguousarray(a, dtype=float) for a in args]
         n = args[0].shape[0]
         # Stored transposed per row (column-major r x c == row-major c x r), fixed at the end.
         outs = [np.empty((n, *s[::-1])) for s in self._out_shapes]

@@ -30,6 +30,8 @@ from numbers import Real
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .errors import InvalidInputError
+
 __all__ = [
     "CASE1_BREAKS",
     "CASE1_DURATION",
@@ -91,18 +93,18 @@ def _frozen_float_array(name: str, value: ArrayLike) -> FloatArray:
         )
     arr = np.array(arr, dtype=np.float64, copy=True)
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"TaskTrajectory.{name} contains NaN or infinite values")
+        raise InvalidInputError(f"TaskTrajectory.{name} contains NaN or infinite values")
     arr.setflags(write=False)
     return arr
 
 
 def _check_time(t: FloatArray, what: str = "TaskTrajectory.t") -> None:
     if t.ndim != 1:
-        raise ValueError(f"{what} must be one-dimensional (N,), got shape {t.shape}")
+        raise InvalidInputError(f"{what} must be one-dimensional (N,), got shape {t.shape}")
     if t.shape[0] < 2:
-        raise ValueError(f"{what} must have at least 2 samples, got {t.shape[0]}")
+        raise InvalidInputError(f"{what} must have at least 2 samples, got {t.shape[0]}")
     if not np.all(np.diff(t) > 0.0):
-        raise ValueError(f"{what} must be strictly increasing")
+        raise InvalidInputError(f"{what} must be strictly increasing")
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,7 +142,7 @@ class TaskTrajectory:
         for field in ("p", "v", "a"):
             arr = _frozen_float_array(field, getattr(self, field))
             if arr.shape != (n, 2):
-                raise ValueError(
+                raise InvalidInputError(
                     f"TaskTrajectory.{field} must have shape (N, 2) = ({n}, 2) to match t, "
                     f"got {arr.shape}"
                 )
@@ -162,13 +164,14 @@ def _check_step(dt: float, t_end: float) -> tuple[float, int]:
         if isinstance(value, bool) or not isinstance(value, Real):
             raise TypeError(f"{label} must be a real number, got {type(value).__name__}")
         if not math.isfinite(value) or value <= 0.0:
-            raise ValueError(f"{label} must be finite and > 0, got {value!r}")
+            raise InvalidInputError(f"{label} must be finite and > 0, got {value!r}")
     dt, t_end = float(dt), float(t_end)
     steps = round(t_end / dt)
     if steps < 1:
-        raise ValueError(f"dt = {dt} s is too large for a duration of {t_end} s (need dt <= ~T)")
+        raise InvalidInputError(
+            f"dt = {dt} s is too large for a duration of {t_end} s (need dt <= ~T)")
     if steps + 1 > _MAX_SAMPLES:
-        raise ValueError(
+        raise InvalidInputError(
             f"dt = {dt} s over {t_end} s gives {steps + 1} samples, more than the limit "
             f"{_MAX_SAMPLES}; use a larger dt"
         )
@@ -223,10 +226,10 @@ def case1_eval(t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
     shape = t.shape
     t = t.ravel()
     if not np.all(np.isfinite(t)):
-        raise ValueError("case1_eval: t contains NaN or infinite values")
+        raise InvalidInputError("case1_eval: t contains NaN or infinite values")
     t0, t1, t2, t3 = CASE1_BREAKS
     if np.any(t < t0 - _T_SNAP) or np.any(t > t3 + _T_SNAP):
-        raise ValueError(f"case1_eval: t must lie in [{t0}, {t3}] s")
+        raise InvalidInputError(f"case1_eval: t must lie in [{t0}, {t3}] s")
     piece = np.where(t < t1 - _T_SNAP, 0, np.where(t < t2 - _T_SNAP, 1, 2))
     starts = np.array(CASE1_BREAKS[:3])[piece]
     durations = np.diff(np.array(CASE1_BREAKS))[piece]
@@ -271,7 +274,7 @@ def case2_eval(t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
     """
     t = np.asarray(t, dtype=np.float64)
     if not np.all(np.isfinite(t)):
-        raise ValueError("case2_eval: t contains NaN or infinite values")
+        raise InvalidInputError("case2_eval: t contains NaN or infinite values")
     st, ct = np.sin(t), np.cos(t)
     s2t, c2t = np.sin(2.0 * t), np.cos(2.0 * t)
     p = np.stack([CASE2_A0 * st, 0.5 * CASE2_B0 * s2t + CASE2_C0], axis=-1)
@@ -347,7 +350,7 @@ def from_arrays(
         return TaskTrajectory(t=t, p=p, v=v, a=a, name=name)
     missing = " and ".join(x for x, val in (("v", v), ("a", a)) if val is None)
     if not differentiate:
-        raise ValueError(
+        raise InvalidInputError(
             f"from_arrays: {missing} not given. Velocities and accelerations are required; pass "
             "them (analytic values are best), or pass differentiate=True to compute the missing "
             "ones from p with numpy.gradient (no smoothing, amplifies noise)"
@@ -355,10 +358,10 @@ def from_arrays(
     t_arr = _frozen_float_array("t", t)
     _check_time(t_arr, "from_arrays: t")
     if t_arr.shape[0] < 3:
-        raise ValueError("from_arrays: differentiate=True needs at least 3 samples")
+        raise InvalidInputError("from_arrays: differentiate=True needs at least 3 samples")
     p_arr = _frozen_float_array("p", p)
     if p_arr.shape != (t_arr.shape[0], 2):
-        raise ValueError(
+        raise InvalidInputError(
             f"from_arrays: p must have shape (N, 2) = ({t_arr.shape[0]}, 2) to match t, "
             f"got {p_arr.shape}"
         )
@@ -367,7 +370,8 @@ def from_arrays(
     if a is None:
         v_arr = np.asarray(v, dtype=np.float64)
         if v_arr.shape != p_arr.shape:
-            raise ValueError(f"from_arrays: v must have shape {p_arr.shape}, got {v_arr.shape}")
+            raise InvalidInputError(
+                f"from_arrays: v must have shape {p_arr.shape}, got {v_arr.shape}")
         a = np.gradient(v_arr, t_arr, axis=0, edge_order=2)
     return TaskTrajectory(t=t_arr, p=p_arr, v=v, a=a, name=name)
 
@@ -384,7 +388,7 @@ def case1(dt: float = 1e-3) -> TaskTrajectory:
     """
     dt, n = _check_step(dt, CASE1_DURATION)
     if abs((n - 1) * dt - CASE1_DURATION) > 1e-9 * CASE1_DURATION:
-        raise ValueError(
+        raise InvalidInputError(
             f"case1: dt = {dt} s must divide the duration {CASE1_DURATION} s, so that the last "
             "sample is t = 6 s (the curve closes at rest there)"
         )

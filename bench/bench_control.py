@@ -1,0 +1,71 @@
+"""Issue 4's benchmark: the 6000-step fixed-gain case 1 run (compiled loop vs a Python loop
+calling the compiled model once per step) and the GA-tuned run as a real-time factor."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+import vgt_sym
+from vgt_sym.cases import FIXED_GAINS, resolve_case
+from vgt_sym.ga import GAConfig, run_ga_cfc
+from vgt_sym.simulate import disturbance, simulate
+
+from .common import best_time, line
+
+
+def python_loop(model, t, q_d, qd_d, qdd_d, kp, kv, fd):
+    """What a user would write: explicit Euler in Python, M and C from the compiled model
+    through its low-overhead buffer (the fastest per-step call there is)."""
+    mc = model.buffer("vgt_mc")
+    q_in, qd_in = mc.inputs
+    mass, bias = mc.outputs
+    dt = t[1] - t[0]
+    q, qd = q_d[0].copy(), np.zeros(3)
+    out = np.empty((len(t), 3))
+    out[0] = q
+    for k in range(len(t) - 1):
+        q_in[:] = q
+        qd_in[:] = qd
+        mc()
+        force = mass @ (qdd_d[k] + kp @ (q_d[k] - q) + kv @ (qd_d[k] - qd)) + bias
+        qdd = np.linalg.solve(mass, force + fd[k] - bias)
+        q, qd = q + dt * qd, qd + dt * qdd
+        out[k + 1] = q
+    return out
+
+
+def run() -> list[str]:
+    out = ["## Control: 6000-step case 1 (fixed gains) and the GA-tuned run"]
+    model = vgt_sym.load()
+    task, res = resolve_case(model, "case1")
+    kp, kv = FIXED_GAINS["case1"]
+    n = len(task.t)
+    fd = disturbance(n - 1, seed=0)
+    args = (model, task.t, res.q, res.qd, res.qdd, kp, kv)
+    sim = simulate(*args, "euler", fd=fd)
+    t_c = best_time(lambda: simulate(*args, "euler", fd=fd), repeat=5)
+    t_py = best_time(lambda: python_loop(*args, fd), repeat=2)
+    q_py = python_loop(*args, fd)
+    out.append(line(f"fixed gains, compiled loop ({n - 1} steps, explicit Euler)",
+                    f"{t_c * 1e3:.2f} ms", f"{t_py / t_c:.0f}x the Python loop"))
+    out.append(line("fixed gains, Python loop calling the compiled model per step",
+                    f"{t_py * 1e3:.1f} ms", f"max |q diff| {np.abs(q_py - sim.q).max():.1e} m"))
+    for integ in ("semi_implicit", "rk4"):
+        t_i = best_time(lambda integ=integ: simulate(*args, integ, fd=fd), repeat=3)
+        out.append(line(f"fixed gains, compiled loop, {integ}", f"{t_i * 1e3:.2f} ms"))
+
+    ref = np.concatenate([res.q, res.qd, res.qdd], axis=1)
+    x0 = np.r_[res.q[0], 0.0, 0.0, 0.0]
+    sim_s = (n - 1) * (task.t[1] - task.t[0])
+    for fitness in ("oracle", "causal"):
+        t0 = time.perf_counter()
+        run_ga_cfc(model, ref, task.p, fd, x0, float(task.t[1] - task.t[0]), "euler",
+                   config=GAConfig(fitness=fitness), seed=0)
+        wall = time.perf_counter() - t0
+        evals = (n - 1) * 30 * 31
+        out.append(line(f"GA-tuned case 1, {fitness} ({n - 1} steps x 31 x 30 fitness evals)",
+                        f"{wall:.2f} s",
+                        f"real-time factor {sim_s / wall:.1f} ({wall / evals * 1e9:.0f} ns/eval)"))
+    return out
