@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vgt_sym import InvalidInputError
+from vgt_sym import InvalidInputError, SimulationDivergedError
 from vgt_sym.control import computed_force, error_dynamics_residual
 from vgt_sym.simulate import disturbance, metrics, simulate
 
@@ -102,3 +102,9 @@ def test_bad_simulation_inputs(model):
         simulate(model, t, q_d, qd_d, qdd_d, np.eye(2), KV)
     with pytest.raises(InvalidInputError, match="fd must have shape"):
         simulate(model, t, q_d, qd_d, qdd_d, KP, KV, fd=np.zeros((3, 3)))
+
+
+def test_unstable_step_is_reported_not_returned_as_nan(model):
+    t, q_d, qd_d, qdd_d = joint_reference(5e-3, t_end=0.5)  # dt * Kv = 4: explicit Euler blows up
+    with pytest.raises(SimulationDivergedError, match="diverged at t = .* reduce dt"):
+        simulate(model, t, q_d, qd_d, qdd_d, KP, KV, "euler")

@@ -10,6 +10,7 @@ from .errors import (
     InvalidInputError,
     NotAssembledError,
     OutOfStrokesError,
+    SimulationDivergedError,
     SolverError,
     VgtError,
 )
@@ -24,6 +25,7 @@ __all__ = [
     "NotAssembledError",
     "OutOfStrokesError",
     "Params",
+    "SimulationDivergedError",
     "SolverError",
     "VgtError",
     "load",

@@ -16,7 +16,7 @@ import numpy as np
 from . import trajectories
 from .errors import InvalidInputError
 from .model import Model
-from .simulate import SimResult, disturbance, metrics, simulate
+from .simulate import SimResult, check_finite, disturbance, metrics, simulate
 
 CONTROLLERS = ("fixed", "ga-oracle", "ga-causal")
 # MODEL.md: fixed gains per case, chosen by the paper by trial and error.
@@ -78,6 +78,7 @@ def run_case(model: Model, case: str, controller: str = "fixed", integrator: str
         x0 = np.r_[res.q[0], 0.0, 0.0, 0.0]  # MODEL.md: at rest at q_d(0)
         ga = run_ga_cfc(model, ref, task.p, fd, x0, float(task.t[1] - task.t[0]), integrator,
                         config=config, seed=seed, progress=progress)
+        check_finite(ga.x, task.t, float(task.t[1] - task.t[0]), integrator)
         sim = SimResult(t=task.t, q=ga.x[:, :3], qd=ga.x[:, 3:], F=ga.F[: n - 1], fd=fd,
                         integrator=integrator, wall_s=ga.wall_s,
                         extra={"Kp": ga.Kp, "Kv": ga.Kv, "fitness": ga.fitness})
@@ -96,7 +97,7 @@ def _progress_bar(quiet: bool, desc: str):
         from tqdm import tqdm
     except ImportError:  # pragma: no cover - tqdm is a dependency of the plot extra
         return None, lambda: None
-    bar = tqdm(total=0, desc=desc, unit="step", leave=False)
+    bar = tqdm(total=0, desc=desc, unit="step", leave=False, disable=None)  # off when not a tty
 
     def update(done: int, total: int) -> None:
         bar.total = total

@@ -30,3 +30,7 @@ class InfeasibleTaskError(VgtError, ValueError):
 
 class SolverError(VgtError, RuntimeError):
     """A numerical solver (IPOPT) did not succeed; the message says what it returned."""
+
+
+class SimulationDivergedError(VgtError, RuntimeError):
+    """A closed-loop simulation blew up (an unstable step size or gains)."""

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InvalidInputError
+from .errors import InvalidInputError, SimulationDivergedError
 from .model import Model
 
 INTEGRATORS = ("euler", "semi_implicit", "rk4")
@@ -121,8 +121,22 @@ def simulate(
         x_cur = x_out[k0 + chunk - 1].copy()
     wall = time.perf_counter() - t0
     states = np.vstack([x[None, :], x_out[:m]])
+    check_finite(states, t, dt, integrator)
     return SimResult(t=t, q=states[:, :3], qd=states[:, 3:], F=f_out[:m], fd=fd,
                      integrator=integrator, wall_s=wall)
+
+
+def check_finite(states: np.ndarray, t: np.ndarray, dt: float, integrator: str) -> None:
+    """Raise :class:`SimulationDivergedError` if the closed loop blew up (NaN/inf states, or
+    strokes with which the mechanism no longer assembles)."""
+    bad = ~np.isfinite(states).all(axis=1)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise SimulationDivergedError(
+            f"the closed loop diverged at t = {t[k]:.4g} s (step {k}) with the {integrator} "
+            f"integrator and dt = {dt:g} s: the discrete loop is unstable for these gains (for "
+            f"explicit Euler roughly when dt * Kv > 2 or dt^2 * Kp is not small); reduce dt, "
+            f"lower the gains, or use rk4")
 
 
 def task_error(model: Model, sim: SimResult, p_task: np.ndarray) -> np.ndarray:
