@@ -125,3 +125,21 @@ def test_codegen_is_deterministic_and_generated_is_current(tmp_path):
     assert committed == fresh
     for rel in committed:
         assert (out / rel).read_bytes() == (ROOT / "generated" / rel).read_bytes(), rel
+
+
+def test_no_compiler_falls_back_to_serialized_with_one_warning(monkeypatch, tmp_path, states):
+    from vgt_sym import compiled
+
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setattr(compiled, "_warned", False)
+    with pytest.warns(RuntimeWarning, match="no C compiler found"):
+        fallback = vgt_sym.load()
+    assert fallback.backend == "serialized"
+    q, qd = states
+    np.testing.assert_allclose(fallback.mc(q[:5], qd[:5])[0], vgt_sym.load().mc(q[:5], qd[:5])[0],
+                               rtol=1e-12)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        vgt_sym.load()  # warned once per process, not at every load

@@ -82,9 +82,12 @@ def run_case(model: Model, case: str, controller: str = "fixed", integrator: str
         sim = SimResult(t=task.t, q=ga.x[:, :3], qd=ga.x[:, 3:], F=ga.F[: n - 1], fd=fd,
                         integrator=integrator, wall_s=ga.wall_s,
                         extra={"Kp": ga.Kp, "Kv": ga.Kv, "fitness": ga.fitness})
-    p_actual = model.fk(sim.q)[:, :2]
+    pose = model.fk(sim.q)
+    p_actual = pose[:, :2]
     err = np.linalg.norm(p_actual - task.p, axis=1)
     m = metrics(model, sim, task.p)
+    # The task fixes (x, y) only; how far the free orientation strays from the resolved one.
+    m["max_theta_error_deg"] = float(np.degrees(np.abs(pose[:, 2] - model.fk(res.q)[:, 2]).max()))
     m["wall_s"] = time.perf_counter() - t0
     return CaseRun(case, controller, integrator, seed, task, sim, p_actual, err, m)
 

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+INTEGRATOR_NAMES = {"euler": "explicit Euler", "semi_implicit": "semi-implicit Euler",
+                    "rk4": "RK4"}
 STYLE = {"fixed": ("tab:blue", "-"), "ga-oracle": ("tab:red", "--"),
          "ga-causal": ("tab:green", ":")}
 
@@ -38,8 +40,7 @@ def plot_case(runs: list, out_dir: Path, stem: str) -> dict[str, Path]:
     ax.set_ylabel("y [mm]")
     ax.set_aspect("equal")
     ax.legend(fontsize=8)
-    ax.set_title(f"{case}: trajectory tracking ({runs[0].integrator} Euler plant)"
-                 if runs[0].integrator != "rk4" else f"{case}: trajectory tracking")
+    ax.set_title(f"{case}: trajectory tracking ({INTEGRATOR_NAMES[runs[0].integrator]} plant)")
     paths["path"] = out_dir / f"{stem}_path.png"
     fig.tight_layout()
     fig.savefig(paths["path"], dpi=110)

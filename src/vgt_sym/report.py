@@ -63,8 +63,8 @@ def section_cases(model, out_dir: Path, quiet: bool) -> str:
         "`ga-oracle`: the GA's prediction knows this step's disturbance sample (as a "
         "simulation study can); `ga-causal`: it does not.\n",
         "| case | controller | plant integrator | max error [mm] | RMS error [mm] | "
-        "max abs F [N] | wall [s] | paper max [mm] | paper RMS [mm] |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "max abs F [N] | max theta drift [deg] | wall [s] | paper max [mm] | paper RMS [mm] |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     results = {}
     figures = []
@@ -82,18 +82,51 @@ def section_cases(model, out_dir: Path, quiet: bool) -> str:
                 m = run.metrics
                 lines.append(
                     f"| {case} | {controller} | {integrator} | {m['max_error_mm']:.5f} | "
-                    f"{m['rms_error_mm']:.5f} | {m['max_force_N']:.1f} | {m['wall_s']:.2f} | "
+                    f"{m['rms_error_mm']:.5f} | {m['max_force_N']:.1f} | "
+                    f"{m['max_theta_error_deg']:.3f} | {m['wall_s']:.2f} | "
                     f"{paper['max_error_mm']} | {paper['rms_error_mm']} |")
             if integrator == "euler":
                 figures.append((case, plot_case(runs, out_dir, f"{case}_{integrator}")))
     lines.append("")
     lines.append(claims_table(results))
+    lines.append(explanation(results))
     for case, paths in figures:
         lines.append(f"\n### {case} (explicit Euler plant)\n")
         fig_no = {"case1": (4, 5, 6), "case2": (7, 8, 9)}[case]
         for (kind, path), no in zip(paths.items(), fig_no):
             lines.append(f"Paper Fig. {no} ({kind}):\n\n![{case} {kind}]({path.name})\n")
     return "\n".join(lines) + "\n"
+
+
+def explanation(results: dict) -> str:
+    """Why the numbers differ from the paper's, with this run's figures."""
+    def m(case, ctrl, key="max_error_mm"):
+        return results[(case, ctrl, "euler")][key]
+
+    ratio1 = 0.2173 / m("case1", "fixed")
+    return (
+        "\n**What reproduces and why.** The paper publishes neither its trajectory coefficients, "
+        "nor its step, nor how its disturbance is drawn, so its numbers can only be compared in "
+        "kind. With an exact model, computed force control cancels the dynamics: the error left "
+        "is the response of `edd + Kv ed + Kp e = -M^-1 F_d` to the disturbance plus the "
+        "integrator's error, which depends on the gains, the disturbance and the step far more "
+        "than on the path. So the case-2 fixed-gain error "
+        f"({m('case2', 'fixed'):.4f} mm, Kp = 1000) comes out close to the paper's 0.0712 mm, "
+        f"while the case-1 one ({m('case1', 'fixed'):.4f} mm, Kp = 10000) is {ratio1:.0f} times "
+        "smaller than the paper's 0.2173 mm: the paper's growth of the error on the parabola "
+        "points at something its simulation had and this model has not (model mismatch, or a "
+        "larger or slower disturbance), which the paper does not describe. The GA's advantage "
+        "reproduces: its RMS error is well below the fixed gains' in both cases (GA "
+        f"{m('case1', 'ga-oracle', 'rms_error_mm'):.5f} vs fixed "
+        f"{m('case1', 'fixed', 'rms_error_mm'):.5f} mm in case 1; "
+        f"{m('case2', 'ga-oracle', 'rms_error_mm'):.5f} vs "
+        f"{m('case2', 'fixed', 'rms_error_mm'):.5f} mm in case 2), also without knowing the "
+        "disturbance (`ga-causal`). In case 2 the GA's maximum error is its start: the robot is "
+        "at rest while the figure eight starts moving (qdot_d(0) != 0), and Kv <= 300 corrects "
+        "that more slowly than the fixed Kv = 900 (the paper notes the same). The GA minimizes "
+        "the task-space error only, so the free orientation drifts (the theta column): the "
+        "redundancy the GA does not see.\n"
+    )
 
 
 def claims_table(results: dict) -> str:
