@@ -143,3 +143,36 @@ def test_no_compiler_falls_back_to_serialized_with_one_warning(monkeypatch, tmp_
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         vgt_sym.load()  # warned once per process, not at every load
+
+
+def test_another_geometry_regenerates_and_matches_the_reference(tmp_path):
+    """`make codegen GEOMETRY=...`: a different geometry (and a box that does not assemble
+    everywhere) gives a model that agrees with the independent reference for that geometry."""
+    from tests import reference_model as ref
+
+    text = GEOMETRY.read_text()
+    for old, new in (("b = 0.142", "b = 0.160"), ("d = 0.128", "d = 0.110"),
+                     ("s3_max = 0.435", "s3_max = 0.450"), ("rho_c = 0.142", "rho_c = 0.100"),
+                     ("c = 50.0", "c = 20.0"), ("m = 1.772", "m = 2.5")):
+        assert old in text
+        text = text.replace(old, new)
+    geo = tmp_path / "other.toml"
+    geo.write_text(text)
+    out = tmp_path / "gen"
+    proc = subprocess.run([sys.executable, "-m", "codegen", "--geometry", str(geo), "--out",
+                           str(out)], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    other = vgt_sym.load(out)
+    assert other.params.b == 0.160 and other.params.c == 20.0
+    params = ref.load_params(geo)
+    rng = np.random.default_rng(3)
+    q = rng.uniform(other.params.s_min, other.params.s_max, size=(400, 3))
+    ok = other.assembles(q)
+    assert 0 < ok.mean() < 1  # part of this box does not assemble
+    q = q[ok][:8]
+    qd = rng.uniform(-0.5, 0.5, size=q.shape)
+    for qk, qdk in zip(q, qd):
+        m, c = other.mc(qk, qdk)
+        np.testing.assert_allclose(m, ref.mass_matrix(qk, params), rtol=1e-9, atol=1e-11)
+        np.testing.assert_allclose(c, ref.bias(qk, qdk, params), rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(other.fk(q), np.c_[ref.fk(q, params)], atol=1e-13)

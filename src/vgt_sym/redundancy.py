@@ -312,10 +312,15 @@ def _theta_range(model: Model, n: int = 17) -> tuple[float, float]:
     par = model.params
     axes = [np.linspace(par.s_min[i], par.s_max[i], n) for i in range(3)]
     q = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    # A geometry whose box does not assemble everywhere: only the grid points that do; near the
+    # singular border |grad theta| grows without bound, so the widening is capped (a wider
+    # interval only costs grid points, the IK feasibility test decides).
+    q = q[model.assembles(q)]
     theta = model.fk(q)[:, 2]
     lip = np.linalg.norm(model.jacobian(q)[:, 2, :], axis=1).max()
-    pad = 2.0 * lip * 0.5 * np.linalg.norm((par.s_max - par.s_min) / (n - 1))
-    return float(theta.min() - pad), float(theta.max() + pad)
+    pad = min(2.0 * lip * 0.5 * np.linalg.norm((par.s_max - par.s_min) / (n - 1)),
+              math.radians(15.0))
+    return float(max(theta.min() - pad, -math.pi)), float(min(theta.max() + pad, math.pi))
 
 
 _BATCHED = ("vgt_red_grid", "vgt_red_jg", "vgt_red_eval", "vgt_red_newton", "vgt_red_rates")
