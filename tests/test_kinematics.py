@@ -99,9 +99,11 @@ def test_non_assembling_strokes_are_refused_or_masked(model):
         model.fk(bad)
     with pytest.raises(vgt_sym.NotAssembledError, match="row 1"):
         model.mass_matrix(np.array([[0.25, 0.25, 0.37], bad]))
-    out = model.fk(np.array([[0.25, 0.25, 0.37], bad]), on_invalid="mask")
-    assert out.valid.tolist() == [True, False]
-    assert np.all(np.isnan(out.value[1])) and np.all(np.isfinite(out.value[0]))
+    out = model.fk(np.array([[0.25, 0.25, 0.37], bad, [0.25, np.nan, 0.37]]), on_invalid="mask")
+    assert out.valid.tolist() == [True, False, False]
+    assert np.all(np.isnan(out.value[1:])) and np.all(np.isfinite(out.value[0]))
+    with pytest.raises(vgt_sym.InvalidInputError, match="numeric"):
+        model.fk(np.array(["a", "b", "c"]))
 
 
 def test_ik_outside_strokes_or_mode_is_refused(model):

@@ -5,6 +5,7 @@
 """
 
 from .errors import (
+    BuildError,
     GeneratedCodeError,
     InfeasibleTaskError,
     InvalidInputError,
@@ -17,6 +18,7 @@ from .errors import (
 from .model import Masked, Model, Params, load
 
 __all__ = [
+    "BuildError",
     "GeneratedCodeError",
     "InfeasibleTaskError",
     "InvalidInputError",

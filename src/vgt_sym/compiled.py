@@ -18,6 +18,8 @@ from pathlib import Path
 
 import casadi as ca
 
+from .errors import BuildError
+
 CFLAGS = ("-O2", "-fPIC", "-shared")
 
 
@@ -63,7 +65,7 @@ def compile_library(c_source: Path, extra_sources: tuple[Path, ...] = ()) -> Pat
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
-            raise RuntimeError(
+            raise BuildError(
                 f"compiling {c_source} failed ({' '.join(cmd)}):\n{proc.stderr.strip()}"
             )
         os.replace(tmp, out)  # atomic: concurrent processes never see a half-written library

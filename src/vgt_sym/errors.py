@@ -34,3 +34,7 @@ class SolverError(VgtError, RuntimeError):
 
 class SimulationDivergedError(VgtError, RuntimeError):
     """A closed-loop simulation blew up (an unstable step size or gains)."""
+
+
+class BuildError(VgtError, RuntimeError):
+    """Compiling generated C code failed, or there is no C compiler where one is required."""

@@ -71,7 +71,7 @@ from typing import Literal
 import numpy as np
 
 from . import compiled
-from .errors import InvalidInputError, NotAssembledError
+from .errors import BuildError, InvalidInputError, NotAssembledError
 from .model import Model
 
 __all__ = [
@@ -301,7 +301,7 @@ def library(model: Model) -> ctypes.CDLL:
     c_source = Path(model.generated_dir) / model.manifest["c_source"]
     path = compiled.compile_library(c_source, extra_sources=(CSRC,))
     if path is None:
-        raise RuntimeError("vgt_sym.ga needs a C compiler (set CC or install gcc)")
+        raise BuildError("vgt_sym.ga needs a C compiler (set CC or install gcc)")
     key = str(path)
     with _libs_lock:
         lib = _libs.get(key)

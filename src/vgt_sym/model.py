@@ -224,7 +224,7 @@ class Model:
         why = "; ".join(parts) or "a singular configuration (beta = gamma or alpha = theta)"
         return f"q = {q_row.tolist()} m does not assemble: {why}"
 
-    def _finish(self, outs, a, single, on_invalid, what, rows_for_diagnosis=()):
+    def _finish(self, outs, a, single, on_invalid, what):
         """Check outputs for NaN/inf (non-assembling q) and raise or mask."""
         # A row sum is NaN/inf exactly when the row holds one (no overflow at these magnitudes);
         # summing first is several times cheaper than isfinite on every element.
@@ -232,8 +232,8 @@ class Model:
                     for o in outs)
         bad = ~np.isfinite(total)
         if bad.any():
-            for arg in rows_for_diagnosis:
-                _as_rows(arg, arg.shape[1], "input")  # a NaN input: say so
+            # (NaN inputs were refused before the call with on_invalid="raise"; with "mask"
+            # their rows are masked like any other invalid row.)
             if on_invalid == "mask" and not single:
                 for o in outs:
                     o[bad] = np.nan
@@ -254,8 +254,8 @@ class Model:
             try:
                 for dst, (arg, _) in zip(buf.inputs, args):
                     dst[:] = arg
-            except ValueError:
-                pass
+            except (ValueError, TypeError):
+                pass  # the general path below says what is wrong with the input
             else:
                 buf()
                 total = 0.0
@@ -276,7 +276,7 @@ class Model:
         if on_invalid not in ("raise", "mask"):
             raise InvalidInputError(f"on_invalid must be 'raise' or 'mask', not {on_invalid!r}")
         outs = self._eval(name, *rows, single=single)
-        res = self._finish(outs, rows[0], single, on_invalid, what, rows)
+        res = self._finish(outs, rows[0], single, on_invalid, what)
         res = [self._squeeze_scalar(r) for r in res]
         return res if len(res) > 1 else res[0]
 
