@@ -96,10 +96,8 @@ def _progress_bar(quiet: bool, desc: str):
     """A tqdm progress callback(k_done, n_total) for the GA, or None with --quiet."""
     if quiet:
         return None, lambda: None
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover - tqdm is a dependency of the plot extra
-        return None, lambda: None
+    from tqdm import tqdm
+
     bar = tqdm(total=0, desc=desc, unit="step", leave=False, disable=None)  # off when not a tty
 
     def update(done: int, total: int) -> None:
