@@ -176,3 +176,14 @@ def test_another_geometry_regenerates_and_matches_the_reference(tmp_path):
         np.testing.assert_allclose(m, ref.mass_matrix(qk, params), rtol=1e-9, atol=1e-11)
         np.testing.assert_allclose(c, ref.bias(qk, qdk, params), rtol=1e-7, atol=1e-9)
     np.testing.assert_allclose(other.fk(q), np.c_[ref.fk(q, params)], atol=1e-13)
+    # The studies run on it too: the workspace falls back from R1-R6 (not valid when part of
+    # the box does not assemble) to a grid estimate, and the orientation extremes are feasible.
+    from vgt_sym import workspace
+
+    info = workspace.summary(other)
+    assert "grid estimate" in info["area_method"] and info["area_mm2"] > 1e4
+    for key in ("q_theta_min", "q_theta_max"):
+        qx = np.array(info[key])
+        assert other.assembles(qx) and other.in_strokes(qx)
+    with pytest.raises(workspace.BoundaryStructureError, match="whole stroke box assembles"):
+        workspace.reachable_boundary(other)
