@@ -16,7 +16,7 @@ import numpy as np
 from . import trajectories
 from .errors import InvalidInputError
 from .model import Model
-from .simulate import SimResult, check_finite, disturbance, metrics, simulate
+from .simulate import SimResult, check_finite, disturbance, error_metrics, simulate
 
 CONTROLLERS = ("fixed", "ga-oracle", "ga-causal")
 # MODEL.md: fixed gains per case, chosen by the paper by trial and error.
@@ -85,9 +85,9 @@ def run_case(model: Model, case: str, controller: str = "fixed", integrator: str
     pose = model.fk(sim.q)
     p_actual = pose[:, :2]
     err = np.linalg.norm(p_actual - task.p, axis=1)
-    m = metrics(model, sim, task.p)
+    m = error_metrics(err, sim)
     # The task fixes (x, y) only; how far the free orientation strays from the resolved one.
-    m["max_theta_error_deg"] = float(np.degrees(np.abs(pose[:, 2] - model.fk(res.q)[:, 2]).max()))
+    m["max_theta_error_deg"] = float(np.degrees(np.abs(pose[:, 2] - res.theta).max()))
     m["wall_s"] = time.perf_counter() - t0
     return CaseRun(case, controller, integrator, seed, task, sim, p_actual, err, m)
 

@@ -71,6 +71,11 @@ class Params:
         """Middle of each stroke, q* of the paper's Eq. 19."""
         return _frozen((self.s_min + self.s_max) / 2)
 
+    def stroke_grid(self, n: int) -> np.ndarray:
+        """(n^3, 3) strokes on a regular n x n x n grid of the stroke box, corners included."""
+        axes = [np.linspace(self.s_min[i], self.s_max[i], n) for i in range(3)]
+        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
 
 def default_generated_dir() -> Path:
     """``$VGT_SYM_GENERATED`` if set, else the repository's ``generated/``."""

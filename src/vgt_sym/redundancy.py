@@ -310,8 +310,7 @@ def _theta_range(model: Model, n: int = 17) -> tuple[float, float]:
     about 5.5 deg, only adds a few grid points.)
     """
     par = model.params
-    axes = [np.linspace(par.s_min[i], par.s_max[i], n) for i in range(3)]
-    q = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    q = par.stroke_grid(n)
     # A geometry whose box does not assemble everywhere: only the grid points that do; near the
     # singular border |grad theta| grows without bound, so the widening is capped (a wider
     # interval only costs grid points, the IK feasibility test decides).

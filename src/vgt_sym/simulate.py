@@ -148,7 +148,11 @@ def task_error(model: Model, sim: SimResult, p_task: np.ndarray) -> np.ndarray:
 def metrics(model: Model, sim: SimResult, p_task: np.ndarray) -> dict:
     """MODEL.md's error metrics in millimetres (max and RMS over every sample, t = 0
     included) and the largest actuator force."""
-    err = task_error(model, sim, p_task)
+    return error_metrics(task_error(model, sim, p_task), sim)
+
+
+def error_metrics(err: np.ndarray, sim: SimResult) -> dict:
+    """:func:`metrics` from an already computed (N,) task-space error [m]."""
     return {
         "max_error_mm": float(err.max() * 1e3),
         "rms_error_mm": float(np.sqrt(np.mean(err**2)) * 1e3),

@@ -175,9 +175,7 @@ class BoundaryStructureError(VgtError):
 def require_full_assembly(model: Model, n: int = 9) -> None:
     """The six-edge boundary R1-R6 holds where the whole stroke box assembles (as for the
     paper's geometry); elsewhere part of the border is the singular set, not a stroke limit."""
-    p = model.params
-    grid = np.stack(np.meshgrid(*[np.linspace(p.s_min[i], p.s_max[i], n) for i in range(3)],
-                                indexing="ij"), -1).reshape(-1, 3)
+    grid = model.params.stroke_grid(n)
     ok = model.assembles(grid)
     if not ok.all():
         raise BoundaryStructureError(
@@ -412,8 +410,7 @@ def orientation_range(model: Model, n_starts: int = 3) -> OrientationRange:
     starts = np.array(list(itertools.product(*axes)))
     starts = starts[model.assembles(starts)]
     verts = np.array(list(itertools.product(*zip(lo, hi, strict=True))))
-    grid = np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], 21) for i in range(3)],
-                                indexing="ij"), -1).reshape(-1, 3)
+    grid = p.stroke_grid(21)
     result = []
     for sign in (1.0, -1.0):
         solver = _theta_solver(model, sign)
@@ -571,9 +568,7 @@ def summary(model: Model) -> dict:
         poly = reachable_polygon(model)
     except BoundaryStructureError as exc:
         return _summary_without_boundary(model, rng, str(exc))
-    grid = np.stack(np.meshgrid(*[np.linspace(p.s_min[i], p.s_max[i], 41) for i in range(3)],
-                                indexing="ij"), -1).reshape(-1, 3)
-    th = model.fk(grid)[:, 2]
+    th = model.fk(p.stroke_grid(41))[:, 2]
     pieces = reachable_boundary(model, 2)
     return {
         "theta_min_deg": float(np.degrees(rng.theta_min)),
