@@ -38,3 +38,17 @@ class SimulationDivergedError(VgtError, RuntimeError):
 
 class BuildError(VgtError, RuntimeError):
     """Compiling generated C code failed, or there is no C compiler where one is required."""
+
+
+class OutputExistsError(VgtError, FileExistsError):
+    """An output file or directory exists and was not made by vgt_sym (pass --force / overwrite)."""
+
+
+class FormulaFileError(VgtError, ValueError):
+    """A formula file for the derivation check is malformed: the message names the formula and
+    the offending token or key."""
+
+
+class UnsafeExpressionError(FormulaFileError):
+    """A formula string holds something other than numbers, known symbols, arithmetic and
+    whitelisted functions (it is never evaluated)."""
