@@ -6,7 +6,7 @@ GEOMETRY ?= codegen/geometry.toml
 OUT ?= generated
 REPORT ?= out/report
 
-.PHONY: setup codegen check-generated check-derivation test bench lint report clean-cache
+.PHONY: setup codegen check-generated check-derivation test bench lint report docs clean-cache
 
 setup: $(VENV)/.installed
 
@@ -39,6 +39,11 @@ lint: setup
 
 report: setup
 	$(VENV)/bin/vgt-sym report --out $(REPORT)
+
+# The conventions' figure of the mechanism, drawn from the model's own kinematics.
+docs: setup
+	$(PY) -c "import vgt_sym; from vgt_sym.figures import draw_mechanism; \
+	  draw_mechanism(vgt_sym.load(), (0.23, 0.32, 0.42), 'docs/mechanism.png')"
 
 clean-cache:
 	rm -rf $${VGT_SYM_CACHE:-$${XDG_CACHE_HOME:-$$HOME/.cache}/vgt_sym}
