@@ -38,7 +38,7 @@ lint: setup
 	$(VENV)/bin/ruff check codegen src tests bench
 
 report: setup
-	$(VENV)/bin/vgt-sym report --out $(REPORT)
+	$(VENV)/bin/vgt-sym report --out $(REPORT) --force
 
 clean-cache:
 	rm -rf $${VGT_SYM_CACHE:-$${XDG_CACHE_HOME:-$$HOME/.cache}/vgt_sym}

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 
 import numpy as np
@@ -296,22 +294,6 @@ def test_save_csv_and_npz(tmp_path, model):
     np.testing.assert_array_equal(npz["theta"], res.theta)
     with pytest.raises(InvalidInputError):
         rd.save(res, tmp_path / "q.txt")
-
-
-def test_cli_resolve(tmp_path, capsys):
-    ap = argparse.ArgumentParser(prog="vgt-sym")
-    ap.add_argument("--generated", default=None)
-    rd.register(ap.add_subparsers(dest="command", required=True))
-    out = tmp_path / "case2.npz"
-    args = ap.parse_args(["resolve", "case2", "--dt", "0.01", "--json", "--out", str(out)])
-    assert args.func(args) == 0
-    info = json.loads(capsys.readouterr().out)
-    assert {"max_cost", "min_margin_mm", "wall_s"} <= set(info)
-    assert info["n_points"] == 629 and out.is_file()
-    args = ap.parse_args(["resolve", "case1", "--dt", "0.01"])
-    assert args.func(args) == 0
-    text = capsys.readouterr().out
-    assert "largest cost" in text and "smallest distance to a limit" in text and "wall" in text
 
 
 def test_other_model_instance_gets_its_own_resolver(model):

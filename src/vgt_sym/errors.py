@@ -52,3 +52,7 @@ class FormulaFileError(VgtError, ValueError):
 class UnsafeExpressionError(FormulaFileError):
     """A formula string holds something other than numbers, known symbols, arithmetic and
     whitelisted functions (it is never evaluated)."""
+
+
+class UsageError(InvalidInputError):
+    """A command-line argument of vgt-sym is malformed, missing or unknown (see --help)."""

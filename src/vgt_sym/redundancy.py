@@ -71,8 +71,6 @@ Everything takes and returns NumPy arrays in SI units (m, rad, s); only the CLI 
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import tempfile
 import threading
@@ -88,7 +86,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import compiled
-from .errors import InfeasibleTaskError, InvalidInputError, SolverError
+from .errors import InfeasibleTaskError, InvalidInputError, OutputExistsError, SolverError
 from .evaluate import BatchEvaluator
 from .model import Model
 
@@ -96,7 +94,6 @@ __all__ = [
     "GRID_STEP",
     "Resolution",
     "joint_limit_cost",
-    "register",
     "resolve",
     "resolve_trajectory",
     "save",
@@ -925,8 +922,10 @@ COLUMNS = ("t", "x", "y", "theta", "s1", "s2", "s3", "sd1", "sd2", "sd3", "sdd1"
 UNITS = ("s", "m", "m", "rad", "m", "m", "m", "m/s", "m/s", "m/s", "m/s^2", "m/s^2", "m/s^2")
 
 
-def save(resolution: Resolution, path: str | Path) -> Path:
+def save(resolution: Resolution, path: str | Path, *, overwrite: bool = False) -> Path:
     """Write the joint trajectory as CSV (``.csv``) or NPZ (``.npz``), SI units.
+
+    An existing file is replaced only with ``overwrite=True`` (else OutputExistsError).
 
     Columns (CSV) or arrays (NPZ): ``t, x, y, theta, s1..s3, sd1..sd3, sdd1..sdd3`` in
     s, m, m, rad, m, m/s, m/s^2. The CSV has one header line of names and a comment line of
@@ -936,6 +935,8 @@ def save(resolution: Resolution, path: str | Path) -> Path:
     r = resolution
     table = np.column_stack([r.t, r.p, r.theta, r.q, r.qd, r.qdd])
     suffix = path.suffix.lower()
+    if suffix in (".csv", ".npz") and path.exists() and not overwrite:
+        raise OutputExistsError(f"{path} exists: pass --force (overwrite=True) to replace it")
     if suffix == ".csv":
         with path.open("w") as fh:
             fh.write("# units: " + ",".join(UNITS) + "\n" + ",".join(COLUMNS) + "\n")
@@ -946,52 +947,3 @@ def save(resolution: Resolution, path: str | Path) -> Path:
     else:
         raise InvalidInputError(f"{path}: the file name must end in .csv or .npz")
     return path
-
-
-def cmd_resolve(args: argparse.Namespace) -> int:
-    from . import load
-    from .trajectories import CASES
-
-    if args.out and Path(args.out).suffix.lower() not in (".csv", ".npz"):
-        raise InvalidInputError(f"--out {args.out}: the file name must end in .csv or .npz")
-    model = load(args.generated)
-    try:
-        traj = CASES[args.case](args.dt)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"--dt {args.dt}: {exc}") from exc
-    r = resolve_trajectory(model, traj, method=args.method)
-    info = r.summary()
-    if args.out:
-        info["out"] = str(save(r, args.out))
-    if args.json:
-        print(json.dumps(info, indent=2))
-    else:
-        print(f"resolve {args.case}: {len(r)} points at dt = {args.dt} s ({r.method}, "
-              f"IPOPT {info['ipopt_status']}, {info['ipopt_iterations']} iterations)")
-        print(f"  largest cost (Eq. 19)          {r.max_cost:.6g}")
-        print(f"  smallest distance to a limit   {r.min_margin * 1e3:.4f} mm")
-        print(f"  points with a stroke at limit  {r.n_active}")
-        print(f"  theta range                    {info['theta_range_deg'][0]:.3f} .. "
-              f"{info['theta_range_deg'][1]:.3f} deg")
-        print(f"  wall time                      {r.wall_s:.3f} s")
-        if args.out:
-            print(f"  wrote {info['out']}")
-    return 0
-
-
-def register(sub) -> None:
-    """Add ``vgt-sym resolve case1|case2 [--dt] [--json] [--out FILE]`` to ``sub``."""
-    p = sub.add_parser(
-        "resolve", help="redundancy resolution of a case trajectory (Eq. 19, IPOPT)",
-        description="Resolve the redundancy of case1 or case2 by minimizing Eq. 19 and print "
-                    "the largest cost, the smallest distance to a stroke limit and the wall "
-                    "time. --out writes the joint trajectory (.csv or .npz): columns t, x, y, "
-                    "theta, s1..s3, sd1..sd3, sdd1..sdd3 in SI units (s, m, rad, m/s, m/s^2).")
-    p.add_argument("case", choices=["case1", "case2"], help="the paper's test trajectory")
-    p.add_argument("--dt", type=float, default=1e-3, help="sample step [s] (default 0.001)")
-    p.add_argument("--json", action="store_true", help="print a JSON object instead")
-    p.add_argument("--out", default=None, help="write the joint trajectory (.csv or .npz)")
-    p.add_argument("--method", choices=list(METHODS), default="nlp",
-                   help="one NLP for all points (default), the same with stroke constraints, "
-                        "or point by point")
-    p.set_defaults(func=cmd_resolve)

@@ -1,22 +1,35 @@
-"""``vgt-sym report``: every study of the paper, written as one Markdown report with figures.
+"""Every study of the paper, written as one Markdown report with figures (``vgt-sym report``).
 
-Sections are produced by functions ``section_*(model, out_dir, quiet) -> str``; a section whose
-study is not available yet is left out with a line that says so.
+Sections are produced by functions ``section_*(model, out_dir, progress) -> str``. Progress of
+the long runs goes to a callback ``progress(label, done, total)`` (see :data:`Progress`): this
+module prints nothing, the command line connects the callback to a bar or to log lines.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 
-from .cli import model_table
+from .model_summary import model_table
+
+#: ``progress(label, done, total)``: ``label`` names the step being worked on (e.g.
+#: ``"case1 ga-oracle euler"``), ``done`` of ``total`` units of it are finished (time steps for a
+#: closed-loop run; 0 of 1 when a step starts, 1 of 1 when it ends).
+Progress = Callable[[str, int, int], object]
+
+REPORT_NAME = "report.md"  #: the report's file in its output directory
 
 
-def section_model(model, out_dir: Path, quiet: bool) -> str:
+def _no_progress(label: str, done: int, total: int) -> None:
+    return None
+
+
+def section_model(model, out_dir: Path, progress: Progress) -> str:
     return "## The model at a reference pose\n\n" + model_table(model) + "\n"
 
 
-def section_derivation(model, out_dir: Path, quiet: bool) -> str:
+def section_derivation(model, out_dir: Path, progress: Progress) -> str:
     from . import derivation_check as dc
 
     table = dc.format_table(dc.check(model))
@@ -29,7 +42,7 @@ def section_derivation(model, out_dir: Path, quiet: bool) -> str:
     )
 
 
-def section_workspace(model, out_dir: Path, quiet: bool) -> str:
+def section_workspace(model, out_dir: Path, progress: Progress) -> str:
     from . import workspace
 
     info = workspace.summary(model)
@@ -50,7 +63,7 @@ def section_workspace(model, out_dir: Path, quiet: bool) -> str:
     )
 
 
-def section_cases(model, out_dir: Path, quiet: bool) -> str:
+def section_cases(model, out_dir: Path, progress: Progress) -> str:
     from .cases import CONTROLLERS, PAPER, resolve_case, run_case
     from .figures import plot_case
 
@@ -69,13 +82,21 @@ def section_cases(model, out_dir: Path, quiet: bool) -> str:
     results = {}
     figures = []
     for case in ("case1", "case2"):
+        progress(f"{case} resolve", 0, 1)
         resolved = resolve_case(model, case)
+        progress(f"{case} resolve", 1, 1)
         for integrator in ("euler", "semi_implicit"):
             runs = []
             for controller in CONTROLLERS:
-                if not quiet:
-                    print(f"report:   {case} {controller} {integrator}", flush=True)
-                run = run_case(model, case, controller, integrator, seed=0, resolved=resolved)
+                label = f"{case} {controller} {integrator}"
+                progress(label, 0, len(resolved[0].t))
+
+                def step(done: int, total: int, label: str = label) -> None:
+                    progress(label, done, total)
+
+                run = run_case(model, case, controller, integrator, seed=0, resolved=resolved,
+                               progress=step)
+                progress(label, len(resolved[0].t), len(resolved[0].t))
                 runs.append(run)
                 results[(case, controller, integrator)] = run.metrics
                 paper = PAPER[(case, "fixed" if controller == "fixed" else "ga")]
@@ -165,33 +186,29 @@ def claims_table(results: dict) -> str:
 SECTIONS = [section_model, section_derivation, section_workspace, section_cases]
 
 
-def write_report(model, out_dir: Path, quiet: bool = False) -> Path:
+def write_report(model, out_dir: Path, progress: Progress | None = None) -> Path:
+    """Run every study and write ``out_dir/report.md`` with its figures beside it.
+
+    ``progress(label, done, total)`` (optional) is told of every step (see :data:`Progress`).
+    Existing files of the same names in ``out_dir`` are replaced: the caller decides whether
+    that is allowed (the CLI writes into a fresh directory and refuses to overwrite).
+    """
+    progress = progress or _no_progress
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     parts = ["# vgt_sym: the paper's studies, reproduced\n",
              f"Model: `{model.generated_dir}` (geometry `{model.params.source}`, sha256 "
              f"`{model.params.sha256[:12]}`), backend {model.backend}.\n"]
     for section in SECTIONS:
-        if not quiet:
-            print(f"report: {section.__name__.removeprefix('section_')} ...", flush=True)
-        parts.append(section(model, out_dir, quiet))
+        name = section.__name__.removeprefix("section_")
+        progress(name, 0, 1)
+        parts.append(section(model, out_dir, progress))
+        progress(name, 1, 1)
     parts.append(f"\n_Report made in {time.perf_counter() - t0:.1f} s._\n")
-    path = out_dir / "report.md"
+    path = out_dir / REPORT_NAME
     path.write_text("\n".join(parts))
     return path
 
 
-def cmd_report(args) -> int:
-    from . import load
-
-    path = write_report(load(args.generated), Path(args.out), quiet=args.quiet)
-    if not args.quiet:
-        print(f"report: wrote {path}")
-    return 0
-
-
-def register(sub) -> None:
-    p = sub.add_parser("report", help="run every study and write a Markdown report")
-    p.add_argument("--out", default="out/report", help="output directory (default out/report)")
-    p.add_argument("--quiet", action="store_true", help="print nothing")
-    p.set_defaults(func=cmd_report)
+__all__ = ["REPORT_NAME", "SECTIONS", "Progress", "write_report"]

@@ -111,6 +111,21 @@ def as_int(x, name: str, *, minimum: int | None = None, maximum: int | None = No
     return v
 
 
+#: The largest seed. One rule for every random generator of vgt_sym (NumPy's for the disturbance,
+#: the GA's xoshiro256** seeded by splitmix64): a seed is a whole number in [0, 2**63 - 1], which
+#: fits an int64 everywhere (C, NumPy, JSON readers) and needs no reduction modulo 2**64.
+SEED_MAX = 2**63 - 1
+
+
+def as_seed(x, name: str = "seed") -> int:
+    """A seed of a random generator: a whole number (not a bool) in [0, 2**63 - 1]."""
+    try:
+        return as_int(x, name, minimum=0, maximum=SEED_MAX)
+    except InvalidInputError:  # the same check, said with the range as people write it
+        raise InvalidInputError(
+            f"{name} must be a whole number in [0, 2**63 - 1], not {x!r}") from None
+
+
 def as_times(t, name: str = "t", *, min_samples: int = 2) -> np.ndarray:
     """Sample times (N,) [s]: finite, strictly increasing, at least ``min_samples``."""
     a = as_array(t, (None,), name)
@@ -121,8 +136,8 @@ def as_times(t, name: str = "t", *, min_samples: int = 2) -> np.ndarray:
     if a.shape[0] > 1 and not (steps > 0).all():
         k = int(np.flatnonzero(~(steps > 0))[0])
         raise InvalidInputError(
-            f"{name} must be strictly increasing, but {name}[{k + 1}] = {float(a[k + 1])!r} s follows "
-            f"{name}[{k}] = {float(a[k])!r} s"
+            f"{name} must be strictly increasing, but {name}[{k + 1}] = {float(a[k + 1])!r} s "
+            f"follows {name}[{k}] = {float(a[k])!r} s"
         )
     return a
 
@@ -150,10 +165,12 @@ def frozen(a) -> np.ndarray:
 
 __all__ = [
     "ON_INVALID",
+    "SEED_MAX",
     "as_array",
     "as_float",
     "as_int",
     "as_rows",
+    "as_seed",
     "as_times",
     "check_choice",
     "check_on_invalid",

@@ -679,32 +679,3 @@ def plot_workspace(model: Model, out_dir: str | Path, *, nx: int = 161, ny: int 
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
-
-
-def cmd_workspace(args) -> int:
-    """``vgt-sym workspace [--json] [--out DIR]``: the orientation range, area and figure."""
-    import json
-
-    from . import load
-
-    model = load(args.generated)
-    info = summary(model)
-    fig = plot_workspace(model, args.out)
-    info["figure"] = str(fig)
-    if args.json:
-        print(json.dumps(info, indent=1, default=lambda o: np.asarray(o).tolist()))
-    else:
-        print(f"orientation range of the top plate: [{info['theta_min_deg']:.2f}, "
-              f"{info['theta_max_deg']:.2f}] deg (paper: about [-30.3, 32.9] deg)")
-        print(f"  theta_min at q = {np.round(info['q_theta_min'], 6).tolist()} m, "
-              f"theta_max at q = {np.round(info['q_theta_max'], 6).tolist()} m")
-        print(f"reachable workspace area: {info['area_mm2']:.1f} mm^2")
-        print(f"figure: {fig}")
-    return 0
-
-
-def register(sub) -> None:
-    p = sub.add_parser("workspace", help="reachable and orientation workspace (paper Fig. 2)")
-    p.add_argument("--json", action="store_true", help="print a JSON object")
-    p.add_argument("--out", default="out/workspace", help="directory of the figure")
-    p.set_defaults(func=cmd_workspace)

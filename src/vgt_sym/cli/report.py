@@ -1,0 +1,47 @@
+"""vgt-sym report: every study of the paper, written as one Markdown report with figures."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from . import options
+from .output import OutputDir
+from .progress import Reporter
+
+DEFAULT_OUT = "out/report"
+
+DESCRIPTION = """\
+Run every study (the model at a reference pose, the derivation check, the workspace, both
+cases with the three controllers and two plant integrators) and write DIR/report.md with its
+figures beside it. Takes about a minute; progress goes to stderr (a bar on a terminal, a
+line every few seconds otherwise; none with --quiet). Needs SymPy and matplotlib. Files that
+exist in DIR are not overwritten unless --force (make report passes it)."""
+
+
+def register(sub) -> None:
+    p = sub.add_parser("report", parents=[options.common_options(),
+                                          options.output_options("the report and its figures",
+                                                                 DEFAULT_OUT)],
+                       formatter_class=options.HelpFormatter, description=DESCRIPTION,
+                       help="run every study and write a Markdown report")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from .. import report
+
+    out = OutputDir(args.out, args.force)
+    out.check([report.REPORT_NAME])  # refuse before a minute of work; the figures on moving in
+    model = options.load_model(args)
+    t0 = time.perf_counter()
+    with out.staged() as stage, Reporter("report", enabled=not args.quiet) as reporter:
+        report.write_report(model, stage, progress=reporter)
+    info = {"report": str(out.path / report.REPORT_NAME),
+            "files": [str(p) for p in out.written], "wall_s": time.perf_counter() - t0}
+    if args.json:
+        options.emit_json(info)
+    else:
+        options.say(args, f"report: wrote {info['report']} and {len(out.written) - 1} "
+                          f"figures in {info['wall_s']:.1f} s")
+    return options.EXIT_OK
