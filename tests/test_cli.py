@@ -450,15 +450,17 @@ def test_ga_run_shows_progress_on_stderr_not_stdout(capsys):
 
 
 def test_progress_lines_every_interval_when_not_a_terminal():
-    clock = iter([0.0, 1.0, 2.0, 6.0, 7.0, 12.5, 13.0, 20.0]).__next__
+    clock = iter([0.0, 0.0, 1.0, 2.0, 6.0, 7.0, 12.5, 13.0, 20.0]).__next__
     stream = io.StringIO()
     rep = progress_mod.Reporter("run", stream=stream, interval=5.0, tty=False, clock=clock)
+    rep("report", 0, 1)
     for done in (0, 10, 20, 30, 40, 50, 60):
         rep("ga", done, 100)
+    rep("report", 1, 1)  # the enclosing step ends: no second line for it
     rep("next", 0, 1)
     lines = stream.getvalue().splitlines()
-    assert lines == ["run: ga ...", "run: ga: 30/100 (30 %), 6 s", "run: ga: 50/100 (50 %), 12 s",
-                     "run: next ..."]
+    assert lines == ["run: report ...", "run: ga ...", "run: ga: 30/100 (30 %), 6 s",
+                     "run: ga: 50/100 (50 %), 12 s", "run: next ..."]
 
 
 def test_progress_bar_on_a_terminal_and_silence_when_disabled():

@@ -41,6 +41,8 @@ class Reporter:
     def __call__(self, label: str, done: int, total: int) -> None:
         if not self.enabled:
             return
+        if label != self._label and done >= total:
+            return  # the end of an enclosing step (shown when it began) or an instant one
         now = self.clock()
         if label != self._label:
             self._begin(label, now)

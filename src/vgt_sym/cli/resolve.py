@@ -34,7 +34,7 @@ def register(sub) -> None:
     p.add_argument("--method", choices=list(METHODS), default="nlp",
                    help="nlp: one NLP for all points (default); nlp-constrained: the same with "
                         "the stroke limits as constraints; pointwise: point by point")
-    p.add_argument("--format", choices=sorted(FORMATS), default="csv",
+    p.add_argument("--format", choices=list(FORMATS), default="csv",
                    help="file format written into --out: csv (default), npz or both")
     p.set_defaults(func=run)
 
