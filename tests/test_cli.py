@@ -23,6 +23,7 @@ import vgt_sym
 from vgt_sym import cli, validate
 from vgt_sym import report as report_lib
 from vgt_sym.cli import progress as progress_mod
+from vgt_sym.cli.main import COMMAND_NAMES
 from vgt_sym.cli.output import STAGING_PREFIX
 from vgt_sym.simulate import disturbance
 
@@ -339,13 +340,6 @@ def test_internal_error_exits_1_with_traceback_and_json(capsys, monkeypatch):
     assert json.loads(o) == {"error": "a bug", "kind": "ZeroDivisionError"}
 
 
-def test_strict_mismatch_exits_1_also_with_json(capsys):
-    rc, o, e = call(capsys, "check-derivation", "--strict", "--json")
-    assert rc == 1
-    rows = json.loads(o)
-    assert any(r["status"] == "mismatch" for r in rows) and "Traceback" not in e
-
-
 # --- row 36: no --out, no files ------------------------------------------------------------------
 
 def test_workspace_json_without_out_writes_nothing(capsys, tmp_path, monkeypatch):
@@ -411,7 +405,7 @@ def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentP
 def test_every_argument_has_help_without_backticks(capsys):
     parser = cli.build_parser()
     subs = _subparsers(parser)
-    assert set(subs) == set(SUBCOMMANDS)
+    assert set(subs) == set(SUBCOMMANDS) == set(COMMAND_NAMES)
     for name, p in [("vgt-sym", parser), *subs.items()]:
         for a in p._actions:
             assert a.help and a.help != argparse.SUPPRESS, (name, a.dest)

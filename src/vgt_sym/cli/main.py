@@ -20,6 +20,7 @@ from . import check_derivation, info, options, report, resolve, run, workspace
 
 PROG = "vgt-sym"
 SUBCOMMANDS = (check_derivation, info, workspace, resolve, run, report)
+COMMAND_NAMES = ("check-derivation", "info", "workspace", "resolve", "run", "report")
 #: Optional dependencies whose absence is the user's to fix, with the extra that installs them.
 OPTIONAL = {"matplotlib": "plot", "sympy": "codegen", "scipy": "test"}
 
@@ -113,6 +114,5 @@ def _user_error(exc: BaseException, json_out: bool, prog: str) -> int:
 
 
 def _prog(argv: list[str]) -> str:
-    names = {"check-derivation", "info", "workspace", "resolve", "run", "report"}
-    command = next((a for a in argv if a in names), None)
+    command = next((a for a in argv if a in COMMAND_NAMES), None)
     return f"{PROG} {command}" if command else PROG
