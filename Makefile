@@ -38,7 +38,7 @@ lint: setup
 	$(VENV)/bin/ruff check codegen src tests bench
 
 report: setup
-	$(VENV)/bin/vgt-sym report --out $(REPORT)
+	$(VENV)/bin/vgt-sym report --out $(REPORT) --force
 
 # The conventions' figure of the mechanism, drawn from the model's own kinematics.
 docs: setup
