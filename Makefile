@@ -16,7 +16,8 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install -q -e '.[test,plot,codegen,bench]'
 	touch $@
 
-# Derive the model with SymPy and write generated/ (atomically; a failed run keeps the old one).
+# Derive the model with SymPy and write OUT (default generated/) atomically: a failed run keeps
+# the old one; an OUT that is not absent, empty or a generated directory is refused (exit 2).
 codegen: setup
 	PYTHONHASHSEED=0 $(PY) -m codegen --geometry $(GEOMETRY) --out $(OUT)
 

@@ -13,6 +13,7 @@ import casadi as ca
 import sympy as sp
 
 from . import derive as D
+from .geometry import BODY_IDS, BODY_KEYS, Geometry
 from .to_casadi import SympyToCasadi
 
 
@@ -60,8 +61,31 @@ def derive_all() -> Derivation:
 OPTS = {"cse": True}
 
 
-def build_functions(der: Derivation, values: dict[sp.Symbol, float]) -> list[FunctionSpec]:
+# The order of vgt_params' output (MANIFEST_SCHEMA.md): the loader compares it with "params".
+PARAM_NAMES = ("b", "d", "s1_min", "s2_min", "s3_min", "s1_max", "s2_max", "s3_max", "c",
+               *(f"{k}{bid}" for bid in BODY_IDS for k in BODY_KEYS))
+
+
+def param_vector(geo: Geometry) -> list[float]:
+    """Every parameter of ``geo`` in the order of :data:`PARAM_NAMES`."""
+    values = [geo.b, geo.d, *geo.s_min, *geo.s_max, geo.c]
+    values += [geo.bodies[bid][k] for bid in BODY_IDS for k in BODY_KEYS]
+    return values
+
+
+def params_function(geo: Geometry) -> FunctionSpec:
+    """``vgt_params``: the parameters baked into the generated code, as one constant vector, so
+    that a reader can check the manifest's "params" against the compiled numbers."""
+    values = param_vector(geo)
+    f = ca.Function("vgt_params", [], [ca.SX(ca.DM(values))], [], ["params"], OPTS)
+    return FunctionSpec(
+        f, "the geometry and mass parameters baked into this code (section 2.1, Appendix 2)",
+        {}, {"params": f"({', '.join(PARAM_NAMES)}) [m, kg, kg m^2, N s/m]"})
+
+
+def build_functions(der: Derivation, geo: Geometry) -> list[FunctionSpec]:
     """All generated functions, in a fixed order (the order of the C file and the manifest)."""
+    values = D.parameter_values(geo)
     q = ca.SX.sym("q", 3)
     qd = ca.SX.sym("qd", 3)
     force = ca.SX.sym("F", 3)
@@ -168,6 +192,7 @@ def build_functions(der: Derivation, values: dict[sp.Symbol, float]) -> list[Fun
            "kinetic energy 0.5 qdot^T M qdot",
            [q_doc, qd_doc], ["[J]"]),
         *steps,
+        params_function(geo),
     ]
 
 

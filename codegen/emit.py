@@ -1,21 +1,23 @@
 """Write ``generated/``: C source, serialized CasADi functions, derivation record, manifest.
 
-Output is deterministic (no dates, sorted keys, fixed function order; run with a fixed
-PYTHONHASHSEED, as the Makefile does) and atomic: everything is written into a fresh sibling
-directory, which then replaces ``generated/`` in one rename-exchange, so a failed or interrupted
-run leaves the previous ``generated/`` as it was.
+Output is deterministic (no dates, no absolute paths for the repository's layout, sorted keys,
+fixed function order; run with a fixed PYTHONHASHSEED, as the Makefile does), so the repository's
+``generated/`` is byte-identical from any clone location. It is written into a staging directory
+that :mod:`codegen.outdir` then exchanges with OUT atomically.
+
+``manifest.json`` has format 2, the contract with the runtime loader: the sha256 of every file,
+the geometry source and the codegen directory as paths relative to OUT, the geometry's canonical
+content hash, the codegen hash, and ``vgt_params`` among the functions (the baked-in numbers). Every generated C function (in ``vgt_model.c`` and its prototype in
+``vgt_model.h``) carries a comment block with its inputs and outputs, its operation counts
+before and after CSE, the geometry and codegen hashes and the tool versions (issue 8 item 6).
 """
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 import hashlib
 import json
 import os
 import platform
-import shutil
-import tempfile
 from pathlib import Path
 
 import casadi as ca
@@ -24,12 +26,13 @@ import sympy as sp
 from . import derive as D
 from .build import Derivation, FunctionSpec
 from .geometry import Geometry
+from .outdir import MARKER
 from .to_casadi import operation_counts
 
 C_BASENAME = "vgt_model"
 MAP_CHUNK = 1024  # states per call of each generated <name>_map function
 SIM_CHUNK = 500  # closed-loop steps per call of each generated vgt_cfc_step_<integrator>_acc
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 CODEGEN_DIR = Path(__file__).resolve().parent
 # The files whose content decides what generated/ holds (not numpy_forms.py, a reader of it).
 DERIVATION_SOURCES = ("geometry.py", "derive.py", "to_casadi.py", "build.py", "emit.py")
@@ -98,127 +101,236 @@ def derivation_record(der: Derivation) -> dict:
     }
 
 
-def _provenance(geo: Geometry, rel_source: str) -> str:
-    return (
-        "/* vgt_sym generated code: VGT planar manipulator (paper Eqs. 1-18, MODEL.md).\n"
-        f" * geometry: {rel_source} sha256 {geo.sha256}\n"
-        f" * derivation sources sha256 {codegen_sha256()}\n"
-        f" * made by: sympy {sp.__version__}, casadi {ca.__version__}\n"
-        " * Do not edit: run `make codegen`. Functions and their inputs: manifest.json.\n */\n"
-    )
+OPS_NOTE = (
+    "operations before CSE: arithmetic operations if every output were written as an expression "
+    "tree with no shared subexpressions; after CSE: the operations CasADi executes after "
+    "common-subexpression elimination"
+)
+
+
+def relative_to(path: Path, directory: Path) -> str:
+    """``path`` relative to ``directory`` (both resolved), posix; absolute where no relative
+    path exists (another drive)."""
+    try:
+        return Path(os.path.relpath(path, directory)).as_posix()
+    except ValueError:
+        return path.as_posix()
+
+
+def _comment(text: str) -> str:
+    """Text safe inside a C block comment (one line, no comment terminator)."""
+    return " ".join(str(text).split()).replace("*/", "* /")
+
+
+def _shape_text(shape: list[int]) -> str:
+    return f"{shape[0]}x{shape[1]}"
+
+
+def _wrap(line: str, width: int, indent: str) -> list[str]:
+    """``line`` broken at spaces into pieces of at most ``width`` characters (a word longer than
+    that stays whole); continuation lines start with ``indent``. Spacing inside is kept."""
+    out = []
+    while len(line) > width:
+        cut = line.rfind(" ", len(indent) + 1, width + 1)
+        if cut <= len(indent):
+            break
+        out.append(line[:cut].rstrip())
+        line = indent + line[cut + 1:].lstrip()
+    return [*out, line]
+
+
+def _block(lines: list[str]) -> str:
+    """A C block comment of ``lines``, each wrapped to the project's line length."""
+    body = []
+    for line in lines:
+        lead = len(line) - len(line.lstrip())
+        body += _wrap(line, 96, " " * (lead + 4)) if line.strip() else [""]
+    return "/*" + "".join(f"\n * {ln}".rstrip() for ln in body) + "\n */\n"
+
+
+def _provenance(prov: dict) -> str:
+    """The header at the top of vgt_model.c and vgt_model.h."""
+    return _block([
+        "vgt_sym generated code: VGT planar manipulator (paper Eqs. 1-24, MODEL.md).",
+        f"geometry: {prov['geometry_source']}",
+        f"  canonical sha256 {prov['geometry_sha256']}",
+        f"codegen: {prov['codegen_source']} ({', '.join(DERIVATION_SOURCES)})",
+        f"  sha256 {prov['codegen_sha256']}",
+        f"made by: {prov['tools_text']}",
+        "Do not edit: run `make codegen`. Each function below has a block with its inputs, "
+        "outputs and operation counts (also in manifest.json); " + OPS_NOTE + ".",
+    ])
+
+
+def function_block(entry: dict, prov: dict, kind: str = "function", of: str = "",
+                   count: int = 0) -> str:
+    """The provenance comment above one generated C function (robsynth/HybrDyn's headers).
+
+    ``entry`` is the function's manifest entry (name, doc, inputs, outputs, shapes, operation
+    counts); ``kind`` is "function", or "map"/"accumulated" for the batched forms of ``of``.
+    """
+    name = entry["name"]
+    if kind == "map":
+        doc = f"{of} for {count} states per call, state k in column (block) k of every argument"
+    elif kind == "accumulated":
+        doc = (f"{count} steps of {of} in one call (mapaccum): step k's arguments in column "
+               f"(block) k, x the start state, x_next of step k the x of step k+1")
+    else:
+        doc = entry["doc"]
+    width = max([len(a["name"]) for a in entry["inputs"] + entry["outputs"]] + [1])
+    lines = ["-" * 92, f"{name}: {_comment(doc)}"]
+    for title, args in (("inputs", entry["inputs"]), ("outputs", entry["outputs"])):
+        lines.append(f"{title}:" + ("" if args else " none"))
+        for a in args:
+            shape = _shape_text(a["shape"])
+            lines.append(f"  {a['name']:<{width}}  {shape:<9} {_comment(a['doc'])}")
+    if kind == "function":
+        lines.append(f"operations: {entry['ops_tree']} before CSE (as expression trees), "
+                     f"{entry['ops_cse']} after CSE (as executed)")
+        for key, what in (("map", f"{MAP_CHUNK} states per call"),
+                          ("accumulated", f"{SIM_CHUNK} steps per call")):
+            if key in entry:
+                lines.append(f"batched form: {entry[key]} ({what})")
+    else:
+        lines.append(f"operations: those of {of} for each column (block)")
+    lines += [
+        f"geometry sha256: {prov['geometry_sha256']}",
+        f"  (canonical content of {prov['geometry_source']})",
+        f"codegen sha256: {prov['codegen_sha256']}",
+        f"  ({prov['codegen_source']}: {', '.join(DERIVATION_SOURCES)})",
+        f"tools: {prov['tools_text']}",
+    ]
+    return _block(lines)
+
+
+def _insert_before(text: str, anchor: str, block: str, what: str) -> str:
+    """Insert ``block`` before the one line of ``text`` that starts with ``anchor``."""
+    key = "\n" + anchor
+    if text.count(key) != 1:
+        raise RuntimeError(f"{what}: expected one line starting {anchor!r}, found "
+                           f"{text.count(key)} (CasADi's output changed?)")
+    return text.replace(key, "\n" + block + anchor, 1)
+
+
+def _arg_entries(f: ca.Function, docs_in: dict, docs_out: dict) -> tuple[list, list]:
+    ins = [{"name": f.name_in(i), "shape": _shape(f.sparsity_in(i)),
+            "doc": docs_in[f.name_in(i)]} for i in range(f.n_in())]
+    outs = [{"name": f.name_out(i), "shape": _shape(f.sparsity_out(i)),
+             "doc": docs_out[f.name_out(i)]} for i in range(f.n_out())]
+    return ins, outs
 
 
 def write_tree(
-    target: Path, specs: list[FunctionSpec], der: Derivation, geo: Geometry, rel_source: str
-) -> None:
-    """Write every file of generated/ into ``target`` (an empty directory)."""
+    target: Path, out: Path, specs: list[FunctionSpec], der: Derivation, geo: Geometry
+) -> dict:
+    """Write every file of the generated directory into ``target`` (the staging directory of
+    ``out``, which is where the relative paths in the manifest start); return the manifest."""
+    out = Path(out).resolve()
     (target / "functions").mkdir()
+    tools = {
+        "python": ".".join(platform.python_version_tuple()[:2]),
+        "sympy": sp.__version__,
+        "casadi": ca.__version__,
+    }
+    geometry_source = relative_to(Path(geo.source).resolve(), out)
+    codegen_source = relative_to(CODEGEN_DIR, out)
+    prov = {
+        "geometry_source": geometry_source,
+        "geometry_sha256": geo.sha256,
+        "codegen_source": codegen_source,
+        "codegen_sha256": codegen_sha256(),
+        "tools_text": ", ".join(f"{k} {v}" for k, v in sorted(tools.items())),
+    }
+
     cg = ca.CodeGenerator(f"{C_BASENAME}.c", {"with_header": True})
     for spec in specs:
         cg.add(spec.function)
+    batched = []  # (kind, batched Function, spec it batches)
     for spec in specs:
         # A C loop over MAP_CHUNK states per call: batches run without CasADi's per-element
         # virtual-machine overhead (about 1.3x the throughput of a runtime map). Only for the
         # functions of states (vector inputs), which the Model evaluates in batches.
         f = spec.function
-        if all(f.sparsity_in(i).size2() == 1 for i in range(f.n_in())):
-            cg.add(f.map(f"{f.name()}_map", "serial", MAP_CHUNK, [], []))
+        if _is_mapped(f):
+            batched.append(("map", f.map(f"{f.name()}_map", "serial", MAP_CHUNK, [], []), spec))
         elif f.name().startswith("vgt_cfc_step_"):
             # SIM_CHUNK closed-loop steps in one C loop (the state carried from step to step).
-            cg.add(f.mapaccum(f"{f.name()}_acc", SIM_CHUNK))
+            batched.append(("accumulated", f.mapaccum(f"{f.name()}_acc", SIM_CHUNK), spec))
+    for _, g, _ in batched:
+        cg.add(g)
     cwd = os.getcwd()
     try:
         os.chdir(target)  # CasADi writes into the working directory
         cg.generate()
     finally:
         os.chdir(cwd)
-    c_path = target / f"{C_BASENAME}.c"
-    c_path.write_text(_provenance(geo, rel_source) + c_path.read_text())
 
     functions = []
     for spec in specs:
         f = spec.function
         ser = f"functions/{f.name()}.casadi"
         f.save(str(target / ser))
+        ins, outs = _arg_entries(f, spec.inputs, spec.outputs)
         functions.append(
             {
                 "name": f.name(),
                 "doc": spec.doc,
-                "inputs": [
-                    {"name": f.name_in(i), "shape": _shape(f.sparsity_in(i)),
-                     "doc": spec.inputs[f.name_in(i)]}
-                    for i in range(f.n_in())
-                ],
-                "outputs": [
-                    {"name": f.name_out(i), "shape": _shape(f.sparsity_out(i)),
-                     "doc": spec.outputs[f.name_out(i)]}
-                    for i in range(f.n_out())
-                ],
+                "inputs": ins,
+                "outputs": outs,
                 "serialized": ser,
-                **({"map": f"{f.name()}_map"} if all(
-                    f.sparsity_in(i).size2() == 1 for i in range(f.n_in())) else {}),
+                **({"map": f"{f.name()}_map"} if _is_mapped(f) else {}),
                 **({"accumulated": f"{f.name()}_acc"}
                    if f.name().startswith("vgt_cfc_step_") else {}),
                 **operation_counts(f),
             }
         )
-    shutil.copyfile(geo.source, target / "geometry.toml")
+
+    # A provenance block above each function in the C source and each prototype in the header.
+    blocks = [(e["name"], function_block(e, prov)) for e in functions]
+    for kind, g, spec in batched:
+        ins, outs = _arg_entries(g, spec.inputs, spec.outputs)
+        entry = {"name": g.name(), "inputs": ins, "outputs": outs}
+        count = MAP_CHUNK if kind == "map" else SIM_CHUNK
+        blocks.append((g.name(), function_block(entry, prov, kind, spec.function.name(), count)))
+    c_path, h_path = target / f"{C_BASENAME}.c", target / f"{C_BASENAME}.h"
+    c_text, h_text = c_path.read_text(), h_path.read_text()
+    for name, block in blocks:
+        c_text = _insert_before(c_text, f"/* {name}:(", block, c_path.name)
+        h_text = _insert_before(h_text, f"int {name}(const casadi_real** arg", block, h_path.name)
+    c_path.write_text(_provenance(prov) + c_text)
+    h_path.write_text(_provenance(prov) + h_text)
+
+    # The bytes that were validated, not a second read of the source (which may have changed).
+    (target / "geometry.toml").write_bytes(geo.content)
     (target / "derivation.json").write_text(
         json.dumps(derivation_record(der), indent=1, sort_keys=True) + "\n"
     )
+    files = {
+        p.relative_to(target).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(target.rglob("*"))
+        if p.is_file() and p.name != MARKER and p.relative_to(target).as_posix() != "manifest.json"
+    }
     manifest = {
         "format": FORMAT_VERSION,
         "model": "vgt",
-        "geometry": {"source": rel_source, "sha256": geo.sha256, "params": geo.as_dict()},
-        "codegen_sha256": codegen_sha256(),
-        "tools": {
-            "python": ".".join(platform.python_version_tuple()[:2]),
-            "sympy": sp.__version__,
-            "casadi": ca.__version__,
+        "files": files,
+        "geometry": {"source": geometry_source, "sha256": geo.sha256, "params": geo.as_dict()},
+        "codegen": {
+            "source": codegen_source,
+            "files": list(DERIVATION_SOURCES),
+            "sha256": prov["codegen_sha256"],
         },
-        "c_source": f"{C_BASENAME}.c",
-        "c_header": f"{C_BASENAME}.h",
-        "c_sha256": hashlib.sha256(c_path.read_bytes()).hexdigest(),
+        "tools": tools,
+        "c_source": c_path.name,
+        "c_header": h_path.name,
         "map_chunk": MAP_CHUNK,
         "sim_chunk": SIM_CHUNK,
         "functions": functions,
-        "op_counts_note": "ops_tree: arithmetic operations if every output were written as an "
-        "expression tree with no shared subexpressions; ops_cse: operations CasADi executes "
-        "after common-subexpression elimination",
     }
     (target / "manifest.json").write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    return manifest
 
 
-def _exchange(a: Path, b: Path) -> bool:
-    """Atomically swap two directories (Linux renameat2 RENAME_EXCHANGE); False if unsupported."""
-    libc_name = ctypes.util.find_library("c")
-    if not libc_name:
-        return False
-    libc = ctypes.CDLL(libc_name, use_errno=True)
-    if not hasattr(libc, "renameat2"):
-        return False
-    at_fdcwd, rename_exchange = -100, 2
-    rc = libc.renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange)
-    return rc == 0
-
-
-def replace_dir_atomically(out: Path, writer) -> None:
-    """Run ``writer(tmpdir)`` and, only if it succeeds, make tmpdir the new ``out``."""
-    out = out.resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
-    tmp.chmod(0o755)  # mkdtemp makes it private; generated/ is a normal checked-in folder
-    try:
-        writer(tmp)
-        if out.exists():
-            if not _exchange(tmp, out):
-                old = out.with_name(f".{out.name}.old")
-                shutil.rmtree(old, ignore_errors=True)
-                os.rename(out, old)
-                os.rename(tmp, out)
-                tmp = old
-        else:
-            os.rename(tmp, out)
-            return
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+def _is_mapped(f: ca.Function) -> bool:
+    """A function of states (vector inputs only) gets a ``_map`` form; constants do not."""
+    return f.n_in() > 0 and all(f.sparsity_in(i).size2() == 1 for i in range(f.n_in()))

@@ -1,21 +1,44 @@
 """generated/: the three evaluators agree, stale or damaged code is refused, codegen is
-deterministic and atomic, bad geometry files are refused with a message naming key and rule."""
+deterministic (from any clone location) and atomic, its manifest (format 2) lists and hashes
+every file, each generated C function carries its provenance block, bad geometry files are
+refused with a message naming key and rule."""
 
 from __future__ import annotations
 
+import hashlib
+import json
+import re
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
 import vgt_sym
-from codegen.emit import replace_dir_atomically
-from codegen.geometry import GeometryError, load_geometry
+from codegen.geometry import GeometryError, canonical_sha256, load_geometry
 from codegen.numpy_forms import NumpyForms
+from codegen.outdir import replace_dir_atomically
+from codegen.to_casadi import operation_counts
 from tests.conftest import GEOMETRY, ROOT
+
+
+@pytest.fixture(scope="module")
+def fresh(tmp_path_factory) -> Path:
+    """One `python -m codegen` run (about 10 s) in a copy of the repository's layout at another
+    location, as from another clone: clone/codegen (the package, geometry.toml) ->
+    clone/generated, with the default arguments."""
+    clone = tmp_path_factory.mktemp("clone")
+    (clone / "codegen").mkdir()
+    for p in (ROOT / "codegen").iterdir():
+        if p.suffix in (".py", ".toml"):
+            shutil.copy(p, clone / "codegen" / p.name)
+    proc = subprocess.run([sys.executable, "-m", "codegen"], cwd=clone, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return clone / "generated"
 
 
 def test_compiled_serialized_and_sympy_forms_agree(model, states):
@@ -91,17 +114,17 @@ def test_bad_geometry_is_refused(tmp_path, old, new, message):
         load_geometry(bad)
 
 
-def test_codegen_refusal_and_failure_leave_generated_intact(tmp_path):
+def test_codegen_refusal_and_failure_leave_generated_intact(tmp_path, fresh):
     out = tmp_path / "gen"
-    out.mkdir()
-    (out / "keep.txt").write_text("previous")
+    shutil.copytree(fresh, out)
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     bad = tmp_path / "bad.toml"
     bad.write_text(GEOMETRY.read_text().replace("d = 0.128", "d = 0"))
     proc = subprocess.run([sys.executable, "-m", "codegen", "--geometry", str(bad), "--out",
                            str(out)], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 2
     assert "'geometry.d' = 0.0 must be > 0" in proc.stderr
-    assert (out / "keep.txt").read_text() == "previous"
+    assert f"({out} was left as it was)" in proc.stderr
 
     def failing_writer(tmp: Path) -> None:
         (tmp / "manifest.json").write_text("half")
@@ -109,22 +132,144 @@ def test_codegen_refusal_and_failure_leave_generated_intact(tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         replace_dir_atomically(out, failing_writer)
-    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
     assert not list(tmp_path.glob(".gen.new-*"))  # the half-written directory is gone
 
 
-def test_codegen_is_deterministic_and_generated_is_current(tmp_path):
-    """A fresh `python -m codegen` reproduces the checked-in generated/ byte for byte."""
-    out = tmp_path / "gen"
-    proc = subprocess.run([sys.executable, "-m", "codegen", "--out", str(out)], cwd=ROOT,
-                          capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
-    committed = sorted(p.relative_to(ROOT / "generated") for p in (ROOT / "generated").rglob("*")
-                       if p.is_file())
-    fresh = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
-    assert committed == fresh
+def _files(directory: Path) -> dict[str, bytes]:
+    return {p.relative_to(directory).as_posix(): p.read_bytes()
+            for p in sorted(directory.rglob("*")) if p.is_file()}
+
+
+def test_codegen_is_deterministic_and_generated_is_current(fresh):
+    """A fresh run in another location reproduces the checked-in generated/ byte for byte: the
+    output holds no date, no absolute path, nothing of the checkout's location."""
+    committed, new = _files(ROOT / "generated"), _files(fresh)
+    assert sorted(committed) == sorted(new)
     for rel in committed:
-        assert (out / rel).read_bytes() == (ROOT / "generated" / rel).read_bytes(), rel
+        assert new[rel] == committed[rel], rel
+    assert str(ROOT) not in committed["manifest.json"].decode()
+    assert str(fresh.parent) not in new["vgt_model.c"].decode()
+
+
+def test_manifest_format_2_lists_and_hashes_every_file(fresh):
+    text = (fresh / "manifest.json").read_text()
+    m = json.loads(text)
+    assert text == json.dumps(m, indent=1, sort_keys=True) + "\n"
+    assert set(m) == {"format", "model", "files", "geometry", "codegen", "c_source", "c_header",
+                      "map_chunk", "sim_chunk", "tools", "functions"}
+    assert m["format"] == 2 and m["model"] == "vgt"
+    on_disk = _files(fresh)
+    assert set(m["files"]) == set(on_disk) - {"manifest.json"}
+    for rel, sha in m["files"].items():
+        assert not rel.startswith("/") and ".." not in rel.split("/") and "\\" not in rel
+        assert hashlib.sha256(on_disk[rel]).hexdigest() == sha, rel
+    assert {m["c_source"], m["c_header"]} <= set(m["files"])
+    assert all(f["serialized"] in m["files"] for f in m["functions"])
+
+    # Sources relative to the generated directory; the codegen hash recomputable from them.
+    geo, cg = m["geometry"], m["codegen"]
+    assert (geo["source"], cg["source"]) == ("../codegen/geometry.toml", "../codegen")
+    source = (fresh / geo["source"]).resolve()
+    assert source == fresh.parent / "codegen" / "geometry.toml"
+    assert geo["sha256"] == canonical_sha256(source.read_text())
+    assert on_disk["geometry.toml"] == source.read_bytes()  # a copy of the (small) file
+    assert geo["params"] == load_geometry(source).as_dict()
+    h = hashlib.sha256()
+    for name in cg["files"]:
+        h.update(name.encode())
+        h.update((fresh / cg["source"] / name).read_bytes())
+    assert cg["sha256"] == h.hexdigest()
+    assert cg["files"] == ["geometry.py", "derive.py", "to_casadi.py", "build.py", "emit.py"]
+
+
+def _param_vector(params: dict) -> list[float]:
+    """MANIFEST_SCHEMA.md's order of vgt_params, written out independently of codegen."""
+    v = [params["b"], params["d"], *params["s_min"], *params["s_max"], params["c"]]
+    for bid in ("2", "3", "4", "5", "6", "7", "8"):
+        v += [params["bodies"][bid][k] for k in ("m", "I", "rho_c")]
+    return v
+
+
+def test_vgt_params_holds_the_manifest_params_in_c_and_serialized(fresh, tmp_path):
+    m = json.loads((fresh / "manifest.json").read_text())
+    entry = next(f for f in m["functions"] if f["name"] == "vgt_params")
+    assert entry["inputs"] == [] and [o["shape"] for o in entry["outputs"]] == [[30, 1]]
+    assert "map" not in entry and entry["serialized"] in m["files"]
+    expected = np.array(_param_vector(m["geometry"]["params"]))
+    serialized = ca.Function.load(str(fresh / entry["serialized"]))
+    assert np.array_equal(np.array(serialized()["params"]).ravel(), expected)
+    # The compiled C (with the header, provenance blocks and all, included by a caller).
+    driver = tmp_path / "driver.c"
+    driver.write_text('#include "vgt_model.h"\nint call_params(const casadi_real** a, '
+                      'casadi_real** r) { return vgt_params(a, r, 0, 0, 0); }\n')
+    lib = tmp_path / "libvgt.so"
+    subprocess.run([shutil.which("cc") or "gcc", "-O0", "-shared", "-fPIC", "-I", str(fresh),
+                    str(fresh / "vgt_model.c"), str(driver), "-o", str(lib), "-lm"], check=True)
+    compiled = ca.external("vgt_params", str(lib))
+    assert np.array_equal(np.array(compiled()["params"]).ravel(), expected)
+
+
+BLOCK = re.compile(r"/\*\n \* -{20,}\n \* (\w+): (.*?)\n \*/\n(.*)\n", re.S)
+
+
+def _blocks(text: str) -> dict[str, tuple[str, str]]:
+    """name -> (provenance block, the line after it) for every block in a C file."""
+    found: dict[str, tuple[str, str]] = {}
+    pos = 0
+    while (mt := BLOCK.search(text, pos)) is not None:
+        name = mt.group(1)
+        assert name not in found, f"two blocks for {name}"
+        found[name] = (mt.group(2), mt.group(3).split("\n", 1)[0])
+        pos = mt.end(2)
+    return found
+
+
+def _parse_block(block: str) -> dict:
+    """The numbers and names of a block: args (name, rows, cols), op counts, hashes, tools."""
+    ins, _, rest = block.partition("\n * outputs:")
+    args = [re.findall(r"^ \*   (\w+) +(\d+)x(\d+) ", part, re.M) for part in (ins, rest)]
+    ops = re.search(r"operations: (\d+) before CSE .*?, (\d+) after CSE", block)
+    tools = re.search(r"tools: (.*)", block).group(1)
+    return {
+        "inputs": [(n, int(r), int(c)) for n, r, c in args[0]],
+        "outputs": [(n, int(r), int(c)) for n, r, c in args[1]],
+        "ops": None if ops is None else (int(ops.group(1)), int(ops.group(2))),
+        "geometry": re.search(r"geometry sha256: ([0-9a-f]{64})", block).group(1),
+        "codegen": re.search(r"codegen sha256: ([0-9a-f]{64})", block).group(1),
+        "tools": dict(t.split(" ", 1) for t in tools.split(", ")),
+    }
+
+
+def test_every_generated_function_has_its_provenance_block(fresh):
+    """Above each function in vgt_model.c and each prototype in vgt_model.h: its inputs and
+    outputs (names, shapes), operation counts before/after CSE equal to the manifest's and to
+    a recount of the serialized function, the geometry and codegen hashes and tool versions."""
+    m = json.loads((fresh / "manifest.json").read_text())
+    expected = {}
+    for f in m["functions"]:
+        args = {k: [(a["name"], *a["shape"]) for a in f[k]] for k in ("inputs", "outputs")}
+        fn = ca.Function.load(str(fresh / f["serialized"]))
+        assert operation_counts(fn) == {"ops_tree": f["ops_tree"], "ops_cse": f["ops_cse"]}
+        expected[f["name"]] = {**args, "ops": (f["ops_tree"], f["ops_cse"])}
+        for key, n in (("map", m["map_chunk"]), ("accumulated", m["sim_chunk"])):
+            if key in f:
+                batched = {k: [(a, r, c * n) for a, r, c in v] for k, v in args.items()}
+                if key == "accumulated":  # the state is carried, not batched
+                    batched["inputs"][0] = args["inputs"][0]
+                expected[f[key]] = {**batched, "ops": None}
+    assert len(expected) == 19 + 15 + 3
+    for fname, prefix in ((m["c_source"], "/* {}:("), (m["c_header"], "int {}(")):
+        blocks = _blocks((fresh / fname).read_text())
+        assert set(blocks) == set(expected), fname
+        for name, want in expected.items():
+            block, after = blocks[name]
+            assert after.startswith(prefix.format(name)), (fname, name, after)
+            got = _parse_block(block)
+            assert got["geometry"] == m["geometry"]["sha256"]
+            assert got["codegen"] == m["codegen"]["sha256"]
+            assert got["tools"] == m["tools"]
+            assert {k: got[k] for k in ("inputs", "outputs", "ops")} == want, (fname, name)
 
 
 def test_no_compiler_falls_back_to_serialized_with_one_warning(monkeypatch, tmp_path, states):
