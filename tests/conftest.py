@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import atexit
+import json
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +16,23 @@ import vgt_sym
 
 ROOT = Path(__file__).resolve().parent.parent
 GEOMETRY = ROOT / "codegen" / "geometry.toml"
+
+
+def _format2_generated() -> None:
+    """The loader reads manifest format 2 only; while the checked-in generated/ is format 1,
+    every test (and every subprocess it starts) loads a format-2 copy of it instead."""
+    if os.environ.get("VGT_SYM_GENERATED"):
+        return
+    if json.loads((ROOT / "generated" / "manifest.json").read_text()).get("format") != 1:
+        return
+    from tests import gen_format2
+
+    tmp = Path(tempfile.mkdtemp(prefix="vgt_sym-format2-"))
+    atexit.register(shutil.rmtree, tmp, ignore_errors=True)
+    os.environ["VGT_SYM_GENERATED"] = str(gen_format2.make(tmp / "generated"))
+
+
+_format2_generated()
 
 
 @pytest.fixture(scope="session")

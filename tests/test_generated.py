@@ -15,6 +15,7 @@ import vgt_sym
 from codegen.emit import replace_dir_atomically
 from codegen.geometry import GeometryError, load_geometry
 from codegen.numpy_forms import NumpyForms
+from tests import gen_format2
 from tests.conftest import GEOMETRY, ROOT
 
 
@@ -43,10 +44,9 @@ def test_model_is_read_only(model):
 
 def _copy_tree(tmp_path: Path) -> Path:
     """A copy of the repository's generated/ and its geometry file, laid out as in the repo."""
-    shutil.copytree(ROOT / "generated", tmp_path / "generated")
     (tmp_path / "codegen").mkdir()
     shutil.copy(GEOMETRY, tmp_path / "codegen" / "geometry.toml")
-    return tmp_path / "generated"
+    return gen_format2.make(tmp_path / "generated", geometry=tmp_path / "codegen" / "geometry.toml")
 
 
 def test_stale_manifest_is_refused(tmp_path):
@@ -128,21 +128,15 @@ def test_codegen_is_deterministic_and_generated_is_current(tmp_path):
 
 
 def test_no_compiler_falls_back_to_serialized_with_one_warning(monkeypatch, tmp_path, states):
-    from vgt_sym import compiled
-
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
-    monkeypatch.setattr(compiled, "_warned", False)
-    with pytest.warns(RuntimeWarning, match="no C compiler found"):
+    with pytest.warns(RuntimeWarning, match="no C compiler found") as caught:
         fallback = vgt_sym.load()
+    assert len(caught) == 1  # one warning per load, not one per function
     assert fallback.backend == "serialized"
     q, qd = states
+    monkeypatch.delenv("CC")
     np.testing.assert_allclose(fallback.mc(q[:5], qd[:5])[0], vgt_sym.load().mc(q[:5], qd[:5])[0],
                                rtol=1e-12)
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        vgt_sym.load()  # warned once per process, not at every load
 
 
 def test_another_geometry_regenerates_and_matches_the_reference(tmp_path):
@@ -162,7 +156,7 @@ def test_another_geometry_regenerates_and_matches_the_reference(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "codegen", "--geometry", str(geo), "--out",
                            str(out)], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    other = vgt_sym.load(out)
+    other = vgt_sym.load(gen_format2.as_format2(out, geo))
     assert other.params.b == 0.160 and other.params.c == 20.0
     params = ref.load_params(geo)
     rng = np.random.default_rng(3)

@@ -12,10 +12,7 @@ instead return ``Masked(value, valid)`` with NaN rows where ``valid`` is False.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import os
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,9 +22,7 @@ from typing import Literal, NamedTuple
 import casadi as ca
 import numpy as np
 
-from . import compiled
 from .errors import (
-    GeneratedCodeError,
     InvalidInputError,
     NotAssembledError,
     OutOfStrokesError,
@@ -35,7 +30,6 @@ from .errors import (
 from .evaluate import BatchEvaluator, FunctionBuffer
 
 OnInvalid = Literal["raise", "mask"]
-SUPPORTED_FORMAT = 1
 STROKE_TOL = 1e-12  # m: IK round-off allowed at a stroke limit
 _ADD_REDUCE = np.add.reduce
 
@@ -77,14 +71,6 @@ class Params:
         return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
-def default_generated_dir() -> Path:
-    """``$VGT_SYM_GENERATED`` if set, else the repository's ``generated/``."""
-    env = os.environ.get("VGT_SYM_GENERATED")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parents[2] / "generated"
-
-
 def _as_rows(x, n: int, name: str, check_finite: bool = True) -> tuple[np.ndarray, bool]:
     """(N, n) C-ordered float64 array of x (no copy if x is one) and whether x was one state.
 
@@ -122,7 +108,9 @@ class Model:
     )
 
     def __init__(self, generated_dir: Path, manifest: dict, functions: dict[str, ca.Function],
-                 backend: str):
+                 backend: str, symbolic: dict[str, ca.Function] | None = None):
+        """Built by :func:`vgt_sym.loader.load` from a checked manifest; ``symbolic``: the
+        serialized functions it already deserialized and checked (else read on demand)."""
         g = manifest["geometry"]
         p = g["params"]
         params = Params(
@@ -140,7 +128,7 @@ class Model:
         object.__setattr__(self, "manifest", MappingProxyType(manifest))
         object.__setattr__(self, "backend", backend)
         object.__setattr__(self, "_functions", MappingProxyType(functions))
-        object.__setattr__(self, "_symbolic", {})
+        object.__setattr__(self, "_symbolic", dict(symbolic or {}))
         object.__setattr__(self, "_local", threading.local())
 
     def __setattr__(self, name, value):
@@ -387,59 +375,6 @@ class Model:
                           "kinetic_energy")
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def read_manifest(generated_dir: Path) -> dict:
-    """The manifest of ``generated_dir``, checked for completeness and staleness."""
-    mpath = generated_dir / "manifest.json"
-    if not mpath.is_file():
-        raise GeneratedCodeError(
-            f"{mpath} not found: generate the model first with `make codegen`"
-        )
-    manifest = json.loads(mpath.read_text())
-    if manifest.get("format") != SUPPORTED_FORMAT:
-        raise GeneratedCodeError(
-            f"{mpath}: format {manifest.get('format')} is not {SUPPORTED_FORMAT}; "
-            "rerun `make codegen`"
-        )
-    c_path = generated_dir / manifest["c_source"]
-    if not c_path.is_file() or _sha256(c_path) != manifest["c_sha256"]:
-        raise GeneratedCodeError(
-            f"{c_path} is missing or does not match manifest.json (edited by hand?); "
-            "rerun `make codegen`"
-        )
-    source = Path(manifest["geometry"]["source"])
-    if not source.is_absolute():
-        source = generated_dir.parent / source
-    if source.is_file() and _sha256(source) != manifest["geometry"]["sha256"]:
-        raise GeneratedCodeError(
-            f"{generated_dir} is stale: it was generated from {manifest['geometry']['source']} "
-            f"with sha256 {manifest['geometry']['sha256'][:12]}..., but that file has changed "
-            f"(sha256 {_sha256(source)[:12]}...). Run `make codegen` to regenerate it."
-        )
-    return manifest
-
-
-def load(generated_dir: str | Path | None = None, backend: str = "compiled") -> Model:
-    """Load the model of ``generated_dir`` (default: the repository's generated/).
-
-    On first use the C source is compiled with the system C compiler into a cached shared
-    library; with no compiler (or ``backend="serialized"``) the serialized CasADi functions are
-    used (a warning says so). Refuses generated code made from a geometry file that has changed
-    since (:class:`GeneratedCodeError`: run ``make codegen``).
-    """
-    gdir = Path(generated_dir) if generated_dir is not None else default_generated_dir()
-    if backend not in ("compiled", "serialized"):
-        raise ValueError(f"backend must be 'compiled' or 'serialized', not {backend!r}")
-    manifest = read_manifest(gdir)
-    names = [f["name"] for f in manifest["functions"]]
-    maps = [f[k] for f in manifest["functions"] for k in ("map", "accumulated") if k in f]
-    missing = sorted(set(Model.FUNCTIONS) - set(names))
-    if missing:
-        raise GeneratedCodeError(f"{gdir}: functions {missing} missing; rerun `make codegen`")
-    serialized = {f["name"]: gdir / f["serialized"] for f in manifest["functions"]}
-    functions, used = compiled.load_functions(names, gdir / manifest["c_source"], serialized,
-                                              prefer=backend, extra_names=maps)
-    return Model(gdir, manifest, functions, used)
+# The loading moved to vgt_sym.loader (manifest validation, file checks, compiled library);
+# re-exported here so that ``vgt_sym.model.load`` keeps working.
+from .loader import default_generated_dir, load, read_manifest  # noqa: E402, F401
