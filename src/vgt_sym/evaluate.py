@@ -23,6 +23,19 @@ def _out_shape(sp: ca.Sparsity) -> tuple[int, ...]:
     return (r,) if c == 1 else (r, c)
 
 
+def _check_map(f: ca.Function, mapped: ca.Function, chunk: int) -> None:
+    """``mapped`` must evaluate ``f`` on exactly ``chunk`` states per call: the chunking below
+    trusts it, and a wrong chunk would return other states' values without any error."""
+    ok = mapped.n_in() == f.n_in() and mapped.n_out() == f.n_out()
+    for n, a, b in ((f.n_in(), f.sparsity_in, mapped.sparsity_in),
+                    (f.n_out(), f.sparsity_out, mapped.sparsity_out)):
+        for i in range(n if ok else 0):
+            ok = ok and b(i).size1() == a(i).size1() and b(i).size2() == a(i).size2() * chunk
+    if not ok:
+        raise ValueError(f"{mapped.name()} is not a map of {f.name()} over {chunk} states: "
+                         f"{mapped} vs {f}")
+
+
 class FunctionBuffer:
     """Low-overhead single-state evaluator of one function (not thread-safe: one per thread).
 
@@ -66,6 +79,8 @@ class BatchEvaluator:
         """``mapped``: a generated C map of ``f`` over ``chunk`` states, if there is one."""
         self.function = f
         self.chunk = chunk
+        if mapped is not None:
+            _check_map(f, mapped, chunk)
         self._mapped = mapped if mapped is not None else f.map(chunk)
         self._buf, self._trigger = self._mapped.buffer()
         self._in_rows = [f.sparsity_in(i).size1() for i in range(f.n_in())]
