@@ -245,6 +245,7 @@ def test_row10_missing_sources_warn_naming_the_path(gen, tmp_path, cache, model)
         loaded = vgt_sym.load(gen)
     assert len(caught) == 1
     assert str(geo) in str(caught[0].message)
+    assert caught[0].filename == __file__  # at the caller's line: shown once per location
     np.testing.assert_array_equal(loaded.fk(Q), model.fk(Q))
     # The same for the derivation sources: a directory made by a codegen/ that is gone.
     m = read_m(gen)

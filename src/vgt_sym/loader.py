@@ -46,7 +46,7 @@ def default_generated_dir() -> Path:
     here = Path(__file__).resolve().parent
     checkout = here.parent.parent
     if (here.parent.name == "src" and (checkout / "pyproject.toml").is_file()
-            and (checkout / "generated").is_dir()):
+            and (checkout / "codegen").is_dir()):
         return checkout / "generated"
     return here / INSTALLED_DIR
 
@@ -102,7 +102,7 @@ def read_manifest(generated_dir: str | Path) -> dict:
     """The manifest of ``generated_dir``: validated, its files checked, not stale."""
     gdir = _directory(generated_dir)
     m, _, missing = _read(gdir)
-    _warn_missing(gdir, m, missing, stacklevel=3)
+    _warn_missing(gdir, m, missing, stacklevel=2)
     return m
 
 
