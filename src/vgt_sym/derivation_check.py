@@ -160,8 +160,8 @@ def _field(entry: dict, key: str, label: str, required: bool) -> str | None:
     if not isinstance(value, str):
         raise FormulaFileError(f"{label}: '{key}' must be a string, not "
                                f"{type(value).__name__} {value!r}"[:300])
-    if _NEWLINES.search(value) or (key not in ("printed", "derived")
-                                   and _CONTROL_CHARS.search(value)):
+    if key != "id" and (_NEWLINES.search(value) or (key not in ("printed", "derived")
+                                                    and _CONTROL_CHARS.search(value))):
         raise FormulaFileError(f"{label}: '{key}' must be one line without | or ` "
                                "(it goes into a table)")
     return value

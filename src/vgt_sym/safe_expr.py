@@ -16,10 +16,12 @@ node by node; nothing else of Python is reachable. Two grammars:
 
 Sizes are bounded (characters, AST nodes, depth, digits, exponents, and the bit length of any
 number SymPy computes exactly), so a short string such as ``9**9**9`` is refused at once
-instead of hanging. A refusal raises :class:`~vgt_sym.errors.UnsafeExpressionError` for a
-construct outside the whitelist, :class:`~vgt_sym.errors.FormulaFileError` for a string that is
-not a formula or names an unknown symbol (or the ``error`` class the caller passes); the message
-names where (``where``), the offending token, and what is allowed.
+instead of hanging. A refusal raises :class:`~vgt_sym.errors.UnsafeExpressionError` for
+anything outside the whitelist (an unknown name included), its base
+:class:`~vgt_sym.errors.FormulaFileError` for a string that is not a formula, too large, or
+SymPy cannot combine (a wrong number of arguments, a 3x3 plus a 3x1), or the ``error`` class
+the caller passes; the message names where (``where``), the offending token, and what is
+allowed.
 """
 
 from __future__ import annotations
@@ -92,7 +94,18 @@ def _show(text: str, node: ast.AST) -> str:
 
 
 def _unsafe(text: str, node: ast.AST, what: str) -> _Refused:
-    return _Refused(f"{_show(text, node)} is not allowed ({what})", unsafe=True)
+    token = repr("." + node.attr) if isinstance(node, ast.Attribute) else _show(text, node)
+    return _Refused(f"{token} is not allowed ({what})", unsafe=True)
+
+
+def _culprit(node: ast.AST, allowed) -> ast.AST:
+    """The token to report inside a refused ``node``: its first foreign name, else its
+    innermost attribute or subscript, else ``node`` itself."""
+    bad = [n for n in ast.walk(node)
+           if (isinstance(n, ast.Name) and n.id not in allowed)
+           or isinstance(n, ast.Attribute | ast.Subscript | ast.Lambda)]
+    return min(bad, key=lambda n: (not isinstance(n, ast.Name), n.lineno, n.col_offset,
+                                   n.end_col_offset), default=node)
 
 
 def _parse(text: str, limits: Limits) -> ast.Expression:
@@ -183,14 +196,12 @@ class _FormulaBuilder:
             return self.name(node)
         if isinstance(node, ast.Call):
             return self.call(node)
-        if isinstance(node, ast.Attribute):
-            self.build(node.value)  # a bad name inside is the better token to report
-            raise _Refused(f"attribute access '.{node.attr}' is not allowed", unsafe=True)
-        if isinstance(node, ast.Subscript):
-            self.build(node.value)
-            raise _unsafe(text, node, "subscripts are not allowed")
         if isinstance(node, ast.Lambda):
             raise _unsafe(text, node, "lambda is not allowed")
+        if isinstance(node, ast.Attribute | ast.Subscript):
+            allowed = {*self.symbols, *FORMULA_CONSTANTS, *FUNCTIONS}
+            raise _unsafe(text, _culprit(node, allowed), "a formula has no attribute access "
+                          "or subscripts: only numbers, symbols, + - * / ** and functions")
         kind = type(node).__name__
         raise _unsafe(text, node, f"{kind} is not part of a formula: only numbers, symbols, "
                       "+ - * / **, parentheses and function calls are")
@@ -219,8 +230,8 @@ class _FormulaBuilder:
             raise _unsafe(self.text, node, "not a symbol of this formula")
         if name in FUNCTIONS:
             raise _Refused(f"{name!r} is a function: call it, e.g. {name}(x)", unsafe=False)
-        raise _Refused(f"unknown symbol {name!r}; the symbols are "
-                       f"{' '.join(self.symbols)} (and pi)", unsafe=False)
+        raise _Refused(f"unknown symbol {name!r} is not allowed; the symbols are "
+                       f"{' '.join(self.symbols)} (and pi)", unsafe=True)
 
     def call(self, node: ast.Call):
         func = node.func
@@ -295,13 +306,7 @@ class _SreprBuilder:
                       + " ".join((*_SREPR_HEADS, *FUNCTIONS)))
 
     def culprit(self, node: ast.AST) -> ast.AST:
-        """The first foreign name or attribute inside ``node`` (the token to report)."""
-        allowed = {*FUNCTIONS, *SREPR_CONSTANTS, *_SREPR_HEADS}
-        bad = [n for n in ast.walk(node)
-               if (isinstance(n, ast.Name) and n.id not in allowed)
-               or isinstance(n, ast.Attribute | ast.Lambda | ast.Subscript)]
-        return min(bad, key=lambda n: (n.lineno, n.col_offset, not isinstance(n, ast.Name)),
-                   default=node)
+        return _culprit(node, {*FUNCTIONS, *SREPR_CONSTANTS, *_SREPR_HEADS})
 
     def arity(self, node: ast.Call, n: int) -> None:
         if len(node.args) != n or any(isinstance(a, ast.Starred) for a in node.args):
