@@ -223,6 +223,9 @@ GOOD = {"id": "x", "quantity": "fk.x", "printed": "s1*cos(alpha) + d*cos(theta) 
     (dict(CONTROL_OK, printed="M + C"), "not a valid expression"),
     (dict(CONTROL_OK, printed="Kp"), "is 3x3"),
     (dict(CONTROL_OK, printed="F*s1"), "unknown symbol 's1'"),
+    (dict(GOOD, printed="sqrt(-1)*s1"), "complex values"),
+    (dict(GOOD, printed="1/(s1 - s1)"), "infinite or undefined"),
+    (dict(CONTROL_OK, printed="(M - M*1)**-1*e"), "not invertible"),
     (dict(GOOD, id="a|b"), "id 'a|b' must be"),
     (dict(GOOD, note="two\nlines"), "'note' must be one line"),
 ])

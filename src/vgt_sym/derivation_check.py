@@ -33,6 +33,7 @@ import json
 import math
 import re
 import tomllib
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from importlib import resources
 from pathlib import Path
@@ -96,6 +97,7 @@ class Formula:
     note: str
     printed_expr: object
     derived_expr: object | None
+    file: str = ""  # the formula file, for messages
 
 
 def default_formulas_path() -> Path:
@@ -167,7 +169,7 @@ def _field(entry: dict, key: str, label: str, required: bool) -> str | None:
     return value
 
 
-def _formula(entry, index: int, path: Path, symbols: dict) -> Formula:
+def _formula(entry, index: int, path: Path, symbols: dict, sp) -> Formula:
     from .safe_expr import parse_formula
 
     label = f"{path}: [[formula]] number {index + 1}"
@@ -207,6 +209,9 @@ def _formula(entry, index: int, path: Path, symbols: dict) -> Formula:
         if text is None:
             continue
         expr = parse_formula(text, symbols[kind], f"{label} ({key})")
+        if expr.has(sp.zoo, sp.oo, sp.nan):  # e.g. 1/(s1 - s1): no formula of a quantity
+            raise FormulaFileError(f"{label} ({key}): is infinite or undefined "
+                                   f"({sp.sstr(expr)[:60]})")
         if kind == "control" and getattr(expr, "shape", None) != (3, 1):
             shape = "x".join(map(str, expr.shape)) if hasattr(expr, "shape") else "a scalar"
             raise FormulaFileError(f"{label} ({key}): is {shape}; {quantity} is a 3x1 vector "
@@ -214,7 +219,7 @@ def _formula(entry, index: int, path: Path, symbols: dict) -> Formula:
         exprs[key] = expr
     return Formula(fid, _field(entry, "where", label, False) or "", kind, quantity, printed,
                    derived, _field(entry, "note", label, False) or "", exprs["printed"],
-                   exprs.get("derived"))
+                   exprs.get("derived"), str(path))
 
 
 def load_formulas(path: str | Path | None = None) -> list[Formula]:
@@ -244,7 +249,7 @@ def load_formulas(path: str | Path | None = None) -> list[Formula]:
     symbols = _symbols(sp)
     formulas, seen = [], set()
     for i, entry in enumerate(entries):
-        f = _formula(entry, i, path, symbols)
+        f = _formula(entry, i, path, symbols, sp)
         if f.id in seen:
             raise FormulaFileError(f"{path}: formula id {f.id!r} appears twice")
         seen.add(f.id)
@@ -337,6 +342,28 @@ def _canonical(expr, sp):
     return expr.xreplace({s: sp.Symbol(s.name) for s in expr.free_symbols})
 
 
+@contextmanager
+def _numeric(f: Formula, key: str):
+    """A formula that parses but has no real numerical value (e.g. ``sqrt(-1)*s1``, a
+    singular matrix inverse) is the file's fault: a FormulaFileError, not a traceback."""
+    try:
+        yield
+    except (TypeError, ValueError, KeyError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise FormulaFileError(f"{f.file}: formula {f.id!r} ({key}): cannot be evaluated as "
+                               f"a real number: {msg}") from None
+
+
+def _real(value) -> np.ndarray:
+    """A formula's numbers as float64; complex values (``sqrt(-1)``) are refused."""
+    a = np.asarray(value)
+    if np.iscomplexobj(a):
+        if np.any(a.imag != 0):
+            raise ValueError("it has complex values")
+        a = a.real
+    return np.asarray(a, dtype=float)
+
+
 def _check_kinematic(f: Formula, record: dict, data: dict, sp) -> FormulaResult:
     names = KIN_SYMBOLS.split()
     syms = {n: sp.Symbol(n) for n in names}
@@ -350,10 +377,10 @@ def _check_kinematic(f: Formula, record: dict, data: dict, sp) -> FormulaResult:
             symbolic = "equal" if diff == 0 else ("different" if diff.is_number else "undecided")
         except Exception:  # noqa: BLE001 - SymPy may give up; the numerical check decides
             symbolic = "undecided"
-    fn = sp.lambdify([syms[n] for n in names], printed, "numpy")
     env = data["env"]
-    got = np.broadcast_to(np.asarray(fn(*[env[n] for n in names]), dtype=float),
-                          data["q"].shape[:1])
+    with _numeric(f, "printed"):
+        fn = sp.lambdify([syms[n] for n in names], printed, "numpy")
+        got = np.broadcast_to(_real(fn(*[env[n] for n in names])), data["q"].shape[:1])
     want = data["values"][f.quantity]
     dev = np.abs(got - want)
     scale = max(float(np.max(np.abs(want))), 1e-300)
@@ -418,13 +445,17 @@ def _control_samples(model: Model, data: dict, seed: int) -> list[dict[str, np.n
             for i in range(n)]
 
 
-def _control_devs(expr, quantity: str, samples: list[dict], sp) -> tuple[float, float]:
-    """(max abs, max rel) deviation of a control expression from vgt_sym's implementation."""
+def _control_devs(f: Formula, key: str, samples: list[dict], sp) -> tuple[float, float]:
+    """(max abs, max rel) deviation of the control expression ``key`` of ``f`` ("printed" or
+    "derived") from vgt_sym's implementation."""
+    quantity = f.quantity
     args = [sp.MatrixSymbol(n, 3, 3 if n in CONTROL_MATRICES else 1) for n in CONTROL_NAMES]
-    fn = sp.lambdify(args, expr, "numpy")
+    with _numeric(f, key):
+        fn = sp.lambdify(args, getattr(f, f"{key}_expr"), "numpy")
     devs, scales = [], []
     for s in samples:
-        got = np.asarray(fn(*[s[n] for n in CONTROL_NAMES]), dtype=float)
+        with _numeric(f, key):
+            got = _real(fn(*[s[n] for n in CONTROL_NAMES]))
         if quantity == "error_dynamics":  # must vanish along the closed loop
             want = np.zeros((3, 1))
             scales.append(float(np.max(np.abs(s["Kp"] @ s["e"] + s["Kv"] @ s["ed"]))))
@@ -437,10 +468,10 @@ def _control_devs(expr, quantity: str, samples: list[dict], sp) -> tuple[float, 
 
 
 def _check_control(f: Formula, samples: list[dict], sp) -> FormulaResult:
-    max_abs, max_rel = _control_devs(f.printed_expr, f.quantity, samples, sp)
+    max_abs, max_rel = _control_devs(f, "printed", samples, sp)
     status = "match" if max_rel < REL_TOL else "mismatch"
     derived, note = f.derived, f.note
-    _, derived_rel = _control_devs(f.derived_expr, f.quantity, samples, sp)
+    _, derived_rel = _control_devs(f, "derived", samples, sp)
     if not derived_rel < REL_TOL:
         # the file's "correct form" is not vgt_sym's law: show the law, say so
         derived = IMPLEMENTED_LAW[f.quantity]
