@@ -152,6 +152,21 @@ def test_formula_size_is_bounded(text, what):
         parse_formula(text, {"s1": sp.Symbol("s1")}, "f: formula 'x' (printed)")
 
 
+def test_symbolic_step_is_bounded_in_time(model, tmp_path, monkeypatch):
+    """SymPy's simplify runs for minutes on this short formula: it is cut off ("undecided")
+    and the numbers decide; the process's SIGALRM handler is left as it was."""
+    import signal
+
+    before = signal.getsignal(signal.SIGALRM)
+    monkeypatch.setattr(dc, "SYMBOLIC_TIME_LIMIT_S", 0.5)
+    path = _write(tmp_path, [{"id": "slow", "quantity": "fk.x",
+                              "printed": "sin(alpha + beta + gamma + theta)**4*s1"}])
+    (r,) = dc.check(model, path, n=100)
+    assert r.symbolic == "undecided" and r.status == "mismatch"
+    assert signal.getsignal(signal.SIGALRM) is before and signal.getitimer(
+        signal.ITIMER_REAL)[0] == 0
+
+
 # --- issue 7 row 6: derivation.json is read the same way ---------------------------------------
 
 def _tampered_copy(model, tmp_path, key_path, value):
@@ -246,6 +261,8 @@ def test_bad_formula_rows_are_refused(capsys, tmp_path, entry, fragment):
     ('[[formula]]\nid = 3\n', "'id' must be a string"),
     ('formula = "s1"\n', "'formula' must be [[formula]] tables"),
     ('[formula]\nid = "x"\n', "write [[formula]]"),
+    ('title = "mine"\n[[formula]]\nid = "x"\nquantity = "fk.x"\nprinted = "s1"\n',
+     "unknown top-level key 'title'"),
     ('[[formula]]\n' + '\n'.join(f'{k} = "{v}"' for k, v in GOOD.items()) * 2, "not valid TOML"),
     ('\n'.join(f'[[formula]]\n{k}' for k in ['id = "x"\nquantity = "fk.x"\nprinted = "s1"'] * 2),
      "formula id 'x' appears twice"),
@@ -284,7 +301,7 @@ def test_bad_formula_file_is_refused(model, tmp_path):
      "unknown top-level key 'formulas' (the tables are [[formula]])"),
     ('[[Formula]]\nid = "x"\nquantity = "fk.x"\nprinted = "s1"\n', "unknown top-level key"),
 ])
-@pytest.mark.parametrize("strict", [True, False])
+@pytest.mark.parametrize("strict", [True, False])  # a check of nothing is an error either way
 def test_file_without_formulas_is_an_error(capsys, tmp_path, text, fragment, strict):
     path = tmp_path / "f.toml"
     path.write_text(text)
@@ -292,8 +309,8 @@ def test_file_without_formulas_is_an_error(capsys, tmp_path, text, fragment, str
                         "--formulas", str(path))
     assert rc == 2 and fragment in err and "Traceback" not in err, (rc, out, err)
     assert str(path) in err and err.count("\n") == 1
-    if "no formulas" in fragment:
-        assert "must contain [[formula]] tables" in err and "id, quantity and printed" in err
+    assert "no formulas found" in err and "must contain [[formula]] tables" in err
+    assert "id, quantity and printed" in err
 
 
 # --- issue 7 row 32: control rows are judged by the implementation, not by `derived` -----------

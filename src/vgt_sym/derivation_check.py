@@ -11,7 +11,8 @@ formula is checked. A file without formulas is refused too: a check of nothing i
 Kinematic formulas are compared with the derivation twice:
 
 * symbolically, with SymPy, against the derived form that ``make codegen`` stored in
-  ``generated/derivation.json`` (``simplify(printed - derived) == 0``), where SymPy can decide;
+  ``generated/derivation.json`` (``simplify(printed - derived) == 0``), where SymPy can decide
+  within :data:`SYMBOLIC_TIME_LIMIT_S` ("undecided" otherwise);
 * numerically, in every case, against the compiled model at many random configurations inside
   the strokes (random actuator rates too), which also checks the generated code.
 
@@ -32,6 +33,8 @@ import difflib
 import json
 import math
 import re
+import signal
+import threading
 import tomllib
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
@@ -65,6 +68,7 @@ KINDS = ("kinematic", "control")
 FORMULA_KEYS = ("id", "where", "kind", "quantity", "printed", "derived", "note")
 MAX_FILE_BYTES = 1 << 20  # a formula file is a page of text; anything larger is not one
 N_CONTROL_SAMPLES = 50
+SYMBOLIC_TIME_LIMIT_S = 10.0  # per SymPy step; the shipped formulas take < 2 s each
 _ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}\Z")
 _CONTROL_CHARS = re.compile(r"[\x00-\x1f\x7f|`]")  # they would break the one-line table
 _NEWLINES = re.compile(r"[\x00-\x1f\x7f]")
@@ -235,6 +239,8 @@ def load_formulas(path: str | Path | None = None) -> list[Formula]:
     if unknown:
         hint = " (the tables are [[formula]])" if difflib.get_close_matches(
             unknown[0], ["formula"], n=1, cutoff=0.6) else ""
+        if "formula" not in data:
+            raise _no_formulas(path, f"unknown top-level key '{unknown[0]}'{hint}")
         raise FormulaFileError(f"{path}: unknown top-level key '{unknown[0]}'{hint}; a formula "
                                "file holds only [[formula]] tables")
     entries = data.get("formula", [])
@@ -342,6 +348,36 @@ def _canonical(expr, sp):
     return expr.xreplace({s: sp.Symbol(s.name) for s in expr.free_symbols})
 
 
+class _OutOfTime(Exception):
+    pass
+
+
+@contextmanager
+def _time_limit(seconds: float):
+    """Interrupt the block with :class:`_OutOfTime` after ``seconds``.
+
+    SymPy's ``simplify`` has no bound of its own: ``sin(alpha + beta + gamma + theta)**4*s1``
+    runs for minutes. A SIGALRM timer bounds it; where there is none (Windows, a thread other
+    than the main one, or a caller's timer already running) the block runs unbounded.
+    """
+    usable = (hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
+              and signal.getitimer(signal.ITIMER_REAL)[0] == 0)
+    if not usable:
+        yield
+        return
+
+    def on_alarm(signum, frame):
+        raise _OutOfTime(f"more than {seconds} s")
+
+    previous = signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
 @contextmanager
 def _numeric(f: Formula, key: str):
     """A formula that parses but has no real numerical value (e.g. ``sqrt(-1)*s1``, a
@@ -373,9 +409,10 @@ def _check_kinematic(f: Formula, record: dict, data: dict, sp) -> FormulaResult:
     if derived is not None:
         derived = _canonical(derived, sp)
         try:
-            diff = sp.simplify(sp.expand_trig(printed - derived))
+            with _time_limit(SYMBOLIC_TIME_LIMIT_S):
+                diff = sp.simplify(sp.expand_trig(printed - derived))
             symbolic = "equal" if diff == 0 else ("different" if diff.is_number else "undecided")
-        except Exception:  # noqa: BLE001 - SymPy may give up; the numerical check decides
+        except Exception:  # noqa: BLE001 - SymPy gave up or ran out of time: the numbers decide
             symbolic = "undecided"
     env = data["env"]
     with _numeric(f, "printed"):
@@ -400,8 +437,9 @@ def _pretty(expr, sp):
         return expr
     candidates = [expr]
     try:
-        candidates.append(sp.trigsimp(sp.fu(expr)))
-    except Exception:  # noqa: BLE001
+        with _time_limit(SYMBOLIC_TIME_LIMIT_S):
+            candidates.append(sp.trigsimp(sp.fu(expr)))
+    except Exception:  # noqa: BLE001 - keep the form as derived
         pass
     return min(candidates, key=sp.count_ops)
 
