@@ -4,6 +4,7 @@ formula files and derivation records without running anything, and its CLI contr
 from __future__ import annotations
 
 import json
+import re
 import shutil
 
 import pytest
@@ -37,10 +38,13 @@ def _refused(capsys, path, *options):
     """Run check-derivation on ``path``: it must fail as a user error, one line, no traceback."""
     rc, out, err = _run(capsys, "check-derivation", *options, "--formulas", str(path))
     assert rc == 2, (rc, out, err)
-    assert err.startswith("vgt-sym: error: ") and err.count("\n") == 1, err
+    assert ERROR_LINE.match(err) and err.count("\n") == 1, err
     assert "Traceback" not in err
     return err
 
+
+# one line on stderr: "vgt-sym: error: ..." (or "vgt-sym check-derivation: error: ...")
+ERROR_LINE = re.compile(r"vgt-sym( check-derivation)?: error: \S")
 
 CONTROL_OK = {"id": "F", "kind": "control", "quantity": "computed_force",
               "printed": "M*(qdd_d + Kp*e + Kv*ed) + C", "derived": "M*(qdd_d + Kp*e + Kv*ed) + C"}
