@@ -415,7 +415,7 @@ def _check_kinematic(f: Formula, record: dict, data: dict, sp) -> FormulaResult:
         except Exception:  # noqa: BLE001 - SymPy gave up or ran out of time: the numbers decide
             symbolic = "undecided"
     env = data["env"]
-    with _numeric(f, "printed"):
+    with _numeric(f, "printed"), np.errstate(all="ignore"):  # NaN/inf: a mismatch, no noise
         fn = sp.lambdify([syms[n] for n in names], printed, "numpy")
         got = np.broadcast_to(_real(fn(*[env[n] for n in names])), data["q"].shape[:1])
     want = data["values"][f.quantity]
@@ -492,7 +492,7 @@ def _control_devs(f: Formula, key: str, samples: list[dict], sp) -> tuple[float,
         fn = sp.lambdify(args, getattr(f, f"{key}_expr"), "numpy")
     devs, scales = [], []
     for s in samples:
-        with _numeric(f, key):
+        with _numeric(f, key), np.errstate(all="ignore"):
             got = _real(fn(*[s[n] for n in CONTROL_NAMES]))
         if quantity == "error_dynamics":  # must vanish along the closed loop
             want = np.zeros((3, 1))
