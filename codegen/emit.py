@@ -7,9 +7,10 @@ that :mod:`codegen.outdir` then exchanges with OUT atomically.
 
 ``manifest.json`` has format 2, the contract with the runtime loader: the sha256 of every file,
 the geometry source and the codegen directory as paths relative to OUT, the geometry's canonical
-content hash, the codegen hash, and ``vgt_params`` among the functions (the baked-in numbers). Every generated C function (in ``vgt_model.c`` and its prototype in
-``vgt_model.h``) carries a comment block with its inputs and outputs, its operation counts
-before and after CSE, the geometry and codegen hashes and the tool versions (issue 8 item 6).
+content hash, the codegen hash, and ``vgt_params`` among the functions (the baked-in numbers).
+Every generated C function (in ``vgt_model.c`` and its prototype in ``vgt_model.h``) carries a
+comment block with its inputs and outputs, its operation counts before and after CSE, the
+geometry and codegen hashes and the tool versions (issue 8 item 6).
 """
 
 from __future__ import annotations

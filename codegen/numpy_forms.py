@@ -15,13 +15,14 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from . import derive as D
+from vgt_sym.safe_expr import parse_srepr
 
-_NS = {name: getattr(sp, name) for name in dir(sp) if not name.startswith("_")}
+from . import derive as D
 
 
 def _expr(s: str) -> sp.Expr:
-    return eval(s, {"__builtins__": {}}, _NS)  # noqa: S307 - our own srepr output
+    # derivation.json is read like any other input: whitelisted srepr, nothing evaluated.
+    return parse_srepr(s, "derivation.json stages")
 
 
 def _canonical(ex: sp.Expr, by_name: dict[str, sp.Symbol]) -> sp.Expr:

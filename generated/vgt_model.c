@@ -3,7 +3,7 @@
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py)
- *   sha256 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ *   sha256 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -195,7 +195,7 @@ static const casadi_real casadi_zeros[4096] =
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -329,7 +329,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -444,7 +444,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -583,7 +583,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -709,7 +709,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -824,7 +824,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -954,7 +954,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -1148,7 +1148,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -1403,7 +1403,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -1598,7 +1598,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -1798,7 +1798,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -2302,7 +2302,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_i
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -2875,7 +2875,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -3708,7 +3708,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -4591,7 +4591,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -5122,7 +5122,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -6128,7 +6128,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -7135,7 +7135,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_ar
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -9757,7 +9757,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -9915,7 +9915,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -10033,7 +10033,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -10150,7 +10150,7 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -10267,7 +10267,7 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -10385,7 +10385,7 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -10505,7 +10505,7 @@ static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -10628,7 +10628,7 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -10748,7 +10748,7 @@ static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -10871,7 +10871,7 @@ static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -10989,7 +10989,7 @@ static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -11107,7 +11107,7 @@ static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -11226,7 +11226,7 @@ static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -11352,7 +11352,7 @@ static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -11484,7 +11484,7 @@ static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -11614,7 +11614,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -12244,7 +12244,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -13004,7 +13004,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -13824,7 +13824,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */

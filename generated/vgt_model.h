@@ -3,7 +3,7 @@
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py)
- *   sha256 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ *   sha256 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -40,7 +40,7 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -73,7 +73,7 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -106,7 +106,7 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -139,7 +139,7 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -172,7 +172,7 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -206,7 +206,7 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -239,7 +239,7 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -273,7 +273,7 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -306,7 +306,7 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -339,7 +339,7 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -372,7 +372,7 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -406,7 +406,7 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -441,7 +441,7 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -476,7 +476,7 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -510,7 +510,7 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -550,7 +550,7 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -590,7 +590,7 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -631,7 +631,7 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -664,7 +664,7 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -697,7 +697,7 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -730,7 +730,7 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -762,7 +762,7 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -794,7 +794,7 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -827,7 +827,7 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -861,7 +861,7 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -894,7 +894,7 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -928,7 +928,7 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -961,7 +961,7 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -994,7 +994,7 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -1027,7 +1027,7 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -1060,7 +1060,7 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -1094,7 +1094,7 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -1129,7 +1129,7 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -1163,7 +1163,7 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -1202,7 +1202,7 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -1242,7 +1242,7 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
@@ -1282,7 +1282,7 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 22bf10defd589ffae78f42c8e3edd44b099afcae075ea6751fbc33ae2b3f2cf5
+ * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */

@@ -598,11 +598,8 @@ def test_row18_consistently_rehashed_garbage_is_not_deserialized(gen, cache):
         vgt_sym.load(gen)
 
 
-def test_read_manifest_and_load_are_reexported():
-    from vgt_sym import model as model_module
-
-    assert vgt_sym.load is loader.load and model_module.load is loader.load
-    assert model_module.read_manifest is loader.read_manifest
+def test_load_is_exported():
+    assert vgt_sym.load is loader.load
     assert loader.read_manifest(loader.default_generated_dir())["format"] == mf.FORMAT
     with pytest.raises(vgt_sym.InvalidInputError, match="backend must be one of"):
         vgt_sym.load(backend="fast")

@@ -15,7 +15,8 @@ from .errors import (
     SolverError,
     VgtError,
 )
-from .model import Masked, Model, Params, load
+from .loader import load
+from .model import Masked, Model, Params
 
 __all__ = [
     "BuildError",

@@ -393,7 +393,7 @@ def _any_library() -> ctypes.CDLL:
     with _libs_lock:
         if _libs:
             return next(iter(_libs.values()))
-    from .model import load
+    from .loader import load
 
     return library(load())
 

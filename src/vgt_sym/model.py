@@ -373,8 +373,3 @@ class Model:
         """Kinetic energy 0.5 qdot^T M qdot [J]."""
         return self._call("vgt_kinetic_energy", [(q, "q"), (qd, "qd")], on_invalid,
                           "kinetic_energy")
-
-
-# The loading moved to vgt_sym.loader (manifest validation, file checks, compiled library);
-# re-exported here so that ``vgt_sym.model.load`` keeps working.
-from .loader import default_generated_dir, load, read_manifest  # noqa: E402, F401
