@@ -102,7 +102,7 @@ def test_non_assembling_strokes_are_refused_or_masked(model):
     out = model.fk(np.array([[0.25, 0.25, 0.37], bad, [0.25, np.nan, 0.37]]), on_invalid="mask")
     assert out.valid.tolist() == [True, False, False]
     assert np.all(np.isnan(out.value[1:])) and np.all(np.isfinite(out.value[0]))
-    with pytest.raises(vgt_sym.InvalidInputError, match="numeric"):
+    with pytest.raises(vgt_sym.InvalidInputError, match="real numbers"):
         model.fk(np.array(["a", "b", "c"]))
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import vgt_sym.trajectories as tr
+from vgt_sym.errors import InvalidInputError
 
 DT = 1e-3
 
@@ -220,13 +221,13 @@ def test_from_arrays_differentiate_uses_gradient() -> None:
 @pytest.mark.parametrize("factory", [tr.case1, tr.case2])
 @pytest.mark.parametrize("dt", [0.0, -1e-3, float("nan"), float("inf")])
 def test_bad_dt_rejected(factory, dt: float) -> None:
-    with pytest.raises(ValueError, match="dt must be finite and > 0"):
+    with pytest.raises(InvalidInputError, match=r"dt = .* must be (finite|> 0)"):
         factory(dt)
 
 
-@pytest.mark.parametrize("dt", [True, "0.001", None])
+@pytest.mark.parametrize("dt", [True, "0.001", None, 1e-3 + 0j])
 def test_non_numeric_dt_rejected(dt: object) -> None:
-    with pytest.raises(TypeError, match="dt must be a real number"):
+    with pytest.raises(InvalidInputError, match="dt = .* must be a real number"):
         tr.case1(dt)  # type: ignore[arg-type]
 
 
@@ -247,7 +248,7 @@ def test_task_trajectory_validation() -> None:
         tr.TaskTrajectory(t=t, p=np.zeros((4, 3)), v=ok, a=ok)
     with pytest.raises(ValueError, match=r"TaskTrajectory\.a must have shape"):
         tr.TaskTrajectory(t=t, p=ok, v=ok, a=np.zeros((3, 2)))
-    with pytest.raises(ValueError, match="one-dimensional"):
+    with pytest.raises(InvalidInputError, match=r"TaskTrajectory\.t has shape \(4, 1\); expected \(N,\)"):
         tr.TaskTrajectory(t=t[:, None], p=ok, v=ok, a=ok)
     with pytest.raises(ValueError, match="strictly increasing"):
         tr.TaskTrajectory(t=t[::-1], p=ok, v=ok, a=ok)
@@ -255,9 +256,9 @@ def test_task_trajectory_validation() -> None:
         tr.TaskTrajectory(t=t[:1], p=ok[:1], v=ok[:1], a=ok[:1])
     bad = ok.copy()
     bad[1, 1] = np.nan
-    with pytest.raises(ValueError, match=r"TaskTrajectory\.v contains NaN"):
+    with pytest.raises(InvalidInputError, match=r"TaskTrajectory\.v holds NaN .* \(1, 1\)"):
         tr.TaskTrajectory(t=t, p=ok, v=bad, a=ok)
-    with pytest.raises(TypeError, match="real numbers"):
+    with pytest.raises(InvalidInputError, match="TaskTrajectory.p holds complex numbers"):
         tr.TaskTrajectory(t=t, p=ok + 1j, v=ok, a=ok)
     with pytest.raises(TypeError, match="name must be a str"):
         tr.TaskTrajectory(t=t, p=ok, v=ok, a=ok, name=3)  # type: ignore[arg-type]
@@ -272,5 +273,5 @@ def test_from_callable_bad_function() -> None:
         tr.from_callable(
             lambda t: (np.zeros((t.size, 2)), np.zeros(t.size), np.zeros((t.size, 2))), 1.0
         )
-    with pytest.raises(ValueError, match="t_end must be finite and > 0"):
+    with pytest.raises(InvalidInputError, match="t_end = -1.0 must be > 0"):
         tr.from_callable(tr.case2_eval, -1.0)

@@ -5,9 +5,24 @@ spirit of Pinocchio's ``Model``; the buffers a call needs live in per-thread wor
 methods create on first use, so one ``Model`` serves several threads.
 
 Every method takes NumPy arrays in SI units, one state ``(3,)`` or a batch ``(N, 3)``, and
-returns ``(3,)``/``(3, 3)`` or ``(N, 3)``/``(N, 3, 3)``. Batches run in compiled code.
-Invalid inputs raise (see :mod:`vgt_sym.errors`); with ``on_invalid="mask"`` batched calls
-instead return ``Masked(value, valid)`` with NaN rows where ``valid`` is False.
+returns ``(3,)``/``(3, 3)`` or ``(N, 3)``/``(N, 3, 3)``; ``mc`` returns the tuple ``(M, C)``.
+Batches run in compiled code. Inputs are checked by :mod:`vgt_sym.validate`: a wrong shape, or
+anything but real numbers (complex, bool, strings, None, objects) is always refused with
+:class:`~vgt_sym.errors.InvalidInputError`. Invalid states are, with ``on_invalid="raise"`` (the
+default), refused with an error that says what is wrong:
+
+* NaN or inf in an input: ``InvalidInputError`` naming the argument and the row;
+* strokes that do not assemble -- a stroke that is not a positive length, or a triangle
+  inequality that fails (:meth:`Model.assembles`): ``NotAssembledError`` naming the stroke or the
+  triangle;
+* a singular configuration (a triangle flat to float64 precision): ``NotAssembledError``;
+* outputs that overflow float64 because velocities or forces are huge, or strokes too large to
+  evaluate: ``InvalidInputError`` naming the argument.
+
+With ``on_invalid="mask"`` none of these raise: the call returns one ``Masked(value, valid)``
+whose ``value`` is what the call returns with "raise" (an array, or the tuple ``(M, C)`` of
+``mc``) with NaN where ``valid`` is False; ``valid`` is (N,) bool for a batch and a bool for one
+state. Any other ``on_invalid`` is refused.
 """
 
 from __future__ import annotations
@@ -33,24 +48,32 @@ from .errors import (
     OutOfStrokesError,
 )
 from .evaluate import BatchEvaluator, FunctionBuffer
+from .validate import as_float, as_rows, check_on_invalid, frozen
 
 OnInvalid = Literal["raise", "mask"]
 SUPPORTED_FORMAT = 1
 STROKE_TOL = 1e-12  # m: IK round-off allowed at a stroke limit
 _ADD_REDUCE = np.add.reduce
+# Looked up once for the single-state fast path of Model._call.
+_NDARRAY = np.ndarray
+_F64 = np.dtype(np.float64)
+_STATE = (3,)
+_isfinite = math.isfinite
+_UNITS = {"q": "m", "qd": "m/s", "F": "N"}
 
 
 class Masked(NamedTuple):
-    """Result of a batched call with ``on_invalid="mask"``: NaN rows where ``valid`` is False."""
+    """Result of a call with ``on_invalid="mask"``: ``value`` is what the call returns with
+    ``"raise"`` (an array, or a tuple of arrays such as ``mc``'s ``(M, C)``), NaN where ``valid``
+    is False; ``valid`` is (N,) bool for a batch, a bool for one state."""
 
-    value: np.ndarray
-    valid: np.ndarray
+    value: np.ndarray | tuple[np.ndarray, ...]
+    valid: np.ndarray | np.bool_
 
 
-def _frozen(a) -> np.ndarray:
-    out = np.array(a, dtype=float)
-    out.setflags(write=False)
-    return out
+# The one freeze helper is validate.frozen; the loading part of the constructor still calls
+# it by this name.
+_frozen = frozen
 
 
 @dataclass(frozen=True)
@@ -69,7 +92,7 @@ class Params:
     @property
     def s_mid(self) -> np.ndarray:
         """Middle of each stroke, q* of the paper's Eq. 19."""
-        return _frozen((self.s_min + self.s_max) / 2)
+        return frozen((self.s_min + self.s_max) / 2)
 
     def stroke_grid(self, n: int) -> np.ndarray:
         """(n^3, 3) strokes on a regular n x n x n grid of the stroke box, corners included."""
@@ -83,33 +106,6 @@ def default_generated_dir() -> Path:
     if env:
         return Path(env)
     return Path(__file__).resolve().parents[2] / "generated"
-
-
-def _as_rows(x, n: int, name: str, check_finite: bool = True) -> tuple[np.ndarray, bool]:
-    """(N, n) C-ordered float64 array of x (no copy if x is one) and whether x was one state.
-
-    ``check_finite=False`` where a NaN input is caught anyway as a non-finite output."""
-    try:
-        a = np.ascontiguousarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f"{name} must be a numeric array of shape ({n},) or (N, {n})") \
-            from exc
-    single = a.ndim == 1
-    if single:
-        a = a[None, :]
-    if a.ndim != 2 or a.shape[1] != n:
-        raise InvalidInputError(
-            f"{name} has shape {np.shape(x)}; expected ({n},) or (N, {n}) in SI units"
-        )
-    if not check_finite:
-        return a, single
-    bad = ~np.isfinite(a).all(axis=1)
-    if bad.any():
-        rows = np.flatnonzero(bad)
-        raise InvalidInputError(
-            f"{name} holds NaN or inf in {len(rows)} row(s), first at row {rows[0]}: {a[rows[0]]}"
-        )
-    return a, single
 
 
 class Model:
@@ -188,7 +184,30 @@ class Model:
             cache[name] = FunctionBuffer(self.function(name))
         return cache[name]
 
+    def _fast_entry(self, name: str) -> tuple:
+        """What the single-state fast path of ``name`` needs, made once per thread: the input
+        arrays, the buffer, flat views of the outputs (for the finiteness check) and a reader
+        that copies the outputs into the value returned."""
+        fast = self._local.__dict__.setdefault("fast", {})
+        if name not in fast:
+            buf = self._single(name)
+            outs = buf.outputs
+            flats = [o.reshape(-1, order="F") for o in outs]
+            if len(outs) == 1 and outs[0].shape == (1,):
+                o = outs[0]
+
+                def read():
+                    return o[0]  # a 1x1 output is a float per state (a NumPy scalar)
+            elif len(outs) == 1:
+                read = outs[0].copy
+            else:
+                def read():
+                    return tuple([o.copy() for o in outs])
+            fast[name] = (buf.inputs, buf, flats, read)
+        return fast[name]
+
     def _eval(self, name: str, *rows: np.ndarray, single: bool) -> list[np.ndarray]:
+        """Outputs of ``name`` at the (N, n) ``rows``: (N, ...) arrays (N = 1 if ``single``)."""
         if single:
             buf = self._single(name)
             for dst, src in zip(buf.inputs, rows):
@@ -199,103 +218,177 @@ class Model:
 
     # --- validity ------------------------------------------------------------------------------
     def closure(self, q) -> np.ndarray:
-        """(cos beta, cos(alpha - beta)) of each state; it assembles where both are in (-1, 1)."""
-        a, single = _as_rows(q, 3, "q")
+        """(cos beta, cos(alpha - beta)) of each state by the law of cosines (Eqs. 1-4 solved).
+
+        These are the raw formulas: they are evaluated for any finite q, also for strokes that are
+        not lengths (<= 0). Use :meth:`assembles` to ask whether q assembles."""
+        a, single = as_rows(q, 3, "q")
         out = self._eval("vgt_closure", a, single=single)[0]
         return out[0] if single else out
 
     def assembles(self, q) -> np.ndarray:
-        """True where both triangles of the mechanism close (non-degenerate)."""
-        cos = np.atleast_2d(self.closure(q))
-        ok = (np.abs(cos) < 1.0).all(axis=1)
-        return ok[0] if np.ndim(q) == 1 else ok
+        """True where every stroke is a length (> 0) and both triangles close, non-degenerate.
+
+        With sides 2b, s2, s3 and s3, 2d, s1 all positive, both cosines of :meth:`closure`
+        strictly inside (-1, 1) is exactly the strict triangle inequalities
+        ``|s3 - s2| < 2b < s2 + s3`` and ``|s3 - s1| < 2d < s1 + s3``. Without the sign check
+        negated strokes would pass (the cosines are unchanged or change sign) and describe a
+        mirrored mechanism. Rows holding NaN or inf, and strokes so large that the cosines
+        overflow float64 (about 1e154 m), are False; shapes and dtypes are checked as everywhere.
+        """
+        a, single = as_rows(q, 3, "q", finite=False)
+        cos = self._eval("vgt_closure", a, single=single)[0]
+        ok = (a > 0.0).all(axis=1) & (np.abs(cos) < 1.0).all(axis=1)
+        return ok[0] if single else ok
 
     def in_strokes(self, q, tol: float = STROKE_TOL) -> np.ndarray:
-        """True where every stroke lies in [s_min, s_max] (within ``tol`` metres)."""
-        a = np.atleast_2d(np.asarray(q, dtype=float))
+        """True where every stroke lies in [s_min, s_max] (within ``tol`` >= 0 metres); rows
+        holding NaN are False."""
+        a, single = as_rows(q, 3, "q", finite=False)
+        tol = as_float(tol, "tol", nonnegative=True)
         ok = ((a >= self.params.s_min - tol) & (a <= self.params.s_max + tol)).all(axis=1)
-        return ok[0] if np.ndim(q) == 1 else ok
+        return ok[0] if single else ok
 
-    def _not_assembled_message(self, q_row: np.ndarray) -> str:
-        cb, cab = self._eval("vgt_closure", q_row[None, :], single=True)[0][0]
+    def _not_assembled(self, what: str, q_row: np.ndarray, where: str) -> Exception:
+        """The error for strokes ``q_row`` that do not assemble: which stroke is not a length,
+        which triangle inequality fails, or that float64 cannot evaluate strokes this large."""
         p = self.params
+        head = f"{what}: q = {q_row.tolist()} m"
+        s1, s2, s3 = (float(s) for s in q_row)
+        for i, s in enumerate((s1, s2, s3)):
+            if not s > 0:
+                return NotAssembledError(f"{head} does not assemble: s{i + 1} = {s} m is not a "
+                                         f"positive length (a stroke is a length > 0){where}")
+        cb, cab = self._eval("vgt_closure", q_row[None, :], single=True)[0][0]
+        # The triangle inequalities themselves, in the form that does not overflow or cancel.
+        closes = (abs(s3 - s2) < 2 * p.b < s2 + s3, abs(s3 - s1) < 2 * p.d < s1 + s3)
         parts = []
-        if not abs(cb) < 1:
+        if not closes[0]:
             parts.append(f"triangle (A0, B0, B11) needs |s3 - s2| < 2b = {2 * p.b} < s2 + s3 "
                          f"(cos beta = {cb:.6g})")
-        if not abs(cab) < 1:
+        if not closes[1]:
             parts.append(f"triangle (A0, B11, A11) needs |s3 - s1| < 2d = {2 * p.d} < s1 + s3 "
                          f"(cos(alpha - beta) = {cab:.6g})")
-        why = "; ".join(parts) or "a singular configuration (beta = gamma or alpha = theta)"
-        return f"q = {q_row.tolist()} m does not assemble: {why}"
+        if parts:
+            return NotAssembledError(f"{head} does not assemble: {'; '.join(parts)}{where}")
+        if not (math.isfinite(cb) and math.isfinite(cab)):
+            return InvalidInputError(
+                f"{head}: the triangles close, but strokes this large overflow float64 in the "
+                f"law of cosines (cos beta = {cb:.6g}, cos(alpha - beta) = {cab:.6g}); pass "
+                f"strokes in metres, of the order of the stroke box{where}")
+        return NotAssembledError(
+            f"{head} is on the border of assembly: a triangle is flat to float64 precision "
+            f"(cos beta = {cb!r}, cos(alpha - beta) = {cab!r}), a singular configuration{where}")
 
-    def _finish(self, outs, a, single, on_invalid, what):
-        """Check outputs for NaN/inf (non-assembling q) and raise or mask."""
-        # A row sum is NaN/inf exactly when the row holds one (no overflow at these magnitudes);
-        # summing first is several times cheaper than isfinite on every element.
-        total = sum(_ADD_REDUCE(o, axis=tuple(range(1, o.ndim))) if o.ndim > 1 else o
-                    for o in outs)
-        bad = ~np.isfinite(total)
-        if bad.any():
-            # (NaN inputs were refused before the call with on_invalid="raise"; with "mask"
-            # their rows are masked like any other invalid row.)
-            if on_invalid == "mask" and not single:
-                for o in outs:
-                    o[bad] = np.nan
-                return [Masked(o, ~bad) for o in outs]
-            row = int(np.flatnonzero(bad)[0])
-            where = "" if single else f" (row {row} of {a.shape[0]}; {int(bad.sum())} bad rows)"
-            raise NotAssembledError(f"{what}: {self._not_assembled_message(a[row])}{where}")
-        if on_invalid == "mask" and not single:
-            return [Masked(o, ~bad) for o in outs]
-        return [o for o in outs] if not single else [o[0] for o in outs]
+    def _row_error(self, name: str, what: str, rows: list[np.ndarray], names: list[str],
+                   row: int, where: str) -> Exception:
+        """Why row ``row`` of a call of ``name`` is invalid (its inputs are finite): strokes
+        that do not assemble, velocities/forces that overflow the outputs, or a singular q."""
+        q_row = rows[0][row]
+        cos = self._eval("vgt_closure", q_row[None, :], single=True)[0][0]
+        if not ((q_row > 0).all() and (np.abs(cos) < 1).all()):
+            return self._not_assembled(what, q_row, where)
 
-    def _call(self, name, args, on_invalid, what):
-        if all(getattr(arg, "ndim", None) == 1 for arg, _ in args):
-            # Single-state fast path (a few microseconds): a NaN input or a configuration that
-            # does not assemble shows up as a non-finite output, and then the general path below
-            # runs again to say which.
-            buf = self._single(name)
-            try:
-                for dst, (arg, _) in zip(buf.inputs, args):
-                    dst[:] = arg
-            except (ValueError, TypeError):
-                pass  # the general path below says what is wrong with the input
-            else:
-                buf()
-                total = 0.0
-                for o in buf.outputs:
-                    total += _ADD_REDUCE(o, axis=None)
-                if math.isfinite(total):
-                    outs = [self._squeeze_scalar(o.copy()) for o in buf.outputs]
-                    return outs[0] if len(outs) == 1 else outs
-        rows, single = [], None
-        n0 = None
-        for arg, argname in args:
-            a, s = _as_rows(arg, 3, argname, check_finite=on_invalid == "raise")
-            if n0 is not None and a.shape[0] != n0:
-                raise InvalidInputError(f"{argname} has {a.shape[0]} rows, but q has {n0}")
-            n0 = a.shape[0]
-            single = s if single is None else single
-            rows.append(a)
-        if on_invalid not in ("raise", "mask"):
-            raise InvalidInputError(f"on_invalid must be 'raise' or 'mask', not {on_invalid!r}")
-        outs = self._eval(name, *rows, single=single)
-        res = self._finish(outs, rows[0], single, on_invalid, what)
-        res = [self._squeeze_scalar(r) for r in res]
-        return res if len(res) > 1 else res[0]
+        def finite_with(keep: set[int]) -> bool:
+            args = [r[row][None, :] if k == 0 or k in keep else np.zeros((1, r.shape[1]))
+                    for k, r in enumerate(rows)]
+            return all(np.isfinite(o).all() for o in self._eval(name, *args, single=True))
+
+        if len(rows) > 1 and finite_with(set()):
+            # Finite at q with zero velocities/forces: their size makes the outputs overflow.
+            culprits = [k for k in range(1, len(rows)) if not finite_with({k})] or \
+                list(range(1, len(rows)))
+            given = ", ".join(f"{names[k]} = {rows[k][row].tolist()} {_UNITS.get(names[k], '')}"
+                              for k in culprits)
+            return InvalidInputError(
+                f"{what}: the outputs overflow float64 at {given} (q = {q_row.tolist()} m "
+                f"assembles): velocities and forces this large are outside any physical range "
+                f"of the model{where}")
+        return NotAssembledError(
+            f"{what}: q = {q_row.tolist()} m is a singular configuration: both triangles close "
+            f"(cos beta = {cos[0]!r}, cos(alpha - beta) = {cos[1]!r}) but the outputs are not "
+            f"finite (a triangle is nearly flat: beta = gamma or alpha = theta){where}")
 
     @staticmethod
-    def _squeeze_scalar(r):
-        """Scalar outputs (1x1) come back as a float per state: () or (N,)."""
-        if isinstance(r, Masked):
-            v = r.value
-            return Masked(v[:, 0], r.valid) if v.ndim == 2 and v.shape[1] == 1 else r
-        if r.ndim == 1 and r.shape[0] == 1:
-            return r[0]
-        if r.ndim == 2 and r.shape[1] == 1:
-            return r[:, 0]
-        return r
+    def _bad_rows(rows: list[np.ndarray], outs: list[np.ndarray]) -> np.ndarray:
+        """(N,) True where an input is not finite, a stroke is not > 0, or an output is not
+        finite."""
+        bad = ~(rows[0] > 0.0).all(axis=1)  # also catches NaN strokes
+        for r in rows[1:]:
+            bad |= ~np.isfinite(r).all(axis=1)
+        # A row sum is NaN/inf when the row holds one, and several times cheaper than isfinite
+        # on every element; the rows whose sum is not finite are then checked exactly (a sum of
+        # finite huge values can overflow).
+        with np.errstate(over="ignore", invalid="ignore"):
+            total = sum(_ADD_REDUCE(o, axis=tuple(range(1, o.ndim))) if o.ndim > 1 else o
+                        for o in outs)
+        suspect = np.flatnonzero(~np.isfinite(total))
+        if suspect.size:
+            exact = np.zeros(suspect.size, dtype=bool)
+            for o in outs:
+                exact |= ~np.isfinite(o[suspect].reshape(suspect.size, -1)).all(axis=1)
+            bad[suspect[exact]] = True
+        return bad
+
+    def _call(self, name: str, args: list[tuple], on_invalid: OnInvalid, what: str):
+        """``name`` at ``args`` = [(array, argname), ...] (strokes q first), as documented in
+        the module docstring: one state or a batch, ``on_invalid`` "raise" or "mask"."""
+        if on_invalid == "raise":
+            # Single-state fast path (a few microseconds) for float64 arrays of shape (3,): the
+            # dtype and shape are checked exactly, the strokes are checked > 0, and a NaN input,
+            # strokes that do not close or an overflow show up as a non-finite output; anything
+            # else takes the general path below, which says what is wrong.
+            try:
+                inputs, buf, flats, read = self._local.fast[name]
+            except (AttributeError, KeyError):
+                inputs, buf, flats, read = self._fast_entry(name)
+            for dst, (arg, _) in zip(inputs, args):
+                if type(arg) is not _NDARRAY or arg.dtype is not _F64 or arg.shape != _STATE:
+                    break
+                dst[:] = arg
+            else:
+                s1, s2, s3 = inputs[0].tolist()
+                if s1 > 0.0 and s2 > 0.0 and s3 > 0.0:
+                    buf()
+                    total = 0.0
+                    for f in flats:
+                        total += sum(f.tolist())
+                    if _isfinite(total):
+                        return read()
+        check_on_invalid(on_invalid)
+        mask = on_invalid == "mask"
+        rows, names, single = [], [], None
+        for arg, argname in args:
+            a, s = as_rows(arg, 3, argname, finite=not mask)
+            if rows and a.shape[0] != rows[0].shape[0]:
+                raise InvalidInputError(f"{what}: {argname} has {a.shape[0]} row(s), but q has "
+                                        f"{rows[0].shape[0]}; pass one row per state")
+            single = s if single is None else single
+            rows.append(a)
+            names.append(argname)
+        outs = self._eval(name, *rows, single=single)
+        bad = self._bad_rows(rows, outs)
+        if bad.any():
+            if not mask:
+                row = int(np.flatnonzero(bad)[0])
+                where = "" if single else f" (row {row} of {len(bad)}; {int(bad.sum())} bad rows)"
+                raise self._row_error(name, what, rows, names, row, where)
+            for o in outs:
+                o[bad] = np.nan
+        res = tuple(self._squeeze_scalar(o, single) for o in outs)
+        value = res[0] if len(res) == 1 else res
+        if mask:
+            valid = ~bad
+            return Masked(value, valid[0] if single else valid)
+        return value
+
+    @staticmethod
+    def _squeeze_scalar(o: np.ndarray, single: bool):
+        """An (N, ...) output as returned: one state drops N; 1x1 outputs are a float per state,
+        () or (N,)."""
+        if o.ndim == 2 and o.shape[1] == 1:
+            o = o[:, 0]
+        return o[0] if single else o
 
     # --- kinematics (paper section 2.1) ---------------------------------------------------------
     def passive(self, q, on_invalid: OnInvalid = "raise"):
@@ -310,23 +403,33 @@ class Model:
         """Strokes q [m] from the pose (x, y, theta), in MODEL.md's assembly mode.
 
         Raises :class:`NotAssembledError` for a pose of the other assembly mode and
-        :class:`OutOfStrokesError` for one that needs a stroke outside its limits.
+        :class:`OutOfStrokesError` for one that needs a stroke outside its limits (also one
+        so far away that the strokes overflow float64). With ``on_invalid="mask"`` those poses,
+        and rows holding NaN or inf, are masked instead.
         """
-        a, single = _as_rows(pose, 3, "pose")
+        check_on_invalid(on_invalid)
+        mask = on_invalid == "mask"
+        a, single = as_rows(pose, 3, "pose", finite=not mask)
         q2 = self._eval("vgt_ik", a, single=single)[0]
         s2 = self._eval("vgt_ik_mode", a, single=single)[0]
-        mode_ok = (s2 > 0).all(axis=1)
+        mode_ok = (s2 > 0).all(axis=1)  # NaN (a NaN pose) is not > 0
+        q_finite = np.isfinite(q2).all(axis=1)
         lo = q2 < self.params.s_min - STROKE_TOL
         hi = q2 > self.params.s_max + STROKE_TOL
-        stroke_ok = ~(lo | hi).any(axis=1)
+        stroke_ok = ~(lo | hi).any(axis=1) & q_finite
         valid = mode_ok & stroke_ok
-        if on_invalid == "mask" and not single:
-            q2 = q2.copy()
+        if mask:
             q2[~valid] = np.nan
-            return Masked(q2, valid)
+            return Masked(q2[0], valid[0]) if single else Masked(q2, valid)
         if not valid.all():
             row = int(np.flatnonzero(~valid)[0])
             where = "" if single else f" (row {row} of {len(valid)}; {int((~valid).sum())} bad)"
+            if not q_finite[row]:
+                raise OutOfStrokesError(
+                    f"pose {a[row].tolist()} is so far from the base that the strokes it needs "
+                    f"overflow float64 (q = {q2[row].tolist()} m), far outside the stroke box "
+                    f"{self.params.s_min.tolist()}..{self.params.s_max.tolist()} m{where}"
+                )
             if not mode_ok[row]:
                 raise NotAssembledError(
                     f"pose {a[row].tolist()} is outside MODEL.md's assembly mode (needs B11 "
@@ -340,9 +443,10 @@ class Model:
         return q2[0] if single else q2
 
     def loop_residual(self, q, phi) -> np.ndarray:
-        """Residuals of the loop closures, Eqs. 1-4, at strokes q and passive angles phi."""
-        a, single = _as_rows(q, 3, "q")
-        b, _ = _as_rows(phi, 4, "phi")
+        """Residuals of the loop closures, Eqs. 1-4, at strokes q and passive angles phi (any
+        finite values: a residual is defined everywhere)."""
+        a, single = as_rows(q, 3, "q")
+        b, _ = as_rows(phi, 4, "phi", rows=a.shape[0])
         out = self._eval("vgt_loop_residual", a, b, single=single)[0]
         return out[0] if single else out
 
@@ -368,7 +472,8 @@ class Model:
         return self._call("vgt_bias", [(q, "q"), (qd, "qd")], on_invalid, "bias")
 
     def mc(self, q, qd, on_invalid: OnInvalid = "raise"):
-        """(M(q), C(q, qdot)) in one compiled call."""
+        """The tuple (M(q), C(q, qdot)) of Eq. 18 in one compiled call (masked: one ``Masked``
+        whose value is that tuple)."""
         return self._call("vgt_mc", [(q, "q"), (qd, "qd")], on_invalid, "mc")
 
     def passive_acc_bias(self, q, qd, on_invalid: OnInvalid = "raise"):

@@ -25,12 +25,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from numbers import Real
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InvalidInputError
+from .validate import as_float, as_real, as_times, frozen
 
 __all__ = [
     "CASE1_BREAKS",
@@ -84,27 +84,14 @@ _T_SNAP = 1e-9
 _MAX_SAMPLES = 100_000_000
 
 
-def _frozen_float_array(name: str, value: ArrayLike) -> FloatArray:
-    """Return a read-only float64 copy of ``value``; reject non-numeric and non-finite data."""
-    arr = np.asarray(value)
-    if arr.dtype.kind not in "iuf":
-        raise TypeError(
-            f"TaskTrajectory.{name} must hold real numbers, got an array of dtype {arr.dtype}"
+def _samples(value: ArrayLike, n: int, what: str) -> FloatArray:
+    """``value`` as finite real (n, 2) samples (validate.as_real), else a message naming ``what``."""
+    arr = as_real(value, what)
+    if arr.shape != (n, 2):
+        raise InvalidInputError(
+            f"{what} must have shape (N, 2) = ({n}, 2) to match t, got {arr.shape}"
         )
-    arr = np.array(arr, dtype=np.float64, copy=True)
-    if not np.all(np.isfinite(arr)):
-        raise InvalidInputError(f"TaskTrajectory.{name} contains NaN or infinite values")
-    arr.setflags(write=False)
     return arr
-
-
-def _check_time(t: FloatArray, what: str = "TaskTrajectory.t") -> None:
-    if t.ndim != 1:
-        raise InvalidInputError(f"{what} must be one-dimensional (N,), got shape {t.shape}")
-    if t.shape[0] < 2:
-        raise InvalidInputError(f"{what} must have at least 2 samples, got {t.shape[0]}")
-    if not np.all(np.diff(t) > 0.0):
-        raise InvalidInputError(f"{what} must be strictly increasing")
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,8 +105,10 @@ class TaskTrajectory:
         a: accelerations, shape (N, 2), m/s^2.
         name: a label, e.g. ``"case1"``.
 
-    The arrays are copied on construction, converted to float64 and made read-only
-    (``setflags(write=False)``), so a trajectory cannot change after it is built and the caller's
+    The arrays are checked by :mod:`vgt_sym.validate` (real numbers only: no complex, bool,
+    strings or None; finite; ``t`` strictly increasing, a repeated or decreasing time refused
+    naming the first such sample), copied, converted to float64 and made read-only
+    (``validate.frozen``), so a trajectory cannot change after it is built and the caller's
     arrays are left untouched. The instance is frozen; equality is identity (``eq=False``), since
     element-wise array comparison has no single truth value.
 
@@ -135,18 +124,12 @@ class TaskTrajectory:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str):
             raise TypeError(f"TaskTrajectory.name must be a str, got {type(self.name).__name__}")
-        t = _frozen_float_array("t", self.t)
-        _check_time(t)
+        t = frozen(as_times(self.t, "TaskTrajectory.t"))
         n = t.shape[0]
         object.__setattr__(self, "t", t)
         for field in ("p", "v", "a"):
-            arr = _frozen_float_array(field, getattr(self, field))
-            if arr.shape != (n, 2):
-                raise InvalidInputError(
-                    f"TaskTrajectory.{field} must have shape (N, 2) = ({n}, 2) to match t, "
-                    f"got {arr.shape}"
-                )
-            object.__setattr__(self, field, arr)
+            arr = _samples(getattr(self, field), n, f"TaskTrajectory.{field}")
+            object.__setattr__(self, field, frozen(arr))
 
     def __len__(self) -> int:
         """Number of samples N."""
@@ -160,12 +143,8 @@ class TaskTrajectory:
 
 def _check_step(dt: float, t_end: float) -> tuple[float, int]:
     """Validate ``dt`` and ``t_end``; return ``(dt, N)`` with ``N = round(t_end / dt) + 1``."""
-    for label, value in (("dt", dt), ("t_end", t_end)):
-        if isinstance(value, bool) or not isinstance(value, Real):
-            raise TypeError(f"{label} must be a real number, got {type(value).__name__}")
-        if not math.isfinite(value) or value <= 0.0:
-            raise InvalidInputError(f"{label} must be finite and > 0, got {value!r}")
-    dt, t_end = float(dt), float(t_end)
+    dt = as_float(dt, "dt", positive=True)
+    t_end = as_float(t_end, "t_end", positive=True)
     steps = round(t_end / dt)
     if steps < 1:
         raise InvalidInputError(
@@ -220,16 +199,18 @@ def case1_eval(t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         ``(p, v, a)``, each of shape ``t.shape + (2,)``, in m, m/s, m/s^2.
 
     Raises:
-        ValueError: if a time lies outside ``[0, 6]`` s or is not finite.
+        InvalidInputError (a ValueError): if a time lies outside ``[0, 6]`` s, is not finite or
+            not a real number.
     """
-    t = np.asarray(t, dtype=np.float64)
+    t = as_real(t, "case1_eval: t")
     shape = t.shape
     t = t.ravel()
-    if not np.all(np.isfinite(t)):
-        raise InvalidInputError("case1_eval: t contains NaN or infinite values")
     t0, t1, t2, t3 = CASE1_BREAKS
-    if np.any(t < t0 - _T_SNAP) or np.any(t > t3 + _T_SNAP):
-        raise InvalidInputError(f"case1_eval: t must lie in [{t0}, {t3}] s")
+    outside = (t < t0 - _T_SNAP) | (t > t3 + _T_SNAP)
+    if outside.any():
+        k = int(np.flatnonzero(outside)[0])
+        raise InvalidInputError(f"case1_eval: t must lie in [{t0}, {t3}] s, but sample {k} "
+                                f"is t = {float(t[k])!r} s")
     piece = np.where(t < t1 - _T_SNAP, 0, np.where(t < t2 - _T_SNAP, 1, 2))
     starts = np.array(CASE1_BREAKS[:3])[piece]
     durations = np.diff(np.array(CASE1_BREAKS))[piece]
@@ -270,11 +251,9 @@ def case2_eval(t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         ``(p, v, a)``, each of shape ``t.shape + (2,)``, in m, m/s, m/s^2.
 
     Raises:
-        ValueError: if a time is not finite.
+        InvalidInputError (a ValueError): if a time is not finite or not a real number.
     """
-    t = np.asarray(t, dtype=np.float64)
-    if not np.all(np.isfinite(t)):
-        raise InvalidInputError("case2_eval: t contains NaN or infinite values")
+    t = as_real(t, "case2_eval: t")
     st, ct = np.sin(t), np.cos(t)
     s2t, c2t = np.sin(2.0 * t), np.cos(2.0 * t)
     p = np.stack([CASE2_A0 * st, 0.5 * CASE2_B0 * s2t + CASE2_C0], axis=-1)
@@ -302,7 +281,8 @@ def from_callable(
 
     Raises:
         TypeError: if ``fn`` is not callable or does not return three arrays.
-        ValueError: on a bad ``dt``/``t_end`` or results of the wrong shape.
+        InvalidInputError (a ValueError): on a bad ``dt``/``t_end`` (not a real number, not
+            finite, not > 0) or results that are not finite real (N, 2) arrays.
     """
     if not callable(fn):
         raise TypeError(f"fn must be callable as fn(t) -> (p, v, a), got {type(fn).__name__}")
@@ -344,7 +324,9 @@ def from_arrays(
         differentiate: allow computing missing ``v``/``a`` with ``numpy.gradient``.
 
     Raises:
-        ValueError: if ``v``/``a`` is missing without ``differentiate=True``, or on bad shapes.
+        InvalidInputError (a ValueError): if ``v``/``a`` is missing without
+            ``differentiate=True``, on bad shapes, on values that are not finite real numbers,
+            or on a repeated or decreasing time (naming the first such sample).
     """
     if v is not None and a is not None:
         return TaskTrajectory(t=t, p=p, v=v, a=a, name=name)
@@ -355,23 +337,15 @@ def from_arrays(
             "them (analytic values are best), or pass differentiate=True to compute the missing "
             "ones from p with numpy.gradient (no smoothing, amplifies noise)"
         )
-    t_arr = _frozen_float_array("t", t)
-    _check_time(t_arr, "from_arrays: t")
+    t_arr = as_times(t, "from_arrays: t")
     if t_arr.shape[0] < 3:
         raise InvalidInputError("from_arrays: differentiate=True needs at least 3 samples")
-    p_arr = _frozen_float_array("p", p)
-    if p_arr.shape != (t_arr.shape[0], 2):
-        raise InvalidInputError(
-            f"from_arrays: p must have shape (N, 2) = ({t_arr.shape[0]}, 2) to match t, "
-            f"got {p_arr.shape}"
-        )
+    n = t_arr.shape[0]
+    p_arr = _samples(p, n, "from_arrays: p")
     if v is None:
         v = np.gradient(p_arr, t_arr, axis=0, edge_order=2)
     if a is None:
-        v_arr = np.asarray(v, dtype=np.float64)
-        if v_arr.shape != p_arr.shape:
-            raise InvalidInputError(
-                f"from_arrays: v must have shape {p_arr.shape}, got {v_arr.shape}")
+        v_arr = _samples(v, n, "from_arrays: v")
         a = np.gradient(v_arr, t_arr, axis=0, edge_order=2)
     return TaskTrajectory(t=t_arr, p=p_arr, v=v, a=a, name=name)
 
@@ -384,7 +358,8 @@ def case1(dt: float = 1e-3) -> TaskTrajectory:
     :func:`case1_eval` for the pieces and MODEL.md, section "Trajectories", for the coefficients.
 
     Raises:
-        ValueError: if ``dt`` is not > 0 or does not divide 6 s (relative tolerance 1e-9).
+        InvalidInputError (a ValueError): if ``dt`` is not a finite real number > 0 or does not
+            divide 6 s (relative tolerance 1e-9).
     """
     dt, n = _check_step(dt, CASE1_DURATION)
     if abs((n - 1) * dt - CASE1_DURATION) > 1e-9 * CASE1_DURATION:
@@ -405,7 +380,7 @@ def case2(dt: float = 1e-3) -> TaskTrajectory:
     MODEL.md, section "Trajectories".
 
     Raises:
-        ValueError: if ``dt`` is not > 0.
+        InvalidInputError (a ValueError): if ``dt`` is not a finite real number > 0.
     """
     return from_callable(case2_eval, CASE2_DURATION, dt, name="case2")
 

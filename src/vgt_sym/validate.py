@@ -19,18 +19,44 @@ from .errors import InvalidInputError
 ON_INVALID = ("raise", "mask")
 
 
+def _element_fault(x) -> str | None:
+    """What, among the elements of a (nested) sequence or object array, is not a real number.
+
+    NumPy would turn ``[0.3, True]`` into ``[0.3, 1.0]`` and ``[0.3, None]`` into ``[0.3, nan]``
+    without a word, so the element types are looked at before any conversion.
+    """
+    try:
+        items = np.asarray(x, dtype=object).ravel().tolist()
+    except Exception:  # noqa: BLE001 - e.g. a ragged sequence: the float conversion says why
+        return None
+    for kind in set(map(type, items)):
+        if issubclass(kind, bool | np.bool_):
+            return "holds booleans (True is not taken as 1.0)"
+        if not issubclass(kind, numbers.Real):
+            example = next(e for e in items if type(e) is kind)
+            if example is None:
+                return "holds None"
+            if issubclass(kind, numbers.Complex):
+                return f"holds complex numbers ({example!r}); pass x.real if that is meant"
+            return f"holds a {kind.__name__} ({example!r:.40})"
+    return None
+
+
 def _real_array(x, name: str) -> np.ndarray:
     """``x`` as a float64 array, refusing anything that is not real numbers (bool included)."""
-    try:
-        a = np.asarray(x)
-    except Exception as exc:  # noqa: BLE001 - whatever the object, the user gets one message
-        raise InvalidInputError(f"{name} must be an array of real numbers: {exc}") from exc
-    if a.dtype.kind == "O":
+    if x is None:
+        raise InvalidInputError(f"{name} is None; pass an array of real numbers (SI units)")
+    if isinstance(x, np.ndarray) and x.dtype.kind != "O":
+        a = x
+    else:
+        fault = _element_fault(x)
+        if fault is not None:
+            raise InvalidInputError(f"{name} {fault}; pass real numbers (SI units)")
         try:
-            a = np.asarray(x, dtype=float)
-        except (TypeError, ValueError) as exc:
+            a = np.asarray(x, dtype=np.float64)
+        except (TypeError, ValueError, OverflowError) as exc:
             raise InvalidInputError(
-                f"{name} must be an array of real numbers (SI units); got {type(x).__name__}"
+                f"{name} must be an array of real numbers (SI units): {exc}"
             ) from exc
     if a.dtype.kind == "b":
         raise InvalidInputError(f"{name} holds booleans; pass real numbers (SI units)")
@@ -42,13 +68,21 @@ def _real_array(x, name: str) -> np.ndarray:
         raise InvalidInputError(
             f"{name} must hold real numbers (SI units); got an array of dtype {a.dtype}"
         )
-    return np.ascontiguousarray(a, dtype=np.float64)
+    return np.asarray(a, dtype=np.float64, order="C")  # C-ordered; a scalar stays 0-d
 
 
 def _bad_rows_message(name: str, a: np.ndarray, bad: np.ndarray) -> str:
     rows = np.flatnonzero(bad)
     return (f"{name} holds NaN or inf in {len(rows)} row(s), first at row {rows[0]}: "
             f"{a[rows[0]].tolist()}")
+
+
+def _bad_element_message(name: str, a: np.ndarray) -> str:
+    bad = ~np.isfinite(a)
+    idx = np.unravel_index(int(np.flatnonzero(bad)[0]), a.shape)
+    where = f" in {int(bad.sum())} element(s), first at index {tuple(int(i) for i in idx)}" \
+        if a.ndim else ""
+    return f"{name} holds NaN or inf{where}: {float(a[idx])}; pass finite numbers"
 
 
 def as_rows(x, n: int, name: str, *, finite: bool = True,
@@ -81,7 +115,7 @@ def as_array(x, shape: Sequence[int | None], name: str, *, finite: bool = True) 
             ("," if len(shape) == 1 else "") + ")"
         raise InvalidInputError(f"{name} has shape {a.shape}; expected {want} in SI units")
     if finite and not np.isfinite(a).all():
-        raise InvalidInputError(f"{name} holds NaN or inf; pass finite numbers")
+        raise InvalidInputError(_bad_element_message(name, a))
     return a
 
 
@@ -141,6 +175,17 @@ def check_choice(value, choices: Sequence[str], name: str) -> str:
     return value
 
 
+def as_real(x, name: str, *, finite: bool = True) -> np.ndarray:
+    """A float64 array of real numbers of any shape (scalars too), checked finite.
+
+    The NaN/inf message names the first bad element by its index.
+    """
+    a = _real_array(x, name)
+    if finite and not np.isfinite(a).all():
+        raise InvalidInputError(_bad_element_message(name, a))
+    return a
+
+
 def frozen(a) -> np.ndarray:
     """A read-only float64 copy of ``a`` (constants of a Model, arrays of a result)."""
     out = np.array(a, dtype=np.float64)
@@ -153,6 +198,7 @@ __all__ = [
     "as_array",
     "as_float",
     "as_int",
+    "as_real",
     "as_rows",
     "as_times",
     "check_choice",
