@@ -248,7 +248,7 @@ def test_task_trajectory_validation() -> None:
         tr.TaskTrajectory(t=t, p=np.zeros((4, 3)), v=ok, a=ok)
     with pytest.raises(ValueError, match=r"TaskTrajectory\.a must have shape"):
         tr.TaskTrajectory(t=t, p=ok, v=ok, a=np.zeros((3, 2)))
-    with pytest.raises(InvalidInputError, match=r"TaskTrajectory\.t has shape \(4, 1\); expected \(N,\)"):
+    with pytest.raises(InvalidInputError, match=r"TaskTrajectory\.t has shape \(4, 1\); expected"):
         tr.TaskTrajectory(t=t[:, None], p=ok, v=ok, a=ok)
     with pytest.raises(ValueError, match="strictly increasing"):
         tr.TaskTrajectory(t=t[::-1], p=ok, v=ok, a=ok)
@@ -275,3 +275,62 @@ def test_from_callable_bad_function() -> None:
         )
     with pytest.raises(InvalidInputError, match="t_end = -1.0 must be > 0"):
         tr.from_callable(tr.case2_eval, -1.0)
+
+
+# --- issue 7: one validator for the trajectory constructors ---------------------------------
+
+
+@pytest.mark.parametrize(("t", "k"), [([0.0, 0.1, 0.1, 0.3], 2), ([0.0, 0.2, 0.1, 0.3], 2),
+                                      ([0.0, 0.1, 0.2, 0.2], 3), ([0.3, 0.2, 0.1, 0.0], 1)])
+def test_repeated_or_decreasing_time_names_the_first_bad_sample(t, k) -> None:
+    z = np.zeros((4, 2))
+    ours = rf"TaskTrajectory\.t must be strictly increasing, but TaskTrajectory\.t\[{k}\] = "
+    with pytest.raises(InvalidInputError, match=rf"{ours}{t[k]!r} s follows .*\[{k - 1}\]"):
+        tr.TaskTrajectory(t=np.array(t), p=z, v=z, a=z)
+    with pytest.raises(InvalidInputError, match=ours):
+        tr.from_arrays(t, z, v=z, a=z)
+    with pytest.raises(InvalidInputError, match=rf"^t must be strictly increasing, but t\[{k}\] "
+                                                rf"= {t[k]!r} s follows t\[{k - 1}\]"):
+        tr.from_arrays(t, z, differentiate=True)
+
+
+_NOT_REAL = {
+    "complex": np.zeros((4, 2)) + 0j,
+    "bool": np.zeros((4, 2), dtype=bool),
+    "bool in a list": [[0.0, 0.0], [True, 0.0], [0.0, 0.0], [0.0, 0.0]],
+    "None in a list": [[0.0, 0.0], [None, 0.0], [0.0, 0.0], [0.0, 0.0]],
+    "str": np.full((4, 2), "0"),
+    "None": None,
+}
+
+
+@pytest.mark.parametrize("kind", sorted(_NOT_REAL))
+def test_trajectory_values_must_be_real_numbers(kind) -> None:
+    bad = _NOT_REAL[kind]
+    t = np.linspace(0.0, 1.0, 4)
+    z = np.zeros((4, 2))
+    for field in ("p", "v", "a"):
+        kw = {"p": z, "v": z, "a": z, field: bad}
+        with pytest.raises(InvalidInputError, match=rf"^TaskTrajectory\.{field} "):
+            tr.TaskTrajectory(t=t, **kw)
+    with pytest.raises(InvalidInputError, match=r"^from_arrays: p "):
+        tr.from_arrays(t, bad, differentiate=True)
+    with pytest.raises(InvalidInputError, match=r"^TaskTrajectory\.v "):
+        tr.from_callable(lambda s: (np.zeros((s.size, 2)), bad, np.zeros((s.size, 2))), 0.003)
+
+
+@pytest.mark.parametrize("t", [np.array([0.0, 1.0, 2.0]) + 0j, np.array([False, True]),
+                               [0.0, None, 1.0], ["0", "1"], [0.0, np.nan, 1.0]])
+def test_trajectory_times_must_be_finite_real_numbers(t) -> None:
+    n = len(t)
+    z = np.zeros((n, 2))
+    with pytest.raises(InvalidInputError, match=r"^TaskTrajectory\.t "):
+        tr.TaskTrajectory(t=t, p=z, v=z, a=z)
+    for fn in (tr.case1_eval, tr.case2_eval):
+        with pytest.raises(InvalidInputError, match=r"_eval: t "):
+            fn(t)
+
+
+def test_case1_eval_names_the_time_out_of_range() -> None:
+    with pytest.raises(InvalidInputError, match=r"sample 2 is t = 7.5 s"):
+        tr.case1_eval([1.0, 2.0, 7.5, -1.0])

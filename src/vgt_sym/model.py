@@ -186,8 +186,8 @@ class Model:
 
     def _fast_entry(self, name: str) -> tuple:
         """What the single-state fast path of ``name`` needs, made once per thread: the input
-        arrays, the buffer, flat views of the outputs (for the finiteness check) and a reader
-        that copies the outputs into the value returned."""
+        arrays, the buffer, flat views of the outputs (for the finiteness check), a reader
+        that copies the outputs into the value returned, and the base lengths 2b, 2d."""
         fast = self._local.__dict__.setdefault("fast", {})
         if name not in fast:
             buf = self._single(name)
@@ -203,7 +203,7 @@ class Model:
             else:
                 def read():
                     return tuple([o.copy() for o in outs])
-            fast[name] = (buf.inputs, buf, flats, read)
+            fast[name] = (buf.inputs, buf, flats, read, 2 * self.params.b, 2 * self.params.d)
         return fast[name]
 
     def _eval(self, name: str, *rows: np.ndarray, single: bool) -> list[np.ndarray]:
@@ -227,19 +227,29 @@ class Model:
         return out[0] if single else out
 
     def assembles(self, q) -> np.ndarray:
-        """True where every stroke is a length (> 0) and both triangles close, non-degenerate.
+        """True where both triangles of the mechanism close, non-degenerate: the strict triangle
+        inequalities ``|s3 - s2| < 2b < s2 + s3`` of (A0, B0, B11) and ``|s3 - s1| < 2d < s1 + s3``
+        of (A0, B11, A11).
 
-        With sides 2b, s2, s3 and s3, 2d, s1 all positive, both cosines of :meth:`closure`
-        strictly inside (-1, 1) is exactly the strict triangle inequalities
-        ``|s3 - s2| < 2b < s2 + s3`` and ``|s3 - s1| < 2d < s1 + s3``. Without the sign check
-        negated strokes would pass (the cosines are unchanged or change sign) and describe a
-        mirrored mechanism. Rows holding NaN or inf, and strokes so large that the cosines
-        overflow float64 (about 1e154 m), are False; shapes and dtypes are checked as everywhere.
+        In this form they hold only for positive strokes (a stroke is a length), and they are
+        evaluated without squares, so they neither overflow nor cancel for large strokes. (The
+        cosines of :meth:`closure` are unchanged or change sign when strokes are negated, so
+        ``|cos| < 1`` alone would accept a mirrored mechanism with negative lengths.) Every
+        method that takes strokes refuses, or masks, exactly the rows for which this is False.
+        Rows holding NaN or inf are False; shapes and dtypes are checked as everywhere.
         """
         a, single = as_rows(q, 3, "q", finite=False)
-        cos = self._eval("vgt_closure", a, single=single)[0]
-        ok = (a > 0.0).all(axis=1) & (np.abs(cos) < 1.0).all(axis=1)
+        ok = self._closes(a)
         return ok[0] if single else ok
+
+    def _closes(self, a: np.ndarray) -> np.ndarray:
+        """(N,) the triangle inequalities of :meth:`assembles` for the (N, 3) strokes ``a``, in
+        the same floating-point operations as the single-state fast path of :meth:`_call`."""
+        b2, d2 = 2 * self.params.b, 2 * self.params.d
+        s1, s2, s3 = a[:, 0], a[:, 1], a[:, 2]
+        with np.errstate(invalid="ignore", over="ignore"):  # inf - inf: NaN, which is False
+            return ((np.abs(s3 - s2) < b2) & (b2 < s2 + s3)
+                    & (np.abs(s3 - s1) < d2) & (d2 < s1 + s3))
 
     def in_strokes(self, q, tol: float = STROKE_TOL) -> np.ndarray:
         """True where every stroke lies in [s_min, s_max] (within ``tol`` >= 0 metres); rows
@@ -249,45 +259,46 @@ class Model:
         ok = ((a >= self.params.s_min - tol) & (a <= self.params.s_max + tol)).all(axis=1)
         return ok[0] if single else ok
 
-    def _not_assembled(self, what: str, q_row: np.ndarray, where: str) -> Exception:
-        """The error for strokes ``q_row`` that do not assemble: which stroke is not a length,
-        which triangle inequality fails, or that float64 cannot evaluate strokes this large."""
+    def _not_assembled(self, what: str, q_row: np.ndarray, where: str) -> NotAssembledError:
+        """The error for strokes ``q_row`` that fail :meth:`assembles`: the strokes that are
+        not positive lengths, else the triangle inequalities that fail, with their values."""
         p = self.params
-        head = f"{what}: q = {q_row.tolist()} m"
+        head = f"{what}: q = {q_row.tolist()} m does not assemble"
         s1, s2, s3 = (float(s) for s in q_row)
-        for i, s in enumerate((s1, s2, s3)):
-            if not s > 0:
-                return NotAssembledError(f"{head} does not assemble: s{i + 1} = {s} m is not a "
-                                         f"positive length (a stroke is a length > 0){where}")
-        cb, cab = self._eval("vgt_closure", q_row[None, :], single=True)[0][0]
-        # The triangle inequalities themselves, in the form that does not overflow or cancel.
-        closes = (abs(s3 - s2) < 2 * p.b < s2 + s3, abs(s3 - s1) < 2 * p.d < s1 + s3)
+        neg = [f"s{i + 1} = {s} m" for i, s in enumerate((s1, s2, s3)) if not s > 0]
+        if neg:
+            what_is = "is not a positive length" if len(neg) == 1 else "are not positive lengths"
+            return NotAssembledError(f"{head}: {', '.join(neg)} {what_is} (a stroke is a "
+                                     f"length > 0){where}")
+        with np.errstate(invalid="ignore", over="ignore"):
+            cb, cab = self._eval("vgt_closure", q_row[None, :], single=True)[0][0]
         parts = []
-        if not closes[0]:
-            parts.append(f"triangle (A0, B0, B11) needs |s3 - s2| < 2b = {2 * p.b} < s2 + s3 "
-                         f"(cos beta = {cb:.6g})")
-        if not closes[1]:
-            parts.append(f"triangle (A0, B11, A11) needs |s3 - s1| < 2d = {2 * p.d} < s1 + s3 "
-                         f"(cos(alpha - beta) = {cab:.6g})")
-        if parts:
-            return NotAssembledError(f"{head} does not assemble: {'; '.join(parts)}{where}")
-        if not (math.isfinite(cb) and math.isfinite(cab)):
-            return InvalidInputError(
-                f"{head}: the triangles close, but strokes this large overflow float64 in the "
-                f"law of cosines (cos beta = {cb:.6g}, cos(alpha - beta) = {cab:.6g}); pass "
-                f"strokes in metres, of the order of the stroke box{where}")
-        return NotAssembledError(
-            f"{head} is on the border of assembly: a triangle is flat to float64 precision "
-            f"(cos beta = {cb!r}, cos(alpha - beta) = {cab!r}), a singular configuration{where}")
+        if not abs(s3 - s2) < 2 * p.b < s2 + s3:
+            parts.append(f"triangle (A0, B0, B11) needs |s3 - s2| < 2b < s2 + s3, but "
+                         f"|s3 - s2| = {abs(s3 - s2):.6g} m, 2b = {2 * p.b} m, "
+                         f"s2 + s3 = {s2 + s3:.6g} m (cos beta = {cb:.6g})")
+        if not abs(s3 - s1) < 2 * p.d < s1 + s3:
+            parts.append(f"triangle (A0, B11, A11) needs |s3 - s1| < 2d < s1 + s3, but "
+                         f"|s3 - s1| = {abs(s3 - s1):.6g} m, 2d = {2 * p.d} m, "
+                         f"s1 + s3 = {s1 + s3:.6g} m (cos(alpha - beta) = {cab:.6g})")
+        return NotAssembledError(f"{head}: {'; '.join(parts)}{where}")
 
     def _row_error(self, name: str, what: str, rows: list[np.ndarray], names: list[str],
                    row: int, where: str) -> Exception:
         """Why row ``row`` of a call of ``name`` is invalid (its inputs are finite): strokes
-        that do not assemble, velocities/forces that overflow the outputs, or a singular q."""
+        that do not assemble, strokes too large for float64, velocities/forces that overflow
+        the outputs, or a singular configuration."""
         q_row = rows[0][row]
-        cos = self._eval("vgt_closure", q_row[None, :], single=True)[0][0]
-        if not ((q_row > 0).all() and (np.abs(cos) < 1).all()):
+        if not self._closes(q_row[None, :])[0]:
             return self._not_assembled(what, q_row, where)
+        with np.errstate(invalid="ignore", over="ignore"):
+            cos = self._eval("vgt_closure", q_row[None, :], single=True)[0][0]
+        if not np.isfinite(cos).all():
+            return InvalidInputError(
+                f"{what}: q = {q_row.tolist()} m: the triangles close, but strokes this large "
+                f"overflow float64 in the law of cosines (cos beta = {cos[0]:.6g}, "
+                f"cos(alpha - beta) = {cos[1]:.6g}); pass strokes in metres, of the order of "
+                f"the stroke box{where}")
 
         def finite_with(keep: set[int]) -> bool:
             args = [r[row][None, :] if k == 0 or k in keep else np.zeros((1, r.shape[1]))
@@ -305,15 +316,15 @@ class Model:
                 f"assembles): velocities and forces this large are outside any physical range "
                 f"of the model{where}")
         return NotAssembledError(
-            f"{what}: q = {q_row.tolist()} m is a singular configuration: both triangles close "
-            f"(cos beta = {cos[0]!r}, cos(alpha - beta) = {cos[1]!r}) but the outputs are not "
-            f"finite (a triangle is nearly flat: beta = gamma or alpha = theta){where}")
+            f"{what}: q = {q_row.tolist()} m is a singular configuration: both triangles close, "
+            f"but one is flat to float64 precision (cos beta = {float(cos[0])!r}, "
+            f"cos(alpha - beta) = {float(cos[1])!r}; beta = gamma or alpha = theta) and the "
+            f"outputs are not finite{where}")
 
-    @staticmethod
-    def _bad_rows(rows: list[np.ndarray], outs: list[np.ndarray]) -> np.ndarray:
-        """(N,) True where an input is not finite, a stroke is not > 0, or an output is not
-        finite."""
-        bad = ~(rows[0] > 0.0).all(axis=1)  # also catches NaN strokes
+    def _bad_rows(self, rows: list[np.ndarray], outs: list[np.ndarray]) -> np.ndarray:
+        """(N,) True where the strokes do not assemble (or are NaN), another input is not
+        finite, or an output is not finite."""
+        bad = ~self._closes(rows[0])
         for r in rows[1:]:
             bad |= ~np.isfinite(r).all(axis=1)
         # A row sum is NaN/inf when the row holds one, and several times cheaper than isfinite
@@ -335,20 +346,22 @@ class Model:
         the module docstring: one state or a batch, ``on_invalid`` "raise" or "mask"."""
         if on_invalid == "raise":
             # Single-state fast path (a few microseconds) for float64 arrays of shape (3,): the
-            # dtype and shape are checked exactly, the strokes are checked > 0, and a NaN input,
-            # strokes that do not close or an overflow show up as a non-finite output; anything
-            # else takes the general path below, which says what is wrong.
+            # dtype and shape are checked exactly, the strokes by the triangle inequalities of
+            # Model.assembles, and a NaN in another input or an overflow shows up as a
+            # non-finite output; anything else takes the general path below, which says what is
+            # wrong.
             try:
-                inputs, buf, flats, read = self._local.fast[name]
+                inputs, buf, flats, read, b2, d2 = self._local.fast[name]
             except (AttributeError, KeyError):
-                inputs, buf, flats, read = self._fast_entry(name)
+                inputs, buf, flats, read, b2, d2 = self._fast_entry(name)
             for dst, (arg, _) in zip(inputs, args):
                 if type(arg) is not _NDARRAY or arg.dtype is not _F64 or arg.shape != _STATE:
                     break
                 dst[:] = arg
             else:
                 s1, s2, s3 = inputs[0].tolist()
-                if s1 > 0.0 and s2 > 0.0 and s3 > 0.0:
+                # Model.assembles, in Python floats (NaN fails every comparison).
+                if abs(s3 - s2) < b2 < s2 + s3 and abs(s3 - s1) < d2 < s1 + s3:
                     buf()
                     total = 0.0
                     for f in flats:

@@ -85,7 +85,7 @@ _MAX_SAMPLES = 100_000_000
 
 
 def _samples(value: ArrayLike, n: int, what: str) -> FloatArray:
-    """``value`` as finite real (n, 2) samples (validate.as_real), else a message naming ``what``."""
+    """``value`` as finite real (n, 2) samples (validate.as_real); errors name ``what``."""
     arr = as_real(value, what)
     if arr.shape != (n, 2):
         raise InvalidInputError(
@@ -337,7 +337,7 @@ def from_arrays(
             "them (analytic values are best), or pass differentiate=True to compute the missing "
             "ones from p with numpy.gradient (no smoothing, amplifies noise)"
         )
-    t_arr = as_times(t, "from_arrays: t")
+    t_arr = as_times(t, "t")
     if t_arr.shape[0] < 3:
         raise InvalidInputError("from_arrays: differentiate=True needs at least 3 samples")
     n = t_arr.shape[0]

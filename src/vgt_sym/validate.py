@@ -155,8 +155,8 @@ def as_times(t, name: str = "t", *, min_samples: int = 2) -> np.ndarray:
     if a.shape[0] > 1 and not (steps > 0).all():
         k = int(np.flatnonzero(~(steps > 0))[0])
         raise InvalidInputError(
-            f"{name} must be strictly increasing, but {name}[{k + 1}] = {float(a[k + 1])!r} s follows "
-            f"{name}[{k}] = {float(a[k])!r} s"
+            f"{name} must be strictly increasing, but {name}[{k + 1}] = {float(a[k + 1])!r} s "
+            f"follows {name}[{k}] = {float(a[k])!r} s"
         )
     return a
 
