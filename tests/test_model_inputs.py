@@ -358,3 +358,10 @@ def test_mc_returns_a_tuple(model):
     assert isinstance(model.mc(Q, QD), tuple)
     assert isinstance(model.mc(_batch(Q), _batch(QD)), tuple)
 
+
+
+def test_stroke_grid_size_is_a_whole_number(model):
+    assert model.params.stroke_grid(2).shape == (8, 3)
+    for n in (1, 2.5, True, "3", None):
+        with pytest.raises(InvalidInputError, match="^n "):
+            model.params.stroke_grid(n)

@@ -48,7 +48,7 @@ from .errors import (
     OutOfStrokesError,
 )
 from .evaluate import BatchEvaluator, FunctionBuffer
-from .validate import as_float, as_rows, check_on_invalid, frozen
+from .validate import as_float, as_int, as_rows, check_on_invalid, frozen
 
 OnInvalid = Literal["raise", "mask"]
 SUPPORTED_FORMAT = 1
@@ -95,7 +95,9 @@ class Params:
         return frozen((self.s_min + self.s_max) / 2)
 
     def stroke_grid(self, n: int) -> np.ndarray:
-        """(n^3, 3) strokes on a regular n x n x n grid of the stroke box, corners included."""
+        """(n^3, 3) strokes on a regular n x n x n grid of the stroke box, corners included
+        (n >= 2 a whole number)."""
+        n = as_int(n, "n", minimum=2)
         axes = [np.linspace(self.s_min[i], self.s_max[i], n) for i in range(3)]
         return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
