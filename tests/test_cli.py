@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SUBCOMMANDS = ("check-derivation", "info", "workspace", "resolve", "run", "report")
 WRITERS = ("workspace", "resolve", "run", "report")
 FAST_RUN = ("run", "case1", "--dt", "0.002")  # a fixed-gain run of 3001 samples
-FAST_GA = ("run", "case1", "--controller", "ga-causal", "--dt", "0.01")
+FAST_GA = ("run", "case1", "--controller", "ga-causal", "--dt", "0.005")  # 0.01 diverges
 
 
 def call(capsys, *argv: str) -> tuple[int, str, str]:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import vgt_sym.trajectories as tr
+from vgt_sym.errors import InvalidInputError
 
 DT = 1e-3
 
@@ -220,13 +221,13 @@ def test_from_arrays_differentiate_uses_gradient() -> None:
 @pytest.mark.parametrize("factory", [tr.case1, tr.case2])
 @pytest.mark.parametrize("dt", [0.0, -1e-3, float("nan"), float("inf")])
 def test_bad_dt_rejected(factory, dt: float) -> None:
-    with pytest.raises(ValueError, match="dt must be finite and > 0"):
+    with pytest.raises(InvalidInputError, match=r"dt = .* must be (finite|> 0)"):
         factory(dt)
 
 
-@pytest.mark.parametrize("dt", [True, "0.001", None])
+@pytest.mark.parametrize("dt", [True, "0.001", None, 1e-3 + 0j])
 def test_non_numeric_dt_rejected(dt: object) -> None:
-    with pytest.raises(TypeError, match="dt must be a real number"):
+    with pytest.raises(InvalidInputError, match="dt = .* must be a real number"):
         tr.case1(dt)  # type: ignore[arg-type]
 
 
@@ -247,7 +248,7 @@ def test_task_trajectory_validation() -> None:
         tr.TaskTrajectory(t=t, p=np.zeros((4, 3)), v=ok, a=ok)
     with pytest.raises(ValueError, match=r"TaskTrajectory\.a must have shape"):
         tr.TaskTrajectory(t=t, p=ok, v=ok, a=np.zeros((3, 2)))
-    with pytest.raises(ValueError, match="one-dimensional"):
+    with pytest.raises(InvalidInputError, match=r"TaskTrajectory\.t has shape \(4, 1\); expected"):
         tr.TaskTrajectory(t=t[:, None], p=ok, v=ok, a=ok)
     with pytest.raises(ValueError, match="strictly increasing"):
         tr.TaskTrajectory(t=t[::-1], p=ok, v=ok, a=ok)
@@ -255,9 +256,9 @@ def test_task_trajectory_validation() -> None:
         tr.TaskTrajectory(t=t[:1], p=ok[:1], v=ok[:1], a=ok[:1])
     bad = ok.copy()
     bad[1, 1] = np.nan
-    with pytest.raises(ValueError, match=r"TaskTrajectory\.v contains NaN"):
+    with pytest.raises(InvalidInputError, match=r"TaskTrajectory\.v holds NaN .* \(1, 1\)"):
         tr.TaskTrajectory(t=t, p=ok, v=bad, a=ok)
-    with pytest.raises(TypeError, match="real numbers"):
+    with pytest.raises(InvalidInputError, match="TaskTrajectory.p holds complex numbers"):
         tr.TaskTrajectory(t=t, p=ok + 1j, v=ok, a=ok)
     with pytest.raises(TypeError, match="name must be a str"):
         tr.TaskTrajectory(t=t, p=ok, v=ok, a=ok, name=3)  # type: ignore[arg-type]
@@ -272,5 +273,64 @@ def test_from_callable_bad_function() -> None:
         tr.from_callable(
             lambda t: (np.zeros((t.size, 2)), np.zeros(t.size), np.zeros((t.size, 2))), 1.0
         )
-    with pytest.raises(ValueError, match="t_end must be finite and > 0"):
+    with pytest.raises(InvalidInputError, match="t_end = -1.0 must be > 0"):
         tr.from_callable(tr.case2_eval, -1.0)
+
+
+# --- issue 7: one validator for the trajectory constructors ---------------------------------
+
+
+@pytest.mark.parametrize(("t", "k"), [([0.0, 0.1, 0.1, 0.3], 2), ([0.0, 0.2, 0.1, 0.3], 2),
+                                      ([0.0, 0.1, 0.2, 0.2], 3), ([0.3, 0.2, 0.1, 0.0], 1)])
+def test_repeated_or_decreasing_time_names_the_first_bad_sample(t, k) -> None:
+    z = np.zeros((4, 2))
+    ours = rf"TaskTrajectory\.t must be strictly increasing, but TaskTrajectory\.t\[{k}\] = "
+    with pytest.raises(InvalidInputError, match=rf"{ours}{t[k]!r} s follows .*\[{k - 1}\]"):
+        tr.TaskTrajectory(t=np.array(t), p=z, v=z, a=z)
+    with pytest.raises(InvalidInputError, match=ours):
+        tr.from_arrays(t, z, v=z, a=z)
+    with pytest.raises(InvalidInputError, match=rf"^t must be strictly increasing, but t\[{k}\] "
+                                                rf"= {t[k]!r} s follows t\[{k - 1}\]"):
+        tr.from_arrays(t, z, differentiate=True)
+
+
+_NOT_REAL = {
+    "complex": np.zeros((4, 2)) + 0j,
+    "bool": np.zeros((4, 2), dtype=bool),
+    "bool in a list": [[0.0, 0.0], [True, 0.0], [0.0, 0.0], [0.0, 0.0]],
+    "None in a list": [[0.0, 0.0], [None, 0.0], [0.0, 0.0], [0.0, 0.0]],
+    "str": np.full((4, 2), "0"),
+    "None": None,
+}
+
+
+@pytest.mark.parametrize("kind", sorted(_NOT_REAL))
+def test_trajectory_values_must_be_real_numbers(kind) -> None:
+    bad = _NOT_REAL[kind]
+    t = np.linspace(0.0, 1.0, 4)
+    z = np.zeros((4, 2))
+    for field in ("p", "v", "a"):
+        kw = {"p": z, "v": z, "a": z, field: bad}
+        with pytest.raises(InvalidInputError, match=rf"^TaskTrajectory\.{field} "):
+            tr.TaskTrajectory(t=t, **kw)
+    with pytest.raises(InvalidInputError, match=r"^from_arrays: p "):
+        tr.from_arrays(t, bad, differentiate=True)
+    with pytest.raises(InvalidInputError, match=r"^TaskTrajectory\.v "):
+        tr.from_callable(lambda s: (np.zeros((s.size, 2)), bad, np.zeros((s.size, 2))), 0.003)
+
+
+@pytest.mark.parametrize("t", [np.array([0.0, 1.0, 2.0]) + 0j, np.array([False, True]),
+                               [0.0, None, 1.0], ["0", "1"], [0.0, np.nan, 1.0]])
+def test_trajectory_times_must_be_finite_real_numbers(t) -> None:
+    n = len(t)
+    z = np.zeros((n, 2))
+    with pytest.raises(InvalidInputError, match=r"^TaskTrajectory\.t "):
+        tr.TaskTrajectory(t=t, p=z, v=z, a=z)
+    for fn in (tr.case1_eval, tr.case2_eval):
+        with pytest.raises(InvalidInputError, match=r"_eval: t "):
+            fn(t)
+
+
+def test_case1_eval_names_the_time_out_of_range() -> None:
+    with pytest.raises(InvalidInputError, match=r"sample 2 is t = 7.5 s"):
+        tr.case1_eval([1.0, 2.0, 7.5, -1.0])
