@@ -112,6 +112,7 @@ def build_functions(der: Derivation, values: dict[sp.Symbol, float]) -> list[Fun
     ik_mode = conv_res.matrix(der.ik_mode)
 
     steps = closed_loop_steps(ca.Function("mc", [q, qd], [mass, bias]))
+    from .redundancy_functions import redundancy_specs  # here: it imports FunctionSpec
 
     q_doc = "actuator lengths (s1, s2, s3) [m]"
     qd_doc = "actuator rates (sdot1, sdot2, sdot3) [m/s]"
@@ -137,6 +138,7 @@ def build_functions(der: Derivation, values: dict[sp.Symbol, float]) -> list[Fun
         fn("vgt_ik_mode", {"pose": pose_in}, {"signs": ik_mode},
            "assembly-mode signs of a pose: (B11_y, (B11 - A0) x (A11 - A0)), both > 0 in mode",
            ["(x, y, theta) [m, m, rad]"], ["(B11_y [m], cross [m^2])"]),
+        *redundancy_specs(pose_in, ik, ik_mode, values),  # Eq. 19 and its resolution
         fn("vgt_loop_residual", {"q": q, "phi": phi_in}, {"residual": loop_res},
            "loop-closure residuals, Eqs. 1-4 (zero on the mechanism)",
            [q_doc, "(alpha, beta, gamma, theta) [rad]"], ["residuals of Eqs. 1-4 [m]"]),

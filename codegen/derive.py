@@ -34,6 +34,8 @@ MASS = {i: sp.Symbol(f"m{i}", positive=True) for i in BODY_IDS}
 INERTIA = {i: sp.Symbol(f"I{i}", nonnegative=True) for i in BODY_IDS}
 RHO = {i: sp.Symbol(f"rho_c{i}", nonnegative=True) for i in BODY_IDS}
 X, Y, TH = sp.symbols("x y theta_p", real=True)  # an input pose (x, y, theta) for the IK
+S_MIN = sp.symbols("s1_min s2_min s3_min", positive=True)  # the stroke box (Eq. 19's q_im)
+S_MAX = sp.symbols("s1_max s2_max s3_max", positive=True)  # (q_iM)
 JPHI = sp.Matrix(4, 3, lambda i, j: sp.Symbol(f"Jphi_{i}{j}", real=True))  # stage-2 placeholders
 
 
@@ -232,4 +234,6 @@ def parameter_values(geo) -> dict[sp.Symbol, float]:
         values[MASS[bid]] = geo.bodies[bid]["m"]
         values[INERTIA[bid]] = geo.bodies[bid]["I"]
         values[RHO[bid]] = geo.bodies[bid]["rho_c"]
+    values.update(zip(S_MIN, geo.s_min))
+    values.update(zip(S_MAX, geo.s_max))
     return values

@@ -1,6 +1,6 @@
 /* vgt_sym generated code: VGT planar manipulator (paper Eqs. 1-18, MODEL.md).
  * geometry: codegen/geometry.toml sha256 dea7550cbd93ea64a4d885ca494c96fff9138cd96fdfa923577848892001f3de
- * derivation sources sha256 b1ff09872d771a185fba3da0d5dd423d04d9be35fde1bd6fd5a3c919ceb38e2f
+ * derivation sources sha256 96093705c9cd40d9704bcd8febc8af1af59930eead3a2edf2fba99df91375105
  * made by: sympy 1.14.0, casadi 3.8.2
  * Do not edit: run `make codegen`. Functions and their inputs: manifest.json.
  */
@@ -89,10 +89,41 @@ extern "C" {
 #define casadi_f54 CASADI_PREFIX(f54)
 #define casadi_f55 CASADI_PREFIX(f55)
 #define casadi_f56 CASADI_PREFIX(f56)
+#define casadi_f57 CASADI_PREFIX(f57)
+#define casadi_f58 CASADI_PREFIX(f58)
+#define casadi_f59 CASADI_PREFIX(f59)
 #define casadi_f6 CASADI_PREFIX(f6)
+#define casadi_f60 CASADI_PREFIX(f60)
+#define casadi_f61 CASADI_PREFIX(f61)
+#define casadi_f62 CASADI_PREFIX(f62)
+#define casadi_f63 CASADI_PREFIX(f63)
+#define casadi_f64 CASADI_PREFIX(f64)
+#define casadi_f65 CASADI_PREFIX(f65)
+#define casadi_f66 CASADI_PREFIX(f66)
+#define casadi_f67 CASADI_PREFIX(f67)
+#define casadi_f68 CASADI_PREFIX(f68)
+#define casadi_f69 CASADI_PREFIX(f69)
 #define casadi_f7 CASADI_PREFIX(f7)
+#define casadi_f70 CASADI_PREFIX(f70)
+#define casadi_f71 CASADI_PREFIX(f71)
+#define casadi_f72 CASADI_PREFIX(f72)
+#define casadi_f73 CASADI_PREFIX(f73)
+#define casadi_f74 CASADI_PREFIX(f74)
+#define casadi_f75 CASADI_PREFIX(f75)
+#define casadi_f76 CASADI_PREFIX(f76)
+#define casadi_f77 CASADI_PREFIX(f77)
+#define casadi_f78 CASADI_PREFIX(f78)
+#define casadi_f79 CASADI_PREFIX(f79)
 #define casadi_f8 CASADI_PREFIX(f8)
+#define casadi_f80 CASADI_PREFIX(f80)
+#define casadi_f81 CASADI_PREFIX(f81)
+#define casadi_f82 CASADI_PREFIX(f82)
+#define casadi_f83 CASADI_PREFIX(f83)
+#define casadi_f84 CASADI_PREFIX(f84)
+#define casadi_f85 CASADI_PREFIX(f85)
+#define casadi_f86 CASADI_PREFIX(f86)
 #define casadi_f9 CASADI_PREFIX(f9)
+#define casadi_fmin CASADI_PREFIX(fmin)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s10 CASADI_PREFIX(s10)
@@ -132,6 +163,19 @@ extern "C" {
 
 casadi_real casadi_sq(casadi_real x) { return x*x;}
 
+casadi_real casadi_fmin(casadi_real x, casadi_real y) {
+/* Pre-c99 compatibility */
+#if __STDC_VERSION__ < 199901L
+  return x<y ? x : y;
+#else
+  return fmin(x, y);
+#endif
+}
+
+#ifndef casadi_inf
+  #define casadi_inf INFINITY
+#endif
+
 void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
   casadi_int i;
   if (y) {
@@ -155,17 +199,17 @@ CASADI_SYMBOL_EXPORT int vgt_model_casadi_real_size(void) { return (int) sizeof(
 static const casadi_int casadi_s0[3] = {3, 1, 1};
 static const casadi_int casadi_s1[3] = {4, 1, 1};
 static const casadi_int casadi_s2[3] = {2, 1, 1};
-static const casadi_int casadi_s3[3] = {4, 3, 1};
-static const casadi_int casadi_s4[3] = {3, 3, 1};
-static const casadi_int casadi_s5[3] = {1, 1, 1};
+static const casadi_int casadi_s3[3] = {1, 1, 1};
+static const casadi_int casadi_s4[3] = {4, 3, 1};
+static const casadi_int casadi_s5[3] = {3, 3, 1};
 static const casadi_int casadi_s6[3] = {6, 1, 1};
 static const casadi_int casadi_s7[3] = {9, 1, 1};
 static const casadi_int casadi_s8[3] = {3, 1024, 1};
 static const casadi_int casadi_s9[3] = {4, 1024, 1};
 static const casadi_int casadi_s10[3] = {2, 1024, 1};
-static const casadi_int casadi_s11[3] = {4, 3072, 1};
-static const casadi_int casadi_s12[3] = {3, 3072, 1};
-static const casadi_int casadi_s13[3] = {1, 1024, 1};
+static const casadi_int casadi_s11[3] = {1, 1024, 1};
+static const casadi_int casadi_s12[3] = {4, 3072, 1};
+static const casadi_int casadi_s13[3] = {3, 3072, 1};
 static const casadi_int casadi_s14[3] = {9, 500, 1};
 static const casadi_int casadi_s15[3] = {3, 1500, 1};
 static const casadi_int casadi_s16[3] = {3, 500, 1};
@@ -728,8 +772,2377 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* 
   return 0;
 }
 
-/* vgt_loop_residual:(q[3],phi[4])->(residual[4]) */
+/* vgt_joint_limit_cost:(q[3])->(phi) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3;
+  a0=7.5757575757575735e+00;
+  a1=arg[0]? arg[0][0] : 0;
+  a2=2.7600000000000002e-01;
+  a1=(a1-a2);
+  a1=(a0*a1);
+  a1=casadi_sq(a1);
+  a3=arg[0]? arg[0][1] : 0;
+  a3=(a3-a2);
+  a0=(a0*a3);
+  a0=casadi_sq(a0);
+  a1=(a1+a0);
+  a0=1.0638297872340429e+01;
+  a3=arg[0]? arg[0][2] : 0;
+  a2=3.8800000000000001e-01;
+  a3=(a3-a2);
+  a0=(a0*a3);
+  a0=casadi_sq(a0);
+  a1=(a1+a0);
+  a0=3.;
+  a1=(a1/a0);
+  if (res[0]!=0) res[0][0]=a1;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f5(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_joint_limit_cost_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_joint_limit_cost_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_joint_limit_cost_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_joint_limit_cost_n_in(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_joint_limit_cost_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_joint_limit_cost_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_joint_limit_cost_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_joint_limit_cost_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "phi";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_joint_limit_cost_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_joint_limit_cost_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 1;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_red_grid:(pose[3])->(out[2]) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
+  a00=0.;
+  a01=arg[0]? arg[0][1] : 0;
+  a02=1.2800000000000000e-01;
+  a03=arg[0]? arg[0][2] : 0;
+  a04=sin(a03);
+  a05=(a02*a04);
+  a05=(a01+a05);
+  a06=-1.2800000000000000e-01;
+  a04=(a06*a04);
+  a01=(a01+a04);
+  a04=arg[0]? arg[0][0] : 0;
+  a07=1.4199999999999999e-01;
+  a07=(a04+a07);
+  a03=cos(a03);
+  a02=(a02*a03);
+  a08=(a07+a02);
+  a09=(a01*a08);
+  a06=(a06*a03);
+  a07=(a07+a06);
+  a06=(a05*a07);
+  a09=(a09-a06);
+  a09=casadi_fmin(a05,a09);
+  a09=(a00<a09);
+  a01=casadi_sq(a01);
+  a07=casadi_sq(a07);
+  a01=(a01+a07);
+  a01=sqrt(a01);
+  a07=2.0999999999999999e-01;
+  a06=(a01-a07);
+  a03=3.4200000000000003e-01;
+  a10=(a03-a01);
+  a06=casadi_fmin(a06,a10);
+  a05=casadi_sq(a05);
+  a10=-1.4199999999999999e-01;
+  a04=(a04+a10);
+  a04=(a04+a02);
+  a04=casadi_sq(a04);
+  a04=(a05+a04);
+  a04=sqrt(a04);
+  a07=(a04-a07);
+  a03=(a03-a04);
+  a07=casadi_fmin(a07,a03);
+  a06=casadi_fmin(a06,a07);
+  a08=casadi_sq(a08);
+  a05=(a05+a08);
+  a05=sqrt(a05);
+  a08=3.4100000000000003e-01;
+  a08=(a05-a08);
+  a07=4.3500000000000000e-01;
+  a07=(a07-a05);
+  a08=casadi_fmin(a08,a07);
+  a06=casadi_fmin(a06,a08);
+  a08=(a09?a06:0);
+  a09=(!a09);
+  a07=-1.;
+  a06=casadi_fmin(a06,a07);
+  a09=(a09?a06:0);
+  a08=(a08+a09);
+  a00=(a00<=a08);
+  a09=7.5757575757575735e+00;
+  a06=2.7600000000000002e-01;
+  a01=(a01-a06);
+  a01=(a09*a01);
+  a01=casadi_sq(a01);
+  a04=(a04-a06);
+  a09=(a09*a04);
+  a09=casadi_sq(a09);
+  a01=(a01+a09);
+  a09=1.0638297872340429e+01;
+  a04=3.8800000000000001e-01;
+  a05=(a05-a04);
+  a09=(a09*a05);
+  a09=casadi_sq(a09);
+  a01=(a01+a09);
+  a09=3.;
+  a01=(a01/a09);
+  a01=(a00?a01:0);
+  a00=(!a00);
+  a09=casadi_inf;
+  a00=(a00?a09:0);
+  a01=(a01+a00);
+  if (res[0]!=0) res[0][0]=a01;
+  if (res[0]!=0) res[0][1]=a08;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_grid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f6(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_grid_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_grid_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_grid_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_grid_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_grid_n_in(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_grid_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_grid_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_grid_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "pose";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_grid_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "out";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_grid_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_grid_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_grid_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 1;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_red_f:(theta,p[2])->(phi) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
+  a0=7.5757575757575735e+00;
+  a1=arg[1]? arg[1][1] : 0;
+  a2=-1.2800000000000000e-01;
+  a3=arg[0]? arg[0][0] : 0;
+  a4=sin(a3);
+  a5=(a2*a4);
+  a5=(a1+a5);
+  a5=casadi_sq(a5);
+  a6=arg[1]? arg[1][0] : 0;
+  a7=1.4199999999999999e-01;
+  a7=(a6+a7);
+  a3=cos(a3);
+  a2=(a2*a3);
+  a2=(a7+a2);
+  a2=casadi_sq(a2);
+  a5=(a5+a2);
+  a5=sqrt(a5);
+  a2=2.7600000000000002e-01;
+  a5=(a5-a2);
+  a5=(a0*a5);
+  a5=casadi_sq(a5);
+  a8=1.2800000000000000e-01;
+  a4=(a8*a4);
+  a1=(a1+a4);
+  a1=casadi_sq(a1);
+  a4=-1.4199999999999999e-01;
+  a6=(a6+a4);
+  a8=(a8*a3);
+  a6=(a6+a8);
+  a6=casadi_sq(a6);
+  a6=(a1+a6);
+  a6=sqrt(a6);
+  a6=(a6-a2);
+  a0=(a0*a6);
+  a0=casadi_sq(a0);
+  a5=(a5+a0);
+  a0=1.0638297872340429e+01;
+  a7=(a7+a8);
+  a7=casadi_sq(a7);
+  a1=(a1+a7);
+  a1=sqrt(a1);
+  a7=3.8800000000000001e-01;
+  a1=(a1-a7);
+  a0=(a0*a1);
+  a0=casadi_sq(a0);
+  a5=(a5+a0);
+  a0=3.;
+  a5=(a5/a0);
+  if (res[0]!=0) res[0][0]=a5;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f7(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_f_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_f_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_f_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_f_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_f_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_f_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_f_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_f_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_f_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "phi";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_f_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_f_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_f_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_red_g:(theta,p[2])->(q[3]) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6;
+  a0=arg[1]? arg[1][1] : 0;
+  a1=-1.2800000000000000e-01;
+  a2=arg[0]? arg[0][0] : 0;
+  a3=sin(a2);
+  a4=(a1*a3);
+  a4=(a0+a4);
+  a4=casadi_sq(a4);
+  a5=arg[1]? arg[1][0] : 0;
+  a6=1.4199999999999999e-01;
+  a6=(a5+a6);
+  a2=cos(a2);
+  a1=(a1*a2);
+  a1=(a6+a1);
+  a1=casadi_sq(a1);
+  a4=(a4+a1);
+  a4=sqrt(a4);
+  if (res[0]!=0) res[0][0]=a4;
+  a4=1.2800000000000000e-01;
+  a3=(a4*a3);
+  a0=(a0+a3);
+  a0=casadi_sq(a0);
+  a3=-1.4199999999999999e-01;
+  a5=(a5+a3);
+  a4=(a4*a2);
+  a5=(a5+a4);
+  a5=casadi_sq(a5);
+  a5=(a0+a5);
+  a5=sqrt(a5);
+  if (res[0]!=0) res[0][1]=a5;
+  a6=(a6+a4);
+  a6=casadi_sq(a6);
+  a0=(a0+a6);
+  a0=sqrt(a0);
+  if (res[0]!=0) res[0][2]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_g(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f8(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_g_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_g_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_g_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_g_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_g_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_g_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_g_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_g_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_g_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_g_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_g_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_g_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_red_gf:(theta,p[2])->(phi,g) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18;
+  a00=7.5757575757575735e+00;
+  a01=arg[1]? arg[1][1] : 0;
+  a02=-1.2800000000000000e-01;
+  a03=arg[0]? arg[0][0] : 0;
+  a04=sin(a03);
+  a05=(a02*a04);
+  a06=(a01+a05);
+  a07=casadi_sq(a06);
+  a08=arg[1]? arg[1][0] : 0;
+  a09=1.4199999999999999e-01;
+  a09=(a08+a09);
+  a03=cos(a03);
+  a02=(a02*a03);
+  a10=(a09+a02);
+  a11=casadi_sq(a10);
+  a07=(a07+a11);
+  a07=sqrt(a07);
+  a11=2.7600000000000002e-01;
+  a12=(a07-a11);
+  a13=(a00*a12);
+  a13=casadi_sq(a13);
+  a14=1.2800000000000000e-01;
+  a04=(a14*a04);
+  a01=(a01+a04);
+  a15=casadi_sq(a01);
+  a16=-1.4199999999999999e-01;
+  a08=(a08+a16);
+  a14=(a14*a03);
+  a08=(a08+a14);
+  a03=casadi_sq(a08);
+  a03=(a15+a03);
+  a03=sqrt(a03);
+  a11=(a03-a11);
+  a16=(a00*a11);
+  a16=casadi_sq(a16);
+  a13=(a13+a16);
+  a16=1.0638297872340429e+01;
+  a09=(a09+a14);
+  a17=casadi_sq(a09);
+  a15=(a15+a17);
+  a15=sqrt(a15);
+  a17=3.8800000000000001e-01;
+  a17=(a15-a17);
+  a18=(a16*a17);
+  a18=casadi_sq(a18);
+  a13=(a13+a18);
+  a18=3.;
+  a13=(a13/a18);
+  if (res[0]!=0) res[0][0]=a13;
+  a13=3.3333333333333331e-01;
+  a18=1.5151515151515147e+01;
+  a12=(a18*a12);
+  a06=(2.*a06);
+  a06=(a06*a02);
+  a10=(2.*a10);
+  a10=(a10*a05);
+  a06=(a06-a10);
+  a07=(2.*a07);
+  a06=(a06/a07);
+  a06=(a00*a06);
+  a12=(a12*a06);
+  a18=(a18*a11);
+  a01=(2.*a01);
+  a01=(a01*a14);
+  a08=(2.*a08);
+  a08=(a08*a04);
+  a08=(a01-a08);
+  a03=(2.*a03);
+  a08=(a08/a03);
+  a00=(a00*a08);
+  a18=(a18*a00);
+  a12=(a12+a18);
+  a18=2.1276595744680858e+01;
+  a18=(a18*a17);
+  a09=(2.*a09);
+  a09=(a09*a04);
+  a01=(a01-a09);
+  a15=(2.*a15);
+  a01=(a01/a15);
+  a16=(a16*a01);
+  a18=(a18*a16);
+  a12=(a12+a18);
+  a13=(a13*a12);
+  if (res[1]!=0) res[1][0]=a13;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_gf(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f9(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_gf_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_gf_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_gf_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_gf_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_gf_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_gf_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_gf_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_gf_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_gf_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "phi";
+    case 1: return "g";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_gf_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_gf_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_gf_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_red_jg:(theta,p[2])->(q[3],dq_dtheta[3]) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12;
+  a00=arg[1]? arg[1][1] : 0;
+  a01=-1.2800000000000000e-01;
+  a02=arg[0]? arg[0][0] : 0;
+  a03=sin(a02);
+  a04=(a01*a03);
+  a05=(a00+a04);
+  a06=casadi_sq(a05);
+  a07=arg[1]? arg[1][0] : 0;
+  a08=1.4199999999999999e-01;
+  a08=(a07+a08);
+  a02=cos(a02);
+  a01=(a01*a02);
+  a09=(a08+a01);
+  a10=casadi_sq(a09);
+  a06=(a06+a10);
+  a06=sqrt(a06);
+  if (res[0]!=0) res[0][0]=a06;
+  a10=1.2800000000000000e-01;
+  a03=(a10*a03);
+  a00=(a00+a03);
+  a11=casadi_sq(a00);
+  a12=-1.4199999999999999e-01;
+  a07=(a07+a12);
+  a10=(a10*a02);
+  a07=(a07+a10);
+  a02=casadi_sq(a07);
+  a02=(a11+a02);
+  a02=sqrt(a02);
+  if (res[0]!=0) res[0][1]=a02;
+  a08=(a08+a10);
+  a12=casadi_sq(a08);
+  a11=(a11+a12);
+  a11=sqrt(a11);
+  if (res[0]!=0) res[0][2]=a11;
+  a05=(2.*a05);
+  a05=(a05*a01);
+  a09=(2.*a09);
+  a09=(a09*a04);
+  a05=(a05-a09);
+  a06=(2.*a06);
+  a05=(a05/a06);
+  if (res[1]!=0) res[1][0]=a05;
+  a00=(2.*a00);
+  a00=(a00*a10);
+  a07=(2.*a07);
+  a07=(a07*a03);
+  a07=(a00-a07);
+  a02=(2.*a02);
+  a07=(a07/a02);
+  if (res[1]!=0) res[1][1]=a07;
+  a08=(2.*a08);
+  a08=(a08*a03);
+  a00=(a00-a08);
+  a11=(2.*a11);
+  a00=(a00/a11);
+  if (res[1]!=0) res[1][2]=a00;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_jg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f10(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_jg_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_jg_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_jg_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_jg_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_jg_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_jg_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_jg_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_jg_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_jg_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "dq_dtheta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_jg_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_jg_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_jg_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_red_h:(theta,p[2],sigma,lam[3])->(hess) */
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19;
+  a00=arg[2]? arg[2][0] : 0;
+  a01=3.3333333333333331e-01;
+  a02=7.5757575757575735e+00;
+  a03=arg[1]? arg[1][1] : 0;
+  a04=-1.2800000000000000e-01;
+  a05=arg[0]? arg[0][0] : 0;
+  a06=sin(a05);
+  a07=(a04*a06);
+  a08=(a03+a07);
+  a09=(2.*a08);
+  a05=cos(a05);
+  a04=(a04*a05);
+  a10=(a09*a04);
+  a11=arg[1]? arg[1][0] : 0;
+  a12=1.4199999999999999e-01;
+  a12=(a11+a12);
+  a13=(a12+a04);
+  a14=(2.*a13);
+  a15=(a14*a07);
+  a10=(a10-a15);
+  a08=casadi_sq(a08);
+  a13=casadi_sq(a13);
+  a08=(a08+a13);
+  a08=sqrt(a08);
+  a13=(2.*a08);
+  a10=(a10/a13);
+  a15=(a02*a10);
+  a16=1.5151515151515147e+01;
+  a17=(a16*a10);
+  a15=(a15*a17);
+  a17=2.7600000000000002e-01;
+  a08=(a08-a17);
+  a08=(a16*a08);
+  a18=-2.5600000000000001e-01;
+  a18=(a18*a05);
+  a18=(a04*a18);
+  a09=(a09*a07);
+  a18=(a18-a09);
+  a09=(-a07);
+  a09=(2.*a09);
+  a07=(a07*a09);
+  a14=(a14*a04);
+  a07=(a07+a14);
+  a18=(a18-a07);
+  a18=(a18/a13);
+  a13=(a10/a13);
+  a10=(2.*a10);
+  a13=(a13*a10);
+  a18=(a18-a13);
+  a13=(a02*a18);
+  a08=(a08*a13);
+  a15=(a15+a08);
+  a08=1.2800000000000000e-01;
+  a06=(a08*a06);
+  a03=(a03+a06);
+  a13=(2.*a03);
+  a08=(a08*a05);
+  a10=(a13*a08);
+  a07=-1.4199999999999999e-01;
+  a11=(a11+a07);
+  a11=(a11+a08);
+  a07=(2.*a11);
+  a14=(a07*a06);
+  a14=(a10-a14);
+  a03=casadi_sq(a03);
+  a11=casadi_sq(a11);
+  a11=(a03+a11);
+  a11=sqrt(a11);
+  a04=(2.*a11);
+  a14=(a14/a04);
+  a09=(a02*a14);
+  a19=(a16*a14);
+  a09=(a09*a19);
+  a11=(a11-a17);
+  a16=(a16*a11);
+  a11=2.5600000000000001e-01;
+  a11=(a11*a05);
+  a11=(a08*a11);
+  a13=(a13*a06);
+  a11=(a11-a13);
+  a13=(-a06);
+  a13=(2.*a13);
+  a13=(a06*a13);
+  a07=(a07*a08);
+  a07=(a13+a07);
+  a07=(a11-a07);
+  a07=(a07/a04);
+  a04=(a14/a04);
+  a14=(2.*a14);
+  a04=(a04*a14);
+  a07=(a07-a04);
+  a02=(a02*a07);
+  a16=(a16*a02);
+  a09=(a09+a16);
+  a15=(a15+a09);
+  a09=1.0638297872340429e+01;
+  a12=(a12+a08);
+  a16=(2.*a12);
+  a06=(a16*a06);
+  a10=(a10-a06);
+  a12=casadi_sq(a12);
+  a03=(a03+a12);
+  a03=sqrt(a03);
+  a12=(2.*a03);
+  a10=(a10/a12);
+  a06=(a09*a10);
+  a02=2.1276595744680858e+01;
+  a04=(a02*a10);
+  a06=(a06*a04);
+  a04=3.8800000000000001e-01;
+  a03=(a03-a04);
+  a02=(a02*a03);
+  a16=(a16*a08);
+  a13=(a13+a16);
+  a11=(a11-a13);
+  a11=(a11/a12);
+  a12=(a10/a12);
+  a10=(2.*a10);
+  a12=(a12*a10);
+  a11=(a11-a12);
+  a09=(a09*a11);
+  a02=(a02*a09);
+  a06=(a06+a02);
+  a15=(a15+a06);
+  a01=(a01*a15);
+  a00=(a00*a01);
+  a01=arg[3]? arg[3][0] : 0;
+  a01=(a01*a18);
+  a18=arg[3]? arg[3][1] : 0;
+  a18=(a18*a07);
+  a01=(a01+a18);
+  a18=arg[3]? arg[3][2] : 0;
+  a18=(a18*a11);
+  a01=(a01+a18);
+  a00=(a00+a01);
+  if (res[0]!=0) res[0][0]=a00;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_h(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f11(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_h_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_h_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_h_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_h_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_h_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_h_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_h_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_h_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    case 2: return "sigma";
+    case 3: return "lam";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_h_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "hess";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_h_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s2;
+    case 2: return casadi_s3;
+    case 3: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_h_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_h_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_red_eval:(theta,p[2])->(q[3],mode[2],phi,g,g_theta,dq_dtheta[3]) */
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28;
+  a00=arg[1]? arg[1][1] : 0;
+  a01=-1.2800000000000000e-01;
+  a02=arg[0]? arg[0][0] : 0;
+  a03=sin(a02);
+  a04=(a01*a03);
+  a05=(a00+a04);
+  a06=casadi_sq(a05);
+  a07=arg[1]? arg[1][0] : 0;
+  a08=1.4199999999999999e-01;
+  a08=(a07+a08);
+  a02=cos(a02);
+  a01=(a01*a02);
+  a09=(a08+a01);
+  a10=casadi_sq(a09);
+  a06=(a06+a10);
+  a06=sqrt(a06);
+  if (res[0]!=0) res[0][0]=a06;
+  a10=1.2800000000000000e-01;
+  a03=(a10*a03);
+  a00=(a00+a03);
+  a11=casadi_sq(a00);
+  a12=-1.4199999999999999e-01;
+  a07=(a07+a12);
+  a10=(a10*a02);
+  a07=(a07+a10);
+  a12=casadi_sq(a07);
+  a12=(a11+a12);
+  a12=sqrt(a12);
+  if (res[0]!=0) res[0][1]=a12;
+  a08=(a08+a10);
+  a13=casadi_sq(a08);
+  a11=(a11+a13);
+  a11=sqrt(a11);
+  if (res[0]!=0) res[0][2]=a11;
+  if (res[1]!=0) res[1][0]=a00;
+  a13=(a05*a08);
+  a14=(a00*a09);
+  a13=(a13-a14);
+  if (res[1]!=0) res[1][1]=a13;
+  a13=7.5757575757575735e+00;
+  a14=2.7600000000000002e-01;
+  a15=(a06-a14);
+  a16=(a13*a15);
+  a16=casadi_sq(a16);
+  a14=(a12-a14);
+  a17=(a13*a14);
+  a17=casadi_sq(a17);
+  a16=(a16+a17);
+  a17=1.0638297872340429e+01;
+  a18=3.8800000000000001e-01;
+  a18=(a11-a18);
+  a19=(a17*a18);
+  a19=casadi_sq(a19);
+  a16=(a16+a19);
+  a19=3.;
+  a16=(a16/a19);
+  if (res[2]!=0) res[2][0]=a16;
+  a16=3.3333333333333331e-01;
+  a19=1.5151515151515147e+01;
+  a15=(a19*a15);
+  a05=(2.*a05);
+  a20=(a05*a01);
+  a09=(2.*a09);
+  a21=(a09*a04);
+  a20=(a20-a21);
+  a06=(2.*a06);
+  a20=(a20/a06);
+  a21=(a13*a20);
+  a22=(a15*a21);
+  a14=(a19*a14);
+  a00=(2.*a00);
+  a23=(a00*a10);
+  a07=(2.*a07);
+  a24=(a07*a03);
+  a24=(a23-a24);
+  a12=(2.*a12);
+  a24=(a24/a12);
+  a25=(a13*a24);
+  a26=(a14*a25);
+  a22=(a22+a26);
+  a26=2.1276595744680858e+01;
+  a18=(a26*a18);
+  a08=(2.*a08);
+  a27=(a08*a03);
+  a23=(a23-a27);
+  a11=(2.*a11);
+  a23=(a23/a11);
+  a27=(a17*a23);
+  a28=(a18*a27);
+  a22=(a22+a28);
+  a22=(a16*a22);
+  if (res[3]!=0) res[3][0]=a22;
+  a22=(a19*a20);
+  a21=(a21*a22);
+  a22=-2.5600000000000001e-01;
+  a22=(a22*a02);
+  a22=(a01*a22);
+  a05=(a05*a04);
+  a22=(a22-a05);
+  a05=(-a04);
+  a05=(2.*a05);
+  a04=(a04*a05);
+  a09=(a09*a01);
+  a04=(a04+a09);
+  a22=(a22-a04);
+  a22=(a22/a06);
+  a06=(a20/a06);
+  a04=(2.*a20);
+  a06=(a06*a04);
+  a22=(a22-a06);
+  a22=(a13*a22);
+  a15=(a15*a22);
+  a21=(a21+a15);
+  a19=(a19*a24);
+  a25=(a25*a19);
+  a19=2.5600000000000001e-01;
+  a19=(a19*a02);
+  a19=(a10*a19);
+  a00=(a00*a03);
+  a19=(a19-a00);
+  a00=(-a03);
+  a00=(2.*a00);
+  a03=(a03*a00);
+  a07=(a07*a10);
+  a07=(a03+a07);
+  a07=(a19-a07);
+  a07=(a07/a12);
+  a12=(a24/a12);
+  a00=(2.*a24);
+  a12=(a12*a00);
+  a07=(a07-a12);
+  a13=(a13*a07);
+  a14=(a14*a13);
+  a25=(a25+a14);
+  a21=(a21+a25);
+  a26=(a26*a23);
+  a27=(a27*a26);
+  a08=(a08*a10);
+  a03=(a03+a08);
+  a19=(a19-a03);
+  a19=(a19/a11);
+  a11=(a23/a11);
+  a03=(2.*a23);
+  a11=(a11*a03);
+  a19=(a19-a11);
+  a17=(a17*a19);
+  a18=(a18*a17);
+  a27=(a27+a18);
+  a21=(a21+a27);
+  a16=(a16*a21);
+  if (res[4]!=0) res[4][0]=a16;
+  if (res[5]!=0) res[5][0]=a20;
+  if (res[5]!=0) res[5][1]=a24;
+  if (res[5]!=0) res[5][2]=a23;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f12(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_eval_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_eval_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_eval_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_eval_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_eval_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_eval_n_out(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_eval_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_eval_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_eval_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "mode";
+    case 2: return "phi";
+    case 3: return "g";
+    case 4: return "g_theta";
+    case 5: return "dq_dtheta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_eval_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_eval_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s2;
+    case 2: return casadi_s3;
+    case 3: return casadi_s3;
+    case 4: return casadi_s3;
+    case 5: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_eval_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 6;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_red_newton:(theta,p[2],w[4],target)->(theta_new,residual) */
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=arg[2]? arg[2][0] : 0;
+  a02=3.3333333333333331e-01;
+  a03=1.5151515151515147e+01;
+  a04=arg[1]? arg[1][1] : 0;
+  a05=-1.2800000000000000e-01;
+  a06=sin(a00);
+  a07=(a05*a06);
+  a08=(a04+a07);
+  a09=casadi_sq(a08);
+  a10=arg[1]? arg[1][0] : 0;
+  a11=1.4199999999999999e-01;
+  a11=(a10+a11);
+  a12=cos(a00);
+  a13=(a05*a12);
+  a14=(a11+a13);
+  a15=casadi_sq(a14);
+  a09=(a09+a15);
+  a09=sqrt(a09);
+  a15=2.7600000000000002e-01;
+  a16=(a09-a15);
+  a16=(a03*a16);
+  a17=7.5757575757575735e+00;
+  a08=(2.*a08);
+  a18=(a08*a13);
+  a14=(2.*a14);
+  a19=(a14*a07);
+  a18=(a18-a19);
+  a19=(2.*a09);
+  a18=(a18/a19);
+  a20=(a17*a18);
+  a21=(a16*a20);
+  a22=1.2800000000000000e-01;
+  a06=(a22*a06);
+  a23=(a04+a06);
+  a24=casadi_sq(a23);
+  a25=-1.4199999999999999e-01;
+  a10=(a10+a25);
+  a25=(a22*a12);
+  a26=(a10+a25);
+  a27=casadi_sq(a26);
+  a27=(a24+a27);
+  a27=sqrt(a27);
+  a28=(a27-a15);
+  a28=(a03*a28);
+  a23=(2.*a23);
+  a29=(a23*a25);
+  a26=(2.*a26);
+  a30=(a26*a06);
+  a30=(a29-a30);
+  a31=(2.*a27);
+  a30=(a30/a31);
+  a32=(a17*a30);
+  a33=(a28*a32);
+  a21=(a21+a33);
+  a33=2.1276595744680858e+01;
+  a34=(a11+a25);
+  a35=casadi_sq(a34);
+  a24=(a24+a35);
+  a24=sqrt(a24);
+  a35=3.8800000000000001e-01;
+  a36=(a24-a35);
+  a36=(a33*a36);
+  a37=1.0638297872340429e+01;
+  a34=(2.*a34);
+  a38=(a34*a06);
+  a29=(a29-a38);
+  a38=(2.*a24);
+  a29=(a29/a38);
+  a39=(a37*a29);
+  a40=(a36*a39);
+  a21=(a21+a40);
+  a21=(a02*a21);
+  a21=(a01*a21);
+  a40=arg[2]? arg[2][1] : 0;
+  a09=(a40*a09);
+  a41=arg[2]? arg[2][2] : 0;
+  a27=(a41*a27);
+  a09=(a09+a27);
+  a27=arg[2]? arg[2][3] : 0;
+  a24=(a27*a24);
+  a09=(a09+a24);
+  a21=(a21+a09);
+  a09=arg[3]? arg[3][0] : 0;
+  a21=(a21-a09);
+  a24=(a03*a18);
+  a20=(a20*a24);
+  a24=-2.5600000000000001e-01;
+  a42=(a24*a12);
+  a42=(a13*a42);
+  a08=(a08*a07);
+  a42=(a42-a08);
+  a08=(-a07);
+  a08=(2.*a08);
+  a07=(a07*a08);
+  a14=(a14*a13);
+  a07=(a07+a14);
+  a42=(a42-a07);
+  a42=(a42/a19);
+  a19=(a18/a19);
+  a07=(2.*a18);
+  a19=(a19*a07);
+  a42=(a42-a19);
+  a42=(a17*a42);
+  a16=(a16*a42);
+  a20=(a20+a16);
+  a16=(a03*a30);
+  a32=(a32*a16);
+  a16=2.5600000000000001e-01;
+  a12=(a16*a12);
+  a12=(a25*a12);
+  a23=(a23*a06);
+  a12=(a12-a23);
+  a23=(-a06);
+  a23=(2.*a23);
+  a06=(a06*a23);
+  a26=(a26*a25);
+  a26=(a06+a26);
+  a26=(a12-a26);
+  a26=(a26/a31);
+  a31=(a30/a31);
+  a23=(2.*a30);
+  a31=(a31*a23);
+  a26=(a26-a31);
+  a26=(a17*a26);
+  a28=(a28*a26);
+  a32=(a32+a28);
+  a20=(a20+a32);
+  a32=(a33*a29);
+  a39=(a39*a32);
+  a34=(a34*a25);
+  a06=(a06+a34);
+  a12=(a12-a06);
+  a12=(a12/a38);
+  a38=(a29/a38);
+  a06=(2.*a29);
+  a38=(a38*a06);
+  a12=(a12-a38);
+  a12=(a37*a12);
+  a36=(a36*a12);
+  a39=(a39+a36);
+  a20=(a20+a39);
+  a20=(a02*a20);
+  a20=(a01*a20);
+  a18=(a40*a18);
+  a30=(a41*a30);
+  a18=(a18+a30);
+  a29=(a27*a29);
+  a18=(a18+a29);
+  a20=(a20+a18);
+  a21=(a21/a20);
+  a00=(a00-a21);
+  a21=sin(a00);
+  a20=(a05*a21);
+  a18=(a04+a20);
+  a29=casadi_sq(a18);
+  a30=cos(a00);
+  a39=(a05*a30);
+  a36=(a11+a39);
+  a12=casadi_sq(a36);
+  a29=(a29+a12);
+  a29=sqrt(a29);
+  a12=(a29-a15);
+  a12=(a03*a12);
+  a18=(2.*a18);
+  a38=(a18*a39);
+  a36=(2.*a36);
+  a06=(a36*a20);
+  a38=(a38-a06);
+  a06=(2.*a29);
+  a38=(a38/a06);
+  a34=(a17*a38);
+  a25=(a12*a34);
+  a21=(a22*a21);
+  a32=(a04+a21);
+  a28=casadi_sq(a32);
+  a26=(a22*a30);
+  a31=(a10+a26);
+  a23=casadi_sq(a31);
+  a23=(a28+a23);
+  a23=sqrt(a23);
+  a42=(a23-a15);
+  a42=(a03*a42);
+  a32=(2.*a32);
+  a19=(a32*a26);
+  a31=(2.*a31);
+  a07=(a31*a21);
+  a07=(a19-a07);
+  a14=(2.*a23);
+  a07=(a07/a14);
+  a13=(a17*a07);
+  a08=(a42*a13);
+  a25=(a25+a08);
+  a08=(a11+a26);
+  a43=casadi_sq(a08);
+  a28=(a28+a43);
+  a28=sqrt(a28);
+  a43=(a28-a35);
+  a43=(a33*a43);
+  a08=(2.*a08);
+  a44=(a08*a21);
+  a19=(a19-a44);
+  a44=(2.*a28);
+  a19=(a19/a44);
+  a45=(a37*a19);
+  a46=(a43*a45);
+  a25=(a25+a46);
+  a25=(a02*a25);
+  a25=(a01*a25);
+  a29=(a40*a29);
+  a23=(a41*a23);
+  a29=(a29+a23);
+  a28=(a27*a28);
+  a29=(a29+a28);
+  a25=(a25+a29);
+  a25=(a25-a09);
+  a29=(a03*a38);
+  a34=(a34*a29);
+  a29=(a24*a30);
+  a29=(a39*a29);
+  a18=(a18*a20);
+  a29=(a29-a18);
+  a18=(-a20);
+  a18=(2.*a18);
+  a20=(a20*a18);
+  a36=(a36*a39);
+  a20=(a20+a36);
+  a29=(a29-a20);
+  a29=(a29/a06);
+  a06=(a38/a06);
+  a20=(2.*a38);
+  a06=(a06*a20);
+  a29=(a29-a06);
+  a29=(a17*a29);
+  a12=(a12*a29);
+  a34=(a34+a12);
+  a12=(a03*a07);
+  a13=(a13*a12);
+  a30=(a16*a30);
+  a30=(a26*a30);
+  a32=(a32*a21);
+  a30=(a30-a32);
+  a32=(-a21);
+  a32=(2.*a32);
+  a21=(a21*a32);
+  a31=(a31*a26);
+  a31=(a21+a31);
+  a31=(a30-a31);
+  a31=(a31/a14);
+  a14=(a07/a14);
+  a32=(2.*a07);
+  a14=(a14*a32);
+  a31=(a31-a14);
+  a31=(a17*a31);
+  a42=(a42*a31);
+  a13=(a13+a42);
+  a34=(a34+a13);
+  a13=(a33*a19);
+  a45=(a45*a13);
+  a08=(a08*a26);
+  a21=(a21+a08);
+  a30=(a30-a21);
+  a30=(a30/a44);
+  a44=(a19/a44);
+  a21=(2.*a19);
+  a44=(a44*a21);
+  a30=(a30-a44);
+  a30=(a37*a30);
+  a43=(a43*a30);
+  a45=(a45+a43);
+  a34=(a34+a45);
+  a34=(a02*a34);
+  a34=(a01*a34);
+  a38=(a40*a38);
+  a07=(a41*a07);
+  a38=(a38+a07);
+  a19=(a27*a19);
+  a38=(a38+a19);
+  a34=(a34+a38);
+  a25=(a25/a34);
+  a00=(a00-a25);
+  a25=sin(a00);
+  a34=(a05*a25);
+  a38=(a04+a34);
+  a19=casadi_sq(a38);
+  a07=cos(a00);
+  a45=(a05*a07);
+  a43=(a11+a45);
+  a30=casadi_sq(a43);
+  a19=(a19+a30);
+  a19=sqrt(a19);
+  a30=(a19-a15);
+  a30=(a03*a30);
+  a38=(2.*a38);
+  a44=(a38*a45);
+  a43=(2.*a43);
+  a21=(a43*a34);
+  a44=(a44-a21);
+  a21=(2.*a19);
+  a44=(a44/a21);
+  a08=(a17*a44);
+  a26=(a30*a08);
+  a25=(a22*a25);
+  a13=(a04+a25);
+  a42=casadi_sq(a13);
+  a31=(a22*a07);
+  a14=(a10+a31);
+  a32=casadi_sq(a14);
+  a32=(a42+a32);
+  a32=sqrt(a32);
+  a12=(a32-a15);
+  a12=(a03*a12);
+  a13=(2.*a13);
+  a29=(a13*a31);
+  a14=(2.*a14);
+  a06=(a14*a25);
+  a06=(a29-a06);
+  a20=(2.*a32);
+  a06=(a06/a20);
+  a36=(a17*a06);
+  a39=(a12*a36);
+  a26=(a26+a39);
+  a39=(a11+a31);
+  a18=casadi_sq(a39);
+  a42=(a42+a18);
+  a42=sqrt(a42);
+  a18=(a42-a35);
+  a18=(a33*a18);
+  a39=(2.*a39);
+  a28=(a39*a25);
+  a29=(a29-a28);
+  a28=(2.*a42);
+  a29=(a29/a28);
+  a23=(a37*a29);
+  a46=(a18*a23);
+  a26=(a26+a46);
+  a26=(a02*a26);
+  a26=(a01*a26);
+  a19=(a40*a19);
+  a32=(a41*a32);
+  a19=(a19+a32);
+  a42=(a27*a42);
+  a19=(a19+a42);
+  a26=(a26+a19);
+  a26=(a26-a09);
+  a19=(a03*a44);
+  a08=(a08*a19);
+  a24=(a24*a07);
+  a24=(a45*a24);
+  a38=(a38*a34);
+  a24=(a24-a38);
+  a38=(-a34);
+  a38=(2.*a38);
+  a34=(a34*a38);
+  a43=(a43*a45);
+  a34=(a34+a43);
+  a24=(a24-a34);
+  a24=(a24/a21);
+  a21=(a44/a21);
+  a34=(2.*a44);
+  a21=(a21*a34);
+  a24=(a24-a21);
+  a24=(a17*a24);
+  a30=(a30*a24);
+  a08=(a08+a30);
+  a30=(a03*a06);
+  a36=(a36*a30);
+  a16=(a16*a07);
+  a16=(a31*a16);
+  a13=(a13*a25);
+  a16=(a16-a13);
+  a13=(-a25);
+  a13=(2.*a13);
+  a25=(a25*a13);
+  a14=(a14*a31);
+  a14=(a25+a14);
+  a14=(a16-a14);
+  a14=(a14/a20);
+  a20=(a06/a20);
+  a13=(2.*a06);
+  a20=(a20*a13);
+  a14=(a14-a20);
+  a14=(a17*a14);
+  a12=(a12*a14);
+  a36=(a36+a12);
+  a08=(a08+a36);
+  a36=(a33*a29);
+  a23=(a23*a36);
+  a39=(a39*a31);
+  a25=(a25+a39);
+  a16=(a16-a25);
+  a16=(a16/a28);
+  a28=(a29/a28);
+  a25=(2.*a29);
+  a28=(a28*a25);
+  a16=(a16-a28);
+  a16=(a37*a16);
+  a18=(a18*a16);
+  a23=(a23+a18);
+  a08=(a08+a23);
+  a08=(a02*a08);
+  a08=(a01*a08);
+  a44=(a40*a44);
+  a06=(a41*a06);
+  a44=(a44+a06);
+  a29=(a27*a29);
+  a44=(a44+a29);
+  a08=(a08+a44);
+  a26=(a26/a08);
+  a00=(a00-a26);
+  if (res[0]!=0) res[0][0]=a00;
+  a26=sin(a00);
+  a08=(a05*a26);
+  a44=(a04+a08);
+  a29=casadi_sq(a44);
+  a00=cos(a00);
+  a05=(a05*a00);
+  a06=(a11+a05);
+  a23=casadi_sq(a06);
+  a29=(a29+a23);
+  a29=sqrt(a29);
+  a23=(a29-a15);
+  a23=(a03*a23);
+  a44=(2.*a44);
+  a44=(a44*a05);
+  a06=(2.*a06);
+  a06=(a06*a08);
+  a44=(a44-a06);
+  a06=(2.*a29);
+  a44=(a44/a06);
+  a44=(a17*a44);
+  a23=(a23*a44);
+  a26=(a22*a26);
+  a04=(a04+a26);
+  a44=casadi_sq(a04);
+  a22=(a22*a00);
+  a10=(a10+a22);
+  a00=casadi_sq(a10);
+  a00=(a44+a00);
+  a00=sqrt(a00);
+  a15=(a00-a15);
+  a03=(a03*a15);
+  a04=(2.*a04);
+  a04=(a04*a22);
+  a10=(2.*a10);
+  a10=(a10*a26);
+  a10=(a04-a10);
+  a15=(2.*a00);
+  a10=(a10/a15);
+  a17=(a17*a10);
+  a03=(a03*a17);
+  a23=(a23+a03);
+  a11=(a11+a22);
+  a22=casadi_sq(a11);
+  a44=(a44+a22);
+  a44=sqrt(a44);
+  a35=(a44-a35);
+  a33=(a33*a35);
+  a11=(2.*a11);
+  a11=(a11*a26);
+  a04=(a04-a11);
+  a11=(2.*a44);
+  a04=(a04/a11);
+  a37=(a37*a04);
+  a33=(a33*a37);
+  a23=(a23+a33);
+  a02=(a02*a23);
+  a01=(a01*a02);
+  a40=(a40*a29);
+  a41=(a41*a00);
+  a40=(a40+a41);
+  a27=(a27*a44);
+  a40=(a40+a27);
+  a01=(a01+a40);
+  a01=(a01-a09);
+  if (res[1]!=0) res[1][0]=a01;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f13(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_newton_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_newton_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_newton_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_newton_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_newton_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_newton_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_newton_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_newton_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    case 2: return "w";
+    case 3: return "target";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_newton_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "theta_new";
+    case 1: return "residual";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_newton_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s2;
+    case 2: return casadi_s1;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_newton_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_newton_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_red_rates:(theta,p[2],pd[2],pdd[2],w[4])->(q[3],qd[3],qdd[3],theta_d,theta_dd) */
+static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65;
+  a00=arg[1]? arg[1][1] : 0;
+  a01=-1.2800000000000000e-01;
+  a02=arg[0]? arg[0][0] : 0;
+  a03=sin(a02);
+  a04=(a01*a03);
+  a05=(a00+a04);
+  a06=casadi_sq(a05);
+  a07=arg[1]? arg[1][0] : 0;
+  a08=1.4199999999999999e-01;
+  a08=(a07+a08);
+  a02=cos(a02);
+  a09=(a01*a02);
+  a10=(a08+a09);
+  a11=casadi_sq(a10);
+  a06=(a06+a11);
+  a06=sqrt(a06);
+  if (res[0]!=0) res[0][0]=a06;
+  a11=1.2800000000000000e-01;
+  a12=(a11*a03);
+  a00=(a00+a12);
+  a13=casadi_sq(a00);
+  a14=-1.4199999999999999e-01;
+  a07=(a07+a14);
+  a14=(a11*a02);
+  a07=(a07+a14);
+  a15=casadi_sq(a07);
+  a15=(a13+a15);
+  a15=sqrt(a15);
+  if (res[0]!=0) res[0][1]=a15;
+  a08=(a08+a14);
+  a16=casadi_sq(a08);
+  a13=(a13+a16);
+  a13=sqrt(a13);
+  if (res[0]!=0) res[0][2]=a13;
+  a16=(a10/a06);
+  a17=arg[2]? arg[2][0] : 0;
+  a18=(a16*a17);
+  a19=(a05/a06);
+  a20=arg[2]? arg[2][1] : 0;
+  a21=(a19*a20);
+  a18=(a18+a21);
+  a05=(2.*a05);
+  a21=(a05*a09);
+  a10=(2.*a10);
+  a22=(a10*a04);
+  a21=(a21-a22);
+  a22=(2.*a06);
+  a21=(a21/a22);
+  a23=7.5757575757575735e+00;
+  a24=1.5151515151515147e+01;
+  a25=2.7600000000000002e-01;
+  a26=(a15-a25);
+  a26=(a24*a26);
+  a27=3.3333333333333331e-01;
+  a28=arg[4]? arg[4][0] : 0;
+  a29=(a27*a28);
+  a30=(a26*a29);
+  a30=(a23*a30);
+  a31=(2.*a15);
+  a32=(a30/a31);
+  a33=(a12*a32);
+  a33=(-a33);
+  a33=(2.*a33);
+  a34=(2.*a07);
+  a35=arg[4]? arg[4][2] : 0;
+  a36=(2.*a00);
+  a37=(a36*a14);
+  a38=(a34*a12);
+  a38=(a37-a38);
+  a38=(a38/a31);
+  a39=(a38/a31);
+  a30=(a39*a30);
+  a30=(-a30);
+  a30=(2.*a30);
+  a30=(a35+a30);
+  a40=(a23*a38);
+  a41=(a40*a29);
+  a41=(a24*a41);
+  a30=(a30+a41);
+  a30=(a30/a31);
+  a41=(a34*a30);
+  a33=(a33+a41);
+  a41=1.0638297872340429e+01;
+  a42=2.1276595744680858e+01;
+  a43=3.8800000000000001e-01;
+  a43=(a13-a43);
+  a43=(a42*a43);
+  a44=(a43*a29);
+  a44=(a41*a44);
+  a45=(2.*a13);
+  a46=(a44/a45);
+  a47=(a12*a46);
+  a47=(-a47);
+  a47=(2.*a47);
+  a48=(2.*a08);
+  a49=arg[4]? arg[4][3] : 0;
+  a50=(a48*a12);
+  a37=(a37-a50);
+  a37=(a37/a45);
+  a50=(a37/a45);
+  a44=(a50*a44);
+  a44=(-a44);
+  a44=(2.*a44);
+  a44=(a49+a44);
+  a51=(a41*a37);
+  a52=(a51*a29);
+  a52=(a42*a52);
+  a44=(a44+a52);
+  a44=(a44/a45);
+  a52=(a48*a44);
+  a47=(a47+a52);
+  a06=(a06-a25);
+  a06=(a24*a06);
+  a25=(a06*a29);
+  a25=(a23*a25);
+  a52=(a25/a22);
+  a53=(a04*a52);
+  a53=(-a53);
+  a53=(2.*a53);
+  a54=arg[4]? arg[4][1] : 0;
+  a55=(a21/a22);
+  a25=(a55*a25);
+  a25=(-a25);
+  a25=(2.*a25);
+  a25=(a54+a25);
+  a56=(a23*a21);
+  a29=(a56*a29);
+  a29=(a24*a29);
+  a25=(a25+a29);
+  a25=(a25/a22);
+  a29=(a10*a25);
+  a53=(a53+a29);
+  a29=(a47+a53);
+  a29=(a33+a29);
+  a57=(a29*a17);
+  a58=(a46+a32);
+  a59=(a14*a58);
+  a59=(2.*a59);
+  a44=(a44+a30);
+  a44=(a36*a44);
+  a59=(a59+a44);
+  a44=(a09*a52);
+  a44=(2.*a44);
+  a25=(a05*a25);
+  a44=(a44+a25);
+  a25=(a59+a44);
+  a30=(a25*a20);
+  a57=(a57+a30);
+  a59=(a11*a59);
+  a44=(a01*a44);
+  a59=(a59+a44);
+  a59=(a02*a59);
+  a46=(a48*a46);
+  a32=(a34*a32);
+  a46=(a46+a32);
+  a46=(a11*a46);
+  a32=(a10*a52);
+  a32=(a01*a32);
+  a46=(a46+a32);
+  a46=(a02*a46);
+  a58=(a36*a58);
+  a58=(a11*a58);
+  a52=(a05*a52);
+  a52=(a01*a52);
+  a58=(a58+a52);
+  a58=(a03*a58);
+  a46=(a46+a58);
+  a47=(a47+a33);
+  a47=(a11*a47);
+  a53=(a01*a53);
+  a47=(a47+a53);
+  a47=(a03*a47);
+  a46=(a46+a47);
+  a59=(a59-a46);
+  a57=(a57/a59);
+  a46=(a21*a57);
+  a18=(a18-a46);
+  if (res[1]!=0) res[1][0]=a18;
+  a07=(a07/a15);
+  a18=(a07*a17);
+  a15=(a00/a15);
+  a46=(a15*a20);
+  a18=(a18+a46);
+  a46=(a38*a57);
+  a18=(a18-a46);
+  if (res[1]!=0) res[1][1]=a18;
+  a08=(a08/a13);
+  a18=(a08*a17);
+  a00=(a00/a13);
+  a13=(a00*a20);
+  a18=(a18+a13);
+  a13=(a37*a57);
+  a18=(a18-a13);
+  if (res[1]!=0) res[1][2]=a18;
+  a18=arg[3]? arg[3][0] : 0;
+  a16=(a16*a18);
+  a13=arg[3]? arg[3][1] : 0;
+  a19=(a19*a13);
+  a16=(a16+a19);
+  a29=(a29*a18);
+  a25=(a25*a13);
+  a29=(a29+a25);
+  a02=(a02*a57);
+  a25=(a01*a02);
+  a19=(a20-a25);
+  a46=(a05*a19);
+  a03=(a03*a57);
+  a47=(a01*a03);
+  a53=(a17+a47);
+  a33=(a10*a53);
+  a46=(a46+a33);
+  a46=(a46/a22);
+  a33=(a24*a46);
+  a58=(2.*a19);
+  a52=(a09*a58);
+  a32=(a05*a47);
+  a52=(a52+a32);
+  a32=(2.*a53);
+  a44=(a04*a32);
+  a30=(a10*a25);
+  a44=(a44-a30);
+  a52=(a52-a44);
+  a52=(a52/a22);
+  a44=(2.*a46);
+  a30=(a55*a44);
+  a30=(a52-a30);
+  a60=(a23*a30);
+  a61=(a33*a60);
+  a19=(a19*a58);
+  a62=(a57*a03);
+  a63=(a01*a62);
+  a64=(a05*a63);
+  a19=(a19-a64);
+  a53=(a53*a32);
+  a64=(a57*a02);
+  a01=(a01*a64);
+  a65=(a10*a01);
+  a53=(a53-a65);
+  a19=(a19+a53);
+  a19=(a19/a22);
+  a46=(a46/a22);
+  a46=(a46*a44);
+  a19=(a19-a46);
+  a46=(a24*a19);
+  a56=(a56*a46);
+  a61=(a61+a56);
+  a60=(a60*a33);
+  a33=(-a63);
+  a33=(2.*a33);
+  a09=(a09*a33);
+  a33=(a58*a47);
+  a09=(a09+a33);
+  a05=(a05*a01);
+  a47=(a47*a58);
+  a05=(a05-a47);
+  a09=(a09-a05);
+  a01=(-a01);
+  a01=(2.*a01);
+  a04=(a04*a01);
+  a01=(a32*a25);
+  a04=(a04-a01);
+  a25=(a25*a32);
+  a10=(a10*a63);
+  a25=(a25+a10);
+  a04=(a04-a25);
+  a09=(a09-a04);
+  a09=(a09/a22);
+  a52=(a52/a22);
+  a52=(a52*a44);
+  a09=(a09-a52);
+  a30=(a30/a22);
+  a22=(a55/a22);
+  a22=(a22*a44);
+  a30=(a30-a22);
+  a44=(a44*a30);
+  a30=(2.*a19);
+  a55=(a55*a30);
+  a44=(a44+a55);
+  a09=(a09-a44);
+  a09=(a23*a09);
+  a06=(a06*a09);
+  a60=(a60+a06);
+  a61=(a61+a60);
+  a02=(a11*a02);
+  a20=(a20-a02);
+  a60=(a36*a20);
+  a03=(a11*a03);
+  a17=(a17+a03);
+  a06=(a34*a17);
+  a06=(a60+a06);
+  a06=(a06/a31);
+  a09=(a24*a06);
+  a44=(2.*a20);
+  a55=(a14*a44);
+  a30=(a36*a03);
+  a55=(a55+a30);
+  a30=(2.*a17);
+  a22=(a12*a30);
+  a52=(a34*a02);
+  a52=(a22-a52);
+  a52=(a55-a52);
+  a52=(a52/a31);
+  a04=(2.*a06);
+  a25=(a39*a04);
+  a25=(a52-a25);
+  a10=(a23*a25);
+  a63=(a09*a10);
+  a20=(a20*a44);
+  a62=(a11*a62);
+  a32=(a36*a62);
+  a20=(a20-a32);
+  a32=(a17*a30);
+  a11=(a11*a64);
+  a64=(a34*a11);
+  a64=(a32-a64);
+  a64=(a20+a64);
+  a64=(a64/a31);
+  a06=(a06/a31);
+  a06=(a06*a04);
+  a64=(a64-a06);
+  a24=(a24*a64);
+  a40=(a40*a24);
+  a63=(a63+a40);
+  a10=(a10*a09);
+  a09=(-a62);
+  a09=(2.*a09);
+  a14=(a14*a09);
+  a09=(a44*a03);
+  a14=(a14+a09);
+  a36=(a36*a11);
+  a03=(a03*a44);
+  a36=(a36-a03);
+  a14=(a14-a36);
+  a36=(-a11);
+  a36=(2.*a36);
+  a12=(a12*a36);
+  a36=(a30*a02);
+  a12=(a12-a36);
+  a30=(a02*a30);
+  a34=(a34*a62);
+  a34=(a30+a34);
+  a34=(a12-a34);
+  a34=(a14-a34);
+  a34=(a34/a31);
+  a52=(a52/a31);
+  a52=(a52*a04);
+  a34=(a34-a52);
+  a25=(a25/a31);
+  a31=(a39/a31);
+  a31=(a31*a04);
+  a25=(a25-a31);
+  a04=(a04*a25);
+  a25=(2.*a64);
+  a39=(a39*a25);
+  a04=(a04+a39);
+  a34=(a34-a04);
+  a23=(a23*a34);
+  a26=(a26*a23);
+  a10=(a10+a26);
+  a63=(a63+a10);
+  a61=(a61+a63);
+  a17=(a48*a17);
+  a60=(a60+a17);
+  a60=(a60/a45);
+  a17=(a42*a60);
+  a02=(a48*a02);
+  a22=(a22-a02);
+  a55=(a55-a22);
+  a55=(a55/a45);
+  a22=(2.*a60);
+  a02=(a50*a22);
+  a02=(a55-a02);
+  a63=(a41*a02);
+  a10=(a17*a63);
+  a11=(a48*a11);
+  a32=(a32-a11);
+  a20=(a20+a32);
+  a20=(a20/a45);
+  a60=(a60/a45);
+  a60=(a60*a22);
+  a20=(a20-a60);
+  a42=(a42*a20);
+  a51=(a51*a42);
+  a10=(a10+a51);
+  a63=(a63*a17);
+  a48=(a48*a62);
+  a30=(a30+a48);
+  a12=(a12-a30);
+  a14=(a14-a12);
+  a14=(a14/a45);
+  a55=(a55/a45);
+  a55=(a55*a22);
+  a14=(a14-a55);
+  a02=(a02/a45);
+  a45=(a50/a45);
+  a45=(a45*a22);
+  a02=(a02-a45);
+  a22=(a22*a02);
+  a02=(2.*a20);
+  a50=(a50*a02);
+  a22=(a22+a50);
+  a14=(a14-a22);
+  a41=(a41*a14);
+  a43=(a43*a41);
+  a63=(a63+a43);
+  a10=(a10+a63);
+  a61=(a61+a10);
+  a27=(a27*a61);
+  a28=(a28*a27);
+  a54=(a54*a19);
+  a35=(a35*a64);
+  a54=(a54+a35);
+  a49=(a49*a20);
+  a54=(a54+a49);
+  a28=(a28+a54);
+  a29=(a29+a28);
+  a29=(a29/a59);
+  a21=(a21*a29);
+  a16=(a16-a21);
+  a16=(a16+a19);
+  if (res[2]!=0) res[2][0]=a16;
+  a07=(a07*a18);
+  a15=(a15*a13);
+  a07=(a07+a15);
+  a38=(a38*a29);
+  a07=(a07-a38);
+  a07=(a07+a64);
+  if (res[2]!=0) res[2][1]=a07;
+  a08=(a08*a18);
+  a00=(a00*a13);
+  a08=(a08+a00);
+  a37=(a37*a29);
+  a08=(a08-a37);
+  a08=(a08+a20);
+  if (res[2]!=0) res[2][2]=a08;
+  a57=(-a57);
+  if (res[3]!=0) res[3][0]=a57;
+  a29=(-a29);
+  if (res[4]!=0) res[4][0]=a29;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f14(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_rates_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_rates_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_rates_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_rates_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_rates_n_in(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_rates_n_out(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_rates_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_rates_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    case 2: return "pd";
+    case 3: return "pdd";
+    case 4: return "w";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_rates_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "qdd";
+    case 3: return "theta_d";
+    case 4: return "theta_dd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_rates_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
+    case 3: return casadi_s2;
+    case 4: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_rates_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s3;
+    case 4: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_rates_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 5;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_loop_residual:(q[3],phi[4])->(residual[4]) */
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=2.8399999999999997e-01;
   a1=arg[0]? arg[0][1] : 0;
@@ -771,7 +3184,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f15(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_checkout(void) {
@@ -844,7 +3257,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* vgt_passive_rates:(q[3])->(Jphi[4x3]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15;
   a00=arg[0]? arg[0][0] : 0;
@@ -951,7 +3364,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f16(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_checkout(void) {
@@ -1000,7 +3413,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_rates_sparsity_in(casadi_int 
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_rates_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s3;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -1022,7 +3435,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* vgt_passive_acc_bias:(q[3],qd[3])->(phib[4]) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25;
@@ -1189,7 +3602,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f17(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_checkout(void) {
@@ -1262,7 +3675,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* vgt_jacobian:(q[3])->(J[3x3]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19;
   a00=5.0000000000000000e-01;
@@ -1371,7 +3784,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f18(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_checkout(void) {
@@ -1420,7 +3833,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s4;
+    case 0: return casadi_s5;
     default: return 0;
   }
 }
@@ -1442,7 +3855,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* vgt_jacobian_det:(q[3])->(detJ) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
   a00=5.0000000000000000e-01;
@@ -1556,7 +3969,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f9(arg, res, iw, w, mem);
+  return casadi_f19(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_checkout(void) {
@@ -1605,7 +4018,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_det_sparsity_in(casadi_int i
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_det_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s3;
     default: return 0;
   }
 }
@@ -1627,7 +4040,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* vgt_mass_matrix:(q[3])->(M[3x3]) */
-static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -2044,7 +4457,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f10(arg, res, iw, w, mem);
+  return casadi_f20(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_checkout(void) {
@@ -2093,7 +4506,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_mass_matrix_sparsity_in(casadi_int i)
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mass_matrix_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s4;
+    case 0: return casadi_s5;
     default: return 0;
   }
 }
@@ -2115,7 +4528,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* vgt_bias:(q[3],qd[3])->(C[3]) */
-static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -2598,7 +5011,7 @@ static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f11(arg, res, iw, w, mem);
+  return casadi_f21(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_checkout(void) {
@@ -2671,7 +5084,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
 }
 
 /* vgt_mc:(q[3],qd[3])->(M[3x3],C[3]) */
-static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -3412,7 +5825,7 @@ static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f12(arg, res, iw, w, mem);
+  return casadi_f22(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_checkout(void) {
@@ -3464,7 +5877,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_mc_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s4;
+    case 0: return casadi_s5;
     case 1: return casadi_s0;
     default: return 0;
   }
@@ -3487,7 +5900,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
 }
 
 /* vgt_forward_dynamics:(q[3],qd[3],F[3])->(qdd[3]) */
-static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -4279,7 +6692,7 @@ static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f13(arg, res, iw, w, mem);
+  return casadi_f23(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_checkout(void) {
@@ -4354,7 +6767,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* vgt_kinetic_energy:(q[3],qd[3])->(T) */
-static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -4790,7 +7203,7 @@ static int casadi_f14(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f14(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_checkout(void) {
@@ -4841,7 +7254,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_kinetic_energy_sparsity_in(casadi_int
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_kinetic_energy_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s3;
     default: return 0;
   }
 }
@@ -4863,7 +7276,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* vgt_cfc_step_euler:(x[6],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -5764,7 +8177,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_checkout(void) {
@@ -5814,10 +8227,10 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_euler_sparsity_in(casadi_int
   switch (i) {
     case 0: return casadi_s6;
     case 1: return casadi_s7;
-    case 2: return casadi_s4;
-    case 3: return casadi_s4;
+    case 2: return casadi_s5;
+    case 3: return casadi_s5;
     case 4: return casadi_s0;
-    case 5: return casadi_s5;
+    case 5: return casadi_s3;
     default: return 0;
   }
 }
@@ -5847,7 +8260,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* vgt_cfc_step_semi_implicit:(x[6],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -6748,7 +9161,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_checkout(void) {
@@ -6798,10 +9211,10 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_semi_implicit_sparsity_in(ca
   switch (i) {
     case 0: return casadi_s6;
     case 1: return casadi_s7;
-    case 2: return casadi_s4;
-    case 3: return casadi_s4;
+    case 2: return casadi_s5;
+    case 3: return casadi_s5;
     case 4: return casadi_s0;
-    case 5: return casadi_s5;
+    case 5: return casadi_s3;
     default: return 0;
   }
 }
@@ -6831,7 +9244,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_ar
 }
 
 /* vgt_cfc_step_rk4:(x[6],ref[9],ref_next[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -9353,7 +11766,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_checkout(void) {
@@ -9405,10 +11818,10 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_rk4_sparsity_in(casadi_int i
     case 0: return casadi_s6;
     case 1: return casadi_s7;
     case 2: return casadi_s7;
-    case 3: return casadi_s4;
-    case 4: return casadi_s4;
+    case 3: return casadi_s5;
+    case 4: return casadi_s5;
     case 5: return casadi_s0;
-    case 6: return casadi_s5;
+    case 6: return casadi_s3;
     default: return 0;
   }
 }
@@ -9438,7 +11851,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -9455,7 +11868,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_passive_map:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+6;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -9463,14 +11876,14 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f18(arg, res, iw, w, mem);
+  return casadi_f28(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map_checkout(void) {
@@ -9541,7 +11954,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_closure:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -9558,7 +11971,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_closure_map:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+5;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -9566,14 +11979,14 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_closure(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
+  return casadi_f30(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map_checkout(void) {
@@ -9644,7 +12057,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_fk:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -9661,7 +12074,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_fk_map:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+9;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -9669,14 +12082,14 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_fk(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f23(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
+  return casadi_f32(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map_checkout(void) {
@@ -9747,7 +12160,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -9764,7 +12177,7 @@ static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_ik_map:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -9772,14 +12185,14 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f35(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f24(arg, res, iw, w, mem);
+  return casadi_f34(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map_checkout(void) {
@@ -9850,7 +12263,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik_mode:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -9867,7 +12280,7 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_ik_mode_map:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -9875,14 +12288,14 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik_mode(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f26(arg, res, iw, w, mem);
+  return casadi_f36(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_checkout(void) {
@@ -9952,8 +12365,214 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_i
   return 0;
 }
 
-/* map1024_vgt_loop_residual:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* map1024_vgt_joint_limit_cost:(q[3x1024])->(phi[1x1024]) */
+static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+1;
+  for (i=0; i<1; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (res1[0]) res1[0]+=1;
+  }
+  return 0;
+}
+
+/* vgt_joint_limit_cost_map:(q[3x1024])->(phi[1x1024]) */
+static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w1=w+4;
+  const casadi_real **arg1=arg+1, *wr0;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = map1024_vgt_joint_limit_cost(@0) */
+  arg1[0]=wr0;
+  res1[0]=w1;
+  if (casadi_f39(arg1, res1, iw, w, 0)) return 1;
+  /* #2: output[0][0] = @1 */
+  casadi_copy(w1, 1024, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f38(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_joint_limit_cost_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_joint_limit_cost_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_joint_limit_cost_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_joint_limit_cost_map_n_in(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_joint_limit_cost_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_joint_limit_cost_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_joint_limit_cost_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_joint_limit_cost_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "phi";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_joint_limit_cost_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_joint_limit_cost_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 1028;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 1028*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_red_grid:(pose[3x1024])->(out[2x1024]) */
+static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+1;
+  for (i=0; i<1; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (res1[0]) res1[0]+=2;
+  }
+  return 0;
+}
+
+/* vgt_red_grid_map:(pose[3x1024])->(out[2x1024]) */
+static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w1=w+11;
+  const casadi_real **arg1=arg+1, *wr0;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = map1024_vgt_red_grid(@0) */
+  arg1[0]=wr0;
+  res1[0]=w1;
+  if (casadi_f41(arg1, res1, iw, w, 0)) return 1;
+  /* #2: output[0][0] = @1 */
+  casadi_copy(w1, 2048, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f40(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_grid_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_grid_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_grid_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_grid_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_grid_map_n_in(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_grid_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_grid_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_grid_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "pose";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_grid_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "out";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_grid_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_grid_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_grid_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 2059;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 2059*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_red_f:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
+static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -9962,7 +12581,993 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f5(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=1;
+    if (arg1[1]) arg1[1]+=2;
+    if (res1[0]) res1[0]+=1;
+  }
+  return 0;
+}
+
+/* vgt_red_f_map:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
+static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w2=w+9;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = map1024_vgt_red_f(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  if (casadi_f43(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 1024, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f42(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_f_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_f_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_f_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_f_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_f_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_f_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_f_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_f_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_f_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "phi";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_f_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    case 1: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_f_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_f_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 1033;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 1033*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_red_g:(theta[1x1024],p[2x1024])->(q[3x1024]) */
+static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=1;
+    if (arg1[1]) arg1[1]+=2;
+    if (res1[0]) res1[0]+=3;
+  }
+  return 0;
+}
+
+/* vgt_red_g_map:(theta[1x1024],p[2x1024])->(q[3x1024]) */
+static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w2=w+7;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = map1024_vgt_red_g(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  if (casadi_f45(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 3072, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f44(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_g_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_g_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_g_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_g_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_g_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_g_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_g_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_g_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_g_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_g_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    case 1: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_g_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_g_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 3079;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 3079*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_red_gf:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
+static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+2;
+  for (i=0; i<2; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=1;
+    if (arg1[1]) arg1[1]+=2;
+    if (res1[0]) res1[0]+=1;
+    if (res1[1]) res1[1]+=1;
+  }
+  return 0;
+}
+
+/* vgt_red_gf_map:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
+static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w2=w+19, *w3=w+1043;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: {@2, @3} = map1024_vgt_red_gf(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  res1[1]=w3;
+  if (casadi_f47(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 1024, res[0]);
+  /* #4: output[1][0] = @3 */
+  casadi_copy(w3, 1024, res[1]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f46(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_gf_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_gf_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_gf_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_gf_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_gf_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_gf_map_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_gf_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_gf_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_gf_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "phi";
+    case 1: return "g";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_gf_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    case 1: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_gf_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    case 1: return casadi_s11;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_gf_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 6;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 2067;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 2067*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_red_jg:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
+static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+2;
+  for (i=0; i<2; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=1;
+    if (arg1[1]) arg1[1]+=2;
+    if (res1[0]) res1[0]+=3;
+    if (res1[1]) res1[1]+=3;
+  }
+  return 0;
+}
+
+/* vgt_red_jg_map:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
+static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w2=w+13, *w3=w+3085;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: {@2, @3} = map1024_vgt_red_jg(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  res1[1]=w3;
+  if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 3072, res[0]);
+  /* #4: output[1][0] = @3 */
+  casadi_copy(w3, 3072, res[1]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f48(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_jg_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_jg_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_jg_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_jg_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_jg_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_jg_map_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_jg_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_jg_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_jg_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "dq_dtheta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_jg_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    case 1: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_jg_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s8;
+    case 1: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_jg_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 6;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 6157;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 6157*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_red_h:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
+static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+4;
+  for (i=0; i<4; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=1;
+    if (arg1[1]) arg1[1]+=2;
+    if (arg1[2]) arg1[2]+=1;
+    if (arg1[3]) arg1[3]+=3;
+    if (res1[0]) res1[0]+=1;
+  }
+  return 0;
+}
+
+/* vgt_red_h_map:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
+static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w4=w+20;
+  const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr3 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = map1024_vgt_red_h(@0, @1, @2, @3) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  res1[0]=w4;
+  if (casadi_f51(arg1, res1, iw, w, 0)) return 1;
+  /* #5: output[0][0] = @4 */
+  casadi_copy(w4, 1024, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f50(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_h_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_h_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_h_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_h_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_h_map_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_h_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_h_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_h_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    case 2: return "sigma";
+    case 3: return "lam";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_h_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "hess";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_h_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    case 1: return casadi_s10;
+    case 2: return casadi_s11;
+    case 3: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_h_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_h_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 1044;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 1044*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_red_eval:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
+static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+6;
+  for (i=0; i<6; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=1;
+    if (arg1[1]) arg1[1]+=2;
+    if (res1[0]) res1[0]+=3;
+    if (res1[1]) res1[1]+=2;
+    if (res1[2]) res1[2]+=1;
+    if (res1[3]) res1[3]+=1;
+    if (res1[4]) res1[4]+=1;
+    if (res1[5]) res1[5]+=3;
+  }
+  return 0;
+}
+
+/* vgt_red_eval_map:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
+static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+6, *w2=w+29, *w3=w+3101, *w4=w+5149, *w5=w+6173, *w6=w+7197, *w7=w+8221;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: {@2, @3, @4, @5, @6, @7} = map1024_vgt_red_eval(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  res1[1]=w3;
+  res1[2]=w4;
+  res1[3]=w5;
+  res1[4]=w6;
+  res1[5]=w7;
+  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 3072, res[0]);
+  /* #4: output[1][0] = @3 */
+  casadi_copy(w3, 2048, res[1]);
+  /* #5: output[2][0] = @4 */
+  casadi_copy(w4, 1024, res[2]);
+  /* #6: output[3][0] = @5 */
+  casadi_copy(w5, 1024, res[3]);
+  /* #7: output[4][0] = @6 */
+  casadi_copy(w6, 1024, res[4]);
+  /* #8: output[5][0] = @7 */
+  casadi_copy(w7, 3072, res[5]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f52(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_eval_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_eval_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_eval_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_eval_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_eval_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_eval_map_n_out(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_eval_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_eval_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_eval_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "mode";
+    case 2: return "phi";
+    case 3: return "g";
+    case 4: return "g_theta";
+    case 5: return "dq_dtheta";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_eval_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    case 1: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_eval_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s8;
+    case 1: return casadi_s10;
+    case 2: return casadi_s11;
+    case 3: return casadi_s11;
+    case 4: return casadi_s11;
+    case 5: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_eval_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 18;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 11293;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 18*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 11293*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_red_newton:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
+static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+4;
+  for (i=0; i<4; ++i) arg1[i]=arg[i];
+  res1 = res+2;
+  for (i=0; i<2; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=1;
+    if (arg1[1]) arg1[1]+=2;
+    if (arg1[2]) arg1[2]+=4;
+    if (arg1[3]) arg1[3]+=1;
+    if (res1[0]) res1[0]+=1;
+    if (res1[1]) res1[1]+=1;
+  }
+  return 0;
+}
+
+/* vgt_red_newton_map:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
+static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w4=w+47, *w5=w+1071;
+  const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr3 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: {@4, @5} = map1024_vgt_red_newton(@0, @1, @2, @3) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  res1[0]=w4;
+  res1[1]=w5;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  /* #5: output[0][0] = @4 */
+  casadi_copy(w4, 1024, res[0]);
+  /* #6: output[1][0] = @5 */
+  casadi_copy(w5, 1024, res[1]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f54(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_newton_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_newton_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_newton_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_newton_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_newton_map_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_newton_map_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_newton_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_newton_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    case 2: return "w";
+    case 3: return "target";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_newton_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "theta_new";
+    case 1: return "residual";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_newton_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    case 1: return casadi_s10;
+    case 2: return casadi_s9;
+    case 3: return casadi_s11;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_newton_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    case 1: return casadi_s11;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_newton_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12;
+  if (sz_res) *sz_res = 6;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 2095;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 2095*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_red_rates:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
+static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+5;
+  for (i=0; i<5; ++i) arg1[i]=arg[i];
+  res1 = res+5;
+  for (i=0; i<5; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=1;
+    if (arg1[1]) arg1[1]+=2;
+    if (arg1[2]) arg1[2]+=2;
+    if (arg1[3]) arg1[3]+=2;
+    if (arg1[4]) arg1[4]+=4;
+    if (res1[0]) res1[0]+=3;
+    if (res1[1]) res1[1]+=3;
+    if (res1[2]) res1[2]+=3;
+    if (res1[3]) res1[3]+=1;
+    if (res1[4]) res1[4]+=1;
+  }
+  return 0;
+}
+
+/* vgt_red_rates_map:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
+static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+5, *w5=w+66, *w6=w+3138, *w7=w+6210, *w8=w+9282, *w9=w+10306;
+  const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr3 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr4 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: {@5, @6, @7, @8, @9} = map1024_vgt_red_rates(@0, @1, @2, @3, @4) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  arg1[4]=wr4;
+  res1[0]=w5;
+  res1[1]=w6;
+  res1[2]=w7;
+  res1[3]=w8;
+  res1[4]=w9;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  /* #6: output[0][0] = @5 */
+  casadi_copy(w5, 3072, res[0]);
+  /* #7: output[1][0] = @6 */
+  casadi_copy(w6, 3072, res[1]);
+  /* #8: output[2][0] = @7 */
+  casadi_copy(w7, 3072, res[2]);
+  /* #9: output[3][0] = @8 */
+  casadi_copy(w8, 1024, res[3]);
+  /* #10: output[4][0] = @9 */
+  casadi_copy(w9, 1024, res[4]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f56(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_rates_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_rates_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_rates_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_rates_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_rates_map_n_in(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_rates_map_n_out(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_rates_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_rates_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    case 2: return "pd";
+    case 3: return "pdd";
+    case 4: return "w";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_rates_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "qdd";
+    case 3: return "theta_d";
+    case 4: return "theta_dd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_rates_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
+    case 3: return casadi_s10;
+    case 4: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_rates_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s8;
+    case 1: return casadi_s8;
+    case 2: return casadi_s8;
+    case 3: return casadi_s11;
+    case 4: return casadi_s11;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_rates_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 15;
+  if (sz_res) *sz_res = 15;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 11330;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 15*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 15*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 11330*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_loop_residual:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
+static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=4;
     if (res1[0]) res1[0]+=4;
@@ -9971,7 +13576,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_loop_residual_map:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -9982,14 +13587,14 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f28(arg, res, iw, w, mem);
+  return casadi_f58(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_checkout(void) {
@@ -10062,7 +13667,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_rates:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10071,7 +13676,7 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f6(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (res1[0]) res1[0]+=12;
   }
@@ -10079,7 +13684,7 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_passive_rates_map:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+16;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -10087,14 +13692,14 @@ static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive_rates(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f30(arg, res, iw, w, mem);
+  return casadi_f60(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_checkout(void) {
@@ -10143,7 +13748,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_rates_map_sparsity_in(casadi_
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_rates_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s11;
+    case 0: return casadi_s12;
     default: return 0;
   }
 }
@@ -10165,7 +13770,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_acc_bias:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10174,7 +13779,7 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f7(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=4;
@@ -10183,7 +13788,7 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_passive_acc_bias_map:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+26;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -10194,14 +13799,14 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f63(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f32(arg, res, iw, w, mem);
+  return casadi_f62(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_checkout(void) {
@@ -10274,7 +13879,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_jacobian:(q[3x1024])->(J[3x3072]) */
-static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10283,7 +13888,7 @@ static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f8(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (res1[0]) res1[0]+=9;
   }
@@ -10291,7 +13896,7 @@ static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_jacobian_map:(q[3x1024])->(J[3x3072]) */
-static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+20;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -10299,14 +13904,14 @@ static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f35(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f65(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f34(arg, res, iw, w, mem);
+  return casadi_f64(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map_checkout(void) {
@@ -10355,7 +13960,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_map_sparsity_in(casadi_int i
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s12;
+    case 0: return casadi_s13;
     default: return 0;
   }
 }
@@ -10377,7 +13982,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_jacobian_det:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10386,7 +13991,7 @@ static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f9(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (res1[0]) res1[0]+=1;
   }
@@ -10394,7 +13999,7 @@ static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_jacobian_det_map:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+21;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -10402,14 +14007,14 @@ static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian_det(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f67(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f36(arg, res, iw, w, mem);
+  return casadi_f66(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_checkout(void) {
@@ -10458,7 +14063,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_det_map_sparsity_in(casadi_i
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_det_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s13;
+    case 0: return casadi_s11;
     default: return 0;
   }
 }
@@ -10480,7 +14085,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_mass_matrix:(q[3x1024])->(M[3x3072]) */
-static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10489,7 +14094,7 @@ static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f10(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (res1[0]) res1[0]+=9;
   }
@@ -10497,7 +14102,7 @@ static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_mass_matrix_map:(q[3x1024])->(M[3x3072]) */
-static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+45;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -10505,14 +14110,14 @@ static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_mass_matrix(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f39(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f38(arg, res, iw, w, mem);
+  return casadi_f68(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_checkout(void) {
@@ -10561,7 +14166,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_mass_matrix_map_sparsity_in(casadi_in
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mass_matrix_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s12;
+    case 0: return casadi_s13;
     default: return 0;
   }
 }
@@ -10583,7 +14188,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* map1024_vgt_bias:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10592,7 +14197,7 @@ static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f11(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=3;
@@ -10601,7 +14206,7 @@ static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_bias_map:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+60;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -10612,14 +14217,14 @@ static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f41(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f40(arg, res, iw, w, mem);
+  return casadi_f70(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map_checkout(void) {
@@ -10692,7 +14297,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_mc:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10701,7 +14306,7 @@ static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+2;
   for (i=0; i<2; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f12(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=9;
@@ -10711,7 +14316,7 @@ static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_mc_map:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+76, *w3=w+9292;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -10723,7 +14328,7 @@ static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f43(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f73(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   /* #4: output[1][0] = @3 */
@@ -10732,7 +14337,7 @@ static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f42(arg, res, iw, w, mem);
+  return casadi_f72(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map_checkout(void) {
@@ -10784,7 +14389,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_mc_map_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mc_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s12;
+    case 0: return casadi_s13;
     case 1: return casadi_s8;
     default: return 0;
   }
@@ -10807,7 +14412,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10816,7 +14421,7 @@ static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f13(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f23(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -10826,7 +14431,7 @@ static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+89;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -10840,14 +14445,14 @@ static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f45(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f75(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f44(arg, res, iw, w, mem);
+  return casadi_f74(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_checkout(void) {
@@ -10922,7 +14527,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_kinetic_energy:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10931,7 +14536,7 @@ static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f14(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=1;
@@ -10940,7 +14545,7 @@ static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_kinetic_energy_map:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+51;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -10951,14 +14556,14 @@ static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f47(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f77(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f46(arg, res, iw, w, mem);
+  return casadi_f76(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_checkout(void) {
@@ -11009,7 +14614,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_kinetic_energy_map_sparsity_in(casadi
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_kinetic_energy_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s13;
+    case 0: return casadi_s11;
     default: return 0;
   }
 }
@@ -11031,7 +14636,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_euler_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+93, *w04=w+99, w05, *w06=w+102, *w07=w+108, *w08=w+111, *w09=w+114, *w10=w+117, *w11=w+120, *w12=w+123, *w13=w+126;
   casadi_real *w14=w+129, *w15=w+132, *w16=w+135;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -11056,7 +14661,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 6, res[0]);
   /* #8: @1 = input[1][1] */
@@ -11078,7 +14683,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w08;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
   /* #14: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #15: @1 = input[1][2] */
@@ -11100,7 +14705,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
   /* #21: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+12);
   /* #22: @1 = input[1][3] */
@@ -11122,7 +14727,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w10;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
   /* #28: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #29: @1 = input[1][4] */
@@ -11144,7 +14749,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+24);
   /* #36: @1 = input[1][5] */
@@ -11166,7 +14771,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w12;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
   /* #42: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #43: @1 = input[1][6] */
@@ -11188,7 +14793,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
   /* #49: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+36);
   /* #50: @1 = input[1][7] */
@@ -11210,7 +14815,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w14;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
   /* #56: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #57: @1 = input[1][8] */
@@ -11232,7 +14837,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+48);
   /* #64: @1 = input[1][9] */
@@ -11254,7 +14859,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w16;
-  if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
   /* #70: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #71: output[1][0] = @7 */
@@ -11281,7 +14886,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_euler_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+166, *w06=w+172, *w07=w+232, *w08=w+262, *w09=w+292, *w10=w+322, *w11=w+352, *w12=w+382, *w13=w+412, *w14=w+442, *w15=w+472;
   casadi_real *w16=w+502;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -11306,7 +14911,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -11330,7 +14935,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -11354,7 +14959,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -11378,7 +14983,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -11402,7 +15007,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -11426,7 +15031,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -11450,7 +15055,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -11474,7 +15079,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -11498,7 +15103,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -11522,7 +15127,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -11549,7 +15154,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_euler_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+842, *w06=w+848, *w07=w+1448, *w08=w+1748, *w09=w+2048, *w10=w+2348, *w11=w+2648;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -11573,7 +15178,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f79(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -11597,7 +15202,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f79(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -11621,7 +15226,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f79(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -11645,7 +15250,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f79(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -11669,7 +15274,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f79(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -11686,7 +15291,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f48(arg, res, iw, w, mem);
+  return casadi_f78(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_checkout(void) {
@@ -11769,7 +15374,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_semi_implicit_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+94, *w04=w+100, w05, *w06=w+103, *w07=w+109, *w08=w+112, *w09=w+115, *w10=w+118, *w11=w+121, *w12=w+124, *w13=w+127;
   casadi_real *w14=w+130, *w15=w+133, *w16=w+136;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -11794,7 +15399,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 6, res[0]);
   /* #8: @1 = input[1][1] */
@@ -11816,7 +15421,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w08;
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
   /* #14: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #15: @1 = input[1][2] */
@@ -11838,7 +15443,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
   /* #21: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+12);
   /* #22: @1 = input[1][3] */
@@ -11860,7 +15465,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w10;
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
   /* #28: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #29: @1 = input[1][4] */
@@ -11882,7 +15487,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+24);
   /* #36: @1 = input[1][5] */
@@ -11904,7 +15509,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w12;
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
   /* #42: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #43: @1 = input[1][6] */
@@ -11926,7 +15531,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
   /* #49: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+36);
   /* #50: @1 = input[1][7] */
@@ -11948,7 +15553,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w14;
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
   /* #56: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #57: @1 = input[1][8] */
@@ -11970,7 +15575,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+48);
   /* #64: @1 = input[1][9] */
@@ -11992,7 +15597,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w16;
-  if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
   /* #70: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #71: output[1][0] = @7 */
@@ -12019,7 +15624,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_semi_implicit_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+167, *w06=w+173, *w07=w+233, *w08=w+263, *w09=w+293, *w10=w+323, *w11=w+353, *w12=w+383, *w13=w+413, *w14=w+443, *w15=w+473;
   casadi_real *w16=w+503;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -12044,7 +15649,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -12068,7 +15673,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -12092,7 +15697,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -12116,7 +15721,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -12140,7 +15745,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -12164,7 +15769,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -12188,7 +15793,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -12212,7 +15817,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -12236,7 +15841,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -12260,7 +15865,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -12287,7 +15892,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_semi_implicit_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+843, *w06=w+849, *w07=w+1449, *w08=w+1749, *w09=w+2049, *w10=w+2349, *w11=w+2649;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -12311,7 +15916,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f82(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -12335,7 +15940,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f82(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -12359,7 +15964,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f82(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -12383,7 +15988,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f82(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -12407,7 +16012,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f82(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -12424,7 +16029,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f51(arg, res, iw, w, mem);
+  return casadi_f81(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_checkout(void) {
@@ -12507,7 +16112,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *s
 }
 
 /* vgt_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+193, *w05=w+199, w06, *w07=w+202, *w08=w+208, *w09=w+211, *w10=w+214, *w11=w+217, *w12=w+220, *w13=w+223, *w14=w+226;
   casadi_real *w15=w+229, *w16=w+232, *w17=w+235;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04;
@@ -12535,7 +16140,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 6, res[0]);
   /* #9: @1 = input[1][1] */
@@ -12560,7 +16165,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w09;
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
   /* #16: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #17: @1 = input[1][2] */
@@ -12585,7 +16190,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
   /* #24: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+12);
   /* #25: @1 = input[1][3] */
@@ -12610,7 +16215,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w11;
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
   /* #32: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #33: @1 = input[1][4] */
@@ -12635,7 +16240,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
   /* #40: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+24);
   /* #41: @1 = input[1][5] */
@@ -12660,7 +16265,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w13;
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
   /* #48: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #49: @1 = input[1][6] */
@@ -12685,7 +16290,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
   /* #56: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+36);
   /* #57: @1 = input[1][7] */
@@ -12710,7 +16315,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w15;
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
   /* #64: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #65: @1 = input[1][8] */
@@ -12735,7 +16340,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
   /* #72: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+48);
   /* #73: @1 = input[1][9] */
@@ -12760,7 +16365,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w17;
-  if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #81: output[1][0] = @8 */
@@ -12787,7 +16392,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+275, *w07=w+281, *w08=w+341, *w09=w+371, *w10=w+401, *w11=w+431, *w12=w+461, *w13=w+491, *w14=w+521, *w15=w+551, *w16=w+581;
   casadi_real *w17=w+611;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
@@ -12815,7 +16420,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 60, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -12842,7 +16447,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+60);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -12869,7 +16474,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+120);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -12896,7 +16501,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+180);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -12923,7 +16528,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+240);
   /* #45: {NULL, @0} = horzsplit(@7) */
@@ -12950,7 +16555,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w13;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #53: output[0][5] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+300);
   /* #54: {NULL, @0} = horzsplit(@7) */
@@ -12977,7 +16582,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #62: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+360);
   /* #63: {NULL, @0} = horzsplit(@7) */
@@ -13004,7 +16609,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w15;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][7] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+420);
   /* #72: {NULL, @0} = horzsplit(@7) */
@@ -13031,7 +16636,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+480);
   /* #81: {NULL, @0} = horzsplit(@7) */
@@ -13058,7 +16663,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w17;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #89: output[0][9] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+540);
   /* #90: output[1][0] = @8 */
@@ -13085,7 +16690,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+1041, *w07=w+1047, *w08=w+1647, *w09=w+1947, *w10=w+2247, *w11=w+2547, *w12=w+2847;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
   /* #0: @0 = input[0][0] */
@@ -13112,7 +16717,7 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f85(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 600, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -13139,7 +16744,7 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f85(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+600);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -13166,7 +16771,7 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f85(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1200);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -13193,7 +16798,7 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f85(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1800);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -13220,7 +16825,7 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f85(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+2400);
   /* #45: output[1][0] = @8 */
@@ -13237,7 +16842,7 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f54(arg, res, iw, w, mem);
+  return casadi_f84(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_checkout(void) {

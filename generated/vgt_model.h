@@ -107,6 +107,186 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
 #define vgt_ik_mode_SZ_RES 1
 #define vgt_ik_mode_SZ_IW 0
 #define vgt_ik_mode_SZ_W 0
+int vgt_joint_limit_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_joint_limit_cost_checkout(void);
+void vgt_joint_limit_cost_release(int mem);
+void vgt_joint_limit_cost_incref(void);
+void vgt_joint_limit_cost_decref(void);
+casadi_int vgt_joint_limit_cost_n_in(void);
+casadi_int vgt_joint_limit_cost_n_out(void);
+casadi_real vgt_joint_limit_cost_default_in(casadi_int i);
+const char* vgt_joint_limit_cost_name_in(casadi_int i);
+const char* vgt_joint_limit_cost_name_out(casadi_int i);
+const casadi_int* vgt_joint_limit_cost_sparsity_in(casadi_int i);
+const casadi_int* vgt_joint_limit_cost_sparsity_out(casadi_int i);
+int vgt_joint_limit_cost_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_joint_limit_cost_SZ_ARG 1
+#define vgt_joint_limit_cost_SZ_RES 1
+#define vgt_joint_limit_cost_SZ_IW 0
+#define vgt_joint_limit_cost_SZ_W 0
+int vgt_red_grid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_grid_checkout(void);
+void vgt_red_grid_release(int mem);
+void vgt_red_grid_incref(void);
+void vgt_red_grid_decref(void);
+casadi_int vgt_red_grid_n_in(void);
+casadi_int vgt_red_grid_n_out(void);
+casadi_real vgt_red_grid_default_in(casadi_int i);
+const char* vgt_red_grid_name_in(casadi_int i);
+const char* vgt_red_grid_name_out(casadi_int i);
+const casadi_int* vgt_red_grid_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_grid_sparsity_out(casadi_int i);
+int vgt_red_grid_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_grid_SZ_ARG 1
+#define vgt_red_grid_SZ_RES 1
+#define vgt_red_grid_SZ_IW 0
+#define vgt_red_grid_SZ_W 0
+int vgt_red_f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_f_checkout(void);
+void vgt_red_f_release(int mem);
+void vgt_red_f_incref(void);
+void vgt_red_f_decref(void);
+casadi_int vgt_red_f_n_in(void);
+casadi_int vgt_red_f_n_out(void);
+casadi_real vgt_red_f_default_in(casadi_int i);
+const char* vgt_red_f_name_in(casadi_int i);
+const char* vgt_red_f_name_out(casadi_int i);
+const casadi_int* vgt_red_f_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_f_sparsity_out(casadi_int i);
+int vgt_red_f_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_f_SZ_ARG 2
+#define vgt_red_f_SZ_RES 1
+#define vgt_red_f_SZ_IW 0
+#define vgt_red_f_SZ_W 0
+int vgt_red_g(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_g_checkout(void);
+void vgt_red_g_release(int mem);
+void vgt_red_g_incref(void);
+void vgt_red_g_decref(void);
+casadi_int vgt_red_g_n_in(void);
+casadi_int vgt_red_g_n_out(void);
+casadi_real vgt_red_g_default_in(casadi_int i);
+const char* vgt_red_g_name_in(casadi_int i);
+const char* vgt_red_g_name_out(casadi_int i);
+const casadi_int* vgt_red_g_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_g_sparsity_out(casadi_int i);
+int vgt_red_g_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_g_SZ_ARG 2
+#define vgt_red_g_SZ_RES 1
+#define vgt_red_g_SZ_IW 0
+#define vgt_red_g_SZ_W 0
+int vgt_red_gf(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_gf_checkout(void);
+void vgt_red_gf_release(int mem);
+void vgt_red_gf_incref(void);
+void vgt_red_gf_decref(void);
+casadi_int vgt_red_gf_n_in(void);
+casadi_int vgt_red_gf_n_out(void);
+casadi_real vgt_red_gf_default_in(casadi_int i);
+const char* vgt_red_gf_name_in(casadi_int i);
+const char* vgt_red_gf_name_out(casadi_int i);
+const casadi_int* vgt_red_gf_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_gf_sparsity_out(casadi_int i);
+int vgt_red_gf_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_gf_SZ_ARG 2
+#define vgt_red_gf_SZ_RES 2
+#define vgt_red_gf_SZ_IW 0
+#define vgt_red_gf_SZ_W 0
+int vgt_red_jg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_jg_checkout(void);
+void vgt_red_jg_release(int mem);
+void vgt_red_jg_incref(void);
+void vgt_red_jg_decref(void);
+casadi_int vgt_red_jg_n_in(void);
+casadi_int vgt_red_jg_n_out(void);
+casadi_real vgt_red_jg_default_in(casadi_int i);
+const char* vgt_red_jg_name_in(casadi_int i);
+const char* vgt_red_jg_name_out(casadi_int i);
+const casadi_int* vgt_red_jg_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_jg_sparsity_out(casadi_int i);
+int vgt_red_jg_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_jg_SZ_ARG 2
+#define vgt_red_jg_SZ_RES 2
+#define vgt_red_jg_SZ_IW 0
+#define vgt_red_jg_SZ_W 0
+int vgt_red_h(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_h_checkout(void);
+void vgt_red_h_release(int mem);
+void vgt_red_h_incref(void);
+void vgt_red_h_decref(void);
+casadi_int vgt_red_h_n_in(void);
+casadi_int vgt_red_h_n_out(void);
+casadi_real vgt_red_h_default_in(casadi_int i);
+const char* vgt_red_h_name_in(casadi_int i);
+const char* vgt_red_h_name_out(casadi_int i);
+const casadi_int* vgt_red_h_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_h_sparsity_out(casadi_int i);
+int vgt_red_h_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_h_SZ_ARG 4
+#define vgt_red_h_SZ_RES 1
+#define vgt_red_h_SZ_IW 0
+#define vgt_red_h_SZ_W 0
+int vgt_red_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_eval_checkout(void);
+void vgt_red_eval_release(int mem);
+void vgt_red_eval_incref(void);
+void vgt_red_eval_decref(void);
+casadi_int vgt_red_eval_n_in(void);
+casadi_int vgt_red_eval_n_out(void);
+casadi_real vgt_red_eval_default_in(casadi_int i);
+const char* vgt_red_eval_name_in(casadi_int i);
+const char* vgt_red_eval_name_out(casadi_int i);
+const casadi_int* vgt_red_eval_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_eval_sparsity_out(casadi_int i);
+int vgt_red_eval_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_eval_SZ_ARG 2
+#define vgt_red_eval_SZ_RES 6
+#define vgt_red_eval_SZ_IW 0
+#define vgt_red_eval_SZ_W 0
+int vgt_red_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_newton_checkout(void);
+void vgt_red_newton_release(int mem);
+void vgt_red_newton_incref(void);
+void vgt_red_newton_decref(void);
+casadi_int vgt_red_newton_n_in(void);
+casadi_int vgt_red_newton_n_out(void);
+casadi_real vgt_red_newton_default_in(casadi_int i);
+const char* vgt_red_newton_name_in(casadi_int i);
+const char* vgt_red_newton_name_out(casadi_int i);
+const casadi_int* vgt_red_newton_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_newton_sparsity_out(casadi_int i);
+int vgt_red_newton_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_newton_SZ_ARG 4
+#define vgt_red_newton_SZ_RES 2
+#define vgt_red_newton_SZ_IW 0
+#define vgt_red_newton_SZ_W 0
+int vgt_red_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_rates_checkout(void);
+void vgt_red_rates_release(int mem);
+void vgt_red_rates_incref(void);
+void vgt_red_rates_decref(void);
+casadi_int vgt_red_rates_n_in(void);
+casadi_int vgt_red_rates_n_out(void);
+casadi_real vgt_red_rates_default_in(casadi_int i);
+const char* vgt_red_rates_name_in(casadi_int i);
+const char* vgt_red_rates_name_out(casadi_int i);
+const casadi_int* vgt_red_rates_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_rates_sparsity_out(casadi_int i);
+int vgt_red_rates_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_rates_SZ_ARG 5
+#define vgt_red_rates_SZ_RES 5
+#define vgt_red_rates_SZ_IW 0
+#define vgt_red_rates_SZ_W 0
 int vgt_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int vgt_loop_residual_checkout(void);
 void vgt_loop_residual_release(int mem);
@@ -431,6 +611,186 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 #define vgt_ik_mode_map_SZ_RES 3
 #define vgt_ik_mode_map_SZ_IW 0
 #define vgt_ik_mode_map_SZ_W 2055
+int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_joint_limit_cost_map_checkout(void);
+void vgt_joint_limit_cost_map_release(int mem);
+void vgt_joint_limit_cost_map_incref(void);
+void vgt_joint_limit_cost_map_decref(void);
+casadi_int vgt_joint_limit_cost_map_n_in(void);
+casadi_int vgt_joint_limit_cost_map_n_out(void);
+casadi_real vgt_joint_limit_cost_map_default_in(casadi_int i);
+const char* vgt_joint_limit_cost_map_name_in(casadi_int i);
+const char* vgt_joint_limit_cost_map_name_out(casadi_int i);
+const casadi_int* vgt_joint_limit_cost_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_joint_limit_cost_map_sparsity_out(casadi_int i);
+int vgt_joint_limit_cost_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_joint_limit_cost_map_SZ_ARG 3
+#define vgt_joint_limit_cost_map_SZ_RES 3
+#define vgt_joint_limit_cost_map_SZ_IW 0
+#define vgt_joint_limit_cost_map_SZ_W 1028
+int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_grid_map_checkout(void);
+void vgt_red_grid_map_release(int mem);
+void vgt_red_grid_map_incref(void);
+void vgt_red_grid_map_decref(void);
+casadi_int vgt_red_grid_map_n_in(void);
+casadi_int vgt_red_grid_map_n_out(void);
+casadi_real vgt_red_grid_map_default_in(casadi_int i);
+const char* vgt_red_grid_map_name_in(casadi_int i);
+const char* vgt_red_grid_map_name_out(casadi_int i);
+const casadi_int* vgt_red_grid_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_grid_map_sparsity_out(casadi_int i);
+int vgt_red_grid_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_grid_map_SZ_ARG 3
+#define vgt_red_grid_map_SZ_RES 3
+#define vgt_red_grid_map_SZ_IW 0
+#define vgt_red_grid_map_SZ_W 2059
+int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_f_map_checkout(void);
+void vgt_red_f_map_release(int mem);
+void vgt_red_f_map_incref(void);
+void vgt_red_f_map_decref(void);
+casadi_int vgt_red_f_map_n_in(void);
+casadi_int vgt_red_f_map_n_out(void);
+casadi_real vgt_red_f_map_default_in(casadi_int i);
+const char* vgt_red_f_map_name_in(casadi_int i);
+const char* vgt_red_f_map_name_out(casadi_int i);
+const casadi_int* vgt_red_f_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_f_map_sparsity_out(casadi_int i);
+int vgt_red_f_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_f_map_SZ_ARG 6
+#define vgt_red_f_map_SZ_RES 3
+#define vgt_red_f_map_SZ_IW 0
+#define vgt_red_f_map_SZ_W 1033
+int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_g_map_checkout(void);
+void vgt_red_g_map_release(int mem);
+void vgt_red_g_map_incref(void);
+void vgt_red_g_map_decref(void);
+casadi_int vgt_red_g_map_n_in(void);
+casadi_int vgt_red_g_map_n_out(void);
+casadi_real vgt_red_g_map_default_in(casadi_int i);
+const char* vgt_red_g_map_name_in(casadi_int i);
+const char* vgt_red_g_map_name_out(casadi_int i);
+const casadi_int* vgt_red_g_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_g_map_sparsity_out(casadi_int i);
+int vgt_red_g_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_g_map_SZ_ARG 6
+#define vgt_red_g_map_SZ_RES 3
+#define vgt_red_g_map_SZ_IW 0
+#define vgt_red_g_map_SZ_W 3079
+int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_gf_map_checkout(void);
+void vgt_red_gf_map_release(int mem);
+void vgt_red_gf_map_incref(void);
+void vgt_red_gf_map_decref(void);
+casadi_int vgt_red_gf_map_n_in(void);
+casadi_int vgt_red_gf_map_n_out(void);
+casadi_real vgt_red_gf_map_default_in(casadi_int i);
+const char* vgt_red_gf_map_name_in(casadi_int i);
+const char* vgt_red_gf_map_name_out(casadi_int i);
+const casadi_int* vgt_red_gf_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_gf_map_sparsity_out(casadi_int i);
+int vgt_red_gf_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_gf_map_SZ_ARG 6
+#define vgt_red_gf_map_SZ_RES 6
+#define vgt_red_gf_map_SZ_IW 0
+#define vgt_red_gf_map_SZ_W 2067
+int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_jg_map_checkout(void);
+void vgt_red_jg_map_release(int mem);
+void vgt_red_jg_map_incref(void);
+void vgt_red_jg_map_decref(void);
+casadi_int vgt_red_jg_map_n_in(void);
+casadi_int vgt_red_jg_map_n_out(void);
+casadi_real vgt_red_jg_map_default_in(casadi_int i);
+const char* vgt_red_jg_map_name_in(casadi_int i);
+const char* vgt_red_jg_map_name_out(casadi_int i);
+const casadi_int* vgt_red_jg_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_jg_map_sparsity_out(casadi_int i);
+int vgt_red_jg_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_jg_map_SZ_ARG 6
+#define vgt_red_jg_map_SZ_RES 6
+#define vgt_red_jg_map_SZ_IW 0
+#define vgt_red_jg_map_SZ_W 6157
+int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_h_map_checkout(void);
+void vgt_red_h_map_release(int mem);
+void vgt_red_h_map_incref(void);
+void vgt_red_h_map_decref(void);
+casadi_int vgt_red_h_map_n_in(void);
+casadi_int vgt_red_h_map_n_out(void);
+casadi_real vgt_red_h_map_default_in(casadi_int i);
+const char* vgt_red_h_map_name_in(casadi_int i);
+const char* vgt_red_h_map_name_out(casadi_int i);
+const casadi_int* vgt_red_h_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_h_map_sparsity_out(casadi_int i);
+int vgt_red_h_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_h_map_SZ_ARG 12
+#define vgt_red_h_map_SZ_RES 3
+#define vgt_red_h_map_SZ_IW 0
+#define vgt_red_h_map_SZ_W 1044
+int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_eval_map_checkout(void);
+void vgt_red_eval_map_release(int mem);
+void vgt_red_eval_map_incref(void);
+void vgt_red_eval_map_decref(void);
+casadi_int vgt_red_eval_map_n_in(void);
+casadi_int vgt_red_eval_map_n_out(void);
+casadi_real vgt_red_eval_map_default_in(casadi_int i);
+const char* vgt_red_eval_map_name_in(casadi_int i);
+const char* vgt_red_eval_map_name_out(casadi_int i);
+const casadi_int* vgt_red_eval_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_eval_map_sparsity_out(casadi_int i);
+int vgt_red_eval_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_eval_map_SZ_ARG 6
+#define vgt_red_eval_map_SZ_RES 18
+#define vgt_red_eval_map_SZ_IW 0
+#define vgt_red_eval_map_SZ_W 11293
+int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_newton_map_checkout(void);
+void vgt_red_newton_map_release(int mem);
+void vgt_red_newton_map_incref(void);
+void vgt_red_newton_map_decref(void);
+casadi_int vgt_red_newton_map_n_in(void);
+casadi_int vgt_red_newton_map_n_out(void);
+casadi_real vgt_red_newton_map_default_in(casadi_int i);
+const char* vgt_red_newton_map_name_in(casadi_int i);
+const char* vgt_red_newton_map_name_out(casadi_int i);
+const casadi_int* vgt_red_newton_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_newton_map_sparsity_out(casadi_int i);
+int vgt_red_newton_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_newton_map_SZ_ARG 12
+#define vgt_red_newton_map_SZ_RES 6
+#define vgt_red_newton_map_SZ_IW 0
+#define vgt_red_newton_map_SZ_W 2095
+int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_rates_map_checkout(void);
+void vgt_red_rates_map_release(int mem);
+void vgt_red_rates_map_incref(void);
+void vgt_red_rates_map_decref(void);
+casadi_int vgt_red_rates_map_n_in(void);
+casadi_int vgt_red_rates_map_n_out(void);
+casadi_real vgt_red_rates_map_default_in(casadi_int i);
+const char* vgt_red_rates_map_name_in(casadi_int i);
+const char* vgt_red_rates_map_name_out(casadi_int i);
+const casadi_int* vgt_red_rates_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_rates_map_sparsity_out(casadi_int i);
+int vgt_red_rates_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_rates_map_SZ_ARG 15
+#define vgt_red_rates_map_SZ_RES 15
+#define vgt_red_rates_map_SZ_IW 0
+#define vgt_red_rates_map_SZ_W 11330
 int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int vgt_loop_residual_map_checkout(void);
 void vgt_loop_residual_map_release(int mem);
