@@ -13,6 +13,8 @@ import vgt_sym
 from vgt_sym import redundancy as rd
 from vgt_sym import trajectories as tr
 from vgt_sym.errors import InfeasibleTaskError, InvalidInputError, SolverError
+from vgt_sym.redundancy import methods as rd_methods
+from vgt_sym.resolve_cli import register as register_resolve
 
 DT = 1e-3
 
@@ -193,7 +195,7 @@ def test_methods_agree(model):
 def test_blocks_give_the_same_solution(model, monkeypatch):
     traj = tr.case2(0.05)
     ref = rd.resolve_trajectory(model, traj)
-    monkeypatch.setattr(rd, "MAX_BLOCK", 50)  # 126 points: 3 NLPs of 42
+    monkeypatch.setattr(rd_methods, "MAX_BLOCK", 50)  # 126 points: 3 NLPs of 42
     for method in ("nlp", "nlp-constrained"):
         res = rd.resolve_trajectory(model, traj, method=method)
         assert res.stats["nlp_blocks"] == 3
@@ -230,7 +232,7 @@ def test_solver_failure_is_an_error(model, monkeypatch):
     def never(res, p, theta):
         return theta, np.zeros(len(theta), np.int8), np.zeros(len(theta), bool)
 
-    monkeypatch.setattr(rd, "_polish", never)
+    monkeypatch.setattr(rd_methods, "_polish", never)
     z = np.zeros((2, 2))
     with pytest.raises(SolverError) as info:
         rd.resolve(model, [0.0, 0.1], [[0.0, 0.27], [0.01, 0.27]], z, z)
@@ -301,7 +303,7 @@ def test_save_csv_and_npz(tmp_path, model):
 def test_cli_resolve(tmp_path, capsys):
     ap = argparse.ArgumentParser(prog="vgt-sym")
     ap.add_argument("--generated", default=None)
-    rd.register(ap.add_subparsers(dest="command", required=True))
+    register_resolve(ap.add_subparsers(dest="command", required=True))
     out = tmp_path / "case2.npz"
     args = ap.parse_args(["resolve", "case2", "--dt", "0.01", "--json", "--out", str(out)])
     assert args.func(args) == 0

@@ -5,6 +5,6 @@ Each entry adds one subparser; the studies themselves live in their own modules.
 
 from __future__ import annotations
 
-from . import cases, redundancy, report, workspace
+from . import cases, report, resolve_cli, workspace
 
-COMMANDS: list = [workspace.register, redundancy.register, cases.register, report.register]
+COMMANDS: list = [workspace.register, resolve_cli.register, cases.register, report.register]

@@ -121,8 +121,8 @@ def as_times(t, name: str = "t", *, min_samples: int = 2) -> np.ndarray:
     if a.shape[0] > 1 and not (steps > 0).all():
         k = int(np.flatnonzero(~(steps > 0))[0])
         raise InvalidInputError(
-            f"{name} must be strictly increasing, but {name}[{k + 1}] = {float(a[k + 1])!r} s follows "
-            f"{name}[{k}] = {float(a[k])!r} s"
+            f"{name} must be strictly increasing, but {name}[{k + 1}] = {float(a[k + 1])!r} s "
+            f"follows {name}[{k}] = {float(a[k])!r} s"
         )
     return a
 
@@ -141,9 +141,10 @@ def check_choice(value, choices: Sequence[str], name: str) -> str:
     return value
 
 
-def frozen(a) -> np.ndarray:
-    """A read-only float64 copy of ``a`` (constants of a Model, arrays of a result)."""
-    out = np.array(a, dtype=np.float64)
+def frozen(a, dtype=np.float64) -> np.ndarray:
+    """A read-only copy of ``a``, float64 unless ``dtype`` says otherwise (constants of a Model,
+    arrays of a result)."""
+    out = np.array(a, dtype=dtype)
     out.setflags(write=False)
     return out
 
