@@ -2,8 +2,9 @@
  * vgt_sym generated code: VGT planar manipulator (paper Eqs. 1-24, MODEL.md).
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
- * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py)
- *   sha256 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
+ * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
+ *     redundancy_functions.py)
+ *   sha256 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -40,8 +41,8 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -73,8 +74,8 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -106,8 +107,8 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -139,8 +140,8 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -172,8 +173,8 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -196,6 +197,369 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
 #define vgt_ik_mode_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_joint_limit_cost: joint-limit-avoidance cost Phi(q) of Eq. 19 (mid-stroke q*, the stroke
+ *     box)
+ * inputs:
+ *   q    3x1       actuator lengths (s1, s2, s3) [m]
+ * outputs:
+ *   phi  1x1       Phi [-]
+ * operations: 12 before CSE (as expression trees), 12 after CSE (as executed)
+ * batched form: vgt_joint_limit_cost_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_joint_limit_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_joint_limit_cost_checkout(void);
+void vgt_joint_limit_cost_release(int mem);
+void vgt_joint_limit_cost_incref(void);
+void vgt_joint_limit_cost_decref(void);
+casadi_int vgt_joint_limit_cost_n_in(void);
+casadi_int vgt_joint_limit_cost_n_out(void);
+casadi_real vgt_joint_limit_cost_default_in(casadi_int i);
+const char* vgt_joint_limit_cost_name_in(casadi_int i);
+const char* vgt_joint_limit_cost_name_out(casadi_int i);
+const casadi_int* vgt_joint_limit_cost_sparsity_in(casadi_int i);
+const casadi_int* vgt_joint_limit_cost_sparsity_out(casadi_int i);
+int vgt_joint_limit_cost_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_joint_limit_cost_SZ_ARG 1
+#define vgt_joint_limit_cost_SZ_RES 1
+#define vgt_joint_limit_cost_SZ_IW 0
+#define vgt_joint_limit_cost_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_grid: Eq. 19 at a pose: (Phi, or inf where infeasible; signed distance of the nearest
+ *     stroke into its limits, <= -1 in the other assembly mode)
+ * inputs:
+ *   pose  3x1       (x, y, theta) [m, m, rad]
+ * outputs:
+ *   out   2x1       (Phi [-], distance [m])
+ * operations: 660 before CSE (as expression trees), 62 after CSE (as executed)
+ * batched form: vgt_red_grid_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_grid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_grid_checkout(void);
+void vgt_red_grid_release(int mem);
+void vgt_red_grid_incref(void);
+void vgt_red_grid_decref(void);
+casadi_int vgt_red_grid_n_in(void);
+casadi_int vgt_red_grid_n_out(void);
+casadi_real vgt_red_grid_default_in(casadi_int i);
+const char* vgt_red_grid_name_in(casadi_int i);
+const char* vgt_red_grid_name_out(casadi_int i);
+const casadi_int* vgt_red_grid_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_grid_sparsity_out(casadi_int i);
+int vgt_red_grid_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_grid_SZ_ARG 1
+#define vgt_red_grid_SZ_RES 1
+#define vgt_red_grid_SZ_IW 0
+#define vgt_red_grid_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_f: NLP cost of one point: Phi(q(theta, p)), Eq. 19
+ * inputs:
+ *   theta  1x1       plate orientation theta [rad]
+ *   p      2x1       task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   phi    1x1       Phi [-]
+ * operations: 45 before CSE (as expression trees), 36 after CSE (as executed)
+ * batched form: vgt_red_f_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_f_checkout(void);
+void vgt_red_f_release(int mem);
+void vgt_red_f_incref(void);
+void vgt_red_f_decref(void);
+casadi_int vgt_red_f_n_in(void);
+casadi_int vgt_red_f_n_out(void);
+casadi_real vgt_red_f_default_in(casadi_int i);
+const char* vgt_red_f_name_in(casadi_int i);
+const char* vgt_red_f_name_out(casadi_int i);
+const casadi_int* vgt_red_f_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_f_sparsity_out(casadi_int i);
+int vgt_red_f_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_f_SZ_ARG 2
+#define vgt_red_f_SZ_RES 1
+#define vgt_red_f_SZ_IW 0
+#define vgt_red_f_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_g: NLP constraints of one point: the strokes q(theta, p)
+ * inputs:
+ *   theta  1x1       plate orientation theta [rad]
+ *   p      2x1       task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   q      3x1       actuator lengths (s1, s2, s3) [m]
+ * operations: 33 before CSE (as expression trees), 24 after CSE (as executed)
+ * batched form: vgt_red_g_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_g(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_g_checkout(void);
+void vgt_red_g_release(int mem);
+void vgt_red_g_incref(void);
+void vgt_red_g_decref(void);
+casadi_int vgt_red_g_n_in(void);
+casadi_int vgt_red_g_n_out(void);
+casadi_real vgt_red_g_default_in(casadi_int i);
+const char* vgt_red_g_name_in(casadi_int i);
+const char* vgt_red_g_name_out(casadi_int i);
+const casadi_int* vgt_red_g_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_g_sparsity_out(casadi_int i);
+int vgt_red_g_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_g_SZ_ARG 2
+#define vgt_red_g_SZ_RES 1
+#define vgt_red_g_SZ_IW 0
+#define vgt_red_g_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_gf: NLP cost and its gradient dPhi/dtheta
+ * inputs:
+ *   theta  1x1       plate orientation theta [rad]
+ *   p      2x1       task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   phi    1x1       Phi [-]
+ *   g      1x1       dPhi/dtheta [1/rad]
+ * operations: 180 before CSE (as expression trees), 67 after CSE (as executed)
+ * batched form: vgt_red_gf_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_gf(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_gf_checkout(void);
+void vgt_red_gf_release(int mem);
+void vgt_red_gf_incref(void);
+void vgt_red_gf_decref(void);
+casadi_int vgt_red_gf_n_in(void);
+casadi_int vgt_red_gf_n_out(void);
+casadi_real vgt_red_gf_default_in(casadi_int i);
+const char* vgt_red_gf_name_in(casadi_int i);
+const char* vgt_red_gf_name_out(casadi_int i);
+const casadi_int* vgt_red_gf_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_gf_sparsity_out(casadi_int i);
+int vgt_red_gf_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_gf_SZ_ARG 2
+#define vgt_red_gf_SZ_RES 2
+#define vgt_red_gf_SZ_IW 0
+#define vgt_red_gf_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_jg: NLP constraints and their Jacobian dq/dtheta
+ * inputs:
+ *   theta      1x1       plate orientation theta [rad]
+ *   p          2x1       task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   q          3x1       actuator lengths (s1, s2, s3) [m]
+ *   dq_dtheta  3x1       dq/dtheta [m/rad]
+ * operations: 120 before CSE (as expression trees), 43 after CSE (as executed)
+ * batched form: vgt_red_jg_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_jg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_jg_checkout(void);
+void vgt_red_jg_release(int mem);
+void vgt_red_jg_incref(void);
+void vgt_red_jg_decref(void);
+casadi_int vgt_red_jg_n_in(void);
+casadi_int vgt_red_jg_n_out(void);
+casadi_real vgt_red_jg_default_in(casadi_int i);
+const char* vgt_red_jg_name_in(casadi_int i);
+const char* vgt_red_jg_name_out(casadi_int i);
+const casadi_int* vgt_red_jg_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_jg_sparsity_out(casadi_int i);
+int vgt_red_jg_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_jg_SZ_ARG 2
+#define vgt_red_jg_SZ_RES 2
+#define vgt_red_jg_SZ_IW 0
+#define vgt_red_jg_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_h: Hessian of the Lagrangian sigma Phi + lam^T q in theta
+ * inputs:
+ *   theta  1x1       plate orientation theta [rad]
+ *   p      2x1       task point (x, y) of the tool point O2 [m]
+ *   sigma  1x1       cost multiplier sigma [-]
+ *   lam    3x1       stroke multipliers lam [1/m]
+ * outputs:
+ *   hess   1x1       d2L/dtheta2 [1/rad^2]
+ * operations: 943 before CSE (as expression trees), 115 after CSE (as executed)
+ * batched form: vgt_red_h_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_h(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_h_checkout(void);
+void vgt_red_h_release(int mem);
+void vgt_red_h_incref(void);
+void vgt_red_h_decref(void);
+casadi_int vgt_red_h_n_in(void);
+casadi_int vgt_red_h_n_out(void);
+casadi_real vgt_red_h_default_in(casadi_int i);
+const char* vgt_red_h_name_in(casadi_int i);
+const char* vgt_red_h_name_out(casadi_int i);
+const casadi_int* vgt_red_h_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_h_sparsity_out(casadi_int i);
+int vgt_red_h_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_h_SZ_ARG 4
+#define vgt_red_h_SZ_RES 1
+#define vgt_red_h_SZ_IW 0
+#define vgt_red_h_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_eval: a point's strokes, assembly-mode signs, cost and derivatives (KKT check)
+ * inputs:
+ *   theta      1x1       plate orientation theta [rad]
+ *   p          2x1       task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   q          3x1       actuator lengths (s1, s2, s3) [m]
+ *   mode       2x1       (B11_y [m], cross [m^2]), both > 0 in mode
+ *   phi        1x1       Phi [-]
+ *   g          1x1       dPhi/dtheta [1/rad]
+ *   g_theta    1x1       d2Phi/dtheta2 [1/rad^2]
+ *   dq_dtheta  3x1       dq/dtheta [m/rad]
+ * operations: 905 before CSE (as expression trees), 126 after CSE (as executed)
+ * batched form: vgt_red_eval_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_eval_checkout(void);
+void vgt_red_eval_release(int mem);
+void vgt_red_eval_incref(void);
+void vgt_red_eval_decref(void);
+casadi_int vgt_red_eval_n_in(void);
+casadi_int vgt_red_eval_n_out(void);
+casadi_real vgt_red_eval_default_in(casadi_int i);
+const char* vgt_red_eval_name_in(casadi_int i);
+const char* vgt_red_eval_name_out(casadi_int i);
+const casadi_int* vgt_red_eval_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_eval_sparsity_out(casadi_int i);
+int vgt_red_eval_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_eval_SZ_ARG 2
+#define vgt_red_eval_SZ_RES 6
+#define vgt_red_eval_SZ_IW 0
+#define vgt_red_eval_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_newton: 3 Newton steps on the optimality condition w0 dPhi/dtheta + w[1:] . q - target =
+ *     0
+ * inputs:
+ *   theta      1x1       plate orientation theta [rad]
+ *   p          2x1       task point (x, y) of the tool point O2 [m]
+ *   w          4x1       which condition: (1, 0, 0, 0) dPhi/dtheta = 0 (no stroke at a limit),
+ *       e_(i+1) s_i = target (stroke i at a limit) [-]
+ *   target     1x1       the limit of the active stroke (0 for a free point) [m]
+ * outputs:
+ *   theta_new  1x1       theta after the steps [rad]
+ *   residual   1x1       residual there [1/rad or m]
+ * operations: 710215787 before CSE (as expression trees), 453 after CSE (as executed)
+ * batched form: vgt_red_newton_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_newton_checkout(void);
+void vgt_red_newton_release(int mem);
+void vgt_red_newton_incref(void);
+void vgt_red_newton_decref(void);
+casadi_int vgt_red_newton_n_in(void);
+casadi_int vgt_red_newton_n_out(void);
+casadi_real vgt_red_newton_default_in(casadi_int i);
+const char* vgt_red_newton_name_in(casadi_int i);
+const char* vgt_red_newton_name_out(casadi_int i);
+const casadi_int* vgt_red_newton_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_newton_sparsity_out(casadi_int i);
+int vgt_red_newton_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_newton_SZ_ARG 4
+#define vgt_red_newton_SZ_RES 2
+#define vgt_red_newton_SZ_IW 0
+#define vgt_red_newton_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_rates: joint rates of the resolved trajectory by implicit differentiation of the
+ *     optimality condition (paper section 2.3.1)
+ * inputs:
+ *   theta     1x1       plate orientation theta [rad]
+ *   p         2x1       task point (x, y) of the tool point O2 [m]
+ *   pd        2x1       task velocity (xdot, ydot) [m/s]
+ *   pdd       2x1       task acceleration (xddot, yddot) [m/s^2]
+ *   w         4x1       which condition: (1, 0, 0, 0) dPhi/dtheta = 0 (no stroke at a limit),
+ *       e_(i+1) s_i = target (stroke i at a limit) [-]
+ * outputs:
+ *   q         3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd        3x1       actuator rates [m/s]
+ *   qdd       3x1       actuator accelerations [m/s^2]
+ *   theta_d   1x1       theta_dot [rad/s]
+ *   theta_dd  1x1       theta_ddot [rad/s^2]
+ * operations: 2127727 before CSE (as expression trees), 406 after CSE (as executed)
+ * batched form: vgt_red_rates_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_rates_checkout(void);
+void vgt_red_rates_release(int mem);
+void vgt_red_rates_incref(void);
+void vgt_red_rates_decref(void);
+casadi_int vgt_red_rates_n_in(void);
+casadi_int vgt_red_rates_n_out(void);
+casadi_real vgt_red_rates_default_in(casadi_int i);
+const char* vgt_red_rates_name_in(casadi_int i);
+const char* vgt_red_rates_name_out(casadi_int i);
+const casadi_int* vgt_red_rates_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_rates_sparsity_out(casadi_int i);
+int vgt_red_rates_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_rates_SZ_ARG 5
+#define vgt_red_rates_SZ_RES 5
+#define vgt_red_rates_SZ_IW 0
+#define vgt_red_rates_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_loop_residual: loop-closure residuals, Eqs. 1-4 (zero on the mechanism)
  * inputs:
  *   q         3x1       actuator lengths (s1, s2, s3) [m]
@@ -206,8 +570,8 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -239,8 +603,8 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -273,8 +637,8 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -306,8 +670,8 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -339,8 +703,8 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -372,8 +736,8 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -406,8 +770,8 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -441,8 +805,8 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -476,8 +840,8 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -510,8 +874,8 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -550,8 +914,8 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -590,8 +954,8 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -631,8 +995,8 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -664,8 +1028,8 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_params(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -697,8 +1061,8 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -730,8 +1094,8 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -762,8 +1126,8 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -794,8 +1158,8 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -827,8 +1191,8 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -851,6 +1215,362 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 #define vgt_ik_mode_map_SZ_W 2055
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_joint_limit_cost_map: vgt_joint_limit_cost for 1024 states per call, state k in column
+ *     (block) k of every argument
+ * inputs:
+ *   q    3x1024    actuator lengths (s1, s2, s3) [m]
+ * outputs:
+ *   phi  1x1024    Phi [-]
+ * operations: those of vgt_joint_limit_cost for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_joint_limit_cost_map_checkout(void);
+void vgt_joint_limit_cost_map_release(int mem);
+void vgt_joint_limit_cost_map_incref(void);
+void vgt_joint_limit_cost_map_decref(void);
+casadi_int vgt_joint_limit_cost_map_n_in(void);
+casadi_int vgt_joint_limit_cost_map_n_out(void);
+casadi_real vgt_joint_limit_cost_map_default_in(casadi_int i);
+const char* vgt_joint_limit_cost_map_name_in(casadi_int i);
+const char* vgt_joint_limit_cost_map_name_out(casadi_int i);
+const casadi_int* vgt_joint_limit_cost_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_joint_limit_cost_map_sparsity_out(casadi_int i);
+int vgt_joint_limit_cost_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_joint_limit_cost_map_SZ_ARG 3
+#define vgt_joint_limit_cost_map_SZ_RES 3
+#define vgt_joint_limit_cost_map_SZ_IW 0
+#define vgt_joint_limit_cost_map_SZ_W 1028
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_grid_map: vgt_red_grid for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   pose  3x1024    (x, y, theta) [m, m, rad]
+ * outputs:
+ *   out   2x1024    (Phi [-], distance [m])
+ * operations: those of vgt_red_grid for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_grid_map_checkout(void);
+void vgt_red_grid_map_release(int mem);
+void vgt_red_grid_map_incref(void);
+void vgt_red_grid_map_decref(void);
+casadi_int vgt_red_grid_map_n_in(void);
+casadi_int vgt_red_grid_map_n_out(void);
+casadi_real vgt_red_grid_map_default_in(casadi_int i);
+const char* vgt_red_grid_map_name_in(casadi_int i);
+const char* vgt_red_grid_map_name_out(casadi_int i);
+const casadi_int* vgt_red_grid_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_grid_map_sparsity_out(casadi_int i);
+int vgt_red_grid_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_grid_map_SZ_ARG 3
+#define vgt_red_grid_map_SZ_RES 3
+#define vgt_red_grid_map_SZ_IW 0
+#define vgt_red_grid_map_SZ_W 2059
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_f_map: vgt_red_f for 1024 states per call, state k in column (block) k of every argument
+ * inputs:
+ *   theta  1x1024    plate orientation theta [rad]
+ *   p      2x1024    task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   phi    1x1024    Phi [-]
+ * operations: those of vgt_red_f for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_f_map_checkout(void);
+void vgt_red_f_map_release(int mem);
+void vgt_red_f_map_incref(void);
+void vgt_red_f_map_decref(void);
+casadi_int vgt_red_f_map_n_in(void);
+casadi_int vgt_red_f_map_n_out(void);
+casadi_real vgt_red_f_map_default_in(casadi_int i);
+const char* vgt_red_f_map_name_in(casadi_int i);
+const char* vgt_red_f_map_name_out(casadi_int i);
+const casadi_int* vgt_red_f_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_f_map_sparsity_out(casadi_int i);
+int vgt_red_f_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_f_map_SZ_ARG 6
+#define vgt_red_f_map_SZ_RES 3
+#define vgt_red_f_map_SZ_IW 0
+#define vgt_red_f_map_SZ_W 1033
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_g_map: vgt_red_g for 1024 states per call, state k in column (block) k of every argument
+ * inputs:
+ *   theta  1x1024    plate orientation theta [rad]
+ *   p      2x1024    task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   q      3x1024    actuator lengths (s1, s2, s3) [m]
+ * operations: those of vgt_red_g for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_g_map_checkout(void);
+void vgt_red_g_map_release(int mem);
+void vgt_red_g_map_incref(void);
+void vgt_red_g_map_decref(void);
+casadi_int vgt_red_g_map_n_in(void);
+casadi_int vgt_red_g_map_n_out(void);
+casadi_real vgt_red_g_map_default_in(casadi_int i);
+const char* vgt_red_g_map_name_in(casadi_int i);
+const char* vgt_red_g_map_name_out(casadi_int i);
+const casadi_int* vgt_red_g_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_g_map_sparsity_out(casadi_int i);
+int vgt_red_g_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_g_map_SZ_ARG 6
+#define vgt_red_g_map_SZ_RES 3
+#define vgt_red_g_map_SZ_IW 0
+#define vgt_red_g_map_SZ_W 3079
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_gf_map: vgt_red_gf for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   theta  1x1024    plate orientation theta [rad]
+ *   p      2x1024    task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   phi    1x1024    Phi [-]
+ *   g      1x1024    dPhi/dtheta [1/rad]
+ * operations: those of vgt_red_gf for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_gf_map_checkout(void);
+void vgt_red_gf_map_release(int mem);
+void vgt_red_gf_map_incref(void);
+void vgt_red_gf_map_decref(void);
+casadi_int vgt_red_gf_map_n_in(void);
+casadi_int vgt_red_gf_map_n_out(void);
+casadi_real vgt_red_gf_map_default_in(casadi_int i);
+const char* vgt_red_gf_map_name_in(casadi_int i);
+const char* vgt_red_gf_map_name_out(casadi_int i);
+const casadi_int* vgt_red_gf_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_gf_map_sparsity_out(casadi_int i);
+int vgt_red_gf_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_gf_map_SZ_ARG 6
+#define vgt_red_gf_map_SZ_RES 6
+#define vgt_red_gf_map_SZ_IW 0
+#define vgt_red_gf_map_SZ_W 2067
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_jg_map: vgt_red_jg for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   theta      1x1024    plate orientation theta [rad]
+ *   p          2x1024    task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   q          3x1024    actuator lengths (s1, s2, s3) [m]
+ *   dq_dtheta  3x1024    dq/dtheta [m/rad]
+ * operations: those of vgt_red_jg for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_jg_map_checkout(void);
+void vgt_red_jg_map_release(int mem);
+void vgt_red_jg_map_incref(void);
+void vgt_red_jg_map_decref(void);
+casadi_int vgt_red_jg_map_n_in(void);
+casadi_int vgt_red_jg_map_n_out(void);
+casadi_real vgt_red_jg_map_default_in(casadi_int i);
+const char* vgt_red_jg_map_name_in(casadi_int i);
+const char* vgt_red_jg_map_name_out(casadi_int i);
+const casadi_int* vgt_red_jg_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_jg_map_sparsity_out(casadi_int i);
+int vgt_red_jg_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_jg_map_SZ_ARG 6
+#define vgt_red_jg_map_SZ_RES 6
+#define vgt_red_jg_map_SZ_IW 0
+#define vgt_red_jg_map_SZ_W 6157
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_h_map: vgt_red_h for 1024 states per call, state k in column (block) k of every argument
+ * inputs:
+ *   theta  1x1024    plate orientation theta [rad]
+ *   p      2x1024    task point (x, y) of the tool point O2 [m]
+ *   sigma  1x1024    cost multiplier sigma [-]
+ *   lam    3x1024    stroke multipliers lam [1/m]
+ * outputs:
+ *   hess   1x1024    d2L/dtheta2 [1/rad^2]
+ * operations: those of vgt_red_h for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_h_map_checkout(void);
+void vgt_red_h_map_release(int mem);
+void vgt_red_h_map_incref(void);
+void vgt_red_h_map_decref(void);
+casadi_int vgt_red_h_map_n_in(void);
+casadi_int vgt_red_h_map_n_out(void);
+casadi_real vgt_red_h_map_default_in(casadi_int i);
+const char* vgt_red_h_map_name_in(casadi_int i);
+const char* vgt_red_h_map_name_out(casadi_int i);
+const casadi_int* vgt_red_h_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_h_map_sparsity_out(casadi_int i);
+int vgt_red_h_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_h_map_SZ_ARG 12
+#define vgt_red_h_map_SZ_RES 3
+#define vgt_red_h_map_SZ_IW 0
+#define vgt_red_h_map_SZ_W 1044
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_eval_map: vgt_red_eval for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   theta      1x1024    plate orientation theta [rad]
+ *   p          2x1024    task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   q          3x1024    actuator lengths (s1, s2, s3) [m]
+ *   mode       2x1024    (B11_y [m], cross [m^2]), both > 0 in mode
+ *   phi        1x1024    Phi [-]
+ *   g          1x1024    dPhi/dtheta [1/rad]
+ *   g_theta    1x1024    d2Phi/dtheta2 [1/rad^2]
+ *   dq_dtheta  3x1024    dq/dtheta [m/rad]
+ * operations: those of vgt_red_eval for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_eval_map_checkout(void);
+void vgt_red_eval_map_release(int mem);
+void vgt_red_eval_map_incref(void);
+void vgt_red_eval_map_decref(void);
+casadi_int vgt_red_eval_map_n_in(void);
+casadi_int vgt_red_eval_map_n_out(void);
+casadi_real vgt_red_eval_map_default_in(casadi_int i);
+const char* vgt_red_eval_map_name_in(casadi_int i);
+const char* vgt_red_eval_map_name_out(casadi_int i);
+const casadi_int* vgt_red_eval_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_eval_map_sparsity_out(casadi_int i);
+int vgt_red_eval_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_eval_map_SZ_ARG 6
+#define vgt_red_eval_map_SZ_RES 18
+#define vgt_red_eval_map_SZ_IW 0
+#define vgt_red_eval_map_SZ_W 11293
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_newton_map: vgt_red_newton for 1024 states per call, state k in column (block) k of
+ *     every argument
+ * inputs:
+ *   theta      1x1024    plate orientation theta [rad]
+ *   p          2x1024    task point (x, y) of the tool point O2 [m]
+ *   w          4x1024    which condition: (1, 0, 0, 0) dPhi/dtheta = 0 (no stroke at a limit),
+ *       e_(i+1) s_i = target (stroke i at a limit) [-]
+ *   target     1x1024    the limit of the active stroke (0 for a free point) [m]
+ * outputs:
+ *   theta_new  1x1024    theta after the steps [rad]
+ *   residual   1x1024    residual there [1/rad or m]
+ * operations: those of vgt_red_newton for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_newton_map_checkout(void);
+void vgt_red_newton_map_release(int mem);
+void vgt_red_newton_map_incref(void);
+void vgt_red_newton_map_decref(void);
+casadi_int vgt_red_newton_map_n_in(void);
+casadi_int vgt_red_newton_map_n_out(void);
+casadi_real vgt_red_newton_map_default_in(casadi_int i);
+const char* vgt_red_newton_map_name_in(casadi_int i);
+const char* vgt_red_newton_map_name_out(casadi_int i);
+const casadi_int* vgt_red_newton_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_newton_map_sparsity_out(casadi_int i);
+int vgt_red_newton_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_newton_map_SZ_ARG 12
+#define vgt_red_newton_map_SZ_RES 6
+#define vgt_red_newton_map_SZ_IW 0
+#define vgt_red_newton_map_SZ_W 2095
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_rates_map: vgt_red_rates for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   theta     1x1024    plate orientation theta [rad]
+ *   p         2x1024    task point (x, y) of the tool point O2 [m]
+ *   pd        2x1024    task velocity (xdot, ydot) [m/s]
+ *   pdd       2x1024    task acceleration (xddot, yddot) [m/s^2]
+ *   w         4x1024    which condition: (1, 0, 0, 0) dPhi/dtheta = 0 (no stroke at a limit),
+ *       e_(i+1) s_i = target (stroke i at a limit) [-]
+ * outputs:
+ *   q         3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd        3x1024    actuator rates [m/s]
+ *   qdd       3x1024    actuator accelerations [m/s^2]
+ *   theta_d   1x1024    theta_dot [rad/s]
+ *   theta_dd  1x1024    theta_ddot [rad/s^2]
+ * operations: those of vgt_red_rates for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_rates_map_checkout(void);
+void vgt_red_rates_map_release(int mem);
+void vgt_red_rates_map_incref(void);
+void vgt_red_rates_map_decref(void);
+casadi_int vgt_red_rates_map_n_in(void);
+casadi_int vgt_red_rates_map_n_out(void);
+casadi_real vgt_red_rates_map_default_in(casadi_int i);
+const char* vgt_red_rates_map_name_in(casadi_int i);
+const char* vgt_red_rates_map_name_out(casadi_int i);
+const casadi_int* vgt_red_rates_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_rates_map_sparsity_out(casadi_int i);
+int vgt_red_rates_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_rates_map_SZ_ARG 15
+#define vgt_red_rates_map_SZ_RES 15
+#define vgt_red_rates_map_SZ_IW 0
+#define vgt_red_rates_map_SZ_W 11330
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_loop_residual_map: vgt_loop_residual for 1024 states per call, state k in column (block) k
  *     of every argument
  * inputs:
@@ -861,8 +1581,8 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -894,8 +1614,8 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -928,8 +1648,8 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -961,8 +1681,8 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -994,8 +1714,8 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1027,8 +1747,8 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1060,8 +1780,8 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1094,8 +1814,8 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1129,8 +1849,8 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1163,8 +1883,8 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1202,8 +1922,8 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1242,8 +1962,8 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1282,8 +2002,8 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 1a759cb98ec4935fb33c83ecd15c58e4bdae946eb5e13ca0b2be2d440a1a5805
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py)
+ * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);

@@ -11,6 +11,7 @@ import vgt_sym
 from vgt_sym import redundancy as rd
 from vgt_sym import trajectories as tr
 from vgt_sym.errors import InfeasibleTaskError, InvalidInputError, SolverError
+from vgt_sym.redundancy import methods as rd_methods
 
 DT = 1e-3
 
@@ -191,7 +192,7 @@ def test_methods_agree(model):
 def test_blocks_give_the_same_solution(model, monkeypatch):
     traj = tr.case2(0.05)
     ref = rd.resolve_trajectory(model, traj)
-    monkeypatch.setattr(rd, "MAX_BLOCK", 50)  # 126 points: 3 NLPs of 42
+    monkeypatch.setattr(rd_methods, "MAX_BLOCK", 50)  # 126 points: 3 NLPs of 42
     for method in ("nlp", "nlp-constrained"):
         res = rd.resolve_trajectory(model, traj, method=method)
         assert res.stats["nlp_blocks"] == 3
@@ -228,7 +229,7 @@ def test_solver_failure_is_an_error(model, monkeypatch):
     def never(res, p, theta):
         return theta, np.zeros(len(theta), np.int8), np.zeros(len(theta), bool)
 
-    monkeypatch.setattr(rd, "_polish", never)
+    monkeypatch.setattr(rd_methods, "_polish", never)
     z = np.zeros((2, 2))
     with pytest.raises(SolverError) as info:
         rd.resolve(model, [0.0, 0.1], [[0.0, 0.27], [0.01, 0.27]], z, z)

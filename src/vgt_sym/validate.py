@@ -201,9 +201,10 @@ def as_real(x, name: str, *, finite: bool = True) -> np.ndarray:
     return a
 
 
-def frozen(a) -> np.ndarray:
-    """A read-only float64 copy of ``a`` (constants of a Model, arrays of a result)."""
-    out = np.array(a, dtype=np.float64)
+def frozen(a, dtype=np.float64) -> np.ndarray:
+    """A read-only copy of ``a``, float64 unless ``dtype`` says otherwise (constants of a Model,
+    arrays of a result)."""
+    out = np.array(a, dtype=dtype)
     out.setflags(write=False)
     return out
 
