@@ -8,9 +8,10 @@ import time
 import numpy as np
 
 import vgt_sym
+from vgt_sym import ga
 from vgt_sym.cases import FIXED_GAINS, resolve_case
-from vgt_sym.ga import GAConfig, run_ga_cfc
-from vgt_sym.simulate import disturbance, simulate
+from vgt_sym.closed_loop import Problem, disturbance, simulate
+from vgt_sym.controllers import GA, FixedGains
 
 from .common import best_time, line
 
@@ -44,8 +45,13 @@ def run() -> list[str]:
     n = len(task.t)
     fd = disturbance(n - 1, seed=0)
     args = (model, task.t, res.q, res.qd, res.qdd, kp, kv)
-    sim = simulate(*args, "euler", fd=fd)
-    t_c = best_time(lambda: simulate(*args, "euler", fd=fd), repeat=5)
+
+    def fixed(integrator):
+        problem = Problem(task.t, res.q, res.qd, res.qdd, fd=fd, integrator=integrator)
+        return simulate(model, problem, FixedGains(kp, kv))
+
+    sim = fixed("euler")
+    t_c = best_time(lambda: fixed("euler"), repeat=5)
     t_py = best_time(lambda: python_loop(*args, fd), repeat=2)
     q_py = python_loop(*args, fd)
     out.append(line(f"fixed gains, compiled loop ({n - 1} steps, explicit Euler)",
@@ -53,16 +59,15 @@ def run() -> list[str]:
     out.append(line("fixed gains, Python loop calling the compiled model per step",
                     f"{t_py * 1e3:.1f} ms", f"max |q diff| {np.abs(q_py - sim.q).max():.1e} m"))
     for integ in ("semi_implicit", "rk4"):
-        t_i = best_time(lambda integ=integ: simulate(*args, integ, fd=fd), repeat=3)
+        t_i = best_time(lambda integ=integ: fixed(integ), repeat=3)
         out.append(line(f"fixed gains, compiled loop, {integ}", f"{t_i * 1e3:.2f} ms"))
 
-    ref = np.concatenate([res.q, res.qd, res.qdd], axis=1)
-    x0 = np.r_[res.q[0], 0.0, 0.0, 0.0]
+    problem = Problem(task.t, res.q, res.qd, res.qdd, p_task=task.p, fd=fd)
     sim_s = (n - 1) * (task.t[1] - task.t[0])
+    ga.library(model)  # compiled (or taken from the cache) before the clock starts
     for fitness in ("oracle", "causal"):
         t0 = time.perf_counter()
-        run_ga_cfc(model, ref, task.p, fd, x0, float(task.t[1] - task.t[0]), "euler",
-                   config=GAConfig(fitness=fitness), seed=0)
+        simulate(model, problem, GA(fitness=fitness, seed=0))
         wall = time.perf_counter() - t0
         evals = (n - 1) * 30 * 31
         out.append(line(f"GA-tuned case 1, {fitness} ({n - 1} steps x 31 x 30 fitness evals)",

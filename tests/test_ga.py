@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from vgt_sym import InvalidInputError, ga
+from vgt_sym.closed_loop import Problem, simulate, task_error
+from vgt_sym.controllers import GA, FixedGains, GainSchedule
 from vgt_sym.ga import GAConfig
-from vgt_sym.simulate import simulate, task_error
 
 Q0 = np.array([0.27, 0.26, 0.38])
 AMP = 0.005  # m
@@ -31,6 +32,17 @@ def disturbance(n: int, seed: int) -> np.ndarray:
 
 def at_rest(ref) -> np.ndarray:
     return np.r_[ref[0, :3], 0.0, 0.0, 0.0]
+
+
+def problem(ref, p, fd, integrator="euler", dt=DT, x0=None) -> Problem:
+    """The closed-loop problem of a joint reference: fd (n, 3) samples, one per step used."""
+    n = len(ref)
+    return Problem(np.arange(n) * dt, ref[:, :3], ref[:, 3:6], ref[:, 6:], p_task=p,
+                   fd=fd[: n - 1], x0=at_rest(ref) if x0 is None else x0, integrator=integrator)
+
+
+def run_ga(model, ref, p, fd, integrator="euler", config=None, seed=0, **kw):
+    return simulate(model, problem(ref, p, fd, integrator), GA(config, seed=seed), **kw)
 
 
 # --- decoding ----------------------------------------------------------------------------------
@@ -224,15 +236,17 @@ def test_causal_fitness_ignores_the_disturbance_oracle_does_not(model):
 
 
 def test_horizon_choice(model):
-    assert ga.min_horizon("euler") == 2
-    assert ga.min_horizon("semi_implicit") == ga.min_horizon("rk4") == 1
-    assert GAConfig().horizon_for("euler") == 2 and GAConfig(horizon=4).horizon_for("rk4") == 4
-    with pytest.raises(ValueError, match="does not depend on the gains"):
-        GAConfig(horizon=1).horizon_for("euler")
+    """The minimal horizon is read from the generated steps (where the position first depends
+    on the gains)."""
+    assert ga.min_horizon(model, "euler") == 2
+    assert ga.min_horizon(model, "semi_implicit") == ga.min_horizon(model, "rk4") == 1
+    assert GAConfig().horizon_for(model, "euler") == 2
+    assert GAConfig(horizon=4).horizon_for(model, "rk4") == 4
+    with pytest.raises(InvalidInputError, match="does not depend on the gains"):
+        GAConfig(horizon=1).horizon_for(model, "euler")
     ref, p = joint_sine(model, 5)
-    with pytest.raises(ValueError, match="does not depend on the gains"):
-        ga.run_ga_cfc(model, ref, p, np.zeros((5, 3)), at_rest(ref), DT,
-                      config=GAConfig(horizon=1))
+    with pytest.raises(InvalidInputError, match="does not depend on the gains"):
+        run_ga(model, ref, p, np.zeros((5, 3)), config=GAConfig(horizon=1))
 
 
 # --- the GA at one step ------------------------------------------------------------------------
@@ -263,89 +277,84 @@ def test_run_is_reproducible_bitwise_and_seed_dependent(model):
     n = 60
     ref, p = joint_sine(model, n)
     fd = disturbance(n, 0)
-    a = ga.run_ga_cfc(model, ref, p, fd, at_rest(ref), DT, seed=11)
-    b = ga.run_ga_cfc(model, ref, p, fd, at_rest(ref), DT, seed=11)
+    a = run_ga(model, ref, p, fd, seed=11)
+    b = run_ga(model, ref, p, fd, seed=11)
     seen = []
-    c = ga.run_ga_cfc(model, ref, p, fd, at_rest(ref), DT, seed=11,
-                      progress=lambda k, total: seen.append((k, total)), chunk=7)
-    d = ga.run_ga_cfc(model, ref, p, fd, at_rest(ref), DT, seed=12)
-    for name in ("x", "F", "Kp", "Kv", "fitness"):
+    c = run_ga(model, ref, p, fd, seed=11, progress=lambda k, total: seen.append((k, total)),
+               chunk=7)
+    d = run_ga(model, ref, p, fd, seed=12)
+    for name in ("q", "qd", "F", "Kp", "Kv"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
         np.testing.assert_array_equal(getattr(a, name), getattr(c, name))  # chunked == one call
-    assert not np.array_equal(a.Kp, d.Kp) and not np.array_equal(a.x, d.x)
-    assert seen == [(min(k, n), n) for k in range(7, n + 7, 7)]
-    assert a.x.shape == (n, 6) and a.F.shape == (n, 3) and a.Kp.shape == (n, 3, 3)
-    assert a.horizon == 2 and a.realtime_factor > 0
-    np.testing.assert_array_equal(a.x[0], at_rest(ref))
+    np.testing.assert_array_equal(a.extra["fitness"], c.extra["fitness"])
+    assert not np.array_equal(a.Kp, d.Kp) and not np.array_equal(a.q, d.q)
+    m = n - 1
+    assert seen == [(min(k, m), m) for k in range(7, m + 7, 7)]
+    assert a.q.shape == (n, 3) and a.F.shape == (m, 3) and a.Kp.shape == (m, 3, 3)
+    assert a.gains_vary and a.controller == "ga-oracle" and a.extra["seed"] == 11
+    assert a.extra["horizon"] == 2 and a.realtime_factor > 0
+    np.testing.assert_array_equal(np.r_[a.q[0], a.qd[0]], at_rest(ref))
 
 
 def test_seed_from_previous_is_an_option(model):
     n = 30
     ref, p = joint_sine(model, n)
     fd = disturbance(n, 0)
-    a = ga.run_ga_cfc(model, ref, p, fd, at_rest(ref), DT, seed=1)
-    b = ga.run_ga_cfc(model, ref, p, fd, at_rest(ref), DT, seed=1,
-                      config=GAConfig(seed_from_previous=True))
-    c = ga.run_ga_cfc(model, ref, p, fd, at_rest(ref), DT, seed=1,
-                      config=GAConfig(seed_from_previous=True), progress=lambda k, m: None,
-                      chunk=4)  # the previous elite is carried across chunks too
+    a = run_ga(model, ref, p, fd, seed=1)
+    b = run_ga(model, ref, p, fd, seed=1, config=GAConfig(seed_from_previous=True))
+    c = run_ga(model, ref, p, fd, seed=1, config=GAConfig(seed_from_previous=True),
+               progress=lambda k, m: None, chunk=4)  # the previous elite is carried across chunks
     np.testing.assert_array_equal(a.Kp[0], b.Kp[0])  # step 0 has no previous elite
     assert not np.array_equal(a.Kp, b.Kp)
-    np.testing.assert_array_equal(b.x, c.x)
+    np.testing.assert_array_equal(b.q, c.q)
 
 
 @pytest.mark.parametrize("integrator", ["euler", "semi_implicit", "rk4"])
 def test_closed_loop_is_the_plant_driven_by_the_chosen_gains(model, integrator):
-    """Replaying the GA's per-step gains through vgt_sym.simulate (the generated step with the
-    real disturbance) gives the same states and forces."""
+    """Replaying the GA's per-step gains as a gain schedule through the same closed loop (the
+    generated step with the real disturbance, in CasADi's mapaccum loop instead of the GA's C
+    loop) gives the same states and forces, bit for bit: one plant."""
     n = 80
     ref, p = joint_sine(model, n)
     fd = disturbance(n, 9)
-    res = ga.run_ga_cfc(model, ref, p, fd, at_rest(ref), DT, integrator, seed=2)
-    t = np.arange(n) * DT
-    sim = simulate(model, t, ref[:, :3], ref[:, 3:6], ref[:, 6:], res.Kp[:-1], res.Kv[:-1],
-                   integrator, fd=fd[:-1], x0=at_rest(ref))
-    np.testing.assert_allclose(res.x[:, :3], sim.q, rtol=0, atol=1e-13)
-    np.testing.assert_allclose(res.x[:, 3:], sim.qd, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(res.F[:-1], sim.F, rtol=1e-12, atol=1e-9)
-    # fd with one row per step (simulate's convention) is accepted: same run
-    res2 = ga.run_ga_cfc(model, ref, p, fd[:-1], at_rest(ref), DT, integrator, seed=2)
-    np.testing.assert_array_equal(res.x, res2.x)
+    res = run_ga(model, ref, p, fd, integrator, seed=2)
+    sim = simulate(model, problem(ref, p, fd, integrator), GainSchedule(res.Kp, res.Kv))
+    for name in ("q", "qd", "F"):
+        np.testing.assert_array_equal(getattr(res, name), getattr(sim, name))
 
 
 def test_ga_tracks_better_than_fixed_gains_under_the_same_disturbance(model):
     n = 200
     ref, p = joint_sine(model, n)
     fd = disturbance(n, 0)
-    res = ga.run_ga_cfc(model, ref, p, fd, at_rest(ref), DT, "euler", GAConfig(fitness="oracle"),
-                        seed=0)
-    err_ga = np.linalg.norm(model.fk(res.x[:, :3])[:, :2] - p, axis=1)
-    t = np.arange(n) * DT
+    res = run_ga(model, ref, p, fd, "euler", GAConfig(fitness="oracle"), seed=0)
+    err_ga = task_error(model, res, p)
     kp, kv = np.diag([1e4] * 3), np.diag([800.0] * 3)  # case 1's fixed gains (MODEL.md)
-    sim = simulate(model, t, ref[:, :3], ref[:, 3:6], ref[:, 6:], kp, kv, "euler", fd=fd[:-1],
-                   x0=at_rest(ref))
+    sim = simulate(model, problem(ref, p, fd), FixedGains(kp, kv))
     err_fixed = task_error(model, sim, p)
     rms = lambda e: np.sqrt(np.mean(e**2))  # noqa: E731
     assert rms(err_ga) < rms(err_fixed)
     assert err_ga[n // 2:].max() < err_fixed[n // 2:].max()
-    # the predicted error the GA reports is what the plant then does (oracle, exact model)
-    np.testing.assert_allclose(res.fitness[:-2], err_ga[2:], rtol=1e-6, atol=1e-12)
+    # the predicted error the GA reports is what the plant then does (oracle, exact model):
+    # fitness[k] predicts the error at k + 2
+    np.testing.assert_allclose(res.extra["fitness"][:-1], err_ga[2:], rtol=1e-6, atol=1e-12)
 
 
 def test_bad_inputs(model):
     ref, p = joint_sine(model, 10)
     fd = np.zeros((10, 3))
-    x0 = at_rest(ref)
     with pytest.raises(InvalidInputError, match="p_task"):
-        ga.run_ga_cfc(model, ref, p[:5], fd, x0, DT)
-    with pytest.raises(InvalidInputError, match="fd has 4 rows"):
-        ga.run_ga_cfc(model, ref, p, fd[:4], x0, DT)
+        problem(ref, p[:5], fd)
+    with pytest.raises(InvalidInputError, match="fd"):
+        problem(ref, p, fd[:4])
     with pytest.raises(InvalidInputError, match="x0"):
-        ga.run_ga_cfc(model, ref, p, fd, x0[:3], DT)
-    with pytest.raises(InvalidInputError, match="dt"):
-        ga.run_ga_cfc(model, ref, p, fd, x0, -1.0)
-    with pytest.raises(ValueError, match="integrator"):
-        ga.run_ga_cfc(model, ref, p, fd, x0, DT, "leapfrog")
+        problem(ref, p, fd, x0=at_rest(ref)[:3])
+    with pytest.raises(InvalidInputError, match="strictly increasing"):
+        problem(ref, p, fd, dt=-1.0)
+    with pytest.raises(InvalidInputError, match="integrator"):
+        run_ga(model, ref, p, fd, "leapfrog")
+    with pytest.raises(InvalidInputError, match="p_task"):  # the GA needs the task path
+        simulate(model, Problem(np.arange(10) * DT, ref[:, :3], ref[:, 3:6], ref[:, 6:]), GA())
     with pytest.raises(ValueError, match="fitness"):
         GAConfig(fitness="psychic")
     with pytest.raises(ValueError, match="kp_bounds"):

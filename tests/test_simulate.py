@@ -1,5 +1,5 @@
-"""The compiled closed loop: integrator error orders, the closed-loop error equation, and
-agreement with a plain NumPy loop."""
+"""The one closed loop (closed_loop.simulate) with gains known in advance: integrator error
+orders, the closed-loop error equation, and agreement with a plain NumPy loop."""
 
 from __future__ import annotations
 
@@ -7,13 +7,21 @@ import numpy as np
 import pytest
 
 from vgt_sym import InvalidInputError, SimulationDivergedError
+from vgt_sym.closed_loop import Problem, disturbance, metrics, simulate
 from vgt_sym.control import computed_force, error_dynamics_residual
-from vgt_sym.simulate import disturbance, metrics, simulate
+from vgt_sym.controllers import FixedGains, GainSchedule
 
 Q0 = np.array([0.27, 0.26, 0.38])
 DIR = np.array([1.0, -1.0, 0.5])
 KP = np.diag([1e4, 1e4, 1e4])
 KV = np.diag([800.0, 800.0, 800.0])
+
+
+def run(model, t, q_d, qd_d, qdd_d, kp, kv, integrator="euler", fd=None, x0=None):
+    """Fixed gains for (3, 3) matrices, a schedule for (N - 1, 3, 3)."""
+    ctrl = FixedGains(kp, kv) if np.ndim(kp) == 2 else GainSchedule(kp, kv)
+    return simulate(model, Problem(t, q_d, qd_d, qdd_d, fd=fd, x0=x0, integrator=integrator),
+                    ctrl)
 
 
 def joint_reference(dt: float, t_end: float = 1.0, amp: float = 0.02, w: float = 3.0):
@@ -26,7 +34,7 @@ def joint_reference(dt: float, t_end: float = 1.0, amp: float = 0.02, w: float =
 
 def _max_error(model, integrator, dt):
     t, q, qd, qdd = joint_reference(dt)
-    sim = simulate(model, t, q, qd, qdd, KP, KV, integrator, x0=np.r_[q[0], qd[0]])
+    sim = run(model, t, q, qd, qdd, KP, KV, integrator, x0=np.r_[q[0], qd[0]])
     return np.abs(sim.q - q).max()
 
 
@@ -53,7 +61,7 @@ def test_closed_loop_error_equation_holds_on_simulated_data(model, integrator):
     fd = disturbance(len(t) - 1, seed=3)
     kp = np.array([[9e3, 500.0, 0.0], [0.0, 8e3, -300.0], [200.0, 0.0, 1e4]])  # full matrices
     kv = np.array([[700.0, 10.0, 0.0], [0.0, 600.0, 20.0], [-5.0, 0.0, 800.0]])
-    sim = simulate(model, t, q_d, qd_d, qdd_d, kp, kv, integrator, fd=fd)
+    sim = run(model, t, q_d, qd_d, qdd_d, kp, kv, integrator, fd=fd)
     qdd = np.diff(sim.qd, axis=0) / dt
     e, ed, edd = (q_d - sim.q)[:-1], (qd_d - sim.qd)[:-1], qdd_d[:-1] - qdd
     res = error_dynamics_residual(model, sim.q[:-1], e, ed, edd, fd, kp, kv)
@@ -70,7 +78,7 @@ def test_compiled_loop_agrees_with_numpy_loop(model):
     fd = disturbance(len(t) - 1, seed=1)
     kp_steps = np.random.default_rng(0).uniform(0, 1e4, size=(len(t) - 1, 3, 3))
     kv_steps = np.random.default_rng(1).uniform(0, 300, size=(len(t) - 1, 3, 3))
-    sim = simulate(model, t, q_d, qd_d, qdd_d, kp_steps, kv_steps, "euler", fd=fd)
+    sim = run(model, t, q_d, qd_d, qdd_d, kp_steps, kv_steps, "euler", fd=fd)
     q, qd = q_d[0].copy(), np.zeros(3)
     for k in range(len(t) - 1):
         mass, bias = model.mc(q, qd)
@@ -86,9 +94,9 @@ def test_compiled_loop_agrees_with_numpy_loop(model):
 def test_fixed_gains_equal_tiled_per_step_gains(model):
     t, q_d, qd_d, qdd_d = joint_reference(1e-3, t_end=0.7)  # 700 steps: crosses a chunk edge
     fd = disturbance(len(t) - 1, seed=2)
-    a = simulate(model, t, q_d, qd_d, qdd_d, KP, KV, "semi_implicit", fd=fd)
-    b = simulate(model, t, q_d, qd_d, qdd_d, np.broadcast_to(KP, (len(t) - 1, 3, 3)).copy(),
-                 np.broadcast_to(KV, (len(t) - 1, 3, 3)).copy(), "semi_implicit", fd=fd)
+    a = run(model, t, q_d, qd_d, qdd_d, KP, KV, "semi_implicit", fd=fd)
+    b = run(model, t, q_d, qd_d, qdd_d, np.broadcast_to(KP, (len(t) - 1, 3, 3)).copy(),
+            np.broadcast_to(KV, (len(t) - 1, 3, 3)).copy(), "semi_implicit", fd=fd)
     np.testing.assert_array_equal(a.q, b.q)
     m = metrics(model, a, model.fk(q_d)[:, :2])
     assert m["max_error_mm"] >= m["rms_error_mm"] > 0
@@ -97,14 +105,14 @@ def test_fixed_gains_equal_tiled_per_step_gains(model):
 def test_bad_simulation_inputs(model):
     t, q_d, qd_d, qdd_d = joint_reference(1e-3, t_end=0.01)
     with pytest.raises(InvalidInputError, match="integrator"):
-        simulate(model, t, q_d, qd_d, qdd_d, KP, KV, "leapfrog")
-    with pytest.raises(InvalidInputError, match="Kp must have shape"):
-        simulate(model, t, q_d, qd_d, qdd_d, np.eye(2), KV)
-    with pytest.raises(InvalidInputError, match="fd must have shape"):
-        simulate(model, t, q_d, qd_d, qdd_d, KP, KV, fd=np.zeros((3, 3)))
+        run(model, t, q_d, qd_d, qdd_d, KP, KV, "leapfrog")
+    with pytest.raises(InvalidInputError, match=r"Kp has shape \(2, 2\); expected \(3, 3\)"):
+        run(model, t, q_d, qd_d, qdd_d, np.eye(2), KV)
+    with pytest.raises(InvalidInputError, match=r"fd .* has shape \(3, 3\); expected \(10, 3\)"):
+        run(model, t, q_d, qd_d, qdd_d, KP, KV, fd=np.zeros((3, 3)))
 
 
 def test_unstable_step_is_reported_not_returned_as_nan(model):
     t, q_d, qd_d, qdd_d = joint_reference(5e-3, t_end=0.5)  # dt * Kv = 4: explicit Euler blows up
     with pytest.raises(SimulationDivergedError, match="diverged at t = .* reduce dt"):
-        simulate(model, t, q_d, qd_d, qdd_d, KP, KV, "euler")
+        run(model, t, q_d, qd_d, qdd_d, KP, KV, "euler")

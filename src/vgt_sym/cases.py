@@ -14,9 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import trajectories
+from .closed_loop import Problem, Result, disturbance, error_metrics, simulate
+from .controllers import GA, FixedGains
 from .errors import InvalidInputError
 from .model import Model
-from .simulate import SimResult, check_finite, disturbance, error_metrics, simulate
 
 CONTROLLERS = ("fixed", "ga-oracle", "ga-causal")
 # MODEL.md: fixed gains per case, chosen by the paper by trial and error.
@@ -42,7 +43,7 @@ class CaseRun:
     integrator: str
     seed: int
     task: trajectories.TaskTrajectory
-    sim: SimResult
+    sim: Result
     p_actual: np.ndarray  # (N, 2) tool point of the simulated robot [m]
     error: np.ndarray  # (N,) task-space position error [m]
     metrics: dict
@@ -66,22 +67,15 @@ def run_case(model: Model, case: str, controller: str = "fixed", integrator: str
     t0 = time.perf_counter()
     task, res = resolved if resolved is not None else resolve_case(model, case, dt)
     n = len(task.t)
-    fd = disturbance(n - 1, seed)
+    # MODEL.md: the robot at rest at q_d(0) (Problem's default start), the disturbance seeded
+    problem = Problem(task.t, res.q, res.qd, res.qdd, p_task=task.p, fd=disturbance(n - 1, seed),
+                      integrator=integrator)
     if controller == "fixed":
-        kp, kv = FIXED_GAINS[case]
-        sim = simulate(model, task.t, res.q, res.qd, res.qdd, kp, kv, integrator, fd=fd)
+        ctrl = FixedGains(*FIXED_GAINS[case])
     else:
-        from .ga import GAConfig, run_ga_cfc
-
-        config = GAConfig(fitness=controller.removeprefix("ga-"))
-        ref = np.concatenate([res.q, res.qd, res.qdd], axis=1)
-        x0 = np.r_[res.q[0], 0.0, 0.0, 0.0]  # MODEL.md: at rest at q_d(0)
-        ga = run_ga_cfc(model, ref, task.p, fd, x0, float(task.t[1] - task.t[0]), integrator,
-                        config=config, seed=seed, progress=progress)
-        check_finite(ga.x, task.t, float(task.t[1] - task.t[0]), integrator)
-        sim = SimResult(t=task.t, q=ga.x[:, :3], qd=ga.x[:, 3:], F=ga.F[: n - 1], fd=fd,
-                        integrator=integrator, wall_s=ga.wall_s,
-                        extra={"Kp": ga.Kp, "Kv": ga.Kv, "fitness": ga.fitness})
+        ctrl = GA(fitness=controller.removeprefix("ga-"), seed=seed)
+    # (a progress bar only for the GA: the fixed-gain run takes milliseconds in one call)
+    sim = simulate(model, problem, ctrl, progress=progress if controller != "fixed" else None)
     pose = model.fk(sim.q)
     p_actual = pose[:, :2]
     err = np.linalg.norm(p_actual - task.p, axis=1)

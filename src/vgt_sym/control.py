@@ -5,7 +5,7 @@ writes ``M^-1`` in place of ``M``; Eqs. 20-21 are implemented (``vgt-sym check-d
 reports the discrepancy, and that Eq. 22 does not follow from Eqs. 20-21: the closed loop is
 ``edd + Kv ed + Kp e = -M^-1 F_d``).
 
-The compiled closed loop (controller + plant + integrator in C) is :mod:`vgt_sym.simulate`.
+The compiled closed loop (controller + plant + integrator in C) is :mod:`vgt_sym.closed_loop`.
 """
 
 from __future__ import annotations

@@ -61,22 +61,22 @@ from __future__ import annotations
 
 import ctypes
 import threading
-import time
 import weakref
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
 from . import compiled
-from .errors import BuildError, InvalidInputError, NotAssembledError
+from .closed_loop import Plant
+from .errors import BuildError, InvalidInputError
 from .model import Model
+from .validate import as_float, as_int, as_seed, check_choice
 
 __all__ = [
     "GAConfig",
-    "GAResult",
     "StepResult",
     "decode",
     "library",
@@ -87,7 +87,7 @@ __all__ = [
     "predicted_fitness",
     "random_u64",
     "rank_weights",
-    "run_ga_cfc",
+    "start",
     "sus",
     "unpack_bits",
     "vary",
@@ -101,23 +101,30 @@ MAX_WORDS = (N_GENES * MAX_BITS + 63) // 64
 INTEGRATORS = {"euler": 0, "semi_implicit": 1, "rk4": 2}
 Integrator = Literal["euler", "semi_implicit", "rk4"]
 FitnessInfo = Literal["oracle", "causal"]
-PROGRESS_CHUNK = 100  # steps per C call when a progress callback is given
 
 _ERRORS = {-1: "invalid GA configuration", -2: "out of memory",
            -3: "the generated code has an unexpected interface (rerun `make codegen`)",
            -4: "invalid arguments"}
 
 
-def min_horizon(integrator: str) -> int:
-    """The first future sample whose position the gains affect: 2 for explicit Euler, else 1."""
-    if integrator not in INTEGRATORS:
-        raise ValueError(f"integrator must be one of {sorted(INTEGRATORS)}, not {integrator!r}")
-    return 2 if integrator == "euler" else 1
+def min_horizon(model: Model, integrator: str) -> int:
+    """The first future sample whose position the gains affect (2 for explicit Euler, 1 for
+    semi-implicit Euler and RK4), read from the generated step of ``integrator``."""
+    from .closed_loop import gain_delay, integrators
+
+    check_choice(integrator, integrators(model), "integrator")
+    return gain_delay(model, integrator)
+
+
+# The settings' ranges (csrc/ga_cfc.c checks the same, as a backstop, and names the setting).
+LIMITS = {"bits": (1, MAX_BITS), "population": (2, 1_000_000), "generations": (0, 1_000_000),
+          "horizon": (1, 1000)}
 
 
 @dataclass(frozen=True)
 class GAConfig:
-    """Settings of the GA (defaults: paper Appendix 2 and ``MODEL.md``).
+    """Settings of the GA (defaults: paper Appendix 2 and ``MODEL.md``), each checked on
+    construction (:class:`~vgt_sym.errors.InvalidInputError` naming the setting and its range).
 
     ``generations`` counts the offspring generations after the random initial population, so a
     step evaluates ``population * (generations + 1)`` candidates (930 by default).
@@ -140,71 +147,49 @@ class GAConfig:
     shortcut: bool = True
 
     def __post_init__(self) -> None:
-        if not 1 <= self.bits <= MAX_BITS:
-            raise ValueError(f"bits must be in 1..{MAX_BITS}, not {self.bits}")
-        if self.population < 2:
-            raise ValueError(f"population must be >= 2, not {self.population}")
-        if self.generations < 0:
-            raise ValueError(f"generations must be >= 0, not {self.generations}")
+        for name in ("bits", "population", "generations"):
+            lo, hi = LIMITS[name]
+            as_int(getattr(self, name), f"GA setting {name}", minimum=lo, maximum=hi)
         for name in ("p_crossover", "p_mutation"):
-            p = getattr(self, name)
+            p = as_float(getattr(self, name), f"GA setting {name}")
             if not 0.0 <= p <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], not {p}")
+                raise InvalidInputError(f"GA setting {name} = {p} must lie in [0, 1]")
         for name in ("kp_bounds", "kv_bounds"):
-            lo, hi = getattr(self, name)
-            if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
-                raise ValueError(f"{name} must be finite (lo, hi) with lo <= hi, not {(lo, hi)}")
-        if self.fitness not in ("oracle", "causal"):
-            raise ValueError(f"fitness must be 'oracle' or 'causal', not {self.fitness!r}")
-        if self.horizon is not None and self.horizon < 1:
-            raise ValueError(f"horizon must be >= 1 or None, not {self.horizon}")
-        if not 1.0 <= self.selective_pressure <= 2.0:
-            raise ValueError(f"selective_pressure must be in [1, 2], not {self.selective_pressure}")
+            b = getattr(self, name)
+            if not isinstance(b, tuple | list) or len(b) != 2:
+                raise InvalidInputError(f"GA setting {name} = {b!r} must be a pair (lo, hi)")
+            lo = as_float(b[0], f"GA setting {name}[0]")
+            hi = as_float(b[1], f"GA setting {name}[1]")
+            if not lo <= hi:
+                raise InvalidInputError(f"GA setting {name} = {(lo, hi)} must have lo <= hi")
+        check_choice(self.fitness, ("oracle", "causal"), "GA setting fitness")
+        if self.horizon is not None:
+            lo, hi = LIMITS["horizon"]
+            as_int(self.horizon, "GA setting horizon (or None)", minimum=lo, maximum=hi)
+        for name in ("seed_from_previous", "shortcut"):
+            if not isinstance(getattr(self, name), bool):
+                raise InvalidInputError(f"GA setting {name} = {getattr(self, name)!r} must be "
+                                        "True or False")
+        sp = as_float(self.selective_pressure, "GA setting selective_pressure")
+        if not 1.0 <= sp <= 2.0:
+            raise InvalidInputError(f"GA setting selective_pressure = {sp} must lie in [1, 2]")
 
     @property
     def n_bits(self) -> int:
         """Length of a chromosome: 18 genes of ``bits`` bits (144 by default)."""
         return N_GENES * self.bits
 
-    def horizon_for(self, integrator: str) -> int:
+    def horizon_for(self, model: Model, integrator: str) -> int:
         """The horizon H used with ``integrator`` (refuses one the gains cannot affect)."""
-        h_min = min_horizon(integrator)
+        h_min = min_horizon(model, integrator)
         h = h_min if self.horizon is None else int(self.horizon)
         if h < h_min:
-            raise ValueError(
-                f"horizon {h} with the {integrator} integrator: the position {h} step(s) ahead "
-                f"does not depend on the gains (the first one that does is {h_min} ahead)"
+            raise InvalidInputError(
+                f"GA setting horizon = {h} with the {integrator} integrator: the position {h} "
+                f"step(s) ahead does not depend on the gains (the first one that does is "
+                f"{h_min} ahead); use horizon >= {h_min} or None"
             )
         return h
-
-
-@dataclass(frozen=True)
-class GAResult:
-    """A closed-loop run: row k is the controller at sample k (``t = k dt``).
-
-    ``x[0]`` is the initial state and ``x[k + 1]`` the state after step k; ``F[k]``, ``Kp[k]``,
-    ``Kv[k]`` are the forces (Eq. 20) and gains applied at step k and ``fitness[k]`` the
-    predicted error [m] of the chosen gains. The last row's gains and force are computed (the
-    GA runs at every sample) but the state they would lead to, beyond the last sample, is not
-    returned.
-    """
-
-    x: np.ndarray
-    F: np.ndarray
-    Kp: np.ndarray
-    Kv: np.ndarray
-    fitness: np.ndarray
-    wall_s: float
-    dt: float
-    integrator: str
-    horizon: int
-    seed: int
-    config: GAConfig = field(repr=False)
-
-    @property
-    def realtime_factor(self) -> float:
-        """Simulated seconds per wall-clock second (above 1: faster than real time)."""
-        return (len(self.x) - 1) * self.dt / self.wall_s if self.wall_s > 0 else float("inf")
 
 
 @dataclass(frozen=True)
@@ -382,9 +367,9 @@ class _Problemdata:
 
 
 def _state(lib: ctypes.CDLL, seed: int) -> _State:
-    """A generator state seeded from ``seed`` (any Python int, taken modulo 2^64)."""
+    """A generator state seeded from ``seed`` (a whole number in [0, 2**63 - 1])."""
     st = _State()
-    lib.ga_seed(ctypes.byref(st), ctypes.c_uint64(int(seed) % 2**64))
+    lib.ga_seed(ctypes.byref(st), ctypes.c_uint64(as_seed(seed)))
     return st
 
 
@@ -518,7 +503,7 @@ def predicted_fitness(model: Model, ref, p_task, fd, x, k: int, Kp, Kv, dt: floa
     and step ``k``: the predicted task-space error at ``k + H`` (see the module docstring)."""
     lib = library(model)
     prob = _Problemdata(ref, p_task, fd, dt)
-    h = config.horizon_for(integrator)
+    h = config.horizon_for(model, integrator)
     cfg = _c_config(config, integrator, h)
     kp = np.ascontiguousarray(np.reshape(Kp, (-1, 3, 3)), dtype=np.float64)
     kv = np.ascontiguousarray(np.reshape(Kv, (-1, 3, 3)), dtype=np.float64)
@@ -540,7 +525,7 @@ def optimize_step(model: Model, ref, p_task, fd, x, k: int, dt: float,
     :func:`run_ga_cfc`'s inner loop), with the per-generation trace of the elite's fitness."""
     lib = library(model)
     prob = _Problemdata(ref, p_task, fd, dt)
-    h = config.horizon_for(integrator)
+    h = config.horizon_for(model, integrator)
     cfg = _c_config(config, integrator, h)
     xk = _state_vec(x)
     if not 0 <= k < prob.n:
@@ -553,67 +538,32 @@ def optimize_step(model: Model, ref, p_task, fd, x, k: int, dt: float,
     return StepResult(kp.reshape(3, 3), kv.reshape(3, 3), float(best[0]), trace)
 
 
-def run_ga_cfc(
-    model: Model,
-    ref,
-    p_task,
-    fd,
-    x0,
-    dt: float,
-    integrator: Integrator = "euler",
-    config: GAConfig = GAConfig(),
-    seed: int = 0,
-    progress: Callable[[int, int], object] | None = None,
-    chunk: int = PROGRESS_CHUNK,
-) -> GAResult:
-    """Closed-loop computed force control with GA-tuned gains at every step (paper 2.3.2-2.3.3).
-
-    ``ref`` (N, 9): desired joint ``(q_d, qd_d, qdd_d)`` at ``t_k = k dt``; ``p_task`` (N, 2):
-    desired tool positions [m]; ``fd`` (N, 3): the disturbance sample of each step [N] (draw it
-    with a seeded generator, MODEL.md: uniform in [-2, 2], e.g.
-    :func:`vgt_sym.simulate.disturbance`; (N - 1, 3), one row per step as
-    :func:`vgt_sym.simulate.simulate` takes, is accepted too, the last sample's GA then predicting
-    with no disturbance); ``x0`` (6,): initial ``(q, qd)``.
-    At each step k the GA chooses the gains whose predicted error at ``k + H`` is smallest
-    (fitness ``"oracle"`` or ``"causal"``, see the module docstring), then the plant advances with
-    those gains and the real ``fd[k]`` through the generated step of ``integrator``
-    (``"euler"``: the paper's explicit Euler; ``"semi_implicit"``; ``"rk4"``).
-
-    The whole loop runs in C. ``progress(k_done, N)``, if given, is called after every ``chunk``
-    steps (the C loop runs chunk by chunk, carrying the generator's state, so the result is
-    bitwise that of one call); e.g. a tqdm bar: ``progress=lambda k, n: bar.update(k - bar.n)``.
-    Raises :class:`NotAssembledError` if the state stops being finite.
-    """
+def start(plant: Plant, config: GAConfig, seed: int) -> Callable[[int, int], None]:
+    """The GA's part of :func:`vgt_sym.closed_loop.simulate` (used by
+    :class:`vgt_sym.controllers.GA`): at each step k the GA chooses the gains whose predicted
+    error at ``k + H`` is smallest (fitness ``"oracle"`` or ``"causal"``, see the module
+    docstring), then the plant advances with those gains and the real ``fd[k]`` through the
+    generated step of the plant's integrator. The loop runs in C, chunk by chunk, carrying the
+    generator's state (so a chunked run is bitwise one call). Adds ``fitness`` (N - 1,), the
+    predicted error of the chosen gains [m], ``horizon`` and ``seed`` to ``plant.extra``."""
+    problem = plant.problem
+    if problem.p_task is None:
+        raise InvalidInputError("the GA controller needs the task path: give Problem(p_task=...) "
+                                "the (N, 2) desired tool positions [m]")
+    model = plant.model
     lib = library(model)
-    prob = _Problemdata(ref, p_task, fd, dt)
-    h = config.horizon_for(integrator)
-    cfg = _c_config(config, integrator, h)
-    n = prob.n
-    x = np.empty((n, 6))
-    x[0] = _state_vec(x0, "x0")
-    F = np.empty((n, 3))
-    Kp = np.empty((n, 3, 3))
-    Kv = np.empty((n, 3, 3))
-    fit = np.empty(n)
+    prob = _Problemdata(plant.ref, problem.p_task, problem.fd, plant.dt)
+    h = config.horizon_for(model, plant.integrator)
+    cfg = _c_config(config, plant.integrator, h)
     st = _state(lib, seed)
-    step = n if progress is None else max(1, int(chunk))
-    t0 = time.perf_counter()
-    k0 = 0
-    while k0 < n:
-        k1 = min(n, k0 + step)
-        rc = lib.ga_cfc_run(ctypes.byref(cfg), ctypes.byref(prob.c), ctypes.byref(st), k0, k1,
-                            _ptr(x), _ptr(F), _ptr(Kp), _ptr(Kv), _ptr(fit))
-        _check(rc, "run_ga_cfc")
-        if rc > 0:
-            raise NotAssembledError(
-                f"the closed loop diverged: the state after step {rc - 1} (t = {(rc - 1) * dt:g} "
-                f"s) is not finite: {x[rc].tolist() if rc < n else 'beyond the last sample'}"
-            )
-        k0 = k1
-        if progress is not None:
-            progress(k0, n)
-    wall = time.perf_counter() - t0
-    for a in (x, F, Kp, Kv, fit):
-        a.setflags(write=False)
-    return GAResult(x=x, F=F, Kp=Kp, Kv=Kv, fitness=fit, wall_s=wall, dt=prob.dt,
-                    integrator=integrator, horizon=h, seed=int(seed), config=config)
+    fit = np.full(plant.n_steps, np.nan)
+    plant.extra.update(fitness=fit, horizon=h, seed=seed)
+    x, F, kp, kv = plant.x, plant.F, plant.Kp, plant.Kv
+
+    def advance(k0: int, k1: int) -> None:
+        # A positive return is the step after which the state stopped being finite: the loop
+        # stops there and simulate() reports the divergence from the states.
+        _check(lib.ga_cfc_run(ctypes.byref(cfg), ctypes.byref(prob.c), ctypes.byref(st), k0, k1,
+                              _ptr(x), _ptr(F), _ptr(kp), _ptr(kv), _ptr(fit)), "GA")
+
+    return advance

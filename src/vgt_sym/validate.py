@@ -111,6 +111,15 @@ def as_int(x, name: str, *, minimum: int | None = None, maximum: int | None = No
     return v
 
 
+SEED_MAX = 2**63 - 1
+
+
+def as_seed(x, name: str = "seed") -> int:
+    """A random seed: a whole number in [0, 2**63 - 1], the one rule for every seed of vgt_sym
+    (the disturbance and the GA; the CLI checks the same range)."""
+    return as_int(x, name, minimum=0, maximum=SEED_MAX)
+
+
 def as_times(t, name: str = "t", *, min_samples: int = 2) -> np.ndarray:
     """Sample times (N,) [s]: finite, strictly increasing, at least ``min_samples``."""
     a = as_array(t, (None,), name)
@@ -150,10 +159,12 @@ def frozen(a) -> np.ndarray:
 
 __all__ = [
     "ON_INVALID",
+    "SEED_MAX",
     "as_array",
     "as_float",
     "as_int",
     "as_rows",
+    "as_seed",
     "as_times",
     "check_choice",
     "check_on_invalid",
