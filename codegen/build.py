@@ -13,6 +13,7 @@ import casadi as ca
 import sympy as sp
 
 from . import derive as D
+from . import ga_functions
 from .to_casadi import SympyToCasadi
 
 
@@ -168,6 +169,8 @@ def build_functions(der: Derivation, values: dict[sp.Symbol, float]) -> list[Fun
            "kinetic energy 0.5 qdot^T M qdot",
            [q_doc, qd_doc], ["[J]"]),
         *steps,
+        *ga_functions.build(ca.Function("fk", [q], [pose]),
+                            ca.Function("mc", [q, qd], [mass, bias]), steps),
     ]
 
 

@@ -32,7 +32,8 @@ SIM_CHUNK = 500  # closed-loop steps per call of each generated vgt_cfc_step_<in
 FORMAT_VERSION = 1
 CODEGEN_DIR = Path(__file__).resolve().parent
 # The files whose content decides what generated/ holds (not numpy_forms.py, a reader of it).
-DERIVATION_SOURCES = ("geometry.py", "derive.py", "to_casadi.py", "build.py", "emit.py")
+DERIVATION_SOURCES = ("geometry.py", "derive.py", "to_casadi.py", "build.py", "emit.py",
+                      "ga_functions.py")
 
 
 def codegen_sha256() -> str:

@@ -1,6 +1,6 @@
 /* vgt_sym generated code: VGT planar manipulator (paper Eqs. 1-18, MODEL.md).
  * geometry: codegen/geometry.toml sha256 dea7550cbd93ea64a4d885ca494c96fff9138cd96fdfa923577848892001f3de
- * derivation sources sha256 b1ff09872d771a185fba3da0d5dd423d04d9be35fde1bd6fd5a3c919ceb38e2f
+ * derivation sources sha256 ce83c77255fc21b35386a584241c144e11871c8088f5c5e166a68a8f0790fdb1
  * made by: sympy 1.14.0, casadi 3.8.2
  * Do not edit: run `make codegen`. Functions and their inputs: manifest.json.
  */
@@ -89,10 +89,22 @@ extern "C" {
 #define casadi_f54 CASADI_PREFIX(f54)
 #define casadi_f55 CASADI_PREFIX(f55)
 #define casadi_f56 CASADI_PREFIX(f56)
+#define casadi_f57 CASADI_PREFIX(f57)
+#define casadi_f58 CASADI_PREFIX(f58)
+#define casadi_f59 CASADI_PREFIX(f59)
 #define casadi_f6 CASADI_PREFIX(f6)
+#define casadi_f60 CASADI_PREFIX(f60)
+#define casadi_f61 CASADI_PREFIX(f61)
+#define casadi_f62 CASADI_PREFIX(f62)
+#define casadi_f63 CASADI_PREFIX(f63)
+#define casadi_f64 CASADI_PREFIX(f64)
+#define casadi_f65 CASADI_PREFIX(f65)
+#define casadi_f66 CASADI_PREFIX(f66)
+#define casadi_f67 CASADI_PREFIX(f67)
 #define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_f8 CASADI_PREFIX(f8)
 #define casadi_f9 CASADI_PREFIX(f9)
+#define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s10 CASADI_PREFIX(s10)
@@ -104,7 +116,10 @@ extern "C" {
 #define casadi_s16 CASADI_PREFIX(s16)
 #define casadi_s17 CASADI_PREFIX(s17)
 #define casadi_s18 CASADI_PREFIX(s18)
+#define casadi_s19 CASADI_PREFIX(s19)
 #define casadi_s2 CASADI_PREFIX(s2)
+#define casadi_s20 CASADI_PREFIX(s20)
+#define casadi_s21 CASADI_PREFIX(s21)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
@@ -131,6 +146,15 @@ extern "C" {
 #endif
 
 casadi_real casadi_sq(casadi_real x) { return x*x;}
+
+casadi_real casadi_fabs(casadi_real x) {
+/* Pre-c99 compatibility */
+#if __STDC_VERSION__ < 199901L
+  return x>0 ? x : -x;
+#else
+  return fabs(x);
+#endif
+}
 
 void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
   casadi_int i;
@@ -160,19 +184,22 @@ static const casadi_int casadi_s4[3] = {3, 3, 1};
 static const casadi_int casadi_s5[3] = {1, 1, 1};
 static const casadi_int casadi_s6[3] = {6, 1, 1};
 static const casadi_int casadi_s7[3] = {9, 1, 1};
-static const casadi_int casadi_s8[3] = {3, 1024, 1};
-static const casadi_int casadi_s9[3] = {4, 1024, 1};
-static const casadi_int casadi_s10[3] = {2, 1024, 1};
-static const casadi_int casadi_s11[3] = {4, 3072, 1};
-static const casadi_int casadi_s12[3] = {3, 3072, 1};
-static const casadi_int casadi_s13[3] = {1, 1024, 1};
-static const casadi_int casadi_s14[3] = {9, 500, 1};
-static const casadi_int casadi_s15[3] = {3, 1500, 1};
-static const casadi_int casadi_s16[3] = {3, 500, 1};
-static const casadi_int casadi_s17[3] = {1, 500, 1};
-static const casadi_int casadi_s18[3] = {6, 500, 1};
+static const casadi_int casadi_s8[3] = {3, 6, 1};
+static const casadi_int casadi_s9[3] = {3, 1024, 1};
+static const casadi_int casadi_s10[3] = {4, 1024, 1};
+static const casadi_int casadi_s11[3] = {2, 1024, 1};
+static const casadi_int casadi_s12[3] = {4, 3072, 1};
+static const casadi_int casadi_s13[3] = {3, 3072, 1};
+static const casadi_int casadi_s14[3] = {1, 1024, 1};
+static const casadi_int casadi_s15[3] = {9, 500, 1};
+static const casadi_int casadi_s16[3] = {3, 1500, 1};
+static const casadi_int casadi_s17[3] = {3, 500, 1};
+static const casadi_int casadi_s18[3] = {1, 500, 1};
+static const casadi_int casadi_s19[3] = {6, 500, 1};
+static const casadi_int casadi_s20[3] = {6, 1024, 1};
+static const casadi_int casadi_s21[3] = {9, 1024, 1};
 
-static const casadi_real casadi_zeros[4096] = 
+static const casadi_real casadi_zeros[9216] = 
   {0.};
 
 /* vgt_passive:(q[3])->(phi[4]) */
@@ -9437,8 +9464,2533 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_
   return 0;
 }
 
-/* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
+/* vgt_cfc_force:(x[6],ref[9],Kp[3x3],Kv[3x3])->(F[3]) */
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81;
+  a00=8.1999999999999998e-04;
+  a01=arg[0]? arg[0][0] : 0;
+  a02=5.0000000000000000e-01;
+  a03=casadi_sq(a01);
+  a04=arg[0]? arg[0][2] : 0;
+  a05=casadi_sq(a04);
+  a03=(a03+a05);
+  a06=-6.5535999999999997e-02;
+  a03=(a03+a06);
+  a03=(a02*a03);
+  a06=(a01*a04);
+  a03=(a03/a06);
+  a03=acos(a03);
+  a06=2.5000000000000000e-01;
+  a07=arg[0]? arg[0][1] : 0;
+  a08=casadi_sq(a07);
+  a05=(a05-a08);
+  a08=8.0655999999999992e-02;
+  a05=(a05+a08);
+  a06=(a06*a05);
+  a05=1.4199999999999999e-01;
+  a08=(a05*a04);
+  a06=(a06/a08);
+  a06=acos(a06);
+  a08=(a03+a06);
+  a09=sin(a06);
+  a10=(a04*a09);
+  a11=sin(a08);
+  a12=(a01*a11);
+  a12=(a10-a12);
+  a13=cos(a06);
+  a14=(a04*a13);
+  a15=cos(a08);
+  a16=(a01*a15);
+  a16=(a14-a16);
+  a12=atan2(a12,a16);
+  a16=(a08-a12);
+  a17=tan(a16);
+  a18=(a01*a17);
+  a19=(1./a18);
+  a19=casadi_sq(a19);
+  a20=(a00*a19);
+  a21=3.3000000000000000e-04;
+  a22=(a21*a19);
+  a20=(a20+a22);
+  a22=1.8419999999999999e-02;
+  a23=-5.0000000000000000e-01;
+  a24=1.2800000000000000e-01;
+  a25=sin(a16);
+  a24=(a24*a25);
+  a26=(a23/a24);
+  a27=casadi_sq(a26);
+  a27=(a22*a27);
+  a20=(a20+a27);
+  a27=1.3500000000000001e-01;
+  a28=-7.4099999999999999e-02;
+  a29=(a01+a28);
+  a30=(a29/a18);
+  a31=(a30*a15);
+  a31=(a31+a11);
+  a32=casadi_sq(a31);
+  a32=(a27*a32);
+  a20=(a20+a32);
+  a30=(a30*a11);
+  a30=(a15-a30);
+  a32=casadi_sq(a30);
+  a32=(a27*a32);
+  a20=(a20+a32);
+  a32=1.7720000000000000e+00;
+  a33=(a01/a18);
+  a34=(a33*a15);
+  a35=(a05*a26);
+  a36=cos(a12);
+  a37=(a35*a36);
+  a34=(a34+a37);
+  a34=(a34+a11);
+  a37=casadi_sq(a34);
+  a37=(a32*a37);
+  a20=(a20+a37);
+  a33=(a33*a11);
+  a37=sin(a12);
+  a35=(a35*a37);
+  a33=(a33+a35);
+  a33=(a15-a33);
+  a35=casadi_sq(a33);
+  a35=(a32*a35);
+  a20=(a20+a35);
+  a35=1.9780319999999998e-03;
+  a19=(a35*a19);
+  a38=casadi_sq(a15);
+  a39=(a19*a38);
+  a20=(a20+a39);
+  a39=casadi_sq(a11);
+  a19=(a19*a39);
+  a20=(a20+a19);
+  a19=arg[1]? arg[1][6] : 0;
+  a40=arg[2]? arg[2][0] : 0;
+  a41=arg[1]? arg[1][0] : 0;
+  a41=(a41-a01);
+  a40=(a40*a41);
+  a42=arg[2]? arg[2][3] : 0;
+  a43=arg[1]? arg[1][1] : 0;
+  a43=(a43-a07);
+  a42=(a42*a43);
+  a40=(a40+a42);
+  a42=arg[2]? arg[2][6] : 0;
+  a44=arg[1]? arg[1][2] : 0;
+  a44=(a44-a04);
+  a42=(a42*a44);
+  a40=(a40+a42);
+  a19=(a19+a40);
+  a40=arg[3]? arg[3][0] : 0;
+  a42=arg[1]? arg[1][3] : 0;
+  a45=arg[0]? arg[0][3] : 0;
+  a42=(a42-a45);
+  a40=(a40*a42);
+  a46=arg[3]? arg[3][3] : 0;
+  a47=arg[1]? arg[1][4] : 0;
+  a48=arg[0]? arg[0][4] : 0;
+  a47=(a47-a48);
+  a46=(a46*a47);
+  a40=(a40+a46);
+  a46=arg[3]? arg[3][6] : 0;
+  a49=arg[1]? arg[1][5] : 0;
+  a50=arg[0]? arg[0][5] : 0;
+  a49=(a49-a50);
+  a46=(a46*a49);
+  a40=(a40+a46);
+  a19=(a19+a40);
+  a20=(a20*a19);
+  a03=sin(a03);
+  a23=(a23*a03);
+  a40=-2.8399999999999997e-01;
+  a40=(a40+a14);
+  a10=atan2(a10,a40);
+  a40=(a06-a10);
+  a46=sin(a40);
+  a24=(a24*a46);
+  a23=(a23/a24);
+  a51=(a26*a23);
+  a51=(a22*a51);
+  a52=(a06-a12);
+  a52=sin(a52);
+  a53=(a01*a25);
+  a53=(a53*a46);
+  a54=(a52/a53);
+  a55=(a54/a18);
+  a56=(a00*a55);
+  a57=(a21*a55);
+  a56=(a56+a57);
+  a51=(a51-a56);
+  a56=(a05*a23);
+  a57=(a56*a36);
+  a58=(a54*a01);
+  a59=(a58*a15);
+  a57=(a57-a59);
+  a59=(a32*a57);
+  a60=(a59*a34);
+  a51=(a51+a60);
+  a58=(a58*a11);
+  a56=(a56*a37);
+  a58=(a58-a56);
+  a56=(a32*a58);
+  a60=(a56*a33);
+  a51=(a51+a60);
+  a55=(a35*a55);
+  a60=(a55*a38);
+  a51=(a51-a60);
+  a55=(a55*a39);
+  a51=(a51-a55);
+  a55=(a27*a54);
+  a55=(a55*a29);
+  a60=(a55*a31);
+  a60=(a60*a15);
+  a51=(a51-a60);
+  a60=(a55*a30);
+  a60=(a60*a11);
+  a51=(a51+a60);
+  a60=arg[1]? arg[1][7] : 0;
+  a61=arg[2]? arg[2][1] : 0;
+  a61=(a61*a41);
+  a62=arg[2]? arg[2][4] : 0;
+  a62=(a62*a43);
+  a61=(a61+a62);
+  a62=arg[2]? arg[2][7] : 0;
+  a62=(a62*a44);
+  a61=(a61+a62);
+  a60=(a60+a61);
+  a61=arg[3]? arg[3][1] : 0;
+  a61=(a61*a42);
+  a62=arg[3]? arg[3][4] : 0;
+  a62=(a62*a47);
+  a61=(a61+a62);
+  a62=arg[3]? arg[3][7] : 0;
+  a62=(a62*a49);
+  a61=(a61+a62);
+  a60=(a60+a61);
+  a61=(a51*a60);
+  a20=(a20+a61);
+  a12=(a10-a12);
+  a12=sin(a12);
+  a53=(a12/a53);
+  a61=(a53/a18);
+  a62=(a00*a61);
+  a63=(a21*a61);
+  a62=(a62+a63);
+  a08=(a08-a10);
+  a08=sin(a08);
+  a63=(a02*a08);
+  a63=(a63/a24);
+  a64=(a26*a63);
+  a64=(a22*a64);
+  a62=(a62+a64);
+  a64=(a53*a01);
+  a65=(a64*a15);
+  a66=(a05*a63);
+  a67=(a66*a36);
+  a65=(a65+a67);
+  a67=(a32*a65);
+  a68=(a67*a34);
+  a62=(a62+a68);
+  a64=(a64*a11);
+  a66=(a66*a37);
+  a64=(a64+a66);
+  a66=(a32*a64);
+  a68=(a66*a33);
+  a62=(a62-a68);
+  a61=(a35*a61);
+  a68=(a61*a38);
+  a62=(a62+a68);
+  a61=(a61*a39);
+  a62=(a62+a61);
+  a61=(a27*a53);
+  a61=(a61*a29);
+  a68=(a61*a31);
+  a68=(a68*a15);
+  a62=(a62+a68);
+  a68=(a61*a30);
+  a68=(a68*a11);
+  a62=(a62-a68);
+  a68=arg[1]? arg[1][8] : 0;
+  a69=arg[2]? arg[2][2] : 0;
+  a69=(a69*a41);
+  a41=arg[2]? arg[2][5] : 0;
+  a41=(a41*a43);
+  a69=(a69+a41);
+  a41=arg[2]? arg[2][8] : 0;
+  a41=(a41*a44);
+  a69=(a69+a41);
+  a68=(a68+a69);
+  a69=arg[3]? arg[3][2] : 0;
+  a69=(a69*a42);
+  a42=arg[3]? arg[3][5] : 0;
+  a42=(a42*a47);
+  a69=(a69+a42);
+  a42=arg[3]? arg[3][8] : 0;
+  a42=(a42*a49);
+  a69=(a69+a42);
+  a68=(a68+a69);
+  a69=(a62*a68);
+  a20=(a20+a69);
+  a69=50.;
+  a42=(a69*a45);
+  a49=-2.;
+  a47=(a45/a18);
+  a41=(a54*a48);
+  a47=(a47-a41);
+  a41=(a53*a50);
+  a47=(a47+a41);
+  a41=(a49*a47);
+  a41=(a41*a45);
+  a44=casadi_sq(a47);
+  a43=(a01*a44);
+  a17=(a43/a17);
+  a17=(a41-a17);
+  a70=-2.5600000000000001e-01;
+  a71=(a26*a45);
+  a72=(a23*a48);
+  a71=(a71+a72);
+  a72=(a63*a50);
+  a71=(a71+a72);
+  a71=casadi_sq(a71);
+  a70=(a70*a71);
+  a70=(a70/a25);
+  a17=(a17+a70);
+  a70=sin(a10);
+  a72=tan(a06);
+  a73=(a70*a72);
+  a74=cos(a10);
+  a73=(a73+a74);
+  a72=(a74*a72);
+  a72=(a70-a72);
+  a72=(a07*a72);
+  a73=(a73/a72);
+  a72=(a73*a48);
+  a75=(a07*a46);
+  a76=(a50/a75);
+  a72=(a72+a76);
+  a76=casadi_sq(a72);
+  a77=(a07*a76);
+  a52=(a77*a52);
+  a25=(a25*a46);
+  a52=(a52/a25);
+  a17=(a17+a52);
+  a52=-1.;
+  a78=(a04*a46);
+  a52=(a52/a78);
+  a78=(a52*a48);
+  a06=(2.*a06);
+  a06=(a06-a10);
+  a06=cos(a06);
+  a06=(a74+a06);
+  a06=(a02*a06);
+  a14=(a14*a46);
+  a06=(a06/a14);
+  a14=(a06*a50);
+  a78=(a78+a14);
+  a14=casadi_sq(a78);
+  a10=(a04*a14);
+  a12=(a10*a12);
+  a12=(a12/a25);
+  a17=(a17-a12);
+  a01=(a17/a01);
+  a12=(a01/a18);
+  a25=(a00*a12);
+  a42=(a42+a25);
+  a12=(a21*a12);
+  a42=(a42+a12);
+  a12=(a43*a46);
+  a03=(a77*a03);
+  a12=(a12+a03);
+  a08=(a10*a08);
+  a12=(a12-a08);
+  a08=2.5600000000000001e-01;
+  a08=(a08*a71);
+  a16=cos(a16);
+  a08=(a08*a16);
+  a08=(a08*a46);
+  a12=(a12+a08);
+  a02=(a02*a12);
+  a02=(a02/a24);
+  a26=(a26*a02);
+  a26=(a22*a26);
+  a42=(a42+a26);
+  a31=(a27*a31);
+  a26=(a01*a29);
+  a24=(a26*a15);
+  a12=(a44*a29);
+  a08=(a12*a11);
+  a24=(a24-a08);
+  a47=(2.*a47);
+  a47=(a47*a45);
+  a47=(a47*a15);
+  a24=(a24+a47);
+  a31=(a31*a24);
+  a42=(a42+a31);
+  a30=(a27*a30);
+  a41=(a41*a11);
+  a26=(a26*a11);
+  a12=(a12*a15);
+  a26=(a26+a12);
+  a26=(a41-a26);
+  a30=(a30*a26);
+  a42=(a42+a30);
+  a34=(a32*a34);
+  a30=(a17*a15);
+  a05=(a05*a02);
+  a12=(a05*a36);
+  a30=(a30+a12);
+  a12=-1.4199999999999999e-01;
+  a12=(a12*a71);
+  a71=(a12*a37);
+  a30=(a30+a71);
+  a71=(a43*a11);
+  a30=(a30-a71);
+  a30=(a30+a47);
+  a34=(a34*a30);
+  a42=(a42+a34);
+  a33=(a32*a33);
+  a12=(a12*a36);
+  a17=(a17*a11);
+  a05=(a05*a37);
+  a17=(a17+a05);
+  a12=(a12-a17);
+  a43=(a43*a15);
+  a12=(a12-a43);
+  a12=(a12+a41);
+  a33=(a33*a12);
+  a42=(a42+a33);
+  a33=2.9999999999999999e-01;
+  a41=8.1199999999999994e-02;
+  a18=(a41/a18);
+  a18=(a33*a18);
+  a43=(a41*a01);
+  a17=(a43*a15);
+  a05=-8.1199999999999994e-02;
+  a44=(a05*a44);
+  a37=(a44*a11);
+  a17=(a17+a37);
+  a37=(a18*a17);
+  a37=(a37*a15);
+  a42=(a42+a37);
+  a44=(a44*a15);
+  a43=(a43*a11);
+  a44=(a44-a43);
+  a18=(a18*a44);
+  a18=(a18*a11);
+  a42=(a42-a18);
+  a20=(a20+a42);
+  if (res[0]!=0) res[0][0]=a20;
+  a51=(a51*a19);
+  a20=casadi_sq(a54);
+  a42=(a00*a20);
+  a18=(a21*a20);
+  a42=(a42+a18);
+  a18=casadi_sq(a73);
+  a43=(a00*a18);
+  a42=(a42+a43);
+  a43=(a21*a18);
+  a42=(a42+a43);
+  a43=3.2000000000000002e-03;
+  a37=casadi_sq(a52);
+  a36=(a43*a37);
+  a42=(a42+a36);
+  a36=6.3000000000000003e-04;
+  a34=(a36*a37);
+  a42=(a42+a34);
+  a34=casadi_sq(a23);
+  a34=(a22*a34);
+  a42=(a42+a34);
+  a28=(a07+a28);
+  a34=(a73*a28);
+  a47=(a34*a74);
+  a47=(a47+a70);
+  a71=casadi_sq(a47);
+  a71=(a27*a71);
+  a42=(a42+a71);
+  a34=(a34*a70);
+  a34=(a74-a34);
+  a71=casadi_sq(a34);
+  a71=(a27*a71);
+  a42=(a42+a71);
+  a57=casadi_sq(a57);
+  a57=(a32*a57);
+  a42=(a42+a57);
+  a58=casadi_sq(a58);
+  a58=(a32*a58);
+  a42=(a42+a58);
+  a58=(a35*a20);
+  a57=(a58*a38);
+  a42=(a42+a57);
+  a58=(a58*a39);
+  a42=(a42+a58);
+  a20=(a27*a20);
+  a29=casadi_sq(a29);
+  a20=(a20*a29);
+  a58=(a20*a38);
+  a42=(a42+a58);
+  a20=(a20*a39);
+  a42=(a42+a20);
+  a18=(a35*a18);
+  a20=casadi_sq(a74);
+  a58=(a18*a20);
+  a42=(a42+a58);
+  a58=casadi_sq(a70);
+  a18=(a18*a58);
+  a42=(a42+a18);
+  a18=9.1689014400000018e-03;
+  a57=(a18*a37);
+  a71=casadi_sq(a13);
+  a31=(a57*a71);
+  a42=(a42+a31);
+  a31=casadi_sq(a09);
+  a57=(a57*a31);
+  a42=(a42+a57);
+  a57=1.8099999999999999e-01;
+  a37=(a57*a37);
+  a45=-9.4600000000000004e-02;
+  a45=(a04+a45);
+  a08=casadi_sq(a45);
+  a37=(a37*a08);
+  a08=(a37*a71);
+  a42=(a42+a08);
+  a37=(a37*a31);
+  a42=(a42+a37);
+  a42=(a42*a60);
+  a51=(a51+a42);
+  a42=(a52*a06);
+  a37=(a43*a42);
+  a08=(a54*a53);
+  a16=(a00*a08);
+  a03=(a21*a08);
+  a16=(a16+a03);
+  a37=(a37-a16);
+  a16=(a36*a42);
+  a37=(a37+a16);
+  a16=(a73/a75);
+  a03=(a00*a16);
+  a37=(a37+a03);
+  a03=(a21*a16);
+  a37=(a37+a03);
+  a03=(a23*a63);
+  a03=(a22*a03);
+  a37=(a37+a03);
+  a03=(a59*a65);
+  a37=(a37+a03);
+  a03=(a56*a64);
+  a37=(a37-a03);
+  a03=(a35*a08);
+  a25=(a03*a38);
+  a37=(a37-a25);
+  a03=(a03*a39);
+  a37=(a37-a03);
+  a08=(a27*a08);
+  a08=(a08*a29);
+  a03=(a08*a38);
+  a37=(a37-a03);
+  a08=(a08*a39);
+  a37=(a37-a08);
+  a42=(a18*a42);
+  a08=(a42*a71);
+  a37=(a37+a08);
+  a42=(a42*a31);
+  a37=(a37+a42);
+  a42=(a57*a52);
+  a42=(a42*a45);
+  a08=(a06*a45);
+  a03=(a08*a13);
+  a03=(a03+a09);
+  a25=(a42*a03);
+  a25=(a25*a13);
+  a37=(a37+a25);
+  a16=(a35*a16);
+  a25=(a16*a20);
+  a37=(a37+a25);
+  a16=(a16*a58);
+  a37=(a37+a16);
+  a16=(a27/a75);
+  a16=(a16*a28);
+  a25=(a16*a47);
+  a25=(a25*a74);
+  a37=(a37+a25);
+  a08=(a08*a09);
+  a08=(a13-a08);
+  a25=(a42*a08);
+  a25=(a25*a09);
+  a37=(a37-a25);
+  a25=(a16*a34);
+  a25=(a25*a70);
+  a37=(a37-a25);
+  a25=(a37*a68);
+  a51=(a51+a25);
+  a25=(a69*a48);
+  a79=(a54*a01);
+  a80=(a00*a79);
+  a25=(a25-a80);
+  a79=(a21*a79);
+  a25=(a25-a79);
+  a79=(a49*a78);
+  a79=(a79*a50);
+  a80=(a77/a46);
+  a80=(a79+a80);
+  a40=tan(a40);
+  a81=(a10/a40);
+  a80=(a80-a81);
+  a80=(a80/a04);
+  a04=(a52*a80);
+  a81=(a43*a04);
+  a25=(a25+a81);
+  a04=(a36*a04);
+  a25=(a25+a04);
+  a49=(a49*a72);
+  a49=(a49*a48);
+  a77=(a77/a40);
+  a77=(a49+a77);
+  a10=(a10/a46);
+  a77=(a77-a10);
+  a77=(a77/a07);
+  a07=(a73*a77);
+  a10=(a00*a07);
+  a25=(a25+a10);
+  a07=(a21*a07);
+  a25=(a25+a07);
+  a23=(a23*a02);
+  a23=(a22*a23);
+  a25=(a25+a23);
+  a47=(a27*a47);
+  a23=(a77*a28);
+  a07=(a23*a74);
+  a10=(a76*a28);
+  a46=(a10*a70);
+  a07=(a07-a46);
+  a72=(2.*a72);
+  a72=(a72*a48);
+  a72=(a72*a74);
+  a07=(a07+a72);
+  a47=(a47*a07);
+  a25=(a25+a47);
+  a34=(a27*a34);
+  a49=(a49*a70);
+  a23=(a23*a70);
+  a10=(a10*a74);
+  a23=(a23+a10);
+  a49=(a49-a23);
+  a34=(a34*a49);
+  a25=(a25+a34);
+  a59=(a59*a30);
+  a25=(a25+a59);
+  a56=(a56*a12);
+  a25=(a25+a56);
+  a56=2.4359999999999996e-02;
+  a54=(a56*a54);
+  a59=(a54*a17);
+  a59=(a59*a15);
+  a25=(a25-a59);
+  a59=(a55*a24);
+  a59=(a59*a15);
+  a25=(a25-a59);
+  a59=6.4660800000000004e-02;
+  a52=(a59*a52);
+  a34=1.4180000000000001e-01;
+  a34=(a34*a80);
+  a23=(a34*a13);
+  a10=-1.4180000000000001e-01;
+  a10=(a10*a14);
+  a47=(a10*a09);
+  a23=(a23+a47);
+  a47=(a52*a23);
+  a47=(a47*a13);
+  a25=(a25+a47);
+  a47=(a80*a45);
+  a72=(a47*a13);
+  a14=(a14*a45);
+  a45=(a14*a09);
+  a72=(a72-a45);
+  a78=(2.*a78);
+  a78=(a78*a50);
+  a78=(a78*a13);
+  a72=(a72+a78);
+  a78=(a42*a72);
+  a78=(a78*a13);
+  a25=(a25+a78);
+  a73=(a56*a73);
+  a78=(a41*a77);
+  a45=(a78*a74);
+  a05=(a05*a76);
+  a76=(a05*a70);
+  a45=(a45+a76);
+  a76=(a73*a45);
+  a76=(a76*a74);
+  a25=(a25+a76);
+  a54=(a54*a44);
+  a54=(a54*a11);
+  a25=(a25+a54);
+  a55=(a55*a26);
+  a55=(a55*a11);
+  a25=(a25+a55);
+  a10=(a10*a13);
+  a34=(a34*a09);
+  a10=(a10-a34);
+  a52=(a52*a10);
+  a52=(a52*a09);
+  a25=(a25-a52);
+  a79=(a79*a09);
+  a47=(a47*a09);
+  a14=(a14*a13);
+  a47=(a47+a14);
+  a79=(a79-a47);
+  a42=(a42*a79);
+  a42=(a42*a09);
+  a25=(a25-a42);
+  a05=(a05*a74);
+  a78=(a78*a70);
+  a05=(a05-a78);
+  a73=(a73*a05);
+  a73=(a73*a70);
+  a25=(a25-a73);
+  a51=(a51+a25);
+  if (res[0]!=0) res[0][1]=a51;
+  a62=(a62*a19);
+  a37=(a37*a60);
+  a62=(a62+a37);
+  a37=casadi_sq(a53);
+  a60=(a00*a37);
+  a19=(a21*a37);
+  a60=(a60+a19);
+  a19=(1./a75);
+  a19=casadi_sq(a19);
+  a51=(a00*a19);
+  a60=(a60+a51);
+  a51=(a21*a19);
+  a60=(a60+a51);
+  a51=casadi_sq(a06);
+  a25=(a43*a51);
+  a60=(a60+a25);
+  a25=(a36*a51);
+  a60=(a60+a25);
+  a25=casadi_sq(a63);
+  a25=(a22*a25);
+  a60=(a60+a25);
+  a25=casadi_sq(a03);
+  a25=(a57*a25);
+  a60=(a60+a25);
+  a25=casadi_sq(a08);
+  a25=(a57*a25);
+  a60=(a60+a25);
+  a65=casadi_sq(a65);
+  a65=(a32*a65);
+  a60=(a60+a65);
+  a64=casadi_sq(a64);
+  a32=(a32*a64);
+  a60=(a60+a32);
+  a32=(a35*a37);
+  a64=(a32*a38);
+  a60=(a60+a64);
+  a32=(a32*a39);
+  a60=(a60+a32);
+  a37=(a27*a37);
+  a37=(a37*a29);
+  a38=(a37*a38);
+  a60=(a60+a38);
+  a37=(a37*a39);
+  a60=(a60+a37);
+  a35=(a35*a19);
+  a37=(a35*a20);
+  a60=(a60+a37);
+  a35=(a35*a58);
+  a60=(a60+a35);
+  a27=(a27*a19);
+  a28=casadi_sq(a28);
+  a27=(a27*a28);
+  a20=(a27*a20);
+  a60=(a60+a20);
+  a27=(a27*a58);
+  a60=(a60+a27);
+  a18=(a18*a51);
+  a71=(a18*a71);
+  a60=(a60+a71);
+  a18=(a18*a31);
+  a60=(a60+a18);
+  a60=(a60*a68);
+  a62=(a62+a60);
+  a69=(a69*a50);
+  a01=(a53*a01);
+  a50=(a00*a01);
+  a69=(a69+a50);
+  a01=(a21*a01);
+  a69=(a69+a01);
+  a80=(a06*a80);
+  a43=(a43*a80);
+  a69=(a69+a43);
+  a36=(a36*a80);
+  a69=(a69+a36);
+  a77=(a77/a75);
+  a00=(a00*a77);
+  a69=(a69+a00);
+  a21=(a21*a77);
+  a69=(a69+a21);
+  a63=(a63*a02);
+  a22=(a22*a63);
+  a69=(a69+a22);
+  a03=(a57*a03);
+  a03=(a03*a72);
+  a69=(a69+a03);
+  a57=(a57*a08);
+  a57=(a57*a79);
+  a69=(a69+a57);
+  a67=(a67*a30);
+  a69=(a69+a67);
+  a66=(a66*a12);
+  a69=(a69-a66);
+  a56=(a56*a53);
+  a17=(a56*a17);
+  a17=(a17*a15);
+  a69=(a69+a17);
+  a24=(a61*a24);
+  a24=(a24*a15);
+  a69=(a69+a24);
+  a59=(a59*a06);
+  a23=(a59*a23);
+  a23=(a23*a13);
+  a69=(a69+a23);
+  a41=(a41/a75);
+  a33=(a33*a41);
+  a45=(a33*a45);
+  a45=(a45*a74);
+  a69=(a69+a45);
+  a07=(a16*a07);
+  a07=(a07*a74);
+  a69=(a69+a07);
+  a56=(a56*a44);
+  a56=(a56*a11);
+  a69=(a69-a56);
+  a61=(a61*a26);
+  a61=(a61*a11);
+  a69=(a69-a61);
+  a59=(a59*a10);
+  a59=(a59*a09);
+  a69=(a69-a59);
+  a33=(a33*a05);
+  a33=(a33*a70);
+  a69=(a69-a33);
+  a16=(a16*a49);
+  a16=(a16*a70);
+  a69=(a69-a16);
+  a62=(a62+a69);
+  if (res[0]!=0) res[0][2]=a62;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_cfc_force(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f18(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_cfc_force_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_cfc_force_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_cfc_force_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_cfc_force_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_cfc_force_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_cfc_force_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_cfc_force_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_cfc_force_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "ref";
+    case 2: return "Kp";
+    case 3: return "Kv";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_cfc_force_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_force_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s7;
+    case 2: return casadi_s4;
+    case 3: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_force_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_cfc_force_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_ga_free_euler:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3]) */
 static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=arg[3]? arg[3][0] : 0;
+  a02=(2.*a01);
+  a03=arg[0]? arg[0][3] : 0;
+  a04=(a02*a03);
+  a04=(a00+a04);
+  a01=casadi_sq(a01);
+  a05=arg[1]? arg[1][6] : 0;
+  a06=8.1999999999999998e-04;
+  a07=5.0000000000000000e-01;
+  a08=casadi_sq(a00);
+  a09=arg[0]? arg[0][2] : 0;
+  a10=casadi_sq(a09);
+  a08=(a08+a10);
+  a11=-6.5535999999999997e-02;
+  a08=(a08+a11);
+  a08=(a07*a08);
+  a11=(a00*a09);
+  a08=(a08/a11);
+  a08=acos(a08);
+  a11=2.5000000000000000e-01;
+  a12=arg[0]? arg[0][1] : 0;
+  a13=casadi_sq(a12);
+  a10=(a10-a13);
+  a13=8.0655999999999992e-02;
+  a10=(a10+a13);
+  a11=(a11*a10);
+  a10=1.4199999999999999e-01;
+  a13=(a10*a09);
+  a11=(a11/a13);
+  a11=acos(a11);
+  a13=(a08+a11);
+  a14=sin(a11);
+  a15=(a09*a14);
+  a16=sin(a13);
+  a17=(a00*a16);
+  a17=(a15-a17);
+  a18=cos(a11);
+  a19=(a09*a18);
+  a20=cos(a13);
+  a21=(a00*a20);
+  a21=(a19-a21);
+  a17=atan2(a17,a21);
+  a21=(a13-a17);
+  a22=tan(a21);
+  a22=(a00*a22);
+  a23=(1./a22);
+  a23=casadi_sq(a23);
+  a24=(a06*a23);
+  a25=3.3000000000000000e-04;
+  a26=(a25*a23);
+  a24=(a24+a26);
+  a26=1.8419999999999999e-02;
+  a27=-5.0000000000000000e-01;
+  a28=1.2800000000000000e-01;
+  a21=sin(a21);
+  a28=(a28*a21);
+  a29=(a27/a28);
+  a30=casadi_sq(a29);
+  a30=(a26*a30);
+  a24=(a24+a30);
+  a30=1.3500000000000001e-01;
+  a31=-7.4099999999999999e-02;
+  a32=(a00+a31);
+  a33=(a32/a22);
+  a34=(a33*a20);
+  a34=(a34+a16);
+  a35=casadi_sq(a34);
+  a35=(a30*a35);
+  a24=(a24+a35);
+  a33=(a33*a16);
+  a33=(a20-a33);
+  a35=casadi_sq(a33);
+  a35=(a30*a35);
+  a24=(a24+a35);
+  a35=1.7720000000000000e+00;
+  a36=(a00/a22);
+  a37=(a36*a20);
+  a38=(a10*a29);
+  a39=cos(a17);
+  a40=(a38*a39);
+  a37=(a37+a40);
+  a37=(a37+a16);
+  a40=casadi_sq(a37);
+  a40=(a35*a40);
+  a24=(a24+a40);
+  a36=(a36*a16);
+  a40=sin(a17);
+  a38=(a38*a40);
+  a36=(a36+a38);
+  a36=(a20-a36);
+  a38=casadi_sq(a36);
+  a38=(a35*a38);
+  a24=(a24+a38);
+  a38=1.9780319999999998e-03;
+  a23=(a38*a23);
+  a41=casadi_sq(a20);
+  a42=(a23*a41);
+  a24=(a24+a42);
+  a42=casadi_sq(a16);
+  a23=(a23*a42);
+  a24=(a24+a23);
+  a23=casadi_fabs(a24);
+  a08=sin(a08);
+  a27=(a27*a08);
+  a08=-2.8399999999999997e-01;
+  a08=(a08+a19);
+  a15=atan2(a15,a08);
+  a08=(a11-a15);
+  a08=sin(a08);
+  a28=(a28*a08);
+  a27=(a27/a28);
+  a43=(a29*a27);
+  a43=(a26*a43);
+  a44=(a11-a17);
+  a44=sin(a44);
+  a21=(a00*a21);
+  a21=(a21*a08);
+  a44=(a44/a21);
+  a45=(a44/a22);
+  a46=(a06*a45);
+  a47=(a25*a45);
+  a46=(a46+a47);
+  a43=(a43-a46);
+  a46=(a10*a27);
+  a47=(a46*a39);
+  a48=(a44*a00);
+  a49=(a48*a20);
+  a47=(a47-a49);
+  a49=(a35*a47);
+  a50=(a49*a37);
+  a43=(a43+a50);
+  a48=(a48*a16);
+  a46=(a46*a40);
+  a48=(a48-a46);
+  a46=(a35*a48);
+  a50=(a46*a36);
+  a43=(a43+a50);
+  a45=(a38*a45);
+  a50=(a45*a41);
+  a43=(a43-a50);
+  a45=(a45*a42);
+  a43=(a43-a45);
+  a45=(a30*a44);
+  a45=(a45*a32);
+  a50=(a45*a34);
+  a50=(a50*a20);
+  a43=(a43-a50);
+  a45=(a45*a33);
+  a45=(a45*a16);
+  a43=(a43+a45);
+  a45=casadi_fabs(a43);
+  a50=(a23<a45);
+  a45=(a50?a45:0);
+  a51=(!a50);
+  a51=(a51?a23:0);
+  a45=(a45+a51);
+  a17=(a15-a17);
+  a17=sin(a17);
+  a17=(a17/a21);
+  a22=(a17/a22);
+  a21=(a06*a22);
+  a51=(a25*a22);
+  a21=(a21+a51);
+  a13=(a13-a15);
+  a13=sin(a13);
+  a13=(a07*a13);
+  a13=(a13/a28);
+  a29=(a29*a13);
+  a29=(a26*a29);
+  a21=(a21+a29);
+  a29=(a17*a00);
+  a28=(a29*a20);
+  a10=(a10*a13);
+  a39=(a10*a39);
+  a28=(a28+a39);
+  a39=(a35*a28);
+  a39=(a39*a37);
+  a21=(a21+a39);
+  a29=(a29*a16);
+  a10=(a10*a40);
+  a29=(a29+a10);
+  a10=(a35*a29);
+  a10=(a10*a36);
+  a21=(a21-a10);
+  a22=(a38*a22);
+  a10=(a22*a41);
+  a21=(a21+a10);
+  a22=(a22*a42);
+  a21=(a21+a22);
+  a22=(a30*a17);
+  a22=(a22*a32);
+  a34=(a22*a34);
+  a34=(a34*a20);
+  a21=(a21+a34);
+  a22=(a22*a33);
+  a22=(a22*a16);
+  a21=(a21-a22);
+  a22=casadi_fabs(a21);
+  a45=(a45<a22);
+  a22=arg[2]? arg[2][2] : 0;
+  a16=(a45?a22:0);
+  a33=(!a45);
+  a50=(a50&&a33);
+  a34=arg[2]? arg[2][1] : 0;
+  a20=(a50?a34:0);
+  a10=(!a50);
+  a36=arg[2]? arg[2][0] : 0;
+  a40=(a10?a36:0);
+  a20=(a20+a40);
+  a20=(a33?a20:0);
+  a16=(a16+a20);
+  a20=3.2000000000000002e-03;
+  a40=-1.;
+  a39=(a09*a08);
+  a40=(a40/a39);
+  a39=cos(a15);
+  a37=(2.*a11);
+  a37=(a37-a15);
+  a37=cos(a37);
+  a37=(a39+a37);
+  a07=(a07*a37);
+  a19=(a19*a08);
+  a07=(a07/a19);
+  a19=(a40*a07);
+  a37=(a20*a19);
+  a51=(a44*a17);
+  a23=(a06*a51);
+  a52=(a25*a51);
+  a23=(a23+a52);
+  a37=(a37-a23);
+  a23=6.3000000000000003e-04;
+  a52=(a23*a19);
+  a37=(a37+a52);
+  a15=sin(a15);
+  a11=tan(a11);
+  a52=(a15*a11);
+  a52=(a52+a39);
+  a11=(a39*a11);
+  a11=(a15-a11);
+  a11=(a12*a11);
+  a52=(a52/a11);
+  a08=(a12*a08);
+  a11=(a52/a08);
+  a53=(a06*a11);
+  a37=(a37+a53);
+  a53=(a25*a11);
+  a37=(a37+a53);
+  a53=(a27*a13);
+  a53=(a26*a53);
+  a37=(a37+a53);
+  a49=(a49*a28);
+  a37=(a37+a49);
+  a46=(a46*a29);
+  a37=(a37-a46);
+  a46=(a38*a51);
+  a49=(a46*a41);
+  a37=(a37-a49);
+  a46=(a46*a42);
+  a37=(a37-a46);
+  a51=(a30*a51);
+  a32=casadi_sq(a32);
+  a51=(a51*a32);
+  a46=(a51*a41);
+  a37=(a37-a46);
+  a51=(a51*a42);
+  a37=(a37-a51);
+  a51=9.1689014400000018e-03;
+  a19=(a51*a19);
+  a46=casadi_sq(a18);
+  a49=(a19*a46);
+  a37=(a37+a49);
+  a49=casadi_sq(a14);
+  a19=(a19*a49);
+  a37=(a37+a19);
+  a19=1.8099999999999999e-01;
+  a53=(a19*a40);
+  a54=-9.4600000000000004e-02;
+  a54=(a09+a54);
+  a53=(a53*a54);
+  a55=(a07*a54);
+  a56=(a55*a18);
+  a56=(a56+a14);
+  a57=(a53*a56);
+  a57=(a57*a18);
+  a37=(a37+a57);
+  a11=(a38*a11);
+  a57=casadi_sq(a39);
+  a58=(a11*a57);
+  a37=(a37+a58);
+  a58=casadi_sq(a15);
+  a11=(a11*a58);
+  a37=(a37+a11);
+  a11=(a30/a08);
+  a31=(a12+a31);
+  a11=(a11*a31);
+  a59=(a52*a31);
+  a60=(a59*a39);
+  a60=(a60+a15);
+  a61=(a11*a60);
+  a61=(a61*a39);
+  a37=(a37+a61);
+  a55=(a55*a14);
+  a18=(a18-a55);
+  a53=(a53*a18);
+  a53=(a53*a14);
+  a37=(a37-a53);
+  a59=(a59*a15);
+  a39=(a39-a59);
+  a11=(a11*a39);
+  a11=(a11*a15);
+  a37=(a37-a11);
+  a11=(a45?a37:0);
+  a44=casadi_sq(a44);
+  a15=(a06*a44);
+  a59=(a25*a44);
+  a15=(a15+a59);
+  a52=casadi_sq(a52);
+  a59=(a06*a52);
+  a15=(a15+a59);
+  a59=(a25*a52);
+  a15=(a15+a59);
+  a40=casadi_sq(a40);
+  a59=(a20*a40);
+  a15=(a15+a59);
+  a59=(a23*a40);
+  a15=(a15+a59);
+  a27=casadi_sq(a27);
+  a27=(a26*a27);
+  a15=(a15+a27);
+  a60=casadi_sq(a60);
+  a60=(a30*a60);
+  a15=(a15+a60);
+  a39=casadi_sq(a39);
+  a39=(a30*a39);
+  a15=(a15+a39);
+  a47=casadi_sq(a47);
+  a47=(a35*a47);
+  a15=(a15+a47);
+  a48=casadi_sq(a48);
+  a48=(a35*a48);
+  a15=(a15+a48);
+  a48=(a38*a44);
+  a47=(a48*a41);
+  a15=(a15+a47);
+  a48=(a48*a42);
+  a15=(a15+a48);
+  a44=(a30*a44);
+  a44=(a44*a32);
+  a48=(a44*a41);
+  a15=(a15+a48);
+  a44=(a44*a42);
+  a15=(a15+a44);
+  a52=(a38*a52);
+  a44=(a52*a57);
+  a15=(a15+a44);
+  a52=(a52*a58);
+  a15=(a15+a52);
+  a52=(a51*a40);
+  a44=(a52*a46);
+  a15=(a15+a44);
+  a52=(a52*a49);
+  a15=(a15+a52);
+  a40=(a19*a40);
+  a54=casadi_sq(a54);
+  a40=(a40*a54);
+  a54=(a40*a46);
+  a15=(a15+a54);
+  a40=(a40*a49);
+  a15=(a15+a40);
+  a40=(a50?a15:0);
+  a54=(a10?a43:0);
+  a40=(a40+a54);
+  a40=(a33?a40:0);
+  a11=(a11+a40);
+  a40=(a50?a43:0);
+  a15=(a10?a15:0);
+  a15=(a40+a15);
+  a52=(a50?a24:0);
+  a52=(a52+a54);
+  a54=(a45?a21:0);
+  a44=(a10?a24:0);
+  a40=(a40+a44);
+  a40=(a33?a40:0);
+  a40=(a54+a40);
+  a52=(a52/a40);
+  a44=(a52*a11);
+  a15=(a15-a44);
+  a44=casadi_fabs(a15);
+  a43=(a45?a43:0);
+  a48=(a33?a37:0);
+  a43=(a43+a48);
+  a24=(a45?a24:0);
+  a48=(a33?a21:0);
+  a24=(a24+a48);
+  a24=(a24/a40);
+  a48=(a24*a11);
+  a43=(a43-a48);
+  a48=casadi_fabs(a43);
+  a44=(a44<a48);
+  a48=(a45?a36:0);
+  a22=(a33?a22:0);
+  a48=(a48+a22);
+  a22=(a24*a16);
+  a48=(a48-a22);
+  a22=(a44?a48:0);
+  a47=(!a44);
+  a36=(a50?a36:0);
+  a34=(a10?a34:0);
+  a36=(a36+a34);
+  a34=(a52*a16);
+  a36=(a36-a34);
+  a34=(a47?a36:0);
+  a22=(a22+a34);
+  a17=casadi_sq(a17);
+  a34=(a06*a17);
+  a39=(a25*a17);
+  a34=(a34+a39);
+  a08=(1./a08);
+  a08=casadi_sq(a08);
+  a06=(a06*a08);
+  a34=(a34+a06);
+  a25=(a25*a08);
+  a34=(a34+a25);
+  a07=casadi_sq(a07);
+  a20=(a20*a07);
+  a34=(a34+a20);
+  a23=(a23*a07);
+  a34=(a34+a23);
+  a13=casadi_sq(a13);
+  a26=(a26*a13);
+  a34=(a34+a26);
+  a56=casadi_sq(a56);
+  a56=(a19*a56);
+  a34=(a34+a56);
+  a18=casadi_sq(a18);
+  a19=(a19*a18);
+  a34=(a34+a19);
+  a28=casadi_sq(a28);
+  a28=(a35*a28);
+  a34=(a34+a28);
+  a29=casadi_sq(a29);
+  a35=(a35*a29);
+  a34=(a34+a35);
+  a35=(a38*a17);
+  a29=(a35*a41);
+  a34=(a34+a29);
+  a35=(a35*a42);
+  a34=(a34+a35);
+  a17=(a30*a17);
+  a17=(a17*a32);
+  a41=(a17*a41);
+  a34=(a34+a41);
+  a17=(a17*a42);
+  a34=(a34+a17);
+  a38=(a38*a08);
+  a17=(a38*a57);
+  a34=(a34+a17);
+  a38=(a38*a58);
+  a34=(a34+a38);
+  a30=(a30*a08);
+  a31=casadi_sq(a31);
+  a30=(a30*a31);
+  a57=(a30*a57);
+  a34=(a34+a57);
+  a30=(a30*a58);
+  a34=(a34+a30);
+  a51=(a51*a07);
+  a46=(a51*a46);
+  a34=(a34+a46);
+  a51=(a51*a49);
+  a34=(a34+a51);
+  a51=(a33?a34:0);
+  a54=(a54+a51);
+  a45=(a45?a34:0);
+  a34=(a50?a37:0);
+  a51=(a10?a21:0);
+  a34=(a34+a51);
+  a33=(a33?a34:0);
+  a45=(a45+a33);
+  a24=(a24*a45);
+  a54=(a54-a24);
+  a24=(a44?a54:0);
+  a50=(a50?a21:0);
+  a10=(a10?a37:0);
+  a50=(a50+a10);
+  a52=(a52*a45);
+  a50=(a50-a52);
+  a52=(a47?a50:0);
+  a24=(a24+a52);
+  a36=(a44?a36:0);
+  a48=(a47?a48:0);
+  a36=(a36+a48);
+  a48=(a44?a15:0);
+  a52=(a47?a43:0);
+  a48=(a48+a52);
+  a43=(a44?a43:0);
+  a15=(a47?a15:0);
+  a43=(a43+a15);
+  a48=(a48/a43);
+  a15=(a48*a22);
+  a36=(a36-a15);
+  a44=(a44?a50:0);
+  a47=(a47?a54:0);
+  a44=(a44+a47);
+  a48=(a48*a24);
+  a44=(a44-a48);
+  a36=(a36/a44);
+  a24=(a24*a36);
+  a22=(a22-a24);
+  a22=(a22/a43);
+  a11=(a11*a22);
+  a16=(a16-a11);
+  a45=(a45*a36);
+  a16=(a16-a45);
+  a16=(a16/a40);
+  a05=(a05+a16);
+  a05=(a01*a05);
+  a04=(a04+a05);
+  if (res[0]!=0) res[0][0]=a04;
+  a04=arg[0]? arg[0][4] : 0;
+  a05=(a02*a04);
+  a05=(a12+a05);
+  a16=arg[1]? arg[1][7] : 0;
+  a16=(a16+a22);
+  a16=(a01*a16);
+  a05=(a05+a16);
+  if (res[0]!=0) res[0][1]=a05;
+  a05=arg[0]? arg[0][5] : 0;
+  a02=(a02*a05);
+  a02=(a09+a02);
+  a16=arg[1]? arg[1][8] : 0;
+  a16=(a16+a36);
+  a01=(a01*a16);
+  a02=(a02+a01);
+  if (res[0]!=0) res[0][2]=a02;
+  a02=arg[1]? arg[1][0] : 0;
+  a02=(a02-a00);
+  if (res[1]!=0) res[1][0]=a02;
+  a02=arg[1]? arg[1][1] : 0;
+  a02=(a02-a12);
+  if (res[1]!=0) res[1][1]=a02;
+  a02=arg[1]? arg[1][2] : 0;
+  a02=(a02-a09);
+  if (res[1]!=0) res[1][2]=a02;
+  a02=arg[1]? arg[1][3] : 0;
+  a02=(a02-a03);
+  if (res[2]!=0) res[2][0]=a02;
+  a02=arg[1]? arg[1][4] : 0;
+  a02=(a02-a04);
+  if (res[2]!=0) res[2][1]=a02;
+  a02=arg[1]? arg[1][5] : 0;
+  a02=(a02-a05);
+  if (res[2]!=0) res[2][2]=a02;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f19(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_free_euler_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_free_euler_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_free_euler_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_euler_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_euler_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_ga_free_euler_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_free_euler_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "ref";
+    case 2: return "Fd";
+    case 3: return "dt";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_free_euler_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "base";
+    case 1: return "e";
+    case 2: return "ed";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_free_euler_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s7;
+    case 2: return casadi_s0;
+    case 3: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_free_euler_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_ga_free_semi_implicit:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3]) */
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=arg[3]? arg[3][0] : 0;
+  a02=arg[0]? arg[0][3] : 0;
+  a03=(a01*a02);
+  a03=(a00+a03);
+  a04=casadi_sq(a01);
+  a05=arg[1]? arg[1][6] : 0;
+  a06=8.1999999999999998e-04;
+  a07=5.0000000000000000e-01;
+  a08=casadi_sq(a00);
+  a09=arg[0]? arg[0][2] : 0;
+  a10=casadi_sq(a09);
+  a08=(a08+a10);
+  a11=-6.5535999999999997e-02;
+  a08=(a08+a11);
+  a08=(a07*a08);
+  a11=(a00*a09);
+  a08=(a08/a11);
+  a08=acos(a08);
+  a11=2.5000000000000000e-01;
+  a12=arg[0]? arg[0][1] : 0;
+  a13=casadi_sq(a12);
+  a10=(a10-a13);
+  a13=8.0655999999999992e-02;
+  a10=(a10+a13);
+  a11=(a11*a10);
+  a10=1.4199999999999999e-01;
+  a13=(a10*a09);
+  a11=(a11/a13);
+  a11=acos(a11);
+  a13=(a08+a11);
+  a14=sin(a11);
+  a15=(a09*a14);
+  a16=sin(a13);
+  a17=(a00*a16);
+  a17=(a15-a17);
+  a18=cos(a11);
+  a19=(a09*a18);
+  a20=cos(a13);
+  a21=(a00*a20);
+  a21=(a19-a21);
+  a17=atan2(a17,a21);
+  a21=(a13-a17);
+  a22=tan(a21);
+  a22=(a00*a22);
+  a23=(1./a22);
+  a23=casadi_sq(a23);
+  a24=(a06*a23);
+  a25=3.3000000000000000e-04;
+  a26=(a25*a23);
+  a24=(a24+a26);
+  a26=1.8419999999999999e-02;
+  a27=-5.0000000000000000e-01;
+  a28=1.2800000000000000e-01;
+  a21=sin(a21);
+  a28=(a28*a21);
+  a29=(a27/a28);
+  a30=casadi_sq(a29);
+  a30=(a26*a30);
+  a24=(a24+a30);
+  a30=1.3500000000000001e-01;
+  a31=-7.4099999999999999e-02;
+  a32=(a00+a31);
+  a33=(a32/a22);
+  a34=(a33*a20);
+  a34=(a34+a16);
+  a35=casadi_sq(a34);
+  a35=(a30*a35);
+  a24=(a24+a35);
+  a33=(a33*a16);
+  a33=(a20-a33);
+  a35=casadi_sq(a33);
+  a35=(a30*a35);
+  a24=(a24+a35);
+  a35=1.7720000000000000e+00;
+  a36=(a00/a22);
+  a37=(a36*a20);
+  a38=(a10*a29);
+  a39=cos(a17);
+  a40=(a38*a39);
+  a37=(a37+a40);
+  a37=(a37+a16);
+  a40=casadi_sq(a37);
+  a40=(a35*a40);
+  a24=(a24+a40);
+  a36=(a36*a16);
+  a40=sin(a17);
+  a38=(a38*a40);
+  a36=(a36+a38);
+  a36=(a20-a36);
+  a38=casadi_sq(a36);
+  a38=(a35*a38);
+  a24=(a24+a38);
+  a38=1.9780319999999998e-03;
+  a23=(a38*a23);
+  a41=casadi_sq(a20);
+  a42=(a23*a41);
+  a24=(a24+a42);
+  a42=casadi_sq(a16);
+  a23=(a23*a42);
+  a24=(a24+a23);
+  a23=casadi_fabs(a24);
+  a08=sin(a08);
+  a27=(a27*a08);
+  a08=-2.8399999999999997e-01;
+  a08=(a08+a19);
+  a15=atan2(a15,a08);
+  a08=(a11-a15);
+  a08=sin(a08);
+  a28=(a28*a08);
+  a27=(a27/a28);
+  a43=(a29*a27);
+  a43=(a26*a43);
+  a44=(a11-a17);
+  a44=sin(a44);
+  a21=(a00*a21);
+  a21=(a21*a08);
+  a44=(a44/a21);
+  a45=(a44/a22);
+  a46=(a06*a45);
+  a47=(a25*a45);
+  a46=(a46+a47);
+  a43=(a43-a46);
+  a46=(a10*a27);
+  a47=(a46*a39);
+  a48=(a44*a00);
+  a49=(a48*a20);
+  a47=(a47-a49);
+  a49=(a35*a47);
+  a50=(a49*a37);
+  a43=(a43+a50);
+  a48=(a48*a16);
+  a46=(a46*a40);
+  a48=(a48-a46);
+  a46=(a35*a48);
+  a50=(a46*a36);
+  a43=(a43+a50);
+  a45=(a38*a45);
+  a50=(a45*a41);
+  a43=(a43-a50);
+  a45=(a45*a42);
+  a43=(a43-a45);
+  a45=(a30*a44);
+  a45=(a45*a32);
+  a50=(a45*a34);
+  a50=(a50*a20);
+  a43=(a43-a50);
+  a45=(a45*a33);
+  a45=(a45*a16);
+  a43=(a43+a45);
+  a45=casadi_fabs(a43);
+  a50=(a23<a45);
+  a45=(a50?a45:0);
+  a51=(!a50);
+  a51=(a51?a23:0);
+  a45=(a45+a51);
+  a17=(a15-a17);
+  a17=sin(a17);
+  a17=(a17/a21);
+  a22=(a17/a22);
+  a21=(a06*a22);
+  a51=(a25*a22);
+  a21=(a21+a51);
+  a13=(a13-a15);
+  a13=sin(a13);
+  a13=(a07*a13);
+  a13=(a13/a28);
+  a29=(a29*a13);
+  a29=(a26*a29);
+  a21=(a21+a29);
+  a29=(a17*a00);
+  a28=(a29*a20);
+  a10=(a10*a13);
+  a39=(a10*a39);
+  a28=(a28+a39);
+  a39=(a35*a28);
+  a39=(a39*a37);
+  a21=(a21+a39);
+  a29=(a29*a16);
+  a10=(a10*a40);
+  a29=(a29+a10);
+  a10=(a35*a29);
+  a10=(a10*a36);
+  a21=(a21-a10);
+  a22=(a38*a22);
+  a10=(a22*a41);
+  a21=(a21+a10);
+  a22=(a22*a42);
+  a21=(a21+a22);
+  a22=(a30*a17);
+  a22=(a22*a32);
+  a34=(a22*a34);
+  a34=(a34*a20);
+  a21=(a21+a34);
+  a22=(a22*a33);
+  a22=(a22*a16);
+  a21=(a21-a22);
+  a22=casadi_fabs(a21);
+  a45=(a45<a22);
+  a22=arg[2]? arg[2][2] : 0;
+  a16=(a45?a22:0);
+  a33=(!a45);
+  a50=(a50&&a33);
+  a34=arg[2]? arg[2][1] : 0;
+  a20=(a50?a34:0);
+  a10=(!a50);
+  a36=arg[2]? arg[2][0] : 0;
+  a40=(a10?a36:0);
+  a20=(a20+a40);
+  a20=(a33?a20:0);
+  a16=(a16+a20);
+  a20=3.2000000000000002e-03;
+  a40=-1.;
+  a39=(a09*a08);
+  a40=(a40/a39);
+  a39=cos(a15);
+  a37=(2.*a11);
+  a37=(a37-a15);
+  a37=cos(a37);
+  a37=(a39+a37);
+  a07=(a07*a37);
+  a19=(a19*a08);
+  a07=(a07/a19);
+  a19=(a40*a07);
+  a37=(a20*a19);
+  a51=(a44*a17);
+  a23=(a06*a51);
+  a52=(a25*a51);
+  a23=(a23+a52);
+  a37=(a37-a23);
+  a23=6.3000000000000003e-04;
+  a52=(a23*a19);
+  a37=(a37+a52);
+  a15=sin(a15);
+  a11=tan(a11);
+  a52=(a15*a11);
+  a52=(a52+a39);
+  a11=(a39*a11);
+  a11=(a15-a11);
+  a11=(a12*a11);
+  a52=(a52/a11);
+  a08=(a12*a08);
+  a11=(a52/a08);
+  a53=(a06*a11);
+  a37=(a37+a53);
+  a53=(a25*a11);
+  a37=(a37+a53);
+  a53=(a27*a13);
+  a53=(a26*a53);
+  a37=(a37+a53);
+  a49=(a49*a28);
+  a37=(a37+a49);
+  a46=(a46*a29);
+  a37=(a37-a46);
+  a46=(a38*a51);
+  a49=(a46*a41);
+  a37=(a37-a49);
+  a46=(a46*a42);
+  a37=(a37-a46);
+  a51=(a30*a51);
+  a32=casadi_sq(a32);
+  a51=(a51*a32);
+  a46=(a51*a41);
+  a37=(a37-a46);
+  a51=(a51*a42);
+  a37=(a37-a51);
+  a51=9.1689014400000018e-03;
+  a19=(a51*a19);
+  a46=casadi_sq(a18);
+  a49=(a19*a46);
+  a37=(a37+a49);
+  a49=casadi_sq(a14);
+  a19=(a19*a49);
+  a37=(a37+a19);
+  a19=1.8099999999999999e-01;
+  a53=(a19*a40);
+  a54=-9.4600000000000004e-02;
+  a54=(a09+a54);
+  a53=(a53*a54);
+  a55=(a07*a54);
+  a56=(a55*a18);
+  a56=(a56+a14);
+  a57=(a53*a56);
+  a57=(a57*a18);
+  a37=(a37+a57);
+  a11=(a38*a11);
+  a57=casadi_sq(a39);
+  a58=(a11*a57);
+  a37=(a37+a58);
+  a58=casadi_sq(a15);
+  a11=(a11*a58);
+  a37=(a37+a11);
+  a11=(a30/a08);
+  a31=(a12+a31);
+  a11=(a11*a31);
+  a59=(a52*a31);
+  a60=(a59*a39);
+  a60=(a60+a15);
+  a61=(a11*a60);
+  a61=(a61*a39);
+  a37=(a37+a61);
+  a55=(a55*a14);
+  a18=(a18-a55);
+  a53=(a53*a18);
+  a53=(a53*a14);
+  a37=(a37-a53);
+  a59=(a59*a15);
+  a39=(a39-a59);
+  a11=(a11*a39);
+  a11=(a11*a15);
+  a37=(a37-a11);
+  a11=(a45?a37:0);
+  a44=casadi_sq(a44);
+  a15=(a06*a44);
+  a59=(a25*a44);
+  a15=(a15+a59);
+  a52=casadi_sq(a52);
+  a59=(a06*a52);
+  a15=(a15+a59);
+  a59=(a25*a52);
+  a15=(a15+a59);
+  a40=casadi_sq(a40);
+  a59=(a20*a40);
+  a15=(a15+a59);
+  a59=(a23*a40);
+  a15=(a15+a59);
+  a27=casadi_sq(a27);
+  a27=(a26*a27);
+  a15=(a15+a27);
+  a60=casadi_sq(a60);
+  a60=(a30*a60);
+  a15=(a15+a60);
+  a39=casadi_sq(a39);
+  a39=(a30*a39);
+  a15=(a15+a39);
+  a47=casadi_sq(a47);
+  a47=(a35*a47);
+  a15=(a15+a47);
+  a48=casadi_sq(a48);
+  a48=(a35*a48);
+  a15=(a15+a48);
+  a48=(a38*a44);
+  a47=(a48*a41);
+  a15=(a15+a47);
+  a48=(a48*a42);
+  a15=(a15+a48);
+  a44=(a30*a44);
+  a44=(a44*a32);
+  a48=(a44*a41);
+  a15=(a15+a48);
+  a44=(a44*a42);
+  a15=(a15+a44);
+  a52=(a38*a52);
+  a44=(a52*a57);
+  a15=(a15+a44);
+  a52=(a52*a58);
+  a15=(a15+a52);
+  a52=(a51*a40);
+  a44=(a52*a46);
+  a15=(a15+a44);
+  a52=(a52*a49);
+  a15=(a15+a52);
+  a40=(a19*a40);
+  a54=casadi_sq(a54);
+  a40=(a40*a54);
+  a54=(a40*a46);
+  a15=(a15+a54);
+  a40=(a40*a49);
+  a15=(a15+a40);
+  a40=(a50?a15:0);
+  a54=(a10?a43:0);
+  a40=(a40+a54);
+  a40=(a33?a40:0);
+  a11=(a11+a40);
+  a40=(a50?a43:0);
+  a15=(a10?a15:0);
+  a15=(a40+a15);
+  a52=(a50?a24:0);
+  a52=(a52+a54);
+  a54=(a45?a21:0);
+  a44=(a10?a24:0);
+  a40=(a40+a44);
+  a40=(a33?a40:0);
+  a40=(a54+a40);
+  a52=(a52/a40);
+  a44=(a52*a11);
+  a15=(a15-a44);
+  a44=casadi_fabs(a15);
+  a43=(a45?a43:0);
+  a48=(a33?a37:0);
+  a43=(a43+a48);
+  a24=(a45?a24:0);
+  a48=(a33?a21:0);
+  a24=(a24+a48);
+  a24=(a24/a40);
+  a48=(a24*a11);
+  a43=(a43-a48);
+  a48=casadi_fabs(a43);
+  a44=(a44<a48);
+  a48=(a45?a36:0);
+  a22=(a33?a22:0);
+  a48=(a48+a22);
+  a22=(a24*a16);
+  a48=(a48-a22);
+  a22=(a44?a48:0);
+  a47=(!a44);
+  a36=(a50?a36:0);
+  a34=(a10?a34:0);
+  a36=(a36+a34);
+  a34=(a52*a16);
+  a36=(a36-a34);
+  a34=(a47?a36:0);
+  a22=(a22+a34);
+  a17=casadi_sq(a17);
+  a34=(a06*a17);
+  a39=(a25*a17);
+  a34=(a34+a39);
+  a08=(1./a08);
+  a08=casadi_sq(a08);
+  a06=(a06*a08);
+  a34=(a34+a06);
+  a25=(a25*a08);
+  a34=(a34+a25);
+  a07=casadi_sq(a07);
+  a20=(a20*a07);
+  a34=(a34+a20);
+  a23=(a23*a07);
+  a34=(a34+a23);
+  a13=casadi_sq(a13);
+  a26=(a26*a13);
+  a34=(a34+a26);
+  a56=casadi_sq(a56);
+  a56=(a19*a56);
+  a34=(a34+a56);
+  a18=casadi_sq(a18);
+  a19=(a19*a18);
+  a34=(a34+a19);
+  a28=casadi_sq(a28);
+  a28=(a35*a28);
+  a34=(a34+a28);
+  a29=casadi_sq(a29);
+  a35=(a35*a29);
+  a34=(a34+a35);
+  a35=(a38*a17);
+  a29=(a35*a41);
+  a34=(a34+a29);
+  a35=(a35*a42);
+  a34=(a34+a35);
+  a17=(a30*a17);
+  a17=(a17*a32);
+  a41=(a17*a41);
+  a34=(a34+a41);
+  a17=(a17*a42);
+  a34=(a34+a17);
+  a38=(a38*a08);
+  a17=(a38*a57);
+  a34=(a34+a17);
+  a38=(a38*a58);
+  a34=(a34+a38);
+  a30=(a30*a08);
+  a31=casadi_sq(a31);
+  a30=(a30*a31);
+  a57=(a30*a57);
+  a34=(a34+a57);
+  a30=(a30*a58);
+  a34=(a34+a30);
+  a51=(a51*a07);
+  a46=(a51*a46);
+  a34=(a34+a46);
+  a51=(a51*a49);
+  a34=(a34+a51);
+  a51=(a33?a34:0);
+  a54=(a54+a51);
+  a45=(a45?a34:0);
+  a34=(a50?a37:0);
+  a51=(a10?a21:0);
+  a34=(a34+a51);
+  a33=(a33?a34:0);
+  a45=(a45+a33);
+  a24=(a24*a45);
+  a54=(a54-a24);
+  a24=(a44?a54:0);
+  a50=(a50?a21:0);
+  a10=(a10?a37:0);
+  a50=(a50+a10);
+  a52=(a52*a45);
+  a50=(a50-a52);
+  a52=(a47?a50:0);
+  a24=(a24+a52);
+  a36=(a44?a36:0);
+  a48=(a47?a48:0);
+  a36=(a36+a48);
+  a48=(a44?a15:0);
+  a52=(a47?a43:0);
+  a48=(a48+a52);
+  a43=(a44?a43:0);
+  a15=(a47?a15:0);
+  a43=(a43+a15);
+  a48=(a48/a43);
+  a15=(a48*a22);
+  a36=(a36-a15);
+  a44=(a44?a50:0);
+  a47=(a47?a54:0);
+  a44=(a44+a47);
+  a48=(a48*a24);
+  a44=(a44-a48);
+  a36=(a36/a44);
+  a24=(a24*a36);
+  a22=(a22-a24);
+  a22=(a22/a43);
+  a11=(a11*a22);
+  a16=(a16-a11);
+  a45=(a45*a36);
+  a16=(a16-a45);
+  a16=(a16/a40);
+  a05=(a05+a16);
+  a05=(a04*a05);
+  a03=(a03+a05);
+  if (res[0]!=0) res[0][0]=a03;
+  a03=arg[0]? arg[0][4] : 0;
+  a05=(a01*a03);
+  a05=(a12+a05);
+  a16=arg[1]? arg[1][7] : 0;
+  a16=(a16+a22);
+  a16=(a04*a16);
+  a05=(a05+a16);
+  if (res[0]!=0) res[0][1]=a05;
+  a05=arg[0]? arg[0][5] : 0;
+  a01=(a01*a05);
+  a01=(a09+a01);
+  a16=arg[1]? arg[1][8] : 0;
+  a16=(a16+a36);
+  a04=(a04*a16);
+  a01=(a01+a04);
+  if (res[0]!=0) res[0][2]=a01;
+  a01=arg[1]? arg[1][0] : 0;
+  a01=(a01-a00);
+  if (res[1]!=0) res[1][0]=a01;
+  a01=arg[1]? arg[1][1] : 0;
+  a01=(a01-a12);
+  if (res[1]!=0) res[1][1]=a01;
+  a01=arg[1]? arg[1][2] : 0;
+  a01=(a01-a09);
+  if (res[1]!=0) res[1][2]=a01;
+  a01=arg[1]? arg[1][3] : 0;
+  a01=(a01-a02);
+  if (res[2]!=0) res[2][0]=a01;
+  a01=arg[1]? arg[1][4] : 0;
+  a01=(a01-a03);
+  if (res[2]!=0) res[2][1]=a01;
+  a01=arg[1]? arg[1][5] : 0;
+  a01=(a01-a05);
+  if (res[2]!=0) res[2][2]=a01;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f20(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_free_semi_implicit_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_free_semi_implicit_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_free_semi_implicit_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_semi_implicit_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_semi_implicit_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_ga_free_semi_implicit_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_free_semi_implicit_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "ref";
+    case 2: return "Fd";
+    case 3: return "dt";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_free_semi_implicit_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "base";
+    case 1: return "e";
+    case 2: return "ed";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_free_semi_implicit_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s7;
+    case 2: return casadi_s0;
+    case 3: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_free_semi_implicit_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_ga_fitness:(KT[3x6],base[3],e[3],ed[3],dt,target[2])->(error) */
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15;
+  a00=-1.4199999999999999e-01;
+  a01=1.2800000000000000e-01;
+  a02=arg[1]? arg[1][2] : 0;
+  a03=arg[4]? arg[4][0] : 0;
+  a03=casadi_sq(a03);
+  a04=arg[0]? arg[0][6] : 0;
+  a05=arg[2]? arg[2][0] : 0;
+  a04=(a04*a05);
+  a06=arg[0]? arg[0][15] : 0;
+  a07=arg[3]? arg[3][0] : 0;
+  a06=(a06*a07);
+  a04=(a04+a06);
+  a06=arg[0]? arg[0][7] : 0;
+  a08=arg[2]? arg[2][1] : 0;
+  a06=(a06*a08);
+  a09=arg[0]? arg[0][16] : 0;
+  a10=arg[3]? arg[3][1] : 0;
+  a09=(a09*a10);
+  a06=(a06+a09);
+  a04=(a04+a06);
+  a06=arg[0]? arg[0][8] : 0;
+  a09=arg[2]? arg[2][2] : 0;
+  a06=(a06*a09);
+  a11=arg[0]? arg[0][17] : 0;
+  a12=arg[3]? arg[3][2] : 0;
+  a11=(a11*a12);
+  a06=(a06+a11);
+  a04=(a04+a06);
+  a04=(a03*a04);
+  a02=(a02+a04);
+  a04=2.5000000000000000e-01;
+  a06=casadi_sq(a02);
+  a11=arg[1]? arg[1][1] : 0;
+  a13=arg[0]? arg[0][3] : 0;
+  a13=(a13*a05);
+  a14=arg[0]? arg[0][12] : 0;
+  a14=(a14*a07);
+  a13=(a13+a14);
+  a14=arg[0]? arg[0][4] : 0;
+  a14=(a14*a08);
+  a15=arg[0]? arg[0][13] : 0;
+  a15=(a15*a10);
+  a14=(a14+a15);
+  a13=(a13+a14);
+  a14=arg[0]? arg[0][5] : 0;
+  a14=(a14*a09);
+  a15=arg[0]? arg[0][14] : 0;
+  a15=(a15*a12);
+  a14=(a14+a15);
+  a13=(a13+a14);
+  a13=(a03*a13);
+  a11=(a11+a13);
+  a11=casadi_sq(a11);
+  a11=(a06-a11);
+  a13=8.0655999999999992e-02;
+  a11=(a11+a13);
+  a04=(a04*a11);
+  a11=1.4199999999999999e-01;
+  a11=(a11*a02);
+  a04=(a04/a11);
+  a04=acos(a04);
+  a11=sin(a04);
+  a11=(a02*a11);
+  a13=arg[1]? arg[1][0] : 0;
+  a14=arg[0]? arg[0][0] : 0;
+  a14=(a14*a05);
+  a05=arg[0]? arg[0][9] : 0;
+  a05=(a05*a07);
+  a14=(a14+a05);
+  a05=arg[0]? arg[0][1] : 0;
+  a05=(a05*a08);
+  a08=arg[0]? arg[0][10] : 0;
+  a08=(a08*a10);
+  a05=(a05+a08);
+  a14=(a14+a05);
+  a05=arg[0]? arg[0][2] : 0;
+  a05=(a05*a09);
+  a09=arg[0]? arg[0][11] : 0;
+  a09=(a09*a12);
+  a05=(a05+a09);
+  a14=(a14+a05);
+  a03=(a03*a14);
+  a13=(a13+a03);
+  a03=5.0000000000000000e-01;
+  a14=casadi_sq(a13);
+  a14=(a14+a06);
+  a06=-6.5535999999999997e-02;
+  a14=(a14+a06);
+  a03=(a03*a14);
+  a14=(a13*a02);
+  a03=(a03/a14);
+  a03=acos(a03);
+  a03=(a03+a04);
+  a14=sin(a03);
+  a14=(a13*a14);
+  a11=(a11-a14);
+  a04=cos(a04);
+  a02=(a02*a04);
+  a03=cos(a03);
+  a13=(a13*a03);
+  a02=(a02-a13);
+  a11=atan2(a11,a02);
+  a02=cos(a11);
+  a02=(a01*a02);
+  a00=(a00+a02);
+  a00=(a00+a13);
+  a13=arg[5]? arg[5][0] : 0;
+  a00=(a00-a13);
+  a00=casadi_sq(a00);
+  a11=sin(a11);
+  a01=(a01*a11);
+  a01=(a01+a14);
+  a14=arg[5]? arg[5][1] : 0;
+  a01=(a01-a14);
+  a01=casadi_sq(a01);
+  a00=(a00+a01);
+  a00=sqrt(a00);
+  if (res[0]!=0) res[0][0]=a00;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_fitness(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f21(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_fitness_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_fitness_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_fitness_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_fitness_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_fitness_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_fitness_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_ga_fitness_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_fitness_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "KT";
+    case 1: return "base";
+    case 2: return "e";
+    case 3: return "ed";
+    case 4: return "dt";
+    case 5: return "target";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_fitness_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "error";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_fitness_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s8;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s0;
+    case 4: return casadi_s5;
+    case 5: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_fitness_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_fitness_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_ga_task_error:(q[3],target[2])->(error) */
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
+  a0=-1.4199999999999999e-01;
+  a1=1.2800000000000000e-01;
+  a2=arg[0]? arg[0][2] : 0;
+  a3=2.5000000000000000e-01;
+  a4=casadi_sq(a2);
+  a5=arg[0]? arg[0][1] : 0;
+  a5=casadi_sq(a5);
+  a5=(a4-a5);
+  a6=8.0655999999999992e-02;
+  a5=(a5+a6);
+  a3=(a3*a5);
+  a5=1.4199999999999999e-01;
+  a5=(a5*a2);
+  a3=(a3/a5);
+  a3=acos(a3);
+  a5=sin(a3);
+  a5=(a2*a5);
+  a6=arg[0]? arg[0][0] : 0;
+  a7=5.0000000000000000e-01;
+  a8=casadi_sq(a6);
+  a8=(a8+a4);
+  a4=-6.5535999999999997e-02;
+  a8=(a8+a4);
+  a7=(a7*a8);
+  a8=(a6*a2);
+  a7=(a7/a8);
+  a7=acos(a7);
+  a7=(a7+a3);
+  a8=sin(a7);
+  a8=(a6*a8);
+  a5=(a5-a8);
+  a3=cos(a3);
+  a2=(a2*a3);
+  a7=cos(a7);
+  a6=(a6*a7);
+  a2=(a2-a6);
+  a5=atan2(a5,a2);
+  a2=cos(a5);
+  a2=(a1*a2);
+  a0=(a0+a2);
+  a0=(a0+a6);
+  a6=arg[1]? arg[1][0] : 0;
+  a0=(a0-a6);
+  a0=casadi_sq(a0);
+  a5=sin(a5);
+  a1=(a1*a5);
+  a1=(a1+a8);
+  a8=arg[1]? arg[1][1] : 0;
+  a1=(a1-a8);
+  a1=casadi_sq(a1);
+  a0=(a0+a1);
+  a0=sqrt(a0);
+  if (res[0]!=0) res[0][0]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_task_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f22(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_task_error_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_task_error_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_task_error_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_task_error_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_task_error_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_task_error_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_ga_task_error_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_task_error_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "target";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_task_error_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "error";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_task_error_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_task_error_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_task_error_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -9455,7 +12007,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_passive_map:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+6;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -9463,14 +12015,14 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f18(arg, res, iw, w, mem);
+  return casadi_f23(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map_checkout(void) {
@@ -9512,14 +12064,14 @@ CASADI_SYMBOL_EXPORT const char* vgt_passive_map_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s9;
+    case 0: return casadi_s10;
     default: return 0;
   }
 }
@@ -9541,7 +12093,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_closure:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -9558,7 +12110,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_closure_map:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+5;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -9566,14 +12118,14 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_closure(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map_checkout(void) {
@@ -9615,14 +12167,14 @@ CASADI_SYMBOL_EXPORT const char* vgt_closure_map_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_closure_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_closure_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s11;
     default: return 0;
   }
 }
@@ -9644,7 +12196,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_fk:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -9661,7 +12213,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_fk_map:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+9;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -9669,14 +12221,14 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_fk(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f23(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map_checkout(void) {
@@ -9718,14 +12270,14 @@ CASADI_SYMBOL_EXPORT const char* vgt_fk_map_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_fk_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_fk_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
@@ -9747,7 +12299,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -9764,7 +12316,7 @@ static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_ik_map:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -9772,14 +12324,14 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f24(arg, res, iw, w, mem);
+  return casadi_f29(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map_checkout(void) {
@@ -9821,14 +12373,14 @@ CASADI_SYMBOL_EXPORT const char* vgt_ik_map_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_ik_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_ik_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
@@ -9850,7 +12402,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik_mode:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -9867,7 +12419,7 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_ik_mode_map:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -9875,14 +12427,14 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik_mode(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f26(arg, res, iw, w, mem);
+  return casadi_f31(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_checkout(void) {
@@ -9924,14 +12476,14 @@ CASADI_SYMBOL_EXPORT const char* vgt_ik_mode_map_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_ik_mode_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_ik_mode_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s10;
+    case 0: return casadi_s11;
     default: return 0;
   }
 }
@@ -9953,7 +12505,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_loop_residual:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -9971,7 +12523,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_loop_residual_map:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -9982,14 +12534,14 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f34(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f28(arg, res, iw, w, mem);
+  return casadi_f33(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_checkout(void) {
@@ -10032,15 +12584,15 @@ CASADI_SYMBOL_EXPORT const char* vgt_loop_residual_map_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_loop_residual_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
-    case 1: return casadi_s9;
+    case 0: return casadi_s9;
+    case 1: return casadi_s10;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_loop_residual_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s9;
+    case 0: return casadi_s10;
     default: return 0;
   }
 }
@@ -10062,7 +12614,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_rates:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10079,7 +12631,7 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_passive_rates_map:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+16;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -10087,14 +12639,14 @@ static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive_rates(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f36(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f30(arg, res, iw, w, mem);
+  return casadi_f35(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_checkout(void) {
@@ -10136,14 +12688,14 @@ CASADI_SYMBOL_EXPORT const char* vgt_passive_rates_map_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_rates_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_rates_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s11;
+    case 0: return casadi_s12;
     default: return 0;
   }
 }
@@ -10165,7 +12717,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_acc_bias:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10183,7 +12735,7 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_passive_acc_bias_map:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+26;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -10194,14 +12746,14 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f32(arg, res, iw, w, mem);
+  return casadi_f37(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_checkout(void) {
@@ -10244,15 +12796,15 @@ CASADI_SYMBOL_EXPORT const char* vgt_passive_acc_bias_map_name_out(casadi_int i)
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_acc_bias_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
-    case 1: return casadi_s8;
+    case 0: return casadi_s9;
+    case 1: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_acc_bias_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s9;
+    case 0: return casadi_s10;
     default: return 0;
   }
 }
@@ -10274,7 +12826,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_jacobian:(q[3x1024])->(J[3x3072]) */
-static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10291,7 +12843,7 @@ static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_jacobian_map:(q[3x1024])->(J[3x3072]) */
-static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+20;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -10299,14 +12851,14 @@ static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f35(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f40(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f34(arg, res, iw, w, mem);
+  return casadi_f39(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map_checkout(void) {
@@ -10348,14 +12900,14 @@ CASADI_SYMBOL_EXPORT const char* vgt_jacobian_map_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s12;
+    case 0: return casadi_s13;
     default: return 0;
   }
 }
@@ -10377,7 +12929,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_jacobian_det:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10394,7 +12946,7 @@ static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_jacobian_det_map:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+21;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -10402,14 +12954,14 @@ static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian_det(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f42(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f36(arg, res, iw, w, mem);
+  return casadi_f41(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_checkout(void) {
@@ -10451,14 +13003,14 @@ CASADI_SYMBOL_EXPORT const char* vgt_jacobian_det_map_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_det_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_det_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s13;
+    case 0: return casadi_s14;
     default: return 0;
   }
 }
@@ -10480,7 +13032,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_mass_matrix:(q[3x1024])->(M[3x3072]) */
-static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10497,7 +13049,7 @@ static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_mass_matrix_map:(q[3x1024])->(M[3x3072]) */
-static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+45;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -10505,14 +13057,14 @@ static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_mass_matrix(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f39(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f44(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f38(arg, res, iw, w, mem);
+  return casadi_f43(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_checkout(void) {
@@ -10554,14 +13106,14 @@ CASADI_SYMBOL_EXPORT const char* vgt_mass_matrix_map_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mass_matrix_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mass_matrix_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s12;
+    case 0: return casadi_s13;
     default: return 0;
   }
 }
@@ -10583,7 +13135,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* map1024_vgt_bias:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10601,7 +13153,7 @@ static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_bias_map:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+60;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -10612,14 +13164,14 @@ static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f41(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f40(arg, res, iw, w, mem);
+  return casadi_f45(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map_checkout(void) {
@@ -10662,15 +13214,15 @@ CASADI_SYMBOL_EXPORT const char* vgt_bias_map_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_bias_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
-    case 1: return casadi_s8;
+    case 0: return casadi_s9;
+    case 1: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_bias_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
@@ -10692,7 +13244,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_mc:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10711,7 +13263,7 @@ static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_mc_map:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+76, *w3=w+9292;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -10723,7 +13275,7 @@ static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f43(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f48(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   /* #4: output[1][0] = @3 */
@@ -10732,7 +13284,7 @@ static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f42(arg, res, iw, w, mem);
+  return casadi_f47(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map_checkout(void) {
@@ -10776,16 +13328,16 @@ CASADI_SYMBOL_EXPORT const char* vgt_mc_map_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mc_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
-    case 1: return casadi_s8;
+    case 0: return casadi_s9;
+    case 1: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mc_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s12;
-    case 1: return casadi_s8;
+    case 0: return casadi_s13;
+    case 1: return casadi_s9;
     default: return 0;
   }
 }
@@ -10807,7 +13359,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10826,7 +13378,7 @@ static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+89;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -10840,14 +13392,14 @@ static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f45(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f44(arg, res, iw, w, mem);
+  return casadi_f49(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_checkout(void) {
@@ -10891,16 +13443,16 @@ CASADI_SYMBOL_EXPORT const char* vgt_forward_dynamics_map_name_out(casadi_int i)
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_forward_dynamics_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
-    case 1: return casadi_s8;
-    case 2: return casadi_s8;
+    case 0: return casadi_s9;
+    case 1: return casadi_s9;
+    case 2: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_forward_dynamics_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
+    case 0: return casadi_s9;
     default: return 0;
   }
 }
@@ -10922,7 +13474,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_kinetic_energy:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -10940,7 +13492,7 @@ static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_kinetic_energy_map:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+51;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -10951,14 +13503,14 @@ static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f47(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f46(arg, res, iw, w, mem);
+  return casadi_f51(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_checkout(void) {
@@ -11001,15 +13553,15 @@ CASADI_SYMBOL_EXPORT const char* vgt_kinetic_energy_map_name_out(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_kinetic_energy_map_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s8;
-    case 1: return casadi_s8;
+    case 0: return casadi_s9;
+    case 1: return casadi_s9;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_kinetic_energy_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s13;
+    case 0: return casadi_s14;
     default: return 0;
   }
 }
@@ -11031,7 +13583,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_euler_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+93, *w04=w+99, w05, *w06=w+102, *w07=w+108, *w08=w+111, *w09=w+114, *w10=w+117, *w11=w+120, *w12=w+123, *w13=w+126;
   casadi_real *w14=w+129, *w15=w+132, *w16=w+135;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -11281,7 +13833,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_euler_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+166, *w06=w+172, *w07=w+232, *w08=w+262, *w09=w+292, *w10=w+322, *w11=w+352, *w12=w+382, *w13=w+412, *w14=w+442, *w15=w+472;
   casadi_real *w16=w+502;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -11306,7 +13858,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -11330,7 +13882,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -11354,7 +13906,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -11378,7 +13930,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -11402,7 +13954,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -11426,7 +13978,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -11450,7 +14002,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -11474,7 +14026,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -11498,7 +14050,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -11522,7 +14074,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -11549,7 +14101,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_euler_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+842, *w06=w+848, *w07=w+1448, *w08=w+1748, *w09=w+2048, *w10=w+2348, *w11=w+2648;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -11573,7 +14125,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -11597,7 +14149,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -11621,7 +14173,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -11645,7 +14197,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -11669,7 +14221,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -11686,7 +14238,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f48(arg, res, iw, w, mem);
+  return casadi_f53(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_checkout(void) {
@@ -11735,19 +14287,19 @@ CASADI_SYMBOL_EXPORT const char* vgt_cfc_step_euler_acc_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_euler_acc_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s6;
-    case 1: return casadi_s14;
-    case 2: return casadi_s15;
-    case 3: return casadi_s15;
-    case 4: return casadi_s16;
-    case 5: return casadi_s17;
+    case 1: return casadi_s15;
+    case 2: return casadi_s16;
+    case 3: return casadi_s16;
+    case 4: return casadi_s17;
+    case 5: return casadi_s18;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_euler_acc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s18;
-    case 1: return casadi_s16;
+    case 0: return casadi_s19;
+    case 1: return casadi_s17;
     default: return 0;
   }
 }
@@ -11769,7 +14321,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_semi_implicit_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+94, *w04=w+100, w05, *w06=w+103, *w07=w+109, *w08=w+112, *w09=w+115, *w10=w+118, *w11=w+121, *w12=w+124, *w13=w+127;
   casadi_real *w14=w+130, *w15=w+133, *w16=w+136;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -12019,7 +14571,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_semi_implicit_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+167, *w06=w+173, *w07=w+233, *w08=w+263, *w09=w+293, *w10=w+323, *w11=w+353, *w12=w+383, *w13=w+413, *w14=w+443, *w15=w+473;
   casadi_real *w16=w+503;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -12044,7 +14596,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -12068,7 +14620,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -12092,7 +14644,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -12116,7 +14668,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -12140,7 +14692,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -12164,7 +14716,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -12188,7 +14740,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -12212,7 +14764,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -12236,7 +14788,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -12260,7 +14812,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -12287,7 +14839,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_semi_implicit_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+843, *w06=w+849, *w07=w+1449, *w08=w+1749, *w09=w+2049, *w10=w+2349, *w11=w+2649;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -12311,7 +14863,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -12335,7 +14887,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -12359,7 +14911,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -12383,7 +14935,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -12407,7 +14959,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -12424,7 +14976,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f51(arg, res, iw, w, mem);
+  return casadi_f56(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_checkout(void) {
@@ -12473,19 +15025,19 @@ CASADI_SYMBOL_EXPORT const char* vgt_cfc_step_semi_implicit_acc_name_out(casadi_
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_semi_implicit_acc_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s6;
-    case 1: return casadi_s14;
-    case 2: return casadi_s15;
-    case 3: return casadi_s15;
-    case 4: return casadi_s16;
-    case 5: return casadi_s17;
+    case 1: return casadi_s15;
+    case 2: return casadi_s16;
+    case 3: return casadi_s16;
+    case 4: return casadi_s17;
+    case 5: return casadi_s18;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_semi_implicit_acc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s18;
-    case 1: return casadi_s16;
+    case 0: return casadi_s19;
+    case 1: return casadi_s17;
     default: return 0;
   }
 }
@@ -12507,7 +15059,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *s
 }
 
 /* vgt_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+193, *w05=w+199, w06, *w07=w+202, *w08=w+208, *w09=w+211, *w10=w+214, *w11=w+217, *w12=w+220, *w13=w+223, *w14=w+226;
   casadi_real *w15=w+229, *w16=w+232, *w17=w+235;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04;
@@ -12787,7 +15339,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+275, *w07=w+281, *w08=w+341, *w09=w+371, *w10=w+401, *w11=w+431, *w12=w+461, *w13=w+491, *w14=w+521, *w15=w+551, *w16=w+581;
   casadi_real *w17=w+611;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
@@ -12815,7 +15367,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 60, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -12842,7 +15394,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+60);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -12869,7 +15421,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+120);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -12896,7 +15448,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+180);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -12923,7 +15475,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+240);
   /* #45: {NULL, @0} = horzsplit(@7) */
@@ -12950,7 +15502,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w13;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #53: output[0][5] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+300);
   /* #54: {NULL, @0} = horzsplit(@7) */
@@ -12977,7 +15529,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #62: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+360);
   /* #63: {NULL, @0} = horzsplit(@7) */
@@ -13004,7 +15556,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w15;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][7] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+420);
   /* #72: {NULL, @0} = horzsplit(@7) */
@@ -13031,7 +15583,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+480);
   /* #81: {NULL, @0} = horzsplit(@7) */
@@ -13058,7 +15610,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w17;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #89: output[0][9] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+540);
   /* #90: output[1][0] = @8 */
@@ -13085,7 +15637,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+1041, *w07=w+1047, *w08=w+1647, *w09=w+1947, *w10=w+2247, *w11=w+2547, *w12=w+2847;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
   /* #0: @0 = input[0][0] */
@@ -13112,7 +15664,7 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 600, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -13139,7 +15691,7 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+600);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -13166,7 +15718,7 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1200);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -13193,7 +15745,7 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1800);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -13220,7 +15772,7 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+2400);
   /* #45: output[1][0] = @8 */
@@ -13237,7 +15789,7 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f54(arg, res, iw, w, mem);
+  return casadi_f59(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_checkout(void) {
@@ -13287,20 +15839,20 @@ CASADI_SYMBOL_EXPORT const char* vgt_cfc_step_rk4_acc_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_rk4_acc_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s6;
-    case 1: return casadi_s14;
-    case 2: return casadi_s14;
-    case 3: return casadi_s15;
-    case 4: return casadi_s15;
-    case 5: return casadi_s16;
-    case 6: return casadi_s17;
+    case 1: return casadi_s15;
+    case 2: return casadi_s15;
+    case 3: return casadi_s16;
+    case 4: return casadi_s16;
+    case 5: return casadi_s17;
+    case 6: return casadi_s18;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_rk4_acc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s18;
-    case 1: return casadi_s16;
+    case 0: return casadi_s19;
+    case 1: return casadi_s17;
     default: return 0;
   }
 }
@@ -13318,6 +15870,381 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, cas
   if (sz_res) *sz_res = 8*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 3147*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_ga_free_euler:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024]) */
+static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+4;
+  for (i=0; i<4; ++i) arg1[i]=arg[i];
+  res1 = res+3;
+  for (i=0; i<3; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=6;
+    if (arg1[1]) arg1[1]+=9;
+    if (arg1[2]) arg1[2]+=3;
+    if (arg1[3]) arg1[3]+=1;
+    if (res1[0]) res1[0]+=3;
+    if (res1[1]) res1[1]+=3;
+    if (res1[2]) res1[2]+=3;
+  }
+  return 0;
+}
+
+/* vgt_ga_free_euler_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024]) */
+static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w4=w+62, *w5=w+3134, *w6=w+6206;
+  const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr3 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: {@4, @5, @6} = map1024_vgt_ga_free_euler(@0, @1, @2, @3) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  res1[0]=w4;
+  res1[1]=w5;
+  res1[2]=w6;
+  if (casadi_f63(arg1, res1, iw, w, 0)) return 1;
+  /* #5: output[0][0] = @4 */
+  casadi_copy(w4, 3072, res[0]);
+  /* #6: output[1][0] = @5 */
+  casadi_copy(w5, 3072, res[1]);
+  /* #7: output[2][0] = @6 */
+  casadi_copy(w6, 3072, res[2]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f62(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_free_euler_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_free_euler_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_free_euler_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_euler_map_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_euler_map_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_ga_free_euler_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_free_euler_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "ref";
+    case 2: return "Fd";
+    case 3: return "dt";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_free_euler_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "base";
+    case 1: return "e";
+    case 2: return "ed";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_free_euler_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s20;
+    case 1: return casadi_s21;
+    case 2: return casadi_s9;
+    case 3: return casadi_s14;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_free_euler_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s9;
+    case 2: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12;
+  if (sz_res) *sz_res = 9;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 9278;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 9*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 9278*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_ga_free_semi_implicit:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024]) */
+static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+4;
+  for (i=0; i<4; ++i) arg1[i]=arg[i];
+  res1 = res+3;
+  for (i=0; i<3; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=6;
+    if (arg1[1]) arg1[1]+=9;
+    if (arg1[2]) arg1[2]+=3;
+    if (arg1[3]) arg1[3]+=1;
+    if (res1[0]) res1[0]+=3;
+    if (res1[1]) res1[1]+=3;
+    if (res1[2]) res1[2]+=3;
+  }
+  return 0;
+}
+
+/* vgt_ga_free_semi_implicit_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024]) */
+static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w4=w+62, *w5=w+3134, *w6=w+6206;
+  const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr3 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: {@4, @5, @6} = map1024_vgt_ga_free_semi_implicit(@0, @1, @2, @3) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  res1[0]=w4;
+  res1[1]=w5;
+  res1[2]=w6;
+  if (casadi_f65(arg1, res1, iw, w, 0)) return 1;
+  /* #5: output[0][0] = @4 */
+  casadi_copy(w4, 3072, res[0]);
+  /* #6: output[1][0] = @5 */
+  casadi_copy(w5, 3072, res[1]);
+  /* #7: output[2][0] = @6 */
+  casadi_copy(w6, 3072, res[2]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f64(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_free_semi_implicit_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_free_semi_implicit_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_free_semi_implicit_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_semi_implicit_map_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_semi_implicit_map_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_ga_free_semi_implicit_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_free_semi_implicit_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "ref";
+    case 2: return "Fd";
+    case 3: return "dt";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_free_semi_implicit_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "base";
+    case 1: return "e";
+    case 2: return "ed";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_free_semi_implicit_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s20;
+    case 1: return casadi_s21;
+    case 2: return casadi_s9;
+    case 3: return casadi_s14;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_free_semi_implicit_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s9;
+    case 2: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12;
+  if (sz_res) *sz_res = 9;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 9278;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 9*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 9278*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_ga_task_error:(q[3x1024],target[2x1024])->(error[1x1024]) */
+static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=2;
+    if (res1[0]) res1[0]+=1;
+  }
+  return 0;
+}
+
+/* vgt_ga_task_error_map:(q[3x1024],target[2x1024])->(error[1x1024]) */
+static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w2=w+9;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = map1024_vgt_ga_task_error(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  if (casadi_f67(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 1024, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f66(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_task_error_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_task_error_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_task_error_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_task_error_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_task_error_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_ga_task_error_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_task_error_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "target";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_task_error_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "error";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_task_error_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s11;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_task_error_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s14;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 1033;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 1033*sizeof(casadi_real);
   return 0;
 }
 

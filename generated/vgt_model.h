@@ -341,6 +341,96 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
 #define vgt_cfc_step_rk4_SZ_RES 2
 #define vgt_cfc_step_rk4_SZ_IW 0
 #define vgt_cfc_step_rk4_SZ_W 0
+int vgt_cfc_force(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_cfc_force_checkout(void);
+void vgt_cfc_force_release(int mem);
+void vgt_cfc_force_incref(void);
+void vgt_cfc_force_decref(void);
+casadi_int vgt_cfc_force_n_in(void);
+casadi_int vgt_cfc_force_n_out(void);
+casadi_real vgt_cfc_force_default_in(casadi_int i);
+const char* vgt_cfc_force_name_in(casadi_int i);
+const char* vgt_cfc_force_name_out(casadi_int i);
+const casadi_int* vgt_cfc_force_sparsity_in(casadi_int i);
+const casadi_int* vgt_cfc_force_sparsity_out(casadi_int i);
+int vgt_cfc_force_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_cfc_force_SZ_ARG 4
+#define vgt_cfc_force_SZ_RES 1
+#define vgt_cfc_force_SZ_IW 0
+#define vgt_cfc_force_SZ_W 0
+int vgt_ga_free_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_free_euler_checkout(void);
+void vgt_ga_free_euler_release(int mem);
+void vgt_ga_free_euler_incref(void);
+void vgt_ga_free_euler_decref(void);
+casadi_int vgt_ga_free_euler_n_in(void);
+casadi_int vgt_ga_free_euler_n_out(void);
+casadi_real vgt_ga_free_euler_default_in(casadi_int i);
+const char* vgt_ga_free_euler_name_in(casadi_int i);
+const char* vgt_ga_free_euler_name_out(casadi_int i);
+const casadi_int* vgt_ga_free_euler_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_free_euler_sparsity_out(casadi_int i);
+int vgt_ga_free_euler_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_free_euler_SZ_ARG 4
+#define vgt_ga_free_euler_SZ_RES 3
+#define vgt_ga_free_euler_SZ_IW 0
+#define vgt_ga_free_euler_SZ_W 0
+int vgt_ga_free_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_free_semi_implicit_checkout(void);
+void vgt_ga_free_semi_implicit_release(int mem);
+void vgt_ga_free_semi_implicit_incref(void);
+void vgt_ga_free_semi_implicit_decref(void);
+casadi_int vgt_ga_free_semi_implicit_n_in(void);
+casadi_int vgt_ga_free_semi_implicit_n_out(void);
+casadi_real vgt_ga_free_semi_implicit_default_in(casadi_int i);
+const char* vgt_ga_free_semi_implicit_name_in(casadi_int i);
+const char* vgt_ga_free_semi_implicit_name_out(casadi_int i);
+const casadi_int* vgt_ga_free_semi_implicit_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_free_semi_implicit_sparsity_out(casadi_int i);
+int vgt_ga_free_semi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_free_semi_implicit_SZ_ARG 4
+#define vgt_ga_free_semi_implicit_SZ_RES 3
+#define vgt_ga_free_semi_implicit_SZ_IW 0
+#define vgt_ga_free_semi_implicit_SZ_W 0
+int vgt_ga_fitness(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_fitness_checkout(void);
+void vgt_ga_fitness_release(int mem);
+void vgt_ga_fitness_incref(void);
+void vgt_ga_fitness_decref(void);
+casadi_int vgt_ga_fitness_n_in(void);
+casadi_int vgt_ga_fitness_n_out(void);
+casadi_real vgt_ga_fitness_default_in(casadi_int i);
+const char* vgt_ga_fitness_name_in(casadi_int i);
+const char* vgt_ga_fitness_name_out(casadi_int i);
+const casadi_int* vgt_ga_fitness_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_fitness_sparsity_out(casadi_int i);
+int vgt_ga_fitness_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_fitness_SZ_ARG 6
+#define vgt_ga_fitness_SZ_RES 1
+#define vgt_ga_fitness_SZ_IW 0
+#define vgt_ga_fitness_SZ_W 0
+int vgt_ga_task_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_task_error_checkout(void);
+void vgt_ga_task_error_release(int mem);
+void vgt_ga_task_error_incref(void);
+void vgt_ga_task_error_decref(void);
+casadi_int vgt_ga_task_error_n_in(void);
+casadi_int vgt_ga_task_error_n_out(void);
+casadi_real vgt_ga_task_error_default_in(casadi_int i);
+const char* vgt_ga_task_error_name_in(casadi_int i);
+const char* vgt_ga_task_error_name_out(casadi_int i);
+const casadi_int* vgt_ga_task_error_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_task_error_sparsity_out(casadi_int i);
+int vgt_ga_task_error_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_task_error_SZ_ARG 2
+#define vgt_ga_task_error_SZ_RES 1
+#define vgt_ga_task_error_SZ_IW 0
+#define vgt_ga_task_error_SZ_W 0
 int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int vgt_passive_map_checkout(void);
 void vgt_passive_map_release(int mem);
@@ -665,6 +755,60 @@ int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
 #define vgt_cfc_step_rk4_acc_SZ_RES 8
 #define vgt_cfc_step_rk4_acc_SZ_IW 0
 #define vgt_cfc_step_rk4_acc_SZ_W 3147
+int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_free_euler_map_checkout(void);
+void vgt_ga_free_euler_map_release(int mem);
+void vgt_ga_free_euler_map_incref(void);
+void vgt_ga_free_euler_map_decref(void);
+casadi_int vgt_ga_free_euler_map_n_in(void);
+casadi_int vgt_ga_free_euler_map_n_out(void);
+casadi_real vgt_ga_free_euler_map_default_in(casadi_int i);
+const char* vgt_ga_free_euler_map_name_in(casadi_int i);
+const char* vgt_ga_free_euler_map_name_out(casadi_int i);
+const casadi_int* vgt_ga_free_euler_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_free_euler_map_sparsity_out(casadi_int i);
+int vgt_ga_free_euler_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_free_euler_map_SZ_ARG 12
+#define vgt_ga_free_euler_map_SZ_RES 9
+#define vgt_ga_free_euler_map_SZ_IW 0
+#define vgt_ga_free_euler_map_SZ_W 9278
+int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_free_semi_implicit_map_checkout(void);
+void vgt_ga_free_semi_implicit_map_release(int mem);
+void vgt_ga_free_semi_implicit_map_incref(void);
+void vgt_ga_free_semi_implicit_map_decref(void);
+casadi_int vgt_ga_free_semi_implicit_map_n_in(void);
+casadi_int vgt_ga_free_semi_implicit_map_n_out(void);
+casadi_real vgt_ga_free_semi_implicit_map_default_in(casadi_int i);
+const char* vgt_ga_free_semi_implicit_map_name_in(casadi_int i);
+const char* vgt_ga_free_semi_implicit_map_name_out(casadi_int i);
+const casadi_int* vgt_ga_free_semi_implicit_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_free_semi_implicit_map_sparsity_out(casadi_int i);
+int vgt_ga_free_semi_implicit_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_free_semi_implicit_map_SZ_ARG 12
+#define vgt_ga_free_semi_implicit_map_SZ_RES 9
+#define vgt_ga_free_semi_implicit_map_SZ_IW 0
+#define vgt_ga_free_semi_implicit_map_SZ_W 9278
+int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_task_error_map_checkout(void);
+void vgt_ga_task_error_map_release(int mem);
+void vgt_ga_task_error_map_incref(void);
+void vgt_ga_task_error_map_decref(void);
+casadi_int vgt_ga_task_error_map_n_in(void);
+casadi_int vgt_ga_task_error_map_n_out(void);
+casadi_real vgt_ga_task_error_map_default_in(casadi_int i);
+const char* vgt_ga_task_error_map_name_in(casadi_int i);
+const char* vgt_ga_task_error_map_name_out(casadi_int i);
+const casadi_int* vgt_ga_task_error_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_task_error_map_sparsity_out(casadi_int i);
+int vgt_ga_task_error_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_task_error_map_SZ_ARG 6
+#define vgt_ga_task_error_map_SZ_RES 3
+#define vgt_ga_task_error_map_SZ_IW 0
+#define vgt_ga_task_error_map_SZ_W 1033
 void vgt_model_casadi_version(int* major, int* minor, int* patch);
 int vgt_model_casadi_int_size(void);
 int vgt_model_casadi_real_size(void);

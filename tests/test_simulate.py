@@ -8,13 +8,21 @@ import pytest
 
 from vgt_sym import InvalidInputError, SimulationDivergedError
 from vgt_sym.closed_loop import Problem, disturbance, metrics, simulate
-from vgt_sym.control import computed_force, error_dynamics_residual
+from vgt_sym.control import computed_force
 from vgt_sym.controllers import FixedGains, GainSchedule
 
 Q0 = np.array([0.27, 0.26, 0.38])
 DIR = np.array([1.0, -1.0, 0.5])
 KP = np.diag([1e4, 1e4, 1e4])
 KV = np.diag([800.0, 800.0, 800.0])
+
+
+def error_dynamics_residual(model, q, e, ed, edd, fd, kp, kv) -> np.ndarray:
+    """``edd + Kv ed + Kp e + M^-1 F_d``: zero along the exact closed loop (the derived form of
+    the paper's Eq. 22), written here independently of the generated law."""
+    mass = model.mass_matrix(q)
+    return (edd + np.einsum("...ij,...j->...i", kv, ed) + np.einsum("...ij,...j->...i", kp, e)
+            + np.linalg.solve(mass, np.asarray(fd)[..., None])[..., 0])
 
 
 def run(model, t, q_d, qd_d, qdd_d, kp, kv, integrator="euler", fd=None, x0=None):
@@ -67,9 +75,21 @@ def test_closed_loop_error_equation_holds_on_simulated_data(model, integrator):
     res = error_dynamics_residual(model, sim.q[:-1], e, ed, edd, fd, kp, kv)
     scale = np.abs(np.linalg.solve(model.mass_matrix(sim.q[:-1]), fd[..., None])).max()
     assert np.abs(res).max() < 1e-6 * scale
-    # the force recorded is Eq. 20's
-    f_ref = computed_force(model, sim.q[:-1], sim.qd[:-1], q_d[:-1], qd_d[:-1], qdd_d[:-1], kp, kv)
-    np.testing.assert_allclose(sim.F, f_ref, rtol=1e-10, atol=1e-9)
+    # the force recorded is Eq. 20's (NumPy, from M and C) ...
+    mass, bias = model.mc(sim.q[:-1], sim.qd[:-1])
+    qdd_ref = qdd_d[:-1] + (q_d - sim.q)[:-1] @ kp.T + (qd_d - sim.qd)[:-1] @ kv.T
+    f_numpy = np.einsum("nij,nj->ni", mass, qdd_ref) + bias
+    np.testing.assert_allclose(sim.F, f_numpy, rtol=1e-10, atol=1e-9)
+    # ... and the public law is the simulated one, bit for bit (one source)
+    f_law = computed_force(model, sim.q[:-1], sim.qd[:-1], q_d[:-1], qd_d[:-1], qdd_d[:-1], kp, kv)
+    np.testing.assert_array_equal(sim.F, f_law)
+    k = 7
+    np.testing.assert_array_equal(
+        computed_force(model, sim.q[k], sim.qd[k], q_d[k], qd_d[k], qdd_d[k], kp, kv), sim.F[k])
+    per_state = np.broadcast_to(kp, (len(t) - 1, 3, 3))
+    np.testing.assert_array_equal(
+        computed_force(model, sim.q[:-1], sim.qd[:-1], q_d[:-1], qd_d[:-1], qdd_d[:-1],
+                       per_state, kv), sim.F)
 
 
 def test_compiled_loop_agrees_with_numpy_loop(model):

@@ -44,14 +44,18 @@ def find_compiler() -> str | None:
     return None
 
 
-def compile_library(c_source: Path, extra_sources: tuple[Path, ...] = ()) -> Path | None:
-    """The shared library built from ``c_source`` (cached); None when there is no compiler."""
+def compile_library(c_source: Path, extra_sources: tuple[Path, ...] = (),
+                    include_dirs: tuple[Path, ...] = ()) -> Path | None:
+    """The shared library built from ``c_source`` (cached); None when there is no compiler.
+
+    ``include_dirs`` go on the include path (``-I``); their headers are part of the cache key."""
     cc = find_compiler()
     if cc is None:
         return None
     sources = (c_source, *extra_sources)
+    headers = [p for d in include_dirs for p in sorted(Path(d).glob("*.h"))]
     h = hashlib.sha256()
-    for src in sources:
+    for src in (*sources, *headers):
         h.update(src.read_bytes())
     h.update(" ".join((cc, *CFLAGS)).encode())
     key = h.hexdigest()[:20]
@@ -61,7 +65,7 @@ def compile_library(c_source: Path, extra_sources: tuple[Path, ...] = ()) -> Pat
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
-    cmd = [cc, *CFLAGS, *map(str, sources), "-o", tmp, "-lm"]
+    cmd = [cc, *CFLAGS, *(f"-I{d}" for d in include_dirs), *map(str, sources), "-o", tmp, "-lm"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:

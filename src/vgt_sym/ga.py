@@ -25,7 +25,7 @@ evaluated on; a controller can only *predict* the error its gains cause, so here
 * **End of the trajectory**: references and targets beyond the last sample are clamped to it
   (``p_task[min(k + H, N - 1)]``, ``ref[min(k + j, N - 1)]``).
 
-Operators (all in C, ``csrc/ga_cfc.c``): the errors map to selection weights by linear ranking
+Operators (in C, ``csrc/ga_cfc.c``): the errors map to selection weights by linear ranking
 with selective pressure 2 (MATLAB GA toolbox ``ranking``: worst 0, best 2, ties share their mean
 weight), stochastic universal sampling (``sus``) selects as many parents as the population,
 shuffled, consecutive pairs are crossed with probability 0.4 (each bit swapped with probability
@@ -33,28 +33,35 @@ shuffled, consecutive pairs are crossed with probability 0.4 (each bit swapped w
 so far at this step replaces the worst offspring, so the elite never gets worse. The initial
 population is random at every step (the paper computes gains "randomly in different domains
 without depending on the previous outcomes"); ``seed_from_previous=True`` puts the previous
-step's elite into it. Random numbers: xoshiro256** seeded with splitmix64 from ``seed``, so a
-run is reproducible bitwise; the caller draws the disturbance (so fixed-gain and GA runs can see
-the same one).
+step's elite into it. Random numbers: xoshiro256** seeded with splitmix64 from ``seed`` (a whole
+number in [0, 2**63 - 1]), so a run is reproducible bitwise; the caller draws the disturbance
+(so fixed-gain and GA runs can see the same one).
 
-For explicit Euler with ``H = 2`` (and semi-implicit Euler with ``H = 1``) the prediction has a
-closed form, because the computed force law with the exact model makes
+The prediction is generated code (``codegen/ga_functions.py``; the C file holds only the random
+numbers, the operators and the loop). For explicit Euler with ``H = 2`` (and semi-implicit Euler
+with ``H = 1``) it has a closed form, because the computed force law with the exact model makes
 ``qdd_k = qdd_d + Kp e + Kv edot + M(q_k)^-1 F_d,pred``: ``q_pred = q_k + a dt qd_k + dt^2 qdd_k``
-(``a = 2``, resp. ``1``), which needs ``M(q_k)`` once per step instead of ``H`` generated steps
-per candidate (``GAConfig.shortcut``, on by default; the general path gives the same fitness to
-round-off and is what every other case uses).
+(``a = 2``, resp. ``1``): the generated ``vgt_ga_free_<integrator>`` computes what does not
+depend on the gains once per step and ``vgt_ga_fitness`` scores one candidate
+(``GAConfig.shortcut``, on by default). Every other case steps the plant's generated
+``vgt_cfc_step_<integrator>`` ``H`` times per candidate and scores it with
+``vgt_ga_task_error``; both give the same fitness to round-off (tested). The C code receives the
+plant's step and the closed form by address (ga_problem), so it names no integrator; its
+structures are defined once, in ``csrc/ga_cfc.h``, and checked field by field against the
+ctypes ones here when the library is loaded (:func:`check_layout`).
 
-Cost (one core, explicit Euler, defaults): about 6 microseconds per generation and 0.19 ms per
+Cost (one core, explicit Euler, defaults): about 6 microseconds per generation and 0.2 ms per
 control step, so a 6 s run at ``dt = 1 ms`` takes about 1.2 s (5x faster than real time); RK4
 has no closed-form predictor and runs at about 0.8x real time.
 
-Example::
+Example (the one closed loop, :func:`vgt_sym.closed_loop.simulate`, with the GA controller)::
 
-    import numpy as np, vgt_sym
-    from vgt_sym.ga import GAConfig, run_ga_cfc
+    import vgt_sym
+    from vgt_sym.closed_loop import Problem, disturbance, simulate
+    from vgt_sym.controllers import GA
     model = vgt_sym.load()
-    fd = np.random.default_rng(0).uniform(-2, 2, size=(len(ref), 3))
-    res = run_ga_cfc(model, ref, p_task, fd, x0, dt=1e-3, config=GAConfig(fitness="causal"))
+    problem = Problem(t, q_d, qd_d, qdd_d, p_task=p, fd=disturbance(len(t) - 1, seed=0))
+    res = simulate(model, problem, GA(fitness="causal", seed=0))  # res.Kp[k], res.extra
 """
 
 from __future__ import annotations
@@ -70,10 +77,10 @@ from typing import Literal
 import numpy as np
 
 from . import compiled
-from .closed_loop import Plant
-from .errors import BuildError, InvalidInputError
+from .closed_loop import STEP_PREFIX, Plant, gain_delay, integrators
+from .errors import BuildError, GeneratedCodeError, InvalidInputError
 from .model import Model
-from .validate import as_float, as_int, as_seed, check_choice
+from .validate import as_array, as_float, as_int, as_seed, check_choice
 
 __all__ = [
     "GAConfig",
@@ -94,12 +101,10 @@ __all__ = [
 ]
 
 CSRC = Path(__file__).resolve().parent / "csrc" / "ga_cfc.c"
-ABI_VERSION = 1
+ABI_VERSION = 2
 N_GENES = 18
 MAX_BITS = 32
 MAX_WORDS = (N_GENES * MAX_BITS + 63) // 64
-INTEGRATORS = {"euler": 0, "semi_implicit": 1, "rk4": 2}
-Integrator = Literal["euler", "semi_implicit", "rk4"]
 FitnessInfo = Literal["oracle", "causal"]
 
 _ERRORS = {-1: "invalid GA configuration", -2: "out of memory",
@@ -110,8 +115,6 @@ _ERRORS = {-1: "invalid GA configuration", -2: "out of memory",
 def min_horizon(model: Model, integrator: str) -> int:
     """The first future sample whose position the gains affect (2 for explicit Euler, 1 for
     semi-implicit Euler and RK4), read from the generated step of ``integrator``."""
-    from .closed_loop import gain_delay, integrators
-
     check_choice(integrator, integrators(model), "integrator")
     return gain_delay(model, integrator)
 
@@ -204,16 +207,30 @@ class StepResult:
 
 
 # --- the C library ------------------------------------------------------------------------------
+# ctypes mirrors of csrc/ga_cfc.h's structures (field lists GA_*_FIELDS). The header is the one
+# definition: at load, check_layout compares every field (name, offset, size, count, kind) with
+# the table the library exports and refuses any difference.
+class _Function(ctypes.Structure):
+    _fields_ = [
+        ("eval", ctypes.c_void_p),
+        ("work", ctypes.c_void_p),
+        ("n_in", ctypes.c_void_p),
+        ("name_in", ctypes.c_void_p),
+        ("n_out", ctypes.c_void_p),
+        ("name_out", ctypes.c_void_p),
+    ]
+
+
 class _Config(ctypes.Structure):
     _fields_ = [
         ("bits", ctypes.c_int32),
         ("population", ctypes.c_int32),
         ("generations", ctypes.c_int32),
-        ("integrator", ctypes.c_int32),
         ("horizon", ctypes.c_int32),
         ("causal", ctypes.c_int32),
         ("shortcut", ctypes.c_int32),
         ("seed_from_previous", ctypes.c_int32),
+        ("pad_", ctypes.c_int32),
         ("p_crossover", ctypes.c_double),
         ("p_mutation", ctypes.c_double),
         ("kp_lo", ctypes.c_double),
@@ -240,17 +257,26 @@ class _Problem(ctypes.Structure):
         ("fd", ctypes.POINTER(ctypes.c_double)),
         ("n", ctypes.c_int64),
         ("dt", ctypes.c_double),
+        ("step", _Function),
+        ("free_response", _Function),
     ]
 
+
+STRUCTURES = {"ga_function": _Function, "ga_config": _Config, "ga_state": _State,
+              "ga_problem": _Problem}
+_KINDS = {ctypes.c_int32: "i", ctypes.c_int64: "q", ctypes.c_uint64: "Q", ctypes.c_double: "d"}
 
 _P = ctypes.POINTER
 _D = _P(ctypes.c_double)
 _I32 = _P(ctypes.c_int32)
+_I64 = _P(ctypes.c_int64)
 _U64 = _P(ctypes.c_uint64)
+_STR = _P(ctypes.c_char_p)
 _SIGNATURES = {
     "ga_abi_version": ([], ctypes.c_int),
-    "ga_state_size": ([], ctypes.c_int),
-    "ga_config_size": ([], ctypes.c_int),
+    "ga_layout_count": ([], ctypes.c_int),
+    "ga_layout_entry": ([ctypes.c_int, _STR, _STR, _I64, _I64, _I64, _I32], ctypes.c_int),
+    "ga_config_error": ([_P(_Config)], ctypes.c_char_p),
     "ga_seed": ([_P(_State), ctypes.c_uint64], None),
     "ga_random_u64": ([_P(_State), ctypes.c_int64, _U64], None),
     "ga_decode": ([_P(_Config), _U64, _D, _D], ctypes.c_int),
@@ -263,18 +289,76 @@ _SIGNATURES = {
                     ctypes.c_int),
     "ga_cfc_run": ([_P(_Config), _P(_Problem), _P(_State), ctypes.c_int64, ctypes.c_int64,
                     _D, _D, _D, _D, _D], ctypes.c_int),
-    "vgt_model_casadi_int_size": ([], ctypes.c_int),
-    "vgt_model_casadi_real_size": ([], ctypes.c_int),
 }
+# The generated functions ga_cfc.c calls by name (the others are passed by address).
+GENERATED = ("vgt_ga_fitness", "vgt_ga_task_error")
 _libs: dict[str, ctypes.CDLL] = {}
 _libs_lock = threading.Lock()
 # per Model: compile_library hashes the sources (~0.3 ms); a Model's generated code is fixed
 _model_libs: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
+def _kind(ctype) -> tuple[str, int]:
+    """(kind, element count) of a ctypes field type, in the layout table's letters."""
+    if isinstance(ctype, type) and issubclass(ctype, ctypes.Array):
+        return _kind(ctype._type_)[0], ctype._length_
+    if isinstance(ctype, type) and issubclass(ctype, ctypes.Structure):
+        return "s", 1
+    if ctype in _KINDS:
+        return _KINDS[ctype], 1
+    return "p", 1  # c_void_p, POINTER(...), function pointers
+
+
+def layout_table(lib: ctypes.CDLL) -> list[tuple[str, str, int, int, int, str]]:
+    """The library's layout table: (structure, field, offset, size, count, kind) in memory
+    order, one row per field and a first row with field "" for the whole structure."""
+    rows = []
+    s, f = ctypes.c_char_p(), ctypes.c_char_p()
+    off, size, count, kind = ctypes.c_int64(), ctypes.c_int64(), ctypes.c_int64(), ctypes.c_int32()
+    for i in range(lib.ga_layout_count()):
+        lib.ga_layout_entry(i, ctypes.byref(s), ctypes.byref(f), ctypes.byref(off),
+                            ctypes.byref(size), ctypes.byref(count), ctypes.byref(kind))
+        rows.append((s.value.decode(), f.value.decode(), off.value, size.value, count.value,
+                     chr(kind.value)))
+    return rows
+
+
+def check_layout(table: list, structures: dict[str, type] = STRUCTURES,
+                 where: str = "csrc/ga_cfc.h") -> None:
+    """Refuse (:class:`~vgt_sym.errors.BuildError`) any difference between the C structures of
+    ``table`` (:func:`layout_table`) and the ctypes ``structures``: a field missing, extra,
+    reordered, or of another offset, size, count or kind."""
+    c_fields: dict[str, list] = {}
+    for row in table:
+        c_fields.setdefault(row[0], []).append(row[1:])
+    if set(c_fields) != set(structures):
+        raise BuildError(f"{where} defines the structures {sorted(c_fields)}, ga.py "
+                         f"{sorted(structures)}")
+    for name, cls in structures.items():
+        py = []
+        for fname, ftype in cls._fields_:
+            kind, count = _kind(ftype)
+            desc = getattr(cls, fname)
+            py.append((fname, desc.offset, desc.size, count, kind))
+        py.append(("", 0, ctypes.sizeof(cls), 1, "s"))  # the size last: fields say more
+        c = [tuple(r) for r in c_fields[name] if r[0]] + [r for r in c_fields[name] if not r[0]]
+        for i in range(max(len(c), len(py))):
+            want = c[i] if i < len(c) else None
+            have = py[i] if i < len(py) else None
+            if want != have:
+                def fmt(r):
+                    return ("nothing" if r is None else f"{r[0] or '(the structure)'} at offset "
+                            f"{r[1]}, {r[2]} bytes, {r[3]} x kind {r[4]!r}")
+                raise BuildError(
+                    f"the GA library's {name} differs from ga.py's {cls.__name__} at field {i}: "
+                    f"{where} has {fmt(want)}, ga.py has {fmt(have)} (keep ga.py's _fields_ in "
+                    f"the header's order and types)")
+
+
 def library(model: Model) -> ctypes.CDLL:
-    """The shared library of ``model``'s generated C code plus ``csrc/ga_cfc.c`` (compiled once,
-    cached by content hash like the model's own library, loaded once per process).
+    """The shared library of ``model``'s generated C code plus ``csrc/ga_cfc.c`` (compiled with
+    generated/ and csrc/ on the include path, cached by content hash like the model's own
+    library, loaded once per process); its structures' layout is checked against ga.py's.
 
     It is a separate file from the one behind ``model.function``: both are loaded with
     ``RTLD_LOCAL`` (ctypes' and CasADi's default), so each library's calls bind to its own
@@ -283,8 +367,15 @@ def library(model: Model) -> ctypes.CDLL:
     lib = _model_libs.get(model)
     if lib is not None:
         return lib
-    c_source = Path(model.generated_dir) / model.manifest["c_source"]
-    path = compiled.compile_library(c_source, extra_sources=(CSRC,))
+    names = {f["name"] for f in model.manifest["functions"]}
+    missing = [n for n in GENERATED if n not in names]
+    if missing:
+        raise GeneratedCodeError(f"{model.generated_dir} has no {missing} (made by an older "
+                                 "codegen): rerun `make codegen`")
+    gdir = Path(model.generated_dir)
+    c_source = gdir / model.manifest["c_source"]
+    path = compiled.compile_library(c_source, extra_sources=(CSRC,),
+                                    include_dirs=(gdir, CSRC.parent))
     if path is None:
         raise BuildError("vgt_sym.ga needs a C compiler (set CC or install gcc)")
     key = str(path)
@@ -297,19 +388,27 @@ def library(model: Model) -> ctypes.CDLL:
                 fn.argtypes = args
                 fn.restype = res
             if lib.ga_abi_version() != ABI_VERSION:
-                raise RuntimeError(f"{key}: GA ABI {lib.ga_abi_version()} is not {ABI_VERSION}")
-            if (lib.ga_state_size() != ctypes.sizeof(_State)
-                    or lib.ga_config_size() != ctypes.sizeof(_Config)):
-                raise RuntimeError(f"{key}: GA structures differ from ga.py's")
-            if lib.vgt_model_casadi_int_size() != 8 or lib.vgt_model_casadi_real_size() != 8:
-                raise RuntimeError(f"{c_source}: casadi_int/casadi_real are not 64-bit, as "
-                                   "csrc/ga_cfc.c assumes")
+                raise BuildError(f"{key}: GA ABI {lib.ga_abi_version()} is not {ABI_VERSION}")
+            check_layout(layout_table(lib), where=str(CSRC.with_suffix(".h")))
             _libs[key] = lib
         _model_libs[model] = lib
     return lib
 
 
-def _check(rc: int, what: str) -> None:
+def _function(lib: ctypes.CDLL, name: str | None) -> _Function:
+    """The C handle of generated function ``name`` of ``lib`` (all NULL for None)."""
+    if name is None:
+        return _Function()
+    return _Function(*(ctypes.cast(getattr(lib, name + part), ctypes.c_void_p)
+                       for part in ("", "_work", "_n_in", "_name_in", "_n_out", "_name_out")))
+
+
+def _check(rc: int, what: str, lib: ctypes.CDLL | None = None,
+           cfg: _Config | None = None) -> None:
+    if rc == -1 and lib is not None and cfg is not None:
+        msg = lib.ga_config_error(ctypes.byref(cfg))
+        raise InvalidInputError(f"{what}: invalid GA configuration: "
+                                f"{msg.decode() if msg else 'unknown setting'}")
     if rc < 0:
         raise ValueError(f"{what}: {_ERRORS.get(rc, f'error {rc}')}")
 
@@ -318,11 +417,10 @@ def _ptr(a: np.ndarray, ctype=ctypes.c_double):
     return a.ctypes.data_as(ctypes.POINTER(ctype))
 
 
-def _c_config(config: GAConfig, integrator: str, horizon: int) -> _Config:
+def _c_config(config: GAConfig, horizon: int, shortcut: bool) -> _Config:
     return _Config(
         bits=config.bits, population=config.population, generations=config.generations,
-        integrator=INTEGRATORS[integrator], horizon=horizon,
-        causal=int(config.fitness == "causal"), shortcut=int(config.shortcut),
+        horizon=horizon, causal=int(config.fitness == "causal"), shortcut=int(shortcut),
         seed_from_previous=int(config.seed_from_previous),
         p_crossover=config.p_crossover, p_mutation=config.p_mutation,
         kp_lo=config.kp_bounds[0], kp_hi=config.kp_bounds[1],
@@ -331,39 +429,42 @@ def _c_config(config: GAConfig, integrator: str, horizon: int) -> _Config:
     )
 
 
-def _rows(a, n: int, name: str, rows: int | None = None) -> np.ndarray:
-    out = np.ascontiguousarray(a, dtype=np.float64)
-    if out.ndim != 2 or out.shape[1] != n or (rows is not None and out.shape[0] != rows):
-        want = f"({rows if rows is not None else 'N'}, {n})"
-        raise InvalidInputError(f"{name} has shape {np.shape(a)}; expected {want}")
-    if not np.isfinite(out).all():
-        raise InvalidInputError(f"{name} holds NaN or inf")
-    return out
+def _setup(model: Model, config: GAConfig, integrator: str):
+    """(library, C config, step name, closed-form name or None, horizon) for a run."""
+    lib = library(model)
+    h = config.horizon_for(model, integrator)
+    names = {f["name"] for f in model.manifest["functions"]}
+    free = f"vgt_ga_free_{integrator}"
+    # the closed form is generated for the horizon at which the position first depends on the
+    # gains (codegen/ga_functions.py checks it against the steps)
+    use = config.shortcut and free in names and h == min_horizon(model, integrator)
+    return lib, _c_config(config, h, use), STEP_PREFIX + integrator, free if use else None, h
 
 
 class _Problemdata:
-    """The trajectory arrays and the C view of them (keeps the arrays alive)."""
+    """The trajectory arrays, the generated functions and the C view of them (keeps the arrays
+    alive)."""
 
-    def __init__(self, ref, p_task, fd, dt: float):
-        self.ref = _rows(ref, 9, "ref")
+    def __init__(self, lib: ctypes.CDLL, ref, p_task, fd, dt: float, step: str,
+                 free: str | None):
+        self.ref = as_array(ref, (None, 9), "ref")
         n = self.ref.shape[0]
         if n < 1:
             raise InvalidInputError("ref is empty")
-        self.p_task = _rows(p_task, 2, "p_task", n)
-        fd_rows = _rows(fd, 3, "fd")
+        self.p_task = as_array(p_task, (n, 2), "p_task")
+        fd_rows = as_array(fd, (None, 3), "fd")
         if fd_rows.shape[0] == n - 1 and n > 1:
-            # one row per step, as vgt_sym.simulate takes: the last sample's GA (whose step is
+            # one row per step, as the closed loop takes: the last sample's GA (whose step is
             # never applied) predicts with no disturbance
             fd_rows = np.vstack([fd_rows, np.zeros((1, 3))])
         if fd_rows.shape[0] != n:
             raise InvalidInputError(f"fd has {fd_rows.shape[0]} rows; expected {n} (one per "
                                     f"sample) or {n - 1} (one per step)")
         self.fd = fd_rows
-        if not (np.isfinite(dt) and dt > 0):
-            raise InvalidInputError(f"dt must be a positive number of seconds, not {dt}")
         self.n = n
-        self.dt = float(dt)
-        self.c = _Problem(_ptr(self.ref), _ptr(self.p_task), _ptr(self.fd), n, self.dt)
+        self.dt = as_float(dt, "dt", positive=True)
+        self.c = _Problem(_ptr(self.ref), _ptr(self.p_task), _ptr(self.fd), n, self.dt,
+                          _function(lib, step), _function(lib, free))
 
 
 def _state(lib: ctypes.CDLL, seed: int) -> _State:
@@ -434,7 +535,7 @@ def decode(bits, config: GAConfig = GAConfig()) -> tuple[np.ndarray, np.ndarray]
     if words.ndim != 1:
         raise ValueError("decode takes one chromosome")
     kp, kv = np.empty(9), np.empty(9)
-    cfg = _c_config(config, "euler", 2)
+    cfg = _c_config(config, 1, False)
     _check(lib.ga_decode(ctypes.byref(cfg), _ptr(words, ctypes.c_uint64), _ptr(kp), _ptr(kv)),
            "decode")
     return kp.reshape(3, 3), kv.reshape(3, 3)
@@ -473,7 +574,7 @@ def vary(bits, config: GAConfig = GAConfig(), seed: int = 0) -> np.ndarray:
     lib = _any_library()
     words = np.ascontiguousarray(pack_bits(np.atleast_2d(bits), config))
     st = _state(lib, seed)
-    cfg = _c_config(config, "euler", 2)
+    cfg = _c_config(config, 1, False)
     _check(lib.ga_vary(ctypes.byref(cfg), ctypes.byref(st), words.shape[0],
                        _ptr(words, ctypes.c_uint64)), "vary")
     return unpack_bits(words, config)
@@ -490,21 +591,16 @@ def random_u64(model: Model, seed: int, n: int) -> np.ndarray:
 
 # --- the GA on the model -------------------------------------------------------------------------
 def _state_vec(x, name: str = "x") -> np.ndarray:
-    a = np.ascontiguousarray(x, dtype=np.float64)
-    if a.shape != (6,) or not np.isfinite(a).all():
-        raise InvalidInputError(f"{name} must be a finite state (q, qd) of shape (6,)")
-    return a
+    return as_array(x, (6,), f"{name} (a state (q, qdot))")
 
 
 def predicted_fitness(model: Model, ref, p_task, fd, x, k: int, Kp, Kv, dt: float,
-                      integrator: Integrator = "euler",
+                      integrator: str = "euler",
                       config: GAConfig = GAConfig()) -> np.ndarray:
     """The GA's fitness [m] of gain sets ``Kp``, ``Kv`` ((3, 3) or (n, 3, 3)) at state ``x``
     and step ``k``: the predicted task-space error at ``k + H`` (see the module docstring)."""
-    lib = library(model)
-    prob = _Problemdata(ref, p_task, fd, dt)
-    h = config.horizon_for(model, integrator)
-    cfg = _c_config(config, integrator, h)
+    lib, cfg, step, free, _ = _setup(model, config, integrator)
+    prob = _Problemdata(lib, ref, p_task, fd, dt, step, free)
     kp = np.ascontiguousarray(np.reshape(Kp, (-1, 3, 3)), dtype=np.float64)
     kv = np.ascontiguousarray(np.reshape(Kv, (-1, 3, 3)), dtype=np.float64)
     if kp.shape != kv.shape:
@@ -514,19 +610,18 @@ def predicted_fitness(model: Model, ref, p_task, fd, x, k: int, Kp, Kv, dt: floa
         raise InvalidInputError(f"step k = {k} outside 0..{prob.n - 1}")
     out = np.empty(kp.shape[0])
     _check(lib.ga_eval_gains(ctypes.byref(cfg), ctypes.byref(prob.c), _ptr(xk), int(k),
-                             kp.shape[0], _ptr(kp), _ptr(kv), _ptr(out)), "predicted_fitness")
+                             kp.shape[0], _ptr(kp), _ptr(kv), _ptr(out)),
+           "predicted_fitness", lib, cfg)
     return out
 
 
 def optimize_step(model: Model, ref, p_task, fd, x, k: int, dt: float,
-                  integrator: Integrator = "euler", config: GAConfig = GAConfig(),
+                  integrator: str = "euler", config: GAConfig = GAConfig(),
                   seed: int = 0) -> StepResult:
     """The GA of one control step at state ``x`` and step ``k`` (the debug entry point of
-    :func:`run_ga_cfc`'s inner loop), with the per-generation trace of the elite's fitness."""
-    lib = library(model)
-    prob = _Problemdata(ref, p_task, fd, dt)
-    h = config.horizon_for(model, integrator)
-    cfg = _c_config(config, integrator, h)
+    :func:`start`'s inner loop), with the per-generation trace of the elite's fitness."""
+    lib, cfg, step, free, _ = _setup(model, config, integrator)
+    prob = _Problemdata(lib, ref, p_task, fd, dt, step, free)
     xk = _state_vec(x)
     if not 0 <= k < prob.n:
         raise InvalidInputError(f"step k = {k} outside 0..{prob.n - 1}")
@@ -534,7 +629,8 @@ def optimize_step(model: Model, ref, p_task, fd, x, k: int, dt: float,
     kp, kv, best = np.empty(9), np.empty(9), np.empty(1)
     trace = np.empty(config.generations + 1)
     _check(lib.ga_optimize(ctypes.byref(cfg), ctypes.byref(prob.c), ctypes.byref(st), _ptr(xk),
-                           int(k), _ptr(kp), _ptr(kv), _ptr(best), _ptr(trace)), "optimize_step")
+                           int(k), _ptr(kp), _ptr(kv), _ptr(best), _ptr(trace)),
+           "optimize_step", lib, cfg)
     return StepResult(kp.reshape(3, 3), kv.reshape(3, 3), float(best[0]), trace)
 
 
@@ -550,11 +646,8 @@ def start(plant: Plant, config: GAConfig, seed: int) -> Callable[[int, int], Non
     if problem.p_task is None:
         raise InvalidInputError("the GA controller needs the task path: give Problem(p_task=...) "
                                 "the (N, 2) desired tool positions [m]")
-    model = plant.model
-    lib = library(model)
-    prob = _Problemdata(plant.ref, problem.p_task, problem.fd, plant.dt)
-    h = config.horizon_for(model, plant.integrator)
-    cfg = _c_config(config, plant.integrator, h)
+    lib, cfg, step, free, h = _setup(plant.model, config, plant.integrator)
+    prob = _Problemdata(lib, plant.ref, problem.p_task, problem.fd, plant.dt, step, free)
     st = _state(lib, seed)
     fit = np.full(plant.n_steps, np.nan)
     plant.extra.update(fitness=fit, horizon=h, seed=seed)
@@ -564,6 +657,6 @@ def start(plant: Plant, config: GAConfig, seed: int) -> Callable[[int, int], Non
         # A positive return is the step after which the state stopped being finite: the loop
         # stops there and simulate() reports the divergence from the states.
         _check(lib.ga_cfc_run(ctypes.byref(cfg), ctypes.byref(prob.c), ctypes.byref(st), k0, k1,
-                              _ptr(x), _ptr(F), _ptr(kp), _ptr(kv), _ptr(fit)), "GA")
+                              _ptr(x), _ptr(F), _ptr(kp), _ptr(kv), _ptr(fit)), "GA", lib, cfg)
 
     return advance

@@ -2,13 +2,19 @@
  *
  * Paper section 2.3.3 and Appendix 2, with MODEL.md's settings: all 18 elements of Kp and Kv,
  * `bits` bits each (unsigned binary), stochastic universal sampling on linear ranking, uniform
- * crossover of consecutive parents, bit mutation, elitism. The fitness of a
- * candidate (Kp, Kv) is the Euclidean norm of the *predicted* task-space error of the tool point
- * at the first future sample the gains affect (see ga.py for the choice of horizon).
+ * crossover of consecutive parents, bit mutation, elitism. The fitness of a candidate
+ * (Kp, Kv) is the Euclidean norm of the *predicted* task-space error of the tool point at the
+ * first future sample the gains affect (see ga.py for the choice of horizon).
  *
- * The whole closed loop runs here, compiled into one shared library together with
- * generated/vgt_model.c (vgt_sym.compiled.compile_library(..., extra_sources=(this file,))), so
- * the model functions are plain C calls. ga.py drives it through ctypes.
+ * This file holds only what CasADi cannot express: the random numbers, the selection, the
+ * crossover and mutation, and the loop. Every piece of model and control arithmetic is a
+ * generated function of generated/vgt_model.c (compiled into the same shared library,
+ * vgt_sym.compiled.compile_library(..., extra_sources=(this file,), include_dirs=(generated/,
+ * csrc/))): the plant's step vgt_cfc_step_<integrator> and the closed-form prediction
+ * vgt_ga_free_<integrator> (passed by address in ga_problem, so no integrator is named here),
+ * and the candidates' fitness vgt_ga_fitness / vgt_ga_task_error (declared by vgt_model.h).
+ * Every generated function's inputs and outputs are looked up by name, so a regenerated
+ * interface that reorders them is caught (GA_ERR_GENERATED) rather than misread.
  *
  * Why C: one step evaluates 930 candidates; a generation (30 fitness evaluations and the
  * operators) costs about 6 us here against about 70 us for a vectorized NumPy GA, so the
@@ -18,80 +24,61 @@
  * All randomness comes from the caller's ga_state (xoshiro256**), so runs are reproducible and a
  * run split into chunks gives bitwise the same result as one call.
  */
+#include "ga_cfc.h"
+
 #include <math.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
-#define GA_ABI_VERSION 1
-#define GA_N_GENES 18   /* 9 elements of Kp, then 9 of Kv, each row-major */
-#define GA_MAX_BITS 32
-#define GA_MAX_WORDS ((GA_N_GENES * GA_MAX_BITS + 63) / 64)
-#define GA_MAX_IO 16    /* arguments/results of a generated function we accept */
+#define GA_MAX_IO 32 /* argument/result slots (sz_arg, sz_res) of a generated function we accept */
 
-enum { GA_EULER = 0, GA_SEMI_IMPLICIT = 1, GA_RK4 = 2 };
+_Static_assert(sizeof(casadi_real) == sizeof(double), "casadi_real must be double");
 
-enum {
-    GA_OK = 0,
-    GA_ERR_CONFIG = -1,
-    GA_ERR_ALLOC = -2,
-    GA_ERR_GENERATED = -3, /* the generated code has an unexpected interface */
-    GA_ERR_ARGS = -4
+/* --- the layout table (read by ga.py at load) --------------------------------------------- */
+#define GA_KIND(x)                                                                              \
+    _Generic((x), int32_t: 'i', int64_t: 'q', uint64_t: 'Q', double: 'd', ga_function: 's',    \
+             default: 'p')
+
+typedef struct {
+    const char *structure, *field;
+    int64_t offset, size, count;
+    int32_t kind;
+} ga_field_info;
+
+#define GA_INFO(S, name, n, elem)                                                               \
+    {#S, #name, (int64_t)offsetof(S, name), (int64_t)sizeof(((S *)0)->name), n, GA_KIND(elem)},
+#define GA_WHOLE(S) {#S, "", 0, (int64_t)sizeof(S), 1, 's'},
+#define FN_F(type, name) GA_INFO(ga_function, name, 1, ((ga_function *)0)->name)
+#define FN_A(type, name, n) GA_INFO(ga_function, name, n, ((ga_function *)0)->name[0])
+#define CFG_F(type, name) GA_INFO(ga_config, name, 1, ((ga_config *)0)->name)
+#define CFG_A(type, name, n) GA_INFO(ga_config, name, n, ((ga_config *)0)->name[0])
+#define ST_F(type, name) GA_INFO(ga_state, name, 1, ((ga_state *)0)->name)
+#define ST_A(type, name, n) GA_INFO(ga_state, name, n, ((ga_state *)0)->name[0])
+#define PB_F(type, name) GA_INFO(ga_problem, name, 1, ((ga_problem *)0)->name)
+#define PB_A(type, name, n) GA_INFO(ga_problem, name, n, ((ga_problem *)0)->name[0])
+
+static const ga_field_info LAYOUT[] = {
+    GA_WHOLE(ga_function) GA_FUNCTION_FIELDS(FN_F, FN_A)
+    GA_WHOLE(ga_config) GA_CONFIG_FIELDS(CFG_F, CFG_A)
+    GA_WHOLE(ga_state) GA_STATE_FIELDS(ST_F, ST_A)
+    GA_WHOLE(ga_problem) GA_PROBLEM_FIELDS(PB_F, PB_A)
 };
 
-/* --- the generated model (generated/vgt_model.c, same library) -----------------------------
- * Declared here rather than by including vgt_model.h: compile_library() passes no include path
- * (and generated/ may live anywhere, $VGT_SYM_GENERATED). casadi_int is long long and
- * casadi_real double in that file; ga.py checks both with vgt_model_casadi_*_size() on load. */
-typedef long long ga_cint;
-typedef int (*ga_casadi_fn)(const double **arg, double **res, ga_cint *iw, double *w, int mem);
-typedef int (*ga_work_fn)(ga_cint *sz_arg, ga_cint *sz_res, ga_cint *sz_iw, ga_cint *sz_w);
+int ga_layout_count(void) { return (int)(sizeof LAYOUT / sizeof LAYOUT[0]); }
 
-int vgt_fk(const double **arg, double **res, ga_cint *iw, double *w, int mem);
-int vgt_fk_work(ga_cint *, ga_cint *, ga_cint *, ga_cint *);
-int vgt_mc(const double **arg, double **res, ga_cint *iw, double *w, int mem);
-int vgt_mc_work(ga_cint *, ga_cint *, ga_cint *, ga_cint *);
-typedef ga_cint (*ga_n_fn)(void);
-typedef const char *(*ga_name_fn)(ga_cint i);
-#define GA_DECLARE_STEP(name)                                                                  \
-    int name(const double **arg, double **res, ga_cint *iw, double *w, int mem);               \
-    int name##_work(ga_cint *, ga_cint *, ga_cint *, ga_cint *);                               \
-    ga_cint name##_n_in(void);                                                                 \
-    const char *name##_name_in(ga_cint i);
-GA_DECLARE_STEP(vgt_cfc_step_euler)
-GA_DECLARE_STEP(vgt_cfc_step_semi_implicit)
-GA_DECLARE_STEP(vgt_cfc_step_rk4)
-
-/* --- public structures (mirrored by ctypes.Structure in ga.py: keep the field order) -------- */
-typedef struct {
-    int32_t bits;               /* bits per gene, 1..32 */
-    int32_t population;         /* >= 2 */
-    int32_t generations;        /* offspring generations after the initial population, >= 0 */
-    int32_t integrator;         /* GA_EULER, GA_SEMI_IMPLICIT, GA_RK4 */
-    int32_t horizon;            /* H >= 1: fitness at sample k + H */
-    int32_t causal;             /* 0: oracle (predict with Fd_k), 1: causal (predict with 0) */
-    int32_t shortcut;           /* 1: closed-form predictor where it is exact (see below) */
-    int32_t seed_from_previous; /* 1: individual 0 of the initial population = last elite */
-    double p_crossover;         /* per pair of parents */
-    double p_mutation;          /* per bit */
-    double kp_lo, kp_hi, kv_lo, kv_hi;
-    double selective_pressure;  /* linear ranking, 1..2 */
-} ga_config;
-
-typedef struct {
-    uint64_t rng[4];                  /* xoshiro256** state */
-    uint64_t prev_elite[GA_MAX_WORDS];
-    int32_t has_prev;
-    int32_t pad_;
-} ga_state;
-
-typedef struct {
-    const double *ref;    /* (n, 9) rows (q_d, qd_d, qdd_d) */
-    const double *p_task; /* (n, 2) desired tool positions */
-    const double *fd;     /* (n, 3) disturbance samples */
-    int64_t n;
-    double dt;
-} ga_problem;
+int ga_layout_entry(int i, const char **structure, const char **field, int64_t *offset,
+                    int64_t *size, int64_t *count, int32_t *kind) {
+    if (i < 0 || i >= ga_layout_count()) return GA_ERR_ARGS;
+    *structure = LAYOUT[i].structure;
+    *field = LAYOUT[i].field;
+    *offset = LAYOUT[i].offset;
+    *size = LAYOUT[i].size;
+    *count = LAYOUT[i].count;
+    *kind = LAYOUT[i].kind;
+    return GA_OK;
+}
 
 /* --- random numbers: splitmix64 seeding, xoshiro256** (Blackman & Vigna) ------------------ */
 static uint64_t splitmix64(uint64_t *s) {
@@ -145,11 +132,30 @@ static void binomial_cdf(int n, double p, double *cdf) {
     cdf[n] = 1.0;
 }
 
+
 int ga_abi_version(void) { return GA_ABI_VERSION; }
 
-int ga_state_size(void) { return (int)sizeof(ga_state); }
+/* --- configuration ------------------------------------------------------------------------ */
+static int n_words(const ga_config *c) { return (GA_N_GENES * c->bits + 63) / 64; }
 
-int ga_config_size(void) { return (int)sizeof(ga_config); }
+/* The same ranges as ga.py's GAConfig (which checks them first): a backstop that says which
+ * setting is wrong. */
+const char *ga_config_error(const ga_config *c) {
+    if (c->bits < 1 || c->bits > GA_MAX_BITS) return "bits must lie in [1, 32]";
+    if (c->population < 2 || c->population > 1000000) return "population must lie in [2, 1000000]";
+    if (c->generations < 0 || c->generations > 1000000)
+        return "generations must lie in [0, 1000000]";
+    if (c->horizon < 1 || c->horizon > 1000) return "horizon must lie in [1, 1000]";
+    if (!(c->p_crossover >= 0 && c->p_crossover <= 1)) return "p_crossover must lie in [0, 1]";
+    if (!(c->p_mutation >= 0 && c->p_mutation <= 1)) return "p_mutation must lie in [0, 1]";
+    if (!(c->kp_lo <= c->kp_hi)) return "kp_bounds must be finite with lo <= hi";
+    if (!(c->kv_lo <= c->kv_hi)) return "kv_bounds must be finite with lo <= hi";
+    if (!(c->selective_pressure >= 1 && c->selective_pressure <= 2))
+        return "selective_pressure must lie in [1, 2]";
+    return NULL;
+}
+
+static int check_config(const ga_config *c) { return ga_config_error(c) ? GA_ERR_CONFIG : GA_OK; }
 
 /* Seed the generator from one 64-bit integer (the xoshiro authors' recommended splitmix64). */
 void ga_seed(ga_state *st, uint64_t seed) {
@@ -165,21 +171,6 @@ void ga_random_u64(ga_state *st, int64_t n, uint64_t *out) {
     for (int64_t i = 0; i < n; i++) out[i] = rng_next(st->rng);
 }
 
-/* --- configuration ------------------------------------------------------------------------ */
-static int n_words(const ga_config *c) { return (GA_N_GENES * c->bits + 63) / 64; }
-
-static int check_config(const ga_config *c) {
-    if (c->bits < 1 || c->bits > GA_MAX_BITS) return GA_ERR_CONFIG;
-    if (c->population < 2 || c->population > 1000000) return GA_ERR_CONFIG;
-    if (c->generations < 0) return GA_ERR_CONFIG;
-    if (c->integrator < GA_EULER || c->integrator > GA_RK4) return GA_ERR_CONFIG;
-    if (c->horizon < 1 || c->horizon > 1000) return GA_ERR_CONFIG;
-    if (!(c->p_crossover >= 0 && c->p_crossover <= 1)) return GA_ERR_CONFIG;
-    if (!(c->p_mutation >= 0 && c->p_mutation <= 1)) return GA_ERR_CONFIG;
-    if (!(c->kp_lo <= c->kp_hi) || !(c->kv_lo <= c->kv_hi)) return GA_ERR_CONFIG;
-    if (!(c->selective_pressure >= 1 && c->selective_pressure <= 2)) return GA_ERR_CONFIG;
-    return GA_OK;
-}
 
 /* --- decoding (paper 2.3.3: each gain element an 8-bit binary number between its bounds) ---
  * A chromosome is 18 * bits bits in uint64 words; position b is bit (b % 64) of word b / 64.
@@ -188,7 +179,7 @@ static int check_config(const ga_config *c) {
  * operators treat every position alike, so the order is immaterial to the GA). ga.py's bit
  * strings list each gene most significant bit first. v maps linearly onto [lo, hi] as
  * lo + (hi - lo) v / (2^bits - 1): all zeros give lo and all ones hi, exactly.
- * Genes 0-8 are Kp[i][j] (g = 3 i + j), genes 9-17 Kv[i][j]; outputs are row-major 3x3. */
+ * Genes 0-8 are Kp[i][j] (g = 3 i + j), genes 9-17 Kv[i][j]. */
 static inline uint64_t gene_value(const uint64_t *w, int pos, int bits) {
     const int i = pos >> 6, off = pos & 63;
     uint64_t v = w[i] >> off;
@@ -196,7 +187,9 @@ static inline uint64_t gene_value(const uint64_t *w, int pos, int bits) {
     return v & ((1ULL << bits) - 1ULL); /* bits <= 32 */
 }
 
-static void decode_words(const ga_config *c, const uint64_t *w, double *kp, double *kv) {
+/* The gains of a chromosome in gene order: G[0..8] = Kp row-major, G[9..17] = Kv row-major
+ * (the layout of vgt_ga_fitness's KT = [Kp^T Kv^T] and of ga.py's (3, 3) arrays). */
+static void decode_words(const ga_config *c, const uint64_t *w, double *G) {
     const uint64_t vmax = (1ULL << c->bits) - 1ULL;
     const double inv = 1.0 / (double)vmax;
     for (int g = 0; g < GA_N_GENES; g++) {
@@ -204,17 +197,23 @@ static void decode_words(const ga_config *c, const uint64_t *w, double *kp, doub
         /* lo + (hi - lo) * 1 need not round to hi for every pair of bounds, so the two ends are
          * set explicitly; in between the map is monotone (rounding is monotone). */
         const double lo = g < 9 ? c->kp_lo : c->kv_lo, hi = g < 9 ? c->kp_hi : c->kv_hi;
-        const double val = v == 0 ? lo : (v == vmax ? hi : lo + (hi - lo) * ((double)v * inv));
-        if (g < 9)
-            kp[g] = val;
-        else
-            kv[g - 9] = val;
+        G[g] = v == 0 ? lo : (v == vmax ? hi : lo + (hi - lo) * ((double)v * inv));
     }
 }
 
+/* Row-major gains G (Kp, Kv) -> column-major Kp, Kv (the generated steps' layout). */
+static void to_colmajor(const double *G, double *Kcm) {
+    for (int m = 0; m < 2; m++)
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++) Kcm[9 * m + i + 3 * j] = G[9 * m + 3 * i + j];
+}
+
 int ga_decode(const ga_config *c, const uint64_t *words, double *kp, double *kv) {
+    double G[18];
     if (check_config(c) != GA_OK) return GA_ERR_CONFIG;
-    decode_words(c, words, kp, kv);
+    decode_words(c, words, G);
+    memcpy(kp, G, 9 * sizeof *G);
+    memcpy(kv, G + 9, 9 * sizeof *G);
     return GA_OK;
 }
 
@@ -282,18 +281,50 @@ int ga_sus(const double *w, int n, int nsel, double u, int32_t *out) {
 
 /* --- calling generated functions ----------------------------------------------------------- */
 typedef struct {
-    ga_casadi_fn f;
+    ga_eval_fn f;
     const double *arg[GA_MAX_IO];
     double *res[GA_MAX_IO];
-    ga_cint *iw;
+    casadi_int *iw;
     double *w;
 } fnbuf;
 
-static int fnbuf_init(fnbuf *b, ga_casadi_fn f, ga_work_fn work) {
-    ga_cint na = 0, nr = 0, niw = 0, nw = 0;
+/* A generated function of this library by its name (its companions follow CasADi's naming). */
+#define GA_GENERATED(name)                                                                      \
+    ((ga_function){name, name##_work, name##_n_in, name##_name_in, name##_n_out, name##_name_out})
+
+/* Where each of `count` named inputs (or outputs) sits: slot[i] is the index of names[i], -1 if
+ * absent. Every one the function has must be known, and all but the `optional` ones present. */
+static int find_slots(ga_count_fn n_fn, ga_name_fn name_fn, const char *const *names, int count,
+                      int optional, int *slot) {
+    const casadi_int n = n_fn();
+    for (int i = 0; i < count; i++) slot[i] = -1;
+    if (n < 1 || n > GA_MAX_IO) return GA_ERR_GENERATED;
+    for (casadi_int j = 0; j < n; j++) {
+        const char *name = name_fn(j);
+        int found = 0;
+        for (int i = 0; i < count && name; i++)
+            if (strcmp(name, names[i]) == 0) slot[i] = (int)j, found = 1;
+        if (!found) return GA_ERR_GENERATED;
+    }
+    for (int i = 0; i < count; i++)
+        if (i != optional && slot[i] < 0) return GA_ERR_GENERATED;
+    return GA_OK;
+}
+
+/* Bind a generated function: work buffers, and the slots of its named inputs and outputs. */
+static int fnbuf_init(fnbuf *b, const ga_function *fn, const char *const *in, int n_in,
+                      int optional_in, int *in_slot, const char *const *out, int n_out,
+                      int *out_slot) {
+    casadi_int na = 0, nr = 0, niw = 0, nw = 0;
     memset(b, 0, sizeof *b);
-    b->f = f;
-    if (work(&na, &nr, &niw, &nw) != 0 || na > GA_MAX_IO || nr > GA_MAX_IO) return GA_ERR_GENERATED;
+    if (!fn->eval || !fn->work || !fn->n_in || !fn->name_in || !fn->n_out || !fn->name_out)
+        return GA_ERR_GENERATED;
+    b->f = fn->eval;
+    int rc = find_slots(fn->n_in, fn->name_in, in, n_in, optional_in, in_slot);
+    if (rc == GA_OK) rc = find_slots(fn->n_out, fn->name_out, out, n_out, -1, out_slot);
+    if (rc != GA_OK) return rc;
+    if (fn->work(&na, &nr, &niw, &nw) != 0 || na > GA_MAX_IO || nr > GA_MAX_IO)
+        return GA_ERR_GENERATED;
     if (niw > 0 && !(b->iw = malloc((size_t)niw * sizeof *b->iw))) return GA_ERR_ALLOC;
     if (nw > 0 && !(b->w = malloc((size_t)nw * sizeof *b->w))) return GA_ERR_ALLOC;
     return GA_OK;
@@ -308,90 +339,51 @@ static void fnbuf_free(fnbuf *b) {
 
 static inline int fnbuf_call(fnbuf *b) { return b->f(b->arg, b->res, b->iw, b->w, 0); }
 
-/* The generated step of each integrator and where each named input sits in its argument list
- * (looked up by name, so a regenerated interface that reorders or adds inputs is caught). RK4
- * integrates the continuous closed loop and also takes the reference at t_k + dt, ref_next. */
-enum { IN_X, IN_REF, IN_REF_NEXT, IN_KP, IN_KV, IN_FD, IN_DT, IN_COUNT };
-static const char *const IN_NAMES[IN_COUNT] = {"x", "ref", "ref_next", "Kp", "Kv", "Fd", "dt"};
-
-typedef struct {
-    ga_casadi_fn f;
-    ga_work_fn work;
-    ga_n_fn n_in;
-    ga_name_fn name_in;
-} step_api;
-
-static step_api step_functions(int integrator) {
-    step_api a;
-    switch (integrator) {
-        case GA_SEMI_IMPLICIT:
-            a.f = vgt_cfc_step_semi_implicit, a.work = vgt_cfc_step_semi_implicit_work;
-            a.n_in = vgt_cfc_step_semi_implicit_n_in;
-            a.name_in = vgt_cfc_step_semi_implicit_name_in;
-            break;
-        case GA_RK4:
-            a.f = vgt_cfc_step_rk4, a.work = vgt_cfc_step_rk4_work;
-            a.n_in = vgt_cfc_step_rk4_n_in, a.name_in = vgt_cfc_step_rk4_name_in;
-            break;
-        default:
-            a.f = vgt_cfc_step_euler, a.work = vgt_cfc_step_euler_work;
-            a.n_in = vgt_cfc_step_euler_n_in, a.name_in = vgt_cfc_step_euler_name_in;
-    }
-    return a;
-}
-
-/* slot[i]: argument index of input IN_NAMES[i], or -1 if the function has none (ref_next
- * outside RK4). Every input the function has must be known, and all but ref_next present. */
-static int step_slots(const step_api *a, int *slot) {
-    const ga_cint n = a->n_in();
-    for (int i = 0; i < IN_COUNT; i++) slot[i] = -1;
-    if (n < 1 || n > GA_MAX_IO) return GA_ERR_GENERATED;
-    for (ga_cint j = 0; j < n; j++) {
-        const char *name = a->name_in(j);
-        int found = 0;
-        for (int i = 0; i < IN_COUNT && name; i++)
-            if (strcmp(name, IN_NAMES[i]) == 0) slot[i] = (int)j, found = 1;
-        if (!found) return GA_ERR_GENERATED;
-    }
-    for (int i = 0; i < IN_COUNT; i++)
-        if (i != IN_REF_NEXT && slot[i] < 0) return GA_ERR_GENERATED;
-    return GA_OK;
-}
+/* The named inputs and outputs of each generated function this file calls. The plant's step
+ * takes ref_next (the reference at t_k + dt) only with RK4. */
+enum { ST_X, ST_REF, ST_REF_NEXT, ST_KP, ST_KV, ST_FD, ST_DT, ST_N };
+static const char *const STEP_IN[ST_N] = {"x", "ref", "ref_next", "Kp", "Kv", "Fd", "dt"};
+enum { ST_X_NEXT, ST_F, ST_NOUT };
+static const char *const STEP_OUT[ST_NOUT] = {"x_next", "F"};
+enum { FR_X, FR_REF, FR_FD, FR_DT, FR_N };
+static const char *const FREE_IN[FR_N] = {"x", "ref", "Fd", "dt"};
+enum { FR_BASE, FR_E, FR_ED, FR_NOUT };
+static const char *const FREE_OUT[FR_NOUT] = {"base", "e", "ed"};
+enum { FI_KT, FI_BASE, FI_E, FI_ED, FI_DT, FI_TARGET, FI_N };
+static const char *const FIT_IN[FI_N] = {"KT", "base", "e", "ed", "dt", "target"};
+enum { TE_Q, TE_TARGET, TE_N };
+static const char *const TASK_IN[TE_N] = {"q", "target"};
+static const char *const ERROR_OUT[1] = {"error"};
 
 /* --- the per-call context ------------------------------------------------------------------ */
 typedef struct {
     const ga_config *cfg;
     const ga_problem *prob;
-    fnbuf step, fk, mc;
-    int slot[IN_COUNT];      /* argument index of each named input of the step function */
+    fnbuf step, free_resp, fit, task;
+    int step_in[ST_N], step_out[ST_NOUT], free_in[FR_N], free_out[FR_NOUT], fit_in[FI_N],
+        task_in[TE_N], error_out[1];
     int words;
-    uint64_t last_mask;      /* valid bits of the last word */
-    double *mut_cdf;         /* CDF of the number of flipped bits, n_bits + 1 values */
+    uint64_t last_mask; /* valid bits of the last word */
+    double *mut_cdf;    /* CDF of the number of flipped bits, n_bits + 1 values */
     int use_shortcut;
-    /* prediction data of the current step */
+    /* prediction data of the current step (the generated functions' bound inputs) */
     const double *xk;
     int64_t k;
     double fd_pred[3];
-    double e[3], ed[3];      /* q_d - q, qd_d - qd at step k */
-    double base[3];          /* shortcut: q_pred = base + dt^2 (Kp e + Kv ed) */
-    double target[2];        /* p_task at k + H (clamped) */
+    double base[3], e[3], ed[3]; /* vgt_ga_free_<integrator>: q_pred = base + dt^2 (Kp e + Kv ed) */
+    double target[2];            /* p_task at k + H (clamped) */
+    double error;                /* the fitness functions' result */
     /* population */
     uint64_t *pop, *off;
     double *err, *err_off, *w;
     int32_t *idx, *order;
 } ga_ctx;
 
-/* The closed form holds where the first position the gains affect is q + a dt qd + dt^2 qdd:
- * explicit Euler with H = 2 (a = 2) and semi-implicit Euler with H = 1 (a = 1). */
-static int shortcut_applies(const ga_config *c) {
-    return (c->integrator == GA_EULER && c->horizon == 2) ||
-           (c->integrator == GA_SEMI_IMPLICIT && c->horizon == 1);
-}
-
 static void ctx_free(ga_ctx *c) {
     fnbuf_free(&c->step);
-    fnbuf_free(&c->fk);
-    fnbuf_free(&c->mc);
+    fnbuf_free(&c->free_resp);
+    fnbuf_free(&c->fit);
+    fnbuf_free(&c->task);
     free(c->pop);
     free(c->off);
     free(c->err);
@@ -400,6 +392,39 @@ static void ctx_free(ga_ctx *c) {
     free(c->idx);
     free(c->order);
     free(c->mut_cdf);
+}
+
+/* Bind the generated functions; the inputs that stay the same for a whole call point into the
+ * context once here. */
+static int bind_functions(ga_ctx *c) {
+    const ga_problem *pb = c->prob;
+    const ga_function fit = GA_GENERATED(vgt_ga_fitness), task = GA_GENERATED(vgt_ga_task_error);
+    int rc;
+    if ((rc = fnbuf_init(&c->step, &pb->step, STEP_IN, ST_N, ST_REF_NEXT, c->step_in, STEP_OUT,
+                         ST_NOUT, c->step_out)) ||
+        (rc = fnbuf_init(&c->task, &task, TASK_IN, TE_N, -1, c->task_in, ERROR_OUT, 1,
+                         c->error_out)))
+        return rc;
+    c->task.arg[c->task_in[TE_TARGET]] = c->target;
+    c->task.res[c->error_out[0]] = &c->error;
+    c->step.arg[c->step_in[ST_DT]] = &pb->dt;
+    if (!c->use_shortcut) return GA_OK;
+    if ((rc = fnbuf_init(&c->free_resp, &pb->free_response, FREE_IN, FR_N, -1, c->free_in,
+                         FREE_OUT, FR_NOUT, c->free_out)) ||
+        (rc = fnbuf_init(&c->fit, &fit, FIT_IN, FI_N, -1, c->fit_in, ERROR_OUT, 1, c->error_out)))
+        return rc;
+    c->free_resp.arg[c->free_in[FR_FD]] = c->fd_pred;
+    c->free_resp.arg[c->free_in[FR_DT]] = &pb->dt;
+    c->free_resp.res[c->free_out[FR_BASE]] = c->base;
+    c->free_resp.res[c->free_out[FR_E]] = c->e;
+    c->free_resp.res[c->free_out[FR_ED]] = c->ed;
+    c->fit.arg[c->fit_in[FI_BASE]] = c->base;
+    c->fit.arg[c->fit_in[FI_E]] = c->e;
+    c->fit.arg[c->fit_in[FI_ED]] = c->ed;
+    c->fit.arg[c->fit_in[FI_DT]] = &pb->dt;
+    c->fit.arg[c->fit_in[FI_TARGET]] = c->target;
+    c->fit.res[c->error_out[0]] = &c->error;
+    return GA_OK;
 }
 
 static int ctx_init(ga_ctx *c, const ga_config *cfg, const ga_problem *prob) {
@@ -411,15 +436,12 @@ static int ctx_init(ga_ctx *c, const ga_config *cfg, const ga_problem *prob) {
     c->words = n_words(cfg);
     const int used = GA_N_GENES * cfg->bits - 64 * (c->words - 1);
     c->last_mask = used == 64 ? ~0ULL : ((1ULL << used) - 1ULL);
-    c->use_shortcut = cfg->shortcut && shortcut_applies(cfg);
     if (prob) { /* prob == NULL: the genetic operators only (ga_vary) */
         if (prob->n < 1 || !(prob->dt > 0) || !prob->ref || !prob->p_task || !prob->fd)
             return GA_ERR_ARGS;
-        const step_api api = step_functions(cfg->integrator);
-        if ((rc = step_slots(&api, c->slot)) ||
-            (rc = fnbuf_init(&c->step, api.f, api.work)) ||
-            (rc = fnbuf_init(&c->fk, vgt_fk, vgt_fk_work)) ||
-            (rc = fnbuf_init(&c->mc, vgt_mc, vgt_mc_work))) {
+        /* the closed form exists for the horizon the caller checked (ga.py) */
+        c->use_shortcut = cfg->shortcut && prob->free_response.eval != NULL;
+        if ((rc = bind_functions(c)) != GA_OK) {
             ctx_free(c);
             return rc;
         }
@@ -447,128 +469,68 @@ static inline int64_t clamp_index(const ga_ctx *c, int64_t i) {
     return i < c->prob->n - 1 ? i : c->prob->n - 1;
 }
 
-/* Solve the 3x3 system A y = b (A column-major) by Gaussian elimination with partial pivoting;
- * M(q) is symmetric positive definite, so this is well posed wherever the model is. */
-static void solve3(const double *Acm, const double *b, double *y) {
-    double a[3][4];
-    for (int i = 0; i < 3; i++) {
-        for (int j = 0; j < 3; j++) a[i][j] = Acm[i + 3 * j];
-        a[i][3] = b[i];
-    }
-    for (int col = 0; col < 3; col++) {
-        int p = col;
-        for (int r = col + 1; r < 3; r++)
-            if (fabs(a[r][col]) > fabs(a[p][col])) p = r;
-        if (p != col)
-            for (int j = 0; j < 4; j++) {
-                const double t = a[col][j];
-                a[col][j] = a[p][j];
-                a[p][j] = t;
-            }
-        for (int r = col + 1; r < 3; r++) {
-            const double f = a[r][col] / a[col][col];
-            for (int j = col; j < 4; j++) a[r][j] -= f * a[col][j];
-        }
-    }
-    for (int i = 2; i >= 0; i--) {
-        double s = a[i][3];
-        for (int j = i + 1; j < 3; j++) s -= a[i][j] * y[j];
-        y[i] = s / a[i][i];
-    }
-}
-
-/* Everything of step k that does not depend on the candidate gains. */
+/* Everything of step k that does not depend on the candidate gains: the predicted disturbance,
+ * the target and, for the closed form, vgt_ga_free_<integrator> (once per step). */
 static void prepare_step(ga_ctx *c, const double *xk, int64_t k) {
     const ga_config *cfg = c->cfg;
     const ga_problem *pb = c->prob;
-    const double *ref = pb->ref + 9 * k;
     c->xk = xk;
     c->k = k;
-    for (int i = 0; i < 3; i++) {
-        c->fd_pred[i] = cfg->causal ? 0.0 : pb->fd[3 * k + i];
-        c->e[i] = ref[i] - xk[i];
-        c->ed[i] = ref[3 + i] - xk[3 + i];
-    }
+    for (int i = 0; i < 3; i++) c->fd_pred[i] = cfg->causal ? 0.0 : pb->fd[3 * k + i];
     const double *pt = pb->p_task + 2 * clamp_index(c, k + cfg->horizon);
     c->target[0] = pt[0];
     c->target[1] = pt[1];
     if (c->use_shortcut) {
-        /* With the controller's model equal to the plant's, M qdd + C = M qdd_ref + C + Fd gives
-         * qdd = qdd_ref(K) + M^-1 Fd, and the predicted position is
-         * q + a dt qd + dt^2 (qdd_d + M^-1 Fd_pred + Kp e + Kv ed): only M(q_k) is needed, once
-         * per step, instead of H generated steps per candidate. */
-        const double dt = pb->dt, a = cfg->integrator == GA_EULER ? 2.0 : 1.0;
-        double M[9], y[3] = {0, 0, 0};
-        if (c->fd_pred[0] != 0 || c->fd_pred[1] != 0 || c->fd_pred[2] != 0) {
-            c->mc.arg[0] = xk;
-            c->mc.arg[1] = xk + 3;
-            c->mc.res[0] = M;
-            c->mc.res[1] = NULL; /* C(q, qd) is not needed: generated code skips NULL results */
-            fnbuf_call(&c->mc);
-            solve3(M, c->fd_pred, y);
-        }
-        for (int i = 0; i < 3; i++)
-            c->base[i] = xk[i] + a * dt * xk[3 + i] + dt * dt * (ref[6 + i] + y[i]);
+        c->free_resp.arg[c->free_in[FR_X]] = xk;
+        c->free_resp.arg[c->free_in[FR_REF]] = pb->ref + 9 * k;
+        fnbuf_call(&c->free_resp);
     }
 }
 
-/* Bind the step function's arguments for step k (reference rows clamped to the last sample). */
-static void set_step_args(ga_ctx *c, const double *x, int64_t k, const double *kpc,
-                          const double *kvc, const double *fd, double *x_next, double *force) {
+/* Bind the step function's arguments for step k (reference rows clamped to the last sample);
+ * Kcm: column-major Kp, then Kv. */
+static void set_step_args(ga_ctx *c, const double *x, int64_t k, const double *Kcm,
+                          const double *fd, double *x_next, double *force) {
     fnbuf *s = &c->step;
     const double *ref = c->prob->ref;
-    s->arg[c->slot[IN_X]] = x;
-    s->arg[c->slot[IN_REF]] = ref + 9 * clamp_index(c, k);
-    if (c->slot[IN_REF_NEXT] >= 0) s->arg[c->slot[IN_REF_NEXT]] = ref + 9 * clamp_index(c, k + 1);
-    s->arg[c->slot[IN_KP]] = kpc;
-    s->arg[c->slot[IN_KV]] = kvc;
-    s->arg[c->slot[IN_FD]] = fd;
-    s->arg[c->slot[IN_DT]] = &c->prob->dt;
-    s->res[0] = x_next;
-    s->res[1] = force;
+    s->arg[c->step_in[ST_X]] = x;
+    s->arg[c->step_in[ST_REF]] = ref + 9 * clamp_index(c, k);
+    if (c->step_in[ST_REF_NEXT] >= 0)
+        s->arg[c->step_in[ST_REF_NEXT]] = ref + 9 * clamp_index(c, k + 1);
+    s->arg[c->step_in[ST_KP]] = Kcm;
+    s->arg[c->step_in[ST_KV]] = Kcm + 9;
+    s->arg[c->step_in[ST_FD]] = fd;
+    s->res[c->step_out[ST_X_NEXT]] = x_next;
+    s->res[c->step_out[ST_F]] = force;
 }
 
-static inline void to_colmajor(const double *rm, double *cm) {
-    for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 3; j++) cm[i + 3 * j] = rm[3 * i + j];
-}
-
-/* Fitness of gains (row-major kp, kv) at the prepared step: |fk(q_{k+H})[:2] - p_d(t_{k+H})|.
- * Non-finite predictions (a state that does not assemble) get +inf, the worst rank. */
-static double fitness_gains(ga_ctx *c, const double *kp, const double *kv) {
-    double q[3], pose[3];
+/* Fitness of the gains G (row-major Kp, then Kv) at the prepared step:
+ * |fk(q_{k+H})[:2] - p_d(t_{k+H})|, by the closed form (vgt_ga_fitness) or by H generated steps
+ * with the same gains and the predicted disturbance (then vgt_ga_task_error). Non-finite
+ * predictions (a state that does not assemble) get +inf, the worst rank. */
+static double fitness_gains(ga_ctx *c, const double *G) {
     if (c->use_shortcut) {
-        const double dt2 = c->prob->dt * c->prob->dt;
-        for (int i = 0; i < 3; i++) {
-            double acc = 0;
-            for (int j = 0; j < 3; j++) acc += kp[3 * i + j] * c->e[j] + kv[3 * i + j] * c->ed[j];
-            q[i] = c->base[i] + dt2 * acc;
-        }
+        c->fit.arg[c->fit_in[FI_KT]] = G;
+        fnbuf_call(&c->fit);
     } else {
-        /* general path: H generated steps with the same gains and the predicted disturbance */
-        double kpc[9], kvc[9], xa[6], xb[6], force[3];
-        to_colmajor(kp, kpc);
-        to_colmajor(kv, kvc);
+        double Kcm[18], xa[6], xb[6], force[3];
+        to_colmajor(G, Kcm);
         memcpy(xa, c->xk, sizeof xa);
         for (int j = 0; j < c->cfg->horizon; j++) {
-            set_step_args(c, xa, c->k + j, kpc, kvc, c->fd_pred, xb, force);
+            set_step_args(c, xa, c->k + j, Kcm, c->fd_pred, xb, force);
             fnbuf_call(&c->step);
             memcpy(xa, xb, sizeof xa);
         }
-        memcpy(q, xa, sizeof q);
+        c->task.arg[c->task_in[TE_Q]] = xa;
+        fnbuf_call(&c->task);
     }
-    c->fk.arg[0] = q;
-    c->fk.res[0] = pose;
-    fnbuf_call(&c->fk);
-    const double ex = pose[0] - c->target[0], ey = pose[1] - c->target[1];
-    const double r = sqrt(ex * ex + ey * ey);
-    return isfinite(r) ? r : INFINITY;
+    return isfinite(c->error) ? c->error : INFINITY;
 }
 
 static double fitness_words(ga_ctx *c, const uint64_t *w) {
-    double kp[9], kv[9];
-    decode_words(c->cfg, w, kp, kv);
-    return fitness_gains(c, kp, kv);
+    double G[18];
+    decode_words(c->cfg, w, G);
+    return fitness_gains(c, G);
 }
 
 /* --- one GA run at the prepared step ------------------------------------------------------- */
@@ -643,22 +605,27 @@ static int argmax(const double *v, int n) {
     return worst;
 }
 
+
+/* The fitness of n chromosomes (consecutive rows of c->words words). */
+static void evaluate(ga_ctx *c, const uint64_t *pop, int n, double *err) {
+    for (int i = 0; i < n; i++) err[i] = fitness_words(c, pop + (size_t)i * c->words);
+}
+
 /* The GA of paper 2.3.3 at one control step. The initial population is random ("without
  * depending on the previous outcomes"), optionally with the last step's elite as individual 0.
  * Each generation: rank -> SUS -> shuffle -> uniform crossover of consecutive pairs with
  * probability p_crossover -> bit mutation -> evaluate -> the elite (best so far) replaces the
- * worst offspring. Writes the elite's gains (row-major), its fitness and, if trace is not NULL,
- * the elite's fitness after each generation (generations + 1 values, the first for the initial
- * population). The elite never gets worse, so trace is non-increasing. */
-static void optimize_step(ga_ctx *c, ga_state *st, double *kp, double *kv, double *best,
-                          double *trace) {
+ * worst offspring. Writes the elite's gains G (row-major Kp, Kv), its fitness and, if
+ * trace is not NULL, the elite's fitness after each generation (generations + 1 values, the
+ * first for the initial population). The elite never gets worse, so trace is non-increasing. */
+static void optimize_step(ga_ctx *c, ga_state *st, double *G, double *best, double *trace) {
     const ga_config *cfg = c->cfg;
     const int n = cfg->population, W = c->words;
     uint64_t *rng = st->rng;
     uint64_t elite[GA_MAX_WORDS];
     for (int i = 0; i < n; i++) random_individual(c, rng, c->pop + (size_t)i * W);
     if (cfg->seed_from_previous && st->has_prev) memcpy(c->pop, st->prev_elite, W * sizeof *elite);
-    for (int i = 0; i < n; i++) c->err[i] = fitness_words(c, c->pop + (size_t)i * W);
+    evaluate(c, c->pop, n, c->err);
     int ib = argmin(c->err, n);
     memcpy(elite, c->pop + (size_t)ib * W, W * sizeof *elite);
     double elite_err = c->err[ib];
@@ -678,7 +645,7 @@ static void optimize_step(ga_ctx *c, ga_state *st, double *kp, double *kv, doubl
         for (int i = 0; i < n; i++)
             memcpy(c->off + (size_t)i * W, c->pop + (size_t)c->idx[i] * W, W * sizeof *elite);
         vary(c, rng, c->off, n);
-        for (int i = 0; i < n; i++) c->err_off[i] = fitness_words(c, c->off + (size_t)i * W);
+        evaluate(c, c->off, n, c->err_off);
         const int iw = argmax(c->err_off, n);
         memcpy(c->off + (size_t)iw * W, elite, W * sizeof *elite);
         c->err_off[iw] = elite_err;
@@ -695,12 +662,13 @@ static void optimize_step(ga_ctx *c, ga_state *st, double *kp, double *kv, doubl
         }
         if (trace) trace[g] = elite_err;
     }
-    decode_words(cfg, elite, kp, kv);
+    decode_words(cfg, elite, G);
     *best = elite_err;
     memset(st->prev_elite, 0, sizeof st->prev_elite);
     memcpy(st->prev_elite, elite, W * sizeof *elite);
     st->has_prev = 1;
 }
+
 
 /* --- entry points -------------------------------------------------------------------------- */
 
@@ -726,16 +694,22 @@ int ga_eval_gains(const ga_config *cfg, const ga_problem *prob, const double *xk
         return GA_ERR_ARGS;
     }
     prepare_step(&c, xk, k);
-    for (int i = 0; i < n; i++) out[i] = fitness_gains(&c, kp + 9 * i, kv + 9 * i);
+    for (int i = 0; i < n; i++) {
+        double G[18];
+        memcpy(G, kp + 9 * i, 9 * sizeof *G);
+        memcpy(G + 9, kv + 9 * i, 9 * sizeof *G);
+        out[i] = fitness_gains(&c, G);
+    }
     ctx_free(&c);
     return GA_OK;
 }
 
-/* One GA at state xk and step k (the debug entry point): the elite's gains, fitness and the
- * per-generation trace (generations + 1 values). Advances st like a control step does. */
+/* One GA at state xk and step k (the debug entry point): the elite's gains (row-major), fitness
+ * and the per-generation trace (generations + 1 values). Advances st like a control step does. */
 int ga_optimize(const ga_config *cfg, const ga_problem *prob, ga_state *st, const double *xk,
                 int64_t k, double *kp, double *kv, double *best, double *trace) {
     ga_ctx c;
+    double G[18];
     int rc = ctx_init(&c, cfg, prob);
     if (rc != GA_OK) return rc;
     if (k < 0 || k >= prob->n) {
@@ -743,17 +717,19 @@ int ga_optimize(const ga_config *cfg, const ga_problem *prob, ga_state *st, cons
         return GA_ERR_ARGS;
     }
     prepare_step(&c, xk, k);
-    optimize_step(&c, st, kp, kv, best, trace);
+    optimize_step(&c, st, G, best, trace);
+    memcpy(kp, G, 9 * sizeof *G);
+    memcpy(kv, G + 9, 9 * sizeof *G);
     ctx_free(&c);
     return GA_OK;
 }
 
 /* The closed loop for steps k0 <= k < k1 (paper Fig. 3 with the GA of 2.3.3): at each step the
- * GA chooses (Kp, Kv) from the state x[k]; the true plant is then advanced with those gains and
- * the real disturbance fd[k] by the generated step of the chosen integrator. x is (n, 6) and
- * x[k0] must hold the state at step k0; x[k+1] is written for k + 1 < n. F, kp, kv, fitness
- * receive row k (forces of Eq. 20, gains row-major, elite fitness). Returns 0, a negative error
- * code, or k + 1 if the state after step k is not finite (the run stops there). */
+ * GA chooses (Kp, Kv) from the state x[k]; the plant is then advanced with those gains and the
+ * real disturbance fd[k] by the generated step. x is (n, 6) and x[k0] must hold the state at
+ * step k0; x[k+1] is written for k + 1 < n. F, kp, kv, fitness receive row k (forces of Eq. 20,
+ * gains row-major, elite fitness). Returns 0, a negative error code, or k + 1 if the state after
+ * step k is not finite (the run stops there). */
 int ga_cfc_run(const ga_config *cfg, const ga_problem *prob, ga_state *st, int64_t k0, int64_t k1,
                double *x, double *F, double *kp, double *kv, double *fitness) {
     ga_ctx c;
@@ -764,12 +740,13 @@ int ga_cfc_run(const ga_config *cfg, const ga_problem *prob, ga_state *st, int64
         return GA_ERR_ARGS;
     }
     for (int64_t k = k0; k < k1; k++) {
-        double *xk = x + 6 * k, xn[6], kpc[9], kvc[9];
+        double *xk = x + 6 * k, xn[6], G[18], Kcm[18];
         prepare_step(&c, xk, k);
-        optimize_step(&c, st, kp + 9 * k, kv + 9 * k, fitness + k, NULL);
-        to_colmajor(kp + 9 * k, kpc);
-        to_colmajor(kv + 9 * k, kvc);
-        set_step_args(&c, xk, k, kpc, kvc, prob->fd + 3 * k, xn, F + 3 * k);
+        optimize_step(&c, st, G, fitness + k, NULL);
+        memcpy(kp + 9 * k, G, 9 * sizeof *G);
+        memcpy(kv + 9 * k, G + 9, 9 * sizeof *G);
+        to_colmajor(G, Kcm);
+        set_step_args(&c, xk, k, Kcm, prob->fd + 3 * k, xn, F + 3 * k);
         fnbuf_call(&c.step);
         int finite = 1;
         for (int i = 0; i < 6; i++) finite &= isfinite(xn[i]) != 0;
