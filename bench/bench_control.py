@@ -47,8 +47,8 @@ def run() -> list[str]:
     args = (model, task.t, res.q, res.qd, res.qdd, kp, kv)
 
     def fixed(integrator):
-        problem = Problem(task.t, res.q, res.qd, res.qdd, fd=fd, integrator=integrator)
-        return simulate(model, problem, FixedGains(kp, kv))
+        problem = Problem(task.t, res.q, res.qd, res.qdd, fd=fd)  # validated in the timing too
+        return simulate(model, problem, FixedGains(kp, kv), integrator)
 
     sim = fixed("euler")
     t_c = best_time(lambda: fixed("euler"), repeat=5)

@@ -54,14 +54,16 @@ def build(fk: ca.Function, mc: ca.Function, steps: list) -> list:
              "ref": "reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]",
              "Fd": "disturbance the prediction assumes, held [N]", "dt": "time step [s]"},
             {"base": f"q_k + {a:g} dt qdot_k + dt^2 (qddot_d + M^-1 F_d) [m]",
-             "e": "q_d - q at t_k [m]", "ed": "qdot_d - qdot at t_k [m/s]"}))
+             "e": "q_d - q at t_k [m]", "ed": "qdot_d - qdot at t_k [m/s]",
+             "dt2": "dt^2 [s^2]"}))
     target_doc = "desired tool position (x_d, y_d) at t_{k+H} [m]"
     specs.append(FunctionSpec(
         _fitness(fk), "the GA's fitness of one candidate: |fk(base + dt^2 (Kp e + Kv edot))"
         "[:2] - p_d| (paper 2.3.3)",
         {"KT": "gains [Kp^T Kv^T] (3x6; stored as Kp, then Kv, row-major) [1/s^2, 1/s]",
          "base": "from vgt_ga_free_<integrator> [m]",
-         "e": "q_d - q at t_k [m]", "ed": "qdot_d - qdot at t_k [m/s]", "dt": "time step [s]",
+         "e": "q_d - q at t_k [m]", "ed": "qdot_d - qdot at t_k [m/s]",
+         "dt2": "dt^2 [s^2] (from vgt_ga_free_<integrator>: squared once per step)",
          "target": target_doc},
         {"error": "predicted task-space position error [m]"}))
     specs.append(FunctionSpec(
@@ -131,8 +133,9 @@ def _free_response(mc: ca.Function, a: float, name: str, horizon: int) -> ca.Fun
     base = [q[i] + a * dt * qd[i] + dt * dt * (ref[6 + i] + y[i]) for i in range(3)]
     e = ref[:3] - q
     ed = ref[3:6] - qd
-    return ca.Function(f"vgt_ga_free_{name}", [x, ref, fd, dt], [ca.vertcat(*base), e, ed],
-                       ["x", "ref", "Fd", "dt"], ["base", "e", "ed"], OPTS)
+    return ca.Function(f"vgt_ga_free_{name}", [x, ref, fd, dt],
+                       [ca.vertcat(*base), e, ed, dt * dt],
+                       ["x", "ref", "Fd", "dt"], ["base", "e", "ed", "dt2"], OPTS)
 
 
 def _task_error_of(pose: ca.SX, target: ca.SX) -> ca.SX:
@@ -148,9 +151,8 @@ def _fitness(fk: ca.Function) -> ca.Function:
     base = ca.SX.sym("base", 3)
     e = ca.SX.sym("e", 3)
     ed = ca.SX.sym("ed", 3)
-    dt = ca.SX.sym("dt")
+    dt2 = ca.SX.sym("dt2")
     target = ca.SX.sym("target", 2)
-    dt2 = dt * dt
     q = []
     for i in range(3):
         acc = KT[0, i] * e[0] + KT[0, 3 + i] * ed[0]  # Kp[i, 0] e_0 + Kv[i, 0] ed_0
@@ -158,8 +160,8 @@ def _fitness(fk: ca.Function) -> ca.Function:
             acc = acc + (KT[j, i] * e[j] + KT[j, 3 + i] * ed[j])
         q.append(base[i] + dt2 * acc)
     err = _task_error_of(fk(ca.vertcat(*q)), target)
-    return ca.Function("vgt_ga_fitness", [KT, base, e, ed, dt, target], [err],
-                       ["KT", "base", "e", "ed", "dt", "target"], ["error"], OPTS)
+    return ca.Function("vgt_ga_fitness", [KT, base, e, ed, dt2, target], [err],
+                       ["KT", "base", "e", "ed", "dt2", "target"], ["error"], OPTS)
 
 
 def _task_error(fk: ca.Function) -> ca.Function:
@@ -188,7 +190,7 @@ def _check_closed_form(free: ca.Function, step: ca.Function, fk: ca.Function,
         ref = np.r_[q + rng.uniform(-1e-3, 1e-3, 3), rng.uniform(-0.3, 0.3, 6)]
         kp, kv = rng.uniform(0, 1e4, (3, 3)), rng.uniform(0, 300, (3, 3))
         fd, dt = rng.uniform(-2, 2, 3), 1e-3
-        base, e, ed = (np.asarray(v).ravel() for v in free(x, ref, fd, dt))
+        base, e, ed, _ = (np.asarray(v).ravel() for v in free(x, ref, fd, dt))
         closed = base + dt**2 * (kp @ e + kv @ ed)
         xk = x
         for _ in range(horizon):  # the reference held: the closed form takes ref at t_k

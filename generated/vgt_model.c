@@ -1,6 +1,6 @@
 /* vgt_sym generated code: VGT planar manipulator (paper Eqs. 1-18, MODEL.md).
  * geometry: codegen/geometry.toml sha256 dea7550cbd93ea64a4d885ca494c96fff9138cd96fdfa923577848892001f3de
- * derivation sources sha256 ce83c77255fc21b35386a584241c144e11871c8088f5c5e166a68a8f0790fdb1
+ * derivation sources sha256 261bd2af448dda17dbcec7aac928c851207c3fdbac5a66281374dabce026d14a
  * made by: sympy 1.14.0, casadi 3.8.2
  * Do not edit: run `make codegen`. Functions and their inputs: manifest.json.
  */
@@ -10360,7 +10360,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int
   return 0;
 }
 
-/* vgt_ga_free_euler:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3]) */
+/* vgt_ga_free_euler:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3],dt2) */
 static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -10901,8 +10901,8 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a02=(a09+a02);
   a16=arg[1]? arg[1][8] : 0;
   a16=(a16+a36);
-  a01=(a01*a16);
-  a02=(a02+a01);
+  a16=(a01*a16);
+  a02=(a02+a16);
   if (res[0]!=0) res[0][2]=a02;
   a02=arg[1]? arg[1][0] : 0;
   a02=(a02-a00);
@@ -10922,6 +10922,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a02=arg[1]? arg[1][5] : 0;
   a02=(a02-a05);
   if (res[2]!=0) res[2][2]=a02;
+  if (res[3]!=0) res[3][0]=a01;
   return 0;
 }
 
@@ -10944,7 +10945,7 @@ CASADI_SYMBOL_EXPORT void vgt_ga_free_euler_decref(void) {
 
 CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_euler_n_in(void) { return 4;}
 
-CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_euler_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_euler_n_out(void) { return 4;}
 
 CASADI_SYMBOL_EXPORT casadi_real vgt_ga_free_euler_default_in(casadi_int i) {
   switch (i) {
@@ -10967,6 +10968,7 @@ CASADI_SYMBOL_EXPORT const char* vgt_ga_free_euler_name_out(casadi_int i) {
     case 0: return "base";
     case 1: return "e";
     case 2: return "ed";
+    case 3: return "dt2";
     default: return 0;
   }
 }
@@ -10986,13 +10988,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_free_euler_sparsity_out(casadi_int
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s0;
+    case 3: return casadi_s5;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4;
-  if (sz_res) *sz_res = 3;
+  if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -11000,13 +11003,13 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work(casadi_int *sz_arg, casadi_int* 
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* vgt_ga_free_semi_implicit:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3]) */
+/* vgt_ga_free_semi_implicit:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3],dt2) */
 static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -11546,8 +11549,8 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a01=(a09+a01);
   a16=arg[1]? arg[1][8] : 0;
   a16=(a16+a36);
-  a04=(a04*a16);
-  a01=(a01+a04);
+  a16=(a04*a16);
+  a01=(a01+a16);
   if (res[0]!=0) res[0][2]=a01;
   a01=arg[1]? arg[1][0] : 0;
   a01=(a01-a00);
@@ -11567,6 +11570,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a01=arg[1]? arg[1][5] : 0;
   a01=(a01-a05);
   if (res[2]!=0) res[2][2]=a01;
+  if (res[3]!=0) res[3][0]=a04;
   return 0;
 }
 
@@ -11589,7 +11593,7 @@ CASADI_SYMBOL_EXPORT void vgt_ga_free_semi_implicit_decref(void) {
 
 CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_semi_implicit_n_in(void) { return 4;}
 
-CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_semi_implicit_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_semi_implicit_n_out(void) { return 4;}
 
 CASADI_SYMBOL_EXPORT casadi_real vgt_ga_free_semi_implicit_default_in(casadi_int i) {
   switch (i) {
@@ -11612,6 +11616,7 @@ CASADI_SYMBOL_EXPORT const char* vgt_ga_free_semi_implicit_name_out(casadi_int i
     case 0: return "base";
     case 1: return "e";
     case 2: return "ed";
+    case 3: return "dt2";
     default: return 0;
   }
 }
@@ -11631,13 +11636,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_free_semi_implicit_sparsity_out(ca
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s0;
+    case 3: return casadi_s5;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4;
-  if (sz_res) *sz_res = 3;
+  if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -11645,13 +11651,13 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work(casadi_int *sz_arg, casa
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* vgt_ga_fitness:(KT[3x6],base[3],e[3],ed[3],dt,target[2])->(error) */
+/* vgt_ga_fitness:(KT[3x6],base[3],e[3],ed[3],dt2,target[2])->(error) */
 static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15;
@@ -11659,7 +11665,6 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a01=1.2800000000000000e-01;
   a02=arg[1]? arg[1][2] : 0;
   a03=arg[4]? arg[4][0] : 0;
-  a03=casadi_sq(a03);
   a04=arg[0]? arg[0][6] : 0;
   a05=arg[2]? arg[2][0] : 0;
   a04=(a04*a05);
@@ -11809,7 +11814,7 @@ CASADI_SYMBOL_EXPORT const char* vgt_ga_fitness_name_in(casadi_int i) {
     case 1: return "base";
     case 2: return "e";
     case 3: return "ed";
-    case 4: return "dt";
+    case 4: return "dt2";
     case 5: return "target";
     default: return 0;
   }
@@ -15873,15 +15878,15 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, cas
   return 0;
 }
 
-/* map1024_vgt_ga_free_euler:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024]) */
+/* map1024_vgt_ga_free_euler:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
 static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
   arg1 = arg+4;
   for (i=0; i<4; ++i) arg1[i]=arg[i];
-  res1 = res+3;
-  for (i=0; i<3; ++i) res1[i]=res[i];
+  res1 = res+4;
+  for (i=0; i<4; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
     if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=6;
@@ -15891,13 +15896,14 @@ static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw
     if (res1[0]) res1[0]+=3;
     if (res1[1]) res1[1]+=3;
     if (res1[2]) res1[2]+=3;
+    if (res1[3]) res1[3]+=1;
   }
   return 0;
 }
 
-/* vgt_ga_free_euler_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024]) */
+/* vgt_ga_free_euler_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
 static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+3, *w4=w+62, *w5=w+3134, *w6=w+6206;
+  casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -15907,7 +15913,7 @@ static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2] : casadi_zeros;
   /* #3: @3 = input[3][0] */
   wr3 = arg[3] ? arg[3] : casadi_zeros;
-  /* #4: {@4, @5, @6} = map1024_vgt_ga_free_euler(@0, @1, @2, @3) */
+  /* #4: {@4, @5, @6, @7} = map1024_vgt_ga_free_euler(@0, @1, @2, @3) */
   arg1[0]=wr0;
   arg1[1]=wr1;
   arg1[2]=wr2;
@@ -15915,6 +15921,7 @@ static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[0]=w4;
   res1[1]=w5;
   res1[2]=w6;
+  res1[3]=w7;
   if (casadi_f63(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
@@ -15922,6 +15929,8 @@ static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw
   casadi_copy(w5, 3072, res[1]);
   /* #7: output[2][0] = @6 */
   casadi_copy(w6, 3072, res[2]);
+  /* #8: output[3][0] = @7 */
+  casadi_copy(w7, 1024, res[3]);
   return 0;
 }
 
@@ -15944,7 +15953,7 @@ CASADI_SYMBOL_EXPORT void vgt_ga_free_euler_map_decref(void) {
 
 CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_euler_map_n_in(void) { return 4;}
 
-CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_euler_map_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_euler_map_n_out(void) { return 4;}
 
 CASADI_SYMBOL_EXPORT casadi_real vgt_ga_free_euler_map_default_in(casadi_int i) {
   switch (i) {
@@ -15967,6 +15976,7 @@ CASADI_SYMBOL_EXPORT const char* vgt_ga_free_euler_map_name_out(casadi_int i) {
     case 0: return "base";
     case 1: return "e";
     case 2: return "ed";
+    case 3: return "dt2";
     default: return 0;
   }
 }
@@ -15986,35 +15996,36 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_free_euler_map_sparsity_out(casadi
     case 0: return casadi_s9;
     case 1: return casadi_s9;
     case 2: return casadi_s9;
+    case 3: return casadi_s14;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 12;
-  if (sz_res) *sz_res = 9;
+  if (sz_res) *sz_res = 12;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 9278;
+  if (sz_w) *sz_w = 10302;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 9*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 9278*sizeof(casadi_real);
+  if (sz_w) *sz_w = 10302*sizeof(casadi_real);
   return 0;
 }
 
-/* map1024_vgt_ga_free_semi_implicit:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024]) */
+/* map1024_vgt_ga_free_semi_implicit:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
 static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
   arg1 = arg+4;
   for (i=0; i<4; ++i) arg1[i]=arg[i];
-  res1 = res+3;
-  for (i=0; i<3; ++i) res1[i]=res[i];
+  res1 = res+4;
+  for (i=0; i<4; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
     if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=6;
@@ -16024,13 +16035,14 @@ static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw
     if (res1[0]) res1[0]+=3;
     if (res1[1]) res1[1]+=3;
     if (res1[2]) res1[2]+=3;
+    if (res1[3]) res1[3]+=1;
   }
   return 0;
 }
 
-/* vgt_ga_free_semi_implicit_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024]) */
+/* vgt_ga_free_semi_implicit_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
 static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+3, *w4=w+62, *w5=w+3134, *w6=w+6206;
+  casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
   wr0 = arg[0] ? arg[0] : casadi_zeros;
@@ -16040,7 +16052,7 @@ static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw
   wr2 = arg[2] ? arg[2] : casadi_zeros;
   /* #3: @3 = input[3][0] */
   wr3 = arg[3] ? arg[3] : casadi_zeros;
-  /* #4: {@4, @5, @6} = map1024_vgt_ga_free_semi_implicit(@0, @1, @2, @3) */
+  /* #4: {@4, @5, @6, @7} = map1024_vgt_ga_free_semi_implicit(@0, @1, @2, @3) */
   arg1[0]=wr0;
   arg1[1]=wr1;
   arg1[2]=wr2;
@@ -16048,6 +16060,7 @@ static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[0]=w4;
   res1[1]=w5;
   res1[2]=w6;
+  res1[3]=w7;
   if (casadi_f65(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
@@ -16055,6 +16068,8 @@ static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw
   casadi_copy(w5, 3072, res[1]);
   /* #7: output[2][0] = @6 */
   casadi_copy(w6, 3072, res[2]);
+  /* #8: output[3][0] = @7 */
+  casadi_copy(w7, 1024, res[3]);
   return 0;
 }
 
@@ -16077,7 +16092,7 @@ CASADI_SYMBOL_EXPORT void vgt_ga_free_semi_implicit_map_decref(void) {
 
 CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_semi_implicit_map_n_in(void) { return 4;}
 
-CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_semi_implicit_map_n_out(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_free_semi_implicit_map_n_out(void) { return 4;}
 
 CASADI_SYMBOL_EXPORT casadi_real vgt_ga_free_semi_implicit_map_default_in(casadi_int i) {
   switch (i) {
@@ -16100,6 +16115,7 @@ CASADI_SYMBOL_EXPORT const char* vgt_ga_free_semi_implicit_map_name_out(casadi_i
     case 0: return "base";
     case 1: return "e";
     case 2: return "ed";
+    case 3: return "dt2";
     default: return 0;
   }
 }
@@ -16119,23 +16135,24 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_free_semi_implicit_map_sparsity_ou
     case 0: return casadi_s9;
     case 1: return casadi_s9;
     case 2: return casadi_s9;
+    case 3: return casadi_s14;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 12;
-  if (sz_res) *sz_res = 9;
+  if (sz_res) *sz_res = 12;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 9278;
+  if (sz_w) *sz_w = 10302;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 9*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 9278*sizeof(casadi_real);
+  if (sz_w) *sz_w = 10302*sizeof(casadi_real);
   return 0;
 }
 

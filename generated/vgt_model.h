@@ -374,7 +374,7 @@ const casadi_int* vgt_ga_free_euler_sparsity_out(casadi_int i);
 int vgt_ga_free_euler_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define vgt_ga_free_euler_SZ_ARG 4
-#define vgt_ga_free_euler_SZ_RES 3
+#define vgt_ga_free_euler_SZ_RES 4
 #define vgt_ga_free_euler_SZ_IW 0
 #define vgt_ga_free_euler_SZ_W 0
 int vgt_ga_free_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -392,7 +392,7 @@ const casadi_int* vgt_ga_free_semi_implicit_sparsity_out(casadi_int i);
 int vgt_ga_free_semi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define vgt_ga_free_semi_implicit_SZ_ARG 4
-#define vgt_ga_free_semi_implicit_SZ_RES 3
+#define vgt_ga_free_semi_implicit_SZ_RES 4
 #define vgt_ga_free_semi_implicit_SZ_IW 0
 #define vgt_ga_free_semi_implicit_SZ_W 0
 int vgt_ga_fitness(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -770,9 +770,9 @@ const casadi_int* vgt_ga_free_euler_map_sparsity_out(casadi_int i);
 int vgt_ga_free_euler_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define vgt_ga_free_euler_map_SZ_ARG 12
-#define vgt_ga_free_euler_map_SZ_RES 9
+#define vgt_ga_free_euler_map_SZ_RES 12
 #define vgt_ga_free_euler_map_SZ_IW 0
-#define vgt_ga_free_euler_map_SZ_W 9278
+#define vgt_ga_free_euler_map_SZ_W 10302
 int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int vgt_ga_free_semi_implicit_map_checkout(void);
 void vgt_ga_free_semi_implicit_map_release(int mem);
@@ -788,9 +788,9 @@ const casadi_int* vgt_ga_free_semi_implicit_map_sparsity_out(casadi_int i);
 int vgt_ga_free_semi_implicit_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define vgt_ga_free_semi_implicit_map_SZ_ARG 12
-#define vgt_ga_free_semi_implicit_map_SZ_RES 9
+#define vgt_ga_free_semi_implicit_map_SZ_RES 12
 #define vgt_ga_free_semi_implicit_map_SZ_IW 0
-#define vgt_ga_free_semi_implicit_map_SZ_W 9278
+#define vgt_ga_free_semi_implicit_map_SZ_W 10302
 int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int vgt_ga_task_error_map_checkout(void);
 void vgt_ga_task_error_map_release(int mem);

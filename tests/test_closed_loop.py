@@ -113,12 +113,12 @@ def test_integrators_come_from_the_manifest(model):
     assert set(names) == {"euler", "semi_implicit", "rk4"}
     finals = set()
     for name in names:
-        r = simulate(model, problem(model, integrator=name), FixedGains(KP, KV))
+        r = simulate(model, problem(model), FixedGains(KP, KV), name)
         assert r.integrator == name
         finals.add(tuple(r.q[-1]))
     assert len(finals) == len(names)  # each is its own integrator
     with pytest.raises(InvalidInputError, match=r"integrator must be one of \['euler'"):
-        simulate(model, problem(model, integrator="leapfrog"), FixedGains(KP, KV))
+        simulate(model, problem(model), FixedGains(KP, KV), "leapfrog")
 
 
 # --- one divergence error ----------------------------------------------------------------------

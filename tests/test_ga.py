@@ -34,15 +34,15 @@ def at_rest(ref) -> np.ndarray:
     return np.r_[ref[0, :3], 0.0, 0.0, 0.0]
 
 
-def problem(ref, p, fd, integrator="euler", dt=DT, x0=None) -> Problem:
+def problem(ref, p, fd, dt=DT, x0=None) -> Problem:
     """The closed-loop problem of a joint reference: fd (n, 3) samples, one per step used."""
     n = len(ref)
     return Problem(np.arange(n) * dt, ref[:, :3], ref[:, 3:6], ref[:, 6:], p_task=p,
-                   fd=fd[: n - 1], x0=at_rest(ref) if x0 is None else x0, integrator=integrator)
+                   fd=fd[: n - 1], x0=at_rest(ref) if x0 is None else x0)
 
 
 def run_ga(model, ref, p, fd, integrator="euler", config=None, seed=0, **kw):
-    return simulate(model, problem(ref, p, fd, integrator), GA(config, seed=seed), **kw)
+    return simulate(model, problem(ref, p, fd), GA(config, seed=seed), integrator, **kw)
 
 
 # --- decoding ----------------------------------------------------------------------------------
@@ -318,7 +318,7 @@ def test_closed_loop_is_the_plant_driven_by_the_chosen_gains(model, integrator):
     ref, p = joint_sine(model, n)
     fd = disturbance(n, 9)
     res = run_ga(model, ref, p, fd, integrator, seed=2)
-    sim = simulate(model, problem(ref, p, fd, integrator), GainSchedule(res.Kp, res.Kv))
+    sim = simulate(model, problem(ref, p, fd), GainSchedule(res.Kp, res.Kv), integrator)
     for name in ("q", "qd", "F"):
         np.testing.assert_array_equal(getattr(res, name), getattr(sim, name))
 

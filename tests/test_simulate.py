@@ -28,8 +28,7 @@ def error_dynamics_residual(model, q, e, ed, edd, fd, kp, kv) -> np.ndarray:
 def run(model, t, q_d, qd_d, qdd_d, kp, kv, integrator="euler", fd=None, x0=None):
     """Fixed gains for (3, 3) matrices, a schedule for (N - 1, 3, 3)."""
     ctrl = FixedGains(kp, kv) if np.ndim(kp) == 2 else GainSchedule(kp, kv)
-    return simulate(model, Problem(t, q_d, qd_d, qdd_d, fd=fd, x0=x0, integrator=integrator),
-                    ctrl)
+    return simulate(model, Problem(t, q_d, qd_d, qdd_d, fd=fd, x0=x0), ctrl, integrator)
 
 
 def joint_reference(dt: float, t_end: float = 1.0, amp: float = 0.02, w: float = 3.0):

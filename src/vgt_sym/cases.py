@@ -68,14 +68,14 @@ def run_case(model: Model, case: str, controller: str = "fixed", integrator: str
     task, res = resolved if resolved is not None else resolve_case(model, case, dt)
     n = len(task.t)
     # MODEL.md: the robot at rest at q_d(0) (Problem's default start), the disturbance seeded
-    problem = Problem(task.t, res.q, res.qd, res.qdd, p_task=task.p, fd=disturbance(n - 1, seed),
-                      integrator=integrator)
+    problem = Problem(task.t, res.q, res.qd, res.qdd, p_task=task.p, fd=disturbance(n - 1, seed))
     if controller == "fixed":
         ctrl = FixedGains(*FIXED_GAINS[case])
     else:
         ctrl = GA(fitness=controller.removeprefix("ga-"), seed=seed)
     # (a progress bar only for the GA: the fixed-gain run takes milliseconds in one call)
-    sim = simulate(model, problem, ctrl, progress=progress if controller != "fixed" else None)
+    sim = simulate(model, problem, ctrl, integrator,
+                   progress=progress if controller != "fixed" else None)
     pose = model.fk(sim.q)
     p_actual = pose[:, :2]
     err = np.linalg.norm(p_actual - task.p, axis=1)

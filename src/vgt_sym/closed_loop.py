@@ -1,9 +1,10 @@
 """The one closed loop: computed force control (paper Eqs. 20-21) on the plant
 ``M qdd + C = F + F_d`` (MODEL.md, Eq. 24), for any controller.
 
-``simulate(model, problem, controller)`` runs a :class:`Problem` (the joint reference, the task
-path, the disturbance, the start state, the plant's integrator) with a controller object from
-:mod:`vgt_sym.controllers` and returns one :class:`Result`. Controllers choose the gain matrices
+``simulate(model, problem, controller, integrator)`` runs a :class:`Problem` (the joint
+reference, the task path, the disturbance, the start state) with a controller object from
+:mod:`vgt_sym.controllers` on the plant integrated by ``integrator`` and returns one
+:class:`Result`. Controllers choose the gain matrices
 ``Kp``, ``Kv`` of Eq. 21 at every step; the plant is always the generated
 ``vgt_cfc_step_<integrator>`` function of ``generated/`` (explicit and semi-implicit Euler apply
 the force of the step's start over the step, as a sampled controller does; RK4 integrates the
@@ -73,14 +74,14 @@ def disturbance(n_steps: int, seed: int, eta: float = ETA) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Problem:
-    """What to simulate, checked field by field on construction (SI units).
+    """What to simulate, checked field by field on construction (SI units); the same problem
+    serves every controller and integrator.
 
     ``t`` (N,): uniformly spaced sample times [s]; ``q_d``, ``qd_d``, ``qdd_d`` (N, 3): the joint
     reference at those times; ``p_task`` (N, 2): the desired tool positions [m] (needed by
     controllers that look at the task, the GA); ``fd`` (N - 1, 3): the disturbance force of each
     step [N] (default none; :func:`disturbance` draws MODEL.md's); ``x0`` (6,): the start state
-    ``(q, qdot)`` (default: at rest at ``q_d[0]``, MODEL.md); ``integrator``: the plant's, one of
-    :func:`integrators` (checked against the model by :func:`simulate`).
+    ``(q, qdot)`` (default: at rest at ``q_d[0]``, MODEL.md). All are kept as read-only copies.
     """
 
     t: np.ndarray
@@ -90,7 +91,6 @@ class Problem:
     p_task: np.ndarray | None = None
     fd: np.ndarray | None = None
     x0: np.ndarray | None = None
-    integrator: str = "euler"
 
     def __post_init__(self) -> None:
         t = as_times(self.t, "t")
@@ -104,19 +104,24 @@ class Problem:
                 f"{float(steps[k])!r} s differs from the mean step {dt!r} s")
         put = object.__setattr__
         put(self, "t", frozen(t))
-        for name in ("q_d", "qd_d", "qdd_d"):
-            put(self, name, frozen(as_rows(getattr(self, name), 3, name, rows=n)[0]))
+        # one (N, 9) block, the layout of the generated steps' `ref`; q_d, ... are views of it
+        ref = np.empty((n, 9))
+        names = ("q_d", "qd_d", "qdd_d")
+        blocks = ref.view("V24")  # a row's three 8-byte values as one item: copies twice as fast
+        for i, name in enumerate(names):
+            blocks[:, i] = as_rows(getattr(self, name), 3, name, rows=n)[0].view("V24")[:, 0]
+        ref.setflags(write=False)
+        put(self, "_ref", ref)
+        for i, name in enumerate(names):
+            put(self, name, ref[:, 3 * i:3 * i + 3])
         if self.p_task is not None:
             put(self, "p_task", frozen(as_rows(self.p_task, 2, "p_task", rows=n)[0]))
         fd = (np.zeros((n - 1, 3)) if self.fd is None
               else as_array(self.fd, (n - 1, 3), "fd (one disturbance row per step)"))
         put(self, "fd", frozen(fd))
-        x0 = (np.r_[self.q_d[0], 0.0, 0.0, 0.0] if self.x0 is None
+        x0 = (np.r_[ref[0, :3], 0.0, 0.0, 0.0] if self.x0 is None
               else as_array(self.x0, (6,), "x0 (the start state (q, qdot))"))
         put(self, "x0", frozen(x0))
-        if not isinstance(self.integrator, str):
-            raise InvalidInputError(f"integrator must be a name such as 'euler', not "
-                                    f"{self.integrator!r}")
         put(self, "_dt", dt)
 
     @property
@@ -130,8 +135,9 @@ class Problem:
 
     @property
     def ref(self) -> np.ndarray:
-        """(N, 9) rows ``(q_d, qd_d, qdd_d)``, the layout of the generated steps' ``ref``."""
-        return np.concatenate([self.q_d, self.qd_d, self.qdd_d], axis=1)
+        """(N, 9) rows ``(q_d, qd_d, qdd_d)`` (read-only), the layout of the generated steps'
+        ``ref`` input."""
+        return self._ref  # type: ignore[attr-defined]
 
 
 @dataclass(frozen=True)
@@ -193,19 +199,20 @@ class Plant:
     (``x`` (N, 6) with ``x[0]`` the start state, ``F`` (N - 1, 3), ``Kp``, ``Kv``
     (N - 1, 3, 3) row-major, ``extra``) and the generated step to advance them with."""
 
-    def __init__(self, model: Model, problem: Problem):
+    def __init__(self, model: Model, problem: Problem, integrator: str):
         self.model = model
         self.problem = problem
-        self.integrator = problem.integrator
+        self.integrator = integrator
         self.dt = problem.dt
         self.n_steps = problem.n_steps
-        self.ref = np.ascontiguousarray(problem.ref)
+        self.ref = problem.ref
         n, m = problem.t.shape[0], problem.n_steps
         self.x = np.full((n, 6), np.nan)  # NaN until written: a run stopped early shows so
         self.x[0] = problem.x0
-        self.F = np.full((m, 3), np.nan)
-        self.Kp = np.full((m, 3, 3), np.nan)
-        self.Kv = np.full((m, 3, 3), np.nan)
+        self.F = np.empty((m, 3))
+        # per-step gains (left unallocated in memory until written; hold_gains replaces them)
+        self.Kp = np.empty((m, 3, 3))
+        self.Kv = np.empty((m, 3, 3))
         self.gains_vary = True
         self.extra: dict = {}
         self._single = None
@@ -244,21 +251,27 @@ class Plant:
                     "Kp": pad(kp_t), "Kv": pad(kv_t), "Fd": pad(self.problem.fd[k0:k1]),
                     "dt": np.full(m + n_pad, self.dt)}
         inputs = [per_step[acc.name_in(i)] for i in range(1, acc.n_in())]
-        x_out = np.empty((m + n_pad, 6))
-        f_out = np.empty((m + n_pad, 3))
+        # full chunks write straight into the run's arrays; a padded last chunk into scratch
+        x_tail = np.empty((chunk, 6))
+        f_tail = np.empty((chunk, 3))
         x_cur = np.array(self.x[k0], dtype=float)
         buf, trigger = acc.buffer()
         for c0 in range(0, m + n_pad, chunk):
             sl = slice(c0, c0 + chunk)
+            full = c0 + chunk <= m
+            x_out = self.x[k0 + 1 + c0:k0 + 1 + c0 + chunk] if full else x_tail
+            f_out = self.F[k0 + c0:k0 + c0 + chunk] if full else f_tail
             buf.set_arg(0, memoryview(x_cur))
             for i, a in enumerate(inputs, start=1):
                 buf.set_arg(i, memoryview(a[sl].reshape(-1)))
-            buf.set_res(0, memoryview(x_out[sl].reshape(-1)))
-            buf.set_res(1, memoryview(f_out[sl].reshape(-1)))
+            buf.set_res(0, memoryview(x_out.reshape(-1)))
+            buf.set_res(1, memoryview(f_out.reshape(-1)))
             trigger()
-            x_cur = x_out[c0 + chunk - 1].copy()
-        self.x[k0 + 1:k1 + 1] = x_out[:m]
-        self.F[k0:k1] = f_out[:m]
+            if not full:
+                rest = m - c0
+                self.x[k0 + 1 + c0:k1 + 1] = x_tail[:rest]
+                self.F[k0 + c0:k1] = f_tail[:rest]
+            x_cur = x_out[-1].copy()
         if self.gains_vary:
             self.Kp[k0:k1] = kp
             self.Kv[k0:k1] = kv
@@ -316,18 +329,20 @@ def _check_start(model: Model, x0: np.ndarray) -> None:
 
 def _stroke_exit(model: Model, t: np.ndarray, q: np.ndarray) -> StrokeExit | None:
     lo, hi = model.params.s_min, model.params.s_max
-    out = (q < lo) | (q > hi)
-    if not out.any():
+    # column by column: NumPy's axis-0 reductions of (N, 3) are several times slower
+    if all(lo[i] <= q[:, i].min() and q[:, i].max() <= hi[i] for i in range(3)):
         return None
+    out = (q < lo) | (q > hi)
     k, i = (int(v) for v in np.argwhere(out)[0])
     limit = float(lo[i] if q[k, i] < lo[i] else hi[i])
     return StrokeExit(float(t[k]), k, i, float(q[k, i]), limit)
 
 
-def simulate(model: Model, problem: Problem, controller: Controller,
+def simulate(model: Model, problem: Problem, controller: Controller, integrator: str = "euler",
              progress: Callable[[int, int], object] | None = None,
              chunk: int = PROGRESS_CHUNK) -> Result:
-    """Simulate ``problem`` under ``controller``: the one closed loop of vgt_sym.
+    """Simulate ``problem`` under ``controller`` with the plant's ``integrator`` (one of
+    :func:`integrators`): the one closed loop of vgt_sym.
 
     ``progress(k_done, n_steps)``, if given, is called after every ``chunk`` steps (the
     controller's state is carried between chunks, so the result is bitwise that of one call),
@@ -338,9 +353,9 @@ def simulate(model: Model, problem: Problem, controller: Controller,
     if not isinstance(problem, Problem):
         raise InvalidInputError(f"problem must be a vgt_sym.closed_loop.Problem, not "
                                 f"{type(problem).__name__}")
-    check_choice(problem.integrator, integrators(model), "integrator")
+    check_choice(integrator, integrators(model), "integrator")
     _check_start(model, problem.x0)
-    plant = Plant(model, problem)
+    plant = Plant(model, problem, integrator)
     advance = controller.start(plant)
     m = plant.n_steps
     step = m if progress is None else max(1, int(chunk))
@@ -353,7 +368,7 @@ def simulate(model: Model, problem: Problem, controller: Controller,
             k = k0 + 1 + int(np.flatnonzero(~np.isfinite(states).all(axis=1))[0])
             raise SimulationDivergedError(
                 f"the closed loop diverged at t = {problem.t[k]:.4g} s (step {k}) with the "
-                f"{problem.integrator} integrator, dt = {problem.dt:g} s and the "
+                f"{integrator} integrator, dt = {problem.dt:g} s and the "
                 f"{controller.name} controller: {controller.divergence_hint}")
         if progress is not None:
             progress(k1, m)
@@ -364,7 +379,7 @@ def simulate(model: Model, problem: Problem, controller: Controller,
             a.setflags(write=False)
     return Result(t=problem.t, q=x[:, :3], qd=x[:, 3:], F=plant.F, fd=problem.fd,
                   Kp=plant.Kp, Kv=plant.Kv, gains_vary=plant.gains_vary,
-                  integrator=problem.integrator, controller=controller.name, wall_s=wall,
+                  integrator=integrator, controller=controller.name, wall_s=wall,
                   stroke_exit=_stroke_exit(model, problem.t, x[:, :3]), extra=plant.extra)
 
 

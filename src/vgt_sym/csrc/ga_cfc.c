@@ -347,10 +347,10 @@ enum { ST_X_NEXT, ST_F, ST_NOUT };
 static const char *const STEP_OUT[ST_NOUT] = {"x_next", "F"};
 enum { FR_X, FR_REF, FR_FD, FR_DT, FR_N };
 static const char *const FREE_IN[FR_N] = {"x", "ref", "Fd", "dt"};
-enum { FR_BASE, FR_E, FR_ED, FR_NOUT };
-static const char *const FREE_OUT[FR_NOUT] = {"base", "e", "ed"};
-enum { FI_KT, FI_BASE, FI_E, FI_ED, FI_DT, FI_TARGET, FI_N };
-static const char *const FIT_IN[FI_N] = {"KT", "base", "e", "ed", "dt", "target"};
+enum { FR_BASE, FR_E, FR_ED, FR_DT2, FR_NOUT };
+static const char *const FREE_OUT[FR_NOUT] = {"base", "e", "ed", "dt2"};
+enum { FI_KT, FI_BASE, FI_E, FI_ED, FI_DT2, FI_TARGET, FI_N };
+static const char *const FIT_IN[FI_N] = {"KT", "base", "e", "ed", "dt2", "target"};
 enum { TE_Q, TE_TARGET, TE_N };
 static const char *const TASK_IN[TE_N] = {"q", "target"};
 static const char *const ERROR_OUT[1] = {"error"};
@@ -370,7 +370,7 @@ typedef struct {
     const double *xk;
     int64_t k;
     double fd_pred[3];
-    double base[3], e[3], ed[3]; /* vgt_ga_free_<integrator>: q_pred = base + dt^2 (Kp e + Kv ed) */
+    double base[3], e[3], ed[3], dt2; /* vgt_ga_free_<integrator>: q_pred = base + dt2 (...) */
     double target[2];            /* p_task at k + H (clamped) */
     double error;                /* the fitness functions' result */
     /* population */
@@ -418,10 +418,11 @@ static int bind_functions(ga_ctx *c) {
     c->free_resp.res[c->free_out[FR_BASE]] = c->base;
     c->free_resp.res[c->free_out[FR_E]] = c->e;
     c->free_resp.res[c->free_out[FR_ED]] = c->ed;
+    c->free_resp.res[c->free_out[FR_DT2]] = &c->dt2;
     c->fit.arg[c->fit_in[FI_BASE]] = c->base;
     c->fit.arg[c->fit_in[FI_E]] = c->e;
     c->fit.arg[c->fit_in[FI_ED]] = c->ed;
-    c->fit.arg[c->fit_in[FI_DT]] = &pb->dt;
+    c->fit.arg[c->fit_in[FI_DT2]] = &c->dt2;
     c->fit.arg[c->fit_in[FI_TARGET]] = c->target;
     c->fit.res[c->error_out[0]] = &c->error;
     return GA_OK;
