@@ -358,7 +358,7 @@ def simulate(model: Model, problem: Problem, controller: Controller, integrator:
     plant = Plant(model, problem, integrator)
     advance = controller.start(plant)
     m = plant.n_steps
-    step = m if progress is None else max(1, int(chunk))
+    step = m if progress is None else as_int(chunk, "chunk", minimum=1)
     t0 = time.perf_counter()
     for k0 in range(0, m, step):
         k1 = min(m, k0 + step)
@@ -374,8 +374,8 @@ def simulate(model: Model, problem: Problem, controller: Controller, integrator:
             progress(k1, m)
     wall = time.perf_counter() - t0
     x = plant.x
-    for a in (x, plant.F, plant.Kp, plant.Kv):
-        if a.flags.writeable:
+    for a in (x, plant.F, plant.Kp, plant.Kv, *plant.extra.values()):
+        if isinstance(a, np.ndarray) and a.flags.writeable:
             a.setflags(write=False)
     return Result(t=problem.t, q=x[:, :3], qd=x[:, 3:], F=plant.F, fd=problem.fd,
                   Kp=plant.Kp, Kv=plant.Kv, gains_vary=plant.gains_vary,

@@ -184,7 +184,9 @@ class GAConfig:
 
     def horizon_for(self, model: Model, integrator: str) -> int:
         """The horizon H used with ``integrator`` (refuses one the gains cannot affect)."""
-        h_min = min_horizon(model, integrator)
+        return self._horizon(min_horizon(model, integrator), integrator)
+
+    def _horizon(self, h_min: int, integrator: str) -> int:
         h = h_min if self.horizon is None else int(self.horizon)
         if h < h_min:
             raise InvalidInputError(
@@ -432,12 +434,13 @@ def _c_config(config: GAConfig, horizon: int, shortcut: bool) -> _Config:
 def _setup(model: Model, config: GAConfig, integrator: str):
     """(library, C config, step name, closed-form name or None, horizon) for a run."""
     lib = library(model)
-    h = config.horizon_for(model, integrator)
+    h_min = min_horizon(model, integrator)
+    h = config._horizon(h_min, integrator)
     names = {f["name"] for f in model.manifest["functions"]}
     free = f"vgt_ga_free_{integrator}"
     # the closed form is generated for the horizon at which the position first depends on the
     # gains (codegen/ga_functions.py checks it against the steps)
-    use = config.shortcut and free in names and h == min_horizon(model, integrator)
+    use = config.shortcut and free in names and h == h_min
     return lib, _c_config(config, h, use), STEP_PREFIX + integrator, free if use else None, h
 
 
