@@ -293,3 +293,16 @@ def test_a_retyped_or_missing_field_is_caught(model):
         ga.check_layout(table, {**ga.STRUCTURES, "ga_problem": short})
     with pytest.raises(BuildError, match="structures"):
         ga.check_layout(table, {k: v for k, v in ga.STRUCTURES.items() if k != "ga_state"})
+
+
+def test_the_serialized_backend_runs_the_same_closed_loop(model):
+    """Without the compiled library (no C compiler) the generated step runs in CasADi's own
+    mapaccum: the same numbers (it used to fail looking up the compiled C loop)."""
+    import vgt_sym
+
+    serialized = vgt_sym.load(backend="serialized")
+    pr = problem(model, n=700)
+    a = simulate(serialized, pr, FixedGains(KP, KV), "semi_implicit")
+    b = simulate(model, pr, FixedGains(KP, KV), "semi_implicit")
+    np.testing.assert_allclose(a.q, b.q, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(a.F, b.F, rtol=1e-12, atol=1e-10)
