@@ -13,6 +13,7 @@ import casadi as ca
 import sympy as sp
 
 from . import derive as D
+from . import ga_functions
 from .geometry import BODY_IDS, BODY_KEYS, Geometry
 from .to_casadi import SympyToCasadi
 
@@ -195,6 +196,8 @@ def build_functions(der: Derivation, geo: Geometry) -> list[FunctionSpec]:
            [q_doc, qd_doc], ["[J]"]),
         *steps,
         params_function(geo),
+        *ga_functions.build(ca.Function("fk", [q], [pose]),
+                            ca.Function("mc", [q, qd], [mass, bias]), steps),
     ]
 
 

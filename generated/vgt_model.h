@@ -3,8 +3,8 @@
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
- *     redundancy_functions.py)
- *   sha256 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *     redundancy_functions.py, ga_functions.py)
+ *   sha256 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -41,8 +41,9 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -74,8 +75,9 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -107,8 +109,9 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -140,8 +143,9 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -173,8 +177,9 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -207,8 +212,9 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -241,8 +247,9 @@ int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -275,8 +282,9 @@ int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -309,8 +317,9 @@ int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -344,8 +353,9 @@ int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -379,8 +389,9 @@ int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -415,8 +426,9 @@ int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -454,8 +466,9 @@ int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -493,8 +506,9 @@ int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -536,8 +550,9 @@ int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -570,8 +585,9 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -603,8 +619,9 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -637,8 +654,9 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -670,8 +688,9 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -703,8 +722,9 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -736,8 +756,9 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -770,8 +791,9 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -805,8 +827,9 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -840,8 +863,9 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -874,8 +898,9 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -914,8 +939,9 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -954,8 +980,9 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -995,8 +1022,9 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1028,8 +1056,9 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_params(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1052,6 +1081,199 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
 #define vgt_params_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_cfc_force: computed force control alone, F = M(q) (qddot_d + Kp e + Kv edot) + C(q, qdot)
+ *     (Eqs. 20-21), the force of the generated steps
+ * inputs:
+ *   x    6x1       state (q, qdot) [m, m/s]
+ *   ref  9x1       reference (q_d, qdot_d, qddot_d) [m, m/s, m/s^2]
+ *   Kp   3x3       position gain matrix Kp [1/s^2]
+ *   Kv   3x3       velocity gain matrix Kv [1/s]
+ * outputs:
+ *   F    3x1       actuator forces of Eq. 20 [N]
+ * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_cfc_force(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_cfc_force_checkout(void);
+void vgt_cfc_force_release(int mem);
+void vgt_cfc_force_incref(void);
+void vgt_cfc_force_decref(void);
+casadi_int vgt_cfc_force_n_in(void);
+casadi_int vgt_cfc_force_n_out(void);
+casadi_real vgt_cfc_force_default_in(casadi_int i);
+const char* vgt_cfc_force_name_in(casadi_int i);
+const char* vgt_cfc_force_name_out(casadi_int i);
+const casadi_int* vgt_cfc_force_sparsity_in(casadi_int i);
+const casadi_int* vgt_cfc_force_sparsity_out(casadi_int i);
+int vgt_cfc_force_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_cfc_force_SZ_ARG 4
+#define vgt_cfc_force_SZ_RES 1
+#define vgt_cfc_force_SZ_IW 0
+#define vgt_cfc_force_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_ga_free_euler: the GA's prediction with the euler plant at H = 2, the part that does not
+ *     depend on the gains (q_pred = base + dt^2 (Kp e + Kv edot), Eqs. 20-21, 24)
+ * inputs:
+ *   x     6x1       state (q, qdot) at t_k [m, m/s]
+ *   ref   9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Fd    3x1       disturbance the prediction assumes, held [N]
+ *   dt    1x1       time step [s]
+ * outputs:
+ *   base  3x1       q_k + 2 dt qdot_k + dt^2 (qddot_d + M^-1 F_d) [m]
+ *   e     3x1       q_d - q at t_k [m]
+ *   ed    3x1       qdot_d - qdot at t_k [m/s]
+ *   dt2   1x1       dt^2 [s^2]
+ * operations: 61206729 before CSE (as expression trees), 505 after CSE (as executed)
+ * batched form: vgt_ga_free_euler_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_free_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_free_euler_checkout(void);
+void vgt_ga_free_euler_release(int mem);
+void vgt_ga_free_euler_incref(void);
+void vgt_ga_free_euler_decref(void);
+casadi_int vgt_ga_free_euler_n_in(void);
+casadi_int vgt_ga_free_euler_n_out(void);
+casadi_real vgt_ga_free_euler_default_in(casadi_int i);
+const char* vgt_ga_free_euler_name_in(casadi_int i);
+const char* vgt_ga_free_euler_name_out(casadi_int i);
+const casadi_int* vgt_ga_free_euler_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_free_euler_sparsity_out(casadi_int i);
+int vgt_ga_free_euler_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_free_euler_SZ_ARG 4
+#define vgt_ga_free_euler_SZ_RES 4
+#define vgt_ga_free_euler_SZ_IW 0
+#define vgt_ga_free_euler_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_ga_free_semi_implicit: the GA's prediction with the semi_implicit plant at H = 1, the part
+ *     that does not depend on the gains (q_pred = base + dt^2 (Kp e + Kv edot), Eqs. 20-21, 24)
+ * inputs:
+ *   x     6x1       state (q, qdot) at t_k [m, m/s]
+ *   ref   9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Fd    3x1       disturbance the prediction assumes, held [N]
+ *   dt    1x1       time step [s]
+ * outputs:
+ *   base  3x1       q_k + 1 dt qdot_k + dt^2 (qddot_d + M^-1 F_d) [m]
+ *   e     3x1       q_d - q at t_k [m]
+ *   ed    3x1       qdot_d - qdot at t_k [m/s]
+ *   dt2   1x1       dt^2 [s^2]
+ * operations: 61206726 before CSE (as expression trees), 504 after CSE (as executed)
+ * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_free_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_free_semi_implicit_checkout(void);
+void vgt_ga_free_semi_implicit_release(int mem);
+void vgt_ga_free_semi_implicit_incref(void);
+void vgt_ga_free_semi_implicit_decref(void);
+casadi_int vgt_ga_free_semi_implicit_n_in(void);
+casadi_int vgt_ga_free_semi_implicit_n_out(void);
+casadi_real vgt_ga_free_semi_implicit_default_in(casadi_int i);
+const char* vgt_ga_free_semi_implicit_name_in(casadi_int i);
+const char* vgt_ga_free_semi_implicit_name_out(casadi_int i);
+const casadi_int* vgt_ga_free_semi_implicit_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_free_semi_implicit_sparsity_out(casadi_int i);
+int vgt_ga_free_semi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_free_semi_implicit_SZ_ARG 4
+#define vgt_ga_free_semi_implicit_SZ_RES 4
+#define vgt_ga_free_semi_implicit_SZ_IW 0
+#define vgt_ga_free_semi_implicit_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_ga_fitness: the GA's fitness of one candidate: |fk(base + dt^2 (Kp e + Kv edot))[:2] - p_d|
+ *     (paper 2.3.3)
+ * inputs:
+ *   KT      3x6       gains [Kp^T Kv^T] (3x6; stored as Kp, then Kv, row-major) [1/s^2, 1/s]
+ *   base    3x1       from vgt_ga_free_<integrator> [m]
+ *   e       3x1       q_d - q at t_k [m]
+ *   ed      3x1       qdot_d - qdot at t_k [m/s]
+ *   dt2     1x1       dt^2 [s^2] (from vgt_ga_free_<integrator>: squared once per step)
+ *   target  2x1       desired tool position (x_d, y_d) at t_{k+H} [m]
+ * outputs:
+ *   error   1x1       predicted task-space position error [m]
+ * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_fitness(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_fitness_checkout(void);
+void vgt_ga_fitness_release(int mem);
+void vgt_ga_fitness_incref(void);
+void vgt_ga_fitness_decref(void);
+casadi_int vgt_ga_fitness_n_in(void);
+casadi_int vgt_ga_fitness_n_out(void);
+casadi_real vgt_ga_fitness_default_in(casadi_int i);
+const char* vgt_ga_fitness_name_in(casadi_int i);
+const char* vgt_ga_fitness_name_out(casadi_int i);
+const casadi_int* vgt_ga_fitness_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_fitness_sparsity_out(casadi_int i);
+int vgt_ga_fitness_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_fitness_SZ_ARG 6
+#define vgt_ga_fitness_SZ_RES 1
+#define vgt_ga_fitness_SZ_IW 0
+#define vgt_ga_fitness_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_ga_task_error: task-space position error |fk(q)[:2] - p_d| of the tool point
+ * inputs:
+ *   q       3x1       actuator lengths (s1, s2, s3) [m]
+ *   target  2x1       desired tool position (x_d, y_d) at t_{k+H} [m]
+ * outputs:
+ *   error   1x1       task-space position error [m]
+ * operations: 173 before CSE (as expression trees), 40 after CSE (as executed)
+ * batched form: vgt_ga_task_error_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_task_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_task_error_checkout(void);
+void vgt_ga_task_error_release(int mem);
+void vgt_ga_task_error_incref(void);
+void vgt_ga_task_error_decref(void);
+casadi_int vgt_ga_task_error_n_in(void);
+casadi_int vgt_ga_task_error_n_out(void);
+casadi_real vgt_ga_task_error_default_in(casadi_int i);
+const char* vgt_ga_task_error_name_in(casadi_int i);
+const char* vgt_ga_task_error_name_out(casadi_int i);
+const casadi_int* vgt_ga_task_error_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_task_error_sparsity_out(casadi_int i);
+int vgt_ga_task_error_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_task_error_SZ_ARG 2
+#define vgt_ga_task_error_SZ_RES 1
+#define vgt_ga_task_error_SZ_IW 0
+#define vgt_ga_task_error_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_passive_map: vgt_passive for 1024 states per call, state k in column (block) k of every
  *     argument
  * inputs:
@@ -1061,8 +1283,9 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1094,8 +1317,9 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1126,8 +1350,9 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1158,8 +1383,9 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1191,8 +1417,9 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1224,8 +1451,9 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1257,8 +1485,9 @@ int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1290,8 +1519,9 @@ int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1323,8 +1553,9 @@ int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1358,8 +1589,9 @@ int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1393,8 +1625,9 @@ int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1428,8 +1661,9 @@ int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1467,8 +1701,9 @@ int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1505,8 +1740,9 @@ int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1547,8 +1783,9 @@ int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1581,8 +1818,9 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1614,8 +1852,9 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1648,8 +1887,9 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1681,8 +1921,9 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1714,8 +1955,9 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1747,8 +1989,9 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1780,8 +2023,9 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1814,8 +2058,9 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1849,8 +2094,9 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1883,8 +2129,9 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1922,8 +2169,9 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1962,8 +2210,9 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2002,8 +2251,9 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2024,6 +2274,121 @@ int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
 #define vgt_cfc_step_rk4_acc_SZ_RES 8
 #define vgt_cfc_step_rk4_acc_SZ_IW 0
 #define vgt_cfc_step_rk4_acc_SZ_W 3147
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_ga_free_euler_map: vgt_ga_free_euler for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   x     6x1024    state (q, qdot) at t_k [m, m/s]
+ *   ref   9x1024    reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Fd    3x1024    disturbance the prediction assumes, held [N]
+ *   dt    1x1024    time step [s]
+ * outputs:
+ *   base  3x1024    q_k + 2 dt qdot_k + dt^2 (qddot_d + M^-1 F_d) [m]
+ *   e     3x1024    q_d - q at t_k [m]
+ *   ed    3x1024    qdot_d - qdot at t_k [m/s]
+ *   dt2   1x1024    dt^2 [s^2]
+ * operations: those of vgt_ga_free_euler for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_free_euler_map_checkout(void);
+void vgt_ga_free_euler_map_release(int mem);
+void vgt_ga_free_euler_map_incref(void);
+void vgt_ga_free_euler_map_decref(void);
+casadi_int vgt_ga_free_euler_map_n_in(void);
+casadi_int vgt_ga_free_euler_map_n_out(void);
+casadi_real vgt_ga_free_euler_map_default_in(casadi_int i);
+const char* vgt_ga_free_euler_map_name_in(casadi_int i);
+const char* vgt_ga_free_euler_map_name_out(casadi_int i);
+const casadi_int* vgt_ga_free_euler_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_free_euler_map_sparsity_out(casadi_int i);
+int vgt_ga_free_euler_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_free_euler_map_SZ_ARG 12
+#define vgt_ga_free_euler_map_SZ_RES 12
+#define vgt_ga_free_euler_map_SZ_IW 0
+#define vgt_ga_free_euler_map_SZ_W 10302
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_ga_free_semi_implicit_map: vgt_ga_free_semi_implicit for 1024 states per call, state k in
+ *     column (block) k of every argument
+ * inputs:
+ *   x     6x1024    state (q, qdot) at t_k [m, m/s]
+ *   ref   9x1024    reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Fd    3x1024    disturbance the prediction assumes, held [N]
+ *   dt    1x1024    time step [s]
+ * outputs:
+ *   base  3x1024    q_k + 1 dt qdot_k + dt^2 (qddot_d + M^-1 F_d) [m]
+ *   e     3x1024    q_d - q at t_k [m]
+ *   ed    3x1024    qdot_d - qdot at t_k [m/s]
+ *   dt2   1x1024    dt^2 [s^2]
+ * operations: those of vgt_ga_free_semi_implicit for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_free_semi_implicit_map_checkout(void);
+void vgt_ga_free_semi_implicit_map_release(int mem);
+void vgt_ga_free_semi_implicit_map_incref(void);
+void vgt_ga_free_semi_implicit_map_decref(void);
+casadi_int vgt_ga_free_semi_implicit_map_n_in(void);
+casadi_int vgt_ga_free_semi_implicit_map_n_out(void);
+casadi_real vgt_ga_free_semi_implicit_map_default_in(casadi_int i);
+const char* vgt_ga_free_semi_implicit_map_name_in(casadi_int i);
+const char* vgt_ga_free_semi_implicit_map_name_out(casadi_int i);
+const casadi_int* vgt_ga_free_semi_implicit_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_free_semi_implicit_map_sparsity_out(casadi_int i);
+int vgt_ga_free_semi_implicit_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_free_semi_implicit_map_SZ_ARG 12
+#define vgt_ga_free_semi_implicit_map_SZ_RES 12
+#define vgt_ga_free_semi_implicit_map_SZ_IW 0
+#define vgt_ga_free_semi_implicit_map_SZ_W 10302
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_ga_task_error_map: vgt_ga_task_error for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   q       3x1024    actuator lengths (s1, s2, s3) [m]
+ *   target  2x1024    desired tool position (x_d, y_d) at t_{k+H} [m]
+ * outputs:
+ *   error   1x1024    task-space position error [m]
+ * operations: those of vgt_ga_task_error for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_task_error_map_checkout(void);
+void vgt_ga_task_error_map_release(int mem);
+void vgt_ga_task_error_map_incref(void);
+void vgt_ga_task_error_map_decref(void);
+casadi_int vgt_ga_task_error_map_n_in(void);
+casadi_int vgt_ga_task_error_map_n_out(void);
+casadi_real vgt_ga_task_error_map_default_in(casadi_int i);
+const char* vgt_ga_task_error_map_name_in(casadi_int i);
+const char* vgt_ga_task_error_map_name_out(casadi_int i);
+const casadi_int* vgt_ga_task_error_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_task_error_map_sparsity_out(casadi_int i);
+int vgt_ga_task_error_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_task_error_map_SZ_ARG 6
+#define vgt_ga_task_error_map_SZ_RES 3
+#define vgt_ga_task_error_map_SZ_IW 0
+#define vgt_ga_task_error_map_SZ_W 1033
 void vgt_model_casadi_version(int* major, int* minor, int* patch);
 int vgt_model_casadi_int_size(void);
 int vgt_model_casadi_real_size(void);

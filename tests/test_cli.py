@@ -25,7 +25,7 @@ from vgt_sym import report as report_lib
 from vgt_sym.cli import progress as progress_mod
 from vgt_sym.cli.main import COMMAND_NAMES
 from vgt_sym.cli.output import STAGING_PREFIX
-from vgt_sym.simulate import disturbance
+from vgt_sym.closed_loop import disturbance
 
 ROOT = Path(__file__).resolve().parent.parent
 SUBCOMMANDS = ("check-derivation", "info", "workspace", "resolve", "run", "report")

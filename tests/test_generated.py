@@ -180,8 +180,11 @@ def test_manifest_format_2_lists_and_hashes_every_file(fresh):
         h.update(name.encode())
         h.update((fresh / cg["source"] / name).read_bytes())
     assert cg["sha256"] == h.hexdigest()
-    assert cg["files"] == ["geometry.py", "derive.py", "to_casadi.py", "build.py", "emit.py",
-                          "redundancy_functions.py"]
+    # Every module of the derivation is hashed (a new one left out would never make generated/
+    # stale); only the CLI, the output-directory handling and the lambdify reader are not.
+    not_derivation = {"__init__.py", "__main__.py", "outdir.py", "numpy_forms.py"}
+    modules = {p.name for p in (ROOT / "codegen").glob("*.py")} - not_derivation
+    assert set(cg["files"]) == modules and len(cg["files"]) == len(modules)
 
 
 def _param_vector(params: dict) -> list[float]:

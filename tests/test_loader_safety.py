@@ -417,14 +417,15 @@ def test_row16_no_usable_cache_at_all_falls_back_to_serialized(tmp_path, monkeyp
     np.testing.assert_allclose(fallback.fk(Q), model.fk(Q), rtol=1e-14, atol=1e-15)
     # The serialized backend is complete: the closed loop runs (accumulated steps built by
     # CasADi from the serialized step) and agrees with the compiled one.
-    from vgt_sym import simulate
+    from vgt_sym import closed_loop, controllers
 
     t = np.linspace(0, 0.01, 11)
     qd = np.tile(Q[0], (11, 1))
     z = np.zeros_like(qd)
-    kp, kv = 100.0 * np.eye(3), 20.0 * np.eye(3)
-    a = simulate.simulate(fallback, t, qd, z, z, kp, kv)
-    b = simulate.simulate(model, t, qd, z, z, kp, kv)
+    problem = closed_loop.Problem(t, qd, z, z)
+    gains = controllers.FixedGains(100.0 * np.eye(3), 20.0 * np.eye(3))
+    a = closed_loop.simulate(fallback, problem, gains)
+    b = closed_loop.simulate(model, problem, gains)
     np.testing.assert_allclose(a.q, b.q, rtol=1e-12, atol=1e-15)
     with pytest.raises(BuildError, match="VGT_SYM_CACHE"):  # the GA library needs a cache
         compiled.compile_library(ROOT / "generated" / "vgt_model.c")

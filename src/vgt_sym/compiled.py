@@ -170,9 +170,11 @@ def _compile_into(directory: Path, name: str, key: str, cmd_head: list[str],
     return lib
 
 
-def build(c_source: Path, extra_sources: tuple[Path, ...] = ()) -> Build:
+def build(c_source: Path, extra_sources: tuple[Path, ...] = (),
+          include_dirs: tuple[Path, ...] = ()) -> Build:
     """The verified shared library of ``c_source`` (plus ``extra_sources``), built if needed.
 
+    ``include_dirs`` go on the include path (``-I``); their headers are part of the cache key.
     Tries the configured cache, then the private fallback; raises :class:`BuildError` only
     when the compiler itself fails on the sources."""
     cc = find_compiler()
@@ -180,12 +182,13 @@ def build(c_source: Path, extra_sources: tuple[Path, ...] = ()) -> Build:
         return Build(None, ("no C compiler found (set CC or install gcc)",), has_compiler=False)
     sources = (Path(c_source), *map(Path, extra_sources))
     h = hashlib.sha256()
+    headers = [p for d in include_dirs for p in sorted(Path(d).glob("*.h"))]
     try:
-        for src in sources:
+        for src in (*sources, *headers):
             h.update(src.read_bytes())
     except OSError as exc:
         raise BuildError(f"cannot read {exc.filename}: {exc.strerror}") from None
-    cmd_head = [cc, *CFLAGS]
+    cmd_head = [cc, *CFLAGS, *(f"-I{d}" for d in include_dirs)]
     h.update(" ".join(cmd_head).encode())
     key = h.hexdigest()[:20]
     name = f"{sources[0].stem}-{key}.so"
@@ -204,12 +207,13 @@ def build(c_source: Path, extra_sources: tuple[Path, ...] = ()) -> Build:
     return Build(None, tuple(problems))
 
 
-def compile_library(c_source: Path, extra_sources: tuple[Path, ...] = ()) -> Path | None:
+def compile_library(c_source: Path, extra_sources: tuple[Path, ...] = (),
+                    include_dirs: tuple[Path, ...] = ()) -> Path | None:
     """The verified shared library built from ``c_source`` (cached); None without a compiler.
 
     Warns (once per call) if the configured cache could not be used; raises
     :class:`BuildError` if no cache directory is usable at all."""
-    result = build(c_source, extra_sources)
+    result = build(c_source, extra_sources, include_dirs)
     if not result.has_compiler:
         return None
     if result.problems:

@@ -18,7 +18,7 @@ Kinematic formulas are compared with the derivation twice:
 
 Control formulas (Eqs. 22-23) are compared numerically with the control law vgt_sym implements,
 not with any string: at random states and gains, the force of the generated closed-loop step
-(``vgt_cfc_step_euler``, Eqs. 20-21, what :func:`vgt_sym.simulate.simulate` runs) and the
+(``vgt_cfc_step_euler``, Eqs. 20-21, what :func:`vgt_sym.closed_loop.simulate` runs) and the
 accelerations of the compiled plant ``M qdd + C = F + F_d`` under that force. A control row's
 ``derived`` string documents the correct form (shown for a mismatch); it never decides.
 

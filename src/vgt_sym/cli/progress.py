@@ -2,9 +2,9 @@
 
 The library reports progress through callbacks and prints nothing; :class:`Reporter` is the
 callback ``progress(label, done, total)`` of :mod:`vgt_sym.report` (``reporter.steps(label)``
-gives the ``progress(done, total)`` of :func:`vgt_sym.ga.run_ga_cfc`). Not on a terminal (a CI
-log, a pipe) it writes a line when a step starts and then at most one every ``interval``
-seconds, so a long run is never silent for long and a log does not fill with bars.
+gives the ``progress(done, total)`` of :func:`vgt_sym.closed_loop.simulate`). Not on a
+terminal (a CI log, a pipe) it writes a line when a step starts and then at most one every
+``interval`` seconds, so a long run is never silent for long and a log does not fill with bars.
 """
 
 from __future__ import annotations

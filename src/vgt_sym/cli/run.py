@@ -36,7 +36,6 @@ few seconds otherwise; none with --quiet)."""
 
 def register(sub) -> None:
     from ..cases import CONTROLLERS
-    from ..simulate import INTEGRATORS
     from ..trajectories import CASES
 
     p = sub.add_parser("run", parents=[options.common_options(),
@@ -49,9 +48,9 @@ def register(sub) -> None:
     p.add_argument("--controller", choices=CONTROLLERS, default="fixed",
                    help="fixed: the paper's fixed gains (default); ga-oracle, ga-causal: gains "
                         "tuned by the GA at every step")
-    p.add_argument("--integrator", choices=INTEGRATORS, default="euler",
-                   help="integrator of the plant: euler (explicit, the paper's; default), "
-                        "semi_implicit or rk4")
+    p.add_argument("--integrator", default="euler", metavar="NAME",
+                   help="integrator of the plant, one of the generated model's (read from its "
+                        "manifest): euler (explicit, the paper's; default), semi_implicit, rk4")
     p.add_argument("--seed", type=options.seed, default=0, metavar="N",
                    help="seed of the disturbance and of the GA, a whole number in "
                         "[0, 2**63 - 1] (default 0)")
