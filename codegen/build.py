@@ -149,7 +149,7 @@ def build_functions(der: Derivation, geo: Geometry) -> list[FunctionSpec]:
 
     return [
         fn("vgt_passive", {"q": q}, {"phi": phi_vec},
-           "passive angles (alpha, beta, gamma, theta), Eqs. 1-4, MODEL.md's assembly mode",
+           "passive angles (alpha, beta, gamma, theta), Eqs. 1-4, conventions.md's assembly mode",
            [q_doc], ["(alpha, beta, gamma, theta) [rad]"]),
         fn("vgt_closure", {"q": q}, {"cosines": cosines},
            "cos(beta) and cos(alpha - beta); the mechanism assembles where both are in (-1, 1)",
@@ -206,7 +206,8 @@ INTEGRATORS = ("euler", "semi_implicit", "rk4")
 
 def closed_loop_steps(mc: ca.Function) -> list[FunctionSpec]:
     """One step of computed force control (Eqs. 20-21) and the plant M qdd + C = F + F_d
-    (MODEL.md; Eq. 24), for each integrator. The force is held over the step (zero-order hold).
+    (docs/conventions.md; Eq. 24), for each integrator. The force is held over the step
+    (zero-order hold).
 
     Explicit Euler (the paper's "Euler"): q+ = q + dt qd, qd+ = qd + dt qdd.
     Semi-implicit Euler: qd+ = qd + dt qdd, q+ = q + dt qd+.  RK4: classical, F held.

@@ -7,7 +7,7 @@ small, and the closed-form angles enter only once, at the start of the compiled 
 The derivation is staged; each stage is a set of SymPy expressions in the symbols of the stages
 before it (the chain is composed in CasADi, so no stage is ever expanded into the next):
 
-1. ``passive``: alpha, beta, gamma, theta from q (closed form, MODEL.md's assembly mode).
+1. ``passive``: alpha, beta, gamma, theta from q (closed form, docs/conventions.md's assembly mode).
 2. ``passive_rates``: d(phi)/dq = -Phi_phi^-1 Phi_q (implicit differentiation of Eqs. 1-4).
 3. ``passive_acc_bias``: phi_ddot at qddot = 0 (second derivative of Eqs. 1-4).
 4. ``pose``, ``jacobian``: the tool pose (Eqs. 5-6) and J = d(x, y, theta)/dq (Eq. 13).
@@ -61,7 +61,7 @@ def loop_closure() -> sp.Matrix:
 
 
 def passive_closed_form() -> dict[sp.Symbol, sp.Expr]:
-    """Passive angles from q for MODEL.md's assembly mode (two triangles, law of cosines).
+    """Passive angles from q for conventions.md's assembly mode (two triangles, law of cosines).
 
     beta in (0, pi): B11 above the base line. alpha - beta in (0, pi): A11 left of the diagonal.
     gamma and theta follow from the points B11 and A11 with atan2 (Eqs. 1-4 solved).
@@ -172,7 +172,7 @@ class Body:
 
 
 def bodies() -> list[Body]:
-    """Bodies 2-8 of MODEL.md's table: where each centre of mass sits and how the body turns."""
+    """Bodies 2-8 (docs/conventions.md): where each centre of mass sits and how the body turns."""
     ea, eg, eb, et = e(alpha), e(gamma), e(beta), e(theta)
     return [
         Body("2", A0 + RHO["2"] * ea, 0),
@@ -197,7 +197,7 @@ class Dynamics:
 
 
 def dynamics() -> Dynamics:
-    """Virtual work over bodies 2-8, paper Eqs. 15-18, MODEL.md's form:
+    """Virtual work over bodies 2-8, paper Eqs. 15-18, docs/conventions.md's form:
 
     M = sum m Jv^T Jv + I Jw^T Jw,  C = sum m Jv^T u + I Jw^T w + c qdot,
     with a_c = Jv qddot + u and omega_dot = Jw qddot + w (Eq. 17). In the plane the gyroscopic

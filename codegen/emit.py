@@ -153,7 +153,7 @@ def _block(lines: list[str]) -> str:
 def _provenance(prov: dict) -> str:
     """The header at the top of vgt_model.c and vgt_model.h."""
     return _block([
-        "vgt_sym generated code: VGT planar manipulator (paper Eqs. 1-24, MODEL.md).",
+        "vgt_sym generated code: VGT planar manipulator (paper Eqs. 1-24, docs/conventions.md).",
         f"geometry: {prov['geometry_source']}",
         f"  canonical sha256 {prov['geometry_sha256']}",
         f"codegen: {prov['codegen_source']} ({', '.join(DERIVATION_SOURCES)})",

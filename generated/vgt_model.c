@@ -1,10 +1,10 @@
 /*
- * vgt_sym generated code: VGT planar manipulator (paper Eqs. 1-24, MODEL.md).
+ * vgt_sym generated code: VGT planar manipulator (paper Eqs. 1-24, docs/conventions.md).
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py)
- *   sha256 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   sha256 b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -258,7 +258,8 @@ static const casadi_real casadi_zeros[9216] =
 
 /*
  * --------------------------------------------------------------------------------------------
- * vgt_passive: passive angles (alpha, beta, gamma, theta), Eqs. 1-4, MODEL.md's assembly mode
+ * vgt_passive: passive angles (alpha, beta, gamma, theta), Eqs. 1-4, conventions.md's assembly
+ *     mode
  * inputs:
  *   q    3x1       actuator lengths (s1, s2, s3) [m]
  * outputs:
@@ -267,7 +268,7 @@ static const casadi_real casadi_zeros[9216] =
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -402,7 +403,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -518,7 +519,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -658,7 +659,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -785,7 +786,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -901,7 +902,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1016,7 +1017,7 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1193,7 +1194,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1338,7 +1339,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1469,7 +1470,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1653,7 +1654,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1810,7 +1811,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2052,7 +2053,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2319,7 +2320,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2909,7 +2910,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3463,7 +3464,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3594,7 +3595,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3789,7 +3790,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4045,7 +4046,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4241,7 +4242,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4442,7 +4443,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4947,7 +4948,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_i
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -5521,7 +5522,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -6355,7 +6356,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -7239,7 +7240,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -7771,7 +7772,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -8778,7 +8779,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -9786,7 +9787,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_ar
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -12409,7 +12410,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -12554,7 +12555,7 @@ CASADI_SYMBOL_EXPORT int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* s
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -13473,7 +13474,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -14145,7 +14146,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -14814,7 +14815,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -15036,7 +15037,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -15201,7 +15202,7 @@ static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -15320,7 +15321,7 @@ static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -15438,7 +15439,7 @@ static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -15556,7 +15557,7 @@ static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -15675,7 +15676,7 @@ static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -15794,7 +15795,7 @@ static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -15913,7 +15914,7 @@ static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -16033,7 +16034,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -16158,7 +16159,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -16286,7 +16287,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -16419,7 +16420,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -16553,7 +16554,7 @@ static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -16699,7 +16700,7 @@ static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -16857,7 +16858,7 @@ static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -17013,7 +17014,7 @@ static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -17174,7 +17175,7 @@ static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -17298,7 +17299,7 @@ static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -17419,7 +17420,7 @@ static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -17543,7 +17544,7 @@ static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -17662,7 +17663,7 @@ static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -17781,7 +17782,7 @@ static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -17901,7 +17902,7 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -18028,7 +18029,7 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -18161,7 +18162,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -18292,7 +18293,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -18923,7 +18924,7 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -19684,7 +19685,7 @@ static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -20505,7 +20506,7 @@ static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -20787,7 +20788,7 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -20948,7 +20949,7 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21099,7 +21100,7 @@ static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0

@@ -1,10 +1,10 @@
 /*
- * vgt_sym generated code: VGT planar manipulator (paper Eqs. 1-24, MODEL.md).
+ * vgt_sym generated code: VGT planar manipulator (paper Eqs. 1-24, docs/conventions.md).
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py)
- *   sha256 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ *   sha256 b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -32,7 +32,8 @@ extern "C" {
 
 /*
  * --------------------------------------------------------------------------------------------
- * vgt_passive: passive angles (alpha, beta, gamma, theta), Eqs. 1-4, MODEL.md's assembly mode
+ * vgt_passive: passive angles (alpha, beta, gamma, theta), Eqs. 1-4, conventions.md's assembly
+ *     mode
  * inputs:
  *   q    3x1       actuator lengths (s1, s2, s3) [m]
  * outputs:
@@ -41,7 +42,7 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -75,7 +76,7 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -109,7 +110,7 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -143,7 +144,7 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -177,7 +178,7 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -212,7 +213,7 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -247,7 +248,7 @@ int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -282,7 +283,7 @@ int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -317,7 +318,7 @@ int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -353,7 +354,7 @@ int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -389,7 +390,7 @@ int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -426,7 +427,7 @@ int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -466,7 +467,7 @@ int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -506,7 +507,7 @@ int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -550,7 +551,7 @@ int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -585,7 +586,7 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -619,7 +620,7 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -654,7 +655,7 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -688,7 +689,7 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -722,7 +723,7 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -756,7 +757,7 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -791,7 +792,7 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -827,7 +828,7 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -863,7 +864,7 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -898,7 +899,7 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -939,7 +940,7 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -980,7 +981,7 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1022,7 +1023,7 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1056,7 +1057,7 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1093,7 +1094,7 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1134,7 +1135,7 @@ int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1175,7 +1176,7 @@ int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1214,7 +1215,7 @@ int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1249,7 +1250,7 @@ int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1283,7 +1284,7 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1317,7 +1318,7 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1350,7 +1351,7 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1383,7 +1384,7 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1417,7 +1418,7 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1451,7 +1452,7 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1485,7 +1486,7 @@ int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1519,7 +1520,7 @@ int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1553,7 +1554,7 @@ int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1589,7 +1590,7 @@ int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1625,7 +1626,7 @@ int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1661,7 +1662,7 @@ int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1701,7 +1702,7 @@ int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1740,7 +1741,7 @@ int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1783,7 +1784,7 @@ int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1818,7 +1819,7 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1852,7 +1853,7 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1887,7 +1888,7 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1921,7 +1922,7 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1955,7 +1956,7 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1989,7 +1990,7 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2023,7 +2024,7 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2058,7 +2059,7 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2094,7 +2095,7 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2129,7 +2130,7 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2169,7 +2170,7 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2210,7 +2211,7 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2251,7 +2252,7 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2291,7 +2292,7 @@ int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2331,7 +2332,7 @@ int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2366,7 +2367,7 @@ int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 69a2bc2366f0ff999e8cb5b10195ea5dc78243c905e3e336d4d9af07cedd9e3b
+ * codegen sha256: b06400e55aa14fdbadbd03996b2bcad279a88d0d7f6fe58f8f9b2966c20a429e
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0

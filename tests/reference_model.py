@@ -1,7 +1,7 @@
 """Independent NumPy reference model of the VGT planar parallel manipulator.
 
 This module is the *independent reference* used by the tests: it is written from
-``MODEL.md`` (the project's conventions) and the paper's sections 2.1-2.2 only,
+``docs/conventions.md`` (the project's conventions) and the paper's sections 2.1-2.2 only,
 without importing or reading the symbolic derivation (``codegen/``) or the runtime
 (``src/``), so that the two formulations can be compared against each other.
 
@@ -10,7 +10,7 @@ How it works:
 - Kinematics in closed form from the two triangles of the mechanism: (A0, B0, B11)
   with sides 2b, s2, s3 gives B11; (A0, B11, A11) with sides s3, 2d, s1 gives A11.
   The passive angles follow from ``atan2`` of the point differences. The assembly
-  mode is MODEL.md's: B11 above the base line (``0 < beta < pi``) and A11 on the left
+  mode is docs/conventions.md's: B11 above the base line (``0 < beta < pi``) and A11 on the left
   of the diagonal A0 -> B11 seen from A0 (``0 < alpha - beta < pi``).
 - Dynamics by the principle of virtual work, *numerically*: the body Jacobians
   ``Jv_i = d r_ci / dq`` and ``Jw_i = d phi_i / dq`` are 8th-order central finite
@@ -140,7 +140,7 @@ def _angle(v: FloatArray) -> FloatArray:
 def passive(
     q: ArrayLike, p: Params
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Passive angles ``(alpha, beta, gamma, theta)`` (rad), MODEL.md's assembly mode.
+    """Passive angles ``(alpha, beta, gamma, theta)`` (rad), docs/conventions.md's assembly mode.
 
     ``alpha``: direction of A0 -> A11 (s1), ``beta``: A0 -> B11 (s3),
     ``gamma``: B0 -> B11 (s2), ``theta``: A11 -> B11 (top plate).
@@ -188,7 +188,7 @@ def ik(pose: ArrayLike, p: Params) -> FloatArray:
 def body_states(q: ArrayLike, p: Params) -> FloatArray:
     """Centre-of-mass position and angle ``(x_c, y_c, phi)`` of bodies 2..8.
 
-    Per MODEL.md's table, rows in the order of :data:`BODY_IDS`: 2 cylinder of s1 (at
+    Per docs/conventions.md's table, rows in the order of :data:`BODY_IDS`: 2 cylinder of s1 (at
     A0, CoM towards A11), 3 rod of s1 (A11, towards A0), 4 cylinder of s2 (B0, towards
     B11), 5 rod of s2 (B11, towards B0), 6 cylinder of s3 (A0, towards B11), 7 rod of s3
     (B11, towards A0), 8 top plate (A11, towards B11). Actuator bodies turn with their

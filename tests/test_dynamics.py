@@ -19,7 +19,7 @@ def test_mass_matrix_symmetric_positive_definite(model):
 
 def test_mass_and_bias_match_numerical_virtual_work(model, ref_params):
     """A second formulation: Jacobians and CoM accelerations by finite differences of the body
-    positions (tests/reference_model.py, written from MODEL.md without the derivation)."""
+    positions (tests/reference_model.py, written from conventions.md without the derivation)."""
     rng = np.random.default_rng(5)
     q = random_q(model, 12, seed=5)
     qd = rng.uniform(-0.5, 0.5, size=q.shape)

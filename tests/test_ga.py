@@ -329,7 +329,7 @@ def test_ga_tracks_better_than_fixed_gains_under_the_same_disturbance(model):
     fd = disturbance(n, 0)
     res = run_ga(model, ref, p, fd, "euler", GAConfig(fitness="oracle"), seed=0)
     err_ga = task_error(model, res, p)
-    kp, kv = np.diag([1e4] * 3), np.diag([800.0] * 3)  # case 1's fixed gains (MODEL.md)
+    kp, kv = np.diag([1e4] * 3), np.diag([800.0] * 3)  # case 1's fixed gains (docs/conventions.md)
     sim = simulate(model, problem(ref, p, fd), FixedGains(kp, kv))
     err_fixed = task_error(model, sim, p)
     rms = lambda e: np.sqrt(np.mean(e**2))  # noqa: E731

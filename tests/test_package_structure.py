@@ -16,6 +16,7 @@ import vgt_sym
 
 PKG = Path(vgt_sym.__file__).resolve().parent
 CLI = PKG / "cli"
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def _modules() -> dict[str, Path]:
@@ -138,3 +139,21 @@ def test_every_module_imports_in_a_fresh_interpreter():
     r = subprocess.run([sys.executable, "-c", code, *names], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr
+
+
+def test_the_repository_refers_to_no_file_outside_it():
+    """The conventions are the project's own (docs/conventions.md): no tracked file points at
+    a conventions or paper file that a user who clones the repository does not have."""
+    files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
+                           check=True).stdout.split()
+    outside = ("MODEL" + ".md", "shared" + "/paper", "../" + "shared")  # not matching itself
+    hits = []
+    for name in files:
+        path = ROOT / name
+        if path.suffix in {".png", ".casadi"} or not path.is_file():
+            continue
+        text = path.read_text(errors="replace")
+        hits += [f"{name}: {word}" for word in outside if word in text]
+    assert not hits, hits
+    assert (ROOT / "docs" / "conventions.md").is_file()
+    assert "docs/conventions.md" in (ROOT / "README.md").read_text()

@@ -1,4 +1,4 @@
-"""Tests of the desired trajectories (paper Eqs. 25-26; MODEL.md, section "Trajectories")."""
+"""Tests of the desired trajectories (paper Eqs. 25-26; conventions.md, section "Trajectories")."""
 
 from __future__ import annotations
 
@@ -117,7 +117,7 @@ def test_parabola_passes_through_p2_and_p0() -> None:
 
     assert y(tr.CASE1_P2[0]) == pytest.approx(tr.CASE1_P2[1], abs=1e-15)
     assert y(tr.CASE1_P0[0]) == pytest.approx(tr.CASE1_P0[1], abs=1e-15)
-    # In millimetres, as MODEL.md writes it: y(-50 mm) = 310 - 0.024 * 2500 = 250 mm.
+    # In millimetres, as docs/conventions.md writes it: y(-50 mm) = 310 - 0.024 * 2500 = 250 mm.
     assert 310.0 - 0.024 * (-50.0) ** 2 == pytest.approx(250.0)
 
 

@@ -1,8 +1,8 @@
 """The paper's case studies (section 3): trajectory -> redundancy resolution -> closed loop.
 
 ``run_case(model, "case1", "fixed")`` runs one case with one controller: the task trajectory of
-Eq. 25 or 26 (MODEL.md's coefficients), its redundancy resolution (Eq. 19, IPOPT), and the
-computed force control of Eqs. 20-21 on the plant ``M qdd + C = F + F_d`` with MODEL.md's
+Eq. 25 or 26 (conventions.md's coefficients), its redundancy resolution (Eq. 19, IPOPT), and the
+computed force control of Eqs. 20-21 on the plant ``M qdd + C = F + F_d`` with docs/conventions.md's
 disturbance (seeded), fixed gains or gains tuned at every step by the genetic algorithm.
 """
 
@@ -20,7 +20,7 @@ from .errors import InvalidInputError
 from .model import Model
 
 CONTROLLERS = ("fixed", "ga-oracle", "ga-causal")
-# MODEL.md: fixed gains per case, chosen by the paper by trial and error.
+# docs/conventions.md: fixed gains per case, chosen by the paper by trial and error.
 FIXED_GAINS = {
     "case1": (np.diag([1e4, 1e4, 1e4]), np.diag([800.0, 800.0, 800.0])),
     "case2": (np.diag([1e3, 1e3, 1e3]), np.diag([900.0, 900.0, 900.0])),
@@ -67,7 +67,7 @@ def run_case(model: Model, case: str, controller: str = "fixed", integrator: str
     t0 = time.perf_counter()
     task, res = resolved if resolved is not None else resolve_case(model, case, dt)
     n = len(task.t)
-    # MODEL.md: the robot at rest at q_d(0) (Problem's default start), the disturbance seeded
+    # conventions.md: the robot at rest at q_d(0) (Problem's default start), the disturbance seeded
     problem = Problem(task.t, res.q, res.qd, res.qdd, p_task=task.p, fd=disturbance(n - 1, seed))
     if controller == "fixed":
         ctrl = FixedGains(*FIXED_GAINS[case])

@@ -1,5 +1,5 @@
 """The one closed loop: computed force control (paper Eqs. 20-21) on the plant
-``M qdd + C = F + F_d`` (MODEL.md, Eq. 24), for any controller.
+``M qdd + C = F + F_d`` (docs/conventions.md, Eq. 24), for any controller.
 
 ``simulate(model, problem, controller, integrator)`` runs a :class:`Problem` (the joint
 reference, the task path, the disturbance, the start state) with a controller object from
@@ -37,7 +37,7 @@ from .validate import as_array, as_float, as_int, as_rows, as_seed, as_times, ch
 
 STEP_PREFIX = "vgt_cfc_step_"
 PROGRESS_CHUNK = 100  # steps per advance() call when a progress callback is given
-ETA = 2.0  # N: MODEL.md's disturbance bound
+ETA = 2.0  # N: docs/conventions.md's disturbance bound
 
 
 def integrators(model: Model) -> tuple[str, ...]:
@@ -65,7 +65,7 @@ def gain_delay(model: Model, integrator: str, max_steps: int = 8) -> int:
 
 def disturbance(n_steps: int, seed: int, eta: float = ETA) -> np.ndarray:
     """(n_steps, 3) disturbance forces, each component uniform in [-eta, eta] N, a new draw
-    every step (MODEL.md). ``seed``: a whole number in [0, 2**63 - 1]."""
+    every step (docs/conventions.md). ``seed``: a whole number in [0, 2**63 - 1]."""
     n = as_int(n_steps, "n_steps", minimum=0)
     seed = as_seed(seed)
     eta = as_float(eta, "eta", nonnegative=True)
@@ -80,8 +80,9 @@ class Problem:
     ``t`` (N,): uniformly spaced sample times [s]; ``q_d``, ``qd_d``, ``qdd_d`` (N, 3): the joint
     reference at those times; ``p_task`` (N, 2): the desired tool positions [m] (needed by
     controllers that look at the task, the GA); ``fd`` (N - 1, 3): the disturbance force of each
-    step [N] (default none; :func:`disturbance` draws MODEL.md's); ``x0`` (6,): the start state
-    ``(q, qdot)`` (default: at rest at ``q_d[0]``, MODEL.md). All are kept as read-only copies.
+    step [N] (default none; :func:`disturbance` draws the conventions'); ``x0`` (6,): the start
+    state ``(q, qdot)`` (default: at rest at ``q_d[0]``, docs/conventions.md). All are kept as
+    read-only copies.
     """
 
     t: np.ndarray
@@ -390,7 +391,7 @@ def task_error(model: Model, result: Result, p_task: np.ndarray) -> np.ndarray:
 
 
 def metrics(model: Model, result: Result, p_task: np.ndarray) -> dict:
-    """MODEL.md's error metrics in millimetres (max and RMS over every sample, t = 0
+    """docs/conventions.md's error metrics in millimetres (max and RMS over every sample, t = 0
     included) and the largest actuator force."""
     return error_metrics(task_error(model, result, p_task), result)
 

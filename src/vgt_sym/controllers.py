@@ -4,7 +4,7 @@ Each class implements the small protocol :class:`vgt_sym.closed_loop.Controller`
 a ``divergence_hint`` and ``start(plant) -> advance(k0, k1)``. The computed force law
 (Eqs. 20-21) and the plant are the same generated step for all of them.
 
-* :class:`FixedGains` (Kp, Kv): the paper's fixed gains (MODEL.md's per case).
+* :class:`FixedGains` (Kp, Kv): the paper's fixed gains (docs/conventions.md's per case).
 * :class:`GainSchedule` (Kp[k], Kv[k]): gains known in advance, one pair per step (e.g. to
   replay a GA run).
 * :class:`StateFeedback`: the base of controllers that compute the gains from the state at each
@@ -101,7 +101,7 @@ class StateFeedback:
 class GA:
     """Gains chosen by the genetic algorithm at every step (paper 2.3.3, :mod:`vgt_sym.ga`).
 
-    ``config``: the GA's settings (:class:`~vgt_sym.ga.GAConfig`, MODEL.md's by default);
+    ``config``: the GA's settings (:class:`~vgt_sym.ga.GAConfig`, docs/conventions.md's by default);
     ``fitness``: ``"oracle"`` (the prediction knows this step's disturbance sample) or
     ``"causal"`` (it predicts with none), replacing ``config.fitness`` when given; ``seed``: of
     the GA's generator, a whole number in [0, 2**63 - 1]. Needs ``Problem.p_task``.

@@ -450,7 +450,7 @@ def _control_samples(model: Model, data: dict, seed: int) -> list[dict[str, np.n
     States: the first configurations of ``data`` (inside the strokes), random rates, reference
     (q_d, qd_d, qdd_d), full gain matrices Kp, Kv and disturbance F_d. ``F`` is the force of
     the generated closed-loop step (Eqs. 20-21 with the compiled M and C), ``edd`` =
-    qdd_d - qdd with qdd of the compiled plant ``M qdd + C = F + F_d`` (MODEL.md, Eq. 24),
+    qdd_d - qdd with qdd of the compiled plant ``M qdd + C = F + F_d`` (conventions.md, Eq. 24),
     ``w`` = -M^-1 F_d; ``M``, ``C`` are the compiled model's at the state.
     """
     try:

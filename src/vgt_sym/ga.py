@@ -1,6 +1,6 @@
 """Computed force control with the gains chosen by a genetic algorithm at every step.
 
-Paper section 2.3.3 and Appendix 2, with ``MODEL.md``'s settings: at every control step a GA
+Paper section 2.3.3 and Appendix 2, with ``conventions.md``'s settings: at every control step a GA
 searches all 18 elements of ``Kp`` and ``Kv`` (8 bits each: a 144-bit chromosome), population
 30, 30 generations, uniform crossover with probability 0.4, bit mutation with probability 0.05,
 stochastic universal sampling and elitism, with ``[Kp]_ij in [0, 10000]`` and
@@ -126,7 +126,7 @@ LIMITS = {"bits": (1, MAX_BITS), "population": (2, 1_000_000), "generations": (0
 
 @dataclass(frozen=True)
 class GAConfig:
-    """Settings of the GA (defaults: paper Appendix 2 and ``MODEL.md``), each checked on
+    """Settings of the GA (defaults: paper Appendix 2 and ``docs/conventions.md``), each checked on
     construction (:class:`~vgt_sym.errors.InvalidInputError` naming the setting and its range).
 
     ``generations`` counts the offspring generations after the random initial population, so a

@@ -402,7 +402,7 @@ class Model:
         return self._call("vgt_fk", [(q, "q")], on_invalid, "fk")
 
     def ik(self, pose, on_invalid: OnInvalid = "raise"):
-        """Strokes q [m] from the pose (x, y, theta), in MODEL.md's assembly mode.
+        """Strokes q [m] from the pose (x, y, theta), in docs/conventions.md's assembly mode.
 
         Raises :class:`NotAssembledError` for a pose of the other assembly mode and
         :class:`OutOfStrokesError` for one that needs a stroke outside its limits (also one
@@ -434,7 +434,7 @@ class Model:
                 )
             if not mode_ok[row]:
                 raise NotAssembledError(
-                    f"pose {a[row].tolist()} is outside MODEL.md's assembly mode (needs B11 "
+                    f"pose {a[row].tolist()} is outside conventions.md's assembly mode (needs B11 "
                     f"above the base and A11 left of the diagonal A0-B11){where}"
                 )
             i = int(np.flatnonzero(lo[row] | hi[row])[0])

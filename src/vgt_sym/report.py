@@ -69,7 +69,7 @@ def section_cases(model, out_dir: Path, progress: Progress) -> str:
 
     lines = [
         "## Case studies (paper section 3): computed force control, fixed and GA gains\n",
-        "Trajectories, gains and disturbance as MODEL.md fixes them (the paper publishes "
+        "Trajectories, gains and disturbance as conventions.md fixes them (the paper publishes "
         "neither its trajectory coefficients nor its step): dt = 1 ms, disturbance uniform in "
         "[-2, 2] N per component and step (seed 0), robot at rest at q_d(0). Errors: "
         "task-space position error of the tool point, max and RMS over all samples, in mm. "

@@ -1,7 +1,7 @@
 """Desired task-space trajectories of the tool point O2 (paper section 3, Eqs. 25-26).
 
 The paper gives the forms of its two test trajectories but not their coefficients; the values used
-here are the project's, fixed in ``MODEL.md`` (section "Trajectories"):
+here are the project's, fixed in ``docs/conventions.md`` (section "Trajectories"):
 
 * Case 1 (paper Eq. 25): a closed curve of 6 s made of three pieces, each traversed with a cubic
   time law that starts and ends at rest -- ``T1`` the straight line P0 -> P1 (0-2 s), ``T2`` the
@@ -11,7 +11,7 @@ here are the project's, fixed in ``MODEL.md`` (section "Trajectories"):
 * Case 2 (paper Eq. 26): the figure eight ``x = a0 sin t``, ``y = b0 sin t cos t + c0`` for
   ``t in [0, 2 pi]`` s, with a0 = b0 = 60 mm and c0 = 270 mm.
 
-Everything is in SI units (s, m, m/s, m/s^2), as ``MODEL.md`` requires. Velocities and
+Everything is in SI units (s, m, m/s, m/s^2), as ``docs/conventions.md`` requires. Velocities and
 accelerations of both cases are analytic (no numerical differentiation).
 
 A :class:`TaskTrajectory` holds the samples ``t`` (N,), ``p``, ``v``, ``a`` (N, 2) of one desired
@@ -59,7 +59,7 @@ FloatArray = NDArray[np.float64]
 #: ``fn(t) -> (p, v, a)``: ``t`` of shape (N,), each result of shape (N, 2), SI units.
 TrajectoryFunction = Callable[[FloatArray], tuple[ArrayLike, ArrayLike, ArrayLike]]
 
-# --- Case 1 (paper Eq. 25; coefficients from MODEL.md), in metres and seconds ----------------
+# --- Case 1 (paper Eq. 25; coefficients from docs/conventions.md), in metres and seconds ----
 CASE1_P0: tuple[float, float] = (-0.050, 0.250)
 CASE1_P1: tuple[float, float] = (0.050, 0.250)
 CASE1_P2: tuple[float, float] = (0.000, 0.310)
@@ -71,7 +71,7 @@ CASE1_K3: float = 0.310
 CASE1_BREAKS: tuple[float, float, float, float] = (0.0, 2.0, 4.0, 6.0)
 CASE1_DURATION: float = CASE1_BREAKS[-1]
 
-# --- Case 2 (paper Eq. 26; coefficients from MODEL.md), in metres and seconds ----------------
+# --- Case 2 (paper Eq. 26; coefficients from docs/conventions.md), in metres and seconds ----
 CASE2_A0: float = 0.060
 CASE2_B0: float = 0.060
 CASE2_C0: float = 0.270
@@ -112,7 +112,7 @@ class TaskTrajectory:
     arrays are left untouched. The instance is frozen; equality is identity (``eq=False``), since
     element-wise array comparison has no single truth value.
 
-    See MODEL.md, section "Trajectories", and the paper's Eqs. 25-26.
+    See docs/conventions.md, section "Trajectories", and the paper's Eqs. 25-26.
     """
 
     t: FloatArray
@@ -177,7 +177,7 @@ def _cubic_rest_law(
 def case1_eval(t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Evaluate case 1 (paper Eq. 25) at times ``t`` (s), ``0 <= t <= 6``; analytic derivatives.
 
-    Pieces (coefficients from MODEL.md, section "Trajectories"), each with the cubic time law
+    Pieces (coefficients from conventions.md, section "Trajectories"), each with the cubic time law
     ``s(tau) = 3 tau^2 - 2 tau^3``, ``tau = (t - t_start) / 2 s``, so that each piece starts and
     ends at rest (its coordinates are cubics ``a t^3 + b t^2 + c t + d`` in ``t``, as in Eq. 25):
 
@@ -239,7 +239,7 @@ def case2_eval(t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Evaluate case 2, the figure eight of paper Eq. 26, at times ``t`` (s); analytic derivatives.
 
     ``x = a0 sin t``, ``y = b0 sin t cos t + c0 = (b0 / 2) sin 2t + c0`` with ``a0 = b0 = 0.060 m``
-    and ``c0 = 0.270 m`` (MODEL.md, section "Trajectories"); ``t`` is in seconds and the angular
+    and ``c0 = 0.270 m`` (docs/conventions.md); ``t`` is in seconds and the angular
     rate is 1 rad/s. Hence ``v = (a0 cos t, b0 cos 2t)`` and ``a = (-a0 sin t, -2 b0 sin 2t)``.
     The curve is 2 pi-periodic, so any finite ``t`` is accepted. Note that it does not start at
     rest: ``v(0) = (a0, b0)``.
@@ -355,7 +355,7 @@ def case1(dt: float = 1e-3) -> TaskTrajectory:
 
     Samples ``t = k dt``, ``k = 0 .. round(6 s / dt)`` (6001 samples at ``dt = 1 ms``), both ends
     included; ``dt`` must divide 6 s so that the last sample is the end point at rest. See
-    :func:`case1_eval` for the pieces and MODEL.md, section "Trajectories", for the coefficients.
+    :func:`case1_eval` for the pieces and docs/conventions.md for the coefficients.
 
     Raises:
         InvalidInputError (a ValueError): if ``dt`` is not a finite real number > 0 or does not
@@ -377,7 +377,7 @@ def case2(dt: float = 1e-3) -> TaskTrajectory:
     ``dt = 1 ms``). Since ``dt`` does not divide ``2 pi`` in general, the last sample misses
     ``2 pi`` by at most ``dt / 2``; at ``dt = 1 ms`` it is ``t = 6.283 s``, about 0.185 ms short
     of ``2 pi``, so ``p[-1]`` differs from ``p[0]`` by about 16 um. See :func:`case2_eval` and
-    MODEL.md, section "Trajectories".
+    docs/conventions.md, section "Trajectories".
 
     Raises:
         InvalidInputError (a ValueError): if ``dt`` is not a finite real number > 0.

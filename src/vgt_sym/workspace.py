@@ -12,7 +12,7 @@ the paper's strokes ``|s3 - s2| < 2b < s2 + s3`` and ``|s3 - s1| < 2d < s1 + s3`
 strictly, so ``sin(gamma - beta) != 0`` and ``sin(alpha - theta) != 0`` in Eq. 14).
 
 Derivation (the printed Eq. 7 is garbled; this is the form that the geometry gives). The
-mechanism is two triangles (MODEL.md): (A0, B0, B11) with sides 2b, s2, s3 and (A0, B11, A11)
+mechanism is two triangles (conventions.md): (A0, B0, B11) with sides 2b, s2, s3 and (A0, B11, A11)
 with sides s3, 2d, s1, A0 = (-b, 0), B0 = (b, 0).
 
 * From (A0, B0, B11): ``cos(beta) = (s3^2 + 4 b^2 - s2^2) / (4 b s3)``, and
@@ -72,7 +72,7 @@ Orientation workspace (paper Fig. 2)
 ------------------------------------
 :func:`orientation_map` is the paper's direct search: at each point of an x-y grid, the poses
 ``(x, y, theta)`` of a theta grid go through the compiled, batched inverse kinematics
-(``Model.ik(..., on_invalid="mask")``: a solution in MODEL.md's assembly mode with every stroke
+(``Model.ik(..., on_invalid="mask")``: a solution in the assembly mode with every stroke
 in its limits), and the first and last feasible theta are refined by vectorized bisection.
 :func:`orientation_range` gives the overall range of theta over the workspace by bounded
 optimization of ``theta = fk(q)[2]`` over the stroke box (IPOPT, multi-start, on the model's
@@ -495,7 +495,7 @@ def orientation_map(model: Model, nx: int = 121, ny: int = 121, ntheta: int = 24
     reachable workspace), every pose ``(x, y, theta)`` of ``ntheta`` orientations spanning
     :func:`orientation_range` (padded by 0.5 deg, so the end orientations are infeasible
     everywhere) goes through the batched ``Model.ik(..., on_invalid="mask")``: feasible means
-    an IK solution in MODEL.md's assembly mode with every stroke in its limits. The first and
+    an IK solution in conventions.md's assembly mode with every stroke in its limits. The first and
     last feasible orientation of each point are then refined by vectorized bisection against
     their infeasible grid neighbours to ``tol`` rad: the returned ends are feasible, and
     ``tol`` beyond them lies an infeasible orientation. Points whose feasible interval is

@@ -1,6 +1,6 @@
 /* ga_cfc.c -- computed force control with gains tuned by a genetic algorithm at every step.
  *
- * Paper section 2.3.3 and Appendix 2, with MODEL.md's settings: all 18 elements of Kp and Kv,
+ * Paper section 2.3.3 and Appendix 2, with docs/conventions.md's settings: all 18 elements of Kp and Kv,
  * `bits` bits each (unsigned binary), stochastic universal sampling on linear ranking, uniform
  * crossover of consecutive parents, bit mutation, elitism. The fitness of a candidate
  * (Kp, Kv) is the Euclidean norm of the *predicted* task-space error of the tool point at the

@@ -3,7 +3,7 @@
 The task fixes the tool point ``(x, y)``; the orientation ``theta`` of the top plate is free.
 As in the paper (which uses MATLAB's ``fmincon``), the redundancy is resolved at position level
 by minimizing the joint-limit-avoidance cost of **Eq. 19** subject to the stroke limits
-``s_min <= q <= s_max`` (and MODEL.md's assembly mode)::
+``s_min <= q <= s_max`` (and docs/conventions.md's assembly mode)::
 
     res = resolve(model, t, p, v, a)          # or resolve_trajectory(model, traj)
     res.q, res.qd, res.qdd                    # (N, 3) joint reference [m, m/s, m/s^2]

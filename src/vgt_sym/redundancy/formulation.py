@@ -8,7 +8,7 @@ It is generated once, in ``codegen/redundancy_functions.py`` (``vgt_joint_limit_
 inside every ``vgt_red_*`` function); :func:`joint_limit_cost` evaluates the generated function.
 The decision variable of point k is the plate orientation ``theta_k``: the inverse kinematics
 maps ``(x_k, y_k, theta_k)`` to ``q_k``, so the task holds by construction and the constraints
-left are the strokes ``s_min <= q(theta_k, p_k) <= s_max`` and MODEL.md's assembly mode, either
+left are the strokes ``s_min <= q(theta_k, p_k) <= s_max`` and the assembly mode, either
 as bounds on theta (the exact ends of each point's feasible interval) or as 3 constraints per
 point (:func:`nlp_solver`). :func:`theta_range` bounds every orientation of the stroke box.
 """

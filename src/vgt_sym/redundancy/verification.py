@@ -2,7 +2,7 @@
 
 A point is accepted only if, after the Newton polish, either
 
-* no stroke is at a limit: every stroke inside ``[s_min, s_max]`` exactly, MODEL.md's assembly
+* no stroke is at a limit: every stroke inside ``[s_min, s_max]`` exactly, conventions.md's assembly
   mode, stationarity ``|dPhi/dtheta| <= KKT_TOL`` and ``d2Phi/dtheta2 > 0`` (a minimum); or
 * one stroke is at a limit: ``|s_i - limit| <= LIMIT_TOL``, the others inside, the mode, and
   the sign of the multiplier (moving to the feasible side does not decrease Phi);
@@ -80,7 +80,7 @@ def infeasible_error(model: Model, t: FloatArray, p: FloatArray, k: int, n_bad: 
     more = f" ({n_bad} infeasible points in all)" if n_bad > 1 else ""
     return InfeasibleTaskError(
         f"{where(t, p, k)} is outside the workspace: no orientation theta puts every stroke "
-        f"inside [s_min, s_max] in MODEL.md's assembly mode (grid, finer grid, then IPOPT "
+        f"inside [s_min, s_max] in conventions.md's assembly mode (grid, finer grid, then IPOPT "
         f"returned {status}); the least infeasible theta = {math.degrees(theta):.4g} deg "
         f"needs s{i + 1} = {q[i]:.6g} m, {over[i] * 1e3:.3g} mm outside "
         f"[{par.s_min[i]}, {par.s_max[i]}] m{more}"
