@@ -6,7 +6,7 @@ GEOMETRY ?= codegen/geometry.toml
 OUT ?= generated
 REPORT ?= out/report
 
-.PHONY: setup codegen check-generated check-derivation test bench lint report docs clean-cache
+.PHONY: setup codegen check-generated check-derivation test bench lint report docs api-docs clean-cache
 
 setup: $(VENV)/.installed
 
@@ -45,6 +45,15 @@ report: setup
 docs: setup
 	$(PY) -c "import vgt_sym; from vgt_sym.figures import draw_mechanism; \
 	  draw_mechanism(vgt_sym.load(), (0.23, 0.32, 0.42), 'docs/mechanism.png')"
+
+# The API reference, from the docstrings, into out/api/ (open out/api/index.html). Any warning
+# of pdoc (an unresolvable annotation, a broken reference) fails the build, as in CI.
+# The CLI's modules are not API (vgt-sym COMMAND --help documents them).
+API_MODULES = $(PY) -c "import pkgutil, vgt_sym; print(' '.join(['vgt_sym'] + [m.name for m in \
+	pkgutil.walk_packages(vgt_sym.__path__, 'vgt_sym.') if not m.name.startswith('vgt_sym.cli.')]))"
+api-docs: setup
+	rm -rf out/api
+	$(PY) -W error -m pdoc --docformat restructuredtext -o out/api $$($(API_MODULES))
 
 clean-cache:
 	rm -rf $${VGT_SYM_CACHE:-$${XDG_CACHE_HOME:-$$HOME/.cache}/vgt_sym}

@@ -65,6 +65,9 @@ class Masked(NamedTuple):
     valid: np.ndarray | np.bool_
 
 
+# NamedTuple's generated __new__ lives in another namespace, where the string annotations of
+# this module (``from __future__ import annotations``) cannot be resolved: give it the types.
+Masked.__new__.__annotations__.update(value=np.ndarray | tuple, valid=np.ndarray | np.bool_)
 
 
 @dataclass(frozen=True)

@@ -361,6 +361,10 @@ class OrientationRange(NamedTuple):
     q_max: FloatArray
 
 
+# NamedTuple's generated __new__ cannot resolve this module's string annotations: give it types.
+OrientationRange.__new__.__annotations__.update(q_min=np.ndarray, q_max=np.ndarray)
+
+
 CLOSURE_MARGIN = 1e-9  # keep |cos| < 1: strictly assembled, away from the singular border
 
 
