@@ -6,7 +6,8 @@ GEOMETRY ?= codegen/geometry.toml
 OUT ?= generated
 REPORT ?= out/report
 
-.PHONY: setup codegen check-generated check-derivation test bench lint report docs clean-cache
+.PHONY: setup codegen check-generated check-derivation test bench lint report docs clean-cache \
+	c-example c-static
 
 setup: $(VENV)/.installed
 
@@ -36,7 +37,7 @@ bench: setup
 	$(PY) bench/run.py
 
 lint: setup
-	$(VENV)/bin/ruff check codegen src tests bench
+	$(VENV)/bin/ruff check codegen src tests bench examples
 
 report: setup
 	$(VENV)/bin/vgt-sym report --out $(REPORT) --force
@@ -48,3 +49,31 @@ docs: setup
 
 clean-cache:
 	rm -rf $${VGT_SYM_CACHE:-$${XDG_CACHE_HOME:-$$HOME/.cache}/vgt_sym}
+
+# The generated model from plain C (no Python): examples/c/vgt_example.c against generated/,
+# built into C_OUT (gitignored) and run. Line 1 of its output: M row by row, then C.
+CC ?= cc
+C_OUT ?= out/c-example
+C_STD := -std=c99
+C_WARN := -Wall -Wextra -pedantic
+
+c-example: $(C_OUT)/vgt_example
+	$(C_OUT)/vgt_example
+
+$(C_OUT)/vgt_model.o: generated/vgt_model.c generated/vgt_model.h
+	@mkdir -p $(C_OUT)
+	$(CC) -O2 $(C_STD) -c generated/vgt_model.c -o $@
+
+$(C_OUT)/vgt_example: examples/c/vgt_example.c generated/vgt_model.h $(C_OUT)/vgt_model.o
+	$(CC) -O2 $(C_STD) $(C_WARN) -Igenerated examples/c/vgt_example.c $(C_OUT)/vgt_model.o \
+	  -o $@ -lm
+
+# For embedded use: the model as a static library, and the example linked against it.
+c-static: $(C_OUT)/libvgt_model.a
+	$(CC) -O2 $(C_STD) $(C_WARN) -Igenerated examples/c/vgt_example.c -L$(C_OUT) -lvgt_model \
+	  -lm -o $(C_OUT)/vgt_example_static
+	$(C_OUT)/vgt_example_static
+
+$(C_OUT)/libvgt_model.a: $(C_OUT)/vgt_model.o
+	rm -f $@
+	$(AR) rcs $@ $(C_OUT)/vgt_model.o

@@ -137,6 +137,7 @@ def build_functions(der: Derivation, geo: Geometry) -> list[FunctionSpec]:
 
     steps = closed_loop_steps(ca.Function("mc", [q, qd], [mass, bias]))
     from .redundancy_functions import redundancy_specs  # here: it imports FunctionSpec
+    from .user_functions import user_specs  # here: it imports FunctionSpec (issue 9)
 
     q_doc = "actuator lengths (s1, s2, s3) [m]"
     qd_doc = "actuator rates (sdot1, sdot2, sdot3) [m/s]"
@@ -190,6 +191,7 @@ def build_functions(der: Derivation, geo: Geometry) -> list[FunctionSpec]:
         fn("vgt_forward_dynamics", {"q": q, "qd": qd, "F": force}, {"qdd": qdd},
            "qddot = M^-1 (F - C), Eq. 18 solved for the accelerations (F includes F_d)",
            [q_doc, qd_doc, "actuator forces [N]"], ["(3,) [m/s^2]"]),
+        *user_specs(q, qd, force, jac, mass, bias, qdd),  # inverse dynamics, Jdot qd, d qdd
         fn("vgt_kinetic_energy", {"q": q, "qd": qd}, {"T": ke},
            "kinetic energy 0.5 qdot^T M qdot",
            [q_doc, qd_doc], ["[J]"]),

@@ -3,8 +3,8 @@
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
- *     redundancy_functions.py)
- *   sha256 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *     redundancy_functions.py, user_functions.py)
+ *   sha256 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -130,7 +130,16 @@ extern "C" {
 #define casadi_f85 CASADI_PREFIX(f85)
 #define casadi_f86 CASADI_PREFIX(f86)
 #define casadi_f87 CASADI_PREFIX(f87)
+#define casadi_f88 CASADI_PREFIX(f88)
+#define casadi_f89 CASADI_PREFIX(f89)
 #define casadi_f9 CASADI_PREFIX(f9)
+#define casadi_f90 CASADI_PREFIX(f90)
+#define casadi_f91 CASADI_PREFIX(f91)
+#define casadi_f92 CASADI_PREFIX(f92)
+#define casadi_f93 CASADI_PREFIX(f93)
+#define casadi_f94 CASADI_PREFIX(f94)
+#define casadi_f95 CASADI_PREFIX(f95)
+#define casadi_f96 CASADI_PREFIX(f96)
 #define casadi_fmin CASADI_PREFIX(fmin)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
@@ -240,8 +249,9 @@ static const casadi_real casadi_zeros[4096] =
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive:(q[3])->(phi[4]) */
@@ -374,8 +384,9 @@ CASADI_SYMBOL_EXPORT int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure:(q[3])->(cosines[2]) */
@@ -489,8 +500,9 @@ CASADI_SYMBOL_EXPORT int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk:(q[3])->(pose[3]) */
@@ -628,8 +640,9 @@ CASADI_SYMBOL_EXPORT int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik:(pose[3])->(q[3]) */
@@ -754,8 +767,9 @@ CASADI_SYMBOL_EXPORT int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode:(pose[3])->(signs[2]) */
@@ -869,8 +883,9 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost:(q[3])->(phi) */
@@ -983,8 +998,9 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid:(pose[3])->(out[2]) */
@@ -1159,8 +1175,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f:(theta,p[2])->(phi) */
@@ -1303,8 +1320,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g:(theta,p[2])->(q[3]) */
@@ -1433,8 +1451,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf:(theta,p[2])->(phi,g) */
@@ -1616,8 +1635,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg:(theta,p[2])->(q[3],dq_dtheta[3]) */
@@ -1772,8 +1792,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h:(theta,p[2],sigma,lam[3])->(hess) */
@@ -2013,8 +2034,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval:(theta,p[2])->(q[3],mode[2],phi,g,g_theta,dq_dtheta[3]) */
@@ -2279,8 +2301,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton:(theta,p[2],w[4],target)->(theta_new,residual) */
@@ -2868,8 +2891,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates:(theta,p[2],pd[2],pdd[2],w[4])->(q[3],qd[3],qdd[3],theta_d,theta_dd) */
@@ -3421,8 +3445,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual:(q[3],phi[4])->(residual[4]) */
@@ -3551,8 +3576,9 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates:(q[3])->(Jphi[4x3]) */
@@ -3745,8 +3771,9 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias:(q[3],qd[3])->(phib[4]) */
@@ -4000,8 +4027,9 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian:(q[3])->(J[3x3]) */
@@ -4195,8 +4223,9 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det:(q[3])->(detJ) */
@@ -4395,8 +4424,9 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix:(q[3])->(M[3x3]) */
@@ -4899,8 +4929,9 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_i
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias:(q[3],qd[3])->(C[3]) */
@@ -5472,8 +5503,9 @@ CASADI_SYMBOL_EXPORT int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc:(q[3],qd[3])->(M[3x3],C[3]) */
@@ -6305,8 +6337,9 @@ CASADI_SYMBOL_EXPORT int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics:(q[3],qd[3],F[3])->(qdd[3]) */
@@ -7178,6 +7211,6105 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, cas
 
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_inverse_dynamics: inverse dynamics F = M(q) qddot + C(q, qdot), Eq. 18 solved for the
+ *     actuator forces (C includes the viscous friction c qdot)
+ * inputs:
+ *   q    3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   qdd  3x1       actuator accelerations (sddot1, sddot2, sddot3) [m/s^2]
+ * outputs:
+ *   F    3x1       actuator forces F [N]
+ * operations: 142226 before CSE (as expression trees), 696 after CSE (as executed)
+ * batched form: vgt_inverse_dynamics_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_inverse_dynamics:(q[3],qd[3],qdd[3])->(F[3]) */
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81;
+  a00=8.1999999999999998e-04;
+  a01=arg[0]? arg[0][0] : 0;
+  a02=5.0000000000000000e-01;
+  a03=casadi_sq(a01);
+  a04=arg[0]? arg[0][2] : 0;
+  a05=casadi_sq(a04);
+  a03=(a03+a05);
+  a06=-6.5535999999999997e-02;
+  a03=(a03+a06);
+  a03=(a02*a03);
+  a06=(a01*a04);
+  a03=(a03/a06);
+  a03=acos(a03);
+  a06=2.5000000000000000e-01;
+  a07=arg[0]? arg[0][1] : 0;
+  a08=casadi_sq(a07);
+  a05=(a05-a08);
+  a08=8.0655999999999992e-02;
+  a05=(a05+a08);
+  a06=(a06*a05);
+  a05=1.4199999999999999e-01;
+  a08=(a05*a04);
+  a06=(a06/a08);
+  a06=acos(a06);
+  a08=(a03+a06);
+  a09=sin(a06);
+  a10=(a04*a09);
+  a11=sin(a08);
+  a12=(a01*a11);
+  a12=(a10-a12);
+  a13=cos(a06);
+  a14=(a04*a13);
+  a15=cos(a08);
+  a16=(a01*a15);
+  a16=(a14-a16);
+  a12=atan2(a12,a16);
+  a16=(a08-a12);
+  a17=tan(a16);
+  a18=(a01*a17);
+  a19=(1./a18);
+  a19=casadi_sq(a19);
+  a20=(a00*a19);
+  a21=3.3000000000000000e-04;
+  a22=(a21*a19);
+  a20=(a20+a22);
+  a22=1.8419999999999999e-02;
+  a23=-5.0000000000000000e-01;
+  a24=1.2800000000000000e-01;
+  a25=sin(a16);
+  a24=(a24*a25);
+  a26=(a23/a24);
+  a27=casadi_sq(a26);
+  a27=(a22*a27);
+  a20=(a20+a27);
+  a27=1.3500000000000001e-01;
+  a28=-7.4099999999999999e-02;
+  a29=(a01+a28);
+  a30=(a29/a18);
+  a31=(a30*a15);
+  a31=(a31+a11);
+  a32=casadi_sq(a31);
+  a32=(a27*a32);
+  a20=(a20+a32);
+  a30=(a30*a11);
+  a30=(a15-a30);
+  a32=casadi_sq(a30);
+  a32=(a27*a32);
+  a20=(a20+a32);
+  a32=1.7720000000000000e+00;
+  a33=(a01/a18);
+  a34=(a33*a15);
+  a35=(a05*a26);
+  a36=cos(a12);
+  a37=(a35*a36);
+  a34=(a34+a37);
+  a34=(a34+a11);
+  a37=casadi_sq(a34);
+  a37=(a32*a37);
+  a20=(a20+a37);
+  a33=(a33*a11);
+  a37=sin(a12);
+  a35=(a35*a37);
+  a33=(a33+a35);
+  a33=(a15-a33);
+  a35=casadi_sq(a33);
+  a35=(a32*a35);
+  a20=(a20+a35);
+  a35=1.9780319999999998e-03;
+  a19=(a35*a19);
+  a38=casadi_sq(a15);
+  a39=(a19*a38);
+  a20=(a20+a39);
+  a39=casadi_sq(a11);
+  a19=(a19*a39);
+  a20=(a20+a19);
+  a19=arg[2]? arg[2][0] : 0;
+  a20=(a20*a19);
+  a03=sin(a03);
+  a23=(a23*a03);
+  a40=-2.8399999999999997e-01;
+  a40=(a40+a14);
+  a10=atan2(a10,a40);
+  a40=(a06-a10);
+  a41=sin(a40);
+  a24=(a24*a41);
+  a23=(a23/a24);
+  a42=(a26*a23);
+  a42=(a22*a42);
+  a43=(a06-a12);
+  a43=sin(a43);
+  a44=(a01*a25);
+  a44=(a44*a41);
+  a45=(a43/a44);
+  a46=(a45/a18);
+  a47=(a00*a46);
+  a48=(a21*a46);
+  a47=(a47+a48);
+  a42=(a42-a47);
+  a47=(a05*a23);
+  a48=(a47*a36);
+  a49=(a45*a01);
+  a50=(a49*a15);
+  a48=(a48-a50);
+  a50=(a32*a48);
+  a51=(a50*a34);
+  a42=(a42+a51);
+  a49=(a49*a11);
+  a47=(a47*a37);
+  a49=(a49-a47);
+  a47=(a32*a49);
+  a51=(a47*a33);
+  a42=(a42+a51);
+  a46=(a35*a46);
+  a51=(a46*a38);
+  a42=(a42-a51);
+  a46=(a46*a39);
+  a42=(a42-a46);
+  a46=(a27*a45);
+  a46=(a46*a29);
+  a51=(a46*a31);
+  a51=(a51*a15);
+  a42=(a42-a51);
+  a51=(a46*a30);
+  a51=(a51*a11);
+  a42=(a42+a51);
+  a51=arg[2]? arg[2][1] : 0;
+  a52=(a42*a51);
+  a20=(a20+a52);
+  a12=(a10-a12);
+  a12=sin(a12);
+  a44=(a12/a44);
+  a52=(a44/a18);
+  a53=(a00*a52);
+  a54=(a21*a52);
+  a53=(a53+a54);
+  a08=(a08-a10);
+  a08=sin(a08);
+  a54=(a02*a08);
+  a54=(a54/a24);
+  a55=(a26*a54);
+  a55=(a22*a55);
+  a53=(a53+a55);
+  a55=(a44*a01);
+  a56=(a55*a15);
+  a57=(a05*a54);
+  a58=(a57*a36);
+  a56=(a56+a58);
+  a58=(a32*a56);
+  a59=(a58*a34);
+  a53=(a53+a59);
+  a55=(a55*a11);
+  a57=(a57*a37);
+  a55=(a55+a57);
+  a57=(a32*a55);
+  a59=(a57*a33);
+  a53=(a53-a59);
+  a52=(a35*a52);
+  a59=(a52*a38);
+  a53=(a53+a59);
+  a52=(a52*a39);
+  a53=(a53+a52);
+  a52=(a27*a44);
+  a52=(a52*a29);
+  a59=(a52*a31);
+  a59=(a59*a15);
+  a53=(a53+a59);
+  a59=(a52*a30);
+  a59=(a59*a11);
+  a53=(a53-a59);
+  a59=arg[2]? arg[2][2] : 0;
+  a60=(a53*a59);
+  a20=(a20+a60);
+  a60=50.;
+  a61=arg[1]? arg[1][0] : 0;
+  a62=(a60*a61);
+  a63=-2.;
+  a64=(a61/a18);
+  a65=arg[1]? arg[1][1] : 0;
+  a66=(a45*a65);
+  a64=(a64-a66);
+  a66=arg[1]? arg[1][2] : 0;
+  a67=(a44*a66);
+  a64=(a64+a67);
+  a67=(a63*a64);
+  a67=(a67*a61);
+  a68=casadi_sq(a64);
+  a69=(a01*a68);
+  a17=(a69/a17);
+  a17=(a67-a17);
+  a70=-2.5600000000000001e-01;
+  a71=(a26*a61);
+  a72=(a23*a65);
+  a71=(a71+a72);
+  a72=(a54*a66);
+  a71=(a71+a72);
+  a71=casadi_sq(a71);
+  a70=(a70*a71);
+  a70=(a70/a25);
+  a17=(a17+a70);
+  a70=sin(a10);
+  a72=tan(a06);
+  a73=(a70*a72);
+  a74=cos(a10);
+  a73=(a73+a74);
+  a72=(a74*a72);
+  a72=(a70-a72);
+  a72=(a07*a72);
+  a73=(a73/a72);
+  a72=(a73*a65);
+  a75=(a07*a41);
+  a76=(a66/a75);
+  a72=(a72+a76);
+  a76=casadi_sq(a72);
+  a77=(a07*a76);
+  a43=(a77*a43);
+  a25=(a25*a41);
+  a43=(a43/a25);
+  a17=(a17+a43);
+  a43=-1.;
+  a78=(a04*a41);
+  a43=(a43/a78);
+  a78=(a43*a65);
+  a06=(2.*a06);
+  a06=(a06-a10);
+  a06=cos(a06);
+  a06=(a74+a06);
+  a06=(a02*a06);
+  a14=(a14*a41);
+  a06=(a06/a14);
+  a14=(a06*a66);
+  a78=(a78+a14);
+  a14=casadi_sq(a78);
+  a10=(a04*a14);
+  a12=(a10*a12);
+  a12=(a12/a25);
+  a17=(a17-a12);
+  a01=(a17/a01);
+  a12=(a01/a18);
+  a25=(a00*a12);
+  a62=(a62+a25);
+  a12=(a21*a12);
+  a62=(a62+a12);
+  a12=(a69*a41);
+  a03=(a77*a03);
+  a12=(a12+a03);
+  a08=(a10*a08);
+  a12=(a12-a08);
+  a08=2.5600000000000001e-01;
+  a08=(a08*a71);
+  a16=cos(a16);
+  a08=(a08*a16);
+  a08=(a08*a41);
+  a12=(a12+a08);
+  a02=(a02*a12);
+  a02=(a02/a24);
+  a26=(a26*a02);
+  a26=(a22*a26);
+  a62=(a62+a26);
+  a31=(a27*a31);
+  a26=(a01*a29);
+  a24=(a26*a15);
+  a12=(a68*a29);
+  a08=(a12*a11);
+  a24=(a24-a08);
+  a64=(2.*a64);
+  a64=(a64*a61);
+  a64=(a64*a15);
+  a24=(a24+a64);
+  a31=(a31*a24);
+  a62=(a62+a31);
+  a30=(a27*a30);
+  a67=(a67*a11);
+  a26=(a26*a11);
+  a12=(a12*a15);
+  a26=(a26+a12);
+  a26=(a67-a26);
+  a30=(a30*a26);
+  a62=(a62+a30);
+  a34=(a32*a34);
+  a30=(a17*a15);
+  a05=(a05*a02);
+  a12=(a05*a36);
+  a30=(a30+a12);
+  a12=-1.4199999999999999e-01;
+  a12=(a12*a71);
+  a71=(a12*a37);
+  a30=(a30+a71);
+  a71=(a69*a11);
+  a30=(a30-a71);
+  a30=(a30+a64);
+  a34=(a34*a30);
+  a62=(a62+a34);
+  a33=(a32*a33);
+  a12=(a12*a36);
+  a17=(a17*a11);
+  a05=(a05*a37);
+  a17=(a17+a05);
+  a12=(a12-a17);
+  a69=(a69*a15);
+  a12=(a12-a69);
+  a12=(a12+a67);
+  a33=(a33*a12);
+  a62=(a62+a33);
+  a33=2.9999999999999999e-01;
+  a67=8.1199999999999994e-02;
+  a18=(a67/a18);
+  a18=(a33*a18);
+  a69=(a67*a01);
+  a17=(a69*a15);
+  a05=-8.1199999999999994e-02;
+  a68=(a05*a68);
+  a37=(a68*a11);
+  a17=(a17+a37);
+  a37=(a18*a17);
+  a37=(a37*a15);
+  a62=(a62+a37);
+  a68=(a68*a15);
+  a69=(a69*a11);
+  a68=(a68-a69);
+  a18=(a18*a68);
+  a18=(a18*a11);
+  a62=(a62-a18);
+  a20=(a20+a62);
+  if (res[0]!=0) res[0][0]=a20;
+  a42=(a42*a19);
+  a20=casadi_sq(a45);
+  a62=(a00*a20);
+  a18=(a21*a20);
+  a62=(a62+a18);
+  a18=casadi_sq(a73);
+  a69=(a00*a18);
+  a62=(a62+a69);
+  a69=(a21*a18);
+  a62=(a62+a69);
+  a69=3.2000000000000002e-03;
+  a37=casadi_sq(a43);
+  a36=(a69*a37);
+  a62=(a62+a36);
+  a36=6.3000000000000003e-04;
+  a34=(a36*a37);
+  a62=(a62+a34);
+  a34=casadi_sq(a23);
+  a34=(a22*a34);
+  a62=(a62+a34);
+  a28=(a07+a28);
+  a34=(a73*a28);
+  a64=(a34*a74);
+  a64=(a64+a70);
+  a71=casadi_sq(a64);
+  a71=(a27*a71);
+  a62=(a62+a71);
+  a34=(a34*a70);
+  a34=(a74-a34);
+  a71=casadi_sq(a34);
+  a71=(a27*a71);
+  a62=(a62+a71);
+  a48=casadi_sq(a48);
+  a48=(a32*a48);
+  a62=(a62+a48);
+  a49=casadi_sq(a49);
+  a49=(a32*a49);
+  a62=(a62+a49);
+  a49=(a35*a20);
+  a48=(a49*a38);
+  a62=(a62+a48);
+  a49=(a49*a39);
+  a62=(a62+a49);
+  a20=(a27*a20);
+  a29=casadi_sq(a29);
+  a20=(a20*a29);
+  a49=(a20*a38);
+  a62=(a62+a49);
+  a20=(a20*a39);
+  a62=(a62+a20);
+  a18=(a35*a18);
+  a20=casadi_sq(a74);
+  a49=(a18*a20);
+  a62=(a62+a49);
+  a49=casadi_sq(a70);
+  a18=(a18*a49);
+  a62=(a62+a18);
+  a18=9.1689014400000018e-03;
+  a48=(a18*a37);
+  a71=casadi_sq(a13);
+  a31=(a48*a71);
+  a62=(a62+a31);
+  a31=casadi_sq(a09);
+  a48=(a48*a31);
+  a62=(a62+a48);
+  a48=1.8099999999999999e-01;
+  a37=(a48*a37);
+  a61=-9.4600000000000004e-02;
+  a61=(a04+a61);
+  a08=casadi_sq(a61);
+  a37=(a37*a08);
+  a08=(a37*a71);
+  a62=(a62+a08);
+  a37=(a37*a31);
+  a62=(a62+a37);
+  a62=(a62*a51);
+  a42=(a42+a62);
+  a62=(a43*a06);
+  a37=(a69*a62);
+  a08=(a45*a44);
+  a16=(a00*a08);
+  a03=(a21*a08);
+  a16=(a16+a03);
+  a37=(a37-a16);
+  a16=(a36*a62);
+  a37=(a37+a16);
+  a16=(a73/a75);
+  a03=(a00*a16);
+  a37=(a37+a03);
+  a03=(a21*a16);
+  a37=(a37+a03);
+  a03=(a23*a54);
+  a03=(a22*a03);
+  a37=(a37+a03);
+  a03=(a50*a56);
+  a37=(a37+a03);
+  a03=(a47*a55);
+  a37=(a37-a03);
+  a03=(a35*a08);
+  a25=(a03*a38);
+  a37=(a37-a25);
+  a03=(a03*a39);
+  a37=(a37-a03);
+  a08=(a27*a08);
+  a08=(a08*a29);
+  a03=(a08*a38);
+  a37=(a37-a03);
+  a08=(a08*a39);
+  a37=(a37-a08);
+  a62=(a18*a62);
+  a08=(a62*a71);
+  a37=(a37+a08);
+  a62=(a62*a31);
+  a37=(a37+a62);
+  a62=(a48*a43);
+  a62=(a62*a61);
+  a08=(a06*a61);
+  a03=(a08*a13);
+  a03=(a03+a09);
+  a25=(a62*a03);
+  a25=(a25*a13);
+  a37=(a37+a25);
+  a16=(a35*a16);
+  a25=(a16*a20);
+  a37=(a37+a25);
+  a16=(a16*a49);
+  a37=(a37+a16);
+  a16=(a27/a75);
+  a16=(a16*a28);
+  a25=(a16*a64);
+  a25=(a25*a74);
+  a37=(a37+a25);
+  a08=(a08*a09);
+  a08=(a13-a08);
+  a25=(a62*a08);
+  a25=(a25*a09);
+  a37=(a37-a25);
+  a25=(a16*a34);
+  a25=(a25*a70);
+  a37=(a37-a25);
+  a25=(a37*a59);
+  a42=(a42+a25);
+  a25=(a60*a65);
+  a79=(a45*a01);
+  a80=(a00*a79);
+  a25=(a25-a80);
+  a79=(a21*a79);
+  a25=(a25-a79);
+  a79=(a63*a78);
+  a79=(a79*a66);
+  a80=(a77/a41);
+  a80=(a79+a80);
+  a40=tan(a40);
+  a81=(a10/a40);
+  a80=(a80-a81);
+  a80=(a80/a04);
+  a04=(a43*a80);
+  a81=(a69*a04);
+  a25=(a25+a81);
+  a04=(a36*a04);
+  a25=(a25+a04);
+  a63=(a63*a72);
+  a63=(a63*a65);
+  a77=(a77/a40);
+  a77=(a63+a77);
+  a10=(a10/a41);
+  a77=(a77-a10);
+  a77=(a77/a07);
+  a07=(a73*a77);
+  a10=(a00*a07);
+  a25=(a25+a10);
+  a07=(a21*a07);
+  a25=(a25+a07);
+  a23=(a23*a02);
+  a23=(a22*a23);
+  a25=(a25+a23);
+  a64=(a27*a64);
+  a23=(a77*a28);
+  a07=(a23*a74);
+  a10=(a76*a28);
+  a41=(a10*a70);
+  a07=(a07-a41);
+  a72=(2.*a72);
+  a72=(a72*a65);
+  a72=(a72*a74);
+  a07=(a07+a72);
+  a64=(a64*a07);
+  a25=(a25+a64);
+  a34=(a27*a34);
+  a63=(a63*a70);
+  a23=(a23*a70);
+  a10=(a10*a74);
+  a23=(a23+a10);
+  a63=(a63-a23);
+  a34=(a34*a63);
+  a25=(a25+a34);
+  a50=(a50*a30);
+  a25=(a25+a50);
+  a47=(a47*a12);
+  a25=(a25+a47);
+  a47=2.4359999999999996e-02;
+  a45=(a47*a45);
+  a50=(a45*a17);
+  a50=(a50*a15);
+  a25=(a25-a50);
+  a50=(a46*a24);
+  a50=(a50*a15);
+  a25=(a25-a50);
+  a50=6.4660800000000004e-02;
+  a43=(a50*a43);
+  a34=1.4180000000000001e-01;
+  a34=(a34*a80);
+  a23=(a34*a13);
+  a10=-1.4180000000000001e-01;
+  a10=(a10*a14);
+  a64=(a10*a09);
+  a23=(a23+a64);
+  a64=(a43*a23);
+  a64=(a64*a13);
+  a25=(a25+a64);
+  a64=(a80*a61);
+  a72=(a64*a13);
+  a14=(a14*a61);
+  a61=(a14*a09);
+  a72=(a72-a61);
+  a78=(2.*a78);
+  a78=(a78*a66);
+  a78=(a78*a13);
+  a72=(a72+a78);
+  a78=(a62*a72);
+  a78=(a78*a13);
+  a25=(a25+a78);
+  a73=(a47*a73);
+  a78=(a67*a77);
+  a61=(a78*a74);
+  a05=(a05*a76);
+  a76=(a05*a70);
+  a61=(a61+a76);
+  a76=(a73*a61);
+  a76=(a76*a74);
+  a25=(a25+a76);
+  a45=(a45*a68);
+  a45=(a45*a11);
+  a25=(a25+a45);
+  a46=(a46*a26);
+  a46=(a46*a11);
+  a25=(a25+a46);
+  a10=(a10*a13);
+  a34=(a34*a09);
+  a10=(a10-a34);
+  a43=(a43*a10);
+  a43=(a43*a09);
+  a25=(a25-a43);
+  a79=(a79*a09);
+  a64=(a64*a09);
+  a14=(a14*a13);
+  a64=(a64+a14);
+  a79=(a79-a64);
+  a62=(a62*a79);
+  a62=(a62*a09);
+  a25=(a25-a62);
+  a05=(a05*a74);
+  a78=(a78*a70);
+  a05=(a05-a78);
+  a73=(a73*a05);
+  a73=(a73*a70);
+  a25=(a25-a73);
+  a42=(a42+a25);
+  if (res[0]!=0) res[0][1]=a42;
+  a53=(a53*a19);
+  a37=(a37*a51);
+  a53=(a53+a37);
+  a37=casadi_sq(a44);
+  a51=(a00*a37);
+  a19=(a21*a37);
+  a51=(a51+a19);
+  a19=(1./a75);
+  a19=casadi_sq(a19);
+  a42=(a00*a19);
+  a51=(a51+a42);
+  a42=(a21*a19);
+  a51=(a51+a42);
+  a42=casadi_sq(a06);
+  a25=(a69*a42);
+  a51=(a51+a25);
+  a25=(a36*a42);
+  a51=(a51+a25);
+  a25=casadi_sq(a54);
+  a25=(a22*a25);
+  a51=(a51+a25);
+  a25=casadi_sq(a03);
+  a25=(a48*a25);
+  a51=(a51+a25);
+  a25=casadi_sq(a08);
+  a25=(a48*a25);
+  a51=(a51+a25);
+  a56=casadi_sq(a56);
+  a56=(a32*a56);
+  a51=(a51+a56);
+  a55=casadi_sq(a55);
+  a32=(a32*a55);
+  a51=(a51+a32);
+  a32=(a35*a37);
+  a55=(a32*a38);
+  a51=(a51+a55);
+  a32=(a32*a39);
+  a51=(a51+a32);
+  a37=(a27*a37);
+  a37=(a37*a29);
+  a38=(a37*a38);
+  a51=(a51+a38);
+  a37=(a37*a39);
+  a51=(a51+a37);
+  a35=(a35*a19);
+  a37=(a35*a20);
+  a51=(a51+a37);
+  a35=(a35*a49);
+  a51=(a51+a35);
+  a27=(a27*a19);
+  a28=casadi_sq(a28);
+  a27=(a27*a28);
+  a20=(a27*a20);
+  a51=(a51+a20);
+  a27=(a27*a49);
+  a51=(a51+a27);
+  a18=(a18*a42);
+  a71=(a18*a71);
+  a51=(a51+a71);
+  a18=(a18*a31);
+  a51=(a51+a18);
+  a51=(a51*a59);
+  a53=(a53+a51);
+  a60=(a60*a66);
+  a01=(a44*a01);
+  a66=(a00*a01);
+  a60=(a60+a66);
+  a01=(a21*a01);
+  a60=(a60+a01);
+  a80=(a06*a80);
+  a69=(a69*a80);
+  a60=(a60+a69);
+  a36=(a36*a80);
+  a60=(a60+a36);
+  a77=(a77/a75);
+  a00=(a00*a77);
+  a60=(a60+a00);
+  a21=(a21*a77);
+  a60=(a60+a21);
+  a54=(a54*a02);
+  a22=(a22*a54);
+  a60=(a60+a22);
+  a03=(a48*a03);
+  a03=(a03*a72);
+  a60=(a60+a03);
+  a48=(a48*a08);
+  a48=(a48*a79);
+  a60=(a60+a48);
+  a58=(a58*a30);
+  a60=(a60+a58);
+  a57=(a57*a12);
+  a60=(a60-a57);
+  a47=(a47*a44);
+  a17=(a47*a17);
+  a17=(a17*a15);
+  a60=(a60+a17);
+  a24=(a52*a24);
+  a24=(a24*a15);
+  a60=(a60+a24);
+  a50=(a50*a06);
+  a23=(a50*a23);
+  a23=(a23*a13);
+  a60=(a60+a23);
+  a67=(a67/a75);
+  a33=(a33*a67);
+  a61=(a33*a61);
+  a61=(a61*a74);
+  a60=(a60+a61);
+  a07=(a16*a07);
+  a07=(a07*a74);
+  a60=(a60+a07);
+  a47=(a47*a68);
+  a47=(a47*a11);
+  a60=(a60-a47);
+  a52=(a52*a26);
+  a52=(a52*a11);
+  a60=(a60-a52);
+  a50=(a50*a10);
+  a50=(a50*a09);
+  a60=(a60-a50);
+  a33=(a33*a05);
+  a33=(a33*a70);
+  a60=(a60-a33);
+  a16=(a16*a63);
+  a16=(a16*a70);
+  a60=(a60-a16);
+  a53=(a53+a60);
+  if (res[0]!=0) res[0][2]=a53;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f24(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_inverse_dynamics_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_inverse_dynamics_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_inverse_dynamics_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_inverse_dynamics_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_inverse_dynamics_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_inverse_dynamics_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_inverse_dynamics_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "qdd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_inverse_dynamics_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_inverse_dynamics_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_inverse_dynamics_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_task_acc_bias: task-space acceleration bias Jdot qdot = d/dt(J) qdot of (x, y, theta) (Eq.
+ *     13 differentiated in time): the task acceleration is J qddot + Jdot qdot
+ * inputs:
+ *   q        3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd       3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ * outputs:
+ *   Jdot_qd  3x1       (3,) [m/s^2, m/s^2, rad/s^2]
+ * operations: 30019 before CSE (as expression trees), 254 after CSE (as executed)
+ * batched form: vgt_task_acc_bias_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_task_acc_bias:(q[3],qd[3])->(Jdot_qd[3]) */
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37;
+  a00=arg[1]? arg[1][1] : 0;
+  a01=5.0000000000000000e-01;
+  a02=arg[0]? arg[0][0] : 0;
+  a03=casadi_sq(a02);
+  a04=arg[0]? arg[0][2] : 0;
+  a05=casadi_sq(a04);
+  a03=(a03+a05);
+  a06=-6.5535999999999997e-02;
+  a03=(a03+a06);
+  a03=(a01*a03);
+  a06=(a02*a04);
+  a03=(a03/a06);
+  a07=acos(a03);
+  a08=2.5000000000000000e-01;
+  a09=arg[0]? arg[0][1] : 0;
+  a10=casadi_sq(a09);
+  a05=(a05-a10);
+  a10=8.0655999999999992e-02;
+  a05=(a05+a10);
+  a05=(a08*a05);
+  a10=1.4199999999999999e-01;
+  a11=(a10*a04);
+  a05=(a05/a11);
+  a12=acos(a05);
+  a13=(a07+a12);
+  a14=sin(a13);
+  a15=sin(a12);
+  a16=(a04*a15);
+  a17=(a02*a14);
+  a17=(a16-a17);
+  a18=cos(a12);
+  a19=(a04*a18);
+  a20=cos(a13);
+  a21=(a02*a20);
+  a21=(a19-a21);
+  a22=atan2(a17,a21);
+  a23=(a12-a22);
+  a24=cos(a23);
+  a25=-1.;
+  a26=1.;
+  a27=casadi_sq(a05);
+  a27=(a26-a27);
+  a27=sqrt(a27);
+  a27=(a25/a27);
+  a28=(2.*a04);
+  a29=arg[1]? arg[1][2] : 0;
+  a28=(a28*a29);
+  a09=(2.*a09);
+  a09=(a09*a00);
+  a09=(a28-a09);
+  a08=(a08*a09);
+  a08=(a08/a11);
+  a05=(a05/a11);
+  a10=(a10*a29);
+  a05=(a05*a10);
+  a08=(a08-a05);
+  a27=(a27*a08);
+  a08=casadi_sq(a17);
+  a05=casadi_sq(a21);
+  a08=(a08+a05);
+  a21=(a21/a08);
+  a05=(a15*a29);
+  a10=(a18*a27);
+  a10=(a04*a10);
+  a05=(a05+a10);
+  a10=arg[1]? arg[1][0] : 0;
+  a11=(a14*a10);
+  a09=casadi_sq(a03);
+  a26=(a26-a09);
+  a26=sqrt(a26);
+  a25=(a25/a26);
+  a26=(2.*a02);
+  a26=(a26*a10);
+  a26=(a26+a28);
+  a26=(a01*a26);
+  a26=(a26/a06);
+  a03=(a03/a06);
+  a06=(a04*a10);
+  a28=(a02*a29);
+  a06=(a06+a28);
+  a03=(a03*a06);
+  a26=(a26-a03);
+  a25=(a25*a26);
+  a26=(a25+a27);
+  a03=(a20*a26);
+  a06=(a02*a03);
+  a11=(a11+a06);
+  a11=(a05-a11);
+  a21=(a21*a11);
+  a17=(a17/a08);
+  a18=(a18*a29);
+  a15=(a15*a27);
+  a04=(a04*a15);
+  a18=(a18-a04);
+  a04=(a20*a10);
+  a15=(a14*a26);
+  a08=(a02*a15);
+  a04=(a04-a08);
+  a04=(a18-a04);
+  a17=(a17*a04);
+  a21=(a21-a17);
+  a17=(a27-a21);
+  a24=(a24*a17);
+  a17=(a13-a22);
+  a04=sin(a17);
+  a08=(a02*a04);
+  a11=-2.8399999999999997e-01;
+  a11=(a11+a19);
+  a19=atan2(a16,a11);
+  a12=(a12-a19);
+  a06=sin(a12);
+  a28=(a08*a06);
+  a24=(a24/a28);
+  a23=sin(a23);
+  a23=(a23/a28);
+  a09=(a23/a28);
+  a30=(a04*a10);
+  a31=cos(a17);
+  a32=(a26-a21);
+  a33=(a31*a32);
+  a34=(a02*a33);
+  a30=(a30+a34);
+  a30=(a06*a30);
+  a12=cos(a12);
+  a34=casadi_sq(a16);
+  a35=casadi_sq(a11);
+  a34=(a34+a35);
+  a11=(a11/a34);
+  a11=(a11*a05);
+  a16=(a16/a34);
+  a16=(a16*a18);
+  a11=(a11-a16);
+  a27=(a27-a11);
+  a12=(a12*a27);
+  a08=(a08*a12);
+  a30=(a30+a08);
+  a09=(a09*a30);
+  a24=(a24-a09);
+  a24=(a02*a24);
+  a09=(a23*a10);
+  a24=(a24+a09);
+  a09=(a14*a24);
+  a23=(a23*a02);
+  a08=(a23*a03);
+  a09=(a09+a08);
+  a08=sin(a22);
+  a27=1.2800000000000000e-01;
+  a16=-5.0000000000000000e-01;
+  a18=cos(a07);
+  a18=(a18*a25);
+  a18=(a16*a18);
+  a04=(a27*a04);
+  a25=(a04*a06);
+  a18=(a18/a25);
+  a07=sin(a07);
+  a07=(a16*a07);
+  a07=(a07/a25);
+  a34=(a07/a25);
+  a33=(a27*a33);
+  a06=(a06*a33);
+  a12=(a04*a12);
+  a06=(a06+a12);
+  a34=(a34*a06);
+  a18=(a18-a34);
+  a34=(a27*a18);
+  a12=(a08*a34);
+  a07=(a27*a07);
+  a05=cos(a22);
+  a35=(a05*a21);
+  a36=(a07*a35);
+  a12=(a12+a36);
+  a09=(a09-a12);
+  a09=(a00*a09);
+  a17=tan(a17);
+  a12=(a02*a17);
+  a36=(a10/a12);
+  a37=(a02/a12);
+  a12=(a37/a12);
+  a17=(a17*a10);
+  a31=casadi_sq(a31);
+  a32=(a32/a31);
+  a32=(a02*a32);
+  a17=(a17+a32);
+  a12=(a12*a17);
+  a36=(a36-a12);
+  a12=(a14*a36);
+  a17=(a37*a03);
+  a12=(a12+a17);
+  a16=(a16/a04);
+  a17=(a27*a16);
+  a32=(a17*a35);
+  a16=(a16/a04);
+  a16=(a16*a33);
+  a33=(a27*a16);
+  a04=(a08*a33);
+  a32=(a32-a04);
+  a12=(a12+a32);
+  a12=(a15+a12);
+  a12=(a10*a12);
+  a09=(a09-a12);
+  a22=(a19-a22);
+  a12=cos(a22);
+  a32=(a11-a21);
+  a12=(a12*a32);
+  a12=(a12/a28);
+  a22=sin(a22);
+  a22=(a22/a28);
+  a28=(a22/a28);
+  a28=(a28*a30);
+  a12=(a12-a28);
+  a12=(a02*a12);
+  a28=(a22*a10);
+  a12=(a12+a28);
+  a14=(a14*a12);
+  a22=(a22*a02);
+  a02=(a22*a03);
+  a14=(a14+a02);
+  a13=(a13-a19);
+  a19=cos(a13);
+  a26=(a26-a11);
+  a19=(a19*a26);
+  a19=(a01*a19);
+  a19=(a19/a25);
+  a13=sin(a13);
+  a01=(a01*a13);
+  a01=(a01/a25);
+  a25=(a01/a25);
+  a25=(a25*a06);
+  a19=(a19-a25);
+  a25=(a27*a19);
+  a06=(a08*a25);
+  a27=(a27*a01);
+  a35=(a27*a35);
+  a06=(a06+a35);
+  a14=(a14+a06);
+  a14=(a29*a14);
+  a09=(a09-a14);
+  if (res[0]!=0) res[0][0]=a09;
+  a36=(a20*a36);
+  a37=(a37*a15);
+  a36=(a36-a37);
+  a33=(a05*a33);
+  a08=(a08*a21);
+  a17=(a17*a08);
+  a33=(a33+a17);
+  a36=(a36-a33);
+  a36=(a36+a03);
+  a36=(a10*a36);
+  a34=(a05*a34);
+  a07=(a07*a08);
+  a34=(a34-a07);
+  a24=(a20*a24);
+  a23=(a23*a15);
+  a24=(a24-a23);
+  a34=(a34-a24);
+  a34=(a00*a34);
+  a36=(a36+a34);
+  a20=(a20*a12);
+  a22=(a22*a15);
+  a20=(a20-a22);
+  a05=(a05*a25);
+  a27=(a27*a08);
+  a05=(a05-a27);
+  a20=(a20+a05);
+  a20=(a29*a20);
+  a36=(a36+a20);
+  if (res[0]!=0) res[0][1]=a36;
+  a00=(a00*a18);
+  a10=(a10*a16);
+  a00=(a00-a10);
+  a29=(a29*a19);
+  a00=(a00+a29);
+  if (res[0]!=0) res[0][2]=a00;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f25(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_task_acc_bias_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_task_acc_bias_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_task_acc_bias_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_task_acc_bias_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_task_acc_bias_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_task_acc_bias_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_task_acc_bias_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_task_acc_bias_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "Jdot_qd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_task_acc_bias_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_task_acc_bias_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_forward_dynamics_jac: linearisation of the forward dynamics qddot = M^-1 (F - C) of Eq. 18
+ *     at (q, qdot, F) (row i: qddot_i, column j: the j-th input)
+ * inputs:
+ *   q         3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd        3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   F         3x1       actuator forces [N]
+ * outputs:
+ *   dqdd_dq   3x3       3x3 d qddot / d q [1/s^2]
+ *   dqdd_dqd  3x3       3x3 d qddot / d qdot [1/s]
+ *   dqdd_dF   3x3       3x3 d qddot / d F = M^-1 [1/kg]
+ * operations: 41359052 before CSE (as expression trees), 4669 after CSE (as executed)
+ * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_forward_dynamics_jac:(q[3],qd[3],F[3])->(dqdd_dq[3x3],dqdd_dqd[3x3],dqdd_dF[3x3]) */
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
+  casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165, a166, a167;
+  casadi_real a168, a169, a170, a171, a172, a173, a174, a175, a176, a177, a178, a179;
+  casadi_real a180, a181, a182, a183, a184, a185, a186, a187, a188, a189, a190, a191;
+  casadi_real a192, a193, a194, a195, a196, a197, a198, a199, a200, a201, a202, a203;
+  casadi_real a204, a205, a206, a207, a208, a209, a210, a211, a212, a213, a214, a215;
+  casadi_real a216, a217, a218, a219, a220, a221, a222, a223, a224, a225, a226, a227;
+  casadi_real a228, a229, a230, a231, a232, a233, a234, a235, a236, a237, a238, a239;
+  casadi_real a240, a241, a242, a243, a244, a245, a246, a247, a248, a249, a250, a251;
+  casadi_real a252, a253, a254, a255, a256, a257, a258, a259, a260, a261, a262, a263;
+  casadi_real a264, a265, a266, a267, a268, a269, a270, a271, a272, a273, a274, a275;
+  casadi_real a276, a277, a278, a279, a280, a281, a282, a283, a284, a285, a286, a287;
+  casadi_real a288, a289, a290, a291, a292, a293, a294, a295, a296, a297, a298, a299;
+  casadi_real a300, a301, a302, a303, a304, a305, a306, a307, a308, a309, a310, a311;
+  casadi_real a312, a313, a314, a315, a316, a317, a318, a319, a320, a321, a322, a323;
+  casadi_real a324, a325, a326, a327, a328, a329, a330, a331, a332, a333, a334, a335;
+  casadi_real a336, a337, a338, a339, a340, a341, a342, a343, a344, a345, a346, a347;
+  casadi_real a348, a349, a350, a351, a352, a353, a354, a355, a356, a357, a358, a359;
+  casadi_real a360, a361, a362, a363, a364, a365, a366, a367, a368, a369, a370, a371;
+  casadi_real a372, a373, a374, a375, a376, a377, a378, a379, a380, a381, a382, a383;
+  casadi_real a384, a385, a386, a387, a388, a389, a390, a391, a392, a393, a394, a395;
+  casadi_real a396, a397, a398, a399, a400, a401, a402, a403;
+  a000=arg[2]? arg[2][0] : 0;
+  a001=50.;
+  a002=arg[1]? arg[1][0] : 0;
+  a003=(a001*a002);
+  a004=8.1999999999999998e-04;
+  a005=-2.;
+  a006=arg[0]? arg[0][0] : 0;
+  a007=5.0000000000000000e-01;
+  a008=casadi_sq(a006);
+  a009=arg[0]? arg[0][2] : 0;
+  a010=casadi_sq(a009);
+  a008=(a008+a010);
+  a011=-6.5535999999999997e-02;
+  a008=(a008+a011);
+  a008=(a007*a008);
+  a011=(a006*a009);
+  a008=(a008/a011);
+  a012=acos(a008);
+  a013=2.5000000000000000e-01;
+  a014=arg[0]? arg[0][1] : 0;
+  a015=casadi_sq(a014);
+  a010=(a010-a015);
+  a015=8.0655999999999992e-02;
+  a010=(a010+a015);
+  a013=(a013*a010);
+  a010=1.4199999999999999e-01;
+  a015=(a010*a009);
+  a013=(a013/a015);
+  a016=acos(a013);
+  a017=(a012+a016);
+  a018=sin(a016);
+  a019=(a009*a018);
+  a020=sin(a017);
+  a021=(a006*a020);
+  a021=(a019-a021);
+  a022=cos(a016);
+  a023=(a009*a022);
+  a024=cos(a017);
+  a025=(a006*a024);
+  a025=(a023-a025);
+  a026=atan2(a021,a025);
+  a027=(a017-a026);
+  a028=tan(a027);
+  a029=(a006*a028);
+  a030=(a002/a029);
+  a031=(a016-a026);
+  a032=sin(a031);
+  a033=sin(a027);
+  a034=(a006*a033);
+  a035=-2.8399999999999997e-01;
+  a035=(a035+a023);
+  a036=atan2(a019,a035);
+  a037=(a016-a036);
+  a038=sin(a037);
+  a039=(a034*a038);
+  a040=(a032/a039);
+  a041=arg[1]? arg[1][1] : 0;
+  a042=(a040*a041);
+  a042=(a030-a042);
+  a043=(a036-a026);
+  a044=sin(a043);
+  a045=(a044/a039);
+  a046=arg[1]? arg[1][2] : 0;
+  a047=(a045*a046);
+  a042=(a042+a047);
+  a047=(a005*a042);
+  a048=(a047*a002);
+  a049=casadi_sq(a042);
+  a050=(a006*a049);
+  a051=(a050/a028);
+  a052=(a048-a051);
+  a053=-2.5600000000000001e-01;
+  a054=-5.0000000000000000e-01;
+  a055=1.2800000000000000e-01;
+  a056=(a055*a033);
+  a057=(a054/a056);
+  a058=(a057*a002);
+  a059=sin(a012);
+  a060=(a054*a059);
+  a061=(a056*a038);
+  a060=(a060/a061);
+  a062=(a060*a041);
+  a058=(a058+a062);
+  a017=(a017-a036);
+  a062=sin(a017);
+  a063=(a007*a062);
+  a063=(a063/a061);
+  a064=(a063*a046);
+  a058=(a058+a064);
+  a064=casadi_sq(a058);
+  a065=(a053*a064);
+  a065=(a065/a033);
+  a052=(a052+a065);
+  a066=sin(a036);
+  a067=tan(a016);
+  a068=(a066*a067);
+  a069=cos(a036);
+  a068=(a068+a069);
+  a070=(a069*a067);
+  a070=(a066-a070);
+  a071=(a014*a070);
+  a068=(a068/a071);
+  a072=(a068*a041);
+  a073=(a014*a038);
+  a074=(a046/a073);
+  a072=(a072+a074);
+  a075=casadi_sq(a072);
+  a076=(a014*a075);
+  a077=(a076*a032);
+  a078=(a033*a038);
+  a077=(a077/a078);
+  a052=(a052+a077);
+  a079=-1.;
+  a080=(a009*a038);
+  a081=(a079/a080);
+  a082=(a081*a041);
+  a016=(2.*a016);
+  a016=(a016-a036);
+  a036=cos(a016);
+  a036=(a069+a036);
+  a036=(a007*a036);
+  a083=(a023*a038);
+  a036=(a036/a083);
+  a084=(a036*a046);
+  a082=(a082+a084);
+  a084=casadi_sq(a082);
+  a085=(a009*a084);
+  a086=(a085*a044);
+  a086=(a086/a078);
+  a052=(a052-a086);
+  a087=(a052/a006);
+  a088=(a087/a029);
+  a089=(a004*a088);
+  a003=(a003+a089);
+  a089=3.3000000000000000e-04;
+  a090=(a089*a088);
+  a003=(a003+a090);
+  a090=1.8419999999999999e-02;
+  a091=(a050*a038);
+  a092=(a076*a059);
+  a091=(a091+a092);
+  a092=(a085*a062);
+  a091=(a091-a092);
+  a092=2.5600000000000001e-01;
+  a093=(a092*a064);
+  a027=cos(a027);
+  a094=(a093*a027);
+  a095=(a094*a038);
+  a091=(a091+a095);
+  a091=(a007*a091);
+  a091=(a091/a061);
+  a095=(a057*a091);
+  a095=(a090*a095);
+  a003=(a003+a095);
+  a095=1.3500000000000001e-01;
+  a096=-7.4099999999999999e-02;
+  a097=(a006+a096);
+  a098=(a097/a029);
+  a099=(a098*a024);
+  a099=(a099+a020);
+  a100=(a095*a099);
+  a101=(a087*a097);
+  a102=(a101*a024);
+  a103=(a049*a097);
+  a104=(a103*a020);
+  a102=(a102-a104);
+  a042=(2.*a042);
+  a104=(a042*a002);
+  a105=(a104*a024);
+  a102=(a102+a105);
+  a106=(a100*a102);
+  a003=(a003+a106);
+  a106=(a098*a020);
+  a106=(a024-a106);
+  a107=(a095*a106);
+  a108=(a048*a020);
+  a109=(a101*a020);
+  a110=(a103*a024);
+  a109=(a109+a110);
+  a109=(a108-a109);
+  a110=(a107*a109);
+  a003=(a003+a110);
+  a110=1.7720000000000000e+00;
+  a111=(a006/a029);
+  a112=(a111*a024);
+  a113=(a010*a057);
+  a114=cos(a026);
+  a115=(a113*a114);
+  a112=(a112+a115);
+  a112=(a112+a020);
+  a115=(a110*a112);
+  a116=(a052*a024);
+  a117=(a010*a091);
+  a118=(a117*a114);
+  a116=(a116+a118);
+  a118=-1.4199999999999999e-01;
+  a064=(a118*a064);
+  a026=sin(a026);
+  a119=(a064*a026);
+  a116=(a116+a119);
+  a119=(a050*a020);
+  a116=(a116-a119);
+  a116=(a116+a105);
+  a105=(a115*a116);
+  a003=(a003+a105);
+  a105=(a111*a020);
+  a119=(a113*a026);
+  a105=(a105+a119);
+  a105=(a024-a105);
+  a119=(a110*a105);
+  a120=(a064*a114);
+  a121=(a052*a020);
+  a122=(a117*a026);
+  a121=(a121+a122);
+  a120=(a120-a121);
+  a121=(a050*a024);
+  a120=(a120-a121);
+  a120=(a120+a108);
+  a108=(a119*a120);
+  a003=(a003+a108);
+  a108=2.9999999999999999e-01;
+  a121=8.1199999999999994e-02;
+  a122=(a121/a029);
+  a123=(a108*a122);
+  a124=(a121*a087);
+  a125=(a124*a024);
+  a126=-8.1199999999999994e-02;
+  a127=(a126*a049);
+  a128=(a127*a020);
+  a125=(a125+a128);
+  a128=(a123*a125);
+  a129=(a128*a024);
+  a003=(a003+a129);
+  a129=(a127*a024);
+  a130=(a124*a020);
+  a129=(a129-a130);
+  a130=(a123*a129);
+  a131=(a130*a020);
+  a003=(a003-a131);
+  a000=(a000-a003);
+  a003=casadi_sq(a045);
+  a131=(a004*a003);
+  a132=(a089*a003);
+  a131=(a131+a132);
+  a132=(1./a073);
+  a133=casadi_sq(a132);
+  a134=(a004*a133);
+  a131=(a131+a134);
+  a134=(a089*a133);
+  a131=(a131+a134);
+  a134=3.2000000000000002e-03;
+  a135=casadi_sq(a036);
+  a136=(a134*a135);
+  a131=(a131+a136);
+  a136=6.3000000000000003e-04;
+  a137=(a136*a135);
+  a131=(a131+a137);
+  a137=casadi_sq(a063);
+  a137=(a090*a137);
+  a131=(a131+a137);
+  a137=1.8099999999999999e-01;
+  a138=-9.4600000000000004e-02;
+  a138=(a009+a138);
+  a139=(a036*a138);
+  a140=(a139*a022);
+  a140=(a140+a018);
+  a141=casadi_sq(a140);
+  a141=(a137*a141);
+  a131=(a131+a141);
+  a141=(a139*a018);
+  a141=(a022-a141);
+  a142=casadi_sq(a141);
+  a142=(a137*a142);
+  a131=(a131+a142);
+  a142=(a045*a006);
+  a143=(a142*a024);
+  a144=(a010*a063);
+  a145=(a144*a114);
+  a143=(a143+a145);
+  a145=casadi_sq(a143);
+  a145=(a110*a145);
+  a131=(a131+a145);
+  a145=(a142*a020);
+  a146=(a144*a026);
+  a145=(a145+a146);
+  a146=casadi_sq(a145);
+  a146=(a110*a146);
+  a131=(a131+a146);
+  a146=1.9780319999999998e-03;
+  a147=(a146*a003);
+  a148=casadi_sq(a024);
+  a149=(a147*a148);
+  a131=(a131+a149);
+  a149=casadi_sq(a020);
+  a150=(a147*a149);
+  a131=(a131+a150);
+  a003=(a095*a003);
+  a150=casadi_sq(a097);
+  a151=(a003*a150);
+  a152=(a151*a148);
+  a131=(a131+a152);
+  a152=(a151*a149);
+  a131=(a131+a152);
+  a152=(a146*a133);
+  a153=casadi_sq(a069);
+  a154=(a152*a153);
+  a131=(a131+a154);
+  a154=casadi_sq(a066);
+  a155=(a152*a154);
+  a131=(a131+a155);
+  a133=(a095*a133);
+  a096=(a014+a096);
+  a155=casadi_sq(a096);
+  a156=(a133*a155);
+  a157=(a156*a153);
+  a131=(a131+a157);
+  a157=(a156*a154);
+  a131=(a131+a157);
+  a157=9.1689014400000018e-03;
+  a135=(a157*a135);
+  a158=casadi_sq(a022);
+  a159=(a135*a158);
+  a131=(a131+a159);
+  a159=casadi_sq(a018);
+  a160=(a135*a159);
+  a131=(a131+a160);
+  a160=(2.*a060);
+  a012=cos(a012);
+  a161=1.;
+  a162=casadi_sq(a008);
+  a162=(a161-a162);
+  a162=sqrt(a162);
+  a162=(a079/a162);
+  a163=(a006/a011);
+  a008=(a008/a011);
+  a011=(a008*a009);
+  a163=(a163-a011);
+  a163=(a162*a163);
+  a011=(a012*a163);
+  a164=(a054*a011);
+  a164=(a164/a061);
+  a165=(a060/a061);
+  a166=casadi_sq(a021);
+  a167=casadi_sq(a025);
+  a166=(a166+a167);
+  a021=(a021/a166);
+  a167=(a020*a163);
+  a168=(a006*a167);
+  a168=(a024-a168);
+  a168=(a021*a168);
+  a025=(a025/a166);
+  a166=(a024*a163);
+  a169=(a006*a166);
+  a169=(a020+a169);
+  a169=(a025*a169);
+  a168=(a168-a169);
+  a169=(a163-a168);
+  a170=(a027*a169);
+  a171=(a055*a170);
+  a172=(a038*a171);
+  a173=(a165*a172);
+  a164=(a164-a173);
+  a173=(a160*a164);
+  a173=(a090*a173);
+  a174=(2.*a040);
+  a031=cos(a031);
+  a175=(a031*a168);
+  a176=(a175/a039);
+  a177=(a040/a039);
+  a178=(a006*a170);
+  a178=(a033+a178);
+  a178=(a038*a178);
+  a179=(a177*a178);
+  a176=(a176+a179);
+  a179=(a174*a176);
+  a180=(a004*a179);
+  a181=(a089*a179);
+  a180=(a180+a181);
+  a173=(a173-a180);
+  a180=(a010*a060);
+  a181=(a180*a114);
+  a182=(a040*a006);
+  a183=(a182*a024);
+  a181=(a181-a183);
+  a183=(2.*a181);
+  a184=(a010*a164);
+  a185=(a114*a184);
+  a186=(a026*a168);
+  a187=(a180*a186);
+  a185=(a185-a187);
+  a187=(a006*a176);
+  a187=(a040-a187);
+  a188=(a024*a187);
+  a189=(a182*a167);
+  a188=(a188-a189);
+  a185=(a185-a188);
+  a188=(a183*a185);
+  a188=(a110*a188);
+  a173=(a173+a188);
+  a188=(a182*a020);
+  a189=(a180*a026);
+  a188=(a188-a189);
+  a189=(2.*a188);
+  a187=(a020*a187);
+  a190=(a182*a166);
+  a187=(a187+a190);
+  a184=(a026*a184);
+  a190=(a114*a168);
+  a191=(a180*a190);
+  a184=(a184+a191);
+  a187=(a187-a184);
+  a184=(a189*a187);
+  a184=(a110*a184);
+  a173=(a173+a184);
+  a184=(a146*a179);
+  a191=(a148*a184);
+  a192=casadi_sq(a040);
+  a193=(a146*a192);
+  a194=(2.*a024);
+  a195=(a194*a167);
+  a196=(a193*a195);
+  a191=(a191+a196);
+  a173=(a173-a191);
+  a191=(2.*a020);
+  a196=(a191*a166);
+  a197=(a193*a196);
+  a184=(a149*a184);
+  a197=(a197-a184);
+  a173=(a173+a197);
+  a197=(a095*a192);
+  a184=(2.*a097);
+  a198=(a197*a184);
+  a179=(a095*a179);
+  a179=(a150*a179);
+  a198=(a198-a179);
+  a179=(a148*a198);
+  a197=(a197*a150);
+  a199=(a197*a195);
+  a179=(a179-a199);
+  a173=(a173+a179);
+  a198=(a149*a198);
+  a179=(a197*a196);
+  a198=(a198+a179);
+  a173=(a173+a198);
+  a198=(a131*a173);
+  a179=(a004*a192);
+  a192=(a089*a192);
+  a179=(a179+a192);
+  a192=casadi_sq(a068);
+  a199=(a004*a192);
+  a179=(a179+a199);
+  a199=(a089*a192);
+  a179=(a179+a199);
+  a199=casadi_sq(a081);
+  a200=(a134*a199);
+  a179=(a179+a200);
+  a200=(a136*a199);
+  a179=(a179+a200);
+  a200=casadi_sq(a060);
+  a200=(a090*a200);
+  a179=(a179+a200);
+  a200=(a068*a096);
+  a201=(a200*a069);
+  a201=(a201+a066);
+  a202=casadi_sq(a201);
+  a202=(a095*a202);
+  a179=(a179+a202);
+  a202=(a200*a066);
+  a202=(a069-a202);
+  a203=casadi_sq(a202);
+  a203=(a095*a203);
+  a179=(a179+a203);
+  a203=casadi_sq(a181);
+  a203=(a110*a203);
+  a179=(a179+a203);
+  a203=casadi_sq(a188);
+  a203=(a110*a203);
+  a179=(a179+a203);
+  a203=(a193*a148);
+  a179=(a179+a203);
+  a203=(a193*a149);
+  a179=(a179+a203);
+  a203=(a197*a148);
+  a179=(a179+a203);
+  a203=(a197*a149);
+  a179=(a179+a203);
+  a192=(a146*a192);
+  a203=(a192*a153);
+  a179=(a179+a203);
+  a203=(a192*a154);
+  a179=(a179+a203);
+  a203=(a157*a199);
+  a204=(a203*a158);
+  a179=(a179+a204);
+  a204=(a203*a159);
+  a179=(a179+a204);
+  a199=(a137*a199);
+  a204=casadi_sq(a138);
+  a205=(a199*a204);
+  a206=(a205*a158);
+  a179=(a179+a206);
+  a206=(a205*a159);
+  a179=(a179+a206);
+  a206=(2.*a063);
+  a017=cos(a017);
+  a163=(a017*a163);
+  a207=(a007*a163);
+  a207=(a207/a061);
+  a208=(a063/a061);
+  a209=(a208*a172);
+  a207=(a207-a209);
+  a209=(a206*a207);
+  a209=(a090*a209);
+  a210=(2.*a045);
+  a043=cos(a043);
+  a168=(a043*a168);
+  a211=(a168/a039);
+  a212=(a045/a039);
+  a178=(a212*a178);
+  a211=(a211+a178);
+  a178=(a210*a211);
+  a213=(a004*a178);
+  a214=(a089*a178);
+  a213=(a213+a214);
+  a209=(a209-a213);
+  a213=(2.*a143);
+  a214=(a006*a211);
+  a214=(a045-a214);
+  a215=(a024*a214);
+  a216=(a142*a167);
+  a215=(a215-a216);
+  a216=(a010*a207);
+  a217=(a114*a216);
+  a218=(a144*a186);
+  a217=(a217-a218);
+  a215=(a215+a217);
+  a217=(a213*a215);
+  a217=(a110*a217);
+  a209=(a209+a217);
+  a217=(2.*a145);
+  a214=(a020*a214);
+  a218=(a142*a166);
+  a214=(a214+a218);
+  a216=(a026*a216);
+  a218=(a144*a190);
+  a216=(a216+a218);
+  a214=(a214+a216);
+  a216=(a217*a214);
+  a216=(a110*a216);
+  a209=(a209+a216);
+  a216=(a146*a178);
+  a218=(a148*a216);
+  a219=(a147*a195);
+  a218=(a218+a219);
+  a209=(a209-a218);
+  a218=(a147*a196);
+  a216=(a149*a216);
+  a218=(a218-a216);
+  a209=(a209+a218);
+  a003=(a003*a184);
+  a178=(a095*a178);
+  a178=(a150*a178);
+  a003=(a003-a178);
+  a178=(a148*a003);
+  a218=(a151*a195);
+  a178=(a178-a218);
+  a209=(a209+a178);
+  a003=(a149*a003);
+  a178=(a151*a196);
+  a003=(a003+a178);
+  a209=(a209+a003);
+  a003=(a179*a209);
+  a198=(a198+a003);
+  a003=(a081*a036);
+  a178=(a134*a003);
+  a218=(a040*a045);
+  a216=(a004*a218);
+  a219=(a089*a218);
+  a216=(a216+a219);
+  a178=(a178-a216);
+  a216=(a136*a003);
+  a178=(a178+a216);
+  a216=(a068/a073);
+  a219=(a004*a216);
+  a178=(a178+a219);
+  a219=(a089*a216);
+  a178=(a178+a219);
+  a219=(a060*a063);
+  a219=(a090*a219);
+  a178=(a178+a219);
+  a181=(a110*a181);
+  a219=(a181*a143);
+  a178=(a178+a219);
+  a188=(a110*a188);
+  a219=(a188*a145);
+  a178=(a178-a219);
+  a219=(a146*a218);
+  a220=(a219*a148);
+  a178=(a178-a220);
+  a220=(a219*a149);
+  a178=(a178-a220);
+  a218=(a095*a218);
+  a220=(a218*a150);
+  a221=(a220*a148);
+  a178=(a178-a221);
+  a221=(a220*a149);
+  a178=(a178-a221);
+  a003=(a157*a003);
+  a221=(a003*a158);
+  a178=(a178+a221);
+  a221=(a003*a159);
+  a178=(a178+a221);
+  a221=(a137*a081);
+  a222=(a221*a138);
+  a223=(a222*a140);
+  a224=(a223*a022);
+  a178=(a178+a224);
+  a224=(a146*a216);
+  a225=(a224*a153);
+  a178=(a178+a225);
+  a225=(a224*a154);
+  a178=(a178+a225);
+  a225=(a095/a073);
+  a226=(a225*a096);
+  a227=(a226*a201);
+  a228=(a227*a069);
+  a178=(a178+a228);
+  a228=(a222*a141);
+  a229=(a228*a018);
+  a178=(a178-a229);
+  a229=(a226*a202);
+  a230=(a229*a066);
+  a178=(a178-a230);
+  a230=(2.*a178);
+  a231=(a045*a176);
+  a232=(a040*a211);
+  a231=(a231+a232);
+  a232=(a004*a231);
+  a233=(a089*a231);
+  a232=(a232+a233);
+  a233=(a063*a164);
+  a234=(a060*a207);
+  a233=(a233+a234);
+  a233=(a090*a233);
+  a232=(a232+a233);
+  a185=(a110*a185);
+  a233=(a143*a185);
+  a234=(a181*a215);
+  a233=(a233+a234);
+  a232=(a232+a233);
+  a187=(a110*a187);
+  a233=(a145*a187);
+  a234=(a188*a214);
+  a233=(a233+a234);
+  a232=(a232-a233);
+  a233=(a146*a231);
+  a234=(a148*a233);
+  a235=(a219*a195);
+  a234=(a234+a235);
+  a232=(a232+a234);
+  a234=(a219*a196);
+  a233=(a149*a233);
+  a234=(a234-a233);
+  a232=(a232-a234);
+  a218=(a218*a184);
+  a231=(a095*a231);
+  a231=(a150*a231);
+  a218=(a218-a231);
+  a231=(a148*a218);
+  a184=(a220*a195);
+  a231=(a231-a184);
+  a232=(a232-a231);
+  a218=(a149*a218);
+  a231=(a220*a196);
+  a218=(a218+a231);
+  a232=(a232-a218);
+  a218=(a230*a232);
+  a198=(a198-a218);
+  a218=(1./a029);
+  a231=casadi_sq(a218);
+  a184=(a004*a231);
+  a234=(a089*a231);
+  a184=(a184+a234);
+  a234=casadi_sq(a057);
+  a234=(a090*a234);
+  a184=(a184+a234);
+  a234=casadi_sq(a099);
+  a234=(a095*a234);
+  a184=(a184+a234);
+  a234=casadi_sq(a106);
+  a234=(a095*a234);
+  a184=(a184+a234);
+  a234=casadi_sq(a112);
+  a234=(a110*a234);
+  a184=(a184+a234);
+  a234=casadi_sq(a105);
+  a234=(a110*a234);
+  a184=(a184+a234);
+  a231=(a146*a231);
+  a234=(a231*a148);
+  a184=(a184+a234);
+  a234=(a231*a149);
+  a184=(a184+a234);
+  a234=(a179*a131);
+  a233=casadi_sq(a178);
+  a234=(a234-a233);
+  a233=(a184*a234);
+  a235=(a057*a060);
+  a235=(a090*a235);
+  a236=(a040/a029);
+  a237=(a004*a236);
+  a238=(a089*a236);
+  a237=(a237+a238);
+  a235=(a235-a237);
+  a237=(a181*a112);
+  a235=(a235+a237);
+  a237=(a188*a105);
+  a235=(a235+a237);
+  a237=(a146*a236);
+  a238=(a237*a148);
+  a235=(a235-a238);
+  a238=(a237*a149);
+  a235=(a235-a238);
+  a238=(a095*a040);
+  a239=(a238*a097);
+  a240=(a239*a099);
+  a241=(a240*a024);
+  a235=(a235-a241);
+  a241=(a239*a106);
+  a242=(a241*a020);
+  a235=(a235+a242);
+  a242=(a235*a131);
+  a243=(a045/a029);
+  a244=(a004*a243);
+  a245=(a089*a243);
+  a244=(a244+a245);
+  a245=(a057*a063);
+  a245=(a090*a245);
+  a244=(a244+a245);
+  a245=(a110*a143);
+  a246=(a245*a112);
+  a244=(a244+a246);
+  a246=(a110*a145);
+  a247=(a246*a105);
+  a244=(a244-a247);
+  a247=(a146*a243);
+  a248=(a247*a148);
+  a244=(a244+a248);
+  a248=(a247*a149);
+  a244=(a244+a248);
+  a248=(a095*a045);
+  a249=(a248*a097);
+  a250=(a249*a099);
+  a251=(a250*a024);
+  a244=(a244+a251);
+  a251=(a249*a106);
+  a252=(a251*a020);
+  a244=(a244-a252);
+  a252=(a178*a244);
+  a252=(a242-a252);
+  a253=(a235*a252);
+  a233=(a233-a253);
+  a253=(a235*a178);
+  a254=(a179*a244);
+  a254=(a253-a254);
+  a255=(a244*a254);
+  a233=(a233+a255);
+  a255=(a198/a233);
+  a256=(a234/a233);
+  a257=(a256/a233);
+  a258=(2.*a099);
+  a259=(a098/a029);
+  a260=casadi_sq(a027);
+  a261=(a169/a260);
+  a262=(a006*a261);
+  a262=(a028+a262);
+  a263=(a259*a262);
+  a263=(a218-a263);
+  a264=(a024*a263);
+  a265=(a098*a167);
+  a264=(a264-a265);
+  a264=(a264+a166);
+  a265=(a258*a264);
+  a265=(a095*a265);
+  a266=2.;
+  a267=(a266/a029);
+  a268=(a218/a029);
+  a269=(a268*a262);
+  a269=(a267*a269);
+  a270=(a004*a269);
+  a271=(a089*a269);
+  a270=(a270+a271);
+  a271=(2.*a057);
+  a272=(a057/a056);
+  a171=(a272*a171);
+  a273=(a271*a171);
+  a273=(a090*a273);
+  a270=(a270+a273);
+  a265=(a265-a270);
+  a270=(2.*a106);
+  a263=(a020*a263);
+  a273=(a098*a166);
+  a263=(a263+a273);
+  a263=(a167+a263);
+  a273=(a270*a263);
+  a273=(a095*a273);
+  a265=(a265-a273);
+  a273=(2.*a112);
+  a274=(a111/a029);
+  a275=(a274*a262);
+  a218=(a218-a275);
+  a275=(a024*a218);
+  a276=(a111*a167);
+  a275=(a275-a276);
+  a276=(a010*a171);
+  a277=(a114*a276);
+  a278=(a113*a186);
+  a277=(a277+a278);
+  a275=(a275-a277);
+  a275=(a275+a166);
+  a277=(a273*a275);
+  a277=(a110*a277);
+  a265=(a265+a277);
+  a277=(2.*a105);
+  a218=(a020*a218);
+  a278=(a111*a166);
+  a218=(a218+a278);
+  a278=(a113*a190);
+  a276=(a026*a276);
+  a278=(a278-a276);
+  a218=(a218+a278);
+  a218=(a167+a218);
+  a278=(a277*a218);
+  a278=(a110*a278);
+  a265=(a265-a278);
+  a269=(a146*a269);
+  a278=(a148*a269);
+  a276=(a231*a195);
+  a278=(a278+a276);
+  a265=(a265-a278);
+  a278=(a231*a196);
+  a269=(a149*a269);
+  a278=(a278-a269);
+  a265=(a265+a278);
+  a278=(a234*a265);
+  a198=(a184*a198);
+  a278=(a278+a198);
+  a198=(a057*a164);
+  a269=(a060*a171);
+  a198=(a198-a269);
+  a198=(a090*a198);
+  a269=(a176/a029);
+  a236=(a236/a029);
+  a276=(a236*a262);
+  a269=(a269+a276);
+  a276=(a004*a269);
+  a279=(a089*a269);
+  a276=(a276+a279);
+  a198=(a198+a276);
+  a276=(a112*a185);
+  a279=(a181*a275);
+  a276=(a276+a279);
+  a198=(a198+a276);
+  a276=(a105*a187);
+  a279=(a188*a218);
+  a276=(a276-a279);
+  a198=(a198+a276);
+  a269=(a146*a269);
+  a276=(a148*a269);
+  a279=(a237*a195);
+  a276=(a276+a279);
+  a198=(a198+a276);
+  a276=(a237*a196);
+  a269=(a149*a269);
+  a276=(a276-a269);
+  a198=(a198-a276);
+  a276=(a095*a176);
+  a276=(a097*a276);
+  a238=(a238-a276);
+  a276=(a099*a238);
+  a269=(a239*a264);
+  a276=(a276+a269);
+  a276=(a024*a276);
+  a269=(a240*a167);
+  a276=(a276-a269);
+  a198=(a198-a276);
+  a276=(a106*a238);
+  a269=(a239*a263);
+  a276=(a276-a269);
+  a276=(a020*a276);
+  a269=(a241*a166);
+  a276=(a276+a269);
+  a198=(a198+a276);
+  a276=(a252*a198);
+  a269=(a131*a198);
+  a279=(a235*a209);
+  a269=(a269+a279);
+  a279=(a244*a232);
+  a280=(a057*a207);
+  a281=(a063*a171);
+  a280=(a280-a281);
+  a280=(a090*a280);
+  a281=(a211/a029);
+  a243=(a243/a029);
+  a282=(a243*a262);
+  a281=(a281+a282);
+  a282=(a004*a281);
+  a283=(a089*a281);
+  a282=(a282+a283);
+  a280=(a280-a282);
+  a215=(a110*a215);
+  a282=(a112*a215);
+  a283=(a245*a275);
+  a282=(a282+a283);
+  a280=(a280+a282);
+  a214=(a110*a214);
+  a282=(a105*a214);
+  a283=(a246*a218);
+  a282=(a282-a283);
+  a280=(a280-a282);
+  a281=(a146*a281);
+  a282=(a148*a281);
+  a195=(a247*a195);
+  a282=(a282+a195);
+  a280=(a280-a282);
+  a196=(a247*a196);
+  a281=(a149*a281);
+  a196=(a196-a281);
+  a280=(a280+a196);
+  a196=(a095*a211);
+  a196=(a097*a196);
+  a248=(a248-a196);
+  a196=(a099*a248);
+  a281=(a249*a264);
+  a196=(a196+a281);
+  a196=(a024*a196);
+  a281=(a250*a167);
+  a196=(a196-a281);
+  a280=(a280+a196);
+  a196=(a106*a248);
+  a281=(a249*a263);
+  a196=(a196-a281);
+  a196=(a020*a196);
+  a281=(a251*a166);
+  a196=(a196+a281);
+  a280=(a280-a196);
+  a196=(a178*a280);
+  a281=(a279+a196);
+  a281=(a269-a281);
+  a282=(a235*a281);
+  a276=(a276+a282);
+  a278=(a278-a276);
+  a276=(a254*a280);
+  a282=(a178*a198);
+  a195=(a235*a232);
+  a282=(a282+a195);
+  a195=(a244*a173);
+  a283=(a179*a280);
+  a284=(a195+a283);
+  a284=(a282-a284);
+  a285=(a244*a284);
+  a276=(a276+a285);
+  a278=(a278+a276);
+  a276=(a257*a278);
+  a255=(a255-a276);
+  a255=(a000*a255);
+  a276=(a041*a176);
+  a030=(a030/a029);
+  a285=(a030*a262);
+  a276=(a276-a285);
+  a285=(a046*a211);
+  a276=(a276-a285);
+  a285=(a005*a276);
+  a285=(a002*a285);
+  a286=(a042*a276);
+  a287=(a006*a286);
+  a287=(a049+a287);
+  a288=(a287/a028);
+  a051=(a051/a028);
+  a261=(a051*a261);
+  a288=(a288-a261);
+  a288=(a285-a288);
+  a058=(2.*a058);
+  a261=(a041*a164);
+  a289=(a002*a171);
+  a261=(a261-a289);
+  a289=(a046*a207);
+  a261=(a261+a289);
+  a261=(a058*a261);
+  a289=(a053*a261);
+  a289=(a289/a033);
+  a065=(a065/a033);
+  a290=(a065*a170);
+  a289=(a289-a290);
+  a288=(a288+a289);
+  a175=(a076*a175);
+  a175=(a175/a078);
+  a077=(a077/a078);
+  a170=(a038*a170);
+  a289=(a077*a170);
+  a175=(a175+a289);
+  a288=(a288-a175);
+  a168=(a085*a168);
+  a168=(a168/a078);
+  a086=(a086/a078);
+  a170=(a086*a170);
+  a168=(a168+a170);
+  a288=(a288+a168);
+  a168=(a288/a006);
+  a170=(a087/a006);
+  a168=(a168-a170);
+  a170=(a168/a029);
+  a088=(a088/a029);
+  a175=(a088*a262);
+  a170=(a170-a175);
+  a175=(a004*a170);
+  a170=(a089*a170);
+  a175=(a175+a170);
+  a170=(a038*a287);
+  a011=(a076*a011);
+  a170=(a170+a011);
+  a163=(a085*a163);
+  a170=(a170-a163);
+  a163=(a092*a261);
+  a163=(a027*a163);
+  a169=(a033*a169);
+  a169=(a093*a169);
+  a163=(a163-a169);
+  a163=(a038*a163);
+  a170=(a170+a163);
+  a170=(a007*a170);
+  a170=(a170/a061);
+  a163=(a091/a061);
+  a172=(a163*a172);
+  a170=(a170-a172);
+  a172=(a057*a170);
+  a171=(a091*a171);
+  a172=(a172-a171);
+  a172=(a090*a172);
+  a175=(a175+a172);
+  a264=(a095*a264);
+  a264=(a102*a264);
+  a172=(a097*a168);
+  a172=(a172+a087);
+  a171=(a024*a172);
+  a169=(a101*a167);
+  a171=(a171-a169);
+  a169=(a097*a286);
+  a169=(a169+a049);
+  a049=(a020*a169);
+  a011=(a103*a166);
+  a049=(a049+a011);
+  a171=(a171-a049);
+  a276=(2.*a276);
+  a276=(a002*a276);
+  a276=(a024*a276);
+  a049=(a104*a167);
+  a276=(a276-a049);
+  a171=(a171+a276);
+  a049=(a100*a171);
+  a264=(a264+a049);
+  a175=(a175+a264);
+  a285=(a020*a285);
+  a264=(a048*a166);
+  a285=(a285+a264);
+  a172=(a020*a172);
+  a264=(a101*a166);
+  a172=(a172+a264);
+  a169=(a024*a169);
+  a264=(a103*a167);
+  a169=(a169-a264);
+  a172=(a172+a169);
+  a172=(a285-a172);
+  a169=(a107*a172);
+  a263=(a095*a263);
+  a263=(a109*a263);
+  a169=(a169-a263);
+  a175=(a175+a169);
+  a275=(a110*a275);
+  a275=(a116*a275);
+  a169=(a024*a288);
+  a263=(a052*a167);
+  a169=(a169-a263);
+  a263=(a010*a170);
+  a264=(a114*a263);
+  a049=(a117*a186);
+  a264=(a264-a049);
+  a169=(a169+a264);
+  a261=(a118*a261);
+  a264=(a026*a261);
+  a049=(a064*a190);
+  a264=(a264+a049);
+  a169=(a169+a264);
+  a264=(a020*a287);
+  a049=(a050*a166);
+  a264=(a264+a049);
+  a169=(a169-a264);
+  a169=(a169+a276);
+  a276=(a115*a169);
+  a275=(a275+a276);
+  a175=(a175+a275);
+  a261=(a114*a261);
+  a186=(a064*a186);
+  a261=(a261-a186);
+  a288=(a020*a288);
+  a186=(a052*a166);
+  a288=(a288+a186);
+  a263=(a026*a263);
+  a190=(a117*a190);
+  a263=(a263+a190);
+  a288=(a288+a263);
+  a261=(a261-a288);
+  a287=(a024*a287);
+  a288=(a050*a167);
+  a287=(a287-a288);
+  a261=(a261-a287);
+  a261=(a261+a285);
+  a285=(a119*a261);
+  a218=(a110*a218);
+  a218=(a120*a218);
+  a285=(a285-a218);
+  a175=(a175+a285);
+  a285=(a121*a168);
+  a218=(a024*a285);
+  a287=(a124*a167);
+  a218=(a218-a287);
+  a286=(a126*a286);
+  a287=(a020*a286);
+  a288=(a127*a166);
+  a287=(a287+a288);
+  a218=(a218+a287);
+  a287=(a123*a218);
+  a122=(a122/a029);
+  a262=(a122*a262);
+  a262=(a108*a262);
+  a288=(a125*a262);
+  a287=(a287-a288);
+  a287=(a024*a287);
+  a288=(a128*a167);
+  a287=(a287-a288);
+  a175=(a175+a287);
+  a286=(a024*a286);
+  a287=(a127*a167);
+  a286=(a286-a287);
+  a285=(a020*a285);
+  a287=(a124*a166);
+  a285=(a285+a287);
+  a286=(a286-a285);
+  a285=(a123*a286);
+  a262=(a129*a262);
+  a285=(a285-a262);
+  a285=(a020*a285);
+  a262=(a130*a166);
+  a285=(a285+a262);
+  a175=(a175-a285);
+  a285=(a256*a175);
+  a255=(a255-a285);
+  a285=arg[2]? arg[2][1] : 0;
+  a262=(a001*a041);
+  a287=(a040*a087);
+  a288=(a004*a287);
+  a262=(a262-a288);
+  a287=(a089*a287);
+  a262=(a262-a287);
+  a287=(a005*a082);
+  a288=(a287*a046);
+  a263=(a076/a038);
+  a190=(a288+a263);
+  a186=tan(a037);
+  a275=(a085/a186);
+  a190=(a190-a275);
+  a190=(a190/a009);
+  a276=(a081*a190);
+  a264=(a134*a276);
+  a262=(a262+a264);
+  a276=(a136*a276);
+  a262=(a262+a276);
+  a276=(a005*a072);
+  a264=(a276*a041);
+  a049=(a076/a186);
+  a011=(a264+a049);
+  a289=(a085/a038);
+  a011=(a011-a289);
+  a011=(a011/a014);
+  a290=(a068*a011);
+  a291=(a004*a290);
+  a262=(a262+a291);
+  a290=(a089*a290);
+  a262=(a262+a290);
+  a290=(a060*a091);
+  a290=(a090*a290);
+  a262=(a262+a290);
+  a290=(a095*a201);
+  a291=(a011*a096);
+  a292=(a291*a069);
+  a293=(a075*a096);
+  a294=(a293*a066);
+  a292=(a292-a294);
+  a072=(2.*a072);
+  a294=(a072*a041);
+  a295=(a294*a069);
+  a292=(a292+a295);
+  a295=(a290*a292);
+  a262=(a262+a295);
+  a295=(a095*a202);
+  a296=(a264*a066);
+  a297=(a291*a066);
+  a298=(a293*a069);
+  a297=(a297+a298);
+  a296=(a296-a297);
+  a297=(a295*a296);
+  a262=(a262+a297);
+  a297=(a181*a116);
+  a262=(a262+a297);
+  a297=(a188*a120);
+  a262=(a262+a297);
+  a297=2.4359999999999996e-02;
+  a298=(a297*a040);
+  a299=(a298*a125);
+  a300=(a299*a024);
+  a262=(a262-a300);
+  a300=(a239*a102);
+  a301=(a300*a024);
+  a262=(a262-a301);
+  a301=6.4660800000000004e-02;
+  a302=(a301*a081);
+  a303=1.4180000000000001e-01;
+  a304=(a303*a190);
+  a305=(a304*a022);
+  a306=-1.4180000000000001e-01;
+  a307=(a306*a084);
+  a308=(a307*a018);
+  a305=(a305+a308);
+  a308=(a302*a305);
+  a309=(a308*a022);
+  a262=(a262+a309);
+  a309=(a190*a138);
+  a310=(a309*a022);
+  a311=(a084*a138);
+  a312=(a311*a018);
+  a310=(a310-a312);
+  a082=(2.*a082);
+  a312=(a082*a046);
+  a313=(a312*a022);
+  a310=(a310+a313);
+  a313=(a222*a310);
+  a314=(a313*a022);
+  a262=(a262+a314);
+  a314=(a297*a068);
+  a315=(a121*a011);
+  a316=(a315*a069);
+  a317=(a126*a075);
+  a318=(a317*a066);
+  a316=(a316+a318);
+  a318=(a314*a316);
+  a319=(a318*a069);
+  a262=(a262+a319);
+  a319=(a298*a129);
+  a320=(a319*a020);
+  a262=(a262+a320);
+  a320=(a239*a109);
+  a321=(a320*a020);
+  a262=(a262+a321);
+  a321=(a307*a022);
+  a322=(a304*a018);
+  a321=(a321-a322);
+  a322=(a302*a321);
+  a323=(a322*a018);
+  a262=(a262-a323);
+  a323=(a288*a018);
+  a324=(a309*a018);
+  a325=(a311*a022);
+  a324=(a324+a325);
+  a323=(a323-a324);
+  a324=(a222*a323);
+  a325=(a324*a018);
+  a262=(a262-a325);
+  a325=(a317*a069);
+  a326=(a315*a066);
+  a325=(a325-a326);
+  a326=(a314*a325);
+  a327=(a326*a066);
+  a262=(a262-a327);
+  a285=(a285-a262);
+  a196=(a196+a279);
+  a269=(a269-a196);
+  a269=(a269/a233);
+  a196=(a244*a178);
+  a242=(a242-a196);
+  a242=(a242/a233);
+  a196=(a242/a233);
+  a279=(a196*a278);
+  a269=(a269-a279);
+  a269=(a285*a269);
+  a164=(a091*a164);
+  a279=(a060*a170);
+  a164=(a164+a279);
+  a164=(a090*a164);
+  a279=(a040*a168);
+  a262=(a087*a176);
+  a279=(a279-a262);
+  a262=(a004*a279);
+  a279=(a089*a279);
+  a262=(a262+a279);
+  a164=(a164-a262);
+  a185=(a116*a185);
+  a262=(a181*a169);
+  a185=(a185+a262);
+  a164=(a164+a185);
+  a187=(a120*a187);
+  a185=(a188*a261);
+  a187=(a187+a185);
+  a164=(a164+a187);
+  a187=(a298*a218);
+  a176=(a297*a176);
+  a185=(a125*a176);
+  a187=(a187-a185);
+  a187=(a024*a187);
+  a185=(a299*a167);
+  a187=(a187-a185);
+  a164=(a164-a187);
+  a187=(a102*a238);
+  a185=(a239*a171);
+  a187=(a187+a185);
+  a187=(a024*a187);
+  a185=(a300*a167);
+  a187=(a187-a185);
+  a164=(a164-a187);
+  a187=(a298*a286);
+  a176=(a129*a176);
+  a187=(a187-a176);
+  a187=(a020*a187);
+  a176=(a319*a166);
+  a187=(a187+a176);
+  a164=(a164+a187);
+  a238=(a109*a238);
+  a187=(a239*a172);
+  a238=(a238+a187);
+  a238=(a020*a238);
+  a187=(a320*a166);
+  a238=(a238+a187);
+  a164=(a164+a238);
+  a238=(a242*a164);
+  a269=(a269-a238);
+  a255=(a255-a269);
+  a269=arg[2]? arg[2][2] : 0;
+  a238=(a001*a046);
+  a187=(a045*a087);
+  a176=(a004*a187);
+  a238=(a238+a176);
+  a187=(a089*a187);
+  a238=(a238+a187);
+  a187=(a036*a190);
+  a176=(a134*a187);
+  a238=(a238+a176);
+  a187=(a136*a187);
+  a238=(a238+a187);
+  a187=(a011/a073);
+  a176=(a004*a187);
+  a238=(a238+a176);
+  a176=(a089*a187);
+  a238=(a238+a176);
+  a176=(a063*a091);
+  a176=(a090*a176);
+  a238=(a238+a176);
+  a176=(a137*a140);
+  a185=(a176*a310);
+  a238=(a238+a185);
+  a185=(a137*a141);
+  a262=(a185*a323);
+  a238=(a238+a262);
+  a262=(a245*a116);
+  a238=(a238+a262);
+  a262=(a246*a120);
+  a238=(a238-a262);
+  a262=(a297*a045);
+  a279=(a262*a125);
+  a327=(a279*a024);
+  a238=(a238+a327);
+  a327=(a249*a102);
+  a328=(a327*a024);
+  a238=(a238+a328);
+  a328=(a301*a036);
+  a329=(a328*a305);
+  a330=(a329*a022);
+  a238=(a238+a330);
+  a330=(a121/a073);
+  a331=(a108*a330);
+  a332=(a331*a316);
+  a333=(a332*a069);
+  a238=(a238+a333);
+  a333=(a226*a292);
+  a334=(a333*a069);
+  a238=(a238+a334);
+  a334=(a262*a129);
+  a335=(a334*a020);
+  a238=(a238-a335);
+  a335=(a249*a109);
+  a336=(a335*a020);
+  a238=(a238-a336);
+  a336=(a328*a321);
+  a337=(a336*a018);
+  a238=(a238-a337);
+  a337=(a331*a325);
+  a338=(a337*a066);
+  a238=(a238-a338);
+  a338=(a226*a296);
+  a339=(a338*a066);
+  a238=(a238-a339);
+  a269=(a269-a238);
+  a283=(a283+a195);
+  a282=(a282-a283);
+  a282=(a282/a233);
+  a283=(a244*a179);
+  a253=(a253-a283);
+  a253=(a253/a233);
+  a283=(a253/a233);
+  a195=(a283*a278);
+  a282=(a282-a195);
+  a282=(a269*a282);
+  a168=(a045*a168);
+  a195=(a087*a211);
+  a168=(a168-a195);
+  a195=(a004*a168);
+  a168=(a089*a168);
+  a195=(a195+a168);
+  a207=(a091*a207);
+  a170=(a063*a170);
+  a207=(a207+a170);
+  a207=(a090*a207);
+  a195=(a195+a207);
+  a215=(a116*a215);
+  a169=(a245*a169);
+  a215=(a215+a169);
+  a195=(a195+a215);
+  a214=(a120*a214);
+  a261=(a246*a261);
+  a214=(a214+a261);
+  a195=(a195-a214);
+  a218=(a262*a218);
+  a211=(a297*a211);
+  a214=(a125*a211);
+  a218=(a218-a214);
+  a218=(a024*a218);
+  a214=(a279*a167);
+  a218=(a218-a214);
+  a195=(a195+a218);
+  a218=(a102*a248);
+  a171=(a249*a171);
+  a218=(a218+a171);
+  a218=(a024*a218);
+  a167=(a327*a167);
+  a218=(a218-a167);
+  a195=(a195+a218);
+  a286=(a262*a286);
+  a211=(a129*a211);
+  a286=(a286-a211);
+  a286=(a020*a286);
+  a211=(a334*a166);
+  a286=(a286+a211);
+  a195=(a195-a286);
+  a248=(a109*a248);
+  a172=(a249*a172);
+  a248=(a248+a172);
+  a248=(a020*a248);
+  a166=(a335*a166);
+  a248=(a248+a166);
+  a195=(a195-a248);
+  a248=(a253*a195);
+  a282=(a282-a248);
+  a255=(a255+a282);
+  if (res[0]!=0) res[0][0]=a255;
+  a255=(a131*a265);
+  a209=(a184*a209);
+  a255=(a255+a209);
+  a209=(2.*a244);
+  a282=(a209*a280);
+  a255=(a255-a282);
+  a255=(a255/a233);
+  a282=(a184*a131);
+  a248=casadi_sq(a244);
+  a282=(a282-a248);
+  a282=(a282/a233);
+  a248=(a282/a233);
+  a166=(a248*a278);
+  a255=(a255-a166);
+  a255=(a285*a255);
+  a166=(a282*a164);
+  a255=(a255-a166);
+  a281=(a281/a233);
+  a166=(a252/a233);
+  a172=(a166/a233);
+  a286=(a172*a278);
+  a281=(a281-a286);
+  a281=(a000*a281);
+  a286=(a166*a175);
+  a281=(a281-a286);
+  a255=(a255-a281);
+  a281=(a178*a265);
+  a232=(a184*a232);
+  a281=(a281+a232);
+  a280=(a235*a280);
+  a232=(a244*a198);
+  a286=(a280+a232);
+  a286=(a281-a286);
+  a286=(a286/a233);
+  a211=(a184*a178);
+  a218=(a244*a235);
+  a218=(a211-a218);
+  a218=(a218/a233);
+  a167=(a218/a233);
+  a171=(a167*a278);
+  a286=(a286-a171);
+  a286=(a269*a286);
+  a171=(a218*a195);
+  a286=(a286-a171);
+  a255=(a255-a286);
+  if (res[0]!=0) res[0][1]=a255;
+  a284=(a284/a233);
+  a255=(a254/a233);
+  a286=(a255/a233);
+  a171=(a286*a278);
+  a284=(a284-a171);
+  a284=(a000*a284);
+  a175=(a255*a175);
+  a284=(a284-a175);
+  a232=(a232+a280);
+  a281=(a281-a232);
+  a281=(a281/a233);
+  a232=(a235*a244);
+  a211=(a211-a232);
+  a211=(a211/a233);
+  a232=(a211/a233);
+  a280=(a232*a278);
+  a281=(a281-a280);
+  a281=(a285*a281);
+  a164=(a211*a164);
+  a281=(a281-a164);
+  a284=(a284-a281);
+  a265=(a179*a265);
+  a173=(a184*a173);
+  a265=(a265+a173);
+  a173=(2.*a235);
+  a198=(a173*a198);
+  a265=(a265-a198);
+  a265=(a265/a233);
+  a198=(a184*a179);
+  a281=casadi_sq(a235);
+  a198=(a198-a281);
+  a198=(a198/a233);
+  a281=(a198/a233);
+  a278=(a281*a278);
+  a265=(a265-a278);
+  a265=(a269*a265);
+  a195=(a198*a195);
+  a265=(a265-a195);
+  a284=(a284+a265);
+  if (res[0]!=0) res[0][2]=a284;
+  a284=(2.*a068);
+  a265=casadi_sq(a019);
+  a195=casadi_sq(a035);
+  a265=(a265+a195);
+  a035=(a035/a265);
+  a195=casadi_sq(a013);
+  a161=(a161-a195);
+  a161=sqrt(a161);
+  a079=(a079/a161);
+  a161=(a007*a014);
+  a161=(a161/a015);
+  a161=(a079*a161);
+  a195=(a022*a161);
+  a278=(a009*a195);
+  a164=(a035*a278);
+  a019=(a019/a265);
+  a265=(a018*a161);
+  a280=(a009*a265);
+  a175=(a019*a280);
+  a164=(a164+a175);
+  a175=(a066*a164);
+  a171=(a069*a164);
+  a214=(a067*a171);
+  a261=(a161/a158);
+  a215=(a066*a261);
+  a214=(a214+a215);
+  a214=(a175-a214);
+  a214=(a214/a071);
+  a215=(a068/a071);
+  a169=(a067*a175);
+  a261=(a069*a261);
+  a169=(a169-a261);
+  a169=(a171+a169);
+  a169=(a014*a169);
+  a070=(a070-a169);
+  a070=(a215*a070);
+  a214=(a214-a070);
+  a070=(a284*a214);
+  a169=(a004*a070);
+  a261=(a024*a161);
+  a207=(a006*a261);
+  a207=(a207-a278);
+  a207=(a025*a207);
+  a278=(a020*a161);
+  a170=(a006*a278);
+  a170=(a280-a170);
+  a170=(a021*a170);
+  a207=(a207-a170);
+  a170=(a161+a207);
+  a168=(a031*a170);
+  a238=(a168/a039);
+  a037=cos(a037);
+  a339=(a164-a161);
+  a340=(a037*a339);
+  a341=(a034*a340);
+  a342=(a027*a170);
+  a343=(a006*a342);
+  a343=(a038*a343);
+  a341=(a341-a343);
+  a343=(a177*a341);
+  a238=(a238+a343);
+  a343=(a174*a238);
+  a344=(a004*a343);
+  a345=(a089*a343);
+  a344=(a344+a345);
+  a169=(a169-a344);
+  a344=(a089*a070);
+  a169=(a169+a344);
+  a344=(2.*a081);
+  a080=(a081/a080);
+  a345=(a009*a340);
+  a345=(a080*a345);
+  a346=(a344*a345);
+  a347=(a134*a346);
+  a169=(a169-a347);
+  a347=(a136*a346);
+  a169=(a169-a347);
+  a347=(a056*a340);
+  a348=(a055*a342);
+  a349=(a038*a348);
+  a347=(a347-a349);
+  a349=(a165*a347);
+  a350=(a160*a349);
+  a350=(a090*a350);
+  a169=(a169-a350);
+  a350=(2.*a201);
+  a351=(a096*a214);
+  a351=(a351+a068);
+  a352=(a069*a351);
+  a353=(a200*a175);
+  a352=(a352+a353);
+  a352=(a352-a171);
+  a353=(a350*a352);
+  a353=(a095*a353);
+  a169=(a169+a353);
+  a353=(2.*a202);
+  a351=(a066*a351);
+  a354=(a200*a171);
+  a351=(a351-a354);
+  a351=(a175-a351);
+  a354=(a353*a351);
+  a354=(a095*a354);
+  a169=(a169+a354);
+  a354=(a010*a349);
+  a355=(a114*a354);
+  a356=(a026*a207);
+  a357=(a180*a356);
+  a355=(a355+a357);
+  a357=(a182*a278);
+  a358=(a006*a238);
+  a359=(a024*a358);
+  a357=(a357-a359);
+  a355=(a355+a357);
+  a357=(a183*a355);
+  a357=(a110*a357);
+  a169=(a169-a357);
+  a358=(a020*a358);
+  a357=(a182*a261);
+  a358=(a358+a357);
+  a357=(a114*a207);
+  a359=(a180*a357);
+  a354=(a026*a354);
+  a359=(a359-a354);
+  a358=(a358+a359);
+  a359=(a189*a358);
+  a359=(a110*a359);
+  a169=(a169-a359);
+  a359=(a194*a278);
+  a354=(a193*a359);
+  a360=(a146*a343);
+  a361=(a148*a360);
+  a354=(a354-a361);
+  a169=(a169+a354);
+  a360=(a149*a360);
+  a354=(a191*a261);
+  a361=(a193*a354);
+  a360=(a360+a361);
+  a169=(a169-a360);
+  a360=(a197*a359);
+  a343=(a095*a343);
+  a343=(a150*a343);
+  a361=(a148*a343);
+  a360=(a360-a361);
+  a169=(a169+a360);
+  a343=(a149*a343);
+  a360=(a197*a354);
+  a343=(a343+a360);
+  a169=(a169-a343);
+  a070=(a146*a070);
+  a343=(a153*a070);
+  a360=(2.*a069);
+  a361=(a360*a175);
+  a362=(a192*a361);
+  a343=(a343+a362);
+  a169=(a169+a343);
+  a070=(a154*a070);
+  a343=(2.*a066);
+  a362=(a343*a171);
+  a363=(a192*a362);
+  a070=(a070-a363);
+  a169=(a169+a070);
+  a070=(2.*a022);
+  a363=(a070*a265);
+  a364=(a203*a363);
+  a365=(a157*a346);
+  a366=(a158*a365);
+  a364=(a364-a366);
+  a169=(a169+a364);
+  a365=(a159*a365);
+  a364=(2.*a018);
+  a366=(a364*a195);
+  a367=(a203*a366);
+  a365=(a365+a367);
+  a169=(a169-a365);
+  a365=(a205*a363);
+  a346=(a137*a346);
+  a346=(a204*a346);
+  a367=(a158*a346);
+  a365=(a365-a367);
+  a169=(a169+a365);
+  a346=(a159*a346);
+  a365=(a205*a366);
+  a346=(a346+a365);
+  a169=(a169-a346);
+  a346=(a131*a169);
+  a365=(2.*a036);
+  a016=sin(a016);
+  a161=(-a161);
+  a161=(2.*a161);
+  a161=(a161+a164);
+  a161=(a016*a161);
+  a161=(a175-a161);
+  a161=(a007*a161);
+  a161=(a161/a083);
+  a367=(a036/a083);
+  a280=(a038*a280);
+  a368=(a023*a340);
+  a280=(a280+a368);
+  a280=(a367*a280);
+  a161=(a161-a280);
+  a280=(a365*a161);
+  a368=(a134*a280);
+  a164=(a164+a207);
+  a164=(a043*a164);
+  a207=(a164/a039);
+  a341=(a212*a341);
+  a207=(a207+a341);
+  a341=(a210*a207);
+  a369=(a004*a341);
+  a370=(a089*a341);
+  a369=(a369+a370);
+  a266=(a266/a073);
+  a132=(a132/a073);
+  a370=(a014*a340);
+  a370=(a038+a370);
+  a371=(a132*a370);
+  a371=(a266*a371);
+  a372=(a004*a371);
+  a369=(a369+a372);
+  a372=(a089*a371);
+  a369=(a369+a372);
+  a368=(a368-a369);
+  a369=(a136*a280);
+  a368=(a368+a369);
+  a369=(a017*a339);
+  a372=(a007*a369);
+  a372=(a372/a061);
+  a373=(a208*a347);
+  a372=(a372-a373);
+  a373=(a206*a372);
+  a373=(a090*a373);
+  a368=(a368+a373);
+  a373=(2.*a140);
+  a374=(a138*a161);
+  a375=(a022*a374);
+  a376=(a139*a265);
+  a375=(a375+a376);
+  a375=(a375-a195);
+  a376=(a373*a375);
+  a376=(a137*a376);
+  a368=(a368+a376);
+  a376=(2.*a141);
+  a374=(a018*a374);
+  a377=(a139*a195);
+  a374=(a374-a377);
+  a374=(a265-a374);
+  a377=(a376*a374);
+  a377=(a137*a377);
+  a368=(a368+a377);
+  a377=(a142*a278);
+  a378=(a006*a207);
+  a379=(a024*a378);
+  a377=(a377-a379);
+  a379=(a010*a372);
+  a380=(a114*a379);
+  a381=(a144*a356);
+  a380=(a380-a381);
+  a377=(a377+a380);
+  a380=(a213*a377);
+  a380=(a110*a380);
+  a368=(a368+a380);
+  a379=(a026*a379);
+  a380=(a144*a357);
+  a379=(a379+a380);
+  a378=(a020*a378);
+  a380=(a142*a261);
+  a378=(a378+a380);
+  a379=(a379-a378);
+  a378=(a217*a379);
+  a378=(a110*a378);
+  a368=(a368+a378);
+  a378=(a147*a359);
+  a380=(a146*a341);
+  a381=(a148*a380);
+  a378=(a378-a381);
+  a368=(a368+a378);
+  a380=(a149*a380);
+  a378=(a147*a354);
+  a380=(a380+a378);
+  a368=(a368-a380);
+  a380=(a151*a359);
+  a341=(a095*a341);
+  a341=(a150*a341);
+  a378=(a148*a341);
+  a380=(a380-a378);
+  a368=(a368+a380);
+  a341=(a149*a341);
+  a380=(a151*a354);
+  a341=(a341+a380);
+  a368=(a368-a341);
+  a341=(a152*a361);
+  a380=(a146*a371);
+  a378=(a153*a380);
+  a341=(a341-a378);
+  a368=(a368+a341);
+  a380=(a154*a380);
+  a341=(a152*a362);
+  a380=(a380+a341);
+  a368=(a368-a380);
+  a380=(2.*a096);
+  a133=(a133*a380);
+  a371=(a095*a371);
+  a371=(a155*a371);
+  a133=(a133-a371);
+  a371=(a153*a133);
+  a380=(a156*a361);
+  a371=(a371+a380);
+  a368=(a368+a371);
+  a133=(a154*a133);
+  a371=(a156*a362);
+  a133=(a133-a371);
+  a368=(a368+a133);
+  a280=(a157*a280);
+  a133=(a158*a280);
+  a371=(a135*a363);
+  a133=(a133+a371);
+  a368=(a368+a133);
+  a280=(a159*a280);
+  a133=(a135*a366);
+  a280=(a280-a133);
+  a368=(a368+a280);
+  a280=(a179*a368);
+  a346=(a346+a280);
+  a280=(a081*a161);
+  a133=(a036*a345);
+  a280=(a280-a133);
+  a133=(a134*a280);
+  a371=(a045*a238);
+  a380=(a040*a207);
+  a371=(a371+a380);
+  a380=(a004*a371);
+  a341=(a089*a371);
+  a380=(a380+a341);
+  a133=(a133+a380);
+  a380=(a136*a280);
+  a133=(a133+a380);
+  a380=(a214/a073);
+  a216=(a216/a073);
+  a341=(a216*a370);
+  a380=(a380-a341);
+  a341=(a004*a380);
+  a133=(a133+a341);
+  a341=(a089*a380);
+  a133=(a133+a341);
+  a341=(a060*a372);
+  a378=(a063*a349);
+  a341=(a341-a378);
+  a341=(a090*a341);
+  a133=(a133+a341);
+  a341=(a181*a377);
+  a355=(a110*a355);
+  a378=(a143*a355);
+  a341=(a341-a378);
+  a133=(a133+a341);
+  a341=(a188*a379);
+  a358=(a110*a358);
+  a378=(a145*a358);
+  a341=(a341-a378);
+  a133=(a133-a341);
+  a341=(a219*a359);
+  a378=(a146*a371);
+  a381=(a148*a378);
+  a341=(a341-a381);
+  a133=(a133-a341);
+  a378=(a149*a378);
+  a341=(a219*a354);
+  a378=(a378+a341);
+  a133=(a133+a378);
+  a378=(a220*a359);
+  a371=(a095*a371);
+  a371=(a150*a371);
+  a341=(a148*a371);
+  a378=(a378-a341);
+  a133=(a133-a378);
+  a371=(a149*a371);
+  a378=(a220*a354);
+  a371=(a371+a378);
+  a133=(a133+a371);
+  a280=(a157*a280);
+  a371=(a158*a280);
+  a363=(a003*a363);
+  a371=(a371+a363);
+  a133=(a133+a371);
+  a280=(a159*a280);
+  a366=(a003*a366);
+  a280=(a280-a366);
+  a133=(a133+a280);
+  a280=(a222*a375);
+  a366=(a137*a345);
+  a366=(a138*a366);
+  a371=(a140*a366);
+  a280=(a280-a371);
+  a280=(a022*a280);
+  a371=(a223*a265);
+  a280=(a280+a371);
+  a133=(a133+a280);
+  a380=(a146*a380);
+  a280=(a153*a380);
+  a361=(a224*a361);
+  a280=(a280+a361);
+  a133=(a133+a280);
+  a380=(a154*a380);
+  a362=(a224*a362);
+  a380=(a380-a362);
+  a133=(a133+a380);
+  a380=(a225/a073);
+  a362=(a380*a370);
+  a362=(a096*a362);
+  a225=(a225-a362);
+  a362=(a201*a225);
+  a280=(a226*a352);
+  a362=(a362+a280);
+  a362=(a069*a362);
+  a280=(a227*a175);
+  a362=(a362+a280);
+  a133=(a133+a362);
+  a362=(a222*a374);
+  a280=(a141*a366);
+  a362=(a362-a280);
+  a362=(a018*a362);
+  a280=(a228*a195);
+  a362=(a362-a280);
+  a133=(a133-a362);
+  a362=(a202*a225);
+  a280=(a226*a351);
+  a362=(a362+a280);
+  a362=(a066*a362);
+  a280=(a229*a171);
+  a362=(a362-a280);
+  a133=(a133-a362);
+  a362=(a230*a133);
+  a346=(a346-a362);
+  a362=(a346/a233);
+  a280=(a170/a260);
+  a361=(a006*a280);
+  a371=(a268*a361);
+  a371=(a267*a371);
+  a363=(a004*a371);
+  a378=(a089*a371);
+  a363=(a363+a378);
+  a348=(a272*a348);
+  a378=(a271*a348);
+  a378=(a090*a378);
+  a363=(a363+a378);
+  a378=(a259*a361);
+  a341=(a024*a378);
+  a381=(a098*a278);
+  a341=(a341+a381);
+  a341=(a341-a261);
+  a381=(a258*a341);
+  a381=(a095*a381);
+  a363=(a363+a381);
+  a378=(a020*a378);
+  a381=(a098*a261);
+  a378=(a378-a381);
+  a378=(a278-a378);
+  a381=(a270*a378);
+  a381=(a095*a381);
+  a363=(a363+a381);
+  a381=(a274*a361);
+  a382=(a024*a381);
+  a383=(a111*a278);
+  a382=(a382+a383);
+  a383=(a010*a348);
+  a384=(a114*a383);
+  a385=(a113*a356);
+  a384=(a384-a385);
+  a382=(a382+a384);
+  a382=(a382-a261);
+  a384=(a273*a382);
+  a384=(a110*a384);
+  a363=(a363+a384);
+  a381=(a020*a381);
+  a384=(a111*a261);
+  a381=(a381-a384);
+  a383=(a026*a383);
+  a384=(a113*a357);
+  a383=(a383+a384);
+  a381=(a381+a383);
+  a381=(a278-a381);
+  a383=(a277*a381);
+  a383=(a110*a383);
+  a363=(a363+a383);
+  a371=(a146*a371);
+  a383=(a148*a371);
+  a384=(a231*a359);
+  a383=(a383+a384);
+  a363=(a363+a383);
+  a371=(a149*a371);
+  a383=(a231*a354);
+  a371=(a371-a383);
+  a363=(a363+a371);
+  a371=(a234*a363);
+  a346=(a184*a346);
+  a371=(a371+a346);
+  a346=(a060*a348);
+  a383=(a057*a349);
+  a346=(a346-a383);
+  a346=(a090*a346);
+  a383=(a236*a361);
+  a384=(a238/a029);
+  a383=(a383-a384);
+  a384=(a004*a383);
+  a385=(a089*a383);
+  a384=(a384+a385);
+  a346=(a346-a384);
+  a384=(a181*a382);
+  a385=(a112*a355);
+  a384=(a384-a385);
+  a346=(a346+a384);
+  a384=(a188*a381);
+  a385=(a105*a358);
+  a384=(a384-a385);
+  a346=(a346+a384);
+  a383=(a146*a383);
+  a384=(a148*a383);
+  a385=(a237*a359);
+  a384=(a384+a385);
+  a346=(a346-a384);
+  a383=(a149*a383);
+  a384=(a237*a354);
+  a383=(a383-a384);
+  a346=(a346-a383);
+  a383=(a239*a341);
+  a384=(a095*a238);
+  a384=(a097*a384);
+  a385=(a099*a384);
+  a383=(a383-a385);
+  a383=(a024*a383);
+  a385=(a240*a278);
+  a383=(a383+a385);
+  a346=(a346-a383);
+  a383=(a239*a378);
+  a385=(a106*a384);
+  a383=(a383-a385);
+  a383=(a020*a383);
+  a385=(a241*a261);
+  a383=(a383-a385);
+  a346=(a346+a383);
+  a383=(a252*a346);
+  a385=(a131*a346);
+  a386=(a235*a368);
+  a385=(a385+a386);
+  a386=(a244*a133);
+  a387=(a243*a361);
+  a388=(a207/a029);
+  a387=(a387-a388);
+  a388=(a004*a387);
+  a389=(a089*a387);
+  a388=(a388+a389);
+  a389=(a063*a348);
+  a390=(a057*a372);
+  a389=(a389+a390);
+  a389=(a090*a389);
+  a388=(a388+a389);
+  a377=(a110*a377);
+  a389=(a112*a377);
+  a390=(a245*a382);
+  a389=(a389+a390);
+  a388=(a388+a389);
+  a379=(a110*a379);
+  a389=(a105*a379);
+  a390=(a246*a381);
+  a389=(a389+a390);
+  a388=(a388-a389);
+  a387=(a146*a387);
+  a389=(a148*a387);
+  a359=(a247*a359);
+  a389=(a389+a359);
+  a388=(a388+a389);
+  a387=(a149*a387);
+  a354=(a247*a354);
+  a387=(a387-a354);
+  a388=(a388+a387);
+  a387=(a249*a341);
+  a354=(a095*a207);
+  a354=(a097*a354);
+  a389=(a099*a354);
+  a387=(a387-a389);
+  a387=(a024*a387);
+  a389=(a250*a278);
+  a387=(a387+a389);
+  a388=(a388+a387);
+  a387=(a249*a378);
+  a389=(a106*a354);
+  a387=(a387-a389);
+  a387=(a020*a387);
+  a389=(a251*a261);
+  a387=(a387-a389);
+  a388=(a388-a387);
+  a387=(a178*a388);
+  a389=(a386+a387);
+  a389=(a385-a389);
+  a359=(a235*a389);
+  a383=(a383+a359);
+  a371=(a371-a383);
+  a383=(a254*a388);
+  a359=(a178*a346);
+  a390=(a235*a133);
+  a359=(a359+a390);
+  a390=(a244*a169);
+  a391=(a179*a388);
+  a392=(a390+a391);
+  a392=(a359-a392);
+  a393=(a244*a392);
+  a383=(a383+a393);
+  a371=(a371+a383);
+  a383=(a257*a371);
+  a362=(a362-a383);
+  a362=(a000*a362);
+  a383=(a030*a361);
+  a393=(a041*a238);
+  a383=(a383+a393);
+  a393=(a046*a207);
+  a383=(a383-a393);
+  a393=(a005*a383);
+  a393=(a002*a393);
+  a394=(a042*a383);
+  a395=(a006*a394);
+  a396=(a395/a028);
+  a280=(a051*a280);
+  a396=(a396+a280);
+  a396=(a393-a396);
+  a280=(a002*a348);
+  a397=(a041*a349);
+  a280=(a280-a397);
+  a397=(a046*a372);
+  a280=(a280+a397);
+  a280=(a058*a280);
+  a397=(a053*a280);
+  a397=(a397/a033);
+  a398=(a065*a342);
+  a397=(a397+a398);
+  a396=(a396+a397);
+  a397=(a041*a214);
+  a074=(a074/a073);
+  a398=(a074*a370);
+  a397=(a397-a398);
+  a398=(a072*a397);
+  a399=(a014*a398);
+  a399=(a075+a399);
+  a400=(a032*a399);
+  a168=(a076*a168);
+  a400=(a400-a168);
+  a400=(a400/a078);
+  a168=(a033*a340);
+  a342=(a038*a342);
+  a168=(a168-a342);
+  a342=(a077*a168);
+  a400=(a400-a342);
+  a396=(a396+a400);
+  a400=(a046*a161);
+  a342=(a041*a345);
+  a400=(a400-a342);
+  a342=(a082*a400);
+  a401=(a009*a342);
+  a402=(a044*a401);
+  a164=(a085*a164);
+  a402=(a402-a164);
+  a402=(a402/a078);
+  a168=(a086*a168);
+  a402=(a402-a168);
+  a396=(a396-a402);
+  a402=(a396/a006);
+  a168=(a402/a029);
+  a164=(a088*a361);
+  a168=(a168+a164);
+  a164=(a004*a168);
+  a168=(a089*a168);
+  a164=(a164+a168);
+  a348=(a091*a348);
+  a168=(a038*a395);
+  a403=(a050*a340);
+  a168=(a168+a403);
+  a403=(a059*a399);
+  a168=(a168+a403);
+  a403=(a062*a401);
+  a369=(a085*a369);
+  a403=(a403+a369);
+  a168=(a168-a403);
+  a403=(a092*a280);
+  a403=(a027*a403);
+  a170=(a033*a170);
+  a170=(a093*a170);
+  a403=(a403+a170);
+  a403=(a038*a403);
+  a170=(a094*a340);
+  a403=(a403+a170);
+  a168=(a168+a403);
+  a168=(a007*a168);
+  a168=(a168/a061);
+  a347=(a163*a347);
+  a168=(a168-a347);
+  a347=(a057*a168);
+  a348=(a348+a347);
+  a348=(a090*a348);
+  a164=(a164+a348);
+  a341=(a095*a341);
+  a341=(a102*a341);
+  a348=(a097*a402);
+  a347=(a024*a348);
+  a403=(a101*a278);
+  a347=(a347+a403);
+  a403=(a097*a394);
+  a170=(a020*a403);
+  a369=(a103*a261);
+  a170=(a170-a369);
+  a347=(a347-a170);
+  a383=(2.*a383);
+  a383=(a002*a383);
+  a383=(a024*a383);
+  a170=(a104*a278);
+  a383=(a383+a170);
+  a347=(a347+a383);
+  a170=(a100*a347);
+  a341=(a341+a170);
+  a164=(a164+a341);
+  a378=(a095*a378);
+  a378=(a109*a378);
+  a393=(a020*a393);
+  a341=(a048*a261);
+  a393=(a393-a341);
+  a348=(a020*a348);
+  a341=(a101*a261);
+  a348=(a348-a341);
+  a403=(a024*a403);
+  a341=(a103*a278);
+  a403=(a403+a341);
+  a348=(a348+a403);
+  a348=(a393-a348);
+  a403=(a107*a348);
+  a378=(a378+a403);
+  a164=(a164+a378);
+  a382=(a110*a382);
+  a382=(a116*a382);
+  a378=(a024*a396);
+  a403=(a052*a278);
+  a378=(a378+a403);
+  a403=(a010*a168);
+  a341=(a114*a403);
+  a170=(a117*a356);
+  a341=(a341-a170);
+  a378=(a378+a341);
+  a280=(a118*a280);
+  a341=(a026*a280);
+  a170=(a064*a357);
+  a341=(a341+a170);
+  a378=(a378+a341);
+  a341=(a020*a395);
+  a170=(a050*a261);
+  a341=(a341-a170);
+  a378=(a378-a341);
+  a378=(a378+a383);
+  a383=(a115*a378);
+  a382=(a382+a383);
+  a164=(a164+a382);
+  a381=(a110*a381);
+  a381=(a120*a381);
+  a280=(a114*a280);
+  a356=(a064*a356);
+  a280=(a280-a356);
+  a396=(a020*a396);
+  a356=(a052*a261);
+  a396=(a396-a356);
+  a403=(a026*a403);
+  a357=(a117*a357);
+  a403=(a403+a357);
+  a396=(a396+a403);
+  a280=(a280-a396);
+  a395=(a024*a395);
+  a396=(a050*a278);
+  a395=(a395+a396);
+  a280=(a280-a395);
+  a280=(a280+a393);
+  a393=(a119*a280);
+  a381=(a381+a393);
+  a164=(a164+a381);
+  a361=(a122*a361);
+  a361=(a108*a361);
+  a381=(a125*a361);
+  a393=(a121*a402);
+  a395=(a024*a393);
+  a396=(a124*a278);
+  a395=(a395+a396);
+  a394=(a126*a394);
+  a396=(a020*a394);
+  a403=(a127*a261);
+  a396=(a396-a403);
+  a395=(a395+a396);
+  a396=(a123*a395);
+  a381=(a381+a396);
+  a381=(a024*a381);
+  a396=(a128*a278);
+  a381=(a381+a396);
+  a164=(a164+a381);
+  a361=(a129*a361);
+  a394=(a024*a394);
+  a381=(a127*a278);
+  a394=(a394+a381);
+  a393=(a020*a393);
+  a381=(a124*a261);
+  a393=(a393-a381);
+  a394=(a394-a393);
+  a393=(a123*a394);
+  a361=(a361+a393);
+  a361=(a020*a361);
+  a393=(a130*a261);
+  a361=(a361-a393);
+  a164=(a164-a361);
+  a361=(a256*a164);
+  a362=(a362-a361);
+  a387=(a387+a386);
+  a385=(a385-a387);
+  a385=(a385/a233);
+  a387=(a196*a371);
+  a385=(a385-a387);
+  a385=(a285*a385);
+  a387=(a005*a400);
+  a387=(a046*a387);
+  a386=(a399/a038);
+  a263=(a263/a038);
+  a361=(a263*a340);
+  a386=(a386-a361);
+  a386=(a387+a386);
+  a361=(a401/a186);
+  a275=(a275/a186);
+  a393=casadi_sq(a037);
+  a339=(a339/a393);
+  a381=(a275*a339);
+  a361=(a361-a381);
+  a386=(a386-a361);
+  a386=(a386/a009);
+  a361=(a081*a386);
+  a381=(a190*a345);
+  a361=(a361-a381);
+  a381=(a134*a361);
+  a396=(a040*a402);
+  a403=(a087*a238);
+  a396=(a396-a403);
+  a403=(a004*a396);
+  a396=(a089*a396);
+  a403=(a403+a396);
+  a381=(a381-a403);
+  a361=(a136*a361);
+  a381=(a381+a361);
+  a361=(a011*a214);
+  a403=(a005*a397);
+  a403=(a041*a403);
+  a399=(a399/a186);
+  a049=(a049/a186);
+  a339=(a049*a339);
+  a399=(a399-a339);
+  a399=(a403+a399);
+  a401=(a401/a038);
+  a289=(a289/a038);
+  a340=(a289*a340);
+  a401=(a401-a340);
+  a399=(a399-a401);
+  a399=(a399/a014);
+  a401=(a011/a014);
+  a399=(a399-a401);
+  a401=(a068*a399);
+  a361=(a361+a401);
+  a401=(a004*a361);
+  a381=(a381+a401);
+  a361=(a089*a361);
+  a381=(a381+a361);
+  a361=(a060*a168);
+  a349=(a091*a349);
+  a361=(a361-a349);
+  a361=(a090*a361);
+  a381=(a381+a361);
+  a352=(a095*a352);
+  a352=(a292*a352);
+  a361=(a096*a399);
+  a361=(a361+a011);
+  a349=(a069*a361);
+  a401=(a291*a175);
+  a349=(a349+a401);
+  a401=(a096*a398);
+  a401=(a401+a075);
+  a075=(a066*a401);
+  a340=(a293*a171);
+  a075=(a075-a340);
+  a349=(a349-a075);
+  a397=(2.*a397);
+  a397=(a041*a397);
+  a397=(a069*a397);
+  a075=(a294*a175);
+  a397=(a397+a075);
+  a349=(a349+a397);
+  a397=(a290*a349);
+  a352=(a352+a397);
+  a381=(a381+a352);
+  a351=(a095*a351);
+  a351=(a296*a351);
+  a403=(a066*a403);
+  a352=(a264*a171);
+  a403=(a403-a352);
+  a361=(a066*a361);
+  a352=(a291*a171);
+  a361=(a361-a352);
+  a401=(a069*a401);
+  a352=(a293*a175);
+  a401=(a401+a352);
+  a361=(a361+a401);
+  a403=(a403-a361);
+  a361=(a295*a403);
+  a351=(a351+a361);
+  a381=(a381+a351);
+  a351=(a181*a378);
+  a355=(a116*a355);
+  a351=(a351-a355);
+  a381=(a381+a351);
+  a351=(a188*a280);
+  a358=(a120*a358);
+  a351=(a351-a358);
+  a381=(a381+a351);
+  a351=(a298*a395);
+  a238=(a297*a238);
+  a358=(a125*a238);
+  a351=(a351-a358);
+  a351=(a024*a351);
+  a358=(a299*a278);
+  a351=(a351+a358);
+  a381=(a381-a351);
+  a351=(a239*a347);
+  a358=(a102*a384);
+  a351=(a351-a358);
+  a351=(a024*a351);
+  a358=(a300*a278);
+  a351=(a351+a358);
+  a381=(a381-a351);
+  a351=(a303*a386);
+  a358=(a022*a351);
+  a355=(a304*a265);
+  a358=(a358+a355);
+  a355=(a306*a342);
+  a361=(a018*a355);
+  a401=(a307*a195);
+  a361=(a361-a401);
+  a358=(a358+a361);
+  a361=(a302*a358);
+  a345=(a301*a345);
+  a401=(a305*a345);
+  a361=(a361-a401);
+  a361=(a022*a361);
+  a401=(a308*a265);
+  a361=(a361+a401);
+  a381=(a381+a361);
+  a361=(a138*a386);
+  a401=(a022*a361);
+  a352=(a309*a265);
+  a401=(a401+a352);
+  a342=(a138*a342);
+  a352=(a018*a342);
+  a397=(a311*a195);
+  a352=(a352-a397);
+  a401=(a401-a352);
+  a400=(2.*a400);
+  a400=(a046*a400);
+  a400=(a022*a400);
+  a352=(a312*a265);
+  a400=(a400+a352);
+  a401=(a401+a400);
+  a400=(a222*a401);
+  a352=(a310*a366);
+  a400=(a400-a352);
+  a400=(a022*a400);
+  a352=(a313*a265);
+  a400=(a400+a352);
+  a381=(a381+a400);
+  a214=(a297*a214);
+  a400=(a316*a214);
+  a352=(a121*a399);
+  a397=(a069*a352);
+  a075=(a315*a175);
+  a397=(a397+a075);
+  a398=(a126*a398);
+  a075=(a066*a398);
+  a340=(a317*a171);
+  a075=(a075-a340);
+  a397=(a397+a075);
+  a075=(a314*a397);
+  a400=(a400+a075);
+  a400=(a069*a400);
+  a075=(a318*a175);
+  a400=(a400+a075);
+  a381=(a381+a400);
+  a400=(a298*a394);
+  a238=(a129*a238);
+  a400=(a400-a238);
+  a400=(a020*a400);
+  a238=(a319*a261);
+  a400=(a400-a238);
+  a381=(a381+a400);
+  a400=(a239*a348);
+  a384=(a109*a384);
+  a400=(a400-a384);
+  a400=(a020*a400);
+  a384=(a320*a261);
+  a400=(a400-a384);
+  a381=(a381+a400);
+  a355=(a022*a355);
+  a400=(a307*a265);
+  a355=(a355+a400);
+  a351=(a018*a351);
+  a400=(a304*a195);
+  a351=(a351-a400);
+  a355=(a355-a351);
+  a351=(a302*a355);
+  a345=(a321*a345);
+  a351=(a351-a345);
+  a351=(a018*a351);
+  a345=(a322*a195);
+  a351=(a351-a345);
+  a381=(a381-a351);
+  a387=(a018*a387);
+  a351=(a288*a195);
+  a387=(a387-a351);
+  a361=(a018*a361);
+  a351=(a309*a195);
+  a361=(a361-a351);
+  a342=(a022*a342);
+  a351=(a311*a265);
+  a342=(a342+a351);
+  a361=(a361+a342);
+  a387=(a387-a361);
+  a361=(a222*a387);
+  a366=(a323*a366);
+  a361=(a361-a366);
+  a361=(a018*a361);
+  a366=(a324*a195);
+  a361=(a361-a366);
+  a381=(a381-a361);
+  a214=(a325*a214);
+  a398=(a069*a398);
+  a361=(a317*a175);
+  a398=(a398+a361);
+  a352=(a066*a352);
+  a361=(a315*a171);
+  a352=(a352-a361);
+  a398=(a398-a352);
+  a352=(a314*a398);
+  a214=(a214+a352);
+  a214=(a066*a214);
+  a352=(a326*a171);
+  a214=(a214-a352);
+  a381=(a381-a214);
+  a214=(a242*a381);
+  a385=(a385-a214);
+  a362=(a362-a385);
+  a391=(a391+a390);
+  a359=(a359-a391);
+  a359=(a359/a233);
+  a391=(a283*a371);
+  a359=(a359-a391);
+  a359=(a269*a359);
+  a402=(a045*a402);
+  a391=(a087*a207);
+  a402=(a402-a391);
+  a391=(a004*a402);
+  a402=(a089*a402);
+  a391=(a391+a402);
+  a402=(a190*a161);
+  a386=(a036*a386);
+  a402=(a402+a386);
+  a386=(a134*a402);
+  a391=(a391+a386);
+  a402=(a136*a402);
+  a391=(a391+a402);
+  a399=(a399/a073);
+  a187=(a187/a073);
+  a402=(a187*a370);
+  a399=(a399-a402);
+  a402=(a004*a399);
+  a391=(a391+a402);
+  a399=(a089*a399);
+  a391=(a391+a399);
+  a372=(a091*a372);
+  a168=(a063*a168);
+  a372=(a372+a168);
+  a372=(a090*a372);
+  a391=(a391+a372);
+  a375=(a137*a375);
+  a375=(a310*a375);
+  a401=(a176*a401);
+  a375=(a375+a401);
+  a391=(a391+a375);
+  a374=(a137*a374);
+  a374=(a323*a374);
+  a387=(a185*a387);
+  a374=(a374+a387);
+  a391=(a391+a374);
+  a377=(a116*a377);
+  a378=(a245*a378);
+  a377=(a377+a378);
+  a391=(a391+a377);
+  a379=(a120*a379);
+  a280=(a246*a280);
+  a379=(a379+a280);
+  a391=(a391-a379);
+  a395=(a262*a395);
+  a207=(a297*a207);
+  a379=(a125*a207);
+  a395=(a395-a379);
+  a395=(a024*a395);
+  a379=(a279*a278);
+  a395=(a395+a379);
+  a391=(a391+a395);
+  a347=(a249*a347);
+  a395=(a102*a354);
+  a347=(a347-a395);
+  a347=(a024*a347);
+  a278=(a327*a278);
+  a347=(a347+a278);
+  a391=(a391+a347);
+  a161=(a301*a161);
+  a347=(a305*a161);
+  a358=(a328*a358);
+  a347=(a347+a358);
+  a347=(a022*a347);
+  a265=(a329*a265);
+  a347=(a347+a265);
+  a391=(a391+a347);
+  a397=(a331*a397);
+  a330=(a330/a073);
+  a370=(a330*a370);
+  a370=(a108*a370);
+  a347=(a316*a370);
+  a397=(a397-a347);
+  a397=(a069*a397);
+  a347=(a332*a175);
+  a397=(a397+a347);
+  a391=(a391+a397);
+  a397=(a292*a225);
+  a349=(a226*a349);
+  a397=(a397+a349);
+  a397=(a069*a397);
+  a175=(a333*a175);
+  a397=(a397+a175);
+  a391=(a391+a397);
+  a394=(a262*a394);
+  a207=(a129*a207);
+  a394=(a394-a207);
+  a394=(a020*a394);
+  a207=(a334*a261);
+  a394=(a394-a207);
+  a391=(a391-a394);
+  a348=(a249*a348);
+  a354=(a109*a354);
+  a348=(a348-a354);
+  a348=(a020*a348);
+  a261=(a335*a261);
+  a348=(a348-a261);
+  a391=(a391-a348);
+  a161=(a321*a161);
+  a355=(a328*a355);
+  a161=(a161+a355);
+  a161=(a018*a161);
+  a195=(a336*a195);
+  a161=(a161-a195);
+  a391=(a391-a161);
+  a398=(a331*a398);
+  a370=(a325*a370);
+  a398=(a398-a370);
+  a398=(a066*a398);
+  a370=(a337*a171);
+  a398=(a398-a370);
+  a391=(a391-a398);
+  a225=(a296*a225);
+  a403=(a226*a403);
+  a225=(a225+a403);
+  a225=(a066*a225);
+  a171=(a338*a171);
+  a225=(a225-a171);
+  a391=(a391-a225);
+  a225=(a253*a391);
+  a359=(a359-a225);
+  a362=(a362+a359);
+  if (res[0]!=0) res[0][3]=a362;
+  a362=(a131*a363);
+  a368=(a184*a368);
+  a362=(a362+a368);
+  a368=(a209*a388);
+  a362=(a362-a368);
+  a362=(a362/a233);
+  a368=(a248*a371);
+  a362=(a362-a368);
+  a362=(a285*a362);
+  a368=(a282*a381);
+  a362=(a362-a368);
+  a389=(a389/a233);
+  a368=(a172*a371);
+  a389=(a389-a368);
+  a389=(a000*a389);
+  a368=(a166*a164);
+  a389=(a389-a368);
+  a362=(a362-a389);
+  a389=(a178*a363);
+  a133=(a184*a133);
+  a389=(a389+a133);
+  a388=(a235*a388);
+  a133=(a244*a346);
+  a368=(a388+a133);
+  a368=(a389-a368);
+  a368=(a368/a233);
+  a359=(a167*a371);
+  a368=(a368-a359);
+  a368=(a269*a368);
+  a359=(a218*a391);
+  a368=(a368-a359);
+  a362=(a362-a368);
+  if (res[0]!=0) res[0][4]=a362;
+  a392=(a392/a233);
+  a362=(a286*a371);
+  a392=(a392-a362);
+  a392=(a000*a392);
+  a164=(a255*a164);
+  a392=(a392-a164);
+  a133=(a133+a388);
+  a389=(a389-a133);
+  a389=(a389/a233);
+  a133=(a232*a371);
+  a389=(a389-a133);
+  a389=(a285*a389);
+  a381=(a211*a381);
+  a389=(a389-a381);
+  a392=(a392-a389);
+  a363=(a179*a363);
+  a169=(a184*a169);
+  a363=(a363+a169);
+  a346=(a173*a346);
+  a363=(a363-a346);
+  a363=(a363/a233);
+  a371=(a281*a371);
+  a363=(a363-a371);
+  a363=(a269*a363);
+  a391=(a198*a391);
+  a363=(a363-a391);
+  a392=(a392+a363);
+  if (res[0]!=0) res[0][5]=a392;
+  a392=(a007*a009);
+  a392=(a392/a015);
+  a013=(a013/a015);
+  a013=(a010*a013);
+  a392=(a392-a013);
+  a079=(a079*a392);
+  a392=(a022*a079);
+  a013=(a009*a392);
+  a013=(a018+a013);
+  a015=(1./a006);
+  a008=(a008*a006);
+  a015=(a015-a008);
+  a162=(a162*a015);
+  a015=(a162+a079);
+  a008=(a024*a015);
+  a363=(a006*a008);
+  a363=(a013-a363);
+  a025=(a025*a363);
+  a363=(a018*a079);
+  a391=(a009*a363);
+  a391=(a022-a391);
+  a371=(a020*a015);
+  a346=(a006*a371);
+  a346=(a391+a346);
+  a021=(a021*a346);
+  a025=(a025-a021);
+  a021=(a079-a025);
+  a031=(a031*a021);
+  a021=(a031/a039);
+  a346=(a015-a025);
+  a169=(a027*a346);
+  a389=(a006*a169);
+  a389=(a038*a389);
+  a035=(a035*a013);
+  a019=(a019*a391);
+  a035=(a035-a019);
+  a019=(a079-a035);
+  a037=(a037*a019);
+  a034=(a034*a037);
+  a389=(a389+a034);
+  a177=(a177*a389);
+  a021=(a021-a177);
+  a174=(a174*a021);
+  a177=(a004*a174);
+  a034=(a089*a174);
+  a177=(a177+a034);
+  a034=(a069*a035);
+  a013=(a067*a034);
+  a381=(a079/a158);
+  a133=(a066*a381);
+  a013=(a013+a133);
+  a133=(a066*a035);
+  a013=(a013-a133);
+  a013=(a013/a071);
+  a381=(a069*a381);
+  a067=(a067*a133);
+  a381=(a381-a067);
+  a381=(a034-a381);
+  a381=(a014*a381);
+  a215=(a215*a381);
+  a013=(a013-a215);
+  a215=(a284*a013);
+  a381=(a004*a215);
+  a177=(a177+a381);
+  a381=(a089*a215);
+  a177=(a177+a381);
+  a381=(a009*a037);
+  a381=(a038+a381);
+  a080=(a080*a381);
+  a381=(a344*a080);
+  a067=(a134*a381);
+  a177=(a177-a067);
+  a067=(a136*a381);
+  a177=(a177-a067);
+  a012=(a012*a162);
+  a054=(a054*a012);
+  a054=(a054/a061);
+  a055=(a055*a169);
+  a162=(a038*a055);
+  a056=(a056*a037);
+  a162=(a162+a056);
+  a165=(a165*a162);
+  a054=(a054-a165);
+  a160=(a160*a054);
+  a160=(a090*a160);
+  a177=(a177+a160);
+  a160=(a096*a013);
+  a165=(a069*a160);
+  a056=(a200*a133);
+  a165=(a165-a056);
+  a165=(a165+a034);
+  a350=(a350*a165);
+  a350=(a095*a350);
+  a177=(a177+a350);
+  a160=(a066*a160);
+  a200=(a200*a034);
+  a160=(a160+a200);
+  a160=(a133+a160);
+  a353=(a353*a160);
+  a353=(a095*a353);
+  a177=(a177-a353);
+  a353=(a010*a054);
+  a200=(a114*a353);
+  a350=(a026*a025);
+  a056=(a180*a350);
+  a200=(a200-a056);
+  a056=(a006*a021);
+  a067=(a024*a056);
+  a071=(a182*a371);
+  a067=(a067-a071);
+  a200=(a200-a067);
+  a183=(a183*a200);
+  a183=(a110*a183);
+  a177=(a177+a183);
+  a056=(a020*a056);
+  a182=(a182*a008);
+  a056=(a056+a182);
+  a353=(a026*a353);
+  a182=(a114*a025);
+  a180=(a180*a182);
+  a353=(a353+a180);
+  a056=(a056-a353);
+  a189=(a189*a056);
+  a189=(a110*a189);
+  a177=(a177+a189);
+  a189=(a146*a174);
+  a353=(a148*a189);
+  a194=(a194*a371);
+  a180=(a193*a194);
+  a353=(a353-a180);
+  a177=(a177+a353);
+  a189=(a149*a189);
+  a191=(a191*a008);
+  a193=(a193*a191);
+  a189=(a189+a193);
+  a177=(a177+a189);
+  a174=(a095*a174);
+  a174=(a150*a174);
+  a189=(a148*a174);
+  a193=(a197*a194);
+  a189=(a189-a193);
+  a177=(a177+a189);
+  a174=(a149*a174);
+  a197=(a197*a191);
+  a174=(a174+a197);
+  a177=(a177+a174);
+  a215=(a146*a215);
+  a174=(a153*a215);
+  a360=(a360*a133);
+  a197=(a192*a360);
+  a174=(a174-a197);
+  a177=(a177+a174);
+  a215=(a154*a215);
+  a343=(a343*a034);
+  a192=(a192*a343);
+  a215=(a215+a192);
+  a177=(a177+a215);
+  a215=(a157*a381);
+  a192=(a158*a215);
+  a070=(a070*a363);
+  a174=(a203*a070);
+  a192=(a192+a174);
+  a177=(a177-a192);
+  a364=(a364*a392);
+  a203=(a203*a364);
+  a215=(a159*a215);
+  a203=(a203-a215);
+  a177=(a177+a203);
+  a203=(2.*a138);
+  a199=(a199*a203);
+  a381=(a137*a381);
+  a204=(a204*a381);
+  a199=(a199-a204);
+  a204=(a158*a199);
+  a381=(a205*a070);
+  a204=(a204-a381);
+  a177=(a177+a204);
+  a199=(a159*a199);
+  a205=(a205*a364);
+  a199=(a199+a205);
+  a177=(a177+a199);
+  a199=(a131*a177);
+  a025=(a035-a025);
+  a043=(a043*a025);
+  a039=(a043/a039);
+  a212=(a212*a389);
+  a039=(a039-a212);
+  a212=(a210*a039);
+  a389=(a004*a212);
+  a025=(a089*a212);
+  a389=(a389+a025);
+  a025=(a014*a037);
+  a132=(a132*a025);
+  a132=(a266*a132);
+  a205=(a004*a132);
+  a389=(a389-a205);
+  a205=(a089*a132);
+  a389=(a389-a205);
+  a079=(2.*a079);
+  a079=(a079-a035);
+  a016=(a016*a079);
+  a016=(a133+a016);
+  a016=(a007*a016);
+  a016=(a016/a083);
+  a391=(a038*a391);
+  a023=(a023*a037);
+  a391=(a391+a023);
+  a367=(a367*a391);
+  a016=(a016+a367);
+  a367=(a365*a016);
+  a391=(a134*a367);
+  a389=(a389-a391);
+  a391=(a136*a367);
+  a389=(a389-a391);
+  a015=(a015-a035);
+  a017=(a017*a015);
+  a015=(a007*a017);
+  a015=(a015/a061);
+  a208=(a208*a162);
+  a015=(a015-a208);
+  a206=(a206*a015);
+  a206=(a090*a206);
+  a389=(a389+a206);
+  a206=(a138*a016);
+  a206=(a036-a206);
+  a208=(a022*a206);
+  a035=(a139*a363);
+  a208=(a208-a035);
+  a208=(a208+a392);
+  a373=(a373*a208);
+  a373=(a137*a373);
+  a389=(a389+a373);
+  a206=(a018*a206);
+  a139=(a139*a392);
+  a206=(a206+a139);
+  a206=(a363+a206);
+  a376=(a376*a206);
+  a376=(a137*a376);
+  a389=(a389-a376);
+  a376=(a006*a039);
+  a139=(a024*a376);
+  a373=(a142*a371);
+  a139=(a139-a373);
+  a373=(a010*a015);
+  a035=(a114*a373);
+  a391=(a144*a350);
+  a035=(a035-a391);
+  a139=(a139+a035);
+  a213=(a213*a139);
+  a213=(a110*a213);
+  a389=(a389+a213);
+  a376=(a020*a376);
+  a142=(a142*a008);
+  a376=(a376+a142);
+  a373=(a026*a373);
+  a144=(a144*a182);
+  a373=(a373+a144);
+  a376=(a376+a373);
+  a217=(a217*a376);
+  a217=(a110*a217);
+  a389=(a389+a217);
+  a217=(a146*a212);
+  a373=(a148*a217);
+  a144=(a147*a194);
+  a373=(a373-a144);
+  a389=(a389+a373);
+  a217=(a149*a217);
+  a147=(a147*a191);
+  a217=(a217+a147);
+  a389=(a389+a217);
+  a212=(a095*a212);
+  a212=(a150*a212);
+  a217=(a148*a212);
+  a147=(a151*a194);
+  a217=(a217-a147);
+  a389=(a389+a217);
+  a212=(a149*a212);
+  a151=(a151*a191);
+  a212=(a212+a151);
+  a389=(a389+a212);
+  a212=(a146*a132);
+  a151=(a153*a212);
+  a217=(a152*a360);
+  a151=(a151+a217);
+  a389=(a389-a151);
+  a152=(a152*a343);
+  a212=(a154*a212);
+  a152=(a152-a212);
+  a389=(a389+a152);
+  a132=(a095*a132);
+  a155=(a155*a132);
+  a132=(a153*a155);
+  a152=(a156*a360);
+  a132=(a132+a152);
+  a389=(a389-a132);
+  a156=(a156*a343);
+  a155=(a154*a155);
+  a156=(a156-a155);
+  a389=(a389+a156);
+  a367=(a157*a367);
+  a156=(a158*a367);
+  a155=(a135*a070);
+  a156=(a156+a155);
+  a389=(a389-a156);
+  a135=(a135*a364);
+  a367=(a159*a367);
+  a135=(a135-a367);
+  a389=(a389+a135);
+  a135=(a179*a389);
+  a199=(a199+a135);
+  a135=(a013/a073);
+  a216=(a216*a025);
+  a135=(a135-a216);
+  a216=(a004*a135);
+  a367=(a036*a080);
+  a156=(a081*a016);
+  a367=(a367+a156);
+  a156=(a134*a367);
+  a155=(a045*a021);
+  a132=(a040*a039);
+  a155=(a155+a132);
+  a132=(a004*a155);
+  a152=(a089*a155);
+  a132=(a132+a152);
+  a156=(a156+a132);
+  a132=(a136*a367);
+  a156=(a156+a132);
+  a216=(a216-a156);
+  a156=(a089*a135);
+  a216=(a216+a156);
+  a156=(a063*a054);
+  a132=(a060*a015);
+  a156=(a156+a132);
+  a156=(a090*a156);
+  a216=(a216+a156);
+  a200=(a110*a200);
+  a143=(a143*a200);
+  a156=(a181*a139);
+  a143=(a143+a156);
+  a216=(a216+a143);
+  a056=(a110*a056);
+  a145=(a145*a056);
+  a143=(a188*a376);
+  a145=(a145+a143);
+  a216=(a216-a145);
+  a145=(a146*a155);
+  a143=(a148*a145);
+  a156=(a219*a194);
+  a143=(a143-a156);
+  a216=(a216-a143);
+  a145=(a149*a145);
+  a219=(a219*a191);
+  a145=(a145+a219);
+  a216=(a216-a145);
+  a155=(a095*a155);
+  a150=(a150*a155);
+  a155=(a148*a150);
+  a145=(a220*a194);
+  a155=(a155-a145);
+  a216=(a216-a155);
+  a150=(a149*a150);
+  a220=(a220*a191);
+  a150=(a150+a220);
+  a216=(a216-a150);
+  a157=(a157*a367);
+  a158=(a158*a157);
+  a070=(a003*a070);
+  a158=(a158+a070);
+  a216=(a216-a158);
+  a003=(a003*a364);
+  a159=(a159*a157);
+  a003=(a003-a159);
+  a216=(a216+a003);
+  a003=(a137*a080);
+  a003=(a138*a003);
+  a221=(a221-a003);
+  a140=(a140*a221);
+  a003=(a222*a208);
+  a140=(a140+a003);
+  a140=(a022*a140);
+  a223=(a223*a363);
+  a140=(a140-a223);
+  a216=(a216+a140);
+  a135=(a146*a135);
+  a153=(a153*a135);
+  a360=(a224*a360);
+  a153=(a153-a360);
+  a216=(a216+a153);
+  a154=(a154*a135);
+  a224=(a224*a343);
+  a154=(a154+a224);
+  a216=(a216+a154);
+  a154=(a226*a165);
+  a380=(a380*a025);
+  a380=(a096*a380);
+  a201=(a201*a380);
+  a154=(a154-a201);
+  a154=(a069*a154);
+  a227=(a227*a133);
+  a154=(a154-a227);
+  a216=(a216+a154);
+  a141=(a141*a221);
+  a154=(a222*a206);
+  a141=(a141-a154);
+  a141=(a018*a141);
+  a228=(a228*a392);
+  a141=(a141+a228);
+  a216=(a216-a141);
+  a229=(a229*a034);
+  a202=(a202*a380);
+  a141=(a226*a160);
+  a202=(a202+a141);
+  a202=(a066*a202);
+  a229=(a229-a202);
+  a216=(a216-a229);
+  a230=(a230*a216);
+  a199=(a199-a230);
+  a230=(a199/a233);
+  a260=(a346/a260);
+  a229=(a006*a260);
+  a259=(a259*a229);
+  a202=(a024*a259);
+  a141=(a098*a371);
+  a202=(a202+a141);
+  a202=(a008-a202);
+  a258=(a258*a202);
+  a258=(a095*a258);
+  a268=(a268*a229);
+  a268=(a267*a268);
+  a141=(a004*a268);
+  a228=(a089*a268);
+  a141=(a141+a228);
+  a272=(a272*a055);
+  a271=(a271*a272);
+  a271=(a090*a271);
+  a141=(a141+a271);
+  a258=(a258-a141);
+  a098=(a098*a008);
+  a259=(a020*a259);
+  a098=(a098-a259);
+  a098=(a371+a098);
+  a270=(a270*a098);
+  a270=(a095*a270);
+  a258=(a258-a270);
+  a274=(a274*a229);
+  a270=(a024*a274);
+  a259=(a111*a371);
+  a270=(a270+a259);
+  a259=(a010*a272);
+  a141=(a114*a259);
+  a271=(a113*a350);
+  a141=(a141+a271);
+  a270=(a270+a141);
+  a270=(a008-a270);
+  a273=(a273*a270);
+  a273=(a110*a273);
+  a258=(a258+a273);
+  a111=(a111*a008);
+  a274=(a020*a274);
+  a111=(a111-a274);
+  a113=(a113*a182);
+  a259=(a026*a259);
+  a113=(a113-a259);
+  a111=(a111+a113);
+  a111=(a371+a111);
+  a277=(a277*a111);
+  a277=(a110*a277);
+  a258=(a258-a277);
+  a268=(a146*a268);
+  a277=(a148*a268);
+  a113=(a231*a194);
+  a277=(a277+a113);
+  a258=(a258-a277);
+  a231=(a231*a191);
+  a268=(a149*a268);
+  a231=(a231-a268);
+  a258=(a258+a231);
+  a234=(a234*a258);
+  a199=(a184*a199);
+  a234=(a234+a199);
+  a199=(a057*a054);
+  a231=(a060*a272);
+  a199=(a199-a231);
+  a199=(a090*a199);
+  a231=(a021/a029);
+  a236=(a236*a229);
+  a231=(a231-a236);
+  a236=(a004*a231);
+  a268=(a089*a231);
+  a236=(a236+a268);
+  a199=(a199-a236);
+  a236=(a112*a200);
+  a268=(a181*a270);
+  a236=(a236+a268);
+  a199=(a199+a236);
+  a236=(a105*a056);
+  a268=(a188*a111);
+  a236=(a236-a268);
+  a199=(a199+a236);
+  a231=(a146*a231);
+  a236=(a148*a231);
+  a268=(a237*a194);
+  a236=(a236-a268);
+  a199=(a199-a236);
+  a231=(a149*a231);
+  a237=(a237*a191);
+  a231=(a231+a237);
+  a199=(a199-a231);
+  a231=(a095*a021);
+  a231=(a097*a231);
+  a237=(a099*a231);
+  a236=(a239*a202);
+  a237=(a237+a236);
+  a237=(a024*a237);
+  a240=(a240*a371);
+  a237=(a237-a240);
+  a199=(a199-a237);
+  a237=(a106*a231);
+  a240=(a239*a098);
+  a237=(a237-a240);
+  a237=(a020*a237);
+  a241=(a241*a008);
+  a237=(a237+a241);
+  a199=(a199+a237);
+  a252=(a252*a199);
+  a237=(a131*a199);
+  a241=(a235*a389);
+  a237=(a237+a241);
+  a241=(a244*a216);
+  a240=(a039/a029);
+  a243=(a243*a229);
+  a240=(a240-a243);
+  a243=(a004*a240);
+  a236=(a089*a240);
+  a243=(a243+a236);
+  a236=(a057*a015);
+  a268=(a063*a272);
+  a236=(a236-a268);
+  a236=(a090*a236);
+  a243=(a243+a236);
+  a139=(a110*a139);
+  a112=(a112*a139);
+  a236=(a245*a270);
+  a112=(a112+a236);
+  a243=(a243+a112);
+  a376=(a110*a376);
+  a105=(a105*a376);
+  a112=(a246*a111);
+  a105=(a105-a112);
+  a243=(a243-a105);
+  a146=(a146*a240);
+  a148=(a148*a146);
+  a194=(a247*a194);
+  a148=(a148-a194);
+  a243=(a243+a148);
+  a149=(a149*a146);
+  a247=(a247*a191);
+  a149=(a149+a247);
+  a243=(a243+a149);
+  a149=(a095*a039);
+  a149=(a097*a149);
+  a099=(a099*a149);
+  a247=(a249*a202);
+  a099=(a099+a247);
+  a099=(a024*a099);
+  a250=(a250*a371);
+  a099=(a099-a250);
+  a243=(a243+a099);
+  a106=(a106*a149);
+  a099=(a249*a098);
+  a106=(a106-a099);
+  a106=(a020*a106);
+  a251=(a251*a008);
+  a106=(a106+a251);
+  a243=(a243-a106);
+  a106=(a178*a243);
+  a251=(a241+a106);
+  a251=(a237-a251);
+  a099=(a235*a251);
+  a252=(a252+a099);
+  a234=(a234-a252);
+  a254=(a254*a243);
+  a252=(a178*a199);
+  a099=(a235*a216);
+  a252=(a252+a099);
+  a099=(a244*a177);
+  a250=(a179*a243);
+  a247=(a099+a250);
+  a247=(a252-a247);
+  a191=(a244*a247);
+  a254=(a254+a191);
+  a234=(a234+a254);
+  a257=(a257*a234);
+  a230=(a230-a257);
+  a230=(a000*a230);
+  a257=(a046*a039);
+  a030=(a030*a229);
+  a254=(a041*a021);
+  a030=(a030+a254);
+  a257=(a257-a030);
+  a030=(a005*a257);
+  a030=(a002*a030);
+  a254=(a042*a257);
+  a191=(a006*a254);
+  a146=(a191/a028);
+  a051=(a051*a260);
+  a146=(a146-a051);
+  a146=(a030-a146);
+  a051=(a041*a054);
+  a260=(a002*a272);
+  a051=(a051-a260);
+  a260=(a046*a015);
+  a051=(a051+a260);
+  a051=(a058*a051);
+  a260=(a053*a051);
+  a260=(a260/a033);
+  a065=(a065*a169);
+  a260=(a260-a065);
+  a146=(a146+a260);
+  a260=(a041*a013);
+  a074=(a074*a025);
+  a260=(a260-a074);
+  a074=(a072*a260);
+  a065=(a014*a074);
+  a148=(a032*a065);
+  a031=(a076*a031);
+  a148=(a148+a031);
+  a148=(a148/a078);
+  a169=(a038*a169);
+  a031=(a033*a037);
+  a169=(a169+a031);
+  a077=(a077*a169);
+  a148=(a148-a077);
+  a146=(a146+a148);
+  a148=(a041*a080);
+  a077=(a046*a016);
+  a148=(a148+a077);
+  a077=(a082*a148);
+  a031=(a009*a077);
+  a031=(a084-a031);
+  a194=(a044*a031);
+  a043=(a085*a043);
+  a194=(a194+a043);
+  a194=(a194/a078);
+  a086=(a086*a169);
+  a194=(a194-a086);
+  a146=(a146-a194);
+  a194=(a146/a006);
+  a086=(a194/a029);
+  a088=(a088*a229);
+  a086=(a086-a088);
+  a088=(a004*a086);
+  a086=(a089*a086);
+  a088=(a088+a086);
+  a086=(a038*a191);
+  a169=(a050*a037);
+  a086=(a086+a169);
+  a169=(a059*a065);
+  a076=(a076*a012);
+  a169=(a169+a076);
+  a086=(a086+a169);
+  a169=(a062*a031);
+  a085=(a085*a017);
+  a169=(a169+a085);
+  a086=(a086-a169);
+  a169=(a092*a051);
+  a169=(a027*a169);
+  a346=(a033*a346);
+  a093=(a093*a346);
+  a169=(a169-a093);
+  a169=(a038*a169);
+  a094=(a094*a037);
+  a169=(a169+a094);
+  a086=(a086+a169);
+  a086=(a007*a086);
+  a086=(a086/a061);
+  a163=(a163*a162);
+  a086=(a086-a163);
+  a163=(a057*a086);
+  a272=(a091*a272);
+  a163=(a163-a272);
+  a163=(a090*a163);
+  a088=(a088+a163);
+  a202=(a095*a202);
+  a202=(a102*a202);
+  a163=(a097*a194);
+  a272=(a024*a163);
+  a162=(a101*a371);
+  a272=(a272-a162);
+  a162=(a097*a254);
+  a169=(a020*a162);
+  a094=(a103*a008);
+  a169=(a169+a094);
+  a272=(a272-a169);
+  a257=(2.*a257);
+  a257=(a002*a257);
+  a257=(a024*a257);
+  a104=(a104*a371);
+  a257=(a257-a104);
+  a272=(a272+a257);
+  a104=(a100*a272);
+  a202=(a202+a104);
+  a088=(a088+a202);
+  a030=(a020*a030);
+  a048=(a048*a008);
+  a030=(a030+a048);
+  a163=(a020*a163);
+  a101=(a101*a008);
+  a163=(a163+a101);
+  a162=(a024*a162);
+  a103=(a103*a371);
+  a162=(a162-a103);
+  a163=(a163+a162);
+  a163=(a030-a163);
+  a162=(a107*a163);
+  a098=(a095*a098);
+  a098=(a109*a098);
+  a162=(a162-a098);
+  a088=(a088+a162);
+  a270=(a110*a270);
+  a270=(a116*a270);
+  a162=(a024*a146);
+  a098=(a052*a371);
+  a162=(a162-a098);
+  a098=(a010*a086);
+  a103=(a114*a098);
+  a101=(a117*a350);
+  a103=(a103-a101);
+  a162=(a162+a103);
+  a051=(a118*a051);
+  a103=(a026*a051);
+  a101=(a064*a182);
+  a103=(a103+a101);
+  a162=(a162+a103);
+  a103=(a020*a191);
+  a101=(a050*a008);
+  a103=(a103+a101);
+  a162=(a162-a103);
+  a162=(a162+a257);
+  a257=(a115*a162);
+  a270=(a270+a257);
+  a088=(a088+a270);
+  a051=(a114*a051);
+  a064=(a064*a350);
+  a051=(a051-a064);
+  a146=(a020*a146);
+  a052=(a052*a008);
+  a146=(a146+a052);
+  a098=(a026*a098);
+  a117=(a117*a182);
+  a098=(a098+a117);
+  a146=(a146+a098);
+  a051=(a051-a146);
+  a191=(a024*a191);
+  a050=(a050*a371);
+  a191=(a191-a050);
+  a051=(a051-a191);
+  a051=(a051+a030);
+  a030=(a119*a051);
+  a110=(a110*a111);
+  a110=(a120*a110);
+  a030=(a030-a110);
+  a088=(a088+a030);
+  a030=(a121*a194);
+  a110=(a024*a030);
+  a111=(a124*a371);
+  a110=(a110-a111);
+  a254=(a126*a254);
+  a111=(a020*a254);
+  a191=(a127*a008);
+  a111=(a111+a191);
+  a110=(a110+a111);
+  a111=(a123*a110);
+  a122=(a122*a229);
+  a122=(a108*a122);
+  a229=(a125*a122);
+  a111=(a111-a229);
+  a111=(a024*a111);
+  a128=(a128*a371);
+  a111=(a111-a128);
+  a088=(a088+a111);
+  a254=(a024*a254);
+  a127=(a127*a371);
+  a254=(a254-a127);
+  a030=(a020*a030);
+  a124=(a124*a008);
+  a030=(a030+a124);
+  a254=(a254-a030);
+  a030=(a123*a254);
+  a122=(a129*a122);
+  a030=(a030-a122);
+  a030=(a020*a030);
+  a130=(a130*a008);
+  a030=(a030+a130);
+  a088=(a088-a030);
+  a030=(a256*a088);
+  a230=(a230-a030);
+  a106=(a106+a241);
+  a237=(a237-a106);
+  a237=(a237/a233);
+  a196=(a196*a234);
+  a237=(a237-a196);
+  a237=(a285*a237);
+  a196=(a065/a038);
+  a263=(a263*a037);
+  a196=(a196-a263);
+  a263=(a005*a148);
+  a263=(a046*a263);
+  a196=(a196-a263);
+  a106=(a031/a186);
+  a019=(a019/a393);
+  a275=(a275*a019);
+  a106=(a106-a275);
+  a196=(a196-a106);
+  a196=(a196/a009);
+  a106=(a190/a009);
+  a196=(a196-a106);
+  a106=(a081*a196);
+  a275=(a190*a080);
+  a106=(a106-a275);
+  a275=(a134*a106);
+  a393=(a087*a021);
+  a241=(a040*a194);
+  a393=(a393+a241);
+  a241=(a004*a393);
+  a393=(a089*a393);
+  a241=(a241+a393);
+  a275=(a275-a241);
+  a106=(a136*a106);
+  a275=(a275+a106);
+  a011=(a011*a013);
+  a106=(a005*a260);
+  a106=(a041*a106);
+  a065=(a065/a186);
+  a049=(a049*a019);
+  a065=(a065-a049);
+  a065=(a106+a065);
+  a031=(a031/a038);
+  a289=(a289*a037);
+  a031=(a031-a289);
+  a065=(a065-a031);
+  a065=(a065/a014);
+  a031=(a068*a065);
+  a011=(a011+a031);
+  a031=(a004*a011);
+  a275=(a275+a031);
+  a011=(a089*a011);
+  a275=(a275+a011);
+  a054=(a091*a054);
+  a011=(a060*a086);
+  a054=(a054+a011);
+  a054=(a090*a054);
+  a275=(a275+a054);
+  a165=(a095*a165);
+  a165=(a292*a165);
+  a054=(a096*a065);
+  a011=(a069*a054);
+  a031=(a291*a133);
+  a011=(a011-a031);
+  a031=(a096*a074);
+  a289=(a066*a031);
+  a037=(a293*a034);
+  a289=(a289+a037);
+  a011=(a011-a289);
+  a260=(2.*a260);
+  a260=(a041*a260);
+  a260=(a069*a260);
+  a294=(a294*a133);
+  a260=(a260-a294);
+  a011=(a011+a260);
+  a260=(a290*a011);
+  a165=(a165+a260);
+  a275=(a275+a165);
+  a106=(a066*a106);
+  a264=(a264*a034);
+  a106=(a106+a264);
+  a054=(a066*a054);
+  a291=(a291*a034);
+  a054=(a054+a291);
+  a031=(a069*a031);
+  a293=(a293*a133);
+  a031=(a031-a293);
+  a054=(a054+a031);
+  a106=(a106-a054);
+  a054=(a295*a106);
+  a095=(a095*a160);
+  a095=(a296*a095);
+  a054=(a054-a095);
+  a275=(a275+a054);
+  a200=(a116*a200);
+  a054=(a181*a162);
+  a200=(a200+a054);
+  a275=(a275+a200);
+  a056=(a120*a056);
+  a200=(a188*a051);
+  a056=(a056+a200);
+  a275=(a275+a056);
+  a021=(a297*a021);
+  a056=(a125*a021);
+  a200=(a298*a110);
+  a056=(a056+a200);
+  a056=(a024*a056);
+  a299=(a299*a371);
+  a056=(a056-a299);
+  a275=(a275-a056);
+  a056=(a102*a231);
+  a299=(a239*a272);
+  a056=(a056+a299);
+  a056=(a024*a056);
+  a300=(a300*a371);
+  a056=(a056-a300);
+  a275=(a275-a056);
+  a056=(a303*a196);
+  a300=(a022*a056);
+  a299=(a304*a363);
+  a300=(a300-a299);
+  a299=(a307*a392);
+  a200=(a306*a077);
+  a054=(a018*a200);
+  a299=(a299-a054);
+  a300=(a300+a299);
+  a299=(a302*a300);
+  a080=(a301*a080);
+  a054=(a305*a080);
+  a299=(a299-a054);
+  a299=(a022*a299);
+  a308=(a308*a363);
+  a299=(a299-a308);
+  a275=(a275+a299);
+  a299=(a310*a221);
+  a308=(a138*a196);
+  a308=(a308+a190);
+  a054=(a022*a308);
+  a095=(a309*a363);
+  a054=(a054-a095);
+  a077=(a138*a077);
+  a084=(a084-a077);
+  a077=(a018*a084);
+  a095=(a311*a392);
+  a077=(a077+a095);
+  a054=(a054-a077);
+  a148=(-a148);
+  a148=(2.*a148);
+  a148=(a046*a148);
+  a148=(a022*a148);
+  a312=(a312*a363);
+  a148=(a148-a312);
+  a054=(a054+a148);
+  a148=(a222*a054);
+  a299=(a299+a148);
+  a299=(a022*a299);
+  a313=(a313*a363);
+  a299=(a299-a313);
+  a275=(a275+a299);
+  a013=(a297*a013);
+  a299=(a316*a013);
+  a313=(a121*a065);
+  a148=(a069*a313);
+  a312=(a315*a133);
+  a148=(a148-a312);
+  a074=(a126*a074);
+  a312=(a066*a074);
+  a077=(a317*a034);
+  a312=(a312+a077);
+  a148=(a148+a312);
+  a312=(a314*a148);
+  a299=(a299+a312);
+  a299=(a069*a299);
+  a318=(a318*a133);
+  a299=(a299-a318);
+  a275=(a275+a299);
+  a021=(a129*a021);
+  a299=(a298*a254);
+  a021=(a021+a299);
+  a021=(a020*a021);
+  a319=(a319*a008);
+  a021=(a021+a319);
+  a275=(a275+a021);
+  a231=(a109*a231);
+  a021=(a239*a163);
+  a231=(a231+a021);
+  a231=(a020*a231);
+  a320=(a320*a008);
+  a231=(a231+a320);
+  a275=(a275+a231);
+  a322=(a322*a392);
+  a080=(a321*a080);
+  a200=(a022*a200);
+  a307=(a307*a363);
+  a200=(a200+a307);
+  a056=(a018*a056);
+  a304=(a304*a392);
+  a056=(a056+a304);
+  a200=(a200+a056);
+  a056=(a302*a200);
+  a080=(a080+a056);
+  a080=(a018*a080);
+  a322=(a322-a080);
+  a275=(a275-a322);
+  a221=(a323*a221);
+  a288=(a288*a392);
+  a263=(a018*a263);
+  a288=(a288-a263);
+  a308=(a018*a308);
+  a309=(a309*a392);
+  a308=(a308+a309);
+  a084=(a022*a084);
+  a311=(a311*a363);
+  a084=(a084-a311);
+  a308=(a308+a084);
+  a288=(a288-a308);
+  a308=(a222*a288);
+  a221=(a221+a308);
+  a221=(a018*a221);
+  a324=(a324*a392);
+  a221=(a221+a324);
+  a275=(a275-a221);
+  a013=(a325*a013);
+  a074=(a069*a074);
+  a317=(a317*a133);
+  a074=(a074-a317);
+  a313=(a066*a313);
+  a315=(a315*a034);
+  a313=(a313+a315);
+  a074=(a074-a313);
+  a313=(a314*a074);
+  a013=(a013+a313);
+  a013=(a066*a013);
+  a326=(a326*a034);
+  a013=(a013+a326);
+  a275=(a275-a013);
+  a013=(a242*a275);
+  a237=(a237-a013);
+  a230=(a230-a237);
+  a250=(a250+a099);
+  a252=(a252-a250);
+  a252=(a252/a233);
+  a283=(a283*a234);
+  a252=(a252-a283);
+  a252=(a269*a252);
+  a087=(a087*a039);
+  a194=(a045*a194);
+  a087=(a087+a194);
+  a194=(a004*a087);
+  a087=(a089*a087);
+  a194=(a194+a087);
+  a196=(a036*a196);
+  a190=(a190*a016);
+  a196=(a196-a190);
+  a190=(a134*a196);
+  a194=(a194+a190);
+  a196=(a136*a196);
+  a194=(a194+a196);
+  a065=(a065/a073);
+  a187=(a187*a025);
+  a065=(a065-a187);
+  a187=(a004*a065);
+  a194=(a194+a187);
+  a065=(a089*a065);
+  a194=(a194+a065);
+  a091=(a091*a015);
+  a086=(a063*a086);
+  a091=(a091+a086);
+  a091=(a090*a091);
+  a194=(a194+a091);
+  a208=(a137*a208);
+  a310=(a310*a208);
+  a054=(a176*a054);
+  a310=(a310+a054);
+  a194=(a194+a310);
+  a288=(a185*a288);
+  a137=(a137*a206);
+  a323=(a323*a137);
+  a288=(a288-a323);
+  a194=(a194+a288);
+  a116=(a116*a139);
+  a162=(a245*a162);
+  a116=(a116+a162);
+  a194=(a194+a116);
+  a120=(a120*a376);
+  a051=(a246*a051);
+  a120=(a120+a051);
+  a194=(a194-a120);
+  a297=(a297*a039);
+  a125=(a125*a297);
+  a110=(a262*a110);
+  a125=(a125+a110);
+  a125=(a024*a125);
+  a279=(a279*a371);
+  a125=(a125-a279);
+  a194=(a194+a125);
+  a102=(a102*a149);
+  a272=(a249*a272);
+  a102=(a102+a272);
+  a102=(a024*a102);
+  a327=(a327*a371);
+  a102=(a102-a327);
+  a194=(a194+a102);
+  a300=(a328*a300);
+  a301=(a301*a016);
+  a305=(a305*a301);
+  a300=(a300-a305);
+  a300=(a022*a300);
+  a329=(a329*a363);
+  a300=(a300-a329);
+  a194=(a194+a300);
+  a148=(a331*a148);
+  a330=(a330*a025);
+  a108=(a108*a330);
+  a316=(a316*a108);
+  a148=(a148-a316);
+  a148=(a069*a148);
+  a332=(a332*a133);
+  a148=(a148-a332);
+  a194=(a194+a148);
+  a011=(a226*a011);
+  a292=(a292*a380);
+  a011=(a011-a292);
+  a011=(a069*a011);
+  a333=(a333*a133);
+  a011=(a011-a333);
+  a194=(a194+a011);
+  a129=(a129*a297);
+  a254=(a262*a254);
+  a129=(a129+a254);
+  a129=(a020*a129);
+  a334=(a334*a008);
+  a129=(a129+a334);
+  a194=(a194-a129);
+  a109=(a109*a149);
+  a163=(a249*a163);
+  a109=(a109+a163);
+  a109=(a020*a109);
+  a335=(a335*a008);
+  a109=(a109+a335);
+  a194=(a194-a109);
+  a336=(a336*a392);
+  a321=(a321*a301);
+  a200=(a328*a200);
+  a321=(a321+a200);
+  a321=(a018*a321);
+  a336=(a336-a321);
+  a194=(a194-a336);
+  a074=(a331*a074);
+  a325=(a325*a108);
+  a074=(a074-a325);
+  a074=(a066*a074);
+  a337=(a337*a034);
+  a074=(a074+a337);
+  a194=(a194-a074);
+  a106=(a226*a106);
+  a296=(a296*a380);
+  a106=(a106-a296);
+  a106=(a066*a106);
+  a338=(a338*a034);
+  a106=(a106+a338);
+  a194=(a194-a106);
+  a106=(a253*a194);
+  a252=(a252-a106);
+  a230=(a230+a252);
+  if (res[0]!=0) res[0][6]=a230;
+  a131=(a131*a258);
+  a389=(a184*a389);
+  a131=(a131+a389);
+  a209=(a209*a243);
+  a131=(a131-a209);
+  a131=(a131/a233);
+  a248=(a248*a234);
+  a131=(a131-a248);
+  a131=(a285*a131);
+  a248=(a282*a275);
+  a131=(a131-a248);
+  a251=(a251/a233);
+  a172=(a172*a234);
+  a251=(a251-a172);
+  a251=(a000*a251);
+  a172=(a166*a088);
+  a251=(a251-a172);
+  a131=(a131-a251);
+  a178=(a178*a258);
+  a216=(a184*a216);
+  a178=(a178+a216);
+  a235=(a235*a243);
+  a244=(a244*a199);
+  a243=(a235+a244);
+  a243=(a178-a243);
+  a243=(a243/a233);
+  a167=(a167*a234);
+  a243=(a243-a167);
+  a243=(a269*a243);
+  a167=(a218*a194);
+  a243=(a243-a167);
+  a131=(a131-a243);
+  if (res[0]!=0) res[0][7]=a131;
+  a247=(a247/a233);
+  a286=(a286*a234);
+  a247=(a247-a286);
+  a000=(a000*a247);
+  a088=(a255*a088);
+  a000=(a000-a088);
+  a244=(a244+a235);
+  a178=(a178-a244);
+  a178=(a178/a233);
+  a232=(a232*a234);
+  a178=(a178-a232);
+  a285=(a285*a178);
+  a275=(a211*a275);
+  a285=(a285-a275);
+  a000=(a000-a285);
+  a179=(a179*a258);
+  a184=(a184*a177);
+  a179=(a179+a184);
+  a173=(a173*a199);
+  a179=(a179-a173);
+  a179=(a179/a233);
+  a281=(a281*a234);
+  a179=(a179-a281);
+  a269=(a269*a179);
+  a194=(a198*a194);
+  a269=(a269-a194);
+  a000=(a000+a269);
+  if (res[0]!=0) res[0][8]=a000;
+  a000=(a042/a029);
+  a269=(a006*a000);
+  a194=(a038*a269);
+  a179=(a058*a057);
+  a281=(a092*a179);
+  a281=(a027*a281);
+  a281=(a038*a281);
+  a194=(a194+a281);
+  a194=(a007*a194);
+  a194=(a194/a061);
+  a281=(a060*a194);
+  a281=(a090*a281);
+  a234=(a005/a029);
+  a234=(a002*a234);
+  a234=(a234+a047);
+  a047=(a269/a028);
+  a047=(a234-a047);
+  a233=(a053*a179);
+  a233=(a233/a033);
+  a047=(a047+a233);
+  a233=(a047/a006);
+  a173=(a040*a233);
+  a199=(a004*a173);
+  a173=(a089*a173);
+  a199=(a199+a173);
+  a281=(a281-a199);
+  a199=(a024*a047);
+  a173=(a010*a194);
+  a184=(a114*a173);
+  a199=(a199+a184);
+  a179=(a118*a179);
+  a184=(a026*a179);
+  a199=(a199+a184);
+  a184=(a020*a269);
+  a199=(a199-a184);
+  a267=(a002*a267);
+  a267=(a267+a042);
+  a267=(a024*a267);
+  a199=(a199+a267);
+  a184=(a181*a199);
+  a281=(a281+a184);
+  a179=(a114*a179);
+  a047=(a020*a047);
+  a173=(a026*a173);
+  a047=(a047+a173);
+  a179=(a179-a047);
+  a269=(a024*a269);
+  a179=(a179-a269);
+  a234=(a020*a234);
+  a179=(a179+a234);
+  a269=(a188*a179);
+  a281=(a281+a269);
+  a269=(a121*a233);
+  a047=(a024*a269);
+  a173=(a126*a000);
+  a184=(a020*a173);
+  a047=(a047+a184);
+  a184=(a298*a047);
+  a184=(a024*a184);
+  a281=(a281-a184);
+  a184=(a097*a233);
+  a177=(a024*a184);
+  a000=(a097*a000);
+  a258=(a020*a000);
+  a177=(a177-a258);
+  a177=(a177+a267);
+  a267=(a239*a177);
+  a267=(a024*a267);
+  a281=(a281-a267);
+  a173=(a024*a173);
+  a269=(a020*a269);
+  a173=(a173-a269);
+  a269=(a298*a173);
+  a269=(a020*a269);
+  a281=(a281+a269);
+  a184=(a020*a184);
+  a000=(a024*a000);
+  a184=(a184+a000);
+  a234=(a234-a184);
+  a184=(a239*a234);
+  a184=(a020*a184);
+  a281=(a281+a184);
+  a184=(a242*a281);
+  a000=(a233/a029);
+  a269=(a004*a000);
+  a269=(a001+a269);
+  a000=(a089*a000);
+  a269=(a269+a000);
+  a000=(a057*a194);
+  a000=(a090*a000);
+  a269=(a269+a000);
+  a000=(a100*a177);
+  a269=(a269+a000);
+  a000=(a107*a234);
+  a269=(a269+a000);
+  a000=(a115*a199);
+  a269=(a269+a000);
+  a000=(a119*a179);
+  a269=(a269+a000);
+  a000=(a123*a047);
+  a000=(a024*a000);
+  a269=(a269+a000);
+  a000=(a123*a173);
+  a000=(a020*a000);
+  a269=(a269-a000);
+  a000=(a256*a269);
+  a184=(a184-a000);
+  a233=(a045*a233);
+  a000=(a004*a233);
+  a233=(a089*a233);
+  a000=(a000+a233);
+  a194=(a063*a194);
+  a194=(a090*a194);
+  a000=(a000+a194);
+  a199=(a245*a199);
+  a000=(a000+a199);
+  a179=(a246*a179);
+  a000=(a000-a179);
+  a047=(a262*a047);
+  a047=(a024*a047);
+  a000=(a000+a047);
+  a177=(a249*a177);
+  a177=(a024*a177);
+  a000=(a000+a177);
+  a173=(a262*a173);
+  a173=(a020*a173);
+  a000=(a000-a173);
+  a234=(a249*a234);
+  a234=(a020*a234);
+  a000=(a000-a234);
+  a234=(a253*a000);
+  a184=(a184-a234);
+  if (res[1]!=0) res[1][0]=a184;
+  a184=(a166*a269);
+  a234=(a282*a281);
+  a184=(a184-a234);
+  a234=(a218*a000);
+  a184=(a184+a234);
+  if (res[1]!=0) res[1][1]=a184;
+  a281=(a211*a281);
+  a269=(a255*a269);
+  a281=(a281-a269);
+  a000=(a198*a000);
+  a281=(a281-a000);
+  if (res[1]!=0) res[1][2]=a281;
+  a281=(a042*a040);
+  a000=(a006*a281);
+  a269=(a000/a028);
+  a184=(a005*a040);
+  a184=(a002*a184);
+  a269=(a269-a184);
+  a234=(a058*a060);
+  a173=(a053*a234);
+  a173=(a173/a033);
+  a269=(a269+a173);
+  a173=(a072*a068);
+  a177=(a014*a173);
+  a047=(a032*a177);
+  a047=(a047/a078);
+  a269=(a269+a047);
+  a047=(a082*a081);
+  a179=(a009*a047);
+  a199=(a044*a179);
+  a199=(a199/a078);
+  a269=(a269-a199);
+  a199=(a269/a006);
+  a194=(a040*a199);
+  a233=(a004*a194);
+  a233=(a001-a233);
+  a194=(a089*a194);
+  a233=(a233-a194);
+  a194=(a005*a081);
+  a194=(a046*a194);
+  a267=(a177/a038);
+  a267=(a194+a267);
+  a258=(a179/a186);
+  a267=(a267-a258);
+  a267=(a267/a009);
+  a258=(a081*a267);
+  a285=(a134*a258);
+  a233=(a233+a285);
+  a258=(a136*a258);
+  a233=(a233+a258);
+  a258=(a005*a068);
+  a258=(a041*a258);
+  a258=(a258+a276);
+  a276=(a177/a186);
+  a276=(a258+a276);
+  a285=(a179/a038);
+  a276=(a276-a285);
+  a276=(a276/a014);
+  a285=(a068*a276);
+  a275=(a004*a285);
+  a233=(a233+a275);
+  a285=(a089*a285);
+  a233=(a233+a285);
+  a177=(a059*a177);
+  a285=(a038*a000);
+  a177=(a177-a285);
+  a179=(a062*a179);
+  a177=(a177-a179);
+  a179=(a092*a234);
+  a179=(a027*a179);
+  a179=(a038*a179);
+  a177=(a177+a179);
+  a177=(a007*a177);
+  a177=(a177/a061);
+  a179=(a060*a177);
+  a179=(a090*a179);
+  a233=(a233+a179);
+  a179=(a096*a276);
+  a285=(a069*a179);
+  a275=(a096*a173);
+  a178=(a066*a275);
+  a285=(a285-a178);
+  a284=(a041*a284);
+  a284=(a284+a072);
+  a284=(a069*a284);
+  a285=(a285+a284);
+  a284=(a290*a285);
+  a233=(a233+a284);
+  a258=(a066*a258);
+  a179=(a066*a179);
+  a275=(a069*a275);
+  a179=(a179+a275);
+  a258=(a258-a179);
+  a179=(a295*a258);
+  a233=(a233+a179);
+  a179=(a024*a269);
+  a275=(a010*a177);
+  a284=(a114*a275);
+  a179=(a179+a284);
+  a234=(a118*a234);
+  a284=(a026*a234);
+  a179=(a179+a284);
+  a284=(a020*a000);
+  a179=(a179+a284);
+  a284=(-a040);
+  a284=(2.*a284);
+  a284=(a002*a284);
+  a284=(a024*a284);
+  a179=(a179+a284);
+  a178=(a181*a179);
+  a233=(a233+a178);
+  a234=(a114*a234);
+  a269=(a020*a269);
+  a275=(a026*a275);
+  a269=(a269+a275);
+  a234=(a234-a269);
+  a000=(a024*a000);
+  a234=(a234+a000);
+  a184=(a020*a184);
+  a234=(a234-a184);
+  a000=(a188*a234);
+  a233=(a233+a000);
+  a000=(a121*a199);
+  a269=(a024*a000);
+  a275=(a126*a281);
+  a178=(a020*a275);
+  a269=(a269-a178);
+  a178=(a298*a269);
+  a178=(a024*a178);
+  a233=(a233-a178);
+  a178=(a097*a199);
+  a232=(a024*a178);
+  a281=(a097*a281);
+  a244=(a020*a281);
+  a232=(a232+a244);
+  a232=(a232+a284);
+  a284=(a239*a232);
+  a284=(a024*a284);
+  a233=(a233-a284);
+  a284=(a303*a267);
+  a244=(a022*a284);
+  a235=(a306*a047);
+  a088=(a018*a235);
+  a244=(a244+a088);
+  a088=(a302*a244);
+  a088=(a022*a088);
+  a233=(a233+a088);
+  a088=(a138*a267);
+  a247=(a022*a088);
+  a047=(a138*a047);
+  a286=(a018*a047);
+  a247=(a247-a286);
+  a344=(a046*a344);
+  a344=(a022*a344);
+  a247=(a247+a344);
+  a344=(a222*a247);
+  a344=(a022*a344);
+  a233=(a233+a344);
+  a344=(a121*a276);
+  a286=(a069*a344);
+  a173=(a126*a173);
+  a131=(a066*a173);
+  a286=(a286+a131);
+  a131=(a314*a286);
+  a131=(a069*a131);
+  a233=(a233+a131);
+  a275=(a024*a275);
+  a000=(a020*a000);
+  a275=(a275+a000);
+  a000=(a298*a275);
+  a000=(a020*a000);
+  a233=(a233-a000);
+  a178=(a020*a178);
+  a281=(a024*a281);
+  a178=(a178-a281);
+  a184=(a184+a178);
+  a178=(a239*a184);
+  a178=(a020*a178);
+  a233=(a233-a178);
+  a235=(a022*a235);
+  a284=(a018*a284);
+  a235=(a235-a284);
+  a284=(a302*a235);
+  a284=(a018*a284);
+  a233=(a233-a284);
+  a194=(a018*a194);
+  a088=(a018*a088);
+  a047=(a022*a047);
+  a088=(a088+a047);
+  a194=(a194-a088);
+  a088=(a222*a194);
+  a088=(a018*a088);
+  a233=(a233-a088);
+  a173=(a069*a173);
+  a344=(a066*a344);
+  a173=(a173-a344);
+  a344=(a314*a173);
+  a344=(a066*a344);
+  a233=(a233-a344);
+  a344=(a242*a233);
+  a088=(a199/a029);
+  a047=(a004*a088);
+  a088=(a089*a088);
+  a047=(a047+a088);
+  a088=(a057*a177);
+  a088=(a090*a088);
+  a047=(a047+a088);
+  a088=(a100*a232);
+  a047=(a047+a088);
+  a088=(a107*a184);
+  a047=(a047-a088);
+  a088=(a115*a179);
+  a047=(a047+a088);
+  a088=(a119*a234);
+  a047=(a047+a088);
+  a088=(a123*a269);
+  a088=(a024*a088);
+  a047=(a047+a088);
+  a088=(a123*a275);
+  a088=(a020*a088);
+  a047=(a047+a088);
+  a088=(a256*a047);
+  a344=(a344-a088);
+  a199=(a045*a199);
+  a088=(a004*a199);
+  a199=(a089*a199);
+  a088=(a088+a199);
+  a267=(a036*a267);
+  a199=(a134*a267);
+  a088=(a088+a199);
+  a267=(a136*a267);
+  a088=(a088+a267);
+  a276=(a276/a073);
+  a267=(a004*a276);
+  a088=(a088+a267);
+  a276=(a089*a276);
+  a088=(a088+a276);
+  a177=(a063*a177);
+  a177=(a090*a177);
+  a088=(a088+a177);
+  a247=(a176*a247);
+  a088=(a088+a247);
+  a194=(a185*a194);
+  a088=(a088+a194);
+  a179=(a245*a179);
+  a088=(a088+a179);
+  a234=(a246*a234);
+  a088=(a088-a234);
+  a269=(a262*a269);
+  a269=(a024*a269);
+  a088=(a088+a269);
+  a232=(a249*a232);
+  a232=(a024*a232);
+  a088=(a088+a232);
+  a244=(a328*a244);
+  a244=(a022*a244);
+  a088=(a088+a244);
+  a286=(a331*a286);
+  a286=(a069*a286);
+  a088=(a088+a286);
+  a285=(a226*a285);
+  a285=(a069*a285);
+  a088=(a088+a285);
+  a275=(a262*a275);
+  a275=(a020*a275);
+  a088=(a088+a275);
+  a184=(a249*a184);
+  a184=(a020*a184);
+  a088=(a088+a184);
+  a235=(a328*a235);
+  a235=(a018*a235);
+  a088=(a088-a235);
+  a173=(a331*a173);
+  a173=(a066*a173);
+  a088=(a088-a173);
+  a258=(a226*a258);
+  a258=(a066*a258);
+  a088=(a088-a258);
+  a258=(a253*a088);
+  a344=(a344-a258);
+  if (res[1]!=0) res[1][3]=a344;
+  a344=(a166*a047);
+  a258=(a282*a233);
+  a344=(a344-a258);
+  a258=(a218*a088);
+  a344=(a344+a258);
+  if (res[1]!=0) res[1][4]=a344;
+  a233=(a211*a233);
+  a047=(a255*a047);
+  a233=(a233-a047);
+  a088=(a198*a088);
+  a233=(a233-a088);
+  if (res[1]!=0) res[1][5]=a233;
+  a233=(a005*a036);
+  a233=(a046*a233);
+  a233=(a233+a287);
+  a072=(a072/a073);
+  a287=(a014*a072);
+  a088=(a287/a038);
+  a088=(a233+a088);
+  a047=(a082*a036);
+  a344=(a009*a047);
+  a258=(a344/a186);
+  a088=(a088-a258);
+  a088=(a088/a009);
+  a081=(a081*a088);
+  a009=(a134*a081);
+  a258=(a005*a045);
+  a258=(a002*a258);
+  a042=(a042*a045);
+  a173=(a006*a042);
+  a028=(a173/a028);
+  a028=(a258-a028);
+  a058=(a058*a063);
+  a053=(a053*a058);
+  a053=(a053/a033);
+  a028=(a028+a053);
+  a032=(a032*a287);
+  a032=(a032/a078);
+  a028=(a028+a032);
+  a044=(a044*a344);
+  a044=(a044/a078);
+  a028=(a028-a044);
+  a006=(a028/a006);
+  a040=(a040*a006);
+  a044=(a004*a040);
+  a040=(a089*a040);
+  a044=(a044+a040);
+  a009=(a009-a044);
+  a081=(a136*a081);
+  a009=(a009+a081);
+  a005=(a005/a073);
+  a005=(a041*a005);
+  a186=(a287/a186);
+  a186=(a005+a186);
+  a081=(a344/a038);
+  a186=(a186-a081);
+  a186=(a186/a014);
+  a068=(a068*a186);
+  a014=(a004*a068);
+  a009=(a009+a014);
+  a068=(a089*a068);
+  a009=(a009+a068);
+  a068=(a038*a173);
+  a059=(a059*a287);
+  a068=(a068+a059);
+  a062=(a062*a344);
+  a068=(a068-a062);
+  a092=(a092*a058);
+  a027=(a027*a092);
+  a038=(a038*a027);
+  a068=(a068+a038);
+  a007=(a007*a068);
+  a007=(a007/a061);
+  a060=(a060*a007);
+  a060=(a090*a060);
+  a009=(a009+a060);
+  a060=(a096*a186);
+  a061=(a069*a060);
+  a096=(a096*a072);
+  a068=(a066*a096);
+  a061=(a061-a068);
+  a041=(a041*a266);
+  a041=(a069*a041);
+  a061=(a061+a041);
+  a290=(a290*a061);
+  a009=(a009+a290);
+  a005=(a066*a005);
+  a060=(a066*a060);
+  a096=(a069*a096);
+  a060=(a060+a096);
+  a005=(a005-a060);
+  a295=(a295*a005);
+  a009=(a009+a295);
+  a295=(a024*a028);
+  a010=(a010*a007);
+  a060=(a114*a010);
+  a295=(a295+a060);
+  a118=(a118*a058);
+  a058=(a026*a118);
+  a295=(a295+a058);
+  a058=(a020*a173);
+  a295=(a295-a058);
+  a002=(a002*a210);
+  a002=(a024*a002);
+  a295=(a295+a002);
+  a181=(a181*a295);
+  a009=(a009+a181);
+  a114=(a114*a118);
+  a028=(a020*a028);
+  a026=(a026*a010);
+  a028=(a028+a026);
+  a114=(a114-a028);
+  a173=(a024*a173);
+  a114=(a114-a173);
+  a258=(a020*a258);
+  a114=(a114+a258);
+  a188=(a188*a114);
+  a009=(a009+a188);
+  a188=(a121*a006);
+  a173=(a024*a188);
+  a028=(a126*a042);
+  a026=(a020*a028);
+  a173=(a173+a026);
+  a026=(a298*a173);
+  a026=(a024*a026);
+  a009=(a009-a026);
+  a026=(a097*a006);
+  a010=(a024*a026);
+  a097=(a097*a042);
+  a042=(a020*a097);
+  a010=(a010-a042);
+  a010=(a010+a002);
+  a002=(a239*a010);
+  a002=(a024*a002);
+  a009=(a009-a002);
+  a303=(a303*a088);
+  a002=(a022*a303);
+  a306=(a306*a047);
+  a042=(a018*a306);
+  a002=(a002+a042);
+  a042=(a302*a002);
+  a042=(a022*a042);
+  a009=(a009+a042);
+  a042=(a138*a088);
+  a118=(a022*a042);
+  a138=(a138*a047);
+  a047=(a018*a138);
+  a118=(a118-a047);
+  a046=(a046*a365);
+  a046=(a046+a082);
+  a046=(a022*a046);
+  a118=(a118+a046);
+  a046=(a222*a118);
+  a046=(a022*a046);
+  a009=(a009+a046);
+  a121=(a121*a186);
+  a046=(a069*a121);
+  a126=(a126*a072);
+  a072=(a066*a126);
+  a046=(a046+a072);
+  a072=(a314*a046);
+  a072=(a069*a072);
+  a009=(a009+a072);
+  a028=(a024*a028);
+  a188=(a020*a188);
+  a028=(a028-a188);
+  a298=(a298*a028);
+  a298=(a020*a298);
+  a009=(a009+a298);
+  a026=(a020*a026);
+  a097=(a024*a097);
+  a026=(a026+a097);
+  a258=(a258-a026);
+  a239=(a239*a258);
+  a239=(a020*a239);
+  a009=(a009+a239);
+  a306=(a022*a306);
+  a303=(a018*a303);
+  a306=(a306-a303);
+  a302=(a302*a306);
+  a302=(a018*a302);
+  a009=(a009-a302);
+  a233=(a018*a233);
+  a042=(a018*a042);
+  a138=(a022*a138);
+  a042=(a042+a138);
+  a233=(a233-a042);
+  a222=(a222*a233);
+  a222=(a018*a222);
+  a009=(a009-a222);
+  a126=(a069*a126);
+  a121=(a066*a121);
+  a126=(a126-a121);
+  a314=(a314*a126);
+  a314=(a066*a314);
+  a009=(a009-a314);
+  a314=(a242*a009);
+  a029=(a006/a029);
+  a121=(a004*a029);
+  a029=(a089*a029);
+  a121=(a121+a029);
+  a057=(a057*a007);
+  a057=(a090*a057);
+  a121=(a121+a057);
+  a100=(a100*a010);
+  a121=(a121+a100);
+  a107=(a107*a258);
+  a121=(a121+a107);
+  a115=(a115*a295);
+  a121=(a121+a115);
+  a119=(a119*a114);
+  a121=(a121+a119);
+  a119=(a123*a173);
+  a119=(a024*a119);
+  a121=(a121+a119);
+  a123=(a123*a028);
+  a123=(a020*a123);
+  a121=(a121-a123);
+  a123=(a256*a121);
+  a314=(a314-a123);
+  a045=(a045*a006);
+  a006=(a004*a045);
+  a001=(a001+a006);
+  a045=(a089*a045);
+  a001=(a001+a045);
+  a036=(a036*a088);
+  a134=(a134*a036);
+  a001=(a001+a134);
+  a136=(a136*a036);
+  a001=(a001+a136);
+  a186=(a186/a073);
+  a004=(a004*a186);
+  a001=(a001+a004);
+  a089=(a089*a186);
+  a001=(a001+a089);
+  a063=(a063*a007);
+  a090=(a090*a063);
+  a001=(a001+a090);
+  a176=(a176*a118);
+  a001=(a001+a176);
+  a185=(a185*a233);
+  a001=(a001+a185);
+  a245=(a245*a295);
+  a001=(a001+a245);
+  a246=(a246*a114);
+  a001=(a001-a246);
+  a173=(a262*a173);
+  a173=(a024*a173);
+  a001=(a001+a173);
+  a010=(a249*a010);
+  a024=(a024*a010);
+  a001=(a001+a024);
+  a002=(a328*a002);
+  a022=(a022*a002);
+  a001=(a001+a022);
+  a046=(a331*a046);
+  a046=(a069*a046);
+  a001=(a001+a046);
+  a061=(a226*a061);
+  a069=(a069*a061);
+  a001=(a001+a069);
+  a262=(a262*a028);
+  a262=(a020*a262);
+  a001=(a001-a262);
+  a249=(a249*a258);
+  a020=(a020*a249);
+  a001=(a001-a020);
+  a328=(a328*a306);
+  a018=(a018*a328);
+  a001=(a001-a018);
+  a331=(a331*a126);
+  a331=(a066*a331);
+  a001=(a001-a331);
+  a226=(a226*a005);
+  a066=(a066*a226);
+  a001=(a001-a066);
+  a066=(a253*a001);
+  a314=(a314-a066);
+  if (res[1]!=0) res[1][6]=a314;
+  a314=(a166*a121);
+  a066=(a282*a009);
+  a314=(a314-a066);
+  a066=(a218*a001);
+  a314=(a314+a066);
+  if (res[1]!=0) res[1][7]=a314;
+  a009=(a211*a009);
+  a121=(a255*a121);
+  a009=(a009-a121);
+  a001=(a198*a001);
+  a009=(a009-a001);
+  if (res[1]!=0) res[1][8]=a009;
+  if (res[2]!=0) res[2][0]=a256;
+  a166=(-a166);
+  if (res[2]!=0) res[2][1]=a166;
+  if (res[2]!=0) res[2][2]=a255;
+  a242=(-a242);
+  if (res[2]!=0) res[2][3]=a242;
+  if (res[2]!=0) res[2][4]=a282;
+  a211=(-a211);
+  if (res[2]!=0) res[2][5]=a211;
+  if (res[2]!=0) res[2][6]=a253;
+  a218=(-a218);
+  if (res[2]!=0) res[2][7]=a218;
+  if (res[2]!=0) res[2][8]=a198;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f26(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_forward_dynamics_jac_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_forward_dynamics_jac_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_forward_dynamics_jac_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_forward_dynamics_jac_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_forward_dynamics_jac_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_forward_dynamics_jac_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_forward_dynamics_jac_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_forward_dynamics_jac_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "dqdd_dq";
+    case 1: return "dqdd_dqd";
+    case 2: return "dqdd_dF";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_forward_dynamics_jac_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_forward_dynamics_jac_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s5;
+    case 1: return casadi_s5;
+    case 2: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_kinetic_energy: kinetic energy 0.5 qdot^T M qdot
  * inputs:
  *   q   3x1       actuator lengths (s1, s2, s3) [m]
@@ -7188,12 +13320,13 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy:(q[3],qd[3])->(T) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -7629,7 +13762,7 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f24(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_checkout(void) {
@@ -7719,12 +13852,13 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler:(x[6],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -8625,7 +14759,7 @@ static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f25(arg, res, iw, w, mem);
+  return casadi_f28(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_checkout(void) {
@@ -8725,12 +14859,13 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit:(x[6],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -9631,7 +15766,7 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f26(arg, res, iw, w, mem);
+  return casadi_f29(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_checkout(void) {
@@ -9732,12 +15867,13 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_ar
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4:(x[6],ref[9],ref_next[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -12259,7 +18395,7 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f27(arg, res, iw, w, mem);
+  return casadi_f30(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_checkout(void) {
@@ -12354,12 +18490,13 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_params:()->(params[30]) */
-static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=1.4199999999999999e-01;
   if (res[0]!=0) res[0][0]=a0;
@@ -12416,7 +18553,7 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_params(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f28(arg, res, iw, w, mem);
+  return casadi_f31(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_params_checkout(void) {
@@ -12485,7 +18622,7 @@ CASADI_SYMBOL_EXPORT int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -12512,12 +18649,13 @@ static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_map:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+6;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -12525,14 +18663,14 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f29(arg, res, iw, w, mem);
+  return casadi_f32(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map_checkout(void) {
@@ -12603,7 +18741,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_closure:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -12630,12 +18768,13 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure_map:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+5;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -12643,14 +18782,14 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_closure(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f35(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f31(arg, res, iw, w, mem);
+  return casadi_f34(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map_checkout(void) {
@@ -12721,7 +18860,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_fk:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -12747,12 +18886,13 @@ static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk_map:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+9;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -12760,14 +18900,14 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_fk(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f34(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f33(arg, res, iw, w, mem);
+  return casadi_f36(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map_checkout(void) {
@@ -12838,7 +18978,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -12864,12 +19004,13 @@ static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_map:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -12877,14 +19018,14 @@ static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f36(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f39(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f35(arg, res, iw, w, mem);
+  return casadi_f38(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map_checkout(void) {
@@ -12955,7 +19096,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik_mode:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -12982,12 +19123,13 @@ static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode_map:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -12995,14 +19137,14 @@ static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik_mode(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f41(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f37(arg, res, iw, w, mem);
+  return casadi_f40(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_checkout(void) {
@@ -13073,7 +19215,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_joint_limit_cost:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -13100,12 +19242,13 @@ static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost_map:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+4;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -13113,14 +19256,14 @@ static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_joint_limit_cost(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f40(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f43(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f39(arg, res, iw, w, mem);
+  return casadi_f42(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_checkout(void) {
@@ -13191,7 +19334,7 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_red_grid:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -13218,12 +19361,13 @@ static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid_map:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+11;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -13231,14 +19375,14 @@ static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_red_grid(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f42(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f45(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f41(arg, res, iw, w, mem);
+  return casadi_f44(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map_checkout(void) {
@@ -13309,7 +19453,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_f:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -13337,12 +19481,13 @@ static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f_map:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -13353,14 +19498,14 @@ static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f44(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f47(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f43(arg, res, iw, w, mem);
+  return casadi_f46(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map_checkout(void) {
@@ -13433,7 +19578,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_g:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -13461,12 +19606,13 @@ static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g_map:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -13477,14 +19623,14 @@ static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f45(arg, res, iw, w, mem);
+  return casadi_f48(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map_checkout(void) {
@@ -13557,7 +19703,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_gf:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -13588,12 +19734,13 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf_map:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+19, *w3=w+1043;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -13605,7 +19752,7 @@ static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f48(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f51(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   /* #4: output[1][0] = @3 */
@@ -13614,7 +19761,7 @@ static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f47(arg, res, iw, w, mem);
+  return casadi_f50(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map_checkout(void) {
@@ -13689,7 +19836,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_jg:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -13720,12 +19867,13 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg_map:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+13, *w3=w+3085;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -13737,7 +19885,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -13746,7 +19894,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f49(arg, res, iw, w, mem);
+  return casadi_f52(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map_checkout(void) {
@@ -13821,7 +19969,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_h:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -13853,12 +20001,13 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h_map:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+20;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -13875,14 +20024,14 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f51(arg, res, iw, w, mem);
+  return casadi_f54(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map_checkout(void) {
@@ -13959,7 +20108,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_eval:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -13998,12 +20147,13 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval_map:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+6, *w2=w+29, *w3=w+3101, *w4=w+5149, *w5=w+6173, *w6=w+7197, *w7=w+8221;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -14019,7 +20169,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[3]=w5;
   res1[4]=w6;
   res1[5]=w7;
-  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -14036,7 +20186,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f53(arg, res, iw, w, mem);
+  return casadi_f56(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map_checkout(void) {
@@ -14119,7 +20269,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_newton:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -14155,12 +20305,13 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton_map:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w4=w+47, *w5=w+1071;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -14178,7 +20329,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[3]=wr3;
   res1[0]=w4;
   res1[1]=w5;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   /* #6: output[1][0] = @5 */
@@ -14187,7 +20338,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f55(arg, res, iw, w, mem);
+  return casadi_f58(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map_checkout(void) {
@@ -14266,7 +20417,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_red_rates:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -14310,12 +20461,13 @@ static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates_map:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+5, *w5=w+66, *w6=w+3138, *w7=w+6210, *w8=w+9282, *w9=w+10306;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
@@ -14339,7 +20491,7 @@ static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[2]=w7;
   res1[3]=w8;
   res1[4]=w9;
-  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #6: output[0][0] = @5 */
   casadi_copy(w5, 3072, res[0]);
   /* #7: output[1][0] = @6 */
@@ -14354,7 +20506,7 @@ static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f57(arg, res, iw, w, mem);
+  return casadi_f60(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map_checkout(void) {
@@ -14441,7 +20593,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_loop_residual:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -14470,12 +20622,13 @@ static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual_map:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -14486,14 +20639,14 @@ static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f63(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f59(arg, res, iw, w, mem);
+  return casadi_f62(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_checkout(void) {
@@ -14566,7 +20719,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_rates:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -14593,12 +20746,13 @@ static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates_map:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+16;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -14606,14 +20760,14 @@ static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive_rates(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f62(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f65(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f61(arg, res, iw, w, mem);
+  return casadi_f64(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_checkout(void) {
@@ -14684,7 +20838,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_acc_bias:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -14713,12 +20867,13 @@ static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias_map:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+26;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -14729,14 +20884,14 @@ static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f64(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f67(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f63(arg, res, iw, w, mem);
+  return casadi_f66(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_checkout(void) {
@@ -14809,7 +20964,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_jacobian:(q[3x1024])->(J[3x3072]) */
-static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -14836,12 +20991,13 @@ static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_map:(q[3x1024])->(J[3x3072]) */
-static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+20;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -14849,14 +21005,14 @@ static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f66(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f65(arg, res, iw, w, mem);
+  return casadi_f68(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map_checkout(void) {
@@ -14927,7 +21083,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_jacobian_det:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -14954,12 +21110,13 @@ static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det_map:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+21;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -14967,14 +21124,14 @@ static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian_det(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f68(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f67(arg, res, iw, w, mem);
+  return casadi_f70(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_checkout(void) {
@@ -15045,7 +21202,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_mass_matrix:(q[3x1024])->(M[3x3072]) */
-static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -15072,12 +21229,13 @@ static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix_map:(q[3x1024])->(M[3x3072]) */
-static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+45;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -15085,14 +21243,14 @@ static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_mass_matrix(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f73(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f69(arg, res, iw, w, mem);
+  return casadi_f72(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_checkout(void) {
@@ -15163,7 +21321,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* map1024_vgt_bias:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -15191,12 +21349,13 @@ static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias_map:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+60;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -15207,14 +21366,14 @@ static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f72(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f75(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f71(arg, res, iw, w, mem);
+  return casadi_f74(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map_checkout(void) {
@@ -15287,7 +21446,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_mc:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -15317,12 +21476,13 @@ static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc_map:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+76, *w3=w+9292;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -15334,7 +21494,7 @@ static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f74(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f77(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   /* #4: output[1][0] = @3 */
@@ -15343,7 +21503,7 @@ static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f73(arg, res, iw, w, mem);
+  return casadi_f76(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map_checkout(void) {
@@ -15418,7 +21578,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -15449,12 +21609,13 @@ static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+89;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -15468,14 +21629,14 @@ static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f76(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f79(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f75(arg, res, iw, w, mem);
+  return casadi_f78(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_checkout(void) {
@@ -15549,8 +21710,141 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg,
   return 0;
 }
 
-/* map1024_vgt_kinetic_energy:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* map1024_vgt_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
+static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=3;
+    if (arg1[2]) arg1[2]+=3;
+    if (res1[0]) res1[0]+=3;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_inverse_dynamics_map: vgt_inverse_dynamics for 1024 states per call, state k in column
+ *     (block) k of every argument
+ * inputs:
+ *   q    3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   qdd  3x1024    actuator accelerations (sddot1, sddot2, sddot3) [m/s^2]
+ * outputs:
+ *   F    3x1024    actuator forces F [N]
+ * operations: those of vgt_inverse_dynamics for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
+static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w3=w+82;
+  const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = map1024_vgt_inverse_dynamics(@0, @1, @2) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  res1[0]=w3;
+  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  /* #4: output[0][0] = @3 */
+  casadi_copy(w3, 3072, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f80(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_inverse_dynamics_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_inverse_dynamics_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_inverse_dynamics_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_inverse_dynamics_map_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_inverse_dynamics_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_inverse_dynamics_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_inverse_dynamics_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "qdd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_inverse_dynamics_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_inverse_dynamics_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s9;
+    case 2: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_inverse_dynamics_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 3154;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 3154*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_task_acc_bias:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
+static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -15559,7 +21853,280 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=3;
+    if (res1[0]) res1[0]+=3;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_task_acc_bias_map: vgt_task_acc_bias for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   q        3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd       3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ * outputs:
+ *   Jdot_qd  3x1024    (3,) [m/s^2, m/s^2, rad/s^2]
+ * operations: those of vgt_task_acc_bias for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_task_acc_bias_map:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
+static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w2=w+38;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = map1024_vgt_task_acc_bias(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 3072, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f82(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_task_acc_bias_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_task_acc_bias_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_task_acc_bias_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_task_acc_bias_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_task_acc_bias_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_task_acc_bias_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_task_acc_bias_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_task_acc_bias_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "Jdot_qd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_task_acc_bias_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_task_acc_bias_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 3110;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 3110*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_forward_dynamics_jac:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
+static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+3;
+  for (i=0; i<3; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=3;
+    if (arg1[2]) arg1[2]+=3;
+    if (res1[0]) res1[0]+=9;
+    if (res1[1]) res1[1]+=9;
+    if (res1[2]) res1[2]+=9;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_forward_dynamics_jac_map: vgt_forward_dynamics_jac for 1024 states per call, state k in
+ *     column (block) k of every argument
+ * inputs:
+ *   q         3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd        3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   F         3x1024    actuator forces [N]
+ * outputs:
+ *   dqdd_dq   3x3072    3x3 d qddot / d q [1/s^2]
+ *   dqdd_dqd  3x3072    3x3 d qddot / d qdot [1/s]
+ *   dqdd_dF   3x3072    3x3 d qddot / d F = M^-1 [1/kg]
+ * operations: those of vgt_forward_dynamics_jac for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_forward_dynamics_jac_map:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
+static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w3=w+404, *w4=w+9620, *w5=w+18836;
+  const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: {@3, @4, @5} = map1024_vgt_forward_dynamics_jac(@0, @1, @2) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  res1[0]=w3;
+  res1[1]=w4;
+  res1[2]=w5;
+  if (casadi_f85(arg1, res1, iw, w, 0)) return 1;
+  /* #4: output[0][0] = @3 */
+  casadi_copy(w3, 9216, res[0]);
+  /* #5: output[1][0] = @4 */
+  casadi_copy(w4, 9216, res[1]);
+  /* #6: output[2][0] = @5 */
+  casadi_copy(w5, 9216, res[2]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f84(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_forward_dynamics_jac_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_forward_dynamics_jac_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_forward_dynamics_jac_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_forward_dynamics_jac_map_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_forward_dynamics_jac_map_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_forward_dynamics_jac_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_forward_dynamics_jac_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_forward_dynamics_jac_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "dqdd_dq";
+    case 1: return "dqdd_dqd";
+    case 2: return "dqdd_dF";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_forward_dynamics_jac_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s9;
+    case 2: return casadi_s9;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_forward_dynamics_jac_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s14;
+    case 1: return casadi_s14;
+    case 2: return casadi_s14;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 9;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 28052;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 9*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 28052*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_kinetic_energy:(q[3x1024],qd[3x1024])->(T[1x1024]) */
+static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=1;
@@ -15579,12 +22146,13 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy_map:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+51;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -15595,14 +22163,14 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f77(arg, res, iw, w, mem);
+  return casadi_f86(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_checkout(void) {
@@ -15675,7 +22243,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_euler_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+93, *w04=w+99, w05, *w06=w+102, *w07=w+108, *w08=w+111, *w09=w+114, *w10=w+117, *w11=w+120, *w12=w+123, *w13=w+126;
   casadi_real *w14=w+129, *w15=w+132, *w16=w+135;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -15700,7 +22268,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 6, res[0]);
   /* #8: @1 = input[1][1] */
@@ -15722,7 +22290,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w08;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
   /* #14: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #15: @1 = input[1][2] */
@@ -15744,7 +22312,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
   /* #21: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+12);
   /* #22: @1 = input[1][3] */
@@ -15766,7 +22334,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w10;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
   /* #28: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #29: @1 = input[1][4] */
@@ -15788,7 +22356,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+24);
   /* #36: @1 = input[1][5] */
@@ -15810,7 +22378,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w12;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
   /* #42: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #43: @1 = input[1][6] */
@@ -15832,7 +22400,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
   /* #49: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+36);
   /* #50: @1 = input[1][7] */
@@ -15854,7 +22422,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w14;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
   /* #56: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #57: @1 = input[1][8] */
@@ -15876,7 +22444,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+48);
   /* #64: @1 = input[1][9] */
@@ -15898,7 +22466,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w16;
-  if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
   /* #70: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #71: output[1][0] = @7 */
@@ -15925,7 +22493,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_euler_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+166, *w06=w+172, *w07=w+232, *w08=w+262, *w09=w+292, *w10=w+322, *w11=w+352, *w12=w+382, *w13=w+412, *w14=w+442, *w15=w+472;
   casadi_real *w16=w+502;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -15950,7 +22518,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -15974,7 +22542,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -15998,7 +22566,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -16022,7 +22590,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -16046,7 +22614,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -16070,7 +22638,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -16094,7 +22662,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -16118,7 +22686,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -16142,7 +22710,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -16166,7 +22734,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -16209,12 +22777,13 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+842, *w06=w+848, *w07=w+1448, *w08=w+1748, *w09=w+2048, *w10=w+2348, *w11=w+2648;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -16238,7 +22807,7 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f89(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -16262,7 +22831,7 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f89(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -16286,7 +22855,7 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f89(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -16310,7 +22879,7 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f89(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -16334,7 +22903,7 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f89(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -16351,7 +22920,7 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f79(arg, res, iw, w, mem);
+  return casadi_f88(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_checkout(void) {
@@ -16434,7 +23003,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_semi_implicit_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+94, *w04=w+100, w05, *w06=w+103, *w07=w+109, *w08=w+112, *w09=w+115, *w10=w+118, *w11=w+121, *w12=w+124, *w13=w+127;
   casadi_real *w14=w+130, *w15=w+133, *w16=w+136;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -16459,7 +23028,7 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 6, res[0]);
   /* #8: @1 = input[1][1] */
@@ -16481,7 +23050,7 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w08;
-  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
   /* #14: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #15: @1 = input[1][2] */
@@ -16503,7 +23072,7 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
   /* #21: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+12);
   /* #22: @1 = input[1][3] */
@@ -16525,7 +23094,7 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w10;
-  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
   /* #28: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #29: @1 = input[1][4] */
@@ -16547,7 +23116,7 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+24);
   /* #36: @1 = input[1][5] */
@@ -16569,7 +23138,7 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w12;
-  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
   /* #42: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #43: @1 = input[1][6] */
@@ -16591,7 +23160,7 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
   /* #49: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+36);
   /* #50: @1 = input[1][7] */
@@ -16613,7 +23182,7 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w14;
-  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
   /* #56: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #57: @1 = input[1][8] */
@@ -16635,7 +23204,7 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+48);
   /* #64: @1 = input[1][9] */
@@ -16657,7 +23226,7 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w16;
-  if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
   /* #70: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #71: output[1][0] = @7 */
@@ -16684,7 +23253,7 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_semi_implicit_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+167, *w06=w+173, *w07=w+233, *w08=w+263, *w09=w+293, *w10=w+323, *w11=w+353, *w12=w+383, *w13=w+413, *w14=w+443, *w15=w+473;
   casadi_real *w16=w+503;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -16709,7 +23278,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -16733,7 +23302,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -16757,7 +23326,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -16781,7 +23350,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -16805,7 +23374,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -16829,7 +23398,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -16853,7 +23422,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -16877,7 +23446,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -16901,7 +23470,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -16925,7 +23494,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -16969,12 +23538,13 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+843, *w06=w+849, *w07=w+1449, *w08=w+1749, *w09=w+2049, *w10=w+2349, *w11=w+2649;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -16998,7 +23568,7 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f92(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -17022,7 +23592,7 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f92(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -17046,7 +23616,7 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f92(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -17070,7 +23640,7 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f92(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -17094,7 +23664,7 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f92(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -17111,7 +23681,7 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f82(arg, res, iw, w, mem);
+  return casadi_f91(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_checkout(void) {
@@ -17194,7 +23764,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *s
 }
 
 /* vgt_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+193, *w05=w+199, w06, *w07=w+202, *w08=w+208, *w09=w+211, *w10=w+214, *w11=w+217, *w12=w+220, *w13=w+223, *w14=w+226;
   casadi_real *w15=w+229, *w16=w+232, *w17=w+235;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04;
@@ -17222,7 +23792,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 6, res[0]);
   /* #9: @1 = input[1][1] */
@@ -17247,7 +23817,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w09;
-  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
   /* #16: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #17: @1 = input[1][2] */
@@ -17272,7 +23842,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
   /* #24: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+12);
   /* #25: @1 = input[1][3] */
@@ -17297,7 +23867,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w11;
-  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
   /* #32: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #33: @1 = input[1][4] */
@@ -17322,7 +23892,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
   /* #40: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+24);
   /* #41: @1 = input[1][5] */
@@ -17347,7 +23917,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w13;
-  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
   /* #48: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #49: @1 = input[1][6] */
@@ -17372,7 +23942,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
   /* #56: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+36);
   /* #57: @1 = input[1][7] */
@@ -17397,7 +23967,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w15;
-  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
   /* #64: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #65: @1 = input[1][8] */
@@ -17422,7 +23992,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
   /* #72: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+48);
   /* #73: @1 = input[1][9] */
@@ -17447,7 +24017,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w17;
-  if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #81: output[1][0] = @8 */
@@ -17474,7 +24044,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+275, *w07=w+281, *w08=w+341, *w09=w+371, *w10=w+401, *w11=w+431, *w12=w+461, *w13=w+491, *w14=w+521, *w15=w+551, *w16=w+581;
   casadi_real *w17=w+611;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
@@ -17502,7 +24072,7 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 60, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -17529,7 +24099,7 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+60);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -17556,7 +24126,7 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+120);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -17583,7 +24153,7 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+180);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -17610,7 +24180,7 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+240);
   /* #45: {NULL, @0} = horzsplit(@7) */
@@ -17637,7 +24207,7 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w13;
-  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #53: output[0][5] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+300);
   /* #54: {NULL, @0} = horzsplit(@7) */
@@ -17664,7 +24234,7 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #62: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+360);
   /* #63: {NULL, @0} = horzsplit(@7) */
@@ -17691,7 +24261,7 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w15;
-  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][7] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+420);
   /* #72: {NULL, @0} = horzsplit(@7) */
@@ -17718,7 +24288,7 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+480);
   /* #81: {NULL, @0} = horzsplit(@7) */
@@ -17745,7 +24315,7 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w17;
-  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #89: output[0][9] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+540);
   /* #90: output[1][0] = @8 */
@@ -17789,12 +24359,13 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+1041, *w07=w+1047, *w08=w+1647, *w09=w+1947, *w10=w+2247, *w11=w+2547, *w12=w+2847;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
   /* #0: @0 = input[0][0] */
@@ -17821,7 +24392,7 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 600, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -17848,7 +24419,7 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+600);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -17875,7 +24446,7 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1200);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -17902,7 +24473,7 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1800);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -17929,7 +24500,7 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+2400);
   /* #45: output[1][0] = @8 */
@@ -17946,7 +24517,7 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f85(arg, res, iw, w, mem);
+  return casadi_f94(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_checkout(void) {

@@ -3,8 +3,8 @@
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
- *     redundancy_functions.py)
- *   sha256 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
+ *     redundancy_functions.py, user_functions.py)
+ *   sha256 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -41,8 +41,9 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -74,8 +75,9 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -107,8 +109,9 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -140,8 +143,9 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -173,8 +177,9 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -207,8 +212,9 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -241,8 +247,9 @@ int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -275,8 +282,9 @@ int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -309,8 +317,9 @@ int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -344,8 +353,9 @@ int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -379,8 +389,9 @@ int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -415,8 +426,9 @@ int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -454,8 +466,9 @@ int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -493,8 +506,9 @@ int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -536,8 +550,9 @@ int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -570,8 +585,9 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -603,8 +619,9 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -637,8 +654,9 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -670,8 +688,9 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -703,8 +722,9 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -736,8 +756,9 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -770,8 +791,9 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -805,8 +827,9 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -840,8 +863,9 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -864,6 +888,118 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
 #define vgt_forward_dynamics_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_inverse_dynamics: inverse dynamics F = M(q) qddot + C(q, qdot), Eq. 18 solved for the
+ *     actuator forces (C includes the viscous friction c qdot)
+ * inputs:
+ *   q    3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   qdd  3x1       actuator accelerations (sddot1, sddot2, sddot3) [m/s^2]
+ * outputs:
+ *   F    3x1       actuator forces F [N]
+ * operations: 142226 before CSE (as expression trees), 696 after CSE (as executed)
+ * batched form: vgt_inverse_dynamics_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_inverse_dynamics_checkout(void);
+void vgt_inverse_dynamics_release(int mem);
+void vgt_inverse_dynamics_incref(void);
+void vgt_inverse_dynamics_decref(void);
+casadi_int vgt_inverse_dynamics_n_in(void);
+casadi_int vgt_inverse_dynamics_n_out(void);
+casadi_real vgt_inverse_dynamics_default_in(casadi_int i);
+const char* vgt_inverse_dynamics_name_in(casadi_int i);
+const char* vgt_inverse_dynamics_name_out(casadi_int i);
+const casadi_int* vgt_inverse_dynamics_sparsity_in(casadi_int i);
+const casadi_int* vgt_inverse_dynamics_sparsity_out(casadi_int i);
+int vgt_inverse_dynamics_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_inverse_dynamics_SZ_ARG 3
+#define vgt_inverse_dynamics_SZ_RES 1
+#define vgt_inverse_dynamics_SZ_IW 0
+#define vgt_inverse_dynamics_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_task_acc_bias: task-space acceleration bias Jdot qdot = d/dt(J) qdot of (x, y, theta) (Eq.
+ *     13 differentiated in time): the task acceleration is J qddot + Jdot qdot
+ * inputs:
+ *   q        3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd       3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ * outputs:
+ *   Jdot_qd  3x1       (3,) [m/s^2, m/s^2, rad/s^2]
+ * operations: 30019 before CSE (as expression trees), 254 after CSE (as executed)
+ * batched form: vgt_task_acc_bias_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_task_acc_bias_checkout(void);
+void vgt_task_acc_bias_release(int mem);
+void vgt_task_acc_bias_incref(void);
+void vgt_task_acc_bias_decref(void);
+casadi_int vgt_task_acc_bias_n_in(void);
+casadi_int vgt_task_acc_bias_n_out(void);
+casadi_real vgt_task_acc_bias_default_in(casadi_int i);
+const char* vgt_task_acc_bias_name_in(casadi_int i);
+const char* vgt_task_acc_bias_name_out(casadi_int i);
+const casadi_int* vgt_task_acc_bias_sparsity_in(casadi_int i);
+const casadi_int* vgt_task_acc_bias_sparsity_out(casadi_int i);
+int vgt_task_acc_bias_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_task_acc_bias_SZ_ARG 2
+#define vgt_task_acc_bias_SZ_RES 1
+#define vgt_task_acc_bias_SZ_IW 0
+#define vgt_task_acc_bias_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_forward_dynamics_jac: linearisation of the forward dynamics qddot = M^-1 (F - C) of Eq. 18
+ *     at (q, qdot, F) (row i: qddot_i, column j: the j-th input)
+ * inputs:
+ *   q         3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd        3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   F         3x1       actuator forces [N]
+ * outputs:
+ *   dqdd_dq   3x3       3x3 d qddot / d q [1/s^2]
+ *   dqdd_dqd  3x3       3x3 d qddot / d qdot [1/s]
+ *   dqdd_dF   3x3       3x3 d qddot / d F = M^-1 [1/kg]
+ * operations: 41359052 before CSE (as expression trees), 4669 after CSE (as executed)
+ * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_forward_dynamics_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_forward_dynamics_jac_checkout(void);
+void vgt_forward_dynamics_jac_release(int mem);
+void vgt_forward_dynamics_jac_incref(void);
+void vgt_forward_dynamics_jac_decref(void);
+casadi_int vgt_forward_dynamics_jac_n_in(void);
+casadi_int vgt_forward_dynamics_jac_n_out(void);
+casadi_real vgt_forward_dynamics_jac_default_in(casadi_int i);
+const char* vgt_forward_dynamics_jac_name_in(casadi_int i);
+const char* vgt_forward_dynamics_jac_name_out(casadi_int i);
+const casadi_int* vgt_forward_dynamics_jac_sparsity_in(casadi_int i);
+const casadi_int* vgt_forward_dynamics_jac_sparsity_out(casadi_int i);
+int vgt_forward_dynamics_jac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_forward_dynamics_jac_SZ_ARG 3
+#define vgt_forward_dynamics_jac_SZ_RES 3
+#define vgt_forward_dynamics_jac_SZ_IW 0
+#define vgt_forward_dynamics_jac_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_kinetic_energy: kinetic energy 0.5 qdot^T M qdot
  * inputs:
  *   q   3x1       actuator lengths (s1, s2, s3) [m]
@@ -874,8 +1010,9 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -914,8 +1051,9 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -954,8 +1092,9 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -995,8 +1134,9 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1028,8 +1168,9 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_params(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1061,8 +1202,9 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1094,8 +1236,9 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1126,8 +1269,9 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1158,8 +1302,9 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1191,8 +1336,9 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1224,8 +1370,9 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1257,8 +1404,9 @@ int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1290,8 +1438,9 @@ int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1323,8 +1472,9 @@ int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1358,8 +1508,9 @@ int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1393,8 +1544,9 @@ int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1428,8 +1580,9 @@ int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1467,8 +1620,9 @@ int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1505,8 +1659,9 @@ int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1547,8 +1702,9 @@ int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1581,8 +1737,9 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1614,8 +1771,9 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1648,8 +1806,9 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1681,8 +1840,9 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1714,8 +1874,9 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1747,8 +1908,9 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1780,8 +1942,9 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1814,8 +1977,9 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1849,8 +2013,9 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1873,6 +2038,115 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 #define vgt_forward_dynamics_map_SZ_W 3161
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_inverse_dynamics_map: vgt_inverse_dynamics for 1024 states per call, state k in column
+ *     (block) k of every argument
+ * inputs:
+ *   q    3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   qdd  3x1024    actuator accelerations (sddot1, sddot2, sddot3) [m/s^2]
+ * outputs:
+ *   F    3x1024    actuator forces F [N]
+ * operations: those of vgt_inverse_dynamics for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_inverse_dynamics_map_checkout(void);
+void vgt_inverse_dynamics_map_release(int mem);
+void vgt_inverse_dynamics_map_incref(void);
+void vgt_inverse_dynamics_map_decref(void);
+casadi_int vgt_inverse_dynamics_map_n_in(void);
+casadi_int vgt_inverse_dynamics_map_n_out(void);
+casadi_real vgt_inverse_dynamics_map_default_in(casadi_int i);
+const char* vgt_inverse_dynamics_map_name_in(casadi_int i);
+const char* vgt_inverse_dynamics_map_name_out(casadi_int i);
+const casadi_int* vgt_inverse_dynamics_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_inverse_dynamics_map_sparsity_out(casadi_int i);
+int vgt_inverse_dynamics_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_inverse_dynamics_map_SZ_ARG 9
+#define vgt_inverse_dynamics_map_SZ_RES 3
+#define vgt_inverse_dynamics_map_SZ_IW 0
+#define vgt_inverse_dynamics_map_SZ_W 3154
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_task_acc_bias_map: vgt_task_acc_bias for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   q        3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd       3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ * outputs:
+ *   Jdot_qd  3x1024    (3,) [m/s^2, m/s^2, rad/s^2]
+ * operations: those of vgt_task_acc_bias for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_task_acc_bias_map_checkout(void);
+void vgt_task_acc_bias_map_release(int mem);
+void vgt_task_acc_bias_map_incref(void);
+void vgt_task_acc_bias_map_decref(void);
+casadi_int vgt_task_acc_bias_map_n_in(void);
+casadi_int vgt_task_acc_bias_map_n_out(void);
+casadi_real vgt_task_acc_bias_map_default_in(casadi_int i);
+const char* vgt_task_acc_bias_map_name_in(casadi_int i);
+const char* vgt_task_acc_bias_map_name_out(casadi_int i);
+const casadi_int* vgt_task_acc_bias_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_task_acc_bias_map_sparsity_out(casadi_int i);
+int vgt_task_acc_bias_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_task_acc_bias_map_SZ_ARG 6
+#define vgt_task_acc_bias_map_SZ_RES 3
+#define vgt_task_acc_bias_map_SZ_IW 0
+#define vgt_task_acc_bias_map_SZ_W 3110
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_forward_dynamics_jac_map: vgt_forward_dynamics_jac for 1024 states per call, state k in
+ *     column (block) k of every argument
+ * inputs:
+ *   q         3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd        3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   F         3x1024    actuator forces [N]
+ * outputs:
+ *   dqdd_dq   3x3072    3x3 d qddot / d q [1/s^2]
+ *   dqdd_dqd  3x3072    3x3 d qddot / d qdot [1/s]
+ *   dqdd_dF   3x3072    3x3 d qddot / d F = M^-1 [1/kg]
+ * operations: those of vgt_forward_dynamics_jac for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_forward_dynamics_jac_map_checkout(void);
+void vgt_forward_dynamics_jac_map_release(int mem);
+void vgt_forward_dynamics_jac_map_incref(void);
+void vgt_forward_dynamics_jac_map_decref(void);
+casadi_int vgt_forward_dynamics_jac_map_n_in(void);
+casadi_int vgt_forward_dynamics_jac_map_n_out(void);
+casadi_real vgt_forward_dynamics_jac_map_default_in(casadi_int i);
+const char* vgt_forward_dynamics_jac_map_name_in(casadi_int i);
+const char* vgt_forward_dynamics_jac_map_name_out(casadi_int i);
+const casadi_int* vgt_forward_dynamics_jac_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_forward_dynamics_jac_map_sparsity_out(casadi_int i);
+int vgt_forward_dynamics_jac_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_forward_dynamics_jac_map_SZ_ARG 9
+#define vgt_forward_dynamics_jac_map_SZ_RES 9
+#define vgt_forward_dynamics_jac_map_SZ_IW 0
+#define vgt_forward_dynamics_jac_map_SZ_W 28052
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_kinetic_energy_map: vgt_kinetic_energy for 1024 states per call, state k in column (block) k
  *     of every argument
  * inputs:
@@ -1883,8 +2157,9 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1922,8 +2197,9 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1962,8 +2238,9 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2002,8 +2279,9 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 3f195ad23f2d14d9cc3102162326fde3d9df807c125a0943a1325da68141aae2
- *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py)
+ * codegen sha256: 503b3c2f664bb6a7745d06f89480c3f5c737cf7fd01ff744058389352e541c7b
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       user_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);

@@ -181,7 +181,7 @@ def test_manifest_format_2_lists_and_hashes_every_file(fresh):
         h.update((fresh / cg["source"] / name).read_bytes())
     assert cg["sha256"] == h.hexdigest()
     assert cg["files"] == ["geometry.py", "derive.py", "to_casadi.py", "build.py", "emit.py",
-                          "redundancy_functions.py"]
+                          "redundancy_functions.py", "user_functions.py"]
 
 
 def _param_vector(params: dict) -> list[float]:

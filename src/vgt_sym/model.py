@@ -5,7 +5,8 @@ spirit of Pinocchio's ``Model``; the buffers a call needs live in per-thread wor
 methods create on first use, so one ``Model`` serves several threads.
 
 Every method takes NumPy arrays in SI units, one state ``(3,)`` or a batch ``(N, 3)``, and
-returns ``(3,)``/``(3, 3)`` or ``(N, 3)``/``(N, 3, 3)``; ``mc`` returns the tuple ``(M, C)``.
+returns ``(3,)``/``(3, 3)`` or ``(N, 3)``/``(N, 3, 3)``; ``mc`` returns the tuple ``(M, C)``,
+``forward_dynamics_jacobian`` the tuple of its three blocks.
 Batches run in compiled code. Inputs are checked by :mod:`vgt_sym.validate`: a wrong shape, or
 anything but real numbers (complex, bool, strings, None, objects) is always refused with
 :class:`~vgt_sym.errors.InvalidInputError`. Invalid states are, with ``on_invalid="raise"`` (the
@@ -53,7 +54,7 @@ _NDARRAY = np.ndarray
 _F64 = np.dtype(np.float64)
 _STATE = (3,)
 _isfinite = math.isfinite
-_UNITS = {"q": "m", "qd": "m/s", "F": "N"}
+_UNITS = {"q": "m", "qd": "m/s", "qdd": "m/s^2", "F": "N"}
 
 
 class Masked(NamedTuple):
@@ -102,6 +103,7 @@ class Model:
         "vgt_passive", "vgt_closure", "vgt_fk", "vgt_ik", "vgt_ik_mode", "vgt_loop_residual",
         "vgt_passive_rates", "vgt_passive_acc_bias", "vgt_jacobian", "vgt_jacobian_det",
         "vgt_mass_matrix", "vgt_bias", "vgt_mc", "vgt_forward_dynamics", "vgt_kinetic_energy",
+        "vgt_inverse_dynamics", "vgt_task_acc_bias", "vgt_forward_dynamics_jac",
     )
 
     def __init__(self, generated_dir: Path, manifest: dict, functions: dict[str, ca.Function],
@@ -138,15 +140,36 @@ class Model:
 
     # --- access to the generated functions ---------------------------------------------------
     def function(self, name: str) -> ca.Function:
-        """The loaded (compiled, or serialized fallback) CasADi function ``name``."""
+        """The loaded (compiled, or serialized fallback) CasADi function ``name``: the fastest
+        numerical evaluation. The compiled one is a CasADi external without derivative
+        functions; to differentiate (``casadi.nlpsol``, ``jacobian``, ``jtimes``) use
+        :meth:`casadi`."""
         try:
             return self._functions[name]
         except KeyError:
             raise KeyError(f"no generated function {name!r}; have {sorted(self._functions)}") \
                 from None
 
+    def casadi(self, name: str) -> ca.Function:
+        """The CasADi function ``name`` for building NLPs and new graphs: its SX form (the
+        serialized function, checked by the loader against the manifest's sha256), which
+        CasADi differentiates to any order (exact Hessians for IPOPT), inlines into SX graphs
+        (``nlpsol(..., {"expand": True})``) and code-generates with the user's own functions.
+        It evaluates the same operations as the compiled C of :meth:`function`.
+
+        Example (examples/python/min_force_nlp.py): the least force that gives the tool point
+        the acceleration ``xdd_task`` (theta free)::
+
+            qdd = casadi.SX.sym("qdd", 3)
+            F = model.casadi("vgt_inverse_dynamics")(q, qd, qdd)
+            xdd = model.casadi("vgt_jacobian")(q) @ qdd + model.casadi("vgt_task_acc_bias")(q, qd)
+            solver = casadi.nlpsol("s", "ipopt", {"x": qdd, "f": casadi.sumsqr(F), "g": xdd[:2]})
+            solver(x0=np.zeros(3), lbg=xdd_task, ubg=xdd_task)
+        """
+        return self.symbolic(name)
+
     def symbolic(self, name: str) -> ca.Function:
-        """The serialized SX form of ``name``: differentiable, for building NLPs and new graphs."""
+        """The serialized SX form of ``name``: the same as :meth:`casadi`."""
         if name not in self._symbolic:
             entry = next((f for f in self.manifest["functions"] if f["name"] == name), None)
             if entry is None:
@@ -492,3 +515,27 @@ class Model:
         """Kinetic energy 0.5 qdot^T M qdot [J]."""
         return self._call("vgt_kinetic_energy", [(q, "q"), (qd, "qd")], on_invalid,
                           "kinetic_energy")
+
+    def inverse_dynamics(self, q, qd, qdd, on_invalid: OnInvalid = "raise"):
+        """Actuator forces F = M(q) qddot + C(q, qdot) [N] (Eq. 18 solved for F; C includes
+        the viscous friction c qdot) that give the accelerations ``qdd`` [m/s^2] at strokes
+        ``q`` [m] and rates ``qd`` [m/s]; the inverse of :meth:`forward_dynamics`."""
+        return self._call("vgt_inverse_dynamics", [(q, "q"), (qd, "qd"), (qdd, "qdd")],
+                          on_invalid, "inverse_dynamics")
+
+    def task_acc_bias(self, q, qd, on_invalid: OnInvalid = "raise"):
+        """Task-space acceleration bias Jdot qdot = d/dt(J(q)) qdot of the pose (x, y, theta)
+        [m/s^2, m/s^2, rad/s^2] at strokes ``q`` [m] and rates ``qd`` [m/s]: the task
+        acceleration is ``J qddot + Jdot qdot`` (Eq. 13 differentiated in time), so
+        ``qddot = J^-1 (xddot - Jdot qdot)`` realises a task acceleration ``xddot``."""
+        return self._call("vgt_task_acc_bias", [(q, "q"), (qd, "qd")], on_invalid,
+                          "task_acc_bias")
+
+    def forward_dynamics_jacobian(self, q, qd, F, on_invalid: OnInvalid = "raise"):
+        """The linearisation of :meth:`forward_dynamics` (qddot = M^-1 (F - C), Eq. 18) at
+        (q [m], qdot [m/s], F [N]), for MPC: the tuple ``(dqdd_dq [1/s^2], dqdd_dqd [1/s],
+        dqdd_dF [1/kg])``, each (3, 3) (or (N, 3, 3)) with row i for qddot_i and column j for
+        the j-th stroke, rate or force; ``dqdd_dF`` is M^-1. Exact derivatives (CasADi's
+        algorithmic differentiation of the generated forward dynamics)."""
+        return self._call("vgt_forward_dynamics_jac", [(q, "q"), (qd, "qd"), (F, "F")],
+                          on_invalid, "forward_dynamics_jacobian")
