@@ -100,3 +100,31 @@ def test_static_library_links_and_gives_the_same_output(built):
     assert members.stdout.split() == ["vgt_model.o"]
     assert (out / "vgt_example_static").is_file()
     assert static.stdout == example.stdout
+
+
+def test_bench_option_times_every_function_and_bad_arguments_are_refused(built):
+    out, _, _ = built
+    exe = str(out / "vgt_example")
+    proc = subprocess.run([exe, "--bench"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    timed = {line.split(" ")[0]: float(line.rpartition(": ")[2])
+             for line in proc.stdout.splitlines()}
+    assert set(timed) == {"vgt_mc", "vgt_forward_dynamics", "vgt_inverse_dynamics",
+                          "vgt_task_acc_bias", "vgt_forward_dynamics_jac", "vgt_cfc_step_euler"}
+    assert all(v > 0 for v in timed.values())
+    bad = subprocess.run([exe, "--frobnicate"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "usage:" in bad.stderr and not bad.stdout
+
+
+@pytest.mark.skipif(shutil.which("c++") is None, reason="needs a C++ compiler (c++)")
+def test_the_example_compiles_as_cpp_against_the_c_object(built):
+    """vgt_model.h declares its functions extern "C": C++ code links the C-compiled object."""
+    out, example, _ = built
+    exe = out / "vgt_example_cpp"
+    cmd = ["c++", "-O2", "-std=c++11", "-Wall", "-Wextra", "-pedantic", "-x", "c++",
+           f"-I{ROOT / 'generated'}", str(ROOT / "examples" / "c" / "vgt_example.c"), "-x", "none",
+           str(out / "vgt_model.o"), "-o", str(exe), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and "warning" not in proc.stderr, proc.stderr
+    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0 and run.stdout == example.stdout

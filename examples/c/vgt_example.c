@@ -4,6 +4,7 @@
  * Build and run:  make c-example        (out/c-example/vgt_example)
  *   or by hand:   cc -O2 -std=c99 -Igenerated examples/c/vgt_example.c generated/vgt_model.c -lm
  * Static library: make c-static         (out/c-example/libvgt_model.a, see the README)
+ * Timing:         out/c-example/vgt_example --bench   (ns per call of each function used)
  *
  * What it shows, at q = (0.25, 0.25, 0.37) m, qdot = (0.1, -0.2, 0.05) m/s:
  *   line 1 (the contract, read by tests/test_c_example.py): the nine entries of M(q), row by
@@ -37,6 +38,8 @@
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
+#include <time.h>
 
 #include "vgt_model.h"
 
@@ -44,14 +47,13 @@
  * (at least 1 element: C99 has no zero-length arrays). */
 #define MAX2(a, b) ((a) > (b) ? (a) : (b))
 #define MAX4(a, b, c, d) MAX2(MAX2(a, b), MAX2(c, d))
-#define N_ARG MAX4(vgt_mc_SZ_ARG, vgt_forward_dynamics_SZ_ARG, vgt_inverse_dynamics_SZ_ARG, \
-                   vgt_cfc_step_euler_SZ_ARG)
-#define N_RES MAX4(vgt_mc_SZ_RES, vgt_forward_dynamics_SZ_RES, vgt_inverse_dynamics_SZ_RES, \
-                   vgt_cfc_step_euler_SZ_RES)
-#define N_IW MAX2(1, MAX4(vgt_mc_SZ_IW, vgt_forward_dynamics_SZ_IW, vgt_inverse_dynamics_SZ_IW, \
-                          vgt_cfc_step_euler_SZ_IW))
-#define N_W MAX2(1, MAX4(vgt_mc_SZ_W, vgt_forward_dynamics_SZ_W, vgt_inverse_dynamics_SZ_W, \
-                         vgt_cfc_step_euler_SZ_W))
+#define SZ(what) MAX2(MAX4(vgt_mc_##what, vgt_forward_dynamics_##what, \
+                             vgt_inverse_dynamics_##what, vgt_cfc_step_euler_##what), \
+                        MAX2(vgt_task_acc_bias_##what, vgt_forward_dynamics_jac_##what))
+#define N_ARG SZ(SZ_ARG)
+#define N_RES SZ(SZ_RES)
+#define N_IW MAX2(1, SZ(SZ_IW))
+#define N_W MAX2(1, SZ(SZ_W))
 
 typedef int (*vgt_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw,
                       casadi_real *w, int mem);
@@ -89,7 +91,51 @@ static void print_vec(const char *label, const casadi_real *v, int n) {
     printf("\n");
 }
 
-int main(void) {
+/* --bench: the processor time per call of f (its arg/res already bound), over n calls; mem 0
+ * is what checkout returns for these functions. */
+static double ns_per_call(vgt_fn f, int mem, long n) {
+    long k;
+    clock_t t0 = clock();
+    for (k = 0; k < n; ++k) check(f(arg, res, iw, w, mem), "benchmarked function");
+    return 1e9 * (double)(clock() - t0) / CLOCKS_PER_SEC / (double)n;
+}
+
+static int bench(void) {
+    const casadi_real q[3] = {0.25, 0.25, 0.37}, qd[3] = {0.1, -0.2, 0.05};
+    const casadi_real F[3] = {10.0, -5.0, 20.0}, dt = 1e-3, Fd[3] = {0.0, 0.0, 0.0};
+    const casadi_real x[6] = {0.25, 0.25, 0.37, 0.1, -0.2, 0.05};
+    const casadi_real ref[9] = {0.251, 0.249, 0.371, 0, 0, 0, 0, 0, 0};
+    const casadi_real Kp[9] = {1e4, 0, 0, 0, 1e4, 0, 0, 0, 1e4};
+    const casadi_real Kv[9] = {800, 0, 0, 0, 800, 0, 0, 0, 800};
+    casadi_real out1[9], out2[9], out3[9];
+    const long n = 200000;
+    arg[0] = q;
+    arg[1] = qd;
+    res[0] = out1;
+    res[1] = out2;
+    printf("vgt_mc [ns/call]: %.1f\n", ns_per_call(vgt_mc, 0, n));
+    arg[2] = F;
+    res[0] = out1;
+    printf("vgt_forward_dynamics [ns/call]: %.1f\n", ns_per_call(vgt_forward_dynamics, 0, n));
+    printf("vgt_inverse_dynamics [ns/call]: %.1f\n", ns_per_call(vgt_inverse_dynamics, 0, n));
+    printf("vgt_task_acc_bias [ns/call]: %.1f\n", ns_per_call(vgt_task_acc_bias, 0, n));
+    res[1] = out2;
+    res[2] = out3;
+    printf("vgt_forward_dynamics_jac [ns/call]: %.1f\n",
+           ns_per_call(vgt_forward_dynamics_jac, 0, n / 4));
+    arg[0] = x;
+    arg[1] = ref;
+    arg[2] = Kp;
+    arg[3] = Kv;
+    arg[4] = Fd;
+    arg[5] = &dt;
+    res[0] = out1;
+    res[1] = out2;
+    printf("vgt_cfc_step_euler [ns/call]: %.1f\n", ns_per_call(vgt_cfc_step_euler, 0, n));
+    return 0;
+}
+
+int main(int argc, char **argv) {
     /* The state (SI units): strokes [m] and stroke rates [m/s]. */
     const casadi_real q[3] = {0.25, 0.25, 0.37};
     const casadi_real qd[3] = {0.1, -0.2, 0.05};
@@ -97,10 +143,18 @@ int main(void) {
     casadi_real F[3] = {10.0, -5.0, 20.0}, qdd[3], F_back[3];
     int r, c, k, mem_mc, mem_fd, mem_id, mem_step;
 
+    if (argc > 1) {
+        if (argc == 2 && strcmp(argv[1], "--bench") == 0) return bench();
+        fprintf(stderr, "usage: %s [--bench]\n", argv[0]);
+        return 2;
+    }
+
     check_work(vgt_mc_work, "vgt_mc_work");
     check_work(vgt_forward_dynamics_work, "vgt_forward_dynamics_work");
     check_work(vgt_inverse_dynamics_work, "vgt_inverse_dynamics_work");
     check_work(vgt_cfc_step_euler_work, "vgt_cfc_step_euler_work");
+    check_work(vgt_task_acc_bias_work, "vgt_task_acc_bias_work");
+    check_work(vgt_forward_dynamics_jac_work, "vgt_forward_dynamics_jac_work");
     vgt_mc_incref();
     vgt_forward_dynamics_incref();
     vgt_inverse_dynamics_incref();
