@@ -46,28 +46,28 @@ def run_ga(model, ref, p, fd, integrator="euler", config=None, seed=0, **kw):
 
 
 # --- decoding ----------------------------------------------------------------------------------
-def test_decode_maps_bit_strings_onto_the_bounds_exactly():
+def test_decode_maps_bit_strings_onto_the_bounds_exactly(model):
     cfg = GAConfig()
-    kp, kv = ga.decode(np.zeros(cfg.n_bits, dtype=int), cfg)
+    kp, kv = ga.decode(model, np.zeros(cfg.n_bits, dtype=int), cfg)
     assert (kp == 0.0).all() and (kv == 0.0).all()
-    kp, kv = ga.decode(np.ones(cfg.n_bits, dtype=int), cfg)
+    kp, kv = ga.decode(model, np.ones(cfg.n_bits, dtype=int), cfg)
     assert (kp == 1e4).all() and (kv == 300.0).all()
     odd = GAConfig(kp_bounds=(0.1, 0.7), kv_bounds=(-3.3, 1.1))  # hi - lo + lo != hi in floats
-    kp, kv = ga.decode(np.ones(odd.n_bits, dtype=int), odd)
+    kp, kv = ga.decode(model, np.ones(odd.n_bits, dtype=int), odd)
     assert (kp == 0.7).all() and (kv == 1.1).all()
-    kp, kv = ga.decode(np.zeros(odd.n_bits, dtype=int), odd)
+    kp, kv = ga.decode(model, np.zeros(odd.n_bits, dtype=int), odd)
     assert (kp == 0.1).all() and (kv == -3.3).all()
 
 
 @pytest.mark.parametrize("gene, matrix, index", [(0, 0, (0, 0)), (5, 0, (1, 2)),
                                                  (9, 1, (0, 0)), (16, 1, (2, 1))])
-def test_decode_is_monotone_gene_by_gene(gene, matrix, index):
+def test_decode_is_monotone_gene_by_gene(model, gene, matrix, index):
     cfg = GAConfig()
     vals = []
     for v in range(256):
         bits = np.zeros(cfg.n_bits, dtype=int)
         bits[gene * 8:(gene + 1) * 8] = [(v >> (7 - j)) & 1 for j in range(8)]  # MSB first
-        mats = ga.decode(bits, cfg)
+        mats = ga.decode(model, bits, cfg)
         vals.append(mats[matrix][index])
         others = mats[matrix].copy()
         others[index] = 0.0
@@ -79,7 +79,7 @@ def test_decode_is_monotone_gene_by_gene(gene, matrix, index):
     np.testing.assert_allclose(vals, hi * np.arange(256) / 255, rtol=1e-15, atol=0)
 
 
-def test_pack_and_unpack_are_inverse():
+def test_pack_and_unpack_are_inverse(model):
     cfg = GAConfig(bits=11)  # genes straddle word boundaries
     bits = np.random.default_rng(0).integers(0, 2, size=(7, cfg.n_bits))
     words = ga.pack_bits(bits, cfg)
@@ -87,22 +87,22 @@ def test_pack_and_unpack_are_inverse():
     np.testing.assert_array_equal(ga.unpack_bits(words, cfg), bits)
     v = np.random.default_rng(1).integers(0, 2**11, size=18)
     bits1 = np.array([(x >> (10 - j)) & 1 for x in v for j in range(11)])
-    kp, kv = ga.decode(bits1, cfg)
+    kp, kv = ga.decode(model, bits1, cfg)
     np.testing.assert_allclose(np.r_[kp.ravel(), kv.ravel()] / np.r_[[1e4] * 9, [300.0] * 9],
                                v / 2047, rtol=1e-14)
 
 
 # --- selection ---------------------------------------------------------------------------------
-def test_rank_weights_are_linear_ranks_with_shared_ties():
-    np.testing.assert_array_equal(ga.rank_weights([3.0, 1.0, 2.0]), [0.0, 2.0, 1.0])
-    np.testing.assert_array_equal(ga.rank_weights([1.0, 1.0, 2.0]), [1.5, 1.5, 0.0])
-    w = ga.rank_weights([np.nan, np.inf, 0.5, 0.2])  # non-finite errors rank worst
+def test_rank_weights_are_linear_ranks_with_shared_ties(model):
+    np.testing.assert_array_equal(ga.rank_weights(model, [3.0, 1.0, 2.0]), [0.0, 2.0, 1.0])
+    np.testing.assert_array_equal(ga.rank_weights(model, [1.0, 1.0, 2.0]), [1.5, 1.5, 0.0])
+    w = ga.rank_weights(model, [np.nan, np.inf, 0.5, 0.2])  # non-finite errors rank worst
     np.testing.assert_allclose(w, [1 / 3, 1 / 3, 4 / 3, 2.0])
-    w = ga.rank_weights(np.random.default_rng(0).random(30), selective_pressure=1.5)
+    w = ga.rank_weights(model, np.random.default_rng(0).random(30), selective_pressure=1.5)
     assert w.sum() == pytest.approx(30) and w.min() == pytest.approx(0.5)
 
 
-def test_sus_selects_floor_or_ceil_of_the_expected_count():
+def test_sus_selects_floor_or_ceil_of_the_expected_count(model):
     rng = np.random.default_rng(0)
     for _ in range(50):
         n, nsel = int(rng.integers(2, 40)), int(rng.integers(1, 60))
@@ -110,7 +110,7 @@ def test_sus_selects_floor_or_ceil_of_the_expected_count():
         w[0] += 0.1
         expected = nsel * w / w.sum()
         for u in rng.random(20):
-            idx = ga.sus(w, nsel, u)
+            idx = ga.sus(model, w, nsel, u)
             assert len(idx) == nsel and (np.diff(idx) >= 0).all()
             counts = np.bincount(idx, minlength=n)
             assert (counts >= np.floor(expected - 1e-9)).all()
@@ -118,24 +118,24 @@ def test_sus_selects_floor_or_ceil_of_the_expected_count():
             assert not counts[w == 0].any()
 
 
-def test_sus_expected_counts_match_the_weights():
+def test_sus_expected_counts_match_the_weights(model):
     rng = np.random.default_rng(1)
     w = rng.random(30) ** 2
     nsel, draws = 30, 4000
     counts = np.zeros(30)
     for u in rng.random(draws):
-        counts += np.bincount(ga.sus(w, nsel, u), minlength=30)
+        counts += np.bincount(ga.sus(model, w, nsel, u), minlength=30)
     expected = nsel * w / w.sum()
     # each count is floor or ceil of its expectation, so its sd is at most 1/2 per draw
     np.testing.assert_allclose(counts / draws, expected, atol=4 * 0.5 / np.sqrt(draws))
 
 
 # --- variation operators -----------------------------------------------------------------------
-def test_mutation_flips_each_bit_with_the_configured_probability():
+def test_mutation_flips_each_bit_with_the_configured_probability(model):
     cfg = GAConfig(p_crossover=0.0)
     n = 4000
     bits = np.random.default_rng(0).integers(0, 2, size=(n, cfg.n_bits))
-    flips = ga.vary(bits, cfg, seed=3) != bits
+    flips = ga.vary(model, bits, cfg, seed=3) != bits
     p = cfg.p_mutation
     assert flips.mean() == pytest.approx(p, abs=4 * np.sqrt(p * (1 - p) / flips.size))
     per_bit = flips.mean(axis=0)  # every position alike
@@ -145,11 +145,11 @@ def test_mutation_flips_each_bit_with_the_configured_probability():
     assert count.var() == pytest.approx(cfg.n_bits * p * (1 - p), rel=0.1)
 
 
-def test_uniform_crossover_swaps_bits_within_pairs():
+def test_uniform_crossover_swaps_bits_within_pairs(model):
     cfg = GAConfig(p_mutation=0.0)
     n = 4000
     bits = np.random.default_rng(1).integers(0, 2, size=(n, cfg.n_bits))
-    out = ga.vary(bits, cfg, seed=5)
+    out = ga.vary(model, bits, cfg, seed=5)
     a, b, a2, b2 = bits[0::2], bits[1::2], out[0::2], out[1::2]
     np.testing.assert_array_equal(a + b, a2 + b2)  # every bit comes from one of the parents
     swapped = (a2 != a) & (a != b)
@@ -157,7 +157,7 @@ def test_uniform_crossover_swaps_bits_within_pairs():
     assert crossed.mean() == pytest.approx(0.4, abs=4 * np.sqrt(0.24 / (n // 2)))
     frac = swapped[crossed].sum() / (a != b)[crossed].sum()
     assert frac == pytest.approx(0.5, abs=0.01)
-    odd = ga.vary(bits[:5], cfg, seed=5)  # an odd last individual has no partner
+    odd = ga.vary(model, bits[:5], cfg, seed=5)  # an odd last individual has no partner
     np.testing.assert_array_equal(odd[4], bits[4])
 
 

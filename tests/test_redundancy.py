@@ -302,4 +302,8 @@ def test_other_model_instance_gets_its_own_resolver(model):
     r = rd.resolve_trajectory(other, tr.case2(0.1))
     ref = rd.resolve_trajectory(model, tr.case2(0.1))
     np.testing.assert_array_equal(r.q, ref.q)
-    assert rd._resolver(other) is not rd._resolver(model)
+    mine, theirs = model.default_data(), other.default_data()
+    assert rd._resolver(theirs) is not rd._resolver(mine)
+    assert rd._resolver(mine) is rd._resolver(mine)  # kept in the Data: made once
+    with pytest.raises(InvalidInputError, match="another model"):
+        rd.resolve_trajectory(model, tr.case2(0.1), data=theirs)

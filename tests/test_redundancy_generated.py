@@ -220,7 +220,7 @@ def test_missing_generated_functions_are_named(model):
         generated_dir = Path("/somewhere/generated")
 
     with pytest.raises(GeneratedCodeError, match=r"vgt_red_f.*make codegen"):
-        rd_resolver.Resolver(OldModel())
+        rd_resolver.Resolver(OldModel(), None)
 
 
 # --- inputs --------------------------------------------------------------------------------------

@@ -1,9 +1,12 @@
 """vgt_sym: the compiled symbolic model of the 3-DoF VGT planar parallel manipulator.
 
 ``vgt_sym.load()`` returns the read-only :class:`~vgt_sym.model.Model` built from
-``generated/`` (made by ``make codegen``). SymPy is not needed at run time.
+``generated/`` (made by ``make codegen``); ``model.data()`` a :class:`~vgt_sym.data.Data`, the
+working memory of one thread (every entry point takes it as ``data=``; without it, the model's
+default data of the calling thread is used). SymPy is not needed at run time.
 """
 
+from .data import Data
 from .errors import (
     BuildError,
     GeneratedCodeError,
@@ -18,8 +21,9 @@ from .errors import (
 from .loader import load
 from .model import Masked, Model, Params
 
-__all__ = [
+__all__ = (
     "BuildError",
+    "Data",
     "GeneratedCodeError",
     "InfeasibleTaskError",
     "InvalidInputError",
@@ -32,5 +36,5 @@ __all__ = [
     "SolverError",
     "VgtError",
     "load",
-]
+)
 __version__ = "0.1.0"

@@ -31,6 +31,7 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
+from .data import Data, data_for
 from .errors import InvalidInputError, NotAssembledError, SimulationDivergedError
 from .model import Model
 from .validate import as_array, as_float, as_int, as_rows, as_seed, as_times, check_choice, frozen
@@ -197,10 +198,13 @@ class Result:
 class Plant:
     """The plant of one run, handed to a controller's ``start``: the problem, the output arrays
     (``x`` (N, 6) with ``x[0]`` the start state, ``F`` (N - 1, 3), ``Kp``, ``Kv``
-    (N - 1, 3, 3) row-major, ``extra``) and the generated step to advance them with."""
+    (N - 1, 3, 3) row-major, ``extra``), the generated step to advance them with and the
+    :class:`~vgt_sym.data.Data` of the run (``data``: its buffers, the GA's library)."""
 
-    def __init__(self, model: Model, problem: Problem, integrator: str):
+    def __init__(self, model: Model, problem: Problem, integrator: str,
+                 data: Data | None = None):
         self.model = model
+        self.data = data_for(model, data)
         self.problem = problem
         self.integrator = integrator
         self.dt = problem.dt
@@ -281,7 +285,7 @@ class Plant:
         generated step (for controllers that compute their gains from the state); returns
         ``x[k + 1]``."""
         if self._single is None:
-            self._single = self.model.buffer(STEP_PREFIX + self.integrator)
+            self._single = self.data.single(STEP_PREFIX + self.integrator)
             f = self._single.function
             self._slots = {f.name_in(i): a for i, a in enumerate(self._single.inputs)}
         s = self._slots
@@ -318,11 +322,11 @@ class Controller(Protocol):
     def start(self, plant: Plant) -> Callable[[int, int], None]: ...
 
 
-def _check_start(model: Model, x0: np.ndarray) -> None:
+def _check_start(model: Model, x0: np.ndarray, data: Data) -> None:
     """The start state must assemble: refused up front, naming x0, rather than reported as a
     divergence at t = 0."""
     try:
-        model.passive(x0[:3])
+        model.passive(x0[:3], data=data)
     except NotAssembledError as exc:
         raise NotAssembledError(f"x0 (the start state): {exc}") from None
 
@@ -340,22 +344,25 @@ def _stroke_exit(model: Model, t: np.ndarray, q: np.ndarray) -> StrokeExit | Non
 
 def simulate(model: Model, problem: Problem, controller: Controller, integrator: str = "euler",
              progress: Callable[[int, int], object] | None = None,
-             chunk: int = PROGRESS_CHUNK) -> Result:
+             chunk: int = PROGRESS_CHUNK, *, data: Data | None = None) -> Result:
     """Simulate ``problem`` under ``controller`` with the plant's ``integrator`` (one of
     :func:`integrators`): the one closed loop of vgt_sym.
 
     ``progress(k_done, n_steps)``, if given, is called after every ``chunk`` steps (the
     controller's state is carried between chunks, so the result is bitwise that of one call),
-    e.g. a tqdm bar. Raises :class:`~vgt_sym.errors.SimulationDivergedError` at the first state
+    e.g. a tqdm bar. ``data``: the :class:`~vgt_sym.data.Data` whose buffers (and GA library)
+    the run uses, one per thread (default: the model's default data of the calling thread).
+    Raises :class:`~vgt_sym.errors.SimulationDivergedError` at the first state
     that is not finite, :class:`~vgt_sym.errors.NotAssembledError` for a start state that does
     not assemble, :class:`~vgt_sym.errors.InvalidInputError` for an unknown integrator.
     """
     if not isinstance(problem, Problem):
         raise InvalidInputError(f"problem must be a vgt_sym.closed_loop.Problem, not "
                                 f"{type(problem).__name__}")
+    data = data_for(model, data)
     check_choice(integrator, integrators(model), "integrator")
-    _check_start(model, problem.x0)
-    plant = Plant(model, problem, integrator)
+    _check_start(model, problem.x0, data)
+    plant = Plant(model, problem, integrator, data)
     advance = controller.start(plant)
     m = plant.n_steps
     step = m if progress is None else as_int(chunk, "chunk", minimum=1)
@@ -383,16 +390,18 @@ def simulate(model: Model, problem: Problem, controller: Controller, integrator:
                   stroke_exit=_stroke_exit(model, problem.t, x[:, :3]), extra=plant.extra)
 
 
-def task_error(model: Model, result: Result, p_task: np.ndarray) -> np.ndarray:
+def task_error(model: Model, result: Result, p_task: np.ndarray, *,
+               data: Data | None = None) -> np.ndarray:
     """(N,) task-space position error |(x, y)(q(t)) - (x_d, y_d)(t)| of the tool point [m]."""
-    pose = model.fk(result.q)
+    pose = model.fk(result.q, data=data)
     return np.linalg.norm(pose[:, :2] - np.asarray(p_task), axis=1)
 
 
-def metrics(model: Model, result: Result, p_task: np.ndarray) -> dict:
+def metrics(model: Model, result: Result, p_task: np.ndarray, *,
+            data: Data | None = None) -> dict:
     """MODEL.md's error metrics in millimetres (max and RMS over every sample, t = 0
     included) and the largest actuator force."""
-    return error_metrics(task_error(model, result, p_task), result)
+    return error_metrics(task_error(model, result, p_task, data=data), result)
 
 
 def error_metrics(err: np.ndarray, result: Result) -> dict:
@@ -405,7 +414,7 @@ def error_metrics(err: np.ndarray, result: Result) -> dict:
     }
 
 
-__all__ = [
+__all__ = (
     "Controller",
     "Plant",
     "Problem",
@@ -418,4 +427,4 @@ __all__ = [
     "metrics",
     "simulate",
     "task_error",
-]
+)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .data import Data
 from .errors import InvalidInputError
 from .model import Model
 from .validate import as_array, as_rows
@@ -22,12 +23,14 @@ from .validate import as_array, as_rows
 FORCE = "vgt_cfc_force"
 
 
-def computed_force(model: Model, q, qd, q_d, qd_d, qdd_d, kp, kv) -> np.ndarray:
+def computed_force(model: Model, q, qd, q_d, qd_d, qdd_d, kp, kv, *,
+                   data: Data | None = None) -> np.ndarray:
     """Actuator forces of Eqs. 20-21 [N] for one state (3,) or a batch (N, 3).
 
     ``kp``, ``kv``: full 3x3 gain matrices, one (3, 3) for all states or one per state
     (N, 3, 3). Raises :class:`~vgt_sym.errors.NotAssembledError` for strokes that do not
-    assemble.
+    assemble. ``data``: where the model is evaluated to name a bad row (default: this
+    thread's default data).
     """
     q_r, single = as_rows(q, 3, "q")
     n = q_r.shape[0]
@@ -47,6 +50,7 @@ def computed_force(model: Model, q, qd, q_d, qd_d, qdd_d, kp, kv) -> np.ndarray:
         kp_h, kv_h = (ca.DM(g.transpose(1, 0, 2).reshape(3, 3 * n)) for g in gains)
         out = np.asarray(f.map(n)(ca.DM(x.T), ca.DM(ref.T), kp_h, kv_h)).T
     if not np.isfinite(out).all():
-        model.passive(q_r if not single else q_r[0])  # raises NotAssembledError naming the row
+        # raises NotAssembledError naming the row
+        model.passive(q_r if not single else q_r[0], data=data)
         raise InvalidInputError("computed_force: the force is not finite (gains too large?)")
     return out[0] if single else out

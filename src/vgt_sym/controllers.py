@@ -132,4 +132,4 @@ class GA:
         return ga.start(plant, self.config, self.seed)
 
 
-__all__ = ["EULER_HINT", "GA", "FixedGains", "GainSchedule", "StateFeedback"]
+__all__ = ("EULER_HINT", "GA", "FixedGains", "GainSchedule", "StateFeedback")

@@ -40,6 +40,7 @@ from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from importlib import resources
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
@@ -60,10 +61,10 @@ KIN_QUANTITIES = (
 )
 # The control law vgt_sym implements, written in the control names (shown when a user's
 # `derived` disagrees with the implementation; tests check these against the implementation).
-IMPLEMENTED_LAW = {
+IMPLEMENTED_LAW = MappingProxyType({
     "computed_force": "M*(qdd_d + Kp*e + Kv*ed) + C",  # Eqs. 20-21
     "error_dynamics": "edd + Kv*ed + Kp*e + M**-1*F_d",  # vanishes along the closed loop
-}
+})
 KINDS = ("kinematic", "control")
 FORMULA_KEYS = ("id", "where", "kind", "quantity", "printed", "derived", "note")
 MAX_FILE_BYTES = 1 << 20  # a formula file is a page of text; anything larger is not one

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
-INTEGRATOR_NAMES = {"euler": "explicit Euler", "semi_implicit": "semi-implicit Euler",
-                    "rk4": "RK4"}
-STYLE = {"fixed": ("tab:blue", "-"), "ga-oracle": ("tab:red", "--"),
-         "ga-causal": ("tab:green", ":")}
+INTEGRATOR_NAMES = MappingProxyType({"euler": "explicit Euler",
+                                     "semi_implicit": "semi-implicit Euler", "rk4": "RK4"})
+STYLE = MappingProxyType({"fixed": ("tab:blue", "-"), "ga-oracle": ("tab:red", "--"),
+                          "ga-causal": ("tab:green", ":")})
 
 
 def _plt():

@@ -67,22 +67,22 @@ Example (the one closed loop, :func:`vgt_sym.closed_loop.simulate`, with the GA 
 from __future__ import annotations
 
 import ctypes
-import threading
-import weakref
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Literal
 
 import numpy as np
 
 from . import compiled
 from .closed_loop import STEP_PREFIX, Plant, gain_delay, integrators
+from .data import Data, data_for
 from .errors import BuildError, GeneratedCodeError, InvalidInputError
 from .model import Model
 from .validate import as_array, as_float, as_int, as_seed, check_choice
 
-__all__ = [
+__all__ = (
     "GAConfig",
     "StepResult",
     "decode",
@@ -98,7 +98,7 @@ __all__ = [
     "sus",
     "unpack_bits",
     "vary",
-]
+)
 
 CSRC = Path(__file__).resolve().parent / "csrc" / "ga_cfc.c"
 ABI_VERSION = 2
@@ -107,9 +107,10 @@ MAX_BITS = 32
 MAX_WORDS = (N_GENES * MAX_BITS + 63) // 64
 FitnessInfo = Literal["oracle", "causal"]
 
-_ERRORS = {-1: "invalid GA configuration", -2: "out of memory",
-           -3: "the generated code has an unexpected interface (rerun `make codegen`)",
-           -4: "invalid arguments"}
+_ERRORS = MappingProxyType({
+    -1: "invalid GA configuration", -2: "out of memory",
+    -3: "the generated code has an unexpected interface (rerun `make codegen`)",
+    -4: "invalid arguments"})
 
 
 def min_horizon(model: Model, integrator: str) -> int:
@@ -120,8 +121,8 @@ def min_horizon(model: Model, integrator: str) -> int:
 
 
 # The settings' ranges (csrc/ga_cfc.c checks the same, as a backstop, and names the setting).
-LIMITS = {"bits": (1, MAX_BITS), "population": (2, 1_000_000), "generations": (0, 1_000_000),
-          "horizon": (1, 1000)}
+LIMITS = MappingProxyType({"bits": (1, MAX_BITS), "population": (2, 1_000_000),
+                           "generations": (0, 1_000_000), "horizon": (1, 1000)})
 
 
 @dataclass(frozen=True)
@@ -264,9 +265,10 @@ class _Problem(ctypes.Structure):
     ]
 
 
-STRUCTURES = {"ga_function": _Function, "ga_config": _Config, "ga_state": _State,
-              "ga_problem": _Problem}
-_KINDS = {ctypes.c_int32: "i", ctypes.c_int64: "q", ctypes.c_uint64: "Q", ctypes.c_double: "d"}
+STRUCTURES = MappingProxyType({"ga_function": _Function, "ga_config": _Config,
+                               "ga_state": _State, "ga_problem": _Problem})
+_KINDS = MappingProxyType({ctypes.c_int32: "i", ctypes.c_int64: "q", ctypes.c_uint64: "Q",
+                           ctypes.c_double: "d"})
 
 _P = ctypes.POINTER
 _D = _P(ctypes.c_double)
@@ -274,30 +276,26 @@ _I32 = _P(ctypes.c_int32)
 _I64 = _P(ctypes.c_int64)
 _U64 = _P(ctypes.c_uint64)
 _STR = _P(ctypes.c_char_p)
-_SIGNATURES = {
-    "ga_abi_version": ([], ctypes.c_int),
-    "ga_layout_count": ([], ctypes.c_int),
-    "ga_layout_entry": ([ctypes.c_int, _STR, _STR, _I64, _I64, _I64, _I32], ctypes.c_int),
-    "ga_config_error": ([_P(_Config)], ctypes.c_char_p),
-    "ga_seed": ([_P(_State), ctypes.c_uint64], None),
-    "ga_random_u64": ([_P(_State), ctypes.c_int64, _U64], None),
-    "ga_decode": ([_P(_Config), _U64, _D, _D], ctypes.c_int),
-    "ga_rank_weights": ([_D, ctypes.c_int, ctypes.c_double, _D, _I32], ctypes.c_int),
-    "ga_sus": ([_D, ctypes.c_int, ctypes.c_int, ctypes.c_double, _I32], ctypes.c_int),
-    "ga_vary": ([_P(_Config), _P(_State), ctypes.c_int, _U64], ctypes.c_int),
-    "ga_eval_gains": ([_P(_Config), _P(_Problem), _D, ctypes.c_int64, ctypes.c_int, _D, _D, _D],
+_SIGNATURES = MappingProxyType({
+    "ga_abi_version": ((), ctypes.c_int),
+    "ga_layout_count": ((), ctypes.c_int),
+    "ga_layout_entry": ((ctypes.c_int, _STR, _STR, _I64, _I64, _I64, _I32), ctypes.c_int),
+    "ga_config_error": ((_P(_Config),), ctypes.c_char_p),
+    "ga_seed": ((_P(_State), ctypes.c_uint64), None),
+    "ga_random_u64": ((_P(_State), ctypes.c_int64, _U64), None),
+    "ga_decode": ((_P(_Config), _U64, _D, _D), ctypes.c_int),
+    "ga_rank_weights": ((_D, ctypes.c_int, ctypes.c_double, _D, _I32), ctypes.c_int),
+    "ga_sus": ((_D, ctypes.c_int, ctypes.c_int, ctypes.c_double, _I32), ctypes.c_int),
+    "ga_vary": ((_P(_Config), _P(_State), ctypes.c_int, _U64), ctypes.c_int),
+    "ga_eval_gains": ((_P(_Config), _P(_Problem), _D, ctypes.c_int64, ctypes.c_int, _D, _D, _D),
                       ctypes.c_int),
-    "ga_optimize": ([_P(_Config), _P(_Problem), _P(_State), _D, ctypes.c_int64, _D, _D, _D, _D],
+    "ga_optimize": ((_P(_Config), _P(_Problem), _P(_State), _D, ctypes.c_int64, _D, _D, _D, _D),
                     ctypes.c_int),
-    "ga_cfc_run": ([_P(_Config), _P(_Problem), _P(_State), ctypes.c_int64, ctypes.c_int64,
-                    _D, _D, _D, _D, _D], ctypes.c_int),
-}
+    "ga_cfc_run": ((_P(_Config), _P(_Problem), _P(_State), ctypes.c_int64, ctypes.c_int64,
+                    _D, _D, _D, _D, _D), ctypes.c_int),
+})
 # The generated functions ga_cfc.c calls by name (the others are passed by address).
 GENERATED = ("vgt_ga_fitness", "vgt_ga_task_error")
-_libs: dict[str, ctypes.CDLL] = {}
-_libs_lock = threading.Lock()
-# per Model: compile_library hashes the sources (~0.3 ms); a Model's generated code is fixed
-_model_libs: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _kind(ctype) -> tuple[str, int]:
@@ -325,7 +323,7 @@ def layout_table(lib: ctypes.CDLL) -> list[tuple[str, str, int, int, int, str]]:
     return rows
 
 
-def check_layout(table: list, structures: dict[str, type] = STRUCTURES,
+def check_layout(table: list, structures: Mapping[str, type] = STRUCTURES,
                  where: str = "csrc/ga_cfc.h") -> None:
     """Refuse (:class:`~vgt_sym.errors.BuildError`) any difference between the C structures of
     ``table`` (:func:`layout_table`) and the ctypes ``structures``: a field missing, extra,
@@ -357,18 +355,26 @@ def check_layout(table: list, structures: dict[str, type] = STRUCTURES,
                     f"the header's order and types)")
 
 
-def library(model: Model) -> ctypes.CDLL:
-    """The shared library of ``model``'s generated C code plus ``csrc/ga_cfc.c`` (compiled with
-    generated/ and csrc/ on the include path, cached by content hash like the model's own
-    library, loaded once per process); its structures' layout is checked against ga.py's.
+class _Library:
+    """The GA's part of a :class:`~vgt_sym.data.Data`: the loaded library (its structures'
+    layout checked) and the C handles of the generated functions a run passes by address."""
 
-    It is a separate file from the one behind ``model.function``: both are loaded with
-    ``RTLD_LOCAL`` (ctypes' and CasADi's default), so each library's calls bind to its own
-    copy of the generated functions.
-    """
-    lib = _model_libs.get(model)
-    if lib is not None:
-        return lib
+    def __init__(self, lib: ctypes.CDLL):
+        self.lib = lib
+        self._handles: dict[str, _Function] = {}
+
+    def handle(self, name: str | None) -> _Function:
+        """The C handle of generated function ``name`` (all NULL for None), made once."""
+        if name is None:
+            return _Function()
+        h = self._handles.get(name)
+        if h is None:
+            h = self._handles[name] = _function(self.lib, name)
+        return h
+
+
+def _load(model: Model) -> _Library:
+    """Compile (or take from the cache) and load ``model``'s GA library, checked."""
     names = {f["name"] for f in model.manifest["functions"]}
     missing = [n for n in GENERATED if n not in names]
     if missing:
@@ -380,21 +386,39 @@ def library(model: Model) -> ctypes.CDLL:
                                     include_dirs=(gdir, CSRC.parent))
     if path is None:
         raise BuildError("vgt_sym.ga needs a C compiler (set CC or install gcc)")
-    key = str(path)
-    with _libs_lock:
-        lib = _libs.get(key)
-        if lib is None:
-            lib = ctypes.CDLL(key)
-            for name, (args, res) in _SIGNATURES.items():
-                fn = getattr(lib, name)
-                fn.argtypes = args
-                fn.restype = res
-            if lib.ga_abi_version() != ABI_VERSION:
-                raise BuildError(f"{key}: GA ABI {lib.ga_abi_version()} is not {ABI_VERSION}")
-            check_layout(layout_table(lib), where=str(CSRC.with_suffix(".h")))
-            _libs[key] = lib
-        _model_libs[model] = lib
-    return lib
+    # dlopen gives every Data the same loaded copy; the ctypes object (argtypes) is its own.
+    lib = ctypes.CDLL(str(path))
+    for name, (args, res) in _SIGNATURES.items():
+        fn = getattr(lib, name)
+        fn.argtypes = args
+        fn.restype = res
+    if lib.ga_abi_version() != ABI_VERSION:
+        raise BuildError(f"{path}: GA ABI {lib.ga_abi_version()} is not {ABI_VERSION}")
+    check_layout(layout_table(lib), where=str(CSRC.with_suffix(".h")))
+    return _Library(lib)
+
+
+def _library(model: Model, data: Data | None) -> _Library:
+    """The GA part of ``data`` (default: the model's default data of this thread)."""
+    data = data_for(model, data)
+    part = data._ga
+    if part is None:
+        part = data._ga = _load(model)
+    return part
+
+
+def library(model: Model, *, data: Data | None = None) -> ctypes.CDLL:
+    """The shared library of ``model``'s generated C code plus ``csrc/ga_cfc.c`` (compiled with
+    generated/ and csrc/ on the include path, cached on disk by content hash like the model's
+    own library), loaded into ``data`` (default: the model's default data of this thread) on
+    first use; its structures' layout is checked against ga.py's.
+
+    It is a separate file from the one behind ``model.function``: both are loaded with
+    ``RTLD_LOCAL`` (ctypes' and CasADi's default), so each library's calls bind to its own
+    copy of the generated functions. The C code keeps no global state (every buffer belongs
+    to one call), so one loaded copy serves every thread.
+    """
+    return _library(model, data).lib
 
 
 def _function(lib: ctypes.CDLL, name: str | None) -> _Function:
@@ -431,9 +455,9 @@ def _c_config(config: GAConfig, horizon: int, shortcut: bool) -> _Config:
     )
 
 
-def _setup(model: Model, config: GAConfig, integrator: str):
-    """(library, C config, step name, closed-form name or None, horizon) for a run."""
-    lib = library(model)
+def _setup(model: Model, config: GAConfig, integrator: str, data: Data | None):
+    """(library part, C config, step name, closed-form name or None, horizon) for a run."""
+    lib = _library(model, data)
     h_min = min_horizon(model, integrator)
     h = config._horizon(h_min, integrator)
     names = {f["name"] for f in model.manifest["functions"]}
@@ -448,7 +472,7 @@ class _Problemdata:
     """The trajectory arrays, the generated functions and the C view of them (keeps the arrays
     alive)."""
 
-    def __init__(self, lib: ctypes.CDLL, ref, p_task, fd, dt: float, step: str,
+    def __init__(self, lib: _Library, ref, p_task, fd, dt: float, step: str,
                  free: str | None):
         self.ref = as_array(ref, (None, 9), "ref")
         n = self.ref.shape[0]
@@ -467,7 +491,7 @@ class _Problemdata:
         self.n = n
         self.dt = as_float(dt, "dt", positive=True)
         self.c = _Problem(_ptr(self.ref), _ptr(self.p_task), _ptr(self.fd), n, self.dt,
-                          _function(lib, step), _function(lib, free))
+                          lib.handle(step), lib.handle(free))
 
 
 def _state(lib: ctypes.CDLL, seed: int) -> _State:
@@ -477,17 +501,7 @@ def _state(lib: ctypes.CDLL, seed: int) -> _State:
     return st
 
 
-def _any_library() -> ctypes.CDLL:
-    """A loaded GA library for the model-independent pieces (decode, ranking, SUS)."""
-    with _libs_lock:
-        if _libs:
-            return next(iter(_libs.values()))
-    from .loader import load
-
-    return library(load())
-
-
-# --- model-independent pieces (the real C code, for tests and inspection) -----------------------
+# --- the GA's pieces (the real C code of the model's GA library, for tests and inspection) ------
 def _positions(config: GAConfig) -> np.ndarray:
     """Word position of each index of a bit string (gene-wise, most significant bit first)."""
     nb = config.bits
@@ -530,10 +544,12 @@ def unpack_bits(words, config: GAConfig = GAConfig()) -> np.ndarray:
     return at[:, _positions(config)].reshape(*wd.shape[:-1], config.n_bits)
 
 
-def decode(bits, config: GAConfig = GAConfig()) -> tuple[np.ndarray, np.ndarray]:
+def decode(model: Model, bits, config: GAConfig = GAConfig(), *,
+           data: Data | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(Kp, Kv) of a chromosome (paper 2.3.3): genes 0-8 are ``Kp`` row-major, 9-17 ``Kv``;
-    a gene's integer ``v`` maps to ``lo + (hi - lo) v / (2^bits - 1)``, exact at both bounds."""
-    lib = _any_library()
+    a gene's integer ``v`` maps to ``lo + (hi - lo) v / (2^bits - 1)``, exact at both bounds.
+    (The C code of ``model``'s GA library, :func:`library`.)"""
+    lib = library(model, data=data)
     words = np.ascontiguousarray(pack_bits(bits, config))
     if words.ndim != 1:
         raise ValueError("decode takes one chromosome")
@@ -544,10 +560,12 @@ def decode(bits, config: GAConfig = GAConfig()) -> tuple[np.ndarray, np.ndarray]
     return kp.reshape(3, 3), kv.reshape(3, 3)
 
 
-def rank_weights(errors, selective_pressure: float = 2.0) -> np.ndarray:
+def rank_weights(model: Model, errors, selective_pressure: float = 2.0, *,
+                 data: Data | None = None) -> np.ndarray:
     """Selection weights of errors (smaller is better) by linear ranking: sorted from worst to
-    best, ``2 - SP + 2 (SP - 1) pos / (n - 1)``; equal errors share their mean weight."""
-    lib = _any_library()
+    best, ``2 - SP + 2 (SP - 1) pos / (n - 1)``; equal errors share their mean weight. (The C
+    code of ``model``'s GA library.)"""
+    lib = library(model, data=data)
     e = np.ascontiguousarray(errors, dtype=np.float64)
     if e.ndim != 1 or e.size < 1:
         raise ValueError("errors must be a non-empty 1-D array")
@@ -558,10 +576,12 @@ def rank_weights(errors, selective_pressure: float = 2.0) -> np.ndarray:
     return w
 
 
-def sus(weights, n: int, rng_u: float) -> np.ndarray:
+def sus(model: Model, weights, n: int, rng_u: float, *,
+        data: Data | None = None) -> np.ndarray:
     """Stochastic universal sampling: the indices (in individual order, unshuffled) that ``n``
-    equally spaced pointers ``(rng_u + i) * sum(w) / n`` hit on the cumulative weights."""
-    lib = _any_library()
+    equally spaced pointers ``(rng_u + i) * sum(w) / n`` hit on the cumulative weights. (The C
+    code of ``model``'s GA library.)"""
+    lib = library(model, data=data)
     w = np.ascontiguousarray(weights, dtype=np.float64)
     if w.ndim != 1 or w.size < 1:
         raise ValueError("weights must be a non-empty 1-D array")
@@ -570,11 +590,13 @@ def sus(weights, n: int, rng_u: float) -> np.ndarray:
     return out.astype(np.intp)
 
 
-def vary(bits, config: GAConfig = GAConfig(), seed: int = 0) -> np.ndarray:
+def vary(model: Model, bits, config: GAConfig = GAConfig(), seed: int = 0, *,
+         data: Data | None = None) -> np.ndarray:
     """One generation's variation operators on bit strings (n, n_bits), exactly as the GA runs
     them: uniform crossover of the consecutive pairs (0, 1), (2, 3), ... with probability
-    ``p_crossover``, then bit mutation with probability ``p_mutation`` (for tests)."""
-    lib = _any_library()
+    ``p_crossover``, then bit mutation with probability ``p_mutation`` (for tests; the C code
+    of ``model``'s GA library)."""
+    lib = library(model, data=data)
     words = np.ascontiguousarray(pack_bits(np.atleast_2d(bits), config))
     st = _state(lib, seed)
     cfg = _c_config(config, 1, False)
@@ -583,9 +605,9 @@ def vary(bits, config: GAConfig = GAConfig(), seed: int = 0) -> np.ndarray:
     return unpack_bits(words, config)
 
 
-def random_u64(model: Model, seed: int, n: int) -> np.ndarray:
+def random_u64(model: Model, seed: int, n: int, *, data: Data | None = None) -> np.ndarray:
     """The first ``n`` draws of the GA's generator seeded with ``seed`` (for tests)."""
-    lib = library(model)
+    lib = library(model, data=data)
     st = _state(lib, seed)
     out = np.empty(int(n), dtype=np.uint64)
     lib.ga_random_u64(ctypes.byref(st), int(n), _ptr(out, ctypes.c_uint64))
@@ -599,11 +621,13 @@ def _state_vec(x, name: str = "x") -> np.ndarray:
 
 def predicted_fitness(model: Model, ref, p_task, fd, x, k: int, Kp, Kv, dt: float,
                       integrator: str = "euler",
-                      config: GAConfig = GAConfig()) -> np.ndarray:
+                      config: GAConfig = GAConfig(), *,
+                      data: Data | None = None) -> np.ndarray:
     """The GA's fitness [m] of gain sets ``Kp``, ``Kv`` ((3, 3) or (n, 3, 3)) at state ``x``
     and step ``k``: the predicted task-space error at ``k + H`` (see the module docstring)."""
-    lib, cfg, step, free, _ = _setup(model, config, integrator)
-    prob = _Problemdata(lib, ref, p_task, fd, dt, step, free)
+    part, cfg, step, free, _ = _setup(model, config, integrator, data)
+    lib = part.lib
+    prob = _Problemdata(part, ref, p_task, fd, dt, step, free)
     kp = np.ascontiguousarray(np.reshape(Kp, (-1, 3, 3)), dtype=np.float64)
     kv = np.ascontiguousarray(np.reshape(Kv, (-1, 3, 3)), dtype=np.float64)
     if kp.shape != kv.shape:
@@ -620,11 +644,12 @@ def predicted_fitness(model: Model, ref, p_task, fd, x, k: int, Kp, Kv, dt: floa
 
 def optimize_step(model: Model, ref, p_task, fd, x, k: int, dt: float,
                   integrator: str = "euler", config: GAConfig = GAConfig(),
-                  seed: int = 0) -> StepResult:
+                  seed: int = 0, *, data: Data | None = None) -> StepResult:
     """The GA of one control step at state ``x`` and step ``k`` (the debug entry point of
     :func:`start`'s inner loop), with the per-generation trace of the elite's fitness."""
-    lib, cfg, step, free, _ = _setup(model, config, integrator)
-    prob = _Problemdata(lib, ref, p_task, fd, dt, step, free)
+    part, cfg, step, free, _ = _setup(model, config, integrator, data)
+    lib = part.lib
+    prob = _Problemdata(part, ref, p_task, fd, dt, step, free)
     xk = _state_vec(x)
     if not 0 <= k < prob.n:
         raise InvalidInputError(f"step k = {k} outside 0..{prob.n - 1}")
@@ -643,14 +668,16 @@ def start(plant: Plant, config: GAConfig, seed: int) -> Callable[[int, int], Non
     error at ``k + H`` is smallest (fitness ``"oracle"`` or ``"causal"``, see the module
     docstring), then the plant advances with those gains and the real ``fd[k]`` through the
     generated step of the plant's integrator. The loop runs in C, chunk by chunk, carrying the
-    generator's state (so a chunked run is bitwise one call). Adds ``fitness`` (N - 1,), the
+    generator's state (so a chunked run is bitwise one call); the library is the one of the
+    plant's Data (``simulate(..., data=)``). Adds ``fitness`` (N - 1,), the
     predicted error of the chosen gains [m], ``horizon`` and ``seed`` to ``plant.extra``."""
     problem = plant.problem
     if problem.p_task is None:
         raise InvalidInputError("the GA controller needs the task path: give Problem(p_task=...) "
                                 "the (N, 2) desired tool positions [m]")
-    lib, cfg, step, free, h = _setup(plant.model, config, plant.integrator)
-    prob = _Problemdata(lib, plant.ref, problem.p_task, problem.fd, plant.dt, step, free)
+    part, cfg, step, free, h = _setup(plant.model, config, plant.integrator, plant.data)
+    lib = part.lib
+    prob = _Problemdata(part, plant.ref, problem.p_task, problem.fd, plant.dt, step, free)
     st = _state(lib, seed)
     fit = np.full(plant.n_steps, np.nan)
     plant.extra.update(fitness=fit, horizon=h, seed=seed)

@@ -1,8 +1,10 @@
 """The read-only VGT ``Model`` loaded from generated/, and :func:`load`.
 
 A ``Model`` holds constants only (parameters, the compiled functions, the manifest), in the
-spirit of Pinocchio's ``Model``; the buffers a call needs live in per-thread workspaces that the
-methods create on first use, so one ``Model`` serves several threads.
+spirit of Pinocchio's ``Model``; the buffers a call writes to live in a :class:`~vgt_sym.data.Data`
+(``model.data()``, one per thread). Every method takes an optional ``data=``; without it the
+call uses the model's default ``Data`` of the calling thread (:meth:`Model.default_data`), so
+one ``Model`` serves several threads either way.
 
 Every method takes NumPy arrays in SI units, one state ``(3,)`` or a batch ``(N, 3)``, and
 returns ``(3,)``/``(3, 3)`` or ``(N, 3)``/``(N, 3, 3)``; ``mc`` returns the tuple ``(M, C)``.
@@ -37,12 +39,13 @@ from typing import Literal, NamedTuple
 import casadi as ca
 import numpy as np
 
+from .data import Data, data_for
 from .errors import (
     InvalidInputError,
     NotAssembledError,
     OutOfStrokesError,
 )
-from .evaluate import BatchEvaluator, FunctionBuffer
+from .evaluate import FunctionBuffer
 from .validate import as_float, as_int, as_rows, check_on_invalid, frozen
 
 OnInvalid = Literal["raise", "mask"]
@@ -53,7 +56,7 @@ _NDARRAY = np.ndarray
 _F64 = np.dtype(np.float64)
 _STATE = (3,)
 _isfinite = math.isfinite
-_UNITS = {"q": "m", "qd": "m/s", "F": "N"}
+_UNITS = MappingProxyType({"q": "m", "qd": "m/s", "F": "N"})
 
 
 class Masked(NamedTuple):
@@ -125,7 +128,8 @@ class Model:
         object.__setattr__(self, "manifest", MappingProxyType(manifest))
         object.__setattr__(self, "backend", backend)
         object.__setattr__(self, "_functions", MappingProxyType(functions))
-        object.__setattr__(self, "_symbolic", dict(symbolic or {}))
+        object.__setattr__(self, "_symbolic", MappingProxyType(dict(symbolic or {})))
+        # The default Data of each thread (default_data); the only per-thread thing a Model keeps.
         object.__setattr__(self, "_local", threading.local())
 
     def __setattr__(self, name, value):
@@ -147,75 +151,62 @@ class Model:
 
     def symbolic(self, name: str) -> ca.Function:
         """The serialized SX form of ``name``: differentiable, for building NLPs and new graphs."""
-        if name not in self._symbolic:
+        f = self._symbolic.get(name)
+        if f is None:  # not given by the loader (which gives all): read, not cached (read-only)
             entry = next((f for f in self.manifest["functions"] if f["name"] == name), None)
             if entry is None:
                 raise KeyError(f"no generated function {name!r}")
-            self._symbolic[name] = ca.Function.load(str(self.generated_dir / entry["serialized"]))
-        return self._symbolic[name]
+            f = ca.Function.load(str(self.generated_dir / entry["serialized"]))
+        return f
 
     def buffer(self, name: str) -> FunctionBuffer:
         """A new low-overhead single-state evaluator of ``name``, owned by the caller."""
         return FunctionBuffer(self.function(name))
 
-    def _batch(self, name: str) -> BatchEvaluator:
-        cache = self._local.__dict__.setdefault("batch", {})
-        if name not in cache:
-            mapped = self._functions.get(f"{name}_map")
-            chunk = int(self.manifest.get("map_chunk", 0)) if mapped is not None else 0
-            cache[name] = (BatchEvaluator(self.function(name), mapped, chunk) if mapped
-                           else BatchEvaluator(self.function(name)))
-        return cache[name]
+    # --- per-thread data (vgt_sym.data) ------------------------------------------------------
+    def data(self) -> Data:
+        """A new :class:`~vgt_sym.data.Data` for this model: the buffers, evaluators, solvers
+        and library handles one thread needs. Not thread-safe: one per thread; pass it as
+        ``data=`` to any entry point."""
+        return Data(self)
 
-    def _single(self, name: str) -> FunctionBuffer:
-        cache = self._local.__dict__.setdefault("single", {})
-        if name not in cache:
-            cache[name] = FunctionBuffer(self.function(name))
-        return cache[name]
+    def default_data(self) -> Data:
+        """The default :class:`~vgt_sym.data.Data` of the calling thread, made on first use:
+        what every entry point uses without ``data=`` (one per model and thread, never
+        shared)."""
+        local = self._local
+        try:
+            return local.data
+        except AttributeError:
+            data = Data(self)
+            local.data = data
+            local.fast = data._fast  # the fast path of _call reads it in one lookup, as before
+            return data
 
-    def _fast_entry(self, name: str) -> tuple:
-        """What the single-state fast path of ``name`` needs, made once per thread: the input
-        arrays, the buffer, flat views of the outputs (for the finiteness check), a reader
-        that copies the outputs into the value returned, and the base lengths 2b, 2d."""
-        fast = self._local.__dict__.setdefault("fast", {})
-        if name not in fast:
-            buf = self._single(name)
-            outs = buf.outputs
-            flats = [o.reshape(-1, order="F") for o in outs]
-            if len(outs) == 1 and outs[0].shape == (1,):
-                o = outs[0]
-
-                def read():
-                    return o[0]  # a 1x1 output is a float per state (a NumPy scalar)
-            elif len(outs) == 1:
-                read = outs[0].copy
-            else:
-                def read():
-                    return tuple([o.copy() for o in outs])
-            fast[name] = (buf.inputs, buf, flats, read, 2 * self.params.b, 2 * self.params.d)
-        return fast[name]
-
-    def _eval(self, name: str, *rows: np.ndarray, single: bool) -> list[np.ndarray]:
-        """Outputs of ``name`` at the (N, n) ``rows``: (N, ...) arrays (N = 1 if ``single``)."""
+    def _eval(self, name: str, *rows: np.ndarray, single: bool,
+              data: Data | None = None) -> list[np.ndarray]:
+        """Outputs of ``name`` at the (N, n) ``rows``: (N, ...) arrays (N = 1 if ``single``),
+        evaluated in ``data``'s buffers (default: this thread's default data)."""
+        d = data_for(self, data)
         if single:
-            buf = self._single(name)
+            buf = d.single(name)
             for dst, src in zip(buf.inputs, rows):
                 dst[:] = src[0]
             buf()
             return [o.copy()[None] for o in buf.outputs]
-        return self._batch(name)(*rows)
+        return d.batch(name)(*rows)
 
     # --- validity ------------------------------------------------------------------------------
-    def closure(self, q) -> np.ndarray:
+    def closure(self, q, *, data: Data | None = None) -> np.ndarray:
         """(cos beta, cos(alpha - beta)) of each state by the law of cosines (Eqs. 1-4 solved).
 
         These are the raw formulas: they are evaluated for any finite q, also for strokes that are
         not lengths (<= 0). Use :meth:`assembles` to ask whether q assembles."""
         a, single = as_rows(q, 3, "q")
-        out = self._eval("vgt_closure", a, single=single)[0]
+        out = self._eval("vgt_closure", a, single=single, data=data)[0]
         return out[0] if single else out
 
-    def assembles(self, q) -> np.ndarray:
+    def assembles(self, q, *, data: Data | None = None) -> np.ndarray:
         """True where both triangles of the mechanism close, non-degenerate: the strict triangle
         inequalities ``|s3 - s2| < 2b < s2 + s3`` of (A0, B0, B11) and ``|s3 - s1| < 2d < s1 + s3``
         of (A0, B11, A11).
@@ -226,7 +217,10 @@ class Model:
         ``|cos| < 1`` alone would accept a mirrored mechanism with negative lengths.) Every
         method that takes strokes refuses, or masks, exactly the rows for which this is False.
         Rows holding NaN or inf are False; shapes and dtypes are checked as everywhere.
+        (NumPy only: ``data``, if given, is only checked to belong to this model.)
         """
+        if data is not None:
+            data_for(self, data)
         a, single = as_rows(q, 3, "q", finite=False)
         ok = self._closes(a)
         return ok[0] if single else ok
@@ -240,15 +234,18 @@ class Model:
             return ((np.abs(s3 - s2) < b2) & (b2 < s2 + s3)
                     & (np.abs(s3 - s1) < d2) & (d2 < s1 + s3))
 
-    def in_strokes(self, q, tol: float = STROKE_TOL) -> np.ndarray:
+    def in_strokes(self, q, tol: float = STROKE_TOL, *, data: Data | None = None) -> np.ndarray:
         """True where every stroke lies in [s_min, s_max] (within ``tol`` >= 0 metres); rows
-        holding NaN are False."""
+        holding NaN are False. (NumPy only: ``data`` is only checked.)"""
+        if data is not None:
+            data_for(self, data)
         a, single = as_rows(q, 3, "q", finite=False)
         tol = as_float(tol, "tol", nonnegative=True)
         ok = ((a >= self.params.s_min - tol) & (a <= self.params.s_max + tol)).all(axis=1)
         return ok[0] if single else ok
 
-    def _not_assembled(self, what: str, q_row: np.ndarray, where: str) -> NotAssembledError:
+    def _not_assembled(self, what: str, q_row: np.ndarray, where: str,
+                       data: Data | None = None) -> NotAssembledError:
         """The error for strokes ``q_row`` that fail :meth:`assembles`: the strokes that are
         not positive lengths, else the triangle inequalities that fail, with their values."""
         p = self.params
@@ -260,7 +257,7 @@ class Model:
             return NotAssembledError(f"{head}: {', '.join(neg)} {what_is} (a stroke is a "
                                      f"length > 0){where}")
         with np.errstate(invalid="ignore", over="ignore"):
-            cb, cab = self._eval("vgt_closure", q_row[None, :], single=True)[0][0]
+            cb, cab = self._eval("vgt_closure", q_row[None, :], single=True, data=data)[0][0]
         parts = []
         if not abs(s3 - s2) < 2 * p.b < s2 + s3:
             parts.append(f"triangle (A0, B0, B11) needs |s3 - s2| < 2b < s2 + s3, but "
@@ -273,15 +270,15 @@ class Model:
         return NotAssembledError(f"{head}: {'; '.join(parts)}{where}")
 
     def _row_error(self, name: str, what: str, rows: list[np.ndarray], names: list[str],
-                   row: int, where: str) -> Exception:
+                   row: int, where: str, data: Data | None = None) -> Exception:
         """Why row ``row`` of a call of ``name`` is invalid (its inputs are finite): strokes
         that do not assemble, strokes too large for float64, velocities/forces that overflow
         the outputs, or a singular configuration."""
         q_row = rows[0][row]
         if not self._closes(q_row[None, :])[0]:
-            return self._not_assembled(what, q_row, where)
+            return self._not_assembled(what, q_row, where, data)
         with np.errstate(invalid="ignore", over="ignore"):
-            cos = self._eval("vgt_closure", q_row[None, :], single=True)[0][0]
+            cos = self._eval("vgt_closure", q_row[None, :], single=True, data=data)[0][0]
         if not np.isfinite(cos).all():
             return InvalidInputError(
                 f"{what}: q = {q_row.tolist()} m: the triangles close, but strokes this large "
@@ -292,7 +289,8 @@ class Model:
         def finite_with(keep: set[int]) -> bool:
             args = [r[row][None, :] if k == 0 or k in keep else np.zeros((1, r.shape[1]))
                     for k, r in enumerate(rows)]
-            return all(np.isfinite(o).all() for o in self._eval(name, *args, single=True))
+            return all(np.isfinite(o).all()
+                       for o in self._eval(name, *args, single=True, data=data))
 
         if len(rows) > 1 and finite_with(set()):
             # Finite at q with zero velocities/forces: their size makes the outputs overflow.
@@ -330,19 +328,29 @@ class Model:
             bad[suspect[exact]] = True
         return bad
 
-    def _call(self, name: str, args: list[tuple], on_invalid: OnInvalid, what: str):
+    def _call(self, name: str, args: list[tuple], on_invalid: OnInvalid, what: str,
+              data: Data | None = None):
         """``name`` at ``args`` = [(array, argname), ...] (strokes q first), as documented in
-        the module docstring: one state or a batch, ``on_invalid`` "raise" or "mask"."""
+        the module docstring: one state or a batch, ``on_invalid`` "raise" or "mask", in
+        ``data``'s buffers (default: this thread's default data)."""
         if on_invalid == "raise":
             # Single-state fast path (a few microseconds) for float64 arrays of shape (3,): the
             # dtype and shape are checked exactly, the strokes by the triangle inequalities of
             # Model.assembles, and a NaN in another input or an overflow shows up as a
             # non-finite output; anything else takes the general path below, which says what is
             # wrong.
+            # The entry is found in one lookup chain: the default data's (self._local.fast,
+            # as before Data existed) or the given data's; anything else (first use, a Data of
+            # another model, not a Data) goes through data_for, which makes or refuses it.
             try:
-                inputs, buf, flats, read, b2, d2 = self._local.fast[name]
+                if data is None:
+                    inputs, buf, flats, read, b2, d2 = self._local.fast[name]
+                elif data._model is self:
+                    inputs, buf, flats, read, b2, d2 = data._fast[name]
+                else:
+                    raise KeyError(name)
             except (AttributeError, KeyError):
-                inputs, buf, flats, read, b2, d2 = self._fast_entry(name)
+                inputs, buf, flats, read, b2, d2 = data_for(self, data).fast_entry(name)
             for dst, (arg, _) in zip(inputs, args):
                 if type(arg) is not _NDARRAY or arg.dtype is not _F64 or arg.shape != _STATE:
                     break
@@ -368,13 +376,13 @@ class Model:
             single = s if single is None else single
             rows.append(a)
             names.append(argname)
-        outs = self._eval(name, *rows, single=single)
+        outs = self._eval(name, *rows, single=single, data=data)
         bad = self._bad_rows(rows, outs)
         if bad.any():
             if not mask:
                 row = int(np.flatnonzero(bad)[0])
                 where = "" if single else f" (row {row} of {len(bad)}; {int(bad.sum())} bad rows)"
-                raise self._row_error(name, what, rows, names, row, where)
+                raise self._row_error(name, what, rows, names, row, where, data)
             for o in outs:
                 o[bad] = np.nan
         res = tuple(self._squeeze_scalar(o, single) for o in outs)
@@ -393,15 +401,15 @@ class Model:
         return o[0] if single else o
 
     # --- kinematics (paper section 2.1) ---------------------------------------------------------
-    def passive(self, q, on_invalid: OnInvalid = "raise"):
+    def passive(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
         """Passive angles (alpha, beta, gamma, theta) [rad] from strokes q (Eqs. 1-4)."""
-        return self._call("vgt_passive", [(q, "q")], on_invalid, "passive")
+        return self._call("vgt_passive", [(q, "q")], on_invalid, "passive", data)
 
-    def fk(self, q, on_invalid: OnInvalid = "raise"):
+    def fk(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
         """Tool pose (x, y, theta) [m, m, rad] from strokes q (Eqs. 5-6)."""
-        return self._call("vgt_fk", [(q, "q")], on_invalid, "fk")
+        return self._call("vgt_fk", [(q, "q")], on_invalid, "fk", data)
 
-    def ik(self, pose, on_invalid: OnInvalid = "raise"):
+    def ik(self, pose, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
         """Strokes q [m] from the pose (x, y, theta), in MODEL.md's assembly mode.
 
         Raises :class:`NotAssembledError` for a pose of the other assembly mode and
@@ -412,8 +420,8 @@ class Model:
         check_on_invalid(on_invalid)
         mask = on_invalid == "mask"
         a, single = as_rows(pose, 3, "pose", finite=not mask)
-        q2 = self._eval("vgt_ik", a, single=single)[0]
-        s2 = self._eval("vgt_ik_mode", a, single=single)[0]
+        q2 = self._eval("vgt_ik", a, single=single, data=data)[0]
+        s2 = self._eval("vgt_ik_mode", a, single=single, data=data)[0]
         mode_ok = (s2 > 0).all(axis=1)  # NaN (a NaN pose) is not > 0
         q_finite = np.isfinite(q2).all(axis=1)
         lo = q2 < self.params.s_min - STROKE_TOL
@@ -444,51 +452,52 @@ class Model:
             )
         return q2[0] if single else q2
 
-    def loop_residual(self, q, phi) -> np.ndarray:
+    def loop_residual(self, q, phi, *, data: Data | None = None) -> np.ndarray:
         """Residuals of the loop closures, Eqs. 1-4, at strokes q and passive angles phi (any
         finite values: a residual is defined everywhere)."""
         a, single = as_rows(q, 3, "q")
         b, _ = as_rows(phi, 4, "phi", rows=a.shape[0])
-        out = self._eval("vgt_loop_residual", a, b, single=single)[0]
+        out = self._eval("vgt_loop_residual", a, b, single=single, data=data)[0]
         return out[0] if single else out
 
-    def passive_rates(self, q, on_invalid: OnInvalid = "raise"):
+    def passive_rates(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
         """d(alpha, beta, gamma, theta)/dq (4x3), the paper's Appendix 1."""
-        return self._call("vgt_passive_rates", [(q, "q")], on_invalid, "passive_rates")
+        return self._call("vgt_passive_rates", [(q, "q")], on_invalid, "passive_rates", data)
 
-    def jacobian(self, q, on_invalid: OnInvalid = "raise"):
+    def jacobian(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
         """Task Jacobian d(x, y, theta)/dq (3x3), Eq. 13."""
-        return self._call("vgt_jacobian", [(q, "q")], on_invalid, "jacobian")
+        return self._call("vgt_jacobian", [(q, "q")], on_invalid, "jacobian", data)
 
-    def jacobian_det(self, q, on_invalid: OnInvalid = "raise"):
+    def jacobian_det(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
         """det J, Eq. 14 (the derived form, not the paper's printed one: see check-derivation)."""
-        return self._call("vgt_jacobian_det", [(q, "q")], on_invalid, "jacobian_det")
+        return self._call("vgt_jacobian_det", [(q, "q")], on_invalid, "jacobian_det", data)
 
     # --- dynamics (paper section 2.2) ------------------------------------------------------------
-    def mass_matrix(self, q, on_invalid: OnInvalid = "raise"):
+    def mass_matrix(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
         """Inertia matrix M(q) (3x3) of Eq. 18."""
-        return self._call("vgt_mass_matrix", [(q, "q")], on_invalid, "mass_matrix")
+        return self._call("vgt_mass_matrix", [(q, "q")], on_invalid, "mass_matrix", data)
 
-    def bias(self, q, qd, on_invalid: OnInvalid = "raise"):
+    def bias(self, q, qd, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
         """C(q, qdot) of Eq. 18: velocity-product forces plus viscous friction c qdot [N]."""
-        return self._call("vgt_bias", [(q, "q"), (qd, "qd")], on_invalid, "bias")
+        return self._call("vgt_bias", [(q, "q"), (qd, "qd")], on_invalid, "bias", data)
 
-    def mc(self, q, qd, on_invalid: OnInvalid = "raise"):
+    def mc(self, q, qd, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
         """The tuple (M(q), C(q, qdot)) of Eq. 18 in one compiled call (masked: one ``Masked``
         whose value is that tuple)."""
-        return self._call("vgt_mc", [(q, "q"), (qd, "qd")], on_invalid, "mc")
+        return self._call("vgt_mc", [(q, "q"), (qd, "qd")], on_invalid, "mc", data)
 
-    def passive_acc_bias(self, q, qd, on_invalid: OnInvalid = "raise"):
+    def passive_acc_bias(self, q, qd, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
         """Passive angular accelerations at qddot = 0 [rad/s^2]."""
         return self._call("vgt_passive_acc_bias", [(q, "q"), (qd, "qd")], on_invalid,
-                          "passive_acc_bias")
+                          "passive_acc_bias", data)
 
-    def forward_dynamics(self, q, qd, F, on_invalid: OnInvalid = "raise"):
+    def forward_dynamics(self, q, qd, F, on_invalid: OnInvalid = "raise", *,
+                         data: Data | None = None):
         """qddot = M^-1 (F - C) for the plant M qddot + C = F (add F_d to F yourself)."""
         return self._call("vgt_forward_dynamics", [(q, "q"), (qd, "qd"), (F, "F")], on_invalid,
-                          "forward_dynamics")
+                          "forward_dynamics", data)
 
-    def kinetic_energy(self, q, qd, on_invalid: OnInvalid = "raise"):
+    def kinetic_energy(self, q, qd, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
         """Kinetic energy 0.5 qdot^T M qdot [J]."""
         return self._call("vgt_kinetic_energy", [(q, "q"), (qd, "qd")], on_invalid,
-                          "kinetic_energy")
+                          "kinetic_energy", data)

@@ -72,4 +72,4 @@ def model_table(model: Model, q: ArrayLike = REFERENCE_Q) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["REFERENCE_Q", "REFERENCE_QD", "model_table", "reference_values"]
+__all__ = ("REFERENCE_Q", "REFERENCE_QD", "model_table", "reference_values")

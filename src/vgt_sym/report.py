@@ -183,7 +183,7 @@ def claims_table(results: dict) -> str:
             "|---|---|---|\n" + "\n".join(rows) + "\n")
 
 
-SECTIONS = [section_model, section_derivation, section_workspace, section_cases]
+SECTIONS = (section_model, section_derivation, section_workspace, section_cases)
 
 
 def write_report(model, out_dir: Path, progress: Progress | None = None) -> Path:
@@ -211,4 +211,4 @@ def write_report(model, out_dir: Path, progress: Progress | None = None) -> Path
     return path
 
 
-__all__ = ["REPORT_NAME", "SECTIONS", "Progress", "write_report"]
+__all__ = ("REPORT_NAME", "SECTIONS", "Progress", "write_report")

@@ -30,13 +30,14 @@ import ast
 import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import sympy as sp
 
 from .errors import FormulaFileError, UnsafeExpressionError, VgtError
 
 # name -> (SymPy function, allowed numbers of arguments)
-FUNCTIONS: Mapping[str, tuple[Callable, tuple[int, ...]]] = {
+FUNCTIONS: Mapping[str, tuple[Callable, tuple[int, ...]]] = MappingProxyType({
     "sin": (sp.sin, (1,)), "cos": (sp.cos, (1,)), "tan": (sp.tan, (1,)),
     "cot": (sp.cot, (1,)), "sec": (sp.sec, (1,)), "csc": (sp.csc, (1,)),
     "asin": (sp.asin, (1,)), "acos": (sp.acos, (1,)), "atan": (sp.atan, (1,)),
@@ -44,9 +45,9 @@ FUNCTIONS: Mapping[str, tuple[Callable, tuple[int, ...]]] = {
     "sinh": (sp.sinh, (1,)), "cosh": (sp.cosh, (1,)), "tanh": (sp.tanh, (1,)),
     "exp": (sp.exp, (1,)), "log": (sp.log, (1, 2)), "sqrt": (sp.sqrt, (1,)),
     "Abs": (sp.Abs, (1,)), "sign": (sp.sign, (1,)),
-}
-FORMULA_CONSTANTS: Mapping[str, sp.Expr] = {"pi": sp.pi}
-SREPR_CONSTANTS: Mapping[str, sp.Expr] = {"pi": sp.pi, "E": sp.E}
+})
+FORMULA_CONSTANTS: Mapping[str, sp.Expr] = MappingProxyType({"pi": sp.pi})
+SREPR_CONSTANTS: Mapping[str, sp.Expr] = MappingProxyType({"pi": sp.pi, "E": sp.E})
 # Assumptions that make codegen puts on its symbols (and their usual relatives).
 ASSUMPTIONS = frozenset({"real", "positive", "nonnegative", "negative", "nonpositive",
                          "nonzero", "integer", "finite", "extended_real"})
@@ -73,7 +74,8 @@ SREPR_LIMITS = Limits(chars=1_000_000, nodes=500_000, depth=200, digits=100, exp
 _IDENT = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
 _DECIMAL = re.compile(r"(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?\Z")
 _SREPR_HEADS = ("Symbol", "Integer", "Rational", "Float", "Add", "Mul", "Pow")
-_BINOPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**"}
+_BINOPS = MappingProxyType({ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/",
+                            ast.Pow: "**"})
 
 
 class _Refused(Exception):
@@ -406,5 +408,5 @@ def parse_srepr(text, where: str, error: type[VgtError] | None = None,
     return _run(_SreprBuilder, text, limits, where, error)
 
 
-__all__ = ["FUNCTIONS", "Limits", "FORMULA_LIMITS", "SREPR_LIMITS", "parse_formula",
-           "parse_srepr"]
+__all__ = ("FUNCTIONS", "Limits", "FORMULA_LIMITS", "SREPR_LIMITS", "parse_formula",
+           "parse_srepr")

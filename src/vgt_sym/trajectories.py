@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -32,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import InvalidInputError
 from .validate import as_float, as_real, as_times, frozen
 
-__all__ = [
+__all__ = (
     "CASE1_BREAKS",
     "CASE1_DURATION",
     "CASE1_K1",
@@ -53,7 +54,7 @@ __all__ = [
     "case2_eval",
     "from_arrays",
     "from_callable",
-]
+)
 
 FloatArray = NDArray[np.float64]
 #: ``fn(t) -> (p, v, a)``: ``t`` of shape (N,), each result of shape (N, 2), SI units.
@@ -386,4 +387,5 @@ def case2(dt: float = 1e-3) -> TaskTrajectory:
 
 
 #: The paper's two test trajectories by name, each a function ``dt -> TaskTrajectory``.
-CASES: dict[str, Callable[..., TaskTrajectory]] = {"case1": case1, "case2": case2}
+CASES: MappingProxyType[str, Callable[..., TaskTrajectory]] = MappingProxyType(
+    {"case1": case1, "case2": case2})

@@ -207,7 +207,7 @@ def frozen(a, dtype=np.float64) -> np.ndarray:
     return out
 
 
-__all__ = [
+__all__ = (
     "ON_INVALID",
     "SEED_MAX",
     "as_array",
@@ -220,4 +220,4 @@ __all__ = [
     "check_choice",
     "check_on_invalid",
     "frozen",
-]
+)

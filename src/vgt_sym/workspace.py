@@ -2,7 +2,10 @@
 
 Everything here takes and returns NumPy arrays in SI units (metres, radians); only
 :func:`summary` (``*_deg``, ``*_mm*`` keys) and :func:`plot_workspace` use millimetres and
-degrees, and they say so.
+degrees, and they say so. Every function takes ``data=`` (a :class:`~vgt_sym.data.Data`, one per
+thread; default: the model's default data of the calling thread): the model is evaluated in its
+buffers, and the polygon, its distance index, the polar sides and the orientation range are
+cached in it (computed once per Data).
 
 Reachable workspace: boundary curves R1-R6 (paper Eqs. 7-9)
 ------------------------------------------------------------
@@ -82,19 +85,20 @@ differentiable CasADi function), checked against the box vertices and a grid.
 from __future__ import annotations
 
 import itertools
-import weakref
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .data import Data, data_for
 from .errors import SolverError, VgtError
 from .model import Model
 
-__all__ = [
+__all__ = (
     "BOUNDARY_ORDER",
     "PIECES",
     "OrientationMap",
@@ -110,7 +114,7 @@ __all__ = [
     "reachable_boundary",
     "reachable_polygon",
     "summary",
-]
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -135,7 +139,7 @@ class Piece(NamedTuple):
 _L, _H = "min", "max"
 
 #: The six boundary pieces R1-R6 (paper Eqs. 7-9) in counter-clockwise order.
-PIECES: dict[str, Piece] = {
+PIECES: MappingProxyType[str, Piece] = MappingProxyType({
     "R1": Piece((_H, _L, _H), (_H, _H, _H), 1,
                 "s1 = s1_max, s3 = s3_max, s2 free: circle about A0 (Eq. 7, max)"),
     "R5": Piece((_H, _H, _H), (_H, _H, _L), 2,
@@ -148,16 +152,15 @@ PIECES: dict[str, Piece] = {
                 "s1 = s1_min, s2 = s2_min, s3 free: polar curve about A0 (Eq. 9, min)"),
     "R4": Piece((_L, _L, _H), (_H, _L, _H), 0,
                 "s2 = s2_min, s3 = s3_max, s1 free: circle of radius d about B11 (Eq. 8, min)"),
-}
+})
 #: Names of the pieces in the order the closed boundary traverses them (counter-clockwise).
 BOUNDARY_ORDER: tuple[str, ...] = tuple(PIECES)
 
-# Per-model caches (a Model is read-only, so results are cached beside it, not on it).
-_CACHE: weakref.WeakKeyDictionary[Model, dict] = weakref.WeakKeyDictionary()
 
-
-def _cache(model: Model) -> dict:
-    return _CACHE.setdefault(model, {})
+def _cache(data: Data) -> dict:
+    """The workspace results cached in ``data`` (a Model is read-only, so they live in its
+    Data: one per thread, like every other per-call state)."""
+    return data._workspace
 
 
 def _vertex(model: Model, v: tuple[str, str, str]) -> FloatArray:
@@ -172,7 +175,7 @@ class BoundaryStructureError(VgtError):
     """The R1-R6 description of the boundary does not hold for this geometry."""
 
 
-def require_full_assembly(model: Model, n: int = 9) -> None:
+def require_full_assembly(model: Model, n: int = 9, *, data: Data | None = None) -> None:
     """The six-edge boundary R1-R6 holds where the whole stroke box assembles (as for the
     paper's geometry); elsewhere part of the border is the singular set, not a stroke limit."""
     grid = model.params.stroke_grid(n)
@@ -185,7 +188,8 @@ def require_full_assembly(model: Model, n: int = 9) -> None:
             f"and the area is then estimated from the orientation map's grid")
 
 
-def boundary_strokes(model: Model, n: int = 400) -> dict[str, FloatArray]:
+def boundary_strokes(model: Model, n: int = 400, *,
+                     data: Data | None = None) -> dict[str, FloatArray]:
     """Strokes q (n, 3) [m] along each box edge whose image is a boundary piece R1-R6.
 
     Keys in :data:`BOUNDARY_ORDER` (counter-clockwise); each edge is sampled uniformly from its
@@ -193,7 +197,7 @@ def boundary_strokes(model: Model, n: int = 400) -> dict[str, FloatArray]:
     """
     if n < 2:
         raise ValueError(f"n must be at least 2, not {n}")
-    require_full_assembly(model)
+    require_full_assembly(model, data=data)
     out = {}
     for name, piece in PIECES.items():
         a, b = _vertex(model, piece.start), _vertex(model, piece.end)
@@ -203,7 +207,8 @@ def boundary_strokes(model: Model, n: int = 400) -> dict[str, FloatArray]:
     return out
 
 
-def reachable_boundary(model: Model, n: int = 400) -> dict[str, FloatArray]:
+def reachable_boundary(model: Model, n: int = 400, *,
+                       data: Data | None = None) -> dict[str, FloatArray]:
     """Boundary curves R1-R6 (paper Eqs. 7-9) of the reachable workspace of O2, in metres.
 
     Returns ``{name: (n, 2) array of (x, y)}`` in the counter-clockwise order of
@@ -214,19 +219,22 @@ def reachable_boundary(model: Model, n: int = 400) -> dict[str, FloatArray]:
     R3/R4 ``|O2 - B11| = d`` with B11 fixed by (s2, s3) at (max, min)/(min, max) (Eq. 8),
     R5/R6 the same radius law with s1 at max/min and s3 free (Eq. 9).
     """
-    return {name: model.fk(q)[:, :2].copy() for name, q in boundary_strokes(model, n).items()}
+    return {name: model.fk(q, data=data)[:, :2].copy()
+            for name, q in boundary_strokes(model, n, data=data).items()}
 
 
-def reachable_polygon(model: Model, n: int = POLYGON_N) -> FloatArray:
+def reachable_polygon(model: Model, n: int = POLYGON_N, *,
+                      data: Data | None = None) -> FloatArray:
     """The reachable-workspace boundary as a closed counter-clockwise polygon (K, 2) [m].
 
     The pieces of :func:`reachable_boundary` (``n`` points each) joined in order, without the
     repeated joints; the first vertex is repeated at the end (``K = 6 (n - 1) + 1``).
     """
     key = ("polygon", n)
-    cache = _cache(model)
+    data = data_for(model, data)
+    cache = _cache(data)
     if key not in cache:
-        pieces = reachable_boundary(model, n)
+        pieces = reachable_boundary(model, n, data=data)
         poly = np.concatenate([c[:-1] for c in pieces.values()] + [pieces["R1"][:1]])
         poly.setflags(write=False)
         cache[key] = poly
@@ -238,9 +246,9 @@ def _shoelace(poly: FloatArray) -> float:
     return 0.5 * float(np.sum(x[:-1] * y[1:] - x[1:] * y[:-1]))
 
 
-def area_mm2(model: Model, n: int = POLYGON_N) -> float:
+def area_mm2(model: Model, n: int = POLYGON_N, *, data: Data | None = None) -> float:
     """Area of the reachable workspace [mm^2] (shoelace formula on :func:`reachable_polygon`)."""
-    return _shoelace(reachable_polygon(model, n)) * 1e6
+    return _shoelace(reachable_polygon(model, n, data=data)) * 1e6
 
 
 def _segment_dist2(p: FloatArray, a: FloatArray, seg: FloatArray) -> FloatArray:
@@ -253,13 +261,15 @@ def _segment_dist2(p: FloatArray, a: FloatArray, seg: FloatArray) -> FloatArray:
     return dx * dx + dy * dy
 
 
-def _distance_index(model: Model, n: int, group: int = 80) -> tuple[FloatArray, ...]:
+def _distance_index(model: Model, n: int, group: int = 80, *,
+                    data: Data | None = None) -> tuple[FloatArray, ...]:
     """The polygon's segments in groups of ``group``, with each group's chord and the largest
     distance of the group's vertices from it (for the bound of :func:`boundary_distance`)."""
     key = ("distance_index", n, group)
-    cache = _cache(model)
+    data = data_for(model, data)
+    cache = _cache(data)
     if key not in cache:
-        poly = reachable_polygon(model, n)
+        poly = reachable_polygon(model, n, data=data)
         ngroups = -(-(len(poly) - 1) // group)
         pad = np.concatenate([poly, np.repeat(poly[-1:], ngroups * group + 1 - len(poly), 0)])
         fine_a = np.stack([pad[i * group:(i + 1) * group] for i in range(ngroups)])
@@ -270,14 +280,15 @@ def _distance_index(model: Model, n: int, group: int = 80) -> tuple[FloatArray, 
     return cache[key]
 
 
-def boundary_distance(model: Model, xy: ArrayLike, n: int = POLYGON_N) -> FloatArray:
+def boundary_distance(model: Model, xy: ArrayLike, n: int = POLYGON_N, *,
+                      data: Data | None = None) -> FloatArray:
     """Unsigned distance [m] from each point (N, 2) to the boundary polygon.
 
     Exact distance to :func:`reachable_polygon`, found through a coarse polygon (every
     ``group``-th vertex) and a bound on how far the fine polygon strays from it.
     """
     pts = np.atleast_2d(np.asarray(xy, dtype=float))
-    fine_a, fine_seg, chord_a, chord_seg, dev = _distance_index(model, n)
+    fine_a, fine_seg, chord_a, chord_seg, dev = _distance_index(model, n, data=data)
     out = np.empty(len(pts))
     chunk = max(1, 4_000_000 // len(chord_a))
     for i in range(0, len(pts), chunk):
@@ -293,13 +304,14 @@ def boundary_distance(model: Model, xy: ArrayLike, n: int = POLYGON_N) -> FloatA
     return out
 
 
-def _polar_sides(model: Model, n: int) -> tuple[FloatArray, ...]:
+def _polar_sides(model: Model, n: int, *, data: Data | None = None) -> tuple[FloatArray, ...]:
     """Polar description of W about A0 (module docstring): r_min, r_max and the tabulated
     sides ``psi = Psi_lo(r)`` (R6 + R4) and ``psi = Psi_hi(r)`` (R3 + R5), r increasing."""
     key = ("polar", n)
-    cache = _cache(model)
+    data = data_for(model, data)
+    cache = _cache(data)
     if key not in cache:
-        pc = reachable_boundary(model, n)
+        pc = reachable_boundary(model, n, data=data)
         b = model.params.b
         right = np.concatenate([pc["R6"][:-1], pc["R4"]])
         left = np.concatenate([pc["R3"][::-1][:-1], pc["R5"][::-1]])
@@ -318,7 +330,8 @@ def _polar_sides(model: Model, n: int) -> tuple[FloatArray, ...]:
     return cache[key]
 
 
-def contains(model: Model, xy: ArrayLike, tol: float = 0.0, n: int = POLYGON_N) -> NDArray:
+def contains(model: Model, xy: ArrayLike, tol: float = 0.0, n: int = POLYGON_N, *,
+             data: Data | None = None) -> NDArray:
     """True where the point(s) ``xy`` [m], (2,) or (N, 2), lie in the reachable workspace.
 
     Exact polar test about A0 (module docstring): ``r_min <= r <= r_max`` (R2, R1 of Eq. 7) and
@@ -331,7 +344,7 @@ def contains(model: Model, xy: ArrayLike, tol: float = 0.0, n: int = POLYGON_N) 
     pts = np.atleast_2d(pts)
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise ValueError(f"xy has shape {np.shape(xy)}; expected (2,) or (N, 2) in metres")
-    r_min, r_max, r_lo, psi_lo, r_hi, psi_hi, slope = _polar_sides(model, n)
+    r_min, r_max, r_lo, psi_lo, r_hi, psi_hi, slope = _polar_sides(model, n, data=data)
     b = model.params.b
     r = np.hypot(pts[:, 0] + b, pts[:, 1])
     psi = np.arctan2(pts[:, 1], pts[:, 0] + b)
@@ -344,7 +357,7 @@ def contains(model: Model, xy: ArrayLike, tol: float = 0.0, n: int = POLYGON_N) 
         cand = (~inside & (r >= r_min - tol) & (r <= r_max + tol)
                 & (psi >= lo - slack) & (psi <= hi + slack))
         if cand.any():
-            inside[cand] = boundary_distance(model, pts[cand], n) <= tol
+            inside[cand] = boundary_distance(model, pts[cand], n, data=data) <= tol
     return bool(inside[0]) if single else inside
 
 
@@ -379,10 +392,11 @@ def _theta_solver(model: Model, sign: float) -> ca.Function:
                      {"x": q, "f": sign * theta, "g": cosines}, opts)
 
 
-def _kkt_box_ok(model: Model, q: FloatArray, sign: float, tol: float = 1e-9) -> bool:
+def _kkt_box_ok(model: Model, q: FloatArray, sign: float, tol: float = 1e-9, *,
+                data: Data | None = None) -> bool:
     """First-order optimality of ``min sign * theta`` over the box at q (projected gradient)."""
     p = model.params
-    g = sign * model.jacobian(q)[2]
+    g = sign * model.jacobian(q, data=data)[2]
     at_lo = q <= p.s_min + tol
     at_hi = q >= p.s_max - tol
     free = ~(at_lo | at_hi)
@@ -390,7 +404,8 @@ def _kkt_box_ok(model: Model, q: FloatArray, sign: float, tol: float = 1e-9) -> 
                 and np.all(np.abs(g[free]) <= 1e-7))
 
 
-def orientation_range(model: Model, n_starts: int = 3) -> OrientationRange:
+def orientation_range(model: Model, n_starts: int = 3, *,
+                      data: Data | None = None) -> OrientationRange:
     """Range ``[theta_min, theta_max]`` [rad] of the top plate over the whole workspace.
 
     The paper (section 2.1) reports about [-30.3 deg, 32.9 deg]. Computed as
@@ -401,7 +416,8 @@ def orientation_range(model: Model, n_starts: int = 3) -> OrientationRange:
     geometry both extremes are box vertices where every stroke is at a limit.
     """
     key = ("orientation_range", n_starts)
-    cache = _cache(model)
+    data = data_for(model, data)
+    cache = _cache(data)
     if key in cache:
         return cache[key]
     p = model.params
@@ -421,15 +437,15 @@ def orientation_range(model: Model, n_starts: int = 3) -> OrientationRange:
                 cands.append(np.clip(np.asarray(sol["x"], float).ravel(), lo, hi)[None])
         cands = np.concatenate(cands)
         cands = cands[model.assembles(cands)]
-        vals = sign * model.fk(cands)[:, 2]
+        vals = sign * model.fk(cands, data=data)[:, 2]
         k = int(np.argmin(vals))
         q = cands[k].copy()
-        on_closure_border = np.max(np.abs(model.closure(q))) > 1 - 1e-6
-        if not on_closure_border and not _kkt_box_ok(model, q, sign):
+        on_closure_border = np.max(np.abs(model.closure(q, data=data))) > 1 - 1e-6
+        if not on_closure_border and not _kkt_box_ok(model, q, sign, data=data):
             raise SolverError(f"orientation extreme ({'min' if sign > 0 else 'max'}) at q = "
                               f"{q.tolist()} m fails the box KKT conditions")
         q.setflags(write=False)
-        result.append((float(model.fk(q)[2]), q))
+        result.append((float(model.fk(q, data=data)[2]), q))
     out = OrientationRange(result[0][0], result[1][0], result[0][1], result[1][1])
     cache[key] = out
     return out
@@ -466,20 +482,21 @@ class OrientationMap:
         return np.isfinite(self.theta_min)
 
 
-def _feasible(model: Model, xy: FloatArray, theta: FloatArray) -> NDArray[np.bool_]:
+def _feasible(model: Model, xy: FloatArray, theta: FloatArray,
+              data: Data) -> NDArray[np.bool_]:
     """Whether each pose (xy[i], theta[i]) has an IK solution within the strokes."""
     if len(xy) == 0:
         return np.zeros(0, bool)
-    return model.ik(np.column_stack([xy, theta]), on_invalid="mask").valid
+    return model.ik(np.column_stack([xy, theta]), on_invalid="mask", data=data).valid
 
 
 def _bisect(model: Model, xy: FloatArray, good: FloatArray, bad: FloatArray,
-            tol: float) -> FloatArray:
+            tol: float, data: Data) -> FloatArray:
     """Move ``good`` (feasible) and ``bad`` (infeasible) theta together to within ``tol``."""
     good, bad = good.copy(), bad.copy()
     while len(good) and np.max(np.abs(good - bad)) > tol:
         mid = 0.5 * (good + bad)
-        ok = _feasible(model, xy, mid)
+        ok = _feasible(model, xy, mid, data)
         good = np.where(ok, mid, good)
         bad = np.where(ok, bad, mid)
     return good
@@ -488,7 +505,8 @@ def _bisect(model: Model, xy: FloatArray, good: FloatArray, bad: FloatArray,
 def orientation_map(model: Model, nx: int = 121, ny: int = 121, ntheta: int = 241, *,
                     xlim: tuple[float, float] | None = None,
                     ylim: tuple[float, float] | None = None,
-                    tol: float = 1e-10, chunk: int = 1_000_000) -> OrientationMap:
+                    tol: float = 1e-10, chunk: int = 1_000_000,
+                    data: Data | None = None) -> OrientationMap:
     """Orientation workspace by direct search (paper Fig. 2), through the compiled model.
 
     On an ``nx`` x ``ny`` grid over ``xlim`` x ``ylim`` [m] (default: the bounding box of the
@@ -506,18 +524,18 @@ def orientation_map(model: Model, nx: int = 121, ny: int = 121, ntheta: int = 24
         raise ValueError("need nx, ny >= 2 and ntheta >= 3")
     if xlim is None or ylim is None:
         try:
-            poly = reachable_polygon(model)
+            poly = reachable_polygon(model, data=data)
         except BoundaryStructureError:  # bounding box of a dense sampling instead, padded
             p = model.params
             q = np.random.default_rng(0).uniform(p.s_min, p.s_max, (200_000, 3))
-            poly = model.fk(q[model.assembles(q)])[:, :2]
+            poly = model.fk(q[model.assembles(q)], data=data)[:, :2]
             poly = np.vstack([poly.min(axis=0) - 2e-3, poly.max(axis=0) + 2e-3])
         lo, hi = poly.min(axis=0), poly.max(axis=0)
         xlim = xlim if xlim is not None else (float(lo[0]), float(hi[0]))
         ylim = ylim if ylim is not None else (float(lo[1]), float(hi[1]))
     x = np.linspace(*xlim, nx)
     y = np.linspace(*ylim, ny)
-    rng = orientation_range(model)
+    rng = orientation_range(model, data=data)
     pad = np.radians(0.5)
     theta = np.linspace(rng.theta_min - pad, rng.theta_max + pad, ntheta)
     xx, yy = np.meshgrid(x, y)  # (ny, nx): [iy, ix]
@@ -530,8 +548,8 @@ def orientation_map(model: Model, nx: int = 121, ny: int = 121, ntheta: int = 24
         poses = np.empty((len(p), ntheta, 3))
         poses[..., :2] = p[:, None, :]
         poses[..., 2] = theta[None, :]
-        valid[i:i + rows] = model.ik(poses.reshape(-1, 3), on_invalid="mask").valid.reshape(
-            len(p), ntheta)
+        valid[i:i + rows] = model.ik(poses.reshape(-1, 3), on_invalid="mask",
+                                     data=data).valid.reshape(len(p), ntheta)
     anyv = valid.any(axis=1)
     runs = (np.count_nonzero(np.diff(valid.astype(np.int8), axis=1) == 1, axis=1)
             + valid[:, 0]).astype(np.int64)
@@ -544,8 +562,8 @@ def orientation_map(model: Model, nx: int = 121, ny: int = 121, ntheta: int = 24
     # The padded grid ends are infeasible, so first >= 1 and last <= ntheta - 2; guard anyway.
     lo_bad = theta[np.maximum(f - 1, 0)]
     hi_bad = theta[np.minimum(la + 1, ntheta - 1)]
-    tmin[idx] = _bisect(model, pxy, theta[f], lo_bad, tol)
-    tmax[idx] = _bisect(model, pxy, theta[la], hi_bad, tol)
+    tmin[idx] = _bisect(model, pxy, theta[f], lo_bad, tol, data)
+    tmax[idx] = _bisect(model, pxy, theta[la], hi_bad, tol, data)
     shape = (ny, nx)
     return OrientationMap(x=x, y=y, theta_min=tmin.reshape(shape), theta_max=tmax.reshape(shape),
                           n_intervals=runs.reshape(shape), theta=theta)
@@ -554,7 +572,7 @@ def orientation_map(model: Model, nx: int = 121, ny: int = 121, ntheta: int = 24
 # --- summary and figure ---------------------------------------------------------------------
 
 
-def summary(model: Model) -> dict:
+def summary(model: Model, *, data: Data | None = None) -> dict:
     """Workspace figures of merit (degrees and millimetres where the key says so).
 
     ``theta_min_deg``/``theta_max_deg`` and ``q_theta_min``/``q_theta_max`` [m] from
@@ -563,13 +581,13 @@ def summary(model: Model) -> dict:
     [mm], and ``grid_theta_*_deg`` from a 41^3 grid of the stroke box as a check.
     """
     p = model.params
-    rng = orientation_range(model)
+    rng = orientation_range(model, data=data)
     try:
-        poly = reachable_polygon(model)
+        poly = reachable_polygon(model, data=data)
     except BoundaryStructureError as exc:
-        return _summary_without_boundary(model, rng, str(exc))
-    th = model.fk(p.stroke_grid(41))[:, 2]
-    pieces = reachable_boundary(model, 2)
+        return _summary_without_boundary(model, rng, str(exc), data)
+    th = model.fk(p.stroke_grid(41), data=data)[:, 2]
+    pieces = reachable_boundary(model, 2, data=data)
     return {
         "theta_min_deg": float(np.degrees(rng.theta_min)),
         "theta_max_deg": float(np.degrees(rng.theta_max)),
@@ -577,7 +595,7 @@ def summary(model: Model) -> dict:
         "q_theta_max": rng.q_max.tolist(),
         "grid_theta_min_deg": float(np.degrees(th.min())),
         "grid_theta_max_deg": float(np.degrees(th.max())),
-        "area_mm2": area_mm2(model),
+        "area_mm2": area_mm2(model, data=data),
         "perimeter_mm": float(np.sum(np.hypot(*np.diff(poly, axis=0).T)) * 1e3),
         "x_range_mm": (float(poly[:, 0].min() * 1e3), float(poly[:, 0].max() * 1e3)),
         "y_range_mm": (float(poly[:, 1].min() * 1e3), float(poly[:, 1].max() * 1e3)),
@@ -585,10 +603,11 @@ def summary(model: Model) -> dict:
     }
 
 
-def _summary_without_boundary(model: Model, rng: OrientationRange, why: str) -> dict:
+def _summary_without_boundary(model: Model, rng: OrientationRange, why: str,
+                              data: Data) -> dict:
     """Summary for a geometry without the R1-R6 structure: area from the reachable cells of a
     fine orientation map (direct search), so it is an estimate to about the cell size."""
-    omap = orientation_map(model, 241, 241, 121)
+    omap = orientation_map(model, 241, 241, 121, data=data)
     cell = (omap.x[1] - omap.x[0]) * (omap.y[1] - omap.y[0])
     return {
         "theta_min_deg": float(np.degrees(rng.theta_min)),
@@ -602,7 +621,8 @@ def _summary_without_boundary(model: Model, rng: OrientationRange, why: str) -> 
 
 
 def plot_workspace(model: Model, out_dir: str | Path, *, nx: int = 161, ny: int = 161,
-                   ntheta: int = 241, filename: str = "workspace.png") -> Path:
+                   ntheta: int = 241, filename: str = "workspace.png",
+                   data: Data | None = None) -> Path:
     """Write the workspace figure (paper Fig. 2) to ``out_dir/filename`` and return its path.
 
     Left: the boundary curves R1-R6 (Eqs. 7-9) of the reachable workspace, labelled, over the
@@ -620,14 +640,14 @@ def plot_workspace(model: Model, out_dir: str | Path, *, nx: int = 161, ny: int 
     out.mkdir(parents=True, exist_ok=True)
     path = out / filename
     try:
-        pieces = reachable_boundary(model, 300)
+        pieces = reachable_boundary(model, 300, data=data)
     except BoundaryStructureError:
         pieces = {}
-    omap = orientation_map(model, nx, ny, ntheta)
-    rng = orientation_range(model)
+    omap = orientation_map(model, nx, ny, ntheta, data=data)
+    rng = orientation_range(model, data=data)
     p = model.params
     q = np.random.default_rng(0).uniform(p.s_min, p.s_max, (4000, 3))
-    xy = model.fk(q[model.assembles(q)])[:, :2] * 1e3
+    xy = model.fk(q[model.assembles(q)], data=data)[:, :2] * 1e3
     colors = plt.get_cmap("tab10").colors
 
     fig = plt.figure(figsize=(19, 7.5), layout="constrained")
@@ -642,8 +662,8 @@ def plot_workspace(model: Model, out_dir: str | Path, *, nx: int = 161, ny: int 
     ax1.set_aspect("equal")
     ax1.set_xlabel("x [mm]")
     ax1.set_ylabel("y [mm]")
-    ax1.set_title(f"Reachable workspace of O2 (Eqs. 7-9), area {summary(model)['area_mm2']:.0f}"
-                  " mm$^2$")
+    area = summary(model, data=data)["area_mm2"]
+    ax1.set_title(f"Reachable workspace of O2 (Eqs. 7-9), area {area:.0f} mm$^2$")
     ax1.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=1)
 
     ax2 = fig.add_subplot(1, 3, 2)

@@ -14,4 +14,4 @@ directories without overwriting, and turns errors into exit codes (see :mod:`.ma
 
 from .main import build_parser, main
 
-__all__ = ["build_parser", "main"]
+__all__ = ("build_parser", "main")

@@ -13,6 +13,7 @@ import argparse
 import sys
 import traceback
 from pathlib import Path
+from types import MappingProxyType
 
 from .. import __version__
 from ..errors import UsageError, VgtError
@@ -22,7 +23,7 @@ PROG = "vgt-sym"
 SUBCOMMANDS = (check_derivation, info, workspace, resolve, run, report)
 COMMAND_NAMES = ("check-derivation", "info", "workspace", "resolve", "run", "report")
 #: Optional dependencies whose absence is the user's to fix, with the extra that installs them.
-OPTIONAL = {"matplotlib": "plot", "sympy": "codegen", "scipy": "test"}
+OPTIONAL = MappingProxyType({"matplotlib": "plot", "sympy": "codegen", "scipy": "test"})
 
 DESCRIPTION = """\
 The compiled symbolic model of the 3-DoF VGT planar parallel manipulator, and the studies of

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from types import MappingProxyType
 
 from . import options
 from .output import OutputDir
 
-FORMATS = {"csv": (".csv",), "npz": (".npz",), "both": (".csv", ".npz")}
+FORMATS = MappingProxyType({"csv": (".csv",), "npz": (".npz",), "both": (".csv", ".npz")})
 
 DESCRIPTION = """\
 Resolve the redundancy of case1 or case2: the orientation theta(t) that minimizes the joint

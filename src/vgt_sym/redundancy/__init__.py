@@ -16,7 +16,9 @@ The package, one responsibility a module:
 * :mod:`.methods`: how: grid search, NLP blocks, Newton polish, rates by implicit
   differentiation (:func:`resolve`, :func:`resolve_trajectory`);
 * :mod:`.verification`: the KKT and stroke-limit checks every point passes;
-* :mod:`.resolver`: the per-model functions and the IPOPT solver cache (the only state);
+* :mod:`.resolver`: the functions, evaluators and IPOPT solvers a
+  :class:`~vgt_sym.data.Data` keeps for the resolution (the only state; ``data=`` of
+  :func:`resolve`);
 * :mod:`.io`: :func:`save`, :data:`COLUMNS`, :data:`UNITS`.
 
 Every function evaluated per point (Eq. 19, the NLP's derivatives, the verification, the polish,
@@ -44,7 +46,7 @@ from .verification import COST_TOL, KKT_TOL, LIMIT_TOL, POLISH_MAX_STEP
 
 _theta_range = theta_range
 
-__all__ = [
+__all__ = (
     "COLUMNS",
     "COST_TOL",
     "GRID_STEP",
@@ -63,4 +65,4 @@ __all__ = [
     "save",
     "stroke_margin",
     "theta_range",
-]
+)

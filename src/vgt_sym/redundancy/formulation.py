@@ -23,6 +23,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..data import Data
 from ..model import Model
 from ..validate import as_rows
 
@@ -33,17 +34,19 @@ COST_FUNCTION = "vgt_joint_limit_cost"  #: the generated Eq. 19
 NLP_FUNCTIONS = ("vgt_red_f", "vgt_red_g", "vgt_red_gf", "vgt_red_jg", "vgt_red_h")
 
 
-def joint_limit_cost(model: Model, q: ArrayLike) -> FloatArray | float:
+def joint_limit_cost(model: Model, q: ArrayLike, *,
+                     data: Data | None = None) -> FloatArray | float:
     """Joint-limit-avoidance cost Phi(q) of Eq. 19 for strokes q, (3,) or (N, 3) [m].
 
-    Evaluates the generated ``vgt_joint_limit_cost`` (one row, or its C map over a batch); a
-    NaN row gives a NaN cost (masked IK results can be passed as they are).
+    Evaluates the generated ``vgt_joint_limit_cost`` (one row, or its C map over a batch) in
+    ``data`` (default: the model's default data of this thread); a NaN row gives a NaN cost
+    (masked IK results can be passed as they are).
     """
     a = np.asarray(q)
     lead = a.shape[:-1]
     flat = a.reshape(-1, 3) if a.ndim > 2 and a.shape[-1] == 3 else q  # (..., 3) as rows
     rows, single = as_rows(flat, 3, "q", finite=False)
-    out = model._eval(COST_FUNCTION, rows, single=single)[0][:, 0]
+    out = model._eval(COST_FUNCTION, rows, single=single, data=data)[0][:, 0]
     return float(out[0]) if single else out.reshape(lead)
 
 
@@ -53,7 +56,7 @@ def stroke_margin(model: Model, q: FloatArray) -> FloatArray:
     return np.minimum(q - p.s_min, p.s_max - q).min(axis=-1)
 
 
-def theta_range(model: Model, n: int = 17) -> tuple[float, float]:
+def theta_range(model: Model, n: int = 17, *, data: Data | None = None) -> tuple[float, float]:
     """An interval [rad] that holds every orientation theta of the stroke box.
 
     theta = fk(q)[2] on an n^3 grid of the box (vertices included), widened on both sides by
@@ -68,8 +71,8 @@ def theta_range(model: Model, n: int = 17) -> tuple[float, float]:
     # singular border |grad theta| grows without bound, so the widening is capped (a wider
     # interval only costs grid points, the IK feasibility test decides).
     q = q[model.assembles(q)]
-    theta = model.fk(q)[:, 2]
-    lip = np.linalg.norm(model.jacobian(q)[:, 2, :], axis=1).max()
+    theta = model.fk(q, data=data)[:, 2]
+    lip = np.linalg.norm(model.jacobian(q, data=data)[:, 2, :], axis=1).max()
     pad = min(2.0 * lip * 0.5 * np.linalg.norm((par.s_max - par.s_min) / (n - 1)),
               math.radians(15.0))
     return float(max(theta.min() - pad, -math.pi)), float(min(theta.max() + pad, math.pi))

@@ -58,6 +58,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..data import Data, data_for
 from ..errors import InvalidInputError, SolverError
 from ..model import Model
 from ..validate import as_array, as_float, as_times, check_choice, frozen
@@ -80,7 +81,8 @@ MAX_BLOCK = 8192  #: most points in one NLP (IPOPT scales linearly up to about t
 
 
 def resolve(model: Model, t: ArrayLike, p: ArrayLike, v: ArrayLike, a: ArrayLike, *,
-            method: Method = "nlp", grid_step: float = GRID_STEP) -> Resolution:
+            method: Method = "nlp", grid_step: float = GRID_STEP,
+            data: Data | None = None) -> Resolution:
     """Resolve the redundancy of a planar task by minimizing Eq. 19 (paper section 2.3.1).
 
     Args:
@@ -96,6 +98,8 @@ def resolve(model: Model, t: ArrayLike, p: ArrayLike, v: ArrayLike, a: ArrayLike
             IPOPT solver (with the stroke constraints) called point by point, warm started from
             the previous point. All give the same solution.
         grid_step: step of the global theta grid [rad], in (0, 10 deg].
+        data: the :class:`~vgt_sym.data.Data` whose solvers and buffers are used (one per
+            thread; default: the model's default data of the calling thread).
 
     Returns:
         A :class:`Resolution` with ``q``, ``qd``, ``qdd`` (N, 3) and the rest.
@@ -108,6 +112,7 @@ def resolve(model: Model, t: ArrayLike, p: ArrayLike, v: ArrayLike, a: ArrayLike
         SolverError: IPOPT did not solve a point (the message says what it returned).
     """
     t0 = time.perf_counter()
+    data = data_for(model, data)
     check_choice(method, METHODS, "method")
     grid_step = as_float(grid_step, "grid_step", positive=True)
     if grid_step > math.radians(10):
@@ -115,18 +120,17 @@ def resolve(model: Model, t: ArrayLike, p: ArrayLike, v: ArrayLike, a: ArrayLike
     t = as_times(t, "t", min_samples=1)
     n = t.shape[0]
     p, v, a = (as_array(x, (n, 2), name) for x, name in ((p, "p"), (v, "v"), (a, "a")))
-    res = resolver(model)
-    with res.lock:
-        return _resolve_locked(res, t, p, v, a, method, grid_step, t0)
+    return _resolve(resolver(data), t, p, v, a, method, grid_step, t0)
 
 
 def resolve_trajectory(model: Model, traj, **kwargs) -> Resolution:
-    """:func:`resolve` of a :class:`~vgt_sym.trajectories.TaskTrajectory`."""
+    """:func:`resolve` of a :class:`~vgt_sym.trajectories.TaskTrajectory` (``kwargs``:
+    ``method``, ``grid_step``, ``data``)."""
     return resolve(model, traj.t, traj.p, traj.v, traj.a, **kwargs)
 
 
-def _resolve_locked(res: Resolver, t, p, v, a, method: str, grid_step: float,
-                    t0: float) -> Resolution:
+def _resolve(res: Resolver, t, p, v, a, method: str, grid_step: float,
+             t0: float) -> Resolution:
     n = len(t)
     timings = {"setup": time.perf_counter() - t0}
     tic = time.perf_counter()
@@ -144,7 +148,7 @@ def _resolve_locked(res: Resolver, t, p, v, a, method: str, grid_step: float,
         q = res.model.symbolic("vgt_ik")(pose).full().ravel()
         mode = res.model.symbolic("vgt_ik_mode")(pose).full().ravel()
         if success and res.model.in_strokes(q, 0.0) and (mode > 0).all():
-            grid.theta0[k], grid.cost0[k] = th, joint_limit_cost(res.model, q)
+            grid.theta0[k], grid.cost0[k] = th, joint_limit_cost(res.model, q, data=res.data)
         else:
             infeasible.append((k, status))
     if infeasible:
@@ -218,7 +222,7 @@ def _resolve_locked(res: Resolver, t, p, v, a, method: str, grid_step: float,
 
     tic = time.perf_counter()
     q, qd, qdd, thd, thdd = _rates(res, theta, active, p, v, a)
-    cost = joint_limit_cost(res.model, q)
+    cost = joint_limit_cost(res.model, q, data=res.data)
     margin = check_strokes(res.model, t, p, q)
     jumps = np.zeros(0, dtype=np.int64)
     if n > 1:
@@ -464,7 +468,8 @@ def _solve_blocks(res: Resolver, kind: str, x0: FloatArray, p: FloatArray, lbx: 
 
 
 def _cost_at(res: Resolver, p: FloatArray, theta: FloatArray) -> FloatArray:
-    return joint_limit_cost(res.model, res.batch["vgt_red_eval"](theta[:, None].copy(), p)[0])
+    return joint_limit_cost(res.model, res.batch["vgt_red_eval"](theta[:, None].copy(), p)[0],
+                            data=res.data)
 
 
 def _polish(res: Resolver, p: FloatArray, theta: FloatArray):
