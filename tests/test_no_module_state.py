@@ -165,10 +165,9 @@ def _immutable(value, depth: int = 0) -> bool:
     return False
 
 
-@pytest.mark.parametrize("name", sorted(MODULES))
+# (cli.__main__ runs the CLI when imported; its source is checked above)
+@pytest.mark.parametrize("name", sorted(n for n in MODULES if not n.endswith("__main__")))
 def test_module_level_values_are_immutable(name):
-    if name.endswith("__main__"):
-        pytest.skip("runs the CLI when imported")
     module = importlib.import_module(name)
     tree = ast.parse(MODULES[name].read_text())
     faults = []
