@@ -4,20 +4,28 @@
 Eq. 25 or 26 (conventions.md's coefficients), its redundancy resolution (Eq. 19, IPOPT), and the
 computed force control of Eqs. 20-21 on the plant ``M qdd + C = F + F_d`` with docs/conventions.md's
 disturbance (seeded), fixed gains or gains tuned at every step by the genetic algorithm.
+
+A user's own path goes the same way: ``run_trajectory(model, task, "fixed", kp=..., kv=...)``
+(or ``run_case(model, task, ...)``) with a :class:`~vgt_sym.trajectories.TaskTrajectory`, e.g.
+``trajectories.from_csv("path.csv")``; :func:`resolve_trajectory` resolves it, refusing a path
+that leaves the workspace with the first sample outside named (:func:`check_workspace`).
 """
 
 from __future__ import annotations
 
+import re
 import time
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import trajectories
 from .closed_loop import Problem, Result, disturbance, error_metrics, simulate
 from .controllers import GA, FixedGains
-from .errors import InvalidInputError
+from .errors import InfeasibleTaskError, InvalidInputError
 from .model import Model
+from .validate import as_real
 
 CONTROLLERS = ("fixed", "ga-oracle", "ga-causal")
 # docs/conventions.md: fixed gains per case, chosen by the paper by trial and error.
@@ -25,6 +33,10 @@ FIXED_GAINS = {
     "case1": (np.diag([1e4, 1e4, 1e4]), np.diag([800.0, 800.0, 800.0])),
     "case2": (np.diag([1e3, 1e3, 1e3]), np.diag([900.0, 900.0, 900.0])),
 }
+#: Gains of a user trajectory when none are given: case 1's, the paper's stiffer pair
+#: (Kp = diag(10000) 1/s^2, Kv = diag(800) 1/s: closed-loop poles at about -12.7 and -787 1/s).
+#: With explicit Euler they are stable for dt up to about 2.5 ms.
+DEFAULT_GAINS = FIXED_GAINS["case1"]
 # The paper's reported numbers (section 3), shown beside ours; errors in mm.
 PAPER = {
     ("case1", "fixed"): {"max_error_mm": 0.2173, "rms_error_mm": 0.0896},
@@ -47,6 +59,74 @@ class CaseRun:
     p_actual: np.ndarray  # (N, 2) tool point of the simulated robot [m]
     error: np.ndarray  # (N,) task-space position error [m]
     metrics: dict
+    resolution: object = None  # the redundancy.Resolution that gave the joint reference
+    theta_error: np.ndarray | None = None  # (N,) theta(q(t)) - theta_d(t) [rad]
+
+
+def gain_matrix(value: ArrayLike, name: str) -> np.ndarray:
+    """A gain matrix (3, 3) of Eq. 21 from one number ``k`` (the diagonal ``k I``, ``k >= 0``),
+    nine numbers (row by row) or a (3, 3) array; finite real numbers only. Kp in 1/s^2, Kv in
+    1/s."""
+    a = as_real(value, name)
+    if a.size == 1:
+        k = float(a.reshape(()))
+        if k < 0:
+            raise InvalidInputError(f"{name} = {k!r}: a diagonal gain must be >= 0 (a negative "
+                                    "gain drives the error away)")
+        return np.eye(3) * k
+    if a.size == 9 and a.ndim in (1, 2) and (a.ndim == 1 or a.shape == (3, 3)):
+        return a.reshape(3, 3).copy()
+    raise InvalidInputError(f"{name} must be one number (a diagonal gain) or nine numbers "
+                            f"(the 3 x 3 matrix row by row), got {a.size} of shape {a.shape}")
+
+
+def check_workspace(model: Model, task: trajectories.TaskTrajectory) -> None:
+    """Refuse (:class:`InfeasibleTaskError`) a task path with a sample outside the reachable
+    workspace of the tool point (the region bounded by R1-R6, Eqs. 7-9), naming the first such
+    sample (index, line of its file, time, point in mm), how far outside it is and the boundary
+    piece it crosses, before any optimisation runs. (A geometry without the R1-R6 structure is
+    left to the redundancy resolution, which names the first infeasible point too.)"""
+    from . import workspace
+
+    try:
+        inside = workspace.contains(model, task.p, tol=1e-9)
+    except workspace.BoundaryStructureError:
+        return
+    if inside.all():
+        return
+    bad = np.flatnonzero(~inside)
+    k = int(bad[0])
+    pk = task.p[k]
+    dist = float(workspace.boundary_distance(model, pk[None, :])[0])
+    pieces = workspace.reachable_boundary(model, 400)
+    near = min(pieces, key=lambda n: float(np.min(np.hypot(*(pieces[n] - pk).T))))
+    more = f"; {len(bad)} of {len(task)} samples are outside" if len(bad) > 1 else ""
+    units = (" (x and y are in metres: values this large look like millimetres)"
+             if np.abs(task.p).max() > 1.0 else "")
+    raise InfeasibleTaskError(
+        f"{task.where(k)} lies {dist * 1e3:.4g} mm outside the reachable workspace of the tool "
+        f"point, beyond its boundary {near} ({workspace.PIECES[near].description}): no "
+        f"orientation puts every stroke inside [s_min, s_max] there{more}{units}; "
+        "vgt-sym workspace --out DIR draws the workspace")
+
+
+_TASK_POINT = re.compile(r"task point (\d+) at t = \S+ s, \(x, y\) = \([^)]*\) mm")
+
+
+def resolve_trajectory(model: Model, task: trajectories.TaskTrajectory, method: str = "nlp"):
+    """The redundancy resolution (Eq. 19) of a task path, after :func:`check_workspace`; an
+    infeasible point the resolution finds is named as a sample of ``task`` (its line too)."""
+    from . import redundancy
+
+    if not isinstance(task, trajectories.TaskTrajectory):
+        raise InvalidInputError(f"task must be a vgt_sym.trajectories.TaskTrajectory, not "
+                                f"{type(task).__name__}")
+    check_workspace(model, task)
+    try:
+        return redundancy.resolve_trajectory(model, task, method=method)
+    except InfeasibleTaskError as exc:
+        text = _TASK_POINT.sub(lambda m: task.where(int(m.group(1))), str(exc), count=1)
+        raise InfeasibleTaskError(text) from None
 
 
 def resolve_case(model: Model, case: str, dt: float = 1e-3):
@@ -59,18 +139,73 @@ def resolve_case(model: Model, case: str, dt: float = 1e-3):
     return task, resolve_trajectory(model, task)
 
 
-def run_case(model: Model, case: str, controller: str = "fixed", integrator: str = "euler",
-             seed: int = 0, dt: float = 1e-3, resolved=None, progress=None) -> CaseRun:
-    """Run one case study. ``resolved``: a (task, resolution) pair to reuse across runs."""
+def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: str = "fixed",
+             integrator: str = "euler", seed: int = 0, dt: float | None = None, resolved=None,
+             progress=None, *, kp: ArrayLike | None = None,
+             kv: ArrayLike | None = None) -> CaseRun:
+    """Run one case study (``case`` "case1" or "case2", sampled at ``dt``, default 1 ms), or a
+    user's :class:`~vgt_sym.trajectories.TaskTrajectory` (:func:`run_trajectory`; ``dt`` is
+    then its own). ``resolved``: a (task, resolution) pair to reuse across runs. ``kp``, ``kv``:
+    fixed gains instead of the case's (:func:`gain_matrix`; controller "fixed" only)."""
+    if isinstance(case, trajectories.TaskTrajectory):
+        if dt is not None:
+            raise InvalidInputError("dt is the sample step of a case; a TaskTrajectory has its "
+                                    "own times")
+        return run_trajectory(model, case, controller, integrator, seed, kp=kp, kv=kv,
+                              resolved=resolved[1] if resolved is not None else None,
+                              progress=progress)
+    if controller not in CONTROLLERS:
+        raise InvalidInputError(f"controller must be one of {CONTROLLERS}, not {controller!r}")
+    if case not in FIXED_GAINS:
+        raise InvalidInputError(f"case must be one of {sorted(FIXED_GAINS)} or a "
+                                f"TaskTrajectory, not {case!r}")
+    gains = _gains(controller, kp, kv, FIXED_GAINS[case])
+    t0 = time.perf_counter()
+    task, res = (resolved if resolved is not None
+                 else resolve_case(model, case, 1e-3 if dt is None else dt))
+    return _run(model, case, task, res, controller, integrator, seed, gains, progress, t0)
+
+
+def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: str = "fixed",
+                   integrator: str = "euler", seed: int = 0, *, kp: ArrayLike | None = None,
+                   kv: ArrayLike | None = None, resolved=None, progress=None) -> CaseRun:
+    """Run a user's task path in closed loop, as the cases run: its redundancy resolution
+    (:func:`resolve_trajectory`, or ``resolved``, a Resolution of it to reuse), the robot at rest
+    at q_d(0), the seeded disturbance, and fixed gains ``kp``, ``kv`` (:func:`gain_matrix`;
+    default :data:`DEFAULT_GAINS`) or the GA. The times must be uniformly spaced
+    (:func:`~vgt_sym.trajectories.uniform_step`): the closed loop has one control step."""
+    if not isinstance(task, trajectories.TaskTrajectory):
+        raise InvalidInputError(f"task must be a vgt_sym.trajectories.TaskTrajectory, not "
+                                f"{type(task).__name__}")
     if controller not in CONTROLLERS:
         raise InvalidInputError(f"controller must be one of {CONTROLLERS}, not {controller!r}")
     t0 = time.perf_counter()
-    task, res = resolved if resolved is not None else resolve_case(model, case, dt)
+    gains = _gains(controller, kp, kv, DEFAULT_GAINS)
+    trajectories.uniform_step(task)
+    res = resolved if resolved is not None else resolve_trajectory(model, task)
+    if len(res) != len(task) or not np.array_equal(res.t, task.t):
+        raise InvalidInputError("resolved is the resolution of another trajectory (its times "
+                                "differ from the task's)")
+    return _run(model, task.name, task, res, controller, integrator, seed, gains, progress, t0)
+
+
+def _gains(controller: str, kp, kv, default) -> tuple[np.ndarray, np.ndarray] | None:
+    if controller != "fixed":
+        if kp is not None or kv is not None:
+            raise InvalidInputError(f"kp and kv are fixed gains: they apply to the controller "
+                                    f"'fixed', not {controller!r} (the GA chooses its own)")
+        return None
+    return (default[0] if kp is None else gain_matrix(kp, "kp"),
+            default[1] if kv is None else gain_matrix(kv, "kv"))
+
+
+def _run(model: Model, name: str, task, res, controller: str, integrator: str, seed: int,
+         gains, progress, t0: float) -> CaseRun:
     n = len(task.t)
     # conventions.md: the robot at rest at q_d(0) (Problem's default start), the disturbance seeded
     problem = Problem(task.t, res.q, res.qd, res.qdd, p_task=task.p, fd=disturbance(n - 1, seed))
     if controller == "fixed":
-        ctrl = FixedGains(*FIXED_GAINS[case])
+        ctrl = FixedGains(*gains)
     else:
         ctrl = GA(fitness=controller.removeprefix("ga-"), seed=seed)
     # (a progress bar only for the GA: the fixed-gain run takes milliseconds in one call)
@@ -81,6 +216,9 @@ def run_case(model: Model, case: str, controller: str = "fixed", integrator: str
     err = np.linalg.norm(p_actual - task.p, axis=1)
     m = error_metrics(err, sim)
     # The task fixes (x, y) only; how far the free orientation strays from the resolved one.
-    m["max_theta_error_deg"] = float(np.degrees(np.abs(pose[:, 2] - res.theta).max()))
+    theta_error = pose[:, 2] - res.theta
+    m["max_theta_error_deg"] = float(np.degrees(np.abs(theta_error).max()))
     m["wall_s"] = time.perf_counter() - t0
-    return CaseRun(case, controller, integrator, seed, task, sim, p_actual, err, m)
+    theta_error.setflags(write=False)
+    return CaseRun(name, controller, integrator, seed, task, sim, p_actual, err, m,
+                   resolution=res, theta_error=theta_error)

@@ -65,7 +65,7 @@ def section_workspace(model, out_dir: Path, progress: Progress) -> str:
 
 def section_cases(model, out_dir: Path, progress: Progress) -> str:
     from .cases import CONTROLLERS, PAPER, resolve_case, run_case
-    from .figures import plot_case
+    from .figures import plot_case, plot_resolution
 
     lines = [
         "## Case studies (paper section 3): computed force control, fixed and GA gains\n",
@@ -80,11 +80,13 @@ def section_cases(model, out_dir: Path, progress: Progress) -> str:
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     results = {}
+    runs_of = {}
     figures = []
     for case in ("case1", "case2"):
         progress(f"{case} resolve", 0, 1)
         resolved = resolve_case(model, case)
         progress(f"{case} resolve", 1, 1)
+        resolution_figure = plot_resolution(model, *resolved, out_dir, case)
         for integrator in ("euler", "semi_implicit"):
             runs = []
             for controller in CONTROLLERS:
@@ -99,6 +101,7 @@ def section_cases(model, out_dir: Path, progress: Progress) -> str:
                 progress(label, len(resolved[0].t), len(resolved[0].t))
                 runs.append(run)
                 results[(case, controller, integrator)] = run.metrics
+                runs_of[(case, controller, integrator)] = run
                 paper = PAPER[(case, "fixed" if controller == "fixed" else "ga")]
                 m = run.metrics
                 lines.append(
@@ -106,17 +109,86 @@ def section_cases(model, out_dir: Path, progress: Progress) -> str:
                     f"{m['rms_error_mm']:.5f} | {m['max_force_N']:.1f} | "
                     f"{m['max_theta_error_deg']:.3f} | {m['wall_s']:.2f} | "
                     f"{paper['max_error_mm']} | {paper['rms_error_mm']} |")
-            if integrator == "euler":
-                figures.append((case, plot_case(runs, out_dir, f"{case}_{integrator}")))
+            progress(f"{case} {integrator} figures", 0, 1)
+            figures.append((case, integrator, resolution_figure,
+                            plot_case(runs, out_dir, f"{case}_{integrator}")))
+            progress(f"{case} {integrator} figures", 1, 1)
     lines.append("")
     lines.append(claims_table(results))
     lines.append(explanation(results))
-    for case, paths in figures:
-        lines.append(f"\n### {case} (explicit Euler plant)\n")
-        fig_no = {"case1": (4, 5, 6), "case2": (7, 8, 9)}[case]
-        for (kind, path), no in zip(paths.items(), fig_no):
-            lines.append(f"Paper Fig. {no} ({kind}):\n\n![{case} {kind}]({path.name})\n")
+    lines.append(figure_guide(runs_of))
+    paper_fig = {"case1": {"path": 4, "error": 5, "force": 6},
+                 "case2": {"path": 7, "error": 8, "force": 9}}
+    for case, integrator, resolution_figure, paths in figures:
+        if integrator == "euler":
+            lines.append(f"\n### {case}: redundancy resolution\n")
+            lines.append(f"![{case} resolution]({resolution_figure.name})\n")
+        lines.append(f"\n### {case}, {INTEGRATOR_TITLES[integrator]} plant\n")
+        for kind, path in paths.items():
+            no = paper_fig[case].get(kind)
+            what = FIGURE_TITLES[kind] + (f" (paper Fig. {no})" if no else "")
+            lines.append(f"{what}:\n\n![{case} {integrator} {kind}]({path.name})\n")
     return "\n".join(lines) + "\n"
+
+
+INTEGRATOR_TITLES = {"euler": "explicit Euler", "semi_implicit": "semi-implicit Euler"}
+FIGURE_TITLES = {"path": "Tool path coloured by the tracking error, with a zoom at the largest "
+                         "error",
+                 "error": "Tracking error against time",
+                 "force": "Actuator forces per controller (where the start is off scale, it is "
+                          "shown at full scale beside the rest)",
+                 "theta": "Orientation drift theta - theta_d"}
+
+
+def figure_guide(runs: dict) -> str:
+    """What the figures show, and the two force spikes explained with this run's numbers."""
+    import numpy as np
+
+    def start_force(case: str) -> float:
+        r = runs[(case, "fixed", "euler")]
+        return float(np.abs(r.sim.F[0]).max())
+
+    spikes = []
+    for (case, ctrl, integ), r in sorted(runs.items()):
+        fit = r.sim.extra.get("fitness")
+        k0 = max(1, int(np.searchsorted(r.task.t, r.task.t[0] + 0.1)))
+        if fit is None or len(fit) <= k0 + 1 or not fit[-1] > 5 * np.nanmax(fit[k0:-1]):
+            continue
+        f = np.abs(r.sim.F)
+        lag = float(np.linalg.norm(r.task.v[-1]) * r.sim.dt)
+        spikes.append(
+            f"{case} {ctrl} {integ}: {f[-1].max():.1f} N at the last step against at most "
+            f"{f[k0:-1].max():.1f} N after the start; the GA's predicted error there "
+            f"{fit[-1] * 1e6:.0f} um (before it at most {np.nanmax(fit[k0:-1]) * 1e6:.1f} um), "
+            f"|v(end)| dt = {lag * 1e6:.0f} um")
+    spike_text = "; ".join(spikes) if spikes else "none in this run"
+    return (
+        "\n**Reading the figures.** The path figures colour the tool path by its tracking error "
+        "(log scale, one scale for the controllers of a figure) and zoom in at the largest "
+        "error, where the arrow is the error vector from the desired to the actual position at "
+        "that instant: at the scale of the whole path the two paths are micrometres apart and "
+        "cannot be told apart. The force figures show, per controller and actuator, the first "
+        "0.1 s at full scale beside the rest at the scale of the steady signal. "
+        f"**The start** (case 2: up to {start_force('case2'):.0f} N in the first step with "
+        f"fixed gains, against {start_force('case1'):.1f} N in case 1) is real: the figure "
+        "eight starts moving while the robot is at rest, so the first step's force is about "
+        "M (qdd_d + Kv qd_d(0)), the whole velocity error times Kv; case 1 starts at rest. "
+        "**The last step** of the case-2 GA runs with the explicit Euler plant is an artefact "
+        "of the GA's prediction, not of the plant: with explicit Euler the gains first act on "
+        "the position two steps ahead (H = 2), and beyond the last sample the GA's target is "
+        "clamped to the last sample (ga.py, 'End of the trajectory'), so at the last step it "
+        "steers the position one step past the end back to where the path was one step "
+        "earlier, |v| dt behind, which takes large gains; case 1 ends at rest (no lag), and "
+        "semi-implicit Euler has H = 1 (no clamp). That force acts over the final step only: "
+        "no recorded position depends on it (explicit Euler's next position does not depend "
+        "on the force), so no error figure of the report does, and the max |F| column is set "
+        f"by the start. Found here: {spike_text}. (In the run CSV the forces are those of the "
+        "step from t to t + dt, so its last row, after which no step follows, is nan; the "
+        "spike is the row before it.) The resolution figures show each stroke against its "
+        "limits and the chosen theta(t) inside the band of orientations that keep every "
+        "stroke within them; the theta figures show the drift of the free orientation that "
+        "the max theta drift column reports.\n"
+    )
 
 
 def explanation(results: dict) -> str:

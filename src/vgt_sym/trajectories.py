@@ -17,7 +17,10 @@ accelerations of both cases are analytic (no numerical differentiation).
 A :class:`TaskTrajectory` holds the samples ``t`` (N,), ``p``, ``v``, ``a`` (N, 2) of one desired
 trajectory; its arrays are read-only copies. :func:`case1_eval` and :func:`case2_eval` evaluate
 the two cases at arbitrary times; :func:`case1` and :func:`case2` sample them on ``t = k dt``.
-:func:`from_callable` and :func:`from_arrays` build a trajectory from user data.
+:func:`from_callable` and :func:`from_arrays` build a trajectory from user data;
+:func:`from_samples` from sampled positions whose missing velocities and accelerations come
+from a C2 cubic spline (:func:`spline_derivatives`), and :func:`from_csv` from a user's CSV file
+(``t,x,y[,vx,vy][,ax,ay]``, read by :mod:`vgt_sym.trajectory_csv` without evaluating anything).
 """
 
 from __future__ import annotations
@@ -25,12 +28,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InvalidInputError
-from .validate import as_float, as_real, as_times, frozen
+from .trajectory_csv import read_table
+from .validate import as_array, as_float, as_real, as_times, frozen
 
 __all__ = [
     "CASE1_BREAKS",
@@ -53,6 +58,10 @@ __all__ = [
     "case2_eval",
     "from_arrays",
     "from_callable",
+    "from_csv",
+    "from_samples",
+    "spline_derivatives",
+    "uniform_step",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -104,6 +113,9 @@ class TaskTrajectory:
         v: velocities, shape (N, 2), m/s.
         a: accelerations, shape (N, 2), m/s^2.
         name: a label, e.g. ``"case1"``.
+        source: where the samples come from (a CSV file's path, :func:`from_csv`), or None.
+        lines: for a trajectory read from a file, the line number (1-based) of each sample in
+            it, shape (N,), so that errors can name the line; None otherwise.
 
     The arrays are checked by :mod:`vgt_sym.validate` (real numbers only: no complex, bool,
     strings or None; finite; ``t`` strictly increasing, a repeated or decreasing time refused
@@ -120,16 +132,35 @@ class TaskTrajectory:
     v: FloatArray
     a: FloatArray
     name: str = "custom"
+    source: str | None = None
+    lines: NDArray[np.int64] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str):
             raise TypeError(f"TaskTrajectory.name must be a str, got {type(self.name).__name__}")
+        if self.source is not None and not isinstance(self.source, str):
+            raise TypeError("TaskTrajectory.source must be a str or None, got "
+                            f"{type(self.source).__name__}")
         t = frozen(as_times(self.t, "TaskTrajectory.t"))
         n = t.shape[0]
         object.__setattr__(self, "t", t)
         for field in ("p", "v", "a"):
             arr = _samples(getattr(self, field), n, f"TaskTrajectory.{field}")
             object.__setattr__(self, field, frozen(arr))
+        if self.lines is not None:
+            lines = as_array(self.lines, (n,), "TaskTrajectory.lines")
+            if not (lines == np.round(lines)).all() or (lines < 1).any():
+                raise InvalidInputError("TaskTrajectory.lines must be line numbers >= 1")
+            object.__setattr__(self, "lines", frozen(lines, np.int64))
+
+    def where(self, k: int) -> str:
+        """Names sample ``k`` for a message: its index (0-based), its line in the source file
+        if there is one, its time [s] and its point [mm]."""
+        k = int(k)
+        line = (f" (line {int(self.lines[k])} of {self.source})"
+                if self.lines is not None and self.source is not None else "")
+        return (f"sample {k}{line} at t = {self.t[k]:.6g} s, (x, y) = "
+                f"({self.p[k, 0] * 1e3:.6g}, {self.p[k, 1] * 1e3:.6g}) mm")
 
     def __len__(self) -> int:
         """Number of samples N."""
@@ -383,6 +414,171 @@ def case2(dt: float = 1e-3) -> TaskTrajectory:
         InvalidInputError (a ValueError): if ``dt`` is not a finite real number > 0.
     """
     return from_callable(case2_eval, CASE2_DURATION, dt, name="case2")
+
+
+def spline_derivatives(t: ArrayLike, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """First and second derivatives at the samples of the not-a-knot cubic spline through
+    ``(t, y)`` (the default of SciPy's ``CubicSpline`` and of MATLAB's ``spline``).
+
+    The spline is C2 (position, velocity and acceleration continuous) and interpolates every
+    sample; "not-a-knot" makes its third derivative continuous at the second and the
+    second-to-last sample too, so no end condition (such as "at rest" or "no acceleration") is
+    imposed on a path that does not have it. With 3 samples it is the parabola through them,
+    with 2 the straight line. Non-uniform ``t`` is supported. Solved in NumPy and plain Python
+    (the tridiagonal system for the second derivatives, by the Thomas algorithm), so it needs
+    no SciPy and gives the same bits everywhere.
+
+    Args:
+        t: times (N,), s, strictly increasing, N >= 2.
+        y: values (N,) or (N, k) (e.g. positions [m]).
+
+    Returns:
+        ``(dy, ddy)`` of the shape of ``y``: ``dy/dt``, ``d2y/dt2`` at the samples.
+    """
+    t = as_times(t, "spline_derivatives: t")
+    y = as_real(y, "spline_derivatives: y")
+    if y.shape[:1] != t.shape or y.ndim > 2:
+        raise InvalidInputError(f"spline_derivatives: y must have shape (N,) or (N, k) with "
+                                f"N = {t.shape[0]}, got {y.shape}")
+    shape = y.shape
+    y = y.reshape(len(t), -1)
+    n = len(t)
+    h = np.diff(t)
+    d = np.diff(y, axis=0) / h[:, None]  # slopes of the chords (n - 1, k)
+    if n == 2:  # the straight line
+        return np.repeat(d, 2, axis=0).reshape(shape), np.zeros(shape)
+    if n == 3:  # the parabola through the three samples
+        c = 2.0 * (d[1] - d[0]) / (h[0] + h[1])
+        dy = np.stack([d[0] - 0.5 * c * h[0], d[0] + 0.5 * c * h[0], d[1] + 0.5 * c * h[1]])
+        return dy.reshape(shape), np.repeat(c[None, :], 3, axis=0).reshape(shape)
+    # Interior conditions (C2 at t_1 .. t_{n-2}) on the second derivatives m_i:
+    #   h_{i-1} m_{i-1} + 2 (h_{i-1} + h_i) m_i + h_i m_{i+1} = 6 (d_i - d_{i-1}),
+    # with not-a-knot, (m_1 - m_0) / h_0 = (m_2 - m_1) / h_1 (and the same at the other end),
+    # used to eliminate m_0 and m_{n-1}: a tridiagonal system in m_1 .. m_{n-2}.
+    sub = h[:-1].copy()
+    diag = 2.0 * (h[:-1] + h[1:])
+    sup = h[1:].copy()
+    rhs = 6.0 * (d[1:] - d[:-1])
+    h0, h1 = h[0], h[1]
+    diag[0] = (h0 + h1) * (h0 + 2.0 * h1) / h1
+    sup[0] = (h1 * h1 - h0 * h0) / h1
+    ha, hb = h[-2], h[-1]
+    sub[-1] = (ha * ha - hb * hb) / ha
+    diag[-1] = (ha + hb) * (2.0 * ha + hb) / ha
+    m_in = _thomas(sub, diag, sup, rhs)
+    m = np.empty_like(y)
+    m[1:-1] = m_in
+    m[0] = ((h0 + h1) * m[1] - h0 * m[2]) / h1
+    m[-1] = ((ha + hb) * m[-2] - hb * m[-3]) / ha
+    dy = np.empty_like(y)
+    dy[:-1] = d - h[:, None] * (2.0 * m[:-1] + m[1:]) / 6.0
+    dy[-1] = d[-1] + h[-1] * (m[-2] + 2.0 * m[-1]) / 6.0
+    return dy.reshape(shape), m.reshape(shape)
+
+
+def _thomas(sub: FloatArray, diag: FloatArray, sup: FloatArray, rhs: FloatArray) -> FloatArray:
+    """Solve the tridiagonal system (row i: ``sub[i] x[i-1] + diag[i] x[i] + sup[i] x[i+1]``,
+    ``sub[0]`` and ``sup[-1]`` unused) for every column of ``rhs`` (n, k), without pivoting:
+    the spline's system is diagonally dominant except in its first and last row, which the
+    elimination handles first and last. Python floats: about a microsecond per row."""
+    n = len(diag)
+    a, b, c = sub.tolist(), diag.tolist(), sup.tolist()
+    cols = [rhs[:, j].tolist() for j in range(rhs.shape[1])]
+    cp = [0.0] * n
+    beta = b[0]
+    for col in cols:
+        col[0] /= beta
+    cp[0] = c[0] / beta if n > 1 else 0.0
+    for i in range(1, n):
+        beta = b[i] - a[i] * cp[i - 1]
+        cp[i] = c[i] / beta if i < n - 1 else 0.0
+        ai = a[i]
+        for col in cols:
+            col[i] = (col[i] - ai * col[i - 1]) / beta
+    for i in range(n - 2, -1, -1):
+        ci = cp[i]
+        for col in cols:
+            col[i] -= ci * col[i + 1]
+    return np.array(cols, dtype=np.float64).T.reshape(n, rhs.shape[1])
+
+
+def from_samples(
+    t: ArrayLike,
+    p: ArrayLike,
+    v: ArrayLike | None = None,
+    a: ArrayLike | None = None,
+    name: str = "custom",
+    *,
+    source: str | None = None,
+    lines: ArrayLike | None = None,
+) -> TaskTrajectory:
+    """A trajectory from sampled positions, with smooth velocities and accelerations where they
+    are not given (SI units): what :func:`from_csv` builds.
+
+    Missing ``v`` is the derivative of the not-a-knot cubic spline through ``p``
+    (:func:`spline_derivatives`); missing ``a`` is the derivative of the spline through the
+    given ``v`` if there is one, else the second derivative of the spline through ``p``. So
+    with ``p`` alone, ``(p, v, a)`` are exactly one C2 curve at the samples. Positions sampled
+    from a smooth curve give errors of order ``dt^4`` (v) and ``dt^2`` (a) against the curve's
+    derivatives; noise in ``p`` is amplified (as any derivative does), so pass measured or
+    analytic ``v`` and ``a`` when they are known.
+
+    Args:
+        t: times (N,), s, strictly increasing, N >= 2.
+        p: positions (N, 2), m.
+        v, a: velocities (N, 2) [m/s] and accelerations (N, 2) [m/s^2], or None.
+        name, source, lines: see :class:`TaskTrajectory`.
+    """
+    t_arr = as_times(t, "t")
+    n = t_arr.shape[0]
+    p_arr = _samples(p, n, "p")
+    v_arr = _samples(v, n, "v") if v is not None else None
+    a_arr = _samples(a, n, "a") if a is not None else None
+    if v_arr is None:
+        v_arr, from_p = spline_derivatives(t_arr, p_arr)
+        if a_arr is None:
+            a_arr = from_p
+    if a_arr is None:
+        a_arr = spline_derivatives(t_arr, v_arr)[0]
+    return TaskTrajectory(t=t_arr, p=p_arr, v=v_arr, a=a_arr, name=name, source=source,
+                          lines=lines)
+
+
+def from_csv(path: str | Path) -> TaskTrajectory:
+    """A user's trajectory from a CSV file (:mod:`vgt_sym.trajectory_csv`): a header
+    ``t,x,y`` (s, m) with optional ``vx,vy`` (m/s) and ``ax,ay`` (m/s^2), one sample a line;
+    missing velocities and accelerations from a cubic spline (:func:`from_samples`). Nothing in
+    the file is evaluated; every field is checked, and errors name the line and the column.
+
+    Raises:
+        InvalidInputError: the file is missing, too large, not UTF-8 text, or a header, field
+            or time is wrong (the message names the line, the column and how to fix it).
+    """
+    table = read_table(path)
+    col = table.columns
+
+    def pair(a: str, b: str):
+        return np.column_stack([col[a], col[b]]) if a in col else None
+
+    return from_samples(col["t"], pair("x", "y"), pair("vx", "vy"), pair("ax", "ay"),
+                        name=table.name, source=str(table.path), lines=table.lines)
+
+
+def uniform_step(traj: TaskTrajectory) -> float:
+    """The one sample step dt [s] of ``traj``, which a closed-loop run needs; refuses times
+    that are not uniformly spaced (the same rule as :class:`vgt_sym.closed_loop.Problem`:
+    every step within ``1e-9 max(dt, 1 s)`` of the mean), naming the first offending sample."""
+    steps = np.diff(traj.t)
+    dt = float(steps.mean())
+    off = np.abs(steps - dt) > 1e-9 * max(dt, 1.0)
+    if off.any():
+        k = int(np.flatnonzero(off)[0])
+        raise InvalidInputError(
+            f"{traj.where(k + 1)} is {float(steps[k])!r} s after the sample before it, but the "
+            f"mean step is {dt!r} s: a closed-loop run needs uniformly spaced times (one "
+            f"control step dt); resample the path on t = t0 + k dt (vgt-sym resolve accepts "
+            f"any strictly increasing t)")
+    return dt
 
 
 #: The paper's two test trajectories by name, each a function ``dt -> TaskTrajectory``.

@@ -608,21 +608,29 @@ def plot_workspace(model: Model, out_dir: str | Path, *, nx: int = 161, ny: int 
     Left: the boundary curves R1-R6 (Eqs. 7-9) of the reachable workspace, labelled, over the
     images of random stroke-box configurations. Middle: the orientation capability
     ``theta_max - theta_min`` [deg] of :func:`orientation_map` as a colour image over x-y [mm]
-    (the paper's right panel). Right: the orientation workspace in 3-D, (x, y) [mm] and the
-    feasible theta interval ends [deg]. Uses the Agg backend.
+    (the paper's right panel; colour map cividis, perceptually uniform), clipped to the
+    boundary: grid cells that the direct search found no interval for but that the workspace
+    reaches (within a cell of the boundary, where the interval is narrower than the search's
+    theta step) are shown at 0, the capability at the boundary itself. Right: the orientation
+    workspace in 3-D, the surfaces theta_max(x, y) and theta_min(x, y) [deg] coloured by theta
+    (viridis). Uses the Agg backend.
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.colors import Normalize
+    from matplotlib.patches import PathPatch
+    from matplotlib.path import Path as MplPath
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / filename
     try:
         pieces = reachable_boundary(model, 300)
+        poly = reachable_polygon(model)
     except BoundaryStructureError:
-        pieces = {}
+        pieces, poly = {}, None
     omap = orientation_map(model, nx, ny, ntheta)
     rng = orientation_range(model)
     p = model.params
@@ -630,7 +638,7 @@ def plot_workspace(model: Model, out_dir: str | Path, *, nx: int = 161, ny: int 
     xy = model.fk(q[model.assembles(q)])[:, :2] * 1e3
     colors = plt.get_cmap("tab10").colors
 
-    fig = plt.figure(figsize=(19, 7.5), layout="constrained")
+    fig = plt.figure(figsize=(19, 6.8), layout="constrained")
     ax1 = fig.add_subplot(1, 3, 1)
     ax1.scatter(xy[:, 0], xy[:, 1], s=1, c="0.75", label="O2(q), random q in stroke box")
     for (name, c), col in zip(pieces.items(), colors, strict=False):
@@ -648,7 +656,23 @@ def plot_workspace(model: Model, out_dir: str | Path, *, nx: int = 161, ny: int 
 
     ax2 = fig.add_subplot(1, 3, 2)
     cap = np.degrees(omap.capability)
-    im = ax2.pcolormesh(omap.x * 1e3, omap.y * 1e3, cap, shading="nearest", cmap="jet")
+    if poly is not None:
+        # Cells the search found nothing in but that reach into the workspace: their interval
+        # is narrower than the theta step (it closes to a point on the boundary), so 0; the
+        # image is then clipped to the boundary, leaving no white seam along it.
+        xx, yy = np.meshgrid(omap.x, omap.y)
+        cell = float(np.hypot(omap.x[1] - omap.x[0], omap.y[1] - omap.y[0]))
+        gap = ~np.isfinite(cap)
+        near = np.zeros_like(gap)
+        near[gap] = contains(model, np.column_stack([xx[gap], yy[gap]]), tol=cell)
+        cap = np.where(near, 0.0, cap)
+    im = ax2.pcolormesh(omap.x * 1e3, omap.y * 1e3, cap, shading="nearest", cmap="cividis",
+                        vmin=0.0)
+    if poly is not None:
+        clip = PathPatch(MplPath(poly * 1e3), transform=ax2.transData, facecolor="none",
+                         edgecolor="none")
+        ax2.add_patch(clip)
+        im.set_clip_path(clip)
     for c in pieces.values():
         ax2.plot(c[:, 0] * 1e3, c[:, 1] * 1e3, "k", lw=1)
     fig.colorbar(im, ax=ax2, shrink=0.7,
@@ -659,23 +683,24 @@ def plot_workspace(model: Model, out_dir: str | Path, *, nx: int = 161, ny: int 
     ax2.set_title("Orientation capability (direct search, Fig. 2 right)")
 
     ax3 = fig.add_subplot(1, 3, 3, projection="3d")
-    xx, yy = np.meshgrid(omap.x * 1e3, omap.y * 1e3)
-    ok = omap.reachable
-    step = max(1, int(np.ceil(np.sqrt(ok.sum() / 6000))))
-    sub = np.zeros_like(ok)
-    sub[::step, ::step] = True
-    sel = ok & sub
-    for arr, lab, cm in ((omap.theta_max, "theta_max", "autumn"),
-                         (omap.theta_min, "theta_min", "winter")):
-        ax3.scatter(xx[sel], yy[sel], np.degrees(arr[sel]), c=np.degrees(arr[sel]), cmap=cm,
-                    s=2, label=lab)
+    step = max(1, int(np.ceil(max(nx, ny) / 80)))  # about 80 x 80 facets per surface
+    xs, ys = omap.x[::step] * 1e3, omap.y[::step] * 1e3
+    xx3, yy3 = np.meshgrid(xs, ys)
+    norm = Normalize(np.degrees(rng.theta_min), np.degrees(rng.theta_max))
+    for arr, alpha in ((omap.theta_min, 1.0), (omap.theta_max, 0.8)):
+        z = np.degrees(arr[::step, ::step])
+        ax3.plot_surface(xx3, yy3, z, cmap="viridis", norm=norm, rstride=1, cstride=1,
+                         linewidth=0, antialiased=False, alpha=alpha)
+    fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap="viridis"), ax=ax3, shrink=0.6,
+                 pad=0.08, label="theta [deg]")
     ax3.set_xlabel("x [mm]")
     ax3.set_ylabel("y [mm]")
-    ax3.set_zlabel("theta [deg]")
-    ax3.set_title(f"Orientation workspace; theta in [{np.degrees(rng.theta_min):.2f}, "
+    ax3.set_zlabel("theta [deg]", labelpad=8)
+    ax3.set_title(f"Orientation workspace: theta between theta_min(x, y) (lower sheet)\nand "
+                  f"theta_max(x, y) (upper sheet); theta in [{np.degrees(rng.theta_min):.2f}, "
                   f"{np.degrees(rng.theta_max):.2f}] deg")
-    ax3.view_init(elev=20, azim=-60)
-    ax3.legend(fontsize=8)
+    ax3.view_init(elev=18, azim=-120)  # from the base's far side: both sheets in view
+    ax3.set_box_aspect(None, zoom=0.88)  # room for the z label inside the axes
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -1,36 +1,39 @@
-"""vgt-sym resolve: redundancy resolution of a case trajectory (Eq. 19, IPOPT)."""
+"""vgt-sym resolve: redundancy resolution of a case or of your own path (Eq. 19, IPOPT)."""
 
 from __future__ import annotations
 
 import argparse
 
-from . import options
+from . import options, task
 from .output import OutputDir
 
 FORMATS = {"csv": (".csv",), "npz": (".npz",), "both": (".csv", ".npz")}
 
 DESCRIPTION = """\
-Resolve the redundancy of case1 or case2: the orientation theta(t) that minimizes the joint
-limit cost of Eq. 19 along the task path, and the strokes s(t) with their rates. Prints the
-largest cost, the smallest distance to a stroke limit and the wall time. With --out DIR it
-writes DIR/<case>_resolution.csv (and/or .npz, --format): columns t, x, y, theta, s1..s3,
-sd1..sd3, sdd1..sdd3 in SI units (s, m, rad, m/s, m/s^2); the CSV has a units comment line
-first."""
+Resolve the redundancy of case1 or case2, or of your own path (--trajectory FILE): the
+orientation theta(t) that minimizes the joint limit cost of Eq. 19 along the task path, and the
+strokes s(t) with their rates. Prints the largest cost, the smallest distance to a stroke limit
+and the wall time. With --out DIR it writes DIR/<name>_resolution.csv (and/or .npz, --format;
+name: the case or the CSV file's stem): columns t, x, y, theta, s1..s3, sd1..sd3, sdd1..sdd3 in
+SI units (s, m, rad, m/s, m/s^2); the CSV has a units comment line first.
+
+--trajectory FILE: a CSV with the header t,x,y (s, m) and optional vx,vy (m/s), ax,ay (m/s^2),
+one sample a line, t strictly increasing; missing velocities and accelerations come from a
+not-a-knot cubic spline through the samples. A path that leaves the workspace is refused,
+naming the first sample outside (index, line, time, point in mm) and the boundary it
+crosses."""
 
 
 def register(sub) -> None:
     from ..redundancy import METHODS
-    from ..trajectories import CASES
 
     p = sub.add_parser("resolve", parents=[options.common_options(),
                                            options.output_options("the joint trajectory")],
                        formatter_class=options.HelpFormatter, description=DESCRIPTION,
-                       help="redundancy resolution of a case trajectory (Eq. 19, IPOPT)")
-    p.add_argument("case", choices=sorted(CASES),
-                   help="the paper's test trajectory: case1 (lines and a parabola, Eq. 25) or "
-                        "case2 (figure eight, Eq. 26)")
-    p.add_argument("--dt", type=options.positive_seconds, default=1e-3, metavar="SECONDS",
-                   help="sample step in s (default 0.001); for case1 it must divide 6 s")
+                       help="redundancy resolution of a case or of your own path (Eq. 19, "
+                            "IPOPT)")
+    task.add_path_arguments(p, "sample step in s of a case (default 0.001); for case1 it must "
+                               "divide 6 s. A --trajectory keeps its own times")
     p.add_argument("--method", choices=list(METHODS), default="nlp",
                    help="nlp: one NLP for all points (default); nlp-constrained: the same with "
                         "the stroke limits as constraints; pointwise: point by point")
@@ -41,17 +44,24 @@ def register(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from .. import redundancy
+    from ..cases import resolve_trajectory
     from ..trajectories import CASES
 
-    names = [f"{args.case}_resolution{s}" for s in FORMATS[args.format]]
+    name, traj = task.task(args, "resolve")
+    dt = args.dt if args.dt is not None else 1e-3
+    names = [f"{name}_resolution{s}" for s in FORMATS[args.format]]
     out = None
     if args.out is not None:
         out = OutputDir(args.out, args.force)
         out.check(names)  # refuse before the work, not after
     model = options.load_model(args)
-    traj = CASES[args.case](args.dt)
-    r = redundancy.resolve_trajectory(model, traj, method=args.method)
+    if traj is None:
+        r = redundancy.resolve_trajectory(model, CASES[args.case](dt), method=args.method)
+    else:
+        r = resolve_trajectory(model, traj, method=args.method)
     info = r.summary()
+    if traj is not None:
+        info["trajectory"] = str(args.trajectory)
     if out is not None:
         out.path.mkdir(parents=True, exist_ok=True)
         info["files"] = [str(redundancy.save(r, out.path / n, overwrite=args.force))
@@ -59,9 +69,10 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         options.emit_json(info)
         return options.EXIT_OK
+    where = f"at dt = {dt} s" if traj is None else f"from {args.trajectory}"
     options.say(
         args,
-        f"resolve {args.case}: {len(r)} points at dt = {args.dt} s ({r.method}, "
+        f"resolve {name}: {len(r)} points {where} ({r.method}, "
         f"IPOPT {info['ipopt_status']}, {info['ipopt_iterations']} iterations)",
         f"  largest cost (Eq. 19)          {r.max_cost:.6g}",
         f"  smallest distance to a limit   {r.min_margin * 1e3:.4f} mm",

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import options
+from ..errors import UsageError
+from . import options, task
 from .output import OutputDir
 from .progress import Reporter
 
@@ -19,16 +20,24 @@ UNITS = ("s", "m", "m", "m", "m", "m", "m", "m", "m", "m/s", "m/s", "m/s",
          "N", "N", "N", "N", "N", "N")
 
 DESCRIPTION = """\
-Run case1 or case2 in closed loop: the task trajectory, its redundancy resolution (Eq. 19),
-and computed force control (Eqs. 20-21) of the plant M qdd + C = F + F_d with a seeded
-disturbance uniform in [-2, 2] N, with the paper's fixed gains or gains tuned at every step by
-the genetic algorithm (ga-oracle: its prediction knows the step's disturbance; ga-causal: it
-does not). Prints the max and RMS task-space error and the largest force.
+Run case1 or case2, or your own path (--trajectory FILE), in closed loop: the task trajectory,
+its redundancy resolution (Eq. 19), and computed force control (Eqs. 20-21) of the plant
+M qdd + C = F + F_d with a seeded disturbance uniform in [-2, 2] N, with fixed gains (the
+paper's for a case; --kp/--kv) or gains tuned at every step by the genetic algorithm
+(ga-oracle: its prediction knows the step's disturbance; ga-causal: it does not). Prints the
+max and RMS task-space error and the largest force.
 
-With --out DIR it writes, named <case>_<controller>_<integrator>: an .npz and a .csv of the
-time series (columns t, x_d, y_d, x, y, error, s1..s3, sd1..sd3, F1..F3, Fd1..Fd3 in s, m,
-m/s, N; the forces act over the step from t to t + dt, so the last row has nan there) and the
-figures _path.png, _error.png, _force.png (need matplotlib).
+--trajectory FILE: a CSV with the header t,x,y (s, m) and optional vx,vy (m/s), ax,ay (m/s^2),
+one sample a line, t uniformly spaced (the control step is the sample step); missing velocities
+and accelerations come from a not-a-knot cubic spline. The robot starts at rest at the first
+sample. Default gains: Kp = 10000 I (1/s^2), Kv = 800 I (1/s), case 1's. A path that leaves
+the workspace is refused, naming the first sample outside.
+
+With --out DIR it writes, named <name>_<controller>_<integrator> (name: the case or the CSV
+file's stem): an .npz and a .csv of the time series (columns t, x_d, y_d, x, y, error, s1..s3,
+sd1..sd3, F1..F3, Fd1..Fd3 in s, m, m/s, N; the forces act over the step from t to t + dt, so
+the last row has nan there) and the figures _path.png, _error.png, _force.png, _theta.png and
+_resolution.png (need matplotlib).
 
 GA runs take seconds to minutes: progress goes to stderr (a bar on a terminal, a line every
 few seconds otherwise; none with --quiet)."""
@@ -36,15 +45,14 @@ few seconds otherwise; none with --quiet)."""
 
 def register(sub) -> None:
     from ..cases import CONTROLLERS
-    from ..trajectories import CASES
 
     p = sub.add_parser("run", parents=[options.common_options(),
                                        options.output_options("the run's data and figures")],
                        formatter_class=options.HelpFormatter, description=DESCRIPTION,
-                       help="one case study with one controller (paper section 3)")
-    p.add_argument("case", choices=sorted(CASES),
-                   help="the paper's test trajectory: case1 (lines and a parabola, Eq. 25) or "
-                        "case2 (figure eight, Eq. 26)")
+                       help="a case study or your own path (--trajectory FILE) in closed loop "
+                            "(paper section 3)")
+    task.add_path_arguments(p, "time step in s of a case (default 0.001); for case1 it must "
+                               "divide 6 s. A --trajectory's step is that of its t column")
     p.add_argument("--controller", choices=CONTROLLERS, default="fixed",
                    help="fixed: the paper's fixed gains (default); ga-oracle, ga-causal: gains "
                         "tuned by the GA at every step")
@@ -54,8 +62,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=options.seed, default=0, metavar="N",
                    help="seed of the disturbance and of the GA, a whole number in "
                         "[0, 2**63 - 1] (default 0)")
-    p.add_argument("--dt", type=options.positive_seconds, default=1e-3, metavar="SECONDS",
-                   help="time step in s (default 0.001); for case1 it must divide 6 s")
+    task.add_gain_arguments(p, "with --controller fixed only; default: the case's (case1 "
+                               "Kp 10000, Kv 800; case2 Kp 1000, Kv 900), for --trajectory "
+                               "Kp 10000, Kv 800")
     p.set_defaults(func=run)
 
 
@@ -84,29 +93,54 @@ def save_npz(run, path: Path) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..cases import run_case
+    from ..cases import run_case, run_trajectory
 
-    stem = file_stem(args.case, args.controller, args.integrator)
+    name, traj = task.task(args, "run")
+    kp, kv = task.gains(args)
+    if args.controller != "fixed" and (kp is not None or kv is not None):
+        raise UsageError("--kp and --kv are fixed gains: they apply to --controller fixed only "
+                         "(the GA chooses its own; see vgt-sym run --help)")
+    if traj is not None:
+        from ..trajectories import uniform_step
+
+        uniform_step(traj)  # refused before the model loads and the resolution runs
+    stem = file_stem(name, args.controller, args.integrator)
     out = None
     if args.out is not None:
         out = OutputDir(args.out, args.force)
         out.check([f"{stem}.npz", f"{stem}.csv"])  # the figures are checked when moved in
     model = options.load_model(args)
     ga = args.controller.startswith("ga")
-    label = f"{args.case} {args.controller} {args.integrator}"
+    label = f"{name} {args.controller} {args.integrator}"
     with Reporter("run", enabled=ga and not args.quiet) as reporter:
-        result = run_case(model, args.case, args.controller, args.integrator, args.seed,
-                          args.dt, progress=reporter.steps(label) if ga else None)
+        progress = reporter.steps(label) if ga else None
+        if traj is None:
+            result = run_case(model, args.case, args.controller, args.integrator, args.seed,
+                              args.dt if args.dt is not None else 1e-3, progress=progress,
+                              kp=kp, kv=kv)
+        else:
+            result = run_trajectory(model, traj, args.controller, args.integrator, args.seed,
+                                    kp=kp, kv=kv, progress=progress)
     info = {"case": result.case, "controller": result.controller,
-            "integrator": result.integrator, "seed": result.seed, "dt": args.dt,
+            "integrator": result.integrator, "seed": result.seed,
+            "dt": result.sim.dt if traj is not None else (args.dt or 1e-3),
             **result.metrics}
+    if traj is not None:
+        info["trajectory"] = str(args.trajectory)
+        info["n_samples"] = len(traj)
+    if result.controller == "fixed":
+        info["Kp"] = result.sim.Kp[0].tolist()
+        info["Kv"] = result.sim.Kv[0].tolist()
+    if result.sim.stroke_exit is not None:
+        info["stroke_exit"] = str(result.sim.stroke_exit)
     if out is not None:
-        from ..figures import plot_case
+        from ..figures import plot_case, plot_resolution
 
         with out.staged() as stage:
             save_npz(result, stage / f"{stem}.npz")
             save_csv(result, stage / f"{stem}.csv")
             plot_case([result], stage, stem)
+            plot_resolution(model, result.task, result.resolution, stage, stem)
         info["files"] = [str(p) for p in out.written]
     if args.json:
         options.emit_json(info)
@@ -117,6 +151,8 @@ def run(args: argparse.Namespace) -> int:
         f"{result.seed}: max error {info['max_error_mm']:.5f} mm, RMS "
         f"{info['rms_error_mm']:.5f} mm, max |F| {info['max_force_N']:.1f} N, "
         f"{info['wall_s']:.2f} s",
+        *([f"  warning: a stroke left its limits: {info['stroke_exit']}"]
+          if "stroke_exit" in info else []),
         *(f"  wrote {p}" for p in info.get("files", [])),
     )
     return options.EXIT_OK
