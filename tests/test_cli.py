@@ -112,7 +112,8 @@ def test_run_out_writes_npz_csv_and_figures_named_by_integrator(capsys, tmp_path
     first = snapshot(tmp_path)
     stem = "case1_fixed_euler"
     assert set(first) == {f"{stem}.npz", f"{stem}.csv", f"{stem}_path.png",
-                          f"{stem}_error.png", f"{stem}_force.png"}
+                          f"{stem}_error.png", f"{stem}_force.png", f"{stem}_theta.png",
+                          f"{stem}_resolution.png"}
     assert sorted(json.loads(o)["files"]) == sorted(str(tmp_path / n) for n in first)
     # the time series as CSV too, the same numbers as the NPZ
     npz = np.load(tmp_path / f"{stem}.npz")
@@ -133,7 +134,7 @@ def test_run_out_writes_npz_csv_and_figures_named_by_integrator(capsys, tmp_path
     rc, o, e = call(capsys, *FAST_RUN, "--integrator", "rk4", "--out", str(tmp_path))
     assert rc == 0, e
     both = snapshot(tmp_path)
-    assert len(both) == 10 and all(both[k] == v for k, v in first.items())
+    assert len(both) == 14 and all(both[k] == v for k, v in first.items())
     assert "case1_fixed_rk4_path.png" in both
 
     # the same run again: refused, nothing changed; with --force replaced

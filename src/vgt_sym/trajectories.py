@@ -570,14 +570,17 @@ def uniform_step(traj: TaskTrajectory) -> float:
     every step within ``1e-9 max(dt, 1 s)`` of the mean), naming the first offending sample."""
     steps = np.diff(traj.t)
     dt = float(steps.mean())
-    off = np.abs(steps - dt) > 1e-9 * max(dt, 1.0)
+    tol = 1e-9 * max(dt, 1.0)
+    off = np.abs(steps - dt) > tol
     if off.any():
-        k = int(np.flatnonzero(off)[0])
+        # name the first step that differs from the first one (the mean hides where)
+        first = np.abs(steps - steps[0]) > tol
+        k = int(np.flatnonzero(first if first.any() else off)[0])
         raise InvalidInputError(
             f"{traj.where(k + 1)} is {float(steps[k])!r} s after the sample before it, but the "
-            f"mean step is {dt!r} s: a closed-loop run needs uniformly spaced times (one "
-            f"control step dt); resample the path on t = t0 + k dt (vgt-sym resolve accepts "
-            f"any strictly increasing t)")
+            f"first step is {float(steps[0])!r} s (mean {dt!r} s): a closed-loop run needs "
+            f"uniformly spaced times (one control step dt); resample the path on "
+            f"t = t0 + k dt (vgt-sym resolve accepts any strictly increasing t)")
     return dt
 
 

@@ -31,8 +31,10 @@ the paper: one subcommand each.
   check-derivation  the paper's printed formulas against the derivation
   info              the model at a reference pose (what was generated, what it costs)
   workspace         reachable and orientation workspace (Fig. 2)
-  resolve CASE      redundancy resolution of a case trajectory (Eq. 19, IPOPT)
-  run CASE          computed force control of a case (Eqs. 20-24)
+  resolve CASE      redundancy resolution of a case trajectory (Eq. 19, IPOPT);
+                    resolve --trajectory FILE: of your own path (a CSV t,x,y)
+  run CASE          computed force control of a case (Eqs. 20-24);
+                    run --trajectory FILE [--kp K --kv K]: of your own path
   report            every study, written as a Markdown report with figures
 
 Every subcommand takes --json, --quiet and --generated DIR; those that write files take
