@@ -163,7 +163,7 @@ def _zoom(ax, p_d: np.ndarray, p: np.ndarray, e: np.ndarray, k: int, norm, t_k: 
 
 def _error_figure(runs: list, path: Path) -> Path:
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7.5, 4.2), layout="constrained")
+    fig, ax = plt.subplots(figsize=(7.5, 4.0 + 0.2 * len(runs)), layout="constrained")
     for r in runs:
         # |e| = 0 at t = 0 (the robot starts on the path) has no logarithm: floored at 1 nm
         ax.semilogy(r.task.t, np.maximum(r.error * 1e3, 1e-6), color=COLORS.get(r.controller),
@@ -175,7 +175,7 @@ def _error_figure(runs: list, path: Path) -> Path:
     ax.set_title(f"{runs[0].case}: position error of the tool point ({_integrator(runs)} "
                  "plant)", fontsize=10)
     ax.grid(alpha=0.25, which="both", lw=0.4)
-    ax.legend(fontsize=8, loc="lower right")
+    fig.legend(fontsize=8, loc="outside lower center", ncol=1, frameon=False)
     return _save(fig, path)
 
 
