@@ -134,12 +134,13 @@ def section_cases(model, out_dir: Path, progress: Progress) -> str:
 
 INTEGRATOR_TITLES = MappingProxyType({"euler": "explicit Euler",
                                       "semi_implicit": "semi-implicit Euler"})
-FIGURE_TITLES = MappingProxyType({"path": "Tool path coloured by the tracking error, with a zoom at the largest "
-                         "error",
-                 "error": "Tracking error against time",
-                 "force": "Actuator forces per controller (where the start is off scale, it is "
-                          "shown at full scale beside the rest)",
-                 "theta": "Orientation drift theta - theta_d"})
+FIGURE_TITLES = MappingProxyType({
+    "path": "Tool path coloured by the tracking error, with a zoom at the largest error",
+    "error": "Tracking error against time",
+    "force": "Actuator forces per controller (where the start is off scale, it is shown at "
+             "full scale beside the rest)",
+    "theta": "Orientation drift theta - theta_d",
+})
 
 
 def figure_guide(runs: dict) -> str:
