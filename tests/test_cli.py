@@ -309,7 +309,10 @@ def test_generated_is_accepted_before_and_after_the_subcommand(capsys, tmp_path)
     shutil.copytree(ROOT / "generated", d)
     for argv in (("--generated", str(d), "info", "--json"), ("info", "--generated", str(d),
                                                              "--json")):
-        rc, o, e = call(capsys, *argv)
+        # A copy without its geometry and codegen sources beside it loads, with the warning
+        # that its staleness cannot be checked.
+        with pytest.warns(RuntimeWarning, match="cannot check whether .* is stale"):
+            rc, o, e = call(capsys, *argv)
         assert rc == 0, e
         assert json.loads(o)["generated_dir"] == str(d)
 
