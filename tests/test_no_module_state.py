@@ -30,6 +30,7 @@ import pytest
 
 import vgt_sym
 import vgt_sym.validate
+from tests.test_package_structure import _modules  # the one walk over vgt_sym's modules
 
 PKG = Path(vgt_sym.__file__).resolve().parent
 
@@ -40,16 +41,6 @@ MUTABLE_CALLS = frozenset({
 })
 IMMUTABLE_WRAPPERS = frozenset({"MappingProxyType", "frozenset", "tuple"})
 MUTABLE_NODES = (ast.Dict, ast.List, ast.Set, ast.DictComp, ast.ListComp, ast.SetComp)
-
-
-def _modules() -> dict[str, Path]:
-    out = {}
-    for path in sorted(PKG.rglob("*.py")):
-        parts = list(path.relative_to(PKG.parent).with_suffix("").parts)
-        if parts[-1] == "__init__":
-            parts = parts[:-1]
-        out[".".join(parts)] = path
-    return out
 
 
 MODULES = _modules()
