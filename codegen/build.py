@@ -2,7 +2,9 @@
 
 Parameters are baked in as numbers (not an input vector): CasADi folds them into the
 instruction list, which makes the compiled M and C shorter, and ties every generated file to one
-geometry file by its hash. A geometry sweep regenerates (``make codegen GEOMETRY=... OUT=...``).
+geometry file by its hash. The same composition (:func:`compose`) with the parameters left as
+an input vector gives the parametric family ``vgt_p_*`` (codegen/parametric.py), which a design
+study binds at run time (``model.with_params``) instead of regenerating.
 """
 
 from __future__ import annotations
@@ -93,50 +95,14 @@ def build_functions(der: Derivation, geo: Geometry) -> list[FunctionSpec]:
     pose_in = ca.SX.sym("pose", 3)
     phi_in = ca.SX.sym("phi", 4)
 
-    def env() -> SympyToCasadi:
-        base: dict = dict(values)
-        base.update({D.Q[i]: q[i] for i in range(3)})
-        base.update({D.QD[i]: qd[i] for i in range(3)})
-        base.update({D.X: pose_in[0], D.Y: pose_in[1], D.TH: pose_in[2]})
-        return SympyToCasadi(base)
-
-    conv = env()
-    # Stage 1: passive angles, in dependency order (beta, alpha first; gamma, theta use them).
-    phi = {}
-    for sym in (D.beta, D.alpha, D.gamma, D.theta):
-        phi[sym] = conv(der.passive[sym])
-        conv.bind(sym, phi[sym])
-    phi_vec = ca.vertcat(*[phi[s] for s in D.PHI])
-    # Stage 2: passive rates and their placeholders.
-    jphi = conv.matrix(der.rates)
-    for i in range(4):
-        for j in range(3):
-            conv.bind(D.JPHI[i, j], jphi[i, j])
-    phid = ca.mtimes(jphi, qd)
-    for k in range(4):
-        conv.bind(D.PHID[k], phid[k])
-    # Stage 3: passive accelerations at qddot = 0.
-    phib = conv.matrix(der.acc_bias)
-    for k in range(4):
-        conv.bind(D.PHIB[k], phib[k])
-    # Stages 4-5.
-    pose = conv.matrix(der.pose)
-    jac = conv.matrix(der.jacobian)
-    mass = conv.matrix(der.dyn.mass_matrix)
-    bias = conv.matrix(der.dyn.bias)
-    ke = conv(der.dyn.kinetic_energy)
-    cosines = conv.matrix(der.closure)
-    qdd = ca.solve(mass, force - bias)
-
-    # Loop residuals and IK take their own inputs (phi given, pose given).
-    conv_res = env()
-    for k, sym in enumerate(D.PHI):
-        conv_res.bind(sym, phi_in[k])
-    loop_res = conv_res.matrix(der.loop)
-    ik = conv_res.matrix(der.ik)
-    ik_mode = conv_res.matrix(der.ik_mode)
+    ex = compose(der, values, q, qd, force, pose_in, phi_in)
+    phi_vec, cosines, pose, ik, ik_mode = ex["phi"], ex["cosines"], ex["pose"], ex["ik"], \
+        ex["ik_mode"]
+    loop_res, jphi, phib, jac = ex["loop"], ex["jphi"], ex["phib"], ex["jac"]
+    mass, bias, qdd, ke = ex["mass"], ex["bias"], ex["qdd"], ex["ke"]
 
     steps = closed_loop_steps(ca.Function("mc", [q, qd], [mass, bias]))
+    from .parametric import parametric_specs  # here: it imports FunctionSpec (issue 10)
     from .redundancy_functions import redundancy_specs  # here: it imports FunctionSpec
     from .user_functions import user_specs  # here: it imports FunctionSpec (issue 9)
 
@@ -200,7 +166,62 @@ def build_functions(der: Derivation, geo: Geometry) -> list[FunctionSpec]:
         params_function(geo),
         *ga_functions.build(ca.Function("fk", [q], [pose]),
                             ca.Function("mc", [q, qd], [mass, bias]), steps),
+        *parametric_specs(der),  # vgt_p_*: the same derivation, parameters as an input
     ]
+
+
+def compose(der: Derivation, values: dict, q: ca.SX, qd: ca.SX, force: ca.SX, pose_in: ca.SX,
+            phi_in: ca.SX) -> dict[str, ca.SX]:
+    """The staged derivation as CasADi expressions of the inputs, with each parameter symbol
+    replaced by ``values[symbol]``: numbers (the baked functions) or entries of the parameter
+    vector ``p`` (the parametric family, codegen/parametric.py). One composition for both, so
+    the two are the same derivation."""
+    def env() -> SympyToCasadi:
+        base: dict = dict(values)
+        base.update({D.Q[i]: q[i] for i in range(3)})
+        base.update({D.QD[i]: qd[i] for i in range(3)})
+        base.update({D.X: pose_in[0], D.Y: pose_in[1], D.TH: pose_in[2]})
+        return SympyToCasadi(base)
+
+    conv = env()
+    # Stage 1: passive angles, in dependency order (beta, alpha first; gamma, theta use them).
+    phi = {}
+    for sym in (D.beta, D.alpha, D.gamma, D.theta):
+        phi[sym] = conv(der.passive[sym])
+        conv.bind(sym, phi[sym])
+    phi_vec = ca.vertcat(*[phi[s] for s in D.PHI])
+    # Stage 2: passive rates and their placeholders.
+    jphi = conv.matrix(der.rates)
+    for i in range(4):
+        for j in range(3):
+            conv.bind(D.JPHI[i, j], jphi[i, j])
+    phid = ca.mtimes(jphi, qd)
+    for k in range(4):
+        conv.bind(D.PHID[k], phid[k])
+    # Stage 3: passive accelerations at qddot = 0.
+    phib = conv.matrix(der.acc_bias)
+    for k in range(4):
+        conv.bind(D.PHIB[k], phib[k])
+    # Stages 4-5.
+    pose = conv.matrix(der.pose)
+    jac = conv.matrix(der.jacobian)
+    mass = conv.matrix(der.dyn.mass_matrix)
+    bias = conv.matrix(der.dyn.bias)
+    ke = conv(der.dyn.kinetic_energy)
+    cosines = conv.matrix(der.closure)
+    qdd = ca.solve(mass, force - bias)
+
+    # Loop residuals and IK take their own inputs (phi given, pose given).
+    conv_res = env()
+    for k, sym in enumerate(D.PHI):
+        conv_res.bind(sym, phi_in[k])
+    loop_res = conv_res.matrix(der.loop)
+    ik = conv_res.matrix(der.ik)
+    ik_mode = conv_res.matrix(der.ik_mode)
+
+    return {"phi": phi_vec, "cosines": cosines, "pose": pose, "ik": ik, "ik_mode": ik_mode,
+            "loop": loop_res, "jphi": jphi, "phib": phib, "jac": jac, "mass": mass,
+            "bias": bias, "qdd": qdd, "ke": ke}
 
 
 INTEGRATORS = ("euler", "semi_implicit", "rk4")

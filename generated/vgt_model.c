@@ -3,8 +3,8 @@
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
- *     redundancy_functions.py, ga_functions.py, user_functions.py)
- *   sha256 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py)
+ *   sha256 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -54,10 +54,49 @@ extern "C" {
 #define casadi_f105 CASADI_PREFIX(f105)
 #define casadi_f106 CASADI_PREFIX(f106)
 #define casadi_f107 CASADI_PREFIX(f107)
+#define casadi_f108 CASADI_PREFIX(f108)
+#define casadi_f109 CASADI_PREFIX(f109)
 #define casadi_f11 CASADI_PREFIX(f11)
+#define casadi_f110 CASADI_PREFIX(f110)
+#define casadi_f111 CASADI_PREFIX(f111)
+#define casadi_f112 CASADI_PREFIX(f112)
+#define casadi_f113 CASADI_PREFIX(f113)
+#define casadi_f114 CASADI_PREFIX(f114)
+#define casadi_f115 CASADI_PREFIX(f115)
+#define casadi_f116 CASADI_PREFIX(f116)
+#define casadi_f117 CASADI_PREFIX(f117)
+#define casadi_f118 CASADI_PREFIX(f118)
+#define casadi_f119 CASADI_PREFIX(f119)
 #define casadi_f12 CASADI_PREFIX(f12)
+#define casadi_f120 CASADI_PREFIX(f120)
+#define casadi_f121 CASADI_PREFIX(f121)
+#define casadi_f122 CASADI_PREFIX(f122)
+#define casadi_f123 CASADI_PREFIX(f123)
+#define casadi_f124 CASADI_PREFIX(f124)
+#define casadi_f125 CASADI_PREFIX(f125)
+#define casadi_f126 CASADI_PREFIX(f126)
+#define casadi_f127 CASADI_PREFIX(f127)
+#define casadi_f128 CASADI_PREFIX(f128)
+#define casadi_f129 CASADI_PREFIX(f129)
 #define casadi_f13 CASADI_PREFIX(f13)
+#define casadi_f130 CASADI_PREFIX(f130)
+#define casadi_f131 CASADI_PREFIX(f131)
+#define casadi_f132 CASADI_PREFIX(f132)
+#define casadi_f133 CASADI_PREFIX(f133)
+#define casadi_f134 CASADI_PREFIX(f134)
+#define casadi_f135 CASADI_PREFIX(f135)
+#define casadi_f136 CASADI_PREFIX(f136)
+#define casadi_f137 CASADI_PREFIX(f137)
+#define casadi_f138 CASADI_PREFIX(f138)
+#define casadi_f139 CASADI_PREFIX(f139)
 #define casadi_f14 CASADI_PREFIX(f14)
+#define casadi_f140 CASADI_PREFIX(f140)
+#define casadi_f141 CASADI_PREFIX(f141)
+#define casadi_f142 CASADI_PREFIX(f142)
+#define casadi_f143 CASADI_PREFIX(f143)
+#define casadi_f144 CASADI_PREFIX(f144)
+#define casadi_f145 CASADI_PREFIX(f145)
+#define casadi_f146 CASADI_PREFIX(f146)
 #define casadi_f15 CASADI_PREFIX(f15)
 #define casadi_f16 CASADI_PREFIX(f16)
 #define casadi_f17 CASADI_PREFIX(f17)
@@ -169,6 +208,7 @@ extern "C" {
 #define casadi_s20 CASADI_PREFIX(s20)
 #define casadi_s21 CASADI_PREFIX(s21)
 #define casadi_s22 CASADI_PREFIX(s22)
+#define casadi_s23 CASADI_PREFIX(s23)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
@@ -261,8 +301,9 @@ static const casadi_int casadi_s19[3] = {1, 500, 1};
 static const casadi_int casadi_s20[3] = {6, 500, 1};
 static const casadi_int casadi_s21[3] = {6, 1024, 1};
 static const casadi_int casadi_s22[3] = {9, 1024, 1};
+static const casadi_int casadi_s23[3] = {30, 1024, 1};
 
-static const casadi_real casadi_zeros[9216] = 
+static const casadi_real casadi_zeros[30720] = 
   {0.};
 
 /*
@@ -277,9 +318,9 @@ static const casadi_real casadi_zeros[9216] =
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive:(q[3])->(phi[4]) */
@@ -412,9 +453,9 @@ CASADI_SYMBOL_EXPORT int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure:(q[3])->(cosines[2]) */
@@ -528,9 +569,9 @@ CASADI_SYMBOL_EXPORT int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk:(q[3])->(pose[3]) */
@@ -668,9 +709,9 @@ CASADI_SYMBOL_EXPORT int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik:(pose[3])->(q[3]) */
@@ -795,9 +836,9 @@ CASADI_SYMBOL_EXPORT int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode:(pose[3])->(signs[2]) */
@@ -911,9 +952,9 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost:(q[3])->(phi) */
@@ -1026,9 +1067,9 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid:(pose[3])->(out[2]) */
@@ -1203,9 +1244,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f:(theta,p[2])->(phi) */
@@ -1348,9 +1389,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g:(theta,p[2])->(q[3]) */
@@ -1479,9 +1520,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf:(theta,p[2])->(phi,g) */
@@ -1663,9 +1704,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg:(theta,p[2])->(q[3],dq_dtheta[3]) */
@@ -1820,9 +1861,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h:(theta,p[2],sigma,lam[3])->(hess) */
@@ -2062,9 +2103,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval:(theta,p[2])->(q[3],mode[2],phi,g,g_theta,dq_dtheta[3]) */
@@ -2329,9 +2370,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton:(theta,p[2],w[4],target)->(theta_new,residual) */
@@ -2919,9 +2960,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates:(theta,p[2],pd[2],pdd[2],w[4])->(q[3],qd[3],qdd[3],theta_d,theta_dd) */
@@ -3473,9 +3514,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual:(q[3],phi[4])->(residual[4]) */
@@ -3604,9 +3645,9 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates:(q[3])->(Jphi[4x3]) */
@@ -3799,9 +3840,9 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias:(q[3],qd[3])->(phib[4]) */
@@ -4055,9 +4096,9 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian:(q[3])->(J[3x3]) */
@@ -4251,9 +4292,9 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det:(q[3])->(detJ) */
@@ -4452,9 +4493,9 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix:(q[3])->(M[3x3]) */
@@ -4957,9 +4998,9 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_i
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias:(q[3],qd[3])->(C[3]) */
@@ -5531,9 +5572,9 @@ CASADI_SYMBOL_EXPORT int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc:(q[3],qd[3])->(M[3x3],C[3]) */
@@ -6365,9 +6406,9 @@ CASADI_SYMBOL_EXPORT int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics:(q[3],qd[3],F[3])->(qdd[3]) */
@@ -7251,9 +7292,9 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_inverse_dynamics:(q[3],qd[3],qdd[3])->(F[3]) */
@@ -8097,9 +8138,9 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_task_acc_bias:(q[3],qd[3])->(Jdot_qd[3]) */
@@ -8473,9 +8514,9 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_jac:(q[3],qd[3],F[3])->(dqdd_dq[3x3],dqdd_dqd[3x3],dqdd_dF[3x3]) */
@@ -13348,9 +13389,9 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg,
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy:(q[3],qd[3])->(T) */
@@ -13880,9 +13921,9 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler:(x[6],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
@@ -14887,9 +14928,9 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit:(x[6],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
@@ -15895,9 +15936,9 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_ar
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4:(x[6],ref[9],ref_next[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
@@ -18518,9 +18559,9 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_params:()->(params[30]) */
@@ -18663,9 +18704,9 @@ CASADI_SYMBOL_EXPORT int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* s
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_force:(x[6],ref[9],Kp[3x3],Kv[3x3])->(F[3]) */
@@ -19582,9 +19623,9 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_euler:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3],dt2) */
@@ -20254,9 +20295,9 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_semi_implicit:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3],dt2) */
@@ -20923,9 +20964,9 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_fitness:(KT[3x6],base[3],e[3],ed[3],dt2,target[2])->(error) */
@@ -21145,9 +21186,9 @@ CASADI_SYMBOL_EXPORT int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_task_error:(q[3],target[2])->(error) */
@@ -21282,8 +21323,5441 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi
   return 0;
 }
 
-/* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_passive: vgt_passive with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q    3x1       actuator lengths (s1, s2, s3) [m]
+ *   p    30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   phi  4x1       (alpha, beta, gamma, theta) [rad]
+ * operations: 131 before CSE (as expression trees), 34 after CSE (as executed)
+ * batched form: vgt_p_passive_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_passive:(q[3],p[30])->(phi[4]) */
+static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
+  a0=5.0000000000000000e-01;
+  a1=arg[0]? arg[0][0] : 0;
+  a2=casadi_sq(a1);
+  a3=arg[0]? arg[0][2] : 0;
+  a4=casadi_sq(a3);
+  a2=(a2+a4);
+  a5=-4.;
+  a6=arg[1]? arg[1][1] : 0;
+  a6=casadi_sq(a6);
+  a5=(a5*a6);
+  a2=(a2+a5);
+  a0=(a0*a2);
+  a2=(a1*a3);
+  a0=(a0/a2);
+  a0=acos(a0);
+  a2=2.5000000000000000e-01;
+  a5=arg[0]? arg[0][1] : 0;
+  a5=casadi_sq(a5);
+  a4=(a4-a5);
+  a5=4.;
+  a6=arg[1]? arg[1][0] : 0;
+  a7=casadi_sq(a6);
+  a5=(a5*a7);
+  a4=(a4+a5);
+  a2=(a2*a4);
+  a4=(a6*a3);
+  a2=(a2/a4);
+  a2=acos(a2);
+  a0=(a0+a2);
+  if (res[0]!=0) res[0][0]=a0;
+  if (res[0]!=0) res[0][1]=a2;
+  a4=sin(a2);
+  a4=(a3*a4);
+  a5=-2.;
+  a5=(a5*a6);
+  a2=cos(a2);
+  a3=(a3*a2);
+  a5=(a5+a3);
+  a5=atan2(a4,a5);
+  if (res[0]!=0) res[0][2]=a5;
+  a5=sin(a0);
+  a5=(a1*a5);
+  a4=(a4-a5);
+  a0=cos(a0);
+  a1=(a1*a0);
+  a3=(a3-a1);
+  a4=atan2(a4,a3);
+  if (res[0]!=0) res[0][3]=a4;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f37(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_passive_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_passive_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_passive_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_passive_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_passive_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "phi";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_closure: vgt_closure with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q        3x1       actuator lengths (s1, s2, s3) [m]
+ *   p        30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   cosines  2x1       (cos beta, cos(alpha - beta)) [-]
+ * operations: 18 before CSE (as expression trees), 17 after CSE (as executed)
+ * batched form: vgt_p_closure_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_closure:(q[3],p[30])->(cosines[2]) */
 static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6;
+  a0=2.5000000000000000e-01;
+  a1=arg[0]? arg[0][2] : 0;
+  a2=casadi_sq(a1);
+  a3=arg[0]? arg[0][1] : 0;
+  a3=casadi_sq(a3);
+  a3=(a2-a3);
+  a4=4.;
+  a5=arg[1]? arg[1][0] : 0;
+  a6=casadi_sq(a5);
+  a4=(a4*a6);
+  a3=(a3+a4);
+  a0=(a0*a3);
+  a5=(a5*a1);
+  a0=(a0/a5);
+  if (res[0]!=0) res[0][0]=a0;
+  a0=5.0000000000000000e-01;
+  a5=arg[0]? arg[0][0] : 0;
+  a3=casadi_sq(a5);
+  a3=(a3+a2);
+  a2=-4.;
+  a4=arg[1]? arg[1][1] : 0;
+  a4=casadi_sq(a4);
+  a2=(a2*a4);
+  a3=(a3+a2);
+  a0=(a0*a3);
+  a5=(a5*a1);
+  a0=(a0/a5);
+  if (res[0]!=0) res[0][1]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f38(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_closure_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_closure_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_closure_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_closure_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_closure_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_closure_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_closure_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_closure_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_closure_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "cosines";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_closure_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_closure_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_closure_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_fk: vgt_fk with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q     3x1       actuator lengths (s1, s2, s3) [m]
+ *   p     30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   pose  3x1       (x, y, theta) [m, m, rad]
+ * operations: 272 before CSE (as expression trees), 38 after CSE (as executed)
+ * batched form: vgt_p_fk_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_fk:(q[3],p[30])->(pose[3]) */
+static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9;
+  a0=arg[1]? arg[1][1] : 0;
+  a1=arg[0]? arg[0][2] : 0;
+  a2=2.5000000000000000e-01;
+  a3=casadi_sq(a1);
+  a4=arg[0]? arg[0][1] : 0;
+  a4=casadi_sq(a4);
+  a4=(a3-a4);
+  a5=4.;
+  a6=arg[1]? arg[1][0] : 0;
+  a7=casadi_sq(a6);
+  a5=(a5*a7);
+  a4=(a4+a5);
+  a2=(a2*a4);
+  a4=(a6*a1);
+  a2=(a2/a4);
+  a2=acos(a2);
+  a4=sin(a2);
+  a4=(a1*a4);
+  a5=arg[0]? arg[0][0] : 0;
+  a7=5.0000000000000000e-01;
+  a8=casadi_sq(a5);
+  a8=(a8+a3);
+  a3=-4.;
+  a9=casadi_sq(a0);
+  a3=(a3*a9);
+  a8=(a8+a3);
+  a7=(a7*a8);
+  a8=(a5*a1);
+  a7=(a7/a8);
+  a7=acos(a7);
+  a7=(a7+a2);
+  a8=sin(a7);
+  a8=(a5*a8);
+  a4=(a4-a8);
+  a2=cos(a2);
+  a1=(a1*a2);
+  a7=cos(a7);
+  a5=(a5*a7);
+  a1=(a1-a5);
+  a4=atan2(a4,a1);
+  a1=cos(a4);
+  a1=(a0*a1);
+  a1=(a1-a6);
+  a1=(a1+a5);
+  if (res[0]!=0) res[0][0]=a1;
+  a1=sin(a4);
+  a0=(a0*a1);
+  a0=(a0+a8);
+  if (res[0]!=0) res[0][1]=a0;
+  if (res[0]!=0) res[0][2]=a4;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f39(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_fk_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_fk_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_fk_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_fk_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_fk_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_fk_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_fk_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_fk_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_fk_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "pose";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_fk_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_fk_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_fk_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_ik: vgt_ik with the parameters as the input p (the parametric family)
+ * inputs:
+ *   pose  3x1       (x, y, theta) [m, m, rad]
+ *   p     30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   q     3x1       actuator lengths (s1, s2, s3) [m]
+ * operations: 33 before CSE (as expression trees), 22 after CSE (as executed)
+ * batched form: vgt_p_ik_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_ik:(pose[3],p[30])->(q[3]) */
+static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
+  a0=arg[0]? arg[0][1] : 0;
+  a1=arg[1]? arg[1][1] : 0;
+  a2=arg[0]? arg[0][2] : 0;
+  a3=sin(a2);
+  a3=(a1*a3);
+  a4=(a0-a3);
+  a4=casadi_sq(a4);
+  a5=arg[0]? arg[0][0] : 0;
+  a6=arg[1]? arg[1][0] : 0;
+  a7=(a5+a6);
+  a2=cos(a2);
+  a1=(a1*a2);
+  a2=(a7-a1);
+  a2=casadi_sq(a2);
+  a4=(a4+a2);
+  a4=sqrt(a4);
+  if (res[0]!=0) res[0][0]=a4;
+  a0=(a0+a3);
+  a0=casadi_sq(a0);
+  a5=(a5-a6);
+  a5=(a5+a1);
+  a5=casadi_sq(a5);
+  a5=(a0+a5);
+  a5=sqrt(a5);
+  if (res[0]!=0) res[0][1]=a5;
+  a7=(a7+a1);
+  a7=casadi_sq(a7);
+  a0=(a0+a7);
+  a0=sqrt(a0);
+  if (res[0]!=0) res[0][2]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f40(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_ik_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_ik_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_ik_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_ik_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_ik_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_ik_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_ik_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "pose";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_ik_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_ik_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_ik_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_ik_mode: vgt_ik_mode with the parameters as the input p (the parametric family)
+ * inputs:
+ *   pose   3x1       (x, y, theta) [m, m, rad]
+ *   p      30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   signs  2x1       (B11_y [m], cross [m^2])
+ * operations: 20 before CSE (as expression trees), 12 after CSE (as executed)
+ * batched form: vgt_p_ik_mode_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_ik_mode:(pose[3],p[30])->(signs[2]) */
+static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5;
+  a0=arg[0]? arg[0][1] : 0;
+  a1=arg[1]? arg[1][1] : 0;
+  a2=arg[0]? arg[0][2] : 0;
+  a3=sin(a2);
+  a3=(a1*a3);
+  a4=(a0+a3);
+  if (res[0]!=0) res[0][0]=a4;
+  a0=(a0-a3);
+  a3=arg[0]? arg[0][0] : 0;
+  a5=arg[1]? arg[1][0] : 0;
+  a3=(a3+a5);
+  a2=cos(a2);
+  a1=(a1*a2);
+  a2=(a3+a1);
+  a0=(a0*a2);
+  a3=(a3-a1);
+  a4=(a4*a3);
+  a0=(a0-a4);
+  if (res[0]!=0) res[0][1]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f41(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_ik_mode_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_ik_mode_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_ik_mode_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_ik_mode_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_ik_mode_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_ik_mode_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_ik_mode_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "pose";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_ik_mode_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "signs";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_ik_mode_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_ik_mode_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_jacobian: vgt_jacobian with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q  3x1       actuator lengths (s1, s2, s3) [m]
+ *   p  30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   J  3x3       3x3 [-, -, rad/m]
+ * operations: 3084 before CSE (as expression trees), 87 after CSE (as executed)
+ * batched form: vgt_p_jacobian_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_jacobian:(q[3],p[30])->(J[3x3]) */
+static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
+  a00=5.0000000000000000e-01;
+  a01=arg[0]? arg[0][0] : 0;
+  a02=casadi_sq(a01);
+  a03=arg[0]? arg[0][2] : 0;
+  a04=casadi_sq(a03);
+  a02=(a02+a04);
+  a05=-4.;
+  a06=arg[1]? arg[1][1] : 0;
+  a07=casadi_sq(a06);
+  a05=(a05*a07);
+  a02=(a02+a05);
+  a02=(a00*a02);
+  a05=(a01*a03);
+  a02=(a02/a05);
+  a02=acos(a02);
+  a05=2.5000000000000000e-01;
+  a07=arg[0]? arg[0][1] : 0;
+  a07=casadi_sq(a07);
+  a04=(a04-a07);
+  a07=4.;
+  a08=arg[1]? arg[1][0] : 0;
+  a09=casadi_sq(a08);
+  a07=(a07*a09);
+  a04=(a04+a07);
+  a05=(a05*a04);
+  a04=(a08*a03);
+  a05=(a05/a04);
+  a05=acos(a05);
+  a04=(a02+a05);
+  a07=cos(a04);
+  a09=sin(a05);
+  a09=(a03*a09);
+  a10=sin(a04);
+  a11=(a01*a10);
+  a11=(a09-a11);
+  a12=cos(a05);
+  a03=(a03*a12);
+  a12=(a01*a07);
+  a12=(a03-a12);
+  a11=atan2(a11,a12);
+  a12=(a04-a11);
+  a13=tan(a12);
+  a13=(a01*a13);
+  a13=(a01/a13);
+  a14=(a13*a10);
+  a15=-5.0000000000000000e-01;
+  a12=sin(a12);
+  a16=(a06*a12);
+  a17=(a15/a16);
+  a18=(a17*a06);
+  a19=sin(a11);
+  a20=(a18*a19);
+  a14=(a14+a20);
+  a14=(a07-a14);
+  if (res[0]!=0) res[0][0]=a14;
+  a13=(a13*a07);
+  a14=cos(a11);
+  a18=(a18*a14);
+  a13=(a13+a18);
+  a13=(a13+a10);
+  if (res[0]!=0) res[0][1]=a13;
+  if (res[0]!=0) res[0][2]=a17;
+  a17=(a05-a11);
+  a17=sin(a17);
+  a12=(a01*a12);
+  a13=-2.;
+  a13=(a13*a08);
+  a13=(a13+a03);
+  a09=atan2(a09,a13);
+  a05=(a05-a09);
+  a05=sin(a05);
+  a12=(a12*a05);
+  a17=(a17/a12);
+  a17=(a17*a01);
+  a13=(a17*a10);
+  a02=sin(a02);
+  a15=(a15*a02);
+  a16=(a16*a05);
+  a15=(a15/a16);
+  a05=(a15*a06);
+  a02=(a05*a19);
+  a13=(a13-a02);
+  if (res[0]!=0) res[0][3]=a13;
+  a05=(a05*a14);
+  a17=(a17*a07);
+  a05=(a05-a17);
+  if (res[0]!=0) res[0][4]=a05;
+  if (res[0]!=0) res[0][5]=a15;
+  a11=(a09-a11);
+  a11=sin(a11);
+  a11=(a11/a12);
+  a11=(a11*a01);
+  a10=(a11*a10);
+  a04=(a04-a09);
+  a04=sin(a04);
+  a00=(a00*a04);
+  a00=(a00/a16);
+  a06=(a00*a06);
+  a19=(a06*a19);
+  a10=(a10+a19);
+  a10=(-a10);
+  if (res[0]!=0) res[0][6]=a10;
+  a11=(a11*a07);
+  a06=(a06*a14);
+  a11=(a11+a06);
+  if (res[0]!=0) res[0][7]=a11;
+  if (res[0]!=0) res[0][8]=a00;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f42(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_jacobian_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_jacobian_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_jacobian_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_jacobian_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_jacobian_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_jacobian_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_jacobian_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_jacobian_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "J";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_jacobian_det: vgt_jacobian_det with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q     3x1       actuator lengths (s1, s2, s3) [m]
+ *   p     30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   detJ  1x1       det J [rad/m]
+ * operations: 4857 before CSE (as expression trees), 100 after CSE (as executed)
+ * batched form: vgt_p_jacobian_det_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_jacobian_det:(q[3],p[30])->(detJ) */
+static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
+  a00=5.0000000000000000e-01;
+  a01=arg[0]? arg[0][0] : 0;
+  a02=casadi_sq(a01);
+  a03=arg[0]? arg[0][2] : 0;
+  a04=casadi_sq(a03);
+  a02=(a02+a04);
+  a05=-4.;
+  a06=arg[1]? arg[1][1] : 0;
+  a07=casadi_sq(a06);
+  a05=(a05*a07);
+  a02=(a02+a05);
+  a02=(a00*a02);
+  a05=(a01*a03);
+  a02=(a02/a05);
+  a02=acos(a02);
+  a05=2.5000000000000000e-01;
+  a07=arg[0]? arg[0][1] : 0;
+  a07=casadi_sq(a07);
+  a04=(a04-a07);
+  a07=4.;
+  a08=arg[1]? arg[1][0] : 0;
+  a09=casadi_sq(a08);
+  a07=(a07*a09);
+  a04=(a04+a07);
+  a05=(a05*a04);
+  a04=(a08*a03);
+  a05=(a05/a04);
+  a05=acos(a05);
+  a04=(a02+a05);
+  a07=cos(a04);
+  a09=sin(a05);
+  a09=(a03*a09);
+  a10=sin(a04);
+  a11=(a01*a10);
+  a11=(a09-a11);
+  a12=cos(a05);
+  a03=(a03*a12);
+  a12=(a01*a07);
+  a12=(a03-a12);
+  a11=atan2(a11,a12);
+  a12=(a04-a11);
+  a13=tan(a12);
+  a13=(a01*a13);
+  a13=(a01/a13);
+  a14=(a13*a10);
+  a15=-5.0000000000000000e-01;
+  a12=sin(a12);
+  a16=(a06*a12);
+  a17=(a15/a16);
+  a18=(a17*a06);
+  a19=sin(a11);
+  a20=(a18*a19);
+  a14=(a14+a20);
+  a14=(a07-a14);
+  a02=sin(a02);
+  a15=(a15*a02);
+  a02=-2.;
+  a02=(a02*a08);
+  a02=(a02+a03);
+  a09=atan2(a09,a02);
+  a02=(a05-a09);
+  a02=sin(a02);
+  a16=(a16*a02);
+  a15=(a15/a16);
+  a03=(a15*a06);
+  a08=cos(a11);
+  a20=(a03*a08);
+  a05=(a05-a11);
+  a05=sin(a05);
+  a12=(a01*a12);
+  a12=(a12*a02);
+  a05=(a05/a12);
+  a05=(a05*a01);
+  a02=(a05*a07);
+  a20=(a20-a02);
+  a04=(a04-a09);
+  a04=sin(a04);
+  a00=(a00*a04);
+  a00=(a00/a16);
+  a16=(a20*a00);
+  a09=(a09-a11);
+  a09=sin(a09);
+  a09=(a09/a12);
+  a09=(a09*a01);
+  a01=(a09*a07);
+  a06=(a00*a06);
+  a12=(a06*a08);
+  a01=(a01+a12);
+  a12=(a01*a15);
+  a16=(a16-a12);
+  a14=(a14*a16);
+  a05=(a05*a10);
+  a03=(a03*a19);
+  a05=(a05-a03);
+  a13=(a13*a07);
+  a18=(a18*a08);
+  a13=(a13+a18);
+  a13=(a13+a10);
+  a00=(a13*a00);
+  a01=(a01*a17);
+  a00=(a00-a01);
+  a05=(a05*a00);
+  a14=(a14-a05);
+  a09=(a09*a10);
+  a06=(a06*a19);
+  a09=(a09+a06);
+  a13=(a13*a15);
+  a20=(a20*a17);
+  a13=(a13-a20);
+  a09=(a09*a13);
+  a14=(a14-a09);
+  if (res[0]!=0) res[0][0]=a14;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f43(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_jacobian_det_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_jacobian_det_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_jacobian_det_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_jacobian_det_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_jacobian_det_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_jacobian_det_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_jacobian_det_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_jacobian_det_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "detJ";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_det_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_det_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_mass_matrix: vgt_mass_matrix with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q  3x1       actuator lengths (s1, s2, s3) [m]
+ *   p  30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   M  3x3       3x3 [kg]
+ * operations: 41329 before CSE (as expression trees), 395 after CSE (as executed)
+ * batched form: vgt_p_mass_matrix_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_mass_matrix:(q[3],p[30])->(M[3x3]) */
+static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51;
+  a00=arg[1]? arg[1][10] : 0;
+  a01=arg[0]? arg[0][0] : 0;
+  a02=5.0000000000000000e-01;
+  a03=casadi_sq(a01);
+  a04=arg[0]? arg[0][2] : 0;
+  a05=casadi_sq(a04);
+  a03=(a03+a05);
+  a06=-4.;
+  a07=arg[1]? arg[1][1] : 0;
+  a08=casadi_sq(a07);
+  a06=(a06*a08);
+  a03=(a03+a06);
+  a03=(a02*a03);
+  a06=(a01*a04);
+  a03=(a03/a06);
+  a03=acos(a03);
+  a06=2.5000000000000000e-01;
+  a08=arg[0]? arg[0][1] : 0;
+  a09=casadi_sq(a08);
+  a05=(a05-a09);
+  a09=4.;
+  a10=arg[1]? arg[1][0] : 0;
+  a11=casadi_sq(a10);
+  a09=(a09*a11);
+  a05=(a05+a09);
+  a06=(a06*a05);
+  a05=(a10*a04);
+  a06=(a06/a05);
+  a06=acos(a06);
+  a05=(a03+a06);
+  a09=sin(a06);
+  a11=(a04*a09);
+  a12=sin(a05);
+  a13=(a01*a12);
+  a13=(a11-a13);
+  a14=cos(a06);
+  a15=(a04*a14);
+  a16=cos(a05);
+  a17=(a01*a16);
+  a17=(a15-a17);
+  a13=atan2(a13,a17);
+  a17=(a05-a13);
+  a18=tan(a17);
+  a18=(a01*a18);
+  a19=(1./a18);
+  a19=casadi_sq(a19);
+  a20=(a00*a19);
+  a21=arg[1]? arg[1][13] : 0;
+  a22=(a21*a19);
+  a20=(a20+a22);
+  a22=arg[1]? arg[1][28] : 0;
+  a23=-5.0000000000000000e-01;
+  a17=sin(a17);
+  a07=(a07*a17);
+  a24=(a23/a07);
+  a25=casadi_sq(a24);
+  a25=(a22*a25);
+  a20=(a20+a25);
+  a25=arg[1]? arg[1][12] : 0;
+  a26=arg[1]? arg[1][14] : 0;
+  a26=(a01-a26);
+  a27=(a26/a18);
+  a28=(a27*a16);
+  a28=(a28+a12);
+  a29=casadi_sq(a28);
+  a29=(a25*a29);
+  a20=(a20+a29);
+  a27=(a27*a12);
+  a27=(a16-a27);
+  a29=casadi_sq(a27);
+  a29=(a25*a29);
+  a20=(a20+a29);
+  a29=arg[1]? arg[1][27] : 0;
+  a30=(a01/a18);
+  a31=(a30*a16);
+  a32=arg[1]? arg[1][29] : 0;
+  a33=(a24*a32);
+  a34=cos(a13);
+  a35=(a33*a34);
+  a31=(a31+a35);
+  a31=(a31+a12);
+  a35=casadi_sq(a31);
+  a35=(a29*a35);
+  a20=(a20+a35);
+  a30=(a30*a12);
+  a35=sin(a13);
+  a33=(a33*a35);
+  a30=(a30+a33);
+  a30=(a16-a30);
+  a33=casadi_sq(a30);
+  a33=(a29*a33);
+  a20=(a20+a33);
+  a33=arg[1]? arg[1][9] : 0;
+  a19=(a33*a19);
+  a36=arg[1]? arg[1][11] : 0;
+  a36=casadi_sq(a36);
+  a19=(a19*a36);
+  a37=casadi_sq(a16);
+  a38=(a19*a37);
+  a20=(a20+a38);
+  a38=casadi_sq(a12);
+  a19=(a19*a38);
+  a20=(a20+a19);
+  if (res[0]!=0) res[0][0]=a20;
+  a03=sin(a03);
+  a23=(a23*a03);
+  a03=-2.;
+  a03=(a03*a10);
+  a03=(a03+a15);
+  a11=atan2(a11,a03);
+  a03=(a06-a11);
+  a03=sin(a03);
+  a07=(a07*a03);
+  a23=(a23/a07);
+  a10=(a24*a23);
+  a10=(a10*a22);
+  a20=(a06-a13);
+  a20=sin(a20);
+  a17=(a01*a17);
+  a17=(a17*a03);
+  a20=(a20/a17);
+  a19=(a20/a18);
+  a39=(a19*a00);
+  a40=(a19*a21);
+  a39=(a39+a40);
+  a10=(a10-a39);
+  a39=(a23*a32);
+  a40=(a39*a34);
+  a41=(a20*a01);
+  a42=(a41*a16);
+  a40=(a40-a42);
+  a42=(a29*a40);
+  a43=(a42*a31);
+  a10=(a10+a43);
+  a41=(a41*a12);
+  a39=(a39*a35);
+  a41=(a41-a39);
+  a39=(a29*a41);
+  a43=(a39*a30);
+  a10=(a10+a43);
+  a19=(a19*a33);
+  a19=(a19*a36);
+  a43=(a19*a37);
+  a10=(a10-a43);
+  a19=(a19*a38);
+  a10=(a10-a19);
+  a19=(a20*a25);
+  a19=(a19*a26);
+  a43=(a19*a28);
+  a43=(a43*a16);
+  a10=(a10-a43);
+  a19=(a19*a27);
+  a19=(a19*a12);
+  a10=(a10+a19);
+  if (res[0]!=0) res[0][1]=a10;
+  a13=(a11-a13);
+  a13=sin(a13);
+  a13=(a13/a17);
+  a18=(a13/a18);
+  a17=(a18*a00);
+  a19=(a18*a21);
+  a17=(a17+a19);
+  a05=(a05-a11);
+  a05=sin(a05);
+  a05=(a02*a05);
+  a05=(a05/a07);
+  a24=(a24*a05);
+  a24=(a24*a22);
+  a17=(a17+a24);
+  a01=(a13*a01);
+  a24=(a01*a16);
+  a32=(a05*a32);
+  a34=(a32*a34);
+  a24=(a24+a34);
+  a34=(a29*a24);
+  a34=(a34*a31);
+  a17=(a17+a34);
+  a01=(a01*a12);
+  a32=(a32*a35);
+  a01=(a01+a32);
+  a32=(a29*a01);
+  a32=(a32*a30);
+  a17=(a17-a32);
+  a18=(a18*a33);
+  a18=(a18*a36);
+  a32=(a18*a37);
+  a17=(a17+a32);
+  a18=(a18*a38);
+  a17=(a17+a18);
+  a18=(a13*a25);
+  a18=(a18*a26);
+  a28=(a18*a28);
+  a28=(a28*a16);
+  a17=(a17+a28);
+  a18=(a18*a27);
+  a18=(a18*a12);
+  a17=(a17-a18);
+  if (res[0]!=0) res[0][2]=a17;
+  if (res[0]!=0) res[0][3]=a10;
+  a10=casadi_sq(a20);
+  a18=(a00*a10);
+  a12=(a21*a10);
+  a18=(a18+a12);
+  a12=arg[1]? arg[1][16] : 0;
+  a27=sin(a11);
+  a28=tan(a06);
+  a16=(a27*a28);
+  a32=cos(a11);
+  a16=(a16+a32);
+  a28=(a32*a28);
+  a28=(a27-a28);
+  a28=(a08*a28);
+  a16=(a16/a28);
+  a28=casadi_sq(a16);
+  a30=(a12*a28);
+  a18=(a18+a30);
+  a30=arg[1]? arg[1][19] : 0;
+  a35=(a30*a28);
+  a18=(a18+a35);
+  a35=arg[1]? arg[1][22] : 0;
+  a34=-1.;
+  a31=(a04*a03);
+  a34=(a34/a31);
+  a31=casadi_sq(a34);
+  a07=(a35*a31);
+  a18=(a18+a07);
+  a07=arg[1]? arg[1][25] : 0;
+  a19=(a07*a31);
+  a18=(a18+a19);
+  a19=casadi_sq(a23);
+  a19=(a22*a19);
+  a18=(a18+a19);
+  a19=arg[1]? arg[1][18] : 0;
+  a43=arg[1]? arg[1][20] : 0;
+  a43=(a08-a43);
+  a44=(a16*a43);
+  a45=(a44*a32);
+  a45=(a45+a27);
+  a46=casadi_sq(a45);
+  a46=(a19*a46);
+  a18=(a18+a46);
+  a44=(a44*a27);
+  a44=(a32-a44);
+  a46=casadi_sq(a44);
+  a46=(a19*a46);
+  a18=(a18+a46);
+  a40=casadi_sq(a40);
+  a40=(a29*a40);
+  a18=(a18+a40);
+  a41=casadi_sq(a41);
+  a41=(a29*a41);
+  a18=(a18+a41);
+  a41=(a33*a10);
+  a41=(a41*a36);
+  a40=(a41*a37);
+  a18=(a18+a40);
+  a41=(a41*a38);
+  a18=(a18+a41);
+  a10=(a25*a10);
+  a26=casadi_sq(a26);
+  a10=(a10*a26);
+  a41=(a10*a37);
+  a18=(a18+a41);
+  a10=(a10*a38);
+  a18=(a18+a10);
+  a10=arg[1]? arg[1][15] : 0;
+  a28=(a10*a28);
+  a41=arg[1]? arg[1][17] : 0;
+  a41=casadi_sq(a41);
+  a28=(a28*a41);
+  a40=casadi_sq(a32);
+  a46=(a28*a40);
+  a18=(a18+a46);
+  a46=casadi_sq(a27);
+  a28=(a28*a46);
+  a18=(a18+a28);
+  a28=arg[1]? arg[1][21] : 0;
+  a47=(a28*a31);
+  a48=arg[1]? arg[1][23] : 0;
+  a48=casadi_sq(a48);
+  a47=(a47*a48);
+  a49=casadi_sq(a14);
+  a50=(a47*a49);
+  a18=(a18+a50);
+  a50=casadi_sq(a09);
+  a47=(a47*a50);
+  a18=(a18+a47);
+  a47=arg[1]? arg[1][24] : 0;
+  a31=(a47*a31);
+  a51=arg[1]? arg[1][26] : 0;
+  a04=(a04-a51);
+  a51=casadi_sq(a04);
+  a31=(a31*a51);
+  a51=(a31*a49);
+  a18=(a18+a51);
+  a31=(a31*a50);
+  a18=(a18+a31);
+  if (res[0]!=0) res[0][4]=a18;
+  a06=(2.*a06);
+  a06=(a06-a11);
+  a06=cos(a06);
+  a06=(a32+a06);
+  a02=(a02*a06);
+  a15=(a15*a03);
+  a02=(a02/a15);
+  a15=(a34*a02);
+  a06=(a15*a35);
+  a20=(a20*a13);
+  a11=(a20*a00);
+  a18=(a20*a21);
+  a11=(a11+a18);
+  a06=(a06-a11);
+  a11=(a15*a07);
+  a06=(a06+a11);
+  a08=(a08*a03);
+  a16=(a16/a08);
+  a03=(a16*a12);
+  a06=(a06+a03);
+  a03=(a16*a30);
+  a06=(a06+a03);
+  a23=(a23*a05);
+  a23=(a23*a22);
+  a06=(a06+a23);
+  a42=(a42*a24);
+  a06=(a06+a42);
+  a39=(a39*a01);
+  a06=(a06-a39);
+  a39=(a20*a33);
+  a39=(a39*a36);
+  a42=(a39*a37);
+  a06=(a06-a42);
+  a39=(a39*a38);
+  a06=(a06-a39);
+  a20=(a20*a25);
+  a20=(a20*a26);
+  a39=(a20*a37);
+  a06=(a06-a39);
+  a20=(a20*a38);
+  a06=(a06-a20);
+  a15=(a15*a28);
+  a15=(a15*a48);
+  a20=(a15*a49);
+  a06=(a06+a20);
+  a15=(a15*a50);
+  a06=(a06+a15);
+  a34=(a34*a47);
+  a34=(a34*a04);
+  a04=(a02*a04);
+  a15=(a04*a14);
+  a15=(a15+a09);
+  a20=(a34*a15);
+  a20=(a20*a14);
+  a06=(a06+a20);
+  a16=(a16*a10);
+  a16=(a16*a41);
+  a20=(a16*a40);
+  a06=(a06+a20);
+  a16=(a16*a46);
+  a06=(a06+a16);
+  a16=(a19/a08);
+  a16=(a16*a43);
+  a45=(a16*a45);
+  a45=(a45*a32);
+  a06=(a06+a45);
+  a04=(a04*a09);
+  a14=(a14-a04);
+  a34=(a34*a14);
+  a34=(a34*a09);
+  a06=(a06-a34);
+  a16=(a16*a44);
+  a16=(a16*a27);
+  a06=(a06-a16);
+  if (res[0]!=0) res[0][5]=a06;
+  if (res[0]!=0) res[0][6]=a17;
+  if (res[0]!=0) res[0][7]=a06;
+  a13=casadi_sq(a13);
+  a00=(a00*a13);
+  a21=(a21*a13);
+  a00=(a00+a21);
+  a08=(1./a08);
+  a08=casadi_sq(a08);
+  a12=(a12*a08);
+  a00=(a00+a12);
+  a30=(a30*a08);
+  a00=(a00+a30);
+  a02=casadi_sq(a02);
+  a35=(a35*a02);
+  a00=(a00+a35);
+  a07=(a07*a02);
+  a00=(a00+a07);
+  a05=casadi_sq(a05);
+  a22=(a22*a05);
+  a00=(a00+a22);
+  a15=casadi_sq(a15);
+  a15=(a47*a15);
+  a00=(a00+a15);
+  a14=casadi_sq(a14);
+  a47=(a47*a14);
+  a00=(a00+a47);
+  a24=casadi_sq(a24);
+  a24=(a29*a24);
+  a00=(a00+a24);
+  a01=casadi_sq(a01);
+  a29=(a29*a01);
+  a00=(a00+a29);
+  a33=(a33*a13);
+  a33=(a33*a36);
+  a36=(a33*a37);
+  a00=(a00+a36);
+  a33=(a33*a38);
+  a00=(a00+a33);
+  a25=(a25*a13);
+  a25=(a25*a26);
+  a37=(a25*a37);
+  a00=(a00+a37);
+  a25=(a25*a38);
+  a00=(a00+a25);
+  a10=(a10*a08);
+  a10=(a10*a41);
+  a41=(a10*a40);
+  a00=(a00+a41);
+  a10=(a10*a46);
+  a00=(a00+a10);
+  a19=(a19*a08);
+  a43=casadi_sq(a43);
+  a19=(a19*a43);
+  a40=(a19*a40);
+  a00=(a00+a40);
+  a19=(a19*a46);
+  a00=(a00+a19);
+  a28=(a28*a02);
+  a28=(a28*a48);
+  a49=(a28*a49);
+  a00=(a00+a49);
+  a28=(a28*a50);
+  a00=(a00+a28);
+  if (res[0]!=0) res[0][8]=a00;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f44(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_mass_matrix_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_mass_matrix_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_mass_matrix_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_mass_matrix_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_mass_matrix_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_mass_matrix_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_mass_matrix_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_mass_matrix_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "M";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mass_matrix_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mass_matrix_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_bias: vgt_bias with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q   3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd  3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p   30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   C   3x1       (3,) [N]
+ * operations: 129053 before CSE (as expression trees), 445 after CSE (as executed)
+ * batched form: vgt_p_bias_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_bias:(q[3],qd[3],p[30])->(C[3]) */
+static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64;
+  a00=arg[1]? arg[1][0] : 0;
+  a01=arg[2]? arg[2][8] : 0;
+  a02=(a00*a01);
+  a03=-2.;
+  a04=arg[0]? arg[0][0] : 0;
+  a05=5.0000000000000000e-01;
+  a06=casadi_sq(a04);
+  a07=arg[0]? arg[0][2] : 0;
+  a08=casadi_sq(a07);
+  a06=(a06+a08);
+  a09=-4.;
+  a10=arg[2]? arg[2][1] : 0;
+  a11=casadi_sq(a10);
+  a09=(a09*a11);
+  a06=(a06+a09);
+  a06=(a05*a06);
+  a09=(a04*a07);
+  a06=(a06/a09);
+  a06=acos(a06);
+  a09=2.5000000000000000e-01;
+  a11=arg[0]? arg[0][1] : 0;
+  a12=casadi_sq(a11);
+  a08=(a08-a12);
+  a12=4.;
+  a13=arg[2]? arg[2][0] : 0;
+  a14=casadi_sq(a13);
+  a12=(a12*a14);
+  a08=(a08+a12);
+  a09=(a09*a08);
+  a08=(a13*a07);
+  a09=(a09/a08);
+  a09=acos(a09);
+  a08=(a06+a09);
+  a12=sin(a09);
+  a14=(a07*a12);
+  a15=sin(a08);
+  a16=(a04*a15);
+  a16=(a14-a16);
+  a17=cos(a09);
+  a18=(a07*a17);
+  a19=cos(a08);
+  a20=(a04*a19);
+  a20=(a18-a20);
+  a16=atan2(a16,a20);
+  a20=(a08-a16);
+  a21=tan(a20);
+  a22=(a04*a21);
+  a23=(a00/a22);
+  a24=(a09-a16);
+  a24=sin(a24);
+  a25=sin(a20);
+  a26=(a04*a25);
+  a13=(a03*a13);
+  a13=(a13+a18);
+  a14=atan2(a14,a13);
+  a13=(a09-a14);
+  a27=sin(a13);
+  a26=(a26*a27);
+  a28=(a24/a26);
+  a29=arg[1]? arg[1][1] : 0;
+  a30=(a28*a29);
+  a23=(a23-a30);
+  a30=(a14-a16);
+  a30=sin(a30);
+  a26=(a30/a26);
+  a31=arg[1]? arg[1][2] : 0;
+  a32=(a26*a31);
+  a23=(a23+a32);
+  a32=(a03*a23);
+  a32=(a32*a00);
+  a33=casadi_sq(a23);
+  a34=(a04*a33);
+  a21=(a34/a21);
+  a21=(a32-a21);
+  a35=(a03*a10);
+  a36=-5.0000000000000000e-01;
+  a37=(a10*a25);
+  a38=(a36/a37);
+  a39=(a38*a00);
+  a06=sin(a06);
+  a36=(a36*a06);
+  a37=(a37*a27);
+  a36=(a36/a37);
+  a40=(a36*a29);
+  a39=(a39+a40);
+  a08=(a08-a14);
+  a08=sin(a08);
+  a40=(a05*a08);
+  a40=(a40/a37);
+  a41=(a40*a31);
+  a39=(a39+a41);
+  a39=casadi_sq(a39);
+  a35=(a35*a39);
+  a35=(a35/a25);
+  a21=(a21+a35);
+  a35=sin(a14);
+  a41=tan(a09);
+  a42=(a35*a41);
+  a43=cos(a14);
+  a42=(a42+a43);
+  a41=(a43*a41);
+  a41=(a35-a41);
+  a41=(a11*a41);
+  a42=(a42/a41);
+  a41=(a42*a29);
+  a44=(a11*a27);
+  a45=(a31/a44);
+  a41=(a41+a45);
+  a45=casadi_sq(a41);
+  a46=(a11*a45);
+  a24=(a46*a24);
+  a25=(a25*a27);
+  a24=(a24/a25);
+  a21=(a21+a24);
+  a24=-1.;
+  a47=(a07*a27);
+  a24=(a24/a47);
+  a47=(a24*a29);
+  a09=(2.*a09);
+  a09=(a09-a14);
+  a09=cos(a09);
+  a09=(a43+a09);
+  a09=(a05*a09);
+  a18=(a18*a27);
+  a09=(a09/a18);
+  a18=(a09*a31);
+  a47=(a47+a18);
+  a18=casadi_sq(a47);
+  a14=(a07*a18);
+  a30=(a14*a30);
+  a30=(a30/a25);
+  a21=(a21-a30);
+  a30=(a21/a04);
+  a25=(a30/a22);
+  a48=arg[2]? arg[2][10] : 0;
+  a49=(a25*a48);
+  a02=(a02+a49);
+  a49=arg[2]? arg[2][13] : 0;
+  a25=(a25*a49);
+  a02=(a02+a25);
+  a25=(a34*a27);
+  a06=(a46*a06);
+  a25=(a25+a06);
+  a08=(a14*a08);
+  a25=(a25-a08);
+  a10=(2.*a10);
+  a10=(a10*a39);
+  a20=cos(a20);
+  a10=(a10*a20);
+  a10=(a10*a27);
+  a25=(a25+a10);
+  a05=(a05*a25);
+  a05=(a05/a37);
+  a37=(a38*a05);
+  a25=arg[2]? arg[2][28] : 0;
+  a37=(a37*a25);
+  a02=(a02+a37);
+  a37=arg[2]? arg[2][12] : 0;
+  a10=arg[2]? arg[2][14] : 0;
+  a10=(a04-a10);
+  a20=(a10/a22);
+  a08=(a20*a19);
+  a08=(a08+a15);
+  a08=(a37*a08);
+  a06=(a30*a10);
+  a50=(a06*a19);
+  a51=(a33*a10);
+  a52=(a51*a15);
+  a50=(a50-a52);
+  a23=(2.*a23);
+  a23=(a23*a00);
+  a23=(a23*a19);
+  a50=(a50+a23);
+  a08=(a08*a50);
+  a02=(a02+a08);
+  a20=(a20*a15);
+  a20=(a19-a20);
+  a20=(a37*a20);
+  a32=(a32*a15);
+  a06=(a06*a15);
+  a51=(a51*a19);
+  a06=(a06+a51);
+  a06=(a32-a06);
+  a20=(a20*a06);
+  a02=(a02+a20);
+  a20=arg[2]? arg[2][27] : 0;
+  a51=(a04/a22);
+  a08=(a51*a19);
+  a00=arg[2]? arg[2][29] : 0;
+  a38=(a38*a00);
+  a52=cos(a16);
+  a53=(a38*a52);
+  a08=(a08+a53);
+  a08=(a08+a15);
+  a08=(a20*a08);
+  a53=(a21*a19);
+  a54=(a05*a00);
+  a55=(a54*a52);
+  a53=(a53+a55);
+  a39=(a00*a39);
+  a16=sin(a16);
+  a55=(a39*a16);
+  a53=(a53-a55);
+  a55=(a34*a15);
+  a53=(a53-a55);
+  a53=(a53+a23);
+  a08=(a08*a53);
+  a02=(a02+a08);
+  a51=(a51*a15);
+  a38=(a38*a16);
+  a51=(a51+a38);
+  a51=(a19-a51);
+  a51=(a20*a51);
+  a21=(a21*a15);
+  a54=(a54*a16);
+  a21=(a21+a54);
+  a39=(a39*a52);
+  a21=(a21+a39);
+  a34=(a34*a19);
+  a21=(a21+a34);
+  a32=(a32-a21);
+  a51=(a51*a32);
+  a02=(a02+a51);
+  a51=arg[2]? arg[2][11] : 0;
+  a22=(a51/a22);
+  a21=arg[2]? arg[2][9] : 0;
+  a22=(a22*a21);
+  a34=(a30*a51);
+  a39=(a34*a19);
+  a33=(a51*a33);
+  a54=(a33*a15);
+  a39=(a39-a54);
+  a54=(a22*a39);
+  a54=(a54*a19);
+  a02=(a02+a54);
+  a34=(a34*a15);
+  a33=(a33*a19);
+  a34=(a34+a33);
+  a22=(a22*a34);
+  a22=(a22*a15);
+  a02=(a02+a22);
+  if (res[0]!=0) res[0][0]=a02;
+  a02=(a29*a01);
+  a22=(a28*a30);
+  a33=(a22*a48);
+  a02=(a02-a33);
+  a22=(a22*a49);
+  a02=(a02-a22);
+  a22=(a03*a47);
+  a22=(a22*a31);
+  a33=(a46/a27);
+  a33=(a22+a33);
+  a13=tan(a13);
+  a54=(a14/a13);
+  a33=(a33-a54);
+  a33=(a33/a07);
+  a54=(a24*a33);
+  a38=arg[2]? arg[2][22] : 0;
+  a08=(a54*a38);
+  a02=(a02+a08);
+  a08=arg[2]? arg[2][25] : 0;
+  a54=(a54*a08);
+  a02=(a02+a54);
+  a03=(a03*a41);
+  a03=(a03*a29);
+  a46=(a46/a13);
+  a46=(a03+a46);
+  a14=(a14/a27);
+  a46=(a46-a14);
+  a46=(a46/a11);
+  a14=(a42*a46);
+  a27=arg[2]? arg[2][16] : 0;
+  a13=(a14*a27);
+  a02=(a02+a13);
+  a13=arg[2]? arg[2][19] : 0;
+  a14=(a14*a13);
+  a02=(a02+a14);
+  a14=(a36*a05);
+  a14=(a14*a25);
+  a02=(a02+a14);
+  a14=arg[2]? arg[2][18] : 0;
+  a54=arg[2]? arg[2][20] : 0;
+  a11=(a11-a54);
+  a54=(a42*a11);
+  a23=(a54*a43);
+  a23=(a23+a35);
+  a23=(a14*a23);
+  a55=(a46*a11);
+  a56=(a55*a43);
+  a57=(a45*a11);
+  a58=(a57*a35);
+  a56=(a56-a58);
+  a41=(2.*a41);
+  a41=(a41*a29);
+  a41=(a41*a43);
+  a56=(a56+a41);
+  a23=(a23*a56);
+  a02=(a02+a23);
+  a54=(a54*a35);
+  a54=(a43-a54);
+  a54=(a14*a54);
+  a03=(a03*a35);
+  a55=(a55*a35);
+  a57=(a57*a43);
+  a55=(a55+a57);
+  a03=(a03-a55);
+  a54=(a54*a03);
+  a02=(a02+a54);
+  a36=(a36*a00);
+  a54=(a36*a52);
+  a55=(a28*a04);
+  a57=(a55*a19);
+  a54=(a54-a57);
+  a54=(a20*a54);
+  a54=(a54*a53);
+  a02=(a02+a54);
+  a55=(a55*a15);
+  a36=(a36*a16);
+  a55=(a55-a36);
+  a55=(a20*a55);
+  a55=(a55*a32);
+  a02=(a02+a55);
+  a55=(a28*a51);
+  a55=(a55*a21);
+  a36=(a55*a39);
+  a36=(a36*a19);
+  a02=(a02-a36);
+  a28=(a28*a37);
+  a28=(a28*a10);
+  a36=(a28*a50);
+  a36=(a36*a19);
+  a02=(a02-a36);
+  a36=arg[2]? arg[2][23] : 0;
+  a54=(a24*a36);
+  a57=arg[2]? arg[2][21] : 0;
+  a54=(a54*a57);
+  a23=(a33*a36);
+  a41=(a23*a17);
+  a29=(a36*a18);
+  a58=(a29*a12);
+  a41=(a41-a58);
+  a58=(a54*a41);
+  a58=(a58*a17);
+  a02=(a02+a58);
+  a58=arg[2]? arg[2][24] : 0;
+  a24=(a24*a58);
+  a59=arg[2]? arg[2][26] : 0;
+  a07=(a07-a59);
+  a24=(a24*a07);
+  a59=(a33*a07);
+  a60=(a59*a17);
+  a18=(a18*a07);
+  a61=(a18*a12);
+  a60=(a60-a61);
+  a47=(2.*a47);
+  a47=(a47*a31);
+  a47=(a47*a17);
+  a60=(a60+a47);
+  a47=(a24*a60);
+  a47=(a47*a17);
+  a02=(a02+a47);
+  a47=arg[2]? arg[2][17] : 0;
+  a42=(a42*a47);
+  a61=arg[2]? arg[2][15] : 0;
+  a42=(a42*a61);
+  a62=(a46*a47);
+  a63=(a62*a43);
+  a45=(a47*a45);
+  a64=(a45*a35);
+  a63=(a63-a64);
+  a64=(a42*a63);
+  a64=(a64*a43);
+  a02=(a02+a64);
+  a55=(a55*a34);
+  a55=(a55*a15);
+  a02=(a02-a55);
+  a28=(a28*a06);
+  a28=(a28*a15);
+  a02=(a02+a28);
+  a23=(a23*a12);
+  a29=(a29*a17);
+  a23=(a23+a29);
+  a54=(a54*a23);
+  a54=(a54*a12);
+  a02=(a02+a54);
+  a22=(a22*a12);
+  a59=(a59*a12);
+  a18=(a18*a17);
+  a59=(a59+a18);
+  a22=(a22-a59);
+  a24=(a24*a22);
+  a24=(a24*a12);
+  a02=(a02-a24);
+  a62=(a62*a35);
+  a45=(a45*a43);
+  a62=(a62+a45);
+  a42=(a42*a62);
+  a42=(a42*a35);
+  a02=(a02+a42);
+  if (res[0]!=0) res[0][1]=a02;
+  a31=(a31*a01);
+  a30=(a26*a30);
+  a48=(a30*a48);
+  a31=(a31+a48);
+  a30=(a30*a49);
+  a31=(a31+a30);
+  a33=(a09*a33);
+  a38=(a33*a38);
+  a31=(a31+a38);
+  a33=(a33*a08);
+  a31=(a31+a33);
+  a46=(a46/a44);
+  a27=(a46*a27);
+  a31=(a31+a27);
+  a46=(a46*a13);
+  a31=(a31+a46);
+  a05=(a40*a05);
+  a05=(a05*a25);
+  a31=(a31+a05);
+  a07=(a09*a07);
+  a05=(a07*a17);
+  a05=(a05+a12);
+  a05=(a58*a05);
+  a05=(a05*a60);
+  a31=(a31+a05);
+  a07=(a07*a12);
+  a07=(a17-a07);
+  a58=(a58*a07);
+  a58=(a58*a22);
+  a31=(a31+a58);
+  a04=(a26*a04);
+  a58=(a04*a19);
+  a40=(a40*a00);
+  a52=(a40*a52);
+  a58=(a58+a52);
+  a58=(a20*a58);
+  a58=(a58*a53);
+  a31=(a31+a58);
+  a04=(a04*a15);
+  a40=(a40*a16);
+  a04=(a04+a40);
+  a20=(a20*a04);
+  a20=(a20*a32);
+  a31=(a31-a20);
+  a51=(a26*a51);
+  a51=(a51*a21);
+  a39=(a51*a39);
+  a39=(a39*a19);
+  a31=(a31+a39);
+  a26=(a26*a37);
+  a26=(a26*a10);
+  a50=(a26*a50);
+  a50=(a50*a19);
+  a31=(a31+a50);
+  a09=(a09*a36);
+  a09=(a09*a57);
+  a41=(a09*a41);
+  a41=(a41*a17);
+  a31=(a31+a41);
+  a47=(a47/a44);
+  a47=(a47*a61);
+  a63=(a47*a63);
+  a63=(a63*a43);
+  a31=(a31+a63);
+  a14=(a14/a44);
+  a14=(a14*a11);
+  a56=(a14*a56);
+  a56=(a56*a43);
+  a31=(a31+a56);
+  a51=(a51*a34);
+  a51=(a51*a15);
+  a31=(a31+a51);
+  a26=(a26*a06);
+  a26=(a26*a15);
+  a31=(a31-a26);
+  a09=(a09*a23);
+  a09=(a09*a12);
+  a31=(a31+a09);
+  a47=(a47*a62);
+  a47=(a47*a35);
+  a31=(a31+a47);
+  a14=(a14*a03);
+  a14=(a14*a35);
+  a31=(a31-a14);
+  if (res[0]!=0) res[0][2]=a31;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f45(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_bias_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_bias_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_bias_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_bias_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_bias_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_bias_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_bias_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_bias_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_bias_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "C";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_bias_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_bias_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_bias_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_mc: vgt_mc with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q   3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd  3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p   30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   M   3x3       3x3 [kg]
+ *   C   3x1       (3,) [N]
+ * operations: 170382 before CSE (as expression trees), 705 after CSE (as executed)
+ * batched form: vgt_p_mc_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_mc:(q[3],qd[3],p[30])->(M[3x3],C[3]) */
+static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
+  casadi_real a84, a85, a86, a87;
+  a00=arg[2]? arg[2][10] : 0;
+  a01=arg[0]? arg[0][0] : 0;
+  a02=5.0000000000000000e-01;
+  a03=casadi_sq(a01);
+  a04=arg[0]? arg[0][2] : 0;
+  a05=casadi_sq(a04);
+  a03=(a03+a05);
+  a06=-4.;
+  a07=arg[2]? arg[2][1] : 0;
+  a08=casadi_sq(a07);
+  a06=(a06*a08);
+  a03=(a03+a06);
+  a03=(a02*a03);
+  a06=(a01*a04);
+  a03=(a03/a06);
+  a03=acos(a03);
+  a06=2.5000000000000000e-01;
+  a08=arg[0]? arg[0][1] : 0;
+  a09=casadi_sq(a08);
+  a05=(a05-a09);
+  a09=4.;
+  a10=arg[2]? arg[2][0] : 0;
+  a11=casadi_sq(a10);
+  a09=(a09*a11);
+  a05=(a05+a09);
+  a06=(a06*a05);
+  a05=(a10*a04);
+  a06=(a06/a05);
+  a06=acos(a06);
+  a05=(a03+a06);
+  a09=sin(a06);
+  a11=(a04*a09);
+  a12=sin(a05);
+  a13=(a01*a12);
+  a13=(a11-a13);
+  a14=cos(a06);
+  a15=(a04*a14);
+  a16=cos(a05);
+  a17=(a01*a16);
+  a17=(a15-a17);
+  a13=atan2(a13,a17);
+  a17=(a05-a13);
+  a18=tan(a17);
+  a19=(a01*a18);
+  a20=(1./a19);
+  a20=casadi_sq(a20);
+  a21=(a00*a20);
+  a22=arg[2]? arg[2][13] : 0;
+  a23=(a22*a20);
+  a21=(a21+a23);
+  a23=arg[2]? arg[2][28] : 0;
+  a24=-5.0000000000000000e-01;
+  a25=sin(a17);
+  a26=(a07*a25);
+  a27=(a24/a26);
+  a28=casadi_sq(a27);
+  a28=(a23*a28);
+  a21=(a21+a28);
+  a28=arg[2]? arg[2][12] : 0;
+  a29=arg[2]? arg[2][14] : 0;
+  a29=(a01-a29);
+  a30=(a29/a19);
+  a31=(a30*a16);
+  a31=(a31+a12);
+  a32=casadi_sq(a31);
+  a32=(a28*a32);
+  a21=(a21+a32);
+  a30=(a30*a12);
+  a30=(a16-a30);
+  a32=casadi_sq(a30);
+  a32=(a28*a32);
+  a21=(a21+a32);
+  a32=arg[2]? arg[2][27] : 0;
+  a33=(a01/a19);
+  a34=(a33*a16);
+  a35=arg[2]? arg[2][29] : 0;
+  a36=(a27*a35);
+  a37=cos(a13);
+  a38=(a36*a37);
+  a34=(a34+a38);
+  a34=(a34+a12);
+  a38=casadi_sq(a34);
+  a38=(a32*a38);
+  a21=(a21+a38);
+  a33=(a33*a12);
+  a38=sin(a13);
+  a36=(a36*a38);
+  a33=(a33+a36);
+  a33=(a16-a33);
+  a36=casadi_sq(a33);
+  a36=(a32*a36);
+  a21=(a21+a36);
+  a36=arg[2]? arg[2][9] : 0;
+  a20=(a36*a20);
+  a39=arg[2]? arg[2][11] : 0;
+  a40=casadi_sq(a39);
+  a20=(a20*a40);
+  a41=casadi_sq(a16);
+  a42=(a20*a41);
+  a21=(a21+a42);
+  a42=casadi_sq(a12);
+  a20=(a20*a42);
+  a21=(a21+a20);
+  if (res[0]!=0) res[0][0]=a21;
+  a03=sin(a03);
+  a24=(a24*a03);
+  a21=-2.;
+  a10=(a21*a10);
+  a10=(a10+a15);
+  a11=atan2(a11,a10);
+  a10=(a06-a11);
+  a20=sin(a10);
+  a26=(a26*a20);
+  a24=(a24/a26);
+  a43=(a27*a24);
+  a43=(a43*a23);
+  a44=(a06-a13);
+  a44=sin(a44);
+  a45=(a01*a25);
+  a45=(a45*a20);
+  a46=(a44/a45);
+  a47=(a46/a19);
+  a48=(a47*a00);
+  a49=(a47*a22);
+  a48=(a48+a49);
+  a43=(a43-a48);
+  a48=(a24*a35);
+  a49=(a48*a37);
+  a50=(a46*a01);
+  a51=(a50*a16);
+  a49=(a49-a51);
+  a51=(a32*a49);
+  a52=(a51*a34);
+  a43=(a43+a52);
+  a50=(a50*a12);
+  a48=(a48*a38);
+  a50=(a50-a48);
+  a48=(a32*a50);
+  a52=(a48*a33);
+  a43=(a43+a52);
+  a47=(a47*a36);
+  a47=(a47*a40);
+  a52=(a47*a41);
+  a43=(a43-a52);
+  a47=(a47*a42);
+  a43=(a43-a47);
+  a47=(a46*a28);
+  a47=(a47*a29);
+  a52=(a47*a31);
+  a52=(a52*a16);
+  a43=(a43-a52);
+  a52=(a47*a30);
+  a52=(a52*a12);
+  a43=(a43+a52);
+  if (res[0]!=0) res[0][1]=a43;
+  a13=(a11-a13);
+  a13=sin(a13);
+  a45=(a13/a45);
+  a52=(a45/a19);
+  a53=(a52*a00);
+  a54=(a52*a22);
+  a53=(a53+a54);
+  a05=(a05-a11);
+  a05=sin(a05);
+  a54=(a02*a05);
+  a54=(a54/a26);
+  a55=(a27*a54);
+  a55=(a55*a23);
+  a53=(a53+a55);
+  a55=(a45*a01);
+  a56=(a55*a16);
+  a57=(a54*a35);
+  a58=(a57*a37);
+  a56=(a56+a58);
+  a58=(a32*a56);
+  a59=(a58*a34);
+  a53=(a53+a59);
+  a55=(a55*a12);
+  a57=(a57*a38);
+  a55=(a55+a57);
+  a57=(a32*a55);
+  a59=(a57*a33);
+  a53=(a53-a59);
+  a52=(a52*a36);
+  a52=(a52*a40);
+  a59=(a52*a41);
+  a53=(a53+a59);
+  a52=(a52*a42);
+  a53=(a53+a52);
+  a52=(a45*a28);
+  a52=(a52*a29);
+  a59=(a52*a31);
+  a59=(a59*a16);
+  a53=(a53+a59);
+  a59=(a52*a30);
+  a59=(a59*a12);
+  a53=(a53-a59);
+  if (res[0]!=0) res[0][2]=a53;
+  if (res[0]!=0) res[0][3]=a43;
+  a43=casadi_sq(a46);
+  a59=(a00*a43);
+  a60=(a22*a43);
+  a59=(a59+a60);
+  a60=arg[2]? arg[2][16] : 0;
+  a61=sin(a11);
+  a62=tan(a06);
+  a63=(a61*a62);
+  a64=cos(a11);
+  a63=(a63+a64);
+  a62=(a64*a62);
+  a62=(a61-a62);
+  a62=(a08*a62);
+  a63=(a63/a62);
+  a62=casadi_sq(a63);
+  a65=(a60*a62);
+  a59=(a59+a65);
+  a65=arg[2]? arg[2][19] : 0;
+  a66=(a65*a62);
+  a59=(a59+a66);
+  a66=arg[2]? arg[2][22] : 0;
+  a67=-1.;
+  a68=(a04*a20);
+  a67=(a67/a68);
+  a68=casadi_sq(a67);
+  a69=(a66*a68);
+  a59=(a59+a69);
+  a69=arg[2]? arg[2][25] : 0;
+  a70=(a69*a68);
+  a59=(a59+a70);
+  a70=casadi_sq(a24);
+  a70=(a23*a70);
+  a59=(a59+a70);
+  a70=arg[2]? arg[2][18] : 0;
+  a71=arg[2]? arg[2][20] : 0;
+  a71=(a08-a71);
+  a72=(a63*a71);
+  a73=(a72*a64);
+  a73=(a73+a61);
+  a74=casadi_sq(a73);
+  a74=(a70*a74);
+  a59=(a59+a74);
+  a72=(a72*a61);
+  a72=(a64-a72);
+  a74=casadi_sq(a72);
+  a74=(a70*a74);
+  a59=(a59+a74);
+  a49=casadi_sq(a49);
+  a49=(a32*a49);
+  a59=(a59+a49);
+  a50=casadi_sq(a50);
+  a50=(a32*a50);
+  a59=(a59+a50);
+  a50=(a36*a43);
+  a50=(a50*a40);
+  a49=(a50*a41);
+  a59=(a59+a49);
+  a50=(a50*a42);
+  a59=(a59+a50);
+  a43=(a28*a43);
+  a50=casadi_sq(a29);
+  a43=(a43*a50);
+  a49=(a43*a41);
+  a59=(a59+a49);
+  a43=(a43*a42);
+  a59=(a59+a43);
+  a43=arg[2]? arg[2][15] : 0;
+  a62=(a43*a62);
+  a49=arg[2]? arg[2][17] : 0;
+  a74=casadi_sq(a49);
+  a62=(a62*a74);
+  a75=casadi_sq(a64);
+  a76=(a62*a75);
+  a59=(a59+a76);
+  a76=casadi_sq(a61);
+  a62=(a62*a76);
+  a59=(a59+a62);
+  a62=arg[2]? arg[2][21] : 0;
+  a77=(a62*a68);
+  a78=arg[2]? arg[2][23] : 0;
+  a79=casadi_sq(a78);
+  a77=(a77*a79);
+  a80=casadi_sq(a14);
+  a81=(a77*a80);
+  a59=(a59+a81);
+  a81=casadi_sq(a09);
+  a77=(a77*a81);
+  a59=(a59+a77);
+  a77=arg[2]? arg[2][24] : 0;
+  a68=(a77*a68);
+  a82=arg[2]? arg[2][26] : 0;
+  a82=(a04-a82);
+  a83=casadi_sq(a82);
+  a68=(a68*a83);
+  a83=(a68*a80);
+  a59=(a59+a83);
+  a68=(a68*a81);
+  a59=(a59+a68);
+  if (res[0]!=0) res[0][4]=a59;
+  a06=(2.*a06);
+  a06=(a06-a11);
+  a06=cos(a06);
+  a06=(a64+a06);
+  a06=(a02*a06);
+  a15=(a15*a20);
+  a06=(a06/a15);
+  a15=(a67*a06);
+  a11=(a15*a66);
+  a59=(a46*a45);
+  a68=(a59*a00);
+  a83=(a59*a22);
+  a68=(a68+a83);
+  a11=(a11-a68);
+  a68=(a15*a69);
+  a11=(a11+a68);
+  a68=(a08*a20);
+  a83=(a63/a68);
+  a84=(a83*a60);
+  a11=(a11+a84);
+  a84=(a83*a65);
+  a11=(a11+a84);
+  a84=(a24*a54);
+  a84=(a84*a23);
+  a11=(a11+a84);
+  a84=(a51*a56);
+  a11=(a11+a84);
+  a84=(a48*a55);
+  a11=(a11-a84);
+  a84=(a59*a36);
+  a84=(a84*a40);
+  a85=(a84*a41);
+  a11=(a11-a85);
+  a84=(a84*a42);
+  a11=(a11-a84);
+  a59=(a59*a28);
+  a59=(a59*a50);
+  a84=(a59*a41);
+  a11=(a11-a84);
+  a59=(a59*a42);
+  a11=(a11-a59);
+  a15=(a15*a62);
+  a15=(a15*a79);
+  a59=(a15*a80);
+  a11=(a11+a59);
+  a15=(a15*a81);
+  a11=(a11+a15);
+  a15=(a67*a77);
+  a15=(a15*a82);
+  a59=(a06*a82);
+  a84=(a59*a14);
+  a84=(a84+a09);
+  a85=(a15*a84);
+  a85=(a85*a14);
+  a11=(a11+a85);
+  a83=(a83*a43);
+  a83=(a83*a74);
+  a85=(a83*a75);
+  a11=(a11+a85);
+  a83=(a83*a76);
+  a11=(a11+a83);
+  a83=(a70/a68);
+  a83=(a83*a71);
+  a85=(a83*a73);
+  a85=(a85*a64);
+  a11=(a11+a85);
+  a59=(a59*a09);
+  a59=(a14-a59);
+  a85=(a15*a59);
+  a85=(a85*a09);
+  a11=(a11-a85);
+  a85=(a83*a72);
+  a85=(a85*a61);
+  a11=(a11-a85);
+  if (res[0]!=0) res[0][5]=a11;
+  if (res[0]!=0) res[0][6]=a53;
+  if (res[0]!=0) res[0][7]=a11;
+  a11=casadi_sq(a45);
+  a53=(a00*a11);
+  a85=(a22*a11);
+  a53=(a53+a85);
+  a85=(1./a68);
+  a85=casadi_sq(a85);
+  a86=(a60*a85);
+  a53=(a53+a86);
+  a86=(a65*a85);
+  a53=(a53+a86);
+  a86=casadi_sq(a06);
+  a87=(a66*a86);
+  a53=(a53+a87);
+  a87=(a69*a86);
+  a53=(a53+a87);
+  a87=casadi_sq(a54);
+  a87=(a23*a87);
+  a53=(a53+a87);
+  a87=casadi_sq(a84);
+  a87=(a77*a87);
+  a53=(a53+a87);
+  a87=casadi_sq(a59);
+  a87=(a77*a87);
+  a53=(a53+a87);
+  a56=casadi_sq(a56);
+  a56=(a32*a56);
+  a53=(a53+a56);
+  a55=casadi_sq(a55);
+  a55=(a32*a55);
+  a53=(a53+a55);
+  a55=(a36*a11);
+  a55=(a55*a40);
+  a40=(a55*a41);
+  a53=(a53+a40);
+  a55=(a55*a42);
+  a53=(a53+a55);
+  a11=(a28*a11);
+  a11=(a11*a50);
+  a41=(a11*a41);
+  a53=(a53+a41);
+  a11=(a11*a42);
+  a53=(a53+a11);
+  a11=(a43*a85);
+  a11=(a11*a74);
+  a74=(a11*a75);
+  a53=(a53+a74);
+  a11=(a11*a76);
+  a53=(a53+a11);
+  a85=(a70*a85);
+  a11=casadi_sq(a71);
+  a85=(a85*a11);
+  a75=(a85*a75);
+  a53=(a53+a75);
+  a85=(a85*a76);
+  a53=(a53+a85);
+  a86=(a62*a86);
+  a86=(a86*a79);
+  a80=(a86*a80);
+  a53=(a53+a80);
+  a86=(a86*a81);
+  a53=(a53+a86);
+  if (res[0]!=0) res[0][8]=a53;
+  a53=arg[1]? arg[1][0] : 0;
+  a86=arg[2]? arg[2][8] : 0;
+  a81=(a53*a86);
+  a80=(a53/a19);
+  a79=arg[1]? arg[1][1] : 0;
+  a85=(a46*a79);
+  a80=(a80-a85);
+  a85=arg[1]? arg[1][2] : 0;
+  a76=(a45*a85);
+  a80=(a80+a76);
+  a76=(a21*a80);
+  a76=(a76*a53);
+  a75=casadi_sq(a80);
+  a11=(a01*a75);
+  a18=(a11/a18);
+  a18=(a76-a18);
+  a74=(a21*a07);
+  a42=(a27*a53);
+  a41=(a24*a79);
+  a42=(a42+a41);
+  a41=(a54*a85);
+  a42=(a42+a41);
+  a42=casadi_sq(a42);
+  a74=(a74*a42);
+  a74=(a74/a25);
+  a18=(a18+a74);
+  a74=(a63*a79);
+  a41=(a85/a68);
+  a74=(a74+a41);
+  a41=casadi_sq(a74);
+  a50=(a08*a41);
+  a44=(a50*a44);
+  a25=(a25*a20);
+  a44=(a44/a25);
+  a18=(a18+a44);
+  a44=(a67*a79);
+  a55=(a06*a85);
+  a44=(a44+a55);
+  a55=casadi_sq(a44);
+  a40=(a04*a55);
+  a13=(a40*a13);
+  a13=(a13/a25);
+  a18=(a18-a13);
+  a01=(a18/a01);
+  a13=(a01/a19);
+  a25=(a13*a00);
+  a81=(a81+a25);
+  a13=(a13*a22);
+  a81=(a81+a13);
+  a13=(a11*a20);
+  a03=(a50*a03);
+  a13=(a13+a03);
+  a05=(a40*a05);
+  a13=(a13-a05);
+  a07=(2.*a07);
+  a07=(a07*a42);
+  a17=cos(a17);
+  a07=(a07*a17);
+  a07=(a07*a20);
+  a13=(a13+a07);
+  a02=(a02*a13);
+  a02=(a02/a26);
+  a27=(a27*a02);
+  a27=(a27*a23);
+  a81=(a81+a27);
+  a31=(a28*a31);
+  a27=(a01*a29);
+  a26=(a27*a16);
+  a29=(a75*a29);
+  a13=(a29*a12);
+  a26=(a26-a13);
+  a80=(2.*a80);
+  a80=(a80*a53);
+  a80=(a80*a16);
+  a26=(a26+a80);
+  a31=(a31*a26);
+  a81=(a81+a31);
+  a28=(a28*a30);
+  a76=(a76*a12);
+  a27=(a27*a12);
+  a29=(a29*a16);
+  a27=(a27+a29);
+  a27=(a76-a27);
+  a28=(a28*a27);
+  a81=(a81+a28);
+  a34=(a32*a34);
+  a28=(a18*a16);
+  a29=(a02*a35);
+  a30=(a29*a37);
+  a28=(a28+a30);
+  a35=(a35*a42);
+  a42=(a35*a38);
+  a28=(a28-a42);
+  a42=(a11*a12);
+  a28=(a28-a42);
+  a28=(a28+a80);
+  a34=(a34*a28);
+  a81=(a81+a34);
+  a32=(a32*a33);
+  a18=(a18*a12);
+  a29=(a29*a38);
+  a18=(a18+a29);
+  a35=(a35*a37);
+  a18=(a18+a35);
+  a11=(a11*a16);
+  a18=(a18+a11);
+  a76=(a76-a18);
+  a32=(a32*a76);
+  a81=(a81+a32);
+  a19=(a39/a19);
+  a19=(a19*a36);
+  a32=(a01*a39);
+  a18=(a32*a16);
+  a75=(a39*a75);
+  a11=(a75*a12);
+  a18=(a18-a11);
+  a11=(a19*a18);
+  a11=(a11*a16);
+  a81=(a81+a11);
+  a32=(a32*a12);
+  a75=(a75*a16);
+  a32=(a32+a75);
+  a19=(a19*a32);
+  a19=(a19*a12);
+  a81=(a81+a19);
+  if (res[1]!=0) res[1][0]=a81;
+  a81=(a79*a86);
+  a19=(a46*a01);
+  a75=(a19*a00);
+  a81=(a81-a75);
+  a19=(a19*a22);
+  a81=(a81-a19);
+  a19=(a21*a44);
+  a19=(a19*a85);
+  a75=(a50/a20);
+  a75=(a19+a75);
+  a10=tan(a10);
+  a11=(a40/a10);
+  a75=(a75-a11);
+  a75=(a75/a04);
+  a04=(a67*a75);
+  a11=(a04*a66);
+  a81=(a81+a11);
+  a04=(a04*a69);
+  a81=(a81+a04);
+  a21=(a21*a74);
+  a21=(a21*a79);
+  a50=(a50/a10);
+  a50=(a21+a50);
+  a40=(a40/a20);
+  a50=(a50-a40);
+  a50=(a50/a08);
+  a08=(a63*a50);
+  a40=(a08*a60);
+  a81=(a81+a40);
+  a08=(a08*a65);
+  a81=(a81+a08);
+  a24=(a24*a02);
+  a24=(a24*a23);
+  a81=(a81+a24);
+  a73=(a70*a73);
+  a24=(a50*a71);
+  a08=(a24*a64);
+  a71=(a41*a71);
+  a40=(a71*a61);
+  a08=(a08-a40);
+  a74=(2.*a74);
+  a74=(a74*a79);
+  a74=(a74*a64);
+  a08=(a08+a74);
+  a73=(a73*a08);
+  a81=(a81+a73);
+  a70=(a70*a72);
+  a21=(a21*a61);
+  a24=(a24*a61);
+  a71=(a71*a64);
+  a24=(a24+a71);
+  a21=(a21-a24);
+  a70=(a70*a21);
+  a81=(a81+a70);
+  a51=(a51*a28);
+  a81=(a81+a51);
+  a48=(a48*a76);
+  a81=(a81+a48);
+  a46=(a46*a39);
+  a46=(a46*a36);
+  a48=(a46*a18);
+  a48=(a48*a16);
+  a81=(a81-a48);
+  a48=(a47*a26);
+  a48=(a48*a16);
+  a81=(a81-a48);
+  a67=(a67*a78);
+  a67=(a67*a62);
+  a48=(a75*a78);
+  a51=(a48*a14);
+  a70=(a78*a55);
+  a24=(a70*a09);
+  a51=(a51-a24);
+  a24=(a67*a51);
+  a24=(a24*a14);
+  a81=(a81+a24);
+  a24=(a75*a82);
+  a71=(a24*a14);
+  a55=(a55*a82);
+  a82=(a55*a09);
+  a71=(a71-a82);
+  a44=(2.*a44);
+  a44=(a44*a85);
+  a44=(a44*a14);
+  a71=(a71+a44);
+  a44=(a15*a71);
+  a44=(a44*a14);
+  a81=(a81+a44);
+  a63=(a63*a49);
+  a63=(a63*a43);
+  a44=(a50*a49);
+  a82=(a44*a64);
+  a41=(a49*a41);
+  a72=(a41*a61);
+  a82=(a82-a72);
+  a72=(a63*a82);
+  a72=(a72*a64);
+  a81=(a81+a72);
+  a46=(a46*a32);
+  a46=(a46*a12);
+  a81=(a81-a46);
+  a47=(a47*a27);
+  a47=(a47*a12);
+  a81=(a81+a47);
+  a48=(a48*a09);
+  a70=(a70*a14);
+  a48=(a48+a70);
+  a67=(a67*a48);
+  a67=(a67*a09);
+  a81=(a81+a67);
+  a19=(a19*a09);
+  a24=(a24*a09);
+  a55=(a55*a14);
+  a24=(a24+a55);
+  a19=(a19-a24);
+  a15=(a15*a19);
+  a15=(a15*a09);
+  a81=(a81-a15);
+  a44=(a44*a61);
+  a41=(a41*a64);
+  a44=(a44+a41);
+  a63=(a63*a44);
+  a63=(a63*a61);
+  a81=(a81+a63);
+  if (res[1]!=0) res[1][1]=a81;
+  a85=(a85*a86);
+  a01=(a45*a01);
+  a00=(a01*a00);
+  a85=(a85+a00);
+  a01=(a01*a22);
+  a85=(a85+a01);
+  a75=(a06*a75);
+  a66=(a75*a66);
+  a85=(a85+a66);
+  a75=(a75*a69);
+  a85=(a85+a75);
+  a50=(a50/a68);
+  a60=(a50*a60);
+  a85=(a85+a60);
+  a50=(a50*a65);
+  a85=(a85+a50);
+  a54=(a54*a02);
+  a54=(a54*a23);
+  a85=(a85+a54);
+  a84=(a77*a84);
+  a84=(a84*a71);
+  a85=(a85+a84);
+  a77=(a77*a59);
+  a77=(a77*a19);
+  a85=(a85+a77);
+  a58=(a58*a28);
+  a85=(a85+a58);
+  a57=(a57*a76);
+  a85=(a85-a57);
+  a45=(a45*a39);
+  a45=(a45*a36);
+  a18=(a45*a18);
+  a18=(a18*a16);
+  a85=(a85+a18);
+  a26=(a52*a26);
+  a26=(a26*a16);
+  a85=(a85+a26);
+  a06=(a06*a78);
+  a06=(a06*a62);
+  a51=(a06*a51);
+  a51=(a51*a14);
+  a85=(a85+a51);
+  a49=(a49/a68);
+  a49=(a49*a43);
+  a82=(a49*a82);
+  a82=(a82*a64);
+  a85=(a85+a82);
+  a08=(a83*a08);
+  a08=(a08*a64);
+  a85=(a85+a08);
+  a45=(a45*a32);
+  a45=(a45*a12);
+  a85=(a85+a45);
+  a52=(a52*a27);
+  a52=(a52*a12);
+  a85=(a85-a52);
+  a06=(a06*a48);
+  a06=(a06*a09);
+  a85=(a85+a06);
+  a49=(a49*a44);
+  a49=(a49*a61);
+  a85=(a85+a49);
+  a83=(a83*a21);
+  a83=(a83*a61);
+  a85=(a85-a83);
+  if (res[1]!=0) res[1][2]=a85;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f46(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mc_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_mc_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_mc_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_mc_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_mc_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_mc_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_mc_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_mc_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_mc_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "M";
+    case 1: return "C";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mc_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mc_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s5;
+    case 1: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_forward_dynamics: vgt_forward_dynamics with the parameters as the input p (the parametric
+ *     family)
+ * inputs:
+ *   q    3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   F    3x1       actuator forces [N]
+ *   p    30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   qdd  3x1       (3,) [m/s^2]
+ * operations: 1123899 before CSE (as expression trees), 761 after CSE (as executed)
+ * batched form: vgt_p_forward_dynamics_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_forward_dynamics:(q[3],qd[3],F[3],p[30])->(qdd[3]) */
+static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
+  casadi_real a84, a85, a86, a87, a88, a89, a90, a91, a92, a93, a94, a95;
+  casadi_real a96, a97, a98;
+  a00=arg[3]? arg[3][10] : 0;
+  a01=2.5000000000000000e-01;
+  a02=arg[0]? arg[0][2] : 0;
+  a03=casadi_sq(a02);
+  a04=arg[0]? arg[0][1] : 0;
+  a05=casadi_sq(a04);
+  a05=(a03-a05);
+  a06=4.;
+  a07=arg[3]? arg[3][0] : 0;
+  a08=casadi_sq(a07);
+  a06=(a06*a08);
+  a05=(a05+a06);
+  a01=(a01*a05);
+  a05=(a07*a02);
+  a01=(a01/a05);
+  a01=acos(a01);
+  a05=sin(a01);
+  a06=(a02*a05);
+  a08=arg[0]? arg[0][0] : 0;
+  a09=5.0000000000000000e-01;
+  a10=casadi_sq(a08);
+  a10=(a10+a03);
+  a03=-4.;
+  a11=arg[3]? arg[3][1] : 0;
+  a12=casadi_sq(a11);
+  a03=(a03*a12);
+  a10=(a10+a03);
+  a10=(a09*a10);
+  a03=(a08*a02);
+  a10=(a10/a03);
+  a10=acos(a10);
+  a03=(a10+a01);
+  a12=sin(a03);
+  a13=(a08*a12);
+  a13=(a06-a13);
+  a14=cos(a01);
+  a15=(a02*a14);
+  a16=cos(a03);
+  a17=(a08*a16);
+  a17=(a15-a17);
+  a13=atan2(a13,a17);
+  a17=(a01-a13);
+  a17=sin(a17);
+  a18=(a03-a13);
+  a19=sin(a18);
+  a20=(a08*a19);
+  a21=-2.;
+  a07=(a21*a07);
+  a07=(a07+a15);
+  a06=atan2(a06,a07);
+  a07=(a01-a06);
+  a22=sin(a07);
+  a20=(a20*a22);
+  a23=(a17/a20);
+  a24=casadi_sq(a23);
+  a25=(a00*a24);
+  a26=arg[3]? arg[3][13] : 0;
+  a27=(a26*a24);
+  a25=(a25+a27);
+  a27=arg[3]? arg[3][16] : 0;
+  a28=sin(a06);
+  a29=tan(a01);
+  a30=(a28*a29);
+  a31=cos(a06);
+  a30=(a30+a31);
+  a29=(a31*a29);
+  a29=(a28-a29);
+  a29=(a04*a29);
+  a30=(a30/a29);
+  a29=casadi_sq(a30);
+  a32=(a27*a29);
+  a25=(a25+a32);
+  a32=arg[3]? arg[3][19] : 0;
+  a33=(a32*a29);
+  a25=(a25+a33);
+  a33=arg[3]? arg[3][22] : 0;
+  a34=-1.;
+  a35=(a02*a22);
+  a34=(a34/a35);
+  a35=casadi_sq(a34);
+  a36=(a33*a35);
+  a25=(a25+a36);
+  a36=arg[3]? arg[3][25] : 0;
+  a37=(a36*a35);
+  a25=(a25+a37);
+  a37=arg[3]? arg[3][28] : 0;
+  a38=-5.0000000000000000e-01;
+  a10=sin(a10);
+  a39=(a38*a10);
+  a40=(a11*a19);
+  a41=(a40*a22);
+  a39=(a39/a41);
+  a42=casadi_sq(a39);
+  a42=(a37*a42);
+  a25=(a25+a42);
+  a42=arg[3]? arg[3][18] : 0;
+  a43=arg[3]? arg[3][20] : 0;
+  a43=(a04-a43);
+  a44=(a30*a43);
+  a45=(a44*a31);
+  a45=(a45+a28);
+  a46=casadi_sq(a45);
+  a46=(a42*a46);
+  a25=(a25+a46);
+  a44=(a44*a28);
+  a44=(a31-a44);
+  a46=casadi_sq(a44);
+  a46=(a42*a46);
+  a25=(a25+a46);
+  a46=arg[3]? arg[3][27] : 0;
+  a47=arg[3]? arg[3][29] : 0;
+  a48=(a39*a47);
+  a49=cos(a13);
+  a50=(a48*a49);
+  a51=(a23*a08);
+  a52=(a51*a16);
+  a50=(a50-a52);
+  a52=casadi_sq(a50);
+  a52=(a46*a52);
+  a25=(a25+a52);
+  a51=(a51*a12);
+  a52=sin(a13);
+  a48=(a48*a52);
+  a51=(a51-a48);
+  a48=casadi_sq(a51);
+  a48=(a46*a48);
+  a25=(a25+a48);
+  a48=arg[3]? arg[3][9] : 0;
+  a53=(a48*a24);
+  a54=arg[3]? arg[3][11] : 0;
+  a55=casadi_sq(a54);
+  a53=(a53*a55);
+  a56=casadi_sq(a16);
+  a57=(a53*a56);
+  a25=(a25+a57);
+  a57=casadi_sq(a12);
+  a53=(a53*a57);
+  a25=(a25+a53);
+  a53=arg[3]? arg[3][12] : 0;
+  a24=(a53*a24);
+  a58=arg[3]? arg[3][14] : 0;
+  a58=(a08-a58);
+  a59=casadi_sq(a58);
+  a24=(a24*a59);
+  a60=(a24*a56);
+  a25=(a25+a60);
+  a24=(a24*a57);
+  a25=(a25+a24);
+  a24=arg[3]? arg[3][15] : 0;
+  a29=(a24*a29);
+  a60=arg[3]? arg[3][17] : 0;
+  a61=casadi_sq(a60);
+  a29=(a29*a61);
+  a62=casadi_sq(a31);
+  a63=(a29*a62);
+  a25=(a25+a63);
+  a63=casadi_sq(a28);
+  a29=(a29*a63);
+  a25=(a25+a29);
+  a29=arg[3]? arg[3][21] : 0;
+  a64=(a29*a35);
+  a65=arg[3]? arg[3][23] : 0;
+  a66=casadi_sq(a65);
+  a64=(a64*a66);
+  a67=casadi_sq(a14);
+  a68=(a64*a67);
+  a25=(a25+a68);
+  a68=casadi_sq(a05);
+  a64=(a64*a68);
+  a25=(a25+a64);
+  a64=arg[3]? arg[3][24] : 0;
+  a35=(a64*a35);
+  a69=arg[3]? arg[3][26] : 0;
+  a69=(a02-a69);
+  a70=casadi_sq(a69);
+  a35=(a35*a70);
+  a70=(a35*a67);
+  a25=(a25+a70);
+  a35=(a35*a68);
+  a25=(a25+a35);
+  a13=(a06-a13);
+  a13=sin(a13);
+  a20=(a13/a20);
+  a35=casadi_sq(a20);
+  a70=(a00*a35);
+  a71=(a26*a35);
+  a70=(a70+a71);
+  a71=(a04*a22);
+  a72=(1./a71);
+  a72=casadi_sq(a72);
+  a73=(a27*a72);
+  a70=(a70+a73);
+  a73=(a32*a72);
+  a70=(a70+a73);
+  a01=(2.*a01);
+  a01=(a01-a06);
+  a01=cos(a01);
+  a01=(a31+a01);
+  a01=(a09*a01);
+  a15=(a15*a22);
+  a01=(a01/a15);
+  a15=casadi_sq(a01);
+  a73=(a33*a15);
+  a70=(a70+a73);
+  a73=(a36*a15);
+  a70=(a70+a73);
+  a03=(a03-a06);
+  a03=sin(a03);
+  a06=(a09*a03);
+  a06=(a06/a41);
+  a73=casadi_sq(a06);
+  a73=(a37*a73);
+  a70=(a70+a73);
+  a73=(a01*a69);
+  a74=(a73*a14);
+  a74=(a74+a05);
+  a75=casadi_sq(a74);
+  a75=(a64*a75);
+  a70=(a70+a75);
+  a73=(a73*a05);
+  a73=(a14-a73);
+  a75=casadi_sq(a73);
+  a75=(a64*a75);
+  a70=(a70+a75);
+  a75=(a20*a08);
+  a76=(a75*a16);
+  a77=(a06*a47);
+  a78=(a77*a49);
+  a76=(a76+a78);
+  a78=casadi_sq(a76);
+  a78=(a46*a78);
+  a70=(a70+a78);
+  a75=(a75*a12);
+  a77=(a77*a52);
+  a75=(a75+a77);
+  a77=casadi_sq(a75);
+  a77=(a46*a77);
+  a70=(a70+a77);
+  a77=(a48*a35);
+  a77=(a77*a55);
+  a78=(a77*a56);
+  a70=(a70+a78);
+  a77=(a77*a57);
+  a70=(a70+a77);
+  a35=(a53*a35);
+  a35=(a35*a59);
+  a77=(a35*a56);
+  a70=(a70+a77);
+  a35=(a35*a57);
+  a70=(a70+a35);
+  a35=(a24*a72);
+  a35=(a35*a61);
+  a77=(a35*a62);
+  a70=(a70+a77);
+  a35=(a35*a63);
+  a70=(a70+a35);
+  a72=(a42*a72);
+  a35=casadi_sq(a43);
+  a72=(a72*a35);
+  a35=(a72*a62);
+  a70=(a70+a35);
+  a72=(a72*a63);
+  a70=(a70+a72);
+  a15=(a29*a15);
+  a15=(a15*a66);
+  a72=(a15*a67);
+  a70=(a70+a72);
+  a15=(a15*a68);
+  a70=(a70+a15);
+  a15=(a25*a70);
+  a72=(a34*a01);
+  a35=(a72*a33);
+  a77=(a23*a20);
+  a78=(a77*a00);
+  a79=(a77*a26);
+  a78=(a78+a79);
+  a35=(a35-a78);
+  a78=(a72*a36);
+  a35=(a35+a78);
+  a78=(a30/a71);
+  a79=(a78*a27);
+  a35=(a35+a79);
+  a79=(a78*a32);
+  a35=(a35+a79);
+  a79=(a39*a06);
+  a79=(a79*a37);
+  a35=(a35+a79);
+  a50=(a46*a50);
+  a79=(a50*a76);
+  a35=(a35+a79);
+  a51=(a46*a51);
+  a79=(a51*a75);
+  a35=(a35-a79);
+  a79=(a77*a48);
+  a79=(a79*a55);
+  a80=(a79*a56);
+  a35=(a35-a80);
+  a79=(a79*a57);
+  a35=(a35-a79);
+  a77=(a77*a53);
+  a77=(a77*a59);
+  a59=(a77*a56);
+  a35=(a35-a59);
+  a77=(a77*a57);
+  a35=(a35-a77);
+  a72=(a72*a29);
+  a72=(a72*a66);
+  a67=(a72*a67);
+  a35=(a35+a67);
+  a72=(a72*a68);
+  a35=(a35+a72);
+  a72=(a34*a64);
+  a72=(a72*a69);
+  a68=(a72*a74);
+  a68=(a68*a14);
+  a35=(a35+a68);
+  a78=(a78*a24);
+  a78=(a78*a61);
+  a62=(a78*a62);
+  a35=(a35+a62);
+  a78=(a78*a63);
+  a35=(a35+a78);
+  a78=(a42/a71);
+  a78=(a78*a43);
+  a63=(a78*a45);
+  a63=(a63*a31);
+  a35=(a35+a63);
+  a63=(a72*a73);
+  a63=(a63*a05);
+  a35=(a35-a63);
+  a63=(a78*a44);
+  a63=(a63*a28);
+  a35=(a35-a63);
+  a63=casadi_sq(a35);
+  a15=(a15-a63);
+  a63=tan(a18);
+  a62=(a08*a63);
+  a61=(1./a62);
+  a61=casadi_sq(a61);
+  a68=(a00*a61);
+  a67=(a26*a61);
+  a68=(a68+a67);
+  a38=(a38/a40);
+  a40=casadi_sq(a38);
+  a40=(a37*a40);
+  a68=(a68+a40);
+  a40=(a58/a62);
+  a67=(a40*a16);
+  a67=(a67+a12);
+  a66=casadi_sq(a67);
+  a66=(a53*a66);
+  a68=(a68+a66);
+  a40=(a40*a12);
+  a40=(a16-a40);
+  a66=casadi_sq(a40);
+  a66=(a53*a66);
+  a68=(a68+a66);
+  a66=(a08/a62);
+  a77=(a66*a16);
+  a59=(a38*a47);
+  a79=(a59*a49);
+  a77=(a77+a79);
+  a77=(a77+a12);
+  a79=casadi_sq(a77);
+  a79=(a46*a79);
+  a68=(a68+a79);
+  a66=(a66*a12);
+  a59=(a59*a52);
+  a66=(a66+a59);
+  a66=(a16-a66);
+  a59=casadi_sq(a66);
+  a59=(a46*a59);
+  a68=(a68+a59);
+  a61=(a48*a61);
+  a61=(a61*a55);
+  a59=(a61*a56);
+  a68=(a68+a59);
+  a61=(a61*a57);
+  a68=(a68+a61);
+  a61=(a68*a15);
+  a59=(a38*a39);
+  a59=(a59*a37);
+  a79=(a23/a62);
+  a80=(a79*a00);
+  a81=(a79*a26);
+  a80=(a80+a81);
+  a59=(a59-a80);
+  a80=(a50*a77);
+  a59=(a59+a80);
+  a80=(a51*a66);
+  a59=(a59+a80);
+  a79=(a79*a48);
+  a79=(a79*a55);
+  a80=(a79*a56);
+  a59=(a59-a80);
+  a79=(a79*a57);
+  a59=(a59-a79);
+  a79=(a23*a53);
+  a79=(a79*a58);
+  a80=(a79*a67);
+  a80=(a80*a16);
+  a59=(a59-a80);
+  a80=(a79*a40);
+  a80=(a80*a12);
+  a59=(a59+a80);
+  a80=(a59*a70);
+  a81=(a20/a62);
+  a82=(a81*a00);
+  a83=(a81*a26);
+  a82=(a82+a83);
+  a83=(a38*a06);
+  a83=(a83*a37);
+  a82=(a82+a83);
+  a76=(a46*a76);
+  a83=(a76*a77);
+  a82=(a82+a83);
+  a75=(a46*a75);
+  a83=(a75*a66);
+  a82=(a82-a83);
+  a81=(a81*a48);
+  a81=(a81*a55);
+  a56=(a81*a56);
+  a82=(a82+a56);
+  a81=(a81*a57);
+  a82=(a82+a81);
+  a81=(a20*a53);
+  a81=(a81*a58);
+  a57=(a81*a67);
+  a57=(a57*a16);
+  a82=(a82+a57);
+  a57=(a81*a40);
+  a57=(a57*a12);
+  a82=(a82-a57);
+  a57=(a35*a82);
+  a57=(a80-a57);
+  a56=(a59*a57);
+  a61=(a61-a56);
+  a56=(a59*a35);
+  a55=(a25*a82);
+  a55=(a56-a55);
+  a83=(a82*a55);
+  a61=(a61+a83);
+  a15=(a15/a61);
+  a83=arg[2]? arg[2][0] : 0;
+  a84=arg[1]? arg[1][0] : 0;
+  a85=arg[3]? arg[3][8] : 0;
+  a86=(a84*a85);
+  a87=(a84/a62);
+  a88=arg[1]? arg[1][1] : 0;
+  a89=(a23*a88);
+  a87=(a87-a89);
+  a89=arg[1]? arg[1][2] : 0;
+  a90=(a20*a89);
+  a87=(a87+a90);
+  a90=(a21*a87);
+  a90=(a90*a84);
+  a91=casadi_sq(a87);
+  a92=(a08*a91);
+  a63=(a92/a63);
+  a63=(a90-a63);
+  a93=(a21*a11);
+  a94=(a38*a84);
+  a95=(a39*a88);
+  a94=(a94+a95);
+  a95=(a06*a89);
+  a94=(a94+a95);
+  a94=casadi_sq(a94);
+  a93=(a93*a94);
+  a93=(a93/a19);
+  a63=(a63+a93);
+  a93=(a30*a88);
+  a95=(a89/a71);
+  a93=(a93+a95);
+  a95=casadi_sq(a93);
+  a96=(a04*a95);
+  a17=(a96*a17);
+  a19=(a19*a22);
+  a17=(a17/a19);
+  a63=(a63+a17);
+  a17=(a34*a88);
+  a97=(a01*a89);
+  a17=(a17+a97);
+  a97=casadi_sq(a17);
+  a98=(a02*a97);
+  a13=(a98*a13);
+  a13=(a13/a19);
+  a63=(a63-a13);
+  a08=(a63/a08);
+  a13=(a08/a62);
+  a19=(a13*a00);
+  a86=(a86+a19);
+  a13=(a13*a26);
+  a86=(a86+a13);
+  a13=(a92*a22);
+  a10=(a96*a10);
+  a13=(a13+a10);
+  a03=(a98*a03);
+  a13=(a13-a03);
+  a11=(2.*a11);
+  a11=(a11*a94);
+  a18=cos(a18);
+  a11=(a11*a18);
+  a11=(a11*a22);
+  a13=(a13+a11);
+  a09=(a09*a13);
+  a09=(a09/a41);
+  a38=(a38*a09);
+  a38=(a38*a37);
+  a86=(a86+a38);
+  a67=(a53*a67);
+  a38=(a08*a58);
+  a41=(a38*a16);
+  a58=(a91*a58);
+  a13=(a58*a12);
+  a41=(a41-a13);
+  a87=(2.*a87);
+  a87=(a87*a84);
+  a87=(a87*a16);
+  a41=(a41+a87);
+  a67=(a67*a41);
+  a86=(a86+a67);
+  a53=(a53*a40);
+  a90=(a90*a12);
+  a38=(a38*a12);
+  a58=(a58*a16);
+  a38=(a38+a58);
+  a38=(a90-a38);
+  a53=(a53*a38);
+  a86=(a86+a53);
+  a77=(a46*a77);
+  a53=(a63*a16);
+  a58=(a09*a47);
+  a40=(a58*a49);
+  a53=(a53+a40);
+  a47=(a47*a94);
+  a94=(a47*a52);
+  a53=(a53-a94);
+  a94=(a92*a12);
+  a53=(a53-a94);
+  a53=(a53+a87);
+  a77=(a77*a53);
+  a86=(a86+a77);
+  a46=(a46*a66);
+  a63=(a63*a12);
+  a58=(a58*a52);
+  a63=(a63+a58);
+  a47=(a47*a49);
+  a63=(a63+a47);
+  a92=(a92*a16);
+  a63=(a63+a92);
+  a90=(a90-a63);
+  a46=(a46*a90);
+  a86=(a86+a46);
+  a62=(a54/a62);
+  a62=(a62*a48);
+  a46=(a08*a54);
+  a63=(a46*a16);
+  a91=(a54*a91);
+  a92=(a91*a12);
+  a63=(a63-a92);
+  a92=(a62*a63);
+  a92=(a92*a16);
+  a86=(a86+a92);
+  a46=(a46*a12);
+  a91=(a91*a16);
+  a46=(a46+a91);
+  a62=(a62*a46);
+  a62=(a62*a12);
+  a86=(a86+a62);
+  a83=(a83-a86);
+  a15=(a15*a83);
+  a86=(a82*a35);
+  a80=(a80-a86);
+  a80=(a80/a61);
+  a86=arg[2]? arg[2][1] : 0;
+  a62=(a88*a85);
+  a91=(a23*a08);
+  a92=(a91*a00);
+  a62=(a62-a92);
+  a91=(a91*a26);
+  a62=(a62-a91);
+  a91=(a21*a17);
+  a91=(a91*a89);
+  a92=(a96/a22);
+  a92=(a91+a92);
+  a07=tan(a07);
+  a47=(a98/a07);
+  a92=(a92-a47);
+  a92=(a92/a02);
+  a02=(a34*a92);
+  a47=(a02*a33);
+  a62=(a62+a47);
+  a02=(a02*a36);
+  a62=(a62+a02);
+  a21=(a21*a93);
+  a21=(a21*a88);
+  a96=(a96/a07);
+  a96=(a21+a96);
+  a98=(a98/a22);
+  a96=(a96-a98);
+  a96=(a96/a04);
+  a04=(a30*a96);
+  a98=(a04*a27);
+  a62=(a62+a98);
+  a04=(a04*a32);
+  a62=(a62+a04);
+  a39=(a39*a09);
+  a39=(a39*a37);
+  a62=(a62+a39);
+  a45=(a42*a45);
+  a39=(a96*a43);
+  a04=(a39*a31);
+  a43=(a95*a43);
+  a98=(a43*a28);
+  a04=(a04-a98);
+  a93=(2.*a93);
+  a93=(a93*a88);
+  a93=(a93*a31);
+  a04=(a04+a93);
+  a45=(a45*a04);
+  a62=(a62+a45);
+  a42=(a42*a44);
+  a21=(a21*a28);
+  a39=(a39*a28);
+  a43=(a43*a31);
+  a39=(a39+a43);
+  a21=(a21-a39);
+  a42=(a42*a21);
+  a62=(a62+a42);
+  a50=(a50*a53);
+  a62=(a62+a50);
+  a51=(a51*a90);
+  a62=(a62+a51);
+  a23=(a23*a54);
+  a23=(a23*a48);
+  a51=(a23*a63);
+  a51=(a51*a16);
+  a62=(a62-a51);
+  a51=(a79*a41);
+  a51=(a51*a16);
+  a62=(a62-a51);
+  a34=(a34*a65);
+  a34=(a34*a29);
+  a51=(a92*a65);
+  a50=(a51*a14);
+  a42=(a65*a97);
+  a39=(a42*a05);
+  a50=(a50-a39);
+  a39=(a34*a50);
+  a39=(a39*a14);
+  a62=(a62+a39);
+  a39=(a92*a69);
+  a43=(a39*a14);
+  a97=(a97*a69);
+  a69=(a97*a05);
+  a43=(a43-a69);
+  a17=(2.*a17);
+  a17=(a17*a89);
+  a17=(a17*a14);
+  a43=(a43+a17);
+  a17=(a72*a43);
+  a17=(a17*a14);
+  a62=(a62+a17);
+  a30=(a30*a60);
+  a30=(a30*a24);
+  a17=(a96*a60);
+  a69=(a17*a31);
+  a95=(a60*a95);
+  a44=(a95*a28);
+  a69=(a69-a44);
+  a44=(a30*a69);
+  a44=(a44*a31);
+  a62=(a62+a44);
+  a23=(a23*a46);
+  a23=(a23*a12);
+  a62=(a62-a23);
+  a79=(a79*a38);
+  a79=(a79*a12);
+  a62=(a62+a79);
+  a51=(a51*a05);
+  a42=(a42*a14);
+  a51=(a51+a42);
+  a34=(a34*a51);
+  a34=(a34*a05);
+  a62=(a62+a34);
+  a91=(a91*a05);
+  a39=(a39*a05);
+  a97=(a97*a14);
+  a39=(a39+a97);
+  a91=(a91-a39);
+  a72=(a72*a91);
+  a72=(a72*a05);
+  a62=(a62-a72);
+  a17=(a17*a28);
+  a95=(a95*a31);
+  a17=(a17+a95);
+  a30=(a30*a17);
+  a30=(a30*a28);
+  a62=(a62+a30);
+  a86=(a86-a62);
+  a80=(a80*a86);
+  a15=(a15-a80);
+  a80=(a82*a25);
+  a56=(a56-a80);
+  a56=(a56/a61);
+  a80=arg[2]? arg[2][2] : 0;
+  a89=(a89*a85);
+  a08=(a20*a08);
+  a00=(a08*a00);
+  a89=(a89+a00);
+  a08=(a08*a26);
+  a89=(a89+a08);
+  a92=(a01*a92);
+  a33=(a92*a33);
+  a89=(a89+a33);
+  a92=(a92*a36);
+  a89=(a89+a92);
+  a96=(a96/a71);
+  a27=(a96*a27);
+  a89=(a89+a27);
+  a96=(a96*a32);
+  a89=(a89+a96);
+  a06=(a06*a09);
+  a06=(a06*a37);
+  a89=(a89+a06);
+  a74=(a64*a74);
+  a74=(a74*a43);
+  a89=(a89+a74);
+  a64=(a64*a73);
+  a64=(a64*a91);
+  a89=(a89+a64);
+  a76=(a76*a53);
+  a89=(a89+a76);
+  a75=(a75*a90);
+  a89=(a89-a75);
+  a20=(a20*a54);
+  a20=(a20*a48);
+  a63=(a20*a63);
+  a63=(a63*a16);
+  a89=(a89+a63);
+  a41=(a81*a41);
+  a41=(a41*a16);
+  a89=(a89+a41);
+  a01=(a01*a65);
+  a01=(a01*a29);
+  a50=(a01*a50);
+  a50=(a50*a14);
+  a89=(a89+a50);
+  a60=(a60/a71);
+  a60=(a60*a24);
+  a69=(a60*a69);
+  a69=(a69*a31);
+  a89=(a89+a69);
+  a04=(a78*a04);
+  a04=(a04*a31);
+  a89=(a89+a04);
+  a20=(a20*a46);
+  a20=(a20*a12);
+  a89=(a89+a20);
+  a81=(a81*a38);
+  a81=(a81*a12);
+  a89=(a89-a81);
+  a01=(a01*a51);
+  a01=(a01*a05);
+  a89=(a89+a01);
+  a60=(a60*a17);
+  a60=(a60*a28);
+  a89=(a89+a60);
+  a78=(a78*a21);
+  a78=(a78*a28);
+  a89=(a89-a78);
+  a80=(a80-a89);
+  a56=(a56*a80);
+  a15=(a15+a56);
+  if (res[0]!=0) res[0][0]=a15;
+  a70=(a68*a70);
+  a15=casadi_sq(a82);
+  a70=(a70-a15);
+  a70=(a70/a61);
+  a70=(a70*a86);
+  a57=(a57/a61);
+  a57=(a57*a83);
+  a70=(a70-a57);
+  a35=(a68*a35);
+  a57=(a82*a59);
+  a57=(a35-a57);
+  a57=(a57/a61);
+  a57=(a57*a80);
+  a70=(a70-a57);
+  if (res[0]!=0) res[0][1]=a70;
+  a55=(a55/a61);
+  a55=(a55*a83);
+  a82=(a59*a82);
+  a35=(a35-a82);
+  a35=(a35/a61);
+  a35=(a35*a86);
+  a55=(a55-a35);
+  a68=(a68*a25);
+  a59=casadi_sq(a59);
+  a68=(a68-a59);
+  a68=(a68/a61);
+  a68=(a68*a80);
+  a55=(a55+a68);
+  if (res[0]!=0) res[0][2]=a55;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f47(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_forward_dynamics_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_forward_dynamics_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_forward_dynamics_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_forward_dynamics_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_forward_dynamics_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_forward_dynamics_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_forward_dynamics_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "F";
+    case 3: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_forward_dynamics_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "qdd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_forward_dynamics_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_forward_dynamics_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_inverse_dynamics: vgt_inverse_dynamics with the parameters as the input p (the parametric
+ *     family)
+ * inputs:
+ *   q    3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   qdd  3x1       actuator accelerations (sddot1, sddot2, sddot3) [m/s^2]
+ *   p    30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   F    3x1       actuator forces F [N]
+ * operations: 170400 before CSE (as expression trees), 723 after CSE (as executed)
+ * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_inverse_dynamics:(q[3],qd[3],qdd[3],p[30])->(F[3]) */
+static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
+  casadi_real a84, a85, a86, a87, a88;
+  a00=arg[3]? arg[3][10] : 0;
+  a01=arg[0]? arg[0][0] : 0;
+  a02=5.0000000000000000e-01;
+  a03=casadi_sq(a01);
+  a04=arg[0]? arg[0][2] : 0;
+  a05=casadi_sq(a04);
+  a03=(a03+a05);
+  a06=-4.;
+  a07=arg[3]? arg[3][1] : 0;
+  a08=casadi_sq(a07);
+  a06=(a06*a08);
+  a03=(a03+a06);
+  a03=(a02*a03);
+  a06=(a01*a04);
+  a03=(a03/a06);
+  a03=acos(a03);
+  a06=2.5000000000000000e-01;
+  a08=arg[0]? arg[0][1] : 0;
+  a09=casadi_sq(a08);
+  a05=(a05-a09);
+  a09=4.;
+  a10=arg[3]? arg[3][0] : 0;
+  a11=casadi_sq(a10);
+  a09=(a09*a11);
+  a05=(a05+a09);
+  a06=(a06*a05);
+  a05=(a10*a04);
+  a06=(a06/a05);
+  a06=acos(a06);
+  a05=(a03+a06);
+  a09=sin(a06);
+  a11=(a04*a09);
+  a12=sin(a05);
+  a13=(a01*a12);
+  a13=(a11-a13);
+  a14=cos(a06);
+  a15=(a04*a14);
+  a16=cos(a05);
+  a17=(a01*a16);
+  a17=(a15-a17);
+  a13=atan2(a13,a17);
+  a17=(a05-a13);
+  a18=tan(a17);
+  a19=(a01*a18);
+  a20=(1./a19);
+  a20=casadi_sq(a20);
+  a21=(a00*a20);
+  a22=arg[3]? arg[3][13] : 0;
+  a23=(a22*a20);
+  a21=(a21+a23);
+  a23=arg[3]? arg[3][28] : 0;
+  a24=-5.0000000000000000e-01;
+  a25=sin(a17);
+  a26=(a07*a25);
+  a27=(a24/a26);
+  a28=casadi_sq(a27);
+  a28=(a23*a28);
+  a21=(a21+a28);
+  a28=arg[3]? arg[3][12] : 0;
+  a29=arg[3]? arg[3][14] : 0;
+  a29=(a01-a29);
+  a30=(a29/a19);
+  a31=(a30*a16);
+  a31=(a31+a12);
+  a32=casadi_sq(a31);
+  a32=(a28*a32);
+  a21=(a21+a32);
+  a30=(a30*a12);
+  a30=(a16-a30);
+  a32=casadi_sq(a30);
+  a32=(a28*a32);
+  a21=(a21+a32);
+  a32=arg[3]? arg[3][27] : 0;
+  a33=(a01/a19);
+  a34=(a33*a16);
+  a35=arg[3]? arg[3][29] : 0;
+  a36=(a27*a35);
+  a37=cos(a13);
+  a38=(a36*a37);
+  a34=(a34+a38);
+  a34=(a34+a12);
+  a38=casadi_sq(a34);
+  a38=(a32*a38);
+  a21=(a21+a38);
+  a33=(a33*a12);
+  a38=sin(a13);
+  a36=(a36*a38);
+  a33=(a33+a36);
+  a33=(a16-a33);
+  a36=casadi_sq(a33);
+  a36=(a32*a36);
+  a21=(a21+a36);
+  a36=arg[3]? arg[3][9] : 0;
+  a20=(a36*a20);
+  a39=arg[3]? arg[3][11] : 0;
+  a40=casadi_sq(a39);
+  a20=(a20*a40);
+  a41=casadi_sq(a16);
+  a42=(a20*a41);
+  a21=(a21+a42);
+  a42=casadi_sq(a12);
+  a20=(a20*a42);
+  a21=(a21+a20);
+  a20=arg[2]? arg[2][0] : 0;
+  a21=(a21*a20);
+  a03=sin(a03);
+  a24=(a24*a03);
+  a43=-2.;
+  a10=(a43*a10);
+  a10=(a10+a15);
+  a11=atan2(a11,a10);
+  a10=(a06-a11);
+  a44=sin(a10);
+  a26=(a26*a44);
+  a24=(a24/a26);
+  a45=(a27*a24);
+  a45=(a45*a23);
+  a46=(a06-a13);
+  a46=sin(a46);
+  a47=(a01*a25);
+  a47=(a47*a44);
+  a48=(a46/a47);
+  a49=(a48/a19);
+  a50=(a49*a00);
+  a51=(a49*a22);
+  a50=(a50+a51);
+  a45=(a45-a50);
+  a50=(a24*a35);
+  a51=(a50*a37);
+  a52=(a48*a01);
+  a53=(a52*a16);
+  a51=(a51-a53);
+  a53=(a32*a51);
+  a54=(a53*a34);
+  a45=(a45+a54);
+  a52=(a52*a12);
+  a50=(a50*a38);
+  a52=(a52-a50);
+  a50=(a32*a52);
+  a54=(a50*a33);
+  a45=(a45+a54);
+  a49=(a49*a36);
+  a49=(a49*a40);
+  a54=(a49*a41);
+  a45=(a45-a54);
+  a49=(a49*a42);
+  a45=(a45-a49);
+  a49=(a48*a28);
+  a49=(a49*a29);
+  a54=(a49*a31);
+  a54=(a54*a16);
+  a45=(a45-a54);
+  a54=(a49*a30);
+  a54=(a54*a12);
+  a45=(a45+a54);
+  a54=arg[2]? arg[2][1] : 0;
+  a55=(a45*a54);
+  a21=(a21+a55);
+  a13=(a11-a13);
+  a13=sin(a13);
+  a47=(a13/a47);
+  a55=(a47/a19);
+  a56=(a55*a00);
+  a57=(a55*a22);
+  a56=(a56+a57);
+  a05=(a05-a11);
+  a05=sin(a05);
+  a57=(a02*a05);
+  a57=(a57/a26);
+  a58=(a27*a57);
+  a58=(a58*a23);
+  a56=(a56+a58);
+  a58=(a47*a01);
+  a59=(a58*a16);
+  a60=(a57*a35);
+  a61=(a60*a37);
+  a59=(a59+a61);
+  a61=(a32*a59);
+  a62=(a61*a34);
+  a56=(a56+a62);
+  a58=(a58*a12);
+  a60=(a60*a38);
+  a58=(a58+a60);
+  a60=(a32*a58);
+  a62=(a60*a33);
+  a56=(a56-a62);
+  a55=(a55*a36);
+  a55=(a55*a40);
+  a62=(a55*a41);
+  a56=(a56+a62);
+  a55=(a55*a42);
+  a56=(a56+a55);
+  a55=(a47*a28);
+  a55=(a55*a29);
+  a62=(a55*a31);
+  a62=(a62*a16);
+  a56=(a56+a62);
+  a62=(a55*a30);
+  a62=(a62*a12);
+  a56=(a56-a62);
+  a62=arg[2]? arg[2][2] : 0;
+  a63=(a56*a62);
+  a21=(a21+a63);
+  a63=arg[1]? arg[1][0] : 0;
+  a64=arg[3]? arg[3][8] : 0;
+  a65=(a63*a64);
+  a66=(a63/a19);
+  a67=arg[1]? arg[1][1] : 0;
+  a68=(a48*a67);
+  a66=(a66-a68);
+  a68=arg[1]? arg[1][2] : 0;
+  a69=(a47*a68);
+  a66=(a66+a69);
+  a69=(a43*a66);
+  a69=(a69*a63);
+  a70=casadi_sq(a66);
+  a71=(a01*a70);
+  a18=(a71/a18);
+  a18=(a69-a18);
+  a72=(a43*a07);
+  a73=(a27*a63);
+  a74=(a24*a67);
+  a73=(a73+a74);
+  a74=(a57*a68);
+  a73=(a73+a74);
+  a73=casadi_sq(a73);
+  a72=(a72*a73);
+  a72=(a72/a25);
+  a18=(a18+a72);
+  a72=sin(a11);
+  a74=tan(a06);
+  a75=(a72*a74);
+  a76=cos(a11);
+  a75=(a75+a76);
+  a74=(a76*a74);
+  a74=(a72-a74);
+  a74=(a08*a74);
+  a75=(a75/a74);
+  a74=(a75*a67);
+  a77=(a08*a44);
+  a78=(a68/a77);
+  a74=(a74+a78);
+  a78=casadi_sq(a74);
+  a79=(a08*a78);
+  a46=(a79*a46);
+  a25=(a25*a44);
+  a46=(a46/a25);
+  a18=(a18+a46);
+  a46=-1.;
+  a80=(a04*a44);
+  a46=(a46/a80);
+  a80=(a46*a67);
+  a06=(2.*a06);
+  a06=(a06-a11);
+  a06=cos(a06);
+  a06=(a76+a06);
+  a06=(a02*a06);
+  a15=(a15*a44);
+  a06=(a06/a15);
+  a15=(a06*a68);
+  a80=(a80+a15);
+  a15=casadi_sq(a80);
+  a11=(a04*a15);
+  a13=(a11*a13);
+  a13=(a13/a25);
+  a18=(a18-a13);
+  a01=(a18/a01);
+  a13=(a01/a19);
+  a25=(a13*a00);
+  a65=(a65+a25);
+  a13=(a13*a22);
+  a65=(a65+a13);
+  a13=(a71*a44);
+  a03=(a79*a03);
+  a13=(a13+a03);
+  a05=(a11*a05);
+  a13=(a13-a05);
+  a07=(2.*a07);
+  a07=(a07*a73);
+  a17=cos(a17);
+  a07=(a07*a17);
+  a07=(a07*a44);
+  a13=(a13+a07);
+  a02=(a02*a13);
+  a02=(a02/a26);
+  a27=(a27*a02);
+  a27=(a27*a23);
+  a65=(a65+a27);
+  a31=(a28*a31);
+  a27=(a01*a29);
+  a26=(a27*a16);
+  a13=(a70*a29);
+  a07=(a13*a12);
+  a26=(a26-a07);
+  a66=(2.*a66);
+  a66=(a66*a63);
+  a66=(a66*a16);
+  a26=(a26+a66);
+  a31=(a31*a26);
+  a65=(a65+a31);
+  a30=(a28*a30);
+  a69=(a69*a12);
+  a27=(a27*a12);
+  a13=(a13*a16);
+  a27=(a27+a13);
+  a27=(a69-a27);
+  a30=(a30*a27);
+  a65=(a65+a30);
+  a34=(a32*a34);
+  a30=(a18*a16);
+  a13=(a02*a35);
+  a31=(a13*a37);
+  a30=(a30+a31);
+  a35=(a35*a73);
+  a73=(a35*a38);
+  a30=(a30-a73);
+  a73=(a71*a12);
+  a30=(a30-a73);
+  a30=(a30+a66);
+  a34=(a34*a30);
+  a65=(a65+a34);
+  a33=(a32*a33);
+  a18=(a18*a12);
+  a13=(a13*a38);
+  a18=(a18+a13);
+  a35=(a35*a37);
+  a18=(a18+a35);
+  a71=(a71*a16);
+  a18=(a18+a71);
+  a69=(a69-a18);
+  a33=(a33*a69);
+  a65=(a65+a33);
+  a19=(a39/a19);
+  a19=(a19*a36);
+  a33=(a01*a39);
+  a18=(a33*a16);
+  a70=(a39*a70);
+  a71=(a70*a12);
+  a18=(a18-a71);
+  a71=(a19*a18);
+  a71=(a71*a16);
+  a65=(a65+a71);
+  a33=(a33*a12);
+  a70=(a70*a16);
+  a33=(a33+a70);
+  a19=(a19*a33);
+  a19=(a19*a12);
+  a65=(a65+a19);
+  a21=(a21+a65);
+  if (res[0]!=0) res[0][0]=a21;
+  a45=(a45*a20);
+  a21=casadi_sq(a48);
+  a65=(a00*a21);
+  a19=(a22*a21);
+  a65=(a65+a19);
+  a19=arg[3]? arg[3][16] : 0;
+  a70=casadi_sq(a75);
+  a71=(a19*a70);
+  a65=(a65+a71);
+  a71=arg[3]? arg[3][19] : 0;
+  a35=(a71*a70);
+  a65=(a65+a35);
+  a35=arg[3]? arg[3][22] : 0;
+  a37=casadi_sq(a46);
+  a13=(a35*a37);
+  a65=(a65+a13);
+  a13=arg[3]? arg[3][25] : 0;
+  a38=(a13*a37);
+  a65=(a65+a38);
+  a38=casadi_sq(a24);
+  a38=(a23*a38);
+  a65=(a65+a38);
+  a38=arg[3]? arg[3][18] : 0;
+  a34=arg[3]? arg[3][20] : 0;
+  a34=(a08-a34);
+  a66=(a75*a34);
+  a73=(a66*a76);
+  a73=(a73+a72);
+  a31=casadi_sq(a73);
+  a31=(a38*a31);
+  a65=(a65+a31);
+  a66=(a66*a72);
+  a66=(a76-a66);
+  a31=casadi_sq(a66);
+  a31=(a38*a31);
+  a65=(a65+a31);
+  a51=casadi_sq(a51);
+  a51=(a32*a51);
+  a65=(a65+a51);
+  a52=casadi_sq(a52);
+  a52=(a32*a52);
+  a65=(a65+a52);
+  a52=(a36*a21);
+  a52=(a52*a40);
+  a51=(a52*a41);
+  a65=(a65+a51);
+  a52=(a52*a42);
+  a65=(a65+a52);
+  a21=(a28*a21);
+  a29=casadi_sq(a29);
+  a21=(a21*a29);
+  a52=(a21*a41);
+  a65=(a65+a52);
+  a21=(a21*a42);
+  a65=(a65+a21);
+  a21=arg[3]? arg[3][15] : 0;
+  a70=(a21*a70);
+  a52=arg[3]? arg[3][17] : 0;
+  a51=casadi_sq(a52);
+  a70=(a70*a51);
+  a31=casadi_sq(a76);
+  a63=(a70*a31);
+  a65=(a65+a63);
+  a63=casadi_sq(a72);
+  a70=(a70*a63);
+  a65=(a65+a70);
+  a70=arg[3]? arg[3][21] : 0;
+  a07=(a70*a37);
+  a17=arg[3]? arg[3][23] : 0;
+  a05=casadi_sq(a17);
+  a07=(a07*a05);
+  a03=casadi_sq(a14);
+  a25=(a07*a03);
+  a65=(a65+a25);
+  a25=casadi_sq(a09);
+  a07=(a07*a25);
+  a65=(a65+a07);
+  a07=arg[3]? arg[3][24] : 0;
+  a37=(a07*a37);
+  a81=arg[3]? arg[3][26] : 0;
+  a81=(a04-a81);
+  a82=casadi_sq(a81);
+  a37=(a37*a82);
+  a82=(a37*a03);
+  a65=(a65+a82);
+  a37=(a37*a25);
+  a65=(a65+a37);
+  a65=(a65*a54);
+  a45=(a45+a65);
+  a65=(a46*a06);
+  a37=(a65*a35);
+  a82=(a48*a47);
+  a83=(a82*a00);
+  a84=(a82*a22);
+  a83=(a83+a84);
+  a37=(a37-a83);
+  a83=(a65*a13);
+  a37=(a37+a83);
+  a83=(a75/a77);
+  a84=(a83*a19);
+  a37=(a37+a84);
+  a84=(a83*a71);
+  a37=(a37+a84);
+  a84=(a24*a57);
+  a84=(a84*a23);
+  a37=(a37+a84);
+  a84=(a53*a59);
+  a37=(a37+a84);
+  a84=(a50*a58);
+  a37=(a37-a84);
+  a84=(a82*a36);
+  a84=(a84*a40);
+  a85=(a84*a41);
+  a37=(a37-a85);
+  a84=(a84*a42);
+  a37=(a37-a84);
+  a82=(a82*a28);
+  a82=(a82*a29);
+  a84=(a82*a41);
+  a37=(a37-a84);
+  a82=(a82*a42);
+  a37=(a37-a82);
+  a65=(a65*a70);
+  a65=(a65*a05);
+  a82=(a65*a03);
+  a37=(a37+a82);
+  a65=(a65*a25);
+  a37=(a37+a65);
+  a65=(a46*a07);
+  a65=(a65*a81);
+  a82=(a06*a81);
+  a84=(a82*a14);
+  a84=(a84+a09);
+  a85=(a65*a84);
+  a85=(a85*a14);
+  a37=(a37+a85);
+  a83=(a83*a21);
+  a83=(a83*a51);
+  a85=(a83*a31);
+  a37=(a37+a85);
+  a83=(a83*a63);
+  a37=(a37+a83);
+  a83=(a38/a77);
+  a83=(a83*a34);
+  a85=(a83*a73);
+  a85=(a85*a76);
+  a37=(a37+a85);
+  a82=(a82*a09);
+  a82=(a14-a82);
+  a85=(a65*a82);
+  a85=(a85*a09);
+  a37=(a37-a85);
+  a85=(a83*a66);
+  a85=(a85*a72);
+  a37=(a37-a85);
+  a85=(a37*a62);
+  a45=(a45+a85);
+  a85=(a67*a64);
+  a86=(a48*a01);
+  a87=(a86*a00);
+  a85=(a85-a87);
+  a86=(a86*a22);
+  a85=(a85-a86);
+  a86=(a43*a80);
+  a86=(a86*a68);
+  a87=(a79/a44);
+  a87=(a86+a87);
+  a10=tan(a10);
+  a88=(a11/a10);
+  a87=(a87-a88);
+  a87=(a87/a04);
+  a04=(a46*a87);
+  a88=(a04*a35);
+  a85=(a85+a88);
+  a04=(a04*a13);
+  a85=(a85+a04);
+  a43=(a43*a74);
+  a43=(a43*a67);
+  a79=(a79/a10);
+  a79=(a43+a79);
+  a11=(a11/a44);
+  a79=(a79-a11);
+  a79=(a79/a08);
+  a08=(a75*a79);
+  a11=(a08*a19);
+  a85=(a85+a11);
+  a08=(a08*a71);
+  a85=(a85+a08);
+  a24=(a24*a02);
+  a24=(a24*a23);
+  a85=(a85+a24);
+  a73=(a38*a73);
+  a24=(a79*a34);
+  a08=(a24*a76);
+  a11=(a78*a34);
+  a44=(a11*a72);
+  a08=(a08-a44);
+  a74=(2.*a74);
+  a74=(a74*a67);
+  a74=(a74*a76);
+  a08=(a08+a74);
+  a73=(a73*a08);
+  a85=(a85+a73);
+  a66=(a38*a66);
+  a43=(a43*a72);
+  a24=(a24*a72);
+  a11=(a11*a76);
+  a24=(a24+a11);
+  a43=(a43-a24);
+  a66=(a66*a43);
+  a85=(a85+a66);
+  a53=(a53*a30);
+  a85=(a85+a53);
+  a50=(a50*a69);
+  a85=(a85+a50);
+  a48=(a48*a39);
+  a48=(a48*a36);
+  a50=(a48*a18);
+  a50=(a50*a16);
+  a85=(a85-a50);
+  a50=(a49*a26);
+  a50=(a50*a16);
+  a85=(a85-a50);
+  a46=(a46*a17);
+  a46=(a46*a70);
+  a50=(a87*a17);
+  a53=(a50*a14);
+  a66=(a17*a15);
+  a24=(a66*a09);
+  a53=(a53-a24);
+  a24=(a46*a53);
+  a24=(a24*a14);
+  a85=(a85+a24);
+  a24=(a87*a81);
+  a11=(a24*a14);
+  a15=(a15*a81);
+  a81=(a15*a09);
+  a11=(a11-a81);
+  a80=(2.*a80);
+  a80=(a80*a68);
+  a80=(a80*a14);
+  a11=(a11+a80);
+  a80=(a65*a11);
+  a80=(a80*a14);
+  a85=(a85+a80);
+  a75=(a75*a52);
+  a75=(a75*a21);
+  a80=(a79*a52);
+  a81=(a80*a76);
+  a78=(a52*a78);
+  a73=(a78*a72);
+  a81=(a81-a73);
+  a73=(a75*a81);
+  a73=(a73*a76);
+  a85=(a85+a73);
+  a48=(a48*a33);
+  a48=(a48*a12);
+  a85=(a85-a48);
+  a49=(a49*a27);
+  a49=(a49*a12);
+  a85=(a85+a49);
+  a50=(a50*a09);
+  a66=(a66*a14);
+  a50=(a50+a66);
+  a46=(a46*a50);
+  a46=(a46*a09);
+  a85=(a85+a46);
+  a86=(a86*a09);
+  a24=(a24*a09);
+  a15=(a15*a14);
+  a24=(a24+a15);
+  a86=(a86-a24);
+  a65=(a65*a86);
+  a65=(a65*a09);
+  a85=(a85-a65);
+  a80=(a80*a72);
+  a78=(a78*a76);
+  a80=(a80+a78);
+  a75=(a75*a80);
+  a75=(a75*a72);
+  a85=(a85+a75);
+  a45=(a45+a85);
+  if (res[0]!=0) res[0][1]=a45;
+  a56=(a56*a20);
+  a37=(a37*a54);
+  a56=(a56+a37);
+  a37=casadi_sq(a47);
+  a54=(a00*a37);
+  a20=(a22*a37);
+  a54=(a54+a20);
+  a20=(1./a77);
+  a20=casadi_sq(a20);
+  a45=(a19*a20);
+  a54=(a54+a45);
+  a45=(a71*a20);
+  a54=(a54+a45);
+  a45=casadi_sq(a06);
+  a85=(a35*a45);
+  a54=(a54+a85);
+  a85=(a13*a45);
+  a54=(a54+a85);
+  a85=casadi_sq(a57);
+  a85=(a23*a85);
+  a54=(a54+a85);
+  a85=casadi_sq(a84);
+  a85=(a07*a85);
+  a54=(a54+a85);
+  a85=casadi_sq(a82);
+  a85=(a07*a85);
+  a54=(a54+a85);
+  a59=casadi_sq(a59);
+  a59=(a32*a59);
+  a54=(a54+a59);
+  a58=casadi_sq(a58);
+  a32=(a32*a58);
+  a54=(a54+a32);
+  a32=(a36*a37);
+  a32=(a32*a40);
+  a40=(a32*a41);
+  a54=(a54+a40);
+  a32=(a32*a42);
+  a54=(a54+a32);
+  a28=(a28*a37);
+  a28=(a28*a29);
+  a41=(a28*a41);
+  a54=(a54+a41);
+  a28=(a28*a42);
+  a54=(a54+a28);
+  a28=(a21*a20);
+  a28=(a28*a51);
+  a51=(a28*a31);
+  a54=(a54+a51);
+  a28=(a28*a63);
+  a54=(a54+a28);
+  a38=(a38*a20);
+  a34=casadi_sq(a34);
+  a38=(a38*a34);
+  a31=(a38*a31);
+  a54=(a54+a31);
+  a38=(a38*a63);
+  a54=(a54+a38);
+  a45=(a70*a45);
+  a45=(a45*a05);
+  a03=(a45*a03);
+  a54=(a54+a03);
+  a45=(a45*a25);
+  a54=(a54+a45);
+  a54=(a54*a62);
+  a56=(a56+a54);
+  a68=(a68*a64);
+  a01=(a47*a01);
+  a00=(a01*a00);
+  a68=(a68+a00);
+  a01=(a01*a22);
+  a68=(a68+a01);
+  a87=(a06*a87);
+  a35=(a87*a35);
+  a68=(a68+a35);
+  a87=(a87*a13);
+  a68=(a68+a87);
+  a79=(a79/a77);
+  a19=(a79*a19);
+  a68=(a68+a19);
+  a79=(a79*a71);
+  a68=(a68+a79);
+  a57=(a57*a02);
+  a57=(a57*a23);
+  a68=(a68+a57);
+  a84=(a07*a84);
+  a84=(a84*a11);
+  a68=(a68+a84);
+  a07=(a07*a82);
+  a07=(a07*a86);
+  a68=(a68+a07);
+  a61=(a61*a30);
+  a68=(a68+a61);
+  a60=(a60*a69);
+  a68=(a68-a60);
+  a47=(a47*a39);
+  a47=(a47*a36);
+  a18=(a47*a18);
+  a18=(a18*a16);
+  a68=(a68+a18);
+  a26=(a55*a26);
+  a26=(a26*a16);
+  a68=(a68+a26);
+  a06=(a06*a17);
+  a06=(a06*a70);
+  a53=(a06*a53);
+  a53=(a53*a14);
+  a68=(a68+a53);
+  a52=(a52/a77);
+  a52=(a52*a21);
+  a81=(a52*a81);
+  a81=(a81*a76);
+  a68=(a68+a81);
+  a08=(a83*a08);
+  a08=(a08*a76);
+  a68=(a68+a08);
+  a47=(a47*a33);
+  a47=(a47*a12);
+  a68=(a68+a47);
+  a55=(a55*a27);
+  a55=(a55*a12);
+  a68=(a68-a55);
+  a06=(a06*a50);
+  a06=(a06*a09);
+  a68=(a68+a06);
+  a52=(a52*a80);
+  a52=(a52*a72);
+  a68=(a68+a52);
+  a83=(a83*a43);
+  a83=(a83*a72);
+  a68=(a68-a83);
+  a56=(a56+a68);
+  if (res[0]!=0) res[0][2]=a56;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f48(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_inverse_dynamics_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_inverse_dynamics_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_inverse_dynamics_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_inverse_dynamics_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_inverse_dynamics_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_inverse_dynamics_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_inverse_dynamics_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "qdd";
+    case 3: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_inverse_dynamics_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_inverse_dynamics_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_inverse_dynamics_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_kinetic_energy: vgt_kinetic_energy with the parameters as the input p (the parametric
+ *     family)
+ * inputs:
+ *   q   3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd  3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p   30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   T   1x1       [J]
+ * operations: 41352 before CSE (as expression trees), 418 after CSE (as executed)
+ * batched form: vgt_p_kinetic_energy_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_kinetic_energy:(q[3],qd[3],p[30])->(T) */
+static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57;
+  a00=5.0000000000000000e-01;
+  a01=arg[1]? arg[1][0] : 0;
+  a02=(a00*a01);
+  a03=arg[2]? arg[2][10] : 0;
+  a04=arg[0]? arg[0][0] : 0;
+  a05=casadi_sq(a04);
+  a06=arg[0]? arg[0][2] : 0;
+  a07=casadi_sq(a06);
+  a05=(a05+a07);
+  a08=-4.;
+  a09=arg[2]? arg[2][1] : 0;
+  a10=casadi_sq(a09);
+  a08=(a08*a10);
+  a05=(a05+a08);
+  a05=(a00*a05);
+  a08=(a04*a06);
+  a05=(a05/a08);
+  a05=acos(a05);
+  a08=2.5000000000000000e-01;
+  a10=arg[0]? arg[0][1] : 0;
+  a11=casadi_sq(a10);
+  a07=(a07-a11);
+  a11=4.;
+  a12=arg[2]? arg[2][0] : 0;
+  a13=casadi_sq(a12);
+  a11=(a11*a13);
+  a07=(a07+a11);
+  a08=(a08*a07);
+  a07=(a12*a06);
+  a08=(a08/a07);
+  a08=acos(a08);
+  a07=(a05+a08);
+  a11=sin(a08);
+  a13=(a06*a11);
+  a14=sin(a07);
+  a15=(a04*a14);
+  a15=(a13-a15);
+  a16=cos(a08);
+  a17=(a06*a16);
+  a18=cos(a07);
+  a19=(a04*a18);
+  a19=(a17-a19);
+  a15=atan2(a15,a19);
+  a19=(a07-a15);
+  a20=tan(a19);
+  a20=(a04*a20);
+  a21=(1./a20);
+  a21=casadi_sq(a21);
+  a22=(a03*a21);
+  a23=arg[2]? arg[2][13] : 0;
+  a24=(a23*a21);
+  a22=(a22+a24);
+  a24=arg[2]? arg[2][28] : 0;
+  a25=-5.0000000000000000e-01;
+  a19=sin(a19);
+  a09=(a09*a19);
+  a26=(a25/a09);
+  a27=casadi_sq(a26);
+  a27=(a24*a27);
+  a22=(a22+a27);
+  a27=arg[2]? arg[2][12] : 0;
+  a28=arg[2]? arg[2][14] : 0;
+  a28=(a04-a28);
+  a29=(a28/a20);
+  a30=(a29*a18);
+  a30=(a30+a14);
+  a31=casadi_sq(a30);
+  a31=(a27*a31);
+  a22=(a22+a31);
+  a29=(a29*a14);
+  a29=(a18-a29);
+  a31=casadi_sq(a29);
+  a31=(a27*a31);
+  a22=(a22+a31);
+  a31=arg[2]? arg[2][27] : 0;
+  a32=(a04/a20);
+  a33=(a32*a18);
+  a34=arg[2]? arg[2][29] : 0;
+  a35=(a26*a34);
+  a36=cos(a15);
+  a37=(a35*a36);
+  a33=(a33+a37);
+  a33=(a33+a14);
+  a37=casadi_sq(a33);
+  a37=(a31*a37);
+  a22=(a22+a37);
+  a32=(a32*a14);
+  a37=sin(a15);
+  a35=(a35*a37);
+  a32=(a32+a35);
+  a32=(a18-a32);
+  a35=casadi_sq(a32);
+  a35=(a31*a35);
+  a22=(a22+a35);
+  a35=arg[2]? arg[2][9] : 0;
+  a21=(a35*a21);
+  a38=arg[2]? arg[2][11] : 0;
+  a38=casadi_sq(a38);
+  a21=(a21*a38);
+  a39=casadi_sq(a18);
+  a40=(a21*a39);
+  a22=(a22+a40);
+  a40=casadi_sq(a14);
+  a21=(a21*a40);
+  a22=(a22+a21);
+  a22=(a01*a22);
+  a21=arg[1]? arg[1][1] : 0;
+  a05=sin(a05);
+  a25=(a25*a05);
+  a05=-2.;
+  a05=(a05*a12);
+  a05=(a05+a17);
+  a13=atan2(a13,a05);
+  a05=(a08-a13);
+  a05=sin(a05);
+  a09=(a09*a05);
+  a25=(a25/a09);
+  a12=(a26*a25);
+  a12=(a12*a24);
+  a41=(a08-a15);
+  a41=sin(a41);
+  a19=(a04*a19);
+  a19=(a19*a05);
+  a41=(a41/a19);
+  a42=(a41/a20);
+  a43=(a42*a03);
+  a44=(a42*a23);
+  a43=(a43+a44);
+  a12=(a12-a43);
+  a43=(a25*a34);
+  a44=(a43*a36);
+  a45=(a41*a04);
+  a46=(a45*a18);
+  a44=(a44-a46);
+  a46=(a31*a44);
+  a47=(a46*a33);
+  a12=(a12+a47);
+  a45=(a45*a14);
+  a43=(a43*a37);
+  a45=(a45-a43);
+  a43=(a31*a45);
+  a47=(a43*a32);
+  a12=(a12+a47);
+  a42=(a42*a35);
+  a42=(a42*a38);
+  a47=(a42*a39);
+  a12=(a12-a47);
+  a42=(a42*a40);
+  a12=(a12-a42);
+  a42=(a41*a27);
+  a42=(a42*a28);
+  a47=(a42*a30);
+  a47=(a47*a18);
+  a12=(a12-a47);
+  a42=(a42*a29);
+  a42=(a42*a14);
+  a12=(a12+a42);
+  a42=(a21*a12);
+  a22=(a22+a42);
+  a42=arg[1]? arg[1][2] : 0;
+  a15=(a13-a15);
+  a15=sin(a15);
+  a15=(a15/a19);
+  a20=(a15/a20);
+  a19=(a20*a03);
+  a47=(a20*a23);
+  a19=(a19+a47);
+  a07=(a07-a13);
+  a07=sin(a07);
+  a07=(a00*a07);
+  a07=(a07/a09);
+  a26=(a26*a07);
+  a26=(a26*a24);
+  a19=(a19+a26);
+  a04=(a15*a04);
+  a26=(a04*a18);
+  a34=(a07*a34);
+  a36=(a34*a36);
+  a26=(a26+a36);
+  a36=(a31*a26);
+  a36=(a36*a33);
+  a19=(a19+a36);
+  a04=(a04*a14);
+  a34=(a34*a37);
+  a04=(a04+a34);
+  a34=(a31*a04);
+  a34=(a34*a32);
+  a19=(a19-a34);
+  a20=(a20*a35);
+  a20=(a20*a38);
+  a34=(a20*a39);
+  a19=(a19+a34);
+  a20=(a20*a40);
+  a19=(a19+a20);
+  a20=(a15*a27);
+  a20=(a20*a28);
+  a30=(a20*a30);
+  a30=(a30*a18);
+  a19=(a19+a30);
+  a20=(a20*a29);
+  a20=(a20*a14);
+  a19=(a19-a20);
+  a20=(a42*a19);
+  a22=(a22+a20);
+  a02=(a02*a22);
+  a22=(a00*a21);
+  a12=(a01*a12);
+  a20=casadi_sq(a41);
+  a14=(a03*a20);
+  a29=(a23*a20);
+  a14=(a14+a29);
+  a29=arg[2]? arg[2][16] : 0;
+  a30=sin(a13);
+  a18=tan(a08);
+  a34=(a30*a18);
+  a32=cos(a13);
+  a34=(a34+a32);
+  a18=(a32*a18);
+  a18=(a30-a18);
+  a18=(a10*a18);
+  a34=(a34/a18);
+  a18=casadi_sq(a34);
+  a37=(a29*a18);
+  a14=(a14+a37);
+  a37=arg[2]? arg[2][19] : 0;
+  a36=(a37*a18);
+  a14=(a14+a36);
+  a36=arg[2]? arg[2][22] : 0;
+  a33=-1.;
+  a09=(a06*a05);
+  a33=(a33/a09);
+  a09=casadi_sq(a33);
+  a47=(a36*a09);
+  a14=(a14+a47);
+  a47=arg[2]? arg[2][25] : 0;
+  a48=(a47*a09);
+  a14=(a14+a48);
+  a48=casadi_sq(a25);
+  a48=(a24*a48);
+  a14=(a14+a48);
+  a48=arg[2]? arg[2][18] : 0;
+  a49=arg[2]? arg[2][20] : 0;
+  a49=(a10-a49);
+  a50=(a34*a49);
+  a51=(a50*a32);
+  a51=(a51+a30);
+  a52=casadi_sq(a51);
+  a52=(a48*a52);
+  a14=(a14+a52);
+  a50=(a50*a30);
+  a50=(a32-a50);
+  a52=casadi_sq(a50);
+  a52=(a48*a52);
+  a14=(a14+a52);
+  a44=casadi_sq(a44);
+  a44=(a31*a44);
+  a14=(a14+a44);
+  a45=casadi_sq(a45);
+  a45=(a31*a45);
+  a14=(a14+a45);
+  a45=(a35*a20);
+  a45=(a45*a38);
+  a44=(a45*a39);
+  a14=(a14+a44);
+  a45=(a45*a40);
+  a14=(a14+a45);
+  a20=(a27*a20);
+  a28=casadi_sq(a28);
+  a20=(a20*a28);
+  a45=(a20*a39);
+  a14=(a14+a45);
+  a20=(a20*a40);
+  a14=(a14+a20);
+  a20=arg[2]? arg[2][15] : 0;
+  a18=(a20*a18);
+  a45=arg[2]? arg[2][17] : 0;
+  a45=casadi_sq(a45);
+  a18=(a18*a45);
+  a44=casadi_sq(a32);
+  a52=(a18*a44);
+  a14=(a14+a52);
+  a52=casadi_sq(a30);
+  a18=(a18*a52);
+  a14=(a14+a18);
+  a18=arg[2]? arg[2][21] : 0;
+  a53=(a18*a09);
+  a54=arg[2]? arg[2][23] : 0;
+  a54=casadi_sq(a54);
+  a53=(a53*a54);
+  a55=casadi_sq(a16);
+  a56=(a53*a55);
+  a14=(a14+a56);
+  a56=casadi_sq(a11);
+  a53=(a53*a56);
+  a14=(a14+a53);
+  a53=arg[2]? arg[2][24] : 0;
+  a09=(a53*a09);
+  a57=arg[2]? arg[2][26] : 0;
+  a06=(a06-a57);
+  a57=casadi_sq(a06);
+  a09=(a09*a57);
+  a57=(a09*a55);
+  a14=(a14+a57);
+  a09=(a09*a56);
+  a14=(a14+a09);
+  a14=(a21*a14);
+  a12=(a12+a14);
+  a08=(2.*a08);
+  a08=(a08-a13);
+  a08=cos(a08);
+  a08=(a32+a08);
+  a08=(a00*a08);
+  a17=(a17*a05);
+  a08=(a08/a17);
+  a17=(a33*a08);
+  a13=(a17*a36);
+  a41=(a41*a15);
+  a14=(a41*a03);
+  a09=(a41*a23);
+  a14=(a14+a09);
+  a13=(a13-a14);
+  a14=(a17*a47);
+  a13=(a13+a14);
+  a10=(a10*a05);
+  a34=(a34/a10);
+  a05=(a34*a29);
+  a13=(a13+a05);
+  a05=(a34*a37);
+  a13=(a13+a05);
+  a25=(a25*a07);
+  a25=(a25*a24);
+  a13=(a13+a25);
+  a46=(a46*a26);
+  a13=(a13+a46);
+  a43=(a43*a04);
+  a13=(a13-a43);
+  a43=(a41*a35);
+  a43=(a43*a38);
+  a46=(a43*a39);
+  a13=(a13-a46);
+  a43=(a43*a40);
+  a13=(a13-a43);
+  a41=(a41*a27);
+  a41=(a41*a28);
+  a43=(a41*a39);
+  a13=(a13-a43);
+  a41=(a41*a40);
+  a13=(a13-a41);
+  a17=(a17*a18);
+  a17=(a17*a54);
+  a41=(a17*a55);
+  a13=(a13+a41);
+  a17=(a17*a56);
+  a13=(a13+a17);
+  a33=(a33*a53);
+  a33=(a33*a06);
+  a06=(a08*a06);
+  a17=(a06*a16);
+  a17=(a17+a11);
+  a41=(a33*a17);
+  a41=(a41*a16);
+  a13=(a13+a41);
+  a34=(a34*a20);
+  a34=(a34*a45);
+  a41=(a34*a44);
+  a13=(a13+a41);
+  a34=(a34*a52);
+  a13=(a13+a34);
+  a34=(a48/a10);
+  a34=(a34*a49);
+  a51=(a34*a51);
+  a51=(a51*a32);
+  a13=(a13+a51);
+  a06=(a06*a11);
+  a16=(a16-a06);
+  a33=(a33*a16);
+  a33=(a33*a11);
+  a13=(a13-a33);
+  a34=(a34*a50);
+  a34=(a34*a30);
+  a13=(a13-a34);
+  a34=(a42*a13);
+  a12=(a12+a34);
+  a22=(a22*a12);
+  a02=(a02+a22);
+  a00=(a00*a42);
+  a01=(a01*a19);
+  a21=(a21*a13);
+  a01=(a01+a21);
+  a15=casadi_sq(a15);
+  a03=(a03*a15);
+  a23=(a23*a15);
+  a03=(a03+a23);
+  a10=(1./a10);
+  a10=casadi_sq(a10);
+  a29=(a29*a10);
+  a03=(a03+a29);
+  a37=(a37*a10);
+  a03=(a03+a37);
+  a08=casadi_sq(a08);
+  a36=(a36*a08);
+  a03=(a03+a36);
+  a47=(a47*a08);
+  a03=(a03+a47);
+  a07=casadi_sq(a07);
+  a24=(a24*a07);
+  a03=(a03+a24);
+  a17=casadi_sq(a17);
+  a17=(a53*a17);
+  a03=(a03+a17);
+  a16=casadi_sq(a16);
+  a53=(a53*a16);
+  a03=(a03+a53);
+  a26=casadi_sq(a26);
+  a26=(a31*a26);
+  a03=(a03+a26);
+  a04=casadi_sq(a04);
+  a31=(a31*a04);
+  a03=(a03+a31);
+  a35=(a35*a15);
+  a35=(a35*a38);
+  a38=(a35*a39);
+  a03=(a03+a38);
+  a35=(a35*a40);
+  a03=(a03+a35);
+  a27=(a27*a15);
+  a27=(a27*a28);
+  a39=(a27*a39);
+  a03=(a03+a39);
+  a27=(a27*a40);
+  a03=(a03+a27);
+  a20=(a20*a10);
+  a20=(a20*a45);
+  a45=(a20*a44);
+  a03=(a03+a45);
+  a20=(a20*a52);
+  a03=(a03+a20);
+  a48=(a48*a10);
+  a49=casadi_sq(a49);
+  a48=(a48*a49);
+  a44=(a48*a44);
+  a03=(a03+a44);
+  a48=(a48*a52);
+  a03=(a03+a48);
+  a18=(a18*a08);
+  a18=(a18*a54);
+  a55=(a18*a55);
+  a03=(a03+a55);
+  a18=(a18*a56);
+  a03=(a03+a18);
+  a42=(a42*a03);
+  a01=(a01+a42);
+  a00=(a00*a01);
+  a02=(a02+a00);
+  if (res[0]!=0) res[0][0]=a02;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f49(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_kinetic_energy_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_kinetic_energy_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_kinetic_energy_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_kinetic_energy_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_kinetic_energy_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_kinetic_energy_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_kinetic_energy_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_kinetic_energy_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "T";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_kinetic_energy_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_kinetic_energy_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
+static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -21310,13 +26784,13 @@ static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_map:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+6;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -21324,14 +26798,14 @@ static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f51(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f37(arg, res, iw, w, mem);
+  return casadi_f50(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map_checkout(void) {
@@ -21402,7 +26876,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_closure:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -21429,13 +26903,13 @@ static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure_map:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+5;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -21443,14 +26917,14 @@ static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_closure(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f40(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f39(arg, res, iw, w, mem);
+  return casadi_f52(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map_checkout(void) {
@@ -21521,7 +26995,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_fk:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -21547,13 +27021,13 @@ static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk_map:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+9;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -21561,14 +27035,14 @@ static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_fk(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f42(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f41(arg, res, iw, w, mem);
+  return casadi_f54(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map_checkout(void) {
@@ -21639,7 +27113,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -21665,13 +27139,13 @@ static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_map:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -21679,14 +27153,14 @@ static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f44(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f43(arg, res, iw, w, mem);
+  return casadi_f56(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map_checkout(void) {
@@ -21757,7 +27231,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik_mode:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -21784,13 +27258,13 @@ static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode_map:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -21798,14 +27272,14 @@ static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik_mode(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f45(arg, res, iw, w, mem);
+  return casadi_f58(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_checkout(void) {
@@ -21876,7 +27350,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_joint_limit_cost:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -21903,13 +27377,13 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost_map:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+4;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -21917,14 +27391,14 @@ static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_joint_limit_cost(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f48(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f47(arg, res, iw, w, mem);
+  return casadi_f60(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_checkout(void) {
@@ -21995,7 +27469,7 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_red_grid:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -22022,13 +27496,13 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid_map:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+11;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -22036,14 +27510,14 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_red_grid(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f63(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f49(arg, res, iw, w, mem);
+  return casadi_f62(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map_checkout(void) {
@@ -22114,7 +27588,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_f:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -22142,13 +27616,13 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f_map:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -22159,14 +27633,14 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f65(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f51(arg, res, iw, w, mem);
+  return casadi_f64(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map_checkout(void) {
@@ -22239,7 +27713,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_g:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -22267,13 +27741,13 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g_map:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -22284,14 +27758,14 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f67(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f53(arg, res, iw, w, mem);
+  return casadi_f66(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map_checkout(void) {
@@ -22364,7 +27838,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_gf:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -22395,13 +27869,13 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf_map:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+19, *w3=w+1043;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -22413,7 +27887,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   /* #4: output[1][0] = @3 */
@@ -22422,7 +27896,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f55(arg, res, iw, w, mem);
+  return casadi_f68(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map_checkout(void) {
@@ -22497,7 +27971,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_jg:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -22528,13 +28002,13 @@ static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg_map:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+13, *w3=w+3085;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -22546,7 +28020,7 @@ static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -22555,7 +28029,7 @@ static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f57(arg, res, iw, w, mem);
+  return casadi_f70(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map_checkout(void) {
@@ -22630,7 +28104,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_h:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -22662,13 +28136,13 @@ static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h_map:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+20;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -22685,14 +28159,14 @@ static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f73(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f59(arg, res, iw, w, mem);
+  return casadi_f72(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map_checkout(void) {
@@ -22769,7 +28243,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_eval:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -22808,13 +28282,13 @@ static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval_map:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+6, *w2=w+29, *w3=w+3101, *w4=w+5149, *w5=w+6173, *w6=w+7197, *w7=w+8221;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -22830,7 +28304,7 @@ static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[3]=w5;
   res1[4]=w6;
   res1[5]=w7;
-  if (casadi_f62(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f75(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -22847,7 +28321,7 @@ static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f61(arg, res, iw, w, mem);
+  return casadi_f74(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map_checkout(void) {
@@ -22930,7 +28404,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_newton:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -22966,13 +28440,13 @@ static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton_map:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w4=w+47, *w5=w+1071;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -22990,7 +28464,7 @@ static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[3]=wr3;
   res1[0]=w4;
   res1[1]=w5;
-  if (casadi_f64(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f77(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   /* #6: output[1][0] = @5 */
@@ -22999,7 +28473,7 @@ static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f63(arg, res, iw, w, mem);
+  return casadi_f76(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map_checkout(void) {
@@ -23078,7 +28552,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_red_rates:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -23122,13 +28596,13 @@ static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates_map:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+5, *w5=w+66, *w6=w+3138, *w7=w+6210, *w8=w+9282, *w9=w+10306;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
@@ -23152,7 +28626,7 @@ static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[2]=w7;
   res1[3]=w8;
   res1[4]=w9;
-  if (casadi_f66(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f79(arg1, res1, iw, w, 0)) return 1;
   /* #6: output[0][0] = @5 */
   casadi_copy(w5, 3072, res[0]);
   /* #7: output[1][0] = @6 */
@@ -23167,7 +28641,7 @@ static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f65(arg, res, iw, w, mem);
+  return casadi_f78(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map_checkout(void) {
@@ -23254,7 +28728,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_loop_residual:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -23283,13 +28757,13 @@ static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual_map:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -23300,14 +28774,14 @@ static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f68(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f67(arg, res, iw, w, mem);
+  return casadi_f80(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_checkout(void) {
@@ -23380,7 +28854,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_rates:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -23407,13 +28881,13 @@ static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates_map:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+16;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -23421,14 +28895,14 @@ static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive_rates(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f69(arg, res, iw, w, mem);
+  return casadi_f82(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_checkout(void) {
@@ -23499,7 +28973,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_acc_bias:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -23528,13 +29002,13 @@ static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias_map:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+26;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -23545,14 +29019,14 @@ static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f72(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f85(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f71(arg, res, iw, w, mem);
+  return casadi_f84(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_checkout(void) {
@@ -23625,7 +29099,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_jacobian:(q[3x1024])->(J[3x3072]) */
-static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -23652,13 +29126,13 @@ static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_map:(q[3x1024])->(J[3x3072]) */
-static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+20;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -23666,14 +29140,14 @@ static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f74(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f73(arg, res, iw, w, mem);
+  return casadi_f86(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map_checkout(void) {
@@ -23744,7 +29218,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_jacobian_det:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -23771,13 +29245,13 @@ static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det_map:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+21;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -23785,14 +29259,14 @@ static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian_det(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f76(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f89(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f75(arg, res, iw, w, mem);
+  return casadi_f88(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_checkout(void) {
@@ -23863,7 +29337,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_mass_matrix:(q[3x1024])->(M[3x3072]) */
-static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -23890,13 +29364,13 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix_map:(q[3x1024])->(M[3x3072]) */
-static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+45;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -23904,14 +29378,14 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_mass_matrix(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f91(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f77(arg, res, iw, w, mem);
+  return casadi_f90(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_checkout(void) {
@@ -23982,7 +29456,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* map1024_vgt_bias:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -24010,13 +29484,13 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias_map:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+60;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -24027,14 +29501,14 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f79(arg, res, iw, w, mem);
+  return casadi_f92(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map_checkout(void) {
@@ -24107,7 +29581,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_mc:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -24137,13 +29611,13 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc_map:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+76, *w3=w+9292;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -24155,7 +29629,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f82(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   /* #4: output[1][0] = @3 */
@@ -24164,7 +29638,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f81(arg, res, iw, w, mem);
+  return casadi_f94(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map_checkout(void) {
@@ -24239,7 +29713,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -24270,13 +29744,13 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+89;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -24290,14 +29764,14 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f97(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f83(arg, res, iw, w, mem);
+  return casadi_f96(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_checkout(void) {
@@ -24372,7 +29846,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -24403,13 +29877,13 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+82;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -24423,14 +29897,14 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f99(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f85(arg, res, iw, w, mem);
+  return casadi_f98(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_checkout(void) {
@@ -24505,7 +29979,7 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_task_acc_bias:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -24534,13 +30008,13 @@ static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_task_acc_bias_map:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+38;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -24551,14 +30025,14 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f88(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f87(arg, res, iw, w, mem);
+  return casadi_f100(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_checkout(void) {
@@ -24631,7 +30105,7 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_forward_dynamics_jac:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -24666,13 +30140,13 @@ static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_jac_map:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w3=w+404, *w4=w+9620, *w5=w+18836;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -24688,7 +30162,7 @@ static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[0]=w3;
   res1[1]=w4;
   res1[2]=w5;
-  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f103(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -24699,7 +30173,7 @@ static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f89(arg, res, iw, w, mem);
+  return casadi_f102(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_checkout(void) {
@@ -24778,7 +30252,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_
 }
 
 /* map1024_vgt_kinetic_energy:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -24807,13 +30281,13 @@ static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy_map:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+51;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -24824,14 +30298,14 @@ static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f92(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f105(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f91(arg, res, iw, w, mem);
+  return casadi_f104(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_checkout(void) {
@@ -24904,7 +30378,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_euler_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+93, *w04=w+99, w05, *w06=w+102, *w07=w+108, *w08=w+111, *w09=w+114, *w10=w+117, *w11=w+120, *w12=w+123, *w13=w+126;
   casadi_real *w14=w+129, *w15=w+132, *w16=w+135;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -25154,7 +30628,7 @@ static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_euler_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+166, *w06=w+172, *w07=w+232, *w08=w+262, *w09=w+292, *w10=w+322, *w11=w+352, *w12=w+382, *w13=w+412, *w14=w+442, *w15=w+472;
   casadi_real *w16=w+502;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -25179,7 +30653,7 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -25203,7 +30677,7 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -25227,7 +30701,7 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -25251,7 +30725,7 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -25275,7 +30749,7 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -25299,7 +30773,7 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -25323,7 +30797,7 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -25347,7 +30821,7 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -25371,7 +30845,7 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -25395,7 +30869,7 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -25438,13 +30912,13 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+842, *w06=w+848, *w07=w+1448, *w08=w+1748, *w09=w+2048, *w10=w+2348, *w11=w+2648;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -25468,7 +30942,7 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f94(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -25492,7 +30966,7 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f94(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -25516,7 +30990,7 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f94(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -25540,7 +31014,7 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f94(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -25564,7 +31038,7 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f94(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -25581,7 +31055,7 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f93(arg, res, iw, w, mem);
+  return casadi_f106(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_checkout(void) {
@@ -25664,7 +31138,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_semi_implicit_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+94, *w04=w+100, w05, *w06=w+103, *w07=w+109, *w08=w+112, *w09=w+115, *w10=w+118, *w11=w+121, *w12=w+124, *w13=w+127;
   casadi_real *w14=w+130, *w15=w+133, *w16=w+136;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -25914,7 +31388,7 @@ static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 /* vgt_cfc_step_semi_implicit_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+167, *w06=w+173, *w07=w+233, *w08=w+263, *w09=w+293, *w10=w+323, *w11=w+353, *w12=w+383, *w13=w+413, *w14=w+443, *w15=w+473;
   casadi_real *w16=w+503;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -25939,7 +31413,7 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -25963,7 +31437,7 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -25987,7 +31461,7 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -26011,7 +31485,7 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -26035,7 +31509,7 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -26059,7 +31533,7 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -26083,7 +31557,7 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -26107,7 +31581,7 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -26131,7 +31605,7 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -26155,7 +31629,7 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -26199,13 +31673,13 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+843, *w06=w+849, *w07=w+1449, *w08=w+1749, *w09=w+2049, *w10=w+2349, *w11=w+2649;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -26229,7 +31703,7 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f97(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -26253,7 +31727,7 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f97(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -26277,7 +31751,7 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f97(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -26301,7 +31775,7 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f97(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -26325,7 +31799,7 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f97(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -26342,7 +31816,7 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f96(arg, res, iw, w, mem);
+  return casadi_f109(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_checkout(void) {
@@ -26425,7 +31899,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *s
 }
 
 /* vgt_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+193, *w05=w+199, w06, *w07=w+202, *w08=w+208, *w09=w+211, *w10=w+214, *w11=w+217, *w12=w+220, *w13=w+223, *w14=w+226;
   casadi_real *w15=w+229, *w16=w+232, *w17=w+235;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04;
@@ -26705,7 +32179,7 @@ static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+275, *w07=w+281, *w08=w+341, *w09=w+371, *w10=w+401, *w11=w+431, *w12=w+461, *w13=w+491, *w14=w+521, *w15=w+551, *w16=w+581;
   casadi_real *w17=w+611;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
@@ -26733,7 +32207,7 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 60, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -26760,7 +32234,7 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+60);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -26787,7 +32261,7 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+120);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -26814,7 +32288,7 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+180);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -26841,7 +32315,7 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+240);
   /* #45: {NULL, @0} = horzsplit(@7) */
@@ -26868,7 +32342,7 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w13;
-  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #53: output[0][5] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+300);
   /* #54: {NULL, @0} = horzsplit(@7) */
@@ -26895,7 +32369,7 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #62: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+360);
   /* #63: {NULL, @0} = horzsplit(@7) */
@@ -26922,7 +32396,7 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w15;
-  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][7] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+420);
   /* #72: {NULL, @0} = horzsplit(@7) */
@@ -26949,7 +32423,7 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+480);
   /* #81: {NULL, @0} = horzsplit(@7) */
@@ -26976,7 +32450,7 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w17;
-  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #89: output[0][9] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+540);
   /* #90: output[1][0] = @8 */
@@ -27020,13 +32494,13 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+1041, *w07=w+1047, *w08=w+1647, *w09=w+1947, *w10=w+2247, *w11=w+2547, *w12=w+2847;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
   /* #0: @0 = input[0][0] */
@@ -27053,7 +32527,7 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f100(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 600, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -27080,7 +32554,7 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f100(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+600);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -27107,7 +32581,7 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f100(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1200);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -27134,7 +32608,7 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f100(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1800);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -27161,7 +32635,7 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f100(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+2400);
   /* #45: output[1][0] = @8 */
@@ -27178,7 +32652,7 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f99(arg, res, iw, w, mem);
+  return casadi_f112(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_checkout(void) {
@@ -27263,7 +32737,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_ga_free_euler:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27302,13 +32776,13 @@ static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_euler_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -27328,7 +32802,7 @@ static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f103(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -27341,7 +32815,7 @@ static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f102(arg, res, iw, w, mem);
+  return casadi_f115(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_checkout(void) {
@@ -27424,7 +32898,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_ga_free_semi_implicit:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27463,13 +32937,13 @@ static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_semi_implicit_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -27489,7 +32963,7 @@ static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f105(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -27502,7 +32976,7 @@ static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f104(arg, res, iw, w, mem);
+  return casadi_f117(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_checkout(void) {
@@ -27585,7 +33059,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz
 }
 
 /* map1024_vgt_ga_task_error:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27614,13 +33088,13 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_task_error_map:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -27631,14 +33105,14 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f106(arg, res, iw, w, mem);
+  return casadi_f119(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_checkout(void) {
@@ -27707,6 +33181,1723 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, ca
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 1033*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_passive:(q[3x1024],p[30x1024])->(phi[4x1024]) */
+static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=30;
+    if (res1[0]) res1[0]+=4;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_passive_map: vgt_p_passive for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   q    3x1024    actuator lengths (s1, s2, s3) [m]
+ *   p    30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   phi  4x1024    (alpha, beta, gamma, theta) [rad]
+ * operations: those of vgt_p_passive for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_passive_map:(q[3x1024],p[30x1024])->(phi[4x1024]) */
+static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w2=w+8;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = map1024_vgt_p_passive(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 4096, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f121(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_passive_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_passive_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_passive_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_passive_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_passive_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "phi";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 4104;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 4104*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_closure:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
+static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=30;
+    if (res1[0]) res1[0]+=2;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_closure_map: vgt_p_closure for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   q        3x1024    actuator lengths (s1, s2, s3) [m]
+ *   p        30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   cosines  2x1024    (cos beta, cos(alpha - beta)) [-]
+ * operations: those of vgt_p_closure for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_closure_map:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
+static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w2=w+7;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = map1024_vgt_p_closure(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 2048, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f123(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_closure_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_closure_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_closure_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_closure_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_closure_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_closure_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_closure_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_closure_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_closure_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "cosines";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_closure_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_closure_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s12;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_closure_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 2055;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 2055*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_fk:(q[3x1024],p[30x1024])->(pose[3x1024]) */
+static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f39(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=30;
+    if (res1[0]) res1[0]+=3;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_fk_map: vgt_p_fk for 1024 states per call, state k in column (block) k of every argument
+ * inputs:
+ *   q     3x1024    actuator lengths (s1, s2, s3) [m]
+ *   p     30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   pose  3x1024    (x, y, theta) [m, m, rad]
+ * operations: those of vgt_p_fk for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_fk_map:(q[3x1024],p[30x1024])->(pose[3x1024]) */
+static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w2=w+10;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = map1024_vgt_p_fk(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 3072, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f125(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_fk_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_fk_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_fk_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_fk_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_fk_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_fk_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_fk_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_fk_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_fk_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "pose";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_fk_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_fk_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_fk_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 3082;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 3082*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_ik:(pose[3x1024],p[30x1024])->(q[3x1024]) */
+static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f40(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=30;
+    if (res1[0]) res1[0]+=3;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_ik_map: vgt_p_ik for 1024 states per call, state k in column (block) k of every argument
+ * inputs:
+ *   pose  3x1024    (x, y, theta) [m, m, rad]
+ *   p     30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   q     3x1024    actuator lengths (s1, s2, s3) [m]
+ * operations: those of vgt_p_ik for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_ik_map:(pose[3x1024],p[30x1024])->(q[3x1024]) */
+static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w2=w+8;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = map1024_vgt_p_ik(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 3072, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f127(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_ik_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_ik_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_ik_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_ik_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_ik_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_ik_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_ik_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "pose";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_ik_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_ik_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_ik_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 3080;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 3080*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_ik_mode:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
+static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f41(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=30;
+    if (res1[0]) res1[0]+=2;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_ik_mode_map: vgt_p_ik_mode for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   pose   3x1024    (x, y, theta) [m, m, rad]
+ *   p      30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   signs  2x1024    (B11_y [m], cross [m^2])
+ * operations: those of vgt_p_ik_mode for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_ik_mode_map:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
+static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w2=w+6;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = map1024_vgt_p_ik_mode(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 2048, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f129(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_ik_mode_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_ik_mode_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_ik_mode_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_ik_mode_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_ik_mode_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_ik_mode_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_ik_mode_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "pose";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_ik_mode_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "signs";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_ik_mode_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_ik_mode_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s12;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 2054;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 2054*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_jacobian:(q[3x1024],p[30x1024])->(J[3x3072]) */
+static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f42(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=30;
+    if (res1[0]) res1[0]+=9;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_jacobian_map: vgt_p_jacobian for 1024 states per call, state k in column (block) k of
+ *     every argument
+ * inputs:
+ *   q  3x1024    actuator lengths (s1, s2, s3) [m]
+ *   p  30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   J  3x3072    3x3 [-, -, rad/m]
+ * operations: those of vgt_p_jacobian for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_jacobian_map:(q[3x1024],p[30x1024])->(J[3x3072]) */
+static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w2=w+21;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = map1024_vgt_p_jacobian(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  if (casadi_f132(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 9216, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f131(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_jacobian_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_jacobian_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_jacobian_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_jacobian_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_jacobian_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_jacobian_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_jacobian_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_jacobian_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "J";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s15;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 9237;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 9237*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_jacobian_det:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
+static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f43(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=30;
+    if (res1[0]) res1[0]+=1;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_jacobian_det_map: vgt_p_jacobian_det for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   q     3x1024    actuator lengths (s1, s2, s3) [m]
+ *   p     30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   detJ  1x1024    det J [rad/m]
+ * operations: those of vgt_p_jacobian_det for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_jacobian_det_map:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
+static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w2=w+21;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = map1024_vgt_p_jacobian_det(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  if (casadi_f134(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 1024, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f133(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_jacobian_det_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_jacobian_det_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_jacobian_det_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_jacobian_det_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_jacobian_det_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_jacobian_det_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_jacobian_det_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_jacobian_det_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "detJ";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_det_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_det_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s13;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 1045;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 1045*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_mass_matrix:(q[3x1024],p[30x1024])->(M[3x3072]) */
+static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f44(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=30;
+    if (res1[0]) res1[0]+=9;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_mass_matrix_map: vgt_p_mass_matrix for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   q  3x1024    actuator lengths (s1, s2, s3) [m]
+ *   p  30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   M  3x3072    3x3 [kg]
+ * operations: those of vgt_p_mass_matrix for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_mass_matrix_map:(q[3x1024],p[30x1024])->(M[3x3072]) */
+static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w2=w+52;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = map1024_vgt_p_mass_matrix(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  if (casadi_f136(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 9216, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f135(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_mass_matrix_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_mass_matrix_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_mass_matrix_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_mass_matrix_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_mass_matrix_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_mass_matrix_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_mass_matrix_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_mass_matrix_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "M";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mass_matrix_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mass_matrix_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s15;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 9268;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 9268*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_bias:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
+static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f45(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=3;
+    if (arg1[2]) arg1[2]+=30;
+    if (res1[0]) res1[0]+=3;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_bias_map: vgt_p_bias for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   q   3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd  3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p   30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   C   3x1024    (3,) [N]
+ * operations: those of vgt_p_bias for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
+static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w3=w+65;
+  const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = map1024_vgt_p_bias(@0, @1, @2) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  res1[0]=w3;
+  if (casadi_f138(arg1, res1, iw, w, 0)) return 1;
+  /* #4: output[0][0] = @3 */
+  casadi_copy(w3, 3072, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f137(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_bias_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_bias_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_bias_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_bias_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_bias_map_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_bias_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_bias_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_bias_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_bias_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "C";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_bias_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_bias_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_bias_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 3137;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 3137*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_mc:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
+static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+2;
+  for (i=0; i<2; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=3;
+    if (arg1[2]) arg1[2]+=30;
+    if (res1[0]) res1[0]+=9;
+    if (res1[1]) res1[1]+=3;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_mc_map: vgt_p_mc for 1024 states per call, state k in column (block) k of every argument
+ * inputs:
+ *   q   3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd  3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p   30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   M   3x3072    3x3 [kg]
+ *   C   3x1024    (3,) [N]
+ * operations: those of vgt_p_mc for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_mc_map:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
+static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w3=w+88, *w4=w+9304;
+  const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: {@3, @4} = map1024_vgt_p_mc(@0, @1, @2) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  res1[0]=w3;
+  res1[1]=w4;
+  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
+  /* #4: output[0][0] = @3 */
+  casadi_copy(w3, 9216, res[0]);
+  /* #5: output[1][0] = @4 */
+  casadi_copy(w4, 3072, res[1]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f139(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mc_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_mc_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_mc_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_mc_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_mc_map_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_mc_map_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_mc_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_mc_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_mc_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "M";
+    case 1: return "C";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mc_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mc_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s15;
+    case 1: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mc_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 6;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 12376;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 12376*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
+static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+4;
+  for (i=0; i<4; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f47(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=3;
+    if (arg1[2]) arg1[2]+=3;
+    if (arg1[3]) arg1[3]+=30;
+    if (res1[0]) res1[0]+=3;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_forward_dynamics_map: vgt_p_forward_dynamics for 1024 states per call, state k in column
+ *     (block) k of every argument
+ * inputs:
+ *   q    3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   F    3x1024    actuator forces [N]
+ *   p    30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   qdd  3x1024    (3,) [m/s^2]
+ * operations: those of vgt_p_forward_dynamics for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
+static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w4=w+99;
+  const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr3 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = map1024_vgt_p_forward_dynamics(@0, @1, @2, @3) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  res1[0]=w4;
+  if (casadi_f142(arg1, res1, iw, w, 0)) return 1;
+  /* #5: output[0][0] = @4 */
+  casadi_copy(w4, 3072, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f141(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_forward_dynamics_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_forward_dynamics_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_forward_dynamics_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_forward_dynamics_map_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_forward_dynamics_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_forward_dynamics_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_forward_dynamics_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "F";
+    case 3: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_forward_dynamics_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "qdd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_forward_dynamics_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
+    case 3: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_forward_dynamics_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 3171;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 3171*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
+static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+4;
+  for (i=0; i<4; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f48(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=3;
+    if (arg1[2]) arg1[2]+=3;
+    if (arg1[3]) arg1[3]+=30;
+    if (res1[0]) res1[0]+=3;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_inverse_dynamics_map: vgt_p_inverse_dynamics for 1024 states per call, state k in column
+ *     (block) k of every argument
+ * inputs:
+ *   q    3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   qdd  3x1024    actuator accelerations (sddot1, sddot2, sddot3) [m/s^2]
+ *   p    30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   F    3x1024    actuator forces F [N]
+ * operations: those of vgt_p_inverse_dynamics for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
+static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w4=w+89;
+  const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr3 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = map1024_vgt_p_inverse_dynamics(@0, @1, @2, @3) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  res1[0]=w4;
+  if (casadi_f144(arg1, res1, iw, w, 0)) return 1;
+  /* #5: output[0][0] = @4 */
+  casadi_copy(w4, 3072, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f143(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_inverse_dynamics_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_inverse_dynamics_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_inverse_dynamics_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_inverse_dynamics_map_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_inverse_dynamics_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_inverse_dynamics_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_inverse_dynamics_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "qdd";
+    case 3: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_inverse_dynamics_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_inverse_dynamics_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
+    case 3: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_inverse_dynamics_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 3161;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 3161*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_kinetic_energy:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
+static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=3;
+    if (arg1[2]) arg1[2]+=30;
+    if (res1[0]) res1[0]+=1;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_kinetic_energy_map: vgt_p_kinetic_energy for 1024 states per call, state k in column
+ *     (block) k of every argument
+ * inputs:
+ *   q   3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd  3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p   30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   T   1x1024    [J]
+ * operations: those of vgt_p_kinetic_energy for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_kinetic_energy_map:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
+static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w3=w+58;
+  const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = map1024_vgt_p_kinetic_energy(@0, @1, @2) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  res1[0]=w3;
+  if (casadi_f146(arg1, res1, iw, w, 0)) return 1;
+  /* #4: output[0][0] = @3 */
+  casadi_copy(w3, 1024, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f145(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_kinetic_energy_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_kinetic_energy_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_kinetic_energy_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_kinetic_energy_map_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_kinetic_energy_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_kinetic_energy_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_kinetic_energy_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_kinetic_energy_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "T";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_kinetic_energy_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_kinetic_energy_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s13;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 1082;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 1082*sizeof(casadi_real);
   return 0;
 }
 

@@ -3,8 +3,8 @@
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
- *     redundancy_functions.py, ga_functions.py, user_functions.py)
- *   sha256 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py)
+ *   sha256 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -42,9 +42,9 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -76,9 +76,9 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -110,9 +110,9 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -144,9 +144,9 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -178,9 +178,9 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -213,9 +213,9 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -248,9 +248,9 @@ int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -283,9 +283,9 @@ int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -318,9 +318,9 @@ int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -354,9 +354,9 @@ int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -390,9 +390,9 @@ int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -427,9 +427,9 @@ int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -467,9 +467,9 @@ int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -507,9 +507,9 @@ int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -551,9 +551,9 @@ int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -586,9 +586,9 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -620,9 +620,9 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -655,9 +655,9 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -689,9 +689,9 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -723,9 +723,9 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -757,9 +757,9 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -792,9 +792,9 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -828,9 +828,9 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -864,9 +864,9 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -901,9 +901,9 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -937,9 +937,9 @@ int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -976,9 +976,9 @@ int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1011,9 +1011,9 @@ int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1052,9 +1052,9 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1093,9 +1093,9 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1135,9 +1135,9 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1169,9 +1169,9 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_params(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1206,9 +1206,9 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_force(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1247,9 +1247,9 @@ int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1288,9 +1288,9 @@ int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1327,9 +1327,9 @@ int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_fitness(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1362,9 +1362,9 @@ int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_task_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1387,6 +1387,498 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 #define vgt_ga_task_error_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_p_passive: vgt_passive with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q    3x1       actuator lengths (s1, s2, s3) [m]
+ *   p    30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   phi  4x1       (alpha, beta, gamma, theta) [rad]
+ * operations: 131 before CSE (as expression trees), 34 after CSE (as executed)
+ * batched form: vgt_p_passive_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_passive_checkout(void);
+void vgt_p_passive_release(int mem);
+void vgt_p_passive_incref(void);
+void vgt_p_passive_decref(void);
+casadi_int vgt_p_passive_n_in(void);
+casadi_int vgt_p_passive_n_out(void);
+casadi_real vgt_p_passive_default_in(casadi_int i);
+const char* vgt_p_passive_name_in(casadi_int i);
+const char* vgt_p_passive_name_out(casadi_int i);
+const casadi_int* vgt_p_passive_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_passive_sparsity_out(casadi_int i);
+int vgt_p_passive_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_passive_SZ_ARG 2
+#define vgt_p_passive_SZ_RES 1
+#define vgt_p_passive_SZ_IW 0
+#define vgt_p_passive_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_closure: vgt_closure with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q        3x1       actuator lengths (s1, s2, s3) [m]
+ *   p        30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   cosines  2x1       (cos beta, cos(alpha - beta)) [-]
+ * operations: 18 before CSE (as expression trees), 17 after CSE (as executed)
+ * batched form: vgt_p_closure_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_closure_checkout(void);
+void vgt_p_closure_release(int mem);
+void vgt_p_closure_incref(void);
+void vgt_p_closure_decref(void);
+casadi_int vgt_p_closure_n_in(void);
+casadi_int vgt_p_closure_n_out(void);
+casadi_real vgt_p_closure_default_in(casadi_int i);
+const char* vgt_p_closure_name_in(casadi_int i);
+const char* vgt_p_closure_name_out(casadi_int i);
+const casadi_int* vgt_p_closure_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_closure_sparsity_out(casadi_int i);
+int vgt_p_closure_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_closure_SZ_ARG 2
+#define vgt_p_closure_SZ_RES 1
+#define vgt_p_closure_SZ_IW 0
+#define vgt_p_closure_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_fk: vgt_fk with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q     3x1       actuator lengths (s1, s2, s3) [m]
+ *   p     30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   pose  3x1       (x, y, theta) [m, m, rad]
+ * operations: 272 before CSE (as expression trees), 38 after CSE (as executed)
+ * batched form: vgt_p_fk_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_fk_checkout(void);
+void vgt_p_fk_release(int mem);
+void vgt_p_fk_incref(void);
+void vgt_p_fk_decref(void);
+casadi_int vgt_p_fk_n_in(void);
+casadi_int vgt_p_fk_n_out(void);
+casadi_real vgt_p_fk_default_in(casadi_int i);
+const char* vgt_p_fk_name_in(casadi_int i);
+const char* vgt_p_fk_name_out(casadi_int i);
+const casadi_int* vgt_p_fk_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_fk_sparsity_out(casadi_int i);
+int vgt_p_fk_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_fk_SZ_ARG 2
+#define vgt_p_fk_SZ_RES 1
+#define vgt_p_fk_SZ_IW 0
+#define vgt_p_fk_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_ik: vgt_ik with the parameters as the input p (the parametric family)
+ * inputs:
+ *   pose  3x1       (x, y, theta) [m, m, rad]
+ *   p     30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   q     3x1       actuator lengths (s1, s2, s3) [m]
+ * operations: 33 before CSE (as expression trees), 22 after CSE (as executed)
+ * batched form: vgt_p_ik_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_ik_checkout(void);
+void vgt_p_ik_release(int mem);
+void vgt_p_ik_incref(void);
+void vgt_p_ik_decref(void);
+casadi_int vgt_p_ik_n_in(void);
+casadi_int vgt_p_ik_n_out(void);
+casadi_real vgt_p_ik_default_in(casadi_int i);
+const char* vgt_p_ik_name_in(casadi_int i);
+const char* vgt_p_ik_name_out(casadi_int i);
+const casadi_int* vgt_p_ik_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_ik_sparsity_out(casadi_int i);
+int vgt_p_ik_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_ik_SZ_ARG 2
+#define vgt_p_ik_SZ_RES 1
+#define vgt_p_ik_SZ_IW 0
+#define vgt_p_ik_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_ik_mode: vgt_ik_mode with the parameters as the input p (the parametric family)
+ * inputs:
+ *   pose   3x1       (x, y, theta) [m, m, rad]
+ *   p      30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   signs  2x1       (B11_y [m], cross [m^2])
+ * operations: 20 before CSE (as expression trees), 12 after CSE (as executed)
+ * batched form: vgt_p_ik_mode_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_ik_mode_checkout(void);
+void vgt_p_ik_mode_release(int mem);
+void vgt_p_ik_mode_incref(void);
+void vgt_p_ik_mode_decref(void);
+casadi_int vgt_p_ik_mode_n_in(void);
+casadi_int vgt_p_ik_mode_n_out(void);
+casadi_real vgt_p_ik_mode_default_in(casadi_int i);
+const char* vgt_p_ik_mode_name_in(casadi_int i);
+const char* vgt_p_ik_mode_name_out(casadi_int i);
+const casadi_int* vgt_p_ik_mode_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_ik_mode_sparsity_out(casadi_int i);
+int vgt_p_ik_mode_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_ik_mode_SZ_ARG 2
+#define vgt_p_ik_mode_SZ_RES 1
+#define vgt_p_ik_mode_SZ_IW 0
+#define vgt_p_ik_mode_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_jacobian: vgt_jacobian with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q  3x1       actuator lengths (s1, s2, s3) [m]
+ *   p  30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   J  3x3       3x3 [-, -, rad/m]
+ * operations: 3084 before CSE (as expression trees), 87 after CSE (as executed)
+ * batched form: vgt_p_jacobian_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_jacobian_checkout(void);
+void vgt_p_jacobian_release(int mem);
+void vgt_p_jacobian_incref(void);
+void vgt_p_jacobian_decref(void);
+casadi_int vgt_p_jacobian_n_in(void);
+casadi_int vgt_p_jacobian_n_out(void);
+casadi_real vgt_p_jacobian_default_in(casadi_int i);
+const char* vgt_p_jacobian_name_in(casadi_int i);
+const char* vgt_p_jacobian_name_out(casadi_int i);
+const casadi_int* vgt_p_jacobian_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_jacobian_sparsity_out(casadi_int i);
+int vgt_p_jacobian_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_jacobian_SZ_ARG 2
+#define vgt_p_jacobian_SZ_RES 1
+#define vgt_p_jacobian_SZ_IW 0
+#define vgt_p_jacobian_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_jacobian_det: vgt_jacobian_det with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q     3x1       actuator lengths (s1, s2, s3) [m]
+ *   p     30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   detJ  1x1       det J [rad/m]
+ * operations: 4857 before CSE (as expression trees), 100 after CSE (as executed)
+ * batched form: vgt_p_jacobian_det_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_jacobian_det_checkout(void);
+void vgt_p_jacobian_det_release(int mem);
+void vgt_p_jacobian_det_incref(void);
+void vgt_p_jacobian_det_decref(void);
+casadi_int vgt_p_jacobian_det_n_in(void);
+casadi_int vgt_p_jacobian_det_n_out(void);
+casadi_real vgt_p_jacobian_det_default_in(casadi_int i);
+const char* vgt_p_jacobian_det_name_in(casadi_int i);
+const char* vgt_p_jacobian_det_name_out(casadi_int i);
+const casadi_int* vgt_p_jacobian_det_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_jacobian_det_sparsity_out(casadi_int i);
+int vgt_p_jacobian_det_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_jacobian_det_SZ_ARG 2
+#define vgt_p_jacobian_det_SZ_RES 1
+#define vgt_p_jacobian_det_SZ_IW 0
+#define vgt_p_jacobian_det_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_mass_matrix: vgt_mass_matrix with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q  3x1       actuator lengths (s1, s2, s3) [m]
+ *   p  30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   M  3x3       3x3 [kg]
+ * operations: 41329 before CSE (as expression trees), 395 after CSE (as executed)
+ * batched form: vgt_p_mass_matrix_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_mass_matrix_checkout(void);
+void vgt_p_mass_matrix_release(int mem);
+void vgt_p_mass_matrix_incref(void);
+void vgt_p_mass_matrix_decref(void);
+casadi_int vgt_p_mass_matrix_n_in(void);
+casadi_int vgt_p_mass_matrix_n_out(void);
+casadi_real vgt_p_mass_matrix_default_in(casadi_int i);
+const char* vgt_p_mass_matrix_name_in(casadi_int i);
+const char* vgt_p_mass_matrix_name_out(casadi_int i);
+const casadi_int* vgt_p_mass_matrix_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_mass_matrix_sparsity_out(casadi_int i);
+int vgt_p_mass_matrix_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_mass_matrix_SZ_ARG 2
+#define vgt_p_mass_matrix_SZ_RES 1
+#define vgt_p_mass_matrix_SZ_IW 0
+#define vgt_p_mass_matrix_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_bias: vgt_bias with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q   3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd  3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p   30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   C   3x1       (3,) [N]
+ * operations: 129053 before CSE (as expression trees), 445 after CSE (as executed)
+ * batched form: vgt_p_bias_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_bias_checkout(void);
+void vgt_p_bias_release(int mem);
+void vgt_p_bias_incref(void);
+void vgt_p_bias_decref(void);
+casadi_int vgt_p_bias_n_in(void);
+casadi_int vgt_p_bias_n_out(void);
+casadi_real vgt_p_bias_default_in(casadi_int i);
+const char* vgt_p_bias_name_in(casadi_int i);
+const char* vgt_p_bias_name_out(casadi_int i);
+const casadi_int* vgt_p_bias_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_bias_sparsity_out(casadi_int i);
+int vgt_p_bias_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_bias_SZ_ARG 3
+#define vgt_p_bias_SZ_RES 1
+#define vgt_p_bias_SZ_IW 0
+#define vgt_p_bias_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_mc: vgt_mc with the parameters as the input p (the parametric family)
+ * inputs:
+ *   q   3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd  3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p   30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   M   3x3       3x3 [kg]
+ *   C   3x1       (3,) [N]
+ * operations: 170382 before CSE (as expression trees), 705 after CSE (as executed)
+ * batched form: vgt_p_mc_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_mc_checkout(void);
+void vgt_p_mc_release(int mem);
+void vgt_p_mc_incref(void);
+void vgt_p_mc_decref(void);
+casadi_int vgt_p_mc_n_in(void);
+casadi_int vgt_p_mc_n_out(void);
+casadi_real vgt_p_mc_default_in(casadi_int i);
+const char* vgt_p_mc_name_in(casadi_int i);
+const char* vgt_p_mc_name_out(casadi_int i);
+const casadi_int* vgt_p_mc_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_mc_sparsity_out(casadi_int i);
+int vgt_p_mc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_mc_SZ_ARG 3
+#define vgt_p_mc_SZ_RES 2
+#define vgt_p_mc_SZ_IW 0
+#define vgt_p_mc_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_forward_dynamics: vgt_forward_dynamics with the parameters as the input p (the parametric
+ *     family)
+ * inputs:
+ *   q    3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   F    3x1       actuator forces [N]
+ *   p    30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   qdd  3x1       (3,) [m/s^2]
+ * operations: 1123899 before CSE (as expression trees), 761 after CSE (as executed)
+ * batched form: vgt_p_forward_dynamics_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_forward_dynamics_checkout(void);
+void vgt_p_forward_dynamics_release(int mem);
+void vgt_p_forward_dynamics_incref(void);
+void vgt_p_forward_dynamics_decref(void);
+casadi_int vgt_p_forward_dynamics_n_in(void);
+casadi_int vgt_p_forward_dynamics_n_out(void);
+casadi_real vgt_p_forward_dynamics_default_in(casadi_int i);
+const char* vgt_p_forward_dynamics_name_in(casadi_int i);
+const char* vgt_p_forward_dynamics_name_out(casadi_int i);
+const casadi_int* vgt_p_forward_dynamics_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_forward_dynamics_sparsity_out(casadi_int i);
+int vgt_p_forward_dynamics_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_forward_dynamics_SZ_ARG 4
+#define vgt_p_forward_dynamics_SZ_RES 1
+#define vgt_p_forward_dynamics_SZ_IW 0
+#define vgt_p_forward_dynamics_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_inverse_dynamics: vgt_inverse_dynamics with the parameters as the input p (the parametric
+ *     family)
+ * inputs:
+ *   q    3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   qdd  3x1       actuator accelerations (sddot1, sddot2, sddot3) [m/s^2]
+ *   p    30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   F    3x1       actuator forces F [N]
+ * operations: 170400 before CSE (as expression trees), 723 after CSE (as executed)
+ * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_inverse_dynamics_checkout(void);
+void vgt_p_inverse_dynamics_release(int mem);
+void vgt_p_inverse_dynamics_incref(void);
+void vgt_p_inverse_dynamics_decref(void);
+casadi_int vgt_p_inverse_dynamics_n_in(void);
+casadi_int vgt_p_inverse_dynamics_n_out(void);
+casadi_real vgt_p_inverse_dynamics_default_in(casadi_int i);
+const char* vgt_p_inverse_dynamics_name_in(casadi_int i);
+const char* vgt_p_inverse_dynamics_name_out(casadi_int i);
+const casadi_int* vgt_p_inverse_dynamics_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_inverse_dynamics_sparsity_out(casadi_int i);
+int vgt_p_inverse_dynamics_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_inverse_dynamics_SZ_ARG 4
+#define vgt_p_inverse_dynamics_SZ_RES 1
+#define vgt_p_inverse_dynamics_SZ_IW 0
+#define vgt_p_inverse_dynamics_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_kinetic_energy: vgt_kinetic_energy with the parameters as the input p (the parametric
+ *     family)
+ * inputs:
+ *   q   3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd  3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p   30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   T   1x1       [J]
+ * operations: 41352 before CSE (as expression trees), 418 after CSE (as executed)
+ * batched form: vgt_p_kinetic_energy_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_kinetic_energy_checkout(void);
+void vgt_p_kinetic_energy_release(int mem);
+void vgt_p_kinetic_energy_incref(void);
+void vgt_p_kinetic_energy_decref(void);
+casadi_int vgt_p_kinetic_energy_n_in(void);
+casadi_int vgt_p_kinetic_energy_n_out(void);
+casadi_real vgt_p_kinetic_energy_default_in(casadi_int i);
+const char* vgt_p_kinetic_energy_name_in(casadi_int i);
+const char* vgt_p_kinetic_energy_name_out(casadi_int i);
+const casadi_int* vgt_p_kinetic_energy_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_kinetic_energy_sparsity_out(casadi_int i);
+int vgt_p_kinetic_energy_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_kinetic_energy_SZ_ARG 3
+#define vgt_p_kinetic_energy_SZ_RES 1
+#define vgt_p_kinetic_energy_SZ_IW 0
+#define vgt_p_kinetic_energy_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_passive_map: vgt_passive for 1024 states per call, state k in column (block) k of every
  *     argument
  * inputs:
@@ -1396,9 +1888,9 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1430,9 +1922,9 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1463,9 +1955,9 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1496,9 +1988,9 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1530,9 +2022,9 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1564,9 +2056,9 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1598,9 +2090,9 @@ int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1632,9 +2124,9 @@ int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1666,9 +2158,9 @@ int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1702,9 +2194,9 @@ int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1738,9 +2230,9 @@ int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1774,9 +2266,9 @@ int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1814,9 +2306,9 @@ int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1853,9 +2345,9 @@ int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1896,9 +2388,9 @@ int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1931,9 +2423,9 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1965,9 +2457,9 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2000,9 +2492,9 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2034,9 +2526,9 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2068,9 +2560,9 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2102,9 +2594,9 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2136,9 +2628,9 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2171,9 +2663,9 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2207,9 +2699,9 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2243,9 +2735,9 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2278,9 +2770,9 @@ int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2316,9 +2808,9 @@ int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2351,9 +2843,9 @@ int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2391,9 +2883,9 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2432,9 +2924,9 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2473,9 +2965,9 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2513,9 +3005,9 @@ int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2553,9 +3045,9 @@ int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2588,9 +3080,9 @@ int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 76e4c3141087be4f9c62f7e9b26bfcfeade6299d2be7d94b4a8419e581f023a4
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2611,6 +3103,492 @@ int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
 #define vgt_ga_task_error_map_SZ_RES 3
 #define vgt_ga_task_error_map_SZ_IW 0
 #define vgt_ga_task_error_map_SZ_W 1033
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_passive_map: vgt_p_passive for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   q    3x1024    actuator lengths (s1, s2, s3) [m]
+ *   p    30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   phi  4x1024    (alpha, beta, gamma, theta) [rad]
+ * operations: those of vgt_p_passive for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_passive_map_checkout(void);
+void vgt_p_passive_map_release(int mem);
+void vgt_p_passive_map_incref(void);
+void vgt_p_passive_map_decref(void);
+casadi_int vgt_p_passive_map_n_in(void);
+casadi_int vgt_p_passive_map_n_out(void);
+casadi_real vgt_p_passive_map_default_in(casadi_int i);
+const char* vgt_p_passive_map_name_in(casadi_int i);
+const char* vgt_p_passive_map_name_out(casadi_int i);
+const casadi_int* vgt_p_passive_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_passive_map_sparsity_out(casadi_int i);
+int vgt_p_passive_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_passive_map_SZ_ARG 6
+#define vgt_p_passive_map_SZ_RES 3
+#define vgt_p_passive_map_SZ_IW 0
+#define vgt_p_passive_map_SZ_W 4104
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_closure_map: vgt_p_closure for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   q        3x1024    actuator lengths (s1, s2, s3) [m]
+ *   p        30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   cosines  2x1024    (cos beta, cos(alpha - beta)) [-]
+ * operations: those of vgt_p_closure for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_closure_map_checkout(void);
+void vgt_p_closure_map_release(int mem);
+void vgt_p_closure_map_incref(void);
+void vgt_p_closure_map_decref(void);
+casadi_int vgt_p_closure_map_n_in(void);
+casadi_int vgt_p_closure_map_n_out(void);
+casadi_real vgt_p_closure_map_default_in(casadi_int i);
+const char* vgt_p_closure_map_name_in(casadi_int i);
+const char* vgt_p_closure_map_name_out(casadi_int i);
+const casadi_int* vgt_p_closure_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_closure_map_sparsity_out(casadi_int i);
+int vgt_p_closure_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_closure_map_SZ_ARG 6
+#define vgt_p_closure_map_SZ_RES 3
+#define vgt_p_closure_map_SZ_IW 0
+#define vgt_p_closure_map_SZ_W 2055
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_fk_map: vgt_p_fk for 1024 states per call, state k in column (block) k of every argument
+ * inputs:
+ *   q     3x1024    actuator lengths (s1, s2, s3) [m]
+ *   p     30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   pose  3x1024    (x, y, theta) [m, m, rad]
+ * operations: those of vgt_p_fk for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_fk_map_checkout(void);
+void vgt_p_fk_map_release(int mem);
+void vgt_p_fk_map_incref(void);
+void vgt_p_fk_map_decref(void);
+casadi_int vgt_p_fk_map_n_in(void);
+casadi_int vgt_p_fk_map_n_out(void);
+casadi_real vgt_p_fk_map_default_in(casadi_int i);
+const char* vgt_p_fk_map_name_in(casadi_int i);
+const char* vgt_p_fk_map_name_out(casadi_int i);
+const casadi_int* vgt_p_fk_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_fk_map_sparsity_out(casadi_int i);
+int vgt_p_fk_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_fk_map_SZ_ARG 6
+#define vgt_p_fk_map_SZ_RES 3
+#define vgt_p_fk_map_SZ_IW 0
+#define vgt_p_fk_map_SZ_W 3082
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_ik_map: vgt_p_ik for 1024 states per call, state k in column (block) k of every argument
+ * inputs:
+ *   pose  3x1024    (x, y, theta) [m, m, rad]
+ *   p     30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   q     3x1024    actuator lengths (s1, s2, s3) [m]
+ * operations: those of vgt_p_ik for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_ik_map_checkout(void);
+void vgt_p_ik_map_release(int mem);
+void vgt_p_ik_map_incref(void);
+void vgt_p_ik_map_decref(void);
+casadi_int vgt_p_ik_map_n_in(void);
+casadi_int vgt_p_ik_map_n_out(void);
+casadi_real vgt_p_ik_map_default_in(casadi_int i);
+const char* vgt_p_ik_map_name_in(casadi_int i);
+const char* vgt_p_ik_map_name_out(casadi_int i);
+const casadi_int* vgt_p_ik_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_ik_map_sparsity_out(casadi_int i);
+int vgt_p_ik_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_ik_map_SZ_ARG 6
+#define vgt_p_ik_map_SZ_RES 3
+#define vgt_p_ik_map_SZ_IW 0
+#define vgt_p_ik_map_SZ_W 3080
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_ik_mode_map: vgt_p_ik_mode for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   pose   3x1024    (x, y, theta) [m, m, rad]
+ *   p      30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   signs  2x1024    (B11_y [m], cross [m^2])
+ * operations: those of vgt_p_ik_mode for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_ik_mode_map_checkout(void);
+void vgt_p_ik_mode_map_release(int mem);
+void vgt_p_ik_mode_map_incref(void);
+void vgt_p_ik_mode_map_decref(void);
+casadi_int vgt_p_ik_mode_map_n_in(void);
+casadi_int vgt_p_ik_mode_map_n_out(void);
+casadi_real vgt_p_ik_mode_map_default_in(casadi_int i);
+const char* vgt_p_ik_mode_map_name_in(casadi_int i);
+const char* vgt_p_ik_mode_map_name_out(casadi_int i);
+const casadi_int* vgt_p_ik_mode_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_ik_mode_map_sparsity_out(casadi_int i);
+int vgt_p_ik_mode_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_ik_mode_map_SZ_ARG 6
+#define vgt_p_ik_mode_map_SZ_RES 3
+#define vgt_p_ik_mode_map_SZ_IW 0
+#define vgt_p_ik_mode_map_SZ_W 2054
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_jacobian_map: vgt_p_jacobian for 1024 states per call, state k in column (block) k of
+ *     every argument
+ * inputs:
+ *   q  3x1024    actuator lengths (s1, s2, s3) [m]
+ *   p  30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   J  3x3072    3x3 [-, -, rad/m]
+ * operations: those of vgt_p_jacobian for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_jacobian_map_checkout(void);
+void vgt_p_jacobian_map_release(int mem);
+void vgt_p_jacobian_map_incref(void);
+void vgt_p_jacobian_map_decref(void);
+casadi_int vgt_p_jacobian_map_n_in(void);
+casadi_int vgt_p_jacobian_map_n_out(void);
+casadi_real vgt_p_jacobian_map_default_in(casadi_int i);
+const char* vgt_p_jacobian_map_name_in(casadi_int i);
+const char* vgt_p_jacobian_map_name_out(casadi_int i);
+const casadi_int* vgt_p_jacobian_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_jacobian_map_sparsity_out(casadi_int i);
+int vgt_p_jacobian_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_jacobian_map_SZ_ARG 6
+#define vgt_p_jacobian_map_SZ_RES 3
+#define vgt_p_jacobian_map_SZ_IW 0
+#define vgt_p_jacobian_map_SZ_W 9237
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_jacobian_det_map: vgt_p_jacobian_det for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   q     3x1024    actuator lengths (s1, s2, s3) [m]
+ *   p     30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   detJ  1x1024    det J [rad/m]
+ * operations: those of vgt_p_jacobian_det for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_jacobian_det_map_checkout(void);
+void vgt_p_jacobian_det_map_release(int mem);
+void vgt_p_jacobian_det_map_incref(void);
+void vgt_p_jacobian_det_map_decref(void);
+casadi_int vgt_p_jacobian_det_map_n_in(void);
+casadi_int vgt_p_jacobian_det_map_n_out(void);
+casadi_real vgt_p_jacobian_det_map_default_in(casadi_int i);
+const char* vgt_p_jacobian_det_map_name_in(casadi_int i);
+const char* vgt_p_jacobian_det_map_name_out(casadi_int i);
+const casadi_int* vgt_p_jacobian_det_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_jacobian_det_map_sparsity_out(casadi_int i);
+int vgt_p_jacobian_det_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_jacobian_det_map_SZ_ARG 6
+#define vgt_p_jacobian_det_map_SZ_RES 3
+#define vgt_p_jacobian_det_map_SZ_IW 0
+#define vgt_p_jacobian_det_map_SZ_W 1045
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_mass_matrix_map: vgt_p_mass_matrix for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   q  3x1024    actuator lengths (s1, s2, s3) [m]
+ *   p  30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   M  3x3072    3x3 [kg]
+ * operations: those of vgt_p_mass_matrix for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_mass_matrix_map_checkout(void);
+void vgt_p_mass_matrix_map_release(int mem);
+void vgt_p_mass_matrix_map_incref(void);
+void vgt_p_mass_matrix_map_decref(void);
+casadi_int vgt_p_mass_matrix_map_n_in(void);
+casadi_int vgt_p_mass_matrix_map_n_out(void);
+casadi_real vgt_p_mass_matrix_map_default_in(casadi_int i);
+const char* vgt_p_mass_matrix_map_name_in(casadi_int i);
+const char* vgt_p_mass_matrix_map_name_out(casadi_int i);
+const casadi_int* vgt_p_mass_matrix_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_mass_matrix_map_sparsity_out(casadi_int i);
+int vgt_p_mass_matrix_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_mass_matrix_map_SZ_ARG 6
+#define vgt_p_mass_matrix_map_SZ_RES 3
+#define vgt_p_mass_matrix_map_SZ_IW 0
+#define vgt_p_mass_matrix_map_SZ_W 9268
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_bias_map: vgt_p_bias for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   q   3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd  3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p   30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   C   3x1024    (3,) [N]
+ * operations: those of vgt_p_bias for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_bias_map_checkout(void);
+void vgt_p_bias_map_release(int mem);
+void vgt_p_bias_map_incref(void);
+void vgt_p_bias_map_decref(void);
+casadi_int vgt_p_bias_map_n_in(void);
+casadi_int vgt_p_bias_map_n_out(void);
+casadi_real vgt_p_bias_map_default_in(casadi_int i);
+const char* vgt_p_bias_map_name_in(casadi_int i);
+const char* vgt_p_bias_map_name_out(casadi_int i);
+const casadi_int* vgt_p_bias_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_bias_map_sparsity_out(casadi_int i);
+int vgt_p_bias_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_bias_map_SZ_ARG 9
+#define vgt_p_bias_map_SZ_RES 3
+#define vgt_p_bias_map_SZ_IW 0
+#define vgt_p_bias_map_SZ_W 3137
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_mc_map: vgt_p_mc for 1024 states per call, state k in column (block) k of every argument
+ * inputs:
+ *   q   3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd  3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p   30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   M   3x3072    3x3 [kg]
+ *   C   3x1024    (3,) [N]
+ * operations: those of vgt_p_mc for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_mc_map_checkout(void);
+void vgt_p_mc_map_release(int mem);
+void vgt_p_mc_map_incref(void);
+void vgt_p_mc_map_decref(void);
+casadi_int vgt_p_mc_map_n_in(void);
+casadi_int vgt_p_mc_map_n_out(void);
+casadi_real vgt_p_mc_map_default_in(casadi_int i);
+const char* vgt_p_mc_map_name_in(casadi_int i);
+const char* vgt_p_mc_map_name_out(casadi_int i);
+const casadi_int* vgt_p_mc_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_mc_map_sparsity_out(casadi_int i);
+int vgt_p_mc_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_mc_map_SZ_ARG 9
+#define vgt_p_mc_map_SZ_RES 6
+#define vgt_p_mc_map_SZ_IW 0
+#define vgt_p_mc_map_SZ_W 12376
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_forward_dynamics_map: vgt_p_forward_dynamics for 1024 states per call, state k in column
+ *     (block) k of every argument
+ * inputs:
+ *   q    3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   F    3x1024    actuator forces [N]
+ *   p    30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   qdd  3x1024    (3,) [m/s^2]
+ * operations: those of vgt_p_forward_dynamics for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_forward_dynamics_map_checkout(void);
+void vgt_p_forward_dynamics_map_release(int mem);
+void vgt_p_forward_dynamics_map_incref(void);
+void vgt_p_forward_dynamics_map_decref(void);
+casadi_int vgt_p_forward_dynamics_map_n_in(void);
+casadi_int vgt_p_forward_dynamics_map_n_out(void);
+casadi_real vgt_p_forward_dynamics_map_default_in(casadi_int i);
+const char* vgt_p_forward_dynamics_map_name_in(casadi_int i);
+const char* vgt_p_forward_dynamics_map_name_out(casadi_int i);
+const casadi_int* vgt_p_forward_dynamics_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_forward_dynamics_map_sparsity_out(casadi_int i);
+int vgt_p_forward_dynamics_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_forward_dynamics_map_SZ_ARG 12
+#define vgt_p_forward_dynamics_map_SZ_RES 3
+#define vgt_p_forward_dynamics_map_SZ_IW 0
+#define vgt_p_forward_dynamics_map_SZ_W 3171
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_inverse_dynamics_map: vgt_p_inverse_dynamics for 1024 states per call, state k in column
+ *     (block) k of every argument
+ * inputs:
+ *   q    3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   qdd  3x1024    actuator accelerations (sddot1, sddot2, sddot3) [m/s^2]
+ *   p    30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   F    3x1024    actuator forces F [N]
+ * operations: those of vgt_p_inverse_dynamics for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_inverse_dynamics_map_checkout(void);
+void vgt_p_inverse_dynamics_map_release(int mem);
+void vgt_p_inverse_dynamics_map_incref(void);
+void vgt_p_inverse_dynamics_map_decref(void);
+casadi_int vgt_p_inverse_dynamics_map_n_in(void);
+casadi_int vgt_p_inverse_dynamics_map_n_out(void);
+casadi_real vgt_p_inverse_dynamics_map_default_in(casadi_int i);
+const char* vgt_p_inverse_dynamics_map_name_in(casadi_int i);
+const char* vgt_p_inverse_dynamics_map_name_out(casadi_int i);
+const casadi_int* vgt_p_inverse_dynamics_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_inverse_dynamics_map_sparsity_out(casadi_int i);
+int vgt_p_inverse_dynamics_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_inverse_dynamics_map_SZ_ARG 12
+#define vgt_p_inverse_dynamics_map_SZ_RES 3
+#define vgt_p_inverse_dynamics_map_SZ_IW 0
+#define vgt_p_inverse_dynamics_map_SZ_W 3161
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_kinetic_energy_map: vgt_p_kinetic_energy for 1024 states per call, state k in column
+ *     (block) k of every argument
+ * inputs:
+ *   q   3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd  3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p   30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c, m2,
+ *       I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   T   1x1024    [J]
+ * operations: those of vgt_p_kinetic_energy for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_kinetic_energy_map_checkout(void);
+void vgt_p_kinetic_energy_map_release(int mem);
+void vgt_p_kinetic_energy_map_incref(void);
+void vgt_p_kinetic_energy_map_decref(void);
+casadi_int vgt_p_kinetic_energy_map_n_in(void);
+casadi_int vgt_p_kinetic_energy_map_n_out(void);
+casadi_real vgt_p_kinetic_energy_map_default_in(casadi_int i);
+const char* vgt_p_kinetic_energy_map_name_in(casadi_int i);
+const char* vgt_p_kinetic_energy_map_name_out(casadi_int i);
+const casadi_int* vgt_p_kinetic_energy_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_kinetic_energy_map_sparsity_out(casadi_int i);
+int vgt_p_kinetic_energy_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_kinetic_energy_map_SZ_ARG 9
+#define vgt_p_kinetic_energy_map_SZ_RES 3
+#define vgt_p_kinetic_energy_map_SZ_IW 0
+#define vgt_p_kinetic_energy_map_SZ_W 1082
 void vgt_model_casadi_version(int* major, int* minor, int* patch);
 int vgt_model_casadi_int_size(void);
 int vgt_model_casadi_real_size(void);

@@ -78,7 +78,7 @@ class Data:
         """This data's single-state buffer of the model's function ``name`` (made once)."""
         buf = self._single.get(name)
         if buf is None:
-            buf = self._single[name] = FunctionBuffer(self._model.function(name))
+            buf = self._single[name] = self._model._new_buffer(name)
         return buf
 
     def batch(self, name: str) -> BatchEvaluator:
@@ -86,15 +86,7 @@ class Data:
         has one (``<name>_map``, ``map_chunk`` states a call), else CasADi's own map."""
         ev = self._batch.get(name)
         if ev is None:
-            model = self._model
-            try:
-                mapped = model.function(f"{name}_map")
-            except KeyError:
-                ev = BatchEvaluator(model.function(name))
-            else:
-                ev = BatchEvaluator(model.function(name), mapped,
-                                    int(model.manifest.get("map_chunk", 0)))
-            self._batch[name] = ev
+            ev = self._batch[name] = self._model._new_batch(name)
         return ev
 
     def fast_entry(self, name: str) -> tuple:

@@ -75,15 +75,25 @@ class BatchEvaluator:
     Outputs are ``(N, r)`` for vectors and ``(N, r, c)`` for matrices.
     """
 
-    def __init__(self, f: ca.Function, mapped: ca.Function | None = None, chunk: int = CHUNK):
-        """``mapped``: a generated C map of ``f`` over ``chunk`` states, if there is one."""
+    def __init__(self, f: ca.Function, mapped: ca.Function | None = None, chunk: int = CHUNK,
+                 fixed: tuple[np.ndarray, ...] = ()):
+        """``mapped``: a generated C map of ``f`` over ``chunk`` states, if there is one.
+        ``fixed``: the values of ``f``'s last ``len(fixed)`` inputs, the same for every row
+        (the parameter vector of the parametric family): bound once, repeated over the chunk,
+        and not passed to a call."""
         self.function = f
         self.chunk = chunk
         if mapped is not None:
             _check_map(f, mapped, chunk)
         self._mapped = mapped if mapped is not None else f.map(chunk)
         self._buf, self._trigger = self._mapped.buffer()
-        self._in_rows = [f.sparsity_in(i).size1() for i in range(f.n_in())]
+        n_var = f.n_in() - len(fixed)
+        # Kept by the evaluator: the mapped function reads this memory at every call.
+        self._fixed = [np.ascontiguousarray(np.tile(np.asarray(v, dtype=float).reshape(1, -1),
+                                                    (chunk, 1))) for v in fixed]
+        for j, a in enumerate(self._fixed):
+            self._buf.set_arg(n_var + j, memoryview(a.reshape(-1)))
+        self._in_rows = [f.sparsity_in(i).size1() for i in range(n_var)]
         self._out_shapes = [_out_shape(f.sparsity_out(i)) for i in range(f.n_out())]
         self._pad_in = [np.zeros((chunk, n)) for n in self._in_rows]
         self._pad_out = [np.zeros((chunk, *s[::-1])) for s in self._out_shapes]

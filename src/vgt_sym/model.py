@@ -46,7 +46,7 @@ from .errors import (
     NotAssembledError,
     OutOfStrokesError,
 )
-from .evaluate import FunctionBuffer
+from .evaluate import BatchEvaluator, FunctionBuffer
 from .validate import as_float, as_int, as_rows, check_on_invalid, frozen
 
 OnInvalid = Literal["raise", "mask"]
@@ -187,7 +187,33 @@ class Model:
 
     def buffer(self, name: str) -> FunctionBuffer:
         """A new low-overhead single-state evaluator of ``name``, owned by the caller."""
+        return self._new_buffer(name)
+
+    def _new_buffer(self, name: str) -> FunctionBuffer:
+        """The single-state buffer of ``name`` (Data.single, buffer)."""
         return FunctionBuffer(self.function(name))
+
+    def _new_batch(self, name: str) -> BatchEvaluator:
+        """The batch evaluator of ``name`` (Data.batch): through its generated C map if the
+        model has one (``<name>_map``, ``map_chunk`` states a call), else CasADi's own map."""
+        try:
+            mapped = self.function(f"{name}_map")
+        except KeyError:
+            return BatchEvaluator(self.function(name))
+        return BatchEvaluator(self.function(name), mapped, int(self.manifest.get("map_chunk", 0)))
+
+    # --- the parametric family (vgt_sym.parametric) ------------------------------------------
+    def with_params(self, **changes: float):
+        """A read-only model over the generated parametric family ``vgt_p_*`` with the
+        parameters of this model changed by ``changes`` (names of ``vgt_params``: b, d,
+        s1_min .. s3_max, c, m2, I2, rho_c2 .. m8, I8, rho_c8; SI units), without regeneration:
+        a :class:`vgt_sym.parametric.ParametricModel` with the same methods for the functions
+        of the family. Refuses an unknown name (listing the allowed ones) and parameters that
+        break a rule of the geometry file (naming it), such as a stroke box in which the
+        mechanism assembles nowhere."""
+        from .parametric import with_params  # here: parametric imports this module
+
+        return with_params(self, changes)
 
     # --- per-thread data (vgt_sym.data) ------------------------------------------------------
     def data(self) -> Data:
