@@ -29,6 +29,7 @@ from . import compiled
 from . import manifest as mf
 from .errors import GeneratedCodeError, InvalidInputError
 from .model import Model
+from .parametric import with_params
 from .validate import check_choice
 
 BACKENDS = ("compiled", "serialized")
@@ -283,4 +284,4 @@ def load(generated_dir: str | Path | None = None, backend: str = "compiled") -> 
                           stacklevel=2)
     if functions is None:
         functions = _with_chunked(m, symbolic)
-    return Model(gdir, m, functions, used, symbolic=symbolic)
+    return Model(gdir, m, functions, used, symbolic=symbolic, parametric=with_params)

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -42,6 +43,7 @@ import numpy as np
 
 from .data import Data, data_for
 from .errors import (
+    GeneratedCodeError,
     InvalidInputError,
     NotAssembledError,
     OutOfStrokesError,
@@ -113,9 +115,12 @@ class Model:
     )
 
     def __init__(self, generated_dir: Path, manifest: dict, functions: dict[str, ca.Function],
-                 backend: str, symbolic: dict[str, ca.Function] | None = None):
+                 backend: str, symbolic: dict[str, ca.Function] | None = None,
+                 parametric: Callable | None = None):
         """Built by :func:`vgt_sym.loader.load` from a checked manifest; ``symbolic``: the
-        serialized functions it already deserialized and checked (else read on demand)."""
+        serialized functions it already deserialized and checked (else read on demand);
+        ``parametric``: :func:`vgt_sym.parametric.with_params`, given by the loader (this
+        module cannot import it: the parametric model is a subclass of this one)."""
         g = manifest["geometry"]
         p = g["params"]
         params = Params(
@@ -134,6 +139,7 @@ class Model:
         object.__setattr__(self, "backend", backend)
         object.__setattr__(self, "_functions", MappingProxyType(functions))
         object.__setattr__(self, "_symbolic", MappingProxyType(dict(symbolic or {})))
+        object.__setattr__(self, "_parametric", parametric)
         # The default Data of each thread (default_data); the only per-thread thing a Model keeps.
         object.__setattr__(self, "_local", threading.local())
 
@@ -211,9 +217,10 @@ class Model:
         of the family. Refuses an unknown name (listing the allowed ones) and parameters that
         break a rule of the geometry file (naming it), such as a stroke box in which the
         mechanism assembles nowhere."""
-        from .parametric import with_params  # here: parametric imports this module
-
-        return with_params(self, changes)
+        if self._parametric is None:
+            raise GeneratedCodeError("this Model was built without the parametric family; "
+                                     "load it with vgt_sym.load()")
+        return self._parametric(self, changes)
 
     # --- per-thread data (vgt_sym.data) ------------------------------------------------------
     def data(self) -> Data:

@@ -70,7 +70,8 @@ class ParametricModel(Model):
         )
         for name, value in (("params", params), ("p", p), ("base", base),
                             ("generated_dir", base.generated_dir), ("manifest", base.manifest),
-                            ("backend", base.backend), ("_local", threading.local())):
+                            ("backend", base.backend), ("_local", threading.local()),
+                            ("_parametric", with_params)):
             object.__setattr__(self, name, value)
         # The covered functions of q (without p) for users (model.function): CasADi wrappers
         # of the compiled vgt_p_* with p constant. The methods do not use them: their buffers
