@@ -25,7 +25,7 @@ from vgt_sym.parametric import ParametricModel
 
 # Another design: every kind of parameter changed (geometry, strokes, friction, masses, inertias,
 # centres of mass); the stroke box still assembles everywhere.
-OTHER = {"b": 0.15, "d": 0.12, "s1_min": 0.2, "s2_max": 0.35, "s3_min": 0.33, "s3_max": 0.44,
+OTHER = {"b": 0.15, "d": 0.125, "s1_min": 0.2, "s2_max": 0.35, "s3_min": 0.33, "s3_max": 0.44,
          "c": 35.0, "m2": 0.35, "I4": 0.9e-3, "rho_c5": 0.07, "m8": 1.6, "I8": 4e-3,
          "rho_c8": 0.05}
 TOML_KEYS = {"b": ("geometry", "b"), "d": ("geometry", "d"), "c": ("friction", "c")}
@@ -260,3 +260,18 @@ def test_an_old_generated_directory_is_refused_with_the_fix(model, monkeypatch):
 
     with pytest.raises(vgt_sym.GeneratedCodeError, match="no parametric family.*make codegen"):
         parametric.with_params(Old(), {"b": 0.15})
+
+
+def test_workspace_runs_on_the_parametric_model(model, regenerated):
+    """vgt_sym.workspace needs only covered functions (fk, closure, jacobian) and params: the
+    reachable area and the orientation range of OTHER equal the regenerated model's (the range
+    is an IPOPT optimum: to its tolerance; its extremes sit at corners of the stroke box)."""
+    from vgt_sym import workspace
+
+    pm = model.with_params(**OTHER)
+    assert workspace.area_mm2(pm) == pytest.approx(workspace.area_mm2(regenerated), rel=1e-12)
+    assert workspace.area_mm2(pm) != pytest.approx(workspace.area_mm2(model), rel=1e-3)
+    got, want = workspace.orientation_range(pm), workspace.orientation_range(regenerated)
+    assert (got.theta_min, got.theta_max) == pytest.approx((want.theta_min, want.theta_max),
+                                                           rel=1e-9)
+    np.testing.assert_allclose(got.q_max, want.q_max, atol=1e-9)

@@ -3,7 +3,9 @@
 ``vgt_sym.load()`` returns the read-only :class:`~vgt_sym.model.Model` built from
 ``generated/`` (made by ``make codegen``); ``model.data()`` a :class:`~vgt_sym.data.Data`, the
 working memory of one thread (every entry point takes it as ``data=``; without it, the model's
-default data of the calling thread is used). SymPy is not needed at run time.
+default data of the calling thread is used); ``model.with_params(b=..., ...)`` a
+:class:`~vgt_sym.parametric.ParametricModel` over the generated parametric family (other
+parameters, no regeneration). SymPy is not needed at run time.
 """
 
 from .data import Data
@@ -20,6 +22,7 @@ from .errors import (
 )
 from .loader import load
 from .model import Masked, Model, Params
+from .parametric import ParametricModel
 
 __all__ = (
     "BuildError",
@@ -31,6 +34,7 @@ __all__ = (
     "Model",
     "NotAssembledError",
     "OutOfStrokesError",
+    "ParametricModel",
     "Params",
     "SimulationDivergedError",
     "SolverError",
