@@ -6,11 +6,12 @@ in the order of ``vgt_params`` (:data:`codegen.build.PARAM_NAMES`: b, d, s1..3_m
 s1..3_max, c, then m, I, rho_c of bodies 2..8). The runtime binds ``p`` once
 (``model.with_params(...)``), so a design study needs no regeneration and no compile.
 
-Only the functions of one state a user evaluates most are in the family (the kinematics, the
-Jacobian, M, C and the dynamics built on them); the closed-loop steps, the GA's prediction and
-the redundancy resolution's functions stay baked (their C is the largest and the parametric
-forms would double the one-time compile). The stroke limits are in ``p`` for the order and
-for the runtime's stroke checks; no function here depends on them.
+The family holds the functions of one state behind the Model's methods (the kinematics, the
+passive rates, the Jacobian, M, C and the dynamics built on them), except the linearisation
+``vgt_forward_dynamics_jac`` (1.1 s of compile on its own); the closed-loop steps, the GA's
+prediction and the redundancy resolution's functions stay baked (their C is the largest and
+parametric forms would double the one-time compile). The stroke limits are in ``p`` for the
+order and for the runtime's stroke checks; no function here depends on them.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import casadi as ca
 from . import derive as D
 from .build import OPTS, PARAM_NAMES, FunctionSpec, compose
 from .geometry import BODY_IDS
+from .user_functions import task_acc_bias
 
 P_DOC = f"the {len(PARAM_NAMES)} parameters ({', '.join(PARAM_NAMES)}), the order of vgt_params " \
     "[m, kg, kg m^2, N s/m]"
@@ -28,9 +30,10 @@ _QD = "actuator rates (sdot1, sdot2, sdot3) [m/s]"
 _POSE = "(x, y, theta) [m, m, rad]"
 
 # The baked functions that have a parametric form vgt_p_<name> (runtime: vgt_sym.parametric).
-COVERED = ("vgt_passive", "vgt_closure", "vgt_fk", "vgt_ik", "vgt_ik_mode", "vgt_jacobian",
-           "vgt_jacobian_det", "vgt_mass_matrix", "vgt_bias", "vgt_mc", "vgt_forward_dynamics",
-           "vgt_inverse_dynamics", "vgt_kinetic_energy")
+COVERED = ("vgt_passive", "vgt_closure", "vgt_fk", "vgt_ik", "vgt_ik_mode", "vgt_loop_residual",
+           "vgt_passive_rates", "vgt_passive_acc_bias", "vgt_jacobian", "vgt_jacobian_det",
+           "vgt_mass_matrix", "vgt_bias", "vgt_mc", "vgt_forward_dynamics",
+           "vgt_inverse_dynamics", "vgt_task_acc_bias", "vgt_kinetic_energy")
 
 
 def parameter_symbols(p: ca.SX) -> dict:
@@ -61,6 +64,10 @@ def parametric_specs(der) -> list[FunctionSpec]:
         ("fk", {"q": q}, {"pose": ex["pose"]}, [_POSE]),
         ("ik", {"pose": pose_in}, {"q": ex["ik"]}, [_Q]),
         ("ik_mode", {"pose": pose_in}, {"signs": ex["ik_mode"]}, ["(B11_y [m], cross [m^2])"]),
+        ("loop_residual", {"q": q, "phi": phi_in}, {"residual": ex["loop"]},
+         ["residuals of Eqs. 1-4 [m]"]),
+        ("passive_rates", {"q": q}, {"Jphi": ex["jphi"]}, ["4x3 [rad/m]"]),
+        ("passive_acc_bias", {"q": q, "qd": qd}, {"phib": ex["phib"]}, ["(4,) [rad/s^2]"]),
         ("jacobian", {"q": q}, {"J": ex["jac"]}, ["3x3 [-, -, rad/m]"]),
         ("jacobian_det", {"q": q}, {"detJ": ca.det(ex["jac"])}, ["det J [rad/m]"]),
         ("mass_matrix", {"q": q}, {"M": mass}, ["3x3 [kg]"]),
@@ -70,10 +77,13 @@ def parametric_specs(der) -> list[FunctionSpec]:
          ["(3,) [m/s^2]"]),
         ("inverse_dynamics", {"q": q, "qd": qd, "qdd": qdd_in},
          {"F": ca.mtimes(mass, qdd_in) + bias}, ["actuator forces F [N]"]),
+        ("task_acc_bias", {"q": q, "qd": qd}, {"Jdot_qd": task_acc_bias(ex["jac"], q, qd)},
+         ["(3,) [m/s^2, m/s^2, rad/s^2]"]),
         ("kinetic_energy", {"q": q, "qd": qd}, {"T": ex["ke"]}, ["[J]"]),
     ]
     docs = {"q": _Q, "qd": _QD, "F": "actuator forces [N]", "pose": _POSE,
-            "qdd": "actuator accelerations (sddot1, sddot2, sddot3) [m/s^2]", "p": P_DOC}
+            "qdd": "actuator accelerations (sddot1, sddot2, sddot3) [m/s^2]", "p": P_DOC,
+            "phi": "(alpha, beta, gamma, theta) [rad]"}
     specs = []
     for short, ins, outs, out_docs in table:
         ins = {**ins, "p": p}

@@ -27,14 +27,19 @@ _QDD = "actuator accelerations (sddot1, sddot2, sddot3) [m/s^2]"
 _F = "actuator forces [N]"
 
 
+def task_acc_bias(jac: ca.SX, q: ca.SX, qd: ca.SX) -> ca.SX:
+    """``Jdot qdot``: d/dt (J(q(t)) qdot) with qdot held, the directional derivative of
+    ``J qdot`` along ``qdot`` (also the parametric family's, codegen/parametric.py)."""
+    return ca.jtimes(ca.mtimes(jac, qd), q, qd)
+
+
 def user_specs(q: ca.SX, qd: ca.SX, force: ca.SX, jac: ca.SX, mass: ca.SX, bias: ca.SX,
                qdd: ca.SX) -> list[FunctionSpec]:
     """The functions of this module from build.py's symbols ``q``, ``qd``, ``force`` and its
     expressions: ``jac`` (J(q), Eq. 13), ``mass`` and ``bias`` (M(q), C(q, qdot), Eq. 18) and
     ``qdd`` (the forward dynamics M^-1 (F - C))."""
     qdd_in = ca.SX.sym("qdd", 3)
-    # d/dt (J(q(t)) qdot) with qdot held: the directional derivative of J qdot along qdot.
-    jdot_qd = ca.jtimes(ca.mtimes(jac, qd), q, qd)
+    jdot_qd = task_acc_bias(jac, q, qd)
 
     def fn(name, ins, outs, doc, in_docs, out_docs):
         f = ca.Function(name, list(ins.values()), list(outs.values()), list(ins), list(outs),

@@ -4,7 +4,7 @@
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py)
- *   sha256 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   sha256 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -97,7 +97,19 @@ extern "C" {
 #define casadi_f144 CASADI_PREFIX(f144)
 #define casadi_f145 CASADI_PREFIX(f145)
 #define casadi_f146 CASADI_PREFIX(f146)
+#define casadi_f147 CASADI_PREFIX(f147)
+#define casadi_f148 CASADI_PREFIX(f148)
+#define casadi_f149 CASADI_PREFIX(f149)
 #define casadi_f15 CASADI_PREFIX(f15)
+#define casadi_f150 CASADI_PREFIX(f150)
+#define casadi_f151 CASADI_PREFIX(f151)
+#define casadi_f152 CASADI_PREFIX(f152)
+#define casadi_f153 CASADI_PREFIX(f153)
+#define casadi_f154 CASADI_PREFIX(f154)
+#define casadi_f155 CASADI_PREFIX(f155)
+#define casadi_f156 CASADI_PREFIX(f156)
+#define casadi_f157 CASADI_PREFIX(f157)
+#define casadi_f158 CASADI_PREFIX(f158)
 #define casadi_f16 CASADI_PREFIX(f16)
 #define casadi_f17 CASADI_PREFIX(f17)
 #define casadi_f18 CASADI_PREFIX(f18)
@@ -318,7 +330,7 @@ static const casadi_real casadi_zeros[30720] =
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -453,7 +465,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -569,7 +581,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -709,7 +721,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -836,7 +848,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -952,7 +964,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1067,7 +1079,7 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1244,7 +1256,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1389,7 +1401,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1520,7 +1532,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1704,7 +1716,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1861,7 +1873,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2103,7 +2115,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2370,7 +2382,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2960,7 +2972,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3514,7 +3526,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3645,7 +3657,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3840,7 +3852,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4096,7 +4108,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4292,7 +4304,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4493,7 +4505,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4998,7 +5010,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_i
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -5572,7 +5584,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -6406,7 +6418,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -7292,7 +7304,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -8138,7 +8150,7 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -8514,7 +8526,7 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -13389,7 +13401,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg,
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -13921,7 +13933,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -14928,7 +14940,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -15936,7 +15948,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_ar
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -18559,7 +18571,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -18704,7 +18716,7 @@ CASADI_SYMBOL_EXPORT int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* s
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -19623,7 +19635,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -20295,7 +20307,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -20964,7 +20976,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21186,7 +21198,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21337,7 +21349,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21483,7 +21495,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21609,7 +21621,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21757,7 +21769,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21885,7 +21897,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21990,6 +22002,618 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int
 
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_p_loop_residual: vgt_loop_residual with the parameters as the input p (the parametric
+ *     family)
+ * inputs:
+ *   q         3x1       actuator lengths (s1, s2, s3) [m]
+ *   phi       4x1       (alpha, beta, gamma, theta) [rad]
+ *   p         30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max,
+ *       c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   residual  4x1       residuals of Eqs. 1-4 [m]
+ * operations: 30 before CSE (as expression trees), 25 after CSE (as executed)
+ * batched form: vgt_p_loop_residual_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_loop_residual:(q[3],phi[4],p[30])->(residual[4]) */
+static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6;
+  a0=arg[2]? arg[2][0] : 0;
+  a0=(2.*a0);
+  a1=arg[0]? arg[0][1] : 0;
+  a2=arg[1]? arg[1][2] : 0;
+  a3=cos(a2);
+  a3=(a1*a3);
+  a0=(a0+a3);
+  a3=arg[0]? arg[0][2] : 0;
+  a4=arg[1]? arg[1][1] : 0;
+  a5=cos(a4);
+  a5=(a3*a5);
+  a0=(a0-a5);
+  if (res[0]!=0) res[0][0]=a0;
+  a2=sin(a2);
+  a1=(a1*a2);
+  a4=sin(a4);
+  a3=(a3*a4);
+  a1=(a1-a3);
+  if (res[0]!=0) res[0][1]=a1;
+  a1=arg[0]? arg[0][0] : 0;
+  a4=arg[1]? arg[1][0] : 0;
+  a2=cos(a4);
+  a2=(a1*a2);
+  a2=(a2-a5);
+  a5=arg[2]? arg[2][1] : 0;
+  a5=(2.*a5);
+  a0=arg[1]? arg[1][3] : 0;
+  a6=cos(a0);
+  a6=(a5*a6);
+  a2=(a2+a6);
+  if (res[0]!=0) res[0][2]=a2;
+  a4=sin(a4);
+  a1=(a1*a4);
+  a1=(a1-a3);
+  a0=sin(a0);
+  a5=(a5*a0);
+  a1=(a1+a5);
+  if (res[0]!=0) res[0][3]=a1;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f42(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_loop_residual_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_loop_residual_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_loop_residual_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_loop_residual_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_loop_residual_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_loop_residual_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_loop_residual_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "phi";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_loop_residual_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "residual";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_loop_residual_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_loop_residual_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_passive_rates: vgt_passive_rates with the parameters as the input p (the parametric
+ *     family)
+ * inputs:
+ *   q     3x1       actuator lengths (s1, s2, s3) [m]
+ *   p     30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   Jphi  4x3       4x3 [rad/m]
+ * operations: 1344 before CSE (as expression trees), 80 after CSE (as executed)
+ * batched form: vgt_p_passive_rates_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_passive_rates:(q[3],p[30])->(Jphi[4x3]) */
+static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15;
+  a00=arg[0]? arg[0][0] : 0;
+  a01=5.0000000000000000e-01;
+  a02=casadi_sq(a00);
+  a03=arg[0]? arg[0][2] : 0;
+  a04=casadi_sq(a03);
+  a02=(a02+a04);
+  a05=-4.;
+  a06=arg[1]? arg[1][1] : 0;
+  a07=casadi_sq(a06);
+  a05=(a05*a07);
+  a02=(a02+a05);
+  a02=(a01*a02);
+  a05=(a00*a03);
+  a02=(a02/a05);
+  a02=acos(a02);
+  a05=2.5000000000000000e-01;
+  a07=arg[0]? arg[0][1] : 0;
+  a08=casadi_sq(a07);
+  a04=(a04-a08);
+  a08=4.;
+  a09=arg[1]? arg[1][0] : 0;
+  a10=casadi_sq(a09);
+  a08=(a08*a10);
+  a04=(a04+a08);
+  a05=(a05*a04);
+  a04=(a09*a03);
+  a05=(a05/a04);
+  a05=acos(a05);
+  a04=(a02+a05);
+  a08=sin(a05);
+  a08=(a03*a08);
+  a10=sin(a04);
+  a10=(a00*a10);
+  a10=(a08-a10);
+  a11=cos(a05);
+  a11=(a03*a11);
+  a12=cos(a04);
+  a12=(a00*a12);
+  a12=(a11-a12);
+  a10=atan2(a10,a12);
+  a12=(a04-a10);
+  a13=tan(a12);
+  a13=(a00*a13);
+  a13=(1./a13);
+  if (res[0]!=0) res[0][0]=a13;
+  a13=0.;
+  if (res[0]!=0) res[0][1]=a13;
+  if (res[0]!=0) res[0][2]=a13;
+  a13=-5.0000000000000000e-01;
+  a12=sin(a12);
+  a06=(a06*a12);
+  a14=(a13/a06);
+  if (res[0]!=0) res[0][3]=a14;
+  a14=(a05-a10);
+  a14=sin(a14);
+  a00=(a00*a12);
+  a12=-2.;
+  a12=(a12*a09);
+  a12=(a12+a11);
+  a08=atan2(a08,a12);
+  a12=(a05-a08);
+  a12=sin(a12);
+  a00=(a00*a12);
+  a14=(a14/a00);
+  a14=(-a14);
+  if (res[0]!=0) res[0][4]=a14;
+  a14=-1.;
+  a03=(a03*a12);
+  a14=(a14/a03);
+  if (res[0]!=0) res[0][5]=a14;
+  a14=sin(a08);
+  a03=tan(a05);
+  a09=(a14*a03);
+  a15=cos(a08);
+  a09=(a09+a15);
+  a03=(a15*a03);
+  a14=(a14-a03);
+  a14=(a07*a14);
+  a09=(a09/a14);
+  if (res[0]!=0) res[0][6]=a09;
+  a02=sin(a02);
+  a13=(a13*a02);
+  a06=(a06*a12);
+  a13=(a13/a06);
+  if (res[0]!=0) res[0][7]=a13;
+  a10=(a08-a10);
+  a10=sin(a10);
+  a10=(a10/a00);
+  if (res[0]!=0) res[0][8]=a10;
+  a05=(2.*a05);
+  a05=(a05-a08);
+  a05=cos(a05);
+  a15=(a15+a05);
+  a15=(a01*a15);
+  a11=(a11*a12);
+  a15=(a15/a11);
+  if (res[0]!=0) res[0][9]=a15;
+  a07=(a07*a12);
+  a07=(1./a07);
+  if (res[0]!=0) res[0][10]=a07;
+  a04=(a04-a08);
+  a04=sin(a04);
+  a01=(a01*a04);
+  a01=(a01/a06);
+  if (res[0]!=0) res[0][11]=a01;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f43(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_rates_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_rates_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_rates_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_passive_rates_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_passive_rates_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_passive_rates_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_passive_rates_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_passive_rates_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "Jphi";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_rates_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_rates_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_passive_acc_bias: vgt_passive_acc_bias with the parameters as the input p (the parametric
+ *     family)
+ * inputs:
+ *   q     3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd    3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p     30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   phib  4x1       (4,) [rad/s^2]
+ * operations: 5571 before CSE (as expression trees), 144 after CSE (as executed)
+ * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_passive_acc_bias:(q[3],qd[3],p[30])->(phib[4]) */
+static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26;
+  a00=-2.;
+  a01=arg[1]? arg[1][0] : 0;
+  a02=arg[0]? arg[0][0] : 0;
+  a03=5.0000000000000000e-01;
+  a04=casadi_sq(a02);
+  a05=arg[0]? arg[0][2] : 0;
+  a06=casadi_sq(a05);
+  a04=(a04+a06);
+  a07=-4.;
+  a08=arg[2]? arg[2][1] : 0;
+  a09=casadi_sq(a08);
+  a07=(a07*a09);
+  a04=(a04+a07);
+  a04=(a03*a04);
+  a07=(a02*a05);
+  a04=(a04/a07);
+  a04=acos(a04);
+  a07=2.5000000000000000e-01;
+  a09=arg[0]? arg[0][1] : 0;
+  a10=casadi_sq(a09);
+  a06=(a06-a10);
+  a10=4.;
+  a11=arg[2]? arg[2][0] : 0;
+  a12=casadi_sq(a11);
+  a10=(a10*a12);
+  a06=(a06+a10);
+  a07=(a07*a06);
+  a06=(a11*a05);
+  a07=(a07/a06);
+  a07=acos(a07);
+  a06=(a04+a07);
+  a10=sin(a07);
+  a10=(a05*a10);
+  a12=sin(a06);
+  a12=(a02*a12);
+  a12=(a10-a12);
+  a13=cos(a07);
+  a13=(a05*a13);
+  a14=cos(a06);
+  a14=(a02*a14);
+  a14=(a13-a14);
+  a12=atan2(a12,a14);
+  a14=(a06-a12);
+  a15=tan(a14);
+  a16=(a02*a15);
+  a16=(a01/a16);
+  a17=(a07-a12);
+  a17=sin(a17);
+  a18=sin(a14);
+  a19=(a02*a18);
+  a11=(a00*a11);
+  a11=(a11+a13);
+  a10=atan2(a10,a11);
+  a11=(a07-a10);
+  a20=sin(a11);
+  a19=(a19*a20);
+  a21=(a17/a19);
+  a22=arg[1]? arg[1][1] : 0;
+  a21=(a21*a22);
+  a16=(a16-a21);
+  a12=(a10-a12);
+  a12=sin(a12);
+  a19=(a12/a19);
+  a21=arg[1]? arg[1][2] : 0;
+  a19=(a19*a21);
+  a16=(a16+a19);
+  a19=(a00*a16);
+  a19=(a19*a01);
+  a16=casadi_sq(a16);
+  a16=(a02*a16);
+  a15=(a16/a15);
+  a19=(a19-a15);
+  a15=(a00*a08);
+  a23=-5.0000000000000000e-01;
+  a24=(a08*a18);
+  a25=(a23/a24);
+  a25=(a25*a01);
+  a04=sin(a04);
+  a23=(a23*a04);
+  a24=(a24*a20);
+  a23=(a23/a24);
+  a23=(a23*a22);
+  a25=(a25+a23);
+  a06=(a06-a10);
+  a06=sin(a06);
+  a23=(a03*a06);
+  a23=(a23/a24);
+  a23=(a23*a21);
+  a25=(a25+a23);
+  a25=casadi_sq(a25);
+  a15=(a15*a25);
+  a15=(a15/a18);
+  a19=(a19+a15);
+  a15=sin(a10);
+  a23=tan(a07);
+  a01=(a15*a23);
+  a26=cos(a10);
+  a01=(a01+a26);
+  a23=(a26*a23);
+  a15=(a15-a23);
+  a15=(a09*a15);
+  a01=(a01/a15);
+  a01=(a01*a22);
+  a15=(a09*a20);
+  a15=(a21/a15);
+  a01=(a01+a15);
+  a15=casadi_sq(a01);
+  a15=(a09*a15);
+  a17=(a15*a17);
+  a18=(a18*a20);
+  a17=(a17/a18);
+  a19=(a19+a17);
+  a17=-1.;
+  a23=(a05*a20);
+  a17=(a17/a23);
+  a17=(a17*a22);
+  a07=(2.*a07);
+  a07=(a07-a10);
+  a07=cos(a07);
+  a26=(a26+a07);
+  a26=(a03*a26);
+  a13=(a13*a20);
+  a26=(a26/a13);
+  a26=(a26*a21);
+  a17=(a17+a26);
+  a26=casadi_sq(a17);
+  a26=(a05*a26);
+  a12=(a26*a12);
+  a12=(a12/a18);
+  a19=(a19-a12);
+  a19=(a19/a02);
+  if (res[0]!=0) res[0][0]=a19;
+  a17=(a00*a17);
+  a17=(a17*a21);
+  a21=(a15/a20);
+  a17=(a17+a21);
+  a11=tan(a11);
+  a21=(a26/a11);
+  a17=(a17-a21);
+  a17=(a17/a05);
+  if (res[0]!=0) res[0][1]=a17;
+  a00=(a00*a01);
+  a00=(a00*a22);
+  a11=(a15/a11);
+  a00=(a00+a11);
+  a11=(a26/a20);
+  a00=(a00-a11);
+  a00=(a00/a09);
+  if (res[0]!=0) res[0][2]=a00;
+  a16=(a16*a20);
+  a15=(a15*a04);
+  a16=(a16+a15);
+  a26=(a26*a06);
+  a16=(a16-a26);
+  a08=(2.*a08);
+  a08=(a08*a25);
+  a14=cos(a14);
+  a08=(a08*a14);
+  a08=(a08*a20);
+  a16=(a16+a08);
+  a03=(a03*a16);
+  a03=(a03/a24);
+  if (res[0]!=0) res[0][3]=a03;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f44(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_acc_bias_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_acc_bias_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_acc_bias_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_passive_acc_bias_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_passive_acc_bias_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_passive_acc_bias_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_passive_acc_bias_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_passive_acc_bias_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "phib";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_acc_bias_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_acc_bias_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_p_jacobian: vgt_jacobian with the parameters as the input p (the parametric family)
  * inputs:
  *   q  3x1       actuator lengths (s1, s2, s3) [m]
@@ -22002,13 +22626,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian:(q[3],p[30])->(J[3x3]) */
-static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
   a00=5.0000000000000000e-01;
@@ -22122,7 +22746,7 @@ static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f42(arg, res, iw, w, mem);
+  return casadi_f45(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_checkout(void) {
@@ -22208,13 +22832,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_det:(q[3],p[30])->(detJ) */
-static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
   a00=5.0000000000000000e-01;
@@ -22333,7 +22957,7 @@ static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f43(arg, res, iw, w, mem);
+  return casadi_f46(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_checkout(void) {
@@ -22419,13 +23043,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mass_matrix:(q[3],p[30])->(M[3x3]) */
-static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -22872,7 +23496,7 @@ static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f44(arg, res, iw, w, mem);
+  return casadi_f47(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_checkout(void) {
@@ -22959,13 +23583,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_bias:(q[3],qd[3],p[30])->(C[3]) */
-static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -23461,7 +24085,7 @@ static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f45(arg, res, iw, w, mem);
+  return casadi_f48(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_checkout(void) {
@@ -23551,13 +24175,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mc:(q[3],qd[3],p[30])->(M[3x3],C[3]) */
-static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -24324,7 +24948,7 @@ static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f46(arg, res, iw, w, mem);
+  return casadi_f49(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_checkout(void) {
@@ -24417,13 +25041,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_forward_dynamics:(q[3],qd[3],F[3],p[30])->(qdd[3]) */
-static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -25241,7 +25865,7 @@ static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f47(arg, res, iw, w, mem);
+  return casadi_f50(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_checkout(void) {
@@ -25334,13 +25958,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_inverse_dynamics:(q[3],qd[3],qdd[3],p[30])->(F[3]) */
-static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -26119,7 +26743,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f48(arg, res, iw, w, mem);
+  return casadi_f51(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_checkout(void) {
@@ -26197,6 +26821,389 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, c
 
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_p_task_acc_bias: vgt_task_acc_bias with the parameters as the input p (the parametric
+ *     family)
+ * inputs:
+ *   q        3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd       3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p        30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   Jdot_qd  3x1       (3,) [m/s^2, m/s^2, rad/s^2]
+ * operations: 35246 before CSE (as expression trees), 259 after CSE (as executed)
+ * batched form: vgt_p_task_acc_bias_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_task_acc_bias:(q[3],qd[3],p[30])->(Jdot_qd[3]) */
+static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37;
+  a00=arg[1]? arg[1][1] : 0;
+  a01=5.0000000000000000e-01;
+  a02=arg[0]? arg[0][0] : 0;
+  a03=casadi_sq(a02);
+  a04=arg[0]? arg[0][2] : 0;
+  a05=casadi_sq(a04);
+  a03=(a03+a05);
+  a06=-4.;
+  a07=arg[2]? arg[2][1] : 0;
+  a08=casadi_sq(a07);
+  a06=(a06*a08);
+  a03=(a03+a06);
+  a03=(a01*a03);
+  a06=(a02*a04);
+  a03=(a03/a06);
+  a08=acos(a03);
+  a09=2.5000000000000000e-01;
+  a10=arg[0]? arg[0][1] : 0;
+  a11=casadi_sq(a10);
+  a05=(a05-a11);
+  a11=4.;
+  a12=arg[2]? arg[2][0] : 0;
+  a13=casadi_sq(a12);
+  a11=(a11*a13);
+  a05=(a05+a11);
+  a05=(a09*a05);
+  a11=(a12*a04);
+  a05=(a05/a11);
+  a13=acos(a05);
+  a14=(a08+a13);
+  a15=sin(a14);
+  a16=sin(a13);
+  a17=(a04*a16);
+  a18=(a02*a15);
+  a18=(a17-a18);
+  a19=cos(a13);
+  a20=(a04*a19);
+  a21=cos(a14);
+  a22=(a02*a21);
+  a22=(a20-a22);
+  a23=atan2(a18,a22);
+  a24=(a13-a23);
+  a25=cos(a24);
+  a26=-1.;
+  a27=1.;
+  a28=casadi_sq(a05);
+  a28=(a27-a28);
+  a28=sqrt(a28);
+  a28=(a26/a28);
+  a29=(2.*a04);
+  a30=arg[1]? arg[1][2] : 0;
+  a29=(a29*a30);
+  a10=(2.*a10);
+  a10=(a10*a00);
+  a10=(a29-a10);
+  a09=(a09*a10);
+  a09=(a09/a11);
+  a05=(a05/a11);
+  a11=(a12*a30);
+  a05=(a05*a11);
+  a09=(a09-a05);
+  a28=(a28*a09);
+  a09=casadi_sq(a18);
+  a05=casadi_sq(a22);
+  a09=(a09+a05);
+  a22=(a22/a09);
+  a05=(a16*a30);
+  a11=(a19*a28);
+  a11=(a04*a11);
+  a05=(a05+a11);
+  a11=arg[1]? arg[1][0] : 0;
+  a10=(a15*a11);
+  a31=casadi_sq(a03);
+  a27=(a27-a31);
+  a27=sqrt(a27);
+  a26=(a26/a27);
+  a27=(2.*a02);
+  a27=(a27*a11);
+  a27=(a27+a29);
+  a27=(a01*a27);
+  a27=(a27/a06);
+  a03=(a03/a06);
+  a06=(a04*a11);
+  a29=(a02*a30);
+  a06=(a06+a29);
+  a03=(a03*a06);
+  a27=(a27-a03);
+  a26=(a26*a27);
+  a27=(a26+a28);
+  a03=(a21*a27);
+  a06=(a02*a03);
+  a10=(a10+a06);
+  a10=(a05-a10);
+  a22=(a22*a10);
+  a18=(a18/a09);
+  a19=(a19*a30);
+  a16=(a16*a28);
+  a04=(a04*a16);
+  a19=(a19-a04);
+  a04=(a21*a11);
+  a16=(a15*a27);
+  a09=(a02*a16);
+  a04=(a04-a09);
+  a04=(a19-a04);
+  a18=(a18*a04);
+  a22=(a22-a18);
+  a18=(a28-a22);
+  a25=(a25*a18);
+  a18=(a14-a23);
+  a04=sin(a18);
+  a09=(a02*a04);
+  a10=-2.;
+  a10=(a10*a12);
+  a10=(a10+a20);
+  a20=atan2(a17,a10);
+  a13=(a13-a20);
+  a12=sin(a13);
+  a06=(a09*a12);
+  a25=(a25/a06);
+  a24=sin(a24);
+  a24=(a24/a06);
+  a29=(a24/a06);
+  a31=(a04*a11);
+  a32=cos(a18);
+  a33=(a27-a22);
+  a34=(a32*a33);
+  a35=(a02*a34);
+  a31=(a31+a35);
+  a31=(a12*a31);
+  a13=cos(a13);
+  a35=casadi_sq(a17);
+  a36=casadi_sq(a10);
+  a35=(a35+a36);
+  a10=(a10/a35);
+  a10=(a10*a05);
+  a17=(a17/a35);
+  a17=(a17*a19);
+  a10=(a10-a17);
+  a28=(a28-a10);
+  a13=(a13*a28);
+  a09=(a09*a13);
+  a31=(a31+a09);
+  a29=(a29*a31);
+  a25=(a25-a29);
+  a25=(a02*a25);
+  a29=(a24*a11);
+  a25=(a25+a29);
+  a29=(a15*a25);
+  a24=(a24*a02);
+  a09=(a24*a03);
+  a29=(a29+a09);
+  a09=sin(a23);
+  a28=-5.0000000000000000e-01;
+  a17=cos(a08);
+  a17=(a17*a26);
+  a17=(a28*a17);
+  a04=(a07*a04);
+  a26=(a04*a12);
+  a17=(a17/a26);
+  a08=sin(a08);
+  a08=(a28*a08);
+  a08=(a08/a26);
+  a19=(a08/a26);
+  a34=(a07*a34);
+  a12=(a12*a34);
+  a13=(a04*a13);
+  a12=(a12+a13);
+  a19=(a19*a12);
+  a17=(a17-a19);
+  a19=(a07*a17);
+  a13=(a09*a19);
+  a08=(a08*a07);
+  a35=cos(a23);
+  a05=(a35*a22);
+  a36=(a08*a05);
+  a13=(a13+a36);
+  a29=(a29-a13);
+  a29=(a00*a29);
+  a18=tan(a18);
+  a13=(a02*a18);
+  a36=(a11/a13);
+  a37=(a02/a13);
+  a13=(a37/a13);
+  a18=(a18*a11);
+  a32=casadi_sq(a32);
+  a33=(a33/a32);
+  a33=(a02*a33);
+  a18=(a18+a33);
+  a13=(a13*a18);
+  a36=(a36-a13);
+  a13=(a15*a36);
+  a18=(a37*a03);
+  a13=(a13+a18);
+  a28=(a28/a04);
+  a18=(a28*a07);
+  a33=(a18*a05);
+  a28=(a28/a04);
+  a28=(a28*a34);
+  a34=(a07*a28);
+  a04=(a09*a34);
+  a33=(a33-a04);
+  a13=(a13+a33);
+  a13=(a16+a13);
+  a13=(a11*a13);
+  a29=(a29-a13);
+  a23=(a20-a23);
+  a13=cos(a23);
+  a33=(a10-a22);
+  a13=(a13*a33);
+  a13=(a13/a06);
+  a23=sin(a23);
+  a23=(a23/a06);
+  a06=(a23/a06);
+  a06=(a06*a31);
+  a13=(a13-a06);
+  a13=(a02*a13);
+  a06=(a23*a11);
+  a13=(a13+a06);
+  a15=(a15*a13);
+  a23=(a23*a02);
+  a02=(a23*a03);
+  a15=(a15+a02);
+  a14=(a14-a20);
+  a20=cos(a14);
+  a27=(a27-a10);
+  a20=(a20*a27);
+  a20=(a01*a20);
+  a20=(a20/a26);
+  a14=sin(a14);
+  a01=(a01*a14);
+  a01=(a01/a26);
+  a26=(a01/a26);
+  a26=(a26*a12);
+  a20=(a20-a26);
+  a26=(a07*a20);
+  a12=(a09*a26);
+  a01=(a01*a07);
+  a05=(a01*a05);
+  a12=(a12+a05);
+  a15=(a15+a12);
+  a15=(a30*a15);
+  a29=(a29-a15);
+  if (res[0]!=0) res[0][0]=a29;
+  a36=(a21*a36);
+  a37=(a37*a16);
+  a36=(a36-a37);
+  a34=(a35*a34);
+  a09=(a09*a22);
+  a18=(a18*a09);
+  a34=(a34+a18);
+  a36=(a36-a34);
+  a36=(a36+a03);
+  a36=(a11*a36);
+  a19=(a35*a19);
+  a08=(a08*a09);
+  a19=(a19-a08);
+  a25=(a21*a25);
+  a24=(a24*a16);
+  a25=(a25-a24);
+  a19=(a19-a25);
+  a19=(a00*a19);
+  a36=(a36+a19);
+  a21=(a21*a13);
+  a23=(a23*a16);
+  a21=(a21-a23);
+  a35=(a35*a26);
+  a01=(a01*a09);
+  a35=(a35-a01);
+  a21=(a21+a35);
+  a21=(a30*a21);
+  a36=(a36+a21);
+  if (res[0]!=0) res[0][1]=a36;
+  a00=(a00*a17);
+  a11=(a11*a28);
+  a00=(a00-a11);
+  a30=(a30*a20);
+  a00=(a00+a30);
+  if (res[0]!=0) res[0][2]=a00;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f52(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_task_acc_bias_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_task_acc_bias_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_task_acc_bias_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_task_acc_bias_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_task_acc_bias_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_task_acc_bias_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_task_acc_bias_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_task_acc_bias_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "Jdot_qd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_task_acc_bias_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_task_acc_bias_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_p_kinetic_energy: vgt_kinetic_energy with the parameters as the input p (the parametric
  *     family)
  * inputs:
@@ -26211,13 +27218,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_kinetic_energy:(q[3],qd[3],p[30])->(T) */
-static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -26682,7 +27689,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f49(arg, res, iw, w, mem);
+  return casadi_f53(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_checkout(void) {
@@ -26757,7 +27764,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -26784,13 +27791,13 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_map:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+6;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -26798,14 +27805,14 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f51(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f50(arg, res, iw, w, mem);
+  return casadi_f54(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map_checkout(void) {
@@ -26876,7 +27883,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_closure:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -26903,13 +27910,13 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure_map:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+5;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -26917,14 +27924,14 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_closure(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f52(arg, res, iw, w, mem);
+  return casadi_f56(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map_checkout(void) {
@@ -26995,7 +28002,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_fk:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27021,13 +28028,13 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk_map:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+9;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -27035,14 +28042,14 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_fk(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f54(arg, res, iw, w, mem);
+  return casadi_f58(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map_checkout(void) {
@@ -27113,7 +28120,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27139,13 +28146,13 @@ static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_map:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -27153,14 +28160,14 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f56(arg, res, iw, w, mem);
+  return casadi_f60(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map_checkout(void) {
@@ -27231,7 +28238,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik_mode:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27258,13 +28265,13 @@ static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode_map:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -27272,14 +28279,14 @@ static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik_mode(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f63(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f58(arg, res, iw, w, mem);
+  return casadi_f62(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_checkout(void) {
@@ -27350,7 +28357,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_joint_limit_cost:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27377,13 +28384,13 @@ static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost_map:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+4;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -27391,14 +28398,14 @@ static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_joint_limit_cost(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f65(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f60(arg, res, iw, w, mem);
+  return casadi_f64(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_checkout(void) {
@@ -27469,7 +28476,7 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_red_grid:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27496,13 +28503,13 @@ static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid_map:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+11;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -27510,14 +28517,14 @@ static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_red_grid(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f63(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f67(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f62(arg, res, iw, w, mem);
+  return casadi_f66(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map_checkout(void) {
@@ -27588,7 +28595,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_f:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27616,13 +28623,13 @@ static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f_map:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -27633,14 +28640,14 @@ static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f65(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f64(arg, res, iw, w, mem);
+  return casadi_f68(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map_checkout(void) {
@@ -27713,7 +28720,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_g:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27741,13 +28748,13 @@ static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g_map:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -27758,14 +28765,14 @@ static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f67(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f66(arg, res, iw, w, mem);
+  return casadi_f70(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map_checkout(void) {
@@ -27838,7 +28845,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_gf:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27869,13 +28876,13 @@ static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf_map:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+19, *w3=w+1043;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -27887,7 +28894,7 @@ static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f73(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   /* #4: output[1][0] = @3 */
@@ -27896,7 +28903,7 @@ static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f68(arg, res, iw, w, mem);
+  return casadi_f72(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map_checkout(void) {
@@ -27971,7 +28978,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_jg:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28002,13 +29009,13 @@ static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg_map:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+13, *w3=w+3085;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -28020,7 +29027,7 @@ static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f75(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -28029,7 +29036,7 @@ static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f70(arg, res, iw, w, mem);
+  return casadi_f74(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map_checkout(void) {
@@ -28104,7 +29111,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_h:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28136,13 +29143,13 @@ static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h_map:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+20;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -28159,14 +29166,14 @@ static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f73(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f77(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f72(arg, res, iw, w, mem);
+  return casadi_f76(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map_checkout(void) {
@@ -28243,7 +29250,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_eval:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28282,13 +29289,13 @@ static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval_map:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+6, *w2=w+29, *w3=w+3101, *w4=w+5149, *w5=w+6173, *w6=w+7197, *w7=w+8221;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -28304,7 +29311,7 @@ static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[3]=w5;
   res1[4]=w6;
   res1[5]=w7;
-  if (casadi_f75(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f79(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -28321,7 +29328,7 @@ static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f74(arg, res, iw, w, mem);
+  return casadi_f78(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map_checkout(void) {
@@ -28404,7 +29411,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_newton:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28440,13 +29447,13 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton_map:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w4=w+47, *w5=w+1071;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -28464,7 +29471,7 @@ static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[3]=wr3;
   res1[0]=w4;
   res1[1]=w5;
-  if (casadi_f77(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   /* #6: output[1][0] = @5 */
@@ -28473,7 +29480,7 @@ static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f76(arg, res, iw, w, mem);
+  return casadi_f80(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map_checkout(void) {
@@ -28552,7 +29559,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_red_rates:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28596,13 +29603,13 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates_map:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+5, *w5=w+66, *w6=w+3138, *w7=w+6210, *w8=w+9282, *w9=w+10306;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
@@ -28626,7 +29633,7 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[2]=w7;
   res1[3]=w8;
   res1[4]=w9;
-  if (casadi_f79(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
   /* #6: output[0][0] = @5 */
   casadi_copy(w5, 3072, res[0]);
   /* #7: output[1][0] = @6 */
@@ -28641,7 +29648,7 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f78(arg, res, iw, w, mem);
+  return casadi_f82(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map_checkout(void) {
@@ -28728,7 +29735,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_loop_residual:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28757,13 +29764,13 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual_map:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -28774,14 +29781,14 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f85(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f80(arg, res, iw, w, mem);
+  return casadi_f84(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_checkout(void) {
@@ -28854,7 +29861,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_rates:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28881,13 +29888,13 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates_map:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+16;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -28895,14 +29902,14 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive_rates(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f82(arg, res, iw, w, mem);
+  return casadi_f86(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_checkout(void) {
@@ -28973,7 +29980,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_acc_bias:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29002,13 +30009,13 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias_map:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+26;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -29019,14 +30026,14 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f85(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f89(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f84(arg, res, iw, w, mem);
+  return casadi_f88(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_checkout(void) {
@@ -29099,7 +30106,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_jacobian:(q[3x1024])->(J[3x3072]) */
-static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29126,13 +30133,13 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_map:(q[3x1024])->(J[3x3072]) */
-static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+20;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -29140,14 +30147,14 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f91(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f86(arg, res, iw, w, mem);
+  return casadi_f90(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map_checkout(void) {
@@ -29218,7 +30225,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_jacobian_det:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29245,13 +30252,13 @@ static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det_map:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+21;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -29259,14 +30266,14 @@ static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian_det(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f89(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f88(arg, res, iw, w, mem);
+  return casadi_f92(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_checkout(void) {
@@ -29337,7 +30344,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_mass_matrix:(q[3x1024])->(M[3x3072]) */
-static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29364,13 +30371,13 @@ static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix_map:(q[3x1024])->(M[3x3072]) */
-static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+45;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -29378,14 +30385,14 @@ static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_mass_matrix(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f91(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f90(arg, res, iw, w, mem);
+  return casadi_f94(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_checkout(void) {
@@ -29456,7 +30463,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* map1024_vgt_bias:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29484,13 +30491,13 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias_map:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+60;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -29501,14 +30508,14 @@ static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f97(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f92(arg, res, iw, w, mem);
+  return casadi_f96(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map_checkout(void) {
@@ -29581,7 +30588,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_mc:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29611,13 +30618,13 @@ static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc_map:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+76, *w3=w+9292;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -29629,7 +30636,7 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f99(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   /* #4: output[1][0] = @3 */
@@ -29638,7 +30645,7 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f94(arg, res, iw, w, mem);
+  return casadi_f98(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map_checkout(void) {
@@ -29713,7 +30720,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29744,13 +30751,13 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+89;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -29764,14 +30771,14 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f97(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f96(arg, res, iw, w, mem);
+  return casadi_f100(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_checkout(void) {
@@ -29846,7 +30853,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29877,13 +30884,13 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+82;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -29897,14 +30904,14 @@ static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f99(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f103(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f98(arg, res, iw, w, mem);
+  return casadi_f102(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_checkout(void) {
@@ -29979,7 +30986,7 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_task_acc_bias:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30008,13 +31015,13 @@ static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_task_acc_bias_map:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+38;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -30025,14 +31032,14 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f105(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f100(arg, res, iw, w, mem);
+  return casadi_f104(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_checkout(void) {
@@ -30105,7 +31112,7 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_forward_dynamics_jac:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30140,13 +31147,13 @@ static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_jac_map:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w3=w+404, *w4=w+9620, *w5=w+18836;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -30162,7 +31169,7 @@ static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w3;
   res1[1]=w4;
   res1[2]=w5;
-  if (casadi_f103(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -30173,7 +31180,7 @@ static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f102(arg, res, iw, w, mem);
+  return casadi_f106(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_checkout(void) {
@@ -30252,7 +31259,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_
 }
 
 /* map1024_vgt_kinetic_energy:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30281,13 +31288,13 @@ static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy_map:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+51;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -30298,14 +31305,14 @@ static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f105(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f109(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f104(arg, res, iw, w, mem);
+  return casadi_f108(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_checkout(void) {
@@ -30378,7 +31385,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_euler_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+93, *w04=w+99, w05, *w06=w+102, *w07=w+108, *w08=w+111, *w09=w+114, *w10=w+117, *w11=w+120, *w12=w+123, *w13=w+126;
   casadi_real *w14=w+129, *w15=w+132, *w16=w+135;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -30628,7 +31635,7 @@ static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_euler_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+166, *w06=w+172, *w07=w+232, *w08=w+262, *w09=w+292, *w10=w+322, *w11=w+352, *w12=w+382, *w13=w+412, *w14=w+442, *w15=w+472;
   casadi_real *w16=w+502;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -30653,7 +31660,7 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -30677,7 +31684,7 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -30701,7 +31708,7 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -30725,7 +31732,7 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -30749,7 +31756,7 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -30773,7 +31780,7 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -30797,7 +31804,7 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -30821,7 +31828,7 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -30845,7 +31852,7 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -30869,7 +31876,7 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -30912,13 +31919,13 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+842, *w06=w+848, *w07=w+1448, *w08=w+1748, *w09=w+2048, *w10=w+2348, *w11=w+2648;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -30942,7 +31949,7 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -30966,7 +31973,7 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -30990,7 +31997,7 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -31014,7 +32021,7 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -31038,7 +32045,7 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -31055,7 +32062,7 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f106(arg, res, iw, w, mem);
+  return casadi_f110(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_checkout(void) {
@@ -31138,7 +32145,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_semi_implicit_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+94, *w04=w+100, w05, *w06=w+103, *w07=w+109, *w08=w+112, *w09=w+115, *w10=w+118, *w11=w+121, *w12=w+124, *w13=w+127;
   casadi_real *w14=w+130, *w15=w+133, *w16=w+136;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -31388,7 +32395,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_semi_implicit_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+167, *w06=w+173, *w07=w+233, *w08=w+263, *w09=w+293, *w10=w+323, *w11=w+353, *w12=w+383, *w13=w+413, *w14=w+443, *w15=w+473;
   casadi_real *w16=w+503;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -31413,7 +32420,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -31437,7 +32444,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -31461,7 +32468,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -31485,7 +32492,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -31509,7 +32516,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -31533,7 +32540,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -31557,7 +32564,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -31581,7 +32588,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -31605,7 +32612,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -31629,7 +32636,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -31673,13 +32680,13 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+843, *w06=w+849, *w07=w+1449, *w08=w+1749, *w09=w+2049, *w10=w+2349, *w11=w+2649;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -31703,7 +32710,7 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -31727,7 +32734,7 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -31751,7 +32758,7 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -31775,7 +32782,7 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -31799,7 +32806,7 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -31816,7 +32823,7 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f109(arg, res, iw, w, mem);
+  return casadi_f113(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_checkout(void) {
@@ -31899,7 +32906,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *s
 }
 
 /* vgt_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+193, *w05=w+199, w06, *w07=w+202, *w08=w+208, *w09=w+211, *w10=w+214, *w11=w+217, *w12=w+220, *w13=w+223, *w14=w+226;
   casadi_real *w15=w+229, *w16=w+232, *w17=w+235;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04;
@@ -32179,7 +33186,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+275, *w07=w+281, *w08=w+341, *w09=w+371, *w10=w+401, *w11=w+431, *w12=w+461, *w13=w+491, *w14=w+521, *w15=w+551, *w16=w+581;
   casadi_real *w17=w+611;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
@@ -32207,7 +33214,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 60, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -32234,7 +33241,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+60);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -32261,7 +33268,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+120);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -32288,7 +33295,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+180);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -32315,7 +33322,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+240);
   /* #45: {NULL, @0} = horzsplit(@7) */
@@ -32342,7 +33349,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w13;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #53: output[0][5] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+300);
   /* #54: {NULL, @0} = horzsplit(@7) */
@@ -32369,7 +33376,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #62: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+360);
   /* #63: {NULL, @0} = horzsplit(@7) */
@@ -32396,7 +33403,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w15;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][7] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+420);
   /* #72: {NULL, @0} = horzsplit(@7) */
@@ -32423,7 +33430,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+480);
   /* #81: {NULL, @0} = horzsplit(@7) */
@@ -32450,7 +33457,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w17;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #89: output[0][9] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+540);
   /* #90: output[1][0] = @8 */
@@ -32494,13 +33501,13 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+1041, *w07=w+1047, *w08=w+1647, *w09=w+1947, *w10=w+2247, *w11=w+2547, *w12=w+2847;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
   /* #0: @0 = input[0][0] */
@@ -32527,7 +33534,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 600, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -32554,7 +33561,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+600);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -32581,7 +33588,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1200);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -32608,7 +33615,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1800);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -32635,7 +33642,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+2400);
   /* #45: output[1][0] = @8 */
@@ -32652,7 +33659,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f112(arg, res, iw, w, mem);
+  return casadi_f116(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_checkout(void) {
@@ -32737,7 +33744,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_ga_free_euler:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -32776,13 +33783,13 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_euler_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -32802,7 +33809,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -32815,7 +33822,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f115(arg, res, iw, w, mem);
+  return casadi_f119(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_checkout(void) {
@@ -32898,7 +33905,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_ga_free_semi_implicit:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -32937,13 +33944,13 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_semi_implicit_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -32963,7 +33970,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -32976,7 +33983,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f117(arg, res, iw, w, mem);
+  return casadi_f121(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_checkout(void) {
@@ -33059,7 +34066,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz
 }
 
 /* map1024_vgt_ga_task_error:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33088,13 +34095,13 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_task_error_map:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33105,14 +34112,14 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f119(arg, res, iw, w, mem);
+  return casadi_f123(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_checkout(void) {
@@ -33185,7 +34192,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_p_passive:(q[3x1024],p[30x1024])->(phi[4x1024]) */
-static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33216,13 +34223,13 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_map:(q[3x1024],p[30x1024])->(phi[4x1024]) */
-static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+8;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33233,14 +34240,14 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f121(arg, res, iw, w, mem);
+  return casadi_f125(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_map_checkout(void) {
@@ -33313,7 +34320,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_closure:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
-static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33344,13 +34351,13 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_closure_map:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
-static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33361,14 +34368,14 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f123(arg, res, iw, w, mem);
+  return casadi_f127(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_map_checkout(void) {
@@ -33441,7 +34448,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_fk:(q[3x1024],p[30x1024])->(pose[3x1024]) */
-static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33471,13 +34478,13 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_fk_map:(q[3x1024],p[30x1024])->(pose[3x1024]) */
-static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+10;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33488,14 +34495,14 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f125(arg, res, iw, w, mem);
+  return casadi_f129(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_map_checkout(void) {
@@ -33568,7 +34575,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_ik:(pose[3x1024],p[30x1024])->(q[3x1024]) */
-static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33598,13 +34605,13 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_map:(pose[3x1024],p[30x1024])->(q[3x1024]) */
-static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+8;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33615,14 +34622,14 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f132(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f127(arg, res, iw, w, mem);
+  return casadi_f131(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_map_checkout(void) {
@@ -33695,7 +34702,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_ik_mode:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
-static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33726,13 +34733,13 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_mode_map:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
-static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+6;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33743,14 +34750,14 @@ static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f134(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f129(arg, res, iw, w, mem);
+  return casadi_f133(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_checkout(void) {
@@ -33822,8 +34829,143 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi
   return 0;
 }
 
-/* map1024_vgt_p_jacobian:(q[3x1024],p[30x1024])->(J[3x3072]) */
-static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* map1024_vgt_p_loop_residual:(q[3x1024],phi[4x1024],p[30x1024])->(residual[4x1024]) */
+static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f42(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=4;
+    if (arg1[2]) arg1[2]+=30;
+    if (res1[0]) res1[0]+=4;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_loop_residual_map: vgt_p_loop_residual for 1024 states per call, state k in column (block)
+ *     k of every argument
+ * inputs:
+ *   q         3x1024    actuator lengths (s1, s2, s3) [m]
+ *   phi       4x1024    (alpha, beta, gamma, theta) [rad]
+ *   p         30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max,
+ *       c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   residual  4x1024    residuals of Eqs. 1-4 [m]
+ * operations: those of vgt_p_loop_residual for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_loop_residual_map:(q[3x1024],phi[4x1024],p[30x1024])->(residual[4x1024]) */
+static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w3=w+7;
+  const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = map1024_vgt_p_loop_residual(@0, @1, @2) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  res1[0]=w3;
+  if (casadi_f136(arg1, res1, iw, w, 0)) return 1;
+  /* #4: output[0][0] = @3 */
+  casadi_copy(w3, 4096, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f135(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_loop_residual_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_loop_residual_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_loop_residual_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_loop_residual_map_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_loop_residual_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_loop_residual_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_loop_residual_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "phi";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_loop_residual_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "residual";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_loop_residual_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s11;
+    case 2: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_loop_residual_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 4103;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 4103*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_passive_rates:(q[3x1024],p[30x1024])->(Jphi[4x3072]) */
+static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33832,7 +34974,270 @@ static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f42(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f43(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=30;
+    if (res1[0]) res1[0]+=12;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_passive_rates_map: vgt_p_passive_rates for 1024 states per call, state k in column (block)
+ *     k of every argument
+ * inputs:
+ *   q     3x1024    actuator lengths (s1, s2, s3) [m]
+ *   p     30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   Jphi  4x3072    4x3 [rad/m]
+ * operations: those of vgt_p_passive_rates for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_passive_rates_map:(q[3x1024],p[30x1024])->(Jphi[4x3072]) */
+static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w2=w+16;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = map1024_vgt_p_passive_rates(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  if (casadi_f138(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 12288, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f137(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_rates_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_rates_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_rates_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_passive_rates_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_passive_rates_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_passive_rates_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_passive_rates_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_passive_rates_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "Jphi";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_rates_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_rates_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s14;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 12304;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 12304*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_passive_acc_bias:(q[3x1024],qd[3x1024],p[30x1024])->(phib[4x1024]) */
+static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f44(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=3;
+    if (arg1[2]) arg1[2]+=30;
+    if (res1[0]) res1[0]+=4;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_passive_acc_bias_map: vgt_p_passive_acc_bias for 1024 states per call, state k in column
+ *     (block) k of every argument
+ * inputs:
+ *   q     3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd    3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p     30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   phib  4x1024    (4,) [rad/s^2]
+ * operations: those of vgt_p_passive_acc_bias for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_passive_acc_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(phib[4x1024]) */
+static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w3=w+27;
+  const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = map1024_vgt_p_passive_acc_bias(@0, @1, @2) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  res1[0]=w3;
+  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
+  /* #4: output[0][0] = @3 */
+  casadi_copy(w3, 4096, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f139(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_acc_bias_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_acc_bias_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_passive_acc_bias_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_passive_acc_bias_map_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_passive_acc_bias_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_passive_acc_bias_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_passive_acc_bias_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_passive_acc_bias_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "phib";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_acc_bias_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_acc_bias_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s11;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 4123;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 4123*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_jacobian:(q[3x1024],p[30x1024])->(J[3x3072]) */
+static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f45(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=9;
@@ -33854,13 +35259,13 @@ static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_map:(q[3x1024],p[30x1024])->(J[3x3072]) */
-static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+21;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33871,14 +35276,14 @@ static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f132(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f142(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f131(arg, res, iw, w, mem);
+  return casadi_f141(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_checkout(void) {
@@ -33951,7 +35356,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_p_jacobian_det:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
-static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33960,7 +35365,7 @@ static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f43(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=1;
@@ -33982,13 +35387,13 @@ static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_det_map:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
-static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+21;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33999,14 +35404,14 @@ static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f134(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f144(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f133(arg, res, iw, w, mem);
+  return casadi_f143(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_checkout(void) {
@@ -34079,7 +35484,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* map1024_vgt_p_mass_matrix:(q[3x1024],p[30x1024])->(M[3x3072]) */
-static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34088,7 +35493,7 @@ static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f44(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f47(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=9;
@@ -34110,13 +35515,13 @@ static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mass_matrix_map:(q[3x1024],p[30x1024])->(M[3x3072]) */
-static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+52;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34127,14 +35532,14 @@ static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f136(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f146(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f135(arg, res, iw, w, mem);
+  return casadi_f145(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_checkout(void) {
@@ -34207,7 +35612,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_p_bias:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
-static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34216,7 +35621,7 @@ static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f45(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f48(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -34240,13 +35645,13 @@ static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
-static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+65;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -34260,14 +35665,14 @@ static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f138(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f148(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f137(arg, res, iw, w, mem);
+  return casadi_f147(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_map_checkout(void) {
@@ -34342,7 +35747,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_p_mc:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34351,7 +35756,7 @@ static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+2;
   for (i=0; i<2; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -34376,13 +35781,13 @@ static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mc_map:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w3=w+88, *w4=w+9304;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -34397,7 +35802,7 @@ static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   res1[0]=w3;
   res1[1]=w4;
-  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f150(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -34406,7 +35811,7 @@ static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f139(arg, res, iw, w, mem);
+  return casadi_f149(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_map_checkout(void) {
@@ -34483,7 +35888,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
-static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34492,7 +35897,7 @@ static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f47(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -34518,13 +35923,13 @@ static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
-static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+99;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -34541,14 +35946,14 @@ static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f142(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f152(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f141(arg, res, iw, w, mem);
+  return casadi_f151(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_checkout(void) {
@@ -34625,7 +36030,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
-static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34634,7 +36039,7 @@ static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f48(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f51(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -34660,13 +36065,13 @@ static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
-static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+89;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -34683,14 +36088,14 @@ static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f144(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f154(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f143(arg, res, iw, w, mem);
+  return casadi_f153(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_checkout(void) {
@@ -34766,8 +36171,8 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_ar
   return 0;
 }
 
-/* map1024_vgt_p_kinetic_energy:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
-static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* map1024_vgt_p_task_acc_bias:(q[3x1024],qd[3x1024],p[30x1024])->(Jdot_qd[3x1024]) */
+static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34776,7 +36181,142 @@ static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=3;
+    if (arg1[2]) arg1[2]+=30;
+    if (res1[0]) res1[0]+=3;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_task_acc_bias_map: vgt_p_task_acc_bias for 1024 states per call, state k in column (block)
+ *     k of every argument
+ * inputs:
+ *   q        3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd       3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p        30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   Jdot_qd  3x1024    (3,) [m/s^2, m/s^2, rad/s^2]
+ * operations: those of vgt_p_task_acc_bias for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_task_acc_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(Jdot_qd[3x1024]) */
+static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w3=w+38;
+  const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = map1024_vgt_p_task_acc_bias(@0, @1, @2) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  res1[0]=w3;
+  if (casadi_f156(arg1, res1, iw, w, 0)) return 1;
+  /* #4: output[0][0] = @3 */
+  casadi_copy(w3, 3072, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f155(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_task_acc_bias_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_task_acc_bias_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_task_acc_bias_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_task_acc_bias_map_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_task_acc_bias_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_task_acc_bias_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_task_acc_bias_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_task_acc_bias_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "Jdot_qd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_task_acc_bias_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s23;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_task_acc_bias_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 3110;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 3110*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_p_kinetic_energy:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
+static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+3;
+  for (i=0; i<3; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -34800,13 +36340,13 @@ static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_kinetic_energy_map:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
-static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+58;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -34820,14 +36360,14 @@ static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f146(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f158(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f145(arg, res, iw, w, mem);
+  return casadi_f157(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_checkout(void) {

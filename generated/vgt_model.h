@@ -4,7 +4,7 @@
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py)
- *   sha256 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ *   sha256 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -42,7 +42,7 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -76,7 +76,7 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -110,7 +110,7 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -144,7 +144,7 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -178,7 +178,7 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -213,7 +213,7 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -248,7 +248,7 @@ int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -283,7 +283,7 @@ int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -318,7 +318,7 @@ int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -354,7 +354,7 @@ int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -390,7 +390,7 @@ int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -427,7 +427,7 @@ int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -467,7 +467,7 @@ int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -507,7 +507,7 @@ int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -551,7 +551,7 @@ int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -586,7 +586,7 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -620,7 +620,7 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -655,7 +655,7 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -689,7 +689,7 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -723,7 +723,7 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -757,7 +757,7 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -792,7 +792,7 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -828,7 +828,7 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -864,7 +864,7 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -901,7 +901,7 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -937,7 +937,7 @@ int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -976,7 +976,7 @@ int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1011,7 +1011,7 @@ int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1052,7 +1052,7 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1093,7 +1093,7 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1135,7 +1135,7 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1169,7 +1169,7 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1206,7 +1206,7 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1247,7 +1247,7 @@ int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1288,7 +1288,7 @@ int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1327,7 +1327,7 @@ int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1362,7 +1362,7 @@ int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1399,7 +1399,7 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1436,7 +1436,7 @@ int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1473,7 +1473,7 @@ int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1510,7 +1510,7 @@ int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1547,7 +1547,7 @@ int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1572,6 +1572,122 @@ int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define vgt_p_ik_mode_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_p_loop_residual: vgt_loop_residual with the parameters as the input p (the parametric
+ *     family)
+ * inputs:
+ *   q         3x1       actuator lengths (s1, s2, s3) [m]
+ *   phi       4x1       (alpha, beta, gamma, theta) [rad]
+ *   p         30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max,
+ *       c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   residual  4x1       residuals of Eqs. 1-4 [m]
+ * operations: 30 before CSE (as expression trees), 25 after CSE (as executed)
+ * batched form: vgt_p_loop_residual_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_loop_residual_checkout(void);
+void vgt_p_loop_residual_release(int mem);
+void vgt_p_loop_residual_incref(void);
+void vgt_p_loop_residual_decref(void);
+casadi_int vgt_p_loop_residual_n_in(void);
+casadi_int vgt_p_loop_residual_n_out(void);
+casadi_real vgt_p_loop_residual_default_in(casadi_int i);
+const char* vgt_p_loop_residual_name_in(casadi_int i);
+const char* vgt_p_loop_residual_name_out(casadi_int i);
+const casadi_int* vgt_p_loop_residual_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_loop_residual_sparsity_out(casadi_int i);
+int vgt_p_loop_residual_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_loop_residual_SZ_ARG 3
+#define vgt_p_loop_residual_SZ_RES 1
+#define vgt_p_loop_residual_SZ_IW 0
+#define vgt_p_loop_residual_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_passive_rates: vgt_passive_rates with the parameters as the input p (the parametric
+ *     family)
+ * inputs:
+ *   q     3x1       actuator lengths (s1, s2, s3) [m]
+ *   p     30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   Jphi  4x3       4x3 [rad/m]
+ * operations: 1344 before CSE (as expression trees), 80 after CSE (as executed)
+ * batched form: vgt_p_passive_rates_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_passive_rates_checkout(void);
+void vgt_p_passive_rates_release(int mem);
+void vgt_p_passive_rates_incref(void);
+void vgt_p_passive_rates_decref(void);
+casadi_int vgt_p_passive_rates_n_in(void);
+casadi_int vgt_p_passive_rates_n_out(void);
+casadi_real vgt_p_passive_rates_default_in(casadi_int i);
+const char* vgt_p_passive_rates_name_in(casadi_int i);
+const char* vgt_p_passive_rates_name_out(casadi_int i);
+const casadi_int* vgt_p_passive_rates_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_passive_rates_sparsity_out(casadi_int i);
+int vgt_p_passive_rates_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_passive_rates_SZ_ARG 2
+#define vgt_p_passive_rates_SZ_RES 1
+#define vgt_p_passive_rates_SZ_IW 0
+#define vgt_p_passive_rates_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_passive_acc_bias: vgt_passive_acc_bias with the parameters as the input p (the parametric
+ *     family)
+ * inputs:
+ *   q     3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd    3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p     30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   phib  4x1       (4,) [rad/s^2]
+ * operations: 5571 before CSE (as expression trees), 144 after CSE (as executed)
+ * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_passive_acc_bias_checkout(void);
+void vgt_p_passive_acc_bias_release(int mem);
+void vgt_p_passive_acc_bias_incref(void);
+void vgt_p_passive_acc_bias_decref(void);
+casadi_int vgt_p_passive_acc_bias_n_in(void);
+casadi_int vgt_p_passive_acc_bias_n_out(void);
+casadi_real vgt_p_passive_acc_bias_default_in(casadi_int i);
+const char* vgt_p_passive_acc_bias_name_in(casadi_int i);
+const char* vgt_p_passive_acc_bias_name_out(casadi_int i);
+const casadi_int* vgt_p_passive_acc_bias_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_passive_acc_bias_sparsity_out(casadi_int i);
+int vgt_p_passive_acc_bias_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_passive_acc_bias_SZ_ARG 3
+#define vgt_p_passive_acc_bias_SZ_RES 1
+#define vgt_p_passive_acc_bias_SZ_IW 0
+#define vgt_p_passive_acc_bias_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_p_jacobian: vgt_jacobian with the parameters as the input p (the parametric family)
  * inputs:
  *   q  3x1       actuator lengths (s1, s2, s3) [m]
@@ -1584,7 +1700,7 @@ int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1621,7 +1737,7 @@ int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1658,7 +1774,7 @@ int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1696,7 +1812,7 @@ int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1735,7 +1851,7 @@ int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1775,7 +1891,7 @@ int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1815,7 +1931,7 @@ int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1840,6 +1956,45 @@ int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
 #define vgt_p_inverse_dynamics_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_p_task_acc_bias: vgt_task_acc_bias with the parameters as the input p (the parametric
+ *     family)
+ * inputs:
+ *   q        3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd       3x1       actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p        30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   Jdot_qd  3x1       (3,) [m/s^2, m/s^2, rad/s^2]
+ * operations: 35246 before CSE (as expression trees), 259 after CSE (as executed)
+ * batched form: vgt_p_task_acc_bias_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_task_acc_bias_checkout(void);
+void vgt_p_task_acc_bias_release(int mem);
+void vgt_p_task_acc_bias_incref(void);
+void vgt_p_task_acc_bias_decref(void);
+casadi_int vgt_p_task_acc_bias_n_in(void);
+casadi_int vgt_p_task_acc_bias_n_out(void);
+casadi_real vgt_p_task_acc_bias_default_in(casadi_int i);
+const char* vgt_p_task_acc_bias_name_in(casadi_int i);
+const char* vgt_p_task_acc_bias_name_out(casadi_int i);
+const casadi_int* vgt_p_task_acc_bias_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_task_acc_bias_sparsity_out(casadi_int i);
+int vgt_p_task_acc_bias_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_task_acc_bias_SZ_ARG 3
+#define vgt_p_task_acc_bias_SZ_RES 1
+#define vgt_p_task_acc_bias_SZ_IW 0
+#define vgt_p_task_acc_bias_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_p_kinetic_energy: vgt_kinetic_energy with the parameters as the input p (the parametric
  *     family)
  * inputs:
@@ -1854,7 +2009,7 @@ int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1888,7 +2043,7 @@ int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1922,7 +2077,7 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1955,7 +2110,7 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1988,7 +2143,7 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2022,7 +2177,7 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2056,7 +2211,7 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2090,7 +2245,7 @@ int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2124,7 +2279,7 @@ int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2158,7 +2313,7 @@ int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2194,7 +2349,7 @@ int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2230,7 +2385,7 @@ int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2266,7 +2421,7 @@ int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2306,7 +2461,7 @@ int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2345,7 +2500,7 @@ int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2388,7 +2543,7 @@ int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2423,7 +2578,7 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2457,7 +2612,7 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2492,7 +2647,7 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2526,7 +2681,7 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2560,7 +2715,7 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2594,7 +2749,7 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2628,7 +2783,7 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2663,7 +2818,7 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2699,7 +2854,7 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2735,7 +2890,7 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2770,7 +2925,7 @@ int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2808,7 +2963,7 @@ int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2843,7 +2998,7 @@ int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2883,7 +3038,7 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2924,7 +3079,7 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2965,7 +3120,7 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3005,7 +3160,7 @@ int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3045,7 +3200,7 @@ int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3080,7 +3235,7 @@ int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3117,7 +3272,7 @@ int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3154,7 +3309,7 @@ int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3190,7 +3345,7 @@ int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3226,7 +3381,7 @@ int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3263,7 +3418,7 @@ int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3288,6 +3443,119 @@ int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 #define vgt_p_ik_mode_map_SZ_W 2054
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_p_loop_residual_map: vgt_p_loop_residual for 1024 states per call, state k in column (block)
+ *     k of every argument
+ * inputs:
+ *   q         3x1024    actuator lengths (s1, s2, s3) [m]
+ *   phi       4x1024    (alpha, beta, gamma, theta) [rad]
+ *   p         30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max,
+ *       c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   residual  4x1024    residuals of Eqs. 1-4 [m]
+ * operations: those of vgt_p_loop_residual for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_loop_residual_map_checkout(void);
+void vgt_p_loop_residual_map_release(int mem);
+void vgt_p_loop_residual_map_incref(void);
+void vgt_p_loop_residual_map_decref(void);
+casadi_int vgt_p_loop_residual_map_n_in(void);
+casadi_int vgt_p_loop_residual_map_n_out(void);
+casadi_real vgt_p_loop_residual_map_default_in(casadi_int i);
+const char* vgt_p_loop_residual_map_name_in(casadi_int i);
+const char* vgt_p_loop_residual_map_name_out(casadi_int i);
+const casadi_int* vgt_p_loop_residual_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_loop_residual_map_sparsity_out(casadi_int i);
+int vgt_p_loop_residual_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_loop_residual_map_SZ_ARG 9
+#define vgt_p_loop_residual_map_SZ_RES 3
+#define vgt_p_loop_residual_map_SZ_IW 0
+#define vgt_p_loop_residual_map_SZ_W 4103
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_passive_rates_map: vgt_p_passive_rates for 1024 states per call, state k in column (block)
+ *     k of every argument
+ * inputs:
+ *   q     3x1024    actuator lengths (s1, s2, s3) [m]
+ *   p     30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   Jphi  4x3072    4x3 [rad/m]
+ * operations: those of vgt_p_passive_rates for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_passive_rates_map_checkout(void);
+void vgt_p_passive_rates_map_release(int mem);
+void vgt_p_passive_rates_map_incref(void);
+void vgt_p_passive_rates_map_decref(void);
+casadi_int vgt_p_passive_rates_map_n_in(void);
+casadi_int vgt_p_passive_rates_map_n_out(void);
+casadi_real vgt_p_passive_rates_map_default_in(casadi_int i);
+const char* vgt_p_passive_rates_map_name_in(casadi_int i);
+const char* vgt_p_passive_rates_map_name_out(casadi_int i);
+const casadi_int* vgt_p_passive_rates_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_passive_rates_map_sparsity_out(casadi_int i);
+int vgt_p_passive_rates_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_passive_rates_map_SZ_ARG 6
+#define vgt_p_passive_rates_map_SZ_RES 3
+#define vgt_p_passive_rates_map_SZ_IW 0
+#define vgt_p_passive_rates_map_SZ_W 12304
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_passive_acc_bias_map: vgt_p_passive_acc_bias for 1024 states per call, state k in column
+ *     (block) k of every argument
+ * inputs:
+ *   q     3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd    3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p     30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   phib  4x1024    (4,) [rad/s^2]
+ * operations: those of vgt_p_passive_acc_bias for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_passive_acc_bias_map_checkout(void);
+void vgt_p_passive_acc_bias_map_release(int mem);
+void vgt_p_passive_acc_bias_map_incref(void);
+void vgt_p_passive_acc_bias_map_decref(void);
+casadi_int vgt_p_passive_acc_bias_map_n_in(void);
+casadi_int vgt_p_passive_acc_bias_map_n_out(void);
+casadi_real vgt_p_passive_acc_bias_map_default_in(casadi_int i);
+const char* vgt_p_passive_acc_bias_map_name_in(casadi_int i);
+const char* vgt_p_passive_acc_bias_map_name_out(casadi_int i);
+const casadi_int* vgt_p_passive_acc_bias_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_passive_acc_bias_map_sparsity_out(casadi_int i);
+int vgt_p_passive_acc_bias_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_passive_acc_bias_map_SZ_ARG 9
+#define vgt_p_passive_acc_bias_map_SZ_RES 3
+#define vgt_p_passive_acc_bias_map_SZ_IW 0
+#define vgt_p_passive_acc_bias_map_SZ_W 4123
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_p_jacobian_map: vgt_p_jacobian for 1024 states per call, state k in column (block) k of
  *     every argument
  * inputs:
@@ -3300,7 +3568,7 @@ int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3337,7 +3605,7 @@ int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3374,7 +3642,7 @@ int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3412,7 +3680,7 @@ int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3450,7 +3718,7 @@ int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3489,7 +3757,7 @@ int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3528,7 +3796,7 @@ int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3553,6 +3821,44 @@ int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
 #define vgt_p_inverse_dynamics_map_SZ_W 3161
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_p_task_acc_bias_map: vgt_p_task_acc_bias for 1024 states per call, state k in column (block)
+ *     k of every argument
+ * inputs:
+ *   q        3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd       3x1024    actuator rates (sdot1, sdot2, sdot3) [m/s]
+ *   p        30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   Jdot_qd  3x1024    (3,) [m/s^2, m/s^2, rad/s^2]
+ * operations: those of vgt_p_task_acc_bias for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_task_acc_bias_map_checkout(void);
+void vgt_p_task_acc_bias_map_release(int mem);
+void vgt_p_task_acc_bias_map_incref(void);
+void vgt_p_task_acc_bias_map_decref(void);
+casadi_int vgt_p_task_acc_bias_map_n_in(void);
+casadi_int vgt_p_task_acc_bias_map_n_out(void);
+casadi_real vgt_p_task_acc_bias_map_default_in(casadi_int i);
+const char* vgt_p_task_acc_bias_map_name_in(casadi_int i);
+const char* vgt_p_task_acc_bias_map_name_out(casadi_int i);
+const casadi_int* vgt_p_task_acc_bias_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_task_acc_bias_map_sparsity_out(casadi_int i);
+int vgt_p_task_acc_bias_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_task_acc_bias_map_SZ_ARG 9
+#define vgt_p_task_acc_bias_map_SZ_RES 3
+#define vgt_p_task_acc_bias_map_SZ_IW 0
+#define vgt_p_task_acc_bias_map_SZ_W 3110
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_p_kinetic_energy_map: vgt_p_kinetic_energy for 1024 states per call, state k in column
  *     (block) k of every argument
  * inputs:
@@ -3566,7 +3872,7 @@ int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 34852ddb473064423772abaeebe882c87de0ec4e50147e5ee0ffc69032cc77ac
+ * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0

@@ -66,13 +66,14 @@ def _states(model, n=300, seed=3):
     return q, rng.uniform(-0.5, 0.5, q.shape), rng.uniform(-20, 20, q.shape)
 
 
-METHODS = ("passive", "closure", "fk", "jacobian", "jacobian_det", "mass_matrix", "bias", "mc",
-           "forward_dynamics", "inverse_dynamics", "kinetic_energy")
+METHODS = ("passive", "closure", "fk", "passive_rates", "passive_acc_bias", "jacobian",
+           "jacobian_det", "mass_matrix", "bias", "mc", "forward_dynamics", "inverse_dynamics",
+           "task_acc_bias", "kinetic_energy")
 
 
 def _args(name, q, qd, f):
-    n = {"bias": 2, "mc": 2, "kinetic_energy": 2, "forward_dynamics": 3,
-         "inverse_dynamics": 3}.get(name, 1)
+    n = {"bias": 2, "mc": 2, "kinetic_energy": 2, "passive_acc_bias": 2, "task_acc_bias": 2,
+         "forward_dynamics": 3, "inverse_dynamics": 3}.get(name, 1)
     return (q, qd, f)[:n]
 
 
@@ -98,6 +99,10 @@ def _compare(baked, param, q, qd, f, tol):
             np.testing.assert_array_equal(o, g[0])
     pose = baked.fk(q)
     np.testing.assert_allclose(param.ik(pose), baked.ik(pose), rtol=tol, atol=0)
+    # Residuals at perturbed angles (nonzero), relative to the size of the terms (~0.3 m).
+    phi = baked.passive(q) + 1e-3
+    np.testing.assert_allclose(param.loop_residual(q, phi), baked.loop_residual(q, phi),
+                               rtol=0, atol=tol * 0.3)
     np.testing.assert_array_equal(np.sign(param.function("vgt_ik_mode")(pose[0]).full()),
                                   np.sign(baked.function("vgt_ik_mode")(pose[0]).full()))
 
@@ -213,7 +218,7 @@ def test_functions_outside_the_family_are_named(model):
     pm = model.with_params(b=0.15)
     q, qd = np.array([0.3, 0.3, 0.4]), np.zeros(3)
     with pytest.raises(KeyError, match="not in the parametric family.*make codegen"):
-        pm.task_acc_bias(q, qd)
+        pm.forward_dynamics_jacobian(q, qd, np.zeros(3))
     with pytest.raises(KeyError, match="not in the parametric family"):
         pm.function("vgt_red_eval")
     with pytest.raises(KeyError, match="not in the parametric family"):

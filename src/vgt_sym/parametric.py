@@ -8,13 +8,14 @@ once and returns a :class:`ParametricModel`: read-only, with the same methods as
 ``Model`` for the functions of the family (:data:`COVERED`), its own ``params``, ``data=``
 support, and no regeneration or compile.
 
-Covered: ``passive``, ``closure``, ``fk``, ``ik``, ``jacobian``, ``jacobian_det``,
-``mass_matrix``, ``bias``, ``mc``, ``forward_dynamics``, ``inverse_dynamics``,
-``kinetic_energy`` (and ``assembles``, ``in_strokes``, which are NumPy). Not covered (a
-``KeyError`` naming the family): ``loop_residual``, ``passive_rates``, ``passive_acc_bias``,
-``task_acc_bias``, ``forward_dynamics_jacobian`` and everything built on the baked-only
-functions (closed-loop steps, GA, redundancy resolution, workspace): for those, regenerate the
-code for the parameters (``make codegen GEOMETRY=... OUT=...``).
+Covered: every method of the ``Model`` but ``forward_dynamics_jacobian`` (``passive``,
+``closure``, ``fk``, ``ik``, ``loop_residual``, ``passive_rates``, ``passive_acc_bias``,
+``jacobian``, ``jacobian_det``, ``mass_matrix``, ``bias``, ``mc``, ``forward_dynamics``,
+``inverse_dynamics``, ``task_acc_bias``, ``kinetic_energy``, and the NumPy ``assembles``,
+``in_strokes``), and :mod:`vgt_sym.workspace`, which needs no other function. Not covered (a
+``KeyError`` naming the family): ``forward_dynamics_jacobian`` and everything built on the
+baked-only functions (closed-loop steps and ``simulate``, the GA, the redundancy resolution):
+for those, regenerate the code for the parameters (``make codegen GEOMETRY=... OUT=...``).
 """
 
 from __future__ import annotations
@@ -34,9 +35,10 @@ from .param_rules import BODY_IDS, BODY_KEYS, PARAM_NAMES, check
 from .validate import as_float, frozen
 
 # The baked functions with a parametric form vgt_p_<name> (codegen/parametric.py's COVERED).
-COVERED = ("vgt_passive", "vgt_closure", "vgt_fk", "vgt_ik", "vgt_ik_mode", "vgt_jacobian",
-           "vgt_jacobian_det", "vgt_mass_matrix", "vgt_bias", "vgt_mc", "vgt_forward_dynamics",
-           "vgt_inverse_dynamics", "vgt_kinetic_energy")
+COVERED = ("vgt_passive", "vgt_closure", "vgt_fk", "vgt_ik", "vgt_ik_mode", "vgt_loop_residual",
+           "vgt_passive_rates", "vgt_passive_acc_bias", "vgt_jacobian", "vgt_jacobian_det",
+           "vgt_mass_matrix", "vgt_bias", "vgt_mc", "vgt_forward_dynamics",
+           "vgt_inverse_dynamics", "vgt_task_acc_bias", "vgt_kinetic_energy")
 
 
 def parametric_name(name: str) -> str:
