@@ -65,42 +65,51 @@ def run() -> list[str]:
                     f"{t_lam_b / t_batch:.1f}x lambdify"))
     out.append(line(f"batched M+C, baseline lambdify vectorized N={n}",
                     f"{n / t_lam_b / 1e6:.2f} M states/s"))
-    out += parametric_lines(model, q, qd, qs, qds, t_pub, t_buf, t_trig, t_batch)
+    out += parametric_lines(model, q, qd, qs, qds)
     return out
 
 
-def parametric_lines(model, q, qd, qs, qds, t_pub, t_buf, t_trig, t_batch) -> list[str]:
+def parametric_lines(model, q, qd, qs, qds) -> list[str]:
     """The parametric model (issue 10, section 1; goal: at most 1.5x the baked cost) at the
-    file's parameters, against the baked lines above."""
+    file's parameters against the baked model, each measurement alternating between the two
+    (best of 5 rounds) so that the ratio does not depend on what else the machine did."""
     out = ["", "## Parametric model: model.with_params (vgt_p_*, p bound once) against baked"]
     t_make = best_time(lambda: model.with_params(b=0.15, m8=1.6), repeat=5, number=20)
     pm = model.with_params()
-    pm.mc(q, qd)
-    t_pub_p = best_time(lambda: pm.mc(q, qd), repeat=5, number=20000)
-    buf = pm.buffer("vgt_mc")
-    bq, bqd = buf.inputs[:2]  # the third input, p, is written once
 
-    def buffered():
-        bq[:] = q
-        bqd[:] = qd
-        buf()
+    def calls(m):
+        buf = m.buffer("vgt_mc")
+        bq, bqd = buf.inputs[:2]  # a parametric buffer's third input, p, is written once
 
-    t_buf_p = best_time(buffered, repeat=5, number=50000)
-    t_trig_p = best_time(buf, repeat=5, number=50000)
-    pm.mc(qs[:10], qds[:10])
-    t_batch_p = best_time(lambda: pm.mc(qs, qds), repeat=3)
+        def buffered():
+            bq[:] = q
+            bqd[:] = qd
+            buf()
+
+        m.mc(q, qd)
+        m.mc(qs[:10], qds[:10])
+        return [(lambda: m.mc(q, qd), 20000), (buffered, 50000), (buf, 50000),
+                (lambda: m.mc(qs, qds), 1)]
+
+    pairs = list(zip(calls(model), calls(pm)))
+    best = [[float("inf"), float("inf")] for _ in pairs]
+    for _ in range(5):
+        for k, ((fb, nb), (fp, np_)) in enumerate(pairs):
+            best[k][0] = min(best[k][0], best_time(fb, repeat=1, number=nb))
+            best[k][1] = min(best[k][1], best_time(fp, repeat=1, number=np_))
     n = len(qs)
     out.append(line("model.with_params(b=..., m8=...) (checks, binds p)",
                     f"{t_make * 1e3:.2f} ms"))
-    out.append(line("single M+C, public pm.mc(q, qd)", f"{t_pub_p * 1e6:.2f} us",
-                    f"{t_pub_p / t_pub:.2f}x baked cost"))
-    out.append(line("single M+C, pm.buffer('vgt_mc') incl. writing q, qd",
-                    f"{t_buf_p * 1e6:.2f} us", f"{t_buf_p / t_buf:.2f}x baked cost"))
-    out.append(line("single M+C, pm.buffer('vgt_mc') call only", f"{t_trig_p * 1e6:.2f} us",
-                    f"{t_trig_p / t_trig:.2f}x baked cost"))
-    out.append(line(f"batched M+C, pm.mc on N={n}", f"{n / t_batch_p / 1e6:.2f} M states/s",
-                    f"{t_batch_p / t_batch:.2f}x baked cost"))
-    worst = max(t_pub_p / t_pub, t_buf_p / t_buf, t_trig_p / t_trig, t_batch_p / t_batch)
+    names = ("single M+C, public pm.mc(q, qd)",
+             "single M+C, pm.buffer('vgt_mc') incl. writing q, qd",
+             "single M+C, pm.buffer('vgt_mc') call only", f"batched M+C, pm.mc on N={n}")
+    ratios = []
+    for k, (name, (tb, tp)) in enumerate(zip(names, best)):
+        value = f"{n / tp / 1e6:.2f} M states/s" if k == 3 else f"{tp * 1e6:.2f} us"
+        baked = f"{n / tb / 1e6:.2f} M/s" if k == 3 else f"{tb * 1e6:.2f} us"
+        ratios.append(tp / tb)
+        out.append(line(name, value, f"{tp / tb:.2f}x baked cost (baked {baked})"))
+    worst = max(ratios)
     out.append(line("goal: parametric at most 1.5x the baked cost",
                     "met" if worst <= 1.5 else "not met", f"worst {worst:.2f}x"))
     return out
