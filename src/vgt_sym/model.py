@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -42,11 +43,12 @@ import numpy as np
 
 from .data import Data, data_for
 from .errors import (
+    GeneratedCodeError,
     InvalidInputError,
     NotAssembledError,
     OutOfStrokesError,
 )
-from .evaluate import FunctionBuffer
+from .evaluate import BatchEvaluator, FunctionBuffer
 from .validate import as_float, as_int, as_rows, check_on_invalid, frozen
 
 OnInvalid = Literal["raise", "mask"]
@@ -113,9 +115,12 @@ class Model:
     )
 
     def __init__(self, generated_dir: Path, manifest: dict, functions: dict[str, ca.Function],
-                 backend: str, symbolic: dict[str, ca.Function] | None = None):
+                 backend: str, symbolic: dict[str, ca.Function] | None = None,
+                 parametric: Callable | None = None):
         """Built by :func:`vgt_sym.loader.load` from a checked manifest; ``symbolic``: the
-        serialized functions it already deserialized and checked (else read on demand)."""
+        serialized functions it already deserialized and checked (else read on demand);
+        ``parametric``: :func:`vgt_sym.parametric.with_params`, given by the loader (this
+        module cannot import it: the parametric model is a subclass of this one)."""
         g = manifest["geometry"]
         p = g["params"]
         params = Params(
@@ -134,6 +139,7 @@ class Model:
         object.__setattr__(self, "backend", backend)
         object.__setattr__(self, "_functions", MappingProxyType(functions))
         object.__setattr__(self, "_symbolic", MappingProxyType(dict(symbolic or {})))
+        object.__setattr__(self, "_parametric", parametric)
         # The default Data of each thread (default_data); the only per-thread thing a Model keeps.
         object.__setattr__(self, "_local", threading.local())
 
@@ -187,7 +193,34 @@ class Model:
 
     def buffer(self, name: str) -> FunctionBuffer:
         """A new low-overhead single-state evaluator of ``name``, owned by the caller."""
+        return self._new_buffer(name)
+
+    def _new_buffer(self, name: str) -> FunctionBuffer:
+        """The single-state buffer of ``name`` (Data.single, buffer)."""
         return FunctionBuffer(self.function(name))
+
+    def _new_batch(self, name: str) -> BatchEvaluator:
+        """The batch evaluator of ``name`` (Data.batch): through its generated C map if the
+        model has one (``<name>_map``, ``map_chunk`` states a call), else CasADi's own map."""
+        try:
+            mapped = self.function(f"{name}_map")
+        except KeyError:
+            return BatchEvaluator(self.function(name))
+        return BatchEvaluator(self.function(name), mapped, int(self.manifest.get("map_chunk", 0)))
+
+    # --- the parametric family (vgt_sym.parametric) ------------------------------------------
+    def with_params(self, **changes: float):
+        """A read-only model over the generated parametric family ``vgt_p_*`` with the
+        parameters of this model changed by ``changes`` (names of ``vgt_params``: b, d,
+        s1_min .. s3_max, c, m2, I2, rho_c2 .. m8, I8, rho_c8; SI units), without regeneration:
+        a :class:`vgt_sym.parametric.ParametricModel` with the same methods for the functions
+        of the family. Refuses an unknown name (listing the allowed ones) and parameters that
+        break a rule of the geometry file (naming it), such as a stroke box in which the
+        mechanism assembles nowhere."""
+        if self._parametric is None:
+            raise GeneratedCodeError("this Model was built without the parametric family; "
+                                     "load it with vgt_sym.load()")
+        return self._parametric(self, changes)
 
     # --- per-thread data (vgt_sym.data) ------------------------------------------------------
     def data(self) -> Data:
