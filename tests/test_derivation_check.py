@@ -400,3 +400,16 @@ def test_safe_parsers_agree_with_sympify_on_the_shipped_strings(model):
         assert sp.srepr(parse_srepr(text, key)) == sp.srepr(want), key
         n_expr += 1
     assert n_expr >= 70  # today's derivation.json: 70 expressions and 8 prose strings
+
+
+def test_missing_sympy_is_a_user_error_naming_the_extra(monkeypatch, capsys):
+    """An installation without the optional SymPy: one line naming the extra, exit 2."""
+    import sys
+
+    from vgt_sym import cli
+
+    monkeypatch.setitem(sys.modules, "sympy", None)  # `import sympy` now fails
+    rc = cli.main(["check-derivation"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "sympy" in err and "vgt_sym[codegen]" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1

@@ -112,9 +112,10 @@ def default_formulas_path() -> Path:
 def _sympy():
     try:
         import sympy
-    except ImportError as exc:  # pragma: no cover - depends on the installation
-        raise ImportError(
-            "check-derivation needs SymPy: pip install -e '.[codegen]' (or '.[test]')"
+    except ImportError as exc:  # depends on the installation (an optional dependency)
+        # name="sympy": the CLI reports a missing optional dependency in one line, exit 2.
+        raise ModuleNotFoundError(
+            "check-derivation needs SymPy: pip install 'vgt_sym[codegen]'", name="sympy"
         ) from exc
     return sympy
 
