@@ -23,13 +23,17 @@ from numpy.typing import ArrayLike
 
 from . import trajectories
 from .closed_loop import Problem, Result, disturbance, error_metrics, simulate
-from .controllers import GA, FixedGains
+from .controllers import GA, LQR, FixedGains
 from .data import Data, data_for
 from .errors import InfeasibleTaskError, InvalidInputError
 from .model import Model
 from .validate import as_real, frozen
 
-CONTROLLERS = ("fixed", "ga-oracle", "ga-causal")
+#: The controllers of run_case / run_trajectory / vgt-sym run; "lqr": :class:`~.controllers.LQR`
+#: (weights ``lqr=dict(q_pos=..., q_vel=..., r=...)``), not in the report.
+CONTROLLERS = ("fixed", "ga-oracle", "ga-causal", "lqr")
+#: The controllers the report compares (the paper's).
+REPORT_CONTROLLERS = ("fixed", "ga-oracle", "ga-causal")
 # docs/conventions.md: fixed gains per case, chosen by the paper by trial and error.
 FIXED_GAINS = MappingProxyType({
     "case1": (frozen(np.diag([1e4, 1e4, 1e4])), frozen(np.diag([800.0, 800.0, 800.0]))),
@@ -148,19 +152,21 @@ def resolve_case(model: Model, case: str, dt: float = 1e-3, *, data: Data | None
 def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: str = "fixed",
              integrator: str = "euler", seed: int = 0, dt: float | None = None, resolved=None,
              progress=None, *, kp: ArrayLike | None = None,
-             kv: ArrayLike | None = None, data: Data | None = None) -> CaseRun:
+             kv: ArrayLike | None = None, lqr: dict | None = None,
+             data: Data | None = None) -> CaseRun:
     """Run one case study (``case`` "case1" or "case2", sampled at ``dt``, default 1 ms), or a
     user's :class:`~vgt_sym.trajectories.TaskTrajectory` (:func:`run_trajectory`; ``dt`` is
     then its own). ``resolved``: a (task, resolution) pair to reuse across runs. ``kp``, ``kv``:
-    fixed gains instead of the case's (:func:`gain_matrix`; controller "fixed" only).
-    ``data``: the :class:`~vgt_sym.data.Data` used throughout (default: the model's default
-    data of this thread)."""
+    fixed gains instead of the case's (:func:`gain_matrix`; controller "fixed" only). ``lqr``:
+    the weights of controller "lqr" (keys q_pos, q_vel, r; :class:`~.controllers.LQR`'s
+    defaults for those not given). ``data``: the :class:`~vgt_sym.data.Data` used throughout
+    (default: the model's default data of this thread)."""
     data = data_for(model, data)
     if isinstance(case, trajectories.TaskTrajectory):
         if dt is not None:
             raise InvalidInputError("dt is the sample step of a case; a TaskTrajectory has its "
                                     "own times")
-        return run_trajectory(model, case, controller, integrator, seed, kp=kp, kv=kv,
+        return run_trajectory(model, case, controller, integrator, seed, kp=kp, kv=kv, lqr=lqr,
                               resolved=resolved[1] if resolved is not None else None,
                               progress=progress, data=data)
     if controller not in CONTROLLERS:
@@ -168,7 +174,7 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
     if case not in FIXED_GAINS:
         raise InvalidInputError(f"case must be one of {sorted(FIXED_GAINS)} or a "
                                 f"TaskTrajectory, not {case!r}")
-    gains = _gains(controller, kp, kv, FIXED_GAINS[case])
+    gains = _gains(controller, kp, kv, FIXED_GAINS[case], lqr)
     t0 = time.perf_counter()
     task, res = (resolved if resolved is not None
                  else resolve_case(model, case, 1e-3 if dt is None else dt, data=data))
@@ -178,13 +184,14 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
 
 def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: str = "fixed",
                    integrator: str = "euler", seed: int = 0, *, kp: ArrayLike | None = None,
-                   kv: ArrayLike | None = None, resolved=None, progress=None,
-                   data: Data | None = None) -> CaseRun:
+                   kv: ArrayLike | None = None, lqr: dict | None = None, resolved=None,
+                   progress=None, data: Data | None = None) -> CaseRun:
     """Run a user's task path in closed loop, as the cases run: its redundancy resolution
     (:func:`resolve_trajectory`, or ``resolved``, a Resolution of it to reuse), the robot at rest
     at q_d(0), the seeded disturbance, and fixed gains ``kp``, ``kv`` (:func:`gain_matrix`;
-    default :data:`DEFAULT_GAINS`) or the GA. The times must be uniformly spaced
-    (:func:`~vgt_sym.trajectories.uniform_step`): the closed loop has one control step.
+    default :data:`DEFAULT_GAINS`), the LQR's (``lqr``: its weights) or the GA. The times
+    must be uniformly spaced (:func:`~vgt_sym.trajectories.uniform_step`): the closed loop has
+    one control step.
     ``data``: as in :func:`run_case`."""
     data = data_for(model, data)
     if not isinstance(task, trajectories.TaskTrajectory):
@@ -193,7 +200,7 @@ def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: 
     if controller not in CONTROLLERS:
         raise InvalidInputError(f"controller must be one of {CONTROLLERS}, not {controller!r}")
     t0 = time.perf_counter()
-    gains = _gains(controller, kp, kv, DEFAULT_GAINS)
+    gains = _gains(controller, kp, kv, DEFAULT_GAINS, lqr)
     trajectories.uniform_step(task)
     res = resolved if resolved is not None else resolve_trajectory(model, task, data=data)
     if len(res) != len(task) or not np.array_equal(res.t, task.t):
@@ -203,12 +210,26 @@ def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: 
                 data)
 
 
-def _gains(controller: str, kp, kv, default) -> tuple[np.ndarray, np.ndarray] | None:
+_LQR_WEIGHTS = ("q_pos", "q_vel", "r")
+
+
+def _gains(controller: str, kp, kv, default, lqr=None):
+    """The fixed gains (Kp, Kv), the LQR controller (its weights checked), or None (the GA)."""
+    if lqr is not None and controller != "lqr":
+        raise InvalidInputError(f"lqr holds the weights of the controller 'lqr', not "
+                                f"{controller!r}")
     if controller != "fixed":
         if kp is not None or kv is not None:
             raise InvalidInputError(f"kp and kv are fixed gains: they apply to the controller "
-                                    f"'fixed', not {controller!r} (the GA chooses its own)")
-        return None
+                                    f"'fixed', not {controller!r} (the GA and the LQR choose "
+                                    "their own)")
+        if controller != "lqr":
+            return None
+        weights = {} if lqr is None else lqr
+        if not isinstance(weights, dict) or set(weights) - set(_LQR_WEIGHTS):
+            raise InvalidInputError(f"lqr must be a dict with keys among {_LQR_WEIGHTS}, not "
+                                    f"{weights!r}")
+        return LQR(**weights)
     return (default[0] if kp is None else gain_matrix(kp, "kp"),
             default[1] if kv is None else gain_matrix(kv, "kv"))
 
@@ -221,11 +242,13 @@ def _run(model: Model, name: str, task, res, controller: str, integrator: str, s
     problem = Problem(task.t, res.q, res.qd, res.qdd, p_task=task.p, fd=disturbance(n - 1, seed))
     if controller == "fixed":
         ctrl = FixedGains(*gains)
+    elif controller == "lqr":
+        ctrl = gains
     else:
         ctrl = GA(fitness=controller.removeprefix("ga-"), seed=seed)
-    # (a progress bar only for the GA: the fixed-gain run takes milliseconds in one call)
+    # (a progress bar only for the GA: a fixed-gain or LQR run takes milliseconds in one call)
     sim = simulate(model, problem, ctrl, integrator,
-                   progress=progress if controller != "fixed" else None, data=data)
+                   progress=progress if controller.startswith("ga") else None, data=data)
     pose = model.fk(sim.q, data=data)
     p_actual = pose[:, :2]
     err = np.linalg.norm(p_actual - task.p, axis=1)

@@ -5,6 +5,8 @@ a ``divergence_hint`` and ``start(plant) -> advance(k0, k1)``. The computed forc
 (Eqs. 20-21) and the plant are the same generated step for all of them.
 
 * :class:`FixedGains` (Kp, Kv): the paper's fixed gains (docs/conventions.md's per case).
+* :class:`LQR` (q_pos, q_vel, r): constant gains from the LQR of the exact-model CFC error
+  dynamics (closed-form Riccati solution), run as fixed gains.
 * :class:`GainSchedule` (Kp[k], Kv[k]): gains known in advance, one pair per step (e.g. to
   replay a GA run).
 * :class:`StateFeedback`: the base of controllers that compute the gains from the state at each
@@ -25,6 +27,7 @@ Example::
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -33,7 +36,7 @@ from . import ga
 from .closed_loop import Plant
 from .errors import InvalidInputError
 from .ga import GAConfig
-from .validate import as_array, as_seed, frozen
+from .validate import as_array, as_float, as_seed, frozen
 
 EULER_HINT = ("the discrete loop is unstable for these gains (for explicit Euler roughly when "
               "dt * Kv > 2 or dt^2 * Kp is not small); reduce dt, lower the gains, or use rk4")
@@ -55,6 +58,68 @@ class FixedGains:
     def start(self, plant: Plant) -> Callable[[int, int], None]:
         plant.hold_gains(self.Kp, self.Kv)
         return lambda k0, k1: plant.apply(k0, k1, self.Kp, self.Kv)
+
+
+def lqr_gains(q_pos: float, q_vel: float, r: float) -> tuple[float, float, np.ndarray]:
+    """Closed-form LQR of one joint's CFC error dynamics: ``(kp, kv, P)``, P (2, 2).
+
+    With computed force control on the exact model (Eqs. 20-21) each joint's error
+    ``x = (e, ed)`` obeys ``ed' = v``, ``v = edd = -u - (M^-1 F_d)``, u = kp e + kv ed the
+    commanded correction of Eq. 21. As a double integrator ``x' = A x + B v`` (A = [[0, 1],
+    [0, 0]], B = [[0], [1]]) with cost integral of ``q_pos e^2 + q_vel ed^2 + r v^2`` (v = -u,
+    so the weight is on the commanded correction), the CARE
+    ``A^T P + P A - P B r^-1 B^T P + Q = 0`` has the unique stabilising solution
+    ``p12 = sqrt(q_pos r)``, ``p22 = sqrt(r (q_vel + 2 p12))``, ``p11 = p12 p22 / r``, so
+    ``K = r^-1 B^T P = (sqrt(q_pos / r), sqrt(q_vel / r + 2 sqrt(q_pos / r)))`` and v = -K x,
+    i.e. u = kp e + kv ed. (A closed form: no Riccati solver and no runtime dependency; the
+    tests check it against SciPy's solve_continuous_are.)"""
+    p12 = math.sqrt(q_pos * r)
+    p22 = math.sqrt(r * (q_vel + 2.0 * p12))
+    p = np.array([[p12 * p22 / r, p12], [p12, p22]])
+    return p12 / r, p22 / r, p
+
+
+class LQR(FixedGains):
+    """Constant gains of Eq. 21 from an LQR on the exact-model CFC error dynamics.
+
+    ``q_pos`` [1/m^2] weighs the position error e, ``q_vel`` [s^2/m^2] the velocity error ed,
+    ``r`` [s^4/m^2] the commanded correction u = Kp e + Kv ed (an acceleration); the same
+    weights on every joint (Q = diag(q_pos I, q_vel I), R = r I), so the joints decouple and
+    ``Kp = sqrt(q_pos / r) I``, ``Kv = sqrt(q_vel / r + 2 sqrt(q_pos / r)) I``
+    (:func:`lqr_gains`). Defaults q_pos = 1e8, q_vel = 2e4, r = 1: Kp = 1e4 I 1/s^2 (the
+    paper's case-1 stiffness), Kv = 200 I 1/s (q_vel = 2 sqrt(q_pos r) makes each joint
+    critically damped): a double pole at -100 1/s, against -12.7 and -787 1/s of the paper's
+    case-1 pair (Kv = 800). ``q_vel`` may be 0 (Kv = sqrt(2 Kp), damping ratio 0.707).
+
+    Exposes ``Kp``, ``Kv`` (3, 3), ``P`` (6, 6: the CARE's solution for the state
+    (e1, e2, e3, ed1, ed2, ed3)), ``K`` (3, 6) = [Kp, Kv] and ``poles`` (6,), the eigenvalues
+    of A - B K [1/s]. Runs as :class:`FixedGains` (the same generated 500-step loop).
+    """
+
+    name = "lqr"
+
+    def __init__(self, q_pos: float = 1e8, q_vel: float = 2e4, r: float = 1.0):
+        self.q_pos = as_float(q_pos, "q_pos", positive=True)
+        self.q_vel = as_float(q_vel, "q_vel", nonnegative=True)
+        self.r = as_float(r, "r", positive=True)
+        kp, kv, p = lqr_gains(self.q_pos, self.q_vel, self.r)
+        if not (math.isfinite(kp) and math.isfinite(kv) and np.isfinite(p).all()):
+            raise InvalidInputError(f"LQR weights q_pos = {self.q_pos}, q_vel = {self.q_vel}, "
+                                    f"r = {self.r} overflow float64; choose weights nearer 1")
+        super().__init__(np.eye(3) * kp, np.eye(3) * kv)
+        eye = np.eye(3)
+        self.P = frozen(np.block([[p[0, 0] * eye, p[0, 1] * eye], [p[1, 0] * eye,
+                                                                    p[1, 1] * eye]]))
+        self.K = frozen(np.hstack([self.Kp, self.Kv]))
+        # roots of s^2 + kv s + kp, each three times (one pair per joint)
+        root = np.sqrt(complex(kv * kv - 4.0 * kp))
+        pair = np.array([(-kv - root) / 2.0, (-kv + root) / 2.0])
+        poles = np.repeat(pair, 3)
+        self.poles = frozen(poles.real if not poles.imag.any() else poles,
+                            dtype=np.float64 if not poles.imag.any() else np.complex128)
+
+    def __repr__(self) -> str:
+        return f"LQR(q_pos={self.q_pos!r}, q_vel={self.q_vel!r}, r={self.r!r})"
 
 
 class GainSchedule:
@@ -132,4 +197,4 @@ class GA:
         return ga.start(plant, self.config, self.seed)
 
 
-__all__ = ("EULER_HINT", "GA", "FixedGains", "GainSchedule", "StateFeedback")
+__all__ = ("EULER_HINT", "GA", "LQR", "FixedGains", "GainSchedule", "StateFeedback", "lqr_gains")

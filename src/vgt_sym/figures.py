@@ -29,7 +29,7 @@ import numpy as np
 INTEGRATOR_NAMES = MappingProxyType({"euler": "explicit Euler",
                                      "semi_implicit": "semi-implicit Euler", "rk4": "RK4"})
 COLORS = MappingProxyType({"fixed": "tab:blue", "ga-oracle": "tab:red",
-                           "ga-causal": "tab:green"})
+                           "ga-causal": "tab:green", "lqr": "tab:purple"})
 #: The start left out of the forces' scale [s] (at most this, and at most 5 % of the run).
 FORCE_START = 0.1
 DPI = 110

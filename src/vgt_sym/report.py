@@ -65,7 +65,7 @@ def section_workspace(model, out_dir: Path, progress: Progress) -> str:
 
 
 def section_cases(model, out_dir: Path, progress: Progress) -> str:
-    from .cases import CONTROLLERS, PAPER, resolve_case, run_case
+    from .cases import PAPER, REPORT_CONTROLLERS, resolve_case, run_case
     from .figures import plot_case, plot_resolution
 
     lines = [
@@ -90,7 +90,7 @@ def section_cases(model, out_dir: Path, progress: Progress) -> str:
         resolution_figure = plot_resolution(model, *resolved, out_dir, case)
         for integrator in ("euler", "semi_implicit"):
             runs = []
-            for controller in CONTROLLERS:
+            for controller in REPORT_CONTROLLERS:
                 label = f"{case} {controller} {integrator}"
                 progress(label, 0, len(resolved[0].t))
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,8 @@ Run case1 or case2, or your own path (--trajectory FILE), in closed loop: the ta
 its redundancy resolution (Eq. 19), and computed force control (Eqs. 20-21) of the plant
 M qdd + C = F + F_d with a seeded disturbance uniform in [-2, 2] N, with fixed gains (the
 paper's for a case; --kp/--kv) or gains tuned at every step by the genetic algorithm
-(ga-oracle: its prediction knows the step's disturbance; ga-causal: it does not). Prints the
+(ga-oracle: its prediction knows the step's disturbance; ga-causal: it does not), or constant
+gains from an LQR on the exact-model error dynamics (lqr; --q-pos, --q-vel, --r). Prints the
 max and RMS task-space error and the largest force.
 
 --trajectory FILE: a CSV with the header t,x,y (s, m) and optional vx,vy (m/s), ax,ay (m/s^2),
@@ -55,7 +57,8 @@ def register(sub) -> None:
                                "divide 6 s. A --trajectory's step is that of its t column")
     p.add_argument("--controller", choices=CONTROLLERS, default="fixed",
                    help="fixed: the paper's fixed gains (default); ga-oracle, ga-causal: gains "
-                        "tuned by the GA at every step")
+                        "tuned by the GA at every step; lqr: constant gains of an LQR on the "
+                        "exact-model error dynamics (weights --q-pos, --q-vel, --r)")
     p.add_argument("--integrator", default="euler", metavar="NAME",
                    help="integrator of the plant, one of the generated model's (read from its "
                         "manifest): euler (explicit, the paper's; default), semi_implicit, rk4")
@@ -65,7 +68,32 @@ def register(sub) -> None:
     task.add_gain_arguments(p, "with --controller fixed only; default: the case's (case1 "
                                "Kp 10000, Kv 800; case2 Kp 1000, Kv 900), for --trajectory "
                                "Kp 10000, Kv 800")
+    p.add_argument("--q-pos", type=_weight(True), default=None, metavar="W",
+                   help="LQR weight on the position error [1/m^2], finite > 0 (default 1e8); "
+                        "with --controller lqr only")
+    p.add_argument("--q-vel", type=_weight(False), default=None, metavar="W",
+                   help="LQR weight on the velocity error [s^2/m^2], finite >= 0 (default 2e4, "
+                        "critical damping); with --controller lqr only")
+    p.add_argument("--r", type=_weight(True), default=None, metavar="W",
+                   help="LQR weight on the commanded correction Kp e + Kv ed [s^4/m^2], "
+                        "finite > 0 (default 1). Defaults: Kp = 10000 I, Kv = 200 I, poles "
+                        "-100 1/s (double); Kp = sqrt(q_pos/r), Kv = sqrt(q_vel/r + 2 Kp)")
     p.set_defaults(func=run)
+
+
+def _weight(positive: bool):
+    """argparse type of an LQR weight: a finite number, > 0 (or >= 0 for --q-vel)."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if math.isfinite(v) and (v > 0 if positive else v >= 0):
+            return v
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not an LQR weight: give a finite number "
+            f"{'> 0' if positive else '>= 0'}, e.g. 1e8")
+    return parse
 
 
 def file_stem(case: str, controller: str, integrator: str) -> str:
@@ -99,7 +127,13 @@ def run(args: argparse.Namespace) -> int:
     kp, kv = task.gains(args)
     if args.controller != "fixed" and (kp is not None or kv is not None):
         raise UsageError("--kp and --kv are fixed gains: they apply to --controller fixed only "
-                         "(the GA chooses its own; see vgt-sym run --help)")
+                         "(the GA and the LQR choose their own; see vgt-sym run --help)")
+    weights = {k: getattr(args, k) for k in ("q_pos", "q_vel", "r")
+               if getattr(args, k) is not None}
+    if weights and args.controller != "lqr":
+        raise UsageError("--q-pos, --q-vel and --r are the LQR's weights: they apply to "
+                         "--controller lqr only (see vgt-sym run --help)")
+    lqr = weights if args.controller == "lqr" else None
     if traj is not None:
         from ..trajectories import uniform_step
 
@@ -117,10 +151,10 @@ def run(args: argparse.Namespace) -> int:
         if traj is None:
             result = run_case(model, args.case, args.controller, args.integrator, args.seed,
                               args.dt if args.dt is not None else 1e-3, progress=progress,
-                              kp=kp, kv=kv)
+                              kp=kp, kv=kv, lqr=lqr)
         else:
             result = run_trajectory(model, traj, args.controller, args.integrator, args.seed,
-                                    kp=kp, kv=kv, progress=progress)
+                                    kp=kp, kv=kv, lqr=lqr, progress=progress)
     info = {"case": result.case, "controller": result.controller,
             "integrator": result.integrator, "seed": result.seed,
             "dt": result.sim.dt if traj is not None else (args.dt or 1e-3),
@@ -128,9 +162,16 @@ def run(args: argparse.Namespace) -> int:
     if traj is not None:
         info["trajectory"] = str(args.trajectory)
         info["n_samples"] = len(traj)
-    if result.controller == "fixed":
+    if result.controller in ("fixed", "lqr"):
         info["Kp"] = result.sim.Kp[0].tolist()
         info["Kv"] = result.sim.Kv[0].tolist()
+    if result.controller == "lqr":
+        from ..controllers import LQR
+
+        ctrl = LQR(**lqr)
+        info["lqr"] = {"q_pos": ctrl.q_pos, "q_vel": ctrl.q_vel, "r": ctrl.r,
+                       "poles_re": np.real(ctrl.poles).tolist(),
+                       "poles_im": np.imag(ctrl.poles).tolist()}
     if result.sim.stroke_exit is not None:
         info["stroke_exit"] = str(result.sim.stroke_exit)
     if out is not None:
