@@ -8,9 +8,10 @@ s1..3_max, c, then m, I, rho_c of bodies 2..8). The runtime binds ``p`` once
 
 The family holds the functions of one state behind the Model's methods (the kinematics, the
 passive rates, the Jacobian, M, C and the dynamics built on them), except the linearisation
-``vgt_forward_dynamics_jac`` (1.1 s of compile on its own); the closed-loop steps, the GA's
-prediction and the redundancy resolution's functions stay baked (their C is the largest and
-parametric forms would double the one-time compile). The stroke limits are in ``p`` for the
+``vgt_forward_dynamics_jac`` (1.1 s of compile on its own), and the redundancy resolution's
+one-point functions (codegen/parametric_redundancy.py); the closed-loop steps and the GA's
+prediction stay baked (their C is the largest and parametric forms would double the one-time
+compile). The stroke limits are in ``p`` for the
 order and for the runtime's stroke checks; no function here depends on them.
 """
 
@@ -94,4 +95,6 @@ def parametric_specs(der) -> list[FunctionSpec]:
             f, f"vgt_{short} with the parameters as the input p (the parametric family)",
             {k: docs[k] for k in ins}, dict(zip(outs, out_docs))))
     assert tuple(f"vgt_{t[0]}" for t in table) == COVERED
-    return specs
+    # The redundancy resolution's functions from the same parametric inverse kinematics.
+    from .parametric_redundancy import parametric_redundancy_specs  # imports FunctionSpec too
+    return specs + parametric_redundancy_specs(p, pose_in, ex["ik"], ex["ik_mode"], P_DOC)

@@ -4,7 +4,9 @@ The task fixes the tool point ``p = (x, y)``; the plate orientation ``theta`` is
 decision variable of a point is theta: the inverse kinematics ``q(theta, p)`` (the derivation's
 ``vgt_ik``) maps the pose to the strokes, so only the stroke limits and the assembly mode
 (``vgt_ik_mode``) constrain it. Everything the runtime (``vgt_sym.redundancy``) evaluates per
-point is generated here, with the stroke box of the geometry baked in:
+point is generated here, with the stroke box of the geometry baked in (and, with the stroke box
+and geometry as the input ``params``, as the parametric family ``vgt_p_joint_limit_cost``,
+``vgt_p_red_*``: codegen/parametric_redundancy.py, the same :func:`one_point_specs`):
 
 * ``vgt_joint_limit_cost``: Eq. 19 itself, ``Phi(q)``; the one definition of the cost;
 * ``vgt_red_grid``: the cost on a grid of poses (inf where infeasible) and the signed distance
@@ -36,12 +38,18 @@ _W = ("which condition: (1, 0, 0, 0) dPhi/dtheta = 0 (no stroke at a limit), e_(
       "s_i = target (stroke i at a limit) [-]")
 
 
-def joint_limit_cost(q: ca.SX, s_min: list[float], s_max: list[float]) -> ca.SX:
+def joint_limit_cost(q: ca.SX, s_min, s_max) -> ca.SX:
     """Eq. 19: ``Phi(q) = (1/n) sum_i ((q_i - q_i*) / (q_iM - q_im))^2``, ``q* = (q_iM + q_im)/2``
-    (mid-stroke), n = 3; ``s_min``/``s_max`` are the stroke limits q_im, q_iM [m]."""
-    n = len(s_min)
-    mid = ca.DM([(lo + hi) / 2 for lo, hi in zip(s_min, s_max)])
-    scale = ca.DM([1.0 / (hi - lo) for lo, hi in zip(s_min, s_max)])
+    (mid-stroke), n = 3; ``s_min``/``s_max`` are the stroke limits q_im, q_iM [m]: numbers (the
+    baked functions: CasADi folds them in) or SX entries of the parameter vector (the
+    parametric family, codegen/parametric_redundancy.py)."""
+    n = 3
+    if isinstance(s_min, ca.SX):
+        mid = (s_min + s_max) / 2
+        scale = 1.0 / (s_max - s_min)
+    else:
+        mid = ca.DM([(lo + hi) / 2 for lo, hi in zip(s_min, s_max)])
+        scale = ca.DM([1.0 / (hi - lo) for lo, hi in zip(s_min, s_max)])
     return ca.sumsqr((q - mid) * scale) / n
 
 
@@ -51,22 +59,39 @@ def redundancy_specs(pose: ca.SX, ik: ca.SX, ik_mode: ca.SX,
     and assembly-mode signs ``ik_mode`` (SX in ``pose``) and the stroke limits in ``values``."""
     s_min = [float(values[D.S_MIN[i]]) for i in range(3)]
     s_max = [float(values[D.S_MAX[i]]) for i in range(3)]
+    return one_point_specs(pose, ik, ik_mode, s_min, s_max)
+
+
+def one_point_specs(pose: ca.SX, ik: ca.SX, ik_mode: ca.SX, s_min, s_max, *,
+                    prefix: str = "vgt_", p_in: ca.SX | None = None,
+                    p_doc: str = "") -> list[FunctionSpec]:
+    """The functions of the module docstring, named ``<prefix>joint_limit_cost``,
+    ``<prefix>red_*``. Baked (``p_in`` None): ``s_min``, ``s_max`` are numbers. Parametric
+    (codegen/parametric_redundancy.py): ``ik``, ``ik_mode`` and ``s_min``, ``s_max`` are SX in
+    the parameter vector ``p_in``, which becomes every function's last input (``p_doc``)."""
+    extra = [] if p_in is None else [p_in]
     # vgt_ik and vgt_ik_mode as built in build.py (with CSE), called on the pose (p, theta).
-    ik_fn = ca.Function("vgt_ik", [pose], [ik], OPTS)
-    mode_fn = ca.Function("vgt_ik_mode", [pose], [ik_mode], OPTS)
+    ik_fn = ca.Function("vgt_ik", [pose, *extra], [ik], OPTS)
+    mode_fn = ca.Function("vgt_ik_mode", [pose, *extra], [ik_mode], OPTS)
     th = ca.SX.sym("theta")
     p = ca.SX.sym("p", 2)
     z = ca.vertcat(p, th)
-    q = ik_fn(z)
-    s = mode_fn(z)
+    q = ik_fn(z, *extra)
+    s = mode_fn(z, *extra)
     q_in = ca.SX.sym("q", 3)
     phi = joint_limit_cost(q, s_min, s_max)  # Eq. 19
     g = ca.jacobian(phi, th)
     g_th = ca.jacobian(g, th)
     dq = ca.jacobian(q, th)
-    margin = ca.mmin(ca.fmin(q - ca.DM(s_min), ca.DM(s_max) - q))
+    lo_b = s_min if p_in is not None else ca.DM(s_min)
+    hi_b = s_max if p_in is not None else ca.DM(s_max)
+    margin = ca.mmin(ca.fmin(q - lo_b, hi_b - q))
 
     def fn(name, ins, outs, doc, in_docs, out_docs):
+        name = prefix + name[len("vgt_"):]
+        if p_in is not None:  # the parameters: the last input of every function
+            ins, in_docs = {**ins, "params": p_in}, [*in_docs, p_doc]
+            doc = f"{doc} (the parametric family: the parameters as the input params)"
         f = ca.Function(name, list(ins.values()), list(outs.values()), list(ins), list(outs),
                         OPTS)
         return FunctionSpec(f, doc, dict(zip(ins, in_docs)), dict(zip(outs, out_docs)))
@@ -120,12 +145,12 @@ def redundancy_specs(pose: ca.SX, ik: ca.SX, ik_mode: ca.SX,
     w = ca.SX.sym("w", 4)
     target = ca.SX.sym("target")
     c = w[0] * g + ca.dot(w[1:], q) - target
-    c_fun = ca.Function("c", [th, p, w, target], [c, ca.jacobian(c, th)])
+    c_fun = ca.Function("c", [th, p, w, target, *extra], [c, ca.jacobian(c, th)])
     x = th
     for _ in range(NEWTON_STEPS):
-        cv, cd = c_fun(x, p, w, target)
+        cv, cd = c_fun(x, p, w, target, *extra)
         x = x - cv / cd
-    cv, _ = c_fun(x, p, w, target)
+    cv, _ = c_fun(x, p, w, target, *extra)
     specs.append(fn("vgt_red_newton", {**tp, "w": w, "target": target},
                     {"theta_new": x, "residual": cv},
                     f"{NEWTON_STEPS} Newton steps on the optimality condition "

@@ -3,8 +3,9 @@
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
- *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py)
- *   sha256 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
+ *     parametric_redundancy.py)
+ *   sha256 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -42,9 +43,9 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -76,9 +77,9 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -110,9 +111,9 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -144,9 +145,9 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -178,9 +179,9 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -213,9 +214,9 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -248,9 +249,9 @@ int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -283,9 +284,9 @@ int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -318,9 +319,9 @@ int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -354,9 +355,9 @@ int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -390,9 +391,9 @@ int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -427,9 +428,9 @@ int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -467,9 +468,9 @@ int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -507,9 +508,9 @@ int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -551,9 +552,9 @@ int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -586,9 +587,9 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -620,9 +621,9 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -655,9 +656,9 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -689,9 +690,9 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -723,9 +724,9 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -757,9 +758,9 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -792,9 +793,9 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -828,9 +829,9 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -864,9 +865,9 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -901,9 +902,9 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -937,9 +938,9 @@ int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -976,9 +977,9 @@ int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1011,9 +1012,9 @@ int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1052,9 +1053,9 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1093,9 +1094,9 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1135,9 +1136,9 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1169,9 +1170,9 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_params(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1206,9 +1207,9 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_force(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1247,9 +1248,9 @@ int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1288,9 +1289,9 @@ int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1327,9 +1328,9 @@ int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_fitness(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1362,9 +1363,9 @@ int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_task_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1399,9 +1400,9 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1436,9 +1437,9 @@ int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1473,9 +1474,9 @@ int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1510,9 +1511,9 @@ int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1547,9 +1548,9 @@ int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1586,9 +1587,9 @@ int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1624,9 +1625,9 @@ int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1663,9 +1664,9 @@ int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1700,9 +1701,9 @@ int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1737,9 +1738,9 @@ int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1774,9 +1775,9 @@ int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1812,9 +1813,9 @@ int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1851,9 +1852,9 @@ int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1891,9 +1892,9 @@ int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1931,9 +1932,9 @@ int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1970,9 +1971,9 @@ int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2009,9 +2010,9 @@ int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2034,6 +2035,417 @@ int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
 #define vgt_p_kinetic_energy_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_p_joint_limit_cost: joint-limit-avoidance cost Phi(q) of Eq. 19 (mid-stroke q*, the stroke
+ *     box) (the parametric family: the parameters as the input params)
+ * inputs:
+ *   q       3x1       actuator lengths (s1, s2, s3) [m]
+ *   params  30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   phi     1x1       Phi [-]
+ * operations: 21 before CSE (as expression trees), 21 after CSE (as executed)
+ * batched form: vgt_p_joint_limit_cost_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_joint_limit_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_joint_limit_cost_checkout(void);
+void vgt_p_joint_limit_cost_release(int mem);
+void vgt_p_joint_limit_cost_incref(void);
+void vgt_p_joint_limit_cost_decref(void);
+casadi_int vgt_p_joint_limit_cost_n_in(void);
+casadi_int vgt_p_joint_limit_cost_n_out(void);
+casadi_real vgt_p_joint_limit_cost_default_in(casadi_int i);
+const char* vgt_p_joint_limit_cost_name_in(casadi_int i);
+const char* vgt_p_joint_limit_cost_name_out(casadi_int i);
+const casadi_int* vgt_p_joint_limit_cost_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_joint_limit_cost_sparsity_out(casadi_int i);
+int vgt_p_joint_limit_cost_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_joint_limit_cost_SZ_ARG 2
+#define vgt_p_joint_limit_cost_SZ_RES 1
+#define vgt_p_joint_limit_cost_SZ_IW 0
+#define vgt_p_joint_limit_cost_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_grid: Eq. 19 at a pose: (Phi, or inf where infeasible; signed distance of the nearest
+ *     stroke into its limits, <= -1 in the other assembly mode) (the parametric family: the
+ *     parameters as the input params)
+ * inputs:
+ *   pose    3x1       (x, y, theta) [m, m, rad]
+ *   params  30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   out     2x1       (Phi [-], distance [m])
+ * operations: 669 before CSE (as expression trees), 69 after CSE (as executed)
+ * batched form: vgt_p_red_grid_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_grid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_grid_checkout(void);
+void vgt_p_red_grid_release(int mem);
+void vgt_p_red_grid_incref(void);
+void vgt_p_red_grid_decref(void);
+casadi_int vgt_p_red_grid_n_in(void);
+casadi_int vgt_p_red_grid_n_out(void);
+casadi_real vgt_p_red_grid_default_in(casadi_int i);
+const char* vgt_p_red_grid_name_in(casadi_int i);
+const char* vgt_p_red_grid_name_out(casadi_int i);
+const casadi_int* vgt_p_red_grid_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_grid_sparsity_out(casadi_int i);
+int vgt_p_red_grid_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_grid_SZ_ARG 2
+#define vgt_p_red_grid_SZ_RES 1
+#define vgt_p_red_grid_SZ_IW 0
+#define vgt_p_red_grid_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_f: NLP cost of one point: Phi(q(theta, p)), Eq. 19 (the parametric family: the
+ *     parameters as the input params)
+ * inputs:
+ *   theta   1x1       plate orientation theta [rad]
+ *   p       2x1       task point (x, y) of the tool point O2 [m]
+ *   params  30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   phi     1x1       Phi [-]
+ * operations: 54 before CSE (as expression trees), 43 after CSE (as executed)
+ * batched form: vgt_p_red_f_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_f_checkout(void);
+void vgt_p_red_f_release(int mem);
+void vgt_p_red_f_incref(void);
+void vgt_p_red_f_decref(void);
+casadi_int vgt_p_red_f_n_in(void);
+casadi_int vgt_p_red_f_n_out(void);
+casadi_real vgt_p_red_f_default_in(casadi_int i);
+const char* vgt_p_red_f_name_in(casadi_int i);
+const char* vgt_p_red_f_name_out(casadi_int i);
+const casadi_int* vgt_p_red_f_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_f_sparsity_out(casadi_int i);
+int vgt_p_red_f_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_f_SZ_ARG 3
+#define vgt_p_red_f_SZ_RES 1
+#define vgt_p_red_f_SZ_IW 0
+#define vgt_p_red_f_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_g: NLP constraints of one point: the strokes q(theta, p) (the parametric family: the
+ *     parameters as the input params)
+ * inputs:
+ *   theta   1x1       plate orientation theta [rad]
+ *   p       2x1       task point (x, y) of the tool point O2 [m]
+ *   params  30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   q       3x1       actuator lengths (s1, s2, s3) [m]
+ * operations: 33 before CSE (as expression trees), 22 after CSE (as executed)
+ * batched form: vgt_p_red_g_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_g(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_g_checkout(void);
+void vgt_p_red_g_release(int mem);
+void vgt_p_red_g_incref(void);
+void vgt_p_red_g_decref(void);
+casadi_int vgt_p_red_g_n_in(void);
+casadi_int vgt_p_red_g_n_out(void);
+casadi_real vgt_p_red_g_default_in(casadi_int i);
+const char* vgt_p_red_g_name_in(casadi_int i);
+const char* vgt_p_red_g_name_out(casadi_int i);
+const casadi_int* vgt_p_red_g_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_g_sparsity_out(casadi_int i);
+int vgt_p_red_g_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_g_SZ_ARG 3
+#define vgt_p_red_g_SZ_RES 1
+#define vgt_p_red_g_SZ_IW 0
+#define vgt_p_red_g_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_gf: NLP cost and its gradient dPhi/dtheta (the parametric family: the parameters as
+ *     the input params)
+ * inputs:
+ *   theta   1x1       plate orientation theta [rad]
+ *   p       2x1       task point (x, y) of the tool point O2 [m]
+ *   params  30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   phi     1x1       Phi [-]
+ *   g       1x1       dPhi/dtheta [1/rad]
+ * operations: 204 before CSE (as expression trees), 74 after CSE (as executed)
+ * batched form: vgt_p_red_gf_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_gf(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_gf_checkout(void);
+void vgt_p_red_gf_release(int mem);
+void vgt_p_red_gf_incref(void);
+void vgt_p_red_gf_decref(void);
+casadi_int vgt_p_red_gf_n_in(void);
+casadi_int vgt_p_red_gf_n_out(void);
+casadi_real vgt_p_red_gf_default_in(casadi_int i);
+const char* vgt_p_red_gf_name_in(casadi_int i);
+const char* vgt_p_red_gf_name_out(casadi_int i);
+const casadi_int* vgt_p_red_gf_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_gf_sparsity_out(casadi_int i);
+int vgt_p_red_gf_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_gf_SZ_ARG 3
+#define vgt_p_red_gf_SZ_RES 2
+#define vgt_p_red_gf_SZ_IW 0
+#define vgt_p_red_gf_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_jg: NLP constraints and their Jacobian dq/dtheta (the parametric family: the
+ *     parameters as the input params)
+ * inputs:
+ *   theta      1x1       plate orientation theta [rad]
+ *   p          2x1       task point (x, y) of the tool point O2 [m]
+ *   params     30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max,
+ *       c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   q          3x1       actuator lengths (s1, s2, s3) [m]
+ *   dq_dtheta  3x1       dq/dtheta [m/rad]
+ * operations: 120 before CSE (as expression trees), 41 after CSE (as executed)
+ * batched form: vgt_p_red_jg_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_jg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_jg_checkout(void);
+void vgt_p_red_jg_release(int mem);
+void vgt_p_red_jg_incref(void);
+void vgt_p_red_jg_decref(void);
+casadi_int vgt_p_red_jg_n_in(void);
+casadi_int vgt_p_red_jg_n_out(void);
+casadi_real vgt_p_red_jg_default_in(casadi_int i);
+const char* vgt_p_red_jg_name_in(casadi_int i);
+const char* vgt_p_red_jg_name_out(casadi_int i);
+const casadi_int* vgt_p_red_jg_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_jg_sparsity_out(casadi_int i);
+int vgt_p_red_jg_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_jg_SZ_ARG 3
+#define vgt_p_red_jg_SZ_RES 2
+#define vgt_p_red_jg_SZ_IW 0
+#define vgt_p_red_jg_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_h: Hessian of the Lagrangian sigma Phi + lam^T q in theta (the parametric family: the
+ *     parameters as the input params)
+ * inputs:
+ *   theta   1x1       plate orientation theta [rad]
+ *   p       2x1       task point (x, y) of the tool point O2 [m]
+ *   sigma   1x1       cost multiplier sigma [-]
+ *   lam     3x1       stroke multipliers lam [1/m]
+ *   params  30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   hess    1x1       d2L/dtheta2 [1/rad^2]
+ * operations: 973 before CSE (as expression trees), 125 after CSE (as executed)
+ * batched form: vgt_p_red_h_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_h(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_h_checkout(void);
+void vgt_p_red_h_release(int mem);
+void vgt_p_red_h_incref(void);
+void vgt_p_red_h_decref(void);
+casadi_int vgt_p_red_h_n_in(void);
+casadi_int vgt_p_red_h_n_out(void);
+casadi_real vgt_p_red_h_default_in(casadi_int i);
+const char* vgt_p_red_h_name_in(casadi_int i);
+const char* vgt_p_red_h_name_out(casadi_int i);
+const casadi_int* vgt_p_red_h_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_h_sparsity_out(casadi_int i);
+int vgt_p_red_h_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_h_SZ_ARG 5
+#define vgt_p_red_h_SZ_RES 1
+#define vgt_p_red_h_SZ_IW 0
+#define vgt_p_red_h_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_eval: a point's strokes, assembly-mode signs, cost and derivatives (KKT check) (the
+ *     parametric family: the parameters as the input params)
+ * inputs:
+ *   theta      1x1       plate orientation theta [rad]
+ *   p          2x1       task point (x, y) of the tool point O2 [m]
+ *   params     30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max,
+ *       c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   q          3x1       actuator lengths (s1, s2, s3) [m]
+ *   mode       2x1       (B11_y [m], cross [m^2]), both > 0 in mode
+ *   phi        1x1       Phi [-]
+ *   g          1x1       dPhi/dtheta [1/rad]
+ *   g_theta    1x1       d2Phi/dtheta2 [1/rad^2]
+ *   dq_dtheta  3x1       dq/dtheta [m/rad]
+ * operations: 956 before CSE (as expression trees), 133 after CSE (as executed)
+ * batched form: vgt_p_red_eval_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_eval_checkout(void);
+void vgt_p_red_eval_release(int mem);
+void vgt_p_red_eval_incref(void);
+void vgt_p_red_eval_decref(void);
+casadi_int vgt_p_red_eval_n_in(void);
+casadi_int vgt_p_red_eval_n_out(void);
+casadi_real vgt_p_red_eval_default_in(casadi_int i);
+const char* vgt_p_red_eval_name_in(casadi_int i);
+const char* vgt_p_red_eval_name_out(casadi_int i);
+const casadi_int* vgt_p_red_eval_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_eval_sparsity_out(casadi_int i);
+int vgt_p_red_eval_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_eval_SZ_ARG 3
+#define vgt_p_red_eval_SZ_RES 6
+#define vgt_p_red_eval_SZ_IW 0
+#define vgt_p_red_eval_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_newton: 3 Newton steps on the optimality condition w0 dPhi/dtheta + w[1:] . q - target
+ *     = 0 (the parametric family: the parameters as the input params)
+ * inputs:
+ *   theta      1x1       plate orientation theta [rad]
+ *   p          2x1       task point (x, y) of the tool point O2 [m]
+ *   w          4x1       which condition: (1, 0, 0, 0) dPhi/dtheta = 0 (no stroke at a limit),
+ *       e_(i+1) s_i = target (stroke i at a limit) [-]
+ *   target     1x1       the limit of the active stroke (0 for a free point) [m]
+ *   params     30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max,
+ *       c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   theta_new  1x1       theta after the steps [rad]
+ *   residual   1x1       residual there [1/rad or m]
+ * operations: 745022168 before CSE (as expression trees), 466 after CSE (as executed)
+ * batched form: vgt_p_red_newton_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_newton_checkout(void);
+void vgt_p_red_newton_release(int mem);
+void vgt_p_red_newton_incref(void);
+void vgt_p_red_newton_decref(void);
+casadi_int vgt_p_red_newton_n_in(void);
+casadi_int vgt_p_red_newton_n_out(void);
+casadi_real vgt_p_red_newton_default_in(casadi_int i);
+const char* vgt_p_red_newton_name_in(casadi_int i);
+const char* vgt_p_red_newton_name_out(casadi_int i);
+const casadi_int* vgt_p_red_newton_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_newton_sparsity_out(casadi_int i);
+int vgt_p_red_newton_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_newton_SZ_ARG 5
+#define vgt_p_red_newton_SZ_RES 2
+#define vgt_p_red_newton_SZ_IW 0
+#define vgt_p_red_newton_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_rates: joint rates of the resolved trajectory by implicit differentiation of the
+ *     optimality condition (paper section 2.3.1) (the parametric family: the parameters as the
+ *     input params)
+ * inputs:
+ *   theta     1x1       plate orientation theta [rad]
+ *   p         2x1       task point (x, y) of the tool point O2 [m]
+ *   pd        2x1       task velocity (xdot, ydot) [m/s]
+ *   pdd       2x1       task acceleration (xddot, yddot) [m/s^2]
+ *   w         4x1       which condition: (1, 0, 0, 0) dPhi/dtheta = 0 (no stroke at a limit),
+ *       e_(i+1) s_i = target (stroke i at a limit) [-]
+ *   params    30x1      the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max,
+ *       c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   q         3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd        3x1       actuator rates [m/s]
+ *   qdd       3x1       actuator accelerations [m/s^2]
+ *   theta_d   1x1       theta_dot [rad/s]
+ *   theta_dd  1x1       theta_ddot [rad/s^2]
+ * operations: 2319351 before CSE (as expression trees), 415 after CSE (as executed)
+ * batched form: vgt_p_red_rates_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_rates_checkout(void);
+void vgt_p_red_rates_release(int mem);
+void vgt_p_red_rates_incref(void);
+void vgt_p_red_rates_decref(void);
+casadi_int vgt_p_red_rates_n_in(void);
+casadi_int vgt_p_red_rates_n_out(void);
+casadi_real vgt_p_red_rates_default_in(casadi_int i);
+const char* vgt_p_red_rates_name_in(casadi_int i);
+const char* vgt_p_red_rates_name_out(casadi_int i);
+const casadi_int* vgt_p_red_rates_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_rates_sparsity_out(casadi_int i);
+int vgt_p_red_rates_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_rates_SZ_ARG 6
+#define vgt_p_red_rates_SZ_RES 5
+#define vgt_p_red_rates_SZ_IW 0
+#define vgt_p_red_rates_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_passive_map: vgt_passive for 1024 states per call, state k in column (block) k of every
  *     argument
  * inputs:
@@ -2043,9 +2455,9 @@ int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2077,9 +2489,9 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2110,9 +2522,9 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2143,9 +2555,9 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2177,9 +2589,9 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2211,9 +2623,9 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2245,9 +2657,9 @@ int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2279,9 +2691,9 @@ int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2313,9 +2725,9 @@ int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2349,9 +2761,9 @@ int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2385,9 +2797,9 @@ int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2421,9 +2833,9 @@ int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2461,9 +2873,9 @@ int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2500,9 +2912,9 @@ int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2543,9 +2955,9 @@ int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2578,9 +2990,9 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2612,9 +3024,9 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2647,9 +3059,9 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2681,9 +3093,9 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2715,9 +3127,9 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2749,9 +3161,9 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2783,9 +3195,9 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2818,9 +3230,9 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2854,9 +3266,9 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2890,9 +3302,9 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2925,9 +3337,9 @@ int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2963,9 +3375,9 @@ int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2998,9 +3410,9 @@ int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3038,9 +3450,9 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3079,9 +3491,9 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3120,9 +3532,9 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3160,9 +3572,9 @@ int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3200,9 +3612,9 @@ int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3235,9 +3647,9 @@ int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3272,9 +3684,9 @@ int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3309,9 +3721,9 @@ int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3345,9 +3757,9 @@ int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3381,9 +3793,9 @@ int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3418,9 +3830,9 @@ int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3456,9 +3868,9 @@ int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3493,9 +3905,9 @@ int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3531,9 +3943,9 @@ int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3568,9 +3980,9 @@ int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3605,9 +4017,9 @@ int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3642,9 +4054,9 @@ int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3680,9 +4092,9 @@ int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3718,9 +4130,9 @@ int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3757,9 +4169,9 @@ int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3796,9 +4208,9 @@ int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3834,9 +4246,9 @@ int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3872,9 +4284,9 @@ int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3895,6 +4307,405 @@ int vgt_p_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 #define vgt_p_kinetic_energy_map_SZ_RES 3
 #define vgt_p_kinetic_energy_map_SZ_IW 0
 #define vgt_p_kinetic_energy_map_SZ_W 1082
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_joint_limit_cost_map: vgt_p_joint_limit_cost for 1024 states per call, state k in column
+ *     (block) k of every argument
+ * inputs:
+ *   q       3x1024    actuator lengths (s1, s2, s3) [m]
+ *   params  30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   phi     1x1024    Phi [-]
+ * operations: those of vgt_p_joint_limit_cost for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_joint_limit_cost_map_checkout(void);
+void vgt_p_joint_limit_cost_map_release(int mem);
+void vgt_p_joint_limit_cost_map_incref(void);
+void vgt_p_joint_limit_cost_map_decref(void);
+casadi_int vgt_p_joint_limit_cost_map_n_in(void);
+casadi_int vgt_p_joint_limit_cost_map_n_out(void);
+casadi_real vgt_p_joint_limit_cost_map_default_in(casadi_int i);
+const char* vgt_p_joint_limit_cost_map_name_in(casadi_int i);
+const char* vgt_p_joint_limit_cost_map_name_out(casadi_int i);
+const casadi_int* vgt_p_joint_limit_cost_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_joint_limit_cost_map_sparsity_out(casadi_int i);
+int vgt_p_joint_limit_cost_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_joint_limit_cost_map_SZ_ARG 6
+#define vgt_p_joint_limit_cost_map_SZ_RES 3
+#define vgt_p_joint_limit_cost_map_SZ_IW 0
+#define vgt_p_joint_limit_cost_map_SZ_W 1030
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_grid_map: vgt_p_red_grid for 1024 states per call, state k in column (block) k of
+ *     every argument
+ * inputs:
+ *   pose    3x1024    (x, y, theta) [m, m, rad]
+ *   params  30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   out     2x1024    (Phi [-], distance [m])
+ * operations: those of vgt_p_red_grid for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_grid_map_checkout(void);
+void vgt_p_red_grid_map_release(int mem);
+void vgt_p_red_grid_map_incref(void);
+void vgt_p_red_grid_map_decref(void);
+casadi_int vgt_p_red_grid_map_n_in(void);
+casadi_int vgt_p_red_grid_map_n_out(void);
+casadi_real vgt_p_red_grid_map_default_in(casadi_int i);
+const char* vgt_p_red_grid_map_name_in(casadi_int i);
+const char* vgt_p_red_grid_map_name_out(casadi_int i);
+const casadi_int* vgt_p_red_grid_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_grid_map_sparsity_out(casadi_int i);
+int vgt_p_red_grid_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_grid_map_SZ_ARG 6
+#define vgt_p_red_grid_map_SZ_RES 3
+#define vgt_p_red_grid_map_SZ_IW 0
+#define vgt_p_red_grid_map_SZ_W 2062
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_f_map: vgt_p_red_f for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   theta   1x1024    plate orientation theta [rad]
+ *   p       2x1024    task point (x, y) of the tool point O2 [m]
+ *   params  30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   phi     1x1024    Phi [-]
+ * operations: those of vgt_p_red_f for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_f_map_checkout(void);
+void vgt_p_red_f_map_release(int mem);
+void vgt_p_red_f_map_incref(void);
+void vgt_p_red_f_map_decref(void);
+casadi_int vgt_p_red_f_map_n_in(void);
+casadi_int vgt_p_red_f_map_n_out(void);
+casadi_real vgt_p_red_f_map_default_in(casadi_int i);
+const char* vgt_p_red_f_map_name_in(casadi_int i);
+const char* vgt_p_red_f_map_name_out(casadi_int i);
+const casadi_int* vgt_p_red_f_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_f_map_sparsity_out(casadi_int i);
+int vgt_p_red_f_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_f_map_SZ_ARG 9
+#define vgt_p_red_f_map_SZ_RES 3
+#define vgt_p_red_f_map_SZ_IW 0
+#define vgt_p_red_f_map_SZ_W 1035
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_g_map: vgt_p_red_g for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   theta   1x1024    plate orientation theta [rad]
+ *   p       2x1024    task point (x, y) of the tool point O2 [m]
+ *   params  30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   q       3x1024    actuator lengths (s1, s2, s3) [m]
+ * operations: those of vgt_p_red_g for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_g_map_checkout(void);
+void vgt_p_red_g_map_release(int mem);
+void vgt_p_red_g_map_incref(void);
+void vgt_p_red_g_map_decref(void);
+casadi_int vgt_p_red_g_map_n_in(void);
+casadi_int vgt_p_red_g_map_n_out(void);
+casadi_real vgt_p_red_g_map_default_in(casadi_int i);
+const char* vgt_p_red_g_map_name_in(casadi_int i);
+const char* vgt_p_red_g_map_name_out(casadi_int i);
+const casadi_int* vgt_p_red_g_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_g_map_sparsity_out(casadi_int i);
+int vgt_p_red_g_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_g_map_SZ_ARG 9
+#define vgt_p_red_g_map_SZ_RES 3
+#define vgt_p_red_g_map_SZ_IW 0
+#define vgt_p_red_g_map_SZ_W 3080
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_gf_map: vgt_p_red_gf for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   theta   1x1024    plate orientation theta [rad]
+ *   p       2x1024    task point (x, y) of the tool point O2 [m]
+ *   params  30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   phi     1x1024    Phi [-]
+ *   g       1x1024    dPhi/dtheta [1/rad]
+ * operations: those of vgt_p_red_gf for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_gf_map_checkout(void);
+void vgt_p_red_gf_map_release(int mem);
+void vgt_p_red_gf_map_incref(void);
+void vgt_p_red_gf_map_decref(void);
+casadi_int vgt_p_red_gf_map_n_in(void);
+casadi_int vgt_p_red_gf_map_n_out(void);
+casadi_real vgt_p_red_gf_map_default_in(casadi_int i);
+const char* vgt_p_red_gf_map_name_in(casadi_int i);
+const char* vgt_p_red_gf_map_name_out(casadi_int i);
+const casadi_int* vgt_p_red_gf_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_gf_map_sparsity_out(casadi_int i);
+int vgt_p_red_gf_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_gf_map_SZ_ARG 9
+#define vgt_p_red_gf_map_SZ_RES 6
+#define vgt_p_red_gf_map_SZ_IW 0
+#define vgt_p_red_gf_map_SZ_W 2067
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_jg_map: vgt_p_red_jg for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   theta      1x1024    plate orientation theta [rad]
+ *   p          2x1024    task point (x, y) of the tool point O2 [m]
+ *   params     30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max,
+ *       c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   q          3x1024    actuator lengths (s1, s2, s3) [m]
+ *   dq_dtheta  3x1024    dq/dtheta [m/rad]
+ * operations: those of vgt_p_red_jg for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_jg_map_checkout(void);
+void vgt_p_red_jg_map_release(int mem);
+void vgt_p_red_jg_map_incref(void);
+void vgt_p_red_jg_map_decref(void);
+casadi_int vgt_p_red_jg_map_n_in(void);
+casadi_int vgt_p_red_jg_map_n_out(void);
+casadi_real vgt_p_red_jg_map_default_in(casadi_int i);
+const char* vgt_p_red_jg_map_name_in(casadi_int i);
+const char* vgt_p_red_jg_map_name_out(casadi_int i);
+const casadi_int* vgt_p_red_jg_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_jg_map_sparsity_out(casadi_int i);
+int vgt_p_red_jg_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_jg_map_SZ_ARG 9
+#define vgt_p_red_jg_map_SZ_RES 6
+#define vgt_p_red_jg_map_SZ_IW 0
+#define vgt_p_red_jg_map_SZ_W 6155
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_h_map: vgt_p_red_h for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   theta   1x1024    plate orientation theta [rad]
+ *   p       2x1024    task point (x, y) of the tool point O2 [m]
+ *   sigma   1x1024    cost multiplier sigma [-]
+ *   lam     3x1024    stroke multipliers lam [1/m]
+ *   params  30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max, c,
+ *       m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   hess    1x1024    d2L/dtheta2 [1/rad^2]
+ * operations: those of vgt_p_red_h for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_h_map_checkout(void);
+void vgt_p_red_h_map_release(int mem);
+void vgt_p_red_h_map_incref(void);
+void vgt_p_red_h_map_decref(void);
+casadi_int vgt_p_red_h_map_n_in(void);
+casadi_int vgt_p_red_h_map_n_out(void);
+casadi_real vgt_p_red_h_map_default_in(casadi_int i);
+const char* vgt_p_red_h_map_name_in(casadi_int i);
+const char* vgt_p_red_h_map_name_out(casadi_int i);
+const casadi_int* vgt_p_red_h_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_h_map_sparsity_out(casadi_int i);
+int vgt_p_red_h_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_h_map_SZ_ARG 15
+#define vgt_p_red_h_map_SZ_RES 3
+#define vgt_p_red_h_map_SZ_IW 0
+#define vgt_p_red_h_map_SZ_W 1044
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_eval_map: vgt_p_red_eval for 1024 states per call, state k in column (block) k of
+ *     every argument
+ * inputs:
+ *   theta      1x1024    plate orientation theta [rad]
+ *   p          2x1024    task point (x, y) of the tool point O2 [m]
+ *   params     30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max,
+ *       c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   q          3x1024    actuator lengths (s1, s2, s3) [m]
+ *   mode       2x1024    (B11_y [m], cross [m^2]), both > 0 in mode
+ *   phi        1x1024    Phi [-]
+ *   g          1x1024    dPhi/dtheta [1/rad]
+ *   g_theta    1x1024    d2Phi/dtheta2 [1/rad^2]
+ *   dq_dtheta  3x1024    dq/dtheta [m/rad]
+ * operations: those of vgt_p_red_eval for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_eval_map_checkout(void);
+void vgt_p_red_eval_map_release(int mem);
+void vgt_p_red_eval_map_incref(void);
+void vgt_p_red_eval_map_decref(void);
+casadi_int vgt_p_red_eval_map_n_in(void);
+casadi_int vgt_p_red_eval_map_n_out(void);
+casadi_real vgt_p_red_eval_map_default_in(casadi_int i);
+const char* vgt_p_red_eval_map_name_in(casadi_int i);
+const char* vgt_p_red_eval_map_name_out(casadi_int i);
+const casadi_int* vgt_p_red_eval_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_eval_map_sparsity_out(casadi_int i);
+int vgt_p_red_eval_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_eval_map_SZ_ARG 9
+#define vgt_p_red_eval_map_SZ_RES 18
+#define vgt_p_red_eval_map_SZ_IW 0
+#define vgt_p_red_eval_map_SZ_W 11289
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_newton_map: vgt_p_red_newton for 1024 states per call, state k in column (block) k of
+ *     every argument
+ * inputs:
+ *   theta      1x1024    plate orientation theta [rad]
+ *   p          2x1024    task point (x, y) of the tool point O2 [m]
+ *   w          4x1024    which condition: (1, 0, 0, 0) dPhi/dtheta = 0 (no stroke at a limit),
+ *       e_(i+1) s_i = target (stroke i at a limit) [-]
+ *   target     1x1024    the limit of the active stroke (0 for a free point) [m]
+ *   params     30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max,
+ *       c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   theta_new  1x1024    theta after the steps [rad]
+ *   residual   1x1024    residual there [1/rad or m]
+ * operations: those of vgt_p_red_newton for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_newton_map_checkout(void);
+void vgt_p_red_newton_map_release(int mem);
+void vgt_p_red_newton_map_incref(void);
+void vgt_p_red_newton_map_decref(void);
+casadi_int vgt_p_red_newton_map_n_in(void);
+casadi_int vgt_p_red_newton_map_n_out(void);
+casadi_real vgt_p_red_newton_map_default_in(casadi_int i);
+const char* vgt_p_red_newton_map_name_in(casadi_int i);
+const char* vgt_p_red_newton_map_name_out(casadi_int i);
+const casadi_int* vgt_p_red_newton_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_newton_map_sparsity_out(casadi_int i);
+int vgt_p_red_newton_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_newton_map_SZ_ARG 15
+#define vgt_p_red_newton_map_SZ_RES 6
+#define vgt_p_red_newton_map_SZ_IW 0
+#define vgt_p_red_newton_map_SZ_W 2089
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_red_rates_map: vgt_p_red_rates for 1024 states per call, state k in column (block) k of
+ *     every argument
+ * inputs:
+ *   theta     1x1024    plate orientation theta [rad]
+ *   p         2x1024    task point (x, y) of the tool point O2 [m]
+ *   pd        2x1024    task velocity (xdot, ydot) [m/s]
+ *   pdd       2x1024    task acceleration (xddot, yddot) [m/s^2]
+ *   w         4x1024    which condition: (1, 0, 0, 0) dPhi/dtheta = 0 (no stroke at a limit),
+ *       e_(i+1) s_i = target (stroke i at a limit) [-]
+ *   params    30x1024   the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max, s2_max, s3_max,
+ *       c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6, rho_c6, m7, I7,
+ *       rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   q         3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd        3x1024    actuator rates [m/s]
+ *   qdd       3x1024    actuator accelerations [m/s^2]
+ *   theta_d   1x1024    theta_dot [rad/s]
+ *   theta_dd  1x1024    theta_ddot [rad/s^2]
+ * operations: those of vgt_p_red_rates for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_red_rates_map_checkout(void);
+void vgt_p_red_rates_map_release(int mem);
+void vgt_p_red_rates_map_incref(void);
+void vgt_p_red_rates_map_decref(void);
+casadi_int vgt_p_red_rates_map_n_in(void);
+casadi_int vgt_p_red_rates_map_n_out(void);
+casadi_real vgt_p_red_rates_map_default_in(casadi_int i);
+const char* vgt_p_red_rates_map_name_in(casadi_int i);
+const char* vgt_p_red_rates_map_name_out(casadi_int i);
+const casadi_int* vgt_p_red_rates_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_red_rates_map_sparsity_out(casadi_int i);
+int vgt_p_red_rates_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_red_rates_map_SZ_ARG 18
+#define vgt_p_red_rates_map_SZ_RES 15
+#define vgt_p_red_rates_map_SZ_IW 0
+#define vgt_p_red_rates_map_SZ_W 11323
 void vgt_model_casadi_version(int* major, int* minor, int* patch);
 int vgt_model_casadi_int_size(void);
 int vgt_model_casadi_real_size(void);

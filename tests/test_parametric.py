@@ -18,6 +18,7 @@ import pytest
 import vgt_sym
 from codegen import build as cg_build
 from codegen import parametric as cg_parametric
+from codegen import parametric_redundancy as cg_parametric_redundancy
 from codegen.geometry import GeometryError, load_geometry
 from tests.conftest import GEOMETRY, ROOT
 from vgt_sym import param_rules, parametric
@@ -109,7 +110,7 @@ def _compare(baked, param, q, qd, f, tol):
 
 def test_the_family_and_its_order_match_codegen(model):
     assert param_rules.PARAM_NAMES == cg_build.PARAM_NAMES
-    assert parametric.COVERED == cg_parametric.COVERED
+    assert parametric.COVERED == cg_parametric.COVERED + cg_parametric_redundancy.COVERED
     names = {e["name"] for e in model.manifest["functions"]}
     assert {parametric.parametric_name(n) for n in parametric.COVERED} <= names
     pm = model.with_params()
@@ -220,7 +221,7 @@ def test_functions_outside_the_family_are_named(model):
     with pytest.raises(KeyError, match="not in the parametric family.*make codegen"):
         pm.forward_dynamics_jacobian(q, qd, np.zeros(3))
     with pytest.raises(KeyError, match="not in the parametric family"):
-        pm.function("vgt_red_eval")
+        pm.function("vgt_cfc_force")
     with pytest.raises(KeyError, match="not in the parametric family"):
         pm.casadi("vgt_cfc_step_euler")
 

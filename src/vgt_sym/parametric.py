@@ -12,10 +12,13 @@ Covered: every method of the ``Model`` but ``forward_dynamics_jacobian`` (``pass
 ``closure``, ``fk``, ``ik``, ``loop_residual``, ``passive_rates``, ``passive_acc_bias``,
 ``jacobian``, ``jacobian_det``, ``mass_matrix``, ``bias``, ``mc``, ``forward_dynamics``,
 ``inverse_dynamics``, ``task_acc_bias``, ``kinetic_energy``, and the NumPy ``assembles``,
-``in_strokes``), and :mod:`vgt_sym.workspace`, which needs no other function. Not covered (a
+``in_strokes``), :mod:`vgt_sym.workspace`, which needs no other function, and the redundancy
+resolution (:mod:`vgt_sym.redundancy`, ``cases.resolve_trajectory``): its one-point functions
+(:data:`REDUNDANCY`, Eq. 19 with this model's stroke limits) have parametric forms
+``vgt_p_joint_limit_cost``, ``vgt_p_red_*`` (codegen/parametric_redundancy.py). Not covered (a
 ``KeyError`` naming the family): ``forward_dynamics_jacobian`` and everything built on the
-baked-only functions (closed-loop steps and ``simulate``, the GA, the redundancy resolution):
-for those, regenerate the code for the parameters (``make codegen GEOMETRY=... OUT=...``).
+baked-only functions (closed-loop steps and ``simulate``, the GA): for those, regenerate the
+code for the parameters (``make codegen GEOMETRY=... OUT=...``).
 """
 
 from __future__ import annotations
@@ -39,6 +42,12 @@ COVERED = ("vgt_passive", "vgt_closure", "vgt_fk", "vgt_ik", "vgt_ik_mode", "vgt
            "vgt_passive_rates", "vgt_passive_acc_bias", "vgt_jacobian", "vgt_jacobian_det",
            "vgt_mass_matrix", "vgt_bias", "vgt_mc", "vgt_forward_dynamics",
            "vgt_inverse_dynamics", "vgt_task_acc_bias", "vgt_kinetic_energy")
+# The redundancy resolution's one-point functions with a parametric form (their last input is
+# the parameter vector, named params: p is the task point there;
+# codegen/parametric_redundancy.py's COVERED).
+REDUNDANCY = ("vgt_joint_limit_cost", "vgt_red_grid", "vgt_red_f", "vgt_red_g", "vgt_red_gf",
+              "vgt_red_jg", "vgt_red_h", "vgt_red_eval", "vgt_red_newton", "vgt_red_rates")
+COVERED = (*COVERED, *REDUNDANCY)
 
 
 def parametric_name(name: str) -> str:
@@ -167,4 +176,4 @@ def with_params(model: Model, changes: dict) -> ParametricModel:
     return ParametricModel(base, values)
 
 
-__all__ = ("COVERED", "ParametricModel", "with_params")
+__all__ = ("COVERED", "REDUNDANCY", "ParametricModel", "with_params")

@@ -4,7 +4,9 @@ range. It lives in the Data (one per thread), so it needs no lock: a Data is not
 
 Nothing here generates or compiles code: the functions are the model's generated ones
 (``vgt_red_*`` in ``generated/``, compiled with the model's library or its serialized SX
-fallback), and the solvers are ``nlpsol`` over them (:func:`.formulation.nlp_solver`).
+fallback; for a :class:`~vgt_sym.parametric.ParametricModel` the parametric ``vgt_p_red_*``
+with its parameters bound), and the solvers are ``nlpsol`` over them
+(:func:`.formulation.nlp_solver`).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from ..data import Data
 from ..errors import GeneratedCodeError
 from ..evaluate import BatchEvaluator
 from ..model import Model
+from ..parametric import ParametricModel
 from .formulation import COST_FUNCTION, NLP_FUNCTIONS, FloatArray, nlp_solver, theta_range
 
 # The one-point functions evaluated over many points (through their generated C maps).
@@ -29,7 +32,11 @@ _RUNTIME_CHUNK = 1024  # rows per call of a runtime map (the serialized backend 
 
 
 def _batch(model: Model, name: str) -> BatchEvaluator:
-    """A batch evaluator of ``name``: its generated C map if the model has one."""
+    """A batch evaluator of ``name``: its generated C map if the model has one (a
+    :class:`~vgt_sym.parametric.ParametricModel`: the map of ``vgt_p_<name>`` with its
+    parameters bound once)."""
+    if isinstance(model, ParametricModel):
+        return model._new_batch(name)
     f = model.function(name)
     try:
         mapped = model.function(f"{name}_map")
