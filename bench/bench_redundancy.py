@@ -108,6 +108,19 @@ def run() -> list[str]:
     t_big = best_time(lambda: redundancy.resolve_trajectory(model, big), repeat=2)
     out.append(line(f"resolve (method='nlp'), case 2 at 0.1 ms, N={len(big)}",
                     f"{t_big * 1e3:.0f} ms", f"{t_big / len(big) * 1e6:.1f} us/point"))
+    # The parametric family's resolution (vgt_p_red_*): at the file's parameters, and at
+    # another design (the one-point functions with p bound once, the same code path).
+    pm = model.with_params()
+    res_p = redundancy.resolve_trajectory(pm, traj)
+    t_par = best_time(lambda: redundancy.resolve_trajectory(pm, traj), repeat=5)
+    d_par = np.abs(res_p.q - res.q).max()
+    out.append(line(f"resolve on model.with_params() (vgt_p_red_*), N={n}, steady",
+                    f"{t_par * 1e3:.1f} ms", f"{t_par / t_nlp:.2f}x baked, max |dq| {d_par:.1e} m"))
+    other = model.with_params(b=0.15, d=0.125)
+    redundancy.resolve_trajectory(other, traj)
+    t_oth = best_time(lambda: redundancy.resolve_trajectory(other, traj), repeat=3)
+    out.append(line(f"resolve on model.with_params(b=0.15, d=0.125), N={n}",
+                    f"{t_oth * 1e3:.1f} ms", f"{t_oth / t_nlp:.2f}x baked (another design)"))
     goal = t_nlp < 1.0 and t_base / t_nlp >= 20 and dcost <= 1e-8
     out.append(line("goal: < 1 s, >= 20x SLSQP, same cost to 1e-8",
                     "met" if goal else "NOT met"))
