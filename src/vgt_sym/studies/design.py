@@ -129,26 +129,43 @@ def section(results: dict) -> str:
     marked = [(row, _marked(row)) for row in rows]
     marked = [(row, why) for row, why in marked if why]
     if marked:
-        lines.append(f"Marked designs ({len(marked)} of {len(rows)}; hatched in the figure):")
+        lines.append(f"Marked designs ({len(marked)} of {len(rows)}; hatched in the figure), "
+                     "(b, d) in mm:")
         lines.append("")
+        reasons: dict[str, list[str]] = {}
         for row, why in marked:
-            lines.append(f"- b = {_mm(row['b'])} mm, d = {_mm(row['d'])} mm: {'; '.join(why)}")
+            for w in why:
+                reasons.setdefault(w, []).append(f"({_mm(row['b'])}, {_mm(row['d'])})")
+        lines += [f"- {w}: {', '.join(at)}" for w, at in reasons.items()]
         lines.append("")
+    opt_ok = [row for row in clean if row["area_mm2"] >= paper["area_mm2"]
+              and row["max_abs_det_j"] <= paper["max_abs_det_j"]] if paper["area_mm2"] else []
+    if opt_ok:
+        best = max(opt_ok, key=lambda row: row["theta_range_deg"])
+        lines += [f"Of the grid's designs, {len(opt_ok)} meet the optimisation's constraints "
+                  "below (area no less, largest |det J| no larger than the paper's design); the "
+                  f"largest orientation range among them is {best['theta_range_deg']:.2f} deg "
+                  f"at b = {_mm(best['b'])} mm, d = {_mm(best['d'])} mm.", ""]
     force_errors = sorted({row["errors"]["case1_max_force_N"] for row in rows
                            if "case1_max_force_N" in row["errors"]
                            and row["inside"].get("case1")})
     if force_errors:
         lines += [f"The case-1 force could not be computed where the path is inside: "
                   f"{force_errors[0][:200]}", ""]
-    for opt in r["optima"]:
-        lines += _optimum_lines(opt)
+    for k, opt in enumerate(r["optima"]):
+        lines += _optimum_lines(opt, again=k > 0)
     return "\n".join(lines).rstrip() + "\n"
 
 
-def _optimum_lines(opt: dict) -> list[str]:
+def _optimum_lines(opt: dict, again: bool = False) -> list[str]:
     c = opt["check"]
     db, dd = opt["b"] - opt["ref_b"], opt["d"] - opt["ref_d"]
-    text = [
+    head = [f"**The same optimisation with b, d in +-{100 * opt['span']:.0f} %**: IPOPT "
+            f"{opt['status']} in {opt['iterations']} iterations, {opt['wall_s']:.1f} s. It finds "
+            f"b = {_mm(opt['b'])} mm ({100 * db / opt['ref_b']:+.1f} %), d = {_mm(opt['d'])} mm "
+            f"({100 * dd / opt['ref_d']:+.1f} %), an orientation range of "
+            f"{opt['theta_range_deg']:.2f} deg; active: {', '.join(opt['active']) or 'none'}."]
+    text = head if again else [
         f"**Optimisation** (IPOPT through CasADi on `vgt_p_fk`, `vgt_p_jacobian_det`; b, d in "
         f"+-{100 * opt['span']:.0f} % of the paper's): maximise theta(q_hi) - theta(q_lo) over "
         "(b, d, q_hi, q_lo) with both stroke vectors in the stroke box (the range's max and min "
@@ -198,7 +215,10 @@ def figures(results: dict, out_dir: Path) -> list[Path]:
                        for i in range(n)] for j in range(n)])
         cmap = "viridis" if larger else "viridis_r"
         if np.isfinite(z).any():
-            mesh = ax.pcolormesh(edges(b), edges(d), z, cmap=cmap, shading="flat")
+            # |det J| and cond grow without bound near a singularity: a log scale.
+            norm = (matplotlib.colors.LogNorm() if key in ("max_abs_det_j", "max_cond_scaled")
+                    else None)
+            mesh = ax.pcolormesh(edges(b), edges(d), z, cmap=cmap, shading="flat", norm=norm)
             fig.colorbar(mesh, ax=ax, label=f"{unit} ({'larger' if larger else 'smaller'} "
                          "is better: yellow)")
             if n <= 5:  # a small grid: the values in the cells
