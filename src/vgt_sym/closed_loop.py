@@ -411,6 +411,8 @@ def error_metrics(err: np.ndarray, result: Result) -> dict:
         "max_error_mm": float(err.max() * 1e3),
         "rms_error_mm": float(np.sqrt(np.mean(err**2)) * 1e3),
         "max_force_N": float(np.abs(result.F).max()),
+        # RMS over the steps of the force vector's length |F|
+        "rms_force_N": float(np.sqrt(np.mean(np.sum(result.F**2, axis=1)))),
         "sim_wall_s": result.wall_s,
     }
 

@@ -20,6 +20,7 @@ from .model_summary import model_table
 Progress = Callable[[str, int, int], object]
 
 REPORT_NAME = "report.md"  #: the report's file in its output directory
+RUNS_DIR = "runs"  #: the folder beside the report holding each case run's time series (.npz)
 
 
 def _no_progress(label: str, done: int, total: int) -> None:
@@ -67,6 +68,10 @@ def section_workspace(model, out_dir: Path, progress: Progress) -> str:
 def section_cases(model, out_dir: Path, progress: Progress) -> str:
     from .cases import PAPER, REPORT_CONTROLLERS, resolve_case, run_case
     from .figures import plot_case, plot_resolution
+    from .run_files import file_stem, save_npz
+
+    runs_dir = out_dir / RUNS_DIR
+    runs_dir.mkdir(exist_ok=True)
 
     lines = [
         "## Case studies (paper section 3): computed force control, fixed and GA gains\n",
@@ -100,6 +105,7 @@ def section_cases(model, out_dir: Path, progress: Progress) -> str:
                 run = run_case(model, case, controller, integrator, seed=0, resolved=resolved,
                                progress=step)
                 progress(label, len(resolved[0].t), len(resolved[0].t))
+                save_npz(run, runs_dir / f"{file_stem(case, controller, integrator)}.npz")
                 runs.append(run)
                 results[(case, controller, integrator)] = run.metrics
                 runs_of[(case, controller, integrator)] = run
@@ -115,6 +121,13 @@ def section_cases(model, out_dir: Path, progress: Progress) -> str:
                             plot_case(runs, out_dir, f"{case}_{integrator}")))
             progress(f"{case} {integrator} figures", 1, 1)
     lines.append("")
+    lines.append(
+        f"Every number of a row is recomputable from that run's saved time series alone, "
+        f"`{RUNS_DIR}/<case>_<controller>_<integrator>.npz` beside this report: "
+        f"`vgt-sym metrics {RUNS_DIR}/case1_fixed_euler.npz` prints them (the same arithmetic, "
+        "bitwise the same numbers; `vgt_sym.run_files.load_run` reads the arrays). "
+        "`vgt-sym run CASE --controller C --integrator I --out DIR` writes the same run as "
+        ".npz and .csv.\n")
     lines.append(claims_table(results))
     lines.append(explanation(results))
     lines.append(figure_guide(runs_of))
@@ -288,4 +301,4 @@ def write_report(model, out_dir: Path, progress: Progress | None = None) -> Path
     return path
 
 
-__all__ = ("REPORT_NAME", "SECTIONS", "Progress", "write_report")
+__all__ = ("REPORT_NAME", "RUNS_DIR", "SECTIONS", "Progress", "write_report")

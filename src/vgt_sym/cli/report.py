@@ -14,9 +14,11 @@ DEFAULT_OUT = "out/report"
 DESCRIPTION = """\
 Run every study (the model at a reference pose, the derivation check, the workspace, both
 cases with the three controllers and two plant integrators) and write DIR/report.md with its
-figures beside it. Takes about a minute; progress goes to stderr (a bar on a terminal, a
-line every few seconds otherwise; none with --quiet). Needs SymPy and matplotlib. Files that
-exist in DIR are not overwritten unless --force (make report passes it)."""
+figures beside it and each case run's time series in DIR/runs/ (vgt-sym metrics recomputes a
+row of the report from its file). Takes about a minute; progress goes to stderr (a bar on a
+terminal, a line every few seconds otherwise; none with --quiet). Needs SymPy and
+matplotlib. Files that exist in DIR are not overwritten unless --force (make report passes
+it)."""
 
 
 def register(sub) -> None:
@@ -42,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         options.emit_json(info)
     else:
-        options.say(args, f"report: wrote {info['report']} and {len(out.written) - 1} "
+        n_figures = sum(p.suffix == ".png" for p in out.written)
+        options.say(args, f"report: wrote {info['report']} and {n_figures} "
                           f"figures in {info['wall_s']:.1f} s")
     return options.EXIT_OK

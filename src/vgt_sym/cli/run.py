@@ -4,21 +4,14 @@ from __future__ import annotations
 
 import argparse
 import math
-from pathlib import Path
 
 import numpy as np
 
 from ..errors import UsageError
+from ..run_files import file_stem, save_csv, save_npz
 from . import options, task
 from .output import OutputDir
 from .progress import Reporter
-
-#: Columns of the time series CSV and their units; F and Fd act over the step from t to t + dt,
-#: so the last sample has none (nan).
-COLUMNS = ("t", "x_d", "y_d", "x", "y", "error", "s1", "s2", "s3", "sd1", "sd2", "sd3",
-           "F1", "F2", "F3", "Fd1", "Fd2", "Fd3")
-UNITS = ("s", "m", "m", "m", "m", "m", "m", "m", "m", "m/s", "m/s", "m/s",
-         "N", "N", "N", "N", "N", "N")
 
 DESCRIPTION = """\
 Run case1 or case2, or your own path (--trajectory FILE), in closed loop: the task trajectory,
@@ -37,9 +30,10 @@ the workspace is refused, naming the first sample outside.
 
 With --out DIR it writes, named <name>_<controller>_<integrator> (name: the case or the CSV
 file's stem): an .npz and a .csv of the time series (columns t, x_d, y_d, x, y, error, s1..s3,
-sd1..sd3, F1..F3, Fd1..Fd3 in s, m, m/s, N; the forces act over the step from t to t + dt, so
-the last row has nan there) and the figures _path.png, _error.png, _force.png, _theta.png and
-_resolution.png (need matplotlib).
+sd1..sd3, F1..F3, Fd1..Fd3, theta_d, theta_error in s, m, m/s, N, rad; the forces act over the
+step from t to t + dt, so the last row has nan there) and the figures _path.png, _error.png,
+_force.png, _theta.png and _resolution.png (need matplotlib). vgt-sym metrics FILE recomputes
+every printed number from either file.
 
 GA runs take seconds to minutes: progress goes to stderr (a bar on a terminal, a line every
 few seconds otherwise; none with --quiet)."""
@@ -94,30 +88,6 @@ def _weight(positive: bool):
             f"{text!r} is not an LQR weight: give a finite number "
             f"{'> 0' if positive else '>= 0'}, e.g. 1e8")
     return parse
-
-
-def file_stem(case: str, controller: str, integrator: str) -> str:
-    """Name of a run's files: two integrators or controllers never share a name."""
-    return f"{case}_{controller}_{integrator}"
-
-
-def save_csv(run, path: Path) -> Path:
-    """The time series of a :class:`~vgt_sym.cases.CaseRun` as CSV (:data:`COLUMNS`, SI)."""
-    n = len(run.task.t)
-    last = np.full((1, 3), np.nan)  # no step after the last sample
-    table = np.column_stack([run.task.t, run.task.p, run.p_actual, run.error, run.sim.q,
-                             run.sim.qd, np.vstack([run.sim.F[: n - 1], last]),
-                             np.vstack([run.sim.fd[: n - 1], last])])
-    with path.open("w") as fh:
-        fh.write("# units: " + ",".join(UNITS) + "\n" + ",".join(COLUMNS) + "\n")
-        np.savetxt(fh, table, delimiter=",", fmt="%.17g")
-    return path
-
-
-def save_npz(run, path: Path) -> Path:
-    np.savez(path, t=run.task.t, p_desired=run.task.p, p_actual=run.p_actual, error=run.error,
-             q=run.sim.q, qd=run.sim.qd, F=run.sim.F, fd=run.sim.fd)
-    return path
 
 
 def run(args: argparse.Namespace) -> int:
