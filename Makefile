@@ -5,8 +5,9 @@ PY := $(VENV)/bin/python
 GEOMETRY ?= codegen/geometry.toml
 OUT ?= generated
 REPORT ?= out/report
+STUDIES ?= out/studies
 
-.PHONY: setup codegen check-generated check-derivation test bench lint report docs api-docs \
+.PHONY: setup codegen check-generated check-derivation test bench lint report studies docs api-docs \
 	clean-cache c-example c-static
 
 setup: $(VENV)/.installed
@@ -40,7 +41,11 @@ lint: setup
 	$(VENV)/bin/ruff check codegen src tests bench examples
 
 report: setup
-	$(VENV)/bin/vgt-sym report --out $(REPORT) --force
+	$(VENV)/bin/vgt-sym report --out $(REPORT) --force $(if $(wildcard $(STUDIES)/*.json),--studies $(STUDIES))
+
+# The studies beyond the paper in their complete forms (minutes); make report then reads them.
+studies: setup
+	$(VENV)/bin/vgt-sym studies --full --out $(STUDIES) --force
 
 # The conventions' figure of the mechanism, drawn from the model's own kinematics.
 docs: setup

@@ -273,13 +273,54 @@ def claims_table(results: dict) -> str:
             "|---|---|---|\n" + "\n".join(rows) + "\n")
 
 
-SECTIONS = (section_model, section_derivation, section_workspace, section_cases)
+def section_beyond(model, out_dir: Path, progress: Progress,
+                   studies_dir: Path | None = None) -> str:
+    """The studies of :mod:`vgt_sym.studies`, each from ``studies_dir/<study>.json`` when that
+    holds its record for this model (``vgt-sym studies --full``), else computed here in its
+    quick form. Each record is saved beside the report (``studies/<study>.json``)."""
+    from .studies import STUDIES, load_results, run_study, save_results, study
+
+    if not STUDIES:
+        return ""
+    saved = out_dir / "studies"
+    saved.mkdir(exist_ok=True)
+    parts = ["## Beyond the paper\n",
+             "What the paper leaves open (its section 4 and 2.3.1), measured on the same model, "
+             "plant and disturbance. Each study's numbers are in `studies/<study>.json` beside "
+             "this report; `vgt-sym studies --only STUDY [--full] --out DIR` recomputes one "
+             "(`--full`: the complete form, e.g. more seeds; `make studies` runs them all and "
+             "`make report` then reads them).\n"]
+    for name in STUDIES:
+        label = f"study {name}"
+        source = None if studies_dir is None else Path(studies_dir) / f"{name}.json"
+        progress(label, 0, 1)
+        if source is not None and source.is_file():
+            record = load_results(source, model, name)
+        else:
+            record = run_study(name, model, full=False,
+                               progress=lambda done, total, label=label: progress(label, done,
+                                                                                  total))
+        save_results(record, saved / f"{name}.json")
+        module = study(name)
+        module.figures(record["results"], out_dir)
+        form = "full" if record["full"] else "quick"
+        parts.append(module.section(record["results"]).rstrip() + "\n")
+        parts.append(f"_({form} form, computed in {record['wall_s']:.1f} s; "
+                     f"`vgt-sym studies --only {name}{' --full' if record['full'] else ''}`)_\n")
+        progress(label, 1, 1)
+    return "\n".join(parts) + "\n"
 
 
-def write_report(model, out_dir: Path, progress: Progress | None = None) -> Path:
+SECTIONS = (section_model, section_derivation, section_workspace, section_cases, section_beyond)
+
+
+def write_report(model, out_dir: Path, progress: Progress | None = None,
+                 studies_dir: Path | None = None) -> Path:
     """Run every study and write ``out_dir/report.md`` with its figures beside it.
 
     ``progress(label, done, total)`` (optional) is told of every step (see :data:`Progress`).
+    ``studies_dir``: where ``vgt-sym studies`` saved the full studies' records (used for the
+    section "Beyond the paper" when they are there; else their quick forms run here).
     Existing files of the same names in ``out_dir`` are replaced: the caller decides whether
     that is allowed (the CLI writes into a fresh directory and refuses to overwrite).
     """
@@ -293,7 +334,10 @@ def write_report(model, out_dir: Path, progress: Progress | None = None) -> Path
     for section in SECTIONS:
         name = section.__name__.removeprefix("section_")
         progress(name, 0, 1)
-        parts.append(section(model, out_dir, progress))
+        if section is section_beyond:
+            parts.append(section(model, out_dir, progress, studies_dir=studies_dir))
+        else:
+            parts.append(section(model, out_dir, progress))
         progress(name, 1, 1)
     parts.append(f"\n_Report made in {time.perf_counter() - t0:.1f} s._\n")
     path = out_dir / REPORT_NAME

@@ -17,11 +17,12 @@ from types import MappingProxyType
 
 from .. import __version__
 from ..errors import UsageError, VgtError
-from . import check_derivation, info, metrics, options, report, resolve, run, workspace
+from . import check_derivation, info, metrics, options, report, resolve, run, studies, workspace
 
 PROG = "vgt-sym"
-SUBCOMMANDS = (check_derivation, info, workspace, resolve, run, metrics, report)
-COMMAND_NAMES = ("check-derivation", "info", "workspace", "resolve", "run", "metrics", "report")
+SUBCOMMANDS = (check_derivation, info, workspace, resolve, run, metrics, studies, report)
+COMMAND_NAMES = ("check-derivation", "info", "workspace", "resolve", "run", "metrics", "studies",
+                 "report")
 #: Optional dependencies whose absence is the user's to fix, with the extra that installs them.
 OPTIONAL = MappingProxyType({"matplotlib": "plot", "sympy": "codegen", "scipy": "test"})
 
@@ -37,6 +38,7 @@ the paper: one subcommand each.
   run CASE          computed force control of a case (Eqs. 20-24);
                     run --trajectory FILE [--kp K --kv K]: of your own path
   metrics FILE      a saved run's numbers, recomputed from its .csv or .npz
+  studies           the studies beyond the paper (--full: complete), saved for the report
   report            every study, written as a Markdown report with figures
 
 Every subcommand takes --json, --quiet and --generated DIR; those that write files take

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 from . import options
 from .output import OutputDir
@@ -27,6 +28,11 @@ def register(sub) -> None:
                                                                  DEFAULT_OUT)],
                        formatter_class=options.HelpFormatter, description=DESCRIPTION,
                        help="run every study and write a Markdown report")
+    p.add_argument("--studies", type=Path, default=None, metavar="DIR",
+                   help="a directory where vgt-sym studies (make studies) saved the full "
+                        "studies' results: the section Beyond the paper uses those of them that "
+                        "were computed on this model (others are refused, naming the file) "
+                        "instead of computing the quick forms")
     p.set_defaults(func=run)
 
 
@@ -38,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     model = options.load_model(args)
     t0 = time.perf_counter()
     with out.staged() as stage, Reporter("report", enabled=not args.quiet) as reporter:
-        report.write_report(model, stage, progress=reporter)
+        report.write_report(model, stage, progress=reporter, studies_dir=args.studies)
     info = {"report": str(out.path / report.REPORT_NAME),
             "files": [str(p) for p in out.written], "wall_s": time.perf_counter() - t0}
     if args.json:
