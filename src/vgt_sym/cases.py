@@ -23,15 +23,17 @@ from numpy.typing import ArrayLike
 
 from . import trajectories
 from .closed_loop import Problem, Result, disturbance, error_metrics, simulate
-from .controllers import GA, LQR, FixedGains
+from .controllers import GA, LQR, SDRE, FixedGains, check_weights
 from .data import Data, data_for
 from .errors import InfeasibleTaskError, InvalidInputError
 from .model import Model
 from .validate import as_real, frozen
 
 #: The controllers of run_case / run_trajectory / vgt-sym run; "lqr": :class:`~.controllers.LQR`
-#: (weights ``lqr=dict(q_pos=..., q_vel=..., r=...)``), not in the report.
-CONTROLLERS = ("fixed", "ga-oracle", "ga-causal", "lqr")
+#: (weights ``lqr=dict(q_pos=..., q_vel=..., r=..., r_force=...)``), "sdre":
+#: :class:`~.controllers.SDRE` (``sdre=dict(q_pos=..., q_vel=..., r=..., r_force=...,
+#: every=...)``); neither is in the paper's comparison.
+CONTROLLERS = ("fixed", "ga-oracle", "ga-causal", "lqr", "sdre")
 #: The controllers the report compares (the paper's).
 REPORT_CONTROLLERS = ("fixed", "ga-oracle", "ga-causal")
 # docs/conventions.md: fixed gains per case, chosen by the paper by trial and error.
@@ -153,13 +155,15 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
              integrator: str = "euler", seed: int = 0, dt: float | None = None, resolved=None,
              progress=None, *, kp: ArrayLike | None = None,
              kv: ArrayLike | None = None, lqr: dict | None = None,
-             data: Data | None = None) -> CaseRun:
+             sdre: dict | None = None, data: Data | None = None) -> CaseRun:
     """Run one case study (``case`` "case1" or "case2", sampled at ``dt``, default 1 ms), or a
     user's :class:`~vgt_sym.trajectories.TaskTrajectory` (:func:`run_trajectory`; ``dt`` is
     then its own). ``resolved``: a (task, resolution) pair to reuse across runs. ``kp``, ``kv``:
     fixed gains instead of the case's (:func:`gain_matrix`; controller "fixed" only). ``lqr``:
-    the weights of controller "lqr" (keys q_pos, q_vel, r; :class:`~.controllers.LQR`'s
-    defaults for those not given). ``data``: the :class:`~vgt_sym.data.Data` used throughout
+    the weights of controller "lqr" (keys q_pos, q_vel, r, r_force; :class:`~.controllers.LQR`'s
+    defaults for those not given; with r_force > 0 the gains are designed at M(q_d(0))).
+    ``sdre``: those of controller "sdre" (the same keys and ``every``,
+    :class:`~.controllers.SDRE`). ``data``: the :class:`~vgt_sym.data.Data` used throughout
     (default: the model's default data of this thread)."""
     data = data_for(model, data)
     if isinstance(case, trajectories.TaskTrajectory):
@@ -167,14 +171,14 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
             raise InvalidInputError("dt is the sample step of a case; a TaskTrajectory has its "
                                     "own times")
         return run_trajectory(model, case, controller, integrator, seed, kp=kp, kv=kv, lqr=lqr,
-                              resolved=resolved[1] if resolved is not None else None,
+                              sdre=sdre, resolved=resolved[1] if resolved is not None else None,
                               progress=progress, data=data)
     if controller not in CONTROLLERS:
         raise InvalidInputError(f"controller must be one of {CONTROLLERS}, not {controller!r}")
     if case not in FIXED_GAINS:
         raise InvalidInputError(f"case must be one of {sorted(FIXED_GAINS)} or a "
                                 f"TaskTrajectory, not {case!r}")
-    gains = _gains(controller, kp, kv, FIXED_GAINS[case], lqr)
+    gains = _gains(controller, kp, kv, FIXED_GAINS[case], lqr, sdre)
     t0 = time.perf_counter()
     task, res = (resolved if resolved is not None
                  else resolve_case(model, case, 1e-3 if dt is None else dt, data=data))
@@ -184,12 +188,14 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
 
 def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: str = "fixed",
                    integrator: str = "euler", seed: int = 0, *, kp: ArrayLike | None = None,
-                   kv: ArrayLike | None = None, lqr: dict | None = None, resolved=None,
+                   kv: ArrayLike | None = None, lqr: dict | None = None,
+                   sdre: dict | None = None, resolved=None,
                    progress=None, data: Data | None = None) -> CaseRun:
     """Run a user's task path in closed loop, as the cases run: its redundancy resolution
     (:func:`resolve_trajectory`, or ``resolved``, a Resolution of it to reuse), the robot at rest
     at q_d(0), the seeded disturbance, and fixed gains ``kp``, ``kv`` (:func:`gain_matrix`;
-    default :data:`DEFAULT_GAINS`), the LQR's (``lqr``: its weights) or the GA. The times
+    default :data:`DEFAULT_GAINS`), the LQR's (``lqr``: its weights), the SDRE's (``sdre``)
+    or the GA. The times
     must be uniformly spaced (:func:`~vgt_sym.trajectories.uniform_step`): the closed loop has
     one control step.
     ``data``: as in :func:`run_case`."""
@@ -200,7 +206,7 @@ def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: 
     if controller not in CONTROLLERS:
         raise InvalidInputError(f"controller must be one of {CONTROLLERS}, not {controller!r}")
     t0 = time.perf_counter()
-    gains = _gains(controller, kp, kv, DEFAULT_GAINS, lqr)
+    gains = _gains(controller, kp, kv, DEFAULT_GAINS, lqr, sdre)
     trajectories.uniform_step(task)
     res = resolved if resolved is not None else resolve_trajectory(model, task, data=data)
     if len(res) != len(task) or not np.array_equal(res.t, task.t):
@@ -210,28 +216,49 @@ def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: 
                 data)
 
 
-_LQR_WEIGHTS = ("q_pos", "q_vel", "r")
+_LQR_WEIGHTS = ("q_pos", "q_vel", "r", "r_force")
+_SDRE_WEIGHTS = (*_LQR_WEIGHTS, "every")
 
 
-def _gains(controller: str, kp, kv, default, lqr=None):
-    """The fixed gains (Kp, Kv), the LQR controller (its weights checked), or None (the GA)."""
-    if lqr is not None and controller != "lqr":
-        raise InvalidInputError(f"lqr holds the weights of the controller 'lqr', not "
-                                f"{controller!r}")
+def _gains(controller: str, kp, kv, default, lqr=None, sdre=None):
+    """The fixed gains (Kp, Kv); the LQR's weights (checked; the LQR is built in :func:`_run`,
+    where M(q_d(0)) is known); the SDRE controller; or None (the GA)."""
+    for weights, name in ((lqr, "lqr"), (sdre, "sdre")):
+        if weights is not None and controller != name:
+            raise InvalidInputError(f"{name} holds the weights of the controller {name!r}, not "
+                                    f"{controller!r}")
     if controller != "fixed":
         if kp is not None or kv is not None:
             raise InvalidInputError(f"kp and kv are fixed gains: they apply to the controller "
-                                    f"'fixed', not {controller!r} (the GA and the LQR choose "
-                                    "their own)")
-        if controller != "lqr":
+                                    f"'fixed', not {controller!r} (the GA, the LQR and the SDRE "
+                                    "choose their own)")
+        if controller not in ("lqr", "sdre"):
             return None
-        weights = {} if lqr is None else lqr
-        if not isinstance(weights, dict) or set(weights) - set(_LQR_WEIGHTS):
-            raise InvalidInputError(f"lqr must be a dict with keys among {_LQR_WEIGHTS}, not "
+        keys = _LQR_WEIGHTS if controller == "lqr" else _SDRE_WEIGHTS
+        given = lqr if controller == "lqr" else sdre
+        weights = {} if given is None else given
+        if not isinstance(weights, dict) or set(weights) - set(keys):
+            raise InvalidInputError(f"{controller} must be a dict with keys among {keys}, not "
                                     f"{weights!r}")
-        return LQR(**weights)
+        if controller == "sdre":
+            return SDRE(**weights)
+        defaults = {"q_pos": 1e8, "q_vel": 2e4, "r": 1.0, "r_force": 0.0}
+        check_weights(**{**defaults, **weights})
+        LQR(**{k: v for k, v in weights.items() if k != "r_force"})  # overflow, before resolving
+        return dict(weights)
     return (default[0] if kp is None else gain_matrix(kp, "kp"),
             default[1] if kv is None else gain_matrix(kv, "kv"))
+
+
+def lqr_for(model: Model, q_start: np.ndarray, weights: dict | None = None, *,
+            data: Data | None = None) -> LQR:
+    """The :class:`~.controllers.LQR` of a run that starts at strokes ``q_start``: with a force
+    weight (``r_force`` > 0) its gains are designed at M(q_start), where the run starts (the
+    case-2 force peak is there)."""
+    weights = {} if weights is None else dict(weights)
+    if weights.get("r_force", 0.0):
+        return LQR(**weights, mass=model.mass_matrix(q_start, data=data))
+    return LQR(**weights)
 
 
 def _run(model: Model, name: str, task, res, controller: str, integrator: str, seed: int,
@@ -243,12 +270,16 @@ def _run(model: Model, name: str, task, res, controller: str, integrator: str, s
     if controller == "fixed":
         ctrl = FixedGains(*gains)
     elif controller == "lqr":
+        ctrl = lqr_for(model, problem.x0[:3], gains, data=data)
+    elif controller == "sdre":
         ctrl = gains
     else:
         ctrl = GA(fitness=controller.removeprefix("ga-"), seed=seed)
-    # (a progress bar only for the GA: a fixed-gain or LQR run takes milliseconds in one call)
+    # (a progress bar for the GA and the SDRE, which take seconds; a fixed-gain or LQR run takes
+    # milliseconds in one call)
     sim = simulate(model, problem, ctrl, integrator,
-                   progress=progress if controller.startswith("ga") else None, data=data)
+                   progress=progress if controller.startswith("ga") or controller == "sdre"
+                   else None, data=data)
     pose = model.fk(sim.q, data=data)
     p_actual = pose[:, :2]
     err = np.linalg.norm(p_actual - task.p, axis=1)

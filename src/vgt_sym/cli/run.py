@@ -25,8 +25,10 @@ Run case1 or case2, or your own path (--trajectory FILE), in closed loop: the ta
 its redundancy resolution (Eq. 19), and computed force control (Eqs. 20-21) of the plant
 M qdd + C = F + F_d with a seeded disturbance uniform in [-2, 2] N, with fixed gains (the
 paper's for a case; --kp/--kv) or gains tuned at every step by the genetic algorithm
-(ga-oracle: its prediction knows the step's disturbance; ga-causal: it does not), or constant
-gains from an LQR on the exact-model error dynamics (lqr; --q-pos, --q-vel, --r). Prints the
+(ga-oracle: its prediction knows the step's disturbance; ga-causal: it does not), constant
+gains from an LQR on the exact-model error dynamics (lqr; --q-pos, --q-vel, --r, --r-force),
+or the State-Dependent Riccati Equation controller on the nonlinear model (sdre: a CARE of the
+error dynamics frozen at the state, solved every --every steps; the same weights). Prints the
 max and RMS task-space error and the largest force.
 
 --trajectory FILE: a CSV with the header t,x,y (s, m) and optional vx,vy (m/s), ax,ay (m/s^2),
@@ -41,7 +43,7 @@ sd1..sd3, F1..F3, Fd1..Fd3 in s, m, m/s, N; the forces act over the step from t 
 the last row has nan there) and the figures _path.png, _error.png, _force.png, _theta.png and
 _resolution.png (need matplotlib).
 
-GA runs take seconds to minutes: progress goes to stderr (a bar on a terminal, a line every
+GA and SDRE runs take seconds to minutes: progress goes to stderr (a bar on a terminal, a line every
 few seconds otherwise; none with --quiet)."""
 
 
@@ -58,7 +60,9 @@ def register(sub) -> None:
     p.add_argument("--controller", choices=CONTROLLERS, default="fixed",
                    help="fixed: the paper's fixed gains (default); ga-oracle, ga-causal: gains "
                         "tuned by the GA at every step; lqr: constant gains of an LQR on the "
-                        "exact-model error dynamics (weights --q-pos, --q-vel, --r)")
+                        "exact-model error dynamics (weights --q-pos, --q-vel, --r, --r-force); "
+                        "sdre: the State-Dependent Riccati Equation controller on the nonlinear "
+                        "model (the same weights, --every)")
     p.add_argument("--integrator", default="euler", metavar="NAME",
                    help="integrator of the plant, one of the generated model's (read from its "
                         "manifest): euler (explicit, the paper's; default), semi_implicit, rk4")
@@ -69,15 +73,22 @@ def register(sub) -> None:
                                "Kp 10000, Kv 800; case2 Kp 1000, Kv 900), for --trajectory "
                                "Kp 10000, Kv 800")
     p.add_argument("--q-pos", type=_weight(True), default=None, metavar="W",
-                   help="LQR weight on the position error [1/m^2], finite > 0 (default 1e8); "
-                        "with --controller lqr only")
+                   help="LQR/SDRE weight on the position error [1/m^2], finite > 0 (default "
+                        "1e8); with --controller lqr or sdre only")
     p.add_argument("--q-vel", type=_weight(False), default=None, metavar="W",
-                   help="LQR weight on the velocity error [s^2/m^2], finite >= 0 (default 2e4, "
-                        "critical damping); with --controller lqr only")
+                   help="LQR/SDRE weight on the velocity error [s^2/m^2], finite >= 0 (default "
+                        "2e4, critical damping); with --controller lqr or sdre only")
     p.add_argument("--r", type=_weight(True), default=None, metavar="W",
-                   help="LQR weight on the commanded correction Kp e + Kv ed [s^4/m^2], "
-                        "finite > 0 (default 1). Defaults: Kp = 10000 I, Kv = 200 I, poles "
+                   help="LQR/SDRE weight on the commanded correction Kp e + Kv ed [s^4/m^2], "
+                        "finite > 0 (default 1). LQR defaults: Kp = 10000 I, Kv = 200 I, poles "
                         "-100 1/s (double); Kp = sqrt(q_pos/r), Kv = sqrt(q_vel/r + 2 Kp)")
+    p.add_argument("--r-force", type=_weight(False), default=None, metavar="W",
+                   help="LQR/SDRE weight on the feedback force M u the correction costs [1/N^2], "
+                        "finite >= 0 (default 0): the remedy for force peaks (the LQR designs "
+                        "its constant gains at M(q_d(0)), the SDRE uses M(q) at every step)")
+    p.add_argument("--every", type=_every, default=None, metavar="N",
+                   help="SDRE: solve the Riccati equation every N steps, holding its gains in "
+                        "between (default 1: every step); with --controller sdre only")
     p.set_defaults(func=run)
 
 
@@ -94,6 +105,18 @@ def _weight(positive: bool):
             f"{text!r} is not an LQR weight: give a finite number "
             f"{'> 0' if positive else '>= 0'}, e.g. 1e8")
     return parse
+
+
+def _every(text: str) -> int:
+    """argparse type of --every: a whole number >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v >= 1 and str(v) == text.strip():
+        return v
+    raise argparse.ArgumentTypeError(f"{text!r} is not a step count: give a whole number >= 1, "
+                                     "e.g. 10")
 
 
 def file_stem(case: str, controller: str, integrator: str) -> str:
@@ -127,13 +150,21 @@ def run(args: argparse.Namespace) -> int:
     kp, kv = task.gains(args)
     if args.controller != "fixed" and (kp is not None or kv is not None):
         raise UsageError("--kp and --kv are fixed gains: they apply to --controller fixed only "
-                         "(the GA and the LQR choose their own; see vgt-sym run --help)")
-    weights = {k: getattr(args, k) for k in ("q_pos", "q_vel", "r")
+                         "(the GA, the LQR and the SDRE choose their own; see vgt-sym run "
+                         "--help)")
+    weights = {k: getattr(args, k) for k in ("q_pos", "q_vel", "r", "r_force")
                if getattr(args, k) is not None}
-    if weights and args.controller != "lqr":
-        raise UsageError("--q-pos, --q-vel and --r are the LQR's weights: they apply to "
-                         "--controller lqr only (see vgt-sym run --help)")
+    if weights and args.controller not in ("lqr", "sdre"):
+        raise UsageError("--q-pos, --q-vel, --r and --r-force are the LQR's and the SDRE's "
+                         "weights: they apply to --controller lqr or sdre only (see vgt-sym "
+                         "run --help)")
+    if args.every is not None:
+        if args.controller != "sdre":
+            raise UsageError("--every is the SDRE's Riccati update interval: it applies to "
+                             "--controller sdre only (see vgt-sym run --help)")
+        weights["every"] = args.every
     lqr = weights if args.controller == "lqr" else None
+    sdre = weights if args.controller == "sdre" else None
     if traj is not None:
         from ..trajectories import uniform_step
 
@@ -144,17 +175,17 @@ def run(args: argparse.Namespace) -> int:
         out = OutputDir(args.out, args.force)
         out.check([f"{stem}.npz", f"{stem}.csv"])  # the figures are checked when moved in
     model = options.load_model(args)
-    ga = args.controller.startswith("ga")
+    ga = args.controller.startswith("ga") or args.controller == "sdre"  # seconds: progress
     label = f"{name} {args.controller} {args.integrator}"
     with Reporter("run", enabled=ga and not args.quiet) as reporter:
         progress = reporter.steps(label) if ga else None
         if traj is None:
             result = run_case(model, args.case, args.controller, args.integrator, args.seed,
                               args.dt if args.dt is not None else 1e-3, progress=progress,
-                              kp=kp, kv=kv, lqr=lqr)
+                              kp=kp, kv=kv, lqr=lqr, sdre=sdre)
         else:
             result = run_trajectory(model, traj, args.controller, args.integrator, args.seed,
-                                    kp=kp, kv=kv, lqr=lqr, progress=progress)
+                                    kp=kp, kv=kv, lqr=lqr, sdre=sdre, progress=progress)
     info = {"case": result.case, "controller": result.controller,
             "integrator": result.integrator, "seed": result.seed,
             "dt": result.sim.dt if traj is not None else (args.dt or 1e-3),
@@ -166,12 +197,23 @@ def run(args: argparse.Namespace) -> int:
         info["Kp"] = result.sim.Kp[0].tolist()
         info["Kv"] = result.sim.Kv[0].tolist()
     if result.controller == "lqr":
-        from ..controllers import LQR
+        from ..cases import lqr_for
 
-        ctrl = LQR(**lqr)
+        ctrl = lqr_for(model, result.sim.q[0], lqr)
         info["lqr"] = {"q_pos": ctrl.q_pos, "q_vel": ctrl.q_vel, "r": ctrl.r,
+                       "r_force": ctrl.r_force,
                        "poles_re": np.real(ctrl.poles).tolist(),
                        "poles_im": np.imag(ctrl.poles).tolist()}
+    if result.controller == "sdre":
+        from ..controllers import SDRE
+
+        ctrl = SDRE(**sdre)
+        per_step = result.sim.extra["compute_s"]
+        info["sdre"] = {"q_pos": ctrl.q_pos, "q_vel": ctrl.q_vel, "r": ctrl.r,
+                        "r_force": ctrl.r_force, "every": ctrl.every,
+                        "care_solves": int(result.sim.extra["care_solves"]),
+                        "compute_median_us": float(np.median(per_step) * 1e6),
+                        "compute_p99_us": float(np.percentile(per_step, 99) * 1e6)}
     if result.sim.stroke_exit is not None:
         info["stroke_exit"] = str(result.sim.stroke_exit)
     if out is not None:
