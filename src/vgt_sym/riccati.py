@@ -39,8 +39,12 @@ def care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarr
     Z[n:, :n] = -Q
     Z[n:, n:] = -A.T
     inv, det = np.linalg.inv, np.linalg.det
+    change = np.inf
     for it in range(SIGN_MAX_IT):
-        zi = inv(Z)
+        try:
+            zi = inv(Z)
+        except np.linalg.LinAlgError:
+            break  # a singular Hamiltonian: an eigenvalue 0, on the imaginary axis
         # scaling |det(c Z)| = 1 (Byers) balances the eigenvalues' moduli about 1, so the
         # iteration converges quadratically from the start; near convergence c -> 1 and the
         # determinant (a second LU) is no longer worth its cost
@@ -50,7 +54,7 @@ def care(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarr
         Z = z_next  # noqa: N806
         if change < SIGN_TOL:
             break
-    else:
+    if not change < SIGN_TOL:
         raise InvalidInputError("care: the sign iteration of the Hamiltonian did not converge "
                                 "(an eigenvalue on the imaginary axis: is (A, B) stabilisable "
                                 "and Q >= 0?)")

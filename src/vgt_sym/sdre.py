@@ -56,7 +56,7 @@ def exact_factors(model: Model, data: Data | None = None
     (the first difference is 2 B(qd, e_j) + c e_j for the bilinear form B, the second c e_j).
     """
     buf = data_for(model, data).single("vgt_mc")
-    q_in, qd_in = buf.inputs
+    q_in, qd_in = buf.inputs[:2]  # a parametric model's third input, p, is bound already
     mass, bias = buf.outputs
     rows = np.vstack([_EYE, -_EYE])  # +e_j, -e_j
 
