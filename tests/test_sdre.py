@@ -277,3 +277,15 @@ def test_cli_run_sdre_refused(argv):
     assert p.returncode == 2
     err = p.stderr.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("vgt-sym run: error:")
+
+
+def test_sdre_run_trajectory_equals_case(model):
+    from vgt_sym import trajectories
+
+    task, res = cases.resolve_case(model, "case1", dt=4e-3)
+    w = {"r_force": 1e-2, "every": 3}
+    a = cases.run_trajectory(model, trajectories.CASES["case1"](4e-3), "sdre", resolved=res,
+                             sdre=w)
+    b = cases.run_case(model, "case1", "sdre", resolved=(task, res), sdre=w)
+    np.testing.assert_array_equal(a.sim.q, b.sim.q)
+    np.testing.assert_array_equal(a.sim.F, b.sim.F)

@@ -12,15 +12,12 @@ from vgt_sym.studies import controllers as study
 @pytest.fixture(scope="module")
 def small(model):
     # the quick form without the GA (its runs are the report's and test_ga's), one SDRE seed
-    # and a three-point sweep: a few seconds
-    saved = study.QUICK_SEEDS, study.SWEEP
-    study.QUICK_SEEDS = {"fixed": 2, "lqr": 1, "ga-oracle": 0, "ga-causal": 0, "sdre": 1}
-    study.SWEEP = (0.0, 1.0, 100.0)
+    # and a three-point lqr sweep: a few seconds
     calls = []
-    try:
-        return study.compute(model, progress=lambda d, t: calls.append((d, t))), calls
-    finally:
-        study.QUICK_SEEDS, study.SWEEP = saved
+    res = study.run_study(model, {"fixed": 2, "lqr": 1, "ga-oracle": 0, "ga-causal": 0,
+                                  "sdre": 1}, (0.0, 1.0, 100.0), ("case2",), (10.0,), 10,
+                          progress=lambda d, t: calls.append((d, t)))
+    return res, calls
 
 
 def test_results_shape_and_progress(small):

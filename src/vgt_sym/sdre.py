@@ -38,10 +38,11 @@ import numpy as np
 from .data import Data, data_for
 from .model import Model
 from .riccati import care
+from .validate import frozen
 
-_EYE = np.eye(3)
-_ZERO = np.zeros((3, 3))
-_B = np.vstack([_ZERO, -_EYE])
+_EYE = frozen(np.eye(3))
+_ZERO = frozen(np.zeros((3, 3)))
+_B = frozen(np.vstack([_ZERO, -_EYE]))
 
 
 def exact_factors(model: Model, data: Data | None = None

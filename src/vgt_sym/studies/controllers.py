@@ -19,8 +19,9 @@ both cases with the CARE at every step.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
@@ -32,7 +33,8 @@ CONTROLLERS = ("fixed", "ga-oracle", "ga-causal", "lqr", "sdre")
 METRICS = ("max_error_mm", "rms_error_mm", "max_force_N", "rms_force_N",
            "max_theta_error_deg", "step_us")
 SWEEP = (0.0, 1e-2, 1e-1, 1.0, 10.0, 100.0)  # r_force [1/N^2]
-QUICK_SEEDS = {"fixed": 3, "lqr": 3, "ga-oracle": 1, "ga-causal": 1, "sdre": 1}
+QUICK_SEEDS = MappingProxyType({"fixed": 3, "lqr": 3, "ga-oracle": 1, "ga-causal": 1,
+                                "sdre": 1})
 FULL_SEEDS = 10
 
 
@@ -62,11 +64,20 @@ def _summary(runs: list[dict]) -> dict:
 def compute(model: Model, *, full: bool = False,
             progress: Callable[[int, int], object] | None = None) -> dict:
     """Runs the study (see the module docstring); ``progress(done, total)`` after every run."""
-    seeds = {c: FULL_SEEDS if full else QUICK_SEEDS[c] for c in CONTROLLERS}
-    sweep_sdre_cases = CASES if full else ("case2",)
-    sweep_sdre_values = SWEEP[1:] if full else (1e-1, 10.0)
-    sdre_every_sweep = 1 if full else 10
-    total = (len(CASES) * sum(seeds.values()) + len(CASES) * len(SWEEP)
+    if full:
+        return run_study(model, {c: FULL_SEEDS for c in CONTROLLERS}, SWEEP, CASES, SWEEP[1:],
+                         1, progress)
+    return run_study(model, QUICK_SEEDS, SWEEP, ("case2",), (1e-1, 10.0), 10, progress)
+
+
+def run_study(model: Model, seeds: Mapping[str, int], sweep_lqr: tuple[float, ...],
+              sweep_sdre_cases: tuple[str, ...], sweep_sdre_values: tuple[float, ...],
+              sdre_every_sweep: int,
+              progress: Callable[[int, int], object] | None = None) -> dict:
+    """The study with its sizes given: ``seeds`` per controller (0 leaves one out), the
+    lqr sweep's r_force values, the cases and values of the sdre sweep and its CARE interval."""
+    seeds = dict(seeds)
+    total = (len(CASES) * sum(seeds.values()) + len(CASES) * len(sweep_lqr)
              + len(sweep_sdre_cases) * len(sweep_sdre_values))
     done = 0
 
@@ -77,9 +88,9 @@ def compute(model: Model, *, full: bool = False,
             progress(done, total)
 
     data = model.data()
-    out: dict = {"full": full, "seeds": seeds, "dt": 1e-3, "integrator": "euler",
+    out: dict = {"seeds": seeds, "dt": 1e-3, "integrator": "euler",
                  "weights": {"q_pos": 1e8, "q_vel": 2e4, "r": 1.0, "r_force": 0.0},
-                 "cases": {}, "sweep": {}, "sweep_values": {"lqr": list(SWEEP),
+                 "cases": {}, "sweep": {}, "sweep_values": {"lqr": list(sweep_lqr),
                                                              "sdre": list(sweep_sdre_values)},
                  "sweep_sdre_every": sdre_every_sweep}
     for case in CASES:
@@ -95,7 +106,7 @@ def compute(model: Model, *, full: bool = False,
                 tick()
             per[ctrl] = {"runs": runs, "summary": _summary(runs)}
         sweep = out["sweep"][case] = {"lqr": [], "sdre": []}
-        for rf in SWEEP:
+        for rf in sweep_lqr:
             run = cases.run_case(model, case, "lqr", resolved=resolved, data=data,
                                  lqr={"r_force": rf})
             sweep["lqr"].append({"r_force": rf, **_run_metrics(run)})
@@ -227,4 +238,4 @@ def figures(results: dict, out_dir) -> list[Path]:
     return [path]
 
 
-__all__ = ("compute", "figures", "section")
+__all__ = ("compute", "figures", "run_study", "section")
