@@ -284,9 +284,11 @@ class SDRE:
     def gains_at(self, mass: np.ndarray, c_mat: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(Kp_w, Kv_w, P)`` of the CARE frozen at a state with M = ``mass``, Cm = ``c_mat``."""
+        return self._gains_at(mass, np.linalg.solve(mass, c_mat))
+
+    def _gains_at(self, mass: np.ndarray, minv_c: np.ndarray):
         weight = sdre.weights_matrix(mass, self.r, self.r_force)
-        return sdre.acceleration_gains(-np.linalg.solve(mass, c_mat), weight, self.q_pos,
-                                       self.q_vel)
+        return sdre.acceleration_gains(-minv_c, weight, self.q_pos, self.q_vel)
 
     def start(self, plant: Plant) -> Callable[[int, int], None]:
         factors = (self.factors if self.factors is not None
@@ -311,10 +313,12 @@ class SDRE:
                     # simulate() reports as the divergence it is
                     plant.step(k, nan, nan)
                     return
+                minv_c = np.linalg.solve(mass, c_mat)
                 if state["kp_w"] is None or k % self.every == 0:
-                    state["kp_w"], state["kv_w"], _ = self.gains_at(mass, c_mat)
+                    state["kp_w"], state["kv_w"], _ = self._gains_at(mass, minv_c)
                     state["solves"] += 1
-                kp, kv = sdre.force_law_gains(state["kp_w"], state["kv_w"], mass, c_mat)
+                # Eq. 21's gains of the SDRE's force (sdre.force_law_gains)
+                kp, kv = state["kp_w"], state["kv_w"] + minv_c
                 times[k] = clock() - t0
                 cpu[k] = cpu_clock() - c0
                 plant.step(k, kp, kv)

@@ -43,6 +43,8 @@ from .validate import frozen
 _EYE = frozen(np.eye(3))
 _ZERO = frozen(np.zeros((3, 3)))
 _B = frozen(np.vstack([_ZERO, -_EYE]))
+_DIAG3 = (0, 1, 2)  # the diagonal of the position block of Q
+_DIAG6 = (3, 4, 5)  # of the velocity block
 
 
 def exact_factors(model: Model, data: Data | None = None
@@ -92,8 +94,12 @@ def acceleration_gains(a22: np.ndarray, weight: np.ndarray, q_pos: float, q_vel:
     """``(Kp_w, Kv_w, P)`` of the SDRE frozen at one state: the CARE (:func:`~.riccati.care`)
     of ``A = [[0, I], [0, a22]]``, ``B = [[0], [-I]]``, ``Q = diag(q_pos I, q_vel I)``,
     ``R = weight``; ``w = R^-1 (P21 e + P22 ed)``."""
-    a = np.block([[_ZERO, _EYE], [_ZERO, a22]])
-    q = np.diag([q_pos] * 3 + [q_vel] * 3)
+    a = np.zeros((6, 6))
+    a[:3, 3:] = _EYE
+    a[3:, 3:] = a22
+    q = np.zeros((6, 6))
+    q[_DIAG3, _DIAG3] = q_pos
+    q[_DIAG6, _DIAG6] = q_vel
     p = care(a, _B, q, weight)
     k = np.linalg.solve(weight, p[3:, :])  # -R^-1 B^T P = R^-1 [P21, P22]
     return k[:, :3], k[:, 3:], p
