@@ -38,7 +38,16 @@ def _us(x: float) -> str:
 
 
 def _per_call(fn, n: int = 300, repeat: int = 5) -> float:
-    return best_time(lambda: [fn() for _ in range(n)], repeat=repeat) / n
+    """CPU time per call of this thread [s], best of ``repeat`` (on a shared machine the wall
+    time of a tight loop includes the other processes' share of the core; the per-step lines
+    above give the wall time)."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.thread_time()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.thread_time() - t0) / n)
+    return best
 
 
 def run() -> list[str]:
@@ -106,23 +115,23 @@ def run() -> list[str]:
     a = np.block([[np.zeros((3, 3)), np.eye(3)], [np.zeros((3, 3)), a22]])
     b = np.vstack([np.zeros((3, 3)), -np.eye(3)])
     q_w = np.diag([1e8] * 3 + [2e4] * 3)
-    out.append(line("SDRE step parts: factorisation M, Cm (13 vgt_mc calls)",
+    out.append(line("SDRE step parts (CPU): factorisation M, Cm (13 vgt_mc calls)",
                     _us(_per_call(lambda: factors(q, qd)))))
-    out.append(line("SDRE step parts: CARE, matrix sign function (riccati.care)",
+    out.append(line("SDRE step parts (CPU): CARE, sign function (riccati.care)",
                     _us(t_own := _per_call(lambda: care(a, b, q_w, np.eye(3))))))
     try:
         import scipy.linalg
     except ImportError:
-        out.append(line("SDRE step parts: CARE, scipy solve_continuous_are", "n/a",
+        out.append(line("SDRE step parts (CPU): CARE, scipy solve_continuous_are", "n/a",
                         "scipy not installed"))
     else:
         t_sp = _per_call(lambda: scipy.linalg.solve_continuous_are(a, b, q_w, np.eye(3)),
                          n=100)
         p_own, p_sp = care(a, b, q_w, np.eye(3)), scipy.linalg.solve_continuous_are(
             a, b, q_w, np.eye(3))
-        out.append(line("SDRE step parts: CARE, scipy solve_continuous_are", _us(t_sp),
+        out.append(line("SDRE step parts (CPU): CARE, scipy solve_continuous_are", _us(t_sp),
                         f"{t_sp / t_own:.1f}x ours; max rel. diff "
                         f"{np.abs(p_own - p_sp).max() / np.abs(p_sp).max():.1e}"))
-    out.append(line("SDRE step parts: gains_at (weights, CARE, K)",
+    out.append(line("SDRE step parts (CPU): gains_at (weights, CARE, K)",
                     _us(_per_call(lambda: ctrl.gains_at(mass, c_mat)))))
     return out
