@@ -11,3 +11,7 @@ Every study module has the same three functions, so the report and the CLI treat
 * ``figures(results, out_dir) -> list[pathlib.Path]``: its figures (matplotlib), written into
   ``out_dir``.
 """
+
+# pdoc: a package with __all__ is not walked for its modules a second time (make api-docs
+# names every module itself; without it each study module is documented twice, a warning)
+__all__ = ()
