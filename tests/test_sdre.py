@@ -266,6 +266,14 @@ def test_cli_run_sdre():
     assert 0 < info["max_error_mm"] < 1 and info["max_force_N"] > 0
 
 
+def test_cli_sdre_divergence_is_one_line():
+    # dt^2 Kp = 4: the sampled loop is unstable; reported as the one divergence error
+    p = _cli("run", "case1", "--controller", "sdre", "--dt", "0.02")
+    assert p.returncode == 2
+    err = p.stderr.strip().splitlines()
+    assert len(err) == 1 and "diverged" in err[0] and "sdre controller" in err[0]
+
+
 @pytest.mark.parametrize("argv", [["--controller", "fixed", "--every", "3"],
                                   ["--controller", "lqr", "--every", "3"],
                                   ["--controller", "sdre", "--every", "0"],

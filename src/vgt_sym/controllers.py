@@ -261,7 +261,9 @@ class SDRE:
     A run's ``Result.extra`` holds ``compute_s`` (N - 1,): the wall time of the controller's
     own computation per step [s] (factorisation, CARE, gains; not the plant),
     ``compute_cpu_s`` (N - 1,): the same in this thread's CPU time (without the time other
-    processes took the core), and ``care_solves``, the number of CAREs solved.
+    processes took the core), and ``care_solves``, the number of CAREs solved. The loop is
+    :class:`StateFeedback`'s (one generated ``Plant.step`` per step), without its per-step
+    validation of gains the controller computes itself, and timed.
     """
 
     name = "sdre"
