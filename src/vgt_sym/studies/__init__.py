@@ -29,7 +29,7 @@ from pathlib import Path
 from ..errors import InvalidInputError
 
 #: The study modules, in the report's order.
-STUDIES = ()
+STUDIES = ("controllers",)
 RESULTS_FORMAT = 1
 MAX_RESULTS_BYTES = 64 * 1024 * 1024
 
@@ -112,3 +112,6 @@ def load_results(path: Path, model, name: str) -> dict:
     if not isinstance(record.get("results"), dict):
         raise InvalidInputError(f"{path}: results must be a JSON object")
     return record
+
+
+__all__ = ("STUDIES", "load_results", "model_digest", "run_study", "save_results", "study")
