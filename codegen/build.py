@@ -103,6 +103,7 @@ def build_functions(der: Derivation, geo: Geometry) -> list[FunctionSpec]:
 
     steps = closed_loop_steps(ca.Function("mc", [q, qd], [mass, bias]))
     from .parametric import parametric_specs  # here: it imports FunctionSpec (issue 10)
+    from .force_functions import force_specs  # here: it imports FunctionSpec (issue 11)
     from .redundancy_functions import redundancy_specs  # here: it imports FunctionSpec
     from .user_functions import user_specs  # here: it imports FunctionSpec (issue 9)
 
@@ -131,6 +132,8 @@ def build_functions(der: Derivation, geo: Geometry) -> list[FunctionSpec]:
            "assembly-mode signs of a pose: (B11_y, (B11 - A0) x (A11 - A0)), both > 0 in mode",
            ["(x, y, theta) [m, m, rad]"], ["(B11_y [m], cross [m^2])"]),
         *redundancy_specs(pose_in, ik, ik_mode, values),  # Eq. 19 and its resolution
+        *force_specs(pose_in, ik, ca.Function("mc", [q, qd], [mass, bias]),
+                     ca.Function("det_j", [q], [ca.det(jac)])),  # resolution by criteria
         fn("vgt_loop_residual", {"q": q, "phi": phi_in}, {"residual": loop_res},
            "loop-closure residuals, Eqs. 1-4 (zero on the mechanism)",
            [q_doc, "(alpha, beta, gamma, theta) [rad]"], ["residuals of Eqs. 1-4 [m]"]),

@@ -38,7 +38,7 @@ CODEGEN_DIR = Path(__file__).resolve().parent
 # The files whose content decides what generated/ holds (not numpy_forms.py, a reader of it).
 DERIVATION_SOURCES = ("geometry.py", "derive.py", "to_casadi.py", "build.py", "emit.py",
                       "redundancy_functions.py", "ga_functions.py",
-                      "user_functions.py", "parametric.py")
+                      "user_functions.py", "parametric.py", "force_functions.py")
 
 
 def codegen_sha256() -> str:

@@ -3,8 +3,9 @@
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
- *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py)
- *   sha256 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
+ *     force_functions.py)
+ *   sha256 de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -110,7 +111,16 @@ extern "C" {
 #define casadi_f156 CASADI_PREFIX(f156)
 #define casadi_f157 CASADI_PREFIX(f157)
 #define casadi_f158 CASADI_PREFIX(f158)
+#define casadi_f159 CASADI_PREFIX(f159)
 #define casadi_f16 CASADI_PREFIX(f16)
+#define casadi_f160 CASADI_PREFIX(f160)
+#define casadi_f161 CASADI_PREFIX(f161)
+#define casadi_f162 CASADI_PREFIX(f162)
+#define casadi_f163 CASADI_PREFIX(f163)
+#define casadi_f164 CASADI_PREFIX(f164)
+#define casadi_f165 CASADI_PREFIX(f165)
+#define casadi_f166 CASADI_PREFIX(f166)
+#define casadi_f167 CASADI_PREFIX(f167)
 #define casadi_f17 CASADI_PREFIX(f17)
 #define casadi_f18 CASADI_PREFIX(f18)
 #define casadi_f19 CASADI_PREFIX(f19)
@@ -294,8 +304,8 @@ static const casadi_int casadi_s0[3] = {3, 1, 1};
 static const casadi_int casadi_s1[3] = {4, 1, 1};
 static const casadi_int casadi_s2[3] = {2, 1, 1};
 static const casadi_int casadi_s3[3] = {1, 1, 1};
-static const casadi_int casadi_s4[3] = {4, 3, 1};
-static const casadi_int casadi_s5[3] = {3, 3, 1};
+static const casadi_int casadi_s4[3] = {3, 3, 1};
+static const casadi_int casadi_s5[3] = {4, 3, 1};
 static const casadi_int casadi_s6[3] = {6, 1, 1};
 static const casadi_int casadi_s7[3] = {9, 1, 1};
 static const casadi_int casadi_s8[3] = {30, 1, 1};
@@ -304,8 +314,8 @@ static const casadi_int casadi_s10[3] = {3, 1024, 1};
 static const casadi_int casadi_s11[3] = {4, 1024, 1};
 static const casadi_int casadi_s12[3] = {2, 1024, 1};
 static const casadi_int casadi_s13[3] = {1, 1024, 1};
-static const casadi_int casadi_s14[3] = {4, 3072, 1};
-static const casadi_int casadi_s15[3] = {3, 3072, 1};
+static const casadi_int casadi_s14[3] = {3, 3072, 1};
+static const casadi_int casadi_s15[3] = {4, 3072, 1};
 static const casadi_int casadi_s16[3] = {9, 500, 1};
 static const casadi_int casadi_s17[3] = {3, 1500, 1};
 static const casadi_int casadi_s18[3] = {3, 500, 1};
@@ -330,9 +340,9 @@ static const casadi_real casadi_zeros[30720] =
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive:(q[3])->(phi[4]) */
@@ -465,9 +475,9 @@ CASADI_SYMBOL_EXPORT int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure:(q[3])->(cosines[2]) */
@@ -581,9 +591,9 @@ CASADI_SYMBOL_EXPORT int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk:(q[3])->(pose[3]) */
@@ -721,9 +731,9 @@ CASADI_SYMBOL_EXPORT int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik:(pose[3])->(q[3]) */
@@ -848,9 +858,9 @@ CASADI_SYMBOL_EXPORT int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode:(pose[3])->(signs[2]) */
@@ -964,9 +974,9 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost:(q[3])->(phi) */
@@ -1079,9 +1089,9 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid:(pose[3])->(out[2]) */
@@ -1256,9 +1266,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f:(theta,p[2])->(phi) */
@@ -1401,9 +1411,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g:(theta,p[2])->(q[3]) */
@@ -1532,9 +1542,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf:(theta,p[2])->(phi,g) */
@@ -1716,9 +1726,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg:(theta,p[2])->(q[3],dq_dtheta[3]) */
@@ -1873,9 +1883,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h:(theta,p[2],sigma,lam[3])->(hess) */
@@ -2115,9 +2125,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval:(theta,p[2])->(q[3],mode[2],phi,g,g_theta,dq_dtheta[3]) */
@@ -2382,9 +2392,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton:(theta,p[2],w[4],target)->(theta_new,residual) */
@@ -2972,9 +2982,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates:(theta,p[2],pd[2],pdd[2],w[4])->(q[3],qd[3],qdd[3],theta_d,theta_dd) */
@@ -3516,6 +3526,4919 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int
 
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_red_motion: strokes, their rates and the inverse-dynamics force F = M qdd + C (Eq. 18) of
+ *     the motion given by the task point's and the orientation's rates
+ * inputs:
+ *   u    3x1       (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate orientation
+ *   p    2x1       task point (x, y) of the tool point O2 [m]
+ *   pd   2x1       task velocity (xdot, ydot) [m/s]
+ *   pdd  2x1       task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   q    3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1       actuator rates [m/s]
+ *   qdd  3x1       actuator accelerations [m/s^2]
+ *   F    3x1       actuator forces F [N]
+ * operations: 708216 before CSE (as expression trees), 838 after CSE (as executed)
+ * batched form: vgt_red_motion_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_red_motion:(u[3],p[2],pd[2],pdd[2])->(q[3],qd[3],qdd[3],F[3]) */
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81;
+  a00=arg[1]? arg[1][1] : 0;
+  a01=-1.2800000000000000e-01;
+  a02=arg[0]? arg[0][0] : 0;
+  a03=sin(a02);
+  a04=(a01*a03);
+  a05=(a00+a04);
+  a06=casadi_sq(a05);
+  a07=arg[1]? arg[1][0] : 0;
+  a08=1.4199999999999999e-01;
+  a09=(a07+a08);
+  a02=cos(a02);
+  a10=(a01*a02);
+  a11=(a09+a10);
+  a12=casadi_sq(a11);
+  a06=(a06+a12);
+  a12=sqrt(a06);
+  if (res[0]!=0) res[0][0]=a12;
+  a13=1.2800000000000000e-01;
+  a14=(a13*a03);
+  a00=(a00+a14);
+  a15=casadi_sq(a00);
+  a16=-1.4199999999999999e-01;
+  a07=(a07+a16);
+  a17=(a13*a02);
+  a07=(a07+a17);
+  a18=casadi_sq(a07);
+  a18=(a15+a18);
+  a19=sqrt(a18);
+  if (res[0]!=0) res[0][1]=a19;
+  a09=(a09+a17);
+  a20=casadi_sq(a09);
+  a15=(a15+a20);
+  a20=sqrt(a15);
+  if (res[0]!=0) res[0][2]=a20;
+  a21=(a11/a12);
+  a22=arg[2]? arg[2][0] : 0;
+  a23=(a21*a22);
+  a24=(a05/a12);
+  a25=arg[2]? arg[2][1] : 0;
+  a26=(a24*a25);
+  a23=(a23+a26);
+  a05=(2.*a05);
+  a10=(a05*a10);
+  a11=(2.*a11);
+  a04=(a11*a04);
+  a10=(a10-a04);
+  a04=(2.*a12);
+  a10=(a10/a04);
+  a26=arg[0]? arg[0][1] : 0;
+  a27=(a10*a26);
+  a23=(a23+a27);
+  if (res[1]!=0) res[1][0]=a23;
+  a27=(a07/a19);
+  a28=(a27*a22);
+  a29=(a00/a19);
+  a30=(a29*a25);
+  a28=(a28+a30);
+  a30=(2.*a00);
+  a17=(a30*a17);
+  a07=(2.*a07);
+  a31=(a07*a14);
+  a31=(a17-a31);
+  a32=(2.*a19);
+  a31=(a31/a32);
+  a33=(a31*a26);
+  a28=(a28+a33);
+  if (res[1]!=0) res[1][1]=a28;
+  a33=(a09/a20);
+  a34=(a33*a22);
+  a00=(a00/a20);
+  a35=(a00*a25);
+  a34=(a34+a35);
+  a09=(2.*a09);
+  a14=(a09*a14);
+  a17=(a17-a14);
+  a14=(2.*a20);
+  a17=(a17/a14);
+  a35=(a17*a26);
+  a34=(a34+a35);
+  if (res[1]!=0) res[1][2]=a34;
+  a35=arg[3]? arg[3][0] : 0;
+  a21=(a21*a35);
+  a36=arg[3]? arg[3][1] : 0;
+  a24=(a24*a36);
+  a21=(a21+a24);
+  a24=arg[0]? arg[0][2] : 0;
+  a10=(a10*a24);
+  a21=(a21+a10);
+  a02=(a02*a26);
+  a10=(a01*a02);
+  a10=(a25+a10);
+  a37=(2.*a10);
+  a37=(a10*a37);
+  a03=(a03*a26);
+  a38=(a26*a03);
+  a39=(a01*a38);
+  a39=(a05*a39);
+  a37=(a37-a39);
+  a39=(a01*a03);
+  a39=(a22-a39);
+  a40=(2.*a39);
+  a40=(a39*a40);
+  a26=(a26*a02);
+  a01=(a01*a26);
+  a01=(a11*a01);
+  a40=(a40-a01);
+  a37=(a37+a40);
+  a37=(a37/a04);
+  a05=(a05*a10);
+  a11=(a11*a39);
+  a05=(a05+a11);
+  a05=(a05/a04);
+  a04=(a05/a04);
+  a05=(2.*a05);
+  a04=(a04*a05);
+  a37=(a37-a04);
+  a21=(a21+a37);
+  if (res[2]!=0) res[2][0]=a21;
+  a27=(a27*a35);
+  a29=(a29*a36);
+  a27=(a27+a29);
+  a31=(a31*a24);
+  a27=(a27+a31);
+  a02=(a13*a02);
+  a25=(a25+a02);
+  a02=(2.*a25);
+  a02=(a25*a02);
+  a38=(a13*a38);
+  a38=(a30*a38);
+  a02=(a02-a38);
+  a03=(a13*a03);
+  a22=(a22-a03);
+  a03=(2.*a22);
+  a03=(a22*a03);
+  a26=(a13*a26);
+  a38=(a07*a26);
+  a38=(a03-a38);
+  a38=(a02+a38);
+  a38=(a38/a32);
+  a30=(a30*a25);
+  a07=(a07*a22);
+  a07=(a30+a07);
+  a07=(a07/a32);
+  a32=(a07/a32);
+  a07=(2.*a07);
+  a32=(a32*a07);
+  a38=(a38-a32);
+  a27=(a27+a38);
+  if (res[2]!=0) res[2][1]=a27;
+  a33=(a33*a35);
+  a00=(a00*a36);
+  a33=(a33+a00);
+  a17=(a17*a24);
+  a33=(a33+a17);
+  a26=(a09*a26);
+  a03=(a03-a26);
+  a02=(a02+a03);
+  a02=(a02/a14);
+  a09=(a09*a22);
+  a30=(a30+a09);
+  a30=(a30/a14);
+  a14=(a30/a14);
+  a30=(2.*a30);
+  a14=(a14*a30);
+  a02=(a02-a14);
+  a33=(a33+a02);
+  if (res[2]!=0) res[2][2]=a33;
+  a02=8.1999999999999998e-04;
+  a14=5.0000000000000000e-01;
+  a06=(a06+a15);
+  a30=-6.5535999999999997e-02;
+  a06=(a06+a30);
+  a06=(a14*a06);
+  a30=(a12*a20);
+  a06=(a06/a30);
+  a06=acos(a06);
+  a30=2.5000000000000000e-01;
+  a15=(a15-a18);
+  a18=8.0655999999999992e-02;
+  a15=(a15+a18);
+  a30=(a30*a15);
+  a15=(a08*a20);
+  a30=(a30/a15);
+  a30=acos(a30);
+  a15=(a06+a30);
+  a18=sin(a30);
+  a09=(a20*a18);
+  a22=sin(a15);
+  a03=(a12*a22);
+  a03=(a09-a03);
+  a26=cos(a30);
+  a17=(a20*a26);
+  a24=cos(a15);
+  a00=(a12*a24);
+  a00=(a17-a00);
+  a03=atan2(a03,a00);
+  a00=(a15-a03);
+  a36=tan(a00);
+  a35=(a12*a36);
+  a38=(1./a35);
+  a38=casadi_sq(a38);
+  a32=(a02*a38);
+  a07=3.3000000000000000e-04;
+  a25=(a07*a38);
+  a32=(a32+a25);
+  a25=1.8419999999999999e-02;
+  a31=-5.0000000000000000e-01;
+  a29=sin(a00);
+  a13=(a13*a29);
+  a37=(a31/a13);
+  a04=casadi_sq(a37);
+  a04=(a25*a04);
+  a32=(a32+a04);
+  a04=1.3500000000000001e-01;
+  a05=-7.4099999999999999e-02;
+  a11=(a12+a05);
+  a39=(a11/a35);
+  a10=(a39*a24);
+  a10=(a10+a22);
+  a40=casadi_sq(a10);
+  a40=(a04*a40);
+  a32=(a32+a40);
+  a39=(a39*a22);
+  a39=(a24-a39);
+  a40=casadi_sq(a39);
+  a40=(a04*a40);
+  a32=(a32+a40);
+  a40=1.7720000000000000e+00;
+  a01=(a12/a35);
+  a41=(a01*a24);
+  a42=(a08*a37);
+  a43=cos(a03);
+  a44=(a42*a43);
+  a41=(a41+a44);
+  a41=(a41+a22);
+  a44=casadi_sq(a41);
+  a44=(a40*a44);
+  a32=(a32+a44);
+  a01=(a01*a22);
+  a44=sin(a03);
+  a42=(a42*a44);
+  a01=(a01+a42);
+  a01=(a24-a01);
+  a42=casadi_sq(a01);
+  a42=(a40*a42);
+  a32=(a32+a42);
+  a42=1.9780319999999998e-03;
+  a38=(a42*a38);
+  a45=casadi_sq(a24);
+  a46=(a38*a45);
+  a32=(a32+a46);
+  a46=casadi_sq(a22);
+  a38=(a38*a46);
+  a32=(a32+a38);
+  a32=(a32*a21);
+  a06=sin(a06);
+  a31=(a31*a06);
+  a38=-2.8399999999999997e-01;
+  a38=(a38+a17);
+  a09=atan2(a09,a38);
+  a38=(a30-a09);
+  a47=sin(a38);
+  a13=(a13*a47);
+  a31=(a31/a13);
+  a48=(a37*a31);
+  a48=(a25*a48);
+  a49=(a30-a03);
+  a49=sin(a49);
+  a50=(a12*a29);
+  a50=(a50*a47);
+  a51=(a49/a50);
+  a52=(a51/a35);
+  a53=(a02*a52);
+  a54=(a07*a52);
+  a53=(a53+a54);
+  a48=(a48-a53);
+  a53=(a08*a31);
+  a54=(a53*a43);
+  a55=(a51*a12);
+  a56=(a55*a24);
+  a54=(a54-a56);
+  a56=(a40*a54);
+  a57=(a56*a41);
+  a48=(a48+a57);
+  a55=(a55*a22);
+  a53=(a53*a44);
+  a55=(a55-a53);
+  a53=(a40*a55);
+  a57=(a53*a01);
+  a48=(a48+a57);
+  a52=(a42*a52);
+  a57=(a52*a45);
+  a48=(a48-a57);
+  a52=(a52*a46);
+  a48=(a48-a52);
+  a52=(a04*a51);
+  a52=(a52*a11);
+  a57=(a52*a10);
+  a57=(a57*a24);
+  a48=(a48-a57);
+  a57=(a52*a39);
+  a57=(a57*a22);
+  a48=(a48+a57);
+  a57=(a48*a27);
+  a32=(a32+a57);
+  a03=(a09-a03);
+  a03=sin(a03);
+  a50=(a03/a50);
+  a57=(a50/a35);
+  a58=(a02*a57);
+  a59=(a07*a57);
+  a58=(a58+a59);
+  a15=(a15-a09);
+  a15=sin(a15);
+  a59=(a14*a15);
+  a59=(a59/a13);
+  a60=(a37*a59);
+  a60=(a25*a60);
+  a58=(a58+a60);
+  a60=(a50*a12);
+  a61=(a60*a24);
+  a62=(a08*a59);
+  a63=(a62*a43);
+  a61=(a61+a63);
+  a63=(a40*a61);
+  a64=(a63*a41);
+  a58=(a58+a64);
+  a60=(a60*a22);
+  a62=(a62*a44);
+  a60=(a60+a62);
+  a62=(a40*a60);
+  a64=(a62*a01);
+  a58=(a58-a64);
+  a57=(a42*a57);
+  a64=(a57*a45);
+  a58=(a58+a64);
+  a57=(a57*a46);
+  a58=(a58+a57);
+  a57=(a04*a50);
+  a57=(a57*a11);
+  a64=(a57*a10);
+  a64=(a64*a24);
+  a58=(a58+a64);
+  a64=(a57*a39);
+  a64=(a64*a22);
+  a58=(a58-a64);
+  a64=(a58*a33);
+  a32=(a32+a64);
+  a64=50.;
+  a65=(a64*a23);
+  a66=-2.;
+  a67=(a23/a35);
+  a68=(a51*a28);
+  a67=(a67-a68);
+  a68=(a50*a34);
+  a67=(a67+a68);
+  a68=(a66*a67);
+  a68=(a68*a23);
+  a69=casadi_sq(a67);
+  a70=(a12*a69);
+  a36=(a70/a36);
+  a36=(a68-a36);
+  a71=-2.5600000000000001e-01;
+  a72=(a37*a23);
+  a73=(a31*a28);
+  a72=(a72+a73);
+  a73=(a59*a34);
+  a72=(a72+a73);
+  a72=casadi_sq(a72);
+  a71=(a71*a72);
+  a71=(a71/a29);
+  a36=(a36+a71);
+  a71=sin(a09);
+  a73=tan(a30);
+  a74=(a71*a73);
+  a75=cos(a09);
+  a74=(a74+a75);
+  a73=(a75*a73);
+  a73=(a71-a73);
+  a73=(a19*a73);
+  a74=(a74/a73);
+  a73=(a74*a28);
+  a76=(a19*a47);
+  a77=(a34/a76);
+  a73=(a73+a77);
+  a77=casadi_sq(a73);
+  a78=(a19*a77);
+  a49=(a78*a49);
+  a29=(a29*a47);
+  a49=(a49/a29);
+  a36=(a36+a49);
+  a49=-1.;
+  a79=(a20*a47);
+  a49=(a49/a79);
+  a79=(a49*a28);
+  a30=(2.*a30);
+  a30=(a30-a09);
+  a30=cos(a30);
+  a30=(a75+a30);
+  a30=(a14*a30);
+  a17=(a17*a47);
+  a30=(a30/a17);
+  a17=(a30*a34);
+  a79=(a79+a17);
+  a17=casadi_sq(a79);
+  a09=(a20*a17);
+  a03=(a09*a03);
+  a03=(a03/a29);
+  a36=(a36-a03);
+  a12=(a36/a12);
+  a03=(a12/a35);
+  a29=(a02*a03);
+  a65=(a65+a29);
+  a03=(a07*a03);
+  a65=(a65+a03);
+  a03=(a70*a47);
+  a06=(a78*a06);
+  a03=(a03+a06);
+  a15=(a09*a15);
+  a03=(a03-a15);
+  a15=2.5600000000000001e-01;
+  a15=(a15*a72);
+  a00=cos(a00);
+  a15=(a15*a00);
+  a15=(a15*a47);
+  a03=(a03+a15);
+  a14=(a14*a03);
+  a14=(a14/a13);
+  a37=(a37*a14);
+  a37=(a25*a37);
+  a65=(a65+a37);
+  a10=(a04*a10);
+  a37=(a12*a11);
+  a13=(a37*a24);
+  a03=(a69*a11);
+  a15=(a03*a22);
+  a13=(a13-a15);
+  a67=(2.*a67);
+  a67=(a67*a23);
+  a67=(a67*a24);
+  a13=(a13+a67);
+  a10=(a10*a13);
+  a65=(a65+a10);
+  a39=(a04*a39);
+  a68=(a68*a22);
+  a37=(a37*a22);
+  a03=(a03*a24);
+  a37=(a37+a03);
+  a37=(a68-a37);
+  a39=(a39*a37);
+  a65=(a65+a39);
+  a41=(a40*a41);
+  a39=(a36*a24);
+  a08=(a08*a14);
+  a03=(a08*a43);
+  a39=(a39+a03);
+  a16=(a16*a72);
+  a72=(a16*a44);
+  a39=(a39+a72);
+  a72=(a70*a22);
+  a39=(a39-a72);
+  a39=(a39+a67);
+  a41=(a41*a39);
+  a65=(a65+a41);
+  a01=(a40*a01);
+  a16=(a16*a43);
+  a36=(a36*a22);
+  a08=(a08*a44);
+  a36=(a36+a08);
+  a16=(a16-a36);
+  a70=(a70*a24);
+  a16=(a16-a70);
+  a16=(a16+a68);
+  a01=(a01*a16);
+  a65=(a65+a01);
+  a01=2.9999999999999999e-01;
+  a68=8.1199999999999994e-02;
+  a35=(a68/a35);
+  a35=(a01*a35);
+  a70=(a68*a12);
+  a36=(a70*a24);
+  a08=-8.1199999999999994e-02;
+  a69=(a08*a69);
+  a44=(a69*a22);
+  a36=(a36+a44);
+  a44=(a35*a36);
+  a44=(a44*a24);
+  a65=(a65+a44);
+  a69=(a69*a24);
+  a70=(a70*a22);
+  a69=(a69-a70);
+  a35=(a35*a69);
+  a35=(a35*a22);
+  a65=(a65-a35);
+  a32=(a32+a65);
+  if (res[3]!=0) res[3][0]=a32;
+  a48=(a48*a21);
+  a32=casadi_sq(a51);
+  a65=(a02*a32);
+  a35=(a07*a32);
+  a65=(a65+a35);
+  a35=casadi_sq(a74);
+  a70=(a02*a35);
+  a65=(a65+a70);
+  a70=(a07*a35);
+  a65=(a65+a70);
+  a70=3.2000000000000002e-03;
+  a44=casadi_sq(a49);
+  a43=(a70*a44);
+  a65=(a65+a43);
+  a43=6.3000000000000003e-04;
+  a41=(a43*a44);
+  a65=(a65+a41);
+  a41=casadi_sq(a31);
+  a41=(a25*a41);
+  a65=(a65+a41);
+  a05=(a19+a05);
+  a41=(a74*a05);
+  a67=(a41*a75);
+  a67=(a67+a71);
+  a72=casadi_sq(a67);
+  a72=(a04*a72);
+  a65=(a65+a72);
+  a41=(a41*a71);
+  a41=(a75-a41);
+  a72=casadi_sq(a41);
+  a72=(a04*a72);
+  a65=(a65+a72);
+  a54=casadi_sq(a54);
+  a54=(a40*a54);
+  a65=(a65+a54);
+  a55=casadi_sq(a55);
+  a55=(a40*a55);
+  a65=(a65+a55);
+  a55=(a42*a32);
+  a54=(a55*a45);
+  a65=(a65+a54);
+  a55=(a55*a46);
+  a65=(a65+a55);
+  a32=(a04*a32);
+  a11=casadi_sq(a11);
+  a32=(a32*a11);
+  a55=(a32*a45);
+  a65=(a65+a55);
+  a32=(a32*a46);
+  a65=(a65+a32);
+  a35=(a42*a35);
+  a32=casadi_sq(a75);
+  a55=(a35*a32);
+  a65=(a65+a55);
+  a55=casadi_sq(a71);
+  a35=(a35*a55);
+  a65=(a65+a35);
+  a35=9.1689014400000018e-03;
+  a54=(a35*a44);
+  a72=casadi_sq(a26);
+  a03=(a54*a72);
+  a65=(a65+a03);
+  a03=casadi_sq(a18);
+  a54=(a54*a03);
+  a65=(a65+a54);
+  a54=1.8099999999999999e-01;
+  a44=(a54*a44);
+  a10=-9.4600000000000004e-02;
+  a10=(a20+a10);
+  a23=casadi_sq(a10);
+  a44=(a44*a23);
+  a23=(a44*a72);
+  a65=(a65+a23);
+  a44=(a44*a03);
+  a65=(a65+a44);
+  a65=(a65*a27);
+  a48=(a48+a65);
+  a65=(a49*a30);
+  a44=(a70*a65);
+  a23=(a51*a50);
+  a15=(a02*a23);
+  a00=(a07*a23);
+  a15=(a15+a00);
+  a44=(a44-a15);
+  a15=(a43*a65);
+  a44=(a44+a15);
+  a15=(a74/a76);
+  a00=(a02*a15);
+  a44=(a44+a00);
+  a00=(a07*a15);
+  a44=(a44+a00);
+  a00=(a31*a59);
+  a00=(a25*a00);
+  a44=(a44+a00);
+  a00=(a56*a61);
+  a44=(a44+a00);
+  a00=(a53*a60);
+  a44=(a44-a00);
+  a00=(a42*a23);
+  a06=(a00*a45);
+  a44=(a44-a06);
+  a00=(a00*a46);
+  a44=(a44-a00);
+  a23=(a04*a23);
+  a23=(a23*a11);
+  a00=(a23*a45);
+  a44=(a44-a00);
+  a23=(a23*a46);
+  a44=(a44-a23);
+  a65=(a35*a65);
+  a23=(a65*a72);
+  a44=(a44+a23);
+  a65=(a65*a03);
+  a44=(a44+a65);
+  a65=(a54*a49);
+  a65=(a65*a10);
+  a23=(a30*a10);
+  a00=(a23*a26);
+  a00=(a00+a18);
+  a06=(a65*a00);
+  a06=(a06*a26);
+  a44=(a44+a06);
+  a15=(a42*a15);
+  a06=(a15*a32);
+  a44=(a44+a06);
+  a15=(a15*a55);
+  a44=(a44+a15);
+  a15=(a04/a76);
+  a15=(a15*a05);
+  a06=(a15*a67);
+  a06=(a06*a75);
+  a44=(a44+a06);
+  a23=(a23*a18);
+  a23=(a26-a23);
+  a06=(a65*a23);
+  a06=(a06*a18);
+  a44=(a44-a06);
+  a06=(a15*a41);
+  a06=(a06*a71);
+  a44=(a44-a06);
+  a06=(a44*a33);
+  a48=(a48+a06);
+  a06=(a64*a28);
+  a29=(a51*a12);
+  a80=(a02*a29);
+  a06=(a06-a80);
+  a29=(a07*a29);
+  a06=(a06-a29);
+  a29=(a66*a79);
+  a29=(a29*a34);
+  a80=(a78/a47);
+  a80=(a29+a80);
+  a38=tan(a38);
+  a81=(a09/a38);
+  a80=(a80-a81);
+  a80=(a80/a20);
+  a20=(a49*a80);
+  a81=(a70*a20);
+  a06=(a06+a81);
+  a20=(a43*a20);
+  a06=(a06+a20);
+  a66=(a66*a73);
+  a66=(a66*a28);
+  a78=(a78/a38);
+  a78=(a66+a78);
+  a09=(a09/a47);
+  a78=(a78-a09);
+  a78=(a78/a19);
+  a19=(a74*a78);
+  a09=(a02*a19);
+  a06=(a06+a09);
+  a19=(a07*a19);
+  a06=(a06+a19);
+  a31=(a31*a14);
+  a31=(a25*a31);
+  a06=(a06+a31);
+  a67=(a04*a67);
+  a31=(a78*a05);
+  a19=(a31*a75);
+  a09=(a77*a05);
+  a47=(a09*a71);
+  a19=(a19-a47);
+  a73=(2.*a73);
+  a73=(a73*a28);
+  a73=(a73*a75);
+  a19=(a19+a73);
+  a67=(a67*a19);
+  a06=(a06+a67);
+  a41=(a04*a41);
+  a66=(a66*a71);
+  a31=(a31*a71);
+  a09=(a09*a75);
+  a31=(a31+a09);
+  a66=(a66-a31);
+  a41=(a41*a66);
+  a06=(a06+a41);
+  a56=(a56*a39);
+  a06=(a06+a56);
+  a53=(a53*a16);
+  a06=(a06+a53);
+  a53=2.4359999999999996e-02;
+  a51=(a53*a51);
+  a56=(a51*a36);
+  a56=(a56*a24);
+  a06=(a06-a56);
+  a56=(a52*a13);
+  a56=(a56*a24);
+  a06=(a06-a56);
+  a56=6.4660800000000004e-02;
+  a49=(a56*a49);
+  a41=1.4180000000000001e-01;
+  a41=(a41*a80);
+  a31=(a41*a26);
+  a09=-1.4180000000000001e-01;
+  a09=(a09*a17);
+  a67=(a09*a18);
+  a31=(a31+a67);
+  a67=(a49*a31);
+  a67=(a67*a26);
+  a06=(a06+a67);
+  a67=(a80*a10);
+  a73=(a67*a26);
+  a17=(a17*a10);
+  a10=(a17*a18);
+  a73=(a73-a10);
+  a79=(2.*a79);
+  a79=(a79*a34);
+  a79=(a79*a26);
+  a73=(a73+a79);
+  a79=(a65*a73);
+  a79=(a79*a26);
+  a06=(a06+a79);
+  a74=(a53*a74);
+  a79=(a68*a78);
+  a10=(a79*a75);
+  a08=(a08*a77);
+  a77=(a08*a71);
+  a10=(a10+a77);
+  a77=(a74*a10);
+  a77=(a77*a75);
+  a06=(a06+a77);
+  a51=(a51*a69);
+  a51=(a51*a22);
+  a06=(a06+a51);
+  a52=(a52*a37);
+  a52=(a52*a22);
+  a06=(a06+a52);
+  a09=(a09*a26);
+  a41=(a41*a18);
+  a09=(a09-a41);
+  a49=(a49*a09);
+  a49=(a49*a18);
+  a06=(a06-a49);
+  a29=(a29*a18);
+  a67=(a67*a18);
+  a17=(a17*a26);
+  a67=(a67+a17);
+  a29=(a29-a67);
+  a65=(a65*a29);
+  a65=(a65*a18);
+  a06=(a06-a65);
+  a08=(a08*a75);
+  a79=(a79*a71);
+  a08=(a08-a79);
+  a74=(a74*a08);
+  a74=(a74*a71);
+  a06=(a06-a74);
+  a48=(a48+a06);
+  if (res[3]!=0) res[3][1]=a48;
+  a58=(a58*a21);
+  a44=(a44*a27);
+  a58=(a58+a44);
+  a44=casadi_sq(a50);
+  a27=(a02*a44);
+  a21=(a07*a44);
+  a27=(a27+a21);
+  a21=(1./a76);
+  a21=casadi_sq(a21);
+  a48=(a02*a21);
+  a27=(a27+a48);
+  a48=(a07*a21);
+  a27=(a27+a48);
+  a48=casadi_sq(a30);
+  a06=(a70*a48);
+  a27=(a27+a06);
+  a06=(a43*a48);
+  a27=(a27+a06);
+  a06=casadi_sq(a59);
+  a06=(a25*a06);
+  a27=(a27+a06);
+  a06=casadi_sq(a00);
+  a06=(a54*a06);
+  a27=(a27+a06);
+  a06=casadi_sq(a23);
+  a06=(a54*a06);
+  a27=(a27+a06);
+  a61=casadi_sq(a61);
+  a61=(a40*a61);
+  a27=(a27+a61);
+  a60=casadi_sq(a60);
+  a40=(a40*a60);
+  a27=(a27+a40);
+  a40=(a42*a44);
+  a60=(a40*a45);
+  a27=(a27+a60);
+  a40=(a40*a46);
+  a27=(a27+a40);
+  a44=(a04*a44);
+  a44=(a44*a11);
+  a45=(a44*a45);
+  a27=(a27+a45);
+  a44=(a44*a46);
+  a27=(a27+a44);
+  a42=(a42*a21);
+  a44=(a42*a32);
+  a27=(a27+a44);
+  a42=(a42*a55);
+  a27=(a27+a42);
+  a04=(a04*a21);
+  a05=casadi_sq(a05);
+  a04=(a04*a05);
+  a32=(a04*a32);
+  a27=(a27+a32);
+  a04=(a04*a55);
+  a27=(a27+a04);
+  a35=(a35*a48);
+  a72=(a35*a72);
+  a27=(a27+a72);
+  a35=(a35*a03);
+  a27=(a27+a35);
+  a27=(a27*a33);
+  a58=(a58+a27);
+  a64=(a64*a34);
+  a12=(a50*a12);
+  a34=(a02*a12);
+  a64=(a64+a34);
+  a12=(a07*a12);
+  a64=(a64+a12);
+  a80=(a30*a80);
+  a70=(a70*a80);
+  a64=(a64+a70);
+  a43=(a43*a80);
+  a64=(a64+a43);
+  a78=(a78/a76);
+  a02=(a02*a78);
+  a64=(a64+a02);
+  a07=(a07*a78);
+  a64=(a64+a07);
+  a59=(a59*a14);
+  a25=(a25*a59);
+  a64=(a64+a25);
+  a00=(a54*a00);
+  a00=(a00*a73);
+  a64=(a64+a00);
+  a54=(a54*a23);
+  a54=(a54*a29);
+  a64=(a64+a54);
+  a63=(a63*a39);
+  a64=(a64+a63);
+  a62=(a62*a16);
+  a64=(a64-a62);
+  a53=(a53*a50);
+  a36=(a53*a36);
+  a36=(a36*a24);
+  a64=(a64+a36);
+  a13=(a57*a13);
+  a13=(a13*a24);
+  a64=(a64+a13);
+  a56=(a56*a30);
+  a31=(a56*a31);
+  a31=(a31*a26);
+  a64=(a64+a31);
+  a68=(a68/a76);
+  a01=(a01*a68);
+  a10=(a01*a10);
+  a10=(a10*a75);
+  a64=(a64+a10);
+  a19=(a15*a19);
+  a19=(a19*a75);
+  a64=(a64+a19);
+  a53=(a53*a69);
+  a53=(a53*a22);
+  a64=(a64-a53);
+  a57=(a57*a37);
+  a57=(a57*a22);
+  a64=(a64-a57);
+  a56=(a56*a09);
+  a56=(a56*a18);
+  a64=(a64-a56);
+  a01=(a01*a08);
+  a01=(a01*a71);
+  a64=(a64-a01);
+  a15=(a15*a66);
+  a15=(a15*a71);
+  a64=(a64-a15);
+  a58=(a58+a64);
+  if (res[3]!=0) res[3][2]=a58;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f15(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_motion_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_motion_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_motion_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_motion_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_motion_n_out(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_motion_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_motion_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "u";
+    case 1: return "p";
+    case 2: return "pd";
+    case 3: return "pdd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_motion_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "qdd";
+    case 3: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_motion_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
+    case 3: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_motion_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_force_jac: the force F of the motion (vgt_red_motion) and its Jacobian in (theta,
+ *     theta_d, theta_dd): the gradient 2 dF/du^T F of |F|^2 and its Gauss-Newton Hessian 2 dF/du^T
+ *     dF/du
+ * inputs:
+ *   u      3x1       (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate
+ *       orientation
+ *   p      2x1       task point (x, y) of the tool point O2 [m]
+ *   pd     2x1       task velocity (xdot, ydot) [m/s]
+ *   pdd    2x1       task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   F      3x1       actuator forces F [N]
+ *   dF_du  3x3       dF/du (3x3)
+ * operations: 13306728 before CSE (as expression trees), 2751 after CSE (as executed)
+ * batched form: vgt_red_force_jac_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_red_force_jac:(u[3],p[2],pd[2],pdd[2])->(F[3],dF_du[3x3]) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
+  casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165, a166, a167;
+  casadi_real a168, a169, a170, a171, a172, a173, a174, a175, a176, a177, a178, a179;
+  casadi_real a180, a181, a182, a183, a184, a185, a186, a187, a188, a189, a190, a191;
+  casadi_real a192, a193, a194, a195, a196, a197, a198, a199, a200, a201, a202, a203;
+  casadi_real a204, a205, a206, a207, a208, a209, a210, a211, a212, a213, a214, a215;
+  casadi_real a216, a217, a218, a219, a220, a221, a222, a223, a224, a225, a226, a227;
+  casadi_real a228, a229, a230, a231, a232, a233, a234, a235, a236, a237, a238, a239;
+  casadi_real a240, a241, a242, a243, a244, a245, a246, a247, a248, a249, a250, a251;
+  casadi_real a252, a253, a254, a255, a256, a257, a258, a259, a260, a261, a262, a263;
+  casadi_real a264, a265, a266, a267, a268, a269, a270, a271, a272, a273, a274, a275;
+  casadi_real a276, a277, a278, a279, a280, a281, a282, a283, a284, a285, a286, a287;
+  casadi_real a288, a289, a290, a291, a292, a293, a294, a295, a296, a297, a298, a299;
+  casadi_real a300, a301, a302, a303, a304, a305, a306, a307, a308, a309, a310, a311;
+  casadi_real a312, a313, a314, a315, a316, a317, a318, a319, a320, a321, a322, a323;
+  casadi_real a324, a325, a326, a327, a328, a329, a330, a331, a332, a333, a334, a335;
+  casadi_real a336, a337, a338, a339, a340, a341, a342, a343, a344, a345, a346, a347;
+  casadi_real a348, a349, a350, a351, a352, a353, a354, a355, a356, a357, a358;
+  a000=8.1999999999999998e-04;
+  a001=arg[1]? arg[1][1] : 0;
+  a002=-1.2800000000000000e-01;
+  a003=arg[0]? arg[0][0] : 0;
+  a004=sin(a003);
+  a005=(a002*a004);
+  a006=(a001+a005);
+  a007=casadi_sq(a006);
+  a008=arg[1]? arg[1][0] : 0;
+  a009=1.4199999999999999e-01;
+  a010=(a008+a009);
+  a003=cos(a003);
+  a011=(a002*a003);
+  a012=(a010+a011);
+  a013=casadi_sq(a012);
+  a007=(a007+a013);
+  a013=sqrt(a007);
+  a014=5.0000000000000000e-01;
+  a015=1.2800000000000000e-01;
+  a016=(a015*a004);
+  a001=(a001+a016);
+  a017=casadi_sq(a001);
+  a018=(a015*a003);
+  a010=(a010+a018);
+  a019=casadi_sq(a010);
+  a019=(a017+a019);
+  a007=(a007+a019);
+  a020=-6.5535999999999997e-02;
+  a007=(a007+a020);
+  a007=(a014*a007);
+  a020=sqrt(a019);
+  a021=(a013*a020);
+  a007=(a007/a021);
+  a022=acos(a007);
+  a023=2.5000000000000000e-01;
+  a024=-1.4199999999999999e-01;
+  a008=(a008+a024);
+  a008=(a008+a018);
+  a025=casadi_sq(a008);
+  a017=(a017+a025);
+  a019=(a019-a017);
+  a025=8.0655999999999992e-02;
+  a019=(a019+a025);
+  a019=(a023*a019);
+  a025=(a009*a020);
+  a019=(a019/a025);
+  a026=acos(a019);
+  a027=(a022+a026);
+  a028=sin(a026);
+  a029=(a020*a028);
+  a030=sin(a027);
+  a031=(a013*a030);
+  a031=(a029-a031);
+  a032=cos(a026);
+  a033=(a020*a032);
+  a034=cos(a027);
+  a035=(a013*a034);
+  a035=(a033-a035);
+  a036=atan2(a031,a035);
+  a037=(a027-a036);
+  a038=tan(a037);
+  a039=(a013*a038);
+  a040=(1./a039);
+  a041=casadi_sq(a040);
+  a042=(a000*a041);
+  a043=3.3000000000000000e-04;
+  a044=(a043*a041);
+  a042=(a042+a044);
+  a044=1.8419999999999999e-02;
+  a045=-5.0000000000000000e-01;
+  a046=sin(a037);
+  a047=(a015*a046);
+  a048=(a045/a047);
+  a049=casadi_sq(a048);
+  a049=(a044*a049);
+  a042=(a042+a049);
+  a049=1.3500000000000001e-01;
+  a050=-7.4099999999999999e-02;
+  a051=(a013+a050);
+  a052=(a051/a039);
+  a053=(a052*a034);
+  a053=(a053+a030);
+  a054=casadi_sq(a053);
+  a054=(a049*a054);
+  a042=(a042+a054);
+  a054=(a052*a030);
+  a054=(a034-a054);
+  a055=casadi_sq(a054);
+  a055=(a049*a055);
+  a042=(a042+a055);
+  a055=1.7720000000000000e+00;
+  a056=(a013/a039);
+  a057=(a056*a034);
+  a058=(a009*a048);
+  a059=cos(a036);
+  a060=(a058*a059);
+  a057=(a057+a060);
+  a057=(a057+a030);
+  a060=casadi_sq(a057);
+  a060=(a055*a060);
+  a042=(a042+a060);
+  a060=(a056*a030);
+  a061=sin(a036);
+  a062=(a058*a061);
+  a060=(a060+a062);
+  a060=(a034-a060);
+  a062=casadi_sq(a060);
+  a062=(a055*a062);
+  a042=(a042+a062);
+  a062=1.9780319999999998e-03;
+  a041=(a062*a041);
+  a063=casadi_sq(a034);
+  a064=(a041*a063);
+  a042=(a042+a064);
+  a064=casadi_sq(a030);
+  a065=(a041*a064);
+  a042=(a042+a065);
+  a065=(a012/a013);
+  a066=arg[3]? arg[3][0] : 0;
+  a067=(a065*a066);
+  a068=(a006/a013);
+  a069=arg[3]? arg[3][1] : 0;
+  a070=(a068*a069);
+  a067=(a067+a070);
+  a006=(2.*a006);
+  a070=(a006*a011);
+  a012=(2.*a012);
+  a071=(a012*a005);
+  a070=(a070-a071);
+  a071=(2.*a013);
+  a072=(a070/a071);
+  a073=arg[0]? arg[0][2] : 0;
+  a074=(a072*a073);
+  a067=(a067+a074);
+  a074=arg[2]? arg[2][1] : 0;
+  a075=arg[0]? arg[0][1] : 0;
+  a076=(a003*a075);
+  a077=(a002*a076);
+  a077=(a074+a077);
+  a078=(2.*a077);
+  a079=(a077*a078);
+  a080=(a004*a075);
+  a081=(a075*a080);
+  a082=(a002*a081);
+  a083=(a006*a082);
+  a079=(a079-a083);
+  a083=arg[2]? arg[2][0] : 0;
+  a084=(a002*a080);
+  a084=(a083-a084);
+  a085=(2.*a084);
+  a086=(a084*a085);
+  a087=(a075*a076);
+  a088=(a002*a087);
+  a089=(a012*a088);
+  a086=(a086-a089);
+  a079=(a079+a086);
+  a079=(a079/a071);
+  a086=(a006*a077);
+  a089=(a012*a084);
+  a086=(a086+a089);
+  a086=(a086/a071);
+  a089=(a086/a071);
+  a086=(2.*a086);
+  a090=(a089*a086);
+  a090=(a079-a090);
+  a067=(a067+a090);
+  a090=(a042*a067);
+  a091=sin(a022);
+  a092=(a045*a091);
+  a093=-2.8399999999999997e-01;
+  a093=(a093+a033);
+  a094=atan2(a029,a093);
+  a095=(a026-a094);
+  a096=sin(a095);
+  a097=(a047*a096);
+  a092=(a092/a097);
+  a098=(a048*a092);
+  a098=(a044*a098);
+  a099=(a026-a036);
+  a100=sin(a099);
+  a101=(a013*a046);
+  a102=(a101*a096);
+  a103=(a100/a102);
+  a104=(a103/a039);
+  a105=(a000*a104);
+  a106=(a043*a104);
+  a105=(a105+a106);
+  a098=(a098-a105);
+  a105=(a009*a092);
+  a106=(a105*a059);
+  a107=(a103*a013);
+  a108=(a107*a034);
+  a106=(a106-a108);
+  a108=(a055*a106);
+  a109=(a108*a057);
+  a098=(a098+a109);
+  a109=(a107*a030);
+  a110=(a105*a061);
+  a109=(a109-a110);
+  a110=(a055*a109);
+  a111=(a110*a060);
+  a098=(a098+a111);
+  a111=(a062*a104);
+  a112=(a111*a063);
+  a098=(a098-a112);
+  a112=(a111*a064);
+  a098=(a098-a112);
+  a112=(a049*a103);
+  a113=(a112*a051);
+  a114=(a113*a053);
+  a115=(a114*a034);
+  a098=(a098-a115);
+  a115=(a113*a054);
+  a116=(a115*a030);
+  a098=(a098+a116);
+  a017=sqrt(a017);
+  a116=(a008/a017);
+  a117=(a116*a066);
+  a118=(a001/a017);
+  a119=(a118*a069);
+  a117=(a117+a119);
+  a119=(2.*a001);
+  a120=(a119*a018);
+  a008=(2.*a008);
+  a121=(a008*a016);
+  a121=(a120-a121);
+  a122=(2.*a017);
+  a123=(a121/a122);
+  a124=(a123*a073);
+  a117=(a117+a124);
+  a124=(a015*a076);
+  a124=(a074+a124);
+  a125=(2.*a124);
+  a126=(a124*a125);
+  a081=(a015*a081);
+  a127=(a119*a081);
+  a126=(a126-a127);
+  a127=(a015*a080);
+  a127=(a083-a127);
+  a128=(2.*a127);
+  a129=(a127*a128);
+  a087=(a015*a087);
+  a130=(a008*a087);
+  a130=(a129-a130);
+  a130=(a126+a130);
+  a130=(a130/a122);
+  a131=(a119*a124);
+  a132=(a008*a127);
+  a132=(a131+a132);
+  a132=(a132/a122);
+  a133=(a132/a122);
+  a132=(2.*a132);
+  a134=(a133*a132);
+  a134=(a130-a134);
+  a117=(a117+a134);
+  a134=(a098*a117);
+  a090=(a090+a134);
+  a036=(a094-a036);
+  a134=sin(a036);
+  a135=(a134/a102);
+  a136=(a135/a039);
+  a137=(a000*a136);
+  a138=(a043*a136);
+  a137=(a137+a138);
+  a027=(a027-a094);
+  a138=sin(a027);
+  a139=(a014*a138);
+  a139=(a139/a097);
+  a140=(a048*a139);
+  a140=(a044*a140);
+  a137=(a137+a140);
+  a140=(a135*a013);
+  a141=(a140*a034);
+  a142=(a009*a139);
+  a143=(a142*a059);
+  a141=(a141+a143);
+  a143=(a055*a141);
+  a144=(a143*a057);
+  a137=(a137+a144);
+  a144=(a140*a030);
+  a145=(a142*a061);
+  a144=(a144+a145);
+  a145=(a055*a144);
+  a146=(a145*a060);
+  a137=(a137-a146);
+  a146=(a062*a136);
+  a147=(a146*a063);
+  a137=(a137+a147);
+  a147=(a146*a064);
+  a137=(a137+a147);
+  a147=(a049*a135);
+  a148=(a147*a051);
+  a149=(a148*a053);
+  a150=(a149*a034);
+  a137=(a137+a150);
+  a150=(a148*a054);
+  a151=(a150*a030);
+  a137=(a137-a151);
+  a151=(a010/a020);
+  a152=(a151*a066);
+  a001=(a001/a020);
+  a153=(a001*a069);
+  a152=(a152+a153);
+  a010=(2.*a010);
+  a153=(a010*a016);
+  a120=(a120-a153);
+  a153=(2.*a020);
+  a154=(a120/a153);
+  a155=(a154*a073);
+  a152=(a152+a155);
+  a155=(a010*a087);
+  a129=(a129-a155);
+  a126=(a126+a129);
+  a126=(a126/a153);
+  a129=(a010*a127);
+  a131=(a131+a129);
+  a131=(a131/a153);
+  a129=(a131/a153);
+  a131=(2.*a131);
+  a155=(a129*a131);
+  a155=(a126-a155);
+  a152=(a152+a155);
+  a155=(a137*a152);
+  a090=(a090+a155);
+  a155=50.;
+  a156=(a065*a083);
+  a157=(a068*a074);
+  a156=(a156+a157);
+  a157=(a072*a075);
+  a156=(a156+a157);
+  a157=(a155*a156);
+  a158=-2.;
+  a159=(a156/a039);
+  a160=(a116*a083);
+  a161=(a118*a074);
+  a160=(a160+a161);
+  a161=(a123*a075);
+  a160=(a160+a161);
+  a161=(a103*a160);
+  a161=(a159-a161);
+  a162=(a151*a083);
+  a163=(a001*a074);
+  a162=(a162+a163);
+  a163=(a154*a075);
+  a162=(a162+a163);
+  a163=(a135*a162);
+  a161=(a161+a163);
+  a163=(a158*a161);
+  a164=(a163*a156);
+  a165=casadi_sq(a161);
+  a166=(a013*a165);
+  a167=(a166/a038);
+  a168=(a164-a167);
+  a169=-2.5600000000000001e-01;
+  a170=(a048*a156);
+  a171=(a092*a160);
+  a170=(a170+a171);
+  a171=(a139*a162);
+  a170=(a170+a171);
+  a171=casadi_sq(a170);
+  a172=(a169*a171);
+  a172=(a172/a046);
+  a168=(a168+a172);
+  a173=sin(a094);
+  a174=tan(a026);
+  a175=(a173*a174);
+  a176=cos(a094);
+  a175=(a175+a176);
+  a177=(a176*a174);
+  a177=(a173-a177);
+  a178=(a017*a177);
+  a175=(a175/a178);
+  a179=(a175*a160);
+  a180=(a017*a096);
+  a181=(a162/a180);
+  a179=(a179+a181);
+  a182=casadi_sq(a179);
+  a183=(a017*a182);
+  a184=(a183*a100);
+  a185=(a046*a096);
+  a184=(a184/a185);
+  a168=(a168+a184);
+  a186=-1.;
+  a187=(a020*a096);
+  a188=(a186/a187);
+  a189=(a188*a160);
+  a026=(2.*a026);
+  a026=(a026-a094);
+  a094=cos(a026);
+  a094=(a176+a094);
+  a094=(a014*a094);
+  a190=(a033*a096);
+  a094=(a094/a190);
+  a191=(a094*a162);
+  a189=(a189+a191);
+  a191=casadi_sq(a189);
+  a192=(a020*a191);
+  a193=(a192*a134);
+  a193=(a193/a185);
+  a168=(a168-a193);
+  a194=(a168/a013);
+  a195=(a194/a039);
+  a196=(a000*a195);
+  a157=(a157+a196);
+  a196=(a043*a195);
+  a157=(a157+a196);
+  a196=(a166*a096);
+  a197=(a183*a091);
+  a196=(a196+a197);
+  a197=(a192*a138);
+  a196=(a196-a197);
+  a197=2.5600000000000001e-01;
+  a198=(a197*a171);
+  a037=cos(a037);
+  a199=(a198*a037);
+  a200=(a199*a096);
+  a196=(a196+a200);
+  a196=(a014*a196);
+  a196=(a196/a097);
+  a200=(a048*a196);
+  a200=(a044*a200);
+  a157=(a157+a200);
+  a200=(a049*a053);
+  a201=(a194*a051);
+  a202=(a201*a034);
+  a203=(a165*a051);
+  a204=(a203*a030);
+  a202=(a202-a204);
+  a161=(2.*a161);
+  a204=(a161*a156);
+  a205=(a204*a034);
+  a202=(a202+a205);
+  a206=(a200*a202);
+  a157=(a157+a206);
+  a206=(a049*a054);
+  a207=(a164*a030);
+  a208=(a201*a030);
+  a209=(a203*a034);
+  a208=(a208+a209);
+  a208=(a207-a208);
+  a209=(a206*a208);
+  a157=(a157+a209);
+  a209=(a055*a057);
+  a210=(a168*a034);
+  a211=(a009*a196);
+  a212=(a211*a059);
+  a210=(a210+a212);
+  a171=(a024*a171);
+  a212=(a171*a061);
+  a210=(a210+a212);
+  a212=(a166*a030);
+  a210=(a210-a212);
+  a210=(a210+a205);
+  a205=(a209*a210);
+  a157=(a157+a205);
+  a205=(a055*a060);
+  a212=(a171*a059);
+  a213=(a168*a030);
+  a214=(a211*a061);
+  a213=(a213+a214);
+  a212=(a212-a213);
+  a213=(a166*a034);
+  a212=(a212-a213);
+  a212=(a212+a207);
+  a207=(a205*a212);
+  a157=(a157+a207);
+  a207=2.9999999999999999e-01;
+  a213=8.1199999999999994e-02;
+  a214=(a213/a039);
+  a215=(a207*a214);
+  a216=(a213*a194);
+  a217=(a216*a034);
+  a218=-8.1199999999999994e-02;
+  a219=(a218*a165);
+  a220=(a219*a030);
+  a217=(a217+a220);
+  a220=(a215*a217);
+  a221=(a220*a034);
+  a157=(a157+a221);
+  a221=(a219*a034);
+  a222=(a216*a030);
+  a221=(a221-a222);
+  a222=(a215*a221);
+  a223=(a222*a030);
+  a157=(a157-a223);
+  a090=(a090+a157);
+  if (res[0]!=0) res[0][0]=a090;
+  a090=(a098*a067);
+  a157=casadi_sq(a103);
+  a223=(a000*a157);
+  a224=(a043*a157);
+  a223=(a223+a224);
+  a224=casadi_sq(a175);
+  a225=(a000*a224);
+  a223=(a223+a225);
+  a225=(a043*a224);
+  a223=(a223+a225);
+  a225=3.2000000000000002e-03;
+  a226=casadi_sq(a188);
+  a227=(a225*a226);
+  a223=(a223+a227);
+  a227=6.3000000000000003e-04;
+  a228=(a227*a226);
+  a223=(a223+a228);
+  a228=casadi_sq(a092);
+  a228=(a044*a228);
+  a223=(a223+a228);
+  a050=(a017+a050);
+  a228=(a175*a050);
+  a229=(a228*a176);
+  a229=(a229+a173);
+  a230=casadi_sq(a229);
+  a230=(a049*a230);
+  a223=(a223+a230);
+  a230=(a228*a173);
+  a230=(a176-a230);
+  a231=casadi_sq(a230);
+  a231=(a049*a231);
+  a223=(a223+a231);
+  a231=casadi_sq(a106);
+  a231=(a055*a231);
+  a223=(a223+a231);
+  a231=casadi_sq(a109);
+  a231=(a055*a231);
+  a223=(a223+a231);
+  a231=(a062*a157);
+  a232=(a231*a063);
+  a223=(a223+a232);
+  a232=(a231*a064);
+  a223=(a223+a232);
+  a157=(a049*a157);
+  a232=casadi_sq(a051);
+  a233=(a157*a232);
+  a234=(a233*a063);
+  a223=(a223+a234);
+  a234=(a233*a064);
+  a223=(a223+a234);
+  a224=(a062*a224);
+  a234=casadi_sq(a176);
+  a235=(a224*a234);
+  a223=(a223+a235);
+  a235=casadi_sq(a173);
+  a236=(a224*a235);
+  a223=(a223+a236);
+  a236=9.1689014400000018e-03;
+  a237=(a236*a226);
+  a238=casadi_sq(a032);
+  a239=(a237*a238);
+  a223=(a223+a239);
+  a239=casadi_sq(a028);
+  a240=(a237*a239);
+  a223=(a223+a240);
+  a240=1.8099999999999999e-01;
+  a226=(a240*a226);
+  a241=-9.4600000000000004e-02;
+  a241=(a020+a241);
+  a242=casadi_sq(a241);
+  a243=(a226*a242);
+  a244=(a243*a238);
+  a223=(a223+a244);
+  a244=(a243*a239);
+  a223=(a223+a244);
+  a244=(a223*a117);
+  a090=(a090+a244);
+  a244=(a188*a094);
+  a245=(a225*a244);
+  a246=(a103*a135);
+  a247=(a000*a246);
+  a248=(a043*a246);
+  a247=(a247+a248);
+  a245=(a245-a247);
+  a247=(a227*a244);
+  a245=(a245+a247);
+  a247=(a175/a180);
+  a248=(a000*a247);
+  a245=(a245+a248);
+  a248=(a043*a247);
+  a245=(a245+a248);
+  a248=(a092*a139);
+  a248=(a044*a248);
+  a245=(a245+a248);
+  a248=(a108*a141);
+  a245=(a245+a248);
+  a248=(a110*a144);
+  a245=(a245-a248);
+  a248=(a062*a246);
+  a249=(a248*a063);
+  a245=(a245-a249);
+  a249=(a248*a064);
+  a245=(a245-a249);
+  a246=(a049*a246);
+  a249=(a246*a232);
+  a250=(a249*a063);
+  a245=(a245-a250);
+  a250=(a249*a064);
+  a245=(a245-a250);
+  a244=(a236*a244);
+  a250=(a244*a238);
+  a245=(a245+a250);
+  a250=(a244*a239);
+  a245=(a245+a250);
+  a250=(a240*a188);
+  a251=(a250*a241);
+  a252=(a094*a241);
+  a253=(a252*a032);
+  a253=(a253+a028);
+  a254=(a251*a253);
+  a255=(a254*a032);
+  a245=(a245+a255);
+  a255=(a062*a247);
+  a256=(a255*a234);
+  a245=(a245+a256);
+  a256=(a255*a235);
+  a245=(a245+a256);
+  a256=(a049/a180);
+  a257=(a256*a050);
+  a258=(a257*a229);
+  a259=(a258*a176);
+  a245=(a245+a259);
+  a259=(a252*a028);
+  a259=(a032-a259);
+  a260=(a251*a259);
+  a261=(a260*a028);
+  a245=(a245-a261);
+  a261=(a257*a230);
+  a262=(a261*a173);
+  a245=(a245-a262);
+  a262=(a245*a152);
+  a090=(a090+a262);
+  a262=(a155*a160);
+  a263=(a103*a194);
+  a264=(a000*a263);
+  a262=(a262-a264);
+  a263=(a043*a263);
+  a262=(a262-a263);
+  a263=(a158*a189);
+  a264=(a263*a162);
+  a265=(a183/a096);
+  a266=(a264+a265);
+  a267=tan(a095);
+  a268=(a192/a267);
+  a266=(a266-a268);
+  a266=(a266/a020);
+  a269=(a188*a266);
+  a270=(a225*a269);
+  a262=(a262+a270);
+  a269=(a227*a269);
+  a262=(a262+a269);
+  a269=(a158*a179);
+  a270=(a269*a160);
+  a271=(a183/a267);
+  a272=(a270+a271);
+  a273=(a192/a096);
+  a272=(a272-a273);
+  a272=(a272/a017);
+  a274=(a175*a272);
+  a275=(a000*a274);
+  a262=(a262+a275);
+  a274=(a043*a274);
+  a262=(a262+a274);
+  a274=(a092*a196);
+  a274=(a044*a274);
+  a262=(a262+a274);
+  a274=(a049*a229);
+  a275=(a272*a050);
+  a276=(a275*a176);
+  a277=(a182*a050);
+  a278=(a277*a173);
+  a276=(a276-a278);
+  a179=(2.*a179);
+  a278=(a179*a160);
+  a279=(a278*a176);
+  a276=(a276+a279);
+  a279=(a274*a276);
+  a262=(a262+a279);
+  a279=(a049*a230);
+  a280=(a270*a173);
+  a281=(a275*a173);
+  a282=(a277*a176);
+  a281=(a281+a282);
+  a280=(a280-a281);
+  a281=(a279*a280);
+  a262=(a262+a281);
+  a281=(a108*a210);
+  a262=(a262+a281);
+  a281=(a110*a212);
+  a262=(a262+a281);
+  a281=2.4359999999999996e-02;
+  a282=(a281*a103);
+  a283=(a282*a217);
+  a284=(a283*a034);
+  a262=(a262-a284);
+  a284=(a113*a202);
+  a285=(a284*a034);
+  a262=(a262-a285);
+  a285=6.4660800000000004e-02;
+  a286=(a285*a188);
+  a287=1.4180000000000001e-01;
+  a288=(a287*a266);
+  a289=(a288*a032);
+  a290=-1.4180000000000001e-01;
+  a291=(a290*a191);
+  a292=(a291*a028);
+  a289=(a289+a292);
+  a292=(a286*a289);
+  a293=(a292*a032);
+  a262=(a262+a293);
+  a293=(a266*a241);
+  a294=(a293*a032);
+  a295=(a191*a241);
+  a296=(a295*a028);
+  a294=(a294-a296);
+  a189=(2.*a189);
+  a296=(a189*a162);
+  a297=(a296*a032);
+  a294=(a294+a297);
+  a297=(a251*a294);
+  a298=(a297*a032);
+  a262=(a262+a298);
+  a298=(a281*a175);
+  a299=(a213*a272);
+  a300=(a299*a176);
+  a301=(a218*a182);
+  a302=(a301*a173);
+  a300=(a300+a302);
+  a302=(a298*a300);
+  a303=(a302*a176);
+  a262=(a262+a303);
+  a303=(a282*a221);
+  a304=(a303*a030);
+  a262=(a262+a304);
+  a304=(a113*a208);
+  a305=(a304*a030);
+  a262=(a262+a305);
+  a305=(a291*a032);
+  a306=(a288*a028);
+  a305=(a305-a306);
+  a306=(a286*a305);
+  a307=(a306*a028);
+  a262=(a262-a307);
+  a307=(a264*a028);
+  a308=(a293*a028);
+  a309=(a295*a032);
+  a308=(a308+a309);
+  a307=(a307-a308);
+  a308=(a251*a307);
+  a309=(a308*a028);
+  a262=(a262-a309);
+  a309=(a301*a176);
+  a310=(a299*a173);
+  a309=(a309-a310);
+  a310=(a298*a309);
+  a311=(a310*a173);
+  a262=(a262-a311);
+  a090=(a090+a262);
+  if (res[0]!=0) res[0][1]=a090;
+  a090=(a137*a067);
+  a262=(a245*a117);
+  a090=(a090+a262);
+  a262=casadi_sq(a135);
+  a311=(a000*a262);
+  a312=(a043*a262);
+  a311=(a311+a312);
+  a312=(1./a180);
+  a313=casadi_sq(a312);
+  a314=(a000*a313);
+  a311=(a311+a314);
+  a314=(a043*a313);
+  a311=(a311+a314);
+  a314=casadi_sq(a094);
+  a315=(a225*a314);
+  a311=(a311+a315);
+  a315=(a227*a314);
+  a311=(a311+a315);
+  a315=casadi_sq(a139);
+  a315=(a044*a315);
+  a311=(a311+a315);
+  a315=casadi_sq(a253);
+  a315=(a240*a315);
+  a311=(a311+a315);
+  a315=casadi_sq(a259);
+  a315=(a240*a315);
+  a311=(a311+a315);
+  a315=casadi_sq(a141);
+  a315=(a055*a315);
+  a311=(a311+a315);
+  a315=casadi_sq(a144);
+  a315=(a055*a315);
+  a311=(a311+a315);
+  a315=(a062*a262);
+  a316=(a315*a063);
+  a311=(a311+a316);
+  a316=(a315*a064);
+  a311=(a311+a316);
+  a262=(a049*a262);
+  a316=(a262*a232);
+  a317=(a316*a063);
+  a311=(a311+a317);
+  a317=(a316*a064);
+  a311=(a311+a317);
+  a317=(a062*a313);
+  a318=(a317*a234);
+  a311=(a311+a318);
+  a318=(a317*a235);
+  a311=(a311+a318);
+  a313=(a049*a313);
+  a318=casadi_sq(a050);
+  a319=(a313*a318);
+  a320=(a319*a234);
+  a311=(a311+a320);
+  a320=(a319*a235);
+  a311=(a311+a320);
+  a314=(a236*a314);
+  a320=(a314*a238);
+  a311=(a311+a320);
+  a320=(a314*a239);
+  a311=(a311+a320);
+  a320=(a311*a152);
+  a090=(a090+a320);
+  a320=(a155*a162);
+  a321=(a135*a194);
+  a322=(a000*a321);
+  a320=(a320+a322);
+  a321=(a043*a321);
+  a320=(a320+a321);
+  a321=(a094*a266);
+  a322=(a225*a321);
+  a320=(a320+a322);
+  a321=(a227*a321);
+  a320=(a320+a321);
+  a321=(a272/a180);
+  a322=(a000*a321);
+  a320=(a320+a322);
+  a322=(a043*a321);
+  a320=(a320+a322);
+  a322=(a139*a196);
+  a322=(a044*a322);
+  a320=(a320+a322);
+  a322=(a240*a253);
+  a323=(a322*a294);
+  a320=(a320+a323);
+  a323=(a240*a259);
+  a324=(a323*a307);
+  a320=(a320+a324);
+  a324=(a143*a210);
+  a320=(a320+a324);
+  a324=(a145*a212);
+  a320=(a320-a324);
+  a324=(a281*a135);
+  a325=(a324*a217);
+  a326=(a325*a034);
+  a320=(a320+a326);
+  a326=(a148*a202);
+  a327=(a326*a034);
+  a320=(a320+a327);
+  a327=(a285*a094);
+  a328=(a327*a289);
+  a329=(a328*a032);
+  a320=(a320+a329);
+  a329=(a213/a180);
+  a330=(a207*a329);
+  a331=(a330*a300);
+  a332=(a331*a176);
+  a320=(a320+a332);
+  a332=(a257*a276);
+  a333=(a332*a176);
+  a320=(a320+a333);
+  a333=(a324*a221);
+  a334=(a333*a030);
+  a320=(a320-a334);
+  a334=(a148*a208);
+  a335=(a334*a030);
+  a320=(a320-a335);
+  a335=(a327*a305);
+  a336=(a335*a028);
+  a320=(a320-a336);
+  a336=(a330*a309);
+  a337=(a336*a173);
+  a320=(a320-a337);
+  a337=(a257*a280);
+  a338=(a337*a173);
+  a320=(a320-a338);
+  a090=(a090+a320);
+  if (res[0]!=0) res[0][2]=a090;
+  a090=(2.*a053);
+  a320=(a072/a039);
+  a338=(a052/a039);
+  a339=(a038*a072);
+  a340=1.;
+  a341=casadi_sq(a007);
+  a341=(a340-a341);
+  a341=sqrt(a341);
+  a341=(a186/a341);
+  a070=(a070+a120);
+  a070=(a014*a070);
+  a070=(a070/a021);
+  a007=(a007/a021);
+  a021=(a020*a072);
+  a342=(a013*a154);
+  a021=(a021+a342);
+  a007=(a007*a021);
+  a070=(a070-a007);
+  a341=(a341*a070);
+  a070=casadi_sq(a019);
+  a340=(a340-a070);
+  a340=sqrt(a340);
+  a186=(a186/a340);
+  a120=(a120-a121);
+  a023=(a023*a120);
+  a023=(a023/a025);
+  a019=(a019/a025);
+  a025=(a009*a154);
+  a019=(a019*a025);
+  a023=(a023-a019);
+  a186=(a186*a023);
+  a023=(a341+a186);
+  a019=casadi_sq(a031);
+  a025=casadi_sq(a035);
+  a019=(a019+a025);
+  a035=(a035/a019);
+  a025=(a028*a154);
+  a120=(a032*a186);
+  a121=(a020*a120);
+  a025=(a025+a121);
+  a121=(a030*a072);
+  a340=(a034*a023);
+  a070=(a013*a340);
+  a121=(a121+a070);
+  a121=(a025-a121);
+  a035=(a035*a121);
+  a031=(a031/a019);
+  a019=(a032*a154);
+  a121=(a028*a186);
+  a070=(a020*a121);
+  a019=(a019-a070);
+  a070=(a034*a072);
+  a007=(a030*a023);
+  a021=(a013*a007);
+  a070=(a070-a021);
+  a070=(a019-a070);
+  a031=(a031*a070);
+  a035=(a035-a031);
+  a031=(a023-a035);
+  a070=casadi_sq(a037);
+  a070=(a031/a070);
+  a021=(a013*a070);
+  a339=(a339+a021);
+  a338=(a338*a339);
+  a338=(a320-a338);
+  a021=(a034*a338);
+  a342=(a052*a007);
+  a021=(a021-a342);
+  a021=(a021+a340);
+  a090=(a090*a021);
+  a090=(a049*a090);
+  a342=2.;
+  a343=(a342/a039);
+  a040=(a040/a039);
+  a040=(a040*a339);
+  a343=(a343*a040);
+  a040=(a000*a343);
+  a344=(a043*a343);
+  a040=(a040+a344);
+  a344=(2.*a048);
+  a345=(a048/a047);
+  a346=(a037*a031);
+  a347=(a015*a346);
+  a345=(a345*a347);
+  a344=(a344*a345);
+  a344=(a044*a344);
+  a040=(a040+a344);
+  a090=(a090-a040);
+  a040=(2.*a054);
+  a338=(a030*a338);
+  a052=(a052*a340);
+  a338=(a338+a052);
+  a338=(a007+a338);
+  a040=(a040*a338);
+  a040=(a049*a040);
+  a090=(a090-a040);
+  a040=(2.*a057);
+  a052=(a056/a039);
+  a052=(a052*a339);
+  a052=(a320-a052);
+  a344=(a034*a052);
+  a348=(a056*a007);
+  a344=(a344-a348);
+  a348=(a009*a345);
+  a349=(a059*a348);
+  a350=(a061*a035);
+  a351=(a058*a350);
+  a349=(a349+a351);
+  a344=(a344-a349);
+  a344=(a344+a340);
+  a040=(a040*a344);
+  a040=(a055*a040);
+  a090=(a090+a040);
+  a040=(2.*a060);
+  a052=(a030*a052);
+  a056=(a056*a340);
+  a052=(a052+a056);
+  a056=(a059*a035);
+  a058=(a058*a056);
+  a348=(a061*a348);
+  a058=(a058-a348);
+  a052=(a052+a058);
+  a052=(a007+a052);
+  a040=(a040*a052);
+  a040=(a055*a040);
+  a090=(a090-a040);
+  a343=(a062*a343);
+  a040=(a063*a343);
+  a058=(2.*a034);
+  a058=(a058*a007);
+  a348=(a041*a058);
+  a040=(a040+a348);
+  a090=(a090-a040);
+  a040=(2.*a030);
+  a040=(a040*a340);
+  a041=(a041*a040);
+  a343=(a064*a343);
+  a041=(a041-a343);
+  a090=(a090+a041);
+  a090=(a067*a090);
+  a041=(a011/a013);
+  a068=(a068/a013);
+  a068=(a068*a072);
+  a041=(a041-a068);
+  a068=(a069*a041);
+  a343=(a005/a013);
+  a065=(a065/a013);
+  a065=(a065*a072);
+  a343=(a343+a065);
+  a065=(a066*a343);
+  a068=(a068-a065);
+  a065=(a169*a003);
+  a348=(a011*a065);
+  a349=(a006*a005);
+  a348=(a348-a349);
+  a349=(-a005);
+  a349=(2.*a349);
+  a351=(a005*a349);
+  a352=(a012*a011);
+  a351=(a351+a352);
+  a348=(a348-a351);
+  a348=(a348/a071);
+  a351=(a072/a071);
+  a352=(2.*a072);
+  a353=(a351*a352);
+  a348=(a348-a353);
+  a353=(a073*a348);
+  a068=(a068+a353);
+  a004=(a075*a004);
+  a353=(a002*a004);
+  a354=(-a353);
+  a354=(2.*a354);
+  a354=(a077*a354);
+  a355=(a078*a353);
+  a354=(a354-a355);
+  a082=(a082*a065);
+  a355=(a075*a003);
+  a356=(a075*a355);
+  a357=(a002*a356);
+  a357=(a006*a357);
+  a082=(a082+a357);
+  a354=(a354-a082);
+  a082=(a002*a355);
+  a357=(-a082);
+  a357=(2.*a357);
+  a357=(a084*a357);
+  a358=(a085*a082);
+  a357=(a357-a358);
+  a088=(a088*a349);
+  a358=(a075*a004);
+  a002=(a002*a358);
+  a002=(a012*a002);
+  a088=(a088-a002);
+  a357=(a357-a088);
+  a354=(a354+a357);
+  a354=(a354/a071);
+  a079=(a079/a071);
+  a079=(a079*a352);
+  a354=(a354-a079);
+  a077=(a077*a065);
+  a353=(a006*a353);
+  a353=(a077-a353);
+  a084=(a084*a349);
+  a082=(a012*a082);
+  a082=(a084-a082);
+  a353=(a353+a082);
+  a353=(a353/a071);
+  a082=(a089*a352);
+  a353=(a353-a082);
+  a349=(a353/a071);
+  a065=(a089/a071);
+  a065=(a065*a352);
+  a349=(a349-a065);
+  a349=(a086*a349);
+  a353=(2.*a353);
+  a089=(a089*a353);
+  a349=(a349+a089);
+  a354=(a354-a349);
+  a068=(a068+a354);
+  a354=(a042*a068);
+  a090=(a090+a354);
+  a022=cos(a022);
+  a022=(a022*a341);
+  a045=(a045*a022);
+  a045=(a045/a097);
+  a341=(a092/a097);
+  a347=(a096*a347);
+  a095=cos(a095);
+  a354=casadi_sq(a029);
+  a349=casadi_sq(a093);
+  a354=(a354+a349);
+  a093=(a093/a354);
+  a093=(a093*a025);
+  a029=(a029/a354);
+  a029=(a029*a019);
+  a093=(a093-a029);
+  a029=(a186-a093);
+  a354=(a095*a029);
+  a047=(a047*a354);
+  a347=(a347+a047);
+  a341=(a341*a347);
+  a045=(a045-a341);
+  a341=(a048*a045);
+  a047=(a092*a345);
+  a341=(a341-a047);
+  a341=(a044*a341);
+  a099=cos(a099);
+  a047=(a186-a035);
+  a099=(a099*a047);
+  a047=(a099/a102);
+  a025=(a103/a102);
+  a349=(a046*a072);
+  a089=(a013*a346);
+  a349=(a349+a089);
+  a349=(a096*a349);
+  a101=(a101*a354);
+  a349=(a349+a101);
+  a025=(a025*a349);
+  a047=(a047-a025);
+  a025=(a047/a039);
+  a104=(a104/a039);
+  a104=(a104*a339);
+  a025=(a025-a104);
+  a104=(a000*a025);
+  a101=(a043*a025);
+  a104=(a104+a101);
+  a341=(a341-a104);
+  a104=(a009*a045);
+  a101=(a059*a104);
+  a089=(a105*a350);
+  a101=(a101-a089);
+  a089=(a013*a047);
+  a353=(a103*a072);
+  a089=(a089+a353);
+  a353=(a034*a089);
+  a065=(a107*a007);
+  a353=(a353-a065);
+  a101=(a101-a353);
+  a353=(a055*a101);
+  a065=(a057*a353);
+  a352=(a108*a344);
+  a065=(a065+a352);
+  a341=(a341+a065);
+  a089=(a030*a089);
+  a107=(a107*a340);
+  a089=(a089+a107);
+  a104=(a061*a104);
+  a105=(a105*a056);
+  a104=(a104+a105);
+  a089=(a089-a104);
+  a104=(a055*a089);
+  a105=(a060*a104);
+  a107=(a110*a052);
+  a105=(a105-a107);
+  a341=(a341+a105);
+  a025=(a062*a025);
+  a105=(a063*a025);
+  a107=(a111*a058);
+  a105=(a105-a107);
+  a341=(a341-a105);
+  a025=(a064*a025);
+  a111=(a111*a040);
+  a025=(a025+a111);
+  a341=(a341-a025);
+  a025=(a049*a047);
+  a025=(a051*a025);
+  a112=(a112*a072);
+  a025=(a025+a112);
+  a112=(a053*a025);
+  a111=(a113*a021);
+  a112=(a112+a111);
+  a112=(a034*a112);
+  a114=(a114*a007);
+  a112=(a112-a114);
+  a341=(a341-a112);
+  a112=(a054*a025);
+  a114=(a113*a338);
+  a112=(a112-a114);
+  a112=(a030*a112);
+  a115=(a115*a340);
+  a112=(a112+a115);
+  a341=(a341+a112);
+  a112=(a117*a341);
+  a115=(a018/a017);
+  a118=(a118/a017);
+  a118=(a118*a123);
+  a115=(a115-a118);
+  a118=(a069*a115);
+  a114=(a016/a017);
+  a116=(a116/a017);
+  a116=(a116*a123);
+  a114=(a114+a116);
+  a116=(a066*a114);
+  a118=(a118-a116);
+  a003=(a197*a003);
+  a116=(a018*a003);
+  a111=(a119*a016);
+  a116=(a116-a111);
+  a111=(-a016);
+  a111=(2.*a111);
+  a105=(a016*a111);
+  a107=(a008*a018);
+  a107=(a105+a107);
+  a107=(a116-a107);
+  a107=(a107/a122);
+  a065=(a123/a122);
+  a352=(2.*a123);
+  a079=(a065*a352);
+  a107=(a107-a079);
+  a079=(a073*a107);
+  a118=(a118+a079);
+  a004=(a015*a004);
+  a079=(-a004);
+  a079=(2.*a079);
+  a079=(a124*a079);
+  a357=(a125*a004);
+  a079=(a079-a357);
+  a081=(a081*a003);
+  a356=(a015*a356);
+  a356=(a119*a356);
+  a081=(a081+a356);
+  a079=(a079-a081);
+  a355=(a015*a355);
+  a081=(-a355);
+  a081=(2.*a081);
+  a081=(a127*a081);
+  a356=(a128*a355);
+  a081=(a081-a356);
+  a087=(a087*a111);
+  a015=(a015*a358);
+  a358=(a008*a015);
+  a358=(a087-a358);
+  a358=(a081-a358);
+  a358=(a079+a358);
+  a358=(a358/a122);
+  a130=(a130/a122);
+  a130=(a130*a352);
+  a358=(a358-a130);
+  a124=(a124*a003);
+  a004=(a119*a004);
+  a004=(a124-a004);
+  a127=(a127*a111);
+  a111=(a008*a355);
+  a111=(a127-a111);
+  a111=(a004+a111);
+  a111=(a111/a122);
+  a003=(a133*a352);
+  a111=(a111-a003);
+  a130=(a111/a122);
+  a356=(a133/a122);
+  a356=(a356*a352);
+  a130=(a130-a356);
+  a130=(a132*a130);
+  a111=(2.*a111);
+  a133=(a133*a111);
+  a130=(a130+a133);
+  a358=(a358-a130);
+  a118=(a118+a358);
+  a358=(a098*a118);
+  a112=(a112+a358);
+  a090=(a090+a112);
+  a036=cos(a036);
+  a035=(a093-a035);
+  a036=(a036*a035);
+  a035=(a036/a102);
+  a102=(a135/a102);
+  a102=(a102*a349);
+  a035=(a035-a102);
+  a102=(a035/a039);
+  a136=(a136/a039);
+  a136=(a136*a339);
+  a102=(a102-a136);
+  a136=(a000*a102);
+  a349=(a043*a102);
+  a136=(a136+a349);
+  a027=cos(a027);
+  a023=(a023-a093);
+  a027=(a027*a023);
+  a023=(a014*a027);
+  a023=(a023/a097);
+  a349=(a139/a097);
+  a349=(a349*a347);
+  a023=(a023-a349);
+  a349=(a048*a023);
+  a112=(a139*a345);
+  a349=(a349-a112);
+  a349=(a044*a349);
+  a136=(a136+a349);
+  a349=(a013*a035);
+  a112=(a135*a072);
+  a349=(a349+a112);
+  a112=(a034*a349);
+  a358=(a140*a007);
+  a112=(a112-a358);
+  a358=(a009*a023);
+  a130=(a059*a358);
+  a133=(a142*a350);
+  a130=(a130-a133);
+  a112=(a112+a130);
+  a130=(a055*a112);
+  a057=(a057*a130);
+  a133=(a143*a344);
+  a057=(a057+a133);
+  a136=(a136+a057);
+  a349=(a030*a349);
+  a140=(a140*a340);
+  a349=(a349+a140);
+  a358=(a061*a358);
+  a142=(a142*a056);
+  a358=(a358+a142);
+  a349=(a349+a358);
+  a358=(a055*a349);
+  a060=(a060*a358);
+  a142=(a145*a052);
+  a060=(a060-a142);
+  a136=(a136-a060);
+  a102=(a062*a102);
+  a060=(a063*a102);
+  a142=(a146*a058);
+  a060=(a060-a142);
+  a136=(a136+a060);
+  a102=(a064*a102);
+  a146=(a146*a040);
+  a102=(a102+a146);
+  a136=(a136+a102);
+  a102=(a049*a035);
+  a102=(a051*a102);
+  a147=(a147*a072);
+  a102=(a102+a147);
+  a053=(a053*a102);
+  a147=(a148*a021);
+  a053=(a053+a147);
+  a053=(a034*a053);
+  a149=(a149*a007);
+  a053=(a053-a149);
+  a136=(a136+a053);
+  a054=(a054*a102);
+  a053=(a148*a338);
+  a054=(a054-a053);
+  a054=(a030*a054);
+  a150=(a150*a340);
+  a054=(a054+a150);
+  a136=(a136-a054);
+  a054=(a152*a136);
+  a150=(a018/a020);
+  a001=(a001/a020);
+  a001=(a001*a154);
+  a150=(a150-a001);
+  a069=(a069*a150);
+  a001=(a016/a020);
+  a151=(a151/a020);
+  a151=(a151*a154);
+  a001=(a001+a151);
+  a066=(a066*a001);
+  a069=(a069-a066);
+  a066=(a010*a018);
+  a105=(a105+a066);
+  a116=(a116-a105);
+  a116=(a116/a153);
+  a105=(a154/a153);
+  a066=(2.*a154);
+  a151=(a105*a066);
+  a116=(a116-a151);
+  a073=(a073*a116);
+  a069=(a069+a073);
+  a015=(a010*a015);
+  a087=(a087-a015);
+  a081=(a081-a087);
+  a079=(a079+a081);
+  a079=(a079/a153);
+  a126=(a126/a153);
+  a126=(a126*a066);
+  a079=(a079-a126);
+  a355=(a010*a355);
+  a355=(a127-a355);
+  a004=(a004+a355);
+  a004=(a004/a153);
+  a355=(a129*a066);
+  a004=(a004-a355);
+  a126=(a004/a153);
+  a081=(a129/a153);
+  a081=(a081*a066);
+  a126=(a126-a081);
+  a126=(a131*a126);
+  a004=(2.*a004);
+  a129=(a129*a004);
+  a126=(a126+a129);
+  a079=(a079-a126);
+  a069=(a069+a079);
+  a079=(a137*a069);
+  a054=(a054+a079);
+  a090=(a090+a054);
+  a041=(a074*a041);
+  a343=(a083*a343);
+  a041=(a041-a343);
+  a348=(a075*a348);
+  a041=(a041+a348);
+  a348=(a155*a041);
+  a343=(a041/a039);
+  a159=(a159/a039);
+  a159=(a159*a339);
+  a343=(a343-a159);
+  a159=(a160*a047);
+  a115=(a074*a115);
+  a114=(a083*a114);
+  a115=(a115-a114);
+  a107=(a075*a107);
+  a115=(a115+a107);
+  a107=(a103*a115);
+  a159=(a159+a107);
+  a343=(a343-a159);
+  a159=(a162*a035);
+  a074=(a074*a150);
+  a083=(a083*a001);
+  a074=(a074-a083);
+  a075=(a075*a116);
+  a074=(a074+a075);
+  a075=(a135*a074);
+  a159=(a159+a075);
+  a343=(a343+a159);
+  a159=(a158*a343);
+  a159=(a156*a159);
+  a075=(a163*a041);
+  a159=(a159+a075);
+  a165=(a165*a072);
+  a075=(a161*a343);
+  a116=(a013*a075);
+  a116=(a165+a116);
+  a083=(a116/a038);
+  a167=(a167/a038);
+  a167=(a167*a070);
+  a083=(a083-a167);
+  a083=(a159-a083);
+  a170=(2.*a170);
+  a167=(a048*a041);
+  a070=(a156*a345);
+  a167=(a167-a070);
+  a070=(a160*a045);
+  a001=(a092*a115);
+  a070=(a070+a001);
+  a167=(a167+a070);
+  a070=(a162*a023);
+  a001=(a139*a074);
+  a070=(a070+a001);
+  a167=(a167+a070);
+  a167=(a170*a167);
+  a070=(a169*a167);
+  a070=(a070/a046);
+  a172=(a172/a046);
+  a172=(a172*a346);
+  a070=(a070-a172);
+  a083=(a083+a070);
+  a182=(a182*a123);
+  a070=(a176*a093);
+  a172=(a174*a070);
+  a001=(a186/a238);
+  a150=(a173*a001);
+  a172=(a172+a150);
+  a150=(a173*a093);
+  a172=(a172-a150);
+  a172=(a172/a178);
+  a178=(a175/a178);
+  a177=(a177*a123);
+  a001=(a176*a001);
+  a174=(a174*a150);
+  a001=(a001-a174);
+  a001=(a070-a001);
+  a001=(a017*a001);
+  a177=(a177+a001);
+  a178=(a178*a177);
+  a172=(a172-a178);
+  a178=(a160*a172);
+  a177=(a175*a115);
+  a178=(a178+a177);
+  a177=(a074/a180);
+  a181=(a181/a180);
+  a001=(a096*a123);
+  a174=(a017*a354);
+  a001=(a001+a174);
+  a181=(a181*a001);
+  a177=(a177-a181);
+  a178=(a178+a177);
+  a177=(a179*a178);
+  a181=(a017*a177);
+  a181=(a182+a181);
+  a174=(a100*a181);
+  a099=(a183*a099);
+  a174=(a174+a099);
+  a174=(a174/a185);
+  a184=(a184/a185);
+  a346=(a096*a346);
+  a099=(a046*a354);
+  a346=(a346+a099);
+  a184=(a184*a346);
+  a174=(a174-a184);
+  a083=(a083+a174);
+  a191=(a191*a154);
+  a174=(a188*a115);
+  a187=(a188/a187);
+  a184=(a096*a154);
+  a099=(a020*a354);
+  a184=(a184+a099);
+  a187=(a187*a184);
+  a184=(a160*a187);
+  a174=(a174-a184);
+  a184=(a094*a074);
+  a026=sin(a026);
+  a186=(2.*a186);
+  a186=(a186-a093);
+  a026=(a026*a186);
+  a026=(a150+a026);
+  a026=(a014*a026);
+  a026=(a026/a190);
+  a190=(a094/a190);
+  a019=(a096*a019);
+  a033=(a033*a354);
+  a019=(a019+a033);
+  a190=(a190*a019);
+  a026=(a026+a190);
+  a190=(a162*a026);
+  a184=(a184-a190);
+  a174=(a174+a184);
+  a184=(a189*a174);
+  a190=(a020*a184);
+  a190=(a191+a190);
+  a019=(a134*a190);
+  a036=(a192*a036);
+  a019=(a019+a036);
+  a019=(a019/a185);
+  a193=(a193/a185);
+  a193=(a193*a346);
+  a019=(a019-a193);
+  a083=(a083-a019);
+  a019=(a083/a013);
+  a193=(a194/a013);
+  a193=(a193*a072);
+  a019=(a019-a193);
+  a193=(a019/a039);
+  a195=(a195/a039);
+  a195=(a195*a339);
+  a193=(a193-a195);
+  a195=(a000*a193);
+  a348=(a348+a195);
+  a193=(a043*a193);
+  a348=(a348+a193);
+  a193=(a096*a116);
+  a195=(a166*a354);
+  a193=(a193+a195);
+  a195=(a091*a181);
+  a183=(a183*a022);
+  a195=(a195+a183);
+  a193=(a193+a195);
+  a195=(a138*a190);
+  a192=(a192*a027);
+  a195=(a195+a192);
+  a193=(a193-a195);
+  a195=(a197*a167);
+  a195=(a037*a195);
+  a031=(a046*a031);
+  a198=(a198*a031);
+  a195=(a195-a198);
+  a195=(a096*a195);
+  a199=(a199*a354);
+  a195=(a195+a199);
+  a193=(a193+a195);
+  a193=(a014*a193);
+  a193=(a193/a097);
+  a195=(a196/a097);
+  a195=(a195*a347);
+  a193=(a193-a195);
+  a195=(a048*a193);
+  a345=(a196*a345);
+  a195=(a195-a345);
+  a195=(a044*a195);
+  a348=(a348+a195);
+  a021=(a049*a021);
+  a021=(a202*a021);
+  a195=(a051*a019);
+  a345=(a194*a072);
+  a195=(a195+a345);
+  a345=(a034*a195);
+  a347=(a201*a007);
+  a345=(a345-a347);
+  a347=(a051*a075);
+  a347=(a347+a165);
+  a165=(a030*a347);
+  a199=(a203*a340);
+  a165=(a165+a199);
+  a345=(a345-a165);
+  a343=(2.*a343);
+  a343=(a156*a343);
+  a041=(a161*a041);
+  a343=(a343+a041);
+  a343=(a034*a343);
+  a204=(a204*a007);
+  a343=(a343-a204);
+  a345=(a345+a343);
+  a204=(a200*a345);
+  a021=(a021+a204);
+  a348=(a348+a021);
+  a159=(a030*a159);
+  a164=(a164*a340);
+  a159=(a159+a164);
+  a195=(a030*a195);
+  a201=(a201*a340);
+  a195=(a195+a201);
+  a347=(a034*a347);
+  a203=(a203*a007);
+  a347=(a347-a203);
+  a195=(a195+a347);
+  a195=(a159-a195);
+  a347=(a206*a195);
+  a338=(a049*a338);
+  a338=(a208*a338);
+  a347=(a347-a338);
+  a348=(a348+a347);
+  a344=(a055*a344);
+  a344=(a210*a344);
+  a347=(a034*a083);
+  a338=(a168*a007);
+  a347=(a347-a338);
+  a338=(a009*a193);
+  a203=(a059*a338);
+  a201=(a211*a350);
+  a203=(a203-a201);
+  a347=(a347+a203);
+  a167=(a024*a167);
+  a203=(a061*a167);
+  a201=(a171*a056);
+  a203=(a203+a201);
+  a347=(a347+a203);
+  a203=(a030*a116);
+  a201=(a166*a340);
+  a203=(a203+a201);
+  a347=(a347-a203);
+  a347=(a347+a343);
+  a343=(a209*a347);
+  a344=(a344+a343);
+  a348=(a348+a344);
+  a167=(a059*a167);
+  a171=(a171*a350);
+  a167=(a167-a171);
+  a083=(a030*a083);
+  a168=(a168*a340);
+  a083=(a083+a168);
+  a338=(a061*a338);
+  a211=(a211*a056);
+  a338=(a338+a211);
+  a083=(a083+a338);
+  a167=(a167-a083);
+  a116=(a034*a116);
+  a166=(a166*a007);
+  a116=(a116-a166);
+  a167=(a167-a116);
+  a167=(a167+a159);
+  a159=(a205*a167);
+  a052=(a055*a052);
+  a052=(a212*a052);
+  a159=(a159-a052);
+  a348=(a348+a159);
+  a159=(a213*a019);
+  a052=(a034*a159);
+  a116=(a216*a007);
+  a052=(a052-a116);
+  a075=(a218*a075);
+  a116=(a030*a075);
+  a166=(a219*a340);
+  a116=(a116+a166);
+  a052=(a052+a116);
+  a116=(a215*a052);
+  a214=(a214/a039);
+  a214=(a214*a339);
+  a214=(a207*a214);
+  a339=(a217*a214);
+  a116=(a116-a339);
+  a116=(a034*a116);
+  a220=(a220*a007);
+  a116=(a116-a220);
+  a348=(a348+a116);
+  a075=(a034*a075);
+  a219=(a219*a007);
+  a075=(a075-a219);
+  a159=(a030*a159);
+  a216=(a216*a340);
+  a159=(a159+a216);
+  a075=(a075-a159);
+  a159=(a215*a075);
+  a214=(a221*a214);
+  a159=(a159-a214);
+  a159=(a030*a159);
+  a222=(a222*a340);
+  a159=(a159+a222);
+  a348=(a348-a159);
+  a090=(a090+a348);
+  if (res[1]!=0) res[1][0]=a090;
+  a341=(a067*a341);
+  a090=(a098*a068);
+  a341=(a341+a090);
+  a090=(2.*a103);
+  a090=(a090*a047);
+  a348=(a000*a090);
+  a159=(a043*a090);
+  a348=(a348+a159);
+  a159=(2.*a175);
+  a159=(a159*a172);
+  a222=(a000*a159);
+  a348=(a348+a222);
+  a222=(a043*a159);
+  a348=(a348+a222);
+  a222=(2.*a188);
+  a222=(a222*a187);
+  a214=(a225*a222);
+  a348=(a348-a214);
+  a214=(a227*a222);
+  a348=(a348-a214);
+  a214=(2.*a092);
+  a214=(a214*a045);
+  a214=(a044*a214);
+  a348=(a348+a214);
+  a214=(2.*a229);
+  a216=(a050*a172);
+  a219=(a175*a123);
+  a216=(a216+a219);
+  a116=(a176*a216);
+  a220=(a228*a150);
+  a116=(a116-a220);
+  a116=(a116+a070);
+  a214=(a214*a116);
+  a214=(a049*a214);
+  a348=(a348+a214);
+  a214=(2.*a230);
+  a216=(a173*a216);
+  a228=(a228*a070);
+  a216=(a216+a228);
+  a216=(a150+a216);
+  a214=(a214*a216);
+  a214=(a049*a214);
+  a348=(a348-a214);
+  a106=(2.*a106);
+  a106=(a106*a101);
+  a106=(a055*a106);
+  a348=(a348+a106);
+  a109=(2.*a109);
+  a109=(a109*a089);
+  a109=(a055*a109);
+  a348=(a348+a109);
+  a109=(a062*a090);
+  a089=(a063*a109);
+  a106=(a231*a058);
+  a089=(a089-a106);
+  a348=(a348+a089);
+  a109=(a064*a109);
+  a231=(a231*a040);
+  a109=(a109+a231);
+  a348=(a348+a109);
+  a090=(a049*a090);
+  a090=(a232*a090);
+  a109=(2.*a051);
+  a109=(a109*a072);
+  a157=(a157*a109);
+  a090=(a090+a157);
+  a157=(a063*a090);
+  a231=(a233*a058);
+  a157=(a157-a231);
+  a348=(a348+a157);
+  a090=(a064*a090);
+  a233=(a233*a040);
+  a090=(a090+a233);
+  a348=(a348+a090);
+  a159=(a062*a159);
+  a090=(a234*a159);
+  a233=(2.*a176);
+  a233=(a233*a150);
+  a157=(a224*a233);
+  a090=(a090-a157);
+  a348=(a348+a090);
+  a159=(a235*a159);
+  a090=(2.*a173);
+  a090=(a090*a070);
+  a224=(a224*a090);
+  a159=(a159+a224);
+  a348=(a348+a159);
+  a159=(a236*a222);
+  a224=(a238*a159);
+  a157=(2.*a032);
+  a157=(a157*a121);
+  a231=(a237*a157);
+  a224=(a224+a231);
+  a348=(a348-a224);
+  a224=(2.*a028);
+  a224=(a224*a120);
+  a237=(a237*a224);
+  a159=(a239*a159);
+  a237=(a237-a159);
+  a348=(a348+a237);
+  a237=(2.*a241);
+  a237=(a237*a154);
+  a226=(a226*a237);
+  a222=(a240*a222);
+  a242=(a242*a222);
+  a226=(a226-a242);
+  a242=(a238*a226);
+  a222=(a243*a157);
+  a242=(a242-a222);
+  a348=(a348+a242);
+  a226=(a239*a226);
+  a243=(a243*a224);
+  a226=(a226+a243);
+  a348=(a348+a226);
+  a348=(a117*a348);
+  a226=(a223*a118);
+  a348=(a348+a226);
+  a341=(a341+a348);
+  a348=(a172/a180);
+  a247=(a247/a180);
+  a247=(a247*a001);
+  a348=(a348-a247);
+  a247=(a000*a348);
+  a226=(a094*a187);
+  a243=(a188*a026);
+  a226=(a226+a243);
+  a243=(a225*a226);
+  a242=(a135*a047);
+  a222=(a103*a035);
+  a242=(a242+a222);
+  a222=(a000*a242);
+  a237=(a043*a242);
+  a222=(a222+a237);
+  a243=(a243+a222);
+  a222=(a227*a226);
+  a243=(a243+a222);
+  a247=(a247-a243);
+  a243=(a043*a348);
+  a247=(a247+a243);
+  a243=(a139*a045);
+  a222=(a092*a023);
+  a243=(a243+a222);
+  a243=(a044*a243);
+  a247=(a247+a243);
+  a243=(a141*a353);
+  a222=(a108*a112);
+  a243=(a243+a222);
+  a247=(a247+a243);
+  a243=(a144*a104);
+  a222=(a110*a349);
+  a243=(a243+a222);
+  a247=(a247-a243);
+  a243=(a062*a242);
+  a222=(a063*a243);
+  a237=(a248*a058);
+  a222=(a222-a237);
+  a247=(a247-a222);
+  a243=(a064*a243);
+  a248=(a248*a040);
+  a243=(a243+a248);
+  a247=(a247-a243);
+  a242=(a049*a242);
+  a242=(a232*a242);
+  a246=(a246*a109);
+  a242=(a242+a246);
+  a246=(a063*a242);
+  a243=(a249*a058);
+  a246=(a246-a243);
+  a247=(a247-a246);
+  a242=(a064*a242);
+  a249=(a249*a040);
+  a242=(a242+a249);
+  a247=(a247-a242);
+  a226=(a236*a226);
+  a242=(a238*a226);
+  a249=(a244*a157);
+  a242=(a242+a249);
+  a247=(a247-a242);
+  a244=(a244*a224);
+  a226=(a239*a226);
+  a244=(a244-a226);
+  a247=(a247+a244);
+  a250=(a250*a154);
+  a244=(a240*a187);
+  a244=(a241*a244);
+  a250=(a250-a244);
+  a244=(a253*a250);
+  a226=(a094*a154);
+  a242=(a241*a026);
+  a242=(a226-a242);
+  a249=(a032*a242);
+  a246=(a252*a121);
+  a249=(a249-a246);
+  a249=(a249+a120);
+  a246=(a251*a249);
+  a244=(a244+a246);
+  a244=(a032*a244);
+  a254=(a254*a121);
+  a244=(a244-a254);
+  a247=(a247+a244);
+  a348=(a062*a348);
+  a244=(a234*a348);
+  a254=(a255*a233);
+  a244=(a244-a254);
+  a247=(a247+a244);
+  a348=(a235*a348);
+  a255=(a255*a090);
+  a348=(a348+a255);
+  a247=(a247+a348);
+  a348=(a256*a123);
+  a256=(a256/a180);
+  a256=(a256*a001);
+  a256=(a050*a256);
+  a348=(a348-a256);
+  a229=(a229*a348);
+  a256=(a257*a116);
+  a229=(a229+a256);
+  a229=(a176*a229);
+  a258=(a258*a150);
+  a229=(a229-a258);
+  a247=(a247+a229);
+  a229=(a259*a250);
+  a242=(a028*a242);
+  a252=(a252*a120);
+  a242=(a242+a252);
+  a242=(a121+a242);
+  a252=(a251*a242);
+  a229=(a229-a252);
+  a229=(a028*a229);
+  a260=(a260*a120);
+  a229=(a229+a260);
+  a247=(a247-a229);
+  a230=(a230*a348);
+  a229=(a257*a216);
+  a230=(a230-a229);
+  a230=(a173*a230);
+  a261=(a261*a070);
+  a230=(a230+a261);
+  a247=(a247-a230);
+  a230=(a152*a247);
+  a261=(a245*a069);
+  a230=(a230+a261);
+  a341=(a341+a230);
+  a230=(a155*a115);
+  a261=(a194*a047);
+  a229=(a103*a019);
+  a261=(a261+a229);
+  a229=(a000*a261);
+  a230=(a230-a229);
+  a261=(a043*a261);
+  a230=(a230-a261);
+  a261=(a158*a174);
+  a261=(a162*a261);
+  a229=(a263*a074);
+  a261=(a261+a229);
+  a229=(a181/a096);
+  a265=(a265/a096);
+  a265=(a265*a354);
+  a229=(a229-a265);
+  a229=(a261+a229);
+  a265=(a190/a267);
+  a268=(a268/a267);
+  a095=casadi_sq(a095);
+  a029=(a029/a095);
+  a268=(a268*a029);
+  a265=(a265-a268);
+  a229=(a229-a265);
+  a229=(a229/a020);
+  a265=(a266/a020);
+  a265=(a265*a154);
+  a229=(a229-a265);
+  a265=(a188*a229);
+  a268=(a266*a187);
+  a265=(a265-a268);
+  a268=(a225*a265);
+  a230=(a230+a268);
+  a265=(a227*a265);
+  a230=(a230+a265);
+  a265=(a272*a172);
+  a268=(a158*a178);
+  a268=(a160*a268);
+  a095=(a269*a115);
+  a268=(a268+a095);
+  a181=(a181/a267);
+  a271=(a271/a267);
+  a271=(a271*a029);
+  a181=(a181-a271);
+  a181=(a268+a181);
+  a190=(a190/a096);
+  a273=(a273/a096);
+  a273=(a273*a354);
+  a190=(a190-a273);
+  a181=(a181-a190);
+  a181=(a181/a017);
+  a190=(a272/a017);
+  a190=(a190*a123);
+  a181=(a181-a190);
+  a190=(a175*a181);
+  a265=(a265+a190);
+  a190=(a000*a265);
+  a230=(a230+a190);
+  a265=(a043*a265);
+  a230=(a230+a265);
+  a045=(a196*a045);
+  a265=(a092*a193);
+  a045=(a045+a265);
+  a045=(a044*a045);
+  a230=(a230+a045);
+  a116=(a049*a116);
+  a116=(a276*a116);
+  a045=(a050*a181);
+  a272=(a272*a123);
+  a045=(a045+a272);
+  a272=(a176*a045);
+  a265=(a275*a150);
+  a272=(a272-a265);
+  a265=(a050*a177);
+  a265=(a265+a182);
+  a182=(a173*a265);
+  a190=(a277*a070);
+  a182=(a182+a190);
+  a272=(a272-a182);
+  a178=(2.*a178);
+  a178=(a160*a178);
+  a115=(a179*a115);
+  a178=(a178+a115);
+  a178=(a176*a178);
+  a278=(a278*a150);
+  a178=(a178-a278);
+  a272=(a272+a178);
+  a178=(a274*a272);
+  a116=(a116+a178);
+  a230=(a230+a116);
+  a268=(a173*a268);
+  a270=(a270*a070);
+  a268=(a268+a270);
+  a045=(a173*a045);
+  a275=(a275*a070);
+  a045=(a045+a275);
+  a265=(a176*a265);
+  a277=(a277*a150);
+  a265=(a265-a277);
+  a045=(a045+a265);
+  a268=(a268-a045);
+  a045=(a279*a268);
+  a216=(a049*a216);
+  a216=(a280*a216);
+  a045=(a045-a216);
+  a230=(a230+a045);
+  a353=(a210*a353);
+  a045=(a108*a347);
+  a353=(a353+a045);
+  a230=(a230+a353);
+  a104=(a212*a104);
+  a353=(a110*a167);
+  a104=(a104+a353);
+  a230=(a230+a104);
+  a047=(a281*a047);
+  a104=(a217*a047);
+  a353=(a282*a052);
+  a104=(a104+a353);
+  a104=(a034*a104);
+  a283=(a283*a007);
+  a104=(a104-a283);
+  a230=(a230-a104);
+  a104=(a202*a025);
+  a283=(a113*a345);
+  a104=(a104+a283);
+  a104=(a034*a104);
+  a284=(a284*a007);
+  a104=(a104-a284);
+  a230=(a230-a104);
+  a104=(a287*a229);
+  a284=(a032*a104);
+  a283=(a288*a121);
+  a284=(a284-a283);
+  a283=(a290*a184);
+  a353=(a028*a283);
+  a045=(a291*a120);
+  a353=(a353+a045);
+  a284=(a284+a353);
+  a353=(a286*a284);
+  a187=(a285*a187);
+  a045=(a289*a187);
+  a353=(a353-a045);
+  a353=(a032*a353);
+  a292=(a292*a121);
+  a353=(a353-a292);
+  a230=(a230+a353);
+  a353=(a294*a250);
+  a292=(a241*a229);
+  a045=(a266*a154);
+  a292=(a292+a045);
+  a045=(a032*a292);
+  a216=(a293*a121);
+  a045=(a045-a216);
+  a184=(a241*a184);
+  a184=(a184+a191);
+  a191=(a028*a184);
+  a216=(a295*a120);
+  a191=(a191+a216);
+  a045=(a045-a191);
+  a174=(2.*a174);
+  a174=(a162*a174);
+  a191=(a189*a074);
+  a174=(a174+a191);
+  a174=(a032*a174);
+  a296=(a296*a121);
+  a174=(a174-a296);
+  a045=(a045+a174);
+  a174=(a251*a045);
+  a353=(a353+a174);
+  a353=(a032*a353);
+  a297=(a297*a121);
+  a353=(a353-a297);
+  a230=(a230+a353);
+  a172=(a281*a172);
+  a353=(a300*a172);
+  a297=(a213*a181);
+  a174=(a176*a297);
+  a296=(a299*a150);
+  a174=(a174-a296);
+  a177=(a218*a177);
+  a296=(a173*a177);
+  a191=(a301*a070);
+  a296=(a296+a191);
+  a174=(a174+a296);
+  a296=(a298*a174);
+  a353=(a353+a296);
+  a353=(a176*a353);
+  a302=(a302*a150);
+  a353=(a353-a302);
+  a230=(a230+a353);
+  a047=(a221*a047);
+  a353=(a282*a075);
+  a047=(a047+a353);
+  a047=(a030*a047);
+  a303=(a303*a340);
+  a047=(a047+a303);
+  a230=(a230+a047);
+  a025=(a208*a025);
+  a047=(a113*a195);
+  a025=(a025+a047);
+  a025=(a030*a025);
+  a304=(a304*a340);
+  a025=(a025+a304);
+  a230=(a230+a025);
+  a283=(a032*a283);
+  a291=(a291*a121);
+  a283=(a283-a291);
+  a104=(a028*a104);
+  a288=(a288*a120);
+  a104=(a104+a288);
+  a283=(a283-a104);
+  a104=(a286*a283);
+  a187=(a305*a187);
+  a104=(a104-a187);
+  a104=(a028*a104);
+  a306=(a306*a120);
+  a104=(a104+a306);
+  a230=(a230-a104);
+  a250=(a307*a250);
+  a261=(a028*a261);
+  a264=(a264*a120);
+  a261=(a261+a264);
+  a292=(a028*a292);
+  a293=(a293*a120);
+  a292=(a292+a293);
+  a184=(a032*a184);
+  a295=(a295*a121);
+  a184=(a184-a295);
+  a292=(a292+a184);
+  a261=(a261-a292);
+  a292=(a251*a261);
+  a250=(a250+a292);
+  a250=(a028*a250);
+  a308=(a308*a120);
+  a250=(a250+a308);
+  a230=(a230-a250);
+  a172=(a309*a172);
+  a177=(a176*a177);
+  a301=(a301*a150);
+  a177=(a177-a301);
+  a297=(a173*a297);
+  a299=(a299*a070);
+  a297=(a297+a299);
+  a177=(a177-a297);
+  a297=(a298*a177);
+  a172=(a172+a297);
+  a172=(a173*a172);
+  a310=(a310*a070);
+  a172=(a172+a310);
+  a230=(a230-a172);
+  a341=(a341+a230);
+  if (res[1]!=0) res[1][1]=a341;
+  a067=(a067*a136);
+  a068=(a137*a068);
+  a067=(a067+a068);
+  a117=(a117*a247);
+  a118=(a245*a118);
+  a117=(a117+a118);
+  a067=(a067+a117);
+  a117=(2.*a135);
+  a117=(a117*a035);
+  a118=(a000*a117);
+  a247=(a043*a117);
+  a118=(a118+a247);
+  a342=(a342/a180);
+  a312=(a312/a180);
+  a312=(a312*a001);
+  a342=(a342*a312);
+  a312=(a000*a342);
+  a118=(a118-a312);
+  a312=(a043*a342);
+  a118=(a118-a312);
+  a312=(2.*a094);
+  a312=(a312*a026);
+  a247=(a225*a312);
+  a118=(a118-a247);
+  a247=(a227*a312);
+  a118=(a118-a247);
+  a247=(2.*a139);
+  a247=(a247*a023);
+  a247=(a044*a247);
+  a118=(a118+a247);
+  a253=(2.*a253);
+  a253=(a253*a249);
+  a253=(a240*a253);
+  a118=(a118+a253);
+  a259=(2.*a259);
+  a259=(a259*a242);
+  a259=(a240*a259);
+  a118=(a118-a259);
+  a141=(2.*a141);
+  a141=(a141*a112);
+  a141=(a055*a141);
+  a118=(a118+a141);
+  a144=(2.*a144);
+  a144=(a144*a349);
+  a055=(a055*a144);
+  a118=(a118+a055);
+  a055=(a062*a117);
+  a144=(a063*a055);
+  a349=(a315*a058);
+  a144=(a144-a349);
+  a118=(a118+a144);
+  a055=(a064*a055);
+  a315=(a315*a040);
+  a055=(a055+a315);
+  a118=(a118+a055);
+  a117=(a049*a117);
+  a232=(a232*a117);
+  a262=(a262*a109);
+  a232=(a232+a262);
+  a063=(a063*a232);
+  a058=(a316*a058);
+  a063=(a063-a058);
+  a118=(a118+a063);
+  a064=(a064*a232);
+  a316=(a316*a040);
+  a064=(a064+a316);
+  a118=(a118+a064);
+  a062=(a062*a342);
+  a064=(a234*a062);
+  a316=(a317*a233);
+  a064=(a064+a316);
+  a118=(a118-a064);
+  a317=(a317*a090);
+  a062=(a235*a062);
+  a317=(a317-a062);
+  a118=(a118+a317);
+  a317=(2.*a050);
+  a317=(a317*a123);
+  a313=(a313*a317);
+  a049=(a049*a342);
+  a318=(a318*a049);
+  a313=(a313-a318);
+  a234=(a234*a313);
+  a233=(a319*a233);
+  a234=(a234-a233);
+  a118=(a118+a234);
+  a235=(a235*a313);
+  a319=(a319*a090);
+  a235=(a235+a319);
+  a118=(a118+a235);
+  a236=(a236*a312);
+  a238=(a238*a236);
+  a157=(a314*a157);
+  a238=(a238+a157);
+  a118=(a118-a238);
+  a314=(a314*a224);
+  a239=(a239*a236);
+  a314=(a314-a239);
+  a118=(a118+a314);
+  a152=(a152*a118);
+  a069=(a311*a069);
+  a152=(a152+a069);
+  a067=(a067+a152);
+  a074=(a155*a074);
+  a194=(a194*a035);
+  a019=(a135*a019);
+  a194=(a194+a019);
+  a019=(a000*a194);
+  a074=(a074+a019);
+  a194=(a043*a194);
+  a074=(a074+a194);
+  a229=(a094*a229);
+  a266=(a266*a026);
+  a229=(a229-a266);
+  a266=(a225*a229);
+  a074=(a074+a266);
+  a229=(a227*a229);
+  a074=(a074+a229);
+  a181=(a181/a180);
+  a321=(a321/a180);
+  a321=(a321*a001);
+  a181=(a181-a321);
+  a321=(a000*a181);
+  a074=(a074+a321);
+  a181=(a043*a181);
+  a074=(a074+a181);
+  a196=(a196*a023);
+  a193=(a139*a193);
+  a196=(a196+a193);
+  a196=(a044*a196);
+  a074=(a074+a196);
+  a249=(a240*a249);
+  a294=(a294*a249);
+  a045=(a322*a045);
+  a294=(a294+a045);
+  a074=(a074+a294);
+  a261=(a323*a261);
+  a240=(a240*a242);
+  a307=(a307*a240);
+  a261=(a261-a307);
+  a074=(a074+a261);
+  a210=(a210*a130);
+  a347=(a143*a347);
+  a210=(a210+a347);
+  a074=(a074+a210);
+  a212=(a212*a358);
+  a167=(a145*a167);
+  a212=(a212+a167);
+  a074=(a074-a212);
+  a281=(a281*a035);
+  a217=(a217*a281);
+  a052=(a324*a052);
+  a217=(a217+a052);
+  a217=(a034*a217);
+  a325=(a325*a007);
+  a217=(a217-a325);
+  a074=(a074+a217);
+  a202=(a202*a102);
+  a345=(a148*a345);
+  a202=(a202+a345);
+  a202=(a034*a202);
+  a326=(a326*a007);
+  a202=(a202-a326);
+  a074=(a074+a202);
+  a284=(a327*a284);
+  a285=(a285*a026);
+  a289=(a289*a285);
+  a284=(a284-a289);
+  a284=(a032*a284);
+  a328=(a328*a121);
+  a284=(a284-a328);
+  a074=(a074+a284);
+  a174=(a330*a174);
+  a329=(a329/a180);
+  a329=(a329*a001);
+  a207=(a207*a329);
+  a300=(a300*a207);
+  a174=(a174-a300);
+  a174=(a176*a174);
+  a331=(a331*a150);
+  a174=(a174-a331);
+  a074=(a074+a174);
+  a276=(a276*a348);
+  a272=(a257*a272);
+  a276=(a276+a272);
+  a276=(a176*a276);
+  a332=(a332*a150);
+  a276=(a276-a332);
+  a074=(a074+a276);
+  a221=(a221*a281);
+  a075=(a324*a075);
+  a221=(a221+a075);
+  a221=(a030*a221);
+  a333=(a333*a340);
+  a221=(a221+a333);
+  a074=(a074-a221);
+  a208=(a208*a102);
+  a195=(a148*a195);
+  a208=(a208+a195);
+  a208=(a030*a208);
+  a334=(a334*a340);
+  a208=(a208+a334);
+  a074=(a074-a208);
+  a283=(a327*a283);
+  a305=(a305*a285);
+  a283=(a283-a305);
+  a283=(a028*a283);
+  a335=(a335*a120);
+  a283=(a283+a335);
+  a074=(a074-a283);
+  a177=(a330*a177);
+  a309=(a309*a207);
+  a177=(a177-a309);
+  a177=(a173*a177);
+  a336=(a336*a070);
+  a177=(a177+a336);
+  a074=(a074-a177);
+  a280=(a280*a348);
+  a268=(a257*a268);
+  a280=(a280+a268);
+  a280=(a173*a280);
+  a337=(a337*a070);
+  a280=(a280+a337);
+  a074=(a074-a280);
+  a067=(a067+a074);
+  if (res[1]!=0) res[1][2]=a067;
+  a078=(a078*a011);
+  a078=(a078+a077);
+  a077=(a169*a080);
+  a006=(a006*a077);
+  a078=(a078-a006);
+  a085=(a085*a005);
+  a084=(a084-a085);
+  a085=(a169*a076);
+  a012=(a012*a085);
+  a084=(a084-a012);
+  a078=(a078+a084);
+  a078=(a078/a071);
+  a086=(a086*a351);
+  a086=(a086+a082);
+  a078=(a078-a086);
+  a086=(a042*a078);
+  a125=(a125*a018);
+  a125=(a125+a124);
+  a080=(a197*a080);
+  a119=(a119*a080);
+  a125=(a125-a119);
+  a128=(a128*a016);
+  a127=(a127-a128);
+  a076=(a197*a076);
+  a008=(a008*a076);
+  a008=(a127-a008);
+  a008=(a125+a008);
+  a008=(a008/a122);
+  a132=(a132*a065);
+  a132=(a132+a003);
+  a008=(a008-a132);
+  a132=(a098*a008);
+  a086=(a086+a132);
+  a010=(a010*a076);
+  a127=(a127-a010);
+  a125=(a125+a127);
+  a125=(a125/a153);
+  a131=(a131*a105);
+  a131=(a131+a355);
+  a125=(a125-a131);
+  a131=(a137*a125);
+  a086=(a086+a131);
+  a131=(a155*a072);
+  a355=(a103*a123);
+  a320=(a320-a355);
+  a355=(a135*a154);
+  a320=(a320+a355);
+  a355=(a158*a320);
+  a355=(a156*a355);
+  a163=(a163*a072);
+  a355=(a355+a163);
+  a163=(a161*a320);
+  a105=(a013*a163);
+  a038=(a105/a038);
+  a038=(a355-a038);
+  a153=(a048*a072);
+  a127=(a092*a123);
+  a153=(a153+a127);
+  a127=(a139*a154);
+  a153=(a153+a127);
+  a170=(a170*a153);
+  a169=(a169*a170);
+  a169=(a169/a046);
+  a038=(a038+a169);
+  a169=(a154/a180);
+  a219=(a219+a169);
+  a169=(a179*a219);
+  a046=(a017*a169);
+  a100=(a100*a046);
+  a100=(a100/a185);
+  a038=(a038+a100);
+  a100=(a188*a123);
+  a100=(a100+a226);
+  a226=(a189*a100);
+  a153=(a020*a226);
+  a134=(a134*a153);
+  a134=(a134/a185);
+  a038=(a038-a134);
+  a013=(a038/a013);
+  a039=(a013/a039);
+  a134=(a000*a039);
+  a131=(a131+a134);
+  a039=(a043*a039);
+  a131=(a131+a039);
+  a039=(a096*a105);
+  a091=(a091*a046);
+  a039=(a039+a091);
+  a138=(a138*a153);
+  a039=(a039-a138);
+  a197=(a197*a170);
+  a037=(a037*a197);
+  a037=(a096*a037);
+  a039=(a039+a037);
+  a014=(a014*a039);
+  a014=(a014/a097);
+  a048=(a048*a014);
+  a048=(a044*a048);
+  a131=(a131+a048);
+  a048=(a051*a013);
+  a097=(a034*a048);
+  a051=(a051*a163);
+  a039=(a030*a051);
+  a097=(a097-a039);
+  a320=(2.*a320);
+  a156=(a156*a320);
+  a161=(a161*a072);
+  a156=(a156+a161);
+  a156=(a034*a156);
+  a097=(a097+a156);
+  a200=(a200*a097);
+  a131=(a131+a200);
+  a355=(a030*a355);
+  a048=(a030*a048);
+  a051=(a034*a051);
+  a048=(a048+a051);
+  a048=(a355-a048);
+  a206=(a206*a048);
+  a131=(a131+a206);
+  a206=(a034*a038);
+  a009=(a009*a014);
+  a051=(a059*a009);
+  a206=(a206+a051);
+  a024=(a024*a170);
+  a170=(a061*a024);
+  a206=(a206+a170);
+  a170=(a030*a105);
+  a206=(a206-a170);
+  a206=(a206+a156);
+  a209=(a209*a206);
+  a131=(a131+a209);
+  a059=(a059*a024);
+  a038=(a030*a038);
+  a061=(a061*a009);
+  a038=(a038+a061);
+  a059=(a059-a038);
+  a105=(a034*a105);
+  a059=(a059-a105);
+  a059=(a059+a355);
+  a205=(a205*a059);
+  a131=(a131+a205);
+  a205=(a213*a013);
+  a355=(a034*a205);
+  a163=(a218*a163);
+  a105=(a030*a163);
+  a355=(a355+a105);
+  a105=(a215*a355);
+  a105=(a034*a105);
+  a131=(a131+a105);
+  a163=(a034*a163);
+  a205=(a030*a205);
+  a163=(a163-a205);
+  a215=(a215*a163);
+  a215=(a030*a215);
+  a131=(a131-a215);
+  a086=(a086+a131);
+  if (res[1]!=0) res[1][3]=a086;
+  a086=(a098*a078);
+  a131=(a223*a008);
+  a086=(a086+a131);
+  a131=(a245*a125);
+  a086=(a086+a131);
+  a131=(a155*a123);
+  a103=(a103*a013);
+  a215=(a000*a103);
+  a131=(a131-a215);
+  a103=(a043*a103);
+  a131=(a131-a103);
+  a103=(a158*a100);
+  a103=(a162*a103);
+  a263=(a263*a154);
+  a103=(a103+a263);
+  a263=(a046/a096);
+  a263=(a103+a263);
+  a215=(a153/a267);
+  a263=(a263-a215);
+  a263=(a263/a020);
+  a188=(a188*a263);
+  a020=(a225*a188);
+  a131=(a131+a020);
+  a188=(a227*a188);
+  a131=(a131+a188);
+  a158=(a158*a219);
+  a158=(a160*a158);
+  a269=(a269*a123);
+  a158=(a158+a269);
+  a046=(a046/a267);
+  a046=(a158+a046);
+  a153=(a153/a096);
+  a046=(a046-a153);
+  a046=(a046/a017);
+  a175=(a175*a046);
+  a017=(a000*a175);
+  a131=(a131+a017);
+  a175=(a043*a175);
+  a131=(a131+a175);
+  a092=(a092*a014);
+  a092=(a044*a092);
+  a131=(a131+a092);
+  a092=(a050*a046);
+  a175=(a176*a092);
+  a050=(a050*a169);
+  a017=(a173*a050);
+  a175=(a175-a017);
+  a219=(2.*a219);
+  a160=(a160*a219);
+  a179=(a179*a123);
+  a160=(a160+a179);
+  a160=(a176*a160);
+  a175=(a175+a160);
+  a274=(a274*a175);
+  a131=(a131+a274);
+  a158=(a173*a158);
+  a092=(a173*a092);
+  a050=(a176*a050);
+  a092=(a092+a050);
+  a158=(a158-a092);
+  a279=(a279*a158);
+  a131=(a131+a279);
+  a108=(a108*a206);
+  a131=(a131+a108);
+  a110=(a110*a059);
+  a131=(a131+a110);
+  a110=(a282*a355);
+  a110=(a034*a110);
+  a131=(a131-a110);
+  a110=(a113*a097);
+  a110=(a034*a110);
+  a131=(a131-a110);
+  a287=(a287*a263);
+  a110=(a032*a287);
+  a290=(a290*a226);
+  a108=(a028*a290);
+  a110=(a110+a108);
+  a108=(a286*a110);
+  a108=(a032*a108);
+  a131=(a131+a108);
+  a108=(a241*a263);
+  a279=(a032*a108);
+  a241=(a241*a226);
+  a226=(a028*a241);
+  a279=(a279-a226);
+  a100=(2.*a100);
+  a162=(a162*a100);
+  a189=(a189*a154);
+  a162=(a162+a189);
+  a162=(a032*a162);
+  a279=(a279+a162);
+  a162=(a251*a279);
+  a162=(a032*a162);
+  a131=(a131+a162);
+  a213=(a213*a046);
+  a162=(a176*a213);
+  a218=(a218*a169);
+  a169=(a173*a218);
+  a162=(a162+a169);
+  a169=(a298*a162);
+  a169=(a176*a169);
+  a131=(a131+a169);
+  a282=(a282*a163);
+  a282=(a030*a282);
+  a131=(a131+a282);
+  a113=(a113*a048);
+  a113=(a030*a113);
+  a131=(a131+a113);
+  a290=(a032*a290);
+  a287=(a028*a287);
+  a290=(a290-a287);
+  a286=(a286*a290);
+  a286=(a028*a286);
+  a131=(a131-a286);
+  a103=(a028*a103);
+  a108=(a028*a108);
+  a241=(a032*a241);
+  a108=(a108+a241);
+  a103=(a103-a108);
+  a251=(a251*a103);
+  a251=(a028*a251);
+  a131=(a131-a251);
+  a218=(a176*a218);
+  a213=(a173*a213);
+  a218=(a218-a213);
+  a298=(a298*a218);
+  a298=(a173*a298);
+  a131=(a131-a298);
+  a086=(a086+a131);
+  if (res[1]!=0) res[1][4]=a086;
+  a078=(a137*a078);
+  a008=(a245*a008);
+  a078=(a078+a008);
+  a125=(a311*a125);
+  a078=(a078+a125);
+  a155=(a155*a154);
+  a135=(a135*a013);
+  a013=(a000*a135);
+  a155=(a155+a013);
+  a135=(a043*a135);
+  a155=(a155+a135);
+  a094=(a094*a263);
+  a225=(a225*a094);
+  a155=(a155+a225);
+  a227=(a227*a094);
+  a155=(a155+a227);
+  a046=(a046/a180);
+  a000=(a000*a046);
+  a155=(a155+a000);
+  a043=(a043*a046);
+  a155=(a155+a043);
+  a139=(a139*a014);
+  a044=(a044*a139);
+  a155=(a155+a044);
+  a322=(a322*a279);
+  a155=(a155+a322);
+  a323=(a323*a103);
+  a155=(a155+a323);
+  a143=(a143*a206);
+  a155=(a155+a143);
+  a145=(a145*a059);
+  a155=(a155-a145);
+  a355=(a324*a355);
+  a355=(a034*a355);
+  a155=(a155+a355);
+  a097=(a148*a097);
+  a034=(a034*a097);
+  a155=(a155+a034);
+  a110=(a327*a110);
+  a032=(a032*a110);
+  a155=(a155+a032);
+  a162=(a330*a162);
+  a162=(a176*a162);
+  a155=(a155+a162);
+  a175=(a257*a175);
+  a176=(a176*a175);
+  a155=(a155+a176);
+  a324=(a324*a163);
+  a324=(a030*a324);
+  a155=(a155-a324);
+  a148=(a148*a048);
+  a030=(a030*a148);
+  a155=(a155-a030);
+  a327=(a327*a290);
+  a028=(a028*a327);
+  a155=(a155-a028);
+  a330=(a330*a218);
+  a330=(a173*a330);
+  a155=(a155-a330);
+  a257=(a257*a158);
+  a173=(a173*a257);
+  a155=(a155-a173);
+  a078=(a078+a155);
+  if (res[1]!=0) res[1][5]=a078;
+  a042=(a042*a072);
+  a078=(a098*a123);
+  a042=(a042+a078);
+  a078=(a137*a154);
+  a042=(a042+a078);
+  if (res[1]!=0) res[1][6]=a042;
+  a098=(a098*a072);
+  a223=(a223*a123);
+  a098=(a098+a223);
+  a223=(a245*a154);
+  a098=(a098+a223);
+  if (res[1]!=0) res[1][7]=a098;
+  a137=(a137*a072);
+  a245=(a245*a123);
+  a137=(a137+a245);
+  a311=(a311*a154);
+  a137=(a137+a311);
+  if (res[1]!=0) res[1][8]=a137;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f16(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_force_jac_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_force_jac_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_force_jac_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_force_jac_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_force_jac_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_force_jac_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_force_jac_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "u";
+    case 1: return "p";
+    case 2: return "pd";
+    case 3: return "pdd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_force_jac_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "F";
+    case 1: return "dF_du";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_force_jac_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
+    case 3: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_force_jac_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_det: det J(q(theta, p)) of Eq. 14 (J = d(x, y, theta)/dq) and its first and second
+ *     derivatives in theta
+ * inputs:
+ *   theta  1x1       plate orientation theta [rad]
+ *   p      2x1       task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   det    1x1       det J [rad/m]
+ *   ddet   1x1       d det J/dtheta [rad/(m rad)]
+ *   d2det  1x1       d2 det J/dtheta2
+ * operations: 4329917 before CSE (as expression trees), 822 after CSE (as executed)
+ * batched form: vgt_red_det_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_red_det:(theta,p[2])->(det,ddet,d2det) */
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153;
+  a000=5.0000000000000000e-01;
+  a001=arg[1]? arg[1][1] : 0;
+  a002=-1.2800000000000000e-01;
+  a003=arg[0]? arg[0][0] : 0;
+  a004=sin(a003);
+  a005=(a002*a004);
+  a006=(a001+a005);
+  a007=casadi_sq(a006);
+  a008=arg[1]? arg[1][0] : 0;
+  a009=1.4199999999999999e-01;
+  a010=(a008+a009);
+  a003=cos(a003);
+  a002=(a002*a003);
+  a011=(a010+a002);
+  a012=casadi_sq(a011);
+  a007=(a007+a012);
+  a012=1.2800000000000000e-01;
+  a004=(a012*a004);
+  a001=(a001+a004);
+  a013=casadi_sq(a001);
+  a014=(a012*a003);
+  a010=(a010+a014);
+  a015=casadi_sq(a010);
+  a015=(a013+a015);
+  a016=(a007+a015);
+  a017=-6.5535999999999997e-02;
+  a016=(a016+a017);
+  a016=(a000*a016);
+  a007=sqrt(a007);
+  a017=sqrt(a015);
+  a018=(a007*a017);
+  a016=(a016/a018);
+  a019=acos(a016);
+  a020=2.5000000000000000e-01;
+  a021=-1.4199999999999999e-01;
+  a008=(a008+a021);
+  a008=(a008+a014);
+  a021=casadi_sq(a008);
+  a013=(a013+a021);
+  a015=(a015-a013);
+  a013=8.0655999999999992e-02;
+  a015=(a015+a013);
+  a015=(a020*a015);
+  a013=(a009*a017);
+  a015=(a015/a013);
+  a021=acos(a015);
+  a022=(a019+a021);
+  a023=cos(a022);
+  a024=sin(a021);
+  a025=(a017*a024);
+  a026=sin(a022);
+  a027=(a007*a026);
+  a027=(a025-a027);
+  a028=cos(a021);
+  a029=(a017*a028);
+  a030=(a007*a023);
+  a030=(a029-a030);
+  a031=atan2(a027,a030);
+  a032=(a022-a031);
+  a033=tan(a032);
+  a034=(a007*a033);
+  a035=(a007/a034);
+  a036=(a035*a026);
+  a037=-5.0000000000000000e-01;
+  a038=sin(a032);
+  a039=(a012*a038);
+  a040=(a037/a039);
+  a041=(a012*a040);
+  a042=sin(a031);
+  a043=(a041*a042);
+  a036=(a036+a043);
+  a036=(a023-a036);
+  a043=sin(a019);
+  a044=(a037*a043);
+  a045=-2.8399999999999997e-01;
+  a045=(a045+a029);
+  a029=atan2(a025,a045);
+  a046=(a021-a029);
+  a047=sin(a046);
+  a048=(a039*a047);
+  a044=(a044/a048);
+  a049=(a012*a044);
+  a050=cos(a031);
+  a051=(a049*a050);
+  a021=(a021-a031);
+  a052=sin(a021);
+  a053=(a007*a038);
+  a054=(a053*a047);
+  a055=(a052/a054);
+  a056=(a055*a007);
+  a057=(a056*a023);
+  a051=(a051-a057);
+  a022=(a022-a029);
+  a057=sin(a022);
+  a058=(a000*a057);
+  a058=(a058/a048);
+  a059=(a051*a058);
+  a029=(a029-a031);
+  a031=sin(a029);
+  a060=(a031/a054);
+  a061=(a060*a007);
+  a062=(a061*a023);
+  a063=(a012*a058);
+  a064=(a063*a050);
+  a062=(a062+a064);
+  a064=(a062*a044);
+  a059=(a059-a064);
+  a064=(a036*a059);
+  a065=(a056*a026);
+  a066=(a049*a042);
+  a065=(a065-a066);
+  a066=(a035*a023);
+  a067=(a041*a050);
+  a066=(a066+a067);
+  a066=(a066+a026);
+  a067=(a066*a058);
+  a068=(a062*a040);
+  a067=(a067-a068);
+  a068=(a065*a067);
+  a064=(a064-a068);
+  a068=(a061*a026);
+  a069=(a063*a042);
+  a068=(a068+a069);
+  a069=(a066*a044);
+  a070=(a051*a040);
+  a069=(a069-a070);
+  a070=(a068*a069);
+  a064=(a064-a070);
+  if (res[0]!=0) res[0][0]=a064;
+  a019=cos(a019);
+  a064=-1.;
+  a070=1.;
+  a071=casadi_sq(a016);
+  a071=(a070-a071);
+  a071=sqrt(a071);
+  a072=(a064/a071);
+  a006=(2.*a006);
+  a073=(a006*a002);
+  a011=(2.*a011);
+  a074=(a011*a005);
+  a073=(a073-a074);
+  a001=(2.*a001);
+  a074=(a001*a014);
+  a010=(2.*a010);
+  a075=(a010*a004);
+  a075=(a074-a075);
+  a076=(a073+a075);
+  a076=(a000*a076);
+  a076=(a076/a018);
+  a077=(a016/a018);
+  a078=(2.*a007);
+  a073=(a073/a078);
+  a079=(a017*a073);
+  a080=(2.*a017);
+  a081=(a075/a080);
+  a082=(a007*a081);
+  a079=(a079+a082);
+  a082=(a077*a079);
+  a082=(a076-a082);
+  a083=(a072*a082);
+  a084=(a019*a083);
+  a084=(a037*a084);
+  a084=(a084/a048);
+  a085=(a044/a048);
+  a032=cos(a032);
+  a086=casadi_sq(a015);
+  a070=(a070-a086);
+  a070=sqrt(a070);
+  a064=(a064/a070);
+  a008=(2.*a008);
+  a086=(a008*a004);
+  a074=(a074-a086);
+  a075=(a075-a074);
+  a075=(a020*a075);
+  a075=(a075/a013);
+  a074=(a015/a013);
+  a086=(a009*a081);
+  a087=(a074*a086);
+  a087=(a075-a087);
+  a088=(a064*a087);
+  a089=(a083+a088);
+  a090=casadi_sq(a027);
+  a091=casadi_sq(a030);
+  a090=(a090+a091);
+  a091=(a030/a090);
+  a092=(a024*a081);
+  a093=(a028*a088);
+  a094=(a017*a093);
+  a092=(a092+a094);
+  a094=(a026*a073);
+  a095=(a023*a089);
+  a096=(a007*a095);
+  a094=(a094+a096);
+  a094=(a092-a094);
+  a096=(a091*a094);
+  a097=(a027/a090);
+  a098=(a028*a081);
+  a099=(a024*a088);
+  a100=(a017*a099);
+  a098=(a098-a100);
+  a100=(a023*a073);
+  a101=(a026*a089);
+  a102=(a007*a101);
+  a100=(a100-a102);
+  a100=(a098-a100);
+  a102=(a097*a100);
+  a096=(a096-a102);
+  a102=(a089-a096);
+  a103=(a032*a102);
+  a104=(a012*a103);
+  a105=(a047*a104);
+  a046=cos(a046);
+  a106=casadi_sq(a025);
+  a107=casadi_sq(a045);
+  a106=(a106+a107);
+  a107=(a045/a106);
+  a108=(a107*a092);
+  a109=(a025/a106);
+  a110=(a109*a098);
+  a108=(a108-a110);
+  a110=(a088-a108);
+  a111=(a046*a110);
+  a112=(a039*a111);
+  a105=(a105+a112);
+  a112=(a085*a105);
+  a112=(a084-a112);
+  a113=(a012*a112);
+  a114=(a050*a113);
+  a115=(a042*a096);
+  a116=(a049*a115);
+  a114=(a114-a116);
+  a021=cos(a021);
+  a116=(a088-a096);
+  a117=(a021*a116);
+  a117=(a117/a054);
+  a118=(a055/a054);
+  a119=(a038*a073);
+  a120=(a007*a103);
+  a119=(a119+a120);
+  a120=(a047*a119);
+  a121=(a053*a111);
+  a120=(a120+a121);
+  a121=(a118*a120);
+  a121=(a117-a121);
+  a122=(a007*a121);
+  a123=(a055*a073);
+  a122=(a122+a123);
+  a123=(a023*a122);
+  a124=(a056*a101);
+  a123=(a123-a124);
+  a114=(a114-a123);
+  a123=(a058*a114);
+  a022=cos(a022);
+  a124=(a089-a108);
+  a125=(a022*a124);
+  a125=(a000*a125);
+  a125=(a125/a048);
+  a126=(a058/a048);
+  a127=(a126*a105);
+  a127=(a125-a127);
+  a128=(a051*a127);
+  a123=(a123+a128);
+  a029=cos(a029);
+  a108=(a108-a096);
+  a128=(a029*a108);
+  a128=(a128/a054);
+  a129=(a060/a054);
+  a130=(a129*a120);
+  a130=(a128-a130);
+  a131=(a007*a130);
+  a132=(a060*a073);
+  a131=(a131+a132);
+  a132=(a023*a131);
+  a133=(a061*a101);
+  a132=(a132-a133);
+  a133=(a012*a127);
+  a134=(a050*a133);
+  a135=(a063*a115);
+  a134=(a134-a135);
+  a132=(a132+a134);
+  a134=(a044*a132);
+  a135=(a062*a112);
+  a134=(a134+a135);
+  a123=(a123-a134);
+  a134=(a036*a123);
+  a135=(a073/a034);
+  a136=(a035/a034);
+  a137=(a033*a073);
+  a138=casadi_sq(a032);
+  a139=(a102/a138);
+  a140=(a007*a139);
+  a137=(a137+a140);
+  a140=(a136*a137);
+  a140=(a135-a140);
+  a141=(a026*a140);
+  a142=(a035*a095);
+  a141=(a141+a142);
+  a142=(a050*a096);
+  a143=(a041*a142);
+  a144=(a040/a039);
+  a145=(a144*a104);
+  a146=(a012*a145);
+  a147=(a042*a146);
+  a143=(a143-a147);
+  a141=(a141+a143);
+  a141=(a101+a141);
+  a143=(a059*a141);
+  a134=(a134-a143);
+  a143=(a026*a122);
+  a147=(a056*a095);
+  a143=(a143+a147);
+  a147=(a042*a113);
+  a148=(a049*a142);
+  a147=(a147+a148);
+  a143=(a143-a147);
+  a147=(a067*a143);
+  a148=(a023*a140);
+  a149=(a035*a101);
+  a148=(a148-a149);
+  a149=(a050*a146);
+  a150=(a041*a115);
+  a149=(a149+a150);
+  a148=(a148-a149);
+  a148=(a148+a095);
+  a149=(a058*a148);
+  a150=(a066*a127);
+  a149=(a149+a150);
+  a150=(a040*a132);
+  a151=(a062*a145);
+  a150=(a150-a151);
+  a149=(a149-a150);
+  a150=(a065*a149);
+  a147=(a147+a150);
+  a134=(a134-a147);
+  a147=(a026*a131);
+  a150=(a061*a095);
+  a147=(a147+a150);
+  a150=(a042*a133);
+  a151=(a063*a142);
+  a150=(a150+a151);
+  a147=(a147+a150);
+  a150=(a069*a147);
+  a151=(a044*a148);
+  a152=(a066*a112);
+  a151=(a151+a152);
+  a152=(a040*a114);
+  a153=(a051*a145);
+  a152=(a152-a153);
+  a151=(a151-a152);
+  a152=(a068*a151);
+  a150=(a150+a152);
+  a134=(a134-a150);
+  if (res[1]!=0) res[1][0]=a134;
+  a134=(a114*a127);
+  a150=(a072/a071);
+  a016=(2.*a016);
+  a016=(a016*a082);
+  a071=(2.*a071);
+  a016=(a016/a071);
+  a150=(a150*a016);
+  a150=(a082*a150);
+  a016=-2.5600000000000001e-01;
+  a016=(a016*a003);
+  a016=(a002*a016);
+  a006=(a006*a005);
+  a016=(a016-a006);
+  a006=(-a005);
+  a006=(2.*a006);
+  a005=(a005*a006);
+  a011=(a011*a002);
+  a005=(a005+a011);
+  a016=(a016-a005);
+  a005=2.5600000000000001e-01;
+  a005=(a005*a003);
+  a005=(a014*a005);
+  a001=(a001*a004);
+  a005=(a005-a001);
+  a001=(-a004);
+  a001=(2.*a001);
+  a004=(a004*a001);
+  a010=(a010*a014);
+  a010=(a004+a010);
+  a010=(a005-a010);
+  a001=(a016+a010);
+  a001=(a000*a001);
+  a001=(a001/a018);
+  a076=(a076/a018);
+  a076=(a076*a079);
+  a001=(a001-a076);
+  a082=(a082/a018);
+  a018=(a077/a018);
+  a018=(a018*a079);
+  a082=(a082-a018);
+  a079=(a079*a082);
+  a082=(a073*a081);
+  a016=(a016/a078);
+  a078=(a073/a078);
+  a018=(2.*a073);
+  a078=(a078*a018);
+  a016=(a016-a078);
+  a078=(a017*a016);
+  a082=(a082+a078);
+  a078=(a081*a073);
+  a018=(a010/a080);
+  a080=(a081/a080);
+  a076=(2.*a081);
+  a080=(a080*a076);
+  a018=(a018-a080);
+  a080=(a007*a018);
+  a078=(a078+a080);
+  a082=(a082+a078);
+  a077=(a077*a082);
+  a079=(a079+a077);
+  a001=(a001-a079);
+  a072=(a072*a001);
+  a150=(a150+a072);
+  a019=(a019*a150);
+  a043=(a043*a083);
+  a083=(a083*a043);
+  a019=(a019-a083);
+  a037=(a037*a019);
+  a037=(a037/a048);
+  a084=(a084/a048);
+  a084=(a084*a105);
+  a037=(a037-a084);
+  a084=(a112/a048);
+  a019=(a085/a048);
+  a019=(a019*a105);
+  a084=(a084-a019);
+  a084=(a105*a084);
+  a019=(a104*a111);
+  a083=(a064/a070);
+  a015=(2.*a015);
+  a015=(a015*a087);
+  a070=(2.*a070);
+  a015=(a015/a070);
+  a083=(a083*a015);
+  a083=(a087*a083);
+  a008=(a008*a014);
+  a004=(a004+a008);
+  a005=(a005-a004);
+  a010=(a010-a005);
+  a020=(a020*a010);
+  a020=(a020/a013);
+  a075=(a075/a013);
+  a075=(a075*a086);
+  a020=(a020-a075);
+  a087=(a087/a013);
+  a013=(a074/a013);
+  a013=(a013*a086);
+  a087=(a087-a013);
+  a086=(a086*a087);
+  a009=(a009*a018);
+  a074=(a074*a009);
+  a086=(a086+a074);
+  a020=(a020-a086);
+  a064=(a064*a020);
+  a083=(a083+a064);
+  a150=(a150+a083);
+  a064=(a100/a090);
+  a020=(a091/a090);
+  a027=(2.*a027);
+  a027=(a027*a094);
+  a030=(2.*a030);
+  a030=(a030*a100);
+  a027=(a027+a030);
+  a020=(a020*a027);
+  a064=(a064-a020);
+  a064=(a094*a064);
+  a020=(a081*a093);
+  a030=(a024*a018);
+  a020=(a020+a030);
+  a030=(a093*a081);
+  a086=(a028*a083);
+  a074=(a088*a099);
+  a086=(a086-a074);
+  a086=(a017*a086);
+  a030=(a030+a086);
+  a020=(a020+a030);
+  a030=(a073*a095);
+  a086=(a026*a016);
+  a030=(a030+a086);
+  a086=(a095*a073);
+  a074=(a023*a150);
+  a009=(a089*a101);
+  a074=(a074-a009);
+  a009=(a007*a074);
+  a086=(a086+a009);
+  a030=(a030+a086);
+  a030=(a020-a030);
+  a091=(a091*a030);
+  a064=(a064+a091);
+  a094=(a094/a090);
+  a090=(a097/a090);
+  a090=(a090*a027);
+  a094=(a094-a090);
+  a100=(a100*a094);
+  a028=(a028*a018);
+  a018=(a081*a099);
+  a028=(a028-a018);
+  a099=(a099*a081);
+  a088=(a088*a093);
+  a024=(a024*a083);
+  a088=(a088+a024);
+  a017=(a017*a088);
+  a099=(a099+a017);
+  a028=(a028-a099);
+  a099=(a023*a016);
+  a017=(a073*a101);
+  a099=(a099-a017);
+  a017=(a101*a073);
+  a089=(a089*a095);
+  a088=(a026*a150);
+  a089=(a089+a088);
+  a088=(a007*a089);
+  a017=(a017+a088);
+  a099=(a099-a017);
+  a099=(a028-a099);
+  a097=(a097*a099);
+  a100=(a100+a097);
+  a064=(a064-a100);
+  a100=(a150-a064);
+  a097=(a032*a100);
+  a099=(a038*a102);
+  a102=(a102*a099);
+  a097=(a097-a102);
+  a102=(a012*a097);
+  a017=(a047*a102);
+  a019=(a019+a017);
+  a017=(a111*a104);
+  a088=(a098/a106);
+  a024=(a107/a106);
+  a025=(2.*a025);
+  a025=(a025*a092);
+  a045=(2.*a045);
+  a045=(a045*a098);
+  a025=(a025+a045);
+  a024=(a024*a025);
+  a088=(a088-a024);
+  a088=(a092*a088);
+  a107=(a107*a020);
+  a088=(a088+a107);
+  a092=(a092/a106);
+  a106=(a109/a106);
+  a106=(a106*a025);
+  a092=(a092-a106);
+  a098=(a098*a092);
+  a109=(a109*a028);
+  a098=(a098+a109);
+  a088=(a088-a098);
+  a098=(a083-a088);
+  a046=(a046*a098);
+  a098=(a047*a110);
+  a110=(a110*a098);
+  a046=(a046-a110);
+  a110=(a039*a046);
+  a017=(a017+a110);
+  a019=(a019+a017);
+  a085=(a085*a019);
+  a084=(a084+a085);
+  a037=(a037-a084);
+  a084=(a012*a037);
+  a085=(a050*a084);
+  a017=(a113*a115);
+  a085=(a085-a017);
+  a017=(a115*a113);
+  a110=(a096*a142);
+  a098=(a042*a064);
+  a110=(a110+a098);
+  a098=(a049*a110);
+  a017=(a017+a098);
+  a085=(a085-a017);
+  a017=(a121*a073);
+  a083=(a083-a064);
+  a021=(a021*a083);
+  a052=(a052*a116);
+  a116=(a116*a052);
+  a021=(a021-a116);
+  a021=(a021/a054);
+  a117=(a117/a054);
+  a117=(a117*a120);
+  a021=(a021-a117);
+  a117=(a121/a054);
+  a116=(a118/a054);
+  a116=(a116*a120);
+  a117=(a117-a116);
+  a117=(a120*a117);
+  a116=(a119*a111);
+  a052=(a073*a103);
+  a038=(a038*a016);
+  a052=(a052+a038);
+  a103=(a103*a073);
+  a097=(a007*a097);
+  a103=(a103+a097);
+  a052=(a052+a103);
+  a047=(a047*a052);
+  a116=(a116+a047);
+  a111=(a111*a119);
+  a053=(a053*a046);
+  a111=(a111+a053);
+  a116=(a116+a111);
+  a118=(a118*a116);
+  a117=(a117+a118);
+  a021=(a021-a117);
+  a021=(a007*a021);
+  a017=(a017+a021);
+  a121=(a073*a121);
+  a055=(a055*a016);
+  a121=(a121+a055);
+  a017=(a017+a121);
+  a121=(a023*a017);
+  a055=(a122*a101);
+  a121=(a121-a055);
+  a055=(a101*a122);
+  a021=(a056*a089);
+  a055=(a055+a021);
+  a121=(a121-a055);
+  a085=(a085-a121);
+  a121=(a058*a085);
+  a134=(a134+a121);
+  a121=(a127*a114);
+  a150=(a150-a088);
+  a022=(a022*a150);
+  a057=(a057*a124);
+  a124=(a124*a057);
+  a022=(a022-a124);
+  a000=(a000*a022);
+  a000=(a000/a048);
+  a125=(a125/a048);
+  a125=(a125*a105);
+  a000=(a000-a125);
+  a125=(a127/a048);
+  a048=(a126/a048);
+  a048=(a048*a105);
+  a125=(a125-a048);
+  a105=(a105*a125);
+  a126=(a126*a019);
+  a105=(a105+a126);
+  a000=(a000-a105);
+  a105=(a051*a000);
+  a121=(a121+a105);
+  a134=(a134+a121);
+  a121=(a132*a112);
+  a105=(a130*a073);
+  a088=(a088-a064);
+  a029=(a029*a088);
+  a031=(a031*a108);
+  a108=(a108*a031);
+  a029=(a029-a108);
+  a029=(a029/a054);
+  a128=(a128/a054);
+  a128=(a128*a120);
+  a029=(a029-a128);
+  a128=(a130/a054);
+  a054=(a129/a054);
+  a054=(a054*a120);
+  a128=(a128-a054);
+  a120=(a120*a128);
+  a129=(a129*a116);
+  a120=(a120+a129);
+  a029=(a029-a120);
+  a029=(a007*a029);
+  a105=(a105+a029);
+  a130=(a073*a130);
+  a060=(a060*a016);
+  a130=(a130+a060);
+  a105=(a105+a130);
+  a130=(a023*a105);
+  a060=(a131*a101);
+  a130=(a130-a060);
+  a060=(a101*a131);
+  a029=(a061*a089);
+  a060=(a060+a029);
+  a130=(a130-a060);
+  a060=(a012*a000);
+  a029=(a050*a060);
+  a120=(a133*a115);
+  a029=(a029-a120);
+  a120=(a115*a133);
+  a129=(a063*a110);
+  a120=(a120+a129);
+  a029=(a029-a120);
+  a130=(a130+a029);
+  a029=(a044*a130);
+  a121=(a121+a029);
+  a029=(a112*a132);
+  a120=(a062*a037);
+  a029=(a029+a120);
+  a121=(a121+a029);
+  a134=(a134-a121);
+  a036=(a036*a134);
+  a134=(a123*a141);
+  a036=(a036-a134);
+  a141=(a141*a123);
+  a123=(a140*a095);
+  a134=(a016/a034);
+  a135=(a135/a034);
+  a135=(a135*a137);
+  a134=(a134-a135);
+  a135=(a140/a034);
+  a034=(a136/a034);
+  a034=(a034*a137);
+  a135=(a135-a034);
+  a137=(a137*a135);
+  a135=(a073*a139);
+  a033=(a033*a016);
+  a135=(a135+a033);
+  a073=(a139*a073);
+  a100=(a100/a138);
+  a139=(a139/a138);
+  a032=(2.*a032);
+  a032=(a032*a099);
+  a139=(a139*a032);
+  a100=(a100+a139);
+  a007=(a007*a100);
+  a073=(a073+a007);
+  a135=(a135+a073);
+  a136=(a136*a135);
+  a137=(a137+a136);
+  a134=(a134-a137);
+  a137=(a026*a134);
+  a123=(a123+a137);
+  a137=(a095*a140);
+  a136=(a035*a074);
+  a137=(a137+a136);
+  a123=(a123+a137);
+  a064=(a050*a064);
+  a096=(a096*a115);
+  a064=(a064-a096);
+  a096=(a041*a064);
+  a137=(a142*a146);
+  a096=(a096-a137);
+  a137=(a146*a142);
+  a102=(a144*a102);
+  a136=(a145/a039);
+  a144=(a144/a039);
+  a144=(a144*a104);
+  a136=(a136+a144);
+  a104=(a104*a136);
+  a102=(a102-a104);
+  a012=(a012*a102);
+  a104=(a042*a012);
+  a137=(a137+a104);
+  a096=(a096-a137);
+  a123=(a123+a096);
+  a123=(a089+a123);
+  a059=(a059*a123);
+  a141=(a141+a059);
+  a036=(a036-a141);
+  a141=(a143*a149);
+  a059=(a122*a095);
+  a017=(a026*a017);
+  a059=(a059+a017);
+  a122=(a095*a122);
+  a056=(a056*a074);
+  a122=(a122+a056);
+  a059=(a059+a122);
+  a122=(a113*a142);
+  a084=(a042*a084);
+  a122=(a122+a084);
+  a113=(a142*a113);
+  a049=(a049*a064);
+  a113=(a113+a049);
+  a122=(a122+a113);
+  a059=(a059-a122);
+  a067=(a067*a059);
+  a141=(a141+a067);
+  a149=(a149*a143);
+  a143=(a148*a127);
+  a023=(a023*a134);
+  a134=(a140*a101);
+  a023=(a023-a134);
+  a101=(a101*a140);
+  a035=(a035*a089);
+  a101=(a101+a035);
+  a023=(a023-a101);
+  a050=(a050*a012);
+  a012=(a146*a115);
+  a050=(a050-a012);
+  a041=(a041*a110);
+  a115=(a115*a146);
+  a041=(a041-a115);
+  a050=(a050+a041);
+  a023=(a023-a050);
+  a023=(a023+a074);
+  a058=(a058*a023);
+  a143=(a143+a058);
+  a127=(a127*a148);
+  a000=(a066*a000);
+  a127=(a127+a000);
+  a143=(a143+a127);
+  a130=(a040*a130);
+  a127=(a132*a145);
+  a130=(a130-a127);
+  a132=(a145*a132);
+  a062=(a062*a102);
+  a132=(a132+a062);
+  a130=(a130-a132);
+  a143=(a143-a130);
+  a065=(a065*a143);
+  a149=(a149+a065);
+  a141=(a141+a149);
+  a036=(a036-a141);
+  a141=(a147*a151);
+  a149=(a131*a095);
+  a026=(a026*a105);
+  a149=(a149+a026);
+  a095=(a095*a131);
+  a061=(a061*a074);
+  a095=(a095+a061);
+  a149=(a149+a095);
+  a095=(a133*a142);
+  a042=(a042*a060);
+  a095=(a095+a042);
+  a142=(a142*a133);
+  a063=(a063*a064);
+  a142=(a142+a063);
+  a095=(a095+a142);
+  a149=(a149+a095);
+  a069=(a069*a149);
+  a141=(a141+a069);
+  a151=(a151*a147);
+  a147=(a148*a112);
+  a044=(a044*a023);
+  a147=(a147+a044);
+  a112=(a112*a148);
+  a066=(a066*a037);
+  a112=(a112+a066);
+  a147=(a147+a112);
+  a040=(a040*a085);
+  a085=(a114*a145);
+  a040=(a040-a085);
+  a145=(a145*a114);
+  a051=(a051*a102);
+  a145=(a145+a051);
+  a040=(a040-a145);
+  a147=(a147-a040);
+  a068=(a068*a147);
+  a151=(a151+a068);
+  a141=(a141+a151);
+  a036=(a036-a141);
+  if (res[2]!=0) res[2][0]=a036;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f17(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_det_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_det_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_det_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_det_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_det_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_det_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_det_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_det_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "det";
+    case 1: return "ddet";
+    case 2: return "d2det";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_det_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_det_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s3;
+    case 2: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_loop_residual: loop-closure residuals, Eqs. 1-4 (zero on the mechanism)
  * inputs:
  *   q         3x1       actuator lengths (s1, s2, s3) [m]
@@ -3526,13 +8449,13 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual:(q[3],phi[4])->(residual[4]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=2.8399999999999997e-01;
   a1=arg[0]? arg[0][1] : 0;
@@ -3574,7 +8497,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f18(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_checkout(void) {
@@ -3657,13 +8580,13 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates:(q[3])->(Jphi[4x3]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15;
   a00=arg[0]? arg[0][0] : 0;
@@ -3770,7 +8693,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f19(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_checkout(void) {
@@ -3819,7 +8742,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_rates_sparsity_in(casadi_int 
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_rates_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s4;
+    case 0: return casadi_s5;
     default: return 0;
   }
 }
@@ -3852,13 +8775,13 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias:(q[3],qd[3])->(phib[4]) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25;
@@ -4025,7 +8948,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f20(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_checkout(void) {
@@ -4108,13 +9031,13 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian:(q[3])->(J[3x3]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19;
   a00=5.0000000000000000e-01;
@@ -4223,7 +9146,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f18(arg, res, iw, w, mem);
+  return casadi_f21(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_checkout(void) {
@@ -4272,7 +9195,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -4304,13 +9227,13 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det:(q[3])->(detJ) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
   a00=5.0000000000000000e-01;
@@ -4424,7 +9347,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f19(arg, res, iw, w, mem);
+  return casadi_f22(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_checkout(void) {
@@ -4505,13 +9428,13 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix:(q[3])->(M[3x3]) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -4928,7 +9851,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
+  return casadi_f23(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_checkout(void) {
@@ -4977,7 +9900,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_mass_matrix_sparsity_in(casadi_int i)
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mass_matrix_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -5010,13 +9933,13 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_i
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias:(q[3],qd[3])->(C[3]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -5499,7 +10422,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f21(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_checkout(void) {
@@ -5584,13 +10507,13 @@ CASADI_SYMBOL_EXPORT int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc:(q[3],qd[3])->(M[3x3],C[3]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -6331,7 +11254,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_checkout(void) {
@@ -6383,7 +11306,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_mc_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s4;
     case 1: return casadi_s0;
     default: return 0;
   }
@@ -6418,13 +11341,13 @@ CASADI_SYMBOL_EXPORT int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics:(q[3],qd[3],F[3])->(qdd[3]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -7216,7 +12139,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_checkout(void) {
@@ -7304,13 +12227,13 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_inverse_dynamics:(q[3],qd[3],qdd[3])->(F[3]) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -8063,7 +12986,7 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f24(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_checkout(void) {
@@ -8150,13 +13073,13 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_task_acc_bias:(q[3],qd[3])->(Jdot_qd[3]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -8438,7 +13361,7 @@ static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f25(arg, res, iw, w, mem);
+  return casadi_f28(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_checkout(void) {
@@ -8526,13 +13449,13 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_jac:(q[3],qd[3],F[3])->(dqdd_dq[3x3],dqdd_dqd[3x3],dqdd_dF[3x3]) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -13311,7 +18234,7 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f26(arg, res, iw, w, mem);
+  return casadi_f29(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_checkout(void) {
@@ -13366,9 +18289,9 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_forward_dynamics_jac_sparsity_in(casa
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_forward_dynamics_jac_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
-    case 1: return casadi_s5;
-    case 2: return casadi_s5;
+    case 0: return casadi_s4;
+    case 1: return casadi_s4;
+    case 2: return casadi_s4;
     default: return 0;
   }
 }
@@ -13401,13 +18324,13 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg,
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy:(q[3],qd[3])->(T) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -13843,7 +18766,7 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f27(arg, res, iw, w, mem);
+  return casadi_f30(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_checkout(void) {
@@ -13933,13 +18856,13 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler:(x[6],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
-static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -14840,7 +19763,7 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f28(arg, res, iw, w, mem);
+  return casadi_f31(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_checkout(void) {
@@ -14890,8 +19813,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_euler_sparsity_in(casadi_int
   switch (i) {
     case 0: return casadi_s6;
     case 1: return casadi_s7;
-    case 2: return casadi_s5;
-    case 3: return casadi_s5;
+    case 2: return casadi_s4;
+    case 3: return casadi_s4;
     case 4: return casadi_s0;
     case 5: return casadi_s3;
     default: return 0;
@@ -14940,13 +19863,13 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit:(x[6],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
-static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -15847,7 +20770,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f29(arg, res, iw, w, mem);
+  return casadi_f32(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_checkout(void) {
@@ -15897,8 +20820,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_semi_implicit_sparsity_in(ca
   switch (i) {
     case 0: return casadi_s6;
     case 1: return casadi_s7;
-    case 2: return casadi_s5;
-    case 3: return casadi_s5;
+    case 2: return casadi_s4;
+    case 3: return casadi_s4;
     case 4: return casadi_s0;
     case 5: return casadi_s3;
     default: return 0;
@@ -15948,13 +20871,13 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_ar
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4:(x[6],ref[9],ref_next[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -18476,7 +23399,7 @@ static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f30(arg, res, iw, w, mem);
+  return casadi_f33(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_checkout(void) {
@@ -18528,8 +23451,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_rk4_sparsity_in(casadi_int i
     case 0: return casadi_s6;
     case 1: return casadi_s7;
     case 2: return casadi_s7;
-    case 3: return casadi_s5;
-    case 4: return casadi_s5;
+    case 3: return casadi_s4;
+    case 4: return casadi_s4;
     case 5: return casadi_s0;
     case 6: return casadi_s3;
     default: return 0;
@@ -18571,13 +23494,13 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_params:()->(params[30]) */
-static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=1.4199999999999999e-01;
   if (res[0]!=0) res[0][0]=a0;
@@ -18634,7 +23557,7 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_params(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f31(arg, res, iw, w, mem);
+  return casadi_f34(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_params_checkout(void) {
@@ -18716,13 +23639,13 @@ CASADI_SYMBOL_EXPORT int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* s
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_force:(x[6],ref[9],Kp[3x3],Kv[3x3])->(F[3]) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -19541,7 +24464,7 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_force(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f32(arg, res, iw, w, mem);
+  return casadi_f35(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_force_checkout(void) {
@@ -19588,8 +24511,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_force_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s6;
     case 1: return casadi_s7;
-    case 2: return casadi_s5;
-    case 3: return casadi_s5;
+    case 2: return casadi_s4;
+    case 3: return casadi_s4;
     default: return 0;
   }
 }
@@ -19635,13 +24558,13 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_euler:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3],dt2) */
-static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -20207,7 +25130,7 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f33(arg, res, iw, w, mem);
+  return casadi_f36(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_checkout(void) {
@@ -20307,13 +25230,13 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_semi_implicit:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3],dt2) */
-static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -20878,7 +25801,7 @@ static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f34(arg, res, iw, w, mem);
+  return casadi_f37(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_checkout(void) {
@@ -20976,13 +25899,13 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_fitness:(KT[3x6],base[3],e[3],ed[3],dt2,target[2])->(error) */
-static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15;
   a00=-1.4199999999999999e-01;
@@ -21106,7 +26029,7 @@ static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_fitness(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f35(arg, res, iw, w, mem);
+  return casadi_f38(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_fitness_checkout(void) {
@@ -21198,13 +26121,13 @@ CASADI_SYMBOL_EXPORT int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_task_error:(q[3],target[2])->(error) */
-static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=-1.4199999999999999e-01;
   a1=1.2800000000000000e-01;
@@ -21263,7 +26186,7 @@ static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f36(arg, res, iw, w, mem);
+  return casadi_f39(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_checkout(void) {
@@ -21349,13 +26272,13 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive:(q[3],p[30])->(phi[4]) */
-static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=5.0000000000000000e-01;
   a1=arg[0]? arg[0][0] : 0;
@@ -21409,7 +26332,7 @@ static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f37(arg, res, iw, w, mem);
+  return casadi_f40(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_checkout(void) {
@@ -21495,13 +26418,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_closure:(q[3],p[30])->(cosines[2]) */
-static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=2.5000000000000000e-01;
   a1=arg[0]? arg[0][2] : 0;
@@ -21535,7 +26458,7 @@ static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f38(arg, res, iw, w, mem);
+  return casadi_f41(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_checkout(void) {
@@ -21621,13 +26544,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_fk:(q[3],p[30])->(pose[3]) */
-static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9;
   a0=arg[1]? arg[1][1] : 0;
   a1=arg[0]? arg[0][2] : 0;
@@ -21683,7 +26606,7 @@ static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f39(arg, res, iw, w, mem);
+  return casadi_f42(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_checkout(void) {
@@ -21769,13 +26692,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik:(pose[3],p[30])->(q[3]) */
-static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=arg[0]? arg[0][1] : 0;
   a1=arg[1]? arg[1][1] : 0;
@@ -21811,7 +26734,7 @@ static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f40(arg, res, iw, w, mem);
+  return casadi_f43(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_checkout(void) {
@@ -21897,13 +26820,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_mode:(pose[3],p[30])->(signs[2]) */
-static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5;
   a0=arg[0]? arg[0][1] : 0;
   a1=arg[1]? arg[1][1] : 0;
@@ -21928,7 +26851,7 @@ static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f41(arg, res, iw, w, mem);
+  return casadi_f44(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_checkout(void) {
@@ -22016,13 +26939,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_loop_residual:(q[3],phi[4],p[30])->(residual[4]) */
-static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=arg[2]? arg[2][0] : 0;
   a0=(2.*a0);
@@ -22066,7 +26989,7 @@ static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f42(arg, res, iw, w, mem);
+  return casadi_f45(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_checkout(void) {
@@ -22155,13 +27078,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_rates:(q[3],p[30])->(Jphi[4x3]) */
-static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15;
   a00=arg[0]? arg[0][0] : 0;
@@ -22273,7 +27196,7 @@ static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f43(arg, res, iw, w, mem);
+  return casadi_f46(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_checkout(void) {
@@ -22324,7 +27247,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_rates_sparsity_in(casadi_in
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_rates_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s4;
+    case 0: return casadi_s5;
     default: return 0;
   }
 }
@@ -22361,13 +27284,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_acc_bias:(q[3],qd[3],p[30])->(phib[4]) */
-static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26;
@@ -22538,7 +27461,7 @@ static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f44(arg, res, iw, w, mem);
+  return casadi_f47(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_checkout(void) {
@@ -22626,13 +27549,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian:(q[3],p[30])->(J[3x3]) */
-static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
   a00=5.0000000000000000e-01;
@@ -22746,7 +27669,7 @@ static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f45(arg, res, iw, w, mem);
+  return casadi_f48(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_checkout(void) {
@@ -22797,7 +27720,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_sparsity_in(casadi_int i) 
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -22832,13 +27755,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_det:(q[3],p[30])->(detJ) */
-static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
   a00=5.0000000000000000e-01;
@@ -22957,7 +27880,7 @@ static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f46(arg, res, iw, w, mem);
+  return casadi_f49(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_checkout(void) {
@@ -23043,13 +27966,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mass_matrix:(q[3],p[30])->(M[3x3]) */
-static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -23496,7 +28419,7 @@ static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f47(arg, res, iw, w, mem);
+  return casadi_f50(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_checkout(void) {
@@ -23547,7 +28470,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mass_matrix_sparsity_in(casadi_int 
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mass_matrix_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -23583,13 +28506,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_bias:(q[3],qd[3],p[30])->(C[3]) */
-static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -24085,7 +29008,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f48(arg, res, iw, w, mem);
+  return casadi_f51(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_checkout(void) {
@@ -24175,13 +29098,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mc:(q[3],qd[3],p[30])->(M[3x3],C[3]) */
-static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -24948,7 +29871,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f49(arg, res, iw, w, mem);
+  return casadi_f52(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_checkout(void) {
@@ -25002,7 +29925,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mc_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s4;
     case 1: return casadi_s0;
     default: return 0;
   }
@@ -25041,13 +29964,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_forward_dynamics:(q[3],qd[3],F[3],p[30])->(qdd[3]) */
-static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -25865,7 +30788,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f50(arg, res, iw, w, mem);
+  return casadi_f53(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_checkout(void) {
@@ -25958,13 +30881,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_inverse_dynamics:(q[3],qd[3],qdd[3],p[30])->(F[3]) */
-static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -26743,7 +31666,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f51(arg, res, iw, w, mem);
+  return casadi_f54(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_checkout(void) {
@@ -26835,13 +31758,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_task_acc_bias:(q[3],qd[3],p[30])->(Jdot_qd[3]) */
-static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -27128,7 +32051,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f52(arg, res, iw, w, mem);
+  return casadi_f55(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_checkout(void) {
@@ -27218,13 +32141,13 @@ CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_kinetic_energy:(q[3],qd[3],p[30])->(T) */
-static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -27689,7 +32612,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f53(arg, res, iw, w, mem);
+  return casadi_f56(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_checkout(void) {
@@ -27764,7 +32687,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27791,13 +32714,13 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_map:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+6;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -27805,14 +32728,14 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f54(arg, res, iw, w, mem);
+  return casadi_f57(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map_checkout(void) {
@@ -27883,7 +32806,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_closure:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27910,13 +32833,13 @@ static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure_map:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+5;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -27924,14 +32847,14 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_closure(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f56(arg, res, iw, w, mem);
+  return casadi_f59(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map_checkout(void) {
@@ -28002,7 +32925,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_fk:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28028,13 +32951,13 @@ static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk_map:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+9;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -28042,14 +32965,14 @@ static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_fk(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f62(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f58(arg, res, iw, w, mem);
+  return casadi_f61(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map_checkout(void) {
@@ -28120,7 +33043,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28146,13 +33069,13 @@ static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_map:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -28160,14 +33083,14 @@ static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f64(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f60(arg, res, iw, w, mem);
+  return casadi_f63(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map_checkout(void) {
@@ -28238,7 +33161,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik_mode:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28265,13 +33188,13 @@ static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode_map:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -28279,14 +33202,14 @@ static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik_mode(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f63(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f66(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f62(arg, res, iw, w, mem);
+  return casadi_f65(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_checkout(void) {
@@ -28357,7 +33280,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_joint_limit_cost:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28384,13 +33307,13 @@ static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost_map:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+4;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -28398,14 +33321,14 @@ static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_joint_limit_cost(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f65(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f68(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f64(arg, res, iw, w, mem);
+  return casadi_f67(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_checkout(void) {
@@ -28476,7 +33399,7 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_red_grid:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28503,13 +33426,13 @@ static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid_map:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+11;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -28517,14 +33440,14 @@ static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_red_grid(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f67(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f66(arg, res, iw, w, mem);
+  return casadi_f69(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map_checkout(void) {
@@ -28595,7 +33518,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_f:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28623,13 +33546,13 @@ static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f_map:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -28640,14 +33563,14 @@ static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f72(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f68(arg, res, iw, w, mem);
+  return casadi_f71(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map_checkout(void) {
@@ -28720,7 +33643,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_g:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28748,13 +33671,13 @@ static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g_map:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -28765,14 +33688,14 @@ static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f74(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f70(arg, res, iw, w, mem);
+  return casadi_f73(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map_checkout(void) {
@@ -28845,7 +33768,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_gf:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28876,13 +33799,13 @@ static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf_map:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+19, *w3=w+1043;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -28894,7 +33817,7 @@ static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f73(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f76(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   /* #4: output[1][0] = @3 */
@@ -28903,7 +33826,7 @@ static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f72(arg, res, iw, w, mem);
+  return casadi_f75(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map_checkout(void) {
@@ -28978,7 +33901,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_jg:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29009,13 +33932,13 @@ static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg_map:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+13, *w3=w+3085;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -29027,7 +33950,7 @@ static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f75(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -29036,7 +33959,7 @@ static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f74(arg, res, iw, w, mem);
+  return casadi_f77(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map_checkout(void) {
@@ -29111,7 +34034,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_h:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29143,13 +34066,13 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h_map:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+20;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -29166,14 +34089,14 @@ static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f77(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f76(arg, res, iw, w, mem);
+  return casadi_f79(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map_checkout(void) {
@@ -29250,7 +34173,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_eval:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29289,13 +34212,13 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval_map:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+6, *w2=w+29, *w3=w+3101, *w4=w+5149, *w5=w+6173, *w6=w+7197, *w7=w+8221;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -29311,7 +34234,7 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[3]=w5;
   res1[4]=w6;
   res1[5]=w7;
-  if (casadi_f79(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f82(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -29328,7 +34251,7 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f78(arg, res, iw, w, mem);
+  return casadi_f81(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map_checkout(void) {
@@ -29411,7 +34334,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_newton:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29447,13 +34370,13 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton_map:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w4=w+47, *w5=w+1071;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -29471,7 +34394,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[3]=wr3;
   res1[0]=w4;
   res1[1]=w5;
-  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   /* #6: output[1][0] = @5 */
@@ -29480,7 +34403,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f80(arg, res, iw, w, mem);
+  return casadi_f83(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map_checkout(void) {
@@ -29559,7 +34482,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_red_rates:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29603,13 +34526,13 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates_map:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+5, *w5=w+66, *w6=w+3138, *w7=w+6210, *w8=w+9282, *w9=w+10306;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
@@ -29633,7 +34556,7 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[2]=w7;
   res1[3]=w8;
   res1[4]=w9;
-  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #6: output[0][0] = @5 */
   casadi_copy(w5, 3072, res[0]);
   /* #7: output[1][0] = @6 */
@@ -29648,7 +34571,7 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f82(arg, res, iw, w, mem);
+  return casadi_f85(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map_checkout(void) {
@@ -29734,8 +34657,457 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi
   return 0;
 }
 
+/* map1024_vgt_red_motion:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],F[3x1024]) */
+static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+4;
+  for (i=0; i<4; ++i) arg1[i]=arg[i];
+  res1 = res+4;
+  for (i=0; i<4; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=2;
+    if (arg1[2]) arg1[2]+=2;
+    if (arg1[3]) arg1[3]+=2;
+    if (res1[0]) res1[0]+=3;
+    if (res1[1]) res1[1]+=3;
+    if (res1[2]) res1[2]+=3;
+    if (res1[3]) res1[3]+=3;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_motion_map: vgt_red_motion for 1024 states per call, state k in column (block) k of
+ *     every argument
+ * inputs:
+ *   u    3x1024    (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate orientation
+ *   p    2x1024    task point (x, y) of the tool point O2 [m]
+ *   pd   2x1024    task velocity (xdot, ydot) [m/s]
+ *   pdd  2x1024    task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   q    3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1024    actuator rates [m/s]
+ *   qdd  3x1024    actuator accelerations [m/s^2]
+ *   F    3x1024    actuator forces F [N]
+ * operations: those of vgt_red_motion for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_red_motion_map:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],F[3x1024]) */
+static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+4, *w4=w+82, *w5=w+3154, *w6=w+6226, *w7=w+9298;
+  const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr3 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: {@4, @5, @6, @7} = map1024_vgt_red_motion(@0, @1, @2, @3) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  res1[0]=w4;
+  res1[1]=w5;
+  res1[2]=w6;
+  res1[3]=w7;
+  if (casadi_f88(arg1, res1, iw, w, 0)) return 1;
+  /* #5: output[0][0] = @4 */
+  casadi_copy(w4, 3072, res[0]);
+  /* #6: output[1][0] = @5 */
+  casadi_copy(w5, 3072, res[1]);
+  /* #7: output[2][0] = @6 */
+  casadi_copy(w6, 3072, res[2]);
+  /* #8: output[3][0] = @7 */
+  casadi_copy(w7, 3072, res[3]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f87(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_motion_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_motion_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_motion_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_motion_map_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_motion_map_n_out(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_motion_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_motion_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "u";
+    case 1: return "p";
+    case 2: return "pd";
+    case 3: return "pdd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_motion_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "qdd";
+    case 3: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_motion_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s12;
+    case 2: return casadi_s12;
+    case 3: return casadi_s12;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_motion_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
+    case 3: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12;
+  if (sz_res) *sz_res = 12;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 12370;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 12370*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_red_force_jac:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(F[3x1024],dF_du[3x3072]) */
+static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+4;
+  for (i=0; i<4; ++i) arg1[i]=arg[i];
+  res1 = res+2;
+  for (i=0; i<2; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=2;
+    if (arg1[2]) arg1[2]+=2;
+    if (arg1[3]) arg1[3]+=2;
+    if (res1[0]) res1[0]+=3;
+    if (res1[1]) res1[1]+=9;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_force_jac_map: vgt_red_force_jac for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   u      3x1024    (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate
+ *       orientation
+ *   p      2x1024    task point (x, y) of the tool point O2 [m]
+ *   pd     2x1024    task velocity (xdot, ydot) [m/s]
+ *   pdd    2x1024    task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   F      3x1024    actuator forces F [N]
+ *   dF_du  3x3072    dF/du (3x3)
+ * operations: those of vgt_red_force_jac for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_red_force_jac_map:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(F[3x1024],dF_du[3x3072]) */
+static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w4=w+359, *w5=w+3431;
+  const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr3 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: {@4, @5} = map1024_vgt_red_force_jac(@0, @1, @2, @3) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  res1[0]=w4;
+  res1[1]=w5;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
+  /* #5: output[0][0] = @4 */
+  casadi_copy(w4, 3072, res[0]);
+  /* #6: output[1][0] = @5 */
+  casadi_copy(w5, 9216, res[1]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f89(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_force_jac_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_force_jac_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_force_jac_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_force_jac_map_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_force_jac_map_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_force_jac_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_force_jac_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "u";
+    case 1: return "p";
+    case 2: return "pd";
+    case 3: return "pdd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_force_jac_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "F";
+    case 1: return "dF_du";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_force_jac_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s12;
+    case 2: return casadi_s12;
+    case 3: return casadi_s12;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_force_jac_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s14;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12;
+  if (sz_res) *sz_res = 6;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 12647;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 12647*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_red_det:(theta[1x1024],p[2x1024])->(det[1x1024],ddet[1x1024],d2det[1x1024]) */
+static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+3;
+  for (i=0; i<3; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=1;
+    if (arg1[1]) arg1[1]+=2;
+    if (res1[0]) res1[0]+=1;
+    if (res1[1]) res1[1]+=1;
+    if (res1[2]) res1[2]+=1;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_det_map: vgt_red_det for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   theta  1x1024    plate orientation theta [rad]
+ *   p      2x1024    task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   det    1x1024    det J [rad/m]
+ *   ddet   1x1024    d det J/dtheta [rad/(m rad)]
+ *   d2det  1x1024    d2 det J/dtheta2
+ * operations: those of vgt_red_det for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_red_det_map:(theta[1x1024],p[2x1024])->(det[1x1024],ddet[1x1024],d2det[1x1024]) */
+static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w2=w+154, *w3=w+1178, *w4=w+2202;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: {@2, @3, @4} = map1024_vgt_red_det(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  res1[1]=w3;
+  res1[2]=w4;
+  if (casadi_f92(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 1024, res[0]);
+  /* #4: output[1][0] = @3 */
+  casadi_copy(w3, 1024, res[1]);
+  /* #5: output[2][0] = @4 */
+  casadi_copy(w4, 1024, res[2]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f91(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_det_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_det_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_det_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_det_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_det_map_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_det_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_det_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_det_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "det";
+    case 1: return "ddet";
+    case 2: return "d2det";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_det_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s13;
+    case 1: return casadi_s12;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_det_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s13;
+    case 1: return casadi_s13;
+    case 2: return casadi_s13;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 9;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 3226;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 9*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 3226*sizeof(casadi_real);
+  return 0;
+}
+
 /* map1024_vgt_loop_residual:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29744,7 +35116,7 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=4;
     if (res1[0]) res1[0]+=4;
@@ -29764,13 +35136,13 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual_map:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -29781,14 +35153,14 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f85(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f94(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f84(arg, res, iw, w, mem);
+  return casadi_f93(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_checkout(void) {
@@ -29861,7 +35233,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_rates:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29870,7 +35242,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (res1[0]) res1[0]+=12;
   }
@@ -29888,13 +35260,13 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates_map:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+16;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -29902,14 +35274,14 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive_rates(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f86(arg, res, iw, w, mem);
+  return casadi_f95(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_checkout(void) {
@@ -29958,7 +35330,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_rates_map_sparsity_in(casadi_
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_rates_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
+    case 0: return casadi_s15;
     default: return 0;
   }
 }
@@ -29980,7 +35352,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_acc_bias:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29989,7 +35361,7 @@ static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=4;
@@ -30009,13 +35381,13 @@ static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias_map:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+26;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -30026,14 +35398,14 @@ static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f89(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f88(arg, res, iw, w, mem);
+  return casadi_f97(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_checkout(void) {
@@ -30106,7 +35478,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_jacobian:(q[3x1024])->(J[3x3072]) */
-static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30115,7 +35487,7 @@ static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (res1[0]) res1[0]+=9;
   }
@@ -30133,13 +35505,13 @@ static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_map:(q[3x1024])->(J[3x3072]) */
-static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+20;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -30147,14 +35519,14 @@ static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f91(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f100(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f90(arg, res, iw, w, mem);
+  return casadi_f99(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map_checkout(void) {
@@ -30203,7 +35575,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_map_sparsity_in(casadi_int i
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
+    case 0: return casadi_s14;
     default: return 0;
   }
 }
@@ -30225,7 +35597,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_jacobian_det:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30234,7 +35606,7 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (res1[0]) res1[0]+=1;
   }
@@ -30252,13 +35624,13 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det_map:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+21;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -30266,14 +35638,14 @@ static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian_det(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f102(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f92(arg, res, iw, w, mem);
+  return casadi_f101(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_checkout(void) {
@@ -30344,7 +35716,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_mass_matrix:(q[3x1024])->(M[3x3072]) */
-static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30353,7 +35725,7 @@ static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f23(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (res1[0]) res1[0]+=9;
   }
@@ -30371,13 +35743,13 @@ static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix_map:(q[3x1024])->(M[3x3072]) */
-static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+45;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -30385,14 +35757,14 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_mass_matrix(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f104(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f94(arg, res, iw, w, mem);
+  return casadi_f103(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_checkout(void) {
@@ -30441,7 +35813,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_mass_matrix_map_sparsity_in(casadi_in
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mass_matrix_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
+    case 0: return casadi_s14;
     default: return 0;
   }
 }
@@ -30463,7 +35835,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* map1024_vgt_bias:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30472,7 +35844,7 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=3;
@@ -30491,13 +35863,13 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias_map:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+60;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -30508,14 +35880,14 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f97(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f106(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f96(arg, res, iw, w, mem);
+  return casadi_f105(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map_checkout(void) {
@@ -30588,7 +35960,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_mc:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30597,7 +35969,7 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+2;
   for (i=0; i<2; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=9;
@@ -30618,13 +35990,13 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc_map:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+76, *w3=w+9292;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -30636,7 +36008,7 @@ static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f99(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   /* #4: output[1][0] = @3 */
@@ -30645,7 +36017,7 @@ static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f98(arg, res, iw, w, mem);
+  return casadi_f107(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map_checkout(void) {
@@ -30697,7 +36069,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_mc_map_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mc_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
+    case 0: return casadi_s14;
     case 1: return casadi_s10;
     default: return 0;
   }
@@ -30720,7 +36092,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30729,7 +36101,7 @@ static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f23(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -30751,13 +36123,13 @@ static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+89;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -30771,14 +36143,14 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f100(arg, res, iw, w, mem);
+  return casadi_f109(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_checkout(void) {
@@ -30853,7 +36225,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30862,7 +36234,7 @@ static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -30884,13 +36256,13 @@ static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+82;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -30904,14 +36276,14 @@ static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f103(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f102(arg, res, iw, w, mem);
+  return casadi_f111(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_checkout(void) {
@@ -30986,7 +36358,7 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_task_acc_bias:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30995,7 +36367,7 @@ static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=3;
@@ -31015,13 +36387,13 @@ static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_task_acc_bias_map:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+38;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -31032,14 +36404,14 @@ static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f105(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f104(arg, res, iw, w, mem);
+  return casadi_f113(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_checkout(void) {
@@ -31112,7 +36484,7 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_forward_dynamics_jac:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -31121,7 +36493,7 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+3;
   for (i=0; i<3; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -31147,13 +36519,13 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_jac_map:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w3=w+404, *w4=w+9620, *w5=w+18836;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -31169,7 +36541,7 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w3;
   res1[1]=w4;
   res1[2]=w5;
-  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -31180,7 +36552,7 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f106(arg, res, iw, w, mem);
+  return casadi_f115(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_checkout(void) {
@@ -31235,9 +36607,9 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_forward_dynamics_jac_map_sparsity_in(
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_forward_dynamics_jac_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
-    case 1: return casadi_s15;
-    case 2: return casadi_s15;
+    case 0: return casadi_s14;
+    case 1: return casadi_s14;
+    case 2: return casadi_s14;
     default: return 0;
   }
 }
@@ -31259,7 +36631,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_
 }
 
 /* map1024_vgt_kinetic_energy:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -31268,7 +36640,7 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=1;
@@ -31288,13 +36660,13 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy_map:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+51;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -31305,14 +36677,14 @@ static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f109(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f108(arg, res, iw, w, mem);
+  return casadi_f117(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_checkout(void) {
@@ -31385,7 +36757,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_euler_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+93, *w04=w+99, w05, *w06=w+102, *w07=w+108, *w08=w+111, *w09=w+114, *w10=w+117, *w11=w+120, *w12=w+123, *w13=w+126;
   casadi_real *w14=w+129, *w15=w+132, *w16=w+135;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -31410,7 +36782,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 6, res[0]);
   /* #8: @1 = input[1][1] */
@@ -31432,7 +36804,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w08;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #14: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #15: @1 = input[1][2] */
@@ -31454,7 +36826,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #21: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+12);
   /* #22: @1 = input[1][3] */
@@ -31476,7 +36848,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w10;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #28: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #29: @1 = input[1][4] */
@@ -31498,7 +36870,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+24);
   /* #36: @1 = input[1][5] */
@@ -31520,7 +36892,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w12;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #42: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #43: @1 = input[1][6] */
@@ -31542,7 +36914,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #49: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+36);
   /* #50: @1 = input[1][7] */
@@ -31564,7 +36936,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w14;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #56: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #57: @1 = input[1][8] */
@@ -31586,7 +36958,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+48);
   /* #64: @1 = input[1][9] */
@@ -31608,7 +36980,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w16;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #70: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #71: output[1][0] = @7 */
@@ -31635,7 +37007,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_euler_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+166, *w06=w+172, *w07=w+232, *w08=w+262, *w09=w+292, *w10=w+322, *w11=w+352, *w12=w+382, *w13=w+412, *w14=w+442, *w15=w+472;
   casadi_real *w16=w+502;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -31660,7 +37032,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -31684,7 +37056,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -31708,7 +37080,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -31732,7 +37104,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -31756,7 +37128,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -31780,7 +37152,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -31804,7 +37176,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -31828,7 +37200,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -31852,7 +37224,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -31876,7 +37248,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -31919,13 +37291,13 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+842, *w06=w+848, *w07=w+1448, *w08=w+1748, *w09=w+2048, *w10=w+2348, *w11=w+2648;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -31949,7 +37321,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -31973,7 +37345,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -31997,7 +37369,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -32021,7 +37393,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -32045,7 +37417,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -32062,7 +37434,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f110(arg, res, iw, w, mem);
+  return casadi_f119(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_checkout(void) {
@@ -32145,7 +37517,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_semi_implicit_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+94, *w04=w+100, w05, *w06=w+103, *w07=w+109, *w08=w+112, *w09=w+115, *w10=w+118, *w11=w+121, *w12=w+124, *w13=w+127;
   casadi_real *w14=w+130, *w15=w+133, *w16=w+136;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -32170,7 +37542,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 6, res[0]);
   /* #8: @1 = input[1][1] */
@@ -32192,7 +37564,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w08;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #14: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #15: @1 = input[1][2] */
@@ -32214,7 +37586,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #21: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+12);
   /* #22: @1 = input[1][3] */
@@ -32236,7 +37608,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w10;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #28: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #29: @1 = input[1][4] */
@@ -32258,7 +37630,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+24);
   /* #36: @1 = input[1][5] */
@@ -32280,7 +37652,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w12;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #42: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #43: @1 = input[1][6] */
@@ -32302,7 +37674,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #49: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+36);
   /* #50: @1 = input[1][7] */
@@ -32324,7 +37696,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w14;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #56: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #57: @1 = input[1][8] */
@@ -32346,7 +37718,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+48);
   /* #64: @1 = input[1][9] */
@@ -32368,7 +37740,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w16;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #70: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #71: output[1][0] = @7 */
@@ -32395,7 +37767,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_semi_implicit_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+167, *w06=w+173, *w07=w+233, *w08=w+263, *w09=w+293, *w10=w+323, *w11=w+353, *w12=w+383, *w13=w+413, *w14=w+443, *w15=w+473;
   casadi_real *w16=w+503;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -32420,7 +37792,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -32444,7 +37816,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -32468,7 +37840,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -32492,7 +37864,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -32516,7 +37888,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -32540,7 +37912,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -32564,7 +37936,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -32588,7 +37960,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -32612,7 +37984,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -32636,7 +38008,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -32680,13 +38052,13 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+843, *w06=w+849, *w07=w+1449, *w08=w+1749, *w09=w+2049, *w10=w+2349, *w11=w+2649;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -32710,7 +38082,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f123(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -32734,7 +38106,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f123(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -32758,7 +38130,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f123(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -32782,7 +38154,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f123(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -32806,7 +38178,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f123(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -32823,7 +38195,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f113(arg, res, iw, w, mem);
+  return casadi_f122(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_checkout(void) {
@@ -32906,7 +38278,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *s
 }
 
 /* vgt_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+193, *w05=w+199, w06, *w07=w+202, *w08=w+208, *w09=w+211, *w10=w+214, *w11=w+217, *w12=w+220, *w13=w+223, *w14=w+226;
   casadi_real *w15=w+229, *w16=w+232, *w17=w+235;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04;
@@ -32934,7 +38306,7 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 6, res[0]);
   /* #9: @1 = input[1][1] */
@@ -32959,7 +38331,7 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w09;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #16: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #17: @1 = input[1][2] */
@@ -32984,7 +38356,7 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #24: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+12);
   /* #25: @1 = input[1][3] */
@@ -33009,7 +38381,7 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w11;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #32: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #33: @1 = input[1][4] */
@@ -33034,7 +38406,7 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #40: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+24);
   /* #41: @1 = input[1][5] */
@@ -33059,7 +38431,7 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w13;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #48: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #49: @1 = input[1][6] */
@@ -33084,7 +38456,7 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #56: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+36);
   /* #57: @1 = input[1][7] */
@@ -33109,7 +38481,7 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w15;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #64: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #65: @1 = input[1][8] */
@@ -33134,7 +38506,7 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #72: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+48);
   /* #73: @1 = input[1][9] */
@@ -33159,7 +38531,7 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w17;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #81: output[1][0] = @8 */
@@ -33186,7 +38558,7 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+275, *w07=w+281, *w08=w+341, *w09=w+371, *w10=w+401, *w11=w+431, *w12=w+461, *w13=w+491, *w14=w+521, *w15=w+551, *w16=w+581;
   casadi_real *w17=w+611;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
@@ -33214,7 +38586,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 60, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -33241,7 +38613,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+60);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -33268,7 +38640,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+120);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -33295,7 +38667,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+180);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -33322,7 +38694,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+240);
   /* #45: {NULL, @0} = horzsplit(@7) */
@@ -33349,7 +38721,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w13;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #53: output[0][5] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+300);
   /* #54: {NULL, @0} = horzsplit(@7) */
@@ -33376,7 +38748,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #62: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+360);
   /* #63: {NULL, @0} = horzsplit(@7) */
@@ -33403,7 +38775,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w15;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][7] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+420);
   /* #72: {NULL, @0} = horzsplit(@7) */
@@ -33430,7 +38802,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+480);
   /* #81: {NULL, @0} = horzsplit(@7) */
@@ -33457,7 +38829,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w17;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #89: output[0][9] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+540);
   /* #90: output[1][0] = @8 */
@@ -33501,13 +38873,13 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+1041, *w07=w+1047, *w08=w+1647, *w09=w+1947, *w10=w+2247, *w11=w+2547, *w12=w+2847;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
   /* #0: @0 = input[0][0] */
@@ -33534,7 +38906,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 600, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -33561,7 +38933,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+600);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -33588,7 +38960,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1200);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -33615,7 +38987,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1800);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -33642,7 +39014,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+2400);
   /* #45: output[1][0] = @8 */
@@ -33659,7 +39031,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f116(arg, res, iw, w, mem);
+  return casadi_f125(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_checkout(void) {
@@ -33744,7 +39116,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_ga_free_euler:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33753,7 +39125,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+4;
   for (i=0; i<4; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f36(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=6;
     if (arg1[1]) arg1[1]+=9;
     if (arg1[2]) arg1[2]+=3;
@@ -33783,13 +39155,13 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_euler_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -33809,7 +39181,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f129(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -33822,7 +39194,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f119(arg, res, iw, w, mem);
+  return casadi_f128(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_checkout(void) {
@@ -33905,7 +39277,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_ga_free_semi_implicit:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33914,7 +39286,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+4;
   for (i=0; i<4; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f34(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=6;
     if (arg1[1]) arg1[1]+=9;
     if (arg1[2]) arg1[2]+=3;
@@ -33944,13 +39316,13 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_semi_implicit_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -33970,7 +39342,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -33983,7 +39355,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f121(arg, res, iw, w, mem);
+  return casadi_f130(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_checkout(void) {
@@ -34066,7 +39438,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz
 }
 
 /* map1024_vgt_ga_task_error:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34075,7 +39447,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f36(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f39(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=2;
     if (res1[0]) res1[0]+=1;
@@ -34095,13 +39467,13 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_task_error_map:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34112,14 +39484,14 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f123(arg, res, iw, w, mem);
+  return casadi_f132(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_checkout(void) {
@@ -34192,7 +39564,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_p_passive:(q[3x1024],p[30x1024])->(phi[4x1024]) */
-static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34201,7 +39573,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f40(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=4;
@@ -34223,13 +39595,13 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_map:(q[3x1024],p[30x1024])->(phi[4x1024]) */
-static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+8;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34240,14 +39612,14 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f135(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f125(arg, res, iw, w, mem);
+  return casadi_f134(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_map_checkout(void) {
@@ -34320,7 +39692,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_closure:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
-static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34329,7 +39701,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f41(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=2;
@@ -34351,13 +39723,13 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_closure_map:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
-static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34368,14 +39740,14 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f127(arg, res, iw, w, mem);
+  return casadi_f136(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_map_checkout(void) {
@@ -34448,7 +39820,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_fk:(q[3x1024],p[30x1024])->(pose[3x1024]) */
-static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34457,7 +39829,7 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f39(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f42(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=3;
@@ -34478,13 +39850,13 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_fk_map:(q[3x1024],p[30x1024])->(pose[3x1024]) */
-static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+10;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34495,14 +39867,14 @@ static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f139(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f129(arg, res, iw, w, mem);
+  return casadi_f138(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_map_checkout(void) {
@@ -34575,7 +39947,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_ik:(pose[3x1024],p[30x1024])->(q[3x1024]) */
-static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34584,7 +39956,7 @@ static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f40(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f43(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=3;
@@ -34605,13 +39977,13 @@ static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_map:(pose[3x1024],p[30x1024])->(q[3x1024]) */
-static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+8;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34622,14 +39994,14 @@ static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f132(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f141(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f131(arg, res, iw, w, mem);
+  return casadi_f140(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_map_checkout(void) {
@@ -34702,7 +40074,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_ik_mode:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
-static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34711,7 +40083,7 @@ static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f41(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f44(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=2;
@@ -34733,13 +40105,13 @@ static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_mode_map:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
-static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+6;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34750,14 +40122,14 @@ static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f134(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f133(arg, res, iw, w, mem);
+  return casadi_f142(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_checkout(void) {
@@ -34830,7 +40202,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_loop_residual:(q[3x1024],phi[4x1024],p[30x1024])->(residual[4x1024]) */
-static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34839,7 +40211,7 @@ static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f42(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f45(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=4;
     if (arg1[2]) arg1[2]+=30;
@@ -34863,13 +40235,13 @@ static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_loop_residual_map:(q[3x1024],phi[4x1024],p[30x1024])->(residual[4x1024]) */
-static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+7;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -34883,14 +40255,14 @@ static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f136(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f145(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f135(arg, res, iw, w, mem);
+  return casadi_f144(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_checkout(void) {
@@ -34965,7 +40337,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_passive_rates:(q[3x1024],p[30x1024])->(Jphi[4x3072]) */
-static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34974,7 +40346,7 @@ static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f43(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=12;
@@ -34996,13 +40368,13 @@ static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_rates_map:(q[3x1024],p[30x1024])->(Jphi[4x3072]) */
-static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+16;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -35013,14 +40385,14 @@ static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f138(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f147(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f137(arg, res, iw, w, mem);
+  return casadi_f146(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_checkout(void) {
@@ -35071,7 +40443,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_rates_map_sparsity_in(casad
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_rates_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
+    case 0: return casadi_s15;
     default: return 0;
   }
 }
@@ -35093,7 +40465,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_passive_acc_bias:(q[3x1024],qd[3x1024],p[30x1024])->(phib[4x1024]) */
-static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35102,7 +40474,7 @@ static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f44(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f47(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -35126,13 +40498,13 @@ static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_acc_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(phib[4x1024]) */
-static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+27;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -35146,14 +40518,14 @@ static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f149(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f139(arg, res, iw, w, mem);
+  return casadi_f148(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_checkout(void) {
@@ -35228,7 +40600,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_jacobian:(q[3x1024],p[30x1024])->(J[3x3072]) */
-static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35237,7 +40609,7 @@ static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f45(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f48(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=9;
@@ -35259,13 +40631,13 @@ static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_map:(q[3x1024],p[30x1024])->(J[3x3072]) */
-static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+21;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -35276,14 +40648,14 @@ static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f142(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f151(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f141(arg, res, iw, w, mem);
+  return casadi_f150(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_checkout(void) {
@@ -35334,7 +40706,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_map_sparsity_in(casadi_int
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
+    case 0: return casadi_s14;
     default: return 0;
   }
 }
@@ -35356,7 +40728,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_p_jacobian_det:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
-static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35365,7 +40737,7 @@ static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=1;
@@ -35387,13 +40759,13 @@ static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_det_map:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
-static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+21;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -35404,14 +40776,14 @@ static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f144(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f153(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f143(arg, res, iw, w, mem);
+  return casadi_f152(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_checkout(void) {
@@ -35484,7 +40856,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* map1024_vgt_p_mass_matrix:(q[3x1024],p[30x1024])->(M[3x3072]) */
-static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35493,7 +40865,7 @@ static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f47(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=9;
@@ -35515,13 +40887,13 @@ static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mass_matrix_map:(q[3x1024],p[30x1024])->(M[3x3072]) */
-static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+52;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -35532,14 +40904,14 @@ static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f146(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f155(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f145(arg, res, iw, w, mem);
+  return casadi_f154(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_checkout(void) {
@@ -35590,7 +40962,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mass_matrix_map_sparsity_in(casadi_
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mass_matrix_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
+    case 0: return casadi_s14;
     default: return 0;
   }
 }
@@ -35612,7 +40984,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_p_bias:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
-static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35621,7 +40993,7 @@ static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f48(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f51(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -35645,13 +41017,13 @@ static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
-static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+65;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -35665,14 +41037,14 @@ static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f148(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f157(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f147(arg, res, iw, w, mem);
+  return casadi_f156(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_map_checkout(void) {
@@ -35747,7 +41119,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_p_mc:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35756,7 +41128,7 @@ static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+2;
   for (i=0; i<2; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -35781,13 +41153,13 @@ static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mc_map:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w3=w+88, *w4=w+9304;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -35802,7 +41174,7 @@ static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   res1[0]=w3;
   res1[1]=w4;
-  if (casadi_f150(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f159(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -35811,7 +41183,7 @@ static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f149(arg, res, iw, w, mem);
+  return casadi_f158(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_map_checkout(void) {
@@ -35865,7 +41237,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mc_map_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mc_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
+    case 0: return casadi_s14;
     case 1: return casadi_s10;
     default: return 0;
   }
@@ -35888,7 +41260,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
-static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35897,7 +41269,7 @@ static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -35923,13 +41295,13 @@ static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
-static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+99;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -35946,14 +41318,14 @@ static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f152(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f161(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f151(arg, res, iw, w, mem);
+  return casadi_f160(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_checkout(void) {
@@ -36030,7 +41402,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
-static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36039,7 +41411,7 @@ static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f51(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -36065,13 +41437,13 @@ static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
-static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+89;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -36088,14 +41460,14 @@ static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f154(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f153(arg, res, iw, w, mem);
+  return casadi_f162(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_checkout(void) {
@@ -36172,7 +41544,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_task_acc_bias:(q[3x1024],qd[3x1024],p[30x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36181,7 +41553,7 @@ static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -36205,13 +41577,13 @@ static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_task_acc_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+38;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -36225,14 +41597,14 @@ static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f156(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f155(arg, res, iw, w, mem);
+  return casadi_f164(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_checkout(void) {
@@ -36307,7 +41679,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_kinetic_energy:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
-static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36316,7 +41688,7 @@ static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -36340,13 +41712,13 @@ static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_kinetic_energy_map:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
-static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+58;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -36360,14 +41732,14 @@ static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f158(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f157(arg, res, iw, w, mem);
+  return casadi_f166(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_checkout(void) {

@@ -3,8 +3,9 @@
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
- *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py)
- *   sha256 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
+ *     force_functions.py)
+ *   sha256 de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -42,9 +43,9 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -76,9 +77,9 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -110,9 +111,9 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -144,9 +145,9 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -178,9 +179,9 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -213,9 +214,9 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -248,9 +249,9 @@ int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -283,9 +284,9 @@ int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -318,9 +319,9 @@ int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -354,9 +355,9 @@ int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -390,9 +391,9 @@ int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -427,9 +428,9 @@ int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -467,9 +468,9 @@ int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -507,9 +508,9 @@ int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -551,9 +552,9 @@ int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -576,6 +577,126 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define vgt_red_rates_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_red_motion: strokes, their rates and the inverse-dynamics force F = M qdd + C (Eq. 18) of
+ *     the motion given by the task point's and the orientation's rates
+ * inputs:
+ *   u    3x1       (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate orientation
+ *   p    2x1       task point (x, y) of the tool point O2 [m]
+ *   pd   2x1       task velocity (xdot, ydot) [m/s]
+ *   pdd  2x1       task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   q    3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1       actuator rates [m/s]
+ *   qdd  3x1       actuator accelerations [m/s^2]
+ *   F    3x1       actuator forces F [N]
+ * operations: 708216 before CSE (as expression trees), 838 after CSE (as executed)
+ * batched form: vgt_red_motion_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_motion(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_motion_checkout(void);
+void vgt_red_motion_release(int mem);
+void vgt_red_motion_incref(void);
+void vgt_red_motion_decref(void);
+casadi_int vgt_red_motion_n_in(void);
+casadi_int vgt_red_motion_n_out(void);
+casadi_real vgt_red_motion_default_in(casadi_int i);
+const char* vgt_red_motion_name_in(casadi_int i);
+const char* vgt_red_motion_name_out(casadi_int i);
+const casadi_int* vgt_red_motion_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_motion_sparsity_out(casadi_int i);
+int vgt_red_motion_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_motion_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_motion_SZ_ARG 4
+#define vgt_red_motion_SZ_RES 4
+#define vgt_red_motion_SZ_IW 0
+#define vgt_red_motion_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_force_jac: the force F of the motion (vgt_red_motion) and its Jacobian in (theta,
+ *     theta_d, theta_dd): the gradient 2 dF/du^T F of |F|^2 and its Gauss-Newton Hessian 2 dF/du^T
+ *     dF/du
+ * inputs:
+ *   u      3x1       (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate
+ *       orientation
+ *   p      2x1       task point (x, y) of the tool point O2 [m]
+ *   pd     2x1       task velocity (xdot, ydot) [m/s]
+ *   pdd    2x1       task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   F      3x1       actuator forces F [N]
+ *   dF_du  3x3       dF/du (3x3)
+ * operations: 13306728 before CSE (as expression trees), 2751 after CSE (as executed)
+ * batched form: vgt_red_force_jac_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_force_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_force_jac_checkout(void);
+void vgt_red_force_jac_release(int mem);
+void vgt_red_force_jac_incref(void);
+void vgt_red_force_jac_decref(void);
+casadi_int vgt_red_force_jac_n_in(void);
+casadi_int vgt_red_force_jac_n_out(void);
+casadi_real vgt_red_force_jac_default_in(casadi_int i);
+const char* vgt_red_force_jac_name_in(casadi_int i);
+const char* vgt_red_force_jac_name_out(casadi_int i);
+const casadi_int* vgt_red_force_jac_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_force_jac_sparsity_out(casadi_int i);
+int vgt_red_force_jac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_force_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_force_jac_SZ_ARG 4
+#define vgt_red_force_jac_SZ_RES 2
+#define vgt_red_force_jac_SZ_IW 0
+#define vgt_red_force_jac_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_det: det J(q(theta, p)) of Eq. 14 (J = d(x, y, theta)/dq) and its first and second
+ *     derivatives in theta
+ * inputs:
+ *   theta  1x1       plate orientation theta [rad]
+ *   p      2x1       task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   det    1x1       det J [rad/m]
+ *   ddet   1x1       d det J/dtheta [rad/(m rad)]
+ *   d2det  1x1       d2 det J/dtheta2
+ * operations: 4329917 before CSE (as expression trees), 822 after CSE (as executed)
+ * batched form: vgt_red_det_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_det_checkout(void);
+void vgt_red_det_release(int mem);
+void vgt_red_det_incref(void);
+void vgt_red_det_decref(void);
+casadi_int vgt_red_det_n_in(void);
+casadi_int vgt_red_det_n_out(void);
+casadi_real vgt_red_det_default_in(casadi_int i);
+const char* vgt_red_det_name_in(casadi_int i);
+const char* vgt_red_det_name_out(casadi_int i);
+const casadi_int* vgt_red_det_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_det_sparsity_out(casadi_int i);
+int vgt_red_det_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_det_SZ_ARG 2
+#define vgt_red_det_SZ_RES 3
+#define vgt_red_det_SZ_IW 0
+#define vgt_red_det_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_loop_residual: loop-closure residuals, Eqs. 1-4 (zero on the mechanism)
  * inputs:
  *   q         3x1       actuator lengths (s1, s2, s3) [m]
@@ -586,9 +707,9 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -620,9 +741,9 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -655,9 +776,9 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -689,9 +810,9 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -723,9 +844,9 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -757,9 +878,9 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -792,9 +913,9 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -828,9 +949,9 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -864,9 +985,9 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -901,9 +1022,9 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -937,9 +1058,9 @@ int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -976,9 +1097,9 @@ int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1011,9 +1132,9 @@ int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1052,9 +1173,9 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1093,9 +1214,9 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1135,9 +1256,9 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1169,9 +1290,9 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_params(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1206,9 +1327,9 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_force(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1247,9 +1368,9 @@ int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1288,9 +1409,9 @@ int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1327,9 +1448,9 @@ int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_fitness(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1362,9 +1483,9 @@ int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_task_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1399,9 +1520,9 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1436,9 +1557,9 @@ int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1473,9 +1594,9 @@ int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1510,9 +1631,9 @@ int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1547,9 +1668,9 @@ int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1586,9 +1707,9 @@ int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1624,9 +1745,9 @@ int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1663,9 +1784,9 @@ int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1700,9 +1821,9 @@ int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1737,9 +1858,9 @@ int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1774,9 +1895,9 @@ int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1812,9 +1933,9 @@ int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1851,9 +1972,9 @@ int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1891,9 +2012,9 @@ int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1931,9 +2052,9 @@ int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1970,9 +2091,9 @@ int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2009,9 +2130,9 @@ int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2043,9 +2164,9 @@ int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2077,9 +2198,9 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2110,9 +2231,9 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2143,9 +2264,9 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2177,9 +2298,9 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2211,9 +2332,9 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2245,9 +2366,9 @@ int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2279,9 +2400,9 @@ int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2313,9 +2434,9 @@ int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2349,9 +2470,9 @@ int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2385,9 +2506,9 @@ int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2421,9 +2542,9 @@ int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2461,9 +2582,9 @@ int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2500,9 +2621,9 @@ int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2543,9 +2664,9 @@ int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2568,6 +2689,122 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 #define vgt_red_rates_map_SZ_W 11330
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_red_motion_map: vgt_red_motion for 1024 states per call, state k in column (block) k of
+ *     every argument
+ * inputs:
+ *   u    3x1024    (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate orientation
+ *   p    2x1024    task point (x, y) of the tool point O2 [m]
+ *   pd   2x1024    task velocity (xdot, ydot) [m/s]
+ *   pdd  2x1024    task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   q    3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1024    actuator rates [m/s]
+ *   qdd  3x1024    actuator accelerations [m/s^2]
+ *   F    3x1024    actuator forces F [N]
+ * operations: those of vgt_red_motion for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_motion_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_motion_map_checkout(void);
+void vgt_red_motion_map_release(int mem);
+void vgt_red_motion_map_incref(void);
+void vgt_red_motion_map_decref(void);
+casadi_int vgt_red_motion_map_n_in(void);
+casadi_int vgt_red_motion_map_n_out(void);
+casadi_real vgt_red_motion_map_default_in(casadi_int i);
+const char* vgt_red_motion_map_name_in(casadi_int i);
+const char* vgt_red_motion_map_name_out(casadi_int i);
+const casadi_int* vgt_red_motion_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_motion_map_sparsity_out(casadi_int i);
+int vgt_red_motion_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_motion_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_motion_map_SZ_ARG 12
+#define vgt_red_motion_map_SZ_RES 12
+#define vgt_red_motion_map_SZ_IW 0
+#define vgt_red_motion_map_SZ_W 12370
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_force_jac_map: vgt_red_force_jac for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   u      3x1024    (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate
+ *       orientation
+ *   p      2x1024    task point (x, y) of the tool point O2 [m]
+ *   pd     2x1024    task velocity (xdot, ydot) [m/s]
+ *   pdd    2x1024    task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   F      3x1024    actuator forces F [N]
+ *   dF_du  3x3072    dF/du (3x3)
+ * operations: those of vgt_red_force_jac for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_force_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_force_jac_map_checkout(void);
+void vgt_red_force_jac_map_release(int mem);
+void vgt_red_force_jac_map_incref(void);
+void vgt_red_force_jac_map_decref(void);
+casadi_int vgt_red_force_jac_map_n_in(void);
+casadi_int vgt_red_force_jac_map_n_out(void);
+casadi_real vgt_red_force_jac_map_default_in(casadi_int i);
+const char* vgt_red_force_jac_map_name_in(casadi_int i);
+const char* vgt_red_force_jac_map_name_out(casadi_int i);
+const casadi_int* vgt_red_force_jac_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_force_jac_map_sparsity_out(casadi_int i);
+int vgt_red_force_jac_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_force_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_force_jac_map_SZ_ARG 12
+#define vgt_red_force_jac_map_SZ_RES 6
+#define vgt_red_force_jac_map_SZ_IW 0
+#define vgt_red_force_jac_map_SZ_W 12647
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_det_map: vgt_red_det for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   theta  1x1024    plate orientation theta [rad]
+ *   p      2x1024    task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   det    1x1024    det J [rad/m]
+ *   ddet   1x1024    d det J/dtheta [rad/(m rad)]
+ *   d2det  1x1024    d2 det J/dtheta2
+ * operations: those of vgt_red_det for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_det_map_checkout(void);
+void vgt_red_det_map_release(int mem);
+void vgt_red_det_map_incref(void);
+void vgt_red_det_map_decref(void);
+casadi_int vgt_red_det_map_n_in(void);
+casadi_int vgt_red_det_map_n_out(void);
+casadi_real vgt_red_det_map_default_in(casadi_int i);
+const char* vgt_red_det_map_name_in(casadi_int i);
+const char* vgt_red_det_map_name_out(casadi_int i);
+const casadi_int* vgt_red_det_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_det_map_sparsity_out(casadi_int i);
+int vgt_red_det_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_det_map_SZ_ARG 6
+#define vgt_red_det_map_SZ_RES 9
+#define vgt_red_det_map_SZ_IW 0
+#define vgt_red_det_map_SZ_W 3226
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_loop_residual_map: vgt_loop_residual for 1024 states per call, state k in column (block) k
  *     of every argument
  * inputs:
@@ -2578,9 +2815,9 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2612,9 +2849,9 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2647,9 +2884,9 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2681,9 +2918,9 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2715,9 +2952,9 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2749,9 +2986,9 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2783,9 +3020,9 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2818,9 +3055,9 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2854,9 +3091,9 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2890,9 +3127,9 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2925,9 +3162,9 @@ int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2963,9 +3200,9 @@ int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2998,9 +3235,9 @@ int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3038,9 +3275,9 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3079,9 +3316,9 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3120,9 +3357,9 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3160,9 +3397,9 @@ int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3200,9 +3437,9 @@ int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3235,9 +3472,9 @@ int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3272,9 +3509,9 @@ int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3309,9 +3546,9 @@ int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3345,9 +3582,9 @@ int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3381,9 +3618,9 @@ int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3418,9 +3655,9 @@ int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3456,9 +3693,9 @@ int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3493,9 +3730,9 @@ int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3531,9 +3768,9 @@ int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3568,9 +3805,9 @@ int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3605,9 +3842,9 @@ int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3642,9 +3879,9 @@ int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3680,9 +3917,9 @@ int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3718,9 +3955,9 @@ int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3757,9 +3994,9 @@ int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3796,9 +4033,9 @@ int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3834,9 +4071,9 @@ int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3872,9 +4109,9 @@ int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
