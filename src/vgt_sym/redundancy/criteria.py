@@ -1,0 +1,367 @@
+"""Whole-trajectory redundancy resolution by criteria (issue 11; paper section 2.3.1 names
+"torque limit avoidance, singularity avoidance, energy minimization" as other criteria).
+
+Eq. 19 (:func:`.methods.resolve`) is separable: each sample's orientation minimises its own
+joint-limit cost. The criteria here couple the samples through the motion, so they are one NLP
+over the whole trajectory:
+
+* the orientation is a uniform cubic B-spline ``theta(t) = sum_j c_j B_j(t)`` (knot step
+  ``knot_step``), so theta, theta_dot and theta_ddot are linear in the control points c and
+  theta(t) is C2; the task path itself is exact at every sample (the inverse kinematics maps
+  ``(x_k, y_k, theta(t_k))`` to the strokes, ``vgt_red_motion`` gives their rates and the
+  inverse-dynamics force ``F = M(q) qdd + C(q, qd)`` of Eq. 18 along the desired motion);
+* the constraints are the strokes at every sample, ``s_min + margin <= q_k <= s_max - margin``,
+  and the ends: where the path is at rest at an end (t = 0 or t = T), so is the orientation
+  (theta_dot = theta_ddot = 0), i.e. the robot starts and stops as the path does;
+* the cost is a weighted sum of normalised criteria (each divided by its value at Eq. 19's
+  solution, so weights are dimensionless and 1 means "as much as Eq. 19 has"):
+
+  - ``force``: the mean of |F_k|^2 over the samples (the integral of |F|^2 dt / T);
+  - ``joint-limits``: the mean of Eq. 19's Phi(q_k) (Eq. 19 integrated along the path);
+  - ``singularity``: the largest det J(q_k) along the path (J = d(x, y, theta)/dq grows
+    without bound at a parallel singularity, so keeping it small keeps away from one),
+    written with an epigraph variable s, ``det J_k <= s``.
+
+IPOPT solves it with the generated one-point functions mapped over the samples
+(``vgt_red_force_jac``: F and dF/du, the gradient and a Gauss-Newton Hessian of |F|^2;
+``vgt_red_f/_gf/_h``: Eq. 19 and the strokes' curvature; ``vgt_red_jg``: the strokes and
+dq/dtheta; ``vgt_red_det``: det J and its derivatives), warm started from Eq. 19's solution
+(least-squares spline fit). Nothing is generated or compiled here.
+
+``criterion="joint-limits"`` without weights is Eq. 19 itself (:func:`.methods.resolve`), bit for
+bit: the default of ``vgt-sym resolve``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sps
+from numpy.typing import ArrayLike
+
+from ..data import Data, data_for
+from ..errors import InvalidInputError, SolverError
+from ..model import Model
+from ..validate import as_array, as_float, as_times, check_choice, frozen
+from .formulation import FloatArray, Resolution, joint_limit_cost, stroke_margin
+from .methods import resolve
+from .resolver import _batch
+
+CRITERIA = ("joint-limits", "force", "singularity")
+#: The weights of each named criterion (``singularity``: a 1e-3 force weight breaks the ties of
+#: the min-max, whose cost sees only the worst sample).
+CRITERION_WEIGHTS = {
+    "joint-limits": {"joint-limits": 1.0},
+    "force": {"force": 1.0},
+    "singularity": {"singularity": 1.0, "force": 1e-3},
+}
+MARGIN = 1e-3  #: default stroke margin of the spline criteria [m]
+KNOT_STEP = 0.05  #: default knot step of the orientation spline [s]
+IPOPT_TOL = 1e-8
+REST_TOL = 1e-12  #: |v|, |a| below this at an end: the path rests there
+PATH_TOL = 1e-9  #: |fk(q) - p| accepted [m]
+FUNCTIONS = ("vgt_red_motion", "vgt_red_force_jac", "vgt_red_det", "vgt_red_gf", "vgt_red_h",
+             "vgt_red_jg", "vgt_ik_mode")
+
+
+def check_weights(weights: Mapping[str, float]) -> dict[str, float]:
+    """The weights as a dict of finite numbers >= 0 over :data:`CRITERIA`, not all zero."""
+    if not isinstance(weights, Mapping) or not weights:
+        raise InvalidInputError(f"weights must be a non-empty dict over {CRITERIA}, not "
+                                f"{weights!r}")
+    out = {}
+    for k, v in weights.items():
+        check_choice(k, CRITERIA, "a weight's criterion")
+        out[k] = as_float(v, f"weight of {k}", nonnegative=True)
+    if not any(out.values()):
+        raise InvalidInputError("weights are all zero: give at least one criterion a weight > 0")
+    return out
+
+
+def bspline_basis(t: FloatArray, knot_step: float) -> tuple[sps.csr_matrix, ...]:
+    """Uniform cubic B-spline over [t_0, t_end] with knot step about ``knot_step`` (the span
+    divided into whole intervals): the (N, n_c) matrices B0, B1, B2 whose products with the
+    control points are the spline and its first two time derivatives at the times t."""
+    t0, span = float(t[0]), float(t[-1] - t[0])
+    n = max(1, math.ceil(span / knot_step - 1e-9))
+    h = span / n
+    s = (t - t0) / h
+    i = np.clip(np.floor(s).astype(int), 0, n - 1)
+    u = s - i
+    b = np.stack([(1 - u) ** 3, 3 * u ** 3 - 6 * u ** 2 + 4, -3 * u ** 3 + 3 * u ** 2 + 3 * u + 1,
+                  u ** 3], axis=1) / 6
+    db = np.stack([-(1 - u) ** 2 / 2, 1.5 * u ** 2 - 2 * u, -1.5 * u ** 2 + u + 0.5,
+                   u ** 2 / 2], axis=1) / h
+    ddb = np.stack([1 - u, 3 * u - 2, 1 - 3 * u, u], axis=1) / h ** 2
+    rows = np.repeat(np.arange(len(t)), 4)
+    cols = (i[:, None] + np.arange(4)).ravel()
+    shape = (len(t), n + 3)
+    return tuple(sps.csr_matrix((m.ravel(), (rows, cols)), shape=shape) for m in (b, db, ddb))
+
+
+def _dm(m: sps.spmatrix) -> ca.DM:
+    m = sps.csc_matrix(m)
+    m.sort_indices()
+    sp = ca.Sparsity(m.shape[0], m.shape[1], m.indptr.tolist(), m.indices.tolist())
+    return ca.DM(sp, m.data.tolist())
+
+
+class _Problem:
+    """The NLP of one trajectory and one set of weights (see the module docstring)."""
+
+    def __init__(self, model: Model, data: Data, t, p, v, a, weights, margin, knot_step,
+                 ref: Resolution):
+        self.model, self.data = model, data
+        self.t, self.p, self.v, self.a = t, p, v, a
+        self.w = weights
+        self.margin = margin
+        n = len(t)
+        self.n = n
+        self.B = bspline_basis(t, knot_step)
+        self.nc = self.B[0].shape[1]
+        self.f = {name: model.function(name) for name in FUNCTIONS}
+        self.batch = {name: _batch(model, name) for name in
+                      ("vgt_red_motion", "vgt_red_det", "vgt_ik_mode")}
+        # normalisers: the criteria at Eq. 19's solution
+        F0 = model.inverse_dynamics(ref.q, ref.qd, ref.qdd, data=data)
+        self.norm = {"force": float((F0 ** 2).sum(axis=1).mean()),
+                     "joint-limits": float(ref.cost.mean()),
+                     "singularity": float(self.det(ref.theta).max())}
+        # ends at rest where the path rests there
+        self.rest = [k for k in (0, n - 1)
+                     if max(np.abs(v[k]).max(), np.abs(a[k]).max()) <= REST_TOL]
+
+    def det(self, theta: FloatArray) -> FloatArray:
+        return self.batch["vgt_red_det"](theta[:, None].copy(), self.p)[0][:, 0]
+
+    def fit(self, theta: FloatArray) -> FloatArray:
+        """Least-squares control points of a spline through ``theta`` (with the rest ends)."""
+        b0, b1, b2 = self.B
+        a = b0.T @ b0 + 1e-12 * sps.eye(self.nc)
+        c = sps.linalg.spsolve(sps.csc_matrix(a), b0.T @ theta)
+        return np.asarray(c)
+
+    def solver(self):
+        """IPOPT over the control points (and s, the det J bound, with a singularity weight)."""
+        n, nc, w, nrm = self.n, self.nc, self.w, self.norm
+        b0, b1, b2 = (_dm(b) for b in self.B)
+        sing = w.get("singularity", 0.0) > 0
+        nx = nc + int(sing)
+        x = ca.MX.sym("c", nx)
+        c = x[:nc]
+        P, PD, PDD = (ca.DM(np.ascontiguousarray(m.T)) for m in (self.p, self.v, self.a))
+        th = ca.mtimes(b0, c)
+        u = ca.vertcat(th.T, ca.mtimes(b1, c).T, ca.mtimes(b2, c).T)  # 3 x N
+        wf = w.get("force", 0.0) / (nrm["force"] * n)
+        wj = w.get("joint-limits", 0.0) / (nrm["joint-limits"] * n)
+        ws = w.get("singularity", 0.0) / nrm["singularity"]
+        f_val = 0
+        grad = ca.MX.zeros(nc, 1)
+        terms_h = []  # (per-sample 3x3 GN blocks for the force) handled below
+        if wf > 0:
+            F, dF = self.f["vgt_red_force_jac"].map(n)(u, P, PD, PDD)  # 3xN, 3x3N
+            f_val = f_val + wf * ca.sumsqr(F)
+            dF3 = [dF[:, j::3] for j in range(3)]  # dF/du_j, 3 x N each
+            for j, bj in enumerate((b0, b1, b2)):
+                g_j = 2 * wf * ca.sum1(F * dF3[j])  # 1 x N: d(wf |F_k|^2)/du_jk
+                grad = grad + ca.mtimes(bj.T, g_j.T)
+            rows_a = []
+            for i in range(3):  # A_i = sum_j diag(dF_i/du_j) B_j, (N x nc)
+                a_i = 0
+                for j, bj in enumerate((b0, b1, b2)):
+                    a_i = a_i + ca.mtimes(ca.diag(dF3[j][i, :].T), bj)
+                rows_a.append(a_i)
+            terms_h = rows_a
+        if wj > 0:
+            phi, gphi = self.f["vgt_red_gf"].map(n)(th.T, P)
+            f_val = f_val + wj * ca.sum2(phi)
+            grad = grad + ca.mtimes(b0.T, wj * gphi.T)
+        if sing:
+            f_val = f_val + ws * x[nc]
+        g_parts, jac_parts, lbg, ubg = [], [], [], []
+        q, dq = self.f["vgt_red_jg"].map(n)(th.T, P)  # 3 x N each
+        par = self.model.params
+        for i in range(3):
+            g_parts.append(q[i, :].T)
+            jac_parts.append(ca.mtimes(ca.diag(dq[i, :].T), b0))
+            lbg.append(np.full(n, par.s_min[i] + self.margin))
+            ubg.append(np.full(n, par.s_max[i] - self.margin))
+        if sing:
+            det, ddet, d2det = self.f["vgt_red_det"].map(n)(th.T, P)
+            g_parts.append(det.T - x[nc])
+            jac_parts.append(ca.mtimes(ca.diag(ddet.T), b0))
+            lbg.append(np.full(n, -np.inf))
+            ubg.append(np.zeros(n))
+        for k in self.rest:
+            for bj in (b1, b2):
+                g_parts.append(ca.mtimes(bj[k, :], c))
+                jac_parts.append(bj[k, :])
+                lbg.append(np.zeros(1))
+                ubg.append(np.zeros(1))
+        g = ca.vertcat(*g_parts)
+        jac = ca.vertcat(*jac_parts)
+        if sing:
+            col = np.zeros(jac.shape[0])
+            col[3 * n:4 * n] = -1.0
+            jac = ca.horzcat(jac, ca.DM(col))
+            grad = ca.vertcat(grad, ws)
+        ng = jac.shape[0]
+        lam_f = ca.MX.sym("lam_f")
+        lam_g = ca.MX.sym("lam_g", ng)
+        # Hessian of the Lagrangian: the force's Gauss-Newton term 2 wf sum_i A_i^T A_i plus,
+        # in theta only, Eq. 19's and the strokes' curvature (vgt_red_h) and det J's.
+        lam3 = ca.reshape(lam_g[:3 * n], n, 3).T
+        h_th = self.f["vgt_red_h"].map(n)(th.T, P, lam_f * wj, lam3)  # 1 x N
+        if sing:
+            h_th = h_th + lam_g[3 * n:4 * n].T * d2det
+        hess = ca.mtimes(b0.T, ca.mtimes(ca.diag(h_th.T), b0))
+        for a_i in terms_h:
+            hess = hess + 2 * wf * lam_f * ca.mtimes(a_i.T, a_i)
+        if sing:
+            hess = ca.diagcat(hess, ca.MX(1, 1))
+        hess = ca.triu(hess)
+        opts = {
+            "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
+            "ipopt.tol": IPOPT_TOL, "ipopt.max_iter": 300,
+            "ipopt.bound_relax_factor": 0.0, "ipopt.honor_original_bounds": "yes",
+            "grad_f": ca.Function("crit_grad_f", [x, ca.MX.sym("p", 0)], [f_val, grad]),
+            "jac_g": ca.Function("crit_jac_g", [x, ca.MX.sym("p", 0)], [g, jac]),
+            "hess_lag": ca.Function("crit_hess_l", [x, ca.MX.sym("p", 0), lam_f, lam_g],
+                                    [hess]),
+            "calc_lam_p": False, "calc_lam_x": False, "no_nlp_grad": True,
+        }
+        nlp = {"x": x, "f": f_val, "g": g}
+        return ca.nlpsol("vgt_red_criteria", "ipopt", nlp, opts), np.concatenate(lbg), \
+            np.concatenate(ubg)
+
+
+def resolve_criteria(model: Model, t: ArrayLike, p: ArrayLike, v: ArrayLike, a: ArrayLike, *,
+                     criterion: str = "joint-limits", weights: Mapping[str, float] | None = None,
+                     margin: float = MARGIN, knot_step: float = KNOT_STEP,
+                     min_margin: float | None = None, warm: Resolution | None = None,
+                     data: Data | None = None) -> Resolution:
+    """Resolve the redundancy of a planar task along the whole trajectory by a criterion.
+
+    Args:
+        model: the loaded model.
+        t, p, v, a: times (N,) [s], task position, velocity, acceleration (N, 2) [SI].
+        criterion: ``"joint-limits"`` (Eq. 19, the default: without ``weights`` this *is*
+            :func:`~vgt_sym.redundancy.resolve`, bit for bit), ``"force"`` (least mean |F|^2
+            of the desired motion, F = M qdd + C by Eq. 18) or ``"singularity"`` (least largest
+            det J along the path); see :data:`CRITERION_WEIGHTS`.
+        weights: instead of ``criterion``, a weighted sum ``{name: w}`` over :data:`CRITERIA`
+            of the criteria normalised by their Eq. 19 values (always the spline NLP).
+        margin: every stroke stays at least this far inside its limits [m] (default 1 mm).
+        knot_step: knot step of the C2 orientation spline [s] (default 0.05).
+        min_margin: the same as ``margin`` (an alias the Pareto sweep reads better with).
+        warm: Eq. 19's Resolution of the same task, if the caller has it (the warm start
+            and the normalisers); computed otherwise.
+        data: the :class:`~vgt_sym.data.Data` to evaluate in.
+
+    Returns:
+        A :class:`Resolution` whose ``method`` names the criterion (``"force"``,
+        ``"singularity"``, ``"joint-limits"`` or ``"weights"``), ``theta`` the spline at the
+        samples, ``q``, ``qd``, ``qdd`` its motion; ``stats`` holds IPOPT's status and
+        iterations, the weights, the margin, the knot step and the criteria's normalisers.
+
+    Raises:
+        InvalidInputError: bad inputs (shapes, times, an unknown criterion, weights).
+        SolverError: IPOPT did not converge, or its solution leaves the strokes, the assembly
+            mode or the path (nothing is clipped).
+    """
+    tic = time.perf_counter()
+    data = data_for(model, data)
+    check_choice(criterion, CRITERIA, "criterion")
+    t = as_times(t, "t", min_samples=4)
+    n = t.shape[0]
+    p, v, a = (as_array(x, (n, 2), name) for x, name in ((p, "p"), (v, "v"), (a, "a")))
+    if weights is None and criterion == "joint-limits":
+        return resolve(model, t, p, v, a, data=data)
+    w = check_weights(weights if weights is not None else CRITERION_WEIGHTS[criterion])
+    margin = as_float(margin if min_margin is None else min_margin, "margin", nonnegative=True)
+    knot_step = as_float(knot_step, "knot_step", positive=True)
+    if knot_step < 2 * float(np.max(np.diff(t))):
+        raise InvalidInputError(f"knot_step = {knot_step} s must be at least two sample steps")
+    ref = warm if warm is not None else resolve(model, t, p, v, a, data=data)
+    if len(ref) != n or not np.array_equal(ref.t, t):
+        raise InvalidInputError("warm is the resolution of another trajectory")
+    prob = _Problem(model, data, t, p, v, a, w, margin, knot_step, ref)
+    c0 = prob.fit(ref.theta)
+    x0 = c0 if "singularity" not in w or w["singularity"] == 0 else np.r_[
+        c0, prob.det(prob.B[0] @ c0).max()]
+    t_build = time.perf_counter()
+    solver, lbg, ubg = prob.solver()
+    t_solve = time.perf_counter()
+    sol = solver(x0=x0, lbg=lbg, ubg=ubg)
+    st = solver.stats()
+    status = st["return_status"]
+    t_done = time.perf_counter()
+    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        raise SolverError(f"IPOPT did not solve the {criterion if weights is None else 'weighted'}"
+                          f" resolution: {status} after {st['iter_count']} iterations (a "
+                          f"smaller margin ({margin * 1e3:g} mm) or a larger knot step may help)")
+    c = np.asarray(sol["x"]).ravel()[:prob.nc]
+    res = _result(prob, c, criterion if weights is None else "weights")
+    stats = {"ipopt_status": status, "ipopt_iterations": int(st["iter_count"]),
+             "weights": w, "margin_m": margin, "knot_step_s": knot_step,
+             "n_controls": prob.nc, "rest_ends": prob.rest, "normalisers": prob.norm,
+             "timings": {"eq19": t_build - tic if warm is None else 0.0,
+                         "build": t_solve - t_build, "ipopt": t_done - t_solve,
+                         "total": time.perf_counter() - tic}}
+    object.__setattr__(res, "stats", stats)
+    object.__setattr__(res, "wall_s", time.perf_counter() - tic)
+    return res
+
+
+def _result(prob: _Problem, c: FloatArray, method: str) -> Resolution:
+    model, t, p = prob.model, prob.t, prob.p
+    b0, b1, b2 = prob.B
+    theta, thd, thdd = b0 @ c, b1 @ c, b2 @ c
+    u = np.column_stack([theta, thd, thdd])
+    q, qd, qdd, _ = prob.batch["vgt_red_motion"](u, p, prob.v, prob.a)
+    mode = prob.batch["vgt_ik_mode"](np.column_stack([p, theta]))[0]
+    margin = stroke_margin(model, q)
+    if (margin < -1e-12).any() or not (mode > 0).all():
+        k = int(np.argmin(np.where(margin < 0, margin, np.inf))) if (margin < 0).any() else \
+            int(np.flatnonzero(~(mode > 0).all(axis=1))[0])
+        raise SolverError(f"the {method} resolution leaves the strokes or the assembly mode at "
+                          f"t = {t[k]:.6g} s (margin {margin[k] * 1e3:.3g} mm)")
+    err = np.abs(model.fk(q, data=prob.data)[:, :2] - p).max()
+    if err > PATH_TOL:
+        raise SolverError(f"the {method} resolution leaves the path by {err:.3g} m")
+    cost = joint_limit_cost(model, q, data=prob.data)
+    return Resolution(
+        t=frozen(t), p=frozen(p), v=frozen(prob.v), a=frozen(prob.a),
+        theta=frozen(theta), theta_d=frozen(thd), theta_dd=frozen(thdd),
+        q=frozen(q), qd=frozen(qd), qdd=frozen(qdd), cost=frozen(cost),
+        margin=frozen(np.maximum(margin, 0.0)), active=frozen(np.zeros(len(t)), np.int8),
+        jumps=frozen(np.zeros(0), np.int64), method=method, stats={}, wall_s=0.0)
+
+
+def resolve_criteria_trajectory(model: Model, traj, **kwargs) -> Resolution:
+    """:func:`resolve_criteria` of a :class:`~vgt_sym.trajectories.TaskTrajectory`."""
+    return resolve_criteria(model, traj.t, traj.p, traj.v, traj.a, **kwargs)
+
+
+def force_metrics(model: Model, res: Resolution, *, data: Data | None = None) -> dict:
+    """The inverse-dynamics force of a resolved trajectory along its desired motion (Eq. 18,
+    F = M qdd + C): ``max_force_N`` (largest |F_i|), ``rms_force_N`` (sqrt of the mean of
+    |F|^2 over the samples), ``min_margin_mm``, ``max_det_j`` (largest det J [rad/m])."""
+    F = model.inverse_dynamics(res.q, res.qd, res.qdd, data=data)
+    det = _det_q(model, res.q)
+    return {"max_force_N": float(np.abs(F).max()),
+            "rms_force_N": float(math.sqrt((F ** 2).sum(axis=1).mean())),
+            "min_margin_mm": float(stroke_margin(model, res.q).min() * 1e3),
+            "max_det_j": float(np.abs(det).max())}
+
+
+def _det_q(model: Model, q: FloatArray) -> FloatArray:
+    return _batch(model, "vgt_jacobian_det")(np.ascontiguousarray(q))[0][:, 0]
+
+
+__all__ = ("CRITERIA", "CRITERION_WEIGHTS", "KNOT_STEP", "MARGIN", "bspline_basis",
+           "check_weights", "force_metrics", "resolve_criteria", "resolve_criteria_trajectory")
