@@ -152,16 +152,22 @@ def resolve_case(model: Model, case: str, dt: float = 1e-3, *, data: Data | None
 def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: str = "fixed",
              integrator: str = "euler", seed: int = 0, dt: float | None = None, resolved=None,
              progress=None, *, kp: ArrayLike | None = None,
-             kv: ArrayLike | None = None, lqr: dict | None = None,
+             kv: ArrayLike | None = None, lqr: dict | None = None, blend: float = 0.0,
              data: Data | None = None) -> CaseRun:
     """Run one case study (``case`` "case1" or "case2", sampled at ``dt``, default 1 ms), or a
     user's :class:`~vgt_sym.trajectories.TaskTrajectory` (:func:`run_trajectory`; ``dt`` is
     then its own). ``resolved``: a (task, resolution) pair to reuse across runs. ``kp``, ``kv``:
     fixed gains instead of the case's (:func:`gain_matrix`; controller "fixed" only). ``lqr``:
     the weights of controller "lqr" (keys q_pos, q_vel, r; :class:`~.controllers.LQR`'s
-    defaults for those not given). ``data``: the :class:`~vgt_sym.data.Data` used throughout
-    (default: the model's default data of this thread)."""
+    defaults for those not given). ``blend``: start the case from rest by a time-law blend of
+    this many seconds (:func:`~vgt_sym.start_blend.blended_case`: the same geometric path, the
+    time law ramped from rest; 0, the default, is the paper's start). ``data``: the
+    :class:`~vgt_sym.data.Data` used throughout (default: the model's default data of this
+    thread)."""
     data = data_for(model, data)
+    if blend != 0 and (isinstance(case, trajectories.TaskTrajectory) or resolved is not None):
+        raise InvalidInputError("blend applies to a case by name without resolved (it builds "
+                                "the blended task and its resolution itself)")
     if isinstance(case, trajectories.TaskTrajectory):
         if dt is not None:
             raise InvalidInputError("dt is the sample step of a case; a TaskTrajectory has its "
@@ -176,8 +182,14 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
                                 f"TaskTrajectory, not {case!r}")
     gains = _gains(controller, kp, kv, FIXED_GAINS[case], lqr)
     t0 = time.perf_counter()
-    task, res = (resolved if resolved is not None
-                 else resolve_case(model, case, 1e-3 if dt is None else dt, data=data))
+    if blend != 0:
+        from .start_blend import blended_case
+
+        task = blended_case(case, blend, 1e-3 if dt is None else dt)
+        res = resolve_trajectory(model, task, data=data)
+    else:
+        task, res = (resolved if resolved is not None
+                     else resolve_case(model, case, 1e-3 if dt is None else dt, data=data))
     return _run(model, case, task, res, controller, integrator, seed, gains, progress, t0,
                 data)
 

@@ -78,7 +78,25 @@ def register(sub) -> None:
                    help="LQR weight on the commanded correction Kp e + Kv ed [s^4/m^2], "
                         "finite > 0 (default 1). Defaults: Kp = 10000 I, Kv = 200 I, poles "
                         "-100 1/s (double); Kp = sqrt(q_pos/r), Kv = sqrt(q_vel/r + 2 Kp)")
+    p.add_argument("--blend", type=_blend, default=0.0, metavar="SECONDS",
+                   help="start the case from rest by blending its time law over SECONDS (a "
+                        "whole number of 2 dt, e.g. 0.2): the same path, the speed ramped up "
+                        "from 0 by a C2 smoothstep, the motion then delayed by SECONDS/2 "
+                        "(default 0: the paper's start, case 2 then asks for its whole "
+                        "velocity at once); cases only")
     p.set_defaults(func=run)
+
+
+def _blend(text: str) -> float:
+    """argparse type of --blend: a finite number of seconds >= 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if math.isfinite(v) and v >= 0:
+        return v
+    raise argparse.ArgumentTypeError(f"{text!r} is not a blend length: give seconds >= 0, "
+                                     "e.g. 0.2")
 
 
 def _weight(positive: bool):
@@ -134,6 +152,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--q-pos, --q-vel and --r are the LQR's weights: they apply to "
                          "--controller lqr only (see vgt-sym run --help)")
     lqr = weights if args.controller == "lqr" else None
+    if args.blend and traj is not None:
+        raise UsageError("--blend applies to case1 and case2 (their time law is known in "
+                         "closed form), not to --trajectory; put the ramp into your file")
     if traj is not None:
         from ..trajectories import uniform_step
 
@@ -151,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
         if traj is None:
             result = run_case(model, args.case, args.controller, args.integrator, args.seed,
                               args.dt if args.dt is not None else 1e-3, progress=progress,
-                              kp=kp, kv=kv, lqr=lqr)
+                              kp=kp, kv=kv, lqr=lqr, blend=args.blend)
         else:
             result = run_trajectory(model, traj, args.controller, args.integrator, args.seed,
                                     kp=kp, kv=kv, lqr=lqr, progress=progress)
@@ -159,6 +180,8 @@ def run(args: argparse.Namespace) -> int:
             "integrator": result.integrator, "seed": result.seed,
             "dt": result.sim.dt if traj is not None else (args.dt or 1e-3),
             **result.metrics}
+    if args.blend:
+        info["blend_s"] = args.blend
     if traj is not None:
         info["trajectory"] = str(args.trajectory)
         info["n_samples"] = len(traj)
