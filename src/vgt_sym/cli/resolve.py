@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import math
 from types import MappingProxyType
 
+from ..errors import UsageError
 from . import options, task
 from .output import OutputDir
 
@@ -18,6 +20,18 @@ and the wall time. With --out DIR it writes DIR/<name>_resolution.csv (and/or .n
 name: the case or the CSV file's stem): columns t, x, y, theta, s1..s3, sd1..sd3, sdd1..sdd3 in
 SI units (s, m, rad, m/s, m/s^2); the CSV has a units comment line first.
 
+--criterion force|singularity|joint-limits (or --weights): resolve the whole trajectory as one
+NLP instead of point by point: theta(t) a C2 cubic spline (--knot-step), the path exact, every
+stroke at least --margin inside its limits, the ends at rest where the path rests. force: the
+least mean |F|^2 of the inverse-dynamics force along the desired motion (F = M qdd + C, Eq.
+18); singularity: the least largest det J along the path (det J grows without bound at a
+parallel singularity); joint-limits: Eq. 19, the default (without --weights exactly what
+vgt-sym resolve gives without --criterion). --weights force=1,joint-limits=0.5,singularity=0:
+a weighted sum of the criteria, each divided by its value at Eq. 19's solution. With
+--criterion or --weights the files get the columns F1..F3 (N), the force of the desired
+motion; every run prints (and --json holds) max_force_N, rms_force_N, min_margin_mm and
+max_det_j.
+
 --trajectory FILE: a CSV with the header t,x,y (s, m) and optional vx,vy (m/s), ax,ay (m/s^2),
 one sample a line, t strictly increasing; missing velocities and accelerations come from a
 not-a-knot cubic spline through the samples. A path that leaves the workspace is refused,
@@ -27,6 +41,7 @@ crosses."""
 
 def register(sub) -> None:
     from ..redundancy import METHODS
+    from ..redundancy.criteria import CRITERIA
 
     p = sub.add_parser("resolve", parents=[options.common_options(),
                                            options.output_options("the joint trajectory")],
@@ -38,14 +53,75 @@ def register(sub) -> None:
     p.add_argument("--method", choices=list(METHODS), default="nlp",
                    help="nlp: one NLP for all points (default); nlp-constrained: the same with "
                         "the stroke limits as constraints; pointwise: point by point")
+    p.add_argument("--criterion", choices=list(CRITERIA), default=None,
+                   help="joint-limits: Eq. 19 (the default); force: least mean |F|^2 of the "
+                        "desired motion; singularity: least largest det J; both as one "
+                        "whole-trajectory NLP over a C2 spline theta(t)")
+    p.add_argument("--weights", type=_weights, default=None, metavar="NAME=W,...",
+                   help="a weighted sum of the criteria instead (force, joint-limits, "
+                        "singularity; each normalised by its Eq. 19 value), e.g. "
+                        "force=1,joint-limits=0.5")
+    p.add_argument("--margin", type=_nonnegative("--margin"), default=1.0, metavar="MM",
+                   help="with --criterion force|singularity or --weights: every stroke stays "
+                        "at least MM mm inside its limits (default 1)")
+    p.add_argument("--knot-step", type=_positive("--knot-step"), default=0.05,
+                   metavar="SECONDS", help="knot step of the spline theta(t) (default 0.05)")
     p.add_argument("--format", choices=list(FORMATS), default="csv",
                    help="file format written into --out: csv (default), npz or both")
     p.set_defaults(func=run)
 
 
+def _weights(text: str) -> dict[str, float]:
+    """argparse type of --weights: ``name=w`` pairs separated by commas."""
+    from ..redundancy.criteria import CRITERIA
+
+    out: dict[str, float] = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        try:
+            w = float(value)
+        except ValueError:
+            w = math.nan
+        if not sep or name not in CRITERIA or not math.isfinite(w) or w < 0 or name in out:
+            raise argparse.ArgumentTypeError(
+                f"{item!r}: give NAME=W pairs separated by commas, NAME one of "
+                f"{', '.join(CRITERIA)} (each once), W a finite number >= 0, e.g. "
+                "force=1,joint-limits=0.5")
+        out[name] = w
+    if not any(out.values()):
+        raise argparse.ArgumentTypeError(f"{text!r}: every weight is 0; give one a weight > 0")
+    return out
+
+
+def _nonnegative(flag: str):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if math.isfinite(v) and v >= 0:
+            return v
+        raise argparse.ArgumentTypeError(f"{flag} {text!r}: give a finite number >= 0")
+    return parse
+
+
+def _positive(flag: str):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if math.isfinite(v) and v > 0:
+            return v
+        raise argparse.ArgumentTypeError(f"{flag} {text!r}: give a finite number > 0")
+    return parse
+
+
 def run(args: argparse.Namespace) -> int:
     from .. import redundancy
     from ..cases import resolve_trajectory
+    from ..redundancy.criteria import force_metrics, resolve_criteria_trajectory
     from ..trajectories import CASES
 
     name, traj = task.task(args, "resolve")
@@ -55,18 +131,36 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         out = OutputDir(args.out, args.force)
         out.check(names)  # refuse before the work, not after
+    if args.weights is not None and args.criterion is not None:
+        raise UsageError("give --criterion or --weights, not both (--weights force=1 is "
+                         "--criterion force)")
+    spline = args.weights is not None or args.criterion in ("force", "singularity")
     model = options.load_model(args)
     if traj is None:
-        r = redundancy.resolve_trajectory(model, CASES[args.case](dt), method=args.method)
+        path = CASES[args.case](dt)
+        r = redundancy.resolve_trajectory(model, path, method=args.method)
     else:
+        path = traj
         r = resolve_trajectory(model, traj, method=args.method)
+    if spline:
+        r = resolve_criteria_trajectory(model, path, criterion=args.criterion or "force",
+                                        weights=args.weights, margin=args.margin * 1e-3,
+                                        knot_step=args.knot_step, warm=r)
     info = r.summary()
+    forces = force_metrics(model, r)
+    info.update(forces)
+    info["criterion"] = "weights" if args.weights is not None else (args.criterion
+                                                                     or "joint-limits")
+    if args.weights is not None:
+        info["weights"] = args.weights
     if traj is not None:
         info["trajectory"] = str(args.trajectory)
     if out is not None:
         out.path.mkdir(parents=True, exist_ok=True)
-        info["files"] = [str(redundancy.save(r, out.path / n, overwrite=args.force))
-                         for n in names]
+        force = (model.inverse_dynamics(r.q, r.qd, r.qdd)
+                 if spline or args.criterion is not None else None)
+        info["files"] = [str(redundancy.save(r, out.path / n, overwrite=args.force,
+                                             force=force)) for n in names]
     if args.json:
         options.emit_json(info)
         return options.EXIT_OK
@@ -78,6 +172,9 @@ def run(args: argparse.Namespace) -> int:
         f"  largest cost (Eq. 19)          {r.max_cost:.6g}",
         f"  smallest distance to a limit   {r.min_margin * 1e3:.4f} mm",
         f"  points with a stroke at limit  {r.n_active}",
+        f"  force of the desired motion    max {forces['max_force_N']:.4f} N, RMS "
+        f"{forces['rms_force_N']:.4f} N (criterion {info['criterion']})",
+        f"  largest det J                  {forces['max_det_j']:.4f} rad/m",
         f"  theta range                    {info['theta_range_deg'][0]:.3f} .. "
         f"{info['theta_range_deg'][1]:.3f} deg",
         f"  wall time                      {r.wall_s:.3f} s",

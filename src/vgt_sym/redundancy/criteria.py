@@ -11,8 +11,9 @@ over the whole trajectory:
   ``(x_k, y_k, theta(t_k))`` to the strokes, ``vgt_red_motion`` gives their rates and the
   inverse-dynamics force ``F = M(q) qdd + C(q, qd)`` of Eq. 18 along the desired motion);
 * the constraints are the strokes at every sample, ``s_min + margin <= q_k <= s_max - margin``,
-  and the ends: where the path is at rest at an end (t = 0 or t = T), so is the orientation
-  (theta_dot = theta_ddot = 0), i.e. the robot starts and stops as the path does;
+  and the ends as the path's: where the path is at rest at an end (t = 0 or t = T, v = 0), so
+  is the orientation (theta_dot = 0), and where it does not accelerate there either (a = 0),
+  neither does the orientation (theta_ddot = 0): the robot starts and stops as the path does;
 * the cost is a weighted sum of normalised criteria (each divided by its value at Eq. 19's
   solution, so weights are dimensionless and 1 means "as much as Eq. 19 has"):
 
@@ -131,9 +132,11 @@ class _Problem:
         self.norm = {"force": float((F0 ** 2).sum(axis=1).mean()),
                      "joint-limits": float(ref.cost.mean()),
                      "singularity": float(self.det(ref.theta).max())}
-        # ends at rest where the path rests there
-        self.rest = [k for k in (0, n - 1)
-                     if max(np.abs(v[k]).max(), np.abs(a[k]).max()) <= REST_TOL]
+        # the ends as the path's: theta_dot = 0 where the path is at rest (v = 0), and also
+        # theta_ddot = 0 where it does not accelerate either; (sample, derivative order) pairs
+        self.rest = [(k, j) for k in (0, n - 1) for j, cond in
+                     ((1, np.abs(v[k]).max() <= REST_TOL),
+                      (2, max(np.abs(v[k]).max(), np.abs(a[k]).max()) <= REST_TOL)) if cond]
 
     def det(self, theta: FloatArray) -> FloatArray:
         return self.batch["vgt_red_det"](theta[:, None].copy(), self.p)[0][:, 0]
@@ -196,12 +199,12 @@ class _Problem:
             jac_parts.append(ca.mtimes(ca.diag(ddet.T), b0))
             lbg.append(np.full(n, -np.inf))
             ubg.append(np.zeros(n))
-        for k in self.rest:
-            for bj in (b1, b2):
-                g_parts.append(ca.mtimes(bj[k, :], c))
-                jac_parts.append(bj[k, :])
-                lbg.append(np.zeros(1))
-                ubg.append(np.zeros(1))
+        for k, j in self.rest:
+            bj = (b1, b2)[j - 1]
+            g_parts.append(ca.mtimes(bj[k, :], c))
+            jac_parts.append(bj[k, :])
+            lbg.append(np.zeros(1))
+            ubg.append(np.zeros(1))
         g = ca.vertcat(*g_parts)
         jac = ca.vertcat(*jac_parts)
         if sing:

@@ -15,14 +15,19 @@ from .formulation import Resolution
 COLUMNS = ("t", "x", "y", "theta", "s1", "s2", "s3", "sd1", "sd2", "sd3", "sdd1", "sdd2", "sdd3")
 UNITS = ("s", "m", "m", "rad", "m", "m", "m", "m/s", "m/s", "m/s", "m/s^2", "m/s^2", "m/s^2")
 SUFFIXES = (".csv", ".npz")
+#: The columns that ``save(..., force=F)`` appends: the inverse-dynamics force of the desired
+#: motion, F = M(q) qdd + C(q, qd) (Eq. 18) [N].
+FORCE_COLUMNS = ("F1", "F2", "F3")
 
 
-def save(resolution: Resolution, path: str | os.PathLike, *, overwrite: bool = False) -> Path:
+def save(resolution: Resolution, path: str | os.PathLike, *, overwrite: bool = False,
+         force: np.ndarray | None = None) -> Path:
     """Write the joint trajectory as CSV (``.csv``) or NPZ (``.npz``), SI units.
 
     Columns (CSV) or arrays (NPZ): ``t, x, y, theta, s1..s3, sd1..sd3, sdd1..sdd3`` in
     s, m, m, rad, m, m/s, m/s^2. The CSV has one header line of names and a comment line of
-    units before it (``# units: ...``); the NPZ also holds ``active`` and ``cost``.
+    units before it (``# units: ...``); the NPZ also holds ``active`` and ``cost``. ``force`` (N, 3) [N], if
+    given, is appended as the columns ``F1, F2, F3`` (:data:`FORCE_COLUMNS`).
 
     An existing ``path`` is refused (:class:`~vgt_sym.errors.OutputExistsError`) unless
     ``overwrite``. The file is written to a temporary file in the same directory, which then
@@ -48,17 +53,24 @@ def save(resolution: Resolution, path: str | os.PathLike, *, overwrite: bool = F
         raise InvalidInputError(f"{path}: the directory {parent} does not exist; create it first")
     r = resolution
     table = np.column_stack([r.t, r.p, r.theta, r.q, r.qd, r.qdd])
+    columns, units = COLUMNS, UNITS
+    if force is not None:
+        force = np.asarray(force, dtype=float)
+        if force.shape != (len(r), 3):
+            raise InvalidInputError(f"force must have shape ({len(r)}, 3), not {force.shape}")
+        table = np.column_stack([table, force])
+        columns, units = COLUMNS + FORCE_COLUMNS, UNITS + ("N",) * 3
     tmp = _temp_file(path)
     try:
         if suffix == ".csv":
             with open(tmp, "w") as fh:
-                fh.write("# units: " + ",".join(UNITS) + "\n" + ",".join(COLUMNS) + "\n")
+                fh.write("# units: " + ",".join(units) + "\n" + ",".join(columns) + "\n")
                 np.savetxt(fh, table, delimiter=",", fmt="%.17g")
                 fh.flush()
                 os.fsync(fh.fileno())
         else:
             with open(tmp, "wb") as fh:
-                np.savez(fh, **{c: table[:, j] for j, c in enumerate(COLUMNS)},
+                np.savez(fh, **{c: table[:, j] for j, c in enumerate(columns)},
                          active=r.active, cost=r.cost)
                 fh.flush()
                 os.fsync(fh.fileno())
