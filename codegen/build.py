@@ -102,8 +102,8 @@ def build_functions(der: Derivation, geo: Geometry) -> list[FunctionSpec]:
     mass, bias, qdd, ke = ex["mass"], ex["bias"], ex["qdd"], ex["ke"]
 
     steps = closed_loop_steps(ca.Function("mc", [q, qd], [mass, bias]))
-    from .parametric import parametric_specs  # here: it imports FunctionSpec (issue 10)
     from .force_functions import force_specs  # here: it imports FunctionSpec (issue 11)
+    from .parametric import parametric_specs  # here: it imports FunctionSpec (issue 10)
     from .redundancy_functions import redundancy_specs  # here: it imports FunctionSpec
     from .user_functions import user_specs  # here: it imports FunctionSpec (issue 9)
 

@@ -5,7 +5,7 @@
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
  *     force_functions.py)
- *   sha256 de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ *   sha256 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -340,7 +340,7 @@ static const casadi_real casadi_zeros[30720] =
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -475,7 +475,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -591,7 +591,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -731,7 +731,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -858,7 +858,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -974,7 +974,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1089,7 +1089,7 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1266,7 +1266,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1411,7 +1411,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1542,7 +1542,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1726,7 +1726,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1883,7 +1883,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2125,7 +2125,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2392,7 +2392,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2982,7 +2982,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3542,7 +3542,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_red_motion_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4553,7 +4553,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_motion_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_red_force_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -7495,7 +7495,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_force_jac_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_red_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -8449,7 +8449,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_det_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -8580,7 +8580,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -8775,7 +8775,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -9031,7 +9031,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -9227,7 +9227,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -9428,7 +9428,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -9933,7 +9933,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_i
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -10507,7 +10507,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -11341,7 +11341,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -12227,7 +12227,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -13073,7 +13073,7 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -13449,7 +13449,7 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -18324,7 +18324,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg,
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -18856,7 +18856,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -19863,7 +19863,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -20871,7 +20871,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_ar
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -23494,7 +23494,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -23639,7 +23639,7 @@ CASADI_SYMBOL_EXPORT int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* s
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -24558,7 +24558,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -25230,7 +25230,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -25899,7 +25899,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -26121,7 +26121,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -26272,7 +26272,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -26418,7 +26418,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -26544,7 +26544,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -26692,7 +26692,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -26820,7 +26820,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -26939,7 +26939,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -27078,7 +27078,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -27284,7 +27284,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -27549,7 +27549,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -27755,7 +27755,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -27966,7 +27966,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -28506,7 +28506,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -29098,7 +29098,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -29964,7 +29964,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -30881,7 +30881,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -31758,7 +31758,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -32141,7 +32141,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -32714,7 +32714,7 @@ static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -32833,7 +32833,7 @@ static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -32951,7 +32951,7 @@ static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -33069,7 +33069,7 @@ static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -33188,7 +33188,7 @@ static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -33307,7 +33307,7 @@ static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -33426,7 +33426,7 @@ static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -33546,7 +33546,7 @@ static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -33671,7 +33671,7 @@ static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -33799,7 +33799,7 @@ static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -33932,7 +33932,7 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -34066,7 +34066,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -34212,7 +34212,7 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -34370,7 +34370,7 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -34526,7 +34526,7 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -34697,7 +34697,7 @@ static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_motion for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -34855,7 +34855,7 @@ static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_force_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -35000,7 +35000,7 @@ static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -35136,7 +35136,7 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -35260,7 +35260,7 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -35381,7 +35381,7 @@ static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -35505,7 +35505,7 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -35624,7 +35624,7 @@ static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -35743,7 +35743,7 @@ static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -35863,7 +35863,7 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -35990,7 +35990,7 @@ static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -36123,7 +36123,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -36256,7 +36256,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -36387,7 +36387,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -36519,7 +36519,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -36660,7 +36660,7 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -37291,7 +37291,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -38052,7 +38052,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -38873,7 +38873,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -39155,7 +39155,7 @@ static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -39316,7 +39316,7 @@ static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -39467,7 +39467,7 @@ static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -39595,7 +39595,7 @@ static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -39723,7 +39723,7 @@ static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -39850,7 +39850,7 @@ static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -39977,7 +39977,7 @@ static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -40105,7 +40105,7 @@ static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -40235,7 +40235,7 @@ static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -40368,7 +40368,7 @@ static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -40498,7 +40498,7 @@ static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -40631,7 +40631,7 @@ static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -40759,7 +40759,7 @@ static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -40887,7 +40887,7 @@ static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -41017,7 +41017,7 @@ static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -41153,7 +41153,7 @@ static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -41295,7 +41295,7 @@ static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -41437,7 +41437,7 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -41577,7 +41577,7 @@ static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -41712,7 +41712,7 @@ static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0

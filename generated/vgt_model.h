@@ -5,7 +5,7 @@
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
  *     force_functions.py)
- *   sha256 de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ *   sha256 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -43,7 +43,7 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -77,7 +77,7 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -111,7 +111,7 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -145,7 +145,7 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -179,7 +179,7 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -214,7 +214,7 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -249,7 +249,7 @@ int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -284,7 +284,7 @@ int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -319,7 +319,7 @@ int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -355,7 +355,7 @@ int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -391,7 +391,7 @@ int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -428,7 +428,7 @@ int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -468,7 +468,7 @@ int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -508,7 +508,7 @@ int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -552,7 +552,7 @@ int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -593,7 +593,7 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_red_motion_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -634,7 +634,7 @@ int vgt_red_motion_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_force_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -672,7 +672,7 @@ int vgt_red_force_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_red_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -707,7 +707,7 @@ int vgt_red_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -741,7 +741,7 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -776,7 +776,7 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -810,7 +810,7 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -844,7 +844,7 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -878,7 +878,7 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -913,7 +913,7 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -949,7 +949,7 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -985,7 +985,7 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1022,7 +1022,7 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1058,7 +1058,7 @@ int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1097,7 +1097,7 @@ int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1132,7 +1132,7 @@ int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1173,7 +1173,7 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1214,7 +1214,7 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1256,7 +1256,7 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1290,7 +1290,7 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1327,7 +1327,7 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1368,7 +1368,7 @@ int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1409,7 +1409,7 @@ int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1448,7 +1448,7 @@ int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1483,7 +1483,7 @@ int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1520,7 +1520,7 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1557,7 +1557,7 @@ int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1594,7 +1594,7 @@ int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1631,7 +1631,7 @@ int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1668,7 +1668,7 @@ int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1707,7 +1707,7 @@ int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1745,7 +1745,7 @@ int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1784,7 +1784,7 @@ int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1821,7 +1821,7 @@ int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1858,7 +1858,7 @@ int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1895,7 +1895,7 @@ int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1933,7 +1933,7 @@ int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1972,7 +1972,7 @@ int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2012,7 +2012,7 @@ int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2052,7 +2052,7 @@ int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2091,7 +2091,7 @@ int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2130,7 +2130,7 @@ int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2164,7 +2164,7 @@ int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2198,7 +2198,7 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2231,7 +2231,7 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2264,7 +2264,7 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2298,7 +2298,7 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2332,7 +2332,7 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2366,7 +2366,7 @@ int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2400,7 +2400,7 @@ int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2434,7 +2434,7 @@ int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2470,7 +2470,7 @@ int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2506,7 +2506,7 @@ int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2542,7 +2542,7 @@ int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2582,7 +2582,7 @@ int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2621,7 +2621,7 @@ int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2664,7 +2664,7 @@ int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2704,7 +2704,7 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_red_motion for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2743,7 +2743,7 @@ int vgt_red_motion_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_force_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2780,7 +2780,7 @@ int vgt_red_force_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_red_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2815,7 +2815,7 @@ int vgt_red_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2849,7 +2849,7 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2884,7 +2884,7 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2918,7 +2918,7 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2952,7 +2952,7 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2986,7 +2986,7 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3020,7 +3020,7 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3055,7 +3055,7 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3091,7 +3091,7 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3127,7 +3127,7 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3162,7 +3162,7 @@ int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3200,7 +3200,7 @@ int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3235,7 +3235,7 @@ int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3275,7 +3275,7 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3316,7 +3316,7 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3357,7 +3357,7 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3397,7 +3397,7 @@ int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3437,7 +3437,7 @@ int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3472,7 +3472,7 @@ int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3509,7 +3509,7 @@ int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3546,7 +3546,7 @@ int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3582,7 +3582,7 @@ int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3618,7 +3618,7 @@ int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3655,7 +3655,7 @@ int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3693,7 +3693,7 @@ int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3730,7 +3730,7 @@ int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3768,7 +3768,7 @@ int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3805,7 +3805,7 @@ int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3842,7 +3842,7 @@ int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3879,7 +3879,7 @@ int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3917,7 +3917,7 @@ int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3955,7 +3955,7 @@ int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3994,7 +3994,7 @@ int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4033,7 +4033,7 @@ int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4071,7 +4071,7 @@ int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4109,7 +4109,7 @@ int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: de17ea8c94a9f247371c41b15d612b26f47968776cc935202bee28fe9931d9ba
+ * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0

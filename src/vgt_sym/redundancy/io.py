@@ -26,8 +26,9 @@ def save(resolution: Resolution, path: str | os.PathLike, *, overwrite: bool = F
 
     Columns (CSV) or arrays (NPZ): ``t, x, y, theta, s1..s3, sd1..sd3, sdd1..sdd3`` in
     s, m, m, rad, m, m/s, m/s^2. The CSV has one header line of names and a comment line of
-    units before it (``# units: ...``); the NPZ also holds ``active`` and ``cost``. ``force`` (N, 3) [N], if
-    given, is appended as the columns ``F1, F2, F3`` (:data:`FORCE_COLUMNS`).
+    units before it (``# units: ...``); the NPZ also holds ``active`` and ``cost``.
+    ``force`` (N, 3) [N], if given, is appended as the columns ``F1, F2, F3``
+    (:data:`FORCE_COLUMNS`).
 
     An existing ``path`` is refused (:class:`~vgt_sym.errors.OutputExistsError`) unless
     ``overwrite``. The file is written to a temporary file in the same directory, which then
