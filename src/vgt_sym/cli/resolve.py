@@ -22,12 +22,14 @@ SI units (s, m, rad, m/s, m/s^2); the CSV has a units comment line first.
 
 --criterion force|singularity|joint-limits (or --weights): resolve the whole trajectory as one
 NLP instead of point by point: theta(t) a C2 cubic spline (--knot-step), the path exact, every
-stroke at least --margin inside its limits, the ends at rest where the path rests. force: the
+stroke at least --margin inside its limits, the ends as Eq. 19 has them. force: the
 least mean |F|^2 of the inverse-dynamics force along the desired motion (F = M qdd + C, Eq.
 18); singularity: the least largest det J along the path (det J grows without bound at a
 parallel singularity); joint-limits: Eq. 19, the default (without --weights exactly what
 vgt-sym resolve gives without --criterion). --weights force=1,joint-limits=0.5,singularity=0:
-a weighted sum of the criteria, each divided by its value at Eq. 19's solution. With
+a weighted sum of the criteria, each divided by its value at Eq. 19's solution (also
+smoothness, the mean theta_ddot^2; --criterion force is force=1,smoothness=0.01). The ends
+keep Eq. 19's orientation and rates. With
 --criterion or --weights the files get the columns F1..F3 (N), the force of the desired
 motion; every run prints (and --json holds) max_force_N, rms_force_N, min_margin_mm and
 max_det_j.
@@ -59,8 +61,9 @@ def register(sub) -> None:
                         "whole-trajectory NLP over a C2 spline theta(t)")
     p.add_argument("--weights", type=_weights, default=None, metavar="NAME=W,...",
                    help="a weighted sum of the criteria instead (force, joint-limits, "
-                        "singularity; each normalised by its Eq. 19 value), e.g. "
-                        "force=1,joint-limits=0.5")
+                        "singularity, smoothness = mean theta_ddot^2; each normalised by its "
+                        "Eq. 19 value), e.g. force=1,joint-limits=0.5 (--criterion force is "
+                        "force=1,smoothness=0.01)")
     p.add_argument("--margin", type=_nonnegative("--margin"), default=1.0, metavar="MM",
                    help="with --criterion force|singularity or --weights: every stroke stays "
                         "at least MM mm inside its limits (default 1)")
@@ -73,7 +76,7 @@ def register(sub) -> None:
 
 def _weights(text: str) -> dict[str, float]:
     """argparse type of --weights: ``name=w`` pairs separated by commas."""
-    from ..redundancy.criteria import CRITERIA
+    from ..redundancy.criteria import WEIGHT_KEYS
 
     out: dict[str, float] = {}
     for item in text.split(","):
@@ -83,10 +86,10 @@ def _weights(text: str) -> dict[str, float]:
             w = float(value)
         except ValueError:
             w = math.nan
-        if not sep or name not in CRITERIA or not math.isfinite(w) or w < 0 or name in out:
+        if not sep or name not in WEIGHT_KEYS or not math.isfinite(w) or w < 0 or name in out:
             raise argparse.ArgumentTypeError(
                 f"{item!r}: give NAME=W pairs separated by commas, NAME one of "
-                f"{', '.join(CRITERIA)} (each once), W a finite number >= 0, e.g. "
+                f"{', '.join(WEIGHT_KEYS)} (each once), W a finite number >= 0, e.g. "
                 "force=1,joint-limits=0.5")
         out[name] = w
     if not any(out.values()):

@@ -11,9 +11,12 @@ over the whole trajectory:
   ``(x_k, y_k, theta(t_k))`` to the strokes, ``vgt_red_motion`` gives their rates and the
   inverse-dynamics force ``F = M(q) qdd + C(q, qd)`` of Eq. 18 along the desired motion);
 * the constraints are the strokes at every sample, ``s_min + margin <= q_k <= s_max - margin``,
-  and the ends as the path's: where the path is at rest at an end (t = 0 or t = T, v = 0), so
-  is the orientation (theta_dot = 0), and where it does not accelerate there either (a = 0),
-  neither does the orientation (theta_ddot = 0): the robot starts and stops as the path does;
+  and the ends as the path's are today: theta, theta_dot, theta_ddot at t = 0 and t = T are
+  Eq. 19's there (``ends="eq19"``, the default), so the resolution starts and stops as the path
+  does (at rest where it rests) and joins what comes before and after as Eq. 19's does. (With
+  the ends left free, ``ends="rest"``, the force criterion of case 2 swings the orientation at
+  the start, theta_ddot about 14 rad/s^2 against Eq. 19's 0.08, for a little less friction:
+  optimal for the criterion, not a motion one wants.)
 * the cost is a weighted sum of normalised criteria (each divided by its value at Eq. 19's
   solution, so weights are dimensionless and 1 means "as much as Eq. 19 has"):
 
@@ -21,7 +24,8 @@ over the whole trajectory:
   - ``joint-limits``: the mean of Eq. 19's Phi(q_k) (Eq. 19 integrated along the path);
   - ``singularity``: the largest det J(q_k) along the path (J = d(x, y, theta)/dq grows
     without bound at a parallel singularity, so keeping it small keeps away from one),
-    written with an epigraph variable s, ``det J_k <= s``.
+    written with an epigraph variable s, ``det J_k <= s``;
+  - ``smoothness``: the mean of theta_ddot^2 (a regulariser, :data:`CRITERION_WEIGHTS`).
 
 IPOPT solves it with the generated one-point functions mapped over the samples
 (``vgt_red_force_jac``: F and dF/du, the gradient and a Gauss-Newton Hessian of |F|^2;
@@ -53,12 +57,19 @@ from .methods import resolve
 from .resolver import _batch
 
 CRITERIA = ("joint-limits", "force", "singularity")
-#: The weights of each named criterion (``singularity``: a 1e-3 force weight breaks the ties of
-#: the min-max, whose cost sees only the worst sample).
+#: What a weight can be put on: the criteria and ``smoothness``, the mean theta_ddot^2.
+WEIGHT_KEYS = (*CRITERIA, "smoothness")
+ENDS = ("eq19", "rest")
+#: The weights of each named criterion. A 1 % weight on the smoothness (mean theta_ddot^2, as
+#: a fraction of Eq. 19's) keeps the orientation from swinging where the criterion does not
+#: care: the inertial force is a tenth of the friction, so without it the force criterion of
+#: case 2 turns the plate at up to 3.3 rad/s^2 in its first knot interval (Eq. 19: 0.45) for
+#: 0.08 % of RMS force; with it, 1.0 rad/s^2. ``singularity``: a 1e-3 force weight also breaks
+#: the ties of the min-max, whose cost sees only the worst sample.
 CRITERION_WEIGHTS = {
     "joint-limits": {"joint-limits": 1.0},
-    "force": {"force": 1.0},
-    "singularity": {"singularity": 1.0, "force": 1e-3},
+    "force": {"force": 1.0, "smoothness": 0.01},
+    "singularity": {"singularity": 1.0, "force": 1e-3, "smoothness": 0.01},
 }
 MARGIN = 1e-3  #: default stroke margin of the spline criteria [m]
 KNOT_STEP = 0.05  #: default knot step of the orientation spline [s]
@@ -76,7 +87,7 @@ def check_weights(weights: Mapping[str, float]) -> dict[str, float]:
                                 f"{weights!r}")
     out = {}
     for k, v in weights.items():
-        check_choice(k, CRITERIA, "a weight's criterion")
+        check_choice(k, WEIGHT_KEYS, "a weight's criterion")
         out[k] = as_float(v, f"weight of {k}", nonnegative=True)
     if not any(out.values()):
         raise InvalidInputError("weights are all zero: give at least one criterion a weight > 0")
@@ -115,7 +126,7 @@ class _Problem:
     """The NLP of one trajectory and one set of weights (see the module docstring)."""
 
     def __init__(self, model: Model, data: Data, t, p, v, a, weights, margin, knot_step,
-                 ref: Resolution):
+                 ref: Resolution, ends: str):
         self.model, self.data = model, data
         self.t, self.p, self.v, self.a = t, p, v, a
         self.w = weights
@@ -131,12 +142,17 @@ class _Problem:
         F0 = model.inverse_dynamics(ref.q, ref.qd, ref.qdd, data=data)
         self.norm = {"force": float((F0 ** 2).sum(axis=1).mean()),
                      "joint-limits": float(ref.cost.mean()),
-                     "singularity": float(self.det(ref.theta).max())}
-        # the ends as the path's: theta_dot = 0 where the path is at rest (v = 0), and also
-        # theta_ddot = 0 where it does not accelerate either; (sample, derivative order) pairs
-        self.rest = [(k, j) for k in (0, n - 1) for j, cond in
-                     ((1, np.abs(v[k]).max() <= REST_TOL),
-                      (2, max(np.abs(v[k]).max(), np.abs(a[k]).max()) <= REST_TOL)) if cond]
+                     "singularity": float(self.det(ref.theta).max()),
+                     "smoothness": max(float((ref.theta_dd ** 2).mean()), 1e-12)}
+        # the ends: (sample, derivative order, value) of theta that are fixed
+        if ends == "eq19":  # Eq. 19's orientation and its rates at both ends
+            self.ends = [(k, j, float(x[k])) for k in (0, n - 1)
+                         for j, x in enumerate((ref.theta, ref.theta_d, ref.theta_dd))]
+        else:  # "rest": theta_dot = 0 where the path rests (v = 0), theta_ddot = 0 also
+            # where it does not accelerate (a = 0)
+            self.ends = [(k, j, 0.0) for k in (0, n - 1) for j, cond in
+                         ((1, np.abs(v[k]).max() <= REST_TOL),
+                          (2, max(np.abs(v[k]).max(), np.abs(a[k]).max()) <= REST_TOL)) if cond]
 
     def det(self, theta: FloatArray) -> FloatArray:
         return self.batch["vgt_red_det"](theta[:, None].copy(), self.p)[0][:, 0]
@@ -183,6 +199,11 @@ class _Problem:
             phi, gphi = self.f["vgt_red_gf"].map(n)(th.T, P)
             f_val = f_val + wj * ca.sum2(phi)
             grad = grad + ca.mtimes(b0.T, wj * gphi.T)
+        wq = w.get("smoothness", 0.0) / (nrm["smoothness"] * n)
+        thdd = ca.mtimes(b2, c)
+        if wq > 0:  # a quadratic in c: exact gradient and Hessian
+            f_val = f_val + wq * ca.sumsqr(thdd)
+            grad = grad + 2 * wq * ca.mtimes(b2.T, thdd)
         if sing:
             f_val = f_val + ws * x[nc]
         g_parts, jac_parts, lbg, ubg = [], [], [], []
@@ -199,12 +220,12 @@ class _Problem:
             jac_parts.append(ca.mtimes(ca.diag(ddet.T), b0))
             lbg.append(np.full(n, -np.inf))
             ubg.append(np.zeros(n))
-        for k, j in self.rest:
-            bj = (b1, b2)[j - 1]
+        for k, j, value in self.ends:
+            bj = (b0, b1, b2)[j]
             g_parts.append(ca.mtimes(bj[k, :], c))
             jac_parts.append(bj[k, :])
-            lbg.append(np.zeros(1))
-            ubg.append(np.zeros(1))
+            lbg.append(np.full(1, value))
+            ubg.append(np.full(1, value))
         g = ca.vertcat(*g_parts)
         jac = ca.vertcat(*jac_parts)
         if sing:
@@ -222,6 +243,8 @@ class _Problem:
         if sing:
             h_th = h_th + lam_g[3 * n:4 * n].T * d2det
         hess = ca.mtimes(b0.T, ca.mtimes(ca.diag(h_th.T), b0))
+        if wq > 0:
+            hess = hess + 2 * wq * lam_f * ca.mtimes(b2.T, b2)
         for a_i in terms_h:
             hess = hess + 2 * wf * lam_f * ca.mtimes(a_i.T, a_i)
         if sing:
@@ -246,7 +269,7 @@ def resolve_criteria(model: Model, t: ArrayLike, p: ArrayLike, v: ArrayLike, a: 
                      criterion: str = "joint-limits", weights: Mapping[str, float] | None = None,
                      margin: float = MARGIN, knot_step: float = KNOT_STEP,
                      min_margin: float | None = None, warm: Resolution | None = None,
-                     data: Data | None = None) -> Resolution:
+                     ends: str = "eq19", data: Data | None = None) -> Resolution:
     """Resolve the redundancy of a planar task along the whole trajectory by a criterion.
 
     Args:
@@ -261,8 +284,13 @@ def resolve_criteria(model: Model, t: ArrayLike, p: ArrayLike, v: ArrayLike, a: 
         margin: every stroke stays at least this far inside its limits [m] (default 1 mm).
         knot_step: knot step of the C2 orientation spline [s] (default 0.05).
         min_margin: the same as ``margin`` (an alias the Pareto sweep reads better with).
-        warm: Eq. 19's Resolution of the same task, if the caller has it (the warm start
-            and the normalisers); computed otherwise.
+        warm: Eq. 19's Resolution of the same task, if the caller has it (the warm start,
+            the normalisers and the ends); computed otherwise.
+        ends: ``"eq19"`` (default): theta, theta_dot and theta_ddot at both ends are Eq. 19's
+            there, so the resolution joins what comes before and after as Eq. 19's does (and
+            starts at rest where the path does); ``"rest"``: only theta_dot = 0 where the
+            path is at rest at an end (and theta_ddot = 0 where it does not accelerate there
+            either), the orientation otherwise free at the ends.
         data: the :class:`~vgt_sym.data.Data` to evaluate in.
 
     Returns:
@@ -279,6 +307,7 @@ def resolve_criteria(model: Model, t: ArrayLike, p: ArrayLike, v: ArrayLike, a: 
     tic = time.perf_counter()
     data = data_for(model, data)
     check_choice(criterion, CRITERIA, "criterion")
+    check_choice(ends, ENDS, "ends")
     t = as_times(t, "t", min_samples=4)
     n = t.shape[0]
     p, v, a = (as_array(x, (n, 2), name) for x, name in ((p, "p"), (v, "v"), (a, "a")))
@@ -292,7 +321,7 @@ def resolve_criteria(model: Model, t: ArrayLike, p: ArrayLike, v: ArrayLike, a: 
     ref = warm if warm is not None else resolve(model, t, p, v, a, data=data)
     if len(ref) != n or not np.array_equal(ref.t, t):
         raise InvalidInputError("warm is the resolution of another trajectory")
-    prob = _Problem(model, data, t, p, v, a, w, margin, knot_step, ref)
+    prob = _Problem(model, data, t, p, v, a, w, margin, knot_step, ref, ends)
     c0 = prob.fit(ref.theta)
     x0 = c0 if "singularity" not in w or w["singularity"] == 0 else np.r_[
         c0, prob.det(prob.B[0] @ c0).max()]
@@ -311,7 +340,7 @@ def resolve_criteria(model: Model, t: ArrayLike, p: ArrayLike, v: ArrayLike, a: 
     res = _result(prob, c, criterion if weights is None else "weights")
     stats = {"ipopt_status": status, "ipopt_iterations": int(st["iter_count"]),
              "weights": w, "margin_m": margin, "knot_step_s": knot_step,
-             "n_controls": prob.nc, "rest_ends": prob.rest, "normalisers": prob.norm,
+             "n_controls": prob.nc, "ends": ends, "fixed_ends": prob.ends, "normalisers": prob.norm,
              "timings": {"eq19": t_build - tic if warm is None else 0.0,
                          "build": t_solve - t_build, "ipopt": t_done - t_solve,
                          "total": time.perf_counter() - tic}}

@@ -209,13 +209,16 @@ def _criteria(model: Model, case: str, dt: float, full: bool) -> dict:
 
 
 def compute(model: Model, *, full: bool = False,
-            progress: Callable[[str], object] | None = None) -> dict:
+            progress: Callable[[str], object] | None = None,
+            cases: tuple[str, ...] = CASES) -> dict:
     """The study (module docstring). Quick form: the NLPs at 10 ms samples, the GA split on
-    case 2 only; ``full``: the NLPs at 1 ms, the GA split (ga-oracle, ga-causal) on both."""
+    case 2 only; ``full``: the NLPs at 1 ms, the GA split (ga-oracle, ga-causal) on both.
+    ``cases``: a subset of :data:`CASES` (a smaller study for tests; :func:`section` and
+    :func:`figures` need both)."""
     say = progress or (lambda _msg: None)
     tic = time.perf_counter()
     out: dict = {"full": full, "cases": {}}
-    for case in CASES:
+    for case in cases:
         res_case: dict = {}
         task = trajectories.CASES[case](1e-3)
         eq19 = redundancy.resolve_trajectory(model, task)
