@@ -16,7 +16,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-SUITES = ["model", "redundancy", "control"]
+SUITES = ["model", "redundancy", "criteria", "control"]
 
 
 def main(argv: list[str]) -> int:

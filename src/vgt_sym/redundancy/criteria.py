@@ -24,7 +24,8 @@ over the whole trajectory:
   - ``joint-limits``: the mean of Eq. 19's Phi(q_k) (Eq. 19 integrated along the path);
   - ``singularity``: the largest det J(q_k) along the path (J = d(x, y, theta)/dq grows
     without bound at a parallel singularity, so keeping it small keeps away from one),
-    written with an epigraph variable s, ``det J_k <= s``;
+    written with an epigraph variable s, ``det J_k <= s`` (at every :data:`DET_STRIDE`-th
+    sample; the metric reported is over all of them);
   - ``smoothness``: the mean of theta_ddot^2 (a regulariser, :data:`CRITERION_WEIGHTS`).
 
 IPOPT solves it with the generated one-point functions mapped over the samples
@@ -42,6 +43,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
+from types import MappingProxyType
 
 import casadi as ca
 import numpy as np
@@ -66,14 +68,18 @@ ENDS = ("eq19", "rest")
 #: case 2 turns the plate at up to 3.3 rad/s^2 in its first knot interval (Eq. 19: 0.45) for
 #: 0.08 % of RMS force; with it, 1.0 rad/s^2. ``singularity``: a 1e-3 force weight also breaks
 #: the ties of the min-max, whose cost sees only the worst sample.
-CRITERION_WEIGHTS = {
-    "joint-limits": {"joint-limits": 1.0},
-    "force": {"force": 1.0, "smoothness": 0.01},
-    "singularity": {"singularity": 1.0, "force": 1e-3, "smoothness": 0.01},
-}
+CRITERION_WEIGHTS = MappingProxyType({
+    "joint-limits": MappingProxyType({"joint-limits": 1.0}),
+    "force": MappingProxyType({"force": 1.0, "smoothness": 0.01}),
+    "singularity": MappingProxyType({"singularity": 1.0, "force": 1e-3, "smoothness": 0.01}),
+})
 MARGIN = 1e-3  #: default stroke margin of the spline criteria [m]
 KNOT_STEP = 0.05  #: default knot step of the orientation spline [s]
 IPOPT_TOL = 1e-8
+#: det J is bounded at every DET_STRIDE-th sample (and the last): one dense column of the
+#: epigraph variable over all N samples makes IPOPT's linear algebra several times slower, and
+#: det J varies over hundreds of samples (the reported max is over every sample).
+DET_STRIDE = 10
 REST_TOL = 1e-12  #: |v|, |a| below this at an end: the path rests there
 PATH_TOL = 1e-9  #: |fk(q) - p| accepted [m]
 FUNCTIONS = ("vgt_red_motion", "vgt_red_force_jac", "vgt_red_det", "vgt_red_gf", "vgt_red_h",
@@ -214,12 +220,16 @@ class _Problem:
             jac_parts.append(ca.mtimes(ca.diag(dq[i, :].T), b0))
             lbg.append(np.full(n, par.s_min[i] + self.margin))
             ubg.append(np.full(n, par.s_max[i] - self.margin))
-        if sing:
-            det, ddet, d2det = self.f["vgt_red_det"].map(n)(th.T, P)
+        if sing:  # det J_k <= s at every DET_STRIDE-th sample (and the last)
+            ks = np.unique(np.r_[np.arange(0, n, DET_STRIDE), n - 1])
+            nd = len(ks)
+            b0s = _dm(self.B[0][ks])
+            th_s = ca.mtimes(b0s, c)
+            det, ddet, d2det = self.f["vgt_red_det"].map(nd)(th_s.T, P[:, ks.tolist()])
             g_parts.append(det.T - x[nc])
-            jac_parts.append(ca.mtimes(ca.diag(ddet.T), b0))
-            lbg.append(np.full(n, -np.inf))
-            ubg.append(np.zeros(n))
+            jac_parts.append(ca.mtimes(ca.diag(ddet.T), b0s))
+            lbg.append(np.full(nd, -np.inf))
+            ubg.append(np.zeros(nd))
         for k, j, value in self.ends:
             bj = (b0, b1, b2)[j]
             g_parts.append(ca.mtimes(bj[k, :], c))
@@ -230,7 +240,7 @@ class _Problem:
         jac = ca.vertcat(*jac_parts)
         if sing:
             col = np.zeros(jac.shape[0])
-            col[3 * n:4 * n] = -1.0
+            col[3 * n:3 * n + nd] = -1.0
             jac = ca.horzcat(jac, ca.DM(col))
             grad = ca.vertcat(grad, ws)
         ng = jac.shape[0]
@@ -240,9 +250,10 @@ class _Problem:
         # in theta only, Eq. 19's and the strokes' curvature (vgt_red_h) and det J's.
         lam3 = ca.reshape(lam_g[:3 * n], n, 3).T
         h_th = self.f["vgt_red_h"].map(n)(th.T, P, lam_f * wj, lam3)  # 1 x N
-        if sing:
-            h_th = h_th + lam_g[3 * n:4 * n].T * d2det
         hess = ca.mtimes(b0.T, ca.mtimes(ca.diag(h_th.T), b0))
+        if sing:
+            h_det = lam_g[3 * n:3 * n + nd] * d2det.T
+            hess = hess + ca.mtimes(b0s.T, ca.mtimes(ca.diag(h_det), b0s))
         if wq > 0:
             hess = hess + 2 * wq * lam_f * ca.mtimes(b2.T, b2)
         for a_i in terms_h:
