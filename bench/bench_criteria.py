@@ -38,7 +38,8 @@ def run() -> list[str]:
             fm = force_metrics(model, r)
             out.append(line(f"{case} (N={len(task)}), --criterion {label}" if w is None else
                             f"{case} (N={len(task)}), --weights {label}", f"{wall:.2f} s",
-                            f"cpu {cpu:.2f} s, {r.stats['ipopt_iterations']} it, RMS F {fm['rms_force_N']:.4f} N "
+                            f"cpu {cpu:.2f} s, {r.stats['ipopt_iterations']} it, RMS F "
+                            f"{fm['rms_force_N']:.4f} N "
                             f"({100 * (fm['rms_force_N'] / f19['rms_force_N'] - 1):+.2f} % vs "
                             f"Eq. 19), max det J {fm['max_det_j']:.3f}"))
     out.append(line("goal: each whole-trajectory NLP in at most 10 s",
