@@ -22,6 +22,8 @@ of 2 dt so that the samples after it are exactly the case's samples.
 
 from __future__ import annotations
 
+from types import MappingProxyType
+
 import numpy as np
 
 from . import trajectories
@@ -29,8 +31,9 @@ from .errors import InvalidInputError
 from .validate import as_float
 
 #: The cases whose time law is known in closed form: (evaluator, duration [s]).
-CASE_EVAL = {"case1": (trajectories.case1_eval, trajectories.CASE1_DURATION),
-             "case2": (trajectories.case2_eval, trajectories.CASE2_DURATION)}
+CASE_EVAL = MappingProxyType({
+    "case1": (trajectories.case1_eval, trajectories.CASE1_DURATION),
+    "case2": (trajectories.case2_eval, trajectories.CASE2_DURATION)})
 
 
 def time_warp(t: np.ndarray, blend: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
