@@ -46,16 +46,15 @@ from ..model import Model
 from ..redundancy.criteria import force_metrics, resolve_criteria_trajectory
 
 CASES = ("case1", "case2")
-#: The closed-loop remedies of the start: (label, run_case keywords). A force-limit remedy
-#: (issue 11, another helper's part) joins here as ("force limit 20 N", {"force_limit": 20.0})
-#: once run_case takes it.
-REMEDIES = (
-    ("paper's start, fixed gains", {"controller": "fixed"}),
-    ("blend 0.2 s, fixed gains", {"controller": "fixed", "blend": 0.2}),
-    ("blend 0.5 s, fixed gains", {"controller": "fixed", "blend": 0.5}),
-    ("paper's start, LQR (r = 1)", {"controller": "lqr"}),
-    ("paper's start, LQR (r = 100)", {"controller": "lqr", "lqr": {"r": 100.0}}),
-    ("blend 0.2 s, LQR (r = 1)", {"controller": "lqr", "blend": 0.2}),
+#: The closed-loop remedies of the start. A force-limit remedy (issue 11, another helper's
+#: part) joins here (a force_limit column, passed to run_case) once run_case takes one.
+REMEDIES = (  # (label, controller, blend [s], LQR weights as (name, value) pairs)
+    ("paper's start, fixed gains", "fixed", 0.0, None),
+    ("blend 0.2 s, fixed gains", "fixed", 0.2, None),
+    ("blend 0.5 s, fixed gains", "fixed", 0.5, None),
+    ("paper's start, LQR (r = 1)", "lqr", 0.0, None),
+    ("paper's start, LQR (r = 100)", "lqr", 0.0, (("r", 100.0),)),
+    ("blend 0.2 s, LQR (r = 1)", "lqr", 0.2, None),
 )
 PARETO_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)  # of Eq. 19's own smallest margin (full)
 PARETO_QUICK = (0.0, 0.5, 1.0)
@@ -244,8 +243,9 @@ def compute(model: Model, *, full: bool = False,
         res_case["criteria"] = _criteria(model, case, 1e-3 if full else QUICK_DT, full)
         say(f"forces: {case} start remedies")
         rem = []
-        for label, kw in REMEDIES:
-            r = run_case(model, case, **kw)
+        for label, ctl, blend, lqr in REMEDIES:
+            r = run_case(model, case, ctl, blend=blend,
+                         lqr=dict(lqr) if lqr is not None else None)
             f = np.asarray(r.sim.F)
             rem.append({"remedy": label, **_norm_stats(f),
                         "peak_after_01s_N": float(np.abs(f[100:]).max()),
