@@ -29,7 +29,7 @@ parallel singularity); joint-limits: Eq. 19, the default (without --weights exac
 vgt-sym resolve gives without --criterion). --weights force=1,joint-limits=0.5,singularity=0:
 a weighted sum of the criteria, each divided by its value at Eq. 19's solution (also
 smoothness, the mean theta_ddot^2; --criterion force is force=1,smoothness=0.01). The ends
-keep Eq. 19's orientation and rates. With
+keep Eq. 19's orientation and rates (--ends rest: free, at rest where the path rests). With
 --criterion or --weights the files get the columns F1..F3 (N), the force of the desired
 motion; every run prints (and --json holds) max_force_N, rms_force_N, min_margin_mm and
 max_det_j.
@@ -69,6 +69,11 @@ def register(sub) -> None:
                         "at least MM mm inside its limits (default 1)")
     p.add_argument("--knot-step", type=_positive("--knot-step"), default=0.05,
                    metavar="SECONDS", help="knot step of the spline theta(t) (default 0.05)")
+    p.add_argument("--ends", choices=["eq19", "rest"], default="eq19",
+                   help="with --criterion force|singularity or --weights: eq19 (default): "
+                        "theta and its rates at both ends are Eq. 19's; rest: free, except "
+                        "theta_dot = 0 where the path rests (theta_ddot = 0 where it does not "
+                        "accelerate either)")
     p.add_argument("--format", choices=list(FORMATS), default="csv",
                    help="file format written into --out: csv (default), npz or both")
     p.set_defaults(func=run)
@@ -148,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
     if spline:
         r = resolve_criteria_trajectory(model, path, criterion=args.criterion or "force",
                                         weights=args.weights, margin=args.margin * 1e-3,
-                                        knot_step=args.knot_step, warm=r)
+                                        knot_step=args.knot_step, ends=args.ends, warm=r)
     info = r.summary()
     forces = force_metrics(model, r)
     info.update(forces)

@@ -191,7 +191,7 @@ def _criteria(model: Model, case: str, dt: float, full: bool) -> dict:
     m19 = eq19.min_margin
     for frac in PARETO_FRACTIONS if full else PARETO_QUICK:
         r = resolve_criteria_trajectory(model, task, criterion="force", margin=frac * m19,
-                                        warm=eq19)
+                                        warm=eq19, ends="rest")
         pareto.append({"margin_bound_mm": frac * m19 * 1e3, **force_metrics(model, r)})
     idx = np.linspace(0, len(task) - 1, BOUND_SAMPLES).round().astype(int)
     bound = pointwise_lower_bound(model, task.p[idx], task.v[idx], task.a[idx])
@@ -342,14 +342,20 @@ def section(results: dict) -> str:
               f"{b2['rms_eq19_N']:.3f} N for Eq. 19 at the same samples; no sample goes below "
               f"its bound (smallest gap {min(b1['min_gap_N'], b2['min_gap_N']):.2e} N). "
               "The singularity criterion lowers the largest det J (farther from a parallel "
-              "singularity) at a small force cost. "
-              f"The Pareto front is nearly flat: keeping Eq. 19's own smallest margin costs "
-              f"{_front(cs, 'case1'):.2f} % (case 1) and {_front(cs, 'case2'):.2f} % (case 2) "
-              "of RMS force against no margin at all, so the force criterion need not give "
-              "up the strokes' margin (its solutions sit at the margin bound only because "
-              "the force barely depends on it).", "",
+              f"singularity) from {_row(cs, 'case1', 0)['max_det_j']:.3f} to "
+              f"{_row(cs, 'case1', 'singularity')['max_det_j']:.3f} rad/m (case 1) and from "
+              f"{_row(cs, 'case2', 0)['max_det_j']:.3f} to "
+              f"{_row(cs, 'case2', 'singularity')['max_det_j']:.3f} rad/m (case 2; over the "
+              "stroke box det J lies in [4.70, 10.58] rad/m), for "
+              f"{_change(cs, 'case1', 'singularity'):+.1f} % and "
+              f"{_change(cs, 'case2', 'singularity'):+.1f} % of RMS force. "
+              "The Pareto front is nearly flat: keeping Eq. 19's own smallest margin changes "
+              f"the least RMS force by {_front(cs, 'case1'):+.2f} % (case 1) and "
+              f"{_front(cs, 'case2'):+.2f} % (case 2) against no margin at all, so the force "
+              "criterion need not give up the strokes' margin.", "",
               "Pareto front (force criterion with the stroke margin as a constraint, from 0 to "
-              "Eq. 19's own smallest margin):", "",
+              "Eq. 19's own smallest margin, the orientation at the ends free (`ends=\"rest\"`: "
+              "case 1's smallest Eq. 19 margin is at its ends, which the default keeps)):", "",
               "| case | margin bound [mm] | min margin [mm] | RMS F [N] | max abs F [N] |",
               "|---|---|---|---|---|"]
     for case in CASES:
@@ -386,6 +392,15 @@ def section(results: dict) -> str:
 def _front(cs: dict, case: str) -> float:
     par = cs[case]["criteria"]["pareto"]
     return 100 * (par[-1]["rms_force_N"] / par[0]["rms_force_N"] - 1)
+
+
+def _row(cs: dict, case: str, which) -> dict:
+    rows = cs[case]["criteria"]["rows"]
+    return rows[which] if isinstance(which, int) else {r["criterion"]: r for r in rows}[which]
+
+
+def _change(cs: dict, case: str, crit: str) -> float:
+    return 100 * (_row(cs, case, crit)["rms_force_N"] / _row(cs, case, 0)["rms_force_N"] - 1)
 
 
 def _gain(cs: dict, case: str) -> float:
