@@ -80,6 +80,14 @@ IPOPT_TOL = 1e-8
 #: epigraph variable over all N samples makes IPOPT's linear algebra several times slower, and
 #: det J varies over hundreds of samples (the reported max is over every sample).
 DET_STRIDE = 10
+#: The strokes are bounded at every STROKE_STRIDE-th sample (and the last), STROKE_PAD further
+#: inside: between two bounded samples h = 5 ms apart a stroke can dip below their chord by at
+#: most max|qdd| h^2 / 8 (about 1.3 um at the cases' 0.42 m/s^2), less than half the pad. The
+#: margin is then checked at every sample; where it fails (or IPOPT fails), the NLP is solved
+#: again with every sample bounded and no pad. IPOPT's linear algebra grows with the
+#: constraints: this makes an NLP at 1 ms about twice as fast.
+STROKE_STRIDE = 5
+STROKE_PAD = 3e-6
 REST_TOL = 1e-12  #: |v|, |a| below this at an end: the path rests there
 PATH_TOL = 1e-9  #: |fk(q) - p| accepted [m]
 FUNCTIONS = ("vgt_red_motion", "vgt_red_force_jac", "vgt_red_det", "vgt_red_gf", "vgt_red_h",
@@ -163,6 +171,10 @@ class _Problem:
     def det(self, theta: FloatArray) -> FloatArray:
         return self.batch["vgt_red_det"](theta[:, None].copy(), self.p)[0][:, 0]
 
+    def u(self, c: FloatArray) -> FloatArray:
+        """(N, 3) theta, theta_dot, theta_ddot of the spline with control points c."""
+        return np.column_stack([b @ c for b in self.B])
+
     def fit(self, theta: FloatArray) -> FloatArray:
         """Least-squares control points of a spline through ``theta`` (with the rest ends)."""
         b0, b1, b2 = self.B
@@ -170,8 +182,10 @@ class _Problem:
         c = sps.linalg.spsolve(sps.csc_matrix(a), b0.T @ theta)
         return np.asarray(c)
 
-    def solver(self):
-        """IPOPT over the control points (and s, the det J bound, with a singularity weight)."""
+    def solver(self, stride: int = 1, pad: float = 0.0):
+        """IPOPT over the control points (and s, the det J bound, with a singularity weight);
+        the strokes bounded at every ``stride``-th sample (and the last), ``pad`` [m] further
+        inside (see :data:`STROKE_STRIDE`)."""
         n, nc, w, nrm = self.n, self.nc, self.w, self.norm
         b0, b1, b2 = (_dm(b) for b in self.B)
         sing = w.get("singularity", 0.0) > 0
@@ -213,13 +227,17 @@ class _Problem:
         if sing:
             f_val = f_val + ws * x[nc]
         g_parts, jac_parts, lbg, ubg = [], [], [], []
-        q, dq = self.f["vgt_red_jg"].map(n)(th.T, P)  # 3 x N each
+        kq = np.unique(np.r_[np.arange(0, n, stride), n - 1])
+        nq = len(kq)
+        b0q = _dm(self.B[0][kq])
+        th_q = ca.mtimes(b0q, c)
+        q, dq = self.f["vgt_red_jg"].map(nq)(th_q.T, P[:, kq.tolist()])  # 3 x nq each
         par = self.model.params
         for i in range(3):
             g_parts.append(q[i, :].T)
-            jac_parts.append(ca.mtimes(ca.diag(dq[i, :].T), b0))
-            lbg.append(np.full(n, par.s_min[i] + self.margin))
-            ubg.append(np.full(n, par.s_max[i] - self.margin))
+            jac_parts.append(ca.mtimes(ca.diag(dq[i, :].T), b0q))
+            lbg.append(np.full(nq, par.s_min[i] + self.margin + pad))
+            ubg.append(np.full(nq, par.s_max[i] - self.margin - pad))
         if sing:  # det J_k <= s at every DET_STRIDE-th sample (and the last)
             ks = np.unique(np.r_[np.arange(0, n, DET_STRIDE), n - 1])
             nd = len(ks)
@@ -240,7 +258,7 @@ class _Problem:
         jac = ca.vertcat(*jac_parts)
         if sing:
             col = np.zeros(jac.shape[0])
-            col[3 * n:3 * n + nd] = -1.0
+            col[3 * nq:3 * nq + nd] = -1.0
             jac = ca.horzcat(jac, ca.DM(col))
             grad = ca.vertcat(grad, ws)
         ng = jac.shape[0]
@@ -248,11 +266,14 @@ class _Problem:
         lam_g = ca.MX.sym("lam_g", ng)
         # Hessian of the Lagrangian: the force's Gauss-Newton term 2 wf sum_i A_i^T A_i plus,
         # in theta only, Eq. 19's and the strokes' curvature (vgt_red_h) and det J's.
-        lam3 = ca.reshape(lam_g[:3 * n], n, 3).T
-        h_th = self.f["vgt_red_h"].map(n)(th.T, P, lam_f * wj, lam3)  # 1 x N
-        hess = ca.mtimes(b0.T, ca.mtimes(ca.diag(h_th.T), b0))
+        lam3 = ca.reshape(lam_g[:3 * nq], nq, 3).T
+        h_q = self.f["vgt_red_h"].map(nq)(th_q.T, P[:, kq.tolist()], 0.0, lam3)  # 1 x nq
+        hess = ca.mtimes(b0q.T, ca.mtimes(ca.diag(h_q.T), b0q))
+        if wj > 0:
+            h_th = self.f["vgt_red_h"].map(n)(th.T, P, lam_f * wj, ca.DM.zeros(3, n))
+            hess = hess + ca.mtimes(b0.T, ca.mtimes(ca.diag(h_th.T), b0))
         if sing:
-            h_det = lam_g[3 * n:3 * n + nd] * d2det.T
+            h_det = lam_g[3 * nq:3 * nq + nd] * d2det.T
             hess = hess + ca.mtimes(b0s.T, ca.mtimes(ca.diag(h_det), b0s))
         if wq > 0:
             hess = hess + 2 * wq * lam_f * ca.mtimes(b2.T, b2)
@@ -337,19 +358,31 @@ def resolve_criteria(model: Model, t: ArrayLike, p: ArrayLike, v: ArrayLike, a: 
     x0 = c0 if "singularity" not in w or w["singularity"] == 0 else np.r_[
         c0, prob.det(prob.B[0] @ c0).max()]
     t_build = time.perf_counter()
-    solver, lbg, ubg = prob.solver()
+    solver, lbg, ubg = prob.solver(STROKE_STRIDE, STROKE_PAD)
     t_solve = time.perf_counter()
     sol = solver(x0=x0, lbg=lbg, ubg=ubg)
     st = solver.stats()
     status = st["return_status"]
+    strided = _ok(status)
+    if strided:  # the margin between the bounded samples
+        c = np.asarray(sol["x"]).ravel()[:prob.nc]
+        q = prob.batch["vgt_red_motion"](prob.u(c), p, v, a)[0]
+        strided = stroke_margin(model, q).min() >= margin - 1e-12
+        x0 = np.asarray(sol["x"]).ravel()
+    if not strided:  # every sample bounded, no pad
+        solver, lbg, ubg = prob.solver()
+        sol = solver(x0=x0, lbg=lbg, ubg=ubg)
+        st = solver.stats()
+        status = st["return_status"]
     t_done = time.perf_counter()
-    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+    if not _ok(status):
         raise SolverError(f"IPOPT did not solve the {criterion if weights is None else 'weighted'}"
                           f" resolution: {status} after {st['iter_count']} iterations (a "
                           f"smaller margin ({margin * 1e3:g} mm) or a larger knot step may help)")
     c = np.asarray(sol["x"]).ravel()[:prob.nc]
     res = _result(prob, c, criterion if weights is None else "weights")
     stats = {"ipopt_status": status, "ipopt_iterations": int(st["iter_count"]),
+             "stroke_stride": STROKE_STRIDE if strided else 1,
              "weights": w, "margin_m": margin, "knot_step_s": knot_step,
              "n_controls": prob.nc, "ends": ends, "fixed_ends": prob.ends, "normalisers": prob.norm,
              "timings": {"eq19": t_build - tic if warm is None else 0.0,
@@ -360,11 +393,14 @@ def resolve_criteria(model: Model, t: ArrayLike, p: ArrayLike, v: ArrayLike, a: 
     return res
 
 
+def _ok(status: str) -> bool:
+    return status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
 def _result(prob: _Problem, c: FloatArray, method: str) -> Resolution:
     model, t, p = prob.model, prob.t, prob.p
-    b0, b1, b2 = prob.B
-    theta, thd, thdd = b0 @ c, b1 @ c, b2 @ c
-    u = np.column_stack([theta, thd, thdd])
+    u = prob.u(c)
+    theta, thd, thdd = u.T
     q, qd, qdd, _ = prob.batch["vgt_red_motion"](u, p, prob.v, prob.a)
     mode = prob.batch["vgt_ik_mode"](np.column_stack([p, theta]))[0]
     margin = stroke_margin(model, q)
