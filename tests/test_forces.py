@@ -299,3 +299,17 @@ def test_study_quick_form_case1(model, tmp_path):
     paths = forces.figures(both, tmp_path)
     assert [p.name for p in paths] == ["forces_split.png", "forces_pareto.png"]
     assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_strided_stroke_bounds_fall_back_to_every_sample(model, monkeypatch):
+    # with every 50th sample bounded and no pad, case 2's active 1 mm margin is crossed between
+    # bounded samples: the check at every sample catches it and the NLP is solved again
+    task = trajectories.case2(DT)
+    eq19 = redundancy.resolve_trajectory(model, task)
+    ok = criteria.resolve_criteria_trajectory(model, task, criterion="force", warm=eq19)
+    assert ok.stats["stroke_stride"] == criteria.STROKE_STRIDE
+    monkeypatch.setattr(criteria, "STROKE_STRIDE", 50)
+    monkeypatch.setattr(criteria, "STROKE_PAD", 0.0)
+    r = criteria.resolve_criteria_trajectory(model, task, criterion="force", warm=eq19)
+    assert r.stats["stroke_stride"] == 1
+    assert redundancy.stroke_margin(model, r.q).min() >= criteria.MARGIN - 1e-9
