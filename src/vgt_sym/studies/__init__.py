@@ -11,3 +11,7 @@ Every study module has the same three functions, so the report and the CLI treat
 * ``figures(results, out_dir) -> list[pathlib.Path]``: its figures (matplotlib), written into
   ``out_dir``.
 """
+
+# No names of its own; an explicit empty __all__ also keeps pdoc (make api-docs) from listing
+# each study module twice (once under this package, once as its own module spec).
+__all__: tuple[str, ...] = ()
