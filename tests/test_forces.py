@@ -292,7 +292,7 @@ def test_study_quick_form_case1(model, tmp_path):
     loop = c["closed_loop"]["fixed"]
     assert loop["feedback"]["peak_N"] < 0.1 < loop["disturbance"]["peak_N"]  # starts at rest
     rem = {x["remedy"]: x for x in c["remedies"]}
-    assert rem["blend 0.5 s, fixed gains"]["duration_s"] == pytest.approx(6.25)
+    assert rem["blend 0.2 s, fixed gains"]["duration_s"] == pytest.approx(6.1)
     both = {"full": False, "cases": {"case1": c, "case2": c}}
     text = forces.section(both)
     assert text.startswith("### ") and f"{rows['force']['rms_force_N']:.4f}" in text

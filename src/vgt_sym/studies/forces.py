@@ -58,6 +58,7 @@ REMEDIES = (  # (label, controller, blend [s], LQR weights as (name, value) pair
 )
 PARETO_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)  # of Eq. 19's own smallest margin (full)
 PARETO_QUICK = (0.0, 0.5, 1.0)
+QUICK_REMEDIES = (0, 1, 3, 5)  # the rows of REMEDIES in the quick form (full: all)
 QUICK_DT = 0.01  # s: the NLPs' sample step in the quick form (full: 1 ms)
 BOUND_SAMPLES = 60  # samples of the per-sample lower bound (evenly spread)
 
@@ -243,7 +244,8 @@ def compute(model: Model, *, full: bool = False,
         res_case["criteria"] = _criteria(model, case, 1e-3 if full else QUICK_DT, full)
         say(f"forces: {case} start remedies")
         rem = []
-        for label, ctl, blend, lqr in REMEDIES:
+        chosen = REMEDIES if full else [REMEDIES[i] for i in QUICK_REMEDIES]
+        for label, ctl, blend, lqr in chosen:
             r = run_case(model, case, ctl, blend=blend,
                          lqr=dict(lqr) if lqr is not None else None)
             f = np.asarray(r.sim.F)
@@ -384,8 +386,10 @@ def section(results: dict) -> str:
               "Actuator force limits are a separate remedy (issue 11, another part); they are "
               "not in this table.", ""]
     if not results.get("full"):
-        lines += ["(Quick form: the NLPs at 10 ms samples and the GA split on case 2 only; "
-                  "`make studies` runs them at 1 ms with both GAs on both cases.)", ""]
+        lines += ["(Quick form: the NLPs at 10 ms samples, 3 points of the front, the GA split "
+                  "on case 2 only, 4 remedies; the full study (`compute(model, full=True)`) "
+                  "runs the NLPs at 1 ms, 5 front points, both GAs on both cases and all 6 "
+                  "remedies.)", ""]
     return "\n".join(lines)
 
 
