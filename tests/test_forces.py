@@ -194,6 +194,8 @@ def test_cli_resolve_default_file_is_todays(tmp_path, model):
     (["--weights", "force=0"], "every weight is 0"),
     (["--weights", "force=1", "--criterion", "force"], "not both"),
     (["--margin", "-1"], "--margin"),
+    (["--margin", "2"], "apply with --criterion force|singularity or --weights only"),
+    (["--criterion", "joint-limits", "--ends", "rest"], "apply with --criterion"),
 ])
 def test_cli_resolve_refuses_bad_criteria_arguments(argv, text):
     p = _cli("resolve", "case2", "--dt", "0.01", *argv)

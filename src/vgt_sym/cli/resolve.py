@@ -64,12 +64,12 @@ def register(sub) -> None:
                         "singularity, smoothness = mean theta_ddot^2; each normalised by its "
                         "Eq. 19 value), e.g. force=1,joint-limits=0.5 (--criterion force is "
                         "force=1,smoothness=0.01)")
-    p.add_argument("--margin", type=_nonnegative("--margin"), default=1.0, metavar="MM",
+    p.add_argument("--margin", type=_nonnegative("--margin"), default=None, metavar="MM",
                    help="with --criterion force|singularity or --weights: every stroke stays "
                         "at least MM mm inside its limits (default 1)")
-    p.add_argument("--knot-step", type=_positive("--knot-step"), default=0.05,
+    p.add_argument("--knot-step", type=_positive("--knot-step"), default=None,
                    metavar="SECONDS", help="knot step of the spline theta(t) (default 0.05)")
-    p.add_argument("--ends", choices=["eq19", "rest"], default="eq19",
+    p.add_argument("--ends", choices=["eq19", "rest"], default=None,
                    help="with --criterion force|singularity or --weights: eq19 (default): "
                         "theta and its rates at both ends are Eq. 19's; rest: free, except "
                         "theta_dot = 0 where the path rests (theta_ddot = 0 where it does not "
@@ -143,6 +143,12 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("give --criterion or --weights, not both (--weights force=1 is "
                          "--criterion force)")
     spline = args.weights is not None or args.criterion in ("force", "singularity")
+    given = [f for f, v in (("--margin", args.margin), ("--knot-step", args.knot_step),
+                            ("--ends", args.ends)) if v is not None]
+    if given and not spline:
+        raise UsageError(f"{', '.join(given)}: these shape the whole-trajectory NLP; they "
+                         "apply with --criterion force|singularity or --weights only (Eq. 19 "
+                         "resolves point by point)")
     model = options.load_model(args)
     if traj is None:
         path = CASES[args.case](dt)
@@ -152,8 +158,10 @@ def run(args: argparse.Namespace) -> int:
         r = resolve_trajectory(model, traj, method=args.method)
     if spline:
         r = resolve_criteria_trajectory(model, path, criterion=args.criterion or "force",
-                                        weights=args.weights, margin=args.margin * 1e-3,
-                                        knot_step=args.knot_step, ends=args.ends, warm=r)
+                                        weights=args.weights,
+                                        margin=(1.0 if args.margin is None else args.margin) * 1e-3,
+                                        knot_step=args.knot_step or 0.05,
+                                        ends=args.ends or "eq19", warm=r)
     info = r.summary()
     forces = force_metrics(model, r)
     info.update(forces)

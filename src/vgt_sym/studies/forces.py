@@ -385,6 +385,15 @@ def section(results: dict) -> str:
               "was part of the error. Its cost is time: the motion ends half the blend later. "
               "Actuator force limits are a separate remedy (issue 11, another part); they are "
               "not in this table.", ""]
+    lines += ["Every number here is recomputable from saved runs: `vgt-sym resolve CASE "
+              "[--dt 0.01] --criterion force|singularity --out DIR` (or no `--criterion` for "
+              "Eq. 19's, `--weights ...`, `--margin MM --ends rest` for a front point) writes "
+              "the resolution with the desired motion's force F1..F3 [N]: RMS = sqrt(mean("
+              "F1^2 + F2^2 + F3^2)), max = max |Fi|, the margin from s1..s3 and the stroke "
+              "limits; `vgt-sym run CASE [--controller lqr] [--blend S] --out DIR` writes the "
+              "applied forces F1..F3 and the error (the last row has no force); the split of "
+              "the applied force is the difference of two such runs (`closed_loop_split`: the "
+              "same run without the disturbance).", ""]
     if not results.get("full"):
         lines += ["(Quick form: the NLPs at 10 ms samples, 3 points of the front, the GA split "
                   "on case 2 only, 4 remedies; the full study (`compute(model, full=True)`) "
