@@ -29,7 +29,7 @@ from pathlib import Path
 from ..errors import InvalidInputError
 
 #: The study modules, in the report's order.
-STUDIES = ("controllers",)
+STUDIES = ("forces", "controllers")
 RESULTS_FORMAT = 1
 MAX_RESULTS_BYTES = 64 * 1024 * 1024
 
