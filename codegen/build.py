@@ -103,6 +103,7 @@ def build_functions(der: Derivation, geo: Geometry) -> list[FunctionSpec]:
 
     steps = closed_loop_steps(ca.Function("mc", [q, qd], [mass, bias]))
     from .parametric import parametric_specs  # here: it imports FunctionSpec (issue 10)
+    from .parametric_closed_loop import parametric_closed_loop_specs  # here: the same
     from .redundancy_functions import redundancy_specs  # here: it imports FunctionSpec
     from .user_functions import user_specs  # here: it imports FunctionSpec (issue 9)
 
@@ -167,6 +168,7 @@ def build_functions(der: Derivation, geo: Geometry) -> list[FunctionSpec]:
         *ga_functions.build(ca.Function("fk", [q], [pose]),
                             ca.Function("mc", [q, qd], [mass, bias]), steps),
         *parametric_specs(der),  # vgt_p_*: the same derivation, parameters as an input
+        *parametric_closed_loop_specs(der),  # vgt_p_cfc_step_*: controller and plant models
     ]
 
 

@@ -38,7 +38,7 @@ CODEGEN_DIR = Path(__file__).resolve().parent
 # The files whose content decides what generated/ holds (not numpy_forms.py, a reader of it).
 DERIVATION_SOURCES = ("geometry.py", "derive.py", "to_casadi.py", "build.py", "emit.py",
                       "redundancy_functions.py", "ga_functions.py",
-                      "user_functions.py", "parametric.py")
+                      "user_functions.py", "parametric.py", "parametric_closed_loop.py")
 
 
 def codegen_sha256() -> str:
@@ -256,9 +256,10 @@ def write_tree(
         f = spec.function
         if _is_mapped(f):
             batched.append(("map", f.map(f"{f.name()}_map", "serial", MAP_CHUNK, [], []), spec))
-        elif f.name().startswith("vgt_cfc_step_"):
-            # SIM_CHUNK closed-loop steps in one C loop (the state carried from step to step).
-            batched.append(("accumulated", f.mapaccum(f"{f.name()}_acc", SIM_CHUNK), spec))
+        elif _is_step(f):
+            # SIM_CHUNK closed-loop steps in one C loop (the state carried from step to step:
+            # x, and the encoder's reading qm of the parametric steps).
+            batched.append(("accumulated", _accumulated(f), spec))
     for _, g, _ in batched:
         cg.add(g)
     cwd = os.getcwd()
@@ -282,8 +283,7 @@ def write_tree(
                 "outputs": outs,
                 "serialized": ser,
                 **({"map": f"{f.name()}_map"} if _is_mapped(f) else {}),
-                **({"accumulated": f"{f.name()}_acc"}
-                   if f.name().startswith("vgt_cfc_step_") else {}),
+                **({"accumulated": f"{f.name()}_acc"} if _is_step(f) else {}),
                 **operation_counts(f),
             }
         )
@@ -337,3 +337,25 @@ def write_tree(
 def _is_mapped(f: ca.Function) -> bool:
     """A function of states (vector inputs only) gets a ``_map`` form; constants do not."""
     return f.n_in() > 0 and all(f.sparsity_in(i).size2() == 1 for i in range(f.n_in()))
+
+
+STEP_PREFIXES = ("vgt_cfc_step_", "vgt_p_cfc_step_")
+# The carried states of a step: input name -> output name (mapaccum's accumulated pairs).
+CARRIED = {"x": "x_next", "qm": "qm_next"}
+
+
+def _is_step(f: ca.Function) -> bool:
+    """A closed-loop step (baked or parametric): it gets a ``_acc`` C loop."""
+    return f.name().startswith(STEP_PREFIXES)
+
+
+def _accumulated(f: ca.Function) -> ca.Function:
+    """``<name>_acc``: SIM_CHUNK steps of ``f`` in one call, its carried states (CARRIED) fed
+    from one step to the next."""
+    ins = [f.name_in(i) for i in range(f.n_in())]
+    outs = [f.name_out(i) for i in range(f.n_out())]
+    acc_in = [ins.index(k) for k in CARRIED if k in ins]
+    acc_out = [outs.index(CARRIED[k]) for k in CARRIED if k in ins]
+    if acc_in == [0] and acc_out == [0]:
+        return f.mapaccum(f"{f.name()}_acc", SIM_CHUNK)  # the baked steps' form, as before
+    return f.mapaccum(f"{f.name()}_acc", SIM_CHUNK, acc_in, acc_out, {})

@@ -8,10 +8,12 @@ s1..3_max, c, then m, I, rho_c of bodies 2..8). The runtime binds ``p`` once
 
 The family holds the functions of one state behind the Model's methods (the kinematics, the
 passive rates, the Jacobian, M, C and the dynamics built on them), except the linearisation
-``vgt_forward_dynamics_jac`` (1.1 s of compile on its own); the closed-loop steps, the GA's
-prediction and the redundancy resolution's functions stay baked (their C is the largest and
-parametric forms would double the one-time compile). The stroke limits are in ``p`` for the
-order and for the runtime's stroke checks; no function here depends on them.
+``vgt_forward_dynamics_jac`` (1.1 s of compile on its own); the GA's prediction and the
+redundancy resolution's functions stay baked (their C is the largest and parametric forms would
+double the one-time compile). The closed-loop steps have their parametric form, with
+separate controller and plant parameters, in codegen/parametric_closed_loop.py. The stroke
+limits are in ``p`` for the order and for the runtime's stroke checks; no function here depends
+on them.
 """
 
 from __future__ import annotations

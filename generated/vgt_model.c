@@ -3,8 +3,9 @@
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
- *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py)
- *   sha256 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
+ *     parametric_closed_loop.py)
+ *   sha256 c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -110,8 +111,20 @@ extern "C" {
 #define casadi_f156 CASADI_PREFIX(f156)
 #define casadi_f157 CASADI_PREFIX(f157)
 #define casadi_f158 CASADI_PREFIX(f158)
+#define casadi_f159 CASADI_PREFIX(f159)
 #define casadi_f16 CASADI_PREFIX(f16)
+#define casadi_f160 CASADI_PREFIX(f160)
+#define casadi_f161 CASADI_PREFIX(f161)
+#define casadi_f162 CASADI_PREFIX(f162)
+#define casadi_f163 CASADI_PREFIX(f163)
+#define casadi_f164 CASADI_PREFIX(f164)
+#define casadi_f165 CASADI_PREFIX(f165)
+#define casadi_f166 CASADI_PREFIX(f166)
+#define casadi_f167 CASADI_PREFIX(f167)
+#define casadi_f168 CASADI_PREFIX(f168)
+#define casadi_f169 CASADI_PREFIX(f169)
 #define casadi_f17 CASADI_PREFIX(f17)
+#define casadi_f170 CASADI_PREFIX(f170)
 #define casadi_f18 CASADI_PREFIX(f18)
 #define casadi_f19 CASADI_PREFIX(f19)
 #define casadi_f2 CASADI_PREFIX(f2)
@@ -203,6 +216,7 @@ extern "C" {
 #define casadi_f98 CASADI_PREFIX(f98)
 #define casadi_f99 CASADI_PREFIX(f99)
 #define casadi_fabs CASADI_PREFIX(fabs)
+#define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_fmin CASADI_PREFIX(fmin)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
@@ -221,6 +235,7 @@ extern "C" {
 #define casadi_s21 CASADI_PREFIX(s21)
 #define casadi_s22 CASADI_PREFIX(s22)
 #define casadi_s23 CASADI_PREFIX(s23)
+#define casadi_s24 CASADI_PREFIX(s24)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
@@ -270,6 +285,15 @@ casadi_real casadi_fabs(casadi_real x) {
 #endif
 }
 
+casadi_real casadi_fmax(casadi_real x, casadi_real y) {
+/* Pre-c99 compatibility */
+#if __STDC_VERSION__ < 199901L
+  return x>y ? x : y;
+#else
+  return fmax(x, y);
+#endif
+}
+
 void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
   casadi_int i;
   if (y) {
@@ -314,6 +338,7 @@ static const casadi_int casadi_s20[3] = {6, 500, 1};
 static const casadi_int casadi_s21[3] = {6, 1024, 1};
 static const casadi_int casadi_s22[3] = {9, 1024, 1};
 static const casadi_int casadi_s23[3] = {30, 1024, 1};
+static const casadi_int casadi_s24[3] = {30, 500, 1};
 
 static const casadi_real casadi_zeros[30720] = 
   {0.};
@@ -330,9 +355,9 @@ static const casadi_real casadi_zeros[30720] =
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive:(q[3])->(phi[4]) */
@@ -465,9 +490,9 @@ CASADI_SYMBOL_EXPORT int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure:(q[3])->(cosines[2]) */
@@ -581,9 +606,9 @@ CASADI_SYMBOL_EXPORT int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk:(q[3])->(pose[3]) */
@@ -721,9 +746,9 @@ CASADI_SYMBOL_EXPORT int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik:(pose[3])->(q[3]) */
@@ -848,9 +873,9 @@ CASADI_SYMBOL_EXPORT int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode:(pose[3])->(signs[2]) */
@@ -964,9 +989,9 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost:(q[3])->(phi) */
@@ -1079,9 +1104,9 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid:(pose[3])->(out[2]) */
@@ -1256,9 +1281,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f:(theta,p[2])->(phi) */
@@ -1401,9 +1426,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g:(theta,p[2])->(q[3]) */
@@ -1532,9 +1557,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf:(theta,p[2])->(phi,g) */
@@ -1716,9 +1741,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg:(theta,p[2])->(q[3],dq_dtheta[3]) */
@@ -1873,9 +1898,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h:(theta,p[2],sigma,lam[3])->(hess) */
@@ -2115,9 +2140,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval:(theta,p[2])->(q[3],mode[2],phi,g,g_theta,dq_dtheta[3]) */
@@ -2382,9 +2407,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton:(theta,p[2],w[4],target)->(theta_new,residual) */
@@ -2972,9 +2997,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates:(theta,p[2],pd[2],pdd[2],w[4])->(q[3],qd[3],qdd[3],theta_d,theta_dd) */
@@ -3526,9 +3551,9 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual:(q[3],phi[4])->(residual[4]) */
@@ -3657,9 +3682,9 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates:(q[3])->(Jphi[4x3]) */
@@ -3852,9 +3877,9 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias:(q[3],qd[3])->(phib[4]) */
@@ -4108,9 +4133,9 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian:(q[3])->(J[3x3]) */
@@ -4304,9 +4329,9 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det:(q[3])->(detJ) */
@@ -4505,9 +4530,9 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix:(q[3])->(M[3x3]) */
@@ -5010,9 +5035,9 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_i
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias:(q[3],qd[3])->(C[3]) */
@@ -5584,9 +5609,9 @@ CASADI_SYMBOL_EXPORT int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc:(q[3],qd[3])->(M[3x3],C[3]) */
@@ -6418,9 +6443,9 @@ CASADI_SYMBOL_EXPORT int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics:(q[3],qd[3],F[3])->(qdd[3]) */
@@ -7304,9 +7329,9 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_inverse_dynamics:(q[3],qd[3],qdd[3])->(F[3]) */
@@ -8150,9 +8175,9 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_task_acc_bias:(q[3],qd[3])->(Jdot_qd[3]) */
@@ -8526,9 +8551,9 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_jac:(q[3],qd[3],F[3])->(dqdd_dq[3x3],dqdd_dqd[3x3],dqdd_dF[3x3]) */
@@ -13401,9 +13426,9 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg,
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy:(q[3],qd[3])->(T) */
@@ -13933,9 +13958,9 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler:(x[6],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
@@ -14940,9 +14965,9 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit:(x[6],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
@@ -15948,9 +15973,9 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_ar
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4:(x[6],ref[9],ref_next[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
@@ -18571,9 +18596,9 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_params:()->(params[30]) */
@@ -18716,9 +18741,9 @@ CASADI_SYMBOL_EXPORT int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* s
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_force:(x[6],ref[9],Kp[3x3],Kv[3x3])->(F[3]) */
@@ -19635,9 +19660,9 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_euler:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3],dt2) */
@@ -20307,9 +20332,9 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_semi_implicit:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3],dt2) */
@@ -20976,9 +21001,9 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_fitness:(KT[3x6],base[3],e[3],ed[3],dt2,target[2])->(error) */
@@ -21198,9 +21223,9 @@ CASADI_SYMBOL_EXPORT int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_task_error:(q[3],target[2])->(error) */
@@ -21349,9 +21374,9 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive:(q[3],p[30])->(phi[4]) */
@@ -21495,9 +21520,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_closure:(q[3],p[30])->(cosines[2]) */
@@ -21621,9 +21646,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_fk:(q[3],p[30])->(pose[3]) */
@@ -21769,9 +21794,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik:(pose[3],p[30])->(q[3]) */
@@ -21897,9 +21922,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_mode:(pose[3],p[30])->(signs[2]) */
@@ -22016,9 +22041,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_loop_residual:(q[3],phi[4],p[30])->(residual[4]) */
@@ -22155,9 +22180,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_rates:(q[3],p[30])->(Jphi[4x3]) */
@@ -22361,9 +22386,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_acc_bias:(q[3],qd[3],p[30])->(phib[4]) */
@@ -22626,9 +22651,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian:(q[3],p[30])->(J[3x3]) */
@@ -22832,9 +22857,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_det:(q[3],p[30])->(detJ) */
@@ -23043,9 +23068,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mass_matrix:(q[3],p[30])->(M[3x3]) */
@@ -23583,9 +23608,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_bias:(q[3],qd[3],p[30])->(C[3]) */
@@ -24175,9 +24200,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mc:(q[3],qd[3],p[30])->(M[3x3],C[3]) */
@@ -25041,9 +25066,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_forward_dynamics:(q[3],qd[3],F[3],p[30])->(qdd[3]) */
@@ -25958,9 +25983,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_inverse_dynamics:(q[3],qd[3],qdd[3],p[30])->(F[3]) */
@@ -26835,9 +26860,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_task_acc_bias:(q[3],qd[3],p[30])->(Jdot_qd[3]) */
@@ -27218,9 +27243,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_kinetic_energy:(q[3],qd[3],p[30])->(T) */
@@ -27763,8 +27788,10219 @@ CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, cas
   return 0;
 }
 
-/* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_euler: one step of computed force control with the controller's model p_ctrl on
+ *     the plant p_plant, euler integrator, the force of t_k held over the step, from the encoder's
+ *     view if enc > 0, forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x3       position gain matrix Kp [1/s^2]
+ *   Kv       3x3       velocity gain matrix Kv [1/s]
+ *   Fd       3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt       1x1       time step [s]
+ *   enc      1x1       encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x1       true state after dt [m, m/s]
+ *   qm_next  3x1       this step's encoder reading (q when enc = 0) [m]
+ *   F        3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 3922154 before CSE (as expression trees), 1586 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_euler_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_euler:(x[6],qm[3],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt,enc,F_max,p_ctrl[30],p_plant[30])->(x_next[6],qm_next[3],F[3]) */
+static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
+  casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165, a166, a167;
+  casadi_real a168, a169, a170, a171, a172;
+  a000=arg[0]? arg[0][0] : 0;
+  a001=arg[6]? arg[6][0] : 0;
+  a002=arg[0]? arg[0][3] : 0;
+  a003=(a001*a002);
+  a003=(a000+a003);
+  if (res[0]!=0) res[0][0]=a003;
+  a003=arg[0]? arg[0][1] : 0;
+  a004=arg[0]? arg[0][4] : 0;
+  a005=(a001*a004);
+  a005=(a003+a005);
+  if (res[0]!=0) res[0][1]=a005;
+  a005=arg[0]? arg[0][2] : 0;
+  a006=arg[0]? arg[0][5] : 0;
+  a007=(a001*a006);
+  a007=(a005+a007);
+  if (res[0]!=0) res[0][2]=a007;
+  a007=arg[10]? arg[10][10] : 0;
+  a008=2.5000000000000000e-01;
+  a009=casadi_sq(a005);
+  a010=casadi_sq(a003);
+  a010=(a009-a010);
+  a011=4.;
+  a012=arg[10]? arg[10][0] : 0;
+  a013=casadi_sq(a012);
+  a013=(a011*a013);
+  a010=(a010+a013);
+  a010=(a008*a010);
+  a013=(a012*a005);
+  a010=(a010/a013);
+  a010=acos(a010);
+  a013=sin(a010);
+  a014=(a005*a013);
+  a015=5.0000000000000000e-01;
+  a016=casadi_sq(a000);
+  a016=(a016+a009);
+  a009=-4.;
+  a017=arg[10]? arg[10][1] : 0;
+  a018=casadi_sq(a017);
+  a018=(a009*a018);
+  a016=(a016+a018);
+  a016=(a015*a016);
+  a018=(a000*a005);
+  a016=(a016/a018);
+  a016=acos(a016);
+  a018=(a016+a010);
+  a019=sin(a018);
+  a020=(a000*a019);
+  a020=(a014-a020);
+  a021=cos(a010);
+  a022=(a005*a021);
+  a023=cos(a018);
+  a024=(a000*a023);
+  a024=(a022-a024);
+  a020=atan2(a020,a024);
+  a024=(a010-a020);
+  a024=sin(a024);
+  a025=(a018-a020);
+  a026=sin(a025);
+  a027=(a000*a026);
+  a028=-2.;
+  a012=(a028*a012);
+  a012=(a012+a022);
+  a014=atan2(a014,a012);
+  a012=(a010-a014);
+  a029=sin(a012);
+  a027=(a027*a029);
+  a030=(a024/a027);
+  a031=casadi_sq(a030);
+  a032=(a007*a031);
+  a033=arg[10]? arg[10][13] : 0;
+  a034=(a033*a031);
+  a032=(a032+a034);
+  a034=arg[10]? arg[10][16] : 0;
+  a035=sin(a014);
+  a036=tan(a010);
+  a037=(a035*a036);
+  a038=cos(a014);
+  a037=(a037+a038);
+  a036=(a038*a036);
+  a036=(a035-a036);
+  a036=(a003*a036);
+  a037=(a037/a036);
+  a036=casadi_sq(a037);
+  a039=(a034*a036);
+  a032=(a032+a039);
+  a039=arg[10]? arg[10][19] : 0;
+  a040=(a039*a036);
+  a032=(a032+a040);
+  a040=arg[10]? arg[10][22] : 0;
+  a041=-1.;
+  a042=(a005*a029);
+  a042=(a041/a042);
+  a043=casadi_sq(a042);
+  a044=(a040*a043);
+  a032=(a032+a044);
+  a044=arg[10]? arg[10][25] : 0;
+  a045=(a044*a043);
+  a032=(a032+a045);
+  a045=arg[10]? arg[10][28] : 0;
+  a046=-5.0000000000000000e-01;
+  a016=sin(a016);
+  a047=(a046*a016);
+  a048=(a017*a026);
+  a049=(a048*a029);
+  a047=(a047/a049);
+  a050=casadi_sq(a047);
+  a050=(a045*a050);
+  a032=(a032+a050);
+  a050=arg[10]? arg[10][18] : 0;
+  a051=arg[10]? arg[10][20] : 0;
+  a051=(a003-a051);
+  a052=(a037*a051);
+  a053=(a052*a038);
+  a053=(a053+a035);
+  a054=casadi_sq(a053);
+  a054=(a050*a054);
+  a032=(a032+a054);
+  a052=(a052*a035);
+  a052=(a038-a052);
+  a054=casadi_sq(a052);
+  a054=(a050*a054);
+  a032=(a032+a054);
+  a054=arg[10]? arg[10][27] : 0;
+  a055=arg[10]? arg[10][29] : 0;
+  a056=(a047*a055);
+  a057=cos(a020);
+  a058=(a056*a057);
+  a059=(a030*a000);
+  a060=(a059*a023);
+  a058=(a058-a060);
+  a060=casadi_sq(a058);
+  a060=(a054*a060);
+  a032=(a032+a060);
+  a059=(a059*a019);
+  a060=sin(a020);
+  a056=(a056*a060);
+  a059=(a059-a056);
+  a056=casadi_sq(a059);
+  a056=(a054*a056);
+  a032=(a032+a056);
+  a056=arg[10]? arg[10][9] : 0;
+  a061=(a056*a031);
+  a062=arg[10]? arg[10][11] : 0;
+  a063=casadi_sq(a062);
+  a061=(a061*a063);
+  a064=casadi_sq(a023);
+  a065=(a061*a064);
+  a032=(a032+a065);
+  a065=casadi_sq(a019);
+  a061=(a061*a065);
+  a032=(a032+a061);
+  a061=arg[10]? arg[10][12] : 0;
+  a031=(a061*a031);
+  a066=arg[10]? arg[10][14] : 0;
+  a066=(a000-a066);
+  a067=casadi_sq(a066);
+  a031=(a031*a067);
+  a068=(a031*a064);
+  a032=(a032+a068);
+  a031=(a031*a065);
+  a032=(a032+a031);
+  a031=arg[10]? arg[10][15] : 0;
+  a036=(a031*a036);
+  a068=arg[10]? arg[10][17] : 0;
+  a069=casadi_sq(a068);
+  a036=(a036*a069);
+  a070=casadi_sq(a038);
+  a071=(a036*a070);
+  a032=(a032+a071);
+  a071=casadi_sq(a035);
+  a036=(a036*a071);
+  a032=(a032+a036);
+  a036=arg[10]? arg[10][21] : 0;
+  a072=(a036*a043);
+  a073=arg[10]? arg[10][23] : 0;
+  a074=casadi_sq(a073);
+  a072=(a072*a074);
+  a075=casadi_sq(a021);
+  a076=(a072*a075);
+  a032=(a032+a076);
+  a076=casadi_sq(a013);
+  a072=(a072*a076);
+  a032=(a032+a072);
+  a072=arg[10]? arg[10][24] : 0;
+  a043=(a072*a043);
+  a077=arg[10]? arg[10][26] : 0;
+  a077=(a005-a077);
+  a078=casadi_sq(a077);
+  a043=(a043*a078);
+  a078=(a043*a075);
+  a032=(a032+a078);
+  a043=(a043*a076);
+  a032=(a032+a043);
+  a020=(a014-a020);
+  a020=sin(a020);
+  a027=(a020/a027);
+  a043=casadi_sq(a027);
+  a078=(a007*a043);
+  a079=(a033*a043);
+  a078=(a078+a079);
+  a079=(a003*a029);
+  a080=(1./a079);
+  a080=casadi_sq(a080);
+  a081=(a034*a080);
+  a078=(a078+a081);
+  a081=(a039*a080);
+  a078=(a078+a081);
+  a010=(2.*a010);
+  a010=(a010-a014);
+  a010=cos(a010);
+  a010=(a038+a010);
+  a010=(a015*a010);
+  a022=(a022*a029);
+  a010=(a010/a022);
+  a022=casadi_sq(a010);
+  a081=(a040*a022);
+  a078=(a078+a081);
+  a081=(a044*a022);
+  a078=(a078+a081);
+  a018=(a018-a014);
+  a018=sin(a018);
+  a014=(a015*a018);
+  a014=(a014/a049);
+  a081=casadi_sq(a014);
+  a081=(a045*a081);
+  a078=(a078+a081);
+  a081=(a010*a077);
+  a082=(a081*a021);
+  a082=(a082+a013);
+  a083=casadi_sq(a082);
+  a083=(a072*a083);
+  a078=(a078+a083);
+  a081=(a081*a013);
+  a081=(a021-a081);
+  a083=casadi_sq(a081);
+  a083=(a072*a083);
+  a078=(a078+a083);
+  a083=(a027*a000);
+  a084=(a083*a023);
+  a085=(a014*a055);
+  a086=(a085*a057);
+  a084=(a084+a086);
+  a086=casadi_sq(a084);
+  a086=(a054*a086);
+  a078=(a078+a086);
+  a083=(a083*a019);
+  a085=(a085*a060);
+  a083=(a083+a085);
+  a085=casadi_sq(a083);
+  a085=(a054*a085);
+  a078=(a078+a085);
+  a085=(a056*a043);
+  a085=(a085*a063);
+  a086=(a085*a064);
+  a078=(a078+a086);
+  a085=(a085*a065);
+  a078=(a078+a085);
+  a043=(a061*a043);
+  a043=(a043*a067);
+  a085=(a043*a064);
+  a078=(a078+a085);
+  a043=(a043*a065);
+  a078=(a078+a043);
+  a043=(a031*a080);
+  a043=(a043*a069);
+  a085=(a043*a070);
+  a078=(a078+a085);
+  a043=(a043*a071);
+  a078=(a078+a043);
+  a080=(a050*a080);
+  a043=casadi_sq(a051);
+  a080=(a080*a043);
+  a043=(a080*a070);
+  a078=(a078+a043);
+  a080=(a080*a071);
+  a078=(a078+a080);
+  a022=(a036*a022);
+  a022=(a022*a074);
+  a080=(a022*a075);
+  a078=(a078+a080);
+  a022=(a022*a076);
+  a078=(a078+a022);
+  a022=(a032*a078);
+  a080=(a042*a010);
+  a043=(a080*a040);
+  a085=(a030*a027);
+  a086=(a085*a007);
+  a087=(a085*a033);
+  a086=(a086+a087);
+  a043=(a043-a086);
+  a086=(a080*a044);
+  a043=(a043+a086);
+  a086=(a037/a079);
+  a087=(a086*a034);
+  a043=(a043+a087);
+  a087=(a086*a039);
+  a043=(a043+a087);
+  a087=(a047*a014);
+  a087=(a087*a045);
+  a043=(a043+a087);
+  a058=(a054*a058);
+  a087=(a058*a084);
+  a043=(a043+a087);
+  a059=(a054*a059);
+  a087=(a059*a083);
+  a043=(a043-a087);
+  a087=(a085*a056);
+  a087=(a087*a063);
+  a088=(a087*a064);
+  a043=(a043-a088);
+  a087=(a087*a065);
+  a043=(a043-a087);
+  a085=(a085*a061);
+  a085=(a085*a067);
+  a067=(a085*a064);
+  a043=(a043-a067);
+  a085=(a085*a065);
+  a043=(a043-a085);
+  a080=(a080*a036);
+  a080=(a080*a074);
+  a075=(a080*a075);
+  a043=(a043+a075);
+  a080=(a080*a076);
+  a043=(a043+a080);
+  a080=(a042*a072);
+  a080=(a080*a077);
+  a076=(a080*a082);
+  a076=(a076*a021);
+  a043=(a043+a076);
+  a086=(a086*a031);
+  a086=(a086*a069);
+  a070=(a086*a070);
+  a043=(a043+a070);
+  a086=(a086*a071);
+  a043=(a043+a086);
+  a086=(a050/a079);
+  a086=(a086*a051);
+  a071=(a086*a053);
+  a071=(a071*a038);
+  a043=(a043+a071);
+  a071=(a080*a081);
+  a071=(a071*a013);
+  a043=(a043-a071);
+  a071=(a086*a052);
+  a071=(a071*a035);
+  a043=(a043-a071);
+  a071=casadi_sq(a043);
+  a022=(a022-a071);
+  a071=tan(a025);
+  a070=(a000*a071);
+  a069=(1./a070);
+  a069=casadi_sq(a069);
+  a076=(a007*a069);
+  a075=(a033*a069);
+  a076=(a076+a075);
+  a048=(a046/a048);
+  a075=casadi_sq(a048);
+  a075=(a045*a075);
+  a076=(a076+a075);
+  a075=(a066/a070);
+  a074=(a075*a023);
+  a074=(a074+a019);
+  a085=casadi_sq(a074);
+  a085=(a061*a085);
+  a076=(a076+a085);
+  a075=(a075*a019);
+  a075=(a023-a075);
+  a085=casadi_sq(a075);
+  a085=(a061*a085);
+  a076=(a076+a085);
+  a085=(a000/a070);
+  a067=(a085*a023);
+  a087=(a048*a055);
+  a088=(a087*a057);
+  a067=(a067+a088);
+  a067=(a067+a019);
+  a088=casadi_sq(a067);
+  a088=(a054*a088);
+  a076=(a076+a088);
+  a085=(a085*a019);
+  a087=(a087*a060);
+  a085=(a085+a087);
+  a085=(a023-a085);
+  a087=casadi_sq(a085);
+  a087=(a054*a087);
+  a076=(a076+a087);
+  a069=(a056*a069);
+  a069=(a069*a063);
+  a087=(a069*a064);
+  a076=(a076+a087);
+  a069=(a069*a065);
+  a076=(a076+a069);
+  a069=(a076*a022);
+  a087=(a048*a047);
+  a087=(a087*a045);
+  a088=(a030/a070);
+  a089=(a088*a007);
+  a090=(a088*a033);
+  a089=(a089+a090);
+  a087=(a087-a089);
+  a089=(a058*a067);
+  a087=(a087+a089);
+  a089=(a059*a085);
+  a087=(a087+a089);
+  a088=(a088*a056);
+  a088=(a088*a063);
+  a089=(a088*a064);
+  a087=(a087-a089);
+  a088=(a088*a065);
+  a087=(a087-a088);
+  a088=(a030*a061);
+  a088=(a088*a066);
+  a089=(a088*a074);
+  a089=(a089*a023);
+  a087=(a087-a089);
+  a089=(a088*a075);
+  a089=(a089*a019);
+  a087=(a087+a089);
+  a089=(a087*a078);
+  a090=(a027/a070);
+  a091=(a090*a007);
+  a092=(a090*a033);
+  a091=(a091+a092);
+  a092=(a048*a014);
+  a092=(a092*a045);
+  a091=(a091+a092);
+  a084=(a054*a084);
+  a092=(a084*a067);
+  a091=(a091+a092);
+  a083=(a054*a083);
+  a092=(a083*a085);
+  a091=(a091-a092);
+  a090=(a090*a056);
+  a090=(a090*a063);
+  a064=(a090*a064);
+  a091=(a091+a064);
+  a090=(a090*a065);
+  a091=(a091+a090);
+  a090=(a027*a061);
+  a090=(a090*a066);
+  a065=(a090*a074);
+  a065=(a065*a023);
+  a091=(a091+a065);
+  a065=(a090*a075);
+  a065=(a065*a019);
+  a091=(a091-a065);
+  a065=(a043*a091);
+  a065=(a089-a065);
+  a064=(a087*a065);
+  a069=(a069-a064);
+  a064=(a087*a043);
+  a063=(a032*a091);
+  a063=(a064-a063);
+  a092=(a091*a063);
+  a069=(a069+a092);
+  a022=(a022/a069);
+  a092=arg[9]? arg[9][10] : 0;
+  a093=0.;
+  a094=arg[7]? arg[7][0] : 0;
+  a093=(a093<a094);
+  a095=(a000/a094);
+  a095=(a095+a015);
+  a095=floor(a095);
+  a095=(a094*a095);
+  a095=(a093?a095:0);
+  a096=(!a093);
+  a097=(a096?a000:0);
+  a095=(a095+a097);
+  a097=casadi_sq(a095);
+  a098=(a005/a094);
+  a098=(a098+a015);
+  a098=floor(a098);
+  a098=(a094*a098);
+  a098=(a093?a098:0);
+  a099=(a096?a005:0);
+  a098=(a098+a099);
+  a099=casadi_sq(a098);
+  a097=(a097+a099);
+  a100=arg[9]? arg[9][1] : 0;
+  a101=casadi_sq(a100);
+  a009=(a009*a101);
+  a097=(a097+a009);
+  a097=(a015*a097);
+  a009=(a095*a098);
+  a097=(a097/a009);
+  a097=acos(a097);
+  a009=(a003/a094);
+  a009=(a009+a015);
+  a009=floor(a009);
+  a094=(a094*a009);
+  a094=(a093?a094:0);
+  a009=(a096?a003:0);
+  a094=(a094+a009);
+  a009=casadi_sq(a094);
+  a099=(a099-a009);
+  a009=arg[9]? arg[9][0] : 0;
+  a101=casadi_sq(a009);
+  a011=(a011*a101);
+  a099=(a099+a011);
+  a008=(a008*a099);
+  a099=(a009*a098);
+  a008=(a008/a099);
+  a008=acos(a008);
+  a099=(a097+a008);
+  a011=sin(a008);
+  a101=(a098*a011);
+  a102=sin(a099);
+  a103=(a095*a102);
+  a103=(a101-a103);
+  a104=cos(a008);
+  a105=(a098*a104);
+  a106=cos(a099);
+  a107=(a095*a106);
+  a107=(a105-a107);
+  a103=atan2(a103,a107);
+  a107=(a099-a103);
+  a108=tan(a107);
+  a109=(a095*a108);
+  a110=(1./a109);
+  a110=casadi_sq(a110);
+  a111=(a092*a110);
+  a112=arg[9]? arg[9][13] : 0;
+  a113=(a112*a110);
+  a111=(a111+a113);
+  a113=arg[9]? arg[9][28] : 0;
+  a114=sin(a107);
+  a115=(a100*a114);
+  a116=(a046/a115);
+  a117=casadi_sq(a116);
+  a117=(a113*a117);
+  a111=(a111+a117);
+  a117=arg[9]? arg[9][12] : 0;
+  a118=arg[9]? arg[9][14] : 0;
+  a118=(a095-a118);
+  a119=(a118/a109);
+  a120=(a119*a106);
+  a120=(a120+a102);
+  a121=casadi_sq(a120);
+  a121=(a117*a121);
+  a111=(a111+a121);
+  a119=(a119*a102);
+  a119=(a106-a119);
+  a121=casadi_sq(a119);
+  a121=(a117*a121);
+  a111=(a111+a121);
+  a121=arg[9]? arg[9][27] : 0;
+  a122=(a095/a109);
+  a123=(a122*a106);
+  a124=arg[9]? arg[9][29] : 0;
+  a125=(a116*a124);
+  a126=cos(a103);
+  a127=(a125*a126);
+  a123=(a123+a127);
+  a123=(a123+a102);
+  a127=casadi_sq(a123);
+  a127=(a121*a127);
+  a111=(a111+a127);
+  a122=(a122*a102);
+  a127=sin(a103);
+  a125=(a125*a127);
+  a122=(a122+a125);
+  a122=(a106-a122);
+  a125=casadi_sq(a122);
+  a125=(a121*a125);
+  a111=(a111+a125);
+  a125=arg[9]? arg[9][9] : 0;
+  a110=(a125*a110);
+  a128=arg[9]? arg[9][11] : 0;
+  a129=casadi_sq(a128);
+  a110=(a110*a129);
+  a130=casadi_sq(a106);
+  a131=(a110*a130);
+  a111=(a111+a131);
+  a131=casadi_sq(a102);
+  a110=(a110*a131);
+  a111=(a111+a110);
+  a110=arg[2]? arg[2][6] : 0;
+  a132=arg[3]? arg[3][0] : 0;
+  a133=arg[2]? arg[2][0] : 0;
+  a133=(a133-a095);
+  a132=(a132*a133);
+  a134=arg[3]? arg[3][3] : 0;
+  a135=arg[2]? arg[2][1] : 0;
+  a135=(a135-a094);
+  a134=(a134*a135);
+  a132=(a132+a134);
+  a134=arg[3]? arg[3][6] : 0;
+  a136=arg[2]? arg[2][2] : 0;
+  a136=(a136-a098);
+  a134=(a134*a136);
+  a132=(a132+a134);
+  a110=(a110+a132);
+  a132=arg[4]? arg[4][0] : 0;
+  a134=arg[2]? arg[2][3] : 0;
+  a137=arg[1]? arg[1][0] : 0;
+  a137=(a095-a137);
+  a137=(a137/a001);
+  a137=(a093?a137:0);
+  a138=(a096?a002:0);
+  a137=(a137+a138);
+  a134=(a134-a137);
+  a132=(a132*a134);
+  a138=arg[4]? arg[4][3] : 0;
+  a139=arg[2]? arg[2][4] : 0;
+  a140=arg[1]? arg[1][1] : 0;
+  a140=(a094-a140);
+  a140=(a140/a001);
+  a140=(a093?a140:0);
+  a141=(a096?a004:0);
+  a140=(a140+a141);
+  a139=(a139-a140);
+  a138=(a138*a139);
+  a132=(a132+a138);
+  a138=arg[4]? arg[4][6] : 0;
+  a141=arg[2]? arg[2][5] : 0;
+  a142=arg[1]? arg[1][2] : 0;
+  a142=(a098-a142);
+  a142=(a142/a001);
+  a093=(a093?a142:0);
+  a096=(a096?a006:0);
+  a093=(a093+a096);
+  a141=(a141-a093);
+  a138=(a138*a141);
+  a132=(a132+a138);
+  a110=(a110+a132);
+  a111=(a111*a110);
+  a097=sin(a097);
+  a046=(a046*a097);
+  a009=(a028*a009);
+  a009=(a009+a105);
+  a101=atan2(a101,a009);
+  a009=(a008-a101);
+  a132=sin(a009);
+  a115=(a115*a132);
+  a046=(a046/a115);
+  a138=(a116*a046);
+  a138=(a138*a113);
+  a096=(a008-a103);
+  a096=sin(a096);
+  a142=(a095*a114);
+  a142=(a142*a132);
+  a143=(a096/a142);
+  a144=(a143/a109);
+  a145=(a144*a092);
+  a146=(a144*a112);
+  a145=(a145+a146);
+  a138=(a138-a145);
+  a145=(a046*a124);
+  a146=(a145*a126);
+  a147=(a143*a095);
+  a148=(a147*a106);
+  a146=(a146-a148);
+  a148=(a121*a146);
+  a149=(a148*a123);
+  a138=(a138+a149);
+  a147=(a147*a102);
+  a145=(a145*a127);
+  a147=(a147-a145);
+  a145=(a121*a147);
+  a149=(a145*a122);
+  a138=(a138+a149);
+  a144=(a144*a125);
+  a144=(a144*a129);
+  a149=(a144*a130);
+  a138=(a138-a149);
+  a144=(a144*a131);
+  a138=(a138-a144);
+  a144=(a143*a117);
+  a144=(a144*a118);
+  a149=(a144*a120);
+  a149=(a149*a106);
+  a138=(a138-a149);
+  a149=(a144*a119);
+  a149=(a149*a102);
+  a138=(a138+a149);
+  a149=arg[2]? arg[2][7] : 0;
+  a150=arg[3]? arg[3][1] : 0;
+  a150=(a150*a133);
+  a151=arg[3]? arg[3][4] : 0;
+  a151=(a151*a135);
+  a150=(a150+a151);
+  a151=arg[3]? arg[3][7] : 0;
+  a151=(a151*a136);
+  a150=(a150+a151);
+  a149=(a149+a150);
+  a150=arg[4]? arg[4][1] : 0;
+  a150=(a150*a134);
+  a151=arg[4]? arg[4][4] : 0;
+  a151=(a151*a139);
+  a150=(a150+a151);
+  a151=arg[4]? arg[4][7] : 0;
+  a151=(a151*a141);
+  a150=(a150+a151);
+  a149=(a149+a150);
+  a150=(a138*a149);
+  a111=(a111+a150);
+  a103=(a101-a103);
+  a103=sin(a103);
+  a142=(a103/a142);
+  a150=(a142/a109);
+  a151=(a150*a092);
+  a152=(a150*a112);
+  a151=(a151+a152);
+  a099=(a099-a101);
+  a099=sin(a099);
+  a152=(a015*a099);
+  a152=(a152/a115);
+  a153=(a116*a152);
+  a153=(a153*a113);
+  a151=(a151+a153);
+  a153=(a142*a095);
+  a154=(a153*a106);
+  a155=(a152*a124);
+  a156=(a155*a126);
+  a154=(a154+a156);
+  a156=(a121*a154);
+  a157=(a156*a123);
+  a151=(a151+a157);
+  a153=(a153*a102);
+  a155=(a155*a127);
+  a153=(a153+a155);
+  a155=(a121*a153);
+  a157=(a155*a122);
+  a151=(a151-a157);
+  a150=(a150*a125);
+  a150=(a150*a129);
+  a157=(a150*a130);
+  a151=(a151+a157);
+  a150=(a150*a131);
+  a151=(a151+a150);
+  a150=(a142*a117);
+  a150=(a150*a118);
+  a157=(a150*a120);
+  a157=(a157*a106);
+  a151=(a151+a157);
+  a157=(a150*a119);
+  a157=(a157*a102);
+  a151=(a151-a157);
+  a157=arg[2]? arg[2][8] : 0;
+  a158=arg[3]? arg[3][2] : 0;
+  a158=(a158*a133);
+  a133=arg[3]? arg[3][5] : 0;
+  a133=(a133*a135);
+  a158=(a158+a133);
+  a133=arg[3]? arg[3][8] : 0;
+  a133=(a133*a136);
+  a158=(a158+a133);
+  a157=(a157+a158);
+  a158=arg[4]? arg[4][2] : 0;
+  a158=(a158*a134);
+  a134=arg[4]? arg[4][5] : 0;
+  a134=(a134*a139);
+  a158=(a158+a134);
+  a134=arg[4]? arg[4][8] : 0;
+  a134=(a134*a141);
+  a158=(a158+a134);
+  a157=(a157+a158);
+  a158=(a151*a157);
+  a111=(a111+a158);
+  a158=arg[9]? arg[9][8] : 0;
+  a134=(a137*a158);
+  a141=(a137/a109);
+  a139=(a143*a140);
+  a141=(a141-a139);
+  a139=(a142*a093);
+  a141=(a141+a139);
+  a139=(a028*a141);
+  a139=(a139*a137);
+  a133=casadi_sq(a141);
+  a136=(a095*a133);
+  a108=(a136/a108);
+  a108=(a139-a108);
+  a135=(a028*a100);
+  a159=(a116*a137);
+  a160=(a046*a140);
+  a159=(a159+a160);
+  a160=(a152*a093);
+  a159=(a159+a160);
+  a159=casadi_sq(a159);
+  a135=(a135*a159);
+  a135=(a135/a114);
+  a108=(a108+a135);
+  a135=sin(a101);
+  a160=tan(a008);
+  a161=(a135*a160);
+  a162=cos(a101);
+  a161=(a161+a162);
+  a160=(a162*a160);
+  a160=(a135-a160);
+  a160=(a094*a160);
+  a161=(a161/a160);
+  a160=(a161*a140);
+  a163=(a094*a132);
+  a164=(a093/a163);
+  a160=(a160+a164);
+  a164=casadi_sq(a160);
+  a165=(a094*a164);
+  a096=(a165*a096);
+  a114=(a114*a132);
+  a096=(a096/a114);
+  a108=(a108+a096);
+  a096=(a098*a132);
+  a041=(a041/a096);
+  a096=(a041*a140);
+  a008=(2.*a008);
+  a008=(a008-a101);
+  a008=cos(a008);
+  a008=(a162+a008);
+  a008=(a015*a008);
+  a105=(a105*a132);
+  a008=(a008/a105);
+  a105=(a008*a093);
+  a096=(a096+a105);
+  a105=casadi_sq(a096);
+  a101=(a098*a105);
+  a103=(a101*a103);
+  a103=(a103/a114);
+  a108=(a108-a103);
+  a103=(a108/a095);
+  a114=(a103/a109);
+  a166=(a114*a092);
+  a134=(a134+a166);
+  a114=(a114*a112);
+  a134=(a134+a114);
+  a114=(a136*a132);
+  a097=(a165*a097);
+  a114=(a114+a097);
+  a099=(a101*a099);
+  a114=(a114-a099);
+  a100=(2.*a100);
+  a100=(a100*a159);
+  a107=cos(a107);
+  a100=(a100*a107);
+  a100=(a100*a132);
+  a114=(a114+a100);
+  a114=(a015*a114);
+  a114=(a114/a115);
+  a116=(a116*a114);
+  a116=(a116*a113);
+  a134=(a134+a116);
+  a120=(a117*a120);
+  a116=(a103*a118);
+  a115=(a116*a106);
+  a100=(a133*a118);
+  a107=(a100*a102);
+  a115=(a115-a107);
+  a141=(2.*a141);
+  a141=(a141*a137);
+  a141=(a141*a106);
+  a115=(a115+a141);
+  a120=(a120*a115);
+  a134=(a134+a120);
+  a119=(a117*a119);
+  a139=(a139*a102);
+  a116=(a116*a102);
+  a100=(a100*a106);
+  a116=(a116+a100);
+  a116=(a139-a116);
+  a119=(a119*a116);
+  a134=(a134+a119);
+  a123=(a121*a123);
+  a119=(a108*a106);
+  a100=(a114*a124);
+  a120=(a100*a126);
+  a119=(a119+a120);
+  a124=(a124*a159);
+  a159=(a124*a127);
+  a119=(a119-a159);
+  a159=(a136*a102);
+  a119=(a119-a159);
+  a119=(a119+a141);
+  a123=(a123*a119);
+  a134=(a134+a123);
+  a122=(a121*a122);
+  a108=(a108*a102);
+  a100=(a100*a127);
+  a108=(a108+a100);
+  a124=(a124*a126);
+  a108=(a108+a124);
+  a136=(a136*a106);
+  a108=(a108+a136);
+  a139=(a139-a108);
+  a122=(a122*a139);
+  a134=(a134+a122);
+  a109=(a128/a109);
+  a109=(a109*a125);
+  a122=(a103*a128);
+  a108=(a122*a106);
+  a133=(a128*a133);
+  a136=(a133*a102);
+  a108=(a108-a136);
+  a136=(a109*a108);
+  a136=(a136*a106);
+  a134=(a134+a136);
+  a122=(a122*a102);
+  a133=(a133*a106);
+  a122=(a122+a133);
+  a109=(a109*a122);
+  a109=(a109*a102);
+  a134=(a134+a109);
+  a111=(a111+a134);
+  a134=arg[8]? arg[8][0] : 0;
+  a109=(-a134);
+  a111=casadi_fmax(a111,a109);
+  a111=casadi_fmin(a111,a134);
+  a133=arg[5]? arg[5][0] : 0;
+  a133=(a111+a133);
+  a136=arg[10]? arg[10][8] : 0;
+  a124=(a002*a136);
+  a126=(a002/a070);
+  a100=(a030*a004);
+  a126=(a126-a100);
+  a100=(a027*a006);
+  a126=(a126+a100);
+  a100=(a028*a126);
+  a100=(a100*a002);
+  a127=casadi_sq(a126);
+  a123=(a000*a127);
+  a071=(a123/a071);
+  a071=(a100-a071);
+  a141=(a028*a017);
+  a159=(a048*a002);
+  a120=(a047*a004);
+  a159=(a159+a120);
+  a120=(a014*a006);
+  a159=(a159+a120);
+  a159=casadi_sq(a159);
+  a141=(a141*a159);
+  a141=(a141/a026);
+  a071=(a071+a141);
+  a141=(a037*a004);
+  a120=(a006/a079);
+  a141=(a141+a120);
+  a120=casadi_sq(a141);
+  a137=(a003*a120);
+  a024=(a137*a024);
+  a026=(a026*a029);
+  a024=(a024/a026);
+  a071=(a071+a024);
+  a024=(a042*a004);
+  a107=(a010*a006);
+  a024=(a024+a107);
+  a107=casadi_sq(a024);
+  a099=(a005*a107);
+  a020=(a099*a020);
+  a020=(a020/a026);
+  a071=(a071-a020);
+  a000=(a071/a000);
+  a020=(a000/a070);
+  a026=(a020*a007);
+  a124=(a124+a026);
+  a020=(a020*a033);
+  a124=(a124+a020);
+  a020=(a123*a029);
+  a016=(a137*a016);
+  a020=(a020+a016);
+  a018=(a099*a018);
+  a020=(a020-a018);
+  a017=(2.*a017);
+  a017=(a017*a159);
+  a025=cos(a025);
+  a017=(a017*a025);
+  a017=(a017*a029);
+  a020=(a020+a017);
+  a015=(a015*a020);
+  a015=(a015/a049);
+  a048=(a048*a015);
+  a048=(a048*a045);
+  a124=(a124+a048);
+  a074=(a061*a074);
+  a048=(a000*a066);
+  a049=(a048*a023);
+  a066=(a127*a066);
+  a020=(a066*a019);
+  a049=(a049-a020);
+  a126=(2.*a126);
+  a126=(a126*a002);
+  a126=(a126*a023);
+  a049=(a049+a126);
+  a074=(a074*a049);
+  a124=(a124+a074);
+  a061=(a061*a075);
+  a100=(a100*a019);
+  a048=(a048*a019);
+  a066=(a066*a023);
+  a048=(a048+a066);
+  a048=(a100-a048);
+  a061=(a061*a048);
+  a124=(a124+a061);
+  a067=(a054*a067);
+  a061=(a071*a023);
+  a066=(a015*a055);
+  a075=(a066*a057);
+  a061=(a061+a075);
+  a055=(a055*a159);
+  a159=(a055*a060);
+  a061=(a061-a159);
+  a159=(a123*a019);
+  a061=(a061-a159);
+  a061=(a061+a126);
+  a067=(a067*a061);
+  a124=(a124+a067);
+  a054=(a054*a085);
+  a071=(a071*a019);
+  a066=(a066*a060);
+  a071=(a071+a066);
+  a055=(a055*a057);
+  a071=(a071+a055);
+  a123=(a123*a023);
+  a071=(a071+a123);
+  a100=(a100-a071);
+  a054=(a054*a100);
+  a124=(a124+a054);
+  a070=(a062/a070);
+  a070=(a070*a056);
+  a054=(a000*a062);
+  a071=(a054*a023);
+  a127=(a062*a127);
+  a123=(a127*a019);
+  a071=(a071-a123);
+  a123=(a070*a071);
+  a123=(a123*a023);
+  a124=(a124+a123);
+  a054=(a054*a019);
+  a127=(a127*a023);
+  a054=(a054+a127);
+  a070=(a070*a054);
+  a070=(a070*a019);
+  a124=(a124+a070);
+  a133=(a133-a124);
+  a022=(a022*a133);
+  a124=(a091*a043);
+  a089=(a089-a124);
+  a089=(a089/a069);
+  a138=(a138*a110);
+  a124=casadi_sq(a143);
+  a070=(a092*a124);
+  a127=(a112*a124);
+  a070=(a070+a127);
+  a127=arg[9]? arg[9][16] : 0;
+  a123=casadi_sq(a161);
+  a055=(a127*a123);
+  a070=(a070+a055);
+  a055=arg[9]? arg[9][19] : 0;
+  a057=(a055*a123);
+  a070=(a070+a057);
+  a057=arg[9]? arg[9][22] : 0;
+  a066=casadi_sq(a041);
+  a060=(a057*a066);
+  a070=(a070+a060);
+  a060=arg[9]? arg[9][25] : 0;
+  a085=(a060*a066);
+  a070=(a070+a085);
+  a085=casadi_sq(a046);
+  a085=(a113*a085);
+  a070=(a070+a085);
+  a085=arg[9]? arg[9][18] : 0;
+  a067=arg[9]? arg[9][20] : 0;
+  a067=(a094-a067);
+  a126=(a161*a067);
+  a159=(a126*a162);
+  a159=(a159+a135);
+  a075=casadi_sq(a159);
+  a075=(a085*a075);
+  a070=(a070+a075);
+  a126=(a126*a135);
+  a126=(a162-a126);
+  a075=casadi_sq(a126);
+  a075=(a085*a075);
+  a070=(a070+a075);
+  a146=casadi_sq(a146);
+  a146=(a121*a146);
+  a070=(a070+a146);
+  a147=casadi_sq(a147);
+  a147=(a121*a147);
+  a070=(a070+a147);
+  a147=(a125*a124);
+  a147=(a147*a129);
+  a146=(a147*a130);
+  a070=(a070+a146);
+  a147=(a147*a131);
+  a070=(a070+a147);
+  a124=(a117*a124);
+  a118=casadi_sq(a118);
+  a124=(a124*a118);
+  a147=(a124*a130);
+  a070=(a070+a147);
+  a124=(a124*a131);
+  a070=(a070+a124);
+  a124=arg[9]? arg[9][15] : 0;
+  a123=(a124*a123);
+  a147=arg[9]? arg[9][17] : 0;
+  a146=casadi_sq(a147);
+  a123=(a123*a146);
+  a075=casadi_sq(a162);
+  a074=(a123*a075);
+  a070=(a070+a074);
+  a074=casadi_sq(a135);
+  a123=(a123*a074);
+  a070=(a070+a123);
+  a123=arg[9]? arg[9][21] : 0;
+  a020=(a123*a066);
+  a017=arg[9]? arg[9][23] : 0;
+  a025=casadi_sq(a017);
+  a020=(a020*a025);
+  a018=casadi_sq(a104);
+  a016=(a020*a018);
+  a070=(a070+a016);
+  a016=casadi_sq(a011);
+  a020=(a020*a016);
+  a070=(a070+a020);
+  a020=arg[9]? arg[9][24] : 0;
+  a066=(a020*a066);
+  a026=arg[9]? arg[9][26] : 0;
+  a026=(a098-a026);
+  a097=casadi_sq(a026);
+  a066=(a066*a097);
+  a097=(a066*a018);
+  a070=(a070+a097);
+  a066=(a066*a016);
+  a070=(a070+a066);
+  a070=(a070*a149);
+  a138=(a138+a070);
+  a070=(a041*a008);
+  a066=(a070*a057);
+  a097=(a143*a142);
+  a166=(a097*a092);
+  a167=(a097*a112);
+  a166=(a166+a167);
+  a066=(a066-a166);
+  a166=(a070*a060);
+  a066=(a066+a166);
+  a166=(a161/a163);
+  a167=(a166*a127);
+  a066=(a066+a167);
+  a167=(a166*a055);
+  a066=(a066+a167);
+  a167=(a046*a152);
+  a167=(a167*a113);
+  a066=(a066+a167);
+  a167=(a148*a154);
+  a066=(a066+a167);
+  a167=(a145*a153);
+  a066=(a066-a167);
+  a167=(a097*a125);
+  a167=(a167*a129);
+  a168=(a167*a130);
+  a066=(a066-a168);
+  a167=(a167*a131);
+  a066=(a066-a167);
+  a097=(a097*a117);
+  a097=(a097*a118);
+  a167=(a097*a130);
+  a066=(a066-a167);
+  a097=(a097*a131);
+  a066=(a066-a097);
+  a070=(a070*a123);
+  a070=(a070*a025);
+  a097=(a070*a018);
+  a066=(a066+a097);
+  a070=(a070*a016);
+  a066=(a066+a070);
+  a070=(a041*a020);
+  a070=(a070*a026);
+  a097=(a008*a026);
+  a167=(a097*a104);
+  a167=(a167+a011);
+  a168=(a070*a167);
+  a168=(a168*a104);
+  a066=(a066+a168);
+  a166=(a166*a124);
+  a166=(a166*a146);
+  a168=(a166*a075);
+  a066=(a066+a168);
+  a166=(a166*a074);
+  a066=(a066+a166);
+  a166=(a085/a163);
+  a166=(a166*a067);
+  a168=(a166*a159);
+  a168=(a168*a162);
+  a066=(a066+a168);
+  a097=(a097*a011);
+  a097=(a104-a097);
+  a168=(a070*a097);
+  a168=(a168*a011);
+  a066=(a066-a168);
+  a168=(a166*a126);
+  a168=(a168*a135);
+  a066=(a066-a168);
+  a168=(a066*a157);
+  a138=(a138+a168);
+  a168=(a140*a158);
+  a169=(a143*a103);
+  a170=(a169*a092);
+  a168=(a168-a170);
+  a169=(a169*a112);
+  a168=(a168-a169);
+  a169=(a028*a096);
+  a169=(a169*a093);
+  a170=(a165/a132);
+  a170=(a169+a170);
+  a009=tan(a009);
+  a171=(a101/a009);
+  a170=(a170-a171);
+  a170=(a170/a098);
+  a171=(a041*a170);
+  a172=(a171*a057);
+  a168=(a168+a172);
+  a171=(a171*a060);
+  a168=(a168+a171);
+  a171=(a028*a160);
+  a171=(a171*a140);
+  a165=(a165/a009);
+  a165=(a171+a165);
+  a101=(a101/a132);
+  a165=(a165-a101);
+  a165=(a165/a094);
+  a101=(a161*a165);
+  a132=(a101*a127);
+  a168=(a168+a132);
+  a101=(a101*a055);
+  a168=(a168+a101);
+  a046=(a046*a114);
+  a046=(a046*a113);
+  a168=(a168+a046);
+  a159=(a085*a159);
+  a046=(a165*a067);
+  a101=(a046*a162);
+  a132=(a164*a067);
+  a009=(a132*a135);
+  a101=(a101-a009);
+  a160=(2.*a160);
+  a160=(a160*a140);
+  a160=(a160*a162);
+  a101=(a101+a160);
+  a159=(a159*a101);
+  a168=(a168+a159);
+  a126=(a085*a126);
+  a171=(a171*a135);
+  a046=(a046*a135);
+  a132=(a132*a162);
+  a046=(a046+a132);
+  a171=(a171-a046);
+  a126=(a126*a171);
+  a168=(a168+a126);
+  a148=(a148*a119);
+  a168=(a168+a148);
+  a145=(a145*a139);
+  a168=(a168+a145);
+  a143=(a143*a128);
+  a143=(a143*a125);
+  a145=(a143*a108);
+  a145=(a145*a106);
+  a168=(a168-a145);
+  a145=(a144*a115);
+  a145=(a145*a106);
+  a168=(a168-a145);
+  a041=(a041*a017);
+  a041=(a041*a123);
+  a145=(a170*a017);
+  a148=(a145*a104);
+  a126=(a017*a105);
+  a046=(a126*a011);
+  a148=(a148-a046);
+  a046=(a041*a148);
+  a046=(a046*a104);
+  a168=(a168+a046);
+  a046=(a170*a026);
+  a132=(a046*a104);
+  a105=(a105*a026);
+  a026=(a105*a011);
+  a132=(a132-a026);
+  a096=(2.*a096);
+  a096=(a096*a093);
+  a096=(a096*a104);
+  a132=(a132+a096);
+  a096=(a070*a132);
+  a096=(a096*a104);
+  a168=(a168+a096);
+  a161=(a161*a147);
+  a161=(a161*a124);
+  a096=(a165*a147);
+  a026=(a096*a162);
+  a164=(a147*a164);
+  a159=(a164*a135);
+  a026=(a026-a159);
+  a159=(a161*a026);
+  a159=(a159*a162);
+  a168=(a168+a159);
+  a143=(a143*a122);
+  a143=(a143*a102);
+  a168=(a168-a143);
+  a144=(a144*a116);
+  a144=(a144*a102);
+  a168=(a168+a144);
+  a145=(a145*a011);
+  a126=(a126*a104);
+  a145=(a145+a126);
+  a041=(a041*a145);
+  a041=(a041*a011);
+  a168=(a168+a041);
+  a169=(a169*a011);
+  a046=(a046*a011);
+  a105=(a105*a104);
+  a046=(a046+a105);
+  a169=(a169-a046);
+  a070=(a070*a169);
+  a070=(a070*a011);
+  a168=(a168-a070);
+  a096=(a096*a135);
+  a164=(a164*a162);
+  a096=(a096+a164);
+  a161=(a161*a096);
+  a161=(a161*a135);
+  a168=(a168+a161);
+  a138=(a138+a168);
+  a138=casadi_fmax(a138,a109);
+  a138=casadi_fmin(a138,a134);
+  a168=arg[5]? arg[5][1] : 0;
+  a168=(a138+a168);
+  a161=(a004*a136);
+  a164=(a030*a000);
+  a070=(a164*a007);
+  a161=(a161-a070);
+  a164=(a164*a033);
+  a161=(a161-a164);
+  a164=(a028*a024);
+  a164=(a164*a006);
+  a070=(a137/a029);
+  a070=(a164+a070);
+  a012=tan(a012);
+  a046=(a099/a012);
+  a070=(a070-a046);
+  a070=(a070/a005);
+  a005=(a042*a070);
+  a046=(a005*a040);
+  a161=(a161+a046);
+  a005=(a005*a044);
+  a161=(a161+a005);
+  a028=(a028*a141);
+  a028=(a028*a004);
+  a137=(a137/a012);
+  a137=(a028+a137);
+  a099=(a099/a029);
+  a137=(a137-a099);
+  a137=(a137/a003);
+  a003=(a037*a137);
+  a099=(a003*a034);
+  a161=(a161+a099);
+  a003=(a003*a039);
+  a161=(a161+a003);
+  a047=(a047*a015);
+  a047=(a047*a045);
+  a161=(a161+a047);
+  a053=(a050*a053);
+  a047=(a137*a051);
+  a003=(a047*a038);
+  a051=(a120*a051);
+  a099=(a051*a035);
+  a003=(a003-a099);
+  a141=(2.*a141);
+  a141=(a141*a004);
+  a141=(a141*a038);
+  a003=(a003+a141);
+  a053=(a053*a003);
+  a161=(a161+a053);
+  a050=(a050*a052);
+  a028=(a028*a035);
+  a047=(a047*a035);
+  a051=(a051*a038);
+  a047=(a047+a051);
+  a028=(a028-a047);
+  a050=(a050*a028);
+  a161=(a161+a050);
+  a058=(a058*a061);
+  a161=(a161+a058);
+  a059=(a059*a100);
+  a161=(a161+a059);
+  a030=(a030*a062);
+  a030=(a030*a056);
+  a059=(a030*a071);
+  a059=(a059*a023);
+  a161=(a161-a059);
+  a059=(a088*a049);
+  a059=(a059*a023);
+  a161=(a161-a059);
+  a042=(a042*a073);
+  a042=(a042*a036);
+  a059=(a070*a073);
+  a058=(a059*a021);
+  a050=(a073*a107);
+  a047=(a050*a013);
+  a058=(a058-a047);
+  a047=(a042*a058);
+  a047=(a047*a021);
+  a161=(a161+a047);
+  a047=(a070*a077);
+  a051=(a047*a021);
+  a107=(a107*a077);
+  a077=(a107*a013);
+  a051=(a051-a077);
+  a024=(2.*a024);
+  a024=(a024*a006);
+  a024=(a024*a021);
+  a051=(a051+a024);
+  a024=(a080*a051);
+  a024=(a024*a021);
+  a161=(a161+a024);
+  a037=(a037*a068);
+  a037=(a037*a031);
+  a024=(a137*a068);
+  a077=(a024*a038);
+  a120=(a068*a120);
+  a052=(a120*a035);
+  a077=(a077-a052);
+  a052=(a037*a077);
+  a052=(a052*a038);
+  a161=(a161+a052);
+  a030=(a030*a054);
+  a030=(a030*a019);
+  a161=(a161-a030);
+  a088=(a088*a048);
+  a088=(a088*a019);
+  a161=(a161+a088);
+  a059=(a059*a013);
+  a050=(a050*a021);
+  a059=(a059+a050);
+  a042=(a042*a059);
+  a042=(a042*a013);
+  a161=(a161+a042);
+  a164=(a164*a013);
+  a047=(a047*a013);
+  a107=(a107*a021);
+  a047=(a047+a107);
+  a164=(a164-a047);
+  a080=(a080*a164);
+  a080=(a080*a013);
+  a161=(a161-a080);
+  a024=(a024*a035);
+  a120=(a120*a038);
+  a024=(a024+a120);
+  a037=(a037*a024);
+  a037=(a037*a035);
+  a161=(a161+a037);
+  a168=(a168-a161);
+  a089=(a089*a168);
+  a022=(a022-a089);
+  a089=(a091*a032);
+  a064=(a064-a089);
+  a064=(a064/a069);
+  a151=(a151*a110);
+  a066=(a066*a149);
+  a151=(a151+a066);
+  a066=casadi_sq(a142);
+  a149=(a092*a066);
+  a110=(a112*a066);
+  a149=(a149+a110);
+  a110=(1./a163);
+  a110=casadi_sq(a110);
+  a089=(a127*a110);
+  a149=(a149+a089);
+  a089=(a055*a110);
+  a149=(a149+a089);
+  a089=casadi_sq(a008);
+  a161=(a057*a089);
+  a149=(a149+a161);
+  a161=(a060*a089);
+  a149=(a149+a161);
+  a161=casadi_sq(a152);
+  a161=(a113*a161);
+  a149=(a149+a161);
+  a161=casadi_sq(a167);
+  a161=(a020*a161);
+  a149=(a149+a161);
+  a161=casadi_sq(a097);
+  a161=(a020*a161);
+  a149=(a149+a161);
+  a154=casadi_sq(a154);
+  a154=(a121*a154);
+  a149=(a149+a154);
+  a153=casadi_sq(a153);
+  a121=(a121*a153);
+  a149=(a149+a121);
+  a121=(a125*a066);
+  a121=(a121*a129);
+  a129=(a121*a130);
+  a149=(a149+a129);
+  a121=(a121*a131);
+  a149=(a149+a121);
+  a117=(a117*a066);
+  a117=(a117*a118);
+  a130=(a117*a130);
+  a149=(a149+a130);
+  a117=(a117*a131);
+  a149=(a149+a117);
+  a117=(a124*a110);
+  a117=(a117*a146);
+  a146=(a117*a075);
+  a149=(a149+a146);
+  a117=(a117*a074);
+  a149=(a149+a117);
+  a085=(a085*a110);
+  a067=casadi_sq(a067);
+  a085=(a085*a067);
+  a075=(a085*a075);
+  a149=(a149+a075);
+  a085=(a085*a074);
+  a149=(a149+a085);
+  a089=(a123*a089);
+  a089=(a089*a025);
+  a018=(a089*a018);
+  a149=(a149+a018);
+  a089=(a089*a016);
+  a149=(a149+a089);
+  a149=(a149*a157);
+  a151=(a151+a149);
+  a093=(a093*a158);
+  a103=(a142*a103);
+  a092=(a103*a092);
+  a093=(a093+a092);
+  a103=(a103*a112);
+  a093=(a093+a103);
+  a170=(a008*a170);
+  a057=(a170*a057);
+  a093=(a093+a057);
+  a170=(a170*a060);
+  a093=(a093+a170);
+  a165=(a165/a163);
+  a127=(a165*a127);
+  a093=(a093+a127);
+  a165=(a165*a055);
+  a093=(a093+a165);
+  a152=(a152*a114);
+  a152=(a152*a113);
+  a093=(a093+a152);
+  a167=(a020*a167);
+  a167=(a167*a132);
+  a093=(a093+a167);
+  a020=(a020*a097);
+  a020=(a020*a169);
+  a093=(a093+a020);
+  a156=(a156*a119);
+  a093=(a093+a156);
+  a155=(a155*a139);
+  a093=(a093-a155);
+  a142=(a142*a128);
+  a142=(a142*a125);
+  a108=(a142*a108);
+  a108=(a108*a106);
+  a093=(a093+a108);
+  a115=(a150*a115);
+  a115=(a115*a106);
+  a093=(a093+a115);
+  a008=(a008*a017);
+  a008=(a008*a123);
+  a148=(a008*a148);
+  a148=(a148*a104);
+  a093=(a093+a148);
+  a147=(a147/a163);
+  a147=(a147*a124);
+  a026=(a147*a026);
+  a026=(a026*a162);
+  a093=(a093+a026);
+  a101=(a166*a101);
+  a101=(a101*a162);
+  a093=(a093+a101);
+  a142=(a142*a122);
+  a142=(a142*a102);
+  a093=(a093+a142);
+  a150=(a150*a116);
+  a150=(a150*a102);
+  a093=(a093-a150);
+  a008=(a008*a145);
+  a008=(a008*a011);
+  a093=(a093+a008);
+  a147=(a147*a096);
+  a147=(a147*a135);
+  a093=(a093+a147);
+  a166=(a166*a171);
+  a166=(a166*a135);
+  a093=(a093-a166);
+  a151=(a151+a093);
+  a151=casadi_fmax(a151,a109);
+  a151=casadi_fmin(a151,a134);
+  a134=arg[5]? arg[5][2] : 0;
+  a134=(a151+a134);
+  a136=(a006*a136);
+  a000=(a027*a000);
+  a007=(a000*a007);
+  a136=(a136+a007);
+  a000=(a000*a033);
+  a136=(a136+a000);
+  a070=(a010*a070);
+  a040=(a070*a040);
+  a136=(a136+a040);
+  a070=(a070*a044);
+  a136=(a136+a070);
+  a137=(a137/a079);
+  a034=(a137*a034);
+  a136=(a136+a034);
+  a137=(a137*a039);
+  a136=(a136+a137);
+  a014=(a014*a015);
+  a014=(a014*a045);
+  a136=(a136+a014);
+  a082=(a072*a082);
+  a082=(a082*a051);
+  a136=(a136+a082);
+  a072=(a072*a081);
+  a072=(a072*a164);
+  a136=(a136+a072);
+  a084=(a084*a061);
+  a136=(a136+a084);
+  a083=(a083*a100);
+  a136=(a136-a083);
+  a027=(a027*a062);
+  a027=(a027*a056);
+  a071=(a027*a071);
+  a071=(a071*a023);
+  a136=(a136+a071);
+  a049=(a090*a049);
+  a049=(a049*a023);
+  a136=(a136+a049);
+  a010=(a010*a073);
+  a010=(a010*a036);
+  a058=(a010*a058);
+  a058=(a058*a021);
+  a136=(a136+a058);
+  a068=(a068/a079);
+  a068=(a068*a031);
+  a077=(a068*a077);
+  a077=(a077*a038);
+  a136=(a136+a077);
+  a003=(a086*a003);
+  a003=(a003*a038);
+  a136=(a136+a003);
+  a027=(a027*a054);
+  a027=(a027*a019);
+  a136=(a136+a027);
+  a090=(a090*a048);
+  a090=(a090*a019);
+  a136=(a136-a090);
+  a010=(a010*a059);
+  a010=(a010*a013);
+  a136=(a136+a010);
+  a068=(a068*a024);
+  a068=(a068*a035);
+  a136=(a136+a068);
+  a086=(a086*a028);
+  a086=(a086*a035);
+  a136=(a136-a086);
+  a134=(a134-a136);
+  a064=(a064*a134);
+  a022=(a022+a064);
+  a022=(a001*a022);
+  a002=(a002+a022);
+  if (res[0]!=0) res[0][3]=a002;
+  a078=(a076*a078);
+  a002=casadi_sq(a091);
+  a078=(a078-a002);
+  a078=(a078/a069);
+  a078=(a078*a168);
+  a065=(a065/a069);
+  a065=(a065*a133);
+  a078=(a078-a065);
+  a043=(a076*a043);
+  a065=(a091*a087);
+  a065=(a043-a065);
+  a065=(a065/a069);
+  a065=(a065*a134);
+  a078=(a078-a065);
+  a078=(a001*a078);
+  a004=(a004+a078);
+  if (res[0]!=0) res[0][4]=a004;
+  a063=(a063/a069);
+  a063=(a063*a133);
+  a091=(a087*a091);
+  a043=(a043-a091);
+  a043=(a043/a069);
+  a043=(a043*a168);
+  a063=(a063-a043);
+  a076=(a076*a032);
+  a087=casadi_sq(a087);
+  a076=(a076-a087);
+  a076=(a076/a069);
+  a076=(a076*a134);
+  a063=(a063+a076);
+  a001=(a001*a063);
+  a006=(a006+a001);
+  if (res[0]!=0) res[0][5]=a006;
+  if (res[1]!=0) res[1][0]=a095;
+  if (res[1]!=0) res[1][1]=a094;
+  if (res[1]!=0) res[1][2]=a098;
+  if (res[2]!=0) res[2][0]=a111;
+  if (res[2]!=0) res[2][1]=a138;
+  if (res[2]!=0) res[2][2]=a151;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f54(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_euler_n_in(void) { return 11;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_euler_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_euler_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_euler_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "qm";
+    case 2: return "ref";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "enc";
+    case 8: return "F_max";
+    case 9: return "p_ctrl";
+    case 10: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_euler_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "qm_next";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_euler_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s7;
+    case 3: return casadi_s5;
+    case 4: return casadi_s5;
+    case 5: return casadi_s0;
+    case 6: return casadi_s3;
+    case 7: return casadi_s3;
+    case 8: return casadi_s3;
+    case 9: return casadi_s8;
+    case 10: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_euler_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 11;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 11*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_semi_implicit: one step of computed force control with the controller's model
+ *     p_ctrl on the plant p_plant, semi_implicit integrator, the force of t_k held over the step,
+ *     from the encoder's view if enc > 0, forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x3       position gain matrix Kp [1/s^2]
+ *   Kv       3x3       velocity gain matrix Kv [1/s]
+ *   Fd       3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt       1x1       time step [s]
+ *   enc      1x1       encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x1       true state after dt [m, m/s]
+ *   qm_next  3x1       this step's encoder reading (q when enc = 0) [m]
+ *   F        3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 7144721 before CSE (as expression trees), 1586 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_semi_implicit_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_semi_implicit:(x[6],qm[3],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt,enc,F_max,p_ctrl[30],p_plant[30])->(x_next[6],qm_next[3],F[3]) */
 static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
+  casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165, a166, a167;
+  casadi_real a168, a169, a170, a171, a172, a173;
+  a000=arg[0]? arg[0][0] : 0;
+  a001=arg[6]? arg[6][0] : 0;
+  a002=arg[0]? arg[0][3] : 0;
+  a003=arg[10]? arg[10][10] : 0;
+  a004=2.5000000000000000e-01;
+  a005=arg[0]? arg[0][2] : 0;
+  a006=casadi_sq(a005);
+  a007=arg[0]? arg[0][1] : 0;
+  a008=casadi_sq(a007);
+  a008=(a006-a008);
+  a009=4.;
+  a010=arg[10]? arg[10][0] : 0;
+  a011=casadi_sq(a010);
+  a011=(a009*a011);
+  a008=(a008+a011);
+  a008=(a004*a008);
+  a011=(a010*a005);
+  a008=(a008/a011);
+  a008=acos(a008);
+  a011=sin(a008);
+  a012=(a005*a011);
+  a013=5.0000000000000000e-01;
+  a014=casadi_sq(a000);
+  a014=(a014+a006);
+  a006=-4.;
+  a015=arg[10]? arg[10][1] : 0;
+  a016=casadi_sq(a015);
+  a016=(a006*a016);
+  a014=(a014+a016);
+  a014=(a013*a014);
+  a016=(a000*a005);
+  a014=(a014/a016);
+  a014=acos(a014);
+  a016=(a014+a008);
+  a017=sin(a016);
+  a018=(a000*a017);
+  a018=(a012-a018);
+  a019=cos(a008);
+  a020=(a005*a019);
+  a021=cos(a016);
+  a022=(a000*a021);
+  a022=(a020-a022);
+  a018=atan2(a018,a022);
+  a022=(a008-a018);
+  a022=sin(a022);
+  a023=(a016-a018);
+  a024=sin(a023);
+  a025=(a000*a024);
+  a026=-2.;
+  a010=(a026*a010);
+  a010=(a010+a020);
+  a012=atan2(a012,a010);
+  a010=(a008-a012);
+  a027=sin(a010);
+  a025=(a025*a027);
+  a028=(a022/a025);
+  a029=casadi_sq(a028);
+  a030=(a003*a029);
+  a031=arg[10]? arg[10][13] : 0;
+  a032=(a031*a029);
+  a030=(a030+a032);
+  a032=arg[10]? arg[10][16] : 0;
+  a033=sin(a012);
+  a034=tan(a008);
+  a035=(a033*a034);
+  a036=cos(a012);
+  a035=(a035+a036);
+  a034=(a036*a034);
+  a034=(a033-a034);
+  a034=(a007*a034);
+  a035=(a035/a034);
+  a034=casadi_sq(a035);
+  a037=(a032*a034);
+  a030=(a030+a037);
+  a037=arg[10]? arg[10][19] : 0;
+  a038=(a037*a034);
+  a030=(a030+a038);
+  a038=arg[10]? arg[10][22] : 0;
+  a039=-1.;
+  a040=(a005*a027);
+  a040=(a039/a040);
+  a041=casadi_sq(a040);
+  a042=(a038*a041);
+  a030=(a030+a042);
+  a042=arg[10]? arg[10][25] : 0;
+  a043=(a042*a041);
+  a030=(a030+a043);
+  a043=arg[10]? arg[10][28] : 0;
+  a044=-5.0000000000000000e-01;
+  a014=sin(a014);
+  a045=(a044*a014);
+  a046=(a015*a024);
+  a047=(a046*a027);
+  a045=(a045/a047);
+  a048=casadi_sq(a045);
+  a048=(a043*a048);
+  a030=(a030+a048);
+  a048=arg[10]? arg[10][18] : 0;
+  a049=arg[10]? arg[10][20] : 0;
+  a049=(a007-a049);
+  a050=(a035*a049);
+  a051=(a050*a036);
+  a051=(a051+a033);
+  a052=casadi_sq(a051);
+  a052=(a048*a052);
+  a030=(a030+a052);
+  a050=(a050*a033);
+  a050=(a036-a050);
+  a052=casadi_sq(a050);
+  a052=(a048*a052);
+  a030=(a030+a052);
+  a052=arg[10]? arg[10][27] : 0;
+  a053=arg[10]? arg[10][29] : 0;
+  a054=(a045*a053);
+  a055=cos(a018);
+  a056=(a054*a055);
+  a057=(a028*a000);
+  a058=(a057*a021);
+  a056=(a056-a058);
+  a058=casadi_sq(a056);
+  a058=(a052*a058);
+  a030=(a030+a058);
+  a057=(a057*a017);
+  a058=sin(a018);
+  a054=(a054*a058);
+  a057=(a057-a054);
+  a054=casadi_sq(a057);
+  a054=(a052*a054);
+  a030=(a030+a054);
+  a054=arg[10]? arg[10][9] : 0;
+  a059=(a054*a029);
+  a060=arg[10]? arg[10][11] : 0;
+  a061=casadi_sq(a060);
+  a059=(a059*a061);
+  a062=casadi_sq(a021);
+  a063=(a059*a062);
+  a030=(a030+a063);
+  a063=casadi_sq(a017);
+  a059=(a059*a063);
+  a030=(a030+a059);
+  a059=arg[10]? arg[10][12] : 0;
+  a029=(a059*a029);
+  a064=arg[10]? arg[10][14] : 0;
+  a064=(a000-a064);
+  a065=casadi_sq(a064);
+  a029=(a029*a065);
+  a066=(a029*a062);
+  a030=(a030+a066);
+  a029=(a029*a063);
+  a030=(a030+a029);
+  a029=arg[10]? arg[10][15] : 0;
+  a034=(a029*a034);
+  a066=arg[10]? arg[10][17] : 0;
+  a067=casadi_sq(a066);
+  a034=(a034*a067);
+  a068=casadi_sq(a036);
+  a069=(a034*a068);
+  a030=(a030+a069);
+  a069=casadi_sq(a033);
+  a034=(a034*a069);
+  a030=(a030+a034);
+  a034=arg[10]? arg[10][21] : 0;
+  a070=(a034*a041);
+  a071=arg[10]? arg[10][23] : 0;
+  a072=casadi_sq(a071);
+  a070=(a070*a072);
+  a073=casadi_sq(a019);
+  a074=(a070*a073);
+  a030=(a030+a074);
+  a074=casadi_sq(a011);
+  a070=(a070*a074);
+  a030=(a030+a070);
+  a070=arg[10]? arg[10][24] : 0;
+  a041=(a070*a041);
+  a075=arg[10]? arg[10][26] : 0;
+  a075=(a005-a075);
+  a076=casadi_sq(a075);
+  a041=(a041*a076);
+  a076=(a041*a073);
+  a030=(a030+a076);
+  a041=(a041*a074);
+  a030=(a030+a041);
+  a018=(a012-a018);
+  a018=sin(a018);
+  a025=(a018/a025);
+  a041=casadi_sq(a025);
+  a076=(a003*a041);
+  a077=(a031*a041);
+  a076=(a076+a077);
+  a077=(a007*a027);
+  a078=(1./a077);
+  a078=casadi_sq(a078);
+  a079=(a032*a078);
+  a076=(a076+a079);
+  a079=(a037*a078);
+  a076=(a076+a079);
+  a008=(2.*a008);
+  a008=(a008-a012);
+  a008=cos(a008);
+  a008=(a036+a008);
+  a008=(a013*a008);
+  a020=(a020*a027);
+  a008=(a008/a020);
+  a020=casadi_sq(a008);
+  a079=(a038*a020);
+  a076=(a076+a079);
+  a079=(a042*a020);
+  a076=(a076+a079);
+  a016=(a016-a012);
+  a016=sin(a016);
+  a012=(a013*a016);
+  a012=(a012/a047);
+  a079=casadi_sq(a012);
+  a079=(a043*a079);
+  a076=(a076+a079);
+  a079=(a008*a075);
+  a080=(a079*a019);
+  a080=(a080+a011);
+  a081=casadi_sq(a080);
+  a081=(a070*a081);
+  a076=(a076+a081);
+  a079=(a079*a011);
+  a079=(a019-a079);
+  a081=casadi_sq(a079);
+  a081=(a070*a081);
+  a076=(a076+a081);
+  a081=(a025*a000);
+  a082=(a081*a021);
+  a083=(a012*a053);
+  a084=(a083*a055);
+  a082=(a082+a084);
+  a084=casadi_sq(a082);
+  a084=(a052*a084);
+  a076=(a076+a084);
+  a081=(a081*a017);
+  a083=(a083*a058);
+  a081=(a081+a083);
+  a083=casadi_sq(a081);
+  a083=(a052*a083);
+  a076=(a076+a083);
+  a083=(a054*a041);
+  a083=(a083*a061);
+  a084=(a083*a062);
+  a076=(a076+a084);
+  a083=(a083*a063);
+  a076=(a076+a083);
+  a041=(a059*a041);
+  a041=(a041*a065);
+  a083=(a041*a062);
+  a076=(a076+a083);
+  a041=(a041*a063);
+  a076=(a076+a041);
+  a041=(a029*a078);
+  a041=(a041*a067);
+  a083=(a041*a068);
+  a076=(a076+a083);
+  a041=(a041*a069);
+  a076=(a076+a041);
+  a078=(a048*a078);
+  a041=casadi_sq(a049);
+  a078=(a078*a041);
+  a041=(a078*a068);
+  a076=(a076+a041);
+  a078=(a078*a069);
+  a076=(a076+a078);
+  a020=(a034*a020);
+  a020=(a020*a072);
+  a078=(a020*a073);
+  a076=(a076+a078);
+  a020=(a020*a074);
+  a076=(a076+a020);
+  a020=(a030*a076);
+  a078=(a040*a008);
+  a041=(a078*a038);
+  a083=(a028*a025);
+  a084=(a083*a003);
+  a085=(a083*a031);
+  a084=(a084+a085);
+  a041=(a041-a084);
+  a084=(a078*a042);
+  a041=(a041+a084);
+  a084=(a035/a077);
+  a085=(a084*a032);
+  a041=(a041+a085);
+  a085=(a084*a037);
+  a041=(a041+a085);
+  a085=(a045*a012);
+  a085=(a085*a043);
+  a041=(a041+a085);
+  a056=(a052*a056);
+  a085=(a056*a082);
+  a041=(a041+a085);
+  a057=(a052*a057);
+  a085=(a057*a081);
+  a041=(a041-a085);
+  a085=(a083*a054);
+  a085=(a085*a061);
+  a086=(a085*a062);
+  a041=(a041-a086);
+  a085=(a085*a063);
+  a041=(a041-a085);
+  a083=(a083*a059);
+  a083=(a083*a065);
+  a065=(a083*a062);
+  a041=(a041-a065);
+  a083=(a083*a063);
+  a041=(a041-a083);
+  a078=(a078*a034);
+  a078=(a078*a072);
+  a073=(a078*a073);
+  a041=(a041+a073);
+  a078=(a078*a074);
+  a041=(a041+a078);
+  a078=(a040*a070);
+  a078=(a078*a075);
+  a074=(a078*a080);
+  a074=(a074*a019);
+  a041=(a041+a074);
+  a084=(a084*a029);
+  a084=(a084*a067);
+  a068=(a084*a068);
+  a041=(a041+a068);
+  a084=(a084*a069);
+  a041=(a041+a084);
+  a084=(a048/a077);
+  a084=(a084*a049);
+  a069=(a084*a051);
+  a069=(a069*a036);
+  a041=(a041+a069);
+  a069=(a078*a079);
+  a069=(a069*a011);
+  a041=(a041-a069);
+  a069=(a084*a050);
+  a069=(a069*a033);
+  a041=(a041-a069);
+  a069=casadi_sq(a041);
+  a020=(a020-a069);
+  a069=tan(a023);
+  a068=(a000*a069);
+  a067=(1./a068);
+  a067=casadi_sq(a067);
+  a074=(a003*a067);
+  a073=(a031*a067);
+  a074=(a074+a073);
+  a046=(a044/a046);
+  a073=casadi_sq(a046);
+  a073=(a043*a073);
+  a074=(a074+a073);
+  a073=(a064/a068);
+  a072=(a073*a021);
+  a072=(a072+a017);
+  a083=casadi_sq(a072);
+  a083=(a059*a083);
+  a074=(a074+a083);
+  a073=(a073*a017);
+  a073=(a021-a073);
+  a083=casadi_sq(a073);
+  a083=(a059*a083);
+  a074=(a074+a083);
+  a083=(a000/a068);
+  a065=(a083*a021);
+  a085=(a046*a053);
+  a086=(a085*a055);
+  a065=(a065+a086);
+  a065=(a065+a017);
+  a086=casadi_sq(a065);
+  a086=(a052*a086);
+  a074=(a074+a086);
+  a083=(a083*a017);
+  a085=(a085*a058);
+  a083=(a083+a085);
+  a083=(a021-a083);
+  a085=casadi_sq(a083);
+  a085=(a052*a085);
+  a074=(a074+a085);
+  a067=(a054*a067);
+  a067=(a067*a061);
+  a085=(a067*a062);
+  a074=(a074+a085);
+  a067=(a067*a063);
+  a074=(a074+a067);
+  a067=(a074*a020);
+  a085=(a046*a045);
+  a085=(a085*a043);
+  a086=(a028/a068);
+  a087=(a086*a003);
+  a088=(a086*a031);
+  a087=(a087+a088);
+  a085=(a085-a087);
+  a087=(a056*a065);
+  a085=(a085+a087);
+  a087=(a057*a083);
+  a085=(a085+a087);
+  a086=(a086*a054);
+  a086=(a086*a061);
+  a087=(a086*a062);
+  a085=(a085-a087);
+  a086=(a086*a063);
+  a085=(a085-a086);
+  a086=(a028*a059);
+  a086=(a086*a064);
+  a087=(a086*a072);
+  a087=(a087*a021);
+  a085=(a085-a087);
+  a087=(a086*a073);
+  a087=(a087*a017);
+  a085=(a085+a087);
+  a087=(a085*a076);
+  a088=(a025/a068);
+  a089=(a088*a003);
+  a090=(a088*a031);
+  a089=(a089+a090);
+  a090=(a046*a012);
+  a090=(a090*a043);
+  a089=(a089+a090);
+  a082=(a052*a082);
+  a090=(a082*a065);
+  a089=(a089+a090);
+  a081=(a052*a081);
+  a090=(a081*a083);
+  a089=(a089-a090);
+  a088=(a088*a054);
+  a088=(a088*a061);
+  a062=(a088*a062);
+  a089=(a089+a062);
+  a088=(a088*a063);
+  a089=(a089+a088);
+  a088=(a025*a059);
+  a088=(a088*a064);
+  a063=(a088*a072);
+  a063=(a063*a021);
+  a089=(a089+a063);
+  a063=(a088*a073);
+  a063=(a063*a017);
+  a089=(a089-a063);
+  a063=(a041*a089);
+  a063=(a087-a063);
+  a062=(a085*a063);
+  a067=(a067-a062);
+  a062=(a085*a041);
+  a061=(a030*a089);
+  a061=(a062-a061);
+  a090=(a089*a061);
+  a067=(a067+a090);
+  a020=(a020/a067);
+  a090=arg[9]? arg[9][10] : 0;
+  a091=0.;
+  a092=arg[7]? arg[7][0] : 0;
+  a091=(a091<a092);
+  a093=(a000/a092);
+  a093=(a093+a013);
+  a093=floor(a093);
+  a093=(a092*a093);
+  a093=(a091?a093:0);
+  a094=(!a091);
+  a095=(a094?a000:0);
+  a093=(a093+a095);
+  a095=casadi_sq(a093);
+  a096=(a005/a092);
+  a096=(a096+a013);
+  a096=floor(a096);
+  a096=(a092*a096);
+  a096=(a091?a096:0);
+  a097=(a094?a005:0);
+  a096=(a096+a097);
+  a097=casadi_sq(a096);
+  a095=(a095+a097);
+  a098=arg[9]? arg[9][1] : 0;
+  a099=casadi_sq(a098);
+  a006=(a006*a099);
+  a095=(a095+a006);
+  a095=(a013*a095);
+  a006=(a093*a096);
+  a095=(a095/a006);
+  a095=acos(a095);
+  a006=(a007/a092);
+  a006=(a006+a013);
+  a006=floor(a006);
+  a092=(a092*a006);
+  a092=(a091?a092:0);
+  a006=(a094?a007:0);
+  a092=(a092+a006);
+  a006=casadi_sq(a092);
+  a097=(a097-a006);
+  a006=arg[9]? arg[9][0] : 0;
+  a099=casadi_sq(a006);
+  a009=(a009*a099);
+  a097=(a097+a009);
+  a004=(a004*a097);
+  a097=(a006*a096);
+  a004=(a004/a097);
+  a004=acos(a004);
+  a097=(a095+a004);
+  a009=sin(a004);
+  a099=(a096*a009);
+  a100=sin(a097);
+  a101=(a093*a100);
+  a101=(a099-a101);
+  a102=cos(a004);
+  a103=(a096*a102);
+  a104=cos(a097);
+  a105=(a093*a104);
+  a105=(a103-a105);
+  a101=atan2(a101,a105);
+  a105=(a097-a101);
+  a106=tan(a105);
+  a107=(a093*a106);
+  a108=(1./a107);
+  a108=casadi_sq(a108);
+  a109=(a090*a108);
+  a110=arg[9]? arg[9][13] : 0;
+  a111=(a110*a108);
+  a109=(a109+a111);
+  a111=arg[9]? arg[9][28] : 0;
+  a112=sin(a105);
+  a113=(a098*a112);
+  a114=(a044/a113);
+  a115=casadi_sq(a114);
+  a115=(a111*a115);
+  a109=(a109+a115);
+  a115=arg[9]? arg[9][12] : 0;
+  a116=arg[9]? arg[9][14] : 0;
+  a116=(a093-a116);
+  a117=(a116/a107);
+  a118=(a117*a104);
+  a118=(a118+a100);
+  a119=casadi_sq(a118);
+  a119=(a115*a119);
+  a109=(a109+a119);
+  a117=(a117*a100);
+  a117=(a104-a117);
+  a119=casadi_sq(a117);
+  a119=(a115*a119);
+  a109=(a109+a119);
+  a119=arg[9]? arg[9][27] : 0;
+  a120=(a093/a107);
+  a121=(a120*a104);
+  a122=arg[9]? arg[9][29] : 0;
+  a123=(a114*a122);
+  a124=cos(a101);
+  a125=(a123*a124);
+  a121=(a121+a125);
+  a121=(a121+a100);
+  a125=casadi_sq(a121);
+  a125=(a119*a125);
+  a109=(a109+a125);
+  a120=(a120*a100);
+  a125=sin(a101);
+  a123=(a123*a125);
+  a120=(a120+a123);
+  a120=(a104-a120);
+  a123=casadi_sq(a120);
+  a123=(a119*a123);
+  a109=(a109+a123);
+  a123=arg[9]? arg[9][9] : 0;
+  a108=(a123*a108);
+  a126=arg[9]? arg[9][11] : 0;
+  a127=casadi_sq(a126);
+  a108=(a108*a127);
+  a128=casadi_sq(a104);
+  a129=(a108*a128);
+  a109=(a109+a129);
+  a129=casadi_sq(a100);
+  a108=(a108*a129);
+  a109=(a109+a108);
+  a108=arg[2]? arg[2][6] : 0;
+  a130=arg[3]? arg[3][0] : 0;
+  a131=arg[2]? arg[2][0] : 0;
+  a131=(a131-a093);
+  a130=(a130*a131);
+  a132=arg[3]? arg[3][3] : 0;
+  a133=arg[2]? arg[2][1] : 0;
+  a133=(a133-a092);
+  a132=(a132*a133);
+  a130=(a130+a132);
+  a132=arg[3]? arg[3][6] : 0;
+  a134=arg[2]? arg[2][2] : 0;
+  a134=(a134-a096);
+  a132=(a132*a134);
+  a130=(a130+a132);
+  a108=(a108+a130);
+  a130=arg[4]? arg[4][0] : 0;
+  a132=arg[2]? arg[2][3] : 0;
+  a135=arg[1]? arg[1][0] : 0;
+  a135=(a093-a135);
+  a135=(a135/a001);
+  a135=(a091?a135:0);
+  a136=(a094?a002:0);
+  a135=(a135+a136);
+  a132=(a132-a135);
+  a130=(a130*a132);
+  a136=arg[4]? arg[4][3] : 0;
+  a137=arg[2]? arg[2][4] : 0;
+  a138=arg[1]? arg[1][1] : 0;
+  a138=(a092-a138);
+  a138=(a138/a001);
+  a138=(a091?a138:0);
+  a139=arg[0]? arg[0][4] : 0;
+  a140=(a094?a139:0);
+  a138=(a138+a140);
+  a137=(a137-a138);
+  a136=(a136*a137);
+  a130=(a130+a136);
+  a136=arg[4]? arg[4][6] : 0;
+  a140=arg[2]? arg[2][5] : 0;
+  a141=arg[1]? arg[1][2] : 0;
+  a141=(a096-a141);
+  a141=(a141/a001);
+  a091=(a091?a141:0);
+  a141=arg[0]? arg[0][5] : 0;
+  a094=(a094?a141:0);
+  a091=(a091+a094);
+  a140=(a140-a091);
+  a136=(a136*a140);
+  a130=(a130+a136);
+  a108=(a108+a130);
+  a109=(a109*a108);
+  a095=sin(a095);
+  a044=(a044*a095);
+  a006=(a026*a006);
+  a006=(a006+a103);
+  a099=atan2(a099,a006);
+  a006=(a004-a099);
+  a130=sin(a006);
+  a113=(a113*a130);
+  a044=(a044/a113);
+  a136=(a114*a044);
+  a136=(a136*a111);
+  a094=(a004-a101);
+  a094=sin(a094);
+  a142=(a093*a112);
+  a142=(a142*a130);
+  a143=(a094/a142);
+  a144=(a143/a107);
+  a145=(a144*a090);
+  a146=(a144*a110);
+  a145=(a145+a146);
+  a136=(a136-a145);
+  a145=(a044*a122);
+  a146=(a145*a124);
+  a147=(a143*a093);
+  a148=(a147*a104);
+  a146=(a146-a148);
+  a148=(a119*a146);
+  a149=(a148*a121);
+  a136=(a136+a149);
+  a147=(a147*a100);
+  a145=(a145*a125);
+  a147=(a147-a145);
+  a145=(a119*a147);
+  a149=(a145*a120);
+  a136=(a136+a149);
+  a144=(a144*a123);
+  a144=(a144*a127);
+  a149=(a144*a128);
+  a136=(a136-a149);
+  a144=(a144*a129);
+  a136=(a136-a144);
+  a144=(a143*a115);
+  a144=(a144*a116);
+  a149=(a144*a118);
+  a149=(a149*a104);
+  a136=(a136-a149);
+  a149=(a144*a117);
+  a149=(a149*a100);
+  a136=(a136+a149);
+  a149=arg[2]? arg[2][7] : 0;
+  a150=arg[3]? arg[3][1] : 0;
+  a150=(a150*a131);
+  a151=arg[3]? arg[3][4] : 0;
+  a151=(a151*a133);
+  a150=(a150+a151);
+  a151=arg[3]? arg[3][7] : 0;
+  a151=(a151*a134);
+  a150=(a150+a151);
+  a149=(a149+a150);
+  a150=arg[4]? arg[4][1] : 0;
+  a150=(a150*a132);
+  a151=arg[4]? arg[4][4] : 0;
+  a151=(a151*a137);
+  a150=(a150+a151);
+  a151=arg[4]? arg[4][7] : 0;
+  a151=(a151*a140);
+  a150=(a150+a151);
+  a149=(a149+a150);
+  a150=(a136*a149);
+  a109=(a109+a150);
+  a101=(a099-a101);
+  a101=sin(a101);
+  a142=(a101/a142);
+  a150=(a142/a107);
+  a151=(a150*a090);
+  a152=(a150*a110);
+  a151=(a151+a152);
+  a097=(a097-a099);
+  a097=sin(a097);
+  a152=(a013*a097);
+  a152=(a152/a113);
+  a153=(a114*a152);
+  a153=(a153*a111);
+  a151=(a151+a153);
+  a153=(a142*a093);
+  a154=(a153*a104);
+  a155=(a152*a122);
+  a156=(a155*a124);
+  a154=(a154+a156);
+  a156=(a119*a154);
+  a157=(a156*a121);
+  a151=(a151+a157);
+  a153=(a153*a100);
+  a155=(a155*a125);
+  a153=(a153+a155);
+  a155=(a119*a153);
+  a157=(a155*a120);
+  a151=(a151-a157);
+  a150=(a150*a123);
+  a150=(a150*a127);
+  a157=(a150*a128);
+  a151=(a151+a157);
+  a150=(a150*a129);
+  a151=(a151+a150);
+  a150=(a142*a115);
+  a150=(a150*a116);
+  a157=(a150*a118);
+  a157=(a157*a104);
+  a151=(a151+a157);
+  a157=(a150*a117);
+  a157=(a157*a100);
+  a151=(a151-a157);
+  a157=arg[2]? arg[2][8] : 0;
+  a158=arg[3]? arg[3][2] : 0;
+  a158=(a158*a131);
+  a131=arg[3]? arg[3][5] : 0;
+  a131=(a131*a133);
+  a158=(a158+a131);
+  a131=arg[3]? arg[3][8] : 0;
+  a131=(a131*a134);
+  a158=(a158+a131);
+  a157=(a157+a158);
+  a158=arg[4]? arg[4][2] : 0;
+  a158=(a158*a132);
+  a132=arg[4]? arg[4][5] : 0;
+  a132=(a132*a137);
+  a158=(a158+a132);
+  a132=arg[4]? arg[4][8] : 0;
+  a132=(a132*a140);
+  a158=(a158+a132);
+  a157=(a157+a158);
+  a158=(a151*a157);
+  a109=(a109+a158);
+  a158=arg[9]? arg[9][8] : 0;
+  a132=(a135*a158);
+  a140=(a135/a107);
+  a137=(a143*a138);
+  a140=(a140-a137);
+  a137=(a142*a091);
+  a140=(a140+a137);
+  a137=(a026*a140);
+  a137=(a137*a135);
+  a131=casadi_sq(a140);
+  a134=(a093*a131);
+  a106=(a134/a106);
+  a106=(a137-a106);
+  a133=(a026*a098);
+  a159=(a114*a135);
+  a160=(a044*a138);
+  a159=(a159+a160);
+  a160=(a152*a091);
+  a159=(a159+a160);
+  a159=casadi_sq(a159);
+  a133=(a133*a159);
+  a133=(a133/a112);
+  a106=(a106+a133);
+  a133=sin(a099);
+  a160=tan(a004);
+  a161=(a133*a160);
+  a162=cos(a099);
+  a161=(a161+a162);
+  a160=(a162*a160);
+  a160=(a133-a160);
+  a160=(a092*a160);
+  a161=(a161/a160);
+  a160=(a161*a138);
+  a163=(a092*a130);
+  a164=(a091/a163);
+  a160=(a160+a164);
+  a164=casadi_sq(a160);
+  a165=(a092*a164);
+  a094=(a165*a094);
+  a112=(a112*a130);
+  a094=(a094/a112);
+  a106=(a106+a094);
+  a094=(a096*a130);
+  a039=(a039/a094);
+  a094=(a039*a138);
+  a004=(2.*a004);
+  a004=(a004-a099);
+  a004=cos(a004);
+  a004=(a162+a004);
+  a004=(a013*a004);
+  a103=(a103*a130);
+  a004=(a004/a103);
+  a103=(a004*a091);
+  a094=(a094+a103);
+  a103=casadi_sq(a094);
+  a099=(a096*a103);
+  a101=(a099*a101);
+  a101=(a101/a112);
+  a106=(a106-a101);
+  a101=(a106/a093);
+  a112=(a101/a107);
+  a166=(a112*a090);
+  a132=(a132+a166);
+  a112=(a112*a110);
+  a132=(a132+a112);
+  a112=(a134*a130);
+  a095=(a165*a095);
+  a112=(a112+a095);
+  a097=(a099*a097);
+  a112=(a112-a097);
+  a098=(2.*a098);
+  a098=(a098*a159);
+  a105=cos(a105);
+  a098=(a098*a105);
+  a098=(a098*a130);
+  a112=(a112+a098);
+  a112=(a013*a112);
+  a112=(a112/a113);
+  a114=(a114*a112);
+  a114=(a114*a111);
+  a132=(a132+a114);
+  a118=(a115*a118);
+  a114=(a101*a116);
+  a113=(a114*a104);
+  a098=(a131*a116);
+  a105=(a098*a100);
+  a113=(a113-a105);
+  a140=(2.*a140);
+  a140=(a140*a135);
+  a140=(a140*a104);
+  a113=(a113+a140);
+  a118=(a118*a113);
+  a132=(a132+a118);
+  a117=(a115*a117);
+  a137=(a137*a100);
+  a114=(a114*a100);
+  a098=(a098*a104);
+  a114=(a114+a098);
+  a114=(a137-a114);
+  a117=(a117*a114);
+  a132=(a132+a117);
+  a121=(a119*a121);
+  a117=(a106*a104);
+  a098=(a112*a122);
+  a118=(a098*a124);
+  a117=(a117+a118);
+  a122=(a122*a159);
+  a159=(a122*a125);
+  a117=(a117-a159);
+  a159=(a134*a100);
+  a117=(a117-a159);
+  a117=(a117+a140);
+  a121=(a121*a117);
+  a132=(a132+a121);
+  a120=(a119*a120);
+  a106=(a106*a100);
+  a098=(a098*a125);
+  a106=(a106+a098);
+  a122=(a122*a124);
+  a106=(a106+a122);
+  a134=(a134*a104);
+  a106=(a106+a134);
+  a137=(a137-a106);
+  a120=(a120*a137);
+  a132=(a132+a120);
+  a107=(a126/a107);
+  a107=(a107*a123);
+  a120=(a101*a126);
+  a106=(a120*a104);
+  a131=(a126*a131);
+  a134=(a131*a100);
+  a106=(a106-a134);
+  a134=(a107*a106);
+  a134=(a134*a104);
+  a132=(a132+a134);
+  a120=(a120*a100);
+  a131=(a131*a104);
+  a120=(a120+a131);
+  a107=(a107*a120);
+  a107=(a107*a100);
+  a132=(a132+a107);
+  a109=(a109+a132);
+  a132=arg[8]? arg[8][0] : 0;
+  a107=(-a132);
+  a109=casadi_fmax(a109,a107);
+  a109=casadi_fmin(a109,a132);
+  a131=arg[5]? arg[5][0] : 0;
+  a131=(a109+a131);
+  a134=arg[10]? arg[10][8] : 0;
+  a122=(a002*a134);
+  a124=(a002/a068);
+  a098=(a028*a139);
+  a124=(a124-a098);
+  a098=(a025*a141);
+  a124=(a124+a098);
+  a098=(a026*a124);
+  a098=(a098*a002);
+  a125=casadi_sq(a124);
+  a121=(a000*a125);
+  a069=(a121/a069);
+  a069=(a098-a069);
+  a140=(a026*a015);
+  a159=(a046*a002);
+  a118=(a045*a139);
+  a159=(a159+a118);
+  a118=(a012*a141);
+  a159=(a159+a118);
+  a159=casadi_sq(a159);
+  a140=(a140*a159);
+  a140=(a140/a024);
+  a069=(a069+a140);
+  a140=(a035*a139);
+  a118=(a141/a077);
+  a140=(a140+a118);
+  a118=casadi_sq(a140);
+  a135=(a007*a118);
+  a022=(a135*a022);
+  a024=(a024*a027);
+  a022=(a022/a024);
+  a069=(a069+a022);
+  a022=(a040*a139);
+  a105=(a008*a141);
+  a022=(a022+a105);
+  a105=casadi_sq(a022);
+  a097=(a005*a105);
+  a018=(a097*a018);
+  a018=(a018/a024);
+  a069=(a069-a018);
+  a018=(a069/a000);
+  a024=(a018/a068);
+  a095=(a024*a003);
+  a122=(a122+a095);
+  a024=(a024*a031);
+  a122=(a122+a024);
+  a024=(a121*a027);
+  a014=(a135*a014);
+  a024=(a024+a014);
+  a016=(a097*a016);
+  a024=(a024-a016);
+  a015=(2.*a015);
+  a015=(a015*a159);
+  a023=cos(a023);
+  a015=(a015*a023);
+  a015=(a015*a027);
+  a024=(a024+a015);
+  a013=(a013*a024);
+  a013=(a013/a047);
+  a046=(a046*a013);
+  a046=(a046*a043);
+  a122=(a122+a046);
+  a072=(a059*a072);
+  a046=(a018*a064);
+  a047=(a046*a021);
+  a064=(a125*a064);
+  a024=(a064*a017);
+  a047=(a047-a024);
+  a124=(2.*a124);
+  a124=(a124*a002);
+  a124=(a124*a021);
+  a047=(a047+a124);
+  a072=(a072*a047);
+  a122=(a122+a072);
+  a059=(a059*a073);
+  a098=(a098*a017);
+  a046=(a046*a017);
+  a064=(a064*a021);
+  a046=(a046+a064);
+  a046=(a098-a046);
+  a059=(a059*a046);
+  a122=(a122+a059);
+  a065=(a052*a065);
+  a059=(a069*a021);
+  a064=(a013*a053);
+  a073=(a064*a055);
+  a059=(a059+a073);
+  a053=(a053*a159);
+  a159=(a053*a058);
+  a059=(a059-a159);
+  a159=(a121*a017);
+  a059=(a059-a159);
+  a059=(a059+a124);
+  a065=(a065*a059);
+  a122=(a122+a065);
+  a052=(a052*a083);
+  a069=(a069*a017);
+  a064=(a064*a058);
+  a069=(a069+a064);
+  a053=(a053*a055);
+  a069=(a069+a053);
+  a121=(a121*a021);
+  a069=(a069+a121);
+  a098=(a098-a069);
+  a052=(a052*a098);
+  a122=(a122+a052);
+  a068=(a060/a068);
+  a068=(a068*a054);
+  a052=(a018*a060);
+  a069=(a052*a021);
+  a125=(a060*a125);
+  a121=(a125*a017);
+  a069=(a069-a121);
+  a121=(a068*a069);
+  a121=(a121*a021);
+  a122=(a122+a121);
+  a052=(a052*a017);
+  a125=(a125*a021);
+  a052=(a052+a125);
+  a068=(a068*a052);
+  a068=(a068*a017);
+  a122=(a122+a068);
+  a131=(a131-a122);
+  a020=(a020*a131);
+  a122=(a089*a041);
+  a087=(a087-a122);
+  a087=(a087/a067);
+  a136=(a136*a108);
+  a122=casadi_sq(a143);
+  a068=(a090*a122);
+  a125=(a110*a122);
+  a068=(a068+a125);
+  a125=arg[9]? arg[9][16] : 0;
+  a121=casadi_sq(a161);
+  a053=(a125*a121);
+  a068=(a068+a053);
+  a053=arg[9]? arg[9][19] : 0;
+  a055=(a053*a121);
+  a068=(a068+a055);
+  a055=arg[9]? arg[9][22] : 0;
+  a064=casadi_sq(a039);
+  a058=(a055*a064);
+  a068=(a068+a058);
+  a058=arg[9]? arg[9][25] : 0;
+  a083=(a058*a064);
+  a068=(a068+a083);
+  a083=casadi_sq(a044);
+  a083=(a111*a083);
+  a068=(a068+a083);
+  a083=arg[9]? arg[9][18] : 0;
+  a065=arg[9]? arg[9][20] : 0;
+  a065=(a092-a065);
+  a124=(a161*a065);
+  a159=(a124*a162);
+  a159=(a159+a133);
+  a073=casadi_sq(a159);
+  a073=(a083*a073);
+  a068=(a068+a073);
+  a124=(a124*a133);
+  a124=(a162-a124);
+  a073=casadi_sq(a124);
+  a073=(a083*a073);
+  a068=(a068+a073);
+  a146=casadi_sq(a146);
+  a146=(a119*a146);
+  a068=(a068+a146);
+  a147=casadi_sq(a147);
+  a147=(a119*a147);
+  a068=(a068+a147);
+  a147=(a123*a122);
+  a147=(a147*a127);
+  a146=(a147*a128);
+  a068=(a068+a146);
+  a147=(a147*a129);
+  a068=(a068+a147);
+  a122=(a115*a122);
+  a116=casadi_sq(a116);
+  a122=(a122*a116);
+  a147=(a122*a128);
+  a068=(a068+a147);
+  a122=(a122*a129);
+  a068=(a068+a122);
+  a122=arg[9]? arg[9][15] : 0;
+  a121=(a122*a121);
+  a147=arg[9]? arg[9][17] : 0;
+  a146=casadi_sq(a147);
+  a121=(a121*a146);
+  a073=casadi_sq(a162);
+  a072=(a121*a073);
+  a068=(a068+a072);
+  a072=casadi_sq(a133);
+  a121=(a121*a072);
+  a068=(a068+a121);
+  a121=arg[9]? arg[9][21] : 0;
+  a024=(a121*a064);
+  a015=arg[9]? arg[9][23] : 0;
+  a023=casadi_sq(a015);
+  a024=(a024*a023);
+  a016=casadi_sq(a102);
+  a014=(a024*a016);
+  a068=(a068+a014);
+  a014=casadi_sq(a009);
+  a024=(a024*a014);
+  a068=(a068+a024);
+  a024=arg[9]? arg[9][24] : 0;
+  a064=(a024*a064);
+  a095=arg[9]? arg[9][26] : 0;
+  a095=(a096-a095);
+  a166=casadi_sq(a095);
+  a064=(a064*a166);
+  a166=(a064*a016);
+  a068=(a068+a166);
+  a064=(a064*a014);
+  a068=(a068+a064);
+  a068=(a068*a149);
+  a136=(a136+a068);
+  a068=(a039*a004);
+  a064=(a068*a055);
+  a166=(a143*a142);
+  a167=(a166*a090);
+  a168=(a166*a110);
+  a167=(a167+a168);
+  a064=(a064-a167);
+  a167=(a068*a058);
+  a064=(a064+a167);
+  a167=(a161/a163);
+  a168=(a167*a125);
+  a064=(a064+a168);
+  a168=(a167*a053);
+  a064=(a064+a168);
+  a168=(a044*a152);
+  a168=(a168*a111);
+  a064=(a064+a168);
+  a168=(a148*a154);
+  a064=(a064+a168);
+  a168=(a145*a153);
+  a064=(a064-a168);
+  a168=(a166*a123);
+  a168=(a168*a127);
+  a169=(a168*a128);
+  a064=(a064-a169);
+  a168=(a168*a129);
+  a064=(a064-a168);
+  a166=(a166*a115);
+  a166=(a166*a116);
+  a168=(a166*a128);
+  a064=(a064-a168);
+  a166=(a166*a129);
+  a064=(a064-a166);
+  a068=(a068*a121);
+  a068=(a068*a023);
+  a166=(a068*a016);
+  a064=(a064+a166);
+  a068=(a068*a014);
+  a064=(a064+a068);
+  a068=(a039*a024);
+  a068=(a068*a095);
+  a166=(a004*a095);
+  a168=(a166*a102);
+  a168=(a168+a009);
+  a169=(a068*a168);
+  a169=(a169*a102);
+  a064=(a064+a169);
+  a167=(a167*a122);
+  a167=(a167*a146);
+  a169=(a167*a073);
+  a064=(a064+a169);
+  a167=(a167*a072);
+  a064=(a064+a167);
+  a167=(a083/a163);
+  a167=(a167*a065);
+  a169=(a167*a159);
+  a169=(a169*a162);
+  a064=(a064+a169);
+  a166=(a166*a009);
+  a166=(a102-a166);
+  a169=(a068*a166);
+  a169=(a169*a009);
+  a064=(a064-a169);
+  a169=(a167*a124);
+  a169=(a169*a133);
+  a064=(a064-a169);
+  a169=(a064*a157);
+  a136=(a136+a169);
+  a169=(a138*a158);
+  a170=(a143*a101);
+  a171=(a170*a090);
+  a169=(a169-a171);
+  a170=(a170*a110);
+  a169=(a169-a170);
+  a170=(a026*a094);
+  a170=(a170*a091);
+  a171=(a165/a130);
+  a171=(a170+a171);
+  a006=tan(a006);
+  a172=(a099/a006);
+  a171=(a171-a172);
+  a171=(a171/a096);
+  a172=(a039*a171);
+  a173=(a172*a055);
+  a169=(a169+a173);
+  a172=(a172*a058);
+  a169=(a169+a172);
+  a172=(a026*a160);
+  a172=(a172*a138);
+  a165=(a165/a006);
+  a165=(a172+a165);
+  a099=(a099/a130);
+  a165=(a165-a099);
+  a165=(a165/a092);
+  a099=(a161*a165);
+  a130=(a099*a125);
+  a169=(a169+a130);
+  a099=(a099*a053);
+  a169=(a169+a099);
+  a044=(a044*a112);
+  a044=(a044*a111);
+  a169=(a169+a044);
+  a159=(a083*a159);
+  a044=(a165*a065);
+  a099=(a044*a162);
+  a130=(a164*a065);
+  a006=(a130*a133);
+  a099=(a099-a006);
+  a160=(2.*a160);
+  a160=(a160*a138);
+  a160=(a160*a162);
+  a099=(a099+a160);
+  a159=(a159*a099);
+  a169=(a169+a159);
+  a124=(a083*a124);
+  a172=(a172*a133);
+  a044=(a044*a133);
+  a130=(a130*a162);
+  a044=(a044+a130);
+  a172=(a172-a044);
+  a124=(a124*a172);
+  a169=(a169+a124);
+  a148=(a148*a117);
+  a169=(a169+a148);
+  a145=(a145*a137);
+  a169=(a169+a145);
+  a143=(a143*a126);
+  a143=(a143*a123);
+  a145=(a143*a106);
+  a145=(a145*a104);
+  a169=(a169-a145);
+  a145=(a144*a113);
+  a145=(a145*a104);
+  a169=(a169-a145);
+  a039=(a039*a015);
+  a039=(a039*a121);
+  a145=(a171*a015);
+  a148=(a145*a102);
+  a124=(a015*a103);
+  a044=(a124*a009);
+  a148=(a148-a044);
+  a044=(a039*a148);
+  a044=(a044*a102);
+  a169=(a169+a044);
+  a044=(a171*a095);
+  a130=(a044*a102);
+  a103=(a103*a095);
+  a095=(a103*a009);
+  a130=(a130-a095);
+  a094=(2.*a094);
+  a094=(a094*a091);
+  a094=(a094*a102);
+  a130=(a130+a094);
+  a094=(a068*a130);
+  a094=(a094*a102);
+  a169=(a169+a094);
+  a161=(a161*a147);
+  a161=(a161*a122);
+  a094=(a165*a147);
+  a095=(a094*a162);
+  a164=(a147*a164);
+  a159=(a164*a133);
+  a095=(a095-a159);
+  a159=(a161*a095);
+  a159=(a159*a162);
+  a169=(a169+a159);
+  a143=(a143*a120);
+  a143=(a143*a100);
+  a169=(a169-a143);
+  a144=(a144*a114);
+  a144=(a144*a100);
+  a169=(a169+a144);
+  a145=(a145*a009);
+  a124=(a124*a102);
+  a145=(a145+a124);
+  a039=(a039*a145);
+  a039=(a039*a009);
+  a169=(a169+a039);
+  a170=(a170*a009);
+  a044=(a044*a009);
+  a103=(a103*a102);
+  a044=(a044+a103);
+  a170=(a170-a044);
+  a068=(a068*a170);
+  a068=(a068*a009);
+  a169=(a169-a068);
+  a094=(a094*a133);
+  a164=(a164*a162);
+  a094=(a094+a164);
+  a161=(a161*a094);
+  a161=(a161*a133);
+  a169=(a169+a161);
+  a136=(a136+a169);
+  a136=casadi_fmax(a136,a107);
+  a136=casadi_fmin(a136,a132);
+  a169=arg[5]? arg[5][1] : 0;
+  a169=(a136+a169);
+  a161=(a139*a134);
+  a164=(a028*a018);
+  a068=(a164*a003);
+  a161=(a161-a068);
+  a164=(a164*a031);
+  a161=(a161-a164);
+  a164=(a026*a022);
+  a164=(a164*a141);
+  a068=(a135/a027);
+  a068=(a164+a068);
+  a010=tan(a010);
+  a044=(a097/a010);
+  a068=(a068-a044);
+  a068=(a068/a005);
+  a044=(a040*a068);
+  a103=(a044*a038);
+  a161=(a161+a103);
+  a044=(a044*a042);
+  a161=(a161+a044);
+  a026=(a026*a140);
+  a026=(a026*a139);
+  a135=(a135/a010);
+  a135=(a026+a135);
+  a097=(a097/a027);
+  a135=(a135-a097);
+  a135=(a135/a007);
+  a097=(a035*a135);
+  a027=(a097*a032);
+  a161=(a161+a027);
+  a097=(a097*a037);
+  a161=(a161+a097);
+  a045=(a045*a013);
+  a045=(a045*a043);
+  a161=(a161+a045);
+  a051=(a048*a051);
+  a045=(a135*a049);
+  a097=(a045*a036);
+  a049=(a118*a049);
+  a027=(a049*a033);
+  a097=(a097-a027);
+  a140=(2.*a140);
+  a140=(a140*a139);
+  a140=(a140*a036);
+  a097=(a097+a140);
+  a051=(a051*a097);
+  a161=(a161+a051);
+  a048=(a048*a050);
+  a026=(a026*a033);
+  a045=(a045*a033);
+  a049=(a049*a036);
+  a045=(a045+a049);
+  a026=(a026-a045);
+  a048=(a048*a026);
+  a161=(a161+a048);
+  a056=(a056*a059);
+  a161=(a161+a056);
+  a057=(a057*a098);
+  a161=(a161+a057);
+  a028=(a028*a060);
+  a028=(a028*a054);
+  a057=(a028*a069);
+  a057=(a057*a021);
+  a161=(a161-a057);
+  a057=(a086*a047);
+  a057=(a057*a021);
+  a161=(a161-a057);
+  a040=(a040*a071);
+  a040=(a040*a034);
+  a057=(a068*a071);
+  a056=(a057*a019);
+  a048=(a071*a105);
+  a045=(a048*a011);
+  a056=(a056-a045);
+  a045=(a040*a056);
+  a045=(a045*a019);
+  a161=(a161+a045);
+  a045=(a068*a075);
+  a049=(a045*a019);
+  a105=(a105*a075);
+  a075=(a105*a011);
+  a049=(a049-a075);
+  a022=(2.*a022);
+  a022=(a022*a141);
+  a022=(a022*a019);
+  a049=(a049+a022);
+  a022=(a078*a049);
+  a022=(a022*a019);
+  a161=(a161+a022);
+  a035=(a035*a066);
+  a035=(a035*a029);
+  a022=(a135*a066);
+  a075=(a022*a036);
+  a118=(a066*a118);
+  a050=(a118*a033);
+  a075=(a075-a050);
+  a050=(a035*a075);
+  a050=(a050*a036);
+  a161=(a161+a050);
+  a028=(a028*a052);
+  a028=(a028*a017);
+  a161=(a161-a028);
+  a086=(a086*a046);
+  a086=(a086*a017);
+  a161=(a161+a086);
+  a057=(a057*a011);
+  a048=(a048*a019);
+  a057=(a057+a048);
+  a040=(a040*a057);
+  a040=(a040*a011);
+  a161=(a161+a040);
+  a164=(a164*a011);
+  a045=(a045*a011);
+  a105=(a105*a019);
+  a045=(a045+a105);
+  a164=(a164-a045);
+  a078=(a078*a164);
+  a078=(a078*a011);
+  a161=(a161-a078);
+  a022=(a022*a033);
+  a118=(a118*a036);
+  a022=(a022+a118);
+  a035=(a035*a022);
+  a035=(a035*a033);
+  a161=(a161+a035);
+  a169=(a169-a161);
+  a087=(a087*a169);
+  a020=(a020-a087);
+  a087=(a089*a030);
+  a062=(a062-a087);
+  a062=(a062/a067);
+  a151=(a151*a108);
+  a064=(a064*a149);
+  a151=(a151+a064);
+  a064=casadi_sq(a142);
+  a149=(a090*a064);
+  a108=(a110*a064);
+  a149=(a149+a108);
+  a108=(1./a163);
+  a108=casadi_sq(a108);
+  a087=(a125*a108);
+  a149=(a149+a087);
+  a087=(a053*a108);
+  a149=(a149+a087);
+  a087=casadi_sq(a004);
+  a161=(a055*a087);
+  a149=(a149+a161);
+  a161=(a058*a087);
+  a149=(a149+a161);
+  a161=casadi_sq(a152);
+  a161=(a111*a161);
+  a149=(a149+a161);
+  a161=casadi_sq(a168);
+  a161=(a024*a161);
+  a149=(a149+a161);
+  a161=casadi_sq(a166);
+  a161=(a024*a161);
+  a149=(a149+a161);
+  a154=casadi_sq(a154);
+  a154=(a119*a154);
+  a149=(a149+a154);
+  a153=casadi_sq(a153);
+  a119=(a119*a153);
+  a149=(a149+a119);
+  a119=(a123*a064);
+  a119=(a119*a127);
+  a127=(a119*a128);
+  a149=(a149+a127);
+  a119=(a119*a129);
+  a149=(a149+a119);
+  a115=(a115*a064);
+  a115=(a115*a116);
+  a128=(a115*a128);
+  a149=(a149+a128);
+  a115=(a115*a129);
+  a149=(a149+a115);
+  a115=(a122*a108);
+  a115=(a115*a146);
+  a146=(a115*a073);
+  a149=(a149+a146);
+  a115=(a115*a072);
+  a149=(a149+a115);
+  a083=(a083*a108);
+  a065=casadi_sq(a065);
+  a083=(a083*a065);
+  a073=(a083*a073);
+  a149=(a149+a073);
+  a083=(a083*a072);
+  a149=(a149+a083);
+  a087=(a121*a087);
+  a087=(a087*a023);
+  a016=(a087*a016);
+  a149=(a149+a016);
+  a087=(a087*a014);
+  a149=(a149+a087);
+  a149=(a149*a157);
+  a151=(a151+a149);
+  a091=(a091*a158);
+  a101=(a142*a101);
+  a090=(a101*a090);
+  a091=(a091+a090);
+  a101=(a101*a110);
+  a091=(a091+a101);
+  a171=(a004*a171);
+  a055=(a171*a055);
+  a091=(a091+a055);
+  a171=(a171*a058);
+  a091=(a091+a171);
+  a165=(a165/a163);
+  a125=(a165*a125);
+  a091=(a091+a125);
+  a165=(a165*a053);
+  a091=(a091+a165);
+  a152=(a152*a112);
+  a152=(a152*a111);
+  a091=(a091+a152);
+  a168=(a024*a168);
+  a168=(a168*a130);
+  a091=(a091+a168);
+  a024=(a024*a166);
+  a024=(a024*a170);
+  a091=(a091+a024);
+  a156=(a156*a117);
+  a091=(a091+a156);
+  a155=(a155*a137);
+  a091=(a091-a155);
+  a142=(a142*a126);
+  a142=(a142*a123);
+  a106=(a142*a106);
+  a106=(a106*a104);
+  a091=(a091+a106);
+  a113=(a150*a113);
+  a113=(a113*a104);
+  a091=(a091+a113);
+  a004=(a004*a015);
+  a004=(a004*a121);
+  a148=(a004*a148);
+  a148=(a148*a102);
+  a091=(a091+a148);
+  a147=(a147/a163);
+  a147=(a147*a122);
+  a095=(a147*a095);
+  a095=(a095*a162);
+  a091=(a091+a095);
+  a099=(a167*a099);
+  a099=(a099*a162);
+  a091=(a091+a099);
+  a142=(a142*a120);
+  a142=(a142*a100);
+  a091=(a091+a142);
+  a150=(a150*a114);
+  a150=(a150*a100);
+  a091=(a091-a150);
+  a004=(a004*a145);
+  a004=(a004*a009);
+  a091=(a091+a004);
+  a147=(a147*a094);
+  a147=(a147*a133);
+  a091=(a091+a147);
+  a167=(a167*a172);
+  a167=(a167*a133);
+  a091=(a091-a167);
+  a151=(a151+a091);
+  a151=casadi_fmax(a151,a107);
+  a151=casadi_fmin(a151,a132);
+  a132=arg[5]? arg[5][2] : 0;
+  a132=(a151+a132);
+  a134=(a141*a134);
+  a018=(a025*a018);
+  a003=(a018*a003);
+  a134=(a134+a003);
+  a018=(a018*a031);
+  a134=(a134+a018);
+  a068=(a008*a068);
+  a038=(a068*a038);
+  a134=(a134+a038);
+  a068=(a068*a042);
+  a134=(a134+a068);
+  a135=(a135/a077);
+  a032=(a135*a032);
+  a134=(a134+a032);
+  a135=(a135*a037);
+  a134=(a134+a135);
+  a012=(a012*a013);
+  a012=(a012*a043);
+  a134=(a134+a012);
+  a080=(a070*a080);
+  a080=(a080*a049);
+  a134=(a134+a080);
+  a070=(a070*a079);
+  a070=(a070*a164);
+  a134=(a134+a070);
+  a082=(a082*a059);
+  a134=(a134+a082);
+  a081=(a081*a098);
+  a134=(a134-a081);
+  a025=(a025*a060);
+  a025=(a025*a054);
+  a069=(a025*a069);
+  a069=(a069*a021);
+  a134=(a134+a069);
+  a047=(a088*a047);
+  a047=(a047*a021);
+  a134=(a134+a047);
+  a008=(a008*a071);
+  a008=(a008*a034);
+  a056=(a008*a056);
+  a056=(a056*a019);
+  a134=(a134+a056);
+  a066=(a066/a077);
+  a066=(a066*a029);
+  a075=(a066*a075);
+  a075=(a075*a036);
+  a134=(a134+a075);
+  a097=(a084*a097);
+  a097=(a097*a036);
+  a134=(a134+a097);
+  a025=(a025*a052);
+  a025=(a025*a017);
+  a134=(a134+a025);
+  a088=(a088*a046);
+  a088=(a088*a017);
+  a134=(a134-a088);
+  a008=(a008*a057);
+  a008=(a008*a011);
+  a134=(a134+a008);
+  a066=(a066*a022);
+  a066=(a066*a033);
+  a134=(a134+a066);
+  a084=(a084*a026);
+  a084=(a084*a033);
+  a134=(a134-a084);
+  a132=(a132-a134);
+  a062=(a062*a132);
+  a020=(a020+a062);
+  a020=(a001*a020);
+  a002=(a002+a020);
+  a020=(a001*a002);
+  a000=(a000+a020);
+  if (res[0]!=0) res[0][0]=a000;
+  a076=(a074*a076);
+  a000=casadi_sq(a089);
+  a076=(a076-a000);
+  a076=(a076/a067);
+  a076=(a076*a169);
+  a063=(a063/a067);
+  a063=(a063*a131);
+  a076=(a076-a063);
+  a041=(a074*a041);
+  a063=(a089*a085);
+  a063=(a041-a063);
+  a063=(a063/a067);
+  a063=(a063*a132);
+  a076=(a076-a063);
+  a076=(a001*a076);
+  a139=(a139+a076);
+  a076=(a001*a139);
+  a007=(a007+a076);
+  if (res[0]!=0) res[0][1]=a007;
+  a061=(a061/a067);
+  a061=(a061*a131);
+  a089=(a085*a089);
+  a041=(a041-a089);
+  a041=(a041/a067);
+  a041=(a041*a169);
+  a061=(a061-a041);
+  a074=(a074*a030);
+  a085=casadi_sq(a085);
+  a074=(a074-a085);
+  a074=(a074/a067);
+  a074=(a074*a132);
+  a061=(a061+a074);
+  a061=(a001*a061);
+  a141=(a141+a061);
+  a001=(a001*a141);
+  a005=(a005+a001);
+  if (res[0]!=0) res[0][2]=a005;
+  if (res[0]!=0) res[0][3]=a002;
+  if (res[0]!=0) res[0][4]=a139;
+  if (res[0]!=0) res[0][5]=a141;
+  if (res[1]!=0) res[1][0]=a093;
+  if (res[1]!=0) res[1][1]=a092;
+  if (res[1]!=0) res[1][2]=a096;
+  if (res[2]!=0) res[2][0]=a109;
+  if (res[2]!=0) res[2][1]=a136;
+  if (res[2]!=0) res[2][2]=a151;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f55(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_semi_implicit_n_in(void) { return 11;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_semi_implicit_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_semi_implicit_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_semi_implicit_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "qm";
+    case 2: return "ref";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "enc";
+    case 8: return "F_max";
+    case 9: return "p_ctrl";
+    case 10: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_semi_implicit_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "qm_next";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_semi_implicit_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s7;
+    case 3: return casadi_s5;
+    case 4: return casadi_s5;
+    case 5: return casadi_s0;
+    case 6: return casadi_s3;
+    case 7: return casadi_s3;
+    case 8: return casadi_s3;
+    case 9: return casadi_s8;
+    case 10: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_semi_implicit_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 11;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 11*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_rk4: one step of computed force control with the controller's model p_ctrl on the
+ *     plant p_plant, rk4 integrator, the continuous closed loop (force re-evaluated at each
+ *     stage), forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x         6x1       true state (q, qdot) of the plant [m, m/s]
+ *   ref       9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   ref_next  9x1       reference at t_k + dt [m, m/s, m/s^2]
+ *   Kp        3x3       position gain matrix Kp [1/s^2]
+ *   Kv        3x3       velocity gain matrix Kv [1/s]
+ *   Fd        3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt        1x1       time step [s]
+ *   F_max     1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl    30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant   30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ * outputs:
+ *   x_next    6x1       true state after dt [m, m/s]
+ *   F         3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 7216663182920529 before CSE (as expression trees), 6243 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_rk4_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_rk4:(x[6],ref[9],ref_next[9],Kp[3x3],Kv[3x3],Fd[3],dt,F_max,p_ctrl[30],p_plant[30])->(x_next[6],F[3]) */
+static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
+  casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165, a166, a167;
+  casadi_real a168, a169, a170, a171, a172, a173, a174, a175, a176, a177, a178, a179;
+  casadi_real a180, a181, a182, a183, a184, a185, a186, a187, a188, a189, a190, a191;
+  casadi_real a192, a193, a194, a195, a196, a197, a198, a199, a200, a201, a202, a203;
+  casadi_real a204, a205, a206, a207, a208, a209, a210, a211, a212, a213, a214, a215;
+  casadi_real a216, a217, a218, a219, a220, a221, a222, a223, a224, a225, a226, a227;
+  casadi_real a228, a229, a230, a231, a232, a233, a234, a235, a236, a237, a238, a239;
+  casadi_real a240, a241, a242, a243, a244, a245, a246, a247, a248, a249, a250, a251;
+  casadi_real a252, a253;
+  a000=arg[0]? arg[0][0] : 0;
+  a001=arg[6]? arg[6][0] : 0;
+  a002=6.;
+  a002=(a001/a002);
+  a003=arg[0]? arg[0][3] : 0;
+  a004=2.;
+  a004=(a001/a004);
+  a005=arg[9]? arg[9][10] : 0;
+  a006=2.5000000000000000e-01;
+  a007=arg[0]? arg[0][2] : 0;
+  a008=casadi_sq(a007);
+  a009=arg[0]? arg[0][1] : 0;
+  a010=casadi_sq(a009);
+  a010=(a008-a010);
+  a011=4.;
+  a012=arg[9]? arg[9][0] : 0;
+  a013=casadi_sq(a012);
+  a013=(a011*a013);
+  a014=(a010+a013);
+  a014=(a006*a014);
+  a015=(a012*a007);
+  a014=(a014/a015);
+  a014=acos(a014);
+  a015=sin(a014);
+  a016=(a007*a015);
+  a017=5.0000000000000000e-01;
+  a018=casadi_sq(a000);
+  a018=(a018+a008);
+  a008=-4.;
+  a019=arg[9]? arg[9][1] : 0;
+  a020=casadi_sq(a019);
+  a020=(a008*a020);
+  a021=(a018+a020);
+  a021=(a017*a021);
+  a022=(a000*a007);
+  a021=(a021/a022);
+  a021=acos(a021);
+  a023=(a021+a014);
+  a024=sin(a023);
+  a025=(a000*a024);
+  a025=(a016-a025);
+  a026=cos(a014);
+  a027=(a007*a026);
+  a028=cos(a023);
+  a029=(a000*a028);
+  a029=(a027-a029);
+  a025=atan2(a025,a029);
+  a029=(a014-a025);
+  a029=sin(a029);
+  a030=(a023-a025);
+  a031=sin(a030);
+  a032=(a000*a031);
+  a033=-2.;
+  a034=(a033*a012);
+  a035=(a034+a027);
+  a016=atan2(a016,a035);
+  a035=(a014-a016);
+  a036=sin(a035);
+  a032=(a032*a036);
+  a037=(a029/a032);
+  a038=casadi_sq(a037);
+  a039=(a005*a038);
+  a040=arg[9]? arg[9][13] : 0;
+  a041=(a040*a038);
+  a039=(a039+a041);
+  a041=arg[9]? arg[9][16] : 0;
+  a042=sin(a016);
+  a043=tan(a014);
+  a044=(a042*a043);
+  a045=cos(a016);
+  a044=(a044+a045);
+  a043=(a045*a043);
+  a043=(a042-a043);
+  a043=(a009*a043);
+  a044=(a044/a043);
+  a043=casadi_sq(a044);
+  a046=(a041*a043);
+  a039=(a039+a046);
+  a046=arg[9]? arg[9][19] : 0;
+  a047=(a046*a043);
+  a039=(a039+a047);
+  a047=arg[9]? arg[9][22] : 0;
+  a048=-1.;
+  a049=(a007*a036);
+  a049=(a048/a049);
+  a050=casadi_sq(a049);
+  a051=(a047*a050);
+  a039=(a039+a051);
+  a051=arg[9]? arg[9][25] : 0;
+  a052=(a051*a050);
+  a039=(a039+a052);
+  a052=arg[9]? arg[9][28] : 0;
+  a053=-5.0000000000000000e-01;
+  a021=sin(a021);
+  a054=(a053*a021);
+  a055=(a019*a031);
+  a056=(a055*a036);
+  a054=(a054/a056);
+  a057=casadi_sq(a054);
+  a057=(a052*a057);
+  a039=(a039+a057);
+  a057=arg[9]? arg[9][18] : 0;
+  a058=arg[9]? arg[9][20] : 0;
+  a059=(a009-a058);
+  a060=(a044*a059);
+  a061=(a060*a045);
+  a061=(a061+a042);
+  a062=casadi_sq(a061);
+  a062=(a057*a062);
+  a039=(a039+a062);
+  a060=(a060*a042);
+  a060=(a045-a060);
+  a062=casadi_sq(a060);
+  a062=(a057*a062);
+  a039=(a039+a062);
+  a062=arg[9]? arg[9][27] : 0;
+  a063=arg[9]? arg[9][29] : 0;
+  a064=(a054*a063);
+  a065=cos(a025);
+  a066=(a064*a065);
+  a067=(a037*a000);
+  a068=(a067*a028);
+  a066=(a066-a068);
+  a068=casadi_sq(a066);
+  a068=(a062*a068);
+  a039=(a039+a068);
+  a067=(a067*a024);
+  a068=sin(a025);
+  a064=(a064*a068);
+  a067=(a067-a064);
+  a064=casadi_sq(a067);
+  a064=(a062*a064);
+  a039=(a039+a064);
+  a064=arg[9]? arg[9][9] : 0;
+  a069=(a064*a038);
+  a070=arg[9]? arg[9][11] : 0;
+  a071=casadi_sq(a070);
+  a069=(a069*a071);
+  a072=casadi_sq(a028);
+  a073=(a069*a072);
+  a039=(a039+a073);
+  a073=casadi_sq(a024);
+  a069=(a069*a073);
+  a039=(a039+a069);
+  a069=arg[9]? arg[9][12] : 0;
+  a038=(a069*a038);
+  a074=arg[9]? arg[9][14] : 0;
+  a075=(a000-a074);
+  a076=casadi_sq(a075);
+  a038=(a038*a076);
+  a077=(a038*a072);
+  a039=(a039+a077);
+  a038=(a038*a073);
+  a039=(a039+a038);
+  a038=arg[9]? arg[9][15] : 0;
+  a043=(a038*a043);
+  a077=arg[9]? arg[9][17] : 0;
+  a078=casadi_sq(a077);
+  a043=(a043*a078);
+  a079=casadi_sq(a045);
+  a080=(a043*a079);
+  a039=(a039+a080);
+  a080=casadi_sq(a042);
+  a043=(a043*a080);
+  a039=(a039+a043);
+  a043=arg[9]? arg[9][21] : 0;
+  a081=(a043*a050);
+  a082=arg[9]? arg[9][23] : 0;
+  a083=casadi_sq(a082);
+  a081=(a081*a083);
+  a084=casadi_sq(a026);
+  a085=(a081*a084);
+  a039=(a039+a085);
+  a085=casadi_sq(a015);
+  a081=(a081*a085);
+  a039=(a039+a081);
+  a081=arg[9]? arg[9][24] : 0;
+  a050=(a081*a050);
+  a086=arg[9]? arg[9][26] : 0;
+  a087=(a007-a086);
+  a088=casadi_sq(a087);
+  a050=(a050*a088);
+  a088=(a050*a084);
+  a039=(a039+a088);
+  a050=(a050*a085);
+  a039=(a039+a050);
+  a025=(a016-a025);
+  a025=sin(a025);
+  a032=(a025/a032);
+  a050=casadi_sq(a032);
+  a088=(a005*a050);
+  a089=(a040*a050);
+  a088=(a088+a089);
+  a089=(a009*a036);
+  a090=(1./a089);
+  a090=casadi_sq(a090);
+  a091=(a041*a090);
+  a088=(a088+a091);
+  a091=(a046*a090);
+  a088=(a088+a091);
+  a014=(2.*a014);
+  a014=(a014-a016);
+  a014=cos(a014);
+  a014=(a045+a014);
+  a014=(a017*a014);
+  a027=(a027*a036);
+  a014=(a014/a027);
+  a027=casadi_sq(a014);
+  a091=(a047*a027);
+  a088=(a088+a091);
+  a091=(a051*a027);
+  a088=(a088+a091);
+  a023=(a023-a016);
+  a023=sin(a023);
+  a016=(a017*a023);
+  a016=(a016/a056);
+  a091=casadi_sq(a016);
+  a091=(a052*a091);
+  a088=(a088+a091);
+  a091=(a014*a087);
+  a092=(a091*a026);
+  a092=(a092+a015);
+  a093=casadi_sq(a092);
+  a093=(a081*a093);
+  a088=(a088+a093);
+  a091=(a091*a015);
+  a091=(a026-a091);
+  a093=casadi_sq(a091);
+  a093=(a081*a093);
+  a088=(a088+a093);
+  a093=(a032*a000);
+  a094=(a093*a028);
+  a095=(a016*a063);
+  a096=(a095*a065);
+  a094=(a094+a096);
+  a096=casadi_sq(a094);
+  a096=(a062*a096);
+  a088=(a088+a096);
+  a093=(a093*a024);
+  a095=(a095*a068);
+  a093=(a093+a095);
+  a095=casadi_sq(a093);
+  a095=(a062*a095);
+  a088=(a088+a095);
+  a095=(a064*a050);
+  a095=(a095*a071);
+  a096=(a095*a072);
+  a088=(a088+a096);
+  a095=(a095*a073);
+  a088=(a088+a095);
+  a050=(a069*a050);
+  a050=(a050*a076);
+  a095=(a050*a072);
+  a088=(a088+a095);
+  a050=(a050*a073);
+  a088=(a088+a050);
+  a050=(a038*a090);
+  a050=(a050*a078);
+  a095=(a050*a079);
+  a088=(a088+a095);
+  a050=(a050*a080);
+  a088=(a088+a050);
+  a090=(a057*a090);
+  a050=casadi_sq(a059);
+  a090=(a090*a050);
+  a050=(a090*a079);
+  a088=(a088+a050);
+  a090=(a090*a080);
+  a088=(a088+a090);
+  a027=(a043*a027);
+  a027=(a027*a083);
+  a090=(a027*a084);
+  a088=(a088+a090);
+  a027=(a027*a085);
+  a088=(a088+a027);
+  a027=(a039*a088);
+  a090=(a049*a014);
+  a050=(a090*a047);
+  a095=(a037*a032);
+  a096=(a095*a005);
+  a097=(a095*a040);
+  a096=(a096+a097);
+  a050=(a050-a096);
+  a096=(a090*a051);
+  a050=(a050+a096);
+  a096=(a044/a089);
+  a097=(a096*a041);
+  a050=(a050+a097);
+  a097=(a096*a046);
+  a050=(a050+a097);
+  a097=(a054*a016);
+  a097=(a097*a052);
+  a050=(a050+a097);
+  a066=(a062*a066);
+  a097=(a066*a094);
+  a050=(a050+a097);
+  a067=(a062*a067);
+  a097=(a067*a093);
+  a050=(a050-a097);
+  a097=(a095*a064);
+  a097=(a097*a071);
+  a098=(a097*a072);
+  a050=(a050-a098);
+  a097=(a097*a073);
+  a050=(a050-a097);
+  a095=(a095*a069);
+  a095=(a095*a076);
+  a076=(a095*a072);
+  a050=(a050-a076);
+  a095=(a095*a073);
+  a050=(a050-a095);
+  a090=(a090*a043);
+  a090=(a090*a083);
+  a084=(a090*a084);
+  a050=(a050+a084);
+  a090=(a090*a085);
+  a050=(a050+a090);
+  a090=(a049*a081);
+  a090=(a090*a087);
+  a085=(a090*a092);
+  a085=(a085*a026);
+  a050=(a050+a085);
+  a096=(a096*a038);
+  a096=(a096*a078);
+  a079=(a096*a079);
+  a050=(a050+a079);
+  a096=(a096*a080);
+  a050=(a050+a096);
+  a096=(a057/a089);
+  a096=(a096*a059);
+  a080=(a096*a061);
+  a080=(a080*a045);
+  a050=(a050+a080);
+  a080=(a090*a091);
+  a080=(a080*a015);
+  a050=(a050-a080);
+  a080=(a096*a060);
+  a080=(a080*a042);
+  a050=(a050-a080);
+  a080=casadi_sq(a050);
+  a027=(a027-a080);
+  a080=tan(a030);
+  a079=(a000*a080);
+  a085=(1./a079);
+  a085=casadi_sq(a085);
+  a084=(a005*a085);
+  a095=(a040*a085);
+  a084=(a084+a095);
+  a055=(a053/a055);
+  a095=casadi_sq(a055);
+  a095=(a052*a095);
+  a084=(a084+a095);
+  a095=(a075/a079);
+  a076=(a095*a028);
+  a076=(a076+a024);
+  a097=casadi_sq(a076);
+  a097=(a069*a097);
+  a084=(a084+a097);
+  a095=(a095*a024);
+  a095=(a028-a095);
+  a097=casadi_sq(a095);
+  a097=(a069*a097);
+  a084=(a084+a097);
+  a097=(a000/a079);
+  a098=(a097*a028);
+  a099=(a055*a063);
+  a100=(a099*a065);
+  a098=(a098+a100);
+  a098=(a098+a024);
+  a100=casadi_sq(a098);
+  a100=(a062*a100);
+  a084=(a084+a100);
+  a097=(a097*a024);
+  a099=(a099*a068);
+  a097=(a097+a099);
+  a097=(a028-a097);
+  a099=casadi_sq(a097);
+  a099=(a062*a099);
+  a084=(a084+a099);
+  a085=(a064*a085);
+  a085=(a085*a071);
+  a099=(a085*a072);
+  a084=(a084+a099);
+  a085=(a085*a073);
+  a084=(a084+a085);
+  a085=(a084*a027);
+  a099=(a055*a054);
+  a099=(a099*a052);
+  a100=(a037/a079);
+  a101=(a100*a005);
+  a102=(a100*a040);
+  a101=(a101+a102);
+  a099=(a099-a101);
+  a101=(a066*a098);
+  a099=(a099+a101);
+  a101=(a067*a097);
+  a099=(a099+a101);
+  a100=(a100*a064);
+  a100=(a100*a071);
+  a101=(a100*a072);
+  a099=(a099-a101);
+  a100=(a100*a073);
+  a099=(a099-a100);
+  a100=(a037*a069);
+  a100=(a100*a075);
+  a101=(a100*a076);
+  a101=(a101*a028);
+  a099=(a099-a101);
+  a101=(a100*a095);
+  a101=(a101*a024);
+  a099=(a099+a101);
+  a101=(a099*a088);
+  a102=(a032/a079);
+  a103=(a102*a005);
+  a104=(a102*a040);
+  a103=(a103+a104);
+  a104=(a055*a016);
+  a104=(a104*a052);
+  a103=(a103+a104);
+  a094=(a062*a094);
+  a104=(a094*a098);
+  a103=(a103+a104);
+  a093=(a062*a093);
+  a104=(a093*a097);
+  a103=(a103-a104);
+  a102=(a102*a064);
+  a102=(a102*a071);
+  a072=(a102*a072);
+  a103=(a103+a072);
+  a102=(a102*a073);
+  a103=(a103+a102);
+  a102=(a032*a069);
+  a102=(a102*a075);
+  a073=(a102*a076);
+  a073=(a073*a028);
+  a103=(a103+a073);
+  a073=(a102*a095);
+  a073=(a073*a024);
+  a103=(a103-a073);
+  a073=(a050*a103);
+  a073=(a101-a073);
+  a072=(a099*a073);
+  a085=(a085-a072);
+  a072=(a099*a050);
+  a104=(a039*a103);
+  a104=(a072-a104);
+  a105=(a103*a104);
+  a085=(a085+a105);
+  a027=(a027/a085);
+  a105=arg[8]? arg[8][10] : 0;
+  a106=arg[8]? arg[8][1] : 0;
+  a107=casadi_sq(a106);
+  a008=(a008*a107);
+  a018=(a018+a008);
+  a018=(a017*a018);
+  a018=(a018/a022);
+  a018=acos(a018);
+  a022=arg[8]? arg[8][0] : 0;
+  a107=casadi_sq(a022);
+  a011=(a011*a107);
+  a010=(a010+a011);
+  a010=(a006*a010);
+  a107=(a022*a007);
+  a010=(a010/a107);
+  a010=acos(a010);
+  a107=(a018+a010);
+  a108=sin(a010);
+  a109=(a007*a108);
+  a110=sin(a107);
+  a111=(a000*a110);
+  a111=(a109-a111);
+  a112=cos(a010);
+  a113=(a007*a112);
+  a114=cos(a107);
+  a115=(a000*a114);
+  a115=(a113-a115);
+  a111=atan2(a111,a115);
+  a115=(a107-a111);
+  a116=tan(a115);
+  a117=(a000*a116);
+  a118=(1./a117);
+  a118=casadi_sq(a118);
+  a119=(a105*a118);
+  a120=arg[8]? arg[8][13] : 0;
+  a121=(a120*a118);
+  a119=(a119+a121);
+  a121=arg[8]? arg[8][28] : 0;
+  a122=sin(a115);
+  a123=(a106*a122);
+  a124=(a053/a123);
+  a125=casadi_sq(a124);
+  a125=(a121*a125);
+  a119=(a119+a125);
+  a125=arg[8]? arg[8][12] : 0;
+  a126=arg[8]? arg[8][14] : 0;
+  a127=(a000-a126);
+  a128=(a127/a117);
+  a129=(a128*a114);
+  a129=(a129+a110);
+  a130=casadi_sq(a129);
+  a130=(a125*a130);
+  a119=(a119+a130);
+  a128=(a128*a110);
+  a128=(a114-a128);
+  a130=casadi_sq(a128);
+  a130=(a125*a130);
+  a119=(a119+a130);
+  a130=arg[8]? arg[8][27] : 0;
+  a131=(a000/a117);
+  a132=(a131*a114);
+  a133=arg[8]? arg[8][29] : 0;
+  a134=(a124*a133);
+  a135=cos(a111);
+  a136=(a134*a135);
+  a132=(a132+a136);
+  a132=(a132+a110);
+  a136=casadi_sq(a132);
+  a136=(a130*a136);
+  a119=(a119+a136);
+  a131=(a131*a110);
+  a136=sin(a111);
+  a134=(a134*a136);
+  a131=(a131+a134);
+  a131=(a114-a131);
+  a134=casadi_sq(a131);
+  a134=(a130*a134);
+  a119=(a119+a134);
+  a134=arg[8]? arg[8][9] : 0;
+  a118=(a134*a118);
+  a137=arg[8]? arg[8][11] : 0;
+  a138=casadi_sq(a137);
+  a118=(a118*a138);
+  a139=casadi_sq(a114);
+  a140=(a118*a139);
+  a119=(a119+a140);
+  a140=casadi_sq(a110);
+  a118=(a118*a140);
+  a119=(a119+a118);
+  a118=arg[1]? arg[1][6] : 0;
+  a141=arg[3]? arg[3][0] : 0;
+  a142=arg[1]? arg[1][0] : 0;
+  a143=(a142-a000);
+  a144=(a141*a143);
+  a145=arg[3]? arg[3][3] : 0;
+  a146=arg[1]? arg[1][1] : 0;
+  a147=(a146-a009);
+  a148=(a145*a147);
+  a144=(a144+a148);
+  a148=arg[3]? arg[3][6] : 0;
+  a149=arg[1]? arg[1][2] : 0;
+  a150=(a149-a007);
+  a151=(a148*a150);
+  a144=(a144+a151);
+  a144=(a118+a144);
+  a151=arg[4]? arg[4][0] : 0;
+  a152=arg[1]? arg[1][3] : 0;
+  a153=(a152-a003);
+  a154=(a151*a153);
+  a155=arg[4]? arg[4][3] : 0;
+  a156=arg[1]? arg[1][4] : 0;
+  a157=arg[0]? arg[0][4] : 0;
+  a158=(a156-a157);
+  a159=(a155*a158);
+  a154=(a154+a159);
+  a159=arg[4]? arg[4][6] : 0;
+  a160=arg[1]? arg[1][5] : 0;
+  a161=arg[0]? arg[0][5] : 0;
+  a162=(a160-a161);
+  a163=(a159*a162);
+  a154=(a154+a163);
+  a144=(a144+a154);
+  a119=(a119*a144);
+  a018=sin(a018);
+  a154=(a053*a018);
+  a163=(a033*a022);
+  a164=(a163+a113);
+  a109=atan2(a109,a164);
+  a164=(a010-a109);
+  a165=sin(a164);
+  a123=(a123*a165);
+  a154=(a154/a123);
+  a166=(a124*a154);
+  a166=(a166*a121);
+  a167=(a010-a111);
+  a167=sin(a167);
+  a168=(a000*a122);
+  a168=(a168*a165);
+  a169=(a167/a168);
+  a170=(a169/a117);
+  a171=(a170*a105);
+  a172=(a170*a120);
+  a171=(a171+a172);
+  a166=(a166-a171);
+  a171=(a154*a133);
+  a172=(a171*a135);
+  a173=(a169*a000);
+  a174=(a173*a114);
+  a172=(a172-a174);
+  a174=(a130*a172);
+  a175=(a174*a132);
+  a166=(a166+a175);
+  a173=(a173*a110);
+  a171=(a171*a136);
+  a173=(a173-a171);
+  a171=(a130*a173);
+  a175=(a171*a131);
+  a166=(a166+a175);
+  a170=(a170*a134);
+  a170=(a170*a138);
+  a175=(a170*a139);
+  a166=(a166-a175);
+  a170=(a170*a140);
+  a166=(a166-a170);
+  a170=(a169*a125);
+  a170=(a170*a127);
+  a175=(a170*a129);
+  a175=(a175*a114);
+  a166=(a166-a175);
+  a175=(a170*a128);
+  a175=(a175*a110);
+  a166=(a166+a175);
+  a175=arg[1]? arg[1][7] : 0;
+  a176=arg[3]? arg[3][1] : 0;
+  a177=(a176*a143);
+  a178=arg[3]? arg[3][4] : 0;
+  a179=(a178*a147);
+  a177=(a177+a179);
+  a179=arg[3]? arg[3][7] : 0;
+  a180=(a179*a150);
+  a177=(a177+a180);
+  a177=(a175+a177);
+  a180=arg[4]? arg[4][1] : 0;
+  a181=(a180*a153);
+  a182=arg[4]? arg[4][4] : 0;
+  a183=(a182*a158);
+  a181=(a181+a183);
+  a183=arg[4]? arg[4][7] : 0;
+  a184=(a183*a162);
+  a181=(a181+a184);
+  a177=(a177+a181);
+  a181=(a166*a177);
+  a119=(a119+a181);
+  a111=(a109-a111);
+  a111=sin(a111);
+  a168=(a111/a168);
+  a181=(a168/a117);
+  a184=(a181*a105);
+  a185=(a181*a120);
+  a184=(a184+a185);
+  a107=(a107-a109);
+  a107=sin(a107);
+  a185=(a017*a107);
+  a185=(a185/a123);
+  a186=(a124*a185);
+  a186=(a186*a121);
+  a184=(a184+a186);
+  a186=(a168*a000);
+  a187=(a186*a114);
+  a188=(a185*a133);
+  a189=(a188*a135);
+  a187=(a187+a189);
+  a189=(a130*a187);
+  a190=(a189*a132);
+  a184=(a184+a190);
+  a186=(a186*a110);
+  a188=(a188*a136);
+  a186=(a186+a188);
+  a188=(a130*a186);
+  a190=(a188*a131);
+  a184=(a184-a190);
+  a181=(a181*a134);
+  a181=(a181*a138);
+  a190=(a181*a139);
+  a184=(a184+a190);
+  a181=(a181*a140);
+  a184=(a184+a181);
+  a181=(a168*a125);
+  a181=(a181*a127);
+  a190=(a181*a129);
+  a190=(a190*a114);
+  a184=(a184+a190);
+  a190=(a181*a128);
+  a190=(a190*a110);
+  a184=(a184-a190);
+  a190=arg[1]? arg[1][8] : 0;
+  a191=arg[3]? arg[3][2] : 0;
+  a143=(a191*a143);
+  a192=arg[3]? arg[3][5] : 0;
+  a147=(a192*a147);
+  a143=(a143+a147);
+  a147=arg[3]? arg[3][8] : 0;
+  a150=(a147*a150);
+  a143=(a143+a150);
+  a143=(a190+a143);
+  a150=arg[4]? arg[4][2] : 0;
+  a153=(a150*a153);
+  a193=arg[4]? arg[4][5] : 0;
+  a158=(a193*a158);
+  a153=(a153+a158);
+  a158=arg[4]? arg[4][8] : 0;
+  a162=(a158*a162);
+  a153=(a153+a162);
+  a143=(a143+a153);
+  a153=(a184*a143);
+  a119=(a119+a153);
+  a153=arg[8]? arg[8][8] : 0;
+  a162=(a003*a153);
+  a194=(a003/a117);
+  a195=(a169*a157);
+  a194=(a194-a195);
+  a195=(a168*a161);
+  a194=(a194+a195);
+  a195=(a033*a194);
+  a195=(a195*a003);
+  a196=casadi_sq(a194);
+  a197=(a000*a196);
+  a116=(a197/a116);
+  a116=(a195-a116);
+  a198=(a033*a106);
+  a199=(a124*a003);
+  a200=(a154*a157);
+  a199=(a199+a200);
+  a200=(a185*a161);
+  a199=(a199+a200);
+  a199=casadi_sq(a199);
+  a200=(a198*a199);
+  a200=(a200/a122);
+  a116=(a116+a200);
+  a200=sin(a109);
+  a201=tan(a010);
+  a202=(a200*a201);
+  a203=cos(a109);
+  a202=(a202+a203);
+  a201=(a203*a201);
+  a201=(a200-a201);
+  a201=(a009*a201);
+  a202=(a202/a201);
+  a201=(a202*a157);
+  a204=(a009*a165);
+  a205=(a161/a204);
+  a201=(a201+a205);
+  a205=casadi_sq(a201);
+  a206=(a009*a205);
+  a167=(a206*a167);
+  a122=(a122*a165);
+  a167=(a167/a122);
+  a116=(a116+a167);
+  a167=(a007*a165);
+  a167=(a048/a167);
+  a207=(a167*a157);
+  a010=(2.*a010);
+  a010=(a010-a109);
+  a010=cos(a010);
+  a010=(a203+a010);
+  a010=(a017*a010);
+  a113=(a113*a165);
+  a010=(a010/a113);
+  a113=(a010*a161);
+  a207=(a207+a113);
+  a113=casadi_sq(a207);
+  a109=(a007*a113);
+  a111=(a109*a111);
+  a111=(a111/a122);
+  a116=(a116-a111);
+  a111=(a116/a000);
+  a122=(a111/a117);
+  a208=(a122*a105);
+  a162=(a162+a208);
+  a122=(a122*a120);
+  a162=(a162+a122);
+  a122=(a197*a165);
+  a018=(a206*a018);
+  a122=(a122+a018);
+  a107=(a109*a107);
+  a122=(a122-a107);
+  a107=(2.*a106);
+  a018=(a107*a199);
+  a115=cos(a115);
+  a018=(a018*a115);
+  a018=(a018*a165);
+  a122=(a122+a018);
+  a122=(a017*a122);
+  a122=(a122/a123);
+  a124=(a124*a122);
+  a124=(a124*a121);
+  a162=(a162+a124);
+  a129=(a125*a129);
+  a124=(a111*a127);
+  a123=(a124*a114);
+  a018=(a196*a127);
+  a115=(a018*a110);
+  a123=(a123-a115);
+  a194=(2.*a194);
+  a194=(a194*a003);
+  a194=(a194*a114);
+  a123=(a123+a194);
+  a129=(a129*a123);
+  a162=(a162+a129);
+  a128=(a125*a128);
+  a195=(a195*a110);
+  a124=(a124*a110);
+  a018=(a018*a114);
+  a124=(a124+a018);
+  a124=(a195-a124);
+  a128=(a128*a124);
+  a162=(a162+a128);
+  a132=(a130*a132);
+  a128=(a116*a114);
+  a018=(a122*a133);
+  a129=(a018*a135);
+  a128=(a128+a129);
+  a199=(a133*a199);
+  a129=(a199*a136);
+  a128=(a128-a129);
+  a129=(a197*a110);
+  a128=(a128-a129);
+  a128=(a128+a194);
+  a132=(a132*a128);
+  a162=(a162+a132);
+  a131=(a130*a131);
+  a116=(a116*a110);
+  a018=(a018*a136);
+  a116=(a116+a018);
+  a199=(a199*a135);
+  a116=(a116+a199);
+  a197=(a197*a114);
+  a116=(a116+a197);
+  a195=(a195-a116);
+  a131=(a131*a195);
+  a162=(a162+a131);
+  a117=(a137/a117);
+  a117=(a117*a134);
+  a131=(a111*a137);
+  a116=(a131*a114);
+  a196=(a137*a196);
+  a197=(a196*a110);
+  a116=(a116-a197);
+  a197=(a117*a116);
+  a197=(a197*a114);
+  a162=(a162+a197);
+  a131=(a131*a110);
+  a196=(a196*a114);
+  a131=(a131+a196);
+  a117=(a117*a131);
+  a117=(a117*a110);
+  a162=(a162+a117);
+  a119=(a119+a162);
+  a162=arg[7]? arg[7][0] : 0;
+  a117=(-a162);
+  a119=casadi_fmax(a119,a117);
+  a119=casadi_fmin(a119,a162);
+  a196=arg[5]? arg[5][0] : 0;
+  a197=(a119+a196);
+  a199=arg[9]? arg[9][8] : 0;
+  a135=(a003*a199);
+  a018=(a003/a079);
+  a136=(a037*a157);
+  a018=(a018-a136);
+  a136=(a032*a161);
+  a018=(a018+a136);
+  a136=(a033*a018);
+  a136=(a136*a003);
+  a132=casadi_sq(a018);
+  a194=(a000*a132);
+  a080=(a194/a080);
+  a080=(a136-a080);
+  a129=(a033*a019);
+  a115=(a055*a003);
+  a208=(a054*a157);
+  a115=(a115+a208);
+  a208=(a016*a161);
+  a115=(a115+a208);
+  a115=casadi_sq(a115);
+  a208=(a129*a115);
+  a208=(a208/a031);
+  a080=(a080+a208);
+  a208=(a044*a157);
+  a209=(a161/a089);
+  a208=(a208+a209);
+  a209=casadi_sq(a208);
+  a210=(a009*a209);
+  a029=(a210*a029);
+  a031=(a031*a036);
+  a029=(a029/a031);
+  a080=(a080+a029);
+  a029=(a049*a157);
+  a211=(a014*a161);
+  a029=(a029+a211);
+  a211=casadi_sq(a029);
+  a212=(a007*a211);
+  a025=(a212*a025);
+  a025=(a025/a031);
+  a080=(a080-a025);
+  a025=(a080/a000);
+  a031=(a025/a079);
+  a213=(a031*a005);
+  a135=(a135+a213);
+  a031=(a031*a040);
+  a135=(a135+a031);
+  a031=(a194*a036);
+  a021=(a210*a021);
+  a031=(a031+a021);
+  a023=(a212*a023);
+  a031=(a031-a023);
+  a023=(2.*a019);
+  a021=(a023*a115);
+  a030=cos(a030);
+  a021=(a021*a030);
+  a021=(a021*a036);
+  a031=(a031+a021);
+  a031=(a017*a031);
+  a031=(a031/a056);
+  a055=(a055*a031);
+  a055=(a055*a052);
+  a135=(a135+a055);
+  a076=(a069*a076);
+  a055=(a025*a075);
+  a056=(a055*a028);
+  a075=(a132*a075);
+  a021=(a075*a024);
+  a056=(a056-a021);
+  a018=(2.*a018);
+  a018=(a018*a003);
+  a018=(a018*a028);
+  a056=(a056+a018);
+  a076=(a076*a056);
+  a135=(a135+a076);
+  a095=(a069*a095);
+  a136=(a136*a024);
+  a055=(a055*a024);
+  a075=(a075*a028);
+  a055=(a055+a075);
+  a055=(a136-a055);
+  a095=(a095*a055);
+  a135=(a135+a095);
+  a098=(a062*a098);
+  a095=(a080*a028);
+  a075=(a031*a063);
+  a076=(a075*a065);
+  a095=(a095+a076);
+  a115=(a063*a115);
+  a076=(a115*a068);
+  a095=(a095-a076);
+  a076=(a194*a024);
+  a095=(a095-a076);
+  a095=(a095+a018);
+  a098=(a098*a095);
+  a135=(a135+a098);
+  a097=(a062*a097);
+  a080=(a080*a024);
+  a075=(a075*a068);
+  a080=(a080+a075);
+  a115=(a115*a065);
+  a080=(a080+a115);
+  a194=(a194*a028);
+  a080=(a080+a194);
+  a136=(a136-a080);
+  a097=(a097*a136);
+  a135=(a135+a097);
+  a079=(a070/a079);
+  a079=(a079*a064);
+  a097=(a025*a070);
+  a080=(a097*a028);
+  a132=(a070*a132);
+  a194=(a132*a024);
+  a080=(a080-a194);
+  a194=(a079*a080);
+  a194=(a194*a028);
+  a135=(a135+a194);
+  a097=(a097*a024);
+  a132=(a132*a028);
+  a097=(a097+a132);
+  a079=(a079*a097);
+  a079=(a079*a024);
+  a135=(a135+a079);
+  a197=(a197-a135);
+  a027=(a027*a197);
+  a135=(a103*a050);
+  a101=(a101-a135);
+  a101=(a101/a085);
+  a166=(a166*a144);
+  a135=casadi_sq(a169);
+  a079=(a105*a135);
+  a132=(a120*a135);
+  a079=(a079+a132);
+  a132=arg[8]? arg[8][16] : 0;
+  a194=casadi_sq(a202);
+  a115=(a132*a194);
+  a079=(a079+a115);
+  a115=arg[8]? arg[8][19] : 0;
+  a065=(a115*a194);
+  a079=(a079+a065);
+  a065=arg[8]? arg[8][22] : 0;
+  a075=casadi_sq(a167);
+  a068=(a065*a075);
+  a079=(a079+a068);
+  a068=arg[8]? arg[8][25] : 0;
+  a098=(a068*a075);
+  a079=(a079+a098);
+  a098=casadi_sq(a154);
+  a098=(a121*a098);
+  a079=(a079+a098);
+  a098=arg[8]? arg[8][18] : 0;
+  a018=arg[8]? arg[8][20] : 0;
+  a076=(a009-a018);
+  a021=(a202*a076);
+  a030=(a021*a203);
+  a030=(a030+a200);
+  a213=casadi_sq(a030);
+  a213=(a098*a213);
+  a079=(a079+a213);
+  a021=(a021*a200);
+  a021=(a203-a021);
+  a213=casadi_sq(a021);
+  a213=(a098*a213);
+  a079=(a079+a213);
+  a172=casadi_sq(a172);
+  a172=(a130*a172);
+  a079=(a079+a172);
+  a173=casadi_sq(a173);
+  a173=(a130*a173);
+  a079=(a079+a173);
+  a173=(a134*a135);
+  a173=(a173*a138);
+  a172=(a173*a139);
+  a079=(a079+a172);
+  a173=(a173*a140);
+  a079=(a079+a173);
+  a135=(a125*a135);
+  a127=casadi_sq(a127);
+  a135=(a135*a127);
+  a173=(a135*a139);
+  a079=(a079+a173);
+  a135=(a135*a140);
+  a079=(a079+a135);
+  a135=arg[8]? arg[8][15] : 0;
+  a194=(a135*a194);
+  a173=arg[8]? arg[8][17] : 0;
+  a172=casadi_sq(a173);
+  a194=(a194*a172);
+  a213=casadi_sq(a203);
+  a214=(a194*a213);
+  a079=(a079+a214);
+  a214=casadi_sq(a200);
+  a194=(a194*a214);
+  a079=(a079+a194);
+  a194=arg[8]? arg[8][21] : 0;
+  a215=(a194*a075);
+  a216=arg[8]? arg[8][23] : 0;
+  a217=casadi_sq(a216);
+  a215=(a215*a217);
+  a218=casadi_sq(a112);
+  a219=(a215*a218);
+  a079=(a079+a219);
+  a219=casadi_sq(a108);
+  a215=(a215*a219);
+  a079=(a079+a215);
+  a215=arg[8]? arg[8][24] : 0;
+  a075=(a215*a075);
+  a220=arg[8]? arg[8][26] : 0;
+  a221=(a007-a220);
+  a222=casadi_sq(a221);
+  a075=(a075*a222);
+  a222=(a075*a218);
+  a079=(a079+a222);
+  a075=(a075*a219);
+  a079=(a079+a075);
+  a079=(a079*a177);
+  a166=(a166+a079);
+  a079=(a167*a010);
+  a075=(a079*a065);
+  a222=(a169*a168);
+  a223=(a222*a105);
+  a224=(a222*a120);
+  a223=(a223+a224);
+  a075=(a075-a223);
+  a223=(a079*a068);
+  a075=(a075+a223);
+  a223=(a202/a204);
+  a224=(a223*a132);
+  a075=(a075+a224);
+  a224=(a223*a115);
+  a075=(a075+a224);
+  a224=(a154*a185);
+  a224=(a224*a121);
+  a075=(a075+a224);
+  a224=(a174*a187);
+  a075=(a075+a224);
+  a224=(a171*a186);
+  a075=(a075-a224);
+  a224=(a222*a134);
+  a224=(a224*a138);
+  a225=(a224*a139);
+  a075=(a075-a225);
+  a224=(a224*a140);
+  a075=(a075-a224);
+  a222=(a222*a125);
+  a222=(a222*a127);
+  a224=(a222*a139);
+  a075=(a075-a224);
+  a222=(a222*a140);
+  a075=(a075-a222);
+  a079=(a079*a194);
+  a079=(a079*a217);
+  a222=(a079*a218);
+  a075=(a075+a222);
+  a079=(a079*a219);
+  a075=(a075+a079);
+  a079=(a167*a215);
+  a079=(a079*a221);
+  a222=(a010*a221);
+  a224=(a222*a112);
+  a224=(a224+a108);
+  a225=(a079*a224);
+  a225=(a225*a112);
+  a075=(a075+a225);
+  a223=(a223*a135);
+  a223=(a223*a172);
+  a225=(a223*a213);
+  a075=(a075+a225);
+  a223=(a223*a214);
+  a075=(a075+a223);
+  a223=(a098/a204);
+  a223=(a223*a076);
+  a225=(a223*a030);
+  a225=(a225*a203);
+  a075=(a075+a225);
+  a222=(a222*a108);
+  a222=(a112-a222);
+  a225=(a079*a222);
+  a225=(a225*a108);
+  a075=(a075-a225);
+  a225=(a223*a021);
+  a225=(a225*a200);
+  a075=(a075-a225);
+  a225=(a075*a143);
+  a166=(a166+a225);
+  a225=(a157*a153);
+  a226=(a169*a111);
+  a227=(a226*a105);
+  a225=(a225-a227);
+  a226=(a226*a120);
+  a225=(a225-a226);
+  a226=(a033*a207);
+  a226=(a226*a161);
+  a227=(a206/a165);
+  a227=(a226+a227);
+  a164=tan(a164);
+  a228=(a109/a164);
+  a227=(a227-a228);
+  a227=(a227/a007);
+  a228=(a167*a227);
+  a229=(a228*a065);
+  a225=(a225+a229);
+  a228=(a228*a068);
+  a225=(a225+a228);
+  a228=(a033*a201);
+  a228=(a228*a157);
+  a206=(a206/a164);
+  a206=(a228+a206);
+  a109=(a109/a165);
+  a206=(a206-a109);
+  a206=(a206/a009);
+  a109=(a202*a206);
+  a165=(a109*a132);
+  a225=(a225+a165);
+  a109=(a109*a115);
+  a225=(a225+a109);
+  a154=(a154*a122);
+  a154=(a154*a121);
+  a225=(a225+a154);
+  a030=(a098*a030);
+  a154=(a206*a076);
+  a109=(a154*a203);
+  a165=(a205*a076);
+  a164=(a165*a200);
+  a109=(a109-a164);
+  a201=(2.*a201);
+  a201=(a201*a157);
+  a201=(a201*a203);
+  a109=(a109+a201);
+  a030=(a030*a109);
+  a225=(a225+a030);
+  a021=(a098*a021);
+  a228=(a228*a200);
+  a154=(a154*a200);
+  a165=(a165*a203);
+  a154=(a154+a165);
+  a228=(a228-a154);
+  a021=(a021*a228);
+  a225=(a225+a021);
+  a174=(a174*a128);
+  a225=(a225+a174);
+  a171=(a171*a195);
+  a225=(a225+a171);
+  a169=(a169*a137);
+  a169=(a169*a134);
+  a171=(a169*a116);
+  a171=(a171*a114);
+  a225=(a225-a171);
+  a171=(a170*a123);
+  a171=(a171*a114);
+  a225=(a225-a171);
+  a167=(a167*a216);
+  a167=(a167*a194);
+  a171=(a227*a216);
+  a174=(a171*a112);
+  a021=(a216*a113);
+  a154=(a021*a108);
+  a174=(a174-a154);
+  a154=(a167*a174);
+  a154=(a154*a112);
+  a225=(a225+a154);
+  a154=(a227*a221);
+  a165=(a154*a112);
+  a113=(a113*a221);
+  a221=(a113*a108);
+  a165=(a165-a221);
+  a207=(2.*a207);
+  a207=(a207*a161);
+  a207=(a207*a112);
+  a165=(a165+a207);
+  a207=(a079*a165);
+  a207=(a207*a112);
+  a225=(a225+a207);
+  a202=(a202*a173);
+  a202=(a202*a135);
+  a207=(a206*a173);
+  a221=(a207*a203);
+  a205=(a173*a205);
+  a030=(a205*a200);
+  a221=(a221-a030);
+  a030=(a202*a221);
+  a030=(a030*a203);
+  a225=(a225+a030);
+  a169=(a169*a131);
+  a169=(a169*a110);
+  a225=(a225-a169);
+  a170=(a170*a124);
+  a170=(a170*a110);
+  a225=(a225+a170);
+  a171=(a171*a108);
+  a021=(a021*a112);
+  a171=(a171+a021);
+  a167=(a167*a171);
+  a167=(a167*a108);
+  a225=(a225+a167);
+  a226=(a226*a108);
+  a154=(a154*a108);
+  a113=(a113*a112);
+  a154=(a154+a113);
+  a226=(a226-a154);
+  a079=(a079*a226);
+  a079=(a079*a108);
+  a225=(a225-a079);
+  a207=(a207*a200);
+  a205=(a205*a203);
+  a207=(a207+a205);
+  a202=(a202*a207);
+  a202=(a202*a200);
+  a225=(a225+a202);
+  a166=(a166+a225);
+  a166=casadi_fmax(a166,a117);
+  a166=casadi_fmin(a166,a162);
+  a225=arg[5]? arg[5][1] : 0;
+  a202=(a166+a225);
+  a205=(a157*a199);
+  a079=(a037*a025);
+  a154=(a079*a005);
+  a205=(a205-a154);
+  a079=(a079*a040);
+  a205=(a205-a079);
+  a079=(a033*a029);
+  a079=(a079*a161);
+  a154=(a210/a036);
+  a154=(a079+a154);
+  a035=tan(a035);
+  a113=(a212/a035);
+  a154=(a154-a113);
+  a154=(a154/a007);
+  a113=(a049*a154);
+  a167=(a113*a047);
+  a205=(a205+a167);
+  a113=(a113*a051);
+  a205=(a205+a113);
+  a113=(a033*a208);
+  a113=(a113*a157);
+  a210=(a210/a035);
+  a210=(a113+a210);
+  a212=(a212/a036);
+  a210=(a210-a212);
+  a210=(a210/a009);
+  a212=(a044*a210);
+  a036=(a212*a041);
+  a205=(a205+a036);
+  a212=(a212*a046);
+  a205=(a205+a212);
+  a054=(a054*a031);
+  a054=(a054*a052);
+  a205=(a205+a054);
+  a061=(a057*a061);
+  a054=(a210*a059);
+  a212=(a054*a045);
+  a059=(a209*a059);
+  a036=(a059*a042);
+  a212=(a212-a036);
+  a208=(2.*a208);
+  a208=(a208*a157);
+  a208=(a208*a045);
+  a212=(a212+a208);
+  a061=(a061*a212);
+  a205=(a205+a061);
+  a060=(a057*a060);
+  a113=(a113*a042);
+  a054=(a054*a042);
+  a059=(a059*a045);
+  a054=(a054+a059);
+  a113=(a113-a054);
+  a060=(a060*a113);
+  a205=(a205+a060);
+  a066=(a066*a095);
+  a205=(a205+a066);
+  a067=(a067*a136);
+  a205=(a205+a067);
+  a037=(a037*a070);
+  a037=(a037*a064);
+  a067=(a037*a080);
+  a067=(a067*a028);
+  a205=(a205-a067);
+  a067=(a100*a056);
+  a067=(a067*a028);
+  a205=(a205-a067);
+  a049=(a049*a082);
+  a049=(a049*a043);
+  a067=(a154*a082);
+  a066=(a067*a026);
+  a060=(a082*a211);
+  a054=(a060*a015);
+  a066=(a066-a054);
+  a054=(a049*a066);
+  a054=(a054*a026);
+  a205=(a205+a054);
+  a054=(a154*a087);
+  a059=(a054*a026);
+  a211=(a211*a087);
+  a087=(a211*a015);
+  a059=(a059-a087);
+  a029=(2.*a029);
+  a029=(a029*a161);
+  a029=(a029*a026);
+  a059=(a059+a029);
+  a029=(a090*a059);
+  a029=(a029*a026);
+  a205=(a205+a029);
+  a044=(a044*a077);
+  a044=(a044*a038);
+  a029=(a210*a077);
+  a087=(a029*a045);
+  a209=(a077*a209);
+  a061=(a209*a042);
+  a087=(a087-a061);
+  a061=(a044*a087);
+  a061=(a061*a045);
+  a205=(a205+a061);
+  a037=(a037*a097);
+  a037=(a037*a024);
+  a205=(a205-a037);
+  a100=(a100*a055);
+  a100=(a100*a024);
+  a205=(a205+a100);
+  a067=(a067*a015);
+  a060=(a060*a026);
+  a067=(a067+a060);
+  a049=(a049*a067);
+  a049=(a049*a015);
+  a205=(a205+a049);
+  a079=(a079*a015);
+  a054=(a054*a015);
+  a211=(a211*a026);
+  a054=(a054+a211);
+  a079=(a079-a054);
+  a090=(a090*a079);
+  a090=(a090*a015);
+  a205=(a205-a090);
+  a029=(a029*a042);
+  a209=(a209*a045);
+  a029=(a029+a209);
+  a044=(a044*a029);
+  a044=(a044*a042);
+  a205=(a205+a044);
+  a202=(a202-a205);
+  a101=(a101*a202);
+  a027=(a027-a101);
+  a101=(a103*a039);
+  a072=(a072-a101);
+  a072=(a072/a085);
+  a184=(a184*a144);
+  a075=(a075*a177);
+  a184=(a184+a075);
+  a075=casadi_sq(a168);
+  a177=(a105*a075);
+  a144=(a120*a075);
+  a177=(a177+a144);
+  a144=(1./a204);
+  a144=casadi_sq(a144);
+  a101=(a132*a144);
+  a177=(a177+a101);
+  a101=(a115*a144);
+  a177=(a177+a101);
+  a101=casadi_sq(a010);
+  a205=(a065*a101);
+  a177=(a177+a205);
+  a205=(a068*a101);
+  a177=(a177+a205);
+  a205=casadi_sq(a185);
+  a205=(a121*a205);
+  a177=(a177+a205);
+  a205=casadi_sq(a224);
+  a205=(a215*a205);
+  a177=(a177+a205);
+  a205=casadi_sq(a222);
+  a205=(a215*a205);
+  a177=(a177+a205);
+  a187=casadi_sq(a187);
+  a187=(a130*a187);
+  a177=(a177+a187);
+  a186=casadi_sq(a186);
+  a186=(a130*a186);
+  a177=(a177+a186);
+  a186=(a134*a075);
+  a186=(a186*a138);
+  a187=(a186*a139);
+  a177=(a177+a187);
+  a186=(a186*a140);
+  a177=(a177+a186);
+  a075=(a125*a075);
+  a075=(a075*a127);
+  a139=(a075*a139);
+  a177=(a177+a139);
+  a075=(a075*a140);
+  a177=(a177+a075);
+  a075=(a135*a144);
+  a075=(a075*a172);
+  a140=(a075*a213);
+  a177=(a177+a140);
+  a075=(a075*a214);
+  a177=(a177+a075);
+  a144=(a098*a144);
+  a076=casadi_sq(a076);
+  a144=(a144*a076);
+  a213=(a144*a213);
+  a177=(a177+a213);
+  a144=(a144*a214);
+  a177=(a177+a144);
+  a101=(a194*a101);
+  a101=(a101*a217);
+  a218=(a101*a218);
+  a177=(a177+a218);
+  a101=(a101*a219);
+  a177=(a177+a101);
+  a177=(a177*a143);
+  a184=(a184+a177);
+  a177=(a161*a153);
+  a111=(a168*a111);
+  a143=(a111*a105);
+  a177=(a177+a143);
+  a111=(a111*a120);
+  a177=(a177+a111);
+  a227=(a010*a227);
+  a111=(a227*a065);
+  a177=(a177+a111);
+  a227=(a227*a068);
+  a177=(a177+a227);
+  a206=(a206/a204);
+  a227=(a206*a132);
+  a177=(a177+a227);
+  a206=(a206*a115);
+  a177=(a177+a206);
+  a185=(a185*a122);
+  a185=(a185*a121);
+  a177=(a177+a185);
+  a224=(a215*a224);
+  a224=(a224*a165);
+  a177=(a177+a224);
+  a222=(a215*a222);
+  a222=(a222*a226);
+  a177=(a177+a222);
+  a189=(a189*a128);
+  a177=(a177+a189);
+  a188=(a188*a195);
+  a177=(a177-a188);
+  a168=(a168*a137);
+  a168=(a168*a134);
+  a116=(a168*a116);
+  a116=(a116*a114);
+  a177=(a177+a116);
+  a123=(a181*a123);
+  a123=(a123*a114);
+  a177=(a177+a123);
+  a010=(a010*a216);
+  a010=(a010*a194);
+  a174=(a010*a174);
+  a174=(a174*a112);
+  a177=(a177+a174);
+  a204=(a173/a204);
+  a204=(a204*a135);
+  a221=(a204*a221);
+  a221=(a221*a203);
+  a177=(a177+a221);
+  a109=(a223*a109);
+  a109=(a109*a203);
+  a177=(a177+a109);
+  a168=(a168*a131);
+  a168=(a168*a110);
+  a177=(a177+a168);
+  a181=(a181*a124);
+  a181=(a181*a110);
+  a177=(a177-a181);
+  a010=(a010*a171);
+  a010=(a010*a108);
+  a177=(a177+a010);
+  a204=(a204*a207);
+  a204=(a204*a200);
+  a177=(a177+a204);
+  a223=(a223*a228);
+  a223=(a223*a200);
+  a177=(a177-a223);
+  a184=(a184+a177);
+  a184=casadi_fmax(a184,a117);
+  a184=casadi_fmin(a184,a162);
+  a177=arg[5]? arg[5][2] : 0;
+  a223=(a184+a177);
+  a200=(a161*a199);
+  a025=(a032*a025);
+  a228=(a025*a005);
+  a200=(a200+a228);
+  a025=(a025*a040);
+  a200=(a200+a025);
+  a154=(a014*a154);
+  a025=(a154*a047);
+  a200=(a200+a025);
+  a154=(a154*a051);
+  a200=(a200+a154);
+  a210=(a210/a089);
+  a154=(a210*a041);
+  a200=(a200+a154);
+  a210=(a210*a046);
+  a200=(a200+a210);
+  a016=(a016*a031);
+  a016=(a016*a052);
+  a200=(a200+a016);
+  a092=(a081*a092);
+  a092=(a092*a059);
+  a200=(a200+a092);
+  a091=(a081*a091);
+  a091=(a091*a079);
+  a200=(a200+a091);
+  a094=(a094*a095);
+  a200=(a200+a094);
+  a093=(a093*a136);
+  a200=(a200-a093);
+  a032=(a032*a070);
+  a032=(a032*a064);
+  a080=(a032*a080);
+  a080=(a080*a028);
+  a200=(a200+a080);
+  a056=(a102*a056);
+  a056=(a056*a028);
+  a200=(a200+a056);
+  a014=(a014*a082);
+  a014=(a014*a043);
+  a066=(a014*a066);
+  a066=(a066*a026);
+  a200=(a200+a066);
+  a089=(a077/a089);
+  a089=(a089*a038);
+  a087=(a089*a087);
+  a087=(a087*a045);
+  a200=(a200+a087);
+  a212=(a096*a212);
+  a212=(a212*a045);
+  a200=(a200+a212);
+  a032=(a032*a097);
+  a032=(a032*a024);
+  a200=(a200+a032);
+  a102=(a102*a055);
+  a102=(a102*a024);
+  a200=(a200-a102);
+  a014=(a014*a067);
+  a014=(a014*a015);
+  a200=(a200+a014);
+  a089=(a089*a029);
+  a089=(a089*a042);
+  a200=(a200+a089);
+  a096=(a096*a113);
+  a096=(a096*a042);
+  a200=(a200-a096);
+  a223=(a223-a200);
+  a072=(a072*a223);
+  a027=(a027+a072);
+  a072=(a004*a027);
+  a072=(a003+a072);
+  a200=(2.*a072);
+  a200=(a003+a200);
+  a096=(a004*a161);
+  a096=(a007+a096);
+  a042=casadi_sq(a096);
+  a113=(a004*a157);
+  a113=(a009+a113);
+  a089=casadi_sq(a113);
+  a089=(a042-a089);
+  a029=(a089+a013);
+  a029=(a006*a029);
+  a014=(a012*a096);
+  a029=(a029/a014);
+  a029=acos(a029);
+  a014=sin(a029);
+  a015=(a096*a014);
+  a067=(a004*a003);
+  a067=(a000+a067);
+  a102=casadi_sq(a067);
+  a102=(a102+a042);
+  a042=(a102+a020);
+  a042=(a017*a042);
+  a024=(a067*a096);
+  a042=(a042/a024);
+  a042=acos(a042);
+  a055=(a042+a029);
+  a032=sin(a055);
+  a097=(a067*a032);
+  a097=(a015-a097);
+  a212=cos(a029);
+  a045=(a096*a212);
+  a087=cos(a055);
+  a066=(a067*a087);
+  a066=(a045-a066);
+  a097=atan2(a097,a066);
+  a066=(a029-a097);
+  a066=sin(a066);
+  a026=(a055-a097);
+  a056=sin(a026);
+  a028=(a067*a056);
+  a080=(a034+a045);
+  a015=atan2(a015,a080);
+  a080=(a029-a015);
+  a093=sin(a080);
+  a028=(a028*a093);
+  a136=(a066/a028);
+  a094=casadi_sq(a136);
+  a095=(a005*a094);
+  a091=(a040*a094);
+  a095=(a095+a091);
+  a091=sin(a015);
+  a079=tan(a029);
+  a092=(a091*a079);
+  a059=cos(a015);
+  a092=(a092+a059);
+  a079=(a059*a079);
+  a079=(a091-a079);
+  a079=(a113*a079);
+  a092=(a092/a079);
+  a079=casadi_sq(a092);
+  a016=(a041*a079);
+  a095=(a095+a016);
+  a016=(a046*a079);
+  a095=(a095+a016);
+  a016=(a096*a093);
+  a016=(a048/a016);
+  a031=casadi_sq(a016);
+  a210=(a047*a031);
+  a095=(a095+a210);
+  a210=(a051*a031);
+  a095=(a095+a210);
+  a042=sin(a042);
+  a210=(a053*a042);
+  a154=(a019*a056);
+  a025=(a154*a093);
+  a210=(a210/a025);
+  a228=casadi_sq(a210);
+  a228=(a052*a228);
+  a095=(a095+a228);
+  a228=(a113-a058);
+  a204=(a092*a228);
+  a207=(a204*a059);
+  a207=(a207+a091);
+  a010=casadi_sq(a207);
+  a010=(a057*a010);
+  a095=(a095+a010);
+  a204=(a204*a091);
+  a204=(a059-a204);
+  a010=casadi_sq(a204);
+  a010=(a057*a010);
+  a095=(a095+a010);
+  a010=(a210*a063);
+  a108=cos(a097);
+  a171=(a010*a108);
+  a181=(a136*a067);
+  a110=(a181*a087);
+  a171=(a171-a110);
+  a110=casadi_sq(a171);
+  a110=(a062*a110);
+  a095=(a095+a110);
+  a181=(a181*a032);
+  a110=sin(a097);
+  a010=(a010*a110);
+  a181=(a181-a010);
+  a010=casadi_sq(a181);
+  a010=(a062*a010);
+  a095=(a095+a010);
+  a010=(a064*a094);
+  a010=(a010*a071);
+  a124=casadi_sq(a087);
+  a168=(a010*a124);
+  a095=(a095+a168);
+  a168=casadi_sq(a032);
+  a010=(a010*a168);
+  a095=(a095+a010);
+  a094=(a069*a094);
+  a010=(a067-a074);
+  a131=casadi_sq(a010);
+  a094=(a094*a131);
+  a109=(a094*a124);
+  a095=(a095+a109);
+  a094=(a094*a168);
+  a095=(a095+a094);
+  a079=(a038*a079);
+  a079=(a079*a078);
+  a094=casadi_sq(a059);
+  a109=(a079*a094);
+  a095=(a095+a109);
+  a109=casadi_sq(a091);
+  a079=(a079*a109);
+  a095=(a095+a079);
+  a079=(a043*a031);
+  a079=(a079*a083);
+  a203=casadi_sq(a212);
+  a221=(a079*a203);
+  a095=(a095+a221);
+  a221=casadi_sq(a014);
+  a079=(a079*a221);
+  a095=(a095+a079);
+  a031=(a081*a031);
+  a079=(a096-a086);
+  a174=casadi_sq(a079);
+  a031=(a031*a174);
+  a174=(a031*a203);
+  a095=(a095+a174);
+  a031=(a031*a221);
+  a095=(a095+a031);
+  a097=(a015-a097);
+  a097=sin(a097);
+  a028=(a097/a028);
+  a031=casadi_sq(a028);
+  a174=(a005*a031);
+  a112=(a040*a031);
+  a174=(a174+a112);
+  a112=(a113*a093);
+  a123=(1./a112);
+  a123=casadi_sq(a123);
+  a114=(a041*a123);
+  a174=(a174+a114);
+  a114=(a046*a123);
+  a174=(a174+a114);
+  a029=(2.*a029);
+  a029=(a029-a015);
+  a029=cos(a029);
+  a029=(a059+a029);
+  a029=(a017*a029);
+  a045=(a045*a093);
+  a029=(a029/a045);
+  a045=casadi_sq(a029);
+  a114=(a047*a045);
+  a174=(a174+a114);
+  a114=(a051*a045);
+  a174=(a174+a114);
+  a055=(a055-a015);
+  a055=sin(a055);
+  a015=(a017*a055);
+  a015=(a015/a025);
+  a114=casadi_sq(a015);
+  a114=(a052*a114);
+  a174=(a174+a114);
+  a114=(a029*a079);
+  a116=(a114*a212);
+  a116=(a116+a014);
+  a188=casadi_sq(a116);
+  a188=(a081*a188);
+  a174=(a174+a188);
+  a114=(a114*a014);
+  a114=(a212-a114);
+  a188=casadi_sq(a114);
+  a188=(a081*a188);
+  a174=(a174+a188);
+  a188=(a028*a067);
+  a195=(a188*a087);
+  a189=(a015*a063);
+  a128=(a189*a108);
+  a195=(a195+a128);
+  a128=casadi_sq(a195);
+  a128=(a062*a128);
+  a174=(a174+a128);
+  a188=(a188*a032);
+  a189=(a189*a110);
+  a188=(a188+a189);
+  a189=casadi_sq(a188);
+  a189=(a062*a189);
+  a174=(a174+a189);
+  a189=(a064*a031);
+  a189=(a189*a071);
+  a128=(a189*a124);
+  a174=(a174+a128);
+  a189=(a189*a168);
+  a174=(a174+a189);
+  a031=(a069*a031);
+  a031=(a031*a131);
+  a189=(a031*a124);
+  a174=(a174+a189);
+  a031=(a031*a168);
+  a174=(a174+a031);
+  a031=(a038*a123);
+  a031=(a031*a078);
+  a189=(a031*a094);
+  a174=(a174+a189);
+  a031=(a031*a109);
+  a174=(a174+a031);
+  a123=(a057*a123);
+  a031=casadi_sq(a228);
+  a123=(a123*a031);
+  a031=(a123*a094);
+  a174=(a174+a031);
+  a123=(a123*a109);
+  a174=(a174+a123);
+  a045=(a043*a045);
+  a045=(a045*a083);
+  a123=(a045*a203);
+  a174=(a174+a123);
+  a045=(a045*a221);
+  a174=(a174+a045);
+  a045=(a095*a174);
+  a123=(a016*a029);
+  a031=(a123*a047);
+  a189=(a136*a028);
+  a128=(a189*a005);
+  a222=(a189*a040);
+  a128=(a128+a222);
+  a031=(a031-a128);
+  a128=(a123*a051);
+  a031=(a031+a128);
+  a128=(a092/a112);
+  a222=(a128*a041);
+  a031=(a031+a222);
+  a222=(a128*a046);
+  a031=(a031+a222);
+  a222=(a210*a015);
+  a222=(a222*a052);
+  a031=(a031+a222);
+  a171=(a062*a171);
+  a222=(a171*a195);
+  a031=(a031+a222);
+  a181=(a062*a181);
+  a222=(a181*a188);
+  a031=(a031-a222);
+  a222=(a189*a064);
+  a222=(a222*a071);
+  a226=(a222*a124);
+  a031=(a031-a226);
+  a222=(a222*a168);
+  a031=(a031-a222);
+  a189=(a189*a069);
+  a189=(a189*a131);
+  a131=(a189*a124);
+  a031=(a031-a131);
+  a189=(a189*a168);
+  a031=(a031-a189);
+  a123=(a123*a043);
+  a123=(a123*a083);
+  a203=(a123*a203);
+  a031=(a031+a203);
+  a123=(a123*a221);
+  a031=(a031+a123);
+  a123=(a016*a081);
+  a123=(a123*a079);
+  a221=(a123*a116);
+  a221=(a221*a212);
+  a031=(a031+a221);
+  a128=(a128*a038);
+  a128=(a128*a078);
+  a094=(a128*a094);
+  a031=(a031+a094);
+  a128=(a128*a109);
+  a031=(a031+a128);
+  a128=(a057/a112);
+  a128=(a128*a228);
+  a109=(a128*a207);
+  a109=(a109*a059);
+  a031=(a031+a109);
+  a109=(a123*a114);
+  a109=(a109*a014);
+  a031=(a031-a109);
+  a109=(a128*a204);
+  a109=(a109*a091);
+  a031=(a031-a109);
+  a109=casadi_sq(a031);
+  a045=(a045-a109);
+  a109=tan(a026);
+  a094=(a067*a109);
+  a221=(1./a094);
+  a221=casadi_sq(a221);
+  a203=(a005*a221);
+  a189=(a040*a221);
+  a203=(a203+a189);
+  a154=(a053/a154);
+  a189=casadi_sq(a154);
+  a189=(a052*a189);
+  a203=(a203+a189);
+  a189=(a010/a094);
+  a131=(a189*a087);
+  a131=(a131+a032);
+  a222=casadi_sq(a131);
+  a222=(a069*a222);
+  a203=(a203+a222);
+  a189=(a189*a032);
+  a189=(a087-a189);
+  a222=casadi_sq(a189);
+  a222=(a069*a222);
+  a203=(a203+a222);
+  a222=(a067/a094);
+  a226=(a222*a087);
+  a224=(a154*a063);
+  a165=(a224*a108);
+  a226=(a226+a165);
+  a226=(a226+a032);
+  a165=casadi_sq(a226);
+  a165=(a062*a165);
+  a203=(a203+a165);
+  a222=(a222*a032);
+  a224=(a224*a110);
+  a222=(a222+a224);
+  a222=(a087-a222);
+  a224=casadi_sq(a222);
+  a224=(a062*a224);
+  a203=(a203+a224);
+  a221=(a064*a221);
+  a221=(a221*a071);
+  a224=(a221*a124);
+  a203=(a203+a224);
+  a221=(a221*a168);
+  a203=(a203+a221);
+  a221=(a203*a045);
+  a224=(a154*a210);
+  a224=(a224*a052);
+  a165=(a136/a094);
+  a185=(a165*a005);
+  a122=(a165*a040);
+  a185=(a185+a122);
+  a224=(a224-a185);
+  a185=(a171*a226);
+  a224=(a224+a185);
+  a185=(a181*a222);
+  a224=(a224+a185);
+  a165=(a165*a064);
+  a165=(a165*a071);
+  a185=(a165*a124);
+  a224=(a224-a185);
+  a165=(a165*a168);
+  a224=(a224-a165);
+  a165=(a136*a069);
+  a165=(a165*a010);
+  a185=(a165*a131);
+  a185=(a185*a087);
+  a224=(a224-a185);
+  a185=(a165*a189);
+  a185=(a185*a032);
+  a224=(a224+a185);
+  a185=(a224*a174);
+  a122=(a028/a094);
+  a206=(a122*a005);
+  a227=(a122*a040);
+  a206=(a206+a227);
+  a227=(a154*a015);
+  a227=(a227*a052);
+  a206=(a206+a227);
+  a195=(a062*a195);
+  a227=(a195*a226);
+  a206=(a206+a227);
+  a188=(a062*a188);
+  a227=(a188*a222);
+  a206=(a206-a227);
+  a122=(a122*a064);
+  a122=(a122*a071);
+  a124=(a122*a124);
+  a206=(a206+a124);
+  a122=(a122*a168);
+  a206=(a206+a122);
+  a122=(a028*a069);
+  a122=(a122*a010);
+  a168=(a122*a131);
+  a168=(a168*a087);
+  a206=(a206+a168);
+  a168=(a122*a189);
+  a168=(a168*a032);
+  a206=(a206-a168);
+  a168=(a031*a206);
+  a168=(a185-a168);
+  a124=(a224*a168);
+  a221=(a221-a124);
+  a124=(a224*a031);
+  a227=(a095*a206);
+  a227=(a124-a227);
+  a111=(a206*a227);
+  a221=(a221+a111);
+  a045=(a045/a221);
+  a102=(a102+a008);
+  a102=(a017*a102);
+  a102=(a102/a024);
+  a102=acos(a102);
+  a089=(a089+a011);
+  a089=(a006*a089);
+  a024=(a022*a096);
+  a089=(a089/a024);
+  a089=acos(a089);
+  a024=(a102+a089);
+  a111=sin(a089);
+  a143=(a096*a111);
+  a101=sin(a024);
+  a219=(a067*a101);
+  a219=(a143-a219);
+  a218=cos(a089);
+  a144=(a096*a218);
+  a214=cos(a024);
+  a213=(a067*a214);
+  a213=(a144-a213);
+  a219=atan2(a219,a213);
+  a213=(a024-a219);
+  a076=tan(a213);
+  a075=(a067*a076);
+  a140=(1./a075);
+  a140=casadi_sq(a140);
+  a139=(a105*a140);
+  a127=(a120*a140);
+  a139=(a139+a127);
+  a127=sin(a213);
+  a186=(a106*a127);
+  a187=(a053/a186);
+  a205=casadi_sq(a187);
+  a205=(a121*a205);
+  a139=(a139+a205);
+  a205=(a067-a126);
+  a044=(a205/a075);
+  a209=(a044*a214);
+  a209=(a209+a101);
+  a090=casadi_sq(a209);
+  a090=(a125*a090);
+  a139=(a139+a090);
+  a044=(a044*a101);
+  a044=(a214-a044);
+  a090=casadi_sq(a044);
+  a090=(a125*a090);
+  a139=(a139+a090);
+  a090=(a067/a075);
+  a054=(a090*a214);
+  a211=(a187*a133);
+  a049=cos(a219);
+  a060=(a211*a049);
+  a054=(a054+a060);
+  a054=(a054+a101);
+  a060=casadi_sq(a054);
+  a060=(a130*a060);
+  a139=(a139+a060);
+  a090=(a090*a101);
+  a060=sin(a219);
+  a211=(a211*a060);
+  a090=(a090+a211);
+  a090=(a214-a090);
+  a211=casadi_sq(a090);
+  a211=(a130*a211);
+  a139=(a139+a211);
+  a140=(a134*a140);
+  a140=(a140*a138);
+  a211=casadi_sq(a214);
+  a100=(a140*a211);
+  a139=(a139+a100);
+  a100=casadi_sq(a101);
+  a140=(a140*a100);
+  a139=(a139+a140);
+  a140=-1.5000000000000000e+00;
+  a152=(a001*a152);
+  a037=(a140*a152);
+  a061=-2.5000000000000000e-01;
+  a208=casadi_sq(a001);
+  a118=(a208*a118);
+  a036=(a061*a118);
+  a037=(a037+a036);
+  a036=1.5000000000000000e+00;
+  a035=arg[2]? arg[2][3] : 0;
+  a167=(a001*a035);
+  a021=(a036*a167);
+  a037=(a037+a021);
+  a021=arg[2]? arg[2][6] : 0;
+  a170=(a208*a021);
+  a169=(a061*a170);
+  a037=(a037+a169);
+  a037=(a037/a208);
+  a169=(a017*a142);
+  a030=1.5625000000000000e-01;
+  a201=(a030*a152);
+  a169=(a169+a201);
+  a201=1.5625000000000000e-02;
+  a164=(a201*a118);
+  a169=(a169+a164);
+  a164=arg[2]? arg[2][0] : 0;
+  a229=(a017*a164);
+  a169=(a169+a229);
+  a229=-1.5625000000000000e-01;
+  a230=(a229*a167);
+  a169=(a169+a230);
+  a230=(a201*a170);
+  a169=(a169+a230);
+  a230=(a169-a067);
+  a231=(a141*a230);
+  a232=(a017*a146);
+  a156=(a001*a156);
+  a233=(a030*a156);
+  a232=(a232+a233);
+  a175=(a208*a175);
+  a233=(a201*a175);
+  a232=(a232+a233);
+  a233=arg[2]? arg[2][1] : 0;
+  a234=(a017*a233);
+  a232=(a232+a234);
+  a234=arg[2]? arg[2][4] : 0;
+  a235=(a001*a234);
+  a236=(a229*a235);
+  a232=(a232+a236);
+  a236=arg[2]? arg[2][7] : 0;
+  a237=(a208*a236);
+  a238=(a201*a237);
+  a232=(a232+a238);
+  a238=(a232-a113);
+  a239=(a145*a238);
+  a231=(a231+a239);
+  a239=(a017*a149);
+  a160=(a001*a160);
+  a030=(a030*a160);
+  a239=(a239+a030);
+  a190=(a208*a190);
+  a030=(a201*a190);
+  a239=(a239+a030);
+  a030=arg[2]? arg[2][2] : 0;
+  a240=(a017*a030);
+  a239=(a239+a240);
+  a240=arg[2]? arg[2][5] : 0;
+  a241=(a001*a240);
+  a229=(a229*a241);
+  a239=(a239+a229);
+  a229=arg[2]? arg[2][8] : 0;
+  a242=(a208*a229);
+  a201=(a201*a242);
+  a239=(a239+a201);
+  a201=(a239-a096);
+  a243=(a148*a201);
+  a231=(a231+a243);
+  a231=(a037+a231);
+  a243=-1.8750000000000000e+00;
+  a142=(a243*a142);
+  a244=-4.3750000000000000e-01;
+  a152=(a244*a152);
+  a142=(a142+a152);
+  a152=-3.1250000000000000e-02;
+  a118=(a152*a118);
+  a142=(a142+a118);
+  a118=1.8750000000000000e+00;
+  a245=(a118*a164);
+  a142=(a142+a245);
+  a167=(a244*a167);
+  a142=(a142+a167);
+  a167=3.1250000000000000e-02;
+  a170=(a167*a170);
+  a142=(a142+a170);
+  a142=(a142/a001);
+  a170=(a142-a072);
+  a245=(a151*a170);
+  a146=(a243*a146);
+  a246=(a244*a156);
+  a146=(a146+a246);
+  a246=(a152*a175);
+  a146=(a146+a246);
+  a246=(a118*a233);
+  a146=(a146+a246);
+  a246=(a244*a235);
+  a146=(a146+a246);
+  a246=(a167*a237);
+  a146=(a146+a246);
+  a146=(a146/a001);
+  a088=(a084*a088);
+  a246=casadi_sq(a103);
+  a088=(a088-a246);
+  a088=(a088/a085);
+  a088=(a088*a202);
+  a073=(a073/a085);
+  a073=(a073*a197);
+  a088=(a088-a073);
+  a050=(a084*a050);
+  a073=(a103*a099);
+  a073=(a050-a073);
+  a073=(a073/a085);
+  a073=(a073*a223);
+  a088=(a088-a073);
+  a073=(a004*a088);
+  a073=(a157+a073);
+  a246=(a146-a073);
+  a247=(a155*a246);
+  a245=(a245+a247);
+  a243=(a243*a149);
+  a149=(a244*a160);
+  a243=(a243+a149);
+  a152=(a152*a190);
+  a243=(a243+a152);
+  a118=(a118*a030);
+  a243=(a243+a118);
+  a244=(a244*a241);
+  a243=(a243+a244);
+  a167=(a167*a242);
+  a243=(a243+a167);
+  a243=(a243/a001);
+  a104=(a104/a085);
+  a104=(a104*a197);
+  a103=(a099*a103);
+  a050=(a050-a103);
+  a050=(a050/a085);
+  a050=(a050*a202);
+  a104=(a104-a050);
+  a084=(a084*a039);
+  a099=casadi_sq(a099);
+  a084=(a084-a099);
+  a084=(a084/a085);
+  a084=(a084*a223);
+  a104=(a104+a084);
+  a084=(a004*a104);
+  a084=(a161+a084);
+  a223=(a243-a084);
+  a085=(a159*a223);
+  a245=(a245+a085);
+  a231=(a231+a245);
+  a139=(a139*a231);
+  a102=sin(a102);
+  a245=(a053*a102);
+  a085=(a163+a144);
+  a143=atan2(a143,a085);
+  a085=(a089-a143);
+  a099=sin(a085);
+  a186=(a186*a099);
+  a245=(a245/a186);
+  a039=(a187*a245);
+  a039=(a039*a121);
+  a050=(a089-a219);
+  a050=sin(a050);
+  a202=(a067*a127);
+  a202=(a202*a099);
+  a103=(a050/a202);
+  a197=(a103/a075);
+  a167=(a197*a105);
+  a244=(a197*a120);
+  a167=(a167+a244);
+  a039=(a039-a167);
+  a167=(a245*a133);
+  a244=(a167*a049);
+  a118=(a103*a067);
+  a152=(a118*a214);
+  a244=(a244-a152);
+  a152=(a130*a244);
+  a149=(a152*a054);
+  a039=(a039+a149);
+  a118=(a118*a101);
+  a167=(a167*a060);
+  a118=(a118-a167);
+  a167=(a130*a118);
+  a149=(a167*a090);
+  a039=(a039+a149);
+  a197=(a197*a134);
+  a197=(a197*a138);
+  a149=(a197*a211);
+  a039=(a039-a149);
+  a197=(a197*a100);
+  a039=(a039-a197);
+  a197=(a103*a125);
+  a197=(a197*a205);
+  a149=(a197*a209);
+  a149=(a149*a214);
+  a039=(a039-a149);
+  a149=(a197*a044);
+  a149=(a149*a101);
+  a039=(a039+a149);
+  a156=(a140*a156);
+  a175=(a061*a175);
+  a156=(a156+a175);
+  a235=(a036*a235);
+  a156=(a156+a235);
+  a237=(a061*a237);
+  a156=(a156+a237);
+  a156=(a156/a208);
+  a237=(a176*a230);
+  a235=(a178*a238);
+  a237=(a237+a235);
+  a235=(a179*a201);
+  a237=(a237+a235);
+  a237=(a156+a237);
+  a235=(a180*a170);
+  a175=(a182*a246);
+  a235=(a235+a175);
+  a175=(a183*a223);
+  a235=(a235+a175);
+  a237=(a237+a235);
+  a235=(a039*a237);
+  a139=(a139+a235);
+  a219=(a143-a219);
+  a219=sin(a219);
+  a202=(a219/a202);
+  a235=(a202/a075);
+  a175=(a235*a105);
+  a149=(a235*a120);
+  a175=(a175+a149);
+  a024=(a024-a143);
+  a024=sin(a024);
+  a149=(a017*a024);
+  a149=(a149/a186);
+  a247=(a187*a149);
+  a247=(a247*a121);
+  a175=(a175+a247);
+  a247=(a202*a067);
+  a248=(a247*a214);
+  a249=(a149*a133);
+  a250=(a249*a049);
+  a248=(a248+a250);
+  a250=(a130*a248);
+  a251=(a250*a054);
+  a175=(a175+a251);
+  a247=(a247*a101);
+  a249=(a249*a060);
+  a247=(a247+a249);
+  a249=(a130*a247);
+  a251=(a249*a090);
+  a175=(a175-a251);
+  a235=(a235*a134);
+  a235=(a235*a138);
+  a251=(a235*a211);
+  a175=(a175+a251);
+  a235=(a235*a100);
+  a175=(a175+a235);
+  a235=(a202*a125);
+  a235=(a235*a205);
+  a251=(a235*a209);
+  a251=(a251*a214);
+  a175=(a175+a251);
+  a251=(a235*a044);
+  a251=(a251*a101);
+  a175=(a175-a251);
+  a140=(a140*a160);
+  a190=(a061*a190);
+  a140=(a140+a190);
+  a036=(a036*a241);
+  a140=(a140+a036);
+  a061=(a061*a242);
+  a140=(a140+a061);
+  a140=(a140/a208);
+  a230=(a191*a230);
+  a238=(a192*a238);
+  a230=(a230+a238);
+  a201=(a147*a201);
+  a230=(a230+a201);
+  a230=(a140+a230);
+  a170=(a150*a170);
+  a246=(a193*a246);
+  a170=(a170+a246);
+  a223=(a158*a223);
+  a170=(a170+a223);
+  a230=(a230+a170);
+  a170=(a175*a230);
+  a139=(a139+a170);
+  a170=(a072*a153);
+  a223=(a072/a075);
+  a246=(a103*a073);
+  a223=(a223-a246);
+  a246=(a202*a084);
+  a223=(a223+a246);
+  a246=(a033*a223);
+  a246=(a246*a072);
+  a201=casadi_sq(a223);
+  a238=(a067*a201);
+  a076=(a238/a076);
+  a076=(a246-a076);
+  a208=(a187*a072);
+  a061=(a245*a073);
+  a208=(a208+a061);
+  a061=(a149*a084);
+  a208=(a208+a061);
+  a208=casadi_sq(a208);
+  a061=(a198*a208);
+  a061=(a061/a127);
+  a076=(a076+a061);
+  a061=sin(a143);
+  a242=tan(a089);
+  a036=(a061*a242);
+  a241=cos(a143);
+  a036=(a036+a241);
+  a242=(a241*a242);
+  a242=(a061-a242);
+  a242=(a113*a242);
+  a036=(a036/a242);
+  a242=(a036*a073);
+  a190=(a113*a099);
+  a160=(a084/a190);
+  a242=(a242+a160);
+  a160=casadi_sq(a242);
+  a251=(a113*a160);
+  a050=(a251*a050);
+  a127=(a127*a099);
+  a050=(a050/a127);
+  a076=(a076+a050);
+  a050=(a096*a099);
+  a050=(a048/a050);
+  a252=(a050*a073);
+  a089=(2.*a089);
+  a089=(a089-a143);
+  a089=cos(a089);
+  a089=(a241+a089);
+  a089=(a017*a089);
+  a144=(a144*a099);
+  a089=(a089/a144);
+  a144=(a089*a084);
+  a252=(a252+a144);
+  a144=casadi_sq(a252);
+  a143=(a096*a144);
+  a219=(a143*a219);
+  a219=(a219/a127);
+  a076=(a076-a219);
+  a219=(a076/a067);
+  a127=(a219/a075);
+  a253=(a127*a105);
+  a170=(a170+a253);
+  a127=(a127*a120);
+  a170=(a170+a127);
+  a127=(a238*a099);
+  a102=(a251*a102);
+  a127=(a127+a102);
+  a024=(a143*a024);
+  a127=(a127-a024);
+  a024=(a107*a208);
+  a213=cos(a213);
+  a024=(a024*a213);
+  a024=(a024*a099);
+  a127=(a127+a024);
+  a127=(a017*a127);
+  a127=(a127/a186);
+  a187=(a187*a127);
+  a187=(a187*a121);
+  a170=(a170+a187);
+  a209=(a125*a209);
+  a187=(a219*a205);
+  a186=(a187*a214);
+  a024=(a201*a205);
+  a213=(a024*a101);
+  a186=(a186-a213);
+  a223=(2.*a223);
+  a223=(a223*a072);
+  a223=(a223*a214);
+  a186=(a186+a223);
+  a209=(a209*a186);
+  a170=(a170+a209);
+  a044=(a125*a044);
+  a246=(a246*a101);
+  a187=(a187*a101);
+  a024=(a024*a214);
+  a187=(a187+a024);
+  a187=(a246-a187);
+  a044=(a044*a187);
+  a170=(a170+a044);
+  a054=(a130*a054);
+  a044=(a076*a214);
+  a024=(a127*a133);
+  a209=(a024*a049);
+  a044=(a044+a209);
+  a208=(a133*a208);
+  a209=(a208*a060);
+  a044=(a044-a209);
+  a209=(a238*a101);
+  a044=(a044-a209);
+  a044=(a044+a223);
+  a054=(a054*a044);
+  a170=(a170+a054);
+  a090=(a130*a090);
+  a076=(a076*a101);
+  a024=(a024*a060);
+  a076=(a076+a024);
+  a208=(a208*a049);
+  a076=(a076+a208);
+  a238=(a238*a214);
+  a076=(a076+a238);
+  a246=(a246-a076);
+  a090=(a090*a246);
+  a170=(a170+a090);
+  a075=(a137/a075);
+  a075=(a075*a134);
+  a090=(a219*a137);
+  a076=(a090*a214);
+  a201=(a137*a201);
+  a238=(a201*a101);
+  a076=(a076-a238);
+  a238=(a075*a076);
+  a238=(a238*a214);
+  a170=(a170+a238);
+  a090=(a090*a101);
+  a201=(a201*a214);
+  a090=(a090+a201);
+  a075=(a075*a090);
+  a075=(a075*a101);
+  a170=(a170+a075);
+  a139=(a139+a170);
+  a139=casadi_fmax(a139,a117);
+  a139=casadi_fmin(a139,a162);
+  a139=(a139+a196);
+  a170=(a072*a199);
+  a075=(a072/a094);
+  a201=(a136*a073);
+  a075=(a075-a201);
+  a201=(a028*a084);
+  a075=(a075+a201);
+  a201=(a033*a075);
+  a201=(a201*a072);
+  a238=casadi_sq(a075);
+  a208=(a067*a238);
+  a109=(a208/a109);
+  a109=(a201-a109);
+  a049=(a154*a072);
+  a024=(a210*a073);
+  a049=(a049+a024);
+  a024=(a015*a084);
+  a049=(a049+a024);
+  a049=casadi_sq(a049);
+  a024=(a129*a049);
+  a024=(a024/a056);
+  a109=(a109+a024);
+  a024=(a092*a073);
+  a060=(a084/a112);
+  a024=(a024+a060);
+  a060=casadi_sq(a024);
+  a054=(a113*a060);
+  a066=(a054*a066);
+  a056=(a056*a093);
+  a066=(a066/a056);
+  a109=(a109+a066);
+  a066=(a016*a073);
+  a223=(a029*a084);
+  a066=(a066+a223);
+  a223=casadi_sq(a066);
+  a209=(a096*a223);
+  a097=(a209*a097);
+  a097=(a097/a056);
+  a109=(a109-a097);
+  a067=(a109/a067);
+  a097=(a067/a094);
+  a056=(a097*a005);
+  a170=(a170+a056);
+  a097=(a097*a040);
+  a170=(a170+a097);
+  a097=(a208*a093);
+  a042=(a054*a042);
+  a097=(a097+a042);
+  a055=(a209*a055);
+  a097=(a097-a055);
+  a055=(a023*a049);
+  a026=cos(a026);
+  a055=(a055*a026);
+  a055=(a055*a093);
+  a097=(a097+a055);
+  a097=(a017*a097);
+  a097=(a097/a025);
+  a154=(a154*a097);
+  a154=(a154*a052);
+  a170=(a170+a154);
+  a131=(a069*a131);
+  a154=(a067*a010);
+  a025=(a154*a087);
+  a010=(a238*a010);
+  a055=(a010*a032);
+  a025=(a025-a055);
+  a075=(2.*a075);
+  a075=(a075*a072);
+  a075=(a075*a087);
+  a025=(a025+a075);
+  a131=(a131*a025);
+  a170=(a170+a131);
+  a189=(a069*a189);
+  a201=(a201*a032);
+  a154=(a154*a032);
+  a010=(a010*a087);
+  a154=(a154+a010);
+  a154=(a201-a154);
+  a189=(a189*a154);
+  a170=(a170+a189);
+  a226=(a062*a226);
+  a189=(a109*a087);
+  a010=(a097*a063);
+  a131=(a010*a108);
+  a189=(a189+a131);
+  a049=(a063*a049);
+  a131=(a049*a110);
+  a189=(a189-a131);
+  a131=(a208*a032);
+  a189=(a189-a131);
+  a189=(a189+a075);
+  a226=(a226*a189);
+  a170=(a170+a226);
+  a222=(a062*a222);
+  a109=(a109*a032);
+  a010=(a010*a110);
+  a109=(a109+a010);
+  a049=(a049*a108);
+  a109=(a109+a049);
+  a208=(a208*a087);
+  a109=(a109+a208);
+  a201=(a201-a109);
+  a222=(a222*a201);
+  a170=(a170+a222);
+  a094=(a070/a094);
+  a094=(a094*a064);
+  a222=(a067*a070);
+  a109=(a222*a087);
+  a238=(a070*a238);
+  a208=(a238*a032);
+  a109=(a109-a208);
+  a208=(a094*a109);
+  a208=(a208*a087);
+  a170=(a170+a208);
+  a222=(a222*a032);
+  a238=(a238*a087);
+  a222=(a222+a238);
+  a094=(a094*a222);
+  a094=(a094*a032);
+  a170=(a170+a094);
+  a139=(a139-a170);
+  a045=(a045*a139);
+  a170=(a206*a031);
+  a185=(a185-a170);
+  a185=(a185/a221);
+  a039=(a039*a231);
+  a170=casadi_sq(a103);
+  a094=(a105*a170);
+  a238=(a120*a170);
+  a094=(a094+a238);
+  a238=casadi_sq(a036);
+  a208=(a132*a238);
+  a094=(a094+a208);
+  a208=(a115*a238);
+  a094=(a094+a208);
+  a208=casadi_sq(a050);
+  a049=(a065*a208);
+  a094=(a094+a049);
+  a049=(a068*a208);
+  a094=(a094+a049);
+  a049=casadi_sq(a245);
+  a049=(a121*a049);
+  a094=(a094+a049);
+  a049=(a113-a018);
+  a108=(a036*a049);
+  a010=(a108*a241);
+  a010=(a010+a061);
+  a110=casadi_sq(a010);
+  a110=(a098*a110);
+  a094=(a094+a110);
+  a108=(a108*a061);
+  a108=(a241-a108);
+  a110=casadi_sq(a108);
+  a110=(a098*a110);
+  a094=(a094+a110);
+  a244=casadi_sq(a244);
+  a244=(a130*a244);
+  a094=(a094+a244);
+  a118=casadi_sq(a118);
+  a118=(a130*a118);
+  a094=(a094+a118);
+  a118=(a134*a170);
+  a118=(a118*a138);
+  a244=(a118*a211);
+  a094=(a094+a244);
+  a118=(a118*a100);
+  a094=(a094+a118);
+  a170=(a125*a170);
+  a205=casadi_sq(a205);
+  a170=(a170*a205);
+  a118=(a170*a211);
+  a094=(a094+a118);
+  a170=(a170*a100);
+  a094=(a094+a170);
+  a238=(a135*a238);
+  a238=(a238*a172);
+  a170=casadi_sq(a241);
+  a118=(a238*a170);
+  a094=(a094+a118);
+  a118=casadi_sq(a061);
+  a238=(a238*a118);
+  a094=(a094+a238);
+  a238=(a194*a208);
+  a238=(a238*a217);
+  a244=casadi_sq(a218);
+  a110=(a238*a244);
+  a094=(a094+a110);
+  a110=casadi_sq(a111);
+  a238=(a238*a110);
+  a094=(a094+a238);
+  a208=(a215*a208);
+  a238=(a096-a220);
+  a226=casadi_sq(a238);
+  a208=(a208*a226);
+  a226=(a208*a244);
+  a094=(a094+a226);
+  a208=(a208*a110);
+  a094=(a094+a208);
+  a094=(a094*a237);
+  a039=(a039+a094);
+  a094=(a050*a089);
+  a208=(a094*a065);
+  a226=(a103*a202);
+  a075=(a226*a105);
+  a131=(a226*a120);
+  a075=(a075+a131);
+  a208=(a208-a075);
+  a075=(a094*a068);
+  a208=(a208+a075);
+  a075=(a036/a190);
+  a131=(a075*a132);
+  a208=(a208+a131);
+  a131=(a075*a115);
+  a208=(a208+a131);
+  a131=(a245*a149);
+  a131=(a131*a121);
+  a208=(a208+a131);
+  a131=(a152*a248);
+  a208=(a208+a131);
+  a131=(a167*a247);
+  a208=(a208-a131);
+  a131=(a226*a134);
+  a131=(a131*a138);
+  a055=(a131*a211);
+  a208=(a208-a055);
+  a131=(a131*a100);
+  a208=(a208-a131);
+  a226=(a226*a125);
+  a226=(a226*a205);
+  a131=(a226*a211);
+  a208=(a208-a131);
+  a226=(a226*a100);
+  a208=(a208-a226);
+  a094=(a094*a194);
+  a094=(a094*a217);
+  a226=(a094*a244);
+  a208=(a208+a226);
+  a094=(a094*a110);
+  a208=(a208+a094);
+  a094=(a050*a215);
+  a094=(a094*a238);
+  a226=(a089*a238);
+  a131=(a226*a218);
+  a131=(a131+a111);
+  a055=(a094*a131);
+  a055=(a055*a218);
+  a208=(a208+a055);
+  a075=(a075*a135);
+  a075=(a075*a172);
+  a055=(a075*a170);
+  a208=(a208+a055);
+  a075=(a075*a118);
+  a208=(a208+a075);
+  a075=(a098/a190);
+  a075=(a075*a049);
+  a055=(a075*a010);
+  a055=(a055*a241);
+  a208=(a208+a055);
+  a226=(a226*a111);
+  a226=(a218-a226);
+  a055=(a094*a226);
+  a055=(a055*a111);
+  a208=(a208-a055);
+  a055=(a075*a108);
+  a055=(a055*a061);
+  a208=(a208-a055);
+  a055=(a208*a230);
+  a039=(a039+a055);
+  a055=(a073*a153);
+  a026=(a103*a219);
+  a042=(a026*a105);
+  a055=(a055-a042);
+  a026=(a026*a120);
+  a055=(a055-a026);
+  a026=(a033*a252);
+  a026=(a026*a084);
+  a042=(a251/a099);
+  a042=(a026+a042);
+  a085=tan(a085);
+  a056=(a143/a085);
+  a042=(a042-a056);
+  a042=(a042/a096);
+  a056=(a050*a042);
+  a213=(a056*a065);
+  a055=(a055+a213);
+  a056=(a056*a068);
+  a055=(a055+a056);
+  a056=(a033*a242);
+  a056=(a056*a073);
+  a251=(a251/a085);
+  a251=(a056+a251);
+  a143=(a143/a099);
+  a251=(a251-a143);
+  a251=(a251/a113);
+  a143=(a036*a251);
+  a099=(a143*a132);
+  a055=(a055+a099);
+  a143=(a143*a115);
+  a055=(a055+a143);
+  a245=(a245*a127);
+  a245=(a245*a121);
+  a055=(a055+a245);
+  a010=(a098*a010);
+  a245=(a251*a049);
+  a143=(a245*a241);
+  a099=(a160*a049);
+  a085=(a099*a061);
+  a143=(a143-a085);
+  a242=(2.*a242);
+  a242=(a242*a073);
+  a242=(a242*a241);
+  a143=(a143+a242);
+  a010=(a010*a143);
+  a055=(a055+a010);
+  a108=(a098*a108);
+  a056=(a056*a061);
+  a245=(a245*a061);
+  a099=(a099*a241);
+  a245=(a245+a099);
+  a056=(a056-a245);
+  a108=(a108*a056);
+  a055=(a055+a108);
+  a152=(a152*a044);
+  a055=(a055+a152);
+  a167=(a167*a246);
+  a055=(a055+a167);
+  a103=(a103*a137);
+  a103=(a103*a134);
+  a167=(a103*a076);
+  a167=(a167*a214);
+  a055=(a055-a167);
+  a167=(a197*a186);
+  a167=(a167*a214);
+  a055=(a055-a167);
+  a050=(a050*a216);
+  a050=(a050*a194);
+  a167=(a042*a216);
+  a152=(a167*a218);
+  a108=(a216*a144);
+  a245=(a108*a111);
+  a152=(a152-a245);
+  a245=(a050*a152);
+  a245=(a245*a218);
+  a055=(a055+a245);
+  a245=(a042*a238);
+  a099=(a245*a218);
+  a144=(a144*a238);
+  a238=(a144*a111);
+  a099=(a099-a238);
+  a252=(2.*a252);
+  a252=(a252*a084);
+  a252=(a252*a218);
+  a099=(a099+a252);
+  a252=(a094*a099);
+  a252=(a252*a218);
+  a055=(a055+a252);
+  a036=(a036*a173);
+  a036=(a036*a135);
+  a252=(a251*a173);
+  a238=(a252*a241);
+  a160=(a173*a160);
+  a010=(a160*a061);
+  a238=(a238-a010);
+  a010=(a036*a238);
+  a010=(a010*a241);
+  a055=(a055+a010);
+  a103=(a103*a090);
+  a103=(a103*a101);
+  a055=(a055-a103);
+  a197=(a197*a187);
+  a197=(a197*a101);
+  a055=(a055+a197);
+  a167=(a167*a111);
+  a108=(a108*a218);
+  a167=(a167+a108);
+  a050=(a050*a167);
+  a050=(a050*a111);
+  a055=(a055+a050);
+  a026=(a026*a111);
+  a245=(a245*a111);
+  a144=(a144*a218);
+  a245=(a245+a144);
+  a026=(a026-a245);
+  a094=(a094*a026);
+  a094=(a094*a111);
+  a055=(a055-a094);
+  a252=(a252*a061);
+  a160=(a160*a241);
+  a252=(a252+a160);
+  a036=(a036*a252);
+  a036=(a036*a061);
+  a055=(a055+a036);
+  a039=(a039+a055);
+  a039=casadi_fmax(a039,a117);
+  a039=casadi_fmin(a039,a162);
+  a039=(a039+a225);
+  a055=(a073*a199);
+  a036=(a136*a067);
+  a160=(a036*a005);
+  a055=(a055-a160);
+  a036=(a036*a040);
+  a055=(a055-a036);
+  a036=(a033*a066);
+  a036=(a036*a084);
+  a160=(a054/a093);
+  a160=(a036+a160);
+  a080=tan(a080);
+  a094=(a209/a080);
+  a160=(a160-a094);
+  a160=(a160/a096);
+  a096=(a016*a160);
+  a094=(a096*a047);
+  a055=(a055+a094);
+  a096=(a096*a051);
+  a055=(a055+a096);
+  a096=(a033*a024);
+  a096=(a096*a073);
+  a054=(a054/a080);
+  a054=(a096+a054);
+  a209=(a209/a093);
+  a054=(a054-a209);
+  a054=(a054/a113);
+  a113=(a092*a054);
+  a209=(a113*a041);
+  a055=(a055+a209);
+  a113=(a113*a046);
+  a055=(a055+a113);
+  a210=(a210*a097);
+  a210=(a210*a052);
+  a055=(a055+a210);
+  a207=(a057*a207);
+  a210=(a054*a228);
+  a113=(a210*a059);
+  a228=(a060*a228);
+  a209=(a228*a091);
+  a113=(a113-a209);
+  a024=(2.*a024);
+  a024=(a024*a073);
+  a024=(a024*a059);
+  a113=(a113+a024);
+  a207=(a207*a113);
+  a055=(a055+a207);
+  a204=(a057*a204);
+  a096=(a096*a091);
+  a210=(a210*a091);
+  a228=(a228*a059);
+  a210=(a210+a228);
+  a096=(a096-a210);
+  a204=(a204*a096);
+  a055=(a055+a204);
+  a171=(a171*a189);
+  a055=(a055+a171);
+  a181=(a181*a201);
+  a055=(a055+a181);
+  a136=(a136*a070);
+  a136=(a136*a064);
+  a181=(a136*a109);
+  a181=(a181*a087);
+  a055=(a055-a181);
+  a181=(a165*a025);
+  a181=(a181*a087);
+  a055=(a055-a181);
+  a016=(a016*a082);
+  a016=(a016*a043);
+  a181=(a160*a082);
+  a171=(a181*a212);
+  a204=(a082*a223);
+  a210=(a204*a014);
+  a171=(a171-a210);
+  a210=(a016*a171);
+  a210=(a210*a212);
+  a055=(a055+a210);
+  a210=(a160*a079);
+  a228=(a210*a212);
+  a223=(a223*a079);
+  a079=(a223*a014);
+  a228=(a228-a079);
+  a066=(2.*a066);
+  a066=(a066*a084);
+  a066=(a066*a212);
+  a228=(a228+a066);
+  a066=(a123*a228);
+  a066=(a066*a212);
+  a055=(a055+a066);
+  a092=(a092*a077);
+  a092=(a092*a038);
+  a066=(a054*a077);
+  a079=(a066*a059);
+  a060=(a077*a060);
+  a207=(a060*a091);
+  a079=(a079-a207);
+  a207=(a092*a079);
+  a207=(a207*a059);
+  a055=(a055+a207);
+  a136=(a136*a222);
+  a136=(a136*a032);
+  a055=(a055-a136);
+  a165=(a165*a154);
+  a165=(a165*a032);
+  a055=(a055+a165);
+  a181=(a181*a014);
+  a204=(a204*a212);
+  a181=(a181+a204);
+  a016=(a016*a181);
+  a016=(a016*a014);
+  a055=(a055+a016);
+  a036=(a036*a014);
+  a210=(a210*a014);
+  a223=(a223*a212);
+  a210=(a210+a223);
+  a036=(a036-a210);
+  a123=(a123*a036);
+  a123=(a123*a014);
+  a055=(a055-a123);
+  a066=(a066*a091);
+  a060=(a060*a059);
+  a066=(a066+a060);
+  a092=(a092*a066);
+  a092=(a092*a091);
+  a055=(a055+a092);
+  a039=(a039-a055);
+  a185=(a185*a039);
+  a045=(a045-a185);
+  a185=(a206*a095);
+  a124=(a124-a185);
+  a124=(a124/a221);
+  a175=(a175*a231);
+  a208=(a208*a237);
+  a175=(a175+a208);
+  a208=casadi_sq(a202);
+  a237=(a105*a208);
+  a231=(a120*a208);
+  a237=(a237+a231);
+  a231=(1./a190);
+  a231=casadi_sq(a231);
+  a185=(a132*a231);
+  a237=(a237+a185);
+  a185=(a115*a231);
+  a237=(a237+a185);
+  a185=casadi_sq(a089);
+  a055=(a065*a185);
+  a237=(a237+a055);
+  a055=(a068*a185);
+  a237=(a237+a055);
+  a055=casadi_sq(a149);
+  a055=(a121*a055);
+  a237=(a237+a055);
+  a055=casadi_sq(a131);
+  a055=(a215*a055);
+  a237=(a237+a055);
+  a055=casadi_sq(a226);
+  a055=(a215*a055);
+  a237=(a237+a055);
+  a248=casadi_sq(a248);
+  a248=(a130*a248);
+  a237=(a237+a248);
+  a247=casadi_sq(a247);
+  a247=(a130*a247);
+  a237=(a237+a247);
+  a247=(a134*a208);
+  a247=(a247*a138);
+  a248=(a247*a211);
+  a237=(a237+a248);
+  a247=(a247*a100);
+  a237=(a237+a247);
+  a208=(a125*a208);
+  a208=(a208*a205);
+  a211=(a208*a211);
+  a237=(a237+a211);
+  a208=(a208*a100);
+  a237=(a237+a208);
+  a208=(a135*a231);
+  a208=(a208*a172);
+  a100=(a208*a170);
+  a237=(a237+a100);
+  a208=(a208*a118);
+  a237=(a237+a208);
+  a231=(a098*a231);
+  a049=casadi_sq(a049);
+  a231=(a231*a049);
+  a170=(a231*a170);
+  a237=(a237+a170);
+  a231=(a231*a118);
+  a237=(a237+a231);
+  a185=(a194*a185);
+  a185=(a185*a217);
+  a244=(a185*a244);
+  a237=(a237+a244);
+  a185=(a185*a110);
+  a237=(a237+a185);
+  a237=(a237*a230);
+  a175=(a175+a237);
+  a237=(a084*a153);
+  a219=(a202*a219);
+  a230=(a219*a105);
+  a237=(a237+a230);
+  a219=(a219*a120);
+  a237=(a237+a219);
+  a042=(a089*a042);
+  a219=(a042*a065);
+  a237=(a237+a219);
+  a042=(a042*a068);
+  a237=(a237+a042);
+  a251=(a251/a190);
+  a042=(a251*a132);
+  a237=(a237+a042);
+  a251=(a251*a115);
+  a237=(a237+a251);
+  a149=(a149*a127);
+  a149=(a149*a121);
+  a237=(a237+a149);
+  a131=(a215*a131);
+  a131=(a131*a099);
+  a237=(a237+a131);
+  a226=(a215*a226);
+  a226=(a226*a026);
+  a237=(a237+a226);
+  a250=(a250*a044);
+  a237=(a237+a250);
+  a249=(a249*a246);
+  a237=(a237-a249);
+  a202=(a202*a137);
+  a202=(a202*a134);
+  a076=(a202*a076);
+  a076=(a076*a214);
+  a237=(a237+a076);
+  a186=(a235*a186);
+  a186=(a186*a214);
+  a237=(a237+a186);
+  a089=(a089*a216);
+  a089=(a089*a194);
+  a152=(a089*a152);
+  a152=(a152*a218);
+  a237=(a237+a152);
+  a190=(a173/a190);
+  a190=(a190*a135);
+  a238=(a190*a238);
+  a238=(a238*a241);
+  a237=(a237+a238);
+  a143=(a075*a143);
+  a143=(a143*a241);
+  a237=(a237+a143);
+  a202=(a202*a090);
+  a202=(a202*a101);
+  a237=(a237+a202);
+  a235=(a235*a187);
+  a235=(a235*a101);
+  a237=(a237-a235);
+  a089=(a089*a167);
+  a089=(a089*a111);
+  a237=(a237+a089);
+  a190=(a190*a252);
+  a190=(a190*a061);
+  a237=(a237+a190);
+  a075=(a075*a056);
+  a075=(a075*a061);
+  a237=(a237-a075);
+  a175=(a175+a237);
+  a175=casadi_fmax(a175,a117);
+  a175=casadi_fmin(a175,a162);
+  a175=(a175+a177);
+  a237=(a084*a199);
+  a067=(a028*a067);
+  a075=(a067*a005);
+  a237=(a237+a075);
+  a067=(a067*a040);
+  a237=(a237+a067);
+  a160=(a029*a160);
+  a067=(a160*a047);
+  a237=(a237+a067);
+  a160=(a160*a051);
+  a237=(a237+a160);
+  a054=(a054/a112);
+  a160=(a054*a041);
+  a237=(a237+a160);
+  a054=(a054*a046);
+  a237=(a237+a054);
+  a015=(a015*a097);
+  a015=(a015*a052);
+  a237=(a237+a015);
+  a116=(a081*a116);
+  a116=(a116*a228);
+  a237=(a237+a116);
+  a114=(a081*a114);
+  a114=(a114*a036);
+  a237=(a237+a114);
+  a195=(a195*a189);
+  a237=(a237+a195);
+  a188=(a188*a201);
+  a237=(a237-a188);
+  a028=(a028*a070);
+  a028=(a028*a064);
+  a109=(a028*a109);
+  a109=(a109*a087);
+  a237=(a237+a109);
+  a025=(a122*a025);
+  a025=(a025*a087);
+  a237=(a237+a025);
+  a029=(a029*a082);
+  a029=(a029*a043);
+  a171=(a029*a171);
+  a171=(a171*a212);
+  a237=(a237+a171);
+  a112=(a077/a112);
+  a112=(a112*a038);
+  a079=(a112*a079);
+  a079=(a079*a059);
+  a237=(a237+a079);
+  a113=(a128*a113);
+  a113=(a113*a059);
+  a237=(a237+a113);
+  a028=(a028*a222);
+  a028=(a028*a032);
+  a237=(a237+a028);
+  a122=(a122*a154);
+  a122=(a122*a032);
+  a237=(a237-a122);
+  a029=(a029*a181);
+  a029=(a029*a014);
+  a237=(a237+a029);
+  a112=(a112*a066);
+  a112=(a112*a091);
+  a237=(a237+a112);
+  a128=(a128*a096);
+  a128=(a128*a091);
+  a237=(a237-a128);
+  a175=(a175-a237);
+  a124=(a124*a175);
+  a045=(a045+a124);
+  a124=(a004*a045);
+  a124=(a003+a124);
+  a237=(2.*a124);
+  a200=(a200+a237);
+  a237=(a004*a084);
+  a237=(a007+a237);
+  a128=casadi_sq(a237);
+  a091=(a004*a073);
+  a091=(a009+a091);
+  a096=casadi_sq(a091);
+  a096=(a128-a096);
+  a112=(a096+a013);
+  a112=(a006*a112);
+  a066=(a012*a237);
+  a112=(a112/a066);
+  a112=acos(a112);
+  a066=sin(a112);
+  a029=(a237*a066);
+  a072=(a004*a072);
+  a072=(a000+a072);
+  a014=casadi_sq(a072);
+  a014=(a014+a128);
+  a128=(a014+a020);
+  a128=(a017*a128);
+  a181=(a072*a237);
+  a128=(a128/a181);
+  a128=acos(a128);
+  a122=(a128+a112);
+  a032=sin(a122);
+  a154=(a072*a032);
+  a154=(a029-a154);
+  a028=cos(a112);
+  a222=(a237*a028);
+  a113=cos(a122);
+  a059=(a072*a113);
+  a059=(a222-a059);
+  a154=atan2(a154,a059);
+  a059=(a112-a154);
+  a059=sin(a059);
+  a079=(a122-a154);
+  a171=sin(a079);
+  a212=(a072*a171);
+  a025=(a034+a222);
+  a029=atan2(a029,a025);
+  a025=(a112-a029);
+  a087=sin(a025);
+  a212=(a212*a087);
+  a109=(a059/a212);
+  a188=casadi_sq(a109);
+  a201=(a005*a188);
+  a195=(a040*a188);
+  a201=(a201+a195);
+  a195=sin(a029);
+  a189=tan(a112);
+  a114=(a195*a189);
+  a036=cos(a029);
+  a114=(a114+a036);
+  a189=(a036*a189);
+  a189=(a195-a189);
+  a189=(a091*a189);
+  a114=(a114/a189);
+  a189=casadi_sq(a114);
+  a116=(a041*a189);
+  a201=(a201+a116);
+  a116=(a046*a189);
+  a201=(a201+a116);
+  a116=(a237*a087);
+  a116=(a048/a116);
+  a228=casadi_sq(a116);
+  a015=(a047*a228);
+  a201=(a201+a015);
+  a015=(a051*a228);
+  a201=(a201+a015);
+  a128=sin(a128);
+  a015=(a053*a128);
+  a097=(a019*a171);
+  a054=(a097*a087);
+  a015=(a015/a054);
+  a160=casadi_sq(a015);
+  a160=(a052*a160);
+  a201=(a201+a160);
+  a160=(a091-a058);
+  a067=(a114*a160);
+  a075=(a067*a036);
+  a075=(a075+a195);
+  a061=casadi_sq(a075);
+  a061=(a057*a061);
+  a201=(a201+a061);
+  a067=(a067*a195);
+  a067=(a036-a067);
+  a061=casadi_sq(a067);
+  a061=(a057*a061);
+  a201=(a201+a061);
+  a061=(a015*a063);
+  a056=cos(a154);
+  a190=(a061*a056);
+  a252=(a109*a072);
+  a089=(a252*a113);
+  a190=(a190-a089);
+  a089=casadi_sq(a190);
+  a089=(a062*a089);
+  a201=(a201+a089);
+  a252=(a252*a032);
+  a089=sin(a154);
+  a061=(a061*a089);
+  a252=(a252-a061);
+  a061=casadi_sq(a252);
+  a061=(a062*a061);
+  a201=(a201+a061);
+  a061=(a064*a188);
+  a061=(a061*a071);
+  a111=casadi_sq(a113);
+  a167=(a061*a111);
+  a201=(a201+a167);
+  a167=casadi_sq(a032);
+  a061=(a061*a167);
+  a201=(a201+a061);
+  a188=(a069*a188);
+  a061=(a072-a074);
+  a235=casadi_sq(a061);
+  a188=(a188*a235);
+  a101=(a188*a111);
+  a201=(a201+a101);
+  a188=(a188*a167);
+  a201=(a201+a188);
+  a189=(a038*a189);
+  a189=(a189*a078);
+  a188=casadi_sq(a036);
+  a101=(a189*a188);
+  a201=(a201+a101);
+  a101=casadi_sq(a195);
+  a189=(a189*a101);
+  a201=(a201+a189);
+  a189=(a043*a228);
+  a189=(a189*a083);
+  a187=casadi_sq(a028);
+  a202=(a189*a187);
+  a201=(a201+a202);
+  a202=casadi_sq(a066);
+  a189=(a189*a202);
+  a201=(a201+a189);
+  a228=(a081*a228);
+  a189=(a237-a086);
+  a090=casadi_sq(a189);
+  a228=(a228*a090);
+  a090=(a228*a187);
+  a201=(a201+a090);
+  a228=(a228*a202);
+  a201=(a201+a228);
+  a154=(a029-a154);
+  a154=sin(a154);
+  a212=(a154/a212);
+  a228=casadi_sq(a212);
+  a090=(a005*a228);
+  a143=(a040*a228);
+  a090=(a090+a143);
+  a143=(a091*a087);
+  a241=(1./a143);
+  a241=casadi_sq(a241);
+  a238=(a041*a241);
+  a090=(a090+a238);
+  a238=(a046*a241);
+  a090=(a090+a238);
+  a112=(2.*a112);
+  a112=(a112-a029);
+  a112=cos(a112);
+  a112=(a036+a112);
+  a112=(a017*a112);
+  a222=(a222*a087);
+  a112=(a112/a222);
+  a222=casadi_sq(a112);
+  a238=(a047*a222);
+  a090=(a090+a238);
+  a238=(a051*a222);
+  a090=(a090+a238);
+  a122=(a122-a029);
+  a122=sin(a122);
+  a029=(a017*a122);
+  a029=(a029/a054);
+  a238=casadi_sq(a029);
+  a238=(a052*a238);
+  a090=(a090+a238);
+  a238=(a112*a189);
+  a152=(a238*a028);
+  a152=(a152+a066);
+  a218=casadi_sq(a152);
+  a218=(a081*a218);
+  a090=(a090+a218);
+  a238=(a238*a066);
+  a238=(a028-a238);
+  a218=casadi_sq(a238);
+  a218=(a081*a218);
+  a090=(a090+a218);
+  a218=(a212*a072);
+  a186=(a218*a113);
+  a214=(a029*a063);
+  a076=(a214*a056);
+  a186=(a186+a076);
+  a076=casadi_sq(a186);
+  a076=(a062*a076);
+  a090=(a090+a076);
+  a218=(a218*a032);
+  a214=(a214*a089);
+  a218=(a218+a214);
+  a214=casadi_sq(a218);
+  a214=(a062*a214);
+  a090=(a090+a214);
+  a214=(a064*a228);
+  a214=(a214*a071);
+  a076=(a214*a111);
+  a090=(a090+a076);
+  a214=(a214*a167);
+  a090=(a090+a214);
+  a228=(a069*a228);
+  a228=(a228*a235);
+  a214=(a228*a111);
+  a090=(a090+a214);
+  a228=(a228*a167);
+  a090=(a090+a228);
+  a228=(a038*a241);
+  a228=(a228*a078);
+  a214=(a228*a188);
+  a090=(a090+a214);
+  a228=(a228*a101);
+  a090=(a090+a228);
+  a241=(a057*a241);
+  a228=casadi_sq(a160);
+  a241=(a241*a228);
+  a228=(a241*a188);
+  a090=(a090+a228);
+  a241=(a241*a101);
+  a090=(a090+a241);
+  a222=(a043*a222);
+  a222=(a222*a083);
+  a241=(a222*a187);
+  a090=(a090+a241);
+  a222=(a222*a202);
+  a090=(a090+a222);
+  a222=(a201*a090);
+  a241=(a116*a112);
+  a228=(a241*a047);
+  a214=(a109*a212);
+  a076=(a214*a005);
+  a249=(a214*a040);
+  a076=(a076+a249);
+  a228=(a228-a076);
+  a076=(a241*a051);
+  a228=(a228+a076);
+  a076=(a114/a143);
+  a249=(a076*a041);
+  a228=(a228+a249);
+  a249=(a076*a046);
+  a228=(a228+a249);
+  a249=(a015*a029);
+  a249=(a249*a052);
+  a228=(a228+a249);
+  a190=(a062*a190);
+  a249=(a190*a186);
+  a228=(a228+a249);
+  a252=(a062*a252);
+  a249=(a252*a218);
+  a228=(a228-a249);
+  a249=(a214*a064);
+  a249=(a249*a071);
+  a246=(a249*a111);
+  a228=(a228-a246);
+  a249=(a249*a167);
+  a228=(a228-a249);
+  a214=(a214*a069);
+  a214=(a214*a235);
+  a235=(a214*a111);
+  a228=(a228-a235);
+  a214=(a214*a167);
+  a228=(a228-a214);
+  a241=(a241*a043);
+  a241=(a241*a083);
+  a187=(a241*a187);
+  a228=(a228+a187);
+  a241=(a241*a202);
+  a228=(a228+a241);
+  a241=(a116*a081);
+  a241=(a241*a189);
+  a202=(a241*a152);
+  a202=(a202*a028);
+  a228=(a228+a202);
+  a076=(a076*a038);
+  a076=(a076*a078);
+  a188=(a076*a188);
+  a228=(a228+a188);
+  a076=(a076*a101);
+  a228=(a228+a076);
+  a076=(a057/a143);
+  a076=(a076*a160);
+  a101=(a076*a075);
+  a101=(a101*a036);
+  a228=(a228+a101);
+  a101=(a241*a238);
+  a101=(a101*a066);
+  a228=(a228-a101);
+  a101=(a076*a067);
+  a101=(a101*a195);
+  a228=(a228-a101);
+  a101=casadi_sq(a228);
+  a222=(a222-a101);
+  a101=tan(a079);
+  a188=(a072*a101);
+  a202=(1./a188);
+  a202=casadi_sq(a202);
+  a187=(a005*a202);
+  a214=(a040*a202);
+  a187=(a187+a214);
+  a097=(a053/a097);
+  a214=casadi_sq(a097);
+  a214=(a052*a214);
+  a187=(a187+a214);
+  a214=(a061/a188);
+  a235=(a214*a113);
+  a235=(a235+a032);
+  a249=casadi_sq(a235);
+  a249=(a069*a249);
+  a187=(a187+a249);
+  a214=(a214*a032);
+  a214=(a113-a214);
+  a249=casadi_sq(a214);
+  a249=(a069*a249);
+  a187=(a187+a249);
+  a249=(a072/a188);
+  a246=(a249*a113);
+  a250=(a097*a063);
+  a044=(a250*a056);
+  a246=(a246+a044);
+  a246=(a246+a032);
+  a044=casadi_sq(a246);
+  a044=(a062*a044);
+  a187=(a187+a044);
+  a249=(a249*a032);
+  a250=(a250*a089);
+  a249=(a249+a250);
+  a249=(a113-a249);
+  a250=casadi_sq(a249);
+  a250=(a062*a250);
+  a187=(a187+a250);
+  a202=(a064*a202);
+  a202=(a202*a071);
+  a250=(a202*a111);
+  a187=(a187+a250);
+  a202=(a202*a167);
+  a187=(a187+a202);
+  a202=(a187*a222);
+  a250=(a097*a015);
+  a250=(a250*a052);
+  a044=(a109/a188);
+  a226=(a044*a005);
+  a026=(a044*a040);
+  a226=(a226+a026);
+  a250=(a250-a226);
+  a226=(a190*a246);
+  a250=(a250+a226);
+  a226=(a252*a249);
+  a250=(a250+a226);
+  a044=(a044*a064);
+  a044=(a044*a071);
+  a226=(a044*a111);
+  a250=(a250-a226);
+  a044=(a044*a167);
+  a250=(a250-a044);
+  a044=(a109*a069);
+  a044=(a044*a061);
+  a226=(a044*a235);
+  a226=(a226*a113);
+  a250=(a250-a226);
+  a226=(a044*a214);
+  a226=(a226*a032);
+  a250=(a250+a226);
+  a226=(a250*a090);
+  a026=(a212/a188);
+  a131=(a026*a005);
+  a099=(a026*a040);
+  a131=(a131+a099);
+  a099=(a097*a029);
+  a099=(a099*a052);
+  a131=(a131+a099);
+  a186=(a062*a186);
+  a099=(a186*a246);
+  a131=(a131+a099);
+  a218=(a062*a218);
+  a099=(a218*a249);
+  a131=(a131-a099);
+  a026=(a026*a064);
+  a026=(a026*a071);
+  a111=(a026*a111);
+  a131=(a131+a111);
+  a026=(a026*a167);
+  a131=(a131+a026);
+  a026=(a212*a069);
+  a026=(a026*a061);
+  a167=(a026*a235);
+  a167=(a167*a113);
+  a131=(a131+a167);
+  a167=(a026*a214);
+  a167=(a167*a032);
+  a131=(a131-a167);
+  a167=(a228*a131);
+  a167=(a226-a167);
+  a111=(a250*a167);
+  a202=(a202-a111);
+  a111=(a250*a228);
+  a099=(a201*a131);
+  a099=(a111-a099);
+  a149=(a131*a099);
+  a202=(a202+a149);
+  a222=(a222/a202);
+  a014=(a014+a008);
+  a014=(a017*a014);
+  a014=(a014/a181);
+  a014=acos(a014);
+  a096=(a096+a011);
+  a096=(a006*a096);
+  a181=(a022*a237);
+  a096=(a096/a181);
+  a096=acos(a096);
+  a181=(a014+a096);
+  a149=sin(a096);
+  a127=(a237*a149);
+  a251=sin(a181);
+  a042=(a072*a251);
+  a042=(a127-a042);
+  a219=cos(a096);
+  a230=(a237*a219);
+  a185=cos(a181);
+  a110=(a072*a185);
+  a110=(a230-a110);
+  a042=atan2(a042,a110);
+  a110=(a181-a042);
+  a244=tan(a110);
+  a231=(a072*a244);
+  a118=(1./a231);
+  a118=casadi_sq(a118);
+  a170=(a105*a118);
+  a049=(a120*a118);
+  a170=(a170+a049);
+  a049=sin(a110);
+  a208=(a106*a049);
+  a100=(a053/a208);
+  a211=casadi_sq(a100);
+  a211=(a121*a211);
+  a170=(a170+a211);
+  a211=(a072-a126);
+  a205=(a211/a231);
+  a247=(a205*a185);
+  a247=(a247+a251);
+  a248=casadi_sq(a247);
+  a248=(a125*a248);
+  a170=(a170+a248);
+  a205=(a205*a251);
+  a205=(a185-a205);
+  a248=casadi_sq(a205);
+  a248=(a125*a248);
+  a170=(a170+a248);
+  a248=(a072/a231);
+  a055=(a248*a185);
+  a092=(a100*a133);
+  a060=cos(a042);
+  a123=(a092*a060);
+  a055=(a055+a123);
+  a055=(a055+a251);
+  a123=casadi_sq(a055);
+  a123=(a130*a123);
+  a170=(a170+a123);
+  a248=(a248*a251);
+  a123=sin(a042);
+  a092=(a092*a123);
+  a248=(a248+a092);
+  a248=(a185-a248);
+  a092=casadi_sq(a248);
+  a092=(a130*a092);
+  a170=(a170+a092);
+  a118=(a134*a118);
+  a118=(a118*a138);
+  a092=casadi_sq(a185);
+  a210=(a118*a092);
+  a170=(a170+a210);
+  a210=casadi_sq(a251);
+  a118=(a118*a210);
+  a170=(a170+a118);
+  a169=(a169-a072);
+  a118=(a141*a169);
+  a232=(a232-a091);
+  a223=(a145*a232);
+  a118=(a118+a223);
+  a239=(a239-a237);
+  a223=(a148*a239);
+  a118=(a118+a223);
+  a037=(a037+a118);
+  a142=(a142-a124);
+  a118=(a151*a142);
+  a174=(a203*a174);
+  a223=casadi_sq(a206);
+  a174=(a174-a223);
+  a174=(a174/a221);
+  a174=(a174*a039);
+  a168=(a168/a221);
+  a168=(a168*a139);
+  a174=(a174-a168);
+  a031=(a203*a031);
+  a168=(a206*a224);
+  a168=(a031-a168);
+  a168=(a168/a221);
+  a168=(a168*a175);
+  a174=(a174-a168);
+  a168=(a004*a174);
+  a168=(a157+a168);
+  a146=(a146-a168);
+  a223=(a155*a146);
+  a118=(a118+a223);
+  a227=(a227/a221);
+  a227=(a227*a139);
+  a206=(a224*a206);
+  a031=(a031-a206);
+  a031=(a031/a221);
+  a031=(a031*a039);
+  a227=(a227-a031);
+  a203=(a203*a095);
+  a224=casadi_sq(a224);
+  a203=(a203-a224);
+  a203=(a203/a221);
+  a203=(a203*a175);
+  a227=(a227+a203);
+  a004=(a004*a227);
+  a004=(a161+a004);
+  a243=(a243-a004);
+  a203=(a159*a243);
+  a118=(a118+a203);
+  a037=(a037+a118);
+  a170=(a170*a037);
+  a014=sin(a014);
+  a118=(a053*a014);
+  a203=(a163+a230);
+  a127=atan2(a127,a203);
+  a203=(a096-a127);
+  a175=sin(a203);
+  a208=(a208*a175);
+  a118=(a118/a208);
+  a221=(a100*a118);
+  a221=(a221*a121);
+  a224=(a096-a042);
+  a224=sin(a224);
+  a095=(a072*a049);
+  a095=(a095*a175);
+  a031=(a224/a095);
+  a039=(a031/a231);
+  a206=(a039*a105);
+  a139=(a039*a120);
+  a206=(a206+a139);
+  a221=(a221-a206);
+  a206=(a118*a133);
+  a139=(a206*a060);
+  a223=(a031*a072);
+  a016=(a223*a185);
+  a139=(a139-a016);
+  a016=(a130*a139);
+  a204=(a016*a055);
+  a221=(a221+a204);
+  a223=(a223*a251);
+  a206=(a206*a123);
+  a223=(a223-a206);
+  a206=(a130*a223);
+  a204=(a206*a248);
+  a221=(a221+a204);
+  a039=(a039*a134);
+  a039=(a039*a138);
+  a204=(a039*a092);
+  a221=(a221-a204);
+  a039=(a039*a210);
+  a221=(a221-a039);
+  a039=(a031*a125);
+  a039=(a039*a211);
+  a204=(a039*a247);
+  a204=(a204*a185);
+  a221=(a221-a204);
+  a204=(a039*a205);
+  a204=(a204*a251);
+  a221=(a221+a204);
+  a204=(a176*a169);
+  a165=(a178*a232);
+  a204=(a204+a165);
+  a165=(a179*a239);
+  a204=(a204+a165);
+  a156=(a156+a204);
+  a204=(a180*a142);
+  a165=(a182*a146);
+  a204=(a204+a165);
+  a165=(a183*a243);
+  a204=(a204+a165);
+  a156=(a156+a204);
+  a204=(a221*a156);
+  a170=(a170+a204);
+  a042=(a127-a042);
+  a042=sin(a042);
+  a095=(a042/a095);
+  a204=(a095/a231);
+  a165=(a204*a105);
+  a136=(a204*a120);
+  a165=(a165+a136);
+  a181=(a181-a127);
+  a181=sin(a181);
+  a136=(a017*a181);
+  a136=(a136/a208);
+  a207=(a100*a136);
+  a207=(a207*a121);
+  a165=(a165+a207);
+  a207=(a095*a072);
+  a024=(a207*a185);
+  a209=(a136*a133);
+  a093=(a209*a060);
+  a024=(a024+a093);
+  a093=(a130*a024);
+  a080=(a093*a055);
+  a165=(a165+a080);
+  a207=(a207*a251);
+  a209=(a209*a123);
+  a207=(a207+a209);
+  a209=(a130*a207);
+  a080=(a209*a248);
+  a165=(a165-a080);
+  a204=(a204*a134);
+  a204=(a204*a138);
+  a080=(a204*a092);
+  a165=(a165+a080);
+  a204=(a204*a210);
+  a165=(a165+a204);
+  a204=(a095*a125);
+  a204=(a204*a211);
+  a080=(a204*a247);
+  a080=(a080*a185);
+  a165=(a165+a080);
+  a080=(a204*a205);
+  a080=(a080*a251);
+  a165=(a165-a080);
+  a169=(a191*a169);
+  a232=(a192*a232);
+  a169=(a169+a232);
+  a239=(a147*a239);
+  a169=(a169+a239);
+  a140=(a140+a169);
+  a142=(a150*a142);
+  a146=(a193*a146);
+  a142=(a142+a146);
+  a243=(a158*a243);
+  a142=(a142+a243);
+  a140=(a140+a142);
+  a142=(a165*a140);
+  a170=(a170+a142);
+  a142=(a124*a153);
+  a243=(a124/a231);
+  a146=(a031*a168);
+  a243=(a243-a146);
+  a146=(a095*a004);
+  a243=(a243+a146);
+  a146=(a033*a243);
+  a146=(a146*a124);
+  a169=casadi_sq(a243);
+  a239=(a072*a169);
+  a244=(a239/a244);
+  a244=(a146-a244);
+  a232=(a100*a124);
+  a080=(a118*a168);
+  a232=(a232+a080);
+  a080=(a136*a004);
+  a232=(a232+a080);
+  a232=casadi_sq(a232);
+  a080=(a198*a232);
+  a080=(a080/a049);
+  a244=(a244+a080);
+  a080=sin(a127);
+  a094=tan(a096);
+  a245=(a080*a094);
+  a144=cos(a127);
+  a245=(a245+a144);
+  a094=(a144*a094);
+  a094=(a080-a094);
+  a094=(a091*a094);
+  a245=(a245/a094);
+  a094=(a245*a168);
+  a050=(a091*a175);
+  a108=(a004/a050);
+  a094=(a094+a108);
+  a108=casadi_sq(a094);
+  a197=(a091*a108);
+  a224=(a197*a224);
+  a049=(a049*a175);
+  a224=(a224/a049);
+  a244=(a244+a224);
+  a224=(a237*a175);
+  a224=(a048/a224);
+  a103=(a224*a168);
+  a096=(2.*a096);
+  a096=(a096-a127);
+  a096=cos(a096);
+  a096=(a144+a096);
+  a096=(a017*a096);
+  a230=(a230*a175);
+  a096=(a096/a230);
+  a230=(a096*a004);
+  a103=(a103+a230);
+  a230=casadi_sq(a103);
+  a127=(a237*a230);
+  a042=(a127*a042);
+  a042=(a042/a049);
+  a244=(a244-a042);
+  a042=(a244/a072);
+  a049=(a042/a231);
+  a010=(a049*a105);
+  a142=(a142+a010);
+  a049=(a049*a120);
+  a142=(a142+a049);
+  a049=(a239*a175);
+  a014=(a197*a014);
+  a049=(a049+a014);
+  a181=(a127*a181);
+  a049=(a049-a181);
+  a181=(a107*a232);
+  a110=cos(a110);
+  a181=(a181*a110);
+  a181=(a181*a175);
+  a049=(a049+a181);
+  a049=(a017*a049);
+  a049=(a049/a208);
+  a100=(a100*a049);
+  a100=(a100*a121);
+  a142=(a142+a100);
+  a247=(a125*a247);
+  a100=(a042*a211);
+  a208=(a100*a185);
+  a181=(a169*a211);
+  a110=(a181*a251);
+  a208=(a208-a110);
+  a243=(2.*a243);
+  a243=(a243*a124);
+  a243=(a243*a185);
+  a208=(a208+a243);
+  a247=(a247*a208);
+  a142=(a142+a247);
+  a205=(a125*a205);
+  a146=(a146*a251);
+  a100=(a100*a251);
+  a181=(a181*a185);
+  a100=(a100+a181);
+  a100=(a146-a100);
+  a205=(a205*a100);
+  a142=(a142+a205);
+  a055=(a130*a055);
+  a205=(a244*a185);
+  a181=(a049*a133);
+  a247=(a181*a060);
+  a205=(a205+a247);
+  a232=(a133*a232);
+  a247=(a232*a123);
+  a205=(a205-a247);
+  a247=(a239*a251);
+  a205=(a205-a247);
+  a205=(a205+a243);
+  a055=(a055*a205);
+  a142=(a142+a055);
+  a248=(a130*a248);
+  a244=(a244*a251);
+  a181=(a181*a123);
+  a244=(a244+a181);
+  a232=(a232*a060);
+  a244=(a244+a232);
+  a239=(a239*a185);
+  a244=(a244+a239);
+  a146=(a146-a244);
+  a248=(a248*a146);
+  a142=(a142+a248);
+  a231=(a137/a231);
+  a231=(a231*a134);
+  a248=(a042*a137);
+  a244=(a248*a185);
+  a169=(a137*a169);
+  a239=(a169*a251);
+  a244=(a244-a239);
+  a239=(a231*a244);
+  a239=(a239*a185);
+  a142=(a142+a239);
+  a248=(a248*a251);
+  a169=(a169*a185);
+  a248=(a248+a169);
+  a231=(a231*a248);
+  a231=(a231*a251);
+  a142=(a142+a231);
+  a170=(a170+a142);
+  a170=casadi_fmax(a170,a117);
+  a170=casadi_fmin(a170,a162);
+  a170=(a170+a196);
+  a142=(a124*a199);
+  a231=(a124/a188);
+  a169=(a109*a168);
+  a231=(a231-a169);
+  a169=(a212*a004);
+  a231=(a231+a169);
+  a169=(a033*a231);
+  a169=(a169*a124);
+  a239=casadi_sq(a231);
+  a232=(a072*a239);
+  a101=(a232/a101);
+  a101=(a169-a101);
+  a060=(a097*a124);
+  a181=(a015*a168);
+  a060=(a060+a181);
+  a181=(a029*a004);
+  a060=(a060+a181);
+  a060=casadi_sq(a060);
+  a181=(a129*a060);
+  a181=(a181/a171);
+  a101=(a101+a181);
+  a181=(a114*a168);
+  a123=(a004/a143);
+  a181=(a181+a123);
+  a123=casadi_sq(a181);
+  a055=(a091*a123);
+  a059=(a055*a059);
+  a171=(a171*a087);
+  a059=(a059/a171);
+  a101=(a101+a059);
+  a059=(a116*a168);
+  a243=(a112*a004);
+  a059=(a059+a243);
+  a243=casadi_sq(a059);
+  a247=(a237*a243);
+  a154=(a247*a154);
+  a154=(a154/a171);
+  a101=(a101-a154);
+  a072=(a101/a072);
+  a154=(a072/a188);
+  a171=(a154*a005);
+  a142=(a142+a171);
+  a154=(a154*a040);
+  a142=(a142+a154);
+  a154=(a232*a087);
+  a128=(a055*a128);
+  a154=(a154+a128);
+  a122=(a247*a122);
+  a154=(a154-a122);
+  a122=(a023*a060);
+  a079=cos(a079);
+  a122=(a122*a079);
+  a122=(a122*a087);
+  a154=(a154+a122);
+  a154=(a017*a154);
+  a154=(a154/a054);
+  a097=(a097*a154);
+  a097=(a097*a052);
+  a142=(a142+a097);
+  a235=(a069*a235);
+  a097=(a072*a061);
+  a054=(a097*a113);
+  a061=(a239*a061);
+  a122=(a061*a032);
+  a054=(a054-a122);
+  a231=(2.*a231);
+  a231=(a231*a124);
+  a231=(a231*a113);
+  a054=(a054+a231);
+  a235=(a235*a054);
+  a142=(a142+a235);
+  a214=(a069*a214);
+  a169=(a169*a032);
+  a097=(a097*a032);
+  a061=(a061*a113);
+  a097=(a097+a061);
+  a097=(a169-a097);
+  a214=(a214*a097);
+  a142=(a142+a214);
+  a246=(a062*a246);
+  a214=(a101*a113);
+  a061=(a154*a063);
+  a235=(a061*a056);
+  a214=(a214+a235);
+  a060=(a063*a060);
+  a235=(a060*a089);
+  a214=(a214-a235);
+  a235=(a232*a032);
+  a214=(a214-a235);
+  a214=(a214+a231);
+  a246=(a246*a214);
+  a142=(a142+a246);
+  a249=(a062*a249);
+  a101=(a101*a032);
+  a061=(a061*a089);
+  a101=(a101+a061);
+  a060=(a060*a056);
+  a101=(a101+a060);
+  a232=(a232*a113);
+  a101=(a101+a232);
+  a169=(a169-a101);
+  a249=(a249*a169);
+  a142=(a142+a249);
+  a188=(a070/a188);
+  a188=(a188*a064);
+  a249=(a072*a070);
+  a101=(a249*a113);
+  a239=(a070*a239);
+  a232=(a239*a032);
+  a101=(a101-a232);
+  a232=(a188*a101);
+  a232=(a232*a113);
+  a142=(a142+a232);
+  a249=(a249*a032);
+  a239=(a239*a113);
+  a249=(a249+a239);
+  a188=(a188*a249);
+  a188=(a188*a032);
+  a142=(a142+a188);
+  a170=(a170-a142);
+  a222=(a222*a170);
+  a142=(a131*a228);
+  a226=(a226-a142);
+  a226=(a226/a202);
+  a221=(a221*a037);
+  a142=casadi_sq(a031);
+  a188=(a105*a142);
+  a239=(a120*a142);
+  a188=(a188+a239);
+  a239=casadi_sq(a245);
+  a232=(a132*a239);
+  a188=(a188+a232);
+  a232=(a115*a239);
+  a188=(a188+a232);
+  a232=casadi_sq(a224);
+  a060=(a065*a232);
+  a188=(a188+a060);
+  a060=(a068*a232);
+  a188=(a188+a060);
+  a060=casadi_sq(a118);
+  a060=(a121*a060);
+  a188=(a188+a060);
+  a060=(a091-a018);
+  a056=(a245*a060);
+  a061=(a056*a144);
+  a061=(a061+a080);
+  a089=casadi_sq(a061);
+  a089=(a098*a089);
+  a188=(a188+a089);
+  a056=(a056*a080);
+  a056=(a144-a056);
+  a089=casadi_sq(a056);
+  a089=(a098*a089);
+  a188=(a188+a089);
+  a139=casadi_sq(a139);
+  a139=(a130*a139);
+  a188=(a188+a139);
+  a223=casadi_sq(a223);
+  a223=(a130*a223);
+  a188=(a188+a223);
+  a223=(a134*a142);
+  a223=(a223*a138);
+  a139=(a223*a092);
+  a188=(a188+a139);
+  a223=(a223*a210);
+  a188=(a188+a223);
+  a142=(a125*a142);
+  a211=casadi_sq(a211);
+  a142=(a142*a211);
+  a223=(a142*a092);
+  a188=(a188+a223);
+  a142=(a142*a210);
+  a188=(a188+a142);
+  a239=(a135*a239);
+  a239=(a239*a172);
+  a142=casadi_sq(a144);
+  a223=(a239*a142);
+  a188=(a188+a223);
+  a223=casadi_sq(a080);
+  a239=(a239*a223);
+  a188=(a188+a239);
+  a239=(a194*a232);
+  a239=(a239*a217);
+  a139=casadi_sq(a219);
+  a089=(a239*a139);
+  a188=(a188+a089);
+  a089=casadi_sq(a149);
+  a239=(a239*a089);
+  a188=(a188+a239);
+  a232=(a215*a232);
+  a239=(a237-a220);
+  a246=casadi_sq(a239);
+  a232=(a232*a246);
+  a246=(a232*a139);
+  a188=(a188+a246);
+  a232=(a232*a089);
+  a188=(a188+a232);
+  a188=(a188*a156);
+  a221=(a221+a188);
+  a188=(a224*a096);
+  a232=(a188*a065);
+  a246=(a031*a095);
+  a231=(a246*a105);
+  a235=(a246*a120);
+  a231=(a231+a235);
+  a232=(a232-a231);
+  a231=(a188*a068);
+  a232=(a232+a231);
+  a231=(a245/a050);
+  a235=(a231*a132);
+  a232=(a232+a235);
+  a235=(a231*a115);
+  a232=(a232+a235);
+  a235=(a118*a136);
+  a235=(a235*a121);
+  a232=(a232+a235);
+  a235=(a016*a024);
+  a232=(a232+a235);
+  a235=(a206*a207);
+  a232=(a232-a235);
+  a235=(a246*a134);
+  a235=(a235*a138);
+  a122=(a235*a092);
+  a232=(a232-a122);
+  a235=(a235*a210);
+  a232=(a232-a235);
+  a246=(a246*a125);
+  a246=(a246*a211);
+  a235=(a246*a092);
+  a232=(a232-a235);
+  a246=(a246*a210);
+  a232=(a232-a246);
+  a188=(a188*a194);
+  a188=(a188*a217);
+  a246=(a188*a139);
+  a232=(a232+a246);
+  a188=(a188*a089);
+  a232=(a232+a188);
+  a188=(a224*a215);
+  a188=(a188*a239);
+  a246=(a096*a239);
+  a235=(a246*a219);
+  a235=(a235+a149);
+  a122=(a188*a235);
+  a122=(a122*a219);
+  a232=(a232+a122);
+  a231=(a231*a135);
+  a231=(a231*a172);
+  a122=(a231*a142);
+  a232=(a232+a122);
+  a231=(a231*a223);
+  a232=(a232+a231);
+  a231=(a098/a050);
+  a231=(a231*a060);
+  a122=(a231*a061);
+  a122=(a122*a144);
+  a232=(a232+a122);
+  a246=(a246*a149);
+  a246=(a219-a246);
+  a122=(a188*a246);
+  a122=(a122*a149);
+  a232=(a232-a122);
+  a122=(a231*a056);
+  a122=(a122*a080);
+  a232=(a232-a122);
+  a122=(a232*a140);
+  a221=(a221+a122);
+  a122=(a168*a153);
+  a079=(a031*a042);
+  a128=(a079*a105);
+  a122=(a122-a128);
+  a079=(a079*a120);
+  a122=(a122-a079);
+  a079=(a033*a103);
+  a079=(a079*a004);
+  a128=(a197/a175);
+  a128=(a079+a128);
+  a203=tan(a203);
+  a171=(a127/a203);
+  a128=(a128-a171);
+  a128=(a128/a237);
+  a171=(a224*a128);
+  a110=(a171*a065);
+  a122=(a122+a110);
+  a171=(a171*a068);
+  a122=(a122+a171);
+  a171=(a033*a094);
+  a171=(a171*a168);
+  a197=(a197/a203);
+  a197=(a171+a197);
+  a127=(a127/a175);
+  a197=(a197-a127);
+  a197=(a197/a091);
+  a127=(a245*a197);
+  a175=(a127*a132);
+  a122=(a122+a175);
+  a127=(a127*a115);
+  a122=(a122+a127);
+  a118=(a118*a049);
+  a118=(a118*a121);
+  a122=(a122+a118);
+  a061=(a098*a061);
+  a118=(a197*a060);
+  a127=(a118*a144);
+  a175=(a108*a060);
+  a203=(a175*a080);
+  a127=(a127-a203);
+  a094=(2.*a094);
+  a094=(a094*a168);
+  a094=(a094*a144);
+  a127=(a127+a094);
+  a061=(a061*a127);
+  a122=(a122+a061);
+  a056=(a098*a056);
+  a171=(a171*a080);
+  a118=(a118*a080);
+  a175=(a175*a144);
+  a118=(a118+a175);
+  a171=(a171-a118);
+  a056=(a056*a171);
+  a122=(a122+a056);
+  a016=(a016*a205);
+  a122=(a122+a016);
+  a206=(a206*a146);
+  a122=(a122+a206);
+  a031=(a031*a137);
+  a031=(a031*a134);
+  a206=(a031*a244);
+  a206=(a206*a185);
+  a122=(a122-a206);
+  a206=(a039*a208);
+  a206=(a206*a185);
+  a122=(a122-a206);
+  a224=(a224*a216);
+  a224=(a224*a194);
+  a206=(a128*a216);
+  a016=(a206*a219);
+  a056=(a216*a230);
+  a118=(a056*a149);
+  a016=(a016-a118);
+  a118=(a224*a016);
+  a118=(a118*a219);
+  a122=(a122+a118);
+  a118=(a128*a239);
+  a175=(a118*a219);
+  a230=(a230*a239);
+  a239=(a230*a149);
+  a175=(a175-a239);
+  a103=(2.*a103);
+  a103=(a103*a004);
+  a103=(a103*a219);
+  a175=(a175+a103);
+  a103=(a188*a175);
+  a103=(a103*a219);
+  a122=(a122+a103);
+  a245=(a245*a173);
+  a245=(a245*a135);
+  a103=(a197*a173);
+  a239=(a103*a144);
+  a108=(a173*a108);
+  a061=(a108*a080);
+  a239=(a239-a061);
+  a061=(a245*a239);
+  a061=(a061*a144);
+  a122=(a122+a061);
+  a031=(a031*a248);
+  a031=(a031*a251);
+  a122=(a122-a031);
+  a039=(a039*a100);
+  a039=(a039*a251);
+  a122=(a122+a039);
+  a206=(a206*a149);
+  a056=(a056*a219);
+  a206=(a206+a056);
+  a224=(a224*a206);
+  a224=(a224*a149);
+  a122=(a122+a224);
+  a079=(a079*a149);
+  a118=(a118*a149);
+  a230=(a230*a219);
+  a118=(a118+a230);
+  a079=(a079-a118);
+  a188=(a188*a079);
+  a188=(a188*a149);
+  a122=(a122-a188);
+  a103=(a103*a080);
+  a108=(a108*a144);
+  a103=(a103+a108);
+  a245=(a245*a103);
+  a245=(a245*a080);
+  a122=(a122+a245);
+  a221=(a221+a122);
+  a221=casadi_fmax(a221,a117);
+  a221=casadi_fmin(a221,a162);
+  a221=(a221+a225);
+  a122=(a168*a199);
+  a245=(a109*a072);
+  a108=(a245*a005);
+  a122=(a122-a108);
+  a245=(a245*a040);
+  a122=(a122-a245);
+  a245=(a033*a059);
+  a245=(a245*a004);
+  a108=(a055/a087);
+  a108=(a245+a108);
+  a025=tan(a025);
+  a188=(a247/a025);
+  a108=(a108-a188);
+  a108=(a108/a237);
+  a237=(a116*a108);
+  a188=(a237*a047);
+  a122=(a122+a188);
+  a237=(a237*a051);
+  a122=(a122+a237);
+  a237=(a033*a181);
+  a237=(a237*a168);
+  a055=(a055/a025);
+  a055=(a237+a055);
+  a247=(a247/a087);
+  a055=(a055-a247);
+  a055=(a055/a091);
+  a091=(a114*a055);
+  a247=(a091*a041);
+  a122=(a122+a247);
+  a091=(a091*a046);
+  a122=(a122+a091);
+  a015=(a015*a154);
+  a015=(a015*a052);
+  a122=(a122+a015);
+  a075=(a057*a075);
+  a015=(a055*a160);
+  a091=(a015*a036);
+  a160=(a123*a160);
+  a247=(a160*a195);
+  a091=(a091-a247);
+  a181=(2.*a181);
+  a181=(a181*a168);
+  a181=(a181*a036);
+  a091=(a091+a181);
+  a075=(a075*a091);
+  a122=(a122+a075);
+  a067=(a057*a067);
+  a237=(a237*a195);
+  a015=(a015*a195);
+  a160=(a160*a036);
+  a015=(a015+a160);
+  a237=(a237-a015);
+  a067=(a067*a237);
+  a122=(a122+a067);
+  a190=(a190*a214);
+  a122=(a122+a190);
+  a252=(a252*a169);
+  a122=(a122+a252);
+  a109=(a109*a070);
+  a109=(a109*a064);
+  a252=(a109*a101);
+  a252=(a252*a113);
+  a122=(a122-a252);
+  a252=(a044*a054);
+  a252=(a252*a113);
+  a122=(a122-a252);
+  a116=(a116*a082);
+  a116=(a116*a043);
+  a252=(a108*a082);
+  a190=(a252*a028);
+  a067=(a082*a243);
+  a015=(a067*a066);
+  a190=(a190-a015);
+  a015=(a116*a190);
+  a015=(a015*a028);
+  a122=(a122+a015);
+  a015=(a108*a189);
+  a160=(a015*a028);
+  a243=(a243*a189);
+  a189=(a243*a066);
+  a160=(a160-a189);
+  a059=(2.*a059);
+  a059=(a059*a004);
+  a059=(a059*a028);
+  a160=(a160+a059);
+  a059=(a241*a160);
+  a059=(a059*a028);
+  a122=(a122+a059);
+  a114=(a114*a077);
+  a114=(a114*a038);
+  a059=(a055*a077);
+  a189=(a059*a036);
+  a123=(a077*a123);
+  a075=(a123*a195);
+  a189=(a189-a075);
+  a075=(a114*a189);
+  a075=(a075*a036);
+  a122=(a122+a075);
+  a109=(a109*a249);
+  a109=(a109*a032);
+  a122=(a122-a109);
+  a044=(a044*a097);
+  a044=(a044*a032);
+  a122=(a122+a044);
+  a252=(a252*a066);
+  a067=(a067*a028);
+  a252=(a252+a067);
+  a116=(a116*a252);
+  a116=(a116*a066);
+  a122=(a122+a116);
+  a245=(a245*a066);
+  a015=(a015*a066);
+  a243=(a243*a028);
+  a015=(a015+a243);
+  a245=(a245-a015);
+  a241=(a241*a245);
+  a241=(a241*a066);
+  a122=(a122-a241);
+  a059=(a059*a195);
+  a123=(a123*a036);
+  a059=(a059+a123);
+  a114=(a114*a059);
+  a114=(a114*a195);
+  a122=(a122+a114);
+  a221=(a221-a122);
+  a226=(a226*a221);
+  a222=(a222-a226);
+  a226=(a131*a201);
+  a111=(a111-a226);
+  a111=(a111/a202);
+  a165=(a165*a037);
+  a232=(a232*a156);
+  a165=(a165+a232);
+  a232=casadi_sq(a095);
+  a156=(a105*a232);
+  a037=(a120*a232);
+  a156=(a156+a037);
+  a037=(1./a050);
+  a037=casadi_sq(a037);
+  a226=(a132*a037);
+  a156=(a156+a226);
+  a226=(a115*a037);
+  a156=(a156+a226);
+  a226=casadi_sq(a096);
+  a122=(a065*a226);
+  a156=(a156+a122);
+  a122=(a068*a226);
+  a156=(a156+a122);
+  a122=casadi_sq(a136);
+  a122=(a121*a122);
+  a156=(a156+a122);
+  a122=casadi_sq(a235);
+  a122=(a215*a122);
+  a156=(a156+a122);
+  a122=casadi_sq(a246);
+  a122=(a215*a122);
+  a156=(a156+a122);
+  a024=casadi_sq(a024);
+  a024=(a130*a024);
+  a156=(a156+a024);
+  a207=casadi_sq(a207);
+  a207=(a130*a207);
+  a156=(a156+a207);
+  a207=(a134*a232);
+  a207=(a207*a138);
+  a024=(a207*a092);
+  a156=(a156+a024);
+  a207=(a207*a210);
+  a156=(a156+a207);
+  a232=(a125*a232);
+  a232=(a232*a211);
+  a092=(a232*a092);
+  a156=(a156+a092);
+  a232=(a232*a210);
+  a156=(a156+a232);
+  a232=(a135*a037);
+  a232=(a232*a172);
+  a210=(a232*a142);
+  a156=(a156+a210);
+  a232=(a232*a223);
+  a156=(a156+a232);
+  a037=(a098*a037);
+  a060=casadi_sq(a060);
+  a037=(a037*a060);
+  a142=(a037*a142);
+  a156=(a156+a142);
+  a037=(a037*a223);
+  a156=(a156+a037);
+  a226=(a194*a226);
+  a226=(a226*a217);
+  a139=(a226*a139);
+  a156=(a156+a139);
+  a226=(a226*a089);
+  a156=(a156+a226);
+  a156=(a156*a140);
+  a165=(a165+a156);
+  a156=(a004*a153);
+  a042=(a095*a042);
+  a140=(a042*a105);
+  a156=(a156+a140);
+  a042=(a042*a120);
+  a156=(a156+a042);
+  a128=(a096*a128);
+  a042=(a128*a065);
+  a156=(a156+a042);
+  a128=(a128*a068);
+  a156=(a156+a128);
+  a197=(a197/a050);
+  a128=(a197*a132);
+  a156=(a156+a128);
+  a197=(a197*a115);
+  a156=(a156+a197);
+  a136=(a136*a049);
+  a136=(a136*a121);
+  a156=(a156+a136);
+  a235=(a215*a235);
+  a235=(a235*a175);
+  a156=(a156+a235);
+  a246=(a215*a246);
+  a246=(a246*a079);
+  a156=(a156+a246);
+  a093=(a093*a205);
+  a156=(a156+a093);
+  a209=(a209*a146);
+  a156=(a156-a209);
+  a095=(a095*a137);
+  a095=(a095*a134);
+  a244=(a095*a244);
+  a244=(a244*a185);
+  a156=(a156+a244);
+  a208=(a204*a208);
+  a208=(a208*a185);
+  a156=(a156+a208);
+  a096=(a096*a216);
+  a096=(a096*a194);
+  a016=(a096*a016);
+  a016=(a016*a219);
+  a156=(a156+a016);
+  a050=(a173/a050);
+  a050=(a050*a135);
+  a239=(a050*a239);
+  a239=(a239*a144);
+  a156=(a156+a239);
+  a127=(a231*a127);
+  a127=(a127*a144);
+  a156=(a156+a127);
+  a095=(a095*a248);
+  a095=(a095*a251);
+  a156=(a156+a095);
+  a204=(a204*a100);
+  a204=(a204*a251);
+  a156=(a156-a204);
+  a096=(a096*a206);
+  a096=(a096*a149);
+  a156=(a156+a096);
+  a050=(a050*a103);
+  a050=(a050*a080);
+  a156=(a156+a050);
+  a231=(a231*a171);
+  a231=(a231*a080);
+  a156=(a156-a231);
+  a165=(a165+a156);
+  a165=casadi_fmax(a165,a117);
+  a165=casadi_fmin(a165,a162);
+  a165=(a165+a177);
+  a156=(a004*a199);
+  a072=(a212*a072);
+  a231=(a072*a005);
+  a156=(a156+a231);
+  a072=(a072*a040);
+  a156=(a156+a072);
+  a108=(a112*a108);
+  a072=(a108*a047);
+  a156=(a156+a072);
+  a108=(a108*a051);
+  a156=(a156+a108);
+  a055=(a055/a143);
+  a108=(a055*a041);
+  a156=(a156+a108);
+  a055=(a055*a046);
+  a156=(a156+a055);
+  a029=(a029*a154);
+  a029=(a029*a052);
+  a156=(a156+a029);
+  a152=(a081*a152);
+  a152=(a152*a160);
+  a156=(a156+a152);
+  a238=(a081*a238);
+  a238=(a238*a245);
+  a156=(a156+a238);
+  a186=(a186*a214);
+  a156=(a156+a186);
+  a218=(a218*a169);
+  a156=(a156-a218);
+  a212=(a212*a070);
+  a212=(a212*a064);
+  a101=(a212*a101);
+  a101=(a101*a113);
+  a156=(a156+a101);
+  a054=(a026*a054);
+  a054=(a054*a113);
+  a156=(a156+a054);
+  a112=(a112*a082);
+  a112=(a112*a043);
+  a190=(a112*a190);
+  a190=(a190*a028);
+  a156=(a156+a190);
+  a143=(a077/a143);
+  a143=(a143*a038);
+  a189=(a143*a189);
+  a189=(a189*a036);
+  a156=(a156+a189);
+  a091=(a076*a091);
+  a091=(a091*a036);
+  a156=(a156+a091);
+  a212=(a212*a249);
+  a212=(a212*a032);
+  a156=(a156+a212);
+  a026=(a026*a097);
+  a026=(a026*a032);
+  a156=(a156-a026);
+  a112=(a112*a252);
+  a112=(a112*a066);
+  a156=(a156+a112);
+  a143=(a143*a059);
+  a143=(a143*a195);
+  a156=(a156+a143);
+  a076=(a076*a237);
+  a076=(a076*a195);
+  a156=(a156-a076);
+  a165=(a165-a156);
+  a111=(a111*a165);
+  a222=(a222+a111);
+  a111=(a001*a222);
+  a111=(a003+a111);
+  a200=(a200+a111);
+  a200=(a002*a200);
+  a200=(a000+a200);
+  if (res[0]!=0) res[0][0]=a200;
+  a073=(2.*a073);
+  a073=(a157+a073);
+  a200=(2.*a168);
+  a073=(a073+a200);
+  a090=(a187*a090);
+  a200=casadi_sq(a131);
+  a090=(a090-a200);
+  a090=(a090/a202);
+  a090=(a090*a221);
+  a167=(a167/a202);
+  a167=(a167*a170);
+  a090=(a090-a167);
+  a228=(a187*a228);
+  a167=(a131*a250);
+  a167=(a228-a167);
+  a167=(a167/a202);
+  a167=(a167*a165);
+  a090=(a090-a167);
+  a167=(a001*a090);
+  a167=(a157+a167);
+  a073=(a073+a167);
+  a073=(a002*a073);
+  a073=(a009+a073);
+  if (res[0]!=0) res[0][1]=a073;
+  a084=(2.*a084);
+  a084=(a161+a084);
+  a073=(2.*a004);
+  a084=(a084+a073);
+  a099=(a099/a202);
+  a099=(a099*a170);
+  a131=(a250*a131);
+  a228=(a228-a131);
+  a228=(a228/a202);
+  a228=(a228*a221);
+  a099=(a099-a228);
+  a187=(a187*a201);
+  a250=casadi_sq(a250);
+  a187=(a187-a250);
+  a187=(a187/a202);
+  a187=(a187*a165);
+  a099=(a099+a187);
+  a187=(a001*a099);
+  a187=(a161+a187);
+  a084=(a084+a187);
+  a084=(a002*a084);
+  a084=(a007+a084);
+  if (res[0]!=0) res[0][2]=a084;
+  a045=(2.*a045);
+  a027=(a027+a045);
+  a222=(2.*a222);
+  a027=(a027+a222);
+  a004=(a001*a004);
+  a007=(a007+a004);
+  a004=casadi_sq(a007);
+  a168=(a001*a168);
+  a009=(a009+a168);
+  a168=casadi_sq(a009);
+  a168=(a004-a168);
+  a013=(a168+a013);
+  a013=(a006*a013);
+  a012=(a012*a007);
+  a013=(a013/a012);
+  a013=acos(a013);
+  a012=sin(a013);
+  a222=(a007*a012);
+  a001=(a001*a124);
+  a000=(a000+a001);
+  a001=casadi_sq(a000);
+  a001=(a001+a004);
+  a020=(a001+a020);
+  a020=(a017*a020);
+  a004=(a000*a007);
+  a020=(a020/a004);
+  a020=acos(a020);
+  a124=(a020+a013);
+  a045=sin(a124);
+  a084=(a000*a045);
+  a084=(a222-a084);
+  a165=cos(a013);
+  a202=(a007*a165);
+  a250=cos(a124);
+  a201=(a000*a250);
+  a201=(a202-a201);
+  a084=atan2(a084,a201);
+  a201=(a013-a084);
+  a201=sin(a201);
+  a228=(a124-a084);
+  a221=sin(a228);
+  a131=(a000*a221);
+  a034=(a034+a202);
+  a222=atan2(a222,a034);
+  a034=(a013-a222);
+  a170=sin(a034);
+  a131=(a131*a170);
+  a073=(a201/a131);
+  a200=casadi_sq(a073);
+  a156=(a005*a200);
+  a076=(a040*a200);
+  a156=(a156+a076);
+  a076=sin(a222);
+  a195=tan(a013);
+  a237=(a076*a195);
+  a143=cos(a222);
+  a237=(a237+a143);
+  a195=(a143*a195);
+  a195=(a076-a195);
+  a195=(a009*a195);
+  a237=(a237/a195);
+  a195=casadi_sq(a237);
+  a059=(a041*a195);
+  a156=(a156+a059);
+  a059=(a046*a195);
+  a156=(a156+a059);
+  a059=(a007*a170);
+  a059=(a048/a059);
+  a112=casadi_sq(a059);
+  a066=(a047*a112);
+  a156=(a156+a066);
+  a066=(a051*a112);
+  a156=(a156+a066);
+  a020=sin(a020);
+  a066=(a053*a020);
+  a019=(a019*a221);
+  a252=(a019*a170);
+  a066=(a066/a252);
+  a026=casadi_sq(a066);
+  a026=(a052*a026);
+  a156=(a156+a026);
+  a058=(a009-a058);
+  a026=(a237*a058);
+  a032=(a026*a143);
+  a032=(a032+a076);
+  a097=casadi_sq(a032);
+  a097=(a057*a097);
+  a156=(a156+a097);
+  a026=(a026*a076);
+  a026=(a143-a026);
+  a097=casadi_sq(a026);
+  a097=(a057*a097);
+  a156=(a156+a097);
+  a097=(a066*a063);
+  a212=cos(a084);
+  a249=(a097*a212);
+  a091=(a073*a000);
+  a036=(a091*a250);
+  a249=(a249-a036);
+  a036=casadi_sq(a249);
+  a036=(a062*a036);
+  a156=(a156+a036);
+  a091=(a091*a045);
+  a036=sin(a084);
+  a097=(a097*a036);
+  a091=(a091-a097);
+  a097=casadi_sq(a091);
+  a097=(a062*a097);
+  a156=(a156+a097);
+  a097=(a064*a200);
+  a097=(a097*a071);
+  a189=casadi_sq(a250);
+  a190=(a097*a189);
+  a156=(a156+a190);
+  a190=casadi_sq(a045);
+  a097=(a097*a190);
+  a156=(a156+a097);
+  a200=(a069*a200);
+  a074=(a000-a074);
+  a097=casadi_sq(a074);
+  a200=(a200*a097);
+  a028=(a200*a189);
+  a156=(a156+a028);
+  a200=(a200*a190);
+  a156=(a156+a200);
+  a195=(a038*a195);
+  a195=(a195*a078);
+  a200=casadi_sq(a143);
+  a028=(a195*a200);
+  a156=(a156+a028);
+  a028=casadi_sq(a076);
+  a195=(a195*a028);
+  a156=(a156+a195);
+  a195=(a043*a112);
+  a195=(a195*a083);
+  a054=casadi_sq(a165);
+  a113=(a195*a054);
+  a156=(a156+a113);
+  a113=casadi_sq(a012);
+  a195=(a195*a113);
+  a156=(a156+a195);
+  a112=(a081*a112);
+  a086=(a007-a086);
+  a195=casadi_sq(a086);
+  a112=(a112*a195);
+  a195=(a112*a054);
+  a156=(a156+a195);
+  a112=(a112*a113);
+  a156=(a156+a112);
+  a084=(a222-a084);
+  a084=sin(a084);
+  a131=(a084/a131);
+  a112=casadi_sq(a131);
+  a195=(a005*a112);
+  a101=(a040*a112);
+  a195=(a195+a101);
+  a101=(a009*a170);
+  a218=(1./a101);
+  a218=casadi_sq(a218);
+  a169=(a041*a218);
+  a195=(a195+a169);
+  a169=(a046*a218);
+  a195=(a195+a169);
+  a013=(2.*a013);
+  a013=(a013-a222);
+  a013=cos(a013);
+  a013=(a143+a013);
+  a013=(a017*a013);
+  a202=(a202*a170);
+  a013=(a013/a202);
+  a202=casadi_sq(a013);
+  a169=(a047*a202);
+  a195=(a195+a169);
+  a169=(a051*a202);
+  a195=(a195+a169);
+  a124=(a124-a222);
+  a124=sin(a124);
+  a222=(a017*a124);
+  a222=(a222/a252);
+  a169=casadi_sq(a222);
+  a169=(a052*a169);
+  a195=(a195+a169);
+  a169=(a013*a086);
+  a186=(a169*a165);
+  a186=(a186+a012);
+  a214=casadi_sq(a186);
+  a214=(a081*a214);
+  a195=(a195+a214);
+  a169=(a169*a012);
+  a169=(a165-a169);
+  a214=casadi_sq(a169);
+  a214=(a081*a214);
+  a195=(a195+a214);
+  a214=(a131*a000);
+  a238=(a214*a250);
+  a245=(a222*a063);
+  a152=(a245*a212);
+  a238=(a238+a152);
+  a152=casadi_sq(a238);
+  a152=(a062*a152);
+  a195=(a195+a152);
+  a214=(a214*a045);
+  a245=(a245*a036);
+  a214=(a214+a245);
+  a245=casadi_sq(a214);
+  a245=(a062*a245);
+  a195=(a195+a245);
+  a245=(a064*a112);
+  a245=(a245*a071);
+  a152=(a245*a189);
+  a195=(a195+a152);
+  a245=(a245*a190);
+  a195=(a195+a245);
+  a112=(a069*a112);
+  a112=(a112*a097);
+  a245=(a112*a189);
+  a195=(a195+a245);
+  a112=(a112*a190);
+  a195=(a195+a112);
+  a112=(a038*a218);
+  a112=(a112*a078);
+  a245=(a112*a200);
+  a195=(a195+a245);
+  a112=(a112*a028);
+  a195=(a195+a112);
+  a218=(a057*a218);
+  a112=casadi_sq(a058);
+  a218=(a218*a112);
+  a112=(a218*a200);
+  a195=(a195+a112);
+  a218=(a218*a028);
+  a195=(a195+a218);
+  a202=(a043*a202);
+  a202=(a202*a083);
+  a218=(a202*a054);
+  a195=(a195+a218);
+  a202=(a202*a113);
+  a195=(a195+a202);
+  a202=(a156*a195);
+  a218=(a059*a013);
+  a112=(a218*a047);
+  a245=(a073*a131);
+  a152=(a245*a005);
+  a160=(a245*a040);
+  a152=(a152+a160);
+  a112=(a112-a152);
+  a152=(a218*a051);
+  a112=(a112+a152);
+  a152=(a237/a101);
+  a160=(a152*a041);
+  a112=(a112+a160);
+  a160=(a152*a046);
+  a112=(a112+a160);
+  a160=(a066*a222);
+  a160=(a160*a052);
+  a112=(a112+a160);
+  a249=(a062*a249);
+  a160=(a249*a238);
+  a112=(a112+a160);
+  a091=(a062*a091);
+  a160=(a091*a214);
+  a112=(a112-a160);
+  a160=(a245*a064);
+  a160=(a160*a071);
+  a029=(a160*a189);
+  a112=(a112-a029);
+  a160=(a160*a190);
+  a112=(a112-a160);
+  a245=(a245*a069);
+  a245=(a245*a097);
+  a097=(a245*a189);
+  a112=(a112-a097);
+  a245=(a245*a190);
+  a112=(a112-a245);
+  a218=(a218*a043);
+  a218=(a218*a083);
+  a054=(a218*a054);
+  a112=(a112+a054);
+  a218=(a218*a113);
+  a112=(a112+a218);
+  a218=(a059*a081);
+  a218=(a218*a086);
+  a113=(a218*a186);
+  a113=(a113*a165);
+  a112=(a112+a113);
+  a152=(a152*a038);
+  a152=(a152*a078);
+  a200=(a152*a200);
+  a112=(a112+a200);
+  a152=(a152*a028);
+  a112=(a112+a152);
+  a152=(a057/a101);
+  a152=(a152*a058);
+  a028=(a152*a032);
+  a028=(a028*a143);
+  a112=(a112+a028);
+  a028=(a218*a169);
+  a028=(a028*a012);
+  a112=(a112-a028);
+  a028=(a152*a026);
+  a028=(a028*a076);
+  a112=(a112-a028);
+  a028=casadi_sq(a112);
+  a202=(a202-a028);
+  a028=tan(a228);
+  a200=(a000*a028);
+  a078=(1./a200);
+  a078=casadi_sq(a078);
+  a113=(a005*a078);
+  a054=(a040*a078);
+  a113=(a113+a054);
+  a019=(a053/a019);
+  a054=casadi_sq(a019);
+  a054=(a052*a054);
+  a113=(a113+a054);
+  a054=(a074/a200);
+  a083=(a054*a250);
+  a083=(a083+a045);
+  a245=casadi_sq(a083);
+  a245=(a069*a245);
+  a113=(a113+a245);
+  a054=(a054*a045);
+  a054=(a250-a054);
+  a245=casadi_sq(a054);
+  a245=(a069*a245);
+  a113=(a113+a245);
+  a245=(a000/a200);
+  a097=(a245*a250);
+  a160=(a019*a063);
+  a029=(a160*a212);
+  a097=(a097+a029);
+  a097=(a097+a045);
+  a029=casadi_sq(a097);
+  a029=(a062*a029);
+  a113=(a113+a029);
+  a245=(a245*a045);
+  a160=(a160*a036);
+  a245=(a245+a160);
+  a245=(a250-a245);
+  a160=casadi_sq(a245);
+  a160=(a062*a160);
+  a113=(a113+a160);
+  a078=(a064*a078);
+  a078=(a078*a071);
+  a160=(a078*a189);
+  a113=(a113+a160);
+  a078=(a078*a190);
+  a113=(a113+a078);
+  a078=(a113*a202);
+  a160=(a019*a066);
+  a160=(a160*a052);
+  a029=(a073/a200);
+  a154=(a029*a005);
+  a055=(a029*a040);
+  a154=(a154+a055);
+  a160=(a160-a154);
+  a154=(a249*a097);
+  a160=(a160+a154);
+  a154=(a091*a245);
+  a160=(a160+a154);
+  a029=(a029*a064);
+  a029=(a029*a071);
+  a154=(a029*a189);
+  a160=(a160-a154);
+  a029=(a029*a190);
+  a160=(a160-a029);
+  a029=(a073*a069);
+  a029=(a029*a074);
+  a154=(a029*a083);
+  a154=(a154*a250);
+  a160=(a160-a154);
+  a154=(a029*a054);
+  a154=(a154*a045);
+  a160=(a160+a154);
+  a154=(a160*a195);
+  a055=(a131/a200);
+  a108=(a055*a005);
+  a072=(a055*a040);
+  a108=(a108+a072);
+  a072=(a019*a222);
+  a072=(a072*a052);
+  a108=(a108+a072);
+  a238=(a062*a238);
+  a072=(a238*a097);
+  a108=(a108+a072);
+  a214=(a062*a214);
+  a072=(a214*a245);
+  a108=(a108-a072);
+  a055=(a055*a064);
+  a055=(a055*a071);
+  a189=(a055*a189);
+  a108=(a108+a189);
+  a055=(a055*a190);
+  a108=(a108+a055);
+  a055=(a131*a069);
+  a055=(a055*a074);
+  a190=(a055*a083);
+  a190=(a190*a250);
+  a108=(a108+a190);
+  a190=(a055*a054);
+  a190=(a190*a045);
+  a108=(a108-a190);
+  a190=(a112*a108);
+  a190=(a154-a190);
+  a189=(a160*a190);
+  a078=(a078-a189);
+  a189=(a160*a112);
+  a071=(a156*a108);
+  a071=(a189-a071);
+  a072=(a108*a071);
+  a078=(a078+a072);
+  a202=(a202/a078);
+  a001=(a001+a008);
+  a001=(a017*a001);
+  a001=(a001/a004);
+  a001=acos(a001);
+  a168=(a168+a011);
+  a006=(a006*a168);
+  a022=(a022*a007);
+  a006=(a006/a022);
+  a006=acos(a006);
+  a022=(a001+a006);
+  a168=sin(a006);
+  a011=(a007*a168);
+  a004=sin(a022);
+  a008=(a000*a004);
+  a008=(a011-a008);
+  a072=cos(a006);
+  a231=(a007*a072);
+  a080=cos(a022);
+  a171=(a000*a080);
+  a171=(a231-a171);
+  a008=atan2(a008,a171);
+  a171=(a022-a008);
+  a050=tan(a171);
+  a103=(a000*a050);
+  a096=(1./a103);
+  a096=casadi_sq(a096);
+  a149=(a105*a096);
+  a206=(a120*a096);
+  a149=(a149+a206);
+  a206=sin(a171);
+  a106=(a106*a206);
+  a204=(a053/a106);
+  a251=casadi_sq(a204);
+  a251=(a121*a251);
+  a149=(a149+a251);
+  a126=(a000-a126);
+  a251=(a126/a103);
+  a100=(a251*a080);
+  a100=(a100+a004);
+  a095=casadi_sq(a100);
+  a095=(a125*a095);
+  a149=(a149+a095);
+  a251=(a251*a004);
+  a251=(a080-a251);
+  a095=casadi_sq(a251);
+  a095=(a125*a095);
+  a149=(a149+a095);
+  a095=(a000/a103);
+  a248=(a095*a080);
+  a127=(a204*a133);
+  a144=cos(a008);
+  a239=(a127*a144);
+  a248=(a248+a239);
+  a248=(a248+a004);
+  a239=casadi_sq(a248);
+  a239=(a130*a239);
+  a149=(a149+a239);
+  a095=(a095*a004);
+  a239=sin(a008);
+  a127=(a127*a239);
+  a095=(a095+a127);
+  a095=(a080-a095);
+  a127=casadi_sq(a095);
+  a127=(a130*a127);
+  a149=(a149+a127);
+  a096=(a134*a096);
+  a096=(a096*a138);
+  a127=casadi_sq(a080);
+  a016=(a096*a127);
+  a149=(a149+a016);
+  a016=casadi_sq(a004);
+  a096=(a096*a016);
+  a149=(a149+a096);
+  a164=(a164-a000);
+  a141=(a141*a164);
+  a233=(a233-a009);
+  a145=(a145*a233);
+  a141=(a141+a145);
+  a030=(a030-a007);
+  a148=(a148*a030);
+  a141=(a141+a148);
+  a021=(a021+a141);
+  a035=(a035-a111);
+  a151=(a151*a035);
+  a234=(a234-a167);
+  a155=(a155*a234);
+  a151=(a151+a155);
+  a240=(a240-a187);
+  a159=(a159*a240);
+  a151=(a151+a159);
+  a021=(a021+a151);
+  a149=(a149*a021);
+  a001=sin(a001);
+  a053=(a053*a001);
+  a163=(a163+a231);
+  a011=atan2(a011,a163);
+  a163=(a006-a011);
+  a151=sin(a163);
+  a106=(a106*a151);
+  a053=(a053/a106);
+  a159=(a204*a053);
+  a159=(a159*a121);
+  a155=(a006-a008);
+  a155=sin(a155);
+  a141=(a000*a206);
+  a141=(a141*a151);
+  a148=(a155/a141);
+  a145=(a148/a103);
+  a096=(a145*a105);
+  a219=(a145*a120);
+  a096=(a096+a219);
+  a159=(a159-a096);
+  a096=(a053*a133);
+  a219=(a096*a144);
+  a208=(a148*a000);
+  a185=(a208*a080);
+  a219=(a219-a185);
+  a185=(a130*a219);
+  a244=(a185*a248);
+  a159=(a159+a244);
+  a208=(a208*a004);
+  a096=(a096*a239);
+  a208=(a208-a096);
+  a096=(a130*a208);
+  a244=(a096*a095);
+  a159=(a159+a244);
+  a145=(a145*a134);
+  a145=(a145*a138);
+  a244=(a145*a127);
+  a159=(a159-a244);
+  a145=(a145*a016);
+  a159=(a159-a145);
+  a145=(a148*a125);
+  a145=(a145*a126);
+  a244=(a145*a100);
+  a244=(a244*a080);
+  a159=(a159-a244);
+  a244=(a145*a251);
+  a244=(a244*a004);
+  a159=(a159+a244);
+  a176=(a176*a164);
+  a178=(a178*a233);
+  a176=(a176+a178);
+  a179=(a179*a030);
+  a176=(a176+a179);
+  a236=(a236+a176);
+  a180=(a180*a035);
+  a182=(a182*a234);
+  a180=(a180+a182);
+  a183=(a183*a240);
+  a180=(a180+a183);
+  a236=(a236+a180);
+  a180=(a159*a236);
+  a149=(a149+a180);
+  a008=(a011-a008);
+  a008=sin(a008);
+  a141=(a008/a141);
+  a180=(a141/a103);
+  a183=(a180*a105);
+  a182=(a180*a120);
+  a183=(a183+a182);
+  a022=(a022-a011);
+  a022=sin(a022);
+  a182=(a017*a022);
+  a182=(a182/a106);
+  a176=(a204*a182);
+  a176=(a176*a121);
+  a183=(a183+a176);
+  a176=(a141*a000);
+  a179=(a176*a080);
+  a178=(a182*a133);
+  a244=(a178*a144);
+  a179=(a179+a244);
+  a244=(a130*a179);
+  a209=(a244*a248);
+  a183=(a183+a209);
+  a176=(a176*a004);
+  a178=(a178*a239);
+  a176=(a176+a178);
+  a178=(a130*a176);
+  a209=(a178*a095);
+  a183=(a183-a209);
+  a180=(a180*a134);
+  a180=(a180*a138);
+  a209=(a180*a127);
+  a183=(a183+a209);
+  a180=(a180*a016);
+  a183=(a183+a180);
+  a180=(a141*a125);
+  a180=(a180*a126);
+  a209=(a180*a100);
+  a209=(a209*a080);
+  a183=(a183+a209);
+  a209=(a180*a251);
+  a209=(a209*a004);
+  a183=(a183-a209);
+  a191=(a191*a164);
+  a192=(a192*a233);
+  a191=(a191+a192);
+  a147=(a147*a030);
+  a191=(a191+a147);
+  a229=(a229+a191);
+  a150=(a150*a035);
+  a193=(a193*a234);
+  a150=(a150+a193);
+  a158=(a158*a240);
+  a150=(a150+a158);
+  a229=(a229+a150);
+  a150=(a183*a229);
+  a149=(a149+a150);
+  a150=(a111*a153);
+  a158=(a111/a103);
+  a240=(a148*a167);
+  a158=(a158-a240);
+  a240=(a141*a187);
+  a158=(a158+a240);
+  a240=(a033*a158);
+  a240=(a240*a111);
+  a193=casadi_sq(a158);
+  a234=(a000*a193);
+  a050=(a234/a050);
+  a050=(a240-a050);
+  a035=(a204*a111);
+  a191=(a053*a167);
+  a035=(a035+a191);
+  a191=(a182*a187);
+  a035=(a035+a191);
+  a035=casadi_sq(a035);
+  a198=(a198*a035);
+  a198=(a198/a206);
+  a050=(a050+a198);
+  a198=sin(a011);
+  a191=tan(a006);
+  a147=(a198*a191);
+  a030=cos(a011);
+  a147=(a147+a030);
+  a191=(a030*a191);
+  a191=(a198-a191);
+  a191=(a009*a191);
+  a147=(a147/a191);
+  a191=(a147*a167);
+  a192=(a009*a151);
+  a233=(a187/a192);
+  a191=(a191+a233);
+  a233=casadi_sq(a191);
+  a164=(a009*a233);
+  a155=(a164*a155);
+  a206=(a206*a151);
+  a155=(a155/a206);
+  a050=(a050+a155);
+  a155=(a007*a151);
+  a048=(a048/a155);
+  a155=(a048*a167);
+  a006=(2.*a006);
+  a006=(a006-a011);
+  a006=cos(a006);
+  a006=(a030+a006);
+  a006=(a017*a006);
+  a231=(a231*a151);
+  a006=(a006/a231);
+  a231=(a006*a187);
+  a155=(a155+a231);
+  a231=casadi_sq(a155);
+  a011=(a007*a231);
+  a008=(a011*a008);
+  a008=(a008/a206);
+  a050=(a050-a008);
+  a008=(a050/a000);
+  a206=(a008/a103);
+  a209=(a206*a105);
+  a150=(a150+a209);
+  a206=(a206*a120);
+  a150=(a150+a206);
+  a206=(a234*a151);
+  a001=(a164*a001);
+  a206=(a206+a001);
+  a022=(a011*a022);
+  a206=(a206-a022);
+  a107=(a107*a035);
+  a171=cos(a171);
+  a107=(a107*a171);
+  a107=(a107*a151);
+  a206=(a206+a107);
+  a206=(a017*a206);
+  a206=(a206/a106);
+  a204=(a204*a206);
+  a204=(a204*a121);
+  a150=(a150+a204);
+  a100=(a125*a100);
+  a204=(a008*a126);
+  a106=(a204*a080);
+  a107=(a193*a126);
+  a171=(a107*a004);
+  a106=(a106-a171);
+  a158=(2.*a158);
+  a158=(a158*a111);
+  a158=(a158*a080);
+  a106=(a106+a158);
+  a100=(a100*a106);
+  a150=(a150+a100);
+  a251=(a125*a251);
+  a240=(a240*a004);
+  a204=(a204*a004);
+  a107=(a107*a080);
+  a204=(a204+a107);
+  a204=(a240-a204);
+  a251=(a251*a204);
+  a150=(a150+a251);
+  a248=(a130*a248);
+  a251=(a050*a080);
+  a107=(a206*a133);
+  a100=(a107*a144);
+  a251=(a251+a100);
+  a133=(a133*a035);
+  a035=(a133*a239);
+  a251=(a251-a035);
+  a035=(a234*a004);
+  a251=(a251-a035);
+  a251=(a251+a158);
+  a248=(a248*a251);
+  a150=(a150+a248);
+  a095=(a130*a095);
+  a050=(a050*a004);
+  a107=(a107*a239);
+  a050=(a050+a107);
+  a133=(a133*a144);
+  a050=(a050+a133);
+  a234=(a234*a080);
+  a050=(a050+a234);
+  a240=(a240-a050);
+  a095=(a095*a240);
+  a150=(a150+a095);
+  a103=(a137/a103);
+  a103=(a103*a134);
+  a095=(a008*a137);
+  a050=(a095*a080);
+  a193=(a137*a193);
+  a234=(a193*a004);
+  a050=(a050-a234);
+  a234=(a103*a050);
+  a234=(a234*a080);
+  a150=(a150+a234);
+  a095=(a095*a004);
+  a193=(a193*a080);
+  a095=(a095+a193);
+  a103=(a103*a095);
+  a103=(a103*a004);
+  a150=(a150+a103);
+  a149=(a149+a150);
+  a149=casadi_fmax(a149,a117);
+  a149=casadi_fmin(a149,a162);
+  a149=(a149+a196);
+  a196=(a111*a199);
+  a150=(a111/a200);
+  a103=(a073*a167);
+  a150=(a150-a103);
+  a103=(a131*a187);
+  a150=(a150+a103);
+  a103=(a033*a150);
+  a103=(a103*a111);
+  a193=casadi_sq(a150);
+  a234=(a000*a193);
+  a028=(a234/a028);
+  a028=(a103-a028);
+  a133=(a019*a111);
+  a144=(a066*a167);
+  a133=(a133+a144);
+  a144=(a222*a187);
+  a133=(a133+a144);
+  a133=casadi_sq(a133);
+  a129=(a129*a133);
+  a129=(a129/a221);
+  a028=(a028+a129);
+  a129=(a237*a167);
+  a144=(a187/a101);
+  a129=(a129+a144);
+  a144=casadi_sq(a129);
+  a107=(a009*a144);
+  a201=(a107*a201);
+  a221=(a221*a170);
+  a201=(a201/a221);
+  a028=(a028+a201);
+  a201=(a059*a167);
+  a239=(a013*a187);
+  a201=(a201+a239);
+  a239=casadi_sq(a201);
+  a248=(a007*a239);
+  a084=(a248*a084);
+  a084=(a084/a221);
+  a028=(a028-a084);
+  a000=(a028/a000);
+  a084=(a000/a200);
+  a221=(a084*a005);
+  a196=(a196+a221);
+  a084=(a084*a040);
+  a196=(a196+a084);
+  a084=(a234*a170);
+  a020=(a107*a020);
+  a084=(a084+a020);
+  a124=(a248*a124);
+  a084=(a084-a124);
+  a023=(a023*a133);
+  a228=cos(a228);
+  a023=(a023*a228);
+  a023=(a023*a170);
+  a084=(a084+a023);
+  a017=(a017*a084);
+  a017=(a017/a252);
+  a019=(a019*a017);
+  a019=(a019*a052);
+  a196=(a196+a019);
+  a083=(a069*a083);
+  a019=(a000*a074);
+  a252=(a019*a250);
+  a074=(a193*a074);
+  a084=(a074*a045);
+  a252=(a252-a084);
+  a150=(2.*a150);
+  a150=(a150*a111);
+  a150=(a150*a250);
+  a252=(a252+a150);
+  a083=(a083*a252);
+  a196=(a196+a083);
+  a069=(a069*a054);
+  a103=(a103*a045);
+  a019=(a019*a045);
+  a074=(a074*a250);
+  a019=(a019+a074);
+  a019=(a103-a019);
+  a069=(a069*a019);
+  a196=(a196+a069);
+  a097=(a062*a097);
+  a069=(a028*a250);
+  a074=(a017*a063);
+  a054=(a074*a212);
+  a069=(a069+a054);
+  a063=(a063*a133);
+  a133=(a063*a036);
+  a069=(a069-a133);
+  a133=(a234*a045);
+  a069=(a069-a133);
+  a069=(a069+a150);
+  a097=(a097*a069);
+  a196=(a196+a097);
+  a062=(a062*a245);
+  a028=(a028*a045);
+  a074=(a074*a036);
+  a028=(a028+a074);
+  a063=(a063*a212);
+  a028=(a028+a063);
+  a234=(a234*a250);
+  a028=(a028+a234);
+  a103=(a103-a028);
+  a062=(a062*a103);
+  a196=(a196+a062);
+  a200=(a070/a200);
+  a200=(a200*a064);
+  a062=(a000*a070);
+  a028=(a062*a250);
+  a193=(a070*a193);
+  a234=(a193*a045);
+  a028=(a028-a234);
+  a234=(a200*a028);
+  a234=(a234*a250);
+  a196=(a196+a234);
+  a062=(a062*a045);
+  a193=(a193*a250);
+  a062=(a062+a193);
+  a200=(a200*a062);
+  a200=(a200*a045);
+  a196=(a196+a200);
+  a149=(a149-a196);
+  a202=(a202*a149);
+  a196=(a108*a112);
+  a154=(a154-a196);
+  a154=(a154/a078);
+  a159=(a159*a021);
+  a196=casadi_sq(a148);
+  a200=(a105*a196);
+  a193=(a120*a196);
+  a200=(a200+a193);
+  a193=casadi_sq(a147);
+  a234=(a132*a193);
+  a200=(a200+a234);
+  a234=(a115*a193);
+  a200=(a200+a234);
+  a234=casadi_sq(a048);
+  a063=(a065*a234);
+  a200=(a200+a063);
+  a063=(a068*a234);
+  a200=(a200+a063);
+  a063=casadi_sq(a053);
+  a063=(a121*a063);
+  a200=(a200+a063);
+  a018=(a009-a018);
+  a063=(a147*a018);
+  a212=(a063*a030);
+  a212=(a212+a198);
+  a074=casadi_sq(a212);
+  a074=(a098*a074);
+  a200=(a200+a074);
+  a063=(a063*a198);
+  a063=(a030-a063);
+  a074=casadi_sq(a063);
+  a074=(a098*a074);
+  a200=(a200+a074);
+  a219=casadi_sq(a219);
+  a219=(a130*a219);
+  a200=(a200+a219);
+  a208=casadi_sq(a208);
+  a208=(a130*a208);
+  a200=(a200+a208);
+  a208=(a134*a196);
+  a208=(a208*a138);
+  a219=(a208*a127);
+  a200=(a200+a219);
+  a208=(a208*a016);
+  a200=(a200+a208);
+  a196=(a125*a196);
+  a126=casadi_sq(a126);
+  a196=(a196*a126);
+  a208=(a196*a127);
+  a200=(a200+a208);
+  a196=(a196*a016);
+  a200=(a200+a196);
+  a193=(a135*a193);
+  a193=(a193*a172);
+  a196=casadi_sq(a030);
+  a208=(a193*a196);
+  a200=(a200+a208);
+  a208=casadi_sq(a198);
+  a193=(a193*a208);
+  a200=(a200+a193);
+  a193=(a194*a234);
+  a193=(a193*a217);
+  a219=casadi_sq(a072);
+  a074=(a193*a219);
+  a200=(a200+a074);
+  a074=casadi_sq(a168);
+  a193=(a193*a074);
+  a200=(a200+a193);
+  a234=(a215*a234);
+  a220=(a007-a220);
+  a193=casadi_sq(a220);
+  a234=(a234*a193);
+  a193=(a234*a219);
+  a200=(a200+a193);
+  a234=(a234*a074);
+  a200=(a200+a234);
+  a200=(a200*a236);
+  a159=(a159+a200);
+  a200=(a048*a006);
+  a234=(a200*a065);
+  a193=(a148*a141);
+  a036=(a193*a105);
+  a245=(a193*a120);
+  a036=(a036+a245);
+  a234=(a234-a036);
+  a036=(a200*a068);
+  a234=(a234+a036);
+  a036=(a147/a192);
+  a245=(a036*a132);
+  a234=(a234+a245);
+  a245=(a036*a115);
+  a234=(a234+a245);
+  a245=(a053*a182);
+  a245=(a245*a121);
+  a234=(a234+a245);
+  a245=(a185*a179);
+  a234=(a234+a245);
+  a245=(a096*a176);
+  a234=(a234-a245);
+  a245=(a193*a134);
+  a245=(a245*a138);
+  a097=(a245*a127);
+  a234=(a234-a097);
+  a245=(a245*a016);
+  a234=(a234-a245);
+  a193=(a193*a125);
+  a193=(a193*a126);
+  a245=(a193*a127);
+  a234=(a234-a245);
+  a193=(a193*a016);
+  a234=(a234-a193);
+  a200=(a200*a194);
+  a200=(a200*a217);
+  a193=(a200*a219);
+  a234=(a234+a193);
+  a200=(a200*a074);
+  a234=(a234+a200);
+  a200=(a048*a215);
+  a200=(a200*a220);
+  a193=(a006*a220);
+  a245=(a193*a072);
+  a245=(a245+a168);
+  a097=(a200*a245);
+  a097=(a097*a072);
+  a234=(a234+a097);
+  a036=(a036*a135);
+  a036=(a036*a172);
+  a097=(a036*a196);
+  a234=(a234+a097);
+  a036=(a036*a208);
+  a234=(a234+a036);
+  a036=(a098/a192);
+  a036=(a036*a018);
+  a097=(a036*a212);
+  a097=(a097*a030);
+  a234=(a234+a097);
+  a193=(a193*a168);
+  a193=(a072-a193);
+  a097=(a200*a193);
+  a097=(a097*a168);
+  a234=(a234-a097);
+  a097=(a036*a063);
+  a097=(a097*a198);
+  a234=(a234-a097);
+  a097=(a234*a229);
+  a159=(a159+a097);
+  a097=(a167*a153);
+  a150=(a148*a008);
+  a133=(a150*a105);
+  a097=(a097-a133);
+  a150=(a150*a120);
+  a097=(a097-a150);
+  a150=(a033*a155);
+  a150=(a150*a187);
+  a133=(a164/a151);
+  a133=(a150+a133);
+  a163=tan(a163);
+  a054=(a011/a163);
+  a133=(a133-a054);
+  a133=(a133/a007);
+  a054=(a048*a133);
+  a083=(a054*a065);
+  a097=(a097+a083);
+  a054=(a054*a068);
+  a097=(a097+a054);
+  a054=(a033*a191);
+  a054=(a054*a167);
+  a164=(a164/a163);
+  a164=(a054+a164);
+  a011=(a011/a151);
+  a164=(a164-a011);
+  a164=(a164/a009);
+  a011=(a147*a164);
+  a151=(a011*a132);
+  a097=(a097+a151);
+  a011=(a011*a115);
+  a097=(a097+a011);
+  a053=(a053*a206);
+  a053=(a053*a121);
+  a097=(a097+a053);
+  a212=(a098*a212);
+  a053=(a164*a018);
+  a011=(a053*a030);
+  a151=(a233*a018);
+  a163=(a151*a198);
+  a011=(a011-a163);
+  a191=(2.*a191);
+  a191=(a191*a167);
+  a191=(a191*a030);
+  a011=(a011+a191);
+  a212=(a212*a011);
+  a097=(a097+a212);
+  a063=(a098*a063);
+  a054=(a054*a198);
+  a053=(a053*a198);
+  a151=(a151*a030);
+  a053=(a053+a151);
+  a054=(a054-a053);
+  a063=(a063*a054);
+  a097=(a097+a063);
+  a185=(a185*a251);
+  a097=(a097+a185);
+  a096=(a096*a240);
+  a097=(a097+a096);
+  a148=(a148*a137);
+  a148=(a148*a134);
+  a096=(a148*a050);
+  a096=(a096*a080);
+  a097=(a097-a096);
+  a096=(a145*a106);
+  a096=(a096*a080);
+  a097=(a097-a096);
+  a048=(a048*a216);
+  a048=(a048*a194);
+  a096=(a133*a216);
+  a185=(a096*a072);
+  a063=(a216*a231);
+  a053=(a063*a168);
+  a185=(a185-a053);
+  a053=(a048*a185);
+  a053=(a053*a072);
+  a097=(a097+a053);
+  a053=(a133*a220);
+  a151=(a053*a072);
+  a231=(a231*a220);
+  a220=(a231*a168);
+  a151=(a151-a220);
+  a155=(2.*a155);
+  a155=(a155*a187);
+  a155=(a155*a072);
+  a151=(a151+a155);
+  a155=(a200*a151);
+  a155=(a155*a072);
+  a097=(a097+a155);
+  a147=(a147*a173);
+  a147=(a147*a135);
+  a155=(a164*a173);
+  a220=(a155*a030);
+  a233=(a173*a233);
+  a212=(a233*a198);
+  a220=(a220-a212);
+  a212=(a147*a220);
+  a212=(a212*a030);
+  a097=(a097+a212);
+  a148=(a148*a095);
+  a148=(a148*a004);
+  a097=(a097-a148);
+  a145=(a145*a204);
+  a145=(a145*a004);
+  a097=(a097+a145);
+  a096=(a096*a168);
+  a063=(a063*a072);
+  a096=(a096+a063);
+  a048=(a048*a096);
+  a048=(a048*a168);
+  a097=(a097+a048);
+  a150=(a150*a168);
+  a053=(a053*a168);
+  a231=(a231*a072);
+  a053=(a053+a231);
+  a150=(a150-a053);
+  a200=(a200*a150);
+  a200=(a200*a168);
+  a097=(a097-a200);
+  a155=(a155*a198);
+  a233=(a233*a030);
+  a155=(a155+a233);
+  a147=(a147*a155);
+  a147=(a147*a198);
+  a097=(a097+a147);
+  a159=(a159+a097);
+  a159=casadi_fmax(a159,a117);
+  a159=casadi_fmin(a159,a162);
+  a159=(a159+a225);
+  a225=(a167*a199);
+  a097=(a073*a000);
+  a147=(a097*a005);
+  a225=(a225-a147);
+  a097=(a097*a040);
+  a225=(a225-a097);
+  a097=(a033*a201);
+  a097=(a097*a187);
+  a147=(a107/a170);
+  a147=(a097+a147);
+  a034=tan(a034);
+  a233=(a248/a034);
+  a147=(a147-a233);
+  a147=(a147/a007);
+  a007=(a059*a147);
+  a233=(a007*a047);
+  a225=(a225+a233);
+  a007=(a007*a051);
+  a225=(a225+a007);
+  a033=(a033*a129);
+  a033=(a033*a167);
+  a107=(a107/a034);
+  a107=(a033+a107);
+  a248=(a248/a170);
+  a107=(a107-a248);
+  a107=(a107/a009);
+  a009=(a237*a107);
+  a248=(a009*a041);
+  a225=(a225+a248);
+  a009=(a009*a046);
+  a225=(a225+a009);
+  a066=(a066*a017);
+  a066=(a066*a052);
+  a225=(a225+a066);
+  a032=(a057*a032);
+  a066=(a107*a058);
+  a009=(a066*a143);
+  a058=(a144*a058);
+  a248=(a058*a076);
+  a009=(a009-a248);
+  a129=(2.*a129);
+  a129=(a129*a167);
+  a129=(a129*a143);
+  a009=(a009+a129);
+  a032=(a032*a009);
+  a225=(a225+a032);
+  a057=(a057*a026);
+  a033=(a033*a076);
+  a066=(a066*a076);
+  a058=(a058*a143);
+  a066=(a066+a058);
+  a033=(a033-a066);
+  a057=(a057*a033);
+  a225=(a225+a057);
+  a249=(a249*a069);
+  a225=(a225+a249);
+  a091=(a091*a103);
+  a225=(a225+a091);
+  a073=(a073*a070);
+  a073=(a073*a064);
+  a091=(a073*a028);
+  a091=(a091*a250);
+  a225=(a225-a091);
+  a091=(a029*a252);
+  a091=(a091*a250);
+  a225=(a225-a091);
+  a059=(a059*a082);
+  a059=(a059*a043);
+  a091=(a147*a082);
+  a249=(a091*a165);
+  a057=(a082*a239);
+  a066=(a057*a012);
+  a249=(a249-a066);
+  a066=(a059*a249);
+  a066=(a066*a165);
+  a225=(a225+a066);
+  a066=(a147*a086);
+  a058=(a066*a165);
+  a239=(a239*a086);
+  a086=(a239*a012);
+  a058=(a058-a086);
+  a201=(2.*a201);
+  a201=(a201*a187);
+  a201=(a201*a165);
+  a058=(a058+a201);
+  a201=(a218*a058);
+  a201=(a201*a165);
+  a225=(a225+a201);
+  a237=(a237*a077);
+  a237=(a237*a038);
+  a201=(a107*a077);
+  a086=(a201*a143);
+  a144=(a077*a144);
+  a026=(a144*a076);
+  a086=(a086-a026);
+  a026=(a237*a086);
+  a026=(a026*a143);
+  a225=(a225+a026);
+  a073=(a073*a062);
+  a073=(a073*a045);
+  a225=(a225-a073);
+  a029=(a029*a019);
+  a029=(a029*a045);
+  a225=(a225+a029);
+  a091=(a091*a012);
+  a057=(a057*a165);
+  a091=(a091+a057);
+  a059=(a059*a091);
+  a059=(a059*a012);
+  a225=(a225+a059);
+  a097=(a097*a012);
+  a066=(a066*a012);
+  a239=(a239*a165);
+  a066=(a066+a239);
+  a097=(a097-a066);
+  a218=(a218*a097);
+  a218=(a218*a012);
+  a225=(a225-a218);
+  a201=(a201*a076);
+  a144=(a144*a143);
+  a201=(a201+a144);
+  a237=(a237*a201);
+  a237=(a237*a076);
+  a225=(a225+a237);
+  a159=(a159-a225);
+  a154=(a154*a159);
+  a202=(a202-a154);
+  a154=(a108*a156);
+  a189=(a189-a154);
+  a189=(a189/a078);
+  a183=(a183*a021);
+  a234=(a234*a236);
+  a183=(a183+a234);
+  a234=casadi_sq(a141);
+  a236=(a105*a234);
+  a021=(a120*a234);
+  a236=(a236+a021);
+  a021=(1./a192);
+  a021=casadi_sq(a021);
+  a154=(a132*a021);
+  a236=(a236+a154);
+  a154=(a115*a021);
+  a236=(a236+a154);
+  a154=casadi_sq(a006);
+  a225=(a065*a154);
+  a236=(a236+a225);
+  a225=(a068*a154);
+  a236=(a236+a225);
+  a225=casadi_sq(a182);
+  a225=(a121*a225);
+  a236=(a236+a225);
+  a225=casadi_sq(a245);
+  a225=(a215*a225);
+  a236=(a236+a225);
+  a225=casadi_sq(a193);
+  a225=(a215*a225);
+  a236=(a236+a225);
+  a179=casadi_sq(a179);
+  a179=(a130*a179);
+  a236=(a236+a179);
+  a176=casadi_sq(a176);
+  a130=(a130*a176);
+  a236=(a236+a130);
+  a130=(a134*a234);
+  a130=(a130*a138);
+  a138=(a130*a127);
+  a236=(a236+a138);
+  a130=(a130*a016);
+  a236=(a236+a130);
+  a125=(a125*a234);
+  a125=(a125*a126);
+  a127=(a125*a127);
+  a236=(a236+a127);
+  a125=(a125*a016);
+  a236=(a236+a125);
+  a125=(a135*a021);
+  a125=(a125*a172);
+  a172=(a125*a196);
+  a236=(a236+a172);
+  a125=(a125*a208);
+  a236=(a236+a125);
+  a098=(a098*a021);
+  a018=casadi_sq(a018);
+  a098=(a098*a018);
+  a196=(a098*a196);
+  a236=(a236+a196);
+  a098=(a098*a208);
+  a236=(a236+a098);
+  a154=(a194*a154);
+  a154=(a154*a217);
+  a219=(a154*a219);
+  a236=(a236+a219);
+  a154=(a154*a074);
+  a236=(a236+a154);
+  a236=(a236*a229);
+  a183=(a183+a236);
+  a153=(a187*a153);
+  a008=(a141*a008);
+  a105=(a008*a105);
+  a153=(a153+a105);
+  a008=(a008*a120);
+  a153=(a153+a008);
+  a133=(a006*a133);
+  a065=(a133*a065);
+  a153=(a153+a065);
+  a133=(a133*a068);
+  a153=(a153+a133);
+  a164=(a164/a192);
+  a132=(a164*a132);
+  a153=(a153+a132);
+  a164=(a164*a115);
+  a153=(a153+a164);
+  a182=(a182*a206);
+  a182=(a182*a121);
+  a153=(a153+a182);
+  a245=(a215*a245);
+  a245=(a245*a151);
+  a153=(a153+a245);
+  a215=(a215*a193);
+  a215=(a215*a150);
+  a153=(a153+a215);
+  a244=(a244*a251);
+  a153=(a153+a244);
+  a178=(a178*a240);
+  a153=(a153-a178);
+  a141=(a141*a137);
+  a141=(a141*a134);
+  a050=(a141*a050);
+  a050=(a050*a080);
+  a153=(a153+a050);
+  a106=(a180*a106);
+  a106=(a106*a080);
+  a153=(a153+a106);
+  a006=(a006*a216);
+  a006=(a006*a194);
+  a185=(a006*a185);
+  a185=(a185*a072);
+  a153=(a153+a185);
+  a173=(a173/a192);
+  a173=(a173*a135);
+  a220=(a173*a220);
+  a220=(a220*a030);
+  a153=(a153+a220);
+  a011=(a036*a011);
+  a011=(a011*a030);
+  a153=(a153+a011);
+  a141=(a141*a095);
+  a141=(a141*a004);
+  a153=(a153+a141);
+  a180=(a180*a204);
+  a180=(a180*a004);
+  a153=(a153-a180);
+  a006=(a006*a096);
+  a006=(a006*a168);
+  a153=(a153+a006);
+  a173=(a173*a155);
+  a173=(a173*a198);
+  a153=(a153+a173);
+  a036=(a036*a054);
+  a036=(a036*a198);
+  a153=(a153-a036);
+  a183=(a183+a153);
+  a183=casadi_fmax(a183,a117);
+  a183=casadi_fmin(a183,a162);
+  a183=(a183+a177);
+  a187=(a187*a199);
+  a000=(a131*a000);
+  a005=(a000*a005);
+  a187=(a187+a005);
+  a000=(a000*a040);
+  a187=(a187+a000);
+  a147=(a013*a147);
+  a047=(a147*a047);
+  a187=(a187+a047);
+  a147=(a147*a051);
+  a187=(a187+a147);
+  a107=(a107/a101);
+  a041=(a107*a041);
+  a187=(a187+a041);
+  a107=(a107*a046);
+  a187=(a187+a107);
+  a222=(a222*a017);
+  a222=(a222*a052);
+  a187=(a187+a222);
+  a186=(a081*a186);
+  a186=(a186*a058);
+  a187=(a187+a186);
+  a081=(a081*a169);
+  a081=(a081*a097);
+  a187=(a187+a081);
+  a238=(a238*a069);
+  a187=(a187+a238);
+  a214=(a214*a103);
+  a187=(a187-a214);
+  a131=(a131*a070);
+  a131=(a131*a064);
+  a028=(a131*a028);
+  a028=(a028*a250);
+  a187=(a187+a028);
+  a252=(a055*a252);
+  a252=(a252*a250);
+  a187=(a187+a252);
+  a013=(a013*a082);
+  a013=(a013*a043);
+  a249=(a013*a249);
+  a249=(a249*a165);
+  a187=(a187+a249);
+  a077=(a077/a101);
+  a077=(a077*a038);
+  a086=(a077*a086);
+  a086=(a086*a143);
+  a187=(a187+a086);
+  a009=(a152*a009);
+  a009=(a009*a143);
+  a187=(a187+a009);
+  a131=(a131*a062);
+  a131=(a131*a045);
+  a187=(a187+a131);
+  a055=(a055*a019);
+  a055=(a055*a045);
+  a187=(a187-a055);
+  a013=(a013*a091);
+  a013=(a013*a012);
+  a187=(a187+a013);
+  a077=(a077*a201);
+  a077=(a077*a076);
+  a187=(a187+a077);
+  a152=(a152*a033);
+  a152=(a152*a076);
+  a187=(a187-a152);
+  a183=(a183-a187);
+  a189=(a189*a183);
+  a202=(a202+a189);
+  a027=(a027+a202);
+  a027=(a002*a027);
+  a003=(a003+a027);
+  if (res[0]!=0) res[0][3]=a003;
+  a174=(2.*a174);
+  a088=(a088+a174);
+  a090=(2.*a090);
+  a088=(a088+a090);
+  a195=(a113*a195);
+  a090=casadi_sq(a108);
+  a195=(a195-a090);
+  a195=(a195/a078);
+  a195=(a195*a159);
+  a190=(a190/a078);
+  a190=(a190*a149);
+  a195=(a195-a190);
+  a112=(a113*a112);
+  a190=(a108*a160);
+  a190=(a112-a190);
+  a190=(a190/a078);
+  a190=(a190*a183);
+  a195=(a195-a190);
+  a088=(a088+a195);
+  a088=(a002*a088);
+  a157=(a157+a088);
+  if (res[0]!=0) res[0][4]=a157;
+  a227=(2.*a227);
+  a104=(a104+a227);
+  a099=(2.*a099);
+  a104=(a104+a099);
+  a071=(a071/a078);
+  a071=(a071*a149);
+  a108=(a160*a108);
+  a112=(a112-a108);
+  a112=(a112/a078);
+  a112=(a112*a159);
+  a071=(a071-a112);
+  a113=(a113*a156);
+  a160=casadi_sq(a160);
+  a113=(a113-a160);
+  a113=(a113/a078);
+  a113=(a113*a183);
+  a071=(a071+a113);
+  a104=(a104+a071);
+  a002=(a002*a104);
+  a161=(a161+a002);
+  if (res[0]!=0) res[0][5]=a161;
+  if (res[1]!=0) res[1][0]=a119;
+  if (res[1]!=0) res[1][1]=a166;
+  if (res[1]!=0) res[1][2]=a184;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f56(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_rk4_n_in(void) { return 10;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_rk4_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_rk4_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_rk4_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "ref";
+    case 2: return "ref_next";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "F_max";
+    case 8: return "p_ctrl";
+    case 9: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_rk4_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_rk4_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s7;
+    case 2: return casadi_s7;
+    case 3: return casadi_s5;
+    case 4: return casadi_s5;
+    case 5: return casadi_s0;
+    case 6: return casadi_s3;
+    case 7: return casadi_s3;
+    case 8: return casadi_s8;
+    case 9: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_rk4_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 10;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
+static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27791,13 +38027,13 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_map:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+6;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -27805,14 +38041,14 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f54(arg, res, iw, w, mem);
+  return casadi_f57(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map_checkout(void) {
@@ -27883,7 +38119,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_closure:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -27910,13 +38146,13 @@ static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure_map:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+5;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -27924,14 +38160,14 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_closure(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f56(arg, res, iw, w, mem);
+  return casadi_f59(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map_checkout(void) {
@@ -28002,7 +38238,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_fk:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28028,13 +38264,13 @@ static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk_map:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+9;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -28042,14 +38278,14 @@ static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_fk(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f62(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f58(arg, res, iw, w, mem);
+  return casadi_f61(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map_checkout(void) {
@@ -28120,7 +38356,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28146,13 +38382,13 @@ static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_map:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -28160,14 +38396,14 @@ static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f64(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f60(arg, res, iw, w, mem);
+  return casadi_f63(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map_checkout(void) {
@@ -28238,7 +38474,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik_mode:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28265,13 +38501,13 @@ static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode_map:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -28279,14 +38515,14 @@ static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik_mode(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f63(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f66(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f62(arg, res, iw, w, mem);
+  return casadi_f65(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_checkout(void) {
@@ -28357,7 +38593,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_joint_limit_cost:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28384,13 +38620,13 @@ static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost_map:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+4;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -28398,14 +38634,14 @@ static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_joint_limit_cost(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f65(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f68(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f64(arg, res, iw, w, mem);
+  return casadi_f67(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_checkout(void) {
@@ -28476,7 +38712,7 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_red_grid:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28503,13 +38739,13 @@ static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid_map:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+11;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -28517,14 +38753,14 @@ static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_red_grid(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f67(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f66(arg, res, iw, w, mem);
+  return casadi_f69(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map_checkout(void) {
@@ -28595,7 +38831,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_f:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28623,13 +38859,13 @@ static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f_map:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -28640,14 +38876,14 @@ static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f72(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f68(arg, res, iw, w, mem);
+  return casadi_f71(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map_checkout(void) {
@@ -28720,7 +38956,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_g:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28748,13 +38984,13 @@ static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g_map:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -28765,14 +39001,14 @@ static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f74(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f70(arg, res, iw, w, mem);
+  return casadi_f73(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map_checkout(void) {
@@ -28845,7 +39081,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_gf:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -28876,13 +39112,13 @@ static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf_map:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+19, *w3=w+1043;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -28894,7 +39130,7 @@ static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f73(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f76(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   /* #4: output[1][0] = @3 */
@@ -28903,7 +39139,7 @@ static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f72(arg, res, iw, w, mem);
+  return casadi_f75(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map_checkout(void) {
@@ -28978,7 +39214,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_jg:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29009,13 +39245,13 @@ static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg_map:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+13, *w3=w+3085;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -29027,7 +39263,7 @@ static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f75(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -29036,7 +39272,7 @@ static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f74(arg, res, iw, w, mem);
+  return casadi_f77(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map_checkout(void) {
@@ -29111,7 +39347,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_h:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29143,13 +39379,13 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h_map:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+20;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -29166,14 +39402,14 @@ static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f77(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f76(arg, res, iw, w, mem);
+  return casadi_f79(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map_checkout(void) {
@@ -29250,7 +39486,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_eval:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29289,13 +39525,13 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval_map:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+6, *w2=w+29, *w3=w+3101, *w4=w+5149, *w5=w+6173, *w6=w+7197, *w7=w+8221;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -29311,7 +39547,7 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[3]=w5;
   res1[4]=w6;
   res1[5]=w7;
-  if (casadi_f79(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f82(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -29328,7 +39564,7 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f78(arg, res, iw, w, mem);
+  return casadi_f81(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map_checkout(void) {
@@ -29411,7 +39647,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_newton:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29447,13 +39683,13 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton_map:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w4=w+47, *w5=w+1071;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -29471,7 +39707,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[3]=wr3;
   res1[0]=w4;
   res1[1]=w5;
-  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   /* #6: output[1][0] = @5 */
@@ -29480,7 +39716,7 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f80(arg, res, iw, w, mem);
+  return casadi_f83(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map_checkout(void) {
@@ -29559,7 +39795,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_red_rates:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29603,13 +39839,13 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates_map:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+5, *w5=w+66, *w6=w+3138, *w7=w+6210, *w8=w+9282, *w9=w+10306;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
@@ -29633,7 +39869,7 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[2]=w7;
   res1[3]=w8;
   res1[4]=w9;
-  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #6: output[0][0] = @5 */
   casadi_copy(w5, 3072, res[0]);
   /* #7: output[1][0] = @6 */
@@ -29648,7 +39884,7 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f82(arg, res, iw, w, mem);
+  return casadi_f85(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map_checkout(void) {
@@ -29735,7 +39971,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_loop_residual:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29764,13 +40000,13 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual_map:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -29781,14 +40017,14 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f85(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f88(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f84(arg, res, iw, w, mem);
+  return casadi_f87(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_checkout(void) {
@@ -29861,7 +40097,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_rates:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -29888,13 +40124,13 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates_map:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+16;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -29902,14 +40138,14 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive_rates(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f86(arg, res, iw, w, mem);
+  return casadi_f89(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_checkout(void) {
@@ -29980,7 +40216,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_acc_bias:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30009,13 +40245,13 @@ static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias_map:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+26;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -30026,14 +40262,14 @@ static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f89(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f92(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f88(arg, res, iw, w, mem);
+  return casadi_f91(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_checkout(void) {
@@ -30106,7 +40342,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_jacobian:(q[3x1024])->(J[3x3072]) */
-static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30133,13 +40369,13 @@ static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_map:(q[3x1024])->(J[3x3072]) */
-static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+20;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -30147,14 +40383,14 @@ static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f91(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f94(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f90(arg, res, iw, w, mem);
+  return casadi_f93(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map_checkout(void) {
@@ -30225,7 +40461,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_jacobian_det:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30252,13 +40488,13 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det_map:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+21;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -30266,14 +40502,14 @@ static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian_det(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f92(arg, res, iw, w, mem);
+  return casadi_f95(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_checkout(void) {
@@ -30344,7 +40580,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_mass_matrix:(q[3x1024])->(M[3x3072]) */
-static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30371,13 +40607,13 @@ static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix_map:(q[3x1024])->(M[3x3072]) */
-static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+45;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -30385,14 +40621,14 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_mass_matrix(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f94(arg, res, iw, w, mem);
+  return casadi_f97(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_checkout(void) {
@@ -30463,7 +40699,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* map1024_vgt_bias:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30491,13 +40727,13 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias_map:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+60;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -30508,14 +40744,14 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f97(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f100(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f96(arg, res, iw, w, mem);
+  return casadi_f99(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map_checkout(void) {
@@ -30588,7 +40824,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_mc:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30618,13 +40854,13 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc_map:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+76, *w3=w+9292;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -30636,7 +40872,7 @@ static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f99(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f102(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   /* #4: output[1][0] = @3 */
@@ -30645,7 +40881,7 @@ static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f98(arg, res, iw, w, mem);
+  return casadi_f101(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map_checkout(void) {
@@ -30720,7 +40956,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30751,13 +40987,13 @@ static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+89;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -30771,14 +41007,14 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f104(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f100(arg, res, iw, w, mem);
+  return casadi_f103(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_checkout(void) {
@@ -30853,7 +41089,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30884,13 +41120,13 @@ static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+82;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -30904,14 +41140,14 @@ static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f103(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f106(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f102(arg, res, iw, w, mem);
+  return casadi_f105(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_checkout(void) {
@@ -30986,7 +41222,7 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_task_acc_bias:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -31015,13 +41251,13 @@ static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_task_acc_bias_map:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+38;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -31032,14 +41268,14 @@ static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f105(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f104(arg, res, iw, w, mem);
+  return casadi_f107(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_checkout(void) {
@@ -31112,7 +41348,7 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_forward_dynamics_jac:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -31147,13 +41383,13 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_jac_map:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w3=w+404, *w4=w+9620, *w5=w+18836;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -31169,7 +41405,7 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w3;
   res1[1]=w4;
   res1[2]=w5;
-  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -31180,7 +41416,7 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f106(arg, res, iw, w, mem);
+  return casadi_f109(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_checkout(void) {
@@ -31259,7 +41495,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_
 }
 
 /* map1024_vgt_kinetic_energy:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -31288,13 +41524,13 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy_map:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+51;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -31305,14 +41541,14 @@ static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f109(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f108(arg, res, iw, w, mem);
+  return casadi_f111(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_checkout(void) {
@@ -31385,7 +41621,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_euler_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+93, *w04=w+99, w05, *w06=w+102, *w07=w+108, *w08=w+111, *w09=w+114, *w10=w+117, *w11=w+120, *w12=w+123, *w13=w+126;
   casadi_real *w14=w+129, *w15=w+132, *w16=w+135;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -31635,7 +41871,7 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_euler_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+166, *w06=w+172, *w07=w+232, *w08=w+262, *w09=w+292, *w10=w+322, *w11=w+352, *w12=w+382, *w13=w+412, *w14=w+442, *w15=w+472;
   casadi_real *w16=w+502;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -31660,7 +41896,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -31684,7 +41920,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -31708,7 +41944,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -31732,7 +41968,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -31756,7 +41992,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -31780,7 +42016,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -31804,7 +42040,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -31828,7 +42064,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -31852,7 +42088,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -31876,7 +42112,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -31919,13 +42155,13 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+842, *w06=w+848, *w07=w+1448, *w08=w+1748, *w09=w+2048, *w10=w+2348, *w11=w+2648;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -31949,7 +42185,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -31973,7 +42209,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -31997,7 +42233,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -32021,7 +42257,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -32045,7 +42281,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -32062,7 +42298,7 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f110(arg, res, iw, w, mem);
+  return casadi_f113(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_checkout(void) {
@@ -32145,7 +42381,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_semi_implicit_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+94, *w04=w+100, w05, *w06=w+103, *w07=w+109, *w08=w+112, *w09=w+115, *w10=w+118, *w11=w+121, *w12=w+124, *w13=w+127;
   casadi_real *w14=w+130, *w15=w+133, *w16=w+136;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -32395,7 +42631,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_semi_implicit_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+167, *w06=w+173, *w07=w+233, *w08=w+263, *w09=w+293, *w10=w+323, *w11=w+353, *w12=w+383, *w13=w+413, *w14=w+443, *w15=w+473;
   casadi_real *w16=w+503;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -32420,7 +42656,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -32444,7 +42680,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -32468,7 +42704,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -32492,7 +42728,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -32516,7 +42752,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -32540,7 +42776,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -32564,7 +42800,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -32588,7 +42824,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -32612,7 +42848,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -32636,7 +42872,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -32680,13 +42916,13 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+843, *w06=w+849, *w07=w+1449, *w08=w+1749, *w09=w+2049, *w10=w+2349, *w11=w+2649;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -32710,7 +42946,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -32734,7 +42970,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -32758,7 +42994,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -32782,7 +43018,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -32806,7 +43042,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -32823,7 +43059,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f113(arg, res, iw, w, mem);
+  return casadi_f116(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_checkout(void) {
@@ -32906,7 +43142,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *s
 }
 
 /* vgt_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+193, *w05=w+199, w06, *w07=w+202, *w08=w+208, *w09=w+211, *w10=w+214, *w11=w+217, *w12=w+220, *w13=w+223, *w14=w+226;
   casadi_real *w15=w+229, *w16=w+232, *w17=w+235;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04;
@@ -33186,7 +43422,7 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+275, *w07=w+281, *w08=w+341, *w09=w+371, *w10=w+401, *w11=w+431, *w12=w+461, *w13=w+491, *w14=w+521, *w15=w+551, *w16=w+581;
   casadi_real *w17=w+611;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
@@ -33214,7 +43450,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 60, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -33241,7 +43477,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+60);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -33268,7 +43504,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+120);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -33295,7 +43531,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+180);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -33322,7 +43558,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+240);
   /* #45: {NULL, @0} = horzsplit(@7) */
@@ -33349,7 +43585,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w13;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #53: output[0][5] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+300);
   /* #54: {NULL, @0} = horzsplit(@7) */
@@ -33376,7 +43612,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #62: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+360);
   /* #63: {NULL, @0} = horzsplit(@7) */
@@ -33403,7 +43639,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w15;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][7] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+420);
   /* #72: {NULL, @0} = horzsplit(@7) */
@@ -33430,7 +43666,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+480);
   /* #81: {NULL, @0} = horzsplit(@7) */
@@ -33457,7 +43693,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w17;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #89: output[0][9] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+540);
   /* #90: output[1][0] = @8 */
@@ -33501,13 +43737,13 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+1041, *w07=w+1047, *w08=w+1647, *w09=w+1947, *w10=w+2247, *w11=w+2547, *w12=w+2847;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
   /* #0: @0 = input[0][0] */
@@ -33534,7 +43770,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 600, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -33561,7 +43797,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+600);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -33588,7 +43824,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1200);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -33615,7 +43851,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1800);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -33642,7 +43878,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+2400);
   /* #45: output[1][0] = @8 */
@@ -33659,7 +43895,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f116(arg, res, iw, w, mem);
+  return casadi_f119(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_checkout(void) {
@@ -33744,7 +43980,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_ga_free_euler:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33783,13 +44019,13 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_euler_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -33809,7 +44045,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f123(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -33822,7 +44058,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f119(arg, res, iw, w, mem);
+  return casadi_f122(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_checkout(void) {
@@ -33905,7 +44141,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_ga_free_semi_implicit:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33944,13 +44180,13 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_semi_implicit_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -33970,7 +44206,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -33983,7 +44219,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f121(arg, res, iw, w, mem);
+  return casadi_f124(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_checkout(void) {
@@ -34066,7 +44302,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz
 }
 
 /* map1024_vgt_ga_task_error:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34095,13 +44331,13 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_task_error_map:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34112,14 +44348,14 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f123(arg, res, iw, w, mem);
+  return casadi_f126(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_checkout(void) {
@@ -34192,7 +44428,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_p_passive:(q[3x1024],p[30x1024])->(phi[4x1024]) */
-static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34223,13 +44459,13 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_map:(q[3x1024],p[30x1024])->(phi[4x1024]) */
-static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+8;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34240,14 +44476,14 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f129(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f125(arg, res, iw, w, mem);
+  return casadi_f128(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_map_checkout(void) {
@@ -34320,7 +44556,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_closure:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
-static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34351,13 +44587,13 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_closure_map:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
-static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34368,14 +44604,14 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f127(arg, res, iw, w, mem);
+  return casadi_f130(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_map_checkout(void) {
@@ -34448,7 +44684,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_fk:(q[3x1024],p[30x1024])->(pose[3x1024]) */
-static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34478,13 +44714,13 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_fk_map:(q[3x1024],p[30x1024])->(pose[3x1024]) */
-static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+10;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34495,14 +44731,14 @@ static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f129(arg, res, iw, w, mem);
+  return casadi_f132(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_map_checkout(void) {
@@ -34575,7 +44811,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_ik:(pose[3x1024],p[30x1024])->(q[3x1024]) */
-static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34605,13 +44841,13 @@ static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_map:(pose[3x1024],p[30x1024])->(q[3x1024]) */
-static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+8;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34622,14 +44858,14 @@ static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f132(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f135(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f131(arg, res, iw, w, mem);
+  return casadi_f134(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_map_checkout(void) {
@@ -34702,7 +44938,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_ik_mode:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
-static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34733,13 +44969,13 @@ static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_mode_map:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
-static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+6;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34750,14 +44986,14 @@ static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f134(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f133(arg, res, iw, w, mem);
+  return casadi_f136(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_checkout(void) {
@@ -34830,7 +45066,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_loop_residual:(q[3x1024],phi[4x1024],p[30x1024])->(residual[4x1024]) */
-static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34863,13 +45099,13 @@ static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_loop_residual_map:(q[3x1024],phi[4x1024],p[30x1024])->(residual[4x1024]) */
-static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+7;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -34883,14 +45119,14 @@ static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f136(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f139(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f135(arg, res, iw, w, mem);
+  return casadi_f138(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_checkout(void) {
@@ -34965,7 +45201,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_passive_rates:(q[3x1024],p[30x1024])->(Jphi[4x3072]) */
-static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34996,13 +45232,13 @@ static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_rates_map:(q[3x1024],p[30x1024])->(Jphi[4x3072]) */
-static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+16;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -35013,14 +45249,14 @@ static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f138(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f141(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f137(arg, res, iw, w, mem);
+  return casadi_f140(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_checkout(void) {
@@ -35093,7 +45329,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_passive_acc_bias:(q[3x1024],qd[3x1024],p[30x1024])->(phib[4x1024]) */
-static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35126,13 +45362,13 @@ static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_acc_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(phib[4x1024]) */
-static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+27;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -35146,14 +45382,14 @@ static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f139(arg, res, iw, w, mem);
+  return casadi_f142(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_checkout(void) {
@@ -35228,7 +45464,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_jacobian:(q[3x1024],p[30x1024])->(J[3x3072]) */
-static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35259,13 +45495,13 @@ static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_map:(q[3x1024],p[30x1024])->(J[3x3072]) */
-static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+21;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -35276,14 +45512,14 @@ static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f142(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f145(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f141(arg, res, iw, w, mem);
+  return casadi_f144(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_checkout(void) {
@@ -35356,7 +45592,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_p_jacobian_det:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
-static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35387,13 +45623,13 @@ static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_det_map:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
-static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+21;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -35404,14 +45640,14 @@ static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f144(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f147(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f143(arg, res, iw, w, mem);
+  return casadi_f146(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_checkout(void) {
@@ -35484,7 +45720,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* map1024_vgt_p_mass_matrix:(q[3x1024],p[30x1024])->(M[3x3072]) */
-static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35515,13 +45751,13 @@ static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mass_matrix_map:(q[3x1024],p[30x1024])->(M[3x3072]) */
-static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+52;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -35532,14 +45768,14 @@ static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f146(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f149(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f145(arg, res, iw, w, mem);
+  return casadi_f148(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_checkout(void) {
@@ -35612,7 +45848,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_p_bias:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
-static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35645,13 +45881,13 @@ static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
-static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+65;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -35665,14 +45901,14 @@ static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f148(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f151(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f147(arg, res, iw, w, mem);
+  return casadi_f150(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_map_checkout(void) {
@@ -35747,7 +45983,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_p_mc:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35781,13 +46017,13 @@ static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mc_map:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w3=w+88, *w4=w+9304;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -35802,7 +46038,7 @@ static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   res1[0]=w3;
   res1[1]=w4;
-  if (casadi_f150(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f153(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -35811,7 +46047,7 @@ static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f149(arg, res, iw, w, mem);
+  return casadi_f152(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_map_checkout(void) {
@@ -35888,7 +46124,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
-static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35923,13 +46159,13 @@ static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
-static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+99;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -35946,14 +46182,14 @@ static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f152(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f155(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f151(arg, res, iw, w, mem);
+  return casadi_f154(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_checkout(void) {
@@ -36030,7 +46266,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
-static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36065,13 +46301,13 @@ static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
-static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+89;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -36088,14 +46324,14 @@ static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f154(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f157(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f153(arg, res, iw, w, mem);
+  return casadi_f156(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_checkout(void) {
@@ -36172,7 +46408,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_task_acc_bias:(q[3x1024],qd[3x1024],p[30x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36205,13 +46441,13 @@ static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_task_acc_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+38;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -36225,14 +46461,14 @@ static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f156(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f159(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f155(arg, res, iw, w, mem);
+  return casadi_f158(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_checkout(void) {
@@ -36307,7 +46543,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_kinetic_energy:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
-static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36340,13 +46576,13 @@ static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_kinetic_energy_map:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
-static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+58;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -36360,14 +46596,14 @@ static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f158(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f161(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f157(arg, res, iw, w, mem);
+  return casadi_f160(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_checkout(void) {
@@ -36438,6 +46674,3519 @@ CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_work_bytes(casadi_int *sz_arg,
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 1082*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_p_cfc_step_euler_acc10:(x[6],qm[3],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],enc[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],qm_next[3x10],F[3x10]) */
+static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+173, *w01=w+179, *w05=w+182, w06, w07, w08, *w11=w+185, *w12=w+191, *w13=w+194, *w14=w+197, *w15=w+200;
+  casadi_real *w16=w+203, *w17=w+206, *w18=w+209, *w19=w+212, *w20=w+215, *w21=w+218, *w22=w+221, *w23=w+224, *w24=w+227, *w25=w+230, *w26=w+233, *w27=w+236;
+  casadi_real *w28=w+239, *w29=w+242, *w30=w+245;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  casadi_copy(arg[5], 3, w05);
+  /* #6: @6 = input[6][0] */
+  w06 = arg[6] ? arg[6][0] : 0;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = input[8][0] */
+  w08 = arg[8] ? arg[8][0] : 0;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_euler(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 6, res[0]);
+  /* #13: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+9 : casadi_zeros;
+  /* #14: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+9 : casadi_zeros;
+  /* #15: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+9 : casadi_zeros;
+  /* #16: @1 = input[5][1] */
+  casadi_copy(arg[5] ? arg[5]+3 : 0, 3, w01);
+  /* #17: @6 = input[6][1] */
+  w06 = arg[6] ? arg[6][1] : 0;
+  /* #18: @7 = input[7][1] */
+  w07 = arg[7] ? arg[7][1] : 0;
+  /* #19: @8 = input[8][1] */
+  w08 = arg[8] ? arg[8][1] : 0;
+  /* #20: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+30 : casadi_zeros;
+  /* #21: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+30 : casadi_zeros;
+  /* #22: {@0, @5, @14} = vgt_p_cfc_step_euler(@11, @12, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w12;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w05;
+  res1[2]=w14;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+6);
+  /* #24: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+18 : casadi_zeros;
+  /* #25: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+18 : casadi_zeros;
+  /* #26: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+18 : casadi_zeros;
+  /* #27: @1 = input[5][2] */
+  casadi_copy(arg[5] ? arg[5]+6 : 0, 3, w01);
+  /* #28: @6 = input[6][2] */
+  w06 = arg[6] ? arg[6][2] : 0;
+  /* #29: @7 = input[7][2] */
+  w07 = arg[7] ? arg[7][2] : 0;
+  /* #30: @8 = input[8][2] */
+  w08 = arg[8] ? arg[8][2] : 0;
+  /* #31: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+60 : casadi_zeros;
+  /* #32: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+60 : casadi_zeros;
+  /* #33: {@11, @15, @16} = vgt_p_cfc_step_euler(@0, @5, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w05;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w15;
+  res1[2]=w16;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
+  /* #34: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+12);
+  /* #35: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+27 : casadi_zeros;
+  /* #36: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+27 : casadi_zeros;
+  /* #37: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+27 : casadi_zeros;
+  /* #38: @1 = input[5][3] */
+  casadi_copy(arg[5] ? arg[5]+9 : 0, 3, w01);
+  /* #39: @6 = input[6][3] */
+  w06 = arg[6] ? arg[6][3] : 0;
+  /* #40: @7 = input[7][3] */
+  w07 = arg[7] ? arg[7][3] : 0;
+  /* #41: @8 = input[8][3] */
+  w08 = arg[8] ? arg[8][3] : 0;
+  /* #42: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+90 : casadi_zeros;
+  /* #43: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+90 : casadi_zeros;
+  /* #44: {@0, @17, @18} = vgt_p_cfc_step_euler(@11, @15, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w15;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w17;
+  res1[2]=w18;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
+  /* #45: output[0][3] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+18);
+  /* #46: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+36 : casadi_zeros;
+  /* #47: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+36 : casadi_zeros;
+  /* #48: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+36 : casadi_zeros;
+  /* #49: @1 = input[5][4] */
+  casadi_copy(arg[5] ? arg[5]+12 : 0, 3, w01);
+  /* #50: @6 = input[6][4] */
+  w06 = arg[6] ? arg[6][4] : 0;
+  /* #51: @7 = input[7][4] */
+  w07 = arg[7] ? arg[7][4] : 0;
+  /* #52: @8 = input[8][4] */
+  w08 = arg[8] ? arg[8][4] : 0;
+  /* #53: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+120 : casadi_zeros;
+  /* #54: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+120 : casadi_zeros;
+  /* #55: {@11, @19, @20} = vgt_p_cfc_step_euler(@0, @17, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w17;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
+  /* #56: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+24);
+  /* #57: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+45 : casadi_zeros;
+  /* #58: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+45 : casadi_zeros;
+  /* #59: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+45 : casadi_zeros;
+  /* #60: @1 = input[5][5] */
+  casadi_copy(arg[5] ? arg[5]+15 : 0, 3, w01);
+  /* #61: @6 = input[6][5] */
+  w06 = arg[6] ? arg[6][5] : 0;
+  /* #62: @7 = input[7][5] */
+  w07 = arg[7] ? arg[7][5] : 0;
+  /* #63: @8 = input[8][5] */
+  w08 = arg[8] ? arg[8][5] : 0;
+  /* #64: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+150 : casadi_zeros;
+  /* #65: @10 = input[10][5] */
+  wr10 = arg[10] ? arg[10]+150 : casadi_zeros;
+  /* #66: {@0, @21, @22} = vgt_p_cfc_step_euler(@11, @19, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w19;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w21;
+  res1[2]=w22;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
+  /* #67: output[0][5] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+30);
+  /* #68: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+54 : casadi_zeros;
+  /* #69: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+54 : casadi_zeros;
+  /* #70: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+54 : casadi_zeros;
+  /* #71: @1 = input[5][6] */
+  casadi_copy(arg[5] ? arg[5]+18 : 0, 3, w01);
+  /* #72: @6 = input[6][6] */
+  w06 = arg[6] ? arg[6][6] : 0;
+  /* #73: @7 = input[7][6] */
+  w07 = arg[7] ? arg[7][6] : 0;
+  /* #74: @8 = input[8][6] */
+  w08 = arg[8] ? arg[8][6] : 0;
+  /* #75: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+180 : casadi_zeros;
+  /* #76: @10 = input[10][6] */
+  wr10 = arg[10] ? arg[10]+180 : casadi_zeros;
+  /* #77: {@11, @23, @24} = vgt_p_cfc_step_euler(@0, @21, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w21;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w23;
+  res1[2]=w24;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
+  /* #78: output[0][6] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+36);
+  /* #79: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+63 : casadi_zeros;
+  /* #80: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+63 : casadi_zeros;
+  /* #81: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+63 : casadi_zeros;
+  /* #82: @1 = input[5][7] */
+  casadi_copy(arg[5] ? arg[5]+21 : 0, 3, w01);
+  /* #83: @6 = input[6][7] */
+  w06 = arg[6] ? arg[6][7] : 0;
+  /* #84: @7 = input[7][7] */
+  w07 = arg[7] ? arg[7][7] : 0;
+  /* #85: @8 = input[8][7] */
+  w08 = arg[8] ? arg[8][7] : 0;
+  /* #86: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+210 : casadi_zeros;
+  /* #87: @10 = input[10][7] */
+  wr10 = arg[10] ? arg[10]+210 : casadi_zeros;
+  /* #88: {@0, @25, @26} = vgt_p_cfc_step_euler(@11, @23, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w23;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w25;
+  res1[2]=w26;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
+  /* #89: output[0][7] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+42);
+  /* #90: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+72 : casadi_zeros;
+  /* #91: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+72 : casadi_zeros;
+  /* #92: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+72 : casadi_zeros;
+  /* #93: @1 = input[5][8] */
+  casadi_copy(arg[5] ? arg[5]+24 : 0, 3, w01);
+  /* #94: @6 = input[6][8] */
+  w06 = arg[6] ? arg[6][8] : 0;
+  /* #95: @7 = input[7][8] */
+  w07 = arg[7] ? arg[7][8] : 0;
+  /* #96: @8 = input[8][8] */
+  w08 = arg[8] ? arg[8][8] : 0;
+  /* #97: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+240 : casadi_zeros;
+  /* #98: @10 = input[10][8] */
+  wr10 = arg[10] ? arg[10]+240 : casadi_zeros;
+  /* #99: {@11, @27, @28} = vgt_p_cfc_step_euler(@0, @25, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w25;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w27;
+  res1[2]=w28;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
+  /* #100: output[0][8] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+48);
+  /* #101: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+81 : casadi_zeros;
+  /* #102: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+81 : casadi_zeros;
+  /* #103: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+81 : casadi_zeros;
+  /* #104: @1 = input[5][9] */
+  casadi_copy(arg[5] ? arg[5]+27 : 0, 3, w01);
+  /* #105: @6 = input[6][9] */
+  w06 = arg[6] ? arg[6][9] : 0;
+  /* #106: @7 = input[7][9] */
+  w07 = arg[7] ? arg[7][9] : 0;
+  /* #107: @8 = input[8][9] */
+  w08 = arg[8] ? arg[8][9] : 0;
+  /* #108: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+270 : casadi_zeros;
+  /* #109: @10 = input[10][9] */
+  wr10 = arg[10] ? arg[10]+270 : casadi_zeros;
+  /* #110: {@0, @29, @30} = vgt_p_cfc_step_euler(@11, @27, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w27;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w29;
+  res1[2]=w30;
+  if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
+  /* #111: output[0][9] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+54);
+  /* #112: output[1][0] = @12 */
+  casadi_copy(w12, 3, res[1]);
+  /* #113: output[1][1] = @5 */
+  if (res[1]) casadi_copy(w05, 3, res[1]+3);
+  /* #114: output[1][2] = @15 */
+  if (res[1]) casadi_copy(w15, 3, res[1]+6);
+  /* #115: output[1][3] = @17 */
+  if (res[1]) casadi_copy(w17, 3, res[1]+9);
+  /* #116: output[1][4] = @19 */
+  if (res[1]) casadi_copy(w19, 3, res[1]+12);
+  /* #117: output[1][5] = @21 */
+  if (res[1]) casadi_copy(w21, 3, res[1]+15);
+  /* #118: output[1][6] = @23 */
+  if (res[1]) casadi_copy(w23, 3, res[1]+18);
+  /* #119: output[1][7] = @25 */
+  if (res[1]) casadi_copy(w25, 3, res[1]+21);
+  /* #120: output[1][8] = @27 */
+  if (res[1]) casadi_copy(w27, 3, res[1]+24);
+  /* #121: output[1][9] = @29 */
+  if (res[1]) casadi_copy(w29, 3, res[1]+27);
+  /* #122: output[2][0] = @13 */
+  casadi_copy(w13, 3, res[2]);
+  /* #123: output[2][1] = @14 */
+  if (res[2]) casadi_copy(w14, 3, res[2]+3);
+  /* #124: output[2][2] = @16 */
+  if (res[2]) casadi_copy(w16, 3, res[2]+6);
+  /* #125: output[2][3] = @18 */
+  if (res[2]) casadi_copy(w18, 3, res[2]+9);
+  /* #126: output[2][4] = @20 */
+  if (res[2]) casadi_copy(w20, 3, res[2]+12);
+  /* #127: output[2][5] = @22 */
+  if (res[2]) casadi_copy(w22, 3, res[2]+15);
+  /* #128: output[2][6] = @24 */
+  if (res[2]) casadi_copy(w24, 3, res[2]+18);
+  /* #129: output[2][7] = @26 */
+  if (res[2]) casadi_copy(w26, 3, res[2]+21);
+  /* #130: output[2][8] = @28 */
+  if (res[2]) casadi_copy(w28, 3, res[2]+24);
+  /* #131: output[2][9] = @30 */
+  if (res[2]) casadi_copy(w30, 3, res[2]+27);
+  return 0;
+}
+
+/* vgt_p_cfc_step_euler_acc10_acc10:(x[6],qm[3],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],enc[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],qm_next[3x100],F[3x100]) */
+static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+338, *w01=w+344, *w11=w+347, *w12=w+407, *w13=w+437, *w14=w+467, *w15=w+497, *w16=w+527, *w17=w+557, *w18=w+587, *w19=w+617;
+  casadi_real *w20=w+647, *w21=w+677, *w22=w+707, *w23=w+737, *w24=w+767, *w25=w+797, *w26=w+827, *w27=w+857, *w28=w+887, *w29=w+917, *w30=w+947, *w31=w+977;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 60, res[0]);
+  /* #13: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #14: {NULL, @1} = horzsplit(@12) */
+  casadi_copy(w12+27, 3, w01);
+  /* #15: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+90 : casadi_zeros;
+  /* #16: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+90 : casadi_zeros;
+  /* #17: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+90 : casadi_zeros;
+  /* #18: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  /* #19: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+10 : casadi_zeros;
+  /* #20: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+10 : casadi_zeros;
+  /* #21: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+10 : casadi_zeros;
+  /* #22: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+300 : casadi_zeros;
+  /* #23: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+300 : casadi_zeros;
+  /* #24: {@11, @14, @15} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w14;
+  res1[2]=w15;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  /* #25: output[0][1] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+60);
+  /* #26: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #27: {NULL, @1} = horzsplit(@14) */
+  casadi_copy(w14+27, 3, w01);
+  /* #28: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
+  /* #29: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
+  /* #30: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
+  /* #31: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  /* #32: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+20 : casadi_zeros;
+  /* #33: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+20 : casadi_zeros;
+  /* #34: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+20 : casadi_zeros;
+  /* #35: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+600 : casadi_zeros;
+  /* #36: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+600 : casadi_zeros;
+  /* #37: {@11, @16, @17} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w16;
+  res1[2]=w17;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  /* #38: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+120);
+  /* #39: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #40: {NULL, @1} = horzsplit(@16) */
+  casadi_copy(w16+27, 3, w01);
+  /* #41: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+270 : casadi_zeros;
+  /* #42: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+270 : casadi_zeros;
+  /* #43: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+270 : casadi_zeros;
+  /* #44: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  /* #45: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+30 : casadi_zeros;
+  /* #46: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+30 : casadi_zeros;
+  /* #47: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+30 : casadi_zeros;
+  /* #48: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+900 : casadi_zeros;
+  /* #49: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+900 : casadi_zeros;
+  /* #50: {@11, @18, @19} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w18;
+  res1[2]=w19;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  /* #51: output[0][3] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+180);
+  /* #52: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #53: {NULL, @1} = horzsplit(@18) */
+  casadi_copy(w18+27, 3, w01);
+  /* #54: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+360 : casadi_zeros;
+  /* #55: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+360 : casadi_zeros;
+  /* #56: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+360 : casadi_zeros;
+  /* #57: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  /* #58: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+40 : casadi_zeros;
+  /* #59: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+40 : casadi_zeros;
+  /* #60: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+40 : casadi_zeros;
+  /* #61: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+1200 : casadi_zeros;
+  /* #62: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+1200 : casadi_zeros;
+  /* #63: {@11, @20, @21} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w20;
+  res1[2]=w21;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  /* #64: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+240);
+  /* #65: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #66: {NULL, @1} = horzsplit(@20) */
+  casadi_copy(w20+27, 3, w01);
+  /* #67: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+450 : casadi_zeros;
+  /* #68: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+450 : casadi_zeros;
+  /* #69: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+450 : casadi_zeros;
+  /* #70: @5 = input[5][5] */
+  wr05 = arg[5] ? arg[5]+150 : casadi_zeros;
+  /* #71: @6 = input[6][5] */
+  wr06 = arg[6] ? arg[6]+50 : casadi_zeros;
+  /* #72: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+50 : casadi_zeros;
+  /* #73: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+50 : casadi_zeros;
+  /* #74: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+1500 : casadi_zeros;
+  /* #75: @10 = input[10][5] */
+  wr10 = arg[10] ? arg[10]+1500 : casadi_zeros;
+  /* #76: {@11, @22, @23} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w22;
+  res1[2]=w23;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  /* #77: output[0][5] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+300);
+  /* #78: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #79: {NULL, @1} = horzsplit(@22) */
+  casadi_copy(w22+27, 3, w01);
+  /* #80: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+540 : casadi_zeros;
+  /* #81: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+540 : casadi_zeros;
+  /* #82: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+540 : casadi_zeros;
+  /* #83: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+180 : casadi_zeros;
+  /* #84: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+60 : casadi_zeros;
+  /* #85: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+60 : casadi_zeros;
+  /* #86: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+60 : casadi_zeros;
+  /* #87: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+1800 : casadi_zeros;
+  /* #88: @10 = input[10][6] */
+  wr10 = arg[10] ? arg[10]+1800 : casadi_zeros;
+  /* #89: {@11, @24, @25} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w24;
+  res1[2]=w25;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  /* #90: output[0][6] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+360);
+  /* #91: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #92: {NULL, @1} = horzsplit(@24) */
+  casadi_copy(w24+27, 3, w01);
+  /* #93: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+630 : casadi_zeros;
+  /* #94: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+630 : casadi_zeros;
+  /* #95: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+630 : casadi_zeros;
+  /* #96: @5 = input[5][7] */
+  wr05 = arg[5] ? arg[5]+210 : casadi_zeros;
+  /* #97: @6 = input[6][7] */
+  wr06 = arg[6] ? arg[6]+70 : casadi_zeros;
+  /* #98: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+70 : casadi_zeros;
+  /* #99: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+70 : casadi_zeros;
+  /* #100: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+2100 : casadi_zeros;
+  /* #101: @10 = input[10][7] */
+  wr10 = arg[10] ? arg[10]+2100 : casadi_zeros;
+  /* #102: {@11, @26, @27} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w26;
+  res1[2]=w27;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  /* #103: output[0][7] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+420);
+  /* #104: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #105: {NULL, @1} = horzsplit(@26) */
+  casadi_copy(w26+27, 3, w01);
+  /* #106: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+720 : casadi_zeros;
+  /* #107: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+720 : casadi_zeros;
+  /* #108: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+720 : casadi_zeros;
+  /* #109: @5 = input[5][8] */
+  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  /* #110: @6 = input[6][8] */
+  wr06 = arg[6] ? arg[6]+80 : casadi_zeros;
+  /* #111: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+80 : casadi_zeros;
+  /* #112: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+80 : casadi_zeros;
+  /* #113: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+2400 : casadi_zeros;
+  /* #114: @10 = input[10][8] */
+  wr10 = arg[10] ? arg[10]+2400 : casadi_zeros;
+  /* #115: {@11, @28, @29} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w28;
+  res1[2]=w29;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  /* #116: output[0][8] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+480);
+  /* #117: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #118: {NULL, @1} = horzsplit(@28) */
+  casadi_copy(w28+27, 3, w01);
+  /* #119: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+810 : casadi_zeros;
+  /* #120: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+810 : casadi_zeros;
+  /* #121: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+810 : casadi_zeros;
+  /* #122: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+270 : casadi_zeros;
+  /* #123: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+90 : casadi_zeros;
+  /* #124: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+90 : casadi_zeros;
+  /* #125: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+90 : casadi_zeros;
+  /* #126: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+2700 : casadi_zeros;
+  /* #127: @10 = input[10][9] */
+  wr10 = arg[10] ? arg[10]+2700 : casadi_zeros;
+  /* #128: {@11, @30, @31} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w30;
+  res1[2]=w31;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  /* #129: output[0][9] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+540);
+  /* #130: output[1][0] = @12 */
+  casadi_copy(w12, 30, res[1]);
+  /* #131: output[1][1] = @14 */
+  if (res[1]) casadi_copy(w14, 30, res[1]+30);
+  /* #132: output[1][2] = @16 */
+  if (res[1]) casadi_copy(w16, 30, res[1]+60);
+  /* #133: output[1][3] = @18 */
+  if (res[1]) casadi_copy(w18, 30, res[1]+90);
+  /* #134: output[1][4] = @20 */
+  if (res[1]) casadi_copy(w20, 30, res[1]+120);
+  /* #135: output[1][5] = @22 */
+  if (res[1]) casadi_copy(w22, 30, res[1]+150);
+  /* #136: output[1][6] = @24 */
+  if (res[1]) casadi_copy(w24, 30, res[1]+180);
+  /* #137: output[1][7] = @26 */
+  if (res[1]) casadi_copy(w26, 30, res[1]+210);
+  /* #138: output[1][8] = @28 */
+  if (res[1]) casadi_copy(w28, 30, res[1]+240);
+  /* #139: output[1][9] = @30 */
+  if (res[1]) casadi_copy(w30, 30, res[1]+270);
+  /* #140: output[2][0] = @13 */
+  casadi_copy(w13, 30, res[2]);
+  /* #141: output[2][1] = @15 */
+  if (res[2]) casadi_copy(w15, 30, res[2]+30);
+  /* #142: output[2][2] = @17 */
+  if (res[2]) casadi_copy(w17, 30, res[2]+60);
+  /* #143: output[2][3] = @19 */
+  if (res[2]) casadi_copy(w19, 30, res[2]+90);
+  /* #144: output[2][4] = @21 */
+  if (res[2]) casadi_copy(w21, 30, res[2]+120);
+  /* #145: output[2][5] = @23 */
+  if (res[2]) casadi_copy(w23, 30, res[2]+150);
+  /* #146: output[2][6] = @25 */
+  if (res[2]) casadi_copy(w25, 30, res[2]+180);
+  /* #147: output[2][7] = @27 */
+  if (res[2]) casadi_copy(w27, 30, res[2]+210);
+  /* #148: output[2][8] = @29 */
+  if (res[2]) casadi_copy(w29, 30, res[2]+240);
+  /* #149: output[2][9] = @31 */
+  if (res[2]) casadi_copy(w31, 30, res[2]+270);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_euler_acc: 500 steps of vgt_p_cfc_step_euler in one call (mapaccum): step k's
+ *     arguments in column (block) k, x the start state, x_next of step k the x of step k+1
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x1500    position gain matrix Kp [1/s^2]
+ *   Kv       3x1500    velocity gain matrix Kv [1/s]
+ *   Fd       3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt       1x500     time step [s]
+ *   enc      1x500     encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x500     true state after dt [m, m/s]
+ *   qm_next  3x500     this step's encoder reading (q when enc = 0) [m]
+ *   F        3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_euler for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_euler_acc:(x[6],qm[3],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],enc[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],qm_next[3x500],F[3x500]) */
+static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+1937, *w01=w+1943, *w11=w+1946, *w12=w+2546, *w13=w+2846, *w14=w+3146, *w15=w+3446, *w16=w+3746, *w17=w+4046, *w18=w+4346, *w19=w+4646;
+  casadi_real *w20=w+4946, *w21=w+5246;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 600, res[0]);
+  /* #13: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #14: {NULL, @1} = horzsplit(@12) */
+  casadi_copy(w12+297, 3, w01);
+  /* #15: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+900 : casadi_zeros;
+  /* #16: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+900 : casadi_zeros;
+  /* #17: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+900 : casadi_zeros;
+  /* #18: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  /* #19: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+100 : casadi_zeros;
+  /* #20: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+100 : casadi_zeros;
+  /* #21: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+100 : casadi_zeros;
+  /* #22: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+3000 : casadi_zeros;
+  /* #23: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+3000 : casadi_zeros;
+  /* #24: {@11, @14, @15} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w14;
+  res1[2]=w15;
+  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
+  /* #25: output[0][1] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+600);
+  /* #26: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #27: {NULL, @1} = horzsplit(@14) */
+  casadi_copy(w14+297, 3, w01);
+  /* #28: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
+  /* #29: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
+  /* #30: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
+  /* #31: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  /* #32: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+200 : casadi_zeros;
+  /* #33: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+200 : casadi_zeros;
+  /* #34: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+200 : casadi_zeros;
+  /* #35: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+6000 : casadi_zeros;
+  /* #36: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+6000 : casadi_zeros;
+  /* #37: {@11, @16, @17} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w16;
+  res1[2]=w17;
+  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
+  /* #38: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+1200);
+  /* #39: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #40: {NULL, @1} = horzsplit(@16) */
+  casadi_copy(w16+297, 3, w01);
+  /* #41: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+2700 : casadi_zeros;
+  /* #42: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+2700 : casadi_zeros;
+  /* #43: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+2700 : casadi_zeros;
+  /* #44: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  /* #45: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+300 : casadi_zeros;
+  /* #46: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+300 : casadi_zeros;
+  /* #47: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+300 : casadi_zeros;
+  /* #48: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+9000 : casadi_zeros;
+  /* #49: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+9000 : casadi_zeros;
+  /* #50: {@11, @18, @19} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w18;
+  res1[2]=w19;
+  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
+  /* #51: output[0][3] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+1800);
+  /* #52: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #53: {NULL, @1} = horzsplit(@18) */
+  casadi_copy(w18+297, 3, w01);
+  /* #54: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+3600 : casadi_zeros;
+  /* #55: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+3600 : casadi_zeros;
+  /* #56: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+3600 : casadi_zeros;
+  /* #57: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  /* #58: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+400 : casadi_zeros;
+  /* #59: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+400 : casadi_zeros;
+  /* #60: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+400 : casadi_zeros;
+  /* #61: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+12000 : casadi_zeros;
+  /* #62: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+12000 : casadi_zeros;
+  /* #63: {@11, @20, @21} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w20;
+  res1[2]=w21;
+  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
+  /* #64: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+2400);
+  /* #65: output[1][0] = @12 */
+  casadi_copy(w12, 300, res[1]);
+  /* #66: output[1][1] = @14 */
+  if (res[1]) casadi_copy(w14, 300, res[1]+300);
+  /* #67: output[1][2] = @16 */
+  if (res[1]) casadi_copy(w16, 300, res[1]+600);
+  /* #68: output[1][3] = @18 */
+  if (res[1]) casadi_copy(w18, 300, res[1]+900);
+  /* #69: output[1][4] = @20 */
+  if (res[1]) casadi_copy(w20, 300, res[1]+1200);
+  /* #70: output[2][0] = @13 */
+  casadi_copy(w13, 300, res[2]);
+  /* #71: output[2][1] = @15 */
+  if (res[2]) casadi_copy(w15, 300, res[2]+300);
+  /* #72: output[2][2] = @17 */
+  if (res[2]) casadi_copy(w17, 300, res[2]+600);
+  /* #73: output[2][3] = @19 */
+  if (res[2]) casadi_copy(w19, 300, res[2]+900);
+  /* #74: output[2][4] = @21 */
+  if (res[2]) casadi_copy(w21, 300, res[2]+1200);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f162(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_acc_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_acc_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_acc_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_euler_acc_n_in(void) { return 11;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_euler_acc_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_euler_acc_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_euler_acc_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "qm";
+    case 2: return "ref";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "enc";
+    case 8: return "F_max";
+    case 9: return "p_ctrl";
+    case 10: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_euler_acc_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "qm_next";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_euler_acc_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s16;
+    case 3: return casadi_s17;
+    case 4: return casadi_s17;
+    case 5: return casadi_s18;
+    case 6: return casadi_s19;
+    case 7: return casadi_s19;
+    case 8: return casadi_s19;
+    case 9: return casadi_s24;
+    case 10: return casadi_s24;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_euler_acc_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s20;
+    case 1: return casadi_s18;
+    case 2: return casadi_s18;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 44;
+  if (sz_res) *sz_res = 12;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 5546;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 44*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 5546*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_p_cfc_step_semi_implicit_acc10:(x[6],qm[3],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],enc[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],qm_next[3x10],F[3x10]) */
+static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+174, *w01=w+180, *w05=w+183, w06, w07, w08, *w11=w+186, *w12=w+192, *w13=w+195, *w14=w+198, *w15=w+201;
+  casadi_real *w16=w+204, *w17=w+207, *w18=w+210, *w19=w+213, *w20=w+216, *w21=w+219, *w22=w+222, *w23=w+225, *w24=w+228, *w25=w+231, *w26=w+234, *w27=w+237;
+  casadi_real *w28=w+240, *w29=w+243, *w30=w+246;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  casadi_copy(arg[5], 3, w05);
+  /* #6: @6 = input[6][0] */
+  w06 = arg[6] ? arg[6][0] : 0;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = input[8][0] */
+  w08 = arg[8] ? arg[8][0] : 0;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_semi_implicit(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 6, res[0]);
+  /* #13: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+9 : casadi_zeros;
+  /* #14: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+9 : casadi_zeros;
+  /* #15: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+9 : casadi_zeros;
+  /* #16: @1 = input[5][1] */
+  casadi_copy(arg[5] ? arg[5]+3 : 0, 3, w01);
+  /* #17: @6 = input[6][1] */
+  w06 = arg[6] ? arg[6][1] : 0;
+  /* #18: @7 = input[7][1] */
+  w07 = arg[7] ? arg[7][1] : 0;
+  /* #19: @8 = input[8][1] */
+  w08 = arg[8] ? arg[8][1] : 0;
+  /* #20: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+30 : casadi_zeros;
+  /* #21: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+30 : casadi_zeros;
+  /* #22: {@0, @5, @14} = vgt_p_cfc_step_semi_implicit(@11, @12, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w12;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w05;
+  res1[2]=w14;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+6);
+  /* #24: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+18 : casadi_zeros;
+  /* #25: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+18 : casadi_zeros;
+  /* #26: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+18 : casadi_zeros;
+  /* #27: @1 = input[5][2] */
+  casadi_copy(arg[5] ? arg[5]+6 : 0, 3, w01);
+  /* #28: @6 = input[6][2] */
+  w06 = arg[6] ? arg[6][2] : 0;
+  /* #29: @7 = input[7][2] */
+  w07 = arg[7] ? arg[7][2] : 0;
+  /* #30: @8 = input[8][2] */
+  w08 = arg[8] ? arg[8][2] : 0;
+  /* #31: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+60 : casadi_zeros;
+  /* #32: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+60 : casadi_zeros;
+  /* #33: {@11, @15, @16} = vgt_p_cfc_step_semi_implicit(@0, @5, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w05;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w15;
+  res1[2]=w16;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  /* #34: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+12);
+  /* #35: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+27 : casadi_zeros;
+  /* #36: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+27 : casadi_zeros;
+  /* #37: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+27 : casadi_zeros;
+  /* #38: @1 = input[5][3] */
+  casadi_copy(arg[5] ? arg[5]+9 : 0, 3, w01);
+  /* #39: @6 = input[6][3] */
+  w06 = arg[6] ? arg[6][3] : 0;
+  /* #40: @7 = input[7][3] */
+  w07 = arg[7] ? arg[7][3] : 0;
+  /* #41: @8 = input[8][3] */
+  w08 = arg[8] ? arg[8][3] : 0;
+  /* #42: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+90 : casadi_zeros;
+  /* #43: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+90 : casadi_zeros;
+  /* #44: {@0, @17, @18} = vgt_p_cfc_step_semi_implicit(@11, @15, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w15;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w17;
+  res1[2]=w18;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  /* #45: output[0][3] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+18);
+  /* #46: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+36 : casadi_zeros;
+  /* #47: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+36 : casadi_zeros;
+  /* #48: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+36 : casadi_zeros;
+  /* #49: @1 = input[5][4] */
+  casadi_copy(arg[5] ? arg[5]+12 : 0, 3, w01);
+  /* #50: @6 = input[6][4] */
+  w06 = arg[6] ? arg[6][4] : 0;
+  /* #51: @7 = input[7][4] */
+  w07 = arg[7] ? arg[7][4] : 0;
+  /* #52: @8 = input[8][4] */
+  w08 = arg[8] ? arg[8][4] : 0;
+  /* #53: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+120 : casadi_zeros;
+  /* #54: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+120 : casadi_zeros;
+  /* #55: {@11, @19, @20} = vgt_p_cfc_step_semi_implicit(@0, @17, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w17;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  /* #56: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+24);
+  /* #57: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+45 : casadi_zeros;
+  /* #58: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+45 : casadi_zeros;
+  /* #59: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+45 : casadi_zeros;
+  /* #60: @1 = input[5][5] */
+  casadi_copy(arg[5] ? arg[5]+15 : 0, 3, w01);
+  /* #61: @6 = input[6][5] */
+  w06 = arg[6] ? arg[6][5] : 0;
+  /* #62: @7 = input[7][5] */
+  w07 = arg[7] ? arg[7][5] : 0;
+  /* #63: @8 = input[8][5] */
+  w08 = arg[8] ? arg[8][5] : 0;
+  /* #64: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+150 : casadi_zeros;
+  /* #65: @10 = input[10][5] */
+  wr10 = arg[10] ? arg[10]+150 : casadi_zeros;
+  /* #66: {@0, @21, @22} = vgt_p_cfc_step_semi_implicit(@11, @19, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w19;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w21;
+  res1[2]=w22;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  /* #67: output[0][5] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+30);
+  /* #68: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+54 : casadi_zeros;
+  /* #69: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+54 : casadi_zeros;
+  /* #70: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+54 : casadi_zeros;
+  /* #71: @1 = input[5][6] */
+  casadi_copy(arg[5] ? arg[5]+18 : 0, 3, w01);
+  /* #72: @6 = input[6][6] */
+  w06 = arg[6] ? arg[6][6] : 0;
+  /* #73: @7 = input[7][6] */
+  w07 = arg[7] ? arg[7][6] : 0;
+  /* #74: @8 = input[8][6] */
+  w08 = arg[8] ? arg[8][6] : 0;
+  /* #75: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+180 : casadi_zeros;
+  /* #76: @10 = input[10][6] */
+  wr10 = arg[10] ? arg[10]+180 : casadi_zeros;
+  /* #77: {@11, @23, @24} = vgt_p_cfc_step_semi_implicit(@0, @21, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w21;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w23;
+  res1[2]=w24;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  /* #78: output[0][6] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+36);
+  /* #79: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+63 : casadi_zeros;
+  /* #80: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+63 : casadi_zeros;
+  /* #81: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+63 : casadi_zeros;
+  /* #82: @1 = input[5][7] */
+  casadi_copy(arg[5] ? arg[5]+21 : 0, 3, w01);
+  /* #83: @6 = input[6][7] */
+  w06 = arg[6] ? arg[6][7] : 0;
+  /* #84: @7 = input[7][7] */
+  w07 = arg[7] ? arg[7][7] : 0;
+  /* #85: @8 = input[8][7] */
+  w08 = arg[8] ? arg[8][7] : 0;
+  /* #86: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+210 : casadi_zeros;
+  /* #87: @10 = input[10][7] */
+  wr10 = arg[10] ? arg[10]+210 : casadi_zeros;
+  /* #88: {@0, @25, @26} = vgt_p_cfc_step_semi_implicit(@11, @23, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w23;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w25;
+  res1[2]=w26;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  /* #89: output[0][7] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+42);
+  /* #90: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+72 : casadi_zeros;
+  /* #91: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+72 : casadi_zeros;
+  /* #92: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+72 : casadi_zeros;
+  /* #93: @1 = input[5][8] */
+  casadi_copy(arg[5] ? arg[5]+24 : 0, 3, w01);
+  /* #94: @6 = input[6][8] */
+  w06 = arg[6] ? arg[6][8] : 0;
+  /* #95: @7 = input[7][8] */
+  w07 = arg[7] ? arg[7][8] : 0;
+  /* #96: @8 = input[8][8] */
+  w08 = arg[8] ? arg[8][8] : 0;
+  /* #97: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+240 : casadi_zeros;
+  /* #98: @10 = input[10][8] */
+  wr10 = arg[10] ? arg[10]+240 : casadi_zeros;
+  /* #99: {@11, @27, @28} = vgt_p_cfc_step_semi_implicit(@0, @25, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w25;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w27;
+  res1[2]=w28;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  /* #100: output[0][8] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+48);
+  /* #101: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+81 : casadi_zeros;
+  /* #102: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+81 : casadi_zeros;
+  /* #103: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+81 : casadi_zeros;
+  /* #104: @1 = input[5][9] */
+  casadi_copy(arg[5] ? arg[5]+27 : 0, 3, w01);
+  /* #105: @6 = input[6][9] */
+  w06 = arg[6] ? arg[6][9] : 0;
+  /* #106: @7 = input[7][9] */
+  w07 = arg[7] ? arg[7][9] : 0;
+  /* #107: @8 = input[8][9] */
+  w08 = arg[8] ? arg[8][9] : 0;
+  /* #108: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+270 : casadi_zeros;
+  /* #109: @10 = input[10][9] */
+  wr10 = arg[10] ? arg[10]+270 : casadi_zeros;
+  /* #110: {@0, @29, @30} = vgt_p_cfc_step_semi_implicit(@11, @27, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w27;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w29;
+  res1[2]=w30;
+  if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+  /* #111: output[0][9] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+54);
+  /* #112: output[1][0] = @12 */
+  casadi_copy(w12, 3, res[1]);
+  /* #113: output[1][1] = @5 */
+  if (res[1]) casadi_copy(w05, 3, res[1]+3);
+  /* #114: output[1][2] = @15 */
+  if (res[1]) casadi_copy(w15, 3, res[1]+6);
+  /* #115: output[1][3] = @17 */
+  if (res[1]) casadi_copy(w17, 3, res[1]+9);
+  /* #116: output[1][4] = @19 */
+  if (res[1]) casadi_copy(w19, 3, res[1]+12);
+  /* #117: output[1][5] = @21 */
+  if (res[1]) casadi_copy(w21, 3, res[1]+15);
+  /* #118: output[1][6] = @23 */
+  if (res[1]) casadi_copy(w23, 3, res[1]+18);
+  /* #119: output[1][7] = @25 */
+  if (res[1]) casadi_copy(w25, 3, res[1]+21);
+  /* #120: output[1][8] = @27 */
+  if (res[1]) casadi_copy(w27, 3, res[1]+24);
+  /* #121: output[1][9] = @29 */
+  if (res[1]) casadi_copy(w29, 3, res[1]+27);
+  /* #122: output[2][0] = @13 */
+  casadi_copy(w13, 3, res[2]);
+  /* #123: output[2][1] = @14 */
+  if (res[2]) casadi_copy(w14, 3, res[2]+3);
+  /* #124: output[2][2] = @16 */
+  if (res[2]) casadi_copy(w16, 3, res[2]+6);
+  /* #125: output[2][3] = @18 */
+  if (res[2]) casadi_copy(w18, 3, res[2]+9);
+  /* #126: output[2][4] = @20 */
+  if (res[2]) casadi_copy(w20, 3, res[2]+12);
+  /* #127: output[2][5] = @22 */
+  if (res[2]) casadi_copy(w22, 3, res[2]+15);
+  /* #128: output[2][6] = @24 */
+  if (res[2]) casadi_copy(w24, 3, res[2]+18);
+  /* #129: output[2][7] = @26 */
+  if (res[2]) casadi_copy(w26, 3, res[2]+21);
+  /* #130: output[2][8] = @28 */
+  if (res[2]) casadi_copy(w28, 3, res[2]+24);
+  /* #131: output[2][9] = @30 */
+  if (res[2]) casadi_copy(w30, 3, res[2]+27);
+  return 0;
+}
+
+/* vgt_p_cfc_step_semi_implicit_acc10_acc10:(x[6],qm[3],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],enc[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],qm_next[3x100],F[3x100]) */
+static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+339, *w01=w+345, *w11=w+348, *w12=w+408, *w13=w+438, *w14=w+468, *w15=w+498, *w16=w+528, *w17=w+558, *w18=w+588, *w19=w+618;
+  casadi_real *w20=w+648, *w21=w+678, *w22=w+708, *w23=w+738, *w24=w+768, *w25=w+798, *w26=w+828, *w27=w+858, *w28=w+888, *w29=w+918, *w30=w+948, *w31=w+978;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 60, res[0]);
+  /* #13: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #14: {NULL, @1} = horzsplit(@12) */
+  casadi_copy(w12+27, 3, w01);
+  /* #15: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+90 : casadi_zeros;
+  /* #16: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+90 : casadi_zeros;
+  /* #17: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+90 : casadi_zeros;
+  /* #18: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  /* #19: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+10 : casadi_zeros;
+  /* #20: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+10 : casadi_zeros;
+  /* #21: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+10 : casadi_zeros;
+  /* #22: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+300 : casadi_zeros;
+  /* #23: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+300 : casadi_zeros;
+  /* #24: {@11, @14, @15} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w14;
+  res1[2]=w15;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  /* #25: output[0][1] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+60);
+  /* #26: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #27: {NULL, @1} = horzsplit(@14) */
+  casadi_copy(w14+27, 3, w01);
+  /* #28: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
+  /* #29: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
+  /* #30: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
+  /* #31: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  /* #32: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+20 : casadi_zeros;
+  /* #33: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+20 : casadi_zeros;
+  /* #34: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+20 : casadi_zeros;
+  /* #35: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+600 : casadi_zeros;
+  /* #36: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+600 : casadi_zeros;
+  /* #37: {@11, @16, @17} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w16;
+  res1[2]=w17;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  /* #38: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+120);
+  /* #39: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #40: {NULL, @1} = horzsplit(@16) */
+  casadi_copy(w16+27, 3, w01);
+  /* #41: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+270 : casadi_zeros;
+  /* #42: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+270 : casadi_zeros;
+  /* #43: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+270 : casadi_zeros;
+  /* #44: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  /* #45: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+30 : casadi_zeros;
+  /* #46: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+30 : casadi_zeros;
+  /* #47: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+30 : casadi_zeros;
+  /* #48: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+900 : casadi_zeros;
+  /* #49: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+900 : casadi_zeros;
+  /* #50: {@11, @18, @19} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w18;
+  res1[2]=w19;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  /* #51: output[0][3] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+180);
+  /* #52: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #53: {NULL, @1} = horzsplit(@18) */
+  casadi_copy(w18+27, 3, w01);
+  /* #54: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+360 : casadi_zeros;
+  /* #55: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+360 : casadi_zeros;
+  /* #56: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+360 : casadi_zeros;
+  /* #57: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  /* #58: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+40 : casadi_zeros;
+  /* #59: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+40 : casadi_zeros;
+  /* #60: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+40 : casadi_zeros;
+  /* #61: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+1200 : casadi_zeros;
+  /* #62: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+1200 : casadi_zeros;
+  /* #63: {@11, @20, @21} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w20;
+  res1[2]=w21;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  /* #64: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+240);
+  /* #65: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #66: {NULL, @1} = horzsplit(@20) */
+  casadi_copy(w20+27, 3, w01);
+  /* #67: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+450 : casadi_zeros;
+  /* #68: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+450 : casadi_zeros;
+  /* #69: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+450 : casadi_zeros;
+  /* #70: @5 = input[5][5] */
+  wr05 = arg[5] ? arg[5]+150 : casadi_zeros;
+  /* #71: @6 = input[6][5] */
+  wr06 = arg[6] ? arg[6]+50 : casadi_zeros;
+  /* #72: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+50 : casadi_zeros;
+  /* #73: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+50 : casadi_zeros;
+  /* #74: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+1500 : casadi_zeros;
+  /* #75: @10 = input[10][5] */
+  wr10 = arg[10] ? arg[10]+1500 : casadi_zeros;
+  /* #76: {@11, @22, @23} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w22;
+  res1[2]=w23;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  /* #77: output[0][5] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+300);
+  /* #78: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #79: {NULL, @1} = horzsplit(@22) */
+  casadi_copy(w22+27, 3, w01);
+  /* #80: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+540 : casadi_zeros;
+  /* #81: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+540 : casadi_zeros;
+  /* #82: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+540 : casadi_zeros;
+  /* #83: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+180 : casadi_zeros;
+  /* #84: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+60 : casadi_zeros;
+  /* #85: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+60 : casadi_zeros;
+  /* #86: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+60 : casadi_zeros;
+  /* #87: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+1800 : casadi_zeros;
+  /* #88: @10 = input[10][6] */
+  wr10 = arg[10] ? arg[10]+1800 : casadi_zeros;
+  /* #89: {@11, @24, @25} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w24;
+  res1[2]=w25;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  /* #90: output[0][6] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+360);
+  /* #91: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #92: {NULL, @1} = horzsplit(@24) */
+  casadi_copy(w24+27, 3, w01);
+  /* #93: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+630 : casadi_zeros;
+  /* #94: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+630 : casadi_zeros;
+  /* #95: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+630 : casadi_zeros;
+  /* #96: @5 = input[5][7] */
+  wr05 = arg[5] ? arg[5]+210 : casadi_zeros;
+  /* #97: @6 = input[6][7] */
+  wr06 = arg[6] ? arg[6]+70 : casadi_zeros;
+  /* #98: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+70 : casadi_zeros;
+  /* #99: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+70 : casadi_zeros;
+  /* #100: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+2100 : casadi_zeros;
+  /* #101: @10 = input[10][7] */
+  wr10 = arg[10] ? arg[10]+2100 : casadi_zeros;
+  /* #102: {@11, @26, @27} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w26;
+  res1[2]=w27;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  /* #103: output[0][7] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+420);
+  /* #104: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #105: {NULL, @1} = horzsplit(@26) */
+  casadi_copy(w26+27, 3, w01);
+  /* #106: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+720 : casadi_zeros;
+  /* #107: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+720 : casadi_zeros;
+  /* #108: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+720 : casadi_zeros;
+  /* #109: @5 = input[5][8] */
+  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  /* #110: @6 = input[6][8] */
+  wr06 = arg[6] ? arg[6]+80 : casadi_zeros;
+  /* #111: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+80 : casadi_zeros;
+  /* #112: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+80 : casadi_zeros;
+  /* #113: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+2400 : casadi_zeros;
+  /* #114: @10 = input[10][8] */
+  wr10 = arg[10] ? arg[10]+2400 : casadi_zeros;
+  /* #115: {@11, @28, @29} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w28;
+  res1[2]=w29;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  /* #116: output[0][8] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+480);
+  /* #117: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #118: {NULL, @1} = horzsplit(@28) */
+  casadi_copy(w28+27, 3, w01);
+  /* #119: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+810 : casadi_zeros;
+  /* #120: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+810 : casadi_zeros;
+  /* #121: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+810 : casadi_zeros;
+  /* #122: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+270 : casadi_zeros;
+  /* #123: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+90 : casadi_zeros;
+  /* #124: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+90 : casadi_zeros;
+  /* #125: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+90 : casadi_zeros;
+  /* #126: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+2700 : casadi_zeros;
+  /* #127: @10 = input[10][9] */
+  wr10 = arg[10] ? arg[10]+2700 : casadi_zeros;
+  /* #128: {@11, @30, @31} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w30;
+  res1[2]=w31;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  /* #129: output[0][9] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+540);
+  /* #130: output[1][0] = @12 */
+  casadi_copy(w12, 30, res[1]);
+  /* #131: output[1][1] = @14 */
+  if (res[1]) casadi_copy(w14, 30, res[1]+30);
+  /* #132: output[1][2] = @16 */
+  if (res[1]) casadi_copy(w16, 30, res[1]+60);
+  /* #133: output[1][3] = @18 */
+  if (res[1]) casadi_copy(w18, 30, res[1]+90);
+  /* #134: output[1][4] = @20 */
+  if (res[1]) casadi_copy(w20, 30, res[1]+120);
+  /* #135: output[1][5] = @22 */
+  if (res[1]) casadi_copy(w22, 30, res[1]+150);
+  /* #136: output[1][6] = @24 */
+  if (res[1]) casadi_copy(w24, 30, res[1]+180);
+  /* #137: output[1][7] = @26 */
+  if (res[1]) casadi_copy(w26, 30, res[1]+210);
+  /* #138: output[1][8] = @28 */
+  if (res[1]) casadi_copy(w28, 30, res[1]+240);
+  /* #139: output[1][9] = @30 */
+  if (res[1]) casadi_copy(w30, 30, res[1]+270);
+  /* #140: output[2][0] = @13 */
+  casadi_copy(w13, 30, res[2]);
+  /* #141: output[2][1] = @15 */
+  if (res[2]) casadi_copy(w15, 30, res[2]+30);
+  /* #142: output[2][2] = @17 */
+  if (res[2]) casadi_copy(w17, 30, res[2]+60);
+  /* #143: output[2][3] = @19 */
+  if (res[2]) casadi_copy(w19, 30, res[2]+90);
+  /* #144: output[2][4] = @21 */
+  if (res[2]) casadi_copy(w21, 30, res[2]+120);
+  /* #145: output[2][5] = @23 */
+  if (res[2]) casadi_copy(w23, 30, res[2]+150);
+  /* #146: output[2][6] = @25 */
+  if (res[2]) casadi_copy(w25, 30, res[2]+180);
+  /* #147: output[2][7] = @27 */
+  if (res[2]) casadi_copy(w27, 30, res[2]+210);
+  /* #148: output[2][8] = @29 */
+  if (res[2]) casadi_copy(w29, 30, res[2]+240);
+  /* #149: output[2][9] = @31 */
+  if (res[2]) casadi_copy(w31, 30, res[2]+270);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_semi_implicit_acc: 500 steps of vgt_p_cfc_step_semi_implicit in one call
+ *     (mapaccum): step k's arguments in column (block) k, x the start state, x_next of step k the
+ *     x of step k+1
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x1500    position gain matrix Kp [1/s^2]
+ *   Kv       3x1500    velocity gain matrix Kv [1/s]
+ *   Fd       3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt       1x500     time step [s]
+ *   enc      1x500     encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x500     true state after dt [m, m/s]
+ *   qm_next  3x500     this step's encoder reading (q when enc = 0) [m]
+ *   F        3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_semi_implicit for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_semi_implicit_acc:(x[6],qm[3],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],enc[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],qm_next[3x500],F[3x500]) */
+static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+1938, *w01=w+1944, *w11=w+1947, *w12=w+2547, *w13=w+2847, *w14=w+3147, *w15=w+3447, *w16=w+3747, *w17=w+4047, *w18=w+4347, *w19=w+4647;
+  casadi_real *w20=w+4947, *w21=w+5247;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f166(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 600, res[0]);
+  /* #13: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #14: {NULL, @1} = horzsplit(@12) */
+  casadi_copy(w12+297, 3, w01);
+  /* #15: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+900 : casadi_zeros;
+  /* #16: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+900 : casadi_zeros;
+  /* #17: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+900 : casadi_zeros;
+  /* #18: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  /* #19: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+100 : casadi_zeros;
+  /* #20: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+100 : casadi_zeros;
+  /* #21: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+100 : casadi_zeros;
+  /* #22: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+3000 : casadi_zeros;
+  /* #23: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+3000 : casadi_zeros;
+  /* #24: {@11, @14, @15} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w14;
+  res1[2]=w15;
+  if (casadi_f166(arg1, res1, iw, w, 0)) return 1;
+  /* #25: output[0][1] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+600);
+  /* #26: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #27: {NULL, @1} = horzsplit(@14) */
+  casadi_copy(w14+297, 3, w01);
+  /* #28: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
+  /* #29: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
+  /* #30: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
+  /* #31: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  /* #32: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+200 : casadi_zeros;
+  /* #33: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+200 : casadi_zeros;
+  /* #34: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+200 : casadi_zeros;
+  /* #35: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+6000 : casadi_zeros;
+  /* #36: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+6000 : casadi_zeros;
+  /* #37: {@11, @16, @17} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w16;
+  res1[2]=w17;
+  if (casadi_f166(arg1, res1, iw, w, 0)) return 1;
+  /* #38: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+1200);
+  /* #39: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #40: {NULL, @1} = horzsplit(@16) */
+  casadi_copy(w16+297, 3, w01);
+  /* #41: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+2700 : casadi_zeros;
+  /* #42: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+2700 : casadi_zeros;
+  /* #43: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+2700 : casadi_zeros;
+  /* #44: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  /* #45: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+300 : casadi_zeros;
+  /* #46: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+300 : casadi_zeros;
+  /* #47: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+300 : casadi_zeros;
+  /* #48: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+9000 : casadi_zeros;
+  /* #49: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+9000 : casadi_zeros;
+  /* #50: {@11, @18, @19} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w18;
+  res1[2]=w19;
+  if (casadi_f166(arg1, res1, iw, w, 0)) return 1;
+  /* #51: output[0][3] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+1800);
+  /* #52: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #53: {NULL, @1} = horzsplit(@18) */
+  casadi_copy(w18+297, 3, w01);
+  /* #54: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+3600 : casadi_zeros;
+  /* #55: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+3600 : casadi_zeros;
+  /* #56: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+3600 : casadi_zeros;
+  /* #57: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  /* #58: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+400 : casadi_zeros;
+  /* #59: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+400 : casadi_zeros;
+  /* #60: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+400 : casadi_zeros;
+  /* #61: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+12000 : casadi_zeros;
+  /* #62: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+12000 : casadi_zeros;
+  /* #63: {@11, @20, @21} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w20;
+  res1[2]=w21;
+  if (casadi_f166(arg1, res1, iw, w, 0)) return 1;
+  /* #64: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+2400);
+  /* #65: output[1][0] = @12 */
+  casadi_copy(w12, 300, res[1]);
+  /* #66: output[1][1] = @14 */
+  if (res[1]) casadi_copy(w14, 300, res[1]+300);
+  /* #67: output[1][2] = @16 */
+  if (res[1]) casadi_copy(w16, 300, res[1]+600);
+  /* #68: output[1][3] = @18 */
+  if (res[1]) casadi_copy(w18, 300, res[1]+900);
+  /* #69: output[1][4] = @20 */
+  if (res[1]) casadi_copy(w20, 300, res[1]+1200);
+  /* #70: output[2][0] = @13 */
+  casadi_copy(w13, 300, res[2]);
+  /* #71: output[2][1] = @15 */
+  if (res[2]) casadi_copy(w15, 300, res[2]+300);
+  /* #72: output[2][2] = @17 */
+  if (res[2]) casadi_copy(w17, 300, res[2]+600);
+  /* #73: output[2][3] = @19 */
+  if (res[2]) casadi_copy(w19, 300, res[2]+900);
+  /* #74: output[2][4] = @21 */
+  if (res[2]) casadi_copy(w21, 300, res[2]+1200);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f165(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_acc_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_acc_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_acc_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_semi_implicit_acc_n_in(void) { return 11;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_semi_implicit_acc_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_semi_implicit_acc_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_semi_implicit_acc_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "qm";
+    case 2: return "ref";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "enc";
+    case 8: return "F_max";
+    case 9: return "p_ctrl";
+    case 10: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_semi_implicit_acc_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "qm_next";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_semi_implicit_acc_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s16;
+    case 3: return casadi_s17;
+    case 4: return casadi_s17;
+    case 5: return casadi_s18;
+    case 6: return casadi_s19;
+    case 7: return casadi_s19;
+    case 8: return casadi_s19;
+    case 9: return casadi_s24;
+    case 10: return casadi_s24;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_semi_implicit_acc_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s20;
+    case 1: return casadi_s18;
+    case 2: return casadi_s18;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 44;
+  if (sz_res) *sz_res = 12;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 5547;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 44*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 5547*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_p_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],F[3x10]) */
+static int casadi_f170(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w00=w+254, *w05=w+260, w06, w07, *w10=w+263, *w11=w+269, *w12=w+272, *w13=w+275, *w14=w+278, *w15=w+281, *w16=w+284;
+  casadi_real *w17=w+287, *w18=w+290, *w19=w+293, *w20=w+296;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr08, *wr09;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  casadi_copy(arg[5], 3, w05);
+  /* #6: @6 = input[6][0] */
+  w06 = arg[6] ? arg[6][0] : 0;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: {@10, @11} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w11;
+  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 6, res[0]);
+  /* #12: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+9 : casadi_zeros;
+  /* #13: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+9 : casadi_zeros;
+  /* #14: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+9 : casadi_zeros;
+  /* #15: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+9 : casadi_zeros;
+  /* #16: @5 = input[5][1] */
+  casadi_copy(arg[5] ? arg[5]+3 : 0, 3, w05);
+  /* #17: @6 = input[6][1] */
+  w06 = arg[6] ? arg[6][1] : 0;
+  /* #18: @7 = input[7][1] */
+  w07 = arg[7] ? arg[7][1] : 0;
+  /* #19: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+30 : casadi_zeros;
+  /* #20: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+30 : casadi_zeros;
+  /* #21: {@0, @12} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w12;
+  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  /* #22: output[0][1] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+6);
+  /* #23: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+18 : casadi_zeros;
+  /* #24: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+18 : casadi_zeros;
+  /* #25: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+18 : casadi_zeros;
+  /* #26: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+18 : casadi_zeros;
+  /* #27: @5 = input[5][2] */
+  casadi_copy(arg[5] ? arg[5]+6 : 0, 3, w05);
+  /* #28: @6 = input[6][2] */
+  w06 = arg[6] ? arg[6][2] : 0;
+  /* #29: @7 = input[7][2] */
+  w07 = arg[7] ? arg[7][2] : 0;
+  /* #30: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+60 : casadi_zeros;
+  /* #31: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+60 : casadi_zeros;
+  /* #32: {@10, @13} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w13;
+  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  /* #33: output[0][2] = @10 */
+  if (res[0]) casadi_copy(w10, 6, res[0]+12);
+  /* #34: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+27 : casadi_zeros;
+  /* #35: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+27 : casadi_zeros;
+  /* #36: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+27 : casadi_zeros;
+  /* #37: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+27 : casadi_zeros;
+  /* #38: @5 = input[5][3] */
+  casadi_copy(arg[5] ? arg[5]+9 : 0, 3, w05);
+  /* #39: @6 = input[6][3] */
+  w06 = arg[6] ? arg[6][3] : 0;
+  /* #40: @7 = input[7][3] */
+  w07 = arg[7] ? arg[7][3] : 0;
+  /* #41: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+90 : casadi_zeros;
+  /* #42: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+90 : casadi_zeros;
+  /* #43: {@0, @14} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w14;
+  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  /* #44: output[0][3] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+18);
+  /* #45: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+36 : casadi_zeros;
+  /* #46: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+36 : casadi_zeros;
+  /* #47: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+36 : casadi_zeros;
+  /* #48: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+36 : casadi_zeros;
+  /* #49: @5 = input[5][4] */
+  casadi_copy(arg[5] ? arg[5]+12 : 0, 3, w05);
+  /* #50: @6 = input[6][4] */
+  w06 = arg[6] ? arg[6][4] : 0;
+  /* #51: @7 = input[7][4] */
+  w07 = arg[7] ? arg[7][4] : 0;
+  /* #52: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+120 : casadi_zeros;
+  /* #53: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+120 : casadi_zeros;
+  /* #54: {@10, @15} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w15;
+  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  /* #55: output[0][4] = @10 */
+  if (res[0]) casadi_copy(w10, 6, res[0]+24);
+  /* #56: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+45 : casadi_zeros;
+  /* #57: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+45 : casadi_zeros;
+  /* #58: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+45 : casadi_zeros;
+  /* #59: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+45 : casadi_zeros;
+  /* #60: @5 = input[5][5] */
+  casadi_copy(arg[5] ? arg[5]+15 : 0, 3, w05);
+  /* #61: @6 = input[6][5] */
+  w06 = arg[6] ? arg[6][5] : 0;
+  /* #62: @7 = input[7][5] */
+  w07 = arg[7] ? arg[7][5] : 0;
+  /* #63: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+150 : casadi_zeros;
+  /* #64: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+150 : casadi_zeros;
+  /* #65: {@0, @16} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w16;
+  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  /* #66: output[0][5] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+30);
+  /* #67: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+54 : casadi_zeros;
+  /* #68: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+54 : casadi_zeros;
+  /* #69: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+54 : casadi_zeros;
+  /* #70: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+54 : casadi_zeros;
+  /* #71: @5 = input[5][6] */
+  casadi_copy(arg[5] ? arg[5]+18 : 0, 3, w05);
+  /* #72: @6 = input[6][6] */
+  w06 = arg[6] ? arg[6][6] : 0;
+  /* #73: @7 = input[7][6] */
+  w07 = arg[7] ? arg[7][6] : 0;
+  /* #74: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+180 : casadi_zeros;
+  /* #75: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+180 : casadi_zeros;
+  /* #76: {@10, @17} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w17;
+  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  /* #77: output[0][6] = @10 */
+  if (res[0]) casadi_copy(w10, 6, res[0]+36);
+  /* #78: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+63 : casadi_zeros;
+  /* #79: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+63 : casadi_zeros;
+  /* #80: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+63 : casadi_zeros;
+  /* #81: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+63 : casadi_zeros;
+  /* #82: @5 = input[5][7] */
+  casadi_copy(arg[5] ? arg[5]+21 : 0, 3, w05);
+  /* #83: @6 = input[6][7] */
+  w06 = arg[6] ? arg[6][7] : 0;
+  /* #84: @7 = input[7][7] */
+  w07 = arg[7] ? arg[7][7] : 0;
+  /* #85: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+210 : casadi_zeros;
+  /* #86: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+210 : casadi_zeros;
+  /* #87: {@0, @18} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w18;
+  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  /* #88: output[0][7] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+42);
+  /* #89: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+72 : casadi_zeros;
+  /* #90: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+72 : casadi_zeros;
+  /* #91: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+72 : casadi_zeros;
+  /* #92: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+72 : casadi_zeros;
+  /* #93: @5 = input[5][8] */
+  casadi_copy(arg[5] ? arg[5]+24 : 0, 3, w05);
+  /* #94: @6 = input[6][8] */
+  w06 = arg[6] ? arg[6][8] : 0;
+  /* #95: @7 = input[7][8] */
+  w07 = arg[7] ? arg[7][8] : 0;
+  /* #96: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+240 : casadi_zeros;
+  /* #97: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+240 : casadi_zeros;
+  /* #98: {@10, @19} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w19;
+  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  /* #99: output[0][8] = @10 */
+  if (res[0]) casadi_copy(w10, 6, res[0]+48);
+  /* #100: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+81 : casadi_zeros;
+  /* #101: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+81 : casadi_zeros;
+  /* #102: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+81 : casadi_zeros;
+  /* #103: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+81 : casadi_zeros;
+  /* #104: @5 = input[5][9] */
+  casadi_copy(arg[5] ? arg[5]+27 : 0, 3, w05);
+  /* #105: @6 = input[6][9] */
+  w06 = arg[6] ? arg[6][9] : 0;
+  /* #106: @7 = input[7][9] */
+  w07 = arg[7] ? arg[7][9] : 0;
+  /* #107: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+270 : casadi_zeros;
+  /* #108: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+270 : casadi_zeros;
+  /* #109: {@0, @20} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w20;
+  if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+  /* #110: output[0][9] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+54);
+  /* #111: output[1][0] = @11 */
+  casadi_copy(w11, 3, res[1]);
+  /* #112: output[1][1] = @12 */
+  if (res[1]) casadi_copy(w12, 3, res[1]+3);
+  /* #113: output[1][2] = @13 */
+  if (res[1]) casadi_copy(w13, 3, res[1]+6);
+  /* #114: output[1][3] = @14 */
+  if (res[1]) casadi_copy(w14, 3, res[1]+9);
+  /* #115: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 3, res[1]+12);
+  /* #116: output[1][5] = @16 */
+  if (res[1]) casadi_copy(w16, 3, res[1]+15);
+  /* #117: output[1][6] = @17 */
+  if (res[1]) casadi_copy(w17, 3, res[1]+18);
+  /* #118: output[1][7] = @18 */
+  if (res[1]) casadi_copy(w18, 3, res[1]+21);
+  /* #119: output[1][8] = @19 */
+  if (res[1]) casadi_copy(w19, 3, res[1]+24);
+  /* #120: output[1][9] = @20 */
+  if (res[1]) casadi_copy(w20, 3, res[1]+27);
+  return 0;
+}
+
+/* vgt_p_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],F[3x100]) */
+static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w00=w+397, *w10=w+403, *w11=w+463, *w12=w+493, *w13=w+523, *w14=w+553, *w15=w+583, *w16=w+613, *w17=w+643, *w18=w+673, *w19=w+703;
+  casadi_real *w20=w+733;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: {@10, @11} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w11;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 60, res[0]);
+  /* #12: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #13: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+90 : casadi_zeros;
+  /* #14: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+90 : casadi_zeros;
+  /* #15: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+90 : casadi_zeros;
+  /* #16: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+90 : casadi_zeros;
+  /* #17: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  /* #18: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+10 : casadi_zeros;
+  /* #19: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+10 : casadi_zeros;
+  /* #20: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+300 : casadi_zeros;
+  /* #21: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+300 : casadi_zeros;
+  /* #22: {@10, @12} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w12;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+60);
+  /* #24: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #25: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+180 : casadi_zeros;
+  /* #26: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
+  /* #27: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
+  /* #28: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
+  /* #29: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  /* #30: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+20 : casadi_zeros;
+  /* #31: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+20 : casadi_zeros;
+  /* #32: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+600 : casadi_zeros;
+  /* #33: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+600 : casadi_zeros;
+  /* #34: {@10, @13} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w13;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  /* #35: output[0][2] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+120);
+  /* #36: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #37: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+270 : casadi_zeros;
+  /* #38: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+270 : casadi_zeros;
+  /* #39: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+270 : casadi_zeros;
+  /* #40: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+270 : casadi_zeros;
+  /* #41: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  /* #42: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+30 : casadi_zeros;
+  /* #43: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+30 : casadi_zeros;
+  /* #44: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+900 : casadi_zeros;
+  /* #45: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+900 : casadi_zeros;
+  /* #46: {@10, @14} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w14;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][3] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+180);
+  /* #48: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #49: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+360 : casadi_zeros;
+  /* #50: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+360 : casadi_zeros;
+  /* #51: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+360 : casadi_zeros;
+  /* #52: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+360 : casadi_zeros;
+  /* #53: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  /* #54: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+40 : casadi_zeros;
+  /* #55: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+40 : casadi_zeros;
+  /* #56: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+1200 : casadi_zeros;
+  /* #57: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+1200 : casadi_zeros;
+  /* #58: {@10, @15} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w15;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  /* #59: output[0][4] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+240);
+  /* #60: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #61: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+450 : casadi_zeros;
+  /* #62: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+450 : casadi_zeros;
+  /* #63: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+450 : casadi_zeros;
+  /* #64: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+450 : casadi_zeros;
+  /* #65: @5 = input[5][5] */
+  wr05 = arg[5] ? arg[5]+150 : casadi_zeros;
+  /* #66: @6 = input[6][5] */
+  wr06 = arg[6] ? arg[6]+50 : casadi_zeros;
+  /* #67: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+50 : casadi_zeros;
+  /* #68: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+1500 : casadi_zeros;
+  /* #69: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+1500 : casadi_zeros;
+  /* #70: {@10, @16} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w16;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  /* #71: output[0][5] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+300);
+  /* #72: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #73: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+540 : casadi_zeros;
+  /* #74: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+540 : casadi_zeros;
+  /* #75: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+540 : casadi_zeros;
+  /* #76: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+540 : casadi_zeros;
+  /* #77: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+180 : casadi_zeros;
+  /* #78: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+60 : casadi_zeros;
+  /* #79: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+60 : casadi_zeros;
+  /* #80: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+1800 : casadi_zeros;
+  /* #81: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+1800 : casadi_zeros;
+  /* #82: {@10, @17} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w17;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  /* #83: output[0][6] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+360);
+  /* #84: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #85: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+630 : casadi_zeros;
+  /* #86: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+630 : casadi_zeros;
+  /* #87: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+630 : casadi_zeros;
+  /* #88: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+630 : casadi_zeros;
+  /* #89: @5 = input[5][7] */
+  wr05 = arg[5] ? arg[5]+210 : casadi_zeros;
+  /* #90: @6 = input[6][7] */
+  wr06 = arg[6] ? arg[6]+70 : casadi_zeros;
+  /* #91: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+70 : casadi_zeros;
+  /* #92: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+2100 : casadi_zeros;
+  /* #93: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+2100 : casadi_zeros;
+  /* #94: {@10, @18} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w18;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  /* #95: output[0][7] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+420);
+  /* #96: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #97: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+720 : casadi_zeros;
+  /* #98: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+720 : casadi_zeros;
+  /* #99: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+720 : casadi_zeros;
+  /* #100: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+720 : casadi_zeros;
+  /* #101: @5 = input[5][8] */
+  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  /* #102: @6 = input[6][8] */
+  wr06 = arg[6] ? arg[6]+80 : casadi_zeros;
+  /* #103: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+80 : casadi_zeros;
+  /* #104: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+2400 : casadi_zeros;
+  /* #105: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+2400 : casadi_zeros;
+  /* #106: {@10, @19} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w19;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  /* #107: output[0][8] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+480);
+  /* #108: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #109: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+810 : casadi_zeros;
+  /* #110: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+810 : casadi_zeros;
+  /* #111: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+810 : casadi_zeros;
+  /* #112: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+810 : casadi_zeros;
+  /* #113: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+270 : casadi_zeros;
+  /* #114: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+90 : casadi_zeros;
+  /* #115: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+90 : casadi_zeros;
+  /* #116: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+2700 : casadi_zeros;
+  /* #117: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+2700 : casadi_zeros;
+  /* #118: {@10, @20} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w20;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  /* #119: output[0][9] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+540);
+  /* #120: output[1][0] = @11 */
+  casadi_copy(w11, 30, res[1]);
+  /* #121: output[1][1] = @12 */
+  if (res[1]) casadi_copy(w12, 30, res[1]+30);
+  /* #122: output[1][2] = @13 */
+  if (res[1]) casadi_copy(w13, 30, res[1]+60);
+  /* #123: output[1][3] = @14 */
+  if (res[1]) casadi_copy(w14, 30, res[1]+90);
+  /* #124: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 30, res[1]+120);
+  /* #125: output[1][5] = @16 */
+  if (res[1]) casadi_copy(w16, 30, res[1]+150);
+  /* #126: output[1][6] = @17 */
+  if (res[1]) casadi_copy(w17, 30, res[1]+180);
+  /* #127: output[1][7] = @18 */
+  if (res[1]) casadi_copy(w18, 30, res[1]+210);
+  /* #128: output[1][8] = @19 */
+  if (res[1]) casadi_copy(w19, 30, res[1]+240);
+  /* #129: output[1][9] = @20 */
+  if (res[1]) casadi_copy(w20, 30, res[1]+270);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_rk4_acc: 500 steps of vgt_p_cfc_step_rk4 in one call (mapaccum): step k's
+ *     arguments in column (block) k, x the start state, x_next of step k the x of step k+1
+ * inputs:
+ *   x         6x1       true state (q, qdot) of the plant [m, m/s]
+ *   ref       9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   ref_next  9x500     reference at t_k + dt [m, m/s, m/s^2]
+ *   Kp        3x1500    position gain matrix Kp [1/s^2]
+ *   Kv        3x1500    velocity gain matrix Kv [1/s]
+ *   Fd        3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt        1x500     time step [s]
+ *   F_max     1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl    30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant   30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ * outputs:
+ *   x_next    6x500     true state after dt [m, m/s]
+ *   F         3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_rk4 for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],F[3x500]) */
+static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w00=w+1773, *w10=w+1779, *w11=w+2379, *w12=w+2679, *w13=w+2979, *w14=w+3279, *w15=w+3579;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: {@10, @11} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w11;
+  if (casadi_f169(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 600, res[0]);
+  /* #12: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+594, 6, w00);
+  /* #13: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+900 : casadi_zeros;
+  /* #14: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+900 : casadi_zeros;
+  /* #15: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+900 : casadi_zeros;
+  /* #16: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+900 : casadi_zeros;
+  /* #17: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  /* #18: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+100 : casadi_zeros;
+  /* #19: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+100 : casadi_zeros;
+  /* #20: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+3000 : casadi_zeros;
+  /* #21: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+3000 : casadi_zeros;
+  /* #22: {@10, @12} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w12;
+  if (casadi_f169(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @10 */
+  if (res[0]) casadi_copy(w10, 600, res[0]+600);
+  /* #24: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+594, 6, w00);
+  /* #25: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+1800 : casadi_zeros;
+  /* #26: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
+  /* #27: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
+  /* #28: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
+  /* #29: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  /* #30: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+200 : casadi_zeros;
+  /* #31: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+200 : casadi_zeros;
+  /* #32: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+6000 : casadi_zeros;
+  /* #33: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+6000 : casadi_zeros;
+  /* #34: {@10, @13} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w13;
+  if (casadi_f169(arg1, res1, iw, w, 0)) return 1;
+  /* #35: output[0][2] = @10 */
+  if (res[0]) casadi_copy(w10, 600, res[0]+1200);
+  /* #36: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+594, 6, w00);
+  /* #37: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+2700 : casadi_zeros;
+  /* #38: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+2700 : casadi_zeros;
+  /* #39: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+2700 : casadi_zeros;
+  /* #40: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+2700 : casadi_zeros;
+  /* #41: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  /* #42: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+300 : casadi_zeros;
+  /* #43: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+300 : casadi_zeros;
+  /* #44: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+9000 : casadi_zeros;
+  /* #45: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+9000 : casadi_zeros;
+  /* #46: {@10, @14} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w14;
+  if (casadi_f169(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][3] = @10 */
+  if (res[0]) casadi_copy(w10, 600, res[0]+1800);
+  /* #48: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+594, 6, w00);
+  /* #49: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+3600 : casadi_zeros;
+  /* #50: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+3600 : casadi_zeros;
+  /* #51: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+3600 : casadi_zeros;
+  /* #52: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+3600 : casadi_zeros;
+  /* #53: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  /* #54: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+400 : casadi_zeros;
+  /* #55: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+400 : casadi_zeros;
+  /* #56: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+12000 : casadi_zeros;
+  /* #57: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+12000 : casadi_zeros;
+  /* #58: {@10, @15} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w15;
+  if (casadi_f169(arg1, res1, iw, w, 0)) return 1;
+  /* #59: output[0][4] = @10 */
+  if (res[0]) casadi_copy(w10, 600, res[0]+2400);
+  /* #60: output[1][0] = @11 */
+  casadi_copy(w11, 300, res[1]);
+  /* #61: output[1][1] = @12 */
+  if (res[1]) casadi_copy(w12, 300, res[1]+300);
+  /* #62: output[1][2] = @13 */
+  if (res[1]) casadi_copy(w13, 300, res[1]+600);
+  /* #63: output[1][3] = @14 */
+  if (res[1]) casadi_copy(w14, 300, res[1]+900);
+  /* #64: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 300, res[1]+1200);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f168(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_acc_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_acc_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_acc_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_rk4_acc_n_in(void) { return 10;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_rk4_acc_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_rk4_acc_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_rk4_acc_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "ref";
+    case 2: return "ref_next";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "F_max";
+    case 8: return "p_ctrl";
+    case 9: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_rk4_acc_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s16;
+    case 2: return casadi_s16;
+    case 3: return casadi_s17;
+    case 4: return casadi_s17;
+    case 5: return casadi_s18;
+    case 6: return casadi_s19;
+    case 7: return casadi_s19;
+    case 8: return casadi_s24;
+    case 9: return casadi_s24;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s20;
+    case 1: return casadi_s18;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 40;
+  if (sz_res) *sz_res = 8;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 3879;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 40*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 8*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 3879*sizeof(casadi_real);
   return 0;
 }
 

@@ -3,8 +3,9 @@
  * geometry: ../codegen/geometry.toml
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
- *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py)
- *   sha256 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
+ *     parametric_closed_loop.py)
+ *   sha256 c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -42,9 +43,9 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -76,9 +77,9 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -110,9 +111,9 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -144,9 +145,9 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -178,9 +179,9 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -213,9 +214,9 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -248,9 +249,9 @@ int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -283,9 +284,9 @@ int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -318,9 +319,9 @@ int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -354,9 +355,9 @@ int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -390,9 +391,9 @@ int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -427,9 +428,9 @@ int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -467,9 +468,9 @@ int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -507,9 +508,9 @@ int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -551,9 +552,9 @@ int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -586,9 +587,9 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -620,9 +621,9 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -655,9 +656,9 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -689,9 +690,9 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -723,9 +724,9 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -757,9 +758,9 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -792,9 +793,9 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -828,9 +829,9 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -864,9 +865,9 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -901,9 +902,9 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -937,9 +938,9 @@ int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -976,9 +977,9 @@ int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1011,9 +1012,9 @@ int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1052,9 +1053,9 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1093,9 +1094,9 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1135,9 +1136,9 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1169,9 +1170,9 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_params(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1206,9 +1207,9 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_force(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1247,9 +1248,9 @@ int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1288,9 +1289,9 @@ int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1327,9 +1328,9 @@ int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_fitness(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1362,9 +1363,9 @@ int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_task_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1399,9 +1400,9 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1436,9 +1437,9 @@ int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1473,9 +1474,9 @@ int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1510,9 +1511,9 @@ int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1547,9 +1548,9 @@ int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1586,9 +1587,9 @@ int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1624,9 +1625,9 @@ int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1663,9 +1664,9 @@ int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1700,9 +1701,9 @@ int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1737,9 +1738,9 @@ int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1774,9 +1775,9 @@ int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1812,9 +1813,9 @@ int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1851,9 +1852,9 @@ int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1891,9 +1892,9 @@ int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1931,9 +1932,9 @@ int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1970,9 +1971,9 @@ int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2009,9 +2010,9 @@ int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2034,6 +2035,164 @@ int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
 #define vgt_p_kinetic_energy_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_euler: one step of computed force control with the controller's model p_ctrl on
+ *     the plant p_plant, euler integrator, the force of t_k held over the step, from the encoder's
+ *     view if enc > 0, forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x3       position gain matrix Kp [1/s^2]
+ *   Kv       3x3       velocity gain matrix Kv [1/s]
+ *   Fd       3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt       1x1       time step [s]
+ *   enc      1x1       encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x1       true state after dt [m, m/s]
+ *   qm_next  3x1       this step's encoder reading (q when enc = 0) [m]
+ *   F        3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 3922154 before CSE (as expression trees), 1586 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_euler_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_euler_checkout(void);
+void vgt_p_cfc_step_euler_release(int mem);
+void vgt_p_cfc_step_euler_incref(void);
+void vgt_p_cfc_step_euler_decref(void);
+casadi_int vgt_p_cfc_step_euler_n_in(void);
+casadi_int vgt_p_cfc_step_euler_n_out(void);
+casadi_real vgt_p_cfc_step_euler_default_in(casadi_int i);
+const char* vgt_p_cfc_step_euler_name_in(casadi_int i);
+const char* vgt_p_cfc_step_euler_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_euler_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_euler_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_euler_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_euler_SZ_ARG 11
+#define vgt_p_cfc_step_euler_SZ_RES 3
+#define vgt_p_cfc_step_euler_SZ_IW 0
+#define vgt_p_cfc_step_euler_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_semi_implicit: one step of computed force control with the controller's model
+ *     p_ctrl on the plant p_plant, semi_implicit integrator, the force of t_k held over the step,
+ *     from the encoder's view if enc > 0, forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x3       position gain matrix Kp [1/s^2]
+ *   Kv       3x3       velocity gain matrix Kv [1/s]
+ *   Fd       3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt       1x1       time step [s]
+ *   enc      1x1       encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x1       true state after dt [m, m/s]
+ *   qm_next  3x1       this step's encoder reading (q when enc = 0) [m]
+ *   F        3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 7144721 before CSE (as expression trees), 1586 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_semi_implicit_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_semi_implicit_checkout(void);
+void vgt_p_cfc_step_semi_implicit_release(int mem);
+void vgt_p_cfc_step_semi_implicit_incref(void);
+void vgt_p_cfc_step_semi_implicit_decref(void);
+casadi_int vgt_p_cfc_step_semi_implicit_n_in(void);
+casadi_int vgt_p_cfc_step_semi_implicit_n_out(void);
+casadi_real vgt_p_cfc_step_semi_implicit_default_in(casadi_int i);
+const char* vgt_p_cfc_step_semi_implicit_name_in(casadi_int i);
+const char* vgt_p_cfc_step_semi_implicit_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_semi_implicit_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_semi_implicit_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_semi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_semi_implicit_SZ_ARG 11
+#define vgt_p_cfc_step_semi_implicit_SZ_RES 3
+#define vgt_p_cfc_step_semi_implicit_SZ_IW 0
+#define vgt_p_cfc_step_semi_implicit_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_rk4: one step of computed force control with the controller's model p_ctrl on the
+ *     plant p_plant, rk4 integrator, the continuous closed loop (force re-evaluated at each
+ *     stage), forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x         6x1       true state (q, qdot) of the plant [m, m/s]
+ *   ref       9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   ref_next  9x1       reference at t_k + dt [m, m/s, m/s^2]
+ *   Kp        3x3       position gain matrix Kp [1/s^2]
+ *   Kv        3x3       velocity gain matrix Kv [1/s]
+ *   Fd        3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt        1x1       time step [s]
+ *   F_max     1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl    30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant   30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ * outputs:
+ *   x_next    6x1       true state after dt [m, m/s]
+ *   F         3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 7216663182920529 before CSE (as expression trees), 6243 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_rk4_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_rk4_checkout(void);
+void vgt_p_cfc_step_rk4_release(int mem);
+void vgt_p_cfc_step_rk4_incref(void);
+void vgt_p_cfc_step_rk4_decref(void);
+casadi_int vgt_p_cfc_step_rk4_n_in(void);
+casadi_int vgt_p_cfc_step_rk4_n_out(void);
+casadi_real vgt_p_cfc_step_rk4_default_in(casadi_int i);
+const char* vgt_p_cfc_step_rk4_name_in(casadi_int i);
+const char* vgt_p_cfc_step_rk4_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_rk4_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_rk4_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_rk4_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_rk4_SZ_ARG 10
+#define vgt_p_cfc_step_rk4_SZ_RES 2
+#define vgt_p_cfc_step_rk4_SZ_IW 0
+#define vgt_p_cfc_step_rk4_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_passive_map: vgt_passive for 1024 states per call, state k in column (block) k of every
  *     argument
  * inputs:
@@ -2043,9 +2202,9 @@ int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2077,9 +2236,9 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2110,9 +2269,9 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2143,9 +2302,9 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2177,9 +2336,9 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2211,9 +2370,9 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2245,9 +2404,9 @@ int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2279,9 +2438,9 @@ int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2313,9 +2472,9 @@ int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2349,9 +2508,9 @@ int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2385,9 +2544,9 @@ int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2421,9 +2580,9 @@ int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2461,9 +2620,9 @@ int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2500,9 +2659,9 @@ int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2543,9 +2702,9 @@ int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2578,9 +2737,9 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2612,9 +2771,9 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2647,9 +2806,9 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2681,9 +2840,9 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2715,9 +2874,9 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2749,9 +2908,9 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2783,9 +2942,9 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2818,9 +2977,9 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2854,9 +3013,9 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2890,9 +3049,9 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2925,9 +3084,9 @@ int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2963,9 +3122,9 @@ int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2998,9 +3157,9 @@ int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3038,9 +3197,9 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3079,9 +3238,9 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3120,9 +3279,9 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3160,9 +3319,9 @@ int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3200,9 +3359,9 @@ int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3235,9 +3394,9 @@ int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3272,9 +3431,9 @@ int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3309,9 +3468,9 @@ int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3345,9 +3504,9 @@ int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3381,9 +3540,9 @@ int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3418,9 +3577,9 @@ int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3456,9 +3615,9 @@ int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3493,9 +3652,9 @@ int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3531,9 +3690,9 @@ int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3568,9 +3727,9 @@ int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3605,9 +3764,9 @@ int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3642,9 +3801,9 @@ int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3680,9 +3839,9 @@ int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3718,9 +3877,9 @@ int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3757,9 +3916,9 @@ int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3796,9 +3955,9 @@ int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3834,9 +3993,9 @@ int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3872,9 +4031,9 @@ int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py)
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3895,6 +4054,159 @@ int vgt_p_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 #define vgt_p_kinetic_energy_map_SZ_RES 3
 #define vgt_p_kinetic_energy_map_SZ_IW 0
 #define vgt_p_kinetic_energy_map_SZ_W 1082
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_euler_acc: 500 steps of vgt_p_cfc_step_euler in one call (mapaccum): step k's
+ *     arguments in column (block) k, x the start state, x_next of step k the x of step k+1
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x1500    position gain matrix Kp [1/s^2]
+ *   Kv       3x1500    velocity gain matrix Kv [1/s]
+ *   Fd       3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt       1x500     time step [s]
+ *   enc      1x500     encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x500     true state after dt [m, m/s]
+ *   qm_next  3x500     this step's encoder reading (q when enc = 0) [m]
+ *   F        3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_euler for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_euler_acc_checkout(void);
+void vgt_p_cfc_step_euler_acc_release(int mem);
+void vgt_p_cfc_step_euler_acc_incref(void);
+void vgt_p_cfc_step_euler_acc_decref(void);
+casadi_int vgt_p_cfc_step_euler_acc_n_in(void);
+casadi_int vgt_p_cfc_step_euler_acc_n_out(void);
+casadi_real vgt_p_cfc_step_euler_acc_default_in(casadi_int i);
+const char* vgt_p_cfc_step_euler_acc_name_in(casadi_int i);
+const char* vgt_p_cfc_step_euler_acc_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_euler_acc_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_euler_acc_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_euler_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_euler_acc_SZ_ARG 44
+#define vgt_p_cfc_step_euler_acc_SZ_RES 12
+#define vgt_p_cfc_step_euler_acc_SZ_IW 0
+#define vgt_p_cfc_step_euler_acc_SZ_W 5546
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_semi_implicit_acc: 500 steps of vgt_p_cfc_step_semi_implicit in one call
+ *     (mapaccum): step k's arguments in column (block) k, x the start state, x_next of step k the
+ *     x of step k+1
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x1500    position gain matrix Kp [1/s^2]
+ *   Kv       3x1500    velocity gain matrix Kv [1/s]
+ *   Fd       3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt       1x500     time step [s]
+ *   enc      1x500     encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x500     true state after dt [m, m/s]
+ *   qm_next  3x500     this step's encoder reading (q when enc = 0) [m]
+ *   F        3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_semi_implicit for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_semi_implicit_acc_checkout(void);
+void vgt_p_cfc_step_semi_implicit_acc_release(int mem);
+void vgt_p_cfc_step_semi_implicit_acc_incref(void);
+void vgt_p_cfc_step_semi_implicit_acc_decref(void);
+casadi_int vgt_p_cfc_step_semi_implicit_acc_n_in(void);
+casadi_int vgt_p_cfc_step_semi_implicit_acc_n_out(void);
+casadi_real vgt_p_cfc_step_semi_implicit_acc_default_in(casadi_int i);
+const char* vgt_p_cfc_step_semi_implicit_acc_name_in(casadi_int i);
+const char* vgt_p_cfc_step_semi_implicit_acc_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_semi_implicit_acc_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_semi_implicit_acc_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_semi_implicit_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_semi_implicit_acc_SZ_ARG 44
+#define vgt_p_cfc_step_semi_implicit_acc_SZ_RES 12
+#define vgt_p_cfc_step_semi_implicit_acc_SZ_IW 0
+#define vgt_p_cfc_step_semi_implicit_acc_SZ_W 5547
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_rk4_acc: 500 steps of vgt_p_cfc_step_rk4 in one call (mapaccum): step k's
+ *     arguments in column (block) k, x the start state, x_next of step k the x of step k+1
+ * inputs:
+ *   x         6x1       true state (q, qdot) of the plant [m, m/s]
+ *   ref       9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   ref_next  9x500     reference at t_k + dt [m, m/s, m/s^2]
+ *   Kp        3x1500    position gain matrix Kp [1/s^2]
+ *   Kv        3x1500    velocity gain matrix Kv [1/s]
+ *   Fd        3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt        1x500     time step [s]
+ *   F_max     1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl    30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant   30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ * outputs:
+ *   x_next    6x500     true state after dt [m, m/s]
+ *   F         3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_rk4 for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_rk4_acc_checkout(void);
+void vgt_p_cfc_step_rk4_acc_release(int mem);
+void vgt_p_cfc_step_rk4_acc_incref(void);
+void vgt_p_cfc_step_rk4_acc_decref(void);
+casadi_int vgt_p_cfc_step_rk4_acc_n_in(void);
+casadi_int vgt_p_cfc_step_rk4_acc_n_out(void);
+casadi_real vgt_p_cfc_step_rk4_acc_default_in(casadi_int i);
+const char* vgt_p_cfc_step_rk4_acc_name_in(casadi_int i);
+const char* vgt_p_cfc_step_rk4_acc_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_rk4_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_rk4_acc_SZ_ARG 40
+#define vgt_p_cfc_step_rk4_acc_SZ_RES 8
+#define vgt_p_cfc_step_rk4_acc_SZ_IW 0
+#define vgt_p_cfc_step_rk4_acc_SZ_W 3879
 void vgt_model_casadi_version(int* major, int* minor, int* patch);
 int vgt_model_casadi_int_size(void);
 int vgt_model_casadi_real_size(void);

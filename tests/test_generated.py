@@ -24,6 +24,7 @@ from codegen.outdir import replace_dir_atomically
 from codegen.to_casadi import operation_counts
 from tests import gen_format2
 from tests.conftest import GEOMETRY, ROOT
+from vgt_sym.loader import CARRIED
 
 
 @pytest.fixture(scope="module")
@@ -259,8 +260,11 @@ def test_every_generated_function_has_its_provenance_block(fresh):
         for key, n in (("map", m["map_chunk"]), ("accumulated", m["sim_chunk"])):
             if key in f:
                 batched = {k: [(a, r, c * n) for a, r, c in v] for k, v in args.items()}
-                if key == "accumulated":  # the state is carried, not batched
-                    batched["inputs"][0] = args["inputs"][0]
+                if key == "accumulated":  # the states are carried, not batched (x; qm of
+                    # the parametric steps, the encoder's reading)
+                    for i, a in enumerate(args["inputs"]):
+                        if i == 0 or a[0] in CARRIED:
+                            batched["inputs"][i] = a
                 expected[f[key]] = {**batched, "ops": None}
     # every function, its generated C map and its accumulated closed-loop form
     assert len(expected) > len(m["functions"])

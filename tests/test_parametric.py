@@ -280,3 +280,101 @@ def test_workspace_runs_on_the_parametric_model(model, regenerated):
     assert (got.theta_min, got.theta_max) == pytest.approx((want.theta_min, want.theta_max),
                                                            rel=1e-9)
     np.testing.assert_allclose(got.q_max, want.q_max, atol=1e-9)
+
+
+# --- the parametric closed loop (vgt_p_cfc_step_*) -----------------------------------------------
+def _rel(a, b) -> float:
+    """Largest difference relative to the largest entry (a whole run's array)."""
+    return float(np.max(np.abs(np.asarray(a) - np.asarray(b))) / np.max(np.abs(a)))
+
+
+def _joint_problem(model, n=1500, seed=0):
+    """A joint reference inside the stroke box of ``model`` (no redundancy resolution: that
+    is baked-only), sinusoids of the three strokes, with the conventions' disturbance."""
+    from vgt_sym.closed_loop import Problem, disturbance
+
+    lo, hi = model.params.s_min, model.params.s_max
+    mid, amp = (lo + hi) / 2, 0.3 * (hi - lo) / 2
+    w, ph = np.array([3.0, 4.0, 5.0]), np.array([0.0, 1.0, 2.0])
+    t = np.arange(n) * 1e-3
+    arg = np.outer(t, w) + ph
+    q = mid + amp * np.sin(arg)
+    assert model.assembles(q).all()
+    return Problem(t, q, amp * w * np.cos(arg), -amp * w**2 * np.sin(arg),
+                   p_task=model.fk(q)[:, :2], fd=disturbance(n - 1, seed))
+
+
+@pytest.mark.parametrize("case", ["case1", "case2"])
+def test_closed_loop_equals_the_baked_one_at_the_file_parameters(model, case):
+    """A whole case run with the paper's fixed gains: the parametric step (controller and plant
+    at the file's parameters) equals the baked step to 1e-12 relative, every integrator."""
+    from vgt_sym import cases
+    from vgt_sym.closed_loop import Problem, disturbance, simulate
+    from vgt_sym.controllers import FixedGains
+
+    task, res = cases.resolve_case(model, case)
+    pr = Problem(task.t, res.q, res.qd, res.qdd, p_task=task.p,
+                 fd=disturbance(len(task.t) - 1, 0))
+    pm = model.with_params()
+    for integrator in ("euler", "semi_implicit", "rk4"):
+        a = simulate(model, pr, FixedGains(*cases.FIXED_GAINS[case]), integrator)
+        b = simulate(pm, pr, FixedGains(*cases.FIXED_GAINS[case]), integrator)
+        for field in ("q", "qd", "F"):
+            assert _rel(getattr(a, field), getattr(b, field)) <= 1e-12, (integrator, field)
+        assert not a.extra and not b.extra
+
+
+def test_closed_loop_equals_the_regenerated_model_at_other_parameters(model, regenerated):
+    """At OTHER the parametric closed loop equals the regenerated model's baked steps (CasADi's
+    VM there) to 1e-12, for fixed gains, per-step gains and a state-feedback controller, every
+    integrator; and it is not the file's model's run."""
+    from vgt_sym.closed_loop import simulate
+    from vgt_sym.controllers import LQR, FixedGains, GainSchedule, StateFeedback
+
+    class Held(StateFeedback):
+        name = "held"
+
+        def gains(self, plant, k, x):
+            return np.diag([4e3, 5e3, 6e3]), np.diag([300.0, 350.0, 400.0])
+
+    pm = model.with_params(**OTHER)
+    pr = _joint_problem(pm)
+    kp, kv = np.diag([4e3, 5e3, 6e3]), np.diag([300.0, 350.0, 400.0])
+    m = pr.n_steps
+    for integrator in ("euler", "semi_implicit", "rk4"):
+        for ctrl in (FixedGains(kp, kv), LQR(),
+                     GainSchedule(np.broadcast_to(kp, (m, 3, 3)), np.broadcast_to(kv, (m, 3, 3)))):
+            a = simulate(regenerated, pr, ctrl, integrator)
+            b = simulate(pm, pr, ctrl, integrator)
+            for field in ("q", "qd", "F"):
+                assert _rel(getattr(a, field), getattr(b, field)) <= 1e-12, (integrator, field)
+    # one generated step at a time (Plant.step) gives the 500-step C loop's run, bit for bit
+    fixed = simulate(pm, pr, FixedGains(kp, kv), "semi_implicit")
+    held = simulate(pm, pr, Held(), "semi_implicit")
+    np.testing.assert_array_equal(held.q, fixed.q)
+    np.testing.assert_array_equal(held.F, fixed.F)
+    # the file's model on the same problem is another run (the parameters are really used)
+    assert _rel(simulate(model, pr, FixedGains(kp, kv)).F, b.F) > 1e-3
+
+
+def test_the_ga_is_refused_on_a_parametric_model(model):
+    from vgt_sym.closed_loop import simulate
+    from vgt_sym.controllers import GA
+    from vgt_sym.ga import GAConfig
+
+    pm = model.with_params(b=0.145)
+    with pytest.raises(vgt_sym.InvalidInputError,
+                       match="GA controller runs the baked model.*ParametricModel.*make codegen"):
+        simulate(pm, _joint_problem(pm, n=50), GA(GAConfig(population=6, generations=2)))
+
+
+def test_the_carried_states_of_codegen_and_loader_agree(model):
+    from codegen import emit
+    from vgt_sym import loader
+
+    assert dict(loader.CARRIED) == emit.CARRIED
+    names = {e["name"]: e for e in model.manifest["functions"]}
+    for integrator in ("euler", "semi_implicit", "rk4"):
+        e = names[f"vgt_p_cfc_step_{integrator}"]
+        assert e["accumulated"] == f"vgt_p_cfc_step_{integrator}_acc"
+        assert [a["name"] for a in e["inputs"]][-3:] == ["F_max", "p_ctrl", "p_plant"]

@@ -141,8 +141,10 @@ class GainSchedule:
 
 class StateFeedback:
     """Base of controllers whose gains depend on the state: subclass it and define
-    ``gains(plant, k, x) -> (Kp, Kv)`` ((3, 3) each) for step k at state ``x = (q, qdot)``; the
-    plant then advances one generated step. (LQR/SDRE-style controllers fit here.)"""
+    ``gains(plant, k, x) -> (Kp, Kv)`` ((3, 3) each) for step k at state ``x = (q, qdot)``, the
+    state the controller sees (``plant.observed(k)``: the true state, or an encoder's reading,
+    :mod:`vgt_sym.perturbation`); the plant then advances one generated step. (LQR/SDRE-style
+    controllers fit here.)"""
 
     name = "state-feedback"
     divergence_hint = "the state-dependent gains made the loop unstable; reduce dt or use rk4"
@@ -153,10 +155,10 @@ class StateFeedback:
     def start(self, plant: Plant) -> Callable[[int, int], None]:
         def advance(k0: int, k1: int) -> None:
             for k in range(k0, k1):
-                x = plant.x[k]
+                x = plant.observed(k)  # what the sensors give (the state, or an encoder's)
                 if not np.isfinite(x).all():
                     return  # simulate() reports the divergence
-                kp, kv = self.gains(plant, k, x.copy())
+                kp, kv = self.gains(plant, k, x)
                 plant.step(k, as_array(kp, (3, 3), f"{self.name} Kp at step {k}"),
                            as_array(kv, (3, 3), f"{self.name} Kv at step {k}"))
 
@@ -194,6 +196,14 @@ class GA:
         return f"GA({self.config!r}, seed={self.seed})"
 
     def start(self, plant: Plant) -> Callable[[int, int], None]:
+        if plant.parametric:
+            raise InvalidInputError(
+                "the GA controller runs the baked model in its own compiled loop (csrc/ga_cfc.c "
+                "over the generated vgt_ga_* and vgt_cfc_step_*): it cannot run on a "
+                "ParametricModel (model.with_params) nor with a payload, model_error, "
+                "encoder_resolution or force_limit; use fixed, lqr or a StateFeedback "
+                "controller, or regenerate the code for the design (make codegen GEOMETRY=FILE "
+                "OUT=DIR) and vgt_sym.load(DIR)")
         return ga.start(plant, self.config, self.seed)
 
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import os
 import warnings
 from pathlib import Path
+from types import MappingProxyType
 
 import casadi as ca
 
@@ -121,10 +122,27 @@ def _shape(sp: ca.Sparsity) -> tuple[int, int]:
     return (int(sp.size1()), int(sp.size2()))
 
 
+# The carried states of a closed-loop step's mapaccum (input -> output), as codegen/emit.py's
+# CARRIED: x, and the encoder reading qm of the parametric steps. Their inputs are one column.
+CARRIED = MappingProxyType({"x": "x_next", "qm": "qm_next"})
+
+
+def mapaccum(f: ca.Function, name: str, chunk: int) -> ca.Function:
+    """CasADi's own ``chunk``-step loop of the step ``f`` (its CARRIED states fed forward), the
+    form of the generated ``<step>_acc``."""
+    ins = [f.name_in(i) for i in range(f.n_in())]
+    outs = [f.name_out(i) for i in range(f.n_out())]
+    acc_in = [ins.index(k) for k in CARRIED if k in ins]
+    if acc_in == [0]:
+        return f.mapaccum(name, chunk)
+    return f.mapaccum(name, chunk, acc_in, [outs.index(CARRIED[ins[i]]) for i in acc_in], {})
+
+
 def _check_signature(f: ca.Function, entry: dict, what: str, fix: str, *, name: str,
                      cols: int = 1, first_input_cols: int | None = None) -> None:
     """``f`` has the manifest's signature of ``entry``; a map multiplies the columns of every
-    argument by its chunk (``cols``), a mapaccum all but the first input's."""
+    argument by its chunk (``cols``), a mapaccum all but its carried inputs' (CARRIED: the
+    first input, and the encoder reading ``qm`` of the parametric steps)."""
     if f.name() != name:
         raise GeneratedCodeError(f"{what} holds the function {f.name()!r}, not {name!r}; {fix}")
     for side, n, arg_name, sparsity in (("inputs", f.n_in(), f.name_in, f.sparsity_in),
@@ -135,7 +153,8 @@ def _check_signature(f: ca.Function, entry: dict, what: str, fix: str, *, name: 
                                      f"{len(args)} ({[a['name'] for a in args]}); {fix}")
         for i, arg in enumerate(args):
             rows, c = arg["shape"]
-            k = cols if side == "outputs" or i > 0 or first_input_cols is None \
+            carried = i == 0 or arg["name"] in CARRIED
+            k = cols if side == "outputs" or not carried or first_input_cols is None \
                 else first_input_cols
             want = (rows, c * k)
             sp = sparsity(i)
@@ -218,7 +237,7 @@ def _with_chunked(m: dict, functions: dict[str, ca.Function]) -> dict[str, ca.Fu
         if "map" in e:
             out[e["map"]] = f.map(e["map"], "serial", m["map_chunk"], [], [])
         if "accumulated" in e:
-            out[e["accumulated"]] = f.mapaccum(e["accumulated"], m["sim_chunk"])
+            out[e["accumulated"]] = mapaccum(f, e["accumulated"], m["sim_chunk"])
     return out
 
 

@@ -12,10 +12,13 @@ Covered: every method of the ``Model`` but ``forward_dynamics_jacobian`` (``pass
 ``closure``, ``fk``, ``ik``, ``loop_residual``, ``passive_rates``, ``passive_acc_bias``,
 ``jacobian``, ``jacobian_det``, ``mass_matrix``, ``bias``, ``mc``, ``forward_dynamics``,
 ``inverse_dynamics``, ``task_acc_bias``, ``kinetic_energy``, and the NumPy ``assembles``,
-``in_strokes``), and :mod:`vgt_sym.workspace`, which needs no other function. Not covered (a
-``KeyError`` naming the family): ``forward_dynamics_jacobian`` and everything built on the
-baked-only functions (closed-loop steps and ``simulate``, the GA, the redundancy resolution):
-for those, regenerate the code for the parameters (``make codegen GEOMETRY=... OUT=...``).
+``in_strokes``), :mod:`vgt_sym.workspace`, which needs no other function, and
+:func:`vgt_sym.closed_loop.simulate` with fixed, scheduled, LQR and state-feedback controllers
+(the generated ``vgt_p_cfc_step_<integrator>``, controller and plant at these parameters).
+Not covered (a ``KeyError`` naming the family, or an error naming the fix):
+``forward_dynamics_jacobian`` and everything built on the baked-only functions (the GA, the
+redundancy resolution, hence ``cases.run_case``): for those, regenerate the code for the
+parameters (``make codegen GEOMETRY=... OUT=...``).
 """
 
 from __future__ import annotations
