@@ -27,6 +27,7 @@ from .controllers import GA, LQR, FixedGains
 from .data import Data, data_for
 from .errors import InfeasibleTaskError, InvalidInputError
 from .model import Model
+from .perturbation import Perturbation
 from .validate import as_real, frozen
 
 #: The controllers of run_case / run_trajectory / vgt-sym run; "lqr": :class:`~.controllers.LQR`
@@ -153,22 +154,32 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
              integrator: str = "euler", seed: int = 0, dt: float | None = None, resolved=None,
              progress=None, *, kp: ArrayLike | None = None,
              kv: ArrayLike | None = None, lqr: dict | None = None,
+             payload: float = 0.0, model_error: float = 0.0,
+             encoder_resolution: float | None = None, force_limit: float | None = None,
              data: Data | None = None) -> CaseRun:
     """Run one case study (``case`` "case1" or "case2", sampled at ``dt``, default 1 ms), or a
     user's :class:`~vgt_sym.trajectories.TaskTrajectory` (:func:`run_trajectory`; ``dt`` is
     then its own). ``resolved``: a (task, resolution) pair to reuse across runs. ``kp``, ``kv``:
     fixed gains instead of the case's (:func:`gain_matrix`; controller "fixed" only). ``lqr``:
     the weights of controller "lqr" (keys q_pos, q_vel, r; :class:`~.controllers.LQR`'s
-    defaults for those not given). ``data``: the :class:`~vgt_sym.data.Data` used throughout
-    (default: the model's default data of this thread)."""
+    defaults for those not given). ``payload`` [kg] (carried by the plant at the top plate's
+    centre of mass, unknown to the controller), ``model_error`` (the controller's masses and
+    inertias times 1 + model_error), ``encoder_resolution`` [m] (the controller sees quantised
+    strokes and their backward differences), ``force_limit`` [N] (actuator saturation):
+    :class:`~vgt_sym.perturbation.Perturbation` (issue 11 section 4; not for the GA); all
+    nominal: the exact-model run, bitwise. ``data``: the :class:`~vgt_sym.data.Data` used
+    throughout (default: the model's default data of this thread)."""
     data = data_for(model, data)
+    pert = _perturbation(controller, payload, model_error, encoder_resolution, force_limit)
     if isinstance(case, trajectories.TaskTrajectory):
         if dt is not None:
             raise InvalidInputError("dt is the sample step of a case; a TaskTrajectory has its "
                                     "own times")
         return run_trajectory(model, case, controller, integrator, seed, kp=kp, kv=kv, lqr=lqr,
                               resolved=resolved[1] if resolved is not None else None,
-                              progress=progress, data=data)
+                              progress=progress, payload=payload, model_error=model_error,
+                              encoder_resolution=encoder_resolution, force_limit=force_limit,
+                              data=data)
     if controller not in CONTROLLERS:
         raise InvalidInputError(f"controller must be one of {CONTROLLERS}, not {controller!r}")
     if case not in FIXED_GAINS:
@@ -179,21 +190,24 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
     task, res = (resolved if resolved is not None
                  else resolve_case(model, case, 1e-3 if dt is None else dt, data=data))
     return _run(model, case, task, res, controller, integrator, seed, gains, progress, t0,
-                data)
+                data, pert)
 
 
 def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: str = "fixed",
                    integrator: str = "euler", seed: int = 0, *, kp: ArrayLike | None = None,
                    kv: ArrayLike | None = None, lqr: dict | None = None, resolved=None,
-                   progress=None, data: Data | None = None) -> CaseRun:
+                   progress=None, payload: float = 0.0, model_error: float = 0.0,
+                   encoder_resolution: float | None = None, force_limit: float | None = None,
+                   data: Data | None = None) -> CaseRun:
     """Run a user's task path in closed loop, as the cases run: its redundancy resolution
     (:func:`resolve_trajectory`, or ``resolved``, a Resolution of it to reuse), the robot at rest
     at q_d(0), the seeded disturbance, and fixed gains ``kp``, ``kv`` (:func:`gain_matrix`;
     default :data:`DEFAULT_GAINS`), the LQR's (``lqr``: its weights) or the GA. The times
     must be uniformly spaced (:func:`~vgt_sym.trajectories.uniform_step`): the closed loop has
-    one control step.
-    ``data``: as in :func:`run_case`."""
+    one control step. ``payload``, ``model_error``, ``encoder_resolution``, ``force_limit``
+    and ``data``: as in :func:`run_case`."""
     data = data_for(model, data)
+    pert = _perturbation(controller, payload, model_error, encoder_resolution, force_limit)
     if not isinstance(task, trajectories.TaskTrajectory):
         raise InvalidInputError(f"task must be a vgt_sym.trajectories.TaskTrajectory, not "
                                 f"{type(task).__name__}")
@@ -207,7 +221,20 @@ def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: 
         raise InvalidInputError("resolved is the resolution of another trajectory (its times "
                                 "differ from the task's)")
     return _run(model, task.name, task, res, controller, integrator, seed, gains, progress, t0,
-                data)
+                data, pert)
+
+
+def _perturbation(controller: str, payload, model_error, encoder_resolution,
+                  force_limit) -> Perturbation:
+    """The run's :class:`~vgt_sym.perturbation.Perturbation` (checked); refused for the GA,
+    whose compiled loop runs the baked model."""
+    pert = Perturbation(payload, model_error, encoder_resolution, force_limit)
+    if not pert.exact and str(controller).startswith("ga"):
+        raise InvalidInputError(
+            f"payload, model_error, encoder_resolution and force_limit apply to the fixed and "
+            f"lqr controllers, not {controller!r}: the GA runs the baked model in its own "
+            "compiled loop (csrc/ga_cfc.c)")
+    return pert
 
 
 _LQR_WEIGHTS = ("q_pos", "q_vel", "r")
@@ -235,7 +262,8 @@ def _gains(controller: str, kp, kv, default, lqr=None):
 
 
 def _run(model: Model, name: str, task, res, controller: str, integrator: str, seed: int,
-         gains, progress, t0: float, data: Data) -> CaseRun:
+         gains, progress, t0: float, data: Data,
+         perturbation: Perturbation | None = None) -> CaseRun:
     n = len(task.t)
     # docs/conventions.md: the robot at rest at q_d(0) (Problem's default start), the
     # disturbance seeded
@@ -248,7 +276,8 @@ def _run(model: Model, name: str, task, res, controller: str, integrator: str, s
         ctrl = GA(fitness=controller.removeprefix("ga-"), seed=seed)
     # (a progress bar only for the GA: a fixed-gain or LQR run takes milliseconds in one call)
     sim = simulate(model, problem, ctrl, integrator,
-                   progress=progress if controller.startswith("ga") else None, data=data)
+                   progress=progress if controller.startswith("ga") else None, data=data,
+                   perturbation=perturbation)
     pose = model.fk(sim.q, data=data)
     p_actual = pose[:, :2]
     err = np.linalg.norm(p_actual - task.p, axis=1)

@@ -78,7 +78,56 @@ def register(sub) -> None:
                    help="LQR weight on the commanded correction Kp e + Kv ed [s^4/m^2], "
                         "finite > 0 (default 1). Defaults: Kp = 10000 I, Kv = 200 I, poles "
                         "-100 1/s (double); Kp = sqrt(q_pos/r), Kv = sqrt(q_vel/r + 2 Kp)")
+    g = p.add_argument_group(
+        "a real loop (fixed and lqr controllers; issue 11 section 4)",
+        "what the exact-model simulation lacks; all nominal (the defaults) is the exact-model "
+        "run, bit for bit")
+    g.add_argument("--payload", type=_number("payload", "kg", ">= 0", 0.0), default=0.0,
+                   metavar="KG",
+                   help="a point mass at the top plate's centre of mass, carried by the plant "
+                        "and unknown to the controller (default 0)")
+    g.add_argument("--model-error", type=_number("model error", "", "> -1", -1.0), default=0.0,
+                   metavar="FRAC",
+                   help="the controller's masses and inertias of every body are (1 + FRAC) "
+                        "times the plant's, e.g. -0.1 (default 0; at most 10)")
+    g.add_argument("--encoder-resolution", type=_number("encoder resolution", "m", "> 0", None),
+                   default=None, metavar="M",
+                   help="the controller sees each stroke rounded to a multiple of M and its "
+                        "rate by the backward difference of two readings (euler and "
+                        "semi_implicit only), e.g. 1e-6")
+    g.add_argument("--force-limit", type=_number("force limit", "N", "> 0", None), default=None,
+                   metavar="N", help="actuator saturation in the plant: |F_i| <= N")
     p.set_defaults(func=run)
+
+
+def _number(what: str, unit: str, rule: str, bound: float | None):
+    """argparse type of a perturbation option: a finite number obeying ``rule`` (>= 0 from 0.0,
+    > -1 from -1.0, > 0 from None)."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        ok = math.isfinite(v) and (v >= 0.0 if bound == 0.0 else v > (bound or 0.0))
+        if ok:
+            return v
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not {_article(what)} {what}: give a finite number {rule}"
+            f"{' ' + unit if unit else ''}")
+    return parse
+
+
+def _describe(pert) -> str:
+    """The perturbation of a run for its summary line ("" when exact)."""
+    parts = [f"payload {pert.payload:g} kg" if pert.payload else "",
+             f"model error {pert.model_error:+g}" if pert.model_error else "",
+             f"encoder {pert.encoder_resolution:g} m" if pert.encoder_resolution else "",
+             f"force limit {pert.force_limit:g} N" if pert.force_limit else ""]
+    return "".join(f", {p}" for p in parts if p)
+
+
+def _article(word: str) -> str:
+    return "an" if word[0] in "aeiou" else "a"
 
 
 def _weight(positive: bool):
@@ -134,6 +183,15 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--q-pos, --q-vel and --r are the LQR's weights: they apply to "
                          "--controller lqr only (see vgt-sym run --help)")
     lqr = weights if args.controller == "lqr" else None
+    from ..perturbation import Perturbation
+
+    real = {"payload": args.payload, "model_error": args.model_error,
+            "encoder_resolution": args.encoder_resolution, "force_limit": args.force_limit}
+    pert = Perturbation(**real)  # checked before the model loads
+    if not pert.exact and args.controller.startswith("ga"):
+        raise UsageError("--payload, --model-error, --encoder-resolution and --force-limit "
+                         "apply to --controller fixed and lqr: the GA runs the baked model in "
+                         "its own compiled loop (see vgt-sym run --help)")
     if traj is not None:
         from ..trajectories import uniform_step
 
@@ -151,10 +209,10 @@ def run(args: argparse.Namespace) -> int:
         if traj is None:
             result = run_case(model, args.case, args.controller, args.integrator, args.seed,
                               args.dt if args.dt is not None else 1e-3, progress=progress,
-                              kp=kp, kv=kv, lqr=lqr)
+                              kp=kp, kv=kv, lqr=lqr, **real)
         else:
             result = run_trajectory(model, traj, args.controller, args.integrator, args.seed,
-                                    kp=kp, kv=kv, lqr=lqr, progress=progress)
+                                    kp=kp, kv=kv, lqr=lqr, progress=progress, **real)
     info = {"case": result.case, "controller": result.controller,
             "integrator": result.integrator, "seed": result.seed,
             "dt": result.sim.dt if traj is not None else (args.dt or 1e-3),
@@ -172,6 +230,8 @@ def run(args: argparse.Namespace) -> int:
         info["lqr"] = {"q_pos": ctrl.q_pos, "q_vel": ctrl.q_vel, "r": ctrl.r,
                        "poles_re": np.real(ctrl.poles).tolist(),
                        "poles_im": np.imag(ctrl.poles).tolist()}
+    if not pert.exact:
+        info["perturbation"] = pert.as_dict()
     if result.sim.stroke_exit is not None:
         info["stroke_exit"] = str(result.sim.stroke_exit)
     if out is not None:
@@ -189,7 +249,7 @@ def run(args: argparse.Namespace) -> int:
     options.say(
         args,
         f"{result.case}, {result.controller} gains, {result.integrator} plant, seed "
-        f"{result.seed}: max error {info['max_error_mm']:.5f} mm, RMS "
+        f"{result.seed}{_describe(pert)}: max error {info['max_error_mm']:.5f} mm, RMS "
         f"{info['rms_error_mm']:.5f} mm, max |F| {info['max_force_N']:.1f} N, "
         f"{info['wall_s']:.2f} s",
         *([f"  warning: a stroke left its limits: {info['stroke_exit']}"]
