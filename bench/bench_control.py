@@ -62,6 +62,8 @@ def run() -> list[str]:
         t_i = best_time(lambda integ=integ: fixed(integ), repeat=3)
         out.append(line(f"fixed gains, compiled loop, {integ}", f"{t_i * 1e3:.2f} ms"))
 
+    out += parametric_lines(model, task, res, kp, kv, fd)
+
     problem = Problem(task.t, res.q, res.qd, res.qdd, p_task=task.p, fd=fd)
     sim_s = (n - 1) * (task.t[1] - task.t[0])
     ga.library(model)  # compiled (or taken from the cache) before the clock starts
@@ -73,4 +75,33 @@ def run() -> list[str]:
         out.append(line(f"GA-tuned case 1, {fitness} ({n - 1} steps x 31 x 30 fitness evals)",
                         f"{wall:.2f} s",
                         f"real-time factor {sim_s / wall:.1f} ({wall / evals * 1e9:.0f} ns/eval)"))
+    return out
+
+
+def parametric_lines(model, task, res, kp, kv, fd) -> list[str]:
+    """The parametric closed-loop step (vgt_p_cfc_step_*, controller and plant parameters as
+    inputs) against the baked one on the same run, measured alternately (best of 5 rounds);
+    and a run with every perturbation of issue 11 section 4 at once."""
+    from vgt_sym.perturbation import Perturbation
+
+    pm = model.with_params()
+    problem = Problem(task.t, res.q, res.qd, res.qdd, fd=fd)
+    n = len(task.t) - 1
+    out = []
+    for integ in ("euler", "rk4"):
+        best = {"baked": np.inf, "parametric": np.inf}
+        for _ in range(5):
+            for name, m in (("baked", model), ("parametric", pm)):
+                t0 = time.perf_counter()
+                simulate(m, problem, FixedGains(kp, kv), integ)
+                best[name] = min(best[name], time.perf_counter() - t0)
+        out.append(line(f"fixed gains, parametric step (with_params), {integ}",
+                        f"{best['parametric'] * 1e3:.2f} ms",
+                        f"{best['parametric'] / best['baked']:.2f}x baked "
+                        f"({best['baked'] * 1e3:.2f} ms)"))
+    pert = Perturbation(payload=1.0, model_error=-0.1, encoder_resolution=1e-6, force_limit=50.0)
+    t_p = best_time(lambda: simulate(model, problem, FixedGains(kp, kv), perturbation=pert),
+                    repeat=5)
+    out.append(line("fixed gains, all four perturbations at once, euler",
+                    f"{t_p * 1e3:.2f} ms", f"{n} steps, one C loop"))
     return out
