@@ -115,12 +115,13 @@ def _verdict(rows: list[dict]) -> dict:
     """Which case-1 candidates reproduce (within TOLERANCE, medians over the seeds) the
     paper's max error, its RMS error, its shape (the parabola / first-line ratio), all three;
     the one closest in max error."""
-    hits: dict[str, list[str]] = {"max": [], "rms": [], "shape": [], "all": []}
+    hits: dict[str, list[str]] = {"max": [], "rms": [], "shape": [], "all": [], "line1": []}
     for r in rows:
         ok = {"max": _close(r["max_error_mm"]["median"], PAPER_CASE1["max_error_mm"]),
               "rms": _close(r["rms_error_mm"]["median"], PAPER_CASE1["rms_error_mm"]),
               "shape": _close(r["parabola_over_line1"]["median"], PAPER_RATIO)}
         ok["all"] = all(ok.values())
+        ok["line1"] = _close(r["line1_max_mm"]["median"], PAPER_CASE1["line1_max_mm"])
         for key, hit in ok.items():
             if hit:
                 hits[key].append(_label(r))
@@ -175,7 +176,7 @@ def section(results: dict) -> str:
         lines += [f"**{case}**", "", head, rule]
         for r in rows:
             row = (f"| {_label(r)} | {_mw(r['max_error_mm'], '.4f')} | "
-                   f"{_mw(r['rms_error_mm'], '.4f')} | {_mw(r['max_force_N'], '.1f')} |")
+                   f"{_mw(r['rms_error_mm'], '.4f')} | {_mw(r['max_force_N'], '.4g')} |")
             if c1:
                 row += (f" {_mw(r['line1_max_mm'], '.4f')} | {_mw(r['parabola_max_mm'], '.4f')}"
                         f" | {_mw(r['parabola_over_line1'], '.2f')} |")
@@ -204,8 +205,12 @@ def section(results: dict) -> str:
         f"{cr['rms_error_mm']['median']:.4f} mm, first line "
         f"{cr['line1_max_mm']['median']:.4f} mm, ratio "
         f"{cr['parabola_over_line1']['median']:.2f}, peak force "
-        f"{cr['max_force_N']['median']:.1f} N against "
-        f"{exact['max_force_N']['median']:.1f} N exact).",
+        f"{cr['max_force_N']['median']:.4g} N against "
+        f"{exact['max_force_N']['median']:.1f} N exact). On the first line (0-2 s) the paper "
+        f"has {paper['line1_max_mm']} mm, "
+        f"{paper['line1_max_mm'] / exact['line1_max_mm']['median']:.1f} times the exact "
+        f"model's {exact['line1_max_mm']['median']:.4f} mm; within {tol:g} % of it: "
+        f"{names(v['line1'])}.",
         "",
         ("So no single candidate in these ranges reproduces the paper's case-1 numbers and "
          "shape together: the paper's simulation must differ in something else, or in "
