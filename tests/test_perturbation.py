@@ -186,3 +186,18 @@ def test_cli_options():
         bad = _cli(*args)
         assert bad.returncode == 2 and msg in bad.stderr, bad.stderr
         assert json.loads(bad.stdout)["kind"] in ("UsageError", "InvalidInputError")
+
+
+def test_lqr_and_semi_implicit_take_the_perturbations_too(model, case1, short):
+    exact = cases.run_case(model, "case1", "lqr", resolved=case1)
+    loaded = cases.run_case(model, "case1", "lqr", resolved=case1, payload=1.0)
+    assert loaded.sim.extra["perturbation"]["payload"] == 1.0
+    assert loaded.metrics["rms_error_mm"] > exact.metrics["rms_error_mm"]
+    pert = Perturbation(encoder_resolution=1e-5, force_limit=4.0)
+    a = simulate(model, short, FixedGains(KP, KV), "semi_implicit", perturbation=pert)
+    b = simulate(model, short, FixedGains(KP, KV), "semi_implicit", perturbation=pert,
+                 progress=lambda k, n: None, chunk=77)
+    np.testing.assert_array_equal(a.q, b.q)
+    assert np.abs(a.F).max() == 4.0
+    # semi-implicit Euler: q+ = q + dt qd+ (the plant integrates the true state)
+    np.testing.assert_allclose(a.q[1:], a.q[:-1] + short.dt * a.qd[1:], rtol=0, atol=1e-15)

@@ -11,3 +11,7 @@ Every study module has the same three functions, so the report and the CLI treat
 * ``figures(results, out_dir) -> list[pathlib.Path]``: its figures (matplotlib), written into
   ``out_dir``.
 """
+
+# No names of its own; the study modules are imported by name (vgt_sym.studies.<study>). An
+# empty __all__ also keeps pdoc (make api-docs) from adding each study module twice.
+__all__: tuple[str, ...] = ()
