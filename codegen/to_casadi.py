@@ -116,22 +116,44 @@ class SympyToCasadi:
 
 def operation_counts(f: ca.Function) -> dict[str, int]:
     """Arithmetic operations of an SX function: as expanded trees (no sharing of common
-    subexpressions at all) and as the instruction list CasADi executes (after ``cse``)."""
+    subexpressions at all) and as the instruction list CasADi executes (after ``cse``). A call
+    of another SX function (a call node, e.g. the parametric RK4 step's stages) counts that
+    function's operations at each call."""
+    n_ops, trees = _counts(f, [[0] * f.nnz_in(i) for i in range(f.n_in())])
+    return {"ops_tree": int(sum(sum(t) for t in trees)), "ops_cse": int(n_ops)}
+
+
+def _counts(f: ca.Function, in_trees: list[list[int]]) -> tuple[int, list[list[int]]]:
+    """(operations executed, tree size of each output nonzero) of ``f`` whose input nonzeros
+    have the tree sizes ``in_trees``."""
     skip = {ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST, ca.OP_PARAMETER}
     tree: dict[int, int] = {}  # work register -> tree size of the value it currently holds
+    out_trees = [[0] * f.nnz_out(i) for i in range(f.n_out())]
     n_ops = 0
-    total_tree = 0
     for k in range(f.n_instructions()):
         op = f.instruction_id(k)
         outs = f.instruction_output(k)
         ins = f.instruction_input(k)
         if op == ca.OP_OUTPUT:
-            total_tree += tree.get(ins[0], 0)
-            continue
-        if op in (ca.OP_INPUT, ca.OP_CONST, ca.OP_PARAMETER):
+            out_trees[outs[0]][outs[1]] = tree.get(ins[0], 0)
+        elif op == ca.OP_INPUT:
+            tree[outs[0]] = in_trees[ins[0]][ins[1]]
+        elif op in (ca.OP_CONST, ca.OP_PARAMETER):
             tree[outs[0]] = 0
-            continue
-        if op not in skip:
+        elif op == ca.OP_CALL:
+            (name,) = f.get_function()  # the one callee of the functions generated here
+            g = f.get_function(name)
+            flat = [tree.get(i, 0) for i in ins]
+            args, at = [], 0
+            for i in range(g.n_in()):
+                args.append(flat[at:at + g.nnz_in(i)])
+                at += g.nnz_in(i)
+            g_ops, g_trees = _counts(g, args)
+            n_ops += g_ops
+            for reg, size in zip(outs, [t for ts in g_trees for t in ts]):
+                if reg >= 0:
+                    tree[reg] = size
+        elif op not in skip:
             n_ops += 1
             tree[outs[0]] = 1 + sum(tree.get(i, 0) for i in ins if i >= 0)
-    return {"ops_tree": int(total_tree), "ops_cse": int(n_ops)}
+    return n_ops, out_trees

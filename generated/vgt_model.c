@@ -5,7 +5,7 @@
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
  *     parametric_closed_loop.py)
- *   sha256 c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ *   sha256 ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -125,6 +125,7 @@ extern "C" {
 #define casadi_f169 CASADI_PREFIX(f169)
 #define casadi_f17 CASADI_PREFIX(f17)
 #define casadi_f170 CASADI_PREFIX(f170)
+#define casadi_f171 CASADI_PREFIX(f171)
 #define casadi_f18 CASADI_PREFIX(f18)
 #define casadi_f19 CASADI_PREFIX(f19)
 #define casadi_f2 CASADI_PREFIX(f2)
@@ -355,7 +356,7 @@ static const casadi_real casadi_zeros[30720] =
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -490,7 +491,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -606,7 +607,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -746,7 +747,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -873,7 +874,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -989,7 +990,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1104,7 +1105,7 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1281,7 +1282,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1426,7 +1427,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1557,7 +1558,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1741,7 +1742,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1898,7 +1899,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2140,7 +2141,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2407,7 +2408,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2997,7 +2998,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3551,7 +3552,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3682,7 +3683,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3877,7 +3878,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4133,7 +4134,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4329,7 +4330,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4530,7 +4531,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -5035,7 +5036,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_i
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -5609,7 +5610,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -6443,7 +6444,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -7329,7 +7330,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -8175,7 +8176,7 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -8551,7 +8552,7 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -13426,7 +13427,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg,
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -13958,7 +13959,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -14965,7 +14966,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -15973,7 +15974,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_ar
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -18596,7 +18597,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -18741,7 +18742,7 @@ CASADI_SYMBOL_EXPORT int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* s
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -19660,7 +19661,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -20332,7 +20333,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21001,7 +21002,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21223,7 +21224,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21374,7 +21375,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21520,7 +21521,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21646,7 +21647,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21794,7 +21795,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -21922,7 +21923,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -22041,7 +22042,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -22180,7 +22181,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -22386,7 +22387,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -22651,7 +22652,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -22857,7 +22858,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -23068,7 +23069,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -23608,7 +23609,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -24200,7 +24201,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -25066,7 +25067,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -25983,7 +25984,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -26860,7 +26861,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -27243,7 +27244,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -27818,7 +27819,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_p_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -29664,7 +29665,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_p_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -31480,6 +31481,1656 @@ CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_work_bytes(casadi_int *sz_
   return 0;
 }
 
+/* vgt_p_cfc_rk4_stage:(i0[6],i1[9],i2[3x3],i3[3x3],i4[3],i5,i6[30],i7[30])->(o0[6],o1[3]) */
+static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
+  casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165;
+  a000=arg[0]? arg[0][3] : 0;
+  if (res[0]!=0) res[0][0]=a000;
+  a001=arg[0]? arg[0][4] : 0;
+  if (res[0]!=0) res[0][1]=a001;
+  a002=arg[0]? arg[0][5] : 0;
+  if (res[0]!=0) res[0][2]=a002;
+  a003=arg[7]? arg[7][10] : 0;
+  a004=2.5000000000000000e-01;
+  a005=arg[0]? arg[0][2] : 0;
+  a006=casadi_sq(a005);
+  a007=arg[0]? arg[0][1] : 0;
+  a008=casadi_sq(a007);
+  a008=(a006-a008);
+  a009=4.;
+  a010=arg[7]? arg[7][0] : 0;
+  a011=casadi_sq(a010);
+  a011=(a009*a011);
+  a011=(a008+a011);
+  a011=(a004*a011);
+  a012=(a010*a005);
+  a011=(a011/a012);
+  a011=acos(a011);
+  a012=sin(a011);
+  a013=(a005*a012);
+  a014=arg[0]? arg[0][0] : 0;
+  a015=5.0000000000000000e-01;
+  a016=casadi_sq(a014);
+  a016=(a016+a006);
+  a006=-4.;
+  a017=arg[7]? arg[7][1] : 0;
+  a018=casadi_sq(a017);
+  a018=(a006*a018);
+  a018=(a016+a018);
+  a018=(a015*a018);
+  a019=(a014*a005);
+  a018=(a018/a019);
+  a018=acos(a018);
+  a020=(a018+a011);
+  a021=sin(a020);
+  a022=(a014*a021);
+  a022=(a013-a022);
+  a023=cos(a011);
+  a024=(a005*a023);
+  a025=cos(a020);
+  a026=(a014*a025);
+  a026=(a024-a026);
+  a022=atan2(a022,a026);
+  a026=(a011-a022);
+  a026=sin(a026);
+  a027=(a020-a022);
+  a028=sin(a027);
+  a029=(a014*a028);
+  a030=-2.;
+  a010=(a030*a010);
+  a010=(a010+a024);
+  a013=atan2(a013,a010);
+  a010=(a011-a013);
+  a031=sin(a010);
+  a029=(a029*a031);
+  a032=(a026/a029);
+  a033=casadi_sq(a032);
+  a034=(a003*a033);
+  a035=arg[7]? arg[7][13] : 0;
+  a036=(a035*a033);
+  a034=(a034+a036);
+  a036=arg[7]? arg[7][16] : 0;
+  a037=sin(a013);
+  a038=tan(a011);
+  a039=(a037*a038);
+  a040=cos(a013);
+  a039=(a039+a040);
+  a038=(a040*a038);
+  a038=(a037-a038);
+  a038=(a007*a038);
+  a039=(a039/a038);
+  a038=casadi_sq(a039);
+  a041=(a036*a038);
+  a034=(a034+a041);
+  a041=arg[7]? arg[7][19] : 0;
+  a042=(a041*a038);
+  a034=(a034+a042);
+  a042=arg[7]? arg[7][22] : 0;
+  a043=-1.;
+  a044=(a005*a031);
+  a044=(a043/a044);
+  a045=casadi_sq(a044);
+  a046=(a042*a045);
+  a034=(a034+a046);
+  a046=arg[7]? arg[7][25] : 0;
+  a047=(a046*a045);
+  a034=(a034+a047);
+  a047=arg[7]? arg[7][28] : 0;
+  a048=-5.0000000000000000e-01;
+  a018=sin(a018);
+  a049=(a048*a018);
+  a050=(a017*a028);
+  a051=(a050*a031);
+  a049=(a049/a051);
+  a052=casadi_sq(a049);
+  a052=(a047*a052);
+  a034=(a034+a052);
+  a052=arg[7]? arg[7][18] : 0;
+  a053=arg[7]? arg[7][20] : 0;
+  a053=(a007-a053);
+  a054=(a039*a053);
+  a055=(a054*a040);
+  a055=(a055+a037);
+  a056=casadi_sq(a055);
+  a056=(a052*a056);
+  a034=(a034+a056);
+  a054=(a054*a037);
+  a054=(a040-a054);
+  a056=casadi_sq(a054);
+  a056=(a052*a056);
+  a034=(a034+a056);
+  a056=arg[7]? arg[7][27] : 0;
+  a057=arg[7]? arg[7][29] : 0;
+  a058=(a049*a057);
+  a059=cos(a022);
+  a060=(a058*a059);
+  a061=(a032*a014);
+  a062=(a061*a025);
+  a060=(a060-a062);
+  a062=casadi_sq(a060);
+  a062=(a056*a062);
+  a034=(a034+a062);
+  a061=(a061*a021);
+  a062=sin(a022);
+  a058=(a058*a062);
+  a061=(a061-a058);
+  a058=casadi_sq(a061);
+  a058=(a056*a058);
+  a034=(a034+a058);
+  a058=arg[7]? arg[7][9] : 0;
+  a063=(a058*a033);
+  a064=arg[7]? arg[7][11] : 0;
+  a065=casadi_sq(a064);
+  a063=(a063*a065);
+  a066=casadi_sq(a025);
+  a067=(a063*a066);
+  a034=(a034+a067);
+  a067=casadi_sq(a021);
+  a063=(a063*a067);
+  a034=(a034+a063);
+  a063=arg[7]? arg[7][12] : 0;
+  a033=(a063*a033);
+  a068=arg[7]? arg[7][14] : 0;
+  a068=(a014-a068);
+  a069=casadi_sq(a068);
+  a033=(a033*a069);
+  a070=(a033*a066);
+  a034=(a034+a070);
+  a033=(a033*a067);
+  a034=(a034+a033);
+  a033=arg[7]? arg[7][15] : 0;
+  a038=(a033*a038);
+  a070=arg[7]? arg[7][17] : 0;
+  a071=casadi_sq(a070);
+  a038=(a038*a071);
+  a072=casadi_sq(a040);
+  a073=(a038*a072);
+  a034=(a034+a073);
+  a073=casadi_sq(a037);
+  a038=(a038*a073);
+  a034=(a034+a038);
+  a038=arg[7]? arg[7][21] : 0;
+  a074=(a038*a045);
+  a075=arg[7]? arg[7][23] : 0;
+  a076=casadi_sq(a075);
+  a074=(a074*a076);
+  a077=casadi_sq(a023);
+  a078=(a074*a077);
+  a034=(a034+a078);
+  a078=casadi_sq(a012);
+  a074=(a074*a078);
+  a034=(a034+a074);
+  a074=arg[7]? arg[7][24] : 0;
+  a045=(a074*a045);
+  a079=arg[7]? arg[7][26] : 0;
+  a079=(a005-a079);
+  a080=casadi_sq(a079);
+  a045=(a045*a080);
+  a080=(a045*a077);
+  a034=(a034+a080);
+  a045=(a045*a078);
+  a034=(a034+a045);
+  a022=(a013-a022);
+  a022=sin(a022);
+  a029=(a022/a029);
+  a045=casadi_sq(a029);
+  a080=(a003*a045);
+  a081=(a035*a045);
+  a080=(a080+a081);
+  a081=(a007*a031);
+  a082=(1./a081);
+  a082=casadi_sq(a082);
+  a083=(a036*a082);
+  a080=(a080+a083);
+  a083=(a041*a082);
+  a080=(a080+a083);
+  a011=(2.*a011);
+  a011=(a011-a013);
+  a011=cos(a011);
+  a011=(a040+a011);
+  a011=(a015*a011);
+  a024=(a024*a031);
+  a011=(a011/a024);
+  a024=casadi_sq(a011);
+  a083=(a042*a024);
+  a080=(a080+a083);
+  a083=(a046*a024);
+  a080=(a080+a083);
+  a020=(a020-a013);
+  a020=sin(a020);
+  a013=(a015*a020);
+  a013=(a013/a051);
+  a083=casadi_sq(a013);
+  a083=(a047*a083);
+  a080=(a080+a083);
+  a083=(a011*a079);
+  a084=(a083*a023);
+  a084=(a084+a012);
+  a085=casadi_sq(a084);
+  a085=(a074*a085);
+  a080=(a080+a085);
+  a083=(a083*a012);
+  a083=(a023-a083);
+  a085=casadi_sq(a083);
+  a085=(a074*a085);
+  a080=(a080+a085);
+  a085=(a029*a014);
+  a086=(a085*a025);
+  a087=(a013*a057);
+  a088=(a087*a059);
+  a086=(a086+a088);
+  a088=casadi_sq(a086);
+  a088=(a056*a088);
+  a080=(a080+a088);
+  a085=(a085*a021);
+  a087=(a087*a062);
+  a085=(a085+a087);
+  a087=casadi_sq(a085);
+  a087=(a056*a087);
+  a080=(a080+a087);
+  a087=(a058*a045);
+  a087=(a087*a065);
+  a088=(a087*a066);
+  a080=(a080+a088);
+  a087=(a087*a067);
+  a080=(a080+a087);
+  a045=(a063*a045);
+  a045=(a045*a069);
+  a087=(a045*a066);
+  a080=(a080+a087);
+  a045=(a045*a067);
+  a080=(a080+a045);
+  a045=(a033*a082);
+  a045=(a045*a071);
+  a087=(a045*a072);
+  a080=(a080+a087);
+  a045=(a045*a073);
+  a080=(a080+a045);
+  a082=(a052*a082);
+  a045=casadi_sq(a053);
+  a082=(a082*a045);
+  a045=(a082*a072);
+  a080=(a080+a045);
+  a082=(a082*a073);
+  a080=(a080+a082);
+  a024=(a038*a024);
+  a024=(a024*a076);
+  a082=(a024*a077);
+  a080=(a080+a082);
+  a024=(a024*a078);
+  a080=(a080+a024);
+  a024=(a034*a080);
+  a082=(a044*a011);
+  a045=(a082*a042);
+  a087=(a032*a029);
+  a088=(a087*a003);
+  a089=(a087*a035);
+  a088=(a088+a089);
+  a045=(a045-a088);
+  a088=(a082*a046);
+  a045=(a045+a088);
+  a088=(a039/a081);
+  a089=(a088*a036);
+  a045=(a045+a089);
+  a089=(a088*a041);
+  a045=(a045+a089);
+  a089=(a049*a013);
+  a089=(a089*a047);
+  a045=(a045+a089);
+  a060=(a056*a060);
+  a089=(a060*a086);
+  a045=(a045+a089);
+  a061=(a056*a061);
+  a089=(a061*a085);
+  a045=(a045-a089);
+  a089=(a087*a058);
+  a089=(a089*a065);
+  a090=(a089*a066);
+  a045=(a045-a090);
+  a089=(a089*a067);
+  a045=(a045-a089);
+  a087=(a087*a063);
+  a087=(a087*a069);
+  a069=(a087*a066);
+  a045=(a045-a069);
+  a087=(a087*a067);
+  a045=(a045-a087);
+  a082=(a082*a038);
+  a082=(a082*a076);
+  a077=(a082*a077);
+  a045=(a045+a077);
+  a082=(a082*a078);
+  a045=(a045+a082);
+  a082=(a044*a074);
+  a082=(a082*a079);
+  a078=(a082*a084);
+  a078=(a078*a023);
+  a045=(a045+a078);
+  a088=(a088*a033);
+  a088=(a088*a071);
+  a072=(a088*a072);
+  a045=(a045+a072);
+  a088=(a088*a073);
+  a045=(a045+a088);
+  a088=(a052/a081);
+  a088=(a088*a053);
+  a073=(a088*a055);
+  a073=(a073*a040);
+  a045=(a045+a073);
+  a073=(a082*a083);
+  a073=(a073*a012);
+  a045=(a045-a073);
+  a073=(a088*a054);
+  a073=(a073*a037);
+  a045=(a045-a073);
+  a073=casadi_sq(a045);
+  a024=(a024-a073);
+  a073=tan(a027);
+  a072=(a014*a073);
+  a071=(1./a072);
+  a071=casadi_sq(a071);
+  a078=(a003*a071);
+  a077=(a035*a071);
+  a078=(a078+a077);
+  a050=(a048/a050);
+  a077=casadi_sq(a050);
+  a077=(a047*a077);
+  a078=(a078+a077);
+  a077=(a068/a072);
+  a076=(a077*a025);
+  a076=(a076+a021);
+  a087=casadi_sq(a076);
+  a087=(a063*a087);
+  a078=(a078+a087);
+  a077=(a077*a021);
+  a077=(a025-a077);
+  a087=casadi_sq(a077);
+  a087=(a063*a087);
+  a078=(a078+a087);
+  a087=(a014/a072);
+  a069=(a087*a025);
+  a089=(a050*a057);
+  a090=(a089*a059);
+  a069=(a069+a090);
+  a069=(a069+a021);
+  a090=casadi_sq(a069);
+  a090=(a056*a090);
+  a078=(a078+a090);
+  a087=(a087*a021);
+  a089=(a089*a062);
+  a087=(a087+a089);
+  a087=(a025-a087);
+  a089=casadi_sq(a087);
+  a089=(a056*a089);
+  a078=(a078+a089);
+  a071=(a058*a071);
+  a071=(a071*a065);
+  a089=(a071*a066);
+  a078=(a078+a089);
+  a071=(a071*a067);
+  a078=(a078+a071);
+  a071=(a078*a024);
+  a089=(a050*a049);
+  a089=(a089*a047);
+  a090=(a032/a072);
+  a091=(a090*a003);
+  a092=(a090*a035);
+  a091=(a091+a092);
+  a089=(a089-a091);
+  a091=(a060*a069);
+  a089=(a089+a091);
+  a091=(a061*a087);
+  a089=(a089+a091);
+  a090=(a090*a058);
+  a090=(a090*a065);
+  a091=(a090*a066);
+  a089=(a089-a091);
+  a090=(a090*a067);
+  a089=(a089-a090);
+  a090=(a032*a063);
+  a090=(a090*a068);
+  a091=(a090*a076);
+  a091=(a091*a025);
+  a089=(a089-a091);
+  a091=(a090*a077);
+  a091=(a091*a021);
+  a089=(a089+a091);
+  a091=(a089*a080);
+  a092=(a029/a072);
+  a093=(a092*a003);
+  a094=(a092*a035);
+  a093=(a093+a094);
+  a094=(a050*a013);
+  a094=(a094*a047);
+  a093=(a093+a094);
+  a086=(a056*a086);
+  a094=(a086*a069);
+  a093=(a093+a094);
+  a085=(a056*a085);
+  a094=(a085*a087);
+  a093=(a093-a094);
+  a092=(a092*a058);
+  a092=(a092*a065);
+  a066=(a092*a066);
+  a093=(a093+a066);
+  a092=(a092*a067);
+  a093=(a093+a092);
+  a092=(a029*a063);
+  a092=(a092*a068);
+  a067=(a092*a076);
+  a067=(a067*a025);
+  a093=(a093+a067);
+  a067=(a092*a077);
+  a067=(a067*a021);
+  a093=(a093-a067);
+  a067=(a045*a093);
+  a067=(a091-a067);
+  a066=(a089*a067);
+  a071=(a071-a066);
+  a066=(a089*a045);
+  a065=(a034*a093);
+  a065=(a066-a065);
+  a094=(a093*a065);
+  a071=(a071+a094);
+  a024=(a024/a071);
+  a094=arg[6]? arg[6][10] : 0;
+  a095=arg[6]? arg[6][1] : 0;
+  a096=casadi_sq(a095);
+  a006=(a006*a096);
+  a016=(a016+a006);
+  a016=(a015*a016);
+  a016=(a016/a019);
+  a016=acos(a016);
+  a019=arg[6]? arg[6][0] : 0;
+  a006=casadi_sq(a019);
+  a009=(a009*a006);
+  a008=(a008+a009);
+  a004=(a004*a008);
+  a008=(a019*a005);
+  a004=(a004/a008);
+  a004=acos(a004);
+  a008=(a016+a004);
+  a009=sin(a004);
+  a006=(a005*a009);
+  a096=sin(a008);
+  a097=(a014*a096);
+  a097=(a006-a097);
+  a098=cos(a004);
+  a099=(a005*a098);
+  a100=cos(a008);
+  a101=(a014*a100);
+  a101=(a099-a101);
+  a097=atan2(a097,a101);
+  a101=(a008-a097);
+  a102=tan(a101);
+  a103=(a014*a102);
+  a104=(1./a103);
+  a104=casadi_sq(a104);
+  a105=(a094*a104);
+  a106=arg[6]? arg[6][13] : 0;
+  a107=(a106*a104);
+  a105=(a105+a107);
+  a107=arg[6]? arg[6][28] : 0;
+  a108=sin(a101);
+  a109=(a095*a108);
+  a110=(a048/a109);
+  a111=casadi_sq(a110);
+  a111=(a107*a111);
+  a105=(a105+a111);
+  a111=arg[6]? arg[6][12] : 0;
+  a112=arg[6]? arg[6][14] : 0;
+  a112=(a014-a112);
+  a113=(a112/a103);
+  a114=(a113*a100);
+  a114=(a114+a096);
+  a115=casadi_sq(a114);
+  a115=(a111*a115);
+  a105=(a105+a115);
+  a113=(a113*a096);
+  a113=(a100-a113);
+  a115=casadi_sq(a113);
+  a115=(a111*a115);
+  a105=(a105+a115);
+  a115=arg[6]? arg[6][27] : 0;
+  a116=(a014/a103);
+  a117=(a116*a100);
+  a118=arg[6]? arg[6][29] : 0;
+  a119=(a110*a118);
+  a120=cos(a097);
+  a121=(a119*a120);
+  a117=(a117+a121);
+  a117=(a117+a096);
+  a121=casadi_sq(a117);
+  a121=(a115*a121);
+  a105=(a105+a121);
+  a116=(a116*a096);
+  a121=sin(a097);
+  a119=(a119*a121);
+  a116=(a116+a119);
+  a116=(a100-a116);
+  a119=casadi_sq(a116);
+  a119=(a115*a119);
+  a105=(a105+a119);
+  a119=arg[6]? arg[6][9] : 0;
+  a104=(a119*a104);
+  a122=arg[6]? arg[6][11] : 0;
+  a123=casadi_sq(a122);
+  a104=(a104*a123);
+  a124=casadi_sq(a100);
+  a125=(a104*a124);
+  a105=(a105+a125);
+  a125=casadi_sq(a096);
+  a104=(a104*a125);
+  a105=(a105+a104);
+  a104=arg[1]? arg[1][6] : 0;
+  a126=arg[2]? arg[2][0] : 0;
+  a127=arg[1]? arg[1][0] : 0;
+  a127=(a127-a014);
+  a126=(a126*a127);
+  a128=arg[2]? arg[2][3] : 0;
+  a129=arg[1]? arg[1][1] : 0;
+  a129=(a129-a007);
+  a128=(a128*a129);
+  a126=(a126+a128);
+  a128=arg[2]? arg[2][6] : 0;
+  a130=arg[1]? arg[1][2] : 0;
+  a130=(a130-a005);
+  a128=(a128*a130);
+  a126=(a126+a128);
+  a104=(a104+a126);
+  a126=arg[3]? arg[3][0] : 0;
+  a128=arg[1]? arg[1][3] : 0;
+  a128=(a128-a000);
+  a126=(a126*a128);
+  a131=arg[3]? arg[3][3] : 0;
+  a132=arg[1]? arg[1][4] : 0;
+  a132=(a132-a001);
+  a131=(a131*a132);
+  a126=(a126+a131);
+  a131=arg[3]? arg[3][6] : 0;
+  a133=arg[1]? arg[1][5] : 0;
+  a133=(a133-a002);
+  a131=(a131*a133);
+  a126=(a126+a131);
+  a104=(a104+a126);
+  a105=(a105*a104);
+  a016=sin(a016);
+  a048=(a048*a016);
+  a019=(a030*a019);
+  a019=(a019+a099);
+  a006=atan2(a006,a019);
+  a019=(a004-a006);
+  a126=sin(a019);
+  a109=(a109*a126);
+  a048=(a048/a109);
+  a131=(a110*a048);
+  a131=(a131*a107);
+  a134=(a004-a097);
+  a134=sin(a134);
+  a135=(a014*a108);
+  a135=(a135*a126);
+  a136=(a134/a135);
+  a137=(a136/a103);
+  a138=(a137*a094);
+  a139=(a137*a106);
+  a138=(a138+a139);
+  a131=(a131-a138);
+  a138=(a048*a118);
+  a139=(a138*a120);
+  a140=(a136*a014);
+  a141=(a140*a100);
+  a139=(a139-a141);
+  a141=(a115*a139);
+  a142=(a141*a117);
+  a131=(a131+a142);
+  a140=(a140*a096);
+  a138=(a138*a121);
+  a140=(a140-a138);
+  a138=(a115*a140);
+  a142=(a138*a116);
+  a131=(a131+a142);
+  a137=(a137*a119);
+  a137=(a137*a123);
+  a142=(a137*a124);
+  a131=(a131-a142);
+  a137=(a137*a125);
+  a131=(a131-a137);
+  a137=(a136*a111);
+  a137=(a137*a112);
+  a142=(a137*a114);
+  a142=(a142*a100);
+  a131=(a131-a142);
+  a142=(a137*a113);
+  a142=(a142*a096);
+  a131=(a131+a142);
+  a142=arg[1]? arg[1][7] : 0;
+  a143=arg[2]? arg[2][1] : 0;
+  a143=(a143*a127);
+  a144=arg[2]? arg[2][4] : 0;
+  a144=(a144*a129);
+  a143=(a143+a144);
+  a144=arg[2]? arg[2][7] : 0;
+  a144=(a144*a130);
+  a143=(a143+a144);
+  a142=(a142+a143);
+  a143=arg[3]? arg[3][1] : 0;
+  a143=(a143*a128);
+  a144=arg[3]? arg[3][4] : 0;
+  a144=(a144*a132);
+  a143=(a143+a144);
+  a144=arg[3]? arg[3][7] : 0;
+  a144=(a144*a133);
+  a143=(a143+a144);
+  a142=(a142+a143);
+  a143=(a131*a142);
+  a105=(a105+a143);
+  a097=(a006-a097);
+  a097=sin(a097);
+  a135=(a097/a135);
+  a143=(a135/a103);
+  a144=(a143*a094);
+  a145=(a143*a106);
+  a144=(a144+a145);
+  a008=(a008-a006);
+  a008=sin(a008);
+  a145=(a015*a008);
+  a145=(a145/a109);
+  a146=(a110*a145);
+  a146=(a146*a107);
+  a144=(a144+a146);
+  a146=(a135*a014);
+  a147=(a146*a100);
+  a148=(a145*a118);
+  a149=(a148*a120);
+  a147=(a147+a149);
+  a149=(a115*a147);
+  a150=(a149*a117);
+  a144=(a144+a150);
+  a146=(a146*a096);
+  a148=(a148*a121);
+  a146=(a146+a148);
+  a148=(a115*a146);
+  a150=(a148*a116);
+  a144=(a144-a150);
+  a143=(a143*a119);
+  a143=(a143*a123);
+  a150=(a143*a124);
+  a144=(a144+a150);
+  a143=(a143*a125);
+  a144=(a144+a143);
+  a143=(a135*a111);
+  a143=(a143*a112);
+  a150=(a143*a114);
+  a150=(a150*a100);
+  a144=(a144+a150);
+  a150=(a143*a113);
+  a150=(a150*a096);
+  a144=(a144-a150);
+  a150=arg[1]? arg[1][8] : 0;
+  a151=arg[2]? arg[2][2] : 0;
+  a151=(a151*a127);
+  a127=arg[2]? arg[2][5] : 0;
+  a127=(a127*a129);
+  a151=(a151+a127);
+  a127=arg[2]? arg[2][8] : 0;
+  a127=(a127*a130);
+  a151=(a151+a127);
+  a150=(a150+a151);
+  a151=arg[3]? arg[3][2] : 0;
+  a151=(a151*a128);
+  a128=arg[3]? arg[3][5] : 0;
+  a128=(a128*a132);
+  a151=(a151+a128);
+  a128=arg[3]? arg[3][8] : 0;
+  a128=(a128*a133);
+  a151=(a151+a128);
+  a150=(a150+a151);
+  a151=(a144*a150);
+  a105=(a105+a151);
+  a151=arg[6]? arg[6][8] : 0;
+  a128=(a000*a151);
+  a133=(a000/a103);
+  a132=(a136*a001);
+  a133=(a133-a132);
+  a132=(a135*a002);
+  a133=(a133+a132);
+  a132=(a030*a133);
+  a132=(a132*a000);
+  a127=casadi_sq(a133);
+  a130=(a014*a127);
+  a102=(a130/a102);
+  a102=(a132-a102);
+  a129=(a030*a095);
+  a152=(a110*a000);
+  a153=(a048*a001);
+  a152=(a152+a153);
+  a153=(a145*a002);
+  a152=(a152+a153);
+  a152=casadi_sq(a152);
+  a129=(a129*a152);
+  a129=(a129/a108);
+  a102=(a102+a129);
+  a129=sin(a006);
+  a153=tan(a004);
+  a154=(a129*a153);
+  a155=cos(a006);
+  a154=(a154+a155);
+  a153=(a155*a153);
+  a153=(a129-a153);
+  a153=(a007*a153);
+  a154=(a154/a153);
+  a153=(a154*a001);
+  a156=(a007*a126);
+  a157=(a002/a156);
+  a153=(a153+a157);
+  a157=casadi_sq(a153);
+  a158=(a007*a157);
+  a134=(a158*a134);
+  a108=(a108*a126);
+  a134=(a134/a108);
+  a102=(a102+a134);
+  a134=(a005*a126);
+  a043=(a043/a134);
+  a134=(a043*a001);
+  a004=(2.*a004);
+  a004=(a004-a006);
+  a004=cos(a004);
+  a004=(a155+a004);
+  a004=(a015*a004);
+  a099=(a099*a126);
+  a004=(a004/a099);
+  a099=(a004*a002);
+  a134=(a134+a099);
+  a099=casadi_sq(a134);
+  a006=(a005*a099);
+  a097=(a006*a097);
+  a097=(a097/a108);
+  a102=(a102-a097);
+  a097=(a102/a014);
+  a108=(a097/a103);
+  a159=(a108*a094);
+  a128=(a128+a159);
+  a108=(a108*a106);
+  a128=(a128+a108);
+  a108=(a130*a126);
+  a016=(a158*a016);
+  a108=(a108+a016);
+  a008=(a006*a008);
+  a108=(a108-a008);
+  a095=(2.*a095);
+  a095=(a095*a152);
+  a101=cos(a101);
+  a095=(a095*a101);
+  a095=(a095*a126);
+  a108=(a108+a095);
+  a108=(a015*a108);
+  a108=(a108/a109);
+  a110=(a110*a108);
+  a110=(a110*a107);
+  a128=(a128+a110);
+  a114=(a111*a114);
+  a110=(a097*a112);
+  a109=(a110*a100);
+  a095=(a127*a112);
+  a101=(a095*a096);
+  a109=(a109-a101);
+  a133=(2.*a133);
+  a133=(a133*a000);
+  a133=(a133*a100);
+  a109=(a109+a133);
+  a114=(a114*a109);
+  a128=(a128+a114);
+  a113=(a111*a113);
+  a132=(a132*a096);
+  a110=(a110*a096);
+  a095=(a095*a100);
+  a110=(a110+a095);
+  a110=(a132-a110);
+  a113=(a113*a110);
+  a128=(a128+a113);
+  a117=(a115*a117);
+  a113=(a102*a100);
+  a095=(a108*a118);
+  a114=(a095*a120);
+  a113=(a113+a114);
+  a118=(a118*a152);
+  a152=(a118*a121);
+  a113=(a113-a152);
+  a152=(a130*a096);
+  a113=(a113-a152);
+  a113=(a113+a133);
+  a117=(a117*a113);
+  a128=(a128+a117);
+  a116=(a115*a116);
+  a102=(a102*a096);
+  a095=(a095*a121);
+  a102=(a102+a095);
+  a118=(a118*a120);
+  a102=(a102+a118);
+  a130=(a130*a100);
+  a102=(a102+a130);
+  a132=(a132-a102);
+  a116=(a116*a132);
+  a128=(a128+a116);
+  a103=(a122/a103);
+  a103=(a103*a119);
+  a116=(a097*a122);
+  a102=(a116*a100);
+  a127=(a122*a127);
+  a130=(a127*a096);
+  a102=(a102-a130);
+  a130=(a103*a102);
+  a130=(a130*a100);
+  a128=(a128+a130);
+  a116=(a116*a096);
+  a127=(a127*a100);
+  a116=(a116+a127);
+  a103=(a103*a116);
+  a103=(a103*a096);
+  a128=(a128+a103);
+  a105=(a105+a128);
+  a128=arg[5]? arg[5][0] : 0;
+  a103=(-a128);
+  a105=casadi_fmax(a105,a103);
+  a105=casadi_fmin(a105,a128);
+  a127=arg[4]? arg[4][0] : 0;
+  a127=(a105+a127);
+  a130=arg[7]? arg[7][8] : 0;
+  a118=(a000*a130);
+  a120=(a000/a072);
+  a095=(a032*a001);
+  a120=(a120-a095);
+  a095=(a029*a002);
+  a120=(a120+a095);
+  a095=(a030*a120);
+  a095=(a095*a000);
+  a121=casadi_sq(a120);
+  a117=(a014*a121);
+  a073=(a117/a073);
+  a073=(a095-a073);
+  a133=(a030*a017);
+  a152=(a050*a000);
+  a114=(a049*a001);
+  a152=(a152+a114);
+  a114=(a013*a002);
+  a152=(a152+a114);
+  a152=casadi_sq(a152);
+  a133=(a133*a152);
+  a133=(a133/a028);
+  a073=(a073+a133);
+  a133=(a039*a001);
+  a114=(a002/a081);
+  a133=(a133+a114);
+  a114=casadi_sq(a133);
+  a101=(a007*a114);
+  a026=(a101*a026);
+  a028=(a028*a031);
+  a026=(a026/a028);
+  a073=(a073+a026);
+  a026=(a044*a001);
+  a008=(a011*a002);
+  a026=(a026+a008);
+  a008=casadi_sq(a026);
+  a016=(a005*a008);
+  a022=(a016*a022);
+  a022=(a022/a028);
+  a073=(a073-a022);
+  a014=(a073/a014);
+  a022=(a014/a072);
+  a028=(a022*a003);
+  a118=(a118+a028);
+  a022=(a022*a035);
+  a118=(a118+a022);
+  a022=(a117*a031);
+  a018=(a101*a018);
+  a022=(a022+a018);
+  a020=(a016*a020);
+  a022=(a022-a020);
+  a017=(2.*a017);
+  a017=(a017*a152);
+  a027=cos(a027);
+  a017=(a017*a027);
+  a017=(a017*a031);
+  a022=(a022+a017);
+  a015=(a015*a022);
+  a015=(a015/a051);
+  a050=(a050*a015);
+  a050=(a050*a047);
+  a118=(a118+a050);
+  a076=(a063*a076);
+  a050=(a014*a068);
+  a051=(a050*a025);
+  a068=(a121*a068);
+  a022=(a068*a021);
+  a051=(a051-a022);
+  a120=(2.*a120);
+  a120=(a120*a000);
+  a120=(a120*a025);
+  a051=(a051+a120);
+  a076=(a076*a051);
+  a118=(a118+a076);
+  a063=(a063*a077);
+  a095=(a095*a021);
+  a050=(a050*a021);
+  a068=(a068*a025);
+  a050=(a050+a068);
+  a050=(a095-a050);
+  a063=(a063*a050);
+  a118=(a118+a063);
+  a069=(a056*a069);
+  a063=(a073*a025);
+  a068=(a015*a057);
+  a077=(a068*a059);
+  a063=(a063+a077);
+  a057=(a057*a152);
+  a152=(a057*a062);
+  a063=(a063-a152);
+  a152=(a117*a021);
+  a063=(a063-a152);
+  a063=(a063+a120);
+  a069=(a069*a063);
+  a118=(a118+a069);
+  a056=(a056*a087);
+  a073=(a073*a021);
+  a068=(a068*a062);
+  a073=(a073+a068);
+  a057=(a057*a059);
+  a073=(a073+a057);
+  a117=(a117*a025);
+  a073=(a073+a117);
+  a095=(a095-a073);
+  a056=(a056*a095);
+  a118=(a118+a056);
+  a072=(a064/a072);
+  a072=(a072*a058);
+  a056=(a014*a064);
+  a073=(a056*a025);
+  a121=(a064*a121);
+  a117=(a121*a021);
+  a073=(a073-a117);
+  a117=(a072*a073);
+  a117=(a117*a025);
+  a118=(a118+a117);
+  a056=(a056*a021);
+  a121=(a121*a025);
+  a056=(a056+a121);
+  a072=(a072*a056);
+  a072=(a072*a021);
+  a118=(a118+a072);
+  a127=(a127-a118);
+  a024=(a024*a127);
+  a118=(a093*a045);
+  a091=(a091-a118);
+  a091=(a091/a071);
+  a131=(a131*a104);
+  a118=casadi_sq(a136);
+  a072=(a094*a118);
+  a121=(a106*a118);
+  a072=(a072+a121);
+  a121=arg[6]? arg[6][16] : 0;
+  a117=casadi_sq(a154);
+  a057=(a121*a117);
+  a072=(a072+a057);
+  a057=arg[6]? arg[6][19] : 0;
+  a059=(a057*a117);
+  a072=(a072+a059);
+  a059=arg[6]? arg[6][22] : 0;
+  a068=casadi_sq(a043);
+  a062=(a059*a068);
+  a072=(a072+a062);
+  a062=arg[6]? arg[6][25] : 0;
+  a087=(a062*a068);
+  a072=(a072+a087);
+  a087=casadi_sq(a048);
+  a087=(a107*a087);
+  a072=(a072+a087);
+  a087=arg[6]? arg[6][18] : 0;
+  a069=arg[6]? arg[6][20] : 0;
+  a069=(a007-a069);
+  a120=(a154*a069);
+  a152=(a120*a155);
+  a152=(a152+a129);
+  a077=casadi_sq(a152);
+  a077=(a087*a077);
+  a072=(a072+a077);
+  a120=(a120*a129);
+  a120=(a155-a120);
+  a077=casadi_sq(a120);
+  a077=(a087*a077);
+  a072=(a072+a077);
+  a139=casadi_sq(a139);
+  a139=(a115*a139);
+  a072=(a072+a139);
+  a140=casadi_sq(a140);
+  a140=(a115*a140);
+  a072=(a072+a140);
+  a140=(a119*a118);
+  a140=(a140*a123);
+  a139=(a140*a124);
+  a072=(a072+a139);
+  a140=(a140*a125);
+  a072=(a072+a140);
+  a118=(a111*a118);
+  a112=casadi_sq(a112);
+  a118=(a118*a112);
+  a140=(a118*a124);
+  a072=(a072+a140);
+  a118=(a118*a125);
+  a072=(a072+a118);
+  a118=arg[6]? arg[6][15] : 0;
+  a117=(a118*a117);
+  a140=arg[6]? arg[6][17] : 0;
+  a139=casadi_sq(a140);
+  a117=(a117*a139);
+  a077=casadi_sq(a155);
+  a076=(a117*a077);
+  a072=(a072+a076);
+  a076=casadi_sq(a129);
+  a117=(a117*a076);
+  a072=(a072+a117);
+  a117=arg[6]? arg[6][21] : 0;
+  a000=(a117*a068);
+  a022=arg[6]? arg[6][23] : 0;
+  a017=casadi_sq(a022);
+  a000=(a000*a017);
+  a027=casadi_sq(a098);
+  a020=(a000*a027);
+  a072=(a072+a020);
+  a020=casadi_sq(a009);
+  a000=(a000*a020);
+  a072=(a072+a000);
+  a000=arg[6]? arg[6][24] : 0;
+  a068=(a000*a068);
+  a018=arg[6]? arg[6][26] : 0;
+  a018=(a005-a018);
+  a028=casadi_sq(a018);
+  a068=(a068*a028);
+  a028=(a068*a027);
+  a072=(a072+a028);
+  a068=(a068*a020);
+  a072=(a072+a068);
+  a072=(a072*a142);
+  a131=(a131+a072);
+  a072=(a043*a004);
+  a068=(a072*a059);
+  a028=(a136*a135);
+  a159=(a028*a094);
+  a160=(a028*a106);
+  a159=(a159+a160);
+  a068=(a068-a159);
+  a159=(a072*a062);
+  a068=(a068+a159);
+  a159=(a154/a156);
+  a160=(a159*a121);
+  a068=(a068+a160);
+  a160=(a159*a057);
+  a068=(a068+a160);
+  a160=(a048*a145);
+  a160=(a160*a107);
+  a068=(a068+a160);
+  a160=(a141*a147);
+  a068=(a068+a160);
+  a160=(a138*a146);
+  a068=(a068-a160);
+  a160=(a028*a119);
+  a160=(a160*a123);
+  a161=(a160*a124);
+  a068=(a068-a161);
+  a160=(a160*a125);
+  a068=(a068-a160);
+  a028=(a028*a111);
+  a028=(a028*a112);
+  a160=(a028*a124);
+  a068=(a068-a160);
+  a028=(a028*a125);
+  a068=(a068-a028);
+  a072=(a072*a117);
+  a072=(a072*a017);
+  a028=(a072*a027);
+  a068=(a068+a028);
+  a072=(a072*a020);
+  a068=(a068+a072);
+  a072=(a043*a000);
+  a072=(a072*a018);
+  a028=(a004*a018);
+  a160=(a028*a098);
+  a160=(a160+a009);
+  a161=(a072*a160);
+  a161=(a161*a098);
+  a068=(a068+a161);
+  a159=(a159*a118);
+  a159=(a159*a139);
+  a161=(a159*a077);
+  a068=(a068+a161);
+  a159=(a159*a076);
+  a068=(a068+a159);
+  a159=(a087/a156);
+  a159=(a159*a069);
+  a161=(a159*a152);
+  a161=(a161*a155);
+  a068=(a068+a161);
+  a028=(a028*a009);
+  a028=(a098-a028);
+  a161=(a072*a028);
+  a161=(a161*a009);
+  a068=(a068-a161);
+  a161=(a159*a120);
+  a161=(a161*a129);
+  a068=(a068-a161);
+  a161=(a068*a150);
+  a131=(a131+a161);
+  a161=(a001*a151);
+  a162=(a136*a097);
+  a163=(a162*a094);
+  a161=(a161-a163);
+  a162=(a162*a106);
+  a161=(a161-a162);
+  a162=(a030*a134);
+  a162=(a162*a002);
+  a163=(a158/a126);
+  a163=(a162+a163);
+  a019=tan(a019);
+  a164=(a006/a019);
+  a163=(a163-a164);
+  a163=(a163/a005);
+  a164=(a043*a163);
+  a165=(a164*a059);
+  a161=(a161+a165);
+  a164=(a164*a062);
+  a161=(a161+a164);
+  a164=(a030*a153);
+  a164=(a164*a001);
+  a158=(a158/a019);
+  a158=(a164+a158);
+  a006=(a006/a126);
+  a158=(a158-a006);
+  a158=(a158/a007);
+  a006=(a154*a158);
+  a126=(a006*a121);
+  a161=(a161+a126);
+  a006=(a006*a057);
+  a161=(a161+a006);
+  a048=(a048*a108);
+  a048=(a048*a107);
+  a161=(a161+a048);
+  a152=(a087*a152);
+  a048=(a158*a069);
+  a006=(a048*a155);
+  a126=(a157*a069);
+  a019=(a126*a129);
+  a006=(a006-a019);
+  a153=(2.*a153);
+  a153=(a153*a001);
+  a153=(a153*a155);
+  a006=(a006+a153);
+  a152=(a152*a006);
+  a161=(a161+a152);
+  a120=(a087*a120);
+  a164=(a164*a129);
+  a048=(a048*a129);
+  a126=(a126*a155);
+  a048=(a048+a126);
+  a164=(a164-a048);
+  a120=(a120*a164);
+  a161=(a161+a120);
+  a141=(a141*a113);
+  a161=(a161+a141);
+  a138=(a138*a132);
+  a161=(a161+a138);
+  a136=(a136*a122);
+  a136=(a136*a119);
+  a138=(a136*a102);
+  a138=(a138*a100);
+  a161=(a161-a138);
+  a138=(a137*a109);
+  a138=(a138*a100);
+  a161=(a161-a138);
+  a043=(a043*a022);
+  a043=(a043*a117);
+  a138=(a163*a022);
+  a141=(a138*a098);
+  a120=(a022*a099);
+  a048=(a120*a009);
+  a141=(a141-a048);
+  a048=(a043*a141);
+  a048=(a048*a098);
+  a161=(a161+a048);
+  a048=(a163*a018);
+  a126=(a048*a098);
+  a099=(a099*a018);
+  a018=(a099*a009);
+  a126=(a126-a018);
+  a134=(2.*a134);
+  a134=(a134*a002);
+  a134=(a134*a098);
+  a126=(a126+a134);
+  a134=(a072*a126);
+  a134=(a134*a098);
+  a161=(a161+a134);
+  a154=(a154*a140);
+  a154=(a154*a118);
+  a134=(a158*a140);
+  a018=(a134*a155);
+  a157=(a140*a157);
+  a152=(a157*a129);
+  a018=(a018-a152);
+  a152=(a154*a018);
+  a152=(a152*a155);
+  a161=(a161+a152);
+  a136=(a136*a116);
+  a136=(a136*a096);
+  a161=(a161-a136);
+  a137=(a137*a110);
+  a137=(a137*a096);
+  a161=(a161+a137);
+  a138=(a138*a009);
+  a120=(a120*a098);
+  a138=(a138+a120);
+  a043=(a043*a138);
+  a043=(a043*a009);
+  a161=(a161+a043);
+  a162=(a162*a009);
+  a048=(a048*a009);
+  a099=(a099*a098);
+  a048=(a048+a099);
+  a162=(a162-a048);
+  a072=(a072*a162);
+  a072=(a072*a009);
+  a161=(a161-a072);
+  a134=(a134*a129);
+  a157=(a157*a155);
+  a134=(a134+a157);
+  a154=(a154*a134);
+  a154=(a154*a129);
+  a161=(a161+a154);
+  a131=(a131+a161);
+  a131=casadi_fmax(a131,a103);
+  a131=casadi_fmin(a131,a128);
+  a161=arg[4]? arg[4][1] : 0;
+  a161=(a131+a161);
+  a154=(a001*a130);
+  a157=(a032*a014);
+  a072=(a157*a003);
+  a154=(a154-a072);
+  a157=(a157*a035);
+  a154=(a154-a157);
+  a157=(a030*a026);
+  a157=(a157*a002);
+  a072=(a101/a031);
+  a072=(a157+a072);
+  a010=tan(a010);
+  a048=(a016/a010);
+  a072=(a072-a048);
+  a072=(a072/a005);
+  a005=(a044*a072);
+  a048=(a005*a042);
+  a154=(a154+a048);
+  a005=(a005*a046);
+  a154=(a154+a005);
+  a030=(a030*a133);
+  a030=(a030*a001);
+  a101=(a101/a010);
+  a101=(a030+a101);
+  a016=(a016/a031);
+  a101=(a101-a016);
+  a101=(a101/a007);
+  a007=(a039*a101);
+  a016=(a007*a036);
+  a154=(a154+a016);
+  a007=(a007*a041);
+  a154=(a154+a007);
+  a049=(a049*a015);
+  a049=(a049*a047);
+  a154=(a154+a049);
+  a055=(a052*a055);
+  a049=(a101*a053);
+  a007=(a049*a040);
+  a053=(a114*a053);
+  a016=(a053*a037);
+  a007=(a007-a016);
+  a133=(2.*a133);
+  a133=(a133*a001);
+  a133=(a133*a040);
+  a007=(a007+a133);
+  a055=(a055*a007);
+  a154=(a154+a055);
+  a052=(a052*a054);
+  a030=(a030*a037);
+  a049=(a049*a037);
+  a053=(a053*a040);
+  a049=(a049+a053);
+  a030=(a030-a049);
+  a052=(a052*a030);
+  a154=(a154+a052);
+  a060=(a060*a063);
+  a154=(a154+a060);
+  a061=(a061*a095);
+  a154=(a154+a061);
+  a032=(a032*a064);
+  a032=(a032*a058);
+  a061=(a032*a073);
+  a061=(a061*a025);
+  a154=(a154-a061);
+  a061=(a090*a051);
+  a061=(a061*a025);
+  a154=(a154-a061);
+  a044=(a044*a075);
+  a044=(a044*a038);
+  a061=(a072*a075);
+  a060=(a061*a023);
+  a052=(a075*a008);
+  a049=(a052*a012);
+  a060=(a060-a049);
+  a049=(a044*a060);
+  a049=(a049*a023);
+  a154=(a154+a049);
+  a049=(a072*a079);
+  a053=(a049*a023);
+  a008=(a008*a079);
+  a079=(a008*a012);
+  a053=(a053-a079);
+  a026=(2.*a026);
+  a026=(a026*a002);
+  a026=(a026*a023);
+  a053=(a053+a026);
+  a026=(a082*a053);
+  a026=(a026*a023);
+  a154=(a154+a026);
+  a039=(a039*a070);
+  a039=(a039*a033);
+  a026=(a101*a070);
+  a079=(a026*a040);
+  a114=(a070*a114);
+  a054=(a114*a037);
+  a079=(a079-a054);
+  a054=(a039*a079);
+  a054=(a054*a040);
+  a154=(a154+a054);
+  a032=(a032*a056);
+  a032=(a032*a021);
+  a154=(a154-a032);
+  a090=(a090*a050);
+  a090=(a090*a021);
+  a154=(a154+a090);
+  a061=(a061*a012);
+  a052=(a052*a023);
+  a061=(a061+a052);
+  a044=(a044*a061);
+  a044=(a044*a012);
+  a154=(a154+a044);
+  a157=(a157*a012);
+  a049=(a049*a012);
+  a008=(a008*a023);
+  a049=(a049+a008);
+  a157=(a157-a049);
+  a082=(a082*a157);
+  a082=(a082*a012);
+  a154=(a154-a082);
+  a026=(a026*a037);
+  a114=(a114*a040);
+  a026=(a026+a114);
+  a039=(a039*a026);
+  a039=(a039*a037);
+  a154=(a154+a039);
+  a161=(a161-a154);
+  a091=(a091*a161);
+  a024=(a024-a091);
+  a091=(a093*a034);
+  a066=(a066-a091);
+  a066=(a066/a071);
+  a144=(a144*a104);
+  a068=(a068*a142);
+  a144=(a144+a068);
+  a068=casadi_sq(a135);
+  a142=(a094*a068);
+  a104=(a106*a068);
+  a142=(a142+a104);
+  a104=(1./a156);
+  a104=casadi_sq(a104);
+  a091=(a121*a104);
+  a142=(a142+a091);
+  a091=(a057*a104);
+  a142=(a142+a091);
+  a091=casadi_sq(a004);
+  a154=(a059*a091);
+  a142=(a142+a154);
+  a154=(a062*a091);
+  a142=(a142+a154);
+  a154=casadi_sq(a145);
+  a154=(a107*a154);
+  a142=(a142+a154);
+  a154=casadi_sq(a160);
+  a154=(a000*a154);
+  a142=(a142+a154);
+  a154=casadi_sq(a028);
+  a154=(a000*a154);
+  a142=(a142+a154);
+  a147=casadi_sq(a147);
+  a147=(a115*a147);
+  a142=(a142+a147);
+  a146=casadi_sq(a146);
+  a115=(a115*a146);
+  a142=(a142+a115);
+  a115=(a119*a068);
+  a115=(a115*a123);
+  a123=(a115*a124);
+  a142=(a142+a123);
+  a115=(a115*a125);
+  a142=(a142+a115);
+  a111=(a111*a068);
+  a111=(a111*a112);
+  a124=(a111*a124);
+  a142=(a142+a124);
+  a111=(a111*a125);
+  a142=(a142+a111);
+  a111=(a118*a104);
+  a111=(a111*a139);
+  a139=(a111*a077);
+  a142=(a142+a139);
+  a111=(a111*a076);
+  a142=(a142+a111);
+  a087=(a087*a104);
+  a069=casadi_sq(a069);
+  a087=(a087*a069);
+  a077=(a087*a077);
+  a142=(a142+a077);
+  a087=(a087*a076);
+  a142=(a142+a087);
+  a091=(a117*a091);
+  a091=(a091*a017);
+  a027=(a091*a027);
+  a142=(a142+a027);
+  a091=(a091*a020);
+  a142=(a142+a091);
+  a142=(a142*a150);
+  a144=(a144+a142);
+  a151=(a002*a151);
+  a097=(a135*a097);
+  a094=(a097*a094);
+  a151=(a151+a094);
+  a097=(a097*a106);
+  a151=(a151+a097);
+  a163=(a004*a163);
+  a059=(a163*a059);
+  a151=(a151+a059);
+  a163=(a163*a062);
+  a151=(a151+a163);
+  a158=(a158/a156);
+  a121=(a158*a121);
+  a151=(a151+a121);
+  a158=(a158*a057);
+  a151=(a151+a158);
+  a145=(a145*a108);
+  a145=(a145*a107);
+  a151=(a151+a145);
+  a160=(a000*a160);
+  a160=(a160*a126);
+  a151=(a151+a160);
+  a000=(a000*a028);
+  a000=(a000*a162);
+  a151=(a151+a000);
+  a149=(a149*a113);
+  a151=(a151+a149);
+  a148=(a148*a132);
+  a151=(a151-a148);
+  a135=(a135*a122);
+  a135=(a135*a119);
+  a102=(a135*a102);
+  a102=(a102*a100);
+  a151=(a151+a102);
+  a109=(a143*a109);
+  a109=(a109*a100);
+  a151=(a151+a109);
+  a004=(a004*a022);
+  a004=(a004*a117);
+  a141=(a004*a141);
+  a141=(a141*a098);
+  a151=(a151+a141);
+  a140=(a140/a156);
+  a140=(a140*a118);
+  a018=(a140*a018);
+  a018=(a018*a155);
+  a151=(a151+a018);
+  a006=(a159*a006);
+  a006=(a006*a155);
+  a151=(a151+a006);
+  a135=(a135*a116);
+  a135=(a135*a096);
+  a151=(a151+a135);
+  a143=(a143*a110);
+  a143=(a143*a096);
+  a151=(a151-a143);
+  a004=(a004*a138);
+  a004=(a004*a009);
+  a151=(a151+a004);
+  a140=(a140*a134);
+  a140=(a140*a129);
+  a151=(a151+a140);
+  a159=(a159*a164);
+  a159=(a159*a129);
+  a151=(a151-a159);
+  a144=(a144+a151);
+  a144=casadi_fmax(a144,a103);
+  a144=casadi_fmin(a144,a128);
+  a128=arg[4]? arg[4][2] : 0;
+  a128=(a144+a128);
+  a002=(a002*a130);
+  a014=(a029*a014);
+  a003=(a014*a003);
+  a002=(a002+a003);
+  a014=(a014*a035);
+  a002=(a002+a014);
+  a072=(a011*a072);
+  a042=(a072*a042);
+  a002=(a002+a042);
+  a072=(a072*a046);
+  a002=(a002+a072);
+  a101=(a101/a081);
+  a036=(a101*a036);
+  a002=(a002+a036);
+  a101=(a101*a041);
+  a002=(a002+a101);
+  a013=(a013*a015);
+  a013=(a013*a047);
+  a002=(a002+a013);
+  a084=(a074*a084);
+  a084=(a084*a053);
+  a002=(a002+a084);
+  a074=(a074*a083);
+  a074=(a074*a157);
+  a002=(a002+a074);
+  a086=(a086*a063);
+  a002=(a002+a086);
+  a085=(a085*a095);
+  a002=(a002-a085);
+  a029=(a029*a064);
+  a029=(a029*a058);
+  a073=(a029*a073);
+  a073=(a073*a025);
+  a002=(a002+a073);
+  a051=(a092*a051);
+  a051=(a051*a025);
+  a002=(a002+a051);
+  a011=(a011*a075);
+  a011=(a011*a038);
+  a060=(a011*a060);
+  a060=(a060*a023);
+  a002=(a002+a060);
+  a070=(a070/a081);
+  a070=(a070*a033);
+  a079=(a070*a079);
+  a079=(a079*a040);
+  a002=(a002+a079);
+  a007=(a088*a007);
+  a007=(a007*a040);
+  a002=(a002+a007);
+  a029=(a029*a056);
+  a029=(a029*a021);
+  a002=(a002+a029);
+  a092=(a092*a050);
+  a092=(a092*a021);
+  a002=(a002-a092);
+  a011=(a011*a061);
+  a011=(a011*a012);
+  a002=(a002+a011);
+  a070=(a070*a026);
+  a070=(a070*a037);
+  a002=(a002+a070);
+  a088=(a088*a030);
+  a088=(a088*a037);
+  a002=(a002-a088);
+  a128=(a128-a002);
+  a066=(a066*a128);
+  a024=(a024+a066);
+  if (res[0]!=0) res[0][3]=a024;
+  a080=(a078*a080);
+  a024=casadi_sq(a093);
+  a080=(a080-a024);
+  a080=(a080/a071);
+  a080=(a080*a161);
+  a067=(a067/a071);
+  a067=(a067*a127);
+  a080=(a080-a067);
+  a045=(a078*a045);
+  a067=(a093*a089);
+  a067=(a045-a067);
+  a067=(a067/a071);
+  a067=(a067*a128);
+  a080=(a080-a067);
+  if (res[0]!=0) res[0][4]=a080;
+  a065=(a065/a071);
+  a065=(a065*a127);
+  a093=(a089*a093);
+  a045=(a045-a093);
+  a045=(a045/a071);
+  a045=(a045*a161);
+  a065=(a065-a045);
+  a078=(a078*a034);
+  a089=casadi_sq(a089);
+  a078=(a078-a089);
+  a078=(a078/a071);
+  a078=(a078*a128);
+  a065=(a065+a078);
+  if (res[0]!=0) res[0][5]=a065;
+  if (res[1]!=0) res[1][0]=a105;
+  if (res[1]!=0) res[1][1]=a131;
+  if (res[1]!=0) res[1][2]=a144;
+  return 0;
+}
+
 /*
  * --------------------------------------------------------------------------------------------
  * vgt_p_cfc_step_rk4: one step of computed force control with the controller's model p_ctrl on the
@@ -31505,11 +33156,11 @@ CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_work_bytes(casadi_int *sz_
  * outputs:
  *   x_next    6x1       true state after dt [m, m/s]
  *   F         3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
- * operations: 7216663182920529 before CSE (as expression trees), 6243 after CSE (as executed)
+ * operations: 7216663182920529 before CSE (as expression trees), 6306 after CSE (as executed)
  * batched form: vgt_p_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -31517,6394 +33168,351 @@ CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_work_bytes(casadi_int *sz_
 /* vgt_p_cfc_step_rk4:(x[6],ref[9],ref_next[9],Kp[3x3],Kv[3x3],Fd[3],dt,F_max,p_ctrl[30],p_plant[30])->(x_next[6],F[3]) */
 static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
-  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
-  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
-  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
-  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
-  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
-  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
-  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
-  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
-  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
-  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
-  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
-  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
-  casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165, a166, a167;
-  casadi_real a168, a169, a170, a171, a172, a173, a174, a175, a176, a177, a178, a179;
-  casadi_real a180, a181, a182, a183, a184, a185, a186, a187, a188, a189, a190, a191;
-  casadi_real a192, a193, a194, a195, a196, a197, a198, a199, a200, a201, a202, a203;
-  casadi_real a204, a205, a206, a207, a208, a209, a210, a211, a212, a213, a214, a215;
-  casadi_real a216, a217, a218, a219, a220, a221, a222, a223, a224, a225, a226, a227;
-  casadi_real a228, a229, a230, a231, a232, a233, a234, a235, a236, a237, a238, a239;
-  casadi_real a240, a241, a242, a243, a244, a245, a246, a247, a248, a249, a250, a251;
-  casadi_real a252, a253;
+  casadi_real a012, a013, a014, a015, a016, a017, a100, a101, a102, a103, a104, a105;
+  casadi_real a106, a107, a108, a109, a110, a111, a112, a113, a114, a115, a116, a117;
+  casadi_real a118, a119, a120, a121, a122, a123, a124, a125, a126, a127, a128, a129;
+  casadi_real a130, a131, a132, a133, a134, a135, a136, a137, a138, a139, a140;
   a000=arg[0]? arg[0][0] : 0;
   a001=arg[6]? arg[6][0] : 0;
   a002=6.;
-  a002=(a001/a002);
-  a003=arg[0]? arg[0][3] : 0;
-  a004=2.;
-  a004=(a001/a004);
-  a005=arg[9]? arg[9][10] : 0;
-  a006=2.5000000000000000e-01;
-  a007=arg[0]? arg[0][2] : 0;
-  a008=casadi_sq(a007);
-  a009=arg[0]? arg[0][1] : 0;
-  a010=casadi_sq(a009);
-  a010=(a008-a010);
-  a011=4.;
-  a012=arg[9]? arg[9][0] : 0;
-  a013=casadi_sq(a012);
-  a013=(a011*a013);
-  a014=(a010+a013);
-  a014=(a006*a014);
-  a015=(a012*a007);
-  a014=(a014/a015);
-  a014=acos(a014);
-  a015=sin(a014);
-  a016=(a007*a015);
-  a017=5.0000000000000000e-01;
-  a018=casadi_sq(a000);
-  a018=(a018+a008);
-  a008=-4.;
-  a019=arg[9]? arg[9][1] : 0;
-  a020=casadi_sq(a019);
-  a020=(a008*a020);
-  a021=(a018+a020);
-  a021=(a017*a021);
-  a022=(a000*a007);
-  a021=(a021/a022);
-  a021=acos(a021);
-  a023=(a021+a014);
-  a024=sin(a023);
-  a025=(a000*a024);
-  a025=(a016-a025);
-  a026=cos(a014);
-  a027=(a007*a026);
-  a028=cos(a023);
-  a029=(a000*a028);
-  a029=(a027-a029);
-  a025=atan2(a025,a029);
-  a029=(a014-a025);
-  a029=sin(a029);
-  a030=(a023-a025);
-  a031=sin(a030);
-  a032=(a000*a031);
-  a033=-2.;
-  a034=(a033*a012);
-  a035=(a034+a027);
-  a016=atan2(a016,a035);
-  a035=(a014-a016);
-  a036=sin(a035);
-  a032=(a032*a036);
-  a037=(a029/a032);
-  a038=casadi_sq(a037);
-  a039=(a005*a038);
-  a040=arg[9]? arg[9][13] : 0;
-  a041=(a040*a038);
-  a039=(a039+a041);
-  a041=arg[9]? arg[9][16] : 0;
-  a042=sin(a016);
-  a043=tan(a014);
-  a044=(a042*a043);
-  a045=cos(a016);
-  a044=(a044+a045);
-  a043=(a045*a043);
-  a043=(a042-a043);
-  a043=(a009*a043);
-  a044=(a044/a043);
-  a043=casadi_sq(a044);
-  a046=(a041*a043);
-  a039=(a039+a046);
-  a046=arg[9]? arg[9][19] : 0;
-  a047=(a046*a043);
-  a039=(a039+a047);
-  a047=arg[9]? arg[9][22] : 0;
-  a048=-1.;
-  a049=(a007*a036);
-  a049=(a048/a049);
-  a050=casadi_sq(a049);
-  a051=(a047*a050);
-  a039=(a039+a051);
-  a051=arg[9]? arg[9][25] : 0;
-  a052=(a051*a050);
-  a039=(a039+a052);
-  a052=arg[9]? arg[9][28] : 0;
-  a053=-5.0000000000000000e-01;
-  a021=sin(a021);
-  a054=(a053*a021);
-  a055=(a019*a031);
-  a056=(a055*a036);
-  a054=(a054/a056);
-  a057=casadi_sq(a054);
-  a057=(a052*a057);
-  a039=(a039+a057);
-  a057=arg[9]? arg[9][18] : 0;
-  a058=arg[9]? arg[9][20] : 0;
-  a059=(a009-a058);
-  a060=(a044*a059);
-  a061=(a060*a045);
-  a061=(a061+a042);
-  a062=casadi_sq(a061);
-  a062=(a057*a062);
-  a039=(a039+a062);
-  a060=(a060*a042);
-  a060=(a045-a060);
-  a062=casadi_sq(a060);
-  a062=(a057*a062);
-  a039=(a039+a062);
-  a062=arg[9]? arg[9][27] : 0;
-  a063=arg[9]? arg[9][29] : 0;
-  a064=(a054*a063);
-  a065=cos(a025);
-  a066=(a064*a065);
-  a067=(a037*a000);
-  a068=(a067*a028);
-  a066=(a066-a068);
-  a068=casadi_sq(a066);
-  a068=(a062*a068);
-  a039=(a039+a068);
-  a067=(a067*a024);
-  a068=sin(a025);
-  a064=(a064*a068);
-  a067=(a067-a064);
-  a064=casadi_sq(a067);
-  a064=(a062*a064);
-  a039=(a039+a064);
-  a064=arg[9]? arg[9][9] : 0;
-  a069=(a064*a038);
-  a070=arg[9]? arg[9][11] : 0;
-  a071=casadi_sq(a070);
-  a069=(a069*a071);
-  a072=casadi_sq(a028);
-  a073=(a069*a072);
-  a039=(a039+a073);
-  a073=casadi_sq(a024);
-  a069=(a069*a073);
-  a039=(a039+a069);
-  a069=arg[9]? arg[9][12] : 0;
-  a038=(a069*a038);
-  a074=arg[9]? arg[9][14] : 0;
-  a075=(a000-a074);
-  a076=casadi_sq(a075);
-  a038=(a038*a076);
-  a077=(a038*a072);
-  a039=(a039+a077);
-  a038=(a038*a073);
-  a039=(a039+a038);
-  a038=arg[9]? arg[9][15] : 0;
-  a043=(a038*a043);
-  a077=arg[9]? arg[9][17] : 0;
-  a078=casadi_sq(a077);
-  a043=(a043*a078);
-  a079=casadi_sq(a045);
-  a080=(a043*a079);
-  a039=(a039+a080);
-  a080=casadi_sq(a042);
-  a043=(a043*a080);
-  a039=(a039+a043);
-  a043=arg[9]? arg[9][21] : 0;
-  a081=(a043*a050);
-  a082=arg[9]? arg[9][23] : 0;
-  a083=casadi_sq(a082);
-  a081=(a081*a083);
-  a084=casadi_sq(a026);
-  a085=(a081*a084);
-  a039=(a039+a085);
-  a085=casadi_sq(a015);
-  a081=(a081*a085);
-  a039=(a039+a081);
-  a081=arg[9]? arg[9][24] : 0;
-  a050=(a081*a050);
-  a086=arg[9]? arg[9][26] : 0;
-  a087=(a007-a086);
-  a088=casadi_sq(a087);
-  a050=(a050*a088);
-  a088=(a050*a084);
-  a039=(a039+a088);
-  a050=(a050*a085);
-  a039=(a039+a050);
-  a025=(a016-a025);
-  a025=sin(a025);
-  a032=(a025/a032);
-  a050=casadi_sq(a032);
-  a088=(a005*a050);
-  a089=(a040*a050);
-  a088=(a088+a089);
-  a089=(a009*a036);
-  a090=(1./a089);
-  a090=casadi_sq(a090);
-  a091=(a041*a090);
-  a088=(a088+a091);
-  a091=(a046*a090);
-  a088=(a088+a091);
-  a014=(2.*a014);
-  a014=(a014-a016);
-  a014=cos(a014);
-  a014=(a045+a014);
-  a014=(a017*a014);
-  a027=(a027*a036);
-  a014=(a014/a027);
-  a027=casadi_sq(a014);
-  a091=(a047*a027);
-  a088=(a088+a091);
-  a091=(a051*a027);
-  a088=(a088+a091);
-  a023=(a023-a016);
-  a023=sin(a023);
-  a016=(a017*a023);
-  a016=(a016/a056);
-  a091=casadi_sq(a016);
-  a091=(a052*a091);
-  a088=(a088+a091);
-  a091=(a014*a087);
-  a092=(a091*a026);
-  a092=(a092+a015);
-  a093=casadi_sq(a092);
-  a093=(a081*a093);
-  a088=(a088+a093);
-  a091=(a091*a015);
-  a091=(a026-a091);
-  a093=casadi_sq(a091);
-  a093=(a081*a093);
-  a088=(a088+a093);
-  a093=(a032*a000);
-  a094=(a093*a028);
-  a095=(a016*a063);
-  a096=(a095*a065);
-  a094=(a094+a096);
-  a096=casadi_sq(a094);
-  a096=(a062*a096);
-  a088=(a088+a096);
-  a093=(a093*a024);
-  a095=(a095*a068);
-  a093=(a093+a095);
-  a095=casadi_sq(a093);
-  a095=(a062*a095);
-  a088=(a088+a095);
-  a095=(a064*a050);
-  a095=(a095*a071);
-  a096=(a095*a072);
-  a088=(a088+a096);
-  a095=(a095*a073);
-  a088=(a088+a095);
-  a050=(a069*a050);
-  a050=(a050*a076);
-  a095=(a050*a072);
-  a088=(a088+a095);
-  a050=(a050*a073);
-  a088=(a088+a050);
-  a050=(a038*a090);
-  a050=(a050*a078);
-  a095=(a050*a079);
-  a088=(a088+a095);
-  a050=(a050*a080);
-  a088=(a088+a050);
-  a090=(a057*a090);
-  a050=casadi_sq(a059);
-  a090=(a090*a050);
-  a050=(a090*a079);
-  a088=(a088+a050);
-  a090=(a090*a080);
-  a088=(a088+a090);
-  a027=(a043*a027);
-  a027=(a027*a083);
-  a090=(a027*a084);
-  a088=(a088+a090);
-  a027=(a027*a085);
-  a088=(a088+a027);
-  a027=(a039*a088);
-  a090=(a049*a014);
-  a050=(a090*a047);
-  a095=(a037*a032);
-  a096=(a095*a005);
-  a097=(a095*a040);
-  a096=(a096+a097);
-  a050=(a050-a096);
-  a096=(a090*a051);
-  a050=(a050+a096);
-  a096=(a044/a089);
-  a097=(a096*a041);
-  a050=(a050+a097);
-  a097=(a096*a046);
-  a050=(a050+a097);
-  a097=(a054*a016);
-  a097=(a097*a052);
-  a050=(a050+a097);
-  a066=(a062*a066);
-  a097=(a066*a094);
-  a050=(a050+a097);
-  a067=(a062*a067);
-  a097=(a067*a093);
-  a050=(a050-a097);
-  a097=(a095*a064);
-  a097=(a097*a071);
-  a098=(a097*a072);
-  a050=(a050-a098);
-  a097=(a097*a073);
-  a050=(a050-a097);
-  a095=(a095*a069);
-  a095=(a095*a076);
-  a076=(a095*a072);
-  a050=(a050-a076);
-  a095=(a095*a073);
-  a050=(a050-a095);
-  a090=(a090*a043);
-  a090=(a090*a083);
-  a084=(a090*a084);
-  a050=(a050+a084);
-  a090=(a090*a085);
-  a050=(a050+a090);
-  a090=(a049*a081);
-  a090=(a090*a087);
-  a085=(a090*a092);
-  a085=(a085*a026);
-  a050=(a050+a085);
-  a096=(a096*a038);
-  a096=(a096*a078);
-  a079=(a096*a079);
-  a050=(a050+a079);
-  a096=(a096*a080);
-  a050=(a050+a096);
-  a096=(a057/a089);
-  a096=(a096*a059);
-  a080=(a096*a061);
-  a080=(a080*a045);
-  a050=(a050+a080);
-  a080=(a090*a091);
-  a080=(a080*a015);
-  a050=(a050-a080);
-  a080=(a096*a060);
-  a080=(a080*a042);
-  a050=(a050-a080);
-  a080=casadi_sq(a050);
-  a027=(a027-a080);
-  a080=tan(a030);
-  a079=(a000*a080);
-  a085=(1./a079);
-  a085=casadi_sq(a085);
-  a084=(a005*a085);
-  a095=(a040*a085);
-  a084=(a084+a095);
-  a055=(a053/a055);
-  a095=casadi_sq(a055);
-  a095=(a052*a095);
-  a084=(a084+a095);
-  a095=(a075/a079);
-  a076=(a095*a028);
-  a076=(a076+a024);
-  a097=casadi_sq(a076);
-  a097=(a069*a097);
-  a084=(a084+a097);
-  a095=(a095*a024);
-  a095=(a028-a095);
-  a097=casadi_sq(a095);
-  a097=(a069*a097);
-  a084=(a084+a097);
-  a097=(a000/a079);
-  a098=(a097*a028);
-  a099=(a055*a063);
-  a100=(a099*a065);
-  a098=(a098+a100);
-  a098=(a098+a024);
-  a100=casadi_sq(a098);
-  a100=(a062*a100);
-  a084=(a084+a100);
-  a097=(a097*a024);
-  a099=(a099*a068);
-  a097=(a097+a099);
-  a097=(a028-a097);
-  a099=casadi_sq(a097);
-  a099=(a062*a099);
-  a084=(a084+a099);
-  a085=(a064*a085);
-  a085=(a085*a071);
-  a099=(a085*a072);
-  a084=(a084+a099);
-  a085=(a085*a073);
-  a084=(a084+a085);
-  a085=(a084*a027);
-  a099=(a055*a054);
-  a099=(a099*a052);
-  a100=(a037/a079);
-  a101=(a100*a005);
-  a102=(a100*a040);
-  a101=(a101+a102);
-  a099=(a099-a101);
-  a101=(a066*a098);
-  a099=(a099+a101);
-  a101=(a067*a097);
-  a099=(a099+a101);
-  a100=(a100*a064);
-  a100=(a100*a071);
-  a101=(a100*a072);
-  a099=(a099-a101);
-  a100=(a100*a073);
-  a099=(a099-a100);
-  a100=(a037*a069);
-  a100=(a100*a075);
-  a101=(a100*a076);
-  a101=(a101*a028);
-  a099=(a099-a101);
-  a101=(a100*a095);
-  a101=(a101*a024);
-  a099=(a099+a101);
-  a101=(a099*a088);
-  a102=(a032/a079);
-  a103=(a102*a005);
-  a104=(a102*a040);
-  a103=(a103+a104);
-  a104=(a055*a016);
-  a104=(a104*a052);
-  a103=(a103+a104);
-  a094=(a062*a094);
-  a104=(a094*a098);
-  a103=(a103+a104);
-  a093=(a062*a093);
-  a104=(a093*a097);
-  a103=(a103-a104);
-  a102=(a102*a064);
-  a102=(a102*a071);
-  a072=(a102*a072);
-  a103=(a103+a072);
-  a102=(a102*a073);
-  a103=(a103+a102);
-  a102=(a032*a069);
-  a102=(a102*a075);
-  a073=(a102*a076);
-  a073=(a073*a028);
-  a103=(a103+a073);
-  a073=(a102*a095);
-  a073=(a073*a024);
-  a103=(a103-a073);
-  a073=(a050*a103);
-  a073=(a101-a073);
-  a072=(a099*a073);
-  a085=(a085-a072);
-  a072=(a099*a050);
-  a104=(a039*a103);
-  a104=(a072-a104);
-  a105=(a103*a104);
-  a085=(a085+a105);
-  a027=(a027/a085);
-  a105=arg[8]? arg[8][10] : 0;
-  a106=arg[8]? arg[8][1] : 0;
-  a107=casadi_sq(a106);
-  a008=(a008*a107);
-  a018=(a018+a008);
-  a018=(a017*a018);
-  a018=(a018/a022);
-  a018=acos(a018);
-  a022=arg[8]? arg[8][0] : 0;
-  a107=casadi_sq(a022);
-  a011=(a011*a107);
-  a010=(a010+a011);
-  a010=(a006*a010);
-  a107=(a022*a007);
-  a010=(a010/a107);
-  a010=acos(a010);
-  a107=(a018+a010);
-  a108=sin(a010);
-  a109=(a007*a108);
-  a110=sin(a107);
-  a111=(a000*a110);
-  a111=(a109-a111);
-  a112=cos(a010);
-  a113=(a007*a112);
-  a114=cos(a107);
-  a115=(a000*a114);
-  a115=(a113-a115);
-  a111=atan2(a111,a115);
-  a115=(a107-a111);
-  a116=tan(a115);
-  a117=(a000*a116);
-  a118=(1./a117);
-  a118=casadi_sq(a118);
-  a119=(a105*a118);
-  a120=arg[8]? arg[8][13] : 0;
-  a121=(a120*a118);
-  a119=(a119+a121);
-  a121=arg[8]? arg[8][28] : 0;
-  a122=sin(a115);
-  a123=(a106*a122);
-  a124=(a053/a123);
-  a125=casadi_sq(a124);
-  a125=(a121*a125);
-  a119=(a119+a125);
-  a125=arg[8]? arg[8][12] : 0;
-  a126=arg[8]? arg[8][14] : 0;
-  a127=(a000-a126);
-  a128=(a127/a117);
-  a129=(a128*a114);
-  a129=(a129+a110);
-  a130=casadi_sq(a129);
-  a130=(a125*a130);
-  a119=(a119+a130);
-  a128=(a128*a110);
-  a128=(a114-a128);
-  a130=casadi_sq(a128);
-  a130=(a125*a130);
-  a119=(a119+a130);
-  a130=arg[8]? arg[8][27] : 0;
-  a131=(a000/a117);
-  a132=(a131*a114);
-  a133=arg[8]? arg[8][29] : 0;
-  a134=(a124*a133);
-  a135=cos(a111);
-  a136=(a134*a135);
-  a132=(a132+a136);
-  a132=(a132+a110);
-  a136=casadi_sq(a132);
-  a136=(a130*a136);
+  a003=(a001/a002);
+  a004=arg[0]? arg[0][1] : 0;
+  a005=arg[0]? arg[0][2] : 0;
+  a006=arg[0]? arg[0][3] : 0;
+  a007=arg[0]? arg[0][4] : 0;
+  a008=arg[0]? arg[0][5] : 0;
+  a009=arg[1]? arg[1][0] : 0;
+  a010=arg[1]? arg[1][1] : 0;
+  a011=arg[1]? arg[1][2] : 0;
+  a012=arg[1]? arg[1][3] : 0;
+  a013=arg[1]? arg[1][4] : 0;
+  a014=arg[1]? arg[1][5] : 0;
+  a015=arg[1]? arg[1][6] : 0;
+  a016=arg[1]? arg[1][7] : 0;
+  a017=arg[1]? arg[1][8] : 0;
+  arg[10] = arg[0]? arg[0] + 0 : 0;
+  arg[11] = arg[1]? arg[1] + 0 : 0;
+  arg[12] = arg[3]? arg[3] + 0 : 0;
+  arg[13] = arg[4]? arg[4] + 0 : 0;
+  arg[14] = arg[5]? arg[5] + 0 : 0;
+  arg[15] = arg[7]? arg[7] + 0 : 0;
+  arg[16] = arg[8]? arg[8] + 0 : 0;
+  arg[17] = arg[9]? arg[9] + 0 : 0;
+  res[2]=w+97;
+  res[3]=w+103;
+  if (casadi_f57(arg+10, res+2, iw, w+106, 0)) return 1;
+  a100 = w[97];
+  a101 = w[98];
+  a102 = w[99];
+  a103 = w[100];
+  a104 = w[101];
+  a105 = w[102];
+  a106 = w[103];
+  a107 = w[104];
+  a108 = w[105];
+  a109=2.;
+  a109=(a001/a109);
+  a110=(a109*a100);
+  a110=(a000+a110);
+  a111=(a109*a101);
+  a111=(a004+a111);
+  a112=(a109*a102);
+  a112=(a005+a112);
+  a113=(a109*a103);
+  a113=(a006+a113);
+  a114=(a109*a104);
+  a114=(a007+a114);
+  a115=(a109*a105);
+  a115=(a008+a115);
+  a116=5.0000000000000000e-01;
+  a117=(a116*a009);
+  a118=1.5625000000000000e-01;
+  a012=(a001*a012);
+  a119=(a118*a012);
+  a117=(a117+a119);
+  a119=1.5625000000000000e-02;
+  a120=casadi_sq(a001);
+  a015=(a120*a015);
+  a121=(a119*a015);
+  a117=(a117+a121);
+  a121=arg[2]? arg[2][0] : 0;
+  a122=(a116*a121);
+  a117=(a117+a122);
+  a122=-1.5625000000000000e-01;
+  a123=arg[2]? arg[2][3] : 0;
+  a124=(a001*a123);
+  a125=(a122*a124);
+  a117=(a117+a125);
+  a125=arg[2]? arg[2][6] : 0;
+  a126=(a120*a125);
+  a127=(a119*a126);
+  a117=(a117+a127);
+  a127=(a116*a010);
+  a013=(a001*a013);
+  a128=(a118*a013);
+  a127=(a127+a128);
+  a016=(a120*a016);
+  a128=(a119*a016);
+  a127=(a127+a128);
+  a128=arg[2]? arg[2][1] : 0;
+  a129=(a116*a128);
+  a127=(a127+a129);
+  a129=arg[2]? arg[2][4] : 0;
+  a130=(a001*a129);
+  a131=(a122*a130);
+  a127=(a127+a131);
+  a131=arg[2]? arg[2][7] : 0;
+  a132=(a120*a131);
+  a133=(a119*a132);
+  a127=(a127+a133);
+  a133=(a116*a011);
+  a014=(a001*a014);
+  a118=(a118*a014);
+  a133=(a133+a118);
+  a017=(a120*a017);
+  a118=(a119*a017);
+  a133=(a133+a118);
+  a118=arg[2]? arg[2][2] : 0;
+  a116=(a116*a118);
+  a133=(a133+a116);
+  a116=arg[2]? arg[2][5] : 0;
+  a134=(a001*a116);
+  a122=(a122*a134);
+  a133=(a133+a122);
+  a122=arg[2]? arg[2][8] : 0;
+  a135=(a120*a122);
+  a119=(a119*a135);
+  a133=(a133+a119);
+  a119=-1.8750000000000000e+00;
+  a009=(a119*a009);
+  a136=-4.3750000000000000e-01;
+  a137=(a136*a012);
+  a009=(a009+a137);
+  a137=-3.1250000000000000e-02;
+  a138=(a137*a015);
+  a009=(a009+a138);
+  a138=1.8750000000000000e+00;
+  a139=(a138*a121);
+  a009=(a009+a139);
+  a139=(a136*a124);
+  a009=(a009+a139);
+  a139=3.1250000000000000e-02;
+  a140=(a139*a126);
+  a009=(a009+a140);
+  a009=(a009/a001);
+  a010=(a119*a010);
+  a140=(a136*a013);
+  a010=(a010+a140);
+  a140=(a137*a016);
+  a010=(a010+a140);
+  a140=(a138*a128);
+  a010=(a010+a140);
+  a140=(a136*a130);
+  a010=(a010+a140);
+  a140=(a139*a132);
+  a010=(a010+a140);
+  a010=(a010/a001);
+  a119=(a119*a011);
+  a011=(a136*a014);
+  a119=(a119+a011);
+  a137=(a137*a017);
+  a119=(a119+a137);
+  a138=(a138*a118);
+  a119=(a119+a138);
+  a136=(a136*a134);
   a119=(a119+a136);
-  a131=(a131*a110);
-  a136=sin(a111);
-  a134=(a134*a136);
-  a131=(a131+a134);
-  a131=(a114-a131);
-  a134=casadi_sq(a131);
-  a134=(a130*a134);
-  a119=(a119+a134);
-  a134=arg[8]? arg[8][9] : 0;
-  a118=(a134*a118);
-  a137=arg[8]? arg[8][11] : 0;
-  a138=casadi_sq(a137);
-  a118=(a118*a138);
-  a139=casadi_sq(a114);
-  a140=(a118*a139);
-  a119=(a119+a140);
-  a140=casadi_sq(a110);
-  a118=(a118*a140);
-  a119=(a119+a118);
-  a118=arg[1]? arg[1][6] : 0;
-  a141=arg[3]? arg[3][0] : 0;
-  a142=arg[1]? arg[1][0] : 0;
-  a143=(a142-a000);
-  a144=(a141*a143);
-  a145=arg[3]? arg[3][3] : 0;
-  a146=arg[1]? arg[1][1] : 0;
-  a147=(a146-a009);
-  a148=(a145*a147);
-  a144=(a144+a148);
-  a148=arg[3]? arg[3][6] : 0;
-  a149=arg[1]? arg[1][2] : 0;
-  a150=(a149-a007);
-  a151=(a148*a150);
-  a144=(a144+a151);
-  a144=(a118+a144);
-  a151=arg[4]? arg[4][0] : 0;
-  a152=arg[1]? arg[1][3] : 0;
-  a153=(a152-a003);
-  a154=(a151*a153);
-  a155=arg[4]? arg[4][3] : 0;
-  a156=arg[1]? arg[1][4] : 0;
-  a157=arg[0]? arg[0][4] : 0;
-  a158=(a156-a157);
-  a159=(a155*a158);
-  a154=(a154+a159);
-  a159=arg[4]? arg[4][6] : 0;
-  a160=arg[1]? arg[1][5] : 0;
-  a161=arg[0]? arg[0][5] : 0;
-  a162=(a160-a161);
-  a163=(a159*a162);
-  a154=(a154+a163);
-  a144=(a144+a154);
-  a119=(a119*a144);
-  a018=sin(a018);
-  a154=(a053*a018);
-  a163=(a033*a022);
-  a164=(a163+a113);
-  a109=atan2(a109,a164);
-  a164=(a010-a109);
-  a165=sin(a164);
-  a123=(a123*a165);
-  a154=(a154/a123);
-  a166=(a124*a154);
-  a166=(a166*a121);
-  a167=(a010-a111);
-  a167=sin(a167);
-  a168=(a000*a122);
-  a168=(a168*a165);
-  a169=(a167/a168);
-  a170=(a169/a117);
-  a171=(a170*a105);
-  a172=(a170*a120);
-  a171=(a171+a172);
-  a166=(a166-a171);
-  a171=(a154*a133);
-  a172=(a171*a135);
-  a173=(a169*a000);
-  a174=(a173*a114);
-  a172=(a172-a174);
-  a174=(a130*a172);
-  a175=(a174*a132);
-  a166=(a166+a175);
-  a173=(a173*a110);
-  a171=(a171*a136);
-  a173=(a173-a171);
-  a171=(a130*a173);
-  a175=(a171*a131);
-  a166=(a166+a175);
-  a170=(a170*a134);
-  a170=(a170*a138);
-  a175=(a170*a139);
-  a166=(a166-a175);
-  a170=(a170*a140);
-  a166=(a166-a170);
-  a170=(a169*a125);
-  a170=(a170*a127);
-  a175=(a170*a129);
-  a175=(a175*a114);
-  a166=(a166-a175);
-  a175=(a170*a128);
-  a175=(a175*a110);
-  a166=(a166+a175);
-  a175=arg[1]? arg[1][7] : 0;
-  a176=arg[3]? arg[3][1] : 0;
-  a177=(a176*a143);
-  a178=arg[3]? arg[3][4] : 0;
-  a179=(a178*a147);
-  a177=(a177+a179);
-  a179=arg[3]? arg[3][7] : 0;
-  a180=(a179*a150);
-  a177=(a177+a180);
-  a177=(a175+a177);
-  a180=arg[4]? arg[4][1] : 0;
-  a181=(a180*a153);
-  a182=arg[4]? arg[4][4] : 0;
-  a183=(a182*a158);
-  a181=(a181+a183);
-  a183=arg[4]? arg[4][7] : 0;
-  a184=(a183*a162);
-  a181=(a181+a184);
-  a177=(a177+a181);
-  a181=(a166*a177);
-  a119=(a119+a181);
-  a111=(a109-a111);
-  a111=sin(a111);
-  a168=(a111/a168);
-  a181=(a168/a117);
-  a184=(a181*a105);
-  a185=(a181*a120);
-  a184=(a184+a185);
-  a107=(a107-a109);
-  a107=sin(a107);
-  a185=(a017*a107);
-  a185=(a185/a123);
-  a186=(a124*a185);
-  a186=(a186*a121);
-  a184=(a184+a186);
-  a186=(a168*a000);
-  a187=(a186*a114);
-  a188=(a185*a133);
-  a189=(a188*a135);
-  a187=(a187+a189);
-  a189=(a130*a187);
-  a190=(a189*a132);
-  a184=(a184+a190);
-  a186=(a186*a110);
-  a188=(a188*a136);
-  a186=(a186+a188);
-  a188=(a130*a186);
-  a190=(a188*a131);
-  a184=(a184-a190);
-  a181=(a181*a134);
-  a181=(a181*a138);
-  a190=(a181*a139);
-  a184=(a184+a190);
-  a181=(a181*a140);
-  a184=(a184+a181);
-  a181=(a168*a125);
-  a181=(a181*a127);
-  a190=(a181*a129);
-  a190=(a190*a114);
-  a184=(a184+a190);
-  a190=(a181*a128);
-  a190=(a190*a110);
-  a184=(a184-a190);
-  a190=arg[1]? arg[1][8] : 0;
-  a191=arg[3]? arg[3][2] : 0;
-  a143=(a191*a143);
-  a192=arg[3]? arg[3][5] : 0;
-  a147=(a192*a147);
-  a143=(a143+a147);
-  a147=arg[3]? arg[3][8] : 0;
-  a150=(a147*a150);
-  a143=(a143+a150);
-  a143=(a190+a143);
-  a150=arg[4]? arg[4][2] : 0;
-  a153=(a150*a153);
-  a193=arg[4]? arg[4][5] : 0;
-  a158=(a193*a158);
-  a153=(a153+a158);
-  a158=arg[4]? arg[4][8] : 0;
-  a162=(a158*a162);
-  a153=(a153+a162);
-  a143=(a143+a153);
-  a153=(a184*a143);
-  a119=(a119+a153);
-  a153=arg[8]? arg[8][8] : 0;
-  a162=(a003*a153);
-  a194=(a003/a117);
-  a195=(a169*a157);
-  a194=(a194-a195);
-  a195=(a168*a161);
-  a194=(a194+a195);
-  a195=(a033*a194);
-  a195=(a195*a003);
-  a196=casadi_sq(a194);
-  a197=(a000*a196);
-  a116=(a197/a116);
-  a116=(a195-a116);
-  a198=(a033*a106);
-  a199=(a124*a003);
-  a200=(a154*a157);
-  a199=(a199+a200);
-  a200=(a185*a161);
-  a199=(a199+a200);
-  a199=casadi_sq(a199);
-  a200=(a198*a199);
-  a200=(a200/a122);
-  a116=(a116+a200);
-  a200=sin(a109);
-  a201=tan(a010);
-  a202=(a200*a201);
-  a203=cos(a109);
-  a202=(a202+a203);
-  a201=(a203*a201);
-  a201=(a200-a201);
-  a201=(a009*a201);
-  a202=(a202/a201);
-  a201=(a202*a157);
-  a204=(a009*a165);
-  a205=(a161/a204);
-  a201=(a201+a205);
-  a205=casadi_sq(a201);
-  a206=(a009*a205);
-  a167=(a206*a167);
-  a122=(a122*a165);
-  a167=(a167/a122);
-  a116=(a116+a167);
-  a167=(a007*a165);
-  a167=(a048/a167);
-  a207=(a167*a157);
-  a010=(2.*a010);
-  a010=(a010-a109);
-  a010=cos(a010);
-  a010=(a203+a010);
-  a010=(a017*a010);
-  a113=(a113*a165);
-  a010=(a010/a113);
-  a113=(a010*a161);
-  a207=(a207+a113);
-  a113=casadi_sq(a207);
-  a109=(a007*a113);
-  a111=(a109*a111);
-  a111=(a111/a122);
-  a116=(a116-a111);
-  a111=(a116/a000);
-  a122=(a111/a117);
-  a208=(a122*a105);
-  a162=(a162+a208);
-  a122=(a122*a120);
-  a162=(a162+a122);
-  a122=(a197*a165);
-  a018=(a206*a018);
-  a122=(a122+a018);
-  a107=(a109*a107);
-  a122=(a122-a107);
-  a107=(2.*a106);
-  a018=(a107*a199);
-  a115=cos(a115);
-  a018=(a018*a115);
-  a018=(a018*a165);
-  a122=(a122+a018);
-  a122=(a017*a122);
-  a122=(a122/a123);
-  a124=(a124*a122);
-  a124=(a124*a121);
-  a162=(a162+a124);
-  a129=(a125*a129);
-  a124=(a111*a127);
-  a123=(a124*a114);
-  a018=(a196*a127);
-  a115=(a018*a110);
-  a123=(a123-a115);
-  a194=(2.*a194);
-  a194=(a194*a003);
-  a194=(a194*a114);
-  a123=(a123+a194);
-  a129=(a129*a123);
-  a162=(a162+a129);
-  a128=(a125*a128);
-  a195=(a195*a110);
-  a124=(a124*a110);
-  a018=(a018*a114);
-  a124=(a124+a018);
-  a124=(a195-a124);
-  a128=(a128*a124);
-  a162=(a162+a128);
-  a132=(a130*a132);
-  a128=(a116*a114);
-  a018=(a122*a133);
-  a129=(a018*a135);
-  a128=(a128+a129);
-  a199=(a133*a199);
-  a129=(a199*a136);
-  a128=(a128-a129);
-  a129=(a197*a110);
-  a128=(a128-a129);
-  a128=(a128+a194);
-  a132=(a132*a128);
-  a162=(a162+a132);
-  a131=(a130*a131);
-  a116=(a116*a110);
-  a018=(a018*a136);
-  a116=(a116+a018);
-  a199=(a199*a135);
-  a116=(a116+a199);
-  a197=(a197*a114);
-  a116=(a116+a197);
-  a195=(a195-a116);
-  a131=(a131*a195);
-  a162=(a162+a131);
-  a117=(a137/a117);
-  a117=(a117*a134);
-  a131=(a111*a137);
-  a116=(a131*a114);
-  a196=(a137*a196);
-  a197=(a196*a110);
-  a116=(a116-a197);
-  a197=(a117*a116);
-  a197=(a197*a114);
-  a162=(a162+a197);
-  a131=(a131*a110);
-  a196=(a196*a114);
-  a131=(a131+a196);
-  a117=(a117*a131);
-  a117=(a117*a110);
-  a162=(a162+a117);
-  a119=(a119+a162);
-  a162=arg[7]? arg[7][0] : 0;
-  a117=(-a162);
-  a119=casadi_fmax(a119,a117);
-  a119=casadi_fmin(a119,a162);
-  a196=arg[5]? arg[5][0] : 0;
-  a197=(a119+a196);
-  a199=arg[9]? arg[9][8] : 0;
-  a135=(a003*a199);
-  a018=(a003/a079);
-  a136=(a037*a157);
-  a018=(a018-a136);
-  a136=(a032*a161);
-  a018=(a018+a136);
-  a136=(a033*a018);
-  a136=(a136*a003);
-  a132=casadi_sq(a018);
-  a194=(a000*a132);
-  a080=(a194/a080);
-  a080=(a136-a080);
-  a129=(a033*a019);
-  a115=(a055*a003);
-  a208=(a054*a157);
-  a115=(a115+a208);
-  a208=(a016*a161);
-  a115=(a115+a208);
-  a115=casadi_sq(a115);
-  a208=(a129*a115);
-  a208=(a208/a031);
-  a080=(a080+a208);
-  a208=(a044*a157);
-  a209=(a161/a089);
-  a208=(a208+a209);
-  a209=casadi_sq(a208);
-  a210=(a009*a209);
-  a029=(a210*a029);
-  a031=(a031*a036);
-  a029=(a029/a031);
-  a080=(a080+a029);
-  a029=(a049*a157);
-  a211=(a014*a161);
-  a029=(a029+a211);
-  a211=casadi_sq(a029);
-  a212=(a007*a211);
-  a025=(a212*a025);
-  a025=(a025/a031);
-  a080=(a080-a025);
-  a025=(a080/a000);
-  a031=(a025/a079);
-  a213=(a031*a005);
-  a135=(a135+a213);
-  a031=(a031*a040);
-  a135=(a135+a031);
-  a031=(a194*a036);
-  a021=(a210*a021);
-  a031=(a031+a021);
-  a023=(a212*a023);
-  a031=(a031-a023);
-  a023=(2.*a019);
-  a021=(a023*a115);
-  a030=cos(a030);
-  a021=(a021*a030);
-  a021=(a021*a036);
-  a031=(a031+a021);
-  a031=(a017*a031);
-  a031=(a031/a056);
-  a055=(a055*a031);
-  a055=(a055*a052);
-  a135=(a135+a055);
-  a076=(a069*a076);
-  a055=(a025*a075);
-  a056=(a055*a028);
-  a075=(a132*a075);
-  a021=(a075*a024);
-  a056=(a056-a021);
-  a018=(2.*a018);
-  a018=(a018*a003);
-  a018=(a018*a028);
-  a056=(a056+a018);
-  a076=(a076*a056);
-  a135=(a135+a076);
-  a095=(a069*a095);
-  a136=(a136*a024);
-  a055=(a055*a024);
-  a075=(a075*a028);
-  a055=(a055+a075);
-  a055=(a136-a055);
-  a095=(a095*a055);
-  a135=(a135+a095);
-  a098=(a062*a098);
-  a095=(a080*a028);
-  a075=(a031*a063);
-  a076=(a075*a065);
-  a095=(a095+a076);
-  a115=(a063*a115);
-  a076=(a115*a068);
-  a095=(a095-a076);
-  a076=(a194*a024);
-  a095=(a095-a076);
-  a095=(a095+a018);
-  a098=(a098*a095);
-  a135=(a135+a098);
-  a097=(a062*a097);
-  a080=(a080*a024);
-  a075=(a075*a068);
-  a080=(a080+a075);
-  a115=(a115*a065);
-  a080=(a080+a115);
-  a194=(a194*a028);
-  a080=(a080+a194);
-  a136=(a136-a080);
-  a097=(a097*a136);
-  a135=(a135+a097);
-  a079=(a070/a079);
-  a079=(a079*a064);
-  a097=(a025*a070);
-  a080=(a097*a028);
-  a132=(a070*a132);
-  a194=(a132*a024);
-  a080=(a080-a194);
-  a194=(a079*a080);
-  a194=(a194*a028);
-  a135=(a135+a194);
-  a097=(a097*a024);
-  a132=(a132*a028);
-  a097=(a097+a132);
-  a079=(a079*a097);
-  a079=(a079*a024);
-  a135=(a135+a079);
-  a197=(a197-a135);
-  a027=(a027*a197);
-  a135=(a103*a050);
-  a101=(a101-a135);
-  a101=(a101/a085);
-  a166=(a166*a144);
-  a135=casadi_sq(a169);
-  a079=(a105*a135);
-  a132=(a120*a135);
-  a079=(a079+a132);
-  a132=arg[8]? arg[8][16] : 0;
-  a194=casadi_sq(a202);
-  a115=(a132*a194);
-  a079=(a079+a115);
-  a115=arg[8]? arg[8][19] : 0;
-  a065=(a115*a194);
-  a079=(a079+a065);
-  a065=arg[8]? arg[8][22] : 0;
-  a075=casadi_sq(a167);
-  a068=(a065*a075);
-  a079=(a079+a068);
-  a068=arg[8]? arg[8][25] : 0;
-  a098=(a068*a075);
-  a079=(a079+a098);
-  a098=casadi_sq(a154);
-  a098=(a121*a098);
-  a079=(a079+a098);
-  a098=arg[8]? arg[8][18] : 0;
-  a018=arg[8]? arg[8][20] : 0;
-  a076=(a009-a018);
-  a021=(a202*a076);
-  a030=(a021*a203);
-  a030=(a030+a200);
-  a213=casadi_sq(a030);
-  a213=(a098*a213);
-  a079=(a079+a213);
-  a021=(a021*a200);
-  a021=(a203-a021);
-  a213=casadi_sq(a021);
-  a213=(a098*a213);
-  a079=(a079+a213);
-  a172=casadi_sq(a172);
-  a172=(a130*a172);
-  a079=(a079+a172);
-  a173=casadi_sq(a173);
-  a173=(a130*a173);
-  a079=(a079+a173);
-  a173=(a134*a135);
-  a173=(a173*a138);
-  a172=(a173*a139);
-  a079=(a079+a172);
-  a173=(a173*a140);
-  a079=(a079+a173);
-  a135=(a125*a135);
-  a127=casadi_sq(a127);
-  a135=(a135*a127);
-  a173=(a135*a139);
-  a079=(a079+a173);
-  a135=(a135*a140);
-  a079=(a079+a135);
-  a135=arg[8]? arg[8][15] : 0;
-  a194=(a135*a194);
-  a173=arg[8]? arg[8][17] : 0;
-  a172=casadi_sq(a173);
-  a194=(a194*a172);
-  a213=casadi_sq(a203);
-  a214=(a194*a213);
-  a079=(a079+a214);
-  a214=casadi_sq(a200);
-  a194=(a194*a214);
-  a079=(a079+a194);
-  a194=arg[8]? arg[8][21] : 0;
-  a215=(a194*a075);
-  a216=arg[8]? arg[8][23] : 0;
-  a217=casadi_sq(a216);
-  a215=(a215*a217);
-  a218=casadi_sq(a112);
-  a219=(a215*a218);
-  a079=(a079+a219);
-  a219=casadi_sq(a108);
-  a215=(a215*a219);
-  a079=(a079+a215);
-  a215=arg[8]? arg[8][24] : 0;
-  a075=(a215*a075);
-  a220=arg[8]? arg[8][26] : 0;
-  a221=(a007-a220);
-  a222=casadi_sq(a221);
-  a075=(a075*a222);
-  a222=(a075*a218);
-  a079=(a079+a222);
-  a075=(a075*a219);
-  a079=(a079+a075);
-  a079=(a079*a177);
-  a166=(a166+a079);
-  a079=(a167*a010);
-  a075=(a079*a065);
-  a222=(a169*a168);
-  a223=(a222*a105);
-  a224=(a222*a120);
-  a223=(a223+a224);
-  a075=(a075-a223);
-  a223=(a079*a068);
-  a075=(a075+a223);
-  a223=(a202/a204);
-  a224=(a223*a132);
-  a075=(a075+a224);
-  a224=(a223*a115);
-  a075=(a075+a224);
-  a224=(a154*a185);
-  a224=(a224*a121);
-  a075=(a075+a224);
-  a224=(a174*a187);
-  a075=(a075+a224);
-  a224=(a171*a186);
-  a075=(a075-a224);
-  a224=(a222*a134);
-  a224=(a224*a138);
-  a225=(a224*a139);
-  a075=(a075-a225);
-  a224=(a224*a140);
-  a075=(a075-a224);
-  a222=(a222*a125);
-  a222=(a222*a127);
-  a224=(a222*a139);
-  a075=(a075-a224);
-  a222=(a222*a140);
-  a075=(a075-a222);
-  a079=(a079*a194);
-  a079=(a079*a217);
-  a222=(a079*a218);
-  a075=(a075+a222);
-  a079=(a079*a219);
-  a075=(a075+a079);
-  a079=(a167*a215);
-  a079=(a079*a221);
-  a222=(a010*a221);
-  a224=(a222*a112);
-  a224=(a224+a108);
-  a225=(a079*a224);
-  a225=(a225*a112);
-  a075=(a075+a225);
-  a223=(a223*a135);
-  a223=(a223*a172);
-  a225=(a223*a213);
-  a075=(a075+a225);
-  a223=(a223*a214);
-  a075=(a075+a223);
-  a223=(a098/a204);
-  a223=(a223*a076);
-  a225=(a223*a030);
-  a225=(a225*a203);
-  a075=(a075+a225);
-  a222=(a222*a108);
-  a222=(a112-a222);
-  a225=(a079*a222);
-  a225=(a225*a108);
-  a075=(a075-a225);
-  a225=(a223*a021);
-  a225=(a225*a200);
-  a075=(a075-a225);
-  a225=(a075*a143);
-  a166=(a166+a225);
-  a225=(a157*a153);
-  a226=(a169*a111);
-  a227=(a226*a105);
-  a225=(a225-a227);
-  a226=(a226*a120);
-  a225=(a225-a226);
-  a226=(a033*a207);
-  a226=(a226*a161);
-  a227=(a206/a165);
-  a227=(a226+a227);
-  a164=tan(a164);
-  a228=(a109/a164);
-  a227=(a227-a228);
-  a227=(a227/a007);
-  a228=(a167*a227);
-  a229=(a228*a065);
-  a225=(a225+a229);
-  a228=(a228*a068);
-  a225=(a225+a228);
-  a228=(a033*a201);
-  a228=(a228*a157);
-  a206=(a206/a164);
-  a206=(a228+a206);
-  a109=(a109/a165);
-  a206=(a206-a109);
-  a206=(a206/a009);
-  a109=(a202*a206);
-  a165=(a109*a132);
-  a225=(a225+a165);
+  a139=(a139*a135);
+  a119=(a119+a139);
+  a119=(a119/a001);
+  a139=-1.5000000000000000e+00;
+  a012=(a139*a012);
+  a136=-2.5000000000000000e-01;
+  a015=(a136*a015);
+  a012=(a012+a015);
+  a015=1.5000000000000000e+00;
+  a124=(a015*a124);
+  a012=(a012+a124);
+  a126=(a136*a126);
+  a012=(a012+a126);
+  a012=(a012/a120);
+  a013=(a139*a013);
+  a016=(a136*a016);
+  a013=(a013+a016);
+  a130=(a015*a130);
+  a013=(a013+a130);
+  a132=(a136*a132);
+  a013=(a013+a132);
+  a013=(a013/a120);
+  a139=(a139*a014);
+  a017=(a136*a017);
+  a139=(a139+a017);
+  a015=(a015*a134);
+  a139=(a139+a015);
+  a136=(a136*a135);
+  a139=(a139+a136);
+  a139=(a139/a120);
+  arg[10]=w+0;
+  arg[11]=w+6;
+  arg[12] = arg[3]? arg[3] + 0 : 0;
+  arg[13] = arg[4]? arg[4] + 0 : 0;
+  arg[14] = arg[5]? arg[5] + 0 : 0;
+  arg[15] = arg[7]? arg[7] + 0 : 0;
+  arg[16] = arg[8]? arg[8] + 0 : 0;
+  arg[17] = arg[9]? arg[9] + 0 : 0;
+  res[2]=w+97;
+  res[3]=w+103;
+  w[0] = a110;
+  w[1] = a111;
+  w[2] = a112;
+  w[3] = a113;
+  w[4] = a114;
+  w[5] = a115;
+  w[6] = a117;
+  w[7] = a127;
+  w[8] = a133;
+  w[9] = a009;
+  w[10] = a010;
+  w[11] = a119;
+  w[12] = a012;
+  w[13] = a013;
+  w[14] = a139;
+  if (casadi_f57(arg+10, res+2, iw, w+106, 0)) return 1;
+  a110 = w[97];
+  a111 = w[98];
+  a112 = w[99];
+  a113 = w[100];
+  a114 = w[101];
+  a115 = w[102];
+  a120=(2.*a110);
+  a100=(a100+a120);
+  a110=(a109*a110);
+  a110=(a000+a110);
+  a120=(a109*a111);
+  a120=(a004+a120);
+  a136=(a109*a112);
+  a136=(a005+a136);
+  a135=(a109*a113);
+  a135=(a006+a135);
+  a015=(a109*a114);
+  a015=(a007+a015);
   a109=(a109*a115);
-  a225=(a225+a109);
-  a154=(a154*a122);
-  a154=(a154*a121);
-  a225=(a225+a154);
-  a030=(a098*a030);
-  a154=(a206*a076);
-  a109=(a154*a203);
-  a165=(a205*a076);
-  a164=(a165*a200);
-  a109=(a109-a164);
-  a201=(2.*a201);
-  a201=(a201*a157);
-  a201=(a201*a203);
-  a109=(a109+a201);
-  a030=(a030*a109);
-  a225=(a225+a030);
-  a021=(a098*a021);
-  a228=(a228*a200);
-  a154=(a154*a200);
-  a165=(a165*a203);
-  a154=(a154+a165);
-  a228=(a228-a154);
-  a021=(a021*a228);
-  a225=(a225+a021);
-  a174=(a174*a128);
-  a225=(a225+a174);
-  a171=(a171*a195);
-  a225=(a225+a171);
-  a169=(a169*a137);
-  a169=(a169*a134);
-  a171=(a169*a116);
-  a171=(a171*a114);
-  a225=(a225-a171);
-  a171=(a170*a123);
-  a171=(a171*a114);
-  a225=(a225-a171);
-  a167=(a167*a216);
-  a167=(a167*a194);
-  a171=(a227*a216);
-  a174=(a171*a112);
-  a021=(a216*a113);
-  a154=(a021*a108);
-  a174=(a174-a154);
-  a154=(a167*a174);
-  a154=(a154*a112);
-  a225=(a225+a154);
-  a154=(a227*a221);
-  a165=(a154*a112);
-  a113=(a113*a221);
-  a221=(a113*a108);
-  a165=(a165-a221);
-  a207=(2.*a207);
-  a207=(a207*a161);
-  a207=(a207*a112);
-  a165=(a165+a207);
-  a207=(a079*a165);
-  a207=(a207*a112);
-  a225=(a225+a207);
-  a202=(a202*a173);
-  a202=(a202*a135);
-  a207=(a206*a173);
-  a221=(a207*a203);
-  a205=(a173*a205);
-  a030=(a205*a200);
-  a221=(a221-a030);
-  a030=(a202*a221);
-  a030=(a030*a203);
-  a225=(a225+a030);
-  a169=(a169*a131);
-  a169=(a169*a110);
-  a225=(a225-a169);
-  a170=(a170*a124);
-  a170=(a170*a110);
-  a225=(a225+a170);
-  a171=(a171*a108);
-  a021=(a021*a112);
-  a171=(a171+a021);
-  a167=(a167*a171);
-  a167=(a167*a108);
-  a225=(a225+a167);
-  a226=(a226*a108);
-  a154=(a154*a108);
-  a113=(a113*a112);
-  a154=(a154+a113);
-  a226=(a226-a154);
-  a079=(a079*a226);
-  a079=(a079*a108);
-  a225=(a225-a079);
-  a207=(a207*a200);
-  a205=(a205*a203);
-  a207=(a207+a205);
-  a202=(a202*a207);
-  a202=(a202*a200);
-  a225=(a225+a202);
-  a166=(a166+a225);
-  a166=casadi_fmax(a166,a117);
-  a166=casadi_fmin(a166,a162);
-  a225=arg[5]? arg[5][1] : 0;
-  a202=(a166+a225);
-  a205=(a157*a199);
-  a079=(a037*a025);
-  a154=(a079*a005);
-  a205=(a205-a154);
-  a079=(a079*a040);
-  a205=(a205-a079);
-  a079=(a033*a029);
-  a079=(a079*a161);
-  a154=(a210/a036);
-  a154=(a079+a154);
-  a035=tan(a035);
-  a113=(a212/a035);
-  a154=(a154-a113);
-  a154=(a154/a007);
-  a113=(a049*a154);
-  a167=(a113*a047);
-  a205=(a205+a167);
-  a113=(a113*a051);
-  a205=(a205+a113);
-  a113=(a033*a208);
-  a113=(a113*a157);
-  a210=(a210/a035);
-  a210=(a113+a210);
-  a212=(a212/a036);
-  a210=(a210-a212);
-  a210=(a210/a009);
-  a212=(a044*a210);
-  a036=(a212*a041);
-  a205=(a205+a036);
-  a212=(a212*a046);
-  a205=(a205+a212);
-  a054=(a054*a031);
-  a054=(a054*a052);
-  a205=(a205+a054);
-  a061=(a057*a061);
-  a054=(a210*a059);
-  a212=(a054*a045);
-  a059=(a209*a059);
-  a036=(a059*a042);
-  a212=(a212-a036);
-  a208=(2.*a208);
-  a208=(a208*a157);
-  a208=(a208*a045);
-  a212=(a212+a208);
-  a061=(a061*a212);
-  a205=(a205+a061);
-  a060=(a057*a060);
-  a113=(a113*a042);
-  a054=(a054*a042);
-  a059=(a059*a045);
-  a054=(a054+a059);
-  a113=(a113-a054);
-  a060=(a060*a113);
-  a205=(a205+a060);
-  a066=(a066*a095);
-  a205=(a205+a066);
-  a067=(a067*a136);
-  a205=(a205+a067);
-  a037=(a037*a070);
-  a037=(a037*a064);
-  a067=(a037*a080);
-  a067=(a067*a028);
-  a205=(a205-a067);
-  a067=(a100*a056);
-  a067=(a067*a028);
-  a205=(a205-a067);
-  a049=(a049*a082);
-  a049=(a049*a043);
-  a067=(a154*a082);
-  a066=(a067*a026);
-  a060=(a082*a211);
-  a054=(a060*a015);
-  a066=(a066-a054);
-  a054=(a049*a066);
-  a054=(a054*a026);
-  a205=(a205+a054);
-  a054=(a154*a087);
-  a059=(a054*a026);
-  a211=(a211*a087);
-  a087=(a211*a015);
-  a059=(a059-a087);
-  a029=(2.*a029);
-  a029=(a029*a161);
-  a029=(a029*a026);
-  a059=(a059+a029);
-  a029=(a090*a059);
-  a029=(a029*a026);
-  a205=(a205+a029);
-  a044=(a044*a077);
-  a044=(a044*a038);
-  a029=(a210*a077);
-  a087=(a029*a045);
-  a209=(a077*a209);
-  a061=(a209*a042);
-  a087=(a087-a061);
-  a061=(a044*a087);
-  a061=(a061*a045);
-  a205=(a205+a061);
-  a037=(a037*a097);
-  a037=(a037*a024);
-  a205=(a205-a037);
-  a100=(a100*a055);
-  a100=(a100*a024);
-  a205=(a205+a100);
-  a067=(a067*a015);
-  a060=(a060*a026);
-  a067=(a067+a060);
-  a049=(a049*a067);
-  a049=(a049*a015);
-  a205=(a205+a049);
-  a079=(a079*a015);
-  a054=(a054*a015);
-  a211=(a211*a026);
-  a054=(a054+a211);
-  a079=(a079-a054);
-  a090=(a090*a079);
-  a090=(a090*a015);
-  a205=(a205-a090);
-  a029=(a029*a042);
-  a209=(a209*a045);
-  a029=(a029+a209);
-  a044=(a044*a029);
-  a044=(a044*a042);
-  a205=(a205+a044);
-  a202=(a202-a205);
-  a101=(a101*a202);
-  a027=(a027-a101);
-  a101=(a103*a039);
-  a072=(a072-a101);
-  a072=(a072/a085);
-  a184=(a184*a144);
-  a075=(a075*a177);
-  a184=(a184+a075);
-  a075=casadi_sq(a168);
-  a177=(a105*a075);
-  a144=(a120*a075);
-  a177=(a177+a144);
-  a144=(1./a204);
-  a144=casadi_sq(a144);
-  a101=(a132*a144);
-  a177=(a177+a101);
-  a101=(a115*a144);
-  a177=(a177+a101);
-  a101=casadi_sq(a010);
-  a205=(a065*a101);
-  a177=(a177+a205);
-  a205=(a068*a101);
-  a177=(a177+a205);
-  a205=casadi_sq(a185);
-  a205=(a121*a205);
-  a177=(a177+a205);
-  a205=casadi_sq(a224);
-  a205=(a215*a205);
-  a177=(a177+a205);
-  a205=casadi_sq(a222);
-  a205=(a215*a205);
-  a177=(a177+a205);
-  a187=casadi_sq(a187);
-  a187=(a130*a187);
-  a177=(a177+a187);
-  a186=casadi_sq(a186);
-  a186=(a130*a186);
-  a177=(a177+a186);
-  a186=(a134*a075);
-  a186=(a186*a138);
-  a187=(a186*a139);
-  a177=(a177+a187);
-  a186=(a186*a140);
-  a177=(a177+a186);
-  a075=(a125*a075);
-  a075=(a075*a127);
-  a139=(a075*a139);
-  a177=(a177+a139);
-  a075=(a075*a140);
-  a177=(a177+a075);
-  a075=(a135*a144);
-  a075=(a075*a172);
-  a140=(a075*a213);
-  a177=(a177+a140);
-  a075=(a075*a214);
-  a177=(a177+a075);
-  a144=(a098*a144);
-  a076=casadi_sq(a076);
-  a144=(a144*a076);
-  a213=(a144*a213);
-  a177=(a177+a213);
-  a144=(a144*a214);
-  a177=(a177+a144);
-  a101=(a194*a101);
-  a101=(a101*a217);
-  a218=(a101*a218);
-  a177=(a177+a218);
-  a101=(a101*a219);
-  a177=(a177+a101);
-  a177=(a177*a143);
-  a184=(a184+a177);
-  a177=(a161*a153);
-  a111=(a168*a111);
-  a143=(a111*a105);
-  a177=(a177+a143);
-  a111=(a111*a120);
-  a177=(a177+a111);
-  a227=(a010*a227);
-  a111=(a227*a065);
-  a177=(a177+a111);
-  a227=(a227*a068);
-  a177=(a177+a227);
-  a206=(a206/a204);
-  a227=(a206*a132);
-  a177=(a177+a227);
-  a206=(a206*a115);
-  a177=(a177+a206);
-  a185=(a185*a122);
-  a185=(a185*a121);
-  a177=(a177+a185);
-  a224=(a215*a224);
-  a224=(a224*a165);
-  a177=(a177+a224);
-  a222=(a215*a222);
-  a222=(a222*a226);
-  a177=(a177+a222);
-  a189=(a189*a128);
-  a177=(a177+a189);
-  a188=(a188*a195);
-  a177=(a177-a188);
-  a168=(a168*a137);
-  a168=(a168*a134);
-  a116=(a168*a116);
-  a116=(a116*a114);
-  a177=(a177+a116);
-  a123=(a181*a123);
-  a123=(a123*a114);
-  a177=(a177+a123);
-  a010=(a010*a216);
-  a010=(a010*a194);
-  a174=(a010*a174);
-  a174=(a174*a112);
-  a177=(a177+a174);
-  a204=(a173/a204);
-  a204=(a204*a135);
-  a221=(a204*a221);
-  a221=(a221*a203);
-  a177=(a177+a221);
-  a109=(a223*a109);
-  a109=(a109*a203);
-  a177=(a177+a109);
-  a168=(a168*a131);
-  a168=(a168*a110);
-  a177=(a177+a168);
-  a181=(a181*a124);
-  a181=(a181*a110);
-  a177=(a177-a181);
-  a010=(a010*a171);
-  a010=(a010*a108);
-  a177=(a177+a010);
-  a204=(a204*a207);
-  a204=(a204*a200);
-  a177=(a177+a204);
-  a223=(a223*a228);
-  a223=(a223*a200);
-  a177=(a177-a223);
-  a184=(a184+a177);
-  a184=casadi_fmax(a184,a117);
-  a184=casadi_fmin(a184,a162);
-  a177=arg[5]? arg[5][2] : 0;
-  a223=(a184+a177);
-  a200=(a161*a199);
-  a025=(a032*a025);
-  a228=(a025*a005);
-  a200=(a200+a228);
-  a025=(a025*a040);
-  a200=(a200+a025);
-  a154=(a014*a154);
-  a025=(a154*a047);
-  a200=(a200+a025);
-  a154=(a154*a051);
-  a200=(a200+a154);
-  a210=(a210/a089);
-  a154=(a210*a041);
-  a200=(a200+a154);
-  a210=(a210*a046);
-  a200=(a200+a210);
-  a016=(a016*a031);
-  a016=(a016*a052);
-  a200=(a200+a016);
-  a092=(a081*a092);
-  a092=(a092*a059);
-  a200=(a200+a092);
-  a091=(a081*a091);
-  a091=(a091*a079);
-  a200=(a200+a091);
-  a094=(a094*a095);
-  a200=(a200+a094);
-  a093=(a093*a136);
-  a200=(a200-a093);
-  a032=(a032*a070);
-  a032=(a032*a064);
-  a080=(a032*a080);
-  a080=(a080*a028);
-  a200=(a200+a080);
-  a056=(a102*a056);
-  a056=(a056*a028);
-  a200=(a200+a056);
-  a014=(a014*a082);
-  a014=(a014*a043);
-  a066=(a014*a066);
-  a066=(a066*a026);
-  a200=(a200+a066);
-  a089=(a077/a089);
-  a089=(a089*a038);
-  a087=(a089*a087);
-  a087=(a087*a045);
-  a200=(a200+a087);
-  a212=(a096*a212);
-  a212=(a212*a045);
-  a200=(a200+a212);
-  a032=(a032*a097);
-  a032=(a032*a024);
-  a200=(a200+a032);
-  a102=(a102*a055);
-  a102=(a102*a024);
-  a200=(a200-a102);
-  a014=(a014*a067);
-  a014=(a014*a015);
-  a200=(a200+a014);
-  a089=(a089*a029);
-  a089=(a089*a042);
-  a200=(a200+a089);
-  a096=(a096*a113);
-  a096=(a096*a042);
-  a200=(a200-a096);
-  a223=(a223-a200);
-  a072=(a072*a223);
-  a027=(a027+a072);
-  a072=(a004*a027);
-  a072=(a003+a072);
-  a200=(2.*a072);
-  a200=(a003+a200);
-  a096=(a004*a161);
-  a096=(a007+a096);
-  a042=casadi_sq(a096);
-  a113=(a004*a157);
-  a113=(a009+a113);
-  a089=casadi_sq(a113);
-  a089=(a042-a089);
-  a029=(a089+a013);
-  a029=(a006*a029);
-  a014=(a012*a096);
-  a029=(a029/a014);
-  a029=acos(a029);
-  a014=sin(a029);
-  a015=(a096*a014);
-  a067=(a004*a003);
-  a067=(a000+a067);
-  a102=casadi_sq(a067);
-  a102=(a102+a042);
-  a042=(a102+a020);
-  a042=(a017*a042);
-  a024=(a067*a096);
-  a042=(a042/a024);
-  a042=acos(a042);
-  a055=(a042+a029);
-  a032=sin(a055);
-  a097=(a067*a032);
-  a097=(a015-a097);
-  a212=cos(a029);
-  a045=(a096*a212);
-  a087=cos(a055);
-  a066=(a067*a087);
-  a066=(a045-a066);
-  a097=atan2(a097,a066);
-  a066=(a029-a097);
-  a066=sin(a066);
-  a026=(a055-a097);
-  a056=sin(a026);
-  a028=(a067*a056);
-  a080=(a034+a045);
-  a015=atan2(a015,a080);
-  a080=(a029-a015);
-  a093=sin(a080);
-  a028=(a028*a093);
-  a136=(a066/a028);
-  a094=casadi_sq(a136);
-  a095=(a005*a094);
-  a091=(a040*a094);
-  a095=(a095+a091);
-  a091=sin(a015);
-  a079=tan(a029);
-  a092=(a091*a079);
-  a059=cos(a015);
-  a092=(a092+a059);
-  a079=(a059*a079);
-  a079=(a091-a079);
-  a079=(a113*a079);
-  a092=(a092/a079);
-  a079=casadi_sq(a092);
-  a016=(a041*a079);
-  a095=(a095+a016);
-  a016=(a046*a079);
-  a095=(a095+a016);
-  a016=(a096*a093);
-  a016=(a048/a016);
-  a031=casadi_sq(a016);
-  a210=(a047*a031);
-  a095=(a095+a210);
-  a210=(a051*a031);
-  a095=(a095+a210);
-  a042=sin(a042);
-  a210=(a053*a042);
-  a154=(a019*a056);
-  a025=(a154*a093);
-  a210=(a210/a025);
-  a228=casadi_sq(a210);
-  a228=(a052*a228);
-  a095=(a095+a228);
-  a228=(a113-a058);
-  a204=(a092*a228);
-  a207=(a204*a059);
-  a207=(a207+a091);
-  a010=casadi_sq(a207);
-  a010=(a057*a010);
-  a095=(a095+a010);
-  a204=(a204*a091);
-  a204=(a059-a204);
-  a010=casadi_sq(a204);
-  a010=(a057*a010);
-  a095=(a095+a010);
-  a010=(a210*a063);
-  a108=cos(a097);
-  a171=(a010*a108);
-  a181=(a136*a067);
-  a110=(a181*a087);
-  a171=(a171-a110);
-  a110=casadi_sq(a171);
-  a110=(a062*a110);
-  a095=(a095+a110);
-  a181=(a181*a032);
-  a110=sin(a097);
-  a010=(a010*a110);
-  a181=(a181-a010);
-  a010=casadi_sq(a181);
-  a010=(a062*a010);
-  a095=(a095+a010);
-  a010=(a064*a094);
-  a010=(a010*a071);
-  a124=casadi_sq(a087);
-  a168=(a010*a124);
-  a095=(a095+a168);
-  a168=casadi_sq(a032);
-  a010=(a010*a168);
-  a095=(a095+a010);
-  a094=(a069*a094);
-  a010=(a067-a074);
-  a131=casadi_sq(a010);
-  a094=(a094*a131);
-  a109=(a094*a124);
-  a095=(a095+a109);
-  a094=(a094*a168);
-  a095=(a095+a094);
-  a079=(a038*a079);
-  a079=(a079*a078);
-  a094=casadi_sq(a059);
-  a109=(a079*a094);
-  a095=(a095+a109);
-  a109=casadi_sq(a091);
-  a079=(a079*a109);
-  a095=(a095+a079);
-  a079=(a043*a031);
-  a079=(a079*a083);
-  a203=casadi_sq(a212);
-  a221=(a079*a203);
-  a095=(a095+a221);
-  a221=casadi_sq(a014);
-  a079=(a079*a221);
-  a095=(a095+a079);
-  a031=(a081*a031);
-  a079=(a096-a086);
-  a174=casadi_sq(a079);
-  a031=(a031*a174);
-  a174=(a031*a203);
-  a095=(a095+a174);
-  a031=(a031*a221);
-  a095=(a095+a031);
-  a097=(a015-a097);
-  a097=sin(a097);
-  a028=(a097/a028);
-  a031=casadi_sq(a028);
-  a174=(a005*a031);
-  a112=(a040*a031);
-  a174=(a174+a112);
-  a112=(a113*a093);
-  a123=(1./a112);
-  a123=casadi_sq(a123);
-  a114=(a041*a123);
-  a174=(a174+a114);
-  a114=(a046*a123);
-  a174=(a174+a114);
-  a029=(2.*a029);
-  a029=(a029-a015);
-  a029=cos(a029);
-  a029=(a059+a029);
-  a029=(a017*a029);
-  a045=(a045*a093);
-  a029=(a029/a045);
-  a045=casadi_sq(a029);
-  a114=(a047*a045);
-  a174=(a174+a114);
-  a114=(a051*a045);
-  a174=(a174+a114);
-  a055=(a055-a015);
-  a055=sin(a055);
-  a015=(a017*a055);
-  a015=(a015/a025);
-  a114=casadi_sq(a015);
-  a114=(a052*a114);
-  a174=(a174+a114);
-  a114=(a029*a079);
-  a116=(a114*a212);
-  a116=(a116+a014);
-  a188=casadi_sq(a116);
-  a188=(a081*a188);
-  a174=(a174+a188);
-  a114=(a114*a014);
-  a114=(a212-a114);
-  a188=casadi_sq(a114);
-  a188=(a081*a188);
-  a174=(a174+a188);
-  a188=(a028*a067);
-  a195=(a188*a087);
-  a189=(a015*a063);
-  a128=(a189*a108);
-  a195=(a195+a128);
-  a128=casadi_sq(a195);
-  a128=(a062*a128);
-  a174=(a174+a128);
-  a188=(a188*a032);
-  a189=(a189*a110);
-  a188=(a188+a189);
-  a189=casadi_sq(a188);
-  a189=(a062*a189);
-  a174=(a174+a189);
-  a189=(a064*a031);
-  a189=(a189*a071);
-  a128=(a189*a124);
-  a174=(a174+a128);
-  a189=(a189*a168);
-  a174=(a174+a189);
-  a031=(a069*a031);
-  a031=(a031*a131);
-  a189=(a031*a124);
-  a174=(a174+a189);
-  a031=(a031*a168);
-  a174=(a174+a031);
-  a031=(a038*a123);
-  a031=(a031*a078);
-  a189=(a031*a094);
-  a174=(a174+a189);
-  a031=(a031*a109);
-  a174=(a174+a031);
-  a123=(a057*a123);
-  a031=casadi_sq(a228);
-  a123=(a123*a031);
-  a031=(a123*a094);
-  a174=(a174+a031);
-  a123=(a123*a109);
-  a174=(a174+a123);
-  a045=(a043*a045);
-  a045=(a045*a083);
-  a123=(a045*a203);
-  a174=(a174+a123);
-  a045=(a045*a221);
-  a174=(a174+a045);
-  a045=(a095*a174);
-  a123=(a016*a029);
-  a031=(a123*a047);
-  a189=(a136*a028);
-  a128=(a189*a005);
-  a222=(a189*a040);
-  a128=(a128+a222);
-  a031=(a031-a128);
-  a128=(a123*a051);
-  a031=(a031+a128);
-  a128=(a092/a112);
-  a222=(a128*a041);
-  a031=(a031+a222);
-  a222=(a128*a046);
-  a031=(a031+a222);
-  a222=(a210*a015);
-  a222=(a222*a052);
-  a031=(a031+a222);
-  a171=(a062*a171);
-  a222=(a171*a195);
-  a031=(a031+a222);
-  a181=(a062*a181);
-  a222=(a181*a188);
-  a031=(a031-a222);
-  a222=(a189*a064);
-  a222=(a222*a071);
-  a226=(a222*a124);
-  a031=(a031-a226);
-  a222=(a222*a168);
-  a031=(a031-a222);
-  a189=(a189*a069);
-  a189=(a189*a131);
-  a131=(a189*a124);
-  a031=(a031-a131);
-  a189=(a189*a168);
-  a031=(a031-a189);
-  a123=(a123*a043);
-  a123=(a123*a083);
-  a203=(a123*a203);
-  a031=(a031+a203);
-  a123=(a123*a221);
-  a031=(a031+a123);
-  a123=(a016*a081);
-  a123=(a123*a079);
-  a221=(a123*a116);
-  a221=(a221*a212);
-  a031=(a031+a221);
-  a128=(a128*a038);
-  a128=(a128*a078);
-  a094=(a128*a094);
-  a031=(a031+a094);
-  a128=(a128*a109);
-  a031=(a031+a128);
-  a128=(a057/a112);
-  a128=(a128*a228);
-  a109=(a128*a207);
-  a109=(a109*a059);
-  a031=(a031+a109);
-  a109=(a123*a114);
-  a109=(a109*a014);
-  a031=(a031-a109);
-  a109=(a128*a204);
-  a109=(a109*a091);
-  a031=(a031-a109);
-  a109=casadi_sq(a031);
-  a045=(a045-a109);
-  a109=tan(a026);
-  a094=(a067*a109);
-  a221=(1./a094);
-  a221=casadi_sq(a221);
-  a203=(a005*a221);
-  a189=(a040*a221);
-  a203=(a203+a189);
-  a154=(a053/a154);
-  a189=casadi_sq(a154);
-  a189=(a052*a189);
-  a203=(a203+a189);
-  a189=(a010/a094);
-  a131=(a189*a087);
-  a131=(a131+a032);
-  a222=casadi_sq(a131);
-  a222=(a069*a222);
-  a203=(a203+a222);
-  a189=(a189*a032);
-  a189=(a087-a189);
-  a222=casadi_sq(a189);
-  a222=(a069*a222);
-  a203=(a203+a222);
-  a222=(a067/a094);
-  a226=(a222*a087);
-  a224=(a154*a063);
-  a165=(a224*a108);
-  a226=(a226+a165);
-  a226=(a226+a032);
-  a165=casadi_sq(a226);
-  a165=(a062*a165);
-  a203=(a203+a165);
-  a222=(a222*a032);
-  a224=(a224*a110);
-  a222=(a222+a224);
-  a222=(a087-a222);
-  a224=casadi_sq(a222);
-  a224=(a062*a224);
-  a203=(a203+a224);
-  a221=(a064*a221);
-  a221=(a221*a071);
-  a224=(a221*a124);
-  a203=(a203+a224);
-  a221=(a221*a168);
-  a203=(a203+a221);
-  a221=(a203*a045);
-  a224=(a154*a210);
-  a224=(a224*a052);
-  a165=(a136/a094);
-  a185=(a165*a005);
-  a122=(a165*a040);
-  a185=(a185+a122);
-  a224=(a224-a185);
-  a185=(a171*a226);
-  a224=(a224+a185);
-  a185=(a181*a222);
-  a224=(a224+a185);
-  a165=(a165*a064);
-  a165=(a165*a071);
-  a185=(a165*a124);
-  a224=(a224-a185);
-  a165=(a165*a168);
-  a224=(a224-a165);
-  a165=(a136*a069);
-  a165=(a165*a010);
-  a185=(a165*a131);
-  a185=(a185*a087);
-  a224=(a224-a185);
-  a185=(a165*a189);
-  a185=(a185*a032);
-  a224=(a224+a185);
-  a185=(a224*a174);
-  a122=(a028/a094);
-  a206=(a122*a005);
-  a227=(a122*a040);
-  a206=(a206+a227);
-  a227=(a154*a015);
-  a227=(a227*a052);
-  a206=(a206+a227);
-  a195=(a062*a195);
-  a227=(a195*a226);
-  a206=(a206+a227);
-  a188=(a062*a188);
-  a227=(a188*a222);
-  a206=(a206-a227);
-  a122=(a122*a064);
-  a122=(a122*a071);
-  a124=(a122*a124);
-  a206=(a206+a124);
-  a122=(a122*a168);
-  a206=(a206+a122);
-  a122=(a028*a069);
-  a122=(a122*a010);
-  a168=(a122*a131);
-  a168=(a168*a087);
-  a206=(a206+a168);
-  a168=(a122*a189);
-  a168=(a168*a032);
-  a206=(a206-a168);
-  a168=(a031*a206);
-  a168=(a185-a168);
-  a124=(a224*a168);
-  a221=(a221-a124);
-  a124=(a224*a031);
-  a227=(a095*a206);
-  a227=(a124-a227);
-  a111=(a206*a227);
-  a221=(a221+a111);
-  a045=(a045/a221);
-  a102=(a102+a008);
-  a102=(a017*a102);
-  a102=(a102/a024);
-  a102=acos(a102);
-  a089=(a089+a011);
-  a089=(a006*a089);
-  a024=(a022*a096);
-  a089=(a089/a024);
-  a089=acos(a089);
-  a024=(a102+a089);
-  a111=sin(a089);
-  a143=(a096*a111);
-  a101=sin(a024);
-  a219=(a067*a101);
-  a219=(a143-a219);
-  a218=cos(a089);
-  a144=(a096*a218);
-  a214=cos(a024);
-  a213=(a067*a214);
-  a213=(a144-a213);
-  a219=atan2(a219,a213);
-  a213=(a024-a219);
-  a076=tan(a213);
-  a075=(a067*a076);
-  a140=(1./a075);
-  a140=casadi_sq(a140);
-  a139=(a105*a140);
-  a127=(a120*a140);
-  a139=(a139+a127);
-  a127=sin(a213);
-  a186=(a106*a127);
-  a187=(a053/a186);
-  a205=casadi_sq(a187);
-  a205=(a121*a205);
-  a139=(a139+a205);
-  a205=(a067-a126);
-  a044=(a205/a075);
-  a209=(a044*a214);
-  a209=(a209+a101);
-  a090=casadi_sq(a209);
-  a090=(a125*a090);
-  a139=(a139+a090);
-  a044=(a044*a101);
-  a044=(a214-a044);
-  a090=casadi_sq(a044);
-  a090=(a125*a090);
-  a139=(a139+a090);
-  a090=(a067/a075);
-  a054=(a090*a214);
-  a211=(a187*a133);
-  a049=cos(a219);
-  a060=(a211*a049);
-  a054=(a054+a060);
-  a054=(a054+a101);
-  a060=casadi_sq(a054);
-  a060=(a130*a060);
-  a139=(a139+a060);
-  a090=(a090*a101);
-  a060=sin(a219);
-  a211=(a211*a060);
-  a090=(a090+a211);
-  a090=(a214-a090);
-  a211=casadi_sq(a090);
-  a211=(a130*a211);
-  a139=(a139+a211);
-  a140=(a134*a140);
-  a140=(a140*a138);
-  a211=casadi_sq(a214);
-  a100=(a140*a211);
-  a139=(a139+a100);
-  a100=casadi_sq(a101);
-  a140=(a140*a100);
-  a139=(a139+a140);
-  a140=-1.5000000000000000e+00;
-  a152=(a001*a152);
-  a037=(a140*a152);
-  a061=-2.5000000000000000e-01;
-  a208=casadi_sq(a001);
-  a118=(a208*a118);
-  a036=(a061*a118);
-  a037=(a037+a036);
-  a036=1.5000000000000000e+00;
-  a035=arg[2]? arg[2][3] : 0;
-  a167=(a001*a035);
-  a021=(a036*a167);
-  a037=(a037+a021);
-  a021=arg[2]? arg[2][6] : 0;
-  a170=(a208*a021);
-  a169=(a061*a170);
-  a037=(a037+a169);
-  a037=(a037/a208);
-  a169=(a017*a142);
-  a030=1.5625000000000000e-01;
-  a201=(a030*a152);
-  a169=(a169+a201);
-  a201=1.5625000000000000e-02;
-  a164=(a201*a118);
-  a169=(a169+a164);
-  a164=arg[2]? arg[2][0] : 0;
-  a229=(a017*a164);
-  a169=(a169+a229);
-  a229=-1.5625000000000000e-01;
-  a230=(a229*a167);
-  a169=(a169+a230);
-  a230=(a201*a170);
-  a169=(a169+a230);
-  a230=(a169-a067);
-  a231=(a141*a230);
-  a232=(a017*a146);
-  a156=(a001*a156);
-  a233=(a030*a156);
-  a232=(a232+a233);
-  a175=(a208*a175);
-  a233=(a201*a175);
-  a232=(a232+a233);
-  a233=arg[2]? arg[2][1] : 0;
-  a234=(a017*a233);
-  a232=(a232+a234);
-  a234=arg[2]? arg[2][4] : 0;
-  a235=(a001*a234);
-  a236=(a229*a235);
-  a232=(a232+a236);
-  a236=arg[2]? arg[2][7] : 0;
-  a237=(a208*a236);
-  a238=(a201*a237);
-  a232=(a232+a238);
-  a238=(a232-a113);
-  a239=(a145*a238);
-  a231=(a231+a239);
-  a239=(a017*a149);
-  a160=(a001*a160);
-  a030=(a030*a160);
-  a239=(a239+a030);
-  a190=(a208*a190);
-  a030=(a201*a190);
-  a239=(a239+a030);
-  a030=arg[2]? arg[2][2] : 0;
-  a240=(a017*a030);
-  a239=(a239+a240);
-  a240=arg[2]? arg[2][5] : 0;
-  a241=(a001*a240);
-  a229=(a229*a241);
-  a239=(a239+a229);
-  a229=arg[2]? arg[2][8] : 0;
-  a242=(a208*a229);
-  a201=(a201*a242);
-  a239=(a239+a201);
-  a201=(a239-a096);
-  a243=(a148*a201);
-  a231=(a231+a243);
-  a231=(a037+a231);
-  a243=-1.8750000000000000e+00;
-  a142=(a243*a142);
-  a244=-4.3750000000000000e-01;
-  a152=(a244*a152);
-  a142=(a142+a152);
-  a152=-3.1250000000000000e-02;
-  a118=(a152*a118);
-  a142=(a142+a118);
-  a118=1.8750000000000000e+00;
-  a245=(a118*a164);
-  a142=(a142+a245);
-  a167=(a244*a167);
-  a142=(a142+a167);
-  a167=3.1250000000000000e-02;
-  a170=(a167*a170);
-  a142=(a142+a170);
-  a142=(a142/a001);
-  a170=(a142-a072);
-  a245=(a151*a170);
-  a146=(a243*a146);
-  a246=(a244*a156);
-  a146=(a146+a246);
-  a246=(a152*a175);
-  a146=(a146+a246);
-  a246=(a118*a233);
-  a146=(a146+a246);
-  a246=(a244*a235);
-  a146=(a146+a246);
-  a246=(a167*a237);
-  a146=(a146+a246);
-  a146=(a146/a001);
-  a088=(a084*a088);
-  a246=casadi_sq(a103);
-  a088=(a088-a246);
-  a088=(a088/a085);
-  a088=(a088*a202);
-  a073=(a073/a085);
-  a073=(a073*a197);
-  a088=(a088-a073);
-  a050=(a084*a050);
-  a073=(a103*a099);
-  a073=(a050-a073);
-  a073=(a073/a085);
-  a073=(a073*a223);
-  a088=(a088-a073);
-  a073=(a004*a088);
-  a073=(a157+a073);
-  a246=(a146-a073);
-  a247=(a155*a246);
-  a245=(a245+a247);
-  a243=(a243*a149);
-  a149=(a244*a160);
-  a243=(a243+a149);
-  a152=(a152*a190);
-  a243=(a243+a152);
-  a118=(a118*a030);
-  a243=(a243+a118);
-  a244=(a244*a241);
-  a243=(a243+a244);
-  a167=(a167*a242);
-  a243=(a243+a167);
-  a243=(a243/a001);
-  a104=(a104/a085);
-  a104=(a104*a197);
-  a103=(a099*a103);
-  a050=(a050-a103);
-  a050=(a050/a085);
-  a050=(a050*a202);
-  a104=(a104-a050);
-  a084=(a084*a039);
-  a099=casadi_sq(a099);
-  a084=(a084-a099);
-  a084=(a084/a085);
-  a084=(a084*a223);
-  a104=(a104+a084);
-  a084=(a004*a104);
-  a084=(a161+a084);
-  a223=(a243-a084);
-  a085=(a159*a223);
-  a245=(a245+a085);
-  a231=(a231+a245);
-  a139=(a139*a231);
-  a102=sin(a102);
-  a245=(a053*a102);
-  a085=(a163+a144);
-  a143=atan2(a143,a085);
-  a085=(a089-a143);
-  a099=sin(a085);
-  a186=(a186*a099);
-  a245=(a245/a186);
-  a039=(a187*a245);
-  a039=(a039*a121);
-  a050=(a089-a219);
-  a050=sin(a050);
-  a202=(a067*a127);
-  a202=(a202*a099);
-  a103=(a050/a202);
-  a197=(a103/a075);
-  a167=(a197*a105);
-  a244=(a197*a120);
-  a167=(a167+a244);
-  a039=(a039-a167);
-  a167=(a245*a133);
-  a244=(a167*a049);
-  a118=(a103*a067);
-  a152=(a118*a214);
-  a244=(a244-a152);
-  a152=(a130*a244);
-  a149=(a152*a054);
-  a039=(a039+a149);
-  a118=(a118*a101);
-  a167=(a167*a060);
-  a118=(a118-a167);
-  a167=(a130*a118);
-  a149=(a167*a090);
-  a039=(a039+a149);
-  a197=(a197*a134);
-  a197=(a197*a138);
-  a149=(a197*a211);
-  a039=(a039-a149);
-  a197=(a197*a100);
-  a039=(a039-a197);
-  a197=(a103*a125);
-  a197=(a197*a205);
-  a149=(a197*a209);
-  a149=(a149*a214);
-  a039=(a039-a149);
-  a149=(a197*a044);
-  a149=(a149*a101);
-  a039=(a039+a149);
-  a156=(a140*a156);
-  a175=(a061*a175);
-  a156=(a156+a175);
-  a235=(a036*a235);
-  a156=(a156+a235);
-  a237=(a061*a237);
-  a156=(a156+a237);
-  a156=(a156/a208);
-  a237=(a176*a230);
-  a235=(a178*a238);
-  a237=(a237+a235);
-  a235=(a179*a201);
-  a237=(a237+a235);
-  a237=(a156+a237);
-  a235=(a180*a170);
-  a175=(a182*a246);
-  a235=(a235+a175);
-  a175=(a183*a223);
-  a235=(a235+a175);
-  a237=(a237+a235);
-  a235=(a039*a237);
-  a139=(a139+a235);
-  a219=(a143-a219);
-  a219=sin(a219);
-  a202=(a219/a202);
-  a235=(a202/a075);
-  a175=(a235*a105);
-  a149=(a235*a120);
-  a175=(a175+a149);
-  a024=(a024-a143);
-  a024=sin(a024);
-  a149=(a017*a024);
-  a149=(a149/a186);
-  a247=(a187*a149);
-  a247=(a247*a121);
-  a175=(a175+a247);
-  a247=(a202*a067);
-  a248=(a247*a214);
-  a249=(a149*a133);
-  a250=(a249*a049);
-  a248=(a248+a250);
-  a250=(a130*a248);
-  a251=(a250*a054);
-  a175=(a175+a251);
-  a247=(a247*a101);
-  a249=(a249*a060);
-  a247=(a247+a249);
-  a249=(a130*a247);
-  a251=(a249*a090);
-  a175=(a175-a251);
-  a235=(a235*a134);
-  a235=(a235*a138);
-  a251=(a235*a211);
-  a175=(a175+a251);
-  a235=(a235*a100);
-  a175=(a175+a235);
-  a235=(a202*a125);
-  a235=(a235*a205);
-  a251=(a235*a209);
-  a251=(a251*a214);
-  a175=(a175+a251);
-  a251=(a235*a044);
-  a251=(a251*a101);
-  a175=(a175-a251);
-  a140=(a140*a160);
-  a190=(a061*a190);
-  a140=(a140+a190);
-  a036=(a036*a241);
-  a140=(a140+a036);
-  a061=(a061*a242);
-  a140=(a140+a061);
-  a140=(a140/a208);
-  a230=(a191*a230);
-  a238=(a192*a238);
-  a230=(a230+a238);
-  a201=(a147*a201);
-  a230=(a230+a201);
-  a230=(a140+a230);
-  a170=(a150*a170);
-  a246=(a193*a246);
-  a170=(a170+a246);
-  a223=(a158*a223);
-  a170=(a170+a223);
-  a230=(a230+a170);
-  a170=(a175*a230);
-  a139=(a139+a170);
-  a170=(a072*a153);
-  a223=(a072/a075);
-  a246=(a103*a073);
-  a223=(a223-a246);
-  a246=(a202*a084);
-  a223=(a223+a246);
-  a246=(a033*a223);
-  a246=(a246*a072);
-  a201=casadi_sq(a223);
-  a238=(a067*a201);
-  a076=(a238/a076);
-  a076=(a246-a076);
-  a208=(a187*a072);
-  a061=(a245*a073);
-  a208=(a208+a061);
-  a061=(a149*a084);
-  a208=(a208+a061);
-  a208=casadi_sq(a208);
-  a061=(a198*a208);
-  a061=(a061/a127);
-  a076=(a076+a061);
-  a061=sin(a143);
-  a242=tan(a089);
-  a036=(a061*a242);
-  a241=cos(a143);
-  a036=(a036+a241);
-  a242=(a241*a242);
-  a242=(a061-a242);
-  a242=(a113*a242);
-  a036=(a036/a242);
-  a242=(a036*a073);
-  a190=(a113*a099);
-  a160=(a084/a190);
-  a242=(a242+a160);
-  a160=casadi_sq(a242);
-  a251=(a113*a160);
-  a050=(a251*a050);
-  a127=(a127*a099);
-  a050=(a050/a127);
-  a076=(a076+a050);
-  a050=(a096*a099);
-  a050=(a048/a050);
-  a252=(a050*a073);
-  a089=(2.*a089);
-  a089=(a089-a143);
-  a089=cos(a089);
-  a089=(a241+a089);
-  a089=(a017*a089);
-  a144=(a144*a099);
-  a089=(a089/a144);
-  a144=(a089*a084);
-  a252=(a252+a144);
-  a144=casadi_sq(a252);
-  a143=(a096*a144);
-  a219=(a143*a219);
-  a219=(a219/a127);
-  a076=(a076-a219);
-  a219=(a076/a067);
-  a127=(a219/a075);
-  a253=(a127*a105);
-  a170=(a170+a253);
-  a127=(a127*a120);
-  a170=(a170+a127);
-  a127=(a238*a099);
-  a102=(a251*a102);
-  a127=(a127+a102);
-  a024=(a143*a024);
-  a127=(a127-a024);
-  a024=(a107*a208);
-  a213=cos(a213);
-  a024=(a024*a213);
-  a024=(a024*a099);
-  a127=(a127+a024);
-  a127=(a017*a127);
-  a127=(a127/a186);
-  a187=(a187*a127);
-  a187=(a187*a121);
-  a170=(a170+a187);
-  a209=(a125*a209);
-  a187=(a219*a205);
-  a186=(a187*a214);
-  a024=(a201*a205);
-  a213=(a024*a101);
-  a186=(a186-a213);
-  a223=(2.*a223);
-  a223=(a223*a072);
-  a223=(a223*a214);
-  a186=(a186+a223);
-  a209=(a209*a186);
-  a170=(a170+a209);
-  a044=(a125*a044);
-  a246=(a246*a101);
-  a187=(a187*a101);
-  a024=(a024*a214);
-  a187=(a187+a024);
-  a187=(a246-a187);
-  a044=(a044*a187);
-  a170=(a170+a044);
-  a054=(a130*a054);
-  a044=(a076*a214);
-  a024=(a127*a133);
-  a209=(a024*a049);
-  a044=(a044+a209);
-  a208=(a133*a208);
-  a209=(a208*a060);
-  a044=(a044-a209);
-  a209=(a238*a101);
-  a044=(a044-a209);
-  a044=(a044+a223);
-  a054=(a054*a044);
-  a170=(a170+a054);
-  a090=(a130*a090);
-  a076=(a076*a101);
-  a024=(a024*a060);
-  a076=(a076+a024);
-  a208=(a208*a049);
-  a076=(a076+a208);
-  a238=(a238*a214);
-  a076=(a076+a238);
-  a246=(a246-a076);
-  a090=(a090*a246);
-  a170=(a170+a090);
-  a075=(a137/a075);
-  a075=(a075*a134);
-  a090=(a219*a137);
-  a076=(a090*a214);
-  a201=(a137*a201);
-  a238=(a201*a101);
-  a076=(a076-a238);
-  a238=(a075*a076);
-  a238=(a238*a214);
-  a170=(a170+a238);
-  a090=(a090*a101);
-  a201=(a201*a214);
-  a090=(a090+a201);
-  a075=(a075*a090);
-  a075=(a075*a101);
-  a170=(a170+a075);
-  a139=(a139+a170);
-  a139=casadi_fmax(a139,a117);
-  a139=casadi_fmin(a139,a162);
-  a139=(a139+a196);
-  a170=(a072*a199);
-  a075=(a072/a094);
-  a201=(a136*a073);
-  a075=(a075-a201);
-  a201=(a028*a084);
-  a075=(a075+a201);
-  a201=(a033*a075);
-  a201=(a201*a072);
-  a238=casadi_sq(a075);
-  a208=(a067*a238);
-  a109=(a208/a109);
-  a109=(a201-a109);
-  a049=(a154*a072);
-  a024=(a210*a073);
-  a049=(a049+a024);
-  a024=(a015*a084);
-  a049=(a049+a024);
-  a049=casadi_sq(a049);
-  a024=(a129*a049);
-  a024=(a024/a056);
-  a109=(a109+a024);
-  a024=(a092*a073);
-  a060=(a084/a112);
-  a024=(a024+a060);
-  a060=casadi_sq(a024);
-  a054=(a113*a060);
-  a066=(a054*a066);
-  a056=(a056*a093);
-  a066=(a066/a056);
-  a109=(a109+a066);
-  a066=(a016*a073);
-  a223=(a029*a084);
-  a066=(a066+a223);
-  a223=casadi_sq(a066);
-  a209=(a096*a223);
-  a097=(a209*a097);
-  a097=(a097/a056);
-  a109=(a109-a097);
-  a067=(a109/a067);
-  a097=(a067/a094);
-  a056=(a097*a005);
-  a170=(a170+a056);
-  a097=(a097*a040);
-  a170=(a170+a097);
-  a097=(a208*a093);
-  a042=(a054*a042);
-  a097=(a097+a042);
-  a055=(a209*a055);
-  a097=(a097-a055);
-  a055=(a023*a049);
-  a026=cos(a026);
-  a055=(a055*a026);
-  a055=(a055*a093);
-  a097=(a097+a055);
-  a097=(a017*a097);
-  a097=(a097/a025);
-  a154=(a154*a097);
-  a154=(a154*a052);
-  a170=(a170+a154);
-  a131=(a069*a131);
-  a154=(a067*a010);
-  a025=(a154*a087);
-  a010=(a238*a010);
-  a055=(a010*a032);
-  a025=(a025-a055);
-  a075=(2.*a075);
-  a075=(a075*a072);
-  a075=(a075*a087);
-  a025=(a025+a075);
-  a131=(a131*a025);
-  a170=(a170+a131);
-  a189=(a069*a189);
-  a201=(a201*a032);
-  a154=(a154*a032);
-  a010=(a010*a087);
-  a154=(a154+a010);
-  a154=(a201-a154);
-  a189=(a189*a154);
-  a170=(a170+a189);
-  a226=(a062*a226);
-  a189=(a109*a087);
-  a010=(a097*a063);
-  a131=(a010*a108);
-  a189=(a189+a131);
-  a049=(a063*a049);
-  a131=(a049*a110);
-  a189=(a189-a131);
-  a131=(a208*a032);
-  a189=(a189-a131);
-  a189=(a189+a075);
-  a226=(a226*a189);
-  a170=(a170+a226);
-  a222=(a062*a222);
-  a109=(a109*a032);
-  a010=(a010*a110);
-  a109=(a109+a010);
-  a049=(a049*a108);
-  a109=(a109+a049);
-  a208=(a208*a087);
-  a109=(a109+a208);
-  a201=(a201-a109);
-  a222=(a222*a201);
-  a170=(a170+a222);
-  a094=(a070/a094);
-  a094=(a094*a064);
-  a222=(a067*a070);
-  a109=(a222*a087);
-  a238=(a070*a238);
-  a208=(a238*a032);
-  a109=(a109-a208);
-  a208=(a094*a109);
-  a208=(a208*a087);
-  a170=(a170+a208);
-  a222=(a222*a032);
-  a238=(a238*a087);
-  a222=(a222+a238);
-  a094=(a094*a222);
-  a094=(a094*a032);
-  a170=(a170+a094);
-  a139=(a139-a170);
-  a045=(a045*a139);
-  a170=(a206*a031);
-  a185=(a185-a170);
-  a185=(a185/a221);
-  a039=(a039*a231);
-  a170=casadi_sq(a103);
-  a094=(a105*a170);
-  a238=(a120*a170);
-  a094=(a094+a238);
-  a238=casadi_sq(a036);
-  a208=(a132*a238);
-  a094=(a094+a208);
-  a208=(a115*a238);
-  a094=(a094+a208);
-  a208=casadi_sq(a050);
-  a049=(a065*a208);
-  a094=(a094+a049);
-  a049=(a068*a208);
-  a094=(a094+a049);
-  a049=casadi_sq(a245);
-  a049=(a121*a049);
-  a094=(a094+a049);
-  a049=(a113-a018);
-  a108=(a036*a049);
-  a010=(a108*a241);
-  a010=(a010+a061);
-  a110=casadi_sq(a010);
-  a110=(a098*a110);
-  a094=(a094+a110);
-  a108=(a108*a061);
-  a108=(a241-a108);
-  a110=casadi_sq(a108);
-  a110=(a098*a110);
-  a094=(a094+a110);
-  a244=casadi_sq(a244);
-  a244=(a130*a244);
-  a094=(a094+a244);
-  a118=casadi_sq(a118);
-  a118=(a130*a118);
-  a094=(a094+a118);
-  a118=(a134*a170);
-  a118=(a118*a138);
-  a244=(a118*a211);
-  a094=(a094+a244);
-  a118=(a118*a100);
-  a094=(a094+a118);
-  a170=(a125*a170);
-  a205=casadi_sq(a205);
-  a170=(a170*a205);
-  a118=(a170*a211);
-  a094=(a094+a118);
-  a170=(a170*a100);
-  a094=(a094+a170);
-  a238=(a135*a238);
-  a238=(a238*a172);
-  a170=casadi_sq(a241);
-  a118=(a238*a170);
-  a094=(a094+a118);
-  a118=casadi_sq(a061);
-  a238=(a238*a118);
-  a094=(a094+a238);
-  a238=(a194*a208);
-  a238=(a238*a217);
-  a244=casadi_sq(a218);
-  a110=(a238*a244);
-  a094=(a094+a110);
-  a110=casadi_sq(a111);
-  a238=(a238*a110);
-  a094=(a094+a238);
-  a208=(a215*a208);
-  a238=(a096-a220);
-  a226=casadi_sq(a238);
-  a208=(a208*a226);
-  a226=(a208*a244);
-  a094=(a094+a226);
-  a208=(a208*a110);
-  a094=(a094+a208);
-  a094=(a094*a237);
-  a039=(a039+a094);
-  a094=(a050*a089);
-  a208=(a094*a065);
-  a226=(a103*a202);
-  a075=(a226*a105);
-  a131=(a226*a120);
-  a075=(a075+a131);
-  a208=(a208-a075);
-  a075=(a094*a068);
-  a208=(a208+a075);
-  a075=(a036/a190);
-  a131=(a075*a132);
-  a208=(a208+a131);
-  a131=(a075*a115);
-  a208=(a208+a131);
-  a131=(a245*a149);
-  a131=(a131*a121);
-  a208=(a208+a131);
-  a131=(a152*a248);
-  a208=(a208+a131);
-  a131=(a167*a247);
-  a208=(a208-a131);
-  a131=(a226*a134);
-  a131=(a131*a138);
-  a055=(a131*a211);
-  a208=(a208-a055);
-  a131=(a131*a100);
-  a208=(a208-a131);
-  a226=(a226*a125);
-  a226=(a226*a205);
-  a131=(a226*a211);
-  a208=(a208-a131);
-  a226=(a226*a100);
-  a208=(a208-a226);
-  a094=(a094*a194);
-  a094=(a094*a217);
-  a226=(a094*a244);
-  a208=(a208+a226);
-  a094=(a094*a110);
-  a208=(a208+a094);
-  a094=(a050*a215);
-  a094=(a094*a238);
-  a226=(a089*a238);
-  a131=(a226*a218);
-  a131=(a131+a111);
-  a055=(a094*a131);
-  a055=(a055*a218);
-  a208=(a208+a055);
-  a075=(a075*a135);
-  a075=(a075*a172);
-  a055=(a075*a170);
-  a208=(a208+a055);
-  a075=(a075*a118);
-  a208=(a208+a075);
-  a075=(a098/a190);
-  a075=(a075*a049);
-  a055=(a075*a010);
-  a055=(a055*a241);
-  a208=(a208+a055);
-  a226=(a226*a111);
-  a226=(a218-a226);
-  a055=(a094*a226);
-  a055=(a055*a111);
-  a208=(a208-a055);
-  a055=(a075*a108);
-  a055=(a055*a061);
-  a208=(a208-a055);
-  a055=(a208*a230);
-  a039=(a039+a055);
-  a055=(a073*a153);
-  a026=(a103*a219);
-  a042=(a026*a105);
-  a055=(a055-a042);
-  a026=(a026*a120);
-  a055=(a055-a026);
-  a026=(a033*a252);
-  a026=(a026*a084);
-  a042=(a251/a099);
-  a042=(a026+a042);
-  a085=tan(a085);
-  a056=(a143/a085);
-  a042=(a042-a056);
-  a042=(a042/a096);
-  a056=(a050*a042);
-  a213=(a056*a065);
-  a055=(a055+a213);
-  a056=(a056*a068);
-  a055=(a055+a056);
-  a056=(a033*a242);
-  a056=(a056*a073);
-  a251=(a251/a085);
-  a251=(a056+a251);
-  a143=(a143/a099);
-  a251=(a251-a143);
-  a251=(a251/a113);
-  a143=(a036*a251);
-  a099=(a143*a132);
-  a055=(a055+a099);
-  a143=(a143*a115);
-  a055=(a055+a143);
-  a245=(a245*a127);
-  a245=(a245*a121);
-  a055=(a055+a245);
-  a010=(a098*a010);
-  a245=(a251*a049);
-  a143=(a245*a241);
-  a099=(a160*a049);
-  a085=(a099*a061);
-  a143=(a143-a085);
-  a242=(2.*a242);
-  a242=(a242*a073);
-  a242=(a242*a241);
-  a143=(a143+a242);
-  a010=(a010*a143);
-  a055=(a055+a010);
-  a108=(a098*a108);
-  a056=(a056*a061);
-  a245=(a245*a061);
-  a099=(a099*a241);
-  a245=(a245+a099);
-  a056=(a056-a245);
-  a108=(a108*a056);
-  a055=(a055+a108);
-  a152=(a152*a044);
-  a055=(a055+a152);
-  a167=(a167*a246);
-  a055=(a055+a167);
-  a103=(a103*a137);
-  a103=(a103*a134);
-  a167=(a103*a076);
-  a167=(a167*a214);
-  a055=(a055-a167);
-  a167=(a197*a186);
-  a167=(a167*a214);
-  a055=(a055-a167);
-  a050=(a050*a216);
-  a050=(a050*a194);
-  a167=(a042*a216);
-  a152=(a167*a218);
-  a108=(a216*a144);
-  a245=(a108*a111);
-  a152=(a152-a245);
-  a245=(a050*a152);
-  a245=(a245*a218);
-  a055=(a055+a245);
-  a245=(a042*a238);
-  a099=(a245*a218);
-  a144=(a144*a238);
-  a238=(a144*a111);
-  a099=(a099-a238);
-  a252=(2.*a252);
-  a252=(a252*a084);
-  a252=(a252*a218);
-  a099=(a099+a252);
-  a252=(a094*a099);
-  a252=(a252*a218);
-  a055=(a055+a252);
-  a036=(a036*a173);
-  a036=(a036*a135);
-  a252=(a251*a173);
-  a238=(a252*a241);
-  a160=(a173*a160);
-  a010=(a160*a061);
-  a238=(a238-a010);
-  a010=(a036*a238);
-  a010=(a010*a241);
-  a055=(a055+a010);
-  a103=(a103*a090);
-  a103=(a103*a101);
-  a055=(a055-a103);
-  a197=(a197*a187);
-  a197=(a197*a101);
-  a055=(a055+a197);
-  a167=(a167*a111);
-  a108=(a108*a218);
-  a167=(a167+a108);
-  a050=(a050*a167);
-  a050=(a050*a111);
-  a055=(a055+a050);
-  a026=(a026*a111);
-  a245=(a245*a111);
-  a144=(a144*a218);
-  a245=(a245+a144);
-  a026=(a026-a245);
-  a094=(a094*a026);
-  a094=(a094*a111);
-  a055=(a055-a094);
-  a252=(a252*a061);
-  a160=(a160*a241);
-  a252=(a252+a160);
-  a036=(a036*a252);
-  a036=(a036*a061);
-  a055=(a055+a036);
-  a039=(a039+a055);
-  a039=casadi_fmax(a039,a117);
-  a039=casadi_fmin(a039,a162);
-  a039=(a039+a225);
-  a055=(a073*a199);
-  a036=(a136*a067);
-  a160=(a036*a005);
-  a055=(a055-a160);
-  a036=(a036*a040);
-  a055=(a055-a036);
-  a036=(a033*a066);
-  a036=(a036*a084);
-  a160=(a054/a093);
-  a160=(a036+a160);
-  a080=tan(a080);
-  a094=(a209/a080);
-  a160=(a160-a094);
-  a160=(a160/a096);
-  a096=(a016*a160);
-  a094=(a096*a047);
-  a055=(a055+a094);
-  a096=(a096*a051);
-  a055=(a055+a096);
-  a096=(a033*a024);
-  a096=(a096*a073);
-  a054=(a054/a080);
-  a054=(a096+a054);
-  a209=(a209/a093);
-  a054=(a054-a209);
-  a054=(a054/a113);
-  a113=(a092*a054);
-  a209=(a113*a041);
-  a055=(a055+a209);
-  a113=(a113*a046);
-  a055=(a055+a113);
-  a210=(a210*a097);
-  a210=(a210*a052);
-  a055=(a055+a210);
-  a207=(a057*a207);
-  a210=(a054*a228);
-  a113=(a210*a059);
-  a228=(a060*a228);
-  a209=(a228*a091);
-  a113=(a113-a209);
-  a024=(2.*a024);
-  a024=(a024*a073);
-  a024=(a024*a059);
-  a113=(a113+a024);
-  a207=(a207*a113);
-  a055=(a055+a207);
-  a204=(a057*a204);
-  a096=(a096*a091);
-  a210=(a210*a091);
-  a228=(a228*a059);
-  a210=(a210+a228);
-  a096=(a096-a210);
-  a204=(a204*a096);
-  a055=(a055+a204);
-  a171=(a171*a189);
-  a055=(a055+a171);
-  a181=(a181*a201);
-  a055=(a055+a181);
-  a136=(a136*a070);
-  a136=(a136*a064);
-  a181=(a136*a109);
-  a181=(a181*a087);
-  a055=(a055-a181);
-  a181=(a165*a025);
-  a181=(a181*a087);
-  a055=(a055-a181);
-  a016=(a016*a082);
-  a016=(a016*a043);
-  a181=(a160*a082);
-  a171=(a181*a212);
-  a204=(a082*a223);
-  a210=(a204*a014);
-  a171=(a171-a210);
-  a210=(a016*a171);
-  a210=(a210*a212);
-  a055=(a055+a210);
-  a210=(a160*a079);
-  a228=(a210*a212);
-  a223=(a223*a079);
-  a079=(a223*a014);
-  a228=(a228-a079);
-  a066=(2.*a066);
-  a066=(a066*a084);
-  a066=(a066*a212);
-  a228=(a228+a066);
-  a066=(a123*a228);
-  a066=(a066*a212);
-  a055=(a055+a066);
-  a092=(a092*a077);
-  a092=(a092*a038);
-  a066=(a054*a077);
-  a079=(a066*a059);
-  a060=(a077*a060);
-  a207=(a060*a091);
-  a079=(a079-a207);
-  a207=(a092*a079);
-  a207=(a207*a059);
-  a055=(a055+a207);
-  a136=(a136*a222);
-  a136=(a136*a032);
-  a055=(a055-a136);
-  a165=(a165*a154);
-  a165=(a165*a032);
-  a055=(a055+a165);
-  a181=(a181*a014);
-  a204=(a204*a212);
-  a181=(a181+a204);
-  a016=(a016*a181);
-  a016=(a016*a014);
-  a055=(a055+a016);
-  a036=(a036*a014);
-  a210=(a210*a014);
-  a223=(a223*a212);
-  a210=(a210+a223);
-  a036=(a036-a210);
-  a123=(a123*a036);
-  a123=(a123*a014);
-  a055=(a055-a123);
-  a066=(a066*a091);
-  a060=(a060*a059);
-  a066=(a066+a060);
-  a092=(a092*a066);
-  a092=(a092*a091);
-  a055=(a055+a092);
-  a039=(a039-a055);
-  a185=(a185*a039);
-  a045=(a045-a185);
-  a185=(a206*a095);
-  a124=(a124-a185);
-  a124=(a124/a221);
-  a175=(a175*a231);
-  a208=(a208*a237);
-  a175=(a175+a208);
-  a208=casadi_sq(a202);
-  a237=(a105*a208);
-  a231=(a120*a208);
-  a237=(a237+a231);
-  a231=(1./a190);
-  a231=casadi_sq(a231);
-  a185=(a132*a231);
-  a237=(a237+a185);
-  a185=(a115*a231);
-  a237=(a237+a185);
-  a185=casadi_sq(a089);
-  a055=(a065*a185);
-  a237=(a237+a055);
-  a055=(a068*a185);
-  a237=(a237+a055);
-  a055=casadi_sq(a149);
-  a055=(a121*a055);
-  a237=(a237+a055);
-  a055=casadi_sq(a131);
-  a055=(a215*a055);
-  a237=(a237+a055);
-  a055=casadi_sq(a226);
-  a055=(a215*a055);
-  a237=(a237+a055);
-  a248=casadi_sq(a248);
-  a248=(a130*a248);
-  a237=(a237+a248);
-  a247=casadi_sq(a247);
-  a247=(a130*a247);
-  a237=(a237+a247);
-  a247=(a134*a208);
-  a247=(a247*a138);
-  a248=(a247*a211);
-  a237=(a237+a248);
-  a247=(a247*a100);
-  a237=(a237+a247);
-  a208=(a125*a208);
-  a208=(a208*a205);
-  a211=(a208*a211);
-  a237=(a237+a211);
-  a208=(a208*a100);
-  a237=(a237+a208);
-  a208=(a135*a231);
-  a208=(a208*a172);
-  a100=(a208*a170);
-  a237=(a237+a100);
-  a208=(a208*a118);
-  a237=(a237+a208);
-  a231=(a098*a231);
-  a049=casadi_sq(a049);
-  a231=(a231*a049);
-  a170=(a231*a170);
-  a237=(a237+a170);
-  a231=(a231*a118);
-  a237=(a237+a231);
-  a185=(a194*a185);
-  a185=(a185*a217);
-  a244=(a185*a244);
-  a237=(a237+a244);
-  a185=(a185*a110);
-  a237=(a237+a185);
-  a237=(a237*a230);
-  a175=(a175+a237);
-  a237=(a084*a153);
-  a219=(a202*a219);
-  a230=(a219*a105);
-  a237=(a237+a230);
-  a219=(a219*a120);
-  a237=(a237+a219);
-  a042=(a089*a042);
-  a219=(a042*a065);
-  a237=(a237+a219);
-  a042=(a042*a068);
-  a237=(a237+a042);
-  a251=(a251/a190);
-  a042=(a251*a132);
-  a237=(a237+a042);
-  a251=(a251*a115);
-  a237=(a237+a251);
-  a149=(a149*a127);
-  a149=(a149*a121);
-  a237=(a237+a149);
-  a131=(a215*a131);
-  a131=(a131*a099);
-  a237=(a237+a131);
-  a226=(a215*a226);
-  a226=(a226*a026);
-  a237=(a237+a226);
-  a250=(a250*a044);
-  a237=(a237+a250);
-  a249=(a249*a246);
-  a237=(a237-a249);
-  a202=(a202*a137);
-  a202=(a202*a134);
-  a076=(a202*a076);
-  a076=(a076*a214);
-  a237=(a237+a076);
-  a186=(a235*a186);
-  a186=(a186*a214);
-  a237=(a237+a186);
-  a089=(a089*a216);
-  a089=(a089*a194);
-  a152=(a089*a152);
-  a152=(a152*a218);
-  a237=(a237+a152);
-  a190=(a173/a190);
-  a190=(a190*a135);
-  a238=(a190*a238);
-  a238=(a238*a241);
-  a237=(a237+a238);
-  a143=(a075*a143);
-  a143=(a143*a241);
-  a237=(a237+a143);
-  a202=(a202*a090);
-  a202=(a202*a101);
-  a237=(a237+a202);
-  a235=(a235*a187);
-  a235=(a235*a101);
-  a237=(a237-a235);
-  a089=(a089*a167);
-  a089=(a089*a111);
-  a237=(a237+a089);
-  a190=(a190*a252);
-  a190=(a190*a061);
-  a237=(a237+a190);
-  a075=(a075*a056);
-  a075=(a075*a061);
-  a237=(a237-a075);
-  a175=(a175+a237);
-  a175=casadi_fmax(a175,a117);
-  a175=casadi_fmin(a175,a162);
-  a175=(a175+a177);
-  a237=(a084*a199);
-  a067=(a028*a067);
-  a075=(a067*a005);
-  a237=(a237+a075);
-  a067=(a067*a040);
-  a237=(a237+a067);
-  a160=(a029*a160);
-  a067=(a160*a047);
-  a237=(a237+a067);
-  a160=(a160*a051);
-  a237=(a237+a160);
-  a054=(a054/a112);
-  a160=(a054*a041);
-  a237=(a237+a160);
-  a054=(a054*a046);
-  a237=(a237+a054);
-  a015=(a015*a097);
-  a015=(a015*a052);
-  a237=(a237+a015);
-  a116=(a081*a116);
-  a116=(a116*a228);
-  a237=(a237+a116);
-  a114=(a081*a114);
-  a114=(a114*a036);
-  a237=(a237+a114);
-  a195=(a195*a189);
-  a237=(a237+a195);
-  a188=(a188*a201);
-  a237=(a237-a188);
-  a028=(a028*a070);
-  a028=(a028*a064);
-  a109=(a028*a109);
-  a109=(a109*a087);
-  a237=(a237+a109);
-  a025=(a122*a025);
-  a025=(a025*a087);
-  a237=(a237+a025);
-  a029=(a029*a082);
-  a029=(a029*a043);
-  a171=(a029*a171);
-  a171=(a171*a212);
-  a237=(a237+a171);
-  a112=(a077/a112);
-  a112=(a112*a038);
-  a079=(a112*a079);
-  a079=(a079*a059);
-  a237=(a237+a079);
-  a113=(a128*a113);
-  a113=(a113*a059);
-  a237=(a237+a113);
-  a028=(a028*a222);
-  a028=(a028*a032);
-  a237=(a237+a028);
-  a122=(a122*a154);
-  a122=(a122*a032);
-  a237=(a237-a122);
-  a029=(a029*a181);
-  a029=(a029*a014);
-  a237=(a237+a029);
-  a112=(a112*a066);
-  a112=(a112*a091);
-  a237=(a237+a112);
-  a128=(a128*a096);
-  a128=(a128*a091);
-  a237=(a237-a128);
-  a175=(a175-a237);
-  a124=(a124*a175);
-  a045=(a045+a124);
-  a124=(a004*a045);
-  a124=(a003+a124);
-  a237=(2.*a124);
-  a200=(a200+a237);
-  a237=(a004*a084);
-  a237=(a007+a237);
-  a128=casadi_sq(a237);
-  a091=(a004*a073);
-  a091=(a009+a091);
-  a096=casadi_sq(a091);
-  a096=(a128-a096);
-  a112=(a096+a013);
-  a112=(a006*a112);
-  a066=(a012*a237);
-  a112=(a112/a066);
-  a112=acos(a112);
-  a066=sin(a112);
-  a029=(a237*a066);
-  a072=(a004*a072);
-  a072=(a000+a072);
-  a014=casadi_sq(a072);
-  a014=(a014+a128);
-  a128=(a014+a020);
-  a128=(a017*a128);
-  a181=(a072*a237);
-  a128=(a128/a181);
-  a128=acos(a128);
-  a122=(a128+a112);
-  a032=sin(a122);
-  a154=(a072*a032);
-  a154=(a029-a154);
-  a028=cos(a112);
-  a222=(a237*a028);
-  a113=cos(a122);
-  a059=(a072*a113);
-  a059=(a222-a059);
-  a154=atan2(a154,a059);
-  a059=(a112-a154);
-  a059=sin(a059);
-  a079=(a122-a154);
-  a171=sin(a079);
-  a212=(a072*a171);
-  a025=(a034+a222);
-  a029=atan2(a029,a025);
-  a025=(a112-a029);
-  a087=sin(a025);
-  a212=(a212*a087);
-  a109=(a059/a212);
-  a188=casadi_sq(a109);
-  a201=(a005*a188);
-  a195=(a040*a188);
-  a201=(a201+a195);
-  a195=sin(a029);
-  a189=tan(a112);
-  a114=(a195*a189);
-  a036=cos(a029);
-  a114=(a114+a036);
-  a189=(a036*a189);
-  a189=(a195-a189);
-  a189=(a091*a189);
-  a114=(a114/a189);
-  a189=casadi_sq(a114);
-  a116=(a041*a189);
-  a201=(a201+a116);
-  a116=(a046*a189);
-  a201=(a201+a116);
-  a116=(a237*a087);
-  a116=(a048/a116);
-  a228=casadi_sq(a116);
-  a015=(a047*a228);
-  a201=(a201+a015);
-  a015=(a051*a228);
-  a201=(a201+a015);
-  a128=sin(a128);
-  a015=(a053*a128);
-  a097=(a019*a171);
-  a054=(a097*a087);
-  a015=(a015/a054);
-  a160=casadi_sq(a015);
-  a160=(a052*a160);
-  a201=(a201+a160);
-  a160=(a091-a058);
-  a067=(a114*a160);
-  a075=(a067*a036);
-  a075=(a075+a195);
-  a061=casadi_sq(a075);
-  a061=(a057*a061);
-  a201=(a201+a061);
-  a067=(a067*a195);
-  a067=(a036-a067);
-  a061=casadi_sq(a067);
-  a061=(a057*a061);
-  a201=(a201+a061);
-  a061=(a015*a063);
-  a056=cos(a154);
-  a190=(a061*a056);
-  a252=(a109*a072);
-  a089=(a252*a113);
-  a190=(a190-a089);
-  a089=casadi_sq(a190);
-  a089=(a062*a089);
-  a201=(a201+a089);
-  a252=(a252*a032);
-  a089=sin(a154);
-  a061=(a061*a089);
-  a252=(a252-a061);
-  a061=casadi_sq(a252);
-  a061=(a062*a061);
-  a201=(a201+a061);
-  a061=(a064*a188);
-  a061=(a061*a071);
-  a111=casadi_sq(a113);
-  a167=(a061*a111);
-  a201=(a201+a167);
-  a167=casadi_sq(a032);
-  a061=(a061*a167);
-  a201=(a201+a061);
-  a188=(a069*a188);
-  a061=(a072-a074);
-  a235=casadi_sq(a061);
-  a188=(a188*a235);
-  a101=(a188*a111);
-  a201=(a201+a101);
-  a188=(a188*a167);
-  a201=(a201+a188);
-  a189=(a038*a189);
-  a189=(a189*a078);
-  a188=casadi_sq(a036);
-  a101=(a189*a188);
-  a201=(a201+a101);
-  a101=casadi_sq(a195);
-  a189=(a189*a101);
-  a201=(a201+a189);
-  a189=(a043*a228);
-  a189=(a189*a083);
-  a187=casadi_sq(a028);
-  a202=(a189*a187);
-  a201=(a201+a202);
-  a202=casadi_sq(a066);
-  a189=(a189*a202);
-  a201=(a201+a189);
-  a228=(a081*a228);
-  a189=(a237-a086);
-  a090=casadi_sq(a189);
-  a228=(a228*a090);
-  a090=(a228*a187);
-  a201=(a201+a090);
-  a228=(a228*a202);
-  a201=(a201+a228);
-  a154=(a029-a154);
-  a154=sin(a154);
-  a212=(a154/a212);
-  a228=casadi_sq(a212);
-  a090=(a005*a228);
-  a143=(a040*a228);
-  a090=(a090+a143);
-  a143=(a091*a087);
-  a241=(1./a143);
-  a241=casadi_sq(a241);
-  a238=(a041*a241);
-  a090=(a090+a238);
-  a238=(a046*a241);
-  a090=(a090+a238);
+  a109=(a008+a109);
+  arg[10]=w+0;
+  arg[11]=w+6;
+  arg[12] = arg[3]? arg[3] + 0 : 0;
+  arg[13] = arg[4]? arg[4] + 0 : 0;
+  arg[14] = arg[5]? arg[5] + 0 : 0;
+  arg[15] = arg[7]? arg[7] + 0 : 0;
+  arg[16] = arg[8]? arg[8] + 0 : 0;
+  arg[17] = arg[9]? arg[9] + 0 : 0;
+  res[2]=w+97;
+  res[3]=w+103;
+  w[0] = a110;
+  w[1] = a120;
+  w[2] = a136;
+  w[3] = a135;
+  w[4] = a015;
+  w[5] = a109;
+  w[6] = a117;
+  w[7] = a127;
+  w[8] = a133;
+  w[9] = a009;
+  w[10] = a010;
+  w[11] = a119;
+  w[12] = a012;
+  w[13] = a013;
+  w[14] = a139;
+  if (casadi_f57(arg+10, res+2, iw, w+106, 0)) return 1;
+  a110 = w[97];
+  a120 = w[98];
+  a136 = w[99];
+  a135 = w[100];
+  a015 = w[101];
+  a109 = w[102];
+  a117=(2.*a110);
+  a100=(a100+a117);
+  a110=(a001*a110);
+  a110=(a000+a110);
+  a117=(a001*a120);
+  a117=(a004+a117);
+  a127=(a001*a136);
+  a127=(a005+a127);
+  a133=(a001*a135);
+  a133=(a006+a133);
+  a009=(a001*a015);
+  a009=(a007+a009);
+  a010=(a001*a109);
+  a010=(a008+a010);
+  arg[10]=w+0;
+  arg[11] = arg[2]? arg[2] + 0 : 0;
+  arg[12] = arg[3]? arg[3] + 0 : 0;
+  arg[13] = arg[4]? arg[4] + 0 : 0;
+  arg[14] = arg[5]? arg[5] + 0 : 0;
+  arg[15] = arg[7]? arg[7] + 0 : 0;
+  arg[16] = arg[8]? arg[8] + 0 : 0;
+  arg[17] = arg[9]? arg[9] + 0 : 0;
+  res[2]=w+97;
+  res[3]=w+103;
+  w[0] = a110;
+  w[1] = a117;
+  w[2] = a127;
+  w[3] = a133;
+  w[4] = a009;
+  w[5] = a010;
+  if (casadi_f57(arg+10, res+2, iw, w+106, 0)) return 1;
+  a110 = w[97];
+  a117 = w[98];
+  a127 = w[99];
+  a133 = w[100];
+  a009 = w[101];
+  a010 = w[102];
+  a100=(a100+a110);
+  a100=(a003*a100);
+  a100=(a000+a100);
+  if (res[0]!=0) res[0][0]=a100;
+  a111=(2.*a111);
+  a101=(a101+a111);
+  a120=(2.*a120);
+  a101=(a101+a120);
+  a101=(a101+a117);
+  a101=(a003*a101);
+  a004=(a004+a101);
+  if (res[0]!=0) res[0][1]=a004;
   a112=(2.*a112);
-  a112=(a112-a029);
-  a112=cos(a112);
-  a112=(a036+a112);
-  a112=(a017*a112);
-  a222=(a222*a087);
-  a112=(a112/a222);
-  a222=casadi_sq(a112);
-  a238=(a047*a222);
-  a090=(a090+a238);
-  a238=(a051*a222);
-  a090=(a090+a238);
-  a122=(a122-a029);
-  a122=sin(a122);
-  a029=(a017*a122);
-  a029=(a029/a054);
-  a238=casadi_sq(a029);
-  a238=(a052*a238);
-  a090=(a090+a238);
-  a238=(a112*a189);
-  a152=(a238*a028);
-  a152=(a152+a066);
-  a218=casadi_sq(a152);
-  a218=(a081*a218);
-  a090=(a090+a218);
-  a238=(a238*a066);
-  a238=(a028-a238);
-  a218=casadi_sq(a238);
-  a218=(a081*a218);
-  a090=(a090+a218);
-  a218=(a212*a072);
-  a186=(a218*a113);
-  a214=(a029*a063);
-  a076=(a214*a056);
-  a186=(a186+a076);
-  a076=casadi_sq(a186);
-  a076=(a062*a076);
-  a090=(a090+a076);
-  a218=(a218*a032);
-  a214=(a214*a089);
-  a218=(a218+a214);
-  a214=casadi_sq(a218);
-  a214=(a062*a214);
-  a090=(a090+a214);
-  a214=(a064*a228);
-  a214=(a214*a071);
-  a076=(a214*a111);
-  a090=(a090+a076);
-  a214=(a214*a167);
-  a090=(a090+a214);
-  a228=(a069*a228);
-  a228=(a228*a235);
-  a214=(a228*a111);
-  a090=(a090+a214);
-  a228=(a228*a167);
-  a090=(a090+a228);
-  a228=(a038*a241);
-  a228=(a228*a078);
-  a214=(a228*a188);
-  a090=(a090+a214);
-  a228=(a228*a101);
-  a090=(a090+a228);
-  a241=(a057*a241);
-  a228=casadi_sq(a160);
-  a241=(a241*a228);
-  a228=(a241*a188);
-  a090=(a090+a228);
-  a241=(a241*a101);
-  a090=(a090+a241);
-  a222=(a043*a222);
-  a222=(a222*a083);
-  a241=(a222*a187);
-  a090=(a090+a241);
-  a222=(a222*a202);
-  a090=(a090+a222);
-  a222=(a201*a090);
-  a241=(a116*a112);
-  a228=(a241*a047);
-  a214=(a109*a212);
-  a076=(a214*a005);
-  a249=(a214*a040);
-  a076=(a076+a249);
-  a228=(a228-a076);
-  a076=(a241*a051);
-  a228=(a228+a076);
-  a076=(a114/a143);
-  a249=(a076*a041);
-  a228=(a228+a249);
-  a249=(a076*a046);
-  a228=(a228+a249);
-  a249=(a015*a029);
-  a249=(a249*a052);
-  a228=(a228+a249);
-  a190=(a062*a190);
-  a249=(a190*a186);
-  a228=(a228+a249);
-  a252=(a062*a252);
-  a249=(a252*a218);
-  a228=(a228-a249);
-  a249=(a214*a064);
-  a249=(a249*a071);
-  a246=(a249*a111);
-  a228=(a228-a246);
-  a249=(a249*a167);
-  a228=(a228-a249);
-  a214=(a214*a069);
-  a214=(a214*a235);
-  a235=(a214*a111);
-  a228=(a228-a235);
-  a214=(a214*a167);
-  a228=(a228-a214);
-  a241=(a241*a043);
-  a241=(a241*a083);
-  a187=(a241*a187);
-  a228=(a228+a187);
-  a241=(a241*a202);
-  a228=(a228+a241);
-  a241=(a116*a081);
-  a241=(a241*a189);
-  a202=(a241*a152);
-  a202=(a202*a028);
-  a228=(a228+a202);
-  a076=(a076*a038);
-  a076=(a076*a078);
-  a188=(a076*a188);
-  a228=(a228+a188);
-  a076=(a076*a101);
-  a228=(a228+a076);
-  a076=(a057/a143);
-  a076=(a076*a160);
-  a101=(a076*a075);
-  a101=(a101*a036);
-  a228=(a228+a101);
-  a101=(a241*a238);
-  a101=(a101*a066);
-  a228=(a228-a101);
-  a101=(a076*a067);
-  a101=(a101*a195);
-  a228=(a228-a101);
-  a101=casadi_sq(a228);
-  a222=(a222-a101);
-  a101=tan(a079);
-  a188=(a072*a101);
-  a202=(1./a188);
-  a202=casadi_sq(a202);
-  a187=(a005*a202);
-  a214=(a040*a202);
-  a187=(a187+a214);
-  a097=(a053/a097);
-  a214=casadi_sq(a097);
-  a214=(a052*a214);
-  a187=(a187+a214);
-  a214=(a061/a188);
-  a235=(a214*a113);
-  a235=(a235+a032);
-  a249=casadi_sq(a235);
-  a249=(a069*a249);
-  a187=(a187+a249);
-  a214=(a214*a032);
-  a214=(a113-a214);
-  a249=casadi_sq(a214);
-  a249=(a069*a249);
-  a187=(a187+a249);
-  a249=(a072/a188);
-  a246=(a249*a113);
-  a250=(a097*a063);
-  a044=(a250*a056);
-  a246=(a246+a044);
-  a246=(a246+a032);
-  a044=casadi_sq(a246);
-  a044=(a062*a044);
-  a187=(a187+a044);
-  a249=(a249*a032);
-  a250=(a250*a089);
-  a249=(a249+a250);
-  a249=(a113-a249);
-  a250=casadi_sq(a249);
-  a250=(a062*a250);
-  a187=(a187+a250);
-  a202=(a064*a202);
-  a202=(a202*a071);
-  a250=(a202*a111);
-  a187=(a187+a250);
-  a202=(a202*a167);
-  a187=(a187+a202);
-  a202=(a187*a222);
-  a250=(a097*a015);
-  a250=(a250*a052);
-  a044=(a109/a188);
-  a226=(a044*a005);
-  a026=(a044*a040);
-  a226=(a226+a026);
-  a250=(a250-a226);
-  a226=(a190*a246);
-  a250=(a250+a226);
-  a226=(a252*a249);
-  a250=(a250+a226);
-  a044=(a044*a064);
-  a044=(a044*a071);
-  a226=(a044*a111);
-  a250=(a250-a226);
-  a044=(a044*a167);
-  a250=(a250-a044);
-  a044=(a109*a069);
-  a044=(a044*a061);
-  a226=(a044*a235);
-  a226=(a226*a113);
-  a250=(a250-a226);
-  a226=(a044*a214);
-  a226=(a226*a032);
-  a250=(a250+a226);
-  a226=(a250*a090);
-  a026=(a212/a188);
-  a131=(a026*a005);
-  a099=(a026*a040);
-  a131=(a131+a099);
-  a099=(a097*a029);
-  a099=(a099*a052);
-  a131=(a131+a099);
-  a186=(a062*a186);
-  a099=(a186*a246);
-  a131=(a131+a099);
-  a218=(a062*a218);
-  a099=(a218*a249);
-  a131=(a131-a099);
-  a026=(a026*a064);
-  a026=(a026*a071);
-  a111=(a026*a111);
-  a131=(a131+a111);
-  a026=(a026*a167);
-  a131=(a131+a026);
-  a026=(a212*a069);
-  a026=(a026*a061);
-  a167=(a026*a235);
-  a167=(a167*a113);
-  a131=(a131+a167);
-  a167=(a026*a214);
-  a167=(a167*a032);
-  a131=(a131-a167);
-  a167=(a228*a131);
-  a167=(a226-a167);
-  a111=(a250*a167);
-  a202=(a202-a111);
-  a111=(a250*a228);
-  a099=(a201*a131);
-  a099=(a111-a099);
-  a149=(a131*a099);
-  a202=(a202+a149);
-  a222=(a222/a202);
-  a014=(a014+a008);
-  a014=(a017*a014);
-  a014=(a014/a181);
-  a014=acos(a014);
-  a096=(a096+a011);
-  a096=(a006*a096);
-  a181=(a022*a237);
-  a096=(a096/a181);
-  a096=acos(a096);
-  a181=(a014+a096);
-  a149=sin(a096);
-  a127=(a237*a149);
-  a251=sin(a181);
-  a042=(a072*a251);
-  a042=(a127-a042);
-  a219=cos(a096);
-  a230=(a237*a219);
-  a185=cos(a181);
-  a110=(a072*a185);
-  a110=(a230-a110);
-  a042=atan2(a042,a110);
-  a110=(a181-a042);
-  a244=tan(a110);
-  a231=(a072*a244);
-  a118=(1./a231);
-  a118=casadi_sq(a118);
-  a170=(a105*a118);
-  a049=(a120*a118);
-  a170=(a170+a049);
-  a049=sin(a110);
-  a208=(a106*a049);
-  a100=(a053/a208);
-  a211=casadi_sq(a100);
-  a211=(a121*a211);
-  a170=(a170+a211);
-  a211=(a072-a126);
-  a205=(a211/a231);
-  a247=(a205*a185);
-  a247=(a247+a251);
-  a248=casadi_sq(a247);
-  a248=(a125*a248);
-  a170=(a170+a248);
-  a205=(a205*a251);
-  a205=(a185-a205);
-  a248=casadi_sq(a205);
-  a248=(a125*a248);
-  a170=(a170+a248);
-  a248=(a072/a231);
-  a055=(a248*a185);
-  a092=(a100*a133);
-  a060=cos(a042);
-  a123=(a092*a060);
-  a055=(a055+a123);
-  a055=(a055+a251);
-  a123=casadi_sq(a055);
-  a123=(a130*a123);
-  a170=(a170+a123);
-  a248=(a248*a251);
-  a123=sin(a042);
-  a092=(a092*a123);
-  a248=(a248+a092);
-  a248=(a185-a248);
-  a092=casadi_sq(a248);
-  a092=(a130*a092);
-  a170=(a170+a092);
-  a118=(a134*a118);
-  a118=(a118*a138);
-  a092=casadi_sq(a185);
-  a210=(a118*a092);
-  a170=(a170+a210);
-  a210=casadi_sq(a251);
-  a118=(a118*a210);
-  a170=(a170+a118);
-  a169=(a169-a072);
-  a118=(a141*a169);
-  a232=(a232-a091);
-  a223=(a145*a232);
-  a118=(a118+a223);
-  a239=(a239-a237);
-  a223=(a148*a239);
-  a118=(a118+a223);
-  a037=(a037+a118);
-  a142=(a142-a124);
-  a118=(a151*a142);
-  a174=(a203*a174);
-  a223=casadi_sq(a206);
-  a174=(a174-a223);
-  a174=(a174/a221);
-  a174=(a174*a039);
-  a168=(a168/a221);
-  a168=(a168*a139);
-  a174=(a174-a168);
-  a031=(a203*a031);
-  a168=(a206*a224);
-  a168=(a031-a168);
-  a168=(a168/a221);
-  a168=(a168*a175);
-  a174=(a174-a168);
-  a168=(a004*a174);
-  a168=(a157+a168);
-  a146=(a146-a168);
-  a223=(a155*a146);
-  a118=(a118+a223);
-  a227=(a227/a221);
-  a227=(a227*a139);
-  a206=(a224*a206);
-  a031=(a031-a206);
-  a031=(a031/a221);
-  a031=(a031*a039);
-  a227=(a227-a031);
-  a203=(a203*a095);
-  a224=casadi_sq(a224);
-  a203=(a203-a224);
-  a203=(a203/a221);
-  a203=(a203*a175);
-  a227=(a227+a203);
-  a004=(a004*a227);
-  a004=(a161+a004);
-  a243=(a243-a004);
-  a203=(a159*a243);
-  a118=(a118+a203);
-  a037=(a037+a118);
-  a170=(a170*a037);
-  a014=sin(a014);
-  a118=(a053*a014);
-  a203=(a163+a230);
-  a127=atan2(a127,a203);
-  a203=(a096-a127);
-  a175=sin(a203);
-  a208=(a208*a175);
-  a118=(a118/a208);
-  a221=(a100*a118);
-  a221=(a221*a121);
-  a224=(a096-a042);
-  a224=sin(a224);
-  a095=(a072*a049);
-  a095=(a095*a175);
-  a031=(a224/a095);
-  a039=(a031/a231);
-  a206=(a039*a105);
-  a139=(a039*a120);
-  a206=(a206+a139);
-  a221=(a221-a206);
-  a206=(a118*a133);
-  a139=(a206*a060);
-  a223=(a031*a072);
-  a016=(a223*a185);
-  a139=(a139-a016);
-  a016=(a130*a139);
-  a204=(a016*a055);
-  a221=(a221+a204);
-  a223=(a223*a251);
-  a206=(a206*a123);
-  a223=(a223-a206);
-  a206=(a130*a223);
-  a204=(a206*a248);
-  a221=(a221+a204);
-  a039=(a039*a134);
-  a039=(a039*a138);
-  a204=(a039*a092);
-  a221=(a221-a204);
-  a039=(a039*a210);
-  a221=(a221-a039);
-  a039=(a031*a125);
-  a039=(a039*a211);
-  a204=(a039*a247);
-  a204=(a204*a185);
-  a221=(a221-a204);
-  a204=(a039*a205);
-  a204=(a204*a251);
-  a221=(a221+a204);
-  a204=(a176*a169);
-  a165=(a178*a232);
-  a204=(a204+a165);
-  a165=(a179*a239);
-  a204=(a204+a165);
-  a156=(a156+a204);
-  a204=(a180*a142);
-  a165=(a182*a146);
-  a204=(a204+a165);
-  a165=(a183*a243);
-  a204=(a204+a165);
-  a156=(a156+a204);
-  a204=(a221*a156);
-  a170=(a170+a204);
-  a042=(a127-a042);
-  a042=sin(a042);
-  a095=(a042/a095);
-  a204=(a095/a231);
-  a165=(a204*a105);
-  a136=(a204*a120);
-  a165=(a165+a136);
-  a181=(a181-a127);
-  a181=sin(a181);
-  a136=(a017*a181);
-  a136=(a136/a208);
-  a207=(a100*a136);
-  a207=(a207*a121);
-  a165=(a165+a207);
-  a207=(a095*a072);
-  a024=(a207*a185);
-  a209=(a136*a133);
-  a093=(a209*a060);
-  a024=(a024+a093);
-  a093=(a130*a024);
-  a080=(a093*a055);
-  a165=(a165+a080);
-  a207=(a207*a251);
-  a209=(a209*a123);
-  a207=(a207+a209);
-  a209=(a130*a207);
-  a080=(a209*a248);
-  a165=(a165-a080);
-  a204=(a204*a134);
-  a204=(a204*a138);
-  a080=(a204*a092);
-  a165=(a165+a080);
-  a204=(a204*a210);
-  a165=(a165+a204);
-  a204=(a095*a125);
-  a204=(a204*a211);
-  a080=(a204*a247);
-  a080=(a080*a185);
-  a165=(a165+a080);
-  a080=(a204*a205);
-  a080=(a080*a251);
-  a165=(a165-a080);
-  a169=(a191*a169);
-  a232=(a192*a232);
-  a169=(a169+a232);
-  a239=(a147*a239);
-  a169=(a169+a239);
-  a140=(a140+a169);
-  a142=(a150*a142);
-  a146=(a193*a146);
-  a142=(a142+a146);
-  a243=(a158*a243);
-  a142=(a142+a243);
-  a140=(a140+a142);
-  a142=(a165*a140);
-  a170=(a170+a142);
-  a142=(a124*a153);
-  a243=(a124/a231);
-  a146=(a031*a168);
-  a243=(a243-a146);
-  a146=(a095*a004);
-  a243=(a243+a146);
-  a146=(a033*a243);
-  a146=(a146*a124);
-  a169=casadi_sq(a243);
-  a239=(a072*a169);
-  a244=(a239/a244);
-  a244=(a146-a244);
-  a232=(a100*a124);
-  a080=(a118*a168);
-  a232=(a232+a080);
-  a080=(a136*a004);
-  a232=(a232+a080);
-  a232=casadi_sq(a232);
-  a080=(a198*a232);
-  a080=(a080/a049);
-  a244=(a244+a080);
-  a080=sin(a127);
-  a094=tan(a096);
-  a245=(a080*a094);
-  a144=cos(a127);
-  a245=(a245+a144);
-  a094=(a144*a094);
-  a094=(a080-a094);
-  a094=(a091*a094);
-  a245=(a245/a094);
-  a094=(a245*a168);
-  a050=(a091*a175);
-  a108=(a004/a050);
-  a094=(a094+a108);
-  a108=casadi_sq(a094);
-  a197=(a091*a108);
-  a224=(a197*a224);
-  a049=(a049*a175);
-  a224=(a224/a049);
-  a244=(a244+a224);
-  a224=(a237*a175);
-  a224=(a048/a224);
-  a103=(a224*a168);
-  a096=(2.*a096);
-  a096=(a096-a127);
-  a096=cos(a096);
-  a096=(a144+a096);
-  a096=(a017*a096);
-  a230=(a230*a175);
-  a096=(a096/a230);
-  a230=(a096*a004);
-  a103=(a103+a230);
-  a230=casadi_sq(a103);
-  a127=(a237*a230);
-  a042=(a127*a042);
-  a042=(a042/a049);
-  a244=(a244-a042);
-  a042=(a244/a072);
-  a049=(a042/a231);
-  a010=(a049*a105);
-  a142=(a142+a010);
-  a049=(a049*a120);
-  a142=(a142+a049);
-  a049=(a239*a175);
-  a014=(a197*a014);
-  a049=(a049+a014);
-  a181=(a127*a181);
-  a049=(a049-a181);
-  a181=(a107*a232);
-  a110=cos(a110);
-  a181=(a181*a110);
-  a181=(a181*a175);
-  a049=(a049+a181);
-  a049=(a017*a049);
-  a049=(a049/a208);
-  a100=(a100*a049);
-  a100=(a100*a121);
-  a142=(a142+a100);
-  a247=(a125*a247);
-  a100=(a042*a211);
-  a208=(a100*a185);
-  a181=(a169*a211);
-  a110=(a181*a251);
-  a208=(a208-a110);
-  a243=(2.*a243);
-  a243=(a243*a124);
-  a243=(a243*a185);
-  a208=(a208+a243);
-  a247=(a247*a208);
-  a142=(a142+a247);
-  a205=(a125*a205);
-  a146=(a146*a251);
-  a100=(a100*a251);
-  a181=(a181*a185);
-  a100=(a100+a181);
-  a100=(a146-a100);
-  a205=(a205*a100);
-  a142=(a142+a205);
-  a055=(a130*a055);
-  a205=(a244*a185);
-  a181=(a049*a133);
-  a247=(a181*a060);
-  a205=(a205+a247);
-  a232=(a133*a232);
-  a247=(a232*a123);
-  a205=(a205-a247);
-  a247=(a239*a251);
-  a205=(a205-a247);
-  a205=(a205+a243);
-  a055=(a055*a205);
-  a142=(a142+a055);
-  a248=(a130*a248);
-  a244=(a244*a251);
-  a181=(a181*a123);
-  a244=(a244+a181);
-  a232=(a232*a060);
-  a244=(a244+a232);
-  a239=(a239*a185);
-  a244=(a244+a239);
-  a146=(a146-a244);
-  a248=(a248*a146);
-  a142=(a142+a248);
-  a231=(a137/a231);
-  a231=(a231*a134);
-  a248=(a042*a137);
-  a244=(a248*a185);
-  a169=(a137*a169);
-  a239=(a169*a251);
-  a244=(a244-a239);
-  a239=(a231*a244);
-  a239=(a239*a185);
-  a142=(a142+a239);
-  a248=(a248*a251);
-  a169=(a169*a185);
-  a248=(a248+a169);
-  a231=(a231*a248);
-  a231=(a231*a251);
-  a142=(a142+a231);
-  a170=(a170+a142);
-  a170=casadi_fmax(a170,a117);
-  a170=casadi_fmin(a170,a162);
-  a170=(a170+a196);
-  a142=(a124*a199);
-  a231=(a124/a188);
-  a169=(a109*a168);
-  a231=(a231-a169);
-  a169=(a212*a004);
-  a231=(a231+a169);
-  a169=(a033*a231);
-  a169=(a169*a124);
-  a239=casadi_sq(a231);
-  a232=(a072*a239);
-  a101=(a232/a101);
-  a101=(a169-a101);
-  a060=(a097*a124);
-  a181=(a015*a168);
-  a060=(a060+a181);
-  a181=(a029*a004);
-  a060=(a060+a181);
-  a060=casadi_sq(a060);
-  a181=(a129*a060);
-  a181=(a181/a171);
-  a101=(a101+a181);
-  a181=(a114*a168);
-  a123=(a004/a143);
-  a181=(a181+a123);
-  a123=casadi_sq(a181);
-  a055=(a091*a123);
-  a059=(a055*a059);
-  a171=(a171*a087);
-  a059=(a059/a171);
-  a101=(a101+a059);
-  a059=(a116*a168);
-  a243=(a112*a004);
-  a059=(a059+a243);
-  a243=casadi_sq(a059);
-  a247=(a237*a243);
-  a154=(a247*a154);
-  a154=(a154/a171);
-  a101=(a101-a154);
-  a072=(a101/a072);
-  a154=(a072/a188);
-  a171=(a154*a005);
-  a142=(a142+a171);
-  a154=(a154*a040);
-  a142=(a142+a154);
-  a154=(a232*a087);
-  a128=(a055*a128);
-  a154=(a154+a128);
-  a122=(a247*a122);
-  a154=(a154-a122);
-  a122=(a023*a060);
-  a079=cos(a079);
-  a122=(a122*a079);
-  a122=(a122*a087);
-  a154=(a154+a122);
-  a154=(a017*a154);
-  a154=(a154/a054);
-  a097=(a097*a154);
-  a097=(a097*a052);
-  a142=(a142+a097);
-  a235=(a069*a235);
-  a097=(a072*a061);
-  a054=(a097*a113);
-  a061=(a239*a061);
-  a122=(a061*a032);
-  a054=(a054-a122);
-  a231=(2.*a231);
-  a231=(a231*a124);
-  a231=(a231*a113);
-  a054=(a054+a231);
-  a235=(a235*a054);
-  a142=(a142+a235);
-  a214=(a069*a214);
-  a169=(a169*a032);
-  a097=(a097*a032);
-  a061=(a061*a113);
-  a097=(a097+a061);
-  a097=(a169-a097);
-  a214=(a214*a097);
-  a142=(a142+a214);
-  a246=(a062*a246);
-  a214=(a101*a113);
-  a061=(a154*a063);
-  a235=(a061*a056);
-  a214=(a214+a235);
-  a060=(a063*a060);
-  a235=(a060*a089);
-  a214=(a214-a235);
-  a235=(a232*a032);
-  a214=(a214-a235);
-  a214=(a214+a231);
-  a246=(a246*a214);
-  a142=(a142+a246);
-  a249=(a062*a249);
-  a101=(a101*a032);
-  a061=(a061*a089);
-  a101=(a101+a061);
-  a060=(a060*a056);
-  a101=(a101+a060);
-  a232=(a232*a113);
-  a101=(a101+a232);
-  a169=(a169-a101);
-  a249=(a249*a169);
-  a142=(a142+a249);
-  a188=(a070/a188);
-  a188=(a188*a064);
-  a249=(a072*a070);
-  a101=(a249*a113);
-  a239=(a070*a239);
-  a232=(a239*a032);
-  a101=(a101-a232);
-  a232=(a188*a101);
-  a232=(a232*a113);
-  a142=(a142+a232);
-  a249=(a249*a032);
-  a239=(a239*a113);
-  a249=(a249+a239);
-  a188=(a188*a249);
-  a188=(a188*a032);
-  a142=(a142+a188);
-  a170=(a170-a142);
-  a222=(a222*a170);
-  a142=(a131*a228);
-  a226=(a226-a142);
-  a226=(a226/a202);
-  a221=(a221*a037);
-  a142=casadi_sq(a031);
-  a188=(a105*a142);
-  a239=(a120*a142);
-  a188=(a188+a239);
-  a239=casadi_sq(a245);
-  a232=(a132*a239);
-  a188=(a188+a232);
-  a232=(a115*a239);
-  a188=(a188+a232);
-  a232=casadi_sq(a224);
-  a060=(a065*a232);
-  a188=(a188+a060);
-  a060=(a068*a232);
-  a188=(a188+a060);
-  a060=casadi_sq(a118);
-  a060=(a121*a060);
-  a188=(a188+a060);
-  a060=(a091-a018);
-  a056=(a245*a060);
-  a061=(a056*a144);
-  a061=(a061+a080);
-  a089=casadi_sq(a061);
-  a089=(a098*a089);
-  a188=(a188+a089);
-  a056=(a056*a080);
-  a056=(a144-a056);
-  a089=casadi_sq(a056);
-  a089=(a098*a089);
-  a188=(a188+a089);
-  a139=casadi_sq(a139);
-  a139=(a130*a139);
-  a188=(a188+a139);
-  a223=casadi_sq(a223);
-  a223=(a130*a223);
-  a188=(a188+a223);
-  a223=(a134*a142);
-  a223=(a223*a138);
-  a139=(a223*a092);
-  a188=(a188+a139);
-  a223=(a223*a210);
-  a188=(a188+a223);
-  a142=(a125*a142);
-  a211=casadi_sq(a211);
-  a142=(a142*a211);
-  a223=(a142*a092);
-  a188=(a188+a223);
-  a142=(a142*a210);
-  a188=(a188+a142);
-  a239=(a135*a239);
-  a239=(a239*a172);
-  a142=casadi_sq(a144);
-  a223=(a239*a142);
-  a188=(a188+a223);
-  a223=casadi_sq(a080);
-  a239=(a239*a223);
-  a188=(a188+a239);
-  a239=(a194*a232);
-  a239=(a239*a217);
-  a139=casadi_sq(a219);
-  a089=(a239*a139);
-  a188=(a188+a089);
-  a089=casadi_sq(a149);
-  a239=(a239*a089);
-  a188=(a188+a239);
-  a232=(a215*a232);
-  a239=(a237-a220);
-  a246=casadi_sq(a239);
-  a232=(a232*a246);
-  a246=(a232*a139);
-  a188=(a188+a246);
-  a232=(a232*a089);
-  a188=(a188+a232);
-  a188=(a188*a156);
-  a221=(a221+a188);
-  a188=(a224*a096);
-  a232=(a188*a065);
-  a246=(a031*a095);
-  a231=(a246*a105);
-  a235=(a246*a120);
-  a231=(a231+a235);
-  a232=(a232-a231);
-  a231=(a188*a068);
-  a232=(a232+a231);
-  a231=(a245/a050);
-  a235=(a231*a132);
-  a232=(a232+a235);
-  a235=(a231*a115);
-  a232=(a232+a235);
-  a235=(a118*a136);
-  a235=(a235*a121);
-  a232=(a232+a235);
-  a235=(a016*a024);
-  a232=(a232+a235);
-  a235=(a206*a207);
-  a232=(a232-a235);
-  a235=(a246*a134);
-  a235=(a235*a138);
-  a122=(a235*a092);
-  a232=(a232-a122);
-  a235=(a235*a210);
-  a232=(a232-a235);
-  a246=(a246*a125);
-  a246=(a246*a211);
-  a235=(a246*a092);
-  a232=(a232-a235);
-  a246=(a246*a210);
-  a232=(a232-a246);
-  a188=(a188*a194);
-  a188=(a188*a217);
-  a246=(a188*a139);
-  a232=(a232+a246);
-  a188=(a188*a089);
-  a232=(a232+a188);
-  a188=(a224*a215);
-  a188=(a188*a239);
-  a246=(a096*a239);
-  a235=(a246*a219);
-  a235=(a235+a149);
-  a122=(a188*a235);
-  a122=(a122*a219);
-  a232=(a232+a122);
-  a231=(a231*a135);
-  a231=(a231*a172);
-  a122=(a231*a142);
-  a232=(a232+a122);
-  a231=(a231*a223);
-  a232=(a232+a231);
-  a231=(a098/a050);
-  a231=(a231*a060);
-  a122=(a231*a061);
-  a122=(a122*a144);
-  a232=(a232+a122);
-  a246=(a246*a149);
-  a246=(a219-a246);
-  a122=(a188*a246);
-  a122=(a122*a149);
-  a232=(a232-a122);
-  a122=(a231*a056);
-  a122=(a122*a080);
-  a232=(a232-a122);
-  a122=(a232*a140);
-  a221=(a221+a122);
-  a122=(a168*a153);
-  a079=(a031*a042);
-  a128=(a079*a105);
-  a122=(a122-a128);
-  a079=(a079*a120);
-  a122=(a122-a079);
-  a079=(a033*a103);
-  a079=(a079*a004);
-  a128=(a197/a175);
-  a128=(a079+a128);
-  a203=tan(a203);
-  a171=(a127/a203);
-  a128=(a128-a171);
-  a128=(a128/a237);
-  a171=(a224*a128);
-  a110=(a171*a065);
-  a122=(a122+a110);
-  a171=(a171*a068);
-  a122=(a122+a171);
-  a171=(a033*a094);
-  a171=(a171*a168);
-  a197=(a197/a203);
-  a197=(a171+a197);
-  a127=(a127/a175);
-  a197=(a197-a127);
-  a197=(a197/a091);
-  a127=(a245*a197);
-  a175=(a127*a132);
-  a122=(a122+a175);
-  a127=(a127*a115);
-  a122=(a122+a127);
-  a118=(a118*a049);
-  a118=(a118*a121);
-  a122=(a122+a118);
-  a061=(a098*a061);
-  a118=(a197*a060);
-  a127=(a118*a144);
-  a175=(a108*a060);
-  a203=(a175*a080);
-  a127=(a127-a203);
-  a094=(2.*a094);
-  a094=(a094*a168);
-  a094=(a094*a144);
-  a127=(a127+a094);
-  a061=(a061*a127);
-  a122=(a122+a061);
-  a056=(a098*a056);
-  a171=(a171*a080);
-  a118=(a118*a080);
-  a175=(a175*a144);
-  a118=(a118+a175);
-  a171=(a171-a118);
-  a056=(a056*a171);
-  a122=(a122+a056);
-  a016=(a016*a205);
-  a122=(a122+a016);
-  a206=(a206*a146);
-  a122=(a122+a206);
-  a031=(a031*a137);
-  a031=(a031*a134);
-  a206=(a031*a244);
-  a206=(a206*a185);
-  a122=(a122-a206);
-  a206=(a039*a208);
-  a206=(a206*a185);
-  a122=(a122-a206);
-  a224=(a224*a216);
-  a224=(a224*a194);
-  a206=(a128*a216);
-  a016=(a206*a219);
-  a056=(a216*a230);
-  a118=(a056*a149);
-  a016=(a016-a118);
-  a118=(a224*a016);
-  a118=(a118*a219);
-  a122=(a122+a118);
-  a118=(a128*a239);
-  a175=(a118*a219);
-  a230=(a230*a239);
-  a239=(a230*a149);
-  a175=(a175-a239);
-  a103=(2.*a103);
-  a103=(a103*a004);
-  a103=(a103*a219);
-  a175=(a175+a103);
-  a103=(a188*a175);
-  a103=(a103*a219);
-  a122=(a122+a103);
-  a245=(a245*a173);
-  a245=(a245*a135);
-  a103=(a197*a173);
-  a239=(a103*a144);
-  a108=(a173*a108);
-  a061=(a108*a080);
-  a239=(a239-a061);
-  a061=(a245*a239);
-  a061=(a061*a144);
-  a122=(a122+a061);
-  a031=(a031*a248);
-  a031=(a031*a251);
-  a122=(a122-a031);
-  a039=(a039*a100);
-  a039=(a039*a251);
-  a122=(a122+a039);
-  a206=(a206*a149);
-  a056=(a056*a219);
-  a206=(a206+a056);
-  a224=(a224*a206);
-  a224=(a224*a149);
-  a122=(a122+a224);
-  a079=(a079*a149);
-  a118=(a118*a149);
-  a230=(a230*a219);
-  a118=(a118+a230);
-  a079=(a079-a118);
-  a188=(a188*a079);
-  a188=(a188*a149);
-  a122=(a122-a188);
-  a103=(a103*a080);
-  a108=(a108*a144);
-  a103=(a103+a108);
-  a245=(a245*a103);
-  a245=(a245*a080);
-  a122=(a122+a245);
-  a221=(a221+a122);
-  a221=casadi_fmax(a221,a117);
-  a221=casadi_fmin(a221,a162);
-  a221=(a221+a225);
-  a122=(a168*a199);
-  a245=(a109*a072);
-  a108=(a245*a005);
-  a122=(a122-a108);
-  a245=(a245*a040);
-  a122=(a122-a245);
-  a245=(a033*a059);
-  a245=(a245*a004);
-  a108=(a055/a087);
-  a108=(a245+a108);
-  a025=tan(a025);
-  a188=(a247/a025);
-  a108=(a108-a188);
-  a108=(a108/a237);
-  a237=(a116*a108);
-  a188=(a237*a047);
-  a122=(a122+a188);
-  a237=(a237*a051);
-  a122=(a122+a237);
-  a237=(a033*a181);
-  a237=(a237*a168);
-  a055=(a055/a025);
-  a055=(a237+a055);
-  a247=(a247/a087);
-  a055=(a055-a247);
-  a055=(a055/a091);
-  a091=(a114*a055);
-  a247=(a091*a041);
-  a122=(a122+a247);
-  a091=(a091*a046);
-  a122=(a122+a091);
-  a015=(a015*a154);
-  a015=(a015*a052);
-  a122=(a122+a015);
-  a075=(a057*a075);
-  a015=(a055*a160);
-  a091=(a015*a036);
-  a160=(a123*a160);
-  a247=(a160*a195);
-  a091=(a091-a247);
-  a181=(2.*a181);
-  a181=(a181*a168);
-  a181=(a181*a036);
-  a091=(a091+a181);
-  a075=(a075*a091);
-  a122=(a122+a075);
-  a067=(a057*a067);
-  a237=(a237*a195);
-  a015=(a015*a195);
-  a160=(a160*a036);
-  a015=(a015+a160);
-  a237=(a237-a015);
-  a067=(a067*a237);
-  a122=(a122+a067);
-  a190=(a190*a214);
-  a122=(a122+a190);
-  a252=(a252*a169);
-  a122=(a122+a252);
-  a109=(a109*a070);
-  a109=(a109*a064);
-  a252=(a109*a101);
-  a252=(a252*a113);
-  a122=(a122-a252);
-  a252=(a044*a054);
-  a252=(a252*a113);
-  a122=(a122-a252);
-  a116=(a116*a082);
-  a116=(a116*a043);
-  a252=(a108*a082);
-  a190=(a252*a028);
-  a067=(a082*a243);
-  a015=(a067*a066);
-  a190=(a190-a015);
-  a015=(a116*a190);
-  a015=(a015*a028);
-  a122=(a122+a015);
-  a015=(a108*a189);
-  a160=(a015*a028);
-  a243=(a243*a189);
-  a189=(a243*a066);
-  a160=(a160-a189);
-  a059=(2.*a059);
-  a059=(a059*a004);
-  a059=(a059*a028);
-  a160=(a160+a059);
-  a059=(a241*a160);
-  a059=(a059*a028);
-  a122=(a122+a059);
-  a114=(a114*a077);
-  a114=(a114*a038);
-  a059=(a055*a077);
-  a189=(a059*a036);
-  a123=(a077*a123);
-  a075=(a123*a195);
-  a189=(a189-a075);
-  a075=(a114*a189);
-  a075=(a075*a036);
-  a122=(a122+a075);
-  a109=(a109*a249);
-  a109=(a109*a032);
-  a122=(a122-a109);
-  a044=(a044*a097);
-  a044=(a044*a032);
-  a122=(a122+a044);
-  a252=(a252*a066);
-  a067=(a067*a028);
-  a252=(a252+a067);
-  a116=(a116*a252);
-  a116=(a116*a066);
-  a122=(a122+a116);
-  a245=(a245*a066);
-  a015=(a015*a066);
-  a243=(a243*a028);
-  a015=(a015+a243);
-  a245=(a245-a015);
-  a241=(a241*a245);
-  a241=(a241*a066);
-  a122=(a122-a241);
-  a059=(a059*a195);
-  a123=(a123*a036);
-  a059=(a059+a123);
-  a114=(a114*a059);
-  a114=(a114*a195);
-  a122=(a122+a114);
-  a221=(a221-a122);
-  a226=(a226*a221);
-  a222=(a222-a226);
-  a226=(a131*a201);
-  a111=(a111-a226);
-  a111=(a111/a202);
-  a165=(a165*a037);
-  a232=(a232*a156);
-  a165=(a165+a232);
-  a232=casadi_sq(a095);
-  a156=(a105*a232);
-  a037=(a120*a232);
-  a156=(a156+a037);
-  a037=(1./a050);
-  a037=casadi_sq(a037);
-  a226=(a132*a037);
-  a156=(a156+a226);
-  a226=(a115*a037);
-  a156=(a156+a226);
-  a226=casadi_sq(a096);
-  a122=(a065*a226);
-  a156=(a156+a122);
-  a122=(a068*a226);
-  a156=(a156+a122);
-  a122=casadi_sq(a136);
-  a122=(a121*a122);
-  a156=(a156+a122);
-  a122=casadi_sq(a235);
-  a122=(a215*a122);
-  a156=(a156+a122);
-  a122=casadi_sq(a246);
-  a122=(a215*a122);
-  a156=(a156+a122);
-  a024=casadi_sq(a024);
-  a024=(a130*a024);
-  a156=(a156+a024);
-  a207=casadi_sq(a207);
-  a207=(a130*a207);
-  a156=(a156+a207);
-  a207=(a134*a232);
-  a207=(a207*a138);
-  a024=(a207*a092);
-  a156=(a156+a024);
-  a207=(a207*a210);
-  a156=(a156+a207);
-  a232=(a125*a232);
-  a232=(a232*a211);
-  a092=(a232*a092);
-  a156=(a156+a092);
-  a232=(a232*a210);
-  a156=(a156+a232);
-  a232=(a135*a037);
-  a232=(a232*a172);
-  a210=(a232*a142);
-  a156=(a156+a210);
-  a232=(a232*a223);
-  a156=(a156+a232);
-  a037=(a098*a037);
-  a060=casadi_sq(a060);
-  a037=(a037*a060);
-  a142=(a037*a142);
-  a156=(a156+a142);
-  a037=(a037*a223);
-  a156=(a156+a037);
-  a226=(a194*a226);
-  a226=(a226*a217);
-  a139=(a226*a139);
-  a156=(a156+a139);
-  a226=(a226*a089);
-  a156=(a156+a226);
-  a156=(a156*a140);
-  a165=(a165+a156);
-  a156=(a004*a153);
-  a042=(a095*a042);
-  a140=(a042*a105);
-  a156=(a156+a140);
-  a042=(a042*a120);
-  a156=(a156+a042);
-  a128=(a096*a128);
-  a042=(a128*a065);
-  a156=(a156+a042);
-  a128=(a128*a068);
-  a156=(a156+a128);
-  a197=(a197/a050);
-  a128=(a197*a132);
-  a156=(a156+a128);
-  a197=(a197*a115);
-  a156=(a156+a197);
-  a136=(a136*a049);
-  a136=(a136*a121);
-  a156=(a156+a136);
-  a235=(a215*a235);
-  a235=(a235*a175);
-  a156=(a156+a235);
-  a246=(a215*a246);
-  a246=(a246*a079);
-  a156=(a156+a246);
-  a093=(a093*a205);
-  a156=(a156+a093);
-  a209=(a209*a146);
-  a156=(a156-a209);
-  a095=(a095*a137);
-  a095=(a095*a134);
-  a244=(a095*a244);
-  a244=(a244*a185);
-  a156=(a156+a244);
-  a208=(a204*a208);
-  a208=(a208*a185);
-  a156=(a156+a208);
-  a096=(a096*a216);
-  a096=(a096*a194);
-  a016=(a096*a016);
-  a016=(a016*a219);
-  a156=(a156+a016);
-  a050=(a173/a050);
-  a050=(a050*a135);
-  a239=(a050*a239);
-  a239=(a239*a144);
-  a156=(a156+a239);
-  a127=(a231*a127);
-  a127=(a127*a144);
-  a156=(a156+a127);
-  a095=(a095*a248);
-  a095=(a095*a251);
-  a156=(a156+a095);
-  a204=(a204*a100);
-  a204=(a204*a251);
-  a156=(a156-a204);
-  a096=(a096*a206);
-  a096=(a096*a149);
-  a156=(a156+a096);
-  a050=(a050*a103);
-  a050=(a050*a080);
-  a156=(a156+a050);
-  a231=(a231*a171);
-  a231=(a231*a080);
-  a156=(a156-a231);
-  a165=(a165+a156);
-  a165=casadi_fmax(a165,a117);
-  a165=casadi_fmin(a165,a162);
-  a165=(a165+a177);
-  a156=(a004*a199);
-  a072=(a212*a072);
-  a231=(a072*a005);
-  a156=(a156+a231);
-  a072=(a072*a040);
-  a156=(a156+a072);
-  a108=(a112*a108);
-  a072=(a108*a047);
-  a156=(a156+a072);
-  a108=(a108*a051);
-  a156=(a156+a108);
-  a055=(a055/a143);
-  a108=(a055*a041);
-  a156=(a156+a108);
-  a055=(a055*a046);
-  a156=(a156+a055);
-  a029=(a029*a154);
-  a029=(a029*a052);
-  a156=(a156+a029);
-  a152=(a081*a152);
-  a152=(a152*a160);
-  a156=(a156+a152);
-  a238=(a081*a238);
-  a238=(a238*a245);
-  a156=(a156+a238);
-  a186=(a186*a214);
-  a156=(a156+a186);
-  a218=(a218*a169);
-  a156=(a156-a218);
-  a212=(a212*a070);
-  a212=(a212*a064);
-  a101=(a212*a101);
-  a101=(a101*a113);
-  a156=(a156+a101);
-  a054=(a026*a054);
-  a054=(a054*a113);
-  a156=(a156+a054);
-  a112=(a112*a082);
-  a112=(a112*a043);
-  a190=(a112*a190);
-  a190=(a190*a028);
-  a156=(a156+a190);
-  a143=(a077/a143);
-  a143=(a143*a038);
-  a189=(a143*a189);
-  a189=(a189*a036);
-  a156=(a156+a189);
-  a091=(a076*a091);
-  a091=(a091*a036);
-  a156=(a156+a091);
-  a212=(a212*a249);
-  a212=(a212*a032);
-  a156=(a156+a212);
-  a026=(a026*a097);
-  a026=(a026*a032);
-  a156=(a156-a026);
-  a112=(a112*a252);
-  a112=(a112*a066);
-  a156=(a156+a112);
-  a143=(a143*a059);
-  a143=(a143*a195);
-  a156=(a156+a143);
-  a076=(a076*a237);
-  a076=(a076*a195);
-  a156=(a156-a076);
-  a165=(a165-a156);
-  a111=(a111*a165);
-  a222=(a222+a111);
-  a111=(a001*a222);
-  a111=(a003+a111);
-  a200=(a200+a111);
-  a200=(a002*a200);
-  a200=(a000+a200);
-  if (res[0]!=0) res[0][0]=a200;
-  a073=(2.*a073);
-  a073=(a157+a073);
-  a200=(2.*a168);
-  a073=(a073+a200);
-  a090=(a187*a090);
-  a200=casadi_sq(a131);
-  a090=(a090-a200);
-  a090=(a090/a202);
-  a090=(a090*a221);
-  a167=(a167/a202);
-  a167=(a167*a170);
-  a090=(a090-a167);
-  a228=(a187*a228);
-  a167=(a131*a250);
-  a167=(a228-a167);
-  a167=(a167/a202);
-  a167=(a167*a165);
-  a090=(a090-a167);
-  a167=(a001*a090);
-  a167=(a157+a167);
-  a073=(a073+a167);
-  a073=(a002*a073);
-  a073=(a009+a073);
-  if (res[0]!=0) res[0][1]=a073;
-  a084=(2.*a084);
-  a084=(a161+a084);
-  a073=(2.*a004);
-  a084=(a084+a073);
-  a099=(a099/a202);
-  a099=(a099*a170);
-  a131=(a250*a131);
-  a228=(a228-a131);
-  a228=(a228/a202);
-  a228=(a228*a221);
-  a099=(a099-a228);
-  a187=(a187*a201);
-  a250=casadi_sq(a250);
-  a187=(a187-a250);
-  a187=(a187/a202);
-  a187=(a187*a165);
-  a099=(a099+a187);
-  a187=(a001*a099);
-  a187=(a161+a187);
-  a084=(a084+a187);
-  a084=(a002*a084);
-  a084=(a007+a084);
-  if (res[0]!=0) res[0][2]=a084;
-  a045=(2.*a045);
-  a027=(a027+a045);
-  a222=(2.*a222);
-  a027=(a027+a222);
-  a004=(a001*a004);
-  a007=(a007+a004);
-  a004=casadi_sq(a007);
-  a168=(a001*a168);
-  a009=(a009+a168);
-  a168=casadi_sq(a009);
-  a168=(a004-a168);
-  a013=(a168+a013);
-  a013=(a006*a013);
-  a012=(a012*a007);
-  a013=(a013/a012);
-  a013=acos(a013);
-  a012=sin(a013);
-  a222=(a007*a012);
-  a001=(a001*a124);
-  a000=(a000+a001);
-  a001=casadi_sq(a000);
-  a001=(a001+a004);
-  a020=(a001+a020);
-  a020=(a017*a020);
-  a004=(a000*a007);
-  a020=(a020/a004);
-  a020=acos(a020);
-  a124=(a020+a013);
-  a045=sin(a124);
-  a084=(a000*a045);
-  a084=(a222-a084);
-  a165=cos(a013);
-  a202=(a007*a165);
-  a250=cos(a124);
-  a201=(a000*a250);
-  a201=(a202-a201);
-  a084=atan2(a084,a201);
-  a201=(a013-a084);
-  a201=sin(a201);
-  a228=(a124-a084);
-  a221=sin(a228);
-  a131=(a000*a221);
-  a034=(a034+a202);
-  a222=atan2(a222,a034);
-  a034=(a013-a222);
-  a170=sin(a034);
-  a131=(a131*a170);
-  a073=(a201/a131);
-  a200=casadi_sq(a073);
-  a156=(a005*a200);
-  a076=(a040*a200);
-  a156=(a156+a076);
-  a076=sin(a222);
-  a195=tan(a013);
-  a237=(a076*a195);
-  a143=cos(a222);
-  a237=(a237+a143);
-  a195=(a143*a195);
-  a195=(a076-a195);
-  a195=(a009*a195);
-  a237=(a237/a195);
-  a195=casadi_sq(a237);
-  a059=(a041*a195);
-  a156=(a156+a059);
-  a059=(a046*a195);
-  a156=(a156+a059);
-  a059=(a007*a170);
-  a059=(a048/a059);
-  a112=casadi_sq(a059);
-  a066=(a047*a112);
-  a156=(a156+a066);
-  a066=(a051*a112);
-  a156=(a156+a066);
-  a020=sin(a020);
-  a066=(a053*a020);
-  a019=(a019*a221);
-  a252=(a019*a170);
-  a066=(a066/a252);
-  a026=casadi_sq(a066);
-  a026=(a052*a026);
-  a156=(a156+a026);
-  a058=(a009-a058);
-  a026=(a237*a058);
-  a032=(a026*a143);
-  a032=(a032+a076);
-  a097=casadi_sq(a032);
-  a097=(a057*a097);
-  a156=(a156+a097);
-  a026=(a026*a076);
-  a026=(a143-a026);
-  a097=casadi_sq(a026);
-  a097=(a057*a097);
-  a156=(a156+a097);
-  a097=(a066*a063);
-  a212=cos(a084);
-  a249=(a097*a212);
-  a091=(a073*a000);
-  a036=(a091*a250);
-  a249=(a249-a036);
-  a036=casadi_sq(a249);
-  a036=(a062*a036);
-  a156=(a156+a036);
-  a091=(a091*a045);
-  a036=sin(a084);
-  a097=(a097*a036);
-  a091=(a091-a097);
-  a097=casadi_sq(a091);
-  a097=(a062*a097);
-  a156=(a156+a097);
-  a097=(a064*a200);
-  a097=(a097*a071);
-  a189=casadi_sq(a250);
-  a190=(a097*a189);
-  a156=(a156+a190);
-  a190=casadi_sq(a045);
-  a097=(a097*a190);
-  a156=(a156+a097);
-  a200=(a069*a200);
-  a074=(a000-a074);
-  a097=casadi_sq(a074);
-  a200=(a200*a097);
-  a028=(a200*a189);
-  a156=(a156+a028);
-  a200=(a200*a190);
-  a156=(a156+a200);
-  a195=(a038*a195);
-  a195=(a195*a078);
-  a200=casadi_sq(a143);
-  a028=(a195*a200);
-  a156=(a156+a028);
-  a028=casadi_sq(a076);
-  a195=(a195*a028);
-  a156=(a156+a195);
-  a195=(a043*a112);
-  a195=(a195*a083);
-  a054=casadi_sq(a165);
-  a113=(a195*a054);
-  a156=(a156+a113);
-  a113=casadi_sq(a012);
-  a195=(a195*a113);
-  a156=(a156+a195);
-  a112=(a081*a112);
-  a086=(a007-a086);
-  a195=casadi_sq(a086);
-  a112=(a112*a195);
-  a195=(a112*a054);
-  a156=(a156+a195);
-  a112=(a112*a113);
-  a156=(a156+a112);
-  a084=(a222-a084);
-  a084=sin(a084);
-  a131=(a084/a131);
-  a112=casadi_sq(a131);
-  a195=(a005*a112);
-  a101=(a040*a112);
-  a195=(a195+a101);
-  a101=(a009*a170);
-  a218=(1./a101);
-  a218=casadi_sq(a218);
-  a169=(a041*a218);
-  a195=(a195+a169);
-  a169=(a046*a218);
-  a195=(a195+a169);
-  a013=(2.*a013);
-  a013=(a013-a222);
-  a013=cos(a013);
-  a013=(a143+a013);
-  a013=(a017*a013);
-  a202=(a202*a170);
-  a013=(a013/a202);
-  a202=casadi_sq(a013);
-  a169=(a047*a202);
-  a195=(a195+a169);
-  a169=(a051*a202);
-  a195=(a195+a169);
-  a124=(a124-a222);
-  a124=sin(a124);
-  a222=(a017*a124);
-  a222=(a222/a252);
-  a169=casadi_sq(a222);
-  a169=(a052*a169);
-  a195=(a195+a169);
-  a169=(a013*a086);
-  a186=(a169*a165);
-  a186=(a186+a012);
-  a214=casadi_sq(a186);
-  a214=(a081*a214);
-  a195=(a195+a214);
-  a169=(a169*a012);
-  a169=(a165-a169);
-  a214=casadi_sq(a169);
-  a214=(a081*a214);
-  a195=(a195+a214);
-  a214=(a131*a000);
-  a238=(a214*a250);
-  a245=(a222*a063);
-  a152=(a245*a212);
-  a238=(a238+a152);
-  a152=casadi_sq(a238);
-  a152=(a062*a152);
-  a195=(a195+a152);
-  a214=(a214*a045);
-  a245=(a245*a036);
-  a214=(a214+a245);
-  a245=casadi_sq(a214);
-  a245=(a062*a245);
-  a195=(a195+a245);
-  a245=(a064*a112);
-  a245=(a245*a071);
-  a152=(a245*a189);
-  a195=(a195+a152);
-  a245=(a245*a190);
-  a195=(a195+a245);
-  a112=(a069*a112);
-  a112=(a112*a097);
-  a245=(a112*a189);
-  a195=(a195+a245);
-  a112=(a112*a190);
-  a195=(a195+a112);
-  a112=(a038*a218);
-  a112=(a112*a078);
-  a245=(a112*a200);
-  a195=(a195+a245);
-  a112=(a112*a028);
-  a195=(a195+a112);
-  a218=(a057*a218);
-  a112=casadi_sq(a058);
-  a218=(a218*a112);
-  a112=(a218*a200);
-  a195=(a195+a112);
-  a218=(a218*a028);
-  a195=(a195+a218);
-  a202=(a043*a202);
-  a202=(a202*a083);
-  a218=(a202*a054);
-  a195=(a195+a218);
-  a202=(a202*a113);
-  a195=(a195+a202);
-  a202=(a156*a195);
-  a218=(a059*a013);
-  a112=(a218*a047);
-  a245=(a073*a131);
-  a152=(a245*a005);
-  a160=(a245*a040);
-  a152=(a152+a160);
-  a112=(a112-a152);
-  a152=(a218*a051);
-  a112=(a112+a152);
-  a152=(a237/a101);
-  a160=(a152*a041);
-  a112=(a112+a160);
-  a160=(a152*a046);
-  a112=(a112+a160);
-  a160=(a066*a222);
-  a160=(a160*a052);
-  a112=(a112+a160);
-  a249=(a062*a249);
-  a160=(a249*a238);
-  a112=(a112+a160);
-  a091=(a062*a091);
-  a160=(a091*a214);
-  a112=(a112-a160);
-  a160=(a245*a064);
-  a160=(a160*a071);
-  a029=(a160*a189);
-  a112=(a112-a029);
-  a160=(a160*a190);
-  a112=(a112-a160);
-  a245=(a245*a069);
-  a245=(a245*a097);
-  a097=(a245*a189);
-  a112=(a112-a097);
-  a245=(a245*a190);
-  a112=(a112-a245);
-  a218=(a218*a043);
-  a218=(a218*a083);
-  a054=(a218*a054);
-  a112=(a112+a054);
-  a218=(a218*a113);
-  a112=(a112+a218);
-  a218=(a059*a081);
-  a218=(a218*a086);
-  a113=(a218*a186);
-  a113=(a113*a165);
-  a112=(a112+a113);
-  a152=(a152*a038);
-  a152=(a152*a078);
-  a200=(a152*a200);
-  a112=(a112+a200);
-  a152=(a152*a028);
-  a112=(a112+a152);
-  a152=(a057/a101);
-  a152=(a152*a058);
-  a028=(a152*a032);
-  a028=(a028*a143);
-  a112=(a112+a028);
-  a028=(a218*a169);
-  a028=(a028*a012);
-  a112=(a112-a028);
-  a028=(a152*a026);
-  a028=(a028*a076);
-  a112=(a112-a028);
-  a028=casadi_sq(a112);
-  a202=(a202-a028);
-  a028=tan(a228);
-  a200=(a000*a028);
-  a078=(1./a200);
-  a078=casadi_sq(a078);
-  a113=(a005*a078);
-  a054=(a040*a078);
-  a113=(a113+a054);
-  a019=(a053/a019);
-  a054=casadi_sq(a019);
-  a054=(a052*a054);
-  a113=(a113+a054);
-  a054=(a074/a200);
-  a083=(a054*a250);
-  a083=(a083+a045);
-  a245=casadi_sq(a083);
-  a245=(a069*a245);
-  a113=(a113+a245);
-  a054=(a054*a045);
-  a054=(a250-a054);
-  a245=casadi_sq(a054);
-  a245=(a069*a245);
-  a113=(a113+a245);
-  a245=(a000/a200);
-  a097=(a245*a250);
-  a160=(a019*a063);
-  a029=(a160*a212);
-  a097=(a097+a029);
-  a097=(a097+a045);
-  a029=casadi_sq(a097);
-  a029=(a062*a029);
-  a113=(a113+a029);
-  a245=(a245*a045);
-  a160=(a160*a036);
-  a245=(a245+a160);
-  a245=(a250-a245);
-  a160=casadi_sq(a245);
-  a160=(a062*a160);
-  a113=(a113+a160);
-  a078=(a064*a078);
-  a078=(a078*a071);
-  a160=(a078*a189);
-  a113=(a113+a160);
-  a078=(a078*a190);
-  a113=(a113+a078);
-  a078=(a113*a202);
-  a160=(a019*a066);
-  a160=(a160*a052);
-  a029=(a073/a200);
-  a154=(a029*a005);
-  a055=(a029*a040);
-  a154=(a154+a055);
-  a160=(a160-a154);
-  a154=(a249*a097);
-  a160=(a160+a154);
-  a154=(a091*a245);
-  a160=(a160+a154);
-  a029=(a029*a064);
-  a029=(a029*a071);
-  a154=(a029*a189);
-  a160=(a160-a154);
-  a029=(a029*a190);
-  a160=(a160-a029);
-  a029=(a073*a069);
-  a029=(a029*a074);
-  a154=(a029*a083);
-  a154=(a154*a250);
-  a160=(a160-a154);
-  a154=(a029*a054);
-  a154=(a154*a045);
-  a160=(a160+a154);
-  a154=(a160*a195);
-  a055=(a131/a200);
-  a108=(a055*a005);
-  a072=(a055*a040);
-  a108=(a108+a072);
-  a072=(a019*a222);
-  a072=(a072*a052);
-  a108=(a108+a072);
-  a238=(a062*a238);
-  a072=(a238*a097);
-  a108=(a108+a072);
-  a214=(a062*a214);
-  a072=(a214*a245);
-  a108=(a108-a072);
-  a055=(a055*a064);
-  a055=(a055*a071);
-  a189=(a055*a189);
-  a108=(a108+a189);
-  a055=(a055*a190);
-  a108=(a108+a055);
-  a055=(a131*a069);
-  a055=(a055*a074);
-  a190=(a055*a083);
-  a190=(a190*a250);
-  a108=(a108+a190);
-  a190=(a055*a054);
-  a190=(a190*a045);
-  a108=(a108-a190);
-  a190=(a112*a108);
-  a190=(a154-a190);
-  a189=(a160*a190);
-  a078=(a078-a189);
-  a189=(a160*a112);
-  a071=(a156*a108);
-  a071=(a189-a071);
-  a072=(a108*a071);
-  a078=(a078+a072);
-  a202=(a202/a078);
-  a001=(a001+a008);
-  a001=(a017*a001);
-  a001=(a001/a004);
-  a001=acos(a001);
-  a168=(a168+a011);
-  a006=(a006*a168);
-  a022=(a022*a007);
-  a006=(a006/a022);
-  a006=acos(a006);
-  a022=(a001+a006);
-  a168=sin(a006);
-  a011=(a007*a168);
-  a004=sin(a022);
-  a008=(a000*a004);
-  a008=(a011-a008);
-  a072=cos(a006);
-  a231=(a007*a072);
-  a080=cos(a022);
-  a171=(a000*a080);
-  a171=(a231-a171);
-  a008=atan2(a008,a171);
-  a171=(a022-a008);
-  a050=tan(a171);
-  a103=(a000*a050);
-  a096=(1./a103);
-  a096=casadi_sq(a096);
-  a149=(a105*a096);
-  a206=(a120*a096);
-  a149=(a149+a206);
-  a206=sin(a171);
-  a106=(a106*a206);
-  a204=(a053/a106);
-  a251=casadi_sq(a204);
-  a251=(a121*a251);
-  a149=(a149+a251);
-  a126=(a000-a126);
-  a251=(a126/a103);
-  a100=(a251*a080);
-  a100=(a100+a004);
-  a095=casadi_sq(a100);
-  a095=(a125*a095);
-  a149=(a149+a095);
-  a251=(a251*a004);
-  a251=(a080-a251);
-  a095=casadi_sq(a251);
-  a095=(a125*a095);
-  a149=(a149+a095);
-  a095=(a000/a103);
-  a248=(a095*a080);
-  a127=(a204*a133);
-  a144=cos(a008);
-  a239=(a127*a144);
-  a248=(a248+a239);
-  a248=(a248+a004);
-  a239=casadi_sq(a248);
-  a239=(a130*a239);
-  a149=(a149+a239);
-  a095=(a095*a004);
-  a239=sin(a008);
-  a127=(a127*a239);
-  a095=(a095+a127);
-  a095=(a080-a095);
-  a127=casadi_sq(a095);
-  a127=(a130*a127);
-  a149=(a149+a127);
-  a096=(a134*a096);
-  a096=(a096*a138);
-  a127=casadi_sq(a080);
-  a016=(a096*a127);
-  a149=(a149+a016);
-  a016=casadi_sq(a004);
-  a096=(a096*a016);
-  a149=(a149+a096);
-  a164=(a164-a000);
-  a141=(a141*a164);
-  a233=(a233-a009);
-  a145=(a145*a233);
-  a141=(a141+a145);
-  a030=(a030-a007);
-  a148=(a148*a030);
-  a141=(a141+a148);
-  a021=(a021+a141);
-  a035=(a035-a111);
-  a151=(a151*a035);
-  a234=(a234-a167);
-  a155=(a155*a234);
-  a151=(a151+a155);
-  a240=(a240-a187);
-  a159=(a159*a240);
-  a151=(a151+a159);
-  a021=(a021+a151);
-  a149=(a149*a021);
-  a001=sin(a001);
-  a053=(a053*a001);
-  a163=(a163+a231);
-  a011=atan2(a011,a163);
-  a163=(a006-a011);
-  a151=sin(a163);
-  a106=(a106*a151);
-  a053=(a053/a106);
-  a159=(a204*a053);
-  a159=(a159*a121);
-  a155=(a006-a008);
-  a155=sin(a155);
-  a141=(a000*a206);
-  a141=(a141*a151);
-  a148=(a155/a141);
-  a145=(a148/a103);
-  a096=(a145*a105);
-  a219=(a145*a120);
-  a096=(a096+a219);
-  a159=(a159-a096);
-  a096=(a053*a133);
-  a219=(a096*a144);
-  a208=(a148*a000);
-  a185=(a208*a080);
-  a219=(a219-a185);
-  a185=(a130*a219);
-  a244=(a185*a248);
-  a159=(a159+a244);
-  a208=(a208*a004);
-  a096=(a096*a239);
-  a208=(a208-a096);
-  a096=(a130*a208);
-  a244=(a096*a095);
-  a159=(a159+a244);
-  a145=(a145*a134);
-  a145=(a145*a138);
-  a244=(a145*a127);
-  a159=(a159-a244);
-  a145=(a145*a016);
-  a159=(a159-a145);
-  a145=(a148*a125);
-  a145=(a145*a126);
-  a244=(a145*a100);
-  a244=(a244*a080);
-  a159=(a159-a244);
-  a244=(a145*a251);
-  a244=(a244*a004);
-  a159=(a159+a244);
-  a176=(a176*a164);
-  a178=(a178*a233);
-  a176=(a176+a178);
-  a179=(a179*a030);
-  a176=(a176+a179);
-  a236=(a236+a176);
-  a180=(a180*a035);
-  a182=(a182*a234);
-  a180=(a180+a182);
-  a183=(a183*a240);
-  a180=(a180+a183);
-  a236=(a236+a180);
-  a180=(a159*a236);
-  a149=(a149+a180);
-  a008=(a011-a008);
-  a008=sin(a008);
-  a141=(a008/a141);
-  a180=(a141/a103);
-  a183=(a180*a105);
-  a182=(a180*a120);
-  a183=(a183+a182);
-  a022=(a022-a011);
-  a022=sin(a022);
-  a182=(a017*a022);
-  a182=(a182/a106);
-  a176=(a204*a182);
-  a176=(a176*a121);
-  a183=(a183+a176);
-  a176=(a141*a000);
-  a179=(a176*a080);
-  a178=(a182*a133);
-  a244=(a178*a144);
-  a179=(a179+a244);
-  a244=(a130*a179);
-  a209=(a244*a248);
-  a183=(a183+a209);
-  a176=(a176*a004);
-  a178=(a178*a239);
-  a176=(a176+a178);
-  a178=(a130*a176);
-  a209=(a178*a095);
-  a183=(a183-a209);
-  a180=(a180*a134);
-  a180=(a180*a138);
-  a209=(a180*a127);
-  a183=(a183+a209);
-  a180=(a180*a016);
-  a183=(a183+a180);
-  a180=(a141*a125);
-  a180=(a180*a126);
-  a209=(a180*a100);
-  a209=(a209*a080);
-  a183=(a183+a209);
-  a209=(a180*a251);
-  a209=(a209*a004);
-  a183=(a183-a209);
-  a191=(a191*a164);
-  a192=(a192*a233);
-  a191=(a191+a192);
-  a147=(a147*a030);
-  a191=(a191+a147);
-  a229=(a229+a191);
-  a150=(a150*a035);
-  a193=(a193*a234);
-  a150=(a150+a193);
-  a158=(a158*a240);
-  a150=(a150+a158);
-  a229=(a229+a150);
-  a150=(a183*a229);
-  a149=(a149+a150);
-  a150=(a111*a153);
-  a158=(a111/a103);
-  a240=(a148*a167);
-  a158=(a158-a240);
-  a240=(a141*a187);
-  a158=(a158+a240);
-  a240=(a033*a158);
-  a240=(a240*a111);
-  a193=casadi_sq(a158);
-  a234=(a000*a193);
-  a050=(a234/a050);
-  a050=(a240-a050);
-  a035=(a204*a111);
-  a191=(a053*a167);
-  a035=(a035+a191);
-  a191=(a182*a187);
-  a035=(a035+a191);
-  a035=casadi_sq(a035);
-  a198=(a198*a035);
-  a198=(a198/a206);
-  a050=(a050+a198);
-  a198=sin(a011);
-  a191=tan(a006);
-  a147=(a198*a191);
-  a030=cos(a011);
-  a147=(a147+a030);
-  a191=(a030*a191);
-  a191=(a198-a191);
-  a191=(a009*a191);
-  a147=(a147/a191);
-  a191=(a147*a167);
-  a192=(a009*a151);
-  a233=(a187/a192);
-  a191=(a191+a233);
-  a233=casadi_sq(a191);
-  a164=(a009*a233);
-  a155=(a164*a155);
-  a206=(a206*a151);
-  a155=(a155/a206);
-  a050=(a050+a155);
-  a155=(a007*a151);
-  a048=(a048/a155);
-  a155=(a048*a167);
-  a006=(2.*a006);
-  a006=(a006-a011);
-  a006=cos(a006);
-  a006=(a030+a006);
-  a006=(a017*a006);
-  a231=(a231*a151);
-  a006=(a006/a231);
-  a231=(a006*a187);
-  a155=(a155+a231);
-  a231=casadi_sq(a155);
-  a011=(a007*a231);
-  a008=(a011*a008);
-  a008=(a008/a206);
-  a050=(a050-a008);
-  a008=(a050/a000);
-  a206=(a008/a103);
-  a209=(a206*a105);
-  a150=(a150+a209);
-  a206=(a206*a120);
-  a150=(a150+a206);
-  a206=(a234*a151);
-  a001=(a164*a001);
-  a206=(a206+a001);
-  a022=(a011*a022);
-  a206=(a206-a022);
-  a107=(a107*a035);
-  a171=cos(a171);
-  a107=(a107*a171);
-  a107=(a107*a151);
-  a206=(a206+a107);
-  a206=(a017*a206);
-  a206=(a206/a106);
-  a204=(a204*a206);
-  a204=(a204*a121);
-  a150=(a150+a204);
-  a100=(a125*a100);
-  a204=(a008*a126);
-  a106=(a204*a080);
-  a107=(a193*a126);
-  a171=(a107*a004);
-  a106=(a106-a171);
-  a158=(2.*a158);
-  a158=(a158*a111);
-  a158=(a158*a080);
-  a106=(a106+a158);
-  a100=(a100*a106);
-  a150=(a150+a100);
-  a251=(a125*a251);
-  a240=(a240*a004);
-  a204=(a204*a004);
-  a107=(a107*a080);
-  a204=(a204+a107);
-  a204=(a240-a204);
-  a251=(a251*a204);
-  a150=(a150+a251);
-  a248=(a130*a248);
-  a251=(a050*a080);
-  a107=(a206*a133);
-  a100=(a107*a144);
-  a251=(a251+a100);
-  a133=(a133*a035);
-  a035=(a133*a239);
-  a251=(a251-a035);
-  a035=(a234*a004);
-  a251=(a251-a035);
-  a251=(a251+a158);
-  a248=(a248*a251);
-  a150=(a150+a248);
-  a095=(a130*a095);
-  a050=(a050*a004);
-  a107=(a107*a239);
-  a050=(a050+a107);
-  a133=(a133*a144);
-  a050=(a050+a133);
-  a234=(a234*a080);
-  a050=(a050+a234);
-  a240=(a240-a050);
-  a095=(a095*a240);
-  a150=(a150+a095);
-  a103=(a137/a103);
-  a103=(a103*a134);
-  a095=(a008*a137);
-  a050=(a095*a080);
-  a193=(a137*a193);
-  a234=(a193*a004);
-  a050=(a050-a234);
-  a234=(a103*a050);
-  a234=(a234*a080);
-  a150=(a150+a234);
-  a095=(a095*a004);
-  a193=(a193*a080);
-  a095=(a095+a193);
-  a103=(a103*a095);
-  a103=(a103*a004);
-  a150=(a150+a103);
-  a149=(a149+a150);
-  a149=casadi_fmax(a149,a117);
-  a149=casadi_fmin(a149,a162);
-  a149=(a149+a196);
-  a196=(a111*a199);
-  a150=(a111/a200);
-  a103=(a073*a167);
-  a150=(a150-a103);
-  a103=(a131*a187);
-  a150=(a150+a103);
-  a103=(a033*a150);
-  a103=(a103*a111);
-  a193=casadi_sq(a150);
-  a234=(a000*a193);
-  a028=(a234/a028);
-  a028=(a103-a028);
-  a133=(a019*a111);
-  a144=(a066*a167);
-  a133=(a133+a144);
-  a144=(a222*a187);
-  a133=(a133+a144);
-  a133=casadi_sq(a133);
-  a129=(a129*a133);
-  a129=(a129/a221);
-  a028=(a028+a129);
-  a129=(a237*a167);
-  a144=(a187/a101);
-  a129=(a129+a144);
-  a144=casadi_sq(a129);
-  a107=(a009*a144);
-  a201=(a107*a201);
-  a221=(a221*a170);
-  a201=(a201/a221);
-  a028=(a028+a201);
-  a201=(a059*a167);
-  a239=(a013*a187);
-  a201=(a201+a239);
-  a239=casadi_sq(a201);
-  a248=(a007*a239);
-  a084=(a248*a084);
-  a084=(a084/a221);
-  a028=(a028-a084);
-  a000=(a028/a000);
-  a084=(a000/a200);
-  a221=(a084*a005);
-  a196=(a196+a221);
-  a084=(a084*a040);
-  a196=(a196+a084);
-  a084=(a234*a170);
-  a020=(a107*a020);
-  a084=(a084+a020);
-  a124=(a248*a124);
-  a084=(a084-a124);
-  a023=(a023*a133);
-  a228=cos(a228);
-  a023=(a023*a228);
-  a023=(a023*a170);
-  a084=(a084+a023);
-  a017=(a017*a084);
-  a017=(a017/a252);
-  a019=(a019*a017);
-  a019=(a019*a052);
-  a196=(a196+a019);
-  a083=(a069*a083);
-  a019=(a000*a074);
-  a252=(a019*a250);
-  a074=(a193*a074);
-  a084=(a074*a045);
-  a252=(a252-a084);
-  a150=(2.*a150);
-  a150=(a150*a111);
-  a150=(a150*a250);
-  a252=(a252+a150);
-  a083=(a083*a252);
-  a196=(a196+a083);
-  a069=(a069*a054);
-  a103=(a103*a045);
-  a019=(a019*a045);
-  a074=(a074*a250);
-  a019=(a019+a074);
-  a019=(a103-a019);
-  a069=(a069*a019);
-  a196=(a196+a069);
-  a097=(a062*a097);
-  a069=(a028*a250);
-  a074=(a017*a063);
-  a054=(a074*a212);
-  a069=(a069+a054);
-  a063=(a063*a133);
-  a133=(a063*a036);
-  a069=(a069-a133);
-  a133=(a234*a045);
-  a069=(a069-a133);
-  a069=(a069+a150);
-  a097=(a097*a069);
-  a196=(a196+a097);
-  a062=(a062*a245);
-  a028=(a028*a045);
-  a074=(a074*a036);
-  a028=(a028+a074);
-  a063=(a063*a212);
-  a028=(a028+a063);
-  a234=(a234*a250);
-  a028=(a028+a234);
-  a103=(a103-a028);
-  a062=(a062*a103);
-  a196=(a196+a062);
-  a200=(a070/a200);
-  a200=(a200*a064);
-  a062=(a000*a070);
-  a028=(a062*a250);
-  a193=(a070*a193);
-  a234=(a193*a045);
-  a028=(a028-a234);
-  a234=(a200*a028);
-  a234=(a234*a250);
-  a196=(a196+a234);
-  a062=(a062*a045);
-  a193=(a193*a250);
-  a062=(a062+a193);
-  a200=(a200*a062);
-  a200=(a200*a045);
-  a196=(a196+a200);
-  a149=(a149-a196);
-  a202=(a202*a149);
-  a196=(a108*a112);
-  a154=(a154-a196);
-  a154=(a154/a078);
-  a159=(a159*a021);
-  a196=casadi_sq(a148);
-  a200=(a105*a196);
-  a193=(a120*a196);
-  a200=(a200+a193);
-  a193=casadi_sq(a147);
-  a234=(a132*a193);
-  a200=(a200+a234);
-  a234=(a115*a193);
-  a200=(a200+a234);
-  a234=casadi_sq(a048);
-  a063=(a065*a234);
-  a200=(a200+a063);
-  a063=(a068*a234);
-  a200=(a200+a063);
-  a063=casadi_sq(a053);
-  a063=(a121*a063);
-  a200=(a200+a063);
-  a018=(a009-a018);
-  a063=(a147*a018);
-  a212=(a063*a030);
-  a212=(a212+a198);
-  a074=casadi_sq(a212);
-  a074=(a098*a074);
-  a200=(a200+a074);
-  a063=(a063*a198);
-  a063=(a030-a063);
-  a074=casadi_sq(a063);
-  a074=(a098*a074);
-  a200=(a200+a074);
-  a219=casadi_sq(a219);
-  a219=(a130*a219);
-  a200=(a200+a219);
-  a208=casadi_sq(a208);
-  a208=(a130*a208);
-  a200=(a200+a208);
-  a208=(a134*a196);
-  a208=(a208*a138);
-  a219=(a208*a127);
-  a200=(a200+a219);
-  a208=(a208*a016);
-  a200=(a200+a208);
-  a196=(a125*a196);
-  a126=casadi_sq(a126);
-  a196=(a196*a126);
-  a208=(a196*a127);
-  a200=(a200+a208);
-  a196=(a196*a016);
-  a200=(a200+a196);
-  a193=(a135*a193);
-  a193=(a193*a172);
-  a196=casadi_sq(a030);
-  a208=(a193*a196);
-  a200=(a200+a208);
-  a208=casadi_sq(a198);
-  a193=(a193*a208);
-  a200=(a200+a193);
-  a193=(a194*a234);
-  a193=(a193*a217);
-  a219=casadi_sq(a072);
-  a074=(a193*a219);
-  a200=(a200+a074);
-  a074=casadi_sq(a168);
-  a193=(a193*a074);
-  a200=(a200+a193);
-  a234=(a215*a234);
-  a220=(a007-a220);
-  a193=casadi_sq(a220);
-  a234=(a234*a193);
-  a193=(a234*a219);
-  a200=(a200+a193);
-  a234=(a234*a074);
-  a200=(a200+a234);
-  a200=(a200*a236);
-  a159=(a159+a200);
-  a200=(a048*a006);
-  a234=(a200*a065);
-  a193=(a148*a141);
-  a036=(a193*a105);
-  a245=(a193*a120);
-  a036=(a036+a245);
-  a234=(a234-a036);
-  a036=(a200*a068);
-  a234=(a234+a036);
-  a036=(a147/a192);
-  a245=(a036*a132);
-  a234=(a234+a245);
-  a245=(a036*a115);
-  a234=(a234+a245);
-  a245=(a053*a182);
-  a245=(a245*a121);
-  a234=(a234+a245);
-  a245=(a185*a179);
-  a234=(a234+a245);
-  a245=(a096*a176);
-  a234=(a234-a245);
-  a245=(a193*a134);
-  a245=(a245*a138);
-  a097=(a245*a127);
-  a234=(a234-a097);
-  a245=(a245*a016);
-  a234=(a234-a245);
-  a193=(a193*a125);
-  a193=(a193*a126);
-  a245=(a193*a127);
-  a234=(a234-a245);
-  a193=(a193*a016);
-  a234=(a234-a193);
-  a200=(a200*a194);
-  a200=(a200*a217);
-  a193=(a200*a219);
-  a234=(a234+a193);
-  a200=(a200*a074);
-  a234=(a234+a200);
-  a200=(a048*a215);
-  a200=(a200*a220);
-  a193=(a006*a220);
-  a245=(a193*a072);
-  a245=(a245+a168);
-  a097=(a200*a245);
-  a097=(a097*a072);
-  a234=(a234+a097);
-  a036=(a036*a135);
-  a036=(a036*a172);
-  a097=(a036*a196);
-  a234=(a234+a097);
-  a036=(a036*a208);
-  a234=(a234+a036);
-  a036=(a098/a192);
-  a036=(a036*a018);
-  a097=(a036*a212);
-  a097=(a097*a030);
-  a234=(a234+a097);
-  a193=(a193*a168);
-  a193=(a072-a193);
-  a097=(a200*a193);
-  a097=(a097*a168);
-  a234=(a234-a097);
-  a097=(a036*a063);
-  a097=(a097*a198);
-  a234=(a234-a097);
-  a097=(a234*a229);
-  a159=(a159+a097);
-  a097=(a167*a153);
-  a150=(a148*a008);
-  a133=(a150*a105);
-  a097=(a097-a133);
-  a150=(a150*a120);
-  a097=(a097-a150);
-  a150=(a033*a155);
-  a150=(a150*a187);
-  a133=(a164/a151);
-  a133=(a150+a133);
-  a163=tan(a163);
-  a054=(a011/a163);
-  a133=(a133-a054);
-  a133=(a133/a007);
-  a054=(a048*a133);
-  a083=(a054*a065);
-  a097=(a097+a083);
-  a054=(a054*a068);
-  a097=(a097+a054);
-  a054=(a033*a191);
-  a054=(a054*a167);
-  a164=(a164/a163);
-  a164=(a054+a164);
-  a011=(a011/a151);
-  a164=(a164-a011);
-  a164=(a164/a009);
-  a011=(a147*a164);
-  a151=(a011*a132);
-  a097=(a097+a151);
-  a011=(a011*a115);
-  a097=(a097+a011);
-  a053=(a053*a206);
-  a053=(a053*a121);
-  a097=(a097+a053);
-  a212=(a098*a212);
-  a053=(a164*a018);
-  a011=(a053*a030);
-  a151=(a233*a018);
-  a163=(a151*a198);
-  a011=(a011-a163);
-  a191=(2.*a191);
-  a191=(a191*a167);
-  a191=(a191*a030);
-  a011=(a011+a191);
-  a212=(a212*a011);
-  a097=(a097+a212);
-  a063=(a098*a063);
-  a054=(a054*a198);
-  a053=(a053*a198);
-  a151=(a151*a030);
-  a053=(a053+a151);
-  a054=(a054-a053);
-  a063=(a063*a054);
-  a097=(a097+a063);
-  a185=(a185*a251);
-  a097=(a097+a185);
-  a096=(a096*a240);
-  a097=(a097+a096);
-  a148=(a148*a137);
-  a148=(a148*a134);
-  a096=(a148*a050);
-  a096=(a096*a080);
-  a097=(a097-a096);
-  a096=(a145*a106);
-  a096=(a096*a080);
-  a097=(a097-a096);
-  a048=(a048*a216);
-  a048=(a048*a194);
-  a096=(a133*a216);
-  a185=(a096*a072);
-  a063=(a216*a231);
-  a053=(a063*a168);
-  a185=(a185-a053);
-  a053=(a048*a185);
-  a053=(a053*a072);
-  a097=(a097+a053);
-  a053=(a133*a220);
-  a151=(a053*a072);
-  a231=(a231*a220);
-  a220=(a231*a168);
-  a151=(a151-a220);
-  a155=(2.*a155);
-  a155=(a155*a187);
-  a155=(a155*a072);
-  a151=(a151+a155);
-  a155=(a200*a151);
-  a155=(a155*a072);
-  a097=(a097+a155);
-  a147=(a147*a173);
-  a147=(a147*a135);
-  a155=(a164*a173);
-  a220=(a155*a030);
-  a233=(a173*a233);
-  a212=(a233*a198);
-  a220=(a220-a212);
-  a212=(a147*a220);
-  a212=(a212*a030);
-  a097=(a097+a212);
-  a148=(a148*a095);
-  a148=(a148*a004);
-  a097=(a097-a148);
-  a145=(a145*a204);
-  a145=(a145*a004);
-  a097=(a097+a145);
-  a096=(a096*a168);
-  a063=(a063*a072);
-  a096=(a096+a063);
-  a048=(a048*a096);
-  a048=(a048*a168);
-  a097=(a097+a048);
-  a150=(a150*a168);
-  a053=(a053*a168);
-  a231=(a231*a072);
-  a053=(a053+a231);
-  a150=(a150-a053);
-  a200=(a200*a150);
-  a200=(a200*a168);
-  a097=(a097-a200);
-  a155=(a155*a198);
-  a233=(a233*a030);
-  a155=(a155+a233);
-  a147=(a147*a155);
-  a147=(a147*a198);
-  a097=(a097+a147);
-  a159=(a159+a097);
-  a159=casadi_fmax(a159,a117);
-  a159=casadi_fmin(a159,a162);
-  a159=(a159+a225);
-  a225=(a167*a199);
-  a097=(a073*a000);
-  a147=(a097*a005);
-  a225=(a225-a147);
-  a097=(a097*a040);
-  a225=(a225-a097);
-  a097=(a033*a201);
-  a097=(a097*a187);
-  a147=(a107/a170);
-  a147=(a097+a147);
-  a034=tan(a034);
-  a233=(a248/a034);
-  a147=(a147-a233);
-  a147=(a147/a007);
-  a007=(a059*a147);
-  a233=(a007*a047);
-  a225=(a225+a233);
-  a007=(a007*a051);
-  a225=(a225+a007);
-  a033=(a033*a129);
-  a033=(a033*a167);
-  a107=(a107/a034);
-  a107=(a033+a107);
-  a248=(a248/a170);
-  a107=(a107-a248);
-  a107=(a107/a009);
-  a009=(a237*a107);
-  a248=(a009*a041);
-  a225=(a225+a248);
-  a009=(a009*a046);
-  a225=(a225+a009);
-  a066=(a066*a017);
-  a066=(a066*a052);
-  a225=(a225+a066);
-  a032=(a057*a032);
-  a066=(a107*a058);
-  a009=(a066*a143);
-  a058=(a144*a058);
-  a248=(a058*a076);
-  a009=(a009-a248);
-  a129=(2.*a129);
-  a129=(a129*a167);
-  a129=(a129*a143);
-  a009=(a009+a129);
-  a032=(a032*a009);
-  a225=(a225+a032);
-  a057=(a057*a026);
-  a033=(a033*a076);
-  a066=(a066*a076);
-  a058=(a058*a143);
-  a066=(a066+a058);
-  a033=(a033-a066);
-  a057=(a057*a033);
-  a225=(a225+a057);
-  a249=(a249*a069);
-  a225=(a225+a249);
-  a091=(a091*a103);
-  a225=(a225+a091);
-  a073=(a073*a070);
-  a073=(a073*a064);
-  a091=(a073*a028);
-  a091=(a091*a250);
-  a225=(a225-a091);
-  a091=(a029*a252);
-  a091=(a091*a250);
-  a225=(a225-a091);
-  a059=(a059*a082);
-  a059=(a059*a043);
-  a091=(a147*a082);
-  a249=(a091*a165);
-  a057=(a082*a239);
-  a066=(a057*a012);
-  a249=(a249-a066);
-  a066=(a059*a249);
-  a066=(a066*a165);
-  a225=(a225+a066);
-  a066=(a147*a086);
-  a058=(a066*a165);
-  a239=(a239*a086);
-  a086=(a239*a012);
-  a058=(a058-a086);
-  a201=(2.*a201);
-  a201=(a201*a187);
-  a201=(a201*a165);
-  a058=(a058+a201);
-  a201=(a218*a058);
-  a201=(a201*a165);
-  a225=(a225+a201);
-  a237=(a237*a077);
-  a237=(a237*a038);
-  a201=(a107*a077);
-  a086=(a201*a143);
-  a144=(a077*a144);
-  a026=(a144*a076);
-  a086=(a086-a026);
-  a026=(a237*a086);
-  a026=(a026*a143);
-  a225=(a225+a026);
-  a073=(a073*a062);
-  a073=(a073*a045);
-  a225=(a225-a073);
-  a029=(a029*a019);
-  a029=(a029*a045);
-  a225=(a225+a029);
-  a091=(a091*a012);
-  a057=(a057*a165);
-  a091=(a091+a057);
-  a059=(a059*a091);
-  a059=(a059*a012);
-  a225=(a225+a059);
-  a097=(a097*a012);
-  a066=(a066*a012);
-  a239=(a239*a165);
-  a066=(a066+a239);
-  a097=(a097-a066);
-  a218=(a218*a097);
-  a218=(a218*a012);
-  a225=(a225-a218);
-  a201=(a201*a076);
-  a144=(a144*a143);
-  a201=(a201+a144);
-  a237=(a237*a201);
-  a237=(a237*a076);
-  a225=(a225+a237);
-  a159=(a159-a225);
-  a154=(a154*a159);
-  a202=(a202-a154);
-  a154=(a108*a156);
-  a189=(a189-a154);
-  a189=(a189/a078);
-  a183=(a183*a021);
-  a234=(a234*a236);
-  a183=(a183+a234);
-  a234=casadi_sq(a141);
-  a236=(a105*a234);
-  a021=(a120*a234);
-  a236=(a236+a021);
-  a021=(1./a192);
-  a021=casadi_sq(a021);
-  a154=(a132*a021);
-  a236=(a236+a154);
-  a154=(a115*a021);
-  a236=(a236+a154);
-  a154=casadi_sq(a006);
-  a225=(a065*a154);
-  a236=(a236+a225);
-  a225=(a068*a154);
-  a236=(a236+a225);
-  a225=casadi_sq(a182);
-  a225=(a121*a225);
-  a236=(a236+a225);
-  a225=casadi_sq(a245);
-  a225=(a215*a225);
-  a236=(a236+a225);
-  a225=casadi_sq(a193);
-  a225=(a215*a225);
-  a236=(a236+a225);
-  a179=casadi_sq(a179);
-  a179=(a130*a179);
-  a236=(a236+a179);
-  a176=casadi_sq(a176);
-  a130=(a130*a176);
-  a236=(a236+a130);
-  a130=(a134*a234);
-  a130=(a130*a138);
-  a138=(a130*a127);
-  a236=(a236+a138);
-  a130=(a130*a016);
-  a236=(a236+a130);
-  a125=(a125*a234);
-  a125=(a125*a126);
-  a127=(a125*a127);
-  a236=(a236+a127);
-  a125=(a125*a016);
-  a236=(a236+a125);
-  a125=(a135*a021);
-  a125=(a125*a172);
-  a172=(a125*a196);
-  a236=(a236+a172);
-  a125=(a125*a208);
-  a236=(a236+a125);
-  a098=(a098*a021);
-  a018=casadi_sq(a018);
-  a098=(a098*a018);
-  a196=(a098*a196);
-  a236=(a236+a196);
-  a098=(a098*a208);
-  a236=(a236+a098);
-  a154=(a194*a154);
-  a154=(a154*a217);
-  a219=(a154*a219);
-  a236=(a236+a219);
-  a154=(a154*a074);
-  a236=(a236+a154);
-  a236=(a236*a229);
-  a183=(a183+a236);
-  a153=(a187*a153);
-  a008=(a141*a008);
-  a105=(a008*a105);
-  a153=(a153+a105);
-  a008=(a008*a120);
-  a153=(a153+a008);
-  a133=(a006*a133);
-  a065=(a133*a065);
-  a153=(a153+a065);
-  a133=(a133*a068);
-  a153=(a153+a133);
-  a164=(a164/a192);
-  a132=(a164*a132);
-  a153=(a153+a132);
-  a164=(a164*a115);
-  a153=(a153+a164);
-  a182=(a182*a206);
-  a182=(a182*a121);
-  a153=(a153+a182);
-  a245=(a215*a245);
-  a245=(a245*a151);
-  a153=(a153+a245);
-  a215=(a215*a193);
-  a215=(a215*a150);
-  a153=(a153+a215);
-  a244=(a244*a251);
-  a153=(a153+a244);
-  a178=(a178*a240);
-  a153=(a153-a178);
-  a141=(a141*a137);
-  a141=(a141*a134);
-  a050=(a141*a050);
-  a050=(a050*a080);
-  a153=(a153+a050);
-  a106=(a180*a106);
-  a106=(a106*a080);
-  a153=(a153+a106);
-  a006=(a006*a216);
-  a006=(a006*a194);
-  a185=(a006*a185);
-  a185=(a185*a072);
-  a153=(a153+a185);
-  a173=(a173/a192);
-  a173=(a173*a135);
-  a220=(a173*a220);
-  a220=(a220*a030);
-  a153=(a153+a220);
-  a011=(a036*a011);
-  a011=(a011*a030);
-  a153=(a153+a011);
-  a141=(a141*a095);
-  a141=(a141*a004);
-  a153=(a153+a141);
-  a180=(a180*a204);
-  a180=(a180*a004);
-  a153=(a153-a180);
-  a006=(a006*a096);
-  a006=(a006*a168);
-  a153=(a153+a006);
-  a173=(a173*a155);
-  a173=(a173*a198);
-  a153=(a153+a173);
-  a036=(a036*a054);
-  a036=(a036*a198);
-  a153=(a153-a036);
-  a183=(a183+a153);
-  a183=casadi_fmax(a183,a117);
-  a183=casadi_fmin(a183,a162);
-  a183=(a183+a177);
-  a187=(a187*a199);
-  a000=(a131*a000);
-  a005=(a000*a005);
-  a187=(a187+a005);
-  a000=(a000*a040);
-  a187=(a187+a000);
-  a147=(a013*a147);
-  a047=(a147*a047);
-  a187=(a187+a047);
-  a147=(a147*a051);
-  a187=(a187+a147);
-  a107=(a107/a101);
-  a041=(a107*a041);
-  a187=(a187+a041);
-  a107=(a107*a046);
-  a187=(a187+a107);
-  a222=(a222*a017);
-  a222=(a222*a052);
-  a187=(a187+a222);
-  a186=(a081*a186);
-  a186=(a186*a058);
-  a187=(a187+a186);
-  a081=(a081*a169);
-  a081=(a081*a097);
-  a187=(a187+a081);
-  a238=(a238*a069);
-  a187=(a187+a238);
-  a214=(a214*a103);
-  a187=(a187-a214);
-  a131=(a131*a070);
-  a131=(a131*a064);
-  a028=(a131*a028);
-  a028=(a028*a250);
-  a187=(a187+a028);
-  a252=(a055*a252);
-  a252=(a252*a250);
-  a187=(a187+a252);
-  a013=(a013*a082);
-  a013=(a013*a043);
-  a249=(a013*a249);
-  a249=(a249*a165);
-  a187=(a187+a249);
-  a077=(a077/a101);
-  a077=(a077*a038);
-  a086=(a077*a086);
-  a086=(a086*a143);
-  a187=(a187+a086);
-  a009=(a152*a009);
-  a009=(a009*a143);
-  a187=(a187+a009);
-  a131=(a131*a062);
-  a131=(a131*a045);
-  a187=(a187+a131);
-  a055=(a055*a019);
-  a055=(a055*a045);
-  a187=(a187-a055);
-  a013=(a013*a091);
-  a013=(a013*a012);
-  a187=(a187+a013);
-  a077=(a077*a201);
-  a077=(a077*a076);
-  a187=(a187+a077);
-  a152=(a152*a033);
-  a152=(a152*a076);
-  a187=(a187-a152);
-  a183=(a183-a187);
-  a189=(a189*a183);
-  a202=(a202+a189);
-  a027=(a027+a202);
-  a027=(a002*a027);
-  a003=(a003+a027);
-  if (res[0]!=0) res[0][3]=a003;
-  a174=(2.*a174);
-  a088=(a088+a174);
-  a090=(2.*a090);
-  a088=(a088+a090);
-  a195=(a113*a195);
-  a090=casadi_sq(a108);
-  a195=(a195-a090);
-  a195=(a195/a078);
-  a195=(a195*a159);
-  a190=(a190/a078);
-  a190=(a190*a149);
-  a195=(a195-a190);
-  a112=(a113*a112);
-  a190=(a108*a160);
-  a190=(a112-a190);
-  a190=(a190/a078);
-  a190=(a190*a183);
-  a195=(a195-a190);
-  a088=(a088+a195);
-  a088=(a002*a088);
-  a157=(a157+a088);
-  if (res[0]!=0) res[0][4]=a157;
-  a227=(2.*a227);
-  a104=(a104+a227);
-  a099=(2.*a099);
-  a104=(a104+a099);
-  a071=(a071/a078);
-  a071=(a071*a149);
-  a108=(a160*a108);
-  a112=(a112-a108);
-  a112=(a112/a078);
-  a112=(a112*a159);
-  a071=(a071-a112);
-  a113=(a113*a156);
-  a160=casadi_sq(a160);
-  a113=(a113-a160);
-  a113=(a113/a078);
-  a113=(a113*a183);
-  a071=(a071+a113);
-  a104=(a104+a071);
-  a002=(a002*a104);
-  a161=(a161+a002);
-  if (res[0]!=0) res[0][5]=a161;
-  if (res[1]!=0) res[1][0]=a119;
-  if (res[1]!=0) res[1][1]=a166;
-  if (res[1]!=0) res[1][2]=a184;
+  a102=(a102+a112);
+  a136=(2.*a136);
+  a102=(a102+a136);
+  a102=(a102+a127);
+  a102=(a003*a102);
+  a005=(a005+a102);
+  if (res[0]!=0) res[0][2]=a005;
+  a113=(2.*a113);
+  a103=(a103+a113);
+  a135=(2.*a135);
+  a103=(a103+a135);
+  a103=(a103+a133);
+  a103=(a003*a103);
+  a006=(a006+a103);
+  if (res[0]!=0) res[0][3]=a006;
+  a114=(2.*a114);
+  a104=(a104+a114);
+  a015=(2.*a015);
+  a104=(a104+a015);
+  a104=(a104+a009);
+  a104=(a003*a104);
+  a007=(a007+a104);
+  if (res[0]!=0) res[0][4]=a007;
+  a115=(2.*a115);
+  a105=(a105+a115);
+  a109=(2.*a109);
+  a105=(a105+a109);
+  a105=(a105+a010);
+  a105=(a003*a105);
+  a008=(a008+a105);
+  if (res[0]!=0) res[0][5]=a008;
+  if (res[1]!=0) res[1][0]=a106;
+  if (res[1]!=0) res[1][1]=a107;
+  if (res[1]!=0) res[1][2]=a108;
   return 0;
 }
 
@@ -37984,23 +33592,23 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_rk4_sparsity_out(casadi_in
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 10;
-  if (sz_res) *sz_res = 2;
+  if (sz_arg) *sz_arg = 18;
+  if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 0;
+  if (sz_w) *sz_w = 272;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 18*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  if (sz_w) *sz_w = 272*sizeof(casadi_real);
   return 0;
 }
 
 /* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38027,13 +33635,13 @@ static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_map:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+6;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -38041,14 +33649,14 @@ static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f57(arg, res, iw, w, mem);
+  return casadi_f58(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map_checkout(void) {
@@ -38119,7 +33727,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_closure:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38146,13 +33754,13 @@ static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure_map:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+5;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -38160,14 +33768,14 @@ static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_closure(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f59(arg, res, iw, w, mem);
+  return casadi_f60(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map_checkout(void) {
@@ -38238,7 +33846,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_fk:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38264,13 +33872,13 @@ static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk_map:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+9;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -38278,14 +33886,14 @@ static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_fk(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f62(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f63(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f61(arg, res, iw, w, mem);
+  return casadi_f62(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map_checkout(void) {
@@ -38356,7 +33964,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38382,13 +33990,13 @@ static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_map:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -38396,14 +34004,14 @@ static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f64(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f65(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f63(arg, res, iw, w, mem);
+  return casadi_f64(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map_checkout(void) {
@@ -38474,7 +34082,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik_mode:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38501,13 +34109,13 @@ static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode_map:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -38515,14 +34123,14 @@ static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik_mode(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f66(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f67(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f65(arg, res, iw, w, mem);
+  return casadi_f66(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_checkout(void) {
@@ -38593,7 +34201,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_joint_limit_cost:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38620,13 +34228,13 @@ static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost_map:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+4;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -38634,14 +34242,14 @@ static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_joint_limit_cost(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f68(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f67(arg, res, iw, w, mem);
+  return casadi_f68(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_checkout(void) {
@@ -38712,7 +34320,7 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_red_grid:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38739,13 +34347,13 @@ static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid_map:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+11;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -38753,14 +34361,14 @@ static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_red_grid(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f69(arg, res, iw, w, mem);
+  return casadi_f70(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map_checkout(void) {
@@ -38831,7 +34439,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_f:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38859,13 +34467,13 @@ static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f_map:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -38876,14 +34484,14 @@ static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f72(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f73(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f71(arg, res, iw, w, mem);
+  return casadi_f72(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map_checkout(void) {
@@ -38956,7 +34564,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_g:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38984,13 +34592,13 @@ static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g_map:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39001,14 +34609,14 @@ static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f74(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f75(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f73(arg, res, iw, w, mem);
+  return casadi_f74(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map_checkout(void) {
@@ -39081,7 +34689,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_gf:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39112,13 +34720,13 @@ static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf_map:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+19, *w3=w+1043;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39130,7 +34738,7 @@ static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f76(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f77(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   /* #4: output[1][0] = @3 */
@@ -39139,7 +34747,7 @@ static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f75(arg, res, iw, w, mem);
+  return casadi_f76(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map_checkout(void) {
@@ -39214,7 +34822,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_jg:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39245,13 +34853,13 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg_map:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+13, *w3=w+3085;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39263,7 +34871,7 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f79(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -39272,7 +34880,7 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f77(arg, res, iw, w, mem);
+  return casadi_f78(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map_checkout(void) {
@@ -39347,7 +34955,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_h:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39379,13 +34987,13 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h_map:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+20;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -39402,14 +35010,14 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f79(arg, res, iw, w, mem);
+  return casadi_f80(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map_checkout(void) {
@@ -39486,7 +35094,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_eval:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39525,13 +35133,13 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval_map:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+6, *w2=w+29, *w3=w+3101, *w4=w+5149, *w5=w+6173, *w6=w+7197, *w7=w+8221;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39547,7 +35155,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[3]=w5;
   res1[4]=w6;
   res1[5]=w7;
-  if (casadi_f82(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -39564,7 +35172,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f81(arg, res, iw, w, mem);
+  return casadi_f82(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map_checkout(void) {
@@ -39647,7 +35255,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_newton:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39683,13 +35291,13 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton_map:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w4=w+47, *w5=w+1071;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -39707,7 +35315,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[3]=wr3;
   res1[0]=w4;
   res1[1]=w5;
-  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f85(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   /* #6: output[1][0] = @5 */
@@ -39716,7 +35324,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f83(arg, res, iw, w, mem);
+  return casadi_f84(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map_checkout(void) {
@@ -39795,7 +35403,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_red_rates:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39839,13 +35447,13 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates_map:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+5, *w5=w+66, *w6=w+3138, *w7=w+6210, *w8=w+9282, *w9=w+10306;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
@@ -39869,7 +35477,7 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[2]=w7;
   res1[3]=w8;
   res1[4]=w9;
-  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
   /* #6: output[0][0] = @5 */
   casadi_copy(w5, 3072, res[0]);
   /* #7: output[1][0] = @6 */
@@ -39884,7 +35492,7 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f85(arg, res, iw, w, mem);
+  return casadi_f86(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map_checkout(void) {
@@ -39971,7 +35579,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_loop_residual:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40000,13 +35608,13 @@ static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual_map:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -40017,14 +35625,14 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f88(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f89(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f87(arg, res, iw, w, mem);
+  return casadi_f88(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_checkout(void) {
@@ -40097,7 +35705,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_rates:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40124,13 +35732,13 @@ static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates_map:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+16;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -40138,14 +35746,14 @@ static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive_rates(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f91(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f89(arg, res, iw, w, mem);
+  return casadi_f90(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_checkout(void) {
@@ -40216,7 +35824,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_acc_bias:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40245,13 +35853,13 @@ static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias_map:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+26;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -40262,14 +35870,14 @@ static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f92(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f91(arg, res, iw, w, mem);
+  return casadi_f92(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_checkout(void) {
@@ -40342,7 +35950,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_jacobian:(q[3x1024])->(J[3x3072]) */
-static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40369,13 +35977,13 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_map:(q[3x1024])->(J[3x3072]) */
-static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+20;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -40383,14 +35991,14 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f94(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f93(arg, res, iw, w, mem);
+  return casadi_f94(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map_checkout(void) {
@@ -40461,7 +36069,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_jacobian_det:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40488,13 +36096,13 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det_map:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+21;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -40502,14 +36110,14 @@ static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian_det(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f97(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f95(arg, res, iw, w, mem);
+  return casadi_f96(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_checkout(void) {
@@ -40580,7 +36188,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_mass_matrix:(q[3x1024])->(M[3x3072]) */
-static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40607,13 +36215,13 @@ static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix_map:(q[3x1024])->(M[3x3072]) */
-static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+45;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -40621,14 +36229,14 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_mass_matrix(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f99(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f97(arg, res, iw, w, mem);
+  return casadi_f98(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_checkout(void) {
@@ -40699,7 +36307,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* map1024_vgt_bias:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40727,13 +36335,13 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias_map:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+60;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -40744,14 +36352,14 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f100(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f99(arg, res, iw, w, mem);
+  return casadi_f100(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map_checkout(void) {
@@ -40824,7 +36432,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_mc:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40854,13 +36462,13 @@ static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc_map:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+76, *w3=w+9292;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -40872,7 +36480,7 @@ static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f102(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f103(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   /* #4: output[1][0] = @3 */
@@ -40881,7 +36489,7 @@ static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f101(arg, res, iw, w, mem);
+  return casadi_f102(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map_checkout(void) {
@@ -40956,7 +36564,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40987,13 +36595,13 @@ static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+89;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -41007,14 +36615,14 @@ static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f104(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f105(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f103(arg, res, iw, w, mem);
+  return casadi_f104(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_checkout(void) {
@@ -41089,7 +36697,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41120,13 +36728,13 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+82;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -41140,14 +36748,14 @@ static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f106(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f105(arg, res, iw, w, mem);
+  return casadi_f106(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_checkout(void) {
@@ -41222,7 +36830,7 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_task_acc_bias:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41251,13 +36859,13 @@ static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_task_acc_bias_map:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+38;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -41268,14 +36876,14 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f109(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f107(arg, res, iw, w, mem);
+  return casadi_f108(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_checkout(void) {
@@ -41348,7 +36956,7 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_forward_dynamics_jac:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41383,13 +36991,13 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_jac_map:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w3=w+404, *w4=w+9620, *w5=w+18836;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -41405,7 +37013,7 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w3;
   res1[1]=w4;
   res1[2]=w5;
-  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -41416,7 +37024,7 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f109(arg, res, iw, w, mem);
+  return casadi_f110(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_checkout(void) {
@@ -41495,7 +37103,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_
 }
 
 /* map1024_vgt_kinetic_energy:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41524,13 +37132,13 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy_map:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+51;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -41541,14 +37149,14 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f111(arg, res, iw, w, mem);
+  return casadi_f112(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_checkout(void) {
@@ -41621,7 +37229,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_euler_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+93, *w04=w+99, w05, *w06=w+102, *w07=w+108, *w08=w+111, *w09=w+114, *w10=w+117, *w11=w+120, *w12=w+123, *w13=w+126;
   casadi_real *w14=w+129, *w15=w+132, *w16=w+135;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -41871,7 +37479,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_euler_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+166, *w06=w+172, *w07=w+232, *w08=w+262, *w09=w+292, *w10=w+322, *w11=w+352, *w12=w+382, *w13=w+412, *w14=w+442, *w15=w+472;
   casadi_real *w16=w+502;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -41896,7 +37504,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -41920,7 +37528,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -41944,7 +37552,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -41968,7 +37576,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -41992,7 +37600,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -42016,7 +37624,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -42040,7 +37648,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -42064,7 +37672,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -42088,7 +37696,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -42112,7 +37720,7 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -42155,13 +37763,13 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+842, *w06=w+848, *w07=w+1448, *w08=w+1748, *w09=w+2048, *w10=w+2348, *w11=w+2648;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -42185,7 +37793,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -42209,7 +37817,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -42233,7 +37841,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -42257,7 +37865,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -42281,7 +37889,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -42298,7 +37906,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f113(arg, res, iw, w, mem);
+  return casadi_f114(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_checkout(void) {
@@ -42381,7 +37989,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_semi_implicit_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+94, *w04=w+100, w05, *w06=w+103, *w07=w+109, *w08=w+112, *w09=w+115, *w10=w+118, *w11=w+121, *w12=w+124, *w13=w+127;
   casadi_real *w14=w+130, *w15=w+133, *w16=w+136;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -42631,7 +38239,7 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_semi_implicit_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+167, *w06=w+173, *w07=w+233, *w08=w+263, *w09=w+293, *w10=w+323, *w11=w+353, *w12=w+383, *w13=w+413, *w14=w+443, *w15=w+473;
   casadi_real *w16=w+503;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -42656,7 +38264,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f119(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -42680,7 +38288,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f119(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -42704,7 +38312,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f119(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -42728,7 +38336,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f119(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -42752,7 +38360,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f119(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -42776,7 +38384,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f119(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -42800,7 +38408,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f119(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -42824,7 +38432,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f119(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -42848,7 +38456,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f119(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -42872,7 +38480,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f119(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -42916,13 +38524,13 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+843, *w06=w+849, *w07=w+1449, *w08=w+1749, *w09=w+2049, *w10=w+2349, *w11=w+2649;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -42946,7 +38554,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -42970,7 +38578,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -42994,7 +38602,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -43018,7 +38626,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -43042,7 +38650,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -43059,7 +38667,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f116(arg, res, iw, w, mem);
+  return casadi_f117(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_checkout(void) {
@@ -43142,7 +38750,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *s
 }
 
 /* vgt_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+193, *w05=w+199, w06, *w07=w+202, *w08=w+208, *w09=w+211, *w10=w+214, *w11=w+217, *w12=w+220, *w13=w+223, *w14=w+226;
   casadi_real *w15=w+229, *w16=w+232, *w17=w+235;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04;
@@ -43422,7 +39030,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+275, *w07=w+281, *w08=w+341, *w09=w+371, *w10=w+401, *w11=w+431, *w12=w+461, *w13=w+491, *w14=w+521, *w15=w+551, *w16=w+581;
   casadi_real *w17=w+611;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
@@ -43450,7 +39058,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 60, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -43477,7 +39085,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+60);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -43504,7 +39112,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+120);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -43531,7 +39139,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+180);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -43558,7 +39166,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+240);
   /* #45: {NULL, @0} = horzsplit(@7) */
@@ -43585,7 +39193,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w13;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
   /* #53: output[0][5] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+300);
   /* #54: {NULL, @0} = horzsplit(@7) */
@@ -43612,7 +39220,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
   /* #62: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+360);
   /* #63: {NULL, @0} = horzsplit(@7) */
@@ -43639,7 +39247,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w15;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][7] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+420);
   /* #72: {NULL, @0} = horzsplit(@7) */
@@ -43666,7 +39274,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+480);
   /* #81: {NULL, @0} = horzsplit(@7) */
@@ -43693,7 +39301,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w17;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
   /* #89: output[0][9] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+540);
   /* #90: output[1][0] = @8 */
@@ -43737,13 +39345,13 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+1041, *w07=w+1047, *w08=w+1647, *w09=w+1947, *w10=w+2247, *w11=w+2547, *w12=w+2847;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
   /* #0: @0 = input[0][0] */
@@ -43770,7 +39378,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 600, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -43797,7 +39405,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+600);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -43824,7 +39432,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1200);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -43851,7 +39459,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1800);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -43878,7 +39486,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+2400);
   /* #45: output[1][0] = @8 */
@@ -43895,7 +39503,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f119(arg, res, iw, w, mem);
+  return casadi_f120(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_checkout(void) {
@@ -43980,7 +39588,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_ga_free_euler:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -44019,13 +39627,13 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_euler_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -44045,7 +39653,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f123(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -44058,7 +39666,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f122(arg, res, iw, w, mem);
+  return casadi_f123(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_checkout(void) {
@@ -44141,7 +39749,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_ga_free_semi_implicit:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -44180,13 +39788,13 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_semi_implicit_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -44206,7 +39814,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -44219,7 +39827,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f124(arg, res, iw, w, mem);
+  return casadi_f125(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_checkout(void) {
@@ -44302,7 +39910,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz
 }
 
 /* map1024_vgt_ga_task_error:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -44331,13 +39939,13 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_task_error_map:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -44348,14 +39956,14 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f126(arg, res, iw, w, mem);
+  return casadi_f127(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_checkout(void) {
@@ -44428,7 +40036,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_p_passive:(q[3x1024],p[30x1024])->(phi[4x1024]) */
-static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -44459,13 +40067,13 @@ static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_map:(q[3x1024],p[30x1024])->(phi[4x1024]) */
-static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+8;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -44476,14 +40084,14 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f129(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f128(arg, res, iw, w, mem);
+  return casadi_f129(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_map_checkout(void) {
@@ -44556,7 +40164,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_closure:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
-static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -44587,13 +40195,13 @@ static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_closure_map:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
-static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -44604,14 +40212,14 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f132(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f130(arg, res, iw, w, mem);
+  return casadi_f131(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_map_checkout(void) {
@@ -44684,7 +40292,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_fk:(q[3x1024],p[30x1024])->(pose[3x1024]) */
-static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -44714,13 +40322,13 @@ static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_fk_map:(q[3x1024],p[30x1024])->(pose[3x1024]) */
-static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+10;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -44731,14 +40339,14 @@ static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f134(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f132(arg, res, iw, w, mem);
+  return casadi_f133(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_map_checkout(void) {
@@ -44811,7 +40419,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_ik:(pose[3x1024],p[30x1024])->(q[3x1024]) */
-static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -44841,13 +40449,13 @@ static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_map:(pose[3x1024],p[30x1024])->(q[3x1024]) */
-static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+8;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -44858,14 +40466,14 @@ static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f135(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f136(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f134(arg, res, iw, w, mem);
+  return casadi_f135(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_map_checkout(void) {
@@ -44938,7 +40546,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_ik_mode:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
-static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -44969,13 +40577,13 @@ static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_mode_map:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
-static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+6;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -44986,14 +40594,14 @@ static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f138(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f136(arg, res, iw, w, mem);
+  return casadi_f137(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_checkout(void) {
@@ -45066,7 +40674,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_loop_residual:(q[3x1024],phi[4x1024],p[30x1024])->(residual[4x1024]) */
-static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -45099,13 +40707,13 @@ static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_loop_residual_map:(q[3x1024],phi[4x1024],p[30x1024])->(residual[4x1024]) */
-static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+7;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -45119,14 +40727,14 @@ static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f139(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f138(arg, res, iw, w, mem);
+  return casadi_f139(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_checkout(void) {
@@ -45201,7 +40809,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_passive_rates:(q[3x1024],p[30x1024])->(Jphi[4x3072]) */
-static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -45232,13 +40840,13 @@ static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_rates_map:(q[3x1024],p[30x1024])->(Jphi[4x3072]) */
-static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+16;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -45249,14 +40857,14 @@ static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f141(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f142(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f140(arg, res, iw, w, mem);
+  return casadi_f141(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_checkout(void) {
@@ -45329,7 +40937,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_passive_acc_bias:(q[3x1024],qd[3x1024],p[30x1024])->(phib[4x1024]) */
-static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -45362,13 +40970,13 @@ static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_acc_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(phib[4x1024]) */
-static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+27;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -45382,14 +40990,14 @@ static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f144(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f142(arg, res, iw, w, mem);
+  return casadi_f143(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_checkout(void) {
@@ -45464,7 +41072,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_jacobian:(q[3x1024],p[30x1024])->(J[3x3072]) */
-static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -45495,13 +41103,13 @@ static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_map:(q[3x1024],p[30x1024])->(J[3x3072]) */
-static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+21;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -45512,14 +41120,14 @@ static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f145(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f146(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f144(arg, res, iw, w, mem);
+  return casadi_f145(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_checkout(void) {
@@ -45592,7 +41200,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_p_jacobian_det:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
-static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -45623,13 +41231,13 @@ static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_det_map:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
-static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+21;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -45640,14 +41248,14 @@ static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f147(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f148(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f146(arg, res, iw, w, mem);
+  return casadi_f147(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_checkout(void) {
@@ -45720,7 +41328,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* map1024_vgt_p_mass_matrix:(q[3x1024],p[30x1024])->(M[3x3072]) */
-static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -45751,13 +41359,13 @@ static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mass_matrix_map:(q[3x1024],p[30x1024])->(M[3x3072]) */
-static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+52;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -45768,14 +41376,14 @@ static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f149(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f150(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f148(arg, res, iw, w, mem);
+  return casadi_f149(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_checkout(void) {
@@ -45848,7 +41456,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_p_bias:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
-static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -45881,13 +41489,13 @@ static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
-static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+65;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -45901,14 +41509,14 @@ static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f151(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f152(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f150(arg, res, iw, w, mem);
+  return casadi_f151(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_map_checkout(void) {
@@ -45983,7 +41591,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_p_mc:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -46017,13 +41625,13 @@ static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mc_map:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w3=w+88, *w4=w+9304;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -46038,7 +41646,7 @@ static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   res1[0]=w3;
   res1[1]=w4;
-  if (casadi_f153(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f154(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -46047,7 +41655,7 @@ static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f152(arg, res, iw, w, mem);
+  return casadi_f153(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_map_checkout(void) {
@@ -46124,7 +41732,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
-static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -46159,13 +41767,13 @@ static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
-static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+99;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -46182,14 +41790,14 @@ static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f155(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f156(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f154(arg, res, iw, w, mem);
+  return casadi_f155(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_checkout(void) {
@@ -46266,7 +41874,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
-static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -46301,13 +41909,13 @@ static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
-static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+89;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -46324,14 +41932,14 @@ static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f157(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f158(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f156(arg, res, iw, w, mem);
+  return casadi_f157(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_checkout(void) {
@@ -46408,7 +42016,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_task_acc_bias:(q[3x1024],qd[3x1024],p[30x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -46441,13 +42049,13 @@ static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_task_acc_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+38;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -46461,14 +42069,14 @@ static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f159(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f160(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f158(arg, res, iw, w, mem);
+  return casadi_f159(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_checkout(void) {
@@ -46543,7 +42151,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_kinetic_energy:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
-static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -46576,13 +42184,13 @@ static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_kinetic_energy_map:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
-static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+58;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -46596,14 +42204,14 @@ static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f161(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f162(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f160(arg, res, iw, w, mem);
+  return casadi_f161(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_checkout(void) {
@@ -46678,7 +42286,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* vgt_p_cfc_step_euler_acc10:(x[6],qm[3],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],enc[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],qm_next[3x10],F[3x10]) */
-static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w00=w+173, *w01=w+179, *w05=w+182, w06, w07, w08, *w11=w+185, *w12=w+191, *w13=w+194, *w14=w+197, *w15=w+200;
   casadi_real *w16=w+203, *w17=w+206, *w18=w+209, *w19=w+212, *w20=w+215, *w21=w+218, *w22=w+221, *w23=w+224, *w24=w+227, *w25=w+230, *w26=w+233, *w27=w+236;
   casadi_real *w28=w+239, *w29=w+242, *w30=w+245;
@@ -47091,7 +42699,7 @@ static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_p_cfc_step_euler_acc10_acc10:(x[6],qm[3],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],enc[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],qm_next[3x100],F[3x100]) */
-static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w00=w+338, *w01=w+344, *w11=w+347, *w12=w+407, *w13=w+437, *w14=w+467, *w15=w+497, *w16=w+527, *w17=w+557, *w18=w+587, *w19=w+617;
   casadi_real *w20=w+647, *w21=w+677, *w22=w+707, *w23=w+737, *w24=w+767, *w25=w+797, *w26=w+827, *w27=w+857, *w28=w+887, *w29=w+917, *w30=w+947, *w31=w+977;
   const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
@@ -47132,7 +42740,7 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w12;
   res1[2]=w13;
-  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
   /* #12: output[0][0] = @11 */
   casadi_copy(w11, 60, res[0]);
   /* #13: {NULL, @0} = horzsplit(@11) */
@@ -47172,7 +42780,7 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w14;
   res1[2]=w15;
-  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
   /* #25: output[0][1] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+60);
   /* #26: {NULL, @0} = horzsplit(@11) */
@@ -47212,7 +42820,7 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w16;
   res1[2]=w17;
-  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
   /* #38: output[0][2] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+120);
   /* #39: {NULL, @0} = horzsplit(@11) */
@@ -47252,7 +42860,7 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w18;
   res1[2]=w19;
-  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
   /* #51: output[0][3] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+180);
   /* #52: {NULL, @0} = horzsplit(@11) */
@@ -47292,7 +42900,7 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w20;
   res1[2]=w21;
-  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
   /* #64: output[0][4] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+240);
   /* #65: {NULL, @0} = horzsplit(@11) */
@@ -47332,7 +42940,7 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w22;
   res1[2]=w23;
-  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
   /* #77: output[0][5] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+300);
   /* #78: {NULL, @0} = horzsplit(@11) */
@@ -47372,7 +42980,7 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w24;
   res1[2]=w25;
-  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
   /* #90: output[0][6] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+360);
   /* #91: {NULL, @0} = horzsplit(@11) */
@@ -47412,7 +43020,7 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w26;
   res1[2]=w27;
-  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
   /* #103: output[0][7] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+420);
   /* #104: {NULL, @0} = horzsplit(@11) */
@@ -47452,7 +43060,7 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w28;
   res1[2]=w29;
-  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
   /* #116: output[0][8] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+480);
   /* #117: {NULL, @0} = horzsplit(@11) */
@@ -47492,7 +43100,7 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w30;
   res1[2]=w31;
-  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
   /* #129: output[0][9] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+540);
   /* #130: output[1][0] = @12 */
@@ -47566,13 +43174,13 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_cfc_step_euler_acc:(x[6],qm[3],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],enc[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],qm_next[3x500],F[3x500]) */
-static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w00=w+1937, *w01=w+1943, *w11=w+1946, *w12=w+2546, *w13=w+2846, *w14=w+3146, *w15=w+3446, *w16=w+3746, *w17=w+4046, *w18=w+4346, *w19=w+4646;
   casadi_real *w20=w+4946, *w21=w+5246;
   const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
@@ -47613,7 +43221,7 @@ static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w12;
   res1[2]=w13;
-  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
   /* #12: output[0][0] = @11 */
   casadi_copy(w11, 600, res[0]);
   /* #13: {NULL, @0} = horzsplit(@11) */
@@ -47653,7 +43261,7 @@ static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w14;
   res1[2]=w15;
-  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
   /* #25: output[0][1] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+600);
   /* #26: {NULL, @0} = horzsplit(@11) */
@@ -47693,7 +43301,7 @@ static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w16;
   res1[2]=w17;
-  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
   /* #38: output[0][2] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+1200);
   /* #39: {NULL, @0} = horzsplit(@11) */
@@ -47733,7 +43341,7 @@ static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w18;
   res1[2]=w19;
-  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
   /* #51: output[0][3] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+1800);
   /* #52: {NULL, @0} = horzsplit(@11) */
@@ -47773,7 +43381,7 @@ static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w20;
   res1[2]=w21;
-  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
   /* #64: output[0][4] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+2400);
   /* #65: output[1][0] = @12 */
@@ -47800,7 +43408,7 @@ static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f162(arg, res, iw, w, mem);
+  return casadi_f163(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc_checkout(void) {
@@ -47895,7 +43503,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg,
 }
 
 /* vgt_p_cfc_step_semi_implicit_acc10:(x[6],qm[3],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],enc[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],qm_next[3x10],F[3x10]) */
-static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w00=w+174, *w01=w+180, *w05=w+183, w06, w07, w08, *w11=w+186, *w12=w+192, *w13=w+195, *w14=w+198, *w15=w+201;
   casadi_real *w16=w+204, *w17=w+207, *w18=w+210, *w19=w+213, *w20=w+216, *w21=w+219, *w22=w+222, *w23=w+225, *w24=w+228, *w25=w+231, *w26=w+234, *w27=w+237;
   casadi_real *w28=w+240, *w29=w+243, *w30=w+246;
@@ -48308,7 +43916,7 @@ static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_p_cfc_step_semi_implicit_acc10_acc10:(x[6],qm[3],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],enc[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],qm_next[3x100],F[3x100]) */
-static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w00=w+339, *w01=w+345, *w11=w+348, *w12=w+408, *w13=w+438, *w14=w+468, *w15=w+498, *w16=w+528, *w17=w+558, *w18=w+588, *w19=w+618;
   casadi_real *w20=w+648, *w21=w+678, *w22=w+708, *w23=w+738, *w24=w+768, *w25=w+798, *w26=w+828, *w27=w+858, *w28=w+888, *w29=w+918, *w30=w+948, *w31=w+978;
   const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
@@ -48349,7 +43957,7 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w12;
   res1[2]=w13;
-  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f168(arg1, res1, iw, w, 0)) return 1;
   /* #12: output[0][0] = @11 */
   casadi_copy(w11, 60, res[0]);
   /* #13: {NULL, @0} = horzsplit(@11) */
@@ -48389,7 +43997,7 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w14;
   res1[2]=w15;
-  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f168(arg1, res1, iw, w, 0)) return 1;
   /* #25: output[0][1] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+60);
   /* #26: {NULL, @0} = horzsplit(@11) */
@@ -48429,7 +44037,7 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w16;
   res1[2]=w17;
-  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f168(arg1, res1, iw, w, 0)) return 1;
   /* #38: output[0][2] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+120);
   /* #39: {NULL, @0} = horzsplit(@11) */
@@ -48469,7 +44077,7 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w18;
   res1[2]=w19;
-  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f168(arg1, res1, iw, w, 0)) return 1;
   /* #51: output[0][3] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+180);
   /* #52: {NULL, @0} = horzsplit(@11) */
@@ -48509,7 +44117,7 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w20;
   res1[2]=w21;
-  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f168(arg1, res1, iw, w, 0)) return 1;
   /* #64: output[0][4] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+240);
   /* #65: {NULL, @0} = horzsplit(@11) */
@@ -48549,7 +44157,7 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w22;
   res1[2]=w23;
-  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f168(arg1, res1, iw, w, 0)) return 1;
   /* #77: output[0][5] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+300);
   /* #78: {NULL, @0} = horzsplit(@11) */
@@ -48589,7 +44197,7 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w24;
   res1[2]=w25;
-  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f168(arg1, res1, iw, w, 0)) return 1;
   /* #90: output[0][6] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+360);
   /* #91: {NULL, @0} = horzsplit(@11) */
@@ -48629,7 +44237,7 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w26;
   res1[2]=w27;
-  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f168(arg1, res1, iw, w, 0)) return 1;
   /* #103: output[0][7] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+420);
   /* #104: {NULL, @0} = horzsplit(@11) */
@@ -48669,7 +44277,7 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w28;
   res1[2]=w29;
-  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f168(arg1, res1, iw, w, 0)) return 1;
   /* #116: output[0][8] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+480);
   /* #117: {NULL, @0} = horzsplit(@11) */
@@ -48709,7 +44317,7 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w30;
   res1[2]=w31;
-  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f168(arg1, res1, iw, w, 0)) return 1;
   /* #129: output[0][9] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+540);
   /* #130: output[1][0] = @12 */
@@ -48784,13 +44392,13 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_cfc_step_semi_implicit_acc:(x[6],qm[3],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],enc[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],qm_next[3x500],F[3x500]) */
-static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w00=w+1938, *w01=w+1944, *w11=w+1947, *w12=w+2547, *w13=w+2847, *w14=w+3147, *w15=w+3447, *w16=w+3747, *w17=w+4047, *w18=w+4347, *w19=w+4647;
   casadi_real *w20=w+4947, *w21=w+5247;
   const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
@@ -48831,7 +44439,7 @@ static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w12;
   res1[2]=w13;
-  if (casadi_f166(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
   /* #12: output[0][0] = @11 */
   casadi_copy(w11, 600, res[0]);
   /* #13: {NULL, @0} = horzsplit(@11) */
@@ -48871,7 +44479,7 @@ static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w14;
   res1[2]=w15;
-  if (casadi_f166(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
   /* #25: output[0][1] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+600);
   /* #26: {NULL, @0} = horzsplit(@11) */
@@ -48911,7 +44519,7 @@ static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w16;
   res1[2]=w17;
-  if (casadi_f166(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
   /* #38: output[0][2] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+1200);
   /* #39: {NULL, @0} = horzsplit(@11) */
@@ -48951,7 +44559,7 @@ static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w18;
   res1[2]=w19;
-  if (casadi_f166(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
   /* #51: output[0][3] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+1800);
   /* #52: {NULL, @0} = horzsplit(@11) */
@@ -48991,7 +44599,7 @@ static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w20;
   res1[2]=w21;
-  if (casadi_f166(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
   /* #64: output[0][4] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+2400);
   /* #65: output[1][0] = @12 */
@@ -49018,7 +44626,7 @@ static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f165(arg, res, iw, w, mem);
+  return casadi_f166(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc_checkout(void) {
@@ -49113,9 +44721,9 @@ CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc_work_bytes(casadi_int 
 }
 
 /* vgt_p_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f170(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+2, *w00=w+254, *w05=w+260, w06, w07, *w10=w+263, *w11=w+269, *w12=w+272, *w13=w+275, *w14=w+278, *w15=w+281, *w16=w+284;
-  casadi_real *w17=w+287, *w18=w+290, *w19=w+293, *w20=w+296;
+static int casadi_f171(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w00=w+413, *w05=w+419, w06, w07, *w10=w+422, *w11=w+428, *w12=w+431, *w13=w+434, *w14=w+437, *w15=w+440, *w16=w+443;
+  casadi_real *w17=w+446, *w18=w+449, *w19=w+452, *w20=w+455;
   const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr08, *wr09;
   /* #0: @0 = input[0][0] */
   casadi_copy(arg[0], 6, w00);
@@ -49483,9 +45091,9 @@ static int casadi_f170(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_p_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+2, *w00=w+397, *w10=w+403, *w11=w+463, *w12=w+493, *w13=w+523, *w14=w+553, *w15=w+583, *w16=w+613, *w17=w+643, *w18=w+673, *w19=w+703;
-  casadi_real *w20=w+733;
+static int casadi_f170(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w00=w+556, *w10=w+562, *w11=w+622, *w12=w+652, *w13=w+682, *w14=w+712, *w15=w+742, *w16=w+772, *w17=w+802, *w18=w+832, *w19=w+862;
+  casadi_real *w20=w+892;
   const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09;
   /* #0: @0 = input[0][0] */
   casadi_copy(arg[0], 6, w00);
@@ -49520,7 +45128,7 @@ static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w11;
-  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f171(arg1, res1, iw, w, 0)) return 1;
   /* #11: output[0][0] = @10 */
   casadi_copy(w10, 60, res[0]);
   /* #12: {NULL, @0} = horzsplit(@10) */
@@ -49556,7 +45164,7 @@ static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w12;
-  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f171(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][1] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+60);
   /* #24: {NULL, @0} = horzsplit(@10) */
@@ -49592,7 +45200,7 @@ static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w13;
-  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f171(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][2] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+120);
   /* #36: {NULL, @0} = horzsplit(@10) */
@@ -49628,7 +45236,7 @@ static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w14;
-  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f171(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][3] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+180);
   /* #48: {NULL, @0} = horzsplit(@10) */
@@ -49664,7 +45272,7 @@ static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w15;
-  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f171(arg1, res1, iw, w, 0)) return 1;
   /* #59: output[0][4] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+240);
   /* #60: {NULL, @0} = horzsplit(@10) */
@@ -49700,7 +45308,7 @@ static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w16;
-  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f171(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][5] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+300);
   /* #72: {NULL, @0} = horzsplit(@10) */
@@ -49736,7 +45344,7 @@ static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w17;
-  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f171(arg1, res1, iw, w, 0)) return 1;
   /* #83: output[0][6] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+360);
   /* #84: {NULL, @0} = horzsplit(@10) */
@@ -49772,7 +45380,7 @@ static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w18;
-  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f171(arg1, res1, iw, w, 0)) return 1;
   /* #95: output[0][7] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+420);
   /* #96: {NULL, @0} = horzsplit(@10) */
@@ -49808,7 +45416,7 @@ static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w19;
-  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f171(arg1, res1, iw, w, 0)) return 1;
   /* #107: output[0][8] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+480);
   /* #108: {NULL, @0} = horzsplit(@10) */
@@ -49844,7 +45452,7 @@ static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w20;
-  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f171(arg1, res1, iw, w, 0)) return 1;
   /* #119: output[0][9] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+540);
   /* #120: output[1][0] = @11 */
@@ -49897,14 +45505,14 @@ static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real **res1=res+2, *w00=w+1773, *w10=w+1779, *w11=w+2379, *w12=w+2679, *w13=w+2979, *w14=w+3279, *w15=w+3579;
+static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w00=w+1932, *w10=w+1938, *w11=w+2538, *w12=w+2838, *w13=w+3138, *w14=w+3438, *w15=w+3738;
   const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09;
   /* #0: @0 = input[0][0] */
   casadi_copy(arg[0], 6, w00);
@@ -49939,7 +45547,7 @@ static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w11;
-  if (casadi_f169(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
   /* #11: output[0][0] = @10 */
   casadi_copy(w10, 600, res[0]);
   /* #12: {NULL, @0} = horzsplit(@10) */
@@ -49975,7 +45583,7 @@ static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w12;
-  if (casadi_f169(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][1] = @10 */
   if (res[0]) casadi_copy(w10, 600, res[0]+600);
   /* #24: {NULL, @0} = horzsplit(@10) */
@@ -50011,7 +45619,7 @@ static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w13;
-  if (casadi_f169(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][2] = @10 */
   if (res[0]) casadi_copy(w10, 600, res[0]+1200);
   /* #36: {NULL, @0} = horzsplit(@10) */
@@ -50047,7 +45655,7 @@ static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w14;
-  if (casadi_f169(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][3] = @10 */
   if (res[0]) casadi_copy(w10, 600, res[0]+1800);
   /* #48: {NULL, @0} = horzsplit(@10) */
@@ -50083,7 +45691,7 @@ static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w15;
-  if (casadi_f169(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
   /* #59: output[0][4] = @10 */
   if (res[0]) casadi_copy(w10, 600, res[0]+2400);
   /* #60: output[1][0] = @11 */
@@ -50100,7 +45708,7 @@ static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f168(arg, res, iw, w, mem);
+  return casadi_f169(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc_checkout(void) {
@@ -50175,18 +45783,18 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_out(casad
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 40;
-  if (sz_res) *sz_res = 8;
+  if (sz_arg) *sz_arg = 48;
+  if (sz_res) *sz_res = 10;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 3879;
+  if (sz_w) *sz_w = 4038;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 40*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 8*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 48*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 10*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 3879*sizeof(casadi_real);
+  if (sz_w) *sz_w = 4038*sizeof(casadi_real);
   return 0;
 }
 

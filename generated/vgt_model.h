@@ -5,7 +5,7 @@
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
  *     parametric_closed_loop.py)
- *   sha256 c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ *   sha256 ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -43,7 +43,7 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -77,7 +77,7 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -111,7 +111,7 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -145,7 +145,7 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -179,7 +179,7 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -214,7 +214,7 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -249,7 +249,7 @@ int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -284,7 +284,7 @@ int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -319,7 +319,7 @@ int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -355,7 +355,7 @@ int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -391,7 +391,7 @@ int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -428,7 +428,7 @@ int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -468,7 +468,7 @@ int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -508,7 +508,7 @@ int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -552,7 +552,7 @@ int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -587,7 +587,7 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -621,7 +621,7 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -656,7 +656,7 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -690,7 +690,7 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -724,7 +724,7 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -758,7 +758,7 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -793,7 +793,7 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -829,7 +829,7 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -865,7 +865,7 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -902,7 +902,7 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -938,7 +938,7 @@ int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -977,7 +977,7 @@ int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1012,7 +1012,7 @@ int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1053,7 +1053,7 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1094,7 +1094,7 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1136,7 +1136,7 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1170,7 +1170,7 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1207,7 +1207,7 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1248,7 +1248,7 @@ int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1289,7 +1289,7 @@ int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1328,7 +1328,7 @@ int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1363,7 +1363,7 @@ int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1400,7 +1400,7 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1437,7 +1437,7 @@ int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1474,7 +1474,7 @@ int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1511,7 +1511,7 @@ int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1548,7 +1548,7 @@ int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1587,7 +1587,7 @@ int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1625,7 +1625,7 @@ int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1664,7 +1664,7 @@ int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1701,7 +1701,7 @@ int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1738,7 +1738,7 @@ int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1775,7 +1775,7 @@ int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1813,7 +1813,7 @@ int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1852,7 +1852,7 @@ int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1892,7 +1892,7 @@ int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1932,7 +1932,7 @@ int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1971,7 +1971,7 @@ int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2010,7 +2010,7 @@ int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2063,7 +2063,7 @@ int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_p_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2116,7 +2116,7 @@ int vgt_p_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_p_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2164,11 +2164,11 @@ int vgt_p_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
  * outputs:
  *   x_next    6x1       true state after dt [m, m/s]
  *   F         3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
- * operations: 7216663182920529 before CSE (as expression trees), 6243 after CSE (as executed)
+ * operations: 7216663182920529 before CSE (as expression trees), 6306 after CSE (as executed)
  * batched form: vgt_p_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2187,10 +2187,10 @@ const casadi_int* vgt_p_cfc_step_rk4_sparsity_in(casadi_int i);
 const casadi_int* vgt_p_cfc_step_rk4_sparsity_out(casadi_int i);
 int vgt_p_cfc_step_rk4_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int vgt_p_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define vgt_p_cfc_step_rk4_SZ_ARG 10
-#define vgt_p_cfc_step_rk4_SZ_RES 2
+#define vgt_p_cfc_step_rk4_SZ_ARG 18
+#define vgt_p_cfc_step_rk4_SZ_RES 4
 #define vgt_p_cfc_step_rk4_SZ_IW 0
-#define vgt_p_cfc_step_rk4_SZ_W 0
+#define vgt_p_cfc_step_rk4_SZ_W 272
 /*
  * --------------------------------------------------------------------------------------------
  * vgt_passive_map: vgt_passive for 1024 states per call, state k in column (block) k of every
@@ -2202,7 +2202,7 @@ int vgt_p_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2236,7 +2236,7 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2269,7 +2269,7 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2302,7 +2302,7 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2336,7 +2336,7 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2370,7 +2370,7 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2404,7 +2404,7 @@ int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2438,7 +2438,7 @@ int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2472,7 +2472,7 @@ int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2508,7 +2508,7 @@ int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2544,7 +2544,7 @@ int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2580,7 +2580,7 @@ int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2620,7 +2620,7 @@ int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2659,7 +2659,7 @@ int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2702,7 +2702,7 @@ int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2737,7 +2737,7 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2771,7 +2771,7 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2806,7 +2806,7 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2840,7 +2840,7 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2874,7 +2874,7 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2908,7 +2908,7 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2942,7 +2942,7 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2977,7 +2977,7 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3013,7 +3013,7 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3049,7 +3049,7 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3084,7 +3084,7 @@ int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3122,7 +3122,7 @@ int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3157,7 +3157,7 @@ int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3197,7 +3197,7 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3238,7 +3238,7 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3279,7 +3279,7 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3319,7 +3319,7 @@ int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3359,7 +3359,7 @@ int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3394,7 +3394,7 @@ int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3431,7 +3431,7 @@ int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3468,7 +3468,7 @@ int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3504,7 +3504,7 @@ int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3540,7 +3540,7 @@ int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3577,7 +3577,7 @@ int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3615,7 +3615,7 @@ int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3652,7 +3652,7 @@ int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3690,7 +3690,7 @@ int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3727,7 +3727,7 @@ int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3764,7 +3764,7 @@ int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3801,7 +3801,7 @@ int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3839,7 +3839,7 @@ int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3877,7 +3877,7 @@ int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3916,7 +3916,7 @@ int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3955,7 +3955,7 @@ int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3993,7 +3993,7 @@ int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4031,7 +4031,7 @@ int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4082,7 +4082,7 @@ int vgt_p_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_p_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4134,7 +4134,7 @@ int vgt_p_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_p_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4184,7 +4184,7 @@ int vgt_p_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* 
  * operations: those of vgt_p_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: c3b2d94afef81de8ee8cf3f8e5ab6fcad26be9beff96f7c13d65b29d92191cdb
+ * codegen sha256: ba9f6aedf68cc0790b7bd590389c88ae5f9c3557634b2f6da080d1e5bb0e20a5
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -4203,10 +4203,10 @@ const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_in(casadi_int i);
 const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_out(casadi_int i);
 int vgt_p_cfc_step_rk4_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int vgt_p_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define vgt_p_cfc_step_rk4_acc_SZ_ARG 40
-#define vgt_p_cfc_step_rk4_acc_SZ_RES 8
+#define vgt_p_cfc_step_rk4_acc_SZ_ARG 48
+#define vgt_p_cfc_step_rk4_acc_SZ_RES 10
 #define vgt_p_cfc_step_rk4_acc_SZ_IW 0
-#define vgt_p_cfc_step_rk4_acc_SZ_W 3879
+#define vgt_p_cfc_step_rk4_acc_SZ_W 4038
 void vgt_model_casadi_version(int* major, int* minor, int* patch);
 int vgt_model_casadi_int_size(void);
 int vgt_model_casadi_real_size(void);
