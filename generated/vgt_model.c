@@ -4,8 +4,8 @@
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
- *     force_functions.py)
- *   sha256 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ *     force_functions.py, parametric_closed_loop.py)
+ *   sha256 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -121,8 +121,21 @@ extern "C" {
 #define casadi_f165 CASADI_PREFIX(f165)
 #define casadi_f166 CASADI_PREFIX(f166)
 #define casadi_f167 CASADI_PREFIX(f167)
+#define casadi_f168 CASADI_PREFIX(f168)
+#define casadi_f169 CASADI_PREFIX(f169)
 #define casadi_f17 CASADI_PREFIX(f17)
+#define casadi_f170 CASADI_PREFIX(f170)
+#define casadi_f171 CASADI_PREFIX(f171)
+#define casadi_f172 CASADI_PREFIX(f172)
+#define casadi_f173 CASADI_PREFIX(f173)
+#define casadi_f174 CASADI_PREFIX(f174)
+#define casadi_f175 CASADI_PREFIX(f175)
+#define casadi_f176 CASADI_PREFIX(f176)
+#define casadi_f177 CASADI_PREFIX(f177)
+#define casadi_f178 CASADI_PREFIX(f178)
+#define casadi_f179 CASADI_PREFIX(f179)
 #define casadi_f18 CASADI_PREFIX(f18)
+#define casadi_f180 CASADI_PREFIX(f180)
 #define casadi_f19 CASADI_PREFIX(f19)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f20 CASADI_PREFIX(f20)
@@ -213,6 +226,7 @@ extern "C" {
 #define casadi_f98 CASADI_PREFIX(f98)
 #define casadi_f99 CASADI_PREFIX(f99)
 #define casadi_fabs CASADI_PREFIX(fabs)
+#define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_fmin CASADI_PREFIX(fmin)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
@@ -231,6 +245,7 @@ extern "C" {
 #define casadi_s21 CASADI_PREFIX(s21)
 #define casadi_s22 CASADI_PREFIX(s22)
 #define casadi_s23 CASADI_PREFIX(s23)
+#define casadi_s24 CASADI_PREFIX(s24)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
@@ -280,6 +295,15 @@ casadi_real casadi_fabs(casadi_real x) {
 #endif
 }
 
+casadi_real casadi_fmax(casadi_real x, casadi_real y) {
+/* Pre-c99 compatibility */
+#if __STDC_VERSION__ < 199901L
+  return x>y ? x : y;
+#else
+  return fmax(x, y);
+#endif
+}
+
 void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
   casadi_int i;
   if (y) {
@@ -324,6 +348,7 @@ static const casadi_int casadi_s20[3] = {6, 500, 1};
 static const casadi_int casadi_s21[3] = {6, 1024, 1};
 static const casadi_int casadi_s22[3] = {9, 1024, 1};
 static const casadi_int casadi_s23[3] = {30, 1024, 1};
+static const casadi_int casadi_s24[3] = {30, 500, 1};
 
 static const casadi_real casadi_zeros[30720] = 
   {0.};
@@ -340,9 +365,10 @@ static const casadi_real casadi_zeros[30720] =
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive:(q[3])->(phi[4]) */
@@ -475,9 +501,10 @@ CASADI_SYMBOL_EXPORT int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure:(q[3])->(cosines[2]) */
@@ -591,9 +618,10 @@ CASADI_SYMBOL_EXPORT int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk:(q[3])->(pose[3]) */
@@ -731,9 +759,10 @@ CASADI_SYMBOL_EXPORT int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik:(pose[3])->(q[3]) */
@@ -858,9 +887,10 @@ CASADI_SYMBOL_EXPORT int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode:(pose[3])->(signs[2]) */
@@ -974,9 +1004,10 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost:(q[3])->(phi) */
@@ -1089,9 +1120,10 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid:(pose[3])->(out[2]) */
@@ -1266,9 +1298,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f:(theta,p[2])->(phi) */
@@ -1411,9 +1444,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g:(theta,p[2])->(q[3]) */
@@ -1542,9 +1576,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf:(theta,p[2])->(phi,g) */
@@ -1726,9 +1761,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg:(theta,p[2])->(q[3],dq_dtheta[3]) */
@@ -1883,9 +1919,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h:(theta,p[2],sigma,lam[3])->(hess) */
@@ -2125,9 +2162,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval:(theta,p[2])->(q[3],mode[2],phi,g,g_theta,dq_dtheta[3]) */
@@ -2392,9 +2430,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton:(theta,p[2],w[4],target)->(theta_new,residual) */
@@ -2982,9 +3021,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates:(theta,p[2],pd[2],pdd[2],w[4])->(q[3],qd[3],qdd[3],theta_d,theta_dd) */
@@ -3542,9 +3582,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_red_motion_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_motion:(u[3],p[2],pd[2],pdd[2])->(q[3],qd[3],qdd[3],F[3]) */
@@ -4553,9 +4594,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_motion_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_red_force_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_force_jac:(u[3],p[2],pd[2],pdd[2])->(F[3],dF_du[3x3]) */
@@ -7495,9 +7537,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_force_jac_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_red_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_det:(theta,p[2])->(det,ddet,d2det) */
@@ -8449,9 +8492,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_det_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual:(q[3],phi[4])->(residual[4]) */
@@ -8580,9 +8624,10 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates:(q[3])->(Jphi[4x3]) */
@@ -8775,9 +8820,10 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias:(q[3],qd[3])->(phib[4]) */
@@ -9031,9 +9077,10 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian:(q[3])->(J[3x3]) */
@@ -9227,9 +9274,10 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det:(q[3])->(detJ) */
@@ -9428,9 +9476,10 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix:(q[3])->(M[3x3]) */
@@ -9933,9 +9982,10 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_i
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias:(q[3],qd[3])->(C[3]) */
@@ -10507,9 +10557,10 @@ CASADI_SYMBOL_EXPORT int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc:(q[3],qd[3])->(M[3x3],C[3]) */
@@ -11341,9 +11392,10 @@ CASADI_SYMBOL_EXPORT int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics:(q[3],qd[3],F[3])->(qdd[3]) */
@@ -12227,9 +12279,10 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_inverse_dynamics:(q[3],qd[3],qdd[3])->(F[3]) */
@@ -13073,9 +13126,10 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_task_acc_bias:(q[3],qd[3])->(Jdot_qd[3]) */
@@ -13449,9 +13503,10 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_jac:(q[3],qd[3],F[3])->(dqdd_dq[3x3],dqdd_dqd[3x3],dqdd_dF[3x3]) */
@@ -18324,9 +18379,10 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg,
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy:(q[3],qd[3])->(T) */
@@ -18856,9 +18912,10 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler:(x[6],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
@@ -19863,9 +19920,10 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit:(x[6],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
@@ -20871,9 +20929,10 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_ar
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4:(x[6],ref[9],ref_next[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
@@ -23494,9 +23553,10 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_params:()->(params[30]) */
@@ -23639,9 +23699,10 @@ CASADI_SYMBOL_EXPORT int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* s
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_force:(x[6],ref[9],Kp[3x3],Kv[3x3])->(F[3]) */
@@ -24558,9 +24619,10 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_euler:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3],dt2) */
@@ -25230,9 +25292,10 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_semi_implicit:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3],dt2) */
@@ -25899,9 +25962,10 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_fitness:(KT[3x6],base[3],e[3],ed[3],dt2,target[2])->(error) */
@@ -26121,9 +26185,10 @@ CASADI_SYMBOL_EXPORT int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_task_error:(q[3],target[2])->(error) */
@@ -26272,9 +26337,10 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive:(q[3],p[30])->(phi[4]) */
@@ -26418,9 +26484,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_closure:(q[3],p[30])->(cosines[2]) */
@@ -26544,9 +26611,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_fk:(q[3],p[30])->(pose[3]) */
@@ -26692,9 +26760,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik:(pose[3],p[30])->(q[3]) */
@@ -26820,9 +26889,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_mode:(pose[3],p[30])->(signs[2]) */
@@ -26939,9 +27009,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_loop_residual:(q[3],phi[4],p[30])->(residual[4]) */
@@ -27078,9 +27149,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_rates:(q[3],p[30])->(Jphi[4x3]) */
@@ -27284,9 +27356,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_acc_bias:(q[3],qd[3],p[30])->(phib[4]) */
@@ -27549,9 +27622,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian:(q[3],p[30])->(J[3x3]) */
@@ -27755,9 +27829,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_det:(q[3],p[30])->(detJ) */
@@ -27966,9 +28041,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mass_matrix:(q[3],p[30])->(M[3x3]) */
@@ -28506,9 +28582,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_bias:(q[3],qd[3],p[30])->(C[3]) */
@@ -29098,9 +29175,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mc:(q[3],qd[3],p[30])->(M[3x3],C[3]) */
@@ -29964,9 +30042,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_forward_dynamics:(q[3],qd[3],F[3],p[30])->(qdd[3]) */
@@ -30881,9 +30960,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_inverse_dynamics:(q[3],qd[3],qdd[3],p[30])->(F[3]) */
@@ -31758,9 +31838,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_task_acc_bias:(q[3],qd[3],p[30])->(Jdot_qd[3]) */
@@ -32141,9 +32222,10 @@ CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_kinetic_energy:(q[3],qd[3],p[30])->(T) */
@@ -32686,8 +32768,5829 @@ CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, cas
   return 0;
 }
 
-/* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_euler: one step of computed force control with the controller's model p_ctrl on
+ *     the plant p_plant, euler integrator, the force of t_k held over the step, from the encoder's
+ *     view if enc > 0, forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x3       position gain matrix Kp [1/s^2]
+ *   Kv       3x3       velocity gain matrix Kv [1/s]
+ *   Fd       3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt       1x1       time step [s]
+ *   enc      1x1       encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x1       true state after dt [m, m/s]
+ *   qm_next  3x1       this step's encoder reading (q when enc = 0) [m]
+ *   F        3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 3922154 before CSE (as expression trees), 1586 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_euler_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_euler:(x[6],qm[3],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt,enc,F_max,p_ctrl[30],p_plant[30])->(x_next[6],qm_next[3],F[3]) */
+static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
+  casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165, a166, a167;
+  casadi_real a168, a169, a170, a171, a172;
+  a000=arg[0]? arg[0][0] : 0;
+  a001=arg[6]? arg[6][0] : 0;
+  a002=arg[0]? arg[0][3] : 0;
+  a003=(a001*a002);
+  a003=(a000+a003);
+  if (res[0]!=0) res[0][0]=a003;
+  a003=arg[0]? arg[0][1] : 0;
+  a004=arg[0]? arg[0][4] : 0;
+  a005=(a001*a004);
+  a005=(a003+a005);
+  if (res[0]!=0) res[0][1]=a005;
+  a005=arg[0]? arg[0][2] : 0;
+  a006=arg[0]? arg[0][5] : 0;
+  a007=(a001*a006);
+  a007=(a005+a007);
+  if (res[0]!=0) res[0][2]=a007;
+  a007=arg[10]? arg[10][10] : 0;
+  a008=2.5000000000000000e-01;
+  a009=casadi_sq(a005);
+  a010=casadi_sq(a003);
+  a010=(a009-a010);
+  a011=4.;
+  a012=arg[10]? arg[10][0] : 0;
+  a013=casadi_sq(a012);
+  a013=(a011*a013);
+  a010=(a010+a013);
+  a010=(a008*a010);
+  a013=(a012*a005);
+  a010=(a010/a013);
+  a010=acos(a010);
+  a013=sin(a010);
+  a014=(a005*a013);
+  a015=5.0000000000000000e-01;
+  a016=casadi_sq(a000);
+  a016=(a016+a009);
+  a009=-4.;
+  a017=arg[10]? arg[10][1] : 0;
+  a018=casadi_sq(a017);
+  a018=(a009*a018);
+  a016=(a016+a018);
+  a016=(a015*a016);
+  a018=(a000*a005);
+  a016=(a016/a018);
+  a016=acos(a016);
+  a018=(a016+a010);
+  a019=sin(a018);
+  a020=(a000*a019);
+  a020=(a014-a020);
+  a021=cos(a010);
+  a022=(a005*a021);
+  a023=cos(a018);
+  a024=(a000*a023);
+  a024=(a022-a024);
+  a020=atan2(a020,a024);
+  a024=(a010-a020);
+  a024=sin(a024);
+  a025=(a018-a020);
+  a026=sin(a025);
+  a027=(a000*a026);
+  a028=-2.;
+  a012=(a028*a012);
+  a012=(a012+a022);
+  a014=atan2(a014,a012);
+  a012=(a010-a014);
+  a029=sin(a012);
+  a027=(a027*a029);
+  a030=(a024/a027);
+  a031=casadi_sq(a030);
+  a032=(a007*a031);
+  a033=arg[10]? arg[10][13] : 0;
+  a034=(a033*a031);
+  a032=(a032+a034);
+  a034=arg[10]? arg[10][16] : 0;
+  a035=sin(a014);
+  a036=tan(a010);
+  a037=(a035*a036);
+  a038=cos(a014);
+  a037=(a037+a038);
+  a036=(a038*a036);
+  a036=(a035-a036);
+  a036=(a003*a036);
+  a037=(a037/a036);
+  a036=casadi_sq(a037);
+  a039=(a034*a036);
+  a032=(a032+a039);
+  a039=arg[10]? arg[10][19] : 0;
+  a040=(a039*a036);
+  a032=(a032+a040);
+  a040=arg[10]? arg[10][22] : 0;
+  a041=-1.;
+  a042=(a005*a029);
+  a042=(a041/a042);
+  a043=casadi_sq(a042);
+  a044=(a040*a043);
+  a032=(a032+a044);
+  a044=arg[10]? arg[10][25] : 0;
+  a045=(a044*a043);
+  a032=(a032+a045);
+  a045=arg[10]? arg[10][28] : 0;
+  a046=-5.0000000000000000e-01;
+  a016=sin(a016);
+  a047=(a046*a016);
+  a048=(a017*a026);
+  a049=(a048*a029);
+  a047=(a047/a049);
+  a050=casadi_sq(a047);
+  a050=(a045*a050);
+  a032=(a032+a050);
+  a050=arg[10]? arg[10][18] : 0;
+  a051=arg[10]? arg[10][20] : 0;
+  a051=(a003-a051);
+  a052=(a037*a051);
+  a053=(a052*a038);
+  a053=(a053+a035);
+  a054=casadi_sq(a053);
+  a054=(a050*a054);
+  a032=(a032+a054);
+  a052=(a052*a035);
+  a052=(a038-a052);
+  a054=casadi_sq(a052);
+  a054=(a050*a054);
+  a032=(a032+a054);
+  a054=arg[10]? arg[10][27] : 0;
+  a055=arg[10]? arg[10][29] : 0;
+  a056=(a047*a055);
+  a057=cos(a020);
+  a058=(a056*a057);
+  a059=(a030*a000);
+  a060=(a059*a023);
+  a058=(a058-a060);
+  a060=casadi_sq(a058);
+  a060=(a054*a060);
+  a032=(a032+a060);
+  a059=(a059*a019);
+  a060=sin(a020);
+  a056=(a056*a060);
+  a059=(a059-a056);
+  a056=casadi_sq(a059);
+  a056=(a054*a056);
+  a032=(a032+a056);
+  a056=arg[10]? arg[10][9] : 0;
+  a061=(a056*a031);
+  a062=arg[10]? arg[10][11] : 0;
+  a063=casadi_sq(a062);
+  a061=(a061*a063);
+  a064=casadi_sq(a023);
+  a065=(a061*a064);
+  a032=(a032+a065);
+  a065=casadi_sq(a019);
+  a061=(a061*a065);
+  a032=(a032+a061);
+  a061=arg[10]? arg[10][12] : 0;
+  a031=(a061*a031);
+  a066=arg[10]? arg[10][14] : 0;
+  a066=(a000-a066);
+  a067=casadi_sq(a066);
+  a031=(a031*a067);
+  a068=(a031*a064);
+  a032=(a032+a068);
+  a031=(a031*a065);
+  a032=(a032+a031);
+  a031=arg[10]? arg[10][15] : 0;
+  a036=(a031*a036);
+  a068=arg[10]? arg[10][17] : 0;
+  a069=casadi_sq(a068);
+  a036=(a036*a069);
+  a070=casadi_sq(a038);
+  a071=(a036*a070);
+  a032=(a032+a071);
+  a071=casadi_sq(a035);
+  a036=(a036*a071);
+  a032=(a032+a036);
+  a036=arg[10]? arg[10][21] : 0;
+  a072=(a036*a043);
+  a073=arg[10]? arg[10][23] : 0;
+  a074=casadi_sq(a073);
+  a072=(a072*a074);
+  a075=casadi_sq(a021);
+  a076=(a072*a075);
+  a032=(a032+a076);
+  a076=casadi_sq(a013);
+  a072=(a072*a076);
+  a032=(a032+a072);
+  a072=arg[10]? arg[10][24] : 0;
+  a043=(a072*a043);
+  a077=arg[10]? arg[10][26] : 0;
+  a077=(a005-a077);
+  a078=casadi_sq(a077);
+  a043=(a043*a078);
+  a078=(a043*a075);
+  a032=(a032+a078);
+  a043=(a043*a076);
+  a032=(a032+a043);
+  a020=(a014-a020);
+  a020=sin(a020);
+  a027=(a020/a027);
+  a043=casadi_sq(a027);
+  a078=(a007*a043);
+  a079=(a033*a043);
+  a078=(a078+a079);
+  a079=(a003*a029);
+  a080=(1./a079);
+  a080=casadi_sq(a080);
+  a081=(a034*a080);
+  a078=(a078+a081);
+  a081=(a039*a080);
+  a078=(a078+a081);
+  a010=(2.*a010);
+  a010=(a010-a014);
+  a010=cos(a010);
+  a010=(a038+a010);
+  a010=(a015*a010);
+  a022=(a022*a029);
+  a010=(a010/a022);
+  a022=casadi_sq(a010);
+  a081=(a040*a022);
+  a078=(a078+a081);
+  a081=(a044*a022);
+  a078=(a078+a081);
+  a018=(a018-a014);
+  a018=sin(a018);
+  a014=(a015*a018);
+  a014=(a014/a049);
+  a081=casadi_sq(a014);
+  a081=(a045*a081);
+  a078=(a078+a081);
+  a081=(a010*a077);
+  a082=(a081*a021);
+  a082=(a082+a013);
+  a083=casadi_sq(a082);
+  a083=(a072*a083);
+  a078=(a078+a083);
+  a081=(a081*a013);
+  a081=(a021-a081);
+  a083=casadi_sq(a081);
+  a083=(a072*a083);
+  a078=(a078+a083);
+  a083=(a027*a000);
+  a084=(a083*a023);
+  a085=(a014*a055);
+  a086=(a085*a057);
+  a084=(a084+a086);
+  a086=casadi_sq(a084);
+  a086=(a054*a086);
+  a078=(a078+a086);
+  a083=(a083*a019);
+  a085=(a085*a060);
+  a083=(a083+a085);
+  a085=casadi_sq(a083);
+  a085=(a054*a085);
+  a078=(a078+a085);
+  a085=(a056*a043);
+  a085=(a085*a063);
+  a086=(a085*a064);
+  a078=(a078+a086);
+  a085=(a085*a065);
+  a078=(a078+a085);
+  a043=(a061*a043);
+  a043=(a043*a067);
+  a085=(a043*a064);
+  a078=(a078+a085);
+  a043=(a043*a065);
+  a078=(a078+a043);
+  a043=(a031*a080);
+  a043=(a043*a069);
+  a085=(a043*a070);
+  a078=(a078+a085);
+  a043=(a043*a071);
+  a078=(a078+a043);
+  a080=(a050*a080);
+  a043=casadi_sq(a051);
+  a080=(a080*a043);
+  a043=(a080*a070);
+  a078=(a078+a043);
+  a080=(a080*a071);
+  a078=(a078+a080);
+  a022=(a036*a022);
+  a022=(a022*a074);
+  a080=(a022*a075);
+  a078=(a078+a080);
+  a022=(a022*a076);
+  a078=(a078+a022);
+  a022=(a032*a078);
+  a080=(a042*a010);
+  a043=(a080*a040);
+  a085=(a030*a027);
+  a086=(a085*a007);
+  a087=(a085*a033);
+  a086=(a086+a087);
+  a043=(a043-a086);
+  a086=(a080*a044);
+  a043=(a043+a086);
+  a086=(a037/a079);
+  a087=(a086*a034);
+  a043=(a043+a087);
+  a087=(a086*a039);
+  a043=(a043+a087);
+  a087=(a047*a014);
+  a087=(a087*a045);
+  a043=(a043+a087);
+  a058=(a054*a058);
+  a087=(a058*a084);
+  a043=(a043+a087);
+  a059=(a054*a059);
+  a087=(a059*a083);
+  a043=(a043-a087);
+  a087=(a085*a056);
+  a087=(a087*a063);
+  a088=(a087*a064);
+  a043=(a043-a088);
+  a087=(a087*a065);
+  a043=(a043-a087);
+  a085=(a085*a061);
+  a085=(a085*a067);
+  a067=(a085*a064);
+  a043=(a043-a067);
+  a085=(a085*a065);
+  a043=(a043-a085);
+  a080=(a080*a036);
+  a080=(a080*a074);
+  a075=(a080*a075);
+  a043=(a043+a075);
+  a080=(a080*a076);
+  a043=(a043+a080);
+  a080=(a042*a072);
+  a080=(a080*a077);
+  a076=(a080*a082);
+  a076=(a076*a021);
+  a043=(a043+a076);
+  a086=(a086*a031);
+  a086=(a086*a069);
+  a070=(a086*a070);
+  a043=(a043+a070);
+  a086=(a086*a071);
+  a043=(a043+a086);
+  a086=(a050/a079);
+  a086=(a086*a051);
+  a071=(a086*a053);
+  a071=(a071*a038);
+  a043=(a043+a071);
+  a071=(a080*a081);
+  a071=(a071*a013);
+  a043=(a043-a071);
+  a071=(a086*a052);
+  a071=(a071*a035);
+  a043=(a043-a071);
+  a071=casadi_sq(a043);
+  a022=(a022-a071);
+  a071=tan(a025);
+  a070=(a000*a071);
+  a069=(1./a070);
+  a069=casadi_sq(a069);
+  a076=(a007*a069);
+  a075=(a033*a069);
+  a076=(a076+a075);
+  a048=(a046/a048);
+  a075=casadi_sq(a048);
+  a075=(a045*a075);
+  a076=(a076+a075);
+  a075=(a066/a070);
+  a074=(a075*a023);
+  a074=(a074+a019);
+  a085=casadi_sq(a074);
+  a085=(a061*a085);
+  a076=(a076+a085);
+  a075=(a075*a019);
+  a075=(a023-a075);
+  a085=casadi_sq(a075);
+  a085=(a061*a085);
+  a076=(a076+a085);
+  a085=(a000/a070);
+  a067=(a085*a023);
+  a087=(a048*a055);
+  a088=(a087*a057);
+  a067=(a067+a088);
+  a067=(a067+a019);
+  a088=casadi_sq(a067);
+  a088=(a054*a088);
+  a076=(a076+a088);
+  a085=(a085*a019);
+  a087=(a087*a060);
+  a085=(a085+a087);
+  a085=(a023-a085);
+  a087=casadi_sq(a085);
+  a087=(a054*a087);
+  a076=(a076+a087);
+  a069=(a056*a069);
+  a069=(a069*a063);
+  a087=(a069*a064);
+  a076=(a076+a087);
+  a069=(a069*a065);
+  a076=(a076+a069);
+  a069=(a076*a022);
+  a087=(a048*a047);
+  a087=(a087*a045);
+  a088=(a030/a070);
+  a089=(a088*a007);
+  a090=(a088*a033);
+  a089=(a089+a090);
+  a087=(a087-a089);
+  a089=(a058*a067);
+  a087=(a087+a089);
+  a089=(a059*a085);
+  a087=(a087+a089);
+  a088=(a088*a056);
+  a088=(a088*a063);
+  a089=(a088*a064);
+  a087=(a087-a089);
+  a088=(a088*a065);
+  a087=(a087-a088);
+  a088=(a030*a061);
+  a088=(a088*a066);
+  a089=(a088*a074);
+  a089=(a089*a023);
+  a087=(a087-a089);
+  a089=(a088*a075);
+  a089=(a089*a019);
+  a087=(a087+a089);
+  a089=(a087*a078);
+  a090=(a027/a070);
+  a091=(a090*a007);
+  a092=(a090*a033);
+  a091=(a091+a092);
+  a092=(a048*a014);
+  a092=(a092*a045);
+  a091=(a091+a092);
+  a084=(a054*a084);
+  a092=(a084*a067);
+  a091=(a091+a092);
+  a083=(a054*a083);
+  a092=(a083*a085);
+  a091=(a091-a092);
+  a090=(a090*a056);
+  a090=(a090*a063);
+  a064=(a090*a064);
+  a091=(a091+a064);
+  a090=(a090*a065);
+  a091=(a091+a090);
+  a090=(a027*a061);
+  a090=(a090*a066);
+  a065=(a090*a074);
+  a065=(a065*a023);
+  a091=(a091+a065);
+  a065=(a090*a075);
+  a065=(a065*a019);
+  a091=(a091-a065);
+  a065=(a043*a091);
+  a065=(a089-a065);
+  a064=(a087*a065);
+  a069=(a069-a064);
+  a064=(a087*a043);
+  a063=(a032*a091);
+  a063=(a064-a063);
+  a092=(a091*a063);
+  a069=(a069+a092);
+  a022=(a022/a069);
+  a092=arg[9]? arg[9][10] : 0;
+  a093=0.;
+  a094=arg[7]? arg[7][0] : 0;
+  a093=(a093<a094);
+  a095=(a000/a094);
+  a095=(a095+a015);
+  a095=floor(a095);
+  a095=(a094*a095);
+  a095=(a093?a095:0);
+  a096=(!a093);
+  a097=(a096?a000:0);
+  a095=(a095+a097);
+  a097=casadi_sq(a095);
+  a098=(a005/a094);
+  a098=(a098+a015);
+  a098=floor(a098);
+  a098=(a094*a098);
+  a098=(a093?a098:0);
+  a099=(a096?a005:0);
+  a098=(a098+a099);
+  a099=casadi_sq(a098);
+  a097=(a097+a099);
+  a100=arg[9]? arg[9][1] : 0;
+  a101=casadi_sq(a100);
+  a009=(a009*a101);
+  a097=(a097+a009);
+  a097=(a015*a097);
+  a009=(a095*a098);
+  a097=(a097/a009);
+  a097=acos(a097);
+  a009=(a003/a094);
+  a009=(a009+a015);
+  a009=floor(a009);
+  a094=(a094*a009);
+  a094=(a093?a094:0);
+  a009=(a096?a003:0);
+  a094=(a094+a009);
+  a009=casadi_sq(a094);
+  a099=(a099-a009);
+  a009=arg[9]? arg[9][0] : 0;
+  a101=casadi_sq(a009);
+  a011=(a011*a101);
+  a099=(a099+a011);
+  a008=(a008*a099);
+  a099=(a009*a098);
+  a008=(a008/a099);
+  a008=acos(a008);
+  a099=(a097+a008);
+  a011=sin(a008);
+  a101=(a098*a011);
+  a102=sin(a099);
+  a103=(a095*a102);
+  a103=(a101-a103);
+  a104=cos(a008);
+  a105=(a098*a104);
+  a106=cos(a099);
+  a107=(a095*a106);
+  a107=(a105-a107);
+  a103=atan2(a103,a107);
+  a107=(a099-a103);
+  a108=tan(a107);
+  a109=(a095*a108);
+  a110=(1./a109);
+  a110=casadi_sq(a110);
+  a111=(a092*a110);
+  a112=arg[9]? arg[9][13] : 0;
+  a113=(a112*a110);
+  a111=(a111+a113);
+  a113=arg[9]? arg[9][28] : 0;
+  a114=sin(a107);
+  a115=(a100*a114);
+  a116=(a046/a115);
+  a117=casadi_sq(a116);
+  a117=(a113*a117);
+  a111=(a111+a117);
+  a117=arg[9]? arg[9][12] : 0;
+  a118=arg[9]? arg[9][14] : 0;
+  a118=(a095-a118);
+  a119=(a118/a109);
+  a120=(a119*a106);
+  a120=(a120+a102);
+  a121=casadi_sq(a120);
+  a121=(a117*a121);
+  a111=(a111+a121);
+  a119=(a119*a102);
+  a119=(a106-a119);
+  a121=casadi_sq(a119);
+  a121=(a117*a121);
+  a111=(a111+a121);
+  a121=arg[9]? arg[9][27] : 0;
+  a122=(a095/a109);
+  a123=(a122*a106);
+  a124=arg[9]? arg[9][29] : 0;
+  a125=(a116*a124);
+  a126=cos(a103);
+  a127=(a125*a126);
+  a123=(a123+a127);
+  a123=(a123+a102);
+  a127=casadi_sq(a123);
+  a127=(a121*a127);
+  a111=(a111+a127);
+  a122=(a122*a102);
+  a127=sin(a103);
+  a125=(a125*a127);
+  a122=(a122+a125);
+  a122=(a106-a122);
+  a125=casadi_sq(a122);
+  a125=(a121*a125);
+  a111=(a111+a125);
+  a125=arg[9]? arg[9][9] : 0;
+  a110=(a125*a110);
+  a128=arg[9]? arg[9][11] : 0;
+  a129=casadi_sq(a128);
+  a110=(a110*a129);
+  a130=casadi_sq(a106);
+  a131=(a110*a130);
+  a111=(a111+a131);
+  a131=casadi_sq(a102);
+  a110=(a110*a131);
+  a111=(a111+a110);
+  a110=arg[2]? arg[2][6] : 0;
+  a132=arg[3]? arg[3][0] : 0;
+  a133=arg[2]? arg[2][0] : 0;
+  a133=(a133-a095);
+  a132=(a132*a133);
+  a134=arg[3]? arg[3][3] : 0;
+  a135=arg[2]? arg[2][1] : 0;
+  a135=(a135-a094);
+  a134=(a134*a135);
+  a132=(a132+a134);
+  a134=arg[3]? arg[3][6] : 0;
+  a136=arg[2]? arg[2][2] : 0;
+  a136=(a136-a098);
+  a134=(a134*a136);
+  a132=(a132+a134);
+  a110=(a110+a132);
+  a132=arg[4]? arg[4][0] : 0;
+  a134=arg[2]? arg[2][3] : 0;
+  a137=arg[1]? arg[1][0] : 0;
+  a137=(a095-a137);
+  a137=(a137/a001);
+  a137=(a093?a137:0);
+  a138=(a096?a002:0);
+  a137=(a137+a138);
+  a134=(a134-a137);
+  a132=(a132*a134);
+  a138=arg[4]? arg[4][3] : 0;
+  a139=arg[2]? arg[2][4] : 0;
+  a140=arg[1]? arg[1][1] : 0;
+  a140=(a094-a140);
+  a140=(a140/a001);
+  a140=(a093?a140:0);
+  a141=(a096?a004:0);
+  a140=(a140+a141);
+  a139=(a139-a140);
+  a138=(a138*a139);
+  a132=(a132+a138);
+  a138=arg[4]? arg[4][6] : 0;
+  a141=arg[2]? arg[2][5] : 0;
+  a142=arg[1]? arg[1][2] : 0;
+  a142=(a098-a142);
+  a142=(a142/a001);
+  a093=(a093?a142:0);
+  a096=(a096?a006:0);
+  a093=(a093+a096);
+  a141=(a141-a093);
+  a138=(a138*a141);
+  a132=(a132+a138);
+  a110=(a110+a132);
+  a111=(a111*a110);
+  a097=sin(a097);
+  a046=(a046*a097);
+  a009=(a028*a009);
+  a009=(a009+a105);
+  a101=atan2(a101,a009);
+  a009=(a008-a101);
+  a132=sin(a009);
+  a115=(a115*a132);
+  a046=(a046/a115);
+  a138=(a116*a046);
+  a138=(a138*a113);
+  a096=(a008-a103);
+  a096=sin(a096);
+  a142=(a095*a114);
+  a142=(a142*a132);
+  a143=(a096/a142);
+  a144=(a143/a109);
+  a145=(a144*a092);
+  a146=(a144*a112);
+  a145=(a145+a146);
+  a138=(a138-a145);
+  a145=(a046*a124);
+  a146=(a145*a126);
+  a147=(a143*a095);
+  a148=(a147*a106);
+  a146=(a146-a148);
+  a148=(a121*a146);
+  a149=(a148*a123);
+  a138=(a138+a149);
+  a147=(a147*a102);
+  a145=(a145*a127);
+  a147=(a147-a145);
+  a145=(a121*a147);
+  a149=(a145*a122);
+  a138=(a138+a149);
+  a144=(a144*a125);
+  a144=(a144*a129);
+  a149=(a144*a130);
+  a138=(a138-a149);
+  a144=(a144*a131);
+  a138=(a138-a144);
+  a144=(a143*a117);
+  a144=(a144*a118);
+  a149=(a144*a120);
+  a149=(a149*a106);
+  a138=(a138-a149);
+  a149=(a144*a119);
+  a149=(a149*a102);
+  a138=(a138+a149);
+  a149=arg[2]? arg[2][7] : 0;
+  a150=arg[3]? arg[3][1] : 0;
+  a150=(a150*a133);
+  a151=arg[3]? arg[3][4] : 0;
+  a151=(a151*a135);
+  a150=(a150+a151);
+  a151=arg[3]? arg[3][7] : 0;
+  a151=(a151*a136);
+  a150=(a150+a151);
+  a149=(a149+a150);
+  a150=arg[4]? arg[4][1] : 0;
+  a150=(a150*a134);
+  a151=arg[4]? arg[4][4] : 0;
+  a151=(a151*a139);
+  a150=(a150+a151);
+  a151=arg[4]? arg[4][7] : 0;
+  a151=(a151*a141);
+  a150=(a150+a151);
+  a149=(a149+a150);
+  a150=(a138*a149);
+  a111=(a111+a150);
+  a103=(a101-a103);
+  a103=sin(a103);
+  a142=(a103/a142);
+  a150=(a142/a109);
+  a151=(a150*a092);
+  a152=(a150*a112);
+  a151=(a151+a152);
+  a099=(a099-a101);
+  a099=sin(a099);
+  a152=(a015*a099);
+  a152=(a152/a115);
+  a153=(a116*a152);
+  a153=(a153*a113);
+  a151=(a151+a153);
+  a153=(a142*a095);
+  a154=(a153*a106);
+  a155=(a152*a124);
+  a156=(a155*a126);
+  a154=(a154+a156);
+  a156=(a121*a154);
+  a157=(a156*a123);
+  a151=(a151+a157);
+  a153=(a153*a102);
+  a155=(a155*a127);
+  a153=(a153+a155);
+  a155=(a121*a153);
+  a157=(a155*a122);
+  a151=(a151-a157);
+  a150=(a150*a125);
+  a150=(a150*a129);
+  a157=(a150*a130);
+  a151=(a151+a157);
+  a150=(a150*a131);
+  a151=(a151+a150);
+  a150=(a142*a117);
+  a150=(a150*a118);
+  a157=(a150*a120);
+  a157=(a157*a106);
+  a151=(a151+a157);
+  a157=(a150*a119);
+  a157=(a157*a102);
+  a151=(a151-a157);
+  a157=arg[2]? arg[2][8] : 0;
+  a158=arg[3]? arg[3][2] : 0;
+  a158=(a158*a133);
+  a133=arg[3]? arg[3][5] : 0;
+  a133=(a133*a135);
+  a158=(a158+a133);
+  a133=arg[3]? arg[3][8] : 0;
+  a133=(a133*a136);
+  a158=(a158+a133);
+  a157=(a157+a158);
+  a158=arg[4]? arg[4][2] : 0;
+  a158=(a158*a134);
+  a134=arg[4]? arg[4][5] : 0;
+  a134=(a134*a139);
+  a158=(a158+a134);
+  a134=arg[4]? arg[4][8] : 0;
+  a134=(a134*a141);
+  a158=(a158+a134);
+  a157=(a157+a158);
+  a158=(a151*a157);
+  a111=(a111+a158);
+  a158=arg[9]? arg[9][8] : 0;
+  a134=(a137*a158);
+  a141=(a137/a109);
+  a139=(a143*a140);
+  a141=(a141-a139);
+  a139=(a142*a093);
+  a141=(a141+a139);
+  a139=(a028*a141);
+  a139=(a139*a137);
+  a133=casadi_sq(a141);
+  a136=(a095*a133);
+  a108=(a136/a108);
+  a108=(a139-a108);
+  a135=(a028*a100);
+  a159=(a116*a137);
+  a160=(a046*a140);
+  a159=(a159+a160);
+  a160=(a152*a093);
+  a159=(a159+a160);
+  a159=casadi_sq(a159);
+  a135=(a135*a159);
+  a135=(a135/a114);
+  a108=(a108+a135);
+  a135=sin(a101);
+  a160=tan(a008);
+  a161=(a135*a160);
+  a162=cos(a101);
+  a161=(a161+a162);
+  a160=(a162*a160);
+  a160=(a135-a160);
+  a160=(a094*a160);
+  a161=(a161/a160);
+  a160=(a161*a140);
+  a163=(a094*a132);
+  a164=(a093/a163);
+  a160=(a160+a164);
+  a164=casadi_sq(a160);
+  a165=(a094*a164);
+  a096=(a165*a096);
+  a114=(a114*a132);
+  a096=(a096/a114);
+  a108=(a108+a096);
+  a096=(a098*a132);
+  a041=(a041/a096);
+  a096=(a041*a140);
+  a008=(2.*a008);
+  a008=(a008-a101);
+  a008=cos(a008);
+  a008=(a162+a008);
+  a008=(a015*a008);
+  a105=(a105*a132);
+  a008=(a008/a105);
+  a105=(a008*a093);
+  a096=(a096+a105);
+  a105=casadi_sq(a096);
+  a101=(a098*a105);
+  a103=(a101*a103);
+  a103=(a103/a114);
+  a108=(a108-a103);
+  a103=(a108/a095);
+  a114=(a103/a109);
+  a166=(a114*a092);
+  a134=(a134+a166);
+  a114=(a114*a112);
+  a134=(a134+a114);
+  a114=(a136*a132);
+  a097=(a165*a097);
+  a114=(a114+a097);
+  a099=(a101*a099);
+  a114=(a114-a099);
+  a100=(2.*a100);
+  a100=(a100*a159);
+  a107=cos(a107);
+  a100=(a100*a107);
+  a100=(a100*a132);
+  a114=(a114+a100);
+  a114=(a015*a114);
+  a114=(a114/a115);
+  a116=(a116*a114);
+  a116=(a116*a113);
+  a134=(a134+a116);
+  a120=(a117*a120);
+  a116=(a103*a118);
+  a115=(a116*a106);
+  a100=(a133*a118);
+  a107=(a100*a102);
+  a115=(a115-a107);
+  a141=(2.*a141);
+  a141=(a141*a137);
+  a141=(a141*a106);
+  a115=(a115+a141);
+  a120=(a120*a115);
+  a134=(a134+a120);
+  a119=(a117*a119);
+  a139=(a139*a102);
+  a116=(a116*a102);
+  a100=(a100*a106);
+  a116=(a116+a100);
+  a116=(a139-a116);
+  a119=(a119*a116);
+  a134=(a134+a119);
+  a123=(a121*a123);
+  a119=(a108*a106);
+  a100=(a114*a124);
+  a120=(a100*a126);
+  a119=(a119+a120);
+  a124=(a124*a159);
+  a159=(a124*a127);
+  a119=(a119-a159);
+  a159=(a136*a102);
+  a119=(a119-a159);
+  a119=(a119+a141);
+  a123=(a123*a119);
+  a134=(a134+a123);
+  a122=(a121*a122);
+  a108=(a108*a102);
+  a100=(a100*a127);
+  a108=(a108+a100);
+  a124=(a124*a126);
+  a108=(a108+a124);
+  a136=(a136*a106);
+  a108=(a108+a136);
+  a139=(a139-a108);
+  a122=(a122*a139);
+  a134=(a134+a122);
+  a109=(a128/a109);
+  a109=(a109*a125);
+  a122=(a103*a128);
+  a108=(a122*a106);
+  a133=(a128*a133);
+  a136=(a133*a102);
+  a108=(a108-a136);
+  a136=(a109*a108);
+  a136=(a136*a106);
+  a134=(a134+a136);
+  a122=(a122*a102);
+  a133=(a133*a106);
+  a122=(a122+a133);
+  a109=(a109*a122);
+  a109=(a109*a102);
+  a134=(a134+a109);
+  a111=(a111+a134);
+  a134=arg[8]? arg[8][0] : 0;
+  a109=(-a134);
+  a111=casadi_fmax(a111,a109);
+  a111=casadi_fmin(a111,a134);
+  a133=arg[5]? arg[5][0] : 0;
+  a133=(a111+a133);
+  a136=arg[10]? arg[10][8] : 0;
+  a124=(a002*a136);
+  a126=(a002/a070);
+  a100=(a030*a004);
+  a126=(a126-a100);
+  a100=(a027*a006);
+  a126=(a126+a100);
+  a100=(a028*a126);
+  a100=(a100*a002);
+  a127=casadi_sq(a126);
+  a123=(a000*a127);
+  a071=(a123/a071);
+  a071=(a100-a071);
+  a141=(a028*a017);
+  a159=(a048*a002);
+  a120=(a047*a004);
+  a159=(a159+a120);
+  a120=(a014*a006);
+  a159=(a159+a120);
+  a159=casadi_sq(a159);
+  a141=(a141*a159);
+  a141=(a141/a026);
+  a071=(a071+a141);
+  a141=(a037*a004);
+  a120=(a006/a079);
+  a141=(a141+a120);
+  a120=casadi_sq(a141);
+  a137=(a003*a120);
+  a024=(a137*a024);
+  a026=(a026*a029);
+  a024=(a024/a026);
+  a071=(a071+a024);
+  a024=(a042*a004);
+  a107=(a010*a006);
+  a024=(a024+a107);
+  a107=casadi_sq(a024);
+  a099=(a005*a107);
+  a020=(a099*a020);
+  a020=(a020/a026);
+  a071=(a071-a020);
+  a000=(a071/a000);
+  a020=(a000/a070);
+  a026=(a020*a007);
+  a124=(a124+a026);
+  a020=(a020*a033);
+  a124=(a124+a020);
+  a020=(a123*a029);
+  a016=(a137*a016);
+  a020=(a020+a016);
+  a018=(a099*a018);
+  a020=(a020-a018);
+  a017=(2.*a017);
+  a017=(a017*a159);
+  a025=cos(a025);
+  a017=(a017*a025);
+  a017=(a017*a029);
+  a020=(a020+a017);
+  a015=(a015*a020);
+  a015=(a015/a049);
+  a048=(a048*a015);
+  a048=(a048*a045);
+  a124=(a124+a048);
+  a074=(a061*a074);
+  a048=(a000*a066);
+  a049=(a048*a023);
+  a066=(a127*a066);
+  a020=(a066*a019);
+  a049=(a049-a020);
+  a126=(2.*a126);
+  a126=(a126*a002);
+  a126=(a126*a023);
+  a049=(a049+a126);
+  a074=(a074*a049);
+  a124=(a124+a074);
+  a061=(a061*a075);
+  a100=(a100*a019);
+  a048=(a048*a019);
+  a066=(a066*a023);
+  a048=(a048+a066);
+  a048=(a100-a048);
+  a061=(a061*a048);
+  a124=(a124+a061);
+  a067=(a054*a067);
+  a061=(a071*a023);
+  a066=(a015*a055);
+  a075=(a066*a057);
+  a061=(a061+a075);
+  a055=(a055*a159);
+  a159=(a055*a060);
+  a061=(a061-a159);
+  a159=(a123*a019);
+  a061=(a061-a159);
+  a061=(a061+a126);
+  a067=(a067*a061);
+  a124=(a124+a067);
+  a054=(a054*a085);
+  a071=(a071*a019);
+  a066=(a066*a060);
+  a071=(a071+a066);
+  a055=(a055*a057);
+  a071=(a071+a055);
+  a123=(a123*a023);
+  a071=(a071+a123);
+  a100=(a100-a071);
+  a054=(a054*a100);
+  a124=(a124+a054);
+  a070=(a062/a070);
+  a070=(a070*a056);
+  a054=(a000*a062);
+  a071=(a054*a023);
+  a127=(a062*a127);
+  a123=(a127*a019);
+  a071=(a071-a123);
+  a123=(a070*a071);
+  a123=(a123*a023);
+  a124=(a124+a123);
+  a054=(a054*a019);
+  a127=(a127*a023);
+  a054=(a054+a127);
+  a070=(a070*a054);
+  a070=(a070*a019);
+  a124=(a124+a070);
+  a133=(a133-a124);
+  a022=(a022*a133);
+  a124=(a091*a043);
+  a089=(a089-a124);
+  a089=(a089/a069);
+  a138=(a138*a110);
+  a124=casadi_sq(a143);
+  a070=(a092*a124);
+  a127=(a112*a124);
+  a070=(a070+a127);
+  a127=arg[9]? arg[9][16] : 0;
+  a123=casadi_sq(a161);
+  a055=(a127*a123);
+  a070=(a070+a055);
+  a055=arg[9]? arg[9][19] : 0;
+  a057=(a055*a123);
+  a070=(a070+a057);
+  a057=arg[9]? arg[9][22] : 0;
+  a066=casadi_sq(a041);
+  a060=(a057*a066);
+  a070=(a070+a060);
+  a060=arg[9]? arg[9][25] : 0;
+  a085=(a060*a066);
+  a070=(a070+a085);
+  a085=casadi_sq(a046);
+  a085=(a113*a085);
+  a070=(a070+a085);
+  a085=arg[9]? arg[9][18] : 0;
+  a067=arg[9]? arg[9][20] : 0;
+  a067=(a094-a067);
+  a126=(a161*a067);
+  a159=(a126*a162);
+  a159=(a159+a135);
+  a075=casadi_sq(a159);
+  a075=(a085*a075);
+  a070=(a070+a075);
+  a126=(a126*a135);
+  a126=(a162-a126);
+  a075=casadi_sq(a126);
+  a075=(a085*a075);
+  a070=(a070+a075);
+  a146=casadi_sq(a146);
+  a146=(a121*a146);
+  a070=(a070+a146);
+  a147=casadi_sq(a147);
+  a147=(a121*a147);
+  a070=(a070+a147);
+  a147=(a125*a124);
+  a147=(a147*a129);
+  a146=(a147*a130);
+  a070=(a070+a146);
+  a147=(a147*a131);
+  a070=(a070+a147);
+  a124=(a117*a124);
+  a118=casadi_sq(a118);
+  a124=(a124*a118);
+  a147=(a124*a130);
+  a070=(a070+a147);
+  a124=(a124*a131);
+  a070=(a070+a124);
+  a124=arg[9]? arg[9][15] : 0;
+  a123=(a124*a123);
+  a147=arg[9]? arg[9][17] : 0;
+  a146=casadi_sq(a147);
+  a123=(a123*a146);
+  a075=casadi_sq(a162);
+  a074=(a123*a075);
+  a070=(a070+a074);
+  a074=casadi_sq(a135);
+  a123=(a123*a074);
+  a070=(a070+a123);
+  a123=arg[9]? arg[9][21] : 0;
+  a020=(a123*a066);
+  a017=arg[9]? arg[9][23] : 0;
+  a025=casadi_sq(a017);
+  a020=(a020*a025);
+  a018=casadi_sq(a104);
+  a016=(a020*a018);
+  a070=(a070+a016);
+  a016=casadi_sq(a011);
+  a020=(a020*a016);
+  a070=(a070+a020);
+  a020=arg[9]? arg[9][24] : 0;
+  a066=(a020*a066);
+  a026=arg[9]? arg[9][26] : 0;
+  a026=(a098-a026);
+  a097=casadi_sq(a026);
+  a066=(a066*a097);
+  a097=(a066*a018);
+  a070=(a070+a097);
+  a066=(a066*a016);
+  a070=(a070+a066);
+  a070=(a070*a149);
+  a138=(a138+a070);
+  a070=(a041*a008);
+  a066=(a070*a057);
+  a097=(a143*a142);
+  a166=(a097*a092);
+  a167=(a097*a112);
+  a166=(a166+a167);
+  a066=(a066-a166);
+  a166=(a070*a060);
+  a066=(a066+a166);
+  a166=(a161/a163);
+  a167=(a166*a127);
+  a066=(a066+a167);
+  a167=(a166*a055);
+  a066=(a066+a167);
+  a167=(a046*a152);
+  a167=(a167*a113);
+  a066=(a066+a167);
+  a167=(a148*a154);
+  a066=(a066+a167);
+  a167=(a145*a153);
+  a066=(a066-a167);
+  a167=(a097*a125);
+  a167=(a167*a129);
+  a168=(a167*a130);
+  a066=(a066-a168);
+  a167=(a167*a131);
+  a066=(a066-a167);
+  a097=(a097*a117);
+  a097=(a097*a118);
+  a167=(a097*a130);
+  a066=(a066-a167);
+  a097=(a097*a131);
+  a066=(a066-a097);
+  a070=(a070*a123);
+  a070=(a070*a025);
+  a097=(a070*a018);
+  a066=(a066+a097);
+  a070=(a070*a016);
+  a066=(a066+a070);
+  a070=(a041*a020);
+  a070=(a070*a026);
+  a097=(a008*a026);
+  a167=(a097*a104);
+  a167=(a167+a011);
+  a168=(a070*a167);
+  a168=(a168*a104);
+  a066=(a066+a168);
+  a166=(a166*a124);
+  a166=(a166*a146);
+  a168=(a166*a075);
+  a066=(a066+a168);
+  a166=(a166*a074);
+  a066=(a066+a166);
+  a166=(a085/a163);
+  a166=(a166*a067);
+  a168=(a166*a159);
+  a168=(a168*a162);
+  a066=(a066+a168);
+  a097=(a097*a011);
+  a097=(a104-a097);
+  a168=(a070*a097);
+  a168=(a168*a011);
+  a066=(a066-a168);
+  a168=(a166*a126);
+  a168=(a168*a135);
+  a066=(a066-a168);
+  a168=(a066*a157);
+  a138=(a138+a168);
+  a168=(a140*a158);
+  a169=(a143*a103);
+  a170=(a169*a092);
+  a168=(a168-a170);
+  a169=(a169*a112);
+  a168=(a168-a169);
+  a169=(a028*a096);
+  a169=(a169*a093);
+  a170=(a165/a132);
+  a170=(a169+a170);
+  a009=tan(a009);
+  a171=(a101/a009);
+  a170=(a170-a171);
+  a170=(a170/a098);
+  a171=(a041*a170);
+  a172=(a171*a057);
+  a168=(a168+a172);
+  a171=(a171*a060);
+  a168=(a168+a171);
+  a171=(a028*a160);
+  a171=(a171*a140);
+  a165=(a165/a009);
+  a165=(a171+a165);
+  a101=(a101/a132);
+  a165=(a165-a101);
+  a165=(a165/a094);
+  a101=(a161*a165);
+  a132=(a101*a127);
+  a168=(a168+a132);
+  a101=(a101*a055);
+  a168=(a168+a101);
+  a046=(a046*a114);
+  a046=(a046*a113);
+  a168=(a168+a046);
+  a159=(a085*a159);
+  a046=(a165*a067);
+  a101=(a046*a162);
+  a132=(a164*a067);
+  a009=(a132*a135);
+  a101=(a101-a009);
+  a160=(2.*a160);
+  a160=(a160*a140);
+  a160=(a160*a162);
+  a101=(a101+a160);
+  a159=(a159*a101);
+  a168=(a168+a159);
+  a126=(a085*a126);
+  a171=(a171*a135);
+  a046=(a046*a135);
+  a132=(a132*a162);
+  a046=(a046+a132);
+  a171=(a171-a046);
+  a126=(a126*a171);
+  a168=(a168+a126);
+  a148=(a148*a119);
+  a168=(a168+a148);
+  a145=(a145*a139);
+  a168=(a168+a145);
+  a143=(a143*a128);
+  a143=(a143*a125);
+  a145=(a143*a108);
+  a145=(a145*a106);
+  a168=(a168-a145);
+  a145=(a144*a115);
+  a145=(a145*a106);
+  a168=(a168-a145);
+  a041=(a041*a017);
+  a041=(a041*a123);
+  a145=(a170*a017);
+  a148=(a145*a104);
+  a126=(a017*a105);
+  a046=(a126*a011);
+  a148=(a148-a046);
+  a046=(a041*a148);
+  a046=(a046*a104);
+  a168=(a168+a046);
+  a046=(a170*a026);
+  a132=(a046*a104);
+  a105=(a105*a026);
+  a026=(a105*a011);
+  a132=(a132-a026);
+  a096=(2.*a096);
+  a096=(a096*a093);
+  a096=(a096*a104);
+  a132=(a132+a096);
+  a096=(a070*a132);
+  a096=(a096*a104);
+  a168=(a168+a096);
+  a161=(a161*a147);
+  a161=(a161*a124);
+  a096=(a165*a147);
+  a026=(a096*a162);
+  a164=(a147*a164);
+  a159=(a164*a135);
+  a026=(a026-a159);
+  a159=(a161*a026);
+  a159=(a159*a162);
+  a168=(a168+a159);
+  a143=(a143*a122);
+  a143=(a143*a102);
+  a168=(a168-a143);
+  a144=(a144*a116);
+  a144=(a144*a102);
+  a168=(a168+a144);
+  a145=(a145*a011);
+  a126=(a126*a104);
+  a145=(a145+a126);
+  a041=(a041*a145);
+  a041=(a041*a011);
+  a168=(a168+a041);
+  a169=(a169*a011);
+  a046=(a046*a011);
+  a105=(a105*a104);
+  a046=(a046+a105);
+  a169=(a169-a046);
+  a070=(a070*a169);
+  a070=(a070*a011);
+  a168=(a168-a070);
+  a096=(a096*a135);
+  a164=(a164*a162);
+  a096=(a096+a164);
+  a161=(a161*a096);
+  a161=(a161*a135);
+  a168=(a168+a161);
+  a138=(a138+a168);
+  a138=casadi_fmax(a138,a109);
+  a138=casadi_fmin(a138,a134);
+  a168=arg[5]? arg[5][1] : 0;
+  a168=(a138+a168);
+  a161=(a004*a136);
+  a164=(a030*a000);
+  a070=(a164*a007);
+  a161=(a161-a070);
+  a164=(a164*a033);
+  a161=(a161-a164);
+  a164=(a028*a024);
+  a164=(a164*a006);
+  a070=(a137/a029);
+  a070=(a164+a070);
+  a012=tan(a012);
+  a046=(a099/a012);
+  a070=(a070-a046);
+  a070=(a070/a005);
+  a005=(a042*a070);
+  a046=(a005*a040);
+  a161=(a161+a046);
+  a005=(a005*a044);
+  a161=(a161+a005);
+  a028=(a028*a141);
+  a028=(a028*a004);
+  a137=(a137/a012);
+  a137=(a028+a137);
+  a099=(a099/a029);
+  a137=(a137-a099);
+  a137=(a137/a003);
+  a003=(a037*a137);
+  a099=(a003*a034);
+  a161=(a161+a099);
+  a003=(a003*a039);
+  a161=(a161+a003);
+  a047=(a047*a015);
+  a047=(a047*a045);
+  a161=(a161+a047);
+  a053=(a050*a053);
+  a047=(a137*a051);
+  a003=(a047*a038);
+  a051=(a120*a051);
+  a099=(a051*a035);
+  a003=(a003-a099);
+  a141=(2.*a141);
+  a141=(a141*a004);
+  a141=(a141*a038);
+  a003=(a003+a141);
+  a053=(a053*a003);
+  a161=(a161+a053);
+  a050=(a050*a052);
+  a028=(a028*a035);
+  a047=(a047*a035);
+  a051=(a051*a038);
+  a047=(a047+a051);
+  a028=(a028-a047);
+  a050=(a050*a028);
+  a161=(a161+a050);
+  a058=(a058*a061);
+  a161=(a161+a058);
+  a059=(a059*a100);
+  a161=(a161+a059);
+  a030=(a030*a062);
+  a030=(a030*a056);
+  a059=(a030*a071);
+  a059=(a059*a023);
+  a161=(a161-a059);
+  a059=(a088*a049);
+  a059=(a059*a023);
+  a161=(a161-a059);
+  a042=(a042*a073);
+  a042=(a042*a036);
+  a059=(a070*a073);
+  a058=(a059*a021);
+  a050=(a073*a107);
+  a047=(a050*a013);
+  a058=(a058-a047);
+  a047=(a042*a058);
+  a047=(a047*a021);
+  a161=(a161+a047);
+  a047=(a070*a077);
+  a051=(a047*a021);
+  a107=(a107*a077);
+  a077=(a107*a013);
+  a051=(a051-a077);
+  a024=(2.*a024);
+  a024=(a024*a006);
+  a024=(a024*a021);
+  a051=(a051+a024);
+  a024=(a080*a051);
+  a024=(a024*a021);
+  a161=(a161+a024);
+  a037=(a037*a068);
+  a037=(a037*a031);
+  a024=(a137*a068);
+  a077=(a024*a038);
+  a120=(a068*a120);
+  a052=(a120*a035);
+  a077=(a077-a052);
+  a052=(a037*a077);
+  a052=(a052*a038);
+  a161=(a161+a052);
+  a030=(a030*a054);
+  a030=(a030*a019);
+  a161=(a161-a030);
+  a088=(a088*a048);
+  a088=(a088*a019);
+  a161=(a161+a088);
+  a059=(a059*a013);
+  a050=(a050*a021);
+  a059=(a059+a050);
+  a042=(a042*a059);
+  a042=(a042*a013);
+  a161=(a161+a042);
+  a164=(a164*a013);
+  a047=(a047*a013);
+  a107=(a107*a021);
+  a047=(a047+a107);
+  a164=(a164-a047);
+  a080=(a080*a164);
+  a080=(a080*a013);
+  a161=(a161-a080);
+  a024=(a024*a035);
+  a120=(a120*a038);
+  a024=(a024+a120);
+  a037=(a037*a024);
+  a037=(a037*a035);
+  a161=(a161+a037);
+  a168=(a168-a161);
+  a089=(a089*a168);
+  a022=(a022-a089);
+  a089=(a091*a032);
+  a064=(a064-a089);
+  a064=(a064/a069);
+  a151=(a151*a110);
+  a066=(a066*a149);
+  a151=(a151+a066);
+  a066=casadi_sq(a142);
+  a149=(a092*a066);
+  a110=(a112*a066);
+  a149=(a149+a110);
+  a110=(1./a163);
+  a110=casadi_sq(a110);
+  a089=(a127*a110);
+  a149=(a149+a089);
+  a089=(a055*a110);
+  a149=(a149+a089);
+  a089=casadi_sq(a008);
+  a161=(a057*a089);
+  a149=(a149+a161);
+  a161=(a060*a089);
+  a149=(a149+a161);
+  a161=casadi_sq(a152);
+  a161=(a113*a161);
+  a149=(a149+a161);
+  a161=casadi_sq(a167);
+  a161=(a020*a161);
+  a149=(a149+a161);
+  a161=casadi_sq(a097);
+  a161=(a020*a161);
+  a149=(a149+a161);
+  a154=casadi_sq(a154);
+  a154=(a121*a154);
+  a149=(a149+a154);
+  a153=casadi_sq(a153);
+  a121=(a121*a153);
+  a149=(a149+a121);
+  a121=(a125*a066);
+  a121=(a121*a129);
+  a129=(a121*a130);
+  a149=(a149+a129);
+  a121=(a121*a131);
+  a149=(a149+a121);
+  a117=(a117*a066);
+  a117=(a117*a118);
+  a130=(a117*a130);
+  a149=(a149+a130);
+  a117=(a117*a131);
+  a149=(a149+a117);
+  a117=(a124*a110);
+  a117=(a117*a146);
+  a146=(a117*a075);
+  a149=(a149+a146);
+  a117=(a117*a074);
+  a149=(a149+a117);
+  a085=(a085*a110);
+  a067=casadi_sq(a067);
+  a085=(a085*a067);
+  a075=(a085*a075);
+  a149=(a149+a075);
+  a085=(a085*a074);
+  a149=(a149+a085);
+  a089=(a123*a089);
+  a089=(a089*a025);
+  a018=(a089*a018);
+  a149=(a149+a018);
+  a089=(a089*a016);
+  a149=(a149+a089);
+  a149=(a149*a157);
+  a151=(a151+a149);
+  a093=(a093*a158);
+  a103=(a142*a103);
+  a092=(a103*a092);
+  a093=(a093+a092);
+  a103=(a103*a112);
+  a093=(a093+a103);
+  a170=(a008*a170);
+  a057=(a170*a057);
+  a093=(a093+a057);
+  a170=(a170*a060);
+  a093=(a093+a170);
+  a165=(a165/a163);
+  a127=(a165*a127);
+  a093=(a093+a127);
+  a165=(a165*a055);
+  a093=(a093+a165);
+  a152=(a152*a114);
+  a152=(a152*a113);
+  a093=(a093+a152);
+  a167=(a020*a167);
+  a167=(a167*a132);
+  a093=(a093+a167);
+  a020=(a020*a097);
+  a020=(a020*a169);
+  a093=(a093+a020);
+  a156=(a156*a119);
+  a093=(a093+a156);
+  a155=(a155*a139);
+  a093=(a093-a155);
+  a142=(a142*a128);
+  a142=(a142*a125);
+  a108=(a142*a108);
+  a108=(a108*a106);
+  a093=(a093+a108);
+  a115=(a150*a115);
+  a115=(a115*a106);
+  a093=(a093+a115);
+  a008=(a008*a017);
+  a008=(a008*a123);
+  a148=(a008*a148);
+  a148=(a148*a104);
+  a093=(a093+a148);
+  a147=(a147/a163);
+  a147=(a147*a124);
+  a026=(a147*a026);
+  a026=(a026*a162);
+  a093=(a093+a026);
+  a101=(a166*a101);
+  a101=(a101*a162);
+  a093=(a093+a101);
+  a142=(a142*a122);
+  a142=(a142*a102);
+  a093=(a093+a142);
+  a150=(a150*a116);
+  a150=(a150*a102);
+  a093=(a093-a150);
+  a008=(a008*a145);
+  a008=(a008*a011);
+  a093=(a093+a008);
+  a147=(a147*a096);
+  a147=(a147*a135);
+  a093=(a093+a147);
+  a166=(a166*a171);
+  a166=(a166*a135);
+  a093=(a093-a166);
+  a151=(a151+a093);
+  a151=casadi_fmax(a151,a109);
+  a151=casadi_fmin(a151,a134);
+  a134=arg[5]? arg[5][2] : 0;
+  a134=(a151+a134);
+  a136=(a006*a136);
+  a000=(a027*a000);
+  a007=(a000*a007);
+  a136=(a136+a007);
+  a000=(a000*a033);
+  a136=(a136+a000);
+  a070=(a010*a070);
+  a040=(a070*a040);
+  a136=(a136+a040);
+  a070=(a070*a044);
+  a136=(a136+a070);
+  a137=(a137/a079);
+  a034=(a137*a034);
+  a136=(a136+a034);
+  a137=(a137*a039);
+  a136=(a136+a137);
+  a014=(a014*a015);
+  a014=(a014*a045);
+  a136=(a136+a014);
+  a082=(a072*a082);
+  a082=(a082*a051);
+  a136=(a136+a082);
+  a072=(a072*a081);
+  a072=(a072*a164);
+  a136=(a136+a072);
+  a084=(a084*a061);
+  a136=(a136+a084);
+  a083=(a083*a100);
+  a136=(a136-a083);
+  a027=(a027*a062);
+  a027=(a027*a056);
+  a071=(a027*a071);
+  a071=(a071*a023);
+  a136=(a136+a071);
+  a049=(a090*a049);
+  a049=(a049*a023);
+  a136=(a136+a049);
+  a010=(a010*a073);
+  a010=(a010*a036);
+  a058=(a010*a058);
+  a058=(a058*a021);
+  a136=(a136+a058);
+  a068=(a068/a079);
+  a068=(a068*a031);
+  a077=(a068*a077);
+  a077=(a077*a038);
+  a136=(a136+a077);
+  a003=(a086*a003);
+  a003=(a003*a038);
+  a136=(a136+a003);
+  a027=(a027*a054);
+  a027=(a027*a019);
+  a136=(a136+a027);
+  a090=(a090*a048);
+  a090=(a090*a019);
+  a136=(a136-a090);
+  a010=(a010*a059);
+  a010=(a010*a013);
+  a136=(a136+a010);
+  a068=(a068*a024);
+  a068=(a068*a035);
+  a136=(a136+a068);
+  a086=(a086*a028);
+  a086=(a086*a035);
+  a136=(a136-a086);
+  a134=(a134-a136);
+  a064=(a064*a134);
+  a022=(a022+a064);
+  a022=(a001*a022);
+  a002=(a002+a022);
+  if (res[0]!=0) res[0][3]=a002;
+  a078=(a076*a078);
+  a002=casadi_sq(a091);
+  a078=(a078-a002);
+  a078=(a078/a069);
+  a078=(a078*a168);
+  a065=(a065/a069);
+  a065=(a065*a133);
+  a078=(a078-a065);
+  a043=(a076*a043);
+  a065=(a091*a087);
+  a065=(a043-a065);
+  a065=(a065/a069);
+  a065=(a065*a134);
+  a078=(a078-a065);
+  a078=(a001*a078);
+  a004=(a004+a078);
+  if (res[0]!=0) res[0][4]=a004;
+  a063=(a063/a069);
+  a063=(a063*a133);
+  a091=(a087*a091);
+  a043=(a043-a091);
+  a043=(a043/a069);
+  a043=(a043*a168);
+  a063=(a063-a043);
+  a076=(a076*a032);
+  a087=casadi_sq(a087);
+  a076=(a076-a087);
+  a076=(a076/a069);
+  a076=(a076*a134);
+  a063=(a063+a076);
+  a001=(a001*a063);
+  a006=(a006+a001);
+  if (res[0]!=0) res[0][5]=a006;
+  if (res[1]!=0) res[1][0]=a095;
+  if (res[1]!=0) res[1][1]=a094;
+  if (res[1]!=0) res[1][2]=a098;
+  if (res[2]!=0) res[2][0]=a111;
+  if (res[2]!=0) res[2][1]=a138;
+  if (res[2]!=0) res[2][2]=a151;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f57(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_euler_n_in(void) { return 11;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_euler_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_euler_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_euler_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "qm";
+    case 2: return "ref";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "enc";
+    case 8: return "F_max";
+    case 9: return "p_ctrl";
+    case 10: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_euler_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "qm_next";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_euler_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s7;
+    case 3: return casadi_s4;
+    case 4: return casadi_s4;
+    case 5: return casadi_s0;
+    case 6: return casadi_s3;
+    case 7: return casadi_s3;
+    case 8: return casadi_s3;
+    case 9: return casadi_s8;
+    case 10: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_euler_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 11;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 11*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_semi_implicit: one step of computed force control with the controller's model
+ *     p_ctrl on the plant p_plant, semi_implicit integrator, the force of t_k held over the step,
+ *     from the encoder's view if enc > 0, forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x3       position gain matrix Kp [1/s^2]
+ *   Kv       3x3       velocity gain matrix Kv [1/s]
+ *   Fd       3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt       1x1       time step [s]
+ *   enc      1x1       encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x1       true state after dt [m, m/s]
+ *   qm_next  3x1       this step's encoder reading (q when enc = 0) [m]
+ *   F        3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 7144721 before CSE (as expression trees), 1586 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_semi_implicit_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_semi_implicit:(x[6],qm[3],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt,enc,F_max,p_ctrl[30],p_plant[30])->(x_next[6],qm_next[3],F[3]) */
 static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
+  casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165, a166, a167;
+  casadi_real a168, a169, a170, a171, a172, a173;
+  a000=arg[0]? arg[0][0] : 0;
+  a001=arg[6]? arg[6][0] : 0;
+  a002=arg[0]? arg[0][3] : 0;
+  a003=arg[10]? arg[10][10] : 0;
+  a004=2.5000000000000000e-01;
+  a005=arg[0]? arg[0][2] : 0;
+  a006=casadi_sq(a005);
+  a007=arg[0]? arg[0][1] : 0;
+  a008=casadi_sq(a007);
+  a008=(a006-a008);
+  a009=4.;
+  a010=arg[10]? arg[10][0] : 0;
+  a011=casadi_sq(a010);
+  a011=(a009*a011);
+  a008=(a008+a011);
+  a008=(a004*a008);
+  a011=(a010*a005);
+  a008=(a008/a011);
+  a008=acos(a008);
+  a011=sin(a008);
+  a012=(a005*a011);
+  a013=5.0000000000000000e-01;
+  a014=casadi_sq(a000);
+  a014=(a014+a006);
+  a006=-4.;
+  a015=arg[10]? arg[10][1] : 0;
+  a016=casadi_sq(a015);
+  a016=(a006*a016);
+  a014=(a014+a016);
+  a014=(a013*a014);
+  a016=(a000*a005);
+  a014=(a014/a016);
+  a014=acos(a014);
+  a016=(a014+a008);
+  a017=sin(a016);
+  a018=(a000*a017);
+  a018=(a012-a018);
+  a019=cos(a008);
+  a020=(a005*a019);
+  a021=cos(a016);
+  a022=(a000*a021);
+  a022=(a020-a022);
+  a018=atan2(a018,a022);
+  a022=(a008-a018);
+  a022=sin(a022);
+  a023=(a016-a018);
+  a024=sin(a023);
+  a025=(a000*a024);
+  a026=-2.;
+  a010=(a026*a010);
+  a010=(a010+a020);
+  a012=atan2(a012,a010);
+  a010=(a008-a012);
+  a027=sin(a010);
+  a025=(a025*a027);
+  a028=(a022/a025);
+  a029=casadi_sq(a028);
+  a030=(a003*a029);
+  a031=arg[10]? arg[10][13] : 0;
+  a032=(a031*a029);
+  a030=(a030+a032);
+  a032=arg[10]? arg[10][16] : 0;
+  a033=sin(a012);
+  a034=tan(a008);
+  a035=(a033*a034);
+  a036=cos(a012);
+  a035=(a035+a036);
+  a034=(a036*a034);
+  a034=(a033-a034);
+  a034=(a007*a034);
+  a035=(a035/a034);
+  a034=casadi_sq(a035);
+  a037=(a032*a034);
+  a030=(a030+a037);
+  a037=arg[10]? arg[10][19] : 0;
+  a038=(a037*a034);
+  a030=(a030+a038);
+  a038=arg[10]? arg[10][22] : 0;
+  a039=-1.;
+  a040=(a005*a027);
+  a040=(a039/a040);
+  a041=casadi_sq(a040);
+  a042=(a038*a041);
+  a030=(a030+a042);
+  a042=arg[10]? arg[10][25] : 0;
+  a043=(a042*a041);
+  a030=(a030+a043);
+  a043=arg[10]? arg[10][28] : 0;
+  a044=-5.0000000000000000e-01;
+  a014=sin(a014);
+  a045=(a044*a014);
+  a046=(a015*a024);
+  a047=(a046*a027);
+  a045=(a045/a047);
+  a048=casadi_sq(a045);
+  a048=(a043*a048);
+  a030=(a030+a048);
+  a048=arg[10]? arg[10][18] : 0;
+  a049=arg[10]? arg[10][20] : 0;
+  a049=(a007-a049);
+  a050=(a035*a049);
+  a051=(a050*a036);
+  a051=(a051+a033);
+  a052=casadi_sq(a051);
+  a052=(a048*a052);
+  a030=(a030+a052);
+  a050=(a050*a033);
+  a050=(a036-a050);
+  a052=casadi_sq(a050);
+  a052=(a048*a052);
+  a030=(a030+a052);
+  a052=arg[10]? arg[10][27] : 0;
+  a053=arg[10]? arg[10][29] : 0;
+  a054=(a045*a053);
+  a055=cos(a018);
+  a056=(a054*a055);
+  a057=(a028*a000);
+  a058=(a057*a021);
+  a056=(a056-a058);
+  a058=casadi_sq(a056);
+  a058=(a052*a058);
+  a030=(a030+a058);
+  a057=(a057*a017);
+  a058=sin(a018);
+  a054=(a054*a058);
+  a057=(a057-a054);
+  a054=casadi_sq(a057);
+  a054=(a052*a054);
+  a030=(a030+a054);
+  a054=arg[10]? arg[10][9] : 0;
+  a059=(a054*a029);
+  a060=arg[10]? arg[10][11] : 0;
+  a061=casadi_sq(a060);
+  a059=(a059*a061);
+  a062=casadi_sq(a021);
+  a063=(a059*a062);
+  a030=(a030+a063);
+  a063=casadi_sq(a017);
+  a059=(a059*a063);
+  a030=(a030+a059);
+  a059=arg[10]? arg[10][12] : 0;
+  a029=(a059*a029);
+  a064=arg[10]? arg[10][14] : 0;
+  a064=(a000-a064);
+  a065=casadi_sq(a064);
+  a029=(a029*a065);
+  a066=(a029*a062);
+  a030=(a030+a066);
+  a029=(a029*a063);
+  a030=(a030+a029);
+  a029=arg[10]? arg[10][15] : 0;
+  a034=(a029*a034);
+  a066=arg[10]? arg[10][17] : 0;
+  a067=casadi_sq(a066);
+  a034=(a034*a067);
+  a068=casadi_sq(a036);
+  a069=(a034*a068);
+  a030=(a030+a069);
+  a069=casadi_sq(a033);
+  a034=(a034*a069);
+  a030=(a030+a034);
+  a034=arg[10]? arg[10][21] : 0;
+  a070=(a034*a041);
+  a071=arg[10]? arg[10][23] : 0;
+  a072=casadi_sq(a071);
+  a070=(a070*a072);
+  a073=casadi_sq(a019);
+  a074=(a070*a073);
+  a030=(a030+a074);
+  a074=casadi_sq(a011);
+  a070=(a070*a074);
+  a030=(a030+a070);
+  a070=arg[10]? arg[10][24] : 0;
+  a041=(a070*a041);
+  a075=arg[10]? arg[10][26] : 0;
+  a075=(a005-a075);
+  a076=casadi_sq(a075);
+  a041=(a041*a076);
+  a076=(a041*a073);
+  a030=(a030+a076);
+  a041=(a041*a074);
+  a030=(a030+a041);
+  a018=(a012-a018);
+  a018=sin(a018);
+  a025=(a018/a025);
+  a041=casadi_sq(a025);
+  a076=(a003*a041);
+  a077=(a031*a041);
+  a076=(a076+a077);
+  a077=(a007*a027);
+  a078=(1./a077);
+  a078=casadi_sq(a078);
+  a079=(a032*a078);
+  a076=(a076+a079);
+  a079=(a037*a078);
+  a076=(a076+a079);
+  a008=(2.*a008);
+  a008=(a008-a012);
+  a008=cos(a008);
+  a008=(a036+a008);
+  a008=(a013*a008);
+  a020=(a020*a027);
+  a008=(a008/a020);
+  a020=casadi_sq(a008);
+  a079=(a038*a020);
+  a076=(a076+a079);
+  a079=(a042*a020);
+  a076=(a076+a079);
+  a016=(a016-a012);
+  a016=sin(a016);
+  a012=(a013*a016);
+  a012=(a012/a047);
+  a079=casadi_sq(a012);
+  a079=(a043*a079);
+  a076=(a076+a079);
+  a079=(a008*a075);
+  a080=(a079*a019);
+  a080=(a080+a011);
+  a081=casadi_sq(a080);
+  a081=(a070*a081);
+  a076=(a076+a081);
+  a079=(a079*a011);
+  a079=(a019-a079);
+  a081=casadi_sq(a079);
+  a081=(a070*a081);
+  a076=(a076+a081);
+  a081=(a025*a000);
+  a082=(a081*a021);
+  a083=(a012*a053);
+  a084=(a083*a055);
+  a082=(a082+a084);
+  a084=casadi_sq(a082);
+  a084=(a052*a084);
+  a076=(a076+a084);
+  a081=(a081*a017);
+  a083=(a083*a058);
+  a081=(a081+a083);
+  a083=casadi_sq(a081);
+  a083=(a052*a083);
+  a076=(a076+a083);
+  a083=(a054*a041);
+  a083=(a083*a061);
+  a084=(a083*a062);
+  a076=(a076+a084);
+  a083=(a083*a063);
+  a076=(a076+a083);
+  a041=(a059*a041);
+  a041=(a041*a065);
+  a083=(a041*a062);
+  a076=(a076+a083);
+  a041=(a041*a063);
+  a076=(a076+a041);
+  a041=(a029*a078);
+  a041=(a041*a067);
+  a083=(a041*a068);
+  a076=(a076+a083);
+  a041=(a041*a069);
+  a076=(a076+a041);
+  a078=(a048*a078);
+  a041=casadi_sq(a049);
+  a078=(a078*a041);
+  a041=(a078*a068);
+  a076=(a076+a041);
+  a078=(a078*a069);
+  a076=(a076+a078);
+  a020=(a034*a020);
+  a020=(a020*a072);
+  a078=(a020*a073);
+  a076=(a076+a078);
+  a020=(a020*a074);
+  a076=(a076+a020);
+  a020=(a030*a076);
+  a078=(a040*a008);
+  a041=(a078*a038);
+  a083=(a028*a025);
+  a084=(a083*a003);
+  a085=(a083*a031);
+  a084=(a084+a085);
+  a041=(a041-a084);
+  a084=(a078*a042);
+  a041=(a041+a084);
+  a084=(a035/a077);
+  a085=(a084*a032);
+  a041=(a041+a085);
+  a085=(a084*a037);
+  a041=(a041+a085);
+  a085=(a045*a012);
+  a085=(a085*a043);
+  a041=(a041+a085);
+  a056=(a052*a056);
+  a085=(a056*a082);
+  a041=(a041+a085);
+  a057=(a052*a057);
+  a085=(a057*a081);
+  a041=(a041-a085);
+  a085=(a083*a054);
+  a085=(a085*a061);
+  a086=(a085*a062);
+  a041=(a041-a086);
+  a085=(a085*a063);
+  a041=(a041-a085);
+  a083=(a083*a059);
+  a083=(a083*a065);
+  a065=(a083*a062);
+  a041=(a041-a065);
+  a083=(a083*a063);
+  a041=(a041-a083);
+  a078=(a078*a034);
+  a078=(a078*a072);
+  a073=(a078*a073);
+  a041=(a041+a073);
+  a078=(a078*a074);
+  a041=(a041+a078);
+  a078=(a040*a070);
+  a078=(a078*a075);
+  a074=(a078*a080);
+  a074=(a074*a019);
+  a041=(a041+a074);
+  a084=(a084*a029);
+  a084=(a084*a067);
+  a068=(a084*a068);
+  a041=(a041+a068);
+  a084=(a084*a069);
+  a041=(a041+a084);
+  a084=(a048/a077);
+  a084=(a084*a049);
+  a069=(a084*a051);
+  a069=(a069*a036);
+  a041=(a041+a069);
+  a069=(a078*a079);
+  a069=(a069*a011);
+  a041=(a041-a069);
+  a069=(a084*a050);
+  a069=(a069*a033);
+  a041=(a041-a069);
+  a069=casadi_sq(a041);
+  a020=(a020-a069);
+  a069=tan(a023);
+  a068=(a000*a069);
+  a067=(1./a068);
+  a067=casadi_sq(a067);
+  a074=(a003*a067);
+  a073=(a031*a067);
+  a074=(a074+a073);
+  a046=(a044/a046);
+  a073=casadi_sq(a046);
+  a073=(a043*a073);
+  a074=(a074+a073);
+  a073=(a064/a068);
+  a072=(a073*a021);
+  a072=(a072+a017);
+  a083=casadi_sq(a072);
+  a083=(a059*a083);
+  a074=(a074+a083);
+  a073=(a073*a017);
+  a073=(a021-a073);
+  a083=casadi_sq(a073);
+  a083=(a059*a083);
+  a074=(a074+a083);
+  a083=(a000/a068);
+  a065=(a083*a021);
+  a085=(a046*a053);
+  a086=(a085*a055);
+  a065=(a065+a086);
+  a065=(a065+a017);
+  a086=casadi_sq(a065);
+  a086=(a052*a086);
+  a074=(a074+a086);
+  a083=(a083*a017);
+  a085=(a085*a058);
+  a083=(a083+a085);
+  a083=(a021-a083);
+  a085=casadi_sq(a083);
+  a085=(a052*a085);
+  a074=(a074+a085);
+  a067=(a054*a067);
+  a067=(a067*a061);
+  a085=(a067*a062);
+  a074=(a074+a085);
+  a067=(a067*a063);
+  a074=(a074+a067);
+  a067=(a074*a020);
+  a085=(a046*a045);
+  a085=(a085*a043);
+  a086=(a028/a068);
+  a087=(a086*a003);
+  a088=(a086*a031);
+  a087=(a087+a088);
+  a085=(a085-a087);
+  a087=(a056*a065);
+  a085=(a085+a087);
+  a087=(a057*a083);
+  a085=(a085+a087);
+  a086=(a086*a054);
+  a086=(a086*a061);
+  a087=(a086*a062);
+  a085=(a085-a087);
+  a086=(a086*a063);
+  a085=(a085-a086);
+  a086=(a028*a059);
+  a086=(a086*a064);
+  a087=(a086*a072);
+  a087=(a087*a021);
+  a085=(a085-a087);
+  a087=(a086*a073);
+  a087=(a087*a017);
+  a085=(a085+a087);
+  a087=(a085*a076);
+  a088=(a025/a068);
+  a089=(a088*a003);
+  a090=(a088*a031);
+  a089=(a089+a090);
+  a090=(a046*a012);
+  a090=(a090*a043);
+  a089=(a089+a090);
+  a082=(a052*a082);
+  a090=(a082*a065);
+  a089=(a089+a090);
+  a081=(a052*a081);
+  a090=(a081*a083);
+  a089=(a089-a090);
+  a088=(a088*a054);
+  a088=(a088*a061);
+  a062=(a088*a062);
+  a089=(a089+a062);
+  a088=(a088*a063);
+  a089=(a089+a088);
+  a088=(a025*a059);
+  a088=(a088*a064);
+  a063=(a088*a072);
+  a063=(a063*a021);
+  a089=(a089+a063);
+  a063=(a088*a073);
+  a063=(a063*a017);
+  a089=(a089-a063);
+  a063=(a041*a089);
+  a063=(a087-a063);
+  a062=(a085*a063);
+  a067=(a067-a062);
+  a062=(a085*a041);
+  a061=(a030*a089);
+  a061=(a062-a061);
+  a090=(a089*a061);
+  a067=(a067+a090);
+  a020=(a020/a067);
+  a090=arg[9]? arg[9][10] : 0;
+  a091=0.;
+  a092=arg[7]? arg[7][0] : 0;
+  a091=(a091<a092);
+  a093=(a000/a092);
+  a093=(a093+a013);
+  a093=floor(a093);
+  a093=(a092*a093);
+  a093=(a091?a093:0);
+  a094=(!a091);
+  a095=(a094?a000:0);
+  a093=(a093+a095);
+  a095=casadi_sq(a093);
+  a096=(a005/a092);
+  a096=(a096+a013);
+  a096=floor(a096);
+  a096=(a092*a096);
+  a096=(a091?a096:0);
+  a097=(a094?a005:0);
+  a096=(a096+a097);
+  a097=casadi_sq(a096);
+  a095=(a095+a097);
+  a098=arg[9]? arg[9][1] : 0;
+  a099=casadi_sq(a098);
+  a006=(a006*a099);
+  a095=(a095+a006);
+  a095=(a013*a095);
+  a006=(a093*a096);
+  a095=(a095/a006);
+  a095=acos(a095);
+  a006=(a007/a092);
+  a006=(a006+a013);
+  a006=floor(a006);
+  a092=(a092*a006);
+  a092=(a091?a092:0);
+  a006=(a094?a007:0);
+  a092=(a092+a006);
+  a006=casadi_sq(a092);
+  a097=(a097-a006);
+  a006=arg[9]? arg[9][0] : 0;
+  a099=casadi_sq(a006);
+  a009=(a009*a099);
+  a097=(a097+a009);
+  a004=(a004*a097);
+  a097=(a006*a096);
+  a004=(a004/a097);
+  a004=acos(a004);
+  a097=(a095+a004);
+  a009=sin(a004);
+  a099=(a096*a009);
+  a100=sin(a097);
+  a101=(a093*a100);
+  a101=(a099-a101);
+  a102=cos(a004);
+  a103=(a096*a102);
+  a104=cos(a097);
+  a105=(a093*a104);
+  a105=(a103-a105);
+  a101=atan2(a101,a105);
+  a105=(a097-a101);
+  a106=tan(a105);
+  a107=(a093*a106);
+  a108=(1./a107);
+  a108=casadi_sq(a108);
+  a109=(a090*a108);
+  a110=arg[9]? arg[9][13] : 0;
+  a111=(a110*a108);
+  a109=(a109+a111);
+  a111=arg[9]? arg[9][28] : 0;
+  a112=sin(a105);
+  a113=(a098*a112);
+  a114=(a044/a113);
+  a115=casadi_sq(a114);
+  a115=(a111*a115);
+  a109=(a109+a115);
+  a115=arg[9]? arg[9][12] : 0;
+  a116=arg[9]? arg[9][14] : 0;
+  a116=(a093-a116);
+  a117=(a116/a107);
+  a118=(a117*a104);
+  a118=(a118+a100);
+  a119=casadi_sq(a118);
+  a119=(a115*a119);
+  a109=(a109+a119);
+  a117=(a117*a100);
+  a117=(a104-a117);
+  a119=casadi_sq(a117);
+  a119=(a115*a119);
+  a109=(a109+a119);
+  a119=arg[9]? arg[9][27] : 0;
+  a120=(a093/a107);
+  a121=(a120*a104);
+  a122=arg[9]? arg[9][29] : 0;
+  a123=(a114*a122);
+  a124=cos(a101);
+  a125=(a123*a124);
+  a121=(a121+a125);
+  a121=(a121+a100);
+  a125=casadi_sq(a121);
+  a125=(a119*a125);
+  a109=(a109+a125);
+  a120=(a120*a100);
+  a125=sin(a101);
+  a123=(a123*a125);
+  a120=(a120+a123);
+  a120=(a104-a120);
+  a123=casadi_sq(a120);
+  a123=(a119*a123);
+  a109=(a109+a123);
+  a123=arg[9]? arg[9][9] : 0;
+  a108=(a123*a108);
+  a126=arg[9]? arg[9][11] : 0;
+  a127=casadi_sq(a126);
+  a108=(a108*a127);
+  a128=casadi_sq(a104);
+  a129=(a108*a128);
+  a109=(a109+a129);
+  a129=casadi_sq(a100);
+  a108=(a108*a129);
+  a109=(a109+a108);
+  a108=arg[2]? arg[2][6] : 0;
+  a130=arg[3]? arg[3][0] : 0;
+  a131=arg[2]? arg[2][0] : 0;
+  a131=(a131-a093);
+  a130=(a130*a131);
+  a132=arg[3]? arg[3][3] : 0;
+  a133=arg[2]? arg[2][1] : 0;
+  a133=(a133-a092);
+  a132=(a132*a133);
+  a130=(a130+a132);
+  a132=arg[3]? arg[3][6] : 0;
+  a134=arg[2]? arg[2][2] : 0;
+  a134=(a134-a096);
+  a132=(a132*a134);
+  a130=(a130+a132);
+  a108=(a108+a130);
+  a130=arg[4]? arg[4][0] : 0;
+  a132=arg[2]? arg[2][3] : 0;
+  a135=arg[1]? arg[1][0] : 0;
+  a135=(a093-a135);
+  a135=(a135/a001);
+  a135=(a091?a135:0);
+  a136=(a094?a002:0);
+  a135=(a135+a136);
+  a132=(a132-a135);
+  a130=(a130*a132);
+  a136=arg[4]? arg[4][3] : 0;
+  a137=arg[2]? arg[2][4] : 0;
+  a138=arg[1]? arg[1][1] : 0;
+  a138=(a092-a138);
+  a138=(a138/a001);
+  a138=(a091?a138:0);
+  a139=arg[0]? arg[0][4] : 0;
+  a140=(a094?a139:0);
+  a138=(a138+a140);
+  a137=(a137-a138);
+  a136=(a136*a137);
+  a130=(a130+a136);
+  a136=arg[4]? arg[4][6] : 0;
+  a140=arg[2]? arg[2][5] : 0;
+  a141=arg[1]? arg[1][2] : 0;
+  a141=(a096-a141);
+  a141=(a141/a001);
+  a091=(a091?a141:0);
+  a141=arg[0]? arg[0][5] : 0;
+  a094=(a094?a141:0);
+  a091=(a091+a094);
+  a140=(a140-a091);
+  a136=(a136*a140);
+  a130=(a130+a136);
+  a108=(a108+a130);
+  a109=(a109*a108);
+  a095=sin(a095);
+  a044=(a044*a095);
+  a006=(a026*a006);
+  a006=(a006+a103);
+  a099=atan2(a099,a006);
+  a006=(a004-a099);
+  a130=sin(a006);
+  a113=(a113*a130);
+  a044=(a044/a113);
+  a136=(a114*a044);
+  a136=(a136*a111);
+  a094=(a004-a101);
+  a094=sin(a094);
+  a142=(a093*a112);
+  a142=(a142*a130);
+  a143=(a094/a142);
+  a144=(a143/a107);
+  a145=(a144*a090);
+  a146=(a144*a110);
+  a145=(a145+a146);
+  a136=(a136-a145);
+  a145=(a044*a122);
+  a146=(a145*a124);
+  a147=(a143*a093);
+  a148=(a147*a104);
+  a146=(a146-a148);
+  a148=(a119*a146);
+  a149=(a148*a121);
+  a136=(a136+a149);
+  a147=(a147*a100);
+  a145=(a145*a125);
+  a147=(a147-a145);
+  a145=(a119*a147);
+  a149=(a145*a120);
+  a136=(a136+a149);
+  a144=(a144*a123);
+  a144=(a144*a127);
+  a149=(a144*a128);
+  a136=(a136-a149);
+  a144=(a144*a129);
+  a136=(a136-a144);
+  a144=(a143*a115);
+  a144=(a144*a116);
+  a149=(a144*a118);
+  a149=(a149*a104);
+  a136=(a136-a149);
+  a149=(a144*a117);
+  a149=(a149*a100);
+  a136=(a136+a149);
+  a149=arg[2]? arg[2][7] : 0;
+  a150=arg[3]? arg[3][1] : 0;
+  a150=(a150*a131);
+  a151=arg[3]? arg[3][4] : 0;
+  a151=(a151*a133);
+  a150=(a150+a151);
+  a151=arg[3]? arg[3][7] : 0;
+  a151=(a151*a134);
+  a150=(a150+a151);
+  a149=(a149+a150);
+  a150=arg[4]? arg[4][1] : 0;
+  a150=(a150*a132);
+  a151=arg[4]? arg[4][4] : 0;
+  a151=(a151*a137);
+  a150=(a150+a151);
+  a151=arg[4]? arg[4][7] : 0;
+  a151=(a151*a140);
+  a150=(a150+a151);
+  a149=(a149+a150);
+  a150=(a136*a149);
+  a109=(a109+a150);
+  a101=(a099-a101);
+  a101=sin(a101);
+  a142=(a101/a142);
+  a150=(a142/a107);
+  a151=(a150*a090);
+  a152=(a150*a110);
+  a151=(a151+a152);
+  a097=(a097-a099);
+  a097=sin(a097);
+  a152=(a013*a097);
+  a152=(a152/a113);
+  a153=(a114*a152);
+  a153=(a153*a111);
+  a151=(a151+a153);
+  a153=(a142*a093);
+  a154=(a153*a104);
+  a155=(a152*a122);
+  a156=(a155*a124);
+  a154=(a154+a156);
+  a156=(a119*a154);
+  a157=(a156*a121);
+  a151=(a151+a157);
+  a153=(a153*a100);
+  a155=(a155*a125);
+  a153=(a153+a155);
+  a155=(a119*a153);
+  a157=(a155*a120);
+  a151=(a151-a157);
+  a150=(a150*a123);
+  a150=(a150*a127);
+  a157=(a150*a128);
+  a151=(a151+a157);
+  a150=(a150*a129);
+  a151=(a151+a150);
+  a150=(a142*a115);
+  a150=(a150*a116);
+  a157=(a150*a118);
+  a157=(a157*a104);
+  a151=(a151+a157);
+  a157=(a150*a117);
+  a157=(a157*a100);
+  a151=(a151-a157);
+  a157=arg[2]? arg[2][8] : 0;
+  a158=arg[3]? arg[3][2] : 0;
+  a158=(a158*a131);
+  a131=arg[3]? arg[3][5] : 0;
+  a131=(a131*a133);
+  a158=(a158+a131);
+  a131=arg[3]? arg[3][8] : 0;
+  a131=(a131*a134);
+  a158=(a158+a131);
+  a157=(a157+a158);
+  a158=arg[4]? arg[4][2] : 0;
+  a158=(a158*a132);
+  a132=arg[4]? arg[4][5] : 0;
+  a132=(a132*a137);
+  a158=(a158+a132);
+  a132=arg[4]? arg[4][8] : 0;
+  a132=(a132*a140);
+  a158=(a158+a132);
+  a157=(a157+a158);
+  a158=(a151*a157);
+  a109=(a109+a158);
+  a158=arg[9]? arg[9][8] : 0;
+  a132=(a135*a158);
+  a140=(a135/a107);
+  a137=(a143*a138);
+  a140=(a140-a137);
+  a137=(a142*a091);
+  a140=(a140+a137);
+  a137=(a026*a140);
+  a137=(a137*a135);
+  a131=casadi_sq(a140);
+  a134=(a093*a131);
+  a106=(a134/a106);
+  a106=(a137-a106);
+  a133=(a026*a098);
+  a159=(a114*a135);
+  a160=(a044*a138);
+  a159=(a159+a160);
+  a160=(a152*a091);
+  a159=(a159+a160);
+  a159=casadi_sq(a159);
+  a133=(a133*a159);
+  a133=(a133/a112);
+  a106=(a106+a133);
+  a133=sin(a099);
+  a160=tan(a004);
+  a161=(a133*a160);
+  a162=cos(a099);
+  a161=(a161+a162);
+  a160=(a162*a160);
+  a160=(a133-a160);
+  a160=(a092*a160);
+  a161=(a161/a160);
+  a160=(a161*a138);
+  a163=(a092*a130);
+  a164=(a091/a163);
+  a160=(a160+a164);
+  a164=casadi_sq(a160);
+  a165=(a092*a164);
+  a094=(a165*a094);
+  a112=(a112*a130);
+  a094=(a094/a112);
+  a106=(a106+a094);
+  a094=(a096*a130);
+  a039=(a039/a094);
+  a094=(a039*a138);
+  a004=(2.*a004);
+  a004=(a004-a099);
+  a004=cos(a004);
+  a004=(a162+a004);
+  a004=(a013*a004);
+  a103=(a103*a130);
+  a004=(a004/a103);
+  a103=(a004*a091);
+  a094=(a094+a103);
+  a103=casadi_sq(a094);
+  a099=(a096*a103);
+  a101=(a099*a101);
+  a101=(a101/a112);
+  a106=(a106-a101);
+  a101=(a106/a093);
+  a112=(a101/a107);
+  a166=(a112*a090);
+  a132=(a132+a166);
+  a112=(a112*a110);
+  a132=(a132+a112);
+  a112=(a134*a130);
+  a095=(a165*a095);
+  a112=(a112+a095);
+  a097=(a099*a097);
+  a112=(a112-a097);
+  a098=(2.*a098);
+  a098=(a098*a159);
+  a105=cos(a105);
+  a098=(a098*a105);
+  a098=(a098*a130);
+  a112=(a112+a098);
+  a112=(a013*a112);
+  a112=(a112/a113);
+  a114=(a114*a112);
+  a114=(a114*a111);
+  a132=(a132+a114);
+  a118=(a115*a118);
+  a114=(a101*a116);
+  a113=(a114*a104);
+  a098=(a131*a116);
+  a105=(a098*a100);
+  a113=(a113-a105);
+  a140=(2.*a140);
+  a140=(a140*a135);
+  a140=(a140*a104);
+  a113=(a113+a140);
+  a118=(a118*a113);
+  a132=(a132+a118);
+  a117=(a115*a117);
+  a137=(a137*a100);
+  a114=(a114*a100);
+  a098=(a098*a104);
+  a114=(a114+a098);
+  a114=(a137-a114);
+  a117=(a117*a114);
+  a132=(a132+a117);
+  a121=(a119*a121);
+  a117=(a106*a104);
+  a098=(a112*a122);
+  a118=(a098*a124);
+  a117=(a117+a118);
+  a122=(a122*a159);
+  a159=(a122*a125);
+  a117=(a117-a159);
+  a159=(a134*a100);
+  a117=(a117-a159);
+  a117=(a117+a140);
+  a121=(a121*a117);
+  a132=(a132+a121);
+  a120=(a119*a120);
+  a106=(a106*a100);
+  a098=(a098*a125);
+  a106=(a106+a098);
+  a122=(a122*a124);
+  a106=(a106+a122);
+  a134=(a134*a104);
+  a106=(a106+a134);
+  a137=(a137-a106);
+  a120=(a120*a137);
+  a132=(a132+a120);
+  a107=(a126/a107);
+  a107=(a107*a123);
+  a120=(a101*a126);
+  a106=(a120*a104);
+  a131=(a126*a131);
+  a134=(a131*a100);
+  a106=(a106-a134);
+  a134=(a107*a106);
+  a134=(a134*a104);
+  a132=(a132+a134);
+  a120=(a120*a100);
+  a131=(a131*a104);
+  a120=(a120+a131);
+  a107=(a107*a120);
+  a107=(a107*a100);
+  a132=(a132+a107);
+  a109=(a109+a132);
+  a132=arg[8]? arg[8][0] : 0;
+  a107=(-a132);
+  a109=casadi_fmax(a109,a107);
+  a109=casadi_fmin(a109,a132);
+  a131=arg[5]? arg[5][0] : 0;
+  a131=(a109+a131);
+  a134=arg[10]? arg[10][8] : 0;
+  a122=(a002*a134);
+  a124=(a002/a068);
+  a098=(a028*a139);
+  a124=(a124-a098);
+  a098=(a025*a141);
+  a124=(a124+a098);
+  a098=(a026*a124);
+  a098=(a098*a002);
+  a125=casadi_sq(a124);
+  a121=(a000*a125);
+  a069=(a121/a069);
+  a069=(a098-a069);
+  a140=(a026*a015);
+  a159=(a046*a002);
+  a118=(a045*a139);
+  a159=(a159+a118);
+  a118=(a012*a141);
+  a159=(a159+a118);
+  a159=casadi_sq(a159);
+  a140=(a140*a159);
+  a140=(a140/a024);
+  a069=(a069+a140);
+  a140=(a035*a139);
+  a118=(a141/a077);
+  a140=(a140+a118);
+  a118=casadi_sq(a140);
+  a135=(a007*a118);
+  a022=(a135*a022);
+  a024=(a024*a027);
+  a022=(a022/a024);
+  a069=(a069+a022);
+  a022=(a040*a139);
+  a105=(a008*a141);
+  a022=(a022+a105);
+  a105=casadi_sq(a022);
+  a097=(a005*a105);
+  a018=(a097*a018);
+  a018=(a018/a024);
+  a069=(a069-a018);
+  a018=(a069/a000);
+  a024=(a018/a068);
+  a095=(a024*a003);
+  a122=(a122+a095);
+  a024=(a024*a031);
+  a122=(a122+a024);
+  a024=(a121*a027);
+  a014=(a135*a014);
+  a024=(a024+a014);
+  a016=(a097*a016);
+  a024=(a024-a016);
+  a015=(2.*a015);
+  a015=(a015*a159);
+  a023=cos(a023);
+  a015=(a015*a023);
+  a015=(a015*a027);
+  a024=(a024+a015);
+  a013=(a013*a024);
+  a013=(a013/a047);
+  a046=(a046*a013);
+  a046=(a046*a043);
+  a122=(a122+a046);
+  a072=(a059*a072);
+  a046=(a018*a064);
+  a047=(a046*a021);
+  a064=(a125*a064);
+  a024=(a064*a017);
+  a047=(a047-a024);
+  a124=(2.*a124);
+  a124=(a124*a002);
+  a124=(a124*a021);
+  a047=(a047+a124);
+  a072=(a072*a047);
+  a122=(a122+a072);
+  a059=(a059*a073);
+  a098=(a098*a017);
+  a046=(a046*a017);
+  a064=(a064*a021);
+  a046=(a046+a064);
+  a046=(a098-a046);
+  a059=(a059*a046);
+  a122=(a122+a059);
+  a065=(a052*a065);
+  a059=(a069*a021);
+  a064=(a013*a053);
+  a073=(a064*a055);
+  a059=(a059+a073);
+  a053=(a053*a159);
+  a159=(a053*a058);
+  a059=(a059-a159);
+  a159=(a121*a017);
+  a059=(a059-a159);
+  a059=(a059+a124);
+  a065=(a065*a059);
+  a122=(a122+a065);
+  a052=(a052*a083);
+  a069=(a069*a017);
+  a064=(a064*a058);
+  a069=(a069+a064);
+  a053=(a053*a055);
+  a069=(a069+a053);
+  a121=(a121*a021);
+  a069=(a069+a121);
+  a098=(a098-a069);
+  a052=(a052*a098);
+  a122=(a122+a052);
+  a068=(a060/a068);
+  a068=(a068*a054);
+  a052=(a018*a060);
+  a069=(a052*a021);
+  a125=(a060*a125);
+  a121=(a125*a017);
+  a069=(a069-a121);
+  a121=(a068*a069);
+  a121=(a121*a021);
+  a122=(a122+a121);
+  a052=(a052*a017);
+  a125=(a125*a021);
+  a052=(a052+a125);
+  a068=(a068*a052);
+  a068=(a068*a017);
+  a122=(a122+a068);
+  a131=(a131-a122);
+  a020=(a020*a131);
+  a122=(a089*a041);
+  a087=(a087-a122);
+  a087=(a087/a067);
+  a136=(a136*a108);
+  a122=casadi_sq(a143);
+  a068=(a090*a122);
+  a125=(a110*a122);
+  a068=(a068+a125);
+  a125=arg[9]? arg[9][16] : 0;
+  a121=casadi_sq(a161);
+  a053=(a125*a121);
+  a068=(a068+a053);
+  a053=arg[9]? arg[9][19] : 0;
+  a055=(a053*a121);
+  a068=(a068+a055);
+  a055=arg[9]? arg[9][22] : 0;
+  a064=casadi_sq(a039);
+  a058=(a055*a064);
+  a068=(a068+a058);
+  a058=arg[9]? arg[9][25] : 0;
+  a083=(a058*a064);
+  a068=(a068+a083);
+  a083=casadi_sq(a044);
+  a083=(a111*a083);
+  a068=(a068+a083);
+  a083=arg[9]? arg[9][18] : 0;
+  a065=arg[9]? arg[9][20] : 0;
+  a065=(a092-a065);
+  a124=(a161*a065);
+  a159=(a124*a162);
+  a159=(a159+a133);
+  a073=casadi_sq(a159);
+  a073=(a083*a073);
+  a068=(a068+a073);
+  a124=(a124*a133);
+  a124=(a162-a124);
+  a073=casadi_sq(a124);
+  a073=(a083*a073);
+  a068=(a068+a073);
+  a146=casadi_sq(a146);
+  a146=(a119*a146);
+  a068=(a068+a146);
+  a147=casadi_sq(a147);
+  a147=(a119*a147);
+  a068=(a068+a147);
+  a147=(a123*a122);
+  a147=(a147*a127);
+  a146=(a147*a128);
+  a068=(a068+a146);
+  a147=(a147*a129);
+  a068=(a068+a147);
+  a122=(a115*a122);
+  a116=casadi_sq(a116);
+  a122=(a122*a116);
+  a147=(a122*a128);
+  a068=(a068+a147);
+  a122=(a122*a129);
+  a068=(a068+a122);
+  a122=arg[9]? arg[9][15] : 0;
+  a121=(a122*a121);
+  a147=arg[9]? arg[9][17] : 0;
+  a146=casadi_sq(a147);
+  a121=(a121*a146);
+  a073=casadi_sq(a162);
+  a072=(a121*a073);
+  a068=(a068+a072);
+  a072=casadi_sq(a133);
+  a121=(a121*a072);
+  a068=(a068+a121);
+  a121=arg[9]? arg[9][21] : 0;
+  a024=(a121*a064);
+  a015=arg[9]? arg[9][23] : 0;
+  a023=casadi_sq(a015);
+  a024=(a024*a023);
+  a016=casadi_sq(a102);
+  a014=(a024*a016);
+  a068=(a068+a014);
+  a014=casadi_sq(a009);
+  a024=(a024*a014);
+  a068=(a068+a024);
+  a024=arg[9]? arg[9][24] : 0;
+  a064=(a024*a064);
+  a095=arg[9]? arg[9][26] : 0;
+  a095=(a096-a095);
+  a166=casadi_sq(a095);
+  a064=(a064*a166);
+  a166=(a064*a016);
+  a068=(a068+a166);
+  a064=(a064*a014);
+  a068=(a068+a064);
+  a068=(a068*a149);
+  a136=(a136+a068);
+  a068=(a039*a004);
+  a064=(a068*a055);
+  a166=(a143*a142);
+  a167=(a166*a090);
+  a168=(a166*a110);
+  a167=(a167+a168);
+  a064=(a064-a167);
+  a167=(a068*a058);
+  a064=(a064+a167);
+  a167=(a161/a163);
+  a168=(a167*a125);
+  a064=(a064+a168);
+  a168=(a167*a053);
+  a064=(a064+a168);
+  a168=(a044*a152);
+  a168=(a168*a111);
+  a064=(a064+a168);
+  a168=(a148*a154);
+  a064=(a064+a168);
+  a168=(a145*a153);
+  a064=(a064-a168);
+  a168=(a166*a123);
+  a168=(a168*a127);
+  a169=(a168*a128);
+  a064=(a064-a169);
+  a168=(a168*a129);
+  a064=(a064-a168);
+  a166=(a166*a115);
+  a166=(a166*a116);
+  a168=(a166*a128);
+  a064=(a064-a168);
+  a166=(a166*a129);
+  a064=(a064-a166);
+  a068=(a068*a121);
+  a068=(a068*a023);
+  a166=(a068*a016);
+  a064=(a064+a166);
+  a068=(a068*a014);
+  a064=(a064+a068);
+  a068=(a039*a024);
+  a068=(a068*a095);
+  a166=(a004*a095);
+  a168=(a166*a102);
+  a168=(a168+a009);
+  a169=(a068*a168);
+  a169=(a169*a102);
+  a064=(a064+a169);
+  a167=(a167*a122);
+  a167=(a167*a146);
+  a169=(a167*a073);
+  a064=(a064+a169);
+  a167=(a167*a072);
+  a064=(a064+a167);
+  a167=(a083/a163);
+  a167=(a167*a065);
+  a169=(a167*a159);
+  a169=(a169*a162);
+  a064=(a064+a169);
+  a166=(a166*a009);
+  a166=(a102-a166);
+  a169=(a068*a166);
+  a169=(a169*a009);
+  a064=(a064-a169);
+  a169=(a167*a124);
+  a169=(a169*a133);
+  a064=(a064-a169);
+  a169=(a064*a157);
+  a136=(a136+a169);
+  a169=(a138*a158);
+  a170=(a143*a101);
+  a171=(a170*a090);
+  a169=(a169-a171);
+  a170=(a170*a110);
+  a169=(a169-a170);
+  a170=(a026*a094);
+  a170=(a170*a091);
+  a171=(a165/a130);
+  a171=(a170+a171);
+  a006=tan(a006);
+  a172=(a099/a006);
+  a171=(a171-a172);
+  a171=(a171/a096);
+  a172=(a039*a171);
+  a173=(a172*a055);
+  a169=(a169+a173);
+  a172=(a172*a058);
+  a169=(a169+a172);
+  a172=(a026*a160);
+  a172=(a172*a138);
+  a165=(a165/a006);
+  a165=(a172+a165);
+  a099=(a099/a130);
+  a165=(a165-a099);
+  a165=(a165/a092);
+  a099=(a161*a165);
+  a130=(a099*a125);
+  a169=(a169+a130);
+  a099=(a099*a053);
+  a169=(a169+a099);
+  a044=(a044*a112);
+  a044=(a044*a111);
+  a169=(a169+a044);
+  a159=(a083*a159);
+  a044=(a165*a065);
+  a099=(a044*a162);
+  a130=(a164*a065);
+  a006=(a130*a133);
+  a099=(a099-a006);
+  a160=(2.*a160);
+  a160=(a160*a138);
+  a160=(a160*a162);
+  a099=(a099+a160);
+  a159=(a159*a099);
+  a169=(a169+a159);
+  a124=(a083*a124);
+  a172=(a172*a133);
+  a044=(a044*a133);
+  a130=(a130*a162);
+  a044=(a044+a130);
+  a172=(a172-a044);
+  a124=(a124*a172);
+  a169=(a169+a124);
+  a148=(a148*a117);
+  a169=(a169+a148);
+  a145=(a145*a137);
+  a169=(a169+a145);
+  a143=(a143*a126);
+  a143=(a143*a123);
+  a145=(a143*a106);
+  a145=(a145*a104);
+  a169=(a169-a145);
+  a145=(a144*a113);
+  a145=(a145*a104);
+  a169=(a169-a145);
+  a039=(a039*a015);
+  a039=(a039*a121);
+  a145=(a171*a015);
+  a148=(a145*a102);
+  a124=(a015*a103);
+  a044=(a124*a009);
+  a148=(a148-a044);
+  a044=(a039*a148);
+  a044=(a044*a102);
+  a169=(a169+a044);
+  a044=(a171*a095);
+  a130=(a044*a102);
+  a103=(a103*a095);
+  a095=(a103*a009);
+  a130=(a130-a095);
+  a094=(2.*a094);
+  a094=(a094*a091);
+  a094=(a094*a102);
+  a130=(a130+a094);
+  a094=(a068*a130);
+  a094=(a094*a102);
+  a169=(a169+a094);
+  a161=(a161*a147);
+  a161=(a161*a122);
+  a094=(a165*a147);
+  a095=(a094*a162);
+  a164=(a147*a164);
+  a159=(a164*a133);
+  a095=(a095-a159);
+  a159=(a161*a095);
+  a159=(a159*a162);
+  a169=(a169+a159);
+  a143=(a143*a120);
+  a143=(a143*a100);
+  a169=(a169-a143);
+  a144=(a144*a114);
+  a144=(a144*a100);
+  a169=(a169+a144);
+  a145=(a145*a009);
+  a124=(a124*a102);
+  a145=(a145+a124);
+  a039=(a039*a145);
+  a039=(a039*a009);
+  a169=(a169+a039);
+  a170=(a170*a009);
+  a044=(a044*a009);
+  a103=(a103*a102);
+  a044=(a044+a103);
+  a170=(a170-a044);
+  a068=(a068*a170);
+  a068=(a068*a009);
+  a169=(a169-a068);
+  a094=(a094*a133);
+  a164=(a164*a162);
+  a094=(a094+a164);
+  a161=(a161*a094);
+  a161=(a161*a133);
+  a169=(a169+a161);
+  a136=(a136+a169);
+  a136=casadi_fmax(a136,a107);
+  a136=casadi_fmin(a136,a132);
+  a169=arg[5]? arg[5][1] : 0;
+  a169=(a136+a169);
+  a161=(a139*a134);
+  a164=(a028*a018);
+  a068=(a164*a003);
+  a161=(a161-a068);
+  a164=(a164*a031);
+  a161=(a161-a164);
+  a164=(a026*a022);
+  a164=(a164*a141);
+  a068=(a135/a027);
+  a068=(a164+a068);
+  a010=tan(a010);
+  a044=(a097/a010);
+  a068=(a068-a044);
+  a068=(a068/a005);
+  a044=(a040*a068);
+  a103=(a044*a038);
+  a161=(a161+a103);
+  a044=(a044*a042);
+  a161=(a161+a044);
+  a026=(a026*a140);
+  a026=(a026*a139);
+  a135=(a135/a010);
+  a135=(a026+a135);
+  a097=(a097/a027);
+  a135=(a135-a097);
+  a135=(a135/a007);
+  a097=(a035*a135);
+  a027=(a097*a032);
+  a161=(a161+a027);
+  a097=(a097*a037);
+  a161=(a161+a097);
+  a045=(a045*a013);
+  a045=(a045*a043);
+  a161=(a161+a045);
+  a051=(a048*a051);
+  a045=(a135*a049);
+  a097=(a045*a036);
+  a049=(a118*a049);
+  a027=(a049*a033);
+  a097=(a097-a027);
+  a140=(2.*a140);
+  a140=(a140*a139);
+  a140=(a140*a036);
+  a097=(a097+a140);
+  a051=(a051*a097);
+  a161=(a161+a051);
+  a048=(a048*a050);
+  a026=(a026*a033);
+  a045=(a045*a033);
+  a049=(a049*a036);
+  a045=(a045+a049);
+  a026=(a026-a045);
+  a048=(a048*a026);
+  a161=(a161+a048);
+  a056=(a056*a059);
+  a161=(a161+a056);
+  a057=(a057*a098);
+  a161=(a161+a057);
+  a028=(a028*a060);
+  a028=(a028*a054);
+  a057=(a028*a069);
+  a057=(a057*a021);
+  a161=(a161-a057);
+  a057=(a086*a047);
+  a057=(a057*a021);
+  a161=(a161-a057);
+  a040=(a040*a071);
+  a040=(a040*a034);
+  a057=(a068*a071);
+  a056=(a057*a019);
+  a048=(a071*a105);
+  a045=(a048*a011);
+  a056=(a056-a045);
+  a045=(a040*a056);
+  a045=(a045*a019);
+  a161=(a161+a045);
+  a045=(a068*a075);
+  a049=(a045*a019);
+  a105=(a105*a075);
+  a075=(a105*a011);
+  a049=(a049-a075);
+  a022=(2.*a022);
+  a022=(a022*a141);
+  a022=(a022*a019);
+  a049=(a049+a022);
+  a022=(a078*a049);
+  a022=(a022*a019);
+  a161=(a161+a022);
+  a035=(a035*a066);
+  a035=(a035*a029);
+  a022=(a135*a066);
+  a075=(a022*a036);
+  a118=(a066*a118);
+  a050=(a118*a033);
+  a075=(a075-a050);
+  a050=(a035*a075);
+  a050=(a050*a036);
+  a161=(a161+a050);
+  a028=(a028*a052);
+  a028=(a028*a017);
+  a161=(a161-a028);
+  a086=(a086*a046);
+  a086=(a086*a017);
+  a161=(a161+a086);
+  a057=(a057*a011);
+  a048=(a048*a019);
+  a057=(a057+a048);
+  a040=(a040*a057);
+  a040=(a040*a011);
+  a161=(a161+a040);
+  a164=(a164*a011);
+  a045=(a045*a011);
+  a105=(a105*a019);
+  a045=(a045+a105);
+  a164=(a164-a045);
+  a078=(a078*a164);
+  a078=(a078*a011);
+  a161=(a161-a078);
+  a022=(a022*a033);
+  a118=(a118*a036);
+  a022=(a022+a118);
+  a035=(a035*a022);
+  a035=(a035*a033);
+  a161=(a161+a035);
+  a169=(a169-a161);
+  a087=(a087*a169);
+  a020=(a020-a087);
+  a087=(a089*a030);
+  a062=(a062-a087);
+  a062=(a062/a067);
+  a151=(a151*a108);
+  a064=(a064*a149);
+  a151=(a151+a064);
+  a064=casadi_sq(a142);
+  a149=(a090*a064);
+  a108=(a110*a064);
+  a149=(a149+a108);
+  a108=(1./a163);
+  a108=casadi_sq(a108);
+  a087=(a125*a108);
+  a149=(a149+a087);
+  a087=(a053*a108);
+  a149=(a149+a087);
+  a087=casadi_sq(a004);
+  a161=(a055*a087);
+  a149=(a149+a161);
+  a161=(a058*a087);
+  a149=(a149+a161);
+  a161=casadi_sq(a152);
+  a161=(a111*a161);
+  a149=(a149+a161);
+  a161=casadi_sq(a168);
+  a161=(a024*a161);
+  a149=(a149+a161);
+  a161=casadi_sq(a166);
+  a161=(a024*a161);
+  a149=(a149+a161);
+  a154=casadi_sq(a154);
+  a154=(a119*a154);
+  a149=(a149+a154);
+  a153=casadi_sq(a153);
+  a119=(a119*a153);
+  a149=(a149+a119);
+  a119=(a123*a064);
+  a119=(a119*a127);
+  a127=(a119*a128);
+  a149=(a149+a127);
+  a119=(a119*a129);
+  a149=(a149+a119);
+  a115=(a115*a064);
+  a115=(a115*a116);
+  a128=(a115*a128);
+  a149=(a149+a128);
+  a115=(a115*a129);
+  a149=(a149+a115);
+  a115=(a122*a108);
+  a115=(a115*a146);
+  a146=(a115*a073);
+  a149=(a149+a146);
+  a115=(a115*a072);
+  a149=(a149+a115);
+  a083=(a083*a108);
+  a065=casadi_sq(a065);
+  a083=(a083*a065);
+  a073=(a083*a073);
+  a149=(a149+a073);
+  a083=(a083*a072);
+  a149=(a149+a083);
+  a087=(a121*a087);
+  a087=(a087*a023);
+  a016=(a087*a016);
+  a149=(a149+a016);
+  a087=(a087*a014);
+  a149=(a149+a087);
+  a149=(a149*a157);
+  a151=(a151+a149);
+  a091=(a091*a158);
+  a101=(a142*a101);
+  a090=(a101*a090);
+  a091=(a091+a090);
+  a101=(a101*a110);
+  a091=(a091+a101);
+  a171=(a004*a171);
+  a055=(a171*a055);
+  a091=(a091+a055);
+  a171=(a171*a058);
+  a091=(a091+a171);
+  a165=(a165/a163);
+  a125=(a165*a125);
+  a091=(a091+a125);
+  a165=(a165*a053);
+  a091=(a091+a165);
+  a152=(a152*a112);
+  a152=(a152*a111);
+  a091=(a091+a152);
+  a168=(a024*a168);
+  a168=(a168*a130);
+  a091=(a091+a168);
+  a024=(a024*a166);
+  a024=(a024*a170);
+  a091=(a091+a024);
+  a156=(a156*a117);
+  a091=(a091+a156);
+  a155=(a155*a137);
+  a091=(a091-a155);
+  a142=(a142*a126);
+  a142=(a142*a123);
+  a106=(a142*a106);
+  a106=(a106*a104);
+  a091=(a091+a106);
+  a113=(a150*a113);
+  a113=(a113*a104);
+  a091=(a091+a113);
+  a004=(a004*a015);
+  a004=(a004*a121);
+  a148=(a004*a148);
+  a148=(a148*a102);
+  a091=(a091+a148);
+  a147=(a147/a163);
+  a147=(a147*a122);
+  a095=(a147*a095);
+  a095=(a095*a162);
+  a091=(a091+a095);
+  a099=(a167*a099);
+  a099=(a099*a162);
+  a091=(a091+a099);
+  a142=(a142*a120);
+  a142=(a142*a100);
+  a091=(a091+a142);
+  a150=(a150*a114);
+  a150=(a150*a100);
+  a091=(a091-a150);
+  a004=(a004*a145);
+  a004=(a004*a009);
+  a091=(a091+a004);
+  a147=(a147*a094);
+  a147=(a147*a133);
+  a091=(a091+a147);
+  a167=(a167*a172);
+  a167=(a167*a133);
+  a091=(a091-a167);
+  a151=(a151+a091);
+  a151=casadi_fmax(a151,a107);
+  a151=casadi_fmin(a151,a132);
+  a132=arg[5]? arg[5][2] : 0;
+  a132=(a151+a132);
+  a134=(a141*a134);
+  a018=(a025*a018);
+  a003=(a018*a003);
+  a134=(a134+a003);
+  a018=(a018*a031);
+  a134=(a134+a018);
+  a068=(a008*a068);
+  a038=(a068*a038);
+  a134=(a134+a038);
+  a068=(a068*a042);
+  a134=(a134+a068);
+  a135=(a135/a077);
+  a032=(a135*a032);
+  a134=(a134+a032);
+  a135=(a135*a037);
+  a134=(a134+a135);
+  a012=(a012*a013);
+  a012=(a012*a043);
+  a134=(a134+a012);
+  a080=(a070*a080);
+  a080=(a080*a049);
+  a134=(a134+a080);
+  a070=(a070*a079);
+  a070=(a070*a164);
+  a134=(a134+a070);
+  a082=(a082*a059);
+  a134=(a134+a082);
+  a081=(a081*a098);
+  a134=(a134-a081);
+  a025=(a025*a060);
+  a025=(a025*a054);
+  a069=(a025*a069);
+  a069=(a069*a021);
+  a134=(a134+a069);
+  a047=(a088*a047);
+  a047=(a047*a021);
+  a134=(a134+a047);
+  a008=(a008*a071);
+  a008=(a008*a034);
+  a056=(a008*a056);
+  a056=(a056*a019);
+  a134=(a134+a056);
+  a066=(a066/a077);
+  a066=(a066*a029);
+  a075=(a066*a075);
+  a075=(a075*a036);
+  a134=(a134+a075);
+  a097=(a084*a097);
+  a097=(a097*a036);
+  a134=(a134+a097);
+  a025=(a025*a052);
+  a025=(a025*a017);
+  a134=(a134+a025);
+  a088=(a088*a046);
+  a088=(a088*a017);
+  a134=(a134-a088);
+  a008=(a008*a057);
+  a008=(a008*a011);
+  a134=(a134+a008);
+  a066=(a066*a022);
+  a066=(a066*a033);
+  a134=(a134+a066);
+  a084=(a084*a026);
+  a084=(a084*a033);
+  a134=(a134-a084);
+  a132=(a132-a134);
+  a062=(a062*a132);
+  a020=(a020+a062);
+  a020=(a001*a020);
+  a002=(a002+a020);
+  a020=(a001*a002);
+  a000=(a000+a020);
+  if (res[0]!=0) res[0][0]=a000;
+  a076=(a074*a076);
+  a000=casadi_sq(a089);
+  a076=(a076-a000);
+  a076=(a076/a067);
+  a076=(a076*a169);
+  a063=(a063/a067);
+  a063=(a063*a131);
+  a076=(a076-a063);
+  a041=(a074*a041);
+  a063=(a089*a085);
+  a063=(a041-a063);
+  a063=(a063/a067);
+  a063=(a063*a132);
+  a076=(a076-a063);
+  a076=(a001*a076);
+  a139=(a139+a076);
+  a076=(a001*a139);
+  a007=(a007+a076);
+  if (res[0]!=0) res[0][1]=a007;
+  a061=(a061/a067);
+  a061=(a061*a131);
+  a089=(a085*a089);
+  a041=(a041-a089);
+  a041=(a041/a067);
+  a041=(a041*a169);
+  a061=(a061-a041);
+  a074=(a074*a030);
+  a085=casadi_sq(a085);
+  a074=(a074-a085);
+  a074=(a074/a067);
+  a074=(a074*a132);
+  a061=(a061+a074);
+  a061=(a001*a061);
+  a141=(a141+a061);
+  a001=(a001*a141);
+  a005=(a005+a001);
+  if (res[0]!=0) res[0][2]=a005;
+  if (res[0]!=0) res[0][3]=a002;
+  if (res[0]!=0) res[0][4]=a139;
+  if (res[0]!=0) res[0][5]=a141;
+  if (res[1]!=0) res[1][0]=a093;
+  if (res[1]!=0) res[1][1]=a092;
+  if (res[1]!=0) res[1][2]=a096;
+  if (res[2]!=0) res[2][0]=a109;
+  if (res[2]!=0) res[2][1]=a136;
+  if (res[2]!=0) res[2][2]=a151;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f58(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_semi_implicit_n_in(void) { return 11;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_semi_implicit_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_semi_implicit_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_semi_implicit_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "qm";
+    case 2: return "ref";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "enc";
+    case 8: return "F_max";
+    case 9: return "p_ctrl";
+    case 10: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_semi_implicit_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "qm_next";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_semi_implicit_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s7;
+    case 3: return casadi_s4;
+    case 4: return casadi_s4;
+    case 5: return casadi_s0;
+    case 6: return casadi_s3;
+    case 7: return casadi_s3;
+    case 8: return casadi_s3;
+    case 9: return casadi_s8;
+    case 10: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_semi_implicit_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 11;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 11*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_p_cfc_rk4_stage:(i0[6],i1[9],i2[3x3],i3[3x3],i4[3],i5,i6[30],i7[30])->(o0[6],o1[3]) */
+static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
+  casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165;
+  a000=arg[0]? arg[0][3] : 0;
+  if (res[0]!=0) res[0][0]=a000;
+  a001=arg[0]? arg[0][4] : 0;
+  if (res[0]!=0) res[0][1]=a001;
+  a002=arg[0]? arg[0][5] : 0;
+  if (res[0]!=0) res[0][2]=a002;
+  a003=arg[7]? arg[7][10] : 0;
+  a004=2.5000000000000000e-01;
+  a005=arg[0]? arg[0][2] : 0;
+  a006=casadi_sq(a005);
+  a007=arg[0]? arg[0][1] : 0;
+  a008=casadi_sq(a007);
+  a008=(a006-a008);
+  a009=4.;
+  a010=arg[7]? arg[7][0] : 0;
+  a011=casadi_sq(a010);
+  a011=(a009*a011);
+  a011=(a008+a011);
+  a011=(a004*a011);
+  a012=(a010*a005);
+  a011=(a011/a012);
+  a011=acos(a011);
+  a012=sin(a011);
+  a013=(a005*a012);
+  a014=arg[0]? arg[0][0] : 0;
+  a015=5.0000000000000000e-01;
+  a016=casadi_sq(a014);
+  a016=(a016+a006);
+  a006=-4.;
+  a017=arg[7]? arg[7][1] : 0;
+  a018=casadi_sq(a017);
+  a018=(a006*a018);
+  a018=(a016+a018);
+  a018=(a015*a018);
+  a019=(a014*a005);
+  a018=(a018/a019);
+  a018=acos(a018);
+  a020=(a018+a011);
+  a021=sin(a020);
+  a022=(a014*a021);
+  a022=(a013-a022);
+  a023=cos(a011);
+  a024=(a005*a023);
+  a025=cos(a020);
+  a026=(a014*a025);
+  a026=(a024-a026);
+  a022=atan2(a022,a026);
+  a026=(a011-a022);
+  a026=sin(a026);
+  a027=(a020-a022);
+  a028=sin(a027);
+  a029=(a014*a028);
+  a030=-2.;
+  a010=(a030*a010);
+  a010=(a010+a024);
+  a013=atan2(a013,a010);
+  a010=(a011-a013);
+  a031=sin(a010);
+  a029=(a029*a031);
+  a032=(a026/a029);
+  a033=casadi_sq(a032);
+  a034=(a003*a033);
+  a035=arg[7]? arg[7][13] : 0;
+  a036=(a035*a033);
+  a034=(a034+a036);
+  a036=arg[7]? arg[7][16] : 0;
+  a037=sin(a013);
+  a038=tan(a011);
+  a039=(a037*a038);
+  a040=cos(a013);
+  a039=(a039+a040);
+  a038=(a040*a038);
+  a038=(a037-a038);
+  a038=(a007*a038);
+  a039=(a039/a038);
+  a038=casadi_sq(a039);
+  a041=(a036*a038);
+  a034=(a034+a041);
+  a041=arg[7]? arg[7][19] : 0;
+  a042=(a041*a038);
+  a034=(a034+a042);
+  a042=arg[7]? arg[7][22] : 0;
+  a043=-1.;
+  a044=(a005*a031);
+  a044=(a043/a044);
+  a045=casadi_sq(a044);
+  a046=(a042*a045);
+  a034=(a034+a046);
+  a046=arg[7]? arg[7][25] : 0;
+  a047=(a046*a045);
+  a034=(a034+a047);
+  a047=arg[7]? arg[7][28] : 0;
+  a048=-5.0000000000000000e-01;
+  a018=sin(a018);
+  a049=(a048*a018);
+  a050=(a017*a028);
+  a051=(a050*a031);
+  a049=(a049/a051);
+  a052=casadi_sq(a049);
+  a052=(a047*a052);
+  a034=(a034+a052);
+  a052=arg[7]? arg[7][18] : 0;
+  a053=arg[7]? arg[7][20] : 0;
+  a053=(a007-a053);
+  a054=(a039*a053);
+  a055=(a054*a040);
+  a055=(a055+a037);
+  a056=casadi_sq(a055);
+  a056=(a052*a056);
+  a034=(a034+a056);
+  a054=(a054*a037);
+  a054=(a040-a054);
+  a056=casadi_sq(a054);
+  a056=(a052*a056);
+  a034=(a034+a056);
+  a056=arg[7]? arg[7][27] : 0;
+  a057=arg[7]? arg[7][29] : 0;
+  a058=(a049*a057);
+  a059=cos(a022);
+  a060=(a058*a059);
+  a061=(a032*a014);
+  a062=(a061*a025);
+  a060=(a060-a062);
+  a062=casadi_sq(a060);
+  a062=(a056*a062);
+  a034=(a034+a062);
+  a061=(a061*a021);
+  a062=sin(a022);
+  a058=(a058*a062);
+  a061=(a061-a058);
+  a058=casadi_sq(a061);
+  a058=(a056*a058);
+  a034=(a034+a058);
+  a058=arg[7]? arg[7][9] : 0;
+  a063=(a058*a033);
+  a064=arg[7]? arg[7][11] : 0;
+  a065=casadi_sq(a064);
+  a063=(a063*a065);
+  a066=casadi_sq(a025);
+  a067=(a063*a066);
+  a034=(a034+a067);
+  a067=casadi_sq(a021);
+  a063=(a063*a067);
+  a034=(a034+a063);
+  a063=arg[7]? arg[7][12] : 0;
+  a033=(a063*a033);
+  a068=arg[7]? arg[7][14] : 0;
+  a068=(a014-a068);
+  a069=casadi_sq(a068);
+  a033=(a033*a069);
+  a070=(a033*a066);
+  a034=(a034+a070);
+  a033=(a033*a067);
+  a034=(a034+a033);
+  a033=arg[7]? arg[7][15] : 0;
+  a038=(a033*a038);
+  a070=arg[7]? arg[7][17] : 0;
+  a071=casadi_sq(a070);
+  a038=(a038*a071);
+  a072=casadi_sq(a040);
+  a073=(a038*a072);
+  a034=(a034+a073);
+  a073=casadi_sq(a037);
+  a038=(a038*a073);
+  a034=(a034+a038);
+  a038=arg[7]? arg[7][21] : 0;
+  a074=(a038*a045);
+  a075=arg[7]? arg[7][23] : 0;
+  a076=casadi_sq(a075);
+  a074=(a074*a076);
+  a077=casadi_sq(a023);
+  a078=(a074*a077);
+  a034=(a034+a078);
+  a078=casadi_sq(a012);
+  a074=(a074*a078);
+  a034=(a034+a074);
+  a074=arg[7]? arg[7][24] : 0;
+  a045=(a074*a045);
+  a079=arg[7]? arg[7][26] : 0;
+  a079=(a005-a079);
+  a080=casadi_sq(a079);
+  a045=(a045*a080);
+  a080=(a045*a077);
+  a034=(a034+a080);
+  a045=(a045*a078);
+  a034=(a034+a045);
+  a022=(a013-a022);
+  a022=sin(a022);
+  a029=(a022/a029);
+  a045=casadi_sq(a029);
+  a080=(a003*a045);
+  a081=(a035*a045);
+  a080=(a080+a081);
+  a081=(a007*a031);
+  a082=(1./a081);
+  a082=casadi_sq(a082);
+  a083=(a036*a082);
+  a080=(a080+a083);
+  a083=(a041*a082);
+  a080=(a080+a083);
+  a011=(2.*a011);
+  a011=(a011-a013);
+  a011=cos(a011);
+  a011=(a040+a011);
+  a011=(a015*a011);
+  a024=(a024*a031);
+  a011=(a011/a024);
+  a024=casadi_sq(a011);
+  a083=(a042*a024);
+  a080=(a080+a083);
+  a083=(a046*a024);
+  a080=(a080+a083);
+  a020=(a020-a013);
+  a020=sin(a020);
+  a013=(a015*a020);
+  a013=(a013/a051);
+  a083=casadi_sq(a013);
+  a083=(a047*a083);
+  a080=(a080+a083);
+  a083=(a011*a079);
+  a084=(a083*a023);
+  a084=(a084+a012);
+  a085=casadi_sq(a084);
+  a085=(a074*a085);
+  a080=(a080+a085);
+  a083=(a083*a012);
+  a083=(a023-a083);
+  a085=casadi_sq(a083);
+  a085=(a074*a085);
+  a080=(a080+a085);
+  a085=(a029*a014);
+  a086=(a085*a025);
+  a087=(a013*a057);
+  a088=(a087*a059);
+  a086=(a086+a088);
+  a088=casadi_sq(a086);
+  a088=(a056*a088);
+  a080=(a080+a088);
+  a085=(a085*a021);
+  a087=(a087*a062);
+  a085=(a085+a087);
+  a087=casadi_sq(a085);
+  a087=(a056*a087);
+  a080=(a080+a087);
+  a087=(a058*a045);
+  a087=(a087*a065);
+  a088=(a087*a066);
+  a080=(a080+a088);
+  a087=(a087*a067);
+  a080=(a080+a087);
+  a045=(a063*a045);
+  a045=(a045*a069);
+  a087=(a045*a066);
+  a080=(a080+a087);
+  a045=(a045*a067);
+  a080=(a080+a045);
+  a045=(a033*a082);
+  a045=(a045*a071);
+  a087=(a045*a072);
+  a080=(a080+a087);
+  a045=(a045*a073);
+  a080=(a080+a045);
+  a082=(a052*a082);
+  a045=casadi_sq(a053);
+  a082=(a082*a045);
+  a045=(a082*a072);
+  a080=(a080+a045);
+  a082=(a082*a073);
+  a080=(a080+a082);
+  a024=(a038*a024);
+  a024=(a024*a076);
+  a082=(a024*a077);
+  a080=(a080+a082);
+  a024=(a024*a078);
+  a080=(a080+a024);
+  a024=(a034*a080);
+  a082=(a044*a011);
+  a045=(a082*a042);
+  a087=(a032*a029);
+  a088=(a087*a003);
+  a089=(a087*a035);
+  a088=(a088+a089);
+  a045=(a045-a088);
+  a088=(a082*a046);
+  a045=(a045+a088);
+  a088=(a039/a081);
+  a089=(a088*a036);
+  a045=(a045+a089);
+  a089=(a088*a041);
+  a045=(a045+a089);
+  a089=(a049*a013);
+  a089=(a089*a047);
+  a045=(a045+a089);
+  a060=(a056*a060);
+  a089=(a060*a086);
+  a045=(a045+a089);
+  a061=(a056*a061);
+  a089=(a061*a085);
+  a045=(a045-a089);
+  a089=(a087*a058);
+  a089=(a089*a065);
+  a090=(a089*a066);
+  a045=(a045-a090);
+  a089=(a089*a067);
+  a045=(a045-a089);
+  a087=(a087*a063);
+  a087=(a087*a069);
+  a069=(a087*a066);
+  a045=(a045-a069);
+  a087=(a087*a067);
+  a045=(a045-a087);
+  a082=(a082*a038);
+  a082=(a082*a076);
+  a077=(a082*a077);
+  a045=(a045+a077);
+  a082=(a082*a078);
+  a045=(a045+a082);
+  a082=(a044*a074);
+  a082=(a082*a079);
+  a078=(a082*a084);
+  a078=(a078*a023);
+  a045=(a045+a078);
+  a088=(a088*a033);
+  a088=(a088*a071);
+  a072=(a088*a072);
+  a045=(a045+a072);
+  a088=(a088*a073);
+  a045=(a045+a088);
+  a088=(a052/a081);
+  a088=(a088*a053);
+  a073=(a088*a055);
+  a073=(a073*a040);
+  a045=(a045+a073);
+  a073=(a082*a083);
+  a073=(a073*a012);
+  a045=(a045-a073);
+  a073=(a088*a054);
+  a073=(a073*a037);
+  a045=(a045-a073);
+  a073=casadi_sq(a045);
+  a024=(a024-a073);
+  a073=tan(a027);
+  a072=(a014*a073);
+  a071=(1./a072);
+  a071=casadi_sq(a071);
+  a078=(a003*a071);
+  a077=(a035*a071);
+  a078=(a078+a077);
+  a050=(a048/a050);
+  a077=casadi_sq(a050);
+  a077=(a047*a077);
+  a078=(a078+a077);
+  a077=(a068/a072);
+  a076=(a077*a025);
+  a076=(a076+a021);
+  a087=casadi_sq(a076);
+  a087=(a063*a087);
+  a078=(a078+a087);
+  a077=(a077*a021);
+  a077=(a025-a077);
+  a087=casadi_sq(a077);
+  a087=(a063*a087);
+  a078=(a078+a087);
+  a087=(a014/a072);
+  a069=(a087*a025);
+  a089=(a050*a057);
+  a090=(a089*a059);
+  a069=(a069+a090);
+  a069=(a069+a021);
+  a090=casadi_sq(a069);
+  a090=(a056*a090);
+  a078=(a078+a090);
+  a087=(a087*a021);
+  a089=(a089*a062);
+  a087=(a087+a089);
+  a087=(a025-a087);
+  a089=casadi_sq(a087);
+  a089=(a056*a089);
+  a078=(a078+a089);
+  a071=(a058*a071);
+  a071=(a071*a065);
+  a089=(a071*a066);
+  a078=(a078+a089);
+  a071=(a071*a067);
+  a078=(a078+a071);
+  a071=(a078*a024);
+  a089=(a050*a049);
+  a089=(a089*a047);
+  a090=(a032/a072);
+  a091=(a090*a003);
+  a092=(a090*a035);
+  a091=(a091+a092);
+  a089=(a089-a091);
+  a091=(a060*a069);
+  a089=(a089+a091);
+  a091=(a061*a087);
+  a089=(a089+a091);
+  a090=(a090*a058);
+  a090=(a090*a065);
+  a091=(a090*a066);
+  a089=(a089-a091);
+  a090=(a090*a067);
+  a089=(a089-a090);
+  a090=(a032*a063);
+  a090=(a090*a068);
+  a091=(a090*a076);
+  a091=(a091*a025);
+  a089=(a089-a091);
+  a091=(a090*a077);
+  a091=(a091*a021);
+  a089=(a089+a091);
+  a091=(a089*a080);
+  a092=(a029/a072);
+  a093=(a092*a003);
+  a094=(a092*a035);
+  a093=(a093+a094);
+  a094=(a050*a013);
+  a094=(a094*a047);
+  a093=(a093+a094);
+  a086=(a056*a086);
+  a094=(a086*a069);
+  a093=(a093+a094);
+  a085=(a056*a085);
+  a094=(a085*a087);
+  a093=(a093-a094);
+  a092=(a092*a058);
+  a092=(a092*a065);
+  a066=(a092*a066);
+  a093=(a093+a066);
+  a092=(a092*a067);
+  a093=(a093+a092);
+  a092=(a029*a063);
+  a092=(a092*a068);
+  a067=(a092*a076);
+  a067=(a067*a025);
+  a093=(a093+a067);
+  a067=(a092*a077);
+  a067=(a067*a021);
+  a093=(a093-a067);
+  a067=(a045*a093);
+  a067=(a091-a067);
+  a066=(a089*a067);
+  a071=(a071-a066);
+  a066=(a089*a045);
+  a065=(a034*a093);
+  a065=(a066-a065);
+  a094=(a093*a065);
+  a071=(a071+a094);
+  a024=(a024/a071);
+  a094=arg[6]? arg[6][10] : 0;
+  a095=arg[6]? arg[6][1] : 0;
+  a096=casadi_sq(a095);
+  a006=(a006*a096);
+  a016=(a016+a006);
+  a016=(a015*a016);
+  a016=(a016/a019);
+  a016=acos(a016);
+  a019=arg[6]? arg[6][0] : 0;
+  a006=casadi_sq(a019);
+  a009=(a009*a006);
+  a008=(a008+a009);
+  a004=(a004*a008);
+  a008=(a019*a005);
+  a004=(a004/a008);
+  a004=acos(a004);
+  a008=(a016+a004);
+  a009=sin(a004);
+  a006=(a005*a009);
+  a096=sin(a008);
+  a097=(a014*a096);
+  a097=(a006-a097);
+  a098=cos(a004);
+  a099=(a005*a098);
+  a100=cos(a008);
+  a101=(a014*a100);
+  a101=(a099-a101);
+  a097=atan2(a097,a101);
+  a101=(a008-a097);
+  a102=tan(a101);
+  a103=(a014*a102);
+  a104=(1./a103);
+  a104=casadi_sq(a104);
+  a105=(a094*a104);
+  a106=arg[6]? arg[6][13] : 0;
+  a107=(a106*a104);
+  a105=(a105+a107);
+  a107=arg[6]? arg[6][28] : 0;
+  a108=sin(a101);
+  a109=(a095*a108);
+  a110=(a048/a109);
+  a111=casadi_sq(a110);
+  a111=(a107*a111);
+  a105=(a105+a111);
+  a111=arg[6]? arg[6][12] : 0;
+  a112=arg[6]? arg[6][14] : 0;
+  a112=(a014-a112);
+  a113=(a112/a103);
+  a114=(a113*a100);
+  a114=(a114+a096);
+  a115=casadi_sq(a114);
+  a115=(a111*a115);
+  a105=(a105+a115);
+  a113=(a113*a096);
+  a113=(a100-a113);
+  a115=casadi_sq(a113);
+  a115=(a111*a115);
+  a105=(a105+a115);
+  a115=arg[6]? arg[6][27] : 0;
+  a116=(a014/a103);
+  a117=(a116*a100);
+  a118=arg[6]? arg[6][29] : 0;
+  a119=(a110*a118);
+  a120=cos(a097);
+  a121=(a119*a120);
+  a117=(a117+a121);
+  a117=(a117+a096);
+  a121=casadi_sq(a117);
+  a121=(a115*a121);
+  a105=(a105+a121);
+  a116=(a116*a096);
+  a121=sin(a097);
+  a119=(a119*a121);
+  a116=(a116+a119);
+  a116=(a100-a116);
+  a119=casadi_sq(a116);
+  a119=(a115*a119);
+  a105=(a105+a119);
+  a119=arg[6]? arg[6][9] : 0;
+  a104=(a119*a104);
+  a122=arg[6]? arg[6][11] : 0;
+  a123=casadi_sq(a122);
+  a104=(a104*a123);
+  a124=casadi_sq(a100);
+  a125=(a104*a124);
+  a105=(a105+a125);
+  a125=casadi_sq(a096);
+  a104=(a104*a125);
+  a105=(a105+a104);
+  a104=arg[1]? arg[1][6] : 0;
+  a126=arg[2]? arg[2][0] : 0;
+  a127=arg[1]? arg[1][0] : 0;
+  a127=(a127-a014);
+  a126=(a126*a127);
+  a128=arg[2]? arg[2][3] : 0;
+  a129=arg[1]? arg[1][1] : 0;
+  a129=(a129-a007);
+  a128=(a128*a129);
+  a126=(a126+a128);
+  a128=arg[2]? arg[2][6] : 0;
+  a130=arg[1]? arg[1][2] : 0;
+  a130=(a130-a005);
+  a128=(a128*a130);
+  a126=(a126+a128);
+  a104=(a104+a126);
+  a126=arg[3]? arg[3][0] : 0;
+  a128=arg[1]? arg[1][3] : 0;
+  a128=(a128-a000);
+  a126=(a126*a128);
+  a131=arg[3]? arg[3][3] : 0;
+  a132=arg[1]? arg[1][4] : 0;
+  a132=(a132-a001);
+  a131=(a131*a132);
+  a126=(a126+a131);
+  a131=arg[3]? arg[3][6] : 0;
+  a133=arg[1]? arg[1][5] : 0;
+  a133=(a133-a002);
+  a131=(a131*a133);
+  a126=(a126+a131);
+  a104=(a104+a126);
+  a105=(a105*a104);
+  a016=sin(a016);
+  a048=(a048*a016);
+  a019=(a030*a019);
+  a019=(a019+a099);
+  a006=atan2(a006,a019);
+  a019=(a004-a006);
+  a126=sin(a019);
+  a109=(a109*a126);
+  a048=(a048/a109);
+  a131=(a110*a048);
+  a131=(a131*a107);
+  a134=(a004-a097);
+  a134=sin(a134);
+  a135=(a014*a108);
+  a135=(a135*a126);
+  a136=(a134/a135);
+  a137=(a136/a103);
+  a138=(a137*a094);
+  a139=(a137*a106);
+  a138=(a138+a139);
+  a131=(a131-a138);
+  a138=(a048*a118);
+  a139=(a138*a120);
+  a140=(a136*a014);
+  a141=(a140*a100);
+  a139=(a139-a141);
+  a141=(a115*a139);
+  a142=(a141*a117);
+  a131=(a131+a142);
+  a140=(a140*a096);
+  a138=(a138*a121);
+  a140=(a140-a138);
+  a138=(a115*a140);
+  a142=(a138*a116);
+  a131=(a131+a142);
+  a137=(a137*a119);
+  a137=(a137*a123);
+  a142=(a137*a124);
+  a131=(a131-a142);
+  a137=(a137*a125);
+  a131=(a131-a137);
+  a137=(a136*a111);
+  a137=(a137*a112);
+  a142=(a137*a114);
+  a142=(a142*a100);
+  a131=(a131-a142);
+  a142=(a137*a113);
+  a142=(a142*a096);
+  a131=(a131+a142);
+  a142=arg[1]? arg[1][7] : 0;
+  a143=arg[2]? arg[2][1] : 0;
+  a143=(a143*a127);
+  a144=arg[2]? arg[2][4] : 0;
+  a144=(a144*a129);
+  a143=(a143+a144);
+  a144=arg[2]? arg[2][7] : 0;
+  a144=(a144*a130);
+  a143=(a143+a144);
+  a142=(a142+a143);
+  a143=arg[3]? arg[3][1] : 0;
+  a143=(a143*a128);
+  a144=arg[3]? arg[3][4] : 0;
+  a144=(a144*a132);
+  a143=(a143+a144);
+  a144=arg[3]? arg[3][7] : 0;
+  a144=(a144*a133);
+  a143=(a143+a144);
+  a142=(a142+a143);
+  a143=(a131*a142);
+  a105=(a105+a143);
+  a097=(a006-a097);
+  a097=sin(a097);
+  a135=(a097/a135);
+  a143=(a135/a103);
+  a144=(a143*a094);
+  a145=(a143*a106);
+  a144=(a144+a145);
+  a008=(a008-a006);
+  a008=sin(a008);
+  a145=(a015*a008);
+  a145=(a145/a109);
+  a146=(a110*a145);
+  a146=(a146*a107);
+  a144=(a144+a146);
+  a146=(a135*a014);
+  a147=(a146*a100);
+  a148=(a145*a118);
+  a149=(a148*a120);
+  a147=(a147+a149);
+  a149=(a115*a147);
+  a150=(a149*a117);
+  a144=(a144+a150);
+  a146=(a146*a096);
+  a148=(a148*a121);
+  a146=(a146+a148);
+  a148=(a115*a146);
+  a150=(a148*a116);
+  a144=(a144-a150);
+  a143=(a143*a119);
+  a143=(a143*a123);
+  a150=(a143*a124);
+  a144=(a144+a150);
+  a143=(a143*a125);
+  a144=(a144+a143);
+  a143=(a135*a111);
+  a143=(a143*a112);
+  a150=(a143*a114);
+  a150=(a150*a100);
+  a144=(a144+a150);
+  a150=(a143*a113);
+  a150=(a150*a096);
+  a144=(a144-a150);
+  a150=arg[1]? arg[1][8] : 0;
+  a151=arg[2]? arg[2][2] : 0;
+  a151=(a151*a127);
+  a127=arg[2]? arg[2][5] : 0;
+  a127=(a127*a129);
+  a151=(a151+a127);
+  a127=arg[2]? arg[2][8] : 0;
+  a127=(a127*a130);
+  a151=(a151+a127);
+  a150=(a150+a151);
+  a151=arg[3]? arg[3][2] : 0;
+  a151=(a151*a128);
+  a128=arg[3]? arg[3][5] : 0;
+  a128=(a128*a132);
+  a151=(a151+a128);
+  a128=arg[3]? arg[3][8] : 0;
+  a128=(a128*a133);
+  a151=(a151+a128);
+  a150=(a150+a151);
+  a151=(a144*a150);
+  a105=(a105+a151);
+  a151=arg[6]? arg[6][8] : 0;
+  a128=(a000*a151);
+  a133=(a000/a103);
+  a132=(a136*a001);
+  a133=(a133-a132);
+  a132=(a135*a002);
+  a133=(a133+a132);
+  a132=(a030*a133);
+  a132=(a132*a000);
+  a127=casadi_sq(a133);
+  a130=(a014*a127);
+  a102=(a130/a102);
+  a102=(a132-a102);
+  a129=(a030*a095);
+  a152=(a110*a000);
+  a153=(a048*a001);
+  a152=(a152+a153);
+  a153=(a145*a002);
+  a152=(a152+a153);
+  a152=casadi_sq(a152);
+  a129=(a129*a152);
+  a129=(a129/a108);
+  a102=(a102+a129);
+  a129=sin(a006);
+  a153=tan(a004);
+  a154=(a129*a153);
+  a155=cos(a006);
+  a154=(a154+a155);
+  a153=(a155*a153);
+  a153=(a129-a153);
+  a153=(a007*a153);
+  a154=(a154/a153);
+  a153=(a154*a001);
+  a156=(a007*a126);
+  a157=(a002/a156);
+  a153=(a153+a157);
+  a157=casadi_sq(a153);
+  a158=(a007*a157);
+  a134=(a158*a134);
+  a108=(a108*a126);
+  a134=(a134/a108);
+  a102=(a102+a134);
+  a134=(a005*a126);
+  a043=(a043/a134);
+  a134=(a043*a001);
+  a004=(2.*a004);
+  a004=(a004-a006);
+  a004=cos(a004);
+  a004=(a155+a004);
+  a004=(a015*a004);
+  a099=(a099*a126);
+  a004=(a004/a099);
+  a099=(a004*a002);
+  a134=(a134+a099);
+  a099=casadi_sq(a134);
+  a006=(a005*a099);
+  a097=(a006*a097);
+  a097=(a097/a108);
+  a102=(a102-a097);
+  a097=(a102/a014);
+  a108=(a097/a103);
+  a159=(a108*a094);
+  a128=(a128+a159);
+  a108=(a108*a106);
+  a128=(a128+a108);
+  a108=(a130*a126);
+  a016=(a158*a016);
+  a108=(a108+a016);
+  a008=(a006*a008);
+  a108=(a108-a008);
+  a095=(2.*a095);
+  a095=(a095*a152);
+  a101=cos(a101);
+  a095=(a095*a101);
+  a095=(a095*a126);
+  a108=(a108+a095);
+  a108=(a015*a108);
+  a108=(a108/a109);
+  a110=(a110*a108);
+  a110=(a110*a107);
+  a128=(a128+a110);
+  a114=(a111*a114);
+  a110=(a097*a112);
+  a109=(a110*a100);
+  a095=(a127*a112);
+  a101=(a095*a096);
+  a109=(a109-a101);
+  a133=(2.*a133);
+  a133=(a133*a000);
+  a133=(a133*a100);
+  a109=(a109+a133);
+  a114=(a114*a109);
+  a128=(a128+a114);
+  a113=(a111*a113);
+  a132=(a132*a096);
+  a110=(a110*a096);
+  a095=(a095*a100);
+  a110=(a110+a095);
+  a110=(a132-a110);
+  a113=(a113*a110);
+  a128=(a128+a113);
+  a117=(a115*a117);
+  a113=(a102*a100);
+  a095=(a108*a118);
+  a114=(a095*a120);
+  a113=(a113+a114);
+  a118=(a118*a152);
+  a152=(a118*a121);
+  a113=(a113-a152);
+  a152=(a130*a096);
+  a113=(a113-a152);
+  a113=(a113+a133);
+  a117=(a117*a113);
+  a128=(a128+a117);
+  a116=(a115*a116);
+  a102=(a102*a096);
+  a095=(a095*a121);
+  a102=(a102+a095);
+  a118=(a118*a120);
+  a102=(a102+a118);
+  a130=(a130*a100);
+  a102=(a102+a130);
+  a132=(a132-a102);
+  a116=(a116*a132);
+  a128=(a128+a116);
+  a103=(a122/a103);
+  a103=(a103*a119);
+  a116=(a097*a122);
+  a102=(a116*a100);
+  a127=(a122*a127);
+  a130=(a127*a096);
+  a102=(a102-a130);
+  a130=(a103*a102);
+  a130=(a130*a100);
+  a128=(a128+a130);
+  a116=(a116*a096);
+  a127=(a127*a100);
+  a116=(a116+a127);
+  a103=(a103*a116);
+  a103=(a103*a096);
+  a128=(a128+a103);
+  a105=(a105+a128);
+  a128=arg[5]? arg[5][0] : 0;
+  a103=(-a128);
+  a105=casadi_fmax(a105,a103);
+  a105=casadi_fmin(a105,a128);
+  a127=arg[4]? arg[4][0] : 0;
+  a127=(a105+a127);
+  a130=arg[7]? arg[7][8] : 0;
+  a118=(a000*a130);
+  a120=(a000/a072);
+  a095=(a032*a001);
+  a120=(a120-a095);
+  a095=(a029*a002);
+  a120=(a120+a095);
+  a095=(a030*a120);
+  a095=(a095*a000);
+  a121=casadi_sq(a120);
+  a117=(a014*a121);
+  a073=(a117/a073);
+  a073=(a095-a073);
+  a133=(a030*a017);
+  a152=(a050*a000);
+  a114=(a049*a001);
+  a152=(a152+a114);
+  a114=(a013*a002);
+  a152=(a152+a114);
+  a152=casadi_sq(a152);
+  a133=(a133*a152);
+  a133=(a133/a028);
+  a073=(a073+a133);
+  a133=(a039*a001);
+  a114=(a002/a081);
+  a133=(a133+a114);
+  a114=casadi_sq(a133);
+  a101=(a007*a114);
+  a026=(a101*a026);
+  a028=(a028*a031);
+  a026=(a026/a028);
+  a073=(a073+a026);
+  a026=(a044*a001);
+  a008=(a011*a002);
+  a026=(a026+a008);
+  a008=casadi_sq(a026);
+  a016=(a005*a008);
+  a022=(a016*a022);
+  a022=(a022/a028);
+  a073=(a073-a022);
+  a014=(a073/a014);
+  a022=(a014/a072);
+  a028=(a022*a003);
+  a118=(a118+a028);
+  a022=(a022*a035);
+  a118=(a118+a022);
+  a022=(a117*a031);
+  a018=(a101*a018);
+  a022=(a022+a018);
+  a020=(a016*a020);
+  a022=(a022-a020);
+  a017=(2.*a017);
+  a017=(a017*a152);
+  a027=cos(a027);
+  a017=(a017*a027);
+  a017=(a017*a031);
+  a022=(a022+a017);
+  a015=(a015*a022);
+  a015=(a015/a051);
+  a050=(a050*a015);
+  a050=(a050*a047);
+  a118=(a118+a050);
+  a076=(a063*a076);
+  a050=(a014*a068);
+  a051=(a050*a025);
+  a068=(a121*a068);
+  a022=(a068*a021);
+  a051=(a051-a022);
+  a120=(2.*a120);
+  a120=(a120*a000);
+  a120=(a120*a025);
+  a051=(a051+a120);
+  a076=(a076*a051);
+  a118=(a118+a076);
+  a063=(a063*a077);
+  a095=(a095*a021);
+  a050=(a050*a021);
+  a068=(a068*a025);
+  a050=(a050+a068);
+  a050=(a095-a050);
+  a063=(a063*a050);
+  a118=(a118+a063);
+  a069=(a056*a069);
+  a063=(a073*a025);
+  a068=(a015*a057);
+  a077=(a068*a059);
+  a063=(a063+a077);
+  a057=(a057*a152);
+  a152=(a057*a062);
+  a063=(a063-a152);
+  a152=(a117*a021);
+  a063=(a063-a152);
+  a063=(a063+a120);
+  a069=(a069*a063);
+  a118=(a118+a069);
+  a056=(a056*a087);
+  a073=(a073*a021);
+  a068=(a068*a062);
+  a073=(a073+a068);
+  a057=(a057*a059);
+  a073=(a073+a057);
+  a117=(a117*a025);
+  a073=(a073+a117);
+  a095=(a095-a073);
+  a056=(a056*a095);
+  a118=(a118+a056);
+  a072=(a064/a072);
+  a072=(a072*a058);
+  a056=(a014*a064);
+  a073=(a056*a025);
+  a121=(a064*a121);
+  a117=(a121*a021);
+  a073=(a073-a117);
+  a117=(a072*a073);
+  a117=(a117*a025);
+  a118=(a118+a117);
+  a056=(a056*a021);
+  a121=(a121*a025);
+  a056=(a056+a121);
+  a072=(a072*a056);
+  a072=(a072*a021);
+  a118=(a118+a072);
+  a127=(a127-a118);
+  a024=(a024*a127);
+  a118=(a093*a045);
+  a091=(a091-a118);
+  a091=(a091/a071);
+  a131=(a131*a104);
+  a118=casadi_sq(a136);
+  a072=(a094*a118);
+  a121=(a106*a118);
+  a072=(a072+a121);
+  a121=arg[6]? arg[6][16] : 0;
+  a117=casadi_sq(a154);
+  a057=(a121*a117);
+  a072=(a072+a057);
+  a057=arg[6]? arg[6][19] : 0;
+  a059=(a057*a117);
+  a072=(a072+a059);
+  a059=arg[6]? arg[6][22] : 0;
+  a068=casadi_sq(a043);
+  a062=(a059*a068);
+  a072=(a072+a062);
+  a062=arg[6]? arg[6][25] : 0;
+  a087=(a062*a068);
+  a072=(a072+a087);
+  a087=casadi_sq(a048);
+  a087=(a107*a087);
+  a072=(a072+a087);
+  a087=arg[6]? arg[6][18] : 0;
+  a069=arg[6]? arg[6][20] : 0;
+  a069=(a007-a069);
+  a120=(a154*a069);
+  a152=(a120*a155);
+  a152=(a152+a129);
+  a077=casadi_sq(a152);
+  a077=(a087*a077);
+  a072=(a072+a077);
+  a120=(a120*a129);
+  a120=(a155-a120);
+  a077=casadi_sq(a120);
+  a077=(a087*a077);
+  a072=(a072+a077);
+  a139=casadi_sq(a139);
+  a139=(a115*a139);
+  a072=(a072+a139);
+  a140=casadi_sq(a140);
+  a140=(a115*a140);
+  a072=(a072+a140);
+  a140=(a119*a118);
+  a140=(a140*a123);
+  a139=(a140*a124);
+  a072=(a072+a139);
+  a140=(a140*a125);
+  a072=(a072+a140);
+  a118=(a111*a118);
+  a112=casadi_sq(a112);
+  a118=(a118*a112);
+  a140=(a118*a124);
+  a072=(a072+a140);
+  a118=(a118*a125);
+  a072=(a072+a118);
+  a118=arg[6]? arg[6][15] : 0;
+  a117=(a118*a117);
+  a140=arg[6]? arg[6][17] : 0;
+  a139=casadi_sq(a140);
+  a117=(a117*a139);
+  a077=casadi_sq(a155);
+  a076=(a117*a077);
+  a072=(a072+a076);
+  a076=casadi_sq(a129);
+  a117=(a117*a076);
+  a072=(a072+a117);
+  a117=arg[6]? arg[6][21] : 0;
+  a000=(a117*a068);
+  a022=arg[6]? arg[6][23] : 0;
+  a017=casadi_sq(a022);
+  a000=(a000*a017);
+  a027=casadi_sq(a098);
+  a020=(a000*a027);
+  a072=(a072+a020);
+  a020=casadi_sq(a009);
+  a000=(a000*a020);
+  a072=(a072+a000);
+  a000=arg[6]? arg[6][24] : 0;
+  a068=(a000*a068);
+  a018=arg[6]? arg[6][26] : 0;
+  a018=(a005-a018);
+  a028=casadi_sq(a018);
+  a068=(a068*a028);
+  a028=(a068*a027);
+  a072=(a072+a028);
+  a068=(a068*a020);
+  a072=(a072+a068);
+  a072=(a072*a142);
+  a131=(a131+a072);
+  a072=(a043*a004);
+  a068=(a072*a059);
+  a028=(a136*a135);
+  a159=(a028*a094);
+  a160=(a028*a106);
+  a159=(a159+a160);
+  a068=(a068-a159);
+  a159=(a072*a062);
+  a068=(a068+a159);
+  a159=(a154/a156);
+  a160=(a159*a121);
+  a068=(a068+a160);
+  a160=(a159*a057);
+  a068=(a068+a160);
+  a160=(a048*a145);
+  a160=(a160*a107);
+  a068=(a068+a160);
+  a160=(a141*a147);
+  a068=(a068+a160);
+  a160=(a138*a146);
+  a068=(a068-a160);
+  a160=(a028*a119);
+  a160=(a160*a123);
+  a161=(a160*a124);
+  a068=(a068-a161);
+  a160=(a160*a125);
+  a068=(a068-a160);
+  a028=(a028*a111);
+  a028=(a028*a112);
+  a160=(a028*a124);
+  a068=(a068-a160);
+  a028=(a028*a125);
+  a068=(a068-a028);
+  a072=(a072*a117);
+  a072=(a072*a017);
+  a028=(a072*a027);
+  a068=(a068+a028);
+  a072=(a072*a020);
+  a068=(a068+a072);
+  a072=(a043*a000);
+  a072=(a072*a018);
+  a028=(a004*a018);
+  a160=(a028*a098);
+  a160=(a160+a009);
+  a161=(a072*a160);
+  a161=(a161*a098);
+  a068=(a068+a161);
+  a159=(a159*a118);
+  a159=(a159*a139);
+  a161=(a159*a077);
+  a068=(a068+a161);
+  a159=(a159*a076);
+  a068=(a068+a159);
+  a159=(a087/a156);
+  a159=(a159*a069);
+  a161=(a159*a152);
+  a161=(a161*a155);
+  a068=(a068+a161);
+  a028=(a028*a009);
+  a028=(a098-a028);
+  a161=(a072*a028);
+  a161=(a161*a009);
+  a068=(a068-a161);
+  a161=(a159*a120);
+  a161=(a161*a129);
+  a068=(a068-a161);
+  a161=(a068*a150);
+  a131=(a131+a161);
+  a161=(a001*a151);
+  a162=(a136*a097);
+  a163=(a162*a094);
+  a161=(a161-a163);
+  a162=(a162*a106);
+  a161=(a161-a162);
+  a162=(a030*a134);
+  a162=(a162*a002);
+  a163=(a158/a126);
+  a163=(a162+a163);
+  a019=tan(a019);
+  a164=(a006/a019);
+  a163=(a163-a164);
+  a163=(a163/a005);
+  a164=(a043*a163);
+  a165=(a164*a059);
+  a161=(a161+a165);
+  a164=(a164*a062);
+  a161=(a161+a164);
+  a164=(a030*a153);
+  a164=(a164*a001);
+  a158=(a158/a019);
+  a158=(a164+a158);
+  a006=(a006/a126);
+  a158=(a158-a006);
+  a158=(a158/a007);
+  a006=(a154*a158);
+  a126=(a006*a121);
+  a161=(a161+a126);
+  a006=(a006*a057);
+  a161=(a161+a006);
+  a048=(a048*a108);
+  a048=(a048*a107);
+  a161=(a161+a048);
+  a152=(a087*a152);
+  a048=(a158*a069);
+  a006=(a048*a155);
+  a126=(a157*a069);
+  a019=(a126*a129);
+  a006=(a006-a019);
+  a153=(2.*a153);
+  a153=(a153*a001);
+  a153=(a153*a155);
+  a006=(a006+a153);
+  a152=(a152*a006);
+  a161=(a161+a152);
+  a120=(a087*a120);
+  a164=(a164*a129);
+  a048=(a048*a129);
+  a126=(a126*a155);
+  a048=(a048+a126);
+  a164=(a164-a048);
+  a120=(a120*a164);
+  a161=(a161+a120);
+  a141=(a141*a113);
+  a161=(a161+a141);
+  a138=(a138*a132);
+  a161=(a161+a138);
+  a136=(a136*a122);
+  a136=(a136*a119);
+  a138=(a136*a102);
+  a138=(a138*a100);
+  a161=(a161-a138);
+  a138=(a137*a109);
+  a138=(a138*a100);
+  a161=(a161-a138);
+  a043=(a043*a022);
+  a043=(a043*a117);
+  a138=(a163*a022);
+  a141=(a138*a098);
+  a120=(a022*a099);
+  a048=(a120*a009);
+  a141=(a141-a048);
+  a048=(a043*a141);
+  a048=(a048*a098);
+  a161=(a161+a048);
+  a048=(a163*a018);
+  a126=(a048*a098);
+  a099=(a099*a018);
+  a018=(a099*a009);
+  a126=(a126-a018);
+  a134=(2.*a134);
+  a134=(a134*a002);
+  a134=(a134*a098);
+  a126=(a126+a134);
+  a134=(a072*a126);
+  a134=(a134*a098);
+  a161=(a161+a134);
+  a154=(a154*a140);
+  a154=(a154*a118);
+  a134=(a158*a140);
+  a018=(a134*a155);
+  a157=(a140*a157);
+  a152=(a157*a129);
+  a018=(a018-a152);
+  a152=(a154*a018);
+  a152=(a152*a155);
+  a161=(a161+a152);
+  a136=(a136*a116);
+  a136=(a136*a096);
+  a161=(a161-a136);
+  a137=(a137*a110);
+  a137=(a137*a096);
+  a161=(a161+a137);
+  a138=(a138*a009);
+  a120=(a120*a098);
+  a138=(a138+a120);
+  a043=(a043*a138);
+  a043=(a043*a009);
+  a161=(a161+a043);
+  a162=(a162*a009);
+  a048=(a048*a009);
+  a099=(a099*a098);
+  a048=(a048+a099);
+  a162=(a162-a048);
+  a072=(a072*a162);
+  a072=(a072*a009);
+  a161=(a161-a072);
+  a134=(a134*a129);
+  a157=(a157*a155);
+  a134=(a134+a157);
+  a154=(a154*a134);
+  a154=(a154*a129);
+  a161=(a161+a154);
+  a131=(a131+a161);
+  a131=casadi_fmax(a131,a103);
+  a131=casadi_fmin(a131,a128);
+  a161=arg[4]? arg[4][1] : 0;
+  a161=(a131+a161);
+  a154=(a001*a130);
+  a157=(a032*a014);
+  a072=(a157*a003);
+  a154=(a154-a072);
+  a157=(a157*a035);
+  a154=(a154-a157);
+  a157=(a030*a026);
+  a157=(a157*a002);
+  a072=(a101/a031);
+  a072=(a157+a072);
+  a010=tan(a010);
+  a048=(a016/a010);
+  a072=(a072-a048);
+  a072=(a072/a005);
+  a005=(a044*a072);
+  a048=(a005*a042);
+  a154=(a154+a048);
+  a005=(a005*a046);
+  a154=(a154+a005);
+  a030=(a030*a133);
+  a030=(a030*a001);
+  a101=(a101/a010);
+  a101=(a030+a101);
+  a016=(a016/a031);
+  a101=(a101-a016);
+  a101=(a101/a007);
+  a007=(a039*a101);
+  a016=(a007*a036);
+  a154=(a154+a016);
+  a007=(a007*a041);
+  a154=(a154+a007);
+  a049=(a049*a015);
+  a049=(a049*a047);
+  a154=(a154+a049);
+  a055=(a052*a055);
+  a049=(a101*a053);
+  a007=(a049*a040);
+  a053=(a114*a053);
+  a016=(a053*a037);
+  a007=(a007-a016);
+  a133=(2.*a133);
+  a133=(a133*a001);
+  a133=(a133*a040);
+  a007=(a007+a133);
+  a055=(a055*a007);
+  a154=(a154+a055);
+  a052=(a052*a054);
+  a030=(a030*a037);
+  a049=(a049*a037);
+  a053=(a053*a040);
+  a049=(a049+a053);
+  a030=(a030-a049);
+  a052=(a052*a030);
+  a154=(a154+a052);
+  a060=(a060*a063);
+  a154=(a154+a060);
+  a061=(a061*a095);
+  a154=(a154+a061);
+  a032=(a032*a064);
+  a032=(a032*a058);
+  a061=(a032*a073);
+  a061=(a061*a025);
+  a154=(a154-a061);
+  a061=(a090*a051);
+  a061=(a061*a025);
+  a154=(a154-a061);
+  a044=(a044*a075);
+  a044=(a044*a038);
+  a061=(a072*a075);
+  a060=(a061*a023);
+  a052=(a075*a008);
+  a049=(a052*a012);
+  a060=(a060-a049);
+  a049=(a044*a060);
+  a049=(a049*a023);
+  a154=(a154+a049);
+  a049=(a072*a079);
+  a053=(a049*a023);
+  a008=(a008*a079);
+  a079=(a008*a012);
+  a053=(a053-a079);
+  a026=(2.*a026);
+  a026=(a026*a002);
+  a026=(a026*a023);
+  a053=(a053+a026);
+  a026=(a082*a053);
+  a026=(a026*a023);
+  a154=(a154+a026);
+  a039=(a039*a070);
+  a039=(a039*a033);
+  a026=(a101*a070);
+  a079=(a026*a040);
+  a114=(a070*a114);
+  a054=(a114*a037);
+  a079=(a079-a054);
+  a054=(a039*a079);
+  a054=(a054*a040);
+  a154=(a154+a054);
+  a032=(a032*a056);
+  a032=(a032*a021);
+  a154=(a154-a032);
+  a090=(a090*a050);
+  a090=(a090*a021);
+  a154=(a154+a090);
+  a061=(a061*a012);
+  a052=(a052*a023);
+  a061=(a061+a052);
+  a044=(a044*a061);
+  a044=(a044*a012);
+  a154=(a154+a044);
+  a157=(a157*a012);
+  a049=(a049*a012);
+  a008=(a008*a023);
+  a049=(a049+a008);
+  a157=(a157-a049);
+  a082=(a082*a157);
+  a082=(a082*a012);
+  a154=(a154-a082);
+  a026=(a026*a037);
+  a114=(a114*a040);
+  a026=(a026+a114);
+  a039=(a039*a026);
+  a039=(a039*a037);
+  a154=(a154+a039);
+  a161=(a161-a154);
+  a091=(a091*a161);
+  a024=(a024-a091);
+  a091=(a093*a034);
+  a066=(a066-a091);
+  a066=(a066/a071);
+  a144=(a144*a104);
+  a068=(a068*a142);
+  a144=(a144+a068);
+  a068=casadi_sq(a135);
+  a142=(a094*a068);
+  a104=(a106*a068);
+  a142=(a142+a104);
+  a104=(1./a156);
+  a104=casadi_sq(a104);
+  a091=(a121*a104);
+  a142=(a142+a091);
+  a091=(a057*a104);
+  a142=(a142+a091);
+  a091=casadi_sq(a004);
+  a154=(a059*a091);
+  a142=(a142+a154);
+  a154=(a062*a091);
+  a142=(a142+a154);
+  a154=casadi_sq(a145);
+  a154=(a107*a154);
+  a142=(a142+a154);
+  a154=casadi_sq(a160);
+  a154=(a000*a154);
+  a142=(a142+a154);
+  a154=casadi_sq(a028);
+  a154=(a000*a154);
+  a142=(a142+a154);
+  a147=casadi_sq(a147);
+  a147=(a115*a147);
+  a142=(a142+a147);
+  a146=casadi_sq(a146);
+  a115=(a115*a146);
+  a142=(a142+a115);
+  a115=(a119*a068);
+  a115=(a115*a123);
+  a123=(a115*a124);
+  a142=(a142+a123);
+  a115=(a115*a125);
+  a142=(a142+a115);
+  a111=(a111*a068);
+  a111=(a111*a112);
+  a124=(a111*a124);
+  a142=(a142+a124);
+  a111=(a111*a125);
+  a142=(a142+a111);
+  a111=(a118*a104);
+  a111=(a111*a139);
+  a139=(a111*a077);
+  a142=(a142+a139);
+  a111=(a111*a076);
+  a142=(a142+a111);
+  a087=(a087*a104);
+  a069=casadi_sq(a069);
+  a087=(a087*a069);
+  a077=(a087*a077);
+  a142=(a142+a077);
+  a087=(a087*a076);
+  a142=(a142+a087);
+  a091=(a117*a091);
+  a091=(a091*a017);
+  a027=(a091*a027);
+  a142=(a142+a027);
+  a091=(a091*a020);
+  a142=(a142+a091);
+  a142=(a142*a150);
+  a144=(a144+a142);
+  a151=(a002*a151);
+  a097=(a135*a097);
+  a094=(a097*a094);
+  a151=(a151+a094);
+  a097=(a097*a106);
+  a151=(a151+a097);
+  a163=(a004*a163);
+  a059=(a163*a059);
+  a151=(a151+a059);
+  a163=(a163*a062);
+  a151=(a151+a163);
+  a158=(a158/a156);
+  a121=(a158*a121);
+  a151=(a151+a121);
+  a158=(a158*a057);
+  a151=(a151+a158);
+  a145=(a145*a108);
+  a145=(a145*a107);
+  a151=(a151+a145);
+  a160=(a000*a160);
+  a160=(a160*a126);
+  a151=(a151+a160);
+  a000=(a000*a028);
+  a000=(a000*a162);
+  a151=(a151+a000);
+  a149=(a149*a113);
+  a151=(a151+a149);
+  a148=(a148*a132);
+  a151=(a151-a148);
+  a135=(a135*a122);
+  a135=(a135*a119);
+  a102=(a135*a102);
+  a102=(a102*a100);
+  a151=(a151+a102);
+  a109=(a143*a109);
+  a109=(a109*a100);
+  a151=(a151+a109);
+  a004=(a004*a022);
+  a004=(a004*a117);
+  a141=(a004*a141);
+  a141=(a141*a098);
+  a151=(a151+a141);
+  a140=(a140/a156);
+  a140=(a140*a118);
+  a018=(a140*a018);
+  a018=(a018*a155);
+  a151=(a151+a018);
+  a006=(a159*a006);
+  a006=(a006*a155);
+  a151=(a151+a006);
+  a135=(a135*a116);
+  a135=(a135*a096);
+  a151=(a151+a135);
+  a143=(a143*a110);
+  a143=(a143*a096);
+  a151=(a151-a143);
+  a004=(a004*a138);
+  a004=(a004*a009);
+  a151=(a151+a004);
+  a140=(a140*a134);
+  a140=(a140*a129);
+  a151=(a151+a140);
+  a159=(a159*a164);
+  a159=(a159*a129);
+  a151=(a151-a159);
+  a144=(a144+a151);
+  a144=casadi_fmax(a144,a103);
+  a144=casadi_fmin(a144,a128);
+  a128=arg[4]? arg[4][2] : 0;
+  a128=(a144+a128);
+  a002=(a002*a130);
+  a014=(a029*a014);
+  a003=(a014*a003);
+  a002=(a002+a003);
+  a014=(a014*a035);
+  a002=(a002+a014);
+  a072=(a011*a072);
+  a042=(a072*a042);
+  a002=(a002+a042);
+  a072=(a072*a046);
+  a002=(a002+a072);
+  a101=(a101/a081);
+  a036=(a101*a036);
+  a002=(a002+a036);
+  a101=(a101*a041);
+  a002=(a002+a101);
+  a013=(a013*a015);
+  a013=(a013*a047);
+  a002=(a002+a013);
+  a084=(a074*a084);
+  a084=(a084*a053);
+  a002=(a002+a084);
+  a074=(a074*a083);
+  a074=(a074*a157);
+  a002=(a002+a074);
+  a086=(a086*a063);
+  a002=(a002+a086);
+  a085=(a085*a095);
+  a002=(a002-a085);
+  a029=(a029*a064);
+  a029=(a029*a058);
+  a073=(a029*a073);
+  a073=(a073*a025);
+  a002=(a002+a073);
+  a051=(a092*a051);
+  a051=(a051*a025);
+  a002=(a002+a051);
+  a011=(a011*a075);
+  a011=(a011*a038);
+  a060=(a011*a060);
+  a060=(a060*a023);
+  a002=(a002+a060);
+  a070=(a070/a081);
+  a070=(a070*a033);
+  a079=(a070*a079);
+  a079=(a079*a040);
+  a002=(a002+a079);
+  a007=(a088*a007);
+  a007=(a007*a040);
+  a002=(a002+a007);
+  a029=(a029*a056);
+  a029=(a029*a021);
+  a002=(a002+a029);
+  a092=(a092*a050);
+  a092=(a092*a021);
+  a002=(a002-a092);
+  a011=(a011*a061);
+  a011=(a011*a012);
+  a002=(a002+a011);
+  a070=(a070*a026);
+  a070=(a070*a037);
+  a002=(a002+a070);
+  a088=(a088*a030);
+  a088=(a088*a037);
+  a002=(a002-a088);
+  a128=(a128-a002);
+  a066=(a066*a128);
+  a024=(a024+a066);
+  if (res[0]!=0) res[0][3]=a024;
+  a080=(a078*a080);
+  a024=casadi_sq(a093);
+  a080=(a080-a024);
+  a080=(a080/a071);
+  a080=(a080*a161);
+  a067=(a067/a071);
+  a067=(a067*a127);
+  a080=(a080-a067);
+  a045=(a078*a045);
+  a067=(a093*a089);
+  a067=(a045-a067);
+  a067=(a067/a071);
+  a067=(a067*a128);
+  a080=(a080-a067);
+  if (res[0]!=0) res[0][4]=a080;
+  a065=(a065/a071);
+  a065=(a065*a127);
+  a093=(a089*a093);
+  a045=(a045-a093);
+  a045=(a045/a071);
+  a045=(a045*a161);
+  a065=(a065-a045);
+  a078=(a078*a034);
+  a089=casadi_sq(a089);
+  a078=(a078-a089);
+  a078=(a078/a071);
+  a078=(a078*a128);
+  a065=(a065+a078);
+  if (res[0]!=0) res[0][5]=a065;
+  if (res[1]!=0) res[1][0]=a105;
+  if (res[1]!=0) res[1][1]=a131;
+  if (res[1]!=0) res[1][2]=a144;
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_rk4: one step of computed force control with the controller's model p_ctrl on the
+ *     plant p_plant, rk4 integrator, the continuous closed loop (force re-evaluated at each
+ *     stage), forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x         6x1       true state (q, qdot) of the plant [m, m/s]
+ *   ref       9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   ref_next  9x1       reference at t_k + dt [m, m/s, m/s^2]
+ *   Kp        3x3       position gain matrix Kp [1/s^2]
+ *   Kv        3x3       velocity gain matrix Kv [1/s]
+ *   Fd        3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt        1x1       time step [s]
+ *   F_max     1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl    30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant   30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ * outputs:
+ *   x_next    6x1       true state after dt [m, m/s]
+ *   F         3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 7216663182920529 before CSE (as expression trees), 6306 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_rk4_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_rk4:(x[6],ref[9],ref_next[9],Kp[3x3],Kv[3x3],Fd[3],dt,F_max,p_ctrl[30],p_plant[30])->(x_next[6],F[3]) */
+static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a100, a101, a102, a103, a104, a105;
+  casadi_real a106, a107, a108, a109, a110, a111, a112, a113, a114, a115, a116, a117;
+  casadi_real a118, a119, a120, a121, a122, a123, a124, a125, a126, a127, a128, a129;
+  casadi_real a130, a131, a132, a133, a134, a135, a136, a137, a138, a139, a140;
+  a000=arg[0]? arg[0][0] : 0;
+  a001=arg[6]? arg[6][0] : 0;
+  a002=6.;
+  a003=(a001/a002);
+  a004=arg[0]? arg[0][1] : 0;
+  a005=arg[0]? arg[0][2] : 0;
+  a006=arg[0]? arg[0][3] : 0;
+  a007=arg[0]? arg[0][4] : 0;
+  a008=arg[0]? arg[0][5] : 0;
+  a009=arg[1]? arg[1][0] : 0;
+  a010=arg[1]? arg[1][1] : 0;
+  a011=arg[1]? arg[1][2] : 0;
+  a012=arg[1]? arg[1][3] : 0;
+  a013=arg[1]? arg[1][4] : 0;
+  a014=arg[1]? arg[1][5] : 0;
+  a015=arg[1]? arg[1][6] : 0;
+  a016=arg[1]? arg[1][7] : 0;
+  a017=arg[1]? arg[1][8] : 0;
+  arg[10] = arg[0]? arg[0] + 0 : 0;
+  arg[11] = arg[1]? arg[1] + 0 : 0;
+  arg[12] = arg[3]? arg[3] + 0 : 0;
+  arg[13] = arg[4]? arg[4] + 0 : 0;
+  arg[14] = arg[5]? arg[5] + 0 : 0;
+  arg[15] = arg[7]? arg[7] + 0 : 0;
+  arg[16] = arg[8]? arg[8] + 0 : 0;
+  arg[17] = arg[9]? arg[9] + 0 : 0;
+  res[2]=w+97;
+  res[3]=w+103;
+  if (casadi_f60(arg+10, res+2, iw, w+106, 0)) return 1;
+  a100 = w[97];
+  a101 = w[98];
+  a102 = w[99];
+  a103 = w[100];
+  a104 = w[101];
+  a105 = w[102];
+  a106 = w[103];
+  a107 = w[104];
+  a108 = w[105];
+  a109=2.;
+  a109=(a001/a109);
+  a110=(a109*a100);
+  a110=(a000+a110);
+  a111=(a109*a101);
+  a111=(a004+a111);
+  a112=(a109*a102);
+  a112=(a005+a112);
+  a113=(a109*a103);
+  a113=(a006+a113);
+  a114=(a109*a104);
+  a114=(a007+a114);
+  a115=(a109*a105);
+  a115=(a008+a115);
+  a116=5.0000000000000000e-01;
+  a117=(a116*a009);
+  a118=1.5625000000000000e-01;
+  a012=(a001*a012);
+  a119=(a118*a012);
+  a117=(a117+a119);
+  a119=1.5625000000000000e-02;
+  a120=casadi_sq(a001);
+  a015=(a120*a015);
+  a121=(a119*a015);
+  a117=(a117+a121);
+  a121=arg[2]? arg[2][0] : 0;
+  a122=(a116*a121);
+  a117=(a117+a122);
+  a122=-1.5625000000000000e-01;
+  a123=arg[2]? arg[2][3] : 0;
+  a124=(a001*a123);
+  a125=(a122*a124);
+  a117=(a117+a125);
+  a125=arg[2]? arg[2][6] : 0;
+  a126=(a120*a125);
+  a127=(a119*a126);
+  a117=(a117+a127);
+  a127=(a116*a010);
+  a013=(a001*a013);
+  a128=(a118*a013);
+  a127=(a127+a128);
+  a016=(a120*a016);
+  a128=(a119*a016);
+  a127=(a127+a128);
+  a128=arg[2]? arg[2][1] : 0;
+  a129=(a116*a128);
+  a127=(a127+a129);
+  a129=arg[2]? arg[2][4] : 0;
+  a130=(a001*a129);
+  a131=(a122*a130);
+  a127=(a127+a131);
+  a131=arg[2]? arg[2][7] : 0;
+  a132=(a120*a131);
+  a133=(a119*a132);
+  a127=(a127+a133);
+  a133=(a116*a011);
+  a014=(a001*a014);
+  a118=(a118*a014);
+  a133=(a133+a118);
+  a017=(a120*a017);
+  a118=(a119*a017);
+  a133=(a133+a118);
+  a118=arg[2]? arg[2][2] : 0;
+  a116=(a116*a118);
+  a133=(a133+a116);
+  a116=arg[2]? arg[2][5] : 0;
+  a134=(a001*a116);
+  a122=(a122*a134);
+  a133=(a133+a122);
+  a122=arg[2]? arg[2][8] : 0;
+  a135=(a120*a122);
+  a119=(a119*a135);
+  a133=(a133+a119);
+  a119=-1.8750000000000000e+00;
+  a009=(a119*a009);
+  a136=-4.3750000000000000e-01;
+  a137=(a136*a012);
+  a009=(a009+a137);
+  a137=-3.1250000000000000e-02;
+  a138=(a137*a015);
+  a009=(a009+a138);
+  a138=1.8750000000000000e+00;
+  a139=(a138*a121);
+  a009=(a009+a139);
+  a139=(a136*a124);
+  a009=(a009+a139);
+  a139=3.1250000000000000e-02;
+  a140=(a139*a126);
+  a009=(a009+a140);
+  a009=(a009/a001);
+  a010=(a119*a010);
+  a140=(a136*a013);
+  a010=(a010+a140);
+  a140=(a137*a016);
+  a010=(a010+a140);
+  a140=(a138*a128);
+  a010=(a010+a140);
+  a140=(a136*a130);
+  a010=(a010+a140);
+  a140=(a139*a132);
+  a010=(a010+a140);
+  a010=(a010/a001);
+  a119=(a119*a011);
+  a011=(a136*a014);
+  a119=(a119+a011);
+  a137=(a137*a017);
+  a119=(a119+a137);
+  a138=(a138*a118);
+  a119=(a119+a138);
+  a136=(a136*a134);
+  a119=(a119+a136);
+  a139=(a139*a135);
+  a119=(a119+a139);
+  a119=(a119/a001);
+  a139=-1.5000000000000000e+00;
+  a012=(a139*a012);
+  a136=-2.5000000000000000e-01;
+  a015=(a136*a015);
+  a012=(a012+a015);
+  a015=1.5000000000000000e+00;
+  a124=(a015*a124);
+  a012=(a012+a124);
+  a126=(a136*a126);
+  a012=(a012+a126);
+  a012=(a012/a120);
+  a013=(a139*a013);
+  a016=(a136*a016);
+  a013=(a013+a016);
+  a130=(a015*a130);
+  a013=(a013+a130);
+  a132=(a136*a132);
+  a013=(a013+a132);
+  a013=(a013/a120);
+  a139=(a139*a014);
+  a017=(a136*a017);
+  a139=(a139+a017);
+  a015=(a015*a134);
+  a139=(a139+a015);
+  a136=(a136*a135);
+  a139=(a139+a136);
+  a139=(a139/a120);
+  arg[10]=w+0;
+  arg[11]=w+6;
+  arg[12] = arg[3]? arg[3] + 0 : 0;
+  arg[13] = arg[4]? arg[4] + 0 : 0;
+  arg[14] = arg[5]? arg[5] + 0 : 0;
+  arg[15] = arg[7]? arg[7] + 0 : 0;
+  arg[16] = arg[8]? arg[8] + 0 : 0;
+  arg[17] = arg[9]? arg[9] + 0 : 0;
+  res[2]=w+97;
+  res[3]=w+103;
+  w[0] = a110;
+  w[1] = a111;
+  w[2] = a112;
+  w[3] = a113;
+  w[4] = a114;
+  w[5] = a115;
+  w[6] = a117;
+  w[7] = a127;
+  w[8] = a133;
+  w[9] = a009;
+  w[10] = a010;
+  w[11] = a119;
+  w[12] = a012;
+  w[13] = a013;
+  w[14] = a139;
+  if (casadi_f60(arg+10, res+2, iw, w+106, 0)) return 1;
+  a110 = w[97];
+  a111 = w[98];
+  a112 = w[99];
+  a113 = w[100];
+  a114 = w[101];
+  a115 = w[102];
+  a120=(2.*a110);
+  a100=(a100+a120);
+  a110=(a109*a110);
+  a110=(a000+a110);
+  a120=(a109*a111);
+  a120=(a004+a120);
+  a136=(a109*a112);
+  a136=(a005+a136);
+  a135=(a109*a113);
+  a135=(a006+a135);
+  a015=(a109*a114);
+  a015=(a007+a015);
+  a109=(a109*a115);
+  a109=(a008+a109);
+  arg[10]=w+0;
+  arg[11]=w+6;
+  arg[12] = arg[3]? arg[3] + 0 : 0;
+  arg[13] = arg[4]? arg[4] + 0 : 0;
+  arg[14] = arg[5]? arg[5] + 0 : 0;
+  arg[15] = arg[7]? arg[7] + 0 : 0;
+  arg[16] = arg[8]? arg[8] + 0 : 0;
+  arg[17] = arg[9]? arg[9] + 0 : 0;
+  res[2]=w+97;
+  res[3]=w+103;
+  w[0] = a110;
+  w[1] = a120;
+  w[2] = a136;
+  w[3] = a135;
+  w[4] = a015;
+  w[5] = a109;
+  w[6] = a117;
+  w[7] = a127;
+  w[8] = a133;
+  w[9] = a009;
+  w[10] = a010;
+  w[11] = a119;
+  w[12] = a012;
+  w[13] = a013;
+  w[14] = a139;
+  if (casadi_f60(arg+10, res+2, iw, w+106, 0)) return 1;
+  a110 = w[97];
+  a120 = w[98];
+  a136 = w[99];
+  a135 = w[100];
+  a015 = w[101];
+  a109 = w[102];
+  a117=(2.*a110);
+  a100=(a100+a117);
+  a110=(a001*a110);
+  a110=(a000+a110);
+  a117=(a001*a120);
+  a117=(a004+a117);
+  a127=(a001*a136);
+  a127=(a005+a127);
+  a133=(a001*a135);
+  a133=(a006+a133);
+  a009=(a001*a015);
+  a009=(a007+a009);
+  a010=(a001*a109);
+  a010=(a008+a010);
+  arg[10]=w+0;
+  arg[11] = arg[2]? arg[2] + 0 : 0;
+  arg[12] = arg[3]? arg[3] + 0 : 0;
+  arg[13] = arg[4]? arg[4] + 0 : 0;
+  arg[14] = arg[5]? arg[5] + 0 : 0;
+  arg[15] = arg[7]? arg[7] + 0 : 0;
+  arg[16] = arg[8]? arg[8] + 0 : 0;
+  arg[17] = arg[9]? arg[9] + 0 : 0;
+  res[2]=w+97;
+  res[3]=w+103;
+  w[0] = a110;
+  w[1] = a117;
+  w[2] = a127;
+  w[3] = a133;
+  w[4] = a009;
+  w[5] = a010;
+  if (casadi_f60(arg+10, res+2, iw, w+106, 0)) return 1;
+  a110 = w[97];
+  a117 = w[98];
+  a127 = w[99];
+  a133 = w[100];
+  a009 = w[101];
+  a010 = w[102];
+  a100=(a100+a110);
+  a100=(a003*a100);
+  a100=(a000+a100);
+  if (res[0]!=0) res[0][0]=a100;
+  a111=(2.*a111);
+  a101=(a101+a111);
+  a120=(2.*a120);
+  a101=(a101+a120);
+  a101=(a101+a117);
+  a101=(a003*a101);
+  a004=(a004+a101);
+  if (res[0]!=0) res[0][1]=a004;
+  a112=(2.*a112);
+  a102=(a102+a112);
+  a136=(2.*a136);
+  a102=(a102+a136);
+  a102=(a102+a127);
+  a102=(a003*a102);
+  a005=(a005+a102);
+  if (res[0]!=0) res[0][2]=a005;
+  a113=(2.*a113);
+  a103=(a103+a113);
+  a135=(2.*a135);
+  a103=(a103+a135);
+  a103=(a103+a133);
+  a103=(a003*a103);
+  a006=(a006+a103);
+  if (res[0]!=0) res[0][3]=a006;
+  a114=(2.*a114);
+  a104=(a104+a114);
+  a015=(2.*a015);
+  a104=(a104+a015);
+  a104=(a104+a009);
+  a104=(a003*a104);
+  a007=(a007+a104);
+  if (res[0]!=0) res[0][4]=a007;
+  a115=(2.*a115);
+  a105=(a105+a115);
+  a109=(2.*a109);
+  a105=(a105+a109);
+  a105=(a105+a010);
+  a105=(a003*a105);
+  a008=(a008+a105);
+  if (res[0]!=0) res[0][5]=a008;
+  if (res[1]!=0) res[1][0]=a106;
+  if (res[1]!=0) res[1][1]=a107;
+  if (res[1]!=0) res[1][2]=a108;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f59(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_rk4_n_in(void) { return 10;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_rk4_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_rk4_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_rk4_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "ref";
+    case 2: return "ref_next";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "F_max";
+    case 8: return "p_ctrl";
+    case 9: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_rk4_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_rk4_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s7;
+    case 2: return casadi_s7;
+    case 3: return casadi_s4;
+    case 4: return casadi_s4;
+    case 5: return casadi_s0;
+    case 6: return casadi_s3;
+    case 7: return casadi_s3;
+    case 8: return casadi_s8;
+    case 9: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_rk4_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 18;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 272;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 18*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 272*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
+static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -32714,13 +38617,14 @@ static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_map:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+6;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -32728,14 +38632,14 @@ static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f62(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f57(arg, res, iw, w, mem);
+  return casadi_f61(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map_checkout(void) {
@@ -32806,7 +38710,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_closure:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -32833,13 +38737,14 @@ static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure_map:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+5;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -32847,14 +38752,14 @@ static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_closure(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f64(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f59(arg, res, iw, w, mem);
+  return casadi_f63(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map_checkout(void) {
@@ -32925,7 +38830,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_fk:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -32951,13 +38856,14 @@ static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk_map:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+9;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -32965,14 +38871,14 @@ static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_fk(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f62(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f66(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f61(arg, res, iw, w, mem);
+  return casadi_f65(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map_checkout(void) {
@@ -33043,7 +38949,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33069,13 +38975,14 @@ static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_map:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -33083,14 +38990,14 @@ static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f64(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f68(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f63(arg, res, iw, w, mem);
+  return casadi_f67(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map_checkout(void) {
@@ -33161,7 +39068,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik_mode:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33188,13 +39095,14 @@ static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode_map:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -33202,14 +39110,14 @@ static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik_mode(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f66(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f65(arg, res, iw, w, mem);
+  return casadi_f69(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_checkout(void) {
@@ -33280,7 +39188,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_joint_limit_cost:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33307,13 +39215,14 @@ static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost_map:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+4;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -33321,14 +39230,14 @@ static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_joint_limit_cost(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f68(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f72(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f67(arg, res, iw, w, mem);
+  return casadi_f71(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_checkout(void) {
@@ -33399,7 +39308,7 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_red_grid:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33426,13 +39335,14 @@ static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid_map:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+11;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -33440,14 +39350,14 @@ static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_red_grid(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f74(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f69(arg, res, iw, w, mem);
+  return casadi_f73(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map_checkout(void) {
@@ -33518,7 +39428,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_f:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33546,13 +39456,14 @@ static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f_map:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33563,14 +39474,14 @@ static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f72(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f76(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f71(arg, res, iw, w, mem);
+  return casadi_f75(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map_checkout(void) {
@@ -33643,7 +39554,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_g:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33671,13 +39582,14 @@ static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g_map:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33688,14 +39600,14 @@ static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f74(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f73(arg, res, iw, w, mem);
+  return casadi_f77(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map_checkout(void) {
@@ -33768,7 +39680,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_gf:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33799,13 +39711,14 @@ static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf_map:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+19, *w3=w+1043;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33817,7 +39730,7 @@ static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f76(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   /* #4: output[1][0] = @3 */
@@ -33826,7 +39739,7 @@ static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f75(arg, res, iw, w, mem);
+  return casadi_f79(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map_checkout(void) {
@@ -33901,7 +39814,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_jg:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33932,13 +39845,14 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg_map:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+13, *w3=w+3085;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33950,7 +39864,7 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f82(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -33959,7 +39873,7 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f77(arg, res, iw, w, mem);
+  return casadi_f81(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map_checkout(void) {
@@ -34034,7 +39948,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_h:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34066,13 +39980,14 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h_map:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+20;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -34089,14 +40004,14 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f79(arg, res, iw, w, mem);
+  return casadi_f83(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map_checkout(void) {
@@ -34173,7 +40088,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_eval:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34212,13 +40127,14 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval_map:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+6, *w2=w+29, *w3=w+3101, *w4=w+5149, *w5=w+6173, *w6=w+7197, *w7=w+8221;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34234,7 +40150,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[3]=w5;
   res1[4]=w6;
   res1[5]=w7;
-  if (casadi_f82(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -34251,7 +40167,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f81(arg, res, iw, w, mem);
+  return casadi_f85(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map_checkout(void) {
@@ -34334,7 +40250,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_newton:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34370,13 +40286,14 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton_map:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w4=w+47, *w5=w+1071;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -34394,7 +40311,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[3]=wr3;
   res1[0]=w4;
   res1[1]=w5;
-  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f88(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   /* #6: output[1][0] = @5 */
@@ -34403,7 +40320,7 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f83(arg, res, iw, w, mem);
+  return casadi_f87(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map_checkout(void) {
@@ -34482,7 +40399,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_red_rates:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34526,13 +40443,14 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates_map:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+5, *w5=w+66, *w6=w+3138, *w7=w+6210, *w8=w+9282, *w9=w+10306;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
@@ -34556,7 +40474,7 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[2]=w7;
   res1[3]=w8;
   res1[4]=w9;
-  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
   /* #6: output[0][0] = @5 */
   casadi_copy(w5, 3072, res[0]);
   /* #7: output[1][0] = @6 */
@@ -34571,7 +40489,7 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f85(arg, res, iw, w, mem);
+  return casadi_f89(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map_checkout(void) {
@@ -34658,7 +40576,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_red_motion:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],F[3x1024]) */
-static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34697,13 +40615,14 @@ static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_motion for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_motion_map:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],F[3x1024]) */
-static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+82, *w5=w+3154, *w6=w+6226, *w7=w+9298;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -34723,7 +40642,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f88(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f92(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -34736,7 +40655,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_motion_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f87(arg, res, iw, w, mem);
+  return casadi_f91(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_motion_map_checkout(void) {
@@ -34819,7 +40738,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_motion_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_red_force_jac:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(F[3x1024],dF_du[3x3072]) */
-static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -34855,13 +40774,14 @@ static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_force_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_force_jac_map:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(F[3x1024],dF_du[3x3072]) */
-static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w4=w+359, *w5=w+3431;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -34879,7 +40799,7 @@ static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[3]=wr3;
   res1[0]=w4;
   res1[1]=w5;
-  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f94(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -34888,7 +40808,7 @@ static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_force_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f89(arg, res, iw, w, mem);
+  return casadi_f93(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_force_jac_map_checkout(void) {
@@ -34967,7 +40887,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_force_jac_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_red_det:(theta[1x1024],p[2x1024])->(det[1x1024],ddet[1x1024],d2det[1x1024]) */
-static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35000,13 +40920,14 @@ static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_det_map:(theta[1x1024],p[2x1024])->(det[1x1024],ddet[1x1024],d2det[1x1024]) */
-static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w2=w+154, *w3=w+1178, *w4=w+2202;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -35019,7 +40940,7 @@ static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[0]=w2;
   res1[1]=w3;
   res1[2]=w4;
-  if (casadi_f92(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   /* #4: output[1][0] = @3 */
@@ -35030,7 +40951,7 @@ static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f91(arg, res, iw, w, mem);
+  return casadi_f95(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_det_map_checkout(void) {
@@ -35107,7 +41028,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_det_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_loop_residual:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35136,13 +41057,14 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual_map:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -35153,14 +41075,14 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f94(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f93(arg, res, iw, w, mem);
+  return casadi_f97(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_checkout(void) {
@@ -35233,7 +41155,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_rates:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35260,13 +41182,14 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates_map:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+16;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -35274,14 +41197,14 @@ static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive_rates(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f100(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f95(arg, res, iw, w, mem);
+  return casadi_f99(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_checkout(void) {
@@ -35352,7 +41275,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_acc_bias:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35381,13 +41304,14 @@ static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias_map:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+26;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -35398,14 +41322,14 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f102(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f97(arg, res, iw, w, mem);
+  return casadi_f101(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_checkout(void) {
@@ -35478,7 +41402,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_jacobian:(q[3x1024])->(J[3x3072]) */
-static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35505,13 +41429,14 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_map:(q[3x1024])->(J[3x3072]) */
-static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+20;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -35519,14 +41444,14 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_jacobian(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f100(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f104(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f99(arg, res, iw, w, mem);
+  return casadi_f103(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map_checkout(void) {
@@ -35597,7 +41522,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_jacobian_det:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35624,13 +41549,14 @@ static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det_map:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+21;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -35638,14 +41564,14 @@ static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* i
   /* #1: @1 = map1024_vgt_jacobian_det(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f102(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f106(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f101(arg, res, iw, w, mem);
+  return casadi_f105(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_checkout(void) {
@@ -35716,7 +41642,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_mass_matrix:(q[3x1024])->(M[3x3072]) */
-static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35743,13 +41669,14 @@ static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix_map:(q[3x1024])->(M[3x3072]) */
-static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+45;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -35757,14 +41684,14 @@ static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* i
   /* #1: @1 = map1024_vgt_mass_matrix(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f104(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f103(arg, res, iw, w, mem);
+  return casadi_f107(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_checkout(void) {
@@ -35835,7 +41762,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* map1024_vgt_bias:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35863,13 +41790,14 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias_map:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+60;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -35880,14 +41808,14 @@ static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f106(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f105(arg, res, iw, w, mem);
+  return casadi_f109(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map_checkout(void) {
@@ -35960,7 +41888,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_mc:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -35990,13 +41918,14 @@ static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc_map:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+76, *w3=w+9292;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -36008,7 +41937,7 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   /* #4: output[1][0] = @3 */
@@ -36017,7 +41946,7 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f107(arg, res, iw, w, mem);
+  return casadi_f111(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map_checkout(void) {
@@ -36092,7 +42021,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36123,13 +42052,14 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+89;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -36143,14 +42073,14 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f109(arg, res, iw, w, mem);
+  return casadi_f113(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_checkout(void) {
@@ -36225,7 +42155,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36256,13 +42186,14 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+82;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -36276,14 +42207,14 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f111(arg, res, iw, w, mem);
+  return casadi_f115(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_checkout(void) {
@@ -36358,7 +42289,7 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_task_acc_bias:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36387,13 +42318,14 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_task_acc_bias_map:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+38;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -36404,14 +42336,14 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f113(arg, res, iw, w, mem);
+  return casadi_f117(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_checkout(void) {
@@ -36484,7 +42416,7 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_forward_dynamics_jac:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36519,13 +42451,14 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_jac_map:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w3=w+404, *w4=w+9620, *w5=w+18836;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -36541,7 +42474,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w3;
   res1[1]=w4;
   res1[2]=w5;
-  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -36552,7 +42485,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f115(arg, res, iw, w, mem);
+  return casadi_f119(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_checkout(void) {
@@ -36631,7 +42564,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_
 }
 
 /* map1024_vgt_kinetic_energy:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36660,13 +42593,14 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy_map:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+51;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -36677,14 +42611,14 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f117(arg, res, iw, w, mem);
+  return casadi_f121(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_checkout(void) {
@@ -36757,7 +42691,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_euler_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+93, *w04=w+99, w05, *w06=w+102, *w07=w+108, *w08=w+111, *w09=w+114, *w10=w+117, *w11=w+120, *w12=w+123, *w13=w+126;
   casadi_real *w14=w+129, *w15=w+132, *w16=w+135;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -37007,7 +42941,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_euler_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+166, *w06=w+172, *w07=w+232, *w08=w+262, *w09=w+292, *w10=w+322, *w11=w+352, *w12=w+382, *w13=w+412, *w14=w+442, *w15=w+472;
   casadi_real *w16=w+502;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -37032,7 +42966,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -37056,7 +42990,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -37080,7 +43014,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -37104,7 +43038,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -37128,7 +43062,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -37152,7 +43086,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -37176,7 +43110,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -37200,7 +43134,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -37224,7 +43158,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -37248,7 +43182,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -37291,13 +43225,14 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+842, *w06=w+848, *w07=w+1448, *w08=w+1748, *w09=w+2048, *w10=w+2348, *w11=w+2648;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -37321,7 +43256,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -37345,7 +43280,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -37369,7 +43304,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -37393,7 +43328,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -37417,7 +43352,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -37434,7 +43369,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f119(arg, res, iw, w, mem);
+  return casadi_f123(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_checkout(void) {
@@ -37517,7 +43452,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_semi_implicit_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+94, *w04=w+100, w05, *w06=w+103, *w07=w+109, *w08=w+112, *w09=w+115, *w10=w+118, *w11=w+121, *w12=w+124, *w13=w+127;
   casadi_real *w14=w+130, *w15=w+133, *w16=w+136;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -37767,7 +43702,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_semi_implicit_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+167, *w06=w+173, *w07=w+233, *w08=w+263, *w09=w+293, *w10=w+323, *w11=w+353, *w12=w+383, *w13=w+413, *w14=w+443, *w15=w+473;
   casadi_real *w16=w+503;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -37792,7 +43727,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -37816,7 +43751,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -37840,7 +43775,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -37864,7 +43799,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -37888,7 +43823,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -37912,7 +43847,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -37936,7 +43871,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -37960,7 +43895,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -37984,7 +43919,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -38008,7 +43943,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -38052,13 +43987,14 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+843, *w06=w+849, *w07=w+1449, *w08=w+1749, *w09=w+2049, *w10=w+2349, *w11=w+2649;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -38082,7 +44018,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f123(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -38106,7 +44042,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f123(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -38130,7 +44066,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f123(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -38154,7 +44090,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f123(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -38178,7 +44114,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f123(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -38195,7 +44131,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f122(arg, res, iw, w, mem);
+  return casadi_f126(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_checkout(void) {
@@ -38278,7 +44214,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *s
 }
 
 /* vgt_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+193, *w05=w+199, w06, *w07=w+202, *w08=w+208, *w09=w+211, *w10=w+214, *w11=w+217, *w12=w+220, *w13=w+223, *w14=w+226;
   casadi_real *w15=w+229, *w16=w+232, *w17=w+235;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04;
@@ -38558,7 +44494,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+275, *w07=w+281, *w08=w+341, *w09=w+371, *w10=w+401, *w11=w+431, *w12=w+461, *w13=w+491, *w14=w+521, *w15=w+551, *w16=w+581;
   casadi_real *w17=w+611;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
@@ -38586,7 +44522,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 60, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -38613,7 +44549,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+60);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -38640,7 +44576,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+120);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -38667,7 +44603,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+180);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -38694,7 +44630,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+240);
   /* #45: {NULL, @0} = horzsplit(@7) */
@@ -38721,7 +44657,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w13;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
   /* #53: output[0][5] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+300);
   /* #54: {NULL, @0} = horzsplit(@7) */
@@ -38748,7 +44684,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
   /* #62: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+360);
   /* #63: {NULL, @0} = horzsplit(@7) */
@@ -38775,7 +44711,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w15;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][7] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+420);
   /* #72: {NULL, @0} = horzsplit(@7) */
@@ -38802,7 +44738,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+480);
   /* #81: {NULL, @0} = horzsplit(@7) */
@@ -38829,7 +44765,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w17;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
   /* #89: output[0][9] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+540);
   /* #90: output[1][0] = @8 */
@@ -38873,13 +44809,14 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+1041, *w07=w+1047, *w08=w+1647, *w09=w+1947, *w10=w+2247, *w11=w+2547, *w12=w+2847;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
   /* #0: @0 = input[0][0] */
@@ -38906,7 +44843,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 600, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -38933,7 +44870,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+600);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -38960,7 +44897,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1200);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -38987,7 +44924,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1800);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -39014,7 +44951,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+2400);
   /* #45: output[1][0] = @8 */
@@ -39031,7 +44968,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f125(arg, res, iw, w, mem);
+  return casadi_f129(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_checkout(void) {
@@ -39116,7 +45053,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_ga_free_euler:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39155,13 +45092,14 @@ static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_euler_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -39181,7 +45119,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f129(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -39194,7 +45132,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f128(arg, res, iw, w, mem);
+  return casadi_f132(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_checkout(void) {
@@ -39277,7 +45215,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_ga_free_semi_implicit:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39316,13 +45254,14 @@ static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_semi_implicit_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -39342,7 +45281,7 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f135(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -39355,7 +45294,7 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f130(arg, res, iw, w, mem);
+  return casadi_f134(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_checkout(void) {
@@ -39438,7 +45377,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz
 }
 
 /* map1024_vgt_ga_task_error:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39467,13 +45406,14 @@ static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_task_error_map:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39484,14 +45424,14 @@ static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f132(arg, res, iw, w, mem);
+  return casadi_f136(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_checkout(void) {
@@ -39564,7 +45504,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_p_passive:(q[3x1024],p[30x1024])->(phi[4x1024]) */
-static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39595,13 +45535,14 @@ static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_map:(q[3x1024],p[30x1024])->(phi[4x1024]) */
-static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+8;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39612,14 +45553,14 @@ static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f135(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f139(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f134(arg, res, iw, w, mem);
+  return casadi_f138(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_map_checkout(void) {
@@ -39692,7 +45633,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_closure:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
-static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39723,13 +45664,14 @@ static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_closure_map:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
-static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39740,14 +45682,14 @@ static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f141(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f136(arg, res, iw, w, mem);
+  return casadi_f140(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_map_checkout(void) {
@@ -39820,7 +45762,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_fk:(q[3x1024],p[30x1024])->(pose[3x1024]) */
-static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39850,13 +45792,14 @@ static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_fk_map:(q[3x1024],p[30x1024])->(pose[3x1024]) */
-static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+10;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39867,14 +45810,14 @@ static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f139(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f138(arg, res, iw, w, mem);
+  return casadi_f142(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_map_checkout(void) {
@@ -39947,7 +45890,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_ik:(pose[3x1024],p[30x1024])->(q[3x1024]) */
-static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39977,13 +45920,14 @@ static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_map:(pose[3x1024],p[30x1024])->(q[3x1024]) */
-static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+8;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39994,14 +45938,14 @@ static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f141(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f145(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f140(arg, res, iw, w, mem);
+  return casadi_f144(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_map_checkout(void) {
@@ -40074,7 +46018,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_ik_mode:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
-static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40105,13 +46049,14 @@ static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_mode_map:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
-static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+6;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -40122,14 +46067,14 @@ static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f147(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f142(arg, res, iw, w, mem);
+  return casadi_f146(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_checkout(void) {
@@ -40202,7 +46147,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_loop_residual:(q[3x1024],phi[4x1024],p[30x1024])->(residual[4x1024]) */
-static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40235,13 +46180,14 @@ static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_loop_residual_map:(q[3x1024],phi[4x1024],p[30x1024])->(residual[4x1024]) */
-static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+7;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -40255,14 +46201,14 @@ static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f145(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f149(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f144(arg, res, iw, w, mem);
+  return casadi_f148(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_checkout(void) {
@@ -40337,7 +46283,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_passive_rates:(q[3x1024],p[30x1024])->(Jphi[4x3072]) */
-static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40368,13 +46314,14 @@ static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_rates_map:(q[3x1024],p[30x1024])->(Jphi[4x3072]) */
-static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+16;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -40385,14 +46332,14 @@ static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f147(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f151(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f146(arg, res, iw, w, mem);
+  return casadi_f150(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_checkout(void) {
@@ -40465,7 +46412,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_passive_acc_bias:(q[3x1024],qd[3x1024],p[30x1024])->(phib[4x1024]) */
-static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40498,13 +46445,14 @@ static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_acc_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(phib[4x1024]) */
-static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+27;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -40518,14 +46466,14 @@ static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f149(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f153(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f148(arg, res, iw, w, mem);
+  return casadi_f152(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_checkout(void) {
@@ -40600,7 +46548,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_jacobian:(q[3x1024],p[30x1024])->(J[3x3072]) */
-static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40631,13 +46579,14 @@ static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_map:(q[3x1024],p[30x1024])->(J[3x3072]) */
-static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+21;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -40648,14 +46597,14 @@ static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f151(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f155(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f150(arg, res, iw, w, mem);
+  return casadi_f154(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_checkout(void) {
@@ -40728,7 +46677,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_p_jacobian_det:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
-static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40759,13 +46708,14 @@ static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_det_map:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
-static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+21;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -40776,14 +46726,14 @@ static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f153(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f157(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f152(arg, res, iw, w, mem);
+  return casadi_f156(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_checkout(void) {
@@ -40856,7 +46806,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* map1024_vgt_p_mass_matrix:(q[3x1024],p[30x1024])->(M[3x3072]) */
-static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40887,13 +46837,14 @@ static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mass_matrix_map:(q[3x1024],p[30x1024])->(M[3x3072]) */
-static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+52;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -40904,14 +46855,14 @@ static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f155(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f159(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f154(arg, res, iw, w, mem);
+  return casadi_f158(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_checkout(void) {
@@ -40984,7 +46935,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_p_bias:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
-static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41017,13 +46968,14 @@ static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
-static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+65;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -41037,14 +46989,14 @@ static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f157(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f161(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f156(arg, res, iw, w, mem);
+  return casadi_f160(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_map_checkout(void) {
@@ -41119,7 +47071,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_p_mc:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41153,13 +47105,14 @@ static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mc_map:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w3=w+88, *w4=w+9304;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -41174,7 +47127,7 @@ static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   res1[0]=w3;
   res1[1]=w4;
-  if (casadi_f159(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -41183,7 +47136,7 @@ static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f158(arg, res, iw, w, mem);
+  return casadi_f162(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_map_checkout(void) {
@@ -41260,7 +47213,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
-static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41295,13 +47248,14 @@ static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
-static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+99;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -41318,14 +47272,14 @@ static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f161(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f160(arg, res, iw, w, mem);
+  return casadi_f164(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_checkout(void) {
@@ -41402,7 +47356,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
-static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41437,13 +47391,14 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
-static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+89;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -41460,14 +47415,14 @@ static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f162(arg, res, iw, w, mem);
+  return casadi_f166(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_checkout(void) {
@@ -41544,7 +47499,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_task_acc_bias:(q[3x1024],qd[3x1024],p[30x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41577,13 +47532,14 @@ static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_task_acc_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+38;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -41597,14 +47553,14 @@ static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f169(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f164(arg, res, iw, w, mem);
+  return casadi_f168(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_checkout(void) {
@@ -41679,7 +47635,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_kinetic_energy:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
-static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f171(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41712,13 +47668,14 @@ static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_kinetic_energy_map:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
-static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f170(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+58;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -41732,14 +47689,14 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f171(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f166(arg, res, iw, w, mem);
+  return casadi_f170(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_checkout(void) {
@@ -41810,6 +47767,3522 @@ CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_work_bytes(casadi_int *sz_arg,
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 1082*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_p_cfc_step_euler_acc10:(x[6],qm[3],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],enc[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],qm_next[3x10],F[3x10]) */
+static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+173, *w01=w+179, *w05=w+182, w06, w07, w08, *w11=w+185, *w12=w+191, *w13=w+194, *w14=w+197, *w15=w+200;
+  casadi_real *w16=w+203, *w17=w+206, *w18=w+209, *w19=w+212, *w20=w+215, *w21=w+218, *w22=w+221, *w23=w+224, *w24=w+227, *w25=w+230, *w26=w+233, *w27=w+236;
+  casadi_real *w28=w+239, *w29=w+242, *w30=w+245;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  casadi_copy(arg[5], 3, w05);
+  /* #6: @6 = input[6][0] */
+  w06 = arg[6] ? arg[6][0] : 0;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = input[8][0] */
+  w08 = arg[8] ? arg[8][0] : 0;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_euler(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 6, res[0]);
+  /* #13: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+9 : casadi_zeros;
+  /* #14: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+9 : casadi_zeros;
+  /* #15: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+9 : casadi_zeros;
+  /* #16: @1 = input[5][1] */
+  casadi_copy(arg[5] ? arg[5]+3 : 0, 3, w01);
+  /* #17: @6 = input[6][1] */
+  w06 = arg[6] ? arg[6][1] : 0;
+  /* #18: @7 = input[7][1] */
+  w07 = arg[7] ? arg[7][1] : 0;
+  /* #19: @8 = input[8][1] */
+  w08 = arg[8] ? arg[8][1] : 0;
+  /* #20: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+30 : casadi_zeros;
+  /* #21: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+30 : casadi_zeros;
+  /* #22: {@0, @5, @14} = vgt_p_cfc_step_euler(@11, @12, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w12;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w05;
+  res1[2]=w14;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+6);
+  /* #24: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+18 : casadi_zeros;
+  /* #25: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+18 : casadi_zeros;
+  /* #26: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+18 : casadi_zeros;
+  /* #27: @1 = input[5][2] */
+  casadi_copy(arg[5] ? arg[5]+6 : 0, 3, w01);
+  /* #28: @6 = input[6][2] */
+  w06 = arg[6] ? arg[6][2] : 0;
+  /* #29: @7 = input[7][2] */
+  w07 = arg[7] ? arg[7][2] : 0;
+  /* #30: @8 = input[8][2] */
+  w08 = arg[8] ? arg[8][2] : 0;
+  /* #31: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+60 : casadi_zeros;
+  /* #32: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+60 : casadi_zeros;
+  /* #33: {@11, @15, @16} = vgt_p_cfc_step_euler(@0, @5, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w05;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w15;
+  res1[2]=w16;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  /* #34: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+12);
+  /* #35: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+27 : casadi_zeros;
+  /* #36: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+27 : casadi_zeros;
+  /* #37: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+27 : casadi_zeros;
+  /* #38: @1 = input[5][3] */
+  casadi_copy(arg[5] ? arg[5]+9 : 0, 3, w01);
+  /* #39: @6 = input[6][3] */
+  w06 = arg[6] ? arg[6][3] : 0;
+  /* #40: @7 = input[7][3] */
+  w07 = arg[7] ? arg[7][3] : 0;
+  /* #41: @8 = input[8][3] */
+  w08 = arg[8] ? arg[8][3] : 0;
+  /* #42: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+90 : casadi_zeros;
+  /* #43: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+90 : casadi_zeros;
+  /* #44: {@0, @17, @18} = vgt_p_cfc_step_euler(@11, @15, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w15;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w17;
+  res1[2]=w18;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  /* #45: output[0][3] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+18);
+  /* #46: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+36 : casadi_zeros;
+  /* #47: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+36 : casadi_zeros;
+  /* #48: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+36 : casadi_zeros;
+  /* #49: @1 = input[5][4] */
+  casadi_copy(arg[5] ? arg[5]+12 : 0, 3, w01);
+  /* #50: @6 = input[6][4] */
+  w06 = arg[6] ? arg[6][4] : 0;
+  /* #51: @7 = input[7][4] */
+  w07 = arg[7] ? arg[7][4] : 0;
+  /* #52: @8 = input[8][4] */
+  w08 = arg[8] ? arg[8][4] : 0;
+  /* #53: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+120 : casadi_zeros;
+  /* #54: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+120 : casadi_zeros;
+  /* #55: {@11, @19, @20} = vgt_p_cfc_step_euler(@0, @17, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w17;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  /* #56: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+24);
+  /* #57: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+45 : casadi_zeros;
+  /* #58: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+45 : casadi_zeros;
+  /* #59: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+45 : casadi_zeros;
+  /* #60: @1 = input[5][5] */
+  casadi_copy(arg[5] ? arg[5]+15 : 0, 3, w01);
+  /* #61: @6 = input[6][5] */
+  w06 = arg[6] ? arg[6][5] : 0;
+  /* #62: @7 = input[7][5] */
+  w07 = arg[7] ? arg[7][5] : 0;
+  /* #63: @8 = input[8][5] */
+  w08 = arg[8] ? arg[8][5] : 0;
+  /* #64: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+150 : casadi_zeros;
+  /* #65: @10 = input[10][5] */
+  wr10 = arg[10] ? arg[10]+150 : casadi_zeros;
+  /* #66: {@0, @21, @22} = vgt_p_cfc_step_euler(@11, @19, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w19;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w21;
+  res1[2]=w22;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  /* #67: output[0][5] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+30);
+  /* #68: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+54 : casadi_zeros;
+  /* #69: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+54 : casadi_zeros;
+  /* #70: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+54 : casadi_zeros;
+  /* #71: @1 = input[5][6] */
+  casadi_copy(arg[5] ? arg[5]+18 : 0, 3, w01);
+  /* #72: @6 = input[6][6] */
+  w06 = arg[6] ? arg[6][6] : 0;
+  /* #73: @7 = input[7][6] */
+  w07 = arg[7] ? arg[7][6] : 0;
+  /* #74: @8 = input[8][6] */
+  w08 = arg[8] ? arg[8][6] : 0;
+  /* #75: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+180 : casadi_zeros;
+  /* #76: @10 = input[10][6] */
+  wr10 = arg[10] ? arg[10]+180 : casadi_zeros;
+  /* #77: {@11, @23, @24} = vgt_p_cfc_step_euler(@0, @21, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w21;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w23;
+  res1[2]=w24;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  /* #78: output[0][6] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+36);
+  /* #79: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+63 : casadi_zeros;
+  /* #80: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+63 : casadi_zeros;
+  /* #81: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+63 : casadi_zeros;
+  /* #82: @1 = input[5][7] */
+  casadi_copy(arg[5] ? arg[5]+21 : 0, 3, w01);
+  /* #83: @6 = input[6][7] */
+  w06 = arg[6] ? arg[6][7] : 0;
+  /* #84: @7 = input[7][7] */
+  w07 = arg[7] ? arg[7][7] : 0;
+  /* #85: @8 = input[8][7] */
+  w08 = arg[8] ? arg[8][7] : 0;
+  /* #86: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+210 : casadi_zeros;
+  /* #87: @10 = input[10][7] */
+  wr10 = arg[10] ? arg[10]+210 : casadi_zeros;
+  /* #88: {@0, @25, @26} = vgt_p_cfc_step_euler(@11, @23, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w23;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w25;
+  res1[2]=w26;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  /* #89: output[0][7] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+42);
+  /* #90: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+72 : casadi_zeros;
+  /* #91: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+72 : casadi_zeros;
+  /* #92: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+72 : casadi_zeros;
+  /* #93: @1 = input[5][8] */
+  casadi_copy(arg[5] ? arg[5]+24 : 0, 3, w01);
+  /* #94: @6 = input[6][8] */
+  w06 = arg[6] ? arg[6][8] : 0;
+  /* #95: @7 = input[7][8] */
+  w07 = arg[7] ? arg[7][8] : 0;
+  /* #96: @8 = input[8][8] */
+  w08 = arg[8] ? arg[8][8] : 0;
+  /* #97: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+240 : casadi_zeros;
+  /* #98: @10 = input[10][8] */
+  wr10 = arg[10] ? arg[10]+240 : casadi_zeros;
+  /* #99: {@11, @27, @28} = vgt_p_cfc_step_euler(@0, @25, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w25;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w27;
+  res1[2]=w28;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  /* #100: output[0][8] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+48);
+  /* #101: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+81 : casadi_zeros;
+  /* #102: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+81 : casadi_zeros;
+  /* #103: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+81 : casadi_zeros;
+  /* #104: @1 = input[5][9] */
+  casadi_copy(arg[5] ? arg[5]+27 : 0, 3, w01);
+  /* #105: @6 = input[6][9] */
+  w06 = arg[6] ? arg[6][9] : 0;
+  /* #106: @7 = input[7][9] */
+  w07 = arg[7] ? arg[7][9] : 0;
+  /* #107: @8 = input[8][9] */
+  w08 = arg[8] ? arg[8][9] : 0;
+  /* #108: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+270 : casadi_zeros;
+  /* #109: @10 = input[10][9] */
+  wr10 = arg[10] ? arg[10]+270 : casadi_zeros;
+  /* #110: {@0, @29, @30} = vgt_p_cfc_step_euler(@11, @27, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w27;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w29;
+  res1[2]=w30;
+  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  /* #111: output[0][9] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+54);
+  /* #112: output[1][0] = @12 */
+  casadi_copy(w12, 3, res[1]);
+  /* #113: output[1][1] = @5 */
+  if (res[1]) casadi_copy(w05, 3, res[1]+3);
+  /* #114: output[1][2] = @15 */
+  if (res[1]) casadi_copy(w15, 3, res[1]+6);
+  /* #115: output[1][3] = @17 */
+  if (res[1]) casadi_copy(w17, 3, res[1]+9);
+  /* #116: output[1][4] = @19 */
+  if (res[1]) casadi_copy(w19, 3, res[1]+12);
+  /* #117: output[1][5] = @21 */
+  if (res[1]) casadi_copy(w21, 3, res[1]+15);
+  /* #118: output[1][6] = @23 */
+  if (res[1]) casadi_copy(w23, 3, res[1]+18);
+  /* #119: output[1][7] = @25 */
+  if (res[1]) casadi_copy(w25, 3, res[1]+21);
+  /* #120: output[1][8] = @27 */
+  if (res[1]) casadi_copy(w27, 3, res[1]+24);
+  /* #121: output[1][9] = @29 */
+  if (res[1]) casadi_copy(w29, 3, res[1]+27);
+  /* #122: output[2][0] = @13 */
+  casadi_copy(w13, 3, res[2]);
+  /* #123: output[2][1] = @14 */
+  if (res[2]) casadi_copy(w14, 3, res[2]+3);
+  /* #124: output[2][2] = @16 */
+  if (res[2]) casadi_copy(w16, 3, res[2]+6);
+  /* #125: output[2][3] = @18 */
+  if (res[2]) casadi_copy(w18, 3, res[2]+9);
+  /* #126: output[2][4] = @20 */
+  if (res[2]) casadi_copy(w20, 3, res[2]+12);
+  /* #127: output[2][5] = @22 */
+  if (res[2]) casadi_copy(w22, 3, res[2]+15);
+  /* #128: output[2][6] = @24 */
+  if (res[2]) casadi_copy(w24, 3, res[2]+18);
+  /* #129: output[2][7] = @26 */
+  if (res[2]) casadi_copy(w26, 3, res[2]+21);
+  /* #130: output[2][8] = @28 */
+  if (res[2]) casadi_copy(w28, 3, res[2]+24);
+  /* #131: output[2][9] = @30 */
+  if (res[2]) casadi_copy(w30, 3, res[2]+27);
+  return 0;
+}
+
+/* vgt_p_cfc_step_euler_acc10_acc10:(x[6],qm[3],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],enc[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],qm_next[3x100],F[3x100]) */
+static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+338, *w01=w+344, *w11=w+347, *w12=w+407, *w13=w+437, *w14=w+467, *w15=w+497, *w16=w+527, *w17=w+557, *w18=w+587, *w19=w+617;
+  casadi_real *w20=w+647, *w21=w+677, *w22=w+707, *w23=w+737, *w24=w+767, *w25=w+797, *w26=w+827, *w27=w+857, *w28=w+887, *w29=w+917, *w30=w+947, *w31=w+977;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 60, res[0]);
+  /* #13: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #14: {NULL, @1} = horzsplit(@12) */
+  casadi_copy(w12+27, 3, w01);
+  /* #15: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+90 : casadi_zeros;
+  /* #16: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+90 : casadi_zeros;
+  /* #17: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+90 : casadi_zeros;
+  /* #18: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  /* #19: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+10 : casadi_zeros;
+  /* #20: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+10 : casadi_zeros;
+  /* #21: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+10 : casadi_zeros;
+  /* #22: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+300 : casadi_zeros;
+  /* #23: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+300 : casadi_zeros;
+  /* #24: {@11, @14, @15} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w14;
+  res1[2]=w15;
+  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  /* #25: output[0][1] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+60);
+  /* #26: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #27: {NULL, @1} = horzsplit(@14) */
+  casadi_copy(w14+27, 3, w01);
+  /* #28: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
+  /* #29: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
+  /* #30: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
+  /* #31: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  /* #32: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+20 : casadi_zeros;
+  /* #33: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+20 : casadi_zeros;
+  /* #34: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+20 : casadi_zeros;
+  /* #35: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+600 : casadi_zeros;
+  /* #36: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+600 : casadi_zeros;
+  /* #37: {@11, @16, @17} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w16;
+  res1[2]=w17;
+  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  /* #38: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+120);
+  /* #39: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #40: {NULL, @1} = horzsplit(@16) */
+  casadi_copy(w16+27, 3, w01);
+  /* #41: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+270 : casadi_zeros;
+  /* #42: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+270 : casadi_zeros;
+  /* #43: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+270 : casadi_zeros;
+  /* #44: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  /* #45: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+30 : casadi_zeros;
+  /* #46: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+30 : casadi_zeros;
+  /* #47: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+30 : casadi_zeros;
+  /* #48: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+900 : casadi_zeros;
+  /* #49: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+900 : casadi_zeros;
+  /* #50: {@11, @18, @19} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w18;
+  res1[2]=w19;
+  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  /* #51: output[0][3] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+180);
+  /* #52: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #53: {NULL, @1} = horzsplit(@18) */
+  casadi_copy(w18+27, 3, w01);
+  /* #54: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+360 : casadi_zeros;
+  /* #55: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+360 : casadi_zeros;
+  /* #56: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+360 : casadi_zeros;
+  /* #57: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  /* #58: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+40 : casadi_zeros;
+  /* #59: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+40 : casadi_zeros;
+  /* #60: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+40 : casadi_zeros;
+  /* #61: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+1200 : casadi_zeros;
+  /* #62: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+1200 : casadi_zeros;
+  /* #63: {@11, @20, @21} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w20;
+  res1[2]=w21;
+  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  /* #64: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+240);
+  /* #65: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #66: {NULL, @1} = horzsplit(@20) */
+  casadi_copy(w20+27, 3, w01);
+  /* #67: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+450 : casadi_zeros;
+  /* #68: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+450 : casadi_zeros;
+  /* #69: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+450 : casadi_zeros;
+  /* #70: @5 = input[5][5] */
+  wr05 = arg[5] ? arg[5]+150 : casadi_zeros;
+  /* #71: @6 = input[6][5] */
+  wr06 = arg[6] ? arg[6]+50 : casadi_zeros;
+  /* #72: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+50 : casadi_zeros;
+  /* #73: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+50 : casadi_zeros;
+  /* #74: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+1500 : casadi_zeros;
+  /* #75: @10 = input[10][5] */
+  wr10 = arg[10] ? arg[10]+1500 : casadi_zeros;
+  /* #76: {@11, @22, @23} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w22;
+  res1[2]=w23;
+  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  /* #77: output[0][5] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+300);
+  /* #78: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #79: {NULL, @1} = horzsplit(@22) */
+  casadi_copy(w22+27, 3, w01);
+  /* #80: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+540 : casadi_zeros;
+  /* #81: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+540 : casadi_zeros;
+  /* #82: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+540 : casadi_zeros;
+  /* #83: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+180 : casadi_zeros;
+  /* #84: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+60 : casadi_zeros;
+  /* #85: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+60 : casadi_zeros;
+  /* #86: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+60 : casadi_zeros;
+  /* #87: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+1800 : casadi_zeros;
+  /* #88: @10 = input[10][6] */
+  wr10 = arg[10] ? arg[10]+1800 : casadi_zeros;
+  /* #89: {@11, @24, @25} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w24;
+  res1[2]=w25;
+  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  /* #90: output[0][6] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+360);
+  /* #91: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #92: {NULL, @1} = horzsplit(@24) */
+  casadi_copy(w24+27, 3, w01);
+  /* #93: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+630 : casadi_zeros;
+  /* #94: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+630 : casadi_zeros;
+  /* #95: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+630 : casadi_zeros;
+  /* #96: @5 = input[5][7] */
+  wr05 = arg[5] ? arg[5]+210 : casadi_zeros;
+  /* #97: @6 = input[6][7] */
+  wr06 = arg[6] ? arg[6]+70 : casadi_zeros;
+  /* #98: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+70 : casadi_zeros;
+  /* #99: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+70 : casadi_zeros;
+  /* #100: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+2100 : casadi_zeros;
+  /* #101: @10 = input[10][7] */
+  wr10 = arg[10] ? arg[10]+2100 : casadi_zeros;
+  /* #102: {@11, @26, @27} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w26;
+  res1[2]=w27;
+  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  /* #103: output[0][7] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+420);
+  /* #104: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #105: {NULL, @1} = horzsplit(@26) */
+  casadi_copy(w26+27, 3, w01);
+  /* #106: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+720 : casadi_zeros;
+  /* #107: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+720 : casadi_zeros;
+  /* #108: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+720 : casadi_zeros;
+  /* #109: @5 = input[5][8] */
+  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  /* #110: @6 = input[6][8] */
+  wr06 = arg[6] ? arg[6]+80 : casadi_zeros;
+  /* #111: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+80 : casadi_zeros;
+  /* #112: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+80 : casadi_zeros;
+  /* #113: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+2400 : casadi_zeros;
+  /* #114: @10 = input[10][8] */
+  wr10 = arg[10] ? arg[10]+2400 : casadi_zeros;
+  /* #115: {@11, @28, @29} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w28;
+  res1[2]=w29;
+  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  /* #116: output[0][8] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+480);
+  /* #117: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #118: {NULL, @1} = horzsplit(@28) */
+  casadi_copy(w28+27, 3, w01);
+  /* #119: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+810 : casadi_zeros;
+  /* #120: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+810 : casadi_zeros;
+  /* #121: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+810 : casadi_zeros;
+  /* #122: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+270 : casadi_zeros;
+  /* #123: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+90 : casadi_zeros;
+  /* #124: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+90 : casadi_zeros;
+  /* #125: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+90 : casadi_zeros;
+  /* #126: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+2700 : casadi_zeros;
+  /* #127: @10 = input[10][9] */
+  wr10 = arg[10] ? arg[10]+2700 : casadi_zeros;
+  /* #128: {@11, @30, @31} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w30;
+  res1[2]=w31;
+  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  /* #129: output[0][9] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+540);
+  /* #130: output[1][0] = @12 */
+  casadi_copy(w12, 30, res[1]);
+  /* #131: output[1][1] = @14 */
+  if (res[1]) casadi_copy(w14, 30, res[1]+30);
+  /* #132: output[1][2] = @16 */
+  if (res[1]) casadi_copy(w16, 30, res[1]+60);
+  /* #133: output[1][3] = @18 */
+  if (res[1]) casadi_copy(w18, 30, res[1]+90);
+  /* #134: output[1][4] = @20 */
+  if (res[1]) casadi_copy(w20, 30, res[1]+120);
+  /* #135: output[1][5] = @22 */
+  if (res[1]) casadi_copy(w22, 30, res[1]+150);
+  /* #136: output[1][6] = @24 */
+  if (res[1]) casadi_copy(w24, 30, res[1]+180);
+  /* #137: output[1][7] = @26 */
+  if (res[1]) casadi_copy(w26, 30, res[1]+210);
+  /* #138: output[1][8] = @28 */
+  if (res[1]) casadi_copy(w28, 30, res[1]+240);
+  /* #139: output[1][9] = @30 */
+  if (res[1]) casadi_copy(w30, 30, res[1]+270);
+  /* #140: output[2][0] = @13 */
+  casadi_copy(w13, 30, res[2]);
+  /* #141: output[2][1] = @15 */
+  if (res[2]) casadi_copy(w15, 30, res[2]+30);
+  /* #142: output[2][2] = @17 */
+  if (res[2]) casadi_copy(w17, 30, res[2]+60);
+  /* #143: output[2][3] = @19 */
+  if (res[2]) casadi_copy(w19, 30, res[2]+90);
+  /* #144: output[2][4] = @21 */
+  if (res[2]) casadi_copy(w21, 30, res[2]+120);
+  /* #145: output[2][5] = @23 */
+  if (res[2]) casadi_copy(w23, 30, res[2]+150);
+  /* #146: output[2][6] = @25 */
+  if (res[2]) casadi_copy(w25, 30, res[2]+180);
+  /* #147: output[2][7] = @27 */
+  if (res[2]) casadi_copy(w27, 30, res[2]+210);
+  /* #148: output[2][8] = @29 */
+  if (res[2]) casadi_copy(w29, 30, res[2]+240);
+  /* #149: output[2][9] = @31 */
+  if (res[2]) casadi_copy(w31, 30, res[2]+270);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_euler_acc: 500 steps of vgt_p_cfc_step_euler in one call (mapaccum): step k's
+ *     arguments in column (block) k, x the start state, x_next of step k the x of step k+1
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x1500    position gain matrix Kp [1/s^2]
+ *   Kv       3x1500    velocity gain matrix Kv [1/s]
+ *   Fd       3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt       1x500     time step [s]
+ *   enc      1x500     encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x500     true state after dt [m, m/s]
+ *   qm_next  3x500     this step's encoder reading (q when enc = 0) [m]
+ *   F        3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_euler for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_euler_acc:(x[6],qm[3],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],enc[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],qm_next[3x500],F[3x500]) */
+static int casadi_f172(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+1937, *w01=w+1943, *w11=w+1946, *w12=w+2546, *w13=w+2846, *w14=w+3146, *w15=w+3446, *w16=w+3746, *w17=w+4046, *w18=w+4346, *w19=w+4646;
+  casadi_real *w20=w+4946, *w21=w+5246;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f173(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 600, res[0]);
+  /* #13: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #14: {NULL, @1} = horzsplit(@12) */
+  casadi_copy(w12+297, 3, w01);
+  /* #15: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+900 : casadi_zeros;
+  /* #16: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+900 : casadi_zeros;
+  /* #17: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+900 : casadi_zeros;
+  /* #18: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  /* #19: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+100 : casadi_zeros;
+  /* #20: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+100 : casadi_zeros;
+  /* #21: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+100 : casadi_zeros;
+  /* #22: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+3000 : casadi_zeros;
+  /* #23: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+3000 : casadi_zeros;
+  /* #24: {@11, @14, @15} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w14;
+  res1[2]=w15;
+  if (casadi_f173(arg1, res1, iw, w, 0)) return 1;
+  /* #25: output[0][1] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+600);
+  /* #26: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #27: {NULL, @1} = horzsplit(@14) */
+  casadi_copy(w14+297, 3, w01);
+  /* #28: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
+  /* #29: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
+  /* #30: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
+  /* #31: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  /* #32: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+200 : casadi_zeros;
+  /* #33: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+200 : casadi_zeros;
+  /* #34: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+200 : casadi_zeros;
+  /* #35: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+6000 : casadi_zeros;
+  /* #36: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+6000 : casadi_zeros;
+  /* #37: {@11, @16, @17} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w16;
+  res1[2]=w17;
+  if (casadi_f173(arg1, res1, iw, w, 0)) return 1;
+  /* #38: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+1200);
+  /* #39: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #40: {NULL, @1} = horzsplit(@16) */
+  casadi_copy(w16+297, 3, w01);
+  /* #41: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+2700 : casadi_zeros;
+  /* #42: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+2700 : casadi_zeros;
+  /* #43: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+2700 : casadi_zeros;
+  /* #44: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  /* #45: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+300 : casadi_zeros;
+  /* #46: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+300 : casadi_zeros;
+  /* #47: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+300 : casadi_zeros;
+  /* #48: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+9000 : casadi_zeros;
+  /* #49: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+9000 : casadi_zeros;
+  /* #50: {@11, @18, @19} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w18;
+  res1[2]=w19;
+  if (casadi_f173(arg1, res1, iw, w, 0)) return 1;
+  /* #51: output[0][3] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+1800);
+  /* #52: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #53: {NULL, @1} = horzsplit(@18) */
+  casadi_copy(w18+297, 3, w01);
+  /* #54: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+3600 : casadi_zeros;
+  /* #55: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+3600 : casadi_zeros;
+  /* #56: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+3600 : casadi_zeros;
+  /* #57: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  /* #58: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+400 : casadi_zeros;
+  /* #59: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+400 : casadi_zeros;
+  /* #60: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+400 : casadi_zeros;
+  /* #61: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+12000 : casadi_zeros;
+  /* #62: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+12000 : casadi_zeros;
+  /* #63: {@11, @20, @21} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w20;
+  res1[2]=w21;
+  if (casadi_f173(arg1, res1, iw, w, 0)) return 1;
+  /* #64: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+2400);
+  /* #65: output[1][0] = @12 */
+  casadi_copy(w12, 300, res[1]);
+  /* #66: output[1][1] = @14 */
+  if (res[1]) casadi_copy(w14, 300, res[1]+300);
+  /* #67: output[1][2] = @16 */
+  if (res[1]) casadi_copy(w16, 300, res[1]+600);
+  /* #68: output[1][3] = @18 */
+  if (res[1]) casadi_copy(w18, 300, res[1]+900);
+  /* #69: output[1][4] = @20 */
+  if (res[1]) casadi_copy(w20, 300, res[1]+1200);
+  /* #70: output[2][0] = @13 */
+  casadi_copy(w13, 300, res[2]);
+  /* #71: output[2][1] = @15 */
+  if (res[2]) casadi_copy(w15, 300, res[2]+300);
+  /* #72: output[2][2] = @17 */
+  if (res[2]) casadi_copy(w17, 300, res[2]+600);
+  /* #73: output[2][3] = @19 */
+  if (res[2]) casadi_copy(w19, 300, res[2]+900);
+  /* #74: output[2][4] = @21 */
+  if (res[2]) casadi_copy(w21, 300, res[2]+1200);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f172(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_acc_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_acc_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_acc_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_euler_acc_n_in(void) { return 11;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_euler_acc_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_euler_acc_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_euler_acc_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "qm";
+    case 2: return "ref";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "enc";
+    case 8: return "F_max";
+    case 9: return "p_ctrl";
+    case 10: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_euler_acc_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "qm_next";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_euler_acc_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s16;
+    case 3: return casadi_s17;
+    case 4: return casadi_s17;
+    case 5: return casadi_s18;
+    case 6: return casadi_s19;
+    case 7: return casadi_s19;
+    case 8: return casadi_s19;
+    case 9: return casadi_s24;
+    case 10: return casadi_s24;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_euler_acc_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s20;
+    case 1: return casadi_s18;
+    case 2: return casadi_s18;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 44;
+  if (sz_res) *sz_res = 12;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 5546;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 44*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 5546*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_p_cfc_step_semi_implicit_acc10:(x[6],qm[3],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],enc[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],qm_next[3x10],F[3x10]) */
+static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+174, *w01=w+180, *w05=w+183, w06, w07, w08, *w11=w+186, *w12=w+192, *w13=w+195, *w14=w+198, *w15=w+201;
+  casadi_real *w16=w+204, *w17=w+207, *w18=w+210, *w19=w+213, *w20=w+216, *w21=w+219, *w22=w+222, *w23=w+225, *w24=w+228, *w25=w+231, *w26=w+234, *w27=w+237;
+  casadi_real *w28=w+240, *w29=w+243, *w30=w+246;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  casadi_copy(arg[5], 3, w05);
+  /* #6: @6 = input[6][0] */
+  w06 = arg[6] ? arg[6][0] : 0;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = input[8][0] */
+  w08 = arg[8] ? arg[8][0] : 0;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_semi_implicit(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 6, res[0]);
+  /* #13: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+9 : casadi_zeros;
+  /* #14: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+9 : casadi_zeros;
+  /* #15: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+9 : casadi_zeros;
+  /* #16: @1 = input[5][1] */
+  casadi_copy(arg[5] ? arg[5]+3 : 0, 3, w01);
+  /* #17: @6 = input[6][1] */
+  w06 = arg[6] ? arg[6][1] : 0;
+  /* #18: @7 = input[7][1] */
+  w07 = arg[7] ? arg[7][1] : 0;
+  /* #19: @8 = input[8][1] */
+  w08 = arg[8] ? arg[8][1] : 0;
+  /* #20: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+30 : casadi_zeros;
+  /* #21: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+30 : casadi_zeros;
+  /* #22: {@0, @5, @14} = vgt_p_cfc_step_semi_implicit(@11, @12, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w12;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w05;
+  res1[2]=w14;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+6);
+  /* #24: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+18 : casadi_zeros;
+  /* #25: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+18 : casadi_zeros;
+  /* #26: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+18 : casadi_zeros;
+  /* #27: @1 = input[5][2] */
+  casadi_copy(arg[5] ? arg[5]+6 : 0, 3, w01);
+  /* #28: @6 = input[6][2] */
+  w06 = arg[6] ? arg[6][2] : 0;
+  /* #29: @7 = input[7][2] */
+  w07 = arg[7] ? arg[7][2] : 0;
+  /* #30: @8 = input[8][2] */
+  w08 = arg[8] ? arg[8][2] : 0;
+  /* #31: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+60 : casadi_zeros;
+  /* #32: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+60 : casadi_zeros;
+  /* #33: {@11, @15, @16} = vgt_p_cfc_step_semi_implicit(@0, @5, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w05;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w15;
+  res1[2]=w16;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  /* #34: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+12);
+  /* #35: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+27 : casadi_zeros;
+  /* #36: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+27 : casadi_zeros;
+  /* #37: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+27 : casadi_zeros;
+  /* #38: @1 = input[5][3] */
+  casadi_copy(arg[5] ? arg[5]+9 : 0, 3, w01);
+  /* #39: @6 = input[6][3] */
+  w06 = arg[6] ? arg[6][3] : 0;
+  /* #40: @7 = input[7][3] */
+  w07 = arg[7] ? arg[7][3] : 0;
+  /* #41: @8 = input[8][3] */
+  w08 = arg[8] ? arg[8][3] : 0;
+  /* #42: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+90 : casadi_zeros;
+  /* #43: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+90 : casadi_zeros;
+  /* #44: {@0, @17, @18} = vgt_p_cfc_step_semi_implicit(@11, @15, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w15;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w17;
+  res1[2]=w18;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  /* #45: output[0][3] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+18);
+  /* #46: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+36 : casadi_zeros;
+  /* #47: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+36 : casadi_zeros;
+  /* #48: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+36 : casadi_zeros;
+  /* #49: @1 = input[5][4] */
+  casadi_copy(arg[5] ? arg[5]+12 : 0, 3, w01);
+  /* #50: @6 = input[6][4] */
+  w06 = arg[6] ? arg[6][4] : 0;
+  /* #51: @7 = input[7][4] */
+  w07 = arg[7] ? arg[7][4] : 0;
+  /* #52: @8 = input[8][4] */
+  w08 = arg[8] ? arg[8][4] : 0;
+  /* #53: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+120 : casadi_zeros;
+  /* #54: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+120 : casadi_zeros;
+  /* #55: {@11, @19, @20} = vgt_p_cfc_step_semi_implicit(@0, @17, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w17;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  /* #56: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+24);
+  /* #57: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+45 : casadi_zeros;
+  /* #58: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+45 : casadi_zeros;
+  /* #59: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+45 : casadi_zeros;
+  /* #60: @1 = input[5][5] */
+  casadi_copy(arg[5] ? arg[5]+15 : 0, 3, w01);
+  /* #61: @6 = input[6][5] */
+  w06 = arg[6] ? arg[6][5] : 0;
+  /* #62: @7 = input[7][5] */
+  w07 = arg[7] ? arg[7][5] : 0;
+  /* #63: @8 = input[8][5] */
+  w08 = arg[8] ? arg[8][5] : 0;
+  /* #64: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+150 : casadi_zeros;
+  /* #65: @10 = input[10][5] */
+  wr10 = arg[10] ? arg[10]+150 : casadi_zeros;
+  /* #66: {@0, @21, @22} = vgt_p_cfc_step_semi_implicit(@11, @19, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w19;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w21;
+  res1[2]=w22;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  /* #67: output[0][5] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+30);
+  /* #68: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+54 : casadi_zeros;
+  /* #69: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+54 : casadi_zeros;
+  /* #70: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+54 : casadi_zeros;
+  /* #71: @1 = input[5][6] */
+  casadi_copy(arg[5] ? arg[5]+18 : 0, 3, w01);
+  /* #72: @6 = input[6][6] */
+  w06 = arg[6] ? arg[6][6] : 0;
+  /* #73: @7 = input[7][6] */
+  w07 = arg[7] ? arg[7][6] : 0;
+  /* #74: @8 = input[8][6] */
+  w08 = arg[8] ? arg[8][6] : 0;
+  /* #75: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+180 : casadi_zeros;
+  /* #76: @10 = input[10][6] */
+  wr10 = arg[10] ? arg[10]+180 : casadi_zeros;
+  /* #77: {@11, @23, @24} = vgt_p_cfc_step_semi_implicit(@0, @21, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w21;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w23;
+  res1[2]=w24;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  /* #78: output[0][6] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+36);
+  /* #79: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+63 : casadi_zeros;
+  /* #80: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+63 : casadi_zeros;
+  /* #81: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+63 : casadi_zeros;
+  /* #82: @1 = input[5][7] */
+  casadi_copy(arg[5] ? arg[5]+21 : 0, 3, w01);
+  /* #83: @6 = input[6][7] */
+  w06 = arg[6] ? arg[6][7] : 0;
+  /* #84: @7 = input[7][7] */
+  w07 = arg[7] ? arg[7][7] : 0;
+  /* #85: @8 = input[8][7] */
+  w08 = arg[8] ? arg[8][7] : 0;
+  /* #86: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+210 : casadi_zeros;
+  /* #87: @10 = input[10][7] */
+  wr10 = arg[10] ? arg[10]+210 : casadi_zeros;
+  /* #88: {@0, @25, @26} = vgt_p_cfc_step_semi_implicit(@11, @23, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w23;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w25;
+  res1[2]=w26;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  /* #89: output[0][7] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+42);
+  /* #90: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+72 : casadi_zeros;
+  /* #91: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+72 : casadi_zeros;
+  /* #92: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+72 : casadi_zeros;
+  /* #93: @1 = input[5][8] */
+  casadi_copy(arg[5] ? arg[5]+24 : 0, 3, w01);
+  /* #94: @6 = input[6][8] */
+  w06 = arg[6] ? arg[6][8] : 0;
+  /* #95: @7 = input[7][8] */
+  w07 = arg[7] ? arg[7][8] : 0;
+  /* #96: @8 = input[8][8] */
+  w08 = arg[8] ? arg[8][8] : 0;
+  /* #97: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+240 : casadi_zeros;
+  /* #98: @10 = input[10][8] */
+  wr10 = arg[10] ? arg[10]+240 : casadi_zeros;
+  /* #99: {@11, @27, @28} = vgt_p_cfc_step_semi_implicit(@0, @25, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w25;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w27;
+  res1[2]=w28;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  /* #100: output[0][8] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+48);
+  /* #101: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+81 : casadi_zeros;
+  /* #102: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+81 : casadi_zeros;
+  /* #103: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+81 : casadi_zeros;
+  /* #104: @1 = input[5][9] */
+  casadi_copy(arg[5] ? arg[5]+27 : 0, 3, w01);
+  /* #105: @6 = input[6][9] */
+  w06 = arg[6] ? arg[6][9] : 0;
+  /* #106: @7 = input[7][9] */
+  w07 = arg[7] ? arg[7][9] : 0;
+  /* #107: @8 = input[8][9] */
+  w08 = arg[8] ? arg[8][9] : 0;
+  /* #108: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+270 : casadi_zeros;
+  /* #109: @10 = input[10][9] */
+  wr10 = arg[10] ? arg[10]+270 : casadi_zeros;
+  /* #110: {@0, @29, @30} = vgt_p_cfc_step_semi_implicit(@11, @27, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w27;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w29;
+  res1[2]=w30;
+  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  /* #111: output[0][9] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+54);
+  /* #112: output[1][0] = @12 */
+  casadi_copy(w12, 3, res[1]);
+  /* #113: output[1][1] = @5 */
+  if (res[1]) casadi_copy(w05, 3, res[1]+3);
+  /* #114: output[1][2] = @15 */
+  if (res[1]) casadi_copy(w15, 3, res[1]+6);
+  /* #115: output[1][3] = @17 */
+  if (res[1]) casadi_copy(w17, 3, res[1]+9);
+  /* #116: output[1][4] = @19 */
+  if (res[1]) casadi_copy(w19, 3, res[1]+12);
+  /* #117: output[1][5] = @21 */
+  if (res[1]) casadi_copy(w21, 3, res[1]+15);
+  /* #118: output[1][6] = @23 */
+  if (res[1]) casadi_copy(w23, 3, res[1]+18);
+  /* #119: output[1][7] = @25 */
+  if (res[1]) casadi_copy(w25, 3, res[1]+21);
+  /* #120: output[1][8] = @27 */
+  if (res[1]) casadi_copy(w27, 3, res[1]+24);
+  /* #121: output[1][9] = @29 */
+  if (res[1]) casadi_copy(w29, 3, res[1]+27);
+  /* #122: output[2][0] = @13 */
+  casadi_copy(w13, 3, res[2]);
+  /* #123: output[2][1] = @14 */
+  if (res[2]) casadi_copy(w14, 3, res[2]+3);
+  /* #124: output[2][2] = @16 */
+  if (res[2]) casadi_copy(w16, 3, res[2]+6);
+  /* #125: output[2][3] = @18 */
+  if (res[2]) casadi_copy(w18, 3, res[2]+9);
+  /* #126: output[2][4] = @20 */
+  if (res[2]) casadi_copy(w20, 3, res[2]+12);
+  /* #127: output[2][5] = @22 */
+  if (res[2]) casadi_copy(w22, 3, res[2]+15);
+  /* #128: output[2][6] = @24 */
+  if (res[2]) casadi_copy(w24, 3, res[2]+18);
+  /* #129: output[2][7] = @26 */
+  if (res[2]) casadi_copy(w26, 3, res[2]+21);
+  /* #130: output[2][8] = @28 */
+  if (res[2]) casadi_copy(w28, 3, res[2]+24);
+  /* #131: output[2][9] = @30 */
+  if (res[2]) casadi_copy(w30, 3, res[2]+27);
+  return 0;
+}
+
+/* vgt_p_cfc_step_semi_implicit_acc10_acc10:(x[6],qm[3],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],enc[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],qm_next[3x100],F[3x100]) */
+static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+339, *w01=w+345, *w11=w+348, *w12=w+408, *w13=w+438, *w14=w+468, *w15=w+498, *w16=w+528, *w17=w+558, *w18=w+588, *w19=w+618;
+  casadi_real *w20=w+648, *w21=w+678, *w22=w+708, *w23=w+738, *w24=w+768, *w25=w+798, *w26=w+828, *w27=w+858, *w28=w+888, *w29=w+918, *w30=w+948, *w31=w+978;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 60, res[0]);
+  /* #13: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #14: {NULL, @1} = horzsplit(@12) */
+  casadi_copy(w12+27, 3, w01);
+  /* #15: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+90 : casadi_zeros;
+  /* #16: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+90 : casadi_zeros;
+  /* #17: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+90 : casadi_zeros;
+  /* #18: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  /* #19: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+10 : casadi_zeros;
+  /* #20: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+10 : casadi_zeros;
+  /* #21: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+10 : casadi_zeros;
+  /* #22: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+300 : casadi_zeros;
+  /* #23: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+300 : casadi_zeros;
+  /* #24: {@11, @14, @15} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w14;
+  res1[2]=w15;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  /* #25: output[0][1] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+60);
+  /* #26: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #27: {NULL, @1} = horzsplit(@14) */
+  casadi_copy(w14+27, 3, w01);
+  /* #28: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
+  /* #29: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
+  /* #30: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
+  /* #31: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  /* #32: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+20 : casadi_zeros;
+  /* #33: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+20 : casadi_zeros;
+  /* #34: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+20 : casadi_zeros;
+  /* #35: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+600 : casadi_zeros;
+  /* #36: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+600 : casadi_zeros;
+  /* #37: {@11, @16, @17} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w16;
+  res1[2]=w17;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  /* #38: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+120);
+  /* #39: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #40: {NULL, @1} = horzsplit(@16) */
+  casadi_copy(w16+27, 3, w01);
+  /* #41: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+270 : casadi_zeros;
+  /* #42: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+270 : casadi_zeros;
+  /* #43: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+270 : casadi_zeros;
+  /* #44: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  /* #45: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+30 : casadi_zeros;
+  /* #46: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+30 : casadi_zeros;
+  /* #47: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+30 : casadi_zeros;
+  /* #48: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+900 : casadi_zeros;
+  /* #49: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+900 : casadi_zeros;
+  /* #50: {@11, @18, @19} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w18;
+  res1[2]=w19;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  /* #51: output[0][3] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+180);
+  /* #52: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #53: {NULL, @1} = horzsplit(@18) */
+  casadi_copy(w18+27, 3, w01);
+  /* #54: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+360 : casadi_zeros;
+  /* #55: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+360 : casadi_zeros;
+  /* #56: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+360 : casadi_zeros;
+  /* #57: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  /* #58: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+40 : casadi_zeros;
+  /* #59: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+40 : casadi_zeros;
+  /* #60: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+40 : casadi_zeros;
+  /* #61: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+1200 : casadi_zeros;
+  /* #62: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+1200 : casadi_zeros;
+  /* #63: {@11, @20, @21} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w20;
+  res1[2]=w21;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  /* #64: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+240);
+  /* #65: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #66: {NULL, @1} = horzsplit(@20) */
+  casadi_copy(w20+27, 3, w01);
+  /* #67: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+450 : casadi_zeros;
+  /* #68: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+450 : casadi_zeros;
+  /* #69: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+450 : casadi_zeros;
+  /* #70: @5 = input[5][5] */
+  wr05 = arg[5] ? arg[5]+150 : casadi_zeros;
+  /* #71: @6 = input[6][5] */
+  wr06 = arg[6] ? arg[6]+50 : casadi_zeros;
+  /* #72: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+50 : casadi_zeros;
+  /* #73: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+50 : casadi_zeros;
+  /* #74: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+1500 : casadi_zeros;
+  /* #75: @10 = input[10][5] */
+  wr10 = arg[10] ? arg[10]+1500 : casadi_zeros;
+  /* #76: {@11, @22, @23} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w22;
+  res1[2]=w23;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  /* #77: output[0][5] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+300);
+  /* #78: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #79: {NULL, @1} = horzsplit(@22) */
+  casadi_copy(w22+27, 3, w01);
+  /* #80: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+540 : casadi_zeros;
+  /* #81: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+540 : casadi_zeros;
+  /* #82: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+540 : casadi_zeros;
+  /* #83: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+180 : casadi_zeros;
+  /* #84: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+60 : casadi_zeros;
+  /* #85: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+60 : casadi_zeros;
+  /* #86: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+60 : casadi_zeros;
+  /* #87: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+1800 : casadi_zeros;
+  /* #88: @10 = input[10][6] */
+  wr10 = arg[10] ? arg[10]+1800 : casadi_zeros;
+  /* #89: {@11, @24, @25} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w24;
+  res1[2]=w25;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  /* #90: output[0][6] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+360);
+  /* #91: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #92: {NULL, @1} = horzsplit(@24) */
+  casadi_copy(w24+27, 3, w01);
+  /* #93: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+630 : casadi_zeros;
+  /* #94: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+630 : casadi_zeros;
+  /* #95: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+630 : casadi_zeros;
+  /* #96: @5 = input[5][7] */
+  wr05 = arg[5] ? arg[5]+210 : casadi_zeros;
+  /* #97: @6 = input[6][7] */
+  wr06 = arg[6] ? arg[6]+70 : casadi_zeros;
+  /* #98: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+70 : casadi_zeros;
+  /* #99: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+70 : casadi_zeros;
+  /* #100: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+2100 : casadi_zeros;
+  /* #101: @10 = input[10][7] */
+  wr10 = arg[10] ? arg[10]+2100 : casadi_zeros;
+  /* #102: {@11, @26, @27} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w26;
+  res1[2]=w27;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  /* #103: output[0][7] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+420);
+  /* #104: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #105: {NULL, @1} = horzsplit(@26) */
+  casadi_copy(w26+27, 3, w01);
+  /* #106: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+720 : casadi_zeros;
+  /* #107: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+720 : casadi_zeros;
+  /* #108: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+720 : casadi_zeros;
+  /* #109: @5 = input[5][8] */
+  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  /* #110: @6 = input[6][8] */
+  wr06 = arg[6] ? arg[6]+80 : casadi_zeros;
+  /* #111: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+80 : casadi_zeros;
+  /* #112: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+80 : casadi_zeros;
+  /* #113: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+2400 : casadi_zeros;
+  /* #114: @10 = input[10][8] */
+  wr10 = arg[10] ? arg[10]+2400 : casadi_zeros;
+  /* #115: {@11, @28, @29} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w28;
+  res1[2]=w29;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  /* #116: output[0][8] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+480);
+  /* #117: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #118: {NULL, @1} = horzsplit(@28) */
+  casadi_copy(w28+27, 3, w01);
+  /* #119: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+810 : casadi_zeros;
+  /* #120: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+810 : casadi_zeros;
+  /* #121: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+810 : casadi_zeros;
+  /* #122: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+270 : casadi_zeros;
+  /* #123: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+90 : casadi_zeros;
+  /* #124: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+90 : casadi_zeros;
+  /* #125: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+90 : casadi_zeros;
+  /* #126: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+2700 : casadi_zeros;
+  /* #127: @10 = input[10][9] */
+  wr10 = arg[10] ? arg[10]+2700 : casadi_zeros;
+  /* #128: {@11, @30, @31} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w30;
+  res1[2]=w31;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  /* #129: output[0][9] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+540);
+  /* #130: output[1][0] = @12 */
+  casadi_copy(w12, 30, res[1]);
+  /* #131: output[1][1] = @14 */
+  if (res[1]) casadi_copy(w14, 30, res[1]+30);
+  /* #132: output[1][2] = @16 */
+  if (res[1]) casadi_copy(w16, 30, res[1]+60);
+  /* #133: output[1][3] = @18 */
+  if (res[1]) casadi_copy(w18, 30, res[1]+90);
+  /* #134: output[1][4] = @20 */
+  if (res[1]) casadi_copy(w20, 30, res[1]+120);
+  /* #135: output[1][5] = @22 */
+  if (res[1]) casadi_copy(w22, 30, res[1]+150);
+  /* #136: output[1][6] = @24 */
+  if (res[1]) casadi_copy(w24, 30, res[1]+180);
+  /* #137: output[1][7] = @26 */
+  if (res[1]) casadi_copy(w26, 30, res[1]+210);
+  /* #138: output[1][8] = @28 */
+  if (res[1]) casadi_copy(w28, 30, res[1]+240);
+  /* #139: output[1][9] = @30 */
+  if (res[1]) casadi_copy(w30, 30, res[1]+270);
+  /* #140: output[2][0] = @13 */
+  casadi_copy(w13, 30, res[2]);
+  /* #141: output[2][1] = @15 */
+  if (res[2]) casadi_copy(w15, 30, res[2]+30);
+  /* #142: output[2][2] = @17 */
+  if (res[2]) casadi_copy(w17, 30, res[2]+60);
+  /* #143: output[2][3] = @19 */
+  if (res[2]) casadi_copy(w19, 30, res[2]+90);
+  /* #144: output[2][4] = @21 */
+  if (res[2]) casadi_copy(w21, 30, res[2]+120);
+  /* #145: output[2][5] = @23 */
+  if (res[2]) casadi_copy(w23, 30, res[2]+150);
+  /* #146: output[2][6] = @25 */
+  if (res[2]) casadi_copy(w25, 30, res[2]+180);
+  /* #147: output[2][7] = @27 */
+  if (res[2]) casadi_copy(w27, 30, res[2]+210);
+  /* #148: output[2][8] = @29 */
+  if (res[2]) casadi_copy(w29, 30, res[2]+240);
+  /* #149: output[2][9] = @31 */
+  if (res[2]) casadi_copy(w31, 30, res[2]+270);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_semi_implicit_acc: 500 steps of vgt_p_cfc_step_semi_implicit in one call
+ *     (mapaccum): step k's arguments in column (block) k, x the start state, x_next of step k the
+ *     x of step k+1
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x1500    position gain matrix Kp [1/s^2]
+ *   Kv       3x1500    velocity gain matrix Kv [1/s]
+ *   Fd       3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt       1x500     time step [s]
+ *   enc      1x500     encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x500     true state after dt [m, m/s]
+ *   qm_next  3x500     this step's encoder reading (q when enc = 0) [m]
+ *   F        3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_semi_implicit for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_semi_implicit_acc:(x[6],qm[3],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],enc[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],qm_next[3x500],F[3x500]) */
+static int casadi_f175(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+1938, *w01=w+1944, *w11=w+1947, *w12=w+2547, *w13=w+2847, *w14=w+3147, *w15=w+3447, *w16=w+3747, *w17=w+4047, *w18=w+4347, *w19=w+4647;
+  casadi_real *w20=w+4947, *w21=w+5247;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f176(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 600, res[0]);
+  /* #13: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #14: {NULL, @1} = horzsplit(@12) */
+  casadi_copy(w12+297, 3, w01);
+  /* #15: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+900 : casadi_zeros;
+  /* #16: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+900 : casadi_zeros;
+  /* #17: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+900 : casadi_zeros;
+  /* #18: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  /* #19: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+100 : casadi_zeros;
+  /* #20: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+100 : casadi_zeros;
+  /* #21: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+100 : casadi_zeros;
+  /* #22: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+3000 : casadi_zeros;
+  /* #23: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+3000 : casadi_zeros;
+  /* #24: {@11, @14, @15} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w14;
+  res1[2]=w15;
+  if (casadi_f176(arg1, res1, iw, w, 0)) return 1;
+  /* #25: output[0][1] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+600);
+  /* #26: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #27: {NULL, @1} = horzsplit(@14) */
+  casadi_copy(w14+297, 3, w01);
+  /* #28: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
+  /* #29: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
+  /* #30: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
+  /* #31: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  /* #32: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+200 : casadi_zeros;
+  /* #33: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+200 : casadi_zeros;
+  /* #34: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+200 : casadi_zeros;
+  /* #35: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+6000 : casadi_zeros;
+  /* #36: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+6000 : casadi_zeros;
+  /* #37: {@11, @16, @17} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w16;
+  res1[2]=w17;
+  if (casadi_f176(arg1, res1, iw, w, 0)) return 1;
+  /* #38: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+1200);
+  /* #39: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #40: {NULL, @1} = horzsplit(@16) */
+  casadi_copy(w16+297, 3, w01);
+  /* #41: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+2700 : casadi_zeros;
+  /* #42: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+2700 : casadi_zeros;
+  /* #43: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+2700 : casadi_zeros;
+  /* #44: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  /* #45: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+300 : casadi_zeros;
+  /* #46: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+300 : casadi_zeros;
+  /* #47: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+300 : casadi_zeros;
+  /* #48: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+9000 : casadi_zeros;
+  /* #49: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+9000 : casadi_zeros;
+  /* #50: {@11, @18, @19} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w18;
+  res1[2]=w19;
+  if (casadi_f176(arg1, res1, iw, w, 0)) return 1;
+  /* #51: output[0][3] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+1800);
+  /* #52: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #53: {NULL, @1} = horzsplit(@18) */
+  casadi_copy(w18+297, 3, w01);
+  /* #54: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+3600 : casadi_zeros;
+  /* #55: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+3600 : casadi_zeros;
+  /* #56: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+3600 : casadi_zeros;
+  /* #57: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  /* #58: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+400 : casadi_zeros;
+  /* #59: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+400 : casadi_zeros;
+  /* #60: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+400 : casadi_zeros;
+  /* #61: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+12000 : casadi_zeros;
+  /* #62: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+12000 : casadi_zeros;
+  /* #63: {@11, @20, @21} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w20;
+  res1[2]=w21;
+  if (casadi_f176(arg1, res1, iw, w, 0)) return 1;
+  /* #64: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+2400);
+  /* #65: output[1][0] = @12 */
+  casadi_copy(w12, 300, res[1]);
+  /* #66: output[1][1] = @14 */
+  if (res[1]) casadi_copy(w14, 300, res[1]+300);
+  /* #67: output[1][2] = @16 */
+  if (res[1]) casadi_copy(w16, 300, res[1]+600);
+  /* #68: output[1][3] = @18 */
+  if (res[1]) casadi_copy(w18, 300, res[1]+900);
+  /* #69: output[1][4] = @20 */
+  if (res[1]) casadi_copy(w20, 300, res[1]+1200);
+  /* #70: output[2][0] = @13 */
+  casadi_copy(w13, 300, res[2]);
+  /* #71: output[2][1] = @15 */
+  if (res[2]) casadi_copy(w15, 300, res[2]+300);
+  /* #72: output[2][2] = @17 */
+  if (res[2]) casadi_copy(w17, 300, res[2]+600);
+  /* #73: output[2][3] = @19 */
+  if (res[2]) casadi_copy(w19, 300, res[2]+900);
+  /* #74: output[2][4] = @21 */
+  if (res[2]) casadi_copy(w21, 300, res[2]+1200);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f175(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_acc_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_acc_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_acc_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_semi_implicit_acc_n_in(void) { return 11;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_semi_implicit_acc_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_semi_implicit_acc_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_semi_implicit_acc_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "qm";
+    case 2: return "ref";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "enc";
+    case 8: return "F_max";
+    case 9: return "p_ctrl";
+    case 10: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_semi_implicit_acc_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "qm_next";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_semi_implicit_acc_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s16;
+    case 3: return casadi_s17;
+    case 4: return casadi_s17;
+    case 5: return casadi_s18;
+    case 6: return casadi_s19;
+    case 7: return casadi_s19;
+    case 8: return casadi_s19;
+    case 9: return casadi_s24;
+    case 10: return casadi_s24;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_semi_implicit_acc_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s20;
+    case 1: return casadi_s18;
+    case 2: return casadi_s18;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 44;
+  if (sz_res) *sz_res = 12;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 5547;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 44*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 5547*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_p_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],F[3x10]) */
+static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w00=w+413, *w05=w+419, w06, w07, *w10=w+422, *w11=w+428, *w12=w+431, *w13=w+434, *w14=w+437, *w15=w+440, *w16=w+443;
+  casadi_real *w17=w+446, *w18=w+449, *w19=w+452, *w20=w+455;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr08, *wr09;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  casadi_copy(arg[5], 3, w05);
+  /* #6: @6 = input[6][0] */
+  w06 = arg[6] ? arg[6][0] : 0;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: {@10, @11} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w11;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 6, res[0]);
+  /* #12: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+9 : casadi_zeros;
+  /* #13: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+9 : casadi_zeros;
+  /* #14: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+9 : casadi_zeros;
+  /* #15: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+9 : casadi_zeros;
+  /* #16: @5 = input[5][1] */
+  casadi_copy(arg[5] ? arg[5]+3 : 0, 3, w05);
+  /* #17: @6 = input[6][1] */
+  w06 = arg[6] ? arg[6][1] : 0;
+  /* #18: @7 = input[7][1] */
+  w07 = arg[7] ? arg[7][1] : 0;
+  /* #19: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+30 : casadi_zeros;
+  /* #20: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+30 : casadi_zeros;
+  /* #21: {@0, @12} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w12;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  /* #22: output[0][1] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+6);
+  /* #23: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+18 : casadi_zeros;
+  /* #24: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+18 : casadi_zeros;
+  /* #25: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+18 : casadi_zeros;
+  /* #26: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+18 : casadi_zeros;
+  /* #27: @5 = input[5][2] */
+  casadi_copy(arg[5] ? arg[5]+6 : 0, 3, w05);
+  /* #28: @6 = input[6][2] */
+  w06 = arg[6] ? arg[6][2] : 0;
+  /* #29: @7 = input[7][2] */
+  w07 = arg[7] ? arg[7][2] : 0;
+  /* #30: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+60 : casadi_zeros;
+  /* #31: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+60 : casadi_zeros;
+  /* #32: {@10, @13} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w13;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  /* #33: output[0][2] = @10 */
+  if (res[0]) casadi_copy(w10, 6, res[0]+12);
+  /* #34: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+27 : casadi_zeros;
+  /* #35: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+27 : casadi_zeros;
+  /* #36: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+27 : casadi_zeros;
+  /* #37: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+27 : casadi_zeros;
+  /* #38: @5 = input[5][3] */
+  casadi_copy(arg[5] ? arg[5]+9 : 0, 3, w05);
+  /* #39: @6 = input[6][3] */
+  w06 = arg[6] ? arg[6][3] : 0;
+  /* #40: @7 = input[7][3] */
+  w07 = arg[7] ? arg[7][3] : 0;
+  /* #41: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+90 : casadi_zeros;
+  /* #42: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+90 : casadi_zeros;
+  /* #43: {@0, @14} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w14;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  /* #44: output[0][3] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+18);
+  /* #45: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+36 : casadi_zeros;
+  /* #46: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+36 : casadi_zeros;
+  /* #47: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+36 : casadi_zeros;
+  /* #48: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+36 : casadi_zeros;
+  /* #49: @5 = input[5][4] */
+  casadi_copy(arg[5] ? arg[5]+12 : 0, 3, w05);
+  /* #50: @6 = input[6][4] */
+  w06 = arg[6] ? arg[6][4] : 0;
+  /* #51: @7 = input[7][4] */
+  w07 = arg[7] ? arg[7][4] : 0;
+  /* #52: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+120 : casadi_zeros;
+  /* #53: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+120 : casadi_zeros;
+  /* #54: {@10, @15} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w15;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  /* #55: output[0][4] = @10 */
+  if (res[0]) casadi_copy(w10, 6, res[0]+24);
+  /* #56: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+45 : casadi_zeros;
+  /* #57: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+45 : casadi_zeros;
+  /* #58: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+45 : casadi_zeros;
+  /* #59: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+45 : casadi_zeros;
+  /* #60: @5 = input[5][5] */
+  casadi_copy(arg[5] ? arg[5]+15 : 0, 3, w05);
+  /* #61: @6 = input[6][5] */
+  w06 = arg[6] ? arg[6][5] : 0;
+  /* #62: @7 = input[7][5] */
+  w07 = arg[7] ? arg[7][5] : 0;
+  /* #63: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+150 : casadi_zeros;
+  /* #64: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+150 : casadi_zeros;
+  /* #65: {@0, @16} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w16;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  /* #66: output[0][5] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+30);
+  /* #67: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+54 : casadi_zeros;
+  /* #68: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+54 : casadi_zeros;
+  /* #69: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+54 : casadi_zeros;
+  /* #70: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+54 : casadi_zeros;
+  /* #71: @5 = input[5][6] */
+  casadi_copy(arg[5] ? arg[5]+18 : 0, 3, w05);
+  /* #72: @6 = input[6][6] */
+  w06 = arg[6] ? arg[6][6] : 0;
+  /* #73: @7 = input[7][6] */
+  w07 = arg[7] ? arg[7][6] : 0;
+  /* #74: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+180 : casadi_zeros;
+  /* #75: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+180 : casadi_zeros;
+  /* #76: {@10, @17} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w17;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  /* #77: output[0][6] = @10 */
+  if (res[0]) casadi_copy(w10, 6, res[0]+36);
+  /* #78: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+63 : casadi_zeros;
+  /* #79: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+63 : casadi_zeros;
+  /* #80: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+63 : casadi_zeros;
+  /* #81: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+63 : casadi_zeros;
+  /* #82: @5 = input[5][7] */
+  casadi_copy(arg[5] ? arg[5]+21 : 0, 3, w05);
+  /* #83: @6 = input[6][7] */
+  w06 = arg[6] ? arg[6][7] : 0;
+  /* #84: @7 = input[7][7] */
+  w07 = arg[7] ? arg[7][7] : 0;
+  /* #85: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+210 : casadi_zeros;
+  /* #86: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+210 : casadi_zeros;
+  /* #87: {@0, @18} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w18;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  /* #88: output[0][7] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+42);
+  /* #89: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+72 : casadi_zeros;
+  /* #90: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+72 : casadi_zeros;
+  /* #91: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+72 : casadi_zeros;
+  /* #92: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+72 : casadi_zeros;
+  /* #93: @5 = input[5][8] */
+  casadi_copy(arg[5] ? arg[5]+24 : 0, 3, w05);
+  /* #94: @6 = input[6][8] */
+  w06 = arg[6] ? arg[6][8] : 0;
+  /* #95: @7 = input[7][8] */
+  w07 = arg[7] ? arg[7][8] : 0;
+  /* #96: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+240 : casadi_zeros;
+  /* #97: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+240 : casadi_zeros;
+  /* #98: {@10, @19} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w19;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  /* #99: output[0][8] = @10 */
+  if (res[0]) casadi_copy(w10, 6, res[0]+48);
+  /* #100: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+81 : casadi_zeros;
+  /* #101: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+81 : casadi_zeros;
+  /* #102: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+81 : casadi_zeros;
+  /* #103: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+81 : casadi_zeros;
+  /* #104: @5 = input[5][9] */
+  casadi_copy(arg[5] ? arg[5]+27 : 0, 3, w05);
+  /* #105: @6 = input[6][9] */
+  w06 = arg[6] ? arg[6][9] : 0;
+  /* #106: @7 = input[7][9] */
+  w07 = arg[7] ? arg[7][9] : 0;
+  /* #107: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+270 : casadi_zeros;
+  /* #108: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+270 : casadi_zeros;
+  /* #109: {@0, @20} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w20;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  /* #110: output[0][9] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+54);
+  /* #111: output[1][0] = @11 */
+  casadi_copy(w11, 3, res[1]);
+  /* #112: output[1][1] = @12 */
+  if (res[1]) casadi_copy(w12, 3, res[1]+3);
+  /* #113: output[1][2] = @13 */
+  if (res[1]) casadi_copy(w13, 3, res[1]+6);
+  /* #114: output[1][3] = @14 */
+  if (res[1]) casadi_copy(w14, 3, res[1]+9);
+  /* #115: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 3, res[1]+12);
+  /* #116: output[1][5] = @16 */
+  if (res[1]) casadi_copy(w16, 3, res[1]+15);
+  /* #117: output[1][6] = @17 */
+  if (res[1]) casadi_copy(w17, 3, res[1]+18);
+  /* #118: output[1][7] = @18 */
+  if (res[1]) casadi_copy(w18, 3, res[1]+21);
+  /* #119: output[1][8] = @19 */
+  if (res[1]) casadi_copy(w19, 3, res[1]+24);
+  /* #120: output[1][9] = @20 */
+  if (res[1]) casadi_copy(w20, 3, res[1]+27);
+  return 0;
+}
+
+/* vgt_p_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],F[3x100]) */
+static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w00=w+556, *w10=w+562, *w11=w+622, *w12=w+652, *w13=w+682, *w14=w+712, *w15=w+742, *w16=w+772, *w17=w+802, *w18=w+832, *w19=w+862;
+  casadi_real *w20=w+892;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: {@10, @11} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w11;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 60, res[0]);
+  /* #12: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #13: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+90 : casadi_zeros;
+  /* #14: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+90 : casadi_zeros;
+  /* #15: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+90 : casadi_zeros;
+  /* #16: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+90 : casadi_zeros;
+  /* #17: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  /* #18: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+10 : casadi_zeros;
+  /* #19: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+10 : casadi_zeros;
+  /* #20: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+300 : casadi_zeros;
+  /* #21: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+300 : casadi_zeros;
+  /* #22: {@10, @12} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w12;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+60);
+  /* #24: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #25: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+180 : casadi_zeros;
+  /* #26: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
+  /* #27: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
+  /* #28: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
+  /* #29: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  /* #30: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+20 : casadi_zeros;
+  /* #31: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+20 : casadi_zeros;
+  /* #32: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+600 : casadi_zeros;
+  /* #33: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+600 : casadi_zeros;
+  /* #34: {@10, @13} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w13;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  /* #35: output[0][2] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+120);
+  /* #36: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #37: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+270 : casadi_zeros;
+  /* #38: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+270 : casadi_zeros;
+  /* #39: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+270 : casadi_zeros;
+  /* #40: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+270 : casadi_zeros;
+  /* #41: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  /* #42: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+30 : casadi_zeros;
+  /* #43: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+30 : casadi_zeros;
+  /* #44: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+900 : casadi_zeros;
+  /* #45: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+900 : casadi_zeros;
+  /* #46: {@10, @14} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w14;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][3] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+180);
+  /* #48: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #49: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+360 : casadi_zeros;
+  /* #50: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+360 : casadi_zeros;
+  /* #51: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+360 : casadi_zeros;
+  /* #52: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+360 : casadi_zeros;
+  /* #53: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  /* #54: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+40 : casadi_zeros;
+  /* #55: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+40 : casadi_zeros;
+  /* #56: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+1200 : casadi_zeros;
+  /* #57: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+1200 : casadi_zeros;
+  /* #58: {@10, @15} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w15;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  /* #59: output[0][4] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+240);
+  /* #60: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #61: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+450 : casadi_zeros;
+  /* #62: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+450 : casadi_zeros;
+  /* #63: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+450 : casadi_zeros;
+  /* #64: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+450 : casadi_zeros;
+  /* #65: @5 = input[5][5] */
+  wr05 = arg[5] ? arg[5]+150 : casadi_zeros;
+  /* #66: @6 = input[6][5] */
+  wr06 = arg[6] ? arg[6]+50 : casadi_zeros;
+  /* #67: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+50 : casadi_zeros;
+  /* #68: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+1500 : casadi_zeros;
+  /* #69: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+1500 : casadi_zeros;
+  /* #70: {@10, @16} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w16;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  /* #71: output[0][5] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+300);
+  /* #72: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #73: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+540 : casadi_zeros;
+  /* #74: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+540 : casadi_zeros;
+  /* #75: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+540 : casadi_zeros;
+  /* #76: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+540 : casadi_zeros;
+  /* #77: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+180 : casadi_zeros;
+  /* #78: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+60 : casadi_zeros;
+  /* #79: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+60 : casadi_zeros;
+  /* #80: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+1800 : casadi_zeros;
+  /* #81: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+1800 : casadi_zeros;
+  /* #82: {@10, @17} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w17;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  /* #83: output[0][6] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+360);
+  /* #84: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #85: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+630 : casadi_zeros;
+  /* #86: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+630 : casadi_zeros;
+  /* #87: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+630 : casadi_zeros;
+  /* #88: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+630 : casadi_zeros;
+  /* #89: @5 = input[5][7] */
+  wr05 = arg[5] ? arg[5]+210 : casadi_zeros;
+  /* #90: @6 = input[6][7] */
+  wr06 = arg[6] ? arg[6]+70 : casadi_zeros;
+  /* #91: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+70 : casadi_zeros;
+  /* #92: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+2100 : casadi_zeros;
+  /* #93: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+2100 : casadi_zeros;
+  /* #94: {@10, @18} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w18;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  /* #95: output[0][7] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+420);
+  /* #96: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #97: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+720 : casadi_zeros;
+  /* #98: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+720 : casadi_zeros;
+  /* #99: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+720 : casadi_zeros;
+  /* #100: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+720 : casadi_zeros;
+  /* #101: @5 = input[5][8] */
+  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  /* #102: @6 = input[6][8] */
+  wr06 = arg[6] ? arg[6]+80 : casadi_zeros;
+  /* #103: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+80 : casadi_zeros;
+  /* #104: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+2400 : casadi_zeros;
+  /* #105: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+2400 : casadi_zeros;
+  /* #106: {@10, @19} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w19;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  /* #107: output[0][8] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+480);
+  /* #108: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #109: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+810 : casadi_zeros;
+  /* #110: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+810 : casadi_zeros;
+  /* #111: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+810 : casadi_zeros;
+  /* #112: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+810 : casadi_zeros;
+  /* #113: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+270 : casadi_zeros;
+  /* #114: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+90 : casadi_zeros;
+  /* #115: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+90 : casadi_zeros;
+  /* #116: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+2700 : casadi_zeros;
+  /* #117: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+2700 : casadi_zeros;
+  /* #118: {@10, @20} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w20;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  /* #119: output[0][9] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+540);
+  /* #120: output[1][0] = @11 */
+  casadi_copy(w11, 30, res[1]);
+  /* #121: output[1][1] = @12 */
+  if (res[1]) casadi_copy(w12, 30, res[1]+30);
+  /* #122: output[1][2] = @13 */
+  if (res[1]) casadi_copy(w13, 30, res[1]+60);
+  /* #123: output[1][3] = @14 */
+  if (res[1]) casadi_copy(w14, 30, res[1]+90);
+  /* #124: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 30, res[1]+120);
+  /* #125: output[1][5] = @16 */
+  if (res[1]) casadi_copy(w16, 30, res[1]+150);
+  /* #126: output[1][6] = @17 */
+  if (res[1]) casadi_copy(w17, 30, res[1]+180);
+  /* #127: output[1][7] = @18 */
+  if (res[1]) casadi_copy(w18, 30, res[1]+210);
+  /* #128: output[1][8] = @19 */
+  if (res[1]) casadi_copy(w19, 30, res[1]+240);
+  /* #129: output[1][9] = @20 */
+  if (res[1]) casadi_copy(w20, 30, res[1]+270);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_rk4_acc: 500 steps of vgt_p_cfc_step_rk4 in one call (mapaccum): step k's
+ *     arguments in column (block) k, x the start state, x_next of step k the x of step k+1
+ * inputs:
+ *   x         6x1       true state (q, qdot) of the plant [m, m/s]
+ *   ref       9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   ref_next  9x500     reference at t_k + dt [m, m/s, m/s^2]
+ *   Kp        3x1500    position gain matrix Kp [1/s^2]
+ *   Kv        3x1500    velocity gain matrix Kv [1/s]
+ *   Fd        3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt        1x500     time step [s]
+ *   F_max     1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl    30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant   30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ * outputs:
+ *   x_next    6x500     true state after dt [m, m/s]
+ *   F         3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_rk4 for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],F[3x500]) */
+static int casadi_f178(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w00=w+1932, *w10=w+1938, *w11=w+2538, *w12=w+2838, *w13=w+3138, *w14=w+3438, *w15=w+3738;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: {@10, @11} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w11;
+  if (casadi_f179(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 600, res[0]);
+  /* #12: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+594, 6, w00);
+  /* #13: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+900 : casadi_zeros;
+  /* #14: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+900 : casadi_zeros;
+  /* #15: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+900 : casadi_zeros;
+  /* #16: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+900 : casadi_zeros;
+  /* #17: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  /* #18: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+100 : casadi_zeros;
+  /* #19: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+100 : casadi_zeros;
+  /* #20: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+3000 : casadi_zeros;
+  /* #21: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+3000 : casadi_zeros;
+  /* #22: {@10, @12} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w12;
+  if (casadi_f179(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @10 */
+  if (res[0]) casadi_copy(w10, 600, res[0]+600);
+  /* #24: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+594, 6, w00);
+  /* #25: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+1800 : casadi_zeros;
+  /* #26: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
+  /* #27: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
+  /* #28: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
+  /* #29: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  /* #30: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+200 : casadi_zeros;
+  /* #31: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+200 : casadi_zeros;
+  /* #32: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+6000 : casadi_zeros;
+  /* #33: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+6000 : casadi_zeros;
+  /* #34: {@10, @13} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w13;
+  if (casadi_f179(arg1, res1, iw, w, 0)) return 1;
+  /* #35: output[0][2] = @10 */
+  if (res[0]) casadi_copy(w10, 600, res[0]+1200);
+  /* #36: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+594, 6, w00);
+  /* #37: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+2700 : casadi_zeros;
+  /* #38: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+2700 : casadi_zeros;
+  /* #39: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+2700 : casadi_zeros;
+  /* #40: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+2700 : casadi_zeros;
+  /* #41: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  /* #42: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+300 : casadi_zeros;
+  /* #43: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+300 : casadi_zeros;
+  /* #44: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+9000 : casadi_zeros;
+  /* #45: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+9000 : casadi_zeros;
+  /* #46: {@10, @14} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w14;
+  if (casadi_f179(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][3] = @10 */
+  if (res[0]) casadi_copy(w10, 600, res[0]+1800);
+  /* #48: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+594, 6, w00);
+  /* #49: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+3600 : casadi_zeros;
+  /* #50: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+3600 : casadi_zeros;
+  /* #51: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+3600 : casadi_zeros;
+  /* #52: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+3600 : casadi_zeros;
+  /* #53: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  /* #54: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+400 : casadi_zeros;
+  /* #55: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+400 : casadi_zeros;
+  /* #56: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+12000 : casadi_zeros;
+  /* #57: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+12000 : casadi_zeros;
+  /* #58: {@10, @15} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w15;
+  if (casadi_f179(arg1, res1, iw, w, 0)) return 1;
+  /* #59: output[0][4] = @10 */
+  if (res[0]) casadi_copy(w10, 600, res[0]+2400);
+  /* #60: output[1][0] = @11 */
+  casadi_copy(w11, 300, res[1]);
+  /* #61: output[1][1] = @12 */
+  if (res[1]) casadi_copy(w12, 300, res[1]+300);
+  /* #62: output[1][2] = @13 */
+  if (res[1]) casadi_copy(w13, 300, res[1]+600);
+  /* #63: output[1][3] = @14 */
+  if (res[1]) casadi_copy(w14, 300, res[1]+900);
+  /* #64: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 300, res[1]+1200);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f178(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_acc_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_acc_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_acc_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_rk4_acc_n_in(void) { return 10;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_rk4_acc_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_rk4_acc_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_rk4_acc_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "ref";
+    case 2: return "ref_next";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "F_max";
+    case 8: return "p_ctrl";
+    case 9: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_rk4_acc_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s16;
+    case 2: return casadi_s16;
+    case 3: return casadi_s17;
+    case 4: return casadi_s17;
+    case 5: return casadi_s18;
+    case 6: return casadi_s19;
+    case 7: return casadi_s19;
+    case 8: return casadi_s24;
+    case 9: return casadi_s24;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s20;
+    case 1: return casadi_s18;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 48;
+  if (sz_res) *sz_res = 10;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 4038;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 48*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 10*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 4038*sizeof(casadi_real);
   return 0;
 }
 

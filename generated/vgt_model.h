@@ -4,8 +4,8 @@
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
- *     force_functions.py)
- *   sha256 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ *     force_functions.py, parametric_closed_loop.py)
+ *   sha256 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -43,9 +43,10 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -77,9 +78,10 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -111,9 +113,10 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -145,9 +148,10 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -179,9 +183,10 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -214,9 +219,10 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -249,9 +255,10 @@ int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -284,9 +291,10 @@ int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -319,9 +327,10 @@ int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -355,9 +364,10 @@ int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -391,9 +401,10 @@ int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -428,9 +439,10 @@ int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -468,9 +480,10 @@ int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -508,9 +521,10 @@ int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -552,9 +566,10 @@ int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -593,9 +608,10 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_red_motion_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_motion(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -634,9 +650,10 @@ int vgt_red_motion_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_force_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_force_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -672,9 +689,10 @@ int vgt_red_force_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_red_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -707,9 +725,10 @@ int vgt_red_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -741,9 +760,10 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -776,9 +796,10 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -810,9 +831,10 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -844,9 +866,10 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -878,9 +901,10 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -913,9 +937,10 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -949,9 +974,10 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -985,9 +1011,10 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1022,9 +1049,10 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1058,9 +1086,10 @@ int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1097,9 +1126,10 @@ int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1132,9 +1162,10 @@ int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1173,9 +1204,10 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1214,9 +1246,10 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1256,9 +1289,10 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1290,9 +1324,10 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_params(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1327,9 +1362,10 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_force(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1368,9 +1404,10 @@ int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1409,9 +1446,10 @@ int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1448,9 +1486,10 @@ int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_fitness(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1483,9 +1522,10 @@ int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_task_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1520,9 +1560,10 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1557,9 +1598,10 @@ int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1594,9 +1636,10 @@ int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1631,9 +1674,10 @@ int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1668,9 +1712,10 @@ int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1707,9 +1752,10 @@ int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1745,9 +1791,10 @@ int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1784,9 +1831,10 @@ int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1821,9 +1869,10 @@ int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1858,9 +1907,10 @@ int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1895,9 +1945,10 @@ int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1933,9 +1984,10 @@ int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1972,9 +2024,10 @@ int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2012,9 +2065,10 @@ int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2052,9 +2106,10 @@ int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2091,9 +2146,10 @@ int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2130,9 +2186,10 @@ int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2155,6 +2212,167 @@ int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
 #define vgt_p_kinetic_energy_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_euler: one step of computed force control with the controller's model p_ctrl on
+ *     the plant p_plant, euler integrator, the force of t_k held over the step, from the encoder's
+ *     view if enc > 0, forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x3       position gain matrix Kp [1/s^2]
+ *   Kv       3x3       velocity gain matrix Kv [1/s]
+ *   Fd       3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt       1x1       time step [s]
+ *   enc      1x1       encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x1       true state after dt [m, m/s]
+ *   qm_next  3x1       this step's encoder reading (q when enc = 0) [m]
+ *   F        3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 3922154 before CSE (as expression trees), 1586 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_euler_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_euler_checkout(void);
+void vgt_p_cfc_step_euler_release(int mem);
+void vgt_p_cfc_step_euler_incref(void);
+void vgt_p_cfc_step_euler_decref(void);
+casadi_int vgt_p_cfc_step_euler_n_in(void);
+casadi_int vgt_p_cfc_step_euler_n_out(void);
+casadi_real vgt_p_cfc_step_euler_default_in(casadi_int i);
+const char* vgt_p_cfc_step_euler_name_in(casadi_int i);
+const char* vgt_p_cfc_step_euler_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_euler_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_euler_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_euler_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_euler_SZ_ARG 11
+#define vgt_p_cfc_step_euler_SZ_RES 3
+#define vgt_p_cfc_step_euler_SZ_IW 0
+#define vgt_p_cfc_step_euler_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_semi_implicit: one step of computed force control with the controller's model
+ *     p_ctrl on the plant p_plant, semi_implicit integrator, the force of t_k held over the step,
+ *     from the encoder's view if enc > 0, forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x3       position gain matrix Kp [1/s^2]
+ *   Kv       3x3       velocity gain matrix Kv [1/s]
+ *   Fd       3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt       1x1       time step [s]
+ *   enc      1x1       encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x1       true state after dt [m, m/s]
+ *   qm_next  3x1       this step's encoder reading (q when enc = 0) [m]
+ *   F        3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 7144721 before CSE (as expression trees), 1586 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_semi_implicit_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_semi_implicit_checkout(void);
+void vgt_p_cfc_step_semi_implicit_release(int mem);
+void vgt_p_cfc_step_semi_implicit_incref(void);
+void vgt_p_cfc_step_semi_implicit_decref(void);
+casadi_int vgt_p_cfc_step_semi_implicit_n_in(void);
+casadi_int vgt_p_cfc_step_semi_implicit_n_out(void);
+casadi_real vgt_p_cfc_step_semi_implicit_default_in(casadi_int i);
+const char* vgt_p_cfc_step_semi_implicit_name_in(casadi_int i);
+const char* vgt_p_cfc_step_semi_implicit_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_semi_implicit_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_semi_implicit_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_semi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_semi_implicit_SZ_ARG 11
+#define vgt_p_cfc_step_semi_implicit_SZ_RES 3
+#define vgt_p_cfc_step_semi_implicit_SZ_IW 0
+#define vgt_p_cfc_step_semi_implicit_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_rk4: one step of computed force control with the controller's model p_ctrl on the
+ *     plant p_plant, rk4 integrator, the continuous closed loop (force re-evaluated at each
+ *     stage), forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x         6x1       true state (q, qdot) of the plant [m, m/s]
+ *   ref       9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   ref_next  9x1       reference at t_k + dt [m, m/s, m/s^2]
+ *   Kp        3x3       position gain matrix Kp [1/s^2]
+ *   Kv        3x3       velocity gain matrix Kv [1/s]
+ *   Fd        3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt        1x1       time step [s]
+ *   F_max     1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl    30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant   30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ * outputs:
+ *   x_next    6x1       true state after dt [m, m/s]
+ *   F         3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 7216663182920529 before CSE (as expression trees), 6306 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_rk4_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_rk4_checkout(void);
+void vgt_p_cfc_step_rk4_release(int mem);
+void vgt_p_cfc_step_rk4_incref(void);
+void vgt_p_cfc_step_rk4_decref(void);
+casadi_int vgt_p_cfc_step_rk4_n_in(void);
+casadi_int vgt_p_cfc_step_rk4_n_out(void);
+casadi_real vgt_p_cfc_step_rk4_default_in(casadi_int i);
+const char* vgt_p_cfc_step_rk4_name_in(casadi_int i);
+const char* vgt_p_cfc_step_rk4_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_rk4_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_rk4_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_rk4_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_rk4_SZ_ARG 18
+#define vgt_p_cfc_step_rk4_SZ_RES 4
+#define vgt_p_cfc_step_rk4_SZ_IW 0
+#define vgt_p_cfc_step_rk4_SZ_W 272
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_passive_map: vgt_passive for 1024 states per call, state k in column (block) k of every
  *     argument
  * inputs:
@@ -2164,9 +2382,10 @@ int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2198,9 +2417,10 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2231,9 +2451,10 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2264,9 +2485,10 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2298,9 +2520,10 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2332,9 +2555,10 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2366,9 +2590,10 @@ int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2400,9 +2625,10 @@ int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2434,9 +2660,10 @@ int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2470,9 +2697,10 @@ int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2506,9 +2734,10 @@ int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2542,9 +2771,10 @@ int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2582,9 +2812,10 @@ int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2621,9 +2852,10 @@ int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2664,9 +2896,10 @@ int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2704,9 +2937,10 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_red_motion for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_motion_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2743,9 +2977,10 @@ int vgt_red_motion_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_force_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_force_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2780,9 +3015,10 @@ int vgt_red_force_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_red_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2815,9 +3051,10 @@ int vgt_red_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2849,9 +3086,10 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2884,9 +3122,10 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2918,9 +3157,10 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2952,9 +3192,10 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2986,9 +3227,10 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3020,9 +3262,10 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3055,9 +3298,10 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3091,9 +3335,10 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3127,9 +3372,10 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3162,9 +3408,10 @@ int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3200,9 +3447,10 @@ int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3235,9 +3483,10 @@ int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3275,9 +3524,10 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3316,9 +3566,10 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3357,9 +3608,10 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3397,9 +3649,10 @@ int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3437,9 +3690,10 @@ int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3472,9 +3726,10 @@ int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3509,9 +3764,10 @@ int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3546,9 +3802,10 @@ int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3582,9 +3839,10 @@ int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3618,9 +3876,10 @@ int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3655,9 +3914,10 @@ int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3693,9 +3953,10 @@ int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3730,9 +3991,10 @@ int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3768,9 +4030,10 @@ int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3805,9 +4068,10 @@ int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3842,9 +4106,10 @@ int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3879,9 +4144,10 @@ int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3917,9 +4183,10 @@ int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3955,9 +4222,10 @@ int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3994,9 +4262,10 @@ int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4033,9 +4302,10 @@ int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4071,9 +4341,10 @@ int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4109,9 +4380,10 @@ int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 49a0f8b3bc831f60a4396063df34b42d286b96a313e89b11183b57a1e30eafed
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, force_functions.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4132,6 +4404,162 @@ int vgt_p_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
 #define vgt_p_kinetic_energy_map_SZ_RES 3
 #define vgt_p_kinetic_energy_map_SZ_IW 0
 #define vgt_p_kinetic_energy_map_SZ_W 1082
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_euler_acc: 500 steps of vgt_p_cfc_step_euler in one call (mapaccum): step k's
+ *     arguments in column (block) k, x the start state, x_next of step k the x of step k+1
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x1500    position gain matrix Kp [1/s^2]
+ *   Kv       3x1500    velocity gain matrix Kv [1/s]
+ *   Fd       3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt       1x500     time step [s]
+ *   enc      1x500     encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x500     true state after dt [m, m/s]
+ *   qm_next  3x500     this step's encoder reading (q when enc = 0) [m]
+ *   F        3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_euler for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_euler_acc_checkout(void);
+void vgt_p_cfc_step_euler_acc_release(int mem);
+void vgt_p_cfc_step_euler_acc_incref(void);
+void vgt_p_cfc_step_euler_acc_decref(void);
+casadi_int vgt_p_cfc_step_euler_acc_n_in(void);
+casadi_int vgt_p_cfc_step_euler_acc_n_out(void);
+casadi_real vgt_p_cfc_step_euler_acc_default_in(casadi_int i);
+const char* vgt_p_cfc_step_euler_acc_name_in(casadi_int i);
+const char* vgt_p_cfc_step_euler_acc_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_euler_acc_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_euler_acc_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_euler_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_euler_acc_SZ_ARG 44
+#define vgt_p_cfc_step_euler_acc_SZ_RES 12
+#define vgt_p_cfc_step_euler_acc_SZ_IW 0
+#define vgt_p_cfc_step_euler_acc_SZ_W 5546
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_semi_implicit_acc: 500 steps of vgt_p_cfc_step_semi_implicit in one call
+ *     (mapaccum): step k's arguments in column (block) k, x the start state, x_next of step k the
+ *     x of step k+1
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x1500    position gain matrix Kp [1/s^2]
+ *   Kv       3x1500    velocity gain matrix Kv [1/s]
+ *   Fd       3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt       1x500     time step [s]
+ *   enc      1x500     encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x500     true state after dt [m, m/s]
+ *   qm_next  3x500     this step's encoder reading (q when enc = 0) [m]
+ *   F        3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_semi_implicit for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_semi_implicit_acc_checkout(void);
+void vgt_p_cfc_step_semi_implicit_acc_release(int mem);
+void vgt_p_cfc_step_semi_implicit_acc_incref(void);
+void vgt_p_cfc_step_semi_implicit_acc_decref(void);
+casadi_int vgt_p_cfc_step_semi_implicit_acc_n_in(void);
+casadi_int vgt_p_cfc_step_semi_implicit_acc_n_out(void);
+casadi_real vgt_p_cfc_step_semi_implicit_acc_default_in(casadi_int i);
+const char* vgt_p_cfc_step_semi_implicit_acc_name_in(casadi_int i);
+const char* vgt_p_cfc_step_semi_implicit_acc_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_semi_implicit_acc_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_semi_implicit_acc_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_semi_implicit_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_semi_implicit_acc_SZ_ARG 44
+#define vgt_p_cfc_step_semi_implicit_acc_SZ_RES 12
+#define vgt_p_cfc_step_semi_implicit_acc_SZ_IW 0
+#define vgt_p_cfc_step_semi_implicit_acc_SZ_W 5547
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_rk4_acc: 500 steps of vgt_p_cfc_step_rk4 in one call (mapaccum): step k's
+ *     arguments in column (block) k, x the start state, x_next of step k the x of step k+1
+ * inputs:
+ *   x         6x1       true state (q, qdot) of the plant [m, m/s]
+ *   ref       9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   ref_next  9x500     reference at t_k + dt [m, m/s, m/s^2]
+ *   Kp        3x1500    position gain matrix Kp [1/s^2]
+ *   Kv        3x1500    velocity gain matrix Kv [1/s]
+ *   Fd        3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt        1x500     time step [s]
+ *   F_max     1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl    30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant   30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ * outputs:
+ *   x_next    6x500     true state after dt [m, m/s]
+ *   F         3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_rk4 for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_rk4_acc_checkout(void);
+void vgt_p_cfc_step_rk4_acc_release(int mem);
+void vgt_p_cfc_step_rk4_acc_incref(void);
+void vgt_p_cfc_step_rk4_acc_decref(void);
+casadi_int vgt_p_cfc_step_rk4_acc_n_in(void);
+casadi_int vgt_p_cfc_step_rk4_acc_n_out(void);
+casadi_real vgt_p_cfc_step_rk4_acc_default_in(casadi_int i);
+const char* vgt_p_cfc_step_rk4_acc_name_in(casadi_int i);
+const char* vgt_p_cfc_step_rk4_acc_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_rk4_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_rk4_acc_SZ_ARG 48
+#define vgt_p_cfc_step_rk4_acc_SZ_RES 10
+#define vgt_p_cfc_step_rk4_acc_SZ_IW 0
+#define vgt_p_cfc_step_rk4_acc_SZ_W 4038
 void vgt_model_casadi_version(int* major, int* minor, int* patch);
 int vgt_model_casadi_int_size(void);
 int vgt_model_casadi_real_size(void);

@@ -27,6 +27,7 @@ from .controllers import GA, LQR, SDRE, FixedGains, check_weights
 from .data import Data, data_for
 from .errors import InfeasibleTaskError, InvalidInputError
 from .model import Model
+from .perturbation import Perturbation
 from .validate import as_real, frozen
 
 #: The controllers of run_case / run_trajectory / vgt-sym run; "lqr": :class:`~.controllers.LQR`
@@ -156,6 +157,8 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
              progress=None, *, kp: ArrayLike | None = None,
              kv: ArrayLike | None = None, lqr: dict | None = None,
              sdre: dict | None = None, blend: float = 0.0,
+             payload: float = 0.0, model_error: float = 0.0,
+             encoder_resolution: float | None = None, force_limit: float | None = None,
              data: Data | None = None) -> CaseRun:
     """Run one case study (``case`` "case1" or "case2", sampled at ``dt``, default 1 ms), or a
     user's :class:`~vgt_sym.trajectories.TaskTrajectory` (:func:`run_trajectory`; ``dt`` is
@@ -166,20 +169,28 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
     ``sdre``: those of controller "sdre" (the same keys and ``every``,
     :class:`~.controllers.SDRE`). ``blend``: start the case from rest by a time-law blend of
     this many seconds (:func:`~vgt_sym.start_blend.blended_case`: the same geometric path, the
-    time law ramped from rest; 0, the default, is the paper's start). ``data``: the
-    :class:`~vgt_sym.data.Data` used throughout (default: the model's default data of this
-    thread)."""
+    time law ramped from rest; 0, the default, is the paper's start). ``payload`` [kg]
+    (carried by the plant at the top plate's centre of mass, unknown to the controller),
+    ``model_error`` (the controller's masses and inertias times 1 + model_error),
+    ``encoder_resolution`` [m] (the controller sees quantised strokes and their backward
+    differences), ``force_limit`` [N] (actuator saturation):
+    :class:`~vgt_sym.perturbation.Perturbation` (issue 11 section 4; not for the GA); all
+    nominal: the exact-model run, bitwise. ``data``: the :class:`~vgt_sym.data.Data` used
+    throughout (default: the model's default data of this thread)."""
     data = data_for(model, data)
     if blend != 0 and (isinstance(case, trajectories.TaskTrajectory) or resolved is not None):
         raise InvalidInputError("blend applies to a case by name without resolved (it builds "
                                 "the blended task and its resolution itself)")
+    pert = _perturbation(controller, payload, model_error, encoder_resolution, force_limit)
     if isinstance(case, trajectories.TaskTrajectory):
         if dt is not None:
             raise InvalidInputError("dt is the sample step of a case; a TaskTrajectory has its "
                                     "own times")
         return run_trajectory(model, case, controller, integrator, seed, kp=kp, kv=kv, lqr=lqr,
                               sdre=sdre, resolved=resolved[1] if resolved is not None else None,
-                              progress=progress, data=data)
+                              progress=progress, payload=payload, model_error=model_error,
+                              encoder_resolution=encoder_resolution, force_limit=force_limit,
+                              data=data)
     if controller not in CONTROLLERS:
         raise InvalidInputError(f"controller must be one of {CONTROLLERS}, not {controller!r}")
     if case not in FIXED_GAINS:
@@ -196,23 +207,26 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
         task, res = (resolved if resolved is not None
                      else resolve_case(model, case, 1e-3 if dt is None else dt, data=data))
     return _run(model, case, task, res, controller, integrator, seed, gains, progress, t0,
-                data)
+                data, pert)
 
 
 def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: str = "fixed",
                    integrator: str = "euler", seed: int = 0, *, kp: ArrayLike | None = None,
                    kv: ArrayLike | None = None, lqr: dict | None = None,
                    sdre: dict | None = None, resolved=None,
-                   progress=None, data: Data | None = None) -> CaseRun:
+                   progress=None, payload: float = 0.0, model_error: float = 0.0,
+                   encoder_resolution: float | None = None, force_limit: float | None = None,
+                   data: Data | None = None) -> CaseRun:
     """Run a user's task path in closed loop, as the cases run: its redundancy resolution
     (:func:`resolve_trajectory`, or ``resolved``, a Resolution of it to reuse), the robot at rest
     at q_d(0), the seeded disturbance, and fixed gains ``kp``, ``kv`` (:func:`gain_matrix`;
     default :data:`DEFAULT_GAINS`), the LQR's (``lqr``: its weights), the SDRE's (``sdre``)
     or the GA. The times
     must be uniformly spaced (:func:`~vgt_sym.trajectories.uniform_step`): the closed loop has
-    one control step.
-    ``data``: as in :func:`run_case`."""
+    one control step. ``payload``, ``model_error``, ``encoder_resolution``, ``force_limit``
+    and ``data``: as in :func:`run_case`."""
     data = data_for(model, data)
+    pert = _perturbation(controller, payload, model_error, encoder_resolution, force_limit)
     if not isinstance(task, trajectories.TaskTrajectory):
         raise InvalidInputError(f"task must be a vgt_sym.trajectories.TaskTrajectory, not "
                                 f"{type(task).__name__}")
@@ -226,7 +240,23 @@ def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: 
         raise InvalidInputError("resolved is the resolution of another trajectory (its times "
                                 "differ from the task's)")
     return _run(model, task.name, task, res, controller, integrator, seed, gains, progress, t0,
-                data)
+                data, pert)
+
+
+def _perturbation(controller: str, payload, model_error, encoder_resolution,
+                  force_limit) -> Perturbation:
+    """The run's :class:`~vgt_sym.perturbation.Perturbation` (checked); refused for the GA,
+    whose compiled loop runs the baked model, and for the SDRE, whose force law is computed
+    from the true model's M and C (it would see through a model error)."""
+    pert = Perturbation(payload, model_error, encoder_resolution, force_limit)
+    if not pert.exact and (str(controller).startswith("ga") or controller == "sdre"):
+        why = ("the GA runs the baked model in its own compiled loop (csrc/ga_cfc.c)"
+               if str(controller).startswith("ga") else
+               "the SDRE computes its force law from the true model's M and C")
+        raise InvalidInputError(
+            f"payload, model_error, encoder_resolution and force_limit apply to the fixed and "
+            f"lqr controllers, not {controller!r}: {why}")
+    return pert
 
 
 _LQR_WEIGHTS = ("q_pos", "q_vel", "r", "r_force")
@@ -275,7 +305,8 @@ def lqr_for(model: Model, q_start: np.ndarray, weights: dict | None = None, *,
 
 
 def _run(model: Model, name: str, task, res, controller: str, integrator: str, seed: int,
-         gains, progress, t0: float, data: Data) -> CaseRun:
+         gains, progress, t0: float, data: Data,
+         perturbation: Perturbation | None = None) -> CaseRun:
     n = len(task.t)
     # docs/conventions.md: the robot at rest at q_d(0) (Problem's default start), the
     # disturbance seeded
@@ -292,7 +323,7 @@ def _run(model: Model, name: str, task, res, controller: str, integrator: str, s
     # milliseconds in one call)
     sim = simulate(model, problem, ctrl, integrator,
                    progress=progress if controller.startswith("ga") or controller == "sdre"
-                   else None, data=data)
+                   else None, data=data, perturbation=perturbation)
     pose = model.fk(sim.q, data=data)
     p_actual = pose[:, :2]
     err = np.linalg.norm(p_actual - task.p, axis=1)

@@ -89,7 +89,56 @@ def register(sub) -> None:
                         "from 0 by a C2 smoothstep, the motion then delayed by SECONDS/2 "
                         "(default 0: the paper's start, case 2 then asks for its whole "
                         "velocity at once); cases only")
+    g = p.add_argument_group(
+        "a real loop (fixed and lqr controllers; issue 11 section 4)",
+        "what the exact-model simulation lacks; all nominal (the defaults) is the exact-model "
+        "run, bit for bit")
+    g.add_argument("--payload", type=_number("payload", "kg", ">= 0", 0.0), default=0.0,
+                   metavar="KG",
+                   help="a point mass at the top plate's centre of mass, carried by the plant "
+                        "and unknown to the controller (default 0)")
+    g.add_argument("--model-error", type=_number("model error", "", "> -1", -1.0), default=0.0,
+                   metavar="FRAC",
+                   help="the controller's masses and inertias of every body are (1 + FRAC) "
+                        "times the plant's, e.g. -0.1 (default 0; at most 10)")
+    g.add_argument("--encoder-resolution", type=_number("encoder resolution", "m", "> 0", None),
+                   default=None, metavar="M",
+                   help="the controller sees each stroke rounded to a multiple of M and its "
+                        "rate by the backward difference of two readings (euler and "
+                        "semi_implicit only), e.g. 1e-6")
+    g.add_argument("--force-limit", type=_number("force limit", "N", "> 0", None), default=None,
+                   metavar="N", help="actuator saturation in the plant: |F_i| <= N")
     p.set_defaults(func=run)
+
+
+def _number(what: str, unit: str, rule: str, bound: float | None):
+    """argparse type of a perturbation option: a finite number obeying ``rule`` (>= 0 from 0.0,
+    > -1 from -1.0, > 0 from None)."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        ok = math.isfinite(v) and (v >= 0.0 if bound == 0.0 else v > (bound or 0.0))
+        if ok:
+            return v
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not {_article(what)} {what}: give a finite number {rule}"
+            f"{' ' + unit if unit else ''}")
+    return parse
+
+
+def _describe(pert) -> str:
+    """The perturbation of a run for its summary line ("" when exact)."""
+    parts = [f"payload {pert.payload:g} kg" if pert.payload else "",
+             f"model error {pert.model_error:+g}" if pert.model_error else "",
+             f"encoder {pert.encoder_resolution:g} m" if pert.encoder_resolution else "",
+             f"force limit {pert.force_limit:g} N" if pert.force_limit else ""]
+    return "".join(f", {p}" for p in parts if p)
+
+
+def _article(word: str) -> str:
+    return "an" if word[0] in "aeiou" else "a"
 
 
 def _blend(text: str) -> float:
@@ -156,6 +205,16 @@ def run(args: argparse.Namespace) -> int:
     if args.blend and traj is not None:
         raise UsageError("--blend applies to case1 and case2 (their time law is known in "
                          "closed form), not to --trajectory; put the ramp into your file")
+    from ..perturbation import Perturbation
+
+    real = {"payload": args.payload, "model_error": args.model_error,
+            "encoder_resolution": args.encoder_resolution, "force_limit": args.force_limit}
+    pert = Perturbation(**real)  # checked before the model loads
+    if not pert.exact and (args.controller.startswith("ga") or args.controller == "sdre"):
+        raise UsageError("--payload, --model-error, --encoder-resolution and --force-limit "
+                         "apply to --controller fixed and lqr: the GA runs the baked model in "
+                         "its own compiled loop, the SDRE computes its law from the true model "
+                         "(see vgt-sym run --help)")
     if traj is not None:
         from ..trajectories import uniform_step
 
@@ -173,10 +232,11 @@ def run(args: argparse.Namespace) -> int:
         if traj is None:
             result = run_case(model, args.case, args.controller, args.integrator, args.seed,
                               args.dt if args.dt is not None else 1e-3, progress=progress,
-                              kp=kp, kv=kv, lqr=lqr, sdre=sdre, blend=args.blend)
+                              kp=kp, kv=kv, lqr=lqr, sdre=sdre, blend=args.blend, **real)
         else:
             result = run_trajectory(model, traj, args.controller, args.integrator, args.seed,
-                                    kp=kp, kv=kv, lqr=lqr, sdre=sdre, progress=progress)
+                                    kp=kp, kv=kv, lqr=lqr, sdre=sdre, progress=progress,
+                                    **real)
     info = {"case": result.case, "controller": result.controller,
             "integrator": result.integrator, "seed": result.seed,
             "dt": result.sim.dt if traj is not None else (args.dt or 1e-3),
@@ -207,6 +267,8 @@ def run(args: argparse.Namespace) -> int:
                         "care_solves": int(result.sim.extra["care_solves"]),
                         "compute_median_us": float(np.median(per_step) * 1e6),
                         "compute_p99_us": float(np.percentile(per_step, 99) * 1e6)}
+    if not pert.exact:
+        info["perturbation"] = pert.as_dict()
     if result.sim.stroke_exit is not None:
         info["stroke_exit"] = str(result.sim.stroke_exit)
     if out is not None:
@@ -224,7 +286,7 @@ def run(args: argparse.Namespace) -> int:
     options.say(
         args,
         f"{result.case}, {result.controller} gains, {result.integrator} plant, seed "
-        f"{result.seed}: max error {info['max_error_mm']:.5f} mm, RMS "
+        f"{result.seed}{_describe(pert)}: max error {info['max_error_mm']:.5f} mm, RMS "
         f"{info['rms_error_mm']:.5f} mm, max |F| {info['max_force_N']:.1f} N, "
         f"{info['wall_s']:.2f} s",
         *([f"  warning: a stroke left its limits: {info['stroke_exit']}"]
