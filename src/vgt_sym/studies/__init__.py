@@ -5,7 +5,8 @@ Every study module has the same three functions, so the report and the CLI treat
 
 * ``compute(model, *, full=False, progress=None) -> dict``: runs the study and returns its
   results as plain JSON values (numbers, strings, lists, dicts). ``full=False`` is the report's
-  quick form (seconds); ``full=True`` the complete study (``make studies``).
+  quick form (seconds); ``full=True`` the complete study (``make studies``). ``progress`` is
+  called as ``progress(done, total)`` or ``progress(message)``.
 * ``section(results) -> str``: the study's Markdown subsection (``### ...``), every number
   formatted from ``results``.
 * ``figures(results, out_dir) -> list[pathlib.Path]``: its figures (matplotlib), written into
@@ -64,10 +65,23 @@ def run_study(name: str, model, *, full: bool = False,
     from .. import __version__
 
     t0 = time.perf_counter()
-    results = study(name).compute(model, full=full, progress=progress)
+    results = study(name).compute(model, full=full, progress=_adapt(progress))
     return {"format": RESULTS_FORMAT, "study": name, "full": bool(full),
             "vgt_sym": __version__, "model_sha256": model_digest(model),
             "wall_s": time.perf_counter() - t0, "results": results}
+
+
+def _adapt(progress):
+    """The studies report either ``progress(done, total)`` or ``progress(message)`` (a step
+    starting): both reach ``progress(done, total)`` (a message counts as no progress)."""
+    if progress is None:
+        return None
+
+    def adapted(*args):
+        if len(args) == 2 and all(isinstance(a, int) for a in args):
+            progress(*args)
+
+    return adapted
 
 
 def save_results(record: dict, path: Path) -> Path:

@@ -21,8 +21,8 @@ study measures, for cases 1 and 2:
 3. **The start.** The closed-loop peak of case 2 is the start from rest into a moving path;
    a time-law blend from rest (:mod:`vgt_sym.start_blend`) and the LQR's weight on the
    commanded correction (:class:`~vgt_sym.controllers.LQR`) against the paper's start, peak and
-   RMS force and tracking error. (Actuator force limits are another helper's part of issue 11;
-   :data:`REMEDIES` is where a ``force_limit`` remedy joins once ``run_case`` takes one.)
+   RMS force and tracking error, and actuator force limits (saturation in the plant,
+   ``run_case(..., force_limit=N)``).
 
 Force norms: RMS is ``sqrt(mean_k |F_k|^2)`` over the samples (|.| the Euclidean norm of the
 three actuator forces), peak is the largest ``|F_i|`` of any actuator. Every number is
@@ -46,21 +46,28 @@ from ..model import Model
 from ..redundancy.criteria import force_metrics, resolve_criteria_trajectory
 
 CASES = ("case1", "case2")
-#: The closed-loop remedies of the start. A force-limit remedy (issue 11, another helper's
-#: part) joins here (a force_limit column, passed to run_case) once run_case takes one.
-REMEDIES = (  # (label, controller, blend [s], LQR weights as (name, value) pairs)
-    ("paper's start, fixed gains", "fixed", 0.0, None),
-    ("blend 0.2 s, fixed gains", "fixed", 0.2, None),
-    ("blend 0.5 s, fixed gains", "fixed", 0.5, None),
-    ("paper's start, LQR (r = 1)", "lqr", 0.0, None),
-    ("paper's start, LQR (r = 100)", "lqr", 0.0, (("r", 100.0),)),
-    ("blend 0.2 s, LQR (r = 1)", "lqr", 0.2, None),
+#: The closed-loop remedies of the start.
+REMEDIES = (  # (label, controller, blend [s], LQR weights as (name, value) pairs, F limit [N])
+    ("paper's start, fixed gains", "fixed", 0.0, None, None),
+    ("blend 0.2 s, fixed gains", "fixed", 0.2, None, None),
+    ("blend 0.5 s, fixed gains", "fixed", 0.5, None, None),
+    ("paper's start, LQR (r = 1)", "lqr", 0.0, None, None),
+    ("paper's start, LQR (r = 100)", "lqr", 0.0, (("r", 100.0),), None),
+    ("blend 0.2 s, LQR (r = 1)", "lqr", 0.2, None, None),
+    ("paper's start, fixed gains, |F| <= 40 N", "fixed", 0.0, None, 40.0),
+    ("paper's start, fixed gains, |F| <= 10 N", "fixed", 0.0, None, 10.0),
 )
 PARETO_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)  # of Eq. 19's own smallest margin (full)
 PARETO_QUICK = (0.0, 0.5, 1.0)
-QUICK_REMEDIES = (0, 1, 3, 5)  # the rows of REMEDIES in the quick form (full: all)
+QUICK_REMEDIES = (0, 1, 3, 5, 7)  # the rows of REMEDIES in the quick form (full: all)
 QUICK_DT = 0.01  # s: the NLPs' sample step in the quick form (full: 1 ms)
 BOUND_SAMPLES = 60  # samples of the per-sample lower bound (evenly spread)
+
+
+def _limit_error(rows: dict, limit: float) -> str:
+    """'x.xxxx mm' of the fixed-gain run with force limit ``limit``, or 'not run'."""
+    r = rows.get(f"paper's start, fixed gains, |F| <= {limit:g} N")
+    return "not run" if r is None else f"{r['max_error_mm']:.4f} mm"
 
 
 def _norm_stats(f: np.ndarray) -> dict:
@@ -245,8 +252,8 @@ def compute(model: Model, *, full: bool = False,
         say(f"forces: {case} start remedies")
         rem = []
         chosen = REMEDIES if full else [REMEDIES[i] for i in QUICK_REMEDIES]
-        for label, ctl, blend, lqr in chosen:
-            r = run_case(model, case, ctl, blend=blend,
+        for label, ctl, blend, lqr, limit in chosen:
+            r = run_case(model, case, ctl, blend=blend, force_limit=limit,
                          lqr=dict(lqr) if lqr is not None else None)
             f = np.asarray(r.sim.F)
             rem.append({"remedy": label, **_norm_stats(f),
@@ -383,8 +390,9 @@ def section(results: dict) -> str:
               f"{pb['peak_N']:.1f} N and the tracking error does not grow (max "
               f"{p0['max_error_mm']:.4f} -> {pb['max_error_mm']:.4f} mm): the start transient "
               "was part of the error. Its cost is time: the motion ends half the blend later. "
-              "Actuator force limits are a separate remedy (issue 11, another part); they are "
-              "not in this table.", ""]
+              f"A force limit caps the peak by saturating the actuators instead (case 2, "
+              f"|F| <= 10 N: max error {_limit_error(rem2, 10.0)}), which costs tracking "
+              "error at the start.", ""]
     lines += ["Every number here is recomputable from saved runs: `vgt-sym resolve CASE "
               "[--dt 0.01] --criterion force|singularity --out DIR` (or no `--criterion` for "
               "Eq. 19's, `--weights ...`, `--margin MM --ends rest` for a front point) writes "
@@ -396,9 +404,9 @@ def section(results: dict) -> str:
               "same run without the disturbance).", ""]
     if not results.get("full"):
         lines += ["(Quick form: the NLPs at 10 ms samples, 3 points of the front, the GA split "
-                  "on case 2 only, 4 remedies; the full study (`compute(model, full=True)`) "
-                  "runs the NLPs at 1 ms, 5 front points, both GAs on both cases and all 6 "
-                  "remedies.)", ""]
+                  f"on case 2 only, {len(QUICK_REMEDIES)} remedies; the full study "
+                  "(`vgt-sym studies --only forces --full`) runs the NLPs at 1 ms, 5 front "
+                  f"points, both GAs on both cases and all {len(REMEDIES)} remedies.)", ""]
     return "\n".join(lines)
 
 
