@@ -14,6 +14,17 @@ predicted to cause ``H`` steps ahead. These functions are what it evaluates:
   decoded chromosome as it is: Kp, then Kv, row-major).
 * ``vgt_ga_task_error`` (per candidate, other integrators and horizons): ``|fk(q)[:2] - p_d|``
   of a position the C code reached by ``H`` generated steps.
+* ``vgt_ga_fitness_pose`` and ``vgt_ga_pose_error``: the same two with the orientation held too
+  (the GA's objective ``task+orientation``):
+  ``|p - p_d| + L max(|theta - theta_d| - band, 0)``. With ``band = 0`` and ``L = d``, the
+  half-width of the top plate, this bounds the position error of every point of the plate
+  within ``d`` of O2, its joints A11 and B11 included (their error is ``e_p + e_theta x r``,
+  ``|r| <= d``, so at most ``|e_p| + d |e_theta|``, to first order in ``e_theta``): an angle
+  counts as the length it moves the plate's ends by. A sum rather than a root of squares,
+  so the orientation keeps its weight ``L`` per radian when the task error is large (the
+  start of case 2); the band leaves the orientation free, as the paper's fitness does, as
+  long as it stays within ``band`` of the resolved one. With ``L = 0`` it is the task error
+  bitwise (``x + 0 = x``).
 * ``vgt_cfc_force``: the force of Eqs. 20-21 alone, taken from the generated step (so the law
   has one source), for users' own loops (:func:`vgt_sym.control.computed_force`).
 
@@ -70,6 +81,26 @@ def build(fk: ca.Function, mc: ca.Function, steps: list) -> list:
         _task_error(fk), "task-space position error |fk(q)[:2] - p_d| of the tool point",
         {"q": "actuator lengths (s1, s2, s3) [m]", "target": target_doc},
         {"error": "task-space position error [m]"}))
+    pose_doc = ("desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the "
+                "resolved orientation [m, m, rad]")
+    length_doc = "length L that weighs the orientation error (an angle times L is a length) [m]"
+    band_doc = "tolerance band: |theta - theta_d| up to it costs nothing [rad]"
+    pose_out = {"error": "|p - p_d| + L max(|theta - theta_d| - band, 0) [m]"}
+    specs.append(FunctionSpec(
+        _fitness_pose(fk), "the GA's fitness of one candidate with the orientation held "
+        "(objective task+orientation): the pose error of fk(base + dt^2 (Kp e + Kv edot))",
+        {"KT": "gains [Kp^T Kv^T] (3x6; stored as Kp, then Kv, row-major) [1/s^2, 1/s]",
+         "base": "from vgt_ga_free_<integrator> [m]",
+         "e": "q_d - q at t_k [m]", "ed": "qdot_d - qdot at t_k [m/s]",
+         "dt2": "dt^2 [s^2] (from vgt_ga_free_<integrator>: squared once per step)",
+         "target": pose_doc, "length": length_doc, "band": band_doc},
+        pose_out))
+    specs.append(FunctionSpec(
+        _pose_error(fk), "pose error |fk(q)[:2] - p_d| + L max(|theta - theta_d| - band, 0) "
+        "of the tool point and the top plate's orientation",
+        {"q": "actuator lengths (s1, s2, s3) [m]", "target": pose_doc, "length": length_doc,
+         "band": band_doc},
+        pose_out))
     return specs
 
 
@@ -144,24 +175,56 @@ def _task_error_of(pose: ca.SX, target: ca.SX) -> ca.SX:
     return ca.sqrt(ex * ex + ey * ey)
 
 
-def _fitness(fk: ca.Function) -> ca.Function:
-    # [Kp^T Kv^T]: column-major storage is Kp then Kv row-major, the genes' order, so the GA
-    # passes a decoded chromosome as it is
-    KT = ca.SX.sym("KT", 3, 6)  # noqa: N806
-    base = ca.SX.sym("base", 3)
-    e = ca.SX.sym("e", 3)
-    ed = ca.SX.sym("ed", 3)
-    dt2 = ca.SX.sym("dt2")
-    target = ca.SX.sym("target", 2)
+def _pose_error_of(pose: ca.SX, target: ca.SX, length: ca.SX, band: ca.SX) -> ca.SX:
+    # theta - theta_d unwrapped: both lie well inside (-pi, pi) for this mechanism (its
+    # orientation workspace spans tens of degrees), so the plain difference is the angle
+    over = ca.fmax(ca.fabs(pose[2] - target[2]) - band, 0.0)
+    return _task_error_of(pose, target) + length * over
+
+
+def _predicted_q(KT: ca.SX, base: ca.SX, e: ca.SX, ed: ca.SX, dt2: ca.SX) -> ca.SX:  # noqa: N803
+    """base + dt^2 (Kp e + Kv ed), summed in the order the GA has always used."""
     q = []
     for i in range(3):
         acc = KT[0, i] * e[0] + KT[0, 3 + i] * ed[0]  # Kp[i, 0] e_0 + Kv[i, 0] ed_0
         for j in (1, 2):
             acc = acc + (KT[j, i] * e[j] + KT[j, 3 + i] * ed[j])
         q.append(base[i] + dt2 * acc)
-    err = _task_error_of(fk(ca.vertcat(*q)), target)
+    return ca.vertcat(*q)
+
+
+def _candidate_symbols() -> tuple:
+    # [Kp^T Kv^T]: column-major storage is Kp then Kv row-major, the genes' order, so the GA
+    # passes a decoded chromosome as it is
+    return (ca.SX.sym("KT", 3, 6), ca.SX.sym("base", 3), ca.SX.sym("e", 3),
+            ca.SX.sym("ed", 3), ca.SX.sym("dt2"))
+
+
+def _fitness(fk: ca.Function) -> ca.Function:
+    KT, base, e, ed, dt2 = _candidate_symbols()  # noqa: N806
+    target = ca.SX.sym("target", 2)
+    err = _task_error_of(fk(_predicted_q(KT, base, e, ed, dt2)), target)
     return ca.Function("vgt_ga_fitness", [KT, base, e, ed, dt2, target], [err],
                        ["KT", "base", "e", "ed", "dt2", "target"], ["error"], OPTS)
+
+
+def _fitness_pose(fk: ca.Function) -> ca.Function:
+    KT, base, e, ed, dt2 = _candidate_symbols()  # noqa: N806
+    target = ca.SX.sym("target", 3)
+    length, band = ca.SX.sym("length"), ca.SX.sym("band")
+    err = _pose_error_of(fk(_predicted_q(KT, base, e, ed, dt2)), target, length, band)
+    return ca.Function("vgt_ga_fitness_pose", [KT, base, e, ed, dt2, target, length, band],
+                       [err], ["KT", "base", "e", "ed", "dt2", "target", "length", "band"],
+                       ["error"], OPTS)
+
+
+def _pose_error(fk: ca.Function) -> ca.Function:
+    q = ca.SX.sym("q", 3)
+    target = ca.SX.sym("target", 3)
+    length, band = ca.SX.sym("length"), ca.SX.sym("band")
+    return ca.Function("vgt_ga_pose_error", [q, target, length, band],
+                       [_pose_error_of(fk(q), target, length, band)],
+                       ["q", "target", "length", "band"], ["error"], OPTS)
 
 
 def _task_error(fk: ca.Function) -> ca.Function:

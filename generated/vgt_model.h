@@ -4,7 +4,7 @@
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py)
- *   sha256 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ *   sha256 cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -42,7 +42,7 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -76,7 +76,7 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -110,7 +110,7 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -144,7 +144,7 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -178,7 +178,7 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -213,7 +213,7 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -248,7 +248,7 @@ int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -283,7 +283,7 @@ int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -318,7 +318,7 @@ int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -354,7 +354,7 @@ int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -390,7 +390,7 @@ int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -427,7 +427,7 @@ int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -467,7 +467,7 @@ int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -507,7 +507,7 @@ int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -551,7 +551,7 @@ int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -586,7 +586,7 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -620,7 +620,7 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -655,7 +655,7 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -689,7 +689,7 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -723,7 +723,7 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -757,7 +757,7 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -792,7 +792,7 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -828,7 +828,7 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -864,7 +864,7 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -901,7 +901,7 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -937,7 +937,7 @@ int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -976,7 +976,7 @@ int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1011,7 +1011,7 @@ int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1052,7 +1052,7 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1093,7 +1093,7 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1135,7 +1135,7 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1169,7 +1169,7 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1206,7 +1206,7 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1247,7 +1247,7 @@ int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1288,7 +1288,7 @@ int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1327,7 +1327,7 @@ int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1362,7 +1362,7 @@ int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1387,6 +1387,89 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 #define vgt_ga_task_error_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_ga_fitness_pose: the GA's fitness of one candidate with the orientation held (objective
+ *     task+orientation): the pose error of fk(base + dt^2 (Kp e + Kv edot))
+ * inputs:
+ *   KT      3x6       gains [Kp^T Kv^T] (3x6; stored as Kp, then Kv, row-major) [1/s^2, 1/s]
+ *   base    3x1       from vgt_ga_free_<integrator> [m]
+ *   e       3x1       q_d - q at t_k [m]
+ *   ed      3x1       qdot_d - qdot at t_k [m/s]
+ *   dt2     1x1       dt^2 [s^2] (from vgt_ga_free_<integrator>: squared once per step)
+ *   target  3x1       desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1       length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1       tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1       |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: 1384 before CSE (as expression trees), 85 after CSE (as executed)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_fitness_pose(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_fitness_pose_checkout(void);
+void vgt_ga_fitness_pose_release(int mem);
+void vgt_ga_fitness_pose_incref(void);
+void vgt_ga_fitness_pose_decref(void);
+casadi_int vgt_ga_fitness_pose_n_in(void);
+casadi_int vgt_ga_fitness_pose_n_out(void);
+casadi_real vgt_ga_fitness_pose_default_in(casadi_int i);
+const char* vgt_ga_fitness_pose_name_in(casadi_int i);
+const char* vgt_ga_fitness_pose_name_out(casadi_int i);
+const casadi_int* vgt_ga_fitness_pose_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_fitness_pose_sparsity_out(casadi_int i);
+int vgt_ga_fitness_pose_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_fitness_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_fitness_pose_SZ_ARG 8
+#define vgt_ga_fitness_pose_SZ_RES 1
+#define vgt_ga_fitness_pose_SZ_IW 0
+#define vgt_ga_fitness_pose_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_ga_pose_error: pose error |fk(q)[:2] - p_d| + L max(|theta - theta_d| - band, 0) of the tool
+ *     point and the top plate's orientation
+ * inputs:
+ *   q       3x1       actuator lengths (s1, s2, s3) [m]
+ *   target  3x1       desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1       length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1       tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1       |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: 240 before CSE (as expression trees), 46 after CSE (as executed)
+ * batched form: vgt_ga_pose_error_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_pose_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_pose_error_checkout(void);
+void vgt_ga_pose_error_release(int mem);
+void vgt_ga_pose_error_incref(void);
+void vgt_ga_pose_error_decref(void);
+casadi_int vgt_ga_pose_error_n_in(void);
+casadi_int vgt_ga_pose_error_n_out(void);
+casadi_real vgt_ga_pose_error_default_in(casadi_int i);
+const char* vgt_ga_pose_error_name_in(casadi_int i);
+const char* vgt_ga_pose_error_name_out(casadi_int i);
+const casadi_int* vgt_ga_pose_error_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_pose_error_sparsity_out(casadi_int i);
+int vgt_ga_pose_error_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_pose_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_pose_error_SZ_ARG 4
+#define vgt_ga_pose_error_SZ_RES 1
+#define vgt_ga_pose_error_SZ_IW 0
+#define vgt_ga_pose_error_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_p_passive: vgt_passive with the parameters as the input p (the parametric family)
  * inputs:
  *   q    3x1       actuator lengths (s1, s2, s3) [m]
@@ -1399,7 +1482,7 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1436,7 +1519,7 @@ int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1473,7 +1556,7 @@ int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1510,7 +1593,7 @@ int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1547,7 +1630,7 @@ int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1586,7 +1669,7 @@ int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1624,7 +1707,7 @@ int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1663,7 +1746,7 @@ int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1700,7 +1783,7 @@ int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1737,7 +1820,7 @@ int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1774,7 +1857,7 @@ int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1812,7 +1895,7 @@ int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1851,7 +1934,7 @@ int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1891,7 +1974,7 @@ int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1931,7 +2014,7 @@ int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -1970,7 +2053,7 @@ int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2009,7 +2092,7 @@ int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2043,7 +2126,7 @@ int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2077,7 +2160,7 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2110,7 +2193,7 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2143,7 +2226,7 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2177,7 +2260,7 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2211,7 +2294,7 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2245,7 +2328,7 @@ int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2279,7 +2362,7 @@ int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2313,7 +2396,7 @@ int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2349,7 +2432,7 @@ int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2385,7 +2468,7 @@ int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2421,7 +2504,7 @@ int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2461,7 +2544,7 @@ int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2500,7 +2583,7 @@ int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2543,7 +2626,7 @@ int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2578,7 +2661,7 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2612,7 +2695,7 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2647,7 +2730,7 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2681,7 +2764,7 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2715,7 +2798,7 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2749,7 +2832,7 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2783,7 +2866,7 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2818,7 +2901,7 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2854,7 +2937,7 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2890,7 +2973,7 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2925,7 +3008,7 @@ int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2963,7 +3046,7 @@ int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -2998,7 +3081,7 @@ int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3038,7 +3121,7 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3079,7 +3162,7 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3120,7 +3203,7 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3160,7 +3243,7 @@ int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3200,7 +3283,7 @@ int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3235,7 +3318,7 @@ int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3260,6 +3343,45 @@ int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
 #define vgt_ga_task_error_map_SZ_W 1033
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_ga_pose_error_map: vgt_ga_pose_error for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   q       3x1024    actuator lengths (s1, s2, s3) [m]
+ *   target  3x1024    desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1024    length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1024    tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1024    |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: those of vgt_ga_pose_error for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_pose_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_pose_error_map_checkout(void);
+void vgt_ga_pose_error_map_release(int mem);
+void vgt_ga_pose_error_map_incref(void);
+void vgt_ga_pose_error_map_decref(void);
+casadi_int vgt_ga_pose_error_map_n_in(void);
+casadi_int vgt_ga_pose_error_map_n_out(void);
+casadi_real vgt_ga_pose_error_map_default_in(casadi_int i);
+const char* vgt_ga_pose_error_map_name_in(casadi_int i);
+const char* vgt_ga_pose_error_map_name_out(casadi_int i);
+const casadi_int* vgt_ga_pose_error_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_pose_error_map_sparsity_out(casadi_int i);
+int vgt_ga_pose_error_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_pose_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_pose_error_map_SZ_ARG 12
+#define vgt_ga_pose_error_map_SZ_RES 3
+#define vgt_ga_pose_error_map_SZ_IW 0
+#define vgt_ga_pose_error_map_SZ_W 1033
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_p_passive_map: vgt_p_passive for 1024 states per call, state k in column (block) k of every
  *     argument
  * inputs:
@@ -3272,7 +3394,7 @@ int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3309,7 +3431,7 @@ int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3345,7 +3467,7 @@ int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3381,7 +3503,7 @@ int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3418,7 +3540,7 @@ int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3456,7 +3578,7 @@ int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3493,7 +3615,7 @@ int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3531,7 +3653,7 @@ int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3568,7 +3690,7 @@ int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3605,7 +3727,7 @@ int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3642,7 +3764,7 @@ int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3680,7 +3802,7 @@ int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3718,7 +3840,7 @@ int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3757,7 +3879,7 @@ int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3796,7 +3918,7 @@ int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3834,7 +3956,7 @@ int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
@@ -3872,7 +3994,7 @@ int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 2140512859e187658fc723b49cd500e9760f2ca411eacfec998ec78fd8ecfe00
+ * codegen sha256: cfb056302720792bb3c05694f5ec77992883fe900a015da9c0a97795d4c32699
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0

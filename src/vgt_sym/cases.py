@@ -27,7 +27,7 @@ from .controllers import GA, LQR, FixedGains
 from .data import Data, data_for
 from .errors import InfeasibleTaskError, InvalidInputError
 from .model import Model
-from .validate import as_real, frozen
+from .validate import as_real, check_choice, frozen
 
 #: The controllers of run_case / run_trajectory / vgt-sym run; "lqr": :class:`~.controllers.LQR`
 #: (weights ``lqr=dict(q_pos=..., q_vel=..., r=...)``), not in the report.
@@ -67,6 +67,7 @@ class CaseRun:
     metrics: dict
     resolution: object = None  # the redundancy.Resolution that gave the joint reference
     theta_error: np.ndarray | None = None  # (N,) theta(q(t)) - theta_d(t) [rad]
+    objective: str = "task"  # the GA's fitness ("task" or "task+orientation"); "task" otherwise
 
 
 def gain_matrix(value: ArrayLike, name: str) -> np.ndarray:
@@ -152,15 +153,18 @@ def resolve_case(model: Model, case: str, dt: float = 1e-3, *, data: Data | None
 def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: str = "fixed",
              integrator: str = "euler", seed: int = 0, dt: float | None = None, resolved=None,
              progress=None, *, kp: ArrayLike | None = None,
-             kv: ArrayLike | None = None, lqr: dict | None = None,
+             kv: ArrayLike | None = None, lqr: dict | None = None, objective: str = "task",
              data: Data | None = None) -> CaseRun:
     """Run one case study (``case`` "case1" or "case2", sampled at ``dt``, default 1 ms), or a
     user's :class:`~vgt_sym.trajectories.TaskTrajectory` (:func:`run_trajectory`; ``dt`` is
     then its own). ``resolved``: a (task, resolution) pair to reuse across runs. ``kp``, ``kv``:
     fixed gains instead of the case's (:func:`gain_matrix`; controller "fixed" only). ``lqr``:
     the weights of controller "lqr" (keys q_pos, q_vel, r; :class:`~.controllers.LQR`'s
-    defaults for those not given). ``data``: the :class:`~vgt_sym.data.Data` used throughout
-    (default: the model's default data of this thread)."""
+    defaults for those not given). ``objective``: the GA's fitness, ``"task"`` (the paper's,
+    default) or ``"task+orientation"`` (it also holds the resolved orientation;
+    :class:`~vgt_sym.ga.GAConfig`), GA controllers only. ``data``: the
+    :class:`~vgt_sym.data.Data` used throughout (default: the model's default data of this
+    thread)."""
     data = data_for(model, data)
     if isinstance(case, trajectories.TaskTrajectory):
         if dt is not None:
@@ -168,31 +172,32 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
                                     "own times")
         return run_trajectory(model, case, controller, integrator, seed, kp=kp, kv=kv, lqr=lqr,
                               resolved=resolved[1] if resolved is not None else None,
-                              progress=progress, data=data)
+                              progress=progress, objective=objective, data=data)
     if controller not in CONTROLLERS:
         raise InvalidInputError(f"controller must be one of {CONTROLLERS}, not {controller!r}")
     if case not in FIXED_GAINS:
         raise InvalidInputError(f"case must be one of {sorted(FIXED_GAINS)} or a "
                                 f"TaskTrajectory, not {case!r}")
     gains = _gains(controller, kp, kv, FIXED_GAINS[case], lqr)
+    _check_objective(controller, objective)
     t0 = time.perf_counter()
     task, res = (resolved if resolved is not None
                  else resolve_case(model, case, 1e-3 if dt is None else dt, data=data))
     return _run(model, case, task, res, controller, integrator, seed, gains, progress, t0,
-                data)
+                data, objective)
 
 
 def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: str = "fixed",
                    integrator: str = "euler", seed: int = 0, *, kp: ArrayLike | None = None,
                    kv: ArrayLike | None = None, lqr: dict | None = None, resolved=None,
-                   progress=None, data: Data | None = None) -> CaseRun:
+                   progress=None, objective: str = "task", data: Data | None = None) -> CaseRun:
     """Run a user's task path in closed loop, as the cases run: its redundancy resolution
     (:func:`resolve_trajectory`, or ``resolved``, a Resolution of it to reuse), the robot at rest
     at q_d(0), the seeded disturbance, and fixed gains ``kp``, ``kv`` (:func:`gain_matrix`;
     default :data:`DEFAULT_GAINS`), the LQR's (``lqr``: its weights) or the GA. The times
     must be uniformly spaced (:func:`~vgt_sym.trajectories.uniform_step`): the closed loop has
     one control step.
-    ``data``: as in :func:`run_case`."""
+    ``objective``, ``data``: as in :func:`run_case`."""
     data = data_for(model, data)
     if not isinstance(task, trajectories.TaskTrajectory):
         raise InvalidInputError(f"task must be a vgt_sym.trajectories.TaskTrajectory, not "
@@ -201,13 +206,25 @@ def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: 
         raise InvalidInputError(f"controller must be one of {CONTROLLERS}, not {controller!r}")
     t0 = time.perf_counter()
     gains = _gains(controller, kp, kv, DEFAULT_GAINS, lqr)
+    _check_objective(controller, objective)
     trajectories.uniform_step(task)
     res = resolved if resolved is not None else resolve_trajectory(model, task, data=data)
     if len(res) != len(task) or not np.array_equal(res.t, task.t):
         raise InvalidInputError("resolved is the resolution of another trajectory (its times "
                                 "differ from the task's)")
     return _run(model, task.name, task, res, controller, integrator, seed, gains, progress, t0,
-                data)
+                data, objective)
+
+
+def _check_objective(controller: str, objective: str) -> None:
+    """The GA's objective is one of ga.OBJECTIVES, and other than "task" for a GA only."""
+    from .ga import OBJECTIVES
+
+    check_choice(objective, OBJECTIVES, "objective")
+    if objective != "task" and not controller.startswith("ga"):
+        raise InvalidInputError(f"objective {objective!r} is the GA's fitness: it applies to "
+                                f"the controllers 'ga-oracle' and 'ga-causal', not "
+                                f"{controller!r}")
 
 
 _LQR_WEIGHTS = ("q_pos", "q_vel", "r")
@@ -235,7 +252,7 @@ def _gains(controller: str, kp, kv, default, lqr=None):
 
 
 def _run(model: Model, name: str, task, res, controller: str, integrator: str, seed: int,
-         gains, progress, t0: float, data: Data) -> CaseRun:
+         gains, progress, t0: float, data: Data, objective: str = "task") -> CaseRun:
     n = len(task.t)
     # docs/conventions.md: the robot at rest at q_d(0) (Problem's default start), the
     # disturbance seeded
@@ -245,7 +262,7 @@ def _run(model: Model, name: str, task, res, controller: str, integrator: str, s
     elif controller == "lqr":
         ctrl = gains
     else:
-        ctrl = GA(fitness=controller.removeprefix("ga-"), seed=seed)
+        ctrl = GA(fitness=controller.removeprefix("ga-"), objective=objective, seed=seed)
     # (a progress bar only for the GA: a fixed-gain or LQR run takes milliseconds in one call)
     sim = simulate(model, problem, ctrl, integrator,
                    progress=progress if controller.startswith("ga") else None, data=data)
@@ -259,4 +276,4 @@ def _run(model: Model, name: str, task, res, controller: str, integrator: str, s
     m["wall_s"] = time.perf_counter() - t0
     theta_error.setflags(write=False)
     return CaseRun(name, controller, integrator, seed, task, sim, p_actual, err, m,
-                   resolution=res, theta_error=theta_error)
+                   resolution=res, theta_error=theta_error, objective=objective)

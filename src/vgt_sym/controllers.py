@@ -168,7 +168,10 @@ class GA:
 
     ``config``: the GA's settings (:class:`~vgt_sym.ga.GAConfig`, docs/conventions.md's by default);
     ``fitness``: ``"oracle"`` (the prediction knows this step's disturbance sample) or
-    ``"causal"`` (it predicts with none), replacing ``config.fitness`` when given; ``seed``: of
+    ``"causal"`` (it predicts with none), replacing ``config.fitness`` when given;
+    ``objective``: what the fitness measures, ``"task"`` (the paper's: the predicted tool-point
+    error) or ``"task+orientation"`` (and the orientation error, weighed by a length;
+    :class:`~vgt_sym.ga.GAConfig`), replacing ``config.objective`` when given; ``seed``: of
     the GA's generator, a whole number in [0, 2**63 - 1]. Needs ``Problem.p_task``.
     """
 
@@ -176,19 +179,23 @@ class GA:
                        "GAConfig.kp_bounds / kv_bounds, reduce dt, or use rk4")
 
     def __init__(self, config: GAConfig | None = None, *, fitness: str | None = None,
-                 seed: int = 0):
+                 objective: str | None = None, seed: int = 0):
         config = GAConfig() if config is None else config
         if not isinstance(config, GAConfig):
             raise InvalidInputError(f"config must be a vgt_sym.ga.GAConfig, not "
                                     f"{type(config).__name__}")
         if fitness is not None:
             config = dataclasses.replace(config, fitness=fitness)  # validated by GAConfig
+        if objective is not None:
+            config = dataclasses.replace(config, objective=objective)
         self.config = config
         self.seed = as_seed(seed)
 
     @property
     def name(self) -> str:
-        return f"ga-{self.config.fitness}"
+        # "ga-oracle" / "ga-causal" for the paper's objective, "+orientation" appended otherwise
+        tail = "" if self.config.objective == "task" else "+orientation"
+        return f"ga-{self.config.fitness}{tail}"
 
     def __repr__(self) -> str:
         return f"GA({self.config!r}, seed={self.seed})"

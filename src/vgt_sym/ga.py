@@ -24,6 +24,23 @@ evaluated on; a controller can only *predict* the error its gains cause, so here
   the most favourable reading of the paper; ``"causal"`` predicts with ``F_d = 0``.
 * **End of the trajectory**: references and targets beyond the last sample are clamped to it
   (``p_task[min(k + H, N - 1)]``, ``ref[min(k + j, N - 1)]``).
+* **Objective** (``GAConfig.objective``): ``"task"`` is the above, the paper's. It sees (x, y)
+  only, so the orientation, which the task leaves free, random-walks away from the resolved
+  one (0.3-1.9 deg over seeds 0-2 in cases 1 and 2) and the strokes with it (1-6 mm from
+  their reference). ``"task+orientation"`` scores
+  ``|p - p_d| + L max(|theta - theta_d| - band, 0)`` at ``k + H``, ``theta_d`` the
+  orientation of the joint reference (``fk(q_d)``: the resolved one). ``L``
+  (``orientation_length``, default the top plate's half-width ``d``) turns an angle into the
+  length it moves the plate's ends A11, B11 by, so with ``band = 0`` the fitness bounds the
+  position error of every point of the plate (to first order); a sum rather than a root of
+  squares, so an orientation error costs ``L`` per radian even while the task error is
+  large (the start of case 2). ``band`` (``orientation_band``, default 0.05 deg) leaves the
+  orientation free inside it: a GA that must also hit theta_d exactly searches a point
+  instead of a line of the gains' reach and loses much of its task accuracy (a weighted pose
+  error without band, ``sqrt(|e_p|^2 + (L e_theta)^2)``, kept the drift at 0.02-0.04 deg
+  but multiplied case 1's RMS error by 5-30), while with the band it hits the task line
+  anywhere inside ``theta_d +- band`` and only leans on the orientation at the band's edge.
+  The study ``vgt_sym.studies.ga_orientation`` measures both objectives over seeds.
 
 Operators (in C, ``csrc/ga_cfc.c``): the errors map to selection weights by linear ranking
 with selective pressure 2 (MATLAB GA toolbox ``ranking``: worst 0, best 2, ties share their mean
@@ -67,6 +84,7 @@ Example (the one closed loop, :func:`vgt_sym.closed_loop.simulate`, with the GA 
 from __future__ import annotations
 
 import ctypes
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -101,11 +119,18 @@ __all__ = (
 )
 
 CSRC = Path(__file__).resolve().parent / "csrc" / "ga_cfc.c"
-ABI_VERSION = 2
+ABI_VERSION = 3
 N_GENES = 18
 MAX_BITS = 32
 MAX_WORDS = (N_GENES * MAX_BITS + 63) // 64
 FitnessInfo = Literal["oracle", "causal"]
+#: What a candidate's fitness measures (GAConfig.objective): the task-space error of the tool
+#: point alone (the paper's), or that and the orientation error weighed by a length.
+OBJECTIVES = ("task", "task+orientation")
+#: The default tolerance band of the objective task+orientation [rad]: an orientation error up
+#: to it costs nothing (half of the 0.1 deg the GA is to hold; see the module docstring).
+ORIENTATION_BAND = math.radians(0.05)
+Objective = Literal["task", "task+orientation"]
 
 _ERRORS = MappingProxyType({
     -1: "invalid GA configuration", -2: "out of memory",
@@ -135,6 +160,11 @@ class GAConfig:
     ``horizon=None`` is :func:`min_horizon` of the integrator. ``selective_pressure`` is that of
     the linear ranking (1: uniform, 2: worst never selected). ``shortcut`` uses the closed-form
     predictor where it is exact (explicit Euler with H = 2, semi-implicit Euler with H = 1).
+    ``objective``: ``"task"`` (the paper's fitness, the predicted ``|p - p_d|``) or
+    ``"task+orientation"`` (``sqrt(|p - p_d|^2 + (L (theta - theta_d))^2)``, ``theta_d`` the
+    orientation of the joint reference, i.e. the resolved one); ``orientation_length`` is
+    ``L`` [m], finite >= 0, ``None``: the model's ``d``, the top plate's half-width (see the
+    module docstring). It is refused with ``"task"``, where it would have no effect.
     """
 
     bits: int = 8
@@ -149,6 +179,9 @@ class GAConfig:
     seed_from_previous: bool = False
     selective_pressure: float = 2.0
     shortcut: bool = True
+    objective: Objective = "task"
+    orientation_length: float | None = None
+    orientation_band: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("bits", "population", "generations"):
@@ -177,6 +210,36 @@ class GAConfig:
         sp = as_float(self.selective_pressure, "GA setting selective_pressure")
         if not 1.0 <= sp <= 2.0:
             raise InvalidInputError(f"GA setting selective_pressure = {sp} must lie in [1, 2]")
+        check_choice(self.objective, OBJECTIVES, "GA setting objective")
+        for name, unit, default in (("orientation_length", "m", "the top plate's half-width d"),
+                                    ("orientation_band", "rad", "0.05 deg")):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            if self.objective == "task":
+                raise InvalidInputError(
+                    f"GA setting {name} shapes the orientation's part of the fitness: it "
+                    "applies to objective='task+orientation' only (or leave it None)")
+            v = as_float(value, f"GA setting {name}")
+            if not v >= 0.0:
+                raise InvalidInputError(f"GA setting {name} = {v} [{unit}] must be >= 0 "
+                                        f"(None: {default})")
+
+    def length_for(self, model: Model) -> float:
+        """The orientation's weight L [m] with ``model`` (``orientation_length``, or the model's
+        top-plate half-width ``d``); 0 for the objective ``"task"``, which does not use it."""
+        if self.objective == "task":
+            return 0.0
+        if self.orientation_length is None:
+            return float(model.params.d)
+        return float(self.orientation_length)
+
+    def band(self) -> float:
+        """The orientation's tolerance band [rad] (``orientation_band``, or
+        :data:`ORIENTATION_BAND`); 0 for the objective ``"task"``, which does not use it."""
+        if self.objective == "task":
+            return 0.0
+        return ORIENTATION_BAND if self.orientation_band is None else float(self.orientation_band)
 
     @property
     def n_bits(self) -> int:
@@ -233,7 +296,7 @@ class _Config(ctypes.Structure):
         ("causal", ctypes.c_int32),
         ("shortcut", ctypes.c_int32),
         ("seed_from_previous", ctypes.c_int32),
-        ("pad_", ctypes.c_int32),
+        ("objective", ctypes.c_int32),
         ("p_crossover", ctypes.c_double),
         ("p_mutation", ctypes.c_double),
         ("kp_lo", ctypes.c_double),
@@ -241,6 +304,8 @@ class _Config(ctypes.Structure):
         ("kv_lo", ctypes.c_double),
         ("kv_hi", ctypes.c_double),
         ("selective_pressure", ctypes.c_double),
+        ("orientation_length", ctypes.c_double),
+        ("orientation_band", ctypes.c_double),
     ]
 
 
@@ -262,6 +327,7 @@ class _Problem(ctypes.Structure):
         ("dt", ctypes.c_double),
         ("step", _Function),
         ("free_response", _Function),
+        ("theta_task", ctypes.POINTER(ctypes.c_double)),
     ]
 
 
@@ -295,7 +361,7 @@ _SIGNATURES = MappingProxyType({
                     _D, _D, _D, _D, _D), ctypes.c_int),
 })
 # The generated functions ga_cfc.c calls by name (the others are passed by address).
-GENERATED = ("vgt_ga_fitness", "vgt_ga_task_error")
+GENERATED = ("vgt_ga_fitness", "vgt_ga_task_error", "vgt_ga_fitness_pose", "vgt_ga_pose_error")
 
 
 def _kind(ctype) -> tuple[str, int]:
@@ -443,7 +509,8 @@ def _ptr(a: np.ndarray, ctype=ctypes.c_double):
     return a.ctypes.data_as(ctypes.POINTER(ctype))
 
 
-def _c_config(config: GAConfig, horizon: int, shortcut: bool) -> _Config:
+def _c_config(config: GAConfig, horizon: int, shortcut: bool, length: float = 0.0,
+              band: float = 0.0) -> _Config:
     return _Config(
         bits=config.bits, population=config.population, generations=config.generations,
         horizon=horizon, causal=int(config.fitness == "causal"), shortcut=int(shortcut),
@@ -452,6 +519,8 @@ def _c_config(config: GAConfig, horizon: int, shortcut: bool) -> _Config:
         kp_lo=config.kp_bounds[0], kp_hi=config.kp_bounds[1],
         kv_lo=config.kv_bounds[0], kv_hi=config.kv_bounds[1],
         selective_pressure=config.selective_pressure,
+        objective=OBJECTIVES.index(config.objective), orientation_length=length,
+        orientation_band=band,
     )
 
 
@@ -465,7 +534,8 @@ def _setup(model: Model, config: GAConfig, integrator: str, data: Data | None):
     # the closed form is generated for the horizon at which the position first depends on the
     # gains (codegen/ga_functions.py checks it against the steps)
     use = config.shortcut and free in names and h == h_min
-    return lib, _c_config(config, h, use), STEP_PREFIX + integrator, free if use else None, h
+    cfg = _c_config(config, h, use, config.length_for(model), config.band())
+    return lib, cfg, STEP_PREFIX + integrator, free if use else None, h
 
 
 class _Problemdata:
@@ -473,7 +543,7 @@ class _Problemdata:
     alive)."""
 
     def __init__(self, lib: _Library, ref, p_task, fd, dt: float, step: str,
-                 free: str | None):
+                 free: str | None, model: Model | None = None, data: Data | None = None):
         self.ref = as_array(ref, (None, 9), "ref")
         n = self.ref.shape[0]
         if n < 1:
@@ -490,8 +560,18 @@ class _Problemdata:
         self.fd = fd_rows
         self.n = n
         self.dt = as_float(dt, "dt", positive=True)
+        # the orientation targets (objective task+orientation): theta of the joint reference,
+        # i.e. the resolved orientation (the reference is the resolution's q(t))
+        self.theta = (None if model is None else
+                      np.ascontiguousarray(model.fk(self.ref[:, :3], data=data)[:, 2]))
+        theta = _D() if self.theta is None else _ptr(self.theta)
         self.c = _Problem(_ptr(self.ref), _ptr(self.p_task), _ptr(self.fd), n, self.dt,
-                          lib.handle(step), lib.handle(free))
+                          lib.handle(step), lib.handle(free), theta)
+
+
+def _pose_model(model: Model, config: GAConfig, data: Data | None) -> tuple:
+    """(model, data) when the objective needs the orientation targets, else (None, None)."""
+    return (model, data) if config.objective == "task+orientation" else (None, None)
 
 
 def _state(lib: ctypes.CDLL, seed: int) -> _State:
@@ -627,7 +707,8 @@ def predicted_fitness(model: Model, ref, p_task, fd, x, k: int, Kp, Kv, dt: floa
     and step ``k``: the predicted task-space error at ``k + H`` (see the module docstring)."""
     part, cfg, step, free, _ = _setup(model, config, integrator, data)
     lib = part.lib
-    prob = _Problemdata(part, ref, p_task, fd, dt, step, free)
+    prob = _Problemdata(part, ref, p_task, fd, dt, step, free,
+                        *_pose_model(model, config, data))
     kp = np.ascontiguousarray(np.reshape(Kp, (-1, 3, 3)), dtype=np.float64)
     kv = np.ascontiguousarray(np.reshape(Kv, (-1, 3, 3)), dtype=np.float64)
     if kp.shape != kv.shape:
@@ -649,7 +730,8 @@ def optimize_step(model: Model, ref, p_task, fd, x, k: int, dt: float,
     :func:`start`'s inner loop), with the per-generation trace of the elite's fitness."""
     part, cfg, step, free, _ = _setup(model, config, integrator, data)
     lib = part.lib
-    prob = _Problemdata(part, ref, p_task, fd, dt, step, free)
+    prob = _Problemdata(part, ref, p_task, fd, dt, step, free,
+                        *_pose_model(model, config, data))
     xk = _state_vec(x)
     if not 0 <= k < prob.n:
         raise InvalidInputError(f"step k = {k} outside 0..{prob.n - 1}")
@@ -670,17 +752,19 @@ def start(plant: Plant, config: GAConfig, seed: int) -> Callable[[int, int], Non
     generated step of the plant's integrator. The loop runs in C, chunk by chunk, carrying the
     generator's state (so a chunked run is bitwise one call); the library is the one of the
     plant's Data (``simulate(..., data=)``). Adds ``fitness`` (N - 1,), the
-    predicted error of the chosen gains [m], ``horizon`` and ``seed`` to ``plant.extra``."""
+    predicted error of the chosen gains [m], ``horizon``, ``seed`` and ``objective`` to
+    ``plant.extra``."""
     problem = plant.problem
     if problem.p_task is None:
         raise InvalidInputError("the GA controller needs the task path: give Problem(p_task=...) "
                                 "the (N, 2) desired tool positions [m]")
     part, cfg, step, free, h = _setup(plant.model, config, plant.integrator, plant.data)
     lib = part.lib
-    prob = _Problemdata(part, plant.ref, problem.p_task, problem.fd, plant.dt, step, free)
+    prob = _Problemdata(part, plant.ref, problem.p_task, problem.fd, plant.dt, step, free,
+                        *_pose_model(plant.model, config, plant.data))
     st = _state(lib, seed)
     fit = np.full(plant.n_steps, np.nan)
-    plant.extra.update(fitness=fit, horizon=h, seed=seed)
+    plant.extra.update(fitness=fit, horizon=h, seed=seed, objective=config.objective)
     x, F, kp, kv = plant.x, plant.F, plant.Kp, plant.Kv
 
     def advance(k0: int, k1: int) -> None:

@@ -29,6 +29,12 @@ paper's for a case; --kp/--kv) or gains tuned at every step by the genetic algor
 gains from an LQR on the exact-model error dynamics (lqr; --q-pos, --q-vel, --r). Prints the
 max and RMS task-space error and the largest force.
 
+--fitness: what the GA minimises at each step. task (default, the paper's): the predicted
+task-space error |p - p_d| of the tool point; the orientation, which the task leaves free,
+drifts (0.3-1.9 deg over seeds 0-2). task+orientation: sqrt(|p - p_d|^2 + (L (theta -
+theta_d))^2), theta_d the resolved orientation, L = 0.01 m (an orientation error of 1 mrad
+counts as 10 um); it holds theta within about 0.1 deg (GA controllers only).
+
 --trajectory FILE: a CSV with the header t,x,y (s, m) and optional vx,vy (m/s), ax,ay (m/s^2),
 one sample a line, t uniformly spaced (the control step is the sample step); missing velocities
 and accelerations come from a not-a-knot cubic spline. The robot starts at rest at the first
@@ -47,6 +53,7 @@ few seconds otherwise; none with --quiet)."""
 
 def register(sub) -> None:
     from ..cases import CONTROLLERS
+    from ..ga import OBJECTIVES as FITNESSES
 
     p = sub.add_parser("run", parents=[options.common_options(),
                                        options.output_options("the run's data and figures")],
@@ -59,6 +66,11 @@ def register(sub) -> None:
                    help="fixed: the paper's fixed gains (default); ga-oracle, ga-causal: gains "
                         "tuned by the GA at every step; lqr: constant gains of an LQR on the "
                         "exact-model error dynamics (weights --q-pos, --q-vel, --r)")
+    p.add_argument("--fitness", choices=FITNESSES, default="task",
+                   help="the GA's fitness: task (the predicted tool-point error, the paper's; "
+                        "default) or task+orientation (also the error of the orientation "
+                        "against the resolved one, weighed by a length); with --controller "
+                        "ga-oracle or ga-causal only")
     p.add_argument("--integrator", default="euler", metavar="NAME",
                    help="integrator of the plant, one of the generated model's (read from its "
                         "manifest): euler (explicit, the paper's; default), semi_implicit, rk4")
@@ -96,9 +108,11 @@ def _weight(positive: bool):
     return parse
 
 
-def file_stem(case: str, controller: str, integrator: str) -> str:
-    """Name of a run's files: two integrators or controllers never share a name."""
-    return f"{case}_{controller}_{integrator}"
+def file_stem(case: str, controller: str, integrator: str, fitness: str = "task") -> str:
+    """Name of a run's files: two integrators, controllers or GA fitnesses never share a name
+    (the paper's fitness keeps the name it always had)."""
+    tail = "" if fitness == "task" else "+orientation"
+    return f"{case}_{controller}{tail}_{integrator}"
 
 
 def save_csv(run, path: Path) -> Path:
@@ -134,31 +148,40 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--q-pos, --q-vel and --r are the LQR's weights: they apply to "
                          "--controller lqr only (see vgt-sym run --help)")
     lqr = weights if args.controller == "lqr" else None
+    ga = args.controller.startswith("ga")
+    if args.fitness != "task" and not ga:
+        raise UsageError(f"--fitness {args.fitness} is the GA's fitness: it applies to "
+                         "--controller ga-oracle or ga-causal only (see vgt-sym run --help)")
     if traj is not None:
         from ..trajectories import uniform_step
 
         uniform_step(traj)  # refused before the model loads and the resolution runs
-    stem = file_stem(name, args.controller, args.integrator)
+    stem = file_stem(name, args.controller, args.integrator, args.fitness)
     out = None
     if args.out is not None:
         out = OutputDir(args.out, args.force)
         out.check([f"{stem}.npz", f"{stem}.csv"])  # the figures are checked when moved in
     model = options.load_model(args)
-    ga = args.controller.startswith("ga")
     label = f"{name} {args.controller} {args.integrator}"
     with Reporter("run", enabled=ga and not args.quiet) as reporter:
         progress = reporter.steps(label) if ga else None
         if traj is None:
             result = run_case(model, args.case, args.controller, args.integrator, args.seed,
                               args.dt if args.dt is not None else 1e-3, progress=progress,
-                              kp=kp, kv=kv, lqr=lqr)
+                              kp=kp, kv=kv, lqr=lqr, objective=args.fitness)
         else:
             result = run_trajectory(model, traj, args.controller, args.integrator, args.seed,
-                                    kp=kp, kv=kv, lqr=lqr, progress=progress)
+                                    kp=kp, kv=kv, lqr=lqr, progress=progress,
+                                    objective=args.fitness)
     info = {"case": result.case, "controller": result.controller,
             "integrator": result.integrator, "seed": result.seed,
             "dt": result.sim.dt if traj is not None else (args.dt or 1e-3),
             **result.metrics}
+    if ga:
+        from ..ga import GAConfig
+
+        info["fitness"] = result.objective
+        info["orientation_length_m"] = GAConfig(objective=result.objective).length_for(model)
     if traj is not None:
         info["trajectory"] = str(args.trajectory)
         info["n_samples"] = len(traj)

@@ -4,7 +4,8 @@
  * `bits` bits each (unsigned binary), stochastic universal sampling on linear ranking, uniform
  * crossover of consecutive parents, bit mutation, elitism. The fitness of a candidate
  * (Kp, Kv) is the Euclidean norm of the *predicted* task-space error of the tool point at the
- * first future sample the gains affect (see ga.py for the choice of horizon).
+ * first future sample the gains affect (see ga.py for the choice of horizon); with the objective
+ * GA_POSE (task+orientation) the orientation error, weighed by a length, joins it.
  *
  * This file holds only what CasADi cannot express: the random numbers, the selection, the
  * crossover and mutation, and the loop. Every piece of model and control arithmetic is a
@@ -12,7 +13,8 @@
  * vgt_sym.compiled.compile_library(..., extra_sources=(this file,), include_dirs=(generated/,
  * csrc/))): the plant's step vgt_cfc_step_<integrator> and the closed-form prediction
  * vgt_ga_free_<integrator> (passed by address in ga_problem, so no integrator is named here),
- * and the candidates' fitness vgt_ga_fitness / vgt_ga_task_error (declared by vgt_model.h).
+ * and the candidates' fitness vgt_ga_fitness / vgt_ga_task_error, or with GA_POSE
+ * vgt_ga_fitness_pose / vgt_ga_pose_error (declared by vgt_model.h).
  * Every generated function's inputs and outputs are looked up by name, so a regenerated
  * interface that reorders them is caught (GA_ERR_GENERATED) rather than misread.
  *
@@ -152,6 +154,12 @@ const char *ga_config_error(const ga_config *c) {
     if (!(c->kv_lo <= c->kv_hi)) return "kv_bounds must be finite with lo <= hi";
     if (!(c->selective_pressure >= 1 && c->selective_pressure <= 2))
         return "selective_pressure must lie in [1, 2]";
+    if (c->objective != GA_TASK && c->objective != GA_POSE)
+        return "objective must be 0 (task) or 1 (task+orientation)";
+    if (c->objective == GA_POSE && !(c->orientation_length >= 0 && isfinite(c->orientation_length)))
+        return "orientation_length must be finite and >= 0";
+    if (c->objective == GA_POSE && !(c->orientation_band >= 0 && isfinite(c->orientation_band)))
+        return "orientation_band must be finite and >= 0";
     return NULL;
 }
 
@@ -293,9 +301,10 @@ typedef struct {
     ((ga_function){name, name##_work, name##_n_in, name##_name_in, name##_n_out, name##_name_out})
 
 /* Where each of `count` named inputs (or outputs) sits: slot[i] is the index of names[i], -1 if
- * absent. Every one the function has must be known, and all but the `optional` ones present. */
+ * absent. Every one the function has must be known, and all present but those whose bit
+ * (1 << i) is set in the mask `optional`. */
 static int find_slots(ga_count_fn n_fn, ga_name_fn name_fn, const char *const *names, int count,
-                      int optional, int *slot) {
+                      unsigned optional, int *slot) {
     const casadi_int n = n_fn();
     for (int i = 0; i < count; i++) slot[i] = -1;
     if (n < 1 || n > GA_MAX_IO) return GA_ERR_GENERATED;
@@ -307,13 +316,13 @@ static int find_slots(ga_count_fn n_fn, ga_name_fn name_fn, const char *const *n
         if (!found) return GA_ERR_GENERATED;
     }
     for (int i = 0; i < count; i++)
-        if (i != optional && slot[i] < 0) return GA_ERR_GENERATED;
+        if (!(optional >> i & 1u) && slot[i] < 0) return GA_ERR_GENERATED;
     return GA_OK;
 }
 
 /* Bind a generated function: work buffers, and the slots of its named inputs and outputs. */
 static int fnbuf_init(fnbuf *b, const ga_function *fn, const char *const *in, int n_in,
-                      int optional_in, int *in_slot, const char *const *out, int n_out,
+                      unsigned optional_in, int *in_slot, const char *const *out, int n_out,
                       int *out_slot) {
     casadi_int na = 0, nr = 0, niw = 0, nw = 0;
     memset(b, 0, sizeof *b);
@@ -321,7 +330,7 @@ static int fnbuf_init(fnbuf *b, const ga_function *fn, const char *const *in, in
         return GA_ERR_GENERATED;
     b->f = fn->eval;
     int rc = find_slots(fn->n_in, fn->name_in, in, n_in, optional_in, in_slot);
-    if (rc == GA_OK) rc = find_slots(fn->n_out, fn->name_out, out, n_out, -1, out_slot);
+    if (rc == GA_OK) rc = find_slots(fn->n_out, fn->name_out, out, n_out, 0, out_slot);
     if (rc != GA_OK) return rc;
     if (fn->work(&na, &nr, &niw, &nw) != 0 || na > GA_MAX_IO || nr > GA_MAX_IO)
         return GA_ERR_GENERATED;
@@ -349,10 +358,15 @@ enum { FR_X, FR_REF, FR_FD, FR_DT, FR_N };
 static const char *const FREE_IN[FR_N] = {"x", "ref", "Fd", "dt"};
 enum { FR_BASE, FR_E, FR_ED, FR_DT2, FR_NOUT };
 static const char *const FREE_OUT[FR_NOUT] = {"base", "e", "ed", "dt2"};
-enum { FI_KT, FI_BASE, FI_E, FI_ED, FI_DT2, FI_TARGET, FI_N };
-static const char *const FIT_IN[FI_N] = {"KT", "base", "e", "ed", "dt2", "target"};
-enum { TE_Q, TE_TARGET, TE_N };
-static const char *const TASK_IN[TE_N] = {"q", "target"};
+/* "length" and "band" (the orientation's weight and tolerance) only in the GA_POSE functions
+ * vgt_ga_fitness_pose and vgt_ga_pose_error, whose target is (x_d, y_d, theta_d) rather than
+ * (x_d, y_d). Both or neither: "band" is checked after binding. */
+enum { FI_KT, FI_BASE, FI_E, FI_ED, FI_DT2, FI_TARGET, FI_LENGTH, FI_BAND, FI_N };
+static const char *const FIT_IN[FI_N] = {"KT",  "base",   "e",      "ed",
+                                         "dt2", "target", "length", "band"};
+enum { TE_Q, TE_TARGET, TE_LENGTH, TE_BAND, TE_N };
+static const char *const TASK_IN[TE_N] = {"q", "target", "length", "band"};
+#define POSE_INPUTS(P) (1u << P##_LENGTH | 1u << P##_BAND) /* optional in find_slots */
 static const char *const ERROR_OUT[1] = {"error"};
 
 /* --- the per-call context ------------------------------------------------------------------ */
@@ -371,7 +385,7 @@ typedef struct {
     int64_t k;
     double fd_pred[3];
     double base[3], e[3], ed[3], dt2; /* vgt_ga_free_<integrator>: q_pred = base + dt2 (...) */
-    double target[2];            /* p_task at k + H (clamped) */
+    double target[3];            /* p_task (and with GA_POSE theta_task) at k + H (clamped) */
     double error;                /* the fitness functions' result */
     /* population */
     uint64_t *pop, *off;
@@ -398,21 +412,39 @@ static void ctx_free(ga_ctx *c) {
  * context once here. */
 static int bind_functions(ga_ctx *c) {
     const ga_problem *pb = c->prob;
-    const ga_function fit = GA_GENERATED(vgt_ga_fitness), task = GA_GENERATED(vgt_ga_task_error);
+    const int pose = c->cfg->objective == GA_POSE;
+    const ga_function fit = pose ? GA_GENERATED(vgt_ga_fitness_pose)
+                                 : GA_GENERATED(vgt_ga_fitness),
+                      task = pose ? GA_GENERATED(vgt_ga_pose_error)
+                                  : GA_GENERATED(vgt_ga_task_error);
     int rc;
-    if ((rc = fnbuf_init(&c->step, &pb->step, STEP_IN, ST_N, ST_REF_NEXT, c->step_in, STEP_OUT,
+    if ((rc = fnbuf_init(&c->step, &pb->step, STEP_IN, ST_N, 1u << ST_REF_NEXT, c->step_in, STEP_OUT,
                          ST_NOUT, c->step_out)) ||
-        (rc = fnbuf_init(&c->task, &task, TASK_IN, TE_N, -1, c->task_in, ERROR_OUT, 1,
-                         c->error_out)))
+        (rc = fnbuf_init(&c->task, &task, TASK_IN, TE_N, POSE_INPUTS(TE), c->task_in, ERROR_OUT,
+                         1, c->error_out)))
         return rc;
+    /* the pose functions must take the length and the band, the task ones neither */
+    if ((c->task_in[TE_LENGTH] >= 0) != pose || (c->task_in[TE_BAND] >= 0) != pose)
+        return GA_ERR_GENERATED;
+    if (pose) {
+        c->task.arg[c->task_in[TE_LENGTH]] = &c->cfg->orientation_length;
+        c->task.arg[c->task_in[TE_BAND]] = &c->cfg->orientation_band;
+    }
     c->task.arg[c->task_in[TE_TARGET]] = c->target;
     c->task.res[c->error_out[0]] = &c->error;
     c->step.arg[c->step_in[ST_DT]] = &pb->dt;
     if (!c->use_shortcut) return GA_OK;
-    if ((rc = fnbuf_init(&c->free_resp, &pb->free_response, FREE_IN, FR_N, -1, c->free_in,
+    if ((rc = fnbuf_init(&c->free_resp, &pb->free_response, FREE_IN, FR_N, 0, c->free_in,
                          FREE_OUT, FR_NOUT, c->free_out)) ||
-        (rc = fnbuf_init(&c->fit, &fit, FIT_IN, FI_N, -1, c->fit_in, ERROR_OUT, 1, c->error_out)))
+        (rc = fnbuf_init(&c->fit, &fit, FIT_IN, FI_N, POSE_INPUTS(FI), c->fit_in, ERROR_OUT, 1,
+                         c->error_out)))
         return rc;
+    if ((c->fit_in[FI_LENGTH] >= 0) != pose || (c->fit_in[FI_BAND] >= 0) != pose)
+        return GA_ERR_GENERATED;
+    if (pose) {
+        c->fit.arg[c->fit_in[FI_LENGTH]] = &c->cfg->orientation_length;
+        c->fit.arg[c->fit_in[FI_BAND]] = &c->cfg->orientation_band;
+    }
     c->free_resp.arg[c->free_in[FR_FD]] = c->fd_pred;
     c->free_resp.arg[c->free_in[FR_DT]] = &pb->dt;
     c->free_resp.res[c->free_out[FR_BASE]] = c->base;
@@ -438,7 +470,8 @@ static int ctx_init(ga_ctx *c, const ga_config *cfg, const ga_problem *prob) {
     const int used = GA_N_GENES * cfg->bits - 64 * (c->words - 1);
     c->last_mask = used == 64 ? ~0ULL : ((1ULL << used) - 1ULL);
     if (prob) { /* prob == NULL: the genetic operators only (ga_vary) */
-        if (prob->n < 1 || !(prob->dt > 0) || !prob->ref || !prob->p_task || !prob->fd)
+        if (prob->n < 1 || !(prob->dt > 0) || !prob->ref || !prob->p_task || !prob->fd ||
+            (cfg->objective == GA_POSE && !prob->theta_task))
             return GA_ERR_ARGS;
         /* the closed form exists for the horizon the caller checked (ga.py) */
         c->use_shortcut = cfg->shortcut && prob->free_response.eval != NULL;
@@ -481,6 +514,8 @@ static void prepare_step(ga_ctx *c, const double *xk, int64_t k) {
     const double *pt = pb->p_task + 2 * clamp_index(c, k + cfg->horizon);
     c->target[0] = pt[0];
     c->target[1] = pt[1];
+    c->target[2] = cfg->objective == GA_POSE ? pb->theta_task[clamp_index(c, k + cfg->horizon)]
+                                             : 0.0;
     if (c->use_shortcut) {
         c->free_resp.arg[c->free_in[FR_X]] = xk;
         c->free_resp.arg[c->free_in[FR_REF]] = pb->ref + 9 * k;
@@ -507,7 +542,8 @@ static void set_step_args(ga_ctx *c, const double *x, int64_t k, const double *K
 
 /* Fitness of the gains G (row-major Kp, then Kv) at the prepared step:
  * |fk(q_{k+H})[:2] - p_d(t_{k+H})|, by the closed form (vgt_ga_fitness) or by H generated steps
- * with the same gains and the predicted disturbance (then vgt_ga_task_error). Non-finite
+ * with the same gains and the predicted disturbance (then vgt_ga_task_error); with GA_POSE
+ * sqrt(|...|^2 + (L (theta_{k+H} - theta_d))^2) by their _pose counterparts. Non-finite
  * predictions (a state that does not assemble) get +inf, the worst rank. */
 static double fitness_gains(ga_ctx *c, const double *G) {
     if (c->use_shortcut) {

@@ -16,10 +16,13 @@
 
 #include "vgt_model.h"
 
-#define GA_ABI_VERSION 2
+#define GA_ABI_VERSION 3
 #define GA_N_GENES 18 /* 9 elements of Kp, then 9 of Kv, each row-major */
 #define GA_MAX_BITS 32
 #define GA_MAX_WORDS ((GA_N_GENES * GA_MAX_BITS + 63) / 64)
+
+/* The fitness of a candidate (ga_config.objective). */
+enum { GA_TASK = 0, GA_POSE = 1 };
 
 enum {
     GA_OK = 0,
@@ -55,14 +58,16 @@ typedef const char *(*ga_name_fn)(casadi_int i);
     FIELD(int32_t, causal)             /* 0: oracle (predict with Fd_k), 1: with Fd = 0 */     \
     FIELD(int32_t, shortcut)           /* 1: closed-form predictor (problem.free_response) */  \
     FIELD(int32_t, seed_from_previous) /* 1: individual 0 of the initial population = elite */ \
-    FIELD(int32_t, pad_)                                                                       \
+    FIELD(int32_t, objective)          /* 0: task (x, y); 1: task+orientation (GA_POSE) */     \
     FIELD(double, p_crossover)         /* per pair of parents */                               \
     FIELD(double, p_mutation)          /* per bit */                                           \
     FIELD(double, kp_lo)                                                                       \
     FIELD(double, kp_hi)                                                                       \
     FIELD(double, kv_lo)                                                                       \
     FIELD(double, kv_hi)                                                                       \
-    FIELD(double, selective_pressure)  /* linear ranking, 1..2 */
+    FIELD(double, selective_pressure)  /* linear ranking, 1..2 */                              \
+    FIELD(double, orientation_length)  /* L [m]: objective 1 weighs theta - theta_d by it */   \
+    FIELD(double, orientation_band)    /* [rad]: objective 1 ignores |theta - theta_d| below */
 
 #define GA_STATE_FIELDS(FIELD, ARRAY)                                                           \
     ARRAY(uint64_t, rng, 4) /* xoshiro256** state */                                           \
@@ -77,7 +82,8 @@ typedef const char *(*ga_name_fn)(casadi_int i);
     FIELD(int64_t, n)                                                                          \
     FIELD(double, dt)                                                                          \
     FIELD(ga_function, step)          /* vgt_cfc_step_<integrator>: the plant */               \
-    FIELD(ga_function, free_response) /* vgt_ga_free_<integrator>, or eval NULL */
+    FIELD(ga_function, free_response) /* vgt_ga_free_<integrator>, or eval NULL */          \
+    FIELD(const double *, theta_task) /* (n,) resolved orientations; objective 1 only */
 
 #define GA_DECLARE_FIELD(type, name) type name;
 #define GA_DECLARE_ARRAY(type, name, count) type name[count];
