@@ -240,3 +240,46 @@ def test_cli_fitness_is_refused_without_a_ga(capsys):
     rc = cli.main(["run", "case1", "--controller", "ga-oracle", "--fitness", "orientation"])
     out, err = capsys.readouterr()
     assert rc == 2 and "--fitness" in err and "task+orientation" in err
+
+
+# --- the study ---------------------------------------------------------------------------------
+def test_study_small_form(model, tmp_path):
+    """A small form of the study (case 1, one seed, dt 2 ms): its rows are the runs
+    cases.run_case gives, its summary their statistics, the section quotes them and the
+    figures are written; task+orientation holds the drift the paper's fitness does not."""
+    from vgt_sym.studies import ga_orientation as study
+
+    res = study.compute(model, seeds=(0,), case_names=("case1",), dt=0.002, workers=2)
+    json.dumps(res)  # plain JSON values
+    runs = {(r["controller"], r["objective"]): r for r in res["runs"]}
+    assert set(runs) == {("fixed", "-"), *((c, o) for c in study.CONTROLLERS
+                                           for o in study.OBJECTIVES)}
+    one = cases.run_case(model, "case1", "ga-causal", "euler", 0, dt=0.002, objective=POSE)
+    row = runs[("ga-causal", POSE)]
+    assert row["drift_deg"] == one.metrics["max_theta_error_deg"]
+    assert row["rms_error_mm"] == one.metrics["rms_error_mm"]
+    joint = np.linalg.norm(one.sim.q - one.resolution.q, axis=1).max() * 1e3
+    assert row["max_joint_error_mm"] == joint
+    for ctrl in study.CONTROLLERS:
+        assert runs[(ctrl, POSE)]["drift_deg"] < study.DRIFT_GOAL_DEG
+        assert runs[(ctrl, "task")]["drift_deg"] > study.DRIFT_GOAL_DEG
+        assert runs[(ctrl, POSE)]["max_joint_error_mm"] < runs[(ctrl, "task")][
+            "max_joint_error_mm"]
+    for e in res["summary"]:
+        # one seed: median = worst = the run's value
+        r = runs[(e["controller"], e["objective"])]
+        for k in study.METRICS:
+            assert e[k]["median"] == e[k]["worst"] == r[k]
+        if e["objective"] == POSE:
+            f = runs[("fixed", "-")]["rms_error_mm"]
+            t = runs[(e["controller"], "task")]["rms_error_mm"]
+            assert e["rms_improvement_kept"]["median"] == pytest.approx(
+                (f - r["rms_error_mm"]) / (f - t))
+    assert res["worst_pose_drift_deg"] == max(runs[(c, POSE)]["drift_deg"]
+                                              for c in study.CONTROLLERS)
+    text = study.section(res)
+    assert text.startswith("### ") and f"{res['worst_pose_drift_deg']:.3f} deg" in text
+    assert f"{row['rms_error_mm']:.5f}" in text
+    paths = study.figures(res, tmp_path)
+    assert [p.name for p in paths] == ["ga_orientation_theta.png", "ga_orientation_scatter.png"]
+    assert all(p.stat().st_size > 10_000 for p in paths)

@@ -31,9 +31,11 @@ max and RMS task-space error and the largest force.
 
 --fitness: what the GA minimises at each step. task (default, the paper's): the predicted
 task-space error |p - p_d| of the tool point; the orientation, which the task leaves free,
-drifts (0.3-1.9 deg over seeds 0-2). task+orientation: sqrt(|p - p_d|^2 + (L (theta -
-theta_d))^2), theta_d the resolved orientation, L = 0.01 m (an orientation error of 1 mrad
-counts as 10 um); it holds theta within about 0.1 deg (GA controllers only).
+drifts (0.3-1.9 deg over seeds 0-2). task+orientation: |p - p_d| + d max(|theta - theta_d| -
+0.05 deg, 0), theta_d the resolved orientation, d = 0.128 m the top plate's half-width (an
+orientation error beyond the 0.05 deg band costs what it moves the plate's ends by); it keeps
+theta within 0.1 deg of the resolved one (GA controllers only; vgt_sym.ga.GAConfig sets L and
+the band).
 
 --trajectory FILE: a CSV with the header t,x,y (s, m) and optional vx,vy (m/s), ax,ay (m/s^2),
 one sample a line, t uniformly spaced (the control step is the sample step); missing velocities
