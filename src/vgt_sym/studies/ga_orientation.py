@@ -26,6 +26,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
@@ -40,8 +41,8 @@ POSE = "task+orientation"
 DRIFT_GOAL_DEG = 0.1
 #: The seeds on which the orientation term's length and band were chosen (the sweep).
 TUNING_SEEDS = (0, 1, 2)
-QUICK = {"seeds": (0, 1), "integrators": ("euler",)}
-FULL = {"seeds": tuple(range(12)), "integrators": ("euler", "semi_implicit")}
+QUICK = MappingProxyType({"seeds": (0, 1), "integrators": ("euler",)})
+FULL = MappingProxyType({"seeds": tuple(range(12)), "integrators": ("euler", "semi_implicit")})
 #: (length [m] or None for d, band [deg]) of the full form's sweep, on TUNING_SEEDS, Euler.
 SWEEP = ((None, 0.0), (None, 0.03), (None, 0.05), (None, 0.07), (0.03, 0.05), (0.5, 0.05))
 METRICS = ("drift_deg", "max_error_mm", "rms_error_mm", "max_joint_error_mm", "max_force_N")
@@ -210,17 +211,20 @@ def compute(model: Model, *, full: bool = False, progress: Callable | None = Non
 
 
 def _sweep_summary(sweep: list[dict]) -> list[dict]:
+    """Median and worst over the tuning seeds per (length, band, case, controller)."""
     groups: dict[tuple, list[dict]] = {}
     for r in sweep:
-        groups.setdefault((r["length"], r["band_deg"], r["case"]), []).append(r)
-    return [{"length": length, "band_deg": band, "case": c,
+        groups.setdefault((r["length"], r["band_deg"], r["case"], r["controller"]),
+                          []).append(r)
+    return [{"length": length, "band_deg": band, "case": c, "controller": ctrl,
              "drift_deg": _stats([r["drift_deg"] for r in rows]),
              "rms_error_mm": _stats([r["rms_error_mm"] for r in rows])}
-            for (length, band, c), rows in groups.items()]
+            for (length, band, c, ctrl), rows in groups.items()]
 
 
 # --- the section -------------------------------------------------------------------------------
-_INTEGRATOR = {"euler": "explicit Euler", "semi_implicit": "semi-implicit Euler"}
+_INTEGRATOR = MappingProxyType({"euler": "explicit Euler",
+                               "semi_implicit": "semi-implicit Euler"})
 
 
 def _find(results: dict, case, integ, ctrl, obj) -> dict:
@@ -292,22 +296,48 @@ def section(results: dict) -> str:
         f"{max(k['median'] for k in pose_kept) * 100:.0f} % of the RMS improvement over the "
         f"fixed gains (median over seeds; worst seed "
         f"{min(k['worst'] for k in pose_kept) * 100:.0f} %).")
+    ratios, below = [], []
+    for e in results["summary"]:
+        if e["objective"] == POSE:
+            key = (e["case"], e["integrator"], e["controller"])
+            task = _find(results, *key, "task")["rms_error_mm"]["median"]
+            fixed = _find(results, e["case"], e["integrator"], "fixed", "-")
+            ratios.append(e["rms_error_mm"]["median"] / task)
+            below.append(fixed["rms_error_mm"]["median"] / e["rms_error_mm"]["median"])
+    def span(ctrl_obj: tuple, metric: str, fmt: str) -> str:
+        v = [e[metric]["median"] for e in results["summary"]
+             if (e["controller"], e["objective"]) in ctrl_obj]
+        lo, hi = f"{min(v):{fmt}}", f"{max(v):{fmt}}"
+        return lo if lo == hi else f"{lo}-{hi}"
+    ga_task = tuple((c, "task") for c in CONTROLLERS)
+    ga_pose = tuple((c, POSE) for c in CONTROLLERS)
+    fixed = (("fixed", "-"),)
+    lines[-1] += (
+        f" Its median RMS error is {min(ratios):.1f}-{max(ratios):.1f} times the paper's "
+        f"fitness's and {min(below):.0f}-{max(below):.0f} times below the fixed gains'. The "
+        f"max joint error (medians) falls from {span(ga_task, 'max_joint_error_mm', '.2f')} mm "
+        f"to {span(ga_pose, 'max_joint_error_mm', '.2f')} mm (fixed gains "
+        f"{span(fixed, 'max_joint_error_mm', '.2f')} mm); the peak forces are in the tables.")
     check = results.get("worst_pose_drift_check_seeds_deg")
+    tuning = f"{results['tuning_seeds'][0]}-{results['tuning_seeds'][-1]}"
     if check is not None:
-        lines.append(f" L and the band were chosen on seeds {results['tuning_seeds'][0]}-"
-                     f"{results['tuning_seeds'][-1]}; on the other seeds alone the worst drift "
-                     f"is {check:.3f} deg.")
-    if results["sweep_summary"]:
-        lines.append("\n\nThe choice (seeds "
-                     f"{results['tuning_seeds'][0]}-{results['tuning_seeds'][-1]}, explicit "
-                     "Euler, ga-oracle and ga-causal; median / worst):\n")
-        lines.append("| L [mm] | band [deg] | case | drift [deg] | RMS error [mm] |")
-        lines.append("|---|---|---|---|---|")
-        for e in results["sweep_summary"]:
+        lines[-1] += (f" L and the band were chosen on seeds {tuning}; on the other seeds alone "
+                      f"the worst drift is {check:.3f} deg.")
+    sweep = _sweep_summary(results["sweep"])
+    if sweep:
+        lines.append(f"\nThe choice of L and the band (seeds {tuning}, explicit Euler; median / "
+                     "worst): without a band the GA holds theta tightly but loses much of its "
+                     "tracking; a wider band or a smaller L lets the drift near the goal; a "
+                     "larger L costs tracking at the band's edge.\n")
+        lines.append("| L [mm] | band [deg] | case | controller | drift [deg] | "
+                     "RMS error [mm] |")
+        lines.append("|---|---|---|---|---|---|")
+        for e in sweep:
             lines.append(f"| {e['length'] * 1e3:.0f} | {e['band_deg']:.3g} | {e['case']} | "
-                         f"{_mw(e['drift_deg'], '.3f')} | {_mw(e['rms_error_mm'], '.5f')} |")
+                         f"{e['controller']} | {_mw(e['drift_deg'], '.3f')} | "
+                         f"{_mw(e['rms_error_mm'], '.5f')} |")
     lines.append(
-        "\n\nEvery number is recomputable from saved runs: `vgt-sym run CASE --controller C "
+        "\nEvery number is recomputable from saved runs: `vgt-sym run CASE --controller C "
         "--fitness F --seed S --json` prints max_theta_error_deg (the drift), max_error_mm, "
         "rms_error_mm and max_force_N; with `--out DIR` its CSV holds s1..s3, and `vgt-sym "
         "resolve CASE --out DIR` writes the reference s1..s3 and theta: the joint error is the "
@@ -369,7 +399,9 @@ def figures(results: dict, out_dir) -> list[Path]:
         ax.set_yscale("log")
         ax.set_xlabel("RMS task error [mm]")
         ax.set_ylabel("drift max |theta - theta_d| [deg]")
-        ax.set_title(f"{case}: squares fixed, circles task, triangles task+orientation "
-                     "(red oracle, green causal)", fontsize=8)
+        ax.set_title(case, fontsize=9)
+    fig.suptitle("drift against RMS error, every seed and integrator: squares fixed gains, "
+                 "circles task, triangles task+orientation; red ga-oracle, green ga-causal",
+                 fontsize=9)
     paths.append(_save(fig, out_dir / "ga_orientation_scatter.png"))
     return paths
