@@ -36,11 +36,13 @@ evaluated on; a controller can only *predict* the error its gains cause, so here
   squares, so an orientation error costs ``L`` per radian even while the task error is
   large (the start of case 2). ``band`` (``orientation_band``, default 0.05 deg) leaves the
   orientation free inside it: a GA that must also hit theta_d exactly searches a point
-  instead of a line of the gains' reach and loses much of its task accuracy (a weighted pose
-  error without band, ``sqrt(|e_p|^2 + (L e_theta)^2)``, kept the drift at 0.02-0.04 deg
-  but multiplied case 1's RMS error by 5-30), while with the band it hits the task line
-  anywhere inside ``theta_d +- band`` and only leans on the orientation at the band's edge.
-  The study ``vgt_sym.studies.ga_orientation`` measures both objectives over seeds.
+  instead of a line of the gains' reach and loses much of its task accuracy (without the
+  band, L = d: drift 0.03-0.04 deg but case 1's RMS error 3-11 times the paper's fitness's,
+  seeds 0-2; a root of squares ``sqrt(|e_p|^2 + (L e_theta)^2)`` behaved alike), while with
+  the band it hits the task line anywhere inside ``theta_d +- band`` and leans on the
+  orientation only at the band's edge. Over seeds 0-11 it keeps theta within 0.078 deg and
+  93-99 % of the GA's RMS improvement over the fixed gains (the study
+  ``vgt_sym.studies.ga_orientation``, which also holds the sweep that chose L and the band).
 
 Operators (in C, ``csrc/ga_cfc.c``): the errors map to selection weights by linear ranking
 with selective pressure 2 (MATLAB GA toolbox ``ranking``: worst 0, best 2, ties share their mean
