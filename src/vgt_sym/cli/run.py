@@ -211,11 +211,14 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         options.emit_json(info)
         return options.EXIT_OK
+    # the GA's line names its fitness and the orientation drift it leaves (the task fixes x, y)
+    fitness = f" (fitness {result.objective})" if ga else ""
+    drift = f", theta drift {info['max_theta_error_deg']:.3f} deg" if ga else ""
     options.say(
         args,
-        f"{result.case}, {result.controller} gains, {result.integrator} plant, seed "
-        f"{result.seed}: max error {info['max_error_mm']:.5f} mm, RMS "
-        f"{info['rms_error_mm']:.5f} mm, max |F| {info['max_force_N']:.1f} N, "
+        f"{result.case}, {result.controller} gains{fitness}, {result.integrator} plant, "
+        f"seed {result.seed}: max error {info['max_error_mm']:.5f} mm, RMS "
+        f"{info['rms_error_mm']:.5f} mm, max |F| {info['max_force_N']:.1f} N{drift}, "
         f"{info['wall_s']:.2f} s",
         *([f"  warning: a stroke left its limits: {info['stroke_exit']}"]
           if "stroke_exit" in info else []),
