@@ -289,7 +289,9 @@ def test_a_retyped_or_missing_field_is_caught(model):
     with pytest.raises(BuildError, match="ga_state differs"):
         ga.check_layout(table, {**ga.STRUCTURES, "ga_state": retyped})
     short = _variant(ga._Problem, ga._Problem._fields_[:-1])
-    with pytest.raises(BuildError, match="ga_problem differs .* has free_response at offset 88"):
+    last = ga._Problem._fields_[-1][0]  # the field the short copy lacks, named with its offset
+    with pytest.raises(BuildError, match=f"ga_problem differs .* has {last} at offset "
+                                         f"{getattr(ga._Problem, last).offset}"):
         ga.check_layout(table, {**ga.STRUCTURES, "ga_problem": short})
     with pytest.raises(BuildError, match="structures"):
         ga.check_layout(table, {k: v for k, v in ga.STRUCTURES.items() if k != "ga_state"})

@@ -156,10 +156,12 @@ const char *ga_config_error(const ga_config *c) {
         return "selective_pressure must lie in [1, 2]";
     if (c->objective != GA_TASK && c->objective != GA_POSE)
         return "objective must be 0 (task) or 1 (task+orientation)";
-    if (c->objective == GA_POSE && !(c->orientation_length >= 0 && isfinite(c->orientation_length)))
-        return "orientation_length must be finite and >= 0";
-    if (c->objective == GA_POSE && !(c->orientation_band >= 0 && isfinite(c->orientation_band)))
-        return "orientation_band must be finite and >= 0";
+    if (c->objective == GA_POSE) {
+        if (!(c->orientation_length >= 0 && isfinite(c->orientation_length)))
+            return "orientation_length must be finite and >= 0";
+        if (!(c->orientation_band >= 0 && isfinite(c->orientation_band)))
+            return "orientation_band must be finite and >= 0";
+    }
     return NULL;
 }
 
@@ -418,8 +420,8 @@ static int bind_functions(ga_ctx *c) {
                       task = pose ? GA_GENERATED(vgt_ga_pose_error)
                                   : GA_GENERATED(vgt_ga_task_error);
     int rc;
-    if ((rc = fnbuf_init(&c->step, &pb->step, STEP_IN, ST_N, 1u << ST_REF_NEXT, c->step_in, STEP_OUT,
-                         ST_NOUT, c->step_out)) ||
+    if ((rc = fnbuf_init(&c->step, &pb->step, STEP_IN, ST_N, 1u << ST_REF_NEXT, c->step_in,
+                         STEP_OUT, ST_NOUT, c->step_out)) ||
         (rc = fnbuf_init(&c->task, &task, TASK_IN, TE_N, POSE_INPUTS(TE), c->task_in, ERROR_OUT,
                          1, c->error_out)))
         return rc;
@@ -543,7 +545,7 @@ static void set_step_args(ga_ctx *c, const double *x, int64_t k, const double *K
 /* Fitness of the gains G (row-major Kp, then Kv) at the prepared step:
  * |fk(q_{k+H})[:2] - p_d(t_{k+H})|, by the closed form (vgt_ga_fitness) or by H generated steps
  * with the same gains and the predicted disturbance (then vgt_ga_task_error); with GA_POSE
- * sqrt(|...|^2 + (L (theta_{k+H} - theta_d))^2) by their _pose counterparts. Non-finite
+ * |...| + L max(|theta_{k+H} - theta_d| - band, 0) by their _pose counterparts. Non-finite
  * predictions (a state that does not assemble) get +inf, the worst rank. */
 static double fitness_gains(ga_ctx *c, const double *G) {
     if (c->use_shortcut) {
