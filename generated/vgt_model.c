@@ -5,7 +5,7 @@
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
  *     force_functions.py, parametric_closed_loop.py)
- *   sha256 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ *   sha256 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -136,6 +136,10 @@ extern "C" {
 #define casadi_f179 CASADI_PREFIX(f179)
 #define casadi_f18 CASADI_PREFIX(f18)
 #define casadi_f180 CASADI_PREFIX(f180)
+#define casadi_f181 CASADI_PREFIX(f181)
+#define casadi_f182 CASADI_PREFIX(f182)
+#define casadi_f183 CASADI_PREFIX(f183)
+#define casadi_f184 CASADI_PREFIX(f184)
 #define casadi_f19 CASADI_PREFIX(f19)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f20 CASADI_PREFIX(f20)
@@ -365,7 +369,7 @@ static const casadi_real casadi_zeros[30720] =
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -501,7 +505,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -618,7 +622,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -759,7 +763,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -887,7 +891,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1004,7 +1008,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1120,7 +1124,7 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1298,7 +1302,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1444,7 +1448,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1576,7 +1580,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1761,7 +1765,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1919,7 +1923,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2162,7 +2166,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2430,7 +2434,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3021,7 +3025,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3582,7 +3586,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_red_motion_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -4594,7 +4598,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_motion_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_red_force_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -7537,7 +7541,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_force_jac_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_red_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -8492,7 +8496,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_det_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -8624,7 +8628,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -8820,7 +8824,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -9077,7 +9081,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -9274,7 +9278,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -9476,7 +9480,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -9982,7 +9986,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_i
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -10557,7 +10561,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -11392,7 +11396,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -12279,7 +12283,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -13126,7 +13130,7 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -13503,7 +13507,7 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -18379,7 +18383,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg,
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -18912,7 +18916,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -19920,7 +19924,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -20929,7 +20933,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_ar
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -23553,7 +23557,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -23699,7 +23703,7 @@ CASADI_SYMBOL_EXPORT int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* s
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -24619,7 +24623,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -25292,7 +25296,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -25962,7 +25966,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -26185,7 +26189,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -26325,6 +26329,420 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi
 
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_ga_fitness_pose: the GA's fitness of one candidate with the orientation held (objective
+ *     task+orientation): the pose error of fk(base + dt^2 (Kp e + Kv edot))
+ * inputs:
+ *   KT      3x6       gains [Kp^T Kv^T] (3x6; stored as Kp, then Kv, row-major) [1/s^2, 1/s]
+ *   base    3x1       from vgt_ga_free_<integrator> [m]
+ *   e       3x1       q_d - q at t_k [m]
+ *   ed      3x1       qdot_d - qdot at t_k [m/s]
+ *   dt2     1x1       dt^2 [s^2] (from vgt_ga_free_<integrator>: squared once per step)
+ *   target  3x1       desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1       length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1       tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1       |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: 1384 before CSE (as expression trees), 85 after CSE (as executed)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_ga_fitness_pose:(KT[3x6],base[3],e[3],ed[3],dt2,target[3],length,band)->(error) */
+static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15;
+  a00=-1.4199999999999999e-01;
+  a01=1.2800000000000000e-01;
+  a02=arg[1]? arg[1][2] : 0;
+  a03=arg[4]? arg[4][0] : 0;
+  a04=arg[0]? arg[0][6] : 0;
+  a05=arg[2]? arg[2][0] : 0;
+  a04=(a04*a05);
+  a06=arg[0]? arg[0][15] : 0;
+  a07=arg[3]? arg[3][0] : 0;
+  a06=(a06*a07);
+  a04=(a04+a06);
+  a06=arg[0]? arg[0][7] : 0;
+  a08=arg[2]? arg[2][1] : 0;
+  a06=(a06*a08);
+  a09=arg[0]? arg[0][16] : 0;
+  a10=arg[3]? arg[3][1] : 0;
+  a09=(a09*a10);
+  a06=(a06+a09);
+  a04=(a04+a06);
+  a06=arg[0]? arg[0][8] : 0;
+  a09=arg[2]? arg[2][2] : 0;
+  a06=(a06*a09);
+  a11=arg[0]? arg[0][17] : 0;
+  a12=arg[3]? arg[3][2] : 0;
+  a11=(a11*a12);
+  a06=(a06+a11);
+  a04=(a04+a06);
+  a04=(a03*a04);
+  a02=(a02+a04);
+  a04=2.5000000000000000e-01;
+  a06=casadi_sq(a02);
+  a11=arg[1]? arg[1][1] : 0;
+  a13=arg[0]? arg[0][3] : 0;
+  a13=(a13*a05);
+  a14=arg[0]? arg[0][12] : 0;
+  a14=(a14*a07);
+  a13=(a13+a14);
+  a14=arg[0]? arg[0][4] : 0;
+  a14=(a14*a08);
+  a15=arg[0]? arg[0][13] : 0;
+  a15=(a15*a10);
+  a14=(a14+a15);
+  a13=(a13+a14);
+  a14=arg[0]? arg[0][5] : 0;
+  a14=(a14*a09);
+  a15=arg[0]? arg[0][14] : 0;
+  a15=(a15*a12);
+  a14=(a14+a15);
+  a13=(a13+a14);
+  a13=(a03*a13);
+  a11=(a11+a13);
+  a11=casadi_sq(a11);
+  a11=(a06-a11);
+  a13=8.0655999999999992e-02;
+  a11=(a11+a13);
+  a04=(a04*a11);
+  a11=1.4199999999999999e-01;
+  a11=(a11*a02);
+  a04=(a04/a11);
+  a04=acos(a04);
+  a11=sin(a04);
+  a11=(a02*a11);
+  a13=arg[1]? arg[1][0] : 0;
+  a14=arg[0]? arg[0][0] : 0;
+  a14=(a14*a05);
+  a05=arg[0]? arg[0][9] : 0;
+  a05=(a05*a07);
+  a14=(a14+a05);
+  a05=arg[0]? arg[0][1] : 0;
+  a05=(a05*a08);
+  a08=arg[0]? arg[0][10] : 0;
+  a08=(a08*a10);
+  a05=(a05+a08);
+  a14=(a14+a05);
+  a05=arg[0]? arg[0][2] : 0;
+  a05=(a05*a09);
+  a09=arg[0]? arg[0][11] : 0;
+  a09=(a09*a12);
+  a05=(a05+a09);
+  a14=(a14+a05);
+  a03=(a03*a14);
+  a13=(a13+a03);
+  a03=5.0000000000000000e-01;
+  a14=casadi_sq(a13);
+  a14=(a14+a06);
+  a06=-6.5535999999999997e-02;
+  a14=(a14+a06);
+  a03=(a03*a14);
+  a14=(a13*a02);
+  a03=(a03/a14);
+  a03=acos(a03);
+  a03=(a03+a04);
+  a14=sin(a03);
+  a14=(a13*a14);
+  a11=(a11-a14);
+  a04=cos(a04);
+  a02=(a02*a04);
+  a03=cos(a03);
+  a13=(a13*a03);
+  a02=(a02-a13);
+  a11=atan2(a11,a02);
+  a02=cos(a11);
+  a02=(a01*a02);
+  a00=(a00+a02);
+  a00=(a00+a13);
+  a13=arg[5]? arg[5][0] : 0;
+  a00=(a00-a13);
+  a00=casadi_sq(a00);
+  a13=sin(a11);
+  a01=(a01*a13);
+  a01=(a01+a14);
+  a14=arg[5]? arg[5][1] : 0;
+  a01=(a01-a14);
+  a01=casadi_sq(a01);
+  a00=(a00+a01);
+  a00=sqrt(a00);
+  a01=arg[6]? arg[6][0] : 0;
+  a14=arg[5]? arg[5][2] : 0;
+  a11=(a11-a14);
+  a11=casadi_fabs(a11);
+  a14=arg[7]? arg[7][0] : 0;
+  a11=(a11-a14);
+  a14=0.;
+  a11=casadi_fmax(a11,a14);
+  a01=(a01*a11);
+  a00=(a00+a01);
+  if (res[0]!=0) res[0][0]=a00;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_fitness_pose(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f40(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_fitness_pose_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_fitness_pose_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_fitness_pose_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_fitness_pose_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_fitness_pose_n_in(void) { return 8;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_fitness_pose_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_ga_fitness_pose_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_fitness_pose_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "KT";
+    case 1: return "base";
+    case 2: return "e";
+    case 3: return "ed";
+    case 4: return "dt2";
+    case 5: return "target";
+    case 6: return "length";
+    case 7: return "band";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_fitness_pose_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "error";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_fitness_pose_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s0;
+    case 4: return casadi_s3;
+    case 5: return casadi_s0;
+    case 6: return casadi_s3;
+    case 7: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_fitness_pose_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_fitness_pose_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 8;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_fitness_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 8*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_ga_pose_error: pose error |fk(q)[:2] - p_d| + L max(|theta - theta_d| - band, 0) of the tool
+ *     point and the top plate's orientation
+ * inputs:
+ *   q       3x1       actuator lengths (s1, s2, s3) [m]
+ *   target  3x1       desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1       length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1       tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1       |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: 240 before CSE (as expression trees), 46 after CSE (as executed)
+ * batched form: vgt_ga_pose_error_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_ga_pose_error:(q[3],target[3],length,band)->(error) */
+static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
+  a0=-1.4199999999999999e-01;
+  a1=1.2800000000000000e-01;
+  a2=arg[0]? arg[0][2] : 0;
+  a3=2.5000000000000000e-01;
+  a4=casadi_sq(a2);
+  a5=arg[0]? arg[0][1] : 0;
+  a5=casadi_sq(a5);
+  a5=(a4-a5);
+  a6=8.0655999999999992e-02;
+  a5=(a5+a6);
+  a3=(a3*a5);
+  a5=1.4199999999999999e-01;
+  a5=(a5*a2);
+  a3=(a3/a5);
+  a3=acos(a3);
+  a5=sin(a3);
+  a5=(a2*a5);
+  a6=arg[0]? arg[0][0] : 0;
+  a7=5.0000000000000000e-01;
+  a8=casadi_sq(a6);
+  a8=(a8+a4);
+  a4=-6.5535999999999997e-02;
+  a8=(a8+a4);
+  a7=(a7*a8);
+  a8=(a6*a2);
+  a7=(a7/a8);
+  a7=acos(a7);
+  a7=(a7+a3);
+  a8=sin(a7);
+  a8=(a6*a8);
+  a5=(a5-a8);
+  a3=cos(a3);
+  a2=(a2*a3);
+  a7=cos(a7);
+  a6=(a6*a7);
+  a2=(a2-a6);
+  a5=atan2(a5,a2);
+  a2=cos(a5);
+  a2=(a1*a2);
+  a0=(a0+a2);
+  a0=(a0+a6);
+  a6=arg[1]? arg[1][0] : 0;
+  a0=(a0-a6);
+  a0=casadi_sq(a0);
+  a6=sin(a5);
+  a1=(a1*a6);
+  a1=(a1+a8);
+  a8=arg[1]? arg[1][1] : 0;
+  a1=(a1-a8);
+  a1=casadi_sq(a1);
+  a0=(a0+a1);
+  a0=sqrt(a0);
+  a1=arg[2]? arg[2][0] : 0;
+  a8=arg[1]? arg[1][2] : 0;
+  a5=(a5-a8);
+  a5=casadi_fabs(a5);
+  a8=arg[3]? arg[3][0] : 0;
+  a5=(a5-a8);
+  a8=0.;
+  a5=casadi_fmax(a5,a8);
+  a1=(a1*a5);
+  a0=(a0+a1);
+  if (res[0]!=0) res[0][0]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f41(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_pose_error_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_pose_error_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_pose_error_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_pose_error_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_pose_error_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_ga_pose_error_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_pose_error_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "target";
+    case 2: return "length";
+    case 3: return "band";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_pose_error_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "error";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_pose_error_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s3;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_pose_error_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_p_passive: vgt_passive with the parameters as the input p (the parametric family)
  * inputs:
  *   q    3x1       actuator lengths (s1, s2, s3) [m]
@@ -26337,14 +26755,14 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive:(q[3],p[30])->(phi[4]) */
-static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=5.0000000000000000e-01;
   a1=arg[0]? arg[0][0] : 0;
@@ -26398,7 +26816,7 @@ static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f40(arg, res, iw, w, mem);
+  return casadi_f42(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_checkout(void) {
@@ -26484,14 +26902,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_closure:(q[3],p[30])->(cosines[2]) */
-static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=2.5000000000000000e-01;
   a1=arg[0]? arg[0][2] : 0;
@@ -26525,7 +26943,7 @@ static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f41(arg, res, iw, w, mem);
+  return casadi_f43(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_checkout(void) {
@@ -26611,14 +27029,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_fk:(q[3],p[30])->(pose[3]) */
-static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9;
   a0=arg[1]? arg[1][1] : 0;
   a1=arg[0]? arg[0][2] : 0;
@@ -26674,7 +27092,7 @@ static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f42(arg, res, iw, w, mem);
+  return casadi_f44(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_checkout(void) {
@@ -26760,14 +27178,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik:(pose[3],p[30])->(q[3]) */
-static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=arg[0]? arg[0][1] : 0;
   a1=arg[1]? arg[1][1] : 0;
@@ -26803,7 +27221,7 @@ static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f43(arg, res, iw, w, mem);
+  return casadi_f45(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_checkout(void) {
@@ -26889,14 +27307,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_mode:(pose[3],p[30])->(signs[2]) */
-static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5;
   a0=arg[0]? arg[0][1] : 0;
   a1=arg[1]? arg[1][1] : 0;
@@ -26921,7 +27339,7 @@ static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f44(arg, res, iw, w, mem);
+  return casadi_f46(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_checkout(void) {
@@ -27009,14 +27427,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_loop_residual:(q[3],phi[4],p[30])->(residual[4]) */
-static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=arg[2]? arg[2][0] : 0;
   a0=(2.*a0);
@@ -27060,7 +27478,7 @@ static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f45(arg, res, iw, w, mem);
+  return casadi_f47(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_checkout(void) {
@@ -27149,14 +27567,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_rates:(q[3],p[30])->(Jphi[4x3]) */
-static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15;
   a00=arg[0]? arg[0][0] : 0;
@@ -27268,7 +27686,7 @@ static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f46(arg, res, iw, w, mem);
+  return casadi_f48(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_checkout(void) {
@@ -27356,14 +27774,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_acc_bias:(q[3],qd[3],p[30])->(phib[4]) */
-static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26;
@@ -27534,7 +27952,7 @@ static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f47(arg, res, iw, w, mem);
+  return casadi_f49(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_checkout(void) {
@@ -27622,14 +28040,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian:(q[3],p[30])->(J[3x3]) */
-static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
   a00=5.0000000000000000e-01;
@@ -27743,7 +28161,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f48(arg, res, iw, w, mem);
+  return casadi_f50(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_checkout(void) {
@@ -27829,14 +28247,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_det:(q[3],p[30])->(detJ) */
-static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
   a00=5.0000000000000000e-01;
@@ -27955,7 +28373,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f49(arg, res, iw, w, mem);
+  return casadi_f51(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_checkout(void) {
@@ -28041,14 +28459,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mass_matrix:(q[3],p[30])->(M[3x3]) */
-static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -28495,7 +28913,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f50(arg, res, iw, w, mem);
+  return casadi_f52(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_checkout(void) {
@@ -28582,14 +29000,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_bias:(q[3],qd[3],p[30])->(C[3]) */
-static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -29085,7 +29503,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f51(arg, res, iw, w, mem);
+  return casadi_f53(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_checkout(void) {
@@ -29175,14 +29593,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mc:(q[3],qd[3],p[30])->(M[3x3],C[3]) */
-static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -29949,7 +30367,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f52(arg, res, iw, w, mem);
+  return casadi_f54(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_checkout(void) {
@@ -30042,14 +30460,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_forward_dynamics:(q[3],qd[3],F[3],p[30])->(qdd[3]) */
-static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -30867,7 +31285,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f53(arg, res, iw, w, mem);
+  return casadi_f55(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_checkout(void) {
@@ -30960,14 +31378,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_inverse_dynamics:(q[3],qd[3],qdd[3],p[30])->(F[3]) */
-static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -31746,7 +32164,7 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f54(arg, res, iw, w, mem);
+  return casadi_f56(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_checkout(void) {
@@ -31838,14 +32256,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_task_acc_bias:(q[3],qd[3],p[30])->(Jdot_qd[3]) */
-static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -32132,7 +32550,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f55(arg, res, iw, w, mem);
+  return casadi_f57(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_checkout(void) {
@@ -32222,14 +32640,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_kinetic_energy:(q[3],qd[3],p[30])->(T) */
-static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -32694,7 +33112,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f56(arg, res, iw, w, mem);
+  return casadi_f58(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_checkout(void) {
@@ -32798,14 +33216,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_p_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_cfc_step_euler:(x[6],qm[3],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt,enc,F_max,p_ctrl[30],p_plant[30])->(x_next[6],qm_next[3],F[3]) */
-static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -34521,7 +34939,7 @@ static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f57(arg, res, iw, w, mem);
+  return casadi_f59(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_checkout(void) {
@@ -34645,14 +35063,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_p_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_cfc_step_semi_implicit:(x[6],qm[3],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt,enc,F_max,p_ctrl[30],p_plant[30])->(x_next[6],qm_next[3],F[3]) */
-static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -36368,7 +36786,7 @@ static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f58(arg, res, iw, w, mem);
+  return casadi_f60(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_checkout(void) {
@@ -36463,7 +36881,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_work_bytes(casadi_int *sz_
 }
 
 /* vgt_p_cfc_rk4_stage:(i0[6],i1[9],i2[3x3],i3[3x3],i4[3],i5,i6[30],i7[30])->(o0[6],o1[3]) */
-static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -38141,14 +38559,14 @@ static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * batched form: vgt_p_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_cfc_step_rk4:(x[6],ref[9],ref_next[9],Kp[3x3],Kv[3x3],Fd[3],dt,F_max,p_ctrl[30],p_plant[30])->(x_next[6],F[3]) */
-static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a100, a101, a102, a103, a104, a105;
   casadi_real a106, a107, a108, a109, a110, a111, a112, a113, a114, a115, a116, a117;
@@ -38182,7 +38600,7 @@ static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg[17] = arg[9]? arg[9] + 0 : 0;
   res[2]=w+97;
   res[3]=w+103;
-  if (casadi_f60(arg+10, res+2, iw, w+106, 0)) return 1;
+  if (casadi_f62(arg+10, res+2, iw, w+106, 0)) return 1;
   a100 = w[97];
   a101 = w[98];
   a102 = w[99];
@@ -38358,7 +38776,7 @@ static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw
   w[12] = a012;
   w[13] = a013;
   w[14] = a139;
-  if (casadi_f60(arg+10, res+2, iw, w+106, 0)) return 1;
+  if (casadi_f62(arg+10, res+2, iw, w+106, 0)) return 1;
   a110 = w[97];
   a111 = w[98];
   a112 = w[99];
@@ -38404,7 +38822,7 @@ static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw
   w[12] = a012;
   w[13] = a013;
   w[14] = a139;
-  if (casadi_f60(arg+10, res+2, iw, w+106, 0)) return 1;
+  if (casadi_f62(arg+10, res+2, iw, w+106, 0)) return 1;
   a110 = w[97];
   a120 = w[98];
   a136 = w[99];
@@ -38441,7 +38859,7 @@ static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw
   w[3] = a133;
   w[4] = a009;
   w[5] = a010;
-  if (casadi_f60(arg+10, res+2, iw, w+106, 0)) return 1;
+  if (casadi_f62(arg+10, res+2, iw, w+106, 0)) return 1;
   a110 = w[97];
   a117 = w[98];
   a127 = w[99];
@@ -38499,7 +38917,7 @@ static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f59(arg, res, iw, w, mem);
+  return casadi_f61(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_checkout(void) {
@@ -38590,7 +39008,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38617,14 +39035,14 @@ static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_map:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+6;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -38632,14 +39050,14 @@ static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f62(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f64(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f61(arg, res, iw, w, mem);
+  return casadi_f63(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map_checkout(void) {
@@ -38710,7 +39128,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_closure:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38737,14 +39155,14 @@ static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure_map:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+5;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -38752,14 +39170,14 @@ static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_closure(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f64(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f66(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f63(arg, res, iw, w, mem);
+  return casadi_f65(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map_checkout(void) {
@@ -38830,7 +39248,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_fk:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38856,14 +39274,14 @@ static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk_map:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+9;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -38871,14 +39289,14 @@ static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_fk(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f66(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f68(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f65(arg, res, iw, w, mem);
+  return casadi_f67(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map_checkout(void) {
@@ -38949,7 +39367,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38975,14 +39393,14 @@ static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_map:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -38990,14 +39408,14 @@ static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f68(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f67(arg, res, iw, w, mem);
+  return casadi_f69(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map_checkout(void) {
@@ -39068,7 +39486,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik_mode:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39095,14 +39513,14 @@ static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode_map:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -39110,14 +39528,14 @@ static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik_mode(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f72(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f69(arg, res, iw, w, mem);
+  return casadi_f71(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_checkout(void) {
@@ -39188,7 +39606,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_joint_limit_cost:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39215,14 +39633,14 @@ static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost_map:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+4;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -39230,14 +39648,14 @@ static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_joint_limit_cost(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f72(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f74(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f71(arg, res, iw, w, mem);
+  return casadi_f73(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_checkout(void) {
@@ -39308,7 +39726,7 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_red_grid:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39335,14 +39753,14 @@ static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid_map:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+11;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -39350,14 +39768,14 @@ static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_red_grid(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f74(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f76(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f73(arg, res, iw, w, mem);
+  return casadi_f75(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map_checkout(void) {
@@ -39428,7 +39846,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_f:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39456,14 +39874,14 @@ static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f_map:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39474,14 +39892,14 @@ static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f76(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f75(arg, res, iw, w, mem);
+  return casadi_f77(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map_checkout(void) {
@@ -39554,7 +39972,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_g:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39582,14 +40000,14 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g_map:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39600,14 +40018,14 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f77(arg, res, iw, w, mem);
+  return casadi_f79(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map_checkout(void) {
@@ -39680,7 +40098,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_gf:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39711,14 +40129,14 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf_map:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+19, *w3=w+1043;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39730,7 +40148,7 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f82(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   /* #4: output[1][0] = @3 */
@@ -39739,7 +40157,7 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f79(arg, res, iw, w, mem);
+  return casadi_f81(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map_checkout(void) {
@@ -39814,7 +40232,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_jg:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39845,14 +40263,14 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg_map:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+13, *w3=w+3085;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39864,7 +40282,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f82(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -39873,7 +40291,7 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f81(arg, res, iw, w, mem);
+  return casadi_f83(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map_checkout(void) {
@@ -39948,7 +40366,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_h:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39980,14 +40398,14 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h_map:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+20;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -40004,14 +40422,14 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f83(arg, res, iw, w, mem);
+  return casadi_f85(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map_checkout(void) {
@@ -40088,7 +40506,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_eval:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40127,14 +40545,14 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval_map:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+6, *w2=w+29, *w3=w+3101, *w4=w+5149, *w5=w+6173, *w6=w+7197, *w7=w+8221;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -40150,7 +40568,7 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[3]=w5;
   res1[4]=w6;
   res1[5]=w7;
-  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f88(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -40167,7 +40585,7 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f85(arg, res, iw, w, mem);
+  return casadi_f87(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map_checkout(void) {
@@ -40250,7 +40668,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_newton:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40286,14 +40704,14 @@ static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton_map:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w4=w+47, *w5=w+1071;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -40311,7 +40729,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[3]=wr3;
   res1[0]=w4;
   res1[1]=w5;
-  if (casadi_f88(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   /* #6: output[1][0] = @5 */
@@ -40320,7 +40738,7 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f87(arg, res, iw, w, mem);
+  return casadi_f89(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map_checkout(void) {
@@ -40399,7 +40817,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_red_rates:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40443,14 +40861,14 @@ static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates_map:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+5, *w5=w+66, *w6=w+3138, *w7=w+6210, *w8=w+9282, *w9=w+10306;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
@@ -40474,7 +40892,7 @@ static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[2]=w7;
   res1[3]=w8;
   res1[4]=w9;
-  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f92(arg1, res1, iw, w, 0)) return 1;
   /* #6: output[0][0] = @5 */
   casadi_copy(w5, 3072, res[0]);
   /* #7: output[1][0] = @6 */
@@ -40489,7 +40907,7 @@ static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f89(arg, res, iw, w, mem);
+  return casadi_f91(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map_checkout(void) {
@@ -40576,7 +40994,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_red_motion:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],F[3x1024]) */
-static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40615,14 +41033,14 @@ static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_motion for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_motion_map:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],F[3x1024]) */
-static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+82, *w5=w+3154, *w6=w+6226, *w7=w+9298;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -40642,7 +41060,7 @@ static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f92(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f94(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -40655,7 +41073,7 @@ static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_motion_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f91(arg, res, iw, w, mem);
+  return casadi_f93(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_motion_map_checkout(void) {
@@ -40738,7 +41156,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_motion_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_red_force_jac:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(F[3x1024],dF_du[3x3072]) */
-static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40774,14 +41192,14 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_force_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_force_jac_map:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(F[3x1024],dF_du[3x3072]) */
-static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w4=w+359, *w5=w+3431;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -40799,7 +41217,7 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[3]=wr3;
   res1[0]=w4;
   res1[1]=w5;
-  if (casadi_f94(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -40808,7 +41226,7 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_force_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f93(arg, res, iw, w, mem);
+  return casadi_f95(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_force_jac_map_checkout(void) {
@@ -40887,7 +41305,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_force_jac_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_red_det:(theta[1x1024],p[2x1024])->(det[1x1024],ddet[1x1024],d2det[1x1024]) */
-static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40920,14 +41338,14 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_det_map:(theta[1x1024],p[2x1024])->(det[1x1024],ddet[1x1024],d2det[1x1024]) */
-static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w2=w+154, *w3=w+1178, *w4=w+2202;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -40940,7 +41358,7 @@ static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[0]=w2;
   res1[1]=w3;
   res1[2]=w4;
-  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   /* #4: output[1][0] = @3 */
@@ -40951,7 +41369,7 @@ static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f95(arg, res, iw, w, mem);
+  return casadi_f97(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_det_map_checkout(void) {
@@ -41028,7 +41446,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_det_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_loop_residual:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41057,14 +41475,14 @@ static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual_map:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -41075,14 +41493,14 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f100(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f97(arg, res, iw, w, mem);
+  return casadi_f99(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_checkout(void) {
@@ -41155,7 +41573,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_rates:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41182,14 +41600,14 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates_map:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+16;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -41197,14 +41615,14 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive_rates(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f100(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f102(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f99(arg, res, iw, w, mem);
+  return casadi_f101(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_checkout(void) {
@@ -41275,7 +41693,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_acc_bias:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41304,14 +41722,14 @@ static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias_map:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+26;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -41322,14 +41740,14 @@ static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f102(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f104(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f101(arg, res, iw, w, mem);
+  return casadi_f103(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_checkout(void) {
@@ -41402,7 +41820,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_jacobian:(q[3x1024])->(J[3x3072]) */
-static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41429,14 +41847,14 @@ static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_map:(q[3x1024])->(J[3x3072]) */
-static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+20;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -41444,14 +41862,14 @@ static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* i
   /* #1: @1 = map1024_vgt_jacobian(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f104(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f106(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f103(arg, res, iw, w, mem);
+  return casadi_f105(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map_checkout(void) {
@@ -41522,7 +41940,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_jacobian_det:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41549,14 +41967,14 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det_map:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+21;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -41564,14 +41982,14 @@ static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* i
   /* #1: @1 = map1024_vgt_jacobian_det(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f106(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f105(arg, res, iw, w, mem);
+  return casadi_f107(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_checkout(void) {
@@ -41642,7 +42060,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_mass_matrix:(q[3x1024])->(M[3x3072]) */
-static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41669,14 +42087,14 @@ static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix_map:(q[3x1024])->(M[3x3072]) */
-static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+45;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -41684,14 +42102,14 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   /* #1: @1 = map1024_vgt_mass_matrix(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f107(arg, res, iw, w, mem);
+  return casadi_f109(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_checkout(void) {
@@ -41762,7 +42180,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* map1024_vgt_bias:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41790,14 +42208,14 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias_map:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+60;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -41808,14 +42226,14 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f109(arg, res, iw, w, mem);
+  return casadi_f111(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map_checkout(void) {
@@ -41888,7 +42306,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_mc:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -41918,14 +42336,14 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc_map:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+76, *w3=w+9292;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -41937,7 +42355,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   /* #4: output[1][0] = @3 */
@@ -41946,7 +42364,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f111(arg, res, iw, w, mem);
+  return casadi_f113(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map_checkout(void) {
@@ -42021,7 +42439,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -42052,14 +42470,14 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+89;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -42073,14 +42491,14 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f113(arg, res, iw, w, mem);
+  return casadi_f115(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_checkout(void) {
@@ -42155,7 +42573,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -42186,14 +42604,14 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+82;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -42207,14 +42625,14 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f115(arg, res, iw, w, mem);
+  return casadi_f117(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_checkout(void) {
@@ -42289,7 +42707,7 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_task_acc_bias:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -42318,14 +42736,14 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_task_acc_bias_map:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+38;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -42336,14 +42754,14 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f117(arg, res, iw, w, mem);
+  return casadi_f119(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_checkout(void) {
@@ -42416,7 +42834,7 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_forward_dynamics_jac:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -42451,14 +42869,14 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_jac_map:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w3=w+404, *w4=w+9620, *w5=w+18836;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -42474,7 +42892,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w3;
   res1[1]=w4;
   res1[2]=w5;
-  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -42485,7 +42903,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f119(arg, res, iw, w, mem);
+  return casadi_f121(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_checkout(void) {
@@ -42564,7 +42982,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_
 }
 
 /* map1024_vgt_kinetic_energy:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -42593,14 +43011,14 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy_map:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+51;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -42611,14 +43029,14 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f121(arg, res, iw, w, mem);
+  return casadi_f123(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_checkout(void) {
@@ -42691,7 +43109,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_euler_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+93, *w04=w+99, w05, *w06=w+102, *w07=w+108, *w08=w+111, *w09=w+114, *w10=w+117, *w11=w+120, *w12=w+123, *w13=w+126;
   casadi_real *w14=w+129, *w15=w+132, *w16=w+135;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -42941,7 +43359,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_euler_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+166, *w06=w+172, *w07=w+232, *w08=w+262, *w09=w+292, *w10=w+322, *w11=w+352, *w12=w+382, *w13=w+412, *w14=w+442, *w15=w+472;
   casadi_real *w16=w+502;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -42966,7 +43384,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -42990,7 +43408,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -43014,7 +43432,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -43038,7 +43456,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -43062,7 +43480,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -43086,7 +43504,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -43110,7 +43528,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -43134,7 +43552,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -43158,7 +43576,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -43182,7 +43600,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -43225,14 +43643,14 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+842, *w06=w+848, *w07=w+1448, *w08=w+1748, *w09=w+2048, *w10=w+2348, *w11=w+2648;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -43256,7 +43674,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -43280,7 +43698,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -43304,7 +43722,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -43328,7 +43746,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -43352,7 +43770,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -43369,7 +43787,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f123(arg, res, iw, w, mem);
+  return casadi_f125(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_checkout(void) {
@@ -43452,7 +43870,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_semi_implicit_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+94, *w04=w+100, w05, *w06=w+103, *w07=w+109, *w08=w+112, *w09=w+115, *w10=w+118, *w11=w+121, *w12=w+124, *w13=w+127;
   casadi_real *w14=w+130, *w15=w+133, *w16=w+136;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -43702,7 +44120,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_semi_implicit_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+167, *w06=w+173, *w07=w+233, *w08=w+263, *w09=w+293, *w10=w+323, *w11=w+353, *w12=w+383, *w13=w+413, *w14=w+443, *w15=w+473;
   casadi_real *w16=w+503;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -43727,7 +44145,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -43751,7 +44169,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -43775,7 +44193,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -43799,7 +44217,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -43823,7 +44241,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -43847,7 +44265,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -43871,7 +44289,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -43895,7 +44313,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -43919,7 +44337,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -43943,7 +44361,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -43987,14 +44405,14 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+843, *w06=w+849, *w07=w+1449, *w08=w+1749, *w09=w+2049, *w10=w+2349, *w11=w+2649;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -44018,7 +44436,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f129(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -44042,7 +44460,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f129(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -44066,7 +44484,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f129(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -44090,7 +44508,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f129(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -44114,7 +44532,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f129(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -44131,7 +44549,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f126(arg, res, iw, w, mem);
+  return casadi_f128(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_checkout(void) {
@@ -44214,7 +44632,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *s
 }
 
 /* vgt_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+193, *w05=w+199, w06, *w07=w+202, *w08=w+208, *w09=w+211, *w10=w+214, *w11=w+217, *w12=w+220, *w13=w+223, *w14=w+226;
   casadi_real *w15=w+229, *w16=w+232, *w17=w+235;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04;
@@ -44494,7 +44912,7 @@ static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+275, *w07=w+281, *w08=w+341, *w09=w+371, *w10=w+401, *w11=w+431, *w12=w+461, *w13=w+491, *w14=w+521, *w15=w+551, *w16=w+581;
   casadi_real *w17=w+611;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
@@ -44522,7 +44940,7 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 60, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -44549,7 +44967,7 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+60);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -44576,7 +44994,7 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+120);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -44603,7 +45021,7 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+180);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -44630,7 +45048,7 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+240);
   /* #45: {NULL, @0} = horzsplit(@7) */
@@ -44657,7 +45075,7 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w13;
-  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
   /* #53: output[0][5] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+300);
   /* #54: {NULL, @0} = horzsplit(@7) */
@@ -44684,7 +45102,7 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
   /* #62: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+360);
   /* #63: {NULL, @0} = horzsplit(@7) */
@@ -44711,7 +45129,7 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w15;
-  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][7] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+420);
   /* #72: {NULL, @0} = horzsplit(@7) */
@@ -44738,7 +45156,7 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+480);
   /* #81: {NULL, @0} = horzsplit(@7) */
@@ -44765,7 +45183,7 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w17;
-  if (casadi_f131(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
   /* #89: output[0][9] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+540);
   /* #90: output[1][0] = @8 */
@@ -44809,14 +45227,14 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+1041, *w07=w+1047, *w08=w+1647, *w09=w+1947, *w10=w+2247, *w11=w+2547, *w12=w+2847;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
   /* #0: @0 = input[0][0] */
@@ -44843,7 +45261,7 @@ static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f132(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 600, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -44870,7 +45288,7 @@ static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f132(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+600);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -44897,7 +45315,7 @@ static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f132(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1200);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -44924,7 +45342,7 @@ static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f132(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1800);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -44951,7 +45369,7 @@ static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f132(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+2400);
   /* #45: output[1][0] = @8 */
@@ -44968,7 +45386,7 @@ static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f129(arg, res, iw, w, mem);
+  return casadi_f131(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_checkout(void) {
@@ -45053,7 +45471,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_ga_free_euler:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -45092,14 +45510,14 @@ static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_euler_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -45119,7 +45537,7 @@ static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f133(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f135(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -45132,7 +45550,7 @@ static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f132(arg, res, iw, w, mem);
+  return casadi_f134(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_checkout(void) {
@@ -45215,7 +45633,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_ga_free_semi_implicit:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -45254,14 +45672,14 @@ static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_semi_implicit_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -45281,7 +45699,7 @@ static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f135(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -45294,7 +45712,7 @@ static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f134(arg, res, iw, w, mem);
+  return casadi_f136(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_checkout(void) {
@@ -45377,7 +45795,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz
 }
 
 /* map1024_vgt_ga_task_error:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -45406,14 +45824,14 @@ static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_task_error_map:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -45424,14 +45842,14 @@ static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f139(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f136(arg, res, iw, w, mem);
+  return casadi_f138(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_checkout(void) {
@@ -45503,8 +45921,151 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, ca
   return 0;
 }
 
+/* map1024_vgt_ga_pose_error:(q[3x1024],target[3x1024],length[1x1024],band[1x1024])->(error[1x1024]) */
+static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+4;
+  for (i=0; i<4; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f41(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=3;
+    if (arg1[2]) arg1[2]+=1;
+    if (arg1[3]) arg1[3]+=1;
+    if (res1[0]) res1[0]+=1;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_ga_pose_error_map: vgt_ga_pose_error for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   q       3x1024    actuator lengths (s1, s2, s3) [m]
+ *   target  3x1024    desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1024    length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1024    tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1024    |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: those of vgt_ga_pose_error for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_ga_pose_error_map:(q[3x1024],target[3x1024],length[1x1024],band[1x1024])->(error[1x1024]) */
+static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w4=w+9;
+  const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr3 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = map1024_vgt_ga_pose_error(@0, @1, @2, @3) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  res1[0]=w4;
+  if (casadi_f141(arg1, res1, iw, w, 0)) return 1;
+  /* #5: output[0][0] = @4 */
+  casadi_copy(w4, 1024, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f140(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_pose_error_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_pose_error_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_pose_error_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_pose_error_map_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_pose_error_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_ga_pose_error_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_pose_error_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "target";
+    case 2: return "length";
+    case 3: return "band";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_pose_error_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "error";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_pose_error_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s13;
+    case 3: return casadi_s13;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_pose_error_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s13;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 1033;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 1033*sizeof(casadi_real);
+  return 0;
+}
+
 /* map1024_vgt_p_passive:(q[3x1024],p[30x1024])->(phi[4x1024]) */
-static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -45513,7 +46074,7 @@ static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f40(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f42(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=4;
@@ -45535,14 +46096,14 @@ static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_map:(q[3x1024],p[30x1024])->(phi[4x1024]) */
-static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+8;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -45553,14 +46114,14 @@ static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f139(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f138(arg, res, iw, w, mem);
+  return casadi_f142(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_map_checkout(void) {
@@ -45633,7 +46194,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_closure:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
-static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -45642,7 +46203,7 @@ static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f41(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f43(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=2;
@@ -45664,14 +46225,14 @@ static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_closure_map:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
-static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -45682,14 +46243,14 @@ static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f141(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f145(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f140(arg, res, iw, w, mem);
+  return casadi_f144(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_map_checkout(void) {
@@ -45762,7 +46323,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_fk:(q[3x1024],p[30x1024])->(pose[3x1024]) */
-static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -45771,7 +46332,7 @@ static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f42(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f44(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=3;
@@ -45792,14 +46353,14 @@ static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_fk_map:(q[3x1024],p[30x1024])->(pose[3x1024]) */
-static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+10;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -45810,14 +46371,14 @@ static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f147(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f142(arg, res, iw, w, mem);
+  return casadi_f146(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_map_checkout(void) {
@@ -45890,7 +46451,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_ik:(pose[3x1024],p[30x1024])->(q[3x1024]) */
-static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -45899,7 +46460,7 @@ static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f43(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f45(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=3;
@@ -45920,14 +46481,14 @@ static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_map:(pose[3x1024],p[30x1024])->(q[3x1024]) */
-static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+8;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -45938,14 +46499,14 @@ static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f145(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f149(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f144(arg, res, iw, w, mem);
+  return casadi_f148(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_map_checkout(void) {
@@ -46018,7 +46579,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_ik_mode:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
-static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -46027,7 +46588,7 @@ static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f44(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=2;
@@ -46049,14 +46610,14 @@ static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_mode_map:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
-static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+6;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -46067,14 +46628,14 @@ static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f147(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f151(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f146(arg, res, iw, w, mem);
+  return casadi_f150(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_checkout(void) {
@@ -46147,7 +46708,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_loop_residual:(q[3x1024],phi[4x1024],p[30x1024])->(residual[4x1024]) */
-static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -46156,7 +46717,7 @@ static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f45(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f47(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=4;
     if (arg1[2]) arg1[2]+=30;
@@ -46180,14 +46741,14 @@ static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_loop_residual_map:(q[3x1024],phi[4x1024],p[30x1024])->(residual[4x1024]) */
-static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+7;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -46201,14 +46762,14 @@ static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f149(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f153(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f148(arg, res, iw, w, mem);
+  return casadi_f152(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_checkout(void) {
@@ -46283,7 +46844,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_passive_rates:(q[3x1024],p[30x1024])->(Jphi[4x3072]) */
-static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -46292,7 +46853,7 @@ static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f48(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=12;
@@ -46314,14 +46875,14 @@ static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_rates_map:(q[3x1024],p[30x1024])->(Jphi[4x3072]) */
-static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+16;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -46332,14 +46893,14 @@ static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f151(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f155(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f150(arg, res, iw, w, mem);
+  return casadi_f154(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_checkout(void) {
@@ -46412,7 +46973,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_passive_acc_bias:(q[3x1024],qd[3x1024],p[30x1024])->(phib[4x1024]) */
-static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -46421,7 +46982,7 @@ static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f47(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -46445,14 +47006,14 @@ static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_acc_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(phib[4x1024]) */
-static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+27;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -46466,14 +47027,14 @@ static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f153(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f157(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f152(arg, res, iw, w, mem);
+  return casadi_f156(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_checkout(void) {
@@ -46548,7 +47109,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_jacobian:(q[3x1024],p[30x1024])->(J[3x3072]) */
-static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -46557,7 +47118,7 @@ static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f48(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=9;
@@ -46579,14 +47140,14 @@ static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_map:(q[3x1024],p[30x1024])->(J[3x3072]) */
-static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+21;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -46597,14 +47158,14 @@ static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f155(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f159(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f154(arg, res, iw, w, mem);
+  return casadi_f158(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_checkout(void) {
@@ -46677,7 +47238,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_p_jacobian_det:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
-static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -46686,7 +47247,7 @@ static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f51(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=1;
@@ -46708,14 +47269,14 @@ static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_det_map:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
-static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+21;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -46726,14 +47287,14 @@ static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f157(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f161(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f156(arg, res, iw, w, mem);
+  return casadi_f160(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_checkout(void) {
@@ -46806,7 +47367,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* map1024_vgt_p_mass_matrix:(q[3x1024],p[30x1024])->(M[3x3072]) */
-static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -46815,7 +47376,7 @@ static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=9;
@@ -46837,14 +47398,14 @@ static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mass_matrix_map:(q[3x1024],p[30x1024])->(M[3x3072]) */
-static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+52;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -46855,14 +47416,14 @@ static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f159(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f158(arg, res, iw, w, mem);
+  return casadi_f162(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_checkout(void) {
@@ -46935,7 +47496,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_p_bias:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
-static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -46944,7 +47505,7 @@ static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f51(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -46968,14 +47529,14 @@ static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
-static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+65;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -46989,14 +47550,14 @@ static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f161(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f160(arg, res, iw, w, mem);
+  return casadi_f164(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_map_checkout(void) {
@@ -47071,7 +47632,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_p_mc:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -47080,7 +47641,7 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+2;
   for (i=0; i<2; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -47105,14 +47666,14 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mc_map:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w3=w+88, *w4=w+9304;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -47127,7 +47688,7 @@ static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   res1[0]=w3;
   res1[1]=w4;
-  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -47136,7 +47697,7 @@ static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f162(arg, res, iw, w, mem);
+  return casadi_f166(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_map_checkout(void) {
@@ -47213,7 +47774,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
-static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -47222,7 +47783,7 @@ static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -47248,14 +47809,14 @@ static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
-static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+99;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -47272,14 +47833,14 @@ static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f169(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f164(arg, res, iw, w, mem);
+  return casadi_f168(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_checkout(void) {
@@ -47356,7 +47917,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
-static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f171(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -47365,7 +47926,7 @@ static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -47391,14 +47952,14 @@ static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
-static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f170(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+89;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -47415,14 +47976,14 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f171(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f166(arg, res, iw, w, mem);
+  return casadi_f170(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_checkout(void) {
@@ -47499,7 +48060,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_task_acc_bias:(q[3x1024],qd[3x1024],p[30x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -47508,7 +48069,7 @@ static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -47532,14 +48093,14 @@ static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_task_acc_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f172(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+38;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -47553,14 +48114,14 @@ static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f169(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f173(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f168(arg, res, iw, w, mem);
+  return casadi_f172(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_checkout(void) {
@@ -47635,7 +48196,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_kinetic_energy:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
-static int casadi_f171(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f175(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -47644,7 +48205,7 @@ static int casadi_f171(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -47668,14 +48229,14 @@ static int casadi_f171(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_kinetic_energy_map:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
-static int casadi_f170(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+58;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -47689,14 +48250,14 @@ static int casadi_f170(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f171(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f175(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f170(arg, res, iw, w, mem);
+  return casadi_f174(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_checkout(void) {
@@ -47771,7 +48332,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* vgt_p_cfc_step_euler_acc10:(x[6],qm[3],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],enc[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],qm_next[3x10],F[3x10]) */
-static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f178(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w00=w+173, *w01=w+179, *w05=w+182, w06, w07, w08, *w11=w+185, *w12=w+191, *w13=w+194, *w14=w+197, *w15=w+200;
   casadi_real *w16=w+203, *w17=w+206, *w18=w+209, *w19=w+212, *w20=w+215, *w21=w+218, *w22=w+221, *w23=w+224, *w24=w+227, *w25=w+230, *w26=w+233, *w27=w+236;
   casadi_real *w28=w+239, *w29=w+242, *w30=w+245;
@@ -47813,7 +48374,7 @@ static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w12;
   res1[2]=w13;
-  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #12: output[0][0] = @11 */
   casadi_copy(w11, 6, res[0]);
   /* #13: @2 = input[2][1] */
@@ -47849,7 +48410,7 @@ static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w00;
   res1[1]=w05;
   res1[2]=w14;
-  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #24: @2 = input[2][2] */
@@ -47885,7 +48446,7 @@ static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w15;
   res1[2]=w16;
-  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #34: output[0][2] = @11 */
   if (res[0]) casadi_copy(w11, 6, res[0]+12);
   /* #35: @2 = input[2][3] */
@@ -47921,7 +48482,7 @@ static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w00;
   res1[1]=w17;
   res1[2]=w18;
-  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #45: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #46: @2 = input[2][4] */
@@ -47957,7 +48518,7 @@ static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w19;
   res1[2]=w20;
-  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #56: output[0][4] = @11 */
   if (res[0]) casadi_copy(w11, 6, res[0]+24);
   /* #57: @2 = input[2][5] */
@@ -47993,7 +48554,7 @@ static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w00;
   res1[1]=w21;
   res1[2]=w22;
-  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #67: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #68: @2 = input[2][6] */
@@ -48029,7 +48590,7 @@ static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w23;
   res1[2]=w24;
-  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #78: output[0][6] = @11 */
   if (res[0]) casadi_copy(w11, 6, res[0]+36);
   /* #79: @2 = input[2][7] */
@@ -48065,7 +48626,7 @@ static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w00;
   res1[1]=w25;
   res1[2]=w26;
-  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #89: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #90: @2 = input[2][8] */
@@ -48101,7 +48662,7 @@ static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w27;
   res1[2]=w28;
-  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #100: output[0][8] = @11 */
   if (res[0]) casadi_copy(w11, 6, res[0]+48);
   /* #101: @2 = input[2][9] */
@@ -48137,7 +48698,7 @@ static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w00;
   res1[1]=w29;
   res1[2]=w30;
-  if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
   /* #111: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #112: output[1][0] = @12 */
@@ -48184,7 +48745,7 @@ static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_p_cfc_step_euler_acc10_acc10:(x[6],qm[3],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],enc[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],qm_next[3x100],F[3x100]) */
-static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w00=w+338, *w01=w+344, *w11=w+347, *w12=w+407, *w13=w+437, *w14=w+467, *w15=w+497, *w16=w+527, *w17=w+557, *w18=w+587, *w19=w+617;
   casadi_real *w20=w+647, *w21=w+677, *w22=w+707, *w23=w+737, *w24=w+767, *w25=w+797, *w26=w+827, *w27=w+857, *w28=w+887, *w29=w+917, *w30=w+947, *w31=w+977;
   const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
@@ -48225,7 +48786,7 @@ static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w12;
   res1[2]=w13;
-  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f178(arg1, res1, iw, w, 0)) return 1;
   /* #12: output[0][0] = @11 */
   casadi_copy(w11, 60, res[0]);
   /* #13: {NULL, @0} = horzsplit(@11) */
@@ -48265,7 +48826,7 @@ static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w14;
   res1[2]=w15;
-  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f178(arg1, res1, iw, w, 0)) return 1;
   /* #25: output[0][1] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+60);
   /* #26: {NULL, @0} = horzsplit(@11) */
@@ -48305,7 +48866,7 @@ static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w16;
   res1[2]=w17;
-  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f178(arg1, res1, iw, w, 0)) return 1;
   /* #38: output[0][2] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+120);
   /* #39: {NULL, @0} = horzsplit(@11) */
@@ -48345,7 +48906,7 @@ static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w18;
   res1[2]=w19;
-  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f178(arg1, res1, iw, w, 0)) return 1;
   /* #51: output[0][3] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+180);
   /* #52: {NULL, @0} = horzsplit(@11) */
@@ -48385,7 +48946,7 @@ static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w20;
   res1[2]=w21;
-  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f178(arg1, res1, iw, w, 0)) return 1;
   /* #64: output[0][4] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+240);
   /* #65: {NULL, @0} = horzsplit(@11) */
@@ -48425,7 +48986,7 @@ static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w22;
   res1[2]=w23;
-  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f178(arg1, res1, iw, w, 0)) return 1;
   /* #77: output[0][5] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+300);
   /* #78: {NULL, @0} = horzsplit(@11) */
@@ -48465,7 +49026,7 @@ static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w24;
   res1[2]=w25;
-  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f178(arg1, res1, iw, w, 0)) return 1;
   /* #90: output[0][6] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+360);
   /* #91: {NULL, @0} = horzsplit(@11) */
@@ -48505,7 +49066,7 @@ static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w26;
   res1[2]=w27;
-  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f178(arg1, res1, iw, w, 0)) return 1;
   /* #103: output[0][7] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+420);
   /* #104: {NULL, @0} = horzsplit(@11) */
@@ -48545,7 +49106,7 @@ static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w28;
   res1[2]=w29;
-  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f178(arg1, res1, iw, w, 0)) return 1;
   /* #116: output[0][8] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+480);
   /* #117: {NULL, @0} = horzsplit(@11) */
@@ -48585,7 +49146,7 @@ static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w30;
   res1[2]=w31;
-  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f178(arg1, res1, iw, w, 0)) return 1;
   /* #129: output[0][9] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+540);
   /* #130: output[1][0] = @12 */
@@ -48659,14 +49220,14 @@ static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_cfc_step_euler_acc:(x[6],qm[3],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],enc[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],qm_next[3x500],F[3x500]) */
-static int casadi_f172(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w00=w+1937, *w01=w+1943, *w11=w+1946, *w12=w+2546, *w13=w+2846, *w14=w+3146, *w15=w+3446, *w16=w+3746, *w17=w+4046, *w18=w+4346, *w19=w+4646;
   casadi_real *w20=w+4946, *w21=w+5246;
   const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
@@ -48707,7 +49268,7 @@ static int casadi_f172(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w12;
   res1[2]=w13;
-  if (casadi_f173(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
   /* #12: output[0][0] = @11 */
   casadi_copy(w11, 600, res[0]);
   /* #13: {NULL, @0} = horzsplit(@11) */
@@ -48747,7 +49308,7 @@ static int casadi_f172(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w14;
   res1[2]=w15;
-  if (casadi_f173(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
   /* #25: output[0][1] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+600);
   /* #26: {NULL, @0} = horzsplit(@11) */
@@ -48787,7 +49348,7 @@ static int casadi_f172(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w16;
   res1[2]=w17;
-  if (casadi_f173(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
   /* #38: output[0][2] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+1200);
   /* #39: {NULL, @0} = horzsplit(@11) */
@@ -48827,7 +49388,7 @@ static int casadi_f172(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w18;
   res1[2]=w19;
-  if (casadi_f173(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
   /* #51: output[0][3] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+1800);
   /* #52: {NULL, @0} = horzsplit(@11) */
@@ -48867,7 +49428,7 @@ static int casadi_f172(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w20;
   res1[2]=w21;
-  if (casadi_f173(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
   /* #64: output[0][4] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+2400);
   /* #65: output[1][0] = @12 */
@@ -48894,7 +49455,7 @@ static int casadi_f172(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f172(arg, res, iw, w, mem);
+  return casadi_f176(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc_checkout(void) {
@@ -48989,7 +49550,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg,
 }
 
 /* vgt_p_cfc_step_semi_implicit_acc10:(x[6],qm[3],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],enc[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],qm_next[3x10],F[3x10]) */
-static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f181(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w00=w+174, *w01=w+180, *w05=w+183, w06, w07, w08, *w11=w+186, *w12=w+192, *w13=w+195, *w14=w+198, *w15=w+201;
   casadi_real *w16=w+204, *w17=w+207, *w18=w+210, *w19=w+213, *w20=w+216, *w21=w+219, *w22=w+222, *w23=w+225, *w24=w+228, *w25=w+231, *w26=w+234, *w27=w+237;
   casadi_real *w28=w+240, *w29=w+243, *w30=w+246;
@@ -49031,7 +49592,7 @@ static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w12;
   res1[2]=w13;
-  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #12: output[0][0] = @11 */
   casadi_copy(w11, 6, res[0]);
   /* #13: @2 = input[2][1] */
@@ -49067,7 +49628,7 @@ static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w00;
   res1[1]=w05;
   res1[2]=w14;
-  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #24: @2 = input[2][2] */
@@ -49103,7 +49664,7 @@ static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w15;
   res1[2]=w16;
-  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #34: output[0][2] = @11 */
   if (res[0]) casadi_copy(w11, 6, res[0]+12);
   /* #35: @2 = input[2][3] */
@@ -49139,7 +49700,7 @@ static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w00;
   res1[1]=w17;
   res1[2]=w18;
-  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #45: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #46: @2 = input[2][4] */
@@ -49175,7 +49736,7 @@ static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w19;
   res1[2]=w20;
-  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #56: output[0][4] = @11 */
   if (res[0]) casadi_copy(w11, 6, res[0]+24);
   /* #57: @2 = input[2][5] */
@@ -49211,7 +49772,7 @@ static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w00;
   res1[1]=w21;
   res1[2]=w22;
-  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #67: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #68: @2 = input[2][6] */
@@ -49247,7 +49808,7 @@ static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w23;
   res1[2]=w24;
-  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #78: output[0][6] = @11 */
   if (res[0]) casadi_copy(w11, 6, res[0]+36);
   /* #79: @2 = input[2][7] */
@@ -49283,7 +49844,7 @@ static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w00;
   res1[1]=w25;
   res1[2]=w26;
-  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #89: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #90: @2 = input[2][8] */
@@ -49319,7 +49880,7 @@ static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w27;
   res1[2]=w28;
-  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #100: output[0][8] = @11 */
   if (res[0]) casadi_copy(w11, 6, res[0]+48);
   /* #101: @2 = input[2][9] */
@@ -49355,7 +49916,7 @@ static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w00;
   res1[1]=w29;
   res1[2]=w30;
-  if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
   /* #111: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #112: output[1][0] = @12 */
@@ -49402,7 +49963,7 @@ static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_p_cfc_step_semi_implicit_acc10_acc10:(x[6],qm[3],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],enc[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],qm_next[3x100],F[3x100]) */
-static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w00=w+339, *w01=w+345, *w11=w+348, *w12=w+408, *w13=w+438, *w14=w+468, *w15=w+498, *w16=w+528, *w17=w+558, *w18=w+588, *w19=w+618;
   casadi_real *w20=w+648, *w21=w+678, *w22=w+708, *w23=w+738, *w24=w+768, *w25=w+798, *w26=w+828, *w27=w+858, *w28=w+888, *w29=w+918, *w30=w+948, *w31=w+978;
   const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
@@ -49443,7 +50004,7 @@ static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w12;
   res1[2]=w13;
-  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f181(arg1, res1, iw, w, 0)) return 1;
   /* #12: output[0][0] = @11 */
   casadi_copy(w11, 60, res[0]);
   /* #13: {NULL, @0} = horzsplit(@11) */
@@ -49483,7 +50044,7 @@ static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w14;
   res1[2]=w15;
-  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f181(arg1, res1, iw, w, 0)) return 1;
   /* #25: output[0][1] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+60);
   /* #26: {NULL, @0} = horzsplit(@11) */
@@ -49523,7 +50084,7 @@ static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w16;
   res1[2]=w17;
-  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f181(arg1, res1, iw, w, 0)) return 1;
   /* #38: output[0][2] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+120);
   /* #39: {NULL, @0} = horzsplit(@11) */
@@ -49563,7 +50124,7 @@ static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w18;
   res1[2]=w19;
-  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f181(arg1, res1, iw, w, 0)) return 1;
   /* #51: output[0][3] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+180);
   /* #52: {NULL, @0} = horzsplit(@11) */
@@ -49603,7 +50164,7 @@ static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w20;
   res1[2]=w21;
-  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f181(arg1, res1, iw, w, 0)) return 1;
   /* #64: output[0][4] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+240);
   /* #65: {NULL, @0} = horzsplit(@11) */
@@ -49643,7 +50204,7 @@ static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w22;
   res1[2]=w23;
-  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f181(arg1, res1, iw, w, 0)) return 1;
   /* #77: output[0][5] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+300);
   /* #78: {NULL, @0} = horzsplit(@11) */
@@ -49683,7 +50244,7 @@ static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w24;
   res1[2]=w25;
-  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f181(arg1, res1, iw, w, 0)) return 1;
   /* #90: output[0][6] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+360);
   /* #91: {NULL, @0} = horzsplit(@11) */
@@ -49723,7 +50284,7 @@ static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w26;
   res1[2]=w27;
-  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f181(arg1, res1, iw, w, 0)) return 1;
   /* #103: output[0][7] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+420);
   /* #104: {NULL, @0} = horzsplit(@11) */
@@ -49763,7 +50324,7 @@ static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w28;
   res1[2]=w29;
-  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f181(arg1, res1, iw, w, 0)) return 1;
   /* #116: output[0][8] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+480);
   /* #117: {NULL, @0} = horzsplit(@11) */
@@ -49803,7 +50364,7 @@ static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w30;
   res1[2]=w31;
-  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f181(arg1, res1, iw, w, 0)) return 1;
   /* #129: output[0][9] = @11 */
   if (res[0]) casadi_copy(w11, 60, res[0]+540);
   /* #130: output[1][0] = @12 */
@@ -49878,14 +50439,14 @@ static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_cfc_step_semi_implicit_acc:(x[6],qm[3],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],enc[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],qm_next[3x500],F[3x500]) */
-static int casadi_f175(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w00=w+1938, *w01=w+1944, *w11=w+1947, *w12=w+2547, *w13=w+2847, *w14=w+3147, *w15=w+3447, *w16=w+3747, *w17=w+4047, *w18=w+4347, *w19=w+4647;
   casadi_real *w20=w+4947, *w21=w+5247;
   const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
@@ -49926,7 +50487,7 @@ static int casadi_f175(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w12;
   res1[2]=w13;
-  if (casadi_f176(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
   /* #12: output[0][0] = @11 */
   casadi_copy(w11, 600, res[0]);
   /* #13: {NULL, @0} = horzsplit(@11) */
@@ -49966,7 +50527,7 @@ static int casadi_f175(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w14;
   res1[2]=w15;
-  if (casadi_f176(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
   /* #25: output[0][1] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+600);
   /* #26: {NULL, @0} = horzsplit(@11) */
@@ -50006,7 +50567,7 @@ static int casadi_f175(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w16;
   res1[2]=w17;
-  if (casadi_f176(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
   /* #38: output[0][2] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+1200);
   /* #39: {NULL, @0} = horzsplit(@11) */
@@ -50046,7 +50607,7 @@ static int casadi_f175(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w18;
   res1[2]=w19;
-  if (casadi_f176(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
   /* #51: output[0][3] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+1800);
   /* #52: {NULL, @0} = horzsplit(@11) */
@@ -50086,7 +50647,7 @@ static int casadi_f175(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w11;
   res1[1]=w20;
   res1[2]=w21;
-  if (casadi_f176(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
   /* #64: output[0][4] = @11 */
   if (res[0]) casadi_copy(w11, 600, res[0]+2400);
   /* #65: output[1][0] = @12 */
@@ -50113,7 +50674,7 @@ static int casadi_f175(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f175(arg, res, iw, w, mem);
+  return casadi_f179(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc_checkout(void) {
@@ -50208,7 +50769,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc_work_bytes(casadi_int 
 }
 
 /* vgt_p_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f184(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+413, *w05=w+419, w06, w07, *w10=w+422, *w11=w+428, *w12=w+431, *w13=w+434, *w14=w+437, *w15=w+440, *w16=w+443;
   casadi_real *w17=w+446, *w18=w+449, *w19=w+452, *w20=w+455;
   const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr08, *wr09;
@@ -50245,7 +50806,7 @@ static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w11;
-  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #11: output[0][0] = @10 */
   casadi_copy(w10, 6, res[0]);
   /* #12: @1 = input[1][1] */
@@ -50279,7 +50840,7 @@ static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w00;
   res1[1]=w12;
-  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #22: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #23: @1 = input[1][2] */
@@ -50313,7 +50874,7 @@ static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w13;
-  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #33: output[0][2] = @10 */
   if (res[0]) casadi_copy(w10, 6, res[0]+12);
   /* #34: @1 = input[1][3] */
@@ -50347,7 +50908,7 @@ static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w00;
   res1[1]=w14;
-  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #45: @1 = input[1][4] */
@@ -50381,7 +50942,7 @@ static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w15;
-  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][4] = @10 */
   if (res[0]) casadi_copy(w10, 6, res[0]+24);
   /* #56: @1 = input[1][5] */
@@ -50415,7 +50976,7 @@ static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w00;
   res1[1]=w16;
-  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #66: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #67: @1 = input[1][6] */
@@ -50449,7 +51010,7 @@ static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w17;
-  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #77: output[0][6] = @10 */
   if (res[0]) casadi_copy(w10, 6, res[0]+36);
   /* #78: @1 = input[1][7] */
@@ -50483,7 +51044,7 @@ static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w00;
   res1[1]=w18;
-  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #88: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #89: @1 = input[1][8] */
@@ -50517,7 +51078,7 @@ static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w19;
-  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #99: output[0][8] = @10 */
   if (res[0]) casadi_copy(w10, 6, res[0]+48);
   /* #100: @1 = input[1][9] */
@@ -50551,7 +51112,7 @@ static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w00;
   res1[1]=w20;
-  if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
   /* #110: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #111: output[1][0] = @11 */
@@ -50578,7 +51139,7 @@ static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_p_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f183(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+556, *w10=w+562, *w11=w+622, *w12=w+652, *w13=w+682, *w14=w+712, *w15=w+742, *w16=w+772, *w17=w+802, *w18=w+832, *w19=w+862;
   casadi_real *w20=w+892;
   const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09;
@@ -50615,7 +51176,7 @@ static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w11;
-  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f184(arg1, res1, iw, w, 0)) return 1;
   /* #11: output[0][0] = @10 */
   casadi_copy(w10, 60, res[0]);
   /* #12: {NULL, @0} = horzsplit(@10) */
@@ -50651,7 +51212,7 @@ static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w12;
-  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f184(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][1] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+60);
   /* #24: {NULL, @0} = horzsplit(@10) */
@@ -50687,7 +51248,7 @@ static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w13;
-  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f184(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][2] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+120);
   /* #36: {NULL, @0} = horzsplit(@10) */
@@ -50723,7 +51284,7 @@ static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w14;
-  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f184(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][3] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+180);
   /* #48: {NULL, @0} = horzsplit(@10) */
@@ -50759,7 +51320,7 @@ static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w15;
-  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f184(arg1, res1, iw, w, 0)) return 1;
   /* #59: output[0][4] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+240);
   /* #60: {NULL, @0} = horzsplit(@10) */
@@ -50795,7 +51356,7 @@ static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w16;
-  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f184(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][5] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+300);
   /* #72: {NULL, @0} = horzsplit(@10) */
@@ -50831,7 +51392,7 @@ static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w17;
-  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f184(arg1, res1, iw, w, 0)) return 1;
   /* #83: output[0][6] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+360);
   /* #84: {NULL, @0} = horzsplit(@10) */
@@ -50867,7 +51428,7 @@ static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w18;
-  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f184(arg1, res1, iw, w, 0)) return 1;
   /* #95: output[0][7] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+420);
   /* #96: {NULL, @0} = horzsplit(@10) */
@@ -50903,7 +51464,7 @@ static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w19;
-  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f184(arg1, res1, iw, w, 0)) return 1;
   /* #107: output[0][8] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+480);
   /* #108: {NULL, @0} = horzsplit(@10) */
@@ -50939,7 +51500,7 @@ static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w20;
-  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f184(arg1, res1, iw, w, 0)) return 1;
   /* #119: output[0][9] = @10 */
   if (res[0]) casadi_copy(w10, 60, res[0]+540);
   /* #120: output[1][0] = @11 */
@@ -50992,14 +51553,14 @@ static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f178(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f182(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+1932, *w10=w+1938, *w11=w+2538, *w12=w+2838, *w13=w+3138, *w14=w+3438, *w15=w+3738;
   const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09;
   /* #0: @0 = input[0][0] */
@@ -51035,7 +51596,7 @@ static int casadi_f178(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w11;
-  if (casadi_f179(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f183(arg1, res1, iw, w, 0)) return 1;
   /* #11: output[0][0] = @10 */
   casadi_copy(w10, 600, res[0]);
   /* #12: {NULL, @0} = horzsplit(@10) */
@@ -51071,7 +51632,7 @@ static int casadi_f178(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w12;
-  if (casadi_f179(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f183(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][1] = @10 */
   if (res[0]) casadi_copy(w10, 600, res[0]+600);
   /* #24: {NULL, @0} = horzsplit(@10) */
@@ -51107,7 +51668,7 @@ static int casadi_f178(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w13;
-  if (casadi_f179(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f183(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][2] = @10 */
   if (res[0]) casadi_copy(w10, 600, res[0]+1200);
   /* #36: {NULL, @0} = horzsplit(@10) */
@@ -51143,7 +51704,7 @@ static int casadi_f178(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w14;
-  if (casadi_f179(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f183(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][3] = @10 */
   if (res[0]) casadi_copy(w10, 600, res[0]+1800);
   /* #48: {NULL, @0} = horzsplit(@10) */
@@ -51179,7 +51740,7 @@ static int casadi_f178(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[9]=wr09;
   res1[0]=w10;
   res1[1]=w15;
-  if (casadi_f179(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f183(arg1, res1, iw, w, 0)) return 1;
   /* #59: output[0][4] = @10 */
   if (res[0]) casadi_copy(w10, 600, res[0]+2400);
   /* #60: output[1][0] = @11 */
@@ -51196,7 +51757,7 @@ static int casadi_f178(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f178(arg, res, iw, w, mem);
+  return casadi_f182(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc_checkout(void) {

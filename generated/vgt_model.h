@@ -5,7 +5,7 @@
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
  *     force_functions.py, parametric_closed_loop.py)
- *   sha256 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ *   sha256 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -43,7 +43,7 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -78,7 +78,7 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -113,7 +113,7 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -148,7 +148,7 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -183,7 +183,7 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -219,7 +219,7 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -255,7 +255,7 @@ int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -291,7 +291,7 @@ int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -327,7 +327,7 @@ int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -364,7 +364,7 @@ int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -401,7 +401,7 @@ int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -439,7 +439,7 @@ int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -480,7 +480,7 @@ int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -521,7 +521,7 @@ int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -566,7 +566,7 @@ int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -608,7 +608,7 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_red_motion_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -650,7 +650,7 @@ int vgt_red_motion_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_force_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -689,7 +689,7 @@ int vgt_red_force_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_red_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -725,7 +725,7 @@ int vgt_red_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -760,7 +760,7 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -796,7 +796,7 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -831,7 +831,7 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -866,7 +866,7 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -901,7 +901,7 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -937,7 +937,7 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -974,7 +974,7 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1011,7 +1011,7 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1049,7 +1049,7 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1086,7 +1086,7 @@ int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1126,7 +1126,7 @@ int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1162,7 +1162,7 @@ int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1204,7 +1204,7 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1246,7 +1246,7 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1289,7 +1289,7 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1324,7 +1324,7 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1362,7 +1362,7 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1404,7 +1404,7 @@ int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1446,7 +1446,7 @@ int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1486,7 +1486,7 @@ int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1522,7 +1522,7 @@ int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1548,6 +1548,91 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 #define vgt_ga_task_error_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_ga_fitness_pose: the GA's fitness of one candidate with the orientation held (objective
+ *     task+orientation): the pose error of fk(base + dt^2 (Kp e + Kv edot))
+ * inputs:
+ *   KT      3x6       gains [Kp^T Kv^T] (3x6; stored as Kp, then Kv, row-major) [1/s^2, 1/s]
+ *   base    3x1       from vgt_ga_free_<integrator> [m]
+ *   e       3x1       q_d - q at t_k [m]
+ *   ed      3x1       qdot_d - qdot at t_k [m/s]
+ *   dt2     1x1       dt^2 [s^2] (from vgt_ga_free_<integrator>: squared once per step)
+ *   target  3x1       desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1       length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1       tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1       |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: 1384 before CSE (as expression trees), 85 after CSE (as executed)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_fitness_pose(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_fitness_pose_checkout(void);
+void vgt_ga_fitness_pose_release(int mem);
+void vgt_ga_fitness_pose_incref(void);
+void vgt_ga_fitness_pose_decref(void);
+casadi_int vgt_ga_fitness_pose_n_in(void);
+casadi_int vgt_ga_fitness_pose_n_out(void);
+casadi_real vgt_ga_fitness_pose_default_in(casadi_int i);
+const char* vgt_ga_fitness_pose_name_in(casadi_int i);
+const char* vgt_ga_fitness_pose_name_out(casadi_int i);
+const casadi_int* vgt_ga_fitness_pose_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_fitness_pose_sparsity_out(casadi_int i);
+int vgt_ga_fitness_pose_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_fitness_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_fitness_pose_SZ_ARG 8
+#define vgt_ga_fitness_pose_SZ_RES 1
+#define vgt_ga_fitness_pose_SZ_IW 0
+#define vgt_ga_fitness_pose_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_ga_pose_error: pose error |fk(q)[:2] - p_d| + L max(|theta - theta_d| - band, 0) of the tool
+ *     point and the top plate's orientation
+ * inputs:
+ *   q       3x1       actuator lengths (s1, s2, s3) [m]
+ *   target  3x1       desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1       length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1       tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1       |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: 240 before CSE (as expression trees), 46 after CSE (as executed)
+ * batched form: vgt_ga_pose_error_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_pose_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_pose_error_checkout(void);
+void vgt_ga_pose_error_release(int mem);
+void vgt_ga_pose_error_incref(void);
+void vgt_ga_pose_error_decref(void);
+casadi_int vgt_ga_pose_error_n_in(void);
+casadi_int vgt_ga_pose_error_n_out(void);
+casadi_real vgt_ga_pose_error_default_in(casadi_int i);
+const char* vgt_ga_pose_error_name_in(casadi_int i);
+const char* vgt_ga_pose_error_name_out(casadi_int i);
+const casadi_int* vgt_ga_pose_error_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_pose_error_sparsity_out(casadi_int i);
+int vgt_ga_pose_error_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_pose_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_pose_error_SZ_ARG 4
+#define vgt_ga_pose_error_SZ_RES 1
+#define vgt_ga_pose_error_SZ_IW 0
+#define vgt_ga_pose_error_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_p_passive: vgt_passive with the parameters as the input p (the parametric family)
  * inputs:
  *   q    3x1       actuator lengths (s1, s2, s3) [m]
@@ -1560,7 +1645,7 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1598,7 +1683,7 @@ int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1636,7 +1721,7 @@ int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1674,7 +1759,7 @@ int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1712,7 +1797,7 @@ int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1752,7 +1837,7 @@ int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1791,7 +1876,7 @@ int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1831,7 +1916,7 @@ int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1869,7 +1954,7 @@ int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1907,7 +1992,7 @@ int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1945,7 +2030,7 @@ int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -1984,7 +2069,7 @@ int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2024,7 +2109,7 @@ int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2065,7 +2150,7 @@ int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2106,7 +2191,7 @@ int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2146,7 +2231,7 @@ int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2186,7 +2271,7 @@ int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2240,7 +2325,7 @@ int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_p_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2294,7 +2379,7 @@ int vgt_p_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_p_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2347,7 +2432,7 @@ int vgt_p_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
  * batched form: vgt_p_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2382,7 +2467,7 @@ int vgt_p_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2417,7 +2502,7 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2451,7 +2536,7 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2485,7 +2570,7 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2520,7 +2605,7 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2555,7 +2640,7 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2590,7 +2675,7 @@ int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2625,7 +2710,7 @@ int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2660,7 +2745,7 @@ int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2697,7 +2782,7 @@ int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2734,7 +2819,7 @@ int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2771,7 +2856,7 @@ int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2812,7 +2897,7 @@ int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2852,7 +2937,7 @@ int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2896,7 +2981,7 @@ int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2937,7 +3022,7 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_red_motion for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -2977,7 +3062,7 @@ int vgt_red_motion_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_force_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3015,7 +3100,7 @@ int vgt_red_force_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_red_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3051,7 +3136,7 @@ int vgt_red_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3086,7 +3171,7 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3122,7 +3207,7 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3157,7 +3242,7 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3192,7 +3277,7 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3227,7 +3312,7 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3262,7 +3347,7 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3298,7 +3383,7 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3335,7 +3420,7 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3372,7 +3457,7 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3408,7 +3493,7 @@ int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3447,7 +3532,7 @@ int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3483,7 +3568,7 @@ int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3524,7 +3609,7 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3566,7 +3651,7 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3608,7 +3693,7 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3649,7 +3734,7 @@ int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3690,7 +3775,7 @@ int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3726,7 +3811,7 @@ int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3752,6 +3837,46 @@ int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
 #define vgt_ga_task_error_map_SZ_W 1033
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_ga_pose_error_map: vgt_ga_pose_error for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   q       3x1024    actuator lengths (s1, s2, s3) [m]
+ *   target  3x1024    desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1024    length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1024    tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1024    |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: those of vgt_ga_pose_error for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_pose_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_pose_error_map_checkout(void);
+void vgt_ga_pose_error_map_release(int mem);
+void vgt_ga_pose_error_map_incref(void);
+void vgt_ga_pose_error_map_decref(void);
+casadi_int vgt_ga_pose_error_map_n_in(void);
+casadi_int vgt_ga_pose_error_map_n_out(void);
+casadi_real vgt_ga_pose_error_map_default_in(casadi_int i);
+const char* vgt_ga_pose_error_map_name_in(casadi_int i);
+const char* vgt_ga_pose_error_map_name_out(casadi_int i);
+const casadi_int* vgt_ga_pose_error_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_pose_error_map_sparsity_out(casadi_int i);
+int vgt_ga_pose_error_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_pose_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_pose_error_map_SZ_ARG 12
+#define vgt_ga_pose_error_map_SZ_RES 3
+#define vgt_ga_pose_error_map_SZ_IW 0
+#define vgt_ga_pose_error_map_SZ_W 1033
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_p_passive_map: vgt_p_passive for 1024 states per call, state k in column (block) k of every
  *     argument
  * inputs:
@@ -3764,7 +3889,7 @@ int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3802,7 +3927,7 @@ int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3839,7 +3964,7 @@ int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3876,7 +4001,7 @@ int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3914,7 +4039,7 @@ int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3953,7 +4078,7 @@ int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -3991,7 +4116,7 @@ int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -4030,7 +4155,7 @@ int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -4068,7 +4193,7 @@ int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -4106,7 +4231,7 @@ int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -4144,7 +4269,7 @@ int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -4183,7 +4308,7 @@ int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -4222,7 +4347,7 @@ int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -4262,7 +4387,7 @@ int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -4302,7 +4427,7 @@ int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -4341,7 +4466,7 @@ int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -4380,7 +4505,7 @@ int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -4432,7 +4557,7 @@ int vgt_p_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_p_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -4485,7 +4610,7 @@ int vgt_p_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_p_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)
@@ -4536,7 +4661,7 @@ int vgt_p_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* 
  * operations: those of vgt_p_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 388c3e3a2860531b788321e64de960d4ae0cd69e64d02e38ffd0c0576cdd8002
+ * codegen sha256: 206078af79301986bcc70ea1c3d639e004fd8aa3e12e8f943982e9517c691582
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
  *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
  *       parametric_closed_loop.py)

@@ -28,7 +28,7 @@ from .data import Data, data_for
 from .errors import InfeasibleTaskError, InvalidInputError
 from .model import Model
 from .perturbation import Perturbation
-from .validate import as_real, frozen
+from .validate import as_real, check_choice, frozen
 
 #: The controllers of run_case / run_trajectory / vgt-sym run; "lqr": :class:`~.controllers.LQR`
 #: (weights ``lqr=dict(q_pos=..., q_vel=..., r=..., r_force=...)``), "sdre":
@@ -70,6 +70,7 @@ class CaseRun:
     metrics: dict
     resolution: object = None  # the redundancy.Resolution that gave the joint reference
     theta_error: np.ndarray | None = None  # (N,) theta(q(t)) - theta_d(t) [rad]
+    objective: str = "task"  # the GA's fitness ("task" or "task+orientation"); "task" otherwise
 
 
 def gain_matrix(value: ArrayLike, name: str) -> np.ndarray:
@@ -156,7 +157,7 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
              integrator: str = "euler", seed: int = 0, dt: float | None = None, resolved=None,
              progress=None, *, kp: ArrayLike | None = None,
              kv: ArrayLike | None = None, lqr: dict | None = None,
-             sdre: dict | None = None, blend: float = 0.0,
+             sdre: dict | None = None, blend: float = 0.0, objective: str = "task",
              payload: float = 0.0, model_error: float = 0.0,
              encoder_resolution: float | None = None, force_limit: float | None = None,
              data: Data | None = None) -> CaseRun:
@@ -175,8 +176,11 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
     ``encoder_resolution`` [m] (the controller sees quantised strokes and their backward
     differences), ``force_limit`` [N] (actuator saturation):
     :class:`~vgt_sym.perturbation.Perturbation` (issue 11 section 4; not for the GA); all
-    nominal: the exact-model run, bitwise. ``data``: the :class:`~vgt_sym.data.Data` used
-    throughout (default: the model's default data of this thread)."""
+    nominal: the exact-model run, bitwise. ``objective``: the GA's fitness, ``"task"`` (the
+    paper's, default) or ``"task+orientation"`` (it also holds the resolved orientation;
+    :class:`~vgt_sym.ga.GAConfig`), GA controllers only. ``data``: the
+    :class:`~vgt_sym.data.Data` used throughout (default: the model's default data of this
+    thread)."""
     data = data_for(model, data)
     if blend != 0 and (isinstance(case, trajectories.TaskTrajectory) or resolved is not None):
         raise InvalidInputError("blend applies to a case by name without resolved (it builds "
@@ -190,13 +194,14 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
                               sdre=sdre, resolved=resolved[1] if resolved is not None else None,
                               progress=progress, payload=payload, model_error=model_error,
                               encoder_resolution=encoder_resolution, force_limit=force_limit,
-                              data=data)
+                              objective=objective, data=data)
     if controller not in CONTROLLERS:
         raise InvalidInputError(f"controller must be one of {CONTROLLERS}, not {controller!r}")
     if case not in FIXED_GAINS:
         raise InvalidInputError(f"case must be one of {sorted(FIXED_GAINS)} or a "
                                 f"TaskTrajectory, not {case!r}")
     gains = _gains(controller, kp, kv, FIXED_GAINS[case], lqr, sdre)
+    _check_objective(controller, objective)
     t0 = time.perf_counter()
     if blend != 0:
         from .start_blend import blended_case
@@ -207,7 +212,7 @@ def run_case(model: Model, case: str | trajectories.TaskTrajectory, controller: 
         task, res = (resolved if resolved is not None
                      else resolve_case(model, case, 1e-3 if dt is None else dt, data=data))
     return _run(model, case, task, res, controller, integrator, seed, gains, progress, t0,
-                data, pert)
+                data, pert, objective)
 
 
 def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: str = "fixed",
@@ -216,15 +221,15 @@ def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: 
                    sdre: dict | None = None, resolved=None,
                    progress=None, payload: float = 0.0, model_error: float = 0.0,
                    encoder_resolution: float | None = None, force_limit: float | None = None,
-                   data: Data | None = None) -> CaseRun:
+                   objective: str = "task", data: Data | None = None) -> CaseRun:
     """Run a user's task path in closed loop, as the cases run: its redundancy resolution
     (:func:`resolve_trajectory`, or ``resolved``, a Resolution of it to reuse), the robot at rest
     at q_d(0), the seeded disturbance, and fixed gains ``kp``, ``kv`` (:func:`gain_matrix`;
     default :data:`DEFAULT_GAINS`), the LQR's (``lqr``: its weights), the SDRE's (``sdre``)
     or the GA. The times
     must be uniformly spaced (:func:`~vgt_sym.trajectories.uniform_step`): the closed loop has
-    one control step. ``payload``, ``model_error``, ``encoder_resolution``, ``force_limit``
-    and ``data``: as in :func:`run_case`."""
+    one control step. ``payload``, ``model_error``, ``encoder_resolution``, ``force_limit``,
+    ``objective`` and ``data``: as in :func:`run_case`."""
     data = data_for(model, data)
     pert = _perturbation(controller, payload, model_error, encoder_resolution, force_limit)
     if not isinstance(task, trajectories.TaskTrajectory):
@@ -234,13 +239,25 @@ def run_trajectory(model: Model, task: trajectories.TaskTrajectory, controller: 
         raise InvalidInputError(f"controller must be one of {CONTROLLERS}, not {controller!r}")
     t0 = time.perf_counter()
     gains = _gains(controller, kp, kv, DEFAULT_GAINS, lqr, sdre)
+    _check_objective(controller, objective)
     trajectories.uniform_step(task)
     res = resolved if resolved is not None else resolve_trajectory(model, task, data=data)
     if len(res) != len(task) or not np.array_equal(res.t, task.t):
         raise InvalidInputError("resolved is the resolution of another trajectory (its times "
                                 "differ from the task's)")
     return _run(model, task.name, task, res, controller, integrator, seed, gains, progress, t0,
-                data, pert)
+                data, pert, objective)
+
+
+def _check_objective(controller: str, objective: str) -> None:
+    """The GA's objective is one of ga.OBJECTIVES, and other than "task" for a GA only."""
+    from .ga import OBJECTIVES
+
+    check_choice(objective, OBJECTIVES, "objective")
+    if objective != "task" and not controller.startswith("ga"):
+        raise InvalidInputError(f"objective {objective!r} is the GA's fitness: it applies to "
+                                f"the controllers 'ga-oracle' and 'ga-causal', not "
+                                f"{controller!r}")
 
 
 def _perturbation(controller: str, payload, model_error, encoder_resolution,
@@ -306,7 +323,7 @@ def lqr_for(model: Model, q_start: np.ndarray, weights: dict | None = None, *,
 
 def _run(model: Model, name: str, task, res, controller: str, integrator: str, seed: int,
          gains, progress, t0: float, data: Data,
-         perturbation: Perturbation | None = None) -> CaseRun:
+         perturbation: Perturbation | None = None, objective: str = "task") -> CaseRun:
     n = len(task.t)
     # docs/conventions.md: the robot at rest at q_d(0) (Problem's default start), the
     # disturbance seeded
@@ -318,7 +335,7 @@ def _run(model: Model, name: str, task, res, controller: str, integrator: str, s
     elif controller == "sdre":
         ctrl = gains
     else:
-        ctrl = GA(fitness=controller.removeprefix("ga-"), seed=seed)
+        ctrl = GA(fitness=controller.removeprefix("ga-"), objective=objective, seed=seed)
     # (a progress bar for the GA and the SDRE, which take seconds; a fixed-gain or LQR run takes
     # milliseconds in one call)
     sim = simulate(model, problem, ctrl, integrator,
@@ -334,4 +351,4 @@ def _run(model: Model, name: str, task, res, controller: str, integrator: str, s
     m["wall_s"] = time.perf_counter() - t0
     theta_error.setflags(write=False)
     return CaseRun(name, controller, integrator, seed, task, sim, p_actual, err, m,
-                   resolution=res, theta_error=theta_error)
+                   resolution=res, theta_error=theta_error, objective=objective)

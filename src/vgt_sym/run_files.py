@@ -33,9 +33,11 @@ NPZ_ARRAYS = ("t", "p_desired", "p_actual", "error", "q", "qd", "F", "fd", "thet
 MAX_BYTES = 512 * 1024 * 1024  # a run file larger than this is refused unread
 
 
-def file_stem(case: str, controller: str, integrator: str) -> str:
-    """Name of a run's files: two integrators or controllers never share a name."""
-    return f"{case}_{controller}_{integrator}"
+def file_stem(case: str, controller: str, integrator: str, fitness: str = "task") -> str:
+    """Name of a run's files: two integrators, controllers or GA fitnesses never share a name
+    (the paper's fitness keeps the name it always had)."""
+    tail = "" if fitness == "task" else "+orientation"
+    return f"{case}_{controller}{tail}_{integrator}"
 
 
 def _theta(run) -> tuple[np.ndarray, np.ndarray]:

@@ -24,6 +24,14 @@ or the State-Dependent Riccati Equation controller on the nonlinear model (sdre:
 error dynamics frozen at the state, solved every --every steps; the same weights). Prints the
 max and RMS task-space error and the largest force.
 
+--fitness: what the GA minimises at each step. task (default, the paper's): the predicted
+task-space error |p - p_d| of the tool point; the orientation, which the task leaves free,
+drifts (0.3-1.9 deg over seeds 0-2). task+orientation: |p - p_d| + d max(|theta - theta_d| -
+0.05 deg, 0), theta_d the resolved orientation, d = 0.128 m the top plate's half-width (an
+orientation error beyond the 0.05 deg band costs what it moves the plate's ends by); it keeps
+theta within 0.1 deg of the resolved one (GA controllers only; vgt_sym.ga.GAConfig sets L and
+the band).
+
 --trajectory FILE: a CSV with the header t,x,y (s, m) and optional vx,vy (m/s), ax,ay (m/s^2),
 one sample a line, t uniformly spaced (the control step is the sample step); missing velocities
 and accelerations come from a not-a-knot cubic spline. The robot starts at rest at the first
@@ -43,6 +51,7 @@ every few seconds otherwise; none with --quiet)."""
 
 def register(sub) -> None:
     from ..cases import CONTROLLERS
+    from ..ga import OBJECTIVES as FITNESSES
 
     p = sub.add_parser("run", parents=[options.common_options(),
                                        options.output_options("the run's data and figures")],
@@ -57,6 +66,11 @@ def register(sub) -> None:
                         "exact-model error dynamics (weights --q-pos, --q-vel, --r, --r-force); "
                         "sdre: the State-Dependent Riccati Equation controller on the nonlinear "
                         "model (the same weights, --every)")
+    p.add_argument("--fitness", choices=FITNESSES, default="task",
+                   help="the GA's fitness: task (the predicted tool-point error, the paper's; "
+                        "default) or task+orientation (also the error of the orientation "
+                        "against the resolved one, weighed by a length); with --controller "
+                        "ga-oracle or ga-causal only")
     p.add_argument("--integrator", default="euler", metavar="NAME",
                    help="integrator of the plant, one of the generated model's (read from its "
                         "manifest): euler (explicit, the paper's; default), semi_implicit, rk4")
@@ -215,34 +229,44 @@ def run(args: argparse.Namespace) -> int:
                          "apply to --controller fixed and lqr: the GA runs the baked model in "
                          "its own compiled loop, the SDRE computes its law from the true model "
                          "(see vgt-sym run --help)")
+    ga = args.controller.startswith("ga")
+    if args.fitness != "task" and not ga:
+        raise UsageError(f"--fitness {args.fitness} is the GA's fitness: it applies to "
+                         "--controller ga-oracle or ga-causal only (see vgt-sym run --help)")
     if traj is not None:
         from ..trajectories import uniform_step
 
         uniform_step(traj)  # refused before the model loads and the resolution runs
-    stem = file_stem(name, args.controller, args.integrator)
+    stem = file_stem(name, args.controller, args.integrator, args.fitness)
     out = None
     if args.out is not None:
         out = OutputDir(args.out, args.force)
         out.check([f"{stem}.npz", f"{stem}.csv"])  # the figures are checked when moved in
     model = options.load_model(args)
-    ga = args.controller.startswith("ga") or args.controller == "sdre"  # seconds: progress
     label = f"{name} {args.controller} {args.integrator}"
-    with Reporter("run", enabled=ga and not args.quiet) as reporter:
-        progress = reporter.steps(label) if ga else None
+    slow = ga or args.controller == "sdre"  # seconds: a progress bar
+    with Reporter("run", enabled=slow and not args.quiet) as reporter:
+        progress = reporter.steps(label) if slow else None
         if traj is None:
             result = run_case(model, args.case, args.controller, args.integrator, args.seed,
                               args.dt if args.dt is not None else 1e-3, progress=progress,
-                              kp=kp, kv=kv, lqr=lqr, sdre=sdre, blend=args.blend, **real)
+                              kp=kp, kv=kv, lqr=lqr, sdre=sdre, blend=args.blend,
+                              objective=args.fitness, **real)
         else:
             result = run_trajectory(model, traj, args.controller, args.integrator, args.seed,
                                     kp=kp, kv=kv, lqr=lqr, sdre=sdre, progress=progress,
-                                    **real)
+                                    objective=args.fitness, **real)
     info = {"case": result.case, "controller": result.controller,
             "integrator": result.integrator, "seed": result.seed,
             "dt": result.sim.dt if traj is not None else (args.dt or 1e-3),
             **result.metrics}
     if args.blend:
         info["blend_s"] = args.blend
+    if ga:
+        from ..ga import GAConfig
+
+        info["fitness"] = result.objective
+        info["orientation_length_m"] = GAConfig(objective=result.objective).length_for(model)
     if traj is not None:
         info["trajectory"] = str(args.trajectory)
         info["n_samples"] = len(traj)
@@ -283,11 +307,14 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         options.emit_json(info)
         return options.EXIT_OK
+    # the GA's line names its fitness and the orientation drift it leaves (the task fixes x, y)
+    fitness = f" (fitness {result.objective})" if ga else ""
+    drift = f", theta drift {info['max_theta_error_deg']:.3f} deg" if ga else ""
     options.say(
         args,
-        f"{result.case}, {result.controller} gains, {result.integrator} plant, seed "
-        f"{result.seed}{_describe(pert)}: max error {info['max_error_mm']:.5f} mm, RMS "
-        f"{info['rms_error_mm']:.5f} mm, max |F| {info['max_force_N']:.1f} N, "
+        f"{result.case}, {result.controller} gains{fitness}, {result.integrator} plant, "
+        f"seed {result.seed}{_describe(pert)}: max error {info['max_error_mm']:.5f} mm, RMS "
+        f"{info['rms_error_mm']:.5f} mm, max |F| {info['max_force_N']:.1f} N{drift}, "
         f"{info['wall_s']:.2f} s",
         *([f"  warning: a stroke left its limits: {info['stroke_exit']}"]
           if "stroke_exit" in info else []),
