@@ -44,8 +44,8 @@ def _run_metrics(run) -> dict:
     out = {"seed": run.seed,
            "max_error_mm": m["max_error_mm"], "rms_error_mm": m["rms_error_mm"],
            "max_force_N": m["max_force_N"],
-           # RMS over every actuator and step (the CSV's F1..F3 rows but the last, nan)
-           "rms_force_N": float(np.sqrt(np.mean(sim.F ** 2))),
+           # sqrt(mean_k |F_k|^2), the run metrics' definition (vgt-sym metrics)
+           "rms_force_N": m["rms_force_N"],
            "max_theta_error_deg": m["max_theta_error_deg"],
            "step_us": sim.wall_s / (len(sim.t) - 1) * 1e6}
     if "compute_cpu_s" in sim.extra:
@@ -143,7 +143,7 @@ def section(results: dict) -> str:
     for case, per in results["cases"].items():
         lines += [f"**{case}**", "",
                   "| controller | seeds | max error [mm] | RMS error [mm] | peak \\|F\\| [N] | "
-                  "RMS F [N] | max theta drift [deg] | time per step [us] |",
+                  "RMS \\|F\\| [N] | max theta drift [deg] | time per step [us] |",
                   "|---|---|---|---|---|---|---|---|"]
         for ctrl, block in per.items():
             s = block["summary"]
@@ -164,7 +164,7 @@ def section(results: dict) -> str:
               "LQR's and the SDRE's cost (the LQR's constant gains designed at M(q_d(0)); the "
               f"SDRE's CARE every {results['sweep_sdre_every']} step(s) in this sweep).", "",
               "| case | controller | r_force | max error [mm] | RMS error [mm] | peak \\|F\\| [N] "
-              "| RMS F [N] |", "|---|---|---|---|---|---|---|"]
+              "| RMS \\|F\\| [N] |", "|---|---|---|---|---|---|---|"]
     for case, sw in results["sweep"].items():
         for ctrl, rows in sw.items():
             for r in rows:
@@ -186,9 +186,10 @@ def section(results: dict) -> str:
               f"barely moves ({base['rms_force_N']:.3f} -> {soft['rms_force_N']:.3f} N): it is "
               "the inverse dynamics of the path, mostly friction.", "",
               "Recompute any row from a saved run: `vgt-sym run CASE --controller C --seed S "
-              "[--r-force W] --out DIR` writes DIR/CASE_C_euler.csv; max and RMS of its `error` "
-              "column (m), max |F1..F3| and the RMS of F1..F3 over all rows but the last (nan), "
-              "and the drift from s1..s3 through `model.fk` against the resolution's theta.", ""]
+              "[--r-force W] --out DIR` writes DIR/CASE_C_euler.csv and .npz, and `vgt-sym "
+              "metrics DIR/CASE_C_euler.csv` prints its max and RMS error, max |F_i|, RMS "
+              "|F| (sqrt of the mean of F1^2 + F2^2 + F3^2 over the steps) and the largest "
+              "drift |theta_error|, bitwise the numbers of the row's seed.", ""]
     return "\n".join(lines)
 
 
