@@ -8,11 +8,13 @@ s1..3_max, c, then m, I, rho_c of bodies 2..8). The runtime binds ``p`` once
 
 The family holds the functions of one state behind the Model's methods (the kinematics, the
 passive rates, the Jacobian, M, C and the dynamics built on them), except the linearisation
-``vgt_forward_dynamics_jac`` (1.1 s of compile on its own), and the redundancy resolution's
-one-point functions (codegen/parametric_redundancy.py); the closed-loop steps and the GA's
-prediction stay baked (their C is the largest and parametric forms would double the one-time
-compile). The stroke limits are in ``p`` for the
-order and for the runtime's stroke checks; no function here depends on them.
+``vgt_forward_dynamics_jac`` (1.1 s of compile on its own); the GA's prediction stays baked
+(its C is among the largest and a parametric form would add much to the one-time compile). The
+closed-loop steps have their parametric form, with separate controller and plant parameters,
+in codegen/parametric_closed_loop.py; the redundancy resolution's one-point functions theirs
+in codegen/parametric_redundancy.py (appended to this family by :func:`parametric_specs`). The
+stroke limits are in ``p`` for the order and for the runtime's stroke checks; no function of
+this table depends on them (the redundancy functions do: Eq. 19 and the stroke constraints).
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
- *     parametric_redundancy.py)
- *   sha256 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *     force_functions.py, parametric_closed_loop.py, parametric_redundancy.py)
+ *   sha256 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -144,10 +144,36 @@ extern "C" {
 #define casadi_f186 CASADI_PREFIX(f186)
 #define casadi_f187 CASADI_PREFIX(f187)
 #define casadi_f188 CASADI_PREFIX(f188)
+#define casadi_f189 CASADI_PREFIX(f189)
 #define casadi_f19 CASADI_PREFIX(f19)
+#define casadi_f190 CASADI_PREFIX(f190)
+#define casadi_f191 CASADI_PREFIX(f191)
+#define casadi_f192 CASADI_PREFIX(f192)
+#define casadi_f193 CASADI_PREFIX(f193)
+#define casadi_f194 CASADI_PREFIX(f194)
+#define casadi_f195 CASADI_PREFIX(f195)
+#define casadi_f196 CASADI_PREFIX(f196)
+#define casadi_f197 CASADI_PREFIX(f197)
+#define casadi_f198 CASADI_PREFIX(f198)
+#define casadi_f199 CASADI_PREFIX(f199)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f20 CASADI_PREFIX(f20)
+#define casadi_f200 CASADI_PREFIX(f200)
+#define casadi_f201 CASADI_PREFIX(f201)
+#define casadi_f202 CASADI_PREFIX(f202)
+#define casadi_f203 CASADI_PREFIX(f203)
+#define casadi_f204 CASADI_PREFIX(f204)
+#define casadi_f205 CASADI_PREFIX(f205)
+#define casadi_f206 CASADI_PREFIX(f206)
+#define casadi_f207 CASADI_PREFIX(f207)
+#define casadi_f208 CASADI_PREFIX(f208)
+#define casadi_f209 CASADI_PREFIX(f209)
 #define casadi_f21 CASADI_PREFIX(f21)
+#define casadi_f210 CASADI_PREFIX(f210)
+#define casadi_f211 CASADI_PREFIX(f211)
+#define casadi_f212 CASADI_PREFIX(f212)
+#define casadi_f213 CASADI_PREFIX(f213)
+#define casadi_f214 CASADI_PREFIX(f214)
 #define casadi_f22 CASADI_PREFIX(f22)
 #define casadi_f23 CASADI_PREFIX(f23)
 #define casadi_f24 CASADI_PREFIX(f24)
@@ -234,6 +260,7 @@ extern "C" {
 #define casadi_f98 CASADI_PREFIX(f98)
 #define casadi_f99 CASADI_PREFIX(f99)
 #define casadi_fabs CASADI_PREFIX(fabs)
+#define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_fmin CASADI_PREFIX(fmin)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
@@ -252,6 +279,7 @@ extern "C" {
 #define casadi_s21 CASADI_PREFIX(s21)
 #define casadi_s22 CASADI_PREFIX(s22)
 #define casadi_s23 CASADI_PREFIX(s23)
+#define casadi_s24 CASADI_PREFIX(s24)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
@@ -301,6 +329,15 @@ casadi_real casadi_fabs(casadi_real x) {
 #endif
 }
 
+casadi_real casadi_fmax(casadi_real x, casadi_real y) {
+/* Pre-c99 compatibility */
+#if __STDC_VERSION__ < 199901L
+  return x>y ? x : y;
+#else
+  return fmax(x, y);
+#endif
+}
+
 void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
   casadi_int i;
   if (y) {
@@ -325,8 +362,8 @@ static const casadi_int casadi_s0[3] = {3, 1, 1};
 static const casadi_int casadi_s1[3] = {4, 1, 1};
 static const casadi_int casadi_s2[3] = {2, 1, 1};
 static const casadi_int casadi_s3[3] = {1, 1, 1};
-static const casadi_int casadi_s4[3] = {4, 3, 1};
-static const casadi_int casadi_s5[3] = {3, 3, 1};
+static const casadi_int casadi_s4[3] = {3, 3, 1};
+static const casadi_int casadi_s5[3] = {4, 3, 1};
 static const casadi_int casadi_s6[3] = {6, 1, 1};
 static const casadi_int casadi_s7[3] = {9, 1, 1};
 static const casadi_int casadi_s8[3] = {30, 1, 1};
@@ -335,8 +372,8 @@ static const casadi_int casadi_s10[3] = {3, 1024, 1};
 static const casadi_int casadi_s11[3] = {4, 1024, 1};
 static const casadi_int casadi_s12[3] = {2, 1024, 1};
 static const casadi_int casadi_s13[3] = {1, 1024, 1};
-static const casadi_int casadi_s14[3] = {4, 3072, 1};
-static const casadi_int casadi_s15[3] = {3, 3072, 1};
+static const casadi_int casadi_s14[3] = {3, 3072, 1};
+static const casadi_int casadi_s15[3] = {4, 3072, 1};
 static const casadi_int casadi_s16[3] = {9, 500, 1};
 static const casadi_int casadi_s17[3] = {3, 1500, 1};
 static const casadi_int casadi_s18[3] = {3, 500, 1};
@@ -345,6 +382,7 @@ static const casadi_int casadi_s20[3] = {6, 500, 1};
 static const casadi_int casadi_s21[3] = {6, 1024, 1};
 static const casadi_int casadi_s22[3] = {9, 1024, 1};
 static const casadi_int casadi_s23[3] = {30, 1024, 1};
+static const casadi_int casadi_s24[3] = {30, 500, 1};
 
 static const casadi_real casadi_zeros[30720] = 
   {0.};
@@ -361,9 +399,10 @@ static const casadi_real casadi_zeros[30720] =
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive:(q[3])->(phi[4]) */
@@ -496,9 +535,10 @@ CASADI_SYMBOL_EXPORT int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure:(q[3])->(cosines[2]) */
@@ -612,9 +652,10 @@ CASADI_SYMBOL_EXPORT int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk:(q[3])->(pose[3]) */
@@ -752,9 +793,10 @@ CASADI_SYMBOL_EXPORT int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik:(pose[3])->(q[3]) */
@@ -879,9 +921,10 @@ CASADI_SYMBOL_EXPORT int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode:(pose[3])->(signs[2]) */
@@ -995,9 +1038,10 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost:(q[3])->(phi) */
@@ -1110,9 +1154,10 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid:(pose[3])->(out[2]) */
@@ -1287,9 +1332,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f:(theta,p[2])->(phi) */
@@ -1432,9 +1478,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g:(theta,p[2])->(q[3]) */
@@ -1563,9 +1610,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf:(theta,p[2])->(phi,g) */
@@ -1747,9 +1795,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg:(theta,p[2])->(q[3],dq_dtheta[3]) */
@@ -1904,9 +1953,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h:(theta,p[2],sigma,lam[3])->(hess) */
@@ -2146,9 +2196,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval:(theta,p[2])->(q[3],mode[2],phi,g,g_theta,dq_dtheta[3]) */
@@ -2413,9 +2464,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton:(theta,p[2],w[4],target)->(theta_new,residual) */
@@ -3003,9 +3055,10 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates:(theta,p[2],pd[2],pdd[2],w[4])->(q[3],qd[3],qdd[3],theta_d,theta_dd) */
@@ -3547,6 +3600,4922 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int
 
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_red_motion: strokes, their rates and the inverse-dynamics force F = M qdd + C (Eq. 18) of
+ *     the motion given by the task point's and the orientation's rates
+ * inputs:
+ *   u    3x1       (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate orientation
+ *   p    2x1       task point (x, y) of the tool point O2 [m]
+ *   pd   2x1       task velocity (xdot, ydot) [m/s]
+ *   pdd  2x1       task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   q    3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1       actuator rates [m/s]
+ *   qdd  3x1       actuator accelerations [m/s^2]
+ *   F    3x1       actuator forces F [N]
+ * operations: 708216 before CSE (as expression trees), 838 after CSE (as executed)
+ * batched form: vgt_red_motion_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_red_motion:(u[3],p[2],pd[2],pdd[2])->(q[3],qd[3],qdd[3],F[3]) */
+static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81;
+  a00=arg[1]? arg[1][1] : 0;
+  a01=-1.2800000000000000e-01;
+  a02=arg[0]? arg[0][0] : 0;
+  a03=sin(a02);
+  a04=(a01*a03);
+  a05=(a00+a04);
+  a06=casadi_sq(a05);
+  a07=arg[1]? arg[1][0] : 0;
+  a08=1.4199999999999999e-01;
+  a09=(a07+a08);
+  a02=cos(a02);
+  a10=(a01*a02);
+  a11=(a09+a10);
+  a12=casadi_sq(a11);
+  a06=(a06+a12);
+  a12=sqrt(a06);
+  if (res[0]!=0) res[0][0]=a12;
+  a13=1.2800000000000000e-01;
+  a14=(a13*a03);
+  a00=(a00+a14);
+  a15=casadi_sq(a00);
+  a16=-1.4199999999999999e-01;
+  a07=(a07+a16);
+  a17=(a13*a02);
+  a07=(a07+a17);
+  a18=casadi_sq(a07);
+  a18=(a15+a18);
+  a19=sqrt(a18);
+  if (res[0]!=0) res[0][1]=a19;
+  a09=(a09+a17);
+  a20=casadi_sq(a09);
+  a15=(a15+a20);
+  a20=sqrt(a15);
+  if (res[0]!=0) res[0][2]=a20;
+  a21=(a11/a12);
+  a22=arg[2]? arg[2][0] : 0;
+  a23=(a21*a22);
+  a24=(a05/a12);
+  a25=arg[2]? arg[2][1] : 0;
+  a26=(a24*a25);
+  a23=(a23+a26);
+  a05=(2.*a05);
+  a10=(a05*a10);
+  a11=(2.*a11);
+  a04=(a11*a04);
+  a10=(a10-a04);
+  a04=(2.*a12);
+  a10=(a10/a04);
+  a26=arg[0]? arg[0][1] : 0;
+  a27=(a10*a26);
+  a23=(a23+a27);
+  if (res[1]!=0) res[1][0]=a23;
+  a27=(a07/a19);
+  a28=(a27*a22);
+  a29=(a00/a19);
+  a30=(a29*a25);
+  a28=(a28+a30);
+  a30=(2.*a00);
+  a17=(a30*a17);
+  a07=(2.*a07);
+  a31=(a07*a14);
+  a31=(a17-a31);
+  a32=(2.*a19);
+  a31=(a31/a32);
+  a33=(a31*a26);
+  a28=(a28+a33);
+  if (res[1]!=0) res[1][1]=a28;
+  a33=(a09/a20);
+  a34=(a33*a22);
+  a00=(a00/a20);
+  a35=(a00*a25);
+  a34=(a34+a35);
+  a09=(2.*a09);
+  a14=(a09*a14);
+  a17=(a17-a14);
+  a14=(2.*a20);
+  a17=(a17/a14);
+  a35=(a17*a26);
+  a34=(a34+a35);
+  if (res[1]!=0) res[1][2]=a34;
+  a35=arg[3]? arg[3][0] : 0;
+  a21=(a21*a35);
+  a36=arg[3]? arg[3][1] : 0;
+  a24=(a24*a36);
+  a21=(a21+a24);
+  a24=arg[0]? arg[0][2] : 0;
+  a10=(a10*a24);
+  a21=(a21+a10);
+  a02=(a02*a26);
+  a10=(a01*a02);
+  a10=(a25+a10);
+  a37=(2.*a10);
+  a37=(a10*a37);
+  a03=(a03*a26);
+  a38=(a26*a03);
+  a39=(a01*a38);
+  a39=(a05*a39);
+  a37=(a37-a39);
+  a39=(a01*a03);
+  a39=(a22-a39);
+  a40=(2.*a39);
+  a40=(a39*a40);
+  a26=(a26*a02);
+  a01=(a01*a26);
+  a01=(a11*a01);
+  a40=(a40-a01);
+  a37=(a37+a40);
+  a37=(a37/a04);
+  a05=(a05*a10);
+  a11=(a11*a39);
+  a05=(a05+a11);
+  a05=(a05/a04);
+  a04=(a05/a04);
+  a05=(2.*a05);
+  a04=(a04*a05);
+  a37=(a37-a04);
+  a21=(a21+a37);
+  if (res[2]!=0) res[2][0]=a21;
+  a27=(a27*a35);
+  a29=(a29*a36);
+  a27=(a27+a29);
+  a31=(a31*a24);
+  a27=(a27+a31);
+  a02=(a13*a02);
+  a25=(a25+a02);
+  a02=(2.*a25);
+  a02=(a25*a02);
+  a38=(a13*a38);
+  a38=(a30*a38);
+  a02=(a02-a38);
+  a03=(a13*a03);
+  a22=(a22-a03);
+  a03=(2.*a22);
+  a03=(a22*a03);
+  a26=(a13*a26);
+  a38=(a07*a26);
+  a38=(a03-a38);
+  a38=(a02+a38);
+  a38=(a38/a32);
+  a30=(a30*a25);
+  a07=(a07*a22);
+  a07=(a30+a07);
+  a07=(a07/a32);
+  a32=(a07/a32);
+  a07=(2.*a07);
+  a32=(a32*a07);
+  a38=(a38-a32);
+  a27=(a27+a38);
+  if (res[2]!=0) res[2][1]=a27;
+  a33=(a33*a35);
+  a00=(a00*a36);
+  a33=(a33+a00);
+  a17=(a17*a24);
+  a33=(a33+a17);
+  a26=(a09*a26);
+  a03=(a03-a26);
+  a02=(a02+a03);
+  a02=(a02/a14);
+  a09=(a09*a22);
+  a30=(a30+a09);
+  a30=(a30/a14);
+  a14=(a30/a14);
+  a30=(2.*a30);
+  a14=(a14*a30);
+  a02=(a02-a14);
+  a33=(a33+a02);
+  if (res[2]!=0) res[2][2]=a33;
+  a02=8.1999999999999998e-04;
+  a14=5.0000000000000000e-01;
+  a06=(a06+a15);
+  a30=-6.5535999999999997e-02;
+  a06=(a06+a30);
+  a06=(a14*a06);
+  a30=(a12*a20);
+  a06=(a06/a30);
+  a06=acos(a06);
+  a30=2.5000000000000000e-01;
+  a15=(a15-a18);
+  a18=8.0655999999999992e-02;
+  a15=(a15+a18);
+  a30=(a30*a15);
+  a15=(a08*a20);
+  a30=(a30/a15);
+  a30=acos(a30);
+  a15=(a06+a30);
+  a18=sin(a30);
+  a09=(a20*a18);
+  a22=sin(a15);
+  a03=(a12*a22);
+  a03=(a09-a03);
+  a26=cos(a30);
+  a17=(a20*a26);
+  a24=cos(a15);
+  a00=(a12*a24);
+  a00=(a17-a00);
+  a03=atan2(a03,a00);
+  a00=(a15-a03);
+  a36=tan(a00);
+  a35=(a12*a36);
+  a38=(1./a35);
+  a38=casadi_sq(a38);
+  a32=(a02*a38);
+  a07=3.3000000000000000e-04;
+  a25=(a07*a38);
+  a32=(a32+a25);
+  a25=1.8419999999999999e-02;
+  a31=-5.0000000000000000e-01;
+  a29=sin(a00);
+  a13=(a13*a29);
+  a37=(a31/a13);
+  a04=casadi_sq(a37);
+  a04=(a25*a04);
+  a32=(a32+a04);
+  a04=1.3500000000000001e-01;
+  a05=-7.4099999999999999e-02;
+  a11=(a12+a05);
+  a39=(a11/a35);
+  a10=(a39*a24);
+  a10=(a10+a22);
+  a40=casadi_sq(a10);
+  a40=(a04*a40);
+  a32=(a32+a40);
+  a39=(a39*a22);
+  a39=(a24-a39);
+  a40=casadi_sq(a39);
+  a40=(a04*a40);
+  a32=(a32+a40);
+  a40=1.7720000000000000e+00;
+  a01=(a12/a35);
+  a41=(a01*a24);
+  a42=(a08*a37);
+  a43=cos(a03);
+  a44=(a42*a43);
+  a41=(a41+a44);
+  a41=(a41+a22);
+  a44=casadi_sq(a41);
+  a44=(a40*a44);
+  a32=(a32+a44);
+  a01=(a01*a22);
+  a44=sin(a03);
+  a42=(a42*a44);
+  a01=(a01+a42);
+  a01=(a24-a01);
+  a42=casadi_sq(a01);
+  a42=(a40*a42);
+  a32=(a32+a42);
+  a42=1.9780319999999998e-03;
+  a38=(a42*a38);
+  a45=casadi_sq(a24);
+  a46=(a38*a45);
+  a32=(a32+a46);
+  a46=casadi_sq(a22);
+  a38=(a38*a46);
+  a32=(a32+a38);
+  a32=(a32*a21);
+  a06=sin(a06);
+  a31=(a31*a06);
+  a38=-2.8399999999999997e-01;
+  a38=(a38+a17);
+  a09=atan2(a09,a38);
+  a38=(a30-a09);
+  a47=sin(a38);
+  a13=(a13*a47);
+  a31=(a31/a13);
+  a48=(a37*a31);
+  a48=(a25*a48);
+  a49=(a30-a03);
+  a49=sin(a49);
+  a50=(a12*a29);
+  a50=(a50*a47);
+  a51=(a49/a50);
+  a52=(a51/a35);
+  a53=(a02*a52);
+  a54=(a07*a52);
+  a53=(a53+a54);
+  a48=(a48-a53);
+  a53=(a08*a31);
+  a54=(a53*a43);
+  a55=(a51*a12);
+  a56=(a55*a24);
+  a54=(a54-a56);
+  a56=(a40*a54);
+  a57=(a56*a41);
+  a48=(a48+a57);
+  a55=(a55*a22);
+  a53=(a53*a44);
+  a55=(a55-a53);
+  a53=(a40*a55);
+  a57=(a53*a01);
+  a48=(a48+a57);
+  a52=(a42*a52);
+  a57=(a52*a45);
+  a48=(a48-a57);
+  a52=(a52*a46);
+  a48=(a48-a52);
+  a52=(a04*a51);
+  a52=(a52*a11);
+  a57=(a52*a10);
+  a57=(a57*a24);
+  a48=(a48-a57);
+  a57=(a52*a39);
+  a57=(a57*a22);
+  a48=(a48+a57);
+  a57=(a48*a27);
+  a32=(a32+a57);
+  a03=(a09-a03);
+  a03=sin(a03);
+  a50=(a03/a50);
+  a57=(a50/a35);
+  a58=(a02*a57);
+  a59=(a07*a57);
+  a58=(a58+a59);
+  a15=(a15-a09);
+  a15=sin(a15);
+  a59=(a14*a15);
+  a59=(a59/a13);
+  a60=(a37*a59);
+  a60=(a25*a60);
+  a58=(a58+a60);
+  a60=(a50*a12);
+  a61=(a60*a24);
+  a62=(a08*a59);
+  a63=(a62*a43);
+  a61=(a61+a63);
+  a63=(a40*a61);
+  a64=(a63*a41);
+  a58=(a58+a64);
+  a60=(a60*a22);
+  a62=(a62*a44);
+  a60=(a60+a62);
+  a62=(a40*a60);
+  a64=(a62*a01);
+  a58=(a58-a64);
+  a57=(a42*a57);
+  a64=(a57*a45);
+  a58=(a58+a64);
+  a57=(a57*a46);
+  a58=(a58+a57);
+  a57=(a04*a50);
+  a57=(a57*a11);
+  a64=(a57*a10);
+  a64=(a64*a24);
+  a58=(a58+a64);
+  a64=(a57*a39);
+  a64=(a64*a22);
+  a58=(a58-a64);
+  a64=(a58*a33);
+  a32=(a32+a64);
+  a64=50.;
+  a65=(a64*a23);
+  a66=-2.;
+  a67=(a23/a35);
+  a68=(a51*a28);
+  a67=(a67-a68);
+  a68=(a50*a34);
+  a67=(a67+a68);
+  a68=(a66*a67);
+  a68=(a68*a23);
+  a69=casadi_sq(a67);
+  a70=(a12*a69);
+  a36=(a70/a36);
+  a36=(a68-a36);
+  a71=-2.5600000000000001e-01;
+  a72=(a37*a23);
+  a73=(a31*a28);
+  a72=(a72+a73);
+  a73=(a59*a34);
+  a72=(a72+a73);
+  a72=casadi_sq(a72);
+  a71=(a71*a72);
+  a71=(a71/a29);
+  a36=(a36+a71);
+  a71=sin(a09);
+  a73=tan(a30);
+  a74=(a71*a73);
+  a75=cos(a09);
+  a74=(a74+a75);
+  a73=(a75*a73);
+  a73=(a71-a73);
+  a73=(a19*a73);
+  a74=(a74/a73);
+  a73=(a74*a28);
+  a76=(a19*a47);
+  a77=(a34/a76);
+  a73=(a73+a77);
+  a77=casadi_sq(a73);
+  a78=(a19*a77);
+  a49=(a78*a49);
+  a29=(a29*a47);
+  a49=(a49/a29);
+  a36=(a36+a49);
+  a49=-1.;
+  a79=(a20*a47);
+  a49=(a49/a79);
+  a79=(a49*a28);
+  a30=(2.*a30);
+  a30=(a30-a09);
+  a30=cos(a30);
+  a30=(a75+a30);
+  a30=(a14*a30);
+  a17=(a17*a47);
+  a30=(a30/a17);
+  a17=(a30*a34);
+  a79=(a79+a17);
+  a17=casadi_sq(a79);
+  a09=(a20*a17);
+  a03=(a09*a03);
+  a03=(a03/a29);
+  a36=(a36-a03);
+  a12=(a36/a12);
+  a03=(a12/a35);
+  a29=(a02*a03);
+  a65=(a65+a29);
+  a03=(a07*a03);
+  a65=(a65+a03);
+  a03=(a70*a47);
+  a06=(a78*a06);
+  a03=(a03+a06);
+  a15=(a09*a15);
+  a03=(a03-a15);
+  a15=2.5600000000000001e-01;
+  a15=(a15*a72);
+  a00=cos(a00);
+  a15=(a15*a00);
+  a15=(a15*a47);
+  a03=(a03+a15);
+  a14=(a14*a03);
+  a14=(a14/a13);
+  a37=(a37*a14);
+  a37=(a25*a37);
+  a65=(a65+a37);
+  a10=(a04*a10);
+  a37=(a12*a11);
+  a13=(a37*a24);
+  a03=(a69*a11);
+  a15=(a03*a22);
+  a13=(a13-a15);
+  a67=(2.*a67);
+  a67=(a67*a23);
+  a67=(a67*a24);
+  a13=(a13+a67);
+  a10=(a10*a13);
+  a65=(a65+a10);
+  a39=(a04*a39);
+  a68=(a68*a22);
+  a37=(a37*a22);
+  a03=(a03*a24);
+  a37=(a37+a03);
+  a37=(a68-a37);
+  a39=(a39*a37);
+  a65=(a65+a39);
+  a41=(a40*a41);
+  a39=(a36*a24);
+  a08=(a08*a14);
+  a03=(a08*a43);
+  a39=(a39+a03);
+  a16=(a16*a72);
+  a72=(a16*a44);
+  a39=(a39+a72);
+  a72=(a70*a22);
+  a39=(a39-a72);
+  a39=(a39+a67);
+  a41=(a41*a39);
+  a65=(a65+a41);
+  a01=(a40*a01);
+  a16=(a16*a43);
+  a36=(a36*a22);
+  a08=(a08*a44);
+  a36=(a36+a08);
+  a16=(a16-a36);
+  a70=(a70*a24);
+  a16=(a16-a70);
+  a16=(a16+a68);
+  a01=(a01*a16);
+  a65=(a65+a01);
+  a01=2.9999999999999999e-01;
+  a68=8.1199999999999994e-02;
+  a35=(a68/a35);
+  a35=(a01*a35);
+  a70=(a68*a12);
+  a36=(a70*a24);
+  a08=-8.1199999999999994e-02;
+  a69=(a08*a69);
+  a44=(a69*a22);
+  a36=(a36+a44);
+  a44=(a35*a36);
+  a44=(a44*a24);
+  a65=(a65+a44);
+  a69=(a69*a24);
+  a70=(a70*a22);
+  a69=(a69-a70);
+  a35=(a35*a69);
+  a35=(a35*a22);
+  a65=(a65-a35);
+  a32=(a32+a65);
+  if (res[3]!=0) res[3][0]=a32;
+  a48=(a48*a21);
+  a32=casadi_sq(a51);
+  a65=(a02*a32);
+  a35=(a07*a32);
+  a65=(a65+a35);
+  a35=casadi_sq(a74);
+  a70=(a02*a35);
+  a65=(a65+a70);
+  a70=(a07*a35);
+  a65=(a65+a70);
+  a70=3.2000000000000002e-03;
+  a44=casadi_sq(a49);
+  a43=(a70*a44);
+  a65=(a65+a43);
+  a43=6.3000000000000003e-04;
+  a41=(a43*a44);
+  a65=(a65+a41);
+  a41=casadi_sq(a31);
+  a41=(a25*a41);
+  a65=(a65+a41);
+  a05=(a19+a05);
+  a41=(a74*a05);
+  a67=(a41*a75);
+  a67=(a67+a71);
+  a72=casadi_sq(a67);
+  a72=(a04*a72);
+  a65=(a65+a72);
+  a41=(a41*a71);
+  a41=(a75-a41);
+  a72=casadi_sq(a41);
+  a72=(a04*a72);
+  a65=(a65+a72);
+  a54=casadi_sq(a54);
+  a54=(a40*a54);
+  a65=(a65+a54);
+  a55=casadi_sq(a55);
+  a55=(a40*a55);
+  a65=(a65+a55);
+  a55=(a42*a32);
+  a54=(a55*a45);
+  a65=(a65+a54);
+  a55=(a55*a46);
+  a65=(a65+a55);
+  a32=(a04*a32);
+  a11=casadi_sq(a11);
+  a32=(a32*a11);
+  a55=(a32*a45);
+  a65=(a65+a55);
+  a32=(a32*a46);
+  a65=(a65+a32);
+  a35=(a42*a35);
+  a32=casadi_sq(a75);
+  a55=(a35*a32);
+  a65=(a65+a55);
+  a55=casadi_sq(a71);
+  a35=(a35*a55);
+  a65=(a65+a35);
+  a35=9.1689014400000018e-03;
+  a54=(a35*a44);
+  a72=casadi_sq(a26);
+  a03=(a54*a72);
+  a65=(a65+a03);
+  a03=casadi_sq(a18);
+  a54=(a54*a03);
+  a65=(a65+a54);
+  a54=1.8099999999999999e-01;
+  a44=(a54*a44);
+  a10=-9.4600000000000004e-02;
+  a10=(a20+a10);
+  a23=casadi_sq(a10);
+  a44=(a44*a23);
+  a23=(a44*a72);
+  a65=(a65+a23);
+  a44=(a44*a03);
+  a65=(a65+a44);
+  a65=(a65*a27);
+  a48=(a48+a65);
+  a65=(a49*a30);
+  a44=(a70*a65);
+  a23=(a51*a50);
+  a15=(a02*a23);
+  a00=(a07*a23);
+  a15=(a15+a00);
+  a44=(a44-a15);
+  a15=(a43*a65);
+  a44=(a44+a15);
+  a15=(a74/a76);
+  a00=(a02*a15);
+  a44=(a44+a00);
+  a00=(a07*a15);
+  a44=(a44+a00);
+  a00=(a31*a59);
+  a00=(a25*a00);
+  a44=(a44+a00);
+  a00=(a56*a61);
+  a44=(a44+a00);
+  a00=(a53*a60);
+  a44=(a44-a00);
+  a00=(a42*a23);
+  a06=(a00*a45);
+  a44=(a44-a06);
+  a00=(a00*a46);
+  a44=(a44-a00);
+  a23=(a04*a23);
+  a23=(a23*a11);
+  a00=(a23*a45);
+  a44=(a44-a00);
+  a23=(a23*a46);
+  a44=(a44-a23);
+  a65=(a35*a65);
+  a23=(a65*a72);
+  a44=(a44+a23);
+  a65=(a65*a03);
+  a44=(a44+a65);
+  a65=(a54*a49);
+  a65=(a65*a10);
+  a23=(a30*a10);
+  a00=(a23*a26);
+  a00=(a00+a18);
+  a06=(a65*a00);
+  a06=(a06*a26);
+  a44=(a44+a06);
+  a15=(a42*a15);
+  a06=(a15*a32);
+  a44=(a44+a06);
+  a15=(a15*a55);
+  a44=(a44+a15);
+  a15=(a04/a76);
+  a15=(a15*a05);
+  a06=(a15*a67);
+  a06=(a06*a75);
+  a44=(a44+a06);
+  a23=(a23*a18);
+  a23=(a26-a23);
+  a06=(a65*a23);
+  a06=(a06*a18);
+  a44=(a44-a06);
+  a06=(a15*a41);
+  a06=(a06*a71);
+  a44=(a44-a06);
+  a06=(a44*a33);
+  a48=(a48+a06);
+  a06=(a64*a28);
+  a29=(a51*a12);
+  a80=(a02*a29);
+  a06=(a06-a80);
+  a29=(a07*a29);
+  a06=(a06-a29);
+  a29=(a66*a79);
+  a29=(a29*a34);
+  a80=(a78/a47);
+  a80=(a29+a80);
+  a38=tan(a38);
+  a81=(a09/a38);
+  a80=(a80-a81);
+  a80=(a80/a20);
+  a20=(a49*a80);
+  a81=(a70*a20);
+  a06=(a06+a81);
+  a20=(a43*a20);
+  a06=(a06+a20);
+  a66=(a66*a73);
+  a66=(a66*a28);
+  a78=(a78/a38);
+  a78=(a66+a78);
+  a09=(a09/a47);
+  a78=(a78-a09);
+  a78=(a78/a19);
+  a19=(a74*a78);
+  a09=(a02*a19);
+  a06=(a06+a09);
+  a19=(a07*a19);
+  a06=(a06+a19);
+  a31=(a31*a14);
+  a31=(a25*a31);
+  a06=(a06+a31);
+  a67=(a04*a67);
+  a31=(a78*a05);
+  a19=(a31*a75);
+  a09=(a77*a05);
+  a47=(a09*a71);
+  a19=(a19-a47);
+  a73=(2.*a73);
+  a73=(a73*a28);
+  a73=(a73*a75);
+  a19=(a19+a73);
+  a67=(a67*a19);
+  a06=(a06+a67);
+  a41=(a04*a41);
+  a66=(a66*a71);
+  a31=(a31*a71);
+  a09=(a09*a75);
+  a31=(a31+a09);
+  a66=(a66-a31);
+  a41=(a41*a66);
+  a06=(a06+a41);
+  a56=(a56*a39);
+  a06=(a06+a56);
+  a53=(a53*a16);
+  a06=(a06+a53);
+  a53=2.4359999999999996e-02;
+  a51=(a53*a51);
+  a56=(a51*a36);
+  a56=(a56*a24);
+  a06=(a06-a56);
+  a56=(a52*a13);
+  a56=(a56*a24);
+  a06=(a06-a56);
+  a56=6.4660800000000004e-02;
+  a49=(a56*a49);
+  a41=1.4180000000000001e-01;
+  a41=(a41*a80);
+  a31=(a41*a26);
+  a09=-1.4180000000000001e-01;
+  a09=(a09*a17);
+  a67=(a09*a18);
+  a31=(a31+a67);
+  a67=(a49*a31);
+  a67=(a67*a26);
+  a06=(a06+a67);
+  a67=(a80*a10);
+  a73=(a67*a26);
+  a17=(a17*a10);
+  a10=(a17*a18);
+  a73=(a73-a10);
+  a79=(2.*a79);
+  a79=(a79*a34);
+  a79=(a79*a26);
+  a73=(a73+a79);
+  a79=(a65*a73);
+  a79=(a79*a26);
+  a06=(a06+a79);
+  a74=(a53*a74);
+  a79=(a68*a78);
+  a10=(a79*a75);
+  a08=(a08*a77);
+  a77=(a08*a71);
+  a10=(a10+a77);
+  a77=(a74*a10);
+  a77=(a77*a75);
+  a06=(a06+a77);
+  a51=(a51*a69);
+  a51=(a51*a22);
+  a06=(a06+a51);
+  a52=(a52*a37);
+  a52=(a52*a22);
+  a06=(a06+a52);
+  a09=(a09*a26);
+  a41=(a41*a18);
+  a09=(a09-a41);
+  a49=(a49*a09);
+  a49=(a49*a18);
+  a06=(a06-a49);
+  a29=(a29*a18);
+  a67=(a67*a18);
+  a17=(a17*a26);
+  a67=(a67+a17);
+  a29=(a29-a67);
+  a65=(a65*a29);
+  a65=(a65*a18);
+  a06=(a06-a65);
+  a08=(a08*a75);
+  a79=(a79*a71);
+  a08=(a08-a79);
+  a74=(a74*a08);
+  a74=(a74*a71);
+  a06=(a06-a74);
+  a48=(a48+a06);
+  if (res[3]!=0) res[3][1]=a48;
+  a58=(a58*a21);
+  a44=(a44*a27);
+  a58=(a58+a44);
+  a44=casadi_sq(a50);
+  a27=(a02*a44);
+  a21=(a07*a44);
+  a27=(a27+a21);
+  a21=(1./a76);
+  a21=casadi_sq(a21);
+  a48=(a02*a21);
+  a27=(a27+a48);
+  a48=(a07*a21);
+  a27=(a27+a48);
+  a48=casadi_sq(a30);
+  a06=(a70*a48);
+  a27=(a27+a06);
+  a06=(a43*a48);
+  a27=(a27+a06);
+  a06=casadi_sq(a59);
+  a06=(a25*a06);
+  a27=(a27+a06);
+  a06=casadi_sq(a00);
+  a06=(a54*a06);
+  a27=(a27+a06);
+  a06=casadi_sq(a23);
+  a06=(a54*a06);
+  a27=(a27+a06);
+  a61=casadi_sq(a61);
+  a61=(a40*a61);
+  a27=(a27+a61);
+  a60=casadi_sq(a60);
+  a40=(a40*a60);
+  a27=(a27+a40);
+  a40=(a42*a44);
+  a60=(a40*a45);
+  a27=(a27+a60);
+  a40=(a40*a46);
+  a27=(a27+a40);
+  a44=(a04*a44);
+  a44=(a44*a11);
+  a45=(a44*a45);
+  a27=(a27+a45);
+  a44=(a44*a46);
+  a27=(a27+a44);
+  a42=(a42*a21);
+  a44=(a42*a32);
+  a27=(a27+a44);
+  a42=(a42*a55);
+  a27=(a27+a42);
+  a04=(a04*a21);
+  a05=casadi_sq(a05);
+  a04=(a04*a05);
+  a32=(a04*a32);
+  a27=(a27+a32);
+  a04=(a04*a55);
+  a27=(a27+a04);
+  a35=(a35*a48);
+  a72=(a35*a72);
+  a27=(a27+a72);
+  a35=(a35*a03);
+  a27=(a27+a35);
+  a27=(a27*a33);
+  a58=(a58+a27);
+  a64=(a64*a34);
+  a12=(a50*a12);
+  a34=(a02*a12);
+  a64=(a64+a34);
+  a12=(a07*a12);
+  a64=(a64+a12);
+  a80=(a30*a80);
+  a70=(a70*a80);
+  a64=(a64+a70);
+  a43=(a43*a80);
+  a64=(a64+a43);
+  a78=(a78/a76);
+  a02=(a02*a78);
+  a64=(a64+a02);
+  a07=(a07*a78);
+  a64=(a64+a07);
+  a59=(a59*a14);
+  a25=(a25*a59);
+  a64=(a64+a25);
+  a00=(a54*a00);
+  a00=(a00*a73);
+  a64=(a64+a00);
+  a54=(a54*a23);
+  a54=(a54*a29);
+  a64=(a64+a54);
+  a63=(a63*a39);
+  a64=(a64+a63);
+  a62=(a62*a16);
+  a64=(a64-a62);
+  a53=(a53*a50);
+  a36=(a53*a36);
+  a36=(a36*a24);
+  a64=(a64+a36);
+  a13=(a57*a13);
+  a13=(a13*a24);
+  a64=(a64+a13);
+  a56=(a56*a30);
+  a31=(a56*a31);
+  a31=(a31*a26);
+  a64=(a64+a31);
+  a68=(a68/a76);
+  a01=(a01*a68);
+  a10=(a01*a10);
+  a10=(a10*a75);
+  a64=(a64+a10);
+  a19=(a15*a19);
+  a19=(a19*a75);
+  a64=(a64+a19);
+  a53=(a53*a69);
+  a53=(a53*a22);
+  a64=(a64-a53);
+  a57=(a57*a37);
+  a57=(a57*a22);
+  a64=(a64-a57);
+  a56=(a56*a09);
+  a56=(a56*a18);
+  a64=(a64-a56);
+  a01=(a01*a08);
+  a01=(a01*a71);
+  a64=(a64-a01);
+  a15=(a15*a66);
+  a15=(a15*a71);
+  a64=(a64-a15);
+  a58=(a58+a64);
+  if (res[3]!=0) res[3][2]=a58;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f15(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_motion_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_motion_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_motion_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_motion_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_motion_n_out(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_motion_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_motion_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "u";
+    case 1: return "p";
+    case 2: return "pd";
+    case 3: return "pdd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_motion_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "qdd";
+    case 3: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_motion_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
+    case 3: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_motion_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_force_jac: the force F of the motion (vgt_red_motion) and its Jacobian in (theta,
+ *     theta_d, theta_dd): the gradient 2 dF/du^T F of |F|^2 and its Gauss-Newton Hessian 2 dF/du^T
+ *     dF/du
+ * inputs:
+ *   u      3x1       (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate
+ *       orientation
+ *   p      2x1       task point (x, y) of the tool point O2 [m]
+ *   pd     2x1       task velocity (xdot, ydot) [m/s]
+ *   pdd    2x1       task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   F      3x1       actuator forces F [N]
+ *   dF_du  3x3       dF/du (3x3)
+ * operations: 13306728 before CSE (as expression trees), 2751 after CSE (as executed)
+ * batched form: vgt_red_force_jac_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_red_force_jac:(u[3],p[2],pd[2],pdd[2])->(F[3],dF_du[3x3]) */
+static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
+  casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165, a166, a167;
+  casadi_real a168, a169, a170, a171, a172, a173, a174, a175, a176, a177, a178, a179;
+  casadi_real a180, a181, a182, a183, a184, a185, a186, a187, a188, a189, a190, a191;
+  casadi_real a192, a193, a194, a195, a196, a197, a198, a199, a200, a201, a202, a203;
+  casadi_real a204, a205, a206, a207, a208, a209, a210, a211, a212, a213, a214, a215;
+  casadi_real a216, a217, a218, a219, a220, a221, a222, a223, a224, a225, a226, a227;
+  casadi_real a228, a229, a230, a231, a232, a233, a234, a235, a236, a237, a238, a239;
+  casadi_real a240, a241, a242, a243, a244, a245, a246, a247, a248, a249, a250, a251;
+  casadi_real a252, a253, a254, a255, a256, a257, a258, a259, a260, a261, a262, a263;
+  casadi_real a264, a265, a266, a267, a268, a269, a270, a271, a272, a273, a274, a275;
+  casadi_real a276, a277, a278, a279, a280, a281, a282, a283, a284, a285, a286, a287;
+  casadi_real a288, a289, a290, a291, a292, a293, a294, a295, a296, a297, a298, a299;
+  casadi_real a300, a301, a302, a303, a304, a305, a306, a307, a308, a309, a310, a311;
+  casadi_real a312, a313, a314, a315, a316, a317, a318, a319, a320, a321, a322, a323;
+  casadi_real a324, a325, a326, a327, a328, a329, a330, a331, a332, a333, a334, a335;
+  casadi_real a336, a337, a338, a339, a340, a341, a342, a343, a344, a345, a346, a347;
+  casadi_real a348, a349, a350, a351, a352, a353, a354, a355, a356, a357, a358;
+  a000=8.1999999999999998e-04;
+  a001=arg[1]? arg[1][1] : 0;
+  a002=-1.2800000000000000e-01;
+  a003=arg[0]? arg[0][0] : 0;
+  a004=sin(a003);
+  a005=(a002*a004);
+  a006=(a001+a005);
+  a007=casadi_sq(a006);
+  a008=arg[1]? arg[1][0] : 0;
+  a009=1.4199999999999999e-01;
+  a010=(a008+a009);
+  a003=cos(a003);
+  a011=(a002*a003);
+  a012=(a010+a011);
+  a013=casadi_sq(a012);
+  a007=(a007+a013);
+  a013=sqrt(a007);
+  a014=5.0000000000000000e-01;
+  a015=1.2800000000000000e-01;
+  a016=(a015*a004);
+  a001=(a001+a016);
+  a017=casadi_sq(a001);
+  a018=(a015*a003);
+  a010=(a010+a018);
+  a019=casadi_sq(a010);
+  a019=(a017+a019);
+  a007=(a007+a019);
+  a020=-6.5535999999999997e-02;
+  a007=(a007+a020);
+  a007=(a014*a007);
+  a020=sqrt(a019);
+  a021=(a013*a020);
+  a007=(a007/a021);
+  a022=acos(a007);
+  a023=2.5000000000000000e-01;
+  a024=-1.4199999999999999e-01;
+  a008=(a008+a024);
+  a008=(a008+a018);
+  a025=casadi_sq(a008);
+  a017=(a017+a025);
+  a019=(a019-a017);
+  a025=8.0655999999999992e-02;
+  a019=(a019+a025);
+  a019=(a023*a019);
+  a025=(a009*a020);
+  a019=(a019/a025);
+  a026=acos(a019);
+  a027=(a022+a026);
+  a028=sin(a026);
+  a029=(a020*a028);
+  a030=sin(a027);
+  a031=(a013*a030);
+  a031=(a029-a031);
+  a032=cos(a026);
+  a033=(a020*a032);
+  a034=cos(a027);
+  a035=(a013*a034);
+  a035=(a033-a035);
+  a036=atan2(a031,a035);
+  a037=(a027-a036);
+  a038=tan(a037);
+  a039=(a013*a038);
+  a040=(1./a039);
+  a041=casadi_sq(a040);
+  a042=(a000*a041);
+  a043=3.3000000000000000e-04;
+  a044=(a043*a041);
+  a042=(a042+a044);
+  a044=1.8419999999999999e-02;
+  a045=-5.0000000000000000e-01;
+  a046=sin(a037);
+  a047=(a015*a046);
+  a048=(a045/a047);
+  a049=casadi_sq(a048);
+  a049=(a044*a049);
+  a042=(a042+a049);
+  a049=1.3500000000000001e-01;
+  a050=-7.4099999999999999e-02;
+  a051=(a013+a050);
+  a052=(a051/a039);
+  a053=(a052*a034);
+  a053=(a053+a030);
+  a054=casadi_sq(a053);
+  a054=(a049*a054);
+  a042=(a042+a054);
+  a054=(a052*a030);
+  a054=(a034-a054);
+  a055=casadi_sq(a054);
+  a055=(a049*a055);
+  a042=(a042+a055);
+  a055=1.7720000000000000e+00;
+  a056=(a013/a039);
+  a057=(a056*a034);
+  a058=(a009*a048);
+  a059=cos(a036);
+  a060=(a058*a059);
+  a057=(a057+a060);
+  a057=(a057+a030);
+  a060=casadi_sq(a057);
+  a060=(a055*a060);
+  a042=(a042+a060);
+  a060=(a056*a030);
+  a061=sin(a036);
+  a062=(a058*a061);
+  a060=(a060+a062);
+  a060=(a034-a060);
+  a062=casadi_sq(a060);
+  a062=(a055*a062);
+  a042=(a042+a062);
+  a062=1.9780319999999998e-03;
+  a041=(a062*a041);
+  a063=casadi_sq(a034);
+  a064=(a041*a063);
+  a042=(a042+a064);
+  a064=casadi_sq(a030);
+  a065=(a041*a064);
+  a042=(a042+a065);
+  a065=(a012/a013);
+  a066=arg[3]? arg[3][0] : 0;
+  a067=(a065*a066);
+  a068=(a006/a013);
+  a069=arg[3]? arg[3][1] : 0;
+  a070=(a068*a069);
+  a067=(a067+a070);
+  a006=(2.*a006);
+  a070=(a006*a011);
+  a012=(2.*a012);
+  a071=(a012*a005);
+  a070=(a070-a071);
+  a071=(2.*a013);
+  a072=(a070/a071);
+  a073=arg[0]? arg[0][2] : 0;
+  a074=(a072*a073);
+  a067=(a067+a074);
+  a074=arg[2]? arg[2][1] : 0;
+  a075=arg[0]? arg[0][1] : 0;
+  a076=(a003*a075);
+  a077=(a002*a076);
+  a077=(a074+a077);
+  a078=(2.*a077);
+  a079=(a077*a078);
+  a080=(a004*a075);
+  a081=(a075*a080);
+  a082=(a002*a081);
+  a083=(a006*a082);
+  a079=(a079-a083);
+  a083=arg[2]? arg[2][0] : 0;
+  a084=(a002*a080);
+  a084=(a083-a084);
+  a085=(2.*a084);
+  a086=(a084*a085);
+  a087=(a075*a076);
+  a088=(a002*a087);
+  a089=(a012*a088);
+  a086=(a086-a089);
+  a079=(a079+a086);
+  a079=(a079/a071);
+  a086=(a006*a077);
+  a089=(a012*a084);
+  a086=(a086+a089);
+  a086=(a086/a071);
+  a089=(a086/a071);
+  a086=(2.*a086);
+  a090=(a089*a086);
+  a090=(a079-a090);
+  a067=(a067+a090);
+  a090=(a042*a067);
+  a091=sin(a022);
+  a092=(a045*a091);
+  a093=-2.8399999999999997e-01;
+  a093=(a093+a033);
+  a094=atan2(a029,a093);
+  a095=(a026-a094);
+  a096=sin(a095);
+  a097=(a047*a096);
+  a092=(a092/a097);
+  a098=(a048*a092);
+  a098=(a044*a098);
+  a099=(a026-a036);
+  a100=sin(a099);
+  a101=(a013*a046);
+  a102=(a101*a096);
+  a103=(a100/a102);
+  a104=(a103/a039);
+  a105=(a000*a104);
+  a106=(a043*a104);
+  a105=(a105+a106);
+  a098=(a098-a105);
+  a105=(a009*a092);
+  a106=(a105*a059);
+  a107=(a103*a013);
+  a108=(a107*a034);
+  a106=(a106-a108);
+  a108=(a055*a106);
+  a109=(a108*a057);
+  a098=(a098+a109);
+  a109=(a107*a030);
+  a110=(a105*a061);
+  a109=(a109-a110);
+  a110=(a055*a109);
+  a111=(a110*a060);
+  a098=(a098+a111);
+  a111=(a062*a104);
+  a112=(a111*a063);
+  a098=(a098-a112);
+  a112=(a111*a064);
+  a098=(a098-a112);
+  a112=(a049*a103);
+  a113=(a112*a051);
+  a114=(a113*a053);
+  a115=(a114*a034);
+  a098=(a098-a115);
+  a115=(a113*a054);
+  a116=(a115*a030);
+  a098=(a098+a116);
+  a017=sqrt(a017);
+  a116=(a008/a017);
+  a117=(a116*a066);
+  a118=(a001/a017);
+  a119=(a118*a069);
+  a117=(a117+a119);
+  a119=(2.*a001);
+  a120=(a119*a018);
+  a008=(2.*a008);
+  a121=(a008*a016);
+  a121=(a120-a121);
+  a122=(2.*a017);
+  a123=(a121/a122);
+  a124=(a123*a073);
+  a117=(a117+a124);
+  a124=(a015*a076);
+  a124=(a074+a124);
+  a125=(2.*a124);
+  a126=(a124*a125);
+  a081=(a015*a081);
+  a127=(a119*a081);
+  a126=(a126-a127);
+  a127=(a015*a080);
+  a127=(a083-a127);
+  a128=(2.*a127);
+  a129=(a127*a128);
+  a087=(a015*a087);
+  a130=(a008*a087);
+  a130=(a129-a130);
+  a130=(a126+a130);
+  a130=(a130/a122);
+  a131=(a119*a124);
+  a132=(a008*a127);
+  a132=(a131+a132);
+  a132=(a132/a122);
+  a133=(a132/a122);
+  a132=(2.*a132);
+  a134=(a133*a132);
+  a134=(a130-a134);
+  a117=(a117+a134);
+  a134=(a098*a117);
+  a090=(a090+a134);
+  a036=(a094-a036);
+  a134=sin(a036);
+  a135=(a134/a102);
+  a136=(a135/a039);
+  a137=(a000*a136);
+  a138=(a043*a136);
+  a137=(a137+a138);
+  a027=(a027-a094);
+  a138=sin(a027);
+  a139=(a014*a138);
+  a139=(a139/a097);
+  a140=(a048*a139);
+  a140=(a044*a140);
+  a137=(a137+a140);
+  a140=(a135*a013);
+  a141=(a140*a034);
+  a142=(a009*a139);
+  a143=(a142*a059);
+  a141=(a141+a143);
+  a143=(a055*a141);
+  a144=(a143*a057);
+  a137=(a137+a144);
+  a144=(a140*a030);
+  a145=(a142*a061);
+  a144=(a144+a145);
+  a145=(a055*a144);
+  a146=(a145*a060);
+  a137=(a137-a146);
+  a146=(a062*a136);
+  a147=(a146*a063);
+  a137=(a137+a147);
+  a147=(a146*a064);
+  a137=(a137+a147);
+  a147=(a049*a135);
+  a148=(a147*a051);
+  a149=(a148*a053);
+  a150=(a149*a034);
+  a137=(a137+a150);
+  a150=(a148*a054);
+  a151=(a150*a030);
+  a137=(a137-a151);
+  a151=(a010/a020);
+  a152=(a151*a066);
+  a001=(a001/a020);
+  a153=(a001*a069);
+  a152=(a152+a153);
+  a010=(2.*a010);
+  a153=(a010*a016);
+  a120=(a120-a153);
+  a153=(2.*a020);
+  a154=(a120/a153);
+  a155=(a154*a073);
+  a152=(a152+a155);
+  a155=(a010*a087);
+  a129=(a129-a155);
+  a126=(a126+a129);
+  a126=(a126/a153);
+  a129=(a010*a127);
+  a131=(a131+a129);
+  a131=(a131/a153);
+  a129=(a131/a153);
+  a131=(2.*a131);
+  a155=(a129*a131);
+  a155=(a126-a155);
+  a152=(a152+a155);
+  a155=(a137*a152);
+  a090=(a090+a155);
+  a155=50.;
+  a156=(a065*a083);
+  a157=(a068*a074);
+  a156=(a156+a157);
+  a157=(a072*a075);
+  a156=(a156+a157);
+  a157=(a155*a156);
+  a158=-2.;
+  a159=(a156/a039);
+  a160=(a116*a083);
+  a161=(a118*a074);
+  a160=(a160+a161);
+  a161=(a123*a075);
+  a160=(a160+a161);
+  a161=(a103*a160);
+  a161=(a159-a161);
+  a162=(a151*a083);
+  a163=(a001*a074);
+  a162=(a162+a163);
+  a163=(a154*a075);
+  a162=(a162+a163);
+  a163=(a135*a162);
+  a161=(a161+a163);
+  a163=(a158*a161);
+  a164=(a163*a156);
+  a165=casadi_sq(a161);
+  a166=(a013*a165);
+  a167=(a166/a038);
+  a168=(a164-a167);
+  a169=-2.5600000000000001e-01;
+  a170=(a048*a156);
+  a171=(a092*a160);
+  a170=(a170+a171);
+  a171=(a139*a162);
+  a170=(a170+a171);
+  a171=casadi_sq(a170);
+  a172=(a169*a171);
+  a172=(a172/a046);
+  a168=(a168+a172);
+  a173=sin(a094);
+  a174=tan(a026);
+  a175=(a173*a174);
+  a176=cos(a094);
+  a175=(a175+a176);
+  a177=(a176*a174);
+  a177=(a173-a177);
+  a178=(a017*a177);
+  a175=(a175/a178);
+  a179=(a175*a160);
+  a180=(a017*a096);
+  a181=(a162/a180);
+  a179=(a179+a181);
+  a182=casadi_sq(a179);
+  a183=(a017*a182);
+  a184=(a183*a100);
+  a185=(a046*a096);
+  a184=(a184/a185);
+  a168=(a168+a184);
+  a186=-1.;
+  a187=(a020*a096);
+  a188=(a186/a187);
+  a189=(a188*a160);
+  a026=(2.*a026);
+  a026=(a026-a094);
+  a094=cos(a026);
+  a094=(a176+a094);
+  a094=(a014*a094);
+  a190=(a033*a096);
+  a094=(a094/a190);
+  a191=(a094*a162);
+  a189=(a189+a191);
+  a191=casadi_sq(a189);
+  a192=(a020*a191);
+  a193=(a192*a134);
+  a193=(a193/a185);
+  a168=(a168-a193);
+  a194=(a168/a013);
+  a195=(a194/a039);
+  a196=(a000*a195);
+  a157=(a157+a196);
+  a196=(a043*a195);
+  a157=(a157+a196);
+  a196=(a166*a096);
+  a197=(a183*a091);
+  a196=(a196+a197);
+  a197=(a192*a138);
+  a196=(a196-a197);
+  a197=2.5600000000000001e-01;
+  a198=(a197*a171);
+  a037=cos(a037);
+  a199=(a198*a037);
+  a200=(a199*a096);
+  a196=(a196+a200);
+  a196=(a014*a196);
+  a196=(a196/a097);
+  a200=(a048*a196);
+  a200=(a044*a200);
+  a157=(a157+a200);
+  a200=(a049*a053);
+  a201=(a194*a051);
+  a202=(a201*a034);
+  a203=(a165*a051);
+  a204=(a203*a030);
+  a202=(a202-a204);
+  a161=(2.*a161);
+  a204=(a161*a156);
+  a205=(a204*a034);
+  a202=(a202+a205);
+  a206=(a200*a202);
+  a157=(a157+a206);
+  a206=(a049*a054);
+  a207=(a164*a030);
+  a208=(a201*a030);
+  a209=(a203*a034);
+  a208=(a208+a209);
+  a208=(a207-a208);
+  a209=(a206*a208);
+  a157=(a157+a209);
+  a209=(a055*a057);
+  a210=(a168*a034);
+  a211=(a009*a196);
+  a212=(a211*a059);
+  a210=(a210+a212);
+  a171=(a024*a171);
+  a212=(a171*a061);
+  a210=(a210+a212);
+  a212=(a166*a030);
+  a210=(a210-a212);
+  a210=(a210+a205);
+  a205=(a209*a210);
+  a157=(a157+a205);
+  a205=(a055*a060);
+  a212=(a171*a059);
+  a213=(a168*a030);
+  a214=(a211*a061);
+  a213=(a213+a214);
+  a212=(a212-a213);
+  a213=(a166*a034);
+  a212=(a212-a213);
+  a212=(a212+a207);
+  a207=(a205*a212);
+  a157=(a157+a207);
+  a207=2.9999999999999999e-01;
+  a213=8.1199999999999994e-02;
+  a214=(a213/a039);
+  a215=(a207*a214);
+  a216=(a213*a194);
+  a217=(a216*a034);
+  a218=-8.1199999999999994e-02;
+  a219=(a218*a165);
+  a220=(a219*a030);
+  a217=(a217+a220);
+  a220=(a215*a217);
+  a221=(a220*a034);
+  a157=(a157+a221);
+  a221=(a219*a034);
+  a222=(a216*a030);
+  a221=(a221-a222);
+  a222=(a215*a221);
+  a223=(a222*a030);
+  a157=(a157-a223);
+  a090=(a090+a157);
+  if (res[0]!=0) res[0][0]=a090;
+  a090=(a098*a067);
+  a157=casadi_sq(a103);
+  a223=(a000*a157);
+  a224=(a043*a157);
+  a223=(a223+a224);
+  a224=casadi_sq(a175);
+  a225=(a000*a224);
+  a223=(a223+a225);
+  a225=(a043*a224);
+  a223=(a223+a225);
+  a225=3.2000000000000002e-03;
+  a226=casadi_sq(a188);
+  a227=(a225*a226);
+  a223=(a223+a227);
+  a227=6.3000000000000003e-04;
+  a228=(a227*a226);
+  a223=(a223+a228);
+  a228=casadi_sq(a092);
+  a228=(a044*a228);
+  a223=(a223+a228);
+  a050=(a017+a050);
+  a228=(a175*a050);
+  a229=(a228*a176);
+  a229=(a229+a173);
+  a230=casadi_sq(a229);
+  a230=(a049*a230);
+  a223=(a223+a230);
+  a230=(a228*a173);
+  a230=(a176-a230);
+  a231=casadi_sq(a230);
+  a231=(a049*a231);
+  a223=(a223+a231);
+  a231=casadi_sq(a106);
+  a231=(a055*a231);
+  a223=(a223+a231);
+  a231=casadi_sq(a109);
+  a231=(a055*a231);
+  a223=(a223+a231);
+  a231=(a062*a157);
+  a232=(a231*a063);
+  a223=(a223+a232);
+  a232=(a231*a064);
+  a223=(a223+a232);
+  a157=(a049*a157);
+  a232=casadi_sq(a051);
+  a233=(a157*a232);
+  a234=(a233*a063);
+  a223=(a223+a234);
+  a234=(a233*a064);
+  a223=(a223+a234);
+  a224=(a062*a224);
+  a234=casadi_sq(a176);
+  a235=(a224*a234);
+  a223=(a223+a235);
+  a235=casadi_sq(a173);
+  a236=(a224*a235);
+  a223=(a223+a236);
+  a236=9.1689014400000018e-03;
+  a237=(a236*a226);
+  a238=casadi_sq(a032);
+  a239=(a237*a238);
+  a223=(a223+a239);
+  a239=casadi_sq(a028);
+  a240=(a237*a239);
+  a223=(a223+a240);
+  a240=1.8099999999999999e-01;
+  a226=(a240*a226);
+  a241=-9.4600000000000004e-02;
+  a241=(a020+a241);
+  a242=casadi_sq(a241);
+  a243=(a226*a242);
+  a244=(a243*a238);
+  a223=(a223+a244);
+  a244=(a243*a239);
+  a223=(a223+a244);
+  a244=(a223*a117);
+  a090=(a090+a244);
+  a244=(a188*a094);
+  a245=(a225*a244);
+  a246=(a103*a135);
+  a247=(a000*a246);
+  a248=(a043*a246);
+  a247=(a247+a248);
+  a245=(a245-a247);
+  a247=(a227*a244);
+  a245=(a245+a247);
+  a247=(a175/a180);
+  a248=(a000*a247);
+  a245=(a245+a248);
+  a248=(a043*a247);
+  a245=(a245+a248);
+  a248=(a092*a139);
+  a248=(a044*a248);
+  a245=(a245+a248);
+  a248=(a108*a141);
+  a245=(a245+a248);
+  a248=(a110*a144);
+  a245=(a245-a248);
+  a248=(a062*a246);
+  a249=(a248*a063);
+  a245=(a245-a249);
+  a249=(a248*a064);
+  a245=(a245-a249);
+  a246=(a049*a246);
+  a249=(a246*a232);
+  a250=(a249*a063);
+  a245=(a245-a250);
+  a250=(a249*a064);
+  a245=(a245-a250);
+  a244=(a236*a244);
+  a250=(a244*a238);
+  a245=(a245+a250);
+  a250=(a244*a239);
+  a245=(a245+a250);
+  a250=(a240*a188);
+  a251=(a250*a241);
+  a252=(a094*a241);
+  a253=(a252*a032);
+  a253=(a253+a028);
+  a254=(a251*a253);
+  a255=(a254*a032);
+  a245=(a245+a255);
+  a255=(a062*a247);
+  a256=(a255*a234);
+  a245=(a245+a256);
+  a256=(a255*a235);
+  a245=(a245+a256);
+  a256=(a049/a180);
+  a257=(a256*a050);
+  a258=(a257*a229);
+  a259=(a258*a176);
+  a245=(a245+a259);
+  a259=(a252*a028);
+  a259=(a032-a259);
+  a260=(a251*a259);
+  a261=(a260*a028);
+  a245=(a245-a261);
+  a261=(a257*a230);
+  a262=(a261*a173);
+  a245=(a245-a262);
+  a262=(a245*a152);
+  a090=(a090+a262);
+  a262=(a155*a160);
+  a263=(a103*a194);
+  a264=(a000*a263);
+  a262=(a262-a264);
+  a263=(a043*a263);
+  a262=(a262-a263);
+  a263=(a158*a189);
+  a264=(a263*a162);
+  a265=(a183/a096);
+  a266=(a264+a265);
+  a267=tan(a095);
+  a268=(a192/a267);
+  a266=(a266-a268);
+  a266=(a266/a020);
+  a269=(a188*a266);
+  a270=(a225*a269);
+  a262=(a262+a270);
+  a269=(a227*a269);
+  a262=(a262+a269);
+  a269=(a158*a179);
+  a270=(a269*a160);
+  a271=(a183/a267);
+  a272=(a270+a271);
+  a273=(a192/a096);
+  a272=(a272-a273);
+  a272=(a272/a017);
+  a274=(a175*a272);
+  a275=(a000*a274);
+  a262=(a262+a275);
+  a274=(a043*a274);
+  a262=(a262+a274);
+  a274=(a092*a196);
+  a274=(a044*a274);
+  a262=(a262+a274);
+  a274=(a049*a229);
+  a275=(a272*a050);
+  a276=(a275*a176);
+  a277=(a182*a050);
+  a278=(a277*a173);
+  a276=(a276-a278);
+  a179=(2.*a179);
+  a278=(a179*a160);
+  a279=(a278*a176);
+  a276=(a276+a279);
+  a279=(a274*a276);
+  a262=(a262+a279);
+  a279=(a049*a230);
+  a280=(a270*a173);
+  a281=(a275*a173);
+  a282=(a277*a176);
+  a281=(a281+a282);
+  a280=(a280-a281);
+  a281=(a279*a280);
+  a262=(a262+a281);
+  a281=(a108*a210);
+  a262=(a262+a281);
+  a281=(a110*a212);
+  a262=(a262+a281);
+  a281=2.4359999999999996e-02;
+  a282=(a281*a103);
+  a283=(a282*a217);
+  a284=(a283*a034);
+  a262=(a262-a284);
+  a284=(a113*a202);
+  a285=(a284*a034);
+  a262=(a262-a285);
+  a285=6.4660800000000004e-02;
+  a286=(a285*a188);
+  a287=1.4180000000000001e-01;
+  a288=(a287*a266);
+  a289=(a288*a032);
+  a290=-1.4180000000000001e-01;
+  a291=(a290*a191);
+  a292=(a291*a028);
+  a289=(a289+a292);
+  a292=(a286*a289);
+  a293=(a292*a032);
+  a262=(a262+a293);
+  a293=(a266*a241);
+  a294=(a293*a032);
+  a295=(a191*a241);
+  a296=(a295*a028);
+  a294=(a294-a296);
+  a189=(2.*a189);
+  a296=(a189*a162);
+  a297=(a296*a032);
+  a294=(a294+a297);
+  a297=(a251*a294);
+  a298=(a297*a032);
+  a262=(a262+a298);
+  a298=(a281*a175);
+  a299=(a213*a272);
+  a300=(a299*a176);
+  a301=(a218*a182);
+  a302=(a301*a173);
+  a300=(a300+a302);
+  a302=(a298*a300);
+  a303=(a302*a176);
+  a262=(a262+a303);
+  a303=(a282*a221);
+  a304=(a303*a030);
+  a262=(a262+a304);
+  a304=(a113*a208);
+  a305=(a304*a030);
+  a262=(a262+a305);
+  a305=(a291*a032);
+  a306=(a288*a028);
+  a305=(a305-a306);
+  a306=(a286*a305);
+  a307=(a306*a028);
+  a262=(a262-a307);
+  a307=(a264*a028);
+  a308=(a293*a028);
+  a309=(a295*a032);
+  a308=(a308+a309);
+  a307=(a307-a308);
+  a308=(a251*a307);
+  a309=(a308*a028);
+  a262=(a262-a309);
+  a309=(a301*a176);
+  a310=(a299*a173);
+  a309=(a309-a310);
+  a310=(a298*a309);
+  a311=(a310*a173);
+  a262=(a262-a311);
+  a090=(a090+a262);
+  if (res[0]!=0) res[0][1]=a090;
+  a090=(a137*a067);
+  a262=(a245*a117);
+  a090=(a090+a262);
+  a262=casadi_sq(a135);
+  a311=(a000*a262);
+  a312=(a043*a262);
+  a311=(a311+a312);
+  a312=(1./a180);
+  a313=casadi_sq(a312);
+  a314=(a000*a313);
+  a311=(a311+a314);
+  a314=(a043*a313);
+  a311=(a311+a314);
+  a314=casadi_sq(a094);
+  a315=(a225*a314);
+  a311=(a311+a315);
+  a315=(a227*a314);
+  a311=(a311+a315);
+  a315=casadi_sq(a139);
+  a315=(a044*a315);
+  a311=(a311+a315);
+  a315=casadi_sq(a253);
+  a315=(a240*a315);
+  a311=(a311+a315);
+  a315=casadi_sq(a259);
+  a315=(a240*a315);
+  a311=(a311+a315);
+  a315=casadi_sq(a141);
+  a315=(a055*a315);
+  a311=(a311+a315);
+  a315=casadi_sq(a144);
+  a315=(a055*a315);
+  a311=(a311+a315);
+  a315=(a062*a262);
+  a316=(a315*a063);
+  a311=(a311+a316);
+  a316=(a315*a064);
+  a311=(a311+a316);
+  a262=(a049*a262);
+  a316=(a262*a232);
+  a317=(a316*a063);
+  a311=(a311+a317);
+  a317=(a316*a064);
+  a311=(a311+a317);
+  a317=(a062*a313);
+  a318=(a317*a234);
+  a311=(a311+a318);
+  a318=(a317*a235);
+  a311=(a311+a318);
+  a313=(a049*a313);
+  a318=casadi_sq(a050);
+  a319=(a313*a318);
+  a320=(a319*a234);
+  a311=(a311+a320);
+  a320=(a319*a235);
+  a311=(a311+a320);
+  a314=(a236*a314);
+  a320=(a314*a238);
+  a311=(a311+a320);
+  a320=(a314*a239);
+  a311=(a311+a320);
+  a320=(a311*a152);
+  a090=(a090+a320);
+  a320=(a155*a162);
+  a321=(a135*a194);
+  a322=(a000*a321);
+  a320=(a320+a322);
+  a321=(a043*a321);
+  a320=(a320+a321);
+  a321=(a094*a266);
+  a322=(a225*a321);
+  a320=(a320+a322);
+  a321=(a227*a321);
+  a320=(a320+a321);
+  a321=(a272/a180);
+  a322=(a000*a321);
+  a320=(a320+a322);
+  a322=(a043*a321);
+  a320=(a320+a322);
+  a322=(a139*a196);
+  a322=(a044*a322);
+  a320=(a320+a322);
+  a322=(a240*a253);
+  a323=(a322*a294);
+  a320=(a320+a323);
+  a323=(a240*a259);
+  a324=(a323*a307);
+  a320=(a320+a324);
+  a324=(a143*a210);
+  a320=(a320+a324);
+  a324=(a145*a212);
+  a320=(a320-a324);
+  a324=(a281*a135);
+  a325=(a324*a217);
+  a326=(a325*a034);
+  a320=(a320+a326);
+  a326=(a148*a202);
+  a327=(a326*a034);
+  a320=(a320+a327);
+  a327=(a285*a094);
+  a328=(a327*a289);
+  a329=(a328*a032);
+  a320=(a320+a329);
+  a329=(a213/a180);
+  a330=(a207*a329);
+  a331=(a330*a300);
+  a332=(a331*a176);
+  a320=(a320+a332);
+  a332=(a257*a276);
+  a333=(a332*a176);
+  a320=(a320+a333);
+  a333=(a324*a221);
+  a334=(a333*a030);
+  a320=(a320-a334);
+  a334=(a148*a208);
+  a335=(a334*a030);
+  a320=(a320-a335);
+  a335=(a327*a305);
+  a336=(a335*a028);
+  a320=(a320-a336);
+  a336=(a330*a309);
+  a337=(a336*a173);
+  a320=(a320-a337);
+  a337=(a257*a280);
+  a338=(a337*a173);
+  a320=(a320-a338);
+  a090=(a090+a320);
+  if (res[0]!=0) res[0][2]=a090;
+  a090=(2.*a053);
+  a320=(a072/a039);
+  a338=(a052/a039);
+  a339=(a038*a072);
+  a340=1.;
+  a341=casadi_sq(a007);
+  a341=(a340-a341);
+  a341=sqrt(a341);
+  a341=(a186/a341);
+  a070=(a070+a120);
+  a070=(a014*a070);
+  a070=(a070/a021);
+  a007=(a007/a021);
+  a021=(a020*a072);
+  a342=(a013*a154);
+  a021=(a021+a342);
+  a007=(a007*a021);
+  a070=(a070-a007);
+  a341=(a341*a070);
+  a070=casadi_sq(a019);
+  a340=(a340-a070);
+  a340=sqrt(a340);
+  a186=(a186/a340);
+  a120=(a120-a121);
+  a023=(a023*a120);
+  a023=(a023/a025);
+  a019=(a019/a025);
+  a025=(a009*a154);
+  a019=(a019*a025);
+  a023=(a023-a019);
+  a186=(a186*a023);
+  a023=(a341+a186);
+  a019=casadi_sq(a031);
+  a025=casadi_sq(a035);
+  a019=(a019+a025);
+  a035=(a035/a019);
+  a025=(a028*a154);
+  a120=(a032*a186);
+  a121=(a020*a120);
+  a025=(a025+a121);
+  a121=(a030*a072);
+  a340=(a034*a023);
+  a070=(a013*a340);
+  a121=(a121+a070);
+  a121=(a025-a121);
+  a035=(a035*a121);
+  a031=(a031/a019);
+  a019=(a032*a154);
+  a121=(a028*a186);
+  a070=(a020*a121);
+  a019=(a019-a070);
+  a070=(a034*a072);
+  a007=(a030*a023);
+  a021=(a013*a007);
+  a070=(a070-a021);
+  a070=(a019-a070);
+  a031=(a031*a070);
+  a035=(a035-a031);
+  a031=(a023-a035);
+  a070=casadi_sq(a037);
+  a070=(a031/a070);
+  a021=(a013*a070);
+  a339=(a339+a021);
+  a338=(a338*a339);
+  a338=(a320-a338);
+  a021=(a034*a338);
+  a342=(a052*a007);
+  a021=(a021-a342);
+  a021=(a021+a340);
+  a090=(a090*a021);
+  a090=(a049*a090);
+  a342=2.;
+  a343=(a342/a039);
+  a040=(a040/a039);
+  a040=(a040*a339);
+  a343=(a343*a040);
+  a040=(a000*a343);
+  a344=(a043*a343);
+  a040=(a040+a344);
+  a344=(2.*a048);
+  a345=(a048/a047);
+  a346=(a037*a031);
+  a347=(a015*a346);
+  a345=(a345*a347);
+  a344=(a344*a345);
+  a344=(a044*a344);
+  a040=(a040+a344);
+  a090=(a090-a040);
+  a040=(2.*a054);
+  a338=(a030*a338);
+  a052=(a052*a340);
+  a338=(a338+a052);
+  a338=(a007+a338);
+  a040=(a040*a338);
+  a040=(a049*a040);
+  a090=(a090-a040);
+  a040=(2.*a057);
+  a052=(a056/a039);
+  a052=(a052*a339);
+  a052=(a320-a052);
+  a344=(a034*a052);
+  a348=(a056*a007);
+  a344=(a344-a348);
+  a348=(a009*a345);
+  a349=(a059*a348);
+  a350=(a061*a035);
+  a351=(a058*a350);
+  a349=(a349+a351);
+  a344=(a344-a349);
+  a344=(a344+a340);
+  a040=(a040*a344);
+  a040=(a055*a040);
+  a090=(a090+a040);
+  a040=(2.*a060);
+  a052=(a030*a052);
+  a056=(a056*a340);
+  a052=(a052+a056);
+  a056=(a059*a035);
+  a058=(a058*a056);
+  a348=(a061*a348);
+  a058=(a058-a348);
+  a052=(a052+a058);
+  a052=(a007+a052);
+  a040=(a040*a052);
+  a040=(a055*a040);
+  a090=(a090-a040);
+  a343=(a062*a343);
+  a040=(a063*a343);
+  a058=(2.*a034);
+  a058=(a058*a007);
+  a348=(a041*a058);
+  a040=(a040+a348);
+  a090=(a090-a040);
+  a040=(2.*a030);
+  a040=(a040*a340);
+  a041=(a041*a040);
+  a343=(a064*a343);
+  a041=(a041-a343);
+  a090=(a090+a041);
+  a090=(a067*a090);
+  a041=(a011/a013);
+  a068=(a068/a013);
+  a068=(a068*a072);
+  a041=(a041-a068);
+  a068=(a069*a041);
+  a343=(a005/a013);
+  a065=(a065/a013);
+  a065=(a065*a072);
+  a343=(a343+a065);
+  a065=(a066*a343);
+  a068=(a068-a065);
+  a065=(a169*a003);
+  a348=(a011*a065);
+  a349=(a006*a005);
+  a348=(a348-a349);
+  a349=(-a005);
+  a349=(2.*a349);
+  a351=(a005*a349);
+  a352=(a012*a011);
+  a351=(a351+a352);
+  a348=(a348-a351);
+  a348=(a348/a071);
+  a351=(a072/a071);
+  a352=(2.*a072);
+  a353=(a351*a352);
+  a348=(a348-a353);
+  a353=(a073*a348);
+  a068=(a068+a353);
+  a004=(a075*a004);
+  a353=(a002*a004);
+  a354=(-a353);
+  a354=(2.*a354);
+  a354=(a077*a354);
+  a355=(a078*a353);
+  a354=(a354-a355);
+  a082=(a082*a065);
+  a355=(a075*a003);
+  a356=(a075*a355);
+  a357=(a002*a356);
+  a357=(a006*a357);
+  a082=(a082+a357);
+  a354=(a354-a082);
+  a082=(a002*a355);
+  a357=(-a082);
+  a357=(2.*a357);
+  a357=(a084*a357);
+  a358=(a085*a082);
+  a357=(a357-a358);
+  a088=(a088*a349);
+  a358=(a075*a004);
+  a002=(a002*a358);
+  a002=(a012*a002);
+  a088=(a088-a002);
+  a357=(a357-a088);
+  a354=(a354+a357);
+  a354=(a354/a071);
+  a079=(a079/a071);
+  a079=(a079*a352);
+  a354=(a354-a079);
+  a077=(a077*a065);
+  a353=(a006*a353);
+  a353=(a077-a353);
+  a084=(a084*a349);
+  a082=(a012*a082);
+  a082=(a084-a082);
+  a353=(a353+a082);
+  a353=(a353/a071);
+  a082=(a089*a352);
+  a353=(a353-a082);
+  a349=(a353/a071);
+  a065=(a089/a071);
+  a065=(a065*a352);
+  a349=(a349-a065);
+  a349=(a086*a349);
+  a353=(2.*a353);
+  a089=(a089*a353);
+  a349=(a349+a089);
+  a354=(a354-a349);
+  a068=(a068+a354);
+  a354=(a042*a068);
+  a090=(a090+a354);
+  a022=cos(a022);
+  a022=(a022*a341);
+  a045=(a045*a022);
+  a045=(a045/a097);
+  a341=(a092/a097);
+  a347=(a096*a347);
+  a095=cos(a095);
+  a354=casadi_sq(a029);
+  a349=casadi_sq(a093);
+  a354=(a354+a349);
+  a093=(a093/a354);
+  a093=(a093*a025);
+  a029=(a029/a354);
+  a029=(a029*a019);
+  a093=(a093-a029);
+  a029=(a186-a093);
+  a354=(a095*a029);
+  a047=(a047*a354);
+  a347=(a347+a047);
+  a341=(a341*a347);
+  a045=(a045-a341);
+  a341=(a048*a045);
+  a047=(a092*a345);
+  a341=(a341-a047);
+  a341=(a044*a341);
+  a099=cos(a099);
+  a047=(a186-a035);
+  a099=(a099*a047);
+  a047=(a099/a102);
+  a025=(a103/a102);
+  a349=(a046*a072);
+  a089=(a013*a346);
+  a349=(a349+a089);
+  a349=(a096*a349);
+  a101=(a101*a354);
+  a349=(a349+a101);
+  a025=(a025*a349);
+  a047=(a047-a025);
+  a025=(a047/a039);
+  a104=(a104/a039);
+  a104=(a104*a339);
+  a025=(a025-a104);
+  a104=(a000*a025);
+  a101=(a043*a025);
+  a104=(a104+a101);
+  a341=(a341-a104);
+  a104=(a009*a045);
+  a101=(a059*a104);
+  a089=(a105*a350);
+  a101=(a101-a089);
+  a089=(a013*a047);
+  a353=(a103*a072);
+  a089=(a089+a353);
+  a353=(a034*a089);
+  a065=(a107*a007);
+  a353=(a353-a065);
+  a101=(a101-a353);
+  a353=(a055*a101);
+  a065=(a057*a353);
+  a352=(a108*a344);
+  a065=(a065+a352);
+  a341=(a341+a065);
+  a089=(a030*a089);
+  a107=(a107*a340);
+  a089=(a089+a107);
+  a104=(a061*a104);
+  a105=(a105*a056);
+  a104=(a104+a105);
+  a089=(a089-a104);
+  a104=(a055*a089);
+  a105=(a060*a104);
+  a107=(a110*a052);
+  a105=(a105-a107);
+  a341=(a341+a105);
+  a025=(a062*a025);
+  a105=(a063*a025);
+  a107=(a111*a058);
+  a105=(a105-a107);
+  a341=(a341-a105);
+  a025=(a064*a025);
+  a111=(a111*a040);
+  a025=(a025+a111);
+  a341=(a341-a025);
+  a025=(a049*a047);
+  a025=(a051*a025);
+  a112=(a112*a072);
+  a025=(a025+a112);
+  a112=(a053*a025);
+  a111=(a113*a021);
+  a112=(a112+a111);
+  a112=(a034*a112);
+  a114=(a114*a007);
+  a112=(a112-a114);
+  a341=(a341-a112);
+  a112=(a054*a025);
+  a114=(a113*a338);
+  a112=(a112-a114);
+  a112=(a030*a112);
+  a115=(a115*a340);
+  a112=(a112+a115);
+  a341=(a341+a112);
+  a112=(a117*a341);
+  a115=(a018/a017);
+  a118=(a118/a017);
+  a118=(a118*a123);
+  a115=(a115-a118);
+  a118=(a069*a115);
+  a114=(a016/a017);
+  a116=(a116/a017);
+  a116=(a116*a123);
+  a114=(a114+a116);
+  a116=(a066*a114);
+  a118=(a118-a116);
+  a003=(a197*a003);
+  a116=(a018*a003);
+  a111=(a119*a016);
+  a116=(a116-a111);
+  a111=(-a016);
+  a111=(2.*a111);
+  a105=(a016*a111);
+  a107=(a008*a018);
+  a107=(a105+a107);
+  a107=(a116-a107);
+  a107=(a107/a122);
+  a065=(a123/a122);
+  a352=(2.*a123);
+  a079=(a065*a352);
+  a107=(a107-a079);
+  a079=(a073*a107);
+  a118=(a118+a079);
+  a004=(a015*a004);
+  a079=(-a004);
+  a079=(2.*a079);
+  a079=(a124*a079);
+  a357=(a125*a004);
+  a079=(a079-a357);
+  a081=(a081*a003);
+  a356=(a015*a356);
+  a356=(a119*a356);
+  a081=(a081+a356);
+  a079=(a079-a081);
+  a355=(a015*a355);
+  a081=(-a355);
+  a081=(2.*a081);
+  a081=(a127*a081);
+  a356=(a128*a355);
+  a081=(a081-a356);
+  a087=(a087*a111);
+  a015=(a015*a358);
+  a358=(a008*a015);
+  a358=(a087-a358);
+  a358=(a081-a358);
+  a358=(a079+a358);
+  a358=(a358/a122);
+  a130=(a130/a122);
+  a130=(a130*a352);
+  a358=(a358-a130);
+  a124=(a124*a003);
+  a004=(a119*a004);
+  a004=(a124-a004);
+  a127=(a127*a111);
+  a111=(a008*a355);
+  a111=(a127-a111);
+  a111=(a004+a111);
+  a111=(a111/a122);
+  a003=(a133*a352);
+  a111=(a111-a003);
+  a130=(a111/a122);
+  a356=(a133/a122);
+  a356=(a356*a352);
+  a130=(a130-a356);
+  a130=(a132*a130);
+  a111=(2.*a111);
+  a133=(a133*a111);
+  a130=(a130+a133);
+  a358=(a358-a130);
+  a118=(a118+a358);
+  a358=(a098*a118);
+  a112=(a112+a358);
+  a090=(a090+a112);
+  a036=cos(a036);
+  a035=(a093-a035);
+  a036=(a036*a035);
+  a035=(a036/a102);
+  a102=(a135/a102);
+  a102=(a102*a349);
+  a035=(a035-a102);
+  a102=(a035/a039);
+  a136=(a136/a039);
+  a136=(a136*a339);
+  a102=(a102-a136);
+  a136=(a000*a102);
+  a349=(a043*a102);
+  a136=(a136+a349);
+  a027=cos(a027);
+  a023=(a023-a093);
+  a027=(a027*a023);
+  a023=(a014*a027);
+  a023=(a023/a097);
+  a349=(a139/a097);
+  a349=(a349*a347);
+  a023=(a023-a349);
+  a349=(a048*a023);
+  a112=(a139*a345);
+  a349=(a349-a112);
+  a349=(a044*a349);
+  a136=(a136+a349);
+  a349=(a013*a035);
+  a112=(a135*a072);
+  a349=(a349+a112);
+  a112=(a034*a349);
+  a358=(a140*a007);
+  a112=(a112-a358);
+  a358=(a009*a023);
+  a130=(a059*a358);
+  a133=(a142*a350);
+  a130=(a130-a133);
+  a112=(a112+a130);
+  a130=(a055*a112);
+  a057=(a057*a130);
+  a133=(a143*a344);
+  a057=(a057+a133);
+  a136=(a136+a057);
+  a349=(a030*a349);
+  a140=(a140*a340);
+  a349=(a349+a140);
+  a358=(a061*a358);
+  a142=(a142*a056);
+  a358=(a358+a142);
+  a349=(a349+a358);
+  a358=(a055*a349);
+  a060=(a060*a358);
+  a142=(a145*a052);
+  a060=(a060-a142);
+  a136=(a136-a060);
+  a102=(a062*a102);
+  a060=(a063*a102);
+  a142=(a146*a058);
+  a060=(a060-a142);
+  a136=(a136+a060);
+  a102=(a064*a102);
+  a146=(a146*a040);
+  a102=(a102+a146);
+  a136=(a136+a102);
+  a102=(a049*a035);
+  a102=(a051*a102);
+  a147=(a147*a072);
+  a102=(a102+a147);
+  a053=(a053*a102);
+  a147=(a148*a021);
+  a053=(a053+a147);
+  a053=(a034*a053);
+  a149=(a149*a007);
+  a053=(a053-a149);
+  a136=(a136+a053);
+  a054=(a054*a102);
+  a053=(a148*a338);
+  a054=(a054-a053);
+  a054=(a030*a054);
+  a150=(a150*a340);
+  a054=(a054+a150);
+  a136=(a136-a054);
+  a054=(a152*a136);
+  a150=(a018/a020);
+  a001=(a001/a020);
+  a001=(a001*a154);
+  a150=(a150-a001);
+  a069=(a069*a150);
+  a001=(a016/a020);
+  a151=(a151/a020);
+  a151=(a151*a154);
+  a001=(a001+a151);
+  a066=(a066*a001);
+  a069=(a069-a066);
+  a066=(a010*a018);
+  a105=(a105+a066);
+  a116=(a116-a105);
+  a116=(a116/a153);
+  a105=(a154/a153);
+  a066=(2.*a154);
+  a151=(a105*a066);
+  a116=(a116-a151);
+  a073=(a073*a116);
+  a069=(a069+a073);
+  a015=(a010*a015);
+  a087=(a087-a015);
+  a081=(a081-a087);
+  a079=(a079+a081);
+  a079=(a079/a153);
+  a126=(a126/a153);
+  a126=(a126*a066);
+  a079=(a079-a126);
+  a355=(a010*a355);
+  a355=(a127-a355);
+  a004=(a004+a355);
+  a004=(a004/a153);
+  a355=(a129*a066);
+  a004=(a004-a355);
+  a126=(a004/a153);
+  a081=(a129/a153);
+  a081=(a081*a066);
+  a126=(a126-a081);
+  a126=(a131*a126);
+  a004=(2.*a004);
+  a129=(a129*a004);
+  a126=(a126+a129);
+  a079=(a079-a126);
+  a069=(a069+a079);
+  a079=(a137*a069);
+  a054=(a054+a079);
+  a090=(a090+a054);
+  a041=(a074*a041);
+  a343=(a083*a343);
+  a041=(a041-a343);
+  a348=(a075*a348);
+  a041=(a041+a348);
+  a348=(a155*a041);
+  a343=(a041/a039);
+  a159=(a159/a039);
+  a159=(a159*a339);
+  a343=(a343-a159);
+  a159=(a160*a047);
+  a115=(a074*a115);
+  a114=(a083*a114);
+  a115=(a115-a114);
+  a107=(a075*a107);
+  a115=(a115+a107);
+  a107=(a103*a115);
+  a159=(a159+a107);
+  a343=(a343-a159);
+  a159=(a162*a035);
+  a074=(a074*a150);
+  a083=(a083*a001);
+  a074=(a074-a083);
+  a075=(a075*a116);
+  a074=(a074+a075);
+  a075=(a135*a074);
+  a159=(a159+a075);
+  a343=(a343+a159);
+  a159=(a158*a343);
+  a159=(a156*a159);
+  a075=(a163*a041);
+  a159=(a159+a075);
+  a165=(a165*a072);
+  a075=(a161*a343);
+  a116=(a013*a075);
+  a116=(a165+a116);
+  a083=(a116/a038);
+  a167=(a167/a038);
+  a167=(a167*a070);
+  a083=(a083-a167);
+  a083=(a159-a083);
+  a170=(2.*a170);
+  a167=(a048*a041);
+  a070=(a156*a345);
+  a167=(a167-a070);
+  a070=(a160*a045);
+  a001=(a092*a115);
+  a070=(a070+a001);
+  a167=(a167+a070);
+  a070=(a162*a023);
+  a001=(a139*a074);
+  a070=(a070+a001);
+  a167=(a167+a070);
+  a167=(a170*a167);
+  a070=(a169*a167);
+  a070=(a070/a046);
+  a172=(a172/a046);
+  a172=(a172*a346);
+  a070=(a070-a172);
+  a083=(a083+a070);
+  a182=(a182*a123);
+  a070=(a176*a093);
+  a172=(a174*a070);
+  a001=(a186/a238);
+  a150=(a173*a001);
+  a172=(a172+a150);
+  a150=(a173*a093);
+  a172=(a172-a150);
+  a172=(a172/a178);
+  a178=(a175/a178);
+  a177=(a177*a123);
+  a001=(a176*a001);
+  a174=(a174*a150);
+  a001=(a001-a174);
+  a001=(a070-a001);
+  a001=(a017*a001);
+  a177=(a177+a001);
+  a178=(a178*a177);
+  a172=(a172-a178);
+  a178=(a160*a172);
+  a177=(a175*a115);
+  a178=(a178+a177);
+  a177=(a074/a180);
+  a181=(a181/a180);
+  a001=(a096*a123);
+  a174=(a017*a354);
+  a001=(a001+a174);
+  a181=(a181*a001);
+  a177=(a177-a181);
+  a178=(a178+a177);
+  a177=(a179*a178);
+  a181=(a017*a177);
+  a181=(a182+a181);
+  a174=(a100*a181);
+  a099=(a183*a099);
+  a174=(a174+a099);
+  a174=(a174/a185);
+  a184=(a184/a185);
+  a346=(a096*a346);
+  a099=(a046*a354);
+  a346=(a346+a099);
+  a184=(a184*a346);
+  a174=(a174-a184);
+  a083=(a083+a174);
+  a191=(a191*a154);
+  a174=(a188*a115);
+  a187=(a188/a187);
+  a184=(a096*a154);
+  a099=(a020*a354);
+  a184=(a184+a099);
+  a187=(a187*a184);
+  a184=(a160*a187);
+  a174=(a174-a184);
+  a184=(a094*a074);
+  a026=sin(a026);
+  a186=(2.*a186);
+  a186=(a186-a093);
+  a026=(a026*a186);
+  a026=(a150+a026);
+  a026=(a014*a026);
+  a026=(a026/a190);
+  a190=(a094/a190);
+  a019=(a096*a019);
+  a033=(a033*a354);
+  a019=(a019+a033);
+  a190=(a190*a019);
+  a026=(a026+a190);
+  a190=(a162*a026);
+  a184=(a184-a190);
+  a174=(a174+a184);
+  a184=(a189*a174);
+  a190=(a020*a184);
+  a190=(a191+a190);
+  a019=(a134*a190);
+  a036=(a192*a036);
+  a019=(a019+a036);
+  a019=(a019/a185);
+  a193=(a193/a185);
+  a193=(a193*a346);
+  a019=(a019-a193);
+  a083=(a083-a019);
+  a019=(a083/a013);
+  a193=(a194/a013);
+  a193=(a193*a072);
+  a019=(a019-a193);
+  a193=(a019/a039);
+  a195=(a195/a039);
+  a195=(a195*a339);
+  a193=(a193-a195);
+  a195=(a000*a193);
+  a348=(a348+a195);
+  a193=(a043*a193);
+  a348=(a348+a193);
+  a193=(a096*a116);
+  a195=(a166*a354);
+  a193=(a193+a195);
+  a195=(a091*a181);
+  a183=(a183*a022);
+  a195=(a195+a183);
+  a193=(a193+a195);
+  a195=(a138*a190);
+  a192=(a192*a027);
+  a195=(a195+a192);
+  a193=(a193-a195);
+  a195=(a197*a167);
+  a195=(a037*a195);
+  a031=(a046*a031);
+  a198=(a198*a031);
+  a195=(a195-a198);
+  a195=(a096*a195);
+  a199=(a199*a354);
+  a195=(a195+a199);
+  a193=(a193+a195);
+  a193=(a014*a193);
+  a193=(a193/a097);
+  a195=(a196/a097);
+  a195=(a195*a347);
+  a193=(a193-a195);
+  a195=(a048*a193);
+  a345=(a196*a345);
+  a195=(a195-a345);
+  a195=(a044*a195);
+  a348=(a348+a195);
+  a021=(a049*a021);
+  a021=(a202*a021);
+  a195=(a051*a019);
+  a345=(a194*a072);
+  a195=(a195+a345);
+  a345=(a034*a195);
+  a347=(a201*a007);
+  a345=(a345-a347);
+  a347=(a051*a075);
+  a347=(a347+a165);
+  a165=(a030*a347);
+  a199=(a203*a340);
+  a165=(a165+a199);
+  a345=(a345-a165);
+  a343=(2.*a343);
+  a343=(a156*a343);
+  a041=(a161*a041);
+  a343=(a343+a041);
+  a343=(a034*a343);
+  a204=(a204*a007);
+  a343=(a343-a204);
+  a345=(a345+a343);
+  a204=(a200*a345);
+  a021=(a021+a204);
+  a348=(a348+a021);
+  a159=(a030*a159);
+  a164=(a164*a340);
+  a159=(a159+a164);
+  a195=(a030*a195);
+  a201=(a201*a340);
+  a195=(a195+a201);
+  a347=(a034*a347);
+  a203=(a203*a007);
+  a347=(a347-a203);
+  a195=(a195+a347);
+  a195=(a159-a195);
+  a347=(a206*a195);
+  a338=(a049*a338);
+  a338=(a208*a338);
+  a347=(a347-a338);
+  a348=(a348+a347);
+  a344=(a055*a344);
+  a344=(a210*a344);
+  a347=(a034*a083);
+  a338=(a168*a007);
+  a347=(a347-a338);
+  a338=(a009*a193);
+  a203=(a059*a338);
+  a201=(a211*a350);
+  a203=(a203-a201);
+  a347=(a347+a203);
+  a167=(a024*a167);
+  a203=(a061*a167);
+  a201=(a171*a056);
+  a203=(a203+a201);
+  a347=(a347+a203);
+  a203=(a030*a116);
+  a201=(a166*a340);
+  a203=(a203+a201);
+  a347=(a347-a203);
+  a347=(a347+a343);
+  a343=(a209*a347);
+  a344=(a344+a343);
+  a348=(a348+a344);
+  a167=(a059*a167);
+  a171=(a171*a350);
+  a167=(a167-a171);
+  a083=(a030*a083);
+  a168=(a168*a340);
+  a083=(a083+a168);
+  a338=(a061*a338);
+  a211=(a211*a056);
+  a338=(a338+a211);
+  a083=(a083+a338);
+  a167=(a167-a083);
+  a116=(a034*a116);
+  a166=(a166*a007);
+  a116=(a116-a166);
+  a167=(a167-a116);
+  a167=(a167+a159);
+  a159=(a205*a167);
+  a052=(a055*a052);
+  a052=(a212*a052);
+  a159=(a159-a052);
+  a348=(a348+a159);
+  a159=(a213*a019);
+  a052=(a034*a159);
+  a116=(a216*a007);
+  a052=(a052-a116);
+  a075=(a218*a075);
+  a116=(a030*a075);
+  a166=(a219*a340);
+  a116=(a116+a166);
+  a052=(a052+a116);
+  a116=(a215*a052);
+  a214=(a214/a039);
+  a214=(a214*a339);
+  a214=(a207*a214);
+  a339=(a217*a214);
+  a116=(a116-a339);
+  a116=(a034*a116);
+  a220=(a220*a007);
+  a116=(a116-a220);
+  a348=(a348+a116);
+  a075=(a034*a075);
+  a219=(a219*a007);
+  a075=(a075-a219);
+  a159=(a030*a159);
+  a216=(a216*a340);
+  a159=(a159+a216);
+  a075=(a075-a159);
+  a159=(a215*a075);
+  a214=(a221*a214);
+  a159=(a159-a214);
+  a159=(a030*a159);
+  a222=(a222*a340);
+  a159=(a159+a222);
+  a348=(a348-a159);
+  a090=(a090+a348);
+  if (res[1]!=0) res[1][0]=a090;
+  a341=(a067*a341);
+  a090=(a098*a068);
+  a341=(a341+a090);
+  a090=(2.*a103);
+  a090=(a090*a047);
+  a348=(a000*a090);
+  a159=(a043*a090);
+  a348=(a348+a159);
+  a159=(2.*a175);
+  a159=(a159*a172);
+  a222=(a000*a159);
+  a348=(a348+a222);
+  a222=(a043*a159);
+  a348=(a348+a222);
+  a222=(2.*a188);
+  a222=(a222*a187);
+  a214=(a225*a222);
+  a348=(a348-a214);
+  a214=(a227*a222);
+  a348=(a348-a214);
+  a214=(2.*a092);
+  a214=(a214*a045);
+  a214=(a044*a214);
+  a348=(a348+a214);
+  a214=(2.*a229);
+  a216=(a050*a172);
+  a219=(a175*a123);
+  a216=(a216+a219);
+  a116=(a176*a216);
+  a220=(a228*a150);
+  a116=(a116-a220);
+  a116=(a116+a070);
+  a214=(a214*a116);
+  a214=(a049*a214);
+  a348=(a348+a214);
+  a214=(2.*a230);
+  a216=(a173*a216);
+  a228=(a228*a070);
+  a216=(a216+a228);
+  a216=(a150+a216);
+  a214=(a214*a216);
+  a214=(a049*a214);
+  a348=(a348-a214);
+  a106=(2.*a106);
+  a106=(a106*a101);
+  a106=(a055*a106);
+  a348=(a348+a106);
+  a109=(2.*a109);
+  a109=(a109*a089);
+  a109=(a055*a109);
+  a348=(a348+a109);
+  a109=(a062*a090);
+  a089=(a063*a109);
+  a106=(a231*a058);
+  a089=(a089-a106);
+  a348=(a348+a089);
+  a109=(a064*a109);
+  a231=(a231*a040);
+  a109=(a109+a231);
+  a348=(a348+a109);
+  a090=(a049*a090);
+  a090=(a232*a090);
+  a109=(2.*a051);
+  a109=(a109*a072);
+  a157=(a157*a109);
+  a090=(a090+a157);
+  a157=(a063*a090);
+  a231=(a233*a058);
+  a157=(a157-a231);
+  a348=(a348+a157);
+  a090=(a064*a090);
+  a233=(a233*a040);
+  a090=(a090+a233);
+  a348=(a348+a090);
+  a159=(a062*a159);
+  a090=(a234*a159);
+  a233=(2.*a176);
+  a233=(a233*a150);
+  a157=(a224*a233);
+  a090=(a090-a157);
+  a348=(a348+a090);
+  a159=(a235*a159);
+  a090=(2.*a173);
+  a090=(a090*a070);
+  a224=(a224*a090);
+  a159=(a159+a224);
+  a348=(a348+a159);
+  a159=(a236*a222);
+  a224=(a238*a159);
+  a157=(2.*a032);
+  a157=(a157*a121);
+  a231=(a237*a157);
+  a224=(a224+a231);
+  a348=(a348-a224);
+  a224=(2.*a028);
+  a224=(a224*a120);
+  a237=(a237*a224);
+  a159=(a239*a159);
+  a237=(a237-a159);
+  a348=(a348+a237);
+  a237=(2.*a241);
+  a237=(a237*a154);
+  a226=(a226*a237);
+  a222=(a240*a222);
+  a242=(a242*a222);
+  a226=(a226-a242);
+  a242=(a238*a226);
+  a222=(a243*a157);
+  a242=(a242-a222);
+  a348=(a348+a242);
+  a226=(a239*a226);
+  a243=(a243*a224);
+  a226=(a226+a243);
+  a348=(a348+a226);
+  a348=(a117*a348);
+  a226=(a223*a118);
+  a348=(a348+a226);
+  a341=(a341+a348);
+  a348=(a172/a180);
+  a247=(a247/a180);
+  a247=(a247*a001);
+  a348=(a348-a247);
+  a247=(a000*a348);
+  a226=(a094*a187);
+  a243=(a188*a026);
+  a226=(a226+a243);
+  a243=(a225*a226);
+  a242=(a135*a047);
+  a222=(a103*a035);
+  a242=(a242+a222);
+  a222=(a000*a242);
+  a237=(a043*a242);
+  a222=(a222+a237);
+  a243=(a243+a222);
+  a222=(a227*a226);
+  a243=(a243+a222);
+  a247=(a247-a243);
+  a243=(a043*a348);
+  a247=(a247+a243);
+  a243=(a139*a045);
+  a222=(a092*a023);
+  a243=(a243+a222);
+  a243=(a044*a243);
+  a247=(a247+a243);
+  a243=(a141*a353);
+  a222=(a108*a112);
+  a243=(a243+a222);
+  a247=(a247+a243);
+  a243=(a144*a104);
+  a222=(a110*a349);
+  a243=(a243+a222);
+  a247=(a247-a243);
+  a243=(a062*a242);
+  a222=(a063*a243);
+  a237=(a248*a058);
+  a222=(a222-a237);
+  a247=(a247-a222);
+  a243=(a064*a243);
+  a248=(a248*a040);
+  a243=(a243+a248);
+  a247=(a247-a243);
+  a242=(a049*a242);
+  a242=(a232*a242);
+  a246=(a246*a109);
+  a242=(a242+a246);
+  a246=(a063*a242);
+  a243=(a249*a058);
+  a246=(a246-a243);
+  a247=(a247-a246);
+  a242=(a064*a242);
+  a249=(a249*a040);
+  a242=(a242+a249);
+  a247=(a247-a242);
+  a226=(a236*a226);
+  a242=(a238*a226);
+  a249=(a244*a157);
+  a242=(a242+a249);
+  a247=(a247-a242);
+  a244=(a244*a224);
+  a226=(a239*a226);
+  a244=(a244-a226);
+  a247=(a247+a244);
+  a250=(a250*a154);
+  a244=(a240*a187);
+  a244=(a241*a244);
+  a250=(a250-a244);
+  a244=(a253*a250);
+  a226=(a094*a154);
+  a242=(a241*a026);
+  a242=(a226-a242);
+  a249=(a032*a242);
+  a246=(a252*a121);
+  a249=(a249-a246);
+  a249=(a249+a120);
+  a246=(a251*a249);
+  a244=(a244+a246);
+  a244=(a032*a244);
+  a254=(a254*a121);
+  a244=(a244-a254);
+  a247=(a247+a244);
+  a348=(a062*a348);
+  a244=(a234*a348);
+  a254=(a255*a233);
+  a244=(a244-a254);
+  a247=(a247+a244);
+  a348=(a235*a348);
+  a255=(a255*a090);
+  a348=(a348+a255);
+  a247=(a247+a348);
+  a348=(a256*a123);
+  a256=(a256/a180);
+  a256=(a256*a001);
+  a256=(a050*a256);
+  a348=(a348-a256);
+  a229=(a229*a348);
+  a256=(a257*a116);
+  a229=(a229+a256);
+  a229=(a176*a229);
+  a258=(a258*a150);
+  a229=(a229-a258);
+  a247=(a247+a229);
+  a229=(a259*a250);
+  a242=(a028*a242);
+  a252=(a252*a120);
+  a242=(a242+a252);
+  a242=(a121+a242);
+  a252=(a251*a242);
+  a229=(a229-a252);
+  a229=(a028*a229);
+  a260=(a260*a120);
+  a229=(a229+a260);
+  a247=(a247-a229);
+  a230=(a230*a348);
+  a229=(a257*a216);
+  a230=(a230-a229);
+  a230=(a173*a230);
+  a261=(a261*a070);
+  a230=(a230+a261);
+  a247=(a247-a230);
+  a230=(a152*a247);
+  a261=(a245*a069);
+  a230=(a230+a261);
+  a341=(a341+a230);
+  a230=(a155*a115);
+  a261=(a194*a047);
+  a229=(a103*a019);
+  a261=(a261+a229);
+  a229=(a000*a261);
+  a230=(a230-a229);
+  a261=(a043*a261);
+  a230=(a230-a261);
+  a261=(a158*a174);
+  a261=(a162*a261);
+  a229=(a263*a074);
+  a261=(a261+a229);
+  a229=(a181/a096);
+  a265=(a265/a096);
+  a265=(a265*a354);
+  a229=(a229-a265);
+  a229=(a261+a229);
+  a265=(a190/a267);
+  a268=(a268/a267);
+  a095=casadi_sq(a095);
+  a029=(a029/a095);
+  a268=(a268*a029);
+  a265=(a265-a268);
+  a229=(a229-a265);
+  a229=(a229/a020);
+  a265=(a266/a020);
+  a265=(a265*a154);
+  a229=(a229-a265);
+  a265=(a188*a229);
+  a268=(a266*a187);
+  a265=(a265-a268);
+  a268=(a225*a265);
+  a230=(a230+a268);
+  a265=(a227*a265);
+  a230=(a230+a265);
+  a265=(a272*a172);
+  a268=(a158*a178);
+  a268=(a160*a268);
+  a095=(a269*a115);
+  a268=(a268+a095);
+  a181=(a181/a267);
+  a271=(a271/a267);
+  a271=(a271*a029);
+  a181=(a181-a271);
+  a181=(a268+a181);
+  a190=(a190/a096);
+  a273=(a273/a096);
+  a273=(a273*a354);
+  a190=(a190-a273);
+  a181=(a181-a190);
+  a181=(a181/a017);
+  a190=(a272/a017);
+  a190=(a190*a123);
+  a181=(a181-a190);
+  a190=(a175*a181);
+  a265=(a265+a190);
+  a190=(a000*a265);
+  a230=(a230+a190);
+  a265=(a043*a265);
+  a230=(a230+a265);
+  a045=(a196*a045);
+  a265=(a092*a193);
+  a045=(a045+a265);
+  a045=(a044*a045);
+  a230=(a230+a045);
+  a116=(a049*a116);
+  a116=(a276*a116);
+  a045=(a050*a181);
+  a272=(a272*a123);
+  a045=(a045+a272);
+  a272=(a176*a045);
+  a265=(a275*a150);
+  a272=(a272-a265);
+  a265=(a050*a177);
+  a265=(a265+a182);
+  a182=(a173*a265);
+  a190=(a277*a070);
+  a182=(a182+a190);
+  a272=(a272-a182);
+  a178=(2.*a178);
+  a178=(a160*a178);
+  a115=(a179*a115);
+  a178=(a178+a115);
+  a178=(a176*a178);
+  a278=(a278*a150);
+  a178=(a178-a278);
+  a272=(a272+a178);
+  a178=(a274*a272);
+  a116=(a116+a178);
+  a230=(a230+a116);
+  a268=(a173*a268);
+  a270=(a270*a070);
+  a268=(a268+a270);
+  a045=(a173*a045);
+  a275=(a275*a070);
+  a045=(a045+a275);
+  a265=(a176*a265);
+  a277=(a277*a150);
+  a265=(a265-a277);
+  a045=(a045+a265);
+  a268=(a268-a045);
+  a045=(a279*a268);
+  a216=(a049*a216);
+  a216=(a280*a216);
+  a045=(a045-a216);
+  a230=(a230+a045);
+  a353=(a210*a353);
+  a045=(a108*a347);
+  a353=(a353+a045);
+  a230=(a230+a353);
+  a104=(a212*a104);
+  a353=(a110*a167);
+  a104=(a104+a353);
+  a230=(a230+a104);
+  a047=(a281*a047);
+  a104=(a217*a047);
+  a353=(a282*a052);
+  a104=(a104+a353);
+  a104=(a034*a104);
+  a283=(a283*a007);
+  a104=(a104-a283);
+  a230=(a230-a104);
+  a104=(a202*a025);
+  a283=(a113*a345);
+  a104=(a104+a283);
+  a104=(a034*a104);
+  a284=(a284*a007);
+  a104=(a104-a284);
+  a230=(a230-a104);
+  a104=(a287*a229);
+  a284=(a032*a104);
+  a283=(a288*a121);
+  a284=(a284-a283);
+  a283=(a290*a184);
+  a353=(a028*a283);
+  a045=(a291*a120);
+  a353=(a353+a045);
+  a284=(a284+a353);
+  a353=(a286*a284);
+  a187=(a285*a187);
+  a045=(a289*a187);
+  a353=(a353-a045);
+  a353=(a032*a353);
+  a292=(a292*a121);
+  a353=(a353-a292);
+  a230=(a230+a353);
+  a353=(a294*a250);
+  a292=(a241*a229);
+  a045=(a266*a154);
+  a292=(a292+a045);
+  a045=(a032*a292);
+  a216=(a293*a121);
+  a045=(a045-a216);
+  a184=(a241*a184);
+  a184=(a184+a191);
+  a191=(a028*a184);
+  a216=(a295*a120);
+  a191=(a191+a216);
+  a045=(a045-a191);
+  a174=(2.*a174);
+  a174=(a162*a174);
+  a191=(a189*a074);
+  a174=(a174+a191);
+  a174=(a032*a174);
+  a296=(a296*a121);
+  a174=(a174-a296);
+  a045=(a045+a174);
+  a174=(a251*a045);
+  a353=(a353+a174);
+  a353=(a032*a353);
+  a297=(a297*a121);
+  a353=(a353-a297);
+  a230=(a230+a353);
+  a172=(a281*a172);
+  a353=(a300*a172);
+  a297=(a213*a181);
+  a174=(a176*a297);
+  a296=(a299*a150);
+  a174=(a174-a296);
+  a177=(a218*a177);
+  a296=(a173*a177);
+  a191=(a301*a070);
+  a296=(a296+a191);
+  a174=(a174+a296);
+  a296=(a298*a174);
+  a353=(a353+a296);
+  a353=(a176*a353);
+  a302=(a302*a150);
+  a353=(a353-a302);
+  a230=(a230+a353);
+  a047=(a221*a047);
+  a353=(a282*a075);
+  a047=(a047+a353);
+  a047=(a030*a047);
+  a303=(a303*a340);
+  a047=(a047+a303);
+  a230=(a230+a047);
+  a025=(a208*a025);
+  a047=(a113*a195);
+  a025=(a025+a047);
+  a025=(a030*a025);
+  a304=(a304*a340);
+  a025=(a025+a304);
+  a230=(a230+a025);
+  a283=(a032*a283);
+  a291=(a291*a121);
+  a283=(a283-a291);
+  a104=(a028*a104);
+  a288=(a288*a120);
+  a104=(a104+a288);
+  a283=(a283-a104);
+  a104=(a286*a283);
+  a187=(a305*a187);
+  a104=(a104-a187);
+  a104=(a028*a104);
+  a306=(a306*a120);
+  a104=(a104+a306);
+  a230=(a230-a104);
+  a250=(a307*a250);
+  a261=(a028*a261);
+  a264=(a264*a120);
+  a261=(a261+a264);
+  a292=(a028*a292);
+  a293=(a293*a120);
+  a292=(a292+a293);
+  a184=(a032*a184);
+  a295=(a295*a121);
+  a184=(a184-a295);
+  a292=(a292+a184);
+  a261=(a261-a292);
+  a292=(a251*a261);
+  a250=(a250+a292);
+  a250=(a028*a250);
+  a308=(a308*a120);
+  a250=(a250+a308);
+  a230=(a230-a250);
+  a172=(a309*a172);
+  a177=(a176*a177);
+  a301=(a301*a150);
+  a177=(a177-a301);
+  a297=(a173*a297);
+  a299=(a299*a070);
+  a297=(a297+a299);
+  a177=(a177-a297);
+  a297=(a298*a177);
+  a172=(a172+a297);
+  a172=(a173*a172);
+  a310=(a310*a070);
+  a172=(a172+a310);
+  a230=(a230-a172);
+  a341=(a341+a230);
+  if (res[1]!=0) res[1][1]=a341;
+  a067=(a067*a136);
+  a068=(a137*a068);
+  a067=(a067+a068);
+  a117=(a117*a247);
+  a118=(a245*a118);
+  a117=(a117+a118);
+  a067=(a067+a117);
+  a117=(2.*a135);
+  a117=(a117*a035);
+  a118=(a000*a117);
+  a247=(a043*a117);
+  a118=(a118+a247);
+  a342=(a342/a180);
+  a312=(a312/a180);
+  a312=(a312*a001);
+  a342=(a342*a312);
+  a312=(a000*a342);
+  a118=(a118-a312);
+  a312=(a043*a342);
+  a118=(a118-a312);
+  a312=(2.*a094);
+  a312=(a312*a026);
+  a247=(a225*a312);
+  a118=(a118-a247);
+  a247=(a227*a312);
+  a118=(a118-a247);
+  a247=(2.*a139);
+  a247=(a247*a023);
+  a247=(a044*a247);
+  a118=(a118+a247);
+  a253=(2.*a253);
+  a253=(a253*a249);
+  a253=(a240*a253);
+  a118=(a118+a253);
+  a259=(2.*a259);
+  a259=(a259*a242);
+  a259=(a240*a259);
+  a118=(a118-a259);
+  a141=(2.*a141);
+  a141=(a141*a112);
+  a141=(a055*a141);
+  a118=(a118+a141);
+  a144=(2.*a144);
+  a144=(a144*a349);
+  a055=(a055*a144);
+  a118=(a118+a055);
+  a055=(a062*a117);
+  a144=(a063*a055);
+  a349=(a315*a058);
+  a144=(a144-a349);
+  a118=(a118+a144);
+  a055=(a064*a055);
+  a315=(a315*a040);
+  a055=(a055+a315);
+  a118=(a118+a055);
+  a117=(a049*a117);
+  a232=(a232*a117);
+  a262=(a262*a109);
+  a232=(a232+a262);
+  a063=(a063*a232);
+  a058=(a316*a058);
+  a063=(a063-a058);
+  a118=(a118+a063);
+  a064=(a064*a232);
+  a316=(a316*a040);
+  a064=(a064+a316);
+  a118=(a118+a064);
+  a062=(a062*a342);
+  a064=(a234*a062);
+  a316=(a317*a233);
+  a064=(a064+a316);
+  a118=(a118-a064);
+  a317=(a317*a090);
+  a062=(a235*a062);
+  a317=(a317-a062);
+  a118=(a118+a317);
+  a317=(2.*a050);
+  a317=(a317*a123);
+  a313=(a313*a317);
+  a049=(a049*a342);
+  a318=(a318*a049);
+  a313=(a313-a318);
+  a234=(a234*a313);
+  a233=(a319*a233);
+  a234=(a234-a233);
+  a118=(a118+a234);
+  a235=(a235*a313);
+  a319=(a319*a090);
+  a235=(a235+a319);
+  a118=(a118+a235);
+  a236=(a236*a312);
+  a238=(a238*a236);
+  a157=(a314*a157);
+  a238=(a238+a157);
+  a118=(a118-a238);
+  a314=(a314*a224);
+  a239=(a239*a236);
+  a314=(a314-a239);
+  a118=(a118+a314);
+  a152=(a152*a118);
+  a069=(a311*a069);
+  a152=(a152+a069);
+  a067=(a067+a152);
+  a074=(a155*a074);
+  a194=(a194*a035);
+  a019=(a135*a019);
+  a194=(a194+a019);
+  a019=(a000*a194);
+  a074=(a074+a019);
+  a194=(a043*a194);
+  a074=(a074+a194);
+  a229=(a094*a229);
+  a266=(a266*a026);
+  a229=(a229-a266);
+  a266=(a225*a229);
+  a074=(a074+a266);
+  a229=(a227*a229);
+  a074=(a074+a229);
+  a181=(a181/a180);
+  a321=(a321/a180);
+  a321=(a321*a001);
+  a181=(a181-a321);
+  a321=(a000*a181);
+  a074=(a074+a321);
+  a181=(a043*a181);
+  a074=(a074+a181);
+  a196=(a196*a023);
+  a193=(a139*a193);
+  a196=(a196+a193);
+  a196=(a044*a196);
+  a074=(a074+a196);
+  a249=(a240*a249);
+  a294=(a294*a249);
+  a045=(a322*a045);
+  a294=(a294+a045);
+  a074=(a074+a294);
+  a261=(a323*a261);
+  a240=(a240*a242);
+  a307=(a307*a240);
+  a261=(a261-a307);
+  a074=(a074+a261);
+  a210=(a210*a130);
+  a347=(a143*a347);
+  a210=(a210+a347);
+  a074=(a074+a210);
+  a212=(a212*a358);
+  a167=(a145*a167);
+  a212=(a212+a167);
+  a074=(a074-a212);
+  a281=(a281*a035);
+  a217=(a217*a281);
+  a052=(a324*a052);
+  a217=(a217+a052);
+  a217=(a034*a217);
+  a325=(a325*a007);
+  a217=(a217-a325);
+  a074=(a074+a217);
+  a202=(a202*a102);
+  a345=(a148*a345);
+  a202=(a202+a345);
+  a202=(a034*a202);
+  a326=(a326*a007);
+  a202=(a202-a326);
+  a074=(a074+a202);
+  a284=(a327*a284);
+  a285=(a285*a026);
+  a289=(a289*a285);
+  a284=(a284-a289);
+  a284=(a032*a284);
+  a328=(a328*a121);
+  a284=(a284-a328);
+  a074=(a074+a284);
+  a174=(a330*a174);
+  a329=(a329/a180);
+  a329=(a329*a001);
+  a207=(a207*a329);
+  a300=(a300*a207);
+  a174=(a174-a300);
+  a174=(a176*a174);
+  a331=(a331*a150);
+  a174=(a174-a331);
+  a074=(a074+a174);
+  a276=(a276*a348);
+  a272=(a257*a272);
+  a276=(a276+a272);
+  a276=(a176*a276);
+  a332=(a332*a150);
+  a276=(a276-a332);
+  a074=(a074+a276);
+  a221=(a221*a281);
+  a075=(a324*a075);
+  a221=(a221+a075);
+  a221=(a030*a221);
+  a333=(a333*a340);
+  a221=(a221+a333);
+  a074=(a074-a221);
+  a208=(a208*a102);
+  a195=(a148*a195);
+  a208=(a208+a195);
+  a208=(a030*a208);
+  a334=(a334*a340);
+  a208=(a208+a334);
+  a074=(a074-a208);
+  a283=(a327*a283);
+  a305=(a305*a285);
+  a283=(a283-a305);
+  a283=(a028*a283);
+  a335=(a335*a120);
+  a283=(a283+a335);
+  a074=(a074-a283);
+  a177=(a330*a177);
+  a309=(a309*a207);
+  a177=(a177-a309);
+  a177=(a173*a177);
+  a336=(a336*a070);
+  a177=(a177+a336);
+  a074=(a074-a177);
+  a280=(a280*a348);
+  a268=(a257*a268);
+  a280=(a280+a268);
+  a280=(a173*a280);
+  a337=(a337*a070);
+  a280=(a280+a337);
+  a074=(a074-a280);
+  a067=(a067+a074);
+  if (res[1]!=0) res[1][2]=a067;
+  a078=(a078*a011);
+  a078=(a078+a077);
+  a077=(a169*a080);
+  a006=(a006*a077);
+  a078=(a078-a006);
+  a085=(a085*a005);
+  a084=(a084-a085);
+  a085=(a169*a076);
+  a012=(a012*a085);
+  a084=(a084-a012);
+  a078=(a078+a084);
+  a078=(a078/a071);
+  a086=(a086*a351);
+  a086=(a086+a082);
+  a078=(a078-a086);
+  a086=(a042*a078);
+  a125=(a125*a018);
+  a125=(a125+a124);
+  a080=(a197*a080);
+  a119=(a119*a080);
+  a125=(a125-a119);
+  a128=(a128*a016);
+  a127=(a127-a128);
+  a076=(a197*a076);
+  a008=(a008*a076);
+  a008=(a127-a008);
+  a008=(a125+a008);
+  a008=(a008/a122);
+  a132=(a132*a065);
+  a132=(a132+a003);
+  a008=(a008-a132);
+  a132=(a098*a008);
+  a086=(a086+a132);
+  a010=(a010*a076);
+  a127=(a127-a010);
+  a125=(a125+a127);
+  a125=(a125/a153);
+  a131=(a131*a105);
+  a131=(a131+a355);
+  a125=(a125-a131);
+  a131=(a137*a125);
+  a086=(a086+a131);
+  a131=(a155*a072);
+  a355=(a103*a123);
+  a320=(a320-a355);
+  a355=(a135*a154);
+  a320=(a320+a355);
+  a355=(a158*a320);
+  a355=(a156*a355);
+  a163=(a163*a072);
+  a355=(a355+a163);
+  a163=(a161*a320);
+  a105=(a013*a163);
+  a038=(a105/a038);
+  a038=(a355-a038);
+  a153=(a048*a072);
+  a127=(a092*a123);
+  a153=(a153+a127);
+  a127=(a139*a154);
+  a153=(a153+a127);
+  a170=(a170*a153);
+  a169=(a169*a170);
+  a169=(a169/a046);
+  a038=(a038+a169);
+  a169=(a154/a180);
+  a219=(a219+a169);
+  a169=(a179*a219);
+  a046=(a017*a169);
+  a100=(a100*a046);
+  a100=(a100/a185);
+  a038=(a038+a100);
+  a100=(a188*a123);
+  a100=(a100+a226);
+  a226=(a189*a100);
+  a153=(a020*a226);
+  a134=(a134*a153);
+  a134=(a134/a185);
+  a038=(a038-a134);
+  a013=(a038/a013);
+  a039=(a013/a039);
+  a134=(a000*a039);
+  a131=(a131+a134);
+  a039=(a043*a039);
+  a131=(a131+a039);
+  a039=(a096*a105);
+  a091=(a091*a046);
+  a039=(a039+a091);
+  a138=(a138*a153);
+  a039=(a039-a138);
+  a197=(a197*a170);
+  a037=(a037*a197);
+  a037=(a096*a037);
+  a039=(a039+a037);
+  a014=(a014*a039);
+  a014=(a014/a097);
+  a048=(a048*a014);
+  a048=(a044*a048);
+  a131=(a131+a048);
+  a048=(a051*a013);
+  a097=(a034*a048);
+  a051=(a051*a163);
+  a039=(a030*a051);
+  a097=(a097-a039);
+  a320=(2.*a320);
+  a156=(a156*a320);
+  a161=(a161*a072);
+  a156=(a156+a161);
+  a156=(a034*a156);
+  a097=(a097+a156);
+  a200=(a200*a097);
+  a131=(a131+a200);
+  a355=(a030*a355);
+  a048=(a030*a048);
+  a051=(a034*a051);
+  a048=(a048+a051);
+  a048=(a355-a048);
+  a206=(a206*a048);
+  a131=(a131+a206);
+  a206=(a034*a038);
+  a009=(a009*a014);
+  a051=(a059*a009);
+  a206=(a206+a051);
+  a024=(a024*a170);
+  a170=(a061*a024);
+  a206=(a206+a170);
+  a170=(a030*a105);
+  a206=(a206-a170);
+  a206=(a206+a156);
+  a209=(a209*a206);
+  a131=(a131+a209);
+  a059=(a059*a024);
+  a038=(a030*a038);
+  a061=(a061*a009);
+  a038=(a038+a061);
+  a059=(a059-a038);
+  a105=(a034*a105);
+  a059=(a059-a105);
+  a059=(a059+a355);
+  a205=(a205*a059);
+  a131=(a131+a205);
+  a205=(a213*a013);
+  a355=(a034*a205);
+  a163=(a218*a163);
+  a105=(a030*a163);
+  a355=(a355+a105);
+  a105=(a215*a355);
+  a105=(a034*a105);
+  a131=(a131+a105);
+  a163=(a034*a163);
+  a205=(a030*a205);
+  a163=(a163-a205);
+  a215=(a215*a163);
+  a215=(a030*a215);
+  a131=(a131-a215);
+  a086=(a086+a131);
+  if (res[1]!=0) res[1][3]=a086;
+  a086=(a098*a078);
+  a131=(a223*a008);
+  a086=(a086+a131);
+  a131=(a245*a125);
+  a086=(a086+a131);
+  a131=(a155*a123);
+  a103=(a103*a013);
+  a215=(a000*a103);
+  a131=(a131-a215);
+  a103=(a043*a103);
+  a131=(a131-a103);
+  a103=(a158*a100);
+  a103=(a162*a103);
+  a263=(a263*a154);
+  a103=(a103+a263);
+  a263=(a046/a096);
+  a263=(a103+a263);
+  a215=(a153/a267);
+  a263=(a263-a215);
+  a263=(a263/a020);
+  a188=(a188*a263);
+  a020=(a225*a188);
+  a131=(a131+a020);
+  a188=(a227*a188);
+  a131=(a131+a188);
+  a158=(a158*a219);
+  a158=(a160*a158);
+  a269=(a269*a123);
+  a158=(a158+a269);
+  a046=(a046/a267);
+  a046=(a158+a046);
+  a153=(a153/a096);
+  a046=(a046-a153);
+  a046=(a046/a017);
+  a175=(a175*a046);
+  a017=(a000*a175);
+  a131=(a131+a017);
+  a175=(a043*a175);
+  a131=(a131+a175);
+  a092=(a092*a014);
+  a092=(a044*a092);
+  a131=(a131+a092);
+  a092=(a050*a046);
+  a175=(a176*a092);
+  a050=(a050*a169);
+  a017=(a173*a050);
+  a175=(a175-a017);
+  a219=(2.*a219);
+  a160=(a160*a219);
+  a179=(a179*a123);
+  a160=(a160+a179);
+  a160=(a176*a160);
+  a175=(a175+a160);
+  a274=(a274*a175);
+  a131=(a131+a274);
+  a158=(a173*a158);
+  a092=(a173*a092);
+  a050=(a176*a050);
+  a092=(a092+a050);
+  a158=(a158-a092);
+  a279=(a279*a158);
+  a131=(a131+a279);
+  a108=(a108*a206);
+  a131=(a131+a108);
+  a110=(a110*a059);
+  a131=(a131+a110);
+  a110=(a282*a355);
+  a110=(a034*a110);
+  a131=(a131-a110);
+  a110=(a113*a097);
+  a110=(a034*a110);
+  a131=(a131-a110);
+  a287=(a287*a263);
+  a110=(a032*a287);
+  a290=(a290*a226);
+  a108=(a028*a290);
+  a110=(a110+a108);
+  a108=(a286*a110);
+  a108=(a032*a108);
+  a131=(a131+a108);
+  a108=(a241*a263);
+  a279=(a032*a108);
+  a241=(a241*a226);
+  a226=(a028*a241);
+  a279=(a279-a226);
+  a100=(2.*a100);
+  a162=(a162*a100);
+  a189=(a189*a154);
+  a162=(a162+a189);
+  a162=(a032*a162);
+  a279=(a279+a162);
+  a162=(a251*a279);
+  a162=(a032*a162);
+  a131=(a131+a162);
+  a213=(a213*a046);
+  a162=(a176*a213);
+  a218=(a218*a169);
+  a169=(a173*a218);
+  a162=(a162+a169);
+  a169=(a298*a162);
+  a169=(a176*a169);
+  a131=(a131+a169);
+  a282=(a282*a163);
+  a282=(a030*a282);
+  a131=(a131+a282);
+  a113=(a113*a048);
+  a113=(a030*a113);
+  a131=(a131+a113);
+  a290=(a032*a290);
+  a287=(a028*a287);
+  a290=(a290-a287);
+  a286=(a286*a290);
+  a286=(a028*a286);
+  a131=(a131-a286);
+  a103=(a028*a103);
+  a108=(a028*a108);
+  a241=(a032*a241);
+  a108=(a108+a241);
+  a103=(a103-a108);
+  a251=(a251*a103);
+  a251=(a028*a251);
+  a131=(a131-a251);
+  a218=(a176*a218);
+  a213=(a173*a213);
+  a218=(a218-a213);
+  a298=(a298*a218);
+  a298=(a173*a298);
+  a131=(a131-a298);
+  a086=(a086+a131);
+  if (res[1]!=0) res[1][4]=a086;
+  a078=(a137*a078);
+  a008=(a245*a008);
+  a078=(a078+a008);
+  a125=(a311*a125);
+  a078=(a078+a125);
+  a155=(a155*a154);
+  a135=(a135*a013);
+  a013=(a000*a135);
+  a155=(a155+a013);
+  a135=(a043*a135);
+  a155=(a155+a135);
+  a094=(a094*a263);
+  a225=(a225*a094);
+  a155=(a155+a225);
+  a227=(a227*a094);
+  a155=(a155+a227);
+  a046=(a046/a180);
+  a000=(a000*a046);
+  a155=(a155+a000);
+  a043=(a043*a046);
+  a155=(a155+a043);
+  a139=(a139*a014);
+  a044=(a044*a139);
+  a155=(a155+a044);
+  a322=(a322*a279);
+  a155=(a155+a322);
+  a323=(a323*a103);
+  a155=(a155+a323);
+  a143=(a143*a206);
+  a155=(a155+a143);
+  a145=(a145*a059);
+  a155=(a155-a145);
+  a355=(a324*a355);
+  a355=(a034*a355);
+  a155=(a155+a355);
+  a097=(a148*a097);
+  a034=(a034*a097);
+  a155=(a155+a034);
+  a110=(a327*a110);
+  a032=(a032*a110);
+  a155=(a155+a032);
+  a162=(a330*a162);
+  a162=(a176*a162);
+  a155=(a155+a162);
+  a175=(a257*a175);
+  a176=(a176*a175);
+  a155=(a155+a176);
+  a324=(a324*a163);
+  a324=(a030*a324);
+  a155=(a155-a324);
+  a148=(a148*a048);
+  a030=(a030*a148);
+  a155=(a155-a030);
+  a327=(a327*a290);
+  a028=(a028*a327);
+  a155=(a155-a028);
+  a330=(a330*a218);
+  a330=(a173*a330);
+  a155=(a155-a330);
+  a257=(a257*a158);
+  a173=(a173*a257);
+  a155=(a155-a173);
+  a078=(a078+a155);
+  if (res[1]!=0) res[1][5]=a078;
+  a042=(a042*a072);
+  a078=(a098*a123);
+  a042=(a042+a078);
+  a078=(a137*a154);
+  a042=(a042+a078);
+  if (res[1]!=0) res[1][6]=a042;
+  a098=(a098*a072);
+  a223=(a223*a123);
+  a098=(a098+a223);
+  a223=(a245*a154);
+  a098=(a098+a223);
+  if (res[1]!=0) res[1][7]=a098;
+  a137=(a137*a072);
+  a245=(a245*a123);
+  a137=(a137+a245);
+  a311=(a311*a154);
+  a137=(a137+a311);
+  if (res[1]!=0) res[1][8]=a137;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f16(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_force_jac_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_force_jac_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_force_jac_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_force_jac_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_force_jac_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_force_jac_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_force_jac_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "u";
+    case 1: return "p";
+    case 2: return "pd";
+    case 3: return "pdd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_force_jac_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "F";
+    case 1: return "dF_du";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_force_jac_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
+    case 3: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_force_jac_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_det: det J(q(theta, p)) of Eq. 14 (J = d(x, y, theta)/dq) and its first and second
+ *     derivatives in theta
+ * inputs:
+ *   theta  1x1       plate orientation theta [rad]
+ *   p      2x1       task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   det    1x1       det J [rad/m]
+ *   ddet   1x1       d det J/dtheta [rad/(m rad)]
+ *   d2det  1x1       d2 det J/dtheta2
+ * operations: 4329917 before CSE (as expression trees), 822 after CSE (as executed)
+ * batched form: vgt_red_det_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_red_det:(theta,p[2])->(det,ddet,d2det) */
+static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153;
+  a000=5.0000000000000000e-01;
+  a001=arg[1]? arg[1][1] : 0;
+  a002=-1.2800000000000000e-01;
+  a003=arg[0]? arg[0][0] : 0;
+  a004=sin(a003);
+  a005=(a002*a004);
+  a006=(a001+a005);
+  a007=casadi_sq(a006);
+  a008=arg[1]? arg[1][0] : 0;
+  a009=1.4199999999999999e-01;
+  a010=(a008+a009);
+  a003=cos(a003);
+  a002=(a002*a003);
+  a011=(a010+a002);
+  a012=casadi_sq(a011);
+  a007=(a007+a012);
+  a012=1.2800000000000000e-01;
+  a004=(a012*a004);
+  a001=(a001+a004);
+  a013=casadi_sq(a001);
+  a014=(a012*a003);
+  a010=(a010+a014);
+  a015=casadi_sq(a010);
+  a015=(a013+a015);
+  a016=(a007+a015);
+  a017=-6.5535999999999997e-02;
+  a016=(a016+a017);
+  a016=(a000*a016);
+  a007=sqrt(a007);
+  a017=sqrt(a015);
+  a018=(a007*a017);
+  a016=(a016/a018);
+  a019=acos(a016);
+  a020=2.5000000000000000e-01;
+  a021=-1.4199999999999999e-01;
+  a008=(a008+a021);
+  a008=(a008+a014);
+  a021=casadi_sq(a008);
+  a013=(a013+a021);
+  a015=(a015-a013);
+  a013=8.0655999999999992e-02;
+  a015=(a015+a013);
+  a015=(a020*a015);
+  a013=(a009*a017);
+  a015=(a015/a013);
+  a021=acos(a015);
+  a022=(a019+a021);
+  a023=cos(a022);
+  a024=sin(a021);
+  a025=(a017*a024);
+  a026=sin(a022);
+  a027=(a007*a026);
+  a027=(a025-a027);
+  a028=cos(a021);
+  a029=(a017*a028);
+  a030=(a007*a023);
+  a030=(a029-a030);
+  a031=atan2(a027,a030);
+  a032=(a022-a031);
+  a033=tan(a032);
+  a034=(a007*a033);
+  a035=(a007/a034);
+  a036=(a035*a026);
+  a037=-5.0000000000000000e-01;
+  a038=sin(a032);
+  a039=(a012*a038);
+  a040=(a037/a039);
+  a041=(a012*a040);
+  a042=sin(a031);
+  a043=(a041*a042);
+  a036=(a036+a043);
+  a036=(a023-a036);
+  a043=sin(a019);
+  a044=(a037*a043);
+  a045=-2.8399999999999997e-01;
+  a045=(a045+a029);
+  a029=atan2(a025,a045);
+  a046=(a021-a029);
+  a047=sin(a046);
+  a048=(a039*a047);
+  a044=(a044/a048);
+  a049=(a012*a044);
+  a050=cos(a031);
+  a051=(a049*a050);
+  a021=(a021-a031);
+  a052=sin(a021);
+  a053=(a007*a038);
+  a054=(a053*a047);
+  a055=(a052/a054);
+  a056=(a055*a007);
+  a057=(a056*a023);
+  a051=(a051-a057);
+  a022=(a022-a029);
+  a057=sin(a022);
+  a058=(a000*a057);
+  a058=(a058/a048);
+  a059=(a051*a058);
+  a029=(a029-a031);
+  a031=sin(a029);
+  a060=(a031/a054);
+  a061=(a060*a007);
+  a062=(a061*a023);
+  a063=(a012*a058);
+  a064=(a063*a050);
+  a062=(a062+a064);
+  a064=(a062*a044);
+  a059=(a059-a064);
+  a064=(a036*a059);
+  a065=(a056*a026);
+  a066=(a049*a042);
+  a065=(a065-a066);
+  a066=(a035*a023);
+  a067=(a041*a050);
+  a066=(a066+a067);
+  a066=(a066+a026);
+  a067=(a066*a058);
+  a068=(a062*a040);
+  a067=(a067-a068);
+  a068=(a065*a067);
+  a064=(a064-a068);
+  a068=(a061*a026);
+  a069=(a063*a042);
+  a068=(a068+a069);
+  a069=(a066*a044);
+  a070=(a051*a040);
+  a069=(a069-a070);
+  a070=(a068*a069);
+  a064=(a064-a070);
+  if (res[0]!=0) res[0][0]=a064;
+  a019=cos(a019);
+  a064=-1.;
+  a070=1.;
+  a071=casadi_sq(a016);
+  a071=(a070-a071);
+  a071=sqrt(a071);
+  a072=(a064/a071);
+  a006=(2.*a006);
+  a073=(a006*a002);
+  a011=(2.*a011);
+  a074=(a011*a005);
+  a073=(a073-a074);
+  a001=(2.*a001);
+  a074=(a001*a014);
+  a010=(2.*a010);
+  a075=(a010*a004);
+  a075=(a074-a075);
+  a076=(a073+a075);
+  a076=(a000*a076);
+  a076=(a076/a018);
+  a077=(a016/a018);
+  a078=(2.*a007);
+  a073=(a073/a078);
+  a079=(a017*a073);
+  a080=(2.*a017);
+  a081=(a075/a080);
+  a082=(a007*a081);
+  a079=(a079+a082);
+  a082=(a077*a079);
+  a082=(a076-a082);
+  a083=(a072*a082);
+  a084=(a019*a083);
+  a084=(a037*a084);
+  a084=(a084/a048);
+  a085=(a044/a048);
+  a032=cos(a032);
+  a086=casadi_sq(a015);
+  a070=(a070-a086);
+  a070=sqrt(a070);
+  a064=(a064/a070);
+  a008=(2.*a008);
+  a086=(a008*a004);
+  a074=(a074-a086);
+  a075=(a075-a074);
+  a075=(a020*a075);
+  a075=(a075/a013);
+  a074=(a015/a013);
+  a086=(a009*a081);
+  a087=(a074*a086);
+  a087=(a075-a087);
+  a088=(a064*a087);
+  a089=(a083+a088);
+  a090=casadi_sq(a027);
+  a091=casadi_sq(a030);
+  a090=(a090+a091);
+  a091=(a030/a090);
+  a092=(a024*a081);
+  a093=(a028*a088);
+  a094=(a017*a093);
+  a092=(a092+a094);
+  a094=(a026*a073);
+  a095=(a023*a089);
+  a096=(a007*a095);
+  a094=(a094+a096);
+  a094=(a092-a094);
+  a096=(a091*a094);
+  a097=(a027/a090);
+  a098=(a028*a081);
+  a099=(a024*a088);
+  a100=(a017*a099);
+  a098=(a098-a100);
+  a100=(a023*a073);
+  a101=(a026*a089);
+  a102=(a007*a101);
+  a100=(a100-a102);
+  a100=(a098-a100);
+  a102=(a097*a100);
+  a096=(a096-a102);
+  a102=(a089-a096);
+  a103=(a032*a102);
+  a104=(a012*a103);
+  a105=(a047*a104);
+  a046=cos(a046);
+  a106=casadi_sq(a025);
+  a107=casadi_sq(a045);
+  a106=(a106+a107);
+  a107=(a045/a106);
+  a108=(a107*a092);
+  a109=(a025/a106);
+  a110=(a109*a098);
+  a108=(a108-a110);
+  a110=(a088-a108);
+  a111=(a046*a110);
+  a112=(a039*a111);
+  a105=(a105+a112);
+  a112=(a085*a105);
+  a112=(a084-a112);
+  a113=(a012*a112);
+  a114=(a050*a113);
+  a115=(a042*a096);
+  a116=(a049*a115);
+  a114=(a114-a116);
+  a021=cos(a021);
+  a116=(a088-a096);
+  a117=(a021*a116);
+  a117=(a117/a054);
+  a118=(a055/a054);
+  a119=(a038*a073);
+  a120=(a007*a103);
+  a119=(a119+a120);
+  a120=(a047*a119);
+  a121=(a053*a111);
+  a120=(a120+a121);
+  a121=(a118*a120);
+  a121=(a117-a121);
+  a122=(a007*a121);
+  a123=(a055*a073);
+  a122=(a122+a123);
+  a123=(a023*a122);
+  a124=(a056*a101);
+  a123=(a123-a124);
+  a114=(a114-a123);
+  a123=(a058*a114);
+  a022=cos(a022);
+  a124=(a089-a108);
+  a125=(a022*a124);
+  a125=(a000*a125);
+  a125=(a125/a048);
+  a126=(a058/a048);
+  a127=(a126*a105);
+  a127=(a125-a127);
+  a128=(a051*a127);
+  a123=(a123+a128);
+  a029=cos(a029);
+  a108=(a108-a096);
+  a128=(a029*a108);
+  a128=(a128/a054);
+  a129=(a060/a054);
+  a130=(a129*a120);
+  a130=(a128-a130);
+  a131=(a007*a130);
+  a132=(a060*a073);
+  a131=(a131+a132);
+  a132=(a023*a131);
+  a133=(a061*a101);
+  a132=(a132-a133);
+  a133=(a012*a127);
+  a134=(a050*a133);
+  a135=(a063*a115);
+  a134=(a134-a135);
+  a132=(a132+a134);
+  a134=(a044*a132);
+  a135=(a062*a112);
+  a134=(a134+a135);
+  a123=(a123-a134);
+  a134=(a036*a123);
+  a135=(a073/a034);
+  a136=(a035/a034);
+  a137=(a033*a073);
+  a138=casadi_sq(a032);
+  a139=(a102/a138);
+  a140=(a007*a139);
+  a137=(a137+a140);
+  a140=(a136*a137);
+  a140=(a135-a140);
+  a141=(a026*a140);
+  a142=(a035*a095);
+  a141=(a141+a142);
+  a142=(a050*a096);
+  a143=(a041*a142);
+  a144=(a040/a039);
+  a145=(a144*a104);
+  a146=(a012*a145);
+  a147=(a042*a146);
+  a143=(a143-a147);
+  a141=(a141+a143);
+  a141=(a101+a141);
+  a143=(a059*a141);
+  a134=(a134-a143);
+  a143=(a026*a122);
+  a147=(a056*a095);
+  a143=(a143+a147);
+  a147=(a042*a113);
+  a148=(a049*a142);
+  a147=(a147+a148);
+  a143=(a143-a147);
+  a147=(a067*a143);
+  a148=(a023*a140);
+  a149=(a035*a101);
+  a148=(a148-a149);
+  a149=(a050*a146);
+  a150=(a041*a115);
+  a149=(a149+a150);
+  a148=(a148-a149);
+  a148=(a148+a095);
+  a149=(a058*a148);
+  a150=(a066*a127);
+  a149=(a149+a150);
+  a150=(a040*a132);
+  a151=(a062*a145);
+  a150=(a150-a151);
+  a149=(a149-a150);
+  a150=(a065*a149);
+  a147=(a147+a150);
+  a134=(a134-a147);
+  a147=(a026*a131);
+  a150=(a061*a095);
+  a147=(a147+a150);
+  a150=(a042*a133);
+  a151=(a063*a142);
+  a150=(a150+a151);
+  a147=(a147+a150);
+  a150=(a069*a147);
+  a151=(a044*a148);
+  a152=(a066*a112);
+  a151=(a151+a152);
+  a152=(a040*a114);
+  a153=(a051*a145);
+  a152=(a152-a153);
+  a151=(a151-a152);
+  a152=(a068*a151);
+  a150=(a150+a152);
+  a134=(a134-a150);
+  if (res[1]!=0) res[1][0]=a134;
+  a134=(a114*a127);
+  a150=(a072/a071);
+  a016=(2.*a016);
+  a016=(a016*a082);
+  a071=(2.*a071);
+  a016=(a016/a071);
+  a150=(a150*a016);
+  a150=(a082*a150);
+  a016=-2.5600000000000001e-01;
+  a016=(a016*a003);
+  a016=(a002*a016);
+  a006=(a006*a005);
+  a016=(a016-a006);
+  a006=(-a005);
+  a006=(2.*a006);
+  a005=(a005*a006);
+  a011=(a011*a002);
+  a005=(a005+a011);
+  a016=(a016-a005);
+  a005=2.5600000000000001e-01;
+  a005=(a005*a003);
+  a005=(a014*a005);
+  a001=(a001*a004);
+  a005=(a005-a001);
+  a001=(-a004);
+  a001=(2.*a001);
+  a004=(a004*a001);
+  a010=(a010*a014);
+  a010=(a004+a010);
+  a010=(a005-a010);
+  a001=(a016+a010);
+  a001=(a000*a001);
+  a001=(a001/a018);
+  a076=(a076/a018);
+  a076=(a076*a079);
+  a001=(a001-a076);
+  a082=(a082/a018);
+  a018=(a077/a018);
+  a018=(a018*a079);
+  a082=(a082-a018);
+  a079=(a079*a082);
+  a082=(a073*a081);
+  a016=(a016/a078);
+  a078=(a073/a078);
+  a018=(2.*a073);
+  a078=(a078*a018);
+  a016=(a016-a078);
+  a078=(a017*a016);
+  a082=(a082+a078);
+  a078=(a081*a073);
+  a018=(a010/a080);
+  a080=(a081/a080);
+  a076=(2.*a081);
+  a080=(a080*a076);
+  a018=(a018-a080);
+  a080=(a007*a018);
+  a078=(a078+a080);
+  a082=(a082+a078);
+  a077=(a077*a082);
+  a079=(a079+a077);
+  a001=(a001-a079);
+  a072=(a072*a001);
+  a150=(a150+a072);
+  a019=(a019*a150);
+  a043=(a043*a083);
+  a083=(a083*a043);
+  a019=(a019-a083);
+  a037=(a037*a019);
+  a037=(a037/a048);
+  a084=(a084/a048);
+  a084=(a084*a105);
+  a037=(a037-a084);
+  a084=(a112/a048);
+  a019=(a085/a048);
+  a019=(a019*a105);
+  a084=(a084-a019);
+  a084=(a105*a084);
+  a019=(a104*a111);
+  a083=(a064/a070);
+  a015=(2.*a015);
+  a015=(a015*a087);
+  a070=(2.*a070);
+  a015=(a015/a070);
+  a083=(a083*a015);
+  a083=(a087*a083);
+  a008=(a008*a014);
+  a004=(a004+a008);
+  a005=(a005-a004);
+  a010=(a010-a005);
+  a020=(a020*a010);
+  a020=(a020/a013);
+  a075=(a075/a013);
+  a075=(a075*a086);
+  a020=(a020-a075);
+  a087=(a087/a013);
+  a013=(a074/a013);
+  a013=(a013*a086);
+  a087=(a087-a013);
+  a086=(a086*a087);
+  a009=(a009*a018);
+  a074=(a074*a009);
+  a086=(a086+a074);
+  a020=(a020-a086);
+  a064=(a064*a020);
+  a083=(a083+a064);
+  a150=(a150+a083);
+  a064=(a100/a090);
+  a020=(a091/a090);
+  a027=(2.*a027);
+  a027=(a027*a094);
+  a030=(2.*a030);
+  a030=(a030*a100);
+  a027=(a027+a030);
+  a020=(a020*a027);
+  a064=(a064-a020);
+  a064=(a094*a064);
+  a020=(a081*a093);
+  a030=(a024*a018);
+  a020=(a020+a030);
+  a030=(a093*a081);
+  a086=(a028*a083);
+  a074=(a088*a099);
+  a086=(a086-a074);
+  a086=(a017*a086);
+  a030=(a030+a086);
+  a020=(a020+a030);
+  a030=(a073*a095);
+  a086=(a026*a016);
+  a030=(a030+a086);
+  a086=(a095*a073);
+  a074=(a023*a150);
+  a009=(a089*a101);
+  a074=(a074-a009);
+  a009=(a007*a074);
+  a086=(a086+a009);
+  a030=(a030+a086);
+  a030=(a020-a030);
+  a091=(a091*a030);
+  a064=(a064+a091);
+  a094=(a094/a090);
+  a090=(a097/a090);
+  a090=(a090*a027);
+  a094=(a094-a090);
+  a100=(a100*a094);
+  a028=(a028*a018);
+  a018=(a081*a099);
+  a028=(a028-a018);
+  a099=(a099*a081);
+  a088=(a088*a093);
+  a024=(a024*a083);
+  a088=(a088+a024);
+  a017=(a017*a088);
+  a099=(a099+a017);
+  a028=(a028-a099);
+  a099=(a023*a016);
+  a017=(a073*a101);
+  a099=(a099-a017);
+  a017=(a101*a073);
+  a089=(a089*a095);
+  a088=(a026*a150);
+  a089=(a089+a088);
+  a088=(a007*a089);
+  a017=(a017+a088);
+  a099=(a099-a017);
+  a099=(a028-a099);
+  a097=(a097*a099);
+  a100=(a100+a097);
+  a064=(a064-a100);
+  a100=(a150-a064);
+  a097=(a032*a100);
+  a099=(a038*a102);
+  a102=(a102*a099);
+  a097=(a097-a102);
+  a102=(a012*a097);
+  a017=(a047*a102);
+  a019=(a019+a017);
+  a017=(a111*a104);
+  a088=(a098/a106);
+  a024=(a107/a106);
+  a025=(2.*a025);
+  a025=(a025*a092);
+  a045=(2.*a045);
+  a045=(a045*a098);
+  a025=(a025+a045);
+  a024=(a024*a025);
+  a088=(a088-a024);
+  a088=(a092*a088);
+  a107=(a107*a020);
+  a088=(a088+a107);
+  a092=(a092/a106);
+  a106=(a109/a106);
+  a106=(a106*a025);
+  a092=(a092-a106);
+  a098=(a098*a092);
+  a109=(a109*a028);
+  a098=(a098+a109);
+  a088=(a088-a098);
+  a098=(a083-a088);
+  a046=(a046*a098);
+  a098=(a047*a110);
+  a110=(a110*a098);
+  a046=(a046-a110);
+  a110=(a039*a046);
+  a017=(a017+a110);
+  a019=(a019+a017);
+  a085=(a085*a019);
+  a084=(a084+a085);
+  a037=(a037-a084);
+  a084=(a012*a037);
+  a085=(a050*a084);
+  a017=(a113*a115);
+  a085=(a085-a017);
+  a017=(a115*a113);
+  a110=(a096*a142);
+  a098=(a042*a064);
+  a110=(a110+a098);
+  a098=(a049*a110);
+  a017=(a017+a098);
+  a085=(a085-a017);
+  a017=(a121*a073);
+  a083=(a083-a064);
+  a021=(a021*a083);
+  a052=(a052*a116);
+  a116=(a116*a052);
+  a021=(a021-a116);
+  a021=(a021/a054);
+  a117=(a117/a054);
+  a117=(a117*a120);
+  a021=(a021-a117);
+  a117=(a121/a054);
+  a116=(a118/a054);
+  a116=(a116*a120);
+  a117=(a117-a116);
+  a117=(a120*a117);
+  a116=(a119*a111);
+  a052=(a073*a103);
+  a038=(a038*a016);
+  a052=(a052+a038);
+  a103=(a103*a073);
+  a097=(a007*a097);
+  a103=(a103+a097);
+  a052=(a052+a103);
+  a047=(a047*a052);
+  a116=(a116+a047);
+  a111=(a111*a119);
+  a053=(a053*a046);
+  a111=(a111+a053);
+  a116=(a116+a111);
+  a118=(a118*a116);
+  a117=(a117+a118);
+  a021=(a021-a117);
+  a021=(a007*a021);
+  a017=(a017+a021);
+  a121=(a073*a121);
+  a055=(a055*a016);
+  a121=(a121+a055);
+  a017=(a017+a121);
+  a121=(a023*a017);
+  a055=(a122*a101);
+  a121=(a121-a055);
+  a055=(a101*a122);
+  a021=(a056*a089);
+  a055=(a055+a021);
+  a121=(a121-a055);
+  a085=(a085-a121);
+  a121=(a058*a085);
+  a134=(a134+a121);
+  a121=(a127*a114);
+  a150=(a150-a088);
+  a022=(a022*a150);
+  a057=(a057*a124);
+  a124=(a124*a057);
+  a022=(a022-a124);
+  a000=(a000*a022);
+  a000=(a000/a048);
+  a125=(a125/a048);
+  a125=(a125*a105);
+  a000=(a000-a125);
+  a125=(a127/a048);
+  a048=(a126/a048);
+  a048=(a048*a105);
+  a125=(a125-a048);
+  a105=(a105*a125);
+  a126=(a126*a019);
+  a105=(a105+a126);
+  a000=(a000-a105);
+  a105=(a051*a000);
+  a121=(a121+a105);
+  a134=(a134+a121);
+  a121=(a132*a112);
+  a105=(a130*a073);
+  a088=(a088-a064);
+  a029=(a029*a088);
+  a031=(a031*a108);
+  a108=(a108*a031);
+  a029=(a029-a108);
+  a029=(a029/a054);
+  a128=(a128/a054);
+  a128=(a128*a120);
+  a029=(a029-a128);
+  a128=(a130/a054);
+  a054=(a129/a054);
+  a054=(a054*a120);
+  a128=(a128-a054);
+  a120=(a120*a128);
+  a129=(a129*a116);
+  a120=(a120+a129);
+  a029=(a029-a120);
+  a029=(a007*a029);
+  a105=(a105+a029);
+  a130=(a073*a130);
+  a060=(a060*a016);
+  a130=(a130+a060);
+  a105=(a105+a130);
+  a130=(a023*a105);
+  a060=(a131*a101);
+  a130=(a130-a060);
+  a060=(a101*a131);
+  a029=(a061*a089);
+  a060=(a060+a029);
+  a130=(a130-a060);
+  a060=(a012*a000);
+  a029=(a050*a060);
+  a120=(a133*a115);
+  a029=(a029-a120);
+  a120=(a115*a133);
+  a129=(a063*a110);
+  a120=(a120+a129);
+  a029=(a029-a120);
+  a130=(a130+a029);
+  a029=(a044*a130);
+  a121=(a121+a029);
+  a029=(a112*a132);
+  a120=(a062*a037);
+  a029=(a029+a120);
+  a121=(a121+a029);
+  a134=(a134-a121);
+  a036=(a036*a134);
+  a134=(a123*a141);
+  a036=(a036-a134);
+  a141=(a141*a123);
+  a123=(a140*a095);
+  a134=(a016/a034);
+  a135=(a135/a034);
+  a135=(a135*a137);
+  a134=(a134-a135);
+  a135=(a140/a034);
+  a034=(a136/a034);
+  a034=(a034*a137);
+  a135=(a135-a034);
+  a137=(a137*a135);
+  a135=(a073*a139);
+  a033=(a033*a016);
+  a135=(a135+a033);
+  a073=(a139*a073);
+  a100=(a100/a138);
+  a139=(a139/a138);
+  a032=(2.*a032);
+  a032=(a032*a099);
+  a139=(a139*a032);
+  a100=(a100+a139);
+  a007=(a007*a100);
+  a073=(a073+a007);
+  a135=(a135+a073);
+  a136=(a136*a135);
+  a137=(a137+a136);
+  a134=(a134-a137);
+  a137=(a026*a134);
+  a123=(a123+a137);
+  a137=(a095*a140);
+  a136=(a035*a074);
+  a137=(a137+a136);
+  a123=(a123+a137);
+  a064=(a050*a064);
+  a096=(a096*a115);
+  a064=(a064-a096);
+  a096=(a041*a064);
+  a137=(a142*a146);
+  a096=(a096-a137);
+  a137=(a146*a142);
+  a102=(a144*a102);
+  a136=(a145/a039);
+  a144=(a144/a039);
+  a144=(a144*a104);
+  a136=(a136+a144);
+  a104=(a104*a136);
+  a102=(a102-a104);
+  a012=(a012*a102);
+  a104=(a042*a012);
+  a137=(a137+a104);
+  a096=(a096-a137);
+  a123=(a123+a096);
+  a123=(a089+a123);
+  a059=(a059*a123);
+  a141=(a141+a059);
+  a036=(a036-a141);
+  a141=(a143*a149);
+  a059=(a122*a095);
+  a017=(a026*a017);
+  a059=(a059+a017);
+  a122=(a095*a122);
+  a056=(a056*a074);
+  a122=(a122+a056);
+  a059=(a059+a122);
+  a122=(a113*a142);
+  a084=(a042*a084);
+  a122=(a122+a084);
+  a113=(a142*a113);
+  a049=(a049*a064);
+  a113=(a113+a049);
+  a122=(a122+a113);
+  a059=(a059-a122);
+  a067=(a067*a059);
+  a141=(a141+a067);
+  a149=(a149*a143);
+  a143=(a148*a127);
+  a023=(a023*a134);
+  a134=(a140*a101);
+  a023=(a023-a134);
+  a101=(a101*a140);
+  a035=(a035*a089);
+  a101=(a101+a035);
+  a023=(a023-a101);
+  a050=(a050*a012);
+  a012=(a146*a115);
+  a050=(a050-a012);
+  a041=(a041*a110);
+  a115=(a115*a146);
+  a041=(a041-a115);
+  a050=(a050+a041);
+  a023=(a023-a050);
+  a023=(a023+a074);
+  a058=(a058*a023);
+  a143=(a143+a058);
+  a127=(a127*a148);
+  a000=(a066*a000);
+  a127=(a127+a000);
+  a143=(a143+a127);
+  a130=(a040*a130);
+  a127=(a132*a145);
+  a130=(a130-a127);
+  a132=(a145*a132);
+  a062=(a062*a102);
+  a132=(a132+a062);
+  a130=(a130-a132);
+  a143=(a143-a130);
+  a065=(a065*a143);
+  a149=(a149+a065);
+  a141=(a141+a149);
+  a036=(a036-a141);
+  a141=(a147*a151);
+  a149=(a131*a095);
+  a026=(a026*a105);
+  a149=(a149+a026);
+  a095=(a095*a131);
+  a061=(a061*a074);
+  a095=(a095+a061);
+  a149=(a149+a095);
+  a095=(a133*a142);
+  a042=(a042*a060);
+  a095=(a095+a042);
+  a142=(a142*a133);
+  a063=(a063*a064);
+  a142=(a142+a063);
+  a095=(a095+a142);
+  a149=(a149+a095);
+  a069=(a069*a149);
+  a141=(a141+a069);
+  a151=(a151*a147);
+  a147=(a148*a112);
+  a044=(a044*a023);
+  a147=(a147+a044);
+  a112=(a112*a148);
+  a066=(a066*a037);
+  a112=(a112+a066);
+  a147=(a147+a112);
+  a040=(a040*a085);
+  a085=(a114*a145);
+  a040=(a040-a085);
+  a145=(a145*a114);
+  a051=(a051*a102);
+  a145=(a145+a051);
+  a040=(a040-a145);
+  a147=(a147-a040);
+  a068=(a068*a147);
+  a151=(a151+a068);
+  a141=(a141+a151);
+  a036=(a036-a141);
+  if (res[2]!=0) res[2][0]=a036;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f17(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_det_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_det_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_det_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_det_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_det_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_det_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_det_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_det_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "det";
+    case 1: return "ddet";
+    case 2: return "d2det";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_det_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_det_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s3;
+    case 2: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_loop_residual: loop-closure residuals, Eqs. 1-4 (zero on the mechanism)
  * inputs:
  *   q         3x1       actuator lengths (s1, s2, s3) [m]
@@ -3557,13 +8526,14 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual:(q[3],phi[4])->(residual[4]) */
-static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=2.8399999999999997e-01;
   a1=arg[0]? arg[0][1] : 0;
@@ -3605,7 +8575,7 @@ static int casadi_f15(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f15(arg, res, iw, w, mem);
+  return casadi_f18(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_checkout(void) {
@@ -3688,13 +8658,14 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates:(q[3])->(Jphi[4x3]) */
-static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15;
   a00=arg[0]? arg[0][0] : 0;
@@ -3801,7 +8772,7 @@ static int casadi_f16(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f16(arg, res, iw, w, mem);
+  return casadi_f19(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_checkout(void) {
@@ -3850,7 +8821,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_rates_sparsity_in(casadi_int 
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_rates_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s4;
+    case 0: return casadi_s5;
     default: return 0;
   }
 }
@@ -3883,13 +8854,14 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias:(q[3],qd[3])->(phib[4]) */
-static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25;
@@ -4056,7 +9028,7 @@ static int casadi_f17(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f17(arg, res, iw, w, mem);
+  return casadi_f20(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_checkout(void) {
@@ -4139,13 +9111,14 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian:(q[3])->(J[3x3]) */
-static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19;
   a00=5.0000000000000000e-01;
@@ -4254,7 +9227,7 @@ static int casadi_f18(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f18(arg, res, iw, w, mem);
+  return casadi_f21(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_checkout(void) {
@@ -4303,7 +9276,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -4335,13 +9308,14 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det:(q[3])->(detJ) */
-static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
   a00=5.0000000000000000e-01;
@@ -4455,7 +9429,7 @@ static int casadi_f19(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f19(arg, res, iw, w, mem);
+  return casadi_f22(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_checkout(void) {
@@ -4536,13 +9510,14 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix:(q[3])->(M[3x3]) */
-static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -4959,7 +9934,7 @@ static int casadi_f20(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f20(arg, res, iw, w, mem);
+  return casadi_f23(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_checkout(void) {
@@ -5008,7 +9983,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_mass_matrix_sparsity_in(casadi_int i)
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mass_matrix_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -5041,13 +10016,14 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_i
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias:(q[3],qd[3])->(C[3]) */
-static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -5530,7 +10506,7 @@ static int casadi_f21(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f21(arg, res, iw, w, mem);
+  return casadi_f24(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_checkout(void) {
@@ -5615,13 +10591,14 @@ CASADI_SYMBOL_EXPORT int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc:(q[3],qd[3])->(M[3x3],C[3]) */
-static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -6362,7 +11339,7 @@ static int casadi_f22(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f22(arg, res, iw, w, mem);
+  return casadi_f25(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_checkout(void) {
@@ -6414,7 +11391,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_mc_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s4;
     case 1: return casadi_s0;
     default: return 0;
   }
@@ -6449,13 +11426,14 @@ CASADI_SYMBOL_EXPORT int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_re
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics:(q[3],qd[3],F[3])->(qdd[3]) */
-static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -7247,7 +12225,7 @@ static int casadi_f23(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f23(arg, res, iw, w, mem);
+  return casadi_f26(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_checkout(void) {
@@ -7335,13 +12313,14 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_inverse_dynamics:(q[3],qd[3],qdd[3])->(F[3]) */
-static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -8094,7 +13073,7 @@ static int casadi_f24(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f24(arg, res, iw, w, mem);
+  return casadi_f27(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_checkout(void) {
@@ -8181,13 +13160,14 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_task_acc_bias:(q[3],qd[3])->(Jdot_qd[3]) */
-static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -8469,7 +13449,7 @@ static int casadi_f25(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f25(arg, res, iw, w, mem);
+  return casadi_f28(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_checkout(void) {
@@ -8557,13 +13537,14 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_jac:(q[3],qd[3],F[3])->(dqdd_dq[3x3],dqdd_dqd[3x3],dqdd_dF[3x3]) */
-static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -13342,7 +18323,7 @@ static int casadi_f26(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f26(arg, res, iw, w, mem);
+  return casadi_f29(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_checkout(void) {
@@ -13397,9 +18378,9 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_forward_dynamics_jac_sparsity_in(casa
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_forward_dynamics_jac_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
-    case 1: return casadi_s5;
-    case 2: return casadi_s5;
+    case 0: return casadi_s4;
+    case 1: return casadi_s4;
+    case 2: return casadi_s4;
     default: return 0;
   }
 }
@@ -13432,13 +18413,14 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg,
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy:(q[3],qd[3])->(T) */
-static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -13874,7 +18856,7 @@ static int casadi_f27(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f27(arg, res, iw, w, mem);
+  return casadi_f30(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_checkout(void) {
@@ -13964,13 +18946,14 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler:(x[6],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
-static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -14871,7 +19854,7 @@ static int casadi_f28(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f28(arg, res, iw, w, mem);
+  return casadi_f31(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_checkout(void) {
@@ -14921,8 +19904,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_euler_sparsity_in(casadi_int
   switch (i) {
     case 0: return casadi_s6;
     case 1: return casadi_s7;
-    case 2: return casadi_s5;
-    case 3: return casadi_s5;
+    case 2: return casadi_s4;
+    case 3: return casadi_s4;
     case 4: return casadi_s0;
     case 5: return casadi_s3;
     default: return 0;
@@ -14971,13 +19954,14 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit:(x[6],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
-static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -15878,7 +20862,7 @@ static int casadi_f29(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f29(arg, res, iw, w, mem);
+  return casadi_f32(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_checkout(void) {
@@ -15928,8 +20912,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_semi_implicit_sparsity_in(ca
   switch (i) {
     case 0: return casadi_s6;
     case 1: return casadi_s7;
-    case 2: return casadi_s5;
-    case 3: return casadi_s5;
+    case 2: return casadi_s4;
+    case 3: return casadi_s4;
     case 4: return casadi_s0;
     case 5: return casadi_s3;
     default: return 0;
@@ -15979,13 +20963,14 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_ar
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4:(x[6],ref[9],ref_next[9],Kp[3x3],Kv[3x3],Fd[3],dt)->(x_next[6],F[3]) */
-static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
   casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
   casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
@@ -18507,7 +23492,7 @@ static int casadi_f30(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f30(arg, res, iw, w, mem);
+  return casadi_f33(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_checkout(void) {
@@ -18559,8 +23544,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_step_rk4_sparsity_in(casadi_int i
     case 0: return casadi_s6;
     case 1: return casadi_s7;
     case 2: return casadi_s7;
-    case 3: return casadi_s5;
-    case 4: return casadi_s5;
+    case 3: return casadi_s4;
+    case 4: return casadi_s4;
     case 5: return casadi_s0;
     case 6: return casadi_s3;
     default: return 0;
@@ -18602,13 +23587,14 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_params:()->(params[30]) */
-static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=1.4199999999999999e-01;
   if (res[0]!=0) res[0][0]=a0;
@@ -18665,7 +23651,7 @@ static int casadi_f31(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_params(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f31(arg, res, iw, w, mem);
+  return casadi_f34(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_params_checkout(void) {
@@ -18747,13 +23733,14 @@ CASADI_SYMBOL_EXPORT int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* s
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_force:(x[6],ref[9],Kp[3x3],Kv[3x3])->(F[3]) */
-static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -19572,7 +24559,7 @@ static int casadi_f32(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_force(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f32(arg, res, iw, w, mem);
+  return casadi_f35(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_force_checkout(void) {
@@ -19619,8 +24606,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_cfc_force_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s6;
     case 1: return casadi_s7;
-    case 2: return casadi_s5;
-    case 3: return casadi_s5;
+    case 2: return casadi_s4;
+    case 3: return casadi_s4;
     default: return 0;
   }
 }
@@ -19666,13 +24653,14 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_euler:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3],dt2) */
-static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -20238,7 +25226,7 @@ static int casadi_f33(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f33(arg, res, iw, w, mem);
+  return casadi_f36(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_checkout(void) {
@@ -20338,13 +25326,14 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_semi_implicit:(x[6],ref[9],Fd[3],dt)->(base[3],e[3],ed[3],dt2) */
-static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -20909,7 +25898,7 @@ static int casadi_f34(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f34(arg, res, iw, w, mem);
+  return casadi_f37(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_checkout(void) {
@@ -21007,13 +25996,14 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_fitness:(KT[3x6],base[3],e[3],ed[3],dt2,target[2])->(error) */
-static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15;
   a00=-1.4199999999999999e-01;
@@ -21137,7 +26127,7 @@ static int casadi_f35(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_fitness(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f35(arg, res, iw, w, mem);
+  return casadi_f38(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_fitness_checkout(void) {
@@ -21229,13 +26219,14 @@ CASADI_SYMBOL_EXPORT int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_task_error:(q[3],target[2])->(error) */
-static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=-1.4199999999999999e-01;
   a1=1.2800000000000000e-01;
@@ -21294,7 +26285,7 @@ static int casadi_f36(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f36(arg, res, iw, w, mem);
+  return casadi_f39(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_checkout(void) {
@@ -21368,6 +26359,420 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi
 
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_ga_fitness_pose: the GA's fitness of one candidate with the orientation held (objective
+ *     task+orientation): the pose error of fk(base + dt^2 (Kp e + Kv edot))
+ * inputs:
+ *   KT      3x6       gains [Kp^T Kv^T] (3x6; stored as Kp, then Kv, row-major) [1/s^2, 1/s]
+ *   base    3x1       from vgt_ga_free_<integrator> [m]
+ *   e       3x1       q_d - q at t_k [m]
+ *   ed      3x1       qdot_d - qdot at t_k [m/s]
+ *   dt2     1x1       dt^2 [s^2] (from vgt_ga_free_<integrator>: squared once per step)
+ *   target  3x1       desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1       length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1       tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1       |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: 1384 before CSE (as expression trees), 85 after CSE (as executed)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_ga_fitness_pose:(KT[3x6],base[3],e[3],ed[3],dt2,target[3],length,band)->(error) */
+static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15;
+  a00=-1.4199999999999999e-01;
+  a01=1.2800000000000000e-01;
+  a02=arg[1]? arg[1][2] : 0;
+  a03=arg[4]? arg[4][0] : 0;
+  a04=arg[0]? arg[0][6] : 0;
+  a05=arg[2]? arg[2][0] : 0;
+  a04=(a04*a05);
+  a06=arg[0]? arg[0][15] : 0;
+  a07=arg[3]? arg[3][0] : 0;
+  a06=(a06*a07);
+  a04=(a04+a06);
+  a06=arg[0]? arg[0][7] : 0;
+  a08=arg[2]? arg[2][1] : 0;
+  a06=(a06*a08);
+  a09=arg[0]? arg[0][16] : 0;
+  a10=arg[3]? arg[3][1] : 0;
+  a09=(a09*a10);
+  a06=(a06+a09);
+  a04=(a04+a06);
+  a06=arg[0]? arg[0][8] : 0;
+  a09=arg[2]? arg[2][2] : 0;
+  a06=(a06*a09);
+  a11=arg[0]? arg[0][17] : 0;
+  a12=arg[3]? arg[3][2] : 0;
+  a11=(a11*a12);
+  a06=(a06+a11);
+  a04=(a04+a06);
+  a04=(a03*a04);
+  a02=(a02+a04);
+  a04=2.5000000000000000e-01;
+  a06=casadi_sq(a02);
+  a11=arg[1]? arg[1][1] : 0;
+  a13=arg[0]? arg[0][3] : 0;
+  a13=(a13*a05);
+  a14=arg[0]? arg[0][12] : 0;
+  a14=(a14*a07);
+  a13=(a13+a14);
+  a14=arg[0]? arg[0][4] : 0;
+  a14=(a14*a08);
+  a15=arg[0]? arg[0][13] : 0;
+  a15=(a15*a10);
+  a14=(a14+a15);
+  a13=(a13+a14);
+  a14=arg[0]? arg[0][5] : 0;
+  a14=(a14*a09);
+  a15=arg[0]? arg[0][14] : 0;
+  a15=(a15*a12);
+  a14=(a14+a15);
+  a13=(a13+a14);
+  a13=(a03*a13);
+  a11=(a11+a13);
+  a11=casadi_sq(a11);
+  a11=(a06-a11);
+  a13=8.0655999999999992e-02;
+  a11=(a11+a13);
+  a04=(a04*a11);
+  a11=1.4199999999999999e-01;
+  a11=(a11*a02);
+  a04=(a04/a11);
+  a04=acos(a04);
+  a11=sin(a04);
+  a11=(a02*a11);
+  a13=arg[1]? arg[1][0] : 0;
+  a14=arg[0]? arg[0][0] : 0;
+  a14=(a14*a05);
+  a05=arg[0]? arg[0][9] : 0;
+  a05=(a05*a07);
+  a14=(a14+a05);
+  a05=arg[0]? arg[0][1] : 0;
+  a05=(a05*a08);
+  a08=arg[0]? arg[0][10] : 0;
+  a08=(a08*a10);
+  a05=(a05+a08);
+  a14=(a14+a05);
+  a05=arg[0]? arg[0][2] : 0;
+  a05=(a05*a09);
+  a09=arg[0]? arg[0][11] : 0;
+  a09=(a09*a12);
+  a05=(a05+a09);
+  a14=(a14+a05);
+  a03=(a03*a14);
+  a13=(a13+a03);
+  a03=5.0000000000000000e-01;
+  a14=casadi_sq(a13);
+  a14=(a14+a06);
+  a06=-6.5535999999999997e-02;
+  a14=(a14+a06);
+  a03=(a03*a14);
+  a14=(a13*a02);
+  a03=(a03/a14);
+  a03=acos(a03);
+  a03=(a03+a04);
+  a14=sin(a03);
+  a14=(a13*a14);
+  a11=(a11-a14);
+  a04=cos(a04);
+  a02=(a02*a04);
+  a03=cos(a03);
+  a13=(a13*a03);
+  a02=(a02-a13);
+  a11=atan2(a11,a02);
+  a02=cos(a11);
+  a02=(a01*a02);
+  a00=(a00+a02);
+  a00=(a00+a13);
+  a13=arg[5]? arg[5][0] : 0;
+  a00=(a00-a13);
+  a00=casadi_sq(a00);
+  a13=sin(a11);
+  a01=(a01*a13);
+  a01=(a01+a14);
+  a14=arg[5]? arg[5][1] : 0;
+  a01=(a01-a14);
+  a01=casadi_sq(a01);
+  a00=(a00+a01);
+  a00=sqrt(a00);
+  a01=arg[6]? arg[6][0] : 0;
+  a14=arg[5]? arg[5][2] : 0;
+  a11=(a11-a14);
+  a11=casadi_fabs(a11);
+  a14=arg[7]? arg[7][0] : 0;
+  a11=(a11-a14);
+  a14=0.;
+  a11=casadi_fmax(a11,a14);
+  a01=(a01*a11);
+  a00=(a00+a01);
+  if (res[0]!=0) res[0][0]=a00;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_fitness_pose(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f40(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_fitness_pose_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_fitness_pose_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_fitness_pose_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_fitness_pose_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_fitness_pose_n_in(void) { return 8;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_fitness_pose_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_ga_fitness_pose_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_fitness_pose_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "KT";
+    case 1: return "base";
+    case 2: return "e";
+    case 3: return "ed";
+    case 4: return "dt2";
+    case 5: return "target";
+    case 6: return "length";
+    case 7: return "band";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_fitness_pose_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "error";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_fitness_pose_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s9;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    case 3: return casadi_s0;
+    case 4: return casadi_s3;
+    case 5: return casadi_s0;
+    case 6: return casadi_s3;
+    case 7: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_fitness_pose_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_fitness_pose_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 8;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_fitness_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 8*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_ga_pose_error: pose error |fk(q)[:2] - p_d| + L max(|theta - theta_d| - band, 0) of the tool
+ *     point and the top plate's orientation
+ * inputs:
+ *   q       3x1       actuator lengths (s1, s2, s3) [m]
+ *   target  3x1       desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1       length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1       tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1       |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: 240 before CSE (as expression trees), 46 after CSE (as executed)
+ * batched form: vgt_ga_pose_error_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_ga_pose_error:(q[3],target[3],length,band)->(error) */
+static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
+  a0=-1.4199999999999999e-01;
+  a1=1.2800000000000000e-01;
+  a2=arg[0]? arg[0][2] : 0;
+  a3=2.5000000000000000e-01;
+  a4=casadi_sq(a2);
+  a5=arg[0]? arg[0][1] : 0;
+  a5=casadi_sq(a5);
+  a5=(a4-a5);
+  a6=8.0655999999999992e-02;
+  a5=(a5+a6);
+  a3=(a3*a5);
+  a5=1.4199999999999999e-01;
+  a5=(a5*a2);
+  a3=(a3/a5);
+  a3=acos(a3);
+  a5=sin(a3);
+  a5=(a2*a5);
+  a6=arg[0]? arg[0][0] : 0;
+  a7=5.0000000000000000e-01;
+  a8=casadi_sq(a6);
+  a8=(a8+a4);
+  a4=-6.5535999999999997e-02;
+  a8=(a8+a4);
+  a7=(a7*a8);
+  a8=(a6*a2);
+  a7=(a7/a8);
+  a7=acos(a7);
+  a7=(a7+a3);
+  a8=sin(a7);
+  a8=(a6*a8);
+  a5=(a5-a8);
+  a3=cos(a3);
+  a2=(a2*a3);
+  a7=cos(a7);
+  a6=(a6*a7);
+  a2=(a2-a6);
+  a5=atan2(a5,a2);
+  a2=cos(a5);
+  a2=(a1*a2);
+  a0=(a0+a2);
+  a0=(a0+a6);
+  a6=arg[1]? arg[1][0] : 0;
+  a0=(a0-a6);
+  a0=casadi_sq(a0);
+  a6=sin(a5);
+  a1=(a1*a6);
+  a1=(a1+a8);
+  a8=arg[1]? arg[1][1] : 0;
+  a1=(a1-a8);
+  a1=casadi_sq(a1);
+  a0=(a0+a1);
+  a0=sqrt(a0);
+  a1=arg[2]? arg[2][0] : 0;
+  a8=arg[1]? arg[1][2] : 0;
+  a5=(a5-a8);
+  a5=casadi_fabs(a5);
+  a8=arg[3]? arg[3][0] : 0;
+  a5=(a5-a8);
+  a8=0.;
+  a5=casadi_fmax(a5,a8);
+  a1=(a1*a5);
+  a0=(a0+a1);
+  if (res[0]!=0) res[0][0]=a0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f41(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_pose_error_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_pose_error_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_pose_error_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_pose_error_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_pose_error_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_ga_pose_error_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_pose_error_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "target";
+    case 2: return "length";
+    case 3: return "band";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_pose_error_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "error";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_pose_error_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s3;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_pose_error_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_p_passive: vgt_passive with the parameters as the input p (the parametric family)
  * inputs:
  *   q    3x1       actuator lengths (s1, s2, s3) [m]
@@ -21380,13 +26785,14 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive:(q[3],p[30])->(phi[4]) */
-static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=5.0000000000000000e-01;
   a1=arg[0]? arg[0][0] : 0;
@@ -21440,7 +26846,7 @@ static int casadi_f37(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f37(arg, res, iw, w, mem);
+  return casadi_f42(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_checkout(void) {
@@ -21526,13 +26932,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_closure:(q[3],p[30])->(cosines[2]) */
-static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=2.5000000000000000e-01;
   a1=arg[0]? arg[0][2] : 0;
@@ -21566,7 +26973,7 @@ static int casadi_f38(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f38(arg, res, iw, w, mem);
+  return casadi_f43(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_checkout(void) {
@@ -21652,13 +27059,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_fk:(q[3],p[30])->(pose[3]) */
-static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9;
   a0=arg[1]? arg[1][1] : 0;
   a1=arg[0]? arg[0][2] : 0;
@@ -21714,7 +27122,7 @@ static int casadi_f39(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f39(arg, res, iw, w, mem);
+  return casadi_f44(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_checkout(void) {
@@ -21800,13 +27208,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik:(pose[3],p[30])->(q[3]) */
-static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=arg[0]? arg[0][1] : 0;
   a1=arg[1]? arg[1][1] : 0;
@@ -21842,7 +27251,7 @@ static int casadi_f40(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f40(arg, res, iw, w, mem);
+  return casadi_f45(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_checkout(void) {
@@ -21928,13 +27337,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_mode:(pose[3],p[30])->(signs[2]) */
-static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5;
   a0=arg[0]? arg[0][1] : 0;
   a1=arg[1]? arg[1][1] : 0;
@@ -21959,7 +27369,7 @@ static int casadi_f41(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f41(arg, res, iw, w, mem);
+  return casadi_f46(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_checkout(void) {
@@ -22047,13 +27457,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_loop_residual:(q[3],phi[4],p[30])->(residual[4]) */
-static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6;
   a0=arg[2]? arg[2][0] : 0;
   a0=(2.*a0);
@@ -22097,7 +27508,7 @@ static int casadi_f42(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f42(arg, res, iw, w, mem);
+  return casadi_f47(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_checkout(void) {
@@ -22186,13 +27597,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_rates:(q[3],p[30])->(Jphi[4x3]) */
-static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15;
   a00=arg[0]? arg[0][0] : 0;
@@ -22304,7 +27716,7 @@ static int casadi_f43(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f43(arg, res, iw, w, mem);
+  return casadi_f48(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_checkout(void) {
@@ -22355,7 +27767,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_rates_sparsity_in(casadi_in
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_rates_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s4;
+    case 0: return casadi_s5;
     default: return 0;
   }
 }
@@ -22392,13 +27804,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_acc_bias:(q[3],qd[3],p[30])->(phib[4]) */
-static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26;
@@ -22569,7 +27982,7 @@ static int casadi_f44(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f44(arg, res, iw, w, mem);
+  return casadi_f49(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_checkout(void) {
@@ -22657,13 +28070,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian:(q[3],p[30])->(J[3x3]) */
-static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
   a00=5.0000000000000000e-01;
@@ -22777,7 +28191,7 @@ static int casadi_f45(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f45(arg, res, iw, w, mem);
+  return casadi_f50(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_checkout(void) {
@@ -22828,7 +28242,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_sparsity_in(casadi_int i) 
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -22863,13 +28277,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_det:(q[3],p[30])->(detJ) */
-static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
   a00=5.0000000000000000e-01;
@@ -22988,7 +28403,7 @@ static int casadi_f46(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f46(arg, res, iw, w, mem);
+  return casadi_f51(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_checkout(void) {
@@ -23074,13 +28489,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casad
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mass_matrix:(q[3],p[30])->(M[3x3]) */
-static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -23527,7 +28943,7 @@ static int casadi_f47(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f47(arg, res, iw, w, mem);
+  return casadi_f52(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_checkout(void) {
@@ -23578,7 +28994,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mass_matrix_sparsity_in(casadi_int 
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mass_matrix_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -23614,13 +29030,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_bias:(q[3],qd[3],p[30])->(C[3]) */
-static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -24116,7 +29533,7 @@ static int casadi_f48(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f48(arg, res, iw, w, mem);
+  return casadi_f53(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_checkout(void) {
@@ -24206,13 +29623,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* s
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mc:(q[3],qd[3],p[30])->(M[3x3],C[3]) */
-static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -24979,7 +30397,7 @@ static int casadi_f49(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f49(arg, res, iw, w, mem);
+  return casadi_f54(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_checkout(void) {
@@ -25033,7 +30451,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mc_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mc_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s4;
     case 1: return casadi_s0;
     default: return 0;
   }
@@ -25072,13 +30490,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_forward_dynamics:(q[3],qd[3],F[3],p[30])->(qdd[3]) */
-static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -25896,7 +31315,7 @@ static int casadi_f50(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f50(arg, res, iw, w, mem);
+  return casadi_f55(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_checkout(void) {
@@ -25989,13 +31408,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_inverse_dynamics:(q[3],qd[3],qdd[3],p[30])->(F[3]) */
-static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -26774,7 +32194,7 @@ static int casadi_f51(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f51(arg, res, iw, w, mem);
+  return casadi_f56(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_checkout(void) {
@@ -26866,13 +32286,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_task_acc_bias:(q[3],qd[3],p[30])->(Jdot_qd[3]) */
-static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -27159,7 +32580,7 @@ static int casadi_f52(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f52(arg, res, iw, w, mem);
+  return casadi_f57(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_checkout(void) {
@@ -27249,13 +32670,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casa
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_kinetic_energy:(q[3],qd[3],p[30])->(T) */
-static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -27720,7 +33142,7 @@ static int casadi_f53(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f53(arg, res, iw, w, mem);
+  return casadi_f58(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_checkout(void) {
@@ -27809,13 +33231,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, cas
  * batched form: vgt_p_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_joint_limit_cost:(q[3],params[30])->(phi) */
-static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5;
   a0=arg[0]? arg[0][0] : 0;
   a1=arg[1]? arg[1][2] : 0;
@@ -27854,7 +33277,7 @@ static int casadi_f54(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_joint_limit_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f54(arg, res, iw, w, mem);
+  return casadi_f59(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_joint_limit_cost_checkout(void) {
@@ -27942,13 +33365,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_joint_limit_cost_work_bytes(casadi_int *sz_arg, c
  * batched form: vgt_p_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_grid:(pose[3],params[30])->(out[2]) */
-static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13;
   a00=0.;
@@ -28042,7 +33466,7 @@ static int casadi_f55(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_grid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f55(arg, res, iw, w, mem);
+  return casadi_f60(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_grid_checkout(void) {
@@ -28130,13 +33554,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_grid_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_p_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_f:(theta,p[2],params[30])->(phi) */
-static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
   a00=arg[1]? arg[1][1] : 0;
   a01=arg[2]? arg[2][1] : 0;
@@ -28199,7 +33624,7 @@ static int casadi_f56(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f56(arg, res, iw, w, mem);
+  return casadi_f61(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_f_checkout(void) {
@@ -28289,13 +33714,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_f_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_p_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_g:(theta,p[2],params[30])->(q[3]) */
-static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
   a0=arg[1]? arg[1][1] : 0;
   a1=arg[2]? arg[2][1] : 0;
@@ -28331,7 +33757,7 @@ static int casadi_f57(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_g(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f57(arg, res, iw, w, mem);
+  return casadi_f62(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_g_checkout(void) {
@@ -28422,13 +33848,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_g_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_p_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_gf:(theta,p[2],params[30])->(phi,g) */
-static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18;
   a00=arg[1]? arg[1][1] : 0;
@@ -28525,7 +33952,7 @@ static int casadi_f58(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_gf(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f58(arg, res, iw, w, mem);
+  return casadi_f63(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_gf_checkout(void) {
@@ -28618,13 +34045,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_gf_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_p_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_jg:(theta,p[2],params[30])->(q[3],dq_dtheta[3]) */
-static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10;
   a00=arg[1]? arg[1][1] : 0;
   a01=arg[2]? arg[2][1] : 0;
@@ -28682,7 +34110,7 @@ static int casadi_f59(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_jg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f59(arg, res, iw, w, mem);
+  return casadi_f64(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_jg_checkout(void) {
@@ -28776,13 +34204,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_jg_work_bytes(casadi_int *sz_arg, casadi_int*
  * batched form: vgt_p_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_h:(theta,p[2],sigma,lam[3],params[30])->(hess) */
-static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19;
   a00=arg[2]? arg[2][0] : 0;
@@ -28932,7 +34361,7 @@ static int casadi_f60(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_h(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f60(arg, res, iw, w, mem);
+  return casadi_f65(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_h_checkout(void) {
@@ -29031,13 +34460,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_h_work_bytes(casadi_int *sz_arg, casadi_int* 
  * batched form: vgt_p_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_eval:(theta,p[2],params[30])->(q[3],mode[2],phi,g,g_theta,dq_dtheta[3]) */
-static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24;
@@ -29203,7 +34633,7 @@ static int casadi_f61(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f61(arg, res, iw, w, mem);
+  return casadi_f66(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_eval_checkout(void) {
@@ -29307,13 +34737,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_eval_work_bytes(casadi_int *sz_arg, casadi_in
  * batched form: vgt_p_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_newton:(theta,p[2],w[4],target,params[30])->(theta_new,residual) */
-static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -29808,7 +35239,7 @@ static int casadi_f62(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f62(arg, res, iw, w, mem);
+  return casadi_f67(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_newton_checkout(void) {
@@ -29913,13 +35344,14 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_newton_work_bytes(casadi_int *sz_arg, casadi_
  * batched form: vgt_p_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_rates:(theta,p[2],pd[2],pdd[2],w[4],params[30])->(q[3],qd[3],qdd[3],theta_d,theta_dd) */
-static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -30376,7 +35808,7 @@ static int casadi_f63(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f63(arg, res, iw, w, mem);
+  return casadi_f68(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_rates_checkout(void) {
@@ -30464,8 +35896,5829 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_rates_work_bytes(casadi_int *sz_arg, casadi_i
   return 0;
 }
 
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_euler: one step of computed force control with the controller's model p_ctrl on
+ *     the plant p_plant, euler integrator, the force of t_k held over the step, from the encoder's
+ *     view if enc > 0, forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x3       position gain matrix Kp [1/s^2]
+ *   Kv       3x3       velocity gain matrix Kv [1/s]
+ *   Fd       3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt       1x1       time step [s]
+ *   enc      1x1       encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x1       true state after dt [m, m/s]
+ *   qm_next  3x1       this step's encoder reading (q when enc = 0) [m]
+ *   F        3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 3922154 before CSE (as expression trees), 1586 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_euler_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_euler:(x[6],qm[3],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt,enc,F_max,p_ctrl[30],p_plant[30])->(x_next[6],qm_next[3],F[3]) */
+static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
+  casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165, a166, a167;
+  casadi_real a168, a169, a170, a171, a172;
+  a000=arg[0]? arg[0][0] : 0;
+  a001=arg[6]? arg[6][0] : 0;
+  a002=arg[0]? arg[0][3] : 0;
+  a003=(a001*a002);
+  a003=(a000+a003);
+  if (res[0]!=0) res[0][0]=a003;
+  a003=arg[0]? arg[0][1] : 0;
+  a004=arg[0]? arg[0][4] : 0;
+  a005=(a001*a004);
+  a005=(a003+a005);
+  if (res[0]!=0) res[0][1]=a005;
+  a005=arg[0]? arg[0][2] : 0;
+  a006=arg[0]? arg[0][5] : 0;
+  a007=(a001*a006);
+  a007=(a005+a007);
+  if (res[0]!=0) res[0][2]=a007;
+  a007=arg[10]? arg[10][10] : 0;
+  a008=2.5000000000000000e-01;
+  a009=casadi_sq(a005);
+  a010=casadi_sq(a003);
+  a010=(a009-a010);
+  a011=4.;
+  a012=arg[10]? arg[10][0] : 0;
+  a013=casadi_sq(a012);
+  a013=(a011*a013);
+  a010=(a010+a013);
+  a010=(a008*a010);
+  a013=(a012*a005);
+  a010=(a010/a013);
+  a010=acos(a010);
+  a013=sin(a010);
+  a014=(a005*a013);
+  a015=5.0000000000000000e-01;
+  a016=casadi_sq(a000);
+  a016=(a016+a009);
+  a009=-4.;
+  a017=arg[10]? arg[10][1] : 0;
+  a018=casadi_sq(a017);
+  a018=(a009*a018);
+  a016=(a016+a018);
+  a016=(a015*a016);
+  a018=(a000*a005);
+  a016=(a016/a018);
+  a016=acos(a016);
+  a018=(a016+a010);
+  a019=sin(a018);
+  a020=(a000*a019);
+  a020=(a014-a020);
+  a021=cos(a010);
+  a022=(a005*a021);
+  a023=cos(a018);
+  a024=(a000*a023);
+  a024=(a022-a024);
+  a020=atan2(a020,a024);
+  a024=(a010-a020);
+  a024=sin(a024);
+  a025=(a018-a020);
+  a026=sin(a025);
+  a027=(a000*a026);
+  a028=-2.;
+  a012=(a028*a012);
+  a012=(a012+a022);
+  a014=atan2(a014,a012);
+  a012=(a010-a014);
+  a029=sin(a012);
+  a027=(a027*a029);
+  a030=(a024/a027);
+  a031=casadi_sq(a030);
+  a032=(a007*a031);
+  a033=arg[10]? arg[10][13] : 0;
+  a034=(a033*a031);
+  a032=(a032+a034);
+  a034=arg[10]? arg[10][16] : 0;
+  a035=sin(a014);
+  a036=tan(a010);
+  a037=(a035*a036);
+  a038=cos(a014);
+  a037=(a037+a038);
+  a036=(a038*a036);
+  a036=(a035-a036);
+  a036=(a003*a036);
+  a037=(a037/a036);
+  a036=casadi_sq(a037);
+  a039=(a034*a036);
+  a032=(a032+a039);
+  a039=arg[10]? arg[10][19] : 0;
+  a040=(a039*a036);
+  a032=(a032+a040);
+  a040=arg[10]? arg[10][22] : 0;
+  a041=-1.;
+  a042=(a005*a029);
+  a042=(a041/a042);
+  a043=casadi_sq(a042);
+  a044=(a040*a043);
+  a032=(a032+a044);
+  a044=arg[10]? arg[10][25] : 0;
+  a045=(a044*a043);
+  a032=(a032+a045);
+  a045=arg[10]? arg[10][28] : 0;
+  a046=-5.0000000000000000e-01;
+  a016=sin(a016);
+  a047=(a046*a016);
+  a048=(a017*a026);
+  a049=(a048*a029);
+  a047=(a047/a049);
+  a050=casadi_sq(a047);
+  a050=(a045*a050);
+  a032=(a032+a050);
+  a050=arg[10]? arg[10][18] : 0;
+  a051=arg[10]? arg[10][20] : 0;
+  a051=(a003-a051);
+  a052=(a037*a051);
+  a053=(a052*a038);
+  a053=(a053+a035);
+  a054=casadi_sq(a053);
+  a054=(a050*a054);
+  a032=(a032+a054);
+  a052=(a052*a035);
+  a052=(a038-a052);
+  a054=casadi_sq(a052);
+  a054=(a050*a054);
+  a032=(a032+a054);
+  a054=arg[10]? arg[10][27] : 0;
+  a055=arg[10]? arg[10][29] : 0;
+  a056=(a047*a055);
+  a057=cos(a020);
+  a058=(a056*a057);
+  a059=(a030*a000);
+  a060=(a059*a023);
+  a058=(a058-a060);
+  a060=casadi_sq(a058);
+  a060=(a054*a060);
+  a032=(a032+a060);
+  a059=(a059*a019);
+  a060=sin(a020);
+  a056=(a056*a060);
+  a059=(a059-a056);
+  a056=casadi_sq(a059);
+  a056=(a054*a056);
+  a032=(a032+a056);
+  a056=arg[10]? arg[10][9] : 0;
+  a061=(a056*a031);
+  a062=arg[10]? arg[10][11] : 0;
+  a063=casadi_sq(a062);
+  a061=(a061*a063);
+  a064=casadi_sq(a023);
+  a065=(a061*a064);
+  a032=(a032+a065);
+  a065=casadi_sq(a019);
+  a061=(a061*a065);
+  a032=(a032+a061);
+  a061=arg[10]? arg[10][12] : 0;
+  a031=(a061*a031);
+  a066=arg[10]? arg[10][14] : 0;
+  a066=(a000-a066);
+  a067=casadi_sq(a066);
+  a031=(a031*a067);
+  a068=(a031*a064);
+  a032=(a032+a068);
+  a031=(a031*a065);
+  a032=(a032+a031);
+  a031=arg[10]? arg[10][15] : 0;
+  a036=(a031*a036);
+  a068=arg[10]? arg[10][17] : 0;
+  a069=casadi_sq(a068);
+  a036=(a036*a069);
+  a070=casadi_sq(a038);
+  a071=(a036*a070);
+  a032=(a032+a071);
+  a071=casadi_sq(a035);
+  a036=(a036*a071);
+  a032=(a032+a036);
+  a036=arg[10]? arg[10][21] : 0;
+  a072=(a036*a043);
+  a073=arg[10]? arg[10][23] : 0;
+  a074=casadi_sq(a073);
+  a072=(a072*a074);
+  a075=casadi_sq(a021);
+  a076=(a072*a075);
+  a032=(a032+a076);
+  a076=casadi_sq(a013);
+  a072=(a072*a076);
+  a032=(a032+a072);
+  a072=arg[10]? arg[10][24] : 0;
+  a043=(a072*a043);
+  a077=arg[10]? arg[10][26] : 0;
+  a077=(a005-a077);
+  a078=casadi_sq(a077);
+  a043=(a043*a078);
+  a078=(a043*a075);
+  a032=(a032+a078);
+  a043=(a043*a076);
+  a032=(a032+a043);
+  a020=(a014-a020);
+  a020=sin(a020);
+  a027=(a020/a027);
+  a043=casadi_sq(a027);
+  a078=(a007*a043);
+  a079=(a033*a043);
+  a078=(a078+a079);
+  a079=(a003*a029);
+  a080=(1./a079);
+  a080=casadi_sq(a080);
+  a081=(a034*a080);
+  a078=(a078+a081);
+  a081=(a039*a080);
+  a078=(a078+a081);
+  a010=(2.*a010);
+  a010=(a010-a014);
+  a010=cos(a010);
+  a010=(a038+a010);
+  a010=(a015*a010);
+  a022=(a022*a029);
+  a010=(a010/a022);
+  a022=casadi_sq(a010);
+  a081=(a040*a022);
+  a078=(a078+a081);
+  a081=(a044*a022);
+  a078=(a078+a081);
+  a018=(a018-a014);
+  a018=sin(a018);
+  a014=(a015*a018);
+  a014=(a014/a049);
+  a081=casadi_sq(a014);
+  a081=(a045*a081);
+  a078=(a078+a081);
+  a081=(a010*a077);
+  a082=(a081*a021);
+  a082=(a082+a013);
+  a083=casadi_sq(a082);
+  a083=(a072*a083);
+  a078=(a078+a083);
+  a081=(a081*a013);
+  a081=(a021-a081);
+  a083=casadi_sq(a081);
+  a083=(a072*a083);
+  a078=(a078+a083);
+  a083=(a027*a000);
+  a084=(a083*a023);
+  a085=(a014*a055);
+  a086=(a085*a057);
+  a084=(a084+a086);
+  a086=casadi_sq(a084);
+  a086=(a054*a086);
+  a078=(a078+a086);
+  a083=(a083*a019);
+  a085=(a085*a060);
+  a083=(a083+a085);
+  a085=casadi_sq(a083);
+  a085=(a054*a085);
+  a078=(a078+a085);
+  a085=(a056*a043);
+  a085=(a085*a063);
+  a086=(a085*a064);
+  a078=(a078+a086);
+  a085=(a085*a065);
+  a078=(a078+a085);
+  a043=(a061*a043);
+  a043=(a043*a067);
+  a085=(a043*a064);
+  a078=(a078+a085);
+  a043=(a043*a065);
+  a078=(a078+a043);
+  a043=(a031*a080);
+  a043=(a043*a069);
+  a085=(a043*a070);
+  a078=(a078+a085);
+  a043=(a043*a071);
+  a078=(a078+a043);
+  a080=(a050*a080);
+  a043=casadi_sq(a051);
+  a080=(a080*a043);
+  a043=(a080*a070);
+  a078=(a078+a043);
+  a080=(a080*a071);
+  a078=(a078+a080);
+  a022=(a036*a022);
+  a022=(a022*a074);
+  a080=(a022*a075);
+  a078=(a078+a080);
+  a022=(a022*a076);
+  a078=(a078+a022);
+  a022=(a032*a078);
+  a080=(a042*a010);
+  a043=(a080*a040);
+  a085=(a030*a027);
+  a086=(a085*a007);
+  a087=(a085*a033);
+  a086=(a086+a087);
+  a043=(a043-a086);
+  a086=(a080*a044);
+  a043=(a043+a086);
+  a086=(a037/a079);
+  a087=(a086*a034);
+  a043=(a043+a087);
+  a087=(a086*a039);
+  a043=(a043+a087);
+  a087=(a047*a014);
+  a087=(a087*a045);
+  a043=(a043+a087);
+  a058=(a054*a058);
+  a087=(a058*a084);
+  a043=(a043+a087);
+  a059=(a054*a059);
+  a087=(a059*a083);
+  a043=(a043-a087);
+  a087=(a085*a056);
+  a087=(a087*a063);
+  a088=(a087*a064);
+  a043=(a043-a088);
+  a087=(a087*a065);
+  a043=(a043-a087);
+  a085=(a085*a061);
+  a085=(a085*a067);
+  a067=(a085*a064);
+  a043=(a043-a067);
+  a085=(a085*a065);
+  a043=(a043-a085);
+  a080=(a080*a036);
+  a080=(a080*a074);
+  a075=(a080*a075);
+  a043=(a043+a075);
+  a080=(a080*a076);
+  a043=(a043+a080);
+  a080=(a042*a072);
+  a080=(a080*a077);
+  a076=(a080*a082);
+  a076=(a076*a021);
+  a043=(a043+a076);
+  a086=(a086*a031);
+  a086=(a086*a069);
+  a070=(a086*a070);
+  a043=(a043+a070);
+  a086=(a086*a071);
+  a043=(a043+a086);
+  a086=(a050/a079);
+  a086=(a086*a051);
+  a071=(a086*a053);
+  a071=(a071*a038);
+  a043=(a043+a071);
+  a071=(a080*a081);
+  a071=(a071*a013);
+  a043=(a043-a071);
+  a071=(a086*a052);
+  a071=(a071*a035);
+  a043=(a043-a071);
+  a071=casadi_sq(a043);
+  a022=(a022-a071);
+  a071=tan(a025);
+  a070=(a000*a071);
+  a069=(1./a070);
+  a069=casadi_sq(a069);
+  a076=(a007*a069);
+  a075=(a033*a069);
+  a076=(a076+a075);
+  a048=(a046/a048);
+  a075=casadi_sq(a048);
+  a075=(a045*a075);
+  a076=(a076+a075);
+  a075=(a066/a070);
+  a074=(a075*a023);
+  a074=(a074+a019);
+  a085=casadi_sq(a074);
+  a085=(a061*a085);
+  a076=(a076+a085);
+  a075=(a075*a019);
+  a075=(a023-a075);
+  a085=casadi_sq(a075);
+  a085=(a061*a085);
+  a076=(a076+a085);
+  a085=(a000/a070);
+  a067=(a085*a023);
+  a087=(a048*a055);
+  a088=(a087*a057);
+  a067=(a067+a088);
+  a067=(a067+a019);
+  a088=casadi_sq(a067);
+  a088=(a054*a088);
+  a076=(a076+a088);
+  a085=(a085*a019);
+  a087=(a087*a060);
+  a085=(a085+a087);
+  a085=(a023-a085);
+  a087=casadi_sq(a085);
+  a087=(a054*a087);
+  a076=(a076+a087);
+  a069=(a056*a069);
+  a069=(a069*a063);
+  a087=(a069*a064);
+  a076=(a076+a087);
+  a069=(a069*a065);
+  a076=(a076+a069);
+  a069=(a076*a022);
+  a087=(a048*a047);
+  a087=(a087*a045);
+  a088=(a030/a070);
+  a089=(a088*a007);
+  a090=(a088*a033);
+  a089=(a089+a090);
+  a087=(a087-a089);
+  a089=(a058*a067);
+  a087=(a087+a089);
+  a089=(a059*a085);
+  a087=(a087+a089);
+  a088=(a088*a056);
+  a088=(a088*a063);
+  a089=(a088*a064);
+  a087=(a087-a089);
+  a088=(a088*a065);
+  a087=(a087-a088);
+  a088=(a030*a061);
+  a088=(a088*a066);
+  a089=(a088*a074);
+  a089=(a089*a023);
+  a087=(a087-a089);
+  a089=(a088*a075);
+  a089=(a089*a019);
+  a087=(a087+a089);
+  a089=(a087*a078);
+  a090=(a027/a070);
+  a091=(a090*a007);
+  a092=(a090*a033);
+  a091=(a091+a092);
+  a092=(a048*a014);
+  a092=(a092*a045);
+  a091=(a091+a092);
+  a084=(a054*a084);
+  a092=(a084*a067);
+  a091=(a091+a092);
+  a083=(a054*a083);
+  a092=(a083*a085);
+  a091=(a091-a092);
+  a090=(a090*a056);
+  a090=(a090*a063);
+  a064=(a090*a064);
+  a091=(a091+a064);
+  a090=(a090*a065);
+  a091=(a091+a090);
+  a090=(a027*a061);
+  a090=(a090*a066);
+  a065=(a090*a074);
+  a065=(a065*a023);
+  a091=(a091+a065);
+  a065=(a090*a075);
+  a065=(a065*a019);
+  a091=(a091-a065);
+  a065=(a043*a091);
+  a065=(a089-a065);
+  a064=(a087*a065);
+  a069=(a069-a064);
+  a064=(a087*a043);
+  a063=(a032*a091);
+  a063=(a064-a063);
+  a092=(a091*a063);
+  a069=(a069+a092);
+  a022=(a022/a069);
+  a092=arg[9]? arg[9][10] : 0;
+  a093=0.;
+  a094=arg[7]? arg[7][0] : 0;
+  a093=(a093<a094);
+  a095=(a000/a094);
+  a095=(a095+a015);
+  a095=floor(a095);
+  a095=(a094*a095);
+  a095=(a093?a095:0);
+  a096=(!a093);
+  a097=(a096?a000:0);
+  a095=(a095+a097);
+  a097=casadi_sq(a095);
+  a098=(a005/a094);
+  a098=(a098+a015);
+  a098=floor(a098);
+  a098=(a094*a098);
+  a098=(a093?a098:0);
+  a099=(a096?a005:0);
+  a098=(a098+a099);
+  a099=casadi_sq(a098);
+  a097=(a097+a099);
+  a100=arg[9]? arg[9][1] : 0;
+  a101=casadi_sq(a100);
+  a009=(a009*a101);
+  a097=(a097+a009);
+  a097=(a015*a097);
+  a009=(a095*a098);
+  a097=(a097/a009);
+  a097=acos(a097);
+  a009=(a003/a094);
+  a009=(a009+a015);
+  a009=floor(a009);
+  a094=(a094*a009);
+  a094=(a093?a094:0);
+  a009=(a096?a003:0);
+  a094=(a094+a009);
+  a009=casadi_sq(a094);
+  a099=(a099-a009);
+  a009=arg[9]? arg[9][0] : 0;
+  a101=casadi_sq(a009);
+  a011=(a011*a101);
+  a099=(a099+a011);
+  a008=(a008*a099);
+  a099=(a009*a098);
+  a008=(a008/a099);
+  a008=acos(a008);
+  a099=(a097+a008);
+  a011=sin(a008);
+  a101=(a098*a011);
+  a102=sin(a099);
+  a103=(a095*a102);
+  a103=(a101-a103);
+  a104=cos(a008);
+  a105=(a098*a104);
+  a106=cos(a099);
+  a107=(a095*a106);
+  a107=(a105-a107);
+  a103=atan2(a103,a107);
+  a107=(a099-a103);
+  a108=tan(a107);
+  a109=(a095*a108);
+  a110=(1./a109);
+  a110=casadi_sq(a110);
+  a111=(a092*a110);
+  a112=arg[9]? arg[9][13] : 0;
+  a113=(a112*a110);
+  a111=(a111+a113);
+  a113=arg[9]? arg[9][28] : 0;
+  a114=sin(a107);
+  a115=(a100*a114);
+  a116=(a046/a115);
+  a117=casadi_sq(a116);
+  a117=(a113*a117);
+  a111=(a111+a117);
+  a117=arg[9]? arg[9][12] : 0;
+  a118=arg[9]? arg[9][14] : 0;
+  a118=(a095-a118);
+  a119=(a118/a109);
+  a120=(a119*a106);
+  a120=(a120+a102);
+  a121=casadi_sq(a120);
+  a121=(a117*a121);
+  a111=(a111+a121);
+  a119=(a119*a102);
+  a119=(a106-a119);
+  a121=casadi_sq(a119);
+  a121=(a117*a121);
+  a111=(a111+a121);
+  a121=arg[9]? arg[9][27] : 0;
+  a122=(a095/a109);
+  a123=(a122*a106);
+  a124=arg[9]? arg[9][29] : 0;
+  a125=(a116*a124);
+  a126=cos(a103);
+  a127=(a125*a126);
+  a123=(a123+a127);
+  a123=(a123+a102);
+  a127=casadi_sq(a123);
+  a127=(a121*a127);
+  a111=(a111+a127);
+  a122=(a122*a102);
+  a127=sin(a103);
+  a125=(a125*a127);
+  a122=(a122+a125);
+  a122=(a106-a122);
+  a125=casadi_sq(a122);
+  a125=(a121*a125);
+  a111=(a111+a125);
+  a125=arg[9]? arg[9][9] : 0;
+  a110=(a125*a110);
+  a128=arg[9]? arg[9][11] : 0;
+  a129=casadi_sq(a128);
+  a110=(a110*a129);
+  a130=casadi_sq(a106);
+  a131=(a110*a130);
+  a111=(a111+a131);
+  a131=casadi_sq(a102);
+  a110=(a110*a131);
+  a111=(a111+a110);
+  a110=arg[2]? arg[2][6] : 0;
+  a132=arg[3]? arg[3][0] : 0;
+  a133=arg[2]? arg[2][0] : 0;
+  a133=(a133-a095);
+  a132=(a132*a133);
+  a134=arg[3]? arg[3][3] : 0;
+  a135=arg[2]? arg[2][1] : 0;
+  a135=(a135-a094);
+  a134=(a134*a135);
+  a132=(a132+a134);
+  a134=arg[3]? arg[3][6] : 0;
+  a136=arg[2]? arg[2][2] : 0;
+  a136=(a136-a098);
+  a134=(a134*a136);
+  a132=(a132+a134);
+  a110=(a110+a132);
+  a132=arg[4]? arg[4][0] : 0;
+  a134=arg[2]? arg[2][3] : 0;
+  a137=arg[1]? arg[1][0] : 0;
+  a137=(a095-a137);
+  a137=(a137/a001);
+  a137=(a093?a137:0);
+  a138=(a096?a002:0);
+  a137=(a137+a138);
+  a134=(a134-a137);
+  a132=(a132*a134);
+  a138=arg[4]? arg[4][3] : 0;
+  a139=arg[2]? arg[2][4] : 0;
+  a140=arg[1]? arg[1][1] : 0;
+  a140=(a094-a140);
+  a140=(a140/a001);
+  a140=(a093?a140:0);
+  a141=(a096?a004:0);
+  a140=(a140+a141);
+  a139=(a139-a140);
+  a138=(a138*a139);
+  a132=(a132+a138);
+  a138=arg[4]? arg[4][6] : 0;
+  a141=arg[2]? arg[2][5] : 0;
+  a142=arg[1]? arg[1][2] : 0;
+  a142=(a098-a142);
+  a142=(a142/a001);
+  a093=(a093?a142:0);
+  a096=(a096?a006:0);
+  a093=(a093+a096);
+  a141=(a141-a093);
+  a138=(a138*a141);
+  a132=(a132+a138);
+  a110=(a110+a132);
+  a111=(a111*a110);
+  a097=sin(a097);
+  a046=(a046*a097);
+  a009=(a028*a009);
+  a009=(a009+a105);
+  a101=atan2(a101,a009);
+  a009=(a008-a101);
+  a132=sin(a009);
+  a115=(a115*a132);
+  a046=(a046/a115);
+  a138=(a116*a046);
+  a138=(a138*a113);
+  a096=(a008-a103);
+  a096=sin(a096);
+  a142=(a095*a114);
+  a142=(a142*a132);
+  a143=(a096/a142);
+  a144=(a143/a109);
+  a145=(a144*a092);
+  a146=(a144*a112);
+  a145=(a145+a146);
+  a138=(a138-a145);
+  a145=(a046*a124);
+  a146=(a145*a126);
+  a147=(a143*a095);
+  a148=(a147*a106);
+  a146=(a146-a148);
+  a148=(a121*a146);
+  a149=(a148*a123);
+  a138=(a138+a149);
+  a147=(a147*a102);
+  a145=(a145*a127);
+  a147=(a147-a145);
+  a145=(a121*a147);
+  a149=(a145*a122);
+  a138=(a138+a149);
+  a144=(a144*a125);
+  a144=(a144*a129);
+  a149=(a144*a130);
+  a138=(a138-a149);
+  a144=(a144*a131);
+  a138=(a138-a144);
+  a144=(a143*a117);
+  a144=(a144*a118);
+  a149=(a144*a120);
+  a149=(a149*a106);
+  a138=(a138-a149);
+  a149=(a144*a119);
+  a149=(a149*a102);
+  a138=(a138+a149);
+  a149=arg[2]? arg[2][7] : 0;
+  a150=arg[3]? arg[3][1] : 0;
+  a150=(a150*a133);
+  a151=arg[3]? arg[3][4] : 0;
+  a151=(a151*a135);
+  a150=(a150+a151);
+  a151=arg[3]? arg[3][7] : 0;
+  a151=(a151*a136);
+  a150=(a150+a151);
+  a149=(a149+a150);
+  a150=arg[4]? arg[4][1] : 0;
+  a150=(a150*a134);
+  a151=arg[4]? arg[4][4] : 0;
+  a151=(a151*a139);
+  a150=(a150+a151);
+  a151=arg[4]? arg[4][7] : 0;
+  a151=(a151*a141);
+  a150=(a150+a151);
+  a149=(a149+a150);
+  a150=(a138*a149);
+  a111=(a111+a150);
+  a103=(a101-a103);
+  a103=sin(a103);
+  a142=(a103/a142);
+  a150=(a142/a109);
+  a151=(a150*a092);
+  a152=(a150*a112);
+  a151=(a151+a152);
+  a099=(a099-a101);
+  a099=sin(a099);
+  a152=(a015*a099);
+  a152=(a152/a115);
+  a153=(a116*a152);
+  a153=(a153*a113);
+  a151=(a151+a153);
+  a153=(a142*a095);
+  a154=(a153*a106);
+  a155=(a152*a124);
+  a156=(a155*a126);
+  a154=(a154+a156);
+  a156=(a121*a154);
+  a157=(a156*a123);
+  a151=(a151+a157);
+  a153=(a153*a102);
+  a155=(a155*a127);
+  a153=(a153+a155);
+  a155=(a121*a153);
+  a157=(a155*a122);
+  a151=(a151-a157);
+  a150=(a150*a125);
+  a150=(a150*a129);
+  a157=(a150*a130);
+  a151=(a151+a157);
+  a150=(a150*a131);
+  a151=(a151+a150);
+  a150=(a142*a117);
+  a150=(a150*a118);
+  a157=(a150*a120);
+  a157=(a157*a106);
+  a151=(a151+a157);
+  a157=(a150*a119);
+  a157=(a157*a102);
+  a151=(a151-a157);
+  a157=arg[2]? arg[2][8] : 0;
+  a158=arg[3]? arg[3][2] : 0;
+  a158=(a158*a133);
+  a133=arg[3]? arg[3][5] : 0;
+  a133=(a133*a135);
+  a158=(a158+a133);
+  a133=arg[3]? arg[3][8] : 0;
+  a133=(a133*a136);
+  a158=(a158+a133);
+  a157=(a157+a158);
+  a158=arg[4]? arg[4][2] : 0;
+  a158=(a158*a134);
+  a134=arg[4]? arg[4][5] : 0;
+  a134=(a134*a139);
+  a158=(a158+a134);
+  a134=arg[4]? arg[4][8] : 0;
+  a134=(a134*a141);
+  a158=(a158+a134);
+  a157=(a157+a158);
+  a158=(a151*a157);
+  a111=(a111+a158);
+  a158=arg[9]? arg[9][8] : 0;
+  a134=(a137*a158);
+  a141=(a137/a109);
+  a139=(a143*a140);
+  a141=(a141-a139);
+  a139=(a142*a093);
+  a141=(a141+a139);
+  a139=(a028*a141);
+  a139=(a139*a137);
+  a133=casadi_sq(a141);
+  a136=(a095*a133);
+  a108=(a136/a108);
+  a108=(a139-a108);
+  a135=(a028*a100);
+  a159=(a116*a137);
+  a160=(a046*a140);
+  a159=(a159+a160);
+  a160=(a152*a093);
+  a159=(a159+a160);
+  a159=casadi_sq(a159);
+  a135=(a135*a159);
+  a135=(a135/a114);
+  a108=(a108+a135);
+  a135=sin(a101);
+  a160=tan(a008);
+  a161=(a135*a160);
+  a162=cos(a101);
+  a161=(a161+a162);
+  a160=(a162*a160);
+  a160=(a135-a160);
+  a160=(a094*a160);
+  a161=(a161/a160);
+  a160=(a161*a140);
+  a163=(a094*a132);
+  a164=(a093/a163);
+  a160=(a160+a164);
+  a164=casadi_sq(a160);
+  a165=(a094*a164);
+  a096=(a165*a096);
+  a114=(a114*a132);
+  a096=(a096/a114);
+  a108=(a108+a096);
+  a096=(a098*a132);
+  a041=(a041/a096);
+  a096=(a041*a140);
+  a008=(2.*a008);
+  a008=(a008-a101);
+  a008=cos(a008);
+  a008=(a162+a008);
+  a008=(a015*a008);
+  a105=(a105*a132);
+  a008=(a008/a105);
+  a105=(a008*a093);
+  a096=(a096+a105);
+  a105=casadi_sq(a096);
+  a101=(a098*a105);
+  a103=(a101*a103);
+  a103=(a103/a114);
+  a108=(a108-a103);
+  a103=(a108/a095);
+  a114=(a103/a109);
+  a166=(a114*a092);
+  a134=(a134+a166);
+  a114=(a114*a112);
+  a134=(a134+a114);
+  a114=(a136*a132);
+  a097=(a165*a097);
+  a114=(a114+a097);
+  a099=(a101*a099);
+  a114=(a114-a099);
+  a100=(2.*a100);
+  a100=(a100*a159);
+  a107=cos(a107);
+  a100=(a100*a107);
+  a100=(a100*a132);
+  a114=(a114+a100);
+  a114=(a015*a114);
+  a114=(a114/a115);
+  a116=(a116*a114);
+  a116=(a116*a113);
+  a134=(a134+a116);
+  a120=(a117*a120);
+  a116=(a103*a118);
+  a115=(a116*a106);
+  a100=(a133*a118);
+  a107=(a100*a102);
+  a115=(a115-a107);
+  a141=(2.*a141);
+  a141=(a141*a137);
+  a141=(a141*a106);
+  a115=(a115+a141);
+  a120=(a120*a115);
+  a134=(a134+a120);
+  a119=(a117*a119);
+  a139=(a139*a102);
+  a116=(a116*a102);
+  a100=(a100*a106);
+  a116=(a116+a100);
+  a116=(a139-a116);
+  a119=(a119*a116);
+  a134=(a134+a119);
+  a123=(a121*a123);
+  a119=(a108*a106);
+  a100=(a114*a124);
+  a120=(a100*a126);
+  a119=(a119+a120);
+  a124=(a124*a159);
+  a159=(a124*a127);
+  a119=(a119-a159);
+  a159=(a136*a102);
+  a119=(a119-a159);
+  a119=(a119+a141);
+  a123=(a123*a119);
+  a134=(a134+a123);
+  a122=(a121*a122);
+  a108=(a108*a102);
+  a100=(a100*a127);
+  a108=(a108+a100);
+  a124=(a124*a126);
+  a108=(a108+a124);
+  a136=(a136*a106);
+  a108=(a108+a136);
+  a139=(a139-a108);
+  a122=(a122*a139);
+  a134=(a134+a122);
+  a109=(a128/a109);
+  a109=(a109*a125);
+  a122=(a103*a128);
+  a108=(a122*a106);
+  a133=(a128*a133);
+  a136=(a133*a102);
+  a108=(a108-a136);
+  a136=(a109*a108);
+  a136=(a136*a106);
+  a134=(a134+a136);
+  a122=(a122*a102);
+  a133=(a133*a106);
+  a122=(a122+a133);
+  a109=(a109*a122);
+  a109=(a109*a102);
+  a134=(a134+a109);
+  a111=(a111+a134);
+  a134=arg[8]? arg[8][0] : 0;
+  a109=(-a134);
+  a111=casadi_fmax(a111,a109);
+  a111=casadi_fmin(a111,a134);
+  a133=arg[5]? arg[5][0] : 0;
+  a133=(a111+a133);
+  a136=arg[10]? arg[10][8] : 0;
+  a124=(a002*a136);
+  a126=(a002/a070);
+  a100=(a030*a004);
+  a126=(a126-a100);
+  a100=(a027*a006);
+  a126=(a126+a100);
+  a100=(a028*a126);
+  a100=(a100*a002);
+  a127=casadi_sq(a126);
+  a123=(a000*a127);
+  a071=(a123/a071);
+  a071=(a100-a071);
+  a141=(a028*a017);
+  a159=(a048*a002);
+  a120=(a047*a004);
+  a159=(a159+a120);
+  a120=(a014*a006);
+  a159=(a159+a120);
+  a159=casadi_sq(a159);
+  a141=(a141*a159);
+  a141=(a141/a026);
+  a071=(a071+a141);
+  a141=(a037*a004);
+  a120=(a006/a079);
+  a141=(a141+a120);
+  a120=casadi_sq(a141);
+  a137=(a003*a120);
+  a024=(a137*a024);
+  a026=(a026*a029);
+  a024=(a024/a026);
+  a071=(a071+a024);
+  a024=(a042*a004);
+  a107=(a010*a006);
+  a024=(a024+a107);
+  a107=casadi_sq(a024);
+  a099=(a005*a107);
+  a020=(a099*a020);
+  a020=(a020/a026);
+  a071=(a071-a020);
+  a000=(a071/a000);
+  a020=(a000/a070);
+  a026=(a020*a007);
+  a124=(a124+a026);
+  a020=(a020*a033);
+  a124=(a124+a020);
+  a020=(a123*a029);
+  a016=(a137*a016);
+  a020=(a020+a016);
+  a018=(a099*a018);
+  a020=(a020-a018);
+  a017=(2.*a017);
+  a017=(a017*a159);
+  a025=cos(a025);
+  a017=(a017*a025);
+  a017=(a017*a029);
+  a020=(a020+a017);
+  a015=(a015*a020);
+  a015=(a015/a049);
+  a048=(a048*a015);
+  a048=(a048*a045);
+  a124=(a124+a048);
+  a074=(a061*a074);
+  a048=(a000*a066);
+  a049=(a048*a023);
+  a066=(a127*a066);
+  a020=(a066*a019);
+  a049=(a049-a020);
+  a126=(2.*a126);
+  a126=(a126*a002);
+  a126=(a126*a023);
+  a049=(a049+a126);
+  a074=(a074*a049);
+  a124=(a124+a074);
+  a061=(a061*a075);
+  a100=(a100*a019);
+  a048=(a048*a019);
+  a066=(a066*a023);
+  a048=(a048+a066);
+  a048=(a100-a048);
+  a061=(a061*a048);
+  a124=(a124+a061);
+  a067=(a054*a067);
+  a061=(a071*a023);
+  a066=(a015*a055);
+  a075=(a066*a057);
+  a061=(a061+a075);
+  a055=(a055*a159);
+  a159=(a055*a060);
+  a061=(a061-a159);
+  a159=(a123*a019);
+  a061=(a061-a159);
+  a061=(a061+a126);
+  a067=(a067*a061);
+  a124=(a124+a067);
+  a054=(a054*a085);
+  a071=(a071*a019);
+  a066=(a066*a060);
+  a071=(a071+a066);
+  a055=(a055*a057);
+  a071=(a071+a055);
+  a123=(a123*a023);
+  a071=(a071+a123);
+  a100=(a100-a071);
+  a054=(a054*a100);
+  a124=(a124+a054);
+  a070=(a062/a070);
+  a070=(a070*a056);
+  a054=(a000*a062);
+  a071=(a054*a023);
+  a127=(a062*a127);
+  a123=(a127*a019);
+  a071=(a071-a123);
+  a123=(a070*a071);
+  a123=(a123*a023);
+  a124=(a124+a123);
+  a054=(a054*a019);
+  a127=(a127*a023);
+  a054=(a054+a127);
+  a070=(a070*a054);
+  a070=(a070*a019);
+  a124=(a124+a070);
+  a133=(a133-a124);
+  a022=(a022*a133);
+  a124=(a091*a043);
+  a089=(a089-a124);
+  a089=(a089/a069);
+  a138=(a138*a110);
+  a124=casadi_sq(a143);
+  a070=(a092*a124);
+  a127=(a112*a124);
+  a070=(a070+a127);
+  a127=arg[9]? arg[9][16] : 0;
+  a123=casadi_sq(a161);
+  a055=(a127*a123);
+  a070=(a070+a055);
+  a055=arg[9]? arg[9][19] : 0;
+  a057=(a055*a123);
+  a070=(a070+a057);
+  a057=arg[9]? arg[9][22] : 0;
+  a066=casadi_sq(a041);
+  a060=(a057*a066);
+  a070=(a070+a060);
+  a060=arg[9]? arg[9][25] : 0;
+  a085=(a060*a066);
+  a070=(a070+a085);
+  a085=casadi_sq(a046);
+  a085=(a113*a085);
+  a070=(a070+a085);
+  a085=arg[9]? arg[9][18] : 0;
+  a067=arg[9]? arg[9][20] : 0;
+  a067=(a094-a067);
+  a126=(a161*a067);
+  a159=(a126*a162);
+  a159=(a159+a135);
+  a075=casadi_sq(a159);
+  a075=(a085*a075);
+  a070=(a070+a075);
+  a126=(a126*a135);
+  a126=(a162-a126);
+  a075=casadi_sq(a126);
+  a075=(a085*a075);
+  a070=(a070+a075);
+  a146=casadi_sq(a146);
+  a146=(a121*a146);
+  a070=(a070+a146);
+  a147=casadi_sq(a147);
+  a147=(a121*a147);
+  a070=(a070+a147);
+  a147=(a125*a124);
+  a147=(a147*a129);
+  a146=(a147*a130);
+  a070=(a070+a146);
+  a147=(a147*a131);
+  a070=(a070+a147);
+  a124=(a117*a124);
+  a118=casadi_sq(a118);
+  a124=(a124*a118);
+  a147=(a124*a130);
+  a070=(a070+a147);
+  a124=(a124*a131);
+  a070=(a070+a124);
+  a124=arg[9]? arg[9][15] : 0;
+  a123=(a124*a123);
+  a147=arg[9]? arg[9][17] : 0;
+  a146=casadi_sq(a147);
+  a123=(a123*a146);
+  a075=casadi_sq(a162);
+  a074=(a123*a075);
+  a070=(a070+a074);
+  a074=casadi_sq(a135);
+  a123=(a123*a074);
+  a070=(a070+a123);
+  a123=arg[9]? arg[9][21] : 0;
+  a020=(a123*a066);
+  a017=arg[9]? arg[9][23] : 0;
+  a025=casadi_sq(a017);
+  a020=(a020*a025);
+  a018=casadi_sq(a104);
+  a016=(a020*a018);
+  a070=(a070+a016);
+  a016=casadi_sq(a011);
+  a020=(a020*a016);
+  a070=(a070+a020);
+  a020=arg[9]? arg[9][24] : 0;
+  a066=(a020*a066);
+  a026=arg[9]? arg[9][26] : 0;
+  a026=(a098-a026);
+  a097=casadi_sq(a026);
+  a066=(a066*a097);
+  a097=(a066*a018);
+  a070=(a070+a097);
+  a066=(a066*a016);
+  a070=(a070+a066);
+  a070=(a070*a149);
+  a138=(a138+a070);
+  a070=(a041*a008);
+  a066=(a070*a057);
+  a097=(a143*a142);
+  a166=(a097*a092);
+  a167=(a097*a112);
+  a166=(a166+a167);
+  a066=(a066-a166);
+  a166=(a070*a060);
+  a066=(a066+a166);
+  a166=(a161/a163);
+  a167=(a166*a127);
+  a066=(a066+a167);
+  a167=(a166*a055);
+  a066=(a066+a167);
+  a167=(a046*a152);
+  a167=(a167*a113);
+  a066=(a066+a167);
+  a167=(a148*a154);
+  a066=(a066+a167);
+  a167=(a145*a153);
+  a066=(a066-a167);
+  a167=(a097*a125);
+  a167=(a167*a129);
+  a168=(a167*a130);
+  a066=(a066-a168);
+  a167=(a167*a131);
+  a066=(a066-a167);
+  a097=(a097*a117);
+  a097=(a097*a118);
+  a167=(a097*a130);
+  a066=(a066-a167);
+  a097=(a097*a131);
+  a066=(a066-a097);
+  a070=(a070*a123);
+  a070=(a070*a025);
+  a097=(a070*a018);
+  a066=(a066+a097);
+  a070=(a070*a016);
+  a066=(a066+a070);
+  a070=(a041*a020);
+  a070=(a070*a026);
+  a097=(a008*a026);
+  a167=(a097*a104);
+  a167=(a167+a011);
+  a168=(a070*a167);
+  a168=(a168*a104);
+  a066=(a066+a168);
+  a166=(a166*a124);
+  a166=(a166*a146);
+  a168=(a166*a075);
+  a066=(a066+a168);
+  a166=(a166*a074);
+  a066=(a066+a166);
+  a166=(a085/a163);
+  a166=(a166*a067);
+  a168=(a166*a159);
+  a168=(a168*a162);
+  a066=(a066+a168);
+  a097=(a097*a011);
+  a097=(a104-a097);
+  a168=(a070*a097);
+  a168=(a168*a011);
+  a066=(a066-a168);
+  a168=(a166*a126);
+  a168=(a168*a135);
+  a066=(a066-a168);
+  a168=(a066*a157);
+  a138=(a138+a168);
+  a168=(a140*a158);
+  a169=(a143*a103);
+  a170=(a169*a092);
+  a168=(a168-a170);
+  a169=(a169*a112);
+  a168=(a168-a169);
+  a169=(a028*a096);
+  a169=(a169*a093);
+  a170=(a165/a132);
+  a170=(a169+a170);
+  a009=tan(a009);
+  a171=(a101/a009);
+  a170=(a170-a171);
+  a170=(a170/a098);
+  a171=(a041*a170);
+  a172=(a171*a057);
+  a168=(a168+a172);
+  a171=(a171*a060);
+  a168=(a168+a171);
+  a171=(a028*a160);
+  a171=(a171*a140);
+  a165=(a165/a009);
+  a165=(a171+a165);
+  a101=(a101/a132);
+  a165=(a165-a101);
+  a165=(a165/a094);
+  a101=(a161*a165);
+  a132=(a101*a127);
+  a168=(a168+a132);
+  a101=(a101*a055);
+  a168=(a168+a101);
+  a046=(a046*a114);
+  a046=(a046*a113);
+  a168=(a168+a046);
+  a159=(a085*a159);
+  a046=(a165*a067);
+  a101=(a046*a162);
+  a132=(a164*a067);
+  a009=(a132*a135);
+  a101=(a101-a009);
+  a160=(2.*a160);
+  a160=(a160*a140);
+  a160=(a160*a162);
+  a101=(a101+a160);
+  a159=(a159*a101);
+  a168=(a168+a159);
+  a126=(a085*a126);
+  a171=(a171*a135);
+  a046=(a046*a135);
+  a132=(a132*a162);
+  a046=(a046+a132);
+  a171=(a171-a046);
+  a126=(a126*a171);
+  a168=(a168+a126);
+  a148=(a148*a119);
+  a168=(a168+a148);
+  a145=(a145*a139);
+  a168=(a168+a145);
+  a143=(a143*a128);
+  a143=(a143*a125);
+  a145=(a143*a108);
+  a145=(a145*a106);
+  a168=(a168-a145);
+  a145=(a144*a115);
+  a145=(a145*a106);
+  a168=(a168-a145);
+  a041=(a041*a017);
+  a041=(a041*a123);
+  a145=(a170*a017);
+  a148=(a145*a104);
+  a126=(a017*a105);
+  a046=(a126*a011);
+  a148=(a148-a046);
+  a046=(a041*a148);
+  a046=(a046*a104);
+  a168=(a168+a046);
+  a046=(a170*a026);
+  a132=(a046*a104);
+  a105=(a105*a026);
+  a026=(a105*a011);
+  a132=(a132-a026);
+  a096=(2.*a096);
+  a096=(a096*a093);
+  a096=(a096*a104);
+  a132=(a132+a096);
+  a096=(a070*a132);
+  a096=(a096*a104);
+  a168=(a168+a096);
+  a161=(a161*a147);
+  a161=(a161*a124);
+  a096=(a165*a147);
+  a026=(a096*a162);
+  a164=(a147*a164);
+  a159=(a164*a135);
+  a026=(a026-a159);
+  a159=(a161*a026);
+  a159=(a159*a162);
+  a168=(a168+a159);
+  a143=(a143*a122);
+  a143=(a143*a102);
+  a168=(a168-a143);
+  a144=(a144*a116);
+  a144=(a144*a102);
+  a168=(a168+a144);
+  a145=(a145*a011);
+  a126=(a126*a104);
+  a145=(a145+a126);
+  a041=(a041*a145);
+  a041=(a041*a011);
+  a168=(a168+a041);
+  a169=(a169*a011);
+  a046=(a046*a011);
+  a105=(a105*a104);
+  a046=(a046+a105);
+  a169=(a169-a046);
+  a070=(a070*a169);
+  a070=(a070*a011);
+  a168=(a168-a070);
+  a096=(a096*a135);
+  a164=(a164*a162);
+  a096=(a096+a164);
+  a161=(a161*a096);
+  a161=(a161*a135);
+  a168=(a168+a161);
+  a138=(a138+a168);
+  a138=casadi_fmax(a138,a109);
+  a138=casadi_fmin(a138,a134);
+  a168=arg[5]? arg[5][1] : 0;
+  a168=(a138+a168);
+  a161=(a004*a136);
+  a164=(a030*a000);
+  a070=(a164*a007);
+  a161=(a161-a070);
+  a164=(a164*a033);
+  a161=(a161-a164);
+  a164=(a028*a024);
+  a164=(a164*a006);
+  a070=(a137/a029);
+  a070=(a164+a070);
+  a012=tan(a012);
+  a046=(a099/a012);
+  a070=(a070-a046);
+  a070=(a070/a005);
+  a005=(a042*a070);
+  a046=(a005*a040);
+  a161=(a161+a046);
+  a005=(a005*a044);
+  a161=(a161+a005);
+  a028=(a028*a141);
+  a028=(a028*a004);
+  a137=(a137/a012);
+  a137=(a028+a137);
+  a099=(a099/a029);
+  a137=(a137-a099);
+  a137=(a137/a003);
+  a003=(a037*a137);
+  a099=(a003*a034);
+  a161=(a161+a099);
+  a003=(a003*a039);
+  a161=(a161+a003);
+  a047=(a047*a015);
+  a047=(a047*a045);
+  a161=(a161+a047);
+  a053=(a050*a053);
+  a047=(a137*a051);
+  a003=(a047*a038);
+  a051=(a120*a051);
+  a099=(a051*a035);
+  a003=(a003-a099);
+  a141=(2.*a141);
+  a141=(a141*a004);
+  a141=(a141*a038);
+  a003=(a003+a141);
+  a053=(a053*a003);
+  a161=(a161+a053);
+  a050=(a050*a052);
+  a028=(a028*a035);
+  a047=(a047*a035);
+  a051=(a051*a038);
+  a047=(a047+a051);
+  a028=(a028-a047);
+  a050=(a050*a028);
+  a161=(a161+a050);
+  a058=(a058*a061);
+  a161=(a161+a058);
+  a059=(a059*a100);
+  a161=(a161+a059);
+  a030=(a030*a062);
+  a030=(a030*a056);
+  a059=(a030*a071);
+  a059=(a059*a023);
+  a161=(a161-a059);
+  a059=(a088*a049);
+  a059=(a059*a023);
+  a161=(a161-a059);
+  a042=(a042*a073);
+  a042=(a042*a036);
+  a059=(a070*a073);
+  a058=(a059*a021);
+  a050=(a073*a107);
+  a047=(a050*a013);
+  a058=(a058-a047);
+  a047=(a042*a058);
+  a047=(a047*a021);
+  a161=(a161+a047);
+  a047=(a070*a077);
+  a051=(a047*a021);
+  a107=(a107*a077);
+  a077=(a107*a013);
+  a051=(a051-a077);
+  a024=(2.*a024);
+  a024=(a024*a006);
+  a024=(a024*a021);
+  a051=(a051+a024);
+  a024=(a080*a051);
+  a024=(a024*a021);
+  a161=(a161+a024);
+  a037=(a037*a068);
+  a037=(a037*a031);
+  a024=(a137*a068);
+  a077=(a024*a038);
+  a120=(a068*a120);
+  a052=(a120*a035);
+  a077=(a077-a052);
+  a052=(a037*a077);
+  a052=(a052*a038);
+  a161=(a161+a052);
+  a030=(a030*a054);
+  a030=(a030*a019);
+  a161=(a161-a030);
+  a088=(a088*a048);
+  a088=(a088*a019);
+  a161=(a161+a088);
+  a059=(a059*a013);
+  a050=(a050*a021);
+  a059=(a059+a050);
+  a042=(a042*a059);
+  a042=(a042*a013);
+  a161=(a161+a042);
+  a164=(a164*a013);
+  a047=(a047*a013);
+  a107=(a107*a021);
+  a047=(a047+a107);
+  a164=(a164-a047);
+  a080=(a080*a164);
+  a080=(a080*a013);
+  a161=(a161-a080);
+  a024=(a024*a035);
+  a120=(a120*a038);
+  a024=(a024+a120);
+  a037=(a037*a024);
+  a037=(a037*a035);
+  a161=(a161+a037);
+  a168=(a168-a161);
+  a089=(a089*a168);
+  a022=(a022-a089);
+  a089=(a091*a032);
+  a064=(a064-a089);
+  a064=(a064/a069);
+  a151=(a151*a110);
+  a066=(a066*a149);
+  a151=(a151+a066);
+  a066=casadi_sq(a142);
+  a149=(a092*a066);
+  a110=(a112*a066);
+  a149=(a149+a110);
+  a110=(1./a163);
+  a110=casadi_sq(a110);
+  a089=(a127*a110);
+  a149=(a149+a089);
+  a089=(a055*a110);
+  a149=(a149+a089);
+  a089=casadi_sq(a008);
+  a161=(a057*a089);
+  a149=(a149+a161);
+  a161=(a060*a089);
+  a149=(a149+a161);
+  a161=casadi_sq(a152);
+  a161=(a113*a161);
+  a149=(a149+a161);
+  a161=casadi_sq(a167);
+  a161=(a020*a161);
+  a149=(a149+a161);
+  a161=casadi_sq(a097);
+  a161=(a020*a161);
+  a149=(a149+a161);
+  a154=casadi_sq(a154);
+  a154=(a121*a154);
+  a149=(a149+a154);
+  a153=casadi_sq(a153);
+  a121=(a121*a153);
+  a149=(a149+a121);
+  a121=(a125*a066);
+  a121=(a121*a129);
+  a129=(a121*a130);
+  a149=(a149+a129);
+  a121=(a121*a131);
+  a149=(a149+a121);
+  a117=(a117*a066);
+  a117=(a117*a118);
+  a130=(a117*a130);
+  a149=(a149+a130);
+  a117=(a117*a131);
+  a149=(a149+a117);
+  a117=(a124*a110);
+  a117=(a117*a146);
+  a146=(a117*a075);
+  a149=(a149+a146);
+  a117=(a117*a074);
+  a149=(a149+a117);
+  a085=(a085*a110);
+  a067=casadi_sq(a067);
+  a085=(a085*a067);
+  a075=(a085*a075);
+  a149=(a149+a075);
+  a085=(a085*a074);
+  a149=(a149+a085);
+  a089=(a123*a089);
+  a089=(a089*a025);
+  a018=(a089*a018);
+  a149=(a149+a018);
+  a089=(a089*a016);
+  a149=(a149+a089);
+  a149=(a149*a157);
+  a151=(a151+a149);
+  a093=(a093*a158);
+  a103=(a142*a103);
+  a092=(a103*a092);
+  a093=(a093+a092);
+  a103=(a103*a112);
+  a093=(a093+a103);
+  a170=(a008*a170);
+  a057=(a170*a057);
+  a093=(a093+a057);
+  a170=(a170*a060);
+  a093=(a093+a170);
+  a165=(a165/a163);
+  a127=(a165*a127);
+  a093=(a093+a127);
+  a165=(a165*a055);
+  a093=(a093+a165);
+  a152=(a152*a114);
+  a152=(a152*a113);
+  a093=(a093+a152);
+  a167=(a020*a167);
+  a167=(a167*a132);
+  a093=(a093+a167);
+  a020=(a020*a097);
+  a020=(a020*a169);
+  a093=(a093+a020);
+  a156=(a156*a119);
+  a093=(a093+a156);
+  a155=(a155*a139);
+  a093=(a093-a155);
+  a142=(a142*a128);
+  a142=(a142*a125);
+  a108=(a142*a108);
+  a108=(a108*a106);
+  a093=(a093+a108);
+  a115=(a150*a115);
+  a115=(a115*a106);
+  a093=(a093+a115);
+  a008=(a008*a017);
+  a008=(a008*a123);
+  a148=(a008*a148);
+  a148=(a148*a104);
+  a093=(a093+a148);
+  a147=(a147/a163);
+  a147=(a147*a124);
+  a026=(a147*a026);
+  a026=(a026*a162);
+  a093=(a093+a026);
+  a101=(a166*a101);
+  a101=(a101*a162);
+  a093=(a093+a101);
+  a142=(a142*a122);
+  a142=(a142*a102);
+  a093=(a093+a142);
+  a150=(a150*a116);
+  a150=(a150*a102);
+  a093=(a093-a150);
+  a008=(a008*a145);
+  a008=(a008*a011);
+  a093=(a093+a008);
+  a147=(a147*a096);
+  a147=(a147*a135);
+  a093=(a093+a147);
+  a166=(a166*a171);
+  a166=(a166*a135);
+  a093=(a093-a166);
+  a151=(a151+a093);
+  a151=casadi_fmax(a151,a109);
+  a151=casadi_fmin(a151,a134);
+  a134=arg[5]? arg[5][2] : 0;
+  a134=(a151+a134);
+  a136=(a006*a136);
+  a000=(a027*a000);
+  a007=(a000*a007);
+  a136=(a136+a007);
+  a000=(a000*a033);
+  a136=(a136+a000);
+  a070=(a010*a070);
+  a040=(a070*a040);
+  a136=(a136+a040);
+  a070=(a070*a044);
+  a136=(a136+a070);
+  a137=(a137/a079);
+  a034=(a137*a034);
+  a136=(a136+a034);
+  a137=(a137*a039);
+  a136=(a136+a137);
+  a014=(a014*a015);
+  a014=(a014*a045);
+  a136=(a136+a014);
+  a082=(a072*a082);
+  a082=(a082*a051);
+  a136=(a136+a082);
+  a072=(a072*a081);
+  a072=(a072*a164);
+  a136=(a136+a072);
+  a084=(a084*a061);
+  a136=(a136+a084);
+  a083=(a083*a100);
+  a136=(a136-a083);
+  a027=(a027*a062);
+  a027=(a027*a056);
+  a071=(a027*a071);
+  a071=(a071*a023);
+  a136=(a136+a071);
+  a049=(a090*a049);
+  a049=(a049*a023);
+  a136=(a136+a049);
+  a010=(a010*a073);
+  a010=(a010*a036);
+  a058=(a010*a058);
+  a058=(a058*a021);
+  a136=(a136+a058);
+  a068=(a068/a079);
+  a068=(a068*a031);
+  a077=(a068*a077);
+  a077=(a077*a038);
+  a136=(a136+a077);
+  a003=(a086*a003);
+  a003=(a003*a038);
+  a136=(a136+a003);
+  a027=(a027*a054);
+  a027=(a027*a019);
+  a136=(a136+a027);
+  a090=(a090*a048);
+  a090=(a090*a019);
+  a136=(a136-a090);
+  a010=(a010*a059);
+  a010=(a010*a013);
+  a136=(a136+a010);
+  a068=(a068*a024);
+  a068=(a068*a035);
+  a136=(a136+a068);
+  a086=(a086*a028);
+  a086=(a086*a035);
+  a136=(a136-a086);
+  a134=(a134-a136);
+  a064=(a064*a134);
+  a022=(a022+a064);
+  a022=(a001*a022);
+  a002=(a002+a022);
+  if (res[0]!=0) res[0][3]=a002;
+  a078=(a076*a078);
+  a002=casadi_sq(a091);
+  a078=(a078-a002);
+  a078=(a078/a069);
+  a078=(a078*a168);
+  a065=(a065/a069);
+  a065=(a065*a133);
+  a078=(a078-a065);
+  a043=(a076*a043);
+  a065=(a091*a087);
+  a065=(a043-a065);
+  a065=(a065/a069);
+  a065=(a065*a134);
+  a078=(a078-a065);
+  a078=(a001*a078);
+  a004=(a004+a078);
+  if (res[0]!=0) res[0][4]=a004;
+  a063=(a063/a069);
+  a063=(a063*a133);
+  a091=(a087*a091);
+  a043=(a043-a091);
+  a043=(a043/a069);
+  a043=(a043*a168);
+  a063=(a063-a043);
+  a076=(a076*a032);
+  a087=casadi_sq(a087);
+  a076=(a076-a087);
+  a076=(a076/a069);
+  a076=(a076*a134);
+  a063=(a063+a076);
+  a001=(a001*a063);
+  a006=(a006+a001);
+  if (res[0]!=0) res[0][5]=a006;
+  if (res[1]!=0) res[1][0]=a095;
+  if (res[1]!=0) res[1][1]=a094;
+  if (res[1]!=0) res[1][2]=a098;
+  if (res[2]!=0) res[2][0]=a111;
+  if (res[2]!=0) res[2][1]=a138;
+  if (res[2]!=0) res[2][2]=a151;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f69(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_euler_n_in(void) { return 11;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_euler_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_euler_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_euler_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "qm";
+    case 2: return "ref";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "enc";
+    case 8: return "F_max";
+    case 9: return "p_ctrl";
+    case 10: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_euler_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "qm_next";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_euler_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s7;
+    case 3: return casadi_s4;
+    case 4: return casadi_s4;
+    case 5: return casadi_s0;
+    case 6: return casadi_s3;
+    case 7: return casadi_s3;
+    case 8: return casadi_s3;
+    case 9: return casadi_s8;
+    case 10: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_euler_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 11;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 11*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_semi_implicit: one step of computed force control with the controller's model
+ *     p_ctrl on the plant p_plant, semi_implicit integrator, the force of t_k held over the step,
+ *     from the encoder's view if enc > 0, forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x3       position gain matrix Kp [1/s^2]
+ *   Kv       3x3       velocity gain matrix Kv [1/s]
+ *   Fd       3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt       1x1       time step [s]
+ *   enc      1x1       encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x1       true state after dt [m, m/s]
+ *   qm_next  3x1       this step's encoder reading (q when enc = 0) [m]
+ *   F        3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 7144721 before CSE (as expression trees), 1586 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_semi_implicit_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_semi_implicit:(x[6],qm[3],ref[9],Kp[3x3],Kv[3x3],Fd[3],dt,enc,F_max,p_ctrl[30],p_plant[30])->(x_next[6],qm_next[3],F[3]) */
+static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
+  casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165, a166, a167;
+  casadi_real a168, a169, a170, a171, a172, a173;
+  a000=arg[0]? arg[0][0] : 0;
+  a001=arg[6]? arg[6][0] : 0;
+  a002=arg[0]? arg[0][3] : 0;
+  a003=arg[10]? arg[10][10] : 0;
+  a004=2.5000000000000000e-01;
+  a005=arg[0]? arg[0][2] : 0;
+  a006=casadi_sq(a005);
+  a007=arg[0]? arg[0][1] : 0;
+  a008=casadi_sq(a007);
+  a008=(a006-a008);
+  a009=4.;
+  a010=arg[10]? arg[10][0] : 0;
+  a011=casadi_sq(a010);
+  a011=(a009*a011);
+  a008=(a008+a011);
+  a008=(a004*a008);
+  a011=(a010*a005);
+  a008=(a008/a011);
+  a008=acos(a008);
+  a011=sin(a008);
+  a012=(a005*a011);
+  a013=5.0000000000000000e-01;
+  a014=casadi_sq(a000);
+  a014=(a014+a006);
+  a006=-4.;
+  a015=arg[10]? arg[10][1] : 0;
+  a016=casadi_sq(a015);
+  a016=(a006*a016);
+  a014=(a014+a016);
+  a014=(a013*a014);
+  a016=(a000*a005);
+  a014=(a014/a016);
+  a014=acos(a014);
+  a016=(a014+a008);
+  a017=sin(a016);
+  a018=(a000*a017);
+  a018=(a012-a018);
+  a019=cos(a008);
+  a020=(a005*a019);
+  a021=cos(a016);
+  a022=(a000*a021);
+  a022=(a020-a022);
+  a018=atan2(a018,a022);
+  a022=(a008-a018);
+  a022=sin(a022);
+  a023=(a016-a018);
+  a024=sin(a023);
+  a025=(a000*a024);
+  a026=-2.;
+  a010=(a026*a010);
+  a010=(a010+a020);
+  a012=atan2(a012,a010);
+  a010=(a008-a012);
+  a027=sin(a010);
+  a025=(a025*a027);
+  a028=(a022/a025);
+  a029=casadi_sq(a028);
+  a030=(a003*a029);
+  a031=arg[10]? arg[10][13] : 0;
+  a032=(a031*a029);
+  a030=(a030+a032);
+  a032=arg[10]? arg[10][16] : 0;
+  a033=sin(a012);
+  a034=tan(a008);
+  a035=(a033*a034);
+  a036=cos(a012);
+  a035=(a035+a036);
+  a034=(a036*a034);
+  a034=(a033-a034);
+  a034=(a007*a034);
+  a035=(a035/a034);
+  a034=casadi_sq(a035);
+  a037=(a032*a034);
+  a030=(a030+a037);
+  a037=arg[10]? arg[10][19] : 0;
+  a038=(a037*a034);
+  a030=(a030+a038);
+  a038=arg[10]? arg[10][22] : 0;
+  a039=-1.;
+  a040=(a005*a027);
+  a040=(a039/a040);
+  a041=casadi_sq(a040);
+  a042=(a038*a041);
+  a030=(a030+a042);
+  a042=arg[10]? arg[10][25] : 0;
+  a043=(a042*a041);
+  a030=(a030+a043);
+  a043=arg[10]? arg[10][28] : 0;
+  a044=-5.0000000000000000e-01;
+  a014=sin(a014);
+  a045=(a044*a014);
+  a046=(a015*a024);
+  a047=(a046*a027);
+  a045=(a045/a047);
+  a048=casadi_sq(a045);
+  a048=(a043*a048);
+  a030=(a030+a048);
+  a048=arg[10]? arg[10][18] : 0;
+  a049=arg[10]? arg[10][20] : 0;
+  a049=(a007-a049);
+  a050=(a035*a049);
+  a051=(a050*a036);
+  a051=(a051+a033);
+  a052=casadi_sq(a051);
+  a052=(a048*a052);
+  a030=(a030+a052);
+  a050=(a050*a033);
+  a050=(a036-a050);
+  a052=casadi_sq(a050);
+  a052=(a048*a052);
+  a030=(a030+a052);
+  a052=arg[10]? arg[10][27] : 0;
+  a053=arg[10]? arg[10][29] : 0;
+  a054=(a045*a053);
+  a055=cos(a018);
+  a056=(a054*a055);
+  a057=(a028*a000);
+  a058=(a057*a021);
+  a056=(a056-a058);
+  a058=casadi_sq(a056);
+  a058=(a052*a058);
+  a030=(a030+a058);
+  a057=(a057*a017);
+  a058=sin(a018);
+  a054=(a054*a058);
+  a057=(a057-a054);
+  a054=casadi_sq(a057);
+  a054=(a052*a054);
+  a030=(a030+a054);
+  a054=arg[10]? arg[10][9] : 0;
+  a059=(a054*a029);
+  a060=arg[10]? arg[10][11] : 0;
+  a061=casadi_sq(a060);
+  a059=(a059*a061);
+  a062=casadi_sq(a021);
+  a063=(a059*a062);
+  a030=(a030+a063);
+  a063=casadi_sq(a017);
+  a059=(a059*a063);
+  a030=(a030+a059);
+  a059=arg[10]? arg[10][12] : 0;
+  a029=(a059*a029);
+  a064=arg[10]? arg[10][14] : 0;
+  a064=(a000-a064);
+  a065=casadi_sq(a064);
+  a029=(a029*a065);
+  a066=(a029*a062);
+  a030=(a030+a066);
+  a029=(a029*a063);
+  a030=(a030+a029);
+  a029=arg[10]? arg[10][15] : 0;
+  a034=(a029*a034);
+  a066=arg[10]? arg[10][17] : 0;
+  a067=casadi_sq(a066);
+  a034=(a034*a067);
+  a068=casadi_sq(a036);
+  a069=(a034*a068);
+  a030=(a030+a069);
+  a069=casadi_sq(a033);
+  a034=(a034*a069);
+  a030=(a030+a034);
+  a034=arg[10]? arg[10][21] : 0;
+  a070=(a034*a041);
+  a071=arg[10]? arg[10][23] : 0;
+  a072=casadi_sq(a071);
+  a070=(a070*a072);
+  a073=casadi_sq(a019);
+  a074=(a070*a073);
+  a030=(a030+a074);
+  a074=casadi_sq(a011);
+  a070=(a070*a074);
+  a030=(a030+a070);
+  a070=arg[10]? arg[10][24] : 0;
+  a041=(a070*a041);
+  a075=arg[10]? arg[10][26] : 0;
+  a075=(a005-a075);
+  a076=casadi_sq(a075);
+  a041=(a041*a076);
+  a076=(a041*a073);
+  a030=(a030+a076);
+  a041=(a041*a074);
+  a030=(a030+a041);
+  a018=(a012-a018);
+  a018=sin(a018);
+  a025=(a018/a025);
+  a041=casadi_sq(a025);
+  a076=(a003*a041);
+  a077=(a031*a041);
+  a076=(a076+a077);
+  a077=(a007*a027);
+  a078=(1./a077);
+  a078=casadi_sq(a078);
+  a079=(a032*a078);
+  a076=(a076+a079);
+  a079=(a037*a078);
+  a076=(a076+a079);
+  a008=(2.*a008);
+  a008=(a008-a012);
+  a008=cos(a008);
+  a008=(a036+a008);
+  a008=(a013*a008);
+  a020=(a020*a027);
+  a008=(a008/a020);
+  a020=casadi_sq(a008);
+  a079=(a038*a020);
+  a076=(a076+a079);
+  a079=(a042*a020);
+  a076=(a076+a079);
+  a016=(a016-a012);
+  a016=sin(a016);
+  a012=(a013*a016);
+  a012=(a012/a047);
+  a079=casadi_sq(a012);
+  a079=(a043*a079);
+  a076=(a076+a079);
+  a079=(a008*a075);
+  a080=(a079*a019);
+  a080=(a080+a011);
+  a081=casadi_sq(a080);
+  a081=(a070*a081);
+  a076=(a076+a081);
+  a079=(a079*a011);
+  a079=(a019-a079);
+  a081=casadi_sq(a079);
+  a081=(a070*a081);
+  a076=(a076+a081);
+  a081=(a025*a000);
+  a082=(a081*a021);
+  a083=(a012*a053);
+  a084=(a083*a055);
+  a082=(a082+a084);
+  a084=casadi_sq(a082);
+  a084=(a052*a084);
+  a076=(a076+a084);
+  a081=(a081*a017);
+  a083=(a083*a058);
+  a081=(a081+a083);
+  a083=casadi_sq(a081);
+  a083=(a052*a083);
+  a076=(a076+a083);
+  a083=(a054*a041);
+  a083=(a083*a061);
+  a084=(a083*a062);
+  a076=(a076+a084);
+  a083=(a083*a063);
+  a076=(a076+a083);
+  a041=(a059*a041);
+  a041=(a041*a065);
+  a083=(a041*a062);
+  a076=(a076+a083);
+  a041=(a041*a063);
+  a076=(a076+a041);
+  a041=(a029*a078);
+  a041=(a041*a067);
+  a083=(a041*a068);
+  a076=(a076+a083);
+  a041=(a041*a069);
+  a076=(a076+a041);
+  a078=(a048*a078);
+  a041=casadi_sq(a049);
+  a078=(a078*a041);
+  a041=(a078*a068);
+  a076=(a076+a041);
+  a078=(a078*a069);
+  a076=(a076+a078);
+  a020=(a034*a020);
+  a020=(a020*a072);
+  a078=(a020*a073);
+  a076=(a076+a078);
+  a020=(a020*a074);
+  a076=(a076+a020);
+  a020=(a030*a076);
+  a078=(a040*a008);
+  a041=(a078*a038);
+  a083=(a028*a025);
+  a084=(a083*a003);
+  a085=(a083*a031);
+  a084=(a084+a085);
+  a041=(a041-a084);
+  a084=(a078*a042);
+  a041=(a041+a084);
+  a084=(a035/a077);
+  a085=(a084*a032);
+  a041=(a041+a085);
+  a085=(a084*a037);
+  a041=(a041+a085);
+  a085=(a045*a012);
+  a085=(a085*a043);
+  a041=(a041+a085);
+  a056=(a052*a056);
+  a085=(a056*a082);
+  a041=(a041+a085);
+  a057=(a052*a057);
+  a085=(a057*a081);
+  a041=(a041-a085);
+  a085=(a083*a054);
+  a085=(a085*a061);
+  a086=(a085*a062);
+  a041=(a041-a086);
+  a085=(a085*a063);
+  a041=(a041-a085);
+  a083=(a083*a059);
+  a083=(a083*a065);
+  a065=(a083*a062);
+  a041=(a041-a065);
+  a083=(a083*a063);
+  a041=(a041-a083);
+  a078=(a078*a034);
+  a078=(a078*a072);
+  a073=(a078*a073);
+  a041=(a041+a073);
+  a078=(a078*a074);
+  a041=(a041+a078);
+  a078=(a040*a070);
+  a078=(a078*a075);
+  a074=(a078*a080);
+  a074=(a074*a019);
+  a041=(a041+a074);
+  a084=(a084*a029);
+  a084=(a084*a067);
+  a068=(a084*a068);
+  a041=(a041+a068);
+  a084=(a084*a069);
+  a041=(a041+a084);
+  a084=(a048/a077);
+  a084=(a084*a049);
+  a069=(a084*a051);
+  a069=(a069*a036);
+  a041=(a041+a069);
+  a069=(a078*a079);
+  a069=(a069*a011);
+  a041=(a041-a069);
+  a069=(a084*a050);
+  a069=(a069*a033);
+  a041=(a041-a069);
+  a069=casadi_sq(a041);
+  a020=(a020-a069);
+  a069=tan(a023);
+  a068=(a000*a069);
+  a067=(1./a068);
+  a067=casadi_sq(a067);
+  a074=(a003*a067);
+  a073=(a031*a067);
+  a074=(a074+a073);
+  a046=(a044/a046);
+  a073=casadi_sq(a046);
+  a073=(a043*a073);
+  a074=(a074+a073);
+  a073=(a064/a068);
+  a072=(a073*a021);
+  a072=(a072+a017);
+  a083=casadi_sq(a072);
+  a083=(a059*a083);
+  a074=(a074+a083);
+  a073=(a073*a017);
+  a073=(a021-a073);
+  a083=casadi_sq(a073);
+  a083=(a059*a083);
+  a074=(a074+a083);
+  a083=(a000/a068);
+  a065=(a083*a021);
+  a085=(a046*a053);
+  a086=(a085*a055);
+  a065=(a065+a086);
+  a065=(a065+a017);
+  a086=casadi_sq(a065);
+  a086=(a052*a086);
+  a074=(a074+a086);
+  a083=(a083*a017);
+  a085=(a085*a058);
+  a083=(a083+a085);
+  a083=(a021-a083);
+  a085=casadi_sq(a083);
+  a085=(a052*a085);
+  a074=(a074+a085);
+  a067=(a054*a067);
+  a067=(a067*a061);
+  a085=(a067*a062);
+  a074=(a074+a085);
+  a067=(a067*a063);
+  a074=(a074+a067);
+  a067=(a074*a020);
+  a085=(a046*a045);
+  a085=(a085*a043);
+  a086=(a028/a068);
+  a087=(a086*a003);
+  a088=(a086*a031);
+  a087=(a087+a088);
+  a085=(a085-a087);
+  a087=(a056*a065);
+  a085=(a085+a087);
+  a087=(a057*a083);
+  a085=(a085+a087);
+  a086=(a086*a054);
+  a086=(a086*a061);
+  a087=(a086*a062);
+  a085=(a085-a087);
+  a086=(a086*a063);
+  a085=(a085-a086);
+  a086=(a028*a059);
+  a086=(a086*a064);
+  a087=(a086*a072);
+  a087=(a087*a021);
+  a085=(a085-a087);
+  a087=(a086*a073);
+  a087=(a087*a017);
+  a085=(a085+a087);
+  a087=(a085*a076);
+  a088=(a025/a068);
+  a089=(a088*a003);
+  a090=(a088*a031);
+  a089=(a089+a090);
+  a090=(a046*a012);
+  a090=(a090*a043);
+  a089=(a089+a090);
+  a082=(a052*a082);
+  a090=(a082*a065);
+  a089=(a089+a090);
+  a081=(a052*a081);
+  a090=(a081*a083);
+  a089=(a089-a090);
+  a088=(a088*a054);
+  a088=(a088*a061);
+  a062=(a088*a062);
+  a089=(a089+a062);
+  a088=(a088*a063);
+  a089=(a089+a088);
+  a088=(a025*a059);
+  a088=(a088*a064);
+  a063=(a088*a072);
+  a063=(a063*a021);
+  a089=(a089+a063);
+  a063=(a088*a073);
+  a063=(a063*a017);
+  a089=(a089-a063);
+  a063=(a041*a089);
+  a063=(a087-a063);
+  a062=(a085*a063);
+  a067=(a067-a062);
+  a062=(a085*a041);
+  a061=(a030*a089);
+  a061=(a062-a061);
+  a090=(a089*a061);
+  a067=(a067+a090);
+  a020=(a020/a067);
+  a090=arg[9]? arg[9][10] : 0;
+  a091=0.;
+  a092=arg[7]? arg[7][0] : 0;
+  a091=(a091<a092);
+  a093=(a000/a092);
+  a093=(a093+a013);
+  a093=floor(a093);
+  a093=(a092*a093);
+  a093=(a091?a093:0);
+  a094=(!a091);
+  a095=(a094?a000:0);
+  a093=(a093+a095);
+  a095=casadi_sq(a093);
+  a096=(a005/a092);
+  a096=(a096+a013);
+  a096=floor(a096);
+  a096=(a092*a096);
+  a096=(a091?a096:0);
+  a097=(a094?a005:0);
+  a096=(a096+a097);
+  a097=casadi_sq(a096);
+  a095=(a095+a097);
+  a098=arg[9]? arg[9][1] : 0;
+  a099=casadi_sq(a098);
+  a006=(a006*a099);
+  a095=(a095+a006);
+  a095=(a013*a095);
+  a006=(a093*a096);
+  a095=(a095/a006);
+  a095=acos(a095);
+  a006=(a007/a092);
+  a006=(a006+a013);
+  a006=floor(a006);
+  a092=(a092*a006);
+  a092=(a091?a092:0);
+  a006=(a094?a007:0);
+  a092=(a092+a006);
+  a006=casadi_sq(a092);
+  a097=(a097-a006);
+  a006=arg[9]? arg[9][0] : 0;
+  a099=casadi_sq(a006);
+  a009=(a009*a099);
+  a097=(a097+a009);
+  a004=(a004*a097);
+  a097=(a006*a096);
+  a004=(a004/a097);
+  a004=acos(a004);
+  a097=(a095+a004);
+  a009=sin(a004);
+  a099=(a096*a009);
+  a100=sin(a097);
+  a101=(a093*a100);
+  a101=(a099-a101);
+  a102=cos(a004);
+  a103=(a096*a102);
+  a104=cos(a097);
+  a105=(a093*a104);
+  a105=(a103-a105);
+  a101=atan2(a101,a105);
+  a105=(a097-a101);
+  a106=tan(a105);
+  a107=(a093*a106);
+  a108=(1./a107);
+  a108=casadi_sq(a108);
+  a109=(a090*a108);
+  a110=arg[9]? arg[9][13] : 0;
+  a111=(a110*a108);
+  a109=(a109+a111);
+  a111=arg[9]? arg[9][28] : 0;
+  a112=sin(a105);
+  a113=(a098*a112);
+  a114=(a044/a113);
+  a115=casadi_sq(a114);
+  a115=(a111*a115);
+  a109=(a109+a115);
+  a115=arg[9]? arg[9][12] : 0;
+  a116=arg[9]? arg[9][14] : 0;
+  a116=(a093-a116);
+  a117=(a116/a107);
+  a118=(a117*a104);
+  a118=(a118+a100);
+  a119=casadi_sq(a118);
+  a119=(a115*a119);
+  a109=(a109+a119);
+  a117=(a117*a100);
+  a117=(a104-a117);
+  a119=casadi_sq(a117);
+  a119=(a115*a119);
+  a109=(a109+a119);
+  a119=arg[9]? arg[9][27] : 0;
+  a120=(a093/a107);
+  a121=(a120*a104);
+  a122=arg[9]? arg[9][29] : 0;
+  a123=(a114*a122);
+  a124=cos(a101);
+  a125=(a123*a124);
+  a121=(a121+a125);
+  a121=(a121+a100);
+  a125=casadi_sq(a121);
+  a125=(a119*a125);
+  a109=(a109+a125);
+  a120=(a120*a100);
+  a125=sin(a101);
+  a123=(a123*a125);
+  a120=(a120+a123);
+  a120=(a104-a120);
+  a123=casadi_sq(a120);
+  a123=(a119*a123);
+  a109=(a109+a123);
+  a123=arg[9]? arg[9][9] : 0;
+  a108=(a123*a108);
+  a126=arg[9]? arg[9][11] : 0;
+  a127=casadi_sq(a126);
+  a108=(a108*a127);
+  a128=casadi_sq(a104);
+  a129=(a108*a128);
+  a109=(a109+a129);
+  a129=casadi_sq(a100);
+  a108=(a108*a129);
+  a109=(a109+a108);
+  a108=arg[2]? arg[2][6] : 0;
+  a130=arg[3]? arg[3][0] : 0;
+  a131=arg[2]? arg[2][0] : 0;
+  a131=(a131-a093);
+  a130=(a130*a131);
+  a132=arg[3]? arg[3][3] : 0;
+  a133=arg[2]? arg[2][1] : 0;
+  a133=(a133-a092);
+  a132=(a132*a133);
+  a130=(a130+a132);
+  a132=arg[3]? arg[3][6] : 0;
+  a134=arg[2]? arg[2][2] : 0;
+  a134=(a134-a096);
+  a132=(a132*a134);
+  a130=(a130+a132);
+  a108=(a108+a130);
+  a130=arg[4]? arg[4][0] : 0;
+  a132=arg[2]? arg[2][3] : 0;
+  a135=arg[1]? arg[1][0] : 0;
+  a135=(a093-a135);
+  a135=(a135/a001);
+  a135=(a091?a135:0);
+  a136=(a094?a002:0);
+  a135=(a135+a136);
+  a132=(a132-a135);
+  a130=(a130*a132);
+  a136=arg[4]? arg[4][3] : 0;
+  a137=arg[2]? arg[2][4] : 0;
+  a138=arg[1]? arg[1][1] : 0;
+  a138=(a092-a138);
+  a138=(a138/a001);
+  a138=(a091?a138:0);
+  a139=arg[0]? arg[0][4] : 0;
+  a140=(a094?a139:0);
+  a138=(a138+a140);
+  a137=(a137-a138);
+  a136=(a136*a137);
+  a130=(a130+a136);
+  a136=arg[4]? arg[4][6] : 0;
+  a140=arg[2]? arg[2][5] : 0;
+  a141=arg[1]? arg[1][2] : 0;
+  a141=(a096-a141);
+  a141=(a141/a001);
+  a091=(a091?a141:0);
+  a141=arg[0]? arg[0][5] : 0;
+  a094=(a094?a141:0);
+  a091=(a091+a094);
+  a140=(a140-a091);
+  a136=(a136*a140);
+  a130=(a130+a136);
+  a108=(a108+a130);
+  a109=(a109*a108);
+  a095=sin(a095);
+  a044=(a044*a095);
+  a006=(a026*a006);
+  a006=(a006+a103);
+  a099=atan2(a099,a006);
+  a006=(a004-a099);
+  a130=sin(a006);
+  a113=(a113*a130);
+  a044=(a044/a113);
+  a136=(a114*a044);
+  a136=(a136*a111);
+  a094=(a004-a101);
+  a094=sin(a094);
+  a142=(a093*a112);
+  a142=(a142*a130);
+  a143=(a094/a142);
+  a144=(a143/a107);
+  a145=(a144*a090);
+  a146=(a144*a110);
+  a145=(a145+a146);
+  a136=(a136-a145);
+  a145=(a044*a122);
+  a146=(a145*a124);
+  a147=(a143*a093);
+  a148=(a147*a104);
+  a146=(a146-a148);
+  a148=(a119*a146);
+  a149=(a148*a121);
+  a136=(a136+a149);
+  a147=(a147*a100);
+  a145=(a145*a125);
+  a147=(a147-a145);
+  a145=(a119*a147);
+  a149=(a145*a120);
+  a136=(a136+a149);
+  a144=(a144*a123);
+  a144=(a144*a127);
+  a149=(a144*a128);
+  a136=(a136-a149);
+  a144=(a144*a129);
+  a136=(a136-a144);
+  a144=(a143*a115);
+  a144=(a144*a116);
+  a149=(a144*a118);
+  a149=(a149*a104);
+  a136=(a136-a149);
+  a149=(a144*a117);
+  a149=(a149*a100);
+  a136=(a136+a149);
+  a149=arg[2]? arg[2][7] : 0;
+  a150=arg[3]? arg[3][1] : 0;
+  a150=(a150*a131);
+  a151=arg[3]? arg[3][4] : 0;
+  a151=(a151*a133);
+  a150=(a150+a151);
+  a151=arg[3]? arg[3][7] : 0;
+  a151=(a151*a134);
+  a150=(a150+a151);
+  a149=(a149+a150);
+  a150=arg[4]? arg[4][1] : 0;
+  a150=(a150*a132);
+  a151=arg[4]? arg[4][4] : 0;
+  a151=(a151*a137);
+  a150=(a150+a151);
+  a151=arg[4]? arg[4][7] : 0;
+  a151=(a151*a140);
+  a150=(a150+a151);
+  a149=(a149+a150);
+  a150=(a136*a149);
+  a109=(a109+a150);
+  a101=(a099-a101);
+  a101=sin(a101);
+  a142=(a101/a142);
+  a150=(a142/a107);
+  a151=(a150*a090);
+  a152=(a150*a110);
+  a151=(a151+a152);
+  a097=(a097-a099);
+  a097=sin(a097);
+  a152=(a013*a097);
+  a152=(a152/a113);
+  a153=(a114*a152);
+  a153=(a153*a111);
+  a151=(a151+a153);
+  a153=(a142*a093);
+  a154=(a153*a104);
+  a155=(a152*a122);
+  a156=(a155*a124);
+  a154=(a154+a156);
+  a156=(a119*a154);
+  a157=(a156*a121);
+  a151=(a151+a157);
+  a153=(a153*a100);
+  a155=(a155*a125);
+  a153=(a153+a155);
+  a155=(a119*a153);
+  a157=(a155*a120);
+  a151=(a151-a157);
+  a150=(a150*a123);
+  a150=(a150*a127);
+  a157=(a150*a128);
+  a151=(a151+a157);
+  a150=(a150*a129);
+  a151=(a151+a150);
+  a150=(a142*a115);
+  a150=(a150*a116);
+  a157=(a150*a118);
+  a157=(a157*a104);
+  a151=(a151+a157);
+  a157=(a150*a117);
+  a157=(a157*a100);
+  a151=(a151-a157);
+  a157=arg[2]? arg[2][8] : 0;
+  a158=arg[3]? arg[3][2] : 0;
+  a158=(a158*a131);
+  a131=arg[3]? arg[3][5] : 0;
+  a131=(a131*a133);
+  a158=(a158+a131);
+  a131=arg[3]? arg[3][8] : 0;
+  a131=(a131*a134);
+  a158=(a158+a131);
+  a157=(a157+a158);
+  a158=arg[4]? arg[4][2] : 0;
+  a158=(a158*a132);
+  a132=arg[4]? arg[4][5] : 0;
+  a132=(a132*a137);
+  a158=(a158+a132);
+  a132=arg[4]? arg[4][8] : 0;
+  a132=(a132*a140);
+  a158=(a158+a132);
+  a157=(a157+a158);
+  a158=(a151*a157);
+  a109=(a109+a158);
+  a158=arg[9]? arg[9][8] : 0;
+  a132=(a135*a158);
+  a140=(a135/a107);
+  a137=(a143*a138);
+  a140=(a140-a137);
+  a137=(a142*a091);
+  a140=(a140+a137);
+  a137=(a026*a140);
+  a137=(a137*a135);
+  a131=casadi_sq(a140);
+  a134=(a093*a131);
+  a106=(a134/a106);
+  a106=(a137-a106);
+  a133=(a026*a098);
+  a159=(a114*a135);
+  a160=(a044*a138);
+  a159=(a159+a160);
+  a160=(a152*a091);
+  a159=(a159+a160);
+  a159=casadi_sq(a159);
+  a133=(a133*a159);
+  a133=(a133/a112);
+  a106=(a106+a133);
+  a133=sin(a099);
+  a160=tan(a004);
+  a161=(a133*a160);
+  a162=cos(a099);
+  a161=(a161+a162);
+  a160=(a162*a160);
+  a160=(a133-a160);
+  a160=(a092*a160);
+  a161=(a161/a160);
+  a160=(a161*a138);
+  a163=(a092*a130);
+  a164=(a091/a163);
+  a160=(a160+a164);
+  a164=casadi_sq(a160);
+  a165=(a092*a164);
+  a094=(a165*a094);
+  a112=(a112*a130);
+  a094=(a094/a112);
+  a106=(a106+a094);
+  a094=(a096*a130);
+  a039=(a039/a094);
+  a094=(a039*a138);
+  a004=(2.*a004);
+  a004=(a004-a099);
+  a004=cos(a004);
+  a004=(a162+a004);
+  a004=(a013*a004);
+  a103=(a103*a130);
+  a004=(a004/a103);
+  a103=(a004*a091);
+  a094=(a094+a103);
+  a103=casadi_sq(a094);
+  a099=(a096*a103);
+  a101=(a099*a101);
+  a101=(a101/a112);
+  a106=(a106-a101);
+  a101=(a106/a093);
+  a112=(a101/a107);
+  a166=(a112*a090);
+  a132=(a132+a166);
+  a112=(a112*a110);
+  a132=(a132+a112);
+  a112=(a134*a130);
+  a095=(a165*a095);
+  a112=(a112+a095);
+  a097=(a099*a097);
+  a112=(a112-a097);
+  a098=(2.*a098);
+  a098=(a098*a159);
+  a105=cos(a105);
+  a098=(a098*a105);
+  a098=(a098*a130);
+  a112=(a112+a098);
+  a112=(a013*a112);
+  a112=(a112/a113);
+  a114=(a114*a112);
+  a114=(a114*a111);
+  a132=(a132+a114);
+  a118=(a115*a118);
+  a114=(a101*a116);
+  a113=(a114*a104);
+  a098=(a131*a116);
+  a105=(a098*a100);
+  a113=(a113-a105);
+  a140=(2.*a140);
+  a140=(a140*a135);
+  a140=(a140*a104);
+  a113=(a113+a140);
+  a118=(a118*a113);
+  a132=(a132+a118);
+  a117=(a115*a117);
+  a137=(a137*a100);
+  a114=(a114*a100);
+  a098=(a098*a104);
+  a114=(a114+a098);
+  a114=(a137-a114);
+  a117=(a117*a114);
+  a132=(a132+a117);
+  a121=(a119*a121);
+  a117=(a106*a104);
+  a098=(a112*a122);
+  a118=(a098*a124);
+  a117=(a117+a118);
+  a122=(a122*a159);
+  a159=(a122*a125);
+  a117=(a117-a159);
+  a159=(a134*a100);
+  a117=(a117-a159);
+  a117=(a117+a140);
+  a121=(a121*a117);
+  a132=(a132+a121);
+  a120=(a119*a120);
+  a106=(a106*a100);
+  a098=(a098*a125);
+  a106=(a106+a098);
+  a122=(a122*a124);
+  a106=(a106+a122);
+  a134=(a134*a104);
+  a106=(a106+a134);
+  a137=(a137-a106);
+  a120=(a120*a137);
+  a132=(a132+a120);
+  a107=(a126/a107);
+  a107=(a107*a123);
+  a120=(a101*a126);
+  a106=(a120*a104);
+  a131=(a126*a131);
+  a134=(a131*a100);
+  a106=(a106-a134);
+  a134=(a107*a106);
+  a134=(a134*a104);
+  a132=(a132+a134);
+  a120=(a120*a100);
+  a131=(a131*a104);
+  a120=(a120+a131);
+  a107=(a107*a120);
+  a107=(a107*a100);
+  a132=(a132+a107);
+  a109=(a109+a132);
+  a132=arg[8]? arg[8][0] : 0;
+  a107=(-a132);
+  a109=casadi_fmax(a109,a107);
+  a109=casadi_fmin(a109,a132);
+  a131=arg[5]? arg[5][0] : 0;
+  a131=(a109+a131);
+  a134=arg[10]? arg[10][8] : 0;
+  a122=(a002*a134);
+  a124=(a002/a068);
+  a098=(a028*a139);
+  a124=(a124-a098);
+  a098=(a025*a141);
+  a124=(a124+a098);
+  a098=(a026*a124);
+  a098=(a098*a002);
+  a125=casadi_sq(a124);
+  a121=(a000*a125);
+  a069=(a121/a069);
+  a069=(a098-a069);
+  a140=(a026*a015);
+  a159=(a046*a002);
+  a118=(a045*a139);
+  a159=(a159+a118);
+  a118=(a012*a141);
+  a159=(a159+a118);
+  a159=casadi_sq(a159);
+  a140=(a140*a159);
+  a140=(a140/a024);
+  a069=(a069+a140);
+  a140=(a035*a139);
+  a118=(a141/a077);
+  a140=(a140+a118);
+  a118=casadi_sq(a140);
+  a135=(a007*a118);
+  a022=(a135*a022);
+  a024=(a024*a027);
+  a022=(a022/a024);
+  a069=(a069+a022);
+  a022=(a040*a139);
+  a105=(a008*a141);
+  a022=(a022+a105);
+  a105=casadi_sq(a022);
+  a097=(a005*a105);
+  a018=(a097*a018);
+  a018=(a018/a024);
+  a069=(a069-a018);
+  a018=(a069/a000);
+  a024=(a018/a068);
+  a095=(a024*a003);
+  a122=(a122+a095);
+  a024=(a024*a031);
+  a122=(a122+a024);
+  a024=(a121*a027);
+  a014=(a135*a014);
+  a024=(a024+a014);
+  a016=(a097*a016);
+  a024=(a024-a016);
+  a015=(2.*a015);
+  a015=(a015*a159);
+  a023=cos(a023);
+  a015=(a015*a023);
+  a015=(a015*a027);
+  a024=(a024+a015);
+  a013=(a013*a024);
+  a013=(a013/a047);
+  a046=(a046*a013);
+  a046=(a046*a043);
+  a122=(a122+a046);
+  a072=(a059*a072);
+  a046=(a018*a064);
+  a047=(a046*a021);
+  a064=(a125*a064);
+  a024=(a064*a017);
+  a047=(a047-a024);
+  a124=(2.*a124);
+  a124=(a124*a002);
+  a124=(a124*a021);
+  a047=(a047+a124);
+  a072=(a072*a047);
+  a122=(a122+a072);
+  a059=(a059*a073);
+  a098=(a098*a017);
+  a046=(a046*a017);
+  a064=(a064*a021);
+  a046=(a046+a064);
+  a046=(a098-a046);
+  a059=(a059*a046);
+  a122=(a122+a059);
+  a065=(a052*a065);
+  a059=(a069*a021);
+  a064=(a013*a053);
+  a073=(a064*a055);
+  a059=(a059+a073);
+  a053=(a053*a159);
+  a159=(a053*a058);
+  a059=(a059-a159);
+  a159=(a121*a017);
+  a059=(a059-a159);
+  a059=(a059+a124);
+  a065=(a065*a059);
+  a122=(a122+a065);
+  a052=(a052*a083);
+  a069=(a069*a017);
+  a064=(a064*a058);
+  a069=(a069+a064);
+  a053=(a053*a055);
+  a069=(a069+a053);
+  a121=(a121*a021);
+  a069=(a069+a121);
+  a098=(a098-a069);
+  a052=(a052*a098);
+  a122=(a122+a052);
+  a068=(a060/a068);
+  a068=(a068*a054);
+  a052=(a018*a060);
+  a069=(a052*a021);
+  a125=(a060*a125);
+  a121=(a125*a017);
+  a069=(a069-a121);
+  a121=(a068*a069);
+  a121=(a121*a021);
+  a122=(a122+a121);
+  a052=(a052*a017);
+  a125=(a125*a021);
+  a052=(a052+a125);
+  a068=(a068*a052);
+  a068=(a068*a017);
+  a122=(a122+a068);
+  a131=(a131-a122);
+  a020=(a020*a131);
+  a122=(a089*a041);
+  a087=(a087-a122);
+  a087=(a087/a067);
+  a136=(a136*a108);
+  a122=casadi_sq(a143);
+  a068=(a090*a122);
+  a125=(a110*a122);
+  a068=(a068+a125);
+  a125=arg[9]? arg[9][16] : 0;
+  a121=casadi_sq(a161);
+  a053=(a125*a121);
+  a068=(a068+a053);
+  a053=arg[9]? arg[9][19] : 0;
+  a055=(a053*a121);
+  a068=(a068+a055);
+  a055=arg[9]? arg[9][22] : 0;
+  a064=casadi_sq(a039);
+  a058=(a055*a064);
+  a068=(a068+a058);
+  a058=arg[9]? arg[9][25] : 0;
+  a083=(a058*a064);
+  a068=(a068+a083);
+  a083=casadi_sq(a044);
+  a083=(a111*a083);
+  a068=(a068+a083);
+  a083=arg[9]? arg[9][18] : 0;
+  a065=arg[9]? arg[9][20] : 0;
+  a065=(a092-a065);
+  a124=(a161*a065);
+  a159=(a124*a162);
+  a159=(a159+a133);
+  a073=casadi_sq(a159);
+  a073=(a083*a073);
+  a068=(a068+a073);
+  a124=(a124*a133);
+  a124=(a162-a124);
+  a073=casadi_sq(a124);
+  a073=(a083*a073);
+  a068=(a068+a073);
+  a146=casadi_sq(a146);
+  a146=(a119*a146);
+  a068=(a068+a146);
+  a147=casadi_sq(a147);
+  a147=(a119*a147);
+  a068=(a068+a147);
+  a147=(a123*a122);
+  a147=(a147*a127);
+  a146=(a147*a128);
+  a068=(a068+a146);
+  a147=(a147*a129);
+  a068=(a068+a147);
+  a122=(a115*a122);
+  a116=casadi_sq(a116);
+  a122=(a122*a116);
+  a147=(a122*a128);
+  a068=(a068+a147);
+  a122=(a122*a129);
+  a068=(a068+a122);
+  a122=arg[9]? arg[9][15] : 0;
+  a121=(a122*a121);
+  a147=arg[9]? arg[9][17] : 0;
+  a146=casadi_sq(a147);
+  a121=(a121*a146);
+  a073=casadi_sq(a162);
+  a072=(a121*a073);
+  a068=(a068+a072);
+  a072=casadi_sq(a133);
+  a121=(a121*a072);
+  a068=(a068+a121);
+  a121=arg[9]? arg[9][21] : 0;
+  a024=(a121*a064);
+  a015=arg[9]? arg[9][23] : 0;
+  a023=casadi_sq(a015);
+  a024=(a024*a023);
+  a016=casadi_sq(a102);
+  a014=(a024*a016);
+  a068=(a068+a014);
+  a014=casadi_sq(a009);
+  a024=(a024*a014);
+  a068=(a068+a024);
+  a024=arg[9]? arg[9][24] : 0;
+  a064=(a024*a064);
+  a095=arg[9]? arg[9][26] : 0;
+  a095=(a096-a095);
+  a166=casadi_sq(a095);
+  a064=(a064*a166);
+  a166=(a064*a016);
+  a068=(a068+a166);
+  a064=(a064*a014);
+  a068=(a068+a064);
+  a068=(a068*a149);
+  a136=(a136+a068);
+  a068=(a039*a004);
+  a064=(a068*a055);
+  a166=(a143*a142);
+  a167=(a166*a090);
+  a168=(a166*a110);
+  a167=(a167+a168);
+  a064=(a064-a167);
+  a167=(a068*a058);
+  a064=(a064+a167);
+  a167=(a161/a163);
+  a168=(a167*a125);
+  a064=(a064+a168);
+  a168=(a167*a053);
+  a064=(a064+a168);
+  a168=(a044*a152);
+  a168=(a168*a111);
+  a064=(a064+a168);
+  a168=(a148*a154);
+  a064=(a064+a168);
+  a168=(a145*a153);
+  a064=(a064-a168);
+  a168=(a166*a123);
+  a168=(a168*a127);
+  a169=(a168*a128);
+  a064=(a064-a169);
+  a168=(a168*a129);
+  a064=(a064-a168);
+  a166=(a166*a115);
+  a166=(a166*a116);
+  a168=(a166*a128);
+  a064=(a064-a168);
+  a166=(a166*a129);
+  a064=(a064-a166);
+  a068=(a068*a121);
+  a068=(a068*a023);
+  a166=(a068*a016);
+  a064=(a064+a166);
+  a068=(a068*a014);
+  a064=(a064+a068);
+  a068=(a039*a024);
+  a068=(a068*a095);
+  a166=(a004*a095);
+  a168=(a166*a102);
+  a168=(a168+a009);
+  a169=(a068*a168);
+  a169=(a169*a102);
+  a064=(a064+a169);
+  a167=(a167*a122);
+  a167=(a167*a146);
+  a169=(a167*a073);
+  a064=(a064+a169);
+  a167=(a167*a072);
+  a064=(a064+a167);
+  a167=(a083/a163);
+  a167=(a167*a065);
+  a169=(a167*a159);
+  a169=(a169*a162);
+  a064=(a064+a169);
+  a166=(a166*a009);
+  a166=(a102-a166);
+  a169=(a068*a166);
+  a169=(a169*a009);
+  a064=(a064-a169);
+  a169=(a167*a124);
+  a169=(a169*a133);
+  a064=(a064-a169);
+  a169=(a064*a157);
+  a136=(a136+a169);
+  a169=(a138*a158);
+  a170=(a143*a101);
+  a171=(a170*a090);
+  a169=(a169-a171);
+  a170=(a170*a110);
+  a169=(a169-a170);
+  a170=(a026*a094);
+  a170=(a170*a091);
+  a171=(a165/a130);
+  a171=(a170+a171);
+  a006=tan(a006);
+  a172=(a099/a006);
+  a171=(a171-a172);
+  a171=(a171/a096);
+  a172=(a039*a171);
+  a173=(a172*a055);
+  a169=(a169+a173);
+  a172=(a172*a058);
+  a169=(a169+a172);
+  a172=(a026*a160);
+  a172=(a172*a138);
+  a165=(a165/a006);
+  a165=(a172+a165);
+  a099=(a099/a130);
+  a165=(a165-a099);
+  a165=(a165/a092);
+  a099=(a161*a165);
+  a130=(a099*a125);
+  a169=(a169+a130);
+  a099=(a099*a053);
+  a169=(a169+a099);
+  a044=(a044*a112);
+  a044=(a044*a111);
+  a169=(a169+a044);
+  a159=(a083*a159);
+  a044=(a165*a065);
+  a099=(a044*a162);
+  a130=(a164*a065);
+  a006=(a130*a133);
+  a099=(a099-a006);
+  a160=(2.*a160);
+  a160=(a160*a138);
+  a160=(a160*a162);
+  a099=(a099+a160);
+  a159=(a159*a099);
+  a169=(a169+a159);
+  a124=(a083*a124);
+  a172=(a172*a133);
+  a044=(a044*a133);
+  a130=(a130*a162);
+  a044=(a044+a130);
+  a172=(a172-a044);
+  a124=(a124*a172);
+  a169=(a169+a124);
+  a148=(a148*a117);
+  a169=(a169+a148);
+  a145=(a145*a137);
+  a169=(a169+a145);
+  a143=(a143*a126);
+  a143=(a143*a123);
+  a145=(a143*a106);
+  a145=(a145*a104);
+  a169=(a169-a145);
+  a145=(a144*a113);
+  a145=(a145*a104);
+  a169=(a169-a145);
+  a039=(a039*a015);
+  a039=(a039*a121);
+  a145=(a171*a015);
+  a148=(a145*a102);
+  a124=(a015*a103);
+  a044=(a124*a009);
+  a148=(a148-a044);
+  a044=(a039*a148);
+  a044=(a044*a102);
+  a169=(a169+a044);
+  a044=(a171*a095);
+  a130=(a044*a102);
+  a103=(a103*a095);
+  a095=(a103*a009);
+  a130=(a130-a095);
+  a094=(2.*a094);
+  a094=(a094*a091);
+  a094=(a094*a102);
+  a130=(a130+a094);
+  a094=(a068*a130);
+  a094=(a094*a102);
+  a169=(a169+a094);
+  a161=(a161*a147);
+  a161=(a161*a122);
+  a094=(a165*a147);
+  a095=(a094*a162);
+  a164=(a147*a164);
+  a159=(a164*a133);
+  a095=(a095-a159);
+  a159=(a161*a095);
+  a159=(a159*a162);
+  a169=(a169+a159);
+  a143=(a143*a120);
+  a143=(a143*a100);
+  a169=(a169-a143);
+  a144=(a144*a114);
+  a144=(a144*a100);
+  a169=(a169+a144);
+  a145=(a145*a009);
+  a124=(a124*a102);
+  a145=(a145+a124);
+  a039=(a039*a145);
+  a039=(a039*a009);
+  a169=(a169+a039);
+  a170=(a170*a009);
+  a044=(a044*a009);
+  a103=(a103*a102);
+  a044=(a044+a103);
+  a170=(a170-a044);
+  a068=(a068*a170);
+  a068=(a068*a009);
+  a169=(a169-a068);
+  a094=(a094*a133);
+  a164=(a164*a162);
+  a094=(a094+a164);
+  a161=(a161*a094);
+  a161=(a161*a133);
+  a169=(a169+a161);
+  a136=(a136+a169);
+  a136=casadi_fmax(a136,a107);
+  a136=casadi_fmin(a136,a132);
+  a169=arg[5]? arg[5][1] : 0;
+  a169=(a136+a169);
+  a161=(a139*a134);
+  a164=(a028*a018);
+  a068=(a164*a003);
+  a161=(a161-a068);
+  a164=(a164*a031);
+  a161=(a161-a164);
+  a164=(a026*a022);
+  a164=(a164*a141);
+  a068=(a135/a027);
+  a068=(a164+a068);
+  a010=tan(a010);
+  a044=(a097/a010);
+  a068=(a068-a044);
+  a068=(a068/a005);
+  a044=(a040*a068);
+  a103=(a044*a038);
+  a161=(a161+a103);
+  a044=(a044*a042);
+  a161=(a161+a044);
+  a026=(a026*a140);
+  a026=(a026*a139);
+  a135=(a135/a010);
+  a135=(a026+a135);
+  a097=(a097/a027);
+  a135=(a135-a097);
+  a135=(a135/a007);
+  a097=(a035*a135);
+  a027=(a097*a032);
+  a161=(a161+a027);
+  a097=(a097*a037);
+  a161=(a161+a097);
+  a045=(a045*a013);
+  a045=(a045*a043);
+  a161=(a161+a045);
+  a051=(a048*a051);
+  a045=(a135*a049);
+  a097=(a045*a036);
+  a049=(a118*a049);
+  a027=(a049*a033);
+  a097=(a097-a027);
+  a140=(2.*a140);
+  a140=(a140*a139);
+  a140=(a140*a036);
+  a097=(a097+a140);
+  a051=(a051*a097);
+  a161=(a161+a051);
+  a048=(a048*a050);
+  a026=(a026*a033);
+  a045=(a045*a033);
+  a049=(a049*a036);
+  a045=(a045+a049);
+  a026=(a026-a045);
+  a048=(a048*a026);
+  a161=(a161+a048);
+  a056=(a056*a059);
+  a161=(a161+a056);
+  a057=(a057*a098);
+  a161=(a161+a057);
+  a028=(a028*a060);
+  a028=(a028*a054);
+  a057=(a028*a069);
+  a057=(a057*a021);
+  a161=(a161-a057);
+  a057=(a086*a047);
+  a057=(a057*a021);
+  a161=(a161-a057);
+  a040=(a040*a071);
+  a040=(a040*a034);
+  a057=(a068*a071);
+  a056=(a057*a019);
+  a048=(a071*a105);
+  a045=(a048*a011);
+  a056=(a056-a045);
+  a045=(a040*a056);
+  a045=(a045*a019);
+  a161=(a161+a045);
+  a045=(a068*a075);
+  a049=(a045*a019);
+  a105=(a105*a075);
+  a075=(a105*a011);
+  a049=(a049-a075);
+  a022=(2.*a022);
+  a022=(a022*a141);
+  a022=(a022*a019);
+  a049=(a049+a022);
+  a022=(a078*a049);
+  a022=(a022*a019);
+  a161=(a161+a022);
+  a035=(a035*a066);
+  a035=(a035*a029);
+  a022=(a135*a066);
+  a075=(a022*a036);
+  a118=(a066*a118);
+  a050=(a118*a033);
+  a075=(a075-a050);
+  a050=(a035*a075);
+  a050=(a050*a036);
+  a161=(a161+a050);
+  a028=(a028*a052);
+  a028=(a028*a017);
+  a161=(a161-a028);
+  a086=(a086*a046);
+  a086=(a086*a017);
+  a161=(a161+a086);
+  a057=(a057*a011);
+  a048=(a048*a019);
+  a057=(a057+a048);
+  a040=(a040*a057);
+  a040=(a040*a011);
+  a161=(a161+a040);
+  a164=(a164*a011);
+  a045=(a045*a011);
+  a105=(a105*a019);
+  a045=(a045+a105);
+  a164=(a164-a045);
+  a078=(a078*a164);
+  a078=(a078*a011);
+  a161=(a161-a078);
+  a022=(a022*a033);
+  a118=(a118*a036);
+  a022=(a022+a118);
+  a035=(a035*a022);
+  a035=(a035*a033);
+  a161=(a161+a035);
+  a169=(a169-a161);
+  a087=(a087*a169);
+  a020=(a020-a087);
+  a087=(a089*a030);
+  a062=(a062-a087);
+  a062=(a062/a067);
+  a151=(a151*a108);
+  a064=(a064*a149);
+  a151=(a151+a064);
+  a064=casadi_sq(a142);
+  a149=(a090*a064);
+  a108=(a110*a064);
+  a149=(a149+a108);
+  a108=(1./a163);
+  a108=casadi_sq(a108);
+  a087=(a125*a108);
+  a149=(a149+a087);
+  a087=(a053*a108);
+  a149=(a149+a087);
+  a087=casadi_sq(a004);
+  a161=(a055*a087);
+  a149=(a149+a161);
+  a161=(a058*a087);
+  a149=(a149+a161);
+  a161=casadi_sq(a152);
+  a161=(a111*a161);
+  a149=(a149+a161);
+  a161=casadi_sq(a168);
+  a161=(a024*a161);
+  a149=(a149+a161);
+  a161=casadi_sq(a166);
+  a161=(a024*a161);
+  a149=(a149+a161);
+  a154=casadi_sq(a154);
+  a154=(a119*a154);
+  a149=(a149+a154);
+  a153=casadi_sq(a153);
+  a119=(a119*a153);
+  a149=(a149+a119);
+  a119=(a123*a064);
+  a119=(a119*a127);
+  a127=(a119*a128);
+  a149=(a149+a127);
+  a119=(a119*a129);
+  a149=(a149+a119);
+  a115=(a115*a064);
+  a115=(a115*a116);
+  a128=(a115*a128);
+  a149=(a149+a128);
+  a115=(a115*a129);
+  a149=(a149+a115);
+  a115=(a122*a108);
+  a115=(a115*a146);
+  a146=(a115*a073);
+  a149=(a149+a146);
+  a115=(a115*a072);
+  a149=(a149+a115);
+  a083=(a083*a108);
+  a065=casadi_sq(a065);
+  a083=(a083*a065);
+  a073=(a083*a073);
+  a149=(a149+a073);
+  a083=(a083*a072);
+  a149=(a149+a083);
+  a087=(a121*a087);
+  a087=(a087*a023);
+  a016=(a087*a016);
+  a149=(a149+a016);
+  a087=(a087*a014);
+  a149=(a149+a087);
+  a149=(a149*a157);
+  a151=(a151+a149);
+  a091=(a091*a158);
+  a101=(a142*a101);
+  a090=(a101*a090);
+  a091=(a091+a090);
+  a101=(a101*a110);
+  a091=(a091+a101);
+  a171=(a004*a171);
+  a055=(a171*a055);
+  a091=(a091+a055);
+  a171=(a171*a058);
+  a091=(a091+a171);
+  a165=(a165/a163);
+  a125=(a165*a125);
+  a091=(a091+a125);
+  a165=(a165*a053);
+  a091=(a091+a165);
+  a152=(a152*a112);
+  a152=(a152*a111);
+  a091=(a091+a152);
+  a168=(a024*a168);
+  a168=(a168*a130);
+  a091=(a091+a168);
+  a024=(a024*a166);
+  a024=(a024*a170);
+  a091=(a091+a024);
+  a156=(a156*a117);
+  a091=(a091+a156);
+  a155=(a155*a137);
+  a091=(a091-a155);
+  a142=(a142*a126);
+  a142=(a142*a123);
+  a106=(a142*a106);
+  a106=(a106*a104);
+  a091=(a091+a106);
+  a113=(a150*a113);
+  a113=(a113*a104);
+  a091=(a091+a113);
+  a004=(a004*a015);
+  a004=(a004*a121);
+  a148=(a004*a148);
+  a148=(a148*a102);
+  a091=(a091+a148);
+  a147=(a147/a163);
+  a147=(a147*a122);
+  a095=(a147*a095);
+  a095=(a095*a162);
+  a091=(a091+a095);
+  a099=(a167*a099);
+  a099=(a099*a162);
+  a091=(a091+a099);
+  a142=(a142*a120);
+  a142=(a142*a100);
+  a091=(a091+a142);
+  a150=(a150*a114);
+  a150=(a150*a100);
+  a091=(a091-a150);
+  a004=(a004*a145);
+  a004=(a004*a009);
+  a091=(a091+a004);
+  a147=(a147*a094);
+  a147=(a147*a133);
+  a091=(a091+a147);
+  a167=(a167*a172);
+  a167=(a167*a133);
+  a091=(a091-a167);
+  a151=(a151+a091);
+  a151=casadi_fmax(a151,a107);
+  a151=casadi_fmin(a151,a132);
+  a132=arg[5]? arg[5][2] : 0;
+  a132=(a151+a132);
+  a134=(a141*a134);
+  a018=(a025*a018);
+  a003=(a018*a003);
+  a134=(a134+a003);
+  a018=(a018*a031);
+  a134=(a134+a018);
+  a068=(a008*a068);
+  a038=(a068*a038);
+  a134=(a134+a038);
+  a068=(a068*a042);
+  a134=(a134+a068);
+  a135=(a135/a077);
+  a032=(a135*a032);
+  a134=(a134+a032);
+  a135=(a135*a037);
+  a134=(a134+a135);
+  a012=(a012*a013);
+  a012=(a012*a043);
+  a134=(a134+a012);
+  a080=(a070*a080);
+  a080=(a080*a049);
+  a134=(a134+a080);
+  a070=(a070*a079);
+  a070=(a070*a164);
+  a134=(a134+a070);
+  a082=(a082*a059);
+  a134=(a134+a082);
+  a081=(a081*a098);
+  a134=(a134-a081);
+  a025=(a025*a060);
+  a025=(a025*a054);
+  a069=(a025*a069);
+  a069=(a069*a021);
+  a134=(a134+a069);
+  a047=(a088*a047);
+  a047=(a047*a021);
+  a134=(a134+a047);
+  a008=(a008*a071);
+  a008=(a008*a034);
+  a056=(a008*a056);
+  a056=(a056*a019);
+  a134=(a134+a056);
+  a066=(a066/a077);
+  a066=(a066*a029);
+  a075=(a066*a075);
+  a075=(a075*a036);
+  a134=(a134+a075);
+  a097=(a084*a097);
+  a097=(a097*a036);
+  a134=(a134+a097);
+  a025=(a025*a052);
+  a025=(a025*a017);
+  a134=(a134+a025);
+  a088=(a088*a046);
+  a088=(a088*a017);
+  a134=(a134-a088);
+  a008=(a008*a057);
+  a008=(a008*a011);
+  a134=(a134+a008);
+  a066=(a066*a022);
+  a066=(a066*a033);
+  a134=(a134+a066);
+  a084=(a084*a026);
+  a084=(a084*a033);
+  a134=(a134-a084);
+  a132=(a132-a134);
+  a062=(a062*a132);
+  a020=(a020+a062);
+  a020=(a001*a020);
+  a002=(a002+a020);
+  a020=(a001*a002);
+  a000=(a000+a020);
+  if (res[0]!=0) res[0][0]=a000;
+  a076=(a074*a076);
+  a000=casadi_sq(a089);
+  a076=(a076-a000);
+  a076=(a076/a067);
+  a076=(a076*a169);
+  a063=(a063/a067);
+  a063=(a063*a131);
+  a076=(a076-a063);
+  a041=(a074*a041);
+  a063=(a089*a085);
+  a063=(a041-a063);
+  a063=(a063/a067);
+  a063=(a063*a132);
+  a076=(a076-a063);
+  a076=(a001*a076);
+  a139=(a139+a076);
+  a076=(a001*a139);
+  a007=(a007+a076);
+  if (res[0]!=0) res[0][1]=a007;
+  a061=(a061/a067);
+  a061=(a061*a131);
+  a089=(a085*a089);
+  a041=(a041-a089);
+  a041=(a041/a067);
+  a041=(a041*a169);
+  a061=(a061-a041);
+  a074=(a074*a030);
+  a085=casadi_sq(a085);
+  a074=(a074-a085);
+  a074=(a074/a067);
+  a074=(a074*a132);
+  a061=(a061+a074);
+  a061=(a001*a061);
+  a141=(a141+a061);
+  a001=(a001*a141);
+  a005=(a005+a001);
+  if (res[0]!=0) res[0][2]=a005;
+  if (res[0]!=0) res[0][3]=a002;
+  if (res[0]!=0) res[0][4]=a139;
+  if (res[0]!=0) res[0][5]=a141;
+  if (res[1]!=0) res[1][0]=a093;
+  if (res[1]!=0) res[1][1]=a092;
+  if (res[1]!=0) res[1][2]=a096;
+  if (res[2]!=0) res[2][0]=a109;
+  if (res[2]!=0) res[2][1]=a136;
+  if (res[2]!=0) res[2][2]=a151;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f70(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_semi_implicit_n_in(void) { return 11;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_semi_implicit_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_semi_implicit_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_semi_implicit_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "qm";
+    case 2: return "ref";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "enc";
+    case 8: return "F_max";
+    case 9: return "p_ctrl";
+    case 10: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_semi_implicit_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "qm_next";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_semi_implicit_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s7;
+    case 3: return casadi_s4;
+    case 4: return casadi_s4;
+    case 5: return casadi_s0;
+    case 6: return casadi_s3;
+    case 7: return casadi_s3;
+    case 8: return casadi_s3;
+    case 9: return casadi_s8;
+    case 10: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_semi_implicit_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 11;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 11*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_p_cfc_rk4_stage:(i0[6],i1[9],i2[3x3],i3[3x3],i4[3],i5,i6[30],i7[30])->(o0[6],o1[3]) */
+static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  casadi_real a108, a109, a110, a111, a112, a113, a114, a115, a116, a117, a118, a119;
+  casadi_real a120, a121, a122, a123, a124, a125, a126, a127, a128, a129, a130, a131;
+  casadi_real a132, a133, a134, a135, a136, a137, a138, a139, a140, a141, a142, a143;
+  casadi_real a144, a145, a146, a147, a148, a149, a150, a151, a152, a153, a154, a155;
+  casadi_real a156, a157, a158, a159, a160, a161, a162, a163, a164, a165;
+  a000=arg[0]? arg[0][3] : 0;
+  if (res[0]!=0) res[0][0]=a000;
+  a001=arg[0]? arg[0][4] : 0;
+  if (res[0]!=0) res[0][1]=a001;
+  a002=arg[0]? arg[0][5] : 0;
+  if (res[0]!=0) res[0][2]=a002;
+  a003=arg[7]? arg[7][10] : 0;
+  a004=2.5000000000000000e-01;
+  a005=arg[0]? arg[0][2] : 0;
+  a006=casadi_sq(a005);
+  a007=arg[0]? arg[0][1] : 0;
+  a008=casadi_sq(a007);
+  a008=(a006-a008);
+  a009=4.;
+  a010=arg[7]? arg[7][0] : 0;
+  a011=casadi_sq(a010);
+  a011=(a009*a011);
+  a011=(a008+a011);
+  a011=(a004*a011);
+  a012=(a010*a005);
+  a011=(a011/a012);
+  a011=acos(a011);
+  a012=sin(a011);
+  a013=(a005*a012);
+  a014=arg[0]? arg[0][0] : 0;
+  a015=5.0000000000000000e-01;
+  a016=casadi_sq(a014);
+  a016=(a016+a006);
+  a006=-4.;
+  a017=arg[7]? arg[7][1] : 0;
+  a018=casadi_sq(a017);
+  a018=(a006*a018);
+  a018=(a016+a018);
+  a018=(a015*a018);
+  a019=(a014*a005);
+  a018=(a018/a019);
+  a018=acos(a018);
+  a020=(a018+a011);
+  a021=sin(a020);
+  a022=(a014*a021);
+  a022=(a013-a022);
+  a023=cos(a011);
+  a024=(a005*a023);
+  a025=cos(a020);
+  a026=(a014*a025);
+  a026=(a024-a026);
+  a022=atan2(a022,a026);
+  a026=(a011-a022);
+  a026=sin(a026);
+  a027=(a020-a022);
+  a028=sin(a027);
+  a029=(a014*a028);
+  a030=-2.;
+  a010=(a030*a010);
+  a010=(a010+a024);
+  a013=atan2(a013,a010);
+  a010=(a011-a013);
+  a031=sin(a010);
+  a029=(a029*a031);
+  a032=(a026/a029);
+  a033=casadi_sq(a032);
+  a034=(a003*a033);
+  a035=arg[7]? arg[7][13] : 0;
+  a036=(a035*a033);
+  a034=(a034+a036);
+  a036=arg[7]? arg[7][16] : 0;
+  a037=sin(a013);
+  a038=tan(a011);
+  a039=(a037*a038);
+  a040=cos(a013);
+  a039=(a039+a040);
+  a038=(a040*a038);
+  a038=(a037-a038);
+  a038=(a007*a038);
+  a039=(a039/a038);
+  a038=casadi_sq(a039);
+  a041=(a036*a038);
+  a034=(a034+a041);
+  a041=arg[7]? arg[7][19] : 0;
+  a042=(a041*a038);
+  a034=(a034+a042);
+  a042=arg[7]? arg[7][22] : 0;
+  a043=-1.;
+  a044=(a005*a031);
+  a044=(a043/a044);
+  a045=casadi_sq(a044);
+  a046=(a042*a045);
+  a034=(a034+a046);
+  a046=arg[7]? arg[7][25] : 0;
+  a047=(a046*a045);
+  a034=(a034+a047);
+  a047=arg[7]? arg[7][28] : 0;
+  a048=-5.0000000000000000e-01;
+  a018=sin(a018);
+  a049=(a048*a018);
+  a050=(a017*a028);
+  a051=(a050*a031);
+  a049=(a049/a051);
+  a052=casadi_sq(a049);
+  a052=(a047*a052);
+  a034=(a034+a052);
+  a052=arg[7]? arg[7][18] : 0;
+  a053=arg[7]? arg[7][20] : 0;
+  a053=(a007-a053);
+  a054=(a039*a053);
+  a055=(a054*a040);
+  a055=(a055+a037);
+  a056=casadi_sq(a055);
+  a056=(a052*a056);
+  a034=(a034+a056);
+  a054=(a054*a037);
+  a054=(a040-a054);
+  a056=casadi_sq(a054);
+  a056=(a052*a056);
+  a034=(a034+a056);
+  a056=arg[7]? arg[7][27] : 0;
+  a057=arg[7]? arg[7][29] : 0;
+  a058=(a049*a057);
+  a059=cos(a022);
+  a060=(a058*a059);
+  a061=(a032*a014);
+  a062=(a061*a025);
+  a060=(a060-a062);
+  a062=casadi_sq(a060);
+  a062=(a056*a062);
+  a034=(a034+a062);
+  a061=(a061*a021);
+  a062=sin(a022);
+  a058=(a058*a062);
+  a061=(a061-a058);
+  a058=casadi_sq(a061);
+  a058=(a056*a058);
+  a034=(a034+a058);
+  a058=arg[7]? arg[7][9] : 0;
+  a063=(a058*a033);
+  a064=arg[7]? arg[7][11] : 0;
+  a065=casadi_sq(a064);
+  a063=(a063*a065);
+  a066=casadi_sq(a025);
+  a067=(a063*a066);
+  a034=(a034+a067);
+  a067=casadi_sq(a021);
+  a063=(a063*a067);
+  a034=(a034+a063);
+  a063=arg[7]? arg[7][12] : 0;
+  a033=(a063*a033);
+  a068=arg[7]? arg[7][14] : 0;
+  a068=(a014-a068);
+  a069=casadi_sq(a068);
+  a033=(a033*a069);
+  a070=(a033*a066);
+  a034=(a034+a070);
+  a033=(a033*a067);
+  a034=(a034+a033);
+  a033=arg[7]? arg[7][15] : 0;
+  a038=(a033*a038);
+  a070=arg[7]? arg[7][17] : 0;
+  a071=casadi_sq(a070);
+  a038=(a038*a071);
+  a072=casadi_sq(a040);
+  a073=(a038*a072);
+  a034=(a034+a073);
+  a073=casadi_sq(a037);
+  a038=(a038*a073);
+  a034=(a034+a038);
+  a038=arg[7]? arg[7][21] : 0;
+  a074=(a038*a045);
+  a075=arg[7]? arg[7][23] : 0;
+  a076=casadi_sq(a075);
+  a074=(a074*a076);
+  a077=casadi_sq(a023);
+  a078=(a074*a077);
+  a034=(a034+a078);
+  a078=casadi_sq(a012);
+  a074=(a074*a078);
+  a034=(a034+a074);
+  a074=arg[7]? arg[7][24] : 0;
+  a045=(a074*a045);
+  a079=arg[7]? arg[7][26] : 0;
+  a079=(a005-a079);
+  a080=casadi_sq(a079);
+  a045=(a045*a080);
+  a080=(a045*a077);
+  a034=(a034+a080);
+  a045=(a045*a078);
+  a034=(a034+a045);
+  a022=(a013-a022);
+  a022=sin(a022);
+  a029=(a022/a029);
+  a045=casadi_sq(a029);
+  a080=(a003*a045);
+  a081=(a035*a045);
+  a080=(a080+a081);
+  a081=(a007*a031);
+  a082=(1./a081);
+  a082=casadi_sq(a082);
+  a083=(a036*a082);
+  a080=(a080+a083);
+  a083=(a041*a082);
+  a080=(a080+a083);
+  a011=(2.*a011);
+  a011=(a011-a013);
+  a011=cos(a011);
+  a011=(a040+a011);
+  a011=(a015*a011);
+  a024=(a024*a031);
+  a011=(a011/a024);
+  a024=casadi_sq(a011);
+  a083=(a042*a024);
+  a080=(a080+a083);
+  a083=(a046*a024);
+  a080=(a080+a083);
+  a020=(a020-a013);
+  a020=sin(a020);
+  a013=(a015*a020);
+  a013=(a013/a051);
+  a083=casadi_sq(a013);
+  a083=(a047*a083);
+  a080=(a080+a083);
+  a083=(a011*a079);
+  a084=(a083*a023);
+  a084=(a084+a012);
+  a085=casadi_sq(a084);
+  a085=(a074*a085);
+  a080=(a080+a085);
+  a083=(a083*a012);
+  a083=(a023-a083);
+  a085=casadi_sq(a083);
+  a085=(a074*a085);
+  a080=(a080+a085);
+  a085=(a029*a014);
+  a086=(a085*a025);
+  a087=(a013*a057);
+  a088=(a087*a059);
+  a086=(a086+a088);
+  a088=casadi_sq(a086);
+  a088=(a056*a088);
+  a080=(a080+a088);
+  a085=(a085*a021);
+  a087=(a087*a062);
+  a085=(a085+a087);
+  a087=casadi_sq(a085);
+  a087=(a056*a087);
+  a080=(a080+a087);
+  a087=(a058*a045);
+  a087=(a087*a065);
+  a088=(a087*a066);
+  a080=(a080+a088);
+  a087=(a087*a067);
+  a080=(a080+a087);
+  a045=(a063*a045);
+  a045=(a045*a069);
+  a087=(a045*a066);
+  a080=(a080+a087);
+  a045=(a045*a067);
+  a080=(a080+a045);
+  a045=(a033*a082);
+  a045=(a045*a071);
+  a087=(a045*a072);
+  a080=(a080+a087);
+  a045=(a045*a073);
+  a080=(a080+a045);
+  a082=(a052*a082);
+  a045=casadi_sq(a053);
+  a082=(a082*a045);
+  a045=(a082*a072);
+  a080=(a080+a045);
+  a082=(a082*a073);
+  a080=(a080+a082);
+  a024=(a038*a024);
+  a024=(a024*a076);
+  a082=(a024*a077);
+  a080=(a080+a082);
+  a024=(a024*a078);
+  a080=(a080+a024);
+  a024=(a034*a080);
+  a082=(a044*a011);
+  a045=(a082*a042);
+  a087=(a032*a029);
+  a088=(a087*a003);
+  a089=(a087*a035);
+  a088=(a088+a089);
+  a045=(a045-a088);
+  a088=(a082*a046);
+  a045=(a045+a088);
+  a088=(a039/a081);
+  a089=(a088*a036);
+  a045=(a045+a089);
+  a089=(a088*a041);
+  a045=(a045+a089);
+  a089=(a049*a013);
+  a089=(a089*a047);
+  a045=(a045+a089);
+  a060=(a056*a060);
+  a089=(a060*a086);
+  a045=(a045+a089);
+  a061=(a056*a061);
+  a089=(a061*a085);
+  a045=(a045-a089);
+  a089=(a087*a058);
+  a089=(a089*a065);
+  a090=(a089*a066);
+  a045=(a045-a090);
+  a089=(a089*a067);
+  a045=(a045-a089);
+  a087=(a087*a063);
+  a087=(a087*a069);
+  a069=(a087*a066);
+  a045=(a045-a069);
+  a087=(a087*a067);
+  a045=(a045-a087);
+  a082=(a082*a038);
+  a082=(a082*a076);
+  a077=(a082*a077);
+  a045=(a045+a077);
+  a082=(a082*a078);
+  a045=(a045+a082);
+  a082=(a044*a074);
+  a082=(a082*a079);
+  a078=(a082*a084);
+  a078=(a078*a023);
+  a045=(a045+a078);
+  a088=(a088*a033);
+  a088=(a088*a071);
+  a072=(a088*a072);
+  a045=(a045+a072);
+  a088=(a088*a073);
+  a045=(a045+a088);
+  a088=(a052/a081);
+  a088=(a088*a053);
+  a073=(a088*a055);
+  a073=(a073*a040);
+  a045=(a045+a073);
+  a073=(a082*a083);
+  a073=(a073*a012);
+  a045=(a045-a073);
+  a073=(a088*a054);
+  a073=(a073*a037);
+  a045=(a045-a073);
+  a073=casadi_sq(a045);
+  a024=(a024-a073);
+  a073=tan(a027);
+  a072=(a014*a073);
+  a071=(1./a072);
+  a071=casadi_sq(a071);
+  a078=(a003*a071);
+  a077=(a035*a071);
+  a078=(a078+a077);
+  a050=(a048/a050);
+  a077=casadi_sq(a050);
+  a077=(a047*a077);
+  a078=(a078+a077);
+  a077=(a068/a072);
+  a076=(a077*a025);
+  a076=(a076+a021);
+  a087=casadi_sq(a076);
+  a087=(a063*a087);
+  a078=(a078+a087);
+  a077=(a077*a021);
+  a077=(a025-a077);
+  a087=casadi_sq(a077);
+  a087=(a063*a087);
+  a078=(a078+a087);
+  a087=(a014/a072);
+  a069=(a087*a025);
+  a089=(a050*a057);
+  a090=(a089*a059);
+  a069=(a069+a090);
+  a069=(a069+a021);
+  a090=casadi_sq(a069);
+  a090=(a056*a090);
+  a078=(a078+a090);
+  a087=(a087*a021);
+  a089=(a089*a062);
+  a087=(a087+a089);
+  a087=(a025-a087);
+  a089=casadi_sq(a087);
+  a089=(a056*a089);
+  a078=(a078+a089);
+  a071=(a058*a071);
+  a071=(a071*a065);
+  a089=(a071*a066);
+  a078=(a078+a089);
+  a071=(a071*a067);
+  a078=(a078+a071);
+  a071=(a078*a024);
+  a089=(a050*a049);
+  a089=(a089*a047);
+  a090=(a032/a072);
+  a091=(a090*a003);
+  a092=(a090*a035);
+  a091=(a091+a092);
+  a089=(a089-a091);
+  a091=(a060*a069);
+  a089=(a089+a091);
+  a091=(a061*a087);
+  a089=(a089+a091);
+  a090=(a090*a058);
+  a090=(a090*a065);
+  a091=(a090*a066);
+  a089=(a089-a091);
+  a090=(a090*a067);
+  a089=(a089-a090);
+  a090=(a032*a063);
+  a090=(a090*a068);
+  a091=(a090*a076);
+  a091=(a091*a025);
+  a089=(a089-a091);
+  a091=(a090*a077);
+  a091=(a091*a021);
+  a089=(a089+a091);
+  a091=(a089*a080);
+  a092=(a029/a072);
+  a093=(a092*a003);
+  a094=(a092*a035);
+  a093=(a093+a094);
+  a094=(a050*a013);
+  a094=(a094*a047);
+  a093=(a093+a094);
+  a086=(a056*a086);
+  a094=(a086*a069);
+  a093=(a093+a094);
+  a085=(a056*a085);
+  a094=(a085*a087);
+  a093=(a093-a094);
+  a092=(a092*a058);
+  a092=(a092*a065);
+  a066=(a092*a066);
+  a093=(a093+a066);
+  a092=(a092*a067);
+  a093=(a093+a092);
+  a092=(a029*a063);
+  a092=(a092*a068);
+  a067=(a092*a076);
+  a067=(a067*a025);
+  a093=(a093+a067);
+  a067=(a092*a077);
+  a067=(a067*a021);
+  a093=(a093-a067);
+  a067=(a045*a093);
+  a067=(a091-a067);
+  a066=(a089*a067);
+  a071=(a071-a066);
+  a066=(a089*a045);
+  a065=(a034*a093);
+  a065=(a066-a065);
+  a094=(a093*a065);
+  a071=(a071+a094);
+  a024=(a024/a071);
+  a094=arg[6]? arg[6][10] : 0;
+  a095=arg[6]? arg[6][1] : 0;
+  a096=casadi_sq(a095);
+  a006=(a006*a096);
+  a016=(a016+a006);
+  a016=(a015*a016);
+  a016=(a016/a019);
+  a016=acos(a016);
+  a019=arg[6]? arg[6][0] : 0;
+  a006=casadi_sq(a019);
+  a009=(a009*a006);
+  a008=(a008+a009);
+  a004=(a004*a008);
+  a008=(a019*a005);
+  a004=(a004/a008);
+  a004=acos(a004);
+  a008=(a016+a004);
+  a009=sin(a004);
+  a006=(a005*a009);
+  a096=sin(a008);
+  a097=(a014*a096);
+  a097=(a006-a097);
+  a098=cos(a004);
+  a099=(a005*a098);
+  a100=cos(a008);
+  a101=(a014*a100);
+  a101=(a099-a101);
+  a097=atan2(a097,a101);
+  a101=(a008-a097);
+  a102=tan(a101);
+  a103=(a014*a102);
+  a104=(1./a103);
+  a104=casadi_sq(a104);
+  a105=(a094*a104);
+  a106=arg[6]? arg[6][13] : 0;
+  a107=(a106*a104);
+  a105=(a105+a107);
+  a107=arg[6]? arg[6][28] : 0;
+  a108=sin(a101);
+  a109=(a095*a108);
+  a110=(a048/a109);
+  a111=casadi_sq(a110);
+  a111=(a107*a111);
+  a105=(a105+a111);
+  a111=arg[6]? arg[6][12] : 0;
+  a112=arg[6]? arg[6][14] : 0;
+  a112=(a014-a112);
+  a113=(a112/a103);
+  a114=(a113*a100);
+  a114=(a114+a096);
+  a115=casadi_sq(a114);
+  a115=(a111*a115);
+  a105=(a105+a115);
+  a113=(a113*a096);
+  a113=(a100-a113);
+  a115=casadi_sq(a113);
+  a115=(a111*a115);
+  a105=(a105+a115);
+  a115=arg[6]? arg[6][27] : 0;
+  a116=(a014/a103);
+  a117=(a116*a100);
+  a118=arg[6]? arg[6][29] : 0;
+  a119=(a110*a118);
+  a120=cos(a097);
+  a121=(a119*a120);
+  a117=(a117+a121);
+  a117=(a117+a096);
+  a121=casadi_sq(a117);
+  a121=(a115*a121);
+  a105=(a105+a121);
+  a116=(a116*a096);
+  a121=sin(a097);
+  a119=(a119*a121);
+  a116=(a116+a119);
+  a116=(a100-a116);
+  a119=casadi_sq(a116);
+  a119=(a115*a119);
+  a105=(a105+a119);
+  a119=arg[6]? arg[6][9] : 0;
+  a104=(a119*a104);
+  a122=arg[6]? arg[6][11] : 0;
+  a123=casadi_sq(a122);
+  a104=(a104*a123);
+  a124=casadi_sq(a100);
+  a125=(a104*a124);
+  a105=(a105+a125);
+  a125=casadi_sq(a096);
+  a104=(a104*a125);
+  a105=(a105+a104);
+  a104=arg[1]? arg[1][6] : 0;
+  a126=arg[2]? arg[2][0] : 0;
+  a127=arg[1]? arg[1][0] : 0;
+  a127=(a127-a014);
+  a126=(a126*a127);
+  a128=arg[2]? arg[2][3] : 0;
+  a129=arg[1]? arg[1][1] : 0;
+  a129=(a129-a007);
+  a128=(a128*a129);
+  a126=(a126+a128);
+  a128=arg[2]? arg[2][6] : 0;
+  a130=arg[1]? arg[1][2] : 0;
+  a130=(a130-a005);
+  a128=(a128*a130);
+  a126=(a126+a128);
+  a104=(a104+a126);
+  a126=arg[3]? arg[3][0] : 0;
+  a128=arg[1]? arg[1][3] : 0;
+  a128=(a128-a000);
+  a126=(a126*a128);
+  a131=arg[3]? arg[3][3] : 0;
+  a132=arg[1]? arg[1][4] : 0;
+  a132=(a132-a001);
+  a131=(a131*a132);
+  a126=(a126+a131);
+  a131=arg[3]? arg[3][6] : 0;
+  a133=arg[1]? arg[1][5] : 0;
+  a133=(a133-a002);
+  a131=(a131*a133);
+  a126=(a126+a131);
+  a104=(a104+a126);
+  a105=(a105*a104);
+  a016=sin(a016);
+  a048=(a048*a016);
+  a019=(a030*a019);
+  a019=(a019+a099);
+  a006=atan2(a006,a019);
+  a019=(a004-a006);
+  a126=sin(a019);
+  a109=(a109*a126);
+  a048=(a048/a109);
+  a131=(a110*a048);
+  a131=(a131*a107);
+  a134=(a004-a097);
+  a134=sin(a134);
+  a135=(a014*a108);
+  a135=(a135*a126);
+  a136=(a134/a135);
+  a137=(a136/a103);
+  a138=(a137*a094);
+  a139=(a137*a106);
+  a138=(a138+a139);
+  a131=(a131-a138);
+  a138=(a048*a118);
+  a139=(a138*a120);
+  a140=(a136*a014);
+  a141=(a140*a100);
+  a139=(a139-a141);
+  a141=(a115*a139);
+  a142=(a141*a117);
+  a131=(a131+a142);
+  a140=(a140*a096);
+  a138=(a138*a121);
+  a140=(a140-a138);
+  a138=(a115*a140);
+  a142=(a138*a116);
+  a131=(a131+a142);
+  a137=(a137*a119);
+  a137=(a137*a123);
+  a142=(a137*a124);
+  a131=(a131-a142);
+  a137=(a137*a125);
+  a131=(a131-a137);
+  a137=(a136*a111);
+  a137=(a137*a112);
+  a142=(a137*a114);
+  a142=(a142*a100);
+  a131=(a131-a142);
+  a142=(a137*a113);
+  a142=(a142*a096);
+  a131=(a131+a142);
+  a142=arg[1]? arg[1][7] : 0;
+  a143=arg[2]? arg[2][1] : 0;
+  a143=(a143*a127);
+  a144=arg[2]? arg[2][4] : 0;
+  a144=(a144*a129);
+  a143=(a143+a144);
+  a144=arg[2]? arg[2][7] : 0;
+  a144=(a144*a130);
+  a143=(a143+a144);
+  a142=(a142+a143);
+  a143=arg[3]? arg[3][1] : 0;
+  a143=(a143*a128);
+  a144=arg[3]? arg[3][4] : 0;
+  a144=(a144*a132);
+  a143=(a143+a144);
+  a144=arg[3]? arg[3][7] : 0;
+  a144=(a144*a133);
+  a143=(a143+a144);
+  a142=(a142+a143);
+  a143=(a131*a142);
+  a105=(a105+a143);
+  a097=(a006-a097);
+  a097=sin(a097);
+  a135=(a097/a135);
+  a143=(a135/a103);
+  a144=(a143*a094);
+  a145=(a143*a106);
+  a144=(a144+a145);
+  a008=(a008-a006);
+  a008=sin(a008);
+  a145=(a015*a008);
+  a145=(a145/a109);
+  a146=(a110*a145);
+  a146=(a146*a107);
+  a144=(a144+a146);
+  a146=(a135*a014);
+  a147=(a146*a100);
+  a148=(a145*a118);
+  a149=(a148*a120);
+  a147=(a147+a149);
+  a149=(a115*a147);
+  a150=(a149*a117);
+  a144=(a144+a150);
+  a146=(a146*a096);
+  a148=(a148*a121);
+  a146=(a146+a148);
+  a148=(a115*a146);
+  a150=(a148*a116);
+  a144=(a144-a150);
+  a143=(a143*a119);
+  a143=(a143*a123);
+  a150=(a143*a124);
+  a144=(a144+a150);
+  a143=(a143*a125);
+  a144=(a144+a143);
+  a143=(a135*a111);
+  a143=(a143*a112);
+  a150=(a143*a114);
+  a150=(a150*a100);
+  a144=(a144+a150);
+  a150=(a143*a113);
+  a150=(a150*a096);
+  a144=(a144-a150);
+  a150=arg[1]? arg[1][8] : 0;
+  a151=arg[2]? arg[2][2] : 0;
+  a151=(a151*a127);
+  a127=arg[2]? arg[2][5] : 0;
+  a127=(a127*a129);
+  a151=(a151+a127);
+  a127=arg[2]? arg[2][8] : 0;
+  a127=(a127*a130);
+  a151=(a151+a127);
+  a150=(a150+a151);
+  a151=arg[3]? arg[3][2] : 0;
+  a151=(a151*a128);
+  a128=arg[3]? arg[3][5] : 0;
+  a128=(a128*a132);
+  a151=(a151+a128);
+  a128=arg[3]? arg[3][8] : 0;
+  a128=(a128*a133);
+  a151=(a151+a128);
+  a150=(a150+a151);
+  a151=(a144*a150);
+  a105=(a105+a151);
+  a151=arg[6]? arg[6][8] : 0;
+  a128=(a000*a151);
+  a133=(a000/a103);
+  a132=(a136*a001);
+  a133=(a133-a132);
+  a132=(a135*a002);
+  a133=(a133+a132);
+  a132=(a030*a133);
+  a132=(a132*a000);
+  a127=casadi_sq(a133);
+  a130=(a014*a127);
+  a102=(a130/a102);
+  a102=(a132-a102);
+  a129=(a030*a095);
+  a152=(a110*a000);
+  a153=(a048*a001);
+  a152=(a152+a153);
+  a153=(a145*a002);
+  a152=(a152+a153);
+  a152=casadi_sq(a152);
+  a129=(a129*a152);
+  a129=(a129/a108);
+  a102=(a102+a129);
+  a129=sin(a006);
+  a153=tan(a004);
+  a154=(a129*a153);
+  a155=cos(a006);
+  a154=(a154+a155);
+  a153=(a155*a153);
+  a153=(a129-a153);
+  a153=(a007*a153);
+  a154=(a154/a153);
+  a153=(a154*a001);
+  a156=(a007*a126);
+  a157=(a002/a156);
+  a153=(a153+a157);
+  a157=casadi_sq(a153);
+  a158=(a007*a157);
+  a134=(a158*a134);
+  a108=(a108*a126);
+  a134=(a134/a108);
+  a102=(a102+a134);
+  a134=(a005*a126);
+  a043=(a043/a134);
+  a134=(a043*a001);
+  a004=(2.*a004);
+  a004=(a004-a006);
+  a004=cos(a004);
+  a004=(a155+a004);
+  a004=(a015*a004);
+  a099=(a099*a126);
+  a004=(a004/a099);
+  a099=(a004*a002);
+  a134=(a134+a099);
+  a099=casadi_sq(a134);
+  a006=(a005*a099);
+  a097=(a006*a097);
+  a097=(a097/a108);
+  a102=(a102-a097);
+  a097=(a102/a014);
+  a108=(a097/a103);
+  a159=(a108*a094);
+  a128=(a128+a159);
+  a108=(a108*a106);
+  a128=(a128+a108);
+  a108=(a130*a126);
+  a016=(a158*a016);
+  a108=(a108+a016);
+  a008=(a006*a008);
+  a108=(a108-a008);
+  a095=(2.*a095);
+  a095=(a095*a152);
+  a101=cos(a101);
+  a095=(a095*a101);
+  a095=(a095*a126);
+  a108=(a108+a095);
+  a108=(a015*a108);
+  a108=(a108/a109);
+  a110=(a110*a108);
+  a110=(a110*a107);
+  a128=(a128+a110);
+  a114=(a111*a114);
+  a110=(a097*a112);
+  a109=(a110*a100);
+  a095=(a127*a112);
+  a101=(a095*a096);
+  a109=(a109-a101);
+  a133=(2.*a133);
+  a133=(a133*a000);
+  a133=(a133*a100);
+  a109=(a109+a133);
+  a114=(a114*a109);
+  a128=(a128+a114);
+  a113=(a111*a113);
+  a132=(a132*a096);
+  a110=(a110*a096);
+  a095=(a095*a100);
+  a110=(a110+a095);
+  a110=(a132-a110);
+  a113=(a113*a110);
+  a128=(a128+a113);
+  a117=(a115*a117);
+  a113=(a102*a100);
+  a095=(a108*a118);
+  a114=(a095*a120);
+  a113=(a113+a114);
+  a118=(a118*a152);
+  a152=(a118*a121);
+  a113=(a113-a152);
+  a152=(a130*a096);
+  a113=(a113-a152);
+  a113=(a113+a133);
+  a117=(a117*a113);
+  a128=(a128+a117);
+  a116=(a115*a116);
+  a102=(a102*a096);
+  a095=(a095*a121);
+  a102=(a102+a095);
+  a118=(a118*a120);
+  a102=(a102+a118);
+  a130=(a130*a100);
+  a102=(a102+a130);
+  a132=(a132-a102);
+  a116=(a116*a132);
+  a128=(a128+a116);
+  a103=(a122/a103);
+  a103=(a103*a119);
+  a116=(a097*a122);
+  a102=(a116*a100);
+  a127=(a122*a127);
+  a130=(a127*a096);
+  a102=(a102-a130);
+  a130=(a103*a102);
+  a130=(a130*a100);
+  a128=(a128+a130);
+  a116=(a116*a096);
+  a127=(a127*a100);
+  a116=(a116+a127);
+  a103=(a103*a116);
+  a103=(a103*a096);
+  a128=(a128+a103);
+  a105=(a105+a128);
+  a128=arg[5]? arg[5][0] : 0;
+  a103=(-a128);
+  a105=casadi_fmax(a105,a103);
+  a105=casadi_fmin(a105,a128);
+  a127=arg[4]? arg[4][0] : 0;
+  a127=(a105+a127);
+  a130=arg[7]? arg[7][8] : 0;
+  a118=(a000*a130);
+  a120=(a000/a072);
+  a095=(a032*a001);
+  a120=(a120-a095);
+  a095=(a029*a002);
+  a120=(a120+a095);
+  a095=(a030*a120);
+  a095=(a095*a000);
+  a121=casadi_sq(a120);
+  a117=(a014*a121);
+  a073=(a117/a073);
+  a073=(a095-a073);
+  a133=(a030*a017);
+  a152=(a050*a000);
+  a114=(a049*a001);
+  a152=(a152+a114);
+  a114=(a013*a002);
+  a152=(a152+a114);
+  a152=casadi_sq(a152);
+  a133=(a133*a152);
+  a133=(a133/a028);
+  a073=(a073+a133);
+  a133=(a039*a001);
+  a114=(a002/a081);
+  a133=(a133+a114);
+  a114=casadi_sq(a133);
+  a101=(a007*a114);
+  a026=(a101*a026);
+  a028=(a028*a031);
+  a026=(a026/a028);
+  a073=(a073+a026);
+  a026=(a044*a001);
+  a008=(a011*a002);
+  a026=(a026+a008);
+  a008=casadi_sq(a026);
+  a016=(a005*a008);
+  a022=(a016*a022);
+  a022=(a022/a028);
+  a073=(a073-a022);
+  a014=(a073/a014);
+  a022=(a014/a072);
+  a028=(a022*a003);
+  a118=(a118+a028);
+  a022=(a022*a035);
+  a118=(a118+a022);
+  a022=(a117*a031);
+  a018=(a101*a018);
+  a022=(a022+a018);
+  a020=(a016*a020);
+  a022=(a022-a020);
+  a017=(2.*a017);
+  a017=(a017*a152);
+  a027=cos(a027);
+  a017=(a017*a027);
+  a017=(a017*a031);
+  a022=(a022+a017);
+  a015=(a015*a022);
+  a015=(a015/a051);
+  a050=(a050*a015);
+  a050=(a050*a047);
+  a118=(a118+a050);
+  a076=(a063*a076);
+  a050=(a014*a068);
+  a051=(a050*a025);
+  a068=(a121*a068);
+  a022=(a068*a021);
+  a051=(a051-a022);
+  a120=(2.*a120);
+  a120=(a120*a000);
+  a120=(a120*a025);
+  a051=(a051+a120);
+  a076=(a076*a051);
+  a118=(a118+a076);
+  a063=(a063*a077);
+  a095=(a095*a021);
+  a050=(a050*a021);
+  a068=(a068*a025);
+  a050=(a050+a068);
+  a050=(a095-a050);
+  a063=(a063*a050);
+  a118=(a118+a063);
+  a069=(a056*a069);
+  a063=(a073*a025);
+  a068=(a015*a057);
+  a077=(a068*a059);
+  a063=(a063+a077);
+  a057=(a057*a152);
+  a152=(a057*a062);
+  a063=(a063-a152);
+  a152=(a117*a021);
+  a063=(a063-a152);
+  a063=(a063+a120);
+  a069=(a069*a063);
+  a118=(a118+a069);
+  a056=(a056*a087);
+  a073=(a073*a021);
+  a068=(a068*a062);
+  a073=(a073+a068);
+  a057=(a057*a059);
+  a073=(a073+a057);
+  a117=(a117*a025);
+  a073=(a073+a117);
+  a095=(a095-a073);
+  a056=(a056*a095);
+  a118=(a118+a056);
+  a072=(a064/a072);
+  a072=(a072*a058);
+  a056=(a014*a064);
+  a073=(a056*a025);
+  a121=(a064*a121);
+  a117=(a121*a021);
+  a073=(a073-a117);
+  a117=(a072*a073);
+  a117=(a117*a025);
+  a118=(a118+a117);
+  a056=(a056*a021);
+  a121=(a121*a025);
+  a056=(a056+a121);
+  a072=(a072*a056);
+  a072=(a072*a021);
+  a118=(a118+a072);
+  a127=(a127-a118);
+  a024=(a024*a127);
+  a118=(a093*a045);
+  a091=(a091-a118);
+  a091=(a091/a071);
+  a131=(a131*a104);
+  a118=casadi_sq(a136);
+  a072=(a094*a118);
+  a121=(a106*a118);
+  a072=(a072+a121);
+  a121=arg[6]? arg[6][16] : 0;
+  a117=casadi_sq(a154);
+  a057=(a121*a117);
+  a072=(a072+a057);
+  a057=arg[6]? arg[6][19] : 0;
+  a059=(a057*a117);
+  a072=(a072+a059);
+  a059=arg[6]? arg[6][22] : 0;
+  a068=casadi_sq(a043);
+  a062=(a059*a068);
+  a072=(a072+a062);
+  a062=arg[6]? arg[6][25] : 0;
+  a087=(a062*a068);
+  a072=(a072+a087);
+  a087=casadi_sq(a048);
+  a087=(a107*a087);
+  a072=(a072+a087);
+  a087=arg[6]? arg[6][18] : 0;
+  a069=arg[6]? arg[6][20] : 0;
+  a069=(a007-a069);
+  a120=(a154*a069);
+  a152=(a120*a155);
+  a152=(a152+a129);
+  a077=casadi_sq(a152);
+  a077=(a087*a077);
+  a072=(a072+a077);
+  a120=(a120*a129);
+  a120=(a155-a120);
+  a077=casadi_sq(a120);
+  a077=(a087*a077);
+  a072=(a072+a077);
+  a139=casadi_sq(a139);
+  a139=(a115*a139);
+  a072=(a072+a139);
+  a140=casadi_sq(a140);
+  a140=(a115*a140);
+  a072=(a072+a140);
+  a140=(a119*a118);
+  a140=(a140*a123);
+  a139=(a140*a124);
+  a072=(a072+a139);
+  a140=(a140*a125);
+  a072=(a072+a140);
+  a118=(a111*a118);
+  a112=casadi_sq(a112);
+  a118=(a118*a112);
+  a140=(a118*a124);
+  a072=(a072+a140);
+  a118=(a118*a125);
+  a072=(a072+a118);
+  a118=arg[6]? arg[6][15] : 0;
+  a117=(a118*a117);
+  a140=arg[6]? arg[6][17] : 0;
+  a139=casadi_sq(a140);
+  a117=(a117*a139);
+  a077=casadi_sq(a155);
+  a076=(a117*a077);
+  a072=(a072+a076);
+  a076=casadi_sq(a129);
+  a117=(a117*a076);
+  a072=(a072+a117);
+  a117=arg[6]? arg[6][21] : 0;
+  a000=(a117*a068);
+  a022=arg[6]? arg[6][23] : 0;
+  a017=casadi_sq(a022);
+  a000=(a000*a017);
+  a027=casadi_sq(a098);
+  a020=(a000*a027);
+  a072=(a072+a020);
+  a020=casadi_sq(a009);
+  a000=(a000*a020);
+  a072=(a072+a000);
+  a000=arg[6]? arg[6][24] : 0;
+  a068=(a000*a068);
+  a018=arg[6]? arg[6][26] : 0;
+  a018=(a005-a018);
+  a028=casadi_sq(a018);
+  a068=(a068*a028);
+  a028=(a068*a027);
+  a072=(a072+a028);
+  a068=(a068*a020);
+  a072=(a072+a068);
+  a072=(a072*a142);
+  a131=(a131+a072);
+  a072=(a043*a004);
+  a068=(a072*a059);
+  a028=(a136*a135);
+  a159=(a028*a094);
+  a160=(a028*a106);
+  a159=(a159+a160);
+  a068=(a068-a159);
+  a159=(a072*a062);
+  a068=(a068+a159);
+  a159=(a154/a156);
+  a160=(a159*a121);
+  a068=(a068+a160);
+  a160=(a159*a057);
+  a068=(a068+a160);
+  a160=(a048*a145);
+  a160=(a160*a107);
+  a068=(a068+a160);
+  a160=(a141*a147);
+  a068=(a068+a160);
+  a160=(a138*a146);
+  a068=(a068-a160);
+  a160=(a028*a119);
+  a160=(a160*a123);
+  a161=(a160*a124);
+  a068=(a068-a161);
+  a160=(a160*a125);
+  a068=(a068-a160);
+  a028=(a028*a111);
+  a028=(a028*a112);
+  a160=(a028*a124);
+  a068=(a068-a160);
+  a028=(a028*a125);
+  a068=(a068-a028);
+  a072=(a072*a117);
+  a072=(a072*a017);
+  a028=(a072*a027);
+  a068=(a068+a028);
+  a072=(a072*a020);
+  a068=(a068+a072);
+  a072=(a043*a000);
+  a072=(a072*a018);
+  a028=(a004*a018);
+  a160=(a028*a098);
+  a160=(a160+a009);
+  a161=(a072*a160);
+  a161=(a161*a098);
+  a068=(a068+a161);
+  a159=(a159*a118);
+  a159=(a159*a139);
+  a161=(a159*a077);
+  a068=(a068+a161);
+  a159=(a159*a076);
+  a068=(a068+a159);
+  a159=(a087/a156);
+  a159=(a159*a069);
+  a161=(a159*a152);
+  a161=(a161*a155);
+  a068=(a068+a161);
+  a028=(a028*a009);
+  a028=(a098-a028);
+  a161=(a072*a028);
+  a161=(a161*a009);
+  a068=(a068-a161);
+  a161=(a159*a120);
+  a161=(a161*a129);
+  a068=(a068-a161);
+  a161=(a068*a150);
+  a131=(a131+a161);
+  a161=(a001*a151);
+  a162=(a136*a097);
+  a163=(a162*a094);
+  a161=(a161-a163);
+  a162=(a162*a106);
+  a161=(a161-a162);
+  a162=(a030*a134);
+  a162=(a162*a002);
+  a163=(a158/a126);
+  a163=(a162+a163);
+  a019=tan(a019);
+  a164=(a006/a019);
+  a163=(a163-a164);
+  a163=(a163/a005);
+  a164=(a043*a163);
+  a165=(a164*a059);
+  a161=(a161+a165);
+  a164=(a164*a062);
+  a161=(a161+a164);
+  a164=(a030*a153);
+  a164=(a164*a001);
+  a158=(a158/a019);
+  a158=(a164+a158);
+  a006=(a006/a126);
+  a158=(a158-a006);
+  a158=(a158/a007);
+  a006=(a154*a158);
+  a126=(a006*a121);
+  a161=(a161+a126);
+  a006=(a006*a057);
+  a161=(a161+a006);
+  a048=(a048*a108);
+  a048=(a048*a107);
+  a161=(a161+a048);
+  a152=(a087*a152);
+  a048=(a158*a069);
+  a006=(a048*a155);
+  a126=(a157*a069);
+  a019=(a126*a129);
+  a006=(a006-a019);
+  a153=(2.*a153);
+  a153=(a153*a001);
+  a153=(a153*a155);
+  a006=(a006+a153);
+  a152=(a152*a006);
+  a161=(a161+a152);
+  a120=(a087*a120);
+  a164=(a164*a129);
+  a048=(a048*a129);
+  a126=(a126*a155);
+  a048=(a048+a126);
+  a164=(a164-a048);
+  a120=(a120*a164);
+  a161=(a161+a120);
+  a141=(a141*a113);
+  a161=(a161+a141);
+  a138=(a138*a132);
+  a161=(a161+a138);
+  a136=(a136*a122);
+  a136=(a136*a119);
+  a138=(a136*a102);
+  a138=(a138*a100);
+  a161=(a161-a138);
+  a138=(a137*a109);
+  a138=(a138*a100);
+  a161=(a161-a138);
+  a043=(a043*a022);
+  a043=(a043*a117);
+  a138=(a163*a022);
+  a141=(a138*a098);
+  a120=(a022*a099);
+  a048=(a120*a009);
+  a141=(a141-a048);
+  a048=(a043*a141);
+  a048=(a048*a098);
+  a161=(a161+a048);
+  a048=(a163*a018);
+  a126=(a048*a098);
+  a099=(a099*a018);
+  a018=(a099*a009);
+  a126=(a126-a018);
+  a134=(2.*a134);
+  a134=(a134*a002);
+  a134=(a134*a098);
+  a126=(a126+a134);
+  a134=(a072*a126);
+  a134=(a134*a098);
+  a161=(a161+a134);
+  a154=(a154*a140);
+  a154=(a154*a118);
+  a134=(a158*a140);
+  a018=(a134*a155);
+  a157=(a140*a157);
+  a152=(a157*a129);
+  a018=(a018-a152);
+  a152=(a154*a018);
+  a152=(a152*a155);
+  a161=(a161+a152);
+  a136=(a136*a116);
+  a136=(a136*a096);
+  a161=(a161-a136);
+  a137=(a137*a110);
+  a137=(a137*a096);
+  a161=(a161+a137);
+  a138=(a138*a009);
+  a120=(a120*a098);
+  a138=(a138+a120);
+  a043=(a043*a138);
+  a043=(a043*a009);
+  a161=(a161+a043);
+  a162=(a162*a009);
+  a048=(a048*a009);
+  a099=(a099*a098);
+  a048=(a048+a099);
+  a162=(a162-a048);
+  a072=(a072*a162);
+  a072=(a072*a009);
+  a161=(a161-a072);
+  a134=(a134*a129);
+  a157=(a157*a155);
+  a134=(a134+a157);
+  a154=(a154*a134);
+  a154=(a154*a129);
+  a161=(a161+a154);
+  a131=(a131+a161);
+  a131=casadi_fmax(a131,a103);
+  a131=casadi_fmin(a131,a128);
+  a161=arg[4]? arg[4][1] : 0;
+  a161=(a131+a161);
+  a154=(a001*a130);
+  a157=(a032*a014);
+  a072=(a157*a003);
+  a154=(a154-a072);
+  a157=(a157*a035);
+  a154=(a154-a157);
+  a157=(a030*a026);
+  a157=(a157*a002);
+  a072=(a101/a031);
+  a072=(a157+a072);
+  a010=tan(a010);
+  a048=(a016/a010);
+  a072=(a072-a048);
+  a072=(a072/a005);
+  a005=(a044*a072);
+  a048=(a005*a042);
+  a154=(a154+a048);
+  a005=(a005*a046);
+  a154=(a154+a005);
+  a030=(a030*a133);
+  a030=(a030*a001);
+  a101=(a101/a010);
+  a101=(a030+a101);
+  a016=(a016/a031);
+  a101=(a101-a016);
+  a101=(a101/a007);
+  a007=(a039*a101);
+  a016=(a007*a036);
+  a154=(a154+a016);
+  a007=(a007*a041);
+  a154=(a154+a007);
+  a049=(a049*a015);
+  a049=(a049*a047);
+  a154=(a154+a049);
+  a055=(a052*a055);
+  a049=(a101*a053);
+  a007=(a049*a040);
+  a053=(a114*a053);
+  a016=(a053*a037);
+  a007=(a007-a016);
+  a133=(2.*a133);
+  a133=(a133*a001);
+  a133=(a133*a040);
+  a007=(a007+a133);
+  a055=(a055*a007);
+  a154=(a154+a055);
+  a052=(a052*a054);
+  a030=(a030*a037);
+  a049=(a049*a037);
+  a053=(a053*a040);
+  a049=(a049+a053);
+  a030=(a030-a049);
+  a052=(a052*a030);
+  a154=(a154+a052);
+  a060=(a060*a063);
+  a154=(a154+a060);
+  a061=(a061*a095);
+  a154=(a154+a061);
+  a032=(a032*a064);
+  a032=(a032*a058);
+  a061=(a032*a073);
+  a061=(a061*a025);
+  a154=(a154-a061);
+  a061=(a090*a051);
+  a061=(a061*a025);
+  a154=(a154-a061);
+  a044=(a044*a075);
+  a044=(a044*a038);
+  a061=(a072*a075);
+  a060=(a061*a023);
+  a052=(a075*a008);
+  a049=(a052*a012);
+  a060=(a060-a049);
+  a049=(a044*a060);
+  a049=(a049*a023);
+  a154=(a154+a049);
+  a049=(a072*a079);
+  a053=(a049*a023);
+  a008=(a008*a079);
+  a079=(a008*a012);
+  a053=(a053-a079);
+  a026=(2.*a026);
+  a026=(a026*a002);
+  a026=(a026*a023);
+  a053=(a053+a026);
+  a026=(a082*a053);
+  a026=(a026*a023);
+  a154=(a154+a026);
+  a039=(a039*a070);
+  a039=(a039*a033);
+  a026=(a101*a070);
+  a079=(a026*a040);
+  a114=(a070*a114);
+  a054=(a114*a037);
+  a079=(a079-a054);
+  a054=(a039*a079);
+  a054=(a054*a040);
+  a154=(a154+a054);
+  a032=(a032*a056);
+  a032=(a032*a021);
+  a154=(a154-a032);
+  a090=(a090*a050);
+  a090=(a090*a021);
+  a154=(a154+a090);
+  a061=(a061*a012);
+  a052=(a052*a023);
+  a061=(a061+a052);
+  a044=(a044*a061);
+  a044=(a044*a012);
+  a154=(a154+a044);
+  a157=(a157*a012);
+  a049=(a049*a012);
+  a008=(a008*a023);
+  a049=(a049+a008);
+  a157=(a157-a049);
+  a082=(a082*a157);
+  a082=(a082*a012);
+  a154=(a154-a082);
+  a026=(a026*a037);
+  a114=(a114*a040);
+  a026=(a026+a114);
+  a039=(a039*a026);
+  a039=(a039*a037);
+  a154=(a154+a039);
+  a161=(a161-a154);
+  a091=(a091*a161);
+  a024=(a024-a091);
+  a091=(a093*a034);
+  a066=(a066-a091);
+  a066=(a066/a071);
+  a144=(a144*a104);
+  a068=(a068*a142);
+  a144=(a144+a068);
+  a068=casadi_sq(a135);
+  a142=(a094*a068);
+  a104=(a106*a068);
+  a142=(a142+a104);
+  a104=(1./a156);
+  a104=casadi_sq(a104);
+  a091=(a121*a104);
+  a142=(a142+a091);
+  a091=(a057*a104);
+  a142=(a142+a091);
+  a091=casadi_sq(a004);
+  a154=(a059*a091);
+  a142=(a142+a154);
+  a154=(a062*a091);
+  a142=(a142+a154);
+  a154=casadi_sq(a145);
+  a154=(a107*a154);
+  a142=(a142+a154);
+  a154=casadi_sq(a160);
+  a154=(a000*a154);
+  a142=(a142+a154);
+  a154=casadi_sq(a028);
+  a154=(a000*a154);
+  a142=(a142+a154);
+  a147=casadi_sq(a147);
+  a147=(a115*a147);
+  a142=(a142+a147);
+  a146=casadi_sq(a146);
+  a115=(a115*a146);
+  a142=(a142+a115);
+  a115=(a119*a068);
+  a115=(a115*a123);
+  a123=(a115*a124);
+  a142=(a142+a123);
+  a115=(a115*a125);
+  a142=(a142+a115);
+  a111=(a111*a068);
+  a111=(a111*a112);
+  a124=(a111*a124);
+  a142=(a142+a124);
+  a111=(a111*a125);
+  a142=(a142+a111);
+  a111=(a118*a104);
+  a111=(a111*a139);
+  a139=(a111*a077);
+  a142=(a142+a139);
+  a111=(a111*a076);
+  a142=(a142+a111);
+  a087=(a087*a104);
+  a069=casadi_sq(a069);
+  a087=(a087*a069);
+  a077=(a087*a077);
+  a142=(a142+a077);
+  a087=(a087*a076);
+  a142=(a142+a087);
+  a091=(a117*a091);
+  a091=(a091*a017);
+  a027=(a091*a027);
+  a142=(a142+a027);
+  a091=(a091*a020);
+  a142=(a142+a091);
+  a142=(a142*a150);
+  a144=(a144+a142);
+  a151=(a002*a151);
+  a097=(a135*a097);
+  a094=(a097*a094);
+  a151=(a151+a094);
+  a097=(a097*a106);
+  a151=(a151+a097);
+  a163=(a004*a163);
+  a059=(a163*a059);
+  a151=(a151+a059);
+  a163=(a163*a062);
+  a151=(a151+a163);
+  a158=(a158/a156);
+  a121=(a158*a121);
+  a151=(a151+a121);
+  a158=(a158*a057);
+  a151=(a151+a158);
+  a145=(a145*a108);
+  a145=(a145*a107);
+  a151=(a151+a145);
+  a160=(a000*a160);
+  a160=(a160*a126);
+  a151=(a151+a160);
+  a000=(a000*a028);
+  a000=(a000*a162);
+  a151=(a151+a000);
+  a149=(a149*a113);
+  a151=(a151+a149);
+  a148=(a148*a132);
+  a151=(a151-a148);
+  a135=(a135*a122);
+  a135=(a135*a119);
+  a102=(a135*a102);
+  a102=(a102*a100);
+  a151=(a151+a102);
+  a109=(a143*a109);
+  a109=(a109*a100);
+  a151=(a151+a109);
+  a004=(a004*a022);
+  a004=(a004*a117);
+  a141=(a004*a141);
+  a141=(a141*a098);
+  a151=(a151+a141);
+  a140=(a140/a156);
+  a140=(a140*a118);
+  a018=(a140*a018);
+  a018=(a018*a155);
+  a151=(a151+a018);
+  a006=(a159*a006);
+  a006=(a006*a155);
+  a151=(a151+a006);
+  a135=(a135*a116);
+  a135=(a135*a096);
+  a151=(a151+a135);
+  a143=(a143*a110);
+  a143=(a143*a096);
+  a151=(a151-a143);
+  a004=(a004*a138);
+  a004=(a004*a009);
+  a151=(a151+a004);
+  a140=(a140*a134);
+  a140=(a140*a129);
+  a151=(a151+a140);
+  a159=(a159*a164);
+  a159=(a159*a129);
+  a151=(a151-a159);
+  a144=(a144+a151);
+  a144=casadi_fmax(a144,a103);
+  a144=casadi_fmin(a144,a128);
+  a128=arg[4]? arg[4][2] : 0;
+  a128=(a144+a128);
+  a002=(a002*a130);
+  a014=(a029*a014);
+  a003=(a014*a003);
+  a002=(a002+a003);
+  a014=(a014*a035);
+  a002=(a002+a014);
+  a072=(a011*a072);
+  a042=(a072*a042);
+  a002=(a002+a042);
+  a072=(a072*a046);
+  a002=(a002+a072);
+  a101=(a101/a081);
+  a036=(a101*a036);
+  a002=(a002+a036);
+  a101=(a101*a041);
+  a002=(a002+a101);
+  a013=(a013*a015);
+  a013=(a013*a047);
+  a002=(a002+a013);
+  a084=(a074*a084);
+  a084=(a084*a053);
+  a002=(a002+a084);
+  a074=(a074*a083);
+  a074=(a074*a157);
+  a002=(a002+a074);
+  a086=(a086*a063);
+  a002=(a002+a086);
+  a085=(a085*a095);
+  a002=(a002-a085);
+  a029=(a029*a064);
+  a029=(a029*a058);
+  a073=(a029*a073);
+  a073=(a073*a025);
+  a002=(a002+a073);
+  a051=(a092*a051);
+  a051=(a051*a025);
+  a002=(a002+a051);
+  a011=(a011*a075);
+  a011=(a011*a038);
+  a060=(a011*a060);
+  a060=(a060*a023);
+  a002=(a002+a060);
+  a070=(a070/a081);
+  a070=(a070*a033);
+  a079=(a070*a079);
+  a079=(a079*a040);
+  a002=(a002+a079);
+  a007=(a088*a007);
+  a007=(a007*a040);
+  a002=(a002+a007);
+  a029=(a029*a056);
+  a029=(a029*a021);
+  a002=(a002+a029);
+  a092=(a092*a050);
+  a092=(a092*a021);
+  a002=(a002-a092);
+  a011=(a011*a061);
+  a011=(a011*a012);
+  a002=(a002+a011);
+  a070=(a070*a026);
+  a070=(a070*a037);
+  a002=(a002+a070);
+  a088=(a088*a030);
+  a088=(a088*a037);
+  a002=(a002-a088);
+  a128=(a128-a002);
+  a066=(a066*a128);
+  a024=(a024+a066);
+  if (res[0]!=0) res[0][3]=a024;
+  a080=(a078*a080);
+  a024=casadi_sq(a093);
+  a080=(a080-a024);
+  a080=(a080/a071);
+  a080=(a080*a161);
+  a067=(a067/a071);
+  a067=(a067*a127);
+  a080=(a080-a067);
+  a045=(a078*a045);
+  a067=(a093*a089);
+  a067=(a045-a067);
+  a067=(a067/a071);
+  a067=(a067*a128);
+  a080=(a080-a067);
+  if (res[0]!=0) res[0][4]=a080;
+  a065=(a065/a071);
+  a065=(a065*a127);
+  a093=(a089*a093);
+  a045=(a045-a093);
+  a045=(a045/a071);
+  a045=(a045*a161);
+  a065=(a065-a045);
+  a078=(a078*a034);
+  a089=casadi_sq(a089);
+  a078=(a078-a089);
+  a078=(a078/a071);
+  a078=(a078*a128);
+  a065=(a065+a078);
+  if (res[0]!=0) res[0][5]=a065;
+  if (res[1]!=0) res[1][0]=a105;
+  if (res[1]!=0) res[1][1]=a131;
+  if (res[1]!=0) res[1][2]=a144;
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_rk4: one step of computed force control with the controller's model p_ctrl on the
+ *     plant p_plant, rk4 integrator, the continuous closed loop (force re-evaluated at each
+ *     stage), forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x         6x1       true state (q, qdot) of the plant [m, m/s]
+ *   ref       9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   ref_next  9x1       reference at t_k + dt [m, m/s, m/s^2]
+ *   Kp        3x3       position gain matrix Kp [1/s^2]
+ *   Kv        3x3       velocity gain matrix Kv [1/s]
+ *   Fd        3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt        1x1       time step [s]
+ *   F_max     1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl    30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant   30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ * outputs:
+ *   x_next    6x1       true state after dt [m, m/s]
+ *   F         3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 7216663182920529 before CSE (as expression trees), 6306 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_rk4_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_rk4:(x[6],ref[9],ref_next[9],Kp[3x3],Kv[3x3],Fd[3],dt,F_max,p_ctrl[30],p_plant[30])->(x_next[6],F[3]) */
+static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a100, a101, a102, a103, a104, a105;
+  casadi_real a106, a107, a108, a109, a110, a111, a112, a113, a114, a115, a116, a117;
+  casadi_real a118, a119, a120, a121, a122, a123, a124, a125, a126, a127, a128, a129;
+  casadi_real a130, a131, a132, a133, a134, a135, a136, a137, a138, a139, a140;
+  a000=arg[0]? arg[0][0] : 0;
+  a001=arg[6]? arg[6][0] : 0;
+  a002=6.;
+  a003=(a001/a002);
+  a004=arg[0]? arg[0][1] : 0;
+  a005=arg[0]? arg[0][2] : 0;
+  a006=arg[0]? arg[0][3] : 0;
+  a007=arg[0]? arg[0][4] : 0;
+  a008=arg[0]? arg[0][5] : 0;
+  a009=arg[1]? arg[1][0] : 0;
+  a010=arg[1]? arg[1][1] : 0;
+  a011=arg[1]? arg[1][2] : 0;
+  a012=arg[1]? arg[1][3] : 0;
+  a013=arg[1]? arg[1][4] : 0;
+  a014=arg[1]? arg[1][5] : 0;
+  a015=arg[1]? arg[1][6] : 0;
+  a016=arg[1]? arg[1][7] : 0;
+  a017=arg[1]? arg[1][8] : 0;
+  arg[10] = arg[0]? arg[0] + 0 : 0;
+  arg[11] = arg[1]? arg[1] + 0 : 0;
+  arg[12] = arg[3]? arg[3] + 0 : 0;
+  arg[13] = arg[4]? arg[4] + 0 : 0;
+  arg[14] = arg[5]? arg[5] + 0 : 0;
+  arg[15] = arg[7]? arg[7] + 0 : 0;
+  arg[16] = arg[8]? arg[8] + 0 : 0;
+  arg[17] = arg[9]? arg[9] + 0 : 0;
+  res[2]=w+97;
+  res[3]=w+103;
+  if (casadi_f72(arg+10, res+2, iw, w+106, 0)) return 1;
+  a100 = w[97];
+  a101 = w[98];
+  a102 = w[99];
+  a103 = w[100];
+  a104 = w[101];
+  a105 = w[102];
+  a106 = w[103];
+  a107 = w[104];
+  a108 = w[105];
+  a109=2.;
+  a109=(a001/a109);
+  a110=(a109*a100);
+  a110=(a000+a110);
+  a111=(a109*a101);
+  a111=(a004+a111);
+  a112=(a109*a102);
+  a112=(a005+a112);
+  a113=(a109*a103);
+  a113=(a006+a113);
+  a114=(a109*a104);
+  a114=(a007+a114);
+  a115=(a109*a105);
+  a115=(a008+a115);
+  a116=5.0000000000000000e-01;
+  a117=(a116*a009);
+  a118=1.5625000000000000e-01;
+  a012=(a001*a012);
+  a119=(a118*a012);
+  a117=(a117+a119);
+  a119=1.5625000000000000e-02;
+  a120=casadi_sq(a001);
+  a015=(a120*a015);
+  a121=(a119*a015);
+  a117=(a117+a121);
+  a121=arg[2]? arg[2][0] : 0;
+  a122=(a116*a121);
+  a117=(a117+a122);
+  a122=-1.5625000000000000e-01;
+  a123=arg[2]? arg[2][3] : 0;
+  a124=(a001*a123);
+  a125=(a122*a124);
+  a117=(a117+a125);
+  a125=arg[2]? arg[2][6] : 0;
+  a126=(a120*a125);
+  a127=(a119*a126);
+  a117=(a117+a127);
+  a127=(a116*a010);
+  a013=(a001*a013);
+  a128=(a118*a013);
+  a127=(a127+a128);
+  a016=(a120*a016);
+  a128=(a119*a016);
+  a127=(a127+a128);
+  a128=arg[2]? arg[2][1] : 0;
+  a129=(a116*a128);
+  a127=(a127+a129);
+  a129=arg[2]? arg[2][4] : 0;
+  a130=(a001*a129);
+  a131=(a122*a130);
+  a127=(a127+a131);
+  a131=arg[2]? arg[2][7] : 0;
+  a132=(a120*a131);
+  a133=(a119*a132);
+  a127=(a127+a133);
+  a133=(a116*a011);
+  a014=(a001*a014);
+  a118=(a118*a014);
+  a133=(a133+a118);
+  a017=(a120*a017);
+  a118=(a119*a017);
+  a133=(a133+a118);
+  a118=arg[2]? arg[2][2] : 0;
+  a116=(a116*a118);
+  a133=(a133+a116);
+  a116=arg[2]? arg[2][5] : 0;
+  a134=(a001*a116);
+  a122=(a122*a134);
+  a133=(a133+a122);
+  a122=arg[2]? arg[2][8] : 0;
+  a135=(a120*a122);
+  a119=(a119*a135);
+  a133=(a133+a119);
+  a119=-1.8750000000000000e+00;
+  a009=(a119*a009);
+  a136=-4.3750000000000000e-01;
+  a137=(a136*a012);
+  a009=(a009+a137);
+  a137=-3.1250000000000000e-02;
+  a138=(a137*a015);
+  a009=(a009+a138);
+  a138=1.8750000000000000e+00;
+  a139=(a138*a121);
+  a009=(a009+a139);
+  a139=(a136*a124);
+  a009=(a009+a139);
+  a139=3.1250000000000000e-02;
+  a140=(a139*a126);
+  a009=(a009+a140);
+  a009=(a009/a001);
+  a010=(a119*a010);
+  a140=(a136*a013);
+  a010=(a010+a140);
+  a140=(a137*a016);
+  a010=(a010+a140);
+  a140=(a138*a128);
+  a010=(a010+a140);
+  a140=(a136*a130);
+  a010=(a010+a140);
+  a140=(a139*a132);
+  a010=(a010+a140);
+  a010=(a010/a001);
+  a119=(a119*a011);
+  a011=(a136*a014);
+  a119=(a119+a011);
+  a137=(a137*a017);
+  a119=(a119+a137);
+  a138=(a138*a118);
+  a119=(a119+a138);
+  a136=(a136*a134);
+  a119=(a119+a136);
+  a139=(a139*a135);
+  a119=(a119+a139);
+  a119=(a119/a001);
+  a139=-1.5000000000000000e+00;
+  a012=(a139*a012);
+  a136=-2.5000000000000000e-01;
+  a015=(a136*a015);
+  a012=(a012+a015);
+  a015=1.5000000000000000e+00;
+  a124=(a015*a124);
+  a012=(a012+a124);
+  a126=(a136*a126);
+  a012=(a012+a126);
+  a012=(a012/a120);
+  a013=(a139*a013);
+  a016=(a136*a016);
+  a013=(a013+a016);
+  a130=(a015*a130);
+  a013=(a013+a130);
+  a132=(a136*a132);
+  a013=(a013+a132);
+  a013=(a013/a120);
+  a139=(a139*a014);
+  a017=(a136*a017);
+  a139=(a139+a017);
+  a015=(a015*a134);
+  a139=(a139+a015);
+  a136=(a136*a135);
+  a139=(a139+a136);
+  a139=(a139/a120);
+  arg[10]=w+0;
+  arg[11]=w+6;
+  arg[12] = arg[3]? arg[3] + 0 : 0;
+  arg[13] = arg[4]? arg[4] + 0 : 0;
+  arg[14] = arg[5]? arg[5] + 0 : 0;
+  arg[15] = arg[7]? arg[7] + 0 : 0;
+  arg[16] = arg[8]? arg[8] + 0 : 0;
+  arg[17] = arg[9]? arg[9] + 0 : 0;
+  res[2]=w+97;
+  res[3]=w+103;
+  w[0] = a110;
+  w[1] = a111;
+  w[2] = a112;
+  w[3] = a113;
+  w[4] = a114;
+  w[5] = a115;
+  w[6] = a117;
+  w[7] = a127;
+  w[8] = a133;
+  w[9] = a009;
+  w[10] = a010;
+  w[11] = a119;
+  w[12] = a012;
+  w[13] = a013;
+  w[14] = a139;
+  if (casadi_f72(arg+10, res+2, iw, w+106, 0)) return 1;
+  a110 = w[97];
+  a111 = w[98];
+  a112 = w[99];
+  a113 = w[100];
+  a114 = w[101];
+  a115 = w[102];
+  a120=(2.*a110);
+  a100=(a100+a120);
+  a110=(a109*a110);
+  a110=(a000+a110);
+  a120=(a109*a111);
+  a120=(a004+a120);
+  a136=(a109*a112);
+  a136=(a005+a136);
+  a135=(a109*a113);
+  a135=(a006+a135);
+  a015=(a109*a114);
+  a015=(a007+a015);
+  a109=(a109*a115);
+  a109=(a008+a109);
+  arg[10]=w+0;
+  arg[11]=w+6;
+  arg[12] = arg[3]? arg[3] + 0 : 0;
+  arg[13] = arg[4]? arg[4] + 0 : 0;
+  arg[14] = arg[5]? arg[5] + 0 : 0;
+  arg[15] = arg[7]? arg[7] + 0 : 0;
+  arg[16] = arg[8]? arg[8] + 0 : 0;
+  arg[17] = arg[9]? arg[9] + 0 : 0;
+  res[2]=w+97;
+  res[3]=w+103;
+  w[0] = a110;
+  w[1] = a120;
+  w[2] = a136;
+  w[3] = a135;
+  w[4] = a015;
+  w[5] = a109;
+  w[6] = a117;
+  w[7] = a127;
+  w[8] = a133;
+  w[9] = a009;
+  w[10] = a010;
+  w[11] = a119;
+  w[12] = a012;
+  w[13] = a013;
+  w[14] = a139;
+  if (casadi_f72(arg+10, res+2, iw, w+106, 0)) return 1;
+  a110 = w[97];
+  a120 = w[98];
+  a136 = w[99];
+  a135 = w[100];
+  a015 = w[101];
+  a109 = w[102];
+  a117=(2.*a110);
+  a100=(a100+a117);
+  a110=(a001*a110);
+  a110=(a000+a110);
+  a117=(a001*a120);
+  a117=(a004+a117);
+  a127=(a001*a136);
+  a127=(a005+a127);
+  a133=(a001*a135);
+  a133=(a006+a133);
+  a009=(a001*a015);
+  a009=(a007+a009);
+  a010=(a001*a109);
+  a010=(a008+a010);
+  arg[10]=w+0;
+  arg[11] = arg[2]? arg[2] + 0 : 0;
+  arg[12] = arg[3]? arg[3] + 0 : 0;
+  arg[13] = arg[4]? arg[4] + 0 : 0;
+  arg[14] = arg[5]? arg[5] + 0 : 0;
+  arg[15] = arg[7]? arg[7] + 0 : 0;
+  arg[16] = arg[8]? arg[8] + 0 : 0;
+  arg[17] = arg[9]? arg[9] + 0 : 0;
+  res[2]=w+97;
+  res[3]=w+103;
+  w[0] = a110;
+  w[1] = a117;
+  w[2] = a127;
+  w[3] = a133;
+  w[4] = a009;
+  w[5] = a010;
+  if (casadi_f72(arg+10, res+2, iw, w+106, 0)) return 1;
+  a110 = w[97];
+  a117 = w[98];
+  a127 = w[99];
+  a133 = w[100];
+  a009 = w[101];
+  a010 = w[102];
+  a100=(a100+a110);
+  a100=(a003*a100);
+  a100=(a000+a100);
+  if (res[0]!=0) res[0][0]=a100;
+  a111=(2.*a111);
+  a101=(a101+a111);
+  a120=(2.*a120);
+  a101=(a101+a120);
+  a101=(a101+a117);
+  a101=(a003*a101);
+  a004=(a004+a101);
+  if (res[0]!=0) res[0][1]=a004;
+  a112=(2.*a112);
+  a102=(a102+a112);
+  a136=(2.*a136);
+  a102=(a102+a136);
+  a102=(a102+a127);
+  a102=(a003*a102);
+  a005=(a005+a102);
+  if (res[0]!=0) res[0][2]=a005;
+  a113=(2.*a113);
+  a103=(a103+a113);
+  a135=(2.*a135);
+  a103=(a103+a135);
+  a103=(a103+a133);
+  a103=(a003*a103);
+  a006=(a006+a103);
+  if (res[0]!=0) res[0][3]=a006;
+  a114=(2.*a114);
+  a104=(a104+a114);
+  a015=(2.*a015);
+  a104=(a104+a015);
+  a104=(a104+a009);
+  a104=(a003*a104);
+  a007=(a007+a104);
+  if (res[0]!=0) res[0][4]=a007;
+  a115=(2.*a115);
+  a105=(a105+a115);
+  a109=(2.*a109);
+  a105=(a105+a109);
+  a105=(a105+a010);
+  a105=(a003*a105);
+  a008=(a008+a105);
+  if (res[0]!=0) res[0][5]=a008;
+  if (res[1]!=0) res[1][0]=a106;
+  if (res[1]!=0) res[1][1]=a107;
+  if (res[1]!=0) res[1][2]=a108;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f71(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_rk4_n_in(void) { return 10;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_rk4_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_rk4_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_rk4_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "ref";
+    case 2: return "ref_next";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "F_max";
+    case 8: return "p_ctrl";
+    case 9: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_rk4_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_rk4_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s7;
+    case 2: return casadi_s7;
+    case 3: return casadi_s4;
+    case 4: return casadi_s4;
+    case 5: return casadi_s0;
+    case 6: return casadi_s3;
+    case 7: return casadi_s3;
+    case 8: return casadi_s8;
+    case 9: return casadi_s8;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_rk4_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 18;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 272;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 18*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 272*sizeof(casadi_real);
+  return 0;
+}
+
 /* map1024_vgt_passive:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30492,13 +41745,14 @@ static int casadi_f65(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_map:(q[3x1024])->(phi[4x1024]) */
-static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+6;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -30506,14 +41760,14 @@ static int casadi_f64(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f65(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f74(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f64(arg, res, iw, w, mem);
+  return casadi_f73(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_map_checkout(void) {
@@ -30584,7 +41838,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_closure:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30611,13 +41865,14 @@ static int casadi_f67(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_closure_map:(q[3x1024])->(cosines[2x1024]) */
-static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+5;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -30625,14 +41880,14 @@ static int casadi_f66(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_closure(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f67(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f76(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f66(arg, res, iw, w, mem);
+  return casadi_f75(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_closure_map_checkout(void) {
@@ -30703,7 +41958,7 @@ CASADI_SYMBOL_EXPORT int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_fk:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30729,13 +41984,14 @@ static int casadi_f69(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_fk_map:(q[3x1024])->(pose[3x1024]) */
-static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+9;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -30743,14 +41999,14 @@ static int casadi_f68(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_fk(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f78(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f68(arg, res, iw, w, mem);
+  return casadi_f77(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_fk_map_checkout(void) {
@@ -30821,7 +42077,7 @@ CASADI_SYMBOL_EXPORT int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30847,13 +42103,14 @@ static int casadi_f71(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_map:(pose[3x1024])->(q[3x1024]) */
-static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -30861,14 +42118,14 @@ static int casadi_f70(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f80(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f70(arg, res, iw, w, mem);
+  return casadi_f79(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_map_checkout(void) {
@@ -30939,7 +42196,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_ik_mode:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -30966,13 +42223,14 @@ static int casadi_f73(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ik_mode_map:(pose[3x1024])->(signs[2x1024]) */
-static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+7;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -30980,14 +42238,14 @@ static int casadi_f72(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_ik_mode(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f73(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f82(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f72(arg, res, iw, w, mem);
+  return casadi_f81(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_checkout(void) {
@@ -31058,7 +42316,7 @@ CASADI_SYMBOL_EXPORT int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_joint_limit_cost:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -31085,13 +42343,14 @@ static int casadi_f75(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_joint_limit_cost_map:(q[3x1024])->(phi[1x1024]) */
-static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+4;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -31099,14 +42358,14 @@ static int casadi_f74(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_joint_limit_cost(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f75(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f84(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f74(arg, res, iw, w, mem);
+  return casadi_f83(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_checkout(void) {
@@ -31177,7 +42436,7 @@ CASADI_SYMBOL_EXPORT int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_red_grid:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -31204,13 +42463,14 @@ static int casadi_f77(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_grid_map:(pose[3x1024])->(out[2x1024]) */
-static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+11;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -31218,14 +42478,14 @@ static int casadi_f76(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_red_grid(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f77(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f86(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f76(arg, res, iw, w, mem);
+  return casadi_f85(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_grid_map_checkout(void) {
@@ -31296,7 +42556,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_f:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -31324,13 +42584,14 @@ static int casadi_f79(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_f_map:(theta[1x1024],p[2x1024])->(phi[1x1024]) */
-static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -31341,14 +42602,14 @@ static int casadi_f78(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f79(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f88(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f78(arg, res, iw, w, mem);
+  return casadi_f87(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_f_map_checkout(void) {
@@ -31421,7 +42682,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_g:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -31449,13 +42710,14 @@ static int casadi_f81(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_g_map:(theta[1x1024],p[2x1024])->(q[3x1024]) */
-static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -31466,14 +42728,14 @@ static int casadi_f80(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f81(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f90(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f80(arg, res, iw, w, mem);
+  return casadi_f89(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_g_map_checkout(void) {
@@ -31546,7 +42808,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_gf:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -31577,13 +42839,14 @@ static int casadi_f83(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_gf_map:(theta[1x1024],p[2x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+19, *w3=w+1043;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -31595,7 +42858,7 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f83(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f92(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   /* #4: output[1][0] = @3 */
@@ -31604,7 +42867,7 @@ static int casadi_f82(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f82(arg, res, iw, w, mem);
+  return casadi_f91(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_gf_map_checkout(void) {
@@ -31679,7 +42942,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_jg:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -31710,13 +42973,14 @@ static int casadi_f85(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_jg_map:(theta[1x1024],p[2x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+13, *w3=w+3085;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -31728,7 +42992,7 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f85(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f94(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -31737,7 +43001,7 @@ static int casadi_f84(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f84(arg, res, iw, w, mem);
+  return casadi_f93(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_jg_map_checkout(void) {
@@ -31812,7 +43076,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_red_h:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -31844,13 +43108,14 @@ static int casadi_f87(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_h_map:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024])->(hess[1x1024]) */
-static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+20;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -31867,14 +43132,14 @@ static int casadi_f86(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f87(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f96(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f86(arg, res, iw, w, mem);
+  return casadi_f95(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_h_map_checkout(void) {
@@ -31951,7 +43216,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int
 }
 
 /* map1024_vgt_red_eval:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -31990,13 +43255,14 @@ static int casadi_f89(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_eval_map:(theta[1x1024],p[2x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+6, *w2=w+29, *w3=w+3101, *w4=w+5149, *w5=w+6173, *w6=w+7197, *w7=w+8221;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -32012,7 +43278,7 @@ static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[3]=w5;
   res1[4]=w6;
   res1[5]=w7;
-  if (casadi_f89(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f98(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   /* #4: output[1][0] = @3 */
@@ -32029,7 +43295,7 @@ static int casadi_f88(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f88(arg, res, iw, w, mem);
+  return casadi_f97(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_eval_map_checkout(void) {
@@ -32112,7 +43378,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_red_newton:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -32148,13 +43414,14 @@ static int casadi_f91(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_newton_map:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w4=w+47, *w5=w+1071;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -32172,7 +43439,7 @@ static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[3]=wr3;
   res1[0]=w4;
   res1[1]=w5;
-  if (casadi_f91(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f100(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 1024, res[0]);
   /* #6: output[1][0] = @5 */
@@ -32181,7 +43448,7 @@ static int casadi_f90(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f90(arg, res, iw, w, mem);
+  return casadi_f99(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_newton_map_checkout(void) {
@@ -32260,7 +43527,7 @@ CASADI_SYMBOL_EXPORT int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_red_rates:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -32304,13 +43571,14 @@ static int casadi_f93(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_red_rates_map:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+5, *w5=w+66, *w6=w+3138, *w7=w+6210, *w8=w+9282, *w9=w+10306;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
@@ -32334,7 +43602,7 @@ static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1[2]=w7;
   res1[3]=w8;
   res1[4]=w9;
-  if (casadi_f93(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f102(arg1, res1, iw, w, 0)) return 1;
   /* #6: output[0][0] = @5 */
   casadi_copy(w5, 3072, res[0]);
   /* #7: output[1][0] = @6 */
@@ -32349,7 +43617,7 @@ static int casadi_f92(const casadi_real** arg, casadi_real** res, casadi_int* iw
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f92(arg, res, iw, w, mem);
+  return casadi_f101(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_red_rates_map_checkout(void) {
@@ -32435,8 +43703,460 @@ CASADI_SYMBOL_EXPORT int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi
   return 0;
 }
 
+/* map1024_vgt_red_motion:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],F[3x1024]) */
+static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+4;
+  for (i=0; i<4; ++i) arg1[i]=arg[i];
+  res1 = res+4;
+  for (i=0; i<4; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=2;
+    if (arg1[2]) arg1[2]+=2;
+    if (arg1[3]) arg1[3]+=2;
+    if (res1[0]) res1[0]+=3;
+    if (res1[1]) res1[1]+=3;
+    if (res1[2]) res1[2]+=3;
+    if (res1[3]) res1[3]+=3;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_motion_map: vgt_red_motion for 1024 states per call, state k in column (block) k of
+ *     every argument
+ * inputs:
+ *   u    3x1024    (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate orientation
+ *   p    2x1024    task point (x, y) of the tool point O2 [m]
+ *   pd   2x1024    task velocity (xdot, ydot) [m/s]
+ *   pdd  2x1024    task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   q    3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1024    actuator rates [m/s]
+ *   qdd  3x1024    actuator accelerations [m/s^2]
+ *   F    3x1024    actuator forces F [N]
+ * operations: those of vgt_red_motion for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_red_motion_map:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],F[3x1024]) */
+static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+4, *w4=w+82, *w5=w+3154, *w6=w+6226, *w7=w+9298;
+  const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr3 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: {@4, @5, @6, @7} = map1024_vgt_red_motion(@0, @1, @2, @3) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  res1[0]=w4;
+  res1[1]=w5;
+  res1[2]=w6;
+  res1[3]=w7;
+  if (casadi_f104(arg1, res1, iw, w, 0)) return 1;
+  /* #5: output[0][0] = @4 */
+  casadi_copy(w4, 3072, res[0]);
+  /* #6: output[1][0] = @5 */
+  casadi_copy(w5, 3072, res[1]);
+  /* #7: output[2][0] = @6 */
+  casadi_copy(w6, 3072, res[2]);
+  /* #8: output[3][0] = @7 */
+  casadi_copy(w7, 3072, res[3]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f103(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_motion_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_motion_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_motion_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_motion_map_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_motion_map_n_out(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_motion_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_motion_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "u";
+    case 1: return "p";
+    case 2: return "pd";
+    case 3: return "pdd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_motion_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "qd";
+    case 2: return "qdd";
+    case 3: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_motion_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s12;
+    case 2: return casadi_s12;
+    case 3: return casadi_s12;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_motion_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s10;
+    case 3: return casadi_s10;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12;
+  if (sz_res) *sz_res = 12;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 12370;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_motion_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 12370*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_red_force_jac:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(F[3x1024],dF_du[3x3072]) */
+static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+4;
+  for (i=0; i<4; ++i) arg1[i]=arg[i];
+  res1 = res+2;
+  for (i=0; i<2; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=2;
+    if (arg1[2]) arg1[2]+=2;
+    if (arg1[3]) arg1[3]+=2;
+    if (res1[0]) res1[0]+=3;
+    if (res1[1]) res1[1]+=9;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_force_jac_map: vgt_red_force_jac for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   u      3x1024    (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate
+ *       orientation
+ *   p      2x1024    task point (x, y) of the tool point O2 [m]
+ *   pd     2x1024    task velocity (xdot, ydot) [m/s]
+ *   pdd    2x1024    task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   F      3x1024    actuator forces F [N]
+ *   dF_du  3x3072    dF/du (3x3)
+ * operations: those of vgt_red_force_jac for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_red_force_jac_map:(u[3x1024],p[2x1024],pd[2x1024],pdd[2x1024])->(F[3x1024],dF_du[3x3072]) */
+static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w4=w+359, *w5=w+3431;
+  const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr3 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: {@4, @5} = map1024_vgt_red_force_jac(@0, @1, @2, @3) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  res1[0]=w4;
+  res1[1]=w5;
+  if (casadi_f106(arg1, res1, iw, w, 0)) return 1;
+  /* #5: output[0][0] = @4 */
+  casadi_copy(w4, 3072, res[0]);
+  /* #6: output[1][0] = @5 */
+  casadi_copy(w5, 9216, res[1]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f105(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_force_jac_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_force_jac_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_force_jac_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_force_jac_map_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_force_jac_map_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_force_jac_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_force_jac_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "u";
+    case 1: return "p";
+    case 2: return "pd";
+    case 3: return "pdd";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_force_jac_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "F";
+    case 1: return "dF_du";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_force_jac_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s12;
+    case 2: return casadi_s12;
+    case 3: return casadi_s12;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_force_jac_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s14;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12;
+  if (sz_res) *sz_res = 6;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 12647;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_force_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 12647*sizeof(casadi_real);
+  return 0;
+}
+
+/* map1024_vgt_red_det:(theta[1x1024],p[2x1024])->(det[1x1024],ddet[1x1024],d2det[1x1024]) */
+static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+2;
+  for (i=0; i<2; ++i) arg1[i]=arg[i];
+  res1 = res+3;
+  for (i=0; i<3; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=1;
+    if (arg1[1]) arg1[1]+=2;
+    if (res1[0]) res1[0]+=1;
+    if (res1[1]) res1[1]+=1;
+    if (res1[2]) res1[2]+=1;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_det_map: vgt_red_det for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   theta  1x1024    plate orientation theta [rad]
+ *   p      2x1024    task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   det    1x1024    det J [rad/m]
+ *   ddet   1x1024    d det J/dtheta [rad/(m rad)]
+ *   d2det  1x1024    d2 det J/dtheta2
+ * operations: those of vgt_red_det for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_red_det_map:(theta[1x1024],p[2x1024])->(det[1x1024],ddet[1x1024],d2det[1x1024]) */
+static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w2=w+154, *w3=w+1178, *w4=w+2202;
+  const casadi_real **arg1=arg+2, *wr0, *wr1;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: {@2, @3, @4} = map1024_vgt_red_det(@0, @1) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  res1[0]=w2;
+  res1[1]=w3;
+  res1[2]=w4;
+  if (casadi_f108(arg1, res1, iw, w, 0)) return 1;
+  /* #3: output[0][0] = @2 */
+  casadi_copy(w2, 1024, res[0]);
+  /* #4: output[1][0] = @3 */
+  casadi_copy(w3, 1024, res[1]);
+  /* #5: output[2][0] = @4 */
+  casadi_copy(w4, 1024, res[2]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f107(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_det_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_det_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_red_det_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_det_map_n_in(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_red_det_map_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_red_det_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_det_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "theta";
+    case 1: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_red_det_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "det";
+    case 1: return "ddet";
+    case 2: return "d2det";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_det_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s13;
+    case 1: return casadi_s12;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_red_det_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s13;
+    case 1: return casadi_s13;
+    case 2: return casadi_s13;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 9;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 3226;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_red_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 9*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 3226*sizeof(casadi_real);
+  return 0;
+}
+
 /* map1024_vgt_loop_residual:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -32445,7 +44165,7 @@ static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f15(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=4;
     if (res1[0]) res1[0]+=4;
@@ -32465,13 +44185,14 @@ static int casadi_f95(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_loop_residual_map:(q[3x1024],phi[4x1024])->(residual[4x1024]) */
-static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -32482,14 +44203,14 @@ static int casadi_f94(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f95(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f110(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f94(arg, res, iw, w, mem);
+  return casadi_f109(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_checkout(void) {
@@ -32562,7 +44283,7 @@ CASADI_SYMBOL_EXPORT int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_rates:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -32571,7 +44292,7 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f16(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (res1[0]) res1[0]+=12;
   }
@@ -32589,13 +44310,14 @@ static int casadi_f97(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_rates_map:(q[3x1024])->(Jphi[4x3072]) */
-static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+16;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -32603,14 +44325,14 @@ static int casadi_f96(const casadi_real** arg, casadi_real** res, casadi_int* iw
   /* #1: @1 = map1024_vgt_passive_rates(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f97(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f112(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f96(arg, res, iw, w, mem);
+  return casadi_f111(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_checkout(void) {
@@ -32659,7 +44381,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_rates_map_sparsity_in(casadi_
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_passive_rates_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
+    case 0: return casadi_s15;
     default: return 0;
   }
 }
@@ -32681,7 +44403,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_passive_acc_bias:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -32690,7 +44412,7 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f17(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=4;
@@ -32710,13 +44432,14 @@ static int casadi_f99(const casadi_real** arg, casadi_real** res, casadi_int* iw
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_passive_acc_bias_map:(q[3x1024],qd[3x1024])->(phib[4x1024]) */
-static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+26;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -32727,14 +44450,14 @@ static int casadi_f98(const casadi_real** arg, casadi_real** res, casadi_int* iw
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f99(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f114(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f98(arg, res, iw, w, mem);
+  return casadi_f113(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_checkout(void) {
@@ -32807,7 +44530,7 @@ CASADI_SYMBOL_EXPORT int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_jacobian:(q[3x1024])->(J[3x3072]) */
-static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -32816,7 +44539,7 @@ static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f18(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (res1[0]) res1[0]+=9;
   }
@@ -32834,13 +44557,14 @@ static int casadi_f101(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_map:(q[3x1024])->(J[3x3072]) */
-static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+20;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -32848,14 +44572,14 @@ static int casadi_f100(const casadi_real** arg, casadi_real** res, casadi_int* i
   /* #1: @1 = map1024_vgt_jacobian(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f101(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f116(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f100(arg, res, iw, w, mem);
+  return casadi_f115(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_map_checkout(void) {
@@ -32904,7 +44628,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_map_sparsity_in(casadi_int i
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_jacobian_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
+    case 0: return casadi_s14;
     default: return 0;
   }
 }
@@ -32926,7 +44650,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_jacobian_det:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -32935,7 +44659,7 @@ static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f19(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (res1[0]) res1[0]+=1;
   }
@@ -32953,13 +44677,14 @@ static int casadi_f103(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_jacobian_det_map:(q[3x1024])->(detJ[1x1024]) */
-static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+21;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -32967,14 +44692,14 @@ static int casadi_f102(const casadi_real** arg, casadi_real** res, casadi_int* i
   /* #1: @1 = map1024_vgt_jacobian_det(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f103(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f118(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f102(arg, res, iw, w, mem);
+  return casadi_f117(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_checkout(void) {
@@ -33045,7 +44770,7 @@ CASADI_SYMBOL_EXPORT int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_mass_matrix:(q[3x1024])->(M[3x3072]) */
-static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33054,7 +44779,7 @@ static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f20(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f23(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (res1[0]) res1[0]+=9;
   }
@@ -33072,13 +44797,14 @@ static int casadi_f105(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mass_matrix_map:(q[3x1024])->(M[3x3072]) */
-static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w1=w+45;
   const casadi_real **arg1=arg+1, *wr0;
   /* #0: @0 = input[0][0] */
@@ -33086,14 +44812,14 @@ static int casadi_f104(const casadi_real** arg, casadi_real** res, casadi_int* i
   /* #1: @1 = map1024_vgt_mass_matrix(@0) */
   arg1[0]=wr0;
   res1[0]=w1;
-  if (casadi_f105(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f120(arg1, res1, iw, w, 0)) return 1;
   /* #2: output[0][0] = @1 */
   casadi_copy(w1, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f104(arg, res, iw, w, mem);
+  return casadi_f119(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_checkout(void) {
@@ -33142,7 +44868,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_mass_matrix_map_sparsity_in(casadi_in
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mass_matrix_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
+    case 0: return casadi_s14;
     default: return 0;
   }
 }
@@ -33164,7 +44890,7 @@ CASADI_SYMBOL_EXPORT int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* map1024_vgt_bias:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33173,7 +44899,7 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f21(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=3;
@@ -33192,13 +44918,14 @@ static int casadi_f107(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_bias_map:(q[3x1024],qd[3x1024])->(C[3x1024]) */
-static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+60;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33209,14 +44936,14 @@ static int casadi_f106(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f107(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f106(arg, res, iw, w, mem);
+  return casadi_f121(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_bias_map_checkout(void) {
@@ -33289,7 +45016,7 @@ CASADI_SYMBOL_EXPORT int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_mc:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33298,7 +45025,7 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+2;
   for (i=0; i<2; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f22(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=9;
@@ -33319,13 +45046,14 @@ static int casadi_f109(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_mc_map:(q[3x1024],qd[3x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w2=w+76, *w3=w+9292;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33337,7 +45065,7 @@ static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   res1[0]=w2;
   res1[1]=w3;
-  if (casadi_f109(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   /* #4: output[1][0] = @3 */
@@ -33346,7 +45074,7 @@ static int casadi_f108(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f108(arg, res, iw, w, mem);
+  return casadi_f123(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_mc_map_checkout(void) {
@@ -33398,7 +45126,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_mc_map_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_mc_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
+    case 0: return casadi_s14;
     case 1: return casadi_s10;
     default: return 0;
   }
@@ -33421,7 +45149,7 @@ CASADI_SYMBOL_EXPORT int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* s
 }
 
 /* map1024_vgt_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33430,7 +45158,7 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f23(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -33452,13 +45180,14 @@ static int casadi_f111(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024])->(qdd[3x1024]) */
-static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+89;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -33472,14 +45201,14 @@ static int casadi_f110(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f111(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f126(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f110(arg, res, iw, w, mem);
+  return casadi_f125(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_checkout(void) {
@@ -33554,7 +45283,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33563,7 +45292,7 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f24(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -33585,13 +45314,14 @@ static int casadi_f113(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024])->(F[3x1024]) */
-static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+82;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -33605,14 +45335,14 @@ static int casadi_f112(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f113(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f112(arg, res, iw, w, mem);
+  return casadi_f127(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_checkout(void) {
@@ -33687,7 +45417,7 @@ CASADI_SYMBOL_EXPORT int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_task_acc_bias:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33696,7 +45426,7 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f25(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=3;
@@ -33716,13 +45446,14 @@ static int casadi_f115(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_task_acc_bias_map:(q[3x1024],qd[3x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+38;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -33733,14 +45464,14 @@ static int casadi_f114(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f115(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f114(arg, res, iw, w, mem);
+  return casadi_f129(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_checkout(void) {
@@ -33813,7 +45544,7 @@ CASADI_SYMBOL_EXPORT int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_forward_dynamics_jac:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33822,7 +45553,7 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+3;
   for (i=0; i<3; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f26(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -33848,13 +45579,14 @@ static int casadi_f117(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_forward_dynamics_jac_map:(q[3x1024],qd[3x1024],F[3x1024])->(dqdd_dq[3x3072],dqdd_dqd[3x3072],dqdd_dF[3x3072]) */
-static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+3, *w3=w+404, *w4=w+9620, *w5=w+18836;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -33870,7 +45602,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[0]=w3;
   res1[1]=w4;
   res1[2]=w5;
-  if (casadi_f117(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f132(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -33881,7 +45613,7 @@ static int casadi_f116(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f116(arg, res, iw, w, mem);
+  return casadi_f131(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_checkout(void) {
@@ -33936,9 +45668,9 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_forward_dynamics_jac_map_sparsity_in(
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_forward_dynamics_jac_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
-    case 1: return casadi_s15;
-    case 2: return casadi_s15;
+    case 0: return casadi_s14;
+    case 1: return casadi_s14;
+    case 2: return casadi_s14;
     default: return 0;
   }
 }
@@ -33960,7 +45692,7 @@ CASADI_SYMBOL_EXPORT int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_
 }
 
 /* map1024_vgt_kinetic_energy:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -33969,7 +45701,7 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f27(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (res1[0]) res1[0]+=1;
@@ -33989,13 +45721,14 @@ static int casadi_f119(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_kinetic_energy_map:(q[3x1024],qd[3x1024])->(T[1x1024]) */
-static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+51;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -34006,14 +45739,14 @@ static int casadi_f118(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f119(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f134(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f118(arg, res, iw, w, mem);
+  return casadi_f133(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_checkout(void) {
@@ -34086,7 +45819,7 @@ CASADI_SYMBOL_EXPORT int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_euler_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+93, *w04=w+99, w05, *w06=w+102, *w07=w+108, *w08=w+111, *w09=w+114, *w10=w+117, *w11=w+120, *w12=w+123, *w13=w+126;
   casadi_real *w14=w+129, *w15=w+132, *w16=w+135;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -34111,7 +45844,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 6, res[0]);
   /* #8: @1 = input[1][1] */
@@ -34133,7 +45866,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w08;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #14: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #15: @1 = input[1][2] */
@@ -34155,7 +45888,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #21: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+12);
   /* #22: @1 = input[1][3] */
@@ -34177,7 +45910,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w10;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #28: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #29: @1 = input[1][4] */
@@ -34199,7 +45932,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+24);
   /* #36: @1 = input[1][5] */
@@ -34221,7 +45954,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w12;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #42: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #43: @1 = input[1][6] */
@@ -34243,7 +45976,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #49: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+36);
   /* #50: @1 = input[1][7] */
@@ -34265,7 +45998,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w14;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #56: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #57: @1 = input[1][8] */
@@ -34287,7 +46020,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+48);
   /* #64: @1 = input[1][9] */
@@ -34309,7 +46042,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w16;
-  if (casadi_f28(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f31(arg1, res1, iw, w, 0)) return 1;
   /* #70: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #71: output[1][0] = @7 */
@@ -34336,7 +46069,7 @@ static int casadi_f122(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_euler_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+166, *w06=w+172, *w07=w+232, *w08=w+262, *w09=w+292, *w10=w+322, *w11=w+352, *w12=w+382, *w13=w+412, *w14=w+442, *w15=w+472;
   casadi_real *w16=w+502;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -34361,7 +46094,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -34385,7 +46118,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -34409,7 +46142,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -34433,7 +46166,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -34457,7 +46190,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -34481,7 +46214,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -34505,7 +46238,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -34529,7 +46262,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -34553,7 +46286,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -34577,7 +46310,7 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f122(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f137(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -34620,13 +46353,14 @@ static int casadi_f121(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_euler_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+842, *w06=w+848, *w07=w+1448, *w08=w+1748, *w09=w+2048, *w10=w+2348, *w11=w+2648;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -34650,7 +46384,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f136(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -34674,7 +46408,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f136(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -34698,7 +46432,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f136(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -34722,7 +46456,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f136(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -34746,7 +46480,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f121(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f136(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -34763,7 +46497,7 @@ static int casadi_f120(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f120(arg, res, iw, w, mem);
+  return casadi_f135(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_checkout(void) {
@@ -34846,7 +46580,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, c
 }
 
 /* vgt_cfc_step_semi_implicit_acc10:(x[6],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+94, *w04=w+100, w05, *w06=w+103, *w07=w+109, *w08=w+112, *w09=w+115, *w10=w+118, *w11=w+121, *w12=w+124, *w13=w+127;
   casadi_real *w14=w+130, *w15=w+133, *w16=w+136;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03;
@@ -34871,7 +46605,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 6, res[0]);
   /* #8: @1 = input[1][1] */
@@ -34893,7 +46627,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w08;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #14: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #15: @1 = input[1][2] */
@@ -34915,7 +46649,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #21: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+12);
   /* #22: @1 = input[1][3] */
@@ -34937,7 +46671,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w10;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #28: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #29: @1 = input[1][4] */
@@ -34959,7 +46693,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+24);
   /* #36: @1 = input[1][5] */
@@ -34981,7 +46715,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w12;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #42: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #43: @1 = input[1][6] */
@@ -35003,7 +46737,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #49: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+36);
   /* #50: @1 = input[1][7] */
@@ -35025,7 +46759,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w14;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #56: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #57: @1 = input[1][8] */
@@ -35047,7 +46781,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 6, res[0]+48);
   /* #64: @1 = input[1][9] */
@@ -35069,7 +46803,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=(&w05);
   res1[0]=w00;
   res1[1]=w16;
-  if (casadi_f29(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f32(arg1, res1, iw, w, 0)) return 1;
   /* #70: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #71: output[1][0] = @7 */
@@ -35096,7 +46830,7 @@ static int casadi_f125(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_semi_implicit_acc10_acc10:(x[6],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+167, *w06=w+173, *w07=w+233, *w08=w+263, *w09=w+293, *w10=w+323, *w11=w+353, *w12=w+383, *w13=w+413, *w14=w+443, *w15=w+473;
   casadi_real *w16=w+503;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
@@ -35121,7 +46855,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 60, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -35145,7 +46879,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+60);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -35169,7 +46903,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+120);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -35193,7 +46927,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+180);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -35217,7 +46951,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+240);
   /* #40: {NULL, @0} = horzsplit(@6) */
@@ -35241,7 +46975,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w12;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
   /* #47: output[0][5] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+300);
   /* #48: {NULL, @0} = horzsplit(@6) */
@@ -35265,7 +46999,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w13;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
   /* #55: output[0][6] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+360);
   /* #56: {NULL, @0} = horzsplit(@6) */
@@ -35289,7 +47023,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w14;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
   /* #63: output[0][7] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+420);
   /* #64: {NULL, @0} = horzsplit(@6) */
@@ -35313,7 +47047,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w15;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][8] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+480);
   /* #72: {NULL, @0} = horzsplit(@6) */
@@ -35337,7 +47071,7 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w16;
-  if (casadi_f125(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
   /* #79: output[0][9] = @6 */
   if (res[0]) casadi_copy(w06, 60, res[0]+540);
   /* #80: output[1][0] = @7 */
@@ -35381,13 +47115,14 @@ static int casadi_f124(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_semi_implicit_acc:(x[6],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+843, *w06=w+849, *w07=w+1449, *w08=w+1749, *w09=w+2049, *w10=w+2349, *w11=w+2649;
   const casadi_real **arg1=arg+6, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -35411,7 +47146,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w07;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f139(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 600, res[0]);
   /* #8: {NULL, @0} = horzsplit(@6) */
@@ -35435,7 +47170,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w08;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f139(arg1, res1, iw, w, 0)) return 1;
   /* #15: output[0][1] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+600);
   /* #16: {NULL, @0} = horzsplit(@6) */
@@ -35459,7 +47194,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w09;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f139(arg1, res1, iw, w, 0)) return 1;
   /* #23: output[0][2] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1200);
   /* #24: {NULL, @0} = horzsplit(@6) */
@@ -35483,7 +47218,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w10;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f139(arg1, res1, iw, w, 0)) return 1;
   /* #31: output[0][3] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+1800);
   /* #32: {NULL, @0} = horzsplit(@6) */
@@ -35507,7 +47242,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[5]=wr05;
   res1[0]=w06;
   res1[1]=w11;
-  if (casadi_f124(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f139(arg1, res1, iw, w, 0)) return 1;
   /* #39: output[0][4] = @6 */
   if (res[0]) casadi_copy(w06, 600, res[0]+2400);
   /* #40: output[1][0] = @7 */
@@ -35524,7 +47259,7 @@ static int casadi_f123(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f123(arg, res, iw, w, mem);
+  return casadi_f138(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_checkout(void) {
@@ -35607,7 +47342,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *s
 }
 
 /* vgt_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10])->(x_next[6x10],F[3x10]) */
-static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+193, *w05=w+199, w06, *w07=w+202, *w08=w+208, *w09=w+211, *w10=w+214, *w11=w+217, *w12=w+220, *w13=w+223, *w14=w+226;
   casadi_real *w15=w+229, *w16=w+232, *w17=w+235;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04;
@@ -35635,7 +47370,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 6, res[0]);
   /* #9: @1 = input[1][1] */
@@ -35660,7 +47395,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w09;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #16: output[0][1] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+6);
   /* #17: @1 = input[1][2] */
@@ -35685,7 +47420,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #24: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+12);
   /* #25: @1 = input[1][3] */
@@ -35710,7 +47445,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w11;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #32: output[0][3] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+18);
   /* #33: @1 = input[1][4] */
@@ -35735,7 +47470,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #40: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+24);
   /* #41: @1 = input[1][5] */
@@ -35760,7 +47495,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w13;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #48: output[0][5] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+30);
   /* #49: @1 = input[1][6] */
@@ -35785,7 +47520,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #56: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+36);
   /* #57: @1 = input[1][7] */
@@ -35810,7 +47545,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w15;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #64: output[0][7] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+42);
   /* #65: @1 = input[1][8] */
@@ -35835,7 +47570,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #72: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 6, res[0]+48);
   /* #73: @1 = input[1][9] */
@@ -35860,7 +47595,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=(&w06);
   res1[0]=w00;
   res1[1]=w17;
-  if (casadi_f30(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][9] = @0 */
   if (res[0]) casadi_copy(w00, 6, res[0]+54);
   /* #81: output[1][0] = @8 */
@@ -35887,7 +47622,7 @@ static int casadi_f128(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 /* vgt_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100])->(x_next[6x100],F[3x100]) */
-static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+275, *w07=w+281, *w08=w+341, *w09=w+371, *w10=w+401, *w11=w+431, *w12=w+461, *w13=w+491, *w14=w+521, *w15=w+551, *w16=w+581;
   casadi_real *w17=w+611;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
@@ -35915,7 +47650,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 60, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -35942,7 +47677,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+60);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -35969,7 +47704,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+120);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -35996,7 +47731,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+180);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -36023,7 +47758,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+240);
   /* #45: {NULL, @0} = horzsplit(@7) */
@@ -36050,7 +47785,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w13;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
   /* #53: output[0][5] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+300);
   /* #54: {NULL, @0} = horzsplit(@7) */
@@ -36077,7 +47812,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w14;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
   /* #62: output[0][6] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+360);
   /* #63: {NULL, @0} = horzsplit(@7) */
@@ -36104,7 +47839,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w15;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
   /* #71: output[0][7] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+420);
   /* #72: {NULL, @0} = horzsplit(@7) */
@@ -36131,7 +47866,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w16;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
   /* #80: output[0][8] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+480);
   /* #81: {NULL, @0} = horzsplit(@7) */
@@ -36158,7 +47893,7 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w17;
-  if (casadi_f128(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f143(arg1, res1, iw, w, 0)) return 1;
   /* #89: output[0][9] = @7 */
   if (res[0]) casadi_copy(w07, 60, res[0]+540);
   /* #90: output[1][0] = @8 */
@@ -36202,13 +47937,14 @@ static int casadi_f127(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500])->(x_next[6x500],F[3x500]) */
-static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w00=w+1041, *w07=w+1047, *w08=w+1647, *w09=w+1947, *w10=w+2247, *w11=w+2547, *w12=w+2847;
   const casadi_real **arg1=arg+7, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06;
   /* #0: @0 = input[0][0] */
@@ -36235,7 +47971,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w08;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f142(arg1, res1, iw, w, 0)) return 1;
   /* #8: output[0][0] = @7 */
   casadi_copy(w07, 600, res[0]);
   /* #9: {NULL, @0} = horzsplit(@7) */
@@ -36262,7 +47998,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w09;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f142(arg1, res1, iw, w, 0)) return 1;
   /* #17: output[0][1] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+600);
   /* #18: {NULL, @0} = horzsplit(@7) */
@@ -36289,7 +48025,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w10;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f142(arg1, res1, iw, w, 0)) return 1;
   /* #26: output[0][2] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1200);
   /* #27: {NULL, @0} = horzsplit(@7) */
@@ -36316,7 +48052,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w11;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f142(arg1, res1, iw, w, 0)) return 1;
   /* #35: output[0][3] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+1800);
   /* #36: {NULL, @0} = horzsplit(@7) */
@@ -36343,7 +48079,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[6]=wr06;
   res1[0]=w07;
   res1[1]=w12;
-  if (casadi_f127(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f142(arg1, res1, iw, w, 0)) return 1;
   /* #44: output[0][4] = @7 */
   if (res[0]) casadi_copy(w07, 600, res[0]+2400);
   /* #45: output[1][0] = @8 */
@@ -36360,7 +48096,7 @@ static int casadi_f126(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f126(arg, res, iw, w, mem);
+  return casadi_f141(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_checkout(void) {
@@ -36445,7 +48181,7 @@ CASADI_SYMBOL_EXPORT int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_ga_free_euler:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36454,7 +48190,7 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+4;
   for (i=0; i<4; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f33(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f36(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=6;
     if (arg1[1]) arg1[1]+=9;
     if (arg1[2]) arg1[2]+=3;
@@ -36484,13 +48220,14 @@ static int casadi_f130(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_euler_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -36510,7 +48247,7 @@ static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f130(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f145(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -36523,7 +48260,7 @@ static int casadi_f129(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f129(arg, res, iw, w, mem);
+  return casadi_f144(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_checkout(void) {
@@ -36606,7 +48343,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_ga_free_semi_implicit:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36615,7 +48352,7 @@ static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+4;
   for (i=0; i<4; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f34(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=6;
     if (arg1[1]) arg1[1]+=9;
     if (arg1[2]) arg1[2]+=3;
@@ -36645,13 +48382,14 @@ static int casadi_f132(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_free_semi_implicit_map:(x[6x1024],ref[9x1024],Fd[3x1024],dt[1x1024])->(base[3x1024],e[3x1024],ed[3x1024],dt2[1x1024]) */
-static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+4, *w4=w+62, *w5=w+3134, *w6=w+6206, *w7=w+9278;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -36671,7 +48409,7 @@ static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[1]=w5;
   res1[2]=w6;
   res1[3]=w7;
-  if (casadi_f132(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f147(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   /* #6: output[1][0] = @5 */
@@ -36684,7 +48422,7 @@ static int casadi_f131(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f131(arg, res, iw, w, mem);
+  return casadi_f146(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_checkout(void) {
@@ -36767,7 +48505,7 @@ CASADI_SYMBOL_EXPORT int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz
 }
 
 /* map1024_vgt_ga_task_error:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36776,7 +48514,7 @@ static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f36(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f39(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=2;
     if (res1[0]) res1[0]+=1;
@@ -36796,13 +48534,14 @@ static int casadi_f134(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_ga_task_error_map:(q[3x1024],target[2x1024])->(error[1x1024]) */
-static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+9;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -36813,14 +48552,14 @@ static int casadi_f133(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f134(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f149(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f133(arg, res, iw, w, mem);
+  return casadi_f148(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_checkout(void) {
@@ -36892,8 +48631,151 @@ CASADI_SYMBOL_EXPORT int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, ca
   return 0;
 }
 
+/* map1024_vgt_ga_pose_error:(q[3x1024],target[3x1024],length[1x1024],band[1x1024])->(error[1x1024]) */
+static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_int i;
+  casadi_real* *res1;
+  const casadi_real* *arg1;
+  arg1 = arg+4;
+  for (i=0; i<4; ++i) arg1[i]=arg[i];
+  res1 = res+1;
+  for (i=0; i<1; ++i) res1[i]=res[i];
+  for (i=0; i<1024; ++i) {
+    if (casadi_f41(arg1, res1, iw, w, 0)) return 1;
+    if (arg1[0]) arg1[0]+=3;
+    if (arg1[1]) arg1[1]+=3;
+    if (arg1[2]) arg1[2]+=1;
+    if (arg1[3]) arg1[3]+=1;
+    if (res1[0]) res1[0]+=1;
+  }
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_ga_pose_error_map: vgt_ga_pose_error for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   q       3x1024    actuator lengths (s1, s2, s3) [m]
+ *   target  3x1024    desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1024    length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1024    tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1024    |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: those of vgt_ga_pose_error for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_ga_pose_error_map:(q[3x1024],target[3x1024],length[1x1024],band[1x1024])->(error[1x1024]) */
+static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+1, *w4=w+9;
+  const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
+  /* #0: @0 = input[0][0] */
+  wr0 = arg[0] ? arg[0] : casadi_zeros;
+  /* #1: @1 = input[1][0] */
+  wr1 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr2 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr3 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = map1024_vgt_ga_pose_error(@0, @1, @2, @3) */
+  arg1[0]=wr0;
+  arg1[1]=wr1;
+  arg1[2]=wr2;
+  arg1[3]=wr3;
+  res1[0]=w4;
+  if (casadi_f151(arg1, res1, iw, w, 0)) return 1;
+  /* #5: output[0][0] = @4 */
+  casadi_copy(w4, 1024, res[0]);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f150(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error_map_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_pose_error_map_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_pose_error_map_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_ga_pose_error_map_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_pose_error_map_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_ga_pose_error_map_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_ga_pose_error_map_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_pose_error_map_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "q";
+    case 1: return "target";
+    case 2: return "length";
+    case 3: return "band";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_ga_pose_error_map_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "error";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_pose_error_map_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s10;
+    case 1: return casadi_s10;
+    case 2: return casadi_s13;
+    case 3: return casadi_s13;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_ga_pose_error_map_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s13;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 1033;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_ga_pose_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 12*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 1033*sizeof(casadi_real);
+  return 0;
+}
+
 /* map1024_vgt_p_passive:(q[3x1024],p[30x1024])->(phi[4x1024]) */
-static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -36902,7 +48784,7 @@ static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f37(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f42(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=4;
@@ -36924,13 +48806,14 @@ static int casadi_f136(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_map:(q[3x1024],p[30x1024])->(phi[4x1024]) */
-static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+8;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -36941,14 +48824,14 @@ static int casadi_f135(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f136(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f153(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f135(arg, res, iw, w, mem);
+  return casadi_f152(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_map_checkout(void) {
@@ -37021,7 +48904,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_closure:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
-static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -37030,7 +48913,7 @@ static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f38(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f43(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=2;
@@ -37052,13 +48935,14 @@ static int casadi_f138(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_closure_map:(q[3x1024],p[30x1024])->(cosines[2x1024]) */
-static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+7;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -37069,14 +48953,14 @@ static int casadi_f137(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f138(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f155(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f137(arg, res, iw, w, mem);
+  return casadi_f154(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_closure_map_checkout(void) {
@@ -37149,7 +49033,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_fk:(q[3x1024],p[30x1024])->(pose[3x1024]) */
-static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -37158,7 +49042,7 @@ static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f39(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f44(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=3;
@@ -37179,13 +49063,14 @@ static int casadi_f140(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_fk_map:(q[3x1024],p[30x1024])->(pose[3x1024]) */
-static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+10;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -37196,14 +49081,14 @@ static int casadi_f139(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f140(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f157(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f139(arg, res, iw, w, mem);
+  return casadi_f156(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_fk_map_checkout(void) {
@@ -37276,7 +49161,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_ik:(pose[3x1024],p[30x1024])->(q[3x1024]) */
-static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -37285,7 +49170,7 @@ static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f40(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f45(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=3;
@@ -37306,13 +49191,14 @@ static int casadi_f142(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_map:(pose[3x1024],p[30x1024])->(q[3x1024]) */
-static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+8;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -37323,14 +49209,14 @@ static int casadi_f141(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f142(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f159(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f141(arg, res, iw, w, mem);
+  return casadi_f158(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_map_checkout(void) {
@@ -37403,7 +49289,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_ik_mode:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
-static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -37412,7 +49298,7 @@ static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f41(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=2;
@@ -37434,13 +49320,14 @@ static int casadi_f144(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_ik_mode_map:(pose[3x1024],p[30x1024])->(signs[2x1024]) */
-static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+6;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -37451,14 +49338,14 @@ static int casadi_f143(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f144(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f161(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f143(arg, res, iw, w, mem);
+  return casadi_f160(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_checkout(void) {
@@ -37531,7 +49418,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi
 }
 
 /* map1024_vgt_p_loop_residual:(q[3x1024],phi[4x1024],p[30x1024])->(residual[4x1024]) */
-static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -37540,7 +49427,7 @@ static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f42(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f47(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=4;
     if (arg1[2]) arg1[2]+=30;
@@ -37564,13 +49451,14 @@ static int casadi_f146(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_loop_residual_map:(q[3x1024],phi[4x1024],p[30x1024])->(residual[4x1024]) */
-static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+7;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -37584,14 +49472,14 @@ static int casadi_f145(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f146(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f163(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f145(arg, res, iw, w, mem);
+  return casadi_f162(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_checkout(void) {
@@ -37666,7 +49554,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_passive_rates:(q[3x1024],p[30x1024])->(Jphi[4x3072]) */
-static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -37675,7 +49563,7 @@ static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f43(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f48(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=12;
@@ -37697,13 +49585,14 @@ static int casadi_f148(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_rates_map:(q[3x1024],p[30x1024])->(Jphi[4x3072]) */
-static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+16;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -37714,14 +49603,14 @@ static int casadi_f147(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f148(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f165(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 12288, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f147(arg, res, iw, w, mem);
+  return casadi_f164(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_checkout(void) {
@@ -37772,7 +49661,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_rates_map_sparsity_in(casad
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_passive_rates_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s14;
+    case 0: return casadi_s15;
     default: return 0;
   }
 }
@@ -37794,7 +49683,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_passive_acc_bias:(q[3x1024],qd[3x1024],p[30x1024])->(phib[4x1024]) */
-static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -37803,7 +49692,7 @@ static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f44(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -37827,13 +49716,14 @@ static int casadi_f150(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_passive_acc_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(phib[4x1024]) */
-static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+27;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -37847,14 +49737,14 @@ static int casadi_f149(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f150(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f167(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 4096, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f149(arg, res, iw, w, mem);
+  return casadi_f166(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_checkout(void) {
@@ -37929,7 +49819,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_jacobian:(q[3x1024],p[30x1024])->(J[3x3072]) */
-static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -37938,7 +49828,7 @@ static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f45(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=9;
@@ -37960,13 +49850,14 @@ static int casadi_f152(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_map:(q[3x1024],p[30x1024])->(J[3x3072]) */
-static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+21;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -37977,14 +49868,14 @@ static int casadi_f151(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f152(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f169(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f151(arg, res, iw, w, mem);
+  return casadi_f168(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_checkout(void) {
@@ -38035,7 +49926,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_map_sparsity_in(casadi_int
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_jacobian_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
+    case 0: return casadi_s14;
     default: return 0;
   }
 }
@@ -38057,7 +49948,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_p_jacobian_det:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
-static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f171(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38066,7 +49957,7 @@ static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f46(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f51(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=1;
@@ -38088,13 +49979,14 @@ static int casadi_f154(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_jacobian_det_map:(q[3x1024],p[30x1024])->(detJ[1x1024]) */
-static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f170(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+21;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -38105,14 +49997,14 @@ static int casadi_f153(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f154(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f171(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f153(arg, res, iw, w, mem);
+  return casadi_f170(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_checkout(void) {
@@ -38185,7 +50077,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, c
 }
 
 /* map1024_vgt_p_mass_matrix:(q[3x1024],p[30x1024])->(M[3x3072]) */
-static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38194,7 +50086,7 @@ static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f47(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=9;
@@ -38216,13 +50108,14 @@ static int casadi_f156(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mass_matrix_map:(q[3x1024],p[30x1024])->(M[3x3072]) */
-static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f172(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+52;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -38233,14 +50126,14 @@ static int casadi_f155(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f156(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f173(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 9216, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f155(arg, res, iw, w, mem);
+  return casadi_f172(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_checkout(void) {
@@ -38291,7 +50184,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mass_matrix_map_sparsity_in(casadi_
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mass_matrix_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
+    case 0: return casadi_s14;
     default: return 0;
   }
 }
@@ -38313,7 +50206,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* map1024_vgt_p_bias:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
-static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f175(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38322,7 +50215,7 @@ static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f48(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -38346,13 +50239,14 @@ static int casadi_f158(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(C[3x1024]) */
-static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+65;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -38366,14 +50260,14 @@ static int casadi_f157(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f158(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f175(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f157(arg, res, iw, w, mem);
+  return casadi_f174(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_bias_map_checkout(void) {
@@ -38448,7 +50342,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_in
 }
 
 /* map1024_vgt_p_mc:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38457,7 +50351,7 @@ static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+2;
   for (i=0; i<2; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f49(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -38482,13 +50376,14 @@ static int casadi_f160(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_mc_map:(q[3x1024],qd[3x1024],p[30x1024])->(M[3x3072],C[3x1024]) */
-static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w3=w+88, *w4=w+9304;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -38503,7 +50398,7 @@ static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   res1[0]=w3;
   res1[1]=w4;
-  if (casadi_f160(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f177(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 9216, res[0]);
   /* #5: output[1][0] = @4 */
@@ -38512,7 +50407,7 @@ static int casadi_f159(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f159(arg, res, iw, w, mem);
+  return casadi_f176(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_mc_map_checkout(void) {
@@ -38566,7 +50461,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mc_map_sparsity_in(casadi_int i) {
 
 CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_mc_map_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s15;
+    case 0: return casadi_s14;
     case 1: return casadi_s10;
     default: return 0;
   }
@@ -38589,7 +50484,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int*
 }
 
 /* map1024_vgt_p_forward_dynamics:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
-static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38598,7 +50493,7 @@ static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f50(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -38624,13 +50519,14 @@ static int casadi_f162(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_forward_dynamics_map:(q[3x1024],qd[3x1024],F[3x1024],p[30x1024])->(qdd[3x1024]) */
-static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f178(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+99;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -38647,14 +50543,14 @@ static int casadi_f161(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f162(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f179(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f161(arg, res, iw, w, mem);
+  return casadi_f178(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_checkout(void) {
@@ -38731,7 +50627,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_inverse_dynamics:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
-static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f181(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38740,7 +50636,7 @@ static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f51(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=3;
@@ -38766,13 +50662,14 @@ static int casadi_f164(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_inverse_dynamics_map:(q[3x1024],qd[3x1024],qdd[3x1024],p[30x1024])->(F[3x1024]) */
-static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w4=w+89;
   const casadi_real **arg1=arg+4, *wr0, *wr1, *wr2, *wr3;
   /* #0: @0 = input[0][0] */
@@ -38789,14 +50686,14 @@ static int casadi_f163(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   arg1[3]=wr3;
   res1[0]=w4;
-  if (casadi_f164(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f181(arg1, res1, iw, w, 0)) return 1;
   /* #5: output[0][0] = @4 */
   casadi_copy(w4, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f163(arg, res, iw, w, mem);
+  return casadi_f180(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_checkout(void) {
@@ -38873,7 +50770,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_task_acc_bias:(q[3x1024],qd[3x1024],p[30x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f183(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -38882,7 +50779,7 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f52(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -38906,13 +50803,14 @@ static int casadi_f166(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_task_acc_bias_map:(q[3x1024],qd[3x1024],p[30x1024])->(Jdot_qd[3x1024]) */
-static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f182(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+38;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -38926,14 +50824,14 @@ static int casadi_f165(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f166(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f183(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f165(arg, res, iw, w, mem);
+  return casadi_f182(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_checkout(void) {
@@ -39008,7 +50906,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, 
 }
 
 /* map1024_vgt_p_kinetic_energy:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
-static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f185(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39017,7 +50915,7 @@ static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f53(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=3;
     if (arg1[2]) arg1[2]+=30;
@@ -39041,13 +50939,14 @@ static int casadi_f168(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_kinetic_energy_map:(q[3x1024],qd[3x1024],p[30x1024])->(T[1x1024]) */
-static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f184(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+58;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -39061,14 +50960,14 @@ static int casadi_f167(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f168(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f185(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f167(arg, res, iw, w, mem);
+  return casadi_f184(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_checkout(void) {
@@ -39143,7 +51042,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_kinetic_energy_map_work_bytes(casadi_int *sz_arg,
 }
 
 /* map1024_vgt_p_joint_limit_cost:(q[3x1024],params[30x1024])->(phi[1x1024]) */
-static int casadi_f170(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f187(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39152,7 +51051,7 @@ static int casadi_f170(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f54(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=1;
@@ -39174,13 +51073,14 @@ static int casadi_f170(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_joint_limit_cost_map:(q[3x1024],params[30x1024])->(phi[1x1024]) */
-static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f186(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+6;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39191,14 +51091,14 @@ static int casadi_f169(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f170(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f187(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f169(arg, res, iw, w, mem);
+  return casadi_f186(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_joint_limit_cost_map_checkout(void) {
@@ -39271,7 +51171,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_joint_limit_cost_map_work_bytes(casadi_int *sz_ar
 }
 
 /* map1024_vgt_p_red_grid:(pose[3x1024],params[30x1024])->(out[2x1024]) */
-static int casadi_f172(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f189(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39280,7 +51180,7 @@ static int casadi_f172(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f55(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=3;
     if (arg1[1]) arg1[1]+=30;
     if (res1[0]) res1[0]+=2;
@@ -39302,13 +51202,14 @@ static int casadi_f172(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_grid_map:(pose[3x1024],params[30x1024])->(out[2x1024]) */
-static int casadi_f171(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f188(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w2=w+14;
   const casadi_real **arg1=arg+2, *wr0, *wr1;
   /* #0: @0 = input[0][0] */
@@ -39319,14 +51220,14 @@ static int casadi_f171(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[0]=wr0;
   arg1[1]=wr1;
   res1[0]=w2;
-  if (casadi_f172(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f189(arg1, res1, iw, w, 0)) return 1;
   /* #3: output[0][0] = @2 */
   casadi_copy(w2, 2048, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f171(arg, res, iw, w, mem);
+  return casadi_f188(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_grid_map_checkout(void) {
@@ -39399,7 +51300,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_grid_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_p_red_f:(theta[1x1024],p[2x1024],params[30x1024])->(phi[1x1024]) */
-static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f191(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39408,7 +51309,7 @@ static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f56(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=1;
     if (arg1[1]) arg1[1]+=2;
     if (arg1[2]) arg1[2]+=30;
@@ -39432,13 +51333,14 @@ static int casadi_f174(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_f_map:(theta[1x1024],p[2x1024],params[30x1024])->(phi[1x1024]) */
-static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f190(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+11;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -39452,14 +51354,14 @@ static int casadi_f173(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f174(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f191(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f173(arg, res, iw, w, mem);
+  return casadi_f190(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_f_map_checkout(void) {
@@ -39534,7 +51436,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_f_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_p_red_g:(theta[1x1024],p[2x1024],params[30x1024])->(q[3x1024]) */
-static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f193(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39543,7 +51445,7 @@ static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f57(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f62(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=1;
     if (arg1[1]) arg1[1]+=2;
     if (arg1[2]) arg1[2]+=30;
@@ -39567,13 +51469,14 @@ static int casadi_f176(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_g_map:(theta[1x1024],p[2x1024],params[30x1024])->(q[3x1024]) */
-static int casadi_f175(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f192(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w3=w+8;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -39587,14 +51490,14 @@ static int casadi_f175(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[1]=wr1;
   arg1[2]=wr2;
   res1[0]=w3;
-  if (casadi_f176(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f193(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f175(arg, res, iw, w, mem);
+  return casadi_f192(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_g_map_checkout(void) {
@@ -39669,7 +51572,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_g_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_p_red_gf:(theta[1x1024],p[2x1024],params[30x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f178(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f195(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39678,7 +51581,7 @@ static int casadi_f178(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+2;
   for (i=0; i<2; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f58(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f63(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=1;
     if (arg1[1]) arg1[1]+=2;
     if (arg1[2]) arg1[2]+=30;
@@ -39704,13 +51607,14 @@ static int casadi_f178(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_gf_map:(theta[1x1024],p[2x1024],params[30x1024])->(phi[1x1024],g[1x1024]) */
-static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f194(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w3=w+19, *w4=w+1043;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -39725,7 +51629,7 @@ static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   res1[0]=w3;
   res1[1]=w4;
-  if (casadi_f178(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f195(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 1024, res[0]);
   /* #5: output[1][0] = @4 */
@@ -39734,7 +51638,7 @@ static int casadi_f177(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f177(arg, res, iw, w, mem);
+  return casadi_f194(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_gf_map_checkout(void) {
@@ -39811,7 +51715,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_p_red_jg:(theta[1x1024],p[2x1024],params[30x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f197(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39820,7 +51724,7 @@ static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+2;
   for (i=0; i<2; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f59(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f64(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=1;
     if (arg1[1]) arg1[1]+=2;
     if (arg1[2]) arg1[2]+=30;
@@ -39846,13 +51750,14 @@ static int casadi_f180(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_jg_map:(theta[1x1024],p[2x1024],params[30x1024])->(q[3x1024],dq_dtheta[3x1024]) */
-static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f196(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w3=w+11, *w4=w+3083;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -39867,7 +51772,7 @@ static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[2]=wr2;
   res1[0]=w3;
   res1[1]=w4;
-  if (casadi_f180(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f197(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   /* #5: output[1][0] = @4 */
@@ -39876,7 +51781,7 @@ static int casadi_f179(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f179(arg, res, iw, w, mem);
+  return casadi_f196(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_jg_map_checkout(void) {
@@ -39953,7 +51858,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_
 }
 
 /* map1024_vgt_p_red_h:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024],params[30x1024])->(hess[1x1024]) */
-static int casadi_f182(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f199(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -39962,7 +51867,7 @@ static int casadi_f182(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+1;
   for (i=0; i<1; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f60(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f65(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=1;
     if (arg1[1]) arg1[1]+=2;
     if (arg1[2]) arg1[2]+=1;
@@ -39990,13 +51895,14 @@ static int casadi_f182(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_h_map:(theta[1x1024],p[2x1024],sigma[1x1024],lam[3x1024],params[30x1024])->(hess[1x1024]) */
-static int casadi_f181(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f198(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+1, *w5=w+20;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
@@ -40016,14 +51922,14 @@ static int casadi_f181(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[3]=wr3;
   arg1[4]=wr4;
   res1[0]=w5;
-  if (casadi_f182(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f199(arg1, res1, iw, w, 0)) return 1;
   /* #6: output[0][0] = @5 */
   casadi_copy(w5, 1024, res[0]);
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f181(arg, res, iw, w, mem);
+  return casadi_f198(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_h_map_checkout(void) {
@@ -40102,7 +52008,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_h_map_work_bytes(casadi_int *sz_arg, casadi_i
 }
 
 /* map1024_vgt_p_red_eval:(theta[1x1024],p[2x1024],params[30x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f184(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f201(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40111,7 +52017,7 @@ static int casadi_f184(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+6;
   for (i=0; i<6; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f61(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f66(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=1;
     if (arg1[1]) arg1[1]+=2;
     if (arg1[2]) arg1[2]+=30;
@@ -40145,13 +52051,14 @@ static int casadi_f184(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_eval_map:(theta[1x1024],p[2x1024],params[30x1024])->(q[3x1024],mode[2x1024],phi[1x1024],g[1x1024],g_theta[1x1024],dq_dtheta[3x1024]) */
-static int casadi_f183(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f200(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+6, *w3=w+25, *w4=w+3097, *w5=w+5145, *w6=w+6169, *w7=w+7193, *w8=w+8217;
   const casadi_real **arg1=arg+3, *wr0, *wr1, *wr2;
   /* #0: @0 = input[0][0] */
@@ -40170,7 +52077,7 @@ static int casadi_f183(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[3]=w6;
   res1[4]=w7;
   res1[5]=w8;
-  if (casadi_f184(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f201(arg1, res1, iw, w, 0)) return 1;
   /* #4: output[0][0] = @3 */
   casadi_copy(w3, 3072, res[0]);
   /* #5: output[1][0] = @4 */
@@ -40187,7 +52094,7 @@ static int casadi_f183(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f183(arg, res, iw, w, mem);
+  return casadi_f200(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_eval_map_checkout(void) {
@@ -40272,7 +52179,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_eval_map_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* map1024_vgt_p_red_newton:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024],params[30x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f186(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f203(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40281,7 +52188,7 @@ static int casadi_f186(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+2;
   for (i=0; i<2; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f62(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f67(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=1;
     if (arg1[1]) arg1[1]+=2;
     if (arg1[2]) arg1[2]+=4;
@@ -40312,13 +52219,14 @@ static int casadi_f186(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_newton_map:(theta[1x1024],p[2x1024],w[4x1024],target[1x1024],params[30x1024])->(theta_new[1x1024],residual[1x1024]) */
-static int casadi_f185(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f202(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+2, *w5=w+41, *w6=w+1065;
   const casadi_real **arg1=arg+5, *wr0, *wr1, *wr2, *wr3, *wr4;
   /* #0: @0 = input[0][0] */
@@ -40339,7 +52247,7 @@ static int casadi_f185(const casadi_real** arg, casadi_real** res, casadi_int* i
   arg1[4]=wr4;
   res1[0]=w5;
   res1[1]=w6;
-  if (casadi_f186(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f203(arg1, res1, iw, w, 0)) return 1;
   /* #6: output[0][0] = @5 */
   casadi_copy(w5, 1024, res[0]);
   /* #7: output[1][0] = @6 */
@@ -40348,7 +52256,7 @@ static int casadi_f185(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f185(arg, res, iw, w, mem);
+  return casadi_f202(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_newton_map_checkout(void) {
@@ -40429,7 +52337,7 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_newton_map_work_bytes(casadi_int *sz_arg, cas
 }
 
 /* map1024_vgt_p_red_rates:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024],params[30x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f188(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f205(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_int i;
   casadi_real* *res1;
   const casadi_real* *arg1;
@@ -40438,7 +52346,7 @@ static int casadi_f188(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1 = res+5;
   for (i=0; i<5; ++i) res1[i]=res[i];
   for (i=0; i<1024; ++i) {
-    if (casadi_f63(arg1, res1, iw, w, 0)) return 1;
+    if (casadi_f68(arg1, res1, iw, w, 0)) return 1;
     if (arg1[0]) arg1[0]+=1;
     if (arg1[1]) arg1[1]+=2;
     if (arg1[2]) arg1[2]+=2;
@@ -40477,13 +52385,14 @@ static int casadi_f188(const casadi_real** arg, casadi_real** res, casadi_int* i
  * operations: those of vgt_p_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 /* vgt_p_red_rates_map:(theta[1x1024],p[2x1024],pd[2x1024],pdd[2x1024],w[4x1024],params[30x1024])->(q[3x1024],qd[3x1024],qdd[3x1024],theta_d[1x1024],theta_dd[1x1024]) */
-static int casadi_f187(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f204(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real **res1=res+5, *w06=w+59, *w07=w+3131, *w08=w+6203, *w09=w+9275, *w10=w+10299;
   const casadi_real **arg1=arg+6, *wr00, *wr01, *wr02, *wr03, *wr04, *wr05;
   /* #0: @0 = input[0][0] */
@@ -40510,7 +52419,7 @@ static int casadi_f187(const casadi_real** arg, casadi_real** res, casadi_int* i
   res1[2]=w08;
   res1[3]=w09;
   res1[4]=w10;
-  if (casadi_f188(arg1, res1, iw, w, 0)) return 1;
+  if (casadi_f205(arg1, res1, iw, w, 0)) return 1;
   /* #7: output[0][0] = @6 */
   casadi_copy(w06, 3072, res[0]);
   /* #8: output[1][0] = @7 */
@@ -40525,7 +52434,7 @@ static int casadi_f187(const casadi_real** arg, casadi_real** res, casadi_int* i
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f187(arg, res, iw, w, mem);
+  return casadi_f204(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int vgt_p_red_rates_map_checkout(void) {
@@ -40610,6 +52519,3522 @@ CASADI_SYMBOL_EXPORT int vgt_p_red_rates_map_work_bytes(casadi_int *sz_arg, casa
   if (sz_res) *sz_res = 15*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 11323*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_p_cfc_step_euler_acc10:(x[6],qm[3],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],enc[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],qm_next[3x10],F[3x10]) */
+static int casadi_f208(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+173, *w01=w+179, *w05=w+182, w06, w07, w08, *w11=w+185, *w12=w+191, *w13=w+194, *w14=w+197, *w15=w+200;
+  casadi_real *w16=w+203, *w17=w+206, *w18=w+209, *w19=w+212, *w20=w+215, *w21=w+218, *w22=w+221, *w23=w+224, *w24=w+227, *w25=w+230, *w26=w+233, *w27=w+236;
+  casadi_real *w28=w+239, *w29=w+242, *w30=w+245;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  casadi_copy(arg[5], 3, w05);
+  /* #6: @6 = input[6][0] */
+  w06 = arg[6] ? arg[6][0] : 0;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = input[8][0] */
+  w08 = arg[8] ? arg[8][0] : 0;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_euler(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 6, res[0]);
+  /* #13: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+9 : casadi_zeros;
+  /* #14: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+9 : casadi_zeros;
+  /* #15: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+9 : casadi_zeros;
+  /* #16: @1 = input[5][1] */
+  casadi_copy(arg[5] ? arg[5]+3 : 0, 3, w01);
+  /* #17: @6 = input[6][1] */
+  w06 = arg[6] ? arg[6][1] : 0;
+  /* #18: @7 = input[7][1] */
+  w07 = arg[7] ? arg[7][1] : 0;
+  /* #19: @8 = input[8][1] */
+  w08 = arg[8] ? arg[8][1] : 0;
+  /* #20: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+30 : casadi_zeros;
+  /* #21: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+30 : casadi_zeros;
+  /* #22: {@0, @5, @14} = vgt_p_cfc_step_euler(@11, @12, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w12;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w05;
+  res1[2]=w14;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+6);
+  /* #24: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+18 : casadi_zeros;
+  /* #25: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+18 : casadi_zeros;
+  /* #26: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+18 : casadi_zeros;
+  /* #27: @1 = input[5][2] */
+  casadi_copy(arg[5] ? arg[5]+6 : 0, 3, w01);
+  /* #28: @6 = input[6][2] */
+  w06 = arg[6] ? arg[6][2] : 0;
+  /* #29: @7 = input[7][2] */
+  w07 = arg[7] ? arg[7][2] : 0;
+  /* #30: @8 = input[8][2] */
+  w08 = arg[8] ? arg[8][2] : 0;
+  /* #31: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+60 : casadi_zeros;
+  /* #32: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+60 : casadi_zeros;
+  /* #33: {@11, @15, @16} = vgt_p_cfc_step_euler(@0, @5, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w05;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w15;
+  res1[2]=w16;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
+  /* #34: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+12);
+  /* #35: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+27 : casadi_zeros;
+  /* #36: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+27 : casadi_zeros;
+  /* #37: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+27 : casadi_zeros;
+  /* #38: @1 = input[5][3] */
+  casadi_copy(arg[5] ? arg[5]+9 : 0, 3, w01);
+  /* #39: @6 = input[6][3] */
+  w06 = arg[6] ? arg[6][3] : 0;
+  /* #40: @7 = input[7][3] */
+  w07 = arg[7] ? arg[7][3] : 0;
+  /* #41: @8 = input[8][3] */
+  w08 = arg[8] ? arg[8][3] : 0;
+  /* #42: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+90 : casadi_zeros;
+  /* #43: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+90 : casadi_zeros;
+  /* #44: {@0, @17, @18} = vgt_p_cfc_step_euler(@11, @15, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w15;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w17;
+  res1[2]=w18;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
+  /* #45: output[0][3] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+18);
+  /* #46: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+36 : casadi_zeros;
+  /* #47: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+36 : casadi_zeros;
+  /* #48: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+36 : casadi_zeros;
+  /* #49: @1 = input[5][4] */
+  casadi_copy(arg[5] ? arg[5]+12 : 0, 3, w01);
+  /* #50: @6 = input[6][4] */
+  w06 = arg[6] ? arg[6][4] : 0;
+  /* #51: @7 = input[7][4] */
+  w07 = arg[7] ? arg[7][4] : 0;
+  /* #52: @8 = input[8][4] */
+  w08 = arg[8] ? arg[8][4] : 0;
+  /* #53: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+120 : casadi_zeros;
+  /* #54: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+120 : casadi_zeros;
+  /* #55: {@11, @19, @20} = vgt_p_cfc_step_euler(@0, @17, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w17;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
+  /* #56: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+24);
+  /* #57: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+45 : casadi_zeros;
+  /* #58: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+45 : casadi_zeros;
+  /* #59: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+45 : casadi_zeros;
+  /* #60: @1 = input[5][5] */
+  casadi_copy(arg[5] ? arg[5]+15 : 0, 3, w01);
+  /* #61: @6 = input[6][5] */
+  w06 = arg[6] ? arg[6][5] : 0;
+  /* #62: @7 = input[7][5] */
+  w07 = arg[7] ? arg[7][5] : 0;
+  /* #63: @8 = input[8][5] */
+  w08 = arg[8] ? arg[8][5] : 0;
+  /* #64: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+150 : casadi_zeros;
+  /* #65: @10 = input[10][5] */
+  wr10 = arg[10] ? arg[10]+150 : casadi_zeros;
+  /* #66: {@0, @21, @22} = vgt_p_cfc_step_euler(@11, @19, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w19;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w21;
+  res1[2]=w22;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
+  /* #67: output[0][5] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+30);
+  /* #68: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+54 : casadi_zeros;
+  /* #69: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+54 : casadi_zeros;
+  /* #70: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+54 : casadi_zeros;
+  /* #71: @1 = input[5][6] */
+  casadi_copy(arg[5] ? arg[5]+18 : 0, 3, w01);
+  /* #72: @6 = input[6][6] */
+  w06 = arg[6] ? arg[6][6] : 0;
+  /* #73: @7 = input[7][6] */
+  w07 = arg[7] ? arg[7][6] : 0;
+  /* #74: @8 = input[8][6] */
+  w08 = arg[8] ? arg[8][6] : 0;
+  /* #75: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+180 : casadi_zeros;
+  /* #76: @10 = input[10][6] */
+  wr10 = arg[10] ? arg[10]+180 : casadi_zeros;
+  /* #77: {@11, @23, @24} = vgt_p_cfc_step_euler(@0, @21, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w21;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w23;
+  res1[2]=w24;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
+  /* #78: output[0][6] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+36);
+  /* #79: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+63 : casadi_zeros;
+  /* #80: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+63 : casadi_zeros;
+  /* #81: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+63 : casadi_zeros;
+  /* #82: @1 = input[5][7] */
+  casadi_copy(arg[5] ? arg[5]+21 : 0, 3, w01);
+  /* #83: @6 = input[6][7] */
+  w06 = arg[6] ? arg[6][7] : 0;
+  /* #84: @7 = input[7][7] */
+  w07 = arg[7] ? arg[7][7] : 0;
+  /* #85: @8 = input[8][7] */
+  w08 = arg[8] ? arg[8][7] : 0;
+  /* #86: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+210 : casadi_zeros;
+  /* #87: @10 = input[10][7] */
+  wr10 = arg[10] ? arg[10]+210 : casadi_zeros;
+  /* #88: {@0, @25, @26} = vgt_p_cfc_step_euler(@11, @23, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w23;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w25;
+  res1[2]=w26;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
+  /* #89: output[0][7] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+42);
+  /* #90: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+72 : casadi_zeros;
+  /* #91: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+72 : casadi_zeros;
+  /* #92: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+72 : casadi_zeros;
+  /* #93: @1 = input[5][8] */
+  casadi_copy(arg[5] ? arg[5]+24 : 0, 3, w01);
+  /* #94: @6 = input[6][8] */
+  w06 = arg[6] ? arg[6][8] : 0;
+  /* #95: @7 = input[7][8] */
+  w07 = arg[7] ? arg[7][8] : 0;
+  /* #96: @8 = input[8][8] */
+  w08 = arg[8] ? arg[8][8] : 0;
+  /* #97: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+240 : casadi_zeros;
+  /* #98: @10 = input[10][8] */
+  wr10 = arg[10] ? arg[10]+240 : casadi_zeros;
+  /* #99: {@11, @27, @28} = vgt_p_cfc_step_euler(@0, @25, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w25;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w27;
+  res1[2]=w28;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
+  /* #100: output[0][8] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+48);
+  /* #101: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+81 : casadi_zeros;
+  /* #102: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+81 : casadi_zeros;
+  /* #103: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+81 : casadi_zeros;
+  /* #104: @1 = input[5][9] */
+  casadi_copy(arg[5] ? arg[5]+27 : 0, 3, w01);
+  /* #105: @6 = input[6][9] */
+  w06 = arg[6] ? arg[6][9] : 0;
+  /* #106: @7 = input[7][9] */
+  w07 = arg[7] ? arg[7][9] : 0;
+  /* #107: @8 = input[8][9] */
+  w08 = arg[8] ? arg[8][9] : 0;
+  /* #108: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+270 : casadi_zeros;
+  /* #109: @10 = input[10][9] */
+  wr10 = arg[10] ? arg[10]+270 : casadi_zeros;
+  /* #110: {@0, @29, @30} = vgt_p_cfc_step_euler(@11, @27, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w27;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w29;
+  res1[2]=w30;
+  if (casadi_f69(arg1, res1, iw, w, 0)) return 1;
+  /* #111: output[0][9] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+54);
+  /* #112: output[1][0] = @12 */
+  casadi_copy(w12, 3, res[1]);
+  /* #113: output[1][1] = @5 */
+  if (res[1]) casadi_copy(w05, 3, res[1]+3);
+  /* #114: output[1][2] = @15 */
+  if (res[1]) casadi_copy(w15, 3, res[1]+6);
+  /* #115: output[1][3] = @17 */
+  if (res[1]) casadi_copy(w17, 3, res[1]+9);
+  /* #116: output[1][4] = @19 */
+  if (res[1]) casadi_copy(w19, 3, res[1]+12);
+  /* #117: output[1][5] = @21 */
+  if (res[1]) casadi_copy(w21, 3, res[1]+15);
+  /* #118: output[1][6] = @23 */
+  if (res[1]) casadi_copy(w23, 3, res[1]+18);
+  /* #119: output[1][7] = @25 */
+  if (res[1]) casadi_copy(w25, 3, res[1]+21);
+  /* #120: output[1][8] = @27 */
+  if (res[1]) casadi_copy(w27, 3, res[1]+24);
+  /* #121: output[1][9] = @29 */
+  if (res[1]) casadi_copy(w29, 3, res[1]+27);
+  /* #122: output[2][0] = @13 */
+  casadi_copy(w13, 3, res[2]);
+  /* #123: output[2][1] = @14 */
+  if (res[2]) casadi_copy(w14, 3, res[2]+3);
+  /* #124: output[2][2] = @16 */
+  if (res[2]) casadi_copy(w16, 3, res[2]+6);
+  /* #125: output[2][3] = @18 */
+  if (res[2]) casadi_copy(w18, 3, res[2]+9);
+  /* #126: output[2][4] = @20 */
+  if (res[2]) casadi_copy(w20, 3, res[2]+12);
+  /* #127: output[2][5] = @22 */
+  if (res[2]) casadi_copy(w22, 3, res[2]+15);
+  /* #128: output[2][6] = @24 */
+  if (res[2]) casadi_copy(w24, 3, res[2]+18);
+  /* #129: output[2][7] = @26 */
+  if (res[2]) casadi_copy(w26, 3, res[2]+21);
+  /* #130: output[2][8] = @28 */
+  if (res[2]) casadi_copy(w28, 3, res[2]+24);
+  /* #131: output[2][9] = @30 */
+  if (res[2]) casadi_copy(w30, 3, res[2]+27);
+  return 0;
+}
+
+/* vgt_p_cfc_step_euler_acc10_acc10:(x[6],qm[3],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],enc[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],qm_next[3x100],F[3x100]) */
+static int casadi_f207(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+338, *w01=w+344, *w11=w+347, *w12=w+407, *w13=w+437, *w14=w+467, *w15=w+497, *w16=w+527, *w17=w+557, *w18=w+587, *w19=w+617;
+  casadi_real *w20=w+647, *w21=w+677, *w22=w+707, *w23=w+737, *w24=w+767, *w25=w+797, *w26=w+827, *w27=w+857, *w28=w+887, *w29=w+917, *w30=w+947, *w31=w+977;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f208(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 60, res[0]);
+  /* #13: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #14: {NULL, @1} = horzsplit(@12) */
+  casadi_copy(w12+27, 3, w01);
+  /* #15: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+90 : casadi_zeros;
+  /* #16: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+90 : casadi_zeros;
+  /* #17: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+90 : casadi_zeros;
+  /* #18: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  /* #19: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+10 : casadi_zeros;
+  /* #20: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+10 : casadi_zeros;
+  /* #21: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+10 : casadi_zeros;
+  /* #22: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+300 : casadi_zeros;
+  /* #23: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+300 : casadi_zeros;
+  /* #24: {@11, @14, @15} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w14;
+  res1[2]=w15;
+  if (casadi_f208(arg1, res1, iw, w, 0)) return 1;
+  /* #25: output[0][1] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+60);
+  /* #26: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #27: {NULL, @1} = horzsplit(@14) */
+  casadi_copy(w14+27, 3, w01);
+  /* #28: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
+  /* #29: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
+  /* #30: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
+  /* #31: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  /* #32: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+20 : casadi_zeros;
+  /* #33: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+20 : casadi_zeros;
+  /* #34: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+20 : casadi_zeros;
+  /* #35: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+600 : casadi_zeros;
+  /* #36: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+600 : casadi_zeros;
+  /* #37: {@11, @16, @17} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w16;
+  res1[2]=w17;
+  if (casadi_f208(arg1, res1, iw, w, 0)) return 1;
+  /* #38: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+120);
+  /* #39: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #40: {NULL, @1} = horzsplit(@16) */
+  casadi_copy(w16+27, 3, w01);
+  /* #41: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+270 : casadi_zeros;
+  /* #42: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+270 : casadi_zeros;
+  /* #43: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+270 : casadi_zeros;
+  /* #44: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  /* #45: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+30 : casadi_zeros;
+  /* #46: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+30 : casadi_zeros;
+  /* #47: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+30 : casadi_zeros;
+  /* #48: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+900 : casadi_zeros;
+  /* #49: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+900 : casadi_zeros;
+  /* #50: {@11, @18, @19} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w18;
+  res1[2]=w19;
+  if (casadi_f208(arg1, res1, iw, w, 0)) return 1;
+  /* #51: output[0][3] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+180);
+  /* #52: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #53: {NULL, @1} = horzsplit(@18) */
+  casadi_copy(w18+27, 3, w01);
+  /* #54: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+360 : casadi_zeros;
+  /* #55: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+360 : casadi_zeros;
+  /* #56: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+360 : casadi_zeros;
+  /* #57: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  /* #58: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+40 : casadi_zeros;
+  /* #59: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+40 : casadi_zeros;
+  /* #60: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+40 : casadi_zeros;
+  /* #61: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+1200 : casadi_zeros;
+  /* #62: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+1200 : casadi_zeros;
+  /* #63: {@11, @20, @21} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w20;
+  res1[2]=w21;
+  if (casadi_f208(arg1, res1, iw, w, 0)) return 1;
+  /* #64: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+240);
+  /* #65: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #66: {NULL, @1} = horzsplit(@20) */
+  casadi_copy(w20+27, 3, w01);
+  /* #67: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+450 : casadi_zeros;
+  /* #68: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+450 : casadi_zeros;
+  /* #69: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+450 : casadi_zeros;
+  /* #70: @5 = input[5][5] */
+  wr05 = arg[5] ? arg[5]+150 : casadi_zeros;
+  /* #71: @6 = input[6][5] */
+  wr06 = arg[6] ? arg[6]+50 : casadi_zeros;
+  /* #72: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+50 : casadi_zeros;
+  /* #73: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+50 : casadi_zeros;
+  /* #74: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+1500 : casadi_zeros;
+  /* #75: @10 = input[10][5] */
+  wr10 = arg[10] ? arg[10]+1500 : casadi_zeros;
+  /* #76: {@11, @22, @23} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w22;
+  res1[2]=w23;
+  if (casadi_f208(arg1, res1, iw, w, 0)) return 1;
+  /* #77: output[0][5] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+300);
+  /* #78: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #79: {NULL, @1} = horzsplit(@22) */
+  casadi_copy(w22+27, 3, w01);
+  /* #80: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+540 : casadi_zeros;
+  /* #81: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+540 : casadi_zeros;
+  /* #82: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+540 : casadi_zeros;
+  /* #83: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+180 : casadi_zeros;
+  /* #84: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+60 : casadi_zeros;
+  /* #85: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+60 : casadi_zeros;
+  /* #86: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+60 : casadi_zeros;
+  /* #87: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+1800 : casadi_zeros;
+  /* #88: @10 = input[10][6] */
+  wr10 = arg[10] ? arg[10]+1800 : casadi_zeros;
+  /* #89: {@11, @24, @25} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w24;
+  res1[2]=w25;
+  if (casadi_f208(arg1, res1, iw, w, 0)) return 1;
+  /* #90: output[0][6] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+360);
+  /* #91: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #92: {NULL, @1} = horzsplit(@24) */
+  casadi_copy(w24+27, 3, w01);
+  /* #93: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+630 : casadi_zeros;
+  /* #94: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+630 : casadi_zeros;
+  /* #95: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+630 : casadi_zeros;
+  /* #96: @5 = input[5][7] */
+  wr05 = arg[5] ? arg[5]+210 : casadi_zeros;
+  /* #97: @6 = input[6][7] */
+  wr06 = arg[6] ? arg[6]+70 : casadi_zeros;
+  /* #98: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+70 : casadi_zeros;
+  /* #99: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+70 : casadi_zeros;
+  /* #100: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+2100 : casadi_zeros;
+  /* #101: @10 = input[10][7] */
+  wr10 = arg[10] ? arg[10]+2100 : casadi_zeros;
+  /* #102: {@11, @26, @27} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w26;
+  res1[2]=w27;
+  if (casadi_f208(arg1, res1, iw, w, 0)) return 1;
+  /* #103: output[0][7] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+420);
+  /* #104: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #105: {NULL, @1} = horzsplit(@26) */
+  casadi_copy(w26+27, 3, w01);
+  /* #106: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+720 : casadi_zeros;
+  /* #107: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+720 : casadi_zeros;
+  /* #108: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+720 : casadi_zeros;
+  /* #109: @5 = input[5][8] */
+  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  /* #110: @6 = input[6][8] */
+  wr06 = arg[6] ? arg[6]+80 : casadi_zeros;
+  /* #111: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+80 : casadi_zeros;
+  /* #112: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+80 : casadi_zeros;
+  /* #113: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+2400 : casadi_zeros;
+  /* #114: @10 = input[10][8] */
+  wr10 = arg[10] ? arg[10]+2400 : casadi_zeros;
+  /* #115: {@11, @28, @29} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w28;
+  res1[2]=w29;
+  if (casadi_f208(arg1, res1, iw, w, 0)) return 1;
+  /* #116: output[0][8] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+480);
+  /* #117: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #118: {NULL, @1} = horzsplit(@28) */
+  casadi_copy(w28+27, 3, w01);
+  /* #119: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+810 : casadi_zeros;
+  /* #120: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+810 : casadi_zeros;
+  /* #121: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+810 : casadi_zeros;
+  /* #122: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+270 : casadi_zeros;
+  /* #123: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+90 : casadi_zeros;
+  /* #124: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+90 : casadi_zeros;
+  /* #125: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+90 : casadi_zeros;
+  /* #126: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+2700 : casadi_zeros;
+  /* #127: @10 = input[10][9] */
+  wr10 = arg[10] ? arg[10]+2700 : casadi_zeros;
+  /* #128: {@11, @30, @31} = vgt_p_cfc_step_euler_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w30;
+  res1[2]=w31;
+  if (casadi_f208(arg1, res1, iw, w, 0)) return 1;
+  /* #129: output[0][9] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+540);
+  /* #130: output[1][0] = @12 */
+  casadi_copy(w12, 30, res[1]);
+  /* #131: output[1][1] = @14 */
+  if (res[1]) casadi_copy(w14, 30, res[1]+30);
+  /* #132: output[1][2] = @16 */
+  if (res[1]) casadi_copy(w16, 30, res[1]+60);
+  /* #133: output[1][3] = @18 */
+  if (res[1]) casadi_copy(w18, 30, res[1]+90);
+  /* #134: output[1][4] = @20 */
+  if (res[1]) casadi_copy(w20, 30, res[1]+120);
+  /* #135: output[1][5] = @22 */
+  if (res[1]) casadi_copy(w22, 30, res[1]+150);
+  /* #136: output[1][6] = @24 */
+  if (res[1]) casadi_copy(w24, 30, res[1]+180);
+  /* #137: output[1][7] = @26 */
+  if (res[1]) casadi_copy(w26, 30, res[1]+210);
+  /* #138: output[1][8] = @28 */
+  if (res[1]) casadi_copy(w28, 30, res[1]+240);
+  /* #139: output[1][9] = @30 */
+  if (res[1]) casadi_copy(w30, 30, res[1]+270);
+  /* #140: output[2][0] = @13 */
+  casadi_copy(w13, 30, res[2]);
+  /* #141: output[2][1] = @15 */
+  if (res[2]) casadi_copy(w15, 30, res[2]+30);
+  /* #142: output[2][2] = @17 */
+  if (res[2]) casadi_copy(w17, 30, res[2]+60);
+  /* #143: output[2][3] = @19 */
+  if (res[2]) casadi_copy(w19, 30, res[2]+90);
+  /* #144: output[2][4] = @21 */
+  if (res[2]) casadi_copy(w21, 30, res[2]+120);
+  /* #145: output[2][5] = @23 */
+  if (res[2]) casadi_copy(w23, 30, res[2]+150);
+  /* #146: output[2][6] = @25 */
+  if (res[2]) casadi_copy(w25, 30, res[2]+180);
+  /* #147: output[2][7] = @27 */
+  if (res[2]) casadi_copy(w27, 30, res[2]+210);
+  /* #148: output[2][8] = @29 */
+  if (res[2]) casadi_copy(w29, 30, res[2]+240);
+  /* #149: output[2][9] = @31 */
+  if (res[2]) casadi_copy(w31, 30, res[2]+270);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_euler_acc: 500 steps of vgt_p_cfc_step_euler in one call (mapaccum): step k's
+ *     arguments in column (block) k, x the start state, x_next of step k the x of step k+1
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x1500    position gain matrix Kp [1/s^2]
+ *   Kv       3x1500    velocity gain matrix Kv [1/s]
+ *   Fd       3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt       1x500     time step [s]
+ *   enc      1x500     encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x500     true state after dt [m, m/s]
+ *   qm_next  3x500     this step's encoder reading (q when enc = 0) [m]
+ *   F        3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_euler for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_euler_acc:(x[6],qm[3],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],enc[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],qm_next[3x500],F[3x500]) */
+static int casadi_f206(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+1937, *w01=w+1943, *w11=w+1946, *w12=w+2546, *w13=w+2846, *w14=w+3146, *w15=w+3446, *w16=w+3746, *w17=w+4046, *w18=w+4346, *w19=w+4646;
+  casadi_real *w20=w+4946, *w21=w+5246;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f207(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 600, res[0]);
+  /* #13: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #14: {NULL, @1} = horzsplit(@12) */
+  casadi_copy(w12+297, 3, w01);
+  /* #15: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+900 : casadi_zeros;
+  /* #16: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+900 : casadi_zeros;
+  /* #17: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+900 : casadi_zeros;
+  /* #18: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  /* #19: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+100 : casadi_zeros;
+  /* #20: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+100 : casadi_zeros;
+  /* #21: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+100 : casadi_zeros;
+  /* #22: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+3000 : casadi_zeros;
+  /* #23: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+3000 : casadi_zeros;
+  /* #24: {@11, @14, @15} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w14;
+  res1[2]=w15;
+  if (casadi_f207(arg1, res1, iw, w, 0)) return 1;
+  /* #25: output[0][1] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+600);
+  /* #26: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #27: {NULL, @1} = horzsplit(@14) */
+  casadi_copy(w14+297, 3, w01);
+  /* #28: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
+  /* #29: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
+  /* #30: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
+  /* #31: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  /* #32: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+200 : casadi_zeros;
+  /* #33: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+200 : casadi_zeros;
+  /* #34: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+200 : casadi_zeros;
+  /* #35: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+6000 : casadi_zeros;
+  /* #36: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+6000 : casadi_zeros;
+  /* #37: {@11, @16, @17} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w16;
+  res1[2]=w17;
+  if (casadi_f207(arg1, res1, iw, w, 0)) return 1;
+  /* #38: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+1200);
+  /* #39: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #40: {NULL, @1} = horzsplit(@16) */
+  casadi_copy(w16+297, 3, w01);
+  /* #41: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+2700 : casadi_zeros;
+  /* #42: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+2700 : casadi_zeros;
+  /* #43: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+2700 : casadi_zeros;
+  /* #44: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  /* #45: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+300 : casadi_zeros;
+  /* #46: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+300 : casadi_zeros;
+  /* #47: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+300 : casadi_zeros;
+  /* #48: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+9000 : casadi_zeros;
+  /* #49: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+9000 : casadi_zeros;
+  /* #50: {@11, @18, @19} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w18;
+  res1[2]=w19;
+  if (casadi_f207(arg1, res1, iw, w, 0)) return 1;
+  /* #51: output[0][3] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+1800);
+  /* #52: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #53: {NULL, @1} = horzsplit(@18) */
+  casadi_copy(w18+297, 3, w01);
+  /* #54: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+3600 : casadi_zeros;
+  /* #55: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+3600 : casadi_zeros;
+  /* #56: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+3600 : casadi_zeros;
+  /* #57: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  /* #58: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+400 : casadi_zeros;
+  /* #59: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+400 : casadi_zeros;
+  /* #60: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+400 : casadi_zeros;
+  /* #61: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+12000 : casadi_zeros;
+  /* #62: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+12000 : casadi_zeros;
+  /* #63: {@11, @20, @21} = vgt_p_cfc_step_euler_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w20;
+  res1[2]=w21;
+  if (casadi_f207(arg1, res1, iw, w, 0)) return 1;
+  /* #64: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+2400);
+  /* #65: output[1][0] = @12 */
+  casadi_copy(w12, 300, res[1]);
+  /* #66: output[1][1] = @14 */
+  if (res[1]) casadi_copy(w14, 300, res[1]+300);
+  /* #67: output[1][2] = @16 */
+  if (res[1]) casadi_copy(w16, 300, res[1]+600);
+  /* #68: output[1][3] = @18 */
+  if (res[1]) casadi_copy(w18, 300, res[1]+900);
+  /* #69: output[1][4] = @20 */
+  if (res[1]) casadi_copy(w20, 300, res[1]+1200);
+  /* #70: output[2][0] = @13 */
+  casadi_copy(w13, 300, res[2]);
+  /* #71: output[2][1] = @15 */
+  if (res[2]) casadi_copy(w15, 300, res[2]+300);
+  /* #72: output[2][2] = @17 */
+  if (res[2]) casadi_copy(w17, 300, res[2]+600);
+  /* #73: output[2][3] = @19 */
+  if (res[2]) casadi_copy(w19, 300, res[2]+900);
+  /* #74: output[2][4] = @21 */
+  if (res[2]) casadi_copy(w21, 300, res[2]+1200);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f206(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_acc_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_acc_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_euler_acc_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_euler_acc_n_in(void) { return 11;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_euler_acc_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_euler_acc_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_euler_acc_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "qm";
+    case 2: return "ref";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "enc";
+    case 8: return "F_max";
+    case 9: return "p_ctrl";
+    case 10: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_euler_acc_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "qm_next";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_euler_acc_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s16;
+    case 3: return casadi_s17;
+    case 4: return casadi_s17;
+    case 5: return casadi_s18;
+    case 6: return casadi_s19;
+    case 7: return casadi_s19;
+    case 8: return casadi_s19;
+    case 9: return casadi_s24;
+    case 10: return casadi_s24;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_euler_acc_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s20;
+    case 1: return casadi_s18;
+    case 2: return casadi_s18;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 44;
+  if (sz_res) *sz_res = 12;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 5546;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 44*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 5546*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_p_cfc_step_semi_implicit_acc10:(x[6],qm[3],ref[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],enc[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],qm_next[3x10],F[3x10]) */
+static int casadi_f211(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+174, *w01=w+180, *w05=w+183, w06, w07, w08, *w11=w+186, *w12=w+192, *w13=w+195, *w14=w+198, *w15=w+201;
+  casadi_real *w16=w+204, *w17=w+207, *w18=w+210, *w19=w+213, *w20=w+216, *w21=w+219, *w22=w+222, *w23=w+225, *w24=w+228, *w25=w+231, *w26=w+234, *w27=w+237;
+  casadi_real *w28=w+240, *w29=w+243, *w30=w+246;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  casadi_copy(arg[5], 3, w05);
+  /* #6: @6 = input[6][0] */
+  w06 = arg[6] ? arg[6][0] : 0;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = input[8][0] */
+  w08 = arg[8] ? arg[8][0] : 0;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_semi_implicit(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 6, res[0]);
+  /* #13: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+9 : casadi_zeros;
+  /* #14: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+9 : casadi_zeros;
+  /* #15: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+9 : casadi_zeros;
+  /* #16: @1 = input[5][1] */
+  casadi_copy(arg[5] ? arg[5]+3 : 0, 3, w01);
+  /* #17: @6 = input[6][1] */
+  w06 = arg[6] ? arg[6][1] : 0;
+  /* #18: @7 = input[7][1] */
+  w07 = arg[7] ? arg[7][1] : 0;
+  /* #19: @8 = input[8][1] */
+  w08 = arg[8] ? arg[8][1] : 0;
+  /* #20: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+30 : casadi_zeros;
+  /* #21: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+30 : casadi_zeros;
+  /* #22: {@0, @5, @14} = vgt_p_cfc_step_semi_implicit(@11, @12, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w12;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w05;
+  res1[2]=w14;
+  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+6);
+  /* #24: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+18 : casadi_zeros;
+  /* #25: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+18 : casadi_zeros;
+  /* #26: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+18 : casadi_zeros;
+  /* #27: @1 = input[5][2] */
+  casadi_copy(arg[5] ? arg[5]+6 : 0, 3, w01);
+  /* #28: @6 = input[6][2] */
+  w06 = arg[6] ? arg[6][2] : 0;
+  /* #29: @7 = input[7][2] */
+  w07 = arg[7] ? arg[7][2] : 0;
+  /* #30: @8 = input[8][2] */
+  w08 = arg[8] ? arg[8][2] : 0;
+  /* #31: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+60 : casadi_zeros;
+  /* #32: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+60 : casadi_zeros;
+  /* #33: {@11, @15, @16} = vgt_p_cfc_step_semi_implicit(@0, @5, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w05;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w15;
+  res1[2]=w16;
+  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  /* #34: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+12);
+  /* #35: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+27 : casadi_zeros;
+  /* #36: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+27 : casadi_zeros;
+  /* #37: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+27 : casadi_zeros;
+  /* #38: @1 = input[5][3] */
+  casadi_copy(arg[5] ? arg[5]+9 : 0, 3, w01);
+  /* #39: @6 = input[6][3] */
+  w06 = arg[6] ? arg[6][3] : 0;
+  /* #40: @7 = input[7][3] */
+  w07 = arg[7] ? arg[7][3] : 0;
+  /* #41: @8 = input[8][3] */
+  w08 = arg[8] ? arg[8][3] : 0;
+  /* #42: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+90 : casadi_zeros;
+  /* #43: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+90 : casadi_zeros;
+  /* #44: {@0, @17, @18} = vgt_p_cfc_step_semi_implicit(@11, @15, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w15;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w17;
+  res1[2]=w18;
+  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  /* #45: output[0][3] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+18);
+  /* #46: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+36 : casadi_zeros;
+  /* #47: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+36 : casadi_zeros;
+  /* #48: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+36 : casadi_zeros;
+  /* #49: @1 = input[5][4] */
+  casadi_copy(arg[5] ? arg[5]+12 : 0, 3, w01);
+  /* #50: @6 = input[6][4] */
+  w06 = arg[6] ? arg[6][4] : 0;
+  /* #51: @7 = input[7][4] */
+  w07 = arg[7] ? arg[7][4] : 0;
+  /* #52: @8 = input[8][4] */
+  w08 = arg[8] ? arg[8][4] : 0;
+  /* #53: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+120 : casadi_zeros;
+  /* #54: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+120 : casadi_zeros;
+  /* #55: {@11, @19, @20} = vgt_p_cfc_step_semi_implicit(@0, @17, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w17;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w19;
+  res1[2]=w20;
+  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  /* #56: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+24);
+  /* #57: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+45 : casadi_zeros;
+  /* #58: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+45 : casadi_zeros;
+  /* #59: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+45 : casadi_zeros;
+  /* #60: @1 = input[5][5] */
+  casadi_copy(arg[5] ? arg[5]+15 : 0, 3, w01);
+  /* #61: @6 = input[6][5] */
+  w06 = arg[6] ? arg[6][5] : 0;
+  /* #62: @7 = input[7][5] */
+  w07 = arg[7] ? arg[7][5] : 0;
+  /* #63: @8 = input[8][5] */
+  w08 = arg[8] ? arg[8][5] : 0;
+  /* #64: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+150 : casadi_zeros;
+  /* #65: @10 = input[10][5] */
+  wr10 = arg[10] ? arg[10]+150 : casadi_zeros;
+  /* #66: {@0, @21, @22} = vgt_p_cfc_step_semi_implicit(@11, @19, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w19;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w21;
+  res1[2]=w22;
+  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  /* #67: output[0][5] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+30);
+  /* #68: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+54 : casadi_zeros;
+  /* #69: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+54 : casadi_zeros;
+  /* #70: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+54 : casadi_zeros;
+  /* #71: @1 = input[5][6] */
+  casadi_copy(arg[5] ? arg[5]+18 : 0, 3, w01);
+  /* #72: @6 = input[6][6] */
+  w06 = arg[6] ? arg[6][6] : 0;
+  /* #73: @7 = input[7][6] */
+  w07 = arg[7] ? arg[7][6] : 0;
+  /* #74: @8 = input[8][6] */
+  w08 = arg[8] ? arg[8][6] : 0;
+  /* #75: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+180 : casadi_zeros;
+  /* #76: @10 = input[10][6] */
+  wr10 = arg[10] ? arg[10]+180 : casadi_zeros;
+  /* #77: {@11, @23, @24} = vgt_p_cfc_step_semi_implicit(@0, @21, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w21;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w23;
+  res1[2]=w24;
+  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  /* #78: output[0][6] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+36);
+  /* #79: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+63 : casadi_zeros;
+  /* #80: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+63 : casadi_zeros;
+  /* #81: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+63 : casadi_zeros;
+  /* #82: @1 = input[5][7] */
+  casadi_copy(arg[5] ? arg[5]+21 : 0, 3, w01);
+  /* #83: @6 = input[6][7] */
+  w06 = arg[6] ? arg[6][7] : 0;
+  /* #84: @7 = input[7][7] */
+  w07 = arg[7] ? arg[7][7] : 0;
+  /* #85: @8 = input[8][7] */
+  w08 = arg[8] ? arg[8][7] : 0;
+  /* #86: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+210 : casadi_zeros;
+  /* #87: @10 = input[10][7] */
+  wr10 = arg[10] ? arg[10]+210 : casadi_zeros;
+  /* #88: {@0, @25, @26} = vgt_p_cfc_step_semi_implicit(@11, @23, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w23;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w25;
+  res1[2]=w26;
+  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  /* #89: output[0][7] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+42);
+  /* #90: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+72 : casadi_zeros;
+  /* #91: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+72 : casadi_zeros;
+  /* #92: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+72 : casadi_zeros;
+  /* #93: @1 = input[5][8] */
+  casadi_copy(arg[5] ? arg[5]+24 : 0, 3, w01);
+  /* #94: @6 = input[6][8] */
+  w06 = arg[6] ? arg[6][8] : 0;
+  /* #95: @7 = input[7][8] */
+  w07 = arg[7] ? arg[7][8] : 0;
+  /* #96: @8 = input[8][8] */
+  w08 = arg[8] ? arg[8][8] : 0;
+  /* #97: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+240 : casadi_zeros;
+  /* #98: @10 = input[10][8] */
+  wr10 = arg[10] ? arg[10]+240 : casadi_zeros;
+  /* #99: {@11, @27, @28} = vgt_p_cfc_step_semi_implicit(@0, @25, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w25;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w27;
+  res1[2]=w28;
+  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  /* #100: output[0][8] = @11 */
+  if (res[0]) casadi_copy(w11, 6, res[0]+48);
+  /* #101: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+81 : casadi_zeros;
+  /* #102: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+81 : casadi_zeros;
+  /* #103: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+81 : casadi_zeros;
+  /* #104: @1 = input[5][9] */
+  casadi_copy(arg[5] ? arg[5]+27 : 0, 3, w01);
+  /* #105: @6 = input[6][9] */
+  w06 = arg[6] ? arg[6][9] : 0;
+  /* #106: @7 = input[7][9] */
+  w07 = arg[7] ? arg[7][9] : 0;
+  /* #107: @8 = input[8][9] */
+  w08 = arg[8] ? arg[8][9] : 0;
+  /* #108: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+270 : casadi_zeros;
+  /* #109: @10 = input[10][9] */
+  wr10 = arg[10] ? arg[10]+270 : casadi_zeros;
+  /* #110: {@0, @29, @30} = vgt_p_cfc_step_semi_implicit(@11, @27, @2, @3, @4, @1, @6, @7, @8, @9, @10) */
+  arg1[0]=w11;
+  arg1[1]=w27;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w01;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=(&w08);
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w00;
+  res1[1]=w29;
+  res1[2]=w30;
+  if (casadi_f70(arg1, res1, iw, w, 0)) return 1;
+  /* #111: output[0][9] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+54);
+  /* #112: output[1][0] = @12 */
+  casadi_copy(w12, 3, res[1]);
+  /* #113: output[1][1] = @5 */
+  if (res[1]) casadi_copy(w05, 3, res[1]+3);
+  /* #114: output[1][2] = @15 */
+  if (res[1]) casadi_copy(w15, 3, res[1]+6);
+  /* #115: output[1][3] = @17 */
+  if (res[1]) casadi_copy(w17, 3, res[1]+9);
+  /* #116: output[1][4] = @19 */
+  if (res[1]) casadi_copy(w19, 3, res[1]+12);
+  /* #117: output[1][5] = @21 */
+  if (res[1]) casadi_copy(w21, 3, res[1]+15);
+  /* #118: output[1][6] = @23 */
+  if (res[1]) casadi_copy(w23, 3, res[1]+18);
+  /* #119: output[1][7] = @25 */
+  if (res[1]) casadi_copy(w25, 3, res[1]+21);
+  /* #120: output[1][8] = @27 */
+  if (res[1]) casadi_copy(w27, 3, res[1]+24);
+  /* #121: output[1][9] = @29 */
+  if (res[1]) casadi_copy(w29, 3, res[1]+27);
+  /* #122: output[2][0] = @13 */
+  casadi_copy(w13, 3, res[2]);
+  /* #123: output[2][1] = @14 */
+  if (res[2]) casadi_copy(w14, 3, res[2]+3);
+  /* #124: output[2][2] = @16 */
+  if (res[2]) casadi_copy(w16, 3, res[2]+6);
+  /* #125: output[2][3] = @18 */
+  if (res[2]) casadi_copy(w18, 3, res[2]+9);
+  /* #126: output[2][4] = @20 */
+  if (res[2]) casadi_copy(w20, 3, res[2]+12);
+  /* #127: output[2][5] = @22 */
+  if (res[2]) casadi_copy(w22, 3, res[2]+15);
+  /* #128: output[2][6] = @24 */
+  if (res[2]) casadi_copy(w24, 3, res[2]+18);
+  /* #129: output[2][7] = @26 */
+  if (res[2]) casadi_copy(w26, 3, res[2]+21);
+  /* #130: output[2][8] = @28 */
+  if (res[2]) casadi_copy(w28, 3, res[2]+24);
+  /* #131: output[2][9] = @30 */
+  if (res[2]) casadi_copy(w30, 3, res[2]+27);
+  return 0;
+}
+
+/* vgt_p_cfc_step_semi_implicit_acc10_acc10:(x[6],qm[3],ref[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],enc[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],qm_next[3x100],F[3x100]) */
+static int casadi_f210(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+339, *w01=w+345, *w11=w+348, *w12=w+408, *w13=w+438, *w14=w+468, *w15=w+498, *w16=w+528, *w17=w+558, *w18=w+588, *w19=w+618;
+  casadi_real *w20=w+648, *w21=w+678, *w22=w+708, *w23=w+738, *w24=w+768, *w25=w+798, *w26=w+828, *w27=w+858, *w28=w+888, *w29=w+918, *w30=w+948, *w31=w+978;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f211(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 60, res[0]);
+  /* #13: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #14: {NULL, @1} = horzsplit(@12) */
+  casadi_copy(w12+27, 3, w01);
+  /* #15: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+90 : casadi_zeros;
+  /* #16: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+90 : casadi_zeros;
+  /* #17: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+90 : casadi_zeros;
+  /* #18: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  /* #19: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+10 : casadi_zeros;
+  /* #20: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+10 : casadi_zeros;
+  /* #21: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+10 : casadi_zeros;
+  /* #22: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+300 : casadi_zeros;
+  /* #23: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+300 : casadi_zeros;
+  /* #24: {@11, @14, @15} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w14;
+  res1[2]=w15;
+  if (casadi_f211(arg1, res1, iw, w, 0)) return 1;
+  /* #25: output[0][1] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+60);
+  /* #26: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #27: {NULL, @1} = horzsplit(@14) */
+  casadi_copy(w14+27, 3, w01);
+  /* #28: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
+  /* #29: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
+  /* #30: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
+  /* #31: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  /* #32: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+20 : casadi_zeros;
+  /* #33: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+20 : casadi_zeros;
+  /* #34: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+20 : casadi_zeros;
+  /* #35: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+600 : casadi_zeros;
+  /* #36: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+600 : casadi_zeros;
+  /* #37: {@11, @16, @17} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w16;
+  res1[2]=w17;
+  if (casadi_f211(arg1, res1, iw, w, 0)) return 1;
+  /* #38: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+120);
+  /* #39: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #40: {NULL, @1} = horzsplit(@16) */
+  casadi_copy(w16+27, 3, w01);
+  /* #41: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+270 : casadi_zeros;
+  /* #42: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+270 : casadi_zeros;
+  /* #43: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+270 : casadi_zeros;
+  /* #44: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  /* #45: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+30 : casadi_zeros;
+  /* #46: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+30 : casadi_zeros;
+  /* #47: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+30 : casadi_zeros;
+  /* #48: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+900 : casadi_zeros;
+  /* #49: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+900 : casadi_zeros;
+  /* #50: {@11, @18, @19} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w18;
+  res1[2]=w19;
+  if (casadi_f211(arg1, res1, iw, w, 0)) return 1;
+  /* #51: output[0][3] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+180);
+  /* #52: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #53: {NULL, @1} = horzsplit(@18) */
+  casadi_copy(w18+27, 3, w01);
+  /* #54: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+360 : casadi_zeros;
+  /* #55: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+360 : casadi_zeros;
+  /* #56: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+360 : casadi_zeros;
+  /* #57: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  /* #58: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+40 : casadi_zeros;
+  /* #59: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+40 : casadi_zeros;
+  /* #60: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+40 : casadi_zeros;
+  /* #61: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+1200 : casadi_zeros;
+  /* #62: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+1200 : casadi_zeros;
+  /* #63: {@11, @20, @21} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w20;
+  res1[2]=w21;
+  if (casadi_f211(arg1, res1, iw, w, 0)) return 1;
+  /* #64: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+240);
+  /* #65: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #66: {NULL, @1} = horzsplit(@20) */
+  casadi_copy(w20+27, 3, w01);
+  /* #67: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+450 : casadi_zeros;
+  /* #68: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+450 : casadi_zeros;
+  /* #69: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+450 : casadi_zeros;
+  /* #70: @5 = input[5][5] */
+  wr05 = arg[5] ? arg[5]+150 : casadi_zeros;
+  /* #71: @6 = input[6][5] */
+  wr06 = arg[6] ? arg[6]+50 : casadi_zeros;
+  /* #72: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+50 : casadi_zeros;
+  /* #73: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+50 : casadi_zeros;
+  /* #74: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+1500 : casadi_zeros;
+  /* #75: @10 = input[10][5] */
+  wr10 = arg[10] ? arg[10]+1500 : casadi_zeros;
+  /* #76: {@11, @22, @23} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w22;
+  res1[2]=w23;
+  if (casadi_f211(arg1, res1, iw, w, 0)) return 1;
+  /* #77: output[0][5] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+300);
+  /* #78: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #79: {NULL, @1} = horzsplit(@22) */
+  casadi_copy(w22+27, 3, w01);
+  /* #80: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+540 : casadi_zeros;
+  /* #81: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+540 : casadi_zeros;
+  /* #82: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+540 : casadi_zeros;
+  /* #83: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+180 : casadi_zeros;
+  /* #84: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+60 : casadi_zeros;
+  /* #85: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+60 : casadi_zeros;
+  /* #86: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+60 : casadi_zeros;
+  /* #87: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+1800 : casadi_zeros;
+  /* #88: @10 = input[10][6] */
+  wr10 = arg[10] ? arg[10]+1800 : casadi_zeros;
+  /* #89: {@11, @24, @25} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w24;
+  res1[2]=w25;
+  if (casadi_f211(arg1, res1, iw, w, 0)) return 1;
+  /* #90: output[0][6] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+360);
+  /* #91: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #92: {NULL, @1} = horzsplit(@24) */
+  casadi_copy(w24+27, 3, w01);
+  /* #93: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+630 : casadi_zeros;
+  /* #94: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+630 : casadi_zeros;
+  /* #95: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+630 : casadi_zeros;
+  /* #96: @5 = input[5][7] */
+  wr05 = arg[5] ? arg[5]+210 : casadi_zeros;
+  /* #97: @6 = input[6][7] */
+  wr06 = arg[6] ? arg[6]+70 : casadi_zeros;
+  /* #98: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+70 : casadi_zeros;
+  /* #99: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+70 : casadi_zeros;
+  /* #100: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+2100 : casadi_zeros;
+  /* #101: @10 = input[10][7] */
+  wr10 = arg[10] ? arg[10]+2100 : casadi_zeros;
+  /* #102: {@11, @26, @27} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w26;
+  res1[2]=w27;
+  if (casadi_f211(arg1, res1, iw, w, 0)) return 1;
+  /* #103: output[0][7] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+420);
+  /* #104: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #105: {NULL, @1} = horzsplit(@26) */
+  casadi_copy(w26+27, 3, w01);
+  /* #106: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+720 : casadi_zeros;
+  /* #107: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+720 : casadi_zeros;
+  /* #108: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+720 : casadi_zeros;
+  /* #109: @5 = input[5][8] */
+  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  /* #110: @6 = input[6][8] */
+  wr06 = arg[6] ? arg[6]+80 : casadi_zeros;
+  /* #111: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+80 : casadi_zeros;
+  /* #112: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+80 : casadi_zeros;
+  /* #113: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+2400 : casadi_zeros;
+  /* #114: @10 = input[10][8] */
+  wr10 = arg[10] ? arg[10]+2400 : casadi_zeros;
+  /* #115: {@11, @28, @29} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w28;
+  res1[2]=w29;
+  if (casadi_f211(arg1, res1, iw, w, 0)) return 1;
+  /* #116: output[0][8] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+480);
+  /* #117: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+54, 6, w00);
+  /* #118: {NULL, @1} = horzsplit(@28) */
+  casadi_copy(w28+27, 3, w01);
+  /* #119: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+810 : casadi_zeros;
+  /* #120: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+810 : casadi_zeros;
+  /* #121: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+810 : casadi_zeros;
+  /* #122: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+270 : casadi_zeros;
+  /* #123: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+90 : casadi_zeros;
+  /* #124: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+90 : casadi_zeros;
+  /* #125: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+90 : casadi_zeros;
+  /* #126: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+2700 : casadi_zeros;
+  /* #127: @10 = input[10][9] */
+  wr10 = arg[10] ? arg[10]+2700 : casadi_zeros;
+  /* #128: {@11, @30, @31} = vgt_p_cfc_step_semi_implicit_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w30;
+  res1[2]=w31;
+  if (casadi_f211(arg1, res1, iw, w, 0)) return 1;
+  /* #129: output[0][9] = @11 */
+  if (res[0]) casadi_copy(w11, 60, res[0]+540);
+  /* #130: output[1][0] = @12 */
+  casadi_copy(w12, 30, res[1]);
+  /* #131: output[1][1] = @14 */
+  if (res[1]) casadi_copy(w14, 30, res[1]+30);
+  /* #132: output[1][2] = @16 */
+  if (res[1]) casadi_copy(w16, 30, res[1]+60);
+  /* #133: output[1][3] = @18 */
+  if (res[1]) casadi_copy(w18, 30, res[1]+90);
+  /* #134: output[1][4] = @20 */
+  if (res[1]) casadi_copy(w20, 30, res[1]+120);
+  /* #135: output[1][5] = @22 */
+  if (res[1]) casadi_copy(w22, 30, res[1]+150);
+  /* #136: output[1][6] = @24 */
+  if (res[1]) casadi_copy(w24, 30, res[1]+180);
+  /* #137: output[1][7] = @26 */
+  if (res[1]) casadi_copy(w26, 30, res[1]+210);
+  /* #138: output[1][8] = @28 */
+  if (res[1]) casadi_copy(w28, 30, res[1]+240);
+  /* #139: output[1][9] = @30 */
+  if (res[1]) casadi_copy(w30, 30, res[1]+270);
+  /* #140: output[2][0] = @13 */
+  casadi_copy(w13, 30, res[2]);
+  /* #141: output[2][1] = @15 */
+  if (res[2]) casadi_copy(w15, 30, res[2]+30);
+  /* #142: output[2][2] = @17 */
+  if (res[2]) casadi_copy(w17, 30, res[2]+60);
+  /* #143: output[2][3] = @19 */
+  if (res[2]) casadi_copy(w19, 30, res[2]+90);
+  /* #144: output[2][4] = @21 */
+  if (res[2]) casadi_copy(w21, 30, res[2]+120);
+  /* #145: output[2][5] = @23 */
+  if (res[2]) casadi_copy(w23, 30, res[2]+150);
+  /* #146: output[2][6] = @25 */
+  if (res[2]) casadi_copy(w25, 30, res[2]+180);
+  /* #147: output[2][7] = @27 */
+  if (res[2]) casadi_copy(w27, 30, res[2]+210);
+  /* #148: output[2][8] = @29 */
+  if (res[2]) casadi_copy(w29, 30, res[2]+240);
+  /* #149: output[2][9] = @31 */
+  if (res[2]) casadi_copy(w31, 30, res[2]+270);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_semi_implicit_acc: 500 steps of vgt_p_cfc_step_semi_implicit in one call
+ *     (mapaccum): step k's arguments in column (block) k, x the start state, x_next of step k the
+ *     x of step k+1
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x1500    position gain matrix Kp [1/s^2]
+ *   Kv       3x1500    velocity gain matrix Kv [1/s]
+ *   Fd       3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt       1x500     time step [s]
+ *   enc      1x500     encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x500     true state after dt [m, m/s]
+ *   qm_next  3x500     this step's encoder reading (q when enc = 0) [m]
+ *   F        3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_semi_implicit for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_semi_implicit_acc:(x[6],qm[3],ref[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],enc[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],qm_next[3x500],F[3x500]) */
+static int casadi_f209(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+3, *w00=w+1938, *w01=w+1944, *w11=w+1947, *w12=w+2547, *w13=w+2847, *w14=w+3147, *w15=w+3447, *w16=w+3747, *w17=w+4047, *w18=w+4347, *w19=w+4647;
+  casadi_real *w20=w+4947, *w21=w+5247;
+  const casadi_real **arg1=arg+11, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09, *wr10;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  casadi_copy(arg[1], 3, w01);
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: @10 = input[10][0] */
+  wr10 = arg[10] ? arg[10] : casadi_zeros;
+  /* #11: {@11, @12, @13} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w12;
+  res1[2]=w13;
+  if (casadi_f210(arg1, res1, iw, w, 0)) return 1;
+  /* #12: output[0][0] = @11 */
+  casadi_copy(w11, 600, res[0]);
+  /* #13: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #14: {NULL, @1} = horzsplit(@12) */
+  casadi_copy(w12+297, 3, w01);
+  /* #15: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+900 : casadi_zeros;
+  /* #16: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+900 : casadi_zeros;
+  /* #17: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+900 : casadi_zeros;
+  /* #18: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  /* #19: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+100 : casadi_zeros;
+  /* #20: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+100 : casadi_zeros;
+  /* #21: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+100 : casadi_zeros;
+  /* #22: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+3000 : casadi_zeros;
+  /* #23: @10 = input[10][1] */
+  wr10 = arg[10] ? arg[10]+3000 : casadi_zeros;
+  /* #24: {@11, @14, @15} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w14;
+  res1[2]=w15;
+  if (casadi_f210(arg1, res1, iw, w, 0)) return 1;
+  /* #25: output[0][1] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+600);
+  /* #26: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #27: {NULL, @1} = horzsplit(@14) */
+  casadi_copy(w14+297, 3, w01);
+  /* #28: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
+  /* #29: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
+  /* #30: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
+  /* #31: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  /* #32: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+200 : casadi_zeros;
+  /* #33: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+200 : casadi_zeros;
+  /* #34: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+200 : casadi_zeros;
+  /* #35: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+6000 : casadi_zeros;
+  /* #36: @10 = input[10][2] */
+  wr10 = arg[10] ? arg[10]+6000 : casadi_zeros;
+  /* #37: {@11, @16, @17} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w16;
+  res1[2]=w17;
+  if (casadi_f210(arg1, res1, iw, w, 0)) return 1;
+  /* #38: output[0][2] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+1200);
+  /* #39: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #40: {NULL, @1} = horzsplit(@16) */
+  casadi_copy(w16+297, 3, w01);
+  /* #41: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+2700 : casadi_zeros;
+  /* #42: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+2700 : casadi_zeros;
+  /* #43: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+2700 : casadi_zeros;
+  /* #44: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  /* #45: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+300 : casadi_zeros;
+  /* #46: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+300 : casadi_zeros;
+  /* #47: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+300 : casadi_zeros;
+  /* #48: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+9000 : casadi_zeros;
+  /* #49: @10 = input[10][3] */
+  wr10 = arg[10] ? arg[10]+9000 : casadi_zeros;
+  /* #50: {@11, @18, @19} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w18;
+  res1[2]=w19;
+  if (casadi_f210(arg1, res1, iw, w, 0)) return 1;
+  /* #51: output[0][3] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+1800);
+  /* #52: {NULL, @0} = horzsplit(@11) */
+  casadi_copy(w11+594, 6, w00);
+  /* #53: {NULL, @1} = horzsplit(@18) */
+  casadi_copy(w18+297, 3, w01);
+  /* #54: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+3600 : casadi_zeros;
+  /* #55: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+3600 : casadi_zeros;
+  /* #56: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+3600 : casadi_zeros;
+  /* #57: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  /* #58: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+400 : casadi_zeros;
+  /* #59: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+400 : casadi_zeros;
+  /* #60: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+400 : casadi_zeros;
+  /* #61: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+12000 : casadi_zeros;
+  /* #62: @10 = input[10][4] */
+  wr10 = arg[10] ? arg[10]+12000 : casadi_zeros;
+  /* #63: {@11, @20, @21} = vgt_p_cfc_step_semi_implicit_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9, @10) */
+  arg1[0]=w00;
+  arg1[1]=w01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  arg1[10]=wr10;
+  res1[0]=w11;
+  res1[1]=w20;
+  res1[2]=w21;
+  if (casadi_f210(arg1, res1, iw, w, 0)) return 1;
+  /* #64: output[0][4] = @11 */
+  if (res[0]) casadi_copy(w11, 600, res[0]+2400);
+  /* #65: output[1][0] = @12 */
+  casadi_copy(w12, 300, res[1]);
+  /* #66: output[1][1] = @14 */
+  if (res[1]) casadi_copy(w14, 300, res[1]+300);
+  /* #67: output[1][2] = @16 */
+  if (res[1]) casadi_copy(w16, 300, res[1]+600);
+  /* #68: output[1][3] = @18 */
+  if (res[1]) casadi_copy(w18, 300, res[1]+900);
+  /* #69: output[1][4] = @20 */
+  if (res[1]) casadi_copy(w20, 300, res[1]+1200);
+  /* #70: output[2][0] = @13 */
+  casadi_copy(w13, 300, res[2]);
+  /* #71: output[2][1] = @15 */
+  if (res[2]) casadi_copy(w15, 300, res[2]+300);
+  /* #72: output[2][2] = @17 */
+  if (res[2]) casadi_copy(w17, 300, res[2]+600);
+  /* #73: output[2][3] = @19 */
+  if (res[2]) casadi_copy(w19, 300, res[2]+900);
+  /* #74: output[2][4] = @21 */
+  if (res[2]) casadi_copy(w21, 300, res[2]+1200);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f209(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_acc_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_acc_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_semi_implicit_acc_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_semi_implicit_acc_n_in(void) { return 11;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_semi_implicit_acc_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_semi_implicit_acc_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_semi_implicit_acc_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "qm";
+    case 2: return "ref";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "enc";
+    case 8: return "F_max";
+    case 9: return "p_ctrl";
+    case 10: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_semi_implicit_acc_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "qm_next";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_semi_implicit_acc_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s0;
+    case 2: return casadi_s16;
+    case 3: return casadi_s17;
+    case 4: return casadi_s17;
+    case 5: return casadi_s18;
+    case 6: return casadi_s19;
+    case 7: return casadi_s19;
+    case 8: return casadi_s19;
+    case 9: return casadi_s24;
+    case 10: return casadi_s24;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_semi_implicit_acc_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s20;
+    case 1: return casadi_s18;
+    case 2: return casadi_s18;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 44;
+  if (sz_res) *sz_res = 12;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 5547;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 44*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 12*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 5547*sizeof(casadi_real);
+  return 0;
+}
+
+/* vgt_p_cfc_step_rk4_acc10:(x[6],ref[9x10],ref_next[9x10],Kp[3x30],Kv[3x30],Fd[3x10],dt[1x10],F_max[1x10],p_ctrl[30x10],p_plant[30x10])->(x_next[6x10],F[3x10]) */
+static int casadi_f214(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w00=w+413, *w05=w+419, w06, w07, *w10=w+422, *w11=w+428, *w12=w+431, *w13=w+434, *w14=w+437, *w15=w+440, *w16=w+443;
+  casadi_real *w17=w+446, *w18=w+449, *w19=w+452, *w20=w+455;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr08, *wr09;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  casadi_copy(arg[5], 3, w05);
+  /* #6: @6 = input[6][0] */
+  w06 = arg[6] ? arg[6][0] : 0;
+  /* #7: @7 = input[7][0] */
+  w07 = arg[7] ? arg[7][0] : 0;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: {@10, @11} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w11;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 6, res[0]);
+  /* #12: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+9 : casadi_zeros;
+  /* #13: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+9 : casadi_zeros;
+  /* #14: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+9 : casadi_zeros;
+  /* #15: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+9 : casadi_zeros;
+  /* #16: @5 = input[5][1] */
+  casadi_copy(arg[5] ? arg[5]+3 : 0, 3, w05);
+  /* #17: @6 = input[6][1] */
+  w06 = arg[6] ? arg[6][1] : 0;
+  /* #18: @7 = input[7][1] */
+  w07 = arg[7] ? arg[7][1] : 0;
+  /* #19: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+30 : casadi_zeros;
+  /* #20: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+30 : casadi_zeros;
+  /* #21: {@0, @12} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w12;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
+  /* #22: output[0][1] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+6);
+  /* #23: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+18 : casadi_zeros;
+  /* #24: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+18 : casadi_zeros;
+  /* #25: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+18 : casadi_zeros;
+  /* #26: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+18 : casadi_zeros;
+  /* #27: @5 = input[5][2] */
+  casadi_copy(arg[5] ? arg[5]+6 : 0, 3, w05);
+  /* #28: @6 = input[6][2] */
+  w06 = arg[6] ? arg[6][2] : 0;
+  /* #29: @7 = input[7][2] */
+  w07 = arg[7] ? arg[7][2] : 0;
+  /* #30: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+60 : casadi_zeros;
+  /* #31: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+60 : casadi_zeros;
+  /* #32: {@10, @13} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w13;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
+  /* #33: output[0][2] = @10 */
+  if (res[0]) casadi_copy(w10, 6, res[0]+12);
+  /* #34: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+27 : casadi_zeros;
+  /* #35: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+27 : casadi_zeros;
+  /* #36: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+27 : casadi_zeros;
+  /* #37: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+27 : casadi_zeros;
+  /* #38: @5 = input[5][3] */
+  casadi_copy(arg[5] ? arg[5]+9 : 0, 3, w05);
+  /* #39: @6 = input[6][3] */
+  w06 = arg[6] ? arg[6][3] : 0;
+  /* #40: @7 = input[7][3] */
+  w07 = arg[7] ? arg[7][3] : 0;
+  /* #41: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+90 : casadi_zeros;
+  /* #42: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+90 : casadi_zeros;
+  /* #43: {@0, @14} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w14;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
+  /* #44: output[0][3] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+18);
+  /* #45: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+36 : casadi_zeros;
+  /* #46: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+36 : casadi_zeros;
+  /* #47: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+36 : casadi_zeros;
+  /* #48: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+36 : casadi_zeros;
+  /* #49: @5 = input[5][4] */
+  casadi_copy(arg[5] ? arg[5]+12 : 0, 3, w05);
+  /* #50: @6 = input[6][4] */
+  w06 = arg[6] ? arg[6][4] : 0;
+  /* #51: @7 = input[7][4] */
+  w07 = arg[7] ? arg[7][4] : 0;
+  /* #52: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+120 : casadi_zeros;
+  /* #53: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+120 : casadi_zeros;
+  /* #54: {@10, @15} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w15;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
+  /* #55: output[0][4] = @10 */
+  if (res[0]) casadi_copy(w10, 6, res[0]+24);
+  /* #56: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+45 : casadi_zeros;
+  /* #57: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+45 : casadi_zeros;
+  /* #58: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+45 : casadi_zeros;
+  /* #59: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+45 : casadi_zeros;
+  /* #60: @5 = input[5][5] */
+  casadi_copy(arg[5] ? arg[5]+15 : 0, 3, w05);
+  /* #61: @6 = input[6][5] */
+  w06 = arg[6] ? arg[6][5] : 0;
+  /* #62: @7 = input[7][5] */
+  w07 = arg[7] ? arg[7][5] : 0;
+  /* #63: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+150 : casadi_zeros;
+  /* #64: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+150 : casadi_zeros;
+  /* #65: {@0, @16} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w16;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
+  /* #66: output[0][5] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+30);
+  /* #67: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+54 : casadi_zeros;
+  /* #68: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+54 : casadi_zeros;
+  /* #69: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+54 : casadi_zeros;
+  /* #70: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+54 : casadi_zeros;
+  /* #71: @5 = input[5][6] */
+  casadi_copy(arg[5] ? arg[5]+18 : 0, 3, w05);
+  /* #72: @6 = input[6][6] */
+  w06 = arg[6] ? arg[6][6] : 0;
+  /* #73: @7 = input[7][6] */
+  w07 = arg[7] ? arg[7][6] : 0;
+  /* #74: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+180 : casadi_zeros;
+  /* #75: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+180 : casadi_zeros;
+  /* #76: {@10, @17} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w17;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
+  /* #77: output[0][6] = @10 */
+  if (res[0]) casadi_copy(w10, 6, res[0]+36);
+  /* #78: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+63 : casadi_zeros;
+  /* #79: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+63 : casadi_zeros;
+  /* #80: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+63 : casadi_zeros;
+  /* #81: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+63 : casadi_zeros;
+  /* #82: @5 = input[5][7] */
+  casadi_copy(arg[5] ? arg[5]+21 : 0, 3, w05);
+  /* #83: @6 = input[6][7] */
+  w06 = arg[6] ? arg[6][7] : 0;
+  /* #84: @7 = input[7][7] */
+  w07 = arg[7] ? arg[7][7] : 0;
+  /* #85: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+210 : casadi_zeros;
+  /* #86: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+210 : casadi_zeros;
+  /* #87: {@0, @18} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w18;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
+  /* #88: output[0][7] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+42);
+  /* #89: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+72 : casadi_zeros;
+  /* #90: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+72 : casadi_zeros;
+  /* #91: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+72 : casadi_zeros;
+  /* #92: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+72 : casadi_zeros;
+  /* #93: @5 = input[5][8] */
+  casadi_copy(arg[5] ? arg[5]+24 : 0, 3, w05);
+  /* #94: @6 = input[6][8] */
+  w06 = arg[6] ? arg[6][8] : 0;
+  /* #95: @7 = input[7][8] */
+  w07 = arg[7] ? arg[7][8] : 0;
+  /* #96: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+240 : casadi_zeros;
+  /* #97: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+240 : casadi_zeros;
+  /* #98: {@10, @19} = vgt_p_cfc_step_rk4(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w19;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
+  /* #99: output[0][8] = @10 */
+  if (res[0]) casadi_copy(w10, 6, res[0]+48);
+  /* #100: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+81 : casadi_zeros;
+  /* #101: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+81 : casadi_zeros;
+  /* #102: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+81 : casadi_zeros;
+  /* #103: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+81 : casadi_zeros;
+  /* #104: @5 = input[5][9] */
+  casadi_copy(arg[5] ? arg[5]+27 : 0, 3, w05);
+  /* #105: @6 = input[6][9] */
+  w06 = arg[6] ? arg[6][9] : 0;
+  /* #106: @7 = input[7][9] */
+  w07 = arg[7] ? arg[7][9] : 0;
+  /* #107: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+270 : casadi_zeros;
+  /* #108: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+270 : casadi_zeros;
+  /* #109: {@0, @20} = vgt_p_cfc_step_rk4(@10, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w10;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=w05;
+  arg1[6]=(&w06);
+  arg1[7]=(&w07);
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w00;
+  res1[1]=w20;
+  if (casadi_f71(arg1, res1, iw, w, 0)) return 1;
+  /* #110: output[0][9] = @0 */
+  if (res[0]) casadi_copy(w00, 6, res[0]+54);
+  /* #111: output[1][0] = @11 */
+  casadi_copy(w11, 3, res[1]);
+  /* #112: output[1][1] = @12 */
+  if (res[1]) casadi_copy(w12, 3, res[1]+3);
+  /* #113: output[1][2] = @13 */
+  if (res[1]) casadi_copy(w13, 3, res[1]+6);
+  /* #114: output[1][3] = @14 */
+  if (res[1]) casadi_copy(w14, 3, res[1]+9);
+  /* #115: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 3, res[1]+12);
+  /* #116: output[1][5] = @16 */
+  if (res[1]) casadi_copy(w16, 3, res[1]+15);
+  /* #117: output[1][6] = @17 */
+  if (res[1]) casadi_copy(w17, 3, res[1]+18);
+  /* #118: output[1][7] = @18 */
+  if (res[1]) casadi_copy(w18, 3, res[1]+21);
+  /* #119: output[1][8] = @19 */
+  if (res[1]) casadi_copy(w19, 3, res[1]+24);
+  /* #120: output[1][9] = @20 */
+  if (res[1]) casadi_copy(w20, 3, res[1]+27);
+  return 0;
+}
+
+/* vgt_p_cfc_step_rk4_acc10_acc10:(x[6],ref[9x100],ref_next[9x100],Kp[3x300],Kv[3x300],Fd[3x100],dt[1x100],F_max[1x100],p_ctrl[30x100],p_plant[30x100])->(x_next[6x100],F[3x100]) */
+static int casadi_f213(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w00=w+556, *w10=w+562, *w11=w+622, *w12=w+652, *w13=w+682, *w14=w+712, *w15=w+742, *w16=w+772, *w17=w+802, *w18=w+832, *w19=w+862;
+  casadi_real *w20=w+892;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: {@10, @11} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w11;
+  if (casadi_f214(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 60, res[0]);
+  /* #12: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #13: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+90 : casadi_zeros;
+  /* #14: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+90 : casadi_zeros;
+  /* #15: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+90 : casadi_zeros;
+  /* #16: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+90 : casadi_zeros;
+  /* #17: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+30 : casadi_zeros;
+  /* #18: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+10 : casadi_zeros;
+  /* #19: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+10 : casadi_zeros;
+  /* #20: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+300 : casadi_zeros;
+  /* #21: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+300 : casadi_zeros;
+  /* #22: {@10, @12} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w12;
+  if (casadi_f214(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+60);
+  /* #24: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #25: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+180 : casadi_zeros;
+  /* #26: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+180 : casadi_zeros;
+  /* #27: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+180 : casadi_zeros;
+  /* #28: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+180 : casadi_zeros;
+  /* #29: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+60 : casadi_zeros;
+  /* #30: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+20 : casadi_zeros;
+  /* #31: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+20 : casadi_zeros;
+  /* #32: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+600 : casadi_zeros;
+  /* #33: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+600 : casadi_zeros;
+  /* #34: {@10, @13} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w13;
+  if (casadi_f214(arg1, res1, iw, w, 0)) return 1;
+  /* #35: output[0][2] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+120);
+  /* #36: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #37: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+270 : casadi_zeros;
+  /* #38: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+270 : casadi_zeros;
+  /* #39: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+270 : casadi_zeros;
+  /* #40: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+270 : casadi_zeros;
+  /* #41: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+90 : casadi_zeros;
+  /* #42: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+30 : casadi_zeros;
+  /* #43: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+30 : casadi_zeros;
+  /* #44: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+900 : casadi_zeros;
+  /* #45: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+900 : casadi_zeros;
+  /* #46: {@10, @14} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w14;
+  if (casadi_f214(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][3] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+180);
+  /* #48: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #49: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+360 : casadi_zeros;
+  /* #50: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+360 : casadi_zeros;
+  /* #51: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+360 : casadi_zeros;
+  /* #52: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+360 : casadi_zeros;
+  /* #53: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+120 : casadi_zeros;
+  /* #54: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+40 : casadi_zeros;
+  /* #55: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+40 : casadi_zeros;
+  /* #56: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+1200 : casadi_zeros;
+  /* #57: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+1200 : casadi_zeros;
+  /* #58: {@10, @15} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w15;
+  if (casadi_f214(arg1, res1, iw, w, 0)) return 1;
+  /* #59: output[0][4] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+240);
+  /* #60: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #61: @1 = input[1][5] */
+  wr01 = arg[1] ? arg[1]+450 : casadi_zeros;
+  /* #62: @2 = input[2][5] */
+  wr02 = arg[2] ? arg[2]+450 : casadi_zeros;
+  /* #63: @3 = input[3][5] */
+  wr03 = arg[3] ? arg[3]+450 : casadi_zeros;
+  /* #64: @4 = input[4][5] */
+  wr04 = arg[4] ? arg[4]+450 : casadi_zeros;
+  /* #65: @5 = input[5][5] */
+  wr05 = arg[5] ? arg[5]+150 : casadi_zeros;
+  /* #66: @6 = input[6][5] */
+  wr06 = arg[6] ? arg[6]+50 : casadi_zeros;
+  /* #67: @7 = input[7][5] */
+  wr07 = arg[7] ? arg[7]+50 : casadi_zeros;
+  /* #68: @8 = input[8][5] */
+  wr08 = arg[8] ? arg[8]+1500 : casadi_zeros;
+  /* #69: @9 = input[9][5] */
+  wr09 = arg[9] ? arg[9]+1500 : casadi_zeros;
+  /* #70: {@10, @16} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w16;
+  if (casadi_f214(arg1, res1, iw, w, 0)) return 1;
+  /* #71: output[0][5] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+300);
+  /* #72: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #73: @1 = input[1][6] */
+  wr01 = arg[1] ? arg[1]+540 : casadi_zeros;
+  /* #74: @2 = input[2][6] */
+  wr02 = arg[2] ? arg[2]+540 : casadi_zeros;
+  /* #75: @3 = input[3][6] */
+  wr03 = arg[3] ? arg[3]+540 : casadi_zeros;
+  /* #76: @4 = input[4][6] */
+  wr04 = arg[4] ? arg[4]+540 : casadi_zeros;
+  /* #77: @5 = input[5][6] */
+  wr05 = arg[5] ? arg[5]+180 : casadi_zeros;
+  /* #78: @6 = input[6][6] */
+  wr06 = arg[6] ? arg[6]+60 : casadi_zeros;
+  /* #79: @7 = input[7][6] */
+  wr07 = arg[7] ? arg[7]+60 : casadi_zeros;
+  /* #80: @8 = input[8][6] */
+  wr08 = arg[8] ? arg[8]+1800 : casadi_zeros;
+  /* #81: @9 = input[9][6] */
+  wr09 = arg[9] ? arg[9]+1800 : casadi_zeros;
+  /* #82: {@10, @17} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w17;
+  if (casadi_f214(arg1, res1, iw, w, 0)) return 1;
+  /* #83: output[0][6] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+360);
+  /* #84: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #85: @1 = input[1][7] */
+  wr01 = arg[1] ? arg[1]+630 : casadi_zeros;
+  /* #86: @2 = input[2][7] */
+  wr02 = arg[2] ? arg[2]+630 : casadi_zeros;
+  /* #87: @3 = input[3][7] */
+  wr03 = arg[3] ? arg[3]+630 : casadi_zeros;
+  /* #88: @4 = input[4][7] */
+  wr04 = arg[4] ? arg[4]+630 : casadi_zeros;
+  /* #89: @5 = input[5][7] */
+  wr05 = arg[5] ? arg[5]+210 : casadi_zeros;
+  /* #90: @6 = input[6][7] */
+  wr06 = arg[6] ? arg[6]+70 : casadi_zeros;
+  /* #91: @7 = input[7][7] */
+  wr07 = arg[7] ? arg[7]+70 : casadi_zeros;
+  /* #92: @8 = input[8][7] */
+  wr08 = arg[8] ? arg[8]+2100 : casadi_zeros;
+  /* #93: @9 = input[9][7] */
+  wr09 = arg[9] ? arg[9]+2100 : casadi_zeros;
+  /* #94: {@10, @18} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w18;
+  if (casadi_f214(arg1, res1, iw, w, 0)) return 1;
+  /* #95: output[0][7] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+420);
+  /* #96: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #97: @1 = input[1][8] */
+  wr01 = arg[1] ? arg[1]+720 : casadi_zeros;
+  /* #98: @2 = input[2][8] */
+  wr02 = arg[2] ? arg[2]+720 : casadi_zeros;
+  /* #99: @3 = input[3][8] */
+  wr03 = arg[3] ? arg[3]+720 : casadi_zeros;
+  /* #100: @4 = input[4][8] */
+  wr04 = arg[4] ? arg[4]+720 : casadi_zeros;
+  /* #101: @5 = input[5][8] */
+  wr05 = arg[5] ? arg[5]+240 : casadi_zeros;
+  /* #102: @6 = input[6][8] */
+  wr06 = arg[6] ? arg[6]+80 : casadi_zeros;
+  /* #103: @7 = input[7][8] */
+  wr07 = arg[7] ? arg[7]+80 : casadi_zeros;
+  /* #104: @8 = input[8][8] */
+  wr08 = arg[8] ? arg[8]+2400 : casadi_zeros;
+  /* #105: @9 = input[9][8] */
+  wr09 = arg[9] ? arg[9]+2400 : casadi_zeros;
+  /* #106: {@10, @19} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w19;
+  if (casadi_f214(arg1, res1, iw, w, 0)) return 1;
+  /* #107: output[0][8] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+480);
+  /* #108: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+54, 6, w00);
+  /* #109: @1 = input[1][9] */
+  wr01 = arg[1] ? arg[1]+810 : casadi_zeros;
+  /* #110: @2 = input[2][9] */
+  wr02 = arg[2] ? arg[2]+810 : casadi_zeros;
+  /* #111: @3 = input[3][9] */
+  wr03 = arg[3] ? arg[3]+810 : casadi_zeros;
+  /* #112: @4 = input[4][9] */
+  wr04 = arg[4] ? arg[4]+810 : casadi_zeros;
+  /* #113: @5 = input[5][9] */
+  wr05 = arg[5] ? arg[5]+270 : casadi_zeros;
+  /* #114: @6 = input[6][9] */
+  wr06 = arg[6] ? arg[6]+90 : casadi_zeros;
+  /* #115: @7 = input[7][9] */
+  wr07 = arg[7] ? arg[7]+90 : casadi_zeros;
+  /* #116: @8 = input[8][9] */
+  wr08 = arg[8] ? arg[8]+2700 : casadi_zeros;
+  /* #117: @9 = input[9][9] */
+  wr09 = arg[9] ? arg[9]+2700 : casadi_zeros;
+  /* #118: {@10, @20} = vgt_p_cfc_step_rk4_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w20;
+  if (casadi_f214(arg1, res1, iw, w, 0)) return 1;
+  /* #119: output[0][9] = @10 */
+  if (res[0]) casadi_copy(w10, 60, res[0]+540);
+  /* #120: output[1][0] = @11 */
+  casadi_copy(w11, 30, res[1]);
+  /* #121: output[1][1] = @12 */
+  if (res[1]) casadi_copy(w12, 30, res[1]+30);
+  /* #122: output[1][2] = @13 */
+  if (res[1]) casadi_copy(w13, 30, res[1]+60);
+  /* #123: output[1][3] = @14 */
+  if (res[1]) casadi_copy(w14, 30, res[1]+90);
+  /* #124: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 30, res[1]+120);
+  /* #125: output[1][5] = @16 */
+  if (res[1]) casadi_copy(w16, 30, res[1]+150);
+  /* #126: output[1][6] = @17 */
+  if (res[1]) casadi_copy(w17, 30, res[1]+180);
+  /* #127: output[1][7] = @18 */
+  if (res[1]) casadi_copy(w18, 30, res[1]+210);
+  /* #128: output[1][8] = @19 */
+  if (res[1]) casadi_copy(w19, 30, res[1]+240);
+  /* #129: output[1][9] = @20 */
+  if (res[1]) casadi_copy(w20, 30, res[1]+270);
+  return 0;
+}
+
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_rk4_acc: 500 steps of vgt_p_cfc_step_rk4 in one call (mapaccum): step k's
+ *     arguments in column (block) k, x the start state, x_next of step k the x of step k+1
+ * inputs:
+ *   x         6x1       true state (q, qdot) of the plant [m, m/s]
+ *   ref       9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   ref_next  9x500     reference at t_k + dt [m, m/s, m/s^2]
+ *   Kp        3x1500    position gain matrix Kp [1/s^2]
+ *   Kv        3x1500    velocity gain matrix Kv [1/s]
+ *   Fd        3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt        1x500     time step [s]
+ *   F_max     1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl    30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant   30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ * outputs:
+ *   x_next    6x500     true state after dt [m, m/s]
+ *   F         3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_rk4 for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+/* vgt_p_cfc_step_rk4_acc:(x[6],ref[9x500],ref_next[9x500],Kp[3x1500],Kv[3x1500],Fd[3x500],dt[1x500],F_max[1x500],p_ctrl[30x500],p_plant[30x500])->(x_next[6x500],F[3x500]) */
+static int casadi_f212(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real **res1=res+2, *w00=w+1932, *w10=w+1938, *w11=w+2538, *w12=w+2838, *w13=w+3138, *w14=w+3438, *w15=w+3738;
+  const casadi_real **arg1=arg+10, *wr01, *wr02, *wr03, *wr04, *wr05, *wr06, *wr07, *wr08, *wr09;
+  /* #0: @0 = input[0][0] */
+  casadi_copy(arg[0], 6, w00);
+  /* #1: @1 = input[1][0] */
+  wr01 = arg[1] ? arg[1] : casadi_zeros;
+  /* #2: @2 = input[2][0] */
+  wr02 = arg[2] ? arg[2] : casadi_zeros;
+  /* #3: @3 = input[3][0] */
+  wr03 = arg[3] ? arg[3] : casadi_zeros;
+  /* #4: @4 = input[4][0] */
+  wr04 = arg[4] ? arg[4] : casadi_zeros;
+  /* #5: @5 = input[5][0] */
+  wr05 = arg[5] ? arg[5] : casadi_zeros;
+  /* #6: @6 = input[6][0] */
+  wr06 = arg[6] ? arg[6] : casadi_zeros;
+  /* #7: @7 = input[7][0] */
+  wr07 = arg[7] ? arg[7] : casadi_zeros;
+  /* #8: @8 = input[8][0] */
+  wr08 = arg[8] ? arg[8] : casadi_zeros;
+  /* #9: @9 = input[9][0] */
+  wr09 = arg[9] ? arg[9] : casadi_zeros;
+  /* #10: {@10, @11} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w11;
+  if (casadi_f213(arg1, res1, iw, w, 0)) return 1;
+  /* #11: output[0][0] = @10 */
+  casadi_copy(w10, 600, res[0]);
+  /* #12: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+594, 6, w00);
+  /* #13: @1 = input[1][1] */
+  wr01 = arg[1] ? arg[1]+900 : casadi_zeros;
+  /* #14: @2 = input[2][1] */
+  wr02 = arg[2] ? arg[2]+900 : casadi_zeros;
+  /* #15: @3 = input[3][1] */
+  wr03 = arg[3] ? arg[3]+900 : casadi_zeros;
+  /* #16: @4 = input[4][1] */
+  wr04 = arg[4] ? arg[4]+900 : casadi_zeros;
+  /* #17: @5 = input[5][1] */
+  wr05 = arg[5] ? arg[5]+300 : casadi_zeros;
+  /* #18: @6 = input[6][1] */
+  wr06 = arg[6] ? arg[6]+100 : casadi_zeros;
+  /* #19: @7 = input[7][1] */
+  wr07 = arg[7] ? arg[7]+100 : casadi_zeros;
+  /* #20: @8 = input[8][1] */
+  wr08 = arg[8] ? arg[8]+3000 : casadi_zeros;
+  /* #21: @9 = input[9][1] */
+  wr09 = arg[9] ? arg[9]+3000 : casadi_zeros;
+  /* #22: {@10, @12} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w12;
+  if (casadi_f213(arg1, res1, iw, w, 0)) return 1;
+  /* #23: output[0][1] = @10 */
+  if (res[0]) casadi_copy(w10, 600, res[0]+600);
+  /* #24: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+594, 6, w00);
+  /* #25: @1 = input[1][2] */
+  wr01 = arg[1] ? arg[1]+1800 : casadi_zeros;
+  /* #26: @2 = input[2][2] */
+  wr02 = arg[2] ? arg[2]+1800 : casadi_zeros;
+  /* #27: @3 = input[3][2] */
+  wr03 = arg[3] ? arg[3]+1800 : casadi_zeros;
+  /* #28: @4 = input[4][2] */
+  wr04 = arg[4] ? arg[4]+1800 : casadi_zeros;
+  /* #29: @5 = input[5][2] */
+  wr05 = arg[5] ? arg[5]+600 : casadi_zeros;
+  /* #30: @6 = input[6][2] */
+  wr06 = arg[6] ? arg[6]+200 : casadi_zeros;
+  /* #31: @7 = input[7][2] */
+  wr07 = arg[7] ? arg[7]+200 : casadi_zeros;
+  /* #32: @8 = input[8][2] */
+  wr08 = arg[8] ? arg[8]+6000 : casadi_zeros;
+  /* #33: @9 = input[9][2] */
+  wr09 = arg[9] ? arg[9]+6000 : casadi_zeros;
+  /* #34: {@10, @13} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w13;
+  if (casadi_f213(arg1, res1, iw, w, 0)) return 1;
+  /* #35: output[0][2] = @10 */
+  if (res[0]) casadi_copy(w10, 600, res[0]+1200);
+  /* #36: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+594, 6, w00);
+  /* #37: @1 = input[1][3] */
+  wr01 = arg[1] ? arg[1]+2700 : casadi_zeros;
+  /* #38: @2 = input[2][3] */
+  wr02 = arg[2] ? arg[2]+2700 : casadi_zeros;
+  /* #39: @3 = input[3][3] */
+  wr03 = arg[3] ? arg[3]+2700 : casadi_zeros;
+  /* #40: @4 = input[4][3] */
+  wr04 = arg[4] ? arg[4]+2700 : casadi_zeros;
+  /* #41: @5 = input[5][3] */
+  wr05 = arg[5] ? arg[5]+900 : casadi_zeros;
+  /* #42: @6 = input[6][3] */
+  wr06 = arg[6] ? arg[6]+300 : casadi_zeros;
+  /* #43: @7 = input[7][3] */
+  wr07 = arg[7] ? arg[7]+300 : casadi_zeros;
+  /* #44: @8 = input[8][3] */
+  wr08 = arg[8] ? arg[8]+9000 : casadi_zeros;
+  /* #45: @9 = input[9][3] */
+  wr09 = arg[9] ? arg[9]+9000 : casadi_zeros;
+  /* #46: {@10, @14} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w14;
+  if (casadi_f213(arg1, res1, iw, w, 0)) return 1;
+  /* #47: output[0][3] = @10 */
+  if (res[0]) casadi_copy(w10, 600, res[0]+1800);
+  /* #48: {NULL, @0} = horzsplit(@10) */
+  casadi_copy(w10+594, 6, w00);
+  /* #49: @1 = input[1][4] */
+  wr01 = arg[1] ? arg[1]+3600 : casadi_zeros;
+  /* #50: @2 = input[2][4] */
+  wr02 = arg[2] ? arg[2]+3600 : casadi_zeros;
+  /* #51: @3 = input[3][4] */
+  wr03 = arg[3] ? arg[3]+3600 : casadi_zeros;
+  /* #52: @4 = input[4][4] */
+  wr04 = arg[4] ? arg[4]+3600 : casadi_zeros;
+  /* #53: @5 = input[5][4] */
+  wr05 = arg[5] ? arg[5]+1200 : casadi_zeros;
+  /* #54: @6 = input[6][4] */
+  wr06 = arg[6] ? arg[6]+400 : casadi_zeros;
+  /* #55: @7 = input[7][4] */
+  wr07 = arg[7] ? arg[7]+400 : casadi_zeros;
+  /* #56: @8 = input[8][4] */
+  wr08 = arg[8] ? arg[8]+12000 : casadi_zeros;
+  /* #57: @9 = input[9][4] */
+  wr09 = arg[9] ? arg[9]+12000 : casadi_zeros;
+  /* #58: {@10, @15} = vgt_p_cfc_step_rk4_acc10_acc10(@0, @1, @2, @3, @4, @5, @6, @7, @8, @9) */
+  arg1[0]=w00;
+  arg1[1]=wr01;
+  arg1[2]=wr02;
+  arg1[3]=wr03;
+  arg1[4]=wr04;
+  arg1[5]=wr05;
+  arg1[6]=wr06;
+  arg1[7]=wr07;
+  arg1[8]=wr08;
+  arg1[9]=wr09;
+  res1[0]=w10;
+  res1[1]=w15;
+  if (casadi_f213(arg1, res1, iw, w, 0)) return 1;
+  /* #59: output[0][4] = @10 */
+  if (res[0]) casadi_copy(w10, 600, res[0]+2400);
+  /* #60: output[1][0] = @11 */
+  casadi_copy(w11, 300, res[1]);
+  /* #61: output[1][1] = @12 */
+  if (res[1]) casadi_copy(w12, 300, res[1]+300);
+  /* #62: output[1][2] = @13 */
+  if (res[1]) casadi_copy(w13, 300, res[1]+600);
+  /* #63: output[1][3] = @14 */
+  if (res[1]) casadi_copy(w14, 300, res[1]+900);
+  /* #64: output[1][4] = @15 */
+  if (res[1]) casadi_copy(w15, 300, res[1]+1200);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f212(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_acc_release(int mem) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_acc_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void vgt_p_cfc_step_rk4_acc_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_rk4_acc_n_in(void) { return 10;}
+
+CASADI_SYMBOL_EXPORT casadi_int vgt_p_cfc_step_rk4_acc_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real vgt_p_cfc_step_rk4_acc_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_rk4_acc_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "ref";
+    case 2: return "ref_next";
+    case 3: return "Kp";
+    case 4: return "Kv";
+    case 5: return "Fd";
+    case 6: return "dt";
+    case 7: return "F_max";
+    case 8: return "p_ctrl";
+    case 9: return "p_plant";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* vgt_p_cfc_step_rk4_acc_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s16;
+    case 2: return casadi_s16;
+    case 3: return casadi_s17;
+    case 4: return casadi_s17;
+    case 5: return casadi_s18;
+    case 6: return casadi_s19;
+    case 7: return casadi_s19;
+    case 8: return casadi_s24;
+    case 9: return casadi_s24;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s20;
+    case 1: return casadi_s18;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 48;
+  if (sz_res) *sz_res = 10;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 4038;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int vgt_p_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 48*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 10*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 4038*sizeof(casadi_real);
   return 0;
 }
 

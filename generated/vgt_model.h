@@ -4,8 +4,8 @@
  *   canonical sha256 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  * codegen: ../codegen (geometry.py, derive.py, to_casadi.py, build.py, emit.py,
  *     redundancy_functions.py, ga_functions.py, user_functions.py, parametric.py,
- *     parametric_redundancy.py)
- *   sha256 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ *     force_functions.py, parametric_closed_loop.py, parametric_redundancy.py)
+ *   sha256 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  * made by: casadi 3.8.2, python 3.11, sympy 1.14.0
  * Do not edit: run `make codegen`. Each function below has a block with its inputs, outputs and
  *     operation counts (also in manifest.json); operations before CSE: arithmetic operations if
@@ -43,9 +43,10 @@ extern "C" {
  * batched form: vgt_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -77,9 +78,10 @@ int vgt_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -111,9 +113,10 @@ int vgt_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -145,9 +148,10 @@ int vgt_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -179,9 +183,10 @@ int vgt_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -214,9 +219,10 @@ int vgt_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -249,9 +255,10 @@ int vgt_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -284,9 +291,10 @@ int vgt_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -319,9 +327,10 @@ int vgt_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -355,9 +364,10 @@ int vgt_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -391,9 +401,10 @@ int vgt_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -428,9 +439,10 @@ int vgt_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -468,9 +480,10 @@ int vgt_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_
  * batched form: vgt_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -508,9 +521,10 @@ int vgt_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -552,9 +566,10 @@ int vgt_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -577,6 +592,129 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
 #define vgt_red_rates_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_red_motion: strokes, their rates and the inverse-dynamics force F = M qdd + C (Eq. 18) of
+ *     the motion given by the task point's and the orientation's rates
+ * inputs:
+ *   u    3x1       (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate orientation
+ *   p    2x1       task point (x, y) of the tool point O2 [m]
+ *   pd   2x1       task velocity (xdot, ydot) [m/s]
+ *   pdd  2x1       task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   q    3x1       actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1       actuator rates [m/s]
+ *   qdd  3x1       actuator accelerations [m/s^2]
+ *   F    3x1       actuator forces F [N]
+ * operations: 708216 before CSE (as expression trees), 838 after CSE (as executed)
+ * batched form: vgt_red_motion_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_motion(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_motion_checkout(void);
+void vgt_red_motion_release(int mem);
+void vgt_red_motion_incref(void);
+void vgt_red_motion_decref(void);
+casadi_int vgt_red_motion_n_in(void);
+casadi_int vgt_red_motion_n_out(void);
+casadi_real vgt_red_motion_default_in(casadi_int i);
+const char* vgt_red_motion_name_in(casadi_int i);
+const char* vgt_red_motion_name_out(casadi_int i);
+const casadi_int* vgt_red_motion_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_motion_sparsity_out(casadi_int i);
+int vgt_red_motion_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_motion_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_motion_SZ_ARG 4
+#define vgt_red_motion_SZ_RES 4
+#define vgt_red_motion_SZ_IW 0
+#define vgt_red_motion_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_force_jac: the force F of the motion (vgt_red_motion) and its Jacobian in (theta,
+ *     theta_d, theta_dd): the gradient 2 dF/du^T F of |F|^2 and its Gauss-Newton Hessian 2 dF/du^T
+ *     dF/du
+ * inputs:
+ *   u      3x1       (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate
+ *       orientation
+ *   p      2x1       task point (x, y) of the tool point O2 [m]
+ *   pd     2x1       task velocity (xdot, ydot) [m/s]
+ *   pdd    2x1       task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   F      3x1       actuator forces F [N]
+ *   dF_du  3x3       dF/du (3x3)
+ * operations: 13306728 before CSE (as expression trees), 2751 after CSE (as executed)
+ * batched form: vgt_red_force_jac_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_force_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_force_jac_checkout(void);
+void vgt_red_force_jac_release(int mem);
+void vgt_red_force_jac_incref(void);
+void vgt_red_force_jac_decref(void);
+casadi_int vgt_red_force_jac_n_in(void);
+casadi_int vgt_red_force_jac_n_out(void);
+casadi_real vgt_red_force_jac_default_in(casadi_int i);
+const char* vgt_red_force_jac_name_in(casadi_int i);
+const char* vgt_red_force_jac_name_out(casadi_int i);
+const casadi_int* vgt_red_force_jac_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_force_jac_sparsity_out(casadi_int i);
+int vgt_red_force_jac_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_force_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_force_jac_SZ_ARG 4
+#define vgt_red_force_jac_SZ_RES 2
+#define vgt_red_force_jac_SZ_IW 0
+#define vgt_red_force_jac_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_det: det J(q(theta, p)) of Eq. 14 (J = d(x, y, theta)/dq) and its first and second
+ *     derivatives in theta
+ * inputs:
+ *   theta  1x1       plate orientation theta [rad]
+ *   p      2x1       task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   det    1x1       det J [rad/m]
+ *   ddet   1x1       d det J/dtheta [rad/(m rad)]
+ *   d2det  1x1       d2 det J/dtheta2
+ * operations: 4329917 before CSE (as expression trees), 822 after CSE (as executed)
+ * batched form: vgt_red_det_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_det_checkout(void);
+void vgt_red_det_release(int mem);
+void vgt_red_det_incref(void);
+void vgt_red_det_decref(void);
+casadi_int vgt_red_det_n_in(void);
+casadi_int vgt_red_det_n_out(void);
+casadi_real vgt_red_det_default_in(casadi_int i);
+const char* vgt_red_det_name_in(casadi_int i);
+const char* vgt_red_det_name_out(casadi_int i);
+const casadi_int* vgt_red_det_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_det_sparsity_out(casadi_int i);
+int vgt_red_det_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_det_SZ_ARG 2
+#define vgt_red_det_SZ_RES 3
+#define vgt_red_det_SZ_IW 0
+#define vgt_red_det_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_loop_residual: loop-closure residuals, Eqs. 1-4 (zero on the mechanism)
  * inputs:
  *   q         3x1       actuator lengths (s1, s2, s3) [m]
@@ -587,9 +725,10 @@ int vgt_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -621,9 +760,10 @@ int vgt_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -656,9 +796,10 @@ int vgt_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -690,9 +831,10 @@ int vgt_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -724,9 +866,10 @@ int vgt_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -758,9 +901,10 @@ int vgt_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -793,9 +937,10 @@ int vgt_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * batched form: vgt_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -829,9 +974,10 @@ int vgt_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -865,9 +1011,10 @@ int vgt_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw,
  * batched form: vgt_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -902,9 +1049,10 @@ int vgt_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -938,9 +1086,10 @@ int vgt_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -977,9 +1126,10 @@ int vgt_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_forward_dynamics_jac_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1012,9 +1162,10 @@ int vgt_forward_dynamics_jac_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * batched form: vgt_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1053,9 +1204,10 @@ int vgt_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_euler_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1094,9 +1246,10 @@ int vgt_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_cfc_step_semi_implicit_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1136,9 +1289,10 @@ int vgt_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * batched form: vgt_cfc_step_rk4_acc (500 steps per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1170,9 +1324,10 @@ int vgt_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: 0 before CSE (as expression trees), 0 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_params(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1207,9 +1362,10 @@ int vgt_params_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: 142388 before CSE (as expression trees), 738 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_force(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1248,9 +1404,10 @@ int vgt_cfc_force_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_ga_free_euler_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1289,9 +1446,10 @@ int vgt_ga_free_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_ga_free_semi_implicit_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1328,9 +1486,10 @@ int vgt_ga_free_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res,
  * operations: 1005 before CSE (as expression trees), 79 after CSE (as executed)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_fitness(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1363,9 +1522,10 @@ int vgt_ga_fitness_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_ga_task_error_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_task_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1388,6 +1548,91 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 #define vgt_ga_task_error_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_ga_fitness_pose: the GA's fitness of one candidate with the orientation held (objective
+ *     task+orientation): the pose error of fk(base + dt^2 (Kp e + Kv edot))
+ * inputs:
+ *   KT      3x6       gains [Kp^T Kv^T] (3x6; stored as Kp, then Kv, row-major) [1/s^2, 1/s]
+ *   base    3x1       from vgt_ga_free_<integrator> [m]
+ *   e       3x1       q_d - q at t_k [m]
+ *   ed      3x1       qdot_d - qdot at t_k [m/s]
+ *   dt2     1x1       dt^2 [s^2] (from vgt_ga_free_<integrator>: squared once per step)
+ *   target  3x1       desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1       length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1       tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1       |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: 1384 before CSE (as expression trees), 85 after CSE (as executed)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_fitness_pose(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_fitness_pose_checkout(void);
+void vgt_ga_fitness_pose_release(int mem);
+void vgt_ga_fitness_pose_incref(void);
+void vgt_ga_fitness_pose_decref(void);
+casadi_int vgt_ga_fitness_pose_n_in(void);
+casadi_int vgt_ga_fitness_pose_n_out(void);
+casadi_real vgt_ga_fitness_pose_default_in(casadi_int i);
+const char* vgt_ga_fitness_pose_name_in(casadi_int i);
+const char* vgt_ga_fitness_pose_name_out(casadi_int i);
+const casadi_int* vgt_ga_fitness_pose_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_fitness_pose_sparsity_out(casadi_int i);
+int vgt_ga_fitness_pose_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_fitness_pose_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_fitness_pose_SZ_ARG 8
+#define vgt_ga_fitness_pose_SZ_RES 1
+#define vgt_ga_fitness_pose_SZ_IW 0
+#define vgt_ga_fitness_pose_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_ga_pose_error: pose error |fk(q)[:2] - p_d| + L max(|theta - theta_d| - band, 0) of the tool
+ *     point and the top plate's orientation
+ * inputs:
+ *   q       3x1       actuator lengths (s1, s2, s3) [m]
+ *   target  3x1       desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1       length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1       tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1       |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: 240 before CSE (as expression trees), 46 after CSE (as executed)
+ * batched form: vgt_ga_pose_error_map (1024 states per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_pose_error(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_pose_error_checkout(void);
+void vgt_ga_pose_error_release(int mem);
+void vgt_ga_pose_error_incref(void);
+void vgt_ga_pose_error_decref(void);
+casadi_int vgt_ga_pose_error_n_in(void);
+casadi_int vgt_ga_pose_error_n_out(void);
+casadi_real vgt_ga_pose_error_default_in(casadi_int i);
+const char* vgt_ga_pose_error_name_in(casadi_int i);
+const char* vgt_ga_pose_error_name_out(casadi_int i);
+const casadi_int* vgt_ga_pose_error_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_pose_error_sparsity_out(casadi_int i);
+int vgt_ga_pose_error_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_pose_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_pose_error_SZ_ARG 4
+#define vgt_ga_pose_error_SZ_RES 1
+#define vgt_ga_pose_error_SZ_IW 0
+#define vgt_ga_pose_error_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_p_passive: vgt_passive with the parameters as the input p (the parametric family)
  * inputs:
  *   q    3x1       actuator lengths (s1, s2, s3) [m]
@@ -1400,9 +1645,10 @@ int vgt_ga_task_error_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_passive_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1437,9 +1683,10 @@ int vgt_p_passive_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_closure_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_closure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1474,9 +1721,10 @@ int vgt_p_closure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_fk_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_fk(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1511,9 +1759,10 @@ int vgt_p_fk_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1548,9 +1797,10 @@ int vgt_p_ik_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_ik_mode_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_mode(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1587,9 +1837,10 @@ int vgt_p_ik_mode_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * batched form: vgt_p_loop_residual_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_loop_residual(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1625,9 +1876,10 @@ int vgt_p_loop_residual_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1664,9 +1916,10 @@ int vgt_p_passive_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_passive_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1701,9 +1954,10 @@ int vgt_p_passive_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_jacobian_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1738,9 +1992,10 @@ int vgt_p_jacobian_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_p_jacobian_det_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_det(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1775,9 +2030,10 @@ int vgt_p_jacobian_det_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * batched form: vgt_p_mass_matrix_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mass_matrix(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1813,9 +2069,10 @@ int vgt_p_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * batched form: vgt_p_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1852,9 +2109,10 @@ int vgt_p_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * batched form: vgt_p_mc_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1892,9 +2150,10 @@ int vgt_p_mc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_i
  * batched form: vgt_p_forward_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_forward_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1932,9 +2191,10 @@ int vgt_p_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_inverse_dynamics_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_inverse_dynamics(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -1971,9 +2231,10 @@ int vgt_p_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_task_acc_bias_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_task_acc_bias(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2010,9 +2271,10 @@ int vgt_p_task_acc_bias_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * batched form: vgt_p_kinetic_energy_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_kinetic_energy(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2048,9 +2310,10 @@ int vgt_p_kinetic_energy_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * batched form: vgt_p_joint_limit_cost_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_joint_limit_cost(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2087,9 +2350,10 @@ int vgt_p_joint_limit_cost_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * batched form: vgt_p_red_grid_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_grid(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2126,9 +2390,10 @@ int vgt_p_red_grid_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_p_red_f_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2165,9 +2430,10 @@ int vgt_p_red_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_p_red_g_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_g(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2205,9 +2471,10 @@ int vgt_p_red_g_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_p_red_gf_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_gf(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2245,9 +2512,10 @@ int vgt_p_red_gf_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_p_red_jg_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_jg(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2286,9 +2554,10 @@ int vgt_p_red_jg_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * batched form: vgt_p_red_h_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_h(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2330,9 +2599,10 @@ int vgt_p_red_h_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
  * batched form: vgt_p_red_eval_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_eval(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2373,9 +2643,10 @@ int vgt_p_red_eval_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * batched form: vgt_p_red_newton_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2421,9 +2692,10 @@ int vgt_p_red_newton_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * batched form: vgt_p_red_rates_map (1024 states per call)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_rates(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2446,6 +2718,167 @@ int vgt_p_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
 #define vgt_p_red_rates_SZ_W 0
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_euler: one step of computed force control with the controller's model p_ctrl on
+ *     the plant p_plant, euler integrator, the force of t_k held over the step, from the encoder's
+ *     view if enc > 0, forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x3       position gain matrix Kp [1/s^2]
+ *   Kv       3x3       velocity gain matrix Kv [1/s]
+ *   Fd       3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt       1x1       time step [s]
+ *   enc      1x1       encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x1       true state after dt [m, m/s]
+ *   qm_next  3x1       this step's encoder reading (q when enc = 0) [m]
+ *   F        3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 3922154 before CSE (as expression trees), 1586 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_euler_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_euler_checkout(void);
+void vgt_p_cfc_step_euler_release(int mem);
+void vgt_p_cfc_step_euler_incref(void);
+void vgt_p_cfc_step_euler_decref(void);
+casadi_int vgt_p_cfc_step_euler_n_in(void);
+casadi_int vgt_p_cfc_step_euler_n_out(void);
+casadi_real vgt_p_cfc_step_euler_default_in(casadi_int i);
+const char* vgt_p_cfc_step_euler_name_in(casadi_int i);
+const char* vgt_p_cfc_step_euler_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_euler_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_euler_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_euler_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_euler_SZ_ARG 11
+#define vgt_p_cfc_step_euler_SZ_RES 3
+#define vgt_p_cfc_step_euler_SZ_IW 0
+#define vgt_p_cfc_step_euler_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_semi_implicit: one step of computed force control with the controller's model
+ *     p_ctrl on the plant p_plant, semi_implicit integrator, the force of t_k held over the step,
+ *     from the encoder's view if enc > 0, forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x3       position gain matrix Kp [1/s^2]
+ *   Kv       3x3       velocity gain matrix Kv [1/s]
+ *   Fd       3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt       1x1       time step [s]
+ *   enc      1x1       encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x1       true state after dt [m, m/s]
+ *   qm_next  3x1       this step's encoder reading (q when enc = 0) [m]
+ *   F        3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 7144721 before CSE (as expression trees), 1586 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_semi_implicit_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_semi_implicit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_semi_implicit_checkout(void);
+void vgt_p_cfc_step_semi_implicit_release(int mem);
+void vgt_p_cfc_step_semi_implicit_incref(void);
+void vgt_p_cfc_step_semi_implicit_decref(void);
+casadi_int vgt_p_cfc_step_semi_implicit_n_in(void);
+casadi_int vgt_p_cfc_step_semi_implicit_n_out(void);
+casadi_real vgt_p_cfc_step_semi_implicit_default_in(casadi_int i);
+const char* vgt_p_cfc_step_semi_implicit_name_in(casadi_int i);
+const char* vgt_p_cfc_step_semi_implicit_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_semi_implicit_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_semi_implicit_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_semi_implicit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_semi_implicit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_semi_implicit_SZ_ARG 11
+#define vgt_p_cfc_step_semi_implicit_SZ_RES 3
+#define vgt_p_cfc_step_semi_implicit_SZ_IW 0
+#define vgt_p_cfc_step_semi_implicit_SZ_W 0
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_rk4: one step of computed force control with the controller's model p_ctrl on the
+ *     plant p_plant, rk4 integrator, the continuous closed loop (force re-evaluated at each
+ *     stage), forces limited to F_max (Eqs. 20-21, 24)
+ * inputs:
+ *   x         6x1       true state (q, qdot) of the plant [m, m/s]
+ *   ref       9x1       reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   ref_next  9x1       reference at t_k + dt [m, m/s, m/s^2]
+ *   Kp        3x3       position gain matrix Kp [1/s^2]
+ *   Kv        3x3       velocity gain matrix Kv [1/s]
+ *   Fd        3x1       disturbance force F_d added to F, held over the step [N]
+ *   dt        1x1       time step [s]
+ *   F_max     1x1       actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl    30x1      the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant   30x1      the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ * outputs:
+ *   x_next    6x1       true state after dt [m, m/s]
+ *   F         3x1       applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: 7216663182920529 before CSE (as expression trees), 6306 after CSE (as executed)
+ * batched form: vgt_p_cfc_step_rk4_acc (500 steps per call)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_rk4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_rk4_checkout(void);
+void vgt_p_cfc_step_rk4_release(int mem);
+void vgt_p_cfc_step_rk4_incref(void);
+void vgt_p_cfc_step_rk4_decref(void);
+casadi_int vgt_p_cfc_step_rk4_n_in(void);
+casadi_int vgt_p_cfc_step_rk4_n_out(void);
+casadi_real vgt_p_cfc_step_rk4_default_in(casadi_int i);
+const char* vgt_p_cfc_step_rk4_name_in(casadi_int i);
+const char* vgt_p_cfc_step_rk4_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_rk4_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_rk4_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_rk4_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_rk4_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_rk4_SZ_ARG 18
+#define vgt_p_cfc_step_rk4_SZ_RES 4
+#define vgt_p_cfc_step_rk4_SZ_IW 0
+#define vgt_p_cfc_step_rk4_SZ_W 272
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_passive_map: vgt_passive for 1024 states per call, state k in column (block) k of every
  *     argument
  * inputs:
@@ -2455,9 +2888,10 @@ int vgt_p_red_rates_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2489,9 +2923,10 @@ int vgt_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2522,9 +2957,10 @@ int vgt_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2555,9 +2991,10 @@ int vgt_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2589,9 +3026,10 @@ int vgt_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2623,9 +3061,10 @@ int vgt_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2657,9 +3096,10 @@ int vgt_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2691,9 +3131,10 @@ int vgt_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2725,9 +3166,10 @@ int vgt_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2761,9 +3203,10 @@ int vgt_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2797,9 +3240,10 @@ int vgt_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2833,9 +3277,10 @@ int vgt_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2873,9 +3318,10 @@ int vgt_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
  * operations: those of vgt_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2912,9 +3358,10 @@ int vgt_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2955,9 +3402,10 @@ int vgt_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -2980,6 +3428,125 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
 #define vgt_red_rates_map_SZ_W 11330
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_red_motion_map: vgt_red_motion for 1024 states per call, state k in column (block) k of
+ *     every argument
+ * inputs:
+ *   u    3x1024    (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate orientation
+ *   p    2x1024    task point (x, y) of the tool point O2 [m]
+ *   pd   2x1024    task velocity (xdot, ydot) [m/s]
+ *   pdd  2x1024    task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   q    3x1024    actuator lengths (s1, s2, s3) [m]
+ *   qd   3x1024    actuator rates [m/s]
+ *   qdd  3x1024    actuator accelerations [m/s^2]
+ *   F    3x1024    actuator forces F [N]
+ * operations: those of vgt_red_motion for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_motion_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_motion_map_checkout(void);
+void vgt_red_motion_map_release(int mem);
+void vgt_red_motion_map_incref(void);
+void vgt_red_motion_map_decref(void);
+casadi_int vgt_red_motion_map_n_in(void);
+casadi_int vgt_red_motion_map_n_out(void);
+casadi_real vgt_red_motion_map_default_in(casadi_int i);
+const char* vgt_red_motion_map_name_in(casadi_int i);
+const char* vgt_red_motion_map_name_out(casadi_int i);
+const casadi_int* vgt_red_motion_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_motion_map_sparsity_out(casadi_int i);
+int vgt_red_motion_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_motion_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_motion_map_SZ_ARG 12
+#define vgt_red_motion_map_SZ_RES 12
+#define vgt_red_motion_map_SZ_IW 0
+#define vgt_red_motion_map_SZ_W 12370
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_force_jac_map: vgt_red_force_jac for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   u      3x1024    (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) of the plate
+ *       orientation
+ *   p      2x1024    task point (x, y) of the tool point O2 [m]
+ *   pd     2x1024    task velocity (xdot, ydot) [m/s]
+ *   pdd    2x1024    task acceleration (xddot, yddot) [m/s^2]
+ * outputs:
+ *   F      3x1024    actuator forces F [N]
+ *   dF_du  3x3072    dF/du (3x3)
+ * operations: those of vgt_red_force_jac for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_force_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_force_jac_map_checkout(void);
+void vgt_red_force_jac_map_release(int mem);
+void vgt_red_force_jac_map_incref(void);
+void vgt_red_force_jac_map_decref(void);
+casadi_int vgt_red_force_jac_map_n_in(void);
+casadi_int vgt_red_force_jac_map_n_out(void);
+casadi_real vgt_red_force_jac_map_default_in(casadi_int i);
+const char* vgt_red_force_jac_map_name_in(casadi_int i);
+const char* vgt_red_force_jac_map_name_out(casadi_int i);
+const casadi_int* vgt_red_force_jac_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_force_jac_map_sparsity_out(casadi_int i);
+int vgt_red_force_jac_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_force_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_force_jac_map_SZ_ARG 12
+#define vgt_red_force_jac_map_SZ_RES 6
+#define vgt_red_force_jac_map_SZ_IW 0
+#define vgt_red_force_jac_map_SZ_W 12647
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_red_det_map: vgt_red_det for 1024 states per call, state k in column (block) k of every
+ *     argument
+ * inputs:
+ *   theta  1x1024    plate orientation theta [rad]
+ *   p      2x1024    task point (x, y) of the tool point O2 [m]
+ * outputs:
+ *   det    1x1024    det J [rad/m]
+ *   ddet   1x1024    d det J/dtheta [rad/(m rad)]
+ *   d2det  1x1024    d2 det J/dtheta2
+ * operations: those of vgt_red_det for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_red_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_red_det_map_checkout(void);
+void vgt_red_det_map_release(int mem);
+void vgt_red_det_map_incref(void);
+void vgt_red_det_map_decref(void);
+casadi_int vgt_red_det_map_n_in(void);
+casadi_int vgt_red_det_map_n_out(void);
+casadi_real vgt_red_det_map_default_in(casadi_int i);
+const char* vgt_red_det_map_name_in(casadi_int i);
+const char* vgt_red_det_map_name_out(casadi_int i);
+const casadi_int* vgt_red_det_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_red_det_map_sparsity_out(casadi_int i);
+int vgt_red_det_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_red_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_red_det_map_SZ_ARG 6
+#define vgt_red_det_map_SZ_RES 9
+#define vgt_red_det_map_SZ_IW 0
+#define vgt_red_det_map_SZ_W 3226
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_loop_residual_map: vgt_loop_residual for 1024 states per call, state k in column (block) k
  *     of every argument
  * inputs:
@@ -2990,9 +3557,10 @@ int vgt_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3024,9 +3592,10 @@ int vgt_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3059,9 +3628,10 @@ int vgt_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3093,9 +3663,10 @@ int vgt_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3127,9 +3698,10 @@ int vgt_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3161,9 +3733,10 @@ int vgt_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3195,9 +3768,10 @@ int vgt_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
  * operations: those of vgt_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3230,9 +3804,10 @@ int vgt_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3266,9 +3841,10 @@ int vgt_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz
  * operations: those of vgt_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3302,9 +3878,10 @@ int vgt_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3337,9 +3914,10 @@ int vgt_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3375,9 +3953,10 @@ int vgt_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_forward_dynamics_jac for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_forward_dynamics_jac_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3410,9 +3989,10 @@ int vgt_forward_dynamics_jac_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
  * operations: those of vgt_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3450,9 +4030,10 @@ int vgt_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3491,9 +4072,10 @@ int vgt_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_cfc_step_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3532,9 +4114,10 @@ int vgt_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz
  * operations: those of vgt_cfc_step_rk4 for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3572,9 +4155,10 @@ int vgt_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_ga_free_euler for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_euler_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3612,9 +4196,10 @@ int vgt_ga_free_euler_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_ga_free_semi_implicit for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_free_semi_implicit_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3647,9 +4232,10 @@ int vgt_ga_free_semi_implicit_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_
  * operations: those of vgt_ga_task_error for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_ga_task_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3672,6 +4258,46 @@ int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
 #define vgt_ga_task_error_map_SZ_W 1033
 /*
  * --------------------------------------------------------------------------------------------
+ * vgt_ga_pose_error_map: vgt_ga_pose_error for 1024 states per call, state k in column (block) k
+ *     of every argument
+ * inputs:
+ *   q       3x1024    actuator lengths (s1, s2, s3) [m]
+ *   target  3x1024    desired pose (x_d, y_d, theta_d) at t_{k+H}: the task position and the
+ *       resolved orientation [m, m, rad]
+ *   length  1x1024    length L that weighs the orientation error (an angle times L is a length)
+ *       [m]
+ *   band    1x1024    tolerance band: |theta - theta_d| up to it costs nothing [rad]
+ * outputs:
+ *   error   1x1024    |p - p_d| + L max(|theta - theta_d| - band, 0) [m]
+ * operations: those of vgt_ga_pose_error for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_ga_pose_error_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_ga_pose_error_map_checkout(void);
+void vgt_ga_pose_error_map_release(int mem);
+void vgt_ga_pose_error_map_incref(void);
+void vgt_ga_pose_error_map_decref(void);
+casadi_int vgt_ga_pose_error_map_n_in(void);
+casadi_int vgt_ga_pose_error_map_n_out(void);
+casadi_real vgt_ga_pose_error_map_default_in(casadi_int i);
+const char* vgt_ga_pose_error_map_name_in(casadi_int i);
+const char* vgt_ga_pose_error_map_name_out(casadi_int i);
+const casadi_int* vgt_ga_pose_error_map_sparsity_in(casadi_int i);
+const casadi_int* vgt_ga_pose_error_map_sparsity_out(casadi_int i);
+int vgt_ga_pose_error_map_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_ga_pose_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_ga_pose_error_map_SZ_ARG 12
+#define vgt_ga_pose_error_map_SZ_RES 3
+#define vgt_ga_pose_error_map_SZ_IW 0
+#define vgt_ga_pose_error_map_SZ_W 1033
+/*
+ * --------------------------------------------------------------------------------------------
  * vgt_p_passive_map: vgt_p_passive for 1024 states per call, state k in column (block) k of every
  *     argument
  * inputs:
@@ -3684,9 +4310,10 @@ int vgt_ga_task_error_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_passive for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3721,9 +4348,10 @@ int vgt_p_passive_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_closure for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_closure_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3757,9 +4385,10 @@ int vgt_p_closure_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_fk for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_fk_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3793,9 +4422,10 @@ int vgt_p_fk_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3830,9 +4460,10 @@ int vgt_p_ik_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_ik_mode for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_ik_mode_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3868,9 +4499,10 @@ int vgt_p_ik_mode_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
  * operations: those of vgt_p_loop_residual for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_loop_residual_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3905,9 +4537,10 @@ int vgt_p_loop_residual_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3943,9 +4576,10 @@ int vgt_p_passive_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_passive_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_passive_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -3980,9 +4614,10 @@ int vgt_p_passive_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_jacobian for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4017,9 +4652,10 @@ int vgt_p_jacobian_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_p_jacobian_det for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_jacobian_det_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4054,9 +4690,10 @@ int vgt_p_jacobian_det_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, ca
  * operations: those of vgt_p_mass_matrix for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mass_matrix_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4092,9 +4729,10 @@ int vgt_p_mass_matrix_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
  * operations: those of vgt_p_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4130,9 +4768,10 @@ int vgt_p_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int
  * operations: those of vgt_p_mc for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_mc_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4169,9 +4808,10 @@ int vgt_p_mc_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *
  * operations: those of vgt_p_forward_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_forward_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4208,9 +4848,10 @@ int vgt_p_forward_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_inverse_dynamics for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_inverse_dynamics_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4246,9 +4887,10 @@ int vgt_p_inverse_dynamics_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_task_acc_bias for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_task_acc_bias_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4284,9 +4926,10 @@ int vgt_p_task_acc_bias_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
  * operations: those of vgt_p_kinetic_energy for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_kinetic_energy_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4321,9 +4964,10 @@ int vgt_p_kinetic_energy_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, 
  * operations: those of vgt_p_joint_limit_cost for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_joint_limit_cost_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4358,9 +5002,10 @@ int vgt_p_joint_limit_cost_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
  * operations: those of vgt_p_red_grid for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_grid_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4396,9 +5041,10 @@ int vgt_p_red_grid_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_p_red_f for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_f_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4434,9 +5080,10 @@ int vgt_p_red_f_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_p_red_g for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_g_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4473,9 +5120,10 @@ int vgt_p_red_g_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_p_red_gf for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_gf_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4512,9 +5160,10 @@ int vgt_p_red_gf_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_p_red_jg for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_jg_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4552,9 +5201,10 @@ int vgt_p_red_jg_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_i
  * operations: those of vgt_p_red_h for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_h_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4595,9 +5245,10 @@ int vgt_p_red_h_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_in
  * operations: those of vgt_p_red_eval for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_eval_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4637,9 +5288,10 @@ int vgt_p_red_eval_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi
  * operations: those of vgt_p_red_newton for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_newton_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4683,9 +5335,10 @@ int vgt_p_red_newton_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
  * operations: those of vgt_p_red_rates for each column (block)
  * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
  *   (canonical content of ../codegen/geometry.toml)
- * codegen sha256: 5c20dbd0c294a0fd772a9c848155630cc26dd5fca572c696a564e46f2ce937c1
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
  *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
- *       ga_functions.py, user_functions.py, parametric.py, parametric_redundancy.py)
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
  * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
  */
 int vgt_p_red_rates_map(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -4706,6 +5359,162 @@ int vgt_p_red_rates_map_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
 #define vgt_p_red_rates_map_SZ_RES 15
 #define vgt_p_red_rates_map_SZ_IW 0
 #define vgt_p_red_rates_map_SZ_W 11323
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_euler_acc: 500 steps of vgt_p_cfc_step_euler in one call (mapaccum): step k's
+ *     arguments in column (block) k, x the start state, x_next of step k the x of step k+1
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x1500    position gain matrix Kp [1/s^2]
+ *   Kv       3x1500    velocity gain matrix Kv [1/s]
+ *   Fd       3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt       1x500     time step [s]
+ *   enc      1x500     encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x500     true state after dt [m, m/s]
+ *   qm_next  3x500     this step's encoder reading (q when enc = 0) [m]
+ *   F        3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_euler for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_euler_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_euler_acc_checkout(void);
+void vgt_p_cfc_step_euler_acc_release(int mem);
+void vgt_p_cfc_step_euler_acc_incref(void);
+void vgt_p_cfc_step_euler_acc_decref(void);
+casadi_int vgt_p_cfc_step_euler_acc_n_in(void);
+casadi_int vgt_p_cfc_step_euler_acc_n_out(void);
+casadi_real vgt_p_cfc_step_euler_acc_default_in(casadi_int i);
+const char* vgt_p_cfc_step_euler_acc_name_in(casadi_int i);
+const char* vgt_p_cfc_step_euler_acc_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_euler_acc_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_euler_acc_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_euler_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_euler_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_euler_acc_SZ_ARG 44
+#define vgt_p_cfc_step_euler_acc_SZ_RES 12
+#define vgt_p_cfc_step_euler_acc_SZ_IW 0
+#define vgt_p_cfc_step_euler_acc_SZ_W 5546
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_semi_implicit_acc: 500 steps of vgt_p_cfc_step_semi_implicit in one call
+ *     (mapaccum): step k's arguments in column (block) k, x the start state, x_next of step k the
+ *     x of step k+1
+ * inputs:
+ *   x        6x1       true state (q, qdot) of the plant [m, m/s]
+ *   qm       3x1       the encoder's previous reading of q (ignored when enc = 0) [m]
+ *   ref      9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   Kp       3x1500    position gain matrix Kp [1/s^2]
+ *   Kv       3x1500    velocity gain matrix Kv [1/s]
+ *   Fd       3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt       1x500     time step [s]
+ *   enc      1x500     encoder resolution (0: the controller sees the true state) [m]
+ *   F_max    1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl   30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant  30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min, s1_max,
+ *       s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5, m6, I6,
+ *       rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N s/m]
+ * outputs:
+ *   x_next   6x500     true state after dt [m, m/s]
+ *   qm_next  3x500     this step's encoder reading (q when enc = 0) [m]
+ *   F        3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_semi_implicit for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_semi_implicit_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_semi_implicit_acc_checkout(void);
+void vgt_p_cfc_step_semi_implicit_acc_release(int mem);
+void vgt_p_cfc_step_semi_implicit_acc_incref(void);
+void vgt_p_cfc_step_semi_implicit_acc_decref(void);
+casadi_int vgt_p_cfc_step_semi_implicit_acc_n_in(void);
+casadi_int vgt_p_cfc_step_semi_implicit_acc_n_out(void);
+casadi_real vgt_p_cfc_step_semi_implicit_acc_default_in(casadi_int i);
+const char* vgt_p_cfc_step_semi_implicit_acc_name_in(casadi_int i);
+const char* vgt_p_cfc_step_semi_implicit_acc_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_semi_implicit_acc_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_semi_implicit_acc_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_semi_implicit_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_semi_implicit_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_semi_implicit_acc_SZ_ARG 44
+#define vgt_p_cfc_step_semi_implicit_acc_SZ_RES 12
+#define vgt_p_cfc_step_semi_implicit_acc_SZ_IW 0
+#define vgt_p_cfc_step_semi_implicit_acc_SZ_W 5547
+/*
+ * --------------------------------------------------------------------------------------------
+ * vgt_p_cfc_step_rk4_acc: 500 steps of vgt_p_cfc_step_rk4 in one call (mapaccum): step k's
+ *     arguments in column (block) k, x the start state, x_next of step k the x of step k+1
+ * inputs:
+ *   x         6x1       true state (q, qdot) of the plant [m, m/s]
+ *   ref       9x500     reference (q_d, qdot_d, qddot_d) at t_k [m, m/s, m/s^2]
+ *   ref_next  9x500     reference at t_k + dt [m, m/s, m/s^2]
+ *   Kp        3x1500    position gain matrix Kp [1/s^2]
+ *   Kv        3x1500    velocity gain matrix Kv [1/s]
+ *   Fd        3x500     disturbance force F_d added to F, held over the step [N]
+ *   dt        1x500     time step [s]
+ *   F_max     1x500     actuator limit |F_i| <= F_max on the applied force (inf: none) [N]
+ *   p_ctrl    30x500    the controller's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ *   p_plant   30x500    the plant's model: the 30 parameters (b, d, s1_min, s2_min, s3_min,
+ *       s1_max, s2_max, s3_max, c, m2, I2, rho_c2, m3, I3, rho_c3, m4, I4, rho_c4, m5, I5, rho_c5,
+ *       m6, I6, rho_c6, m7, I7, rho_c7, m8, I8, rho_c8), the order of vgt_params [m, kg, kg m^2, N
+ *       s/m]
+ * outputs:
+ *   x_next    6x500     true state after dt [m, m/s]
+ *   F         3x500     applied actuator forces (Eq. 20, limited) at t_k [N]
+ * operations: those of vgt_p_cfc_step_rk4 for each column (block)
+ * geometry sha256: 15c9f99d07ff624d58e7899088a4eaf287195ba26ce5a3f453c03199cf1bb2b6
+ *   (canonical content of ../codegen/geometry.toml)
+ * codegen sha256: 7b7d6b158a5f48fc6ef95a91f60c52c085e51c7a5ccc69a37cdd7ff12f982f28
+ *   (../codegen: geometry.py, derive.py, to_casadi.py, build.py, emit.py, redundancy_functions.py,
+ *       ga_functions.py, user_functions.py, parametric.py, force_functions.py,
+ *       parametric_closed_loop.py, parametric_redundancy.py)
+ * tools: casadi 3.8.2, python 3.11, sympy 1.14.0
+ */
+int vgt_p_cfc_step_rk4_acc(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int vgt_p_cfc_step_rk4_acc_checkout(void);
+void vgt_p_cfc_step_rk4_acc_release(int mem);
+void vgt_p_cfc_step_rk4_acc_incref(void);
+void vgt_p_cfc_step_rk4_acc_decref(void);
+casadi_int vgt_p_cfc_step_rk4_acc_n_in(void);
+casadi_int vgt_p_cfc_step_rk4_acc_n_out(void);
+casadi_real vgt_p_cfc_step_rk4_acc_default_in(casadi_int i);
+const char* vgt_p_cfc_step_rk4_acc_name_in(casadi_int i);
+const char* vgt_p_cfc_step_rk4_acc_name_out(casadi_int i);
+const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_in(casadi_int i);
+const casadi_int* vgt_p_cfc_step_rk4_acc_sparsity_out(casadi_int i);
+int vgt_p_cfc_step_rk4_acc_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int vgt_p_cfc_step_rk4_acc_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define vgt_p_cfc_step_rk4_acc_SZ_ARG 48
+#define vgt_p_cfc_step_rk4_acc_SZ_RES 10
+#define vgt_p_cfc_step_rk4_acc_SZ_IW 0
+#define vgt_p_cfc_step_rk4_acc_SZ_W 4038
 void vgt_model_casadi_version(int* major, int* minor, int* patch);
 int vgt_model_casadi_int_size(void);
 int vgt_model_casadi_real_size(void);

@@ -12,13 +12,16 @@ Covered: every method of the ``Model`` but ``forward_dynamics_jacobian`` (``pass
 ``closure``, ``fk``, ``ik``, ``loop_residual``, ``passive_rates``, ``passive_acc_bias``,
 ``jacobian``, ``jacobian_det``, ``mass_matrix``, ``bias``, ``mc``, ``forward_dynamics``,
 ``inverse_dynamics``, ``task_acc_bias``, ``kinetic_energy``, and the NumPy ``assembles``,
-``in_strokes``), :mod:`vgt_sym.workspace`, which needs no other function, and the redundancy
-resolution (:mod:`vgt_sym.redundancy`, ``cases.resolve_trajectory``): its one-point functions
-(:data:`REDUNDANCY`, Eq. 19 with this model's stroke limits) have parametric forms
-``vgt_p_joint_limit_cost``, ``vgt_p_red_*`` (codegen/parametric_redundancy.py). Not covered (a
-``KeyError`` naming the family): ``forward_dynamics_jacobian`` and everything built on the
-baked-only functions (closed-loop steps and ``simulate``, the GA): for those, regenerate the
-code for the parameters (``make codegen GEOMETRY=... OUT=...``).
+``in_strokes``), :mod:`vgt_sym.workspace`, which needs no other function,
+:func:`vgt_sym.closed_loop.simulate` with fixed, scheduled, LQR and state-feedback controllers
+(the generated ``vgt_p_cfc_step_<integrator>``, controller and plant at these parameters), and
+the redundancy resolution (:mod:`vgt_sym.redundancy`, ``cases.resolve_trajectory``, hence
+``cases.run_case`` with those controllers): its one-point functions (:data:`REDUNDANCY`, Eq. 19
+with this model's stroke limits) have parametric forms ``vgt_p_joint_limit_cost``,
+``vgt_p_red_*`` (codegen/parametric_redundancy.py). Not covered (a ``KeyError`` naming the
+family, or an error naming the fix): ``forward_dynamics_jacobian`` and everything built on the
+baked-only functions (the GA): for those, regenerate the code for the parameters
+(``make codegen GEOMETRY=... OUT=...``).
 """
 
 from __future__ import annotations

@@ -20,6 +20,7 @@ from .model_summary import model_table
 Progress = Callable[[str, int, int], object]
 
 REPORT_NAME = "report.md"  #: the report's file in its output directory
+RUNS_DIR = "runs"  #: the folder beside the report holding each case run's time series (.npz)
 
 
 def _no_progress(label: str, done: int, total: int) -> None:
@@ -67,6 +68,10 @@ def section_workspace(model, out_dir: Path, progress: Progress) -> str:
 def section_cases(model, out_dir: Path, progress: Progress) -> str:
     from .cases import PAPER, REPORT_CONTROLLERS, resolve_case, run_case
     from .figures import plot_case, plot_resolution
+    from .run_files import file_stem, save_npz
+
+    runs_dir = out_dir / RUNS_DIR
+    runs_dir.mkdir(exist_ok=True)
 
     lines = [
         "## Case studies (paper section 3): computed force control, fixed and GA gains\n",
@@ -100,6 +105,7 @@ def section_cases(model, out_dir: Path, progress: Progress) -> str:
                 run = run_case(model, case, controller, integrator, seed=0, resolved=resolved,
                                progress=step)
                 progress(label, len(resolved[0].t), len(resolved[0].t))
+                save_npz(run, runs_dir / f"{file_stem(case, controller, integrator)}.npz")
                 runs.append(run)
                 results[(case, controller, integrator)] = run.metrics
                 runs_of[(case, controller, integrator)] = run
@@ -115,6 +121,13 @@ def section_cases(model, out_dir: Path, progress: Progress) -> str:
                             plot_case(runs, out_dir, f"{case}_{integrator}")))
             progress(f"{case} {integrator} figures", 1, 1)
     lines.append("")
+    lines.append(
+        f"Every number of a row is recomputable from that run's saved time series alone, "
+        f"`{RUNS_DIR}/<case>_<controller>_<integrator>.npz` beside this report: "
+        f"`vgt-sym metrics {RUNS_DIR}/case1_fixed_euler.npz` prints them (the same arithmetic, "
+        "bitwise the same numbers; `vgt_sym.run_files.load_run` reads the arrays). "
+        "`vgt-sym run CASE --controller C --integrator I --out DIR` writes the same run as "
+        ".npz and .csv.\n")
     lines.append(claims_table(results))
     lines.append(explanation(results))
     lines.append(figure_guide(runs_of))
@@ -260,13 +273,54 @@ def claims_table(results: dict) -> str:
             "|---|---|---|\n" + "\n".join(rows) + "\n")
 
 
-SECTIONS = (section_model, section_derivation, section_workspace, section_cases)
+def section_beyond(model, out_dir: Path, progress: Progress,
+                   studies_dir: Path | None = None) -> str:
+    """The studies of :mod:`vgt_sym.studies`, each from ``studies_dir/<study>.json`` when that
+    holds its record for this model (``vgt-sym studies --full``), else computed here in its
+    quick form. Each record is saved beside the report (``studies/<study>.json``)."""
+    from .studies import STUDIES, load_results, run_study, save_results, study
+
+    if not STUDIES:
+        return ""
+    saved = out_dir / "studies"
+    saved.mkdir(exist_ok=True)
+    parts = ["## Beyond the paper\n",
+             "What the paper leaves open (its section 4 and 2.3.1), measured on the same model, "
+             "plant and disturbance. Each study's numbers are in `studies/<study>.json` beside "
+             "this report; `vgt-sym studies --only STUDY [--full] --out DIR` recomputes one "
+             "(`--full`: the complete form, e.g. more seeds; `make studies` runs them all and "
+             "`make report` then reads them).\n"]
+    for name in STUDIES:
+        label = f"study {name}"
+        source = None if studies_dir is None else Path(studies_dir) / f"{name}.json"
+        progress(label, 0, 1)
+        if source is not None and source.is_file():
+            record = load_results(source, model, name)
+        else:
+            record = run_study(name, model, full=False,
+                               progress=lambda done, total, label=label: progress(label, done,
+                                                                                  total))
+        save_results(record, saved / f"{name}.json")
+        module = study(name)
+        module.figures(record["results"], out_dir)
+        form = "full" if record["full"] else "quick"
+        parts.append(module.section(record["results"]).rstrip() + "\n")
+        parts.append(f"_({form} form, computed in {record['wall_s']:.1f} s; "
+                     f"`vgt-sym studies --only {name}{' --full' if record['full'] else ''}`)_\n")
+        progress(label, 1, 1)
+    return "\n".join(parts) + "\n"
 
 
-def write_report(model, out_dir: Path, progress: Progress | None = None) -> Path:
+SECTIONS = (section_model, section_derivation, section_workspace, section_cases, section_beyond)
+
+
+def write_report(model, out_dir: Path, progress: Progress | None = None,
+                 studies_dir: Path | None = None) -> Path:
     """Run every study and write ``out_dir/report.md`` with its figures beside it.
 
     ``progress(label, done, total)`` (optional) is told of every step (see :data:`Progress`).
+    ``studies_dir``: where ``vgt-sym studies`` saved the full studies' records (used for the
+    section "Beyond the paper" when they are there; else their quick forms run here).
     Existing files of the same names in ``out_dir`` are replaced: the caller decides whether
     that is allowed (the CLI writes into a fresh directory and refuses to overwrite).
     """
@@ -280,7 +334,10 @@ def write_report(model, out_dir: Path, progress: Progress | None = None) -> Path
     for section in SECTIONS:
         name = section.__name__.removeprefix("section_")
         progress(name, 0, 1)
-        parts.append(section(model, out_dir, progress))
+        if section is section_beyond:
+            parts.append(section(model, out_dir, progress, studies_dir=studies_dir))
+        else:
+            parts.append(section(model, out_dir, progress))
         progress(name, 1, 1)
     parts.append(f"\n_Report made in {time.perf_counter() - t0:.1f} s._\n")
     path = out_dir / REPORT_NAME
@@ -288,4 +345,4 @@ def write_report(model, out_dir: Path, progress: Progress | None = None) -> Path
     return path
 
 
-__all__ = ("REPORT_NAME", "SECTIONS", "Progress", "write_report")
+__all__ = ("REPORT_NAME", "RUNS_DIR", "SECTIONS", "Progress", "write_report")

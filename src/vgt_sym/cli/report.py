@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 from . import options
 from .output import OutputDir
@@ -14,9 +15,11 @@ DEFAULT_OUT = "out/report"
 DESCRIPTION = """\
 Run every study (the model at a reference pose, the derivation check, the workspace, both
 cases with the three controllers and two plant integrators) and write DIR/report.md with its
-figures beside it. Takes about a minute; progress goes to stderr (a bar on a terminal, a
-line every few seconds otherwise; none with --quiet). Needs SymPy and matplotlib. Files that
-exist in DIR are not overwritten unless --force (make report passes it)."""
+figures beside it and each case run's time series in DIR/runs/ (vgt-sym metrics recomputes a
+row of the report from its file). Takes about a minute; progress goes to stderr (a bar on a
+terminal, a line every few seconds otherwise; none with --quiet). Needs SymPy and
+matplotlib. Files that exist in DIR are not overwritten unless --force (make report passes
+it)."""
 
 
 def register(sub) -> None:
@@ -25,6 +28,11 @@ def register(sub) -> None:
                                                                  DEFAULT_OUT)],
                        formatter_class=options.HelpFormatter, description=DESCRIPTION,
                        help="run every study and write a Markdown report")
+    p.add_argument("--studies", type=Path, default=None, metavar="DIR",
+                   help="a directory where vgt-sym studies (make studies) saved the full "
+                        "studies' results: the section Beyond the paper uses those of them that "
+                        "were computed on this model (others are refused, naming the file) "
+                        "instead of computing the quick forms")
     p.set_defaults(func=run)
 
 
@@ -36,12 +44,13 @@ def run(args: argparse.Namespace) -> int:
     model = options.load_model(args)
     t0 = time.perf_counter()
     with out.staged() as stage, Reporter("report", enabled=not args.quiet) as reporter:
-        report.write_report(model, stage, progress=reporter)
+        report.write_report(model, stage, progress=reporter, studies_dir=args.studies)
     info = {"report": str(out.path / report.REPORT_NAME),
             "files": [str(p) for p in out.written], "wall_s": time.perf_counter() - t0}
     if args.json:
         options.emit_json(info)
     else:
-        options.say(args, f"report: wrote {info['report']} and {len(out.written) - 1} "
+        n_figures = sum(p.suffix == ".png" for p in out.written)
+        options.say(args, f"report: wrote {info['report']} and {n_figures} "
                           f"figures in {info['wall_s']:.1f} s")
     return options.EXIT_OK
