@@ -99,3 +99,20 @@ def test_section_and_figures_come_from_the_results(quick, tmp_path):
     paths = study.figures(quick, tmp_path)
     assert [p.name for p in paths] == ["design_heatmaps.png"]
     assert paths[0].stat().st_size > 10_000
+
+
+def test_the_case1_force_column_is_the_run_on_each_design(model, quick):
+    from vgt_sym import cases
+
+    baked = cases.run_case(model, "case1", "fixed").metrics
+    paper = quick["paper"]
+    assert paper["case1_max_force_N"] == pytest.approx(baked["max_force_N"], rel=1e-12)
+    assert paper["case1_max_error_mm"] == pytest.approx(baked["max_error_mm"], rel=1e-12)
+    for row in quick["grid"]:
+        if row["inside"].get("case1"):
+            assert row["case1_max_force_N"] > 0 and "case1_max_force_N" not in row["errors"]
+        else:
+            assert row["case1_max_force_N"] is None and row["errors"]["case1_max_force_N"]
+    # The designs differ (their masses are the paper's, their geometry is not).
+    forces = {round(r["case1_max_force_N"], 9) for r in quick["grid"] if r["case1_max_force_N"]}
+    assert len(forces) > 1

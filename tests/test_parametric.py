@@ -291,7 +291,8 @@ def _rel(a, b) -> float:
 
 def _joint_problem(model, n=1500, seed=0):
     """A joint reference inside the stroke box of ``model`` (no redundancy resolution: the
-    closed loop alone is compared), sinusoids of the three strokes, with the conventions' disturbance."""
+    closed loop alone is compared), sinusoids of the three strokes, with the conventions'
+    disturbance."""
     from vgt_sym.closed_loop import Problem, disturbance
 
     lo, hi = model.params.s_min, model.params.s_max

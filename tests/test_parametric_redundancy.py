@@ -117,3 +117,21 @@ def test_case_resolution_and_workspace_summary_on_the_parametric_model(model, re
     assert got["area_mm2"] == pytest.approx(ref["area_mm2"], rel=1e-12)
     assert (got["theta_min_deg"], got["theta_max_deg"]) == pytest.approx(
         (ref["theta_min_deg"], ref["theta_max_deg"]), rel=1e-9)
+
+
+def test_a_whole_case_run_on_the_parametric_model(model, regenerated):
+    """cases.run_case on a ParametricModel (the resolution here, the closed loop
+    vgt_p_cfc_step_*): = the baked run at the file's parameters, = the regenerated model's run
+    at OTHER: the states to 1e-12, the forces to 1e-11 (the design study's force column). The
+    two resolutions agree to round-off (about 1e-16 m), and the force has Kp (q_d - q) in it
+    with Kp = 1e4 1/s^2 and M of a few kg: that is about 1e-12 N against a max |F| of 6 N."""
+    want = cases.run_case(model, "case1", "fixed")
+    got = cases.run_case(model.with_params(), "case1", "fixed")
+    assert _rel(want.resolution.q, got.resolution.q) <= 1e-12
+    assert _rel(want.sim.q, got.sim.q) <= 1e-12 and _rel(want.sim.F, got.sim.F) <= 1e-11
+    assert got.metrics["max_force_N"] == pytest.approx(want.metrics["max_force_N"], rel=1e-12)
+    pm = model.with_params(**OTHER)
+    want = cases.run_case(regenerated, "case1", "fixed", dt=2e-3)
+    got = cases.run_case(pm, "case1", "fixed", dt=2e-3)
+    assert _rel(want.sim.q, got.sim.q) <= 1e-12 and _rel(want.sim.F, got.sim.F) <= 1e-11
+    assert got.metrics["max_error_mm"] == pytest.approx(want.metrics["max_error_mm"], rel=1e-9)
