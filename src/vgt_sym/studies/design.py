@@ -146,12 +146,15 @@ def section(results: dict) -> str:
                   "below (area no less, largest |det J| no larger than the paper's design); the "
                   f"largest orientation range among them is {best['theta_range_deg']:.2f} deg "
                   f"at b = {_mm(best['b'])} mm, d = {_mm(best['d'])} mm.", ""]
-    force_errors = sorted({row["errors"]["case1_max_force_N"] for row in rows
-                           if "case1_max_force_N" in row["errors"]
-                           and row["inside"].get("case1")})
-    if force_errors:
-        lines += [f"The case-1 force could not be computed where the path is inside: "
-                  f"{force_errors[0][:200]}", ""]
+    failed = [row for row in rows if "case1_max_force_N" in row["errors"]
+              and row["inside"].get("case1")]
+    if failed:
+        lines.append("The case-1 run failed although its path is inside the workspace, (b, d) "
+                     "in mm:")
+        lines.append("")
+        lines += [f"- ({_mm(row['b'])}, {_mm(row['d'])}): "
+                  f"{row['errors']['case1_max_force_N'][:300]}" for row in failed]
+        lines.append("")
     for k, opt in enumerate(r["optima"]):
         lines += _optimum_lines(opt, again=k > 0)
     return "\n".join(lines).rstrip() + "\n"
