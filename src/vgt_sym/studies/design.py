@@ -129,7 +129,7 @@ def section(results: dict) -> str:
     marked = [(row, _marked(row)) for row in rows]
     marked = [(row, why) for row, why in marked if why]
     if marked:
-        lines.append(f"Marked designs ({len(marked)} of {len(rows)}; hatched in the figure), "
+        lines.append(f"Marked designs ({len(marked)} of {len(rows)}; crossed in the figure), "
                      "(b, d) in mm:")
         lines.append("")
         reasons: dict[str, list[str]] = {}
@@ -196,7 +196,8 @@ def _optimum_lines(opt: dict, again: bool = False) -> list[str]:
 
 def figures(results: dict, out_dir: Path) -> list[Path]:
     """``design_heatmaps.png``: one heat map per metric over (b, d) [mm], the paper's design
-    (star) and the optimum (diamond) marked, marked designs hatched."""
+    (star) and the optimum (diamond) marked, marked designs crossed, cells without a value
+    grey."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -231,10 +232,12 @@ def figures(results: dict, out_dir: Path) -> list[Path]:
                                 va="center", fontsize=8, color="0.1",
                                 bbox={"fc": "white", "alpha": 0.6, "lw": 0})
         for (i, j), row in grid.items():
-            if _marked(row) or row[key] is None:
-                ax.add_patch(plt.Rectangle((edges(b)[i], edges(d)[j]), edges(b)[i + 1]
-                                           - edges(b)[i], edges(d)[j + 1] - edges(d)[j],
-                                           fill=False, hatch="xx", edgecolor="0.4", lw=0))
+            if row[key] is None:  # no value: a grey cell
+                ax.add_patch(plt.Rectangle(
+                    (edges(b)[i], edges(d)[j]), edges(b)[i + 1] - edges(b)[i],
+                    edges(d)[j + 1] - edges(d)[j], facecolor="0.85", lw=0))
+            if _marked(row):
+                ax.plot(b[i], d[j], "x", ms=7, mew=1.5, color="tab:red")
         ax.plot(r["paper_b"] * 1e3, r["paper_d"] * 1e3, "*", ms=15, mfc="white", mec="k",
                 label="paper's design")
         for opt in r["optima"][:1]:
@@ -248,8 +251,9 @@ def figures(results: dict, out_dir: Path) -> list[Path]:
     ax = axes.flat[-1]
     ax.axis("off")
     handles, labels = axes.flat[0].get_legend_handles_labels()
-    handles.append(plt.Rectangle((0, 0), 1, 1, fill=False, hatch="xx", edgecolor="0.4"))
-    labels.append("marked: not fully assembled, or a case path outside, or no value")
+    handles += [plt.Line2D([], [], ls="", marker="x", ms=7, mew=1.5, color="tab:red"),
+                plt.Rectangle((0, 0), 1, 1, facecolor="0.85")]
+    labels += ["marked: not fully assembled, or a case path outside", "no value"]
     ax.legend(handles, labels, loc="center", fontsize=9)
     fig.suptitle("Design study over (b, d) (parametric model; the other parameters the paper's)")
     out = Path(out_dir) / "design_heatmaps.png"
