@@ -151,7 +151,7 @@ def optimise(model: Model, *, span: float = 0.15, ref: tuple[float, float] | Non
 
     Started from ``ref`` and its orientation extremes. Returns the optimum, IPOPT's status and
     iterations, which constraints are active, the wall time, and the optimum checked with the
-    non-smooth metrics (:func:`design_metrics` without the closed loop). ``ref``: (b, d) [m],
+    non-smooth metrics (:func:`design_metrics`, the case-1 run included). ``ref``: (b, d) [m],
     default ``model``'s.
     """
     t0 = time.perf_counter()
@@ -208,7 +208,7 @@ def optimise(model: Model, *, span: float = 0.15, ref: tuple[float, float] | Non
         if xo[i] >= ubx[i] * (1 - tol):
             active.append(f"{name} <= {ubx[i]:.6g}")
     wall = time.perf_counter() - t0
-    check = design_metrics(model, xo[0], xo[1], force=False)
+    check = design_metrics(model, xo[0], xo[1])
     return {
         "b": float(xo[0]), "d": float(xo[1]), "ref_b": float(b0), "ref_d": float(d0),
         "span": span, "q_theta_max": xo[2:5].tolist(), "q_theta_min": xo[5:8].tolist(),

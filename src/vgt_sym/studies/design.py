@@ -190,7 +190,10 @@ def _optimum_lines(opt: dict, again: bool = False) -> list[str]:
             f"{c['theta_max_deg']:.2f}), area {c['area_mm2']:.0f} mm^2, |det J| in "
             f"[{c['min_abs_det_j']:.2f}, {c['max_abs_det_j']:.2f}] 1/m on the "
             f"{design.BOX_N}^3 grid, largest scaled condition number {c['max_cond_scaled']:.2f}"
-            f"; the case paths inside: {', '.join(k for k, v in c['inside'].items() if v)}.")
+            f"; the case paths inside: {', '.join(k for k, v in c['inside'].items() if v)}"
+            + (f"; case-1 peak force {c['case1_max_force_N']:.2f} N, max error "
+               f"{c['case1_max_error_mm']:.5f} mm." if c["case1_max_force_N"] is not None
+               else "."))
     return [" ".join(text), ""]
 
 
