@@ -30,7 +30,7 @@ from pathlib import Path
 from ..errors import InvalidInputError
 
 #: The study modules, in the report's order.
-STUDIES = ("forces", "controllers", "ga_orientation", "model_error")
+STUDIES = ("forces", "controllers", "ga_orientation", "model_error", "design")
 RESULTS_FORMAT = 1
 MAX_RESULTS_BYTES = 64 * 1024 * 1024
 
