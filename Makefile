@@ -14,7 +14,7 @@ setup: $(VENV)/.installed
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test,plot,codegen,bench]'
+	$(PY) -m pip install -q -e '.[test,plot,codegen,bench,sweep]'
 	touch $@
 
 # Derive the model with SymPy and write OUT (default generated/) atomically: a failed run keeps

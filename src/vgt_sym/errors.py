@@ -56,3 +56,8 @@ class UnsafeExpressionError(FormulaFileError):
 
 class UsageError(InvalidInputError):
     """A command-line argument of vgt-sym is malformed, missing or unknown (see --help)."""
+
+
+class SweepWorkerError(VgtError):
+    """A worker of a sweep cannot run its tasks (it cannot load the generated model, or loads
+    another one): the cluster's fault, not a point's, so the sweep stops."""

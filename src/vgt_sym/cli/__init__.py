@@ -5,6 +5,7 @@
 ``vgt-sym workspace``         reachable and orientation workspace (Fig. 2)
 ``vgt-sym resolve CASE``      redundancy resolution of a case trajectory (Eq. 19, IPOPT)
 ``vgt-sym run CASE``          computed force control of a case (Eqs. 20-24)
+``vgt-sym sweep SPEC``        a study over the product of a spec's axes, on Dask
 ``vgt-sym report``            every study, written as a Markdown report with figures
 
 The library modules of vgt_sym print nothing and parse no arguments; this package does both:

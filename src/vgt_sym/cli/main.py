@@ -17,13 +17,15 @@ from types import MappingProxyType
 
 from .. import __version__
 from ..errors import UsageError, VgtError
-from . import check_derivation, info, options, report, resolve, run, workspace
+from . import check_derivation, info, options, report, resolve, run, sweep, workspace
 
 PROG = "vgt-sym"
-SUBCOMMANDS = (check_derivation, info, workspace, resolve, run, report)
-COMMAND_NAMES = ("check-derivation", "info", "workspace", "resolve", "run", "report")
+SUBCOMMANDS = (check_derivation, info, workspace, resolve, run, sweep, report)
+COMMAND_NAMES = ("check-derivation", "info", "workspace", "resolve", "run", "sweep", "report")
 #: Optional dependencies whose absence is the user's to fix, with the extra that installs them.
-OPTIONAL = MappingProxyType({"matplotlib": "plot", "sympy": "codegen", "scipy": "test"})
+OPTIONAL = MappingProxyType({"matplotlib": "plot", "sympy": "codegen", "scipy": "test",
+                             "dask": "sweep", "distributed": "sweep", "pandas": "sweep",
+                             "pyarrow": "sweep"})
 
 DESCRIPTION = """\
 The compiled symbolic model of the 3-DoF VGT planar parallel manipulator, and the studies of
@@ -36,6 +38,7 @@ the paper: one subcommand each.
                     resolve --trajectory FILE: of your own path (a CSV t,x,y)
   run CASE          computed force control of a case (Eqs. 20-24);
                     run --trajectory FILE [--kp K --kv K]: of your own path
+  sweep SPEC.toml   a study over the Cartesian product of a spec's axes, on Dask
   report            every study, written as a Markdown report with figures
 
 Every subcommand takes --json, --quiet and --generated DIR; those that write files take
