@@ -106,7 +106,9 @@ class SweepProgress:
             return
         if self._bar is not None:
             self._bar.set_postfix_str(f"{failed} failed" if failed else "", refresh=False)
-            self._bar.update(done - self._bar.n)
+            self._bar.update(done - self._bar.n)  # tqdm redraws at most every 0.1 s
+            if done >= total:
+                self._bar.refresh()  # the end is shown even when it came within 0.1 s
         elif now - self._last >= self.interval or done >= total:
             self._last = now
             t0, d0 = self._start
@@ -139,11 +141,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         info = engine.run_sweep(sp, args.out, model=model, scheduler=args.scheduler,
                                 workers=args.workers, progress=reporter)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # (also with --quiet: what to do next)
         reporter.close()
-        if not args.quiet:
-            print(f"vgt-sym sweep: interrupted; the rows of the finished tasks are in "
-                  f"{args.out}: run the same command again to resume", file=sys.stderr)
+        print(f"vgt-sym sweep: the rows of the finished tasks are in {args.out}: run the same "
+              "command again to resume", file=sys.stderr)
         raise
     finally:
         reporter.close()

@@ -92,6 +92,7 @@ class ResultsDir:
         self._first_buffered = 0.0
         self._lock = None
         self._done: set[int] = set()
+        self._parts: list[Path] = []
         self._seed = default_seed() if spec.study == "run" and "seed" not in spec.names else None
 
     # --- opening -----------------------------------------------------------------------------
@@ -215,6 +216,7 @@ class ResultsDir:
                                             f"{'twice' if t in done else 'outside this sweep'}"
                                             ": move it away and run again")
                 done.add(t)
+            self._parts.append(entry)
         return done
 
     # --- rows --------------------------------------------------------------------------------
@@ -267,17 +269,21 @@ class ResultsDir:
             _fsync(tmp)
             os.replace(tmp, final)
         _fsync_dir(self.path)
+        self._parts.append(final)
         self._buffer.clear()
         return final
 
     def frame(self):
-        """Every row on disk as a pandas DataFrame, in task order."""
+        """Every row of this sweep's parts as a pandas DataFrame, in task order (the parts
+        only: a foreign file in the directory does not stop it)."""
         import pandas as pd
+        import pyarrow.parquet as pq
 
         self.flush()
-        if not self._done:
+        if not self._parts:
             return pd.DataFrame(columns=[n for n, _ in self.columns])
-        return pd.read_parquet(self.path).sort_values("task", ignore_index=True)
+        table = pq.read_table([str(p) for p in self._parts])
+        return table.to_pandas().sort_values("task", ignore_index=True)
 
     def figure_path(self) -> Path:
         return self.path / FIGURES / "summary.png"
