@@ -5,9 +5,10 @@ PY := $(VENV)/bin/python
 GEOMETRY ?= codegen/geometry.toml
 OUT ?= generated
 REPORT ?= out/report
+STUDIES ?= out/studies
 
-.PHONY: setup codegen check-generated check-derivation test bench lint report docs api-docs \
-	clean-cache c-example c-static
+.PHONY: setup codegen check-generated check-derivation test bench lint report studies docs \
+	api-docs clean-cache c-example c-static
 
 setup: $(VENV)/.installed
 
@@ -41,6 +42,11 @@ lint: setup
 
 report: setup
 	$(VENV)/bin/vgt-sym report --out $(REPORT) --force
+
+# The full studies beyond the paper (minutes): sweeps on a Dask LocalCluster of every core into
+# STUDIES/<study>/ (resumable: run it again after an interruption); the report reads them.
+studies: setup
+	$(PY) -m vgt_sym.studies.monte_carlo --out $(STUDIES)/monte_carlo
 
 # The conventions' figure of the mechanism, drawn from the model's own kinematics.
 docs: setup

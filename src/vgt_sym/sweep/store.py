@@ -309,6 +309,40 @@ class ResultsDir:
         return target
 
 
+def read_finished(path: str | Path, spec: Spec, manifest: str):
+    """The rows of a finished sweep of ``spec`` in ``path`` computed with the generated model
+    of manifest hash ``manifest`` and this vgt_sym version, read without writing anything (no
+    lock); ``(frame, "")``, or ``(None, why not)`` when it is absent, another sweep's,
+    unfinished or unreadable."""
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    state = path / STATE / "sweep.json"
+    if not state.is_file():
+        return None, f"no sweep results in {path}"
+    try:
+        old = json.loads(state.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None, f"{state} is damaged"
+    if not isinstance(old, dict):
+        return None, f"{state} is damaged"
+    for key, want, what in (("spec_sha256", spec.sha256, "another spec"),
+                            ("manifest_sha256", manifest, "another generated model"),
+                            ("vgt_sym_version", __version__, "another vgt_sym version")):
+        if old.get(key) != want:
+            return None, f"the results in {path} are of {what}"
+    files = sorted(p for p in path.glob("part-*.parquet") if PART.fullmatch(p.name))
+    try:
+        frame = pq.read_table([str(p) for p in files]).to_pandas() if files else None
+    except Exception as exc:  # noqa: BLE001 - a damaged part fails in many ways
+        return None, f"the results in {path} are unreadable ({' '.join(str(exc).split())})"
+    n = 0 if frame is None else frame["task"].nunique()
+    if frame is None or n != spec.n_tasks or len(frame) != n \
+            or set(frame["spec_sha256"]) != {spec.sha256}:
+        return None, f"the sweep in {path} is unfinished ({n} of {spec.n_tasks} tasks)"
+    return frame.sort_values("task", ignore_index=True), ""
+
+
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -356,4 +390,4 @@ def _alive(pid: int) -> bool:
     return True
 
 
-__all__ = ("FIGURES", "STATE", "ResultsDir", "columns")
+__all__ = ("FIGURES", "STATE", "ResultsDir", "columns", "read_finished")
