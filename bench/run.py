@@ -16,7 +16,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-SUITES = ["model", "redundancy", "control"]
+SUITES = ["model", "redundancy", "control", "sweep"]
 
 
 def main(argv: list[str]) -> int:

@@ -22,6 +22,7 @@ import contextlib
 import itertools
 import logging
 import os
+import random
 import time
 import uuid
 from collections.abc import Callable
@@ -137,7 +138,11 @@ def _run(client, spec: Spec, store: ResultsDir, todo: list[int], gen_dir: str, s
     threads = max(1, sum(client.nthreads().values()))
     window = max(MIN_IN_FLIGHT, IN_FLIGHT_PER_THREAD * threads)
     nonce = uuid.uuid4().hex[:8]  # keys of this client only (a shared cluster runs others)
-    pending = iter(todo)
+    # In a fixed pseudo-random order (seeded by the spec): slow and fast points mix, so the
+    # rate, hence the ETA, is representative from the start and no slow block comes last.
+    order = list(todo)
+    random.Random(int(spec.sha256[:16], 16)).shuffle(order)
+    pending = iter(order)
     task_of: dict[str, int] = {}
     inflight: dict[str, object] = {}
     queue = as_completed()
