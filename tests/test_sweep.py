@@ -180,7 +180,7 @@ def test_failed_design_is_a_row_with_its_error(model):
     assert bad_case["status"] == "failed" and "kp" in bad_case["error"]
 
 
-# --- the engine on a LocalCluster: design axes, failures, the heat map -------------------------------
+# --- the engine on a LocalCluster: design axes, failures, the heat map ----------------------------
 
 def test_workspace_design_sweep_on_a_local_cluster(model, tmp_path):
     text = ('[sweep]\nstudy = "workspace"\n[axes]\nb = [0.13, 0.15, 0.5]\n'
@@ -207,7 +207,7 @@ def test_workspace_design_sweep_on_a_local_cluster(model, tmp_path):
     assert (again["done_before"], again["computed"], again["failed"]) == (6, 0, 2)
 
 
-# --- a row equals the single command's --json, bit for bit -----------------------------------------
+# --- a row equals the single command's --json, bit for bit ----------------------------------------
 
 def test_rows_equal_the_single_commands_json_bitwise(capsys, model, tmp_path):
     text = ('[sweep]\nstudy = "run"\n[axes]\ncase = ["case1", "case2"]\n'
@@ -248,7 +248,7 @@ def test_rows_equal_the_single_commands_json_bitwise(capsys, model, tmp_path):
         assert getattr(r, n) == single[n], n
 
 
-# --- resume after SIGINT and SIGKILL of the client -----------------------------------------------------
+# --- resume after SIGINT and SIGKILL of the client ------------------------------------------------
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
 def test_killed_client_resumes_without_recomputing_or_duplicating(tmp_path, sig):
@@ -335,7 +335,7 @@ def test_damaged_part_and_second_writer_refused(model, tmp_path):
         store.ResultsDir(out, sp, "0" * 64).__enter__()
 
 
-# --- an external cluster: a real scheduler and two workers; one is killed mid-sweep -------------------
+# --- an external cluster: a real scheduler and two workers; one is killed mid-sweep ---------------
 
 def test_external_scheduler_and_a_killed_worker(tmp_path):
     bin_dir = Path(sys.executable).parent
@@ -387,7 +387,7 @@ def test_external_scheduler_and_a_killed_worker(tmp_path):
             fh.close()
 
 
-# --- progress ---------------------------------------------------------------------------------------
+# --- progress -------------------------------------------------------------------------------------
 
 def test_progress_lines_with_eta_when_not_a_terminal():
     buf, now = io.StringIO(), [0.0]

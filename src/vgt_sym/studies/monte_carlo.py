@@ -148,7 +148,8 @@ def _summarise(records: list[dict], source: str, results_dir: str, why: str) -> 
                             "worst": float(v[k]), "worst_seed": seeds[k],
                             "best": float(v.min())}
         seed0 = next((r for r in ok if r["seed"] == 0), None)
-        paper = PAPER.get((case, "fixed" if ctrl == "fixed" else "ga"))
+        paper = PAPER.get((case, "fixed" if ctrl == "fixed" else
+                           "ga" if ctrl.startswith("ga") else ctrl))
         groups.append({
             "case": case, "controller": ctrl, "n": len(rs), "n_ok": len(ok),
             "failed": [{"seed": r["seed"], "error": r["error"]} for r in rs

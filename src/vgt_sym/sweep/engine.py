@@ -54,8 +54,8 @@ def check_against_model(spec: Spec, model) -> None:
         allowed = integrators(model)
         for v in dict(spec.axes)["integrator"]:
             if v not in allowed:
-                raise InvalidInputError(f"{spec.origin or 'the spec'}: axes.integrator = {v!r} is not an "
-                                        "integrator of the generated model: one of "
+                raise InvalidInputError(f"{spec.origin or 'the spec'}: axes.integrator = {v!r} "
+                                        "is not an integrator of the generated model: one of "
                                         f"{', '.join(map(repr, allowed))}")
 
 
