@@ -46,7 +46,7 @@ report: setup
 # The full studies beyond the paper (minutes): sweeps on a Dask LocalCluster of every core into
 # STUDIES/<study>/ (resumable: run it again after an interruption); the report reads them.
 studies: setup
-	$(PY) -m vgt_sym.studies.monte_carlo --out $(STUDIES)/monte_carlo
+	$(VENV)/bin/vgt-sym studies --out $(STUDIES)
 
 # The conventions' figure of the mechanism, drawn from the model's own kinematics.
 docs: setup

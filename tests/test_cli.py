@@ -28,7 +28,8 @@ from vgt_sym.cli.output import STAGING_PREFIX
 from vgt_sym.closed_loop import disturbance
 
 ROOT = Path(__file__).resolve().parent.parent
-SUBCOMMANDS = ("check-derivation", "info", "workspace", "resolve", "run", "sweep", "report")
+SUBCOMMANDS = ("check-derivation", "info", "workspace", "resolve", "run", "sweep", "report",
+               "studies")
 WRITERS = ("workspace", "resolve", "run", "report")
 FAST_RUN = ("run", "case1", "--dt", "0.002")  # a fixed-gain run of 3001 samples
 FAST_GA = ("run", "case1", "--controller", "ga-causal", "--dt", "0.005")  # 0.01 diverges

@@ -7,6 +7,7 @@
 ``vgt-sym run CASE``          computed force control of a case (Eqs. 20-24)
 ``vgt-sym sweep SPEC``        a study over the product of a spec's axes, on Dask
 ``vgt-sym report``            every study, written as a Markdown report with figures
+``vgt-sym studies``           the full studies beyond the paper (make studies)
 
 The library modules of vgt_sym print nothing and parse no arguments; this package does both:
 it validates the arguments, connects progress callbacks to stderr, writes outputs into --out

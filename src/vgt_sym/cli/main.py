@@ -17,11 +17,12 @@ from types import MappingProxyType
 
 from .. import __version__
 from ..errors import UsageError, VgtError
-from . import check_derivation, info, options, report, resolve, run, sweep, workspace
+from . import check_derivation, info, options, report, resolve, run, studies, sweep, workspace
 
 PROG = "vgt-sym"
-SUBCOMMANDS = (check_derivation, info, workspace, resolve, run, sweep, report)
-COMMAND_NAMES = ("check-derivation", "info", "workspace", "resolve", "run", "sweep", "report")
+SUBCOMMANDS = (check_derivation, info, workspace, resolve, run, sweep, report, studies)
+COMMAND_NAMES = ("check-derivation", "info", "workspace", "resolve", "run", "sweep", "report",
+                 "studies")
 #: Optional dependencies whose absence is the user's to fix, with the extra that installs them.
 OPTIONAL = MappingProxyType({"matplotlib": "plot", "sympy": "codegen", "scipy": "test",
                              "dask": "sweep", "distributed": "sweep", "pandas": "sweep",
@@ -40,6 +41,7 @@ the paper: one subcommand each.
                     run --trajectory FILE [--kp K --kv K]: of your own path
   sweep SPEC.toml   a study over the Cartesian product of a spec's axes, on Dask
   report            every study, written as a Markdown report with figures
+  studies           the full studies beyond the paper (minutes; make studies)
 
 Every subcommand takes --json, --quiet and --generated DIR; those that write files take
 --out DIR (a directory, created if absent) and --force (without it no existing file is

@@ -11,3 +11,6 @@ Every study module has the same three functions, so the report and the CLI treat
 * ``figures(results, out_dir) -> list[pathlib.Path]``: its figures (matplotlib), written into
   ``out_dir``.
 """
+
+# (no names of its own; pdoc documents each study module once, from the module list)
+__all__: tuple[str, ...] = ()

@@ -16,3 +16,5 @@ through four modules, one responsibility each:
 Needs the ``sweep`` extra (``pip install 'vgt_sym[sweep]'``: dask, distributed, pandas,
 pyarrow); :mod:`.spec` and :mod:`.tasks` need none of them.
 """
+
+__all__: tuple[str, ...] = ()  # (pdoc documents each module once, from the module list)
