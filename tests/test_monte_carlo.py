@@ -3,12 +3,14 @@ finished `make studies` sweep instead of computing."""
 
 from __future__ import annotations
 
+import json
 from types import MappingProxyType
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from tests.test_cli import call
 from vgt_sym.cases import PAPER, run_case
 from vgt_sym.studies import monte_carlo as mc
 from vgt_sym.sweep import engine
@@ -84,3 +86,20 @@ def test_a_finished_sweep_is_read_instead_of_computed(model, tmp_path, monkeypat
     monkeypatch.setattr(mc, "FULL_SPEC", MappingProxyType({**small, "axes": {
         **small["axes"], "seed": {"range": [0, 3]}}}))
     assert "another spec" in mc.compute(model, results_dir=out)["why_quick"]
+
+
+def test_vgt_sym_studies_writes_the_section_results_and_figure(capsys, tmp_path, monkeypatch):
+    monkeypatch.setattr(mc, "FULL_SPEC", MappingProxyType({
+        "sweep": {"study": "run"}, "axes": {"case": ["case2"], "controller": ["fixed"],
+                                            "seed": {"range": [0, 3]}}}))
+    rc, o, e = call(capsys, "studies", "--out", str(tmp_path), "--workers", "1", "--json")
+    assert rc == 0, e
+    where = tmp_path / "monte_carlo" / "_study"
+    assert json.loads(o)["monte_carlo"]["dir"] == str(where)
+    results = json.loads((where / "results.json").read_text())
+    assert results["source"] == "full" and results["groups"][0]["n"] == 3
+    assert (where / "section.md").read_text() == mc.section(results)
+    assert (where / mc.FIGURE).read_bytes()[:4] == b"\x89PNG"
+    assert len(pd.read_parquet(tmp_path / "monte_carlo")) == 3
+    rc, o, e = call(capsys, "studies", "nosuch", "--out", str(tmp_path))
+    assert rc == 2 and "nosuch" in e

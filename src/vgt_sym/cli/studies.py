@@ -11,7 +11,7 @@ from pathlib import Path
 
 from ..errors import UsageError
 from . import options
-from .sweep import SweepProgress
+from .sweep import SweepProgress, _workers
 
 DEFAULT_OUT = "out/studies"
 #: The study modules of vgt_sym.studies that have a full form (run by default, in this order).
@@ -37,7 +37,7 @@ def register(sub) -> None:
                    help=f"the studies' directory (default {DEFAULT_OUT}; resumed if present)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="an existing Dask scheduler for the sweeps (default: a local cluster)")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
+    p.add_argument("--workers", type=_workers, default=None, metavar="N",
                    help="worker processes of the local cluster (default: the machine's cores)")
     p.set_defaults(func=run)
 
