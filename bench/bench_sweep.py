@@ -50,7 +50,8 @@ def run() -> list[str]:
         engine.run_sweep(sp, Path(tmp) / "cold", model=model, workers=2, figure=False)
         t_cold = time.perf_counter() - t0
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                          dashboard_address=None, silence_logs=40) as cluster:
+                          dashboard_address=None, silence_logs=40,
+                          scheduler_kwargs=dict(engine.LOCAL_SCHEDULER)) as cluster:
             warm = spec.parse({"sweep": {"study": "run"},
                                "axes": {"case": "case1", "controller": "fixed", "dt": 0.01,
                                         "seed": [0, 1]}}, "warm-up")

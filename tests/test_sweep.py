@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -255,12 +256,15 @@ def test_killed_client_resumes_without_recomputing_or_duplicating(tmp_path, sig)
     n = 32
     sp_path = write(tmp_path, SPEC_RUN.replace("N", str(n)))
     out = tmp_path / "out"
-    proc = subprocess.Popen(sweep_cmd(sp_path, out, "--workers", "2"),
+    proc = subprocess.Popen(sweep_cmd(sp_path, out, "--workers", "2"), start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         wait_for(lambda: parts(out) or proc.poll() is not None, what="the first part")
         below = descendants(proc.pid)
-        proc.send_signal(sig)
+        if sig == signal.SIGINT:  # Ctrl-C on a terminal: to the whole process group
+            os.killpg(proc.pid, sig)
+        else:  # the client alone: its workers must not outlive it
+            proc.send_signal(sig)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:

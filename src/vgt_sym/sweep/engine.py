@@ -23,10 +23,13 @@ import itertools
 import logging
 import os
 import random
+import signal
+import threading
 import time
 import uuid
 from collections.abc import Callable
 from pathlib import Path
+from types import MappingProxyType
 
 from ..errors import InvalidInputError, SweepWorkerError
 from .spec import Spec
@@ -40,6 +43,7 @@ IN_FLIGHT_PER_THREAD = 2  #: tasks submitted ahead per worker thread
 MIN_IN_FLIGHT = 4
 CONNECT_TIMEOUT_S = 20
 MAX_WORKERS = 1024
+LOCAL_SCHEDULER = MappingProxyType({"dashboard_address": "127.0.0.1:0"})
 
 
 def _no_progress(done: int, total: int, failed: int) -> None:
@@ -86,10 +90,29 @@ def client_for(scheduler: str | None, workers: int | None):
     n = (os.cpu_count() or 1) if workers is None else workers
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_WORKERS:
         raise InvalidInputError(f"--workers {n!r}: a whole number in [1, {MAX_WORKERS}]")
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
-            Client(cluster) as client:
+    # no dashboard; the scheduler's own HTTP endpoints on a free port of the loopback only
+    with _workers_ignore_ctrl_c():
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, scheduler_kwargs=dict(LOCAL_SCHEDULER),
+                               silence_logs=logging.ERROR)
+    with cluster, Client(cluster) as client:
         yield client
+
+
+@contextlib.contextmanager
+def _workers_ignore_ctrl_c():
+    """Start the local workers with SIGINT ignored (an ignored signal stays ignored in a
+    spawned process): Ctrl-C on a terminal reaches the whole process group, and only the
+    client should act on it, closing the cluster in order (the workers would die each with a
+    traceback)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def run_sweep(spec: Spec, out: str | Path, *, model=None, generated: str | Path | None = None,
