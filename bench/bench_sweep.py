@@ -25,6 +25,10 @@ SEEDS = 6
 GOAL = 1 / 1.7  #: 2 workers in at most this fraction of the serial time
 
 
+def _load_ga() -> None:
+    ga.library(vgt_sym.load())  # (returns nothing: a ctypes library does not pickle)
+
+
 def _same(frame, serial: list[dict]) -> bool:
     names = [n for n, _ in tasks.METRICS["run"] if n not in tasks.TIMINGS]
     got = frame.sort_values("task")
@@ -59,7 +63,7 @@ def run() -> list[str]:
             engine.run_sweep(warm, Path(tmp) / "warmup", model=model,
                              scheduler=cluster.scheduler_address, figure=False)
             with Client(cluster) as client:  # the GA library too, on every worker
-                client.run(lambda: ga.library(vgt_sym.load()))
+                client.run(_load_ga)
             t0 = time.perf_counter()
             engine.run_sweep(sp, Path(tmp) / "warm", model=model,
                              scheduler=cluster.scheduler_address, figure=False)
