@@ -11,6 +11,7 @@ The rows must equal the serial ones bit for bit (every metric but the wall times
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -70,12 +71,19 @@ def run() -> list[str]:
             t_warm = time.perf_counter() - t0
         import pandas as pd
 
-        same = (_same(pd.read_parquet(Path(tmp) / "cold"), serial)
-                and _same(pd.read_parquet(Path(tmp) / "warm"), serial))
+        warm_rows = pd.read_parquet(Path(tmp) / "warm")
+        same = _same(pd.read_parquet(Path(tmp) / "cold"), serial) and _same(warm_rows, serial)
+        # how busy the two workers were: their tasks' own wall times over 2 x the sweep's
+        busy = float(warm_rows["wall_s"].sum()) / (2 * t_warm)
     out.append(line("2 workers, LocalCluster started by the sweep", f"{t_cold:.2f} s",
                     f"{t_cold / t_serial:.3f} of serial ({t_serial / t_cold:.2f}x)"))
     out.append(line("2 workers, cluster already running", f"{t_warm:.2f} s",
                     f"{t_warm / t_serial:.3f} of serial ({t_serial / t_warm:.2f}x)"))
+    out.append(line("  the workers' tasks' wall over 2 x the sweep's wall", f"{busy:.1%}",
+                    "(below 100 %: idle workers or engine overhead)"))
+    load = os.getloadavg()[0]
+    out.append(line("  load average of the machine at the end (1 min)", f"{load:.2f}",
+                    "(other processes share the 2 cores: the ratios need an idle machine)"))
     out.append(line("rows equal the serial ones (bitwise, wall times aside)",
                     "yes" if same else "NO"))
     verdict = "met" if t_warm <= GOAL * t_serial else "not met"
