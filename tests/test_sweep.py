@@ -313,8 +313,10 @@ def test_other_spec_or_foreign_directory_refused_and_left_alone(capsys, model, t
     assert [p.name for p in mine.iterdir()] == ["notes.txt"]
     # a foreign file put into a sweep directory: reported, never removed or overwritten
     (out / "mine.csv").write_text("x")
+    (out / "_notes").mkdir()  # hidden from read_parquet: not reported
     info = engine.run_sweep(spec.load(sp_path), out, model=model, workers=1)
-    assert info["computed"] == 0 and any("mine.csv" in w for w in info["warnings"])
+    assert info["computed"] == 0 and len(info["warnings"]) == 1 and "mine.csv" in \
+        info["warnings"][0]
     assert (out / "mine.csv").read_text() == "x"
     # a summary figure replaced by the user's own file is left alone
     (out / "mine.csv").unlink()

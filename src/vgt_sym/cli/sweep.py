@@ -100,9 +100,11 @@ class SweepProgress:
 
                 self._bar = tqdm(total=total, initial=done, desc="sweep", unit="task",
                                  file=self.stream, dynamic_ncols=True, leave=False)
-            else:
+            elif done < total:
                 print(f"sweep: {done}/{total} tasks have rows, running the other "
                       f"{total - done}", file=self.stream, flush=True)
+            else:
+                print(f"sweep: all {total} tasks have rows", file=self.stream, flush=True)
             return
         if self._bar is not None:
             self._bar.set_postfix_str(f"{failed} failed" if failed else "", refresh=False)

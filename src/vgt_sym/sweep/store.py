@@ -193,7 +193,7 @@ class ResultsDir:
         done: set[int] = set()
         for entry in sorted(self.path.iterdir()):
             name = entry.name
-            if name in (STATE, FIGURES) or name.startswith(TMP_PREFIX):
+            if name.startswith((".", "_")):  # ours, or hidden from read_parquet as ours are
                 continue
             if not PART.fullmatch(name) or not entry.is_file() or entry.is_symlink():
                 self.warnings.append(
