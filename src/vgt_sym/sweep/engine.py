@@ -44,6 +44,7 @@ MIN_IN_FLIGHT = 4
 CONNECT_TIMEOUT_S = 20
 MAX_WORKERS = 1024
 LOCAL_SCHEDULER = MappingProxyType({"dashboard_address": "127.0.0.1:0"})
+LOCAL_CONFIG = MappingProxyType({"distributed.worker.profile.enabled": False})
 
 
 def _no_progress(done: int, total: int, failed: int) -> None:
@@ -67,6 +68,7 @@ def check_against_model(spec: Spec, model) -> None:
 def client_for(scheduler: str | None, workers: int | None):
     """A Dask client: of the cluster at ``scheduler``, or of a new ``LocalCluster`` of
     ``workers`` single-thread processes (default ``os.cpu_count()``), closed afterwards."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -91,7 +93,9 @@ def client_for(scheduler: str | None, workers: int | None):
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_WORKERS:
         raise InvalidInputError(f"--workers {n!r}: a whole number in [1, {MAX_WORKERS}]")
     # no dashboard; the scheduler's own HTTP endpoints on a free port of the loopback only
-    with _workers_ignore_ctrl_c():
+    # Dask's statistical profiler samples each worker's stack every 10 ms (for a dashboard
+    # this cluster does not have): off, it costs the CPU-bound tasks a few per cent
+    with _workers_ignore_ctrl_c(), dask.config.set(dict(LOCAL_CONFIG)):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=None, scheduler_kwargs=dict(LOCAL_SCHEDULER),
                                silence_logs=logging.ERROR)
