@@ -422,3 +422,27 @@ def test_bad_workers_and_missing_spec_are_one_line(capsys, tmp_path):
     rc, o, e = call(capsys, "sweep", str(tmp_path / "none.toml"), "--out", str(tmp_path / "o"))
     assert_user_error(rc, o, e, "none.toml")
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("after_rename", [True, False])
+def test_ctrl_c_inside_a_flush_neither_loses_nor_duplicates_a_row(model, tmp_path, monkeypatch,
+                                                                  after_rename):
+    sp = spec.load(write(tmp_path, SPEC_RUN.replace("N", "2")))
+    out = tmp_path / "out"
+    row = tasks.evaluate(model, "run", sp.point(0))
+    real = os.replace
+
+    def interrupted(src, dst):
+        if after_rename:
+            real(src, dst)
+        monkeypatch.setattr(store.os, "replace", real)  # once
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        with store.ResultsDir(out, sp, tasks.manifest_sha256(model)) as rd:
+            rd.add(0, row)
+            monkeypatch.setattr(store.os, "replace", interrupted)
+            rd.flush()
+    f = rows(out)  # the exit's flush wrote the row if the interrupted one had not
+    assert list(f["task"]) == [0]
+    assert len(list(out.glob("part-*.parquet"))) == 1

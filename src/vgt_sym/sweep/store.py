@@ -262,15 +262,25 @@ class ResultsDir:
         import pyarrow.parquet as pq
 
         schema = pa.schema([(n, _arrow_type(k)) for n, k in self.columns])
-        table = pa.Table.from_pylist(self._buffer, schema=schema)
-        final = self.path / f"part-{self._buffer[0]['task']:07d}-{uuid.uuid4().hex[:8]}.parquet"
-        with _temporary(self.path, ".parquet") as tmp:
-            pq.write_table(table, tmp)
-            _fsync(tmp)
-            os.replace(tmp, final)
+        # The rows leave the buffer before the part is written: a Ctrl-C anywhere in here
+        # must not let the caller's final flush write them a second time. If the part did
+        # not reach its name they go back (the final flush retries them).
+        rows, self._buffer = self._buffer, []
+        final = self.path / f"part-{rows[0]['task']:07d}-{uuid.uuid4().hex[:8]}.parquet"
+        try:
+            table = pa.Table.from_pylist(rows, schema=schema)
+            with _temporary(self.path, ".parquet") as tmp:
+                pq.write_table(table, tmp)
+                _fsync(tmp)
+                os.replace(tmp, final)
+        except BaseException:
+            if not final.exists():
+                self._buffer = rows + self._buffer
+            raise
+        finally:
+            if final.exists():
+                self._parts.append(final)
         _fsync_dir(self.path)
-        self._parts.append(final)
-        self._buffer.clear()
         return final
 
     def frame(self):
