@@ -31,6 +31,9 @@ study = "run"
 case = "case1"
 {FAST}seed = {{ range = [0, N] }}
 """
+# Tasks of about 80 ms on an idle machine (case 1 at 1 ms, fixed gains): 64 of them on two
+# workers outlast the first part (written 1 s after the first row), so a kill lands mid-sweep.
+SPEC_SLOWER = SPEC_RUN.replace("dt = 0.002", "dt = 0.001")
 
 
 def write(tmp_path: Path, text: str, name: str = "spec.toml") -> Path:
@@ -253,8 +256,8 @@ def test_rows_equal_the_single_commands_json_bitwise(capsys, model, tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
 def test_killed_client_resumes_without_recomputing_or_duplicating(tmp_path, sig):
-    n = 32
-    sp_path = write(tmp_path, SPEC_RUN.replace("N", str(n)))
+    n = 64
+    sp_path = write(tmp_path, SPEC_SLOWER.replace("N", str(n)))
     out = tmp_path / "out"
     proc = subprocess.Popen(sweep_cmd(sp_path, out, "--workers", "2"), start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -361,8 +364,8 @@ def test_external_scheduler_and_a_killed_worker(tmp_path):
                 [str(bin_dir / "dask"), "worker", address, "--nthreads", "1", "--no-nanny",
                  "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{i}"],
                 stdout=logs[i], stderr=subprocess.STDOUT))
-        n = 24
-        sp_path = write(tmp_path, SPEC_RUN.replace("N", str(n)))
+        n = 48
+        sp_path = write(tmp_path, SPEC_SLOWER.replace("N", str(n)))
         out = tmp_path / "out"
         client = subprocess.Popen(sweep_cmd(sp_path, out, "--scheduler", address, "--json"),
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -370,6 +373,7 @@ def test_external_scheduler_and_a_killed_worker(tmp_path):
         wait_for(lambda: parts(out) or client.poll() is not None, 90, "the first part")
         procs[1].kill()  # a worker dies while it runs a task; its task reruns on the other
         procs[1].wait()
+        assert len(rows(out)) < n, "killed too late to test a rerun"
         o, e = client.communicate(timeout=120)
         assert client.returncode == 0, e
         assert json.loads(o)["computed"] == n
