@@ -15,7 +15,7 @@ setup: $(VENV)/.installed
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test,plot,codegen,bench]'
+	$(PY) -m pip install -q -e '.[test,plot,codegen,bench,sweep]'
 	touch $@
 
 # Derive the model with SymPy and write OUT (default generated/) atomically: a failed run keeps
@@ -43,7 +43,8 @@ lint: setup
 report: setup
 	$(VENV)/bin/vgt-sym report --out $(REPORT) --force $(if $(wildcard $(STUDIES)/*.json),--studies $(STUDIES))
 
-# The studies beyond the paper in their complete forms (minutes); make report then reads them.
+# The studies beyond the paper in their complete forms (minutes; the Monte-Carlo sweep on a Dask
+# LocalCluster of every core into STUDIES/monte_carlo/, resumable); make report then reads them.
 studies: setup
 	$(VENV)/bin/vgt-sym studies --full --out $(STUDIES) --force
 

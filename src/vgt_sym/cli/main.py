@@ -17,14 +17,27 @@ from types import MappingProxyType
 
 from .. import __version__
 from ..errors import UsageError, VgtError
-from . import check_derivation, info, metrics, options, report, resolve, run, studies, workspace
+from . import (
+    check_derivation,
+    info,
+    metrics,
+    options,
+    report,
+    resolve,
+    run,
+    studies,
+    sweep,
+    workspace,
+)
 
 PROG = "vgt-sym"
-SUBCOMMANDS = (check_derivation, info, workspace, resolve, run, metrics, studies, report)
-COMMAND_NAMES = ("check-derivation", "info", "workspace", "resolve", "run", "metrics", "studies",
-                 "report")
+SUBCOMMANDS = (check_derivation, info, workspace, resolve, run, metrics, sweep, studies, report)
+COMMAND_NAMES = ("check-derivation", "info", "workspace", "resolve", "run", "metrics", "sweep",
+                 "studies", "report")
 #: Optional dependencies whose absence is the user's to fix, with the extra that installs them.
-OPTIONAL = MappingProxyType({"matplotlib": "plot", "sympy": "codegen", "scipy": "test"})
+OPTIONAL = MappingProxyType({"matplotlib": "plot", "sympy": "codegen", "scipy": "test",
+                             "dask": "sweep", "distributed": "sweep", "pandas": "sweep",
+                             "pyarrow": "sweep"})
 
 DESCRIPTION = """\
 The compiled symbolic model of the 3-DoF VGT planar parallel manipulator, and the studies of
@@ -38,8 +51,10 @@ the paper: one subcommand each.
   run CASE          computed force control of a case (Eqs. 20-24);
                     run --trajectory FILE [--kp K --kv K]: of your own path
   metrics FILE      a saved run's numbers, recomputed from its .csv or .npz
+  sweep SPEC.toml   a study over the Cartesian product of a spec's axes, on Dask
   studies           the studies beyond the paper (--full: complete), saved for the report
   report            every study, written as a Markdown report with figures
+  studies           the full studies beyond the paper (minutes; make studies)
 
 Every subcommand takes --json, --quiet and --generated DIR; those that write files take
 --out DIR (a directory, created if absent) and --force (without it no existing file is

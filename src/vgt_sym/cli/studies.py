@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import time
 
 from . import options
@@ -18,11 +19,17 @@ model error and sensors, Monte-Carlo over disturbance seeds, the design study) a
 study, DIR/<study>.json (its numbers, the model's manifest digest, the wall time), its
 Markdown section DIR/<study>.md and its figures. Without --full each runs its quick form (the
 one the report computes, seconds); with --full its complete form (more seeds, finer grids:
-minutes). vgt-sym report --studies DIR then uses these records. Existing files in DIR are not
+minutes; make studies). Studies that are sweeps (monte_carlo: 200 disturbance seeds x fixed,
+ga-causal x case1, case2) run on a Dask cluster (a local one of --workers processes, default
+every core, or --scheduler ADDRESS) into DIR/<study>/ (rows readable with
+pandas.read_parquet), resumable: the same command again after an interruption runs only what
+is missing. vgt-sym report --studies DIR then uses the records. Existing files in DIR are not
 overwritten unless --force."""
 
 
 def register(sub) -> None:
+    from .sweep import _workers
+
     p = sub.add_parser("studies", parents=[options.common_options(),
                                            options.output_options("the studies' results",
                                                                   DEFAULT_OUT)],
@@ -32,6 +39,10 @@ def register(sub) -> None:
                    help="comma-separated studies to run (default: all of them)")
     p.add_argument("--full", action="store_true",
                    help="the complete form of each study (minutes) instead of the quick one")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="an existing Dask scheduler for the sweeps (default: a local cluster)")
+    p.add_argument("--workers", type=_workers, default=None, metavar="N",
+                   help="worker processes of the local cluster (default: the machine's cores)")
     p.set_defaults(func=run)
 
 
@@ -51,10 +62,15 @@ def run(args: argparse.Namespace) -> int:
     info: dict = {"studies": {}}
     with out.staged() as stage, Reporter("studies", enabled=not args.quiet) as reporter:
         for name in names:
-            progress = reporter.steps(name)
-            record = run_study(name, model, full=args.full, progress=progress)
-            save_results(record, stage / f"{name}.json")
             module = study(name)
+            # a sweep's rows live in DIR/<study>/, outside the staging: they are resumable
+            accepted = inspect.signature(module.compute).parameters
+            extra = {k: v for k, v in (("results_dir", out.path / name),
+                                       ("workers", args.workers),
+                                       ("scheduler", args.scheduler)) if k in accepted}
+            record = run_study(name, model, full=args.full, progress=reporter.steps(name),
+                               **extra)
+            save_results(record, stage / f"{name}.json")
             module.figures(record["results"], stage)
             (stage / f"{name}.md").write_text(module.section(record["results"]))
             info["studies"][name] = {"wall_s": record["wall_s"], "full": record["full"]}

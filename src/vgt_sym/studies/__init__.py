@@ -6,7 +6,8 @@ Every study module has the same three functions, so the report and the CLI treat
 * ``compute(model, *, full=False, progress=None) -> dict``: runs the study and returns its
   results as plain JSON values (numbers, strings, lists, dicts). ``full=False`` is the report's
   quick form (seconds); ``full=True`` the complete study (``make studies``). ``progress`` is
-  called as ``progress(done, total)`` or ``progress(message)``.
+  called as ``progress(done, total)``, ``progress(label, done, total)`` or
+  ``progress(message)``.
 * ``section(results) -> str``: the study's Markdown subsection (``### ...``), every number
   formatted from ``results``.
 * ``figures(results, out_dir) -> list[pathlib.Path]``: its figures (matplotlib), written into
@@ -30,7 +31,7 @@ from pathlib import Path
 from ..errors import InvalidInputError
 
 #: The study modules, in the report's order.
-STUDIES = ("forces", "controllers", "ga_orientation", "model_error", "design")
+STUDIES = ("forces", "controllers", "ga_orientation", "model_error", "monte_carlo", "design")
 RESULTS_FORMAT = 1
 MAX_RESULTS_BYTES = 64 * 1024 * 1024
 
@@ -59,27 +60,30 @@ def study(name: str):
 
 
 def run_study(name: str, model, *, full: bool = False,
-              progress: Callable[[int, int], object] | None = None) -> dict:
+              progress: Callable[[int, int], object] | None = None, **options) -> dict:
     """Run study ``name`` and return its results with what makes them checkable: ``study``,
-    ``full``, ``model_sha256``, ``wall_s``, and the study's own ``results``."""
+    ``full``, ``model_sha256``, ``wall_s``, and the study's own ``results``. ``options``: the
+    study's own keywords (e.g. the Monte-Carlo sweep's ``results_dir``, ``workers``)."""
     from .. import __version__
 
     t0 = time.perf_counter()
-    results = study(name).compute(model, full=full, progress=_adapt(progress))
+    results = study(name).compute(model, full=full, progress=_adapt(progress), **options)
     return {"format": RESULTS_FORMAT, "study": name, "full": bool(full),
             "vgt_sym": __version__, "model_sha256": model_digest(model),
             "wall_s": time.perf_counter() - t0, "results": results}
 
 
 def _adapt(progress):
-    """The studies report either ``progress(done, total)`` or ``progress(message)`` (a step
-    starting): both reach ``progress(done, total)`` (a message counts as no progress)."""
+    """The studies report ``progress(done, total)``, ``progress(label, done, total)`` or
+    ``progress(message)`` (a step starting): all reach ``progress(done, total)`` (a message
+    counts as no progress)."""
     if progress is None:
         return None
 
     def adapted(*args):
-        if len(args) == 2 and all(isinstance(a, int) for a in args):
-            progress(*args)
+        counts = args[-2:]
+        if len(args) in (2, 3) and all(isinstance(a, int) for a in counts):
+            progress(*counts)
 
     return adapted
 
