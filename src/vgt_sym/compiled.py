@@ -171,10 +171,11 @@ def _compile_into(directory: Path, name: str, key: str, cmd_head: list[str],
 
 
 def build(c_source: Path, extra_sources: tuple[Path, ...] = (),
-          include_dirs: tuple[Path, ...] = ()) -> Build:
+          include_dirs: tuple[Path, ...] = (), flags: tuple[str, ...] = ()) -> Build:
     """The verified shared library of ``c_source`` (plus ``extra_sources``), built if needed.
 
-    ``include_dirs`` go on the include path (``-I``); their headers are part of the cache key.
+    ``include_dirs`` go on the include path (``-I``); their headers are part of the cache key,
+    and so are the extra compiler ``flags`` (e.g. ``-pthread``).
     Tries the configured cache, then the private fallback; raises :class:`BuildError` only
     when the compiler itself fails on the sources."""
     cc = find_compiler()
@@ -188,7 +189,7 @@ def build(c_source: Path, extra_sources: tuple[Path, ...] = (),
             h.update(src.read_bytes())
     except OSError as exc:
         raise BuildError(f"cannot read {exc.filename}: {exc.strerror}") from None
-    cmd_head = [cc, *CFLAGS, *(f"-I{d}" for d in include_dirs)]
+    cmd_head = [cc, *CFLAGS, *flags, *(f"-I{d}" for d in include_dirs)]
     h.update(" ".join(cmd_head).encode())
     key = h.hexdigest()[:20]
     name = f"{sources[0].stem}-{key}.so"
@@ -208,12 +209,13 @@ def build(c_source: Path, extra_sources: tuple[Path, ...] = (),
 
 
 def compile_library(c_source: Path, extra_sources: tuple[Path, ...] = (),
-                    include_dirs: tuple[Path, ...] = ()) -> Path | None:
+                    include_dirs: tuple[Path, ...] = (),
+                    flags: tuple[str, ...] = ()) -> Path | None:
     """The verified shared library built from ``c_source`` (cached); None without a compiler.
 
     Warns (once per call) if the configured cache could not be used; raises
     :class:`BuildError` if no cache directory is usable at all."""
-    result = build(c_source, extra_sources, include_dirs)
+    result = build(c_source, extra_sources, include_dirs, flags)
     if not result.has_compiler:
         return None
     if result.problems:

@@ -10,7 +10,9 @@ any number of threads. A ``Data`` holds what a call writes to:
 * the redundancy resolution's functions, batch evaluators and IPOPT solvers
   (:class:`vgt_sym.redundancy.resolver.Resolver`);
 * the workspace caches (boundary polygon, orientation range, ...) of :mod:`vgt_sym.workspace`;
-* the GA's shared library handle and its generated-function handles (:mod:`vgt_sym.ga`).
+* the GA's shared library handle and its generated-function handles (:mod:`vgt_sym.ga`);
+* the number of threads of its batched calls (``threads``) and the handle of the threaded
+  batch driver (:mod:`vgt_sym.parallel`; the threads live only inside a call).
 
 Each part is made on first use by the module that owns it. A ``Data`` is **not thread-safe**:
 use one per thread (``data = model.data()`` or ``Data(model)``) and pass it as ``data=`` to
@@ -29,6 +31,7 @@ from __future__ import annotations
 
 from .errors import InvalidInputError
 from .evaluate import BatchEvaluator, FunctionBuffer
+from .parallel import check_threads
 
 
 class Data:
@@ -36,15 +39,20 @@ class Data:
 
     ``Data(model)`` (or ``model.data()``) is cheap: every buffer, evaluator, solver and library
     handle is made on first use. Not thread-safe: one ``Data`` per thread.
+
+    ``threads``: how many threads a batched ``Model`` method evaluating in this data may use
+    (:mod:`vgt_sym.parallel`): a whole number in [1, 1024], 1 for the serial path; ``None``:
+    ``$VGT_SYM_THREADS`` if set, else every core the process may run on. A method's own
+    ``threads=`` keyword overrides it for that call.
     """
 
     # Slots: the fast path of Model._call reads _model and _fast on every call.
     __slots__ = ("_model", "_fast", "_single", "_batch", "_resolver", "_workspace", "_ga",
-                 "__weakref__")
+                 "_threads", "_parallel", "__weakref__")
 
-    def __init__(self, model) -> None:
+    def __init__(self, model, threads: int | None = None) -> None:
         """``model``: the :class:`~vgt_sym.model.Model` (from :func:`vgt_sym.load`) this data
-        serves."""
+        serves; ``threads``: see the class docstring."""
         if not (callable(getattr(model, "function", None)) and hasattr(model, "manifest")
                 and hasattr(model, "params")):
             raise InvalidInputError(f"Data(model): model must be a vgt_sym Model (from "
@@ -56,6 +64,13 @@ class Data:
         self._resolver = None  # vgt_sym.redundancy.resolver.Resolver, made by resolver()
         self._workspace: dict = {}  # vgt_sym.workspace's results, by (what, settings)
         self._ga = None  # vgt_sym.ga's library handle, made by ga.library()
+        self._threads = check_threads(threads)
+        self._parallel = None  # vgt_sym.parallel's Driver (False: batches stay serial)
+
+    @property
+    def threads(self) -> int:
+        """How many threads the batched ``Model`` methods use in this data (1: serial)."""
+        return self._threads
 
     @property
     def model(self):
@@ -63,7 +78,7 @@ class Data:
         return self._model
 
     def __repr__(self) -> str:
-        parts = [f"{len(self._single)} single-state buffers",
+        parts = [f"{self._threads} thread(s)", f"{len(self._single)} single-state buffers",
                  f"{len(self._batch)} batch evaluators"]
         if self._resolver is not None:
             parts.append("redundancy resolver")

@@ -284,4 +284,6 @@ def load(generated_dir: str | Path | None = None, backend: str = "compiled") -> 
                           stacklevel=2)
     if functions is None:
         functions = _with_chunked(m, symbolic)
-    return Model(gdir, m, functions, used, symbolic=symbolic, parametric=with_params)
+    library = result.library if used == "compiled" else None  # for vgt_sym.parallel
+    return Model(gdir, m, functions, used, symbolic=symbolic, parametric=with_params,
+                 library=library)

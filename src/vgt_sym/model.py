@@ -41,6 +41,7 @@ from typing import Literal, NamedTuple
 import casadi as ca
 import numpy as np
 
+from . import parallel
 from .data import Data, data_for
 from .errors import (
     GeneratedCodeError,
@@ -116,11 +117,13 @@ class Model:
 
     def __init__(self, generated_dir: Path, manifest: dict, functions: dict[str, ca.Function],
                  backend: str, symbolic: dict[str, ca.Function] | None = None,
-                 parametric: Callable | None = None):
+                 parametric: Callable | None = None, library: Path | None = None):
         """Built by :func:`vgt_sym.loader.load` from a checked manifest; ``symbolic``: the
         serialized functions it already deserialized and checked (else read on demand);
         ``parametric``: :func:`vgt_sym.parametric.with_params`, given by the loader (this
-        module cannot import it: the parametric model is a subclass of this one)."""
+        module cannot import it: the parametric model is a subclass of this one);
+        ``library``: the verified compiled library the functions were loaded from (None for
+        the serialized backend), whose C entry points :mod:`vgt_sym.parallel` calls."""
         g = manifest["geometry"]
         p = g["params"]
         params = Params(
@@ -140,6 +143,7 @@ class Model:
         object.__setattr__(self, "_functions", MappingProxyType(functions))
         object.__setattr__(self, "_symbolic", MappingProxyType(dict(symbolic or {})))
         object.__setattr__(self, "_parametric", parametric)
+        object.__setattr__(self, "_library", library)
         # The default Data of each thread (default_data); the only per-thread thing a Model keeps.
         object.__setattr__(self, "_local", threading.local())
 
@@ -223,11 +227,12 @@ class Model:
         return self._parametric(self, changes)
 
     # --- per-thread data (vgt_sym.data) ------------------------------------------------------
-    def data(self) -> Data:
+    def data(self, threads: int | None = None) -> Data:
         """A new :class:`~vgt_sym.data.Data` for this model: the buffers, evaluators, solvers
         and library handles one thread needs. Not thread-safe: one per thread; pass it as
-        ``data=`` to any entry point."""
-        return Data(self)
+        ``data=`` to any entry point. ``threads``: how many threads its batched calls use
+        (:mod:`vgt_sym.parallel`; None: ``$VGT_SYM_THREADS``, else every core)."""
+        return Data(self, threads)
 
     def default_data(self) -> Data:
         """The default :class:`~vgt_sym.data.Data` of the calling thread, made on first use:
@@ -242,27 +247,43 @@ class Model:
             local.fast = data._fast  # the fast path of _call reads it in one lookup, as before
             return data
 
+    def _threaded_spec(self, name: str) -> tuple[str, ca.Function, tuple[np.ndarray, ...]]:
+        """What :mod:`vgt_sym.parallel` calls for the method function ``name``: the C symbol in
+        the compiled library, the scalar function (its shapes) and the values of its last
+        inputs that are the same for every row (none here; p for the parametric family)."""
+        return name, self.function(name), ()
+
     def _eval(self, name: str, *rows: np.ndarray, single: bool,
-              data: Data | None = None) -> list[np.ndarray]:
+              data: Data | None = None, threads: int | None = None) -> list[np.ndarray]:
         """Outputs of ``name`` at the (N, n) ``rows``: (N, ...) arrays (N = 1 if ``single``),
-        evaluated in ``data``'s buffers (default: this thread's default data)."""
+        evaluated in ``data``'s buffers (default: this thread's default data), a batch on
+        ``threads`` threads (a checked count; None: the data's)."""
+        return self._eval_flagged(name, rows, single, data, threads)[0]
+
+    def _eval_flagged(self, name: str, rows, single: bool, data: Data | None,
+                      threads: int | None) -> tuple[list[np.ndarray], np.ndarray | None]:
+        """:meth:`_eval`, and the (N,) rows with a non-finite input or output when the batch
+        ran threaded (None otherwise: :meth:`_bad_rows` finds them)."""
         d = data_for(self, data)
         if single:
             buf = d.single(name)
             for dst, src in zip(buf.inputs, rows):
                 dst[:] = src[0]
             buf()
-            return [o.copy()[None] for o in buf.outputs]
-        return d.batch(name)(*rows)
+            return [o.copy()[None] for o in buf.outputs], None
+        return parallel.evaluate(d, name, list(rows), threads)
 
     # --- validity ------------------------------------------------------------------------------
-    def closure(self, q, *, data: Data | None = None) -> np.ndarray:
+    def closure(self, q, *, data: Data | None = None,
+                threads: int | None = None) -> np.ndarray:
         """(cos beta, cos(alpha - beta)) of each state by the law of cosines (Eqs. 1-4 solved).
 
         These are the raw formulas: they are evaluated for any finite q, also for strokes that are
         not lengths (<= 0). Use :meth:`assembles` to ask whether q assembles."""
         a, single = as_rows(q, 3, "q")
-        out = self._eval("vgt_closure", a, single=single, data=data)[0]
+        if threads is not None:
+            threads = parallel.check_threads(threads)
+        out = self._eval("vgt_closure", a, single=single, data=data, threads=threads)[0]
         return out[0] if single else out
 
     def assembles(self, q, *, data: Data | None = None) -> np.ndarray:
@@ -388,10 +409,13 @@ class Model:
         return bad
 
     def _call(self, name: str, args: list[tuple], on_invalid: OnInvalid, what: str,
-              data: Data | None = None):
+              data: Data | None = None, threads: int | None = None):
         """``name`` at ``args`` = [(array, argname), ...] (strokes q first), as documented in
         the module docstring: one state or a batch, ``on_invalid`` "raise" or "mask", in
-        ``data``'s buffers (default: this thread's default data)."""
+        ``data``'s buffers (default: this thread's default data), a batch on ``threads``
+        threads (None: the data's; :mod:`vgt_sym.parallel`)."""
+        if threads is not None:  # checked on every call, also where one state ignores it
+            threads = parallel.check_threads(threads)
         if on_invalid == "raise":
             # Single-state fast path (a few microseconds) for float64 arrays of shape (3,): the
             # dtype and shape are checked exactly, the strokes by the triangle inequalities of
@@ -435,8 +459,12 @@ class Model:
             single = s if single is None else single
             rows.append(a)
             names.append(argname)
-        outs = self._eval(name, *rows, single=single, data=data)
-        bad = self._bad_rows(rows, outs)
+        outs, flagged = self._eval_flagged(name, rows, single, data, threads)
+        if flagged is None:
+            bad = self._bad_rows(rows, outs)
+        else:  # the threads flagged non-finite inputs and outputs: what _bad_rows finds
+            bad = flagged
+            bad |= ~self._closes(rows[0])
         if bad.any():
             if not mask:
                 row = int(np.flatnonzero(bad)[0])
@@ -460,15 +488,18 @@ class Model:
         return o[0] if single else o
 
     # --- kinematics (paper section 2.1) ---------------------------------------------------------
-    def passive(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
+    def passive(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None,
+                threads: int | None = None):
         """Passive angles (alpha, beta, gamma, theta) [rad] from strokes q (Eqs. 1-4)."""
-        return self._call("vgt_passive", [(q, "q")], on_invalid, "passive", data)
+        return self._call("vgt_passive", [(q, "q")], on_invalid, "passive", data, threads)
 
-    def fk(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
+    def fk(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None,
+           threads: int | None = None):
         """Tool pose (x, y, theta) [m, m, rad] from strokes q (Eqs. 5-6)."""
-        return self._call("vgt_fk", [(q, "q")], on_invalid, "fk", data)
+        return self._call("vgt_fk", [(q, "q")], on_invalid, "fk", data, threads)
 
-    def ik(self, pose, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
+    def ik(self, pose, on_invalid: OnInvalid = "raise", *, data: Data | None = None,
+           threads: int | None = None):
         """Strokes q [m] from the pose (x, y, theta), in the assembly mode (docs/conventions.md).
 
         Raises :class:`NotAssembledError` for a pose of the other assembly mode and
@@ -479,8 +510,10 @@ class Model:
         check_on_invalid(on_invalid)
         mask = on_invalid == "mask"
         a, single = as_rows(pose, 3, "pose", finite=not mask)
-        q2 = self._eval("vgt_ik", a, single=single, data=data)[0]
-        s2 = self._eval("vgt_ik_mode", a, single=single, data=data)[0]
+        if threads is not None:
+            threads = parallel.check_threads(threads)
+        q2 = self._eval("vgt_ik", a, single=single, data=data, threads=threads)[0]
+        s2 = self._eval("vgt_ik_mode", a, single=single, data=data, threads=threads)[0]
         mode_ok = (s2 > 0).all(axis=1)  # NaN (a NaN pose) is not > 0
         q_finite = np.isfinite(q2).all(axis=1)
         lo = q2 < self.params.s_min - STROKE_TOL
@@ -511,79 +544,92 @@ class Model:
             )
         return q2[0] if single else q2
 
-    def loop_residual(self, q, phi, *, data: Data | None = None) -> np.ndarray:
+    def loop_residual(self, q, phi, *, data: Data | None = None,
+                      threads: int | None = None) -> np.ndarray:
         """Residuals of the loop closures, Eqs. 1-4, at strokes q and passive angles phi (any
         finite values: a residual is defined everywhere)."""
         a, single = as_rows(q, 3, "q")
         b, _ = as_rows(phi, 4, "phi", rows=a.shape[0])
-        out = self._eval("vgt_loop_residual", a, b, single=single, data=data)[0]
+        if threads is not None:
+            threads = parallel.check_threads(threads)
+        out = self._eval("vgt_loop_residual", a, b, single=single, data=data, threads=threads)[0]
         return out[0] if single else out
 
-    def passive_rates(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
+    def passive_rates(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None,
+                      threads: int | None = None):
         """d(alpha, beta, gamma, theta)/dq (4x3), the paper's Appendix 1."""
-        return self._call("vgt_passive_rates", [(q, "q")], on_invalid, "passive_rates", data)
+        return self._call("vgt_passive_rates", [(q, "q")], on_invalid, "passive_rates", data,
+                          threads)
 
-    def jacobian(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
+    def jacobian(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None,
+                 threads: int | None = None):
         """Task Jacobian d(x, y, theta)/dq (3x3), Eq. 13."""
-        return self._call("vgt_jacobian", [(q, "q")], on_invalid, "jacobian", data)
+        return self._call("vgt_jacobian", [(q, "q")], on_invalid, "jacobian", data, threads)
 
-    def jacobian_det(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
+    def jacobian_det(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None,
+                     threads: int | None = None):
         """det J, Eq. 14 (the derived form, not the paper's printed one: see check-derivation)."""
-        return self._call("vgt_jacobian_det", [(q, "q")], on_invalid, "jacobian_det", data)
+        return self._call("vgt_jacobian_det", [(q, "q")], on_invalid, "jacobian_det", data,
+                          threads)
 
     # --- dynamics (paper section 2.2) ------------------------------------------------------------
-    def mass_matrix(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
+    def mass_matrix(self, q, on_invalid: OnInvalid = "raise", *, data: Data | None = None,
+                    threads: int | None = None):
         """Inertia matrix M(q) (3x3) of Eq. 18."""
-        return self._call("vgt_mass_matrix", [(q, "q")], on_invalid, "mass_matrix", data)
+        return self._call("vgt_mass_matrix", [(q, "q")], on_invalid, "mass_matrix", data, threads)
 
-    def bias(self, q, qd, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
+    def bias(self, q, qd, on_invalid: OnInvalid = "raise", *, data: Data | None = None,
+             threads: int | None = None):
         """C(q, qdot) of Eq. 18: velocity-product forces plus viscous friction c qdot [N]."""
-        return self._call("vgt_bias", [(q, "q"), (qd, "qd")], on_invalid, "bias", data)
+        return self._call("vgt_bias", [(q, "q"), (qd, "qd")], on_invalid, "bias", data, threads)
 
-    def mc(self, q, qd, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
+    def mc(self, q, qd, on_invalid: OnInvalid = "raise", *, data: Data | None = None,
+           threads: int | None = None):
         """The tuple (M(q), C(q, qdot)) of Eq. 18 in one compiled call (masked: one ``Masked``
         whose value is that tuple)."""
-        return self._call("vgt_mc", [(q, "q"), (qd, "qd")], on_invalid, "mc", data)
+        return self._call("vgt_mc", [(q, "q"), (qd, "qd")], on_invalid, "mc", data, threads)
 
-    def passive_acc_bias(self, q, qd, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
+    def passive_acc_bias(self, q, qd, on_invalid: OnInvalid = "raise", *, data: Data | None = None,
+                         threads: int | None = None):
         """Passive angular accelerations at qddot = 0 [rad/s^2]."""
         return self._call("vgt_passive_acc_bias", [(q, "q"), (qd, "qd")], on_invalid,
-                          "passive_acc_bias", data)
+                          "passive_acc_bias", data, threads)
 
-    def forward_dynamics(self, q, qd, F, on_invalid: OnInvalid = "raise", *,
-                            data: Data | None = None):
+    def forward_dynamics(self, q, qd, F, on_invalid: OnInvalid = "raise",
+                         *, data: Data | None = None, threads: int | None = None):
         """qddot = M^-1 (F - C) for the plant M qddot + C = F (add F_d to F yourself)."""
         return self._call("vgt_forward_dynamics", [(q, "q"), (qd, "qd"), (F, "F")], on_invalid,
-                          "forward_dynamics", data)
+                          "forward_dynamics", data, threads)
 
-    def kinetic_energy(self, q, qd, on_invalid: OnInvalid = "raise", *, data: Data | None = None):
+    def kinetic_energy(self, q, qd, on_invalid: OnInvalid = "raise", *, data: Data | None = None,
+                       threads: int | None = None):
         """Kinetic energy 0.5 qdot^T M qdot [J]."""
         return self._call("vgt_kinetic_energy", [(q, "q"), (qd, "qd")], on_invalid,
-                          "kinetic_energy", data)
+                          "kinetic_energy", data, threads)
 
-    def inverse_dynamics(self, q, qd, qdd, on_invalid: OnInvalid = "raise", *,
-                            data: Data | None = None):
+    def inverse_dynamics(self, q, qd, qdd, on_invalid: OnInvalid = "raise",
+                         *, data: Data | None = None, threads: int | None = None):
         """Actuator forces F = M(q) qddot + C(q, qdot) [N] (Eq. 18 solved for F; C includes
         the viscous friction c qdot) that give the accelerations ``qdd`` [m/s^2] at strokes
         ``q`` [m] and rates ``qd`` [m/s]; the inverse of :meth:`forward_dynamics`."""
         return self._call("vgt_inverse_dynamics", [(q, "q"), (qd, "qd"), (qdd, "qdd")],
-                          on_invalid, "inverse_dynamics", data)
+                          on_invalid, "inverse_dynamics", data, threads)
 
-    def task_acc_bias(self, q, qd, on_invalid: OnInvalid = "raise", *,
-                            data: Data | None = None):
+    def task_acc_bias(self, q, qd, on_invalid: OnInvalid = "raise", *, data: Data | None = None,
+                      threads: int | None = None):
         """Task-space acceleration bias Jdot qdot = d/dt(J(q)) qdot of the pose (x, y, theta)
         [m/s^2, m/s^2, rad/s^2] at strokes ``q`` [m] and rates ``qd`` [m/s]: the task
         acceleration is ``J qddot + Jdot qdot`` (Eq. 13 differentiated in time), so
         ``qddot = J^-1 (xddot - Jdot qdot)`` realises a task acceleration ``xddot``."""
         return self._call("vgt_task_acc_bias", [(q, "q"), (qd, "qd")], on_invalid,
-                          "task_acc_bias", data)
+                          "task_acc_bias", data, threads)
 
-    def forward_dynamics_jacobian(self, q, qd, F, on_invalid: OnInvalid = "raise", *,
-                            data: Data | None = None):
+    def forward_dynamics_jacobian(self, q, qd, F, on_invalid: OnInvalid = "raise",
+                                  *, data: Data | None = None, threads: int | None = None):
         """The linearisation of :meth:`forward_dynamics` (qddot = M^-1 (F - C), Eq. 18) at
         (q [m], qdot [m/s], F [N]), for MPC: the tuple ``(dqdd_dq [1/s^2], dqdd_dqd [1/s],
         dqdd_dF [1/kg])``, each (3, 3) (or (N, 3, 3)) with row i for qddot_i and column j for
         the j-th stroke, rate or force; ``dqdd_dF`` is M^-1. Exact derivatives (CasADi's
         algorithmic differentiation of the generated forward dynamics)."""
         return self._call("vgt_forward_dynamics_jac", [(q, "q"), (qd, "qd"), (F, "F")],
-                          on_invalid, "forward_dynamics_jacobian", data)
+                          on_invalid, "forward_dynamics_jacobian", data, threads)

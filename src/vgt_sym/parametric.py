@@ -73,6 +73,7 @@ class ParametricModel(Model):
         for name, value in (("params", params), ("p", p), ("base", base),
                             ("generated_dir", base.generated_dir), ("manifest", base.manifest),
                             ("backend", base.backend), ("_local", threading.local()),
+                            ("_library", base._library),
                             ("_parametric", with_params)):
             object.__setattr__(self, name, value)
         # The covered functions of q (without p) for users (model.function): CasADi wrappers
@@ -131,6 +132,13 @@ class ParametricModel(Model):
         except KeyError:
             return BatchEvaluator(f, None, CHUNK, fixed=(self.p,))
         return BatchEvaluator(f, mapped, int(self.manifest.get("map_chunk", 0)), fixed=(self.p,))
+
+    def _threaded_spec(self, name: str):
+        """The compiled ``vgt_p_<name>`` with p the same for every row (vgt_sym.parallel)."""
+        if name not in COVERED:
+            raise _not_covered(name)
+        pname = parametric_name(name)
+        return pname, self.base.function(pname), (self.p,)
 
     def values(self) -> dict[str, float]:
         """The parameters by name (PARAM_NAMES order)."""

@@ -1,0 +1,220 @@
+"""Batched evaluation on every core (issue 10, section 4): the thread count and the C driver.
+
+A batched call of a :class:`~vgt_sym.model.Model` method (``model.mc(Q, QD)``, ``model.fk(Q)``,
+... every method that takes ``(N, 3)`` rows) splits its rows over several threads when the
+batch is large enough:
+
+* **How many threads**: the ``threads=`` keyword of the call, else the ``threads`` of the
+  :class:`~vgt_sym.data.Data` that evaluates it (``model.data(threads=N)``), which defaults to
+  ``$VGT_SYM_THREADS`` if set, else every core the process may run on
+  (``os.sched_getaffinity``). A thread count is a whole number in [1, 1024]; anything else is
+  refused (:class:`~vgt_sym.errors.InvalidInputError` naming the argument or the variable).
+* ``threads=1`` is the serial path (the generated ``<name>_map`` in chunks,
+  :class:`~vgt_sym.evaluate.BatchEvaluator`), unchanged. So is any batch with fewer than
+  ``2 * MIN_ROWS`` rows (starting a thread costs tens of microseconds), the serialized backend
+  (no compiled library: CasADi's virtual machine, kept serial), and a model whose driver
+  library cannot be built (one ``RuntimeWarning``). A batch of ``N`` rows uses
+  ``min(threads, N // MIN_ROWS)`` threads.
+* **Mechanism**: one ctypes call (which releases the GIL) of ``csrc/vgt_batch.c``, which splits
+  the rows into contiguous blocks, evaluates the calling thread's block itself and one block
+  on each of the other POSIX threads, each thread with its own work arrays. It calls the scalar
+  generated function (``vgt_mc``, or ``vgt_p_mc`` with the parameter vector bound, for a
+  :class:`~vgt_sym.parametric.ParametricModel`) *by address in the model's own compiled
+  library*, the machine code the serial path runs, so results are bitwise those of
+  ``threads=1`` (tested for every batched method, masks included). The same call flags the
+  rows with a non-finite input or output, on the same threads, for the invalid-row rules.
+
+Nothing here is shared between :class:`~vgt_sym.data.Data`: the driver's handle lives in the
+``Data`` (one per thread, as everything a call writes to), and the threads of a call are started
+and joined inside that call (no pool outlives it).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from . import compiled
+from .errors import BuildError, GeneratedCodeError, InvalidInputError
+from .evaluate import _out_shape
+from .validate import as_int
+
+ENV = "VGT_SYM_THREADS"
+MAX_THREADS = 1024  # csrc/vgt_batch.c's VB_MAX_THREADS
+#: Rows per thread below which a batch is not split (bench/bench_cores.py: under ~1000 rows the
+#: thread start costs more than it saves for the cheapest functions).
+MIN_ROWS = 1024
+CSRC = Path(__file__).resolve().parent / "csrc" / "vgt_batch.c"
+ABI_VERSION = 1
+_ERRORS = {-1: "invalid arguments", -2: "out of memory"}
+
+_D = ctypes.POINTER(ctypes.c_double)
+_PP = ctypes.POINTER(ctypes.c_void_p)
+_I64 = ctypes.POINTER(ctypes.c_int64)
+_SIGNATURE = ((ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int, ctypes.c_int,
+               _PP, _I64, ctypes.c_int, _PP, _I64, ctypes.c_void_p), ctypes.c_int)
+
+
+def available_cores() -> int:
+    """The number of cores this process may run on (its CPU affinity; ``os.cpu_count()``
+    where the platform has no affinity)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def default_threads() -> int:
+    """``$VGT_SYM_THREADS`` if set (a whole number in [1, 1024], else refused), else
+    :func:`available_cores`."""
+    raw = os.environ.get(ENV)
+    if raw is None or raw.strip() == "":
+        return available_cores()
+    text = raw.strip()
+    if not (text.isascii() and text.isdigit()) or not 1 <= int(text) <= MAX_THREADS:
+        raise InvalidInputError(f"{ENV}={raw!r}: must be a whole number of threads in "
+                                f"[1, {MAX_THREADS}] (1: serial); unset it for every core "
+                                f"({available_cores()} here)")
+    return int(text)
+
+
+def check_threads(threads, name: str = "threads") -> int:
+    """A thread count: ``None`` is :func:`default_threads`; else a whole number (not a bool or
+    a float) in [1, 1024]."""
+    if threads is None:
+        return default_threads()
+    return as_int(threads, name, minimum=1, maximum=MAX_THREADS)
+
+
+class Driver:
+    """A :class:`~vgt_sym.data.Data`'s part of this module: the loaded driver library, the
+    model's compiled library (by the path CasADi loaded it from) and one
+    :class:`ThreadedEvaluator` per function."""
+
+    def __init__(self, model) -> None:
+        gdir = Path(model.generated_dir)
+        path = compiled.compile_library(CSRC, include_dirs=(gdir,), flags=("-pthread",))
+        if path is None:
+            raise BuildError("vgt_sym.parallel needs a C compiler (set CC or install gcc)")
+        lib = ctypes.CDLL(str(path))
+        if lib.vgt_batch_abi_version() != ABI_VERSION:
+            raise BuildError(f"{path}: batch driver ABI {lib.vgt_batch_abi_version()} is not "
+                             f"{ABI_VERSION}")
+        fn = lib.vgt_batch_eval
+        fn.argtypes, fn.restype = _SIGNATURE
+        self._eval = fn
+        # The very library behind model.function (dlopen of the same file gives the same copy).
+        self._model_lib = ctypes.CDLL(str(model._library))
+        self._evaluators: dict[str, ThreadedEvaluator] = {}
+        self._model = model
+
+    def evaluator(self, name: str) -> ThreadedEvaluator:
+        """The threaded evaluator of the model method's function ``name`` (made once)."""
+        ev = self._evaluators.get(name)
+        if ev is None:
+            symbol, f, fixed = self._model._threaded_spec(name)
+            try:
+                addr = [ctypes.cast(getattr(self._model_lib, symbol + part), ctypes.c_void_p)
+                        for part in ("", "_work")]
+            except AttributeError:
+                raise GeneratedCodeError(f"{self._model._library} has no function {symbol!r}; "
+                                         "rerun `make codegen`") from None
+            ev = self._evaluators[name] = ThreadedEvaluator(self._eval, addr, f, fixed)
+        return ev
+
+
+class ThreadedEvaluator:
+    """One generated function over ``(N, n_i)`` rows on several threads (module docstring):
+    outputs as :class:`~vgt_sym.evaluate.BatchEvaluator` returns them, and the (N,) bool rows
+    whose inputs or outputs are not all finite."""
+
+    def __init__(self, driver_eval, addresses, f, fixed: tuple[np.ndarray, ...] = ()):
+        """``f``: the scalar function (for its shapes and name); ``addresses``: its C entry
+        point and work-size function; ``fixed``: the values of its last inputs, the same for
+        every row (the parametric family's p)."""
+        self._call = driver_eval
+        self._fn, self._work = addresses
+        self._name = f.name()
+        n_var = f.n_in() - len(fixed)
+        self._n_var = n_var
+        self._fixed = [np.ascontiguousarray(np.asarray(v, dtype=float).reshape(-1))
+                       for v in fixed]  # kept: the C code reads this memory
+        self._in_rows = [f.sparsity_in(i).size1() for i in range(n_var)]
+        self._out_shapes = [_out_shape(f.sparsity_out(i)) for i in range(f.n_out())]
+        n_in, n_out = f.n_in(), f.n_out()
+        self._in_ptrs = (ctypes.c_void_p * n_in)()
+        self._in_strides = (ctypes.c_int64 * n_in)(*self._in_rows, *([0] * len(fixed)))
+        for j, a in enumerate(self._fixed):
+            self._in_ptrs[n_var + j] = a.ctypes.data
+        self._out_ptrs = (ctypes.c_void_p * n_out)()
+        self._out_strides = (ctypes.c_int64 * n_out)(*(int(np.prod(s)) for s in
+                                                       self._out_shapes))
+
+    def __call__(self, rows: list[np.ndarray], threads: int) -> tuple[list[np.ndarray],
+                                                                       np.ndarray]:
+        args = [np.ascontiguousarray(a, dtype=float) for a in rows]
+        n = args[0].shape[0]
+        for i, a in enumerate(args):
+            if a.shape != (n, self._in_rows[i]):
+                raise InvalidInputError(f"{self._name}: input {i} has shape {a.shape}, "
+                                        f"expected {(n, self._in_rows[i])}")
+            self._in_ptrs[i] = a.ctypes.data
+        # Stored transposed per row (column-major r x c == row-major c x r), as BatchEvaluator.
+        outs = [np.empty((n, *s[::-1])) for s in self._out_shapes]
+        for i, o in enumerate(outs):
+            self._out_ptrs[i] = o.ctypes.data
+        bad = np.empty(n, dtype=np.bool_)
+        rc = self._call(self._fn, self._work, n, threads, len(self._in_ptrs), self._in_ptrs,
+                        self._in_strides, len(self._out_ptrs), self._out_ptrs,
+                        self._out_strides, bad.ctypes.data)
+        if rc != 0:
+            what = ("the generated function reported a failure" if rc == 1
+                    else _ERRORS.get(rc, f"error {rc}"))
+            raise GeneratedCodeError(f"{self._name} over {n} states on {threads} threads: "
+                                     f"{what}")
+        return [o if o.ndim == 2 else o.transpose(0, 2, 1) for o in outs], bad
+
+
+def lanes(n: int, threads: int) -> int:
+    """How many threads a batch of ``n`` rows uses with ``threads`` allowed."""
+    return max(1, min(threads, n // MIN_ROWS))
+
+
+def evaluate(data, name: str, rows: list[np.ndarray], threads: int | None
+             ) -> tuple[list[np.ndarray], np.ndarray | None]:
+    """The outputs of ``name`` over the (N, n_i) ``rows`` in ``data``, and the (N,) rows whose
+    inputs or outputs are not finite when it ran threaded (None on the serial path, where
+    the caller checks). ``threads``: a checked count, or None for ``data.threads``."""
+    k = lanes(rows[0].shape[0], data.threads if threads is None else threads)
+    if k > 1:
+        driver = _driver(data)
+        if driver is not None:
+            return driver.evaluator(name)(rows, k)
+    return data.batch(name)(*rows), None
+
+
+def _driver(data) -> Driver | None:
+    """``data``'s driver, made on first use; None where threads cannot be used (the serialized
+    backend; a driver that cannot be built, said once per Data by a RuntimeWarning)."""
+    part = data._parallel
+    if part is None:
+        model = data._model
+        if getattr(model, "_library", None) is None:
+            part = False  # serialized backend: CasADi's virtual machine, serial
+        else:
+            try:
+                part = Driver(model)
+            except (BuildError, OSError) as exc:
+                warnings.warn(f"vgt_sym: batched evaluation stays on one thread: {exc}",
+                              RuntimeWarning, stacklevel=4)
+                part = False
+        data._parallel = part
+    return part or None
+
+
+__all__ = ("ENV", "MAX_THREADS", "MIN_ROWS", "Driver", "ThreadedEvaluator", "available_cores",
+           "check_threads", "default_threads", "evaluate", "lanes")
