@@ -1,6 +1,7 @@
 """``make bench``: every benchmark of the project, each against its baseline in the same run.
 
-Run from the repository root: ``.venv/bin/python bench/run.py [model|redundancy|control ...]``.
+Run from the repository root:
+``.venv/bin/python bench/run.py [model|cores|redundancy|control ...]``.
 Figures are wall-clock on whatever machine runs them; the README lists those measured on the
 project's 2-core machine.
 """
@@ -16,7 +17,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-SUITES = ["model", "redundancy", "control"]
+SUITES = ["model", "cores", "redundancy", "control"]
 
 
 def main(argv: list[str]) -> int:

@@ -241,3 +241,13 @@ def test_a_driver_that_cannot_be_built_warns_once_and_stays_serial(model, batch,
         warnings.simplefilter("error")
         model.mc(batch["q"], batch["qd"], data=data)  # said once per Data
     assert bits(got) == bits(model.mc(batch["q"], batch["qd"], threads=1))
+
+
+def test_non_contiguous_inputs_give_the_same_bits(model, batch):
+    q, qd = batch["q"], batch["qd"]
+    want = bits(model.mc(q, qd, threads=1))
+    wide = np.hstack([qd, qd])  # qd as a strided view: every other block of 3
+    for args in ((np.asfortranarray(q), qd), (q, wide[:, :3]), (q[::-1][::-1], qd)):
+        data = model.data(threads=2)
+        assert bits(model.mc(*args, data=data)) == want
+        assert ran_threaded(data, "vgt_mc")

@@ -9,7 +9,10 @@ one ``Model`` serves several threads either way.
 Every method takes NumPy arrays in SI units, one state ``(3,)`` or a batch ``(N, 3)``, and
 returns ``(3,)``/``(3, 3)`` or ``(N, 3)``/``(N, 3, 3)``; ``mc`` returns the tuple ``(M, C)``,
 ``forward_dynamics_jacobian`` the tuple of its three blocks.
-Batches run in compiled code. Inputs are checked by :mod:`vgt_sym.validate`: a wrong shape, or
+Batches run in compiled code, on several threads when they are large (:mod:`vgt_sym.parallel`:
+the methods' ``threads=`` keyword, else the data's ``threads``, default ``$VGT_SYM_THREADS`` or
+every core; results are bitwise those of ``threads=1``). Inputs are checked by
+:mod:`vgt_sym.validate`: a wrong shape, or
 anything but real numbers (complex, bool, strings, None, objects) is always refused with
 :class:`~vgt_sym.errors.InvalidInputError`. Invalid states are, with ``on_invalid="raise"`` (the
 default), refused with an error that says what is wrong:

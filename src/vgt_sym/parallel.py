@@ -35,6 +35,7 @@ import ctypes
 import os
 import warnings
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
@@ -50,7 +51,7 @@ MAX_THREADS = 1024  # csrc/vgt_batch.c's VB_MAX_THREADS
 MIN_ROWS = 1024
 CSRC = Path(__file__).resolve().parent / "csrc" / "vgt_batch.c"
 ABI_VERSION = 1
-_ERRORS = {-1: "invalid arguments", -2: "out of memory"}
+_ERRORS = MappingProxyType({-1: "invalid arguments", -2: "out of memory"})
 
 _D = ctypes.POINTER(ctypes.c_double)
 _PP = ctypes.POINTER(ctypes.c_void_p)
