@@ -1,6 +1,6 @@
 """Issue 10, section 4: batched M + C on every core against one thread (goal: >= 1.8x on the
-project's 2-core machine), the single-core scalar rate it started from, and where small
-batches stop paying for threads (vgt_sym.parallel.MIN_ROWS).
+project's 2-core machine), the single-core scalar rate it started from, and the smallest
+batches that are split (vgt_sym.parallel.min_rows).
 
 The machine may be shared: each figure is measured in several rounds that alternate between the
 settings compared, and both the best and the median round are printed.
@@ -73,15 +73,15 @@ def run() -> list[str]:
 
 
 def _small_batches(model, cores: int) -> list[str]:
-    """The cheapest batched function (fk) and M + C just at and above the threshold: threads
-    pay from about MIN_ROWS rows per thread."""
+    """The smallest batches that are split (2 x vgt_sym.parallel.min_rows rows: 2 threads) of
+    the cheapest functions and of M + C: the threads must not make them slower."""
     out = []
     rng = np.random.default_rng(1)
-    for name, n in (("fk", 2 * parallel.MIN_ROWS), ("fk", 8 * parallel.MIN_ROWS),
-                    ("mc", 2 * parallel.MIN_ROWS)):
+    ops = {e["name"]: e["ops_cse"] for e in model.manifest["functions"]}
+    for name in ("closure", "fk", "mc"):
+        n = 2 * parallel.min_rows(ops[f"vgt_{name}"])
         q = rng.uniform(model.params.s_min, model.params.s_max, size=(n, 3))
-        qd = np.zeros_like(q)
-        args = (q,) if name == "fk" else (q, qd)
+        args = (q,) if name != "mc" else (q, np.zeros_like(q))
         f = getattr(model, name)
         one, every = model.data(threads=1), model.data(threads=cores)
         f(*args, data=one)
@@ -90,7 +90,7 @@ def _small_batches(model, cores: int) -> list[str]:
                          number=20)
         b1, bn = min(t1), min(tn)
         m1, mn = statistics.median(t1), statistics.median(tn)
-        out.append(line(f"batched {name} N={n}, threads=1 vs {cores}",
+        out.append(line(f"smallest split batch: {name} N={n}, threads=1 / {cores}",
                         f"{b1 * 1e6:.0f} / {bn * 1e6:.0f} us", f"{b1 / bn:.2f}x (median "
                         f"{m1 / mn:.2f}x)"))
     return out

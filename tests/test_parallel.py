@@ -19,8 +19,10 @@ from vgt_sym.errors import BuildError
 
 from .conftest import random_q
 
-N = 2 * parallel.MIN_ROWS + 2 * parallel.MIN_ROWS // 3 + 5  # uneven blocks on 2 and 3 threads
-COUNTS = (2, 3, 7)  # 7: more threads than cores and than N // MIN_ROWS
+# Enough rows for 3 threads of the cheapest function (vgt_closure, 13 operations a state), and
+# blocks of uneven lengths.
+N = 3 * parallel.min_rows(13) + 5
+COUNTS = (2, 3, 7)  # 7: more threads than cores and than N // min_rows of most functions
 
 # Every batched method: (method, the function it evaluates, its arguments).
 METHODS = (
@@ -63,7 +65,9 @@ def call(model, method, argnames, batch, **kw):
 
 
 def ran_threaded(data, name) -> bool:
-    return isinstance(data._parallel, parallel.Driver) and name in data._parallel._evaluators
+    part = data._parallel
+    return (part is not None and isinstance(part.driver, parallel.Driver)
+            and name in part.driver._evaluators)
 
 
 @pytest.mark.parametrize("method,name,argnames", METHODS, ids=[m[0] for m in METHODS])
@@ -149,23 +153,31 @@ def test_errors_name_the_same_first_bad_row_on_any_thread_count(model, batch, fa
             assert str(many.value) == str(one.value)
 
 
-def test_small_batches_stay_serial_and_large_ones_use_min_rows_per_thread(model, batch):
-    assert parallel.lanes(2 * parallel.MIN_ROWS - 1, 8) == 1
-    assert parallel.lanes(2 * parallel.MIN_ROWS, 8) == 2
-    assert parallel.lanes(10**6, 3) == 3
-    assert parallel.lanes(10**6, 1) == 1
-    data = model.data(threads=4)
-    small = batch["q"][: 2 * parallel.MIN_ROWS - 1]
-    assert bits(model.fk(small, data=data)) == bits(model.fk(small, threads=1))
-    assert data._parallel is None and "vgt_fk" in data._batch  # never even loaded the driver
-    model.fk(batch["q"][: 2 * parallel.MIN_ROWS], data=data)
-    assert ran_threaded(data, "vgt_fk")
+def test_small_batches_stay_serial_and_large_ones_get_enough_rows_per_thread(model, batch):
+    assert parallel.min_rows(34) == 2942 and parallel.min_rows(13) == 7693
+    assert parallel.min_rows(678) == parallel.min_rows(10**6) == parallel.MIN_ROWS_FLOOR == 256
+    assert parallel.lanes(2 * 256 - 1, 8, 256) == 1
+    assert parallel.lanes(2 * 256, 8, 256) == 2
+    assert parallel.lanes(10**6, 3, 256) == 3 and parallel.lanes(10**6, 1, 256) == 1
+    ops = {e["name"]: e["ops_cse"] for e in model.manifest["functions"]}
+    for method, name, n_min in (("fk", "vgt_fk", parallel.min_rows(ops["vgt_fk"])),
+                                ("mc", "vgt_mc", parallel.min_rows(ops["vgt_mc"]))):
+        argnames = ("q",) if method == "fk" else ("q", "qd")
+        small = {a: batch[a][: 2 * n_min - 1] for a in argnames}
+        data = model.data(threads=4)
+        assert bits(call(model, method, argnames, small, data=data)) == \
+            bits(call(model, method, argnames, small, threads=1))
+        assert not ran_threaded(data, name) and name in data._batch
+        assert data._parallel.driver is None  # the driver was not even loaded
+        large = {a: batch[a][: 2 * n_min] for a in argnames}
+        call(model, method, argnames, large, data=data)
+        assert ran_threaded(data, name)
 
 
 def test_one_thread_is_the_serial_path(model, batch):
     data = model.data(threads=1)
     model.mc(batch["q"], batch["qd"], data=data)
-    assert data._parallel is None and "vgt_mc" in data._batch
+    assert data._parallel is None and "vgt_mc" in data._batch  # nothing of vgt_sym.parallel
 
 
 def test_threaded_calls_from_several_python_threads_at_once(model, batch):
@@ -225,7 +237,7 @@ def test_the_serialized_backend_stays_serial_with_the_same_results(batch):
     q, qd = batch["q"], batch["qd"]
     data = ser.data(threads=4)
     got = ser.mc(q, qd, data=data)
-    assert data._parallel is False  # no compiled library: no threads
+    assert data._parallel.driver is False  # no compiled library: no threads
     assert bits(got) == bits(ser.mc(q, qd, threads=1))
 
 

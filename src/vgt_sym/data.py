@@ -65,7 +65,7 @@ class Data:
         self._workspace: dict = {}  # vgt_sym.workspace's results, by (what, settings)
         self._ga = None  # vgt_sym.ga's library handle, made by ga.library()
         self._threads = check_threads(threads)
-        self._parallel = None  # vgt_sym.parallel's Driver (False: batches stay serial)
+        self._parallel = None  # vgt_sym.parallel.Threads, made by the first batch to need it
 
     @property
     def threads(self) -> int:

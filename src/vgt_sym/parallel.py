@@ -10,11 +10,15 @@ batch is large enough:
   (``os.sched_getaffinity``). A thread count is a whole number in [1, 1024]; anything else is
   refused (:class:`~vgt_sym.errors.InvalidInputError` naming the argument or the variable).
 * ``threads=1`` is the serial path (the generated ``<name>_map`` in chunks,
-  :class:`~vgt_sym.evaluate.BatchEvaluator`), unchanged. So is any batch with fewer than
-  ``2 * MIN_ROWS`` rows (starting a thread costs tens of microseconds), the serialized backend
+  :class:`~vgt_sym.evaluate.BatchEvaluator`), unchanged. So is a batch too small to gain:
+  starting a thread costs about 20 microseconds, so each thread must get at least
+  :func:`min_rows` rows, about ``WORK_PER_THREAD`` = 100 000 generated operations
+  (the manifest's ``ops_cse`` per state), and at least 256 rows: 256 rows for ``vgt_mc`` (678
+  operations, ~0.4 us a state), 2942 for ``vgt_fk``, 7693 for ``vgt_closure``. So is the
+  serialized backend
   (no compiled library: CasADi's virtual machine, kept serial), and a model whose driver
   library cannot be built (one ``RuntimeWarning``). A batch of ``N`` rows uses
-  ``min(threads, N // MIN_ROWS)`` threads.
+  ``min(threads, N // min_rows)`` threads.
 * **Mechanism**: one ctypes call (which releases the GIL) of ``csrc/vgt_batch.c``, which splits
   the rows into contiguous blocks, evaluates the calling thread's block itself and one block
   on each of the other POSIX threads, each thread with its own work arrays. It calls the scalar
@@ -46,9 +50,11 @@ from .validate import as_int
 
 ENV = "VGT_SYM_THREADS"
 MAX_THREADS = 1024  # csrc/vgt_batch.c's VB_MAX_THREADS
-#: Rows per thread below which a batch is not split (bench/bench_cores.py: under ~1000 rows the
-#: thread start costs more than it saves for the cheapest functions).
-MIN_ROWS = 1024
+#: Generated operations (manifest ``ops_cse`` x rows) a thread must get for a batch to be split:
+#: about 60-100 us of work against the ~20 us a thread costs to start and join (measured in
+#: bench/bench_cores.py: vgt_mc ~0.6 ns per operation, vgt_closure ~0.9, vgt_fk ~1.3).
+WORK_PER_THREAD = 100_000
+MIN_ROWS_FLOOR = 256  # rows per thread at the least, however costly a state is
 CSRC = Path(__file__).resolve().parent / "csrc" / "vgt_batch.c"
 ABI_VERSION = 1
 _ERRORS = MappingProxyType({-1: "invalid arguments", -2: "out of memory"})
@@ -180,9 +186,50 @@ class ThreadedEvaluator:
         return [o if o.ndim == 2 else o.transpose(0, 2, 1) for o in outs], bad
 
 
-def lanes(n: int, threads: int) -> int:
+def min_rows(ops: int) -> int:
+    """Rows per thread at the least for a function of ``ops`` generated operations per state
+    (module docstring)."""
+    return max(MIN_ROWS_FLOOR, -(-WORK_PER_THREAD // max(int(ops), 1)))
+
+
+def lanes(n: int, threads: int, rows_per_thread: int) -> int:
     """How many threads a batch of ``n`` rows uses with ``threads`` allowed."""
-    return max(1, min(threads, n // MIN_ROWS))
+    return max(1, min(threads, n // rows_per_thread))
+
+
+class Threads:
+    """A :class:`~vgt_sym.data.Data`'s part of this module: each function's least rows per
+    thread (from the manifest) and the :class:`Driver`, built the first time a batch is large
+    enough (False where it cannot be: the serialized backend, a driver that cannot be built)."""
+
+    def __init__(self, model) -> None:
+        self._model = model
+        self._ops = {e["name"]: int(e.get("ops_cse", 0)) for e in model.manifest["functions"]}
+        self._min_rows: dict[str, int] = {}
+        self.driver: Driver | bool | None = None
+
+    def min_rows(self, name: str) -> int:
+        """The least rows per thread of the model method's function ``name`` (made once)."""
+        k = self._min_rows.get(name)
+        if k is None:
+            symbol = self._model._threaded_spec(name)[0]
+            k = self._min_rows[name] = min_rows(self._ops.get(symbol, 0))
+        return k
+
+    def get_driver(self) -> Driver | None:
+        """The driver, made on first use; None where threads cannot be used (the serialized
+        backend; a driver that cannot be built, said once by a RuntimeWarning)."""
+        if self.driver is None:
+            if getattr(self._model, "_library", None) is None:
+                self.driver = False  # serialized backend: CasADi's virtual machine, serial
+            else:
+                try:
+                    self.driver = Driver(self._model)
+                except (BuildError, OSError) as exc:
+                    warnings.warn(f"vgt_sym: batched evaluation stays on one thread: {exc}",
+                                  RuntimeWarning, stacklevel=5)
+                    self.driver = False
+        return self.driver or None
 
 
 def evaluate(data, name: str, rows: list[np.ndarray], threads: int | None
@@ -190,32 +237,19 @@ def evaluate(data, name: str, rows: list[np.ndarray], threads: int | None
     """The outputs of ``name`` over the (N, n_i) ``rows`` in ``data``, and the (N,) rows whose
     inputs or outputs are not finite when it ran threaded (None on the serial path, where
     the caller checks). ``threads``: a checked count, or None for ``data.threads``."""
-    k = lanes(rows[0].shape[0], data.threads if threads is None else threads)
-    if k > 1:
-        driver = _driver(data)
-        if driver is not None:
-            return driver.evaluator(name)(rows, k)
+    allowed = data.threads if threads is None else threads
+    if allowed > 1:
+        part = data._parallel
+        if part is None:
+            part = data._parallel = Threads(data._model)
+        k = lanes(rows[0].shape[0], allowed, part.min_rows(name))
+        if k > 1:
+            driver = part.get_driver()
+            if driver is not None:
+                return driver.evaluator(name)(rows, k)
     return data.batch(name)(*rows), None
 
 
-def _driver(data) -> Driver | None:
-    """``data``'s driver, made on first use; None where threads cannot be used (the serialized
-    backend; a driver that cannot be built, said once per Data by a RuntimeWarning)."""
-    part = data._parallel
-    if part is None:
-        model = data._model
-        if getattr(model, "_library", None) is None:
-            part = False  # serialized backend: CasADi's virtual machine, serial
-        else:
-            try:
-                part = Driver(model)
-            except (BuildError, OSError) as exc:
-                warnings.warn(f"vgt_sym: batched evaluation stays on one thread: {exc}",
-                              RuntimeWarning, stacklevel=4)
-                part = False
-        data._parallel = part
-    return part or None
-
-
-__all__ = ("ENV", "MAX_THREADS", "MIN_ROWS", "Driver", "ThreadedEvaluator", "available_cores",
-           "check_threads", "default_threads", "evaluate", "lanes")
+__all__ = ("ENV", "MAX_THREADS", "MIN_ROWS_FLOOR", "WORK_PER_THREAD", "Driver", "ThreadedEvaluator",
+           "Threads", "available_cores", "check_threads", "default_threads", "evaluate", "lanes",
+           "min_rows")
