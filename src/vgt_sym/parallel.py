@@ -111,6 +111,9 @@ class Driver:
         if lib.vgt_batch_abi_version() != ABI_VERSION:
             raise BuildError(f"{path}: batch driver ABI {lib.vgt_batch_abi_version()} is not "
                              f"{ABI_VERSION}")
+        if lib.vgt_batch_max_threads() != MAX_THREADS:
+            raise BuildError(f"{path}: the driver allows {lib.vgt_batch_max_threads()} threads, "
+                             f"vgt_sym.parallel {MAX_THREADS}")
         fn = lib.vgt_batch_eval
         fn.argtypes, fn.restype = _SIGNATURE
         self._eval = fn
