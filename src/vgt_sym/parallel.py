@@ -19,9 +19,11 @@ batch is large enough:
   (no compiled library: CasADi's virtual machine, kept serial), and a model whose driver
   library cannot be built (one ``RuntimeWarning``). A batch of ``N`` rows uses
   ``min(threads, N // min_rows)`` threads.
-* **Mechanism**: one ctypes call (which releases the GIL) of ``csrc/vgt_batch.c``, which splits
-  the rows into contiguous blocks, evaluates the calling thread's block itself and one block
-  on each of the other POSIX threads, each thread with its own work arrays. It calls the scalar
+* **Mechanism**: one ctypes call (which releases the GIL) of ``csrc/vgt_batch.c``, which cuts
+  the rows into a few contiguous chunks per thread that the calling thread and the POSIX
+  threads it starts for this call take in turn, each thread with its own work arrays (the call
+  waits for the chunks, not for the threads: one the scheduler starts late finds its share
+  done by the others, so a loaded machine costs little). It calls the scalar
   generated function (``vgt_mc``, or ``vgt_p_mc`` with the parameter vector bound, for a
   :class:`~vgt_sym.parametric.ParametricModel`) *by address in the model's own compiled
   library*, the machine code the serial path runs, so results are bitwise those of
