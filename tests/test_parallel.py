@@ -15,7 +15,6 @@ import pytest
 
 import vgt_sym
 from vgt_sym import InvalidInputError, NotAssembledError, parallel
-from vgt_sym.errors import BuildError
 
 from .conftest import random_q
 
@@ -241,18 +240,41 @@ def test_the_serialized_backend_stays_serial_with_the_same_results(batch):
     assert bits(got) == bits(ser.mc(q, qd, threads=1))
 
 
-def test_a_driver_that_cannot_be_built_warns_once_and_stays_serial(model, batch, monkeypatch):
+def test_a_driver_that_cannot_be_built_warns_at_load_and_batches_stay_serial(model, batch,
+                                                                            monkeypatch):
+    monkeypatch.setattr(parallel, "build_driver", lambda gdir: (None, "no compiler here"))
+    with pytest.warns(RuntimeWarning, match="stays on one thread: no compiler here"):
+        m = vgt_sym.load()
+    data = m.data(threads=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = m.mc(batch["q"], batch["qd"], data=data)
+    assert data._parallel.driver is False
+    assert bits(got) == bits(model.mc(batch["q"], batch["qd"], threads=1))
+
+
+def test_a_driver_that_cannot_be_loaded_warns_once_per_data(model, batch, monkeypatch):
     def broken(_model):
-        raise BuildError("no compiler here")
+        raise OSError("cannot load the driver")
 
     monkeypatch.setattr(parallel, "Driver", broken)
     data = model.data(threads=2)
-    with pytest.warns(RuntimeWarning, match="stays on one thread: no compiler here"):
+    with pytest.warns(RuntimeWarning, match="stays on one thread: cannot load the driver"):
         got = model.mc(batch["q"], batch["qd"], data=data)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         model.mc(batch["q"], batch["qd"], data=data)  # said once per Data
     assert bits(got) == bits(model.mc(batch["q"], batch["qd"], threads=1))
+
+
+def test_the_driver_is_built_at_load_so_calls_compile_nothing(model, batch, monkeypatch):
+    from vgt_sym import compiled
+
+    assert model._driver is not None and model._driver.is_file()
+    monkeypatch.setattr(compiled, "compile_library", lambda *a, **k: pytest.fail("compiled"))
+    data = model.data(threads=2)
+    model.mc(batch["q"], batch["qd"], data=data)
+    assert ran_threaded(data, "vgt_mc")
 
 
 def test_non_contiguous_inputs_give_the_same_bits(model, batch):

@@ -15,6 +15,8 @@ or manifest field and the fault; nothing is compiled, deserialized or loaded bef
    it is loaded): each function, map and accumulated step against the manifest's signature and
    chunk sizes, and ``vgt_params()`` against ``params``. Without a compiler or a usable cache,
    the serialized functions are used, with one warning.
+6. The threaded batch driver (:func:`vgt_sym.parallel.build_driver`, compiled into the same
+   cache): without it batches stay on one thread, with one warning.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from . import compiled
+from . import compiled, parallel
 from . import manifest as mf
 from .errors import GeneratedCodeError, InvalidInputError
 from .model import Model
@@ -282,8 +284,14 @@ def load(generated_dir: str | Path | None = None, backend: str = "compiled") -> 
                     "times slower" if functions is None else f"using {result.library.parent}")
             warnings.warn(f"vgt_sym: {'; '.join(problems)}; {tail}", RuntimeWarning,
                           stacklevel=2)
+    library = driver = None  # the compiled library and the threaded batch driver (parallel)
     if functions is None:
         functions = _with_chunked(m, symbolic)
-    library = result.library if used == "compiled" else None  # for vgt_sym.parallel
+    else:
+        library = result.library
+        driver, why = parallel.build_driver(gdir)
+        if why is not None:
+            warnings.warn(f"vgt_sym: batched evaluation stays on one thread: {why}",
+                          RuntimeWarning, stacklevel=2)
     return Model(gdir, m, functions, used, symbolic=symbolic, parametric=with_params,
-                 library=library)
+                 library=library, driver=driver)

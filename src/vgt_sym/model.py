@@ -120,13 +120,15 @@ class Model:
 
     def __init__(self, generated_dir: Path, manifest: dict, functions: dict[str, ca.Function],
                  backend: str, symbolic: dict[str, ca.Function] | None = None,
-                 parametric: Callable | None = None, library: Path | None = None):
+                 parametric: Callable | None = None, library: Path | None = None,
+                 driver: Path | None = None):
         """Built by :func:`vgt_sym.loader.load` from a checked manifest; ``symbolic``: the
         serialized functions it already deserialized and checked (else read on demand);
         ``parametric``: :func:`vgt_sym.parametric.with_params`, given by the loader (this
         module cannot import it: the parametric model is a subclass of this one);
         ``library``: the verified compiled library the functions were loaded from (None for
-        the serialized backend), whose C entry points :mod:`vgt_sym.parallel` calls."""
+        the serialized backend), whose C entry points :mod:`vgt_sym.parallel` calls through
+        the driver library ``driver`` (None: batches stay serial)."""
         g = manifest["geometry"]
         p = g["params"]
         params = Params(
@@ -147,6 +149,7 @@ class Model:
         object.__setattr__(self, "_symbolic", MappingProxyType(dict(symbolic or {})))
         object.__setattr__(self, "_parametric", parametric)
         object.__setattr__(self, "_library", library)
+        object.__setattr__(self, "_driver", driver)
         # The default Data of each thread (default_data); the only per-thread thing a Model keeps.
         object.__setattr__(self, "_local", threading.local())
 

@@ -99,16 +99,28 @@ def check_threads(threads, name: str = "threads") -> int:
     return as_int(threads, name, minimum=1, maximum=MAX_THREADS)
 
 
+def build_driver(generated_dir: Path) -> tuple[Path | None, str | None]:
+    """The driver library for the model of ``generated_dir`` (compiled once into the cache by
+    :func:`vgt_sym.load`, with the model's own library; nothing is compiled at run time), or
+    ``(None, why)`` where it cannot be built (the batches then stay serial)."""
+    try:
+        # build, not compile_library: an unusable cache was already said by the loader's one
+        # warning, and the fallback directory it found serves here too
+        result = compiled.build(CSRC, include_dirs=(Path(generated_dir),), flags=("-pthread",))
+    except (BuildError, OSError) as exc:
+        return None, str(exc)
+    if result.library is None:
+        return None, "; ".join(result.problems) or "no C compiler found"
+    return result.library, None
+
+
 class Driver:
-    """A :class:`~vgt_sym.data.Data`'s part of this module: the loaded driver library, the
-    model's compiled library (by the path CasADi loaded it from) and one
-    :class:`ThreadedEvaluator` per function."""
+    """A :class:`~vgt_sym.data.Data`'s handle of the driver: the loaded driver library (built by
+    :func:`build_driver` at load), the model's compiled library (by the path CasADi loaded it
+    from) and one :class:`ThreadedEvaluator` per function."""
 
     def __init__(self, model) -> None:
-        gdir = Path(model.generated_dir)
-        path = compiled.compile_library(CSRC, include_dirs=(gdir,), flags=("-pthread",))
-        if path is None:
-            raise BuildError("vgt_sym.parallel needs a C compiler (set CC or install gcc)")
+        path = model._driver
         lib = ctypes.CDLL(str(path))
         if lib.vgt_batch_abi_version() != ABI_VERSION:
             raise BuildError(f"{path}: batch driver ABI {lib.vgt_batch_abi_version()} is not "
@@ -223,10 +235,13 @@ class Threads:
 
     def get_driver(self) -> Driver | None:
         """The driver, made on first use; None where threads cannot be used (the serialized
-        backend; a driver that cannot be built, said once by a RuntimeWarning)."""
+        backend; no driver library; one that cannot be loaded, said once by a
+        RuntimeWarning)."""
         if self.driver is None:
-            if getattr(self._model, "_library", None) is None:
-                self.driver = False  # serialized backend: CasADi's virtual machine, serial
+            if self._model._library is None or self._model._driver is None:
+                # the serialized backend (CasADi's virtual machine), or no driver (the loader
+                # said why): serial
+                self.driver = False
             else:
                 try:
                     self.driver = Driver(self._model)
@@ -255,6 +270,6 @@ def evaluate(data, name: str, rows: list[np.ndarray], threads: int | None
     return data.batch(name)(*rows), None
 
 
-__all__ = ("ENV", "MAX_THREADS", "MIN_ROWS_FLOOR", "WORK_PER_THREAD", "Driver", "ThreadedEvaluator",
-           "Threads", "available_cores", "check_threads", "default_threads", "evaluate", "lanes",
-           "min_rows")
+__all__ = ("ENV", "MAX_THREADS", "MIN_ROWS_FLOOR", "WORK_PER_THREAD", "Driver",
+           "ThreadedEvaluator", "Threads", "available_cores", "build_driver", "check_threads",
+           "default_threads", "evaluate", "lanes", "min_rows")

@@ -73,7 +73,7 @@ class ParametricModel(Model):
         for name, value in (("params", params), ("p", p), ("base", base),
                             ("generated_dir", base.generated_dir), ("manifest", base.manifest),
                             ("backend", base.backend), ("_local", threading.local()),
-                            ("_library", base._library),
+                            ("_library", base._library), ("_driver", base._driver),
                             ("_parametric", with_params)):
             object.__setattr__(self, name, value)
         # The covered functions of q (without p) for users (model.function): CasADi wrappers
