@@ -23,15 +23,21 @@ N = 100_000
 ROUNDS = 7
 
 
-def _rounds(fns: list, number: int = 1, rounds: int = ROUNDS) -> list[list[float]]:
-    """Per-call wall times of each fn in ``fns``, ``rounds`` rounds, alternating between them."""
+def _rounds(fns: list, number: int = 1, rounds: int = ROUNDS, cpu: list | None = None
+            ) -> list[list[float]]:
+    """Per-call wall times of each fn in ``fns``, ``rounds`` rounds, alternating between them
+    (and, into ``cpu`` if given, the process's CPU time per call: all its threads)."""
     times: list[list[float]] = [[] for _ in fns]
+    if cpu is not None:
+        cpu[:] = [[] for _ in fns]
     for _ in range(rounds):
         for k, fn in enumerate(fns):
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             for _ in range(number):
                 fn()
             times[k].append((time.perf_counter() - t0) / number)
+            if cpu is not None:
+                cpu[k].append((time.process_time() - c0) / number)
     return times
 
 
@@ -47,9 +53,10 @@ def run() -> list[str]:
     model.mc(qs, qds, data=every)
     # the scalar reference: the driver's plain C loop over vgt_mc on the calling thread only
     ev = parallel.Driver(model).evaluator("vgt_mc")
+    cpu: list = []
     t_loop, t_one, t_every = _rounds([lambda: ev([qs, qds], 1),
                                       lambda: model.mc(qs, qds, data=one),
-                                      lambda: model.mc(qs, qds, data=every)])
+                                      lambda: model.mc(qs, qds, data=every)], cpu=cpu)
     best = [min(t) for t in (t_loop, t_one, t_every)]
     med = [statistics.median(t) for t in (t_loop, t_one, t_every)]
 
@@ -68,6 +75,12 @@ def run() -> list[str]:
     out.append(line(f"ratio threads={cores} / threads=1", f"{ratio_best:.2f}x",
                     f"median {ratio_med:.2f}x; goal >= 1.8x on 2 cores: {goal}"
                     + ("" if cores >= 2 else " (this machine lets the process use 1 core)")))
+    c_one, c_every = (statistics.median(c) / N * 1e9 for c in cpu[1:])
+    # CPU time does not depend on what else the machine runs (wall time does): the work the
+    # threads add, and what 2 free cores would give
+    out.append(line("CPU time per state, threads=1 / all threads summed",
+                    f"{c_one:.0f} / {c_every:.0f} ns",
+                    f"medians: all threads together use {c_every / c_one:.2f}x the CPU of one"))
     out += _small_batches(model, cores)
     return out
 
