@@ -18,9 +18,9 @@ from vgt_sym import InvalidInputError, NotAssembledError, parallel
 
 from .conftest import random_q
 
-# Enough rows for 3 threads of the cheapest function (vgt_closure, 13 operations a state), and
-# blocks of uneven lengths.
-N = 3 * parallel.min_rows(13) + 5
+# Enough rows for 2 threads of the cheapest function (vgt_closure, 13 operations a state; 3 and
+# more of the others), and chunks of uneven lengths.
+N = 2 * parallel.min_rows(13) + 5
 COUNTS = (2, 3, 7)  # 7: more threads than cores and than N // min_rows of most functions
 
 # Every batched method: (method, the function it evaluates, its arguments).
@@ -153,8 +153,9 @@ def test_errors_name_the_same_first_bad_row_on_any_thread_count(model, batch, fa
 
 
 def test_small_batches_stay_serial_and_large_ones_get_enough_rows_per_thread(model, batch):
-    assert parallel.min_rows(34) == 2942 and parallel.min_rows(13) == 7693
-    assert parallel.min_rows(678) == parallel.min_rows(10**6) == parallel.MIN_ROWS_FLOOR == 256
+    assert parallel.min_rows(34) == 5883 and parallel.min_rows(13) == 15385
+    assert parallel.min_rows(678) == 295
+    assert parallel.min_rows(10**6) == parallel.MIN_ROWS_FLOOR == 256
     assert parallel.lanes(2 * 256 - 1, 8, 256) == 1
     assert parallel.lanes(2 * 256, 8, 256) == 2
     assert parallel.lanes(10**6, 3, 256) == 3 and parallel.lanes(10**6, 1, 256) == 1

@@ -11,10 +11,10 @@ batch is large enough:
   refused (:class:`~vgt_sym.errors.InvalidInputError` naming the argument or the variable).
 * ``threads=1`` is the serial path (the generated ``<name>_map`` in chunks,
   :class:`~vgt_sym.evaluate.BatchEvaluator`), unchanged. So is a batch too small to gain:
-  starting a thread costs about 20 microseconds, so each thread must get at least
-  :func:`min_rows` rows, about ``WORK_PER_THREAD`` = 100 000 generated operations
-  (the manifest's ``ops_cse`` per state), and at least 256 rows: 256 rows for ``vgt_mc`` (678
-  operations, ~0.4 us a state), 2942 for ``vgt_fk``, 7693 for ``vgt_closure``. So is the
+  starting a thread costs 15-30 microseconds (more on a loaded machine), so each thread must
+  get at least :func:`min_rows` rows, about ``WORK_PER_THREAD`` = 200 000 generated operations
+  (the manifest's ``ops_cse`` per state), and at least 256 rows: 295 rows for ``vgt_mc`` (678
+  operations, ~0.4 us a state), 5883 for ``vgt_fk``, 15385 for ``vgt_closure``. So is the
   serialized backend
   (no compiled library: CasADi's virtual machine, kept serial), and a model whose driver
   library cannot be built (one ``RuntimeWarning``). A batch of ``N`` rows uses
@@ -53,9 +53,10 @@ from .validate import as_int
 ENV = "VGT_SYM_THREADS"
 MAX_THREADS = 1024  # csrc/vgt_batch.c's VB_MAX_THREADS
 #: Generated operations (manifest ``ops_cse`` x rows) a thread must get for a batch to be split:
-#: about 60-100 us of work against the ~20 us a thread costs to start and join (measured in
-#: bench/bench_cores.py: vgt_mc ~0.6 ns per operation, vgt_closure ~0.9, vgt_fk ~1.3).
-WORK_PER_THREAD = 100_000
+#: about 120-250 us of work against the 15-30 us a thread costs to start (more on a loaded
+#: machine, where it waits for a core; measured in bench/bench_cores.py: vgt_mc ~0.6 ns per
+#: operation, vgt_closure ~0.9, vgt_fk ~1.3).
+WORK_PER_THREAD = 200_000
 MIN_ROWS_FLOOR = 256  # rows per thread at the least, however costly a state is
 CSRC = Path(__file__).resolve().parent / "csrc" / "vgt_batch.c"
 ABI_VERSION = 1
