@@ -8,6 +8,7 @@ settings compared, and both the best and the median round are printed.
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 from functools import partial
@@ -45,6 +46,10 @@ def run() -> list[str]:
     model = vgt_sym.load()
     cores = parallel.available_cores()
     out = [f"## Every core: batched M+C on 1 thread vs all {cores} cores (vgt_sym.parallel)"]
+    # Other processes take cores from the threads (with autogroup scheduling a whole busy
+    # session can): the load says how far the ratio below is the machine's, not the code's.
+    out.append(line("machine load at start (1-minute average)", f"{os.getloadavg()[0]:.2f}",
+                    f"on {os.cpu_count()} cores; a ratio needs the cores free"))
     rng = np.random.default_rng(0)
     qs = rng.uniform(model.params.s_min, model.params.s_max, size=(N, 3))
     qds = rng.uniform(-0.5, 0.5, size=(N, 3))
