@@ -15,10 +15,9 @@ batch is large enough:
   get at least :func:`min_rows` rows, about ``WORK_PER_THREAD`` = 200 000 generated operations
   (the manifest's ``ops_cse`` per state), and at least 256 rows: 295 rows for ``vgt_mc`` (678
   operations, ~0.4 us a state), 5883 for ``vgt_fk``, 15385 for ``vgt_closure``. So is the
-  serialized backend
-  (no compiled library: CasADi's virtual machine, kept serial), and a model whose driver
-  library cannot be built (one ``RuntimeWarning``). A batch of ``N`` rows uses
-  ``min(threads, N // min_rows)`` threads.
+  serialized backend (no compiled library: CasADi's virtual machine, kept serial), and a model
+  whose driver library cannot be built (:func:`build_driver`, at load; one
+  ``RuntimeWarning``). A batch of ``N`` rows uses ``min(threads, N // min_rows)`` threads.
 * **Mechanism**: one ctypes call (which releases the GIL) of ``csrc/vgt_batch.c``, which cuts
   the rows into a few contiguous chunks per thread that the calling thread and the POSIX
   threads it starts for this call take in turn, each thread with its own work arrays (the call
@@ -32,7 +31,8 @@ batch is large enough:
 
 Nothing here is shared between :class:`~vgt_sym.data.Data`: the driver's handle lives in the
 ``Data`` (one per thread, as everything a call writes to), and the threads of a call are started
-and joined inside that call (no pool outlives it).
+for that call and have nothing left to do when it returns (no pool outlives it; a thread the
+scheduler started late finds no chunk and exits).
 """
 
 from __future__ import annotations
