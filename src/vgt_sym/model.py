@@ -264,10 +264,11 @@ class Model:
         """Outputs of ``name`` at the (N, n) ``rows``: (N, ...) arrays (N = 1 if ``single``),
         evaluated in ``data``'s buffers (default: this thread's default data), a batch on
         ``threads`` threads (a checked count; None: the data's)."""
-        return self._eval_flagged(name, rows, single, data, threads)[0]
+        return self._eval_flagged(name, rows, single, data, threads, flags=False)[0]
 
     def _eval_flagged(self, name: str, rows, single: bool, data: Data | None,
-                      threads: int | None) -> tuple[list[np.ndarray], np.ndarray | None]:
+                      threads: int | None, flags: bool = True
+                      ) -> tuple[list[np.ndarray], np.ndarray | None]:
         """:meth:`_eval`, and the (N,) rows with a non-finite input or output when the batch
         ran threaded (None otherwise: :meth:`_bad_rows` finds them)."""
         d = data_for(self, data)
@@ -277,7 +278,7 @@ class Model:
                 dst[:] = src[0]
             buf()
             return [o.copy()[None] for o in buf.outputs], None
-        return parallel.evaluate(d, name, list(rows), threads)
+        return parallel.evaluate(d, name, list(rows), threads, flags)
 
     # --- validity ------------------------------------------------------------------------------
     def closure(self, q, *, data: Data | None = None,

@@ -179,8 +179,10 @@ class ThreadedEvaluator:
         self._out_strides = (ctypes.c_int64 * n_out)(*(int(np.prod(s)) for s in
                                                        self._out_shapes))
 
-    def __call__(self, rows: list[np.ndarray], threads: int) -> tuple[list[np.ndarray],
-                                                                       np.ndarray]:
+    def __call__(self, rows: list[np.ndarray], threads: int, flags: bool = True
+                 ) -> tuple[list[np.ndarray], np.ndarray | None]:
+        """The outputs over ``rows`` on ``threads`` threads, and the (N,) non-finite rows
+        (None unless ``flags``: the check costs a few ns a state, much for cheap functions)."""
         args = [np.ascontiguousarray(a, dtype=float) for a in rows]
         n = args[0].shape[0]
         for i, a in enumerate(args):
@@ -192,10 +194,10 @@ class ThreadedEvaluator:
         outs = [np.empty((n, *s[::-1])) for s in self._out_shapes]
         for i, o in enumerate(outs):
             self._out_ptrs[i] = o.ctypes.data
-        bad = np.empty(n, dtype=np.bool_)
+        bad = np.empty(n, dtype=np.bool_) if flags else None
         rc = self._call(self._fn, self._work, n, threads, len(self._in_ptrs), self._in_ptrs,
                         self._in_strides, len(self._out_ptrs), self._out_ptrs,
-                        self._out_strides, bad.ctypes.data)
+                        self._out_strides, None if bad is None else bad.ctypes.data)
         if rc != 0:
             what = ("the generated function reported a failure" if rc == 1
                     else _ERRORS.get(rc, f"error {rc}"))
@@ -253,11 +255,12 @@ class Threads:
         return self.driver or None
 
 
-def evaluate(data, name: str, rows: list[np.ndarray], threads: int | None
+def evaluate(data, name: str, rows: list[np.ndarray], threads: int | None, flags: bool = True
              ) -> tuple[list[np.ndarray], np.ndarray | None]:
     """The outputs of ``name`` over the (N, n_i) ``rows`` in ``data``, and the (N,) rows whose
-    inputs or outputs are not finite when it ran threaded (None on the serial path, where
-    the caller checks). ``threads``: a checked count, or None for ``data.threads``."""
+    inputs or outputs are not finite when it ran threaded and ``flags`` (else None; on the
+    serial path the caller checks). ``threads``: a checked count, or None for
+    ``data.threads``."""
     allowed = data.threads if threads is None else threads
     if allowed > 1:
         part = data._parallel
@@ -267,7 +270,7 @@ def evaluate(data, name: str, rows: list[np.ndarray], threads: int | None
         if k > 1:
             driver = part.get_driver()
             if driver is not None:
-                return driver.evaluator(name)(rows, k)
+                return driver.evaluator(name)(rows, k, flags)
     return data.batch(name)(*rows), None
 
 
