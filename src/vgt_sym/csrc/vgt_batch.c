@@ -10,7 +10,6 @@
  *
  * Compiled with generated/ on the include path for casadi_real and casadi_int (vgt_model.h).
  */
-#include <math.h>
 #include <pthread.h>
 #include <stdatomic.h>
 #include <stdint.h>
@@ -56,10 +55,13 @@ int vgt_batch_abi_version(void) { return VB_ABI_VERSION; }
 
 int vgt_batch_max_threads(void) { return VB_MAX_THREADS; }
 
-static int all_finite(const double *x, int64_t n) {
-    for (int64_t i = 0; i < n; ++i)
-        if (!isfinite(x[i])) return 0;
-    return 1;
+/* 0 if every x[i] is finite, else NaN: x - x is 0 for a finite x and NaN for inf or NaN (no
+ * -ffast-math here, so it is not folded), and a sum with a NaN is NaN. Branch-free, so the
+ * check costs about a nanosecond a state. */
+static double nonfinite(const double *x, int64_t n) {
+    double acc = 0.0;
+    for (int64_t i = 0; i < n; ++i) acc += x[i] - x[i];
+    return acc;
 }
 
 /* States [k0, k1) with this thread's work arrays; VB_OK or VB_ERR_EVAL. */
@@ -70,10 +72,10 @@ static int run_states(vb_job *j, int64_t k0, int64_t k1, const casadi_real **arg
         for (int i = 0; i < j->n_out; ++i) res[i] = j->out[i] + k * j->out_stride[i];
         if (j->eval(arg, res, iw, w, 0)) return VB_ERR_EVAL;
         if (j->bad) {
-            int ok = 1;
-            for (int i = 0; i < j->n_in && ok; ++i) ok = all_finite(arg[i], j->in_stride[i]);
-            for (int i = 0; i < j->n_out && ok; ++i) ok = all_finite(res[i], j->out_stride[i]);
-            j->bad[k] = (uint8_t)!ok;
+            double acc = 0.0;
+            for (int i = 0; i < j->n_in; ++i) acc += nonfinite(arg[i], j->in_stride[i]);
+            for (int i = 0; i < j->n_out; ++i) acc += nonfinite(res[i], j->out_stride[i]);
+            j->bad[k] = (uint8_t)!(acc == 0.0);
         }
     }
     return VB_OK;
