@@ -79,3 +79,27 @@ def test_studies_cli_writes_records_the_report_then_uses(fake, model, tmp_path, 
     (tmp_path / "r2").mkdir()
     text = report.section_beyond(model, tmp_path / "r2", lambda *a: None)
     assert fake == [True, False] and "n = 1" in text and "quick form" in text
+
+
+def test_report_refuses_a_bad_studies_record_before_working(fake, model, tmp_path, capsys,
+                                                           monkeypatch):
+    called = []
+    monkeypatch.setattr(report, "SECTIONS", [lambda *a: called.append(1) or "## A\n"])
+    studies_dir = tmp_path / "st"
+    studies_dir.mkdir()
+    (studies_dir / "fake.json").write_text('{"format": 1, "study": "fake"}')
+    rc = cli.main(["report", "--out", str(tmp_path / "rep"), "--studies", str(studies_dir)])
+    out, err = capsys.readouterr()
+    assert rc == 2 and "fake.json" in err and "model_sha256" in err and called == []
+    assert not (tmp_path / "rep" / "report.md").exists()
+    rc = cli.main(["report", "--out", str(tmp_path / "rep"), "--studies",
+                   str(tmp_path / "nope")])
+    assert rc == 2 and "not a directory" in capsys.readouterr().err and called == []
+
+
+def test_a_saved_record_keeps_the_order_of_the_studys_tables(fake, model, tmp_path):
+    rec = studies.run_study("fake", model)
+    rec["results"]["rows"] = {"zeta": 1, "alpha": 2, "mid": 3}
+    back = studies.load_results(studies.save_results(rec, tmp_path / "fake.json"), model,
+                                "fake")
+    assert list(back["results"]["rows"]) == ["zeta", "alpha", "mid"]

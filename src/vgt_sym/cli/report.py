@@ -42,6 +42,8 @@ def run(args: argparse.Namespace) -> int:
     out = OutputDir(args.out, args.force)
     out.check([report.REPORT_NAME])  # refuse before a minute of work; the figures on moving in
     model = options.load_model(args)
+    if args.studies is not None:
+        _check_studies(args.studies, model)  # refuse a bad record before a minute of work
     t0 = time.perf_counter()
     with out.staged() as stage, Reporter("report", enabled=not args.quiet) as reporter:
         report.write_report(model, stage, progress=reporter, studies_dir=args.studies)
@@ -54,3 +56,18 @@ def run(args: argparse.Namespace) -> int:
         options.say(args, f"report: wrote {info['report']} and {n_figures} "
                           f"figures in {info['wall_s']:.1f} s")
     return options.EXIT_OK
+
+
+def _check_studies(directory: Path, model) -> None:
+    """``--studies DIR`` must be a directory; every record in it must be valid for this model
+    (:func:`vgt_sym.studies.load_results`)."""
+    from ..errors import UsageError
+    from ..studies import STUDIES, load_results
+
+    if not directory.is_dir():
+        raise UsageError(f"--studies {directory}: not a directory (vgt-sym studies --out DIR "
+                         "writes one; make studies writes out/studies)")
+    for name in STUDIES:
+        path = directory / f"{name}.json"
+        if path.is_file():
+            load_results(path, model, name)

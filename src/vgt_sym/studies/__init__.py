@@ -91,7 +91,8 @@ def _adapt(progress):
 def save_results(record: dict, path: Path) -> Path:
     """Write a :func:`run_study` record as JSON (NaN and inf as null: JSON has neither)."""
     path = Path(path)
-    path.write_text(json.dumps(_finite(record), indent=1, sort_keys=True) + "\n")
+    # keys in the study's order: its tables are printed in the order of its dicts
+    path.write_text(json.dumps(_finite(record), indent=1) + "\n")
     return path
 
 
