@@ -295,6 +295,13 @@ def test_study_quick_form_case1(model, tmp_path):
     assert loop["feedback"]["peak_N"] < 0.1 < loop["disturbance"]["peak_N"]  # starts at rest
     rem = {x["remedy"]: x for x in c["remedies"]}
     assert rem["blend 0.2 s, fixed gains"]["duration_s"] == pytest.approx(6.1)
+    # remedies over seeds: the median and the worst of the runs themselves
+    r0 = rem["paper's start, fixed gains"]
+    assert r0["seeds"] == list(forces.REMEDY_SEEDS) and len(r0["seeds"]) >= 3
+    direct = [cases.run_case(model, "case1", "fixed", seed=s).metrics["max_error_mm"]
+              for s in forces.REMEDY_SEEDS]
+    assert r0["max_error_mm"] == float(np.median(direct))
+    assert r0["max_error_mm_worst"] == max(direct)
     both = {"full": False, "cases": {"case1": c, "case2": c}}
     text = forces.section(both)
     assert text.startswith("### ") and f"{rows['force']['rms_force_N']:.4f}" in text

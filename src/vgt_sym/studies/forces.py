@@ -54,20 +54,35 @@ REMEDIES = (  # (label, controller, blend [s], LQR weights as (name, value) pair
     ("paper's start, LQR (r = 1)", "lqr", 0.0, None, None),
     ("paper's start, LQR (r = 100)", "lqr", 0.0, (("r", 100.0),), None),
     ("blend 0.2 s, LQR (r = 1)", "lqr", 0.2, None, None),
-    ("paper's start, fixed gains, |F| <= 40 N", "fixed", 0.0, None, 40.0),
-    ("paper's start, fixed gains, |F| <= 10 N", "fixed", 0.0, None, 10.0),
+    ("paper's start, fixed gains, force limit 40 N", "fixed", 0.0, None, 40.0),
+    ("paper's start, fixed gains, force limit 10 N", "fixed", 0.0, None, 10.0),
 )
 PARETO_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)  # of Eq. 19's own smallest margin (full)
 PARETO_QUICK = (0.0, 0.5, 1.0)
-QUICK_REMEDIES = (0, 1, 3, 5, 7)  # the rows of REMEDIES in the quick form (full: all)
+QUICK_REMEDIES = (0, 1, 3, 5, 7)
+REMEDY_SEEDS = (0, 1, 2)  # disturbance seeds of each remedy (quick form)
+REMEDY_SEEDS_FULL = tuple(range(10))  # the rows of REMEDIES in the quick form (full: all)
 QUICK_DT = 0.01  # s: the NLPs' sample step in the quick form (full: 1 ms)
 BOUND_SAMPLES = 60  # samples of the per-sample lower bound (evenly spread)
 
 
+def _mw(row: dict, key: str, fmt: str) -> str:
+    """'median (worst)' of a remedy's metric over its seeds ('value' for one seed)."""
+    worst = row.get(f"{key}_worst")
+    if worst is None or len(row.get("seeds", ())) <= 1:
+        return format(row[key], fmt)
+    return f"{format(row[key], fmt)} ({format(worst, fmt)})"
+
+
+def _seed_span(cs: dict) -> str:
+    seeds = cs[CASES[0]]["remedies"][0].get("seeds", [0])
+    return f"{seeds[0]}-{seeds[-1]}" if len(seeds) > 1 else f"{seeds[0]}"
+
+
 def _limit_error(rows: dict, limit: float) -> str:
     """'x.xxxx mm' of the fixed-gain run with force limit ``limit``, or 'not run'."""
-    r = rows.get(f"paper's start, fixed gains, |F| <= {limit:g} N")
-    return "not run" if r is None else f"{r['max_error_mm']:.4f} mm"
+    r = rows.get(f"paper's start, fixed gains, force limit {limit:g} N")
+    return "not run" if r is None else f"{r['max_error_mm']:.4f} mm (median over the seeds)"
 
 
 def _norm_stats(f: np.ndarray) -> dict:
@@ -252,15 +267,23 @@ def compute(model: Model, *, full: bool = False,
         say(f"forces: {case} start remedies")
         rem = []
         chosen = REMEDIES if full else [REMEDIES[i] for i in QUICK_REMEDIES]
+        seeds = REMEDY_SEEDS_FULL if full else REMEDY_SEEDS
         for label, ctl, blend, lqr, limit in chosen:
-            r = run_case(model, case, ctl, blend=blend, force_limit=limit,
-                         lqr=dict(lqr) if lqr is not None else None)
-            f = np.asarray(r.sim.F)
-            rem.append({"remedy": label, **_norm_stats(f),
-                        "peak_after_01s_N": float(np.abs(f[100:]).max()),
-                        "max_error_mm": r.metrics["max_error_mm"],
-                        "rms_error_mm": r.metrics["rms_error_mm"],
-                        "duration_s": float(r.task.t[-1])})
+            per_seed = []
+            for seed in seeds:  # the peaks are the start's; the errors depend on the seed
+                r = run_case(model, case, ctl, seed=seed, blend=blend, force_limit=limit,
+                             lqr=dict(lqr) if lqr is not None else None)
+                f = np.asarray(r.sim.F)
+                per_seed.append({**_norm_stats(f),
+                                 "peak_after_01s_N": float(np.abs(f[100:]).max()),
+                                 "max_error_mm": r.metrics["max_error_mm"],
+                                 "rms_error_mm": r.metrics["rms_error_mm"]})
+            row = {"remedy": label, "seeds": list(seeds), "duration_s": float(r.task.t[-1])}
+            for key in per_seed[0]:
+                values = [m[key] for m in per_seed]
+                row[key] = float(np.median(values))  # the median over the seeds
+                row[f"{key}_worst"] = float(max(values))
+            rem.append(row)
         res_case["remedies"] = rem
         out["cases"][case] = res_case
     out["wall_s"] = time.perf_counter() - tic
@@ -376,14 +399,16 @@ def section(results: dict) -> str:
               "from 0 by a C2 smoothstep, the motion then the case's delayed by half the blend) "
               "removes the start peak; the LQR's weight r on the commanded correction lowers "
               "it by lowering Kv. Errors are against the path each run is asked to follow "
-              "(explicit Euler, seed 0):", "",
+              f"(explicit Euler; median (worst) over the disturbance seeds "
+              f"{_seed_span(cs)}):", "",
               "| case | remedy | peak F [N] | RMS F [N] | peak after 0.1 s [N] | max error [mm] "
               "| RMS error [mm] | duration [s] |", "|---|---|---|---|---|---|---|---|"]
     for case in CASES:
         for r in cs[case]["remedies"]:
-            lines.append(f"| {case} | {r['remedy']} | {r['peak_N']:.2f} | {r['rms_N']:.3f} | "
-                         f"{r['peak_after_01s_N']:.2f} | {r['max_error_mm']:.4f} | "
-                         f"{r['rms_error_mm']:.5f} | {r['duration_s']:.3f} |")
+            lines.append(f"| {case} | {r['remedy']} | {_mw(r, 'peak_N', '.2f')} | "
+                         f"{_mw(r, 'rms_N', '.3f')} | {_mw(r, 'peak_after_01s_N', '.2f')} | "
+                         f"{_mw(r, 'max_error_mm', '.4f')} | {_mw(r, 'rms_error_mm', '.5f')} | "
+                         f"{r['duration_s']:.3f} |")
     rem2 = {r["remedy"]: r for r in cs["case2"]["remedies"]}
     p0, pb = rem2["paper's start, fixed gains"], rem2["blend 0.2 s, fixed gains"]
     lines += ["", f"With a 0.2 s blend the case-2 peak falls from {p0['peak_N']:.1f} N to "
@@ -391,7 +416,7 @@ def section(results: dict) -> str:
               f"{p0['max_error_mm']:.4f} -> {pb['max_error_mm']:.4f} mm): the start transient "
               "was part of the error. Its cost is time: the motion ends half the blend later. "
               f"A force limit caps the peak by saturating the actuators instead (case 2, "
-              f"|F| <= 10 N: max error {_limit_error(rem2, 10.0)}), which costs tracking "
+              f"a 10 N limit: max error {_limit_error(rem2, 10.0)}), which costs tracking "
               "error at the start.", ""]
     lines += ["Every number here is recomputable from saved runs: `vgt-sym resolve CASE "
               "[--dt 0.01] --criterion force|singularity --out DIR` (or no `--criterion` for "
