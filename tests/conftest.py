@@ -60,3 +60,23 @@ def states(model):
     q = random_q(model, 400, seed=1)
     qd = rng.uniform(-0.5, 0.5, size=q.shape)
     return q, qd
+
+
+@pytest.fixture(scope="session")
+def regenerated(tmp_path_factory) -> vgt_sym.Model:
+    """The baked model of tests/test_parametric.py's OTHER design: one codegen run (about
+    10 s) for the whole session, shared by every test that compares the parametric family
+    with a regenerated model; the serialized backend."""
+    import subprocess
+    import sys
+
+    from tests.test_parametric import OTHER, _toml_with
+
+    tmp = tmp_path_factory.mktemp("other")
+    geo = tmp / "other.toml"
+    geo.write_text(_toml_with(OTHER))
+    out = tmp / "generated"
+    proc = subprocess.run([sys.executable, "-m", "codegen", "--geometry", str(geo), "--out",
+                           str(out)], cwd=ROOT, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr
+    return vgt_sym.load(out, backend="serialized")

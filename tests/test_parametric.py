@@ -7,8 +7,6 @@ module fixture, loaded with the serialized backend so that nothing is compiled) 
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import threading
 from pathlib import Path
 
@@ -20,7 +18,7 @@ from codegen import build as cg_build
 from codegen import parametric as cg_parametric
 from codegen import parametric_redundancy as cg_parametric_redundancy
 from codegen.geometry import GeometryError, load_geometry
-from tests.conftest import GEOMETRY, ROOT
+from tests.conftest import GEOMETRY
 from vgt_sym import param_rules, parametric
 from vgt_sym.parametric import ParametricModel
 
@@ -45,19 +43,6 @@ def _toml_with(values: dict[str, float]) -> str:
         lines += [f"[bodies.{bid}]"] + [f"{k} = {full[f'{k}{bid}']!r}"
                                          for k in param_rules.BODY_KEYS]
     return "\n".join(lines) + "\n"
-
-
-@pytest.fixture(scope="module")
-def regenerated(tmp_path_factory) -> vgt_sym.Model:
-    """The baked model of OTHER: one codegen run (about 9 s), the serialized backend."""
-    tmp = tmp_path_factory.mktemp("other")
-    geo = tmp / "other.toml"
-    geo.write_text(_toml_with(OTHER))
-    out = tmp / "generated"
-    proc = subprocess.run([sys.executable, "-m", "codegen", "--geometry", str(geo), "--out",
-                           str(out)], cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    return vgt_sym.load(out, backend="serialized")
 
 
 def _states(model, n=300, seed=3):

@@ -9,34 +9,16 @@ run in a module fixture, serialized backend) to 1e-12.
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
-import vgt_sym
 from codegen import parametric as cg_parametric
 from codegen import parametric_redundancy as cg_red
-from tests.conftest import ROOT
-from tests.test_parametric import OTHER, _toml_with
+from tests.test_parametric import OTHER
 from vgt_sym import cases, parametric, redundancy, trajectories, workspace
 from vgt_sym.errors import InfeasibleTaskError
 
 FIELDS = ("q", "qd", "qdd", "theta", "theta_d", "theta_dd", "cost", "margin")
-
-
-@pytest.fixture(scope="module")
-def regenerated(tmp_path_factory) -> vgt_sym.Model:
-    """The baked model of OTHER: one codegen run (about 10 s), the serialized backend."""
-    tmp = tmp_path_factory.mktemp("other_red")
-    geo = tmp / "other.toml"
-    geo.write_text(_toml_with(OTHER))
-    out = tmp / "generated"
-    proc = subprocess.run([sys.executable, "-m", "codegen", "--geometry", str(geo), "--out",
-                           str(out)], cwd=ROOT, capture_output=True, text=True, timeout=180)
-    assert proc.returncode == 0, proc.stderr
-    return vgt_sym.load(out, backend="serialized")
 
 
 def _rel(a: np.ndarray, b: np.ndarray) -> float:
